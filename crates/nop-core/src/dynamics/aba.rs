@@ -1,0 +1,72 @@
+//! Articulated-body forward dynamics.
+
+use crate::data::Data;
+use crate::dynamics::kinematics::update_frames;
+use crate::error::{check_len, Result};
+use crate::model::{Model, WORLD};
+use crate::spatial::{cross_force, cross_motion, join, Vec3, Vec6};
+
+/// Forward dynamics: `q̈ = M(q)⁻¹ (τ − C(q, q̇) q̇ − G(q))`, in O(n).
+///
+/// World-frame articulated-body algorithm (Featherstone, table 7.1):
+/// 1. forwards: `v_i = v_λ + S_i q̇_i`, bias acceleration `c_i = v_i × S_i q̇_i`,
+///    `I^A_i = I_i`, bias force `p^A_i = v_i ×* I_i v_i`;
+/// 2. backwards: `U_i = I^A_i S_i`, `D_i = S_iᵀ U_i`, `u_i = τ_i − S_iᵀ p^A_i`, and the
+///    parent receives `I^A_i − U_i U_iᵀ / D_i` and `p^A_i + (I^A_i − U_i U_iᵀ/D_i) c_i + U_i u_i / D_i`
+///    (no frame change is needed: everything is at the world origin);
+/// 3. forwards: `a'_i = a_λ + c_i` (`a_0 = −g`), `q̈_i = (u_i − U_iᵀ a'_i) / D_i`,
+///    `a_i = a'_i + S_i q̈_i`.
+///
+/// Arguments: `q`, `v` (q̇), `tau` (τ), each of length nv. Returns `data.ddq` (length nv).
+/// Joint damping and friction are not included (as in Pinocchio's ABA).
+pub fn aba<'d>(model: &Model, data: &'d mut Data, q: &[f64], v: &[f64], tau: &[f64]) -> Result<&'d [f64]> {
+    let n = model.nv();
+    check_len("q", q.len(), n)?;
+    check_len("v", v.len(), n)?;
+    check_len("tau", tau.len(), n)?;
+    aba_unchecked(model, data, q, v, tau);
+    Ok(&data.ddq)
+}
+
+/// [`aba`] without the length checks (for inner loops that checked once).
+#[inline(always)]
+pub(crate) fn aba_unchecked(model: &Model, data: &mut Data, q: &[f64], v: &[f64], tau: &[f64]) {
+    let n = model.nv();
+    update_frames(model, data, q);
+    for i in 0..n {
+        let p = model.parent[i];
+        let vp = if p == WORLD { Vec6::zeros() } else { data.v[p] };
+        let vj = data.s[i] * v[i];
+        let vel = vp + vj;
+        data.v[i] = vel;
+        data.a[i] = cross_motion(&vel, &vj);
+        let inertia = data.inertia[i];
+        data.ia[i] = inertia.matrix();
+        data.f[i] = cross_force(&vel, &inertia.apply(&vel));
+    }
+    for i in (0..n).rev() {
+        let s = data.s[i];
+        let u = data.ia[i] * s;
+        let d_inv = 1.0 / s.dot(&u);
+        let uu = tau[i] - s.dot(&data.f[i]);
+        data.u[i] = u;
+        data.d_inv[i] = d_inv;
+        data.uu[i] = uu;
+        let p = model.parent[i];
+        if p != WORLD {
+            let ia = data.ia[i] - (u * d_inv) * u.transpose();
+            let pa = data.f[i] + ia * data.a[i] + u * (uu * d_inv);
+            data.ia[p] += ia;
+            data.f[p] += pa;
+        }
+    }
+    let a0 = join(&Vec3::zeros(), &(-model.gravity));
+    for i in 0..n {
+        let p = model.parent[i];
+        let ap = if p == WORLD { a0 } else { data.a[p] };
+        let acc = ap + data.a[i];
+        let qdd = (data.uu[i] - data.u[i].dot(&acc)) * data.d_inv[i];
+        data.ddq[i] = qdd;
+        data.a[i] = acc + data.s[i] * qdd;
+    }
+}

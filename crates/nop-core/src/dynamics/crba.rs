@@ -1,0 +1,44 @@
+//! Composite-rigid-body joint-space mass matrix.
+
+use crate::data::Data;
+use crate::dynamics::kinematics::update_frames;
+use crate::error::{check_len, Result};
+use crate::model::{Model, WORLD};
+
+/// Joint-space mass matrix `M(q)` (symmetric positive definite), so that the
+/// kinetic energy is `½ q̇ᵀ M q̇`.
+///
+/// Composite-rigid-body algorithm in the world frame: composite inertias
+/// `I^c_i = I_i + Σ_{children} I^c_j` (a plain sum, all at the world origin);
+/// `F_i = I^c_i S_i`; `M_ij = M_ji = S_jᵀ F_i` for i and each ancestor j.
+///
+/// Arguments: `q` of length nv. Returns `data.mass_matrix` (nv × nv, row-major,
+/// both triangles filled).
+pub fn crba<'d>(model: &Model, data: &'d mut Data, q: &[f64]) -> Result<&'d [f64]> {
+    let n = model.nv();
+    check_len("q", q.len(), n)?;
+    update_frames(model, data, q);
+    data.composite.copy_from_slice(&data.inertia);
+    for i in (0..n).rev() {
+        let p = model.parent[i];
+        if p != WORLD {
+            let c = data.composite[i];
+            data.composite[p].add(&c);
+        }
+    }
+    // Entries of bodies on different branches stay zero.
+    data.mass_matrix.fill(0.0);
+    for i in 0..n {
+        let f = data.composite[i].apply(&data.s[i]);
+        data.mass_matrix[i * n + i] = data.s[i].dot(&f);
+        let mut j = model.parent[i];
+        while j != WORLD {
+            let mij = data.s[j].dot(&f);
+            data.mass_matrix[i * n + j] = mij;
+            data.mass_matrix[j * n + i] = mij;
+            j = model.parent[j];
+        }
+    }
+    Ok(&data.mass_matrix)
+}
+

@@ -1,0 +1,33 @@
+//! Kinetic and potential energy, for physics checks.
+
+use crate::data::Data;
+use crate::dynamics::kinematics::update_frames;
+use crate::error::{check_len, Result};
+use crate::model::{Model, WORLD};
+use crate::spatial::Vec6;
+
+/// Kinetic energy `T = ½ Σ_i v_iᵀ I_i v_i` (J), from body velocities; equals `½ q̇ᵀ M(q) q̇`.
+/// Arguments: `q`, `v`, each of length nv.
+pub fn kinetic_energy(model: &Model, data: &mut Data, q: &[f64], v: &[f64]) -> Result<f64> {
+    let n = model.nv();
+    check_len("q", q.len(), n)?;
+    check_len("v", v.len(), n)?;
+    update_frames(model, data, q);
+    let mut t = 0.0;
+    for i in 0..n {
+        let p = model.parent[i];
+        let vp = if p == WORLD { Vec6::zeros() } else { data.v[p] };
+        let vel = vp + data.s[i] * v[i];
+        data.v[i] = vel;
+        t += 0.5 * vel.dot(&data.inertia[i].apply(&vel));
+    }
+    Ok(t)
+}
+
+/// Potential energy `V = −Σ_i m_i gᵀ c_i` (J), zero at the world origin.
+/// Arguments: `q` of length nv.
+pub fn potential_energy(model: &Model, data: &mut Data, q: &[f64]) -> Result<f64> {
+    check_len("q", q.len(), model.nv())?;
+    update_frames(model, data, q);
+    Ok(-data.inertia.iter().map(|b| model.gravity.dot(&b.h)).sum::<f64>())
+}

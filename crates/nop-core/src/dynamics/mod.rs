@@ -1,0 +1,9 @@
+//! Rigid-body dynamics algorithms: one file and one free function each.
+
+pub mod aba;
+pub mod crba;
+pub mod energy;
+pub mod gravity;
+pub(crate) mod kinematics;
+pub mod nonlinear_effects;
+pub mod rnea;

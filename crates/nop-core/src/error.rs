@@ -1,0 +1,71 @@
+//! The typed error of nop-core. The Python bindings map each variant onto one
+//! exception class under `nop.NopError`.
+
+use thiserror::Error;
+
+/// Everything that can go wrong in nop-core, with enough context to act on.
+#[derive(Debug, Error, Clone, PartialEq)]
+pub enum NopError {
+    /// A robot description that cannot be read or is not a supported tree.
+    #[error("URDF error in {source_name}: {message}")]
+    Urdf {
+        /// The file (or `<string>`) the description came from.
+        source_name: String,
+        /// What is wrong, naming the joint or link.
+        message: String,
+    },
+    /// An array of the wrong length or shape.
+    #[error("shape error: {what} has length {got}, expected {expected}")]
+    Shape {
+        /// Which argument.
+        what: String,
+        /// The length required.
+        expected: usize,
+        /// The length given.
+        got: usize,
+    },
+    /// An invalid parameter value.
+    #[error("config error: {field} = {value}: {expected}")]
+    Config {
+        /// The parameter's name.
+        field: String,
+        /// The offending value, as text.
+        value: String,
+        /// What would have been valid.
+        expected: String,
+    },
+    /// A simulation that blew up, with when and where.
+    #[error("divergence at t = {time:.4} s (step {step}): {message}")]
+    Divergence {
+        /// Simulation time of the failure, seconds.
+        time: f64,
+        /// Step index of the failure.
+        step: usize,
+        /// What diverged (which state component, which value).
+        message: String,
+    },
+    /// An I/O failure, with the path.
+    #[error("I/O error on {path}: {message}")]
+    Io {
+        /// The file involved.
+        path: String,
+        /// The system's message.
+        message: String,
+    },
+    /// The user interrupted a long computation (Ctrl-C).
+    #[error("interrupted")]
+    Interrupted,
+}
+
+/// Result alias used throughout nop-core.
+pub type Result<T> = std::result::Result<T, NopError>;
+
+/// Check that a slice has the required length.
+#[inline]
+pub fn check_len(what: &str, got: usize, expected: usize) -> Result<()> {
+    if got == expected {
+        Ok(())
+    } else {
+        Err(NopError::Shape { what: what.to_string(), expected, got })
+    }
+}

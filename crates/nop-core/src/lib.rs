@@ -1,0 +1,25 @@
+//! nop-core: delay-compensating predictor feedback for robots.
+//!
+//! The dynamics follow Pinocchio's Model/Data split: an immutable [`Model`]
+//! built from URDF, a [`Data`] workspace per thread, and one free function per
+//! algorithm ([`rnea`], [`aba`], [`crba`], [`nonlinear_effects`], [`gravity`]).
+
+pub mod data;
+pub mod dynamics;
+pub mod error;
+pub mod model;
+pub mod robots;
+pub mod spatial;
+
+pub use data::Data;
+pub use dynamics::aba::aba;
+pub use dynamics::crba::crba;
+pub use dynamics::energy::{kinetic_energy, potential_energy};
+pub use dynamics::gravity::gravity;
+pub use dynamics::nonlinear_effects::nonlinear_effects;
+pub use dynamics::rnea::rnea;
+pub use error::{NopError, Result};
+pub use model::{JointKind, Model};
+
+/// The version of nop-core, recorded in every artefact.
+pub const VERSION: &str = env!("CARGO_PKG_VERSION");

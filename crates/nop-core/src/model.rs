@@ -1,0 +1,360 @@
+//! The immutable robot [`Model`], built from a URDF description.
+//!
+//! One body per movable joint (revolute, continuous or prismatic; one
+//! coordinate each, so `nq == nv`). Fixed joints are merged into their parent
+//! body: frames composed, inertias combined. The root link is welded to the
+//! world, so its own inertia never enters the dynamics (as in Pinocchio's
+//! fixed-base models).
+//!
+//! Internally each body frame is the URDF child-link frame rotated so that the
+//! joint axis is its z axis; the algorithms then rotate about z only.
+
+use std::collections::HashMap;
+use std::path::Path;
+
+use crate::error::{NopError, Result};
+use crate::spatial::{rpy_to_matrix, rotation_z_to, Mat3, Vec3};
+
+/// Kind of a movable joint.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum JointKind {
+    /// Rotation about the axis, with position limits.
+    Revolute,
+    /// Rotation about the axis, unlimited (one coordinate, the angle).
+    Continuous,
+    /// Translation along the axis.
+    Prismatic,
+}
+
+impl JointKind {
+    /// Whether the joint rotates.
+    #[inline(always)]
+    pub fn is_rotational(self) -> bool {
+        !matches!(self, JointKind::Prismatic)
+    }
+}
+
+/// Mass properties of a body in its own frame.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct BodyInertia {
+    /// Mass, kg.
+    pub mass: f64,
+    /// Centre of mass in the body frame, m.
+    pub com: Vec3,
+    /// Rotational inertia about the centre of mass, body axes, kg·m².
+    pub inertia: Mat3,
+}
+
+impl BodyInertia {
+    /// A body with no mass.
+    pub fn zero() -> Self {
+        BodyInertia { mass: 0.0, com: Vec3::zeros(), inertia: Mat3::zeros() }
+    }
+
+    /// Express in a frame where this body's frame has pose `(rot, pos)`.
+    fn transformed(&self, rot: &Mat3, pos: &Vec3) -> Self {
+        BodyInertia {
+            mass: self.mass,
+            com: rot * self.com + pos,
+            inertia: rot * self.inertia * rot.transpose(),
+        }
+    }
+
+    /// Combine two bodies expressed in the same frame (parallel-axis theorem).
+    fn combined(&self, other: &BodyInertia) -> Self {
+        let mass = self.mass + other.mass;
+        if mass <= 0.0 {
+            return BodyInertia { mass: 0.0, com: Vec3::zeros(), inertia: self.inertia + other.inertia };
+        }
+        let com = (self.com * self.mass + other.com * other.mass) / mass;
+        let shift = |b: &BodyInertia| {
+            let d = b.com - com;
+            b.inertia + (Mat3::identity() * d.dot(&d) - d * d.transpose()) * b.mass
+        };
+        BodyInertia { mass, com, inertia: shift(self) + shift(other) }
+    }
+}
+
+/// Marker for "no parent body": the body hangs from the fixed base.
+pub const WORLD: usize = usize::MAX;
+
+/// An articulated rigid-body model. Built once, never mutated; share it
+/// between threads freely. Bodies are numbered so that `parent[i] < i`.
+#[derive(Clone, Debug)]
+pub struct Model {
+    /// Robot name from the description.
+    pub name: String,
+    /// Parent body of each body, or [`WORLD`].
+    pub parent: Vec<usize>,
+    /// Kind of each body's joint.
+    pub kind: Vec<JointKind>,
+    /// Rotation of each joint frame (at q = 0) relative to the parent body frame.
+    pub placement_rotation: Vec<Mat3>,
+    /// Origin of each joint frame in the parent body frame, m.
+    pub placement_translation: Vec<Vec3>,
+    /// Mass properties of each body in its own frame (fixed children merged).
+    pub inertia: Vec<BodyInertia>,
+    /// Rotation from nop's body frame to the URDF child-link frame.
+    pub link_rotation: Vec<Mat3>,
+    /// Movable joint names, in coordinate order.
+    pub joint_names: Vec<String>,
+    /// URDF child-link name of each body.
+    pub link_names: Vec<String>,
+    /// Lower position limits (rad or m; −∞ for continuous joints).
+    pub lower_limits: Vec<f64>,
+    /// Upper position limits (rad or m; +∞ for continuous joints).
+    pub upper_limits: Vec<f64>,
+    /// Velocity limits (rad/s or m/s) from the URDF.
+    pub velocity_limits: Vec<f64>,
+    /// Effort limits (N·m or N) from the URDF.
+    pub effort_limits: Vec<f64>,
+    /// Viscous damping from `<dynamics>` (ignored by the algorithms).
+    pub damping: Vec<f64>,
+    /// Coulomb friction from `<dynamics>` (ignored by the algorithms).
+    pub friction: Vec<f64>,
+    /// Gravity in the world frame, m/s². Default `(0, 0, −9.81)`.
+    pub gravity: Vec3,
+}
+
+/// Default gravity, as in Pinocchio: 9.81 m/s² along −z.
+pub const DEFAULT_GRAVITY: [f64; 3] = [0.0, 0.0, -9.81];
+
+impl Model {
+    /// Number of position coordinates (equal to `nv`).
+    #[inline(always)]
+    pub fn nq(&self) -> usize {
+        self.parent.len()
+    }
+
+    /// Number of velocity coordinates (one per movable joint).
+    #[inline(always)]
+    pub fn nv(&self) -> usize {
+        self.parent.len()
+    }
+
+    /// Load a URDF file.
+    pub fn from_urdf_file(path: impl AsRef<Path>) -> Result<Model> {
+        let path = path.as_ref();
+        let name = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|e| NopError::Urdf {
+            source_name: name.clone(),
+            message: format!("cannot read file: {e}"),
+        })?;
+        Self::from_urdf_str_named(&text, &name)
+    }
+
+    /// Load a URDF description from a string.
+    pub fn from_urdf_str(text: &str) -> Result<Model> {
+        Self::from_urdf_str_named(text, "<string>")
+    }
+
+    fn from_urdf_str_named(text: &str, source_name: &str) -> Result<Model> {
+        let err = |message: String| NopError::Urdf { source_name: source_name.to_string(), message };
+        let robot = urdf_rs::read_from_string(text).map_err(|e| err(format!("cannot parse: {e}")))?;
+        build(&robot).map_err(err)
+    }
+}
+
+fn check_finite(values: &[f64], what: impl Fn() -> String) -> std::result::Result<(), String> {
+    match values.iter().find(|v| !v.is_finite()) {
+        Some(v) => Err(format!("{} contains a non-finite number ({v})", what())),
+        None => Ok(()),
+    }
+}
+
+fn link_inertia(link: &urdf_rs::Link) -> std::result::Result<BodyInertia, String> {
+    let inl = &link.inertial;
+    let i = &inl.inertia;
+    check_finite(&[inl.mass.value], || format!("link '{}' mass", link.name))?;
+    check_finite(&[i.ixx, i.ixy, i.ixz, i.iyy, i.iyz, i.izz], || format!("link '{}' inertia", link.name))?;
+    check_finite(&inl.origin.xyz.0, || format!("link '{}' inertial origin xyz", link.name))?;
+    check_finite(&inl.origin.rpy.0, || format!("link '{}' inertial origin rpy", link.name))?;
+    if inl.mass.value < 0.0 {
+        return Err(format!("link '{}' has negative mass {}", link.name, inl.mass.value));
+    }
+    let local = Mat3::new(i.ixx, i.ixy, i.ixz, i.ixy, i.iyy, i.iyz, i.ixz, i.iyz, i.izz);
+    let [r, p, y] = inl.origin.rpy.0;
+    let rot = rpy_to_matrix(r, p, y);
+    Ok(BodyInertia {
+        mass: inl.mass.value,
+        com: Vec3::from(inl.origin.xyz.0),
+        inertia: rot * local * rot.transpose(),
+    })
+}
+
+/// A pending attachment while walking the tree: the parent body, and the pose
+/// of the current URDF link frame relative to that body's URDF link frame.
+struct Frame {
+    body: usize,
+    rot: Mat3,
+    pos: Vec3,
+}
+
+fn build(robot: &urdf_rs::Robot) -> std::result::Result<Model, String> {
+    let mut link_index: HashMap<&str, usize> = HashMap::new();
+    for (i, link) in robot.links.iter().enumerate() {
+        if link_index.insert(link.name.as_str(), i).is_some() {
+            return Err(format!("link '{}' is defined twice", link.name));
+        }
+    }
+    if robot.links.is_empty() {
+        return Err("the robot has no links".into());
+    }
+    let mut parent_joint: Vec<Option<usize>> = vec![None; robot.links.len()];
+    let mut children: Vec<Vec<usize>> = vec![Vec::new(); robot.links.len()];
+    let mut joint_seen: HashMap<&str, ()> = HashMap::new();
+    for (j, joint) in robot.joints.iter().enumerate() {
+        if joint_seen.insert(joint.name.as_str(), ()).is_some() {
+            return Err(format!("joint '{}' is defined twice", joint.name));
+        }
+        let p = *link_index
+            .get(joint.parent.link.as_str())
+            .ok_or_else(|| format!("joint '{}' names parent link '{}', which does not exist", joint.name, joint.parent.link))?;
+        let c = *link_index
+            .get(joint.child.link.as_str())
+            .ok_or_else(|| format!("joint '{}' names child link '{}', which does not exist", joint.name, joint.child.link))?;
+        if let Some(other) = parent_joint[c] {
+            return Err(format!(
+                "link '{}' is the child of two joints ('{}' and '{}'): the description has a loop, which is not a tree",
+                joint.child.link, robot.joints[other].name, joint.name
+            ));
+        }
+        use urdf_rs::JointType as J;
+        match joint.joint_type {
+            J::Revolute | J::Continuous | J::Prismatic | J::Fixed => {}
+            J::Floating | J::Planar | J::Spherical => {
+                return Err(format!(
+                    "joint '{}' has type {:?}, which is not supported (expected revolute, continuous, prismatic or fixed)",
+                    joint.name, joint.joint_type
+                ))
+            }
+        }
+        check_finite(&joint.origin.xyz.0, || format!("joint '{}' origin xyz", joint.name))?;
+        check_finite(&joint.origin.rpy.0, || format!("joint '{}' origin rpy", joint.name))?;
+        if joint.joint_type != J::Fixed {
+            check_finite(&joint.axis.xyz.0, || format!("joint '{}' axis", joint.name))?;
+            let a = Vec3::from(joint.axis.xyz.0);
+            if a.norm() < 1e-12 {
+                return Err(format!("joint '{}' has a zero axis", joint.name));
+            }
+            let l = &joint.limit;
+            if joint.joint_type != J::Continuous {
+                check_finite(&[l.lower, l.upper], || format!("joint '{}' limit lower/upper", joint.name))?;
+                if l.lower > l.upper {
+                    return Err(format!("joint '{}' has limit lower {} > upper {}", joint.name, l.lower, l.upper));
+                }
+            }
+            for (v, what) in [(l.effort, "effort"), (l.velocity, "velocity")] {
+                if v.is_nan() || v < 0.0 {
+                    return Err(format!("joint '{}' has limit {what} = {v}, expected a number ≥ 0", joint.name));
+                }
+            }
+            if let Some(d) = &joint.dynamics {
+                check_finite(&[d.damping, d.friction], || format!("joint '{}' dynamics", joint.name))?;
+            }
+        }
+        parent_joint[c] = Some(j);
+        children[p].push(j);
+    }
+    let roots: Vec<usize> = (0..robot.links.len()).filter(|&l| parent_joint[l].is_none()).collect();
+    match roots.len() {
+        0 => return Err("every link has a parent joint: the description has a loop and no root".into()),
+        1 => {}
+        _ => {
+            let names: Vec<&str> = roots.iter().map(|&l| robot.links[l].name.as_str()).collect();
+            return Err(format!("the description has {} root links ({}); expected one tree", names.len(), names.join(", ")));
+        }
+    }
+    let inertias = robot.links.iter().map(link_inertia).collect::<std::result::Result<Vec<_>, _>>()?;
+
+    let mut m = Model {
+        name: robot.name.clone(),
+        parent: vec![],
+        kind: vec![],
+        placement_rotation: vec![],
+        placement_translation: vec![],
+        inertia: vec![],
+        link_rotation: vec![],
+        joint_names: vec![],
+        link_names: vec![],
+        lower_limits: vec![],
+        upper_limits: vec![],
+        velocity_limits: vec![],
+        effort_limits: vec![],
+        damping: vec![],
+        friction: vec![],
+        gravity: Vec3::from(DEFAULT_GRAVITY),
+    };
+    // Depth-first walk. Each stack entry: a link and where it hangs.
+    let mut visited = vec![false; robot.links.len()];
+    let mut stack = vec![(roots[0], Frame { body: WORLD, rot: Mat3::identity(), pos: Vec3::zeros() })];
+    while let Some((link, frame)) = stack.pop() {
+        visited[link] = true;
+        if frame.body != WORLD {
+            // The body's own link (identity pose) or a fixed descendant: merge its inertia into
+            // the body, first in the body's URDF link frame, then in nop's body frame (rotated by Q).
+            let q = m.link_rotation[frame.body];
+            let part = inertias[link].transformed(&(q.transpose() * frame.rot), &(q.transpose() * frame.pos));
+            m.inertia[frame.body] = m.inertia[frame.body].combined(&part);
+        }
+        // Push children in reverse so that the first child joint is visited first.
+        for &j in children[link].iter().rev() {
+            let joint = &robot.joints[j];
+            let child = link_index[joint.child.link.as_str()];
+            let origin_rot = {
+                let [r, p, y] = joint.origin.rpy.0;
+                rpy_to_matrix(r, p, y)
+            };
+            let origin_pos = Vec3::from(joint.origin.xyz.0);
+            // Pose of the joint frame relative to the parent body's URDF link frame.
+            let rot = frame.rot * origin_rot;
+            let pos = frame.rot * origin_pos + frame.pos;
+            if joint.joint_type == urdf_rs::JointType::Fixed {
+                stack.push((child, Frame { body: frame.body, rot, pos }));
+                continue;
+            }
+            let kind = match joint.joint_type {
+                urdf_rs::JointType::Revolute => JointKind::Revolute,
+                urdf_rs::JointType::Continuous => JointKind::Continuous,
+                _ => JointKind::Prismatic,
+            };
+            let axis = Vec3::from(joint.axis.xyz.0).normalize();
+            let q_child = rotation_z_to(&axis);
+            let q_parent = if frame.body == WORLD { Mat3::identity() } else { m.link_rotation[frame.body] };
+            let body = m.parent.len();
+            m.parent.push(frame.body);
+            m.kind.push(kind);
+            m.placement_rotation.push(q_parent.transpose() * rot * q_child);
+            m.placement_translation.push(q_parent.transpose() * pos);
+            m.inertia.push(BodyInertia::zero());
+            m.link_rotation.push(q_child);
+            m.joint_names.push(joint.name.clone());
+            m.link_names.push(joint.child.link.clone());
+            let l = &joint.limit;
+            let (lo, hi) = if kind == JointKind::Continuous { (f64::NEG_INFINITY, f64::INFINITY) } else { (l.lower, l.upper) };
+            m.lower_limits.push(lo);
+            m.upper_limits.push(hi);
+            m.velocity_limits.push(l.velocity);
+            m.effort_limits.push(l.effort);
+            let (d, f) = joint.dynamics.as_ref().map(|d| (d.damping, d.friction)).unwrap_or((0.0, 0.0));
+            m.damping.push(d);
+            m.friction.push(f);
+            // The child link itself is this body's frame: it is visited with identity pose.
+            stack.push((child, Frame { body, rot: Mat3::identity(), pos: Vec3::zeros() }));
+        }
+    }
+    if let Some(l) = visited.iter().position(|v| !v) {
+        return Err(format!("link '{}' is not connected to the root '{}': the description has a loop", robot.links[l].name, robot.links[roots[0]].name));
+    }
+    // Every movable joint must move some mass, or forward dynamics is singular.
+    let mut subtree_mass: Vec<f64> = m.inertia.iter().map(|b| b.mass).collect();
+    for i in (0..m.nv()).rev() {
+        if subtree_mass[i] <= 0.0 {
+            return Err(format!("movable joint '{}' has no mass in its subtree (link '{}' and below); forward dynamics would be singular", m.joint_names[i], m.link_names[i]));
+        }
+        if m.parent[i] != WORLD {
+            subtree_mass[m.parent[i]] += subtree_mass[i];
+        }
+    }
+    Ok(m)
+}

@@ -1,0 +1,57 @@
+//! Test helpers: random states and random URDF trees.
+#![allow(dead_code)]
+
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+pub fn rng(seed: u64) -> ChaCha8Rng {
+    ChaCha8Rng::seed_from_u64(seed)
+}
+
+pub fn uniform(rng: &mut ChaCha8Rng, n: usize, scale: f64) -> Vec<f64> {
+    (0..n).map(|_| rng.random_range(-scale..scale)).collect()
+}
+
+fn unit(rng: &mut ChaCha8Rng) -> [f64; 3] {
+    loop {
+        let v: Vec<f64> = (0..3).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let n = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+        if n > 0.2 && n < 1.0 {
+            return [v[0] / n, v[1] / n, v[2] / n];
+        }
+    }
+}
+
+/// A random kinematic tree: branching, fixed joints (some with children),
+/// revolute, continuous and prismatic joints, random axes, rpy and inertias.
+pub fn random_urdf(seed: u64, n_links: usize) -> String {
+    let mut r = rng(seed);
+    let mut s = String::from("<robot name=\"random\">\n");
+    let kinds = ["revolute", "continuous", "prismatic", "fixed"];
+    for i in 0..n_links {
+        // Inertia from random principal moments satisfying the triangle inequality, then rotated by rpy.
+        let (a, b): (f64, f64) = (r.random_range(0.01..0.1), r.random_range(0.01..0.1));
+        let c = r.random_range((a - b).abs() + 0.001..a + b);
+        s += &format!(
+            "<link name=\"l{i}\"><inertial><origin xyz=\"{} {} {}\" rpy=\"{} {} {}\"/><mass value=\"{}\"/>\
+             <inertia ixx=\"{a}\" ixy=\"0\" ixz=\"0\" iyy=\"{b}\" iyz=\"0\" izz=\"{c}\"/></inertial></link>\n",
+            r.random_range(-0.2..0.2), r.random_range(-0.2..0.2), r.random_range(-0.2..0.2),
+            r.random_range(-3.0..3.0), r.random_range(-1.5..1.5), r.random_range(-3.0..3.0),
+            r.random_range(0.2..3.0)
+        );
+    }
+    for i in 1..n_links {
+        let parent = r.random_range(0..i);
+        let kind = kinds[r.random_range(0..4)];
+        let ax = unit(&mut r);
+        s += &format!(
+            "<joint name=\"j{i}\" type=\"{kind}\"><parent link=\"l{parent}\"/><child link=\"l{i}\"/>\
+             <origin xyz=\"{} {} {}\" rpy=\"{} {} {}\"/><axis xyz=\"{} {} {}\"/>\
+             <limit lower=\"-2\" upper=\"2\" effort=\"10\" velocity=\"3\"/></joint>\n",
+            r.random_range(-0.5..0.5), r.random_range(-0.5..0.5), r.random_range(-0.5..0.5),
+            r.random_range(-3.0..3.0), r.random_range(-1.5..1.5), r.random_range(-3.0..3.0),
+            ax[0], ax[1], ax[2]
+        );
+    }
+    s + "</robot>\n"
+}
