@@ -285,10 +285,51 @@ fn build(robot: &urdf_rs::Robot) -> std::result::Result<Model, String> {
         friction: vec![],
         gravity: Vec3::from(DEFAULT_GRAVITY),
     };
-    // Depth-first walk. Each stack entry: a link and where it hangs.
+    // Depth-first walk; a body is numbered when it is reached, so every subtree
+    // is a contiguous block of bodies and parents come before children.
+    enum Step {
+        /// Merge `link` into `frame.body` and walk its child joints.
+        Visit(usize, Frame),
+        /// Create the body of movable joint `j`, hanging from `frame`.
+        Body(usize, Frame),
+    }
     let mut visited = vec![false; robot.links.len()];
-    let mut stack = vec![(roots[0], Frame { body: WORLD, rot: Mat3::identity(), pos: Vec3::zeros() })];
-    while let Some((link, frame)) = stack.pop() {
+    let mut stack = vec![Step::Visit(roots[0], Frame { body: WORLD, rot: Mat3::identity(), pos: Vec3::zeros() })];
+    while let Some(step) = stack.pop() {
+        let (link, frame) = match step {
+            Step::Visit(link, frame) => (link, frame),
+            Step::Body(j, frame) => {
+                let joint = &robot.joints[j];
+                let kind = match joint.joint_type {
+                    urdf_rs::JointType::Revolute => JointKind::Revolute,
+                    urdf_rs::JointType::Continuous => JointKind::Continuous,
+                    _ => JointKind::Prismatic,
+                };
+                let axis = Vec3::from(joint.axis.xyz.0).normalize();
+                let q_child = rotation_z_to(&axis);
+                let q_parent = if frame.body == WORLD { Mat3::identity() } else { m.link_rotation[frame.body] };
+                let body = m.parent.len();
+                m.parent.push(frame.body);
+                m.kind.push(kind);
+                m.placement_rotation.push(q_parent.transpose() * frame.rot * q_child);
+                m.placement_translation.push(q_parent.transpose() * frame.pos);
+                m.inertia.push(BodyInertia::zero());
+                m.link_rotation.push(q_child);
+                m.joint_names.push(joint.name.clone());
+                m.link_names.push(joint.child.link.clone());
+                let l = &joint.limit;
+                let (lo, hi) = if kind == JointKind::Continuous { (f64::NEG_INFINITY, f64::INFINITY) } else { (l.lower, l.upper) };
+                m.lower_limits.push(lo);
+                m.upper_limits.push(hi);
+                m.velocity_limits.push(l.velocity);
+                m.effort_limits.push(l.effort);
+                let (d, f) = joint.dynamics.as_ref().map(|d| (d.damping, d.friction)).unwrap_or((0.0, 0.0));
+                m.damping.push(d);
+                m.friction.push(f);
+                // The child link is this body's frame itself.
+                (link_index[joint.child.link.as_str()], Frame { body, rot: Mat3::identity(), pos: Vec3::zeros() })
+            }
+        };
         visited[link] = true;
         if frame.body != WORLD {
             // The body's own link (identity pose) or a fixed descendant: merge its inertia into
@@ -297,50 +338,19 @@ fn build(robot: &urdf_rs::Robot) -> std::result::Result<Model, String> {
             let part = inertias[link].transformed(&(q.transpose() * frame.rot), &(q.transpose() * frame.pos));
             m.inertia[frame.body] = m.inertia[frame.body].combined(&part);
         }
-        // Push children in reverse so that the first child joint is visited first.
+        // Push children in reverse so that the first child joint is walked first.
         for &j in children[link].iter().rev() {
             let joint = &robot.joints[j];
-            let child = link_index[joint.child.link.as_str()];
-            let origin_rot = {
-                let [r, p, y] = joint.origin.rpy.0;
-                rpy_to_matrix(r, p, y)
-            };
-            let origin_pos = Vec3::from(joint.origin.xyz.0);
+            let [r, p, y] = joint.origin.rpy.0;
             // Pose of the joint frame relative to the parent body's URDF link frame.
-            let rot = frame.rot * origin_rot;
-            let pos = frame.rot * origin_pos + frame.pos;
+            let rot = frame.rot * rpy_to_matrix(r, p, y);
+            let pos = frame.rot * Vec3::from(joint.origin.xyz.0) + frame.pos;
+            let at = Frame { body: frame.body, rot, pos };
             if joint.joint_type == urdf_rs::JointType::Fixed {
-                stack.push((child, Frame { body: frame.body, rot, pos }));
-                continue;
+                stack.push(Step::Visit(link_index[joint.child.link.as_str()], at));
+            } else {
+                stack.push(Step::Body(j, at));
             }
-            let kind = match joint.joint_type {
-                urdf_rs::JointType::Revolute => JointKind::Revolute,
-                urdf_rs::JointType::Continuous => JointKind::Continuous,
-                _ => JointKind::Prismatic,
-            };
-            let axis = Vec3::from(joint.axis.xyz.0).normalize();
-            let q_child = rotation_z_to(&axis);
-            let q_parent = if frame.body == WORLD { Mat3::identity() } else { m.link_rotation[frame.body] };
-            let body = m.parent.len();
-            m.parent.push(frame.body);
-            m.kind.push(kind);
-            m.placement_rotation.push(q_parent.transpose() * rot * q_child);
-            m.placement_translation.push(q_parent.transpose() * pos);
-            m.inertia.push(BodyInertia::zero());
-            m.link_rotation.push(q_child);
-            m.joint_names.push(joint.name.clone());
-            m.link_names.push(joint.child.link.clone());
-            let l = &joint.limit;
-            let (lo, hi) = if kind == JointKind::Continuous { (f64::NEG_INFINITY, f64::INFINITY) } else { (l.lower, l.upper) };
-            m.lower_limits.push(lo);
-            m.upper_limits.push(hi);
-            m.velocity_limits.push(l.velocity);
-            m.effort_limits.push(l.effort);
-            let (d, f) = joint.dynamics.as_ref().map(|d| (d.damping, d.friction)).unwrap_or((0.0, 0.0));
-            m.damping.push(d);
-            m.friction.push(f);
-            // The child link itself is this body's frame: it is visited with identity pose.
-            stack.push((child, Frame { body, rot: Mat3::identity(), pos: Vec3::zeros() }));
         }
     }
     if let Some(l) = visited.iter().position(|v| !v) {

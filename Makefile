@@ -1,0 +1,40 @@
+# nop: two entry points for a fresh machine, `make demo` and `make test`.
+# Everything lives in .venv at the root; the Rust extension is built with maturin.
+
+VENV    := .venv
+PY      := $(VENV)/bin/python
+STAMP   := $(VENV)/.deps-installed
+export VIRTUAL_ENV := $(abspath $(VENV))
+export PATH := $(abspath $(VENV))/bin:$(PATH)
+
+.PHONY: setup build demo test test-rust test-python bench clean
+
+$(STAMP): pyproject.toml Makefile
+	test -x $(PY) || python3 -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q "maturin>=1.8,<2"
+	touch $@
+
+setup: $(STAMP)
+
+# Release build of the extension plus the runtime and test dependencies.
+build: $(STAMP)
+	$(VENV)/bin/maturin develop --release -q --extras test
+
+demo: build
+	$(VENV)/bin/nop info
+
+test-rust:
+	cargo test --workspace
+	cargo test --benches -p nop-core
+
+test-python: build
+	$(PY) -m pytest -q
+
+test: test-rust test-python
+
+bench:
+	cargo bench -p nop-core
+
+clean:
+	rm -rf $(VENV) target out

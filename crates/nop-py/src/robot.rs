@@ -1,0 +1,198 @@
+//! `nop.Robot`: a model plus the dynamics, single or batched.
+
+use std::sync::Arc;
+
+use nop_core::{Data, Model};
+use numpy::PyArray1;
+use pyo3::prelude::*;
+use rayon::prelude::*;
+
+use crate::arrays::{read_rows, same_rows, to_numpy, Rows};
+use crate::errors::IntoPyResult;
+
+/// Rows per block between two Ctrl-C checks in a batch.
+const BLOCK_ROWS: usize = 1 << 15;
+
+/// A robot model (immutable) with its dynamics.
+#[pyclass(name = "Robot", module = "nop._core", frozen)]
+pub struct PyRobot {
+    pub model: Arc<Model>,
+}
+
+/// Run `f(model, data, row, out_row)` for every row, in parallel, GIL released.
+fn for_each_row<F>(py: Python<'_>, model: &Arc<Model>, rows: usize, out_width: usize, f: F) -> PyResult<Vec<f64>>
+where
+    F: Fn(&Model, &mut Data, usize, &mut [f64]) -> nop_core::Result<()> + Sync + Send,
+{
+    let mut out = vec![0.0; rows * out_width];
+    if rows == 1 {
+        let mut data = Data::new(model);
+        f(model, &mut data, 0, &mut out).py(py)?;
+        return Ok(out);
+    }
+    for (block, chunk) in out.chunks_mut(BLOCK_ROWS * out_width).enumerate() {
+        let first = block * BLOCK_ROWS;
+        py.detach(|| {
+            chunk
+                .par_chunks_mut(out_width)
+                .enumerate()
+                .with_min_len(64)
+                .try_for_each_init(|| Data::new(model), |data, (k, row)| f(model, data, first + k, row))
+        })
+        .py(py)?;
+        py.check_signals()?;
+    }
+    Ok(out)
+}
+
+impl PyRobot {
+    fn rows(&self, py: Python<'_>, obj: &Bound<'_, PyAny>, what: &str) -> PyResult<Rows> {
+        read_rows(py, obj, what, self.model.nv())
+    }
+
+    fn shape(&self, rows: usize, batched: bool, matrix: bool) -> Vec<usize> {
+        let n = self.model.nv();
+        match (batched, matrix) {
+            (false, false) => vec![n],
+            (false, true) => vec![n, n],
+            (true, false) => vec![rows, n],
+            (true, true) => vec![rows, n, n],
+        }
+    }
+}
+
+#[pymethods]
+impl PyRobot {
+    /// The bundled UFactory xArm6 (6 revolute joints).
+    #[staticmethod]
+    fn xarm6() -> Self {
+        PyRobot { model: Arc::new(nop_core::robots::xarm6()) }
+    }
+
+    /// Load a URDF file (revolute, continuous, prismatic and fixed joints).
+    #[staticmethod]
+    fn from_urdf(py: Python<'_>, path: std::path::PathBuf) -> PyResult<Self> {
+        Ok(PyRobot { model: Arc::new(Model::from_urdf_file(&path).py(py)?) })
+    }
+
+    /// Load a URDF description from a string.
+    #[staticmethod]
+    fn from_urdf_string(py: Python<'_>, text: &str) -> PyResult<Self> {
+        Ok(PyRobot { model: Arc::new(Model::from_urdf_str(text).py(py)?) })
+    }
+
+    /// Robot name from the description.
+    #[getter]
+    fn name(&self) -> String {
+        self.model.name.clone()
+    }
+
+    /// Number of position coordinates.
+    #[getter]
+    fn nq(&self) -> usize {
+        self.model.nq()
+    }
+
+    /// Number of velocity coordinates (equal to nq).
+    #[getter]
+    fn nv(&self) -> usize {
+        self.model.nv()
+    }
+
+    /// Movable joint names, in coordinate order.
+    #[getter]
+    fn joint_names(&self) -> Vec<String> {
+        self.model.joint_names.clone()
+    }
+
+    /// Effort limits from the URDF, N·m or N, shape (nv,).
+    #[getter]
+    fn effort_limits<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        PyArray1::from_slice(py, &self.model.effort_limits)
+    }
+
+    /// Velocity limits from the URDF, rad/s or m/s, shape (nv,).
+    #[getter]
+    fn velocity_limits<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        PyArray1::from_slice(py, &self.model.velocity_limits)
+    }
+
+    /// Position limits, shape (nv, 2): lower, upper (±inf for continuous joints).
+    #[getter]
+    fn position_limits<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        let m = &self.model;
+        let v = m.lower_limits.iter().zip(&m.upper_limits).flat_map(|(l, u)| [*l, *u]).collect();
+        to_numpy(py, v, &[m.nv(), 2])
+    }
+
+    /// Gravity in the world frame, m/s², shape (3,).
+    #[getter]
+    fn gravity_vector<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        PyArray1::from_slice(py, self.model.gravity.as_slice())
+    }
+
+    fn __repr__(&self) -> String {
+        format!("Robot(name={:?}, nv={}, joints={:?})", self.model.name, self.model.nv(), self.model.joint_names)
+    }
+
+    /// Inverse dynamics τ = M(q)q̈ + C(q,q̇)q̇ + G(q). Inputs (nv,) or (N, nv).
+    fn rnea<'py>(&self, py: Python<'py>, q: &Bound<'py, PyAny>, v: &Bound<'py, PyAny>, a: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
+        let (q, v, a) = (self.rows(py, q, "q")?, self.rows(py, v, "v")?, self.rows(py, a, "a")?);
+        let (rows, batched) = same_rows(py, &[("q", &q), ("v", &v), ("a", &a)])?;
+        let n = self.model.nv();
+        let out = for_each_row(py, &self.model, rows, n, |m, d, r, out| {
+            let s = r * n..(r + 1) * n;
+            out.copy_from_slice(nop_core::rnea(m, d, &q.values[s.clone()], &v.values[s.clone()], &a.values[s])?);
+            Ok(())
+        })?;
+        to_numpy(py, out, &self.shape(rows, batched, false))
+    }
+
+    /// Forward dynamics q̈ = M(q)⁻¹(τ − C(q,q̇)q̇ − G(q)). Inputs (nv,) or (N, nv).
+    fn aba<'py>(&self, py: Python<'py>, q: &Bound<'py, PyAny>, v: &Bound<'py, PyAny>, tau: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
+        let (q, v, tau) = (self.rows(py, q, "q")?, self.rows(py, v, "v")?, self.rows(py, tau, "tau")?);
+        let (rows, batched) = same_rows(py, &[("q", &q), ("v", &v), ("tau", &tau)])?;
+        let n = self.model.nv();
+        let out = for_each_row(py, &self.model, rows, n, |m, d, r, out| {
+            let s = r * n..(r + 1) * n;
+            out.copy_from_slice(nop_core::aba(m, d, &q.values[s.clone()], &v.values[s.clone()], &tau.values[s])?);
+            Ok(())
+        })?;
+        to_numpy(py, out, &self.shape(rows, batched, false))
+    }
+
+    /// Joint-space mass matrix M(q), (nv, nv) or (N, nv, nv). Input (nv,) or (N, nv).
+    fn crba<'py>(&self, py: Python<'py>, q: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
+        let q = self.rows(py, q, "q")?;
+        let n = self.model.nv();
+        let out = for_each_row(py, &self.model, q.rows, n * n, |m, d, r, out| {
+            out.copy_from_slice(nop_core::crba(m, d, &q.values[r * n..(r + 1) * n])?);
+            Ok(())
+        })?;
+        to_numpy(py, out, &self.shape(q.rows, q.batched, true))
+    }
+
+    /// Nonlinear effects C(q,q̇)q̇ + G(q). Inputs (nv,) or (N, nv).
+    fn nonlinear_effects<'py>(&self, py: Python<'py>, q: &Bound<'py, PyAny>, v: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
+        let (q, v) = (self.rows(py, q, "q")?, self.rows(py, v, "v")?);
+        let (rows, batched) = same_rows(py, &[("q", &q), ("v", &v)])?;
+        let n = self.model.nv();
+        let out = for_each_row(py, &self.model, rows, n, |m, d, r, out| {
+            let s = r * n..(r + 1) * n;
+            out.copy_from_slice(nop_core::nonlinear_effects(m, d, &q.values[s.clone()], &v.values[s])?);
+            Ok(())
+        })?;
+        to_numpy(py, out, &self.shape(rows, batched, false))
+    }
+
+    /// Generalised gravity G(q). Input (nv,) or (N, nv).
+    fn gravity<'py>(&self, py: Python<'py>, q: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
+        let q = self.rows(py, q, "q")?;
+        let n = self.model.nv();
+        let out = for_each_row(py, &self.model, q.rows, n, |m, d, r, out| {
+            out.copy_from_slice(nop_core::gravity(m, d, &q.values[r * n..(r + 1) * n])?);
+            Ok(())
+        })?;
+        to_numpy(py, out, &self.shape(q.rows, q.batched, false))
+    }
+}

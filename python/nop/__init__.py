@@ -1,0 +1,37 @@
+"""nop: delay-compensating predictor feedback with neural operators.
+
+Quick start::
+
+    import nop
+    robot = nop.Robot.xarm6()
+    tau = robot.rnea(q, v, a)        # inverse dynamics, (nv,) or (N, nv)
+    ddq = robot.aba(q, v, tau)       # forward dynamics
+    M = robot.crba(q)                # mass matrix
+
+Every error nop raises derives from :class:`nop.NopError`.
+"""
+
+from __future__ import annotations
+
+from nop._core import Robot, __version__
+from nop.errors import (
+    ConfigError,
+    DivergenceError,
+    InputError,
+    NopError,
+    NopIOError,
+    ShapeError,
+    UrdfError,
+)
+
+__all__ = [
+    "Robot",
+    "__version__",
+    "NopError",
+    "UrdfError",
+    "ShapeError",
+    "InputError",
+    "ConfigError",
+    "DivergenceError",
+    "NopIOError",
+]

@@ -1,0 +1,61 @@
+"""Type stubs of the compiled extension `nop._core`."""
+
+from os import PathLike
+
+import numpy as np
+import numpy.typing as npt
+
+__version__: str
+
+ArrayLike = npt.ArrayLike
+F64 = npt.NDArray[np.float64]
+
+class Robot:
+    """An immutable robot model with its rigid-body dynamics.
+
+    Every dynamics method takes one state, arrays of shape ``(nv,)``, or a batch,
+    arrays of shape ``(N, nv)`` computed in parallel with the GIL released.
+    """
+
+    @staticmethod
+    def xarm6() -> Robot:
+        """The bundled UFactory xArm6 (6 revolute joints)."""
+    @staticmethod
+    def from_urdf(path: str | PathLike[str]) -> Robot:
+        """Load a URDF file. Raises ``UrdfError`` naming the joint or link at fault."""
+    @staticmethod
+    def from_urdf_string(text: str) -> Robot:
+        """Load a URDF description from a string."""
+    @property
+    def name(self) -> str: ...
+    @property
+    def nq(self) -> int:
+        """Number of position coordinates (equals ``nv``)."""
+    @property
+    def nv(self) -> int:
+        """Number of velocity coordinates, one per movable joint."""
+    @property
+    def joint_names(self) -> list[str]:
+        """Movable joint names in coordinate order (depth-first over the tree)."""
+    @property
+    def effort_limits(self) -> F64:
+        """URDF effort limits, N·m or N, shape (nv,)."""
+    @property
+    def velocity_limits(self) -> F64:
+        """URDF velocity limits, rad/s or m/s, shape (nv,)."""
+    @property
+    def position_limits(self) -> F64:
+        """Position limits (lower, upper), shape (nv, 2); ±inf for continuous joints."""
+    @property
+    def gravity_vector(self) -> F64:
+        """Gravity in the world frame, m/s², shape (3,)."""
+    def rnea(self, q: ArrayLike, v: ArrayLike, a: ArrayLike) -> F64:
+        """Inverse dynamics τ = M(q)q̈ + C(q, q̇)q̇ + G(q); (nv,) or (N, nv)."""
+    def aba(self, q: ArrayLike, v: ArrayLike, tau: ArrayLike) -> F64:
+        """Forward dynamics q̈ = M(q)⁻¹(τ − C(q, q̇)q̇ − G(q)); (nv,) or (N, nv)."""
+    def crba(self, q: ArrayLike) -> F64:
+        """Joint-space mass matrix M(q); (nv, nv) or (N, nv, nv)."""
+    def nonlinear_effects(self, q: ArrayLike, v: ArrayLike) -> F64:
+        """C(q, q̇)q̇ + G(q); (nv,) or (N, nv)."""
+    def gravity(self, q: ArrayLike) -> F64:
+        """Generalised gravity G(q); (nv,) or (N, nv)."""

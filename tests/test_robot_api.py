@@ -1,0 +1,113 @@
+"""The Python surface of nop.Robot: shapes, dtypes, errors, batching."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import nop
+
+
+@pytest.fixture(scope="module")
+def robot() -> nop.Robot:
+    return nop.Robot.xarm6()
+
+
+def test_properties(robot):
+    assert robot.nq == robot.nv == 6
+    assert robot.name == "xarm6"
+    assert robot.joint_names == [f"joint{i}" for i in range(1, 7)]
+    assert robot.position_limits.shape == (6, 2)
+    assert np.all(robot.position_limits[:, 0] < robot.position_limits[:, 1])
+    np.testing.assert_array_equal(robot.gravity_vector, [0.0, 0.0, -9.81])
+    assert "xarm6" in repr(robot)
+
+
+def test_error_hierarchy():
+    for cls in (nop.UrdfError, nop.ShapeError, nop.ConfigError, nop.InputError, nop.DivergenceError, nop.NopIOError):
+        assert issubclass(cls, nop.NopError)
+    assert issubclass(nop.ShapeError, ValueError)
+
+
+def test_wrong_length_names_argument_and_shapes(robot):
+    with pytest.raises(nop.ShapeError) as info:
+        robot.rnea(np.zeros(6), np.zeros(5), np.zeros(6))
+    err = info.value
+    assert err.what == "v" and err.expected == "(6,) or (N, 6)" and err.got == "[5]"
+    assert "v has shape [5], expected (6,) or (N, 6)" in str(err)
+    with pytest.raises(nop.ShapeError, match="q has shape"):
+        robot.crba(np.zeros((2, 3, 6)))
+
+
+def test_mismatched_batches(robot):
+    with pytest.raises(nop.ShapeError, match="tau"):
+        robot.aba(np.zeros((4, 6)), np.zeros((4, 6)), np.zeros((3, 6)))
+    with pytest.raises(nop.ShapeError, match="single vector"):
+        robot.rnea(np.zeros((4, 6)), np.zeros(6), np.zeros((4, 6)))
+
+
+def test_dtypes(robot):
+    # Integers, float32 and lists are converted; complex and text are refused.
+    q = [0, 1, 0, 1, 0, 1]
+    ref = robot.gravity(np.asarray(q, dtype=np.float64))
+    np.testing.assert_array_equal(robot.gravity(q), ref)
+    np.testing.assert_array_equal(robot.gravity(np.asarray(q, dtype=np.int32)), ref)
+    assert robot.gravity(np.zeros(6, np.float32)).dtype == np.float64
+    with pytest.raises(nop.ShapeError, match="complex"):
+        robot.gravity(np.zeros(6, dtype=complex))
+    with pytest.raises(nop.ShapeError):
+        robot.gravity(["a"] * 6)
+
+
+def test_non_finite_input_is_refused(robot):
+    q = np.zeros((3, 6))
+    q[2, 4] = np.nan
+    with pytest.raises(nop.InputError, match=r"q\[2, 4\] is NaN"):
+        robot.gravity(q)
+    with pytest.raises(nop.InputError, match="inf"):
+        robot.aba(np.zeros(6), np.full(6, np.inf), np.zeros(6))
+
+
+def test_non_contiguous_input(robot):
+    rng = np.random.default_rng(0)
+    big = rng.normal(size=(10, 12))
+    q = big[:, ::2]
+    assert not q.flags.c_contiguous
+    np.testing.assert_array_equal(robot.gravity(q), robot.gravity(np.ascontiguousarray(q)))
+
+
+def test_large_batch_matches_single_calls(robot):
+    rng = np.random.default_rng(1)
+    n = 70_000  # more than one Ctrl-C block
+    q, v, tau = rng.normal(size=(3, n, 6))
+    ddq = robot.aba(q, v, tau)
+    assert ddq.shape == (n, 6)
+    for k in (0, 12345, n - 1):
+        np.testing.assert_array_equal(ddq[k], robot.aba(q[k], v[k], tau[k]))
+    np.testing.assert_allclose(robot.rnea(q, v, ddq), tau, atol=1e-8)
+    m = robot.crba(q[:5])
+    assert m.shape == (5, 6, 6)
+    np.testing.assert_array_equal(m, np.swapaxes(m, 1, 2))
+
+
+def test_urdf_errors(tmp_path):
+    with pytest.raises(nop.UrdfError) as info:
+        nop.Robot.from_urdf(tmp_path / "missing.urdf")
+    assert str(tmp_path / "missing.urdf") in str(info.value)
+    bad = tmp_path / "bad.urdf"
+    bad.write_text('<robot name="r"><link name="a"/><link name="b"/><joint name="ball" type="spherical">'
+                   '<parent link="a"/><child link="b"/></joint></robot>')
+    with pytest.raises(nop.UrdfError, match="'ball'.*not supported") as info:
+        nop.Robot.from_urdf(bad)
+    assert info.value.source == str(bad)
+    with pytest.raises(nop.UrdfError, match="cannot parse"):
+        nop.Robot.from_urdf_string("<robot")
+
+
+def test_package_data_is_installed():
+    from importlib import resources
+
+    text = resources.files("nop").joinpath("data/xarm6.urdf").read_text()
+    robot = nop.Robot.from_urdf_string(text)
+    q = np.linspace(-1, 1, 6)
+    np.testing.assert_array_equal(robot.crba(q), nop.Robot.xarm6().crba(q))
