@@ -22,7 +22,7 @@ build: $(STAMP)
 	$(VENV)/bin/maturin develop --release -q --extras test
 
 demo: build
-	$(VENV)/bin/nop info
+	$(VENV)/bin/nop demo
 
 test-rust:
 	cargo test --workspace

@@ -13,7 +13,9 @@ Every error nop raises derives from :class:`nop.NopError`.
 
 from __future__ import annotations
 
-from nop._core import Robot, __version__
+from nop._core import Robot, Sampling, __version__
+from nop.config import Config
+from nop.simulation import SimResult, simulate
 from nop.errors import (
     ConfigError,
     DivergenceError,
@@ -26,6 +28,10 @@ from nop.errors import (
 
 __all__ = [
     "Robot",
+    "Sampling",
+    "Config",
+    "SimResult",
+    "simulate",
     "__version__",
     "NopError",
     "UrdfError",

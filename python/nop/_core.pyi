@@ -59,3 +59,43 @@ class Robot:
         """C(q, q̇)q̇ + G(q); (nv,) or (N, nv)."""
     def gravity(self, q: ArrayLike) -> F64:
         """Generalised gravity G(q); (nv,) or (N, nv)."""
+
+class Sampling:
+    """When measurements arrive; the first one is always at t = 0."""
+
+    @staticmethod
+    def uniform(h: float) -> Sampling:
+        """A measurement every ``h`` seconds (a whole multiple of dt)."""
+    @staticmethod
+    def bounded(h_min: float, h_max: float) -> Sampling:
+        """Gaps drawn uniformly among the whole steps in [h_min, h_max] seconds."""
+    @staticmethod
+    def dropout(base: Sampling, p: float) -> Sampling:
+        """``base`` with each measurement after t = 0 lost with probability ``p`` ∈ [0, 1)."""
+    @staticmethod
+    def at(times: list[float]) -> Sampling:
+        """Measurements at explicit, increasing times in seconds (t = 0 is added)."""
+    def to_json(self) -> str: ...
+    def __eq__(self, other: object) -> bool: ...
+
+def default_config_json() -> str:
+    """The Rust core's default closed-loop configuration, as JSON."""
+
+def validate_config(robot: Robot, config_json: str) -> str:
+    """Validate a configuration for ``robot``; raises ``ConfigError`` naming the field."""
+
+def simulate(
+    robot: Robot,
+    config_json: str,
+    predictor: str,
+    sampling: Sampling,
+    seed: int,
+    reference: tuple[ArrayLike, ArrayLike, ArrayLike] | None = None,
+) -> dict[str, object]:
+    """One closed loop; use ``nop.simulate`` instead."""
+
+def time_dynamics(robot: Robot, name: str, samples: int, inner: int) -> F64:
+    """Seconds per call of ``rnea``/``aba``/``crba``/... (``samples`` means over ``inner`` calls)."""
+
+def time_predictor(robot: Robot, config_json: str, predictor: str, samples: int) -> F64:
+    """Seconds per predictor evaluation at a realistic operating point."""

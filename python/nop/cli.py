@@ -25,6 +25,15 @@ def main(argv: list[str] | None = None) -> int:
     info = sub.add_parser("info", help="print the dynamics of a robot (default: the bundled xArm6)")
     info.add_argument("--urdf", help="a URDF file instead of the bundled xArm6")
     info.set_defaults(func=_info)
+    demo = sub.add_parser("demo", help="run the paper's experiment on the bundled xArm6 and write figure, results and table")
+    demo.add_argument("--out", default="out/demo", help="output folder (default out/demo)")
+    demo.add_argument("--duration", type=float, default=20.0, help="simulated seconds (default 20)")
+    demo.add_argument("--seed", type=int, default=0)
+    demo.set_defaults(func=lambda a: __import__("nop.demo", fromlist=["main"]).main(a.out, a.duration, a.seed))
+    bench = sub.add_parser("bench", help="latency of dynamics, predictors and the closed loop, with ratios")
+    bench.add_argument("--out", default=None, help="folder for bench.json and bench.md")
+    bench.add_argument("--quick", action="store_true", help="fewer repetitions")
+    bench.set_defaults(func=lambda a: __import__("nop.bench", fromlist=["main"]).main(a.out, a.quick))
     args = parser.parse_args(argv)
     import nop
 

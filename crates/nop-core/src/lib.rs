@@ -9,6 +9,7 @@ pub mod dynamics;
 pub mod error;
 pub mod model;
 pub mod robots;
+pub mod sim;
 pub mod spatial;
 
 pub use data::Data;

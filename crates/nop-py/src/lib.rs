@@ -4,6 +4,8 @@
 mod arrays;
 mod errors;
 mod robot;
+mod sim;
+mod timing;
 
 use pyo3::prelude::*;
 
@@ -11,5 +13,11 @@ use pyo3::prelude::*;
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", nop_core::VERSION)?;
     m.add_class::<robot::PyRobot>()?;
+    m.add_class::<sim::PySampling>()?;
+    m.add_function(wrap_pyfunction!(sim::default_config_json, m)?)?;
+    m.add_function(wrap_pyfunction!(sim::validate_config, m)?)?;
+    m.add_function(wrap_pyfunction!(sim::simulate, m)?)?;
+    m.add_function(wrap_pyfunction!(timing::time_dynamics, m)?)?;
+    m.add_function(wrap_pyfunction!(timing::time_predictor, m)?)?;
     Ok(())
 }

@@ -31,6 +31,16 @@ pub fn aba<'d>(model: &Model, data: &'d mut Data, q: &[f64], v: &[f64], tau: &[f
 /// [`aba`] without the length checks (for inner loops that checked once).
 #[inline(always)]
 pub(crate) fn aba_unchecked(model: &Model, data: &mut Data, q: &[f64], v: &[f64], tau: &[f64]) {
+    aba_factor(model, data, q, v);
+    aba_solve(model, data, tau);
+}
+
+/// The τ-independent part of ABA at `(q, v)`: kinematics, velocity-product
+/// accelerations `c_i`, bias forces `v_i ×* I_i v_i` (in `data.pbias`),
+/// articulated inertias and `U_i`, `1/D_i`, and `I^a_i c_i` (in `data.iac`).
+/// Several torques at one state then cost one [`aba_solve`] each.
+#[inline(always)]
+pub(crate) fn aba_factor(model: &Model, data: &mut Data, q: &[f64], v: &[f64]) {
     let n = model.nv();
     update_frames(model, data, q);
     for i in 0..n {
@@ -39,24 +49,39 @@ pub(crate) fn aba_unchecked(model: &Model, data: &mut Data, q: &[f64], v: &[f64]
         let vj = data.s[i] * v[i];
         let vel = vp + vj;
         data.v[i] = vel;
-        data.a[i] = cross_motion(&vel, &vj);
+        data.c[i] = cross_motion(&vel, &vj);
         let inertia = data.inertia[i];
         data.ia[i] = inertia.matrix();
-        data.f[i] = cross_force(&vel, &inertia.apply(&vel));
+        data.pbias[i] = cross_force(&vel, &inertia.apply(&vel));
     }
     for i in (0..n).rev() {
         let s = data.s[i];
         let u = data.ia[i] * s;
         let d_inv = 1.0 / s.dot(&u);
-        let uu = tau[i] - s.dot(&data.f[i]);
         data.u[i] = u;
         data.d_inv[i] = d_inv;
-        data.uu[i] = uu;
         let p = model.parent[i];
         if p != WORLD {
             let ia = data.ia[i] - (u * d_inv) * u.transpose();
-            let pa = data.f[i] + ia * data.a[i] + u * (uu * d_inv);
+            data.iac[i] = ia * data.c[i];
             data.ia[p] += ia;
+        }
+    }
+}
+
+/// The τ-dependent part of ABA after [`aba_factor`]: bias forces
+/// `p^A_λ += p^A_i + I^a_i c_i + U_i u_i / D_i` with `u_i = τ_i − S_iᵀ p^A_i`,
+/// then the accelerations forwards. Writes `data.ddq`.
+#[inline(always)]
+pub(crate) fn aba_solve(model: &Model, data: &mut Data, tau: &[f64]) {
+    let n = model.nv();
+    data.f.copy_from_slice(&data.pbias);
+    for i in (0..n).rev() {
+        let uu = tau[i] - data.s[i].dot(&data.f[i]);
+        data.uu[i] = uu;
+        let p = model.parent[i];
+        if p != WORLD {
+            let pa = data.f[i] + data.iac[i] + data.u[i] * (uu * data.d_inv[i]);
             data.f[p] += pa;
         }
     }
@@ -64,7 +89,7 @@ pub(crate) fn aba_unchecked(model: &Model, data: &mut Data, q: &[f64], v: &[f64]
     for i in 0..n {
         let p = model.parent[i];
         let ap = if p == WORLD { a0 } else { data.a[p] };
-        let acc = ap + data.a[i];
+        let acc = ap + data.c[i];
         let qdd = (data.uu[i] - data.u[i].dot(&acc)) * data.d_inv[i];
         data.ddq[i] = qdd;
         data.a[i] = acc + data.s[i] * qdd;

@@ -1,0 +1,162 @@
+//! The closed-loop experiment's parameters, defaulting to the paper's.
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{NopError, Result};
+use crate::model::Model;
+
+/// Parameters of one closed-loop simulation. Every field has a unit and a
+/// default (the paper's xArm6 experiment); [`SimConfig::validate`] checks them.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SimConfig {
+    /// Integration and control step, s. Default 0.001.
+    pub dt: f64,
+    /// Input delay D, s; a whole multiple of `dt`. Default 0.2.
+    pub delay: f64,
+    /// Simulated time, s; a whole multiple of `dt`. Default 20.
+    pub duration: f64,
+    /// Proportional gain K_p of the computed-torque law, 1/s². Default 40.
+    pub kp: f64,
+    /// Derivative gain K_d, 1/s. Default 14.
+    pub kd: f64,
+    /// Torque clip ±τ_max on every joint, N·m. Default 60.
+    pub torque_limit: f64,
+    /// Clip at the URDF effort limits instead of `torque_limit`. Default false.
+    pub use_urdf_effort_limits: bool,
+    /// Reference amplitude A in q_d = q_0 + A sin(ω t + φ_j), rad. Default 0.2.
+    pub reference_amplitude: f64,
+    /// Reference angular frequency ω, rad/s. Default 0.6.
+    pub reference_frequency: f64,
+    /// Reference phases φ_j, rad, one per joint; empty means linspace(0, π/2, nv). Default empty.
+    pub reference_phases: Vec<f64>,
+    /// Reference offset q_0, rad, one per joint; empty means zeros. Default empty.
+    pub reference_offset: Vec<f64>,
+    /// Initial q and q̇ drawn uniformly in ±this around the reference offset and zero, rad and rad/s. Default 0.01.
+    pub initial_state_range: f64,
+    /// Measurement noise standard deviation on q, rad. Default 0.005.
+    pub noise_std_q: f64,
+    /// Measurement noise standard deviation on q̇, rad/s. Default 0.005.
+    pub noise_std_v: f64,
+    /// Divergence bound on |q̇_j| of the plant and of the prediction, rad/s. Default 100.
+    pub max_velocity: f64,
+    /// Picard predictor: trapezoid sub-steps M per time step. Default 1.
+    pub picard_substeps: usize,
+    /// Picard predictor: stop when the largest update is below this. Default 1e-6.
+    pub picard_tolerance: f64,
+    /// Picard predictor: iteration cap (an error when reached). Default 200.
+    pub picard_max_iterations: usize,
+}
+
+impl Default for SimConfig {
+    fn default() -> Self {
+        SimConfig {
+            dt: 0.001,
+            delay: 0.2,
+            duration: 20.0,
+            kp: 40.0,
+            kd: 14.0,
+            torque_limit: 60.0,
+            use_urdf_effort_limits: false,
+            reference_amplitude: 0.2,
+            reference_frequency: 0.6,
+            reference_phases: vec![],
+            reference_offset: vec![],
+            initial_state_range: 0.01,
+            noise_std_q: 0.005,
+            noise_std_v: 0.005,
+            max_velocity: 100.0,
+            picard_substeps: 1,
+            picard_tolerance: 1e-6,
+            picard_max_iterations: 200,
+        }
+    }
+}
+
+fn config_error(field: &str, value: impl ToString, expected: &str) -> NopError {
+    NopError::Config { field: field.to_string(), value: value.to_string(), expected: expected.to_string() }
+}
+
+/// `x / dt` as a whole number of steps, or a config error naming `field`.
+pub fn whole_steps(field: &str, x: f64, dt: f64) -> Result<usize> {
+    let steps = x / dt;
+    let rounded = steps.round();
+    if !x.is_finite() || x < 0.0 || (steps - rounded).abs() > 1e-6 * rounded.max(1.0) {
+        return Err(config_error(field, x, &format!("a non-negative whole multiple of dt = {dt} s")));
+    }
+    Ok(rounded as usize)
+}
+
+impl SimConfig {
+    /// Parse from JSON (the bindings' exchange format); unknown fields are errors.
+    pub fn from_json(text: &str) -> Result<SimConfig> {
+        serde_json::from_str(text).map_err(|e| config_error("config", text.chars().take(80).collect::<String>(), &e.to_string()))
+    }
+
+    /// Serialise to JSON (recorded in every result and artefact).
+    pub fn to_json(&self) -> String {
+        serde_json::to_string(self).expect("a config always serialises")
+    }
+
+    /// Check every field; `model` checks the per-joint lists.
+    pub fn validate(&self, model: &Model) -> Result<()> {
+        let positive = |field: &str, x: f64| {
+            if x.is_finite() && x > 0.0 { Ok(()) } else { Err(config_error(field, x, "a finite number > 0")) }
+        };
+        let non_negative = |field: &str, x: f64| {
+            if x.is_finite() && x >= 0.0 { Ok(()) } else { Err(config_error(field, x, "a finite number ≥ 0")) }
+        };
+        positive("dt", self.dt)?;
+        whole_steps("delay", self.delay, self.dt)?;
+        if whole_steps("duration", self.duration, self.dt)? == 0 {
+            return Err(config_error("duration", self.duration, "at least one step dt"));
+        }
+        non_negative("kp", self.kp)?;
+        non_negative("kd", self.kd)?;
+        positive("torque_limit", self.torque_limit)?;
+        non_negative("reference_amplitude", self.reference_amplitude)?;
+        if !self.reference_frequency.is_finite() {
+            return Err(config_error("reference_frequency", self.reference_frequency, "a finite number"));
+        }
+        for (field, list) in [("reference_phases", &self.reference_phases), ("reference_offset", &self.reference_offset)] {
+            if !list.is_empty() && list.len() != model.nv() {
+                return Err(config_error(field, format!("{list:?}"), &format!("empty or {} values (one per joint)", model.nv())));
+            }
+            if let Some(x) = list.iter().find(|x| !x.is_finite()) {
+                return Err(config_error(field, x, "finite numbers"));
+            }
+        }
+        non_negative("initial_state_range", self.initial_state_range)?;
+        non_negative("noise_std_q", self.noise_std_q)?;
+        non_negative("noise_std_v", self.noise_std_v)?;
+        positive("max_velocity", self.max_velocity)?;
+        if self.picard_substeps == 0 {
+            return Err(config_error("picard_substeps", 0, "an integer ≥ 1"));
+        }
+        positive("picard_tolerance", self.picard_tolerance)?;
+        if self.picard_max_iterations == 0 {
+            return Err(config_error("picard_max_iterations", 0, "an integer ≥ 1"));
+        }
+        if self.use_urdf_effort_limits {
+            if let Some(j) = (0..model.nv()).find(|&j| !(model.effort_limits[j] > 0.0)) {
+                return Err(config_error("use_urdf_effort_limits", true, &format!("effort limits > 0, but joint '{}' has {}", model.joint_names[j], model.effort_limits[j])));
+            }
+        }
+        Ok(())
+    }
+
+    /// Number of delay steps N = D / dt.
+    pub fn delay_steps(&self) -> usize {
+        (self.delay / self.dt).round() as usize
+    }
+
+    /// Number of simulated steps K = duration / dt.
+    pub fn steps(&self) -> usize {
+        (self.duration / self.dt).round() as usize
+    }
+
+    /// Torque clip per joint.
+    pub fn torque_limits(&self, model: &Model) -> Vec<f64> {
+        if self.use_urdf_effort_limits { model.effort_limits.clone() } else { vec![self.torque_limit; model.nv()] }
+    }
+}

@@ -1,0 +1,84 @@
+//! The plant ODE and its RK4 step, shared by the simulation and the
+//! numerical predictor so that both compute bit-identical trajectories.
+
+use crate::data::Data;
+use crate::dynamics::aba::{aba_factor, aba_solve, aba_unchecked};
+use crate::model::Model;
+
+/// Everything one thread needs to integrate the robot: the model, a `Data`
+/// workspace and RK4 scratch, all sized once.
+#[derive(Clone, Debug)]
+pub struct Dynamics<'m> {
+    /// The robot.
+    pub model: &'m Model,
+    /// Its workspace.
+    pub data: Data,
+    /// Step, s.
+    pub dt: f64,
+    k1: Vec<f64>,
+    k2: Vec<f64>,
+    k3: Vec<f64>,
+    k4: Vec<f64>,
+    tmp: Vec<f64>,
+}
+
+impl<'m> Dynamics<'m> {
+    /// A workspace for `model` with step `dt`.
+    pub fn new(model: &'m Model, dt: f64) -> Self {
+        let n = 2 * model.nv();
+        Dynamics { model, data: Data::new(model), dt, k1: vec![0.0; n], k2: vec![0.0; n], k3: vec![0.0; n], k4: vec![0.0; n], tmp: vec![0.0; n] }
+    }
+
+    /// Plant right-hand side `f(X, τ) = [q̇, ABA(q, q̇, τ)]` for `X = [q, q̇]`.
+    #[inline(always)]
+    fn rhs(model: &Model, data: &mut Data, x: &[f64], tau: &[f64], dx: &mut [f64]) {
+        let n = model.nv();
+        let (q, v) = x.split_at(n);
+        aba_unchecked(model, data, q, v, tau);
+        dx[..n].copy_from_slice(v);
+        dx[n..].copy_from_slice(&data.ddq);
+    }
+
+    /// One classical RK4 step of length `dt` with `tau` held (zero-order hold), in place on `x` (length 2nv).
+    #[inline]
+    pub fn rk4_step(&mut self, x: &mut [f64], tau: &[f64]) {
+        let (m, d, h) = (self.model, &mut self.data, self.dt);
+        Self::rhs(m, d, x, tau, &mut self.k1);
+        for i in 0..x.len() {
+            self.tmp[i] = x[i] + 0.5 * h * self.k1[i];
+        }
+        Self::rhs(m, d, &self.tmp, tau, &mut self.k2);
+        for i in 0..x.len() {
+            self.tmp[i] = x[i] + 0.5 * h * self.k2[i];
+        }
+        Self::rhs(m, d, &self.tmp, tau, &mut self.k3);
+        for i in 0..x.len() {
+            self.tmp[i] = x[i] + h * self.k3[i];
+        }
+        Self::rhs(m, d, &self.tmp, tau, &mut self.k4);
+        for i in 0..x.len() {
+            x[i] += h / 6.0 * (self.k1[i] + 2.0 * self.k2[i] + 2.0 * self.k3[i] + self.k4[i]);
+        }
+    }
+
+    /// `f(X, τ)` into `dx`.
+    #[inline]
+    pub fn derivative(&mut self, x: &[f64], tau: &[f64], dx: &mut [f64]) {
+        Self::rhs(self.model, &mut self.data, x, tau, dx);
+    }
+
+    /// `f(X, τ_a)` and `f(X, τ_b)` at one state, sharing the articulated-body
+    /// factorisation (about 60 % of the cost of two calls).
+    #[inline]
+    pub fn derivative_pair(&mut self, x: &[f64], tau_a: &[f64], tau_b: &[f64], dx_a: &mut [f64], dx_b: &mut [f64]) {
+        let n = self.model.nv();
+        let (q, v) = x.split_at(n);
+        aba_factor(self.model, &mut self.data, q, v);
+        aba_solve(self.model, &mut self.data, tau_a);
+        dx_a[..n].copy_from_slice(v);
+        dx_a[n..].copy_from_slice(&self.data.ddq);
+        aba_solve(self.model, &mut self.data, tau_b);
+        dx_b[..n].copy_from_slice(v);
+        dx_b[n..].copy_from_slice(&self.data.ddq);
+    }
+}

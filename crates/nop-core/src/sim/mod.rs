@@ -1,0 +1,20 @@
+//! The delayed closed loop: configuration, delay line, sampling, reference,
+//! controller, integrator, predictors and the simulation itself.
+
+pub mod config;
+pub mod controller;
+pub mod delay_line;
+pub mod integrator;
+pub mod predictor;
+pub mod reference;
+pub mod rng;
+pub mod sampling;
+pub mod simulate;
+
+pub use config::SimConfig;
+pub use delay_line::DelayLine;
+pub use integrator::Dynamics;
+pub use predictor::{NoPrediction, NumericalPredictor, PicardPredictor, Predictor};
+pub use reference::Reference;
+pub use sampling::{Sampling, Schedule};
+pub use simulate::{simulate, SimResult};

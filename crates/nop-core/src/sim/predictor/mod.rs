@@ -1,0 +1,48 @@
+//! Predictors: estimates of the future state X(t + D) from a measurement and
+//! the inputs already in the delay line, behind one trait.
+
+mod none;
+mod numerical;
+mod picard;
+
+pub use none::NoPrediction;
+pub use numerical::NumericalPredictor;
+pub use picard::PicardPredictor;
+
+use crate::error::Result;
+use crate::sim::delay_line::DelayLine;
+use crate::sim::integrator::Dynamics;
+
+/// What the closed loop asks of a predictor.
+///
+/// At a sample time T_i, [`predict`](Predictor::predict) maps the measurement
+/// X(T_i) and the delay line (the N inputs U(T_i − D) … U(T_i − dt), oldest
+/// first, that the plant will still receive) to Ẑ(T_i) ≈ X(T_i + D). Between
+/// samples, [`advance`](Predictor::advance) moves Ẑ one step; the default is
+/// the numerical flow `Z_{k+1} = RK4(Z_k, u_k)` under the input just commanded.
+pub trait Predictor {
+    /// Short name recorded in results.
+    fn name(&self) -> &str;
+
+    /// Whether the controller should act on Ẑ against the reference at t + D
+    /// (delay compensation) rather than at t.
+    fn compensates(&self) -> bool {
+        true
+    }
+
+    /// Ẑ(T_i) into `z` (length 2nv) from `measurement` (length 2nv) at time `t`.
+    fn predict(&mut self, dynamics: &mut Dynamics, measurement: &[f64], history: &DelayLine, t: f64, z: &mut [f64]) -> Result<()>;
+
+    /// Advance Ẑ by one step under the commanded input `u` (length nv);
+    /// `since` counts steps since the last sample (1 right after it).
+    fn advance(&mut self, dynamics: &mut Dynamics, z: &mut [f64], u: &[f64], since: usize) -> Result<()> {
+        let _ = since;
+        dynamics.rk4_step(z, u);
+        Ok(())
+    }
+
+    /// Remarks for the result (fallbacks taken, iterations used, ...).
+    fn notes(&self) -> Vec<String> {
+        Vec::new()
+    }
+}

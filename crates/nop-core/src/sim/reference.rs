@@ -1,0 +1,93 @@
+//! Reference trajectories q_d(t) with their derivatives.
+
+use crate::error::{check_len, NopError, Result};
+use crate::model::Model;
+use crate::sim::config::SimConfig;
+
+/// A desired joint trajectory.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Reference {
+    /// `q_d(t) = q_0 + A sin(ω t + φ_j)`, the paper's reference.
+    Sinusoid {
+        /// q_0 per joint, rad.
+        offset: Vec<f64>,
+        /// A, rad.
+        amplitude: f64,
+        /// ω, rad/s.
+        frequency: f64,
+        /// φ_j per joint, rad.
+        phases: Vec<f64>,
+    },
+    /// Samples on the step grid (row k at t = k·dt, row-major `rows × nv`);
+    /// the last row is held after the end.
+    Table {
+        /// Grid step, s.
+        dt: f64,
+        /// Desired positions, rad.
+        q: Vec<f64>,
+        /// Desired velocities, rad/s.
+        v: Vec<f64>,
+        /// Desired accelerations, rad/s².
+        a: Vec<f64>,
+        /// Joints per row.
+        nv: usize,
+    },
+}
+
+impl Reference {
+    /// The paper's sinusoid with the parameters of `config`.
+    pub fn from_config(config: &SimConfig, model: &Model) -> Reference {
+        let n = model.nv();
+        let phases = if config.reference_phases.is_empty() {
+            (0..n).map(|j| if n > 1 { std::f64::consts::FRAC_PI_2 * j as f64 / (n - 1) as f64 } else { 0.0 }).collect()
+        } else {
+            config.reference_phases.clone()
+        };
+        let offset = if config.reference_offset.is_empty() { vec![0.0; n] } else { config.reference_offset.clone() };
+        Reference::Sinusoid { offset, amplitude: config.reference_amplitude, frequency: config.reference_frequency, phases }
+    }
+
+    /// A tabulated reference; `q`, `v`, `a` are `rows × nv` row-major.
+    pub fn table(dt: f64, q: Vec<f64>, v: Vec<f64>, a: Vec<f64>, nv: usize) -> Result<Reference> {
+        if nv == 0 || q.is_empty() || q.len() % nv != 0 {
+            return Err(NopError::Shape { what: "reference q".into(), expected: nv.max(1), got: q.len() });
+        }
+        check_len("reference v", v.len(), q.len())?;
+        check_len("reference a", a.len(), q.len())?;
+        if let Some(x) = q.iter().chain(&v).chain(&a).find(|x| !x.is_finite()) {
+            return Err(NopError::Config { field: "reference".into(), value: x.to_string(), expected: "finite numbers".into() });
+        }
+        Ok(Reference::Table { dt, q, v, a, nv })
+    }
+
+    /// Number of joints.
+    pub fn nv(&self) -> usize {
+        match self {
+            Reference::Sinusoid { offset, .. } => offset.len(),
+            Reference::Table { nv, .. } => *nv,
+        }
+    }
+
+    /// Desired position, velocity and acceleration at time `t`.
+    #[inline]
+    pub fn eval(&self, t: f64, q: &mut [f64], v: &mut [f64], a: &mut [f64]) {
+        match self {
+            Reference::Sinusoid { offset, amplitude, frequency, phases } => {
+                for j in 0..offset.len() {
+                    let (s, c) = (frequency * t + phases[j]).sin_cos();
+                    q[j] = offset[j] + amplitude * s;
+                    v[j] = amplitude * frequency * c;
+                    a[j] = -amplitude * frequency * frequency * s;
+                }
+            }
+            Reference::Table { dt, q: tq, v: tv, a: ta, nv } => {
+                let rows = tq.len() / nv;
+                let k = ((t / dt).round().max(0.0) as usize).min(rows - 1);
+                let r = k * nv..(k + 1) * nv;
+                q.copy_from_slice(&tq[r.clone()]);
+                v.copy_from_slice(&tv[r.clone()]);
+                a.copy_from_slice(&ta[r]);
+            }
+        }
+    }
+}

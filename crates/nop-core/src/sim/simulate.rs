@@ -1,0 +1,200 @@
+//! The hybrid closed-loop simulation of the delayed plant.
+
+use std::time::Instant;
+
+use crate::dynamics::gravity::gravity;
+use crate::error::{NopError, Result};
+use crate::model::Model;
+use crate::sim::config::SimConfig;
+use crate::sim::controller::ComputedTorque;
+use crate::sim::delay_line::DelayLine;
+use crate::sim::integrator::Dynamics;
+use crate::sim::predictor::Predictor;
+use crate::sim::reference::Reference;
+use crate::sim::rng::{normal, stream_rng, uniform, Stream};
+use crate::sim::sampling::{Sampling, Schedule};
+
+/// Everything a run recorded. Arrays are row-major with K = duration/dt rows,
+/// row k at t_k = k·dt; states are `[q, q̇]` (2nv wide), inputs nv wide.
+#[derive(Clone, Debug, Default)]
+pub struct SimResult {
+    /// Joints.
+    pub nv: usize,
+    /// Step, s.
+    pub dt: f64,
+    /// Delay steps N.
+    pub delay_steps: usize,
+    /// t_k, s (K).
+    pub t: Vec<f64>,
+    /// Plant state X(t_k) (K × 2nv).
+    pub x: Vec<f64>,
+    /// Latest measurement at t_k, held between samples (K × 2nv).
+    pub x_meas: Vec<f64>,
+    /// Prediction Ẑ(t_k) ≈ X(t_k + D) (K × 2nv).
+    pub z: Vec<f64>,
+    /// Desired state X_d(t_k) (K × 2nv).
+    pub x_des: Vec<f64>,
+    /// Input commanded at t_k, applied at t_k + D (K × nv).
+    pub u_cmd: Vec<f64>,
+    /// Input applied at t_k (K × nv).
+    pub u_applied: Vec<f64>,
+    /// The schedule: steps with a measurement and steps whose measurement was lost.
+    pub schedule: Schedule,
+    /// Wall time of each predictor evaluation, s (one per sample).
+    pub predictor_seconds: Vec<f64>,
+    /// Name of the predictor.
+    pub predictor: String,
+    /// Remarks from the predictor.
+    pub notes: Vec<String>,
+}
+
+impl SimResult {
+    /// |X(t_k) − X_d(t_k)| for every k (K).
+    pub fn tracking_error(&self) -> Vec<f64> {
+        let w = 2 * self.nv;
+        (0..self.t.len()).map(|k| norm_diff(&self.x[k * w..(k + 1) * w], &self.x_des[k * w..(k + 1) * w])).collect()
+    }
+
+    /// |Ẑ(t_k) − X(t_k + D)| for k = 0 .. K − N − 1 (K − N values).
+    pub fn prediction_error(&self) -> Vec<f64> {
+        let (w, n) = (2 * self.nv, self.delay_steps);
+        let k_max = self.t.len().saturating_sub(n);
+        (0..k_max).map(|k| norm_diff(&self.z[k * w..(k + 1) * w], &self.x[(k + n) * w..(k + n + 1) * w])).collect()
+    }
+}
+
+fn norm_diff(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum::<f64>().sqrt()
+}
+
+/// Root mean square of a series (0 for an empty one).
+pub fn rms(xs: &[f64]) -> f64 {
+    if xs.is_empty() { 0.0 } else { (xs.iter().map(|x| x * x).sum::<f64>() / xs.len() as f64).sqrt() }
+}
+
+fn check_state(model: &Model, x: &[f64], limit: f64, what: &str, k: usize, dt: f64) -> Result<()> {
+    let n = model.nv();
+    for (i, value) in x.iter().enumerate() {
+        let joint = &model.joint_names[i % n];
+        let name = if i < n { "q" } else { "q̇" };
+        if !value.is_finite() {
+            return Err(NopError::Divergence { time: k as f64 * dt, step: k, message: format!("{what} {name} of joint '{joint}' is {value}") });
+        }
+        if i >= n && value.abs() > limit {
+            return Err(NopError::Divergence {
+                time: k as f64 * dt,
+                step: k,
+                message: format!("{what} q̇ of joint '{joint}' is {value:.3} rad/s, beyond max_velocity = {limit}"),
+            });
+        }
+    }
+    Ok(())
+}
+
+/// The initial plant state: q uniform in ±r around the reference offset, q̇ uniform in ±r.
+pub fn initial_state(config: &SimConfig, model: &Model, seed: u64, index: u64) -> Vec<f64> {
+    let n = model.nv();
+    let mut rng = stream_rng(seed, index, Stream::InitialState);
+    let r = config.initial_state_range;
+    (0..2 * n)
+        .map(|i| {
+            let centre = if i < n && !config.reference_offset.is_empty() { config.reference_offset[i] } else { 0.0 };
+            centre + uniform(&mut rng, -r, r)
+        })
+        .collect()
+}
+
+/// Run the closed loop of the paper (SPEC §1) for `config.duration`:
+/// at each sample the predictor maps the noisy measurement and the delay line
+/// to Ẑ; between samples Ẑ flows under `u_k = κ(Z_k, t_k + D)`; `u_k` enters
+/// the delay line and reaches the plant N steps later; the plant is RK4.
+/// `seed` and `index` select the random streams (initial state, schedule,
+/// noise). Stops with [`NopError::Divergence`] naming time, joint and value
+/// when the plant or the prediction blows up.
+pub fn simulate(
+    model: &Model,
+    config: &SimConfig,
+    sampling: &Sampling,
+    reference: &Reference,
+    predictor: &mut dyn Predictor,
+    seed: u64,
+    index: u64,
+) -> Result<SimResult> {
+    config.validate(model)?;
+    if reference.nv() != model.nv() {
+        return Err(NopError::Shape { what: "reference joints".into(), expected: model.nv(), got: reference.nv() });
+    }
+    let (n, w) = (model.nv(), 2 * model.nv());
+    let (steps, delay) = (config.steps(), config.delay_steps());
+    let dt = config.dt;
+    let schedule = sampling.draw(dt, steps, &mut stream_rng(seed, index, Stream::Sampling))?;
+    let mut noise = stream_rng(seed, index, Stream::MeasurementNoise);
+    let mut dynamics = Dynamics::new(model, dt);
+    let mut controller = ComputedTorque::new(config.kp, config.kd, config.torque_limits(model));
+
+    let mut x = initial_state(config, model, seed, index);
+    let mut hold = gravity(model, &mut dynamics.data, &x[..n])?.to_vec();
+    for (j, tau) in hold.iter_mut().enumerate() {
+        *tau = tau.clamp(-controller.limits[j], controller.limits[j]);
+    }
+    let mut line = DelayLine::new(delay, &hold);
+
+    let mut out = SimResult {
+        nv: n,
+        dt,
+        delay_steps: delay,
+        t: Vec::with_capacity(steps),
+        x: Vec::with_capacity(steps * w),
+        x_meas: Vec::with_capacity(steps * w),
+        z: Vec::with_capacity(steps * w),
+        x_des: Vec::with_capacity(steps * w),
+        u_cmd: Vec::with_capacity(steps * n),
+        u_applied: Vec::with_capacity(steps * n),
+        predictor_seconds: Vec::with_capacity(schedule.sample_steps.len()),
+        predictor: predictor.name().to_string(),
+        ..Default::default()
+    };
+    let (mut z, mut meas) = (vec![0.0; w], vec![0.0; w]);
+    let (mut u, mut applied) = (vec![0.0; n], vec![0.0; n]);
+    let (mut qd, mut vd, mut ad) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
+    let sigma: Vec<f64> = (0..w).map(|i| if i < n { config.noise_std_q } else { config.noise_std_v }).collect();
+    let offset = if predictor.compensates() { config.delay } else { 0.0 };
+    let mut next_sample = 0;
+    let mut since = 0;
+    for k in 0..steps {
+        let t = k as f64 * dt;
+        out.t.push(t);
+        out.x.extend_from_slice(&x);
+        reference.eval(t, &mut qd, &mut vd, &mut ad);
+        out.x_des.extend_from_slice(&qd);
+        out.x_des.extend_from_slice(&vd);
+        let sample_now = schedule.sample_steps.get(next_sample) == Some(&k);
+        if sample_now {
+            next_sample += 1;
+            for i in 0..w {
+                meas[i] = x[i] + sigma[i] * normal(&mut noise);
+            }
+            let start = Instant::now();
+            predictor.predict(&mut dynamics, &meas, &line, t, &mut z)?;
+            out.predictor_seconds.push(start.elapsed().as_secs_f64());
+            since = 0;
+        }
+        check_state(model, &z, config.max_velocity, "the prediction's", k, dt)?;
+        out.x_meas.extend_from_slice(&meas);
+        out.z.extend_from_slice(&z);
+        controller.command(model, &mut dynamics.data, reference, &z, t + offset, &mut u);
+        line.push(&u, &mut applied);
+        out.u_cmd.extend_from_slice(&u);
+        out.u_applied.extend_from_slice(&applied);
+        dynamics.rk4_step(&mut x, &applied);
+        check_state(model, &x, config.max_velocity, "the plant's", k + 1, dt)?;
+        since += 1;
+        // The flow is only needed when no sample replaces it at the next step.
+        if k + 1 < steps && schedule.sample_steps.get(next_sample) != Some(&(k + 1)) {
+            predictor.advance(&mut dynamics, &mut z, &u, since)?;
+        }
+    }
+    out.schedule = schedule;
+    out.notes = predictor.notes();
+    Ok(out)
+}

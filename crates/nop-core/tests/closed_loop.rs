@@ -1,0 +1,133 @@
+//! The closed loop: exactness of the numerical predictor, the Picard
+//! baseline, what the delay does without compensation, reproducibility.
+
+use nop_core::sim::{simulate, NoPrediction, NumericalPredictor, PicardPredictor, Predictor, Reference, Sampling, SimConfig, SimResult};
+use nop_core::{robots, Model, NopError};
+
+fn run(model: &Model, config: &SimConfig, sampling: &Sampling, predictor: &mut dyn Predictor, seed: u64) -> SimResult {
+    simulate(model, config, sampling, &Reference::from_config(config, model), predictor, seed, 0).unwrap()
+}
+
+fn noise_free(duration: f64) -> SimConfig {
+    SimConfig { duration, noise_std_q: 0.0, noise_std_v: 0.0, ..SimConfig::default() }
+}
+
+fn rms_after(xs: &[f64], skip: usize) -> f64 {
+    nop_core::sim::simulate::rms(&xs[skip.min(xs.len())..])
+}
+
+#[test]
+fn numerical_predictor_is_exact_for_exact_measurements_under_every_schedule() {
+    let model = robots::xarm6();
+    let config = noise_free(3.0);
+    let schedules = [
+        Sampling::Uniform { h: 0.05 },
+        Sampling::Bounded { h_min: 0.02, h_max: 0.1 },
+        Sampling::Dropout { base: Box::new(Sampling::Bounded { h_min: 0.02, h_max: 0.1 }), p: 0.4 },
+        Sampling::At { times: vec![0.5, 0.501, 1.7] },
+    ];
+    for sampling in &schedules {
+        let r = run(&model, &config, sampling, &mut NumericalPredictor, 7);
+        let err = r.prediction_error();
+        let worst = err.iter().cloned().fold(0.0, f64::max);
+        assert!(worst <= 1e-9, "{sampling:?}: max |z_k - x_(k+N)| = {worst:e}");
+        assert!(r.x.iter().any(|v| v.abs() > 0.05), "the robot moved");
+    }
+}
+
+#[test]
+fn picard_agrees_with_numerical_to_its_tolerance_and_differs_when_loose() {
+    let model = robots::xarm6();
+    let config = noise_free(0.6);
+    let sampling = Sampling::Uniform { h: 0.05 };
+    let exact = run(&model, &config, &sampling, &mut NumericalPredictor, 3);
+    let compare = |substeps: usize, tol: f64| {
+        let mut p = PicardPredictor::new(substeps, tol, 500);
+        let r = run(&model, &config, &sampling, &mut p, 3);
+        let n = 12;
+        // Predictions at the sample instants (where the predictor ran).
+        let worst = r.schedule.sample_steps.iter().map(|&k| {
+            (0..n).map(|i| (r.z[k * n + i] - exact.z[k * n + i]).abs()).fold(0.0, f64::max)
+        }).fold(0.0, f64::max);
+        (worst, p.iterations.iter().sum::<usize>() as f64 / p.iterations.len() as f64)
+    };
+    // Tight tolerance and 4 trapezoid sub-steps: the fixed point is the trapezoid solution, whose
+    // distance from RK4 at dt = 1 ms is the discretisation error, O((dt/M)²).
+    let (tight, iters_tight) = compare(4, 1e-12);
+    assert!(tight < 1e-6, "picard(M=4, tol=1e-12) vs numerical: {tight:e} after {iters_tight:.1} iterations");
+    let (loose, iters_loose) = compare(4, 1e-1);
+    assert!(loose > 10.0 * tight && loose > 1e-4, "a loose tolerance must show: {loose:e} vs {tight:e}");
+    assert!(iters_loose < iters_tight);
+    eprintln!("picard vs numerical: tol 1e-12 → {tight:.2e} ({iters_tight:.1} iterations), tol 1e-1 → {loose:.2e} ({iters_loose:.1} iterations)");
+}
+
+#[test]
+fn without_compensation_the_delay_degrades_tracking() {
+    let model = robots::xarm6();
+    let config = SimConfig::default();
+    let sampling = Sampling::Bounded { h_min: 0.02, h_max: 0.1 };
+    let numerical = run(&model, &config, &sampling, &mut NumericalPredictor, 0);
+    let skip = 1000; // the first second
+    let rms_num = rms_after(&numerical.tracking_error(), skip);
+    let rms_pred = rms_after(&numerical.prediction_error(), skip);
+    eprintln!("numerical, noise 0.005, gaps in [0.02, 0.1] s: RMS tracking error after 1 s {rms_num:.4}, RMS prediction error {rms_pred:.4}");
+    // The paper's figure: RMS tracking error of the same order, 0.1–0.3, after the first second.
+    assert!((0.1..=0.3).contains(&rms_num), "numerical RMS tracking error {rms_num}");
+    // Measured: without compensation the loop diverges at D = 0.2 s (at 1.37 s, seed 0) ...
+    let none = simulate(&model, &config, &sampling, &Reference::from_config(&config, &model), &mut NoPrediction, 0, 0);
+    assert!(matches!(none, Err(NopError::Divergence { .. })), "none at D = 0.2 s: {:?}", none.map(|r| rms_after(&r.tracking_error(), skip)));
+    // ... and at D = 0.05 s it still tracks, about 2.3 times worse than with the numerical predictor.
+    let short = SimConfig { delay: 0.05, ..config };
+    let num = rms_after(&run(&model, &short, &sampling, &mut NumericalPredictor, 0).tracking_error(), skip);
+    let none = rms_after(&run(&model, &short, &sampling, &mut NoPrediction, 0).tracking_error(), skip);
+    eprintln!("D = 0.05 s: RMS tracking error after 1 s none {none:.4}, numerical {num:.4}, ratio {:.2}", none / num);
+    assert!(none > 2.0 * num, "none {none} vs numerical {num}");
+}
+
+#[test]
+fn same_seed_same_result_other_seed_differs() {
+    let model = robots::xarm6();
+    let config = SimConfig { duration: 1.0, ..SimConfig::default() };
+    let sampling = Sampling::Bounded { h_min: 0.02, h_max: 0.1 };
+    let a = run(&model, &config, &sampling, &mut NumericalPredictor, 11);
+    let b = run(&model, &config, &sampling, &mut NumericalPredictor, 11);
+    let c = run(&model, &config, &sampling, &mut NumericalPredictor, 12);
+    assert_eq!(a.x, b.x);
+    assert_eq!(a.z, b.z);
+    assert_eq!(a.schedule, b.schedule);
+    assert_ne!(a.x, c.x);
+    assert_ne!(a.schedule, c.schedule);
+}
+
+#[test]
+fn divergence_is_reported_with_time_and_joint() {
+    let model = robots::xarm6();
+    // Huge gains and no clip make the delayed loop explode.
+    let config = SimConfig { kp: 4e4, kd: 0.0, torque_limit: 1e9, max_velocity: 50.0, duration: 5.0, ..SimConfig::default() };
+    let err = simulate(&model, &config, &Sampling::Uniform { h: 0.05 }, &Reference::from_config(&config, &model), &mut NoPrediction, 0, 0).unwrap_err();
+    match err {
+        NopError::Divergence { time, message, .. } => {
+            assert!(time > 0.0 && time < 5.0);
+            assert!(message.contains("joint"), "{message}");
+        }
+        other => panic!("{other:?}"),
+    }
+}
+
+#[test]
+fn bad_configs_name_the_field() {
+    let model = robots::xarm6();
+    let field = |c: SimConfig| match c.validate(&model) {
+        Err(NopError::Config { field, .. }) => field,
+        other => panic!("{other:?}"),
+    };
+    assert_eq!(field(SimConfig { delay: 0.2005, ..SimConfig::default() }), "delay");
+    assert_eq!(field(SimConfig { noise_std_q: -1.0, ..SimConfig::default() }), "noise_std_q");
+    assert_eq!(field(SimConfig { dt: f64::NAN, ..SimConfig::default() }), "dt");
+    assert_eq!(field(SimConfig { kp: f64::INFINITY, ..SimConfig::default() }), "kp");
+    assert_eq!(field(SimConfig { reference_phases: vec![0.0; 3], ..SimConfig::default() }), "reference_phases");
+    assert_eq!(field(SimConfig { duration: 0.0, ..SimConfig::default() }), "duration");
+    assert!(matches!(SimConfig::from_json(r#"{"dtt": 1}"#), Err(NopError::Config { .. })));
+    let c = SimConfig::from_json(&SimConfig::default().to_json()).unwrap();
+    assert_eq!(c, SimConfig::default());
+}

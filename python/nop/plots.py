@@ -1,0 +1,79 @@
+"""The paper's four panels for one or more closed-loop results (matplotlib).
+
+    fig = nop.plots.figure({"Numerical": r1, "Case 2": r2})
+    nop.plots.save(fig, "out/figure")        # out/figure.png and out/figure.pdf
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Mapping, Sequence
+
+import numpy as np
+
+from nop.simulation import SimResult
+
+_STYLES = [("tab:green", ":", "o"), ("tab:blue", "-", "^"), ("tab:orange", "--", "s"), ("tab:red", "-.", "D"), ("tab:purple", "-", "v")]
+
+
+def _as_mapping(results: SimResult | Sequence[SimResult] | Mapping[str, SimResult]) -> dict[str, SimResult]:
+    if isinstance(results, SimResult):
+        return {results.predictor: results}
+    if isinstance(results, Mapping):
+        return dict(results)
+    return {f"{r.predictor} ({i})" if [s.predictor for s in results].count(r.predictor) > 1 else r.predictor: r for i, r in enumerate(results)}
+
+
+def figure(results, joint: int = 4, tracking_window: float = 10.0, prediction_window: float = 1.0):
+    """(a) joint tracking vs desired, (b) measurement schedules, (c) |X − X_d|,
+    (d) |Ẑ − X(t + D)| over the first `prediction_window` seconds. `joint` is
+    0-based (4 = the paper's joint 5)."""
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    runs = _as_mapping(results)
+    fig, axes = plt.subplots(2, 2, figsize=(11, 5.8), constrained_layout=True)
+    (ax_a, ax_b), (ax_c, ax_d) = axes
+    first = next(iter(runs.values()))
+    k_track = first.t <= tracking_window
+    ax_a.plot(first.t[k_track], first.x_des[k_track, joint], "k-.", label="Desired")
+    for i, (name, r) in enumerate(runs.items()):
+        color, ls, marker = _STYLES[i % len(_STYLES)]
+        k = r.t <= tracking_window
+        ax_a.plot(r.t[k], r.x[k, joint], color=color, ls=ls, label=name)
+        ax_c.plot(r.t[k], r.tracking_error[k], color=color, ls=ls, label=name)
+        kp = r.t[: r.prediction_error.size] <= prediction_window
+        ax_d.plot(r.t[: r.prediction_error.size][kp], r.prediction_error[kp], color=color, ls=ls, label=name)
+        s = r.sample_times[r.sample_times <= prediction_window]
+        ax_b.plot(s, np.full(s.size, -i), marker=marker, ls="none", color=color, mfc="none")
+        d = r.dropped_times[r.dropped_times <= prediction_window]
+        if d.size:
+            ax_b.plot(d, np.full(d.size, -i), marker="x", ls="none", color="gray")
+        ax_b.axhline(-i, color="lightgray", lw=1, zorder=0)
+    ax_b.set_yticks([-i for i in range(len(runs))], list(runs))
+    ax_b.set_ylim(-len(runs) + 0.5, 0.5)
+    ax_a.set(title=f"(a) Joint {joint + 1} tracking", ylabel="Angle [rad]", xlim=(0, tracking_window))
+    ax_b.set(title="(b) Measurement schedule", xlim=(0, prediction_window))
+    ax_c.set(title="(c) State tracking error", xlabel="Time [s]", ylabel=r"$|X(t) - X_{des}(t)|$", xlim=(0, tracking_window))
+    ax_d.set(title="(d) Prediction error", xlabel="Time [s]", ylabel=r"$|\hat Z(t) - X(t+D)|$", xlim=(0, prediction_window))
+    for ax in axes.flat:
+        ax.grid(alpha=0.3)
+    ax_a.legend(loc="lower right", fontsize=8)
+    return fig
+
+
+def save(fig, stem: str | os.PathLike[str]) -> list[Path]:
+    """Write `stem`.png and `stem`.pdf atomically (temporary file, then rename)."""
+    stem = Path(stem)
+    stem.parent.mkdir(parents=True, exist_ok=True)
+    written = []
+    for ext in ("png", "pdf"):
+        final = stem.with_suffix(f".{ext}")
+        tmp = final.with_name(f".{final.name}.tmp")
+        fig.savefig(tmp, format=ext, dpi=150)
+        os.replace(tmp, final)
+        written.append(final)
+    return written

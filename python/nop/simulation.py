@@ -1,0 +1,135 @@
+"""`nop.simulate`: the delayed closed loop of the paper, run in Rust."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from typing import Any, Sequence
+
+import numpy as np
+
+from nop import _core
+from nop.config import Config
+
+Sampling = _core.Sampling
+Robot = _core.Robot
+
+PREDICTORS = ("none", "numerical", "picard")
+
+
+@dataclass
+class SimResult:
+    """One closed-loop run. Arrays have K = duration/dt rows, row k at t_k = k·dt;
+    states are [q, q̇] (2nv columns), inputs nv columns."""
+
+    t: np.ndarray
+    x: np.ndarray
+    x_meas: np.ndarray
+    z: np.ndarray
+    x_des: np.ndarray
+    u_cmd: np.ndarray
+    u_applied: np.ndarray
+    sample_times: np.ndarray
+    dropped_times: np.ndarray
+    predictor_seconds: np.ndarray
+    tracking_error: np.ndarray
+    prediction_error: np.ndarray
+    predictor: str
+    notes: list[str]
+    delay_steps: int
+    config: Config
+    sampling: Sampling
+    seed: int
+    metadata: dict[str, Any] = field(default_factory=dict)
+
+    def metrics(self, skip: float = 0.0) -> dict[str, float]:
+        """RMS and max of |X − X_d| and |Ẑ − X(t + D)|, ignoring the first `skip` seconds,
+        plus median and p99 predictor latency in ms."""
+        k0 = int(round(skip / self.config.dt))
+        track, pred = self.tracking_error[k0:], self.prediction_error[k0:]
+        rms = lambda a: float(np.sqrt(np.mean(a**2))) if a.size else float("nan")  # noqa: E731
+        lat = self.predictor_seconds * 1e3
+        return {
+            "rms_tracking_error": rms(track),
+            "max_tracking_error": float(track.max()) if track.size else float("nan"),
+            "rms_prediction_error": rms(pred),
+            "max_prediction_error": float(pred.max()) if pred.size else float("nan"),
+            "predictor_median_ms": float(np.median(lat)) if lat.size else float("nan"),
+            "predictor_p99_ms": float(np.percentile(lat, 99)) if lat.size else float("nan"),
+            "samples": int(self.sample_times.size),
+        }
+
+    def __repr__(self) -> str:
+        m = self.metrics()
+        return (
+            f"SimResult(predictor={self.predictor!r}, K={self.t.size}, samples={self.sample_times.size}, "
+            f"rms_tracking_error={m['rms_tracking_error']:.4g}, rms_prediction_error={m['rms_prediction_error']:.4g})"
+        )
+
+
+def simulate(
+    robot: Robot | None = None,
+    config: Config | None = None,
+    predictor: str = "numerical",
+    sampling: Sampling | None = None,
+    noise_std: float | Sequence[float] | None = None,
+    duration: float | None = None,
+    seed: int = 0,
+    reference: tuple[np.ndarray, ...] | np.ndarray | None = None,
+    delay: float | None = None,
+) -> SimResult:
+    """Simulate the delayed closed loop (paper §II; SPEC §1).
+
+    Args:
+        robot: the plant; default the bundled xArm6.
+        config: parameters (`nop.Config`); default the paper's experiment.
+        predictor: "numerical" (RK4 over the delay line, exact for exact
+            measurements), "picard" (the paper's trapezoid Picard baseline) or
+            "none" (no compensation).
+        sampling: measurement schedule; default `Sampling.bounded(0.02, 0.1)`.
+        noise_std: measurement noise σ on q and q̇ (one number, or a pair
+            (σ_q, σ_q̇)); overrides the config.
+        duration: simulated seconds; overrides the config.
+        seed: selects initial state, schedule and noise.
+        reference: desired joint positions on the step grid, (R, nv) rad, or a
+            tuple (q_d, q̇_d, q̈_d); derivatives are taken numerically when
+            missing. Rows must cover [0, duration + delay]; the last row is held.
+        delay: input delay D in seconds; overrides the config.
+    """
+    robot = robot or Robot.xarm6()
+    config = config or Config()
+    changes: dict[str, Any] = {}
+    if noise_std is not None:
+        sq, sv = (noise_std, noise_std) if np.isscalar(noise_std) else tuple(noise_std)  # type: ignore[misc]
+        changes.update(noise_std_q=float(sq), noise_std_v=float(sv))
+    if duration is not None:
+        changes["duration"] = float(duration)
+    if delay is not None:
+        changes["delay"] = float(delay)
+    if changes:
+        config = config.replace(**changes)
+    sampling = sampling if sampling is not None else Sampling.bounded(0.02, 0.1)
+    if predictor not in PREDICTORS:
+        from nop.errors import ConfigError
+
+        raise ConfigError(f"predictor = {predictor!r}: expected one of {', '.join(map(repr, PREDICTORS))}")
+    ref = _reference_arrays(reference, config.dt) if reference is not None else None
+    out = _core.simulate(robot, config.to_json(), predictor, sampling, int(seed), ref)
+    return SimResult(
+        config=config,
+        sampling=sampling,
+        seed=int(seed),
+        metadata={"nop_version": _core.__version__, "robot": robot.name, "sampling": json.loads(sampling.to_json())},
+        **out,
+    )
+
+
+def _reference_arrays(reference: Any, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    if isinstance(reference, tuple):
+        parts = [np.asarray(r, dtype=np.float64) for r in reference]
+    else:
+        parts = [np.asarray(reference, dtype=np.float64)]
+    q = parts[0]
+    v = parts[1] if len(parts) > 1 else np.gradient(q, dt, axis=0)
+    a = parts[2] if len(parts) > 2 else np.gradient(v, dt, axis=0)
+    return q, v, a

@@ -1,0 +1,33 @@
+"""The `nop` command line, end to end on short horizons."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+
+def _nop(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "nop.cli", *args], capture_output=True, text=True, timeout=300)
+
+
+def test_info():
+    r = _nop("info")
+    assert r.returncode == 0, r.stderr
+    assert "xarm6" in r.stdout and "gravity torques" in r.stdout
+
+
+def test_demo_short(tmp_path):
+    r = _nop("demo", "--duration", "1.5", "--out", str(tmp_path))
+    assert r.returncode == 0, r.stderr
+    assert "Numerical" in r.stdout
+    for name in ("figure.png", "figure.pdf", "results.json", "table.md"):
+        assert (tmp_path / name).stat().st_size > 0, name
+    result = json.loads((tmp_path / "results.json").read_text())
+    assert result["config"]["duration"] == 1.5 and result["provenance"]["nop_version"]
+
+
+def test_bad_urdf_is_a_clean_error(tmp_path):
+    r = _nop("info", "--urdf", str(tmp_path / "nope.urdf"))
+    assert r.returncode == 2
+    assert "nop: error" in r.stderr and "Traceback" not in r.stderr
