@@ -15,6 +15,7 @@ from __future__ import annotations
 
 from nop._core import Robot, Sampling, __version__
 from nop.config import Config
+from nop.dataset import Dataset, rollouts
 from nop.simulation import SimResult, simulate
 from nop.errors import (
     ConfigError,
@@ -32,6 +33,8 @@ __all__ = [
     "Config",
     "SimResult",
     "simulate",
+    "Dataset",
+    "rollouts",
     "__version__",
     "NopError",
     "UrdfError",

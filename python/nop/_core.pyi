@@ -99,3 +99,20 @@ def time_dynamics(robot: Robot, name: str, samples: int, inner: int) -> F64:
 
 def time_predictor(robot: Robot, config_json: str, predictor: str, samples: int) -> F64:
     """Seconds per predictor evaluation at a realistic operating point."""
+
+def default_rollout_options_json() -> str:
+    """The Rust core's default dataset options, as JSON."""
+
+def rollouts(
+    robot: Robot,
+    config_json: str,
+    options_json: str,
+    seed: int,
+    threads: int | None = None,
+    float32: bool = False,
+    progress: object | None = None,
+) -> dict[str, object]:
+    """Generate training pairs; use ``nop.rollouts`` instead."""
+
+def label_pair(robot: Robot, config_json: str, measurement: ArrayLike, input_history: ArrayLike, reference: ArrayLike) -> tuple[F64, F64]:
+    """Recompute (prediction (2nv,), horizon (H+1, 2nv)) for one pair."""

@@ -58,6 +58,7 @@ def run(quick: bool = False) -> dict[str, Any]:
         simulate(config=cfg, predictor="numerical", sampling=Sampling.bounded(0.02, 0.1), seed=seed)
         loops.append(time.perf_counter() - start)
     rows["closed loop 20 s (numerical, bounded)"] = np.array(loops)
+    rollouts = _rollouts_bench(quick)
     table = []
     for name, t in rows.items():
         ref_name, ref = REFERENCE[name]
@@ -75,7 +76,45 @@ def run(quick: bool = False) -> dict[str, Any]:
                 "speedup_vs_reference": ref / median,
             }
         )
-    return {"rows": table, "quick": quick, "provenance": provenance(), "config": cfg.to_dict()}
+    return {"rows": table, "rollouts": rollouts, "quick": quick, "provenance": provenance(), "config": cfg.to_dict()}
+
+
+# The public implementation on this machine kind, 2 worker processes (issue #4):
+# 16.5 pairs/s for predictor labels and 15.4 pairs/s for trajectory labels, one
+# kind per run; both kinds for one pair take 1/16.5 + 1/15.4 seconds.
+PUBLIC_BOTH_LABELS_PAIRS_PER_S = 1.0 / (1.0 / 16.5 + 1.0 / 15.4)
+ROLLOUTS_TARGET_S = 10.0
+
+
+def _rollouts_bench(quick: bool) -> dict[str, Any]:
+    """Wall time of nop.rollouts(n) on 1 and all threads, in a fresh process each
+    (so that peak memory is the run's own), both label kinds at once."""
+    import os
+    import subprocess
+    import sys
+
+    n = 2000 if quick else 20000
+    code = (
+        "import json, resource, time, nop\n"
+        "t = time.perf_counter(); ds = nop.rollouts(n={n}, threads={threads}, progress=False); wall = time.perf_counter() - t\n"
+        "size = sum(getattr(ds, a).nbytes for a in ('measurement', 'input_history', 'prediction', 'horizon', 'reference', 'time', 'rollout'))\n"
+        "print(json.dumps({{'wall_s': wall, 'array_bytes': size, 'max_rss_bytes': resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024}}))\n"
+    )
+    base_rss = json.loads(subprocess.run([sys.executable, "-c", "import json, resource, nop; print(json.dumps(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024))"], capture_output=True, text=True, check=True).stdout)
+    runs = {}
+    for threads in sorted({1, os.cpu_count() or 1}):
+        out = subprocess.run([sys.executable, "-c", code.format(n=n, threads=threads)], capture_output=True, text=True, check=True)
+        runs[threads] = json.loads(out.stdout.strip().splitlines()[-1])
+    best = runs[max(runs)]
+    return {
+        "n": n,
+        "runs": {str(k): v for k, v in runs.items()},
+        "pairs_per_s": n / best["wall_s"],
+        "scaling": runs[min(runs)]["wall_s"] / best["wall_s"],
+        "memory_ratio": (best["max_rss_bytes"] - base_rss) / best["array_bytes"],
+        "speedup_vs_public": n / best["wall_s"] / PUBLIC_BOTH_LABELS_PAIRS_PER_S,
+        "target_s": ROLLOUTS_TARGET_S if n == 20000 else None,
+    }
 
 
 def format_table(result: dict[str, Any]) -> str:
@@ -89,9 +128,20 @@ def format_table(result: dict[str, Any]) -> str:
             f"| {r['name']} | {_fmt(r['median_s'])} | {_fmt(r['p99_s'])} | ≤ {_fmt(r['target_s'])} {ok} | "
             f"{r['reference']}: {_fmt(r['reference_s'])} | {r['speedup_vs_reference']:.3g}× |"
         )
+    ro = result.get("rollouts")
+    if ro:
+        lines.append("")
+        lines.append(f"rollouts n={ro['n']} (both label kinds):")
+        for threads, r in ro["runs"].items():
+            lines.append(f"  {threads} thread(s): {r['wall_s']:.2f} s, {ro['n'] / r['wall_s']:,.0f} pairs/s")
+        target = f" (target ≤ {ro['target_s']:.0f} s)" if ro["target_s"] else ""
+        lines.append(
+            f"  scaling 1 → {max(int(k) for k in ro['runs'])} threads: {ro['scaling']:.2f}×; peak memory above an idle interpreter "
+            f"{ro['memory_ratio']:.2f}× the arrays; {ro['speedup_vs_public']:.0f}× the public code's throughput{target}"
+        )
     p = result["provenance"]
     lines.append("")
-    lines.append(f"one core, {p['cpu']}, nop {p['nop_version']} ({p['git_commit'] or 'no git'})")
+    lines.append(f"dynamics, predictors and closed loop on one core; {p['cpu']}, nop {p['nop_version']} ({p['git_commit'] or 'no git'})")
     return "\n".join(lines)
 
 

@@ -19,6 +19,18 @@ def _info(args: argparse.Namespace) -> int:
     return 0
 
 
+def _rollouts(args: argparse.Namespace) -> int:
+    import nop
+
+    config = nop.Config.load(args.config) if args.config else None
+    ds = nop.rollouts(n=args.n, seed=args.seed, config=config, threads=args.threads, stride=args.stride, float32=args.float32, progress=not args.no_progress)
+    path = ds.save(args.out)
+    m = ds.metadata
+    print(f"{ds!r}\nwrote {path} ({path.stat().st_size / 1e6:.1f} MB) in {m['wall_seconds']:.2f} s "
+          f"({len(ds) / m['wall_seconds']:,.0f} pairs/s, {m['threads']} threads)")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="nop", description="Delay-compensating predictor feedback with neural operators.")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -30,6 +42,16 @@ def main(argv: list[str] | None = None) -> int:
     demo.add_argument("--duration", type=float, default=20.0, help="simulated seconds (default 20)")
     demo.add_argument("--seed", type=int, default=0)
     demo.set_defaults(func=lambda a: __import__("nop.demo", fromlist=["main"]).main(a.out, a.duration, a.seed))
+    ro = sub.add_parser("rollouts", help="generate a training dataset (the paper's: 20 000 pairs)")
+    ro.add_argument("--n", type=int, default=20000, help="pairs (default 20000)")
+    ro.add_argument("--out", required=True, help="output .npz file")
+    ro.add_argument("--seed", type=int, default=0)
+    ro.add_argument("--threads", type=int, default=None, help="worker threads (default: all cores)")
+    ro.add_argument("--config", default=None, help="a TOML/YAML nop.Config file (default: the paper's data config)")
+    ro.add_argument("--stride", type=int, default=20, help="steps between pairs (default 20)")
+    ro.add_argument("--float32", action="store_true", help="store float32 arrays")
+    ro.add_argument("--no-progress", action="store_true")
+    ro.set_defaults(func=_rollouts)
     bench = sub.add_parser("bench", help="latency of dynamics, predictors and the closed loop, with ratios")
     bench.add_argument("--out", default=None, help="folder for bench.json and bench.md")
     bench.add_argument("--quick", action="store_true", help="fewer repetitions")

@@ -42,6 +42,7 @@ class Config:
     initial_state_range: float = field(default=0.01, metadata=_doc("rad, rad/s", "initial q, q̇ uniform in ± this"))
     noise_std_q: float = field(default=0.005, metadata=_doc("rad", "measurement noise σ on q"))
     noise_std_v: float = field(default=0.005, metadata=_doc("rad/s", "measurement noise σ on q̇"))
+    torque_noise_std: float = field(default=0.0, metadata=_doc("N·m", "disturbance noise σ added to the applied torque each step"))
     max_velocity: float = field(default=100.0, metadata=_doc("rad/s", "divergence bound on |q̇_j|"))
     picard_substeps: int = field(default=1, metadata=_doc("-", "Picard predictor: trapezoid sub-steps per step"))
     picard_tolerance: float = field(default=1e-6, metadata=_doc("-", "Picard predictor: stopping tolerance"))

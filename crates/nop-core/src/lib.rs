@@ -9,6 +9,7 @@ pub mod dynamics;
 pub mod error;
 pub mod model;
 pub mod robots;
+pub mod rollouts;
 pub mod sim;
 pub mod spatial;
 

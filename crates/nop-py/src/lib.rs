@@ -4,6 +4,7 @@
 mod arrays;
 mod errors;
 mod robot;
+mod rollouts;
 mod sim;
 mod timing;
 
@@ -17,6 +18,9 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(sim::default_config_json, m)?)?;
     m.add_function(wrap_pyfunction!(sim::validate_config, m)?)?;
     m.add_function(wrap_pyfunction!(sim::simulate, m)?)?;
+    m.add_function(wrap_pyfunction!(rollouts::rollouts, m)?)?;
+    m.add_function(wrap_pyfunction!(rollouts::label_pair, m)?)?;
+    m.add_function(wrap_pyfunction!(rollouts::default_rollout_options_json, m)?)?;
     m.add_function(wrap_pyfunction!(timing::time_dynamics, m)?)?;
     m.add_function(wrap_pyfunction!(timing::time_predictor, m)?)?;
     Ok(())

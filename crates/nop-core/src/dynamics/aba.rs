@@ -28,22 +28,36 @@ pub fn aba<'d>(model: &Model, data: &'d mut Data, q: &[f64], v: &[f64], tau: &[f
     Ok(&data.ddq)
 }
 
-/// [`aba`] without the length checks (for inner loops that checked once).
+/// [`aba`] without the length checks (for inner loops that checked once):
+/// the three passes fused, the fastest path for one torque.
 #[inline(always)]
 pub(crate) fn aba_unchecked(model: &Model, data: &mut Data, q: &[f64], v: &[f64], tau: &[f64]) {
-    aba_factor(model, data, q, v);
-    aba_solve(model, data, tau);
+    velocity_pass(model, data, q, v);
+    for i in (0..model.nv()).rev() {
+        let s = data.s[i];
+        let u = data.ia[i] * s;
+        let d_inv = 1.0 / s.dot(&u);
+        let uu = tau[i] - s.dot(&data.f[i]);
+        data.u[i] = u;
+        data.d_inv[i] = d_inv;
+        data.uu[i] = uu;
+        let p = model.parent[i];
+        if p != WORLD {
+            let ia = data.ia[i] - (u * d_inv) * u.transpose();
+            let pa = data.f[i] + ia * data.c[i] + u * (uu * d_inv);
+            data.ia[p] += ia;
+            data.f[p] += pa;
+        }
+    }
+    acceleration_pass(model, data);
 }
 
-/// The τ-independent part of ABA at `(q, v)`: kinematics, velocity-product
-/// accelerations `c_i`, bias forces `v_i ×* I_i v_i` (in `data.pbias`),
-/// articulated inertias and `U_i`, `1/D_i`, and `I^a_i c_i` (in `data.iac`).
-/// Several torques at one state then cost one [`aba_solve`] each.
+/// Pass 1: kinematics, body velocities, velocity-product accelerations `c_i`,
+/// `I^A_i = I_i` and bias forces `p^A_i = v_i ×* I_i v_i` (in `data.f`).
 #[inline(always)]
-pub(crate) fn aba_factor(model: &Model, data: &mut Data, q: &[f64], v: &[f64]) {
-    let n = model.nv();
+fn velocity_pass(model: &Model, data: &mut Data, q: &[f64], v: &[f64]) {
     update_frames(model, data, q);
-    for i in 0..n {
+    for i in 0..model.nv() {
         let p = model.parent[i];
         let vp = if p == WORLD { Vec6::zeros() } else { data.v[p] };
         let vj = data.s[i] * v[i];
@@ -52,9 +66,32 @@ pub(crate) fn aba_factor(model: &Model, data: &mut Data, q: &[f64], v: &[f64]) {
         data.c[i] = cross_motion(&vel, &vj);
         let inertia = data.inertia[i];
         data.ia[i] = inertia.matrix();
-        data.pbias[i] = cross_force(&vel, &inertia.apply(&vel));
+        data.f[i] = cross_force(&vel, &inertia.apply(&vel));
     }
-    for i in (0..n).rev() {
+}
+
+/// Pass 3: `q̈_i = (u_i − U_iᵀ (a_λ + c_i)) / D_i`, `a_i = a_λ + c_i + S_i q̈_i`.
+#[inline(always)]
+fn acceleration_pass(model: &Model, data: &mut Data) {
+    let a0 = join(&Vec3::zeros(), &(-model.gravity));
+    for i in 0..model.nv() {
+        let p = model.parent[i];
+        let ap = if p == WORLD { a0 } else { data.a[p] };
+        let acc = ap + data.c[i];
+        let qdd = (data.uu[i] - data.u[i].dot(&acc)) * data.d_inv[i];
+        data.ddq[i] = qdd;
+        data.a[i] = acc + data.s[i] * qdd;
+    }
+}
+
+/// The τ-independent part of ABA at `(q, v)`: pass 1, then articulated
+/// inertias, `U_i`, `1/D_i` and `I^a_i c_i` (in `data.iac`). Several torques
+/// at one state then cost one cheap [`aba_solve`] each.
+#[inline(always)]
+pub(crate) fn aba_factor(model: &Model, data: &mut Data, q: &[f64], v: &[f64]) {
+    velocity_pass(model, data, q, v);
+    data.pbias.copy_from_slice(&data.f);
+    for i in (0..model.nv()).rev() {
         let s = data.s[i];
         let u = data.ia[i] * s;
         let d_inv = 1.0 / s.dot(&u);
@@ -71,12 +108,11 @@ pub(crate) fn aba_factor(model: &Model, data: &mut Data, q: &[f64], v: &[f64]) {
 
 /// The τ-dependent part of ABA after [`aba_factor`]: bias forces
 /// `p^A_λ += p^A_i + I^a_i c_i + U_i u_i / D_i` with `u_i = τ_i − S_iᵀ p^A_i`,
-/// then the accelerations forwards. Writes `data.ddq`.
+/// then pass 3. Writes `data.ddq`.
 #[inline(always)]
 pub(crate) fn aba_solve(model: &Model, data: &mut Data, tau: &[f64]) {
-    let n = model.nv();
     data.f.copy_from_slice(&data.pbias);
-    for i in (0..n).rev() {
+    for i in (0..model.nv()).rev() {
         let uu = tau[i] - data.s[i].dot(&data.f[i]);
         data.uu[i] = uu;
         let p = model.parent[i];
@@ -85,13 +121,5 @@ pub(crate) fn aba_solve(model: &Model, data: &mut Data, tau: &[f64]) {
             data.f[p] += pa;
         }
     }
-    let a0 = join(&Vec3::zeros(), &(-model.gravity));
-    for i in 0..n {
-        let p = model.parent[i];
-        let ap = if p == WORLD { a0 } else { data.a[p] };
-        let acc = ap + data.c[i];
-        let qdd = (data.uu[i] - data.u[i].dot(&acc)) * data.d_inv[i];
-        data.ddq[i] = qdd;
-        data.a[i] = acc + data.s[i] * qdd;
-    }
+    acceleration_pass(model, data);
 }

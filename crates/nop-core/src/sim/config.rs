@@ -38,6 +38,8 @@ pub struct SimConfig {
     pub noise_std_q: f64,
     /// Measurement noise standard deviation on q̇, rad/s. Default 0.005.
     pub noise_std_v: f64,
+    /// Disturbance torque noise σ added to the applied input at every step, N·m. Default 0.
+    pub torque_noise_std: f64,
     /// Divergence bound on |q̇_j| of the plant and of the prediction, rad/s. Default 100.
     pub max_velocity: f64,
     /// Picard predictor: trapezoid sub-steps M per time step. Default 1.
@@ -65,6 +67,7 @@ impl Default for SimConfig {
             initial_state_range: 0.01,
             noise_std_q: 0.005,
             noise_std_v: 0.005,
+            torque_noise_std: 0.0,
             max_velocity: 100.0,
             picard_substeps: 1,
             picard_tolerance: 1e-6,
@@ -129,6 +132,7 @@ impl SimConfig {
         non_negative("initial_state_range", self.initial_state_range)?;
         non_negative("noise_std_q", self.noise_std_q)?;
         non_negative("noise_std_v", self.noise_std_v)?;
+        non_negative("torque_noise_std", self.torque_noise_std)?;
         positive("max_velocity", self.max_velocity)?;
         if self.picard_substeps == 0 {
             return Err(config_error("picard_substeps", 0, "an integer ≥ 1"));

@@ -32,11 +32,31 @@ impl ComputedTorque {
     /// κ(state, t): writes the clipped torque into `tau` (length nv). `state` has length 2nv.
     #[inline]
     pub fn command(&mut self, model: &Model, data: &mut Data, reference: &Reference, state: &[f64], t: f64, tau: &mut [f64]) {
+        reference.eval(t, &mut self.qd, &mut self.vd, &mut self.ad);
+        let n = model.nv();
+        for j in 0..n {
+            self.acc[j] = self.ad[j] + self.kd * self.vd[j] + self.kp * self.qd[j];
+        }
+        self.finish(model, data, state, tau);
+    }
+
+    /// κ against an explicit desired row `[q_d, q̇_d, q̈_d]` (length 3nv).
+    #[inline]
+    pub fn command_to(&mut self, model: &Model, data: &mut Data, desired: &[f64], state: &[f64], tau: &mut [f64]) {
+        let n = model.nv();
+        for j in 0..n {
+            self.acc[j] = desired[2 * n + j] + self.kd * desired[n + j] + self.kp * desired[j];
+        }
+        self.finish(model, data, state, tau);
+    }
+
+    /// `acc` holds q̈_d + K_d q̇_d + K_p q_d; subtract the state feedback, run RNEA, clip.
+    #[inline(always)]
+    fn finish(&mut self, model: &Model, data: &mut Data, state: &[f64], tau: &mut [f64]) {
         let n = model.nv();
         let (q, v) = state.split_at(n);
-        reference.eval(t, &mut self.qd, &mut self.vd, &mut self.ad);
         for j in 0..n {
-            self.acc[j] = self.ad[j] + self.kd * (self.vd[j] - v[j]) + self.kp * (self.qd[j] - q[j]);
+            self.acc[j] -= self.kd * v[j] + self.kp * q[j];
         }
         rnea_unchecked(model, data, q, Some(v), Some(&self.acc));
         for j in 0..n {

@@ -16,6 +16,10 @@ pub enum Stream {
     MeasurementNoise = 3,
     /// Randomised references and other per-rollout draws.
     Scenario = 4,
+    /// Disturbance torques added to the applied input.
+    TorqueNoise = 5,
+    /// Measurements taken for training pairs.
+    PairNoise = 6,
 }
 
 fn splitmix64(mut z: u64) -> u64 {

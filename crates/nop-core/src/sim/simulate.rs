@@ -120,6 +120,28 @@ pub fn simulate(
     seed: u64,
     index: u64,
 ) -> Result<SimResult> {
+    run_loop(model, config, sampling, reference, predictor, seed, index, true, &mut |_, _, _| Ok(()))
+}
+
+/// What an observer of [`run_loop`] sees at step k, before the input of step
+/// k is commanded: the step, the true plant state X(t_k) and the delay line
+/// (the N inputs the plant will receive at steps k .. k+N−1, oldest first).
+pub type Observer<'a> = dyn FnMut(usize, &[f64], &DelayLine) -> Result<()> + 'a;
+
+/// [`simulate`] with an observer called at every step, recording the arrays
+/// only when `record` is set (dataset generation needs only the observer).
+#[allow(clippy::too_many_arguments)]
+pub fn run_loop(
+    model: &Model,
+    config: &SimConfig,
+    sampling: &Sampling,
+    reference: &Reference,
+    predictor: &mut dyn Predictor,
+    seed: u64,
+    index: u64,
+    record: bool,
+    observer: &mut Observer<'_>,
+) -> Result<SimResult> {
     config.validate(model)?;
     if reference.nv() != model.nv() {
         return Err(NopError::Shape { what: "reference joints".into(), expected: model.nv(), got: reference.nv() });
@@ -129,6 +151,7 @@ pub fn simulate(
     let dt = config.dt;
     let schedule = sampling.draw(dt, steps, &mut stream_rng(seed, index, Stream::Sampling))?;
     let mut noise = stream_rng(seed, index, Stream::MeasurementNoise);
+    let mut torque_noise = stream_rng(seed, index, Stream::TorqueNoise);
     let mut dynamics = Dynamics::new(model, dt);
     let mut controller = ComputedTorque::new(config.kp, config.kd, config.torque_limits(model));
 
@@ -139,17 +162,18 @@ pub fn simulate(
     }
     let mut line = DelayLine::new(delay, &hold);
 
+    let cap = if record { steps } else { 0 };
     let mut out = SimResult {
         nv: n,
         dt,
         delay_steps: delay,
-        t: Vec::with_capacity(steps),
-        x: Vec::with_capacity(steps * w),
-        x_meas: Vec::with_capacity(steps * w),
-        z: Vec::with_capacity(steps * w),
-        x_des: Vec::with_capacity(steps * w),
-        u_cmd: Vec::with_capacity(steps * n),
-        u_applied: Vec::with_capacity(steps * n),
+        t: Vec::with_capacity(cap),
+        x: Vec::with_capacity(cap * w),
+        x_meas: Vec::with_capacity(cap * w),
+        z: Vec::with_capacity(cap * w),
+        x_des: Vec::with_capacity(cap * w),
+        u_cmd: Vec::with_capacity(cap * n),
+        u_applied: Vec::with_capacity(cap * n),
         predictor_seconds: Vec::with_capacity(schedule.sample_steps.len()),
         predictor: predictor.name().to_string(),
         ..Default::default()
@@ -163,11 +187,14 @@ pub fn simulate(
     let mut since = 0;
     for k in 0..steps {
         let t = k as f64 * dt;
-        out.t.push(t);
-        out.x.extend_from_slice(&x);
-        reference.eval(t, &mut qd, &mut vd, &mut ad);
-        out.x_des.extend_from_slice(&qd);
-        out.x_des.extend_from_slice(&vd);
+        observer(k, &x, &line)?;
+        if record {
+            out.t.push(t);
+            out.x.extend_from_slice(&x);
+            reference.eval(t, &mut qd, &mut vd, &mut ad);
+            out.x_des.extend_from_slice(&qd);
+            out.x_des.extend_from_slice(&vd);
+        }
         let sample_now = schedule.sample_steps.get(next_sample) == Some(&k);
         if sample_now {
             next_sample += 1;
@@ -180,12 +207,19 @@ pub fn simulate(
             since = 0;
         }
         check_state(model, &z, config.max_velocity, "the prediction's", k, dt)?;
-        out.x_meas.extend_from_slice(&meas);
-        out.z.extend_from_slice(&z);
         controller.command(model, &mut dynamics.data, reference, &z, t + offset, &mut u);
         line.push(&u, &mut applied);
-        out.u_cmd.extend_from_slice(&u);
-        out.u_applied.extend_from_slice(&applied);
+        if config.torque_noise_std > 0.0 {
+            for tau in applied.iter_mut() {
+                *tau += config.torque_noise_std * normal(&mut torque_noise);
+            }
+        }
+        if record {
+            out.x_meas.extend_from_slice(&meas);
+            out.z.extend_from_slice(&z);
+            out.u_cmd.extend_from_slice(&u);
+            out.u_applied.extend_from_slice(&applied);
+        }
         dynamics.rk4_step(&mut x, &applied);
         check_state(model, &x, config.max_velocity, "the plant's", k + 1, dt)?;
         since += 1;

@@ -1,0 +1,300 @@
+//! Training data for the neural predictors: many noisy closed-loop rollouts
+//! in parallel, each sampled every `stride` steps into (input, label) pairs.
+//!
+//! Pair j of rollout r at step k (time T = k·dt) holds the noisy measured
+//! state X(T) + noise, the delay line at T (N inputs, oldest first), the
+//! Case 2 label P(0) (the numerical predictor from that measurement and line),
+//! the Case 1 label Z over [T, T + h] (the flow from P(0) under
+//! `u = κ(Z, t + D)`, H + 1 points) and the reference the flow tracked
+//! (`[q_d, q̇_d, q̈_d]` at T + D + s·dt, s = 0..H). Rollout r draws everything
+//! from streams seeded by (seed, r), so the data never depends on threads.
+
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use crate::error::{check_len, NopError, Result};
+use crate::model::Model;
+use crate::sim::config::whole_steps;
+use crate::sim::controller::ComputedTorque;
+use crate::sim::rng::{normal, stream_rng, uniform, Stream};
+use crate::sim::simulate::run_loop;
+use crate::sim::{DelayLine, Dynamics, NumericalPredictor, Predictor, Reference, Sampling, SimConfig};
+
+/// How the dataset is drawn (the closed loop itself is a [`SimConfig`]).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RolloutOptions {
+    /// Training pairs to produce. Default 20 000.
+    pub n_pairs: usize,
+    /// Steps between two pairs of one rollout. Default 20.
+    pub stride: usize,
+    /// Case 1 horizon h, s (H = h/dt steps, H + 1 points). Default 0.05.
+    pub horizon: f64,
+    /// Measurement schedule of the data rollouts (the resets). Default uniform 0.05 s.
+    pub sampling: Sampling,
+    /// Reference amplitude drawn uniformly per rollout in [min, max], rad. Default [0.2, 0.2].
+    pub amplitude_range: [f64; 2],
+    /// Reference frequency drawn uniformly per rollout in [min, max], rad/s. Default [0.6, 0.6].
+    pub frequency_range: [f64; 2],
+    /// Draw each joint's reference phase uniformly in [0, 2π) per rollout. Default false.
+    pub random_phases: bool,
+}
+
+impl Default for RolloutOptions {
+    fn default() -> Self {
+        RolloutOptions {
+            n_pairs: 20_000,
+            stride: 20,
+            horizon: 0.05,
+            sampling: Sampling::Uniform { h: 0.05 },
+            amplitude_range: [0.2, 0.2],
+            frequency_range: [0.6, 0.6],
+            random_phases: false,
+        }
+    }
+}
+
+fn bad(field: &str, value: impl std::fmt::Debug, expected: &str) -> NopError {
+    NopError::Config { field: field.into(), value: format!("{value:?}"), expected: expected.into() }
+}
+
+impl RolloutOptions {
+    /// Parse from JSON; unknown fields are errors.
+    pub fn from_json(text: &str) -> Result<Self> {
+        serde_json::from_str(text).map_err(|e| bad("options", text.chars().take(80).collect::<String>(), &e.to_string()))
+    }
+
+    /// Serialise to JSON (recorded in the dataset).
+    pub fn to_json(&self) -> String {
+        serde_json::to_string(self).expect("serialisable")
+    }
+
+    /// Check against the closed-loop configuration.
+    pub fn validate(&self, config: &SimConfig) -> Result<()> {
+        if self.n_pairs == 0 {
+            return Err(bad("n", 0, "at least one pair"));
+        }
+        if config.delay_steps() == 0 {
+            return Err(bad("delay", config.delay, "a delay of at least one step: the operators map the input history"));
+        }
+        if self.stride == 0 {
+            return Err(bad("stride", 0, "at least one step"));
+        }
+        if whole_steps("horizon", self.horizon, config.dt)? == 0 {
+            return Err(bad("horizon", self.horizon, "at least one step dt"));
+        }
+        self.sampling.validate(config.dt)?;
+        for (field, [lo, hi]) in [("amplitude_range", self.amplitude_range), ("frequency_range", self.frequency_range)] {
+            if !(lo.is_finite() && hi.is_finite() && lo <= hi) {
+                return Err(bad(field, [lo, hi], "finite [min, max] with min ≤ max"));
+            }
+        }
+        if self.amplitude_range[0] < 0.0 {
+            return Err(bad("amplitude_range", self.amplitude_range, "amplitudes ≥ 0"));
+        }
+        if self.pairs_per_rollout(config) == 0 {
+            return Err(bad("stride", self.stride, "a stride shorter than the rollout duration"));
+        }
+        Ok(())
+    }
+
+    /// Pairs one rollout yields: K / stride, rounded up.
+    pub fn pairs_per_rollout(&self, config: &SimConfig) -> usize {
+        config.steps().div_ceil(self.stride)
+    }
+
+    /// Rollouts needed for `n_pairs`.
+    pub fn rollouts(&self, config: &SimConfig) -> usize {
+        self.n_pairs.div_ceil(self.pairs_per_rollout(config))
+    }
+
+    /// H = horizon / dt.
+    pub fn horizon_steps(&self, config: &SimConfig) -> usize {
+        (self.horizon / config.dt).round() as usize
+    }
+}
+
+/// Element type of the stored arrays.
+pub trait Store: Copy + Send + Sync + Default + 'static {
+    /// Convert from the computation's f64.
+    fn from_f64(x: f64) -> Self;
+}
+
+impl Store for f64 {
+    #[inline(always)]
+    fn from_f64(x: f64) -> Self {
+        x
+    }
+}
+
+impl Store for f32 {
+    #[inline(always)]
+    fn from_f64(x: f64) -> Self {
+        x as f32
+    }
+}
+
+/// The dataset's arrays, row-major, pair-major, allocated once for all pairs.
+pub struct DatasetArrays<T: Store> {
+    /// (n, 2nv) noisy measurement.
+    pub measurement: Vec<T>,
+    /// (n, N, nv) delay line, oldest first.
+    pub input_history: Vec<T>,
+    /// (n, 2nv) Case 2 label P(0).
+    pub prediction: Vec<T>,
+    /// (n, H+1, 2nv) Case 1 label.
+    pub horizon: Vec<T>,
+    /// (n, H+1, 3nv) reference [q_d, q̇_d, q̈_d] over the horizon, at t + D.
+    pub reference: Vec<T>,
+    /// (n,) pair time within its rollout, s.
+    pub time: Vec<f64>,
+    /// (n,) rollout index.
+    pub rollout: Vec<u32>,
+}
+
+/// The per-rollout closed-loop configuration: the base config with the
+/// rollout's randomised reference.
+pub fn rollout_config(config: &SimConfig, options: &RolloutOptions, model: &Model, seed: u64, rollout: u64) -> SimConfig {
+    let mut rng = stream_rng(seed, rollout, Stream::Scenario);
+    let mut c = config.clone();
+    c.reference_amplitude = uniform(&mut rng, options.amplitude_range[0], options.amplitude_range[1]);
+    c.reference_frequency = uniform(&mut rng, options.frequency_range[0], options.frequency_range[1]);
+    if options.random_phases {
+        c.reference_phases = (0..model.nv()).map(|_| uniform(&mut rng, 0.0, std::f64::consts::TAU)).collect();
+    }
+    c
+}
+
+/// Case 1 label: the flow `Z_{s+1} = RK4(Z_s, κ(Z_s, desired_s))` from `p0`
+/// over H steps, against `desired` ((H+1) × 3nv rows); writes (H+1) × 2nv.
+pub fn horizon_label(dynamics: &mut Dynamics, controller: &mut ComputedTorque, p0: &[f64], desired: &[f64], z: &mut [f64], u: &mut [f64], out: &mut [f64]) {
+    let w = p0.len();
+    let n = w / 2;
+    let points = out.len() / w;
+    z.copy_from_slice(p0);
+    for s in 0..points {
+        out[s * w..(s + 1) * w].copy_from_slice(z);
+        if s + 1 < points {
+            controller.command_to(dynamics.model, &mut dynamics.data, &desired[s * 3 * n..(s + 1) * 3 * n], z, u);
+            dynamics.rk4_step(z, u);
+        }
+    }
+}
+
+/// Both labels for one (measurement, delay line, reference rows) input, as
+/// the generator computes them; for independent re-checks of stored pairs.
+pub fn label_pair(model: &Model, config: &SimConfig, measurement: &[f64], history: &[f64], desired: &[f64]) -> Result<(Vec<f64>, Vec<f64>)> {
+    config.validate(model)?;
+    let (n, w, delay) = (model.nv(), 2 * model.nv(), config.delay_steps());
+    check_len("measurement", measurement.len(), w)?;
+    check_len("input_history", history.len(), delay * n)?;
+    if desired.is_empty() || desired.len() % (3 * n) != 0 {
+        return Err(NopError::Shape { what: "reference rows".into(), expected: 3 * n, got: desired.len() });
+    }
+    let mut line = DelayLine::new(delay, &vec![0.0; n]);
+    let mut sink = vec![0.0; n];
+    for i in 0..delay {
+        line.push(&history[i * n..(i + 1) * n], &mut sink);
+    }
+    let mut dynamics = Dynamics::new(model, config.dt);
+    let mut controller = ComputedTorque::new(config.kp, config.kd, config.torque_limits(model));
+    let mut p0 = vec![0.0; w];
+    NumericalPredictor.predict(&mut dynamics, measurement, &line, 0.0, &mut p0)?;
+    let points = desired.len() / (3 * n);
+    let mut horizon = vec![0.0; points * w];
+    let (mut z, mut u) = (vec![0.0; w], vec![0.0; n]);
+    horizon_label(&mut dynamics, &mut controller, &p0, desired, &mut z, &mut u, &mut horizon);
+    Ok((p0, horizon))
+}
+
+/// Generate the dataset with rayon (inside the caller's pool). `done` counts
+/// finished pairs; setting `cancel` stops every worker within one pair.
+pub fn generate<T: Store>(
+    model: &Model,
+    config: &SimConfig,
+    options: &RolloutOptions,
+    seed: u64,
+    cancel: &AtomicBool,
+    done: &AtomicUsize,
+) -> Result<DatasetArrays<T>> {
+    config.validate(model)?;
+    options.validate(config)?;
+    let (n, w, delay) = (model.nv(), 2 * model.nv(), config.delay_steps());
+    let points = options.horizon_steps(config) + 1;
+    let total = options.n_pairs;
+    let per = options.pairs_per_rollout(config);
+    let mut out = DatasetArrays {
+        measurement: vec![T::default(); total * w],
+        input_history: vec![T::default(); total * delay * n],
+        prediction: vec![T::default(); total * w],
+        horizon: vec![T::default(); total * points * w],
+        reference: vec![T::default(); total * points * 3 * n],
+        time: vec![0.0; total],
+        rollout: vec![0; total],
+    };
+    // One chunk of every array per rollout; the last rollout may be shorter.
+    let chunks = (
+        out.measurement.par_chunks_mut(per * w),
+        out.input_history.par_chunks_mut(per * delay * n),
+        out.prediction.par_chunks_mut(per * w),
+        out.horizon.par_chunks_mut(per * points * w),
+        out.reference.par_chunks_mut(per * points * 3 * n),
+        out.time.par_chunks_mut(per),
+        out.rollout.par_chunks_mut(per),
+    );
+    chunks.into_par_iter().enumerate().try_for_each(|(r, (meas_out, hist_out, pred_out, hor_out, ref_out, time_out, roll_out))| {
+        let pairs = time_out.len();
+        let rcfg = rollout_config(config, options, model, seed, r as u64);
+        let reference = Reference::from_config(&rcfg, model);
+        let mut labels = Dynamics::new(model, config.dt);
+        let mut controller = ComputedTorque::new(rcfg.kp, rcfg.kd, rcfg.torque_limits(model));
+        let mut noise = stream_rng(seed, r as u64, Stream::PairNoise);
+        let sigma: Vec<f64> = (0..w).map(|i| if i < n { rcfg.noise_std_q } else { rcfg.noise_std_v }).collect();
+        let (mut meas, mut p0, mut z) = (vec![0.0; w], vec![0.0; w], vec![0.0; w]);
+        let mut u = vec![0.0; n];
+        let mut hist = vec![0.0; delay * n];
+        let mut desired = vec![0.0; points * 3 * n];
+        let mut horizon = vec![0.0; points * w];
+        let mut j = 0;
+        let mut observe = |k: usize, x: &[f64], line: &DelayLine| -> Result<()> {
+            if k % options.stride != 0 || j >= pairs {
+                return Ok(());
+            }
+            if cancel.load(Ordering::Relaxed) {
+                return Err(NopError::Interrupted);
+            }
+            let t = k as f64 * config.dt;
+            for i in 0..w {
+                meas[i] = x[i] + sigma[i] * normal(&mut noise);
+            }
+            NumericalPredictor.predict(&mut labels, &meas, line, t, &mut p0)?;
+            for s in 0..points {
+                let row = &mut desired[s * 3 * n..(s + 1) * 3 * n];
+                let (q, rest) = row.split_at_mut(n);
+                let (v, a) = rest.split_at_mut(n);
+                reference.eval(t + rcfg.delay + s as f64 * config.dt, q, v, a);
+            }
+            horizon_label(&mut labels, &mut controller, &p0, &desired, &mut z, &mut u, &mut horizon);
+            line.copy_oldest_first(&mut hist);
+            let store = |dst: &mut [T], src: &[f64]| dst.iter_mut().zip(src).for_each(|(d, s)| *d = T::from_f64(*s));
+            store(&mut meas_out[j * w..(j + 1) * w], &meas);
+            store(&mut hist_out[j * delay * n..(j + 1) * delay * n], &hist);
+            store(&mut pred_out[j * w..(j + 1) * w], &p0);
+            store(&mut hor_out[j * points * w..(j + 1) * points * w], &horizon);
+            store(&mut ref_out[j * points * 3 * n..(j + 1) * points * 3 * n], &desired);
+            time_out[j] = t;
+            roll_out[j] = r as u32;
+            j += 1;
+            done.fetch_add(1, Ordering::Relaxed);
+            Ok(())
+        };
+        // Only as much of the rollout as its pairs need.
+        let needed = SimConfig { duration: ((pairs - 1) * options.stride + 1) as f64 * config.dt, ..rcfg.clone() };
+        run_loop(model, &needed, &options.sampling, &reference, &mut NumericalPredictor, seed, r as u64, false, &mut observe)?;
+        debug_assert_eq!(j, pairs);
+        Ok(())
+    })?;
+    Ok(out)
+}

@@ -1,0 +1,97 @@
+//! Dataset generation: reproducible across threads, labels exact.
+
+use std::sync::atomic::{AtomicBool, AtomicUsize};
+
+use nop_core::rollouts::{generate, label_pair, RolloutOptions};
+use nop_core::sim::{simulate, NumericalPredictor, Reference, Sampling, SimConfig};
+use nop_core::{robots, NopError};
+
+fn small() -> (SimConfig, RolloutOptions) {
+    let config = SimConfig { duration: 1.0, noise_std_q: 0.01, noise_std_v: 0.01, ..SimConfig::default() };
+    let options = RolloutOptions { n_pairs: 130, stride: 20, ..RolloutOptions::default() };
+    (config, options)
+}
+
+fn run_with_threads(threads: usize, config: &SimConfig, options: &RolloutOptions, seed: u64) -> nop_core::rollouts::DatasetArrays<f64> {
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+    let model = robots::xarm6();
+    pool.install(|| generate::<f64>(&model, config, options, seed, &AtomicBool::new(false), &AtomicUsize::new(0))).unwrap()
+}
+
+#[test]
+fn identical_on_one_and_two_threads_and_seeds_differ() {
+    let (config, options) = small();
+    let a = run_with_threads(1, &config, &options, 5);
+    let b = run_with_threads(2, &config, &options, 5);
+    assert_eq!(a.measurement, b.measurement);
+    assert_eq!(a.input_history, b.input_history);
+    assert_eq!(a.prediction, b.prediction);
+    assert_eq!(a.horizon, b.horizon);
+    assert_eq!(a.reference, b.reference);
+    assert_eq!(a.rollout.iter().max(), Some(&2), "130 pairs = 3 rollouts of 50");
+    let c = run_with_threads(2, &config, &options, 6);
+    assert_ne!(a.measurement, c.measurement);
+}
+
+#[test]
+fn stored_labels_are_recomputed_exactly() {
+    let (config, options) = small();
+    let model = robots::xarm6();
+    let d = run_with_threads(2, &config, &options, 1);
+    let (n, w, delay, points) = (6, 12, 200, 51);
+    for j in [0, 1, 49, 50, 77, 129] {
+        let (p0, horizon) = label_pair(
+            &model,
+            &config,
+            &d.measurement[j * w..(j + 1) * w],
+            &d.input_history[j * delay * n..(j + 1) * delay * n],
+            &d.reference[j * points * 3 * n..(j + 1) * points * 3 * n],
+        )
+        .unwrap();
+        assert_eq!(&p0[..], &d.prediction[j * w..(j + 1) * w]);
+        assert_eq!(&horizon[..], &d.horizon[j * points * w..(j + 1) * points * w]);
+        assert_eq!(&horizon[..w], &p0[..], "the horizon starts at P(0)");
+    }
+}
+
+#[test]
+fn noise_free_labels_are_the_plant_state_one_delay_later() {
+    let model = robots::xarm6();
+    let config = SimConfig { duration: 1.0, noise_std_q: 0.0, noise_std_v: 0.0, ..SimConfig::default() };
+    let options = RolloutOptions { n_pairs: 50, ..RolloutOptions::default() };
+    let d = run_with_threads(2, &config, &options, 9);
+    // The same rollout, recorded: rollout 0 of seed 9.
+    let full = SimConfig { duration: 1.0 + config.delay, ..config.clone() };
+    let r = simulate(&model, &full, &options.sampling, &Reference::from_config(&full, &model), &mut NumericalPredictor, 9, 0).unwrap();
+    for j in 0..50 {
+        let k = (d.time[j] / config.dt).round() as usize;
+        let later = &r.x[(k + 200) * 12..(k + 201) * 12];
+        let err = d.prediction[j * 12..(j + 1) * 12].iter().zip(later).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+        assert!(err < 1e-9, "pair {j}: |P(0) - X(T + D)| = {err:e}");
+        assert_eq!(&d.measurement[j * 12..(j + 1) * 12], &r.x[k * 12..(k + 1) * 12]);
+    }
+}
+
+#[test]
+fn invalid_options_are_config_errors() {
+    let model = robots::xarm6();
+    let config = SimConfig::default();
+    let bad = |o: RolloutOptions, c: &SimConfig| match generate::<f32>(&model, c, &o, 0, &AtomicBool::new(false), &AtomicUsize::new(0)) {
+        Err(NopError::Config { field, .. }) => field,
+        Err(e) => panic!("{e}"),
+        Ok(_) => panic!("accepted"),
+    };
+    assert_eq!(bad(RolloutOptions { n_pairs: 0, ..Default::default() }, &config), "n");
+    assert_eq!(bad(RolloutOptions { horizon: 0.0505, ..Default::default() }, &config), "horizon");
+    assert_eq!(bad(RolloutOptions { amplitude_range: [0.3, 0.1], ..Default::default() }, &config), "amplitude_range");
+    assert_eq!(bad(RolloutOptions { sampling: Sampling::Bounded { h_min: 0.1, h_max: 0.05 }, ..Default::default() }, &config), "sampling.h_min");
+    assert_eq!(bad(RolloutOptions::default(), &SimConfig { delay: 0.0, ..SimConfig::default() }), "delay");
+}
+
+#[test]
+fn cancel_stops_with_interrupted() {
+    let model = robots::xarm6();
+    let (config, options) = small();
+    let r = generate::<f64>(&model, &config, &options, 0, &AtomicBool::new(true), &AtomicUsize::new(0));
+    assert!(matches!(r, Err(NopError::Interrupted)));
+}

@@ -1,0 +1,280 @@
+"""`nop.rollouts` and `nop.Dataset`: training pairs for the neural predictors.
+
+File format (`Dataset.save`): a NumPy ``.npz`` archive (uncompressed, no
+pickles) holding the arrays below plus ``__nop_format__`` (the string
+``"nop-dataset/1"``) and ``__nop_metadata__`` (JSON: configuration, options,
+seed, robot, nop version and commit, wall time, threads).
+
+=================  ==================  =============================================
+array              shape               meaning
+=================  ==================  =============================================
+measurement        (n, 2nv)            noisy measured state X(T_i) = [q, q̇]
+input_history      (n, N, nv)          delay line at T_i, oldest first (N = D/dt)
+prediction         (n, 2nv)            Case 2 label P_i(0) ≈ X(T_i + D)
+horizon            (n, H+1, 2nv)       Case 1 label Z over [T_i, T_i + h] (H = h/dt)
+reference          (n, H+1, 3nv)       [q_d, q̇_d, q̈_d] at T_i + D + s·dt, s = 0..H
+time               (n,)                T_i within its rollout, s
+rollout            (n,)                rollout index (seeded from (seed, rollout))
+=================  ==================  =============================================
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import sys
+import time
+import zipfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from nop import _core
+from nop.config import Config, _config_error, atomic_write_bytes
+from nop.errors import ConfigError, NopIOError
+from nop.machine import provenance
+
+FORMAT = "nop-dataset/1"
+ARRAYS = ("measurement", "input_history", "prediction", "horizon", "reference", "time", "rollout")
+
+
+def default_data_config() -> Config:
+    """The paper's data rollouts: its experiment with measurement noise σ = 0.01."""
+    return Config(noise_std_q=0.01, noise_std_v=0.01)
+
+
+@dataclass
+class Dataset:
+    """Training pairs; see the module docstring for the arrays."""
+
+    measurement: np.ndarray
+    input_history: np.ndarray
+    prediction: np.ndarray
+    horizon: np.ndarray
+    reference: np.ndarray
+    time: np.ndarray
+    rollout: np.ndarray
+    metadata: dict[str, Any] = field(default_factory=dict)
+
+    def __len__(self) -> int:
+        return int(self.measurement.shape[0])
+
+    def __repr__(self) -> str:
+        return (
+            f"Dataset(n={len(self)}, nv={self.nv}, N={self.input_history.shape[1]}, H+1={self.horizon.shape[1]}, "
+            f"dtype={self.measurement.dtype}, rollouts={int(self.rollout.max()) + 1 if len(self) else 0})"
+        )
+
+    @property
+    def nv(self) -> int:
+        return int(self.input_history.shape[2])
+
+    @property
+    def config(self) -> Config:
+        return Config.from_dict(self.metadata["config"])
+
+    # --- storage ----------------------------------------------------------
+    def save(self, path: str | os.PathLike[str]) -> Path:
+        """Write the documented ``.npz`` format atomically (temporary file, then rename)."""
+        path = Path(path)
+        buf = io.BytesIO()
+        np.savez(
+            buf,
+            __nop_format__=np.array(FORMAT),
+            __nop_metadata__=np.array(json.dumps(self.metadata)),
+            **{name: getattr(self, name) for name in ARRAYS},
+        )
+        atomic_write_bytes(path, buf.getvalue())
+        return path
+
+    @classmethod
+    def load(cls, path: str | os.PathLike[str]) -> "Dataset":
+        """Read a file written by `save`; a truncated or foreign file raises `NopIOError`."""
+        path = Path(path)
+        try:
+            with np.load(path, allow_pickle=False) as f:
+                keys = set(f.files)
+                if "__nop_format__" not in keys:
+                    raise NopIOError(f"{path} is not a nop dataset (no __nop_format__ entry)")
+                fmt = str(f["__nop_format__"])
+                if fmt != FORMAT:
+                    raise NopIOError(f"{path} has format {fmt!r}; this nop reads {FORMAT!r}")
+                missing = [a for a in ARRAYS if a not in keys]
+                if missing:
+                    raise NopIOError(f"{path} lacks arrays {missing}")
+                arrays = {a: f[a] for a in ARRAYS}
+                metadata = json.loads(str(f["__nop_metadata__"]))
+        except FileNotFoundError as e:
+            raise NopIOError(f"{path}: no such file") from e
+        except (zipfile.BadZipFile, EOFError, ValueError, OSError) as e:
+            raise NopIOError(f"{path} is truncated or not a nop dataset: {e}") from e
+        ds = cls(**arrays, metadata=metadata)
+        ds._check_shapes(str(path))
+        return ds
+
+    def _check_shapes(self, where: str) -> None:
+        n = len(self)
+        for a in ARRAYS:
+            if getattr(self, a).shape[0] != n:
+                raise NopIOError(f"{where}: {a} has {getattr(self, a).shape[0]} rows, expected {n}")
+
+    # --- checks -----------------------------------------------------------
+    def validate(self, k: int = 20, seed: int = 0, robot: "_core.Robot | None" = None) -> dict[str, float]:
+        """Recompute the labels of `k` random pairs; report the largest differences."""
+        robot = robot or _robot_for(self.metadata)
+        cfg_json = json.dumps(self.metadata["config"])
+        picks = np.random.default_rng(seed).choice(len(self), size=min(k, len(self)), replace=False)
+        worst_p = worst_h = 0.0
+        for j in picks:
+            p0, hor = _core.label_pair(
+                robot,
+                cfg_json,
+                self.measurement[j].astype(np.float64),
+                self.input_history[j].astype(np.float64),
+                self.reference[j].astype(np.float64),
+            )
+            worst_p = max(worst_p, float(np.abs(p0 - self.prediction[j]).max()))
+            worst_h = max(worst_h, float(np.abs(hor - self.horizon[j]).max()))
+        return {"checked": int(picks.size), "max_prediction_diff": worst_p, "max_horizon_diff": worst_h}
+
+    def to_torch(self, case: int, dtype: Any = None):
+        """A `torch.utils.data.TensorDataset`: case 2 → (measurement, input_history) → prediction;
+        case 1 → (measurement, input_history, reference) → horizon. Imports torch only here."""
+        from nop.torch_data import to_tensor_dataset
+
+        return to_tensor_dataset(self, case, dtype)
+
+
+def _robot_for(metadata: dict[str, Any]) -> "_core.Robot":
+    if metadata.get("robot", {}).get("name") == "xarm6":
+        return _core.Robot.xarm6()
+    raise ConfigError("pass robot= for datasets not made with the bundled xArm6")
+
+
+class _Progress:
+    """A one-line progress bar on stderr, shown for runs longer than a second."""
+
+    def __init__(self, label: str, enabled: bool) -> None:
+        self.label, self.enabled, self.start, self.shown = label, enabled, time.perf_counter(), False
+        # Redraw a terminal 4 times a second; a log file every 5 s.
+        self.every = 0.25 if sys.stderr.isatty() else 5.0
+        self.last = 0.0
+
+    def __call__(self, done: int, total: int) -> None:
+        now = time.perf_counter()
+        elapsed = now - self.start
+        if not self.enabled or (elapsed < 1.0 and done < total) or (done == total and not self.shown):
+            return
+        if done < total and now - self.last < self.every:
+            return
+        self.last = now
+        rate = done / elapsed if elapsed > 0 else 0.0
+        eta = (total - done) / rate if rate > 0 else float("inf")
+        width = 30
+        bar = "#" * int(width * done / max(total, 1))
+        sys.stderr.write(f"\r{self.label} [{bar:<{width}}] {done}/{total} pairs, {rate:,.0f} pairs/s, ETA {eta:4.1f} s ")
+        if done >= total:
+            sys.stderr.write("\n")
+        sys.stderr.flush()
+        self.shown = True
+
+
+def rollouts(
+    n: int = 20000,
+    seed: int = 0,
+    config: Config | None = None,
+    robot: "_core.Robot | None" = None,
+    threads: int | None = None,
+    progress: bool = True,
+    *,
+    stride: int = 20,
+    horizon: float = 0.05,
+    sampling: "_core.Sampling | None" = None,
+    duration: float | None = None,
+    noise_std: float | None = None,
+    initial_state_range: float | None = None,
+    amplitude_range: tuple[float, float] | None = None,
+    frequency_range: tuple[float, float] | None = None,
+    random_phases: bool = False,
+    torque_noise_std: float | None = None,
+    float32: bool = False,
+) -> Dataset:
+    """Build `n` training pairs from noisy closed-loop rollouts, in parallel in Rust.
+
+    Defaults are the paper's: 20 s rollouts with the numerical predictor,
+    uniform sampling h = 0.05 s, measurement noise σ = 0.01, one pair every 20
+    steps (1000 pairs per rollout), Case 1 horizon h = 0.05 s (51 points).
+
+    Args:
+        n: pairs wanted (rollouts = ⌈n / pairs per rollout⌉).
+        seed: rollout i draws from streams seeded by (seed, i): the result is
+            identical for any `threads`.
+        config: closed-loop parameters; default `default_data_config()`.
+        robot: default the bundled xArm6.
+        threads: worker threads (default: all cores).
+        progress: show a progress bar (pairs, rate, ETA) on runs over 1 s.
+        stride: steps between two pairs of a rollout.
+        horizon: Case 1 horizon h, s.
+        sampling: schedule of the rollouts' measurements (default uniform 0.05 s).
+        duration, noise_std, initial_state_range, torque_noise_std: override the config.
+        amplitude_range, frequency_range: draw each rollout's reference amplitude
+            (rad) and frequency (rad/s) uniformly in these ranges.
+        random_phases: draw each joint's reference phase in [0, 2π) per rollout.
+        float32: store the arrays as float32 (half the memory).
+
+    Ctrl-C stops the workers within a fraction of a second and raises
+    `KeyboardInterrupt`; nothing partial is returned.
+    """
+    robot = robot or _core.Robot.xarm6()
+    config = config or default_data_config()
+    changes: dict[str, Any] = {}
+    if duration is not None:
+        changes["duration"] = float(duration)
+    if noise_std is not None:
+        changes.update(noise_std_q=float(noise_std), noise_std_v=float(noise_std))
+    if initial_state_range is not None:
+        changes["initial_state_range"] = float(initial_state_range)
+    if torque_noise_std is not None:
+        changes["torque_noise_std"] = float(torque_noise_std)
+    if changes:
+        config = config.replace(**changes)
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+        raise _config_error("n", n, "a positive integer")
+    if threads is not None and (isinstance(threads, bool) or not isinstance(threads, int) or threads < 1):
+        raise _config_error("threads", threads, "a positive integer or None")
+    if isinstance(stride, bool) or not isinstance(stride, int) or stride < 1:
+        raise _config_error("stride", stride, "a positive integer")
+    sampling = sampling if sampling is not None else _core.Sampling.uniform(0.05)
+    options = json.loads(_core.default_rollout_options_json())
+    options.update(
+        n_pairs=int(n),
+        stride=stride,
+        horizon=float(horizon),
+        sampling=json.loads(sampling.to_json()),
+        random_phases=bool(random_phases),
+    )
+    if amplitude_range is not None:
+        options["amplitude_range"] = [float(a) for a in amplitude_range]
+    if frequency_range is not None:
+        options["frequency_range"] = [float(f) for f in frequency_range]
+    bar = _Progress("rollouts", progress)
+    start = time.perf_counter()
+    out = _core.rollouts(robot, config.to_json(), json.dumps(options), int(seed), threads, bool(float32), bar)
+    wall = time.perf_counter() - start
+    metadata = {
+        "format": FORMAT,
+        "config": json.loads(out.pop("config_json")),
+        "options": json.loads(out.pop("options_json")),
+        "seed": int(seed),
+        "robot": {"name": robot.name, "nv": robot.nv, "joint_names": robot.joint_names},
+        "dt": config.dt,
+        "delay": config.delay,
+        "wall_seconds": wall,
+        "threads": threads or os.cpu_count(),
+        "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        **provenance(),
+    }
+    return Dataset(**out, metadata=metadata)
