@@ -7,7 +7,7 @@ STAMP   := $(VENV)/.deps-installed
 export VIRTUAL_ENV := $(abspath $(VENV))
 export PATH := $(abspath $(VENV))/bin:$(PATH)
 
-.PHONY: setup build demo test test-rust test-python bench clean
+.PHONY: setup build build-test demo test test-rust test-python bench clean
 
 $(STAMP): pyproject.toml Makefile
 	test -x $(PY) || python3 -m venv $(VENV)
@@ -17,9 +17,13 @@ $(STAMP): pyproject.toml Makefile
 
 setup: $(STAMP)
 
-# Release build of the extension plus the runtime and test dependencies.
+# Release build of the extension with its runtime dependencies.
 build: $(STAMP)
-	$(VENV)/bin/maturin develop --release -q --extras test
+	$(VENV)/bin/maturin develop --release -q
+
+# The same plus the test and training dependencies (pin, PyTorch, onnxruntime).
+build-test: $(STAMP)
+	$(VENV)/bin/maturin develop --release -q --extras test,train
 
 demo: build
 	$(VENV)/bin/nop demo
@@ -28,7 +32,7 @@ test-rust:
 	cargo test --workspace
 	cargo test --benches -p nop-core
 
-test-python: build
+test-python: build-test
 	$(PY) -m pytest -q
 
 test: test-rust test-python

@@ -16,6 +16,7 @@ from __future__ import annotations
 from nop._core import Robot, Sampling, __version__
 from nop.config import Config
 from nop.dataset import Dataset, rollouts
+from nop.operators import OnnxOperator, load_operator
 from nop.simulation import SimResult, simulate
 from nop.errors import (
     ConfigError,
@@ -35,6 +36,8 @@ __all__ = [
     "simulate",
     "Dataset",
     "rollouts",
+    "OnnxOperator",
+    "load_operator",
     "__version__",
     "NopError",
     "UrdfError",

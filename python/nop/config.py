@@ -87,6 +87,15 @@ class Config:
         """A copy with some fields changed (checked like `from_dict`)."""
         return Config.from_dict({**self.to_dict(), **changes})
 
+    def override(self, noise_std: "float | tuple[float, float] | None" = None, **fields: Any) -> "Config":
+        """`replace` for keyword arguments of the high-level API: fields given as None are
+        left alone; `noise_std` is σ for q and q̇ alike, or a pair (σ_q, σ_q̇)."""
+        changes = {k: v for k, v in fields.items() if v is not None}
+        if noise_std is not None:
+            sq, sv = (noise_std, noise_std) if not isinstance(noise_std, (tuple, list)) else tuple(noise_std)
+            changes.update(noise_std_q=float(sq), noise_std_v=float(sv))
+        return self.replace(**changes) if changes else self
+
     def validate(self, robot: "_core.Robot | None" = None) -> "Config":
         """Check every field in the Rust core; raises `ConfigError` naming the field."""
         robot = robot or _core.Robot.xarm6()
@@ -180,6 +189,9 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
+        umask = os.umask(0)
+        os.umask(umask)
+        os.fchmod(fd, 0o666 & ~umask)  # mkstemp's 0600 is for the temporary file only
         with os.fdopen(fd, "wb") as f:
             f.write(data)
             f.flush()

@@ -230,17 +230,12 @@ def rollouts(
     """
     robot = robot or _core.Robot.xarm6()
     config = config or default_data_config()
-    changes: dict[str, Any] = {}
-    if duration is not None:
-        changes["duration"] = float(duration)
-    if noise_std is not None:
-        changes.update(noise_std_q=float(noise_std), noise_std_v=float(noise_std))
-    if initial_state_range is not None:
-        changes["initial_state_range"] = float(initial_state_range)
-    if torque_noise_std is not None:
-        changes["torque_noise_std"] = float(torque_noise_std)
-    if changes:
-        config = config.replace(**changes)
+    config = config.override(
+        noise_std=noise_std,
+        duration=None if duration is None else float(duration),
+        initial_state_range=None if initial_state_range is None else float(initial_state_range),
+        torque_noise_std=None if torque_noise_std is None else float(torque_noise_std),
+    )
     if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
         raise _config_error("n", n, "a positive integer")
     if threads is not None and (isinstance(threads, bool) or not isinstance(threads, int) or threads < 1):

@@ -98,16 +98,7 @@ def simulate(
     """
     robot = robot or Robot.xarm6()
     config = config or Config()
-    changes: dict[str, Any] = {}
-    if noise_std is not None:
-        sq, sv = (noise_std, noise_std) if np.isscalar(noise_std) else tuple(noise_std)  # type: ignore[misc]
-        changes.update(noise_std_q=float(sq), noise_std_v=float(sv))
-    if duration is not None:
-        changes["duration"] = float(duration)
-    if delay is not None:
-        changes["delay"] = float(delay)
-    if changes:
-        config = config.replace(**changes)
+    config = config.override(noise_std=noise_std, duration=None if duration is None else float(duration), delay=None if delay is None else float(delay))
     sampling = sampling if sampling is not None else Sampling.bounded(0.02, 0.1)
     if predictor not in PREDICTORS:
         from nop.errors import ConfigError

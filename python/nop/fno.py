@@ -1,0 +1,272 @@
+"""ONNX-exportable Fourier Neural Operators for the two predictor cases (PyTorch).
+
+Importing this module imports torch; the rest of nop never does.
+
+The spectral layer works on a fixed 1-D grid of G points with K retained
+modes and computes the truncated real DFT with precomputed cos/sin bases, so
+every product is a plain MatMul (exports to ONNX; no complex tensors, no FFT):
+
+    X̂ = F x           F = [cos(2πkn/G); −sin(2πkn/G)]     (2K × G)
+    Ŷ_k = X̂_k W_k      W_k: the complex mode mixing of mode k as one real
+                       (2W × 2W) block [[Re, Im], [−Im, Re]]
+    y = F⁺ Ŷ           F⁺ = (1/G)[c_k cos(2πkn/G), −c_k sin(2πkn/G)], c_0 = 1, c_k = 2
+
+which equals ``irfft(rfft(x)[:K] · W, n=G)`` (tested against torch.fft).
+
+Operators (sizes are parameters; defaults follow the paper):
+
+* `PredictorFNO` (Case 2, P̂): measurement X(T_i) (2nv) and input history
+  (N × nv) → P_i(0) (2nv). Grid channels: the measurement tiled over the grid,
+  the torques, the grid coordinate. FNO blocks, then softmax-attention pooling
+  over the grid and an MLP head.
+* `TrajectoryFNO` (Case 1, M̂): the same inputs plus the reference over the
+  horizon ((H+1) × 3nv, resampled onto the grid as extra channels) → Z over
+  [T_i, T_i + h] ((H+1) × 2nv). The latent grid is interpolated G → H+1 points
+  (a fixed matrix) and an MLP head maps each point to the state.
+
+Both predict the change from the measurement (the output is measurement +
+network), with every input and output normalised inside the module by
+statistics fitted on the training data: the module maps raw physical inputs
+to physical states, and so does its ONNX export.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import torch
+from torch import nn
+
+
+def dft_bases(grid: int, modes: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """Forward (2K × G) and inverse (G × 2K) real-DFT bases for K modes on G points."""
+    if not 1 <= modes <= grid // 2 + 1:
+        raise ValueError(f"modes = {modes}: expected 1 ≤ modes ≤ grid // 2 + 1 = {grid // 2 + 1}")
+    n = torch.arange(grid, dtype=torch.float64)
+    k = torch.arange(modes, dtype=torch.float64)
+    angle = 2 * math.pi * k[:, None] * n[None, :] / grid  # (K, G)
+    forward = torch.cat([torch.cos(angle), -torch.sin(angle)], dim=0)  # (2K, G)
+    weight = torch.full((modes,), 2.0, dtype=torch.float64)
+    weight[0] = 1.0
+    if grid % 2 == 0 and modes == grid // 2 + 1:
+        weight[-1] = 1.0  # the Nyquist mode appears once
+    inverse = torch.cat([weight[None, :] * torch.cos(angle.T), -weight[None, :] * torch.sin(angle.T)], dim=1) / grid  # (G, 2K)
+    return forward.float(), inverse.float()
+
+
+class SpectralConv1d(nn.Module):
+    """Truncated-DFT spectral convolution on a fixed grid, channels last: (B, G, W) → (B, G, W)."""
+
+    def __init__(self, width: int, modes: int, grid: int) -> None:
+        super().__init__()
+        self.width, self.modes, self.grid = width, modes, grid
+        fwd, inv = dft_bases(grid, modes)
+        self.register_buffer("forward_basis", fwd, persistent=False)
+        self.register_buffer("inverse_basis", inv, persistent=False)
+        scale = 1.0 / (width * width)
+        self.weight_real = nn.Parameter(scale * torch.rand(modes, width, width))
+        self.weight_imag = nn.Parameter(scale * torch.rand(modes, width, width))
+
+    def block_weight(self) -> torch.Tensor:
+        """(K, 2W, 2W): [a, b] @ [[Re, Im], [−Im, Re]] = [a·Re − b·Im, a·Im + b·Re]."""
+        top = torch.cat([self.weight_real, self.weight_imag], dim=2)
+        bottom = torch.cat([-self.weight_imag, self.weight_real], dim=2)
+        return torch.cat([top, bottom], dim=1)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        b, k, w = x.shape[0], self.modes, self.width
+        coeff = torch.matmul(self.forward_basis, x)  # (B, 2K, W)
+        coeff = coeff.reshape(b, 2, k, w).permute(2, 0, 1, 3).reshape(k, b, 2 * w)  # (K, B, [Re|Im]·W)
+        mixed = torch.matmul(coeff, self.block_weight())  # (K, B, 2W)
+        mixed = mixed.reshape(k, b, 2, w).permute(1, 2, 0, 3).reshape(b, 2 * k, w)
+        return torch.matmul(self.inverse_basis, mixed)  # (B, G, W)
+
+    def forward_fft(self, x: torch.Tensor) -> torch.Tensor:
+        """The same operator with torch.fft and complex weights (reference for tests)."""
+        xf = torch.fft.rfft(x.transpose(1, 2), dim=-1)[..., : self.modes]  # (B, W, K)
+        wc = torch.complex(self.weight_real, self.weight_imag)  # (K, Win, Wout)
+        yf = torch.einsum("bik,kio->bok", xf, wc)
+        return torch.fft.irfft(yf, n=self.grid, dim=-1).transpose(1, 2)
+
+
+class FNOBlock(nn.Module):
+    """act(spectral(x) + pointwise(x))."""
+
+    def __init__(self, width: int, modes: int, grid: int, activate: bool = True) -> None:
+        super().__init__()
+        self.spectral = SpectralConv1d(width, modes, grid)
+        self.pointwise = nn.Linear(width, width)
+        self.act = nn.GELU() if activate else nn.Identity()
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.act(self.spectral(x) + self.pointwise(x))
+
+
+class Normalizer(nn.Module):
+    """Per-channel affine normalisation with stored statistics (baked into exports)."""
+
+    def __init__(self, channels: int) -> None:
+        super().__init__()
+        self.register_buffer("mean", torch.zeros(channels))
+        self.register_buffer("std", torch.ones(channels))
+
+    def fit(self, data: torch.Tensor) -> None:
+        flat = data.reshape(-1, data.shape[-1]).double()
+        self.mean.copy_(flat.mean(0).float())
+        self.std.copy_(flat.std(0).clamp_min(1e-8).float())
+
+    def encode(self, x: torch.Tensor) -> torch.Tensor:
+        return (x - self.mean) / self.std
+
+    def decode(self, x: torch.Tensor) -> torch.Tensor:
+        return x * self.std + self.mean
+
+
+@dataclass
+class OperatorConfig:
+    """Sizes of an operator; recorded in its model card."""
+
+    case: int = 2
+    nv: int = 6
+    history: int = 200  # N, inputs in the delay line
+    grid: int = 200  # G, FNO grid points (the history is averaged down to G when smaller)
+    horizon_points: int = 51  # H + 1 (Case 1)
+    width: int = 64
+    layers: int = 4
+    modes: int = 16
+    projection: int = 128
+    head: int = 128
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def paper_config(case: int, **overrides: Any) -> OperatorConfig:
+    """The paper's sizes: P̂ width 64, 4 layers, 16 modes; M̂ width 128, 4 layers, 32 modes."""
+    base = OperatorConfig(case=2) if case == 2 else OperatorConfig(case=1, width=128, modes=32)
+    for key, value in overrides.items():
+        setattr(base, key, value)
+    return base
+
+
+class _Backbone(nn.Module):
+    def __init__(self, cfg: OperatorConfig, in_channels: int) -> None:
+        super().__init__()
+        if cfg.history % cfg.grid:
+            raise ValueError(f"grid = {cfg.grid} must divide the history length N = {cfg.history}")
+        self.cfg = cfg
+        self.register_buffer("coordinate", torch.linspace(0.0, 1.0, cfg.grid)[None, :, None], persistent=False)
+        self.lift = nn.Linear(in_channels + 1, cfg.width)
+        self.blocks = nn.ModuleList(FNOBlock(cfg.width, cfg.modes, cfg.grid, activate=i < cfg.layers - 1) for i in range(cfg.layers))
+        self.project = nn.Sequential(nn.Linear(cfg.width, cfg.projection), nn.GELU())
+
+    def pool_history(self, u: torch.Tensor) -> torch.Tensor:
+        """(B, N, nv) → (B, G, nv) by averaging consecutive inputs."""
+        n, g = self.cfg.history, self.cfg.grid
+        if g == n:
+            return u
+        return u.reshape(u.shape[0], g, n // g, u.shape[2]).mean(dim=2)
+
+    def forward(self, channels: torch.Tensor) -> torch.Tensor:
+        b = channels.shape[0]
+        coord = self.coordinate.expand(b, -1, -1)
+        h = self.lift(torch.cat([channels, coord], dim=2))
+        for block in self.blocks:
+            h = block(h)
+        return self.project(h)  # (B, G, P)
+
+
+def _interpolation_matrix(src: int, dst: int) -> torch.Tensor:
+    """(dst × src) linear interpolation between uniform grids with the same end points."""
+    pos = torch.linspace(0, src - 1, dst, dtype=torch.float64)
+    lo = pos.floor().long().clamp(max=src - 2) if src > 1 else torch.zeros(dst, dtype=torch.long)
+    frac = pos - lo
+    m = torch.zeros(dst, src, dtype=torch.float64)
+    if src == 1:
+        m[:, 0] = 1
+        return m.float()
+    m[torch.arange(dst), lo] = 1 - frac
+    m[torch.arange(dst), lo + 1] += frac
+    return m.float()
+
+
+class PredictorFNO(nn.Module):
+    """Case 2, P̂: (measurement (B, 2nv), input_history (B, N, nv)) → P(0) (B, 2nv)."""
+
+    def __init__(self, cfg: OperatorConfig) -> None:
+        super().__init__()
+        self.cfg = cfg
+        nv = cfg.nv
+        self.norm_x = Normalizer(2 * nv)
+        self.norm_u = Normalizer(nv)
+        self.norm_out = Normalizer(2 * nv)  # of the change P(0) − measurement
+        self.backbone = _Backbone(cfg, 3 * nv)
+        self.attention = nn.Linear(cfg.projection, 1)
+        self.head = nn.Sequential(nn.Linear(cfg.projection, cfg.head), nn.GELU(), nn.Linear(cfg.head, 2 * nv))
+
+    def fit_normalization(self, measurement: torch.Tensor, history: torch.Tensor, prediction: torch.Tensor) -> None:
+        self.norm_x.fit(measurement)
+        self.norm_u.fit(history)
+        self.norm_out.fit(prediction - measurement)
+
+    def forward_normalized(self, measurement: torch.Tensor, history: torch.Tensor) -> torch.Tensor:
+        """The network's output in normalised units (what the loss sees)."""
+        g = self.cfg.grid
+        xn = self.norm_x.encode(measurement)
+        un = self.norm_u.encode(self.backbone.pool_history(history))
+        channels = torch.cat([xn[:, None, :].expand(-1, g, -1), un], dim=2)
+        h = self.backbone(channels)
+        weights = torch.softmax(self.attention(h), dim=1)  # (B, G, 1)
+        pooled = (weights * h).sum(dim=1)
+        return self.head(pooled)
+
+    def forward(self, measurement: torch.Tensor, history: torch.Tensor) -> torch.Tensor:
+        return measurement + self.norm_out.decode(self.forward_normalized(measurement, history))
+
+
+class TrajectoryFNO(nn.Module):
+    """Case 1, M̂: (measurement (B, 2nv), input_history (B, N, nv), reference (B, H+1, 3nv))
+    → Z over the horizon (B, H+1, 2nv)."""
+
+    def __init__(self, cfg: OperatorConfig) -> None:
+        super().__init__()
+        self.cfg = cfg
+        nv = cfg.nv
+        self.norm_x = Normalizer(2 * nv)
+        self.norm_u = Normalizer(nv)
+        self.norm_r = Normalizer(3 * nv)
+        self.norm_out = Normalizer(2 * nv)  # of Z_s − measurement
+        self.backbone = _Backbone(cfg, 6 * nv)
+        self.register_buffer("to_grid", _interpolation_matrix(cfg.horizon_points, cfg.grid), persistent=False)
+        self.register_buffer("to_horizon", _interpolation_matrix(cfg.grid, cfg.horizon_points), persistent=False)
+        self.head = nn.Sequential(nn.Linear(cfg.projection, cfg.head), nn.GELU(), nn.Linear(cfg.head, 2 * nv))
+
+    def fit_normalization(self, measurement, history, reference, horizon) -> None:
+        self.norm_x.fit(measurement)
+        self.norm_u.fit(history)
+        self.norm_r.fit(reference)
+        self.norm_out.fit(horizon - measurement[:, None, :])
+
+    def forward_normalized(self, measurement, history, reference) -> torch.Tensor:
+        g = self.cfg.grid
+        xn = self.norm_x.encode(measurement)
+        un = self.norm_u.encode(self.backbone.pool_history(history))
+        rn = torch.matmul(self.to_grid, self.norm_r.encode(reference))  # (B, G, 3nv)
+        channels = torch.cat([xn[:, None, :].expand(-1, g, -1), un, rn], dim=2)
+        h = self.backbone(channels)  # (B, G, P)
+        h = torch.matmul(self.to_horizon, h)  # (B, H+1, P)
+        return self.head(h)
+
+    def forward(self, measurement, history, reference) -> torch.Tensor:
+        return measurement[:, None, :] + self.norm_out.decode(self.forward_normalized(measurement, history, reference))
+
+
+def build(cfg: OperatorConfig) -> nn.Module:
+    if cfg.case == 2:
+        return PredictorFNO(cfg)
+    if cfg.case == 1:
+        return TrajectoryFNO(cfg)
+    raise ValueError(f"case = {cfg.case}: expected 1 or 2")

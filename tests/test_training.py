@@ -1,0 +1,105 @@
+"""training/train_fno.py end to end on tiny data: train, resume, export, card, parity."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+ort = pytest.importorskip("onnxruntime")
+
+import nop  # noqa: E402
+from nop.export import check_card, load_card  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+TINY = ["--width", "8", "--layers", "2", "--modes", "4", "--grid", "50", "--test-n", "100", "--quiet", "--threads", "1"]
+
+
+def _train_module():
+    spec = importlib.util.spec_from_file_location("train_fno", ROOT / "training" / "train_fno.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.fixture(scope="module")
+def data(tmp_path_factory) -> Path:
+    path = tmp_path_factory.mktemp("data") / "tiny.npz"
+    nop.rollouts(n=300, duration=1.0, seed=0, progress=False).save(path)
+    return path
+
+
+@pytest.mark.parametrize("case", [1, 2])
+def test_train_export_and_parity(case, data, tmp_path):
+    train = _train_module()
+    assert train.main(["--case", str(case), "--data", str(data), "--out", str(tmp_path), "--epochs", "3", *TINY]) == 0
+    onnx_path = tmp_path / f"xarm6_case{case}.onnx"
+    card = load_card(onnx_path)
+    assert card["case"] == case and card["delay"] == 0.2 and card["dt"] == 0.001
+    assert card["training"]["epochs_run"] == 3 and card["dataset"]["n"] == 300
+    assert set(card["metrics"]) == {"validation", "test"} and card["metrics"]["test"]["seed"] == 1000
+    assert card["hardware"]["cpu"] and card["provenance"]["nop_version"] == nop.__version__
+    # The exported graph equals the trained PyTorch module on real inputs.
+    ckpt = torch.load(tmp_path / f"xarm6_case{case}.ckpt", weights_only=False)
+    from nop import fno
+
+    model = fno.build(fno.OperatorConfig(**ckpt["operator"]))
+    model.load_state_dict(ckpt["best_state"])
+    model.eval()
+    ds = nop.Dataset.load(data)
+    inputs = [ds.measurement[:64], ds.input_history[:64]] + ([ds.reference[:64]] if case == 1 else [])
+    with torch.no_grad():
+        ref = model(*[torch.as_tensor(a, dtype=torch.float32) for a in inputs]).numpy()
+    op = nop.load_operator(onnx_path)
+    np.testing.assert_allclose(op(*inputs), ref, rtol=1e-5, atol=1e-5)
+    # Random inputs too, and one sample without a batch axis.
+    rng = np.random.default_rng(0)
+    rand = [(rng.normal(size=a.shape) * a.std()).astype(np.float32) for a in inputs]
+    with torch.no_grad():
+        ref = model(*[torch.as_tensor(a) for a in rand]).numpy()
+    np.testing.assert_allclose(op(*rand), ref, rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(op(*[a[0] for a in rand]), ref[0], rtol=1e-5, atol=1e-5)
+
+
+def test_resume_continues_from_the_checkpoint(data, tmp_path):
+    train = _train_module()
+    args = ["--case", "2", "--data", str(data), "--out", str(tmp_path), *TINY, "--no-export"]
+    assert train.main([*args, "--epochs", "2"]) == 0
+    first = torch.load(tmp_path / "xarm6_case2.ckpt", weights_only=False)
+    assert train.main([*args, "--epochs", "4", "--resume"]) == 0
+    second = torch.load(tmp_path / "xarm6_case2.ckpt", weights_only=False)
+    assert [h["epoch"] for h in second["history"]] == [0, 1, 2, 3]
+    assert second["history"][:2] == first["history"]
+
+
+def test_mismatched_cards_are_refused(data, tmp_path):
+    train = _train_module()
+    train.main(["--case", "2", "--data", str(data), "--out", str(tmp_path), "--epochs", "1", *TINY])
+    path = tmp_path / "xarm6_case2.onnx"
+    op = nop.load_operator(path)
+    op.check()  # the default simulation: fine
+    with pytest.raises(nop.ConfigError, match="delay"):
+        op.check(config=nop.Config(delay=0.1))
+    with pytest.raises(nop.ConfigError, match="dt"):
+        op.check(config=nop.Config(dt=0.002, delay=0.2))
+    with pytest.raises(nop.ConfigError, match="case"):
+        check_card(op.card, case=1, robot_name="xarm6", nv=6, dt=0.001, delay=0.2)
+    with pytest.raises(nop.ConfigError, match="robot"):
+        check_card(op.card, case=2, robot_name="ur5", nv=6, dt=0.001, delay=0.2)
+    with pytest.raises(nop.ConfigError, match="nv"):
+        check_card(op.card, case=2, robot_name="xarm6", nv=7, dt=0.001, delay=0.2)
+    with pytest.raises(nop.ShapeError, match="input_history"):
+        op(np.zeros(12), np.zeros((100, 6)))
+    # A card that does not describe the file, a missing card, a broken model.
+    card = json.loads(path.with_suffix(".json").read_text())
+    card["onnx_sha256"] = "0" * 64
+    path.with_suffix(".json").write_text(json.dumps(card))
+    with pytest.raises(nop.NopIOError, match="sha256"):
+        nop.load_operator(path)
+    path.with_suffix(".json").unlink()
+    with pytest.raises(nop.NopIOError, match="no model card"):
+        nop.load_operator(path)

@@ -1,0 +1,269 @@
+#!/usr/bin/env python
+"""Train the Case 1 (M̂) or Case 2 (P̂) Fourier Neural Operator and export it to ONNX.
+
+    python training/train_fno.py --case 2 --out models/           # generates its data with nop.rollouts
+    python training/train_fno.py --case 1 --data data/xarm6.npz --out models/
+
+Seeded (torch, numpy, split); per-channel normalisation fitted on the training
+split and baked into the export; Adam with a warm-up + cosine schedule;
+early stopping on validation; a progress line per epoch; checkpoints every
+epoch that `--resume` continues from; CPU by default, a GPU when present.
+
+Reports on the held-out split and on a fresh test set from another seed:
+MSE on z-scored labels (the paper's figure), relative L2 error and max error in
+physical units; writes `<name>.onnx` and its model card `<name>.json`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import platform
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+import nop
+from nop import fno
+from nop.config import atomic_write_bytes
+from nop.export import export_onnx, io_shapes, write_card
+from nop.machine import provenance
+
+
+def parse(argv: list[str] | None = None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--case", type=int, choices=(1, 2), required=True, help="1: trajectory operator M̂; 2: predictor operator P̂")
+    p.add_argument("--data", default=None, help="a nop dataset (.npz); default: generate --n pairs with nop.rollouts")
+    p.add_argument("--n", type=int, default=20000, help="pairs to generate when --data is not given (default 20000)")
+    p.add_argument("--data-seed", type=int, default=0, help="seed of the generated training data")
+    p.add_argument("--test-n", type=int, default=2000, help="pairs in the fresh test set (another seed); 0 to skip")
+    p.add_argument("--test-seed", type=int, default=1000)
+    p.add_argument("--out", default="models", help="output folder")
+    p.add_argument("--name", default=None, help="file stem (default xarm6_case<case>)")
+    p.add_argument("--epochs", type=int, default=500)
+    p.add_argument("--max-minutes", type=float, default=None, help="stop after this much training time")
+    p.add_argument("--batch-size", type=int, default=None, help="default 256 (case 2) / 128 (case 1), as the paper")
+    p.add_argument("--lr", type=float, default=5e-4, help="peak learning rate (the paper: 5e-4)")
+    p.add_argument("--warmup", type=int, default=5, help="warm-up epochs")
+    p.add_argument("--patience", type=int, default=60, help="early stopping: epochs without validation improvement")
+    p.add_argument("--weight-decay", type=float, default=0.0)
+    p.add_argument("--val-fraction", type=float, default=0.2)
+    p.add_argument("--seed", type=int, default=0, help="torch/numpy/split seed")
+    p.add_argument("--width", type=int, default=None)
+    p.add_argument("--layers", type=int, default=None)
+    p.add_argument("--modes", type=int, default=None)
+    p.add_argument("--grid", type=int, default=None, help="FNO grid points (divides N; default N)")
+    p.add_argument("--device", default="auto", help="auto, cpu or cuda")
+    p.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: all cores)")
+    p.add_argument("--resume", action="store_true", help="continue from <out>/<name>.ckpt")
+    p.add_argument("--no-export", action="store_true")
+    p.add_argument("--quiet", action="store_true")
+    return p.parse_args(argv)
+
+
+def tensors(ds: nop.Dataset, case: int) -> tuple[list[torch.Tensor], torch.Tensor]:
+    f = lambda a: torch.as_tensor(np.ascontiguousarray(a), dtype=torch.float32)  # noqa: E731
+    inputs = [f(ds.measurement), f(ds.input_history)]
+    if case == 1:
+        inputs.append(f(ds.reference))
+        return inputs, f(ds.horizon)
+    return inputs, f(ds.prediction)
+
+
+@torch.no_grad()
+def evaluate(model, inputs, target, label_std, batch: int, device) -> dict[str, float]:
+    """MSE on labels z-scored with the training labels' statistics (the paper's figure),
+    relative L2 error, max abs error in physical units; and the loss the optimiser sees."""
+    model.eval()
+    se = 0.0
+    worst = 0.0
+    l2_err = l2_ref = 0.0
+    count = 0
+    for start in range(0, target.shape[0], batch):
+        xs = [t[start : start + batch].to(device) for t in inputs]
+        y = target[start : start + batch].to(device)
+        pred = model(*xs)
+        err = pred - y
+        se += float(((err / label_std) ** 2).sum())
+        worst = max(worst, float(err.abs().max()))
+        l2_err += float((err**2).sum())
+        l2_ref += float((y**2).sum())
+        count += err.numel()
+    return {"zscored_mse": se / count, "relative_l2": math.sqrt(l2_err / l2_ref), "max_abs_error": worst}
+
+
+def loss_fn(model, xs, y, case: int) -> torch.Tensor:
+    """MSE of the network's normalised output against the normalised change from the measurement."""
+    out = model.forward_normalized(*xs)
+    base = xs[0] if case == 2 else xs[0][:, None, :]
+    return torch.mean((out - model.norm_out.encode(y - base)) ** 2)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse(argv)
+    say = (lambda *a: None) if args.quiet else (lambda *a: print(*a, flush=True))
+    torch.manual_seed(args.seed)
+    np.random.seed(args.seed)
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    device = torch.device("cuda" if args.device == "auto" and torch.cuda.is_available() else ("cpu" if args.device == "auto" else args.device))
+    name = args.name or f"xarm6_case{args.case}"
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+
+    # --- data -------------------------------------------------------------
+    t0 = time.perf_counter()
+    if args.data:
+        ds = nop.Dataset.load(args.data)
+        data_source = {"path": str(args.data)}
+    else:
+        ds = nop.rollouts(n=args.n, seed=args.data_seed, progress=not args.quiet)
+        data_source = {"generated": True, "n": args.n, "seed": args.data_seed}
+    data_seconds = time.perf_counter() - t0
+    cfg_sim = ds.config
+    nv, history, points = ds.nv, ds.input_history.shape[1], ds.horizon.shape[1]
+    say(f"data: {ds!r} ({data_seconds:.1f} s)")
+    inputs, target = tensors(ds, args.case)
+    gen = torch.Generator().manual_seed(args.seed)
+    perm = torch.randperm(target.shape[0], generator=gen)
+    n_val = max(1, int(round(args.val_fraction * target.shape[0])))
+    val_idx, train_idx = perm[:n_val], perm[n_val:]
+    tr_in, tr_y = [t[train_idx] for t in inputs], target[train_idx]
+    va_in, va_y = [t[val_idx] for t in inputs], target[val_idx]
+
+    # --- model ------------------------------------------------------------
+    overrides = {k: getattr(args, k) for k in ("width", "layers", "modes", "grid") if getattr(args, k) is not None}
+    ocfg = fno.paper_config(args.case, nv=nv, history=history, horizon_points=points, **overrides)
+    if "grid" not in overrides:
+        ocfg.grid = history
+    model = fno.build(ocfg)
+    model.fit_normalization(*tr_in, tr_y)
+    label_std = tr_y.reshape(-1, tr_y.shape[-1]).std(0).clamp_min(1e-8).to(device)
+    model.to(device)
+    batch = args.batch_size or (256 if args.case == 2 else 128)
+    opt = torch.optim.Adam(model.parameters(), lr=args.lr, weight_decay=args.weight_decay)
+    steps_per_epoch = math.ceil(tr_y.shape[0] / batch)
+
+    def lr_at(epoch: int, seconds: float) -> float:
+        """Linear warm-up, then cosine to zero over the epochs or the time budget, whichever ends first."""
+        if epoch < args.warmup:
+            return args.lr * (epoch + 1) / (args.warmup + 1)
+        progress = (epoch - args.warmup) / max(1, args.epochs - args.warmup)
+        if args.max_minutes:
+            progress = max(progress, seconds / (args.max_minutes * 60))
+        return args.lr * 0.5 * (1 + math.cos(math.pi * min(1.0, progress)))
+
+    ckpt_path = out / f"{name}.ckpt"
+    start_epoch, best, best_state, history_log, train_seconds = 0, float("inf"), None, [], 0.0
+    if args.resume:
+        if not ckpt_path.exists():
+            raise SystemExit(f"--resume: no checkpoint at {ckpt_path}")
+        ck = torch.load(ckpt_path, map_location=device, weights_only=False)
+        model.load_state_dict(ck["model"])
+        opt.load_state_dict(ck["optimizer"])
+        start_epoch, best, best_state = ck["epoch"] + 1, ck["best"], ck["best_state"]
+        history_log, train_seconds = ck["history"], ck["train_seconds"]
+        torch.set_rng_state(ck["torch_rng"])
+        say(f"resumed from {ckpt_path} at epoch {start_epoch}")
+    n_params = sum(p.numel() for p in model.parameters())
+    say(f"case {args.case}: {type(model).__name__} {ocfg.to_dict()} — {n_params:,} parameters, batch {batch}, device {device}")
+
+    # --- training -----------------------------------------------------------
+    since_best = 0 if not history_log else len(history_log) - 1 - int(np.argmin([h["val"] for h in history_log]))
+    stop_reason = "epochs"
+    for epoch in range(start_epoch, args.epochs):
+        e0 = time.perf_counter()
+        model.train()
+        lr = lr_at(epoch, train_seconds)
+        for group in opt.param_groups:
+            group["lr"] = lr
+        order = torch.randperm(tr_y.shape[0], generator=gen)
+        total = 0.0
+        for i in range(steps_per_epoch):
+            idx = order[i * batch : (i + 1) * batch]
+            xs = [t[idx].to(device) for t in tr_in]
+            loss = loss_fn(model, xs, tr_y[idx].to(device), args.case)
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+            total += float(loss.detach()) * idx.numel()
+        model.eval()
+        with torch.no_grad():
+            val = sum(float(loss_fn(model, [t[s : s + 1024].to(device) for t in va_in], va_y[s : s + 1024].to(device), args.case)) * va_y[s : s + 1024].shape[0] for s in range(0, va_y.shape[0], 1024)) / va_y.shape[0]
+        train_seconds += time.perf_counter() - e0
+        history_log.append({"epoch": epoch, "train": total / tr_y.shape[0], "val": val, "lr": lr, "seconds": train_seconds})
+        if val < best:
+            best, since_best = val, 0
+            best_state = {k: v.detach().cpu().clone() for k, v in model.state_dict().items()}
+        else:
+            since_best += 1
+        per_epoch = train_seconds / (epoch + 1)
+        remaining = args.epochs - epoch - 1
+        if args.max_minutes:
+            remaining = min(remaining, max(0, int((args.max_minutes * 60 - train_seconds) / max(per_epoch, 1e-9))))
+        say(f"epoch {epoch + 1:4d}/{args.epochs}  train {total / tr_y.shape[0]:.3e}  val {val:.3e}  best {best:.3e}  lr {lr:.2e}  {train_seconds / 60:5.1f} min  ETA {remaining * per_epoch / 60:5.1f} min")
+        ck = {"model": model.state_dict(), "optimizer": opt.state_dict(), "epoch": epoch, "best": best, "best_state": best_state,
+              "history": history_log, "train_seconds": train_seconds, "torch_rng": torch.get_rng_state(), "args": vars(args), "operator": ocfg.to_dict()}
+        import io
+
+        buf = io.BytesIO()
+        torch.save(ck, buf)
+        atomic_write_bytes(ckpt_path, buf.getvalue())
+        if since_best >= args.patience:
+            stop_reason = f"early stopping: no validation improvement in {args.patience} epochs"
+            break
+        if args.max_minutes and train_seconds >= args.max_minutes * 60:
+            stop_reason = f"time budget of {args.max_minutes} min reached"
+            break
+    say(f"stopped: {stop_reason}")
+    model.load_state_dict(best_state)
+    model.eval()
+
+    # --- evaluation ----------------------------------------------------------
+    metrics = {"validation": evaluate(model, va_in, va_y, label_std, 1024, device)}
+    if args.test_n > 0:
+        test = nop.rollouts(n=args.test_n, seed=args.test_seed, config=cfg_sim, progress=False)
+        te_in, te_y = tensors(test, args.case)
+        metrics["test"] = evaluate(model, te_in, te_y, label_std, 1024, device)
+        metrics["test"]["n"] = args.test_n
+        metrics["test"]["seed"] = args.test_seed
+    say(json.dumps(metrics, indent=2))
+
+    # --- export -------------------------------------------------------------
+    if args.no_export:
+        return 0
+    model.cpu()
+    onnx_path = export_onnx(model, out / f"{name}.onnx")
+    card = {
+        "name": name,
+        "case": args.case,
+        "operator": "M̂ (trajectory over the horizon)" if args.case == 1 else "P̂ (predictor P(0))",
+        "robot": ds.metadata["robot"],
+        "dt": cfg_sim.dt,
+        "delay": cfg_sim.delay,
+        "delay_steps": history,
+        "horizon": (points - 1) * cfg_sim.dt,
+        "horizon_points": points,
+        "architecture": {"class": type(model).__name__, **ocfg.to_dict(), "parameters": n_params},
+        "io": io_shapes(args.case, nv, history, points),
+        "dataset": {"source": data_source, "n": len(ds), "config": ds.metadata["config"], "options": ds.metadata["options"], "seed": ds.metadata["seed"], "nop_version": ds.metadata.get("nop_version"), "git_commit": ds.metadata.get("git_commit")},
+        "training": {"recipe": {k: v for k, v in vars(args).items() if k not in ("quiet",)}, "batch_size": batch, "optimizer": "Adam", "schedule": f"linear warm-up {args.warmup} epochs, cosine to 0 over {args.epochs} epochs or {args.max_minutes} min, whichever ends first", "loss": "MSE of the normalised change from the measurement",
+                      "epochs_run": len(history_log), "stop_reason": stop_reason, "best_validation_loss": best, "train_seconds": train_seconds, "data_seconds": data_seconds, "device": str(device), "torch": torch.__version__, "threads": torch.get_num_threads()},
+        "metrics": metrics,
+        "metric_note": "zscored_mse: mean over samples and channels of ((prediction − label) / σ_label)², σ_label per channel on the training split (the paper's 'validation error'); relative_l2: ‖prediction − label‖ / ‖label‖; max_abs_error in rad or rad/s.",
+        "hardware": {"cpu": provenance()["cpu"], "cpu_count": os.cpu_count(), "platform": platform.platform(), "gpu": torch.cuda.get_device_name(0) if device.type == "cuda" else None},
+        "provenance": provenance(),
+        "history": history_log,
+    }
+    write_card(onnx_path, card)
+    say(f"wrote {onnx_path} and {onnx_path.with_suffix('.json')}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
