@@ -13,17 +13,20 @@ Every error nop raises derives from :class:`nop.NopError`.
 
 from __future__ import annotations
 
-from nop._core import Robot, Sampling, __version__
+from nop._core import Operator, Robot, Sampling, __version__
 from nop.config import Config
 from nop.dataset import Dataset, rollouts
 from nop.operators import OnnxOperator, load_operator
+from nop.runtime import operator, runtime_info
 from nop.simulation import SimResult, simulate
 from nop.errors import (
     ConfigError,
     DivergenceError,
     InputError,
     NopError,
+    ModelError,
     NopIOError,
+    RuntimeLibraryError,
     ShapeError,
     UrdfError,
 )
@@ -38,6 +41,9 @@ __all__ = [
     "rollouts",
     "OnnxOperator",
     "load_operator",
+    "Operator",
+    "operator",
+    "runtime_info",
     "__version__",
     "NopError",
     "UrdfError",
@@ -46,4 +52,6 @@ __all__ = [
     "ConfigError",
     "DivergenceError",
     "NopIOError",
+    "RuntimeLibraryError",
+    "ModelError",
 ]

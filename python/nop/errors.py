@@ -41,6 +41,21 @@ class NopIOError(NopError, OSError):
     """A file that cannot be read or written. Attributes: ``path``, ``detail``."""
 
 
+class RuntimeLibraryError(NopError, ImportError):
+    """The ONNX Runtime library is missing, cannot be loaded or is too old.
+
+    Attributes: ``library`` (the path tried), ``detail``. Fix: ``pip install
+    onnxruntime`` or set ``ORT_DYLIB_PATH`` to ``libonnxruntime.so.*``.
+    """
+
+
+class ModelError(NopError, ValueError):
+    """A neural operator file (.onnx or its model card) that cannot be used.
+
+    Attributes: ``path``, ``detail``.
+    """
+
+
 __all__ = [
     "NopError",
     "UrdfError",
@@ -49,4 +64,6 @@ __all__ = [
     "ConfigError",
     "DivergenceError",
     "NopIOError",
+    "RuntimeLibraryError",
+    "ModelError",
 ]

@@ -69,18 +69,21 @@ class SpectralConv1d(nn.Module):
         self.weight_real = nn.Parameter(scale * torch.rand(modes, width, width))
         self.weight_imag = nn.Parameter(scale * torch.rand(modes, width, width))
 
-    def block_weight(self) -> torch.Tensor:
-        """(K, 2W, 2W): [a, b] @ [[Re, Im], [−Im, Re]] = [a·Re − b·Im, a·Im + b·Re]."""
-        top = torch.cat([self.weight_real, self.weight_imag], dim=2)
-        bottom = torch.cat([-self.weight_imag, self.weight_real], dim=2)
-        return torch.cat([top, bottom], dim=1)
+    def stacked_weight(self) -> torch.Tensor:
+        """(K, W, 2W): [Re | Im], each complex weight stored once."""
+        return torch.cat([self.weight_real, self.weight_imag], dim=2)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         b, k, w = x.shape[0], self.modes, self.width
-        coeff = torch.matmul(self.forward_basis, x)  # (B, 2K, W)
-        coeff = coeff.reshape(b, 2, k, w).permute(2, 0, 1, 3).reshape(k, b, 2 * w)  # (K, B, [Re|Im]·W)
-        mixed = torch.matmul(coeff, self.block_weight())  # (K, B, 2W)
-        mixed = mixed.reshape(k, b, 2, w).permute(1, 2, 0, 3).reshape(b, 2 * k, w)
+        coeff = torch.matmul(self.forward_basis, x)  # (B, 2K, W): rows [Re modes; Im modes]
+        # Per mode, the real rows a and imaginary rows b of all samples, (K, 2B, W).
+        rows = coeff.reshape(b, 2, k, w).permute(2, 1, 0, 3).reshape(k, 2 * b, w)
+        # One product against [Re | Im]: at batch 1 the weights dominate the
+        # memory traffic, so each is read once.
+        y = torch.matmul(rows, self.stacked_weight()).reshape(k, 2, b, 2, w)  # (K, a|b, B, ·Re|·Im, W)
+        real = y[:, 0, :, 0] - y[:, 1, :, 1]  # a·Re − b·Im
+        imag = y[:, 0, :, 1] + y[:, 1, :, 0]  # a·Im + b·Re
+        mixed = torch.stack([real, imag], dim=1).permute(2, 1, 0, 3).reshape(b, 2 * k, w)  # (B, 2K, W)
         return torch.matmul(self.inverse_basis, mixed)  # (B, G, W)
 
     def forward_fft(self, x: torch.Tensor) -> torch.Tensor:

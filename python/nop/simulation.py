@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 from dataclasses import dataclass, field
 from typing import Any, Sequence
 
@@ -14,7 +15,8 @@ from nop.config import Config
 Sampling = _core.Sampling
 Robot = _core.Robot
 
-PREDICTORS = ("none", "numerical", "picard")
+PREDICTORS = ("none", "numerical", "picard", "case1", "case2")
+NEURAL = {"case1": 1, "case2": 2}
 
 
 @dataclass
@@ -77,6 +79,8 @@ def simulate(
     seed: int = 0,
     reference: tuple[np.ndarray, ...] | np.ndarray | None = None,
     delay: float | None = None,
+    model: str | os.PathLike[str] | None = None,
+    threads: int = 1,
 ) -> SimResult:
     """Simulate the delayed closed loop (paper §II; SPEC §1).
 
@@ -84,9 +88,13 @@ def simulate(
         robot: the plant; default the bundled xArm6.
         config: parameters (`nop.Config`); default the paper's experiment.
         predictor: "numerical" (RK4 over the delay line, exact for exact
-            measurements), "picard" (the paper's trapezoid Picard baseline) or
-            "none" (no compensation).
-        sampling: measurement schedule; default `Sampling.bounded(0.02, 0.1)`.
+            measurements), "picard" (the paper's trapezoid Picard baseline),
+            "case2" (the neural P̂ at each sample, then the numerical flow),
+            "case1" (the neural M̂: the predicted trajectory over the horizon h,
+            read between samples; the RK4 flow from its end when a sample is
+            late or lost) or "none" (no compensation).
+        sampling: measurement schedule; default `Sampling.bounded(0.02, 0.1)`,
+            for "case1" `Sampling.uniform(h)` with h from the model card.
         noise_std: measurement noise σ on q and q̇ (one number, or a pair
             (σ_q, σ_q̇)); overrides the config.
         duration: simulated seconds; overrides the config.
@@ -95,24 +103,41 @@ def simulate(
             tuple (q_d, q̇_d, q̈_d); derivatives are taken numerically when
             missing. Rows must cover [0, duration + delay]; the last row is held.
         delay: input delay D in seconds; overrides the config.
+        model: the exported operator (.onnx with its card .json beside it) for
+            "case1"/"case2"; default the bundled xArm6 model. Its card must
+            match the robot, dt and D (else `ConfigError`).
+        threads: ONNX Runtime intra-op threads of the neural predictor.
+
+    The wall time of every predictor evaluation is in `predictor_seconds`.
     """
     robot = robot or Robot.xarm6()
     config = config or Config()
     config = config.override(noise_std=noise_std, duration=None if duration is None else float(duration), delay=None if delay is None else float(delay))
-    sampling = sampling if sampling is not None else Sampling.bounded(0.02, 0.1)
     if predictor not in PREDICTORS:
         from nop.errors import ConfigError
 
-        raise ConfigError(f"predictor = {predictor!r}: expected one of {', '.join(map(repr, PREDICTORS))}")
+        err = ConfigError(f"predictor = {predictor!r}: expected one of {', '.join(map(repr, PREDICTORS))}")
+        err.field, err.value, err.expected = "predictor", repr(predictor), ", ".join(PREDICTORS)
+        raise err
+    metadata: dict[str, Any] = {"nop_version": _core.__version__, "robot": robot.name}
+    onnx = library = None
+    if predictor in NEURAL:
+        from nop.export import bundled_model, load_card
+        from nop.runtime import library_path
+
+        onnx = str(model if model is not None else bundled_model(NEURAL[predictor]))
+        card = load_card(onnx)
+        if sampling is None and predictor == "case1":
+            sampling = Sampling.uniform(float(card["horizon"]))
+        library = library_path()
+        metadata["model"] = {"path": onnx, "name": card.get("name"), "onnx_sha256": card["onnx_sha256"], "threads": int(threads)}
+    sampling = sampling if sampling is not None else Sampling.bounded(0.02, 0.1)
+    metadata["sampling"] = json.loads(sampling.to_json())
     ref = _reference_arrays(reference, config.dt) if reference is not None else None
-    out = _core.simulate(robot, config.to_json(), predictor, sampling, int(seed), ref)
-    return SimResult(
-        config=config,
-        sampling=sampling,
-        seed=int(seed),
-        metadata={"nop_version": _core.__version__, "robot": robot.name, "sampling": json.loads(sampling.to_json())},
-        **out,
-    )
+    out = _core.simulate(robot, config.to_json(), predictor, sampling, int(seed), ref, onnx=onnx, threads=int(threads), library=library)
+    if library is not None:
+        metadata["onnxruntime"] = dict(_core.runtime_info(library))
+    return SimResult(config=config, sampling=sampling, seed=int(seed), metadata=metadata, **out)
 
 
 def _reference_arrays(reference: Any, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -52,6 +52,22 @@ pub enum NopError {
         /// The system's message.
         message: String,
     },
+    /// The ONNX Runtime shared library is missing, unloadable or too old.
+    #[error("ONNX Runtime library {library}: {message}")]
+    Runtime {
+        /// The library path tried (or where it was searched for).
+        library: String,
+        /// What went wrong and how to fix it.
+        message: String,
+    },
+    /// A neural operator file (ONNX model or model card) that cannot be used.
+    #[error("model error in {path}: {message}")]
+    Model {
+        /// The .onnx or .json file at fault.
+        path: String,
+        /// What is wrong with it.
+        message: String,
+    },
     /// The user interrupted a long computation (Ctrl-C).
     #[error("interrupted")]
     Interrupted,

@@ -8,6 +8,7 @@ pub mod data;
 pub mod dynamics;
 pub mod error;
 pub mod model;
+pub mod neural;
 pub mod robots;
 pub mod rollouts;
 pub mod sim;

@@ -37,6 +37,8 @@ pub fn to_py(py: Python<'_>, e: NopError) -> PyErr {
             raise(py, "DivergenceError", msg, &[("time", obj(py, time)), ("step", obj(py, step)), ("detail", obj(py, message))])
         }
         NopError::Io { path, message } => raise(py, "NopIOError", msg, &[("path", obj(py, path)), ("detail", obj(py, message))]),
+        NopError::Runtime { library, message } => raise(py, "RuntimeLibraryError", msg, &[("library", obj(py, library)), ("detail", obj(py, message))]),
+        NopError::Model { path, message } => raise(py, "ModelError", msg, &[("path", obj(py, path)), ("detail", obj(py, message))]),
         NopError::Interrupted => PyKeyboardInterrupt::new_err("interrupted"),
     }
 }

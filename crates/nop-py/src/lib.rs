@@ -3,6 +3,7 @@
 
 mod arrays;
 mod errors;
+mod neural;
 mod robot;
 mod rollouts;
 mod sim;
@@ -15,6 +16,8 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", nop_core::VERSION)?;
     m.add_class::<robot::PyRobot>()?;
     m.add_class::<sim::PySampling>()?;
+    m.add_class::<neural::PyOperator>()?;
+    m.add_function(wrap_pyfunction!(neural::runtime_info, m)?)?;
     m.add_function(wrap_pyfunction!(sim::default_config_json, m)?)?;
     m.add_function(wrap_pyfunction!(sim::validate_config, m)?)?;
     m.add_function(wrap_pyfunction!(sim::simulate, m)?)?;

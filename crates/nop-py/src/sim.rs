@@ -1,12 +1,14 @@
 //! Bindings of the closed loop: `Sampling`, config validation, `simulate`.
 
-use nop_core::sim::{self, NoPrediction, NumericalPredictor, PicardPredictor, Predictor, Reference, SimConfig};
+use nop_core::neural::OnnxOperator;
+use nop_core::sim::{self, Case1Predictor, Case2Predictor, NoPrediction, NumericalPredictor, PicardPredictor, Predictor, Reference, SimConfig};
 use numpy::PyArray1;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
 use crate::arrays::{read_rows, to_numpy};
 use crate::errors::{raise, IntoPyResult};
+use crate::neural::NeuralSpec;
 use crate::robot::PyRobot;
 
 /// When measurements arrive (the first one always at t = 0).
@@ -81,8 +83,17 @@ pub fn validate_config(py: Python<'_>, robot: &PyRobot, config_json: &str) -> Py
     Ok(config.to_json())
 }
 
-pub fn make_predictor(py: Python<'_>, name: &str, config: &SimConfig) -> PyResult<Box<dyn Predictor + Send>> {
+pub fn make_predictor(py: Python<'_>, name: &str, config: &SimConfig, neural: &NeuralSpec) -> PyResult<Box<dyn Predictor + Send>> {
+    let operator = |py: Python<'_>| -> PyResult<OnnxOperator> {
+        let Some(model) = neural.model.clone() else {
+            return Err(raise(py, "ConfigError", format!("predictor = {name:?} needs model= (an exported .onnx file)"), &[("field", "model".into_pyobject(py)?.into_any().unbind())]));
+        };
+        let options = neural.options(model);
+        py.detach(|| OnnxOperator::load(&options)).py(py)
+    };
     Ok(match name {
+        "case1" => Box::new(Case1Predictor::new(operator(py)?)),
+        "case2" => Box::new(Case2Predictor::new(operator(py)?)),
         "none" => Box::new(NoPrediction),
         "numerical" => Box::new(NumericalPredictor),
         "picard" => Box::new(PicardPredictor::new(config.picard_substeps, config.picard_tolerance, config.picard_max_iterations)),
@@ -90,7 +101,7 @@ pub fn make_predictor(py: Python<'_>, name: &str, config: &SimConfig) -> PyResul
             return Err(raise(
                 py,
                 "ConfigError",
-                format!("predictor = {other:?}: expected one of \"none\", \"numerical\", \"picard\""),
+                format!("predictor = {other:?}: expected one of \"none\", \"numerical\", \"picard\", \"case1\", \"case2\""),
                 &[("field", "predictor".into_pyobject(py)?.into_any().unbind())],
             ))
         }
@@ -99,7 +110,8 @@ pub fn make_predictor(py: Python<'_>, name: &str, config: &SimConfig) -> PyResul
 
 /// Run one closed loop; returns a dict of arrays (see `nop.simulate`).
 #[pyfunction]
-#[pyo3(signature = (robot, config_json, predictor, sampling, seed, reference=None))]
+#[pyo3(signature = (robot, config_json, predictor, sampling, seed, reference=None, onnx=None, threads=1, library=None))]
+#[allow(clippy::too_many_arguments)]
 pub fn simulate<'py>(
     py: Python<'py>,
     robot: &PyRobot,
@@ -108,6 +120,9 @@ pub fn simulate<'py>(
     sampling: &PySampling,
     seed: u64,
     reference: Option<(Bound<'py, PyAny>, Bound<'py, PyAny>, Bound<'py, PyAny>)>,
+    onnx: Option<String>,
+    threads: usize,
+    library: Option<String>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let model = robot.model.clone();
     let config = SimConfig::from_json(config_json).py(py)?;
@@ -120,7 +135,7 @@ pub fn simulate<'py>(
             Reference::table(config.dt, q.values, v.values, a.values, n).py(py)?
         }
     };
-    let mut p = make_predictor(py, predictor, &config)?;
+    let mut p = make_predictor(py, predictor, &config, &NeuralSpec { model: onnx, threads, library })?;
     let sampling = sampling.inner.clone();
     let result = py.detach(|| sim::simulate(&model, &config, &sampling, &reference, p.as_mut(), seed, 0)).py(py)?;
     result_dict(py, &result, &config)

@@ -53,12 +53,24 @@ pub fn time_dynamics<'py>(py: Python<'py>, robot: &PyRobot, name: &str, samples:
 
 /// Seconds per predictor evaluation at a realistic operating point (the state
 /// and delay line after 1 s of the configured loop), `samples` timings.
+/// Neural predictors take `model` (.onnx), `threads` and `library` as in `simulate`.
 #[pyfunction]
-pub fn time_predictor<'py>(py: Python<'py>, robot: &PyRobot, config_json: &str, predictor: &str, samples: usize) -> PyResult<Bound<'py, PyArray1<f64>>> {
+#[pyo3(signature = (robot, config_json, predictor, samples, onnx=None, threads=1, library=None))]
+#[allow(clippy::too_many_arguments)]
+pub fn time_predictor<'py>(
+    py: Python<'py>,
+    robot: &PyRobot,
+    config_json: &str,
+    predictor: &str,
+    samples: usize,
+    onnx: Option<String>,
+    threads: usize,
+    library: Option<String>,
+) -> PyResult<Bound<'py, PyArray1<f64>>> {
     let model = robot.model.clone();
     let config = SimConfig::from_json(config_json).py(py)?;
     config.validate(&model).py(py)?;
-    let mut p = make_predictor(py, predictor, &config)?;
+    let mut p = make_predictor(py, predictor, &config, &crate::neural::NeuralSpec { model: onnx, threads, library })?;
     let times = py
         .detach(|| -> nop_core::Result<Vec<f64>> {
             let warm = SimConfig { duration: 1.0_f64.max(config.delay + config.dt), ..config.clone() };
@@ -72,6 +84,7 @@ pub fn time_predictor<'py>(py: Python<'py>, robot: &PyRobot, config_json: &str, 
             let x = r.x[(k - 1) * 2 * n..k * 2 * n].to_vec();
             let mut dynamics = Dynamics::new(&model, config.dt);
             let mut z = vec![0.0; 2 * n];
+            p.prepare(&model, &config, &Reference::from_config(&config, &model))?;
             p.predict(&mut dynamics, &x, &line, 1.0, &mut z)?;
             (0..samples)
                 .map(|_| {

@@ -146,6 +146,7 @@ pub fn run_loop(
     if reference.nv() != model.nv() {
         return Err(NopError::Shape { what: "reference joints".into(), expected: model.nv(), got: reference.nv() });
     }
+    predictor.prepare(model, config, reference)?;
     let (n, w) = (model.nv(), 2 * model.nv());
     let (steps, delay) = (config.steps(), config.delay_steps());
     let dt = config.dt;

@@ -1,17 +1,24 @@
 //! Predictors: estimates of the future state X(t + D) from a measurement and
 //! the inputs already in the delay line, behind one trait.
 
+mod case1;
+mod case2;
 mod none;
 mod numerical;
 mod picard;
 
+pub use case1::Case1Predictor;
+pub use case2::Case2Predictor;
 pub use none::NoPrediction;
 pub use numerical::NumericalPredictor;
 pub use picard::PicardPredictor;
 
 use crate::error::Result;
+use crate::model::Model;
+use crate::sim::config::SimConfig;
 use crate::sim::delay_line::DelayLine;
 use crate::sim::integrator::Dynamics;
+use crate::sim::reference::Reference;
 
 /// What the closed loop asks of a predictor.
 ///
@@ -30,6 +37,13 @@ pub trait Predictor {
         true
     }
 
+    /// Called once before the first step with the simulation it will serve:
+    /// neural predictors check their model card here and keep the reference.
+    fn prepare(&mut self, model: &Model, config: &SimConfig, reference: &Reference) -> Result<()> {
+        let _ = (model, config, reference);
+        Ok(())
+    }
+
     /// Ẑ(T_i) into `z` (length 2nv) from `measurement` (length 2nv) at time `t`.
     fn predict(&mut self, dynamics: &mut Dynamics, measurement: &[f64], history: &DelayLine, t: f64, z: &mut [f64]) -> Result<()>;
 
@@ -44,5 +58,15 @@ pub trait Predictor {
     /// Remarks for the result (fallbacks taken, iterations used, ...).
     fn notes(&self) -> Vec<String> {
         Vec::new()
+    }
+}
+
+/// The delay line as the operators' `input_history` (N × nv, oldest first, f32).
+pub(crate) fn fill_history(history: &DelayLine, buf: &mut [f32]) {
+    let n = if history.len() == 0 { 0 } else { buf.len() / history.len() };
+    for i in 0..history.len() {
+        for (d, s) in buf[i * n..(i + 1) * n].iter_mut().zip(history.get(i)) {
+            *d = *s as f32;
+        }
     }
 }

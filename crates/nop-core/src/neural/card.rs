@@ -1,0 +1,145 @@
+//! Model cards: the JSON written next to every exported operator
+//! (`nop.export`, format `nop-model-card/1`). The loop trusts a model only
+//! after its card matches the simulation it is asked to serve.
+
+use std::path::{Path, PathBuf};
+
+use serde_json::Value;
+use sha2::{Digest, Sha256};
+
+use crate::error::{NopError, Result};
+use crate::model::Model;
+use crate::sim::config::SimConfig;
+
+/// The card format this build reads.
+pub const CARD_FORMAT: &str = "nop-model-card/1";
+
+/// What the loop needs from a model card.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ModelCard {
+    /// The card file.
+    pub path: PathBuf,
+    /// Model name.
+    pub name: String,
+    /// 1: M̂ (trajectory over the horizon), 2: P̂ (the prediction P(0)).
+    pub case: u8,
+    /// Step dt the model was trained for, s.
+    pub dt: f64,
+    /// Delay D, s.
+    pub delay: f64,
+    /// D / dt: length of the input history.
+    pub delay_steps: usize,
+    /// Horizon h of case 1, s.
+    pub horizon: f64,
+    /// h / dt + 1 trajectory points of case 1.
+    pub horizon_points: usize,
+    /// Robot name.
+    pub robot: String,
+    /// Joints nv.
+    pub nv: usize,
+    /// Joint names, in the model's order (may be empty on old cards).
+    pub joint_names: Vec<String>,
+    /// sha256 of the .onnx file, hex.
+    pub onnx_sha256: String,
+}
+
+fn model_error(path: &Path, message: impl Into<String>) -> NopError {
+    NopError::Model { path: path.display().to_string(), message: message.into() }
+}
+
+fn field<'a>(v: &'a Value, path: &Path, name: &str) -> Result<&'a Value> {
+    let mut cur = v;
+    for part in name.split('.') {
+        cur = cur.get(part).ok_or_else(|| model_error(path, format!("the card has no field '{name}'")))?;
+    }
+    Ok(cur)
+}
+
+fn number(v: &Value, path: &Path, name: &str) -> Result<f64> {
+    field(v, path, name)?.as_f64().filter(|x| x.is_finite()).ok_or_else(|| model_error(path, format!("card field '{name}' is not a finite number")))
+}
+
+fn count(v: &Value, path: &Path, name: &str) -> Result<usize> {
+    field(v, path, name)?.as_u64().map(|x| x as usize).ok_or_else(|| model_error(path, format!("card field '{name}' is not a whole number")))
+}
+
+fn text(v: &Value, path: &Path, name: &str) -> Result<String> {
+    field(v, path, name)?.as_str().map(str::to_string).ok_or_else(|| model_error(path, format!("card field '{name}' is not a string")))
+}
+
+/// The card's path for a model file: `model.onnx` → `model.json`.
+pub fn card_path(onnx: &Path) -> PathBuf {
+    onnx.with_extension("json")
+}
+
+/// sha256 of a file, hex.
+pub fn sha256_file(path: &Path) -> Result<String> {
+    let bytes = std::fs::read(path).map_err(|e| NopError::Io { path: path.display().to_string(), message: e.to_string() })?;
+    Ok(Sha256::digest(&bytes).iter().map(|b| format!("{b:02x}")).collect())
+}
+
+impl ModelCard {
+    /// Read and check a card file.
+    pub fn load(path: &Path) -> Result<ModelCard> {
+        let body = std::fs::read_to_string(path).map_err(|e| NopError::Io { path: path.display().to_string(), message: format!("cannot read the model card: {e}") })?;
+        ModelCard::parse(&body, path)
+    }
+
+    /// Parse a card's JSON text (`path` names it in errors).
+    pub fn parse(body: &str, path: &Path) -> Result<ModelCard> {
+        let v: Value = serde_json::from_str(body).map_err(|e| model_error(path, format!("the card is not valid JSON: {e}")))?;
+        let format = text(&v, path, "format")?;
+        if format != CARD_FORMAT {
+            return Err(model_error(path, format!("card format is '{format}', expected '{CARD_FORMAT}'")));
+        }
+        let case = count(&v, path, "case")?;
+        if case != 1 && case != 2 {
+            return Err(model_error(path, format!("card field 'case' is {case}, expected 1 or 2")));
+        }
+        let joint_names = match v.get("robot").and_then(|r| r.get("joint_names")).and_then(Value::as_array) {
+            Some(list) => list.iter().map(|j| j.as_str().unwrap_or("").to_string()).collect(),
+            None => Vec::new(),
+        };
+        Ok(ModelCard {
+            path: path.to_path_buf(),
+            name: text(&v, path, "name").unwrap_or_default(),
+            case: case as u8,
+            dt: number(&v, path, "dt")?,
+            delay: number(&v, path, "delay")?,
+            delay_steps: count(&v, path, "delay_steps")?,
+            horizon: number(&v, path, "horizon")?,
+            horizon_points: count(&v, path, "horizon_points")?,
+            robot: text(&v, path, "robot.name")?,
+            nv: count(&v, path, "robot.nv")?,
+            joint_names,
+            onnx_sha256: text(&v, path, "onnx_sha256")?,
+        })
+    }
+
+    /// Refuse a model trained for another experiment: the case, the robot's
+    /// joints, dt and D must match (a `Config` error naming the field).
+    pub fn check(&self, model: &Model, config: &SimConfig, case: u8) -> Result<()> {
+        let mismatch = |field: &str, value: String, expected: String| NopError::Config {
+            field: format!("model.{field}"),
+            value,
+            expected: format!("{expected} (model card {})", self.path.display()),
+        };
+        if self.case != case {
+            return Err(mismatch("case", self.case.to_string(), format!("case {case}: this predictor needs a case-{case} model")));
+        }
+        if self.nv != model.nv() {
+            return Err(mismatch("robot.nv", self.nv.to_string(), format!("{} joints of robot '{}'", model.nv(), model.name)));
+        }
+        if !self.joint_names.is_empty() && self.joint_names != model.joint_names {
+            return Err(mismatch("robot.joint_names", format!("{:?}", self.joint_names), format!("{:?}", model.joint_names)));
+        }
+        let close = |a: f64, b: f64| (a - b).abs() <= 1e-9 * a.abs().max(b.abs()).max(1.0);
+        if !close(self.dt, config.dt) {
+            return Err(mismatch("dt", self.dt.to_string(), format!("the simulation's dt = {}", config.dt)));
+        }
+        if !close(self.delay, config.delay) || self.delay_steps != config.delay_steps() {
+            return Err(mismatch("delay", self.delay.to_string(), format!("the simulation's delay = {} s", config.delay)));
+        }
+        Ok(())
+    }
+}

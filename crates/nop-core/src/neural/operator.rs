@@ -1,0 +1,217 @@
+//! One exported neural operator (P̂ or M̂) behind an ONNX Runtime session.
+//!
+//! I/O contract (written by `nop.export`, float32, batch axis first):
+//! - `measurement` (B, 2nv): X(T_i) = [q, q̇];
+//! - `input_history` (B, N, nv): U(T_i − D) … U(T_i − dt), oldest first;
+//! - case 1 only: `reference` (B, H+1, 3nv): [q_d, q̇_d, q̈_d] at T_i + D + s·dt;
+//! - output case 2: `prediction` (B, 2nv) ≈ X(T_i + D);
+//! - output case 1: `horizon` (B, H+1, 2nv): Ẑ(T_i + s·dt), s = 0 … H.
+//!
+//! Normalisation is inside the graph, so inputs and outputs are in SI units.
+
+use std::path::{Path, PathBuf};
+
+use ort::session::builder::GraphOptimizationLevel;
+use ort::session::Session;
+use ort::value::TensorRef;
+
+use crate::error::{NopError, Result};
+use crate::neural::card::{card_path, sha256_file, ModelCard};
+use crate::neural::runtime;
+
+/// Where to find the model and how to run it.
+#[derive(Clone, Debug)]
+pub struct OperatorOptions {
+    /// The .onnx file. Its card is the .json beside it unless `card` is set.
+    pub model: PathBuf,
+    /// The model card; default `model` with extension `.json`.
+    pub card: Option<PathBuf>,
+    /// ONNX Runtime intra-op threads for this session. Default 1 (one core per
+    /// closed loop; parallel rollouts use one session per worker).
+    pub threads: usize,
+    /// The ONNX Runtime library; default [`runtime::find_library`].
+    pub library: Option<PathBuf>,
+}
+
+impl OperatorOptions {
+    /// Defaults for `model`: its own card, one thread, the library found automatically.
+    pub fn new(model: impl Into<PathBuf>) -> Self {
+        OperatorOptions { model: model.into(), card: None, threads: 1, library: None }
+    }
+}
+
+/// A loaded operator: an ONNX Runtime session, its card and f32 staging buffers.
+pub struct OnnxOperator {
+    session: Session,
+    /// The model card (checked against the .onnx file's hash at load).
+    pub card: ModelCard,
+    path: PathBuf,
+    threads: usize,
+    measurement: Vec<f32>,
+    history: Vec<f32>,
+    reference: Vec<f32>,
+}
+
+impl std::fmt::Debug for OnnxOperator {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("OnnxOperator").field("path", &self.path).field("case", &self.card.case).field("threads", &self.threads).finish()
+    }
+}
+
+fn model_error(path: &Path, message: impl Into<String>) -> NopError {
+    NopError::Model { path: path.display().to_string(), message: message.into() }
+}
+
+impl OnnxOperator {
+    /// Load `options.model` after checking its card: the card's format, the
+    /// .onnx file's sha256 against the card, and the graph's input and output
+    /// names and shapes against the card's case, nv, N and H.
+    pub fn load(options: &OperatorOptions) -> Result<OnnxOperator> {
+        let path = options.model.clone();
+        if options.threads == 0 {
+            return Err(NopError::Config { field: "threads".into(), value: "0".into(), expected: "an integer ≥ 1".into() });
+        }
+        if !path.is_file() {
+            return Err(NopError::Io { path: path.display().to_string(), message: "no such model file".into() });
+        }
+        let card_file = options.card.clone().unwrap_or_else(|| card_path(&path));
+        if !card_file.is_file() {
+            return Err(model_error(&path, format!("its model card {} is missing; every model needs the card written by nop.export", card_file.display())));
+        }
+        let card = ModelCard::load(&card_file)?;
+        let digest = sha256_file(&path)?;
+        if digest != card.onnx_sha256 {
+            return Err(model_error(&path, format!("sha256 {digest} does not match the card {} (onnx_sha256 {}): the model and its card belong to different exports", card_file.display(), card.onnx_sha256)));
+        }
+        let environment = runtime::environment(options.library.as_deref())?;
+        let fail = |e: ort::Error<_>| model_error(&path, format!("ONNX Runtime: {e}"));
+        let mut builder = Session::builder(&environment).map_err(|e| model_error(&path, format!("ONNX Runtime: {e}")))?;
+        builder = builder.with_optimization_level(GraphOptimizationLevel::All).map_err(fail)?;
+        builder = builder.with_intra_threads(options.threads).map_err(fail)?;
+        builder = builder.with_inter_threads(1).map_err(fail)?;
+        // A spinning pool would burn the core the loop itself needs between calls.
+        builder = builder.with_intra_op_spinning(false).map_err(fail)?;
+        let session = builder.commit_from_file(&path).map_err(|e| model_error(&path, format!("ONNX Runtime cannot load it: {e}")))?;
+        let op = OnnxOperator {
+            session,
+            path: path.clone(),
+            threads: options.threads,
+            measurement: vec![0.0; 2 * card.nv],
+            history: vec![0.0; card.delay_steps * card.nv],
+            reference: vec![0.0; if card.case == 1 { card.horizon_points * 3 * card.nv } else { 0 }],
+            card,
+        };
+        op.check_graph()?;
+        Ok(op)
+    }
+
+    fn check_graph(&self) -> Result<()> {
+        let c = &self.card;
+        let (w, n) = (2 * c.nv as i64, c.nv as i64);
+        let mut inputs: Vec<(&str, Vec<i64>)> = vec![("measurement", vec![-1, w]), ("input_history", vec![-1, c.delay_steps as i64, n])];
+        let output = if c.case == 1 {
+            inputs.push(("reference", vec![-1, c.horizon_points as i64, 3 * n]));
+            ("horizon", vec![-1, c.horizon_points as i64, w])
+        } else {
+            ("prediction", vec![-1, w])
+        };
+        let check = |kind: &str, outlets: &[ort::value::Outlet], name: &str, want: &[i64]| -> Result<()> {
+            let outlet = outlets.iter().find(|o| o.name() == name).ok_or_else(|| {
+                let names: Vec<&str> = outlets.iter().map(|o| o.name()).collect();
+                model_error(&self.path, format!("the graph has no {kind} '{name}' (it has {names:?}); the card says case {}", c.case))
+            })?;
+            let shape: Vec<i64> = outlet.dtype().tensor_shape().map(|s| s.iter().copied().collect()).unwrap_or_default();
+            let fits = shape.len() == want.len() && shape.iter().zip(want).all(|(&got, &w)| w < 0 || got == w);
+            if !fits {
+                return Err(model_error(&self.path, format!("{kind} '{name}' has shape {shape:?}, the card implies {want:?} (-1: batch)")));
+            }
+            Ok(())
+        };
+        for (name, want) in &inputs {
+            check("input", self.session.inputs(), name, want)?;
+        }
+        if self.session.inputs().len() != inputs.len() {
+            return Err(model_error(&self.path, format!("the graph has {} inputs, a case-{} model has {}", self.session.inputs().len(), c.case, inputs.len())));
+        }
+        check("output", self.session.outputs(), output.0, &output.1)
+    }
+
+    /// The model file.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// Intra-op threads of the session.
+    pub fn threads(&self) -> usize {
+        self.threads
+    }
+
+    fn stage(&mut self, measurement: &[f64], history: &mut dyn FnMut(&mut [f32])) -> Result<()> {
+        crate::error::check_len("measurement", measurement.len(), self.measurement.len())?;
+        for (d, s) in self.measurement.iter_mut().zip(measurement) {
+            *d = *s as f32;
+        }
+        history(&mut self.history);
+        Ok(())
+    }
+
+    fn run(&mut self, out: &mut [f64]) -> Result<()> {
+        let c = &self.card;
+        let (w, n, big_n) = (2 * c.nv, c.nv, c.delay_steps);
+        let path = &self.path;
+        let fail = |e: ort::Error| model_error(path, format!("ONNX Runtime run failed: {e}"));
+        let m = TensorRef::from_array_view(([1usize, w], &self.measurement[..])).map_err(fail)?;
+        let h = TensorRef::from_array_view(([1usize, big_n, n], &self.history[..])).map_err(fail)?;
+        let (name, outputs) = if c.case == 1 {
+            let r = TensorRef::from_array_view(([1usize, c.horizon_points, 3 * n], &self.reference[..])).map_err(fail)?;
+            ("horizon", self.session.run(ort::inputs!["measurement" => m, "input_history" => h, "reference" => r]).map_err(fail)?)
+        } else {
+            ("prediction", self.session.run(ort::inputs!["measurement" => m, "input_history" => h]).map_err(fail)?)
+        };
+        let (_, values) = outputs[name].try_extract_tensor::<f32>().map_err(fail)?;
+        crate::error::check_len(name, values.len(), out.len())?;
+        for (d, s) in out.iter_mut().zip(values) {
+            *d = f64::from(*s);
+        }
+        Ok(())
+    }
+
+    /// P̂ (case 2): `prediction` (2nv) from `measurement` (2nv) and the N
+    /// inputs (N·nv, oldest first) written by `history` into its buffer.
+    pub fn predict(&mut self, measurement: &[f64], history: &mut dyn FnMut(&mut [f32]), prediction: &mut [f64]) -> Result<()> {
+        if self.card.case != 2 {
+            return Err(model_error(&self.path, "predict() needs a case-2 model (P̂); this is case 1"));
+        }
+        crate::error::check_len("prediction", prediction.len(), 2 * self.card.nv)?;
+        self.stage(measurement, history)?;
+        self.run(prediction)
+    }
+
+    /// M̂ (case 1): `horizon` ((H+1)·2nv) from `measurement`, the inputs and
+    /// `reference` ((H+1)·3nv rows [q_d, q̇_d, q̈_d] at T_i + D + s·dt).
+    pub fn trajectory(&mut self, measurement: &[f64], history: &mut dyn FnMut(&mut [f32]), reference: &[f64], horizon: &mut [f64]) -> Result<()> {
+        if self.card.case != 1 {
+            return Err(model_error(&self.path, "trajectory() needs a case-1 model (M̂); this is case 2"));
+        }
+        crate::error::check_len("reference", reference.len(), self.reference.len())?;
+        crate::error::check_len("horizon", horizon.len(), self.card.horizon_points * 2 * self.card.nv)?;
+        for (d, s) in self.reference.iter_mut().zip(reference) {
+            *d = *s as f32;
+        }
+        self.stage(measurement, history)?;
+        self.run(horizon)
+    }
+
+    /// Raw evaluation on caller arrays (for parity tests and benchmarks):
+    /// `measurement` (2nv), `history` (N·nv), `reference` ((H+1)·3nv, case 1
+    /// only, else empty) into `out` (2nv or (H+1)·2nv).
+    pub fn evaluate(&mut self, measurement: &[f64], history: &[f64], reference: &[f64], out: &mut [f64]) -> Result<()> {
+        crate::error::check_len("input_history", history.len(), self.history.len())?;
+        let mut copy = |buf: &mut [f32]| {
+            for (d, s) in buf.iter_mut().zip(history) {
+                *d = *s as f32;
+            }
+        };
+        if self.card.case == 1 { self.trajectory(measurement, &mut copy, reference, out) } else { self.predict(measurement, &mut copy, out) }
+    }
+}

@@ -1,0 +1,120 @@
+//! Case 1: the neural operator M̂ gives the predicted trajectory over the
+//! horizon h at each sample; between samples the controller reads it.
+
+use crate::error::{NopError, Result};
+use crate::model::Model;
+use crate::neural::OnnxOperator;
+use crate::sim::config::SimConfig;
+use crate::sim::delay_line::DelayLine;
+use crate::sim::integrator::Dynamics;
+use crate::sim::predictor::{fill_history, Predictor};
+use crate::sim::reference::Reference;
+
+/// At a sample T_i, `M̂(X(T_i), U[T_i − D, T_i), X_d[T_i + D, T_i + D + h])`
+/// gives Ẑ(T_i + s·dt) for s = 0 … H (H = h/dt). Step s after the sample
+/// reads point s. When no sample arrives within h (late or lost
+/// measurements), Ẑ continues from the last point with the RK4 flow under the
+/// commanded input; the result's notes count these fallbacks.
+#[derive(Debug)]
+pub struct Case1Predictor {
+    operator: OnnxOperator,
+    reference: Option<Reference>,
+    delay: f64,
+    dt: f64,
+    points: usize,
+    desired: Vec<f64>,
+    trajectory: Vec<f64>,
+    samples: usize,
+    fallbacks: usize,
+    fallback_steps: usize,
+}
+
+impl Case1Predictor {
+    /// Wrap a loaded case-1 operator (its card is checked in `prepare`).
+    pub fn new(operator: OnnxOperator) -> Self {
+        let (points, nv) = (operator.card.horizon_points, operator.card.nv);
+        Case1Predictor {
+            desired: vec![0.0; points * 3 * nv],
+            trajectory: vec![0.0; points * 2 * nv],
+            operator,
+            reference: None,
+            delay: 0.0,
+            dt: 0.0,
+            points,
+            samples: 0,
+            fallbacks: 0,
+            fallback_steps: 0,
+        }
+    }
+
+    /// The operator.
+    pub fn operator(&self) -> &OnnxOperator {
+        &self.operator
+    }
+
+    /// Samples after which the horizon ran out before the next one.
+    pub fn fallbacks(&self) -> usize {
+        self.fallbacks
+    }
+}
+
+impl Predictor for Case1Predictor {
+    fn name(&self) -> &str {
+        "case1"
+    }
+
+    fn prepare(&mut self, model: &Model, config: &SimConfig, reference: &Reference) -> Result<()> {
+        self.operator.card.check(model, config, 1)?;
+        self.reference = Some(reference.clone());
+        self.delay = config.delay;
+        self.dt = config.dt;
+        self.samples = 0;
+        self.fallbacks = 0;
+        self.fallback_steps = 0;
+        Ok(())
+    }
+
+    fn predict(&mut self, _: &mut Dynamics, measurement: &[f64], history: &DelayLine, t: f64, z: &mut [f64]) -> Result<()> {
+        let reference = self.reference.as_ref().ok_or_else(|| NopError::Config {
+            field: "predictor".into(),
+            value: "case1".into(),
+            expected: "prepare() before predict(): the closed loop calls it with the reference".into(),
+        })?;
+        let n = self.operator.card.nv;
+        for s in 0..self.points {
+            let row = &mut self.desired[s * 3 * n..(s + 1) * 3 * n];
+            let (q, rest) = row.split_at_mut(n);
+            let (v, a) = rest.split_at_mut(n);
+            reference.eval(t + self.delay + s as f64 * self.dt, q, v, a);
+        }
+        self.operator.trajectory(measurement, &mut |buf| fill_history(history, buf), &self.desired, &mut self.trajectory)?;
+        z.copy_from_slice(&self.trajectory[..2 * n]);
+        self.samples += 1;
+        Ok(())
+    }
+
+    fn advance(&mut self, dynamics: &mut Dynamics, z: &mut [f64], u: &[f64], since: usize) -> Result<()> {
+        let w = z.len();
+        if since < self.points {
+            z.copy_from_slice(&self.trajectory[since * w..(since + 1) * w]);
+        } else {
+            if since == self.points {
+                self.fallbacks += 1;
+            }
+            self.fallback_steps += 1;
+            dynamics.rk4_step(z, u);
+        }
+        Ok(())
+    }
+
+    fn notes(&self) -> Vec<String> {
+        let mut notes = vec![format!("M̂ from {} ({} ONNX Runtime thread(s))", self.operator.path().display(), self.operator.threads())];
+        if self.fallbacks > 0 {
+            notes.push(format!(
+                "horizon exceeded after {} of {} samples (late or lost measurements): the RK4 flow from the end of the horizon ran for {} steps",
+                self.fallbacks, self.samples, self.fallback_steps
+            ));
+        }
+        notes
+    }
+}

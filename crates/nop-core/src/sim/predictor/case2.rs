@@ -1,0 +1,50 @@
+//! Case 2: the neural predictor P̂ at each sample, then the numerical flow.
+
+use crate::error::Result;
+use crate::model::Model;
+use crate::neural::OnnxOperator;
+use crate::sim::config::SimConfig;
+use crate::sim::delay_line::DelayLine;
+use crate::sim::integrator::Dynamics;
+use crate::sim::predictor::{fill_history, Predictor};
+use crate::sim::reference::Reference;
+
+/// `Ẑ(T_i) = P̂(X(T_i), U[T_i − D, T_i))` at every sample (any schedule:
+/// uniform, bounded, with dropouts); between samples Ẑ follows the RK4 flow
+/// under the commanded input, as for the numerical predictor. Cost per
+/// sample: one operator evaluation, independent of the delay's step count
+/// except through the input size.
+#[derive(Debug)]
+pub struct Case2Predictor {
+    operator: OnnxOperator,
+}
+
+impl Case2Predictor {
+    /// Wrap a loaded case-2 operator (its card is checked in `prepare`).
+    pub fn new(operator: OnnxOperator) -> Self {
+        Case2Predictor { operator }
+    }
+
+    /// The operator.
+    pub fn operator(&self) -> &OnnxOperator {
+        &self.operator
+    }
+}
+
+impl Predictor for Case2Predictor {
+    fn name(&self) -> &str {
+        "case2"
+    }
+
+    fn prepare(&mut self, model: &Model, config: &SimConfig, _: &Reference) -> Result<()> {
+        self.operator.card.check(model, config, 2)
+    }
+
+    fn predict(&mut self, _: &mut Dynamics, measurement: &[f64], history: &DelayLine, _: f64, z: &mut [f64]) -> Result<()> {
+        self.operator.predict(measurement, &mut |buf| fill_history(history, buf), z)
+    }
+
+    fn notes(&self) -> Vec<String> {
+        vec![format!("P̂ from {} ({} ONNX Runtime thread(s))", self.operator.path().display(), self.operator.threads())]
+    }
+}

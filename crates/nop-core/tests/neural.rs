@@ -1,0 +1,230 @@
+//! Neural predictors through ONNX Runtime: loading, model checks, the loop.
+//! Needs the onnxruntime Python package (found in .venv, or ORT_DYLIB_PATH);
+//! `make test` installs it before running these.
+
+use std::path::{Path, PathBuf};
+
+use nop_core::model::Model;
+use nop_core::neural::{OnnxOperator, OperatorOptions};
+use nop_core::robots::xarm6;
+use nop_core::sim::{simulate, Case1Predictor, Case2Predictor, NumericalPredictor, Predictor, Reference, Sampling, SimConfig, SimResult};
+use nop_core::NopError;
+
+fn models() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../python/nop/models")
+}
+
+fn load(path: &Path) -> nop_core::Result<OnnxOperator> {
+    OnnxOperator::load(&OperatorOptions::new(path))
+}
+
+fn operator(case: u8) -> OnnxOperator {
+    load(&models().join(format!("xarm6_case{case}.onnx"))).expect("the bundled model loads")
+}
+
+fn noise_free(duration: f64) -> SimConfig {
+    SimConfig { duration, noise_std_q: 0.0, noise_std_v: 0.0, ..SimConfig::default() }
+}
+
+fn run(config: &SimConfig, sampling: &Sampling, predictor: &mut dyn Predictor) -> nop_core::Result<SimResult> {
+    let model = xarm6();
+    simulate(&model, config, sampling, &Reference::from_config(config, &model), predictor, 0, 0)
+}
+
+/// Mean over steps k (after `skip`) of |Ẑ_k − X_{k+N}| / |X_{k+N}|.
+fn relative_prediction_error(r: &SimResult, steps: impl Iterator<Item = usize>) -> f64 {
+    let (w, n) = (2 * r.nv, r.delay_steps);
+    let errs: Vec<f64> = steps
+        .filter(|&k| k + n < r.t.len())
+        .map(|k| {
+            let (z, x) = (&r.z[k * w..(k + 1) * w], &r.x[(k + n) * w..(k + n + 1) * w]);
+            let d: f64 = z.iter().zip(x).map(|(a, b)| (a - b) * (a - b)).sum::<f64>().sqrt();
+            d / x.iter().map(|a| a * a).sum::<f64>().sqrt()
+        })
+        .collect();
+    errs.iter().sum::<f64>() / errs.len() as f64
+}
+
+fn config_field(e: NopError) -> String {
+    match e {
+        NopError::Config { field, .. } => field,
+        other => panic!("expected a Config error, got {other:?}"),
+    }
+}
+
+#[test]
+fn bundled_models_load_with_the_documented_shapes() {
+    let p = operator(2);
+    assert_eq!((p.card.case, p.card.nv, p.card.delay_steps), (2, 6, 200));
+    let m = operator(1);
+    assert_eq!((m.card.case, m.card.nv, m.card.horizon_points), (1, 6, 51));
+    assert!((m.card.horizon - 0.05).abs() < 1e-12);
+}
+
+#[test]
+fn evaluation_is_deterministic_and_depends_on_every_input() {
+    let mut p = operator(2);
+    let (meas, hist) = (vec![0.01; 12], vec![0.5; 1200]);
+    let (mut a, mut b) = (vec![0.0; 12], vec![0.0; 12]);
+    p.evaluate(&meas, &hist, &[], &mut a).unwrap();
+    p.evaluate(&meas, &hist, &[], &mut b).unwrap();
+    assert_eq!(a, b);
+    let mut hist2 = hist.clone();
+    hist2[600] += 1.0;
+    p.evaluate(&meas, &hist2, &[], &mut b).unwrap();
+    assert_ne!(a, b, "the output must depend on the input history");
+
+    let mut m = operator(1);
+    let mut out = vec![0.0; 51 * 12];
+    let mut out2 = vec![0.0; 51 * 12];
+    let reference = vec![0.1; 51 * 18];
+    m.evaluate(&meas, &hist, &reference, &mut out).unwrap();
+    let mut reference2 = reference.clone();
+    reference2[25 * 18] = 0.3;
+    m.evaluate(&meas, &hist, &reference2, &mut out2).unwrap();
+    assert_ne!(out, out2, "M̂ must depend on the reference");
+    // The first point of the trajectory is P(0), close to the measurement-free flow start.
+    assert!(out.iter().all(|v| v.is_finite()));
+    let mut wrong = vec![0.0; 10];
+    assert!(matches!(p.evaluate(&meas, &hist, &[], &mut wrong), Err(NopError::Shape { .. })));
+}
+
+#[test]
+fn case2_predicts_the_future_state_and_tracks_like_the_numerical_predictor() {
+    let config = noise_free(4.0);
+    let sampling = Sampling::Bounded { h_min: 0.02, h_max: 0.1 };
+    let neural = run(&config, &sampling, &mut Case2Predictor::new(operator(2))).unwrap();
+    let exact = run(&config, &sampling, &mut NumericalPredictor).unwrap();
+    assert_eq!(neural.predictor, "case2");
+    assert_eq!(neural.predictor_seconds.len(), neural.schedule.sample_steps.len());
+    // At the samples, Ẑ = P̂(X, U) against the true X(T_i + D); the card's
+    // relative L2 on fresh pairs is ~4 %.
+    let at_samples = relative_prediction_error(&neural, neural.schedule.sample_steps.iter().copied().filter(|&k| k >= 500));
+    eprintln!("case2: relative error at the samples {at_samples:.4}");
+    assert!(at_samples < 0.03, "relative error of P̂ at the samples: {at_samples}");
+    let skip = 1000;
+    let rms = |r: &SimResult| nop_core::sim::simulate::rms(&r.tracking_error()[skip..]);
+    let (a, b) = (rms(&neural), rms(&exact));
+    eprintln!("case2: tracking RMS {a:.4} vs numerical {b:.4}");
+    assert!((a - b).abs() < 0.1 * b, "tracking RMS case2 {a} vs numerical {b}");
+}
+
+#[test]
+fn case1_reads_the_trajectory_between_uniform_samples() {
+    let config = noise_free(4.0);
+    let mut predictor = Case1Predictor::new(operator(1));
+    let r = run(&config, &Sampling::Uniform { h: 0.05 }, &mut predictor).unwrap();
+    assert_eq!(predictor.fallbacks(), 0);
+    assert_eq!(r.notes.len(), 1, "no fallback note expected: {:?}", r.notes);
+    // Every step, not only the samples, comes from M̂'s trajectory.
+    let rel = relative_prediction_error(&r, 500..r.t.len());
+    eprintln!("case1: relative error over the horizon {rel:.4}");
+    assert!(rel < 0.03, "relative error of M̂ over the horizon: {rel}");
+    let exact = run(&config, &Sampling::Uniform { h: 0.05 }, &mut NumericalPredictor).unwrap();
+    let rms = |r: &SimResult| nop_core::sim::simulate::rms(&r.tracking_error()[1000..]);
+    let (a, b) = (rms(&r), rms(&exact));
+    eprintln!("case1: tracking RMS {a:.4} vs numerical {b:.4}");
+    assert!((a - b).abs() < 0.1 * b, "tracking RMS case1 {a} vs numerical {b}");
+}
+
+#[test]
+fn case1_falls_back_to_the_flow_when_samples_are_lost_and_says_so() {
+    let config = noise_free(3.0);
+    let sampling = Sampling::Dropout { base: Box::new(Sampling::Uniform { h: 0.05 }), p: 0.4 };
+    let mut predictor = Case1Predictor::new(operator(1));
+    let r = run(&config, &sampling, &mut predictor).unwrap();
+    assert!(!r.schedule.dropped_steps.is_empty());
+    assert!(predictor.fallbacks() > 0);
+    assert!(r.notes.iter().any(|n| n.contains("horizon exceeded")), "{:?}", r.notes);
+    // The flow from the end of the horizon keeps the prediction useful.
+    let rel = relative_prediction_error(&r, 500..r.t.len());
+    eprintln!("case1 with dropouts: relative error {rel:.4}, {} fallbacks", predictor.fallbacks());
+    assert!(rel < 0.04, "relative error with dropouts: {rel}");
+}
+
+#[test]
+fn a_model_for_another_experiment_is_refused_before_the_first_step() {
+    let sampling = Sampling::Uniform { h: 0.05 };
+    // Case 2 model behind the case-1 predictor, and the reverse.
+    let e = run(&noise_free(0.1), &sampling, &mut Case1Predictor::new(operator(2))).unwrap_err();
+    assert_eq!(config_field(e), "model.case");
+    let e = run(&noise_free(0.1), &sampling, &mut Case2Predictor::new(operator(1))).unwrap_err();
+    assert_eq!(config_field(e), "model.case");
+    // Another delay or step.
+    let e = run(&SimConfig { delay: 0.1, ..noise_free(0.1) }, &sampling, &mut Case2Predictor::new(operator(2))).unwrap_err();
+    assert_eq!(config_field(e), "model.delay");
+    let e = run(&SimConfig { dt: 0.002, delay: 0.2, ..noise_free(0.1) }, &sampling, &mut Case2Predictor::new(operator(2))).unwrap_err();
+    assert_eq!(config_field(e), "model.dt");
+    // Another robot.
+    let two = Model::from_urdf_str(TWO_LINK).unwrap();
+    let config = noise_free(0.1);
+    let e = simulate(&two, &config, &sampling, &Reference::from_config(&config, &two), &mut Case2Predictor::new(operator(2)), 0, 0).unwrap_err();
+    assert_eq!(config_field(e), "model.robot.nv");
+}
+
+fn model_message(e: NopError) -> String {
+    match e {
+        NopError::Model { message, .. } => message,
+        other => panic!("expected a Model error, got {other:?}"),
+    }
+}
+
+#[test]
+fn broken_or_mismatched_model_files_give_clear_errors() {
+    let dir = std::env::temp_dir().join(format!("nop-neural-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let onnx2 = std::fs::read(models().join("xarm6_case2.onnx")).unwrap();
+    let card1 = std::fs::read_to_string(models().join("xarm6_case1.json")).unwrap();
+    let card2 = std::fs::read_to_string(models().join("xarm6_case2.json")).unwrap();
+
+    // No card beside the model.
+    let lonely = dir.join("lonely.onnx");
+    std::fs::write(&lonely, &onnx2).unwrap();
+    assert!(model_message(load(&lonely).unwrap_err()).contains("model card"));
+
+    // The card of another export.
+    let swapped = dir.join("swapped.onnx");
+    std::fs::write(&swapped, &onnx2).unwrap();
+    std::fs::write(dir.join("swapped.json"), &card1).unwrap();
+    assert!(model_message(load(&swapped).unwrap_err()).contains("sha256"));
+
+    // A file that is not an ONNX model, with a card that matches its hash.
+    let junk = dir.join("junk.onnx");
+    std::fs::write(&junk, b"not a model").unwrap();
+    let digest = nop_core::neural::card::sha256_file(&junk).unwrap();
+    let v: serde_json::Value = serde_json::from_str(&card2).unwrap();
+    let old = v["onnx_sha256"].as_str().unwrap().to_string();
+    std::fs::write(dir.join("junk.json"), card2.replace(&old, &digest)).unwrap();
+    assert!(model_message(load(&junk).unwrap_err()).contains("ONNX Runtime cannot load it"));
+
+    // A case-1 graph whose card claims case 2 (hash matches, I/O does not).
+    let onnx1 = std::fs::read(models().join("xarm6_case1.onnx")).unwrap();
+    let liar = dir.join("liar.onnx");
+    std::fs::write(&liar, &onnx1).unwrap();
+    let digest1 = nop_core::neural::card::sha256_file(&liar).unwrap();
+    std::fs::write(dir.join("liar.json"), card2.replace(&old, &digest1)).unwrap();
+    let msg = model_message(load(&liar).unwrap_err());
+    assert!(msg.contains("'prediction'") || msg.contains("inputs"), "{msg}");
+
+    // Not a card at all, and an unknown format.
+    let bad = dir.join("bad.onnx");
+    std::fs::write(&bad, &onnx2).unwrap();
+    std::fs::write(dir.join("bad.json"), "{").unwrap();
+    assert!(model_message(load(&bad).unwrap_err()).contains("not valid JSON"));
+    std::fs::write(dir.join("bad.json"), card2.replace("nop-model-card/1", "other/9")).unwrap();
+    assert!(model_message(load(&bad).unwrap_err()).contains("format"));
+
+    // A missing file, and zero threads.
+    assert!(matches!(load(&dir.join("missing.onnx")), Err(NopError::Io { .. })));
+    let e = OnnxOperator::load(&OperatorOptions { threads: 0, ..OperatorOptions::new(models().join("xarm6_case2.onnx")) }).unwrap_err();
+    assert_eq!(config_field(e), "threads");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+const TWO_LINK: &str = r#"<robot name="two">
+  <link name="base"/>
+  <link name="a"><inertial><mass value="1"/><inertia ixx="0.01" iyy="0.01" izz="0.01" ixy="0" ixz="0" iyz="0"/></inertial></link>
+  <link name="b"><inertial><origin xyz="0 0 0.1"/><mass value="1"/><inertia ixx="0.01" iyy="0.01" izz="0.01" ixy="0" ixz="0" iyz="0"/></inertial></link>
+  <joint name="j1" type="revolute"><parent link="base"/><child link="a"/><axis xyz="0 0 1"/><limit effort="10" velocity="1" lower="-3" upper="3"/></joint>
+  <joint name="j2" type="revolute"><parent link="a"/><child link="b"/><origin xyz="0 0 0.2"/><axis xyz="0 1 0"/><limit effort="10" velocity="1" lower="-3" upper="3"/></joint>
+</robot>"#;
