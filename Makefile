@@ -28,7 +28,8 @@ build-test: $(STAMP)
 demo: build
 	$(VENV)/bin/nop demo
 
-test-rust:
+# The Rust tests of the neural predictors load onnxruntime from .venv.
+test-rust: build-test
 	cargo test --workspace
 	cargo test --benches -p nop-core
 

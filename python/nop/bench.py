@@ -1,5 +1,6 @@
-"""`nop bench`: per-call latency of the dynamics and predictors, and the
-closed loop, measured in Rust, printed as one table with ratios."""
+"""`nop bench`: per-call latency of the dynamics, the numerical and neural
+predictors and the closed loop, measured in Rust on one core, printed as one
+table with ratios; and a scaling study of predictor cost against the delay D."""
 
 from __future__ import annotations
 
@@ -23,7 +24,12 @@ REFERENCE = {
     "crba": ("Pinocchio C++", 0.54e-6),
     "predictor numerical (D=0.2 s)": ("public code, tol 1e-6", 33e-3),
     "predictor picard (D=0.2 s, tol 1e-6)": ("public code, tol 1e-6", 33e-3),
+    "predictor case2 P̂ (D=0.2 s)": ("public PyTorch FNO, batch 1", 2.9e-3),
+    "predictor case1 M̂ (D=0.2 s)": ("public PyTorch FNO, batch 1", 5.7e-3),
     "closed loop 20 s (numerical, bounded)": ("public code", 19.4),
+    "closed loop 20 s (picard, bounded)": ("public code", 19.4),
+    "closed loop 20 s (case2, bounded)": ("public code", 19.4),
+    "closed loop 20 s (case1, uniform)": ("public code", 19.4),
 }
 TARGET = {
     "rnea": 0.6e-6,
@@ -31,8 +37,12 @@ TARGET = {
     "crba": 0.5e-6,
     "predictor numerical (D=0.2 s)": 0.5e-3,
     "predictor picard (D=0.2 s, tol 1e-6)": 2e-3,
+    "predictor case2 P̂ (D=0.2 s)": 0.3e-3,
+    "predictor case1 M̂ (D=0.2 s)": 0.6e-3,
     "closed loop 20 s (numerical, bounded)": 0.3,
 }
+NUMERICAL_ROW = "predictor numerical (D=0.2 s)"
+SCALING_DELAYS = (0.05, 0.1, 0.2, 0.5, 1.0)
 
 
 def _fmt(seconds: float) -> str:
@@ -43,40 +53,178 @@ def _fmt(seconds: float) -> str:
     return f"{seconds:.3g} s"
 
 
-def run(quick: bool = False) -> dict[str, Any]:
+def _neural(case: int) -> tuple[str, str]:
+    from nop.export import bundled_model
+    from nop.runtime import library_path
+
+    return str(bundled_model(case)), library_path()
+
+
+def run(quick: bool = False, scaling: bool = True, rollouts: bool = True, out: Path | None = None) -> dict[str, Any]:
     robot = _core.Robot.xarm6()
     cfg = Config()
     rows: dict[str, np.ndarray] = {}
     samples = 30 if quick else 200
     for name in ("rnea", "aba", "crba"):
         rows[name] = _core.time_dynamics(robot, name, samples, 2000)
-    rows["predictor numerical (D=0.2 s)"] = _core.time_predictor(robot, cfg.to_json(), "numerical", samples)
+    rows[NUMERICAL_ROW] = _core.time_predictor(robot, cfg.to_json(), "numerical", samples)
     rows["predictor picard (D=0.2 s, tol 1e-6)"] = _core.time_predictor(robot, cfg.to_json(), "picard", max(10, samples // 4))
-    loops = []
-    for seed in range(2 if quick else 7):
-        start = time.perf_counter()
-        simulate(config=cfg, predictor="numerical", sampling=Sampling.bounded(0.02, 0.1), seed=seed)
-        loops.append(time.perf_counter() - start)
-    rows["closed loop 20 s (numerical, bounded)"] = np.array(loops)
-    rollouts = _rollouts_bench(quick)
+    neural_samples = 100 if quick else 1000
+    for case, label in ((2, "predictor case2 P̂ (D=0.2 s)"), (1, "predictor case1 M̂ (D=0.2 s)")):
+        onnx, library = _neural(case)
+        rows[label] = _core.time_predictor(robot, cfg.to_json(), f"case{case}", neural_samples, onnx=onnx, threads=1, library=library)
+    plan = [
+        ("numerical", "bounded", "closed loop 20 s (numerical, bounded)"),
+        ("picard", "bounded", "closed loop 20 s (picard, bounded)"),
+        ("case2", "bounded", "closed loop 20 s (case2, bounded)"),
+        ("case1", "uniform", "closed loop 20 s (case1, uniform)"),
+    ]
+    for predictor, kind, label in plan:
+        loops = []
+        for seed in range(2 if quick else (7 if predictor == "numerical" else 3)):
+            sampling = Sampling.uniform(0.05) if kind == "uniform" else Sampling.bounded(0.02, 0.1)
+            start = time.perf_counter()
+            simulate(config=cfg, predictor=predictor, sampling=sampling, seed=seed)
+            loops.append(time.perf_counter() - start)
+        rows[label] = np.array(loops)
+    numerical_median = float(np.median(rows[NUMERICAL_ROW]))
     table = []
     for name, t in rows.items():
         ref_name, ref = REFERENCE[name]
         median = float(np.median(t))
+        target = TARGET.get(name)
         table.append(
             {
                 "name": name,
                 "median_s": median,
                 "p99_s": float(np.percentile(t, 99)),
                 "samples": int(t.size),
-                "target_s": TARGET[name],
-                "meets_target": median <= TARGET[name],
+                "target_s": target,
+                "meets_target": None if target is None else median <= target,
                 "reference": ref_name,
                 "reference_s": ref,
                 "speedup_vs_reference": ref / median,
+                "speedup_vs_numerical": numerical_median / median if name.startswith("predictor") else None,
             }
         )
-    return {"rows": table, "rollouts": rollouts, "quick": quick, "provenance": provenance(), "config": cfg.to_dict()}
+    result: dict[str, Any] = {"rows": table, "quick": quick, "provenance": provenance(), "config": cfg.to_dict()}
+    result["onnxruntime"] = _core.runtime_info(_neural(2)[1])
+    if scaling:
+        result["scaling"] = scaling_study(quick=quick, out=out)
+    if rollouts:
+        result["rollouts"] = _rollouts_bench(quick)
+    return result
+
+
+def _untrained_twin(case: int, delay: float, folder: Path) -> Path:
+    """The shipped architecture of `case` with an input history of D/dt steps,
+    untrained (the cost of a graph does not depend on its weights), exported
+    with a card, for timing at delays the bundled models were not trained for."""
+    import torch
+
+    from nop import fno
+    from nop.export import bundled_model, export_onnx, io_shapes, load_card, write_card
+
+    card = load_card(bundled_model(case))
+    arch = {k: v for k, v in card["architecture"].items() if k not in ("class", "parameters")}
+    dt = float(card["dt"])
+    history = int(round(delay / dt))
+    arch["history"] = history
+    if history % arch["grid"]:
+        arch["grid"] = history  # the history is averaged down to the grid; keep it whole
+    torch.manual_seed(0)
+    model = fno.build(fno.OperatorConfig(**arch)).eval()
+    path = folder / f"case{case}_D{delay:g}.onnx"
+    export_onnx(model, path)
+    points = int(card["horizon_points"])
+    write_card(
+        path,
+        {
+            "name": path.stem,
+            "case": case,
+            "robot": card["robot"],
+            "dt": dt,
+            "delay": history * dt,
+            "delay_steps": history,
+            "horizon": card["horizon"],
+            "horizon_points": points,
+            "architecture": {"class": card["architecture"]["class"], **arch},
+            "io": io_shapes(case, int(card["robot"]["nv"]), history, points),
+            "note": "untrained twin of the bundled model for timing only",
+        },
+    )
+    return path
+
+
+def scaling_study(quick: bool = False, out: Path | None = None, delays: tuple[float, ...] = SCALING_DELAYS) -> dict[str, Any]:
+    """Median seconds per prediction against the delay D for the numerical,
+    Picard and neural predictors (neural: untrained twins of the shipped
+    architectures, which need torch to export; skipped without it)."""
+    import tempfile
+
+    robot = _core.Robot.xarm6()
+    base = Config()
+    samples = 20 if quick else 100
+    series: dict[str, list[float | None]] = {"numerical": [], "picard (tol 1e-6)": [], "case2 P̂": [], "case1 M̂": []}
+    note = None
+    try:
+        import torch  # noqa: F401
+    except ImportError:
+        note = "neural predictors skipped: exporting the untrained twins needs torch (pip install 'nop[train]')"
+    library = _neural(2)[1]
+    with tempfile.TemporaryDirectory(prefix="nop-bench-") as tmp:
+        for delay in delays:
+            cfg = base.replace(delay=delay)
+            series["numerical"].append(float(np.median(_core.time_predictor(robot, cfg.to_json(), "numerical", samples))))
+            series["picard (tol 1e-6)"].append(float(np.median(_core.time_predictor(robot, cfg.to_json(), "picard", max(5, samples // 5)))))
+            for case, key in ((2, "case2 P̂"), (1, "case1 M̂")):
+                if note:
+                    series[key].append(None)
+                    continue
+                op = _core.Operator(str(_untrained_twin(case, delay, Path(tmp))), threads=1, library=library)
+                series[key].append(float(np.median(op.time(samples=10 * samples, warmup=50))))
+    result: dict[str, Any] = {"delays_s": list(delays), "median_s": series, "note": note}
+    # Delay from which each neural predictor is faster than our numerical one.
+    for key in ("case2 P̂", "case1 M̂"):
+        result[f"{key} faster than numerical from D ="] = _crossover(list(delays), series["numerical"], series[key])
+    if out is not None:
+        result["plot"] = [str(p) for p in _scaling_plot(result, out / "scaling")]
+    return result
+
+
+def _crossover(delays: list[float], numerical: list[float | None], neural: list[float | None]) -> float | None:
+    """Smallest D where the neural cost drops below the numerical one, by linear
+    interpolation between the measured delays (None: never within the range)."""
+    pairs = [(d, a, b) for d, a, b in zip(delays, numerical, neural) if a is not None and b is not None]
+    for i, (d, a, b) in enumerate(pairs):
+        if b < a:
+            if i == 0:
+                return d
+            d0, a0, b0 = pairs[i - 1]
+            gap0, gap1 = a0 - b0, a - b
+            return d0 + (d - d0) * (-gap0) / (gap1 - gap0)
+    return None
+
+
+def _scaling_plot(result: dict[str, Any], stem: Path) -> list[Path]:
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    from nop.plots import save
+
+    fig, ax = plt.subplots(figsize=(6, 4), constrained_layout=True)
+    for key, values in result["median_s"].items():
+        pts = [(d, v * 1e3) for d, v in zip(result["delays_s"], values) if v is not None]
+        if pts:
+            ax.plot(*zip(*pts), marker="o", label=key)
+    ax.set(xlabel="delay D [s]", ylabel="time per prediction [ms]", title="Predictor cost against delay (one core)", xscale="log", yscale="log")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend()
+    paths = save(fig, stem)
+    plt.close(fig)
+    return paths
 
 
 # The public implementation on this machine kind, 2 worker processes (issue #4):
@@ -119,15 +267,33 @@ def _rollouts_bench(quick: bool) -> dict[str, Any]:
 
 def format_table(result: dict[str, Any]) -> str:
     lines = [
-        "| benchmark | median | p99 | target | reference | speedup |",
-        "| --- | --- | --- | --- | --- | --- |",
+        "| benchmark | median | p99 | target | reference | speedup vs reference | speedup vs our numerical |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
     ]
     for r in result["rows"]:
-        ok = "✓" if r["meets_target"] else "✗"
+        target = "" if r["target_s"] is None else f"≤ {_fmt(r['target_s'])} {'✓' if r['meets_target'] else '✗'}"
+        vs_num = "" if r["speedup_vs_numerical"] is None else f"{r['speedup_vs_numerical']:.3g}×"
         lines.append(
-            f"| {r['name']} | {_fmt(r['median_s'])} | {_fmt(r['p99_s'])} | ≤ {_fmt(r['target_s'])} {ok} | "
-            f"{r['reference']}: {_fmt(r['reference_s'])} | {r['speedup_vs_reference']:.3g}× |"
+            f"| {r['name']} | {_fmt(r['median_s'])} | {_fmt(r['p99_s'])} | {target} | "
+            f"{r['reference']}: {_fmt(r['reference_s'])} | {r['speedup_vs_reference']:.3g}× | {vs_num} |"
         )
+    sc = result.get("scaling")
+    if sc:
+        lines.append("")
+        lines.append("predictor cost against delay (median per prediction, one core):")
+        lines.append("")
+        lines.append("| D | " + " | ".join(sc["median_s"]) + " |")
+        lines.append("| --- |" + " --- |" * len(sc["median_s"]))
+        for i, d in enumerate(sc["delays_s"]):
+            cells = [("—" if v[i] is None else _fmt(v[i])) for v in sc["median_s"].values()]
+            lines.append(f"| {d:g} s | " + " | ".join(cells) + " |")
+        for key in ("case2 P̂", "case1 M̂"):
+            d = sc.get(f"{key} faster than numerical from D =")
+            lines.append(f"{key} is faster than our numerical predictor " + ("nowhere in the range" if d is None else f"from D ≈ {d:.3g} s"))
+        if sc.get("note"):
+            lines.append(sc["note"])
+        if sc.get("plot"):
+            lines.append(f"plot: {', '.join(sc['plot'])}")
     ro = result.get("rollouts")
     if ro:
         lines.append("")
@@ -140,17 +306,21 @@ def format_table(result: dict[str, Any]) -> str:
             f"{ro['memory_ratio']:.2f}× the arrays; {ro['speedup_vs_public']:.0f}× the public code's throughput{target}"
         )
     p = result["provenance"]
+    ort = result.get("onnxruntime", {})
     lines.append("")
-    lines.append(f"dynamics, predictors and closed loop on one core; {p['cpu']}, nop {p['nop_version']} ({p['git_commit'] or 'no git'})")
+    lines.append(
+        f"dynamics, predictors and closed loop on one core (ONNX Runtime {ort.get('version', '?')}, 1 intra-op thread); "
+        f"{p['cpu']}, nop {p['nop_version']} ({p['git_commit'] or 'no git'})"
+    )
     return "\n".join(lines)
 
 
-def main(out: str | None, quick: bool) -> int:
-    result = run(quick=quick)
+def main(out: str | None, quick: bool, scaling: bool = True, rollouts: bool = True) -> int:
+    path = Path(out) if out else None
+    result = run(quick=quick, scaling=scaling, rollouts=rollouts, out=path)
     text = format_table(result)
     print(text)
-    if out:
-        path = Path(out)
+    if path:
         atomic_write_text(path / "bench.json", json.dumps(result, indent=2))
         atomic_write_text(path / "bench.md", text + "\n")
         print(f"\nwrote {path / 'bench.json'} and {path / 'bench.md'}")

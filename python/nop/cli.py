@@ -53,9 +53,11 @@ def main(argv: list[str] | None = None) -> int:
     ro.add_argument("--no-progress", action="store_true")
     ro.set_defaults(func=_rollouts)
     bench = sub.add_parser("bench", help="latency of dynamics, predictors and the closed loop, with ratios")
-    bench.add_argument("--out", default=None, help="folder for bench.json and bench.md")
+    bench.add_argument("--out", default="out/bench", help="folder for bench.json, bench.md and the scaling plot (default out/bench)")
     bench.add_argument("--quick", action="store_true", help="fewer repetitions")
-    bench.set_defaults(func=lambda a: __import__("nop.bench", fromlist=["main"]).main(a.out, a.quick))
+    bench.add_argument("--no-scaling", action="store_true", help="skip the predictor-cost-against-delay study")
+    bench.add_argument("--no-rollouts", action="store_true", help="skip the rollouts benchmark (about 30 s)")
+    bench.set_defaults(func=lambda a: __import__("nop.bench", fromlist=["main"]).main(a.out, a.quick, not a.no_scaling, not a.no_rollouts))
     args = parser.parse_args(argv)
     import nop
 

@@ -1,8 +1,17 @@
-"""`nop demo`: the paper's experiment on the bundled xArm6.
+"""`nop demo`: the paper's experiment (Fig. 2) on the bundled xArm6 and models.
 
-Runs the closed loop with the predictors available (numerical on bounded
-sampling, the Picard baseline, no compensation at a short delay for contrast),
-writes the four-panel figure, `results.json` and a Markdown table.
+20 s, D = 0.2 s, measurement noise σ = 0.005 on q and q̇, one seed for every
+method (same initial state, same noise; numerical and Case 2 share the
+schedule of gaps in [0.02, 0.1] s, Case 1 samples every h = 0.05 s):
+
+- Numerical: RK4 over the delay line (our numerical predictor);
+- Case 1: the neural M̂, trajectory over the horizon read between samples;
+- Case 2: the neural P̂ at each sample, then the numerical flow;
+- Picard (tol 1e-6): the paper's numerical baseline, for the speed comparison.
+
+Writes the four-panel figure (`figure.png`, `figure.pdf`), `results.json`
+(every metric, the configuration, the models' cards and hashes, the runtime
+and the machine) and `table.md`, and prints the table.
 """
 
 from __future__ import annotations
@@ -16,29 +25,93 @@ from nop.config import Config, atomic_write_text
 from nop.machine import provenance
 from nop.simulation import Sampling, SimResult, simulate
 
+PLAN = [
+    ("Numerical", "numerical", "bounded"),
+    ("Case 1", "case1", "uniform"),
+    ("Case 2", "case2", "bounded"),
+    ("Picard (tol 1e-6)", "picard", "bounded"),
+]
+IN_FIGURE = ("Numerical", "Case 1", "Case 2")
 
-def run(out: Path, duration: float = 20.0, seed: int = 0) -> dict[str, Any]:
+
+def _sampling(kind: str) -> Sampling:
+    return Sampling.uniform(0.05) if kind == "uniform" else Sampling.bounded(0.02, 0.1)
+
+
+def _rms(a) -> float:
+    import numpy as np
+
+    return float(np.sqrt(np.mean(np.asarray(a) ** 2))) if len(a) else float("nan")
+
+
+def run(out: Path, duration: float = 20.0, seed: int = 0, progress: bool = True) -> dict[str, Any]:
     import nop.plots
+    from nop.export import bundled_model, load_card
+    from nop.runtime import runtime_info
 
     cfg = Config(duration=duration, noise_std_q=0.005, noise_std_v=0.005)
-    runs: dict[str, tuple[SimResult, float]] = {}
-    plan = [
-        ("Numerical", dict(predictor="numerical", sampling=Sampling.bounded(0.02, 0.1))),
-        ("Picard (tol 1e-6)", dict(predictor="picard", sampling=Sampling.bounded(0.02, 0.1))),
-    ]
-    for name, kwargs in plan:
-        start = time.perf_counter()
-        runs[name] = (simulate(config=cfg, seed=seed, **kwargs), time.perf_counter() - start)
+    skip = min(1.0, duration / 2)
+    runs: dict[str, SimResult] = {}
     rows = []
-    numerical_ms = runs["Numerical"][0].metrics()["predictor_median_ms"]
-    for name, (r, wall) in runs.items():
-        m = r.metrics(skip=min(1.0, duration / 2))
-        rows.append({"method": name, **m, "wall_s": wall, "speedup_vs_numerical": numerical_ms / m["predictor_median_ms"]})
+    for name, predictor, kind in PLAN:
+        start = time.perf_counter()
+        r = simulate(config=cfg, seed=seed, predictor=predictor, sampling=_sampling(kind))
+        wall = time.perf_counter() - start
+        # The same run without measurement noise isolates the predictor's own error.
+        clean = simulate(config=cfg.replace(noise_std_q=0.0, noise_std_v=0.0), seed=seed, predictor=predictor, sampling=_sampling(kind))
+        runs[name] = r
+        m = r.metrics(skip=skip)
+        k1 = int(round(1.0 / cfg.dt))
+        rows.append(
+            {
+                "method": name,
+                "predictor": predictor,
+                "sampling": json.loads(r.sampling.to_json()),
+                "rms_tracking_error": m["rms_tracking_error"],
+                "rms_prediction_error_first_1s": _rms(r.prediction_error[:k1]),
+                "rms_prediction_error": m["rms_prediction_error"],
+                "rms_prediction_error_noise_free": clean.metrics(skip=skip)["rms_prediction_error"],
+                "predictor_median_ms": m["predictor_median_ms"],
+                "predictor_p99_ms": m["predictor_p99_ms"],
+                "samples": m["samples"],
+                "wall_s": wall,
+                "notes": r.notes,
+            }
+        )
+        if progress:
+            print(f"  {name:<18} {wall:5.2f} s", flush=True)
+    by = {row["method"]: row for row in rows}
+    for row in rows:
+        row["speedup_vs_numerical"] = by["Numerical"]["predictor_median_ms"] / row["predictor_median_ms"]
+        row["speedup_vs_picard"] = by["Picard (tol 1e-6)"]["predictor_median_ms"] / row["predictor_median_ms"]
     out.mkdir(parents=True, exist_ok=True)
-    fig = nop.plots.figure({k: v[0] for k, v in runs.items()}, tracking_window=min(10.0, duration))
+    fig = nop.plots.figure({k: runs[k] for k in IN_FIGURE}, tracking_window=min(10.0, duration))
     nop.plots.save(fig, out / "figure")
+    models = {}
+    for case in (1, 2):
+        card = load_card(bundled_model(case))
+        models[f"case{case}"] = {
+            "path": str(bundled_model(case)),
+            "onnx_sha256": card["onnx_sha256"],
+            "architecture": card["architecture"],
+            "metrics": card["metrics"],
+        }
     table = format_table(rows)
-    result = {"rows": rows, "config": cfg.to_dict(), "seed": seed, "provenance": provenance()}
+    result = {
+        "rows": rows,
+        "config": cfg.to_dict(),
+        "seed": seed,
+        "metric_notes": {
+            "rms_tracking_error": f"RMS of |X − X_d| after the first {skip:g} s",
+            "rms_prediction_error_first_1s": "RMS of |Ẑ(t) − X(t + D)| over the first second (the paper's panel d)",
+            "rms_prediction_error": f"the same after the first {skip:g} s",
+            "rms_prediction_error_noise_free": "the same run without measurement noise: the predictor's own error",
+            "predictor_median_ms": "wall time of one predictor evaluation inside the loop (one core)",
+        },
+        "models": models,
+        "onnxruntime": runtime_info(),
+        "provenance": provenance(),
+    }
     atomic_write_text(out / "results.json", json.dumps(result, indent=2))
     atomic_write_text(out / "table.md", table + "\n")
     return {"table": table, **result}
@@ -46,13 +119,18 @@ def run(out: Path, duration: float = 20.0, seed: int = 0) -> dict[str, Any]:
 
 def format_table(rows: list[dict[str, Any]]) -> str:
     lines = [
-        "| method | RMS tracking error | RMS prediction error | predictor median | predictor p99 | speedup vs numerical |",
-        "| --- | --- | --- | --- | --- | --- |",
+        "| method | sampling | RMS tracking error | RMS prediction error (first 1 s) | RMS prediction error | "
+        "RMS prediction error, no noise | predictor median | predictor p99 | speedup vs numerical | speedup vs Picard |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for r in rows:
+        s = r["sampling"]
+        sampling = f"uniform {s['h']:g} s" if "h" in s else f"gaps {s.get('h_min', 0):g}–{s.get('h_max', 0):g} s"
         lines.append(
-            f"| {r['method']} | {r['rms_tracking_error']:.4f} | {r['rms_prediction_error']:.4f} | "
-            f"{r['predictor_median_ms']:.3f} ms | {r['predictor_p99_ms']:.3f} ms | {r['speedup_vs_numerical']:.2f}× |"
+            f"| {r['method']} | {sampling} | {r['rms_tracking_error']:.4f} | {r['rms_prediction_error_first_1s']:.4f} | "
+            f"{r['rms_prediction_error']:.4f} | {r['rms_prediction_error_noise_free']:.4f} | "
+            f"{r['predictor_median_ms']:.3f} ms | {r['predictor_p99_ms']:.3f} ms | "
+            f"{r['speedup_vs_numerical']:.2f}× | {r['speedup_vs_picard']:.2f}× |"
         )
     return "\n".join(lines)
 
@@ -60,7 +138,13 @@ def format_table(rows: list[dict[str, Any]]) -> str:
 def main(out: str, duration: float, seed: int) -> int:
     path = Path(out)
     start = time.perf_counter()
+    print(f"nop demo: the paper's experiment, {duration:g} s, D = 0.2 s, σ = 0.005, seed {seed}")
     result = run(path, duration=duration, seed=seed)
+    print()
     print(result["table"])
-    print(f"\n(errors after the first second; wrote {path}/figure.png, figure.pdf, results.json, table.md in {time.perf_counter() - start:.1f} s)")
+    skip = min(1.0, duration / 2)
+    print(
+        f"\n(tracking and prediction errors after the first {skip:g} s unless stated; latency per predictor evaluation "
+        f"inside the loop, one core; wrote {path}/figure.png, figure.pdf, results.json, table.md in {time.perf_counter() - start:.1f} s)"
+    )
     return 0

@@ -25,9 +25,21 @@ def _as_mapping(results: SimResult | Sequence[SimResult] | Mapping[str, SimResul
     return {f"{r.predictor} ({i})" if [s.predictor for s in results].count(r.predictor) > 1 else r.predictor: r for i, r in enumerate(results)}
 
 
-def figure(results, joint: int = 4, tracking_window: float = 10.0, prediction_window: float = 1.0):
-    """(a) joint tracking vs desired, (b) measurement schedules, (c) |X − X_d|,
-    (d) |Ẑ − X(t + D)| over the first `prediction_window` seconds. `joint` is
+def moving_average(x: np.ndarray, window: int) -> np.ndarray:
+    """Centred moving average over `window` samples (shrinking at the ends)."""
+    if window <= 1 or x.size == 0:
+        return x
+    c = np.concatenate([[0.0], np.cumsum(x)])
+    half = window // 2
+    lo = np.clip(np.arange(x.size) - half, 0, x.size)
+    hi = np.clip(np.arange(x.size) + window - half, 0, x.size)
+    return (c[hi] - c[lo]) / (hi - lo)
+
+
+def figure(results, joint: int = 4, tracking_window: float = 10.0, prediction_window: float = 1.0, smoothing: float = 0.25):
+    """(a) joint tracking vs desired, (b) measurement schedules, (c) |X − X_d|
+    as a moving average over `smoothing` seconds (the paper's 0.25 s; 0 for the
+    raw error), (d) |Ẑ − X(t + D)| over the first `prediction_window` seconds. `joint` is
     0-based (4 = the paper's joint 5)."""
     import matplotlib
 
@@ -44,7 +56,8 @@ def figure(results, joint: int = 4, tracking_window: float = 10.0, prediction_wi
         color, ls, marker = _STYLES[i % len(_STYLES)]
         k = r.t <= tracking_window
         ax_a.plot(r.t[k], r.x[k, joint], color=color, ls=ls, label=name)
-        ax_c.plot(r.t[k], r.tracking_error[k], color=color, ls=ls, label=name)
+        window = int(round(smoothing / r.config.dt)) if smoothing > 0 else 1
+        ax_c.plot(r.t[k], moving_average(r.tracking_error, window)[k], color=color, ls=ls, label=name)
         kp = r.t[: r.prediction_error.size] <= prediction_window
         ax_d.plot(r.t[: r.prediction_error.size][kp], r.prediction_error[kp], color=color, ls=ls, label=name)
         s = r.sample_times[r.sample_times <= prediction_window]
@@ -57,7 +70,7 @@ def figure(results, joint: int = 4, tracking_window: float = 10.0, prediction_wi
     ax_b.set_ylim(-len(runs) + 0.5, 0.5)
     ax_a.set(title=f"(a) Joint {joint + 1} tracking", ylabel="Angle [rad]", xlim=(0, tracking_window))
     ax_b.set(title="(b) Measurement schedule", xlim=(0, prediction_window))
-    ax_c.set(title="(c) State tracking error", xlabel="Time [s]", ylabel=r"$|X(t) - X_{des}(t)|$", xlim=(0, tracking_window))
+    ax_c.set(title="(c) State tracking error" + (f" ({smoothing:g} s moving average)" if smoothing > 0 else ""), xlabel="Time [s]", ylabel=r"$|X(t) - X_{des}(t)|$", xlim=(0, tracking_window))
     ax_d.set(title="(d) Prediction error", xlabel="Time [s]", ylabel=r"$|\hat Z(t) - X(t+D)|$", xlim=(0, prediction_window))
     for ax in axes.flat:
         ax.grid(alpha=0.3)

@@ -5,26 +5,14 @@
 //! 20 s closed loop ≤ 0.3 s.
 
 use criterion::{criterion_group, criterion_main, Criterion};
-use nop_core::sim::{simulate, DelayLine, Dynamics, NumericalPredictor, PicardPredictor, Predictor, Reference, Sampling, SimConfig};
+use nop_core::sim::simulate::operating_point;
+use nop_core::sim::{simulate, Dynamics, NumericalPredictor, PicardPredictor, Predictor, Reference, Sampling, SimConfig};
 use std::hint::black_box;
-
-/// A realistic predictor input: the state and delay line after 1 s of the paper's loop.
-fn operating_point(model: &nop_core::Model, config: &SimConfig) -> (Vec<f64>, DelayLine) {
-    let warm = SimConfig { duration: 1.0, ..config.clone() };
-    let r = simulate(model, &warm, &Sampling::Uniform { h: 0.05 }, &Reference::from_config(&warm, model), &mut NumericalPredictor, 0, 0).unwrap();
-    let (n, k, d) = (model.nv(), r.t.len(), config.delay_steps());
-    let mut line = DelayLine::new(d, &vec![0.0; n]);
-    let mut sink = vec![0.0; n];
-    for step in k - d..k {
-        line.push(&r.u_cmd[step * n..(step + 1) * n], &mut sink);
-    }
-    (r.x[(k - 1) * 2 * n..k * 2 * n].to_vec(), line)
-}
 
 fn predictors(c: &mut Criterion) {
     let model = nop_core::robots::xarm6();
     let config = SimConfig::default();
-    let (x, line) = operating_point(&model, &config);
+    let (x, line) = operating_point(&model, &config).unwrap();
     let mut dynamics = Dynamics::new(&model, config.dt);
     let mut z = vec![0.0; x.len()];
     let mut group = c.benchmark_group("predictor");

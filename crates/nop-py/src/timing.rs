@@ -3,7 +3,7 @@
 
 use std::time::Instant;
 
-use nop_core::sim::{self, DelayLine, Dynamics, NumericalPredictor, Reference, SimConfig};
+use nop_core::sim::{Dynamics, Reference, SimConfig};
 use nop_core::Data;
 use numpy::PyArray1;
 use pyo3::prelude::*;
@@ -73,17 +73,9 @@ pub fn time_predictor<'py>(
     let mut p = make_predictor(py, predictor, &config, &crate::neural::NeuralSpec { model: onnx, threads, library })?;
     let times = py
         .detach(|| -> nop_core::Result<Vec<f64>> {
-            let warm = SimConfig { duration: 1.0_f64.max(config.delay + config.dt), ..config.clone() };
-            let r = sim::simulate(&model, &warm, &sim::Sampling::Uniform { h: 0.05 }, &Reference::from_config(&warm, &model), &mut NumericalPredictor, 0, 0)?;
-            let (n, k, d) = (model.nv(), r.t.len(), config.delay_steps());
-            let mut line = DelayLine::new(d, &vec![0.0; n]);
-            let mut sink = vec![0.0; n];
-            for step in k - d..k {
-                line.push(&r.u_cmd[step * n..(step + 1) * n], &mut sink);
-            }
-            let x = r.x[(k - 1) * 2 * n..k * 2 * n].to_vec();
+            let (x, line) = nop_core::sim::simulate::operating_point(&model, &config)?;
             let mut dynamics = Dynamics::new(&model, config.dt);
-            let mut z = vec![0.0; 2 * n];
+            let mut z = vec![0.0; x.len()];
             p.prepare(&model, &config, &Reference::from_config(&config, &model))?;
             p.predict(&mut dynamics, &x, &line, 1.0, &mut z)?;
             (0..samples)

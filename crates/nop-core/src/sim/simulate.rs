@@ -233,3 +233,20 @@ pub fn run_loop(
     out.notes = predictor.notes();
     Ok(out)
 }
+
+/// A realistic predictor input for benchmarks: the plant state and the delay
+/// line after `max(1 s, D + dt)` of the configured loop (numerical predictor,
+/// uniform sampling every 0.05 s, seed 0, without measurement noise so that
+/// long delays stay stable).
+pub fn operating_point(model: &Model, config: &SimConfig) -> Result<(Vec<f64>, DelayLine)> {
+    let warm = SimConfig { duration: 1.0_f64.max(config.delay + config.dt), noise_std_q: 0.0, noise_std_v: 0.0, ..config.clone() };
+    let reference = Reference::from_config(&warm, model);
+    let r = simulate(model, &warm, &Sampling::Uniform { h: 0.05 }, &reference, &mut crate::sim::NumericalPredictor, 0, 0)?;
+    let (n, k, d) = (model.nv(), r.t.len(), config.delay_steps());
+    let mut line = DelayLine::new(d, &vec![0.0; n]);
+    let mut sink = vec![0.0; n];
+    for step in k - d..k {
+        line.push(&r.u_cmd[step * n..(step + 1) * n], &mut sink);
+    }
+    Ok((r.x[(k - 1) * 2 * n..k * 2 * n].to_vec(), line))
+}

@@ -1,0 +1,77 @@
+//! Criterion benches of the neural predictors through ONNX Runtime (one
+//! session, one intra-op thread) against the numerical ones, and one closed-loop
+//! step of each method (mean over a 1 s loop, D = 0.2 s, dt = 1 ms).
+//! References on this machine kind (issue #6): the public numerical predictor
+//! 33 ms (tol 1e-6), its PyTorch FNOs 2.9 ms (P̂) and 5.7 ms (M̂) at batch 1.
+//! Targets: P̂ ≤ 0.3 ms, M̂ ≤ 0.6 ms. Needs onnxruntime (.venv or ORT_DYLIB_PATH).
+
+use std::hint::black_box;
+use std::path::PathBuf;
+
+use criterion::{criterion_group, criterion_main, Criterion, Throughput};
+use nop_core::neural::{OnnxOperator, OperatorOptions};
+use nop_core::sim::simulate::operating_point;
+use nop_core::sim::{simulate, Case1Predictor, Case2Predictor, Dynamics, NumericalPredictor, PicardPredictor, Predictor, Reference, Sampling, SimConfig};
+
+fn operator(case: u8) -> OnnxOperator {
+    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(format!("../../python/nop/models/xarm6_case{case}.onnx"));
+    OnnxOperator::load(&OperatorOptions::new(path)).expect("bundled model and onnxruntime")
+}
+
+fn predictors(c: &mut Criterion) {
+    let model = nop_core::robots::xarm6();
+    let config = SimConfig::default();
+    let reference = Reference::from_config(&config, &model);
+    let (x, line) = operating_point(&model, &config).unwrap();
+    let mut dynamics = Dynamics::new(&model, config.dt);
+    let mut z = vec![0.0; x.len()];
+    let mut group = c.benchmark_group("predictor");
+    let mut methods: Vec<(&str, Box<dyn Predictor>)> = vec![
+        ("numerical", Box::new(NumericalPredictor)),
+        ("picard-tol1e-6", Box::new(PicardPredictor::new(1, 1e-6, 500))),
+        ("case2-P̂", Box::new(Case2Predictor::new(operator(2)))),
+        ("case1-M̂", Box::new(Case1Predictor::new(operator(1)))),
+    ];
+    for (name, p) in methods.iter_mut() {
+        p.prepare(&model, &config, &reference).unwrap();
+        group.bench_function(*name, |b| b.iter(|| p.predict(&mut dynamics, black_box(&x), &line, 1.0, &mut z).unwrap()));
+    }
+    group.finish();
+}
+
+fn operators(c: &mut Criterion) {
+    let (meas, hist) = (vec![0.01; 12], vec![0.0; 1200]);
+    let mut group = c.benchmark_group("operator");
+    let mut p = operator(2);
+    let mut out = vec![0.0; 12];
+    group.bench_function("P̂/batch1", |b| b.iter(|| p.evaluate(black_box(&meas), &hist, &[], &mut out).unwrap()));
+    let mut m = operator(1);
+    let reference = vec![0.0; 51 * 18];
+    let mut traj = vec![0.0; 51 * 12];
+    group.bench_function("M̂/batch1", |b| b.iter(|| m.evaluate(black_box(&meas), &hist, &reference, &mut traj).unwrap()));
+    group.finish();
+}
+
+fn closed_loop_step(c: &mut Criterion) {
+    let model = nop_core::robots::xarm6();
+    let config = SimConfig { duration: 1.0, ..SimConfig::default() };
+    let reference = Reference::from_config(&config, &model);
+    let bounded = Sampling::Bounded { h_min: 0.02, h_max: 0.1 };
+    let uniform = Sampling::Uniform { h: 0.05 };
+    let mut group = c.benchmark_group("closed_loop_step");
+    group.sample_size(10);
+    group.throughput(Throughput::Elements(config.steps() as u64));
+    let mut methods: Vec<(&str, Box<dyn Predictor>, &Sampling)> = vec![
+        ("numerical", Box::new(NumericalPredictor), &bounded),
+        ("picard-tol1e-6", Box::new(PicardPredictor::new(1, 1e-6, 500)), &bounded),
+        ("case2", Box::new(Case2Predictor::new(operator(2))), &bounded),
+        ("case1", Box::new(Case1Predictor::new(operator(1))), &uniform),
+    ];
+    for (name, p, sampling) in methods.iter_mut() {
+        group.bench_function(*name, |b| b.iter(|| simulate(&model, &config, sampling, &reference, p.as_mut(), black_box(0), 0).unwrap().t.len()));
+    }
+    group.finish();
+}
+
+criterion_group!(benches, predictors, operators, closed_loop_step);
+criterion_main!(benches);

@@ -1,0 +1,126 @@
+"""Neural predictors in the Rust loop: parity with onnxruntime in Python, the
+closed loop with Case 1 and Case 2, and the errors for wrong models or runtimes."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import nop
+from nop.export import bundled_model
+
+
+@pytest.fixture(scope="module")
+def pairs():
+    return nop.rollouts(n=64, seed=77, duration=2.0, progress=False)
+
+
+@pytest.mark.parametrize("case", [1, 2])
+def test_rust_session_equals_onnxruntime_in_python(case, pairs):
+    rust = nop.operator(case=case)
+    python = nop.load_operator(case=case)
+    assert rust.case == case and rust.threads == 1
+    worst = 0.0
+    for i in range(0, 64, 4):
+        inputs = [pairs.measurement[i], pairs.input_history[i]] + ([pairs.reference[i]] if case == 1 else [])
+        a = rust.evaluate(*inputs)
+        b = python(*inputs).astype(np.float64)
+        assert a.shape == b.shape == ((51, 12) if case == 1 else (12,))
+        worst = max(worst, float(np.max(np.abs(a - b))))
+    assert worst <= 1e-6, f"case {case}: Rust and Python onnxruntime differ by {worst:.2e}"
+
+
+def test_operator_checks_its_inputs():
+    op = nop.operator(case=2)
+    with pytest.raises(nop.ShapeError):
+        op.evaluate(np.zeros(12), np.zeros((199, 6)))
+    with pytest.raises(nop.ShapeError):
+        op.evaluate(np.zeros(12), np.zeros((200, 6)), np.zeros((51, 18)))
+    with pytest.raises(nop.InputError):
+        op.evaluate(np.full(12, np.nan), np.zeros((200, 6)))
+    with pytest.raises(nop.ShapeError):
+        nop.operator(case=1).evaluate(np.zeros(12), np.zeros((200, 6)))
+    t = op.time(samples=20, warmup=5)
+    assert t.shape == (20,) and np.all(t > 0)
+
+
+@pytest.mark.parametrize("predictor", ["case1", "case2"])
+def test_simulate_with_the_bundled_models(predictor):
+    r = nop.simulate(predictor=predictor, duration=2.0)
+    exact = nop.simulate(predictor="numerical", duration=2.0, sampling=r.sampling)
+    assert r.predictor == predictor
+    assert r.predictor_seconds.size == r.sample_times.size > 0
+    assert np.all(r.predictor_seconds > 0)
+    model = r.metadata["model"]
+    assert model["onnx_sha256"] == json.loads(bundled_model(int(predictor[-1])).with_suffix(".json").read_text())["onnx_sha256"]
+    assert r.metadata["onnxruntime"]["version"].startswith("1.")
+    if predictor == "case1":
+        # Default schedule for Case 1: uniform at the model's horizon.
+        assert np.allclose(np.diff(r.sample_times), 0.05)
+    m, e = r.metrics(skip=1.0), exact.metrics(skip=1.0)
+    assert abs(m["rms_tracking_error"] - e["rms_tracking_error"]) <= 0.1 * e["rms_tracking_error"], (m, e)
+
+
+def test_case1_with_dropouts_notes_the_fallback():
+    sampling = nop.Sampling.dropout(nop.Sampling.uniform(0.05), 0.5)
+    r = nop.simulate(predictor="case1", duration=2.0, sampling=sampling, noise_std=0.0)
+    assert r.dropped_times.size > 0
+    assert any("horizon exceeded" in n for n in r.notes), r.notes
+
+
+def test_a_model_for_another_experiment_is_refused():
+    with pytest.raises(nop.ConfigError) as e:
+        nop.simulate(predictor="case2", model=bundled_model(1), duration=0.1)
+    assert e.value.field == "model.case"
+    with pytest.raises(nop.ConfigError) as e:
+        nop.simulate(predictor="case2", delay=0.1, duration=0.3)
+    assert e.value.field == "model.delay"
+    with pytest.raises(nop.NopIOError):
+        nop.simulate(predictor="case2", model="/nonexistent/model.onnx", duration=0.1)
+    with pytest.raises(nop.ConfigError):
+        nop.simulate(predictor="case3")
+
+
+def test_a_replaced_model_file_is_refused(tmp_path):
+    shutil.copy(bundled_model(1), tmp_path / "m.onnx")
+    shutil.copy(bundled_model(2).with_suffix(".json"), tmp_path / "m.json")
+    with pytest.raises(nop.ModelError) as e:
+        nop.operator(tmp_path / "m.onnx")
+    assert "sha256" in str(e.value)
+
+
+def test_a_missing_runtime_is_a_clear_error():
+    env = dict(os.environ, ORT_DYLIB_PATH="/nonexistent/libonnxruntime.so.1.32.0")
+    code = "import nop\ntry:\n    nop.simulate(predictor='case2', duration=0.1)\nexcept nop.RuntimeLibraryError as e:\n    print('RuntimeLibraryError', e)\n"
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    assert "RuntimeLibraryError" in out.stdout and "ORT_DYLIB_PATH" in out.stdout
+
+
+def test_crossover_interpolates_between_measured_delays():
+    from nop.bench import _crossover
+
+    assert _crossover([0.1, 0.2, 0.4], [1.0, 2.0, 4.0], [3.0, 3.0, 3.0]) == pytest.approx(0.3)
+    assert _crossover([0.1, 0.2], [1.0, 2.0], [0.5, 0.5]) == 0.1
+    assert _crossover([0.1, 0.2], [1.0, 2.0], [5.0, 5.0]) is None
+
+
+def test_scaling_study_times_untrained_twins_at_other_delays(tmp_path):
+    pytest.importorskip("torch")
+    from nop.bench import _untrained_twin, scaling_study
+
+    twin = nop.operator(_untrained_twin(2, 0.1, tmp_path))
+    assert twin.delay_steps == 100 and twin.case == 2
+    assert twin.evaluate(np.zeros(12), np.zeros((100, 6))).shape == (12,)
+    sc = scaling_study(quick=True, delays=(0.05, 0.1), out=tmp_path)
+    for key, values in sc["median_s"].items():
+        assert len(values) == 2 and all(v is not None and v > 0 for v in values), key
+    # The numerical predictor's cost grows with the number of delay steps.
+    assert sc["median_s"]["numerical"][1] > 1.5 * sc["median_s"]["numerical"][0]
+    assert (tmp_path / "scaling.png").exists()
