@@ -91,14 +91,58 @@ def simulate(
     sampling: Sampling,
     seed: int,
     reference: tuple[ArrayLike, ArrayLike, ArrayLike] | None = None,
+    onnx: str | None = None,
+    threads: int = 1,
+    library: str | None = None,
 ) -> dict[str, object]:
-    """One closed loop; use ``nop.simulate`` instead."""
+    """One closed loop; use ``nop.simulate`` instead. ``onnx`` (the model file),
+    ``threads`` and ``library`` (libonnxruntime.so) serve "case1"/"case2"."""
 
 def time_dynamics(robot: Robot, name: str, samples: int, inner: int) -> F64:
     """Seconds per call of ``rnea``/``aba``/``crba``/... (``samples`` means over ``inner`` calls)."""
 
-def time_predictor(robot: Robot, config_json: str, predictor: str, samples: int) -> F64:
+def time_predictor(
+    robot: Robot,
+    config_json: str,
+    predictor: str,
+    samples: int,
+    onnx: str | None = None,
+    threads: int = 1,
+    library: str | None = None,
+) -> F64:
     """Seconds per predictor evaluation at a realistic operating point."""
+
+def runtime_info(library: str | None = None) -> dict[str, str]:
+    """Load ONNX Runtime once per process (``library``, else ORT_DYLIB_PATH, else
+    found automatically); returns ``{"library": path, "version": "1.x.y"}``.
+    Raises ``RuntimeLibraryError`` when it is missing or older than 1.22."""
+
+class Operator:
+    """An exported operator in nop-core's own ONNX Runtime session (as in the loop).
+
+    Loading checks the card beside the file (format, sha256 of the .onnx, and
+    the graph's input/output names and shapes); raises ``ModelError``.
+    """
+
+    def __init__(self, model: str, threads: int = 1, library: str | None = None) -> None: ...
+    @property
+    def case(self) -> int:
+        """1 (M̂, trajectory) or 2 (P̂, prediction)."""
+    @property
+    def path(self) -> str: ...
+    @property
+    def threads(self) -> int: ...
+    @property
+    def delay_steps(self) -> int:
+        """N, rows of the input history."""
+    @property
+    def horizon_points(self) -> int:
+        """H + 1, points of the case-1 trajectory."""
+    def evaluate(self, measurement: ArrayLike, input_history: ArrayLike, reference: ArrayLike | None = None) -> F64:
+        """measurement (2nv,), input_history (N, nv), reference (H+1, 3nv) for case 1 →
+        (2nv,) for case 2, (H+1, 2nv) for case 1."""
+    def time(self, samples: int = 1000, warmup: int = 100) -> F64:
+        """Seconds per evaluation, ``samples`` timings after ``warmup`` calls."""
 
 def default_rollout_options_json() -> str:
     """The Rust core's default dataset options, as JSON."""
