@@ -26,12 +26,12 @@ def test_demo_short(tmp_path):
     result = json.loads((tmp_path / "results.json").read_text())
     assert result["config"]["duration"] == 1.5 and result["provenance"]["nop_version"]
     rows = {row["method"]: row for row in result["rows"]}
-    assert set(rows) == {"Numerical", "Case 1", "Case 2", "Picard (tol 1e-6)"}
-    for name in ("Case 1", "Case 2"):
+    assert set(rows) == {"Numerical", "Case 1", "Case 2", "Picard (tol 1e-6)", "Numerical, uniform"}
+    for name, reference in (("Case 1", "Numerical, uniform"), ("Case 2", "Numerical")):
         row = rows[name]
         assert row["predictor_median_ms"] > 0 and row["samples"] > 0
-        # Same seed, same noise: the neural loops track like the numerical one.
-        assert abs(row["rms_tracking_error"] - rows["Numerical"]["rms_tracking_error"]) < 0.2 * rows["Numerical"]["rms_tracking_error"]
+        # Same seed, noise and schedule: the neural loops track like the numerical one.
+        assert abs(row["rms_tracking_error"] - rows[reference]["rms_tracking_error"]) < 0.2 * rows[reference]["rms_tracking_error"]
         assert 0 < row["rms_prediction_error_noise_free"] < 0.05
     assert rows["Numerical"]["rms_prediction_error_noise_free"] < 1e-6
     assert result["models"]["case2"]["onnx_sha256"] and result["onnxruntime"]["version"]

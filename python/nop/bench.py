@@ -42,6 +42,7 @@ TARGET = {
     "closed loop 20 s (numerical, bounded)": 0.3,
 }
 NUMERICAL_ROW = "predictor numerical (D=0.2 s)"
+PICARD_ROW = "predictor picard (D=0.2 s, tol 1e-6)"
 SCALING_DELAYS = (0.05, 0.1, 0.2, 0.5, 1.0)
 
 
@@ -88,6 +89,7 @@ def run(quick: bool = False, scaling: bool = True, rollouts: bool = True, out: P
             loops.append(time.perf_counter() - start)
         rows[label] = np.array(loops)
     numerical_median = float(np.median(rows[NUMERICAL_ROW]))
+    picard_median = float(np.median(rows[PICARD_ROW]))
     table = []
     for name, t in rows.items():
         ref_name, ref = REFERENCE[name]
@@ -105,6 +107,7 @@ def run(quick: bool = False, scaling: bool = True, rollouts: bool = True, out: P
                 "reference_s": ref,
                 "speedup_vs_reference": ref / median,
                 "speedup_vs_numerical": numerical_median / median if name.startswith("predictor") else None,
+                "speedup_vs_picard": picard_median / median if name.startswith("predictor") else None,
             }
         )
     result: dict[str, Any] = {"rows": table, "quick": quick, "provenance": provenance(), "config": cfg.to_dict()}
@@ -267,15 +270,16 @@ def _rollouts_bench(quick: bool) -> dict[str, Any]:
 
 def format_table(result: dict[str, Any]) -> str:
     lines = [
-        "| benchmark | median | p99 | target | reference | speedup vs reference | speedup vs our numerical |",
-        "| --- | --- | --- | --- | --- | --- | --- |",
+        "| benchmark | median | p99 | target | reference | speedup vs reference | vs our numerical | vs our Picard |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for r in result["rows"]:
         target = "" if r["target_s"] is None else f"≤ {_fmt(r['target_s'])} {'✓' if r['meets_target'] else '✗'}"
         vs_num = "" if r["speedup_vs_numerical"] is None else f"{r['speedup_vs_numerical']:.3g}×"
+        vs_picard = "" if r.get("speedup_vs_picard") is None else f"{r['speedup_vs_picard']:.3g}×"
         lines.append(
             f"| {r['name']} | {_fmt(r['median_s'])} | {_fmt(r['p99_s'])} | {target} | "
-            f"{r['reference']}: {_fmt(r['reference_s'])} | {r['speedup_vs_reference']:.3g}× | {vs_num} |"
+            f"{r['reference']}: {_fmt(r['reference_s'])} | {r['speedup_vs_reference']:.3g}× | {vs_num} | {vs_picard} |"
         )
     sc = result.get("scaling")
     if sc:

@@ -7,7 +7,9 @@ schedule of gaps in [0.02, 0.1] s, Case 1 samples every h = 0.05 s):
 - Numerical: RK4 over the delay line (our numerical predictor);
 - Case 1: the neural M̂, trajectory over the horizon read between samples;
 - Case 2: the neural P̂ at each sample, then the numerical flow;
-- Picard (tol 1e-6): the paper's numerical baseline, for the speed comparison.
+- Picard (tol 1e-6): the paper's numerical baseline, for the speed comparison;
+- Numerical, uniform: the numerical predictor on Case 1's schedule, Case 1's
+  like-for-like reference.
 
 Writes the four-panel figure (`figure.png`, `figure.pdf`), `results.json`
 (every metric, the configuration, the models' cards and hashes, the runtime
@@ -30,6 +32,8 @@ PLAN = [
     ("Case 1", "case1", "uniform"),
     ("Case 2", "case2", "bounded"),
     ("Picard (tol 1e-6)", "picard", "bounded"),
+    # Case 1's own schedule with the numerical predictor: the like-for-like reference for Case 1.
+    ("Numerical, uniform", "numerical", "uniform"),
 ]
 IN_FIGURE = ("Numerical", "Case 1", "Case 2")
 
