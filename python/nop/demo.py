@@ -48,12 +48,16 @@ def _rms(a) -> float:
     return float(np.sqrt(np.mean(np.asarray(a) ** 2))) if len(a) else float("nan")
 
 
-def run(out: Path, duration: float = 20.0, seed: int = 0, progress: bool = True) -> dict[str, Any]:
+def run(out: Path, duration: float = 20.0, seed: int = 0, progress: bool = True, noise_std: float = 0.005) -> dict[str, Any]:
     import nop.plots
     from nop.export import bundled_model, load_card
     from nop.runtime import runtime_info
 
-    cfg = Config(duration=duration, noise_std_q=0.005, noise_std_v=0.005)
+    if not noise_std >= 0:
+        from nop.errors import ConfigError
+
+        raise ConfigError(f"noise_std = {noise_std}: expected a number ≥ 0")
+    cfg = Config(duration=duration, noise_std_q=noise_std, noise_std_v=noise_std)
     skip = min(1.0, duration / 2)
     runs: dict[str, SimResult] = {}
     rows = []
@@ -139,11 +143,11 @@ def format_table(rows: list[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
-def main(out: str, duration: float, seed: int) -> int:
+def main(out: str, duration: float, seed: int, noise_std: float = 0.005) -> int:
     path = Path(out)
     start = time.perf_counter()
-    print(f"nop demo: the paper's experiment, {duration:g} s, D = 0.2 s, σ = 0.005, seed {seed}")
-    result = run(path, duration=duration, seed=seed)
+    print(f"nop demo: the paper's experiment, {duration:g} s, D = 0.2 s, σ = {noise_std:g}, seed {seed}")
+    result = run(path, duration=duration, seed=seed, noise_std=noise_std)
     print()
     print(result["table"])
     skip = min(1.0, duration / 2)
