@@ -16,6 +16,18 @@ def _info(args: argparse.Namespace) -> int:
     q = np.zeros(robot.nv)
     print("gravity torques at q = 0 (N·m):", np.array2string(robot.gravity(q), precision=4))
     print("mass matrix diagonal at q = 0 (kg·m²):", np.array2string(np.diag(robot.crba(q)), precision=4))
+    try:
+        ort = nop.runtime_info()
+        print(f"ONNX Runtime {ort['version']}: {ort['library']}")
+    except nop.RuntimeLibraryError as e:
+        print(f"ONNX Runtime: not available ({e})")
+    from nop.export import bundled_model, load_card
+
+    for case in (1, 2):
+        card = load_card(bundled_model(case))
+        arch = card["architecture"]
+        print(f"bundled case-{case} model: {bundled_model(case).name} (grid {arch['grid']}, width {arch['width']}, "
+              f"{arch['modes']} modes; test relative L2 {card['metrics']['test']['relative_l2']:.2%})")
     return 0
 
 
