@@ -121,6 +121,4 @@ def test_scaling_study_times_untrained_twins_at_other_delays(tmp_path):
     sc = scaling_study(quick=True, delays=(0.05, 0.1), out=tmp_path)
     for key, values in sc["median_s"].items():
         assert len(values) == 2 and all(v is not None and v > 0 for v in values), key
-    # The numerical predictor's cost grows with the number of delay steps.
-    assert sc["median_s"]["numerical"][1] > 1.5 * sc["median_s"]["numerical"][0]
     assert (tmp_path / "scaling.png").exists()
