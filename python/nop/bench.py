@@ -245,13 +245,16 @@ def _rollouts_bench(quick: bool) -> dict[str, Any]:
     import sys
 
     n = 2000 if quick else 20000
+    # Peak RSS from /proc/self/status (VmHWM, per address space, reset at exec):
+    # getrusage's ru_maxrss survives fork + exec and would report the parent's.
+    hwm = "int([l.split()[1] for l in open('/proc/self/status') if l.startswith('VmHWM')][0]) * 1024"
     code = (
-        "import json, resource, time, nop\n"
+        "import json, time, nop\n"
         "t = time.perf_counter(); ds = nop.rollouts(n={n}, threads={threads}, progress=False); wall = time.perf_counter() - t\n"
         "size = sum(getattr(ds, a).nbytes for a in ('measurement', 'input_history', 'prediction', 'horizon', 'reference', 'time', 'rollout'))\n"
-        "print(json.dumps({{'wall_s': wall, 'array_bytes': size, 'max_rss_bytes': resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024}}))\n"
+        "print(json.dumps({{'wall_s': wall, 'array_bytes': size, 'max_rss_bytes': " + hwm + "}}))\n"
     )
-    base_rss = json.loads(subprocess.run([sys.executable, "-c", "import json, resource, nop; print(json.dumps(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024))"], capture_output=True, text=True, check=True).stdout)
+    base_rss = json.loads(subprocess.run([sys.executable, "-c", "import json, nop; print(json.dumps(" + hwm + "))"], capture_output=True, text=True, check=True).stdout)
     runs = {}
     for threads in sorted({1, os.cpu_count() or 1}):
         out = subprocess.run([sys.executable, "-c", code.format(n=n, threads=threads)], capture_output=True, text=True, check=True)
