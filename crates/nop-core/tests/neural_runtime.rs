@@ -21,10 +21,34 @@ fn a_missing_or_foreign_library_is_a_clear_error_then_the_real_one_loads() {
     let urdf = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../python/nop/data/xarm6.urdf");
     let foreign = neural::init(Some(&urdf)).unwrap_err();
     assert!(runtime_message(foreign).contains("not a loadable ONNX Runtime library"));
+    // A library that reports an old version (a stand-in built here with the C compiler).
+    let old = fake_old_runtime();
+    let too_old = runtime_message(neural::init(Some(&old)).unwrap_err());
+    assert!(too_old.contains("too old") && too_old.contains(neural::runtime::MIN_VERSION), "{too_old}");
     // Failures are not cached: the library found automatically now loads.
     let path = neural::find_library().expect("onnxruntime is installed (make test installs it)");
     let info = neural::init(Some(&path)).unwrap();
     let minor: u32 = info.version.split('.').nth(1).and_then(|m| m.parse().ok()).unwrap_or(0);
     assert!(minor >= 22, "version {}", info.version);
     assert!(info.library.is_absolute());
+}
+
+/// A shared library exporting `OrtGetApiBase` whose version string is 1.10.0.
+fn fake_old_runtime() -> std::path::PathBuf {
+    let dir = std::env::temp_dir().join(format!("nop-fake-ort-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let src = dir.join("fake.c");
+    std::fs::write(
+        &src,
+        "typedef struct { const void *(*get_api)(unsigned); const char *(*get_version)(void); } base_t;\n\
+         static const void *api(unsigned v) { (void)v; return 0; }\n\
+         static const char *version(void) { return \"1.10.0\"; }\n\
+         static const base_t base = { api, version };\n\
+         const base_t *OrtGetApiBase(void) { return &base; }\n",
+    )
+    .unwrap();
+    let lib = dir.join("libonnxruntime.so.1.10.0");
+    let status = std::process::Command::new("cc").args(["-shared", "-fPIC", "-o"]).arg(&lib).arg(&src).status().expect("a C compiler (cc) to build the stand-in library");
+    assert!(status.success(), "cc failed to build the stand-in library");
+    lib
 }
