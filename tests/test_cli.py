@@ -26,14 +26,19 @@ def test_demo_short(tmp_path):
     result = json.loads((tmp_path / "results.json").read_text())
     assert result["config"]["duration"] == 1.5 and result["provenance"]["nop_version"]
     rows = {row["method"]: row for row in result["rows"]}
-    assert set(rows) == {"Numerical", "Case 1", "Case 2", "Picard (tol 1e-6)", "Numerical, uniform"}
+    assert set(rows) == {"Numerical", "Case 1", "Case 2", "Picard (tol 1e-6)", "Numerical, uniform", "Numerical, 20 ms step"}
     for name, reference in (("Case 1", "Numerical, uniform"), ("Case 2", "Numerical")):
         row = rows[name]
         assert row["predictor_median_ms"] > 0 and row["samples"] > 0
         # Same seed, noise and schedule: the neural loops track like the numerical one.
         assert abs(row["rms_tracking_error"] - rows[reference]["rms_tracking_error"]) < 0.2 * rows[reference]["rms_tracking_error"]
-        assert 0 < row["rms_prediction_error_noise_free"] < 0.05
-    assert rows["Numerical"]["rms_prediction_error_noise_free"] < 1e-6
+        assert 0 < row["rms_position_prediction_error_noise_free"] < 0.05
+    for row in rows.values():
+        # The paper's metric is over the joint positions, a part of the full state.
+        assert 0 < row["rms_position_prediction_error_first_1s"] < row["rms_state_prediction_error_first_1s"]
+        assert row["rms_position_prediction_error_first_1s"] <= row["max_position_prediction_error_first_1s"]
+    assert rows["Numerical"]["rms_position_prediction_error_noise_free"] < 1e-6
+    assert 0 < rows["Numerical, 20 ms step"]["rms_position_prediction_error_noise_free"] < 1e-3
     assert result["models"]["case2"]["onnx_sha256"] and result["onnxruntime"]["version"]
     for name in ("Case 1", "Case 2", "Numerical"):
         assert f"| {name} |" in (tmp_path / "table.md").read_text()

@@ -26,19 +26,52 @@ def test_result_arrays_and_metrics():
     assert r.sample_times[0] == 0.0 and np.all(np.diff(r.sample_times) >= 0.02 - 1e-12)
     assert np.all(np.diff(r.sample_times) <= 0.1 + 1e-12)
     assert r.predictor_seconds.shape == r.sample_times.shape and np.all(r.predictor_seconds > 0)
-    assert r.prediction_error.shape == (k - r.delay_steps,)
+    assert r.position_prediction_error.shape == r.state_prediction_error.shape == (k - r.delay_steps,)
     # The applied input is the commanded one, N steps later.
     np.testing.assert_array_equal(r.u_applied[200:], r.u_cmd[:-200])
     assert np.all(np.abs(r.u_cmd) <= 60.0)
-    m = r.metrics()
-    assert m["rms_tracking_error"] <= m["max_tracking_error"]
-    assert m["samples"] == r.sample_times.size
+    assert r.metrics()["samples"] == r.sample_times.size
+
+
+def test_metrics_against_hand_computed_values():
+    """The paper's prediction error is ‖Ẑ_q(t) − q(t + D)‖ over the joint positions
+    (its evaluation code), the state error the norm over q and q̇; windows in seconds."""
+    r = nop.simulate(duration=1.5, seed=5)
+    n, N, dt = 6, r.delay_steps, r.config.dt
+    K = r.t.size
+    pos = np.array([np.linalg.norm(r.z[k, :n] - r.x[k + N, :n]) for k in range(K - N)])
+    state = np.array([np.linalg.norm(r.z[k] - r.x[k + N]) for k in range(K - N)])
+    track = np.linalg.norm(r.x - r.x_des, axis=1)
+    np.testing.assert_allclose(r.position_prediction_error, pos, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(r.state_prediction_error, state, rtol=1e-12, atol=1e-15)
+    assert np.all(pos <= state + 1e-15) and np.any(pos < 0.9 * state)
+    first = r.metrics(until=1.0)
+    k1 = int(round(1.0 / dt))
+    assert first["rms_position_prediction_error"] == pytest.approx(np.sqrt(np.mean(pos[:k1] ** 2)), rel=1e-12)
+    assert first["max_position_prediction_error"] == pytest.approx(pos[:k1].max(), rel=1e-12)
+    assert first["rms_state_prediction_error"] == pytest.approx(np.sqrt(np.mean(state[:k1] ** 2)), rel=1e-12)
+    late = r.metrics(skip=0.5)
+    assert late["rms_tracking_error"] == pytest.approx(np.sqrt(np.mean(track[500:] ** 2)), rel=1e-12)
+    assert late["rms_position_prediction_error"] == pytest.approx(np.sqrt(np.mean(pos[500:] ** 2)), rel=1e-12)
+
+
+def test_coarse_numerical_predictor_from_python():
+    exact = nop.simulate(duration=3.0, seed=2)
+    explicit = nop.simulate(duration=3.0, seed=2, config=nop.Config(predictor_step=0.001))
+    np.testing.assert_array_equal(exact.z, explicit.z)
+    coarse = nop.simulate(duration=3.0, seed=2, config=nop.Config(predictor_step=0.02))
+    clean = nop.simulate(duration=3.0, seed=2, noise_std=0.0, config=nop.Config(predictor_step=0.02))
+    assert 0 < clean.position_prediction_error.max() < 1e-3
+    a, b = exact.metrics(skip=1.0)["rms_tracking_error"], coarse.metrics(skip=1.0)["rms_tracking_error"]
+    assert abs(a - b) < 0.01 * a
+    with pytest.raises(nop.ConfigError, match="predictor_step"):
+        nop.simulate(duration=0.5, config=nop.Config(predictor_step=0.0015))
 
 
 def test_noise_free_prediction_is_exact_from_python():
     r = nop.simulate(duration=2.0, noise_std=0.0, sampling=nop.Sampling.dropout(nop.Sampling.uniform(0.02), 0.5))
     assert r.dropped_times.size > 10
-    assert r.prediction_error.max() < 1e-9
+    assert r.state_prediction_error.max() < 1e-9
     k = np.round(r.sample_times / 0.001).astype(int)
     np.testing.assert_array_equal(r.x_meas[k], r.x[k])
 

@@ -112,6 +112,21 @@ def time_predictor(
 ) -> F64:
     """Seconds per predictor evaluation at a realistic operating point."""
 
+def predict_pairs(
+    robot: Robot,
+    config_json: str,
+    predictor: str,
+    measurement: npt.ArrayLike,
+    input_history: npt.ArrayLike,
+    onnx: str | None = None,
+    threads: int = 1,
+    library: str | None = None,
+    max_seconds: float | None = None,
+) -> dict[str, F64]:
+    """Run a predictor (not case 1) on pairs, one at a time: measurement (B, 2nv),
+    input_history (B·N, nv) → {"prediction" (B', 2nv), "seconds" (B',),
+    "dynamics_calls" (B',)}; stops after ``max_seconds`` of evaluation (B' ≤ B)."""
+
 def runtime_info(library: str | None = None) -> dict[str, str]:
     """Load ONNX Runtime once per process (``library``, else ORT_DYLIB_PATH, else
     found automatically); returns ``{"library": path, "version": "1.x.y"}``.

@@ -8,6 +8,8 @@ schedule of gaps in [0.02, 0.1] s, Case 1 samples every h = 0.05 s):
 - Case 1: the neural M̂, trajectory over the horizon read between samples;
 - Case 2: the neural P̂ at each sample, then the numerical flow;
 - Picard (tol 1e-6): the paper's numerical baseline, for the speed comparison;
+- Numerical, 20 ms step: the numerical predictor with RK4 steps of 20 ms
+  (`predictor_step = 0.02`), the coarse classical baseline (see `nop pareto`);
 - Numerical, uniform: the numerical predictor on Case 1's schedule, Case 1's
   like-for-like reference.
 
@@ -27,13 +29,16 @@ from nop.config import Config, atomic_write_text
 from nop.machine import provenance
 from nop.simulation import Sampling, SimResult, simulate
 
+# (method, predictor, schedule, config changes)
 PLAN = [
-    ("Numerical", "numerical", "bounded"),
-    ("Case 1", "case1", "uniform"),
-    ("Case 2", "case2", "bounded"),
-    ("Picard (tol 1e-6)", "picard", "bounded"),
+    ("Numerical", "numerical", "bounded", {}),
+    ("Case 1", "case1", "uniform", {}),
+    ("Case 2", "case2", "bounded", {}),
+    ("Picard (tol 1e-6)", "picard", "bounded", {}),
     # Case 1's own schedule with the numerical predictor: the like-for-like reference for Case 1.
-    ("Numerical, uniform", "numerical", "uniform"),
+    ("Numerical, uniform", "numerical", "uniform", {}),
+    # The coarse classical baseline: 10 RK4 steps of 20 ms instead of 200 of 1 ms.
+    ("Numerical, 20 ms step", "numerical", "bounded", {"predictor_step": 0.02}),
 ]
 IN_FIGURE = ("Numerical", "Case 1", "Case 2")
 
@@ -61,24 +66,29 @@ def run(out: Path, duration: float = 20.0, seed: int = 0, progress: bool = True,
     skip = min(1.0, duration / 2)
     runs: dict[str, SimResult] = {}
     rows = []
-    for name, predictor, kind in PLAN:
+    window = min(1.0, duration)
+    for name, predictor, kind, changes in PLAN:
+        run_cfg = cfg.replace(**changes)
         start = time.perf_counter()
-        r = simulate(config=cfg, seed=seed, predictor=predictor, sampling=_sampling(kind))
+        r = simulate(config=run_cfg, seed=seed, predictor=predictor, sampling=_sampling(kind))
         wall = time.perf_counter() - start
         # The same run without measurement noise isolates the predictor's own error.
-        clean = simulate(config=cfg.replace(noise_std_q=0.0, noise_std_v=0.0), seed=seed, predictor=predictor, sampling=_sampling(kind))
+        clean = simulate(config=run_cfg.replace(noise_std_q=0.0, noise_std_v=0.0), seed=seed, predictor=predictor, sampling=_sampling(kind))
         runs[name] = r
-        m = r.metrics(skip=skip)
-        k1 = int(round(1.0 / cfg.dt))
+        m, first = r.metrics(skip=skip), r.metrics(until=window)
         rows.append(
             {
                 "method": name,
                 "predictor": predictor,
                 "sampling": json.loads(r.sampling.to_json()),
+                "config_changes": changes,
                 "rms_tracking_error": m["rms_tracking_error"],
-                "rms_prediction_error_first_1s": _rms(r.prediction_error[:k1]),
-                "rms_prediction_error": m["rms_prediction_error"],
-                "rms_prediction_error_noise_free": clean.metrics(skip=skip)["rms_prediction_error"],
+                "rms_position_prediction_error_first_1s": first["rms_position_prediction_error"],
+                "max_position_prediction_error_first_1s": first["max_position_prediction_error"],
+                "rms_state_prediction_error_first_1s": first["rms_state_prediction_error"],
+                "rms_position_prediction_error": m["rms_position_prediction_error"],
+                "rms_state_prediction_error": m["rms_state_prediction_error"],
+                "rms_position_prediction_error_noise_free": clean.metrics(skip=skip)["rms_position_prediction_error"],
                 "predictor_median_ms": m["predictor_median_ms"],
                 "predictor_p99_ms": m["predictor_p99_ms"],
                 "samples": m["samples"],
@@ -87,7 +97,7 @@ def run(out: Path, duration: float = 20.0, seed: int = 0, progress: bool = True,
             }
         )
         if progress:
-            print(f"  {name:<18} {wall:5.2f} s", flush=True)
+            print(f"  {name:<22} {wall:5.2f} s", flush=True)
     by = {row["method"]: row for row in rows}
     for row in rows:
         row["speedup_vs_numerical"] = by["Numerical"]["predictor_median_ms"] / row["predictor_median_ms"]
@@ -110,11 +120,17 @@ def run(out: Path, duration: float = 20.0, seed: int = 0, progress: bool = True,
         "config": cfg.to_dict(),
         "seed": seed,
         "metric_notes": {
-            "rms_tracking_error": f"RMS of |X − X_d| after the first {skip:g} s",
-            "rms_prediction_error_first_1s": "RMS of |Ẑ(t) − X(t + D)| over the first second (the paper's panel d)",
-            "rms_prediction_error": f"the same after the first {skip:g} s",
-            "rms_prediction_error_noise_free": "the same run without measurement noise: the predictor's own error",
+            "rms_tracking_error": f"RMS of |X − X_d| over q and q̇ after the first {skip:g} s (the paper's panel c)",
+            "rms_position_prediction_error_first_1s": f"RMS of ‖Ẑ_q(t) − q(t + D)‖ over the joint positions for t in [0, {window:g}) s: "
+            "the paper's prediction error, as its evaluation code computes panel d",
+            "max_position_prediction_error_first_1s": "the largest of the same",
+            "rms_state_prediction_error_first_1s": "RMS of ‖Ẑ(t) − X(t + D)‖ over q and q̇, same window (panel d's label)",
+            "rms_position_prediction_error": f"the paper's prediction error after the first {skip:g} s",
+            "rms_state_prediction_error": f"the full-state prediction error after the first {skip:g} s",
+            "rms_position_prediction_error_noise_free": "the paper's prediction error after the first second in the same run "
+            "without measurement noise: the predictor's own error",
             "predictor_median_ms": "wall time of one predictor evaluation inside the loop (one core)",
+            "noise": "Gaussian, independent per sample and component: σ_q on each q_j (rad), σ_q̇ on each q̇_j (rad/s)",
         },
         "models": models,
         "onnxruntime": runtime_info(),
@@ -127,16 +143,18 @@ def run(out: Path, duration: float = 20.0, seed: int = 0, progress: bool = True,
 
 def format_table(rows: list[dict[str, Any]]) -> str:
     lines = [
-        "| method | sampling | RMS tracking error | RMS prediction error (first 1 s) | RMS prediction error | "
-        "RMS prediction error, no noise | predictor median | predictor p99 | speedup vs numerical | speedup vs Picard |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+        "| method | sampling | RMS tracking error | RMS prediction error, first 1 s (paper's panel d) | max, first 1 s | "
+        "RMS full-state prediction error, first 1 s | RMS prediction error | same, no noise | "
+        "predictor median | predictor p99 | speedup vs numerical | speedup vs Picard |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for r in rows:
         s = r["sampling"]
         sampling = f"uniform {s['h']:g} s" if "h" in s else f"gaps {s.get('h_min', 0):g}–{s.get('h_max', 0):g} s"
         lines.append(
-            f"| {r['method']} | {sampling} | {r['rms_tracking_error']:.4f} | {r['rms_prediction_error_first_1s']:.4f} | "
-            f"{r['rms_prediction_error']:.4f} | {r['rms_prediction_error_noise_free']:.4f} | "
+            f"| {r['method']} | {sampling} | {r['rms_tracking_error']:.4f} | {r['rms_position_prediction_error_first_1s']:.4f} | "
+            f"{r['max_position_prediction_error_first_1s']:.4f} | {r['rms_state_prediction_error_first_1s']:.4f} | "
+            f"{r['rms_position_prediction_error']:.4f} | {r['rms_position_prediction_error_noise_free']:.1e} | "
             f"{r['predictor_median_ms']:.3f} ms | {r['predictor_p99_ms']:.3f} ms | "
             f"{r['speedup_vs_numerical']:.2f}× | {r['speedup_vs_picard']:.2f}× |"
         )
@@ -152,7 +170,8 @@ def main(out: str, duration: float, seed: int, noise_std: float = 0.005) -> int:
     print(result["table"])
     skip = min(1.0, duration / 2)
     print(
-        f"\n(tracking and prediction errors after the first {skip:g} s unless stated; latency per predictor evaluation "
+        f"\n(tracking error over q and q̇ after the first {skip:g} s; prediction errors over the joint positions "
+        f"(the paper's definition) after the first {skip:g} s unless stated; latency per predictor evaluation "
         f"inside the loop, one core; wrote {path}/figure.png, figure.pdf, results.json, table.md in {time.perf_counter() - start:.1f} s)"
     )
     return 0

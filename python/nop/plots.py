@@ -36,11 +36,19 @@ def moving_average(x: np.ndarray, window: int) -> np.ndarray:
     return (c[hi] - c[lo]) / (hi - lo)
 
 
-def figure(results, joint: int = 4, tracking_window: float = 10.0, prediction_window: float = 1.0, smoothing: float = 0.25):
-    """(a) joint tracking vs desired, (b) measurement schedules, (c) |X − X_d|
-    as a moving average over `smoothing` seconds (the paper's 0.25 s; 0 for the
-    raw error), (d) |Ẑ − X(t + D)| over the first `prediction_window` seconds. `joint` is
-    0-based (4 = the paper's joint 5)."""
+def figure(results, joint: int | None = None, tracking_window: float = 10.0, prediction_window: float = 1.0, smoothing: float = 0.25):
+    """The paper's four panels:
+
+    (a) tracking of one joint against the desired trajectory; `joint` is a 0-based
+        index, default the last joint (nv − 1), which the paper plots (its code's
+        `tracking_joint_idx = nq − 1`, captioned "joint 5" counting from 0);
+    (b) the measurement schedules;
+    (c) the state tracking error |X − X_d| over q and q̇, as a centred moving
+        average over `smoothing` seconds (the paper's 0.25 s; 0 for the raw error);
+        near the ends the window is cut to the samples that exist, so the first
+        and last 0.125 s average over fewer samples;
+    (d) the paper's prediction error ‖Ẑ_q(t) − q(t + D)‖ over the joint positions,
+        as its code computes it, over the first `prediction_window` seconds."""
     import matplotlib
 
     matplotlib.use("Agg", force=False)
@@ -50,6 +58,8 @@ def figure(results, joint: int = 4, tracking_window: float = 10.0, prediction_wi
     fig, axes = plt.subplots(2, 2, figsize=(11, 5.8), constrained_layout=True)
     (ax_a, ax_b), (ax_c, ax_d) = axes
     first = next(iter(runs.values()))
+    nv = first.u_cmd.shape[1]
+    joint = nv - 1 if joint is None else int(joint)
     k_track = first.t <= tracking_window
     ax_a.plot(first.t[k_track], first.x_des[k_track, joint], "k-.", label="Desired")
     for i, (name, r) in enumerate(runs.items()):
@@ -58,8 +68,9 @@ def figure(results, joint: int = 4, tracking_window: float = 10.0, prediction_wi
         ax_a.plot(r.t[k], r.x[k, joint], color=color, ls=ls, label=name)
         window = int(round(smoothing / r.config.dt)) if smoothing > 0 else 1
         ax_c.plot(r.t[k], moving_average(r.tracking_error, window)[k], color=color, ls=ls, label=name)
-        kp = r.t[: r.prediction_error.size] <= prediction_window
-        ax_d.plot(r.t[: r.prediction_error.size][kp], r.prediction_error[kp], color=color, ls=ls, label=name)
+        err = r.position_prediction_error
+        kp = r.t[: err.size] <= prediction_window
+        ax_d.plot(r.t[: err.size][kp], err[kp], color=color, ls=ls, label=name)
         s = r.sample_times[r.sample_times <= prediction_window]
         ax_b.plot(s, np.full(s.size, -i), marker=marker, ls="none", color=color, mfc="none")
         d = r.dropped_times[r.dropped_times <= prediction_window]
@@ -68,10 +79,10 @@ def figure(results, joint: int = 4, tracking_window: float = 10.0, prediction_wi
         ax_b.axhline(-i, color="lightgray", lw=1, zorder=0)
     ax_b.set_yticks([-i for i in range(len(runs))], list(runs))
     ax_b.set_ylim(-len(runs) + 0.5, 0.5)
-    ax_a.set(title=f"(a) Joint {joint + 1} tracking", ylabel="Angle [rad]", xlim=(0, tracking_window))
+    ax_a.set(title=f"(a) Joint {joint} tracking (0-based: joint {joint + 1} of {nv})", ylabel="Angle [rad]", xlim=(0, tracking_window))
     ax_b.set(title="(b) Measurement schedule", xlim=(0, prediction_window))
-    ax_c.set(title="(c) State tracking error" + (f" ({smoothing:g} s moving average)" if smoothing > 0 else ""), xlabel="Time [s]", ylabel=r"$|X(t) - X_{des}(t)|$", xlim=(0, tracking_window))
-    ax_d.set(title="(d) Prediction error", xlabel="Time [s]", ylabel=r"$|\hat Z(t) - X(t+D)|$", xlim=(0, prediction_window))
+    ax_c.set(title="(c) State tracking error" + (f" ({smoothing:g} s centred moving average)" if smoothing > 0 else ""), xlabel="Time [s]", ylabel=r"$|X(t) - X_{des}(t)|$", xlim=(0, tracking_window))
+    ax_d.set(title="(d) Prediction error, joint positions", xlabel="Time [s]", ylabel=r"$\|\hat Z_q(t) - q(t+D)\|$", xlim=(0, prediction_window))
     for ax in axes.flat:
         ax.grid(alpha=0.3)
     ax_a.legend(loc="lower right", fontsize=8)

@@ -35,7 +35,8 @@ class SimResult:
     dropped_times: np.ndarray
     predictor_seconds: np.ndarray
     tracking_error: np.ndarray
-    prediction_error: np.ndarray
+    position_prediction_error: np.ndarray
+    state_prediction_error: np.ndarray
     predictor: str
     notes: list[str]
     delay_steps: int
@@ -44,18 +45,30 @@ class SimResult:
     seed: int
     metadata: dict[str, Any] = field(default_factory=dict)
 
-    def metrics(self, skip: float = 0.0) -> dict[str, float]:
-        """RMS and max of |X − X_d| and |Ẑ − X(t + D)|, ignoring the first `skip` seconds,
-        plus median and p99 predictor latency in ms."""
+    def metrics(self, skip: float = 0.0, until: float | None = None) -> dict[str, float]:
+        """Errors over t in [skip, until) (until: the end of the run by default), plus the
+        median and p99 predictor latency in ms over the whole run:
+
+        - tracking error |X(t) − X_d(t)| over q and q̇ (the paper's panel c);
+        - position prediction error ‖Ẑ_q(t) − q(t + D)‖ over the joint positions only:
+          the paper's prediction error, as its evaluation code computes panel d;
+        - state prediction error ‖Ẑ(t) − X(t + D)‖ over q and q̇ (what panel d's label says).
+
+        The prediction errors exist for t ≤ duration − D (the last D seconds have no future)."""
         k0 = int(round(skip / self.config.dt))
-        track, pred = self.tracking_error[k0:], self.prediction_error[k0:]
+        k1 = None if until is None else int(round(until / self.config.dt))
+        track = self.tracking_error[k0:k1]
+        pos, state = self.position_prediction_error[k0:k1], self.state_prediction_error[k0:k1]
         rms = lambda a: float(np.sqrt(np.mean(a**2))) if a.size else float("nan")  # noqa: E731
+        peak = lambda a: float(a.max()) if a.size else float("nan")  # noqa: E731
         lat = self.predictor_seconds * 1e3
         return {
             "rms_tracking_error": rms(track),
-            "max_tracking_error": float(track.max()) if track.size else float("nan"),
-            "rms_prediction_error": rms(pred),
-            "max_prediction_error": float(pred.max()) if pred.size else float("nan"),
+            "max_tracking_error": peak(track),
+            "rms_position_prediction_error": rms(pos),
+            "max_position_prediction_error": peak(pos),
+            "rms_state_prediction_error": rms(state),
+            "max_state_prediction_error": peak(state),
             "predictor_median_ms": float(np.median(lat)) if lat.size else float("nan"),
             "predictor_p99_ms": float(np.percentile(lat, 99)) if lat.size else float("nan"),
             "samples": int(self.sample_times.size),
@@ -65,7 +78,7 @@ class SimResult:
         m = self.metrics()
         return (
             f"SimResult(predictor={self.predictor!r}, K={self.t.size}, samples={self.sample_times.size}, "
-            f"rms_tracking_error={m['rms_tracking_error']:.4g}, rms_prediction_error={m['rms_prediction_error']:.4g})"
+            f"rms_tracking_error={m['rms_tracking_error']:.4g}, rms_position_prediction_error={m['rms_position_prediction_error']:.4g})"
         )
 
 

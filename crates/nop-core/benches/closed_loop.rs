@@ -17,7 +17,7 @@ fn predictors(c: &mut Criterion) {
     let mut z = vec![0.0; x.len()];
     let mut group = c.benchmark_group("predictor");
     group.bench_function("numerical/D=0.2s", |b| {
-        b.iter(|| NumericalPredictor.predict(&mut dynamics, black_box(&x), &line, 1.0, &mut z).unwrap())
+        b.iter(|| NumericalPredictor::exact().predict(&mut dynamics, black_box(&x), &line, 1.0, &mut z).unwrap())
     });
     let mut picard = PicardPredictor::new(1, 1e-6, 500);
     group.bench_function("picard/D=0.2s/tol=1e-6", |b| b.iter(|| picard.predict(&mut dynamics, black_box(&x), &line, 1.0, &mut z).unwrap()));
@@ -32,7 +32,7 @@ fn closed_loop(c: &mut Criterion) {
     let mut group = c.benchmark_group("closed_loop");
     group.sample_size(10);
     group.bench_function("numerical/20s/bounded", |b| {
-        b.iter(|| simulate(&model, &config, &sampling, &reference, &mut NumericalPredictor, black_box(0), 0).unwrap().t.len())
+        b.iter(|| simulate(&model, &config, &sampling, &reference, &mut NumericalPredictor::exact(), black_box(0), 0).unwrap().t.len())
     });
     group.finish();
 }

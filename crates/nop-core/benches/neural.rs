@@ -27,7 +27,7 @@ fn predictors(c: &mut Criterion) {
     let mut z = vec![0.0; x.len()];
     let mut group = c.benchmark_group("predictor");
     let mut methods: Vec<(&str, Box<dyn Predictor>)> = vec![
-        ("numerical", Box::new(NumericalPredictor)),
+        ("numerical", Box::new(NumericalPredictor::exact())),
         ("picard-tol1e-6", Box::new(PicardPredictor::new(1, 1e-6, 500))),
         ("case2-P̂", Box::new(Case2Predictor::new(operator(2)))),
         ("case1-M̂", Box::new(Case1Predictor::new(operator(1)))),
@@ -62,7 +62,7 @@ fn closed_loop_step(c: &mut Criterion) {
     group.sample_size(10);
     group.throughput(Throughput::Elements(config.steps() as u64));
     let mut methods: Vec<(&str, Box<dyn Predictor>, &Sampling)> = vec![
-        ("numerical", Box::new(NumericalPredictor), &bounded),
+        ("numerical", Box::new(NumericalPredictor::exact()), &bounded),
         ("picard-tol1e-6", Box::new(PicardPredictor::new(1, 1e-6, 500)), &bounded),
         ("case2", Box::new(Case2Predictor::new(operator(2))), &bounded),
         ("case1", Box::new(Case1Predictor::new(operator(1))), &uniform),

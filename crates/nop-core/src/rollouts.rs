@@ -201,7 +201,7 @@ pub fn label_pair(model: &Model, config: &SimConfig, measurement: &[f64], histor
     let mut dynamics = Dynamics::new(model, config.dt);
     let mut controller = ComputedTorque::new(config.kp, config.kd, config.torque_limits(model));
     let mut p0 = vec![0.0; w];
-    NumericalPredictor.predict(&mut dynamics, measurement, &line, 0.0, &mut p0)?;
+    NumericalPredictor::exact().predict(&mut dynamics, measurement, &line, 0.0, &mut p0)?;
     let points = desired.len() / (3 * n);
     let mut horizon = vec![0.0; points * w];
     let (mut z, mut u) = (vec![0.0; w], vec![0.0; n]);
@@ -269,7 +269,7 @@ pub fn generate<T: Store>(
             for i in 0..w {
                 meas[i] = x[i] + sigma[i] * normal(&mut noise);
             }
-            NumericalPredictor.predict(&mut labels, &meas, line, t, &mut p0)?;
+            NumericalPredictor::exact().predict(&mut labels, &meas, line, t, &mut p0)?;
             for s in 0..points {
                 let row = &mut desired[s * 3 * n..(s + 1) * 3 * n];
                 let (q, rest) = row.split_at_mut(n);
@@ -292,7 +292,7 @@ pub fn generate<T: Store>(
         };
         // Only as much of the rollout as its pairs need.
         let needed = SimConfig { duration: ((pairs - 1) * options.stride + 1) as f64 * config.dt, ..rcfg.clone() };
-        run_loop(model, &needed, &options.sampling, &reference, &mut NumericalPredictor, seed, r as u64, false, &mut observe)?;
+        run_loop(model, &needed, &options.sampling, &reference, &mut NumericalPredictor::exact(), seed, r as u64, false, &mut observe)?;
         debug_assert_eq!(j, pairs);
         Ok(())
     })?;

@@ -27,8 +27,8 @@ fn numerical_predictor_is_exact_for_exact_measurements_under_every_schedule() {
         Sampling::At { times: vec![0.5, 0.501, 1.7] },
     ];
     for sampling in &schedules {
-        let r = run(&model, &config, sampling, &mut NumericalPredictor, 7);
-        let err = r.prediction_error();
+        let r = run(&model, &config, sampling, &mut NumericalPredictor::exact(), 7);
+        let err = r.state_prediction_error();
         let worst = err.iter().cloned().fold(0.0, f64::max);
         assert!(worst <= 1e-9, "{sampling:?}: max |z_k - x_(k+N)| = {worst:e}");
         assert!(r.x.iter().any(|v| v.abs() > 0.05), "the robot moved");
@@ -40,7 +40,7 @@ fn picard_agrees_with_numerical_to_its_tolerance_and_differs_when_loose() {
     let model = robots::xarm6();
     let config = noise_free(0.6);
     let sampling = Sampling::Uniform { h: 0.05 };
-    let exact = run(&model, &config, &sampling, &mut NumericalPredictor, 3);
+    let exact = run(&model, &config, &sampling, &mut NumericalPredictor::exact(), 3);
     let compare = |substeps: usize, tol: f64| {
         let mut p = PicardPredictor::new(substeps, tol, 500);
         let r = run(&model, &config, &sampling, &mut p, 3);
@@ -66,10 +66,10 @@ fn without_compensation_the_delay_degrades_tracking() {
     let model = robots::xarm6();
     let config = SimConfig::default();
     let sampling = Sampling::Bounded { h_min: 0.02, h_max: 0.1 };
-    let numerical = run(&model, &config, &sampling, &mut NumericalPredictor, 0);
+    let numerical = run(&model, &config, &sampling, &mut NumericalPredictor::exact(), 0);
     let skip = 1000; // the first second
     let rms_num = rms_after(&numerical.tracking_error(), skip);
-    let rms_pred = rms_after(&numerical.prediction_error(), skip);
+    let rms_pred = rms_after(&numerical.state_prediction_error(), skip);
     eprintln!("numerical, noise 0.005, gaps in [0.02, 0.1] s: RMS tracking error after 1 s {rms_num:.4}, RMS prediction error {rms_pred:.4}");
     // The paper's figure: RMS tracking error of the same order, 0.1–0.3, after the first second.
     assert!((0.1..=0.3).contains(&rms_num), "numerical RMS tracking error {rms_num}");
@@ -78,7 +78,7 @@ fn without_compensation_the_delay_degrades_tracking() {
     assert!(matches!(none, Err(NopError::Divergence { .. })), "none at D = 0.2 s: {:?}", none.map(|r| rms_after(&r.tracking_error(), skip)));
     // ... and at D = 0.05 s it still tracks, about 2.3 times worse than with the numerical predictor.
     let short = SimConfig { delay: 0.05, ..config };
-    let num = rms_after(&run(&model, &short, &sampling, &mut NumericalPredictor, 0).tracking_error(), skip);
+    let num = rms_after(&run(&model, &short, &sampling, &mut NumericalPredictor::exact(), 0).tracking_error(), skip);
     let none = rms_after(&run(&model, &short, &sampling, &mut NoPrediction, 0).tracking_error(), skip);
     eprintln!("D = 0.05 s: RMS tracking error after 1 s none {none:.4}, numerical {num:.4}, ratio {:.2}", none / num);
     assert!(none > 2.0 * num, "none {none} vs numerical {num}");
@@ -89,9 +89,9 @@ fn same_seed_same_result_other_seed_differs() {
     let model = robots::xarm6();
     let config = SimConfig { duration: 1.0, ..SimConfig::default() };
     let sampling = Sampling::Bounded { h_min: 0.02, h_max: 0.1 };
-    let a = run(&model, &config, &sampling, &mut NumericalPredictor, 11);
-    let b = run(&model, &config, &sampling, &mut NumericalPredictor, 11);
-    let c = run(&model, &config, &sampling, &mut NumericalPredictor, 12);
+    let a = run(&model, &config, &sampling, &mut NumericalPredictor::exact(), 11);
+    let b = run(&model, &config, &sampling, &mut NumericalPredictor::exact(), 11);
+    let c = run(&model, &config, &sampling, &mut NumericalPredictor::exact(), 12);
     assert_eq!(a.x, b.x);
     assert_eq!(a.z, b.z);
     assert_eq!(a.schedule, b.schedule);

@@ -94,7 +94,7 @@ fn case2_predicts_the_future_state_and_tracks_like_the_numerical_predictor() {
     let config = noise_free(4.0);
     let sampling = Sampling::Bounded { h_min: 0.02, h_max: 0.1 };
     let neural = run(&config, &sampling, &mut Case2Predictor::new(operator(2))).unwrap();
-    let exact = run(&config, &sampling, &mut NumericalPredictor).unwrap();
+    let exact = run(&config, &sampling, &mut NumericalPredictor::exact()).unwrap();
     assert_eq!(neural.predictor, "case2");
     assert_eq!(neural.predictor_seconds.len(), neural.schedule.sample_steps.len());
     // At the samples, Ẑ = P̂(X, U) against the true X(T_i + D); the card's
@@ -120,7 +120,7 @@ fn case1_reads_the_trajectory_between_uniform_samples() {
     let rel = relative_prediction_error(&r, 500..r.t.len());
     eprintln!("case1: relative error over the horizon {rel:.4}");
     assert!(rel < 0.03, "relative error of M̂ over the horizon: {rel}");
-    let exact = run(&config, &Sampling::Uniform { h: 0.05 }, &mut NumericalPredictor).unwrap();
+    let exact = run(&config, &Sampling::Uniform { h: 0.05 }, &mut NumericalPredictor::exact()).unwrap();
     let rms = |r: &SimResult| nop_core::sim::simulate::rms(&r.tracking_error()[1000..]);
     let (a, b) = (rms(&r), rms(&exact));
     eprintln!("case1: tracking RMS {a:.4} vs numerical {b:.4}");

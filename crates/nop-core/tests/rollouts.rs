@@ -62,7 +62,7 @@ fn noise_free_labels_are_the_plant_state_one_delay_later() {
     let d = run_with_threads(2, &config, &options, 9);
     // The same rollout, recorded: rollout 0 of seed 9.
     let full = SimConfig { duration: 1.0 + config.delay, ..config.clone() };
-    let r = simulate(&model, &full, &options.sampling, &Reference::from_config(&full, &model), &mut NumericalPredictor, 9, 0).unwrap();
+    let r = simulate(&model, &full, &options.sampling, &Reference::from_config(&full, &model), &mut NumericalPredictor::exact(), 9, 0).unwrap();
     for j in 0..50 {
         let k = (d.time[j] / config.dt).round() as usize;
         let later = &r.x[(k + 200) * 12..(k + 201) * 12];

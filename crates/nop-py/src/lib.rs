@@ -26,5 +26,6 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(rollouts::default_rollout_options_json, m)?)?;
     m.add_function(wrap_pyfunction!(timing::time_dynamics, m)?)?;
     m.add_function(wrap_pyfunction!(timing::time_predictor, m)?)?;
+    m.add_function(wrap_pyfunction!(timing::predict_pairs, m)?)?;
     Ok(())
 }

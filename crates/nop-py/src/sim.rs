@@ -95,8 +95,8 @@ pub fn make_predictor(py: Python<'_>, name: &str, config: &SimConfig, neural: &N
         "case1" => Box::new(Case1Predictor::new(operator(py)?)),
         "case2" => Box::new(Case2Predictor::new(operator(py)?)),
         "none" => Box::new(NoPrediction),
-        "numerical" => Box::new(NumericalPredictor),
-        "picard" => Box::new(PicardPredictor::new(config.picard_substeps, config.picard_tolerance, config.picard_max_iterations)),
+        "numerical" => Box::new(NumericalPredictor::from_config(config)),
+        "picard" => Box::new(PicardPredictor::from_config(config)),
         other => {
             return Err(raise(
                 py,
@@ -156,7 +156,8 @@ pub fn result_dict<'py>(py: Python<'py>, r: &sim::SimResult, config: &SimConfig)
     d.set_item("dropped_times", PyArray1::from_vec(py, times(&r.schedule.dropped_steps)))?;
     d.set_item("predictor_seconds", PyArray1::from_slice(py, &r.predictor_seconds))?;
     d.set_item("tracking_error", PyArray1::from_vec(py, r.tracking_error()))?;
-    d.set_item("prediction_error", PyArray1::from_vec(py, r.prediction_error()))?;
+    d.set_item("position_prediction_error", PyArray1::from_vec(py, r.position_prediction_error()))?;
+    d.set_item("state_prediction_error", PyArray1::from_vec(py, r.state_prediction_error()))?;
     d.set_item("predictor", &r.predictor)?;
     d.set_item("notes", r.notes.clone())?;
     d.set_item("delay_steps", r.delay_steps)?;

@@ -89,3 +89,80 @@ pub fn time_predictor<'py>(
         .py(py)?;
     Ok(PyArray1::from_vec(py, times))
 }
+
+/// Run a predictor on many (measurement, input history) pairs, one at a time
+/// on this thread as the loop would: returns {"prediction" (B', 2nv),
+/// "seconds" (B',) wall time of each evaluation, "dynamics_calls" (B',)
+/// forward-dynamics calls of each}. `input_history` is (B·N, nv), pair b's N
+/// rows oldest first. Stops early (B' < B) once `max_seconds` of evaluation
+/// have been spent. Case 1 needs its reference: use `Operator` instead.
+#[pyfunction]
+#[pyo3(signature = (robot, config_json, predictor, measurement, input_history, onnx=None, threads=1, library=None, max_seconds=None))]
+#[allow(clippy::too_many_arguments)]
+pub fn predict_pairs<'py>(
+    py: Python<'py>,
+    robot: &PyRobot,
+    config_json: &str,
+    predictor: &str,
+    measurement: &Bound<'py, PyAny>,
+    input_history: &Bound<'py, PyAny>,
+    onnx: Option<String>,
+    threads: usize,
+    library: Option<String>,
+    max_seconds: Option<f64>,
+) -> PyResult<Bound<'py, pyo3::types::PyDict>> {
+    let model = robot.model.clone();
+    let config = SimConfig::from_json(config_json).py(py)?;
+    config.validate(&model).py(py)?;
+    if predictor == "case1" {
+        return Err(raise(py, "ConfigError", "predict_pairs: case 1 needs the reference of each pair; use nop.Operator".into(), &[]));
+    }
+    let (n, w, delay) = (model.nv(), 2 * model.nv(), config.delay_steps());
+    let m = crate::arrays::read_rows(py, measurement, "measurement", w)?;
+    let h = crate::arrays::read_rows(py, input_history, "input_history", n)?;
+    if h.rows != m.rows * delay {
+        return Err(raise(py, "ShapeError", format!("input_history has {} rows, expected {} pairs × N = {delay}", h.rows, m.rows), &[]));
+    }
+    let mut p = make_predictor(py, predictor, &config, &crate::neural::NeuralSpec { model: onnx, threads, library })?;
+    p.prepare(&model, &config, &Reference::from_config(&config, &model)).py(py)?;
+    let budget = max_seconds.unwrap_or(f64::INFINITY);
+    let (mut prediction, mut seconds, mut calls) = (Vec::with_capacity(m.rows * w), Vec::with_capacity(m.rows), Vec::with_capacity(m.rows));
+    let mut dynamics = Dynamics::new(&model, config.dt);
+    let mut line = nop_core::sim::DelayLine::new(delay, &vec![0.0; n]);
+    let (mut z, mut sink) = (vec![0.0; w], vec![0.0; n]);
+    let mut spent = 0.0;
+    let mut b = 0;
+    // Chunks between Ctrl-C checks.
+    while b < m.rows && spent < budget {
+        let end = (b + 64).min(m.rows);
+        py.detach(|| -> nop_core::Result<()> {
+            for pair in b..end {
+                if spent >= budget {
+                    break;
+                }
+                for row in 0..delay {
+                    let at = (pair * delay + row) * n;
+                    line.push(&h.values[at..at + n], &mut sink);
+                }
+                let before = dynamics.dynamics_calls;
+                let start = Instant::now();
+                p.predict(&mut dynamics, &m.values[pair * w..(pair + 1) * w], &line, 0.0, &mut z)?;
+                let took = start.elapsed().as_secs_f64();
+                spent += took;
+                seconds.push(took);
+                calls.push((dynamics.dynamics_calls - before) as f64);
+                prediction.extend_from_slice(&z);
+            }
+            Ok(())
+        })
+        .py(py)?;
+        py.check_signals()?;
+        b = end;
+    }
+    let d = pyo3::types::PyDict::new(py);
+    let done = seconds.len();
+    d.set_item("prediction", crate::arrays::to_numpy(py, prediction, &[done, w])?)?;
+    d.set_item("seconds", PyArray1::from_vec(py, seconds))?;
+    d.set_item("dynamics_calls", PyArray1::from_vec(py, calls))?;
+    Ok(d)
+}

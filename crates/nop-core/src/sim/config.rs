@@ -42,7 +42,13 @@ pub struct SimConfig {
     pub torque_noise_std: f64,
     /// Divergence bound on |q̇_j| of the plant and of the prediction, rad/s. Default 100.
     pub max_velocity: f64,
-    /// Picard predictor: trapezoid sub-steps M per time step. Default 1.
+    /// Step of the classical predictors' grid (`numerical` RK4 steps,
+    /// `picard` trapezoid intervals before sub-stepping), s; a whole multiple
+    /// of `dt`, or 0 for `dt` itself (the exact predictor). Coarser steps
+    /// trade accuracy for time; the held inputs enter each coarse step through
+    /// their moments (see `sim::predictor::input_moments`). Default 0 (= dt).
+    pub predictor_step: f64,
+    /// Picard predictor: trapezoid sub-steps M per predictor step. Default 1.
     pub picard_substeps: usize,
     /// Picard predictor: stop when the largest update is below this. Default 1e-6.
     pub picard_tolerance: f64,
@@ -69,6 +75,7 @@ impl Default for SimConfig {
             noise_std_v: 0.005,
             torque_noise_std: 0.0,
             max_velocity: 100.0,
+            predictor_step: 0.0,
             picard_substeps: 1,
             picard_tolerance: 1e-6,
             picard_max_iterations: 200,
@@ -134,6 +141,9 @@ impl SimConfig {
         non_negative("noise_std_v", self.noise_std_v)?;
         non_negative("torque_noise_std", self.torque_noise_std)?;
         positive("max_velocity", self.max_velocity)?;
+        if whole_steps("predictor_step", self.predictor_step, self.dt)? > self.delay_steps().max(1) {
+            return Err(config_error("predictor_step", self.predictor_step, &format!("at most the delay D = {} s (or 0 for dt)", self.delay)));
+        }
         if self.picard_substeps == 0 {
             return Err(config_error("picard_substeps", 0, "an integer ≥ 1"));
         }
@@ -152,6 +162,11 @@ impl SimConfig {
     /// Number of delay steps N = D / dt.
     pub fn delay_steps(&self) -> usize {
         (self.delay / self.dt).round() as usize
+    }
+
+    /// Plant steps per predictor step, k = predictor_step / dt (1 for 0).
+    pub fn predictor_step_steps(&self) -> usize {
+        ((self.predictor_step / self.dt).round() as usize).max(1)
     }
 
     /// Number of simulated steps K = duration / dt.

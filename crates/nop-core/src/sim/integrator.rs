@@ -15,6 +15,9 @@ pub struct Dynamics<'m> {
     pub data: Data,
     /// Step, s.
     pub dt: f64,
+    /// Forward-dynamics evaluations so far (ABA calls; a shared-factorisation
+    /// pair counts as 2): the classical predictors' cost in machine-free units.
+    pub dynamics_calls: u64,
     k1: Vec<f64>,
     k2: Vec<f64>,
     k3: Vec<f64>,
@@ -26,7 +29,7 @@ impl<'m> Dynamics<'m> {
     /// A workspace for `model` with step `dt`.
     pub fn new(model: &'m Model, dt: f64) -> Self {
         let n = 2 * model.nv();
-        Dynamics { model, data: Data::new(model), dt, k1: vec![0.0; n], k2: vec![0.0; n], k3: vec![0.0; n], k4: vec![0.0; n], tmp: vec![0.0; n] }
+        Dynamics { model, data: Data::new(model), dt, dynamics_calls: 0, k1: vec![0.0; n], k2: vec![0.0; n], k3: vec![0.0; n], k4: vec![0.0; n], tmp: vec![0.0; n] }
     }
 
     /// Plant right-hand side `f(X, τ) = [q̇, ABA(q, q̇, τ)]` for `X = [q, q̇]`.
@@ -42,6 +45,7 @@ impl<'m> Dynamics<'m> {
     /// One classical RK4 step of length `dt` with `tau` held (zero-order hold), in place on `x` (length 2nv).
     #[inline]
     pub fn rk4_step(&mut self, x: &mut [f64], tau: &[f64]) {
+        self.dynamics_calls += 4;
         let (m, d, h) = (self.model, &mut self.data, self.dt);
         Self::rhs(m, d, x, tau, &mut self.k1);
         for i in 0..x.len() {
@@ -61,9 +65,35 @@ impl<'m> Dynamics<'m> {
         }
     }
 
+    /// One RK4 step of length `h` (any multiple of dt) with a different held
+    /// input per stage: `tau_start` for k1 (at t), `tau_mid` for k2 and k3
+    /// (at t + h/2), `tau_end` for k4 (at t + h); in place on `x`.
+    #[inline]
+    pub fn rk4_step_staged(&mut self, x: &mut [f64], h: f64, tau_start: &[f64], tau_mid: &[f64], tau_end: &[f64]) {
+        self.dynamics_calls += 4;
+        let (m, d) = (self.model, &mut self.data);
+        Self::rhs(m, d, x, tau_start, &mut self.k1);
+        for i in 0..x.len() {
+            self.tmp[i] = x[i] + 0.5 * h * self.k1[i];
+        }
+        Self::rhs(m, d, &self.tmp, tau_mid, &mut self.k2);
+        for i in 0..x.len() {
+            self.tmp[i] = x[i] + 0.5 * h * self.k2[i];
+        }
+        Self::rhs(m, d, &self.tmp, tau_mid, &mut self.k3);
+        for i in 0..x.len() {
+            self.tmp[i] = x[i] + h * self.k3[i];
+        }
+        Self::rhs(m, d, &self.tmp, tau_end, &mut self.k4);
+        for i in 0..x.len() {
+            x[i] += h / 6.0 * (self.k1[i] + 2.0 * self.k2[i] + 2.0 * self.k3[i] + self.k4[i]);
+        }
+    }
+
     /// `f(X, τ)` into `dx`.
     #[inline]
     pub fn derivative(&mut self, x: &[f64], tau: &[f64], dx: &mut [f64]) {
+        self.dynamics_calls += 1;
         Self::rhs(self.model, &mut self.data, x, tau, dx);
     }
 
@@ -71,6 +101,7 @@ impl<'m> Dynamics<'m> {
     /// factorisation (about 60 % of the cost of two calls).
     #[inline]
     pub fn derivative_pair(&mut self, x: &[f64], tau_a: &[f64], tau_b: &[f64], dx_a: &mut [f64], dx_b: &mut [f64]) {
+        self.dynamics_calls += 2;
         let n = self.model.nv();
         let (q, v) = x.split_at(n);
         aba_factor(self.model, &mut self.data, q, v);

@@ -55,11 +55,25 @@ impl SimResult {
         (0..self.t.len()).map(|k| norm_diff(&self.x[k * w..(k + 1) * w], &self.x_des[k * w..(k + 1) * w])).collect()
     }
 
-    /// |Ẑ(t_k) − X(t_k + D)| for k = 0 .. K − N − 1 (K − N values).
-    pub fn prediction_error(&self) -> Vec<f64> {
+    /// The paper's prediction error (its panel d, as its evaluation code
+    /// computes it): ‖Ẑ_q(t_k) − q(t_k + D)‖ over the joint positions only,
+    /// for k = 0 .. K − N − 1 (K − N values: t_k + D is on the step grid, so
+    /// q(t_k + D) needs no interpolation; the last N steps have no future).
+    pub fn position_prediction_error(&self) -> Vec<f64> {
+        self.prediction_error_over(self.nv)
+    }
+
+    /// The full-state prediction error ‖Ẑ(t_k) − X(t_k + D)‖ over q and q̇,
+    /// for k = 0 .. K − N − 1 (K − N values).
+    pub fn state_prediction_error(&self) -> Vec<f64> {
+        self.prediction_error_over(2 * self.nv)
+    }
+
+    /// Prediction error over the first `width` state components.
+    fn prediction_error_over(&self, width: usize) -> Vec<f64> {
         let (w, n) = (2 * self.nv, self.delay_steps);
         let k_max = self.t.len().saturating_sub(n);
-        (0..k_max).map(|k| norm_diff(&self.z[k * w..(k + 1) * w], &self.x[(k + n) * w..(k + n + 1) * w])).collect()
+        (0..k_max).map(|k| norm_diff(&self.z[k * w..k * w + width], &self.x[(k + n) * w..(k + n) * w + width])).collect()
     }
 }
 
@@ -241,7 +255,7 @@ pub fn run_loop(
 pub fn operating_point(model: &Model, config: &SimConfig) -> Result<(Vec<f64>, DelayLine)> {
     let warm = SimConfig { duration: 1.0_f64.max(config.delay + config.dt), noise_std_q: 0.0, noise_std_v: 0.0, ..config.clone() };
     let reference = Reference::from_config(&warm, model);
-    let r = simulate(model, &warm, &Sampling::Uniform { h: 0.05 }, &reference, &mut crate::sim::NumericalPredictor, 0, 0)?;
+    let r = simulate(model, &warm, &Sampling::Uniform { h: 0.05 }, &reference, &mut crate::sim::NumericalPredictor::exact(), 0, 0)?;
     let (n, k, d) = (model.nv(), r.t.len(), config.delay_steps());
     let mut line = DelayLine::new(d, &vec![0.0; n]);
     let mut sink = vec![0.0; n];

@@ -61,6 +61,36 @@ pub trait Predictor {
     }
 }
 
+/// The first three moments of the held inputs over `[lo, hi)` (in plant
+/// steps from the oldest input of `history`; input i is held over [i, i + 1)):
+/// `m[p] = (1/H^{p+1}) ∫ (s − lo)^p u(s) ds` for p = 0, 1, 2, with H = hi − lo,
+/// each of length nv. A constant input u gives u, u/2, u/3. The coarse
+/// classical predictors feed their stages from these.
+pub fn input_moments(history: &DelayLine, lo: f64, hi: f64, m0: &mut [f64], m1: &mut [f64], m2: &mut [f64]) {
+    m0.fill(0.0);
+    m1.fill(0.0);
+    m2.fill(0.0);
+    let span = hi - lo;
+    if span <= 0.0 || history.is_empty() {
+        return;
+    }
+    let first = lo.floor().max(0.0) as usize;
+    let last = (hi.ceil() as usize).min(history.len());
+    for i in first..last {
+        // The overlap of input i with the window, in units of H from lo.
+        let (a, b) = ((lo.max(i as f64) - lo) / span, (hi.min(i as f64 + 1.0) - lo) / span);
+        if b <= a {
+            continue;
+        }
+        let (w0, w1, w2) = (b - a, (b * b - a * a) / 2.0, (b * b * b - a * a * a) / 3.0);
+        for (j, u) in history.get(i).iter().enumerate() {
+            m0[j] += w0 * u;
+            m1[j] += w1 * u;
+            m2[j] += w2 * u;
+        }
+    }
+}
+
 /// The delay line as the operators' `input_history` (N × nv, oldest first, f32).
 pub(crate) fn fill_history(history: &DelayLine, buf: &mut [f32]) {
     let n = if history.len() == 0 { 0 } else { buf.len() / history.len() };

@@ -1,26 +1,110 @@
-//! The numerical predictor: RK4 over the delay line.
+//! The numerical predictor: RK4 over the delay line, at the plant's step or coarser.
 
 use crate::error::Result;
+use crate::model::Model;
+use crate::sim::config::SimConfig;
 use crate::sim::delay_line::DelayLine;
 use crate::sim::integrator::Dynamics;
-use crate::sim::predictor::Predictor;
+use crate::sim::predictor::{input_moments, Predictor};
+use crate::sim::reference::Reference;
 
 /// `P_i(0)`: integrate the plant from the measurement under the N inputs in
-/// the delay line with the plant's own scheme and step (RK4, zero-order
-/// hold), so that an exact measurement gives the exact future state.
-/// Cost: N RK4 steps (4N forward-dynamics calls) per prediction.
-#[derive(Clone, Debug, Default)]
-pub struct NumericalPredictor;
+/// the delay line with RK4.
+///
+/// With `steps = 1` (the default, `predictor_step = dt`) it uses the plant's
+/// own scheme and step with the inputs held, so that an exact measurement
+/// gives the exact future state: N RK4 steps, 4N forward-dynamics calls.
+///
+/// With `steps = k > 1` it takes ⌈N/k⌉ RK4 steps of H = k·dt (the last one
+/// shorter when k does not divide N): 4⌈N/k⌉ calls. The held inputs of a
+/// coarse step enter through their first three moments over it,
+/// μ_p = (1/H^{p+1}) ∫ (s − t)^p u(s) ds, p = 0, 1, 2 (exact for the held
+/// inputs, [`input_moments`]), as the stage inputs that make Simpson's rule
+/// inside RK4 reproduce them: ū₁ = 6μ₀ − 18μ₁ + 12μ₂ for k1 (at t),
+/// ū₂₃ = 6(μ₁ − μ₂) for k2 and k3 (at t + H/2), ū₄ = 12μ₂ − 6μ₁ for k4
+/// (at t + H). A constant input is returned unchanged, a linear one gives its
+/// point values. The robot is affine in τ (q̈ = M⁻¹(τ − h)), and these
+/// inputs integrate B(s)u(s) exactly whenever B varies at most quadratically
+/// over the step, whatever the held inputs. Measured (tests/coarse_predictor.rs):
+/// fourth order in H for smooth inputs (3.4–4.3); with the jumps that noisy
+/// measurement resets put into the inputs, 2.6–3.9.
+#[derive(Clone, Debug)]
+pub struct NumericalPredictor {
+    steps: usize,
+    u_start: Vec<f64>,
+    u_mid: Vec<f64>,
+    u_end: Vec<f64>,
+}
+
+impl Default for NumericalPredictor {
+    fn default() -> Self {
+        NumericalPredictor::exact()
+    }
+}
+
+impl NumericalPredictor {
+    /// The exact predictor: the plant's own RK4 step.
+    pub fn exact() -> Self {
+        NumericalPredictor::with_steps(1)
+    }
+
+    /// RK4 steps of `steps` plant steps each (1: exact).
+    pub fn with_steps(steps: usize) -> Self {
+        NumericalPredictor { steps: steps.max(1), u_start: vec![], u_mid: vec![], u_end: vec![] }
+    }
+
+    /// The step of `config.predictor_step`.
+    pub fn from_config(config: &SimConfig) -> Self {
+        NumericalPredictor::with_steps(config.predictor_step_steps())
+    }
+
+    /// Plant steps per RK4 step.
+    pub fn steps(&self) -> usize {
+        self.steps
+    }
+}
 
 impl Predictor for NumericalPredictor {
     fn name(&self) -> &str {
         "numerical"
     }
 
+    fn prepare(&mut self, model: &Model, _: &SimConfig, _: &Reference) -> Result<()> {
+        for buf in [&mut self.u_start, &mut self.u_mid, &mut self.u_end] {
+            buf.resize(model.nv(), 0.0);
+        }
+        Ok(())
+    }
+
     fn predict(&mut self, dynamics: &mut Dynamics, measurement: &[f64], history: &DelayLine, _: f64, z: &mut [f64]) -> Result<()> {
         z.copy_from_slice(measurement);
-        for i in 0..history.len() {
-            dynamics.rk4_step(z, history.get(i));
+        if self.steps == 1 {
+            for i in 0..history.len() {
+                dynamics.rk4_step(z, history.get(i));
+            }
+            return Ok(());
+        }
+        let nv = measurement.len() / 2;
+        if self.u_start.len() != nv {
+            for buf in [&mut self.u_start, &mut self.u_mid, &mut self.u_end] {
+                buf.resize(nv, 0.0);
+            }
+        }
+        let n = history.len();
+        let mut start = 0;
+        while start < n {
+            let end = (start + self.steps).min(n);
+            // The moments into the stage buffers, then the stage inputs in place.
+            input_moments(history, start as f64, end as f64, &mut self.u_start, &mut self.u_mid, &mut self.u_end);
+            for j in 0..nv {
+                let (m0, m1, m2) = (self.u_start[j], self.u_mid[j], self.u_end[j]);
+                self.u_start[j] = 6.0 * m0 - 18.0 * m1 + 12.0 * m2;
+                self.u_mid[j] = 6.0 * (m1 - m2);
+                self.u_end[j] = 12.0 * m2 - 6.0 * m1;
+            }
+            let h = (end - start) as f64 * dynamics.dt;
+            dynamics.rk4_step_staged(z, h, &self.u_start, &self.u_mid, &self.u_end);
+            start = end;
         }
         Ok(())
     }
