@@ -48,3 +48,44 @@ def test_bad_urdf_is_a_clean_error(tmp_path):
     r = _nop("info", "--urdf", str(tmp_path / "nope.urdf"))
     assert r.returncode == 2
     assert "nop: error" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_pareto_quick(tmp_path):
+    r = _nop("pareto", "--quick", "--out", str(tmp_path))
+    assert r.returncode == 0, r.stderr
+    for ext in ("md", "json", "png", "pdf"):
+        assert (tmp_path / f"pareto-D200ms.{ext}").stat().st_size > 0, ext
+    result = json.loads((tmp_path / "pareto-D200ms.json").read_text())
+    rows = {row["label"]: row for row in result["rows"]}
+    families = {row["family"] for row in rows.values()}
+    assert families == {"numerical", "picard", "neural"}
+    for row in rows.values():
+        for key in ("latency_median_ms", "latency_p99_ms", "zscored_mse", "relative_l2", "position_rms_error", "max_abs_error",
+                    "rms_tracking_error", "prediction_error_first_1s", "pairs", "on_front"):
+            assert key in row, (row["label"], key)
+        assert row["pairs"] > 0 and row["latency_median_ms"] > 0
+    exact = rows["numerical, exact (1 ms)"]
+    assert exact["zscored_mse"] == 0 and exact["dynamics_calls"] == 800 and exact["on_front"]
+    # Coarser steps: fewer calls, larger errors.
+    coarse = [rows[f"numerical, {ms} ms step"] for ms in (5, 20, 50)]
+    assert [c["dynamics_calls"] for c in coarse] == [160, 40, 16]
+    assert 0 < coarse[0]["zscored_mse"] < coarse[1]["zscored_mse"] < coarse[2]["zscored_mse"]
+    assert set(result["front"]) == {label for label, row in rows.items() if row["on_front"]}
+    neural = [row for row in rows.values() if row["family"] == "neural"]
+    assert len(neural) == 2 and len(result["verdict"]) == 2
+    assert result["provenance"]["nop_version"] and result["evaluation_data"]["seed"] == 1000
+    assert "| numerical, exact (1 ms) | ★ |" in (tmp_path / "pareto-D200ms.md").read_text()
+
+
+def test_pareto_front_and_verdict():
+    from nop.pareto import pareto_front, verdict
+
+    def row(label, family, latency, mse):
+        return {"label": label, "family": family, "latency_median_ms": latency, "zscored_mse": mse}
+
+    rows = [row("a", "numerical", 1.0, 0.0), row("b", "numerical", 0.1, 1e-6), row("c", "picard", 2.0, 1e-8),
+            row("nn", "neural", 0.2, 1e-4), row("nn2", "neural", 0.05, 1e-3), row("d", "numerical", float("nan"), 1.0)]
+    assert pareto_front(rows) == ["nn2", "b", "a"]
+    lines = verdict(rows)
+    assert lines[0].startswith("nn: dominated. b is 2× faster") and "100× lower z-scored MSE" in lines[0]
+    assert lines[1].startswith("nn2: on the front")

@@ -71,6 +71,17 @@ def main(argv: list[str] | None = None) -> int:
     bench.add_argument("--no-scaling", action="store_true", help="skip the predictor-cost-against-delay study")
     bench.add_argument("--no-rollouts", action="store_true", help="skip the rollouts benchmark (about 30 s)")
     bench.set_defaults(func=lambda a: __import__("nop.bench", fromlist=["main"]).main(a.out, a.quick, not a.no_scaling, not a.no_rollouts))
+    pareto = sub.add_parser("pareto", help="accuracy against latency of every predictor (classical at several steps and tolerances, neural), with the Pareto front")
+    pareto.add_argument("--out", default="out/pareto", help="output folder (default out/pareto)")
+    pareto.add_argument("--delay", type=float, default=0.2, help="input delay D, s (default 0.2, the paper's)")
+    pareto.add_argument("--quick", action="store_true", help="fewer variants, pairs and a shorter loop (for CI)")
+    pareto.add_argument("--model", action="append", default=[], metavar="ONNX", help="also measure this exported operator (its card beside it); repeatable")
+    pareto.add_argument("--pairs", type=int, default=None, help="fresh evaluation pairs (default 2000, quick 200)")
+    pareto.add_argument("--duration", type=float, default=None, help="closed-loop seconds (default 20, quick 4)")
+    pareto.add_argument("--noise-std", type=float, default=0.005, help="closed-loop measurement noise σ on q and q̇ (default 0.005, the paper's figure)")
+    pareto.add_argument("--data-noise-std", type=float, default=0.01, help="measurement noise σ of the evaluation rollouts (default 0.01, the paper's data)")
+    pareto.set_defaults(func=lambda a: __import__("nop.pareto", fromlist=["main"]).main(
+        a.out, a.delay, a.quick, a.model, a.pairs, a.duration, a.noise_std, a.data_noise_std))
     args = parser.parse_args(argv)
     import nop
 

@@ -2,7 +2,8 @@
 //! (D = 0.2 s, dt = 1 ms). Reference, the paper's public implementation on
 //! this machine kind (issue #3): numerical predictor 33 ms at tolerance 1e-6,
 //! 20 s closed loop 19.4 s. Targets: numerical ≤ 0.5 ms, Picard (1e-6) ≤ 2 ms,
-//! 20 s closed loop ≤ 0.3 s.
+//! 20 s closed loop ≤ 0.3 s; the coarse numerical predictor at a 20 ms step
+//! (issue #10) ≤ 0.05 ms.
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use nop_core::sim::simulate::operating_point;
@@ -19,6 +20,12 @@ fn predictors(c: &mut Criterion) {
     group.bench_function("numerical/D=0.2s", |b| {
         b.iter(|| NumericalPredictor::exact().predict(&mut dynamics, black_box(&x), &line, 1.0, &mut z).unwrap())
     });
+    for ms in [5usize, 20, 50] {
+        let mut coarse = NumericalPredictor::with_steps(ms);
+        group.bench_function(format!("numerical/D=0.2s/step={ms}ms"), |b| {
+            b.iter(|| coarse.predict(&mut dynamics, black_box(&x), &line, 1.0, &mut z).unwrap())
+        });
+    }
     let mut picard = PicardPredictor::new(1, 1e-6, 500);
     group.bench_function("picard/D=0.2s/tol=1e-6", |b| b.iter(|| picard.predict(&mut dynamics, black_box(&x), &line, 1.0, &mut z).unwrap()));
     group.finish();

@@ -146,8 +146,15 @@ pub fn predict_pairs<'py>(
                 }
                 let before = dynamics.dynamics_calls;
                 let start = Instant::now();
-                p.predict(&mut dynamics, &m.values[pair * w..(pair + 1) * w], &line, 0.0, &mut z)?;
+                let at_pair = |message: String| nop_core::NopError::Divergence { time: 0.0, step: 0, message: format!("pair {pair}: {message}") };
+                p.predict(&mut dynamics, &m.values[pair * w..(pair + 1) * w], &line, 0.0, &mut z).map_err(|e| match e {
+                    nop_core::NopError::Divergence { message, .. } => at_pair(message),
+                    other => other,
+                })?;
                 let took = start.elapsed().as_secs_f64();
+                if let Some(i) = z.iter().position(|v| !v.is_finite()) {
+                    return Err(at_pair(format!("the prediction's component {i} is {}", z[i])));
+                }
                 spent += took;
                 seconds.push(took);
                 calls.push((dynamics.dynamics_calls - before) as f64);

@@ -151,16 +151,19 @@ impl Predictor for PicardPredictor {
             }
             self.next[..w].copy_from_slice(measurement);
             let mut change: f64 = 0.0;
+            let mut finite = true;
             for node in 0..nodes - 1 {
                 let h = self.length[node];
                 for i in 0..w {
                     let value = self.next[node * w + i] + 0.5 * h * (self.rhs_after[node * w + i] + self.rhs_before[(node + 1) * w + i]);
                     self.next[(node + 1) * w + i] = value;
+                    // f64::max drops NaN, so non-finite values are tracked apart.
+                    finite &= value.is_finite();
                     change = change.max((value - self.path[(node + 1) * w + i]).abs());
                 }
             }
             std::mem::swap(&mut self.path, &mut self.next);
-            if !change.is_finite() {
+            if !finite || !change.is_finite() {
                 return Err(NopError::Divergence { time: t, step: (t / dynamics.dt).round() as usize, message: format!("Picard iteration {iteration} produced a non-finite prediction") });
             }
             if change < self.tolerance {

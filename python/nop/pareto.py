@@ -1,0 +1,361 @@
+"""`nop pareto`: accuracy against latency for every predictor, in one run on one core.
+
+The question a reviewer asks first: at equal accuracy, which predictor is
+fastest, and at equal latency, which is most accurate? For each variant:
+
+- ``numerical`` at RK4 steps of 1 (exact), 2, 5, 10, 20, 25 and 50 ms
+  (`Config.predictor_step`);
+- ``picard`` (the paper's baseline) at tolerances 1e-2 … 1e-8, and at 1e-6
+  on coarse grids of 10 and 20 ms;
+- every shipped neural operator whose card matches the delay, and every
+  ``--model`` file given;
+
+it measures, on this machine, one thread:
+
+- **accuracy on fresh pairs** of the paper's data distribution
+  (`nop.rollouts`, seed 1000, σ = 0.01): the prediction P̂(0) against the
+  exact label P(0), as the z-scored MSE (per channel, σ of the evaluation
+  labels; the paper's figure), the relative L2 error ‖P̂ − P‖/‖P‖, the RMS
+  position error √mean‖P̂_q − P_q‖² (rad) and the largest error of any
+  component; plus the forward-dynamics (ABA) calls per evaluation;
+- **the closed loop of the paper's experiment** (seed 0, σ = 0.005, gaps in
+  [0.02, 0.1] s, for Case 1 uniform h): the RMS tracking error after 1 s,
+  the paper's prediction error (RMS of ‖Ẑ_q(t) − q(t + D)‖ over the first
+  second) and the latency of every predictor evaluation inside the compiled
+  loop (median, p99).
+
+A variant is on the Pareto front when no other variant is both at most as
+slow (median latency in the loop) and at most as wrong (z-scored MSE), and
+strictly better in one. Writes ``pareto-D<delay in ms>ms.{md,json,png,pdf}``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from nop import _core
+from nop.config import Config, atomic_write_text
+from nop.errors import ConfigError, DivergenceError, NopError
+
+NUMERICAL_STEPS_MS = (1, 2, 5, 10, 20, 25, 50)
+PICARD_TOLERANCES = (1e-2, 1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8)
+PICARD_COARSE_STEPS_MS = (10, 20)
+QUICK_STEPS_MS = (1, 5, 20, 50)
+QUICK_TOLERANCES = (1e-2, 1e-4, 1e-6)
+# Exact predictions have zero error; the log-scale plot draws them here.
+PLOT_FLOOR = 1e-16
+
+
+@dataclass
+class Variant:
+    """One predictor setting: a name for the table and how to run it."""
+
+    label: str
+    family: str  # "numerical", "picard" or "neural"
+    predictor: str
+    config_changes: dict[str, Any] = field(default_factory=dict)
+    model: str | None = None
+    case: int | None = None
+
+
+def variants(delay: float, quick: bool, models: list[str]) -> tuple[list[Variant], list[str]]:
+    """The variants to measure at `delay`, and notes on neural models left out."""
+    from nop.export import bundled_model, load_card
+
+    out: list[Variant] = []
+    n_steps = int(round(delay / 0.001))
+    for ms in QUICK_STEPS_MS if quick else NUMERICAL_STEPS_MS:
+        if ms > 1 and ms > n_steps:
+            continue
+        label = "numerical, exact (1 ms)" if ms == 1 else f"numerical, {ms} ms step"
+        out.append(Variant(label, "numerical", "numerical", {"predictor_step": ms / 1000}))
+    for tol in QUICK_TOLERANCES if quick else PICARD_TOLERANCES:
+        out.append(Variant(f"picard, tol {tol:.0e}", "picard", "picard", {"picard_tolerance": tol}))
+    # Picard on a coarse grid (its other accuracy-for-time knob), at the paper's tolerance.
+    for ms in () if quick else PICARD_COARSE_STEPS_MS:
+        if ms <= n_steps:
+            out.append(Variant(f"picard, tol 1e-06, {ms} ms step", "picard", "picard", {"picard_tolerance": 1e-6, "predictor_step": ms / 1000}))
+    notes = []
+    paths = [str(bundled_model(2)), str(bundled_model(1))] + [str(Path(m)) for m in models]
+    for path in paths:
+        card = load_card(path)
+        if abs(float(card["delay"]) - delay) > 1e-9:
+            notes.append(f"{Path(path).name}: trained for D = {card['delay']:g} s, not measured at D = {delay:g} s")
+            continue
+        case = int(card["case"])
+        name = card.get("name") or Path(path).stem
+        kind = "P̂" if case == 2 else "M̂"
+        out.append(Variant(f"case{case} {kind} ({name})", "neural", f"case{case}", {}, model=path, case=case))
+    return out, notes
+
+
+def _accuracy(prediction: np.ndarray, label: np.ndarray, sigma: np.ndarray, nv: int) -> dict[str, float]:
+    err = prediction - label
+    return {
+        "zscored_mse": float(np.mean((err / sigma) ** 2)),
+        "relative_l2": float(np.linalg.norm(err) / np.linalg.norm(label)),
+        "position_rms_error": float(np.sqrt(np.mean(np.sum(err[:, :nv] ** 2, axis=1)))),
+        "max_abs_error": float(np.abs(err).max()),
+    }
+
+
+def _evaluate_pairs(v: Variant, robot: Any, config: Config, data: Any, budget_s: float, library: str | None) -> dict[str, Any]:
+    """The variant's predictions on the evaluation pairs (as many as `budget_s` allows, ≥ 1)."""
+    nv = robot.nv
+    if v.case == 1:
+        from nop.runtime import operator
+
+        op = operator(v.model, case=1, threads=1)
+        preds, spent = [], 0.0
+        for i in range(len(data)):
+            start = time.perf_counter()
+            preds.append(op.evaluate(data.measurement[i], data.input_history[i], data.reference[i])[0])
+            spent += time.perf_counter() - start
+            if spent >= budget_s:
+                break
+        return {"prediction": np.array(preds), "dynamics_calls": 0.0}
+    history = np.ascontiguousarray(data.input_history, dtype=np.float64).reshape(-1, nv)
+    out = _core.predict_pairs(
+        robot, config.to_json(), v.predictor, np.ascontiguousarray(data.measurement, dtype=np.float64), history,
+        onnx=v.model, threads=1, library=library, max_seconds=budget_s,
+    )
+    return {"prediction": out["prediction"], "dynamics_calls": float(np.mean(out["dynamics_calls"]))}
+
+
+def measure(
+    delay: float = 0.2,
+    quick: bool = False,
+    models: list[str] | None = None,
+    pairs: int | None = None,
+    duration: float | None = None,
+    progress: bool = True,
+    noise_std: float = 0.005,
+    data_noise_std: float = 0.01,
+) -> dict[str, Any]:
+    """Run the study at `delay` and return every row, the front and the verdict.
+
+    `noise_std` is the closed loop's measurement noise σ on q and q̇ (the
+    paper's figure: 0.005), `data_noise_std` that of the rollouts that make the
+    evaluation pairs (the paper's data: 0.01). Long delays amplify noise: at
+    D = 1 s this robot's loop with the paper's gains only holds noise-free."""
+    from nop.dataset import default_data_config, rollouts
+    from nop.machine import provenance
+    from nop.runtime import library_path, runtime_info
+    from nop.simulation import Sampling, simulate
+
+    if not (isinstance(delay, (int, float)) and math.isfinite(delay) and delay > 0):
+        raise ConfigError(f"delay = {delay!r}: expected a number of seconds > 0")
+    pairs = pairs if pairs is not None else (200 if quick else 2000)
+    duration = duration if duration is not None else (4.0 if quick else 20.0)
+    budget_s = 1.0 if quick else 4.0
+    robot = _core.Robot.xarm6()
+    nv = robot.nv
+    started = time.perf_counter()
+    for name, value in (("noise_std", noise_std), ("data_noise_std", data_noise_std)):
+        if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
+            raise ConfigError(f"{name} = {value!r}: expected a number ≥ 0")
+    data_config = default_data_config().replace(delay=float(delay), noise_std_q=float(data_noise_std), noise_std_v=float(data_noise_std))
+    try:
+        data = rollouts(n=pairs, seed=1000, config=data_config, progress=False)
+    except DivergenceError as e:
+        raise DivergenceError(
+            f"the evaluation rollouts diverge at D = {delay:g} s with measurement noise σ = {data_noise_std:g} ({e}); "
+            "long delays amplify noise: try a smaller --data-noise-std (and --noise-std)"
+        ) from e
+    label = np.asarray(data.prediction, dtype=np.float64)
+    sigma = label.std(axis=0)
+    loop_config = Config(delay=float(delay), duration=float(duration), noise_std_q=float(noise_std), noise_std_v=float(noise_std))
+    library = library_path()
+    found, notes = variants(float(delay), quick, list(models or []))
+    rows = []
+    for v in found:
+        t0 = time.perf_counter()
+        cfg = loop_config.replace(**v.config_changes)
+        row: dict[str, Any] = {"label": v.label, "family": v.family, "predictor": v.predictor, "config_changes": v.config_changes, "model": v.model}
+        try:
+            ev = _evaluate_pairs(v, robot, data_config.replace(**v.config_changes), data, budget_s, library)
+            p = ev["prediction"]
+            row.update(_accuracy(p, label[: len(p)], sigma, nv), pairs=int(len(p)), dynamics_calls=ev["dynamics_calls"])
+        except NopError as e:
+            row.update(zscored_mse=float("nan"), relative_l2=float("nan"), position_rms_error=float("nan"), max_abs_error=float("nan"), pairs=0, dynamics_calls=float("nan"), accuracy_error=str(e))
+        sampling = Sampling.uniform(0.05) if v.case == 1 else Sampling.bounded(0.02, 0.1)
+        row["loop_sampling"] = "uniform 0.05 s" if v.case == 1 else "gaps 0.02–0.1 s"
+        try:
+            r = simulate(robot=robot, config=cfg, predictor=v.predictor, sampling=sampling, seed=0, model=v.model)
+            m, first = r.metrics(skip=min(1.0, duration / 2)), r.metrics(until=min(1.0, duration))
+            row.update(
+                rms_tracking_error=m["rms_tracking_error"],
+                prediction_error_first_1s=first["rms_position_prediction_error"],
+                latency_median_ms=m["predictor_median_ms"],
+                latency_p99_ms=m["predictor_p99_ms"],
+                diverged=None,
+            )
+        except DivergenceError as e:
+            row.update(rms_tracking_error=float("nan"), prediction_error_first_1s=float("nan"), latency_median_ms=float("nan"), latency_p99_ms=float("nan"), diverged=str(e))
+        row["wall_s"] = time.perf_counter() - t0
+        rows.append(row)
+        if progress:
+            status = f"diverged ({row['diverged']})" if row["diverged"] else f"{row['latency_median_ms']:.4f} ms, z-MSE {row['zscored_mse']:.2e}"
+            print(f"  {v.label:<34} {status}  [{row['wall_s']:.1f} s]", flush=True)
+    front = pareto_front(rows)
+    for row in rows:
+        row["on_front"] = row["label"] in front
+    result = {
+        "delay": float(delay),
+        "quick": bool(quick),
+        "rows": rows,
+        "front": front,
+        "verdict": verdict(rows),
+        "notes": notes,
+        "evaluation_data": {"pairs": pairs, "seed": 1000, "config": data_config.to_dict(), "options": data.metadata["options"], "sigma_per_channel": sigma.tolist()},
+        "closed_loop": {"config": loop_config.to_dict(), "seed": 0, "sampling": "gaps in [0.02, 0.1] s (case 1: uniform h)", "noise_std": noise_std},
+        "definitions": {
+            "zscored_mse": "mean over pairs and the 2nv channels of ((P̂(0) − P(0)) / σ)², σ per channel of the evaluation labels",
+            "relative_l2": "‖P̂(0) − P(0)‖ / ‖P(0)‖ over all pairs (Frobenius norms)",
+            "position_rms_error": "√ mean over pairs of ‖P̂_q(0) − P_q(0)‖², rad",
+            "max_abs_error": "largest |P̂(0) − P(0)| of any component, rad or rad/s",
+            "dynamics_calls": "forward-dynamics (ABA) evaluations per prediction, mean over the pairs",
+            "rms_tracking_error": "RMS of |X − X_d| after the first second of the paper's experiment",
+            "prediction_error_first_1s": "RMS of ‖Ẑ_q(t) − q(t + D)‖ over the first second (the paper's panel d)",
+            "latency": "wall time of each predictor evaluation inside the compiled loop, one thread",
+            "front": "no other variant has both lower-or-equal latency median and lower-or-equal z-scored MSE, one strictly",
+        },
+        "onnxruntime": runtime_info(),
+        "provenance": provenance(),
+        "wall_s": time.perf_counter() - started,
+    }
+    return result
+
+
+def pareto_front(rows: list[dict[str, Any]]) -> list[str]:
+    """Labels of the non-dominated rows in (latency median, z-scored MSE), both minimised."""
+    ok = [r for r in rows if math.isfinite(r.get("latency_median_ms", float("nan"))) and math.isfinite(r.get("zscored_mse", float("nan")))]
+    front = []
+    for r in ok:
+        dominated = any(
+            o is not r and o["latency_median_ms"] <= r["latency_median_ms"] and o["zscored_mse"] <= r["zscored_mse"]
+            and (o["latency_median_ms"] < r["latency_median_ms"] or o["zscored_mse"] < r["zscored_mse"])
+            for o in ok
+        )
+        if not dominated:
+            front.append(r["label"])
+    return sorted(front, key=lambda label: next(r["latency_median_ms"] for r in ok if r["label"] == label))
+
+
+def verdict(rows: list[dict[str, Any]]) -> list[str]:
+    """One plain sentence per neural operator: on the front, or which classical variant dominates it and by how much."""
+    classical = [r for r in rows if r["family"] != "neural" and math.isfinite(r["latency_median_ms"]) and math.isfinite(r["zscored_mse"])]
+    lines = []
+    for r in (r for r in rows if r["family"] == "neural"):
+        if not (math.isfinite(r["latency_median_ms"]) and math.isfinite(r["zscored_mse"])):
+            lines.append(f"{r['label']}: not measured ({r.get('diverged') or r.get('accuracy_error')}).")
+            continue
+        better = [c for c in classical if c["latency_median_ms"] <= r["latency_median_ms"] and c["zscored_mse"] <= r["zscored_mse"]]
+        if not better:
+            lines.append(f"{r['label']}: on the front (no classical variant is both as fast and as accurate).")
+            continue
+        # The dominating variant that is most accurate, then the fastest one at least as accurate.
+        best = min(better, key=lambda c: (c["zscored_mse"], c["latency_median_ms"]))
+        fastest = min(better, key=lambda c: c["latency_median_ms"])
+        ratio = lambda c: "zero error" if c["zscored_mse"] == 0 else f"{r['zscored_mse'] / c['zscored_mse']:.3g}× lower z-scored MSE"  # noqa: E731
+        lines.append(
+            f"{r['label']}: dominated. {fastest['label']} is {r['latency_median_ms'] / fastest['latency_median_ms']:.3g}× faster "
+            f"({fastest['latency_median_ms'] * 1e3:.3g} µs vs {r['latency_median_ms'] * 1e3:.3g} µs) at {ratio(fastest)}; "
+            f"{best['label']} is {r['latency_median_ms'] / best['latency_median_ms']:.3g}× faster at {ratio(best)}."
+        )
+    return lines
+
+
+def format_table(result: dict[str, Any]) -> str:
+    lines = [
+        f"Predictors at D = {result['delay']:g} s: accuracy on {result['evaluation_data']['pairs']} fresh pairs (seed 1000, "
+        f"σ = {result['evaluation_data']['config']['noise_std_q']:g}), closed loop of the paper's experiment (seed 0, "
+        f"σ = {result['closed_loop']['noise_std']:g}), latency inside the compiled loop on one thread. ★ = on the Pareto front.",
+        "",
+        "| predictor | front | latency median | p99 | ABA calls | z-scored MSE | relative L2 | position RMS error | max error | pairs | "
+        "loop sampling | RMS tracking error | prediction error, first 1 s |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    def f(x: float, fmt: str) -> str:
+        return "—" if x is None or not math.isfinite(x) else format(x, fmt)
+
+    for r in result["rows"]:
+        lat = "diverged" if r["diverged"] else f"{r['latency_median_ms'] * 1e3:.1f} µs"
+        calls = "—" if r["family"] == "neural" else f(r["dynamics_calls"], ".0f")
+        lines.append(
+            f"| {r['label']} | {'★' if r['on_front'] else ''} | {lat} | {f(r['latency_p99_ms'] * 1e3, '.1f')} µs | {calls} | "
+            f"{f(r['zscored_mse'], '.2e')} | {f(r['relative_l2'] * 100, '.3g')} % | {f(r['position_rms_error'], '.2e')} | "
+            f"{f(r['max_abs_error'], '.2e')} | {r['pairs']} | {r['loop_sampling']} | {f(r['rms_tracking_error'], '.4f')} | {f(r['prediction_error_first_1s'], '.4f')} |"
+        )
+    lines += ["", *[f"- {line}" for line in result["verdict"]], *[f"- {note}" for note in result["notes"]]]
+    return "\n".join(lines)
+
+
+def plot(result: dict[str, Any]):
+    """Latency against z-scored MSE (log-log) with the front, and against closed-loop tracking."""
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    fig, (ax, ax2) = plt.subplots(1, 2, figsize=(12, 4.8), constrained_layout=True)
+    styles = {"numerical": ("tab:green", "o"), "picard": ("tab:red", "s"), "neural": ("tab:blue", "*")}
+    rows = [r for r in result["rows"] if math.isfinite(r["latency_median_ms"]) and math.isfinite(r["zscored_mse"])]
+    for family, (color, marker) in styles.items():
+        sel = [r for r in rows if r["family"] == family]
+        if not sel:
+            continue
+        x = [r["latency_median_ms"] * 1e3 for r in sel]
+        ax.scatter(x, [max(r["zscored_mse"], PLOT_FLOOR) for r in sel], color=color, marker=marker, s=90 if family == "neural" else 40, label=family, zorder=3)
+        ax2.scatter(x, [r["rms_tracking_error"] for r in sel], color=color, marker=marker, s=90 if family == "neural" else 40, label=family, zorder=3)
+        for r, xi in zip(sel, x):
+            short = r["label"].replace("numerical, ", "").replace("picard, ", "").split(" (")[0]
+            ax.annotate(short, (xi, max(r["zscored_mse"], PLOT_FLOOR)), textcoords="offset points", xytext=(4, 4), fontsize=7)
+    front = [r for r in rows if r["on_front"]]
+    front.sort(key=lambda r: r["latency_median_ms"])
+    if front:
+        fx = [r["latency_median_ms"] * 1e3 for r in front]
+        fy = [max(r["zscored_mse"], PLOT_FLOOR) for r in front]
+        # A staircase: each front point is the best accuracy available at its latency or less.
+        sx, sy = [fx[0]], [fy[0]]
+        for x, y in zip(fx[1:], fy[1:]):
+            sx += [x, x]
+            sy += [sy[-1], y]
+        ax.plot(sx, sy, color="k", lw=1, ls="--", label="Pareto front", zorder=2)
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set(xlabel="latency per prediction in the loop, median [µs]", ylabel="z-scored MSE of P(0) on fresh pairs",
+           title=f"Accuracy against latency, D = {result['delay']:g} s (exact: drawn at {PLOT_FLOOR:g})")
+    ax2.set_xscale("log")
+    ax2.set(xlabel="latency per prediction in the loop, median [µs]", ylabel="RMS tracking error after 1 s",
+            title="Closed loop of the paper's experiment")
+    for a in (ax, ax2):
+        a.grid(alpha=0.3, which="both")
+        a.legend(fontsize=8)
+    return fig
+
+
+def main(out: str, delay: float, quick: bool, models: list[str], pairs: int | None, duration: float | None,
+         noise_std: float = 0.005, data_noise_std: float = 0.01) -> int:
+    import nop.plots
+
+    path = Path(out)
+    print(f"nop pareto: predictors at D = {delay:g} s{' (quick)' if quick else ''}, one thread")
+    result = measure(delay=delay, quick=quick, models=models, pairs=pairs, duration=duration, noise_std=noise_std, data_noise_std=data_noise_std)
+    stem = path / f"pareto-D{round(delay * 1000)}ms"
+    path.mkdir(parents=True, exist_ok=True)
+    table = format_table(result)
+    atomic_write_text(stem.with_suffix(".json"), json.dumps(result, indent=2))
+    atomic_write_text(stem.with_suffix(".md"), table + "\n")
+    nop.plots.save(plot(result), stem)
+    print()
+    print(table)
+    print(f"\n(wrote {stem}.md, .json, .png, .pdf in {result['wall_s']:.1f} s)")
+    return 0
