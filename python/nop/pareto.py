@@ -49,8 +49,6 @@ PICARD_TOLERANCES = (1e-2, 1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8)
 PICARD_COARSE_STEPS_MS = (10, 20)
 QUICK_STEPS_MS = (1, 5, 20, 50)
 QUICK_TOLERANCES = (1e-2, 1e-4, 1e-6)
-# Exact predictions have zero error; the log-scale plot draws them here.
-PLOT_FLOOR = 1e-16
 
 
 @dataclass
@@ -294,7 +292,16 @@ def format_table(result: dict[str, Any]) -> str:
             f"{f(r['zscored_mse'], '.2e')} | {f(r['relative_l2'] * 100, '.3g')} % | {f(r['position_rms_error'], '.2e')} | "
             f"{f(r['max_abs_error'], '.2e')} | {r['pairs']} | {r['loop_sampling']} | {f(r['rms_tracking_error'], '.4f')} | {f(r['prediction_error_first_1s'], '.4f')} |"
         )
+    failures: dict[str, list[str]] = {}
+    for r in result["rows"]:
+        for where, key in (("closed loop", "diverged"), ("fresh pairs", "accuracy_error")):
+            if r.get(key):
+                failures.setdefault(f"{where}: {r[key]}", []).append(r["label"])
     lines += ["", *[f"- {line}" for line in result["verdict"]], *[f"- {note}" for note in result["notes"]]]
+    shown = list(failures.items())[:4]
+    lines += [f"- Failed ({', '.join(labels)}), {reason}" for reason, labels in shown]
+    if len(failures) > len(shown):
+        lines.append(f"- … {len(failures) - len(shown)} more failures: see the JSON (`diverged`, `accuracy_error`).")
     return "\n".join(lines)
 
 
@@ -308,21 +315,26 @@ def plot(result: dict[str, Any]):
     fig, (ax, ax2) = plt.subplots(1, 2, figsize=(12, 4.8), constrained_layout=True)
     styles = {"numerical": ("tab:green", "o"), "picard": ("tab:red", "s"), "neural": ("tab:blue", "*")}
     rows = [r for r in result["rows"] if math.isfinite(r["latency_median_ms"]) and math.isfinite(r["zscored_mse"])]
+    # Exact predictions have zero error; the log scale draws them a decade below the smallest error.
+    floor = min([r["zscored_mse"] for r in rows if r["zscored_mse"] > 0] or [1e-12]) / 10
     for family, (color, marker) in styles.items():
         sel = [r for r in rows if r["family"] == family]
         if not sel:
             continue
         x = [r["latency_median_ms"] * 1e3 for r in sel]
-        ax.scatter(x, [max(r["zscored_mse"], PLOT_FLOOR) for r in sel], color=color, marker=marker, s=90 if family == "neural" else 40, label=family, zorder=3)
+        ax.scatter(x, [max(r["zscored_mse"], floor) for r in sel], color=color, marker=marker, s=90 if family == "neural" else 40, label=family, zorder=3)
         ax2.scatter(x, [r["rms_tracking_error"] for r in sel], color=color, marker=marker, s=90 if family == "neural" else 40, label=family, zorder=3)
-        for r, xi in zip(sel, x):
+        for i, (r, xi) in enumerate(zip(sel, x)):
             short = r["label"].replace("numerical, ", "").replace("picard, ", "").split(" (")[0]
-            ax.annotate(short, (xi, max(r["zscored_mse"], PLOT_FLOOR)), textcoords="offset points", xytext=(4, 4), fontsize=7)
+            # Stagger the labels of a family so that neighbours do not overlap.
+            ax.annotate(short, (xi, max(r["zscored_mse"], floor)), textcoords="offset points", xytext=(4, 4 - 10 * (i % 3)), fontsize=7)
+            if family == "neural":
+                ax2.annotate(f"{short}, {r['loop_sampling']}", (xi, r["rms_tracking_error"]), textcoords="offset points", xytext=(5, 4), fontsize=7)
     front = [r for r in rows if r["on_front"]]
     front.sort(key=lambda r: r["latency_median_ms"])
     if front:
         fx = [r["latency_median_ms"] * 1e3 for r in front]
-        fy = [max(r["zscored_mse"], PLOT_FLOOR) for r in front]
+        fy = [max(r["zscored_mse"], floor) for r in front]
         # A staircase: each front point is the best accuracy available at its latency or less.
         sx, sy = [fx[0]], [fy[0]]
         for x, y in zip(fx[1:], fy[1:]):
@@ -332,7 +344,7 @@ def plot(result: dict[str, Any]):
     ax.set_xscale("log")
     ax.set_yscale("log")
     ax.set(xlabel="latency per prediction in the loop, median [µs]", ylabel="z-scored MSE of P(0) on fresh pairs",
-           title=f"Accuracy against latency, D = {result['delay']:g} s (exact: drawn at {PLOT_FLOOR:g})")
+           title=f"Accuracy against latency, D = {result['delay']:g} s (exact: drawn at {floor:.0e})")
     ax2.set_xscale("log")
     ax2.set(xlabel="latency per prediction in the loop, median [µs]", ylabel="RMS tracking error after 1 s",
             title="Closed loop of the paper's experiment")
