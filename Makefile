@@ -28,10 +28,12 @@ build-test: $(STAMP)
 demo: build
 	$(VENV)/bin/nop demo
 
-# The Rust tests of the neural predictors load onnxruntime from .venv.
+# The Rust tests of the neural predictors load onnxruntime from .venv; here a
+# missing runtime fails them instead of skipping. --release shares the
+# dependencies maturin just built; --all-targets runs the unit and integration
+# tests and every bench once (criterion's test mode).
 test-rust: build-test
-	cargo test --workspace
-	cargo test --benches -p nop-core
+	NOP_REQUIRE_ONNXRUNTIME=1 cargo test --release -p nop-core --all-targets
 
 test-python: build-test
 	$(PY) -m pytest -q

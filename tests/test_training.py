@@ -103,3 +103,30 @@ def test_mismatched_cards_are_refused(data, tmp_path):
     path.with_suffix(".json").unlink()
     with pytest.raises(nop.NopIOError, match="no model card"):
         nop.load_operator(path)
+
+
+def test_no_arguments_plans_both_operators_with_the_shipped_recipe(capsys):
+    train = _train_module()
+    assert train.main(["--dry-run"]) == 0
+    plan = capsys.readouterr().out
+    lines = plan.splitlines()
+    assert lines[0].startswith("case 2 (P̂), shipped recipe: grid 50, width 64, modes 12, lr 0.001, 1 thread(s)")
+    assert lines[1].startswith("case 1 (M̂), shipped recipe: grid 50, width 80, modes 16, lr 0.001, 2 thread(s)")
+    assert "or 34 min" in lines[0] and "or 37 min" in lines[1] and "20000 generated pairs" in lines[0]
+    assert str(Path("out/train/xarm6_case2.onnx")) in lines[0] and "about 71 min" in lines[2]
+    # The paper's recipe instead: its learning rate and sizes.
+    assert train.main(["--dry-run", "--recipe", "paper", "--case", "2"]) == 0
+    assert "paper recipe: paper sizes, lr 0.0005" in capsys.readouterr().out
+
+
+def test_existing_models_are_never_replaced_by_accident(tmp_path):
+    train = _train_module()
+    for name in ("xarm6_case2.onnx", "xarm6_case1.onnx"):
+        (tmp_path / name).write_bytes(b"a model")
+    with pytest.raises(SystemExit, match="exists; pass --overwrite"):
+        train.main(["--out", str(tmp_path), "--dry-run"])
+    # The shipped models' folder is protected the same way.
+    with pytest.raises(SystemExit, match="xarm6_case2.onnx exists"):
+        train.main(["--out", str(ROOT / "models"), "--case", "2", "--dry-run"])
+    assert train.main(["--out", str(tmp_path), "--dry-run", "--overwrite"]) == 0
+    assert (tmp_path / "xarm6_case2.onnx").read_bytes() == b"a model"

@@ -1,8 +1,17 @@
 #!/usr/bin/env python
-"""Train the Case 1 (M̂) or Case 2 (P̂) Fourier Neural Operator and export it to ONNX.
+"""Train the Case 1 (M̂) and/or Case 2 (P̂) Fourier Neural Operators and export them to ONNX.
 
-    python training/train_fno.py --case 2 --out models/           # generates its data with nop.rollouts
-    python training/train_fno.py --case 1 --data data/xarm6.npz --out models/
+    python training/train_fno.py                                  # both, the shipped recipe, into out/train/
+    python training/train_fno.py --dry-run                        # what that would do, and how long it takes
+    python training/train_fno.py --case 2 --out my_models/        # one operator; data from nop.rollouts
+    python training/train_fno.py --case 1 --data data/xarm6.npz --out my_models/
+
+With no arguments it trains both operators with the recipe of the shipped
+models (read from their model cards: sizes, learning rate, time budget,
+threads) on the paper's data (20 000 pairs, generated once), and writes to
+out/train/. It never replaces an existing model: writing over one (such as
+the shipped models in models/) needs --overwrite. `--recipe paper` starts
+from the paper's hyperparameters instead.
 
 Seeded (torch, numpy, split); per-channel normalisation fitted on the training
 split and baked into the export; Adam with a warm-up + cosine schedule;
@@ -35,15 +44,19 @@ from nop.export import export_onnx, io_shapes, write_card
 from nop.machine import provenance
 
 
-def parse(argv: list[str] | None = None) -> argparse.Namespace:
+def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--case", type=int, choices=(1, 2), required=True, help="1: trajectory operator M̂; 2: predictor operator P̂")
+    p.add_argument("--case", choices=("1", "2", "both"), default="both", help="1: trajectory operator M̂; 2: predictor operator P̂; both (default): 2 then 1")
+    p.add_argument("--recipe", choices=("shipped", "paper"), default="shipped",
+                   help="defaults for the options not given: the shipped models' recipe (from their cards; default) or the paper's")
+    p.add_argument("--dry-run", action="store_true", help="print the plan (cases, recipe, data, output, time budget) and stop")
+    p.add_argument("--overwrite", action="store_true", help="allow replacing existing models in --out")
     p.add_argument("--data", default=None, help="a nop dataset (.npz); default: generate --n pairs with nop.rollouts")
     p.add_argument("--n", type=int, default=20000, help="pairs to generate when --data is not given (default 20000)")
     p.add_argument("--data-seed", type=int, default=0, help="seed of the generated training data")
     p.add_argument("--test-n", type=int, default=2000, help="pairs in the fresh test set (another seed); 0 to skip")
     p.add_argument("--test-seed", type=int, default=1000)
-    p.add_argument("--out", default="models", help="output folder")
+    p.add_argument("--out", default="out/train", help="output folder (default out/train; the shipped models live in models/)")
     p.add_argument("--name", default=None, help="file stem (default xarm6_case<case>)")
     p.add_argument("--epochs", type=int, default=500)
     p.add_argument("--max-minutes", type=float, default=None, help="stop after this much training time")
@@ -63,7 +76,30 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--resume", action="store_true", help="continue from <out>/<name>.ckpt")
     p.add_argument("--no-export", action="store_true")
     p.add_argument("--quiet", action="store_true")
-    return p.parse_args(argv)
+    return p
+
+
+# The options a model card's recipe sets (not where the data or output went).
+RECIPE_KEYS = ("n", "data_seed", "test_n", "test_seed", "epochs", "max_minutes", "batch_size", "lr", "warmup", "patience",
+               "weight_decay", "val_fraction", "seed", "width", "layers", "modes", "grid", "threads")
+
+
+def shipped_recipe(case: int) -> dict:
+    """The training options recorded in the shipped model card of `case`."""
+    from nop.export import bundled_model, load_card
+
+    recipe = load_card(bundled_model(case))["training"]["recipe"]
+    return {k: recipe[k] for k in RECIPE_KEYS if k in recipe}
+
+
+def parse(argv: list[str] | None = None, case: int | None = None) -> argparse.Namespace:
+    """Options for one case: the command line over the chosen recipe's defaults."""
+    p = parser()
+    args = p.parse_args(argv)
+    if case is not None and args.recipe == "shipped":
+        p.set_defaults(**shipped_recipe(case))
+        args = p.parse_args(argv)
+    return args
 
 
 def tensors(ds: nop.Dataset, case: int) -> tuple[list[torch.Tensor], torch.Tensor]:
@@ -105,26 +141,78 @@ def loss_fn(model, xs, y, case: int) -> torch.Tensor:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = parse(argv)
+    argv = list(sys.argv[1:] if argv is None else argv)
+    first = parse(argv)
+    cases = (2, 1) if first.case == "both" else (int(first.case),)
+    plans = [parse(argv, case) for case in cases]
+    for case, args in zip(cases, plans):
+        args.case = case
+    say = (lambda *a: None) if first.quiet else (lambda *a: print(*a, flush=True))
+    say(plan_text(plans))
+    for args in plans:
+        refuse_overwrite(args)
+    if first.dry_run:
+        return 0
+    cache: dict = {}
+    for args in plans:
+        ds, data_source, data_seconds = load_data(args, cache)
+        code = train(args, ds, data_source, data_seconds)
+        if code:
+            return code
+    return 0
+
+
+def model_name(args: argparse.Namespace) -> str:
+    return args.name or f"xarm6_case{args.case}"
+
+
+def plan_text(plans: list[argparse.Namespace]) -> str:
+    lines = []
+    for args in plans:
+        sizes = ", ".join(f"{k} {getattr(args, k)}" for k in ("grid", "width", "layers", "modes") if getattr(args, k) is not None)
+        budget = f"up to {args.epochs} epochs" + (f" or {args.max_minutes:g} min, whichever ends first" if args.max_minutes else "")
+        data = args.data or f"{args.n} generated pairs (nop.rollouts, seed {args.data_seed}; about {args.n / 2000:.0f} s)"
+        lines.append(f"case {args.case} ({'M̂' if args.case == 1 else 'P̂'}), {args.recipe} recipe: {sizes or 'paper sizes'}, lr {args.lr:g}, "
+                     f"{args.threads or 'all'} thread(s), {budget}; data: {data}; writes {Path(args.out) / model_name(args)}.onnx and .json")
+    total = sum(a.max_minutes or 0 for a in plans)
+    if total:
+        lines.append(f"time budget: about {total:g} min of training in all (--max-minutes), plus data and evaluation")
+    return "\n".join(lines)
+
+
+def refuse_overwrite(args: argparse.Namespace) -> None:
+    """Never replace an existing model (the shipped ones above all) unless --overwrite."""
+    target = Path(args.out) / f"{model_name(args)}.onnx"
+    if target.exists() and not args.overwrite and not args.no_export:
+        raise SystemExit(f"train_fno.py: {target} exists; pass --overwrite to replace it, or choose another --out")
+
+
+def load_data(args: argparse.Namespace, cache: dict) -> tuple[nop.Dataset, dict, float]:
+    """The training pairs: --data, or generated once and shared by both cases."""
+    key = args.data or ("generated", args.n, args.data_seed)
+    if key not in cache:
+        t0 = time.perf_counter()
+        if args.data:
+            ds = nop.Dataset.load(args.data)
+            source = {"path": str(args.data)}
+        else:
+            ds = nop.rollouts(n=args.n, seed=args.data_seed, progress=not args.quiet)
+            source = {"generated": True, "n": args.n, "seed": args.data_seed}
+        cache[key] = (ds, source, time.perf_counter() - t0)
+    return cache[key]
+
+
+def train(args: argparse.Namespace, ds: nop.Dataset, data_source: dict, data_seconds: float) -> int:
+    """Train, evaluate and export one operator."""
     say = (lambda *a: None) if args.quiet else (lambda *a: print(*a, flush=True))
     torch.manual_seed(args.seed)
     np.random.seed(args.seed)
     if args.threads:
         torch.set_num_threads(args.threads)
     device = torch.device("cuda" if args.device == "auto" and torch.cuda.is_available() else ("cpu" if args.device == "auto" else args.device))
-    name = args.name or f"xarm6_case{args.case}"
+    name = model_name(args)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-
-    # --- data -------------------------------------------------------------
-    t0 = time.perf_counter()
-    if args.data:
-        ds = nop.Dataset.load(args.data)
-        data_source = {"path": str(args.data)}
-    else:
-        ds = nop.rollouts(n=args.n, seed=args.data_seed, progress=not args.quiet)
-        data_source = {"generated": True, "n": args.n, "seed": args.data_seed}
-    data_seconds = time.perf_counter() - t0
     cfg_sim = ds.config
     nv, history, points = ds.nv, ds.input_history.shape[1], ds.horizon.shape[1]
     say(f"data: {ds!r} ({data_seconds:.1f} s)")
@@ -252,7 +340,7 @@ def main(argv: list[str] | None = None) -> int:
         "architecture": {"class": type(model).__name__, **ocfg.to_dict(), "parameters": n_params},
         "io": io_shapes(args.case, nv, history, points),
         "dataset": {"source": data_source, "n": len(ds), "config": ds.metadata["config"], "options": ds.metadata["options"], "seed": ds.metadata["seed"], "nop_version": ds.metadata.get("nop_version"), "git_commit": ds.metadata.get("git_commit")},
-        "training": {"recipe": {k: v for k, v in vars(args).items() if k not in ("quiet",)}, "batch_size": batch, "optimizer": "Adam", "schedule": f"linear warm-up {args.warmup} epochs, cosine to 0 over {args.epochs} epochs or {args.max_minutes} min, whichever ends first", "loss": "MSE of the normalised change from the measurement",
+        "training": {"recipe": {k: v for k, v in vars(args).items() if k not in ("quiet", "dry_run", "overwrite")}, "batch_size": batch, "optimizer": "Adam", "schedule": f"linear warm-up {args.warmup} epochs, cosine to 0 over {args.epochs} epochs or {args.max_minutes} min, whichever ends first", "loss": "MSE of the normalised change from the measurement",
                       "epochs_run": len(history_log), "stop_reason": stop_reason, "best_validation_loss": best, "train_seconds": train_seconds, "data_seconds": data_seconds, "device": str(device), "torch": torch.__version__, "threads": torch.get_num_threads()},
         "metrics": metrics,
         "metric_note": "zscored_mse: mean over samples and channels of ((prediction − label) / σ_label)², σ_label per channel on the training split (the paper's 'validation error'); relative_l2: ‖prediction − label‖ / ‖label‖; max_abs_error in rad or rad/s.",

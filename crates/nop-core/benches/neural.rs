@@ -74,4 +74,24 @@ fn closed_loop_step(c: &mut Criterion) {
 }
 
 criterion_group!(benches, predictors, operators, closed_loop_step);
-criterion_main!(benches);
+
+/// `criterion_main!`, after checking for ONNX Runtime: without it these
+/// benches are skipped with one loud message (an error under
+/// NOP_REQUIRE_ONNXRUNTIME=1, which `make test` sets).
+fn main() -> std::process::ExitCode {
+    if let Err(e) = nop_core::neural::find_library() {
+        let bar = "=".repeat(78);
+        let message = format!(
+            "ONNX Runtime not found ({e}).\nbenches/neural.rs needs it: `pip install onnxruntime` into .venv, or set ORT_DYLIB_PATH=/abs/path/libonnxruntime.so.1.x.y."
+        );
+        if std::env::var("NOP_REQUIRE_ONNXRUNTIME").is_ok_and(|v| v == "1") {
+            eprintln!("error: {message}\nNOP_REQUIRE_ONNXRUNTIME=1: failing instead of skipping.");
+            return std::process::ExitCode::FAILURE;
+        }
+        eprintln!("\n{bar}\nSKIPPED benches/neural.rs: {message}\n{bar}\n");
+        return std::process::ExitCode::SUCCESS;
+    }
+    benches();
+    Criterion::default().configure_from_args().final_summary();
+    std::process::ExitCode::SUCCESS
+}

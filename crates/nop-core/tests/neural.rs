@@ -1,8 +1,15 @@
 //! Neural predictors through ONNX Runtime: loading, model checks, the loop.
 //! Needs the onnxruntime Python package (found in .venv, or ORT_DYLIB_PATH);
-//! `make test` installs it before running these.
+//! `make test` installs it before running these. Without it they are skipped
+//! with one loud message (a libtest-mimic harness, so that the skip is decided
+//! at run time), or fail under NOP_REQUIRE_ONNXRUNTIME=1.
+
+mod common;
 
 use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use libtest_mimic::{Arguments, Failed, Trial};
 
 use nop_core::model::Model;
 use nop_core::neural::{OnnxOperator, OperatorOptions};
@@ -52,7 +59,6 @@ fn config_field(e: NopError) -> String {
     }
 }
 
-#[test]
 fn bundled_models_load_with_the_documented_shapes() {
     let p = operator(2);
     assert_eq!((p.card.case, p.card.nv, p.card.delay_steps), (2, 6, 200));
@@ -61,7 +67,6 @@ fn bundled_models_load_with_the_documented_shapes() {
     assert!((m.card.horizon - 0.05).abs() < 1e-12);
 }
 
-#[test]
 fn evaluation_is_deterministic_and_depends_on_every_input() {
     let mut p = operator(2);
     let (meas, hist) = (vec![0.01; 12], vec![0.5; 1200]);
@@ -89,7 +94,6 @@ fn evaluation_is_deterministic_and_depends_on_every_input() {
     assert!(matches!(p.evaluate(&meas, &hist, &[], &mut wrong), Err(NopError::Shape { .. })));
 }
 
-#[test]
 fn case2_predicts_the_future_state_and_tracks_like_the_numerical_predictor() {
     let config = noise_free(4.0);
     let sampling = Sampling::Bounded { h_min: 0.02, h_max: 0.1 };
@@ -109,7 +113,6 @@ fn case2_predicts_the_future_state_and_tracks_like_the_numerical_predictor() {
     assert!((a - b).abs() < 0.1 * b, "tracking RMS case2 {a} vs numerical {b}");
 }
 
-#[test]
 fn case1_reads_the_trajectory_between_uniform_samples() {
     let config = noise_free(4.0);
     let mut predictor = Case1Predictor::new(operator(1));
@@ -127,7 +130,6 @@ fn case1_reads_the_trajectory_between_uniform_samples() {
     assert!((a - b).abs() < 0.1 * b, "tracking RMS case1 {a} vs numerical {b}");
 }
 
-#[test]
 fn case1_falls_back_to_the_flow_when_samples_are_lost_and_says_so() {
     let config = noise_free(3.0);
     let sampling = Sampling::Dropout { base: Box::new(Sampling::Uniform { h: 0.05 }), p: 0.4 };
@@ -142,7 +144,6 @@ fn case1_falls_back_to_the_flow_when_samples_are_lost_and_says_so() {
     assert!(rel < 0.04, "relative error with dropouts: {rel}");
 }
 
-#[test]
 fn a_model_for_another_experiment_is_refused_before_the_first_step() {
     let sampling = Sampling::Uniform { h: 0.05 };
     // Case 2 model behind the case-1 predictor, and the reverse.
@@ -169,7 +170,6 @@ fn model_message(e: NopError) -> String {
     }
 }
 
-#[test]
 fn broken_or_mismatched_model_files_give_clear_errors() {
     let dir = std::env::temp_dir().join(format!("nop-neural-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
@@ -228,3 +228,32 @@ const TWO_LINK: &str = r#"<robot name="two">
   <joint name="j1" type="revolute"><parent link="base"/><child link="a"/><axis xyz="0 0 1"/><limit effort="10" velocity="1" lower="-3" upper="3"/></joint>
   <joint name="j2" type="revolute"><parent link="a"/><child link="b"/><origin xyz="0 0 0.2"/><axis xyz="0 1 0"/><limit effort="10" velocity="1" lower="-3" upper="3"/></joint>
 </robot>"#;
+
+/// A test body as a trial: its panic (an assertion) becomes the failure message.
+fn catch(test: fn()) -> Result<(), Failed> {
+    std::panic::catch_unwind(test).map_err(|e| {
+        let text = e.downcast_ref::<String>().cloned().or_else(|| e.downcast_ref::<&str>().map(|s| s.to_string()));
+        Failed::from(text.unwrap_or_else(|| "panicked".into()))
+    })
+}
+
+fn main() -> ExitCode {
+    let args = Arguments::from_args();
+    let available = match common::onnx_runtime_available("tests/neural.rs", 7) {
+        Ok(available) => available,
+        Err(message) => {
+            eprintln!("error: {message}");
+            return ExitCode::FAILURE;
+        }
+    };
+    let trials = vec![
+        Trial::test("bundled_models_load_with_the_documented_shapes", || catch(bundled_models_load_with_the_documented_shapes)),
+        Trial::test("evaluation_is_deterministic_and_depends_on_every_input", || catch(evaluation_is_deterministic_and_depends_on_every_input)),
+        Trial::test("case2_predicts_the_future_state_and_tracks_like_the_numerical_predictor", || catch(case2_predicts_the_future_state_and_tracks_like_the_numerical_predictor)),
+        Trial::test("case1_reads_the_trajectory_between_uniform_samples", || catch(case1_reads_the_trajectory_between_uniform_samples)),
+        Trial::test("case1_falls_back_to_the_flow_when_samples_are_lost_and_says_so", || catch(case1_falls_back_to_the_flow_when_samples_are_lost_and_says_so)),
+        Trial::test("a_model_for_another_experiment_is_refused_before_the_first_step", || catch(a_model_for_another_experiment_is_refused_before_the_first_step)),
+        Trial::test("broken_or_mismatched_model_files_give_clear_errors", || catch(broken_or_mismatched_model_files_give_clear_errors)),
+    ];
+    libtest_mimic::run(&args, trials.into_iter().map(|t| t.with_ignored_flag(!available)).collect()).exit_code()
+}

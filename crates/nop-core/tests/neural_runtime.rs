@@ -1,7 +1,14 @@
 //! Finding and loading ONNX Runtime (its own test binary: the runtime is
-//! process-wide, and this test must see the failures before the success).
+//! process-wide, and the failures must come before the success, so the trials
+//! run in order on one thread). The success needs the real library: skipped
+//! loudly without it, a failure under NOP_REQUIRE_ONNXRUNTIME=1.
+
+mod common;
 
 use std::path::Path;
+use std::process::ExitCode;
+
+use libtest_mimic::{Arguments, Failed, Trial};
 
 use nop_core::neural;
 use nop_core::NopError;
@@ -13,8 +20,7 @@ fn runtime_message(e: NopError) -> String {
     }
 }
 
-#[test]
-fn a_missing_or_foreign_library_is_a_clear_error_then_the_real_one_loads() {
+fn a_missing_foreign_or_old_library_is_a_clear_error() {
     let missing = neural::init(Some(Path::new("/nonexistent/libonnxruntime.so.1.32.0"))).unwrap_err();
     assert!(runtime_message(missing).contains("ORT_DYLIB_PATH"));
     // A file that exists but is not a shared library.
@@ -25,6 +31,9 @@ fn a_missing_or_foreign_library_is_a_clear_error_then_the_real_one_loads() {
     let old = fake_old_runtime();
     let too_old = runtime_message(neural::init(Some(&old)).unwrap_err());
     assert!(too_old.contains("too old") && too_old.contains(neural::runtime::MIN_VERSION), "{too_old}");
+}
+
+fn after_failures_the_real_library_loads() {
     // Failures are not cached: the library found automatically now loads.
     let path = neural::find_library().expect("onnxruntime is installed (make test installs it)");
     let info = neural::init(Some(&path)).unwrap();
@@ -51,4 +60,28 @@ fn fake_old_runtime() -> std::path::PathBuf {
     let status = std::process::Command::new("cc").args(["-shared", "-fPIC", "-o"]).arg(&lib).arg(&src).status().expect("a C compiler (cc) to build the stand-in library");
     assert!(status.success(), "cc failed to build the stand-in library");
     lib
+}
+
+fn catch(test: fn()) -> Result<(), Failed> {
+    std::panic::catch_unwind(test).map_err(|e| {
+        let text = e.downcast_ref::<String>().cloned().or_else(|| e.downcast_ref::<&str>().map(|s| s.to_string()));
+        Failed::from(text.unwrap_or_else(|| "panicked".into()))
+    })
+}
+
+fn main() -> ExitCode {
+    let mut args = Arguments::from_args();
+    args.test_threads = Some(1);
+    let available = match common::onnx_runtime_available("tests/neural_runtime.rs", 1) {
+        Ok(available) => available,
+        Err(message) => {
+            eprintln!("error: {message}");
+            return ExitCode::FAILURE;
+        }
+    };
+    let trials = vec![
+        Trial::test("a_missing_foreign_or_old_library_is_a_clear_error", || catch(a_missing_foreign_or_old_library_is_a_clear_error)),
+        Trial::test("after_failures_the_real_library_loads", || catch(after_failures_the_real_library_loads)).with_ignored_flag(!available),
+    ];
+    libtest_mimic::run(&args, trials).exit_code()
 }

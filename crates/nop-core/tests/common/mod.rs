@@ -55,3 +55,23 @@ pub fn random_urdf(seed: u64, n_links: usize) -> String {
     }
     s + "</robot>\n"
 }
+
+/// Whether ONNX Runtime can be found for the tests of `target` that need it.
+/// Missing: says so once, loudly, with the fix, and the caller skips those
+/// tests; with `NOP_REQUIRE_ONNXRUNTIME=1` (set by `make test` and so CI) a
+/// missing runtime is an error instead.
+pub fn onnx_runtime_available(target: &str, needing: usize) -> Result<bool, String> {
+    let Err(e) = nop_core::neural::find_library() else {
+        return Ok(true);
+    };
+    let message = format!(
+        "ONNX Runtime not found ({e}).\n{needing} test(s) of {target} need it: `pip install onnxruntime` into .venv \
+         (`make test` does), or set ORT_DYLIB_PATH=/abs/path/libonnxruntime.so.1.x.y."
+    );
+    if std::env::var("NOP_REQUIRE_ONNXRUNTIME").is_ok_and(|v| v == "1") {
+        return Err(format!("{message}\nNOP_REQUIRE_ONNXRUNTIME=1: failing instead of skipping."));
+    }
+    let bar = "=".repeat(78);
+    eprintln!("\n{bar}\nSKIPPED: {message}\nThey are reported as ignored below.\n{bar}\n");
+    Ok(false)
+}
