@@ -153,9 +153,14 @@ def test_ctrl_c_stops_quickly_with_keyboard_interrupt():
         fired["at"] = time.perf_counter()
         os.kill(os.getpid(), signal.SIGINT)
 
-    threading.Thread(target=interrupt, daemon=True).start()
-    with pytest.raises(KeyboardInterrupt):
-        nop.rollouts(n=20000, progress=False)
+    # Python's own handler, whatever an earlier test or library installed.
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        threading.Thread(target=interrupt, daemon=True).start()
+        with pytest.raises(KeyboardInterrupt):
+            nop.rollouts(n=20000, progress=False)
+    finally:
+        signal.signal(signal.SIGINT, previous)
     stopped = time.perf_counter() - fired["at"]
     assert stopped < 0.5, f"took {stopped:.3f} s to stop"
 
