@@ -98,10 +98,11 @@ def test_mismatched_cards_are_refused(data, tmp_path):
     card = json.loads(path.with_suffix(".json").read_text())
     card["onnx_sha256"] = "0" * 64
     path.with_suffix(".json").write_text(json.dumps(card))
-    with pytest.raises(nop.NopIOError, match="sha256"):
+    # The Rust session checks the card for both operator types: one error class.
+    with pytest.raises(nop.ModelError, match="sha256"):
         nop.load_operator(path)
     path.with_suffix(".json").unlink()
-    with pytest.raises(nop.NopIOError, match="no model card"):
+    with pytest.raises(nop.ModelError, match="card"):
         nop.load_operator(path)
 
 

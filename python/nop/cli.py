@@ -87,7 +87,7 @@ def main(argv: list[str] | None = None) -> int:
 
     try:
         return args.func(args)
-    except nop.NopError as e:
+    except (nop.NopError, OSError) as e:
         print(f"nop: error: {e}", file=sys.stderr)
         return 2
 

@@ -11,7 +11,9 @@ import dataclasses
 import json
 import math
 import os
+import signal
 import tempfile
+import threading
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -54,7 +56,13 @@ class Config:
         return dataclasses.asdict(self)
 
     def to_json(self) -> str:
-        return json.dumps(self.to_dict())
+        values = self.to_dict()
+        # JSON has no NaN or infinity: name the field here rather than fail to parse in Rust.
+        for key, value in values.items():
+            items = value if isinstance(value, list) else [value]
+            if any(isinstance(v, float) and not math.isfinite(v) for v in items):
+                raise _config_error(key, value, "a finite number")
+        return json.dumps(values)
 
     @classmethod
     def from_dict(cls, values: dict[str, Any]) -> "Config":
@@ -110,7 +118,9 @@ class Config:
         """Read a TOML (or YAML) file; unknown keys raise `ConfigError`."""
         path = Path(path)
         try:
-            text = path.read_text()
+            text = path.read_text(encoding="utf-8")
+        except UnicodeDecodeError as e:
+            raise ConfigError(f"{path}: not a text file (TOML or YAML): {e}") from e
         except OSError as e:
             raise NopIOError(f"cannot read {path}: {e}") from e
         if path.suffix in (".yaml", ".yml"):
@@ -174,6 +184,15 @@ def _yaml():
     return yaml
 
 
+def check_seed(seed: Any) -> int:
+    """A seed is an integer in [0, 2⁶⁴) (the core's u64): else `ConfigError`."""
+    import numbers
+
+    if isinstance(seed, bool) or not isinstance(seed, numbers.Integral) or not 0 <= int(seed) < 2**64:
+        raise _config_error("seed", seed, "an integer in [0, 2**64)")
+    return int(seed)
+
+
 def _config_error(field_name: str, value: Any, expected: str) -> ConfigError:
     err = ConfigError(f"config error: {field_name} = {value!r}: expected {expected}")
     err.field, err.value, err.expected = field_name, repr(value), expected
@@ -185,10 +204,21 @@ def atomic_write_text(path: Path, text: str) -> None:
     atomic_write_bytes(path, text.encode())
 
 
+class _Terminated(BaseException):
+    """SIGTERM arrived during an atomic write: clean up, then terminate as asked."""
+
+
 def atomic_write_bytes(path: Path, data: bytes) -> None:
+    """Write through a temporary file in the same folder, then rename. The
+    temporary file is removed on any exit path, SIGTERM included; a folder that
+    cannot be written is a `NopIOError` naming it."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    except OSError as e:
+        raise NopIOError(f"cannot write {path}: {e.strerror or e}") from e
+    previous = _catch_sigterm()
     try:
         umask = os.umask(0)
         os.umask(umask)
@@ -198,9 +228,36 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as e:
         try:
             os.unlink(tmp)
         except FileNotFoundError:
             pass
+        if isinstance(e, _Terminated):
+            _restore_sigterm(previous)
+            previous = None
+            os.kill(os.getpid(), signal.SIGTERM)  # the default action, now that nothing is left behind
+        if isinstance(e, OSError):
+            raise NopIOError(f"cannot write {path}: {e.strerror or e}") from e
         raise
+    finally:
+        _restore_sigterm(previous)
+
+
+def _catch_sigterm():
+    """Route SIGTERM to an exception for the duration of a write (main thread only)."""
+    if threading.current_thread() is not threading.main_thread():
+        return None
+
+    def handler(signum, frame):
+        raise _Terminated()
+
+    try:
+        return (signal.signal(signal.SIGTERM, handler),)
+    except (ValueError, OSError):
+        return None
+
+
+def _restore_sigterm(previous) -> None:
+    if previous is not None:
+        signal.signal(signal.SIGTERM, previous[0])

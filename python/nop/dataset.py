@@ -33,7 +33,7 @@ from typing import Any
 import numpy as np
 
 from nop import _core
-from nop.config import Config, _config_error, atomic_write_bytes
+from nop.config import Config, _config_error, atomic_write_bytes, check_seed
 from nop.errors import ConfigError, NopIOError
 from nop.machine import provenance
 
@@ -95,7 +95,10 @@ class Dataset:
         """Read a file written by `save`; a truncated or foreign file raises `NopIOError`."""
         path = Path(path)
         try:
-            with np.load(path, allow_pickle=False) as f:
+            loaded = np.load(path, allow_pickle=False)
+            if not hasattr(loaded, "files"):
+                raise NopIOError(f"{path} is a single array (.npy), not a nop dataset (.npz written by Dataset.save)")
+            with loaded as f:
                 keys = set(f.files)
                 if "__nop_format__" not in keys:
                     raise NopIOError(f"{path} is not a nop dataset (no __nop_format__ entry)")
@@ -105,25 +108,55 @@ class Dataset:
                 missing = [a for a in ARRAYS if a not in keys]
                 if missing:
                     raise NopIOError(f"{path} lacks arrays {missing}")
-                arrays = {a: f[a] for a in ARRAYS}
+                if "__nop_metadata__" not in keys:
+                    raise NopIOError(f"{path} has no __nop_metadata__ entry (the configuration that made it)")
+                arrays = {}
+                for a in ARRAYS:
+                    try:
+                        arrays[a] = f[a]
+                    except ValueError as e:  # object (pickled) arrays among them
+                        raise NopIOError(f"{path}: array {a} cannot be read ({e}); expected float32 or float64") from e
                 metadata = json.loads(str(f["__nop_metadata__"]))
         except FileNotFoundError as e:
             raise NopIOError(f"{path}: no such file") from e
         except (zipfile.BadZipFile, EOFError, ValueError, OSError) as e:
             raise NopIOError(f"{path} is truncated or not a nop dataset: {e}") from e
+        if not isinstance(metadata, dict) or not all(k in metadata for k in ("config", "robot")):
+            raise NopIOError(f"{path}: its metadata lacks the configuration or the robot")
         ds = cls(**arrays, metadata=metadata)
         ds._check_shapes(str(path))
         return ds
 
     def _check_shapes(self, where: str) -> None:
+        """Every array's dtype and shape against the others and the metadata."""
         n = len(self)
-        for a in ARRAYS:
-            if getattr(self, a).shape[0] != n:
-                raise NopIOError(f"{where}: {a} has {getattr(self, a).shape[0]} rows, expected {n}")
+        try:
+            nv = int(self.metadata["robot"]["nv"])
+            big_n = int(round(float(self.metadata["config"]["delay"]) / float(self.metadata["config"]["dt"])))
+        except (KeyError, TypeError, ValueError) as e:
+            raise NopIOError(f"{where}: metadata without robot nv, dt or delay ({e})") from e
+        points = self.horizon.shape[1] if self.horizon.ndim == 3 else -1
+        expected = {
+            "measurement": (n, 2 * nv),
+            "input_history": (n, big_n, nv),
+            "prediction": (n, 2 * nv),
+            "horizon": (n, points, 2 * nv),
+            "reference": (n, points, 3 * nv),
+            "time": (n,),
+            "rollout": (n,),
+        }
+        for a, shape in expected.items():
+            arr = getattr(self, a)
+            if arr.dtype.kind not in ("f", "i", "u") or (a != "rollout" and arr.dtype.kind != "f"):
+                raise NopIOError(f"{where}: {a} has dtype {arr.dtype}, expected float32 or float64")
+            if arr.shape != shape:
+                raise NopIOError(f"{where}: {a} has shape {arr.shape}, expected {shape} (nv = {nv}, N = {big_n})")
 
     # --- checks -----------------------------------------------------------
     def validate(self, k: int = 20, seed: int = 0, robot: "_core.Robot | None" = None) -> dict[str, float]:
         """Recompute the labels of `k` random pairs; report the largest differences."""
+        if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 1:
+            raise _config_error("k", k, "a positive number of pairs")
         robot = robot or _robot_for(self.metadata)
         cfg_json = json.dumps(self.metadata["config"])
         picks = np.random.default_rng(seed).choice(len(self), size=min(k, len(self)), replace=False)
@@ -242,6 +275,7 @@ def rollouts(
         raise _config_error("threads", threads, "a positive integer or None")
     if isinstance(stride, bool) or not isinstance(stride, int) or stride < 1:
         raise _config_error("stride", stride, "a positive integer")
+    seed = check_seed(seed)
     sampling = sampling if sampling is not None else _core.Sampling.uniform(0.05)
     options = json.loads(_core.default_rollout_options_json())
     options.update(

@@ -27,6 +27,10 @@ class OnnxOperator:
         except ImportError as e:
             raise ImportError("running exported operators needs onnxruntime: pip install onnxruntime") from e
         self.path = Path(path)
+        # The Rust session checks the card against this file and its graph (ModelError).
+        from nop.runtime import library_path
+
+        _core.Operator(str(self.path), threads=1, library=library_path())
         self.card = load_card(self.path)
         opts = ort.SessionOptions()
         opts.intra_op_num_threads = threads
@@ -62,6 +66,10 @@ class OnnxOperator:
             if a.shape[0] != arrays[0].shape[0]:
                 raise ShapeError(f"{name} has {a.shape[0]} rows, measurement has {arrays[0].shape[0]}")
         out = self.session.run(None, dict(zip(self.input_names, arrays)))[0]
+        if not np.all(np.isfinite(out)):
+            from nop.errors import InputError
+
+            raise InputError(f"{self.path}: the output is not finite: the inputs are outside what the float32 operator can represent")
         return out[0] if single else out
 
     def __repr__(self) -> str:

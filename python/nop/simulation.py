@@ -123,8 +123,11 @@ def simulate(
 
     The wall time of every predictor evaluation is in `predictor_seconds`.
     """
+    from nop.config import check_seed
+
     robot = robot or Robot.xarm6()
     config = config or Config()
+    seed = check_seed(seed)
     config = config.override(noise_std=noise_std, duration=None if duration is None else float(duration), delay=None if delay is None else float(delay))
     if predictor not in PREDICTORS:
         from nop.errors import ConfigError
@@ -154,10 +157,18 @@ def simulate(
 
 
 def _reference_arrays(reference: Any, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    if isinstance(reference, tuple):
-        parts = [np.asarray(r, dtype=np.float64) for r in reference]
-    else:
-        parts = [np.asarray(reference, dtype=np.float64)]
+    from nop.errors import ShapeError
+
+    parts = list(reference) if isinstance(reference, tuple) else [reference]
+    if not 1 <= len(parts) <= 3:
+        raise ShapeError(f"reference is a tuple of {len(parts)} arrays; expected q_d, or (q_d, q̇_d) or (q_d, q̇_d, q̈_d)")
+    try:
+        parts = [np.asarray(r, dtype=np.float64) for r in parts]
+    except (TypeError, ValueError) as e:
+        raise ShapeError(f"reference: not real arrays ({e})") from e
+    for name, part in zip(("q_d", "q̇_d", "q̈_d"), parts):
+        if part.ndim != 2 or part.shape[0] < 2:
+            raise ShapeError(f"reference {name} has shape {part.shape}; expected (rows, nv): one row per step dt")
     q = parts[0]
     v = parts[1] if len(parts) > 1 else np.gradient(q, dt, axis=0)
     a = parts[2] if len(parts) > 2 else np.gradient(v, dt, axis=0)

@@ -68,6 +68,21 @@ pub enum NopError {
         /// What is wrong with it.
         message: String,
     },
+    /// An input whose result cannot be represented (finite but so large that
+    /// the computation overflows to infinity or NaN), naming where.
+    #[error("input error: {what}: {message}")]
+    Input {
+        /// The function and row, or the argument.
+        what: String,
+        /// What went wrong and what would be valid.
+        message: String,
+    },
+    /// An internal failure (a panic in a worker): a bug to report, with its message.
+    #[error("internal error (please report it): {message}")]
+    Internal {
+        /// The panic's message.
+        message: String,
+    },
     /// The user interrupted a long computation (Ctrl-C).
     #[error("interrupted")]
     Interrupted,

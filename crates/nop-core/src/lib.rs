@@ -13,6 +13,7 @@ pub mod robots;
 pub mod rollouts;
 pub mod sim;
 pub mod spatial;
+pub mod urdf_guard;
 
 pub use data::Data;
 pub use dynamics::aba::aba;

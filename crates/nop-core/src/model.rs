@@ -150,10 +150,20 @@ impl Model {
 
     fn from_urdf_str_named(text: &str, source_name: &str) -> Result<Model> {
         let err = |message: String| NopError::Urdf { source_name: source_name.to_string(), message };
+        let scan = crate::urdf_guard::scan(text).map_err(err)?;
         let robot = urdf_rs::read_from_string(text).map_err(|e| err(format!("cannot parse: {e}")))?;
+        check_joint_tags(&robot, &scan).map_err(err)?;
         build(&robot).map_err(err)
     }
 }
+
+/// Largest length nop accepts in a description (origins, centres of mass), m:
+/// beyond it the dynamics overflow to non-finite numbers.
+pub const MAX_LENGTH: f64 = 1e6;
+/// Largest mass, kg, and rotational inertia entry, kg·m², nop accepts.
+pub const MAX_MASS: f64 = 1e9;
+/// See [`MAX_MASS`].
+pub const MAX_INERTIA: f64 = 1e12;
 
 fn check_finite(values: &[f64], what: impl Fn() -> String) -> std::result::Result<(), String> {
     match values.iter().find(|v| !v.is_finite()) {
@@ -162,17 +172,59 @@ fn check_finite(values: &[f64], what: impl Fn() -> String) -> std::result::Resul
     }
 }
 
+/// Finite and at most `max` in magnitude.
+fn check_bounded(values: &[f64], max: f64, unit: &str, what: impl Fn() -> String) -> std::result::Result<(), String> {
+    check_finite(values, &what)?;
+    match values.iter().find(|v| v.abs() > max) {
+        Some(v) => Err(format!("{} = {values:?}: {v} is beyond ±{max:e} {unit}, where the dynamics overflow", what())),
+        None => Ok(()),
+    }
+}
+
+/// What the deserialiser does not report: a missing `<limit>` on a revolute or
+/// prismatic joint (URDF requires one; it would read as limits 0) and a
+/// `<mimic>` joint (nop would treat it as an independent coordinate).
+fn check_joint_tags(robot: &urdf_rs::Robot, scan: &crate::urdf_guard::Scan) -> std::result::Result<(), String> {
+    use urdf_rs::JointType as J;
+    for joint in &robot.joints {
+        let Some(tags) = scan.joints.get(&joint.name) else { continue };
+        if let Some(of) = &tags.mimic {
+            return Err(format!(
+                "joint '{}' mimics joint '{of}': mimic joints are not supported (nop would make it an independent coordinate)",
+                joint.name
+            ));
+        }
+        if matches!(joint.joint_type, J::Revolute | J::Prismatic) && !tags.limit {
+            return Err(format!(
+                "joint '{}' ({:?}) has no <limit>: URDF requires lower, upper, effort and velocity for revolute and prismatic joints \
+                 (use type=\"continuous\" for an unlimited revolute joint)",
+                joint.name, joint.joint_type
+            ));
+        }
+    }
+    Ok(())
+}
+
 fn link_inertia(link: &urdf_rs::Link) -> std::result::Result<BodyInertia, String> {
     let inl = &link.inertial;
     let i = &inl.inertia;
-    check_finite(&[inl.mass.value], || format!("link '{}' mass", link.name))?;
-    check_finite(&[i.ixx, i.ixy, i.ixz, i.iyy, i.iyz, i.izz], || format!("link '{}' inertia", link.name))?;
-    check_finite(&inl.origin.xyz.0, || format!("link '{}' inertial origin xyz", link.name))?;
+    check_bounded(&[inl.mass.value], MAX_MASS, "kg", || format!("link '{}' mass", link.name))?;
+    check_bounded(&[i.ixx, i.ixy, i.ixz, i.iyy, i.iyz, i.izz], MAX_INERTIA, "kg·m²", || format!("link '{}' inertia", link.name))?;
+    check_bounded(&inl.origin.xyz.0, MAX_LENGTH, "m", || format!("link '{}' inertial origin xyz", link.name))?;
     check_finite(&inl.origin.rpy.0, || format!("link '{}' inertial origin rpy", link.name))?;
     if inl.mass.value < 0.0 {
         return Err(format!("link '{}' has negative mass {}", link.name, inl.mass.value));
     }
     let local = Mat3::new(i.ixx, i.ixy, i.ixz, i.ixy, i.iyy, i.iyz, i.ixz, i.iyz, i.izz);
+    // A physical inertia is positive semi-definite; otherwise M(q) can have negative eigenvalues.
+    let eigen = local.symmetric_eigenvalues();
+    let scale = eigen.iter().fold(0.0_f64, |m, e| m.max(e.abs())).max(f64::MIN_POSITIVE);
+    if let Some(e) = eigen.iter().find(|&&e| e < -1e-12 * scale) {
+        return Err(format!(
+            "link '{}' inertia (ixx {}, iyy {}, izz {}, ixy {}, ixz {}, iyz {}) is not positive definite: eigenvalue {e:.6e}",
+            link.name, i.ixx, i.iyy, i.izz, i.ixy, i.ixz, i.iyz
+        ));
+    }
     let [r, p, y] = inl.origin.rpy.0;
     let rot = rpy_to_matrix(r, p, y);
     Ok(BodyInertia {
@@ -229,7 +281,7 @@ fn build(robot: &urdf_rs::Robot) -> std::result::Result<Model, String> {
                 ))
             }
         }
-        check_finite(&joint.origin.xyz.0, || format!("joint '{}' origin xyz", joint.name))?;
+        check_bounded(&joint.origin.xyz.0, MAX_LENGTH, "m", || format!("joint '{}' origin xyz", joint.name))?;
         check_finite(&joint.origin.rpy.0, || format!("joint '{}' origin rpy", joint.name))?;
         if joint.joint_type != J::Fixed {
             check_finite(&joint.axis.xyz.0, || format!("joint '{}' axis", joint.name))?;

@@ -16,7 +16,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{check_len, NopError, Result};
 use crate::model::Model;
-use crate::sim::config::whole_steps;
+use crate::sim::config::{limits, whole_steps_at_most};
 use crate::sim::controller::ComputedTorque;
 use crate::sim::rng::{normal, stream_rng, uniform, Stream};
 use crate::sim::simulate::run_loop;
@@ -71,8 +71,8 @@ impl RolloutOptions {
         serde_json::to_string(self).expect("serialisable")
     }
 
-    /// Check against the closed-loop configuration.
-    pub fn validate(&self, config: &SimConfig) -> Result<()> {
+    /// Check against the closed-loop configuration and the robot (`nv`).
+    pub fn validate(&self, config: &SimConfig, nv: usize) -> Result<()> {
         if self.n_pairs == 0 {
             return Err(bad("n", 0, "at least one pair"));
         }
@@ -82,8 +82,16 @@ impl RolloutOptions {
         if self.stride == 0 {
             return Err(bad("stride", 0, "at least one step"));
         }
-        if whole_steps("horizon", self.horizon, config.dt)? == 0 {
+        let horizon = whole_steps_at_most("horizon", self.horizon, config.dt, limits::MAX_HORIZON_STEPS)?;
+        if horizon == 0 {
             return Err(bad("horizon", self.horizon, "at least one step dt"));
+        }
+        // The arrays' size, before anything is allocated (f64: the larger store).
+        let nv = nv as u128;
+        let per_pair = 2 * nv + config.delay_steps() as u128 * nv + 2 * nv + (horizon as u128 + 1) * 5 * nv + 2;
+        let bytes = self.n_pairs as u128 * per_pair * 8;
+        if bytes > limits::MAX_DATASET_BYTES {
+            return Err(bad("n", self.n_pairs, &format!("a dataset of at most {} GiB ({} pairs at this delay and horizon)", limits::MAX_DATASET_BYTES >> 30, limits::MAX_DATASET_BYTES / (per_pair * 8))));
         }
         self.sampling.validate(config.dt)?;
         for (field, [lo, hi]) in [("amplitude_range", self.amplitude_range), ("frequency_range", self.frequency_range)] {
@@ -220,7 +228,7 @@ pub fn generate<T: Store>(
     done: &AtomicUsize,
 ) -> Result<DatasetArrays<T>> {
     config.validate(model)?;
-    options.validate(config)?;
+    options.validate(config, model.nv())?;
     let (n, w, delay) = (model.nv(), 2 * model.nv(), config.delay_steps());
     let points = options.horizon_steps(config) + 1;
     let total = options.n_pairs;

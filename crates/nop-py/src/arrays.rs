@@ -44,9 +44,11 @@ pub fn read_rows(py: Python<'_>, obj: &Bound<'_, PyAny>, what: &str, width: usiz
         [r, w] if *w == width => (*r, true),
         _ => return Err(shape_error(py, what, format!("({width},) or (N, {width})"), format!("{shape:?}"))),
     };
-    let values: Vec<f64> = match arr.as_slice() {
-        Ok(s) => s.to_vec(),
-        Err(_) => arr.as_array().iter().copied().collect(),
+    // The raw slice only when it is in row-major order: a Fortran-ordered or
+    // transposed array is contiguous too, but its memory is column-major.
+    let values: Vec<f64> = match (arr.is_c_contiguous(), arr.as_slice()) {
+        (true, Ok(s)) => s.to_vec(),
+        _ => arr.as_array().iter().copied().collect(),
     };
     if let Some(k) = values.iter().position(|v| !v.is_finite()) {
         let index = if batched { format!("[{}, {}]", k / width, k % width) } else { format!("[{k}]") };

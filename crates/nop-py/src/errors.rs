@@ -39,6 +39,8 @@ pub fn to_py(py: Python<'_>, e: NopError) -> PyErr {
         NopError::Io { path, message } => raise(py, "NopIOError", msg, &[("path", obj(py, path)), ("detail", obj(py, message))]),
         NopError::Runtime { library, message } => raise(py, "RuntimeLibraryError", msg, &[("library", obj(py, library)), ("detail", obj(py, message))]),
         NopError::Model { path, message } => raise(py, "ModelError", msg, &[("path", obj(py, path)), ("detail", obj(py, message))]),
+        NopError::Input { what, message } => raise(py, "InputError", msg, &[("what", obj(py, what)), ("detail", obj(py, message))]),
+        NopError::Internal { message } => raise(py, "NopError", msg, &[("detail", obj(py, message))]),
         NopError::Interrupted => PyKeyboardInterrupt::new_err("interrupted"),
     }
 }

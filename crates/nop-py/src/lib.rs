@@ -3,6 +3,7 @@
 
 mod arrays;
 mod errors;
+mod interrupt;
 mod neural;
 mod robot;
 mod rollouts;
@@ -27,5 +28,6 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(timing::time_dynamics, m)?)?;
     m.add_function(wrap_pyfunction!(timing::time_predictor, m)?)?;
     m.add_function(wrap_pyfunction!(timing::predict_pairs, m)?)?;
+    m.add_function(wrap_pyfunction!(interrupt::_panic_in_worker, m)?)?;
     Ok(())
 }

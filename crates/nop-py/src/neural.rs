@@ -38,9 +38,17 @@ pub fn runtime_info<'py>(py: Python<'py>, library: Option<String>) -> PyResult<B
 
 /// An exported operator run by nop-core's ONNX Runtime session (the one the
 /// closed loop uses), for parity checks and latency measurements.
-#[pyclass(name = "Operator", module = "nop._core", unsendable)]
+#[pyclass(name = "Operator", module = "nop._core", frozen)]
 pub struct PyOperator {
-    inner: OnnxOperator,
+    // A session serves one evaluation at a time; any thread may hold it.
+    inner: std::sync::Mutex<OnnxOperator>,
+}
+
+impl PyOperator {
+    fn lock(&self) -> std::sync::MutexGuard<'_, OnnxOperator> {
+        // A panic cannot leave the session half-updated: its buffers are rewritten per call.
+        self.inner.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
+    }
 }
 
 #[pymethods]
@@ -50,52 +58,53 @@ impl PyOperator {
     fn new(py: Python<'_>, model: String, threads: usize, library: Option<String>) -> PyResult<Self> {
         let spec = NeuralSpec { model: None, threads, library };
         let options = spec.options(model);
+        nop_core::sim::config::check_threads("threads", threads).py(py)?;
         let options = OperatorOptions { threads, ..options };
         let inner = py.detach(|| OnnxOperator::load(&options)).py(py)?;
-        Ok(PyOperator { inner })
+        Ok(PyOperator { inner: std::sync::Mutex::new(inner) })
     }
 
     /// 1 (M̂) or 2 (P̂).
     #[getter]
     fn case(&self) -> u8 {
-        self.inner.card.case
+        self.lock().card.case
     }
 
     /// The .onnx file.
     #[getter]
     fn path(&self) -> String {
-        self.inner.path().display().to_string()
+        self.lock().path().display().to_string()
     }
 
     /// ONNX Runtime intra-op threads.
     #[getter]
     fn threads(&self) -> usize {
-        self.inner.threads()
+        self.lock().threads()
     }
 
     /// Delay steps N (rows of the input history).
     #[getter]
     fn delay_steps(&self) -> usize {
-        self.inner.card.delay_steps
+        self.lock().card.delay_steps
     }
 
     /// Trajectory points H + 1 (case 1).
     #[getter]
     fn horizon_points(&self) -> usize {
-        self.inner.card.horizon_points
+        self.lock().card.horizon_points
     }
 
     /// One evaluation: measurement (2nv,), input_history (N, nv), reference
     /// (H+1, 3nv) for case 1; returns (2nv,) for case 2, (H+1, 2nv) for case 1.
     #[pyo3(signature = (measurement, input_history, reference=None))]
     fn evaluate<'py>(
-        &mut self,
+        &self,
         py: Python<'py>,
         measurement: &Bound<'py, PyAny>,
         input_history: &Bound<'py, PyAny>,
         reference: Option<&Bound<'py, PyAny>>,
     ) -> PyResult<Bound<'py, PyAny>> {
-        let card = self.inner.card.clone();
+        let card = self.lock().card.clone();
         let (n, w) = (card.nv, 2 * card.nv);
         let m = read_rows(py, measurement, "measurement", w)?;
         if m.batched {
@@ -119,24 +128,23 @@ impl PyOperator {
         };
         let shape: Vec<usize> = if card.case == 1 { vec![card.horizon_points, w] } else { vec![w] };
         let mut out = vec![0.0; shape.iter().product()];
-        let inner = &mut self.inner;
-        inner.evaluate(&m.values, &h.values, &r, &mut out).py(py)?;
+        py.detach(|| self.lock().evaluate(&m.values, &h.values, &r, &mut out)).py(py)?;
         to_numpy(py, out, &shape)
     }
 
     /// Seconds per evaluation, `samples` timings after `warmup` untimed calls,
     /// on a fixed input (cost does not depend on the values).
     #[pyo3(signature = (samples=1000, warmup=100))]
-    fn time<'py>(&mut self, py: Python<'py>, samples: usize, warmup: usize) -> PyResult<Bound<'py, PyArray1<f64>>> {
-        let card = self.inner.card.clone();
+    fn time<'py>(&self, py: Python<'py>, samples: usize, warmup: usize) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let card = self.lock().card.clone();
         let (n, w) = (card.nv, 2 * card.nv);
         let m = vec![0.01; w];
         let h = vec![0.0; card.delay_steps * n];
         let r = if card.case == 1 { vec![0.0; card.horizon_points * 3 * n] } else { Vec::new() };
         let mut out = vec![0.0; if card.case == 1 { card.horizon_points * w } else { w }];
-        let inner = &mut self.inner;
         let times = py
             .detach(|| -> nop_core::Result<Vec<f64>> {
+                let mut inner = self.lock();
                 for _ in 0..warmup {
                     inner.evaluate(&m, &h, &r, &mut out)?;
                 }
@@ -153,6 +161,7 @@ impl PyOperator {
     }
 
     fn __repr__(&self) -> String {
-        format!("Operator(case={}, path={:?}, threads={})", self.inner.card.case, self.path(), self.inner.threads())
+        let inner = self.lock();
+        format!("Operator(case={}, path={:?}, threads={})", inner.card.case, inner.path().display().to_string(), inner.threads())
     }
 }

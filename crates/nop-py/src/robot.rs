@@ -19,11 +19,22 @@ pub struct PyRobot {
     pub model: Arc<Model>,
 }
 
-/// Run `f(model, data, row, out_row)` for every row, in parallel, GIL released.
-fn for_each_row<F>(py: Python<'_>, model: &Arc<Model>, rows: usize, out_width: usize, f: F) -> PyResult<Vec<f64>>
+/// Run `f(model, data, row, out_row)` for every row, in parallel, GIL released;
+/// a row whose result is not finite (finite inputs too large) is an `InputError`.
+fn for_each_row<F>(py: Python<'_>, model: &Arc<Model>, what: &str, rows: usize, out_width: usize, f: F) -> PyResult<Vec<f64>>
 where
     F: Fn(&Model, &mut Data, usize, &mut [f64]) -> nop_core::Result<()> + Sync + Send,
 {
+    let f = |m: &Model, d: &mut Data, r: usize, out: &mut [f64]| -> nop_core::Result<()> {
+        f(m, d, r, out)?;
+        match out.iter().position(|x| !x.is_finite()) {
+            None => Ok(()),
+            Some(i) => Err(nop_core::NopError::Input {
+                what: format!("{what}, row {r}"),
+                message: format!("result component {i} is {}: the inputs are finite but too large for the result to be finite", out[i]),
+            }),
+        }
+    };
     let mut out = vec![0.0; rows * out_width];
     if rows == 1 {
         let mut data = Data::new(model);
@@ -140,7 +151,7 @@ impl PyRobot {
         let (q, v, a) = (self.rows(py, q, "q")?, self.rows(py, v, "v")?, self.rows(py, a, "a")?);
         let (rows, batched) = same_rows(py, &[("q", &q), ("v", &v), ("a", &a)])?;
         let n = self.model.nv();
-        let out = for_each_row(py, &self.model, rows, n, |m, d, r, out| {
+        let out = for_each_row(py, &self.model, "rnea", rows, n, |m, d, r, out| {
             let s = r * n..(r + 1) * n;
             out.copy_from_slice(nop_core::rnea(m, d, &q.values[s.clone()], &v.values[s.clone()], &a.values[s])?);
             Ok(())
@@ -153,7 +164,7 @@ impl PyRobot {
         let (q, v, tau) = (self.rows(py, q, "q")?, self.rows(py, v, "v")?, self.rows(py, tau, "tau")?);
         let (rows, batched) = same_rows(py, &[("q", &q), ("v", &v), ("tau", &tau)])?;
         let n = self.model.nv();
-        let out = for_each_row(py, &self.model, rows, n, |m, d, r, out| {
+        let out = for_each_row(py, &self.model, "aba", rows, n, |m, d, r, out| {
             let s = r * n..(r + 1) * n;
             out.copy_from_slice(nop_core::aba(m, d, &q.values[s.clone()], &v.values[s.clone()], &tau.values[s])?);
             Ok(())
@@ -165,7 +176,7 @@ impl PyRobot {
     fn crba<'py>(&self, py: Python<'py>, q: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
         let q = self.rows(py, q, "q")?;
         let n = self.model.nv();
-        let out = for_each_row(py, &self.model, q.rows, n * n, |m, d, r, out| {
+        let out = for_each_row(py, &self.model, "crba", q.rows, n * n, |m, d, r, out| {
             out.copy_from_slice(nop_core::crba(m, d, &q.values[r * n..(r + 1) * n])?);
             Ok(())
         })?;
@@ -177,7 +188,7 @@ impl PyRobot {
         let (q, v) = (self.rows(py, q, "q")?, self.rows(py, v, "v")?);
         let (rows, batched) = same_rows(py, &[("q", &q), ("v", &v)])?;
         let n = self.model.nv();
-        let out = for_each_row(py, &self.model, rows, n, |m, d, r, out| {
+        let out = for_each_row(py, &self.model, "nonlinear_effects", rows, n, |m, d, r, out| {
             let s = r * n..(r + 1) * n;
             out.copy_from_slice(nop_core::nonlinear_effects(m, d, &q.values[s.clone()], &v.values[s])?);
             Ok(())
@@ -189,7 +200,7 @@ impl PyRobot {
     fn gravity<'py>(&self, py: Python<'py>, q: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
         let q = self.rows(py, q, "q")?;
         let n = self.model.nv();
-        let out = for_each_row(py, &self.model, q.rows, n, |m, d, r, out| {
+        let out = for_each_row(py, &self.model, "gravity", q.rows, n, |m, d, r, out| {
             out.copy_from_slice(nop_core::gravity(m, d, &q.values[r * n..(r + 1) * n])?);
             Ok(())
         })?;

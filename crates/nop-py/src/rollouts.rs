@@ -3,7 +3,7 @@
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::time::Duration;
 
-use nop_core::rollouts::{self as core_rollouts, DatasetArrays, RolloutOptions, Store};
+use nop_core::rollouts::{self as core_rollouts, RolloutOptions, Store};
 use nop_core::sim::SimConfig;
 use numpy::{Element, PyArray1};
 use pyo3::prelude::*;
@@ -35,41 +35,29 @@ fn run<'py, T: Store + Element>(
 ) -> PyResult<Bound<'py, PyDict>> {
     let model = robot.model.clone();
     config.validate(&model).py(py)?;
-    options.validate(&config).py(py)?;
+    options.validate(&config, model.nv()).py(py)?;
+    if let Some(t) = threads {
+        nop_core::sim::config::check_threads("threads", t).py(py)?;
+    }
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads.unwrap_or(0))
         .build()
         .map_err(|e| raise(py, "NopError", format!("cannot start the thread pool: {e}"), &[]))?;
     let (cancel, done) = (AtomicBool::new(false), AtomicUsize::new(0));
     let progress = progress.map(|p| p.unbind());
-    let mut python_error: Option<PyErr> = None;
-    let result: nop_core::Result<DatasetArrays<T>> = py.detach(|| {
-        std::thread::scope(|scope| {
-            let worker = scope.spawn(|| pool.install(|| core_rollouts::generate::<T>(&model, &config, &options, seed, &cancel, &done)));
-            // Report progress and watch for Ctrl-C while the workers run.
-            while !worker.is_finished() {
-                std::thread::sleep(Duration::from_millis(50));
-                if python_error.is_some() {
-                    continue;
-                }
-                Python::attach(|py| {
-                    let step = py.check_signals().and_then(|_| match &progress {
-                        Some(cb) => cb.call1(py, (done.load(Ordering::Relaxed), options.n_pairs)).map(|_| ()),
-                        None => Ok(()),
-                    });
-                    if let Err(e) = step {
-                        cancel.store(true, Ordering::Relaxed);
-                        python_error = Some(e);
-                    }
-                });
-            }
-            worker.join().unwrap_or(Err(nop_core::NopError::Interrupted))
-        })
-    });
-    if let Some(e) = python_error {
-        return Err(e);
-    }
-    let arrays = result.py(py)?;
+    let mut last = std::time::Instant::now();
+    let tick = |py: Python<'_>| -> PyResult<()> {
+        // Progress about every 50 ms; Ctrl-C every tick.
+        if last.elapsed() < Duration::from_millis(50) {
+            return Ok(());
+        }
+        last = std::time::Instant::now();
+        match &progress {
+            Some(cb) => cb.call1(py, (done.load(Ordering::Relaxed), options.n_pairs)).map(|_| ()),
+            None => Ok(()),
+        }
+    };
+    let arrays = crate::interrupt::run(py, &cancel, tick, || pool.install(|| core_rollouts::generate::<T>(&model, &config, &options, seed, &cancel, &done)))?;
     if let Some(cb) = &progress {
         cb.call1(py, (options.n_pairs, options.n_pairs))?;
     }

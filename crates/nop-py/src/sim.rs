@@ -127,17 +127,41 @@ pub fn simulate<'py>(
     let model = robot.model.clone();
     let config = SimConfig::from_json(config_json).py(py)?;
     config.validate(&model).py(py)?;
+    nop_core::sim::config::check_threads("threads", threads).py(py)?;
     let n = model.nv();
+    let mut p = make_predictor(py, predictor, &config, &NeuralSpec { model: onnx, threads, library })?;
     let reference = match reference {
         None => Reference::from_config(&config, &model),
         Some((q, v, a)) => {
             let (q, v, a) = (read_rows(py, &q, "reference q", n)?, read_rows(py, &v, "reference v", n)?, read_rows(py, &a, "reference a", n)?);
+            // The controller reads the reference up to t + D (+ h for Case 1's horizon).
+            let needed = config.steps() + config.delay_steps() + p.reference_lookahead_steps();
+            for (what, rows) in [("reference q", &q), ("reference v", &v), ("reference a", &a)] {
+                if !rows.batched || rows.rows < needed {
+                    let got = if rows.batched { format!("{} rows", rows.rows) } else { "one vector".to_string() };
+                    return Err(raise(
+                        py,
+                        "ShapeError",
+                        format!("{what} has {got}; expected ({needed}, {n}): one row per step dt covering [0, duration + delay) s"),
+                        &[("what", what.into_pyobject(py)?.into_any().unbind())],
+                    ));
+                }
+            }
             Reference::table(config.dt, q.values, v.values, a.values, n).py(py)?
         }
     };
-    let mut p = make_predictor(py, predictor, &config, &NeuralSpec { model: onnx, threads, library })?;
     let sampling = sampling.inner.clone();
-    let result = py.detach(|| sim::simulate(&model, &config, &sampling, &reference, p.as_mut(), seed, 0)).py(py)?;
+    let cancel = std::sync::atomic::AtomicBool::new(false);
+    let result = crate::interrupt::run(py, &cancel, |_| Ok(()), || {
+        // Ctrl-C: the loop stops at the next check.
+        let mut observe = |k: usize, _: &[f64], _: &sim::DelayLine| {
+            if k % 64 == 0 && cancel.load(std::sync::atomic::Ordering::Relaxed) {
+                return Err(nop_core::NopError::Interrupted);
+            }
+            Ok(())
+        };
+        sim::simulate::run_loop(&model, &config, &sampling, &reference, p.as_mut(), seed, 0, true, &mut observe)
+    })?;
     result_dict(py, &result, &config)
 }
 

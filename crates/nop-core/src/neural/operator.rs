@@ -173,6 +173,13 @@ impl OnnxOperator {
         for (d, s) in out.iter_mut().zip(values) {
             *d = f64::from(*s);
         }
+        // The network runs in float32: inputs far outside its training range overflow.
+        if let Some(i) = out.iter().position(|v| !v.is_finite()) {
+            return Err(NopError::Input {
+                what: format!("{} of {}", name, self.path.display()),
+                message: format!("output component {i} is {}: the inputs are outside what the float32 operator can represent", out[i]),
+            });
+        }
         Ok(())
     }
 

@@ -83,16 +83,58 @@ impl Default for SimConfig {
     }
 }
 
+/// Limits on every size derived from input, checked before anything is
+/// allocated: out of range is a [`NopError::Config`] naming the field.
+pub mod limits {
+    /// Smallest step dt, s (1 µs).
+    pub const MIN_DT: f64 = 1e-6;
+    /// Largest step dt, s.
+    pub const MAX_DT: f64 = 1.0;
+    /// Most simulated steps K = duration / dt: 10⁷ (10⁴ s at 1 ms; a recorded
+    /// run of a 6-joint robot then holds about 5 GB).
+    pub const MAX_STEPS: usize = 10_000_000;
+    /// Most delay steps N = D / dt: 10⁶.
+    pub const MAX_DELAY_STEPS: usize = 1_000_000;
+    /// Most Picard sub-steps M per predictor step.
+    pub const MAX_PICARD_SUBSTEPS: usize = 1_000;
+    /// Most Picard grid nodes (N/k)·M + 1.
+    pub const MAX_PICARD_NODES: usize = 10_000_000;
+    /// Most Picard iterations per prediction.
+    pub const MAX_PICARD_ITERATIONS: usize = 1_000_000;
+    /// Most worker threads (rollouts) and ONNX Runtime intra-op threads.
+    pub const MAX_THREADS: usize = 256;
+    /// Most Case 1 horizon steps H = h / dt.
+    pub const MAX_HORIZON_STEPS: usize = 100_000;
+    /// Largest dataset of training pairs, bytes of arrays: 64 GiB.
+    pub const MAX_DATASET_BYTES: u128 = 64 << 30;
+}
+
+/// `threads` within 1 ..= [`limits::MAX_THREADS`], or a config error naming `field`.
+pub fn check_threads(field: &str, threads: usize) -> Result<()> {
+    if threads == 0 || threads > limits::MAX_THREADS {
+        return Err(config_error(field, threads, &format!("an integer in 1..={}", limits::MAX_THREADS)));
+    }
+    Ok(())
+}
+
 fn config_error(field: &str, value: impl ToString, expected: &str) -> NopError {
     NopError::Config { field: field.to_string(), value: value.to_string(), expected: expected.to_string() }
 }
 
 /// `x / dt` as a whole number of steps, or a config error naming `field`.
 pub fn whole_steps(field: &str, x: f64, dt: f64) -> Result<usize> {
+    whole_steps_at_most(field, x, dt, usize::MAX)
+}
+
+/// [`whole_steps`], refusing more than `max` steps (before anything is sized from it).
+pub fn whole_steps_at_most(field: &str, x: f64, dt: f64, max: usize) -> Result<usize> {
     let steps = x / dt;
     let rounded = steps.round();
     if !x.is_finite() || x < 0.0 || (steps - rounded).abs() > 1e-6 * rounded.max(1.0) {
         return Err(config_error(field, x, &format!("a non-negative whole multiple of dt = {dt} s")));
+    }
+    if rounded > max as f64 {
+        return Err(config_error(field, x, &format!("at most {max} steps of dt = {dt} s ({} s)", max as f64 * dt)));
     }
     Ok(rounded as usize)
 }
@@ -117,8 +159,11 @@ impl SimConfig {
             if x.is_finite() && x >= 0.0 { Ok(()) } else { Err(config_error(field, x, "a finite number ≥ 0")) }
         };
         positive("dt", self.dt)?;
-        whole_steps("delay", self.delay, self.dt)?;
-        if whole_steps("duration", self.duration, self.dt)? == 0 {
+        if !(limits::MIN_DT..=limits::MAX_DT).contains(&self.dt) {
+            return Err(config_error("dt", self.dt, &format!("a step in [{}, {}] s", limits::MIN_DT, limits::MAX_DT)));
+        }
+        let delay_steps = whole_steps_at_most("delay", self.delay, self.dt, limits::MAX_DELAY_STEPS)?;
+        if whole_steps_at_most("duration", self.duration, self.dt, limits::MAX_STEPS)? == 0 {
             return Err(config_error("duration", self.duration, "at least one step dt"));
         }
         non_negative("kp", self.kp)?;
@@ -144,12 +189,20 @@ impl SimConfig {
         if whole_steps("predictor_step", self.predictor_step, self.dt)? > self.delay_steps().max(1) {
             return Err(config_error("predictor_step", self.predictor_step, &format!("at most the delay D = {} s (or 0 for dt)", self.delay)));
         }
-        if self.picard_substeps == 0 {
-            return Err(config_error("picard_substeps", 0, "an integer ≥ 1"));
+        if self.picard_substeps == 0 || self.picard_substeps > limits::MAX_PICARD_SUBSTEPS {
+            return Err(config_error("picard_substeps", self.picard_substeps, &format!("an integer in 1..={}", limits::MAX_PICARD_SUBSTEPS)));
+        }
+        let nodes = delay_steps.div_ceil(self.predictor_step_steps()) as u128 * self.picard_substeps as u128 + 1;
+        if nodes > limits::MAX_PICARD_NODES as u128 {
+            return Err(config_error(
+                "picard_substeps",
+                self.picard_substeps,
+                &format!("at most {} Picard grid nodes (delay steps / predictor step × substeps), got {nodes}", limits::MAX_PICARD_NODES),
+            ));
         }
         positive("picard_tolerance", self.picard_tolerance)?;
-        if self.picard_max_iterations == 0 {
-            return Err(config_error("picard_max_iterations", 0, "an integer ≥ 1"));
+        if self.picard_max_iterations == 0 || self.picard_max_iterations > limits::MAX_PICARD_ITERATIONS {
+            return Err(config_error("picard_max_iterations", self.picard_max_iterations, &format!("an integer in 1..={}", limits::MAX_PICARD_ITERATIONS)));
         }
         if self.use_urdf_effort_limits {
             if let Some(j) = (0..model.nv()).find(|&j| !(model.effort_limits[j] > 0.0)) {

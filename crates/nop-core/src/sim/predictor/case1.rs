@@ -93,6 +93,10 @@ impl Predictor for Case1Predictor {
         Ok(())
     }
 
+    fn reference_lookahead_steps(&self) -> usize {
+        self.points - 1
+    }
+
     fn advance(&mut self, dynamics: &mut Dynamics, z: &mut [f64], u: &[f64], since: usize) -> Result<()> {
         let w = z.len();
         if since < self.points {

@@ -55,6 +55,12 @@ pub trait Predictor {
         Ok(())
     }
 
+    /// Steps past t + D at which the predictor reads the reference (Case 1:
+    /// its horizon H); a tabulated reference must cover them.
+    fn reference_lookahead_steps(&self) -> usize {
+        0
+    }
+
     /// Remarks for the result (fallbacks taken, iterations used, ...).
     fn notes(&self) -> Vec<String> {
         Vec::new()

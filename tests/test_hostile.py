@@ -1,0 +1,352 @@
+"""Hostile but realistic input (issue 12): every probe gets a typed `nop.NopError`
+naming what is wrong, or the right answer; never a crash, a hang, a panic, a
+silent NaN or memory read in the wrong order. Probes that could crash or hang
+the interpreter run in a subprocess under a timeout."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import nop
+
+ROBOT = nop.Robot.xarm6()
+RNG = np.random.default_rng(0)
+Q = RNG.uniform(-1, 1, (50, 6))
+V = RNG.uniform(-1, 1, (50, 6))
+A = RNG.uniform(-1, 1, (50, 6))
+
+
+def _in_subprocess(code: str, timeout: float = 60) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-c", textwrap.dedent(code)], capture_output=True, text=True, timeout=timeout)
+
+
+# --- array layouts ------------------------------------------------------------
+
+LAYOUTS = {
+    "fortran": lambda a: np.asfortranarray(a),
+    "transposed view": lambda a: np.ascontiguousarray(a.T).T,
+    "strided": lambda a: np.repeat(a, 2, axis=0)[::2],
+    "reversed": lambda a: a[::-1].copy()[::-1],
+    "float32": lambda a: a.astype(np.float32),
+    "int-valued": lambda a: np.round(a * 3).astype(np.int64),
+}
+
+
+@pytest.mark.parametrize("layout", LAYOUTS)
+def test_every_array_layout_reads_the_same_values(layout):
+    f = LAYOUTS[layout]
+    q, v, a = (f(x) for x in (Q, V, A))
+    ref = [np.asarray(x, dtype=np.float64) for x in (q, v, a)]
+    np.testing.assert_array_equal(ROBOT.gravity(q), ROBOT.gravity(np.ascontiguousarray(ref[0])))
+    np.testing.assert_array_equal(ROBOT.aba(q, v, a), ROBOT.aba(*[np.ascontiguousarray(x) for x in ref]))
+    np.testing.assert_array_equal(ROBOT.crba(q), ROBOT.crba(np.ascontiguousarray(ref[0])))
+
+
+def test_fortran_reference_and_history_are_read_in_logical_order():
+    cfg = nop.Config(duration=0.5)
+    t = np.arange(0, 0.5 + cfg.delay + 1e-9, cfg.dt)
+    q = 0.1 * np.sin(t[:, None] + np.arange(6))
+    a = nop.simulate(config=cfg, reference=q, seed=1)
+    b = nop.simulate(config=cfg, reference=np.asfortranarray(q), seed=1)
+    np.testing.assert_array_equal(a.x, b.x)
+    op = nop.operator(case=2)
+    ds = nop.rollouts(n=3, seed=5, progress=False)
+    h = ds.input_history[0]
+    np.testing.assert_array_equal(op.evaluate(ds.measurement[0], np.asfortranarray(h)), op.evaluate(ds.measurement[0], h))
+
+
+# --- huge finite inputs and bad models -------------------------------------------
+
+
+@pytest.mark.parametrize("big", ["v", "tau"])
+def test_huge_finite_inputs_are_input_errors_not_nan(big):
+    q, v, tau = np.zeros(6), np.zeros(6), np.zeros(6)
+    if big == "v":
+        v[2] = 1e155
+    else:
+        tau[:] = 1e308
+    with pytest.raises(nop.InputError, match="finite"):
+        ROBOT.aba(q, v, tau)
+    with pytest.raises(nop.InputError):
+        ROBOT.rnea(q, v, tau)
+
+
+def _urdf(joint_extra: str = "", inertia: str = 'ixx="0.1" iyy="0.1" izz="0.1" ixy="0" ixz="0" iyz="0"', origin: str = "0 0 0.1",
+          limit: str = '<limit lower="-1" upper="1" effort="10" velocity="1"/>') -> str:
+    return f"""<robot name="r">
+      <link name="base"/>
+      <link name="l1"><inertial><mass value="1"/><inertia {inertia}/></inertial></link>
+      <joint name="j1" type="revolute"><parent link="base"/><child link="l1"/><origin xyz="{origin}"/><axis xyz="0 0 1"/>{limit}{joint_extra}</joint>
+    </robot>"""
+
+
+def test_the_probe_urdf_loads():
+    assert nop.Robot.from_urdf_string(_urdf()).nv == 1
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"origin": "0 0 1e300"}, "origin"),
+        ({"inertia": 'ixx="1" iyy="0.1" izz="0.1" ixy="5" ixz="0" iyz="0"'}, "positive definite"),
+        ({"inertia": 'ixx="-1" iyy="0.1" izz="0.1" ixy="0" ixz="0" iyz="0"'}, "positive definite"),
+        ({"limit": ""}, "limit"),
+        ({"joint_extra": '<mimic joint="j0" multiplier="1"/>'}, "mimic"),
+    ],
+)
+def test_urdf_that_would_give_wrong_dynamics_is_refused(kwargs, match):
+    with pytest.raises(nop.UrdfError, match=match):
+        nop.Robot.from_urdf_string(_urdf(**kwargs))
+
+
+@pytest.mark.parametrize("depth", [15_000, 200_000])
+def test_deeply_nested_xml_is_refused_quickly(depth):
+    code = f"""
+        import nop, time
+        text = "<robot name='x'>" + "<a>" * {depth} + "</a>" * {depth} + "</robot>"
+        start = time.perf_counter()
+        try:
+            nop.Robot.from_urdf_string(text)
+        except nop.UrdfError as e:
+            print("UrdfError", e, time.perf_counter() - start)
+    """
+    r = _in_subprocess(code, timeout=60)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert "UrdfError" in r.stdout and "nest" in r.stdout, r.stdout
+
+
+def test_a_huge_urdf_string_is_refused():
+    with pytest.raises(nop.UrdfError, match="MB"):
+        nop.Robot.from_urdf_string("<robot name='x'>" + " " * (65 << 20) + "</robot>")
+
+
+# --- references ---------------------------------------------------------------------
+
+
+def test_short_or_one_dimensional_references_are_shape_errors():
+    cfg = nop.Config(duration=1.0)
+    with pytest.raises(nop.ShapeError, match="rows"):
+        nop.simulate(config=cfg, reference=np.zeros((500, 6)))
+    with pytest.raises(nop.ShapeError):
+        nop.simulate(config=cfg, reference=np.zeros(6))
+    with pytest.raises(nop.ShapeError):
+        nop.simulate(config=cfg, reference=())
+
+
+# --- sizes ----------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "call, field",
+    [
+        ("nop.simulate(duration=0.5, delay=1e6)", "delay"),
+        ("nop.simulate(config=nop.Config(picard_substeps=2**40), predictor='picard', duration=0.5)", "picard_substeps"),
+        ("nop.simulate(duration=1e12)", "duration"),
+        ("nop.rollouts(n=10**12, progress=False)", "n"),
+        ("nop.rollouts(n=10, horizon=1e9, progress=False)", "horizon"),
+        ("nop.Config(dt=1e-300).validate()", "dt"),
+        ("nop.simulate(predictor='case2', threads=10**6, duration=0.5)", "threads"),
+        ("nop.simulate(predictor='case2', threads=2**40, duration=0.5)", "threads"),
+        ("nop.rollouts(n=10, threads=10**6, progress=False)", "threads"),
+        ("nop.simulate(duration=0.5, seed=-1)", "seed"),
+    ],
+)
+def test_sizes_derived_from_input_are_checked_before_allocating(call, field):
+    code = f"""
+        import nop
+        try:
+            {call}
+            print("no error")
+        except nop.ConfigError as e:
+            print("ConfigError", e.field)
+    """
+    r = _in_subprocess(code, timeout=60)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert r.stdout.split() == ["ConfigError", field], r.stdout + r.stderr[-1000:]
+
+
+def test_nan_in_a_config_field_names_the_field():
+    with pytest.raises(nop.ConfigError) as e:
+        nop.simulate(config=nop.Config(kp=float("nan")), duration=0.5)
+    assert e.value.field == "kp"
+
+
+# --- robots without joints, threads, Ctrl-C --------------------------------------------
+
+
+def test_a_robot_without_movable_joints_is_refused_or_works():
+    fixed = '<robot name="f"><link name="a"/><link name="b"/><joint name="j" type="fixed"><parent link="a"/><child link="b"/></joint></robot>'
+    try:
+        r = nop.Robot.from_urdf_string(fixed)
+    except nop.UrdfError as e:
+        assert "movable" in str(e)
+        return
+    assert r.gravity(np.zeros(0)).shape == (0,)
+
+
+def test_the_operator_works_from_another_thread():
+    op = nop.operator(case=2)
+    m, h = np.zeros(12), np.zeros((200, 6))
+    expected = op.evaluate(m, h)
+    out = {}
+
+    def work():
+        try:
+            out["value"] = op.evaluate(m, h)
+        except BaseException as e:  # noqa: BLE001 - the test reports it
+            out["error"] = e
+
+    t = threading.Thread(target=work)
+    t.start()
+    t.join()
+    assert "error" not in out, repr(out.get("error"))
+    np.testing.assert_array_equal(out["value"], expected)
+
+
+def test_operator_outputs_are_finite_or_an_error():
+    op = nop.operator(case=2)
+    with pytest.raises(nop.InputError):
+        op.evaluate(np.full(12, 1e38), np.full((200, 6), 1e38))
+
+
+def test_ctrl_c_stops_simulate_quickly():
+    fired = {}
+
+    def interrupt():
+        time.sleep(0.4)
+        fired["at"] = time.perf_counter()
+        os.kill(os.getpid(), signal.SIGINT)
+
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        threading.Thread(target=interrupt, daemon=True).start()
+        with pytest.raises(KeyboardInterrupt):
+            nop.simulate(duration=300.0, predictor="picard")
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    assert time.perf_counter() - fired["at"] < 0.2
+
+
+def test_ctrl_c_in_the_first_simulate_of_a_process_is_a_keyboard_interrupt():
+    code = """
+        import os, signal, threading, time, nop
+        threading.Timer(0.3, lambda: os.kill(os.getpid(), signal.SIGINT)).start()
+        try:
+            nop.simulate(duration=300.0, predictor="case2")
+        except KeyboardInterrupt:
+            print("KeyboardInterrupt")
+    """
+    r = _in_subprocess(code)
+    assert "PanicException" not in r.stderr and r.stdout.strip() == "KeyboardInterrupt", r.stdout + r.stderr[-2000:]
+
+
+# --- files, datasets, cards -------------------------------------------------------------
+
+
+def test_saving_into_a_read_only_folder_is_a_nop_io_error(tmp_path):
+    if os.geteuid() == 0:
+        target = Path("/proc/nop-cannot-write/d.npz")
+    else:
+        ro = tmp_path / "ro"
+        ro.mkdir()
+        ro.chmod(0o500)
+        target = ro / "d.npz"
+    ds = nop.rollouts(n=3, progress=False)
+    with pytest.raises(nop.NopIOError):
+        ds.save(target)
+    with pytest.raises(nop.NopIOError):
+        nop.Config().save(target.with_suffix(".toml"))
+
+
+def test_the_cli_prints_one_line_on_a_write_error():
+    r = subprocess.run([sys.executable, "-m", "nop.cli", "rollouts", "--n", "3", "--out", "/proc/nop-cannot-write/d.npz", "--no-progress"],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode != 0 and "Traceback" not in r.stderr and r.stderr.startswith("nop: error"), r.stderr
+
+
+def test_bad_dataset_files_are_nop_errors(tmp_path):
+    np.save(tmp_path / "x.npy", np.zeros(3))
+    with pytest.raises(nop.NopIOError):
+        nop.Dataset.load(tmp_path / "x.npy")
+    ds = nop.rollouts(n=5, progress=False)
+    path = ds.save(tmp_path / "d.npz")
+    with np.load(path) as f:
+        arrays = {k: f[k] for k in f.files}
+    no_meta = {k: v for k, v in arrays.items() if k != "__nop_metadata__"}
+    np.savez(tmp_path / "no_meta.npz", **no_meta)
+    with pytest.raises(nop.NopIOError, match="metadata"):
+        nop.Dataset.load(tmp_path / "no_meta.npz")
+    for name, bad in (("measurement", arrays["measurement"][:, :5]), ("input_history", arrays["input_history"].astype(np.complex128)),
+                      ("horizon", arrays["horizon"][:, :, :3]), ("prediction", arrays["prediction"].astype(object))):
+        np.savez(tmp_path / "bad.npz", **{**arrays, name: bad})
+        with pytest.raises(nop.NopIOError, match=name):
+            nop.Dataset.load(tmp_path / "bad.npz")
+
+
+def test_binary_config_files_and_bad_validate_arguments_are_nop_errors(tmp_path):
+    (tmp_path / "c.toml").write_bytes(b"\xff\xfe\x00binary")
+    with pytest.raises(nop.ConfigError):
+        nop.Config.load(tmp_path / "c.toml")
+    ds = nop.rollouts(n=5, progress=False)
+    with pytest.raises(nop.ConfigError):
+        ds.validate(-1)
+
+
+def test_cards_without_fields_or_contradicting_the_graph_are_model_errors(tmp_path):
+    import shutil
+
+    from nop.export import bundled_model
+
+    src = bundled_model(2)
+    onnx = tmp_path / "m.onnx"
+    shutil.copy(src, onnx)
+    card = json.loads(src.with_suffix(".json").read_text())
+    for change in ({"case": None}, {"nv": 7}, {"delay": 0.1, "delay_steps": 100}):
+        bad = dict(card)
+        for k, v in change.items():
+            if v is None:
+                bad.pop(k)
+            else:
+                bad[k] = v
+        if "nv" in change:
+            bad["robot"] = {**card["robot"], "nv": 7}
+        onnx.with_suffix(".json").write_text(json.dumps(bad))
+        with pytest.raises(nop.NopError):
+            nop.load_operator(onnx)
+        with pytest.raises(nop.NopError):
+            nop.Operator(str(onnx)) if hasattr(nop, "Operator") else nop.operator(onnx)
+
+
+def test_sigterm_during_save_leaves_no_temporary_file(tmp_path):
+    code = f"""
+        import os, signal, threading, nop
+        ds = nop.rollouts(n=20000, progress=False)
+        threading.Timer(0.05, lambda: os.kill(os.getpid(), signal.SIGTERM)).start()
+        for i in range(200):
+            ds.save({str(tmp_path)!r} + "/d.npz")
+    """
+    r = _in_subprocess(code, timeout=120)
+    assert r.returncode != 0
+    leftovers = [p.name for p in tmp_path.iterdir() if p.name.startswith(".")]
+    assert leftovers == [], leftovers
+
+
+def test_a_worker_panic_is_a_nop_error_not_keyboard_interrupt():
+    # A rollout that panics inside a worker: an internal error surfaces as NopError.
+    from nop import _core
+
+    if not hasattr(_core, "_panic_in_worker"):
+        pytest.skip("the bindings expose no panic probe")
+    with pytest.raises(nop.NopError, match="panic"):
+        _core._panic_in_worker()
