@@ -78,6 +78,9 @@ pub fn sha256_file(path: &Path) -> Result<String> {
     Ok(Sha256::digest(&bytes).iter().map(|b| format!("{b:02x}")).collect())
 }
 
+/// Most joints a model card may describe.
+pub const MAX_CARD_NV: usize = 1_000;
+
 impl ModelCard {
     /// Read and check a card file.
     pub fn load(path: &Path) -> Result<ModelCard> {
@@ -95,6 +98,14 @@ impl ModelCard {
         let case = count(&v, path, "case")?;
         if case != 1 && case != 2 {
             return Err(model_error(path, format!("card field 'case' is {case}, expected 1 or 2")));
+        }
+        // Sizes the session's buffers are allocated from: bounded before use.
+        use crate::sim::config::limits;
+        for (field, max) in [("delay_steps", limits::MAX_DELAY_STEPS), ("horizon_points", limits::MAX_HORIZON_STEPS + 1), ("robot.nv", MAX_CARD_NV)] {
+            let value = count(&v, path, field)?;
+            if value > max {
+                return Err(model_error(path, format!("card field '{field}' is {value}, beyond the limit {max}")));
+            }
         }
         let joint_names = match v.get("robot").and_then(|r| r.get("joint_names")).and_then(Value::as_array) {
             Some(list) => list.iter().map(|j| j.as_str().unwrap_or("").to_string()).collect(),

@@ -92,16 +92,13 @@ impl OnnxOperator {
         // A spinning pool would burn the core the loop itself needs between calls.
         builder = builder.with_intra_op_spinning(false).map_err(fail)?;
         let session = builder.commit_from_file(&path).map_err(|e| model_error(&path, format!("ONNX Runtime cannot load it: {e}")))?;
-        let op = OnnxOperator {
-            session,
-            path: path.clone(),
-            threads: options.threads,
-            measurement: vec![0.0; 2 * card.nv],
-            history: vec![0.0; card.delay_steps * card.nv],
-            reference: vec![0.0; if card.case == 1 { card.horizon_points * 3 * card.nv } else { 0 }],
-            card,
-        };
+        let mut op = OnnxOperator { session, path: path.clone(), threads: options.threads, measurement: vec![], history: vec![], reference: vec![], card };
+        // The graph's shapes confirm the card's sizes before buffers are sized from them.
         op.check_graph()?;
+        let c = &op.card;
+        op.measurement = vec![0.0; 2 * c.nv];
+        op.history = vec![0.0; c.delay_steps * c.nv];
+        op.reference = vec![0.0; if c.case == 1 { c.horizon_points * 3 * c.nv } else { 0 }];
         Ok(op)
     }
 
