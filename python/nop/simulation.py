@@ -114,7 +114,8 @@ def simulate(
         seed: selects initial state, schedule and noise.
         reference: desired joint positions on the step grid, (R, nv) rad, or a
             tuple (q_d, q̇_d, q̈_d); derivatives are taken numerically when
-            missing. Rows must cover [0, duration + delay]; the last row is held.
+            missing. Rows must cover [0, duration + delay) (plus the horizon h for
+            "case1"), else `ShapeError`.
         delay: input delay D in seconds; overrides the config.
         model: the exported operator (.onnx with its card .json beside it) for
             "case1"/"case2"; default the bundled xArm6 model. Its card must

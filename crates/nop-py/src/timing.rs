@@ -21,12 +21,16 @@ pub fn time_dynamics<'py>(py: Python<'py>, robot: &PyRobot, name: &str, samples:
     let q: Vec<f64> = (0..n).map(|i| 0.1 * i as f64 - 0.2).collect();
     let v: Vec<f64> = (0..n).map(|i| 0.3 - 0.05 * i as f64).collect();
     let a: Vec<f64> = (0..n).map(|i| 0.5 * i as f64).collect();
+    // The inputs have the model's sizes, so the calls cannot fail; a sum keeps them observable.
+    fn sum(r: nop_core::Result<&[f64]>) -> f64 {
+        r.map(|x| x.iter().sum()).unwrap_or(f64::NAN)
+    }
     let call: fn(&nop_core::Model, &mut Data, &[f64], &[f64], &[f64]) -> f64 = match name {
-        "rnea" => |m, d, q, v, a| nop_core::rnea(m, d, q, v, a).unwrap()[0],
-        "aba" => |m, d, q, v, a| nop_core::aba(m, d, q, v, a).unwrap()[0],
-        "crba" => |m, d, q, _, _| nop_core::crba(m, d, q).unwrap()[0],
-        "nonlinear_effects" => |m, d, q, v, _| nop_core::nonlinear_effects(m, d, q, v).unwrap()[0],
-        "gravity" => |m, d, q, _, _| nop_core::gravity(m, d, q).unwrap()[0],
+        "rnea" => |m, d, q, v, a| sum(nop_core::rnea(m, d, q, v, a)),
+        "aba" => |m, d, q, v, a| sum(nop_core::aba(m, d, q, v, a)),
+        "crba" => |m, d, q, _, _| sum(nop_core::crba(m, d, q)),
+        "nonlinear_effects" => |m, d, q, v, _| sum(nop_core::nonlinear_effects(m, d, q, v)),
+        "gravity" => |m, d, q, _, _| sum(nop_core::gravity(m, d, q)),
         other => return Err(raise(py, "ConfigError", format!("unknown dynamics function {other:?}"), &[])),
     };
     let inner = inner.max(1);
