@@ -47,6 +47,7 @@ class Config:
     torque_noise_std: float = field(default=0.0, metadata=_doc("N·m", "disturbance noise σ added to the applied torque each step"))
     max_velocity: float = field(default=100.0, metadata=_doc("rad/s", "divergence bound on |q̇_j|"))
     predictor_step: float = field(default=0.0, metadata=_doc("s", "numerical/picard grid step, a whole multiple of dt; 0 = dt (exact)"))
+    plant_substeps: int = field(default=1, metadata=_doc("-", "RK4 sub-steps of the plant per step (stiff joint friction needs several)"))
     picard_substeps: int = field(default=1, metadata=_doc("-", "Picard predictor: trapezoid sub-steps per predictor step"))
     picard_tolerance: float = field(default=1e-6, metadata=_doc("-", "Picard predictor: stopping tolerance"))
     picard_max_iterations: int = field(default=200, metadata=_doc("-", "Picard predictor: iteration cap"))

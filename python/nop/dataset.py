@@ -36,6 +36,7 @@ from nop import _core
 from nop.config import Config, _config_error, atomic_write_bytes, check_seed
 from nop.errors import ConfigError, NopIOError
 from nop.machine import provenance
+from nop.simulation import describe_robot
 
 FORMAT = "nop-dataset/1"
 ARRAYS = ("measurement", "input_history", "prediction", "horizon", "reference", "time", "rollout")
@@ -157,6 +158,8 @@ class Dataset:
         """Recompute the labels of `k` random pairs; report the largest differences."""
         if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 1:
             raise _config_error("k", k, "a positive number of pairs")
+        if self.metadata.get("labels", "").startswith("the plant"):
+            raise _config_error("labels", self.metadata["labels"], "labels of the exact predictor: validate recomputes those only")
         robot = robot or _robot_for(self.metadata)
         cfg_json = json.dumps(self.metadata["config"])
         picks = np.random.default_rng(seed).choice(len(self), size=min(k, len(self)), replace=False)
@@ -223,6 +226,7 @@ def rollouts(
     threads: int | None = None,
     progress: bool = True,
     *,
+    model_robot: "_core.Robot | None" = None,
     stride: int = 20,
     horizon: float = 0.05,
     sampling: "_core.Sampling | None" = None,
@@ -247,6 +251,12 @@ def rollouts(
             identical for any `threads`.
         config: closed-loop parameters; default `default_data_config()`.
         robot: default the bundled xArm6.
+        model_robot: the robot the controller believes in when the plant
+            `robot` differs from it (`Robot.with_payload`, ...). The rollouts
+            then run the nominal controller on the plant's physics, and the
+            labels are the plant's true future states X(T_i + D) (and the
+            plant's flow over the Case 1 horizon): what logs of the real robot
+            give. Default: no mismatch, labels from the exact predictor.
         threads: worker threads (default: all cores).
         progress: show a progress bar (pairs, rate, ETA) on runs over 1 s.
         stride: steps between two pairs of a rollout.
@@ -291,7 +301,9 @@ def rollouts(
         options["frequency_range"] = [float(f) for f in frequency_range]
     bar = _Progress("rollouts", progress)
     start = time.perf_counter()
-    out = _core.rollouts(robot, config.to_json(), json.dumps(options), int(seed), threads, bool(float32), bar)
+    nominal = model_robot if model_robot is not None else robot
+    out = _core.rollouts(nominal, config.to_json(), json.dumps(options), int(seed), threads, bool(float32), bar,
+                         plant=robot if model_robot is not None else None)
     wall = time.perf_counter() - start
     metadata = {
         "format": FORMAT,
@@ -299,6 +311,9 @@ def rollouts(
         "options": json.loads(out.pop("options_json")),
         "seed": int(seed),
         "robot": {"name": robot.name, "nv": robot.nv, "joint_names": robot.joint_names},
+        "plant": describe_robot(robot),
+        "model_robot": describe_robot(nominal),
+        "labels": "the plant's true future states" if model_robot is not None else "the exact predictor on the robot from the measurement",
         "dt": config.dt,
         "delay": config.delay,
         "wall_seconds": wall,

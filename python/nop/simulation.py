@@ -94,6 +94,7 @@ def simulate(
     delay: float | None = None,
     model: str | os.PathLike[str] | None = None,
     threads: int = 1,
+    model_robot: Robot | None = None,
 ) -> SimResult:
     """Simulate the delayed closed loop (paper §II; SPEC §1).
 
@@ -121,6 +122,10 @@ def simulate(
             "case1"/"case2"; default the bundled xArm6 model. Its card must
             match the robot, dt and D (else `ConfigError`).
         threads: ONNX Runtime intra-op threads of the neural predictor.
+        model_robot: the robot the controller and the classical predictors
+            believe in, when the plant `robot` differs from it (a payload,
+            scaled inertias, joint friction: `Robot.with_payload`, ...); default
+            `robot` itself. Both must have the same joints.
 
     The wall time of every predictor evaluation is in `predictor_seconds`.
     """
@@ -136,7 +141,8 @@ def simulate(
         err = ConfigError(f"predictor = {predictor!r}: expected one of {', '.join(map(repr, PREDICTORS))}")
         err.field, err.value, err.expected = "predictor", repr(predictor), ", ".join(PREDICTORS)
         raise err
-    metadata: dict[str, Any] = {"nop_version": _core.__version__, "robot": robot.name}
+    metadata: dict[str, Any] = {"nop_version": _core.__version__, "robot": robot.name, "plant": describe_robot(robot),
+                                "model_robot": describe_robot(model_robot or robot)}
     onnx = library = None
     if predictor in NEURAL:
         from nop.export import bundled_model, load_card
@@ -151,10 +157,17 @@ def simulate(
     sampling = sampling if sampling is not None else Sampling.bounded(0.02, 0.1)
     metadata["sampling"] = json.loads(sampling.to_json())
     ref = _reference_arrays(reference, config.dt) if reference is not None else None
-    out = _core.simulate(robot, config.to_json(), predictor, sampling, int(seed), ref, onnx=onnx, threads=int(threads), library=library)
+    out = _core.simulate(robot, config.to_json(), predictor, sampling, int(seed), ref, onnx=onnx, threads=int(threads), library=library,
+                         model_robot=model_robot)
     if library is not None:
         metadata["onnxruntime"] = dict(_core.runtime_info(library))
     return SimResult(config=config, sampling=sampling, seed=int(seed), metadata=metadata, **out)
+
+
+def describe_robot(robot: Robot) -> dict[str, Any]:
+    """Name, joints and the changes from its description (recorded in artefacts)."""
+    return {"name": robot.name, "nv": robot.nv, "joint_names": list(robot.joint_names),
+            "modifications": [json.loads(m) for m in robot.modifications]}
 
 
 def _reference_arrays(reference: Any, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -8,7 +8,7 @@
 use std::hint::black_box;
 use std::path::PathBuf;
 
-use criterion::{criterion_group, criterion_main, Criterion, Throughput};
+use criterion::{criterion_group, Criterion, Throughput};
 use nop_core::neural::{OnnxOperator, OperatorOptions};
 use nop_core::sim::simulate::operating_point;
 use nop_core::sim::{simulate, Case1Predictor, Case2Predictor, Dynamics, NumericalPredictor, PicardPredictor, Predictor, Reference, Sampling, SimConfig};

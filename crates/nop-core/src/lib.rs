@@ -9,6 +9,7 @@ pub mod dynamics;
 pub mod error;
 pub mod model;
 pub mod neural;
+pub mod plant;
 pub mod robots;
 pub mod rollouts;
 pub mod sim;

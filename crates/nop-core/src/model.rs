@@ -108,12 +108,40 @@ pub struct Model {
     pub velocity_limits: Vec<f64>,
     /// Effort limits (N·m or N) from the URDF.
     pub effort_limits: Vec<f64>,
-    /// Viscous damping from `<dynamics>` (ignored by the algorithms).
+    /// Viscous damping from `<dynamics>`, N·m·s/rad (N·s/m). Ignored by the
+    /// algorithms (as by Pinocchio's); applied by the plant ODE when
+    /// `apply_joint_friction` is set.
     pub damping: Vec<f64>,
-    /// Coulomb friction from `<dynamics>` (ignored by the algorithms).
+    /// Coulomb friction from `<dynamics>`, N·m (N). As `damping`.
     pub friction: Vec<f64>,
+    /// Whether the plant ODE subtracts the joint friction torque
+    /// `b q̇ + F_c tanh(q̇ / v_s)` from the applied input. Default false.
+    pub apply_joint_friction: bool,
+    /// v_s, the velocity scale of the smooth Coulomb term, rad/s (m/s). Default 0.1.
+    pub friction_velocity: f64,
+    /// What was changed from the description (payloads, scaled inertias,
+    /// friction), one JSON object each, recorded in results and datasets.
+    pub modifications: Vec<String>,
     /// Gravity in the world frame, m/s². Default `(0, 0, −9.81)`.
     pub gravity: Vec3,
+}
+
+impl BodyInertia {
+    /// A body of `mass` with centre of mass `com` and rotational inertia
+    /// `inertia` about it, in some frame.
+    pub fn new(mass: f64, com: Vec3, inertia: Mat3) -> Self {
+        BodyInertia { mass, com, inertia }
+    }
+
+    /// This body expressed in a frame where its own frame has pose `(rot, pos)`.
+    pub fn expressed(&self, rot: &Mat3, pos: &Vec3) -> Self {
+        self.transformed(rot, pos)
+    }
+
+    /// The union of two bodies given in the same frame.
+    pub fn plus(&self, other: &BodyInertia) -> Self {
+        self.combined(other)
+    }
 }
 
 /// Default gravity, as in Pinocchio: 9.81 m/s² along −z.
@@ -336,6 +364,9 @@ fn build(robot: &urdf_rs::Robot) -> std::result::Result<Model, String> {
         damping: vec![],
         friction: vec![],
         gravity: Vec3::from(DEFAULT_GRAVITY),
+        apply_joint_friction: false,
+        friction_velocity: 0.1,
+        modifications: vec![],
     };
     // Depth-first walk; a body is numbered when it is reached, so every subtree
     // is a contiguous block of bodies and parents come before children.

@@ -19,7 +19,7 @@ use crate::model::Model;
 use crate::sim::config::{limits, whole_steps_at_most};
 use crate::sim::controller::ComputedTorque;
 use crate::sim::rng::{normal, stream_rng, uniform, Stream};
-use crate::sim::simulate::run_loop;
+use crate::sim::simulate::{run_loop, LoopSpec};
 use crate::sim::{DelayLine, Dynamics, NumericalPredictor, Predictor, Reference, Sampling, SimConfig};
 
 /// How the dataset is drawn (the closed loop itself is a [`SimConfig`]).
@@ -177,7 +177,21 @@ pub fn rollout_config(config: &SimConfig, options: &RolloutOptions, model: &Mode
 
 /// Case 1 label: the flow `Z_{s+1} = RK4(Z_s, κ(Z_s, desired_s))` from `p0`
 /// over H steps, against `desired` ((H+1) × 3nv rows); writes (H+1) × 2nv.
-pub fn horizon_label(dynamics: &mut Dynamics, controller: &mut ComputedTorque, p0: &[f64], desired: &[f64], z: &mut [f64], u: &mut [f64], out: &mut [f64]) {
+/// The flow integrates `dynamics` (`substeps` RK4 steps per control step, of
+/// the dynamics' own dt); κ uses `control`'s model (the nominal one when the
+/// flow is a plant's), or the flow's own when `None`.
+#[allow(clippy::too_many_arguments)]
+pub fn horizon_label(
+    dynamics: &mut Dynamics,
+    mut control: Option<&mut Dynamics>,
+    substeps: usize,
+    controller: &mut ComputedTorque,
+    p0: &[f64],
+    desired: &[f64],
+    z: &mut [f64],
+    u: &mut [f64],
+    out: &mut [f64],
+) {
     let w = p0.len();
     let n = w / 2;
     let points = out.len() / w;
@@ -185,8 +199,14 @@ pub fn horizon_label(dynamics: &mut Dynamics, controller: &mut ComputedTorque, p
     for s in 0..points {
         out[s * w..(s + 1) * w].copy_from_slice(z);
         if s + 1 < points {
-            controller.command_to(dynamics.model, &mut dynamics.data, &desired[s * 3 * n..(s + 1) * 3 * n], z, u);
-            dynamics.rk4_step(z, u);
+            let row = &desired[s * 3 * n..(s + 1) * 3 * n];
+            match control.as_deref_mut() {
+                Some(c) => controller.command_to(c.model, &mut c.data, row, z, u),
+                None => controller.command_to(dynamics.model, &mut dynamics.data, row, z, u),
+            }
+            for _ in 0..substeps {
+                dynamics.rk4_step(z, u);
+            }
         }
     }
 }
@@ -213,7 +233,7 @@ pub fn label_pair(model: &Model, config: &SimConfig, measurement: &[f64], histor
     let points = desired.len() / (3 * n);
     let mut horizon = vec![0.0; points * w];
     let (mut z, mut u) = (vec![0.0; w], vec![0.0; n]);
-    horizon_label(&mut dynamics, &mut controller, &p0, desired, &mut z, &mut u, &mut horizon);
+    horizon_label(&mut dynamics, None, 1, &mut controller, &p0, desired, &mut z, &mut u, &mut horizon);
     Ok((p0, horizon))
 }
 
@@ -221,6 +241,7 @@ pub fn label_pair(model: &Model, config: &SimConfig, measurement: &[f64], histor
 /// finished pairs; setting `cancel` stops every worker within one pair.
 pub fn generate<T: Store>(
     model: &Model,
+    plant: Option<&Model>,
     config: &SimConfig,
     options: &RolloutOptions,
     seed: u64,
@@ -229,6 +250,11 @@ pub fn generate<T: Store>(
 ) -> Result<DatasetArrays<T>> {
     config.validate(model)?;
     options.validate(config, model.nv())?;
+    if let Some(p) = plant {
+        if !p.same_joints(model) {
+            return Err(NopError::Config { field: "robot".into(), value: format!("{:?}", p.joint_names), expected: format!("the model's joints {:?}", model.joint_names) });
+        }
+    }
     let (n, w, delay) = (model.nv(), 2 * model.nv(), config.delay_steps());
     let points = options.horizon_steps(config) + 1;
     let total = options.n_pairs;
@@ -256,7 +282,12 @@ pub fn generate<T: Store>(
         let pairs = time_out.len();
         let rcfg = rollout_config(config, options, model, seed, r as u64);
         let reference = Reference::from_config(&rcfg, model);
-        let mut labels = Dynamics::new(model, config.dt);
+        // Labels: the exact predictor on the model from the measurement, or,
+        // with a plant, the plant's true future (its own dynamics from the true
+        // state under the same inputs: what logs of the real robot record).
+        let substeps = if plant.is_some() { config.plant_substeps } else { 1 };
+        let mut labels = Dynamics::new(plant.unwrap_or(model), config.dt / substeps as f64);
+        let mut control = Dynamics::new(model, config.dt);
         let mut controller = ComputedTorque::new(rcfg.kp, rcfg.kd, rcfg.torque_limits(model));
         let mut noise = stream_rng(seed, r as u64, Stream::PairNoise);
         let sigma: Vec<f64> = (0..w).map(|i| if i < n { rcfg.noise_std_q } else { rcfg.noise_std_v }).collect();
@@ -277,14 +308,24 @@ pub fn generate<T: Store>(
             for i in 0..w {
                 meas[i] = x[i] + sigma[i] * normal(&mut noise);
             }
-            NumericalPredictor::exact().predict(&mut labels, &meas, line, t, &mut p0)?;
+            if plant.is_some() {
+                // The plant's own future: its sub-steps from the true state under the held inputs.
+                p0.copy_from_slice(x);
+                for i in 0..line.len() {
+                    for _ in 0..substeps {
+                        labels.rk4_step(&mut p0, line.get(i));
+                    }
+                }
+            } else {
+                NumericalPredictor::exact().predict(&mut labels, &meas, line, t, &mut p0)?;
+            }
             for s in 0..points {
                 let row = &mut desired[s * 3 * n..(s + 1) * 3 * n];
                 let (q, rest) = row.split_at_mut(n);
                 let (v, a) = rest.split_at_mut(n);
                 reference.eval(t + rcfg.delay + s as f64 * config.dt, q, v, a);
             }
-            horizon_label(&mut labels, &mut controller, &p0, &desired, &mut z, &mut u, &mut horizon);
+            horizon_label(&mut labels, plant.is_some().then_some(&mut control), substeps, &mut controller, &p0, &desired, &mut z, &mut u, &mut horizon);
             line.copy_oldest_first(&mut hist);
             let store = |dst: &mut [T], src: &[f64]| dst.iter_mut().zip(src).for_each(|(d, s)| *d = T::from_f64(*s));
             store(&mut meas_out[j * w..(j + 1) * w], &meas);
@@ -300,7 +341,8 @@ pub fn generate<T: Store>(
         };
         // Only as much of the rollout as its pairs need.
         let needed = SimConfig { duration: ((pairs - 1) * options.stride + 1) as f64 * config.dt, ..rcfg.clone() };
-        run_loop(model, &needed, &options.sampling, &reference, &mut NumericalPredictor::exact(), seed, r as u64, false, &mut observe)?;
+        let spec = LoopSpec { plant: plant.unwrap_or(model), model, config: &needed, sampling: &options.sampling, reference: &reference };
+        run_loop(&spec, &mut NumericalPredictor::exact(), seed, r as u64, false, &mut observe)?;
         debug_assert_eq!(j, pairs);
         Ok(())
     })?;

@@ -1,7 +1,7 @@
 //! The coarse-step classical predictors: convergence order as the step
 //! shrinks, and bit-identity with the exact predictor at step = dt.
 
-use nop_core::sim::simulate::run_loop;
+use nop_core::sim::simulate::{run_loop, LoopSpec};
 use nop_core::sim::{simulate, DelayLine, Dynamics, NumericalPredictor, PicardPredictor, Predictor, Reference, Sampling, SimConfig};
 
 /// Plant states and delay lines of the paper's noisy loop (bounded sampling,
@@ -17,7 +17,9 @@ fn operating_points(config: &SimConfig) -> Vec<(Vec<f64>, DelayLine)> {
         }
         Ok(())
     };
-    run_loop(&model, config, &Sampling::Bounded { h_min: 0.02, h_max: 0.1 }, &reference, &mut NumericalPredictor::exact(), 0, 0, false, &mut observe).unwrap();
+    let sampling = Sampling::Bounded { h_min: 0.02, h_max: 0.1 };
+    let spec = LoopSpec { plant: &model, model: &model, config, sampling: &sampling, reference: &reference };
+    run_loop(&spec, &mut NumericalPredictor::exact(), 0, 0, false, &mut observe).unwrap();
     points
 }
 

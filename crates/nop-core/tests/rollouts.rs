@@ -15,7 +15,7 @@ fn small() -> (SimConfig, RolloutOptions) {
 fn run_with_threads(threads: usize, config: &SimConfig, options: &RolloutOptions, seed: u64) -> nop_core::rollouts::DatasetArrays<f64> {
     let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
     let model = robots::xarm6();
-    pool.install(|| generate::<f64>(&model, config, options, seed, &AtomicBool::new(false), &AtomicUsize::new(0))).unwrap()
+    pool.install(|| generate::<f64>(&model, None, config, options, seed, &AtomicBool::new(false), &AtomicUsize::new(0))).unwrap()
 }
 
 #[test]
@@ -76,7 +76,7 @@ fn noise_free_labels_are_the_plant_state_one_delay_later() {
 fn invalid_options_are_config_errors() {
     let model = robots::xarm6();
     let config = SimConfig::default();
-    let bad = |o: RolloutOptions, c: &SimConfig| match generate::<f32>(&model, c, &o, 0, &AtomicBool::new(false), &AtomicUsize::new(0)) {
+    let bad = |o: RolloutOptions, c: &SimConfig| match generate::<f32>(&model, None, c, &o, 0, &AtomicBool::new(false), &AtomicUsize::new(0)) {
         Err(NopError::Config { field, .. }) => field,
         Err(e) => panic!("{e}"),
         Ok(_) => panic!("accepted"),
@@ -92,6 +92,6 @@ fn invalid_options_are_config_errors() {
 fn cancel_stops_with_interrupted() {
     let model = robots::xarm6();
     let (config, options) = small();
-    let r = generate::<f64>(&model, &config, &options, 0, &AtomicBool::new(true), &AtomicUsize::new(0));
+    let r = generate::<f64>(&model, None, &config, &options, 0, &AtomicBool::new(true), &AtomicUsize::new(0));
     assert!(matches!(r, Err(NopError::Interrupted)));
 }

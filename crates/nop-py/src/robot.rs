@@ -146,6 +146,87 @@ impl PyRobot {
         format!("Robot(name={:?}, nv={}, joints={:?})", self.model.name, self.model.nv(), self.model.joint_names)
     }
 
+    /// A copy with a payload on `link` (default the last body, the end
+    /// effector): `mass` kg centred at `com` m in the link's URDF frame, with
+    /// rotational inertia `inertia` (3×3, kg·m², about the centre; default 0).
+    #[pyo3(signature = (mass, com=[0.0, 0.0, 0.0], inertia=None, link=None))]
+    fn with_payload(&self, py: Python<'_>, mass: f64, com: [f64; 3], inertia: Option<[[f64; 3]; 3]>, link: Option<String>) -> PyResult<Self> {
+        let m = self.model.with_payload(mass, com, inertia.unwrap_or([[0.0; 3]; 3]), link.as_deref()).py(py)?;
+        Ok(PyRobot { model: Arc::new(m) })
+    }
+
+    /// A copy with every link's mass and rotational inertia scaled: one factor
+    /// for all, or one per movable joint's body (coordinate order).
+    fn with_scaled_inertias(&self, py: Python<'_>, scale: &Bound<'_, PyAny>) -> PyResult<Self> {
+        let factors: Vec<f64> = match scale.extract::<f64>() {
+            Ok(s) => vec![s; self.model.nv()],
+            Err(_) => scale.extract()?,
+        };
+        Ok(PyRobot { model: Arc::new(self.model.with_scaled_inertias(&factors).py(py)?) })
+    }
+
+    /// A copy whose plant ODE applies joint friction: viscous `damping`
+    /// (N·m·s/rad) and Coulomb `friction` (N·m) per joint, as numbers for all
+    /// joints or lists; None takes the URDF's `<dynamics>` values. The Coulomb
+    /// term is F_c tanh(q̇ / `velocity`), smooth for RK4.
+    #[pyo3(signature = (damping=None, friction=None, velocity=0.1))]
+    fn with_joint_friction(&self, py: Python<'_>, damping: Option<&Bound<'_, PyAny>>, friction: Option<&Bound<'_, PyAny>>, velocity: f64) -> PyResult<Self> {
+        let n = self.model.nv();
+        let values = |v: Option<&Bound<'_, PyAny>>, urdf: &Vec<f64>| -> PyResult<Vec<f64>> {
+            match v {
+                None => Ok(urdf.clone()),
+                Some(v) => match v.extract::<f64>() {
+                    Ok(x) => Ok(vec![x; n]),
+                    Err(_) => v.extract(),
+                },
+            }
+        };
+        let (d, f) = (values(damping, &self.model.damping)?, values(friction, &self.model.friction)?);
+        Ok(PyRobot { model: Arc::new(self.model.with_joint_friction(&d, &f, velocity).py(py)?) })
+    }
+
+    /// Plant RK4 sub-steps per step `dt` that keep its joint friction stable
+    /// (`Config.plant_substeps`); 1 without friction.
+    fn stable_substeps(&self, dt: f64) -> usize {
+        self.model.stable_substeps(dt)
+    }
+
+    /// The changes from the description, one JSON object each (payloads, scaled inertias, friction).
+    #[getter]
+    fn modifications(&self) -> Vec<String> {
+        self.model.modifications.clone()
+    }
+
+    /// Viscous damping per joint (N·m·s/rad), from the URDF or `with_joint_friction`.
+    #[getter]
+    fn damping(&self) -> Vec<f64> {
+        self.model.damping.clone()
+    }
+
+    /// Coulomb friction per joint (N·m), from the URDF or `with_joint_friction`.
+    #[getter]
+    fn friction(&self) -> Vec<f64> {
+        self.model.friction.clone()
+    }
+
+    /// The plant's forward dynamics q̈ = ABA(q, q̇, τ − τ_f(q̇)), with the joint
+    /// friction τ_f of `with_joint_friction` (equal to `aba` without it).
+    fn forward_dynamics<'py>(&self, py: Python<'py>, q: &Bound<'py, PyAny>, v: &Bound<'py, PyAny>, tau: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
+        let (q, v, tau) = (self.rows(py, q, "q")?, self.rows(py, v, "v")?, self.rows(py, tau, "tau")?);
+        let (rows, batched) = same_rows(py, &[("q", &q), ("v", &v), ("tau", &tau)])?;
+        let n = self.model.nv();
+        let out = for_each_row(py, &self.model, "forward_dynamics", rows, n, |m, _, r, out| {
+            let s = r * n..(r + 1) * n;
+            let mut x = q.values[s.clone()].to_vec();
+            x.extend_from_slice(&v.values[s.clone()]);
+            let mut dx = vec![0.0; 2 * n];
+            nop_core::sim::Dynamics::new(m, 1e-3).derivative(&x, &tau.values[s], &mut dx);
+            out.copy_from_slice(&dx[n..]);
+            Ok(())
+        })?;
+        to_numpy(py, out, &self.shape(rows, batched, false))
+    }
+
     /// Inverse dynamics τ = M(q)q̈ + C(q,q̇)q̇ + G(q). Inputs (nv,) or (N, nv).
     fn rnea<'py>(&self, py: Python<'py>, q: &Bound<'py, PyAny>, v: &Bound<'py, PyAny>, a: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
         let (q, v, a) = (self.rows(py, q, "q")?, self.rows(py, v, "v")?, self.rows(py, a, "a")?);

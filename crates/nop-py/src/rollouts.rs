@@ -24,9 +24,11 @@ fn shaped<'py, T: Element>(py: Python<'py>, v: Vec<T>, shape: &[usize]) -> PyRes
     Ok(PyArray1::from_vec(py, v).reshape(shape.to_vec())?.into_any())
 }
 
+#[allow(clippy::too_many_arguments)]
 fn run<'py, T: Store + Element>(
     py: Python<'py>,
     robot: &PyRobot,
+    plant: Option<std::sync::Arc<nop_core::Model>>,
     config: SimConfig,
     options: RolloutOptions,
     seed: u64,
@@ -57,7 +59,7 @@ fn run<'py, T: Store + Element>(
             None => Ok(()),
         }
     };
-    let arrays = crate::interrupt::run(py, &cancel, tick, || pool.install(|| core_rollouts::generate::<T>(&model, &config, &options, seed, &cancel, &done)))?;
+    let arrays = crate::interrupt::run(py, &cancel, tick, || pool.install(|| core_rollouts::generate::<T>(&model, plant.as_deref(), &config, &options, seed, &cancel, &done)))?;
     if let Some(cb) = &progress {
         cb.call1(py, (options.n_pairs, options.n_pairs))?;
     }
@@ -78,7 +80,7 @@ fn run<'py, T: Store + Element>(
 /// Generate training pairs (see `nop.rollouts`). `progress(done, total)` is
 /// called about every 50 ms; Ctrl-C stops the workers within one pair.
 #[pyfunction]
-#[pyo3(signature = (robot, config_json, options_json, seed, threads=None, float32=false, progress=None))]
+#[pyo3(signature = (robot, config_json, options_json, seed, threads=None, float32=false, progress=None, plant=None))]
 pub fn rollouts<'py>(
     py: Python<'py>,
     robot: &PyRobot,
@@ -88,13 +90,16 @@ pub fn rollouts<'py>(
     threads: Option<usize>,
     float32: bool,
     progress: Option<Bound<'py, PyAny>>,
+    plant: Option<PyRef<'py, PyRobot>>,
 ) -> PyResult<Bound<'py, PyDict>> {
+    // `robot` is the model; with `plant`, the loop runs on the plant and the labels are its true futures.
     let config = SimConfig::from_json(config_json).py(py)?;
     let options = RolloutOptions::from_json(options_json).py(py)?;
+    let plant = plant.map(|p| p.model.clone());
     if float32 {
-        run::<f32>(py, robot, config, options, seed, threads, progress)
+        run::<f32>(py, robot, plant, config, options, seed, threads, progress)
     } else {
-        run::<f64>(py, robot, config, options, seed, threads, progress)
+        run::<f64>(py, robot, plant, config, options, seed, threads, progress)
     }
 }
 

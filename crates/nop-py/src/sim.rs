@@ -110,7 +110,7 @@ pub fn make_predictor(py: Python<'_>, name: &str, config: &SimConfig, neural: &N
 
 /// Run one closed loop; returns a dict of arrays (see `nop.simulate`).
 #[pyfunction]
-#[pyo3(signature = (robot, config_json, predictor, sampling, seed, reference=None, onnx=None, threads=1, library=None))]
+#[pyo3(signature = (robot, config_json, predictor, sampling, seed, reference=None, onnx=None, threads=1, library=None, model_robot=None))]
 #[allow(clippy::too_many_arguments)]
 pub fn simulate<'py>(
     py: Python<'py>,
@@ -123,8 +123,11 @@ pub fn simulate<'py>(
     onnx: Option<String>,
     threads: usize,
     library: Option<String>,
+    model_robot: Option<PyRef<'py, PyRobot>>,
 ) -> PyResult<Bound<'py, PyDict>> {
-    let model = robot.model.clone();
+    // `robot` is the plant; the controller and predictors use `model_robot` when given.
+    let plant = robot.model.clone();
+    let model = model_robot.map(|m| m.model.clone()).unwrap_or_else(|| plant.clone());
     let config = SimConfig::from_json(config_json).py(py)?;
     config.validate(&model).py(py)?;
     nop_core::sim::config::check_threads("threads", threads).py(py)?;
@@ -160,7 +163,8 @@ pub fn simulate<'py>(
             }
             Ok(())
         };
-        sim::simulate::run_loop(&model, &config, &sampling, &reference, p.as_mut(), seed, 0, true, &mut observe)
+        let spec = sim::simulate::LoopSpec { plant: &plant, model: &model, config: &config, sampling: &sampling, reference: &reference };
+        sim::simulate::run_loop(&spec, p.as_mut(), seed, 0, true, &mut observe)
     })?;
     result_dict(py, &result, &config)
 }

@@ -48,6 +48,11 @@ pub struct SimConfig {
     /// trade accuracy for time; the held inputs enter each coarse step through
     /// their moments (see `sim::predictor::input_moments`). Default 0 (= dt).
     pub predictor_step: f64,
+    /// RK4 sub-steps of the plant per step dt (inputs held): a plant with
+    /// stiff joint friction (damping b on a light link of inertia I needs
+    /// b·dt/I/substeps below about 2.5) needs several. Does not change the
+    /// controller, the predictors or the step dt. Default 1.
+    pub plant_substeps: usize,
     /// Picard predictor: trapezoid sub-steps M per predictor step. Default 1.
     pub picard_substeps: usize,
     /// Picard predictor: stop when the largest update is below this. Default 1e-6.
@@ -76,6 +81,7 @@ impl Default for SimConfig {
             torque_noise_std: 0.0,
             max_velocity: 100.0,
             predictor_step: 0.0,
+            plant_substeps: 1,
             picard_substeps: 1,
             picard_tolerance: 1e-6,
             picard_max_iterations: 200,
@@ -97,6 +103,8 @@ pub mod limits {
     pub const MAX_DELAY_STEPS: usize = 1_000_000;
     /// Most Picard sub-steps M per predictor step.
     pub const MAX_PICARD_SUBSTEPS: usize = 1_000;
+    /// Most plant sub-steps per step.
+    pub const MAX_PLANT_SUBSTEPS: usize = 1_000;
     /// Most Picard grid nodes (N/k)·M + 1.
     pub const MAX_PICARD_NODES: usize = 10_000_000;
     /// Most Picard iterations per prediction.
@@ -188,6 +196,9 @@ impl SimConfig {
         positive("max_velocity", self.max_velocity)?;
         if whole_steps("predictor_step", self.predictor_step, self.dt)? > self.delay_steps().max(1) {
             return Err(config_error("predictor_step", self.predictor_step, &format!("at most the delay D = {} s (or 0 for dt)", self.delay)));
+        }
+        if self.plant_substeps == 0 || self.plant_substeps > limits::MAX_PLANT_SUBSTEPS {
+            return Err(config_error("plant_substeps", self.plant_substeps, &format!("an integer in 1..={}", limits::MAX_PLANT_SUBSTEPS)));
         }
         if self.picard_substeps == 0 || self.picard_substeps > limits::MAX_PICARD_SUBSTEPS {
             return Err(config_error("picard_substeps", self.picard_substeps, &format!("an integer in 1..={}", limits::MAX_PICARD_SUBSTEPS)));

@@ -23,21 +23,33 @@ pub struct Dynamics<'m> {
     k3: Vec<f64>,
     k4: Vec<f64>,
     tmp: Vec<f64>,
+    /// The input less the joint friction torque (plants with friction only).
+    tau_net: Vec<f64>,
 }
 
 impl<'m> Dynamics<'m> {
     /// A workspace for `model` with step `dt`.
     pub fn new(model: &'m Model, dt: f64) -> Self {
         let n = 2 * model.nv();
-        Dynamics { model, data: Data::new(model), dt, dynamics_calls: 0, k1: vec![0.0; n], k2: vec![0.0; n], k3: vec![0.0; n], k4: vec![0.0; n], tmp: vec![0.0; n] }
+        Dynamics { model, data: Data::new(model), dt, dynamics_calls: 0, k1: vec![0.0; n], k2: vec![0.0; n], k3: vec![0.0; n], k4: vec![0.0; n], tmp: vec![0.0; n], tau_net: vec![0.0; model.nv()] }
     }
 
-    /// Plant right-hand side `f(X, τ) = [q̇, ABA(q, q̇, τ)]` for `X = [q, q̇]`.
+    /// Plant right-hand side `f(X, τ) = [q̇, ABA(q, q̇, τ − τ_f(q̇))]` for
+    /// `X = [q, q̇]`; τ_f is the joint friction of a plant that applies it
+    /// (`Model::with_joint_friction`), zero otherwise.
     #[inline(always)]
-    fn rhs(model: &Model, data: &mut Data, x: &[f64], tau: &[f64], dx: &mut [f64]) {
+    fn rhs(model: &Model, data: &mut Data, tau_net: &mut [f64], x: &[f64], tau: &[f64], dx: &mut [f64]) {
         let n = model.nv();
         let (q, v) = x.split_at(n);
-        aba_unchecked(model, data, q, v, tau);
+        if model.apply_joint_friction {
+            model.joint_friction(v, tau_net);
+            for j in 0..n {
+                tau_net[j] = tau[j] - tau_net[j];
+            }
+            aba_unchecked(model, data, q, v, tau_net);
+        } else {
+            aba_unchecked(model, data, q, v, tau);
+        }
         dx[..n].copy_from_slice(v);
         dx[n..].copy_from_slice(&data.ddq);
     }
@@ -47,19 +59,19 @@ impl<'m> Dynamics<'m> {
     pub fn rk4_step(&mut self, x: &mut [f64], tau: &[f64]) {
         self.dynamics_calls += 4;
         let (m, d, h) = (self.model, &mut self.data, self.dt);
-        Self::rhs(m, d, x, tau, &mut self.k1);
+        Self::rhs(m, d, &mut self.tau_net, x, tau, &mut self.k1);
         for i in 0..x.len() {
             self.tmp[i] = x[i] + 0.5 * h * self.k1[i];
         }
-        Self::rhs(m, d, &self.tmp, tau, &mut self.k2);
+        Self::rhs(m, d, &mut self.tau_net, &self.tmp, tau, &mut self.k2);
         for i in 0..x.len() {
             self.tmp[i] = x[i] + 0.5 * h * self.k2[i];
         }
-        Self::rhs(m, d, &self.tmp, tau, &mut self.k3);
+        Self::rhs(m, d, &mut self.tau_net, &self.tmp, tau, &mut self.k3);
         for i in 0..x.len() {
             self.tmp[i] = x[i] + h * self.k3[i];
         }
-        Self::rhs(m, d, &self.tmp, tau, &mut self.k4);
+        Self::rhs(m, d, &mut self.tau_net, &self.tmp, tau, &mut self.k4);
         for i in 0..x.len() {
             x[i] += h / 6.0 * (self.k1[i] + 2.0 * self.k2[i] + 2.0 * self.k3[i] + self.k4[i]);
         }
@@ -72,19 +84,19 @@ impl<'m> Dynamics<'m> {
     pub fn rk4_step_staged(&mut self, x: &mut [f64], h: f64, tau_start: &[f64], tau_mid: &[f64], tau_end: &[f64]) {
         self.dynamics_calls += 4;
         let (m, d) = (self.model, &mut self.data);
-        Self::rhs(m, d, x, tau_start, &mut self.k1);
+        Self::rhs(m, d, &mut self.tau_net, x, tau_start, &mut self.k1);
         for i in 0..x.len() {
             self.tmp[i] = x[i] + 0.5 * h * self.k1[i];
         }
-        Self::rhs(m, d, &self.tmp, tau_mid, &mut self.k2);
+        Self::rhs(m, d, &mut self.tau_net, &self.tmp, tau_mid, &mut self.k2);
         for i in 0..x.len() {
             self.tmp[i] = x[i] + 0.5 * h * self.k2[i];
         }
-        Self::rhs(m, d, &self.tmp, tau_mid, &mut self.k3);
+        Self::rhs(m, d, &mut self.tau_net, &self.tmp, tau_mid, &mut self.k3);
         for i in 0..x.len() {
             self.tmp[i] = x[i] + h * self.k3[i];
         }
-        Self::rhs(m, d, &self.tmp, tau_end, &mut self.k4);
+        Self::rhs(m, d, &mut self.tau_net, &self.tmp, tau_end, &mut self.k4);
         for i in 0..x.len() {
             x[i] += h / 6.0 * (self.k1[i] + 2.0 * self.k2[i] + 2.0 * self.k3[i] + self.k4[i]);
         }
@@ -94,7 +106,7 @@ impl<'m> Dynamics<'m> {
     #[inline]
     pub fn derivative(&mut self, x: &[f64], tau: &[f64], dx: &mut [f64]) {
         self.dynamics_calls += 1;
-        Self::rhs(self.model, &mut self.data, x, tau, dx);
+        Self::rhs(self.model, &mut self.data, &mut self.tau_net, x, tau, dx);
     }
 
     /// `f(X, τ_a)` and `f(X, τ_b)` at one state, sharing the articulated-body
@@ -104,6 +116,13 @@ impl<'m> Dynamics<'m> {
         self.dynamics_calls += 2;
         let n = self.model.nv();
         let (q, v) = x.split_at(n);
+        if self.model.apply_joint_friction {
+            // Two full calls, each subtracting the friction (no shared factorisation).
+            self.dynamics_calls -= 2;
+            self.derivative(x, tau_a, dx_a);
+            self.derivative(x, tau_b, dx_b);
+            return;
+        }
         aba_factor(self.model, &mut self.data, q, v);
         aba_solve(self.model, &mut self.data, tau_a);
         dx_a[..n].copy_from_slice(v);

@@ -134,7 +134,26 @@ pub fn simulate(
     seed: u64,
     index: u64,
 ) -> Result<SimResult> {
-    run_loop(model, config, sampling, reference, predictor, seed, index, true, &mut |_, _, _| Ok(()))
+    let spec = LoopSpec { plant: model, model, config, sampling, reference };
+    run_loop(&spec, predictor, seed, index, true, &mut |_, _, _| Ok(()))
+}
+
+/// What a closed loop runs: the `plant` integrated as the real robot, the
+/// `model` the controller and the classical predictors use (the same robot
+/// unless studying mismatch; both need the same joints), the parameters, the
+/// measurement schedule and the reference.
+#[derive(Clone, Copy)]
+pub struct LoopSpec<'a> {
+    /// The robot that moves.
+    pub plant: &'a Model,
+    /// The robot the controller and predictors believe in.
+    pub model: &'a Model,
+    /// Parameters.
+    pub config: &'a SimConfig,
+    /// When measurements arrive.
+    pub sampling: &'a Sampling,
+    /// The desired trajectory.
+    pub reference: &'a Reference,
 }
 
 /// What an observer of [`run_loop`] sees at step k, before the input of step
@@ -142,21 +161,19 @@ pub fn simulate(
 /// (the N inputs the plant will receive at steps k .. k+N−1, oldest first).
 pub type Observer<'a> = dyn FnMut(usize, &[f64], &DelayLine) -> Result<()> + 'a;
 
-/// [`simulate`] with an observer called at every step, recording the arrays
-/// only when `record` is set (dataset generation needs only the observer).
-#[allow(clippy::too_many_arguments)]
-pub fn run_loop(
-    model: &Model,
-    config: &SimConfig,
-    sampling: &Sampling,
-    reference: &Reference,
-    predictor: &mut dyn Predictor,
-    seed: u64,
-    index: u64,
-    record: bool,
-    observer: &mut Observer<'_>,
-) -> Result<SimResult> {
+/// [`simulate`] of a [`LoopSpec`] with an observer called at every step,
+/// recording the arrays only when `record` is set (dataset generation needs
+/// only the observer).
+pub fn run_loop(spec: &LoopSpec<'_>, predictor: &mut dyn Predictor, seed: u64, index: u64, record: bool, observer: &mut Observer<'_>) -> Result<SimResult> {
+    let LoopSpec { plant, model, config, sampling, reference } = *spec;
     config.validate(model)?;
+    if !plant.same_joints(model) {
+        return Err(NopError::Config {
+            field: "model_robot".into(),
+            value: format!("{:?}", model.joint_names),
+            expected: format!("the plant's joints {:?}: a plant and its model share coordinates", plant.joint_names),
+        });
+    }
     if reference.nv() != model.nv() {
         return Err(NopError::Shape { what: "reference joints".into(), expected: model.nv(), got: reference.nv() });
     }
@@ -167,10 +184,13 @@ pub fn run_loop(
     let schedule = sampling.draw(dt, steps, &mut stream_rng(seed, index, Stream::Sampling))?;
     let mut noise = stream_rng(seed, index, Stream::MeasurementNoise);
     let mut torque_noise = stream_rng(seed, index, Stream::TorqueNoise);
+    // The model's workspace (controller and predictor) and the plant's.
     let mut dynamics = Dynamics::new(model, dt);
+    let substeps = config.plant_substeps;
+    let mut plant_dynamics = Dynamics::new(plant, if substeps == 1 { dt } else { dt / substeps as f64 });
     let mut controller = ComputedTorque::new(config.kp, config.kd, config.torque_limits(model));
 
-    let mut x = initial_state(config, model, seed, index);
+    let mut x = initial_state(config, plant, seed, index);
     let mut hold = gravity(model, &mut dynamics.data, &x[..n])?.to_vec();
     for (j, tau) in hold.iter_mut().enumerate() {
         *tau = tau.clamp(-controller.limits[j], controller.limits[j]);
@@ -235,8 +255,10 @@ pub fn run_loop(
             out.u_cmd.extend_from_slice(&u);
             out.u_applied.extend_from_slice(&applied);
         }
-        dynamics.rk4_step(&mut x, &applied);
-        check_state(model, &x, config.max_velocity, "the plant's", k + 1, dt)?;
+        for _ in 0..substeps {
+            plant_dynamics.rk4_step(&mut x, &applied);
+        }
+        check_state(plant, &x, config.max_velocity, "the plant's", k + 1, dt)?;
         since += 1;
         // The flow is only needed when no sample replaces it at the next step.
         if k + 1 < steps && schedule.sample_steps.get(next_sample) != Some(&(k + 1)) {
