@@ -82,6 +82,13 @@ def main(argv: list[str] | None = None) -> int:
     pareto.add_argument("--data-noise-std", type=float, default=0.01, help="measurement noise σ of the evaluation rollouts (default 0.01, the paper's data)")
     pareto.set_defaults(func=lambda a: __import__("nop.pareto", fromlist=["main"]).main(
         a.out, a.delay, a.quick, a.model, a.pairs, a.duration, a.noise_std, a.data_noise_std))
+    mm = sub.add_parser("mismatch", help="predictors on a plant that differs from their model (payload, damping, masses), with operators trained on plant data")
+    mm.add_argument("--out", default="out/mismatch", help="output folder (default out/mismatch)")
+    mm.add_argument("--quick", action="store_true", help="one setting, tiny training (for CI)")
+    mm.add_argument("--minutes", type=float, default=None, help="training minutes per plant operator (default 3, quick 0.25)")
+    mm.add_argument("--pairs", type=int, default=None, help="training pairs per plant (default 20000, quick 2000)")
+    mm.add_argument("--duration", type=float, default=None, help="closed-loop seconds (default 20, quick 4)")
+    mm.set_defaults(func=lambda a: __import__("nop.mismatch", fromlist=["main"]).main(a.out, a.quick, a.minutes, a.pairs, a.duration))
     args = parser.parse_args(argv)
     import nop
 

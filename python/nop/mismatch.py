@@ -1,0 +1,212 @@
+"""`nop mismatch`: predictors on a plant that is not their model.
+
+A real arm never matches its URDF. For each mismatch (a payload on the end
+effector, viscous damping on every joint, all link masses scaled) the plant
+integrates its own dynamics while the controller believes the nominal model,
+and three predictors compete in the paper's closed loop (20 s, D = 0.2 s,
+σ = 0.005, gaps in [0.02, 0.1] s, seed 0):
+
+- ``numerical``: the exact predictor on the nominal model (1 ms RK4 steps);
+- ``numerical, 20 ms``: the coarse classical baseline on the nominal model;
+- ``P̂, plant data``: a Case 2 operator trained for this plant, on rollouts of
+  the plant under the nominal controller whose labels are the plant's true
+  future states (`nop.rollouts(robot=plant, model_robot=nominal)`), with a
+  small time budget (retrained per setting; the recipe is in the JSON);
+- ``P̂, shipped``: the bundled operator, trained on the nominal robot.
+
+For each: the RMS tracking error after 1 s and the paper's prediction error
+(RMS of ‖Ẑ_q(t) − q(t + D)‖, over the first second and after it). Writes
+``mismatch.{md,json,png,pdf}`` and answers, per kind of mismatch, from which
+size on the plant-trained operator tracks better than the nominal numerical
+predictor.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+from nop import _core
+from nop.config import Config, atomic_write_text
+from nop.errors import DivergenceError, NopError, NopIOError
+
+PAYLOAD_COM = [0.0, 0.0, 0.05]  # m in the end-effector link frame
+FULL = {"payload": [1.0, 2.0, 3.0], "damping": [0.5, 1.0, 2.0], "mass_scale": [0.8, 1.2]}
+QUICK = {"payload": [3.0]}
+UNITS = {"payload": "kg", "damping": "N·m·s/rad", "mass_scale": "×"}
+
+
+def make_plant(nominal: Any, kind: str, size: float) -> Any:
+    """The nominal robot with one mismatch of `kind` and `size`."""
+    if kind == "payload":
+        return nominal.with_payload(size, com=PAYLOAD_COM)
+    if kind == "damping":
+        return nominal.with_joint_friction(damping=size, friction=0.0)
+    if kind == "mass_scale":
+        return nominal.with_scaled_inertias(size)
+    raise ValueError(kind)
+
+
+def _train(data: Path, out: Path, name: str, minutes: float) -> Path:
+    script = Path(__file__).resolve().parents[2] / "training" / "train_fno.py"
+    if not script.exists():
+        raise NopIOError(f"nop mismatch trains its operators with {script}, which this installation lacks (use a source checkout)")
+    cmd = [sys.executable, str(script), "--case", "2", "--data", str(data), "--out", str(out), "--name", name, "--recipe", "paper",
+           "--grid", "50", "--width", "32", "--modes", "8", "--lr", "1e-3", "--epochs", "100000", "--patience", "100000",
+           "--max-minutes", str(minutes), "--test-n", "0", "--overwrite", "--quiet"]
+    r = subprocess.run(cmd, capture_output=True, text=True)
+    if r.returncode != 0:
+        raise NopError(f"training the plant operator {name} failed: {r.stderr.strip()[-2000:]}")
+    return out / f"{name}.onnx"
+
+
+def _loop(robot, nominal, config: Config, predictor: str, model: Path | None) -> dict[str, Any]:
+    from nop.simulation import Sampling, simulate
+
+    try:
+        r = simulate(robot=robot, model_robot=nominal, config=config, predictor=predictor, sampling=Sampling.bounded(0.02, 0.1), seed=0,
+                     model=str(model) if model else None)
+    except DivergenceError as e:
+        return {"diverged": str(e), "rms_tracking_error": float("nan"), "prediction_error_first_1s": float("nan"), "prediction_error": float("nan")}
+    skip = min(1.0, config.duration / 2)
+    m, first = r.metrics(skip=skip), r.metrics(until=skip)
+    return {"diverged": None, "rms_tracking_error": m["rms_tracking_error"], "prediction_error_first_1s": first["rms_position_prediction_error"],
+            "prediction_error": m["rms_position_prediction_error"], "predictor_median_ms": m["predictor_median_ms"]}
+
+
+def measure(quick: bool = False, minutes: float | None = None, pairs: int | None = None, duration: float | None = None,
+            out: Path = Path("out/mismatch"), progress: bool = True) -> dict[str, Any]:
+    from nop.dataset import default_data_config, rollouts
+    from nop.export import bundled_model
+    from nop.machine import provenance
+    from nop.simulation import describe_robot
+
+    sweep = QUICK if quick else FULL
+    minutes = minutes if minutes is not None else (0.25 if quick else 3.0)
+    pairs = pairs if pairs is not None else (2000 if quick else 20000)
+    duration = duration if duration is not None else (4.0 if quick else 20.0)
+    nominal = _core.Robot.xarm6()
+    started = time.perf_counter()
+    models_dir = out / "models"
+    rows = []
+    settings = [("none", 0.0)] + [(kind, size) for kind, sizes in sweep.items() for size in sizes]
+    for kind, size in settings:
+        t0 = time.perf_counter()
+        plant = nominal if kind == "none" else make_plant(nominal, kind, size)
+        substeps = plant.stable_substeps(0.001)
+        loop_cfg = Config(duration=duration, plant_substeps=substeps)
+        row: dict[str, Any] = {"kind": kind, "size": size, "unit": UNITS.get(kind, ""), "plant": describe_robot(plant), "plant_substeps": substeps}
+        row["numerical"] = _loop(plant, nominal, loop_cfg, "numerical", None)
+        row["numerical_20ms"] = _loop(plant, nominal, loop_cfg.replace(predictor_step=0.02), "numerical", None)
+        row["shipped_case2"] = _loop(plant, nominal, loop_cfg, "case2", bundled_model(2))
+        # An operator for this plant, from its own data.
+        data_cfg = default_data_config().replace(plant_substeps=substeps)
+        ds = rollouts(n=pairs, seed=0, config=data_cfg, robot=plant, model_robot=nominal, progress=False)
+        with tempfile.TemporaryDirectory() as tmp:
+            data_path = ds.save(Path(tmp) / "plant.npz")
+            name = f"plant_{kind}_{size:g}".replace(".", "p")
+            onnx = _train(data_path, models_dir, name, minutes)
+        card = json.loads(onnx.with_suffix(".json").read_text())
+        row["plant_case2"] = _loop(plant, nominal, loop_cfg, "case2", onnx)
+        row["plant_case2"]["model"] = {"path": str(onnx), "validation": card["metrics"]["validation"], "train_seconds": card["training"]["train_seconds"],
+                                       "epochs": card["training"]["epochs_run"]}
+        row["wall_s"] = time.perf_counter() - t0
+        rows.append(row)
+        if progress:
+            print(f"  {kind:<10} {size:>4g} {UNITS.get(kind, ''):<9}  tracking: numerical {row['numerical']['rms_tracking_error']:.4f}, "
+                  f"20 ms {row['numerical_20ms']['rms_tracking_error']:.4f}, P̂ plant {row['plant_case2']['rms_tracking_error']:.4f}, "
+                  f"P̂ shipped {row['shipped_case2']['rms_tracking_error']:.4f}  [{row['wall_s']:.0f} s]", flush=True)
+    return {
+        "rows": rows,
+        "answer": answer(rows),
+        "quick": quick,
+        "recipe": {"pairs": pairs, "minutes_per_operator": minutes, "operator": "FNO P̂, grid 50, width 32, 8 modes, lr 1e-3, retrained per setting",
+                   "data": "nop.rollouts(robot=plant, model_robot=xarm6), seed 0, σ = 0.01, labels the plant's true futures"},
+        "closed_loop": {"duration": duration, "noise_std": 0.005, "sampling": "gaps in [0.02, 0.1] s", "seed": 0, "delay": 0.2},
+        "payload_com": PAYLOAD_COM,
+        "provenance": provenance(),
+        "wall_s": time.perf_counter() - started,
+    }
+
+
+def answer(rows: list[dict[str, Any]]) -> list[str]:
+    """Per kind: the smallest size at which the plant-trained P̂ tracks better than the nominal numerical predictor."""
+    lines = []
+    for kind in dict.fromkeys(r["kind"] for r in rows if r["kind"] != "none"):
+        sel = sorted((r for r in rows if r["kind"] == kind), key=lambda r: abs(r["size"] - (1.0 if kind == "mass_scale" else 0.0)))
+        wins = [r for r in sel if r["plant_case2"]["rms_tracking_error"] < r["numerical"]["rms_tracking_error"]]
+        sizes = ", ".join(f"{r['size']:g}: {r['plant_case2']['rms_tracking_error'] / r['numerical']['rms_tracking_error']:.3f}×" for r in sel)
+        if wins:
+            lines.append(f"{kind}: the plant-trained P̂ tracks better than the nominal numerical predictor from {wins[0]['size']:g} {UNITS[kind]} "
+                         f"(its tracking error relative to the numerical one at each size: {sizes}).")
+        else:
+            lines.append(f"{kind}: the plant-trained P̂ never tracks better than the nominal numerical predictor here ({sizes}).")
+    return lines
+
+
+def format_table(result: dict[str, Any]) -> str:
+    def f(x):
+        return "—" if x is None or (isinstance(x, float) and not math.isfinite(x)) else f"{x:.4f}"
+
+    lines = [
+        "| mismatch | size | plant sub-steps | tracking: numerical | numerical 20 ms | P̂ plant data | P̂ shipped | "
+        "prediction error after 1 s: numerical | numerical 20 ms | P̂ plant data | P̂ shipped | P̂ plant validation z-MSE |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for r in result["rows"]:
+        keys = ("numerical", "numerical_20ms", "plant_case2", "shipped_case2")
+        lines.append(
+            f"| {r['kind']} | {r['size']:g} {r['unit']} | {r['plant_substeps']} | "
+            + " | ".join(f(r[k]["rms_tracking_error"]) for k in keys) + " | "
+            + " | ".join(f(r[k]["prediction_error"]) for k in keys)
+            + f" | {r['plant_case2']['model']['validation']['zscored_mse']:.2e} |"
+        )
+    lines += ["", *[f"- {a}" for a in result["answer"]]]
+    return "\n".join(lines)
+
+
+def plot(result: dict[str, Any]):
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    kinds = [k for k in dict.fromkeys(r["kind"] for r in result["rows"]) if k != "none"]
+    fig, axes = plt.subplots(1, len(kinds), figsize=(4.2 * len(kinds), 3.8), constrained_layout=True, squeeze=False)
+    base = next(r for r in result["rows"] if r["kind"] == "none")
+    styles = {"numerical": ("tab:green", "o", "numerical (nominal)"), "numerical_20ms": ("tab:olive", "s", "numerical 20 ms (nominal)"),
+              "plant_case2": ("tab:blue", "*", "P̂ trained on plant data"), "shipped_case2": ("tab:gray", "^", "P̂ shipped (nominal data)")}
+    for ax, kind in zip(axes[0], kinds):
+        sel = sorted([r for r in result["rows"] if r["kind"] == kind], key=lambda r: r["size"])
+        origin = 1.0 if kind == "mass_scale" else 0.0
+        pts = [{"size": origin, **{k: base[k] for k in styles}}] + sel
+        pts.sort(key=lambda r: r["size"])
+        for key, (color, marker, label) in styles.items():
+            ax.plot([p["size"] for p in pts], [p[key]["rms_tracking_error"] for p in pts], color=color, marker=marker, label=label)
+        ax.set(title=f"{kind.replace('_', ' ')}", xlabel=f"size [{UNITS[kind]}]", ylabel="RMS tracking error after 1 s")
+        ax.grid(alpha=0.3)
+    axes[0][0].legend(fontsize=7)
+    return fig
+
+
+def main(out: str, quick: bool, minutes: float | None, pairs: int | None, duration: float | None) -> int:
+    import nop.plots
+
+    path = Path(out)
+    print(f"nop mismatch: predictors on a plant that is not their model{' (quick)' if quick else ''}")
+    result = measure(quick=quick, minutes=minutes, pairs=pairs, duration=duration, out=path)
+    path.mkdir(parents=True, exist_ok=True)
+    table = format_table(result)
+    atomic_write_text(path / "mismatch.json", json.dumps(result, indent=2))
+    atomic_write_text(path / "mismatch.md", table + "\n")
+    nop.plots.save(plot(result), path / "mismatch")
+    print()
+    print(table)
+    print(f"\n(wrote {path}/mismatch.md, .json, .png, .pdf in {result['wall_s']:.0f} s)")
+    return 0
