@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 
 def _nop(*args: str) -> subprocess.CompletedProcess:
@@ -89,3 +90,22 @@ def test_pareto_front_and_verdict():
     lines = verdict(rows)
     assert lines[0].startswith("nn: dominated. b is 2× faster") and "100× lower z-scored MSE" in lines[0]
     assert lines[1].startswith("nn2: on the front")
+
+
+def test_mismatch_quick(tmp_path):
+    r = _nop("mismatch", "--quick", "--out", str(tmp_path), "--minutes", "0.1")
+    assert r.returncode == 0, r.stderr
+    for ext in ("md", "json", "png", "pdf"):
+        assert (tmp_path / f"mismatch.{ext}").stat().st_size > 0, ext
+    result = json.loads((tmp_path / "mismatch.json").read_text())
+    rows = {(row["kind"], row["size"]): row for row in result["rows"]}
+    assert set(rows) == {("none", 0.0), ("payload", 3.0)}
+    for row in rows.values():
+        for key in ("numerical", "numerical_20ms", "plant_case2", "shipped_case2"):
+            assert "rms_tracking_error" in row[key] and "prediction_error_first_1s" in row[key], key
+        assert (tmp_path / "models" / Path(row["plant_case2"]["model"]["path"]).name).exists()
+    # The mismatch is recorded, and it hurts the nominal predictor.
+    payload = rows[("payload", 3.0)]
+    assert payload["plant"]["modifications"][0]["payload"]["mass"] == 3.0
+    assert payload["numerical"]["prediction_error"] > 5 * rows[("none", 0.0)]["numerical"]["prediction_error"]
+    assert len(result["answer"]) == 1 and result["answer"][0].startswith("payload:")

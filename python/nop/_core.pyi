@@ -1,5 +1,6 @@
 """Type stubs of the compiled extension `nop._core`."""
 
+from collections.abc import Sequence
 from os import PathLike
 
 import numpy as np
@@ -59,6 +60,25 @@ class Robot:
         """C(q, q̇)q̇ + G(q); (nv,) or (N, nv)."""
     def gravity(self, q: ArrayLike) -> F64:
         """Generalised gravity G(q); (nv,) or (N, nv)."""
+    def forward_dynamics(self, q: ArrayLike, v: ArrayLike, tau: ArrayLike) -> F64:
+        """The plant's q̈ = ABA(q, q̇, τ − τ_f(q̇)) with the joint friction of ``with_joint_friction``; ``aba`` without it."""
+    def with_payload(self, mass: float, com: Sequence[float] = ..., inertia: Sequence[Sequence[float]] | None = None, link: str | None = None) -> Robot:
+        """A copy with a payload (kg, centre m and inertia kg·m² in the link's URDF frame) on ``link`` (default the last body)."""
+    def with_scaled_inertias(self, scale: float | Sequence[float]) -> Robot:
+        """A copy with link masses and rotational inertias scaled (one factor, or one per body)."""
+    def with_joint_friction(self, damping: float | Sequence[float] | None = None, friction: float | Sequence[float] | None = None, velocity: float = 0.1) -> Robot:
+        """A copy whose plant ODE applies b q̇ + F_c tanh(q̇ / velocity); None takes the URDF's ``<dynamics>``."""
+    def stable_substeps(self, dt: float) -> int:
+        """Plant RK4 sub-steps per step that keep its joint friction stable (``Config.plant_substeps``)."""
+    @property
+    def modifications(self) -> list[str]:
+        """Changes from the description, one JSON object each."""
+    @property
+    def damping(self) -> list[float]:
+        """Viscous damping per joint, N·m·s/rad."""
+    @property
+    def friction(self) -> list[float]:
+        """Coulomb friction per joint, N·m."""
 
 class Sampling:
     """When measurements arrive; the first one is always at t = 0."""
@@ -94,6 +114,7 @@ def simulate(
     onnx: str | None = None,
     threads: int = 1,
     library: str | None = None,
+    model_robot: Robot | None = None,
 ) -> dict[str, object]:
     """One closed loop; use ``nop.simulate`` instead. ``onnx`` (the model file),
     ``threads`` and ``library`` (libonnxruntime.so) serve "case1"/"case2"."""
@@ -170,8 +191,12 @@ def rollouts(
     threads: int | None = None,
     float32: bool = False,
     progress: object | None = None,
+    plant: Robot | None = None,
 ) -> dict[str, object]:
     """Generate training pairs; use ``nop.rollouts`` instead."""
+
+def _panic_in_worker() -> None:
+    """Test probe: a panic in a worker thread, raised as ``NopError``."""
 
 def label_pair(robot: Robot, config_json: str, measurement: ArrayLike, input_history: ArrayLike, reference: ArrayLike) -> tuple[F64, F64]:
     """Recompute (prediction (2nv,), horizon (H+1, 2nv)) for one pair."""
