@@ -108,4 +108,5 @@ def test_mismatch_quick(tmp_path):
     payload = rows[("payload", 3.0)]
     assert payload["plant"]["modifications"][0]["payload"]["mass"] == 3.0
     assert payload["numerical"]["prediction_error"] > 5 * rows[("none", 0.0)]["numerical"]["prediction_error"]
-    assert len(result["answer"]) == 1 and result["answer"][0].startswith("payload:")
+    assert len(result["answer"]) == 2 and all(a.startswith("payload:") for a in result["answer"])
+    assert payload["plant_case2"]["zscored_mse_vs_true_future"] > 0 and payload["numerical"]["zscored_mse_vs_true_future"] > 0

@@ -15,7 +15,10 @@ and three predictors compete in the paper's closed loop (20 s, D = 0.2 s,
 - ``P̂, shipped``: the bundled operator, trained on the nominal robot.
 
 For each: the RMS tracking error after 1 s and the paper's prediction error
-(RMS of ‖Ẑ_q(t) − q(t + D)‖, over the first second and after it). Writes
+(RMS of ‖Ẑ_q(t) − q(t + D)‖, over the first second and after it), and, on
+2 000 fresh pairs of the plant's data (seed 1000), the z-scored MSE of each
+predictor's P(0) against the plant's true future state (σ per channel of
+those labels): the accuracy a predictor has on this plant, loop aside. Writes
 ``mismatch.{md,json,png,pdf}`` and answers, per kind of mismatch, from which
 size on the plant-trained operator tracks better than the nominal numerical
 predictor.
@@ -37,7 +40,7 @@ from nop.config import Config, atomic_write_text
 from nop.errors import DivergenceError, NopError, NopIOError
 
 PAYLOAD_COM = [0.0, 0.0, 0.05]  # m in the end-effector link frame
-FULL = {"payload": [1.0, 2.0, 3.0], "damping": [0.5, 1.0, 2.0], "mass_scale": [0.8, 1.2]}
+FULL = {"payload": [1.0, 3.0], "damping": [0.5, 2.0], "mass_scale": [0.8, 1.2]}
 QUICK = {"payload": [3.0]}
 UNITS = {"payload": "kg", "damping": "N·m·s/rad", "mass_scale": "×"}
 
@@ -80,6 +83,22 @@ def _loop(robot, nominal, config: Config, predictor: str, model: Path | None) ->
             "prediction_error": m["rms_position_prediction_error"], "predictor_median_ms": m["predictor_median_ms"]}
 
 
+def _accuracy(nominal, config: Config, predictor: str, onnx: Path | None, data) -> float:
+    """z-scored MSE of P(0) from the predictor on the nominal model against the plant's true futures."""
+    import numpy as np
+
+    from nop.runtime import library_path
+
+    history = np.ascontiguousarray(data.input_history, dtype=np.float64).reshape(-1, nominal.nv)
+    try:
+        out = _core.predict_pairs(nominal, config.to_json(), predictor, np.ascontiguousarray(data.measurement, dtype=np.float64), history,
+                                  onnx=str(onnx) if onnx else None, threads=1, library=library_path())
+    except NopError:
+        return float("nan")
+    label = np.asarray(data.prediction, dtype=np.float64)
+    return float(np.mean(((out["prediction"] - label) / label.std(axis=0)) ** 2))
+
+
 def measure(quick: bool = False, minutes: float | None = None, pairs: int | None = None, duration: float | None = None,
             out: Path = Path("out/mismatch"), progress: bool = True) -> dict[str, Any]:
     from nop.dataset import default_data_config, rollouts
@@ -114,6 +133,10 @@ def measure(quick: bool = False, minutes: float | None = None, pairs: int | None
             onnx = _train(data_path, models_dir, name, minutes)
         card = json.loads(onnx.with_suffix(".json").read_text())
         row["plant_case2"] = _loop(plant, nominal, loop_cfg, "case2", onnx)
+        fresh = rollouts(n=min(pairs, 2000), seed=1000, config=data_cfg, robot=plant, model_robot=nominal, progress=False)
+        for key, predictor, onnx_path, step in (("numerical", "numerical", None, 0.0), ("numerical_20ms", "numerical", None, 0.02),
+                                                ("plant_case2", "case2", onnx, 0.0), ("shipped_case2", "case2", bundled_model(2), 0.0)):
+            row[key]["zscored_mse_vs_true_future"] = _accuracy(nominal, data_cfg.replace(predictor_step=step), predictor, onnx_path, fresh)
         row["plant_case2"]["model"] = {"path": str(onnx), "validation": card["metrics"]["validation"], "train_seconds": card["training"]["train_seconds"],
                                        "epochs": card["training"]["epochs_run"]}
         row["wall_s"] = time.perf_counter() - t0
@@ -136,8 +159,16 @@ def measure(quick: bool = False, minutes: float | None = None, pairs: int | None
 
 
 def answer(rows: list[dict[str, Any]]) -> list[str]:
-    """Per kind: the smallest size at which the plant-trained P̂ tracks better than the nominal numerical predictor."""
+    """Per kind: the smallest size at which the plant-trained P̂ tracks better than the nominal numerical
+    predictor, and the same for the accuracy against the plant's true futures."""
     lines = []
+    for kind in dict.fromkeys(r["kind"] for r in rows if r["kind"] != "none"):
+        sel = sorted((r for r in rows if r["kind"] == kind), key=lambda r: abs(r["size"] - (1.0 if kind == "mass_scale" else 0.0)))
+        wins = [r for r in sel if r["plant_case2"]["zscored_mse_vs_true_future"] < r["numerical"]["zscored_mse_vs_true_future"]]
+        sizes = ", ".join(f"{r['size']:g}: {r['plant_case2']['zscored_mse_vs_true_future']:.3g} vs {r['numerical']['zscored_mse_vs_true_future']:.3g}" for r in sel)
+        first = f"from {wins[0]['size']:g} {UNITS[kind]}" if wins else "at no size measured"
+        lines.append(f"{kind}: the plant-trained P̂ predicts the plant's true future better than the nominal numerical predictor {first} "
+                     f"(z-scored MSE, P̂ vs numerical: {sizes}).")
     for kind in dict.fromkeys(r["kind"] for r in rows if r["kind"] != "none"):
         sel = sorted((r for r in rows if r["kind"] == kind), key=lambda r: abs(r["size"] - (1.0 if kind == "mass_scale" else 0.0)))
         wins = [r for r in sel if r["plant_case2"]["rms_tracking_error"] < r["numerical"]["rms_tracking_error"]]
@@ -154,18 +185,22 @@ def format_table(result: dict[str, Any]) -> str:
     def f(x):
         return "—" if x is None or (isinstance(x, float) and not math.isfinite(x)) else f"{x:.4f}"
 
+    def g(x):
+        return "—" if x is None or not math.isfinite(x) else f"{x:.3g}"
+
     lines = [
         "| mismatch | size | plant sub-steps | tracking: numerical | numerical 20 ms | P̂ plant data | P̂ shipped | "
-        "prediction error after 1 s: numerical | numerical 20 ms | P̂ plant data | P̂ shipped | P̂ plant validation z-MSE |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+        "prediction error after 1 s: numerical | numerical 20 ms | P̂ plant data | P̂ shipped | "
+        "z-MSE vs true future: numerical | numerical 20 ms | P̂ plant data | P̂ shipped |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for r in result["rows"]:
         keys = ("numerical", "numerical_20ms", "plant_case2", "shipped_case2")
         lines.append(
             f"| {r['kind']} | {r['size']:g} {r['unit']} | {r['plant_substeps']} | "
             + " | ".join(f(r[k]["rms_tracking_error"]) for k in keys) + " | "
-            + " | ".join(f(r[k]["prediction_error"]) for k in keys)
-            + f" | {r['plant_case2']['model']['validation']['zscored_mse']:.2e} |"
+            + " | ".join(f(r[k]["prediction_error"]) for k in keys) + " | "
+            + " | ".join(g(r[k]["zscored_mse_vs_true_future"]) for k in keys) + " |"
         )
     lines += ["", *[f"- {a}" for a in result["answer"]]]
     return "\n".join(lines)
