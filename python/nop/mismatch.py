@@ -124,21 +124,29 @@ def measure(quick: bool = False, minutes: float | None = None, pairs: int | None
         row["numerical"] = _loop(plant, nominal, loop_cfg, "numerical", None)
         row["numerical_20ms"] = _loop(plant, nominal, loop_cfg.replace(predictor_step=0.02), "numerical", None)
         row["shipped_case2"] = _loop(plant, nominal, loop_cfg, "case2", bundled_model(2))
-        # An operator for this plant, from its own data.
+        # An operator for this plant, from its own data (when its data rollouts survive the mismatch).
         data_cfg = default_data_config().replace(plant_substeps=substeps)
-        ds = rollouts(n=pairs, seed=0, config=data_cfg, robot=plant, model_robot=nominal, progress=False)
-        with tempfile.TemporaryDirectory() as tmp:
-            data_path = ds.save(Path(tmp) / "plant.npz")
-            name = f"plant_{kind}_{size:g}".replace(".", "p")
-            onnx = _train(data_path, models_dir, name, minutes)
-        card = json.loads(onnx.with_suffix(".json").read_text())
-        row["plant_case2"] = _loop(plant, nominal, loop_cfg, "case2", onnx)
-        fresh = rollouts(n=min(pairs, 2000), seed=1000, config=data_cfg, robot=plant, model_robot=nominal, progress=False)
-        for key, predictor, onnx_path, step in (("numerical", "numerical", None, 0.0), ("numerical_20ms", "numerical", None, 0.02),
-                                                ("plant_case2", "case2", onnx, 0.0), ("shipped_case2", "case2", bundled_model(2), 0.0)):
-            row[key]["zscored_mse_vs_true_future"] = _accuracy(nominal, data_cfg.replace(predictor_step=step), predictor, onnx_path, fresh)
-        row["plant_case2"]["model"] = {"path": str(onnx), "validation": card["metrics"]["validation"], "train_seconds": card["training"]["train_seconds"],
-                                       "epochs": card["training"]["epochs_run"]}
+        try:
+            ds = rollouts(n=pairs, seed=0, config=data_cfg, robot=plant, model_robot=nominal, progress=False)
+            fresh = rollouts(n=min(pairs, 2000), seed=1000, config=data_cfg, robot=plant, model_robot=nominal, progress=False)
+        except DivergenceError as e:
+            failed = {"diverged": f"the plant's data rollouts diverge: {e}", "rms_tracking_error": float("nan"), "prediction_error_first_1s": float("nan"),
+                      "prediction_error": float("nan"), "zscored_mse_vs_true_future": float("nan"), "model": None}
+            row["plant_case2"] = failed
+            for key in ("numerical", "numerical_20ms", "shipped_case2"):
+                row[key]["zscored_mse_vs_true_future"] = float("nan")
+        else:
+            with tempfile.TemporaryDirectory() as tmp:
+                data_path = ds.save(Path(tmp) / "plant.npz")
+                name = f"plant_{kind}_{size:g}".replace(".", "p")
+                onnx = _train(data_path, models_dir, name, minutes)
+            card = json.loads(onnx.with_suffix(".json").read_text())
+            row["plant_case2"] = _loop(plant, nominal, loop_cfg, "case2", onnx)
+            for key, predictor, onnx_path, step in (("numerical", "numerical", None, 0.0), ("numerical_20ms", "numerical", None, 0.02),
+                                                    ("plant_case2", "case2", onnx, 0.0), ("shipped_case2", "case2", bundled_model(2), 0.0)):
+                row[key]["zscored_mse_vs_true_future"] = _accuracy(nominal, data_cfg.replace(predictor_step=step), predictor, onnx_path, fresh)
+            row["plant_case2"]["model"] = {"path": str(onnx), "validation": card["metrics"]["validation"], "train_seconds": card["training"]["train_seconds"],
+                                           "epochs": card["training"]["epochs_run"]}
         row["wall_s"] = time.perf_counter() - t0
         rows.append(row)
         if progress:
