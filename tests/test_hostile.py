@@ -28,7 +28,8 @@ A = RNG.uniform(-1, 1, (50, 6))
 
 
 def _in_subprocess(code: str, timeout: float = 60) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-c", textwrap.dedent(code)], capture_output=True, text=True, timeout=timeout)
+    # faulthandler: a crash in the child shows its stack in stderr.
+    return subprocess.run([sys.executable, "-X", "faulthandler", "-c", textwrap.dedent(code)], capture_output=True, text=True, timeout=timeout)
 
 
 # --- array layouts ------------------------------------------------------------
@@ -241,14 +242,15 @@ def test_ctrl_c_stops_simulate_quickly():
 def test_ctrl_c_in_the_first_simulate_of_a_process_is_a_keyboard_interrupt():
     code = """
         import os, signal, threading, time, nop
-        threading.Timer(0.3, lambda: os.kill(os.getpid(), signal.SIGINT)).start()
+        # One second in: past a cold start's library loading, inside the first loop.
+        threading.Timer(1.0, lambda: os.kill(os.getpid(), signal.SIGINT)).start()
         try:
             nop.simulate(duration=300.0, predictor="case2")
         except KeyboardInterrupt:
-            print("KeyboardInterrupt")
+            print("KeyboardInterrupt", flush=True)
     """
     r = _in_subprocess(code)
-    assert "PanicException" not in r.stderr and r.stdout.strip() == "KeyboardInterrupt", r.stdout + r.stderr[-2000:]
+    assert "PanicException" not in r.stderr and r.stdout.strip() == "KeyboardInterrupt", f"rc {r.returncode}: {r.stdout}{r.stderr[-2000:]}"
 
 
 # --- files, datasets, cards -------------------------------------------------------------
