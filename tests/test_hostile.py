@@ -242,8 +242,10 @@ def test_ctrl_c_stops_simulate_quickly():
 def test_ctrl_c_in_the_first_simulate_of_a_process_is_a_keyboard_interrupt():
     code = """
         import os, signal, threading, time, nop
-        # One second in: past a cold start's library loading, inside the first loop.
-        threading.Timer(1.0, lambda: os.kill(os.getpid(), signal.SIGINT)).start()
+        # A shell's background job starts with SIGINT ignored, and Python then
+        # installs no handler: install Python's own, as an interactive session has.
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+        threading.Timer(0.3, lambda: os.kill(os.getpid(), signal.SIGINT)).start()
         try:
             nop.simulate(duration=300.0, predictor="case2")
         except KeyboardInterrupt:
