@@ -7,12 +7,10 @@ from __future__ import annotations
 
 import json
 import os
-import signal
 import subprocess
 import sys
 import textwrap
 import threading
-import time
 from pathlib import Path
 
 import numpy as np
@@ -222,21 +220,9 @@ def test_operator_outputs_are_finite_or_an_error():
 
 
 def test_ctrl_c_stops_simulate_quickly():
-    fired = {}
+    from interrupts import seconds_to_stop_after_ctrl_c
 
-    def interrupt():
-        time.sleep(0.4)
-        fired["at"] = time.perf_counter()
-        os.kill(os.getpid(), signal.SIGINT)
-
-    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
-    try:
-        threading.Thread(target=interrupt, daemon=True).start()
-        with pytest.raises(KeyboardInterrupt):
-            nop.simulate(duration=300.0, predictor="picard")
-    finally:
-        signal.signal(signal.SIGINT, previous)
-    assert time.perf_counter() - fired["at"] < 0.2
+    assert seconds_to_stop_after_ctrl_c(lambda: nop.simulate(duration=300.0, predictor="picard"), after=0.4) < 0.2
 
 
 def test_ctrl_c_in_the_first_simulate_of_a_process_is_a_keyboard_interrupt():

@@ -2,12 +2,8 @@
 
 from __future__ import annotations
 
-import os
-import signal
 import subprocess
 import sys
-import threading
-import time
 
 import numpy as np
 import pytest
@@ -146,22 +142,9 @@ def test_invalid_arguments_are_config_errors():
 
 
 def test_ctrl_c_stops_quickly_with_keyboard_interrupt():
-    fired = {}
+    from interrupts import seconds_to_stop_after_ctrl_c
 
-    def interrupt():
-        time.sleep(0.5)
-        fired["at"] = time.perf_counter()
-        os.kill(os.getpid(), signal.SIGINT)
-
-    # Python's own handler, whatever an earlier test or library installed.
-    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
-    try:
-        threading.Thread(target=interrupt, daemon=True).start()
-        with pytest.raises(KeyboardInterrupt):
-            nop.rollouts(n=20000, progress=False)
-    finally:
-        signal.signal(signal.SIGINT, previous)
-    stopped = time.perf_counter() - fired["at"]
+    stopped = seconds_to_stop_after_ctrl_c(lambda: nop.rollouts(n=20000, progress=False), after=0.5)
     assert stopped < 0.5, f"took {stopped:.3f} s to stop"
 
 

@@ -9,7 +9,7 @@ mod common;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
-use libtest_mimic::{Arguments, Failed, Trial};
+use libtest_mimic::{Arguments, Trial};
 
 use nop_core::model::Model;
 use nop_core::neural::{OnnxOperator, OperatorOptions};
@@ -229,13 +229,6 @@ const TWO_LINK: &str = r#"<robot name="two">
   <joint name="j2" type="revolute"><parent link="a"/><child link="b"/><origin xyz="0 0 0.2"/><axis xyz="0 1 0"/><limit effort="10" velocity="1" lower="-3" upper="3"/></joint>
 </robot>"#;
 
-/// A test body as a trial: its panic (an assertion) becomes the failure message.
-fn catch(test: fn()) -> Result<(), Failed> {
-    std::panic::catch_unwind(test).map_err(|e| {
-        let text = e.downcast_ref::<String>().cloned().or_else(|| e.downcast_ref::<&str>().map(|s| s.to_string()));
-        Failed::from(text.unwrap_or_else(|| "panicked".into()))
-    })
-}
 
 fn main() -> ExitCode {
     let args = Arguments::from_args();
@@ -247,13 +240,13 @@ fn main() -> ExitCode {
         }
     };
     let trials = vec![
-        Trial::test("bundled_models_load_with_the_documented_shapes", || catch(bundled_models_load_with_the_documented_shapes)),
-        Trial::test("evaluation_is_deterministic_and_depends_on_every_input", || catch(evaluation_is_deterministic_and_depends_on_every_input)),
-        Trial::test("case2_predicts_the_future_state_and_tracks_like_the_numerical_predictor", || catch(case2_predicts_the_future_state_and_tracks_like_the_numerical_predictor)),
-        Trial::test("case1_reads_the_trajectory_between_uniform_samples", || catch(case1_reads_the_trajectory_between_uniform_samples)),
-        Trial::test("case1_falls_back_to_the_flow_when_samples_are_lost_and_says_so", || catch(case1_falls_back_to_the_flow_when_samples_are_lost_and_says_so)),
-        Trial::test("a_model_for_another_experiment_is_refused_before_the_first_step", || catch(a_model_for_another_experiment_is_refused_before_the_first_step)),
-        Trial::test("broken_or_mismatched_model_files_give_clear_errors", || catch(broken_or_mismatched_model_files_give_clear_errors)),
+        Trial::test("bundled_models_load_with_the_documented_shapes", || common::catch(bundled_models_load_with_the_documented_shapes)),
+        Trial::test("evaluation_is_deterministic_and_depends_on_every_input", || common::catch(evaluation_is_deterministic_and_depends_on_every_input)),
+        Trial::test("case2_predicts_the_future_state_and_tracks_like_the_numerical_predictor", || common::catch(case2_predicts_the_future_state_and_tracks_like_the_numerical_predictor)),
+        Trial::test("case1_reads_the_trajectory_between_uniform_samples", || common::catch(case1_reads_the_trajectory_between_uniform_samples)),
+        Trial::test("case1_falls_back_to_the_flow_when_samples_are_lost_and_says_so", || common::catch(case1_falls_back_to_the_flow_when_samples_are_lost_and_says_so)),
+        Trial::test("a_model_for_another_experiment_is_refused_before_the_first_step", || common::catch(a_model_for_another_experiment_is_refused_before_the_first_step)),
+        Trial::test("broken_or_mismatched_model_files_give_clear_errors", || common::catch(broken_or_mismatched_model_files_give_clear_errors)),
     ];
     libtest_mimic::run(&args, trials.into_iter().map(|t| t.with_ignored_flag(!available)).collect()).exit_code()
 }

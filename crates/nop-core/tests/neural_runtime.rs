@@ -8,7 +8,7 @@ mod common;
 use std::path::Path;
 use std::process::ExitCode;
 
-use libtest_mimic::{Arguments, Failed, Trial};
+use libtest_mimic::{Arguments, Trial};
 
 use nop_core::neural;
 use nop_core::NopError;
@@ -62,12 +62,6 @@ fn fake_old_runtime() -> std::path::PathBuf {
     lib
 }
 
-fn catch(test: fn()) -> Result<(), Failed> {
-    std::panic::catch_unwind(test).map_err(|e| {
-        let text = e.downcast_ref::<String>().cloned().or_else(|| e.downcast_ref::<&str>().map(|s| s.to_string()));
-        Failed::from(text.unwrap_or_else(|| "panicked".into()))
-    })
-}
 
 fn main() -> ExitCode {
     let mut args = Arguments::from_args();
@@ -80,8 +74,8 @@ fn main() -> ExitCode {
         }
     };
     let trials = vec![
-        Trial::test("a_missing_foreign_or_old_library_is_a_clear_error", || catch(a_missing_foreign_or_old_library_is_a_clear_error)),
-        Trial::test("after_failures_the_real_library_loads", || catch(after_failures_the_real_library_loads)).with_ignored_flag(!available),
+        Trial::test("a_missing_foreign_or_old_library_is_a_clear_error", || common::catch(a_missing_foreign_or_old_library_is_a_clear_error)),
+        Trial::test("after_failures_the_real_library_loads", || common::catch(after_failures_the_real_library_loads)).with_ignored_flag(!available),
     ];
     libtest_mimic::run(&args, trials).exit_code()
 }

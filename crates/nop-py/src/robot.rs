@@ -215,13 +215,15 @@ impl PyRobot {
         let (q, v, tau) = (self.rows(py, q, "q")?, self.rows(py, v, "v")?, self.rows(py, tau, "tau")?);
         let (rows, batched) = same_rows(py, &[("q", &q), ("v", &v), ("tau", &tau)])?;
         let n = self.model.nv();
-        let out = for_each_row(py, &self.model, "forward_dynamics", rows, n, |m, _, r, out| {
+        let out = for_each_row(py, &self.model, "forward_dynamics", rows, n, |m, d, r, out| {
             let s = r * n..(r + 1) * n;
-            let mut x = q.values[s.clone()].to_vec();
-            x.extend_from_slice(&v.values[s.clone()]);
-            let mut dx = vec![0.0; 2 * n];
-            nop_core::sim::Dynamics::new(m, 1e-3).derivative(&x, &tau.values[s], &mut dx);
-            out.copy_from_slice(&dx[n..]);
+            // out holds τ − τ_f first, then q̈.
+            m.joint_friction(&v.values[s.clone()], out);
+            for (o, t) in out.iter_mut().zip(&tau.values[s.clone()]) {
+                *o = t - *o;
+            }
+            let acc = nop_core::aba(m, d, &q.values[s.clone()], &v.values[s], out)?.to_vec();
+            out.copy_from_slice(&acc);
             Ok(())
         })?;
         to_numpy(py, out, &self.shape(rows, batched, false))

@@ -57,24 +57,8 @@ impl<'m> Dynamics<'m> {
     /// One classical RK4 step of length `dt` with `tau` held (zero-order hold), in place on `x` (length 2nv).
     #[inline]
     pub fn rk4_step(&mut self, x: &mut [f64], tau: &[f64]) {
-        self.dynamics_calls += 4;
-        let (m, d, h) = (self.model, &mut self.data, self.dt);
-        Self::rhs(m, d, &mut self.tau_net, x, tau, &mut self.k1);
-        for i in 0..x.len() {
-            self.tmp[i] = x[i] + 0.5 * h * self.k1[i];
-        }
-        Self::rhs(m, d, &mut self.tau_net, &self.tmp, tau, &mut self.k2);
-        for i in 0..x.len() {
-            self.tmp[i] = x[i] + 0.5 * h * self.k2[i];
-        }
-        Self::rhs(m, d, &mut self.tau_net, &self.tmp, tau, &mut self.k3);
-        for i in 0..x.len() {
-            self.tmp[i] = x[i] + h * self.k3[i];
-        }
-        Self::rhs(m, d, &mut self.tau_net, &self.tmp, tau, &mut self.k4);
-        for i in 0..x.len() {
-            x[i] += h / 6.0 * (self.k1[i] + 2.0 * self.k2[i] + 2.0 * self.k3[i] + self.k4[i]);
-        }
+        // The same arithmetic as the staged step with one input: bit-identical.
+        self.rk4_step_staged(x, self.dt, tau, tau, tau);
     }
 
     /// One RK4 step of length `h` (any multiple of dt) with a different held

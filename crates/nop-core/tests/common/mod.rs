@@ -75,3 +75,11 @@ pub fn onnx_runtime_available(target: &str, needing: usize) -> Result<bool, Stri
     eprintln!("\n{bar}\nSKIPPED: {message}\nThey are reported as ignored below.\n{bar}\n");
     Ok(false)
 }
+
+/// A test body as a libtest-mimic trial: its panic (an assertion) becomes the failure message.
+pub fn catch(test: fn()) -> Result<(), libtest_mimic::Failed> {
+    std::panic::catch_unwind(test).map_err(|e| {
+        let text = e.downcast_ref::<String>().cloned().or_else(|| e.downcast_ref::<&str>().map(|s| s.to_string()));
+        libtest_mimic::Failed::from(text.unwrap_or_else(|| "panicked".into()))
+    })
+}
