@@ -26,6 +26,7 @@ physical units; writes `<name>.onnx` and its model card `<name>.json`.
 from __future__ import annotations
 
 import argparse
+import io
 import json
 import math
 import os
@@ -33,6 +34,7 @@ import platform
 import sys
 import time
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 import torch
@@ -147,7 +149,7 @@ def main(argv: list[str] | None = None) -> int:
     plans = [parse(argv, case) for case in cases]
     for case, args in zip(cases, plans):
         args.case = case
-    say = (lambda *a: None) if first.quiet else (lambda *a: print(*a, flush=True))
+    say = speaker(first)
     say(plan_text(plans))
     for args in plans:
         refuse_overwrite(args)
@@ -202,133 +204,185 @@ def load_data(args: argparse.Namespace, cache: dict) -> tuple[nop.Dataset, dict,
     return cache[key]
 
 
-def train(args: argparse.Namespace, ds: nop.Dataset, data_source: dict, data_seconds: float) -> int:
-    """Train, evaluate and export one operator."""
-    say = (lambda *a: None) if args.quiet else (lambda *a: print(*a, flush=True))
+def lr_at(args: argparse.Namespace, epoch: int, seconds: float) -> float:
+    """Linear warm-up, then cosine to zero over the epochs or the time budget, whichever ends first."""
+    if epoch < args.warmup:
+        return args.lr * (epoch + 1) / (args.warmup + 1)
+    progress = (epoch - args.warmup) / max(1, args.epochs - args.warmup)
+    if args.max_minutes:
+        progress = max(progress, seconds / (args.max_minutes * 60))
+    return args.lr * 0.5 * (1 + math.cos(math.pi * min(1.0, progress)))
+
+
+def speaker(args: argparse.Namespace):
+    return (lambda *a: None) if args.quiet else (lambda *a: print(*a, flush=True))
+
+
+def setup(args: argparse.Namespace) -> torch.device:
+    """Seeds, threads and the device of one run."""
     torch.manual_seed(args.seed)
     np.random.seed(args.seed)
     if args.threads:
         torch.set_num_threads(args.threads)
-    device = torch.device("cuda" if args.device == "auto" and torch.cuda.is_available() else ("cpu" if args.device == "auto" else args.device))
-    name = model_name(args)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    cfg_sim = ds.config
-    nv, history, points = ds.nv, ds.input_history.shape[1], ds.horizon.shape[1]
-    say(f"data: {ds!r} ({data_seconds:.1f} s)")
+    if args.device == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    return torch.device(args.device)
+
+
+class Split(NamedTuple):
+    """The training and validation pairs, and the generator that shuffles the epochs."""
+
+    train_in: list[torch.Tensor]
+    train_y: torch.Tensor
+    val_in: list[torch.Tensor]
+    val_y: torch.Tensor
+    generator: torch.Generator
+
+
+def split(ds: nop.Dataset, args: argparse.Namespace) -> Split:
+    """A seeded random split of the pairs into training and validation (--val-fraction)."""
     inputs, target = tensors(ds, args.case)
     gen = torch.Generator().manual_seed(args.seed)
     perm = torch.randperm(target.shape[0], generator=gen)
     n_val = max(1, int(round(args.val_fraction * target.shape[0])))
     val_idx, train_idx = perm[:n_val], perm[n_val:]
-    tr_in, tr_y = [t[train_idx] for t in inputs], target[train_idx]
-    va_in, va_y = [t[val_idx] for t in inputs], target[val_idx]
+    return Split([t[train_idx] for t in inputs], target[train_idx], [t[val_idx] for t in inputs], target[val_idx], gen)
 
-    # --- model ------------------------------------------------------------
+
+def build_model(args: argparse.Namespace, ds: nop.Dataset, data: Split) -> tuple[torch.nn.Module, fno.OperatorConfig]:
+    """The operator with the paper's sizes under the command line's, normalisation fitted on the training split."""
     overrides = {k: getattr(args, k) for k in ("width", "layers", "modes", "grid") if getattr(args, k) is not None}
-    ocfg = fno.paper_config(args.case, nv=nv, history=history, horizon_points=points, **overrides)
+    history = ds.input_history.shape[1]
+    ocfg = fno.paper_config(args.case, nv=ds.nv, history=history, horizon_points=ds.horizon.shape[1], **overrides)
     if "grid" not in overrides:
         ocfg.grid = history
     model = fno.build(ocfg)
-    model.fit_normalization(*tr_in, tr_y)
-    label_std = tr_y.reshape(-1, tr_y.shape[-1]).std(0).clamp_min(1e-8).to(device)
-    model.to(device)
-    batch = args.batch_size or (256 if args.case == 2 else 128)
-    opt = torch.optim.Adam(model.parameters(), lr=args.lr, weight_decay=args.weight_decay)
-    steps_per_epoch = math.ceil(tr_y.shape[0] / batch)
+    model.fit_normalization(*data.train_in, data.train_y)
+    return model, ocfg
 
-    def lr_at(epoch: int, seconds: float) -> float:
-        """Linear warm-up, then cosine to zero over the epochs or the time budget, whichever ends first."""
-        if epoch < args.warmup:
-            return args.lr * (epoch + 1) / (args.warmup + 1)
-        progress = (epoch - args.warmup) / max(1, args.epochs - args.warmup)
-        if args.max_minutes:
-            progress = max(progress, seconds / (args.max_minutes * 60))
-        return args.lr * 0.5 * (1 + math.cos(math.pi * min(1.0, progress)))
 
-    ckpt_path = out / f"{name}.ckpt"
-    start_epoch, best, best_state, history_log, train_seconds = 0, float("inf"), None, [], 0.0
-    if args.resume:
-        if not ckpt_path.exists():
-            raise SystemExit(f"--resume: no checkpoint at {ckpt_path}")
-        ck = torch.load(ckpt_path, map_location=device, weights_only=False)
-        model.load_state_dict(ck["model"])
-        opt.load_state_dict(ck["optimizer"])
-        start_epoch, best, best_state = ck["epoch"] + 1, ck["best"], ck["best_state"]
-        history_log, train_seconds = ck["history"], ck["train_seconds"]
-        torch.set_rng_state(ck["torch_rng"])
-        say(f"resumed from {ckpt_path} at epoch {start_epoch}")
-    n_params = sum(p.numel() for p in model.parameters())
-    say(f"case {args.case}: {type(model).__name__} {ocfg.to_dict()} — {n_params:,} parameters, batch {batch}, device {device}")
+class Progress:
+    """Where training stands: what a checkpoint holds besides the model and the optimiser.
+    (A plain class: tests load this script without registering it as a module, which dataclasses need.)"""
 
-    # --- training -----------------------------------------------------------
-    since_best = 0 if not history_log else len(history_log) - 1 - int(np.argmin([h["val"] for h in history_log]))
-    stop_reason = "epochs"
-    for epoch in range(start_epoch, args.epochs):
+    def __init__(self, start_epoch: int = 0, best: float = float("inf"), best_state: dict | None = None,
+                 history: list[dict] | None = None, train_seconds: float = 0.0) -> None:
+        self.start_epoch, self.best, self.best_state = start_epoch, best, best_state
+        self.history = [] if history is None else history
+        self.train_seconds = train_seconds
+        self.stop_reason = "epochs"
+
+
+def load_checkpoint(path: Path, model, opt, device) -> Progress:
+    """Model, optimiser, progress and torch's RNG from a checkpoint (--resume)."""
+    if not path.exists():
+        raise SystemExit(f"--resume: no checkpoint at {path}")
+    ck = torch.load(path, map_location=device, weights_only=False)
+    model.load_state_dict(ck["model"])
+    opt.load_state_dict(ck["optimizer"])
+    torch.set_rng_state(ck["torch_rng"])
+    return Progress(ck["epoch"] + 1, ck["best"], ck["best_state"], ck["history"], ck["train_seconds"])
+
+
+def save_checkpoint(path: Path, model, opt, epoch: int, progress: Progress, args: argparse.Namespace, ocfg: fno.OperatorConfig) -> None:
+    ck = {"model": model.state_dict(), "optimizer": opt.state_dict(), "epoch": epoch, "best": progress.best, "best_state": progress.best_state,
+          "history": progress.history, "train_seconds": progress.train_seconds, "torch_rng": torch.get_rng_state(), "args": vars(args),
+          "operator": ocfg.to_dict()}
+    buf = io.BytesIO()
+    torch.save(ck, buf)
+    atomic_write_bytes(path, buf.getvalue())
+
+
+def train_epoch(model, opt, data: Split, batch: int, case: int, device) -> float:
+    """One pass over the shuffled training split; the mean training loss."""
+    model.train()
+    order = torch.randperm(data.train_y.shape[0], generator=data.generator)
+    total = 0.0
+    for i in range(math.ceil(data.train_y.shape[0] / batch)):
+        idx = order[i * batch : (i + 1) * batch]
+        xs = [t[idx].to(device) for t in data.train_in]
+        loss = loss_fn(model, xs, data.train_y[idx].to(device), case)
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        total += float(loss.detach()) * idx.numel()
+    return total / data.train_y.shape[0]
+
+
+@torch.no_grad()
+def validation_loss(model, data: Split, case: int, device, batch: int = 1024) -> float:
+    """The training loss on the validation split (early stopping's figure)."""
+    model.eval()
+    y = data.val_y
+    total = 0.0
+    for s in range(0, y.shape[0], batch):
+        xs = [t[s : s + batch].to(device) for t in data.val_in]
+        total += float(loss_fn(model, xs, y[s : s + batch].to(device), case)) * y[s : s + batch].shape[0]
+    return total / y.shape[0]
+
+
+def train_loop(args: argparse.Namespace, model, opt, data: Split, progress: Progress, batch: int, device, checkpoint) -> Progress:
+    """Epochs from `progress.start_epoch` until --epochs, early stopping or the time budget;
+    a checkpoint after each (`checkpoint(epoch, progress)`). Leaves the best weights in `model`."""
+    say = speaker(args)
+    since_best = 0 if not progress.history else len(progress.history) - 1 - int(np.argmin([h["val"] for h in progress.history]))
+    for epoch in range(progress.start_epoch, args.epochs):
         e0 = time.perf_counter()
-        model.train()
-        lr = lr_at(epoch, train_seconds)
+        lr = lr_at(args, epoch, progress.train_seconds)
         for group in opt.param_groups:
             group["lr"] = lr
-        order = torch.randperm(tr_y.shape[0], generator=gen)
-        total = 0.0
-        for i in range(steps_per_epoch):
-            idx = order[i * batch : (i + 1) * batch]
-            xs = [t[idx].to(device) for t in tr_in]
-            loss = loss_fn(model, xs, tr_y[idx].to(device), args.case)
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
-            opt.step()
-            total += float(loss.detach()) * idx.numel()
-        model.eval()
-        with torch.no_grad():
-            val = sum(float(loss_fn(model, [t[s : s + 1024].to(device) for t in va_in], va_y[s : s + 1024].to(device), args.case)) * va_y[s : s + 1024].shape[0] for s in range(0, va_y.shape[0], 1024)) / va_y.shape[0]
-        train_seconds += time.perf_counter() - e0
-        history_log.append({"epoch": epoch, "train": total / tr_y.shape[0], "val": val, "lr": lr, "seconds": train_seconds})
-        if val < best:
-            best, since_best = val, 0
-            best_state = {k: v.detach().cpu().clone() for k, v in model.state_dict().items()}
+        train = train_epoch(model, opt, data, batch, args.case, device)
+        val = validation_loss(model, data, args.case, device)
+        progress.train_seconds += time.perf_counter() - e0
+        progress.history.append({"epoch": epoch, "train": train, "val": val, "lr": lr, "seconds": progress.train_seconds})
+        if val < progress.best:
+            progress.best, since_best = val, 0
+            progress.best_state = {k: v.detach().cpu().clone() for k, v in model.state_dict().items()}
         else:
             since_best += 1
-        per_epoch = train_seconds / (epoch + 1)
-        remaining = args.epochs - epoch - 1
-        if args.max_minutes:
-            remaining = min(remaining, max(0, int((args.max_minutes * 60 - train_seconds) / max(per_epoch, 1e-9))))
-        say(f"epoch {epoch + 1:4d}/{args.epochs}  train {total / tr_y.shape[0]:.3e}  val {val:.3e}  best {best:.3e}  lr {lr:.2e}  {train_seconds / 60:5.1f} min  ETA {remaining * per_epoch / 60:5.1f} min")
-        ck = {"model": model.state_dict(), "optimizer": opt.state_dict(), "epoch": epoch, "best": best, "best_state": best_state,
-              "history": history_log, "train_seconds": train_seconds, "torch_rng": torch.get_rng_state(), "args": vars(args), "operator": ocfg.to_dict()}
-        import io
-
-        buf = io.BytesIO()
-        torch.save(ck, buf)
-        atomic_write_bytes(ckpt_path, buf.getvalue())
+        say(epoch_line(args, epoch, train, val, lr, progress))
+        checkpoint(epoch, progress)
         if since_best >= args.patience:
-            stop_reason = f"early stopping: no validation improvement in {args.patience} epochs"
+            progress.stop_reason = f"early stopping: no validation improvement in {args.patience} epochs"
             break
-        if args.max_minutes and train_seconds >= args.max_minutes * 60:
-            stop_reason = f"time budget of {args.max_minutes} min reached"
+        if args.max_minutes and progress.train_seconds >= args.max_minutes * 60:
+            progress.stop_reason = f"time budget of {args.max_minutes} min reached"
             break
-    say(f"stopped: {stop_reason}")
-    model.load_state_dict(best_state)
+    say(f"stopped: {progress.stop_reason}")
+    model.load_state_dict(progress.best_state)
     model.eval()
+    return progress
 
-    # --- evaluation ----------------------------------------------------------
-    metrics = {"validation": evaluate(model, va_in, va_y, label_std, 1024, device)}
+
+def epoch_line(args: argparse.Namespace, epoch: int, train: float, val: float, lr: float, progress: Progress) -> str:
+    """The progress line of one epoch, with the time left (epochs or budget, whichever ends first)."""
+    seconds = progress.train_seconds
+    per_epoch = seconds / (epoch + 1)
+    remaining = args.epochs - epoch - 1
+    if args.max_minutes:
+        remaining = min(remaining, max(0, int((args.max_minutes * 60 - seconds) / max(per_epoch, 1e-9))))
+    return (f"epoch {epoch + 1:4d}/{args.epochs}  train {train:.3e}  val {val:.3e}  best {progress.best:.3e}  lr {lr:.2e}  "
+            f"{seconds / 60:5.1f} min  ETA {remaining * per_epoch / 60:5.1f} min")
+
+
+def evaluate_all(args: argparse.Namespace, model, data: Split, cfg_sim: nop.Config, device) -> dict[str, dict]:
+    """Metrics on the validation split and (--test-n) on fresh pairs from --test-seed, with
+    labels z-scored by the training split's statistics."""
+    label_std = data.train_y.reshape(-1, data.train_y.shape[-1]).std(0).clamp_min(1e-8).to(device)
+    metrics = {"validation": evaluate(model, data.val_in, data.val_y, label_std, 1024, device)}
     if args.test_n > 0:
         test = nop.rollouts(n=args.test_n, seed=args.test_seed, config=cfg_sim, progress=False)
         te_in, te_y = tensors(test, args.case)
-        metrics["test"] = evaluate(model, te_in, te_y, label_std, 1024, device)
-        metrics["test"]["n"] = args.test_n
-        metrics["test"]["seed"] = args.test_seed
-    say(json.dumps(metrics, indent=2))
+        metrics["test"] = {**evaluate(model, te_in, te_y, label_std, 1024, device), "n": args.test_n, "seed": args.test_seed}
+    return metrics
 
-    # --- export -------------------------------------------------------------
-    if args.no_export:
-        return 0
-    model.cpu()
-    onnx_path = export_onnx(model, out / f"{name}.onnx")
-    card = {
-        "name": name,
+
+def model_card(args: argparse.Namespace, model, ocfg: fno.OperatorConfig, ds: nop.Dataset, data_source: dict, data_seconds: float,
+               progress: Progress, metrics: dict, batch: int, device) -> dict:
+    """Everything about how the model was made, for the card beside the .onnx."""
+    cfg_sim, history, points = ds.config, ds.input_history.shape[1], ds.horizon.shape[1]
+    return {
+        "name": model_name(args),
         "case": args.case,
         "operator": "M̂ (trajectory over the horizon)" if args.case == 1 else "P̂ (predictor P(0))",
         "robot": ds.metadata["robot"],
@@ -337,18 +391,50 @@ def train(args: argparse.Namespace, ds: nop.Dataset, data_source: dict, data_sec
         "delay_steps": history,
         "horizon": (points - 1) * cfg_sim.dt,
         "horizon_points": points,
-        "architecture": {"class": type(model).__name__, **ocfg.to_dict(), "parameters": n_params},
-        "io": io_shapes(args.case, nv, history, points),
+        "architecture": {"class": type(model).__name__, **ocfg.to_dict(), "parameters": sum(p.numel() for p in model.parameters())},
+        "io": io_shapes(args.case, ds.nv, history, points),
         "dataset": {"source": data_source, "n": len(ds), "config": ds.metadata["config"], "options": ds.metadata["options"], "seed": ds.metadata["seed"], "nop_version": ds.metadata.get("nop_version"), "git_commit": ds.metadata.get("git_commit")},
         "training": {"recipe": {k: v for k, v in vars(args).items() if k not in ("quiet", "dry_run", "overwrite")}, "batch_size": batch, "optimizer": "Adam", "schedule": f"linear warm-up {args.warmup} epochs, cosine to 0 over {args.epochs} epochs or {args.max_minutes} min, whichever ends first", "loss": "MSE of the normalised change from the measurement",
-                      "epochs_run": len(history_log), "stop_reason": stop_reason, "best_validation_loss": best, "train_seconds": train_seconds, "data_seconds": data_seconds, "device": str(device), "torch": torch.__version__, "threads": torch.get_num_threads()},
+                     "epochs_run": len(progress.history), "stop_reason": progress.stop_reason, "best_validation_loss": progress.best, "train_seconds": progress.train_seconds, "data_seconds": data_seconds, "device": str(device), "torch": torch.__version__, "threads": torch.get_num_threads()},
         "metrics": metrics,
         "metric_note": "zscored_mse: mean over samples and channels of ((prediction − label) / σ_label)², σ_label per channel on the training split (the paper's 'validation error'); relative_l2: ‖prediction − label‖ / ‖label‖; max_abs_error in rad or rad/s.",
         "hardware": {"cpu": provenance()["cpu"], "cpu_count": os.cpu_count(), "platform": platform.platform(), "gpu": torch.cuda.get_device_name(0) if device.type == "cuda" else None},
         "provenance": provenance(),
-        "history": history_log,
+        "history": progress.history,
     }
-    write_card(onnx_path, card)
+
+
+def train(args: argparse.Namespace, ds: nop.Dataset, data_source: dict, data_seconds: float) -> int:
+    """Train, evaluate and export one operator."""
+    say = speaker(args)
+    device = setup(args)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    say(f"data: {ds!r} ({data_seconds:.1f} s)")
+    data = split(ds, args)
+    model, ocfg = build_model(args, ds, data)
+    model.to(device)
+    batch = args.batch_size or (256 if args.case == 2 else 128)
+    opt = torch.optim.Adam(model.parameters(), lr=args.lr, weight_decay=args.weight_decay)
+    ckpt_path = out / f"{model_name(args)}.ckpt"
+    progress = Progress()
+    if args.resume:
+        progress = load_checkpoint(ckpt_path, model, opt, device)
+        say(f"resumed from {ckpt_path} at epoch {progress.start_epoch}")
+    n_params = sum(p.numel() for p in model.parameters())
+    say(f"case {args.case}: {type(model).__name__} {ocfg.to_dict()} — {n_params:,} parameters, batch {batch}, device {device}")
+
+    def checkpoint(epoch: int, progress: Progress) -> None:
+        save_checkpoint(ckpt_path, model, opt, epoch, progress, args, ocfg)
+
+    progress = train_loop(args, model, opt, data, progress, batch, device, checkpoint)
+    metrics = evaluate_all(args, model, data, ds.config, device)
+    say(json.dumps(metrics, indent=2))
+    if args.no_export:
+        return 0
+    model.cpu()
+    onnx_path = export_onnx(model, out / f"{model_name(args)}.onnx")
+    write_card(onnx_path, model_card(args, model, ocfg, ds, data_source, data_seconds, progress, metrics, batch, device))
     say(f"wrote {onnx_path} and {onnx_path.with_suffix('.json')}")
     return 0
 
