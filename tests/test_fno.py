@@ -58,6 +58,7 @@ def test_every_parameter_gets_a_gradient(case):
 
 @pytest.mark.parametrize("case", [1, 2])
 def test_onnx_export_matches_torch(case, tmp_path):
+    pytest.importorskip("onnxscript")  # torch's ONNX exporter
     model, inputs, _ = _small(case)
     model.eval()
     path = export_onnx(model, tmp_path / "m.onnx")

@@ -113,6 +113,7 @@ def test_crossover_interpolates_between_measured_delays():
 
 def test_scaling_study_times_untrained_twins_at_other_delays(tmp_path):
     pytest.importorskip("torch")
+    pytest.importorskip("onnxscript")  # torch's ONNX exporter
     from nop.bench import _untrained_twin, scaling_study
 
     twin = nop.operator(_untrained_twin(2, 0.1, tmp_path))

@@ -35,6 +35,7 @@ def data(tmp_path_factory) -> Path:
 
 @pytest.mark.parametrize("case", [1, 2])
 def test_train_export_and_parity(case, data, tmp_path):
+    pytest.importorskip("onnxscript")  # torch's ONNX exporter
     train = _train_module()
     assert train.main(["--case", str(case), "--data", str(data), "--out", str(tmp_path), "--epochs", "3", *TINY]) == 0
     onnx_path = tmp_path / f"xarm6_case{case}.onnx"
@@ -77,6 +78,7 @@ def test_resume_continues_from_the_checkpoint(data, tmp_path):
 
 
 def test_mismatched_cards_are_refused(data, tmp_path):
+    pytest.importorskip("onnxscript")
     train = _train_module()
     train.main(["--case", "2", "--data", str(data), "--out", str(tmp_path), "--epochs", "1", *TINY])
     path = tmp_path / "xarm6_case2.onnx"

@@ -162,7 +162,7 @@ def _untrained_twin(case: int, delay: float, folder: Path) -> Path:
 def scaling_study(quick: bool = False, out: Path | None = None, delays: tuple[float, ...] = SCALING_DELAYS) -> dict[str, Any]:
     """Median seconds per prediction against the delay D for the numerical,
     Picard and neural predictors (neural: untrained twins of the shipped
-    architectures, which need torch to export; skipped without it)."""
+    architectures, which need torch and onnxscript to export; skipped without them)."""
     import tempfile
 
     robot = _core.Robot.xarm6()
@@ -171,9 +171,10 @@ def scaling_study(quick: bool = False, out: Path | None = None, delays: tuple[fl
     series: dict[str, list[float | None]] = {"numerical": [], "picard (tol 1e-6)": [], "case2 P̂": [], "case1 M̂": []}
     note = None
     try:
+        import onnxscript  # noqa: F401  (torch's ONNX exporter)
         import torch  # noqa: F401
     except ImportError:
-        note = "neural predictors skipped: exporting the untrained twins needs torch (pip install 'nop[train]')"
+        note = "neural predictors skipped: exporting the untrained twins needs torch and onnxscript (pip install 'nop[train]')"
     library = _neural(2)[1]
     with tempfile.TemporaryDirectory(prefix="nop-bench-") as tmp:
         for delay in delays:

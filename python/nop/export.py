@@ -48,31 +48,44 @@ def io_shapes(case: int, nv: int, history: int, horizon_points: int) -> dict[str
     return shapes
 
 
-def export_onnx(model, path: str | os.PathLike[str], opset: int = 17) -> Path:
-    """Export `model` (a PredictorFNO or TrajectoryFNO, on CPU, eval mode) atomically."""
-    import io
+def export_onnx(model, path: str | os.PathLike[str], opset: int = 18) -> Path:
+    """Export `model` (a PredictorFNO or TrajectoryFNO, on CPU, eval mode) atomically,
+    with torch's `torch.export`-based ONNX exporter (``dynamo=True``; needs onnxscript,
+    part of ``nop[train]``) and a dynamic batch axis named ``batch``."""
+    import logging
+    import warnings
 
     import torch
 
     cfg = model.cfg
     model = model.cpu().eval()
     inputs, outputs = io_names(cfg.case)
-    example = [torch.zeros(1, 2 * cfg.nv), torch.zeros(1, cfg.history, cfg.nv)]
+    # torch.export specialises a dimension of size 1, so the example batch has two rows.
+    example = [torch.zeros(2, 2 * cfg.nv), torch.zeros(2, cfg.history, cfg.nv)]
     if cfg.case == 1:
-        example.append(torch.zeros(1, cfg.horizon_points, 3 * cfg.nv))
-    buf = io.BytesIO()
-    torch.onnx.export(
-        model,
-        tuple(example),
-        buf,
-        input_names=inputs,
-        output_names=outputs,
-        dynamic_axes={name: {0: "batch"} for name in inputs + outputs},
-        opset_version=opset,
-        dynamo=False,
-    )
+        example.append(torch.zeros(2, cfg.horizon_points, 3 * cfg.nv))
+    batch = torch.export.Dim("batch")
+    registration = logging.getLogger("torch.onnx._internal.exporter._registration")
+    level = registration.level
+    registration.setLevel(logging.ERROR)  # "torchvision is not installed. Skipping torchvision::nms" and the like
+    try:
+        with warnings.catch_warnings():
+            # Every input's batch axis is the one Dim: the exporter notes that it names the axis once.
+            warnings.filterwarnings("ignore", message=r".*axis name: batch will not be used")
+            program = torch.onnx.export(
+                model,
+                tuple(example),
+                input_names=inputs,
+                output_names=outputs,
+                dynamic_shapes=[{0: batch}] * len(example),
+                opset_version=opset,
+                dynamo=True,
+                verbose=False,
+            )
+    finally:
+        registration.setLevel(level)
     path = Path(path)
-    atomic_write_bytes(path, buf.getvalue())
+    atomic_write_bytes(path, program.model_proto.SerializeToString())
     return path
 
 
