@@ -7,6 +7,10 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
+
+import nop
+
 
 def _nop(*args: str) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "nop.cli", *args], capture_output=True, text=True, timeout=300)
@@ -37,7 +41,14 @@ def test_demo_short(tmp_path):
     for row in rows.values():
         # The paper's metric is over the joint positions, a part of the full state.
         assert 0 < row["rms_position_prediction_error_first_1s"] < row["rms_state_prediction_error_first_1s"]
-        assert row["rms_position_prediction_error_first_1s"] <= row["max_position_prediction_error_first_1s"]
+    # The reported figure is the paper's metric over the first second, recomputed here from the
+    # states of the same run (same config, seed and schedule) without SimResult.metrics.
+    r = nop.simulate(config=nop.Config.from_dict(result["config"]), seed=0, sampling=nop.Sampling.bounded(0.02, 0.1))
+    n, N, k1 = nop.Robot.xarm6().nv, r.delay_steps, int(round(1.0 / r.config.dt))
+    err = np.linalg.norm(r.z[:k1, :n] - r.x[N : N + k1, :n], axis=1)
+    expected = np.sqrt(np.mean(err**2)), err.max()
+    got = rows["Numerical"]["rms_position_prediction_error_first_1s"], rows["Numerical"]["max_position_prediction_error_first_1s"]
+    np.testing.assert_allclose(got, expected, rtol=1e-12)
     assert rows["Numerical"]["rms_position_prediction_error_noise_free"] < 1e-6
     assert 0 < rows["Numerical, 20 ms step"]["rms_position_prediction_error_noise_free"] < 1e-3
     assert result["models"]["case2"]["onnx_sha256"] and result["onnxruntime"]["version"]

@@ -3,6 +3,9 @@ and as accurate on freshly generated pairs as their cards say."""
 
 from __future__ import annotations
 
+import os
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -11,11 +14,15 @@ pytest.importorskip("onnxruntime")
 import nop  # noqa: E402
 from nop.export import bundled_model  # noqa: E402
 
+ROOT = Path(__file__).resolve().parents[1]
+
 
 @pytest.mark.parametrize("case", [1, 2])
 def test_bundled_model_matches_its_card_on_fresh_pairs(case):
     op = nop.load_operator(case=case)
-    assert bundled_model(case).parent.name == "models"
+    # The default operator is the bundled file, the one the repository's models/ holds, for this case.
+    assert op.path == bundled_model(case) and op.case == case
+    assert os.path.samefile(ROOT / "models" / f"xarm6_case{case}.onnx", bundled_model(case))
     card = op.card
     op.check(config=nop.Config(), horizon=0.05)
     data_cfg = nop.Config.from_dict(card["dataset"]["config"])

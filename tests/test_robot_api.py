@@ -23,10 +23,46 @@ def test_properties(robot):
     assert "xarm6" in repr(robot)
 
 
-def test_error_hierarchy():
-    for cls in (nop.UrdfError, nop.ShapeError, nop.ConfigError, nop.InputError, nop.DivergenceError, nop.NopIOError):
-        assert issubclass(cls, nop.NopError)
-    assert issubclass(nop.ShapeError, ValueError)
+def _diverging_loop():
+    cfg = nop.Config(kp=4e4, kd=0.0, torque_limit=1e9, max_velocity=50.0, duration=5.0)
+    nop.simulate(config=cfg, predictor="none", sampling=nop.Sampling.uniform(0.05))
+
+
+# Each error class provoked through the public API: (call, class, builtin base, attributes that must be set).
+PROVOKED = {
+    "bad URDF text": (lambda: nop.Robot.from_urdf_string("<robot"), nop.UrdfError, ValueError, {"source": "<string>"}),
+    "missing URDF file": (lambda: nop.Robot.from_urdf("/nonexistent/r.urdf"), nop.UrdfError, ValueError, {"source": "/nonexistent/r.urdf"}),
+    "wrong shape": (lambda: nop.Robot.xarm6().rnea(np.zeros(6), np.zeros(5), np.zeros(6)), nop.ShapeError, ValueError,
+                    {"what": "v", "expected": "(6,) or (N, 6)", "got": "[5]"}),
+    "NaN input": (lambda: nop.Robot.xarm6().gravity(np.full(6, np.nan)), nop.InputError, ValueError, {}),
+    "bad config": (lambda: nop.simulate(delay=-0.1, duration=0.1), nop.ConfigError, ValueError, {"field": "delay", "value": "-0.1"}),
+    "bad sampling": (lambda: nop.Sampling.bounded(0.1, 0.02), nop.ConfigError, ValueError, {"field": "sampling.h_min", "value": "0.1"}),
+    "diverging loop": (_diverging_loop, nop.DivergenceError, RuntimeError, {}),
+    "missing model file": (lambda: nop.load_operator("/nonexistent/m.onnx"), nop.NopIOError, OSError, {"path": "/nonexistent/m.onnx"}),
+}
+
+
+@pytest.mark.parametrize("name", list(PROVOKED))
+def test_each_error_is_raised_with_its_class_and_attributes(name):
+    call, cls, base, attributes = PROVOKED[name]
+    with pytest.raises(cls) as info:
+        call()
+    err = info.value
+    assert type(err) is cls and isinstance(err, nop.NopError) and isinstance(err, base)
+    for attr, value in attributes.items():
+        assert getattr(err, attr) == value, (attr, getattr(err, attr, None))
+    for attr in {nop.UrdfError: ("detail",), nop.ConfigError: ("expected",), nop.DivergenceError: ("time", "step", "detail"),
+                 nop.NopIOError: ("detail",)}.get(cls, ()):
+        assert getattr(err, attr), attr
+    assert str(err)
+
+
+@pytest.mark.xfail(strict=True, reason="NopIOError raised in Python (dataset.py, config.py) has no .path/.detail, which errors.py documents")
+@pytest.mark.parametrize("load", [nop.Dataset.load, nop.Config.load], ids=["Dataset.load", "Config.load"])
+def test_missing_file_errors_raised_in_python_carry_the_path(load):
+    with pytest.raises(nop.NopIOError) as info:
+        load("/nonexistent/file.npz" if load is nop.Dataset.load else "/nonexistent/file.toml")
+    assert info.value.path.startswith("/nonexistent/file")
 
 
 def test_wrong_length_names_argument_and_shapes(robot):

@@ -44,7 +44,7 @@ def test_metrics_against_hand_computed_values():
     track = np.linalg.norm(r.x - r.x_des, axis=1)
     np.testing.assert_allclose(r.position_prediction_error, pos, rtol=1e-12, atol=1e-15)
     np.testing.assert_allclose(r.state_prediction_error, state, rtol=1e-12, atol=1e-15)
-    assert np.all(pos <= state + 1e-15) and np.any(pos < 0.9 * state)
+    assert np.any(pos < 0.9 * state)  # the velocities matter: the two metrics differ
     first = r.metrics(until=1.0)
     k1 = int(round(1.0 / dt))
     assert first["rms_position_prediction_error"] == pytest.approx(np.sqrt(np.mean(pos[:k1] ** 2)), rel=1e-12)
