@@ -111,6 +111,22 @@ def test_crossover_interpolates_between_measured_delays():
     assert _crossover([0.1, 0.2], [1.0, 2.0], [5.0, 5.0]) is None
 
 
+def test_bench_speedups_are_found_by_row_keys_not_labels():
+    from nop.bench import summarise
+
+    def row(kind, subject, seconds, timer="Rust"):
+        return {"kind": kind, "subject": subject, "name": f"any label {subject}", "timer": timer, "seconds": np.array(seconds)}
+
+    rows = summarise([row("predictor", "case2", [1.0, 1.0, 4.0]), row("predictor", "numerical", [2.0]), row("predictor", "picard", [8.0]),
+                      row("closed_loop", "numerical", [0.25], timer="Python wall time")])
+    by = {(r["kind"], r["subject"]): r for r in rows}
+    assert by[("predictor", "case2")]["speedup_vs_numerical"] == 2.0 and by[("predictor", "case2")]["speedup_vs_picard"] == 8.0
+    assert by[("predictor", "picard")]["speedup_vs_numerical"] == 0.25
+    loop = by[("closed_loop", "numerical")]
+    assert loop["speedup_vs_numerical"] is None and loop["timer"] == "Python wall time" and loop["meets_target"] is True
+    assert loop["speedup_vs_reference"] == pytest.approx(19.4 / 0.25)
+
+
 def test_scaling_study_times_untrained_twins_at_other_delays(tmp_path):
     pytest.importorskip("torch")
     pytest.importorskip("onnxscript")  # torch's ONNX exporter

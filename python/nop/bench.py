@@ -1,6 +1,11 @@
 """`nop bench`: per-call latency of the dynamics, the numerical and neural
-predictors and the closed loop, measured in Rust on one core, printed as one
-table with ratios; and a scaling study of predictor cost against the delay D."""
+predictors and the closed loop on one core, printed as one table with ratios;
+and a scaling study of predictor cost against the delay D.
+
+The dynamics and predictor rows are timed in Rust (`nop._core.time_dynamics`,
+`time_predictor`); the closed-loop rows are the Python wall time of a
+`nop.simulate` call (the Rust loop plus the binding around it: there is no
+Rust timer of a whole loop). Each row says which in its ``timer`` field."""
 
 from __future__ import annotations
 
@@ -16,34 +21,43 @@ from nop.config import Config, atomic_write_text
 from nop.machine import provenance
 from nop.simulation import Sampling, simulate
 
+RUST = "Rust"
+PYTHON_WALL = "Python wall time"
+TIMERS = {RUST: "timed in Rust (nop._core.time_dynamics / time_predictor)",
+          PYTHON_WALL: "Python wall time of one nop.simulate call (perf_counter around it)"}
+
+# Rows are keyed by (kind, subject); their labels are for display only.
+DYNAMICS = ("rnea", "aba", "crba")
+PREDICTORS = ("numerical", "picard", "case2", "case1")
+LOOPS = (("numerical", "bounded"), ("picard", "bounded"), ("case2", "bounded"), ("case1", "uniform"))
+
 # Reference figures measured on this machine kind (SPEC.md §4, issues #2 and #3):
-# they are the comparison points, not nop's own measurements.
+# they are the comparison points, not nop's own measurements. They hold for D = 0.2 s.
 REFERENCE = {
-    "rnea": ("Pinocchio C++", 0.77e-6),
-    "aba": ("Pinocchio C++", 1.6e-6),
-    "crba": ("Pinocchio C++", 0.54e-6),
-    "predictor numerical (D=0.2 s)": ("public code, tol 1e-6", 33e-3),
-    "predictor picard (D=0.2 s, tol 1e-6)": ("public code, tol 1e-6", 33e-3),
-    "predictor case2 P̂ (D=0.2 s)": ("public PyTorch FNO, batch 1", 2.9e-3),
-    "predictor case1 M̂ (D=0.2 s)": ("public PyTorch FNO, batch 1", 5.7e-3),
-    "closed loop 20 s (numerical, bounded)": ("public code", 19.4),
-    "closed loop 20 s (picard, bounded)": ("public code", 19.4),
-    "closed loop 20 s (case2, bounded)": ("public code", 19.4),
-    "closed loop 20 s (case1, uniform)": ("public code", 19.4),
+    ("dynamics", "rnea"): ("Pinocchio C++", 0.77e-6),
+    ("dynamics", "aba"): ("Pinocchio C++", 1.6e-6),
+    ("dynamics", "crba"): ("Pinocchio C++", 0.54e-6),
+    ("predictor", "numerical"): ("public code, tol 1e-6", 33e-3),
+    ("predictor", "picard"): ("public code, tol 1e-6", 33e-3),
+    ("predictor", "case2"): ("public PyTorch FNO, batch 1", 2.9e-3),
+    ("predictor", "case1"): ("public PyTorch FNO, batch 1", 5.7e-3),
+    ("closed_loop", "numerical"): ("public code", 19.4),
+    ("closed_loop", "picard"): ("public code", 19.4),
+    ("closed_loop", "case2"): ("public code", 19.4),
+    ("closed_loop", "case1"): ("public code", 19.4),
 }
 TARGET = {
-    "rnea": 0.6e-6,
-    "aba": 1.0e-6,
-    "crba": 0.5e-6,
-    "predictor numerical (D=0.2 s)": 0.5e-3,
-    "predictor picard (D=0.2 s, tol 1e-6)": 2e-3,
-    "predictor case2 P̂ (D=0.2 s)": 0.3e-3,
-    "predictor case1 M̂ (D=0.2 s)": 0.6e-3,
-    "closed loop 20 s (numerical, bounded)": 0.3,
+    ("dynamics", "rnea"): 0.6e-6,
+    ("dynamics", "aba"): 1.0e-6,
+    ("dynamics", "crba"): 0.5e-6,
+    ("predictor", "numerical"): 0.5e-3,
+    ("predictor", "picard"): 2e-3,
+    ("predictor", "case2"): 0.3e-3,
+    ("predictor", "case1"): 0.6e-3,
+    ("closed_loop", "numerical"): 0.3,
 }
-NUMERICAL_ROW = "predictor numerical (D=0.2 s)"
-PICARD_ROW = "predictor picard (D=0.2 s, tol 1e-6)"
 SCALING_DELAYS = (0.05, 0.1, 0.2, 0.5, 1.0)
+SCALING_LABELS = {"numerical": "numerical", "picard": "picard (tol 1e-6)", "case2": "case2 P̂", "case1": "case1 M̂"}
 
 
 def _fmt(seconds: float) -> str:
@@ -61,56 +75,83 @@ def _neural(case: int) -> tuple[str, str]:
     return str(bundled_model(case)), library_path()
 
 
-def run(quick: bool = False, scaling: bool = True, rollouts: bool = True, out: Path | None = None) -> dict[str, Any]:
+def label(kind: str, subject: str, cfg: Config, sampling: str | None = None) -> str:
+    """The display name of a row."""
+    if kind == "dynamics":
+        return subject
+    if kind == "predictor":
+        what = {"picard": f"picard (D={cfg.delay:g} s, tol 1e-6)", "case2": f"case2 P̂ (D={cfg.delay:g} s)",
+                "case1": f"case1 M̂ (D={cfg.delay:g} s)"}.get(subject, f"{subject} (D={cfg.delay:g} s)")
+        return f"predictor {what}"
+    return f"closed loop {cfg.duration:g} s ({subject}, {sampling})"
+
+
+def measure(cfg: Config, quick: bool) -> list[dict[str, Any]]:
+    """Seconds per call of every benchmark: rows with kind, subject, name (label), timer, seconds."""
     robot = _core.Robot.xarm6()
-    cfg = Config()
-    rows: dict[str, np.ndarray] = {}
+    rows: list[dict[str, Any]] = []
+
+    def add(kind: str, subject: str, timer: str, seconds, sampling: str | None = None) -> None:
+        rows.append({"kind": kind, "subject": subject, "name": label(kind, subject, cfg, sampling), "timer": timer,
+                     "seconds": np.asarray(seconds, dtype=float)})
+
     samples = 30 if quick else 200
-    for name in ("rnea", "aba", "crba"):
-        rows[name] = _core.time_dynamics(robot, name, samples, 2000)
-    rows[NUMERICAL_ROW] = _core.time_predictor(robot, cfg.to_json(), "numerical", samples)
-    rows["predictor picard (D=0.2 s, tol 1e-6)"] = _core.time_predictor(robot, cfg.to_json(), "picard", max(10, samples // 4))
+    for name in DYNAMICS:
+        add("dynamics", name, RUST, _core.time_dynamics(robot, name, samples, 2000))
+    add("predictor", "numerical", RUST, _core.time_predictor(robot, cfg.to_json(), "numerical", samples))
+    add("predictor", "picard", RUST, _core.time_predictor(robot, cfg.to_json(), "picard", max(10, samples // 4)))
     neural_samples = 100 if quick else 1000
-    for case, label in ((2, "predictor case2 P̂ (D=0.2 s)"), (1, "predictor case1 M̂ (D=0.2 s)")):
+    for case in (2, 1):
         onnx, library = _neural(case)
-        rows[label] = _core.time_predictor(robot, cfg.to_json(), f"case{case}", neural_samples, onnx=onnx, threads=1, library=library)
-    plan = [
-        ("numerical", "bounded", "closed loop 20 s (numerical, bounded)"),
-        ("picard", "bounded", "closed loop 20 s (picard, bounded)"),
-        ("case2", "bounded", "closed loop 20 s (case2, bounded)"),
-        ("case1", "uniform", "closed loop 20 s (case1, uniform)"),
-    ]
-    for predictor, kind, label in plan:
+        add("predictor", f"case{case}", RUST,
+            _core.time_predictor(robot, cfg.to_json(), f"case{case}", neural_samples, onnx=onnx, threads=1, library=library))
+    for predictor, kind in LOOPS:
         loops = []
         for seed in range(2 if quick else (7 if predictor == "numerical" else 3)):
             sampling = Sampling.uniform(0.05) if kind == "uniform" else Sampling.bounded(0.02, 0.1)
             start = time.perf_counter()
             simulate(config=cfg, predictor=predictor, sampling=sampling, seed=seed)
             loops.append(time.perf_counter() - start)
-        rows[label] = np.array(loops)
-    numerical_median = float(np.median(rows[NUMERICAL_ROW]))
-    picard_median = float(np.median(rows[PICARD_ROW]))
+        add("closed_loop", predictor, PYTHON_WALL, loops, sampling=kind)
+    return rows
+
+
+def summarise(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Medians, p99, targets, references and the speedups of the predictors over
+    our numerical and Picard ones, found by their keys."""
+    medians = {(r["kind"], r["subject"]): float(np.median(r["seconds"])) for r in rows}
+    numerical, picard = medians[("predictor", "numerical")], medians[("predictor", "picard")]
     table = []
-    for name, t in rows.items():
-        ref_name, ref = REFERENCE[name]
-        median = float(np.median(t))
-        target = TARGET.get(name)
+    for r in rows:
+        key = (r["kind"], r["subject"])
+        ref_name, ref = REFERENCE[key]
+        median, target = medians[key], TARGET.get(key)
+        predictor = r["kind"] == "predictor"
         table.append(
             {
-                "name": name,
+                "name": r["name"],
+                "kind": r["kind"],
+                "subject": r["subject"],
+                "timer": r["timer"],
                 "median_s": median,
-                "p99_s": float(np.percentile(t, 99)),
-                "samples": int(t.size),
+                "p99_s": float(np.percentile(r["seconds"], 99)),
+                "samples": int(r["seconds"].size),
                 "target_s": target,
                 "meets_target": None if target is None else median <= target,
                 "reference": ref_name,
                 "reference_s": ref,
                 "speedup_vs_reference": ref / median,
-                "speedup_vs_numerical": numerical_median / median if name.startswith("predictor") else None,
-                "speedup_vs_picard": picard_median / median if name.startswith("predictor") else None,
+                "speedup_vs_numerical": numerical / median if predictor else None,
+                "speedup_vs_picard": picard / median if predictor else None,
             }
         )
-    result: dict[str, Any] = {"rows": table, "quick": quick, "provenance": provenance(), "config": cfg.to_dict()}
+    return table
+
+
+def run(quick: bool = False, scaling: bool = True, rollouts: bool = True, out: Path | None = None) -> dict[str, Any]:
+    cfg = Config()
+    table = summarise(measure(cfg, quick))
+    result: dict[str, Any] = {"rows": table, "timers": TIMERS, "quick": quick, "provenance": provenance(), "config": cfg.to_dict()}
     result["onnxruntime"] = _core.runtime_info(_neural(2)[1])
     if scaling:
         result["scaling"] = scaling_study(quick=quick, out=out)
@@ -168,7 +209,7 @@ def scaling_study(quick: bool = False, out: Path | None = None, delays: tuple[fl
     robot = _core.Robot.xarm6()
     base = Config()
     samples = 20 if quick else 100
-    series: dict[str, list[float | None]] = {"numerical": [], "picard (tol 1e-6)": [], "case2 P̂": [], "case1 M̂": []}
+    series: dict[str, list[float | None]] = {key: [] for key in SCALING_LABELS}
     note = None
     try:
         import onnxscript  # noqa: F401  (torch's ONNX exporter)
@@ -180,17 +221,17 @@ def scaling_study(quick: bool = False, out: Path | None = None, delays: tuple[fl
         for delay in delays:
             cfg = base.replace(delay=delay)
             series["numerical"].append(float(np.median(_core.time_predictor(robot, cfg.to_json(), "numerical", samples))))
-            series["picard (tol 1e-6)"].append(float(np.median(_core.time_predictor(robot, cfg.to_json(), "picard", max(5, samples // 5)))))
-            for case, key in ((2, "case2 P̂"), (1, "case1 M̂")):
+            series["picard"].append(float(np.median(_core.time_predictor(robot, cfg.to_json(), "picard", max(5, samples // 5)))))
+            for case, key in ((2, "case2"), (1, "case1")):
                 if note:
                     series[key].append(None)
                     continue
                 op = _core.Operator(str(_untrained_twin(case, delay, Path(tmp))), threads=1, library=library)
                 series[key].append(float(np.median(op.time(samples=10 * samples, warmup=50))))
-    result: dict[str, Any] = {"delays_s": list(delays), "median_s": series, "note": note}
-    # Delay from which each neural predictor is faster than our numerical one.
-    for key in ("case2 P̂", "case1 M̂"):
-        result[f"{key} faster than numerical from D ="] = _crossover(list(delays), series["numerical"], series[key])
+    result: dict[str, Any] = {"delays_s": list(delays), "median_s": series, "labels": SCALING_LABELS, "note": note,
+                              # Delay from which each neural predictor is faster than our numerical one.
+                              "faster_than_numerical_from_s": {key: _crossover(list(delays), series["numerical"], series[key])
+                                                               for key in ("case2", "case1")}}
     if out is not None:
         result["plot"] = [str(p) for p in _scaling_plot(result, out / "scaling")]
     return result
@@ -222,7 +263,7 @@ def _scaling_plot(result: dict[str, Any], stem: Path) -> list[Path]:
     for key, values in result["median_s"].items():
         pts = [(d, v * 1e3) for d, v in zip(result["delays_s"], values) if v is not None]
         if pts:
-            ax.plot(*zip(*pts), marker="o", label=key)
+            ax.plot(*zip(*pts), marker="o", label=result["labels"][key])
     ax.set(xlabel="delay D [s]", ylabel="time per prediction [ms]", title="Predictor cost against delay (one core)", xscale="log", yscale="log")
     ax.grid(alpha=0.3, which="both")
     ax.legend()
@@ -274,15 +315,15 @@ def _rollouts_bench(quick: bool) -> dict[str, Any]:
 
 def format_table(result: dict[str, Any]) -> str:
     lines = [
-        "| benchmark | median | p99 | target | reference | speedup vs reference | vs our numerical | vs our Picard |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- |",
+        "| benchmark | timer | median | p99 | target | reference | speedup vs reference | vs our numerical | vs our Picard |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for r in result["rows"]:
         target = "" if r["target_s"] is None else f"≤ {_fmt(r['target_s'])} {'✓' if r['meets_target'] else '✗'}"
         vs_num = "" if r["speedup_vs_numerical"] is None else f"{r['speedup_vs_numerical']:.3g}×"
         vs_picard = "" if r.get("speedup_vs_picard") is None else f"{r['speedup_vs_picard']:.3g}×"
         lines.append(
-            f"| {r['name']} | {_fmt(r['median_s'])} | {_fmt(r['p99_s'])} | {target} | "
+            f"| {r['name']} | {r.get('timer', '')} | {_fmt(r['median_s'])} | {_fmt(r['p99_s'])} | {target} | "
             f"{r['reference']}: {_fmt(r['reference_s'])} | {r['speedup_vs_reference']:.3g}× | {vs_num} | {vs_picard} |"
         )
     sc = result.get("scaling")
@@ -290,14 +331,13 @@ def format_table(result: dict[str, Any]) -> str:
         lines.append("")
         lines.append("predictor cost against delay (median per prediction, one core):")
         lines.append("")
-        lines.append("| D | " + " | ".join(sc["median_s"]) + " |")
+        lines.append("| D | " + " | ".join(sc["labels"][key] for key in sc["median_s"]) + " |")
         lines.append("| --- |" + " --- |" * len(sc["median_s"]))
         for i, d in enumerate(sc["delays_s"]):
             cells = [("—" if v[i] is None else _fmt(v[i])) for v in sc["median_s"].values()]
             lines.append(f"| {d:g} s | " + " | ".join(cells) + " |")
-        for key in ("case2 P̂", "case1 M̂"):
-            d = sc.get(f"{key} faster than numerical from D =")
-            lines.append(f"{key} is faster than our numerical predictor " + ("nowhere in the range" if d is None else f"from D ≈ {d:.3g} s"))
+        for key, d in sc["faster_than_numerical_from_s"].items():
+            lines.append(f"{sc['labels'][key]} is faster than our numerical predictor " + ("nowhere in the range" if d is None else f"from D ≈ {d:.3g} s"))
         if sc.get("note"):
             lines.append(sc["note"])
         if sc.get("plot"):
@@ -316,6 +356,8 @@ def format_table(result: dict[str, Any]) -> str:
     p = result["provenance"]
     ort = result.get("onnxruntime", {})
     lines.append("")
+    for timer, meaning in result.get("timers", {}).items():
+        lines.append(f"timer {timer}: {meaning}")
     lines.append(
         f"dynamics, predictors and closed loop on one core (ONNX Runtime {ort.get('version', '?')}, 1 intra-op thread); "
         f"{p['cpu']}, nop {p['nop_version']} ({p['git_commit'] or 'no git'})"
