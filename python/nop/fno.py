@@ -1,6 +1,7 @@
 """ONNX-exportable Fourier Neural Operators for the two predictor cases (PyTorch).
 
-Importing this module imports torch; the rest of nop never does.
+Importing this module imports torch; the rest of nop imports it only inside the
+functions that need it (`export.export_onnx`, `torch_data`, `bench`'s untrained twins).
 
 The spectral layer works on a fixed 1-D grid of G points with K retained
 modes and computes the truncated real DFT with precomputed cos/sin bases, so
