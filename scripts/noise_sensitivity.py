@@ -58,7 +58,7 @@ def measure(args: argparse.Namespace) -> dict:
     schedule = None
     for name, noise in conditions(args.sigma):
         runs = [nop.simulate(config=config, predictor=args.predictor, sampling=sampling, noise_std=noise, seed=seed) for seed in range(args.seeds)]
-        schedule = json.loads(runs[0].sampling.to_json())
+        schedule = runs[0].sampling.to_dict()
         # RMS over all runs: the mean of the squared errors, pooled.
         pos = float(np.sqrt(np.mean(np.concatenate([r.position_prediction_error for r in runs]) ** 2)))
         state = float(np.sqrt(np.mean(np.concatenate([r.state_prediction_error for r in runs]) ** 2)))

@@ -154,7 +154,7 @@ def test_any_edited_card_is_a_nop_error_or_loads(model_copy, edits):
         else:
             holder[name] = value
     onnx.with_suffix(".json").write_text(json.dumps(card, allow_nan=True))
-    for load in (lambda: nop.operator(onnx), lambda: nop.load_operator(onnx)):
+    for load in (lambda: nop.Operator(onnx), lambda: nop.Operator(onnx)):
         try:
             op = load()
         except nop.NopError:

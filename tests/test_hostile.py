@@ -59,10 +59,10 @@ def test_fortran_reference_and_history_are_read_in_logical_order():
     a = nop.simulate(config=cfg, reference=q, seed=1)
     b = nop.simulate(config=cfg, reference=np.asfortranarray(q), seed=1)
     np.testing.assert_array_equal(a.x, b.x)
-    op = nop.operator(case=2)
+    op = nop.Operator(case=2)
     ds = nop.rollouts(n=3, seed=5, progress=False)
     h = ds.input_history[0]
-    np.testing.assert_array_equal(op.evaluate(ds.measurement[0], np.asfortranarray(h)), op.evaluate(ds.measurement[0], h))
+    np.testing.assert_array_equal(op(ds.measurement[0], np.asfortranarray(h)), op(ds.measurement[0], h))
 
 
 # --- huge finite inputs and bad models -------------------------------------------
@@ -152,7 +152,7 @@ def test_short_or_one_dimensional_references_are_shape_errors():
         ("nop.simulate(duration=0.5, delay=1e6)", "delay"),
         ("nop.simulate(config=nop.Config(picard_substeps=2**40), predictor='picard', duration=0.5)", "picard_substeps"),
         ("nop.simulate(duration=1e12)", "duration"),
-        ("nop.rollouts(n=10**12, progress=False)", "n"),
+        ("nop.rollouts(n=10**12, progress=False)", "n_pairs"),
         ("nop.rollouts(n=10, horizon=1e9, progress=False)", "horizon"),
         ("nop.Config(dt=1e-300).validate()", "dt"),
         ("nop.simulate(predictor='case2', threads=10**6, duration=0.5)", "threads"),
@@ -195,14 +195,14 @@ def test_a_robot_without_movable_joints_is_refused_or_works():
 
 
 def test_the_operator_works_from_another_thread():
-    op = nop.operator(case=2)
+    op = nop.Operator(case=2)
     m, h = np.zeros(12), np.zeros((200, 6))
-    expected = op.evaluate(m, h)
+    expected = op(m, h)
     out = {}
 
     def work():
         try:
-            out["value"] = op.evaluate(m, h)
+            out["value"] = op(m, h)
         except BaseException as e:  # noqa: BLE001 - the test reports it
             out["error"] = e
 
@@ -214,9 +214,9 @@ def test_the_operator_works_from_another_thread():
 
 
 def test_operator_outputs_are_finite_or_an_error():
-    op = nop.operator(case=2)
+    op = nop.Operator(case=2)
     with pytest.raises(nop.InputError):
-        op.evaluate(np.full(12, 1e38), np.full((200, 6), 1e38))
+        op(np.full(12, 1e38), np.full((200, 6), 1e38))
 
 
 def test_ctrl_c_stops_simulate_quickly():
@@ -313,9 +313,9 @@ def test_cards_without_fields_or_contradicting_the_graph_are_model_errors(tmp_pa
             bad["robot"] = {**card["robot"], "nv": 7}
         onnx.with_suffix(".json").write_text(json.dumps(bad))
         with pytest.raises(nop.NopError):
-            nop.load_operator(onnx)
+            nop.Operator(onnx)
         with pytest.raises(nop.NopError):
-            nop.Operator(str(onnx)) if hasattr(nop, "Operator") else nop.operator(onnx)
+            nop.Operator(str(onnx)) if hasattr(nop, "Operator") else nop.Operator(onnx)
 
 
 def test_sigterm_during_save_leaves_no_temporary_file(tmp_path):

@@ -19,12 +19,13 @@ ROOT = Path(__file__).resolve().parents[1]
 
 @pytest.mark.parametrize("case", [1, 2])
 def test_bundled_model_matches_its_card_on_fresh_pairs(case):
-    op = nop.load_operator(case=case)
+    op = nop.Operator(case=case)
     # The default operator is the bundled file, the one the repository's models/ holds, for this case.
-    assert op.path == bundled_model(case) and op.case == case
+    assert op.path == str(bundled_model(case)) and op.case == case
     assert os.path.samefile(ROOT / "models" / f"xarm6_case{case}.onnx", bundled_model(case))
-    card = op.card
-    op.check(config=nop.Config(), horizon=0.05)
+    op.check(config=nop.Config())
+    assert op.card.horizon == 0.05 and op.card.horizon_points == 51
+    card = op.card.to_dict()
     data_cfg = nop.Config.from_dict(card["dataset"]["config"])
     fresh = nop.rollouts(n=1000, seed=4242, config=data_cfg, duration=10.0, progress=False)
     if case == 2:

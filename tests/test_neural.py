@@ -21,31 +21,46 @@ def pairs():
     return nop.rollouts(n=64, seed=77, duration=2.0, progress=False)
 
 
+def _onnxruntime_in_python(case: int):
+    """The test oracle: the same file in onnxruntime's own Python session."""
+    ort = pytest.importorskip("onnxruntime")
+    session = ort.InferenceSession(str(bundled_model(case)), providers=["CPUExecutionProvider"])
+    names = [i.name for i in session.get_inputs()]
+    return lambda *inputs: session.run(None, {n: np.asarray(a, dtype=np.float32) for n, a in zip(names, inputs)})[0]
+
+
 @pytest.mark.parametrize("case", [1, 2])
 def test_rust_session_equals_onnxruntime_in_python(case, pairs):
-    rust = nop.operator(case=case)
-    python = nop.load_operator(case=case)
+    rust = nop.Operator(case=case)
+    python = _onnxruntime_in_python(case)
     assert rust.case == case and rust.threads == 1
     worst = 0.0
     for i in range(0, 64, 4):
         inputs = [pairs.measurement[i], pairs.input_history[i]] + ([pairs.reference[i]] if case == 1 else [])
-        a = rust.evaluate(*inputs)
-        b = python(*inputs).astype(np.float64)
+        a = rust(*inputs)
+        b = python(*[x[None] for x in inputs])[0].astype(np.float64)
         assert a.shape == b.shape == ((51, 12) if case == 1 else (12,))
         worst = max(worst, float(np.max(np.abs(a - b))))
     assert worst <= 1e-6, f"case {case}: Rust and Python onnxruntime differ by {worst:.2e}"
+    # A batch in one call equals the rows one by one.
+    rows = slice(0, 16)
+    inputs = [pairs.measurement[rows], pairs.input_history[rows]] + ([pairs.reference[rows]] if case == 1 else [])
+    batch = rust(*inputs)
+    single = np.stack([rust(*[x[i] for x in inputs]) for i in range(16)])
+    assert batch.shape == single.shape and np.max(np.abs(batch - single)) <= 1e-5
+    np.testing.assert_allclose(batch, python(*inputs), atol=1e-6, rtol=0)
 
 
 def test_operator_checks_its_inputs():
-    op = nop.operator(case=2)
+    op = nop.Operator(case=2)
     with pytest.raises(nop.ShapeError):
-        op.evaluate(np.zeros(12), np.zeros((199, 6)))
+        op(np.zeros(12), np.zeros((199, 6)))
     with pytest.raises(nop.ShapeError):
-        op.evaluate(np.zeros(12), np.zeros((200, 6)), np.zeros((51, 18)))
+        op(np.zeros(12), np.zeros((200, 6)), np.zeros((51, 18)))
     with pytest.raises(nop.InputError):
-        op.evaluate(np.full(12, np.nan), np.zeros((200, 6)))
+        op(np.full(12, np.nan), np.zeros((200, 6)))
     with pytest.raises(nop.ShapeError):
-        nop.operator(case=1).evaluate(np.zeros(12), np.zeros((200, 6)))
+        nop.Operator(case=1)(np.zeros(12), np.zeros((200, 6)))
     t = op.time(samples=20, warmup=5)
     assert t.shape == (20,) and np.all(t > 0)
 
@@ -91,7 +106,7 @@ def test_a_replaced_model_file_is_refused(tmp_path):
     shutil.copy(bundled_model(1), tmp_path / "m.onnx")
     shutil.copy(bundled_model(2).with_suffix(".json"), tmp_path / "m.json")
     with pytest.raises(nop.ModelError) as e:
-        nop.operator(tmp_path / "m.onnx")
+        nop.Operator(tmp_path / "m.onnx")
     assert "sha256" in str(e.value)
 
 
@@ -132,9 +147,9 @@ def test_scaling_study_times_untrained_twins_at_other_delays(tmp_path):
     pytest.importorskip("onnxscript")  # torch's ONNX exporter
     from nop.bench import _untrained_twin, scaling_study
 
-    twin = nop.operator(_untrained_twin(2, 0.1, tmp_path))
+    twin = nop.Operator(_untrained_twin(2, 0.1, tmp_path))
     assert twin.delay_steps == 100 and twin.case == 2
-    assert twin.evaluate(np.zeros(12), np.zeros((100, 6))).shape == (12,)
+    assert twin(np.zeros(12), np.zeros((100, 6))).shape == (12,)
     sc = scaling_study(quick=True, delays=(0.05, 0.1), out=tmp_path)
     for key, values in sc["median_s"].items():
         assert len(values) == 2 and all(v is not None and v > 0 for v in values), key

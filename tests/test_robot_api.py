@@ -38,7 +38,7 @@ PROVOKED = {
     "bad config": (lambda: nop.simulate(delay=-0.1, duration=0.1), nop.ConfigError, ValueError, {"field": "delay", "value": "-0.1"}),
     "bad sampling": (lambda: nop.Sampling.bounded(0.1, 0.02), nop.ConfigError, ValueError, {"field": "sampling.h_min", "value": "0.1"}),
     "diverging loop": (_diverging_loop, nop.DivergenceError, RuntimeError, {}),
-    "missing model file": (lambda: nop.load_operator("/nonexistent/m.onnx"), nop.NopIOError, OSError, {"path": "/nonexistent/m.onnx"}),
+    "missing model file": (lambda: nop.Operator("/nonexistent/m.onnx"), nop.NopIOError, OSError, {"path": "/nonexistent/m.onnx"}),
 }
 
 
@@ -57,9 +57,8 @@ def test_each_error_is_raised_with_its_class_and_attributes(name):
     assert str(err)
 
 
-@pytest.mark.xfail(strict=True, reason="NopIOError raised in Python (dataset.py, config.py) has no .path/.detail, which errors.py documents")
 @pytest.mark.parametrize("load", [nop.Dataset.load, nop.Config.load], ids=["Dataset.load", "Config.load"])
-def test_missing_file_errors_raised_in_python_carry_the_path(load):
+def test_missing_file_errors_carry_the_path(load):
     with pytest.raises(nop.NopIOError) as info:
         load("/nonexistent/file.npz" if load is nop.Dataset.load else "/nonexistent/file.toml")
     assert info.value.path.startswith("/nonexistent/file")

@@ -130,7 +130,7 @@ def test_truncated_and_foreign_files_are_clear_errors(ds, tmp_path):
 
 def test_invalid_arguments_are_config_errors():
     for kwargs, field in [
-        (dict(n=0), "n"),
+        (dict(n=0), "n_pairs"),
         (dict(n=10, stride=0), "stride"),
         (dict(n=10, threads=0), "threads"),
         (dict(n=10, horizon=0.0505), "horizon"),

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import pickle
 
 import numpy as np
 import pytest
@@ -11,9 +12,39 @@ import nop
 from nop import _core
 
 
-def test_default_config_matches_the_rust_core():
-    assert nop.Config().to_dict() == json.loads(_core.default_config_json())
-    nop.Config().validate()
+def test_config_is_the_rust_struct_with_a_property_per_field():
+    c = nop.Config()
+    fields = nop.Config.fields()
+    assert [f["name"] for f in fields] == list(c.to_dict())
+    for f in fields:
+        assert getattr(c, f["name"]) == (tuple(f["default"]) if isinstance(getattr(c, f["name"]), tuple) else f["default"])
+        assert f["unit"] and f["doc"]
+    # The paper's experiment.
+    assert (c.dt, c.delay, c.duration, c.kp, c.kd, c.delay_steps) == (0.001, 0.2, 20.0, 40.0, 14.0, 200)
+    c.validate()
+    with pytest.raises(AttributeError):
+        c.dt = 0.002  # frozen: replace() makes a changed copy
+    d = c.replace(delay=0.1, reference_phases=np.zeros(6))
+    assert d.delay == 0.1 and d.reference_phases == [0.0] * 6 and c.delay == 0.2
+    assert d != c and d == nop.Config.from_dict(d.to_dict()) == nop.Config.from_json(d.to_json())
+    assert pickle.loads(pickle.dumps(d)) == d
+    assert repr(d).startswith("Config(") and "delay=0.1" in repr(d)
+
+
+def test_config_files_round_trip_through_the_core(tmp_path):
+    c = nop.Config(delay=0.1, plant_substeps=2)
+    for name in ("c.toml", "c.yaml"):
+        assert nop.Config.load(c.save(tmp_path / name)) == c
+    assert "delay = 0.1  # s:" in (tmp_path / "c.toml").read_text()
+    (tmp_path / "bad.toml").write_text("delay = 0.1\ndealy = 0.2\n")
+    with pytest.raises(nop.ConfigError) as e:
+        nop.Config.load(tmp_path / "bad.toml")
+    assert e.value.field == "dealy"
+    for bad, field in ((dict(dt="fast"), "dt"), (dict(plant_substeps=1.5), "plant_substeps"), (dict(noise_std_q=float("nan")), "noise_std_q"),
+                       (dict(use_urdf_effort_limits=1), "use_urdf_effort_limits")):
+        with pytest.raises(nop.ConfigError) as e:
+            nop.Config(**bad)
+        assert e.value.field == field
 
 
 def test_result_arrays_and_metrics():
@@ -114,7 +145,7 @@ def test_bad_arguments_raise_typed_errors():
     assert info.value.field == "noise_std_q"
     with pytest.raises(nop.ConfigError, match="unknown_field"):
         nop.Config.from_dict({"unknown_field": 1})
-    with pytest.raises(nop.ConfigError, match="a number"):
+    with pytest.raises(nop.ConfigError, match="finite number"):
         nop.Config.from_dict({"kp": "forty"})
     with pytest.raises(nop.ShapeError):
         nop.simulate(duration=0.1, reference=np.zeros((10, 5)))
@@ -140,7 +171,7 @@ def test_config_file_round_trip(tmp_path, suffix):
 def test_config_file_errors(tmp_path):
     bad = tmp_path / "bad.toml"
     bad.write_text("delay = [1, 2\n")
-    with pytest.raises(nop.ConfigError, match="not valid TOML"):
+    with pytest.raises(nop.ConfigError, match="valid TOML"):
         nop.Config.load(bad)
     bad.write_text("dealy = 0.2\n")
     with pytest.raises(nop.ConfigError, match="dealy"):

@@ -13,7 +13,7 @@ torch = pytest.importorskip("torch")
 ort = pytest.importorskip("onnxruntime")
 
 import nop  # noqa: E402
-from nop.export import check_card, load_card  # noqa: E402
+from urdf_gen import random_urdf  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = ["--width", "8", "--layers", "2", "--modes", "4", "--grid", "50", "--test-n", "100", "--quiet", "--threads", "1"]
@@ -39,7 +39,7 @@ def test_train_export_and_parity(case, data, tmp_path):
     train = _train_module()
     assert train.main(["--case", str(case), "--data", str(data), "--out", str(tmp_path), "--epochs", "3", *TINY]) == 0
     onnx_path = tmp_path / f"xarm6_case{case}.onnx"
-    card = load_card(onnx_path)
+    card = nop.ModelCard.load(onnx_path).to_dict()
     assert card["case"] == case and card["delay"] == 0.2 and card["dt"] == 0.001
     assert card["training"]["epochs_run"] == 3 and card["dataset"]["n"] == 300
     assert set(card["metrics"]) == {"validation", "test"} and card["metrics"]["test"]["seed"] == 1000
@@ -55,7 +55,7 @@ def test_train_export_and_parity(case, data, tmp_path):
     inputs = [ds.measurement[:64], ds.input_history[:64]] + ([ds.reference[:64]] if case == 1 else [])
     with torch.no_grad():
         ref = model(*[torch.as_tensor(a, dtype=torch.float32) for a in inputs]).numpy()
-    op = nop.load_operator(onnx_path)
+    op = nop.Operator(onnx_path)
     np.testing.assert_allclose(op(*inputs), ref, rtol=1e-5, atol=1e-5)
     # Random inputs too, and one sample without a batch axis.
     rng = np.random.default_rng(0)
@@ -82,18 +82,22 @@ def test_mismatched_cards_are_refused(data, tmp_path):
     train = _train_module()
     train.main(["--case", "2", "--data", str(data), "--out", str(tmp_path), "--epochs", "1", *TINY])
     path = tmp_path / "xarm6_case2.onnx"
-    op = nop.load_operator(path)
+    op = nop.Operator(path)
     op.check()  # the default simulation: fine
     with pytest.raises(nop.ConfigError, match="delay"):
         op.check(config=nop.Config(delay=0.1))
     with pytest.raises(nop.ConfigError, match="dt"):
         op.check(config=nop.Config(dt=0.002, delay=0.2))
     with pytest.raises(nop.ConfigError, match="case"):
-        check_card(op.card, case=1, robot_name="xarm6", nv=6, dt=0.001, delay=0.2)
-    with pytest.raises(nop.ConfigError, match="robot"):
-        check_card(op.card, case=2, robot_name="ur5", nv=6, dt=0.001, delay=0.2)
+        op.card.check(case=1)
+    # Another robot: six joints of other names, then seven joints.
+    rng = np.random.default_rng(3)
+    other6 = nop.Robot.from_urdf_string(random_urdf(rng, n_movable=6, n_fixed=1, joint_types=("revolute",)))
+    with pytest.raises(nop.ConfigError, match="joint_names"):
+        op.check(robot=other6)
+    other7 = nop.Robot.from_urdf_string(random_urdf(rng, n_movable=7, n_fixed=1, joint_types=("revolute",)))
     with pytest.raises(nop.ConfigError, match="nv"):
-        check_card(op.card, case=2, robot_name="xarm6", nv=7, dt=0.001, delay=0.2)
+        op.check(robot=other7)
     with pytest.raises(nop.ShapeError, match="input_history"):
         op(np.zeros(12), np.zeros((100, 6)))
     # A card that does not describe the file, a missing card, a broken model.
@@ -102,10 +106,10 @@ def test_mismatched_cards_are_refused(data, tmp_path):
     path.with_suffix(".json").write_text(json.dumps(card))
     # The Rust session checks the card for both operator types: one error class.
     with pytest.raises(nop.ModelError, match="sha256"):
-        nop.load_operator(path)
+        nop.Operator(path)
     path.with_suffix(".json").unlink()
     with pytest.raises(nop.ModelError, match="card"):
-        nop.load_operator(path)
+        nop.Operator(path)
 
 
 def test_no_arguments_plans_both_operators_with_the_shipped_recipe(capsys):

@@ -42,7 +42,7 @@ import torch
 import nop
 from nop import fno
 from nop.config import atomic_write_bytes
-from nop.export import export_onnx, io_shapes, write_card
+from nop.export import export_onnx, write_card
 from nop.machine import provenance
 
 
@@ -88,9 +88,9 @@ RECIPE_KEYS = ("n", "data_seed", "test_n", "test_seed", "epochs", "max_minutes",
 
 def shipped_recipe(case: int) -> dict:
     """The training options recorded in the shipped model card of `case`."""
-    from nop.export import bundled_model, load_card
+    from nop.export import bundled_model
 
-    recipe = load_card(bundled_model(case))["training"]["recipe"]
+    recipe = nop.ModelCard.load(bundled_model(case)).to_dict()["training"]["recipe"]
     return {k: recipe[k] for k in RECIPE_KEYS if k in recipe}
 
 
@@ -392,7 +392,6 @@ def model_card(args: argparse.Namespace, model, ocfg: fno.OperatorConfig, ds: no
         "horizon": (points - 1) * cfg_sim.dt,
         "horizon_points": points,
         "architecture": {"class": type(model).__name__, **ocfg.to_dict(), "parameters": sum(p.numel() for p in model.parameters())},
-        "io": io_shapes(args.case, ds.nv, history, points),
         "dataset": {"source": data_source, "n": len(ds), "config": ds.metadata["config"], "options": ds.metadata["options"], "seed": ds.metadata["seed"], "nop_version": ds.metadata.get("nop_version"), "git_commit": ds.metadata.get("git_commit")},
         "training": {"recipe": {k: v for k, v in vars(args).items() if k not in ("quiet", "dry_run", "overwrite")}, "batch_size": batch, "optimizer": "Adam", "schedule": f"linear warm-up {args.warmup} epochs, cosine to 0 over {args.epochs} epochs or {args.max_minutes} min, whichever ends first", "loss": "MSE of the normalised change from the measurement",
                      "epochs_run": len(progress.history), "stop_reason": progress.stop_reason, "best_validation_loss": progress.best, "train_seconds": progress.train_seconds, "data_seconds": data_seconds, "device": str(device), "torch": torch.__version__, "threads": torch.get_num_threads()},

@@ -13,12 +13,10 @@ Every error nop raises derives from :class:`nop.NopError`.
 
 from __future__ import annotations
 
-from nop._core import Operator, Robot, Sampling, __version__
+from nop._core import ModelCard, Operator, Robot, Sampling, __version__, library_path, runtime_info
 from nop.config import Config
-from nop.dataset import Dataset, rollouts
-from nop.operators import OnnxOperator, load_operator
-from nop.runtime import operator, runtime_info
-from nop.simulation import SimResult, simulate
+from nop.dataset import Dataset, RolloutOptions, rollouts
+from nop.simulation import PREDICTORS, SimResult, simulate
 from nop.errors import (
     ConfigError,
     DivergenceError,
@@ -35,15 +33,16 @@ __all__ = [
     "Robot",
     "Sampling",
     "Config",
+    "RolloutOptions",
     "SimResult",
     "simulate",
+    "PREDICTORS",
     "Dataset",
     "rollouts",
-    "OnnxOperator",
-    "load_operator",
     "Operator",
-    "operator",
+    "ModelCard",
     "runtime_info",
+    "library_path",
     "__version__",
     "NopError",
     "UrdfError",

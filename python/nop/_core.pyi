@@ -2,6 +2,10 @@
 
 from collections.abc import Sequence
 from os import PathLike
+from pathlib import Path
+from typing import Any
+
+from typing_extensions import Self
 
 import numpy as np
 import numpy.typing as npt
@@ -95,72 +99,231 @@ class Sampling:
     @staticmethod
     def at(times: list[float]) -> Sampling:
         """Measurements at explicit, increasing times in seconds (t = 0 is added)."""
+    @staticmethod
+    def paper() -> Sampling:
+        """The paper's schedule, ``bounded(0.02, 0.1)``: the default of ``simulate``."""
+    def to_dict(self) -> dict[str, Any]: ...
+    @staticmethod
+    def from_dict(values: dict[str, Any]) -> Sampling: ...
     def to_json(self) -> str: ...
     def __eq__(self, other: object) -> bool: ...
+    def __reduce__(self) -> tuple[Any, ...]: ...
 
-def default_config_json() -> str:
-    """The Rust core's default closed-loop configuration, as JSON."""
+class _Params:
+    """Shared methods of ``Config`` and ``RolloutOptions`` (nop-core's parameter structs)."""
 
-def validate_config(robot: Robot, config_json: str) -> str:
-    """Validate a configuration for ``robot``; raises ``ConfigError`` naming the field."""
+    def __init__(self, **fields: Any) -> None:
+        """The defaults with the given fields; ``ConfigError`` names an unknown or ill-typed one."""
+    def replace(self, **changes: Any) -> Self:
+        """A copy with some fields changed."""
+    def to_dict(self) -> dict[str, Any]: ...
+    @classmethod
+    def from_dict(cls, values: dict[str, Any]) -> Self: ...
+    def to_json(self) -> str: ...
+    @classmethod
+    def from_json(cls, text: str) -> Self: ...
+    def to_toml(self) -> str: ...
+    @classmethod
+    def from_toml(cls, text: str) -> Self: ...
+    def to_yaml(self) -> str: ...
+    @classmethod
+    def from_yaml(cls, text: str) -> Self: ...
+    @classmethod
+    def load(cls, path: str | PathLike[str]) -> Self:
+        """Read a .toml, .yaml or .yml file."""
+    def save(self, path: str | PathLike[str]) -> Path:
+        """Write TOML (YAML for .yaml/.yml) atomically."""
+    @staticmethod
+    def fields() -> list[dict[str, Any]]:
+        """Every field: name, unit, doc, default."""
+    @staticmethod
+    def describe() -> str:
+        """A table of every field with its default, unit and meaning."""
+    def __eq__(self, other: object) -> bool: ...
+    def __reduce__(self) -> tuple[Any, ...]: ...
+
+class Config(_Params):
+    """The closed-loop parameters (nop-core's ``SimConfig``); defaults are the
+    paper's experiment. ``Config.describe()`` lists every field with its unit."""
+
+    @property
+    def dt(self) -> float: ...
+    @property
+    def delay(self) -> float: ...
+    @property
+    def duration(self) -> float: ...
+    @property
+    def kp(self) -> float: ...
+    @property
+    def kd(self) -> float: ...
+    @property
+    def torque_limit(self) -> float: ...
+    @property
+    def use_urdf_effort_limits(self) -> bool: ...
+    @property
+    def reference_amplitude(self) -> float: ...
+    @property
+    def reference_frequency(self) -> float: ...
+    @property
+    def reference_phases(self) -> list[float]: ...
+    @property
+    def reference_offset(self) -> list[float]: ...
+    @property
+    def initial_state_range(self) -> float: ...
+    @property
+    def noise_std_q(self) -> float: ...
+    @property
+    def noise_std_v(self) -> float: ...
+    @property
+    def torque_noise_std(self) -> float: ...
+    @property
+    def max_velocity(self) -> float: ...
+    @property
+    def predictor_step(self) -> float: ...
+    @property
+    def plant_substeps(self) -> int: ...
+    @property
+    def picard_substeps(self) -> int: ...
+    @property
+    def picard_tolerance(self) -> float: ...
+    @property
+    def picard_max_iterations(self) -> int: ...
+    @property
+    def delay_steps(self) -> int:
+        """N = delay / dt."""
+    @property
+    def steps(self) -> int:
+        """K = duration / dt."""
+    def validate(self, robot: Robot | None = None) -> Config:
+        """Check every field for ``robot`` (default the xArm6); ``ConfigError`` names the field."""
+
+class RolloutOptions(_Params):
+    """How a dataset is drawn (nop-core's ``RolloutOptions``)."""
+
+    @property
+    def n_pairs(self) -> int: ...
+    @property
+    def stride(self) -> int: ...
+    @property
+    def horizon(self) -> float: ...
+    @property
+    def sampling(self) -> Sampling: ...
+    @property
+    def amplitude_range(self) -> tuple[float, float]: ...
+    @property
+    def frequency_range(self) -> tuple[float, float]: ...
+    @property
+    def random_phases(self) -> bool: ...
+    def validate(self, config: Config, nv: int) -> RolloutOptions: ...
+
+PREDICTORS: list[str]
 
 def simulate(
     robot: Robot,
-    config_json: str,
+    config: Config,
     predictor: str,
-    sampling: Sampling,
-    seed: int,
+    sampling: Sampling | None = None,
+    seed: int | None = None,
     reference: tuple[ArrayLike, ArrayLike, ArrayLike] | None = None,
-    onnx: str | None = None,
+    model: str | PathLike[str] | None = None,
     threads: int = 1,
-    library: str | None = None,
     model_robot: Robot | None = None,
-) -> dict[str, object]:
-    """One closed loop; use ``nop.simulate`` instead. ``onnx`` (the model file),
-    ``threads`` and ``library`` (libonnxruntime.so) serve "case1"/"case2"."""
+) -> dict[str, Any]:
+    """One closed loop; use ``nop.simulate`` instead."""
 
 def time_dynamics(robot: Robot, name: str, samples: int, inner: int) -> F64:
     """Seconds per call of ``rnea``/``aba``/``crba``/... (``samples`` means over ``inner`` calls)."""
 
 def time_predictor(
     robot: Robot,
-    config_json: str,
+    config: Config,
     predictor: str,
     samples: int,
-    onnx: str | None = None,
+    model: str | PathLike[str] | None = None,
     threads: int = 1,
-    library: str | None = None,
 ) -> F64:
-    """Seconds per predictor evaluation at a realistic operating point."""
+    """Seconds per predictor evaluation at a realistic operating point, measured in Rust."""
 
 def predict_pairs(
     robot: Robot,
-    config_json: str,
+    config: Config,
     predictor: str,
     measurement: npt.ArrayLike,
     input_history: npt.ArrayLike,
-    onnx: str | None = None,
+    model: str | PathLike[str] | None = None,
     threads: int = 1,
-    library: str | None = None,
     max_seconds: float | None = None,
 ) -> dict[str, F64]:
     """Run a predictor (not case 1) on pairs, one at a time: measurement (B, 2nv),
     input_history (B·N, nv) → {"prediction" (B', 2nv), "seconds" (B',),
     "dynamics_calls" (B',)}; stops after ``max_seconds`` of evaluation (B' ≤ B)."""
 
-def runtime_info(library: str | None = None) -> dict[str, str]:
-    """Load ONNX Runtime once per process (``library``, else ORT_DYLIB_PATH, else
-    found automatically); returns ``{"library": path, "version": "1.x.y"}``.
-    Raises ``RuntimeLibraryError`` when it is missing or older than 1.22."""
+def runtime_info(library: str | PathLike[str] | None = None) -> dict[str, str]:
+    """Load ONNX Runtime once per process (``library``, else found as ``library_path``);
+    returns ``{"library": path, "version": "1.x.y"}``. Raises ``RuntimeLibraryError``
+    when it is missing or older than 1.22."""
+
+def library_path() -> str:
+    """The ONNX Runtime library nop would load: ``ORT_DYLIB_PATH``, else the
+    onnxruntime package on ``sys.path``, else a ``.venv`` or ``python3``'s."""
+
+def write_atomic(path: str | PathLike[str], data: bytes) -> None:
+    """Write ``data`` to ``path`` atomically; ``NopIOError`` names the path."""
+
+def config_error(field: str, value: object, expected: str) -> ConfigError:
+    """A ``ConfigError`` (not raised) worded as the core's."""
+
+class ModelCard:
+    """The model card beside an exported operator, read and checked by nop-core."""
+
+    @staticmethod
+    def load(model: str | PathLike[str]) -> ModelCard:
+        """The card of ``model`` (.onnx → .json), checked against its sha256 (``ModelError``)."""
+    @staticmethod
+    def write(model: str | PathLike[str], fields: dict[str, Any]) -> ModelCard:
+        """Write the card of ``model``: ``fields`` plus format, I/O contract and sha256."""
+    @staticmethod
+    def io_contract(case: int, nv: int, delay_steps: int, horizon_points: int) -> dict[str, Any]:
+        """{"inputs": [(name, shape)], "output": (name, shape)}; -1 is the batch axis."""
+    def check(self, robot: Robot | None = None, config: Config | None = None, case: int | None = None) -> None:
+        """``ConfigError`` naming the field when the model does not fit the simulation."""
+    def to_dict(self) -> dict[str, Any]: ...
+    @property
+    def path(self) -> str: ...
+    @property
+    def name(self) -> str: ...
+    @property
+    def case(self) -> int: ...
+    @property
+    def dt(self) -> float: ...
+    @property
+    def delay(self) -> float: ...
+    @property
+    def delay_steps(self) -> int: ...
+    @property
+    def horizon(self) -> float: ...
+    @property
+    def horizon_points(self) -> int: ...
+    @property
+    def robot(self) -> str: ...
+    @property
+    def nv(self) -> int: ...
+    @property
+    def joint_names(self) -> list[str]: ...
+    @property
+    def onnx_sha256(self) -> str: ...
 
 class Operator:
-    """An exported operator in nop-core's own ONNX Runtime session (as in the loop).
+    """An exported operator in nop-core's ONNX Runtime session (as in the loop).
 
     Loading checks the card beside the file (format, sha256 of the .onnx, and
     the graph's input/output names and shapes); raises ``ModelError``.
     """
 
-    def __init__(self, model: str, threads: int = 1, library: str | None = None) -> None: ...
+    def __init__(self, path: str | PathLike[str] | None = None, case: int | None = None, threads: int = 1, library: str | PathLike[str] | None = None) -> None:
+        """``path``, or the bundled xArm6 model of ``case`` (1: M̂, 2: P̂)."""
+    @property
+    def card(self) -> ModelCard: ...
     @property
     def case(self) -> int:
         """1 (M̂, trajectory) or 2 (P̂, prediction)."""
@@ -174,29 +337,41 @@ class Operator:
     @property
     def horizon_points(self) -> int:
         """H + 1, points of the case-1 trajectory."""
-    def evaluate(self, measurement: ArrayLike, input_history: ArrayLike, reference: ArrayLike | None = None) -> F64:
-        """measurement (2nv,), input_history (N, nv), reference (H+1, 3nv) for case 1 →
-        (2nv,) for case 2, (H+1, 2nv) for case 1."""
+    def check(self, robot: Robot | None = None, config: Config | None = None) -> Operator:
+        """``ConfigError`` when the model does not fit the simulation; returns self."""
+    def __call__(self, measurement: ArrayLike, input_history: ArrayLike, reference: ArrayLike | None = None) -> F64:
+        """One input — measurement (2nv,), input_history (N, nv), reference (H+1, 3nv)
+        for case 1 — or a batch with a leading axis B; returns (2nv,) / (B, 2nv) for
+        case 2, (H+1, 2nv) / (B, H+1, 2nv) for case 1."""
     def time(self, samples: int = 1000, warmup: int = 100) -> F64:
-        """Seconds per evaluation, ``samples`` timings after ``warmup`` calls."""
-
-def default_rollout_options_json() -> str:
-    """The Rust core's default dataset options, as JSON."""
+        """Wall times in seconds of ``samples`` single evaluations after ``warmup``."""
 
 def rollouts(
     robot: Robot,
-    config_json: str,
-    options_json: str,
+    config: Config,
+    options: RolloutOptions,
     seed: int,
     threads: int | None = None,
     float32: bool = False,
     progress: object | None = None,
     plant: Robot | None = None,
-) -> dict[str, object]:
+) -> dict[str, Any]:
     """Generate training pairs; use ``nop.rollouts`` instead."""
 
 def _panic_in_worker() -> None:
     """Test probe: a panic in a worker thread, raised as ``NopError``."""
 
-def label_pair(robot: Robot, config_json: str, measurement: ArrayLike, input_history: ArrayLike, reference: ArrayLike) -> tuple[F64, F64]:
+def label_pair(robot: Robot, config: Config, measurement: ArrayLike, input_history: ArrayLike, reference: ArrayLike) -> tuple[F64, F64]:
     """Recompute (prediction (2nv,), horizon (H+1, 2nv)) for one pair."""
+
+class NopError(Exception):
+    """Base class of every error nop raises."""
+
+class UrdfError(NopError, ValueError): ...
+class ShapeError(NopError, ValueError): ...
+class InputError(NopError, ValueError): ...
+class ConfigError(NopError, ValueError): ...
+class DivergenceError(NopError, RuntimeError): ...
+class NopIOError(NopError, OSError): ...
+class RuntimeLibraryError(NopError, ImportError): ...
+class ModelError(NopError, ValueError): ...

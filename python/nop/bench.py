@@ -68,13 +68,6 @@ def _fmt(seconds: float) -> str:
     return f"{seconds:.3g} s"
 
 
-def _neural(case: int) -> tuple[str, str]:
-    from nop.export import bundled_model
-    from nop.runtime import library_path
-
-    return str(bundled_model(case)), library_path()
-
-
 def label(kind: str, subject: str, cfg: Config, sampling: str | None = None) -> str:
     """The display name of a row."""
     if kind == "dynamics":
@@ -98,17 +91,15 @@ def measure(cfg: Config, quick: bool) -> list[dict[str, Any]]:
     samples = 30 if quick else 200
     for name in DYNAMICS:
         add("dynamics", name, RUST, _core.time_dynamics(robot, name, samples, 2000))
-    add("predictor", "numerical", RUST, _core.time_predictor(robot, cfg.to_json(), "numerical", samples))
-    add("predictor", "picard", RUST, _core.time_predictor(robot, cfg.to_json(), "picard", max(10, samples // 4)))
+    add("predictor", "numerical", RUST, _core.time_predictor(robot, cfg, "numerical", samples))
+    add("predictor", "picard", RUST, _core.time_predictor(robot, cfg, "picard", max(10, samples // 4)))
     neural_samples = 100 if quick else 1000
     for case in (2, 1):
-        onnx, library = _neural(case)
-        add("predictor", f"case{case}", RUST,
-            _core.time_predictor(robot, cfg.to_json(), f"case{case}", neural_samples, onnx=onnx, threads=1, library=library))
+        add("predictor", f"case{case}", RUST, _core.time_predictor(robot, cfg, f"case{case}", neural_samples, threads=1))
     for predictor, kind in LOOPS:
         loops = []
         for seed in range(2 if quick else (7 if predictor == "numerical" else 3)):
-            sampling = Sampling.uniform(0.05) if kind == "uniform" else Sampling.bounded(0.02, 0.1)
+            sampling = Sampling.uniform(0.05) if kind == "uniform" else Sampling.paper()
             start = time.perf_counter()
             simulate(config=cfg, predictor=predictor, sampling=sampling, seed=seed)
             loops.append(time.perf_counter() - start)
@@ -152,7 +143,7 @@ def run(quick: bool = False, scaling: bool = True, rollouts: bool = True, out: P
     cfg = Config()
     table = summarise(measure(cfg, quick))
     result: dict[str, Any] = {"rows": table, "timers": TIMERS, "quick": quick, "provenance": provenance(), "config": cfg.to_dict()}
-    result["onnxruntime"] = _core.runtime_info(_neural(2)[1])
+    result["onnxruntime"] = _core.runtime_info()
     if scaling:
         result["scaling"] = scaling_study(quick=quick, out=out)
     if rollouts:
@@ -167,9 +158,10 @@ def _untrained_twin(case: int, delay: float, folder: Path) -> Path:
     import torch
 
     from nop import fno
-    from nop.export import bundled_model, export_onnx, io_shapes, load_card, write_card
+    from nop import ModelCard
+    from nop.export import bundled_model, export_onnx, write_card
 
-    card = load_card(bundled_model(case))
+    card = ModelCard.load(bundled_model(case)).to_dict()
     arch = {k: v for k, v in card["architecture"].items() if k not in ("class", "parameters")}
     dt = float(card["dt"])
     history = int(round(delay / dt))
@@ -193,7 +185,6 @@ def _untrained_twin(case: int, delay: float, folder: Path) -> Path:
             "horizon": card["horizon"],
             "horizon_points": points,
             "architecture": {"class": card["architecture"]["class"], **arch},
-            "io": io_shapes(case, int(card["robot"]["nv"]), history, points),
             "note": "untrained twin of the bundled model for timing only",
         },
     )
@@ -216,17 +207,16 @@ def scaling_study(quick: bool = False, out: Path | None = None, delays: tuple[fl
         import torch  # noqa: F401
     except ImportError:
         note = "neural predictors skipped: exporting the untrained twins needs torch and onnxscript (pip install 'nop[train]')"
-    library = _neural(2)[1]
     with tempfile.TemporaryDirectory(prefix="nop-bench-") as tmp:
         for delay in delays:
             cfg = base.replace(delay=delay)
-            series["numerical"].append(float(np.median(_core.time_predictor(robot, cfg.to_json(), "numerical", samples))))
-            series["picard"].append(float(np.median(_core.time_predictor(robot, cfg.to_json(), "picard", max(5, samples // 5)))))
+            series["numerical"].append(float(np.median(_core.time_predictor(robot, cfg, "numerical", samples))))
+            series["picard"].append(float(np.median(_core.time_predictor(robot, cfg, "picard", max(5, samples // 5)))))
             for case, key in ((2, "case2"), (1, "case1")):
                 if note:
                     series[key].append(None)
                     continue
-                op = _core.Operator(str(_untrained_twin(case, delay, Path(tmp))), threads=1, library=library)
+                op = _core.Operator(_untrained_twin(case, delay, Path(tmp)), threads=1)
                 series[key].append(float(np.median(op.time(samples=10 * samples, warmup=50))))
     result: dict[str, Any] = {"delays_s": list(delays), "median_s": series, "labels": SCALING_LABELS, "note": note,
                               # Delay from which each neural predictor is faster than our numerical one.

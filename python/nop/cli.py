@@ -21,10 +21,10 @@ def _info(args: argparse.Namespace) -> int:
         print(f"ONNX Runtime {ort['version']}: {ort['library']}")
     except nop.RuntimeLibraryError as e:
         print(f"ONNX Runtime: not available ({e})")
-    from nop.export import bundled_model, load_card
+    from nop.export import bundled_model
 
     for case in (1, 2):
-        card = load_card(bundled_model(case))
+        card = nop.ModelCard.load(bundled_model(case)).to_dict()
         arch = card["architecture"]
         print(f"bundled case-{case} model: {bundled_model(case).name} (grid {arch['grid']}, width {arch['width']}, "
               f"{arch['modes']} modes; test relative L2 {card['metrics']['test']['relative_l2']:.2%})")

@@ -33,10 +33,12 @@ from typing import Any
 import numpy as np
 
 from nop import _core
-from nop.config import Config, _config_error, atomic_write_bytes, check_seed
-from nop.errors import ConfigError, NopIOError
+from nop.config import Config, atomic_write_bytes, override
+from nop.errors import NopIOError, config_error, io_error
 from nop.machine import provenance
 from nop.simulation import describe_robot
+
+RolloutOptions = _core.RolloutOptions
 
 FORMAT = "nop-dataset/1"
 ARRAYS = ("measurement", "input_history", "prediction", "horizon", "reference", "time", "rollout")
@@ -98,32 +100,34 @@ class Dataset:
         try:
             loaded = np.load(path, allow_pickle=False)
             if not hasattr(loaded, "files"):
-                raise NopIOError(f"{path} is a single array (.npy), not a nop dataset (.npz written by Dataset.save)")
+                raise io_error(path, "a single array (.npy), not a nop dataset (.npz written by Dataset.save)")
             with loaded as f:
                 keys = set(f.files)
                 if "__nop_format__" not in keys:
-                    raise NopIOError(f"{path} is not a nop dataset (no __nop_format__ entry)")
+                    raise io_error(path, "not a nop dataset (no __nop_format__ entry)")
                 fmt = str(f["__nop_format__"])
                 if fmt != FORMAT:
-                    raise NopIOError(f"{path} has format {fmt!r}; this nop reads {FORMAT!r}")
+                    raise io_error(path, f"format {fmt!r}; this nop reads {FORMAT!r}")
                 missing = [a for a in ARRAYS if a not in keys]
                 if missing:
-                    raise NopIOError(f"{path} lacks arrays {missing}")
+                    raise io_error(path, f"lacks arrays {missing}")
                 if "__nop_metadata__" not in keys:
-                    raise NopIOError(f"{path} has no __nop_metadata__ entry (the configuration that made it)")
+                    raise io_error(path, "no __nop_metadata__ entry (the configuration that made it)")
                 arrays = {}
                 for a in ARRAYS:
                     try:
                         arrays[a] = f[a]
                     except ValueError as e:  # object (pickled) arrays among them
-                        raise NopIOError(f"{path}: array {a} cannot be read ({e}); expected float32 or float64") from e
+                        raise io_error(path, f"array {a} cannot be read ({e}); expected float32 or float64") from e
                 metadata = json.loads(str(f["__nop_metadata__"]))
+        except NopIOError:
+            raise
         except FileNotFoundError as e:
-            raise NopIOError(f"{path}: no such file") from e
+            raise io_error(path, "no such file") from e
         except (zipfile.BadZipFile, EOFError, ValueError, OSError) as e:
-            raise NopIOError(f"{path} is truncated or not a nop dataset: {e}") from e
+            raise io_error(path, f"truncated or not a nop dataset: {e}") from e
         if not isinstance(metadata, dict) or not all(k in metadata for k in ("config", "robot")):
-            raise NopIOError(f"{path}: its metadata lacks the configuration or the robot")
+            raise io_error(path, "its metadata lacks the configuration or the robot")
         ds = cls(**arrays, metadata=metadata)
         ds._check_shapes(str(path))
         return ds
@@ -135,7 +139,7 @@ class Dataset:
             nv = int(self.metadata["robot"]["nv"])
             big_n = int(round(float(self.metadata["config"]["delay"]) / float(self.metadata["config"]["dt"])))
         except (KeyError, TypeError, ValueError) as e:
-            raise NopIOError(f"{where}: metadata without robot nv, dt or delay ({e})") from e
+            raise io_error(where, f"metadata without robot nv, dt or delay ({e})") from e
         points = self.horizon.shape[1] if self.horizon.ndim == 3 else -1
         expected = {
             "measurement": (n, 2 * nv),
@@ -149,25 +153,25 @@ class Dataset:
         for a, shape in expected.items():
             arr = getattr(self, a)
             if arr.dtype.kind not in ("f", "i", "u") or (a != "rollout" and arr.dtype.kind != "f"):
-                raise NopIOError(f"{where}: {a} has dtype {arr.dtype}, expected float32 or float64")
+                raise io_error(where, f"{a} has dtype {arr.dtype}, expected float32 or float64")
             if arr.shape != shape:
-                raise NopIOError(f"{where}: {a} has shape {arr.shape}, expected {shape} (nv = {nv}, N = {big_n})")
+                raise io_error(where, f"{a} has shape {arr.shape}, expected {shape} (nv = {nv}, N = {big_n})")
 
     # --- checks -----------------------------------------------------------
     def validate(self, k: int = 20, seed: int = 0, robot: "_core.Robot | None" = None) -> dict[str, float]:
         """Recompute the labels of `k` random pairs; report the largest differences."""
         if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 1:
-            raise _config_error("k", k, "a positive number of pairs")
+            raise config_error("k", k, "a positive number of pairs")
         if self.metadata.get("labels", "").startswith("the plant"):
-            raise _config_error("labels", self.metadata["labels"], "labels of the exact predictor: validate recomputes those only")
+            raise config_error("labels", self.metadata["labels"], "labels of the exact predictor: validate recomputes those only")
         robot = robot or _robot_for(self.metadata)
-        cfg_json = json.dumps(self.metadata["config"])
+        config = self.config
         picks = np.random.default_rng(seed).choice(len(self), size=min(k, len(self)), replace=False)
         worst_p = worst_h = 0.0
         for j in picks:
             p0, hor = _core.label_pair(
                 robot,
-                cfg_json,
+                config,
                 self.measurement[j].astype(np.float64),
                 self.input_history[j].astype(np.float64),
                 self.reference[j].astype(np.float64),
@@ -187,7 +191,7 @@ class Dataset:
 def _robot_for(metadata: dict[str, Any]) -> "_core.Robot":
     if metadata.get("robot", {}).get("name") == "xarm6":
         return _core.Robot.xarm6()
-    raise ConfigError("pass robot= for datasets not made with the bundled xArm6")
+    raise config_error("robot", metadata.get("robot", {}).get("name"), "the bundled xArm6, or pass robot= (the robot that made the dataset)")
 
 
 class _Progress:
@@ -246,7 +250,8 @@ def rollouts(
     steps (1000 pairs per rollout), Case 1 horizon h = 0.05 s (51 points).
 
     Args:
-        n: pairs wanted (rollouts = ⌈n / pairs per rollout⌉).
+        n: pairs wanted (rollouts = ⌈n / pairs per rollout⌉): `RolloutOptions.n_pairs`,
+            the name its errors give.
         seed: rollout i draws from streams seeded by (seed, i): the result is
             identical for any `threads`.
         config: closed-loop parameters; default `default_data_config()`.
@@ -272,43 +277,21 @@ def rollouts(
     `KeyboardInterrupt`; nothing partial is returned.
     """
     robot = robot or _core.Robot.xarm6()
-    config = config or default_data_config()
-    config = config.override(
-        noise_std=noise_std,
-        duration=None if duration is None else float(duration),
-        initial_state_range=None if initial_state_range is None else float(initial_state_range),
-        torque_noise_std=None if torque_noise_std is None else float(torque_noise_std),
-    )
-    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
-        raise _config_error("n", n, "a positive integer")
-    if threads is not None and (isinstance(threads, bool) or not isinstance(threads, int) or threads < 1):
-        raise _config_error("threads", threads, "a positive integer or None")
-    if isinstance(stride, bool) or not isinstance(stride, int) or stride < 1:
-        raise _config_error("stride", stride, "a positive integer")
-    seed = check_seed(seed)
-    sampling = sampling if sampling is not None else _core.Sampling.uniform(0.05)
-    options = json.loads(_core.default_rollout_options_json())
-    options.update(
-        n_pairs=int(n),
-        stride=stride,
-        horizon=float(horizon),
-        sampling=json.loads(sampling.to_json()),
-        random_phases=bool(random_phases),
-    )
-    if amplitude_range is not None:
-        options["amplitude_range"] = [float(a) for a in amplitude_range]
-    if frequency_range is not None:
-        options["frequency_range"] = [float(f) for f in frequency_range]
+    config = override(config or default_data_config(), noise_std=noise_std, duration=duration,
+                      initial_state_range=initial_state_range, torque_noise_std=torque_noise_std)
+    ranges = {k: v for k, v in (("amplitude_range", amplitude_range), ("frequency_range", frequency_range)) if v is not None}
+    options = RolloutOptions(n_pairs=n, stride=stride, horizon=horizon, random_phases=random_phases, **ranges,
+                             **({"sampling": sampling} if sampling is not None else {}))
     bar = _Progress("rollouts", progress)
     start = time.perf_counter()
     nominal = model_robot if model_robot is not None else robot
-    out = _core.rollouts(nominal, config.to_json(), json.dumps(options), int(seed), threads, bool(float32), bar,
+    out = _core.rollouts(nominal, config, options, seed, threads, bool(float32), bar,
                          plant=robot if model_robot is not None else None)
     wall = time.perf_counter() - start
     metadata = {
         "format": FORMAT,
-        "config": json.loads(out.pop("config_json")),
-        "options": json.loads(out.pop("options_json")),
+        "config": config.to_dict(),
+        "options": options.to_dict(),
         "seed": int(seed),
         "robot": {"name": robot.name, "nv": robot.nv, "joint_names": robot.joint_names},
         "plant": describe_robot(robot),

@@ -44,7 +44,7 @@ IN_FIGURE = ("Numerical", "Case 1", "Case 2")
 
 
 def _sampling(kind: str) -> Sampling:
-    return Sampling.uniform(0.05) if kind == "uniform" else Sampling.bounded(0.02, 0.1)
+    return Sampling.uniform(0.05) if kind == "uniform" else Sampling.paper()
 
 
 def _rms(a) -> float:
@@ -55,13 +55,13 @@ def _rms(a) -> float:
 
 def run(out: Path, duration: float = 20.0, seed: int = 0, progress: bool = True, noise_std: float = 0.005) -> dict[str, Any]:
     import nop.plots
-    from nop.export import bundled_model, load_card
-    from nop.runtime import runtime_info
+    from nop import ModelCard, runtime_info
+    from nop.export import bundled_model
 
     if not noise_std >= 0:
-        from nop.errors import ConfigError
+        from nop.errors import config_error
 
-        raise ConfigError(f"noise_std = {noise_std}: expected a number ≥ 0")
+        raise config_error("noise_std", noise_std, "a number ≥ 0")
     cfg = Config(duration=duration, noise_std_q=noise_std, noise_std_v=noise_std)
     skip = min(1.0, duration / 2)
     runs: dict[str, SimResult] = {}
@@ -80,7 +80,7 @@ def run(out: Path, duration: float = 20.0, seed: int = 0, progress: bool = True,
             {
                 "method": name,
                 "predictor": predictor,
-                "sampling": json.loads(r.sampling.to_json()),
+                "sampling": r.sampling.to_dict(),
                 "config_changes": changes,
                 "rms_tracking_error": m["rms_tracking_error"],
                 "rms_position_prediction_error_first_1s": first["rms_position_prediction_error"],
@@ -107,7 +107,7 @@ def run(out: Path, duration: float = 20.0, seed: int = 0, progress: bool = True,
     nop.plots.save(fig, out / "figure")
     models = {}
     for case in (1, 2):
-        card = load_card(bundled_model(case))
+        card = ModelCard.load(bundled_model(case)).to_dict()
         models[f"case{case}"] = {
             "path": str(bundled_model(case)),
             "onnx_sha256": card["onnx_sha256"],

@@ -1,60 +1,27 @@
 """The exception hierarchy of nop: everything it raises derives from `NopError`.
 
-The Rust core reports a typed error; the bindings turn each kind into one of
-these classes, with the details as attributes.
+The classes are created by the compiled core (`nop._core`), which raises them
+with the details as attributes; this module is where they are documented and
+imported from. ``config_error(field, value, expected)`` builds a
+``ConfigError`` and ``io_error(path, detail)`` a ``NopIOError``, worded
+as the core's.
 """
 
 from __future__ import annotations
 
-
-class NopError(Exception):
-    """Base class of every error nop raises."""
-
-
-class UrdfError(NopError, ValueError):
-    """A robot description that cannot be read or is not a supported tree.
-
-    Attributes: ``source`` (the file, or ``"<string>"``), ``detail``.
-    """
-
-
-class ShapeError(NopError, ValueError):
-    """An array of the wrong shape, length or dtype.
-
-    Attributes: ``what`` (the argument), ``expected``, ``got``.
-    """
-
-
-class InputError(NopError, ValueError):
-    """An input value that cannot be used (for example NaN or infinity)."""
-
-
-class ConfigError(NopError, ValueError):
-    """An invalid parameter value. Attributes: ``field``, ``value``, ``expected``."""
-
-
-class DivergenceError(NopError, RuntimeError):
-    """A simulation that diverged. Attributes: ``time`` (s), ``step``, ``detail``."""
-
-
-class NopIOError(NopError, OSError):
-    """A file that cannot be read or written. Attributes: ``path``, ``detail``."""
-
-
-class RuntimeLibraryError(NopError, ImportError):
-    """The ONNX Runtime library is missing, cannot be loaded or is too old.
-
-    Attributes: ``library`` (the path tried), ``detail``. Fix: ``pip install
-    onnxruntime`` or set ``ORT_DYLIB_PATH`` to ``libonnxruntime.so.*``.
-    """
-
-
-class ModelError(NopError, ValueError):
-    """A neural operator file (.onnx or its model card) that cannot be used.
-
-    Attributes: ``path``, ``detail``.
-    """
-
+from nop._core import (
+    ConfigError,
+    DivergenceError,
+    InputError,
+    ModelError,
+    NopError,
+    NopIOError,
+    RuntimeLibraryError,
+    ShapeError,
+    UrdfError,
+    config_error,
+    io_error,
+)
 
 __all__ = [
     "NopError",
@@ -66,4 +33,6 @@ __all__ = [
     "NopIOError",
     "RuntimeLibraryError",
     "ModelError",
+    "config_error",
+    "io_error",
 ]

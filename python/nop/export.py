@@ -1,7 +1,9 @@
-"""ONNX export and model cards for the trained operators.
+"""ONNX export of the trained operators, their model cards, the bundled models.
 
 An exported model is self-contained: raw physical inputs in, physical state
-out (normalisation inside the graph), with a dynamic batch axis:
+out (normalisation inside the graph), with a dynamic batch axis. Its I/O
+contract (``ModelCard.io_contract``) and its card (``ModelCard``: format,
+fields, checks) are defined once, in nop-core:
 
 =========  ==============================  ======================================
 case       inputs                          output
@@ -12,40 +14,19 @@ case       inputs                          output
            input_history (B, N, nv),
            reference (B, H+1, 3nv)
 =========  ==============================  ======================================
-
-The model card (JSON beside the ``.onnx``) records how the model was made and
-what it is for; `check_card` refuses a model whose card does not match a
-simulation.
 """
 
 from __future__ import annotations
 
-import hashlib
-import json
 import os
 from pathlib import Path
 from typing import Any
 
-from nop.config import atomic_write_bytes, atomic_write_text
-from nop.errors import ConfigError, NopIOError
+from nop import _core
+from nop.config import atomic_write_bytes
+from nop.errors import config_error, io_error
 
-CARD_FORMAT = "nop-model-card/1"
-
-
-def io_names(case: int) -> tuple[list[str], list[str]]:
-    if case == 2:
-        return ["measurement", "input_history"], ["prediction"]
-    return ["measurement", "input_history", "reference"], ["horizon"]
-
-
-def io_shapes(case: int, nv: int, history: int, horizon_points: int) -> dict[str, list[Any]]:
-    shapes: dict[str, list[Any]] = {"measurement": ["batch", 2 * nv], "input_history": ["batch", history, nv]}
-    if case == 2:
-        shapes["prediction"] = ["batch", 2 * nv]
-    else:
-        shapes["reference"] = ["batch", horizon_points, 3 * nv]
-        shapes["horizon"] = ["batch", horizon_points, 2 * nv]
-    return shapes
+ModelCard = _core.ModelCard
 
 
 def export_onnx(model, path: str | os.PathLike[str], opset: int = 18) -> Path:
@@ -59,11 +40,11 @@ def export_onnx(model, path: str | os.PathLike[str], opset: int = 18) -> Path:
 
     cfg = model.cfg
     model = model.cpu().eval()
-    inputs, outputs = io_names(cfg.case)
+    contract = ModelCard.io_contract(cfg.case, cfg.nv, cfg.history, cfg.horizon_points)
+    inputs = [name for name, _ in contract["inputs"]]
+    outputs = [contract["output"][0]]
     # torch.export specialises a dimension of size 1, so the example batch has two rows.
-    example = [torch.zeros(2, 2 * cfg.nv), torch.zeros(2, cfg.history, cfg.nv)]
-    if cfg.case == 1:
-        example.append(torch.zeros(2, cfg.horizon_points, 3 * cfg.nv))
+    example = tuple(torch.zeros(2, *shape[1:]) for _, shape in contract["inputs"])
     batch = torch.export.Dim("batch")
     registration = logging.getLogger("torch.onnx._internal.exporter._registration")
     level = registration.level
@@ -74,7 +55,7 @@ def export_onnx(model, path: str | os.PathLike[str], opset: int = 18) -> Path:
             warnings.filterwarnings("ignore", message=r".*axis name: batch will not be used")
             program = torch.onnx.export(
                 model,
-                tuple(example),
+                example,
                 input_names=inputs,
                 output_names=outputs,
                 dynamic_shapes=[{0: batch}] * len(example),
@@ -89,67 +70,17 @@ def export_onnx(model, path: str | os.PathLike[str], opset: int = 18) -> Path:
     return path
 
 
-def sha256(path: str | os.PathLike[str]) -> str:
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
-
-
-def card_path(model_path: str | os.PathLike[str]) -> Path:
-    return Path(model_path).with_suffix(".json")
-
-
-def write_card(model_path: str | os.PathLike[str], card: dict[str, Any]) -> Path:
-    card = {"format": CARD_FORMAT, **card, "onnx_sha256": sha256(model_path)}
-    path = card_path(model_path)
-    atomic_write_text(path, json.dumps(card, indent=2) + "\n")
-    return path
-
-
-def load_card(model_path: str | os.PathLike[str]) -> dict[str, Any]:
-    """Read the card beside a model and check that it describes this very file."""
-    model_path = Path(model_path)
-    path = card_path(model_path)
-    if not model_path.exists():
-        raise NopIOError(f"{model_path}: no such model file")
-    try:
-        card = json.loads(path.read_text())
-    except FileNotFoundError as e:
-        raise NopIOError(f"{model_path} has no model card ({path} is missing)") from e
-    except json.JSONDecodeError as e:
-        raise NopIOError(f"{path} is not valid JSON: {e}") from e
-    if card.get("format") != CARD_FORMAT:
-        raise NopIOError(f"{path}: format {card.get('format')!r}, expected {CARD_FORMAT!r}")
-    if card.get("onnx_sha256") != sha256(model_path):
-        raise NopIOError(f"{path} does not describe {model_path} (sha256 differs): the model or its card was replaced")
-    return card
-
-
-def check_card(card: dict[str, Any], *, case: int, robot_name: str, nv: int, dt: float, delay: float, horizon: float | None = None) -> None:
-    """Raise `ConfigError` when a model card does not match the simulation it would serve."""
-
-    def fail(field: str, have: Any, want: Any) -> None:
-        err = ConfigError(f"model card {field} = {have!r}, but the simulation needs {want!r}")
-        err.field, err.value, err.expected = field, repr(have), repr(want)
-        raise err
-
-    if card["case"] != case:
-        fail("case", card["case"], case)
-    if card["robot"]["name"] != robot_name:
-        fail("robot", card["robot"]["name"], robot_name)
-    if card["robot"]["nv"] != nv:
-        fail("state size (nv)", card["robot"]["nv"], nv)
-    if abs(card["dt"] - dt) > 1e-12:
-        fail("dt", card["dt"], dt)
-    if abs(card["delay"] - delay) > 1e-12:
-        fail("delay", card["delay"], delay)
-    if case == 1 and horizon is not None and abs(card["horizon"] - horizon) > 1e-12:
-        fail("horizon", card["horizon"], horizon)
+def write_card(model_path: str | os.PathLike[str], fields: dict[str, Any]) -> ModelCard:
+    """Write the card beside `model_path` (``.onnx`` → ``.json``): `fields` plus
+    the format, I/O contract and sha256 that nop-core adds and checks."""
+    return ModelCard.write(Path(model_path), fields)
 
 
 def bundled_model(case: int) -> Path:
     """The trained xArm6 model shipped with nop for `case` (1 or 2)."""
     if case not in (1, 2):
-        raise ConfigError(f"case = {case!r}: expected 1 or 2")
+        raise config_error("case", case, "1 (M̂) or 2 (P̂)")
     path = Path(__file__).resolve().parent / "models" / f"xarm6_case{case}.onnx"
     if not path.exists():
-        raise NopIOError(f"the bundled model {path} is missing (train it with training/train_fno.py --case {case})")
+        raise io_error(path, f"the bundled model is missing (train it with training/train_fno.py --case {case})")
     return path

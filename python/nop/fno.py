@@ -40,11 +40,13 @@ from typing import Any
 import torch
 from torch import nn
 
+from nop.errors import config_error
+
 
 def dft_bases(grid: int, modes: int) -> tuple[torch.Tensor, torch.Tensor]:
     """Forward (2K × G) and inverse (G × 2K) real-DFT bases for K modes on G points."""
     if not 1 <= modes <= grid // 2 + 1:
-        raise ValueError(f"modes = {modes}: expected 1 ≤ modes ≤ grid // 2 + 1 = {grid // 2 + 1}")
+        raise config_error("modes", modes, f"1 ≤ modes ≤ grid // 2 + 1 = {grid // 2 + 1}")
     n = torch.arange(grid, dtype=torch.float64)
     k = torch.arange(modes, dtype=torch.float64)
     angle = 2 * math.pi * k[:, None] * n[None, :] / grid  # (K, G)
@@ -160,7 +162,7 @@ class _Backbone(nn.Module):
     def __init__(self, cfg: OperatorConfig, in_channels: int) -> None:
         super().__init__()
         if cfg.history % cfg.grid:
-            raise ValueError(f"grid = {cfg.grid} must divide the history length N = {cfg.history}")
+            raise config_error("grid", cfg.grid, f"a divisor of the history length N = {cfg.history}")
         self.cfg = cfg
         self.register_buffer("coordinate", torch.linspace(0.0, 1.0, cfg.grid)[None, :, None], persistent=False)
         self.lift = nn.Linear(in_channels + 1, cfg.width)
@@ -273,4 +275,4 @@ def build(cfg: OperatorConfig) -> nn.Module:
         return PredictorFNO(cfg)
     if cfg.case == 1:
         return TrajectoryFNO(cfg)
-    raise ValueError(f"case = {cfg.case}: expected 1 or 2")
+    raise config_error("case", cfg.case, "1 or 2")

@@ -73,7 +73,7 @@ def _loop(robot, nominal, config: Config, predictor: str, model: Path | None) ->
     from nop.simulation import Sampling, simulate
 
     try:
-        r = simulate(robot=robot, model_robot=nominal, config=config, predictor=predictor, sampling=Sampling.bounded(0.02, 0.1), seed=0,
+        r = simulate(robot=robot, model_robot=nominal, config=config, predictor=predictor, sampling=Sampling.paper(), seed=0,
                      model=str(model) if model else None)
     except DivergenceError as e:
         return {"diverged": str(e), "rms_tracking_error": float("nan"), "prediction_error_first_1s": float("nan"), "prediction_error": float("nan")}
@@ -87,12 +87,10 @@ def _accuracy(nominal, config: Config, predictor: str, onnx: Path | None, data) 
     """z-scored MSE of P(0) from the predictor on the nominal model against the plant's true futures."""
     import numpy as np
 
-    from nop.runtime import library_path
-
     history = np.ascontiguousarray(data.input_history, dtype=np.float64).reshape(-1, nominal.nv)
     try:
-        out = _core.predict_pairs(nominal, config.to_json(), predictor, np.ascontiguousarray(data.measurement, dtype=np.float64), history,
-                                  onnx=str(onnx) if onnx else None, threads=1, library=library_path())
+        out = _core.predict_pairs(nominal, config, predictor, np.ascontiguousarray(data.measurement, dtype=np.float64), history,
+                                  model=onnx, threads=1)
     except NopError:
         return float("nan")
     label = np.asarray(data.prediction, dtype=np.float64)

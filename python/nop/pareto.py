@@ -65,7 +65,8 @@ class Variant:
 
 def variants(delay: float, quick: bool, models: list[str]) -> tuple[list[Variant], list[str]]:
     """The variants to measure at `delay`, and notes on neural models left out."""
-    from nop.export import bundled_model, load_card
+    from nop import ModelCard
+    from nop.export import bundled_model
 
     out: list[Variant] = []
     n_steps = int(round(delay / 0.001))
@@ -83,12 +84,12 @@ def variants(delay: float, quick: bool, models: list[str]) -> tuple[list[Variant
     notes = []
     paths = [str(bundled_model(2)), str(bundled_model(1))] + [str(Path(m)) for m in models]
     for path in paths:
-        card = load_card(path)
-        if abs(float(card["delay"]) - delay) > 1e-9:
-            notes.append(f"{Path(path).name}: trained for D = {card['delay']:g} s, not measured at D = {delay:g} s")
+        card = ModelCard.load(path)
+        if abs(card.delay - delay) > 1e-9:
+            notes.append(f"{Path(path).name}: trained for D = {card.delay:g} s, not measured at D = {delay:g} s")
             continue
-        case = int(card["case"])
-        name = card.get("name") or Path(path).stem
+        case = card.case
+        name = card.name or Path(path).stem
         kind = "P̂" if case == 2 else "M̂"
         out.append(Variant(f"case{case} {kind} ({name})", "neural", f"case{case}", {}, model=path, case=case))
     return out, notes
@@ -104,25 +105,25 @@ def _accuracy(prediction: np.ndarray, label: np.ndarray, sigma: np.ndarray, nv: 
     }
 
 
-def _evaluate_pairs(v: Variant, robot: Any, config: Config, data: Any, budget_s: float, library: str | None) -> dict[str, Any]:
+def _evaluate_pairs(v: Variant, robot: Any, config: Config, data: Any, budget_s: float) -> dict[str, Any]:
     """The variant's predictions on the evaluation pairs (as many as `budget_s` allows, ≥ 1)."""
     nv = robot.nv
     if v.case == 1:
-        from nop.runtime import operator
+        from nop import Operator
 
-        op = operator(v.model, case=1, threads=1)
+        op = Operator(v.model, case=1, threads=1)
         preds, spent = [], 0.0
         for i in range(len(data)):
             start = time.perf_counter()
-            preds.append(op.evaluate(data.measurement[i], data.input_history[i], data.reference[i])[0])
+            preds.append(op(data.measurement[i], data.input_history[i], data.reference[i])[0])
             spent += time.perf_counter() - start
             if spent >= budget_s:
                 break
         return {"prediction": np.array(preds), "dynamics_calls": 0.0}
     history = np.ascontiguousarray(data.input_history, dtype=np.float64).reshape(-1, nv)
     out = _core.predict_pairs(
-        robot, config.to_json(), v.predictor, np.ascontiguousarray(data.measurement, dtype=np.float64), history,
-        onnx=v.model, threads=1, library=library, max_seconds=budget_s,
+        robot, config, v.predictor, np.ascontiguousarray(data.measurement, dtype=np.float64), history,
+        model=v.model, threads=1, max_seconds=budget_s,
     )
     return {"prediction": out["prediction"], "dynamics_calls": float(np.mean(out["dynamics_calls"]))}
 
@@ -145,7 +146,7 @@ def measure(
     D = 1 s this robot's loop with the paper's gains only holds noise-free."""
     from nop.dataset import default_data_config, rollouts
     from nop.machine import provenance
-    from nop.runtime import library_path, runtime_info
+    from nop import runtime_info
     from nop.simulation import Sampling, simulate
 
     if not (isinstance(delay, (int, float)) and math.isfinite(delay) and delay > 0):
@@ -170,7 +171,6 @@ def measure(
     label = np.asarray(data.prediction, dtype=np.float64)
     sigma = label.std(axis=0)
     loop_config = Config(delay=float(delay), duration=float(duration), noise_std_q=float(noise_std), noise_std_v=float(noise_std))
-    library = library_path()
     found, notes = variants(float(delay), quick, list(models or []))
     rows = []
     for v in found:
@@ -178,12 +178,12 @@ def measure(
         cfg = loop_config.replace(**v.config_changes)
         row: dict[str, Any] = {"label": v.label, "family": v.family, "predictor": v.predictor, "config_changes": v.config_changes, "model": v.model}
         try:
-            ev = _evaluate_pairs(v, robot, data_config.replace(**v.config_changes), data, budget_s, library)
+            ev = _evaluate_pairs(v, robot, data_config.replace(**v.config_changes), data, budget_s)
             p = ev["prediction"]
             row.update(_accuracy(p, label[: len(p)], sigma, nv), pairs=int(len(p)), dynamics_calls=ev["dynamics_calls"])
         except NopError as e:
             row.update(zscored_mse=float("nan"), relative_l2=float("nan"), position_rms_error=float("nan"), max_abs_error=float("nan"), pairs=0, dynamics_calls=float("nan"), accuracy_error=str(e))
-        sampling = Sampling.uniform(0.05) if v.case == 1 else Sampling.bounded(0.02, 0.1)
+        sampling = Sampling.uniform(0.05) if v.case == 1 else Sampling.paper()
         row["loop_sampling"] = "uniform 0.05 s" if v.case == 1 else "gaps 0.02–0.1 s"
         try:
             r = simulate(robot=robot, config=cfg, predictor=v.predictor, sampling=sampling, seed=0, model=v.model)

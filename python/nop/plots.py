@@ -90,14 +90,17 @@ def figure(results, joint: int | None = None, tracking_window: float = 10.0, pre
 
 
 def save(fig, stem: str | os.PathLike[str]) -> list[Path]:
-    """Write `stem`.png and `stem`.pdf atomically (temporary file, then rename)."""
+    """Write `stem`.png and `stem`.pdf atomically (`nop.config.atomic_write_bytes`)."""
+    import io
+
+    from nop.config import atomic_write_bytes
+
     stem = Path(stem)
-    stem.parent.mkdir(parents=True, exist_ok=True)
     written = []
     for ext in ("png", "pdf"):
         final = stem.with_suffix(f".{ext}")
-        tmp = final.with_name(f".{final.name}.tmp")
-        fig.savefig(tmp, format=ext, dpi=150)
-        os.replace(tmp, final)
+        buf = io.BytesIO()
+        fig.savefig(buf, format=ext, dpi=150)
+        atomic_write_bytes(final, buf.getvalue())
         written.append(final)
     return written

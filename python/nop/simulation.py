@@ -5,18 +5,17 @@ from __future__ import annotations
 import json
 import os
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, Sequence
 
 import numpy as np
 
 from nop import _core
-from nop.config import Config
+from nop.config import Config, override
 
 Sampling = _core.Sampling
 Robot = _core.Robot
-
-PREDICTORS = ("none", "numerical", "picard", "case1", "case2")
-NEURAL = {"case1": 1, "case2": 2}
+PREDICTORS: tuple[str, ...] = tuple(_core.PREDICTORS)
 
 
 @dataclass
@@ -101,14 +100,16 @@ def simulate(
     Args:
         robot: the plant; default the bundled xArm6.
         config: parameters (`nop.Config`); default the paper's experiment.
-        predictor: "numerical" (RK4 over the delay line, exact for exact
-            measurements), "picard" (the paper's trapezoid Picard baseline),
-            "case2" (the neural P̂ at each sample, then the numerical flow),
-            "case1" (the neural M̂: the predicted trajectory over the horizon h,
-            read between samples; the RK4 flow from its end when a sample is
-            late or lost) or "none" (no compensation).
-        sampling: measurement schedule; default `Sampling.bounded(0.02, 0.1)`,
-            for "case1" `Sampling.uniform(h)` with h from the model card.
+        predictor: one of `nop.PREDICTORS`: "numerical" (RK4 over the delay
+            line, exact for exact measurements), "picard" (the paper's
+            trapezoid Picard baseline), "case2" (the neural P̂ at each sample,
+            then the numerical flow), "case1" (the neural M̂: the predicted
+            trajectory over the horizon h, read between samples; the RK4 flow
+            from its end when a sample is late or lost) or "none" (no
+            compensation).
+        sampling: measurement schedule; default `Sampling.paper()` (gaps in
+            [0.02, 0.1] s), for "case1" `Sampling.uniform(h)` with h from the
+            model card.
         noise_std: measurement noise σ on q and q̇ (one number, or a pair
             (σ_q, σ_q̇)); overrides the config.
         duration: simulated seconds; overrides the config.
@@ -129,39 +130,17 @@ def simulate(
 
     The wall time of every predictor evaluation is in `predictor_seconds`.
     """
-    from nop.config import check_seed
-
     robot = robot or Robot.xarm6()
-    config = config or Config()
-    seed = check_seed(seed)
-    config = config.override(noise_std=noise_std, duration=None if duration is None else float(duration), delay=None if delay is None else float(delay))
-    if predictor not in PREDICTORS:
-        from nop.errors import ConfigError
-
-        err = ConfigError(f"predictor = {predictor!r}: expected one of {', '.join(map(repr, PREDICTORS))}")
-        err.field, err.value, err.expected = "predictor", repr(predictor), ", ".join(PREDICTORS)
-        raise err
-    metadata: dict[str, Any] = {"nop_version": _core.__version__, "robot": robot.name, "plant": describe_robot(robot),
-                                "model_robot": describe_robot(model_robot or robot)}
-    onnx = library = None
-    if predictor in NEURAL:
-        from nop.export import bundled_model, load_card
-        from nop.runtime import library_path
-
-        onnx = str(model if model is not None else bundled_model(NEURAL[predictor]))
-        card = load_card(onnx)
-        if sampling is None and predictor == "case1":
-            sampling = Sampling.uniform(float(card["horizon"]))
-        library = library_path()
-        metadata["model"] = {"path": onnx, "name": card.get("name"), "onnx_sha256": card["onnx_sha256"], "threads": int(threads)}
-    sampling = sampling if sampling is not None else Sampling.bounded(0.02, 0.1)
-    metadata["sampling"] = json.loads(sampling.to_json())
+    config = override(config or Config(), noise_std=noise_std, duration=duration, delay=delay)
     ref = _reference_arrays(reference, config.dt) if reference is not None else None
-    out = _core.simulate(robot, config.to_json(), predictor, sampling, int(seed), ref, onnx=onnx, threads=int(threads), library=library,
-                         model_robot=model_robot)
-    if library is not None:
-        metadata["onnxruntime"] = dict(_core.runtime_info(library))
-    return SimResult(config=config, sampling=sampling, seed=int(seed), metadata=metadata, **out)
+    out = _core.simulate(robot, config, predictor, sampling, seed, ref, model=None if model is None else Path(model),
+                         threads=threads, model_robot=model_robot)
+    metadata: dict[str, Any] = {"nop_version": _core.__version__, "robot": robot.name, "plant": describe_robot(robot),
+                                "model_robot": describe_robot(model_robot or robot), "sampling": out["sampling"].to_dict()}
+    for key in ("model", "onnxruntime"):
+        if key in out:
+            metadata[key] = out.pop(key)
+    return SimResult(config=config, metadata=metadata, **out)
 
 
 def describe_robot(robot: Robot) -> dict[str, Any]:

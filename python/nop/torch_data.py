@@ -21,6 +21,6 @@ def to_tensor_dataset(ds: Any, case: int, dtype: Any = None):
         return TensorDataset(t(ds.measurement), t(ds.input_history), t(ds.prediction))
     if case == 1:
         return TensorDataset(t(ds.measurement), t(ds.input_history), t(ds.reference), t(ds.horizon))
-    from nop.errors import ConfigError
+    from nop.errors import config_error
 
-    raise ConfigError(f"case = {case!r}: expected 1 (trajectory operator M̂) or 2 (predictor operator P̂)")
+    raise config_error("case", case, "1 (trajectory operator M̂) or 2 (predictor operator P̂)")

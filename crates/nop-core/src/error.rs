@@ -88,6 +88,33 @@ pub enum NopError {
     Interrupted,
 }
 
+impl NopError {
+    /// [`NopError::Config`]: `field` = `value` is invalid; `expected` says what is valid.
+    pub fn config(field: impl Into<String>, value: impl std::fmt::Display, expected: impl Into<String>) -> NopError {
+        NopError::Config { field: field.into(), value: value.to_string(), expected: expected.into() }
+    }
+
+    /// [`NopError::Io`] on `path`.
+    pub fn io(path: impl Into<String>, message: impl Into<String>) -> NopError {
+        NopError::Io { path: path.into(), message: message.into() }
+    }
+
+    /// [`NopError::Model`]: the model file or card at `path` cannot be used.
+    pub fn model(path: &std::path::Path, message: impl Into<String>) -> NopError {
+        NopError::Model { path: path.display().to_string(), message: message.into() }
+    }
+
+    /// [`NopError::Runtime`]: the ONNX Runtime `library` cannot be used.
+    pub fn runtime(library: impl Into<String>, message: impl Into<String>) -> NopError {
+        NopError::Runtime { library: library.into(), message: message.into() }
+    }
+
+    /// [`NopError::Input`]: `what` cannot be computed with.
+    pub fn input(what: impl Into<String>, message: impl Into<String>) -> NopError {
+        NopError::Input { what: what.into(), message: message.into() }
+    }
+}
+
 /// Result alias used throughout nop-core.
 pub type Result<T> = std::result::Result<T, NopError>;
 

@@ -7,8 +7,10 @@
 pub mod data;
 pub mod dynamics;
 pub mod error;
+pub mod io;
 pub mod model;
 pub mod neural;
+pub mod params;
 pub mod plant;
 pub mod robots;
 pub mod rollouts;
@@ -25,6 +27,7 @@ pub use dynamics::nonlinear_effects::nonlinear_effects;
 pub use dynamics::rnea::rnea;
 pub use error::{NopError, Result};
 pub use model::{JointKind, Model};
+pub use params::{Field, Params};
 
 /// The version of nop-core, recorded in every artefact.
 pub const VERSION: &str = env!("CARGO_PKG_VERSION");

@@ -12,69 +12,55 @@
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 
 use rayon::prelude::*;
-use serde::{Deserialize, Serialize};
 
 use crate::error::{check_len, NopError, Result};
 use crate::model::Model;
+use crate::declare_params;
 use crate::sim::config::{limits, whole_steps_at_most};
 use crate::sim::controller::ComputedTorque;
 use crate::sim::rng::{normal, stream_rng, uniform, Stream};
 use crate::sim::simulate::{run_loop, LoopSpec};
 use crate::sim::{DelayLine, Dynamics, NumericalPredictor, Predictor, Reference, Sampling, SimConfig};
 
-/// How the dataset is drawn (the closed loop itself is a [`SimConfig`]).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct RolloutOptions {
-    /// Training pairs to produce. Default 20 000.
-    pub n_pairs: usize,
-    /// Steps between two pairs of one rollout. Default 20.
-    pub stride: usize,
-    /// Case 1 horizon h, s (H = h/dt steps, H + 1 points). Default 0.05.
-    pub horizon: f64,
-    /// Measurement schedule of the data rollouts (the resets). Default uniform 0.05 s.
-    pub sampling: Sampling,
-    /// Reference amplitude drawn uniformly per rollout in [min, max], rad. Default [0.2, 0.2].
-    pub amplitude_range: [f64; 2],
-    /// Reference frequency drawn uniformly per rollout in [min, max], rad/s. Default [0.6, 0.6].
-    pub frequency_range: [f64; 2],
-    /// Draw each joint's reference phase uniformly in [0, 2π) per rollout. Default false.
-    pub random_phases: bool,
+/// The fields of [`RolloutOptions`], declared once (see [`crate::sim_config_fields`]).
+#[macro_export]
+macro_rules! rollout_options_fields {
+    ($callback:ident ! { $($extra:tt)* }) => {
+        $callback! {
+            { $($extra)* }
+            /// Training pairs to produce.
+            n_pairs: usize = 20_000, "-";
+            /// Steps between two pairs of one rollout.
+            stride: usize = 20, "-";
+            /// Case 1 horizon h (H = h/dt steps, H + 1 points).
+            horizon: f64 = 0.05, "s";
+            /// Measurement schedule of the data rollouts (the resets).
+            sampling: Sampling = Sampling::Uniform { h: 0.05 }, "s";
+            /// Reference amplitude drawn uniformly per rollout in [min, max].
+            amplitude_range: [f64; 2] = [0.2, 0.2], "rad";
+            /// Reference frequency drawn uniformly per rollout in [min, max].
+            frequency_range: [f64; 2] = [0.6, 0.6], "rad/s";
+            /// Draw each joint's reference phase uniformly in [0, 2π) per rollout.
+            random_phases: bool = false, "-";
+        }
+    };
 }
 
-impl Default for RolloutOptions {
-    fn default() -> Self {
-        RolloutOptions {
-            n_pairs: 20_000,
-            stride: 20,
-            horizon: 0.05,
-            sampling: Sampling::Uniform { h: 0.05 },
-            amplitude_range: [0.2, 0.2],
-            frequency_range: [0.6, 0.6],
-            random_phases: false,
-        }
-    }
-}
+rollout_options_fields!(declare_params! {
+    /// How the dataset is drawn (the closed loop itself is a [`SimConfig`]).
+    pub struct RolloutOptions;
+    what = "rollout options";
+});
 
 fn bad(field: &str, value: impl std::fmt::Debug, expected: &str) -> NopError {
     NopError::Config { field: field.into(), value: format!("{value:?}"), expected: expected.into() }
 }
 
 impl RolloutOptions {
-    /// Parse from JSON; unknown fields are errors.
-    pub fn from_json(text: &str) -> Result<Self> {
-        serde_json::from_str(text).map_err(|e| bad("options", text.chars().take(80).collect::<String>(), &e.to_string()))
-    }
-
-    /// Serialise to JSON (recorded in the dataset).
-    pub fn to_json(&self) -> String {
-        serde_json::to_string(self).expect("serialisable")
-    }
-
     /// Check against the closed-loop configuration and the robot (`nv`).
     pub fn validate(&self, config: &SimConfig, nv: usize) -> Result<()> {
         if self.n_pairs == 0 {
-            return Err(bad("n", 0, "at least one pair"));
+            return Err(bad("n_pairs", 0, "at least one pair"));
         }
         if config.delay_steps() == 0 {
             return Err(bad("delay", config.delay, "a delay of at least one step: the operators map the input history"));
@@ -91,7 +77,7 @@ impl RolloutOptions {
         let per_pair = 2 * nv + config.delay_steps() as u128 * nv + 2 * nv + (horizon as u128 + 1) * 5 * nv + 2;
         let bytes = self.n_pairs as u128 * per_pair * 8;
         if bytes > limits::MAX_DATASET_BYTES {
-            return Err(bad("n", self.n_pairs, &format!("a dataset of at most {} GiB ({} pairs at this delay and horizon)", limits::MAX_DATASET_BYTES >> 30, limits::MAX_DATASET_BYTES / (per_pair * 8))));
+            return Err(bad("n_pairs", self.n_pairs, &format!("a dataset of at most {} GiB ({} pairs at this delay and horizon)", limits::MAX_DATASET_BYTES >> 30, limits::MAX_DATASET_BYTES / (per_pair * 8))));
         }
         self.sampling.validate(config.dt)?;
         for (field, [lo, hi]) in [("amplitude_range", self.amplitude_range), ("frequency_range", self.frequency_range)] {

@@ -1,6 +1,7 @@
 //! The closed loop: exactness of the numerical predictor, the Picard
 //! baseline, what the delay does without compensation, reproducibility.
 
+use nop_core::Params;
 use nop_core::sim::{simulate, NoPrediction, NumericalPredictor, PicardPredictor, Predictor, Reference, Sampling, SimConfig, SimResult};
 use nop_core::{robots, Model, NopError};
 

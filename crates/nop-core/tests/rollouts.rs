@@ -81,7 +81,7 @@ fn invalid_options_are_config_errors() {
         Err(e) => panic!("{e}"),
         Ok(_) => panic!("accepted"),
     };
-    assert_eq!(bad(RolloutOptions { n_pairs: 0, ..Default::default() }, &config), "n");
+    assert_eq!(bad(RolloutOptions { n_pairs: 0, ..Default::default() }, &config), "n_pairs");
     assert_eq!(bad(RolloutOptions { horizon: 0.0505, ..Default::default() }, &config), "horizon");
     assert_eq!(bad(RolloutOptions { amplitude_range: [0.3, 0.1], ..Default::default() }, &config), "amplitude_range");
     assert_eq!(bad(RolloutOptions { sampling: Sampling::Bounded { h_min: 0.1, h_max: 0.05 }, ..Default::default() }, &config), "sampling.h_min");

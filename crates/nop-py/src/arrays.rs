@@ -3,19 +3,13 @@
 use numpy::{PyArray1, PyArrayMethods, PyReadonlyArrayDyn, PyUntypedArrayMethods};
 use pyo3::prelude::*;
 
-use crate::errors::raise;
+use crate::errors::{raise, shape_error};
 
 /// A float64 input of shape `(width,)` or `(rows, width)`, copied row-major.
 pub struct Rows {
     pub values: Vec<f64>,
     pub rows: usize,
     pub batched: bool,
-}
-
-fn shape_error(py: Python<'_>, what: &str, expected: String, got: String) -> PyErr {
-    let message = format!("{what} has shape {got}, expected {expected}");
-    let to = |s: String| s.into_pyobject(py).unwrap().into_any().unbind();
-    raise(py, "ShapeError", message, &[("what", to(what.to_string())), ("expected", to(expected)), ("got", to(got))])
 }
 
 /// Convert any real array-like to float64, refusing complex, object and text data.
@@ -55,6 +49,35 @@ pub fn read_rows(py: Python<'_>, obj: &Bound<'_, PyAny>, what: &str, width: usiz
         return Err(raise(py, "InputError", format!("{what}{index} is {}, expected a finite number", values[k]), &[]));
     }
     Ok(Rows { values, rows, batched })
+}
+
+/// A float64 input of shape `trailing` (one item) or `(B, *trailing)` (a batch), row-major.
+pub struct Batch {
+    pub values: Vec<f64>,
+    /// `None` for one item, `Some(B)` for a batch.
+    pub batch: Option<usize>,
+}
+
+/// Read `obj` as one item of shape `trailing` or a batch `(B, *trailing)`, with finite values.
+pub fn read_array(py: Python<'_>, obj: &Bound<'_, PyAny>, what: &str, trailing: &[usize]) -> PyResult<Batch> {
+    let arr = as_f64(py, obj, what)?;
+    let shape = arr.shape().to_vec();
+    let batch = if shape == trailing {
+        None
+    } else if shape.len() == trailing.len() + 1 && shape[1..] == *trailing {
+        Some(shape[0])
+    } else {
+        let dims = trailing.iter().map(|d| d.to_string()).collect::<Vec<_>>().join(", ");
+        return Err(shape_error(py, what, format!("({dims}) or (B, {dims})"), format!("{shape:?}")));
+    };
+    let values: Vec<f64> = match (arr.is_c_contiguous(), arr.as_slice()) {
+        (true, Ok(s)) => s.to_vec(),
+        _ => arr.as_array().iter().copied().collect(),
+    };
+    if let Some(k) = values.iter().position(|v| !v.is_finite()) {
+        return Err(raise(py, "InputError", format!("{what} (flat index {k}) is {}, expected a finite number", values[k]), &[]));
+    }
+    Ok(Batch { values, batch })
 }
 
 /// Check that several inputs agree on batching and row count.

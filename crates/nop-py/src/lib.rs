@@ -2,9 +2,11 @@
 //! around the work, check for Ctrl-C, map errors onto `nop.errors`.
 
 mod arrays;
+mod convert;
 mod errors;
 mod interrupt;
 mod neural;
+mod params;
 mod robot;
 mod rollouts;
 mod sim;
@@ -15,19 +17,48 @@ use pyo3::prelude::*;
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", nop_core::VERSION)?;
+    errors::register(m)?;
+    m.add("PREDICTORS", sim::PREDICTORS.to_vec())?;
     m.add_class::<robot::PyRobot>()?;
     m.add_class::<sim::PySampling>()?;
+    m.add_class::<params::PyConfig>()?;
+    m.add_class::<params::PyRolloutOptions>()?;
+    m.add_class::<neural::PyModelCard>()?;
     m.add_class::<neural::PyOperator>()?;
     m.add_function(wrap_pyfunction!(neural::runtime_info, m)?)?;
-    m.add_function(wrap_pyfunction!(sim::default_config_json, m)?)?;
-    m.add_function(wrap_pyfunction!(sim::validate_config, m)?)?;
+    m.add_function(wrap_pyfunction!(neural::py_library_path, m)?)?;
+    m.add_function(wrap_pyfunction!(write_atomic, m)?)?;
+    m.add_function(wrap_pyfunction!(config_error, m)?)?;
+    m.add_function(wrap_pyfunction!(io_error, m)?)?;
     m.add_function(wrap_pyfunction!(sim::simulate, m)?)?;
     m.add_function(wrap_pyfunction!(rollouts::rollouts, m)?)?;
     m.add_function(wrap_pyfunction!(rollouts::label_pair, m)?)?;
-    m.add_function(wrap_pyfunction!(rollouts::default_rollout_options_json, m)?)?;
     m.add_function(wrap_pyfunction!(timing::time_dynamics, m)?)?;
     m.add_function(wrap_pyfunction!(timing::time_predictor, m)?)?;
     m.add_function(wrap_pyfunction!(timing::predict_pairs, m)?)?;
     m.add_function(wrap_pyfunction!(interrupt::_panic_in_worker, m)?)?;
     Ok(())
+}
+
+/// Write `data` to `path` atomically (nop-core's writer: a temporary file in
+/// the same folder, flushed, then renamed); ``NopIOError`` naming the path.
+#[pyfunction]
+fn write_atomic(py: Python<'_>, path: std::path::PathBuf, data: &[u8]) -> PyResult<()> {
+    use errors::IntoPyResult;
+    py.detach(|| nop_core::io::write_atomic(&path, data)).py(py)
+}
+
+/// A ``ConfigError`` (not raised) naming `field`, its `value` and what was `expected`,
+/// worded as every other one.
+#[pyfunction]
+fn config_error(py: Python<'_>, field: &str, value: &Bound<'_, PyAny>, expected: &str) -> PyResult<Py<PyAny>> {
+    let value = value.repr()?.to_string();
+    Ok(errors::config_error(py, field, value, expected).into_value(py).into_any())
+}
+
+/// A ``NopIOError`` (not raised) on `path`, worded as every other one.
+#[pyfunction]
+fn io_error(py: Python<'_>, path: &Bound<'_, PyAny>, detail: &str) -> PyResult<Py<PyAny>> {
+    let path = path.str()?.to_string();
+    Ok(errors::to_py(py, nop_core::NopError::io(path, detail)).into_value(py).into_any())
 }

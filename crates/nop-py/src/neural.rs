@@ -1,47 +1,197 @@
-//! Bindings of the neural predictors: the ONNX Runtime operator and its runtime.
+//! Bindings of the neural predictors: `nop.Operator` (nop-core's ONNX Runtime
+//! session), `nop.ModelCard`, and the runtime library's search.
 
 use std::path::PathBuf;
 use std::time::Instant;
 
-use nop_core::neural::{self, OnnxOperator, OperatorOptions};
+use nop_core::neural::{self, ModelCard, OnnxOperator, OperatorOptions};
 use numpy::PyArray1;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
-use crate::arrays::{read_rows, to_numpy};
-use crate::errors::IntoPyResult;
+use crate::arrays::{read_array, to_numpy};
+use crate::convert::{dict_to_map, from_json};
+use crate::errors::{config_error, shape_error, IntoPyResult};
+use crate::params::PyConfig;
+use crate::robot::PyRobot;
 
-/// Where a neural predictor's model is and how to run it (from Python).
-#[derive(Clone, Debug, Default)]
-pub struct NeuralSpec {
-    pub model: Option<String>,
-    pub threads: usize,
-    pub library: Option<String>,
+/// The ONNX Runtime library: `library` when given, else the core's search
+/// with this interpreter's `sys.path` first.
+pub fn library_path(py: Python<'_>, library: Option<PathBuf>) -> PyResult<PathBuf> {
+    if let Some(p) = library {
+        return Ok(p);
+    }
+    let sys_path: Vec<PathBuf> = py.import("sys")?.getattr("path")?.extract::<Vec<String>>()?.into_iter().map(PathBuf::from).collect();
+    neural::runtime::find_library_in(&sys_path).py(py)
 }
 
-impl NeuralSpec {
-    pub fn options(&self, model: String) -> OperatorOptions {
-        OperatorOptions { model: PathBuf::from(model), card: None, threads: self.threads.max(1), library: self.library.as_ref().map(PathBuf::from) }
+/// The bundled model of `case` (python/nop/models), through the package.
+pub fn bundled_model(py: Python<'_>, case: u8) -> PyResult<PathBuf> {
+    py.import("nop.export")?.call_method1("bundled_model", (case,))?.extract()
+}
+
+/// Load an operator: `path`, or the bundled model of `case`; refuses a model of another case.
+pub fn load_operator(py: Python<'_>, path: Option<PathBuf>, case: Option<u8>, threads: usize, library: Option<PathBuf>) -> PyResult<OnnxOperator> {
+    nop_core::sim::config::check_threads("threads", threads).py(py)?;
+    let path = match (path, case) {
+        (Some(p), _) => p,
+        (None, Some(c)) => bundled_model(py, c)?,
+        (None, None) => return Err(config_error(py, "case", "None", "path= (an exported .onnx file) or case= (1 for M̂, 2 for P̂)")),
+    };
+    let options = OperatorOptions { threads, library: Some(library_path(py, library)?), ..OperatorOptions::new(path) };
+    let op = py.detach(|| OnnxOperator::load(&options)).py(py)?;
+    if let Some(c) = case {
+        if op.card.case != c {
+            return Err(config_error(py, "case", c, &format!("case {} ({} is a case-{} model)", op.card.case, options.model.display(), op.card.case)));
+        }
     }
+    Ok(op)
+}
+
+/// The ONNX Runtime library the core would load (``ORT_DYLIB_PATH``, else
+/// the onnxruntime package on ``sys.path``, else a ``.venv`` or ``python3``).
+#[pyfunction]
+#[pyo3(name = "library_path")]
+pub fn py_library_path(py: Python<'_>) -> PyResult<String> {
+    Ok(library_path(py, None)?.display().to_string())
 }
 
 /// Load (once per process) the ONNX Runtime library; returns {"library", "version"}.
 #[pyfunction]
 #[pyo3(signature = (library=None))]
-pub fn runtime_info<'py>(py: Python<'py>, library: Option<String>) -> PyResult<Bound<'py, PyDict>> {
-    let info = py.detach(|| neural::init(library.as_deref().map(std::path::Path::new))).py(py)?;
+pub fn runtime_info<'py>(py: Python<'py>, library: Option<PathBuf>) -> PyResult<Bound<'py, PyDict>> {
+    let library = library_path(py, library)?;
+    let info = py.detach(|| neural::init(Some(&library))).py(py)?;
     let d = PyDict::new(py);
     d.set_item("library", info.library.display().to_string())?;
     d.set_item("version", info.version)?;
     Ok(d)
 }
 
-/// An exported operator run by nop-core's ONNX Runtime session (the one the
-/// closed loop uses), for parity checks and latency measurements.
-#[pyclass(name = "Operator", module = "nop._core", frozen)]
+/// The model card beside an exported operator: how it was made and what it
+/// is for. Read and checked by nop-core (format, sizes, sha256 of the .onnx).
+#[pyclass(name = "ModelCard", module = "nop", frozen)]
+pub struct PyModelCard {
+    pub inner: ModelCard,
+}
+
+#[pymethods]
+impl PyModelCard {
+    /// The card of the model file `model` (``model.onnx`` → ``model.json``),
+    /// checked against that file's sha256 (``ModelError`` otherwise).
+    #[staticmethod]
+    fn load(py: Python<'_>, model: PathBuf) -> PyResult<Self> {
+        Ok(PyModelCard { inner: py.detach(|| ModelCard::for_model(&model)).py(py)? })
+    }
+
+    /// Write the card of the exported model `model`: `fields` plus the format,
+    /// the I/O contract and the file's sha256; checked, then written atomically.
+    #[staticmethod]
+    fn write(py: Python<'_>, model: PathBuf, fields: &Bound<'_, PyDict>) -> PyResult<Self> {
+        let fields = dict_to_map(py, fields, Some("card"))?;
+        Ok(PyModelCard { inner: ModelCard::write(&model, fields).py(py)? })
+    }
+
+    /// The I/O contract of a case-`case` model: {"inputs": [(name, shape)],
+    /// "output": (name, shape)}, -1 for the batch axis.
+    #[staticmethod]
+    fn io_contract<'py>(py: Python<'py>, case: u8, nv: usize, delay_steps: usize, horizon_points: usize) -> PyResult<Bound<'py, PyDict>> {
+        let io = neural::card::IoContract::new(case, nv, delay_steps, horizon_points);
+        let d = PyDict::new(py);
+        d.set_item("inputs", io.inputs)?;
+        d.set_item("output", io.output)?;
+        Ok(d)
+    }
+
+    /// Refuse (``ConfigError`` naming the field) a model that does not fit a
+    /// simulation of `robot` (default the xArm6) with `config` (default the
+    /// paper's), as the loop would; `case` the predictor's (default the card's).
+    #[pyo3(signature = (robot=None, config=None, case=None))]
+    fn check(&self, py: Python<'_>, robot: Option<PyRef<'_, PyRobot>>, config: Option<PyRef<'_, PyConfig>>, case: Option<u8>) -> PyResult<()> {
+        let model = robot.map(|r| r.model.clone()).unwrap_or_else(|| std::sync::Arc::new(nop_core::robots::xarm6()));
+        let config = config.map(|c| c.inner.clone()).unwrap_or_default();
+        self.inner.check(&model, &config, case.unwrap_or(self.inner.case)).py(py)
+    }
+
+    /// The whole card as a dict (training recipe, curves, provenance).
+    fn to_dict<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        from_json(py, &self.inner.json)
+    }
+
+    /// The card file.
+    #[getter]
+    fn path(&self) -> String {
+        self.inner.path.display().to_string()
+    }
+    /// Model name.
+    #[getter]
+    fn name(&self) -> &str {
+        &self.inner.name
+    }
+    /// 1 (M̂: the trajectory over the horizon) or 2 (P̂: the prediction P(0)).
+    #[getter]
+    fn case(&self) -> u8 {
+        self.inner.case
+    }
+    /// Step dt the model was trained for, s.
+    #[getter]
+    fn dt(&self) -> f64 {
+        self.inner.dt
+    }
+    /// Delay D, s.
+    #[getter]
+    fn delay(&self) -> f64 {
+        self.inner.delay
+    }
+    /// N = D / dt rows of the input history.
+    #[getter]
+    fn delay_steps(&self) -> usize {
+        self.inner.delay_steps
+    }
+    /// Case 1 horizon h, s.
+    #[getter]
+    fn horizon(&self) -> f64 {
+        self.inner.horizon
+    }
+    /// H + 1 trajectory points of case 1.
+    #[getter]
+    fn horizon_points(&self) -> usize {
+        self.inner.horizon_points
+    }
+    /// The robot's name.
+    #[getter]
+    fn robot(&self) -> &str {
+        &self.inner.robot
+    }
+    /// Joints nv.
+    #[getter]
+    fn nv(&self) -> usize {
+        self.inner.nv
+    }
+    /// Joint names in the model's coordinate order.
+    #[getter]
+    fn joint_names(&self) -> Vec<String> {
+        self.inner.joint_names.clone()
+    }
+    /// sha256 of the .onnx file, hex.
+    #[getter]
+    fn onnx_sha256(&self) -> &str {
+        &self.inner.onnx_sha256
+    }
+
+    fn __repr__(&self) -> String {
+        format!("ModelCard(name={:?}, case={}, robot={:?}, dt={}, delay={}, path={:?})", self.inner.name, self.inner.case, self.inner.robot, self.inner.dt, self.inner.delay, self.inner.path.display().to_string())
+    }
+}
+
+/// An exported neural operator (P̂ or M̂) in nop-core's ONNX Runtime session,
+/// the one the closed loop runs. ``op(measurement, input_history[, reference])``
+/// evaluates one input or a batch.
+#[pyclass(name = "Operator", module = "nop", frozen)]
 pub struct PyOperator {
     // A session serves one evaluation at a time; any thread may hold it.
     inner: std::sync::Mutex<OnnxOperator>,
+    card: Py<PyModelCard>,
 }
 
 impl PyOperator {
@@ -53,21 +203,27 @@ impl PyOperator {
 
 #[pymethods]
 impl PyOperator {
+    /// Load `path` (an exported .onnx with its card beside it), or the bundled
+    /// xArm6 model of `case` (1: M̂, 2: P̂); `threads` ONNX Runtime intra-op
+    /// threads; `library` the ONNX Runtime library (default: found).
     #[new]
-    #[pyo3(signature = (model, threads=1, library=None))]
-    fn new(py: Python<'_>, model: String, threads: usize, library: Option<String>) -> PyResult<Self> {
-        let spec = NeuralSpec { model: None, threads, library };
-        let options = spec.options(model);
-        nop_core::sim::config::check_threads("threads", threads).py(py)?;
-        let options = OperatorOptions { threads, ..options };
-        let inner = py.detach(|| OnnxOperator::load(&options)).py(py)?;
-        Ok(PyOperator { inner: std::sync::Mutex::new(inner) })
+    #[pyo3(signature = (path=None, case=None, threads=1, library=None))]
+    fn new(py: Python<'_>, path: Option<PathBuf>, case: Option<u8>, threads: usize, library: Option<PathBuf>) -> PyResult<Self> {
+        let op = load_operator(py, path, case, threads, library)?;
+        let card = Py::new(py, PyModelCard { inner: op.card.clone() })?;
+        Ok(PyOperator { inner: std::sync::Mutex::new(op), card })
+    }
+
+    /// The model card.
+    #[getter]
+    fn card(&self, py: Python<'_>) -> Py<PyModelCard> {
+        self.card.clone_ref(py)
     }
 
     /// 1 (M̂) or 2 (P̂).
     #[getter]
     fn case(&self) -> u8 {
-        self.lock().card.case
+        self.card.get().inner.case
     }
 
     /// The .onnx file.
@@ -82,66 +238,70 @@ impl PyOperator {
         self.lock().threads()
     }
 
-    /// Delay steps N (rows of the input history).
+    /// N, rows of the input history.
     #[getter]
     fn delay_steps(&self) -> usize {
-        self.lock().card.delay_steps
+        self.card.get().inner.delay_steps
     }
 
-    /// Trajectory points H + 1 (case 1).
+    /// H + 1, points of the case-1 trajectory.
     #[getter]
     fn horizon_points(&self) -> usize {
-        self.lock().card.horizon_points
+        self.card.get().inner.horizon_points
     }
 
-    /// One evaluation: measurement (2nv,), input_history (N, nv), reference
-    /// (H+1, 3nv) for case 1; returns (2nv,) for case 2, (H+1, 2nv) for case 1.
+    /// Refuse (``ConfigError``) a model that does not fit the simulation; see ``ModelCard.check``.
+    #[pyo3(signature = (robot=None, config=None))]
+    fn check<'py>(slf: Bound<'py, Self>, robot: Option<PyRef<'py, PyRobot>>, config: Option<PyRef<'py, PyConfig>>) -> PyResult<Bound<'py, Self>> {
+        slf.get().card.get().check(slf.py(), robot, config, None)?;
+        Ok(slf)
+    }
+
+    /// Evaluate: `measurement` (2nv,) or (B, 2nv); `input_history` (N, nv) or
+    /// (B, N, nv), oldest first; case 1 also `reference` (H+1, 3nv) or
+    /// (B, H+1, 3nv). Returns (2nv,) / (B, 2nv) for case 2, (H+1, 2nv) /
+    /// (B, H+1, 2nv) for case 1, in SI units, float64.
     #[pyo3(signature = (measurement, input_history, reference=None))]
-    fn evaluate<'py>(
-        &self,
-        py: Python<'py>,
-        measurement: &Bound<'py, PyAny>,
-        input_history: &Bound<'py, PyAny>,
-        reference: Option<&Bound<'py, PyAny>>,
-    ) -> PyResult<Bound<'py, PyAny>> {
-        let card = self.lock().card.clone();
-        let (n, w) = (card.nv, 2 * card.nv);
-        let m = read_rows(py, measurement, "measurement", w)?;
-        if m.batched {
-            return Err(crate::errors::raise(py, "ShapeError", format!("measurement has {} rows, expected one vector ({w},)", m.rows), &[]));
-        }
-        let h = read_rows(py, input_history, "input_history", n)?;
-        if h.rows != card.delay_steps {
-            return Err(crate::errors::raise(py, "ShapeError", format!("input_history has {} rows, expected N = {}", h.rows, card.delay_steps), &[]));
-        }
-        let r = match (card.case, reference) {
-            (1, Some(r)) => {
-                let r = read_rows(py, r, "reference", 3 * n)?;
-                if r.rows != card.horizon_points {
-                    return Err(crate::errors::raise(py, "ShapeError", format!("reference has {} rows, expected H + 1 = {}", r.rows, card.horizon_points), &[]));
-                }
-                r.values
-            }
-            (1, None) => return Err(crate::errors::raise(py, "ShapeError", "a case-1 model needs reference (H+1, 3nv)".into(), &[])),
-            (_, Some(_)) => return Err(crate::errors::raise(py, "ShapeError", "a case-2 model takes no reference".into(), &[])),
-            (_, None) => Vec::new(),
+    fn __call__<'py>(&self, py: Python<'py>, measurement: &Bound<'py, PyAny>, input_history: &Bound<'py, PyAny>, reference: Option<&Bound<'py, PyAny>>) -> PyResult<Bound<'py, PyAny>> {
+        let c = self.card.get().inner.clone();
+        let (n, w, points) = (c.nv, 2 * c.nv, c.horizon_points);
+        let m = read_array(py, measurement, "measurement", &[w])?;
+        let h = read_array(py, input_history, "input_history", &[c.delay_steps, n])?;
+        let r = match (c.case, reference) {
+            (1, Some(r)) => Some(read_array(py, r, "reference", &[points, 3 * n])?),
+            (1, None) => return Err(shape_error(py, "reference", format!("({points}, {}) or (B, {points}, {}) for a case-1 model", 3 * n, 3 * n), "nothing".into())),
+            (_, Some(_)) => return Err(shape_error(py, "reference", "no reference: a case-2 model takes two inputs".into(), "a reference".into())),
+            (_, None) => None,
         };
-        let shape: Vec<usize> = if card.case == 1 { vec![card.horizon_points, w] } else { vec![w] };
-        let mut out = vec![0.0; shape.iter().product()];
-        py.detach(|| self.lock().evaluate(&m.values, &h.values, &r, &mut out)).py(py)?;
+        for (what, other) in [("input_history", Some(&h)), ("reference", r.as_ref())] {
+            if let Some(other) = other {
+                if other.batch != m.batch {
+                    let desc = |b: Option<usize>| b.map(|b| format!("a batch of {b}")).unwrap_or_else(|| "one input".into());
+                    return Err(shape_error(py, what, format!("{} like measurement", desc(m.batch)), desc(other.batch)));
+                }
+            }
+        }
+        let rows = m.batch.unwrap_or(1);
+        let reference = r.map(|r| r.values).unwrap_or_default();
+        let out = py.detach(|| self.lock().evaluate_batch(rows, &m.values, &h.values, &reference)).py(py)?;
+        let mut shape: Vec<usize> = if c.case == 1 { vec![points, w] } else { vec![w] };
+        if let Some(b) = m.batch {
+            shape.insert(0, b);
+        }
         to_numpy(py, out, &shape)
     }
 
-    /// Seconds per evaluation, `samples` timings after `warmup` untimed calls,
-    /// on a fixed input (cost does not depend on the values).
+    /// Wall times of `samples` single evaluations (seconds each, a NumPy
+    /// array) after `warmup` untimed ones, on a fixed input (the cost does not
+    /// depend on the values), measured in Rust.
     #[pyo3(signature = (samples=1000, warmup=100))]
     fn time<'py>(&self, py: Python<'py>, samples: usize, warmup: usize) -> PyResult<Bound<'py, PyArray1<f64>>> {
-        let card = self.lock().card.clone();
-        let (n, w) = (card.nv, 2 * card.nv);
+        let c = self.card.get().inner.clone();
+        let (n, w) = (c.nv, 2 * c.nv);
         let m = vec![0.01; w];
-        let h = vec![0.0; card.delay_steps * n];
-        let r = if card.case == 1 { vec![0.0; card.horizon_points * 3 * n] } else { Vec::new() };
-        let mut out = vec![0.0; if card.case == 1 { card.horizon_points * w } else { w }];
+        let h = vec![0.0; c.delay_steps * n];
+        let r = if c.case == 1 { vec![0.0; c.horizon_points * 3 * n] } else { Vec::new() };
+        let mut out = vec![0.0; if c.case == 1 { c.horizon_points * w } else { w }];
         let times = py
             .detach(|| -> nop_core::Result<Vec<f64>> {
                 let mut inner = self.lock();
@@ -165,3 +325,4 @@ impl PyOperator {
         format!("Operator(case={}, path={:?}, threads={})", inner.card.case, inner.path().display().to_string(), inner.threads())
     }
 }
+

@@ -10,32 +10,27 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
 use crate::arrays::read_rows;
-use crate::errors::{raise, IntoPyResult};
+use crate::errors::{to_py, IntoPyResult};
+use crate::params::{PyConfig, PyRolloutOptions};
 use crate::robot::PyRobot;
-
-/// Default rollout options, as JSON.
-#[pyfunction]
-pub fn default_rollout_options_json() -> String {
-    RolloutOptions::default().to_json()
-}
 
 fn shaped<'py, T: Element>(py: Python<'py>, v: Vec<T>, shape: &[usize]) -> PyResult<Bound<'py, PyAny>> {
     use numpy::PyArrayMethods;
     Ok(PyArray1::from_vec(py, v).reshape(shape.to_vec())?.into_any())
 }
 
-#[allow(clippy::too_many_arguments)]
-fn run<'py, T: Store + Element>(
-    py: Python<'py>,
-    robot: &PyRobot,
+/// What one `rollouts` call runs: the model, the optional plant, the parameters.
+struct Job<'a> {
+    model: &'a std::sync::Arc<nop_core::Model>,
     plant: Option<std::sync::Arc<nop_core::Model>>,
-    config: SimConfig,
-    options: RolloutOptions,
+    config: &'a SimConfig,
+    options: &'a RolloutOptions,
     seed: u64,
     threads: Option<usize>,
-    progress: Option<Bound<'py, PyAny>>,
-) -> PyResult<Bound<'py, PyDict>> {
-    let model = robot.model.clone();
+}
+
+fn run<'py, T: Store + Element>(py: Python<'py>, job: Job<'_>, progress: Option<Bound<'py, PyAny>>) -> PyResult<Bound<'py, PyDict>> {
+    let Job { model, plant, config, options, seed, threads } = job;
     config.validate(&model).py(py)?;
     options.validate(&config, model.nv()).py(py)?;
     if let Some(t) = threads {
@@ -44,7 +39,7 @@ fn run<'py, T: Store + Element>(
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads.unwrap_or(0))
         .build()
-        .map_err(|e| raise(py, "NopError", format!("cannot start the thread pool: {e}"), &[]))?;
+        .map_err(|e| to_py(py, nop_core::NopError::Internal { message: format!("cannot start the thread pool: {e}") }))?;
     let (cancel, done) = (AtomicBool::new(false), AtomicUsize::new(0));
     let progress = progress.map(|p| p.unbind());
     let mut last = std::time::Instant::now();
@@ -59,7 +54,7 @@ fn run<'py, T: Store + Element>(
             None => Ok(()),
         }
     };
-    let arrays = crate::interrupt::run(py, &cancel, tick, || pool.install(|| core_rollouts::generate::<T>(&model, plant.as_deref(), &config, &options, seed, &cancel, &done)))?;
+    let arrays = crate::interrupt::run(py, &cancel, tick, || pool.install(|| core_rollouts::generate::<T>(model, plant.as_deref(), config, options, seed, &cancel, &done)))?;
     if let Some(cb) = &progress {
         cb.call1(py, (options.n_pairs, options.n_pairs))?;
     }
@@ -72,34 +67,32 @@ fn run<'py, T: Store + Element>(
     d.set_item("reference", shaped(py, arrays.reference, &[total, points, 3 * n])?)?;
     d.set_item("time", PyArray1::from_vec(py, arrays.time))?;
     d.set_item("rollout", PyArray1::from_vec(py, arrays.rollout))?;
-    d.set_item("config_json", config.to_json())?;
-    d.set_item("options_json", options.to_json())?;
     Ok(d)
 }
 
 /// Generate training pairs (see `nop.rollouts`). `progress(done, total)` is
 /// called about every 50 ms; Ctrl-C stops the workers within one pair.
 #[pyfunction]
-#[pyo3(signature = (robot, config_json, options_json, seed, threads=None, float32=false, progress=None, plant=None))]
+#[pyo3(signature = (robot, config, options, seed, threads=None, float32=false, progress=None, plant=None))]
+#[allow(clippy::too_many_arguments)] // the Python signature of nop.rollouts' core
 pub fn rollouts<'py>(
     py: Python<'py>,
     robot: &PyRobot,
-    config_json: &str,
-    options_json: &str,
-    seed: u64,
+    config: &PyConfig,
+    options: &PyRolloutOptions,
+    seed: &Bound<'py, PyAny>,
     threads: Option<usize>,
     float32: bool,
     progress: Option<Bound<'py, PyAny>>,
     plant: Option<PyRef<'py, PyRobot>>,
 ) -> PyResult<Bound<'py, PyDict>> {
     // `robot` is the model; with `plant`, the loop runs on the plant and the labels are its true futures.
-    let config = SimConfig::from_json(config_json).py(py)?;
-    let options = RolloutOptions::from_json(options_json).py(py)?;
-    let plant = plant.map(|p| p.model.clone());
+    let seed = crate::convert::seed(py, seed)?;
+    let job = Job { model: &robot.model, plant: plant.map(|p| p.model.clone()), config: &config.inner, options: &options.inner, seed, threads };
     if float32 {
-        run::<f32>(py, robot, plant, config, options, seed, threads, progress)
+        run::<f32>(py, job, progress)
     } else {
-        run::<f64>(py, robot, plant, config, options, seed, threads, progress)
+        run::<f64>(py, job, progress)
     }
 }
 
@@ -108,14 +101,15 @@ pub fn rollouts<'py>(
 pub fn label_pair<'py>(
     py: Python<'py>,
     robot: &PyRobot,
-    config_json: &str,
+    config: &PyConfig,
     measurement: &Bound<'py, PyAny>,
     input_history: &Bound<'py, PyAny>,
     reference: &Bound<'py, PyAny>,
 ) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyAny>)> {
     let model = robot.model.clone();
     let n = model.nv();
-    let config = SimConfig::from_json(config_json).py(py)?;
+    let config = config.inner.clone();
+    config.validate(&model).py(py)?;
     let m = read_rows(py, measurement, "measurement", 2 * n)?;
     let h = read_rows(py, input_history, "input_history", n)?;
     let r = read_rows(py, reference, "reference", 3 * n)?;

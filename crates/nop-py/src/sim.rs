@@ -1,18 +1,22 @@
 //! Bindings of the closed loop: `Sampling`, config validation, `simulate`.
 
-use nop_core::neural::OnnxOperator;
+use std::path::PathBuf;
+
+use nop_core::neural::ModelCard;
 use nop_core::sim::{self, Case1Predictor, Case2Predictor, NoPrediction, NumericalPredictor, PicardPredictor, Predictor, Reference, SimConfig};
 use numpy::PyArray1;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
 use crate::arrays::{read_rows, to_numpy};
-use crate::errors::{raise, IntoPyResult};
-use crate::neural::NeuralSpec;
+use crate::convert::seed as seed_of;
+use crate::errors::{config_error, shape_error, IntoPyResult};
+use crate::neural::load_operator;
+use crate::params::PyConfig;
 use crate::robot::PyRobot;
 
 /// When measurements arrive (the first one always at t = 0).
-#[pyclass(name = "Sampling", module = "nop._core", frozen)]
+#[pyclass(name = "Sampling", module = "nop", frozen, from_py_object)]
 #[derive(Clone)]
 pub struct PySampling {
     pub inner: sim::Sampling,
@@ -50,9 +54,34 @@ impl PySampling {
         check(py, sim::Sampling::At { times })
     }
 
+    /// The paper's schedule: gaps drawn among the whole steps in [0.02, 0.1] s
+    /// (the default of ``simulate``).
+    #[staticmethod]
+    fn paper() -> Self {
+        PySampling { inner: sim::Sampling::paper() }
+    }
+
+    /// The schedule as a dict (recorded in results).
+    fn to_dict<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        let value = serde_json::to_value(&self.inner).map_err(|e| crate::errors::raise(py, "NopError", e.to_string(), &[]))?;
+        crate::convert::from_json(py, &value)
+    }
+
     /// The schedule as JSON (recorded in results).
-    fn to_json(&self) -> String {
-        serde_json::to_string(&self.inner).expect("serialisable")
+    fn to_json(&self) -> PyResult<String> {
+        serde_json::to_string(&self.inner).map_err(|e| pyo3::exceptions::PyValueError::new_err(e.to_string()))
+    }
+
+    /// From a dict as ``to_dict`` writes it.
+    #[staticmethod]
+    fn from_dict(py: Python<'_>, values: &Bound<'_, PyDict>) -> PyResult<Self> {
+        let value = serde_json::Value::Object(crate::convert::dict_to_map(py, values, Some("sampling"))?);
+        let inner: sim::Sampling = serde_json::from_value(value).map_err(|e| config_error(py, "sampling", e, "a schedule as Sampling.to_dict() writes it"))?;
+        check(py, inner)
+    }
+
+    fn __reduce__<'py>(&self, py: Python<'py>) -> PyResult<(Bound<'py, PyAny>, (Bound<'py, PyAny>,))> {
+        Ok((py.get_type::<PySampling>().getattr("from_dict")?, (self.to_dict(py)?,)))
     }
 
     fn __repr__(&self) -> String {
@@ -69,91 +98,99 @@ impl PySampling {
     }
 }
 
-/// The default configuration, as JSON.
-#[pyfunction]
-pub fn default_config_json() -> String {
-    SimConfig::default().to_json()
-}
+/// The predictors `simulate` runs, by name.
+pub const PREDICTORS: &[&str] = &["none", "numerical", "picard", "case1", "case2"];
 
-/// Parse and validate a configuration (JSON) for a robot; returns it normalised.
-#[pyfunction]
-pub fn validate_config(py: Python<'_>, robot: &PyRobot, config_json: &str) -> PyResult<String> {
-    let config = SimConfig::from_json(config_json).py(py)?;
-    config.validate(&robot.model).py(py)?;
-    Ok(config.to_json())
-}
-
-pub fn make_predictor(py: Python<'_>, name: &str, config: &SimConfig, neural: &NeuralSpec) -> PyResult<Box<dyn Predictor + Send>> {
-    let operator = |py: Python<'_>| -> PyResult<OnnxOperator> {
-        let Some(model) = neural.model.clone() else {
-            return Err(raise(py, "ConfigError", format!("predictor = {name:?} needs model= (an exported .onnx file)"), &[("field", "model".into_pyobject(py)?.into_any().unbind())]));
-        };
-        let options = neural.options(model);
-        py.detach(|| OnnxOperator::load(&options)).py(py)
-    };
+/// A predictor by name; `model` (default the bundled one) for "case1"/"case2".
+/// Returns it with the neural model's card.
+pub fn make_predictor(py: Python<'_>, name: &str, config: &SimConfig, model: Option<PathBuf>, threads: usize) -> PyResult<(Box<dyn Predictor + Send>, Option<ModelCard>)> {
+    let neural = |case: u8| load_operator(py, model.clone(), if model.is_none() { Some(case) } else { None }, threads, None);
     Ok(match name {
-        "case1" => Box::new(Case1Predictor::new(operator(py)?)),
-        "case2" => Box::new(Case2Predictor::new(operator(py)?)),
-        "none" => Box::new(NoPrediction),
-        "numerical" => Box::new(NumericalPredictor::from_config(config)),
-        "picard" => Box::new(PicardPredictor::from_config(config)),
+        "case1" => {
+            let op = neural(1)?;
+            let card = op.card.clone();
+            (Box::new(Case1Predictor::new(op)), Some(card))
+        }
+        "case2" => {
+            let op = neural(2)?;
+            let card = op.card.clone();
+            (Box::new(Case2Predictor::new(op)), Some(card))
+        }
+        "none" => (Box::new(NoPrediction), None),
+        "numerical" => (Box::new(NumericalPredictor::from_config(config)), None),
+        "picard" => (Box::new(PicardPredictor::from_config(config)), None),
         other => {
-            return Err(raise(
-                py,
-                "ConfigError",
-                format!("predictor = {other:?}: expected one of \"none\", \"numerical\", \"picard\", \"case1\", \"case2\""),
-                &[("field", "predictor".into_pyobject(py)?.into_any().unbind())],
-            ))
+            let names: Vec<String> = PREDICTORS.iter().map(|p| format!("{p:?}")).collect();
+            return Err(config_error(py, "predictor", format!("{other:?}"), &format!("one of {}", names.join(", "))));
         }
     })
 }
 
-/// Run one closed loop; returns a dict of arrays (see `nop.simulate`).
+/// The reference table from (q, v, a) arrays: one row per step, enough rows for the loop.
+fn reference_table(py: Python<'_>, config: &SimConfig, nv: usize, lookahead: usize, arrays: (Bound<'_, PyAny>, Bound<'_, PyAny>, Bound<'_, PyAny>)) -> PyResult<Reference> {
+    let (q, v, a) = arrays;
+    let (q, v, a) = (read_rows(py, &q, "reference q", nv)?, read_rows(py, &v, "reference v", nv)?, read_rows(py, &a, "reference a", nv)?);
+    // The controller reads the reference up to t + D (+ h for Case 1's horizon).
+    let needed = config.steps() + config.delay_steps() + lookahead;
+    for (what, rows) in [("reference q", &q), ("reference v", &v), ("reference a", &a)] {
+        if !rows.batched || rows.rows < needed {
+            let got = if rows.batched { format!("{} rows", rows.rows) } else { "one vector".to_string() };
+            return Err(shape_error(py, what, format!("({needed}, {nv}): one row per step dt covering [0, duration + delay) s"), got));
+        }
+    }
+    Reference::table(config.dt, q.values, v.values, a.values, nv).py(py)
+}
+
+/// What a neural predictor's run records: its model and the runtime.
+fn neural_metadata<'py>(py: Python<'py>, card: &ModelCard, threads: usize) -> PyResult<(Bound<'py, PyDict>, Bound<'py, PyDict>)> {
+    let model = PyDict::new(py);
+    model.set_item("path", card.path.with_extension("onnx").display().to_string())?;
+    model.set_item("name", &card.name)?;
+    model.set_item("onnx_sha256", &card.onnx_sha256)?;
+    model.set_item("threads", threads)?;
+    let info = nop_core::neural::init(None).py(py)?;
+    let runtime = PyDict::new(py);
+    runtime.set_item("library", info.library.display().to_string())?;
+    runtime.set_item("version", info.version)?;
+    Ok((model, runtime))
+}
+
+/// Run one closed loop; returns a dict of arrays and what the run used (see `nop.simulate`).
 #[pyfunction]
-#[pyo3(signature = (robot, config_json, predictor, sampling, seed, reference=None, onnx=None, threads=1, library=None, model_robot=None))]
-#[allow(clippy::too_many_arguments)]
+#[pyo3(signature = (robot, config, predictor, sampling=None, seed=None, reference=None, model=None, threads=1, model_robot=None))]
+#[allow(clippy::too_many_arguments)] // the Python signature of nop.simulate
 pub fn simulate<'py>(
     py: Python<'py>,
     robot: &PyRobot,
-    config_json: &str,
+    config: &PyConfig,
     predictor: &str,
-    sampling: &PySampling,
-    seed: u64,
+    sampling: Option<PySampling>,
+    seed: Option<&Bound<'py, PyAny>>,
     reference: Option<(Bound<'py, PyAny>, Bound<'py, PyAny>, Bound<'py, PyAny>)>,
-    onnx: Option<String>,
+    model: Option<PathBuf>,
     threads: usize,
-    library: Option<String>,
     model_robot: Option<PyRef<'py, PyRobot>>,
 ) -> PyResult<Bound<'py, PyDict>> {
     // `robot` is the plant; the controller and predictors use `model_robot` when given.
     let plant = robot.model.clone();
-    let model = model_robot.map(|m| m.model.clone()).unwrap_or_else(|| plant.clone());
-    let config = SimConfig::from_json(config_json).py(py)?;
-    config.validate(&model).py(py)?;
-    nop_core::sim::config::check_threads("threads", threads).py(py)?;
-    let n = model.nv();
-    let mut p = make_predictor(py, predictor, &config, &NeuralSpec { model: onnx, threads, library })?;
-    let reference = match reference {
-        None => Reference::from_config(&config, &model),
-        Some((q, v, a)) => {
-            let (q, v, a) = (read_rows(py, &q, "reference q", n)?, read_rows(py, &v, "reference v", n)?, read_rows(py, &a, "reference a", n)?);
-            // The controller reads the reference up to t + D (+ h for Case 1's horizon).
-            let needed = config.steps() + config.delay_steps() + p.reference_lookahead_steps();
-            for (what, rows) in [("reference q", &q), ("reference v", &v), ("reference a", &a)] {
-                if !rows.batched || rows.rows < needed {
-                    let got = if rows.batched { format!("{} rows", rows.rows) } else { "one vector".to_string() };
-                    return Err(raise(
-                        py,
-                        "ShapeError",
-                        format!("{what} has {got}; expected ({needed}, {n}): one row per step dt covering [0, duration + delay) s"),
-                        &[("what", what.into_pyobject(py)?.into_any().unbind())],
-                    ));
-                }
-            }
-            Reference::table(config.dt, q.values, v.values, a.values, n).py(py)?
-        }
+    let nominal = model_robot.map(|m| m.model.clone()).unwrap_or_else(|| plant.clone());
+    let config = config.inner.clone();
+    config.validate(&nominal).py(py)?;
+    let seed = match seed {
+        Some(s) => seed_of(py, s)?,
+        None => 0,
     };
-    let sampling = sampling.inner.clone();
+    let (mut p, card) = make_predictor(py, predictor, &config, model, threads)?;
+    // Case 1 reads its horizon between samples: by default a sample every h.
+    let sampling = match (sampling, &card) {
+        (Some(s), _) => s.inner,
+        (None, Some(c)) if c.case == 1 => sim::Sampling::Uniform { h: c.horizon },
+        (None, _) => sim::Sampling::paper(),
+    };
+    let reference = match reference {
+        None => Reference::from_config(&config, &nominal),
+        Some(arrays) => reference_table(py, &config, nominal.nv(), p.reference_lookahead_steps(), arrays)?,
+    };
     let cancel = std::sync::atomic::AtomicBool::new(false);
     let result = crate::interrupt::run(py, &cancel, |_| Ok(()), || {
         // Ctrl-C: the loop stops at the next check.
@@ -163,10 +200,18 @@ pub fn simulate<'py>(
             }
             Ok(())
         };
-        let spec = sim::simulate::LoopSpec { plant: &plant, model: &model, config: &config, sampling: &sampling, reference: &reference };
+        let spec = sim::simulate::LoopSpec { plant: &plant, model: &nominal, config: &config, sampling: &sampling, reference: &reference };
         sim::simulate::run_loop(&spec, p.as_mut(), seed, 0, true, &mut observe)
     })?;
-    result_dict(py, &result, &config)
+    let d = result_dict(py, &result, &config)?;
+    d.set_item("sampling", PySampling { inner: sampling })?;
+    d.set_item("seed", seed)?;
+    if let Some(card) = &card {
+        let (model, runtime) = neural_metadata(py, card, threads)?;
+        d.set_item("model", model)?;
+        d.set_item("onnxruntime", runtime)?;
+    }
+    Ok(d)
 }
 
 pub fn result_dict<'py>(py: Python<'py>, r: &sim::SimResult, config: &SimConfig) -> PyResult<Bound<'py, PyDict>> {

@@ -3,12 +3,15 @@
 
 use std::time::Instant;
 
-use nop_core::sim::{Dynamics, Reference, SimConfig};
+use std::path::PathBuf;
+
+use nop_core::sim::{Dynamics, Reference};
 use nop_core::Data;
 use numpy::PyArray1;
 use pyo3::prelude::*;
 
-use crate::errors::{raise, IntoPyResult};
+use crate::errors::{config_error, shape_error, IntoPyResult};
+use crate::params::PyConfig;
 use crate::robot::PyRobot;
 use crate::sim::make_predictor;
 
@@ -31,7 +34,7 @@ pub fn time_dynamics<'py>(py: Python<'py>, robot: &PyRobot, name: &str, samples:
         "crba" => |m, d, q, _, _| sum(nop_core::crba(m, d, q)),
         "nonlinear_effects" => |m, d, q, v, _| sum(nop_core::nonlinear_effects(m, d, q, v)),
         "gravity" => |m, d, q, _, _| sum(nop_core::gravity(m, d, q)),
-        other => return Err(raise(py, "ConfigError", format!("unknown dynamics function {other:?}"), &[])),
+        other => return Err(config_error(py, "name", format!("{other:?}"), "one of \"rnea\", \"aba\", \"crba\", \"nonlinear_effects\", \"gravity\"")),
     };
     let inner = inner.max(1);
     let times = py.detach(|| {
@@ -59,22 +62,20 @@ pub fn time_dynamics<'py>(py: Python<'py>, robot: &PyRobot, name: &str, samples:
 /// and delay line after 1 s of the configured loop), `samples` timings.
 /// Neural predictors take `model` (.onnx), `threads` and `library` as in `simulate`.
 #[pyfunction]
-#[pyo3(signature = (robot, config_json, predictor, samples, onnx=None, threads=1, library=None))]
-#[allow(clippy::too_many_arguments)]
+#[pyo3(signature = (robot, config, predictor, samples, model=None, threads=1))]
 pub fn time_predictor<'py>(
     py: Python<'py>,
     robot: &PyRobot,
-    config_json: &str,
+    config: &PyConfig,
     predictor: &str,
     samples: usize,
-    onnx: Option<String>,
+    model: Option<PathBuf>,
     threads: usize,
-    library: Option<String>,
 ) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    let config = config.inner.clone();
+    let (mut p, _) = make_predictor(py, predictor, &config, model, threads)?;
     let model = robot.model.clone();
-    let config = SimConfig::from_json(config_json).py(py)?;
     config.validate(&model).py(py)?;
-    let mut p = make_predictor(py, predictor, &config, &crate::neural::NeuralSpec { model: onnx, threads, library })?;
     let times = py
         .detach(|| -> nop_core::Result<Vec<f64>> {
             let (x, line) = nop_core::sim::simulate::operating_point(&model, &config)?;
@@ -101,33 +102,33 @@ pub fn time_predictor<'py>(
 /// rows oldest first. Stops early (B' < B) once `max_seconds` of evaluation
 /// have been spent. Case 1 needs its reference: use `Operator` instead.
 #[pyfunction]
-#[pyo3(signature = (robot, config_json, predictor, measurement, input_history, onnx=None, threads=1, library=None, max_seconds=None))]
-#[allow(clippy::too_many_arguments)]
+#[pyo3(signature = (robot, config, predictor, measurement, input_history, model=None, threads=1, max_seconds=None))]
+#[allow(clippy::too_many_arguments)] // mirrors time_predictor's arguments plus the pairs
 pub fn predict_pairs<'py>(
     py: Python<'py>,
     robot: &PyRobot,
-    config_json: &str,
+    config: &PyConfig,
     predictor: &str,
     measurement: &Bound<'py, PyAny>,
     input_history: &Bound<'py, PyAny>,
-    onnx: Option<String>,
+    model: Option<PathBuf>,
     threads: usize,
-    library: Option<String>,
     max_seconds: Option<f64>,
 ) -> PyResult<Bound<'py, pyo3::types::PyDict>> {
-    let model = robot.model.clone();
-    let config = SimConfig::from_json(config_json).py(py)?;
-    config.validate(&model).py(py)?;
+    let config = config.inner.clone();
     if predictor == "case1" {
-        return Err(raise(py, "ConfigError", "predict_pairs: case 1 needs the reference of each pair; use nop.Operator".into(), &[]));
+        return Err(config_error(py, "predictor", "\"case1\"", "a predictor of P(0): case 1 needs the reference of each pair, use nop.Operator"));
     }
+    let onnx = model;
+    let model = robot.model.clone();
+    config.validate(&model).py(py)?;
     let (n, w, delay) = (model.nv(), 2 * model.nv(), config.delay_steps());
     let m = crate::arrays::read_rows(py, measurement, "measurement", w)?;
     let h = crate::arrays::read_rows(py, input_history, "input_history", n)?;
     if h.rows != m.rows * delay {
-        return Err(raise(py, "ShapeError", format!("input_history has {} rows, expected {} pairs × N = {delay}", h.rows, m.rows), &[]));
+        return Err(shape_error(py, "input_history", format!("{} rows: {} pairs × N = {delay}", m.rows * delay, m.rows), format!("{} rows", h.rows)));
     }
-    let mut p = make_predictor(py, predictor, &config, &crate::neural::NeuralSpec { model: onnx, threads, library })?;
+    let (mut p, _) = make_predictor(py, predictor, &config, onnx, threads)?;
     p.prepare(&model, &config, &Reference::from_config(&config, &model)).py(py)?;
     let budget = max_seconds.unwrap_or(f64::INFINITY);
     let (mut prediction, mut seconds, mut calls) = (Vec::with_capacity(m.rows * w), Vec::with_capacity(m.rows), Vec::with_capacity(m.rows));

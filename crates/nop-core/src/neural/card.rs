@@ -41,6 +41,44 @@ pub struct ModelCard {
     pub joint_names: Vec<String>,
     /// sha256 of the .onnx file, hex.
     pub onnx_sha256: String,
+    /// The whole card as written (training recipe, curves, provenance).
+    pub json: Value,
+}
+
+/// The I/O contract of an exported operator: input names and shapes in
+/// order, then the output's; `-1` is the batch axis.
+#[derive(Clone, Debug, PartialEq)]
+pub struct IoContract {
+    /// `measurement` (-1, 2nv), `input_history` (-1, N, nv) and, for case 1, `reference` (-1, H+1, 3nv).
+    pub inputs: Vec<(&'static str, Vec<i64>)>,
+    /// `prediction` (-1, 2nv) for case 2, `horizon` (-1, H+1, 2nv) for case 1.
+    pub output: (&'static str, Vec<i64>),
+}
+
+impl IoContract {
+    /// The contract of a case-`case` model for `nv` joints, `delay_steps` N
+    /// and `horizon_points` H + 1 (case 1 only).
+    pub fn new(case: u8, nv: usize, delay_steps: usize, horizon_points: usize) -> IoContract {
+        let (w, n, h) = (2 * nv as i64, nv as i64, horizon_points as i64);
+        let mut inputs = vec![("measurement", vec![-1, w]), ("input_history", vec![-1, delay_steps as i64, n])];
+        let output = if case == 1 {
+            inputs.push(("reference", vec![-1, h, 3 * n]));
+            ("horizon", vec![-1, h, w])
+        } else {
+            ("prediction", vec![-1, w])
+        };
+        IoContract { inputs, output }
+    }
+
+    /// As the card's `io` field: `{name: ["batch", d1, ...]}`.
+    pub fn to_json(&self) -> Value {
+        let shape = |dims: &[i64]| Value::Array(dims.iter().map(|&d| if d < 0 { Value::from("batch") } else { Value::from(d) }).collect());
+        let mut map = serde_json::Map::new();
+        for (name, dims) in self.inputs.iter().chain(std::iter::once(&self.output)) {
+            map.insert(name.to_string(), shape(dims));
+        }
+        Value::Object(map)
+    }
 }
 
 fn model_error(path: &Path, message: impl Into<String>) -> NopError {
@@ -88,6 +126,28 @@ impl ModelCard {
         ModelCard::parse(&body, path)
     }
 
+    /// The card of the model file `onnx` (the .json beside it), checked
+    /// against the file's sha256: a model and a card from different exports
+    /// are refused.
+    pub fn for_model(onnx: &Path) -> Result<ModelCard> {
+        if !onnx.is_file() {
+            return Err(NopError::io(onnx.display().to_string(), "no such model file"));
+        }
+        let card_file = card_path(onnx);
+        if !card_file.is_file() {
+            return Err(model_error(onnx, format!("its model card {} is missing; every model needs the card written by nop.export", card_file.display())));
+        }
+        let card = ModelCard::load(&card_file)?;
+        let digest = sha256_file(onnx)?;
+        if digest != card.onnx_sha256 {
+            return Err(model_error(
+                onnx,
+                format!("sha256 {digest} does not match the card {} (onnx_sha256 {}): the model and its card belong to different exports", card_file.display(), card.onnx_sha256),
+            ));
+        }
+        Ok(card)
+    }
+
     /// Parse a card's JSON text (`path` names it in errors).
     pub fn parse(body: &str, path: &Path) -> Result<ModelCard> {
         let v: Value = serde_json::from_str(body).map_err(|e| model_error(path, format!("the card is not valid JSON: {e}")))?;
@@ -124,7 +184,35 @@ impl ModelCard {
             nv: count(&v, path, "robot.nv")?,
             joint_names,
             onnx_sha256: text(&v, path, "onnx_sha256")?,
+            json: v,
         })
+    }
+
+    /// The I/O contract this card describes.
+    pub fn io(&self) -> IoContract {
+        IoContract::new(self.case, self.nv, self.delay_steps, self.horizon_points)
+    }
+
+    /// Write the card of the exported model `onnx`: `fields` (name, case,
+    /// dt, delay, delay_steps, horizon, horizon_points, robot {name, nv,
+    /// joint_names}, training, ...) plus the format, the I/O contract and the
+    /// file's sha256, which this function adds. The card is checked as
+    /// [`ModelCard::parse`] reads it before it is written, atomically, to
+    /// [`card_path`]`(onnx)`.
+    pub fn write(onnx: &Path, fields: serde_json::Map<String, Value>) -> Result<ModelCard> {
+        let path = card_path(onnx);
+        let mut v = serde_json::Map::new();
+        v.insert("format".into(), Value::from(CARD_FORMAT));
+        v.extend(fields);
+        let probe = Value::Object(v.clone());
+        let size = |name: &str| count(&probe, &path, name);
+        let io = IoContract::new(size("case")? as u8, size("robot.nv")?, size("delay_steps")?, size("horizon_points")?);
+        v.insert("io".into(), io.to_json());
+        v.insert("onnx_sha256".into(), Value::from(sha256_file(onnx)?));
+        let text = serde_json::to_string_pretty(&Value::Object(v)).map_err(|e| model_error(&path, e.to_string()))? + "\n";
+        let card = ModelCard::parse(&text, &path)?;
+        crate::io::write_atomic(&path, text.as_bytes())?;
+        Ok(card)
     }
 
     /// Refuse a model trained for another experiment: the case, the robot's

@@ -16,16 +16,14 @@ use ort::session::Session;
 use ort::value::TensorRef;
 
 use crate::error::{NopError, Result};
-use crate::neural::card::{card_path, sha256_file, ModelCard};
+use crate::neural::card::ModelCard;
 use crate::neural::runtime;
 
 /// Where to find the model and how to run it.
 #[derive(Clone, Debug)]
 pub struct OperatorOptions {
-    /// The .onnx file. Its card is the .json beside it unless `card` is set.
+    /// The .onnx file; its card is the .json beside it.
     pub model: PathBuf,
-    /// The model card; default `model` with extension `.json`.
-    pub card: Option<PathBuf>,
     /// ONNX Runtime intra-op threads for this session. Default 1 (one core per
     /// closed loop; parallel rollouts use one session per worker).
     pub threads: usize,
@@ -36,7 +34,7 @@ pub struct OperatorOptions {
 impl OperatorOptions {
     /// Defaults for `model`: its own card, one thread, the library found automatically.
     pub fn new(model: impl Into<PathBuf>) -> Self {
-        OperatorOptions { model: model.into(), card: None, threads: 1, library: None }
+        OperatorOptions { model: model.into(), threads: 1, library: None }
     }
 }
 
@@ -71,18 +69,7 @@ impl OnnxOperator {
         if options.threads == 0 {
             return Err(NopError::Config { field: "threads".into(), value: "0".into(), expected: "an integer ≥ 1".into() });
         }
-        if !path.is_file() {
-            return Err(NopError::Io { path: path.display().to_string(), message: "no such model file".into() });
-        }
-        let card_file = options.card.clone().unwrap_or_else(|| card_path(&path));
-        if !card_file.is_file() {
-            return Err(model_error(&path, format!("its model card {} is missing; every model needs the card written by nop.export", card_file.display())));
-        }
-        let card = ModelCard::load(&card_file)?;
-        let digest = sha256_file(&path)?;
-        if digest != card.onnx_sha256 {
-            return Err(model_error(&path, format!("sha256 {digest} does not match the card {} (onnx_sha256 {}): the model and its card belong to different exports", card_file.display(), card.onnx_sha256)));
-        }
+        let card = ModelCard::for_model(&path)?;
         let environment = runtime::environment(options.library.as_deref())?;
         let fail = |e: ort::Error<_>| model_error(&path, format!("ONNX Runtime: {e}"));
         let mut builder = Session::builder(&environment).map_err(|e| model_error(&path, format!("ONNX Runtime: {e}")))?;
@@ -104,14 +91,7 @@ impl OnnxOperator {
 
     fn check_graph(&self) -> Result<()> {
         let c = &self.card;
-        let (w, n) = (2 * c.nv as i64, c.nv as i64);
-        let mut inputs: Vec<(&str, Vec<i64>)> = vec![("measurement", vec![-1, w]), ("input_history", vec![-1, c.delay_steps as i64, n])];
-        let output = if c.case == 1 {
-            inputs.push(("reference", vec![-1, c.horizon_points as i64, 3 * n]));
-            ("horizon", vec![-1, c.horizon_points as i64, w])
-        } else {
-            ("prediction", vec![-1, w])
-        };
+        let io = c.io();
         let check = |kind: &str, outlets: &[ort::value::Outlet], name: &str, want: &[i64]| -> Result<()> {
             let outlet = outlets.iter().find(|o| o.name() == name).ok_or_else(|| {
                 let names: Vec<&str> = outlets.iter().map(|o| o.name()).collect();
@@ -124,13 +104,13 @@ impl OnnxOperator {
             }
             Ok(())
         };
-        for (name, want) in &inputs {
+        for (name, want) in &io.inputs {
             check("input", self.session.inputs(), name, want)?;
         }
-        if self.session.inputs().len() != inputs.len() {
-            return Err(model_error(&self.path, format!("the graph has {} inputs, a case-{} model has {}", self.session.inputs().len(), c.case, inputs.len())));
+        if self.session.inputs().len() != io.inputs.len() {
+            return Err(model_error(&self.path, format!("the graph has {} inputs, a case-{} model has {}", self.session.inputs().len(), c.case, io.inputs.len())));
         }
-        check("output", self.session.outputs(), output.0, &output.1)
+        check("output", self.session.outputs(), io.output.0, &io.output.1)
     }
 
     /// The model file.
@@ -153,31 +133,8 @@ impl OnnxOperator {
     }
 
     fn run(&mut self, out: &mut [f64]) -> Result<()> {
-        let c = &self.card;
-        let (w, n, big_n) = (2 * c.nv, c.nv, c.delay_steps);
-        let path = &self.path;
-        let fail = |e: ort::Error| model_error(path, format!("ONNX Runtime run failed: {e}"));
-        let m = TensorRef::from_array_view(([1usize, w], &self.measurement[..])).map_err(fail)?;
-        let h = TensorRef::from_array_view(([1usize, big_n, n], &self.history[..])).map_err(fail)?;
-        let (name, outputs) = if c.case == 1 {
-            let r = TensorRef::from_array_view(([1usize, c.horizon_points, 3 * n], &self.reference[..])).map_err(fail)?;
-            ("horizon", self.session.run(ort::inputs!["measurement" => m, "input_history" => h, "reference" => r]).map_err(fail)?)
-        } else {
-            ("prediction", self.session.run(ort::inputs!["measurement" => m, "input_history" => h]).map_err(fail)?)
-        };
-        let (_, values) = outputs[name].try_extract_tensor::<f32>().map_err(fail)?;
-        crate::error::check_len(name, values.len(), out.len())?;
-        for (d, s) in out.iter_mut().zip(values) {
-            *d = f64::from(*s);
-        }
-        // The network runs in float32: inputs far outside its training range overflow.
-        if let Some(i) = out.iter().position(|v| !v.is_finite()) {
-            return Err(NopError::Input {
-                what: format!("{} of {}", name, self.path.display()),
-                message: format!("output component {i} is {}: the inputs are outside what the float32 operator can represent", out[i]),
-            });
-        }
-        Ok(())
+        let OnnxOperator { session, card, path, measurement, history, reference, .. } = self;
+        run_session(session, card, path, 1, measurement, history, reference, out)
     }
 
     /// P̂ (case 2): `prediction` (2nv) from `measurement` (2nv) and the N
@@ -206,6 +163,24 @@ impl OnnxOperator {
         self.run(horizon)
     }
 
+    /// A batch of `rows` evaluations in one session run (for evaluating
+    /// datasets): `measurement` (rows·2nv), `history` (rows·N·nv),
+    /// `reference` (rows·(H+1)·3nv, case 1 only, else empty); returns
+    /// rows·2nv (case 2) or rows·(H+1)·2nv (case 1) values, row-major.
+    pub fn evaluate_batch(&mut self, rows: usize, measurement: &[f64], history: &[f64], reference: &[f64]) -> Result<Vec<f64>> {
+        let c = &self.card;
+        crate::error::check_len("measurement", measurement.len(), rows * 2 * c.nv)?;
+        crate::error::check_len("input_history", history.len(), rows * c.delay_steps * c.nv)?;
+        let (ref_len, out_len) = if c.case == 1 { (c.horizon_points * 3 * c.nv, c.horizon_points * 2 * c.nv) } else { (0, 2 * c.nv) };
+        crate::error::check_len("reference", reference.len(), rows * ref_len)?;
+        let f32s = |x: &[f64]| x.iter().map(|&v| v as f32).collect::<Vec<f32>>();
+        let mut out = vec![0.0; rows * out_len];
+        if rows > 0 {
+            run_session(&mut self.session, &self.card, &self.path, rows, &f32s(measurement), &f32s(history), &f32s(reference), &mut out)?;
+        }
+        Ok(out)
+    }
+
     /// Raw evaluation on caller arrays (for parity tests and benchmarks):
     /// `measurement` (2nv), `history` (N·nv), `reference` ((H+1)·3nv, case 1
     /// only, else empty) into `out` (2nv or (H+1)·2nv).
@@ -218,4 +193,32 @@ impl OnnxOperator {
         };
         if self.card.case == 1 { self.trajectory(measurement, &mut copy, reference, out) } else { self.predict(measurement, &mut copy, out) }
     }
+}
+
+/// One session run on a batch of `rows`, outputs converted into `out`
+/// (checked finite: the network runs in float32).
+#[allow(clippy::too_many_arguments)] // the session's parts, borrowed separately
+fn run_session(session: &mut Session, c: &ModelCard, path: &Path, rows: usize, measurement: &[f32], history: &[f32], reference: &[f32], out: &mut [f64]) -> Result<()> {
+    let (w, n, big_n) = (2 * c.nv, c.nv, c.delay_steps);
+    let fail = |e: ort::Error| model_error(path, format!("ONNX Runtime run failed: {e}"));
+    let m = TensorRef::from_array_view(([rows, w], measurement)).map_err(fail)?;
+    let h = TensorRef::from_array_view(([rows, big_n, n], history)).map_err(fail)?;
+    let (name, outputs) = if c.case == 1 {
+        let r = TensorRef::from_array_view(([rows, c.horizon_points, 3 * n], reference)).map_err(fail)?;
+        ("horizon", session.run(ort::inputs!["measurement" => m, "input_history" => h, "reference" => r]).map_err(fail)?)
+    } else {
+        ("prediction", session.run(ort::inputs!["measurement" => m, "input_history" => h]).map_err(fail)?)
+    };
+    let (_, values) = outputs[name].try_extract_tensor::<f32>().map_err(fail)?;
+    crate::error::check_len(name, values.len(), out.len())?;
+    for (d, s) in out.iter_mut().zip(values) {
+        *d = f64::from(*s);
+    }
+    if let Some(i) = out.iter().position(|v| !v.is_finite()) {
+        return Err(NopError::Input {
+            what: format!("{} of {}", name, path.display()),
+            message: format!("output component {i} (row {}) is {}: the inputs are outside what the float32 operator can represent", i / (out.len() / rows), out[i]),
+        });
+    }
+    Ok(())
 }

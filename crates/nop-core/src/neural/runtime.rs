@@ -72,7 +72,8 @@ fn in_venv(venv: &Path) -> Option<PathBuf> {
     site_packages(venv).into_iter().find_map(|sp| library_in_capi(&sp.join("onnxruntime").join("capi")))
 }
 
-/// Ask `python3` where its onnxruntime package is (bounded to a few seconds).
+/// Ask `python3` where its onnxruntime package is (waits at most 20 s: a cold
+/// interpreter on a loaded machine can take several).
 fn from_python(python: &str) -> Option<PathBuf> {
     let mut child = Command::new(python)
         .args(["-c", "import os, onnxruntime; print(os.path.join(os.path.dirname(onnxruntime.__file__), 'capi'))"])
@@ -97,16 +98,32 @@ fn from_python(python: &str) -> Option<PathBuf> {
     library_in_capi(Path::new(text.trim()))
 }
 
+/// [`find_library`] for a running Python interpreter: `ORT_DYLIB_PATH`, then
+/// the onnxruntime package on `python_path` (the interpreter's `sys.path`, in
+/// its order), then the rest of [`find_library`]'s search. This is the one
+/// search the Python package uses too.
+pub fn find_library_in(python_path: &[PathBuf]) -> Result<PathBuf> {
+    if let Some(path) = from_environment() {
+        return Ok(path);
+    }
+    if let Some(p) = python_path.iter().find_map(|dir| library_in_capi(&dir.join("onnxruntime").join("capi"))) {
+        return Ok(p);
+    }
+    find_library()
+}
+
+fn from_environment() -> Option<PathBuf> {
+    std::env::var("ORT_DYLIB_PATH").ok().filter(|p| !p.is_empty()).map(PathBuf::from)
+}
+
 /// Where the ONNX Runtime library is, in this order: `ORT_DYLIB_PATH`; the
 /// onnxruntime package of the active virtual environment (`VIRTUAL_ENV`);
 /// a `.venv` in the working directory, the executable's folder or any of
 /// their parents; the package that `python3` imports. The error says where
 /// it looked and how to fix it.
 pub fn find_library() -> Result<PathBuf> {
-    if let Ok(path) = std::env::var("ORT_DYLIB_PATH") {
-        if !path.is_empty() {
-            return Ok(PathBuf::from(path));
-        }
+    if let Some(path) = from_environment() {
+        return Ok(path);
     }
     let mut looked = Vec::new();
     if let Ok(venv) = std::env::var("VIRTUAL_ENV") {

@@ -1,93 +1,111 @@
 //! The closed-loop experiment's parameters, defaulting to the paper's.
 
-use serde::{Deserialize, Serialize};
-
 use crate::error::{NopError, Result};
 use crate::model::Model;
+#[allow(unused_imports)] // for the doc links
+use crate::params::Params;
 
-/// Parameters of one closed-loop simulation. Every field has a unit and a
-/// default (the paper's xArm6 experiment); [`SimConfig::validate`] checks them.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct SimConfig {
-    /// Integration and control step, s. Default 0.001.
-    pub dt: f64,
-    /// Input delay D, s; a whole multiple of `dt`. Default 0.2.
-    pub delay: f64,
-    /// Simulated time, s; a whole multiple of `dt`. Default 20.
-    pub duration: f64,
-    /// Proportional gain K_p of the computed-torque law, 1/s². Default 40.
-    pub kp: f64,
-    /// Derivative gain K_d, 1/s. Default 14.
-    pub kd: f64,
-    /// Torque clip ±τ_max on every joint, N·m. Default 60.
-    pub torque_limit: f64,
-    /// Clip at the URDF effort limits instead of `torque_limit`. Default false.
-    pub use_urdf_effort_limits: bool,
-    /// Reference amplitude A in q_d = q_0 + A sin(ω t + φ_j), rad. Default 0.2.
-    pub reference_amplitude: f64,
-    /// Reference angular frequency ω, rad/s. Default 0.6.
-    pub reference_frequency: f64,
-    /// Reference phases φ_j, rad, one per joint; empty means linspace(0, π/2, nv). Default empty.
-    pub reference_phases: Vec<f64>,
-    /// Reference offset q_0, rad, one per joint; empty means zeros. Default empty.
-    pub reference_offset: Vec<f64>,
-    /// Initial q and q̇ drawn uniformly in ±this around the reference offset and zero, rad and rad/s. Default 0.01.
-    pub initial_state_range: f64,
-    /// Measurement noise standard deviation on q, rad. Default 0.005.
-    pub noise_std_q: f64,
-    /// Measurement noise standard deviation on q̇, rad/s. Default 0.005.
-    pub noise_std_v: f64,
-    /// Disturbance torque noise σ added to the applied input at every step, N·m. Default 0.
-    pub torque_noise_std: f64,
-    /// Divergence bound on |q̇_j| of the plant and of the prediction, rad/s. Default 100.
-    pub max_velocity: f64,
-    /// Step of the classical predictors' grid (`numerical` RK4 steps,
-    /// `picard` trapezoid intervals before sub-stepping), s; a whole multiple
-    /// of `dt`, or 0 for `dt` itself (the exact predictor). Coarser steps
-    /// trade accuracy for time; the held inputs enter each coarse step through
-    /// their moments (see `sim::predictor::input_moments`). Default 0 (= dt).
-    pub predictor_step: f64,
-    /// RK4 sub-steps of the plant per step dt (inputs held): a plant with
-    /// stiff joint friction (damping b on a light link of inertia I needs
-    /// b·dt/I/substeps below about 2.5) needs several. Does not change the
-    /// controller, the predictors or the step dt. Default 1.
-    pub plant_substeps: usize,
-    /// Picard predictor: trapezoid sub-steps M per predictor step. Default 1.
-    pub picard_substeps: usize,
-    /// Picard predictor: stop when the largest update is below this. Default 1e-6.
-    pub picard_tolerance: f64,
-    /// Picard predictor: iteration cap (an error when reached). Default 200.
-    pub picard_max_iterations: usize,
-}
-
-impl Default for SimConfig {
-    fn default() -> Self {
-        SimConfig {
-            dt: 0.001,
-            delay: 0.2,
-            duration: 20.0,
-            kp: 40.0,
-            kd: 14.0,
-            torque_limit: 60.0,
-            use_urdf_effort_limits: false,
-            reference_amplitude: 0.2,
-            reference_frequency: 0.6,
-            reference_phases: vec![],
-            reference_offset: vec![],
-            initial_state_range: 0.01,
-            noise_std_q: 0.005,
-            noise_std_v: 0.005,
-            torque_noise_std: 0.0,
-            max_velocity: 100.0,
-            predictor_step: 0.0,
-            plant_substeps: 1,
-            picard_substeps: 1,
-            picard_tolerance: 1e-6,
-            picard_max_iterations: 200,
+/// The fields of [`SimConfig`], declared once: doc, `name: type = default,
+/// "unit";`. The struct, its `Default`, its field table and the Python
+/// properties are generated from this list: `sim_config_fields!(callback!{extra})`
+/// calls `callback! { {extra} <the list> }`.
+#[macro_export]
+macro_rules! sim_config_fields {
+    ($callback:ident ! { $($extra:tt)* }) => {
+        $callback! {
+            { $($extra)* }
+            /// Integration and control step.
+            dt: f64 = 0.001, "s";
+            /// Input delay D; a whole multiple of dt.
+            delay: f64 = 0.2, "s";
+            /// Simulated time; a whole multiple of dt.
+            duration: f64 = 20.0, "s";
+            /// Proportional gain K_p of the computed-torque law.
+            kp: f64 = 40.0, "1/s²";
+            /// Derivative gain K_d.
+            kd: f64 = 14.0, "1/s";
+            /// Torque clip ±τ_max on every joint.
+            torque_limit: f64 = 60.0, "N·m";
+            /// Clip at the URDF effort limits instead of torque_limit.
+            use_urdf_effort_limits: bool = false, "-";
+            /// Reference amplitude A in q_d = q_0 + A sin(ω t + φ_j).
+            reference_amplitude: f64 = 0.2, "rad";
+            /// Reference angular frequency ω.
+            reference_frequency: f64 = 0.6, "rad/s";
+            /// Reference phases φ_j, one per joint; empty means linspace(0, π/2, nv).
+            reference_phases: Vec<f64> = Vec::new(), "rad";
+            /// Reference offset q_0, one per joint; empty means zeros.
+            reference_offset: Vec<f64> = Vec::new(), "rad";
+            /// Initial q and q̇ drawn uniformly in ±this around the reference offset and zero.
+            initial_state_range: f64 = 0.01, "rad, rad/s";
+            /// Measurement noise standard deviation σ on q.
+            noise_std_q: f64 = 0.005, "rad";
+            /// Measurement noise standard deviation σ on q̇.
+            noise_std_v: f64 = 0.005, "rad/s";
+            /// Disturbance torque noise σ added to the applied input at every step.
+            torque_noise_std: f64 = 0.0, "N·m";
+            /// Divergence bound on |q̇_j| of the plant and of the prediction.
+            max_velocity: f64 = 100.0, "rad/s";
+            /// Step of the classical predictors' grid (numerical RK4 steps, Picard
+            /// trapezoid intervals before sub-stepping); a whole multiple of dt, or 0
+            /// for dt itself (the exact predictor). Coarser steps trade accuracy for
+            /// time; the held inputs enter each coarse step through their moments.
+            predictor_step: f64 = 0.0, "s";
+            /// RK4 sub-steps of the plant per step dt, inputs held: stiff joint
+            /// friction (b·dt/I/substeps above about 2.5) needs several. Changes
+            /// neither the controller, the predictors nor dt.
+            plant_substeps: usize = 1, "-";
+            /// Picard predictor: trapezoid sub-steps M per predictor step.
+            picard_substeps: usize = 1, "-";
+            /// Picard predictor: stop when the largest update is below this.
+            picard_tolerance: f64 = 1e-6, "-";
+            /// Picard predictor: iteration cap (an error when reached).
+            picard_max_iterations: usize = 200, "-";
         }
-    }
+    };
 }
+
+/// Declare a parameter struct, its `Default` and its [`Params`] field table
+/// from a `…_fields!` list.
+#[macro_export]
+#[doc(hidden)]
+macro_rules! declare_params {
+    ({ $(#[$meta:meta])* $vis:vis struct $name:ident; what = $what:literal; }
+     $( $(#[doc = $doc:literal])* $field:ident : $ty:ty = $default:expr, $unit:literal; )*) => {
+        $(#[$meta])*
+        #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+        #[serde(default, deny_unknown_fields)]
+        $vis struct $name {
+            $(
+                $(#[doc = $doc])*
+                #[doc = ""]
+                #[doc = concat!("Unit: ", $unit, ". Default: `", stringify!($default), "`.")]
+                pub $field: $ty,
+            )*
+        }
+
+        impl Default for $name {
+            fn default() -> Self {
+                $name { $( $field: $default, )* }
+            }
+        }
+
+        impl $crate::params::Params for $name {
+            const FIELDS: &'static [$crate::params::Field] = &[
+                $( $crate::params::Field { name: stringify!($field), unit: $unit, doc: concat!($($doc),*), kind: stringify!($ty) }, )*
+            ];
+            const WHAT: &'static str = $what;
+        }
+    };
+}
+
+sim_config_fields!(declare_params! {
+    /// Parameters of one closed-loop simulation. Every field has a unit and a
+    /// default (the paper's xArm6 experiment); [`SimConfig::validate`] checks
+    /// them, [`Params`] reads and writes them (JSON, TOML, YAML).
+    pub struct SimConfig;
+    what = "config";
+});
 
 /// Limits on every size derived from input, checked before anything is
 /// allocated: out of range is a [`NopError::Config`] naming the field.
@@ -148,16 +166,6 @@ pub fn whole_steps_at_most(field: &str, x: f64, dt: f64, max: usize) -> Result<u
 }
 
 impl SimConfig {
-    /// Parse from JSON (the bindings' exchange format); unknown fields are errors.
-    pub fn from_json(text: &str) -> Result<SimConfig> {
-        serde_json::from_str(text).map_err(|e| config_error("config", text.chars().take(80).collect::<String>(), &e.to_string()))
-    }
-
-    /// Serialise to JSON (recorded in every result and artefact).
-    pub fn to_json(&self) -> String {
-        serde_json::to_string(self).expect("a config always serialises")
-    }
-
     /// Check every field; `model` checks the per-joint lists.
     pub fn validate(&self, model: &Model) -> Result<()> {
         let positive = |field: &str, x: f64| {

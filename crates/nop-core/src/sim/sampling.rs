@@ -51,6 +51,12 @@ fn bad(field: &str, value: impl ToString, expected: &str) -> NopError {
 }
 
 impl Sampling {
+    /// The paper's schedule of the closed-loop experiment: gaps drawn among
+    /// the whole steps in [0.02, 0.1] s. The default of `nop.simulate`.
+    pub fn paper() -> Sampling {
+        Sampling::Bounded { h_min: 0.02, h_max: 0.1 }
+    }
+
     /// Check the parameters against the step `dt`.
     pub fn validate(&self, dt: f64) -> Result<()> {
         match self {
