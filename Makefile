@@ -7,7 +7,7 @@ STAMP   := $(VENV)/.deps-installed
 export VIRTUAL_ENV := $(abspath $(VENV))
 export PATH := $(abspath $(VENV))/bin:$(PATH)
 
-.PHONY: setup build build-test demo test test-rust test-python bench clean
+.PHONY: setup build build-test demo lint test test-rust test-python bench clean
 
 $(STAMP): pyproject.toml Makefile
 	test -x $(PY) || python3 -m venv $(VENV)
@@ -38,7 +38,15 @@ test-rust: build-test
 test-python: build-test
 	$(PY) -m pytest -q
 
-test: test-rust test-python
+# Formatting, lints (warnings are errors) and the .pyi stubs against the extension.
+lint: build-test
+	cargo fmt --all --check
+	cargo clippy --release --workspace --all-targets -q -- -D warnings
+	$(VENV)/bin/ruff format --check .
+	$(VENV)/bin/ruff check .
+	$(PY) -m mypy.stubtest nop._core
+
+test: lint test-rust test-python
 
 bench:
 	cargo bench -p nop-core

@@ -35,7 +35,9 @@ import nop
 
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--sigma", type=float, default=0.005, help="measurement noise σ on q (rad) and q̇ (rad/s), as in the paper (default 0.005)")
+    p.add_argument(
+        "--sigma", type=float, default=0.005, help="measurement noise σ on q (rad) and q̇ (rad/s), as in the paper (default 0.005)"
+    )
     p.add_argument("--duration", type=float, default=None, help="simulated seconds (default: nop.Config's, the paper's 20 s)")
     p.add_argument("--seeds", type=int, default=3, help="seeds per condition (default 3)")
     p.add_argument("--predictor", default="numerical", choices=("numerical", "picard"), help="a classical predictor (default numerical)")
@@ -47,8 +49,13 @@ def parser() -> argparse.ArgumentParser:
 
 def conditions(sigma: float) -> list[tuple[str, tuple[float, float]]]:
     """(name, (σ_q, σ_q̇)) of every run."""
-    return [("no noise", (0.0, 0.0)), ("q only", (sigma, 0.0)), ("q̇ only", (0.0, sigma)), ("q and q̇", (sigma, sigma)),
-            ("q and q̇, 2σ", (2 * sigma, 2 * sigma))]
+    return [
+        ("no noise", (0.0, 0.0)),
+        ("q only", (sigma, 0.0)),
+        ("q̇ only", (0.0, sigma)),
+        ("q and q̇", (sigma, sigma)),
+        ("q and q̇, 2σ", (2 * sigma, 2 * sigma)),
+    ]
 
 
 def measure(args: argparse.Namespace) -> dict:
@@ -57,33 +64,59 @@ def measure(args: argparse.Namespace) -> dict:
     rows = []
     schedule = None
     for name, noise in conditions(args.sigma):
-        runs = [nop.simulate(config=config, predictor=args.predictor, sampling=sampling, noise_std=noise, seed=seed) for seed in range(args.seeds)]
+        runs = [
+            nop.simulate(config=config, predictor=args.predictor, sampling=sampling, noise_std=noise, seed=seed)
+            for seed in range(args.seeds)
+        ]
         schedule = runs[0].sampling.to_dict()
         # RMS over all runs: the mean of the squared errors, pooled.
         pos = float(np.sqrt(np.mean(np.concatenate([r.position_prediction_error for r in runs]) ** 2)))
         state = float(np.sqrt(np.mean(np.concatenate([r.state_prediction_error for r in runs]) ** 2)))
         track = float(np.sqrt(np.mean([r.metrics()["rms_tracking_error"] ** 2 for r in runs])))
         scale = max(noise)
-        rows.append({"condition": name, "noise_std": list(noise), "rms_position_prediction_error": pos, "rms_state_prediction_error": state,
-                     "rms_tracking_error": track, "state_error_per_sigma": state / scale if scale else None})
+        rows.append(
+            {
+                "condition": name,
+                "noise_std": list(noise),
+                "rms_position_prediction_error": pos,
+                "rms_state_prediction_error": state,
+                "rms_tracking_error": track,
+                "state_error_per_sigma": state / scale if scale else None,
+            }
+        )
     by = {r["condition"]: r for r in rows}
     linearity = by["q and q̇, 2σ"]["rms_state_prediction_error"] / by["q and q̇"]["rms_state_prediction_error"]
-    return {"predictor": args.predictor, "sigma": args.sigma, "seeds": args.seeds, "config": config.to_dict(), "sampling": schedule,
-            "rows": rows, "linearity_2sigma_over_sigma": linearity}
+    return {
+        "predictor": args.predictor,
+        "sigma": args.sigma,
+        "seeds": args.seeds,
+        "config": config.to_dict(),
+        "sampling": schedule,
+        "rows": rows,
+        "linearity_2sigma_over_sigma": linearity,
+    }
 
 
 def format_table(result: dict) -> str:
-    lines = [f"{result['predictor']} predictor, D = {result['config']['delay']:g} s, {result['config']['duration']:g} s × {result['seeds']} seed(s), "
-             f"sampling {json.dumps(result['sampling'])}",
-             "",
-             "| noise | σ_q, σ_q̇ | RMS position prediction error | RMS state prediction error | state error / σ (≈ ‖J‖_F) | RMS tracking error |",
-             "| --- | --- | --- | --- | --- | --- |"]
+    lines = [
+        f"{result['predictor']} predictor, D = {result['config']['delay']:g} s, "
+        f"{result['config']['duration']:g} s × {result['seeds']} seed(s), "
+        f"sampling {json.dumps(result['sampling'])}",
+        "",
+        "| noise | σ_q, σ_q̇ | RMS position prediction error | RMS state prediction error "
+        "| state error / σ (≈ ‖J‖_F) | RMS tracking error |",
+        "| --- | --- | --- | --- | --- | --- |",
+    ]
     for r in result["rows"]:
         per = "" if r["state_error_per_sigma"] is None else f"{r['state_error_per_sigma']:.1f}"
-        lines.append(f"| {r['condition']} | {r['noise_std'][0]:g}, {r['noise_std'][1]:g} | {r['rms_position_prediction_error']:.3g} | "
-                     f"{r['rms_state_prediction_error']:.3g} | {per} | {r['rms_tracking_error']:.4g} |")
+        lines.append(
+            f"| {r['condition']} | {r['noise_std'][0]:g}, {r['noise_std'][1]:g} | {r['rms_position_prediction_error']:.3g} | "
+            f"{r['rms_state_prediction_error']:.3g} | {per} | {r['rms_tracking_error']:.4g} |"
+        )
     lines.append("")
-    lines.append(f"doubling σ multiplies the state prediction error by {result['linearity_2sigma_over_sigma']:.3f} (2 for a linear response)")
+    lines.append(
+        f"doubling σ multiplies the state prediction error by {result['linearity_2sigma_over_sigma']:.3f} (2 for a linear response)"
+    )
     return "\n".join(lines)
 
 

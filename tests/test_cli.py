@@ -72,8 +72,18 @@ def test_pareto_quick(tmp_path):
     families = {row["family"] for row in rows.values()}
     assert families == {"numerical", "picard", "neural"}
     for row in rows.values():
-        for key in ("latency_median_ms", "latency_p99_ms", "zscored_mse", "relative_l2", "position_rms_error", "max_abs_error",
-                    "rms_tracking_error", "prediction_error_first_1s", "pairs", "on_front"):
+        for key in (
+            "latency_median_ms",
+            "latency_p99_ms",
+            "zscored_mse",
+            "relative_l2",
+            "position_rms_error",
+            "max_abs_error",
+            "rms_tracking_error",
+            "prediction_error_first_1s",
+            "pairs",
+            "on_front",
+        ):
             assert key in row, (row["label"], key)
         assert row["pairs"] > 0 and row["latency_median_ms"] > 0
     exact = rows["numerical, exact (1 ms)"]
@@ -95,8 +105,14 @@ def test_pareto_front_and_verdict():
     def row(label, family, latency, mse):
         return {"label": label, "family": family, "latency_median_ms": latency, "zscored_mse": mse}
 
-    rows = [row("a", "numerical", 1.0, 0.0), row("b", "numerical", 0.1, 1e-6), row("c", "picard", 2.0, 1e-8),
-            row("nn", "neural", 0.2, 1e-4), row("nn2", "neural", 0.05, 1e-3), row("d", "numerical", float("nan"), 1.0)]
+    rows = [
+        row("a", "numerical", 1.0, 0.0),
+        row("b", "numerical", 0.1, 1e-6),
+        row("c", "picard", 2.0, 1e-8),
+        row("nn", "neural", 0.2, 1e-4),
+        row("nn2", "neural", 0.05, 1e-3),
+        row("d", "numerical", float("nan"), 1.0),
+    ]
     assert pareto_front(rows) == ["nn2", "b", "a"]
     lines = verdict(rows)
     assert lines[0].startswith("nn: dominated. b is 2× faster") and "100× lower z-scored MSE" in lines[0]

@@ -255,12 +255,8 @@ def test_original_xarm6_vs_pinocchio_and_bundled(xarm6):
     q, v, a, tau = states
     for fn in FUNCTIONS:
         args = _args(fn, q, v, a, tau)
-        np.testing.assert_allclose(
-            getattr(xarm6, fn)(*args), getattr(from_path, fn)(*args), rtol=1e-12, atol=1e-12, err_msg=fn
-        )
-        np.testing.assert_allclose(
-            getattr(xarm6, fn)(*args), getattr(from_str, fn)(*args), rtol=1e-12, atol=1e-12, err_msg=fn
-        )
+        np.testing.assert_allclose(getattr(xarm6, fn)(*args), getattr(from_path, fn)(*args), rtol=1e-12, atol=1e-12, err_msg=fn)
+        np.testing.assert_allclose(getattr(xarm6, fn)(*args), getattr(from_str, fn)(*args), rtol=1e-12, atol=1e-12, err_msg=fn)
 
 
 # ----------------------------------------------------------------------------
@@ -289,7 +285,7 @@ def _movable_ancestors(text: str) -> dict[str, list[str]]:
     for j in root.findall("joint"):
         by_child[j.find("child").get("link")] = (j.get("name"), j.get("type"), j.find("parent").get("link"))
     out = {}
-    for child, (name, kind, parent) in by_child.items():
+    for _child, (name, kind, parent) in by_child.items():
         if kind == "fixed":
             continue
         chain, link = [], parent

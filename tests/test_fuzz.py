@@ -55,7 +55,11 @@ def arrays(draw):
 
 
 def _expected_ok(a: np.ndarray) -> bool:
-    return a.dtype.kind in "biuf" and a.shape in ((6,),) + tuple((n, 6) for n in range(0, 10)) and bool(np.all(np.isfinite(a.astype(np.float64))))
+    return (
+        a.dtype.kind in "biuf"
+        and a.shape in ((6,),) + tuple((n, 6) for n in range(0, 10))
+        and bool(np.all(np.isfinite(a.astype(np.float64))))
+    )
 
 
 @FUZZ
@@ -83,8 +87,15 @@ def test_aba_on_any_three_arrays(q, v, tau):
 
 
 VALUES = st.one_of(
-    st.none(), st.booleans(), st.integers(-(2**70), 2**70), st.floats(allow_nan=True, allow_infinity=True),
-    st.text(max_size=5), st.lists(st.floats(allow_nan=True), max_size=8), st.just([0.1] * 6), st.just(0.02), st.just(0.001),
+    st.none(),
+    st.booleans(),
+    st.integers(-(2**70), 2**70),
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.text(max_size=5),
+    st.lists(st.floats(allow_nan=True), max_size=8),
+    st.just([0.1] * 6),
+    st.just(0.02),
+    st.just(0.001),
 )
 FIELDS = st.sampled_from([f for f in nop.Config().to_dict()] + ["not_a_field"])
 
@@ -111,8 +122,12 @@ def test_any_config_is_a_config_error_or_valid(changes):
 @FUZZ
 @given(st.floats(allow_nan=True, allow_infinity=True), st.floats(allow_nan=True, allow_infinity=True), st.floats(-1, 2))
 def test_any_schedule_is_a_config_error_or_valid(a, b, p):
-    for make in (lambda: nop.Sampling.uniform(a), lambda: nop.Sampling.bounded(a, b), lambda: nop.Sampling.dropout(nop.Sampling.uniform(0.05), p),
-                 lambda: nop.Sampling.at([a, b])):
+    for make in (
+        lambda: nop.Sampling.uniform(a),
+        lambda: nop.Sampling.bounded(a, b),
+        lambda: nop.Sampling.dropout(nop.Sampling.uniform(0.05), p),
+        lambda: nop.Sampling.at([a, b]),
+    ):
         try:
             s = make()
         except nop.ConfigError:
@@ -138,8 +153,32 @@ def model_copy(tmp_path_factory):
 
 
 @FUZZ
-@given(st.lists(st.tuples(st.sampled_from(["case", "dt", "delay", "delay_steps", "horizon", "horizon_points", "format", "onnx_sha256", "robot", "robot.nv",
-                                           "robot.name", "io", "name"]), CARD_VALUES | st.just("<delete>")), min_size=1, max_size=3))
+@given(
+    st.lists(
+        st.tuples(
+            st.sampled_from(
+                [
+                    "case",
+                    "dt",
+                    "delay",
+                    "delay_steps",
+                    "horizon",
+                    "horizon_points",
+                    "format",
+                    "onnx_sha256",
+                    "robot",
+                    "robot.nv",
+                    "robot.name",
+                    "io",
+                    "name",
+                ]
+            ),
+            CARD_VALUES | st.just("<delete>"),
+        ),
+        min_size=1,
+        max_size=3,
+    )
+)
 def test_any_edited_card_is_a_nop_error_or_loads(model_copy, edits):
     onnx, card = model_copy
     card = json.loads(json.dumps(card))
@@ -160,4 +199,3 @@ def test_any_edited_card_is_a_nop_error_or_loads(model_copy, edits):
         except nop.NopError:
             continue
         assert op.case in (1, 2)
-

@@ -27,7 +27,9 @@ A = RNG.uniform(-1, 1, (50, 6))
 
 def _in_subprocess(code: str, timeout: float = 60) -> subprocess.CompletedProcess:
     # faulthandler: a crash in the child shows its stack in stderr.
-    return subprocess.run([sys.executable, "-X", "faulthandler", "-c", textwrap.dedent(code)], capture_output=True, text=True, timeout=timeout)
+    return subprocess.run(
+        [sys.executable, "-X", "faulthandler", "-c", textwrap.dedent(code)], capture_output=True, text=True, timeout=timeout
+    )
 
 
 # --- array layouts ------------------------------------------------------------
@@ -81,12 +83,17 @@ def test_huge_finite_inputs_are_input_errors_not_nan(big):
         ROBOT.rnea(q, v, tau)
 
 
-def _urdf(joint_extra: str = "", inertia: str = 'ixx="0.1" iyy="0.1" izz="0.1" ixy="0" ixz="0" iyz="0"', origin: str = "0 0 0.1",
-          limit: str = '<limit lower="-1" upper="1" effort="10" velocity="1"/>') -> str:
+def _urdf(
+    joint_extra: str = "",
+    inertia: str = 'ixx="0.1" iyy="0.1" izz="0.1" ixy="0" ixz="0" iyz="0"',
+    origin: str = "0 0 0.1",
+    limit: str = '<limit lower="-1" upper="1" effort="10" velocity="1"/>',
+) -> str:
     return f"""<robot name="r">
       <link name="base"/>
       <link name="l1"><inertial><mass value="1"/><inertia {inertia}/></inertial></link>
-      <joint name="j1" type="revolute"><parent link="base"/><child link="l1"/><origin xyz="{origin}"/><axis xyz="0 0 1"/>{limit}{joint_extra}</joint>
+      <joint name="j1" type="revolute"><parent link="base"/><child link="l1"/><origin xyz="{origin}"/>
+        <axis xyz="0 0 1"/>{limit}{joint_extra}</joint>
     </robot>"""
 
 
@@ -185,7 +192,9 @@ def test_nan_in_a_config_field_names_the_field():
 
 
 def test_a_robot_without_movable_joints_is_refused_or_works():
-    fixed = '<robot name="f"><link name="a"/><link name="b"/><joint name="j" type="fixed"><parent link="a"/><child link="b"/></joint></robot>'
+    fixed = (
+        '<robot name="f"><link name="a"/><link name="b"/><joint name="j" type="fixed"><parent link="a"/><child link="b"/></joint></robot>'
+    )
     try:
         r = nop.Robot.from_urdf_string(fixed)
     except nop.UrdfError as e:
@@ -260,8 +269,12 @@ def test_saving_into_a_read_only_folder_is_a_nop_io_error(tmp_path):
 
 
 def test_the_cli_prints_one_line_on_a_write_error():
-    r = subprocess.run([sys.executable, "-m", "nop.cli", "rollouts", "--n", "3", "--out", "/proc/nop-cannot-write/d.npz", "--no-progress"],
-                       capture_output=True, text=True, timeout=120)
+    r = subprocess.run(
+        [sys.executable, "-m", "nop.cli", "rollouts", "--n", "3", "--out", "/proc/nop-cannot-write/d.npz", "--no-progress"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert r.returncode != 0 and "Traceback" not in r.stderr and r.stderr.startswith("nop: error"), r.stderr
 
 
@@ -277,8 +290,12 @@ def test_bad_dataset_files_are_nop_errors(tmp_path):
     np.savez(tmp_path / "no_meta.npz", **no_meta)
     with pytest.raises(nop.NopIOError, match="metadata"):
         nop.Dataset.load(tmp_path / "no_meta.npz")
-    for name, bad in (("measurement", arrays["measurement"][:, :5]), ("input_history", arrays["input_history"].astype(np.complex128)),
-                      ("horizon", arrays["horizon"][:, :, :3]), ("prediction", arrays["prediction"].astype(object))):
+    for name, bad in (
+        ("measurement", arrays["measurement"][:, :5]),
+        ("input_history", arrays["input_history"].astype(np.complex128)),
+        ("horizon", arrays["horizon"][:, :, :3]),
+        ("prediction", arrays["prediction"].astype(object)),
+    ):
         np.savez(tmp_path / "bad.npz", **{**arrays, name: bad})
         with pytest.raises(nop.NopIOError, match=name):
             nop.Dataset.load(tmp_path / "bad.npz")

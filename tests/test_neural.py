@@ -112,7 +112,10 @@ def test_a_replaced_model_file_is_refused(tmp_path):
 
 def test_a_missing_runtime_is_a_clear_error():
     env = dict(os.environ, ORT_DYLIB_PATH="/nonexistent/libonnxruntime.so.1.32.0")
-    code = "import nop\ntry:\n    nop.simulate(predictor='case2', duration=0.1)\nexcept nop.RuntimeLibraryError as e:\n    print('RuntimeLibraryError', e)\n"
+    code = (
+        "import nop\ntry:\n    nop.simulate(predictor='case2', duration=0.1)\n"
+        "except nop.RuntimeLibraryError as e:\n    print('RuntimeLibraryError', e)\n"
+    )
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=60)
     assert out.returncode == 0, out.stderr
     assert "RuntimeLibraryError" in out.stdout and "ORT_DYLIB_PATH" in out.stdout
@@ -132,8 +135,14 @@ def test_bench_speedups_are_found_by_row_keys_not_labels():
     def row(kind, subject, seconds, timer="Rust"):
         return {"kind": kind, "subject": subject, "name": f"any label {subject}", "timer": timer, "seconds": np.array(seconds)}
 
-    rows = summarise([row("predictor", "case2", [1.0, 1.0, 4.0]), row("predictor", "numerical", [2.0]), row("predictor", "picard", [8.0]),
-                      row("closed_loop", "numerical", [0.25], timer="Python wall time")])
+    rows = summarise(
+        [
+            row("predictor", "case2", [1.0, 1.0, 4.0]),
+            row("predictor", "numerical", [2.0]),
+            row("predictor", "picard", [8.0]),
+            row("closed_loop", "numerical", [0.25], timer="Python wall time"),
+        ]
+    )
     by = {(r["kind"], r["subject"]): r for r in rows}
     assert by[("predictor", "case2")]["speedup_vs_numerical"] == 2.0 and by[("predictor", "case2")]["speedup_vs_picard"] == 8.0
     assert by[("predictor", "picard")]["speedup_vs_numerical"] == 0.25

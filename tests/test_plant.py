@@ -92,8 +92,12 @@ def test_friction_from_the_urdf_and_bad_parameters():
     for bad in (dict(damping=-1.0), dict(friction=float("nan")), dict(velocity=0.0), dict(damping=[1.0, 2.0])):
         with pytest.raises((nop.ConfigError, nop.ShapeError)):
             ROBOT.with_joint_friction(**bad)
-    for bad in (dict(mass=-1.0), dict(mass=1.0, com=[0, 0, float("inf")]), dict(mass=1.0, inertia=[[1, 2, 0], [2, 1, 0], [0, 0, 1]]),
-                dict(mass=1.0, link="nope")):
+    for bad in (
+        dict(mass=-1.0),
+        dict(mass=1.0, com=[0, 0, float("inf")]),
+        dict(mass=1.0, inertia=[[1, 2, 0], [2, 1, 0], [0, 0, 1]]),
+        dict(mass=1.0, link="nope"),
+    ):
         with pytest.raises(nop.ConfigError):
             ROBOT.with_payload(**bad)
 

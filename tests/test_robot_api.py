@@ -32,8 +32,12 @@ def _diverging_loop():
 PROVOKED = {
     "bad URDF text": (lambda: nop.Robot.from_urdf_string("<robot"), nop.UrdfError, ValueError, {"source": "<string>"}),
     "missing URDF file": (lambda: nop.Robot.from_urdf("/nonexistent/r.urdf"), nop.UrdfError, ValueError, {"source": "/nonexistent/r.urdf"}),
-    "wrong shape": (lambda: nop.Robot.xarm6().rnea(np.zeros(6), np.zeros(5), np.zeros(6)), nop.ShapeError, ValueError,
-                    {"what": "v", "expected": "(6,) or (N, 6)", "got": "[5]"}),
+    "wrong shape": (
+        lambda: nop.Robot.xarm6().rnea(np.zeros(6), np.zeros(5), np.zeros(6)),
+        nop.ShapeError,
+        ValueError,
+        {"what": "v", "expected": "(6,) or (N, 6)", "got": "[5]"},
+    ),
     "NaN input": (lambda: nop.Robot.xarm6().gravity(np.full(6, np.nan)), nop.InputError, ValueError, {}),
     "bad config": (lambda: nop.simulate(delay=-0.1, duration=0.1), nop.ConfigError, ValueError, {"field": "delay", "value": "-0.1"}),
     "bad sampling": (lambda: nop.Sampling.bounded(0.1, 0.02), nop.ConfigError, ValueError, {"field": "sampling.h_min", "value": "0.1"}),
@@ -51,8 +55,12 @@ def test_each_error_is_raised_with_its_class_and_attributes(name):
     assert type(err) is cls and isinstance(err, nop.NopError) and isinstance(err, base)
     for attr, value in attributes.items():
         assert getattr(err, attr) == value, (attr, getattr(err, attr, None))
-    for attr in {nop.UrdfError: ("detail",), nop.ConfigError: ("expected",), nop.DivergenceError: ("time", "step", "detail"),
-                 nop.NopIOError: ("detail",)}.get(cls, ()):
+    for attr in {
+        nop.UrdfError: ("detail",),
+        nop.ConfigError: ("expected",),
+        nop.DivergenceError: ("time", "step", "detail"),
+        nop.NopIOError: ("detail",),
+    }.get(cls, ()):
         assert getattr(err, attr), attr
     assert str(err)
 
@@ -130,8 +138,10 @@ def test_urdf_errors(tmp_path):
         nop.Robot.from_urdf(tmp_path / "missing.urdf")
     assert str(tmp_path / "missing.urdf") in str(info.value)
     bad = tmp_path / "bad.urdf"
-    bad.write_text('<robot name="r"><link name="a"/><link name="b"/><joint name="ball" type="spherical">'
-                   '<parent link="a"/><child link="b"/></joint></robot>')
+    bad.write_text(
+        '<robot name="r"><link name="a"/><link name="b"/><joint name="ball" type="spherical">'
+        '<parent link="a"/><child link="b"/></joint></robot>'
+    )
     with pytest.raises(nop.UrdfError, match="'ball'.*not supported") as info:
         nop.Robot.from_urdf(bad)
     assert info.value.source == str(bad)

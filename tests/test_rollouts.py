@@ -96,7 +96,9 @@ def test_threads_do_not_change_the_data_and_seeds_do():
 
 
 def test_options_change_the_distribution():
-    wide = nop.rollouts(seed=1, amplitude_range=(0.1, 0.5), frequency_range=(0.3, 1.2), random_phases=True, initial_state_range=0.2, **SMALL)
+    wide = nop.rollouts(
+        seed=1, amplitude_range=(0.1, 0.5), frequency_range=(0.3, 1.2), random_phases=True, initial_state_range=0.2, **SMALL
+    )
     base = nop.rollouts(seed=1, **SMALL)
     assert np.abs(wide.measurement[0, :6]).max() > np.abs(base.measurement[0, :6]).max()
     amp = [np.ptp(wide.reference[wide.rollout == r, :, 0]) for r in range(3)]
@@ -150,7 +152,12 @@ def test_ctrl_c_stops_quickly_with_keyboard_interrupt():
 
 def test_cli_rollouts(tmp_path):
     out = tmp_path / "d.npz"
-    r = subprocess.run([sys.executable, "-m", "nop.cli", "rollouts", "--n", "100", "--out", str(out), "--no-progress"], capture_output=True, text=True, timeout=120)
+    r = subprocess.run(
+        [sys.executable, "-m", "nop.cli", "rollouts", "--n", "100", "--out", str(out), "--no-progress"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert r.returncode == 0, r.stderr
     assert "pairs/s" in r.stdout and len(nop.Dataset.load(out)) == 100
 

@@ -2,14 +2,12 @@
 
 from __future__ import annotations
 
-import json
 import pickle
 
 import numpy as np
 import pytest
 
 import nop
-from nop import _core
 
 
 def test_config_is_the_rust_struct_with_a_property_per_field():
@@ -40,8 +38,12 @@ def test_config_files_round_trip_through_the_core(tmp_path):
     with pytest.raises(nop.ConfigError) as e:
         nop.Config.load(tmp_path / "bad.toml")
     assert e.value.field == "dealy"
-    for bad, field in ((dict(dt="fast"), "dt"), (dict(plant_substeps=1.5), "plant_substeps"), (dict(noise_std_q=float("nan")), "noise_std_q"),
-                       (dict(use_urdf_effort_limits=1), "use_urdf_effort_limits")):
+    for bad, field in (
+        (dict(dt="fast"), "dt"),
+        (dict(plant_substeps=1.5), "plant_substeps"),
+        (dict(noise_std_q=float("nan")), "noise_std_q"),
+        (dict(use_urdf_effort_limits=1), "use_urdf_effort_limits"),
+    ):
         with pytest.raises(nop.ConfigError) as e:
             nop.Config(**bad)
         assert e.value.field == field

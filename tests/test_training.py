@@ -12,8 +12,9 @@ import pytest
 torch = pytest.importorskip("torch")
 ort = pytest.importorskip("onnxruntime")
 
-import nop  # noqa: E402
 from urdf_gen import random_urdf  # noqa: E402
+
+import nop  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = ["--width", "8", "--layers", "2", "--modes", "4", "--grid", "50", "--test-n", "100", "--quiet", "--threads", "1"]

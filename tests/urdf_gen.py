@@ -208,7 +208,7 @@ def random_urdf(
     def subtree_has_mass(ln: str) -> bool:
         return has_mass[ln] or any(subtree_has_mass(c) for c in children[ln])
 
-    for jname, kind, parent, child, *_ in reversed(joints):
+    for _jname, kind, _parent, child, *_ in reversed(joints):
         if kind != "fixed" and not subtree_has_mass(child):
             has_mass[child] = True
 
@@ -242,11 +242,7 @@ def random_urdf(
         else:
             elements.append(f'  <link name="{ln}"/>\n')
     for jname, kind, parent, child, xyz, rpy, axis, limit in joints:
-        body = (
-            f'    <parent link="{parent}"/>\n'
-            f'    <child link="{child}"/>\n'
-            f'    <origin xyz="{_vec(xyz)}" rpy="{_vec(rpy)}"/>\n'
-        )
+        body = f'    <parent link="{parent}"/>\n    <child link="{child}"/>\n    <origin xyz="{_vec(xyz)}" rpy="{_vec(rpy)}"/>\n'
         if kind != "fixed":
             body += f'    <axis xyz="{_vec(axis)}"/>\n'
             lim = f'effort="{_f(limit["effort"])}" velocity="{_f(limit["velocity"])}"'

@@ -48,9 +48,18 @@ from nop.machine import provenance
 
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--case", choices=("1", "2", "both"), default="both", help="1: trajectory operator M̂; 2: predictor operator P̂; both (default): 2 then 1")
-    p.add_argument("--recipe", choices=("shipped", "paper"), default="shipped",
-                   help="defaults for the options not given: the shipped models' recipe (from their cards; default) or the paper's")
+    p.add_argument(
+        "--case",
+        choices=("1", "2", "both"),
+        default="both",
+        help="1: trajectory operator M̂; 2: predictor operator P̂; both (default): 2 then 1",
+    )
+    p.add_argument(
+        "--recipe",
+        choices=("shipped", "paper"),
+        default="shipped",
+        help="defaults for the options not given: the shipped models' recipe (from their cards; default) or the paper's",
+    )
     p.add_argument("--dry-run", action="store_true", help="print the plan (cases, recipe, data, output, time budget) and stop")
     p.add_argument("--overwrite", action="store_true", help="allow replacing existing models in --out")
     p.add_argument("--data", default=None, help="a nop dataset (.npz); default: generate --n pairs with nop.rollouts")
@@ -82,8 +91,26 @@ def parser() -> argparse.ArgumentParser:
 
 
 # The options a model card's recipe sets (not where the data or output went).
-RECIPE_KEYS = ("n", "data_seed", "test_n", "test_seed", "epochs", "max_minutes", "batch_size", "lr", "warmup", "patience",
-               "weight_decay", "val_fraction", "seed", "width", "layers", "modes", "grid", "threads")
+RECIPE_KEYS = (
+    "n",
+    "data_seed",
+    "test_n",
+    "test_seed",
+    "epochs",
+    "max_minutes",
+    "batch_size",
+    "lr",
+    "warmup",
+    "patience",
+    "weight_decay",
+    "val_fraction",
+    "seed",
+    "width",
+    "layers",
+    "modes",
+    "grid",
+    "threads",
+)
 
 
 def shipped_recipe(case: int) -> dict:
@@ -174,8 +201,10 @@ def plan_text(plans: list[argparse.Namespace]) -> str:
         sizes = ", ".join(f"{k} {getattr(args, k)}" for k in ("grid", "width", "layers", "modes") if getattr(args, k) is not None)
         budget = f"up to {args.epochs} epochs" + (f" or {args.max_minutes:g} min, whichever ends first" if args.max_minutes else "")
         data = args.data or f"{args.n} generated pairs (nop.rollouts, seed {args.data_seed}; about {args.n / 2000:.0f} s)"
-        lines.append(f"case {args.case} ({'M̂' if args.case == 1 else 'P̂'}), {args.recipe} recipe: {sizes or 'paper sizes'}, lr {args.lr:g}, "
-                     f"{args.threads or 'all'} thread(s), {budget}; data: {data}; writes {Path(args.out) / model_name(args)}.onnx and .json")
+        lines.append(
+            f"case {args.case} ({'M̂' if args.case == 1 else 'P̂'}), {args.recipe} recipe: {sizes or 'paper sizes'}, lr {args.lr:g}, "
+            f"{args.threads or 'all'} thread(s), {budget}; data: {data}; writes {Path(args.out) / model_name(args)}.onnx and .json"
+        )
     total = sum(a.max_minutes or 0 for a in plans)
     if total:
         lines.append(f"time budget: about {total:g} min of training in all (--max-minutes), plus data and evaluation")
@@ -265,8 +294,14 @@ class Progress:
     """Where training stands: what a checkpoint holds besides the model and the optimiser.
     (A plain class: tests load this script without registering it as a module, which dataclasses need.)"""
 
-    def __init__(self, start_epoch: int = 0, best: float = float("inf"), best_state: dict | None = None,
-                 history: list[dict] | None = None, train_seconds: float = 0.0) -> None:
+    def __init__(
+        self,
+        start_epoch: int = 0,
+        best: float = float("inf"),
+        best_state: dict | None = None,
+        history: list[dict] | None = None,
+        train_seconds: float = 0.0,
+    ) -> None:
         self.start_epoch, self.best, self.best_state = start_epoch, best, best_state
         self.history = [] if history is None else history
         self.train_seconds = train_seconds
@@ -285,9 +320,18 @@ def load_checkpoint(path: Path, model, opt, device) -> Progress:
 
 
 def save_checkpoint(path: Path, model, opt, epoch: int, progress: Progress, args: argparse.Namespace, ocfg: fno.OperatorConfig) -> None:
-    ck = {"model": model.state_dict(), "optimizer": opt.state_dict(), "epoch": epoch, "best": progress.best, "best_state": progress.best_state,
-          "history": progress.history, "train_seconds": progress.train_seconds, "torch_rng": torch.get_rng_state(), "args": vars(args),
-          "operator": ocfg.to_dict()}
+    ck = {
+        "model": model.state_dict(),
+        "optimizer": opt.state_dict(),
+        "epoch": epoch,
+        "best": progress.best,
+        "best_state": progress.best_state,
+        "history": progress.history,
+        "train_seconds": progress.train_seconds,
+        "torch_rng": torch.get_rng_state(),
+        "args": vars(args),
+        "operator": ocfg.to_dict(),
+    }
     buf = io.BytesIO()
     torch.save(ck, buf)
     atomic_write_bytes(path, buf.getvalue())
@@ -361,8 +405,10 @@ def epoch_line(args: argparse.Namespace, epoch: int, train: float, val: float, l
     remaining = args.epochs - epoch - 1
     if args.max_minutes:
         remaining = min(remaining, max(0, int((args.max_minutes * 60 - seconds) / max(per_epoch, 1e-9))))
-    return (f"epoch {epoch + 1:4d}/{args.epochs}  train {train:.3e}  val {val:.3e}  best {progress.best:.3e}  lr {lr:.2e}  "
-            f"{seconds / 60:5.1f} min  ETA {remaining * per_epoch / 60:5.1f} min")
+    return (
+        f"epoch {epoch + 1:4d}/{args.epochs}  train {train:.3e}  val {val:.3e}  best {progress.best:.3e}  lr {lr:.2e}  "
+        f"{seconds / 60:5.1f} min  ETA {remaining * per_epoch / 60:5.1f} min"
+    )
 
 
 def evaluate_all(args: argparse.Namespace, model, data: Split, cfg_sim: nop.Config, device) -> dict[str, dict]:
@@ -377,8 +423,18 @@ def evaluate_all(args: argparse.Namespace, model, data: Split, cfg_sim: nop.Conf
     return metrics
 
 
-def model_card(args: argparse.Namespace, model, ocfg: fno.OperatorConfig, ds: nop.Dataset, data_source: dict, data_seconds: float,
-               progress: Progress, metrics: dict, batch: int, device) -> dict:
+def model_card(
+    args: argparse.Namespace,
+    model,
+    ocfg: fno.OperatorConfig,
+    ds: nop.Dataset,
+    data_source: dict,
+    data_seconds: float,
+    progress: Progress,
+    metrics: dict,
+    batch: int,
+    device,
+) -> dict:
     """Everything about how the model was made, for the card beside the .onnx."""
     cfg_sim, history, points = ds.config, ds.input_history.shape[1], ds.horizon.shape[1]
     return {
@@ -392,12 +448,41 @@ def model_card(args: argparse.Namespace, model, ocfg: fno.OperatorConfig, ds: no
         "horizon": (points - 1) * cfg_sim.dt,
         "horizon_points": points,
         "architecture": {"class": type(model).__name__, **ocfg.to_dict(), "parameters": sum(p.numel() for p in model.parameters())},
-        "dataset": {"source": data_source, "n": len(ds), "config": ds.metadata["config"], "options": ds.metadata["options"], "seed": ds.metadata["seed"], "nop_version": ds.metadata.get("nop_version"), "git_commit": ds.metadata.get("git_commit")},
-        "training": {"recipe": {k: v for k, v in vars(args).items() if k not in ("quiet", "dry_run", "overwrite")}, "batch_size": batch, "optimizer": "Adam", "schedule": f"linear warm-up {args.warmup} epochs, cosine to 0 over {args.epochs} epochs or {args.max_minutes} min, whichever ends first", "loss": "MSE of the normalised change from the measurement",
-                     "epochs_run": len(progress.history), "stop_reason": progress.stop_reason, "best_validation_loss": progress.best, "train_seconds": progress.train_seconds, "data_seconds": data_seconds, "device": str(device), "torch": torch.__version__, "threads": torch.get_num_threads()},
+        "dataset": {
+            "source": data_source,
+            "n": len(ds),
+            "config": ds.metadata["config"],
+            "options": ds.metadata["options"],
+            "seed": ds.metadata["seed"],
+            "nop_version": ds.metadata.get("nop_version"),
+            "git_commit": ds.metadata.get("git_commit"),
+        },
+        "training": {
+            "recipe": {k: v for k, v in vars(args).items() if k not in ("quiet", "dry_run", "overwrite")},
+            "batch_size": batch,
+            "optimizer": "Adam",
+            "schedule": f"linear warm-up {args.warmup} epochs, cosine to 0 over {args.epochs} epochs or {args.max_minutes} min, "
+            "whichever ends first",
+            "loss": "MSE of the normalised change from the measurement",
+            "epochs_run": len(progress.history),
+            "stop_reason": progress.stop_reason,
+            "best_validation_loss": progress.best,
+            "train_seconds": progress.train_seconds,
+            "data_seconds": data_seconds,
+            "device": str(device),
+            "torch": torch.__version__,
+            "threads": torch.get_num_threads(),
+        },
         "metrics": metrics,
-        "metric_note": "zscored_mse: mean over samples and channels of ((prediction − label) / σ_label)², σ_label per channel on the training split (the paper's 'validation error'); relative_l2: ‖prediction − label‖ / ‖label‖; max_abs_error in rad or rad/s.",
-        "hardware": {"cpu": provenance()["cpu"], "cpu_count": os.cpu_count(), "platform": platform.platform(), "gpu": torch.cuda.get_device_name(0) if device.type == "cuda" else None},
+        "metric_note": "zscored_mse: mean over samples and channels of ((prediction − label) / σ_label)², σ_label per channel "
+        "on the training split (the paper's 'validation error'); relative_l2: ‖prediction − label‖ / ‖label‖; "
+        "max_abs_error in rad or rad/s.",
+        "hardware": {
+            "cpu": provenance()["cpu"],
+            "cpu_count": os.cpu_count(),
+            "platform": platform.platform(),
+            "gpu": torch.cuda.get_device_name(0) if device.type == "cuda" else None,
+        },
         "provenance": provenance(),
         "history": progress.history,
     }

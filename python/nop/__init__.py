@@ -16,18 +16,18 @@ from __future__ import annotations
 from nop._core import ModelCard, Operator, Robot, Sampling, __version__, library_path, runtime_info
 from nop.config import Config
 from nop.dataset import Dataset, RolloutOptions, rollouts
-from nop.simulation import PREDICTORS, SimResult, simulate
 from nop.errors import (
     ConfigError,
     DivergenceError,
     InputError,
-    NopError,
     ModelError,
+    NopError,
     NopIOError,
     RuntimeLibraryError,
     ShapeError,
     UrdfError,
 )
+from nop.simulation import PREDICTORS, SimResult, simulate
 
 __all__ = [
     "Robot",

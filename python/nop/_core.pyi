@@ -5,16 +5,48 @@ from os import PathLike
 from pathlib import Path
 from typing import Any
 
-from typing_extensions import Self
-
 import numpy as np
 import numpy.typing as npt
+from typing_extensions import Self, final
 
 __version__: str
 
-ArrayLike = npt.ArrayLike
-F64 = npt.NDArray[np.float64]
+_ArrayLike = npt.ArrayLike
+_F64 = npt.NDArray[np.float64]
 
+__all__ = [
+    "__version__",
+    "NopError",
+    "UrdfError",
+    "ShapeError",
+    "InputError",
+    "ConfigError",
+    "DivergenceError",
+    "NopIOError",
+    "RuntimeLibraryError",
+    "ModelError",
+    "PREDICTORS",
+    "Robot",
+    "Sampling",
+    "Config",
+    "RolloutOptions",
+    "ModelCard",
+    "Operator",
+    "runtime_info",
+    "library_path",
+    "write_atomic",
+    "config_error",
+    "io_error",
+    "simulate",
+    "rollouts",
+    "label_pair",
+    "time_dynamics",
+    "time_predictor",
+    "predict_pairs",
+    "_panic_in_worker",
+]
+
+@final
 class Robot:
     """An immutable robot model with its rigid-body dynamics.
 
@@ -43,34 +75,38 @@ class Robot:
     def joint_names(self) -> list[str]:
         """Movable joint names in coordinate order (depth-first over the tree)."""
     @property
-    def effort_limits(self) -> F64:
+    def effort_limits(self) -> _F64:
         """URDF effort limits, N·m or N, shape (nv,)."""
     @property
-    def velocity_limits(self) -> F64:
+    def velocity_limits(self) -> _F64:
         """URDF velocity limits, rad/s or m/s, shape (nv,)."""
     @property
-    def position_limits(self) -> F64:
+    def position_limits(self) -> _F64:
         """Position limits (lower, upper), shape (nv, 2); ±inf for continuous joints."""
     @property
-    def gravity_vector(self) -> F64:
+    def gravity_vector(self) -> _F64:
         """Gravity in the world frame, m/s², shape (3,)."""
-    def rnea(self, q: ArrayLike, v: ArrayLike, a: ArrayLike) -> F64:
+    def rnea(self, q: _ArrayLike, v: _ArrayLike, a: _ArrayLike) -> _F64:
         """Inverse dynamics τ = M(q)q̈ + C(q, q̇)q̇ + G(q); (nv,) or (N, nv)."""
-    def aba(self, q: ArrayLike, v: ArrayLike, tau: ArrayLike) -> F64:
+    def aba(self, q: _ArrayLike, v: _ArrayLike, tau: _ArrayLike) -> _F64:
         """Forward dynamics q̈ = M(q)⁻¹(τ − C(q, q̇)q̇ − G(q)); (nv,) or (N, nv)."""
-    def crba(self, q: ArrayLike) -> F64:
+    def crba(self, q: _ArrayLike) -> _F64:
         """Joint-space mass matrix M(q); (nv, nv) or (N, nv, nv)."""
-    def nonlinear_effects(self, q: ArrayLike, v: ArrayLike) -> F64:
+    def nonlinear_effects(self, q: _ArrayLike, v: _ArrayLike) -> _F64:
         """C(q, q̇)q̇ + G(q); (nv,) or (N, nv)."""
-    def gravity(self, q: ArrayLike) -> F64:
+    def gravity(self, q: _ArrayLike) -> _F64:
         """Generalised gravity G(q); (nv,) or (N, nv)."""
-    def forward_dynamics(self, q: ArrayLike, v: ArrayLike, tau: ArrayLike) -> F64:
+    def forward_dynamics(self, q: _ArrayLike, v: _ArrayLike, tau: _ArrayLike) -> _F64:
         """The plant's q̈ = ABA(q, q̇, τ − τ_f(q̇)) with the joint friction of ``with_joint_friction``; ``aba`` without it."""
-    def with_payload(self, mass: float, com: Sequence[float] = ..., inertia: Sequence[Sequence[float]] | None = None, link: str | None = None) -> Robot:
+    def with_payload(
+        self, mass: float, com: Sequence[float] = ..., inertia: Sequence[Sequence[float]] | None = None, link: str | None = None
+    ) -> Robot:
         """A copy with a payload (kg, centre m and inertia kg·m² in the link's URDF frame) on ``link`` (default the last body)."""
     def with_scaled_inertias(self, scale: float | Sequence[float]) -> Robot:
         """A copy with link masses and rotational inertias scaled (one factor, or one per body)."""
-    def with_joint_friction(self, damping: float | Sequence[float] | None = None, friction: float | Sequence[float] | None = None, velocity: float = 0.1) -> Robot:
+    def with_joint_friction(
+        self, damping: float | Sequence[float] | None = None, friction: float | Sequence[float] | None = None, velocity: float = 0.1
+    ) -> Robot:
         """A copy whose plant ODE applies b q̇ + F_c tanh(q̇ / velocity); None takes the URDF's ``<dynamics>``."""
     def stable_substeps(self, dt: float) -> int:
         """Plant RK4 sub-steps per step that keep its joint friction stable (``Config.plant_substeps``)."""
@@ -84,6 +120,7 @@ class Robot:
     def friction(self) -> list[float]:
         """Coulomb friction per joint, N·m."""
 
+@final
 class Sampling:
     """When measurements arrive; the first one is always at t = 0."""
 
@@ -106,30 +143,32 @@ class Sampling:
     @staticmethod
     def from_dict(values: dict[str, Any]) -> Sampling: ...
     def to_json(self) -> str: ...
-    def __eq__(self, other: object) -> bool: ...
+    def __eq__(self, value: object, /) -> bool: ...
     def __reduce__(self) -> tuple[Any, ...]: ...
 
-class _Params:
-    """Shared methods of ``Config`` and ``RolloutOptions`` (nop-core's parameter structs)."""
+@final
+class Config:
+    """The closed-loop parameters (nop-core's ``SimConfig``); defaults are the
+    paper's experiment. ``Config.describe()`` lists every field with its unit."""
 
-    def __init__(self, **fields: Any) -> None:
+    def __new__(cls, **fields: Any) -> Self:
         """The defaults with the given fields; ``ConfigError`` names an unknown or ill-typed one."""
-    def replace(self, **changes: Any) -> Self:
+    def replace(self, **changes: Any) -> Config:
         """A copy with some fields changed."""
     def to_dict(self) -> dict[str, Any]: ...
-    @classmethod
-    def from_dict(cls, values: dict[str, Any]) -> Self: ...
+    @staticmethod
+    def from_dict(values: dict[str, Any]) -> Config: ...
     def to_json(self) -> str: ...
-    @classmethod
-    def from_json(cls, text: str) -> Self: ...
+    @staticmethod
+    def from_json(text: str) -> Config: ...
     def to_toml(self) -> str: ...
-    @classmethod
-    def from_toml(cls, text: str) -> Self: ...
+    @staticmethod
+    def from_toml(text: str) -> Config: ...
     def to_yaml(self) -> str: ...
-    @classmethod
-    def from_yaml(cls, text: str) -> Self: ...
-    @classmethod
-    def load(cls, path: str | PathLike[str]) -> Self:
+    @staticmethod
+    def from_yaml(text: str) -> Config: ...
+    @staticmethod
+    def load(path: str | PathLike[str]) -> Config:
         """Read a .toml, .yaml or .yml file."""
     def save(self, path: str | PathLike[str]) -> Path:
         """Write TOML (YAML for .yaml/.yml) atomically."""
@@ -139,13 +178,8 @@ class _Params:
     @staticmethod
     def describe() -> str:
         """A table of every field with its default, unit and meaning."""
-    def __eq__(self, other: object) -> bool: ...
+    def __eq__(self, value: object, /) -> bool: ...
     def __reduce__(self) -> tuple[Any, ...]: ...
-
-class Config(_Params):
-    """The closed-loop parameters (nop-core's ``SimConfig``); defaults are the
-    paper's experiment. ``Config.describe()`` lists every field with its unit."""
-
     @property
     def dt(self) -> float: ...
     @property
@@ -197,9 +231,39 @@ class Config(_Params):
     def validate(self, robot: Robot | None = None) -> Config:
         """Check every field for ``robot`` (default the xArm6); ``ConfigError`` names the field."""
 
-class RolloutOptions(_Params):
+@final
+class RolloutOptions:
     """How a dataset is drawn (nop-core's ``RolloutOptions``)."""
 
+    def __new__(cls, **fields: Any) -> Self:
+        """The defaults with the given fields; ``ConfigError`` names an unknown or ill-typed one."""
+    def replace(self, **changes: Any) -> RolloutOptions:
+        """A copy with some fields changed."""
+    def to_dict(self) -> dict[str, Any]: ...
+    @staticmethod
+    def from_dict(values: dict[str, Any]) -> RolloutOptions: ...
+    def to_json(self) -> str: ...
+    @staticmethod
+    def from_json(text: str) -> RolloutOptions: ...
+    def to_toml(self) -> str: ...
+    @staticmethod
+    def from_toml(text: str) -> RolloutOptions: ...
+    def to_yaml(self) -> str: ...
+    @staticmethod
+    def from_yaml(text: str) -> RolloutOptions: ...
+    @staticmethod
+    def load(path: str | PathLike[str]) -> RolloutOptions:
+        """Read a .toml, .yaml or .yml file."""
+    def save(self, path: str | PathLike[str]) -> Path:
+        """Write TOML (YAML for .yaml/.yml) atomically."""
+    @staticmethod
+    def fields() -> list[dict[str, Any]]:
+        """Every field: name, unit, doc, default."""
+    @staticmethod
+    def describe() -> str:
+        """A table of every field with its default, unit and meaning."""
+    def __eq__(self, value: object, /) -> bool: ...
+    def __reduce__(self) -> tuple[Any, ...]: ...
     @property
     def n_pairs(self) -> int: ...
     @property
@@ -224,14 +288,14 @@ def simulate(
     predictor: str,
     sampling: Sampling | None = None,
     seed: int | None = None,
-    reference: tuple[ArrayLike, ArrayLike, ArrayLike] | None = None,
+    reference: tuple[_ArrayLike, _ArrayLike, _ArrayLike] | None = None,
     model: str | PathLike[str] | None = None,
     threads: int = 1,
     model_robot: Robot | None = None,
 ) -> dict[str, Any]:
     """One closed loop; use ``nop.simulate`` instead."""
 
-def time_dynamics(robot: Robot, name: str, samples: int, inner: int) -> F64:
+def time_dynamics(robot: Robot, name: str, samples: int, inner: int) -> _F64:
     """Seconds per call of ``rnea``/``aba``/``crba``/... (``samples`` means over ``inner`` calls)."""
 
 def time_predictor(
@@ -241,7 +305,7 @@ def time_predictor(
     samples: int,
     model: str | PathLike[str] | None = None,
     threads: int = 1,
-) -> F64:
+) -> _F64:
     """Seconds per predictor evaluation at a realistic operating point, measured in Rust."""
 
 def predict_pairs(
@@ -253,7 +317,7 @@ def predict_pairs(
     model: str | PathLike[str] | None = None,
     threads: int = 1,
     max_seconds: float | None = None,
-) -> dict[str, F64]:
+) -> dict[str, _F64]:
     """Run a predictor (not case 1) on pairs, one at a time: measurement (B, 2nv),
     input_history (B·N, nv) → {"prediction" (B', 2nv), "seconds" (B',),
     "dynamics_calls" (B',)}; stops after ``max_seconds`` of evaluation (B' ≤ B)."""
@@ -273,6 +337,10 @@ def write_atomic(path: str | PathLike[str], data: bytes) -> None:
 def config_error(field: str, value: object, expected: str) -> ConfigError:
     """A ``ConfigError`` (not raised) worded as the core's."""
 
+def io_error(path: object, detail: str) -> NopIOError:
+    """A ``NopIOError`` (not raised) on ``path``, worded as the core's."""
+
+@final
 class ModelCard:
     """The model card beside an exported operator, read and checked by nop-core."""
 
@@ -313,6 +381,7 @@ class ModelCard:
     @property
     def onnx_sha256(self) -> str: ...
 
+@final
 class Operator:
     """An exported operator in nop-core's ONNX Runtime session (as in the loop).
 
@@ -320,7 +389,9 @@ class Operator:
     the graph's input/output names and shapes); raises ``ModelError``.
     """
 
-    def __init__(self, path: str | PathLike[str] | None = None, case: int | None = None, threads: int = 1, library: str | PathLike[str] | None = None) -> None:
+    def __new__(
+        cls, path: str | PathLike[str] | None = None, case: int | None = None, threads: int = 1, library: str | PathLike[str] | None = None
+    ) -> Operator:
         """``path``, or the bundled xArm6 model of ``case`` (1: M̂, 2: P̂)."""
     @property
     def card(self) -> ModelCard: ...
@@ -339,11 +410,11 @@ class Operator:
         """H + 1, points of the case-1 trajectory."""
     def check(self, robot: Robot | None = None, config: Config | None = None) -> Operator:
         """``ConfigError`` when the model does not fit the simulation; returns self."""
-    def __call__(self, measurement: ArrayLike, input_history: ArrayLike, reference: ArrayLike | None = None) -> F64:
+    def __call__(self, measurement: _ArrayLike, input_history: _ArrayLike, reference: _ArrayLike | None = None) -> _F64:
         """One input — measurement (2nv,), input_history (N, nv), reference (H+1, 3nv)
         for case 1 — or a batch with a leading axis B; returns (2nv,) / (B, 2nv) for
         case 2, (H+1, 2nv) / (B, H+1, 2nv) for case 1."""
-    def time(self, samples: int = 1000, warmup: int = 100) -> F64:
+    def time(self, samples: int = 1000, warmup: int = 100) -> _F64:
         """Wall times in seconds of ``samples`` single evaluations after ``warmup``."""
 
 def rollouts(
@@ -361,7 +432,9 @@ def rollouts(
 def _panic_in_worker() -> None:
     """Test probe: a panic in a worker thread, raised as ``NopError``."""
 
-def label_pair(robot: Robot, config: Config, measurement: ArrayLike, input_history: ArrayLike, reference: ArrayLike) -> tuple[F64, F64]:
+def label_pair(
+    robot: Robot, config: Config, measurement: _ArrayLike, input_history: _ArrayLike, reference: _ArrayLike
+) -> tuple[_F64, _F64]:
     """Recompute (prediction (2nv,), horizon (H+1, 2nv)) for one pair."""
 
 class NopError(Exception):

@@ -23,8 +23,10 @@ from nop.simulation import Sampling, simulate
 
 RUST = "Rust"
 PYTHON_WALL = "Python wall time"
-TIMERS = {RUST: "timed in Rust (nop._core.time_dynamics / time_predictor)",
-          PYTHON_WALL: "Python wall time of one nop.simulate call (perf_counter around it)"}
+TIMERS = {
+    RUST: "timed in Rust (nop._core.time_dynamics / time_predictor)",
+    PYTHON_WALL: "Python wall time of one nop.simulate call (perf_counter around it)",
+}
 
 # Rows are keyed by (kind, subject); their labels are for display only.
 DYNAMICS = ("rnea", "aba", "crba")
@@ -73,8 +75,11 @@ def label(kind: str, subject: str, cfg: Config, sampling: str | None = None) -> 
     if kind == "dynamics":
         return subject
     if kind == "predictor":
-        what = {"picard": f"picard (D={cfg.delay:g} s, tol 1e-6)", "case2": f"case2 P̂ (D={cfg.delay:g} s)",
-                "case1": f"case1 M̂ (D={cfg.delay:g} s)"}.get(subject, f"{subject} (D={cfg.delay:g} s)")
+        what = {
+            "picard": f"picard (D={cfg.delay:g} s, tol 1e-6)",
+            "case2": f"case2 P̂ (D={cfg.delay:g} s)",
+            "case1": f"case1 M̂ (D={cfg.delay:g} s)",
+        }.get(subject, f"{subject} (D={cfg.delay:g} s)")
         return f"predictor {what}"
     return f"closed loop {cfg.duration:g} s ({subject}, {sampling})"
 
@@ -85,8 +90,15 @@ def measure(cfg: Config, quick: bool) -> list[dict[str, Any]]:
     rows: list[dict[str, Any]] = []
 
     def add(kind: str, subject: str, timer: str, seconds, sampling: str | None = None) -> None:
-        rows.append({"kind": kind, "subject": subject, "name": label(kind, subject, cfg, sampling), "timer": timer,
-                     "seconds": np.asarray(seconds, dtype=float)})
+        rows.append(
+            {
+                "kind": kind,
+                "subject": subject,
+                "name": label(kind, subject, cfg, sampling),
+                "timer": timer,
+                "seconds": np.asarray(seconds, dtype=float),
+            }
+        )
 
     samples = 30 if quick else 200
     for name in DYNAMICS:
@@ -157,8 +169,7 @@ def _untrained_twin(case: int, delay: float, folder: Path) -> Path:
     with a card, for timing at delays the bundled models were not trained for."""
     import torch
 
-    from nop import fno
-    from nop import ModelCard
+    from nop import ModelCard, fno
     from nop.export import bundled_model, export_onnx, write_card
 
     card = ModelCard.load(bundled_model(case)).to_dict()
@@ -218,10 +229,14 @@ def scaling_study(quick: bool = False, out: Path | None = None, delays: tuple[fl
                     continue
                 op = _core.Operator(_untrained_twin(case, delay, Path(tmp)), threads=1)
                 series[key].append(float(np.median(op.time(samples=10 * samples, warmup=50))))
-    result: dict[str, Any] = {"delays_s": list(delays), "median_s": series, "labels": SCALING_LABELS, "note": note,
-                              # Delay from which each neural predictor is faster than our numerical one.
-                              "faster_than_numerical_from_s": {key: _crossover(list(delays), series["numerical"], series[key])
-                                                               for key in ("case2", "case1")}}
+    result: dict[str, Any] = {
+        "delays_s": list(delays),
+        "median_s": series,
+        "labels": SCALING_LABELS,
+        "note": note,
+        # Delay from which each neural predictor is faster than our numerical one.
+        "faster_than_numerical_from_s": {key: _crossover(list(delays), series["numerical"], series[key]) for key in ("case2", "case1")},
+    }
     if out is not None:
         result["plot"] = [str(p) for p in _scaling_plot(result, out / "scaling")]
     return result
@@ -254,7 +269,9 @@ def _scaling_plot(result: dict[str, Any], stem: Path) -> list[Path]:
         pts = [(d, v * 1e3) for d, v in zip(result["delays_s"], values) if v is not None]
         if pts:
             ax.plot(*zip(*pts), marker="o", label=result["labels"][key])
-    ax.set(xlabel="delay D [s]", ylabel="time per prediction [ms]", title="Predictor cost against delay (one core)", xscale="log", yscale="log")
+    ax.set(
+        xlabel="delay D [s]", ylabel="time per prediction [ms]", title="Predictor cost against delay (one core)", xscale="log", yscale="log"
+    )
     ax.grid(alpha=0.3, which="both")
     ax.legend()
     paths = save(fig, stem)
@@ -283,10 +300,14 @@ def _rollouts_bench(quick: bool) -> dict[str, Any]:
     code = (
         "import json, time, nop\n"
         "t = time.perf_counter(); ds = nop.rollouts(n={n}, threads={threads}, progress=False); wall = time.perf_counter() - t\n"
-        "size = sum(getattr(ds, a).nbytes for a in ('measurement', 'input_history', 'prediction', 'horizon', 'reference', 'time', 'rollout'))\n"
+        "size = sum(getattr(ds, a).nbytes for a in nop.dataset.ARRAYS)\n"
         "print(json.dumps({{'wall_s': wall, 'array_bytes': size, 'max_rss_bytes': " + hwm + "}}))\n"
     )
-    base_rss = json.loads(subprocess.run([sys.executable, "-c", "import json, nop; print(json.dumps(" + hwm + "))"], capture_output=True, text=True, check=True).stdout)
+    base_rss = json.loads(
+        subprocess.run(
+            [sys.executable, "-c", "import json, nop; print(json.dumps(" + hwm + "))"], capture_output=True, text=True, check=True
+        ).stdout
+    )
     runs = {}
     for threads in sorted({1, os.cpu_count() or 1}):
         out = subprocess.run([sys.executable, "-c", code.format(n=n, threads=threads)], capture_output=True, text=True, check=True)
@@ -327,7 +348,10 @@ def format_table(result: dict[str, Any]) -> str:
             cells = [("—" if v[i] is None else _fmt(v[i])) for v in sc["median_s"].values()]
             lines.append(f"| {d:g} s | " + " | ".join(cells) + " |")
         for key, d in sc["faster_than_numerical_from_s"].items():
-            lines.append(f"{sc['labels'][key]} is faster than our numerical predictor " + ("nowhere in the range" if d is None else f"from D ≈ {d:.3g} s"))
+            lines.append(
+                f"{sc['labels'][key]} is faster than our numerical predictor "
+                + ("nowhere in the range" if d is None else f"from D ≈ {d:.3g} s")
+            )
         if sc.get("note"):
             lines.append(sc["note"])
         if sc.get("plot"):

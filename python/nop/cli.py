@@ -26,8 +26,10 @@ def _info(args: argparse.Namespace) -> int:
     for case in (1, 2):
         card = nop.ModelCard.load(bundled_model(case)).to_dict()
         arch = card["architecture"]
-        print(f"bundled case-{case} model: {bundled_model(case).name} (grid {arch['grid']}, width {arch['width']}, "
-              f"{arch['modes']} modes; test relative L2 {card['metrics']['test']['relative_l2']:.2%})")
+        print(
+            f"bundled case-{case} model: {bundled_model(case).name} (grid {arch['grid']}, width {arch['width']}, "
+            f"{arch['modes']} modes; test relative L2 {card['metrics']['test']['relative_l2']:.2%})"
+        )
     return 0
 
 
@@ -35,11 +37,21 @@ def _rollouts(args: argparse.Namespace) -> int:
     import nop
 
     config = nop.Config.load(args.config) if args.config else None
-    ds = nop.rollouts(n=args.n, seed=args.seed, config=config, threads=args.threads, stride=args.stride, float32=args.float32, progress=not args.no_progress)
+    ds = nop.rollouts(
+        n=args.n,
+        seed=args.seed,
+        config=config,
+        threads=args.threads,
+        stride=args.stride,
+        float32=args.float32,
+        progress=not args.no_progress,
+    )
     path = ds.save(args.out)
     m = ds.metadata
-    print(f"{ds!r}\nwrote {path} ({path.stat().st_size / 1e6:.1f} MB) in {m['wall_seconds']:.2f} s "
-          f"({len(ds) / m['wall_seconds']:,.0f} pairs/s, {m['threads']} threads)")
+    print(
+        f"{ds!r}\nwrote {path} ({path.stat().st_size / 1e6:.1f} MB) in {m['wall_seconds']:.2f} s "
+        f"({len(ds) / m['wall_seconds']:,.0f} pairs/s, {m['threads']} threads)"
+    )
     return 0
 
 
@@ -53,7 +65,9 @@ def main(argv: list[str] | None = None) -> int:
     demo.add_argument("--out", default="out/demo", help="output folder (default out/demo)")
     demo.add_argument("--duration", type=float, default=20.0, help="simulated seconds (default 20)")
     demo.add_argument("--seed", type=int, default=0)
-    demo.add_argument("--noise-std", type=float, default=0.005, help="measurement noise σ on q and q̇ (default 0.005, the published figure's)")
+    demo.add_argument(
+        "--noise-std", type=float, default=0.005, help="measurement noise σ on q and q̇ (default 0.005, the published figure's)"
+    )
     demo.set_defaults(func=lambda a: __import__("nop.demo", fromlist=["main"]).main(a.out, a.duration, a.seed, a.noise_std))
     ro = sub.add_parser("rollouts", help="generate a training dataset (the paper's: 20 000 pairs)")
     ro.add_argument("--n", type=int, default=20000, help="pairs (default 20000)")
@@ -71,18 +85,33 @@ def main(argv: list[str] | None = None) -> int:
     bench.add_argument("--no-scaling", action="store_true", help="skip the predictor-cost-against-delay study")
     bench.add_argument("--no-rollouts", action="store_true", help="skip the rollouts benchmark (about 30 s)")
     bench.set_defaults(func=lambda a: __import__("nop.bench", fromlist=["main"]).main(a.out, a.quick, not a.no_scaling, not a.no_rollouts))
-    pareto = sub.add_parser("pareto", help="accuracy against latency of every predictor (classical at several steps and tolerances, neural), with the Pareto front")
+    pareto = sub.add_parser(
+        "pareto",
+        help="accuracy against latency of every predictor (classical at several steps and tolerances, neural), with the Pareto front",
+    )
     pareto.add_argument("--out", default="out/pareto", help="output folder (default out/pareto)")
     pareto.add_argument("--delay", type=float, default=0.2, help="input delay D, s (default 0.2, the paper's)")
     pareto.add_argument("--quick", action="store_true", help="fewer variants, pairs and a shorter loop (for CI)")
-    pareto.add_argument("--model", action="append", default=[], metavar="ONNX", help="also measure this exported operator (its card beside it); repeatable")
+    pareto.add_argument(
+        "--model", action="append", default=[], metavar="ONNX", help="also measure this exported operator (its card beside it); repeatable"
+    )
     pareto.add_argument("--pairs", type=int, default=None, help="fresh evaluation pairs (default 2000, quick 200)")
     pareto.add_argument("--duration", type=float, default=None, help="closed-loop seconds (default 20, quick 4)")
-    pareto.add_argument("--noise-std", type=float, default=0.005, help="closed-loop measurement noise σ on q and q̇ (default 0.005, the paper's figure)")
-    pareto.add_argument("--data-noise-std", type=float, default=0.01, help="measurement noise σ of the evaluation rollouts (default 0.01, the paper's data)")
-    pareto.set_defaults(func=lambda a: __import__("nop.pareto", fromlist=["main"]).main(
-        a.out, a.delay, a.quick, a.model, a.pairs, a.duration, a.noise_std, a.data_noise_std))
-    mm = sub.add_parser("mismatch", help="predictors on a plant that differs from their model (payload, damping, masses), with operators trained on plant data")
+    pareto.add_argument(
+        "--noise-std", type=float, default=0.005, help="closed-loop measurement noise σ on q and q̇ (default 0.005, the paper's figure)"
+    )
+    pareto.add_argument(
+        "--data-noise-std", type=float, default=0.01, help="measurement noise σ of the evaluation rollouts (default 0.01, the paper's data)"
+    )
+    pareto.set_defaults(
+        func=lambda a: __import__("nop.pareto", fromlist=["main"]).main(
+            a.out, a.delay, a.quick, a.model, a.pairs, a.duration, a.noise_std, a.data_noise_std
+        )
+    )
+    mm = sub.add_parser(
+        "mismatch",
+        help="predictors on a plant that differs from their model (payload, damping, masses), with operators trained on plant data",
+    )
     mm.add_argument("--out", default="out/mismatch", help="output folder (default out/mismatch)")
     mm.add_argument("--quick", action="store_true", help="one setting, tiny training (for CI)")
     mm.add_argument("--minutes", type=float, default=None, help="training minutes per plant operator (default 3, quick 0.25)")

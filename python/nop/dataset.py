@@ -94,7 +94,7 @@ class Dataset:
         return path
 
     @classmethod
-    def load(cls, path: str | os.PathLike[str]) -> "Dataset":
+    def load(cls, path: str | os.PathLike[str]) -> Dataset:
         """Read a file written by `save`; a truncated or foreign file raises `NopIOError`."""
         path = Path(path)
         try:
@@ -158,7 +158,7 @@ class Dataset:
                 raise io_error(where, f"{a} has shape {arr.shape}, expected {shape} (nv = {nv}, N = {big_n})")
 
     # --- checks -----------------------------------------------------------
-    def validate(self, k: int = 20, seed: int = 0, robot: "_core.Robot | None" = None) -> dict[str, float]:
+    def validate(self, k: int = 20, seed: int = 0, robot: _core.Robot | None = None) -> dict[str, float]:
         """Recompute the labels of `k` random pairs; report the largest differences."""
         if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 1:
             raise config_error("k", k, "a positive number of pairs")
@@ -188,10 +188,12 @@ class Dataset:
         return to_tensor_dataset(self, case, dtype)
 
 
-def _robot_for(metadata: dict[str, Any]) -> "_core.Robot":
+def _robot_for(metadata: dict[str, Any]) -> _core.Robot:
     if metadata.get("robot", {}).get("name") == "xarm6":
         return _core.Robot.xarm6()
-    raise config_error("robot", metadata.get("robot", {}).get("name"), "the bundled xArm6, or pass robot= (the robot that made the dataset)")
+    raise config_error(
+        "robot", metadata.get("robot", {}).get("name"), "the bundled xArm6, or pass robot= (the robot that made the dataset)"
+    )
 
 
 class _Progress:
@@ -226,14 +228,14 @@ def rollouts(
     n: int = 20000,
     seed: int = 0,
     config: Config | None = None,
-    robot: "_core.Robot | None" = None,
+    robot: _core.Robot | None = None,
     threads: int | None = None,
     progress: bool = True,
     *,
-    model_robot: "_core.Robot | None" = None,
+    model_robot: _core.Robot | None = None,
     stride: int = 20,
     horizon: float = 0.05,
-    sampling: "_core.Sampling | None" = None,
+    sampling: _core.Sampling | None = None,
     duration: float | None = None,
     noise_std: float | None = None,
     initial_state_range: float | None = None,
@@ -277,16 +279,26 @@ def rollouts(
     `KeyboardInterrupt`; nothing partial is returned.
     """
     robot = robot or _core.Robot.xarm6()
-    config = override(config or default_data_config(), noise_std=noise_std, duration=duration,
-                      initial_state_range=initial_state_range, torque_noise_std=torque_noise_std)
+    config = override(
+        config or default_data_config(),
+        noise_std=noise_std,
+        duration=duration,
+        initial_state_range=initial_state_range,
+        torque_noise_std=torque_noise_std,
+    )
     ranges = {k: v for k, v in (("amplitude_range", amplitude_range), ("frequency_range", frequency_range)) if v is not None}
-    options = RolloutOptions(n_pairs=n, stride=stride, horizon=horizon, random_phases=random_phases, **ranges,
-                             **({"sampling": sampling} if sampling is not None else {}))
+    options = RolloutOptions(
+        n_pairs=n,
+        stride=stride,
+        horizon=horizon,
+        random_phases=random_phases,
+        **ranges,
+        **({"sampling": sampling} if sampling is not None else {}),
+    )
     bar = _Progress("rollouts", progress)
     start = time.perf_counter()
     nominal = model_robot if model_robot is not None else robot
-    out = _core.rollouts(nominal, config, options, seed, threads, bool(float32), bar,
-                         plant=robot if model_robot is not None else None)
+    out = _core.rollouts(nominal, config, options, seed, threads, bool(float32), bar, plant=robot if model_robot is not None else None)
     wall = time.perf_counter() - start
     metadata = {
         "format": FORMAT,

@@ -60,9 +60,38 @@ def _train(data: Path, out: Path, name: str, minutes: float) -> Path:
     script = Path(__file__).resolve().parents[2] / "training" / "train_fno.py"
     if not script.exists():
         raise NopIOError(f"nop mismatch trains its operators with {script}, which this installation lacks (use a source checkout)")
-    cmd = [sys.executable, str(script), "--case", "2", "--data", str(data), "--out", str(out), "--name", name, "--recipe", "paper",
-           "--grid", "50", "--width", "32", "--modes", "8", "--lr", "1e-3", "--epochs", "100000", "--patience", "100000",
-           "--max-minutes", str(minutes), "--test-n", "0", "--overwrite", "--quiet"]
+    cmd = [
+        sys.executable,
+        str(script),
+        "--case",
+        "2",
+        "--data",
+        str(data),
+        "--out",
+        str(out),
+        "--name",
+        name,
+        "--recipe",
+        "paper",
+        "--grid",
+        "50",
+        "--width",
+        "32",
+        "--modes",
+        "8",
+        "--lr",
+        "1e-3",
+        "--epochs",
+        "100000",
+        "--patience",
+        "100000",
+        "--max-minutes",
+        str(minutes),
+        "--test-n",
+        "0",
+        "--overwrite",
+        "--quiet",
+    ]
     r = subprocess.run(cmd, capture_output=True, text=True)
     if r.returncode != 0:
         raise NopError(f"training the plant operator {name} failed: {r.stderr.strip()[-2000:]}")
@@ -73,14 +102,31 @@ def _loop(robot, nominal, config: Config, predictor: str, model: Path | None) ->
     from nop.simulation import Sampling, simulate
 
     try:
-        r = simulate(robot=robot, model_robot=nominal, config=config, predictor=predictor, sampling=Sampling.paper(), seed=0,
-                     model=str(model) if model else None)
+        r = simulate(
+            robot=robot,
+            model_robot=nominal,
+            config=config,
+            predictor=predictor,
+            sampling=Sampling.paper(),
+            seed=0,
+            model=str(model) if model else None,
+        )
     except DivergenceError as e:
-        return {"diverged": str(e), "rms_tracking_error": float("nan"), "prediction_error_first_1s": float("nan"), "prediction_error": float("nan")}
+        return {
+            "diverged": str(e),
+            "rms_tracking_error": float("nan"),
+            "prediction_error_first_1s": float("nan"),
+            "prediction_error": float("nan"),
+        }
     skip = min(1.0, config.duration / 2)
     m, first = r.metrics(skip=skip), r.metrics(until=skip)
-    return {"diverged": None, "rms_tracking_error": m["rms_tracking_error"], "prediction_error_first_1s": first["rms_position_prediction_error"],
-            "prediction_error": m["rms_position_prediction_error"], "predictor_median_ms": m["predictor_median_ms"]}
+    return {
+        "diverged": None,
+        "rms_tracking_error": m["rms_tracking_error"],
+        "prediction_error_first_1s": first["rms_position_prediction_error"],
+        "prediction_error": m["rms_position_prediction_error"],
+        "predictor_median_ms": m["predictor_median_ms"],
+    }
 
 
 def _accuracy(nominal, config: Config, predictor: str, onnx: Path | None, data) -> float:
@@ -89,16 +135,23 @@ def _accuracy(nominal, config: Config, predictor: str, onnx: Path | None, data) 
 
     history = np.ascontiguousarray(data.input_history, dtype=np.float64).reshape(-1, nominal.nv)
     try:
-        out = _core.predict_pairs(nominal, config, predictor, np.ascontiguousarray(data.measurement, dtype=np.float64), history,
-                                  model=onnx, threads=1)
+        out = _core.predict_pairs(
+            nominal, config, predictor, np.ascontiguousarray(data.measurement, dtype=np.float64), history, model=onnx, threads=1
+        )
     except NopError:
         return float("nan")
     label = np.asarray(data.prediction, dtype=np.float64)
     return float(np.mean(((out["prediction"] - label) / label.std(axis=0)) ** 2))
 
 
-def measure(quick: bool = False, minutes: float | None = None, pairs: int | None = None, duration: float | None = None,
-            out: Path = Path("out/mismatch"), progress: bool = True) -> dict[str, Any]:
+def measure(
+    quick: bool = False,
+    minutes: float | None = None,
+    pairs: int | None = None,
+    duration: float | None = None,
+    out: Path = Path("out/mismatch"),
+    progress: bool = True,
+) -> dict[str, Any]:
     from nop.dataset import default_data_config, rollouts
     from nop.export import bundled_model
     from nop.machine import provenance
@@ -118,7 +171,13 @@ def measure(quick: bool = False, minutes: float | None = None, pairs: int | None
         plant = nominal if kind == "none" else make_plant(nominal, kind, size)
         substeps = plant.stable_substeps(0.001)
         loop_cfg = Config(duration=duration, plant_substeps=substeps)
-        row: dict[str, Any] = {"kind": kind, "size": size, "unit": UNITS.get(kind, ""), "plant": describe_robot(plant), "plant_substeps": substeps}
+        row: dict[str, Any] = {
+            "kind": kind,
+            "size": size,
+            "unit": UNITS.get(kind, ""),
+            "plant": describe_robot(plant),
+            "plant_substeps": substeps,
+        }
         row["numerical"] = _loop(plant, nominal, loop_cfg, "numerical", None)
         row["numerical_20ms"] = _loop(plant, nominal, loop_cfg.replace(predictor_step=0.02), "numerical", None)
         row["shipped_case2"] = _loop(plant, nominal, loop_cfg, "case2", bundled_model(2))
@@ -128,8 +187,14 @@ def measure(quick: bool = False, minutes: float | None = None, pairs: int | None
             ds = rollouts(n=pairs, seed=0, config=data_cfg, robot=plant, model_robot=nominal, progress=False)
             fresh = rollouts(n=min(pairs, 2000), seed=1000, config=data_cfg, robot=plant, model_robot=nominal, progress=False)
         except DivergenceError as e:
-            failed = {"diverged": f"the plant's data rollouts diverge: {e}", "rms_tracking_error": float("nan"), "prediction_error_first_1s": float("nan"),
-                      "prediction_error": float("nan"), "zscored_mse_vs_true_future": float("nan"), "model": None}
+            failed = {
+                "diverged": f"the plant's data rollouts diverge: {e}",
+                "rms_tracking_error": float("nan"),
+                "prediction_error_first_1s": float("nan"),
+                "prediction_error": float("nan"),
+                "zscored_mse_vs_true_future": float("nan"),
+                "model": None,
+            }
             row["plant_case2"] = failed
             for key in ("numerical", "numerical_20ms", "shipped_case2"):
                 row[key]["zscored_mse_vs_true_future"] = float("nan")
@@ -140,23 +205,40 @@ def measure(quick: bool = False, minutes: float | None = None, pairs: int | None
                 onnx = _train(data_path, models_dir, name, minutes)
             card = json.loads(onnx.with_suffix(".json").read_text())
             row["plant_case2"] = _loop(plant, nominal, loop_cfg, "case2", onnx)
-            for key, predictor, onnx_path, step in (("numerical", "numerical", None, 0.0), ("numerical_20ms", "numerical", None, 0.02),
-                                                    ("plant_case2", "case2", onnx, 0.0), ("shipped_case2", "case2", bundled_model(2), 0.0)):
-                row[key]["zscored_mse_vs_true_future"] = _accuracy(nominal, data_cfg.replace(predictor_step=step), predictor, onnx_path, fresh)
-            row["plant_case2"]["model"] = {"path": str(onnx), "validation": card["metrics"]["validation"], "train_seconds": card["training"]["train_seconds"],
-                                           "epochs": card["training"]["epochs_run"]}
+            for key, predictor, onnx_path, step in (
+                ("numerical", "numerical", None, 0.0),
+                ("numerical_20ms", "numerical", None, 0.02),
+                ("plant_case2", "case2", onnx, 0.0),
+                ("shipped_case2", "case2", bundled_model(2), 0.0),
+            ):
+                row[key]["zscored_mse_vs_true_future"] = _accuracy(
+                    nominal, data_cfg.replace(predictor_step=step), predictor, onnx_path, fresh
+                )
+            row["plant_case2"]["model"] = {
+                "path": str(onnx),
+                "validation": card["metrics"]["validation"],
+                "train_seconds": card["training"]["train_seconds"],
+                "epochs": card["training"]["epochs_run"],
+            }
         row["wall_s"] = time.perf_counter() - t0
         rows.append(row)
         if progress:
-            print(f"  {kind:<10} {size:>4g} {UNITS.get(kind, ''):<9}  tracking: numerical {row['numerical']['rms_tracking_error']:.4f}, "
-                  f"20 ms {row['numerical_20ms']['rms_tracking_error']:.4f}, P̂ plant {row['plant_case2']['rms_tracking_error']:.4f}, "
-                  f"P̂ shipped {row['shipped_case2']['rms_tracking_error']:.4f}  [{row['wall_s']:.0f} s]", flush=True)
+            print(
+                f"  {kind:<10} {size:>4g} {UNITS.get(kind, ''):<9}  tracking: numerical {row['numerical']['rms_tracking_error']:.4f}, "
+                f"20 ms {row['numerical_20ms']['rms_tracking_error']:.4f}, P̂ plant {row['plant_case2']['rms_tracking_error']:.4f}, "
+                f"P̂ shipped {row['shipped_case2']['rms_tracking_error']:.4f}  [{row['wall_s']:.0f} s]",
+                flush=True,
+            )
     return {
         "rows": rows,
         "answer": answer(rows),
         "quick": quick,
-        "recipe": {"pairs": pairs, "minutes_per_operator": minutes, "operator": "FNO P̂, grid 50, width 32, 8 modes, lr 1e-3, retrained per setting",
-                   "data": "nop.rollouts(robot=plant, model_robot=xarm6), seed 0, σ = 0.01, labels the plant's true futures"},
+        "recipe": {
+            "pairs": pairs,
+            "minutes_per_operator": minutes,
+            "operator": "FNO P̂, grid 50, width 32, 8 modes, lr 1e-3, retrained per setting",
+            "data": "nop.rollouts(robot=plant, model_robot=xarm6), seed 0, σ = 0.01, labels the plant's true futures",
+        },
         "closed_loop": {"duration": duration, "noise_std": 0.005, "sampling": "gaps in [0.02, 0.1] s", "seed": 0, "delay": 0.2},
         "payload_com": PAYLOAD_COM,
         "provenance": provenance(),
@@ -171,17 +253,26 @@ def answer(rows: list[dict[str, Any]]) -> list[str]:
     for kind in dict.fromkeys(r["kind"] for r in rows if r["kind"] != "none"):
         sel = sorted((r for r in rows if r["kind"] == kind), key=lambda r: abs(r["size"] - (1.0 if kind == "mass_scale" else 0.0)))
         wins = [r for r in sel if r["plant_case2"]["zscored_mse_vs_true_future"] < r["numerical"]["zscored_mse_vs_true_future"]]
-        sizes = ", ".join(f"{r['size']:g}: {r['plant_case2']['zscored_mse_vs_true_future']:.3g} vs {r['numerical']['zscored_mse_vs_true_future']:.3g}" for r in sel)
+        sizes = ", ".join(
+            f"{r['size']:g}: {r['plant_case2']['zscored_mse_vs_true_future']:.3g} vs {r['numerical']['zscored_mse_vs_true_future']:.3g}"
+            for r in sel
+        )
         first = f"from {wins[0]['size']:g} {UNITS[kind]}" if wins else "at no size measured"
-        lines.append(f"{kind}: the plant-trained P̂ predicts the plant's true future better than the nominal numerical predictor {first} "
-                     f"(z-scored MSE, P̂ vs numerical: {sizes}).")
+        lines.append(
+            f"{kind}: the plant-trained P̂ predicts the plant's true future better than the nominal numerical predictor {first} "
+            f"(z-scored MSE, P̂ vs numerical: {sizes})."
+        )
     for kind in dict.fromkeys(r["kind"] for r in rows if r["kind"] != "none"):
         sel = sorted((r for r in rows if r["kind"] == kind), key=lambda r: abs(r["size"] - (1.0 if kind == "mass_scale" else 0.0)))
         wins = [r for r in sel if r["plant_case2"]["rms_tracking_error"] < r["numerical"]["rms_tracking_error"]]
-        sizes = ", ".join(f"{r['size']:g}: {r['plant_case2']['rms_tracking_error'] / r['numerical']['rms_tracking_error']:.3f}×" for r in sel)
+        sizes = ", ".join(
+            f"{r['size']:g}: {r['plant_case2']['rms_tracking_error'] / r['numerical']['rms_tracking_error']:.3f}×" for r in sel
+        )
         if wins:
-            lines.append(f"{kind}: the plant-trained P̂ tracks better than the nominal numerical predictor from {wins[0]['size']:g} {UNITS[kind]} "
-                         f"(its tracking error relative to the numerical one at each size: {sizes}).")
+            lines.append(
+                f"{kind}: the plant-trained P̂ tracks better than the nominal numerical predictor from {wins[0]['size']:g} {UNITS[kind]} "
+                f"(its tracking error relative to the numerical one at each size: {sizes})."
+            )
         else:
             lines.append(f"{kind}: the plant-trained P̂ never tracks better than the nominal numerical predictor here ({sizes}).")
     return lines
@@ -204,9 +295,12 @@ def format_table(result: dict[str, Any]) -> str:
         keys = ("numerical", "numerical_20ms", "plant_case2", "shipped_case2")
         lines.append(
             f"| {r['kind']} | {r['size']:g} {r['unit']} | {r['plant_substeps']} | "
-            + " | ".join(f(r[k]["rms_tracking_error"]) for k in keys) + " | "
-            + " | ".join(f(r[k]["prediction_error"]) for k in keys) + " | "
-            + " | ".join(g(r[k]["zscored_mse_vs_true_future"]) for k in keys) + " |"
+            + " | ".join(f(r[k]["rms_tracking_error"]) for k in keys)
+            + " | "
+            + " | ".join(f(r[k]["prediction_error"]) for k in keys)
+            + " | "
+            + " | ".join(g(r[k]["zscored_mse_vs_true_future"]) for k in keys)
+            + " |"
         )
     lines += ["", *[f"- {a}" for a in result["answer"]]]
     return "\n".join(lines)
@@ -221,8 +315,12 @@ def plot(result: dict[str, Any]):
     kinds = [k for k in dict.fromkeys(r["kind"] for r in result["rows"]) if k != "none"]
     fig, axes = plt.subplots(1, len(kinds), figsize=(4.2 * len(kinds), 3.8), constrained_layout=True, squeeze=False)
     base = next(r for r in result["rows"] if r["kind"] == "none")
-    styles = {"numerical": ("tab:green", "o", "numerical (nominal)"), "numerical_20ms": ("tab:olive", "s", "numerical 20 ms (nominal)"),
-              "plant_case2": ("tab:blue", "*", "P̂ trained on plant data"), "shipped_case2": ("tab:gray", "^", "P̂ shipped (nominal data)")}
+    styles = {
+        "numerical": ("tab:green", "o", "numerical (nominal)"),
+        "numerical_20ms": ("tab:olive", "s", "numerical 20 ms (nominal)"),
+        "plant_case2": ("tab:blue", "*", "P̂ trained on plant data"),
+        "shipped_case2": ("tab:gray", "^", "P̂ shipped (nominal data)"),
+    }
     for ax, kind in zip(axes[0], kinds):
         sel = sorted([r for r in result["rows"] if r["kind"] == kind], key=lambda r: r["size"])
         origin = 1.0 if kind == "mass_scale" else 0.0

@@ -80,7 +80,9 @@ def variants(delay: float, quick: bool, models: list[str]) -> tuple[list[Variant
     # Picard on a coarse grid (its other accuracy-for-time knob), at the paper's tolerance.
     for ms in () if quick else PICARD_COARSE_STEPS_MS:
         if ms <= n_steps:
-            out.append(Variant(f"picard, tol 1e-06, {ms} ms step", "picard", "picard", {"picard_tolerance": 1e-6, "predictor_step": ms / 1000}))
+            out.append(
+                Variant(f"picard, tol 1e-06, {ms} ms step", "picard", "picard", {"picard_tolerance": 1e-6, "predictor_step": ms / 1000})
+            )
     notes = []
     paths = [str(bundled_model(2)), str(bundled_model(1))] + [str(Path(m)) for m in models]
     for path in paths:
@@ -122,8 +124,14 @@ def _evaluate_pairs(v: Variant, robot: Any, config: Config, data: Any, budget_s:
         return {"prediction": np.array(preds), "dynamics_calls": 0.0}
     history = np.ascontiguousarray(data.input_history, dtype=np.float64).reshape(-1, nv)
     out = _core.predict_pairs(
-        robot, config, v.predictor, np.ascontiguousarray(data.measurement, dtype=np.float64), history,
-        model=v.model, threads=1, max_seconds=budget_s,
+        robot,
+        config,
+        v.predictor,
+        np.ascontiguousarray(data.measurement, dtype=np.float64),
+        history,
+        model=v.model,
+        threads=1,
+        max_seconds=budget_s,
     )
     return {"prediction": out["prediction"], "dynamics_calls": float(np.mean(out["dynamics_calls"]))}
 
@@ -144,9 +152,9 @@ def measure(
     paper's figure: 0.005), `data_noise_std` that of the rollouts that make the
     evaluation pairs (the paper's data: 0.01). Long delays amplify noise: at
     D = 1 s this robot's loop with the paper's gains only holds noise-free."""
+    from nop import runtime_info
     from nop.dataset import default_data_config, rollouts
     from nop.machine import provenance
-    from nop import runtime_info
     from nop.simulation import Sampling, simulate
 
     if not (isinstance(delay, (int, float)) and math.isfinite(delay) and delay > 0):
@@ -176,13 +184,27 @@ def measure(
     for v in found:
         t0 = time.perf_counter()
         cfg = loop_config.replace(**v.config_changes)
-        row: dict[str, Any] = {"label": v.label, "family": v.family, "predictor": v.predictor, "config_changes": v.config_changes, "model": v.model}
+        row: dict[str, Any] = {
+            "label": v.label,
+            "family": v.family,
+            "predictor": v.predictor,
+            "config_changes": v.config_changes,
+            "model": v.model,
+        }
         try:
             ev = _evaluate_pairs(v, robot, data_config.replace(**v.config_changes), data, budget_s)
             p = ev["prediction"]
             row.update(_accuracy(p, label[: len(p)], sigma, nv), pairs=int(len(p)), dynamics_calls=ev["dynamics_calls"])
         except NopError as e:
-            row.update(zscored_mse=float("nan"), relative_l2=float("nan"), position_rms_error=float("nan"), max_abs_error=float("nan"), pairs=0, dynamics_calls=float("nan"), accuracy_error=str(e))
+            row.update(
+                zscored_mse=float("nan"),
+                relative_l2=float("nan"),
+                position_rms_error=float("nan"),
+                max_abs_error=float("nan"),
+                pairs=0,
+                dynamics_calls=float("nan"),
+                accuracy_error=str(e),
+            )
         sampling = Sampling.uniform(0.05) if v.case == 1 else Sampling.paper()
         row["loop_sampling"] = "uniform 0.05 s" if v.case == 1 else "gaps 0.02–0.1 s"
         try:
@@ -196,11 +218,19 @@ def measure(
                 diverged=None,
             )
         except DivergenceError as e:
-            row.update(rms_tracking_error=float("nan"), prediction_error_first_1s=float("nan"), latency_median_ms=float("nan"), latency_p99_ms=float("nan"), diverged=str(e))
+            row.update(
+                rms_tracking_error=float("nan"),
+                prediction_error_first_1s=float("nan"),
+                latency_median_ms=float("nan"),
+                latency_p99_ms=float("nan"),
+                diverged=str(e),
+            )
         row["wall_s"] = time.perf_counter() - t0
         rows.append(row)
         if progress:
-            status = f"diverged ({row['diverged']})" if row["diverged"] else f"{row['latency_median_ms']:.4f} ms, z-MSE {row['zscored_mse']:.2e}"
+            status = (
+                f"diverged ({row['diverged']})" if row["diverged"] else f"{row['latency_median_ms']:.4f} ms, z-MSE {row['zscored_mse']:.2e}"
+            )
             print(f"  {v.label:<34} {status}  [{row['wall_s']:.1f} s]", flush=True)
     front = pareto_front(rows)
     for row in rows:
@@ -212,8 +242,19 @@ def measure(
         "front": front,
         "verdict": verdict(rows),
         "notes": notes,
-        "evaluation_data": {"pairs": pairs, "seed": 1000, "config": data_config.to_dict(), "options": data.metadata["options"], "sigma_per_channel": sigma.tolist()},
-        "closed_loop": {"config": loop_config.to_dict(), "seed": 0, "sampling": "gaps in [0.02, 0.1] s (case 1: uniform h)", "noise_std": noise_std},
+        "evaluation_data": {
+            "pairs": pairs,
+            "seed": 1000,
+            "config": data_config.to_dict(),
+            "options": data.metadata["options"],
+            "sigma_per_channel": sigma.tolist(),
+        },
+        "closed_loop": {
+            "config": loop_config.to_dict(),
+            "seed": 0,
+            "sampling": "gaps in [0.02, 0.1] s (case 1: uniform h)",
+            "noise_std": noise_std,
+        },
         "definitions": {
             "zscored_mse": "mean over pairs and the 2nv channels of ((P̂(0) − P(0)) / σ)², σ per channel of the evaluation labels",
             "relative_l2": "‖P̂(0) − P(0)‖ / ‖P(0)‖ over all pairs (Frobenius norms)",
@@ -238,7 +279,9 @@ def pareto_front(rows: list[dict[str, Any]]) -> list[str]:
     front = []
     for r in ok:
         dominated = any(
-            o is not r and o["latency_median_ms"] <= r["latency_median_ms"] and o["zscored_mse"] <= r["zscored_mse"]
+            o is not r
+            and o["latency_median_ms"] <= r["latency_median_ms"]
+            and o["zscored_mse"] <= r["zscored_mse"]
             and (o["latency_median_ms"] < r["latency_median_ms"] or o["zscored_mse"] < r["zscored_mse"])
             for o in ok
         )
@@ -262,7 +305,7 @@ def verdict(rows: list[dict[str, Any]]) -> list[str]:
         # The dominating variant that is most accurate, then the fastest one at least as accurate.
         best = min(better, key=lambda c: (c["zscored_mse"], c["latency_median_ms"]))
         fastest = min(better, key=lambda c: c["latency_median_ms"])
-        ratio = lambda c: "zero error" if c["zscored_mse"] == 0 else f"{r['zscored_mse'] / c['zscored_mse']:.3g}× lower z-scored MSE"  # noqa: E731
+        ratio = lambda c, r=r: "zero error" if c["zscored_mse"] == 0 else f"{r['zscored_mse'] / c['zscored_mse']:.3g}× lower z-scored MSE"
         lines.append(
             f"{r['label']}: dominated. {fastest['label']} is {r['latency_median_ms'] / fastest['latency_median_ms']:.3g}× faster "
             f"({fastest['latency_median_ms'] * 1e3:.3g} µs vs {r['latency_median_ms'] * 1e3:.3g} µs) at {ratio(fastest)}; "
@@ -281,6 +324,7 @@ def format_table(result: dict[str, Any]) -> str:
         "loop sampling | RMS tracking error | prediction error, first 1 s |",
         "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
+
     def f(x: float, fmt: str) -> str:
         return "—" if x is None or not math.isfinite(x) else format(x, fmt)
 
@@ -290,7 +334,8 @@ def format_table(result: dict[str, Any]) -> str:
         lines.append(
             f"| {r['label']} | {'★' if r['on_front'] else ''} | {lat} | {f(r['latency_p99_ms'] * 1e3, '.1f')} µs | {calls} | "
             f"{f(r['zscored_mse'], '.2e')} | {f(r['relative_l2'] * 100, '.3g')} % | {f(r['position_rms_error'], '.2e')} | "
-            f"{f(r['max_abs_error'], '.2e')} | {r['pairs']} | {r['loop_sampling']} | {f(r['rms_tracking_error'], '.4f')} | {f(r['prediction_error_first_1s'], '.4f')} |"
+            f"{f(r['max_abs_error'], '.2e')} | {r['pairs']} | {r['loop_sampling']} | {f(r['rms_tracking_error'], '.4f')} | "
+            f"{f(r['prediction_error_first_1s'], '.4f')} |"
         )
     failures: dict[str, list[str]] = {}
     for r in result["rows"]:
@@ -322,14 +367,32 @@ def plot(result: dict[str, Any]):
         if not sel:
             continue
         x = [r["latency_median_ms"] * 1e3 for r in sel]
-        ax.scatter(x, [max(r["zscored_mse"], floor) for r in sel], color=color, marker=marker, s=90 if family == "neural" else 40, label=family, zorder=3)
-        ax2.scatter(x, [r["rms_tracking_error"] for r in sel], color=color, marker=marker, s=90 if family == "neural" else 40, label=family, zorder=3)
+        ax.scatter(
+            x,
+            [max(r["zscored_mse"], floor) for r in sel],
+            color=color,
+            marker=marker,
+            s=90 if family == "neural" else 40,
+            label=family,
+            zorder=3,
+        )
+        ax2.scatter(
+            x,
+            [r["rms_tracking_error"] for r in sel],
+            color=color,
+            marker=marker,
+            s=90 if family == "neural" else 40,
+            label=family,
+            zorder=3,
+        )
         for i, (r, xi) in enumerate(zip(sel, x)):
             short = r["label"].replace("numerical, ", "").replace("picard, ", "").split(" (")[0]
             # Stagger the labels of a family so that neighbours do not overlap.
             ax.annotate(short, (xi, max(r["zscored_mse"], floor)), textcoords="offset points", xytext=(4, 4 - 10 * (i % 3)), fontsize=7)
             if family == "neural":
-                ax2.annotate(f"{short}, {r['loop_sampling']}", (xi, r["rms_tracking_error"]), textcoords="offset points", xytext=(5, 4), fontsize=7)
+                ax2.annotate(
+                    f"{short}, {r['loop_sampling']}", (xi, r["rms_tracking_error"]), textcoords="offset points", xytext=(5, 4), fontsize=7
+                )
     front = [r for r in rows if r["on_front"]]
     front.sort(key=lambda r: r["latency_median_ms"])
     if front:
@@ -343,24 +406,40 @@ def plot(result: dict[str, Any]):
         ax.plot(sx, sy, color="k", lw=1, ls="--", label="Pareto front", zorder=2)
     ax.set_xscale("log")
     ax.set_yscale("log")
-    ax.set(xlabel="latency per prediction in the loop, median [µs]", ylabel="z-scored MSE of P(0) on fresh pairs",
-           title=f"Accuracy against latency, D = {result['delay']:g} s (exact: drawn at {floor:.0e})")
+    ax.set(
+        xlabel="latency per prediction in the loop, median [µs]",
+        ylabel="z-scored MSE of P(0) on fresh pairs",
+        title=f"Accuracy against latency, D = {result['delay']:g} s (exact: drawn at {floor:.0e})",
+    )
     ax2.set_xscale("log")
-    ax2.set(xlabel="latency per prediction in the loop, median [µs]", ylabel="RMS tracking error after 1 s",
-            title="Closed loop of the paper's experiment")
+    ax2.set(
+        xlabel="latency per prediction in the loop, median [µs]",
+        ylabel="RMS tracking error after 1 s",
+        title="Closed loop of the paper's experiment",
+    )
     for a in (ax, ax2):
         a.grid(alpha=0.3, which="both")
         a.legend(fontsize=8)
     return fig
 
 
-def main(out: str, delay: float, quick: bool, models: list[str], pairs: int | None, duration: float | None,
-         noise_std: float = 0.005, data_noise_std: float = 0.01) -> int:
+def main(
+    out: str,
+    delay: float,
+    quick: bool,
+    models: list[str],
+    pairs: int | None,
+    duration: float | None,
+    noise_std: float = 0.005,
+    data_noise_std: float = 0.01,
+) -> int:
     import nop.plots
 
     path = Path(out)
     print(f"nop pareto: predictors at D = {delay:g} s{' (quick)' if quick else ''}, one thread")
-    result = measure(delay=delay, quick=quick, models=models, pairs=pairs, duration=duration, noise_std=noise_std, data_noise_std=data_noise_std)
+    result = measure(
+        delay=delay, quick=quick, models=models, pairs=pairs, duration=duration, noise_std=noise_std, data_noise_std=data_noise_std
+    )
     stem = path / f"pareto-D{round(delay * 1000)}ms"
     path.mkdir(parents=True, exist_ok=True)
     table = format_table(result)

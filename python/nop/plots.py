@@ -1,14 +1,14 @@
 """The paper's four panels for one or more closed-loop results (matplotlib).
 
-    fig = nop.plots.figure({"Numerical": r1, "Case 2": r2})
-    nop.plots.save(fig, "out/figure")        # out/figure.png and out/figure.pdf
+fig = nop.plots.figure({"Numerical": r1, "Case 2": r2})
+nop.plots.save(fig, "out/figure")        # out/figure.png and out/figure.pdf
 """
 
 from __future__ import annotations
 
 import os
+from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Mapping, Sequence
 
 import numpy as np
 
@@ -22,7 +22,9 @@ def _as_mapping(results: SimResult | Sequence[SimResult] | Mapping[str, SimResul
         return {results.predictor: results}
     if isinstance(results, Mapping):
         return dict(results)
-    return {f"{r.predictor} ({i})" if [s.predictor for s in results].count(r.predictor) > 1 else r.predictor: r for i, r in enumerate(results)}
+    return {
+        f"{r.predictor} ({i})" if [s.predictor for s in results].count(r.predictor) > 1 else r.predictor: r for i, r in enumerate(results)
+    }
 
 
 def moving_average(x: np.ndarray, window: int) -> np.ndarray:
@@ -81,8 +83,15 @@ def figure(results, joint: int | None = None, tracking_window: float = 10.0, pre
     ax_b.set_ylim(-len(runs) + 0.5, 0.5)
     ax_a.set(title=f"(a) Joint {joint} tracking (0-based: joint {joint + 1} of {nv})", ylabel="Angle [rad]", xlim=(0, tracking_window))
     ax_b.set(title="(b) Measurement schedule", xlim=(0, prediction_window))
-    ax_c.set(title="(c) State tracking error" + (f" ({smoothing:g} s centred moving average)" if smoothing > 0 else ""), xlabel="Time [s]", ylabel=r"$|X(t) - X_{des}(t)|$", xlim=(0, tracking_window))
-    ax_d.set(title="(d) Prediction error, joint positions", xlabel="Time [s]", ylabel=r"$\|\hat Z_q(t) - q(t+D)\|$", xlim=(0, prediction_window))
+    ax_c.set(
+        title="(c) State tracking error" + (f" ({smoothing:g} s centred moving average)" if smoothing > 0 else ""),
+        xlabel="Time [s]",
+        ylabel=r"$|X(t) - X_{des}(t)|$",
+        xlim=(0, tracking_window),
+    )
+    ax_d.set(
+        title="(d) Prediction error, joint positions", xlabel="Time [s]", ylabel=r"$\|\hat Z_q(t) - q(t+D)\|$", xlim=(0, prediction_window)
+    )
     for ax in axes.flat:
         ax.grid(alpha=0.3)
     ax_a.legend(loc="lower right", fontsize=8)

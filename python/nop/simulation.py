@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import json
 import os
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -133,10 +134,24 @@ def simulate(
     robot = robot or Robot.xarm6()
     config = override(config or Config(), noise_std=noise_std, duration=duration, delay=delay)
     ref = _reference_arrays(reference, config.dt) if reference is not None else None
-    out = _core.simulate(robot, config, predictor, sampling, seed, ref, model=None if model is None else Path(model),
-                         threads=threads, model_robot=model_robot)
-    metadata: dict[str, Any] = {"nop_version": _core.__version__, "robot": robot.name, "plant": describe_robot(robot),
-                                "model_robot": describe_robot(model_robot or robot), "sampling": out["sampling"].to_dict()}
+    out = _core.simulate(
+        robot,
+        config,
+        predictor,
+        sampling,
+        seed,
+        ref,
+        model=None if model is None else Path(model),
+        threads=threads,
+        model_robot=model_robot,
+    )
+    metadata: dict[str, Any] = {
+        "nop_version": _core.__version__,
+        "robot": robot.name,
+        "plant": describe_robot(robot),
+        "model_robot": describe_robot(model_robot or robot),
+        "sampling": out["sampling"].to_dict(),
+    }
     for key in ("model", "onnxruntime"):
         if key in out:
             metadata[key] = out.pop(key)
@@ -145,8 +160,12 @@ def simulate(
 
 def describe_robot(robot: Robot) -> dict[str, Any]:
     """Name, joints and the changes from its description (recorded in artefacts)."""
-    return {"name": robot.name, "nv": robot.nv, "joint_names": list(robot.joint_names),
-            "modifications": [json.loads(m) for m in robot.modifications]}
+    return {
+        "name": robot.name,
+        "nv": robot.nv,
+        "joint_names": list(robot.joint_names),
+        "modifications": [json.loads(m) for m in robot.modifications],
+    }
 
 
 def _reference_arrays(reference: Any, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
