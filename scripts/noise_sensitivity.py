@@ -36,7 +36,10 @@ import nop
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument(
-        "--sigma", type=float, default=0.005, help="measurement noise σ on q (rad) and q̇ (rad/s), as in the paper (default 0.005)"
+        "--sigma",
+        type=float,
+        default=nop.Config().noise_std_q,
+        help=f"measurement noise σ on q (rad) and q̇ (rad/s), as in the paper (default {nop.Config().noise_std_q:g})",
     )
     p.add_argument("--duration", type=float, default=None, help="simulated seconds (default: nop.Config's, the paper's 20 s)")
     p.add_argument("--seeds", type=int, default=3, help="seeds per condition (default 3)")

@@ -63,7 +63,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--dry-run", action="store_true", help="print the plan (cases, recipe, data, output, time budget) and stop")
     p.add_argument("--overwrite", action="store_true", help="allow replacing existing models in --out")
     p.add_argument("--data", default=None, help="a nop dataset (.npz); default: generate --n pairs with nop.rollouts")
-    p.add_argument("--n", type=int, default=20000, help="pairs to generate when --data is not given (default 20000)")
+    n_default = nop.RolloutOptions().n_pairs
+    p.add_argument("--n", type=int, default=n_default, help=f"pairs to generate when --data is not given (default {n_default})")
     p.add_argument("--data-seed", type=int, default=0, help="seed of the generated training data")
     p.add_argument("--test-n", type=int, default=2000, help="pairs in the fresh test set (another seed); 0 to skip")
     p.add_argument("--test-seed", type=int, default=1000)

@@ -228,6 +228,9 @@ class Config:
     @property
     def steps(self) -> int:
         """K = duration / dt."""
+    @staticmethod
+    def paper_data() -> Config:
+        """The paper's data rollouts: its experiment with measurement noise σ = 0.01."""
     def validate(self, robot: Robot | None = None) -> Config:
         """Check every field for ``robot`` (default the xArm6); ``ConfigError`` names the field."""
 

@@ -56,6 +56,10 @@ def _rollouts(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
+    import nop
+
+    # Defaults are the core's: the paper's experiment, its data rollouts and its dataset options.
+    paper, data, options = nop.Config(), nop.Config.paper_data(), nop.RolloutOptions()
     parser = argparse.ArgumentParser(prog="nop", description="Delay-compensating predictor feedback with neural operators.")
     sub = parser.add_subparsers(dest="command", required=True)
     info = sub.add_parser("info", help="print the dynamics of a robot (default: the bundled xArm6)")
@@ -63,19 +67,22 @@ def main(argv: list[str] | None = None) -> int:
     info.set_defaults(func=_info)
     demo = sub.add_parser("demo", help="run the paper's experiment on the bundled xArm6 and write figure, results and table")
     demo.add_argument("--out", default="out/demo", help="output folder (default out/demo)")
-    demo.add_argument("--duration", type=float, default=20.0, help="simulated seconds (default 20)")
+    demo.add_argument("--duration", type=float, default=paper.duration, help=f"simulated seconds (default {paper.duration:g})")
     demo.add_argument("--seed", type=int, default=0)
     demo.add_argument(
-        "--noise-std", type=float, default=0.005, help="measurement noise σ on q and q̇ (default 0.005, the published figure's)"
+        "--noise-std",
+        type=float,
+        default=paper.noise_std_q,
+        help=f"measurement noise σ on q and q̇ (default {paper.noise_std_q:g}, the published figure's)",
     )
     demo.set_defaults(func=lambda a: __import__("nop.demo", fromlist=["main"]).main(a.out, a.duration, a.seed, a.noise_std))
     ro = sub.add_parser("rollouts", help="generate a training dataset (the paper's: 20 000 pairs)")
-    ro.add_argument("--n", type=int, default=20000, help="pairs (default 20000)")
+    ro.add_argument("--n", type=int, default=options.n_pairs, help=f"pairs (default {options.n_pairs})")
     ro.add_argument("--out", required=True, help="output .npz file")
     ro.add_argument("--seed", type=int, default=0)
     ro.add_argument("--threads", type=int, default=None, help="worker threads (default: all cores)")
     ro.add_argument("--config", default=None, help="a TOML/YAML nop.Config file (default: the paper's data config)")
-    ro.add_argument("--stride", type=int, default=20, help="steps between pairs (default 20)")
+    ro.add_argument("--stride", type=int, default=options.stride, help=f"steps between pairs (default {options.stride})")
     ro.add_argument("--float32", action="store_true", help="store float32 arrays")
     ro.add_argument("--no-progress", action="store_true")
     ro.set_defaults(func=_rollouts)
@@ -90,7 +97,7 @@ def main(argv: list[str] | None = None) -> int:
         help="accuracy against latency of every predictor (classical at several steps and tolerances, neural), with the Pareto front",
     )
     pareto.add_argument("--out", default="out/pareto", help="output folder (default out/pareto)")
-    pareto.add_argument("--delay", type=float, default=0.2, help="input delay D, s (default 0.2, the paper's)")
+    pareto.add_argument("--delay", type=float, default=paper.delay, help=f"input delay D, s (default {paper.delay:g}, the paper's)")
     pareto.add_argument("--quick", action="store_true", help="fewer variants, pairs and a shorter loop (for CI)")
     pareto.add_argument(
         "--model", action="append", default=[], metavar="ONNX", help="also measure this exported operator (its card beside it); repeatable"
@@ -98,10 +105,16 @@ def main(argv: list[str] | None = None) -> int:
     pareto.add_argument("--pairs", type=int, default=None, help="fresh evaluation pairs (default 2000, quick 200)")
     pareto.add_argument("--duration", type=float, default=None, help="closed-loop seconds (default 20, quick 4)")
     pareto.add_argument(
-        "--noise-std", type=float, default=0.005, help="closed-loop measurement noise σ on q and q̇ (default 0.005, the paper's figure)"
+        "--noise-std",
+        type=float,
+        default=paper.noise_std_q,
+        help=f"closed-loop measurement noise σ on q and q̇ (default {paper.noise_std_q:g}, the paper's figure)",
     )
     pareto.add_argument(
-        "--data-noise-std", type=float, default=0.01, help="measurement noise σ of the evaluation rollouts (default 0.01, the paper's data)"
+        "--data-noise-std",
+        type=float,
+        default=data.noise_std_q,
+        help=f"measurement noise σ of the evaluation rollouts (default {data.noise_std_q:g}, the paper's data)",
     )
     pareto.set_defaults(
         func=lambda a: __import__("nop.pareto", fromlist=["main"]).main(
@@ -119,8 +132,6 @@ def main(argv: list[str] | None = None) -> int:
     mm.add_argument("--duration", type=float, default=None, help="closed-loop seconds (default 20, quick 4)")
     mm.set_defaults(func=lambda a: __import__("nop.mismatch", fromlist=["main"]).main(a.out, a.quick, a.minutes, a.pairs, a.duration))
     args = parser.parse_args(argv)
-    import nop
-
     try:
         return args.func(args)
     except (nop.NopError, OSError) as e:

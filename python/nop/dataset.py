@@ -45,8 +45,8 @@ ARRAYS = ("measurement", "input_history", "prediction", "horizon", "reference", 
 
 
 def default_data_config() -> Config:
-    """The paper's data rollouts: its experiment with measurement noise σ = 0.01."""
-    return Config(noise_std_q=0.01, noise_std_v=0.01)
+    """The paper's data rollouts: its experiment with measurement noise σ = 0.01 (`Config.paper_data`)."""
+    return Config.paper_data()
 
 
 @dataclass
@@ -225,7 +225,7 @@ class _Progress:
 
 
 def rollouts(
-    n: int = 20000,
+    n: int | None = None,
     seed: int = 0,
     config: Config | None = None,
     robot: _core.Robot | None = None,
@@ -233,8 +233,8 @@ def rollouts(
     progress: bool = True,
     *,
     model_robot: _core.Robot | None = None,
-    stride: int = 20,
-    horizon: float = 0.05,
+    stride: int | None = None,
+    horizon: float | None = None,
     sampling: _core.Sampling | None = None,
     duration: float | None = None,
     noise_std: float | None = None,
@@ -247,9 +247,11 @@ def rollouts(
 ) -> Dataset:
     """Build `n` training pairs from noisy closed-loop rollouts, in parallel in Rust.
 
-    Defaults are the paper's: 20 s rollouts with the numerical predictor,
-    uniform sampling h = 0.05 s, measurement noise σ = 0.01, one pair every 20
-    steps (1000 pairs per rollout), Case 1 horizon h = 0.05 s (51 points).
+    Defaults are the paper's, defined in the core (`Config.paper_data()` and
+    `RolloutOptions()`): 20 000 pairs from 20 s rollouts with the numerical
+    predictor, uniform sampling h = 0.05 s, measurement noise σ = 0.01, one pair
+    every 20 steps (1000 pairs per rollout), Case 1 horizon h = 0.05 s (51 points).
+    Options given as None take those defaults.
 
     Args:
         n: pairs wanted (rollouts = ⌈n / pairs per rollout⌉): `RolloutOptions.n_pairs`,
@@ -286,15 +288,11 @@ def rollouts(
         initial_state_range=initial_state_range,
         torque_noise_std=torque_noise_std,
     )
-    ranges = {k: v for k, v in (("amplitude_range", amplitude_range), ("frequency_range", frequency_range)) if v is not None}
-    options = RolloutOptions(
-        n_pairs=n,
-        stride=stride,
-        horizon=horizon,
-        random_phases=random_phases,
-        **ranges,
-        **({"sampling": sampling} if sampling is not None else {}),
+    # Options left as None take the core's defaults (RolloutOptions()).
+    given = dict(
+        n_pairs=n, stride=stride, horizon=horizon, sampling=sampling, amplitude_range=amplitude_range, frequency_range=frequency_range
     )
+    options = RolloutOptions(random_phases=random_phases, **{k: v for k, v in given.items() if v is not None})
     bar = _Progress("rollouts", progress)
     start = time.perf_counter()
     nominal = model_robot if model_robot is not None else robot

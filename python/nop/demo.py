@@ -53,16 +53,19 @@ def _rms(a) -> float:
     return float(np.sqrt(np.mean(np.asarray(a) ** 2))) if len(a) else float("nan")
 
 
-def run(out: Path, duration: float = 20.0, seed: int = 0, progress: bool = True, noise_std: float = 0.005) -> dict[str, Any]:
+def run(out: Path, duration: float | None = None, seed: int = 0, progress: bool = True, noise_std: float | None = None) -> dict[str, Any]:
+    """The paper's experiment; `duration` and `noise_std` (σ on q and q̇) default to `Config()`'s."""
     import nop.plots
     from nop import ModelCard, runtime_info
     from nop.export import bundled_model
 
-    if not noise_std >= 0:
-        from nop.errors import config_error
-
-        raise config_error("noise_std", noise_std, "a number ≥ 0")
-    cfg = Config(duration=duration, noise_std_q=noise_std, noise_std_v=noise_std)
+    cfg = Config()
+    cfg = cfg.replace(
+        duration=cfg.duration if duration is None else duration,
+        noise_std_q=cfg.noise_std_q if noise_std is None else noise_std,
+        noise_std_v=cfg.noise_std_v if noise_std is None else noise_std,
+    ).validate()
+    duration = cfg.duration
     skip = min(1.0, duration / 2)
     runs: dict[str, SimResult] = {}
     rows = []
@@ -98,10 +101,15 @@ def run(out: Path, duration: float = 20.0, seed: int = 0, progress: bool = True,
         )
         if progress:
             print(f"  {name:<22} {wall:5.2f} s", flush=True)
-    by = {row["method"]: row for row in rows}
+
+    # The baselines are the exact predictors on the paper's schedule: found by what they run, not by label.
+    def baseline(predictor: str) -> dict[str, Any]:
+        return next(r for r in rows if r["predictor"] == predictor and r["sampling"]["kind"] == "bounded" and not r["config_changes"])
+
+    numerical, picard = baseline("numerical"), baseline("picard")
     for row in rows:
-        row["speedup_vs_numerical"] = by["Numerical"]["predictor_median_ms"] / row["predictor_median_ms"]
-        row["speedup_vs_picard"] = by["Picard (tol 1e-6)"]["predictor_median_ms"] / row["predictor_median_ms"]
+        row["speedup_vs_numerical"] = numerical["predictor_median_ms"] / row["predictor_median_ms"]
+        row["speedup_vs_picard"] = picard["predictor_median_ms"] / row["predictor_median_ms"]
     out.mkdir(parents=True, exist_ok=True)
     fig = nop.plots.figure({k: runs[k] for k in IN_FIGURE}, tracking_window=min(10.0, duration))
     nop.plots.save(fig, out / "figure")
@@ -161,10 +169,13 @@ def format_table(rows: list[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
-def main(out: str, duration: float, seed: int, noise_std: float = 0.005) -> int:
+def main(out: str, duration: float | None, seed: int, noise_std: float | None = None) -> int:
     path = Path(out)
     start = time.perf_counter()
-    print(f"nop demo: the paper's experiment, {duration:g} s, D = 0.2 s, σ = {noise_std:g}, seed {seed}")
+    cfg = Config()
+    duration = cfg.duration if duration is None else duration
+    noise_std = cfg.noise_std_q if noise_std is None else noise_std
+    print(f"nop demo: the paper's experiment, {duration:g} s, D = {cfg.delay:g} s, σ = {noise_std:g}, seed {seed}")
     result = run(path, duration=duration, seed=seed, noise_std=noise_std)
     print()
     print(result["table"])

@@ -239,7 +239,7 @@ def measure(
             "operator": "FNO P̂, grid 50, width 32, 8 modes, lr 1e-3, retrained per setting",
             "data": "nop.rollouts(robot=plant, model_robot=xarm6), seed 0, σ = 0.01, labels the plant's true futures",
         },
-        "closed_loop": {"duration": duration, "noise_std": 0.005, "sampling": "gaps in [0.02, 0.1] s", "seed": 0, "delay": 0.2},
+        "closed_loop": {**Config(duration=duration).to_dict(), "sampling": _core.Sampling.paper().to_dict(), "seed": 0},
         "payload_com": PAYLOAD_COM,
         "provenance": provenance(),
         "wall_s": time.perf_counter() - started,

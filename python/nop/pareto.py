@@ -42,7 +42,7 @@ import numpy as np
 
 from nop import _core
 from nop.config import Config, atomic_write_text
-from nop.errors import ConfigError, DivergenceError, NopError
+from nop.errors import DivergenceError, NopError
 
 NUMERICAL_STEPS_MS = (1, 2, 5, 10, 20, 25, 50)
 PICARD_TOLERANCES = (1e-2, 1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8)
@@ -137,38 +137,38 @@ def _evaluate_pairs(v: Variant, robot: Any, config: Config, data: Any, budget_s:
 
 
 def measure(
-    delay: float = 0.2,
+    delay: float | None = None,
     quick: bool = False,
     models: list[str] | None = None,
     pairs: int | None = None,
     duration: float | None = None,
     progress: bool = True,
-    noise_std: float = 0.005,
-    data_noise_std: float = 0.01,
+    noise_std: float | None = None,
+    data_noise_std: float | None = None,
 ) -> dict[str, Any]:
-    """Run the study at `delay` and return every row, the front and the verdict.
+    """Run the study at `delay` (default the paper's) and return every row, the front and the verdict.
 
-    `noise_std` is the closed loop's measurement noise σ on q and q̇ (the
-    paper's figure: 0.005), `data_noise_std` that of the rollouts that make the
-    evaluation pairs (the paper's data: 0.01). Long delays amplify noise: at
+    `noise_std` is the closed loop's measurement noise σ on q and q̇ (default
+    `Config().noise_std_q`, the paper's figure), `data_noise_std` that of the
+    rollouts that make the evaluation pairs (default `Config.paper_data()`'s). Long delays amplify noise: at
     D = 1 s this robot's loop with the paper's gains only holds noise-free."""
     from nop import runtime_info
     from nop.dataset import default_data_config, rollouts
     from nop.machine import provenance
     from nop.simulation import Sampling, simulate
 
-    if not (isinstance(delay, (int, float)) and math.isfinite(delay) and delay > 0):
-        raise ConfigError(f"delay = {delay!r}: expected a number of seconds > 0")
+    # The core checks every value (ConfigError naming the field); the defaults are its own.
+    paper, data_default = Config(), default_data_config()
+    delay = paper.delay if delay is None else delay
+    noise_std = paper.noise_std_q if noise_std is None else noise_std
+    data_noise_std = data_default.noise_std_q if data_noise_std is None else data_noise_std
     pairs = pairs if pairs is not None else (200 if quick else 2000)
-    duration = duration if duration is not None else (4.0 if quick else 20.0)
+    duration = duration if duration is not None else (4.0 if quick else paper.duration)
     budget_s = 1.0 if quick else 4.0
     robot = _core.Robot.xarm6()
     nv = robot.nv
     started = time.perf_counter()
-    for name, value in (("noise_std", noise_std), ("data_noise_std", data_noise_std)):
-        if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
-            raise ConfigError(f"{name} = {value!r}: expected a number ≥ 0")
-    data_config = default_data_config().replace(delay=float(delay), noise_std_q=float(data_noise_std), noise_std_v=float(data_noise_std))
+    data_config = data_default.replace(delay=delay, noise_std_q=data_noise_std, noise_std_v=data_noise_std)
     try:
         data = rollouts(n=pairs, seed=1000, config=data_config, progress=False)
     except DivergenceError as e:
@@ -178,7 +178,7 @@ def measure(
         ) from e
     label = np.asarray(data.prediction, dtype=np.float64)
     sigma = label.std(axis=0)
-    loop_config = Config(delay=float(delay), duration=float(duration), noise_std_q=float(noise_std), noise_std_v=float(noise_std))
+    loop_config = paper.replace(delay=delay, duration=duration, noise_std_q=noise_std, noise_std_v=noise_std)
     found, notes = variants(float(delay), quick, list(models or []))
     rows = []
     for v in found:
@@ -430,8 +430,8 @@ def main(
     models: list[str],
     pairs: int | None,
     duration: float | None,
-    noise_std: float = 0.005,
-    data_noise_std: float = 0.01,
+    noise_std: float | None = None,
+    data_noise_std: float | None = None,
 ) -> int:
     import nop.plots
 

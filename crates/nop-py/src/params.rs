@@ -165,6 +165,12 @@ nop_core::sim_config_fields!(params_class! { PyConfig, SimConfig, "Config", {
         Ok(slf)
     }
 
+    /// The paper's data rollouts: its experiment with measurement noise σ = 0.01.
+    #[staticmethod]
+    fn paper_data() -> Self {
+        PyConfig { inner: SimConfig::paper_data() }
+    }
+
     /// Delay steps N = delay / dt.
     #[getter]
     fn delay_steps(&self) -> usize {

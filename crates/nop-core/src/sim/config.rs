@@ -166,6 +166,12 @@ pub fn whole_steps_at_most(field: &str, x: f64, dt: f64, max: usize) -> Result<u
 }
 
 impl SimConfig {
+    /// The paper's data rollouts: its experiment with measurement noise σ = 0.01
+    /// on q and q̇ (the training data of the shipped operators).
+    pub fn paper_data() -> SimConfig {
+        SimConfig { noise_std_q: 0.01, noise_std_v: 0.01, ..SimConfig::default() }
+    }
+
     /// Check every field; `model` checks the per-joint lists.
     pub fn validate(&self, model: &Model) -> Result<()> {
         let positive = |field: &str, x: f64| {
