@@ -1,6 +1,9 @@
 //! The typed error of nop-core. The Python bindings map each variant onto one
 //! exception class under `nop.NopError`.
 
+use std::fmt::Debug;
+use std::path::Path;
+
 use thiserror::Error;
 
 /// Everything that can go wrong in nop-core, with enough context to act on.
@@ -86,6 +89,47 @@ pub enum NopError {
     /// The user interrupted a long computation (Ctrl-C).
     #[error("interrupted")]
     Interrupted,
+}
+
+/// One constructor per variant that carries text, so that every module words
+/// its errors the same way instead of keeping a private helper.
+impl NopError {
+    /// A [`NopError::Config`]: parameter `field` = `value` is invalid, `expected`
+    /// says what would be valid. The value is written with `Display`.
+    pub fn config(field: impl Into<String>, value: impl ToString, expected: impl Into<String>) -> NopError {
+        NopError::Config { field: field.into(), value: value.to_string(), expected: expected.into() }
+    }
+
+    /// [`NopError::config`] with the value written with `Debug`, for values
+    /// that have no `Display` (arrays) or read better quoted (names).
+    pub fn config_debug(field: impl Into<String>, value: impl Debug, expected: impl Into<String>) -> NopError {
+        NopError::Config { field: field.into(), value: format!("{value:?}"), expected: expected.into() }
+    }
+
+    /// A [`NopError::Urdf`] about the description from `source_name` (a path or `<string>`).
+    pub fn urdf(source_name: impl Into<String>, message: impl Into<String>) -> NopError {
+        NopError::Urdf { source_name: source_name.into(), message: message.into() }
+    }
+
+    /// A [`NopError::Model`] about the operator file (.onnx or card) at `path`.
+    pub fn model(path: &Path, message: impl Into<String>) -> NopError {
+        NopError::Model { path: path.display().to_string(), message: message.into() }
+    }
+
+    /// A [`NopError::Io`] on `path`.
+    pub fn io(path: &Path, message: impl Into<String>) -> NopError {
+        NopError::Io { path: path.display().to_string(), message: message.into() }
+    }
+
+    /// A [`NopError::Runtime`] about the ONNX Runtime `library` (a path, or where it was searched for).
+    pub fn runtime(library: impl Into<String>, message: impl Into<String>) -> NopError {
+        NopError::Runtime { library: library.into(), message: message.into() }
+    }
+
+    /// A [`NopError::Input`]: the input `what` (function and row, or argument) cannot be represented.
+    pub fn input(what: impl Into<String>, message: impl Into<String>) -> NopError {
+        NopError::Input { what: what.into(), message: message.into() }
+    }
 }
 
 /// Result alias used throughout nop-core.

@@ -164,10 +164,7 @@ impl Model {
     pub fn from_urdf_file(path: impl AsRef<Path>) -> Result<Model> {
         let path = path.as_ref();
         let name = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|e| NopError::Urdf {
-            source_name: name.clone(),
-            message: format!("cannot read file: {e}"),
-        })?;
+        let text = std::fs::read_to_string(path).map_err(|e| NopError::urdf(&name, format!("cannot read file: {e}")))?;
         Self::from_urdf_str_named(&text, &name)
     }
 
@@ -177,7 +174,7 @@ impl Model {
     }
 
     fn from_urdf_str_named(text: &str, source_name: &str) -> Result<Model> {
-        let err = |message: String| NopError::Urdf { source_name: source_name.to_string(), message };
+        let err = |message: String| NopError::urdf(source_name, message);
         let scan = crate::urdf_guard::scan(text).map_err(err)?;
         let robot = urdf_rs::read_from_string(text).map_err(|e| err(format!("cannot parse: {e}")))?;
         check_joint_tags(&robot, &scan).map_err(err)?;

@@ -10,15 +10,11 @@ use crate::error::{NopError, Result};
 use crate::model::{BodyInertia, Model, MAX_INERTIA, MAX_LENGTH, MAX_MASS};
 use crate::spatial::{Mat3, Vec3};
 
-fn bad(field: &str, value: impl std::fmt::Debug, expected: &str) -> NopError {
-    NopError::Config { field: field.into(), value: format!("{value:?}"), expected: expected.into() }
-}
-
 fn body_of(model: &Model, link: Option<&str>) -> Result<usize> {
     match link {
         None if model.nv() > 0 => Ok(model.nv() - 1),
-        None => Err(bad("link", "none", "a robot with a movable joint")),
-        Some(name) => model.link_names.iter().position(|l| l == name).ok_or_else(|| bad("link", name, &format!("one of {:?}", model.link_names))),
+        None => Err(NopError::config_debug("link", "none", "a robot with a movable joint")),
+        Some(name) => model.link_names.iter().position(|l| l == name).ok_or_else(|| NopError::config_debug("link", name, format!("one of {:?}", model.link_names))),
     }
 }
 
@@ -29,17 +25,17 @@ impl Model {
     /// frame and `inertia` kg·m² about that centre, in the same axes.
     pub fn with_payload(&self, mass: f64, com: [f64; 3], inertia: [[f64; 3]; 3], link: Option<&str>) -> Result<Model> {
         if !(mass.is_finite() && (0.0..=MAX_MASS).contains(&mass)) {
-            return Err(bad("mass", mass, &format!("a mass in [0, {MAX_MASS:e}] kg")));
+            return Err(NopError::config_debug("mass", mass, format!("a mass in [0, {MAX_MASS:e}] kg")));
         }
         if com.iter().any(|c| !c.is_finite() || c.abs() > MAX_LENGTH) {
-            return Err(bad("com", com, &format!("finite coordinates within ±{MAX_LENGTH:e} m")));
+            return Err(NopError::config_debug("com", com, format!("finite coordinates within ±{MAX_LENGTH:e} m")));
         }
         let i = Mat3::from_row_slice(&inertia.concat());
         if i.iter().any(|x| !x.is_finite() || x.abs() > MAX_INERTIA) || (i - i.transpose()).abs().max() > 1e-12 * i.abs().max().max(1.0) {
-            return Err(bad("inertia", inertia, "a finite symmetric 3×3 matrix"));
+            return Err(NopError::config_debug("inertia", inertia, "a finite symmetric 3×3 matrix"));
         }
         if i.symmetric_eigenvalues().iter().any(|&e| e < -1e-12 * i.abs().max().max(1e-300)) {
-            return Err(bad("inertia", inertia, "a positive semi-definite inertia"));
+            return Err(NopError::config_debug("inertia", inertia, "a positive semi-definite inertia"));
         }
         let body = body_of(self, link)?;
         // nop's body frame is the URDF link frame rotated by link_rotation.
@@ -61,7 +57,7 @@ impl Model {
             return Err(NopError::Shape { what: "scale".into(), expected: self.nv(), got: scale.len() });
         }
         if let Some(s) = scale.iter().find(|s| !(s.is_finite() && **s > 0.0 && **s <= 1e3)) {
-            return Err(bad("scale", s, "factors in (0, 1000]"));
+            return Err(NopError::config_debug("scale", s, "factors in (0, 1000]"));
         }
         let mut m = self.clone();
         for (b, &s) in m.inertia.iter_mut().zip(scale) {
@@ -83,11 +79,11 @@ impl Model {
                 return Err(NopError::Shape { what: what.into(), expected: self.nv(), got: v.len() });
             }
             if let Some(x) = v.iter().find(|x| !(x.is_finite() && **x >= 0.0 && **x <= 1e6)) {
-                return Err(bad(what, x, "values in [0, 1e6]"));
+                return Err(NopError::config_debug(what, x, "values in [0, 1e6]"));
             }
         }
         if !(velocity.is_finite() && velocity > 0.0) {
-            return Err(bad("friction_velocity", velocity, "a velocity > 0"));
+            return Err(NopError::config_debug("friction_velocity", velocity, "a velocity > 0"));
         }
         let mut m = self.clone();
         m.damping = damping.to_vec();

@@ -56,14 +56,10 @@ impl Default for RolloutOptions {
     }
 }
 
-fn bad(field: &str, value: impl std::fmt::Debug, expected: &str) -> NopError {
-    NopError::Config { field: field.into(), value: format!("{value:?}"), expected: expected.into() }
-}
-
 impl RolloutOptions {
     /// Parse from JSON; unknown fields are errors.
     pub fn from_json(text: &str) -> Result<Self> {
-        serde_json::from_str(text).map_err(|e| bad("options", text.chars().take(80).collect::<String>(), &e.to_string()))
+        serde_json::from_str(text).map_err(|e| NopError::config_debug("options", text.chars().take(80).collect::<String>(), e.to_string()))
     }
 
     /// Serialise to JSON (recorded in the dataset).
@@ -74,36 +70,36 @@ impl RolloutOptions {
     /// Check against the closed-loop configuration and the robot (`nv`).
     pub fn validate(&self, config: &SimConfig, nv: usize) -> Result<()> {
         if self.n_pairs == 0 {
-            return Err(bad("n", 0, "at least one pair"));
+            return Err(NopError::config_debug("n", 0, "at least one pair"));
         }
         if config.delay_steps() == 0 {
-            return Err(bad("delay", config.delay, "a delay of at least one step: the operators map the input history"));
+            return Err(NopError::config_debug("delay", config.delay, "a delay of at least one step: the operators map the input history"));
         }
         if self.stride == 0 {
-            return Err(bad("stride", 0, "at least one step"));
+            return Err(NopError::config_debug("stride", 0, "at least one step"));
         }
         let horizon = whole_steps_at_most("horizon", self.horizon, config.dt, limits::MAX_HORIZON_STEPS)?;
         if horizon == 0 {
-            return Err(bad("horizon", self.horizon, "at least one step dt"));
+            return Err(NopError::config_debug("horizon", self.horizon, "at least one step dt"));
         }
         // The arrays' size, before anything is allocated (f64: the larger store).
         let nv = nv as u128;
         let per_pair = 2 * nv + config.delay_steps() as u128 * nv + 2 * nv + (horizon as u128 + 1) * 5 * nv + 2;
         let bytes = self.n_pairs as u128 * per_pair * 8;
         if bytes > limits::MAX_DATASET_BYTES {
-            return Err(bad("n", self.n_pairs, &format!("a dataset of at most {} GiB ({} pairs at this delay and horizon)", limits::MAX_DATASET_BYTES >> 30, limits::MAX_DATASET_BYTES / (per_pair * 8))));
+            return Err(NopError::config_debug("n", self.n_pairs, format!("a dataset of at most {} GiB ({} pairs at this delay and horizon)", limits::MAX_DATASET_BYTES >> 30, limits::MAX_DATASET_BYTES / (per_pair * 8))));
         }
         self.sampling.validate(config.dt)?;
         for (field, [lo, hi]) in [("amplitude_range", self.amplitude_range), ("frequency_range", self.frequency_range)] {
             if !(lo.is_finite() && hi.is_finite() && lo <= hi) {
-                return Err(bad(field, [lo, hi], "finite [min, max] with min ≤ max"));
+                return Err(NopError::config_debug(field, [lo, hi], "finite [min, max] with min ≤ max"));
             }
         }
         if self.amplitude_range[0] < 0.0 {
-            return Err(bad("amplitude_range", self.amplitude_range, "amplitudes ≥ 0"));
+            return Err(NopError::config_debug("amplitude_range", self.amplitude_range, "amplitudes ≥ 0"));
         }
         if self.pairs_per_rollout(config) == 0 {
-            return Err(bad("stride", self.stride, "a stride shorter than the rollout duration"));
+            return Err(NopError::config_debug("stride", self.stride, "a stride shorter than the rollout duration"));
         }
         Ok(())
     }
@@ -252,7 +248,7 @@ pub fn generate<T: Store>(
     options.validate(config, model.nv())?;
     if let Some(p) = plant {
         if !p.same_joints(model) {
-            return Err(NopError::Config { field: "robot".into(), value: format!("{:?}", p.joint_names), expected: format!("the model's joints {:?}", model.joint_names) });
+            return Err(NopError::config_debug("robot", &p.joint_names, format!("the model's joints {:?}", model.joint_names)));
         }
     }
     let (n, w, delay) = (model.nv(), 2 * model.nv(), config.delay_steps());

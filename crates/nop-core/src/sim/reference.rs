@@ -55,7 +55,7 @@ impl Reference {
         check_len("reference v", v.len(), q.len())?;
         check_len("reference a", a.len(), q.len())?;
         if let Some(x) = q.iter().chain(&v).chain(&a).find(|x| !x.is_finite()) {
-            return Err(NopError::Config { field: "reference".into(), value: x.to_string(), expected: "finite numbers".into() });
+            return Err(NopError::config("reference", x, "finite numbers"));
         }
         Ok(Reference::Table { dt, q, v, a, nv })
     }

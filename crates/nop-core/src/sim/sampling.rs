@@ -46,35 +46,31 @@ pub struct Schedule {
     pub dropped_steps: Vec<usize>,
 }
 
-fn bad(field: &str, value: impl ToString, expected: &str) -> NopError {
-    NopError::Config { field: field.into(), value: value.to_string(), expected: expected.into() }
-}
-
 impl Sampling {
     /// Check the parameters against the step `dt`.
     pub fn validate(&self, dt: f64) -> Result<()> {
         match self {
             Sampling::Uniform { h } => {
                 if whole_steps("sampling.h", *h, dt)? == 0 {
-                    return Err(bad("sampling.h", h, "a gap of at least one step dt"));
+                    return Err(NopError::config("sampling.h", h, "a gap of at least one step dt"));
                 }
             }
             Sampling::Bounded { h_min, h_max } => {
                 let lo = whole_steps("sampling.h_min", *h_min, dt)?;
                 let hi = whole_steps("sampling.h_max", *h_max, dt)?;
                 if lo == 0 {
-                    return Err(bad("sampling.h_min", h_min, "a gap of at least one step dt"));
+                    return Err(NopError::config("sampling.h_min", h_min, "a gap of at least one step dt"));
                 }
                 if lo > hi {
-                    return Err(bad("sampling.h_min", h_min, &format!("h_min ≤ h_max = {h_max}")));
+                    return Err(NopError::config("sampling.h_min", h_min, format!("h_min ≤ h_max = {h_max}")));
                 }
             }
             Sampling::Dropout { base, p } => {
                 if !(p.is_finite() && (0.0..1.0).contains(p)) {
-                    return Err(bad("sampling.p", p, "a probability in [0, 1)"));
+                    return Err(NopError::config("sampling.p", p, "a probability in [0, 1)"));
                 }
                 if matches!(**base, Sampling::Dropout { .. }) {
-                    return Err(bad("sampling.base", "dropout", "a uniform, bounded or explicit schedule"));
+                    return Err(NopError::config("sampling.base", "dropout", "a uniform, bounded or explicit schedule"));
                 }
                 base.validate(dt)?;
             }
@@ -83,7 +79,7 @@ impl Sampling {
                 for t in times {
                     let k = whole_steps("sampling.times", *t, dt)?;
                     if last.is_some_and(|l| k <= l) {
-                        return Err(bad("sampling.times", t, "strictly increasing times"));
+                        return Err(NopError::config("sampling.times", t, "strictly increasing times"));
                     }
                     last = Some(k);
                 }

@@ -168,11 +168,11 @@ pub fn run_loop(spec: &LoopSpec<'_>, predictor: &mut dyn Predictor, seed: u64, i
     let LoopSpec { plant, model, config, sampling, reference } = *spec;
     config.validate(model)?;
     if !plant.same_joints(model) {
-        return Err(NopError::Config {
-            field: "model_robot".into(),
-            value: format!("{:?}", model.joint_names),
-            expected: format!("the plant's joints {:?}: a plant and its model share coordinates", plant.joint_names),
-        });
+        return Err(NopError::config_debug(
+            "model_robot",
+            &model.joint_names,
+            format!("the plant's joints {:?}: a plant and its model share coordinates", plant.joint_names),
+        ));
     }
     if reference.nv() != model.nv() {
         return Err(NopError::Shape { what: "reference joints".into(), expected: model.nv(), got: reference.nv() });

@@ -75,11 +75,10 @@ impl Predictor for Case1Predictor {
     }
 
     fn predict(&mut self, _: &mut Dynamics, measurement: &[f64], history: &DelayLine, t: f64, z: &mut [f64]) -> Result<()> {
-        let reference = self.reference.as_ref().ok_or_else(|| NopError::Config {
-            field: "predictor".into(),
-            value: "case1".into(),
-            expected: "prepare() before predict(): the closed loop calls it with the reference".into(),
-        })?;
+        let reference = self
+            .reference
+            .as_ref()
+            .ok_or_else(|| NopError::config("predictor", "case1", "prepare() before predict(): the closed loop calls it with the reference"))?;
         let n = self.operator.card.nv;
         for s in 0..self.points {
             let row = &mut self.desired[s * 3 * n..(s + 1) * 3 * n];
