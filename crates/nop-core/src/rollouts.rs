@@ -315,12 +315,7 @@ pub fn generate<T: Store>(
             } else {
                 NumericalPredictor::exact().predict(&mut labels, &meas, line, t, &mut p0)?;
             }
-            for s in 0..points {
-                let row = &mut desired[s * 3 * n..(s + 1) * 3 * n];
-                let (q, rest) = row.split_at_mut(n);
-                let (v, a) = rest.split_at_mut(n);
-                reference.eval(t + rcfg.delay + s as f64 * config.dt, q, v, a);
-            }
+            reference.fill_rows(t + rcfg.delay, config.dt, &mut desired);
             horizon_label(&mut labels, plant.is_some().then_some(&mut control), substeps, &mut controller, &p0, &desired, &mut z, &mut u, &mut horizon);
             line.copy_oldest_first(&mut hist);
             let store = |dst: &mut [T], src: &[f64]| dst.iter_mut().zip(src).for_each(|(d, s)| *d = T::from_f64(*s));

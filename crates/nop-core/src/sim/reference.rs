@@ -68,6 +68,20 @@ impl Reference {
         }
     }
 
+    /// Row s of `rows` (each 3nv wide: `[q_d, q̇_d, q̈_d]`) at `start + s·dt`:
+    /// the reference the Case 1 operator and its labels read over the horizon.
+    pub fn fill_rows(&self, start: f64, dt: f64, rows: &mut [f64]) {
+        let n = self.nv();
+        if n == 0 {
+            return;
+        }
+        for (s, row) in rows.chunks_exact_mut(3 * n).enumerate() {
+            let (q, rest) = row.split_at_mut(n);
+            let (v, a) = rest.split_at_mut(n);
+            self.eval(start + s as f64 * dt, q, v, a);
+        }
+    }
+
     /// Desired position, velocity and acceleration at time `t`.
     #[inline]
     pub fn eval(&self, t: f64, q: &mut [f64], v: &mut [f64], a: &mut [f64]) {

@@ -80,12 +80,7 @@ impl Predictor for Case1Predictor {
             .as_ref()
             .ok_or_else(|| NopError::config("predictor", "case1", "prepare() before predict(): the closed loop calls it with the reference"))?;
         let n = self.operator.card.nv;
-        for s in 0..self.points {
-            let row = &mut self.desired[s * 3 * n..(s + 1) * 3 * n];
-            let (q, rest) = row.split_at_mut(n);
-            let (v, a) = rest.split_at_mut(n);
-            reference.eval(t + self.delay + s as f64 * self.dt, q, v, a);
-        }
+        reference.fill_rows(t + self.delay, self.dt, &mut self.desired);
         self.operator.trajectory(measurement, &mut |buf| fill_history(history, buf), &self.desired, &mut self.trajectory)?;
         z.copy_from_slice(&self.trajectory[..2 * n]);
         self.samples += 1;
