@@ -267,7 +267,65 @@ struct Frame {
     pos: Vec3,
 }
 
+/// The description's links and joints as a checked tree of indices.
+struct Tree<'r> {
+    /// Link index by name.
+    link_index: HashMap<&'r str, usize>,
+    /// Child joints of each link, in description order.
+    children: Vec<Vec<usize>>,
+    /// The one link without a parent joint.
+    root: usize,
+}
+
+/// Build the [`Model`]: check the tree, then walk it from the root, then check
+/// that every link was reached and every movable joint moves some mass.
 fn build(robot: &urdf_rs::Robot) -> std::result::Result<Model, String> {
+    let tree = Tree::of(robot)?;
+    let inertias = robot.links.iter().map(link_inertia).collect::<std::result::Result<Vec<_>, _>>()?;
+    let mut m = empty_model(robot.name.clone());
+    let visited = walk(robot, &tree, &inertias, &mut m);
+    if let Some(l) = visited.iter().position(|v| !v) {
+        return Err(format!("link '{}' is not connected to the root '{}': the description has a loop", robot.links[l].name, robot.links[tree.root].name));
+    }
+    check_subtree_masses(&m)?;
+    Ok(m)
+}
+
+impl<'r> Tree<'r> {
+    /// Index the links and connect them through the joints, checking each
+    /// joint as it comes (so errors name the first bad joint in file order).
+    fn of(robot: &'r urdf_rs::Robot) -> std::result::Result<Tree<'r>, String> {
+        let link_index = index_links(robot)?;
+        let mut parent_joint: Vec<Option<usize>> = vec![None; robot.links.len()];
+        let mut children: Vec<Vec<usize>> = vec![Vec::new(); robot.links.len()];
+        let mut joint_seen: HashMap<&str, ()> = HashMap::new();
+        for (j, joint) in robot.joints.iter().enumerate() {
+            if joint_seen.insert(joint.name.as_str(), ()).is_some() {
+                return Err(format!("joint '{}' is defined twice", joint.name));
+            }
+            let p = *link_index
+                .get(joint.parent.link.as_str())
+                .ok_or_else(|| format!("joint '{}' names parent link '{}', which does not exist", joint.name, joint.parent.link))?;
+            let c = *link_index
+                .get(joint.child.link.as_str())
+                .ok_or_else(|| format!("joint '{}' names child link '{}', which does not exist", joint.name, joint.child.link))?;
+            if let Some(other) = parent_joint[c] {
+                return Err(format!(
+                    "link '{}' is the child of two joints ('{}' and '{}'): the description has a loop, which is not a tree",
+                    joint.child.link, robot.joints[other].name, joint.name
+                ));
+            }
+            check_joint(joint)?;
+            parent_joint[c] = Some(j);
+            children[p].push(j);
+        }
+        let root = single_root(robot, &parent_joint)?;
+        Ok(Tree { link_index, children, root })
+    }
+}
+
+/// Link index by name; a robot needs at least one link, each named once.
+fn index_links(robot: &urdf_rs::Robot) -> std::result::Result<HashMap<&str, usize>, String> {
     let mut link_index: HashMap<&str, usize> = HashMap::new();
     for (i, link) in robot.links.iter().enumerate() {
         if link_index.insert(link.name.as_str(), i).is_some() {
@@ -277,75 +335,67 @@ fn build(robot: &urdf_rs::Robot) -> std::result::Result<Model, String> {
     if robot.links.is_empty() {
         return Err("the robot has no links".into());
     }
-    let mut parent_joint: Vec<Option<usize>> = vec![None; robot.links.len()];
-    let mut children: Vec<Vec<usize>> = vec![Vec::new(); robot.links.len()];
-    let mut joint_seen: HashMap<&str, ()> = HashMap::new();
-    for (j, joint) in robot.joints.iter().enumerate() {
-        if joint_seen.insert(joint.name.as_str(), ()).is_some() {
-            return Err(format!("joint '{}' is defined twice", joint.name));
-        }
-        let p = *link_index
-            .get(joint.parent.link.as_str())
-            .ok_or_else(|| format!("joint '{}' names parent link '{}', which does not exist", joint.name, joint.parent.link))?;
-        let c = *link_index
-            .get(joint.child.link.as_str())
-            .ok_or_else(|| format!("joint '{}' names child link '{}', which does not exist", joint.name, joint.child.link))?;
-        if let Some(other) = parent_joint[c] {
+    Ok(link_index)
+}
+
+/// One joint's own values: a supported type, a finite origin, and for a
+/// movable joint a non-zero axis, ordered limits and finite dynamics.
+fn check_joint(joint: &urdf_rs::Joint) -> std::result::Result<(), String> {
+    use urdf_rs::JointType as J;
+    match joint.joint_type {
+        J::Revolute | J::Continuous | J::Prismatic | J::Fixed => {}
+        J::Floating | J::Planar | J::Spherical => {
             return Err(format!(
-                "link '{}' is the child of two joints ('{}' and '{}'): the description has a loop, which is not a tree",
-                joint.child.link, robot.joints[other].name, joint.name
-            ));
+                "joint '{}' has type {:?}, which is not supported (expected revolute, continuous, prismatic or fixed)",
+                joint.name, joint.joint_type
+            ))
         }
-        use urdf_rs::JointType as J;
-        match joint.joint_type {
-            J::Revolute | J::Continuous | J::Prismatic | J::Fixed => {}
-            J::Floating | J::Planar | J::Spherical => {
-                return Err(format!(
-                    "joint '{}' has type {:?}, which is not supported (expected revolute, continuous, prismatic or fixed)",
-                    joint.name, joint.joint_type
-                ))
-            }
-        }
-        check_bounded(&joint.origin.xyz.0, MAX_LENGTH, "m", || format!("joint '{}' origin xyz", joint.name))?;
-        check_finite(&joint.origin.rpy.0, || format!("joint '{}' origin rpy", joint.name))?;
-        if joint.joint_type != J::Fixed {
-            check_finite(&joint.axis.xyz.0, || format!("joint '{}' axis", joint.name))?;
-            let a = Vec3::from(joint.axis.xyz.0);
-            if a.norm() < 1e-12 {
-                return Err(format!("joint '{}' has a zero axis", joint.name));
-            }
-            let l = &joint.limit;
-            if joint.joint_type != J::Continuous {
-                check_finite(&[l.lower, l.upper], || format!("joint '{}' limit lower/upper", joint.name))?;
-                if l.lower > l.upper {
-                    return Err(format!("joint '{}' has limit lower {} > upper {}", joint.name, l.lower, l.upper));
-                }
-            }
-            for (v, what) in [(l.effort, "effort"), (l.velocity, "velocity")] {
-                if v.is_nan() || v < 0.0 {
-                    return Err(format!("joint '{}' has limit {what} = {v}, expected a number ≥ 0", joint.name));
-                }
-            }
-            if let Some(d) = &joint.dynamics {
-                check_finite(&[d.damping, d.friction], || format!("joint '{}' dynamics", joint.name))?;
-            }
-        }
-        parent_joint[c] = Some(j);
-        children[p].push(j);
     }
+    check_bounded(&joint.origin.xyz.0, MAX_LENGTH, "m", || format!("joint '{}' origin xyz", joint.name))?;
+    check_finite(&joint.origin.rpy.0, || format!("joint '{}' origin rpy", joint.name))?;
+    if joint.joint_type == J::Fixed {
+        return Ok(());
+    }
+    check_finite(&joint.axis.xyz.0, || format!("joint '{}' axis", joint.name))?;
+    let a = Vec3::from(joint.axis.xyz.0);
+    if a.norm() < 1e-12 {
+        return Err(format!("joint '{}' has a zero axis", joint.name));
+    }
+    let l = &joint.limit;
+    if joint.joint_type != J::Continuous {
+        check_finite(&[l.lower, l.upper], || format!("joint '{}' limit lower/upper", joint.name))?;
+        if l.lower > l.upper {
+            return Err(format!("joint '{}' has limit lower {} > upper {}", joint.name, l.lower, l.upper));
+        }
+    }
+    for (v, what) in [(l.effort, "effort"), (l.velocity, "velocity")] {
+        if v.is_nan() || v < 0.0 {
+            return Err(format!("joint '{}' has limit {what} = {v}, expected a number ≥ 0", joint.name));
+        }
+    }
+    if let Some(d) = &joint.dynamics {
+        check_finite(&[d.damping, d.friction], || format!("joint '{}' dynamics", joint.name))?;
+    }
+    Ok(())
+}
+
+/// The one link without a parent joint (none means a loop; several, a forest).
+fn single_root(robot: &urdf_rs::Robot, parent_joint: &[Option<usize>]) -> std::result::Result<usize, String> {
     let roots: Vec<usize> = (0..robot.links.len()).filter(|&l| parent_joint[l].is_none()).collect();
     match roots.len() {
-        0 => return Err("every link has a parent joint: the description has a loop and no root".into()),
-        1 => {}
+        0 => Err("every link has a parent joint: the description has a loop and no root".into()),
+        1 => Ok(roots[0]),
         _ => {
             let names: Vec<&str> = roots.iter().map(|&l| robot.links[l].name.as_str()).collect();
-            return Err(format!("the description has {} root links ({}); expected one tree", names.len(), names.join(", ")));
+            Err(format!("the description has {} root links ({}); expected one tree", names.len(), names.join(", ")))
         }
     }
-    let inertias = robot.links.iter().map(link_inertia).collect::<std::result::Result<Vec<_>, _>>()?;
+}
 
-    let mut m = Model {
-        name: robot.name.clone(),
+/// A model with no bodies yet and the defaults (gravity, no friction), for [`walk`] to fill.
+fn empty_model(name: String) -> Model {
+    Model {
+        name,
         parent: vec![],
         kind: vec![],
         placement_rotation: vec![],
@@ -364,9 +414,14 @@ fn build(robot: &urdf_rs::Robot) -> std::result::Result<Model, String> {
         apply_joint_friction: false,
         friction_velocity: 0.1,
         modifications: vec![],
-    };
-    // Depth-first walk; a body is numbered when it is reached, so every subtree
-    // is a contiguous block of bodies and parents come before children.
+    }
+}
+
+/// Depth-first walk from the root adding one body per movable joint and
+/// merging every link's inertia into its body; returns which links it reached.
+/// A body is numbered when it is reached, so every subtree is a contiguous
+/// block of bodies and parents come before children.
+fn walk(robot: &urdf_rs::Robot, tree: &Tree<'_>, inertias: &[BodyInertia], m: &mut Model) -> Vec<bool> {
     enum Step {
         /// Merge `link` into `frame.body` and walk its child joints.
         Visit(usize, Frame),
@@ -374,40 +429,15 @@ fn build(robot: &urdf_rs::Robot) -> std::result::Result<Model, String> {
         Body(usize, Frame),
     }
     let mut visited = vec![false; robot.links.len()];
-    let mut stack = vec![Step::Visit(roots[0], Frame { body: WORLD, rot: Mat3::identity(), pos: Vec3::zeros() })];
+    let mut stack = vec![Step::Visit(tree.root, Frame { body: WORLD, rot: Mat3::identity(), pos: Vec3::zeros() })];
     while let Some(step) = stack.pop() {
         let (link, frame) = match step {
             Step::Visit(link, frame) => (link, frame),
             Step::Body(j, frame) => {
                 let joint = &robot.joints[j];
-                let kind = match joint.joint_type {
-                    urdf_rs::JointType::Revolute => JointKind::Revolute,
-                    urdf_rs::JointType::Continuous => JointKind::Continuous,
-                    _ => JointKind::Prismatic,
-                };
-                let axis = Vec3::from(joint.axis.xyz.0).normalize();
-                let q_child = rotation_z_to(&axis);
-                let q_parent = if frame.body == WORLD { Mat3::identity() } else { m.link_rotation[frame.body] };
-                let body = m.parent.len();
-                m.parent.push(frame.body);
-                m.kind.push(kind);
-                m.placement_rotation.push(q_parent.transpose() * frame.rot * q_child);
-                m.placement_translation.push(q_parent.transpose() * frame.pos);
-                m.inertia.push(BodyInertia::zero());
-                m.link_rotation.push(q_child);
-                m.joint_names.push(joint.name.clone());
-                m.link_names.push(joint.child.link.clone());
-                let l = &joint.limit;
-                let (lo, hi) = if kind == JointKind::Continuous { (f64::NEG_INFINITY, f64::INFINITY) } else { (l.lower, l.upper) };
-                m.lower_limits.push(lo);
-                m.upper_limits.push(hi);
-                m.velocity_limits.push(l.velocity);
-                m.effort_limits.push(l.effort);
-                let (d, f) = joint.dynamics.as_ref().map(|d| (d.damping, d.friction)).unwrap_or((0.0, 0.0));
-                m.damping.push(d);
-                m.friction.push(f);
+                let body = push_body(m, joint, &frame);
                 // The child link is this body's frame itself.
-                (link_index[joint.child.link.as_str()], Frame { body, rot: Mat3::identity(), pos: Vec3::zeros() })
+                (tree.link_index[joint.child.link.as_str()], Frame { body, rot: Mat3::identity(), pos: Vec3::zeros() })
             }
         };
         visited[link] = true;
@@ -419,7 +449,7 @@ fn build(robot: &urdf_rs::Robot) -> std::result::Result<Model, String> {
             m.inertia[frame.body] = m.inertia[frame.body].combined(&part);
         }
         // Push children in reverse so that the first child joint is walked first.
-        for &j in children[link].iter().rev() {
+        for &j in tree.children[link].iter().rev() {
             let joint = &robot.joints[j];
             let [r, p, y] = joint.origin.rpy.0;
             // Pose of the joint frame relative to the parent body's URDF link frame.
@@ -427,16 +457,49 @@ fn build(robot: &urdf_rs::Robot) -> std::result::Result<Model, String> {
             let pos = frame.rot * Vec3::from(joint.origin.xyz.0) + frame.pos;
             let at = Frame { body: frame.body, rot, pos };
             if joint.joint_type == urdf_rs::JointType::Fixed {
-                stack.push(Step::Visit(link_index[joint.child.link.as_str()], at));
+                stack.push(Step::Visit(tree.link_index[joint.child.link.as_str()], at));
             } else {
                 stack.push(Step::Body(j, at));
             }
         }
     }
-    if let Some(l) = visited.iter().position(|v| !v) {
-        return Err(format!("link '{}' is not connected to the root '{}': the description has a loop", robot.links[l].name, robot.links[roots[0]].name));
-    }
-    // Every movable joint must move some mass, or forward dynamics is singular.
+    visited
+}
+
+/// Append the body of movable `joint`, hanging from `frame`, with no mass yet
+/// (its links' inertias are merged in as the walk reaches them); returns its index.
+fn push_body(m: &mut Model, joint: &urdf_rs::Joint, frame: &Frame) -> usize {
+    let kind = match joint.joint_type {
+        urdf_rs::JointType::Revolute => JointKind::Revolute,
+        urdf_rs::JointType::Continuous => JointKind::Continuous,
+        _ => JointKind::Prismatic,
+    };
+    let axis = Vec3::from(joint.axis.xyz.0).normalize();
+    let q_child = rotation_z_to(&axis);
+    let q_parent = if frame.body == WORLD { Mat3::identity() } else { m.link_rotation[frame.body] };
+    let body = m.parent.len();
+    m.parent.push(frame.body);
+    m.kind.push(kind);
+    m.placement_rotation.push(q_parent.transpose() * frame.rot * q_child);
+    m.placement_translation.push(q_parent.transpose() * frame.pos);
+    m.inertia.push(BodyInertia::zero());
+    m.link_rotation.push(q_child);
+    m.joint_names.push(joint.name.clone());
+    m.link_names.push(joint.child.link.clone());
+    let l = &joint.limit;
+    let (lo, hi) = if kind == JointKind::Continuous { (f64::NEG_INFINITY, f64::INFINITY) } else { (l.lower, l.upper) };
+    m.lower_limits.push(lo);
+    m.upper_limits.push(hi);
+    m.velocity_limits.push(l.velocity);
+    m.effort_limits.push(l.effort);
+    let (d, f) = joint.dynamics.as_ref().map(|d| (d.damping, d.friction)).unwrap_or((0.0, 0.0));
+    m.damping.push(d);
+    m.friction.push(f);
+    body
+}
+
+/// Every movable joint must move some mass, or forward dynamics is singular.
+fn check_subtree_masses(m: &Model) -> std::result::Result<(), String> {
     let mut subtree_mass: Vec<f64> = m.inertia.iter().map(|b| b.mass).collect();
     for i in (0..m.nv()).rev() {
         if subtree_mass[i] <= 0.0 {
@@ -446,5 +509,5 @@ fn build(robot: &urdf_rs::Robot) -> std::result::Result<Model, String> {
             subtree_mass[m.parent[i]] += subtree_mass[i];
         }
     }
-    Ok(m)
+    Ok(())
 }

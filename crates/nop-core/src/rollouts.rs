@@ -11,6 +11,7 @@
 
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 
+use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
@@ -253,17 +254,8 @@ pub fn generate<T: Store>(
     }
     let (n, w, delay) = (model.nv(), 2 * model.nv(), config.delay_steps());
     let points = options.horizon_steps(config) + 1;
-    let total = options.n_pairs;
     let per = options.pairs_per_rollout(config);
-    let mut out = DatasetArrays {
-        measurement: vec![T::default(); total * w],
-        input_history: vec![T::default(); total * delay * n],
-        prediction: vec![T::default(); total * w],
-        horizon: vec![T::default(); total * points * w],
-        reference: vec![T::default(); total * points * 3 * n],
-        time: vec![0.0; total],
-        rollout: vec![0; total],
-    };
+    let mut out = DatasetArrays::zeroed(options.n_pairs, n, delay, points);
     // One chunk of every array per rollout; the last rollout may be shorter.
     let chunks = (
         out.measurement.par_chunks_mut(per * w),
@@ -274,60 +266,74 @@ pub fn generate<T: Store>(
         out.time.par_chunks_mut(per),
         out.rollout.par_chunks_mut(per),
     );
-    chunks.into_par_iter().enumerate().try_for_each(|(r, (meas_out, hist_out, pred_out, hor_out, ref_out, time_out, roll_out))| {
-        let pairs = time_out.len();
+    let job = Job { model, plant, config, options, seed, cancel, done };
+    chunks.into_par_iter().enumerate().try_for_each(|(r, (measurement, input_history, prediction, horizon, reference, time, rollout))| {
+        job.rollout(r, Chunk { measurement, input_history, prediction, horizon, reference, time, rollout })
+    })?;
+    Ok(out)
+}
+
+impl<T: Store> DatasetArrays<T> {
+    /// Zeroed arrays for `pairs` pairs of a robot with `nv` joints, a delay
+    /// line of `delay` inputs and `points` horizon points.
+    fn zeroed(pairs: usize, nv: usize, delay: usize, points: usize) -> Self {
+        DatasetArrays {
+            measurement: vec![T::default(); pairs * 2 * nv],
+            input_history: vec![T::default(); pairs * delay * nv],
+            prediction: vec![T::default(); pairs * 2 * nv],
+            horizon: vec![T::default(); pairs * points * 2 * nv],
+            reference: vec![T::default(); pairs * points * 3 * nv],
+            time: vec![0.0; pairs],
+            rollout: vec![0; pairs],
+        }
+    }
+}
+
+/// What every rollout of one [`generate`] call shares.
+#[derive(Clone, Copy)]
+struct Job<'a> {
+    model: &'a Model,
+    plant: Option<&'a Model>,
+    config: &'a SimConfig,
+    options: &'a RolloutOptions,
+    seed: u64,
+    cancel: &'a AtomicBool,
+    done: &'a AtomicUsize,
+}
+
+/// One rollout's share of every array of [`DatasetArrays`] (`time.len()` pairs).
+struct Chunk<'c, T> {
+    measurement: &'c mut [T],
+    input_history: &'c mut [T],
+    prediction: &'c mut [T],
+    horizon: &'c mut [T],
+    reference: &'c mut [T],
+    time: &'c mut [f64],
+    rollout: &'c mut [u32],
+}
+
+impl Job<'_> {
+    /// Run rollout `r` for as long as its pairs need, labelling and storing a
+    /// pair every `stride` steps as the loop passes them.
+    fn rollout<T: Store>(&self, r: usize, mut chunk: Chunk<'_, T>) -> Result<()> {
+        let Job { model, plant, config, options, seed, .. } = *self;
+        let pairs = chunk.time.len();
         let rcfg = rollout_config(config, options, model, seed, r as u64);
         let reference = Reference::from_config(&rcfg, model);
-        // Labels: the exact predictor on the model from the measurement, or,
-        // with a plant, the plant's true future (its own dynamics from the true
-        // state under the same inputs: what logs of the real robot record).
-        let substeps = if plant.is_some() { config.plant_substeps } else { 1 };
-        let mut labels = Dynamics::new(plant.unwrap_or(model), config.dt / substeps as f64);
-        let mut control = Dynamics::new(model, config.dt);
-        let mut controller = ComputedTorque::new(rcfg.kp, rcfg.kd, rcfg.torque_limits(model));
-        let mut noise = stream_rng(seed, r as u64, Stream::PairNoise);
-        let sigma: Vec<f64> = (0..w).map(|i| if i < n { rcfg.noise_std_q } else { rcfg.noise_std_v }).collect();
-        let (mut meas, mut p0, mut z) = (vec![0.0; w], vec![0.0; w], vec![0.0; w]);
-        let mut u = vec![0.0; n];
-        let mut hist = vec![0.0; delay * n];
-        let mut desired = vec![0.0; points * 3 * n];
-        let mut horizon = vec![0.0; points * w];
+        let mut pair = PairLabels::new(self, &rcfg, &reference, r);
         let mut j = 0;
         let mut observe = |k: usize, x: &[f64], line: &DelayLine| -> Result<()> {
             if k % options.stride != 0 || j >= pairs {
                 return Ok(());
             }
-            if cancel.load(Ordering::Relaxed) {
+            if self.cancel.load(Ordering::Relaxed) {
                 return Err(NopError::Interrupted);
             }
             let t = k as f64 * config.dt;
-            for i in 0..w {
-                meas[i] = x[i] + sigma[i] * normal(&mut noise);
-            }
-            if plant.is_some() {
-                // The plant's own future: its sub-steps from the true state under the held inputs.
-                p0.copy_from_slice(x);
-                for i in 0..line.len() {
-                    for _ in 0..substeps {
-                        labels.rk4_step(&mut p0, line.get(i));
-                    }
-                }
-            } else {
-                NumericalPredictor::exact().predict(&mut labels, &meas, line, t, &mut p0)?;
-            }
-            reference.fill_rows(t + rcfg.delay, config.dt, &mut desired);
-            horizon_label(&mut labels, plant.is_some().then_some(&mut control), substeps, &mut controller, &p0, &desired, &mut z, &mut u, &mut horizon);
-            line.copy_oldest_first(&mut hist);
-            let store = |dst: &mut [T], src: &[f64]| dst.iter_mut().zip(src).for_each(|(d, s)| *d = T::from_f64(*s));
-            store(&mut meas_out[j * w..(j + 1) * w], &meas);
-            store(&mut hist_out[j * delay * n..(j + 1) * delay * n], &hist);
-            store(&mut pred_out[j * w..(j + 1) * w], &p0);
-            store(&mut hor_out[j * points * w..(j + 1) * points * w], &horizon);
-            store(&mut ref_out[j * points * 3 * n..(j + 1) * points * 3 * n], &desired);
-            time_out[j] = t;
-            roll_out[j] = r as u32;
+            pair.label(x, line, t)?;
+            pair.store(&mut chunk, j, t, r);
             j += 1;
-            done.fetch_add(1, Ordering::Relaxed);
+            self.done.fetch_add(1, Ordering::Relaxed);
             Ok(())
         };
         // Only as much of the rollout as its pairs need.
@@ -336,6 +342,102 @@ pub fn generate<T: Store>(
         run_loop(&spec, &mut NumericalPredictor::exact(), seed, r as u64, false, &mut observe)?;
         debug_assert_eq!(j, pairs);
         Ok(())
-    })?;
-    Ok(out)
+    }
+}
+
+/// One rollout's label workspaces and the current pair, allocated once per rollout.
+struct PairLabels<'a> {
+    /// Whether the labels are a plant's own future rather than the model's prediction.
+    from_plant: bool,
+    /// RK4 steps of `labels` per control step.
+    substeps: usize,
+    /// The dynamics the labels integrate (the plant's, or the model's).
+    labels: Dynamics<'a>,
+    /// The model's workspace for κ when the labels are a plant's.
+    control: Dynamics<'a>,
+    controller: ComputedTorque,
+    reference: &'a Reference,
+    noise: ChaCha8Rng,
+    sigma: Vec<f64>,
+    delay: f64,
+    dt: f64,
+    meas: Vec<f64>,
+    p0: Vec<f64>,
+    z: Vec<f64>,
+    u: Vec<f64>,
+    hist: Vec<f64>,
+    desired: Vec<f64>,
+    horizon: Vec<f64>,
+}
+
+impl<'a> PairLabels<'a> {
+    /// Workspaces for rollout `r` under its configuration `rcfg` and reference.
+    fn new(job: &Job<'a>, rcfg: &SimConfig, reference: &'a Reference, r: usize) -> Self {
+        let Job { model, plant, config, options, seed, .. } = *job;
+        let (n, w, points) = (model.nv(), 2 * model.nv(), options.horizon_steps(config) + 1);
+        // Labels: the exact predictor on the model from the measurement, or,
+        // with a plant, the plant's true future (its own dynamics from the true
+        // state under the same inputs: what logs of the real robot record).
+        let substeps = if plant.is_some() { config.plant_substeps } else { 1 };
+        PairLabels {
+            from_plant: plant.is_some(),
+            substeps,
+            labels: Dynamics::new(plant.unwrap_or(model), config.dt / substeps as f64),
+            control: Dynamics::new(model, config.dt),
+            controller: ComputedTorque::new(rcfg.kp, rcfg.kd, rcfg.torque_limits(model)),
+            reference,
+            noise: stream_rng(seed, r as u64, Stream::PairNoise),
+            sigma: (0..w).map(|i| if i < n { rcfg.noise_std_q } else { rcfg.noise_std_v }).collect(),
+            delay: rcfg.delay,
+            dt: config.dt,
+            meas: vec![0.0; w],
+            p0: vec![0.0; w],
+            z: vec![0.0; w],
+            u: vec![0.0; n],
+            hist: vec![0.0; config.delay_steps() * n],
+            desired: vec![0.0; points * 3 * n],
+            horizon: vec![0.0; points * w],
+        }
+    }
+
+    /// The pair at time `t` from the true state `x` and the delay line: the
+    /// noisy measurement, P(0), the reference rows, the Case 1 label, the line.
+    fn label(&mut self, x: &[f64], line: &DelayLine, t: f64) -> Result<()> {
+        for i in 0..self.meas.len() {
+            self.meas[i] = x[i] + self.sigma[i] * normal(&mut self.noise);
+        }
+        if self.from_plant {
+            // The plant's own future: its sub-steps from the true state under the held inputs.
+            self.p0.copy_from_slice(x);
+            for i in 0..line.len() {
+                for _ in 0..self.substeps {
+                    self.labels.rk4_step(&mut self.p0, line.get(i));
+                }
+            }
+        } else {
+            NumericalPredictor::exact().predict(&mut self.labels, &self.meas, line, t, &mut self.p0)?;
+        }
+        self.reference.fill_rows(t + self.delay, self.dt, &mut self.desired);
+        let control = self.from_plant.then_some(&mut self.control);
+        horizon_label(&mut self.labels, control, self.substeps, &mut self.controller, &self.p0, &self.desired, &mut self.z, &mut self.u, &mut self.horizon);
+        line.copy_oldest_first(&mut self.hist);
+        Ok(())
+    }
+
+    /// Store the current pair as pair `j` of `chunk`, in the store's type.
+    fn store<T: Store>(&self, chunk: &mut Chunk<'_, T>, j: usize, t: f64, r: usize) {
+        put(chunk.measurement, j, &self.meas);
+        put(chunk.input_history, j, &self.hist);
+        put(chunk.prediction, j, &self.p0);
+        put(chunk.horizon, j, &self.horizon);
+        put(chunk.reference, j, &self.desired);
+        chunk.time[j] = t;
+        chunk.rollout[j] = r as u32;
+    }
+}
+
+/// `src` as row `j` of `dst` (rows as long as `src`), converted to the store type.
+fn put<T: Store>(dst: &mut [T], j: usize, src: &[f64]) {
+    let row = &mut dst[j * src.len()..(j + 1) * src.len()];
+    row.iter_mut().zip(src).for_each(|(d, s)| *d = T::from_f64(*s));
 }

@@ -2,6 +2,8 @@
 
 use std::time::Instant;
 
+use rand_chacha::ChaCha8Rng;
+
 use crate::dynamics::gravity::gravity;
 use crate::error::{NopError, Result};
 use crate::model::Model;
@@ -165,7 +167,48 @@ pub type Observer<'a> = dyn FnMut(usize, &[f64], &DelayLine) -> Result<()> + 'a;
 /// recording the arrays only when `record` is set (dataset generation needs
 /// only the observer).
 pub fn run_loop(spec: &LoopSpec<'_>, predictor: &mut dyn Predictor, seed: u64, index: u64, record: bool, observer: &mut Observer<'_>) -> Result<SimResult> {
-    let LoopSpec { plant, model, config, sampling, reference } = *spec;
+    check_spec(spec)?;
+    let LoopSpec { model, config, sampling, reference, .. } = *spec;
+    predictor.prepare(model, config, reference)?;
+    let (steps, dt) = (config.steps(), config.dt);
+    let schedule = sampling.draw(dt, steps, &mut stream_rng(seed, index, Stream::Sampling))?;
+    let mut state = LoopState::new(spec, seed, index)?;
+    let mut out = empty_result(spec, if record { steps } else { 0 }, schedule.sample_steps.len(), predictor.name());
+    let offset = if predictor.compensates() { config.delay } else { 0.0 };
+    let mut next_sample = 0;
+    let mut since = 0;
+    for k in 0..steps {
+        let t = k as f64 * dt;
+        observer(k, &state.x, &state.line)?;
+        if record {
+            state.record_plant(&mut out, t);
+        }
+        if schedule.sample_steps.get(next_sample) == Some(&k) {
+            next_sample += 1;
+            state.measure_and_predict(predictor, t, &mut out.predictor_seconds)?;
+            since = 0;
+        }
+        check_state(model, &state.z, config.max_velocity, "the prediction's", k, dt)?;
+        state.command(t + offset);
+        if record {
+            state.record_inputs(&mut out);
+        }
+        state.step_plant(k)?;
+        since += 1;
+        // The flow is only needed when no sample replaces it at the next step.
+        if k + 1 < steps && schedule.sample_steps.get(next_sample) != Some(&(k + 1)) {
+            predictor.advance(&mut state.dynamics, &mut state.z, &state.u, since)?;
+        }
+    }
+    out.schedule = schedule;
+    out.notes = predictor.notes();
+    Ok(out)
+}
+
+/// Refuse a spec whose parts disagree, before anything is drawn or allocated:
+/// an invalid config, a plant with other joints, a reference for another robot.
+fn check_spec(spec: &LoopSpec<'_>) -> Result<()> {
+    let LoopSpec { plant, model, config, reference, .. } = *spec;
     config.validate(model)?;
     if !plant.same_joints(model) {
         return Err(NopError::config_debug(
@@ -177,97 +220,148 @@ pub fn run_loop(spec: &LoopSpec<'_>, predictor: &mut dyn Predictor, seed: u64, i
     if reference.nv() != model.nv() {
         return Err(NopError::Shape { what: "reference joints".into(), expected: model.nv(), got: reference.nv() });
     }
-    predictor.prepare(model, config, reference)?;
-    let (n, w) = (model.nv(), 2 * model.nv());
-    let (steps, delay) = (config.steps(), config.delay_steps());
-    let dt = config.dt;
-    let schedule = sampling.draw(dt, steps, &mut stream_rng(seed, index, Stream::Sampling))?;
-    let mut noise = stream_rng(seed, index, Stream::MeasurementNoise);
-    let mut torque_noise = stream_rng(seed, index, Stream::TorqueNoise);
-    // The model's workspace (controller and predictor) and the plant's.
-    let mut dynamics = Dynamics::new(model, dt);
-    let substeps = config.plant_substeps;
-    let mut plant_dynamics = Dynamics::new(plant, if substeps == 1 { dt } else { dt / substeps as f64 });
-    let mut controller = ComputedTorque::new(config.kp, config.kd, config.torque_limits(model));
+    Ok(())
+}
 
-    let mut x = initial_state(config, plant, seed, index);
-    let mut hold = gravity(model, &mut dynamics.data, &x[..n])?.to_vec();
-    for (j, tau) in hold.iter_mut().enumerate() {
-        *tau = tau.clamp(-controller.limits[j], controller.limits[j]);
-    }
-    let mut line = DelayLine::new(delay, &hold);
-
-    let cap = if record { steps } else { 0 };
-    let mut out = SimResult {
+/// A result with no rows yet and room for `rows` of them (0 when not recording).
+fn empty_result(spec: &LoopSpec<'_>, rows: usize, samples: usize, predictor: &str) -> SimResult {
+    let (n, w) = (spec.model.nv(), 2 * spec.model.nv());
+    SimResult {
         nv: n,
-        dt,
-        delay_steps: delay,
-        t: Vec::with_capacity(cap),
-        x: Vec::with_capacity(cap * w),
-        x_meas: Vec::with_capacity(cap * w),
-        z: Vec::with_capacity(cap * w),
-        x_des: Vec::with_capacity(cap * w),
-        u_cmd: Vec::with_capacity(cap * n),
-        u_applied: Vec::with_capacity(cap * n),
-        predictor_seconds: Vec::with_capacity(schedule.sample_steps.len()),
-        predictor: predictor.name().to_string(),
+        dt: spec.config.dt,
+        delay_steps: spec.config.delay_steps(),
+        t: Vec::with_capacity(rows),
+        x: Vec::with_capacity(rows * w),
+        x_meas: Vec::with_capacity(rows * w),
+        z: Vec::with_capacity(rows * w),
+        x_des: Vec::with_capacity(rows * w),
+        u_cmd: Vec::with_capacity(rows * n),
+        u_applied: Vec::with_capacity(rows * n),
+        predictor_seconds: Vec::with_capacity(samples),
+        predictor: predictor.to_string(),
         ..Default::default()
-    };
-    let (mut z, mut meas) = (vec![0.0; w], vec![0.0; w]);
-    let (mut u, mut applied) = (vec![0.0; n], vec![0.0; n]);
-    let (mut qd, mut vd, mut ad) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
-    let sigma: Vec<f64> = (0..w).map(|i| if i < n { config.noise_std_q } else { config.noise_std_v }).collect();
-    let offset = if predictor.compensates() { config.delay } else { 0.0 };
-    let mut next_sample = 0;
-    let mut since = 0;
-    for k in 0..steps {
-        let t = k as f64 * dt;
-        observer(k, &x, &line)?;
-        if record {
-            out.t.push(t);
-            out.x.extend_from_slice(&x);
-            reference.eval(t, &mut qd, &mut vd, &mut ad);
-            out.x_des.extend_from_slice(&qd);
-            out.x_des.extend_from_slice(&vd);
+    }
+}
+
+/// Everything the loop mutates, allocated once before the first step so that
+/// the steps allocate nothing: the model's workspace (controller and
+/// predictor), the plant's, the random streams, the delay line and the states.
+struct LoopState<'a> {
+    spec: LoopSpec<'a>,
+    dynamics: Dynamics<'a>,
+    plant_dynamics: Dynamics<'a>,
+    controller: ComputedTorque,
+    noise: ChaCha8Rng,
+    torque_noise: ChaCha8Rng,
+    line: DelayLine,
+    /// Plant state X(t_k).
+    x: Vec<f64>,
+    /// Prediction Ẑ(t_k).
+    z: Vec<f64>,
+    /// Latest measurement.
+    meas: Vec<f64>,
+    /// Input commanded at t_k.
+    u: Vec<f64>,
+    /// Input reaching the plant at t_k.
+    applied: Vec<f64>,
+    /// Measurement noise σ per state component.
+    sigma: Vec<f64>,
+    qd: Vec<f64>,
+    vd: Vec<f64>,
+    ad: Vec<f64>,
+}
+
+impl<'a> LoopState<'a> {
+    /// The initial plant state from the (seed, index) streams, and a delay
+    /// line full of the torque that holds it against gravity.
+    fn new(spec: &LoopSpec<'a>, seed: u64, index: u64) -> Result<Self> {
+        let LoopSpec { plant, model, config, .. } = *spec;
+        let (n, w, dt) = (model.nv(), 2 * model.nv(), config.dt);
+        let mut dynamics = Dynamics::new(model, dt);
+        let substeps = config.plant_substeps;
+        let plant_dynamics = Dynamics::new(plant, if substeps == 1 { dt } else { dt / substeps as f64 });
+        let controller = ComputedTorque::new(config.kp, config.kd, config.torque_limits(model));
+        let x = initial_state(config, plant, seed, index);
+        let hold = holding_torque(model, &mut dynamics, &x, &controller.limits)?;
+        Ok(LoopState {
+            spec: *spec,
+            dynamics,
+            plant_dynamics,
+            controller,
+            noise: stream_rng(seed, index, Stream::MeasurementNoise),
+            torque_noise: stream_rng(seed, index, Stream::TorqueNoise),
+            line: DelayLine::new(config.delay_steps(), &hold),
+            x,
+            z: vec![0.0; w],
+            meas: vec![0.0; w],
+            u: vec![0.0; n],
+            applied: vec![0.0; n],
+            sigma: (0..w).map(|i| if i < n { config.noise_std_q } else { config.noise_std_v }).collect(),
+            qd: vec![0.0; n],
+            vd: vec![0.0; n],
+            ad: vec![0.0; n],
+        })
+    }
+
+    /// A sample at t_k: the noisy measurement of X(t_k), then Ẑ from the predictor, timed.
+    fn measure_and_predict(&mut self, predictor: &mut dyn Predictor, t: f64, seconds: &mut Vec<f64>) -> Result<()> {
+        for i in 0..self.meas.len() {
+            self.meas[i] = self.x[i] + self.sigma[i] * normal(&mut self.noise);
         }
-        let sample_now = schedule.sample_steps.get(next_sample) == Some(&k);
-        if sample_now {
-            next_sample += 1;
-            for i in 0..w {
-                meas[i] = x[i] + sigma[i] * normal(&mut noise);
-            }
-            let start = Instant::now();
-            predictor.predict(&mut dynamics, &meas, &line, t, &mut z)?;
-            out.predictor_seconds.push(start.elapsed().as_secs_f64());
-            since = 0;
-        }
-        check_state(model, &z, config.max_velocity, "the prediction's", k, dt)?;
-        controller.command(model, &mut dynamics.data, reference, &z, t + offset, &mut u);
-        line.push(&u, &mut applied);
+        let start = Instant::now();
+        predictor.predict(&mut self.dynamics, &self.meas, &self.line, t, &mut self.z)?;
+        seconds.push(start.elapsed().as_secs_f64());
+        Ok(())
+    }
+
+    /// `u_k = κ(Ẑ, t)` into the delay line; the input that leaves it, plus
+    /// torque noise, is what the plant receives now.
+    fn command(&mut self, t: f64) {
+        let LoopSpec { model, config, reference, .. } = self.spec;
+        self.controller.command(model, &mut self.dynamics.data, reference, &self.z, t, &mut self.u);
+        self.line.push(&self.u, &mut self.applied);
         if config.torque_noise_std > 0.0 {
-            for tau in applied.iter_mut() {
-                *tau += config.torque_noise_std * normal(&mut torque_noise);
+            for tau in self.applied.iter_mut() {
+                *tau += config.torque_noise_std * normal(&mut self.torque_noise);
             }
-        }
-        if record {
-            out.x_meas.extend_from_slice(&meas);
-            out.z.extend_from_slice(&z);
-            out.u_cmd.extend_from_slice(&u);
-            out.u_applied.extend_from_slice(&applied);
-        }
-        for _ in 0..substeps {
-            plant_dynamics.rk4_step(&mut x, &applied);
-        }
-        check_state(plant, &x, config.max_velocity, "the plant's", k + 1, dt)?;
-        since += 1;
-        // The flow is only needed when no sample replaces it at the next step.
-        if k + 1 < steps && schedule.sample_steps.get(next_sample) != Some(&(k + 1)) {
-            predictor.advance(&mut dynamics, &mut z, &u, since)?;
         }
     }
-    out.schedule = schedule;
-    out.notes = predictor.notes();
-    Ok(out)
+
+    /// The plant's RK4 sub-steps from t_k to t_{k+1} under the applied input, checked at k + 1.
+    fn step_plant(&mut self, k: usize) -> Result<()> {
+        let LoopSpec { plant, config, .. } = self.spec;
+        for _ in 0..config.plant_substeps {
+            self.plant_dynamics.rk4_step(&mut self.x, &self.applied);
+        }
+        check_state(plant, &self.x, config.max_velocity, "the plant's", k + 1, config.dt)
+    }
+
+    /// Record t_k, X(t_k) and X_d(t_k): what is known before the step's sample.
+    fn record_plant(&mut self, out: &mut SimResult, t: f64) {
+        out.t.push(t);
+        out.x.extend_from_slice(&self.x);
+        self.spec.reference.eval(t, &mut self.qd, &mut self.vd, &mut self.ad);
+        out.x_des.extend_from_slice(&self.qd);
+        out.x_des.extend_from_slice(&self.vd);
+    }
+
+    /// Record the step's measurement, prediction and inputs, after the command.
+    fn record_inputs(&self, out: &mut SimResult) {
+        out.x_meas.extend_from_slice(&self.meas);
+        out.z.extend_from_slice(&self.z);
+        out.u_cmd.extend_from_slice(&self.u);
+        out.u_applied.extend_from_slice(&self.applied);
+    }
+}
+
+/// The input the delay line starts full of: gravity compensation at the
+/// initial q, within the torque limits.
+fn holding_torque(model: &Model, dynamics: &mut Dynamics<'_>, x: &[f64], limits: &[f64]) -> Result<Vec<f64>> {
+    let mut hold = gravity(model, &mut dynamics.data, &x[..model.nv()])?.to_vec();
+    for (j, tau) in hold.iter_mut().enumerate() {
+        *tau = tau.clamp(-limits[j], limits[j]);
+    }
+    Ok(hold)
 }
 
 /// A realistic predictor input for benchmarks: the plant state and the delay
