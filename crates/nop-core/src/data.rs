@@ -55,10 +55,4 @@ impl Data {
             mass_matrix: vec![0.0; n * n],
         }
     }
-
-    /// World-frame pose `(rotation, origin)` of body `i` after the last call
-    /// of any algorithm (nop's body frame: joint axis along z).
-    pub fn body_pose(&self, i: usize) -> (Mat3, Vec3) {
-        (self.rot[i], self.pos[i])
-    }
 }

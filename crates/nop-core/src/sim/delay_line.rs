@@ -34,12 +34,6 @@ impl DelayLine {
         self.len == 0
     }
 
-    /// Width of one input (nv).
-    #[inline(always)]
-    pub fn width(&self) -> usize {
-        self.nv
-    }
-
     /// The i-th oldest input (i = 0 is applied next), length nv.
     #[inline(always)]
     pub fn get(&self, i: usize) -> &[f64] {
