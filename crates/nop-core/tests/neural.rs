@@ -14,7 +14,9 @@ use libtest_mimic::{Arguments, Trial};
 use nop_core::model::Model;
 use nop_core::neural::{OnnxOperator, OperatorOptions};
 use nop_core::robots::xarm6;
-use nop_core::sim::{simulate, Case1Predictor, Case2Predictor, NumericalPredictor, Predictor, Reference, Sampling, SimConfig, SimResult};
+use nop_core::rollouts::label_pair;
+use nop_core::sim::simulate::{run_loop, LoopSpec};
+use nop_core::sim::{simulate, Case1Predictor, Case2Predictor, DelayLine, Dynamics, NumericalPredictor, Predictor, Reference, Sampling, SimConfig, SimResult};
 use nop_core::NopError;
 
 fn models() -> PathBuf {
@@ -88,10 +90,80 @@ fn evaluation_is_deterministic_and_depends_on_every_input() {
     reference2[25 * 18] = 0.3;
     m.evaluate(&meas, &hist, &reference2, &mut out2).unwrap();
     assert_ne!(out, out2, "M̂ must depend on the reference");
-    // The first point of the trajectory is P(0), close to the measurement-free flow start.
+    // That the first point is P(0) is checked on a realistic input in
+    // operators_give_p0_and_the_flow_from_it.
     assert!(out.iter().all(|v| v.is_finite()));
     let mut wrong = vec![0.0; 10];
     assert!(matches!(p.evaluate(&meas, &hist, &[], &mut wrong), Err(NopError::Shape { .. })));
+}
+
+/// X(t_k) and the delay line at step `k` of a noise-free closed loop under the
+/// numerical predictor: an input like those the operators were trained on.
+fn loop_state_at(config: &SimConfig, reference: &Reference, k: usize) -> (Vec<f64>, DelayLine) {
+    let model = xarm6();
+    let spec = LoopSpec { plant: &model, model: &model, config, sampling: &Sampling::Uniform { h: 0.05 }, reference };
+    let mut seen = None;
+    run_loop(&spec, &mut NumericalPredictor::exact(), 0, 0, false, &mut |step, x, line| {
+        if step == k {
+            seen = Some((x.to_vec(), line.clone()));
+        }
+        Ok(())
+    })
+    .unwrap();
+    seen.expect("the loop reaches step k")
+}
+
+fn relative_error(a: &[f64], b: &[f64]) -> f64 {
+    let d = a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum::<f64>().sqrt();
+    d / b.iter().map(|y| y * y).sum::<f64>().sqrt()
+}
+
+/// P(0), the Case 2 label, is the exact prediction X(T + D) from the
+/// measurement and the line; the Case 1 label is the flow from P(0) over the
+/// horizon (rollouts::label_pair computes both as the dataset does). P̂ must
+/// give P(0), the Case 2 predictor at a sample must return exactly P̂'s raw
+/// output, and M̂'s trajectory must start at P(0) and follow the flow from it.
+fn operators_give_p0_and_the_flow_from_it() {
+    let model = xarm6();
+    let config = noise_free(1.5);
+    let reference = Reference::from_config(&config, &model);
+    let k = 1000;
+    let t = k as f64 * config.dt;
+    let (x, line) = loop_state_at(&config, &reference, k);
+    let mut history = vec![0.0; line.len() * model.nv()];
+    line.copy_oldest_first(&mut history);
+    let points = operator(1).card.horizon_points;
+    let mut desired = vec![0.0; points * 3 * model.nv()];
+    reference.fill_rows(t + config.delay, config.dt, &mut desired);
+    let (p0, flow) = label_pair(&model, &config, &x, &history, &desired).unwrap();
+    // P(0) is D = 0.2 s ahead of X(T) (≈ 20 % away): returning the measurement must fail the 2 % checks below.
+    let e_hold = relative_error(&x, &p0);
+    eprintln!("X(T) against P(0): relative error {e_hold:.4}");
+    assert!(e_hold > 0.1, "X(T) is within {e_hold} of P(0): this state cannot tell a predictor from a hold");
+
+    let mut dynamics = Dynamics::new(&model, config.dt);
+    let mut p_hat = vec![0.0; 2 * model.nv()];
+    operator(2).evaluate(&x, &history, &[], &mut p_hat).unwrap();
+    let mut case2 = Case2Predictor::new(operator(2));
+    case2.prepare(&model, &config, &reference).unwrap();
+    let mut z = vec![0.0; 2 * model.nv()];
+    case2.predict(&mut dynamics, &x, &line, t, &mut z).unwrap();
+    assert_eq!(z, p_hat, "the Case 2 predictor at a sample is P̂ on the same measurement and line");
+    let e2 = relative_error(&p_hat, &p0);
+    eprintln!("P̂ against P(0): relative error {e2:.4}");
+    assert!(e2 < 0.02, "P̂ {p_hat:?} against P(0) {p0:?}: relative error {e2}");
+
+    let mut m_hat = vec![0.0; points * 2 * model.nv()];
+    operator(1).evaluate(&x, &history, &desired, &mut m_hat).unwrap();
+    let mut case1 = Case1Predictor::new(operator(1));
+    case1.prepare(&model, &config, &reference).unwrap();
+    case1.predict(&mut dynamics, &x, &line, t, &mut z).unwrap();
+    assert_eq!(z, m_hat[..2 * model.nv()], "the Case 1 predictor at a sample is M̂'s first point on the same input");
+    let e1 = relative_error(&m_hat[..2 * model.nv()], &p0);
+    let e_flow = relative_error(&m_hat, &flow);
+    eprintln!("M̂ against P(0): relative error {e1:.4}; against the flow from P(0): {e_flow:.4}");
+    assert!(e1 < 0.02, "M̂'s first point {:?} against P(0) {p0:?}: relative error {e1}", &m_hat[..2 * model.nv()]);
+    assert!(e_flow < 0.02, "M̂ against the flow from P(0): relative error {e_flow}");
 }
 
 fn case2_predicts_the_future_state_and_tracks_like_the_numerical_predictor() {
@@ -232,7 +304,7 @@ const TWO_LINK: &str = r#"<robot name="two">
 
 fn main() -> ExitCode {
     let args = Arguments::from_args();
-    let available = match common::onnx_runtime_available("tests/neural.rs", 7) {
+    let available = match common::onnx_runtime_available("tests/neural.rs", 8) {
         Ok(available) => available,
         Err(message) => {
             eprintln!("error: {message}");
@@ -242,6 +314,7 @@ fn main() -> ExitCode {
     let trials = vec![
         Trial::test("bundled_models_load_with_the_documented_shapes", || common::catch(bundled_models_load_with_the_documented_shapes)),
         Trial::test("evaluation_is_deterministic_and_depends_on_every_input", || common::catch(evaluation_is_deterministic_and_depends_on_every_input)),
+        Trial::test("operators_give_p0_and_the_flow_from_it", || common::catch(operators_give_p0_and_the_flow_from_it)),
         Trial::test("case2_predicts_the_future_state_and_tracks_like_the_numerical_predictor", || common::catch(case2_predicts_the_future_state_and_tracks_like_the_numerical_predictor)),
         Trial::test("case1_reads_the_trajectory_between_uniform_samples", || common::catch(case1_reads_the_trajectory_between_uniform_samples)),
         Trial::test("case1_falls_back_to_the_flow_when_samples_are_lost_and_says_so", || common::catch(case1_falls_back_to_the_flow_when_samples_are_lost_and_says_so)),

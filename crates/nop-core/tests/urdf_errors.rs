@@ -98,12 +98,15 @@ fn malformed_xml_and_missing_files_are_urdf_errors() {
 
 #[test]
 fn the_real_world_xarm6_file_loads_and_matches_the_bundled_one() {
-    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared/robots/xarm6.urdf");
-    if !std::path::Path::new(path).exists() {
-        eprintln!("skipping: {path} not present");
-        return;
-    }
-    let original = Model::from_urdf_file(path).unwrap();
+    // The vendor's file, in shared/ beside the repository root (where CI lays a copy too).
+    let beside = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../..");
+    let path = std::fs::canonicalize(&beside).unwrap_or(beside).join("shared/robots/xarm6.urdf");
+    assert!(
+        path.is_file(),
+        "the vendor xArm6 description {} is missing: this test compares the bundled model against it and must not pass without it",
+        path.display()
+    );
+    let original = Model::from_urdf_file(&path).unwrap();
     let ours = nop_core::robots::xarm6();
     assert_eq!(original.nv(), 6);
     assert_eq!(original.joint_names, ours.joint_names);
