@@ -215,7 +215,7 @@ pub fn label_pair(model: &Model, config: &SimConfig, measurement: &[f64], histor
     let (n, w, delay) = (model.nv(), 2 * model.nv(), config.delay_steps());
     check_len("measurement", measurement.len(), w)?;
     check_len("input_history", history.len(), delay * n)?;
-    if desired.is_empty() || desired.len() % (3 * n) != 0 {
+    if desired.is_empty() || !desired.len().is_multiple_of(3 * n) {
         return Err(NopError::Shape { what: "reference rows".into(), expected: 3 * n, got: desired.len() });
     }
     let mut line = DelayLine::new(delay, &vec![0.0; n]);
@@ -323,7 +323,7 @@ impl Job<'_> {
         let mut pair = PairLabels::new(self, &rcfg, &reference, r);
         let mut j = 0;
         let mut observe = |k: usize, x: &[f64], line: &DelayLine| -> Result<()> {
-            if k % options.stride != 0 || j >= pairs {
+            if !k.is_multiple_of(options.stride) || j >= pairs {
                 return Ok(());
             }
             if self.cancel.load(Ordering::Relaxed) {
@@ -403,8 +403,8 @@ impl<'a> PairLabels<'a> {
     /// The pair at time `t` from the true state `x` and the delay line: the
     /// noisy measurement, P(0), the reference rows, the Case 1 label, the line.
     fn label(&mut self, x: &[f64], line: &DelayLine, t: f64) -> Result<()> {
-        for i in 0..self.meas.len() {
-            self.meas[i] = x[i] + self.sigma[i] * normal(&mut self.noise);
+        for ((m, &x), &sigma) in self.meas.iter_mut().zip(x).zip(&self.sigma) {
+            *m = x + sigma * normal(&mut self.noise);
         }
         if self.from_plant {
             // The plant's own future: its sub-steps from the true state under the held inputs.

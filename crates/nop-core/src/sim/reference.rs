@@ -49,7 +49,7 @@ impl Reference {
 
     /// A tabulated reference; `q`, `v`, `a` are `rows × nv` row-major.
     pub fn table(dt: f64, q: Vec<f64>, v: Vec<f64>, a: Vec<f64>, nv: usize) -> Result<Reference> {
-        if nv == 0 || q.is_empty() || q.len() % nv != 0 {
+        if nv == 0 || q.is_empty() || !q.len().is_multiple_of(nv) {
             return Err(NopError::Shape { what: "reference q".into(), expected: nv.max(1), got: q.len() });
         }
         check_len("reference v", v.len(), q.len())?;
