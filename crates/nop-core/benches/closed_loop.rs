@@ -27,7 +27,8 @@ fn predictors(c: &mut Criterion) {
         });
     }
     let mut picard = PicardPredictor::new(1, 1e-6, 500);
-    group.bench_function("picard/D=0.2s/tol=1e-6", |b| b.iter(|| picard.predict(&mut dynamics, black_box(&x), &line, 1.0, &mut z).unwrap()));
+    group
+        .bench_function("picard/D=0.2s/tol=1e-6", |b| b.iter(|| picard.predict(&mut dynamics, black_box(&x), &line, 1.0, &mut z).unwrap()));
     group.finish();
 }
 

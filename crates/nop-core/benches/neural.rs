@@ -9,13 +9,15 @@ use std::hint::black_box;
 use std::path::PathBuf;
 
 use criterion::{criterion_group, Criterion, Throughput};
-use nop_core::neural::{OnnxOperator, OperatorOptions};
+use nop_core::neural::{Operator, OperatorOptions};
 use nop_core::sim::simulate::operating_point;
-use nop_core::sim::{simulate, Case1Predictor, Case2Predictor, Dynamics, NumericalPredictor, PicardPredictor, Predictor, Reference, Sampling, SimConfig};
+use nop_core::sim::{
+    simulate, Case1Predictor, Case2Predictor, Dynamics, NumericalPredictor, PicardPredictor, Predictor, Reference, Sampling, SimConfig,
+};
 
-fn operator(case: u8) -> OnnxOperator {
+fn operator(case: u8) -> Operator {
     let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(format!("../../python/nop/models/xarm6_case{case}.onnx"));
-    OnnxOperator::load(&OperatorOptions::new(path)).expect("bundled model and onnxruntime")
+    Operator::load(&OperatorOptions::new(path)).expect("bundled model and onnxruntime")
 }
 
 fn predictors(c: &mut Criterion) {
@@ -68,7 +70,9 @@ fn closed_loop_step(c: &mut Criterion) {
         ("case1", Box::new(Case1Predictor::new(operator(1))), &uniform),
     ];
     for (name, p, sampling) in methods.iter_mut() {
-        group.bench_function(*name, |b| b.iter(|| simulate(&model, &config, sampling, &reference, p.as_mut(), black_box(0), 0).unwrap().t.len()));
+        group.bench_function(*name, |b| {
+            b.iter(|| simulate(&model, &config, sampling, &reference, p.as_mut(), black_box(0), 0).unwrap().t.len())
+        });
     }
     group.finish();
 }

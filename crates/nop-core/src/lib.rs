@@ -4,6 +4,9 @@
 //! built from URDF, a [`Data`] workspace per thread, and one free function per
 //! algorithm ([`rnea`], [`aba`], [`crba`], [`nonlinear_effects`], [`gravity`]).
 
+// The numeric kernels index several arrays of one length in lockstep.
+#![allow(clippy::needless_range_loop)]
+
 pub mod data;
 pub mod dynamics;
 pub mod error;

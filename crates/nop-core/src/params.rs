@@ -99,10 +99,12 @@ pub trait Params: Serialize + DeserializeOwned + Default + Clone {
 
     /// Parse TOML text; `source` names it in errors.
     fn from_toml(text: &str, source: &str) -> Result<Self> {
-        let table: toml::Table = text.parse().map_err(|e: toml::de::Error| NopError::config(Self::WHAT, source, format!("valid TOML: {}", e.message())))?;
+        let table: toml::Table =
+            text.parse().map_err(|e: toml::de::Error| NopError::config(Self::WHAT, source, format!("valid TOML: {}", e.message())))?;
         let mut map = Map::new();
         for (name, value) in table {
-            let json = toml_to_json(&value).ok_or_else(|| NopError::config(&name, &value, "finite numbers (TOML's nan and inf are not parameters)"))?;
+            let json = toml_to_json(&value)
+                .ok_or_else(|| NopError::config(&name, &value, "finite numbers (TOML's nan and inf are not parameters)"))?;
             map.insert(name, json);
         }
         Self::from_map(&map)
@@ -121,7 +123,8 @@ pub trait Params: Serialize + DeserializeOwned + Default + Clone {
 
     /// Parse YAML text (a mapping of fields); `source` names it in errors.
     fn from_yaml(text: &str, source: &str) -> Result<Self> {
-        let value: serde_norway::Value = serde_norway::from_str(text).map_err(|e| NopError::config(Self::WHAT, source, format!("valid YAML: {e}")))?;
+        let value: serde_norway::Value =
+            serde_norway::from_str(text).map_err(|e| NopError::config(Self::WHAT, source, format!("valid YAML: {e}")))?;
         let mapping = match value {
             serde_norway::Value::Mapping(m) => m,
             serde_norway::Value::Null => Default::default(),
@@ -129,8 +132,10 @@ pub trait Params: Serialize + DeserializeOwned + Default + Clone {
         };
         let mut map = Map::new();
         for (key, value) in mapping {
-            let name = key.as_str().ok_or_else(|| NopError::config(Self::WHAT, format!("{key:?}"), "field names that are strings"))?.to_string();
-            let json = yaml_to_json(&value).ok_or_else(|| NopError::config(&name, format!("{value:?}"), "finite numbers (YAML's .nan and .inf are not parameters)"))?;
+            let name =
+                key.as_str().ok_or_else(|| NopError::config(Self::WHAT, format!("{key:?}"), "field names that are strings"))?.to_string();
+            let json = yaml_to_json(&value)
+                .ok_or_else(|| NopError::config(&name, format!("{value:?}"), "finite numbers (YAML's .nan and .inf are not parameters)"))?;
             map.insert(name, json);
         }
         Self::from_map(&map)
@@ -154,7 +159,11 @@ pub trait Params: Serialize + DeserializeOwned + Default + Clone {
         let shown = path.display().to_string();
         let bytes = std::fs::read(path).map_err(|e| NopError::io(&shown, format!("cannot read the {}: {e}", Self::WHAT)))?;
         let text = String::from_utf8(bytes).map_err(|_| NopError::config(Self::WHAT, &shown, "a UTF-8 text file (TOML or YAML)"))?;
-        if is_yaml(path) { Self::from_yaml(&text, &shown) } else { Self::from_toml(&text, &shown) }
+        if is_yaml(path) {
+            Self::from_yaml(&text, &shown)
+        } else {
+            Self::from_toml(&text, &shown)
+        }
     }
 
     /// Write TOML (or YAML for `.yaml`/`.yml`) atomically.
@@ -166,7 +175,11 @@ pub trait Params: Serialize + DeserializeOwned + Default + Clone {
     /// A table of every field: name, default, unit, meaning.
     fn describe() -> String {
         let defaults = Self::default().to_map();
-        Self::FIELDS.iter().map(|f| format!("{:24} {:>12}  [{}]  {}", f.name, defaults[f.name].to_string(), f.unit, f.doc.trim())).collect::<Vec<_>>().join("\n")
+        Self::FIELDS
+            .iter()
+            .map(|f| format!("{:24} {:>12}  [{}]  {}", f.name, defaults[f.name].to_string(), f.unit, f.doc.trim()))
+            .collect::<Vec<_>>()
+            .join("\n")
     }
 }
 

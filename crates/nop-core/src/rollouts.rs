@@ -11,11 +11,12 @@
 
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 
+use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 
+use crate::declare_params;
 use crate::error::{check_len, NopError, Result};
 use crate::model::Model;
-use crate::declare_params;
 use crate::sim::config::{limits, whole_steps_at_most};
 use crate::sim::controller::ComputedTorque;
 use crate::sim::rng::{normal, stream_rng, uniform, Stream};
@@ -52,44 +53,48 @@ rollout_options_fields!(declare_params! {
     what = "rollout options";
 });
 
-fn bad(field: &str, value: impl std::fmt::Debug, expected: &str) -> NopError {
-    NopError::Config { field: field.into(), value: format!("{value:?}"), expected: expected.into() }
-}
-
 impl RolloutOptions {
     /// Check against the closed-loop configuration and the robot (`nv`).
     pub fn validate(&self, config: &SimConfig, nv: usize) -> Result<()> {
         if self.n_pairs == 0 {
-            return Err(bad("n_pairs", 0, "at least one pair"));
+            return Err(NopError::config_debug("n_pairs", 0, "at least one pair"));
         }
         if config.delay_steps() == 0 {
-            return Err(bad("delay", config.delay, "a delay of at least one step: the operators map the input history"));
+            return Err(NopError::config_debug("delay", config.delay, "a delay of at least one step: the operators map the input history"));
         }
         if self.stride == 0 {
-            return Err(bad("stride", 0, "at least one step"));
+            return Err(NopError::config_debug("stride", 0, "at least one step"));
         }
         let horizon = whole_steps_at_most("horizon", self.horizon, config.dt, limits::MAX_HORIZON_STEPS)?;
         if horizon == 0 {
-            return Err(bad("horizon", self.horizon, "at least one step dt"));
+            return Err(NopError::config_debug("horizon", self.horizon, "at least one step dt"));
         }
         // The arrays' size, before anything is allocated (f64: the larger store).
         let nv = nv as u128;
         let per_pair = 2 * nv + config.delay_steps() as u128 * nv + 2 * nv + (horizon as u128 + 1) * 5 * nv + 2;
         let bytes = self.n_pairs as u128 * per_pair * 8;
         if bytes > limits::MAX_DATASET_BYTES {
-            return Err(bad("n_pairs", self.n_pairs, &format!("a dataset of at most {} GiB ({} pairs at this delay and horizon)", limits::MAX_DATASET_BYTES >> 30, limits::MAX_DATASET_BYTES / (per_pair * 8))));
+            return Err(NopError::config_debug(
+                "n_pairs",
+                self.n_pairs,
+                format!(
+                    "a dataset of at most {} GiB ({} pairs at this delay and horizon)",
+                    limits::MAX_DATASET_BYTES >> 30,
+                    limits::MAX_DATASET_BYTES / (per_pair * 8)
+                ),
+            ));
         }
         self.sampling.validate(config.dt)?;
         for (field, [lo, hi]) in [("amplitude_range", self.amplitude_range), ("frequency_range", self.frequency_range)] {
             if !(lo.is_finite() && hi.is_finite() && lo <= hi) {
-                return Err(bad(field, [lo, hi], "finite [min, max] with min ≤ max"));
+                return Err(NopError::config_debug(field, [lo, hi], "finite [min, max] with min ≤ max"));
             }
         }
         if self.amplitude_range[0] < 0.0 {
-            return Err(bad("amplitude_range", self.amplitude_range, "amplitudes ≥ 0"));
+            return Err(NopError::config_debug("amplitude_range", self.amplitude_range, "amplitudes ≥ 0"));
         }
         if self.pairs_per_rollout(config) == 0 {
-            return Err(bad("stride", self.stride, "a stride shorter than the rollout duration"));
+            return Err(NopError::config_debug("stride", self.stride, "a stride shorter than the rollout duration"));
         }
         Ok(())
     }
@@ -199,12 +204,18 @@ pub fn horizon_label(
 
 /// Both labels for one (measurement, delay line, reference rows) input, as
 /// the generator computes them; for independent re-checks of stored pairs.
-pub fn label_pair(model: &Model, config: &SimConfig, measurement: &[f64], history: &[f64], desired: &[f64]) -> Result<(Vec<f64>, Vec<f64>)> {
+pub fn label_pair(
+    model: &Model,
+    config: &SimConfig,
+    measurement: &[f64],
+    history: &[f64],
+    desired: &[f64],
+) -> Result<(Vec<f64>, Vec<f64>)> {
     config.validate(model)?;
     let (n, w, delay) = (model.nv(), 2 * model.nv(), config.delay_steps());
     check_len("measurement", measurement.len(), w)?;
     check_len("input_history", history.len(), delay * n)?;
-    if desired.is_empty() || desired.len() % (3 * n) != 0 {
+    if desired.is_empty() || !desired.len().is_multiple_of(3 * n) {
         return Err(NopError::Shape { what: "reference rows".into(), expected: 3 * n, got: desired.len() });
     }
     let mut line = DelayLine::new(delay, &vec![0.0; n]);
@@ -238,22 +249,13 @@ pub fn generate<T: Store>(
     options.validate(config, model.nv())?;
     if let Some(p) = plant {
         if !p.same_joints(model) {
-            return Err(NopError::Config { field: "robot".into(), value: format!("{:?}", p.joint_names), expected: format!("the model's joints {:?}", model.joint_names) });
+            return Err(NopError::config_debug("robot", &p.joint_names, format!("the model's joints {:?}", model.joint_names)));
         }
     }
     let (n, w, delay) = (model.nv(), 2 * model.nv(), config.delay_steps());
     let points = options.horizon_steps(config) + 1;
-    let total = options.n_pairs;
     let per = options.pairs_per_rollout(config);
-    let mut out = DatasetArrays {
-        measurement: vec![T::default(); total * w],
-        input_history: vec![T::default(); total * delay * n],
-        prediction: vec![T::default(); total * w],
-        horizon: vec![T::default(); total * points * w],
-        reference: vec![T::default(); total * points * 3 * n],
-        time: vec![0.0; total],
-        rollout: vec![0; total],
-    };
+    let mut out = DatasetArrays::zeroed(options.n_pairs, n, delay, points);
     // One chunk of every array per rollout; the last rollout may be shorter.
     let chunks = (
         out.measurement.par_chunks_mut(per * w),
@@ -264,65 +266,76 @@ pub fn generate<T: Store>(
         out.time.par_chunks_mut(per),
         out.rollout.par_chunks_mut(per),
     );
-    chunks.into_par_iter().enumerate().try_for_each(|(r, (meas_out, hist_out, pred_out, hor_out, ref_out, time_out, roll_out))| {
-        let pairs = time_out.len();
+    let job = Job { model, plant, config, options, seed, cancel, done };
+    chunks.into_par_iter().enumerate().try_for_each(
+        |(r, (measurement, input_history, prediction, horizon, reference, time, rollout))| {
+            job.rollout(r, Chunk { measurement, input_history, prediction, horizon, reference, time, rollout })
+        },
+    )?;
+    Ok(out)
+}
+
+impl<T: Store> DatasetArrays<T> {
+    /// Zeroed arrays for `pairs` pairs of a robot with `nv` joints, a delay
+    /// line of `delay` inputs and `points` horizon points.
+    fn zeroed(pairs: usize, nv: usize, delay: usize, points: usize) -> Self {
+        DatasetArrays {
+            measurement: vec![T::default(); pairs * 2 * nv],
+            input_history: vec![T::default(); pairs * delay * nv],
+            prediction: vec![T::default(); pairs * 2 * nv],
+            horizon: vec![T::default(); pairs * points * 2 * nv],
+            reference: vec![T::default(); pairs * points * 3 * nv],
+            time: vec![0.0; pairs],
+            rollout: vec![0; pairs],
+        }
+    }
+}
+
+/// What every rollout of one [`generate`] call shares.
+#[derive(Clone, Copy)]
+struct Job<'a> {
+    model: &'a Model,
+    plant: Option<&'a Model>,
+    config: &'a SimConfig,
+    options: &'a RolloutOptions,
+    seed: u64,
+    cancel: &'a AtomicBool,
+    done: &'a AtomicUsize,
+}
+
+/// One rollout's share of every array of [`DatasetArrays`] (`time.len()` pairs).
+struct Chunk<'c, T> {
+    measurement: &'c mut [T],
+    input_history: &'c mut [T],
+    prediction: &'c mut [T],
+    horizon: &'c mut [T],
+    reference: &'c mut [T],
+    time: &'c mut [f64],
+    rollout: &'c mut [u32],
+}
+
+impl Job<'_> {
+    /// Run rollout `r` for as long as its pairs need, labelling and storing a
+    /// pair every `stride` steps as the loop passes them.
+    fn rollout<T: Store>(&self, r: usize, mut chunk: Chunk<'_, T>) -> Result<()> {
+        let Job { model, plant, config, options, seed, .. } = *self;
+        let pairs = chunk.time.len();
         let rcfg = rollout_config(config, options, model, seed, r as u64);
         let reference = Reference::from_config(&rcfg, model);
-        // Labels: the exact predictor on the model from the measurement, or,
-        // with a plant, the plant's true future (its own dynamics from the true
-        // state under the same inputs: what logs of the real robot record).
-        let substeps = if plant.is_some() { config.plant_substeps } else { 1 };
-        let mut labels = Dynamics::new(plant.unwrap_or(model), config.dt / substeps as f64);
-        let mut control = Dynamics::new(model, config.dt);
-        let mut controller = ComputedTorque::new(rcfg.kp, rcfg.kd, rcfg.torque_limits(model));
-        let mut noise = stream_rng(seed, r as u64, Stream::PairNoise);
-        let sigma: Vec<f64> = (0..w).map(|i| if i < n { rcfg.noise_std_q } else { rcfg.noise_std_v }).collect();
-        let (mut meas, mut p0, mut z) = (vec![0.0; w], vec![0.0; w], vec![0.0; w]);
-        let mut u = vec![0.0; n];
-        let mut hist = vec![0.0; delay * n];
-        let mut desired = vec![0.0; points * 3 * n];
-        let mut horizon = vec![0.0; points * w];
+        let mut pair = PairLabels::new(self, &rcfg, &reference, r);
         let mut j = 0;
         let mut observe = |k: usize, x: &[f64], line: &DelayLine| -> Result<()> {
-            if k % options.stride != 0 || j >= pairs {
+            if !k.is_multiple_of(options.stride) || j >= pairs {
                 return Ok(());
             }
-            if cancel.load(Ordering::Relaxed) {
+            if self.cancel.load(Ordering::Relaxed) {
                 return Err(NopError::Interrupted);
             }
             let t = k as f64 * config.dt;
-            for i in 0..w {
-                meas[i] = x[i] + sigma[i] * normal(&mut noise);
-            }
-            if plant.is_some() {
-                // The plant's own future: its sub-steps from the true state under the held inputs.
-                p0.copy_from_slice(x);
-                for i in 0..line.len() {
-                    for _ in 0..substeps {
-                        labels.rk4_step(&mut p0, line.get(i));
-                    }
-                }
-            } else {
-                NumericalPredictor::exact().predict(&mut labels, &meas, line, t, &mut p0)?;
-            }
-            for s in 0..points {
-                let row = &mut desired[s * 3 * n..(s + 1) * 3 * n];
-                let (q, rest) = row.split_at_mut(n);
-                let (v, a) = rest.split_at_mut(n);
-                reference.eval(t + rcfg.delay + s as f64 * config.dt, q, v, a);
-            }
-            horizon_label(&mut labels, plant.is_some().then_some(&mut control), substeps, &mut controller, &p0, &desired, &mut z, &mut u, &mut horizon);
-            line.copy_oldest_first(&mut hist);
-            let store = |dst: &mut [T], src: &[f64]| dst.iter_mut().zip(src).for_each(|(d, s)| *d = T::from_f64(*s));
-            store(&mut meas_out[j * w..(j + 1) * w], &meas);
-            store(&mut hist_out[j * delay * n..(j + 1) * delay * n], &hist);
-            store(&mut pred_out[j * w..(j + 1) * w], &p0);
-            store(&mut hor_out[j * points * w..(j + 1) * points * w], &horizon);
-            store(&mut ref_out[j * points * 3 * n..(j + 1) * points * 3 * n], &desired);
-            time_out[j] = t;
-            roll_out[j] = r as u32;
+            pair.label(x, line, t)?;
+            pair.store(&mut chunk, j, t, r);
             j += 1;
-            done.fetch_add(1, Ordering::Relaxed);
+            self.done.fetch_add(1, Ordering::Relaxed);
             Ok(())
         };
         // Only as much of the rollout as its pairs need.
@@ -331,6 +344,112 @@ pub fn generate<T: Store>(
         run_loop(&spec, &mut NumericalPredictor::exact(), seed, r as u64, false, &mut observe)?;
         debug_assert_eq!(j, pairs);
         Ok(())
-    })?;
-    Ok(out)
+    }
+}
+
+/// One rollout's label workspaces and the current pair, allocated once per rollout.
+struct PairLabels<'a> {
+    /// Whether the labels are a plant's own future rather than the model's prediction.
+    from_plant: bool,
+    /// RK4 steps of `labels` per control step.
+    substeps: usize,
+    /// The dynamics the labels integrate (the plant's, or the model's).
+    labels: Dynamics<'a>,
+    /// The model's workspace for κ when the labels are a plant's.
+    control: Dynamics<'a>,
+    controller: ComputedTorque,
+    reference: &'a Reference,
+    noise: ChaCha8Rng,
+    sigma: Vec<f64>,
+    delay: f64,
+    dt: f64,
+    meas: Vec<f64>,
+    p0: Vec<f64>,
+    z: Vec<f64>,
+    u: Vec<f64>,
+    hist: Vec<f64>,
+    desired: Vec<f64>,
+    horizon: Vec<f64>,
+}
+
+impl<'a> PairLabels<'a> {
+    /// Workspaces for rollout `r` under its configuration `rcfg` and reference.
+    fn new(job: &Job<'a>, rcfg: &SimConfig, reference: &'a Reference, r: usize) -> Self {
+        let Job { model, plant, config, options, seed, .. } = *job;
+        let (n, w, points) = (model.nv(), 2 * model.nv(), options.horizon_steps(config) + 1);
+        // Labels: the exact predictor on the model from the measurement, or,
+        // with a plant, the plant's true future (its own dynamics from the true
+        // state under the same inputs: what logs of the real robot record).
+        let substeps = if plant.is_some() { config.plant_substeps } else { 1 };
+        PairLabels {
+            from_plant: plant.is_some(),
+            substeps,
+            labels: Dynamics::new(plant.unwrap_or(model), config.dt / substeps as f64),
+            control: Dynamics::new(model, config.dt),
+            controller: ComputedTorque::new(rcfg.kp, rcfg.kd, rcfg.torque_limits(model)),
+            reference,
+            noise: stream_rng(seed, r as u64, Stream::PairNoise),
+            sigma: (0..w).map(|i| if i < n { rcfg.noise_std_q } else { rcfg.noise_std_v }).collect(),
+            delay: rcfg.delay,
+            dt: config.dt,
+            meas: vec![0.0; w],
+            p0: vec![0.0; w],
+            z: vec![0.0; w],
+            u: vec![0.0; n],
+            hist: vec![0.0; config.delay_steps() * n],
+            desired: vec![0.0; points * 3 * n],
+            horizon: vec![0.0; points * w],
+        }
+    }
+
+    /// The pair at time `t` from the true state `x` and the delay line: the
+    /// noisy measurement, P(0), the reference rows, the Case 1 label, the line.
+    fn label(&mut self, x: &[f64], line: &DelayLine, t: f64) -> Result<()> {
+        for ((m, &x), &sigma) in self.meas.iter_mut().zip(x).zip(&self.sigma) {
+            *m = x + sigma * normal(&mut self.noise);
+        }
+        if self.from_plant {
+            // The plant's own future: its sub-steps from the true state under the held inputs.
+            self.p0.copy_from_slice(x);
+            for i in 0..line.len() {
+                for _ in 0..self.substeps {
+                    self.labels.rk4_step(&mut self.p0, line.get(i));
+                }
+            }
+        } else {
+            NumericalPredictor::exact().predict(&mut self.labels, &self.meas, line, t, &mut self.p0)?;
+        }
+        self.reference.fill_rows(t + self.delay, self.dt, &mut self.desired);
+        let control = self.from_plant.then_some(&mut self.control);
+        horizon_label(
+            &mut self.labels,
+            control,
+            self.substeps,
+            &mut self.controller,
+            &self.p0,
+            &self.desired,
+            &mut self.z,
+            &mut self.u,
+            &mut self.horizon,
+        );
+        line.copy_oldest_first(&mut self.hist);
+        Ok(())
+    }
+
+    /// Store the current pair as pair `j` of `chunk`, in the store's type.
+    fn store<T: Store>(&self, chunk: &mut Chunk<'_, T>, j: usize, t: f64, r: usize) {
+        put(chunk.measurement, j, &self.meas);
+        put(chunk.input_history, j, &self.hist);
+        put(chunk.prediction, j, &self.p0);
+        put(chunk.horizon, j, &self.horizon);
+        put(chunk.reference, j, &self.desired);
+        chunk.time[j] = t;
+        chunk.rollout[j] = r as u32;
+    }
+}
+
+/// `src` as row `j` of `dst` (rows as long as `src`), converted to the store type.
+fn put<T: Store>(dst: &mut [T], j: usize, src: &[f64]) {
+    let row = &mut dst[j * src.len()..(j + 1) * src.len()];
+    row.iter_mut().zip(src).for_each(|(d, s)| *d = T::from_f64(*s));
 }

@@ -61,7 +61,10 @@ pub fn scan(text: &str) -> Result<Scan, String> {
         };
         let level = depth + 1;
         if level > MAX_URDF_DEPTH {
-            return Err(format!("elements nest more than {MAX_URDF_DEPTH} deep (at byte {}); a URDF needs a handful of levels", reader.buffer_position()));
+            return Err(format!(
+                "elements nest more than {MAX_URDF_DEPTH} deep (at byte {}); a URDF needs a handful of levels",
+                reader.buffer_position()
+            ));
         }
         let name = element.name();
         if level == 2 && name.as_ref() == b"joint" {

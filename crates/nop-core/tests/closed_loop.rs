@@ -1,8 +1,8 @@
 //! The closed loop: exactness of the numerical predictor, the Picard
 //! baseline, what the delay does without compensation, reproducibility.
 
-use nop_core::Params;
 use nop_core::sim::{simulate, NoPrediction, NumericalPredictor, PicardPredictor, Predictor, Reference, Sampling, SimConfig, SimResult};
+use nop_core::Params;
 use nop_core::{robots, Model, NopError};
 
 fn run(model: &Model, config: &SimConfig, sampling: &Sampling, predictor: &mut dyn Predictor, seed: u64) -> SimResult {
@@ -47,9 +47,12 @@ fn picard_agrees_with_numerical_to_its_tolerance_and_differs_when_loose() {
         let r = run(&model, &config, &sampling, &mut p, 3);
         let n = 12;
         // Predictions at the sample instants (where the predictor ran).
-        let worst = r.schedule.sample_steps.iter().map(|&k| {
-            (0..n).map(|i| (r.z[k * n + i] - exact.z[k * n + i]).abs()).fold(0.0, f64::max)
-        }).fold(0.0, f64::max);
+        let worst = r
+            .schedule
+            .sample_steps
+            .iter()
+            .map(|&k| (0..n).map(|i| (r.z[k * n + i] - exact.z[k * n + i]).abs()).fold(0.0, f64::max))
+            .fold(0.0, f64::max);
         (worst, p.iterations.iter().sum::<usize>() as f64 / p.iterations.len() as f64)
     };
     // Tight tolerance and 4 trapezoid sub-steps: the fixed point is the trapezoid solution, whose
@@ -59,7 +62,9 @@ fn picard_agrees_with_numerical_to_its_tolerance_and_differs_when_loose() {
     let (loose, iters_loose) = compare(4, 1e-1);
     assert!(loose > 10.0 * tight && loose > 1e-4, "a loose tolerance must show: {loose:e} vs {tight:e}");
     assert!(iters_loose < iters_tight);
-    eprintln!("picard vs numerical: tol 1e-12 → {tight:.2e} ({iters_tight:.1} iterations), tol 1e-1 → {loose:.2e} ({iters_loose:.1} iterations)");
+    eprintln!(
+        "picard vs numerical: tol 1e-12 → {tight:.2e} ({iters_tight:.1} iterations), tol 1e-1 → {loose:.2e} ({iters_loose:.1} iterations)"
+    );
 }
 
 #[test]
@@ -71,12 +76,18 @@ fn without_compensation_the_delay_degrades_tracking() {
     let skip = 1000; // the first second
     let rms_num = rms_after(&numerical.tracking_error(), skip);
     let rms_pred = rms_after(&numerical.state_prediction_error(), skip);
-    eprintln!("numerical, noise 0.005, gaps in [0.02, 0.1] s: RMS tracking error after 1 s {rms_num:.4}, RMS prediction error {rms_pred:.4}");
+    eprintln!(
+        "numerical, noise 0.005, gaps in [0.02, 0.1] s: RMS tracking error after 1 s {rms_num:.4}, RMS prediction error {rms_pred:.4}"
+    );
     // The paper's figure: RMS tracking error of the same order, 0.1–0.3, after the first second.
     assert!((0.1..=0.3).contains(&rms_num), "numerical RMS tracking error {rms_num}");
     // Measured: without compensation the loop diverges at D = 0.2 s (at 1.37 s, seed 0) ...
     let none = simulate(&model, &config, &sampling, &Reference::from_config(&config, &model), &mut NoPrediction, 0, 0);
-    assert!(matches!(none, Err(NopError::Divergence { .. })), "none at D = 0.2 s: {:?}", none.map(|r| rms_after(&r.tracking_error(), skip)));
+    assert!(
+        matches!(none, Err(NopError::Divergence { .. })),
+        "none at D = 0.2 s: {:?}",
+        none.map(|r| rms_after(&r.tracking_error(), skip))
+    );
     // ... and at D = 0.05 s it still tracks, about 2.3 times worse than with the numerical predictor.
     let short = SimConfig { delay: 0.05, ..config };
     let num = rms_after(&run(&model, &short, &sampling, &mut NumericalPredictor::exact(), 0).tracking_error(), skip);
@@ -105,7 +116,8 @@ fn divergence_is_reported_with_time_and_joint() {
     let model = robots::xarm6();
     // Huge gains and no clip make the delayed loop explode.
     let config = SimConfig { kp: 4e4, kd: 0.0, torque_limit: 1e9, max_velocity: 50.0, duration: 5.0, ..SimConfig::default() };
-    let err = simulate(&model, &config, &Sampling::Uniform { h: 0.05 }, &Reference::from_config(&config, &model), &mut NoPrediction, 0, 0).unwrap_err();
+    let err = simulate(&model, &config, &Sampling::Uniform { h: 0.05 }, &Reference::from_config(&config, &model), &mut NoPrediction, 0, 0)
+        .unwrap_err();
     match err {
         NopError::Divergence { time, message, .. } => {
             assert!(time > 0.0 && time < 5.0);

@@ -128,7 +128,8 @@ fn step_dt_is_todays_predictor_bit_for_bit() {
     let sampling = Sampling::Bounded { h_min: 0.02, h_max: 0.1 };
     let explicit = SimConfig { predictor_step: 0.001, ..base.clone() };
     let run = |c: &SimConfig, picard: bool| {
-        let mut p: Box<dyn Predictor> = if picard { Box::new(PicardPredictor::from_config(c)) } else { Box::new(NumericalPredictor::from_config(c)) };
+        let mut p: Box<dyn Predictor> =
+            if picard { Box::new(PicardPredictor::from_config(c)) } else { Box::new(NumericalPredictor::from_config(c)) };
         simulate(&model, c, &sampling, &reference, p.as_mut(), 3, 0).unwrap()
     };
     for picard in [false, true] {
@@ -153,4 +154,3 @@ fn predictor_step_is_validated() {
         SimConfig { predictor_step: good, ..SimConfig::default() }.validate(&model).unwrap();
     }
 }
-

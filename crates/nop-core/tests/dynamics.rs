@@ -127,8 +127,10 @@ fn rnea_satisfies_lagrange_equations() {
                 let mut e = vec![0.0; n];
                 e[k] = 1.0;
                 let (qp, qm) = (shifted(&e, eps), shifted(&e, -eps));
-                let dt = (kinetic_energy(&model, &mut data, &qp, &v).unwrap() - kinetic_energy(&model, &mut data, &qm, &v).unwrap()) / (2.0 * eps);
-                let dv = (potential_energy(&model, &mut data, &qp).unwrap() - potential_energy(&model, &mut data, &qm).unwrap()) / (2.0 * eps);
+                let dt = (kinetic_energy(&model, &mut data, &qp, &v).unwrap() - kinetic_energy(&model, &mut data, &qm, &v).unwrap())
+                    / (2.0 * eps);
+                let dv =
+                    (potential_energy(&model, &mut data, &qp).unwrap() - potential_energy(&model, &mut data, &qm).unwrap()) / (2.0 * eps);
                 expected[k] += -dt + dv;
             }
             let err = max_abs_diff(&tau, expected.as_slice());

@@ -89,7 +89,11 @@ fn apply(text: &str, edits: &[Edit]) -> String {
                 let i = at(*a, s.len());
                 if let Some(k) = s[i..].iter().position(|b| b.is_ascii_digit()) {
                     let start = i + k;
-                    let end = start + s[start..].iter().position(|b| !(b.is_ascii_digit() || *b == b'.' || *b == b'e' || *b == b'-')).unwrap_or(s.len() - start);
+                    let end = start
+                        + s[start..]
+                            .iter()
+                            .position(|b| !(b.is_ascii_digit() || *b == b'.' || *b == b'e' || *b == b'-'))
+                            .unwrap_or(s.len() - start);
                     s.splice(start..end, t.bytes());
                 }
             }
@@ -112,7 +116,7 @@ fn check_model(model: &Model, seed: u64) -> Result<(), TestCaseError> {
         return Ok(());
     }
     // The mass matrix of a sound model is symmetric positive definite.
-    let m = nalgebra::DMatrix::from_row_slice(n, n, nop_core::crba(model, &mut data, &q).expect("crba").as_ref());
+    let m = nalgebra::DMatrix::from_row_slice(n, n, nop_core::crba(model, &mut data, &q).expect("crba"));
     let eigen = m.clone().symmetric_eigen().eigenvalues;
     let (lo, hi) = (eigen.min(), eigen.max());
     prop_assert!(lo > 0.0 && hi.is_finite(), "M(q) eigenvalues {eigen:?}");
@@ -164,16 +168,8 @@ fn random_urdf_trees_load_with_sound_dynamics() {
 }
 
 fn config_strategy() -> impl Strategy<Value = SimConfig> {
-    let value = prop_oneof![
-        Just(0.0),
-        Just(-1.0),
-        Just(f64::NAN),
-        Just(f64::INFINITY),
-        Just(1e300),
-        Just(1e-300),
-        0.0001f64..2.0,
-        any::<f64>(),
-    ];
+    let value =
+        prop_oneof![Just(0.0), Just(-1.0), Just(f64::NAN), Just(f64::INFINITY), Just(1e300), Just(1e-300), 0.0001f64..2.0, any::<f64>(),];
     (value.clone(), value.clone(), value.clone(), value.clone(), value.clone(), value, 0usize..5, any::<usize>()).prop_map(
         |(dt, delay, duration, kp, noise, step, substeps, iterations)| SimConfig {
             dt: if dt > 0.0005 && dt < 0.01 { 0.001 } else { dt },
@@ -201,7 +197,15 @@ fn configs_are_config_errors_or_run() {
                     // Valid configs run (short ones only: the strategy keeps most of them short).
                     if config.steps() <= 300 {
                         let reference = Reference::from_config(&config, &model);
-                        let r = simulate(&model, &config, &Sampling::Uniform { h: 0.05 }, &reference, &mut NumericalPredictor::from_config(&config), 0, 0);
+                        let r = simulate(
+                            &model,
+                            &config,
+                            &Sampling::Uniform { h: 0.05 },
+                            &reference,
+                            &mut NumericalPredictor::from_config(&config),
+                            0,
+                            0,
+                        );
                         match r {
                             Ok(r) => prop_assert!(r.x.iter().all(|x| x.is_finite())),
                             Err(NopError::Divergence { .. }) => {}

@@ -57,11 +57,15 @@ fn fake_old_runtime() -> std::path::PathBuf {
     )
     .unwrap();
     let lib = dir.join("libonnxruntime.so.1.10.0");
-    let status = std::process::Command::new("cc").args(["-shared", "-fPIC", "-o"]).arg(&lib).arg(&src).status().expect("a C compiler (cc) to build the stand-in library");
+    let status = std::process::Command::new("cc")
+        .args(["-shared", "-fPIC", "-o"])
+        .arg(&lib)
+        .arg(&src)
+        .status()
+        .expect("a C compiler (cc) to build the stand-in library");
     assert!(status.success(), "cc failed to build the stand-in library");
     lib
 }
-
 
 fn main() -> ExitCode {
     let mut args = Arguments::from_args();
@@ -74,8 +78,11 @@ fn main() -> ExitCode {
         }
     };
     let trials = vec![
-        Trial::test("a_missing_foreign_or_old_library_is_a_clear_error", || common::catch(a_missing_foreign_or_old_library_is_a_clear_error)),
-        Trial::test("after_failures_the_real_library_loads", || common::catch(after_failures_the_real_library_loads)).with_ignored_flag(!available),
+        Trial::test("a_missing_foreign_or_old_library_is_a_clear_error", || {
+            common::catch(a_missing_foreign_or_old_library_is_a_clear_error)
+        }),
+        Trial::test("after_failures_the_real_library_loads", || common::catch(after_failures_the_real_library_loads))
+            .with_ignored_flag(!available),
     ];
     libtest_mimic::run(&args, trials).exit_code()
 }

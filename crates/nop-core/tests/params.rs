@@ -12,7 +12,13 @@ fn field_of(e: NopError) -> String {
 }
 
 fn changed() -> SimConfig {
-    SimConfig { delay: 0.1, reference_phases: vec![0.0, 0.5, 1.0, 1.5, 2.0, 2.5], plant_substeps: 3, use_urdf_effort_limits: true, ..SimConfig::default() }
+    SimConfig {
+        delay: 0.1,
+        reference_phases: vec![0.0, 0.5, 1.0, 1.5, 2.0, 2.5],
+        plant_substeps: 3,
+        use_urdf_effort_limits: true,
+        ..SimConfig::default()
+    }
 }
 
 #[test]
@@ -36,7 +42,11 @@ fn json_toml_and_yaml_round_trip() {
     assert!(toml.contains("delay = 0.1  # s: Input delay D"), "{toml}");
     assert_eq!(SimConfig::from_toml(&toml, "t.toml").unwrap(), c);
     assert_eq!(SimConfig::from_yaml(&c.to_yaml(), "t.yaml").unwrap(), c);
-    let o = RolloutOptions { sampling: Sampling::Bounded { h_min: 0.02, h_max: 0.1 }, amplitude_range: [0.1, 0.5], ..RolloutOptions::default() };
+    let o = RolloutOptions {
+        sampling: Sampling::Bounded { h_min: 0.02, h_max: 0.1 },
+        amplitude_range: [0.1, 0.5],
+        ..RolloutOptions::default()
+    };
     assert_eq!(RolloutOptions::from_toml(&o.to_toml(), "o.toml").unwrap(), o);
     assert_eq!(RolloutOptions::from_yaml(&o.to_yaml(), "o.yaml").unwrap(), o);
 }
@@ -49,7 +59,8 @@ fn files_are_written_atomically_and_read_back_by_extension() {
         changed().save(&path).unwrap();
         assert_eq!(SimConfig::load(&path).unwrap(), changed());
     }
-    let leftovers: Vec<_> = std::fs::read_dir(&dir).unwrap().flatten().filter(|e| e.file_name().to_string_lossy().ends_with(".tmp")).collect();
+    let leftovers: Vec<_> =
+        std::fs::read_dir(&dir).unwrap().flatten().filter(|e| e.file_name().to_string_lossy().ends_with(".tmp")).collect();
     assert!(leftovers.is_empty());
     assert!(matches!(SimConfig::load(&dir.join("missing.toml")), Err(NopError::Io { .. })));
     std::fs::remove_dir_all(&dir).unwrap();
@@ -78,4 +89,3 @@ fn describe_lists_every_field_with_its_default() {
     }
     assert!(text.lines().any(|l| l.starts_with("dt ") && l.contains("0.001") && l.contains("[s]")), "{text}");
 }
-

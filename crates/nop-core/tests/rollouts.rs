@@ -62,7 +62,8 @@ fn noise_free_labels_are_the_plant_state_one_delay_later() {
     let d = run_with_threads(2, &config, &options, 9);
     // The same rollout, recorded: rollout 0 of seed 9.
     let full = SimConfig { duration: 1.0 + config.delay, ..config.clone() };
-    let r = simulate(&model, &full, &options.sampling, &Reference::from_config(&full, &model), &mut NumericalPredictor::exact(), 9, 0).unwrap();
+    let r =
+        simulate(&model, &full, &options.sampling, &Reference::from_config(&full, &model), &mut NumericalPredictor::exact(), 9, 0).unwrap();
     for j in 0..50 {
         let k = (d.time[j] / config.dt).round() as usize;
         let later = &r.x[(k + 200) * 12..(k + 201) * 12];
@@ -76,15 +77,19 @@ fn noise_free_labels_are_the_plant_state_one_delay_later() {
 fn invalid_options_are_config_errors() {
     let model = robots::xarm6();
     let config = SimConfig::default();
-    let bad = |o: RolloutOptions, c: &SimConfig| match generate::<f32>(&model, None, c, &o, 0, &AtomicBool::new(false), &AtomicUsize::new(0)) {
-        Err(NopError::Config { field, .. }) => field,
-        Err(e) => panic!("{e}"),
-        Ok(_) => panic!("accepted"),
-    };
+    let bad =
+        |o: RolloutOptions, c: &SimConfig| match generate::<f32>(&model, None, c, &o, 0, &AtomicBool::new(false), &AtomicUsize::new(0)) {
+            Err(NopError::Config { field, .. }) => field,
+            Err(e) => panic!("{e}"),
+            Ok(_) => panic!("accepted"),
+        };
     assert_eq!(bad(RolloutOptions { n_pairs: 0, ..Default::default() }, &config), "n_pairs");
     assert_eq!(bad(RolloutOptions { horizon: 0.0505, ..Default::default() }, &config), "horizon");
     assert_eq!(bad(RolloutOptions { amplitude_range: [0.3, 0.1], ..Default::default() }, &config), "amplitude_range");
-    assert_eq!(bad(RolloutOptions { sampling: Sampling::Bounded { h_min: 0.1, h_max: 0.05 }, ..Default::default() }, &config), "sampling.h_min");
+    assert_eq!(
+        bad(RolloutOptions { sampling: Sampling::Bounded { h_min: 0.1, h_max: 0.05 }, ..Default::default() }, &config),
+        "sampling.h_min"
+    );
     assert_eq!(bad(RolloutOptions::default(), &SimConfig { delay: 0.0, ..SimConfig::default() }), "delay");
 }
 

@@ -67,13 +67,15 @@ fn a_massless_moving_subtree_is_rejected() {
     let msg = urdf_message(&text);
     assert!(msg.contains("j_empty") && msg.contains("no mass"), "{msg}");
     // Mass below through a fixed joint is fine.
-    let text = robot(&(link("a") + "<link name=\"b\"/>" + &link("c") + &joint("j1", "revolute", "a", "b") + &joint("jf", "fixed", "b", "c")));
+    let text =
+        robot(&(link("a") + "<link name=\"b\"/>" + &link("c") + &joint("j1", "revolute", "a", "b") + &joint("jf", "fixed", "b", "c")));
     assert_eq!(Model::from_urdf_str(&text).unwrap().nv(), 1);
 }
 
 #[test]
 fn non_finite_numbers_are_named() {
-    let bad_mass = r#"<link name="b"><inertial><mass value="nan"/><inertia ixx="0.1" ixy="0" ixz="0" iyy="0.1" iyz="0" izz="0.1"/></inertial></link>"#;
+    let bad_mass =
+        r#"<link name="b"><inertial><mass value="nan"/><inertia ixx="0.1" ixy="0" ixz="0" iyy="0.1" iyz="0" izz="0.1"/></inertial></link>"#;
     let msg = urdf_message(&robot(&(link("a") + bad_mass + &joint("j1", "revolute", "a", "b"))));
     assert!(msg.contains("link 'b' mass") && msg.contains("non-finite"), "{msg}");
     let bad_origin = joint("j1", "revolute", "a", "b").replace("<axis", "<origin xyz=\"0 inf 0\"/><axis");
@@ -98,12 +100,15 @@ fn malformed_xml_and_missing_files_are_urdf_errors() {
 
 #[test]
 fn the_real_world_xarm6_file_loads_and_matches_the_bundled_one() {
-    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared/robots/xarm6.urdf");
-    if !std::path::Path::new(path).exists() {
-        eprintln!("skipping: {path} not present");
-        return;
-    }
-    let original = Model::from_urdf_file(path).unwrap();
+    // The vendor's file, in shared/ beside the repository root (where CI lays a copy too).
+    let beside = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../..");
+    let path = std::fs::canonicalize(&beside).unwrap_or(beside).join("shared/robots/xarm6.urdf");
+    assert!(
+        path.is_file(),
+        "the vendor xArm6 description {} is missing: this test compares the bundled model against it and must not pass without it",
+        path.display()
+    );
+    let original = Model::from_urdf_file(&path).unwrap();
     let ours = nop_core::robots::xarm6();
     assert_eq!(original.nv(), 6);
     assert_eq!(original.joint_names, ours.joint_names);

@@ -18,9 +18,9 @@ fn as_f64<'py>(py: Python<'py>, obj: &Bound<'py, PyAny>, what: &str) -> PyResult
         return Ok(a);
     }
     let np = py.import("numpy")?;
-    let arr = np.call_method1("asarray", (obj,)).map_err(|e| {
-        shape_error(py, what, "a real array of float64".into(), format!("an object numpy cannot read ({e})"))
-    })?;
+    let arr = np
+        .call_method1("asarray", (obj,))
+        .map_err(|e| shape_error(py, what, "a real array of float64".into(), format!("an object numpy cannot read ({e})")))?;
     let dtype = arr.getattr("dtype")?;
     let kind: String = dtype.getattr("kind")?.extract()?;
     if !matches!(kind.as_str(), "b" | "i" | "u" | "f") {

@@ -55,7 +55,9 @@ pub fn to_json(py: Python<'_>, field: &str, obj: &Bound<'_, PyAny>) -> PyResult<
 pub fn dict_to_map(py: Python<'_>, d: &Bound<'_, PyDict>, parent: Option<&str>) -> PyResult<Map<String, Value>> {
     let mut map = Map::new();
     for (k, v) in d.iter() {
-        let key: String = k.extract().map_err(|_| config_error(py, parent.unwrap_or("config"), k.repr().map(|r| r.to_string()).unwrap_or_default(), "string keys"))?;
+        let key: String = k.extract().map_err(|_| {
+            config_error(py, parent.unwrap_or("config"), k.repr().map(|r| r.to_string()).unwrap_or_default(), "string keys")
+        })?;
         let name = match parent {
             Some(p) => format!("{p}.{key}"),
             None => key.clone(),
@@ -126,5 +128,7 @@ pub fn seed(py: Python<'_>, obj: &Bound<'_, PyAny>) -> PyResult<u64> {
     if obj.is_instance_of::<PyBool>() || !obj.hasattr("__index__")? {
         return Err(config_error(py, "seed", obj.repr()?, "an integer in [0, 2**64)"));
     }
-    obj.call_method0("__index__")?.extract::<u64>().map_err(|_| config_error(py, "seed", obj.repr().map(|r| r.to_string()).unwrap_or_default(), "an integer in [0, 2**64)"))
+    obj.call_method0("__index__")?
+        .extract::<u64>()
+        .map_err(|_| config_error(py, "seed", obj.repr().map(|r| r.to_string()).unwrap_or_default(), "an integer in [0, 2**64)"))
 }

@@ -4,9 +4,9 @@
 use nop_core::NopError;
 use pyo3::exceptions::PyKeyboardInterrupt;
 use pyo3::prelude::*;
-use pyo3::BoundObject;
 use pyo3::sync::PyOnceLock;
 use pyo3::types::{PyDict, PyTuple, PyType};
+use pyo3::BoundObject;
 
 /// (class, builtin base besides `NopError`, docstring). `NopError` itself is first.
 const HIERARCHY: &[(&str, &str, &str)] = &[
@@ -94,7 +94,9 @@ pub fn shape_error(py: Python<'_>, what: &str, expected: String, got: String) ->
 pub fn to_py(py: Python<'_>, e: NopError) -> PyErr {
     let msg = e.to_string();
     match e {
-        NopError::Urdf { source_name, message } => raise(py, "UrdfError", msg, &[("source", obj(py, source_name)), ("detail", obj(py, message))]),
+        NopError::Urdf { source_name, message } => {
+            raise(py, "UrdfError", msg, &[("source", obj(py, source_name)), ("detail", obj(py, message))])
+        }
         NopError::Shape { what, expected, got } => {
             raise(py, "ShapeError", msg, &[("what", obj(py, what)), ("expected", obj(py, expected)), ("got", obj(py, got))])
         }
@@ -105,7 +107,9 @@ pub fn to_py(py: Python<'_>, e: NopError) -> PyErr {
             raise(py, "DivergenceError", msg, &[("time", obj(py, time)), ("step", obj(py, step)), ("detail", obj(py, message))])
         }
         NopError::Io { path, message } => raise(py, "NopIOError", msg, &[("path", obj(py, path)), ("detail", obj(py, message))]),
-        NopError::Runtime { library, message } => raise(py, "RuntimeLibraryError", msg, &[("library", obj(py, library)), ("detail", obj(py, message))]),
+        NopError::Runtime { library, message } => {
+            raise(py, "RuntimeLibraryError", msg, &[("library", obj(py, library)), ("detail", obj(py, message))])
+        }
         NopError::Model { path, message } => raise(py, "ModelError", msg, &[("path", obj(py, path)), ("detail", obj(py, message))]),
         NopError::Input { what, message } => raise(py, "InputError", msg, &[("what", obj(py, what)), ("detail", obj(py, message))]),
         NopError::Internal { message } => raise(py, "NopError", msg, &[("detail", obj(py, message))]),

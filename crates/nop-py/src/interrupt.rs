@@ -61,12 +61,17 @@ pub fn run<T: Send>(
 pub fn _panic_in_worker(py: Python<'_>) -> PyResult<()> {
     use rayon::prelude::*;
     let cancel = AtomicBool::new(false);
-    run(py, &cancel, |_| Ok(()), || {
-        (0..64).into_par_iter().for_each(|i| {
-            if i == 17 {
-                panic!("probe panic in worker {i}");
-            }
-        });
-        Ok(())
-    })
+    run(
+        py,
+        &cancel,
+        |_| Ok(()),
+        || {
+            (0..64).into_par_iter().for_each(|i| {
+                if i == 17 {
+                    panic!("probe panic in worker {i}");
+                }
+            });
+            Ok(())
+        },
+    )
 }

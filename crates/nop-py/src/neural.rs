@@ -4,7 +4,7 @@
 use std::path::PathBuf;
 use std::time::Instant;
 
-use nop_core::neural::{self, ModelCard, OnnxOperator, OperatorOptions};
+use nop_core::neural::{self, ModelCard, Operator, OperatorOptions};
 use numpy::PyArray1;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
@@ -31,7 +31,13 @@ pub fn bundled_model(py: Python<'_>, case: u8) -> PyResult<PathBuf> {
 }
 
 /// Load an operator: `path`, or the bundled model of `case`; refuses a model of another case.
-pub fn load_operator(py: Python<'_>, path: Option<PathBuf>, case: Option<u8>, threads: usize, library: Option<PathBuf>) -> PyResult<OnnxOperator> {
+pub fn load_operator(
+    py: Python<'_>,
+    path: Option<PathBuf>,
+    case: Option<u8>,
+    threads: usize,
+    library: Option<PathBuf>,
+) -> PyResult<Operator> {
     nop_core::sim::config::check_threads("threads", threads).py(py)?;
     let path = match (path, case) {
         (Some(p), _) => p,
@@ -39,10 +45,15 @@ pub fn load_operator(py: Python<'_>, path: Option<PathBuf>, case: Option<u8>, th
         (None, None) => return Err(config_error(py, "case", "None", "path= (an exported .onnx file) or case= (1 for M̂, 2 for P̂)")),
     };
     let options = OperatorOptions { threads, library: Some(library_path(py, library)?), ..OperatorOptions::new(path) };
-    let op = py.detach(|| OnnxOperator::load(&options)).py(py)?;
+    let op = py.detach(|| Operator::load(&options)).py(py)?;
     if let Some(c) = case {
         if op.card.case != c {
-            return Err(config_error(py, "case", c, &format!("case {} ({} is a case-{} model)", op.card.case, options.model.display(), op.card.case)));
+            return Err(config_error(
+                py,
+                "case",
+                c,
+                &format!("case {} ({} is a case-{} model)", op.card.case, options.model.display(), op.card.case),
+            ));
         }
     }
     Ok(op)
@@ -107,7 +118,13 @@ impl PyModelCard {
     /// simulation of `robot` (default the xArm6) with `config` (default the
     /// paper's), as the loop would; `case` the predictor's (default the card's).
     #[pyo3(signature = (robot=None, config=None, case=None))]
-    fn check(&self, py: Python<'_>, robot: Option<PyRef<'_, PyRobot>>, config: Option<PyRef<'_, PyConfig>>, case: Option<u8>) -> PyResult<()> {
+    fn check(
+        &self,
+        py: Python<'_>,
+        robot: Option<PyRef<'_, PyRobot>>,
+        config: Option<PyRef<'_, PyConfig>>,
+        case: Option<u8>,
+    ) -> PyResult<()> {
         let model = robot.map(|r| r.model.clone()).unwrap_or_else(|| std::sync::Arc::new(nop_core::robots::xarm6()));
         let config = config.map(|c| c.inner.clone()).unwrap_or_default();
         self.inner.check(&model, &config, case.unwrap_or(self.inner.case)).py(py)
@@ -180,7 +197,15 @@ impl PyModelCard {
     }
 
     fn __repr__(&self) -> String {
-        format!("ModelCard(name={:?}, case={}, robot={:?}, dt={}, delay={}, path={:?})", self.inner.name, self.inner.case, self.inner.robot, self.inner.dt, self.inner.delay, self.inner.path.display().to_string())
+        format!(
+            "ModelCard(name={:?}, case={}, robot={:?}, dt={}, delay={}, path={:?})",
+            self.inner.name,
+            self.inner.case,
+            self.inner.robot,
+            self.inner.dt,
+            self.inner.delay,
+            self.inner.path.display().to_string()
+        )
     }
 }
 
@@ -190,12 +215,12 @@ impl PyModelCard {
 #[pyclass(name = "Operator", module = "nop", frozen)]
 pub struct PyOperator {
     // A session serves one evaluation at a time; any thread may hold it.
-    inner: std::sync::Mutex<OnnxOperator>,
+    inner: std::sync::Mutex<Operator>,
     card: Py<PyModelCard>,
 }
 
 impl PyOperator {
-    fn lock(&self) -> std::sync::MutexGuard<'_, OnnxOperator> {
+    fn lock(&self) -> std::sync::MutexGuard<'_, Operator> {
         // A panic cannot leave the session half-updated: its buffers are rewritten per call.
         self.inner.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
     }
@@ -252,7 +277,11 @@ impl PyOperator {
 
     /// Refuse (``ConfigError``) a model that does not fit the simulation; see ``ModelCard.check``.
     #[pyo3(signature = (robot=None, config=None))]
-    fn check<'py>(slf: Bound<'py, Self>, robot: Option<PyRef<'py, PyRobot>>, config: Option<PyRef<'py, PyConfig>>) -> PyResult<Bound<'py, Self>> {
+    fn check<'py>(
+        slf: Bound<'py, Self>,
+        robot: Option<PyRef<'py, PyRobot>>,
+        config: Option<PyRef<'py, PyConfig>>,
+    ) -> PyResult<Bound<'py, Self>> {
         slf.get().card.get().check(slf.py(), robot, config, None)?;
         Ok(slf)
     }
@@ -262,15 +291,30 @@ impl PyOperator {
     /// (B, H+1, 3nv). Returns (2nv,) / (B, 2nv) for case 2, (H+1, 2nv) /
     /// (B, H+1, 2nv) for case 1, in SI units, float64.
     #[pyo3(signature = (measurement, input_history, reference=None))]
-    fn __call__<'py>(&self, py: Python<'py>, measurement: &Bound<'py, PyAny>, input_history: &Bound<'py, PyAny>, reference: Option<&Bound<'py, PyAny>>) -> PyResult<Bound<'py, PyAny>> {
+    fn __call__<'py>(
+        &self,
+        py: Python<'py>,
+        measurement: &Bound<'py, PyAny>,
+        input_history: &Bound<'py, PyAny>,
+        reference: Option<&Bound<'py, PyAny>>,
+    ) -> PyResult<Bound<'py, PyAny>> {
         let c = self.card.get().inner.clone();
         let (n, w, points) = (c.nv, 2 * c.nv, c.horizon_points);
         let m = read_array(py, measurement, "measurement", &[w])?;
         let h = read_array(py, input_history, "input_history", &[c.delay_steps, n])?;
         let r = match (c.case, reference) {
             (1, Some(r)) => Some(read_array(py, r, "reference", &[points, 3 * n])?),
-            (1, None) => return Err(shape_error(py, "reference", format!("({points}, {}) or (B, {points}, {}) for a case-1 model", 3 * n, 3 * n), "nothing".into())),
-            (_, Some(_)) => return Err(shape_error(py, "reference", "no reference: a case-2 model takes two inputs".into(), "a reference".into())),
+            (1, None) => {
+                return Err(shape_error(
+                    py,
+                    "reference",
+                    format!("({points}, {}) or (B, {points}, {}) for a case-1 model", 3 * n, 3 * n),
+                    "nothing".into(),
+                ))
+            }
+            (_, Some(_)) => {
+                return Err(shape_error(py, "reference", "no reference: a case-2 model takes two inputs".into(), "a reference".into()))
+            }
             (_, None) => None,
         };
         for (what, other) in [("input_history", Some(&h)), ("reference", r.as_ref())] {
@@ -325,4 +369,3 @@ impl PyOperator {
         format!("Operator(case={}, path={:?}, threads={})", inner.card.case, inner.path().display().to_string(), inner.threads())
     }
 }
-

@@ -150,7 +150,14 @@ impl PyRobot {
     /// effector): `mass` kg centred at `com` m in the link's URDF frame, with
     /// rotational inertia `inertia` (3×3, kg·m², about the centre; default 0).
     #[pyo3(signature = (mass, com=[0.0, 0.0, 0.0], inertia=None, link=None))]
-    fn with_payload(&self, py: Python<'_>, mass: f64, com: [f64; 3], inertia: Option<[[f64; 3]; 3]>, link: Option<String>) -> PyResult<Self> {
+    fn with_payload(
+        &self,
+        py: Python<'_>,
+        mass: f64,
+        com: [f64; 3],
+        inertia: Option<[[f64; 3]; 3]>,
+        link: Option<String>,
+    ) -> PyResult<Self> {
         let m = self.model.with_payload(mass, com, inertia.unwrap_or([[0.0; 3]; 3]), link.as_deref()).py(py)?;
         Ok(PyRobot { model: Arc::new(m) })
     }
@@ -170,7 +177,13 @@ impl PyRobot {
     /// joints or lists; None takes the URDF's `<dynamics>` values. The Coulomb
     /// term is F_c tanh(q̇ / `velocity`), smooth for RK4.
     #[pyo3(signature = (damping=None, friction=None, velocity=0.1))]
-    fn with_joint_friction(&self, py: Python<'_>, damping: Option<&Bound<'_, PyAny>>, friction: Option<&Bound<'_, PyAny>>, velocity: f64) -> PyResult<Self> {
+    fn with_joint_friction(
+        &self,
+        py: Python<'_>,
+        damping: Option<&Bound<'_, PyAny>>,
+        friction: Option<&Bound<'_, PyAny>>,
+        velocity: f64,
+    ) -> PyResult<Self> {
         let n = self.model.nv();
         let values = |v: Option<&Bound<'_, PyAny>>, urdf: &Vec<f64>| -> PyResult<Vec<f64>> {
             match v {
@@ -211,7 +224,13 @@ impl PyRobot {
 
     /// The plant's forward dynamics q̈ = ABA(q, q̇, τ − τ_f(q̇)), with the joint
     /// friction τ_f of `with_joint_friction` (equal to `aba` without it).
-    fn forward_dynamics<'py>(&self, py: Python<'py>, q: &Bound<'py, PyAny>, v: &Bound<'py, PyAny>, tau: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
+    fn forward_dynamics<'py>(
+        &self,
+        py: Python<'py>,
+        q: &Bound<'py, PyAny>,
+        v: &Bound<'py, PyAny>,
+        tau: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyAny>> {
         let (q, v, tau) = (self.rows(py, q, "q")?, self.rows(py, v, "v")?, self.rows(py, tau, "tau")?);
         let (rows, batched) = same_rows(py, &[("q", &q), ("v", &v), ("tau", &tau)])?;
         let n = self.model.nv();
@@ -230,7 +249,13 @@ impl PyRobot {
     }
 
     /// Inverse dynamics τ = M(q)q̈ + C(q,q̇)q̇ + G(q). Inputs (nv,) or (N, nv).
-    fn rnea<'py>(&self, py: Python<'py>, q: &Bound<'py, PyAny>, v: &Bound<'py, PyAny>, a: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
+    fn rnea<'py>(
+        &self,
+        py: Python<'py>,
+        q: &Bound<'py, PyAny>,
+        v: &Bound<'py, PyAny>,
+        a: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyAny>> {
         let (q, v, a) = (self.rows(py, q, "q")?, self.rows(py, v, "v")?, self.rows(py, a, "a")?);
         let (rows, batched) = same_rows(py, &[("q", &q), ("v", &v), ("a", &a)])?;
         let n = self.model.nv();
@@ -243,7 +268,13 @@ impl PyRobot {
     }
 
     /// Forward dynamics q̈ = M(q)⁻¹(τ − C(q,q̇)q̇ − G(q)). Inputs (nv,) or (N, nv).
-    fn aba<'py>(&self, py: Python<'py>, q: &Bound<'py, PyAny>, v: &Bound<'py, PyAny>, tau: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
+    fn aba<'py>(
+        &self,
+        py: Python<'py>,
+        q: &Bound<'py, PyAny>,
+        v: &Bound<'py, PyAny>,
+        tau: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyAny>> {
         let (q, v, tau) = (self.rows(py, q, "q")?, self.rows(py, v, "v")?, self.rows(py, tau, "tau")?);
         let (rows, batched) = same_rows(py, &[("q", &q), ("v", &v), ("tau", &tau)])?;
         let n = self.model.nv();

@@ -31,8 +31,8 @@ struct Job<'a> {
 
 fn run<'py, T: Store + Element>(py: Python<'py>, job: Job<'_>, progress: Option<Bound<'py, PyAny>>) -> PyResult<Bound<'py, PyDict>> {
     let Job { model, plant, config, options, seed, threads } = job;
-    config.validate(&model).py(py)?;
-    options.validate(&config, model.nv()).py(py)?;
+    config.validate(model).py(py)?;
+    options.validate(config, model.nv()).py(py)?;
     if let Some(t) = threads {
         nop_core::sim::config::check_threads("threads", t).py(py)?;
     }
@@ -54,11 +54,14 @@ fn run<'py, T: Store + Element>(py: Python<'py>, job: Job<'_>, progress: Option<
             None => Ok(()),
         }
     };
-    let arrays = crate::interrupt::run(py, &cancel, tick, || pool.install(|| core_rollouts::generate::<T>(model, plant.as_deref(), config, options, seed, &cancel, &done)))?;
+    let arrays = crate::interrupt::run(py, &cancel, tick, || {
+        pool.install(|| core_rollouts::generate::<T>(model, plant.as_deref(), config, options, seed, &cancel, &done))
+    })?;
     if let Some(cb) = &progress {
         cb.call1(py, (options.n_pairs, options.n_pairs))?;
     }
-    let (n, w, delay, points, total) = (model.nv(), 2 * model.nv(), config.delay_steps(), options.horizon_steps(&config) + 1, options.n_pairs);
+    let (n, w, delay, points, total) =
+        (model.nv(), 2 * model.nv(), config.delay_steps(), options.horizon_steps(config) + 1, options.n_pairs);
     let d = PyDict::new(py);
     d.set_item("measurement", shaped(py, arrays.measurement, &[total, w])?)?;
     d.set_item("input_history", shaped(py, arrays.input_history, &[total, delay, n])?)?;
@@ -88,7 +91,8 @@ pub fn rollouts<'py>(
 ) -> PyResult<Bound<'py, PyDict>> {
     // `robot` is the model; with `plant`, the loop runs on the plant and the labels are its true futures.
     let seed = crate::convert::seed(py, seed)?;
-    let job = Job { model: &robot.model, plant: plant.map(|p| p.model.clone()), config: &config.inner, options: &options.inner, seed, threads };
+    let job =
+        Job { model: &robot.model, plant: plant.map(|p| p.model.clone()), config: &config.inner, options: &options.inner, seed, threads };
     if float32 {
         run::<f32>(py, job, progress)
     } else {

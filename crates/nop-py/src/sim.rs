@@ -3,7 +3,9 @@
 use std::path::PathBuf;
 
 use nop_core::neural::ModelCard;
-use nop_core::sim::{self, Case1Predictor, Case2Predictor, NoPrediction, NumericalPredictor, PicardPredictor, Predictor, Reference, SimConfig};
+use nop_core::sim::{
+    self, Case1Predictor, Case2Predictor, NoPrediction, NumericalPredictor, PicardPredictor, Predictor, Reference, SimConfig,
+};
 use numpy::PyArray1;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
@@ -76,7 +78,8 @@ impl PySampling {
     #[staticmethod]
     fn from_dict(py: Python<'_>, values: &Bound<'_, PyDict>) -> PyResult<Self> {
         let value = serde_json::Value::Object(crate::convert::dict_to_map(py, values, Some("sampling"))?);
-        let inner: sim::Sampling = serde_json::from_value(value).map_err(|e| config_error(py, "sampling", e, "a schedule as Sampling.to_dict() writes it"))?;
+        let inner: sim::Sampling =
+            serde_json::from_value(value).map_err(|e| config_error(py, "sampling", e, "a schedule as Sampling.to_dict() writes it"))?;
         check(py, inner)
     }
 
@@ -103,7 +106,13 @@ pub const PREDICTORS: &[&str] = &["none", "numerical", "picard", "case1", "case2
 
 /// A predictor by name; `model` (default the bundled one) for "case1"/"case2".
 /// Returns it with the neural model's card.
-pub fn make_predictor(py: Python<'_>, name: &str, config: &SimConfig, model: Option<PathBuf>, threads: usize) -> PyResult<(Box<dyn Predictor + Send>, Option<ModelCard>)> {
+pub fn make_predictor(
+    py: Python<'_>,
+    name: &str,
+    config: &SimConfig,
+    model: Option<PathBuf>,
+    threads: usize,
+) -> PyResult<(Box<dyn Predictor + Send>, Option<ModelCard>)> {
     let neural = |case: u8| load_operator(py, model.clone(), if model.is_none() { Some(case) } else { None }, threads, None);
     Ok(match name {
         "case1" => {
@@ -127,7 +136,13 @@ pub fn make_predictor(py: Python<'_>, name: &str, config: &SimConfig, model: Opt
 }
 
 /// The reference table from (q, v, a) arrays: one row per step, enough rows for the loop.
-fn reference_table(py: Python<'_>, config: &SimConfig, nv: usize, lookahead: usize, arrays: (Bound<'_, PyAny>, Bound<'_, PyAny>, Bound<'_, PyAny>)) -> PyResult<Reference> {
+fn reference_table(
+    py: Python<'_>,
+    config: &SimConfig,
+    nv: usize,
+    lookahead: usize,
+    arrays: (Bound<'_, PyAny>, Bound<'_, PyAny>, Bound<'_, PyAny>),
+) -> PyResult<Reference> {
     let (q, v, a) = arrays;
     let (q, v, a) = (read_rows(py, &q, "reference q", nv)?, read_rows(py, &v, "reference v", nv)?, read_rows(py, &a, "reference a", nv)?);
     // The controller reads the reference up to t + D (+ h for Case 1's horizon).
@@ -192,17 +207,23 @@ pub fn simulate<'py>(
         Some(arrays) => reference_table(py, &config, nominal.nv(), p.reference_lookahead_steps(), arrays)?,
     };
     let cancel = std::sync::atomic::AtomicBool::new(false);
-    let result = crate::interrupt::run(py, &cancel, |_| Ok(()), || {
-        // Ctrl-C: the loop stops at the next check.
-        let mut observe = |k: usize, _: &[f64], _: &sim::DelayLine| {
-            if k % 64 == 0 && cancel.load(std::sync::atomic::Ordering::Relaxed) {
-                return Err(nop_core::NopError::Interrupted);
-            }
-            Ok(())
-        };
-        let spec = sim::simulate::LoopSpec { plant: &plant, model: &nominal, config: &config, sampling: &sampling, reference: &reference };
-        sim::simulate::run_loop(&spec, p.as_mut(), seed, 0, true, &mut observe)
-    })?;
+    let result = crate::interrupt::run(
+        py,
+        &cancel,
+        |_| Ok(()),
+        || {
+            // Ctrl-C: the loop stops at the next check.
+            let mut observe = |k: usize, _: &[f64], _: &sim::DelayLine| {
+                if k.is_multiple_of(64) && cancel.load(std::sync::atomic::Ordering::Relaxed) {
+                    return Err(nop_core::NopError::Interrupted);
+                }
+                Ok(())
+            };
+            let spec =
+                sim::simulate::LoopSpec { plant: &plant, model: &nominal, config: &config, sampling: &sampling, reference: &reference };
+            sim::simulate::run_loop(&spec, p.as_mut(), seed, 0, true, &mut observe)
+        },
+    )?;
     let d = result_dict(py, &result, &config)?;
     d.set_item("sampling", PySampling { inner: sampling })?;
     d.set_item("seed", seed)?;

@@ -18,7 +18,13 @@ use crate::sim::make_predictor;
 /// Seconds per call of a dynamics function on a fixed state: `samples` timings,
 /// each the mean over `inner` calls.
 #[pyfunction]
-pub fn time_dynamics<'py>(py: Python<'py>, robot: &PyRobot, name: &str, samples: usize, inner: usize) -> PyResult<Bound<'py, PyArray1<f64>>> {
+pub fn time_dynamics<'py>(
+    py: Python<'py>,
+    robot: &PyRobot,
+    name: &str,
+    samples: usize,
+    inner: usize,
+) -> PyResult<Bound<'py, PyArray1<f64>>> {
     let model = robot.model.clone();
     let n = model.nv();
     let q: Vec<f64> = (0..n).map(|i| 0.1 * i as f64 - 0.2).collect();
@@ -28,13 +34,21 @@ pub fn time_dynamics<'py>(py: Python<'py>, robot: &PyRobot, name: &str, samples:
     fn sum(r: nop_core::Result<&[f64]>) -> f64 {
         r.map(|x| x.iter().sum()).unwrap_or(f64::NAN)
     }
-    let call: fn(&nop_core::Model, &mut Data, &[f64], &[f64], &[f64]) -> f64 = match name {
+    type Call = fn(&nop_core::Model, &mut Data, &[f64], &[f64], &[f64]) -> f64;
+    let call: Call = match name {
         "rnea" => |m, d, q, v, a| sum(nop_core::rnea(m, d, q, v, a)),
         "aba" => |m, d, q, v, a| sum(nop_core::aba(m, d, q, v, a)),
         "crba" => |m, d, q, _, _| sum(nop_core::crba(m, d, q)),
         "nonlinear_effects" => |m, d, q, v, _| sum(nop_core::nonlinear_effects(m, d, q, v)),
         "gravity" => |m, d, q, _, _| sum(nop_core::gravity(m, d, q)),
-        other => return Err(config_error(py, "name", format!("{other:?}"), "one of \"rnea\", \"aba\", \"crba\", \"nonlinear_effects\", \"gravity\"")),
+        other => {
+            return Err(config_error(
+                py,
+                "name",
+                format!("{other:?}"),
+                "one of \"rnea\", \"aba\", \"crba\", \"nonlinear_effects\", \"gravity\"",
+            ))
+        }
     };
     let inner = inner.max(1);
     let times = py.detach(|| {
@@ -117,7 +131,12 @@ pub fn predict_pairs<'py>(
 ) -> PyResult<Bound<'py, pyo3::types::PyDict>> {
     let config = config.inner.clone();
     if predictor == "case1" {
-        return Err(config_error(py, "predictor", "\"case1\"", "a predictor of P(0): case 1 needs the reference of each pair, use nop.Operator"));
+        return Err(config_error(
+            py,
+            "predictor",
+            "\"case1\"",
+            "a predictor of P(0): case 1 needs the reference of each pair, use nop.Operator",
+        ));
     }
     let onnx = model;
     let model = robot.model.clone();
@@ -126,7 +145,12 @@ pub fn predict_pairs<'py>(
     let m = crate::arrays::read_rows(py, measurement, "measurement", w)?;
     let h = crate::arrays::read_rows(py, input_history, "input_history", n)?;
     if h.rows != m.rows * delay {
-        return Err(shape_error(py, "input_history", format!("{} rows: {} pairs × N = {delay}", m.rows * delay, m.rows), format!("{} rows", h.rows)));
+        return Err(shape_error(
+            py,
+            "input_history",
+            format!("{} rows: {} pairs × N = {delay}", m.rows * delay, m.rows),
+            format!("{} rows", h.rows),
+        ));
     }
     let (mut p, _) = make_predictor(py, predictor, &config, onnx, threads)?;
     p.prepare(&model, &config, &Reference::from_config(&config, &model)).py(py)?;
@@ -151,7 +175,8 @@ pub fn predict_pairs<'py>(
                 }
                 let before = dynamics.dynamics_calls;
                 let start = Instant::now();
-                let at_pair = |message: String| nop_core::NopError::Divergence { time: 0.0, step: 0, message: format!("pair {pair}: {message}") };
+                let at_pair =
+                    |message: String| nop_core::NopError::Divergence { time: 0.0, step: 0, message: format!("pair {pair}: {message}") };
                 p.predict(&mut dynamics, &m.values[pair * w..(pair + 1) * w], &line, 0.0, &mut z).map_err(|e| match e {
                     nop_core::NopError::Divergence { message, .. } => at_pair(message),
                     other => other,

@@ -41,4 +41,3 @@ pub fn crba<'d>(model: &Model, data: &'d mut Data, q: &[f64]) -> Result<&'d [f64
     }
     Ok(&data.mass_matrix)
 }
-

@@ -81,28 +81,30 @@ impl IoContract {
     }
 }
 
-fn model_error(path: &Path, message: impl Into<String>) -> NopError {
-    NopError::Model { path: path.display().to_string(), message: message.into() }
-}
-
 fn field<'a>(v: &'a Value, path: &Path, name: &str) -> Result<&'a Value> {
     let mut cur = v;
     for part in name.split('.') {
-        cur = cur.get(part).ok_or_else(|| model_error(path, format!("the card has no field '{name}'")))?;
+        cur = cur.get(part).ok_or_else(|| NopError::model(path, format!("the card has no field '{name}'")))?;
     }
     Ok(cur)
 }
 
 fn number(v: &Value, path: &Path, name: &str) -> Result<f64> {
-    field(v, path, name)?.as_f64().filter(|x| x.is_finite()).ok_or_else(|| model_error(path, format!("card field '{name}' is not a finite number")))
+    field(v, path, name)?
+        .as_f64()
+        .filter(|x| x.is_finite())
+        .ok_or_else(|| NopError::model(path, format!("card field '{name}' is not a finite number")))
 }
 
 fn count(v: &Value, path: &Path, name: &str) -> Result<usize> {
-    field(v, path, name)?.as_u64().map(|x| x as usize).ok_or_else(|| model_error(path, format!("card field '{name}' is not a whole number")))
+    field(v, path, name)?
+        .as_u64()
+        .map(|x| x as usize)
+        .ok_or_else(|| NopError::model(path, format!("card field '{name}' is not a whole number")))
 }
 
 fn text(v: &Value, path: &Path, name: &str) -> Result<String> {
-    field(v, path, name)?.as_str().map(str::to_string).ok_or_else(|| model_error(path, format!("card field '{name}' is not a string")))
+    field(v, path, name)?.as_str().map(str::to_string).ok_or_else(|| NopError::model(path, format!("card field '{name}' is not a string")))
 }
 
 /// The card's path for a model file: `model.onnx` → `model.json`.
@@ -112,7 +114,7 @@ pub fn card_path(onnx: &Path) -> PathBuf {
 
 /// sha256 of a file, hex.
 pub fn sha256_file(path: &Path) -> Result<String> {
-    let bytes = std::fs::read(path).map_err(|e| NopError::Io { path: path.display().to_string(), message: e.to_string() })?;
+    let bytes = std::fs::read(path).map_err(|e| NopError::io(path, e.to_string()))?;
     Ok(Sha256::digest(&bytes).iter().map(|b| format!("{b:02x}")).collect())
 }
 
@@ -122,7 +124,7 @@ pub const MAX_CARD_NV: usize = 1_000;
 impl ModelCard {
     /// Read and check a card file.
     pub fn load(path: &Path) -> Result<ModelCard> {
-        let body = std::fs::read_to_string(path).map_err(|e| NopError::Io { path: path.display().to_string(), message: format!("cannot read the model card: {e}") })?;
+        let body = std::fs::read_to_string(path).map_err(|e| NopError::io(path, format!("cannot read the model card: {e}")))?;
         ModelCard::parse(&body, path)
     }
 
@@ -131,18 +133,25 @@ impl ModelCard {
     /// are refused.
     pub fn for_model(onnx: &Path) -> Result<ModelCard> {
         if !onnx.is_file() {
-            return Err(NopError::io(onnx.display().to_string(), "no such model file"));
+            return Err(NopError::io(onnx, "no such model file"));
         }
         let card_file = card_path(onnx);
         if !card_file.is_file() {
-            return Err(model_error(onnx, format!("its model card {} is missing; every model needs the card written by nop.export", card_file.display())));
+            return Err(NopError::model(
+                onnx,
+                format!("its model card {} is missing; every model needs the card written by nop.export", card_file.display()),
+            ));
         }
         let card = ModelCard::load(&card_file)?;
         let digest = sha256_file(onnx)?;
         if digest != card.onnx_sha256 {
-            return Err(model_error(
+            return Err(NopError::model(
                 onnx,
-                format!("sha256 {digest} does not match the card {} (onnx_sha256 {}): the model and its card belong to different exports", card_file.display(), card.onnx_sha256),
+                format!(
+                    "sha256 {digest} does not match the card {} (onnx_sha256 {}): the model and its card belong to different exports",
+                    card_file.display(),
+                    card.onnx_sha256
+                ),
             ));
         }
         Ok(card)
@@ -150,21 +159,23 @@ impl ModelCard {
 
     /// Parse a card's JSON text (`path` names it in errors).
     pub fn parse(body: &str, path: &Path) -> Result<ModelCard> {
-        let v: Value = serde_json::from_str(body).map_err(|e| model_error(path, format!("the card is not valid JSON: {e}")))?;
+        let v: Value = serde_json::from_str(body).map_err(|e| NopError::model(path, format!("the card is not valid JSON: {e}")))?;
         let format = text(&v, path, "format")?;
         if format != CARD_FORMAT {
-            return Err(model_error(path, format!("card format is '{format}', expected '{CARD_FORMAT}'")));
+            return Err(NopError::model(path, format!("card format is '{format}', expected '{CARD_FORMAT}'")));
         }
         let case = count(&v, path, "case")?;
         if case != 1 && case != 2 {
-            return Err(model_error(path, format!("card field 'case' is {case}, expected 1 or 2")));
+            return Err(NopError::model(path, format!("card field 'case' is {case}, expected 1 or 2")));
         }
         // Sizes the session's buffers are allocated from: bounded before use.
         use crate::sim::config::limits;
-        for (field, max) in [("delay_steps", limits::MAX_DELAY_STEPS), ("horizon_points", limits::MAX_HORIZON_STEPS + 1), ("robot.nv", MAX_CARD_NV)] {
+        for (field, max) in
+            [("delay_steps", limits::MAX_DELAY_STEPS), ("horizon_points", limits::MAX_HORIZON_STEPS + 1), ("robot.nv", MAX_CARD_NV)]
+        {
             let value = count(&v, path, field)?;
             if value > max {
-                return Err(model_error(path, format!("card field '{field}' is {value}, beyond the limit {max}")));
+                return Err(NopError::model(path, format!("card field '{field}' is {value}, beyond the limit {max}")));
             }
         }
         let joint_names = match v.get("robot").and_then(|r| r.get("joint_names")).and_then(Value::as_array) {
@@ -209,7 +220,7 @@ impl ModelCard {
         let io = IoContract::new(size("case")? as u8, size("robot.nv")?, size("delay_steps")?, size("horizon_points")?);
         v.insert("io".into(), io.to_json());
         v.insert("onnx_sha256".into(), Value::from(sha256_file(onnx)?));
-        let text = serde_json::to_string_pretty(&Value::Object(v)).map_err(|e| model_error(&path, e.to_string()))? + "\n";
+        let text = serde_json::to_string_pretty(&Value::Object(v)).map_err(|e| NopError::model(&path, e.to_string()))? + "\n";
         let card = ModelCard::parse(&text, &path)?;
         crate::io::write_atomic(&path, text.as_bytes())?;
         Ok(card)

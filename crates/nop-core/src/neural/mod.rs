@@ -7,5 +7,5 @@ pub mod operator;
 pub mod runtime;
 
 pub use card::ModelCard;
-pub use operator::{OnnxOperator, OperatorOptions};
+pub use operator::{Operator, OperatorOptions};
 pub use runtime::{find_library, init, RuntimeInfo};

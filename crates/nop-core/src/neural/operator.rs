@@ -39,7 +39,7 @@ impl OperatorOptions {
 }
 
 /// A loaded operator: an ONNX Runtime session, its card and f32 staging buffers.
-pub struct OnnxOperator {
+pub struct Operator {
     session: Session,
     /// The model card (checked against the .onnx file's hash at load).
     pub card: ModelCard,
@@ -50,36 +50,40 @@ pub struct OnnxOperator {
     reference: Vec<f32>,
 }
 
-impl std::fmt::Debug for OnnxOperator {
+impl std::fmt::Debug for Operator {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("OnnxOperator").field("path", &self.path).field("case", &self.card.case).field("threads", &self.threads).finish()
+        f.debug_struct("Operator").field("path", &self.path).field("case", &self.card.case).field("threads", &self.threads).finish()
     }
 }
 
-fn model_error(path: &Path, message: impl Into<String>) -> NopError {
-    NopError::Model { path: path.display().to_string(), message: message.into() }
-}
-
-impl OnnxOperator {
+impl Operator {
     /// Load `options.model` after checking its card: the card's format, the
     /// .onnx file's sha256 against the card, and the graph's input and output
     /// names and shapes against the card's case, nv, N and H.
-    pub fn load(options: &OperatorOptions) -> Result<OnnxOperator> {
+    pub fn load(options: &OperatorOptions) -> Result<Operator> {
         let path = options.model.clone();
         if options.threads == 0 {
-            return Err(NopError::Config { field: "threads".into(), value: "0".into(), expected: "an integer ≥ 1".into() });
+            return Err(NopError::config("threads", 0, "an integer ≥ 1"));
         }
         let card = ModelCard::for_model(&path)?;
         let environment = runtime::environment(options.library.as_deref())?;
-        let fail = |e: ort::Error<_>| model_error(&path, format!("ONNX Runtime: {e}"));
-        let mut builder = Session::builder(&environment).map_err(|e| model_error(&path, format!("ONNX Runtime: {e}")))?;
+        let fail = |e: ort::Error<_>| NopError::model(&path, format!("ONNX Runtime: {e}"));
+        let mut builder = Session::builder(&environment).map_err(|e| NopError::model(&path, format!("ONNX Runtime: {e}")))?;
         builder = builder.with_optimization_level(GraphOptimizationLevel::All).map_err(fail)?;
         builder = builder.with_intra_threads(options.threads).map_err(fail)?;
         builder = builder.with_inter_threads(1).map_err(fail)?;
         // A spinning pool would burn the core the loop itself needs between calls.
         builder = builder.with_intra_op_spinning(false).map_err(fail)?;
-        let session = builder.commit_from_file(&path).map_err(|e| model_error(&path, format!("ONNX Runtime cannot load it: {e}")))?;
-        let mut op = OnnxOperator { session, path: path.clone(), threads: options.threads, measurement: vec![], history: vec![], reference: vec![], card };
+        let session = builder.commit_from_file(&path).map_err(|e| NopError::model(&path, format!("ONNX Runtime cannot load it: {e}")))?;
+        let mut op = Operator {
+            session,
+            path: path.clone(),
+            threads: options.threads,
+            measurement: vec![],
+            history: vec![],
+            reference: vec![],
+            card,
+        };
         // The graph's shapes confirm the card's sizes before buffers are sized from them.
         op.check_graph()?;
         let c = &op.card;
@@ -95,12 +99,15 @@ impl OnnxOperator {
         let check = |kind: &str, outlets: &[ort::value::Outlet], name: &str, want: &[i64]| -> Result<()> {
             let outlet = outlets.iter().find(|o| o.name() == name).ok_or_else(|| {
                 let names: Vec<&str> = outlets.iter().map(|o| o.name()).collect();
-                model_error(&self.path, format!("the graph has no {kind} '{name}' (it has {names:?}); the card says case {}", c.case))
+                NopError::model(&self.path, format!("the graph has no {kind} '{name}' (it has {names:?}); the card says case {}", c.case))
             })?;
             let shape: Vec<i64> = outlet.dtype().tensor_shape().map(|s| s.iter().copied().collect()).unwrap_or_default();
             let fits = shape.len() == want.len() && shape.iter().zip(want).all(|(&got, &w)| w < 0 || got == w);
             if !fits {
-                return Err(model_error(&self.path, format!("{kind} '{name}' has shape {shape:?}, the card implies {want:?} (-1: batch)")));
+                return Err(NopError::model(
+                    &self.path,
+                    format!("{kind} '{name}' has shape {shape:?}, the card implies {want:?} (-1: batch)"),
+                ));
             }
             Ok(())
         };
@@ -108,7 +115,10 @@ impl OnnxOperator {
             check("input", self.session.inputs(), name, want)?;
         }
         if self.session.inputs().len() != io.inputs.len() {
-            return Err(model_error(&self.path, format!("the graph has {} inputs, a case-{} model has {}", self.session.inputs().len(), c.case, io.inputs.len())));
+            return Err(NopError::model(
+                &self.path,
+                format!("the graph has {} inputs, a case-{} model has {}", self.session.inputs().len(), c.case, io.inputs.len()),
+            ));
         }
         check("output", self.session.outputs(), io.output.0, &io.output.1)
     }
@@ -133,7 +143,7 @@ impl OnnxOperator {
     }
 
     fn run(&mut self, out: &mut [f64]) -> Result<()> {
-        let OnnxOperator { session, card, path, measurement, history, reference, .. } = self;
+        let Operator { session, card, path, measurement, history, reference, .. } = self;
         run_session(session, card, path, 1, measurement, history, reference, out)
     }
 
@@ -141,7 +151,7 @@ impl OnnxOperator {
     /// inputs (N·nv, oldest first) written by `history` into its buffer.
     pub fn predict(&mut self, measurement: &[f64], history: &mut dyn FnMut(&mut [f32]), prediction: &mut [f64]) -> Result<()> {
         if self.card.case != 2 {
-            return Err(model_error(&self.path, "predict() needs a case-2 model (P̂); this is case 1"));
+            return Err(NopError::model(&self.path, "predict() needs a case-2 model (P̂); this is case 1"));
         }
         crate::error::check_len("prediction", prediction.len(), 2 * self.card.nv)?;
         self.stage(measurement, history)?;
@@ -150,9 +160,15 @@ impl OnnxOperator {
 
     /// M̂ (case 1): `horizon` ((H+1)·2nv) from `measurement`, the inputs and
     /// `reference` ((H+1)·3nv rows [q_d, q̇_d, q̈_d] at T_i + D + s·dt).
-    pub fn trajectory(&mut self, measurement: &[f64], history: &mut dyn FnMut(&mut [f32]), reference: &[f64], horizon: &mut [f64]) -> Result<()> {
+    pub fn trajectory(
+        &mut self,
+        measurement: &[f64],
+        history: &mut dyn FnMut(&mut [f32]),
+        reference: &[f64],
+        horizon: &mut [f64],
+    ) -> Result<()> {
         if self.card.case != 1 {
-            return Err(model_error(&self.path, "trajectory() needs a case-1 model (M̂); this is case 2"));
+            return Err(NopError::model(&self.path, "trajectory() needs a case-1 model (M̂); this is case 2"));
         }
         crate::error::check_len("reference", reference.len(), self.reference.len())?;
         crate::error::check_len("horizon", horizon.len(), self.card.horizon_points * 2 * self.card.nv)?;
@@ -191,16 +207,29 @@ impl OnnxOperator {
                 *d = *s as f32;
             }
         };
-        if self.card.case == 1 { self.trajectory(measurement, &mut copy, reference, out) } else { self.predict(measurement, &mut copy, out) }
+        if self.card.case == 1 {
+            self.trajectory(measurement, &mut copy, reference, out)
+        } else {
+            self.predict(measurement, &mut copy, out)
+        }
     }
 }
 
 /// One session run on a batch of `rows`, outputs converted into `out`
 /// (checked finite: the network runs in float32).
 #[allow(clippy::too_many_arguments)] // the session's parts, borrowed separately
-fn run_session(session: &mut Session, c: &ModelCard, path: &Path, rows: usize, measurement: &[f32], history: &[f32], reference: &[f32], out: &mut [f64]) -> Result<()> {
+fn run_session(
+    session: &mut Session,
+    c: &ModelCard,
+    path: &Path,
+    rows: usize,
+    measurement: &[f32],
+    history: &[f32],
+    reference: &[f32],
+    out: &mut [f64],
+) -> Result<()> {
     let (w, n, big_n) = (2 * c.nv, c.nv, c.delay_steps);
-    let fail = |e: ort::Error| model_error(path, format!("ONNX Runtime run failed: {e}"));
+    let fail = |e: ort::Error| NopError::model(path, format!("ONNX Runtime run failed: {e}"));
     let m = TensorRef::from_array_view(([rows, w], measurement)).map_err(fail)?;
     let h = TensorRef::from_array_view(([rows, big_n, n], history)).map_err(fail)?;
     let (name, outputs) = if c.case == 1 {
@@ -215,10 +244,11 @@ fn run_session(session: &mut Session, c: &ModelCard, path: &Path, rows: usize, m
         *d = f64::from(*s);
     }
     if let Some(i) = out.iter().position(|v| !v.is_finite()) {
-        return Err(NopError::Input {
-            what: format!("{} of {}", name, path.display()),
-            message: format!("output component {i} (row {}) is {}: the inputs are outside what the float32 operator can represent", i / (out.len() / rows), out[i]),
-        });
+        let row = i / (out.len() / rows);
+        return Err(NopError::input(
+            format!("{} of {}", name, path.display()),
+            format!("output component {i} (row {row}) is {}: the inputs are outside what the float32 operator can represent", out[i]),
+        ));
     }
     Ok(())
 }

@@ -33,10 +33,6 @@ struct Loaded {
 static RUNTIME: OnceLock<Loaded> = OnceLock::new();
 static LOADING: Mutex<()> = Mutex::new(());
 
-fn runtime_error(library: impl Into<String>, message: impl Into<String>) -> NopError {
-    NopError::Runtime { library: library.into(), message: message.into() }
-}
-
 /// `libonnxruntime.so.<version>` (or `.dylib`/`.dll`) in an onnxruntime package's `capi` folder.
 fn library_in_capi(capi: &Path) -> Option<PathBuf> {
     let mut found: Vec<PathBuf> = std::fs::read_dir(capi)
@@ -44,7 +40,9 @@ fn library_in_capi(capi: &Path) -> Option<PathBuf> {
         .filter_map(|e| e.ok().map(|e| e.path()))
         .filter(|p| {
             let name = p.file_name().and_then(|n| n.to_str()).unwrap_or("");
-            (name.starts_with("libonnxruntime.so") || name.starts_with("libonnxruntime.") && name.ends_with(".dylib") || name == "onnxruntime.dll")
+            (name.starts_with("libonnxruntime.so")
+                || name.starts_with("libonnxruntime.") && name.ends_with(".dylib")
+                || name == "onnxruntime.dll")
                 && !name.contains("providers")
         })
         .collect();
@@ -156,7 +154,7 @@ pub fn find_library() -> Result<PathBuf> {
         return Ok(p);
     }
     looked.push("python3 -c 'import onnxruntime'".into());
-    Err(runtime_error(
+    Err(NopError::runtime(
         "libonnxruntime.so",
         format!(
             "not found (looked in: {}); install it with `pip install onnxruntime` (>= {MIN_VERSION}) or set ORT_DYLIB_PATH to the absolute path of libonnxruntime.so.*",
@@ -195,7 +193,10 @@ fn load(library: Option<&Path>) -> std::result::Result<Loaded, NopError> {
     };
     let shown = path.display().to_string();
     if !path.is_file() {
-        return Err(runtime_error(&shown, "no such file; set ORT_DYLIB_PATH to the absolute path of libonnxruntime.so.* from the onnxruntime Python package"));
+        return Err(NopError::runtime(
+            &shown,
+            "no such file; set ORT_DYLIB_PATH to the absolute path of libonnxruntime.so.* from the onnxruntime Python package",
+        ));
     }
     let path = path.canonicalize().unwrap_or(path);
     let builder = ort::init_from(&path).map_err(|e| {
@@ -205,9 +206,10 @@ fn load(library: Option<&Path>) -> std::result::Result<Loaded, NopError> {
         } else {
             "the file is not a loadable ONNX Runtime library".to_string()
         };
-        runtime_error(&shown, format!("{text}; {hint}"))
+        NopError::runtime(&shown, format!("{text}; {hint}"))
     })?;
-    let environment = builder.with_name("nop").build().map_err(|e| runtime_error(&shown, format!("could not create the environment: {e}")))?;
+    let environment =
+        builder.with_name("nop").build().map_err(|e| NopError::runtime(&shown, format!("could not create the environment: {e}")))?;
     let version = ort::info()
         .split(',')
         .find_map(|part| part.split("git-branch=rel-").nth(1).map(|v| v.trim().to_string()))

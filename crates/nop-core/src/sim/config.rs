@@ -138,13 +138,9 @@ pub mod limits {
 /// `threads` within 1 ..= [`limits::MAX_THREADS`], or a config error naming `field`.
 pub fn check_threads(field: &str, threads: usize) -> Result<()> {
     if threads == 0 || threads > limits::MAX_THREADS {
-        return Err(config_error(field, threads, &format!("an integer in 1..={}", limits::MAX_THREADS)));
+        return Err(NopError::config(field, threads, format!("an integer in 1..={}", limits::MAX_THREADS)));
     }
     Ok(())
-}
-
-fn config_error(field: &str, value: impl ToString, expected: &str) -> NopError {
-    NopError::Config { field: field.to_string(), value: value.to_string(), expected: expected.to_string() }
 }
 
 /// `x / dt` as a whole number of steps, or a config error naming `field`.
@@ -157,10 +153,10 @@ pub fn whole_steps_at_most(field: &str, x: f64, dt: f64, max: usize) -> Result<u
     let steps = x / dt;
     let rounded = steps.round();
     if !x.is_finite() || x < 0.0 || (steps - rounded).abs() > 1e-6 * rounded.max(1.0) {
-        return Err(config_error(field, x, &format!("a non-negative whole multiple of dt = {dt} s")));
+        return Err(NopError::config(field, x, format!("a non-negative whole multiple of dt = {dt} s")));
     }
     if rounded > max as f64 {
-        return Err(config_error(field, x, &format!("at most {max} steps of dt = {dt} s ({} s)", max as f64 * dt)));
+        return Err(NopError::config(field, x, format!("at most {max} steps of dt = {dt} s ({} s)", max as f64 * dt)));
     }
     Ok(rounded as usize)
 }
@@ -175,32 +171,40 @@ impl SimConfig {
     /// Check every field; `model` checks the per-joint lists.
     pub fn validate(&self, model: &Model) -> Result<()> {
         let positive = |field: &str, x: f64| {
-            if x.is_finite() && x > 0.0 { Ok(()) } else { Err(config_error(field, x, "a finite number > 0")) }
+            if x.is_finite() && x > 0.0 {
+                Ok(())
+            } else {
+                Err(NopError::config(field, x, "a finite number > 0"))
+            }
         };
         let non_negative = |field: &str, x: f64| {
-            if x.is_finite() && x >= 0.0 { Ok(()) } else { Err(config_error(field, x, "a finite number ≥ 0")) }
+            if x.is_finite() && x >= 0.0 {
+                Ok(())
+            } else {
+                Err(NopError::config(field, x, "a finite number ≥ 0"))
+            }
         };
         positive("dt", self.dt)?;
         if !(limits::MIN_DT..=limits::MAX_DT).contains(&self.dt) {
-            return Err(config_error("dt", self.dt, &format!("a step in [{}, {}] s", limits::MIN_DT, limits::MAX_DT)));
+            return Err(NopError::config("dt", self.dt, format!("a step in [{}, {}] s", limits::MIN_DT, limits::MAX_DT)));
         }
         let delay_steps = whole_steps_at_most("delay", self.delay, self.dt, limits::MAX_DELAY_STEPS)?;
         if whole_steps_at_most("duration", self.duration, self.dt, limits::MAX_STEPS)? == 0 {
-            return Err(config_error("duration", self.duration, "at least one step dt"));
+            return Err(NopError::config("duration", self.duration, "at least one step dt"));
         }
         non_negative("kp", self.kp)?;
         non_negative("kd", self.kd)?;
         positive("torque_limit", self.torque_limit)?;
         non_negative("reference_amplitude", self.reference_amplitude)?;
         if !self.reference_frequency.is_finite() {
-            return Err(config_error("reference_frequency", self.reference_frequency, "a finite number"));
+            return Err(NopError::config("reference_frequency", self.reference_frequency, "a finite number"));
         }
         for (field, list) in [("reference_phases", &self.reference_phases), ("reference_offset", &self.reference_offset)] {
             if !list.is_empty() && list.len() != model.nv() {
-                return Err(config_error(field, format!("{list:?}"), &format!("empty or {} values (one per joint)", model.nv())));
+                return Err(NopError::config(field, format!("{list:?}"), format!("empty or {} values (one per joint)", model.nv())));
             }
             if let Some(x) = list.iter().find(|x| !x.is_finite()) {
-                return Err(config_error(field, x, "finite numbers"));
+                return Err(NopError::config(field, x, "finite numbers"));
             }
         }
         non_negative("initial_state_range", self.initial_state_range)?;
@@ -209,29 +213,49 @@ impl SimConfig {
         non_negative("torque_noise_std", self.torque_noise_std)?;
         positive("max_velocity", self.max_velocity)?;
         if whole_steps("predictor_step", self.predictor_step, self.dt)? > self.delay_steps().max(1) {
-            return Err(config_error("predictor_step", self.predictor_step, &format!("at most the delay D = {} s (or 0 for dt)", self.delay)));
+            return Err(NopError::config(
+                "predictor_step",
+                self.predictor_step,
+                format!("at most the delay D = {} s (or 0 for dt)", self.delay),
+            ));
         }
         if self.plant_substeps == 0 || self.plant_substeps > limits::MAX_PLANT_SUBSTEPS {
-            return Err(config_error("plant_substeps", self.plant_substeps, &format!("an integer in 1..={}", limits::MAX_PLANT_SUBSTEPS)));
+            return Err(NopError::config(
+                "plant_substeps",
+                self.plant_substeps,
+                format!("an integer in 1..={}", limits::MAX_PLANT_SUBSTEPS),
+            ));
         }
         if self.picard_substeps == 0 || self.picard_substeps > limits::MAX_PICARD_SUBSTEPS {
-            return Err(config_error("picard_substeps", self.picard_substeps, &format!("an integer in 1..={}", limits::MAX_PICARD_SUBSTEPS)));
+            return Err(NopError::config(
+                "picard_substeps",
+                self.picard_substeps,
+                format!("an integer in 1..={}", limits::MAX_PICARD_SUBSTEPS),
+            ));
         }
         let nodes = delay_steps.div_ceil(self.predictor_step_steps()) as u128 * self.picard_substeps as u128 + 1;
         if nodes > limits::MAX_PICARD_NODES as u128 {
-            return Err(config_error(
+            return Err(NopError::config(
                 "picard_substeps",
                 self.picard_substeps,
-                &format!("at most {} Picard grid nodes (delay steps / predictor step × substeps), got {nodes}", limits::MAX_PICARD_NODES),
+                format!("at most {} Picard grid nodes (delay steps / predictor step × substeps), got {nodes}", limits::MAX_PICARD_NODES),
             ));
         }
         positive("picard_tolerance", self.picard_tolerance)?;
         if self.picard_max_iterations == 0 || self.picard_max_iterations > limits::MAX_PICARD_ITERATIONS {
-            return Err(config_error("picard_max_iterations", self.picard_max_iterations, &format!("an integer in 1..={}", limits::MAX_PICARD_ITERATIONS)));
+            return Err(NopError::config(
+                "picard_max_iterations",
+                self.picard_max_iterations,
+                format!("an integer in 1..={}", limits::MAX_PICARD_ITERATIONS),
+            ));
         }
         if self.use_urdf_effort_limits {
-            if let Some(j) = (0..model.nv()).find(|&j| !(model.effort_limits[j] > 0.0)) {
-                return Err(config_error("use_urdf_effort_limits", true, &format!("effort limits > 0, but joint '{}' has {}", model.joint_names[j], model.effort_limits[j])));
+            if let Some(j) = (0..model.nv()).find(|&j| model.effort_limits[j].is_nan() || model.effort_limits[j] <= 0.0) {
+                return Err(NopError::config(
+                    "use_urdf_effort_limits",
+                    true,
+                    format!("effort limits > 0, but joint '{}' has {}", model.joint_names[j], model.effort_limits[j]),
+                ));
             }
         }
         Ok(())
@@ -254,6 +278,10 @@ impl SimConfig {
 
     /// Torque clip per joint.
     pub fn torque_limits(&self, model: &Model) -> Vec<f64> {
-        if self.use_urdf_effort_limits { model.effort_limits.clone() } else { vec![self.torque_limit; model.nv()] }
+        if self.use_urdf_effort_limits {
+            model.effort_limits.clone()
+        } else {
+            vec![self.torque_limit; model.nv()]
+        }
     }
 }

@@ -31,7 +31,18 @@ impl<'m> Dynamics<'m> {
     /// A workspace for `model` with step `dt`.
     pub fn new(model: &'m Model, dt: f64) -> Self {
         let n = 2 * model.nv();
-        Dynamics { model, data: Data::new(model), dt, dynamics_calls: 0, k1: vec![0.0; n], k2: vec![0.0; n], k3: vec![0.0; n], k4: vec![0.0; n], tmp: vec![0.0; n], tau_net: vec![0.0; model.nv()] }
+        Dynamics {
+            model,
+            data: Data::new(model),
+            dt,
+            dynamics_calls: 0,
+            k1: vec![0.0; n],
+            k2: vec![0.0; n],
+            k3: vec![0.0; n],
+            k4: vec![0.0; n],
+            tmp: vec![0.0; n],
+            tau_net: vec![0.0; model.nv()],
+        }
     }
 
     /// Plant right-hand side `f(X, τ) = [q̇, ABA(q, q̇, τ − τ_f(q̇))]` for

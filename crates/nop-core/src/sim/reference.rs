@@ -49,13 +49,13 @@ impl Reference {
 
     /// A tabulated reference; `q`, `v`, `a` are `rows × nv` row-major.
     pub fn table(dt: f64, q: Vec<f64>, v: Vec<f64>, a: Vec<f64>, nv: usize) -> Result<Reference> {
-        if nv == 0 || q.is_empty() || q.len() % nv != 0 {
+        if nv == 0 || q.is_empty() || !q.len().is_multiple_of(nv) {
             return Err(NopError::Shape { what: "reference q".into(), expected: nv.max(1), got: q.len() });
         }
         check_len("reference v", v.len(), q.len())?;
         check_len("reference a", a.len(), q.len())?;
         if let Some(x) = q.iter().chain(&v).chain(&a).find(|x| !x.is_finite()) {
-            return Err(NopError::Config { field: "reference".into(), value: x.to_string(), expected: "finite numbers".into() });
+            return Err(NopError::config("reference", x, "finite numbers"));
         }
         Ok(Reference::Table { dt, q, v, a, nv })
     }
@@ -65,6 +65,20 @@ impl Reference {
         match self {
             Reference::Sinusoid { offset, .. } => offset.len(),
             Reference::Table { nv, .. } => *nv,
+        }
+    }
+
+    /// Row s of `rows` (each 3nv wide: `[q_d, q̇_d, q̈_d]`) at `start + s·dt`:
+    /// the reference the Case 1 operator and its labels read over the horizon.
+    pub fn fill_rows(&self, start: f64, dt: f64, rows: &mut [f64]) {
+        let n = self.nv();
+        if n == 0 {
+            return;
+        }
+        for (s, row) in rows.chunks_exact_mut(3 * n).enumerate() {
+            let (q, rest) = row.split_at_mut(n);
+            let (v, a) = rest.split_at_mut(n);
+            self.eval(start + s as f64 * dt, q, v, a);
         }
     }
 

@@ -48,7 +48,11 @@ pub fn normal(rng: &mut ChaCha8Rng) -> f64 {
 /// A uniform draw in [lo, hi).
 #[inline]
 pub fn uniform(rng: &mut ChaCha8Rng, lo: f64, hi: f64) -> f64 {
-    if hi > lo { rng.random_range(lo..hi) } else { lo }
+    if hi > lo {
+        rng.random_range(lo..hi)
+    } else {
+        lo
+    }
 }
 
 #[cfg(test)]

@@ -35,8 +35,12 @@ pub fn random_urdf(seed: u64, n_links: usize) -> String {
         s += &format!(
             "<link name=\"l{i}\"><inertial><origin xyz=\"{} {} {}\" rpy=\"{} {} {}\"/><mass value=\"{}\"/>\
              <inertia ixx=\"{a}\" ixy=\"0\" ixz=\"0\" iyy=\"{b}\" iyz=\"0\" izz=\"{c}\"/></inertial></link>\n",
-            r.random_range(-0.2..0.2), r.random_range(-0.2..0.2), r.random_range(-0.2..0.2),
-            r.random_range(-3.0..3.0), r.random_range(-1.5..1.5), r.random_range(-3.0..3.0),
+            r.random_range(-0.2..0.2),
+            r.random_range(-0.2..0.2),
+            r.random_range(-0.2..0.2),
+            r.random_range(-3.0..3.0),
+            r.random_range(-1.5..1.5),
+            r.random_range(-3.0..3.0),
             r.random_range(0.2..3.0)
         );
     }
@@ -48,9 +52,15 @@ pub fn random_urdf(seed: u64, n_links: usize) -> String {
             "<joint name=\"j{i}\" type=\"{kind}\"><parent link=\"l{parent}\"/><child link=\"l{i}\"/>\
              <origin xyz=\"{} {} {}\" rpy=\"{} {} {}\"/><axis xyz=\"{} {} {}\"/>\
              <limit lower=\"-2\" upper=\"2\" effort=\"10\" velocity=\"3\"/></joint>\n",
-            r.random_range(-0.5..0.5), r.random_range(-0.5..0.5), r.random_range(-0.5..0.5),
-            r.random_range(-3.0..3.0), r.random_range(-1.5..1.5), r.random_range(-3.0..3.0),
-            ax[0], ax[1], ax[2]
+            r.random_range(-0.5..0.5),
+            r.random_range(-0.5..0.5),
+            r.random_range(-0.5..0.5),
+            r.random_range(-3.0..3.0),
+            r.random_range(-1.5..1.5),
+            r.random_range(-3.0..3.0),
+            ax[0],
+            ax[1],
+            ax[2]
         );
     }
     s + "</robot>\n"

@@ -3,7 +3,7 @@
 
 use crate::error::{NopError, Result};
 use crate::model::Model;
-use crate::neural::OnnxOperator;
+use crate::neural::Operator;
 use crate::sim::config::SimConfig;
 use crate::sim::delay_line::DelayLine;
 use crate::sim::integrator::Dynamics;
@@ -17,7 +17,7 @@ use crate::sim::reference::Reference;
 /// commanded input; the result's notes count these fallbacks.
 #[derive(Debug)]
 pub struct Case1Predictor {
-    operator: OnnxOperator,
+    operator: Operator,
     reference: Option<Reference>,
     delay: f64,
     dt: f64,
@@ -31,7 +31,7 @@ pub struct Case1Predictor {
 
 impl Case1Predictor {
     /// Wrap a loaded case-1 operator (its card is checked in `prepare`).
-    pub fn new(operator: OnnxOperator) -> Self {
+    pub fn new(operator: Operator) -> Self {
         let (points, nv) = (operator.card.horizon_points, operator.card.nv);
         Case1Predictor {
             desired: vec![0.0; points * 3 * nv],
@@ -48,7 +48,7 @@ impl Case1Predictor {
     }
 
     /// The operator.
-    pub fn operator(&self) -> &OnnxOperator {
+    pub fn operator(&self) -> &Operator {
         &self.operator
     }
 
@@ -75,18 +75,11 @@ impl Predictor for Case1Predictor {
     }
 
     fn predict(&mut self, _: &mut Dynamics, measurement: &[f64], history: &DelayLine, t: f64, z: &mut [f64]) -> Result<()> {
-        let reference = self.reference.as_ref().ok_or_else(|| NopError::Config {
-            field: "predictor".into(),
-            value: "case1".into(),
-            expected: "prepare() before predict(): the closed loop calls it with the reference".into(),
+        let reference = self.reference.as_ref().ok_or_else(|| {
+            NopError::config("predictor", "case1", "prepare() before predict(): the closed loop calls it with the reference")
         })?;
         let n = self.operator.card.nv;
-        for s in 0..self.points {
-            let row = &mut self.desired[s * 3 * n..(s + 1) * 3 * n];
-            let (q, rest) = row.split_at_mut(n);
-            let (v, a) = rest.split_at_mut(n);
-            reference.eval(t + self.delay + s as f64 * self.dt, q, v, a);
-        }
+        reference.fill_rows(t + self.delay, self.dt, &mut self.desired);
         self.operator.trajectory(measurement, &mut |buf| fill_history(history, buf), &self.desired, &mut self.trajectory)?;
         z.copy_from_slice(&self.trajectory[..2 * n]);
         self.samples += 1;

@@ -2,7 +2,7 @@
 
 use crate::error::Result;
 use crate::model::Model;
-use crate::neural::OnnxOperator;
+use crate::neural::Operator;
 use crate::sim::config::SimConfig;
 use crate::sim::delay_line::DelayLine;
 use crate::sim::integrator::Dynamics;
@@ -16,17 +16,17 @@ use crate::sim::reference::Reference;
 /// except through the input size.
 #[derive(Debug)]
 pub struct Case2Predictor {
-    operator: OnnxOperator,
+    operator: Operator,
 }
 
 impl Case2Predictor {
     /// Wrap a loaded case-2 operator (its card is checked in `prepare`).
-    pub fn new(operator: OnnxOperator) -> Self {
+    pub fn new(operator: Operator) -> Self {
         Case2Predictor { operator }
     }
 
     /// The operator.
-    pub fn operator(&self) -> &OnnxOperator {
+    pub fn operator(&self) -> &Operator {
         &self.operator
     }
 }

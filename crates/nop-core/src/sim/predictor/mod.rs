@@ -99,7 +99,7 @@ pub fn input_moments(history: &DelayLine, lo: f64, hi: f64, m0: &mut [f64], m1: 
 
 /// The delay line as the operators' `input_history` (N × nv, oldest first, f32).
 pub(crate) fn fill_history(history: &DelayLine, buf: &mut [f32]) {
-    let n = if history.len() == 0 { 0 } else { buf.len() / history.len() };
+    let n = if history.is_empty() { 0 } else { buf.len() / history.len() };
     for i in 0..history.len() {
         for (d, s) in buf[i * n..(i + 1) * n].iter_mut().zip(history.get(i)) {
             *d = *s as f32;

@@ -1,9 +1,9 @@
 //! The paper's baseline predictor: Picard iteration with the trapezoid rule.
 
 use crate::error::{NopError, Result};
+use crate::sim::config::SimConfig;
 use crate::sim::delay_line::DelayLine;
 use crate::sim::integrator::Dynamics;
-use crate::sim::config::SimConfig;
 use crate::sim::predictor::{input_moments, Predictor};
 
 /// Solves `P(θ) = X(T_i) + ∫_{−D}^{θ} f(P(s), U(T_i + s)) ds` by successive
@@ -67,7 +67,12 @@ impl PicardPredictor {
 
     /// The predictor of `config` (predictor_step, picard_substeps, tolerance, cap).
     pub fn from_config(config: &SimConfig) -> Self {
-        PicardPredictor::with_steps(config.predictor_step_steps(), config.picard_substeps, config.picard_tolerance, config.picard_max_iterations)
+        PicardPredictor::with_steps(
+            config.predictor_step_steps(),
+            config.picard_substeps,
+            config.picard_tolerance,
+            config.picard_max_iterations,
+        )
     }
 
     /// The inputs and lengths of every interval of the grid.
@@ -127,7 +132,7 @@ impl Predictor for PicardPredictor {
             self.path[node * w..(node + 1) * w].copy_from_slice(measurement);
         }
         // With held inputs (k = 1), nodes inside a plant step see one input on both sides.
-        let inside = |node: usize| self.steps == 1 && node % m != 0;
+        let inside = |node: usize| self.steps == 1 && !node.is_multiple_of(m);
         for iteration in 1..=self.max_iterations {
             for node in 0..nodes {
                 let x = &self.path[node * w..(node + 1) * w];
@@ -164,7 +169,11 @@ impl Predictor for PicardPredictor {
             }
             std::mem::swap(&mut self.path, &mut self.next);
             if !finite || !change.is_finite() {
-                return Err(NopError::Divergence { time: t, step: (t / dynamics.dt).round() as usize, message: format!("Picard iteration {iteration} produced a non-finite prediction") });
+                return Err(NopError::Divergence {
+                    time: t,
+                    step: (t / dynamics.dt).round() as usize,
+                    message: format!("Picard iteration {iteration} produced a non-finite prediction"),
+                });
             }
             if change < self.tolerance {
                 self.iterations.push(iteration);
@@ -175,7 +184,10 @@ impl Predictor for PicardPredictor {
         Err(NopError::Divergence {
             time: t,
             step: (t / dynamics.dt).round() as usize,
-            message: format!("Picard iteration did not reach tolerance {} in {} iterations (raise picard_max_iterations or lower the delay)", self.tolerance, self.max_iterations),
+            message: format!(
+                "Picard iteration did not reach tolerance {} in {} iterations (raise picard_max_iterations or lower the delay)",
+                self.tolerance, self.max_iterations
+            ),
         })
     }
 
