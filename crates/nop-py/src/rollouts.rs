@@ -31,8 +31,7 @@ struct Job<'a> {
 
 fn run<'py, T: Store + Element>(py: Python<'py>, job: Job<'_>, progress: Option<Bound<'py, PyAny>>) -> PyResult<Bound<'py, PyDict>> {
     let Job { model, plant, config, options, seed, threads } = job;
-    config.validate(model).py(py)?;
-    options.validate(config, model.nv()).py(py)?;
+    // `generate` validates the config and the options before any work.
     if let Some(t) = threads {
         nop_core::sim::config::check_threads("threads", t).py(py)?;
     }
