@@ -169,7 +169,7 @@ def measure(
     for kind, size in settings:
         t0 = time.perf_counter()
         plant = nominal if kind == "none" else make_plant(nominal, kind, size)
-        substeps = plant.stable_substeps(0.001)
+        substeps = plant.stable_substeps(Config().dt)
         loop_cfg = Config(duration=duration, plant_substeps=substeps)
         row: dict[str, Any] = {
             "kind": kind,

@@ -69,7 +69,7 @@ def variants(delay: float, quick: bool, models: list[str]) -> tuple[list[Variant
     from nop.export import bundled_model
 
     out: list[Variant] = []
-    n_steps = int(round(delay / 0.001))
+    n_steps = int(round(delay / Config().dt))
     for ms in QUICK_STEPS_MS if quick else NUMERICAL_STEPS_MS:
         if ms > 1 and ms > n_steps:
             continue
