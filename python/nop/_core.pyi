@@ -282,6 +282,12 @@ class RolloutOptions:
     @property
     def random_phases(self) -> bool: ...
     def validate(self, config: Config, nv: int) -> RolloutOptions: ...
+    def pairs_per_rollout(self, config: Config) -> int:
+        """Pairs one rollout of ``config`` yields."""
+    def rollout_count(self, config: Config) -> int:
+        """Rollouts a run of ``n_pairs`` needs under ``config``."""
+    def range_pairs(self, config: Config, start: int, end: int) -> int:
+        """Pairs of rollouts ``start..end`` of the run (the last cut at ``n_pairs``)."""
 
 PREDICTORS: list[str]
 
@@ -429,8 +435,9 @@ def rollouts(
     float32: bool = False,
     progress: object | None = None,
     plant: Robot | None = None,
+    rollout_range: tuple[int, int] | None = None,
 ) -> dict[str, Any]:
-    """Generate training pairs; use ``nop.rollouts`` instead."""
+    """Generate training pairs (rollouts ``start..end`` of the run with ``rollout_range``); use ``nop.rollouts`` instead."""
 
 def _panic_in_worker() -> None:
     """Test probe: a panic in a worker thread, raised as ``NopError``."""

@@ -109,6 +109,22 @@ impl RolloutOptions {
         self.n_pairs.div_ceil(self.pairs_per_rollout(config))
     }
 
+    /// Pairs that rollouts `range` hold in the run of `n_pairs`: all of each,
+    /// the run's last one cut at `n_pairs`. `ConfigError` (field `rollouts`)
+    /// for an empty range or one past the run's rollouts.
+    pub fn range_pairs(&self, config: &SimConfig, range: &std::ops::Range<usize>) -> Result<usize> {
+        let all = self.rollouts(config);
+        if range.start >= range.end || range.end > all {
+            return Err(NopError::config_debug(
+                "rollouts",
+                [range.start, range.end],
+                format!("a non-empty range [start, end) within the run's {all} rollouts"),
+            ));
+        }
+        let per = self.pairs_per_rollout(config);
+        Ok((range.end * per).min(self.n_pairs) - range.start * per)
+    }
+
     /// H = horizon / dt.
     pub fn horizon_steps(&self, config: &SimConfig) -> usize {
         (self.horizon / config.dt).round() as usize
@@ -245,6 +261,25 @@ pub fn generate<T: Store>(
     cancel: &AtomicBool,
     done: &AtomicUsize,
 ) -> Result<DatasetArrays<T>> {
+    let all = options.rollouts(config);
+    generate_range(model, plant, config, options, seed, 0..all, cancel, done)
+}
+
+/// The pairs of rollouts `range` (`start..end`, of the [`RolloutOptions::rollouts`]
+/// rollouts of the run `(seed, options.n_pairs)`), as [`generate`] would store
+/// them: concatenating the results of consecutive ranges gives [`generate`]'s
+/// arrays bit for bit, the last rollout of the run cut at `n_pairs` as there.
+#[allow(clippy::too_many_arguments)]
+pub fn generate_range<T: Store>(
+    model: &Model,
+    plant: Option<&Model>,
+    config: &SimConfig,
+    options: &RolloutOptions,
+    seed: u64,
+    range: std::ops::Range<usize>,
+    cancel: &AtomicBool,
+    done: &AtomicUsize,
+) -> Result<DatasetArrays<T>> {
     config.validate(model)?;
     options.validate(config, model.nv())?;
     if let Some(p) = plant {
@@ -252,11 +287,12 @@ pub fn generate<T: Store>(
             return Err(NopError::config_debug("robot", &p.joint_names, format!("the model's joints {:?}", model.joint_names)));
         }
     }
+    let pairs = options.range_pairs(config, &range)?;
     let (n, w, delay) = (model.nv(), 2 * model.nv(), config.delay_steps());
     let points = options.horizon_steps(config) + 1;
     let per = options.pairs_per_rollout(config);
-    let mut out = DatasetArrays::zeroed(options.n_pairs, n, delay, points);
-    // One chunk of every array per rollout; the last rollout may be shorter.
+    let mut out = DatasetArrays::zeroed(pairs, n, delay, points);
+    // One chunk of every array per rollout; the run's last rollout may be shorter.
     let chunks = (
         out.measurement.par_chunks_mut(per * w),
         out.input_history.par_chunks_mut(per * delay * n),
@@ -268,8 +304,8 @@ pub fn generate<T: Store>(
     );
     let job = Job { model, plant, config, options, seed, cancel, done };
     chunks.into_par_iter().enumerate().try_for_each(
-        |(r, (measurement, input_history, prediction, horizon, reference, time, rollout))| {
-            job.rollout(r, Chunk { measurement, input_history, prediction, horizon, reference, time, rollout })
+        |(i, (measurement, input_history, prediction, horizon, reference, time, rollout))| {
+            job.rollout(range.start + i, Chunk { measurement, input_history, prediction, horizon, reference, time, rollout })
         },
     )?;
     Ok(out)

@@ -2,7 +2,7 @@
 
 use std::sync::atomic::{AtomicBool, AtomicUsize};
 
-use nop_core::rollouts::{generate, label_pair, RolloutOptions};
+use nop_core::rollouts::{generate, generate_range, label_pair, DatasetArrays, RolloutOptions};
 use nop_core::sim::{simulate, NumericalPredictor, Reference, Sampling, SimConfig};
 use nop_core::{robots, NopError};
 
@@ -31,6 +31,33 @@ fn identical_on_one_and_two_threads_and_seeds_differ() {
     assert_eq!(a.rollout.iter().max(), Some(&2), "130 pairs = 3 rollouts of 50");
     let c = run_with_threads(2, &config, &options, 6);
     assert_ne!(a.measurement, c.measurement);
+}
+
+#[test]
+fn rollout_ranges_concatenate_to_the_whole_run_bit_for_bit() {
+    let (config, options) = small(); // 130 pairs: rollouts of 50, 50 and 30
+    let model = robots::xarm6();
+    let whole = run_with_threads(2, &config, &options, 5);
+    let range = |r: std::ops::Range<usize>| -> DatasetArrays<f64> {
+        generate_range(&model, None, &config, &options, 5, r, &AtomicBool::new(false), &AtomicUsize::new(0)).unwrap()
+    };
+    let parts = [range(0..1), range(1..3)];
+    assert_eq!(parts.iter().map(|p| p.time.len()).collect::<Vec<_>>(), [50, 80], "the last rollout cut at n_pairs");
+    let cat = |f: fn(&DatasetArrays<f64>) -> &Vec<f64>| parts.iter().flat_map(|p| f(p).iter().copied()).collect::<Vec<f64>>();
+    let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<u64>>();
+    assert_eq!(bits(&cat(|p| &p.measurement)), bits(&whole.measurement));
+    assert_eq!(bits(&cat(|p| &p.input_history)), bits(&whole.input_history));
+    assert_eq!(bits(&cat(|p| &p.prediction)), bits(&whole.prediction));
+    assert_eq!(bits(&cat(|p| &p.horizon)), bits(&whole.horizon));
+    assert_eq!(bits(&cat(|p| &p.reference)), bits(&whole.reference));
+    assert_eq!(bits(&cat(|p| &p.time)), bits(&whole.time));
+    assert_eq!(parts.iter().flat_map(|p| p.rollout.iter().copied()).collect::<Vec<u32>>(), whole.rollout);
+    // Ranges outside the run, or empty, are ConfigErrors naming `rollouts`.
+    for (start, end) in [(0, 0), (2, 1), (0, 4), (3, 4)] {
+        let bad = start..end;
+        let err = generate_range::<f64>(&model, None, &config, &options, 5, bad.clone(), &AtomicBool::new(false), &AtomicUsize::new(0));
+        assert!(matches!(err, Err(NopError::Config { ref field, .. }) if field == "rollouts"), "{bad:?}: {:?}", err.err());
+    }
 }
 
 #[test]

@@ -191,4 +191,20 @@ nop_core::rollout_options_fields!(params_class! { PyRolloutOptions, RolloutOptio
         slf.get().inner.validate(&config.inner, nv).py(py)?;
         Ok(slf)
     }
+
+    /// Pairs one rollout of `config` yields: ⌈K / stride⌉.
+    fn pairs_per_rollout(&self, config: &PyConfig) -> usize {
+        self.inner.pairs_per_rollout(&config.inner)
+    }
+
+    /// Rollouts a run of `n_pairs` needs under `config`.
+    fn rollout_count(&self, config: &PyConfig) -> usize {
+        self.inner.rollouts(&config.inner)
+    }
+
+    /// Pairs that rollouts `start..end` of the run hold (the last one cut at
+    /// `n_pairs`); ``ConfigError`` for an empty range or one past the run.
+    fn range_pairs(&self, py: Python<'_>, config: &PyConfig, start: usize, end: usize) -> PyResult<usize> {
+        self.inner.range_pairs(&config.inner, &(start..end)).py(py)
+    }
 }});

@@ -27,12 +27,16 @@ struct Job<'a> {
     options: &'a RolloutOptions,
     seed: u64,
     threads: Option<usize>,
+    /// Rollouts `start..end` of the run; `None`: all of them.
+    range: Option<std::ops::Range<usize>>,
 }
 
 fn run<'py, T: Store + Element>(py: Python<'py>, job: Job<'_>, progress: Option<Bound<'py, PyAny>>) -> PyResult<Bound<'py, PyDict>> {
-    let Job { model, plant, config, options, seed, threads } = job;
+    let Job { model, plant, config, options, seed, threads, range } = job;
     config.validate(model).py(py)?;
     options.validate(config, model.nv()).py(py)?;
+    let range = range.unwrap_or(0..options.rollouts(config));
+    let total = options.range_pairs(config, &range).py(py)?;
     if let Some(t) = threads {
         nop_core::sim::config::check_threads("threads", t).py(py)?;
     }
@@ -50,18 +54,17 @@ fn run<'py, T: Store + Element>(py: Python<'py>, job: Job<'_>, progress: Option<
         }
         last = std::time::Instant::now();
         match &progress {
-            Some(cb) => cb.call1(py, (done.load(Ordering::Relaxed), options.n_pairs)).map(|_| ()),
+            Some(cb) => cb.call1(py, (done.load(Ordering::Relaxed), total)).map(|_| ()),
             None => Ok(()),
         }
     };
     let arrays = crate::interrupt::run(py, &cancel, tick, || {
-        pool.install(|| core_rollouts::generate::<T>(model, plant.as_deref(), config, options, seed, &cancel, &done))
+        pool.install(|| core_rollouts::generate_range::<T>(model, plant.as_deref(), config, options, seed, range, &cancel, &done))
     })?;
     if let Some(cb) = &progress {
-        cb.call1(py, (options.n_pairs, options.n_pairs))?;
+        cb.call1(py, (total, total))?;
     }
-    let (n, w, delay, points, total) =
-        (model.nv(), 2 * model.nv(), config.delay_steps(), options.horizon_steps(config) + 1, options.n_pairs);
+    let (n, w, delay, points) = (model.nv(), 2 * model.nv(), config.delay_steps(), options.horizon_steps(config) + 1);
     let d = PyDict::new(py);
     d.set_item("measurement", shaped(py, arrays.measurement, &[total, w])?)?;
     d.set_item("input_history", shaped(py, arrays.input_history, &[total, delay, n])?)?;
@@ -75,8 +78,10 @@ fn run<'py, T: Store + Element>(py: Python<'py>, job: Job<'_>, progress: Option<
 
 /// Generate training pairs (see `nop.rollouts`). `progress(done, total)` is
 /// called about every 50 ms; Ctrl-C stops the workers within one pair.
+/// `rollout_range=(start, end)` generates rollouts `start..end` of the run
+/// only: consecutive ranges concatenate to the whole run bit for bit.
 #[pyfunction]
-#[pyo3(signature = (robot, config, options, seed, threads=None, float32=false, progress=None, plant=None))]
+#[pyo3(signature = (robot, config, options, seed, threads=None, float32=false, progress=None, plant=None, rollout_range=None))]
 #[allow(clippy::too_many_arguments)] // the Python signature of nop.rollouts' core
 pub fn rollouts<'py>(
     py: Python<'py>,
@@ -88,11 +93,19 @@ pub fn rollouts<'py>(
     float32: bool,
     progress: Option<Bound<'py, PyAny>>,
     plant: Option<PyRef<'py, PyRobot>>,
+    rollout_range: Option<(usize, usize)>,
 ) -> PyResult<Bound<'py, PyDict>> {
     // `robot` is the model; with `plant`, the loop runs on the plant and the labels are its true futures.
     let seed = crate::convert::seed(py, seed)?;
-    let job =
-        Job { model: &robot.model, plant: plant.map(|p| p.model.clone()), config: &config.inner, options: &options.inner, seed, threads };
+    let job = Job {
+        model: &robot.model,
+        plant: plant.map(|p| p.model.clone()),
+        config: &config.inner,
+        options: &options.inner,
+        seed,
+        threads,
+        range: rollout_range.map(|(start, end)| start..end),
+    };
     if float32 {
         run::<f32>(py, job, progress)
     } else {
