@@ -21,9 +21,9 @@ setup: $(STAMP)
 build: $(STAMP)
 	$(VENV)/bin/maturin develop --release -q
 
-# The same plus the test and training dependencies (pin, PyTorch, onnxruntime).
+# The same plus the test, training and distributed dependencies (pin, PyTorch, onnxruntime, Ray).
 build-test: $(STAMP)
-	$(VENV)/bin/maturin develop --release -q --extras test,train
+	$(VENV)/bin/maturin develop --release -q --extras test,train,distributed
 
 demo: build
 	$(VENV)/bin/nop demo
@@ -35,8 +35,10 @@ demo: build
 test-rust: build-test
 	NOP_REQUIRE_ONNXRUNTIME=1 cargo test --release -p nop-core --all-targets
 
+# NOP_REQUIRE_DISTRIBUTED=1: a missing Ray fails tests/test_distributed.py instead of skipping
+# (a local Ray cluster of 2 CPUs, torchrun --nproc_per_node 2 on CPU).
 test-python: build-test
-	$(PY) -m pytest -q
+	NOP_REQUIRE_DISTRIBUTED=1 $(PY) -m pytest -q
 
 # Formatting, lints (warnings are errors) and the .pyi stubs against the extension.
 lint: build-test

@@ -27,6 +27,7 @@ from nop.errors import (
     ShapeError,
     UrdfError,
 )
+from nop.shards import ShardedDataset
 from nop.simulation import PREDICTORS, SimResult, simulate
 
 __all__ = [
@@ -38,6 +39,7 @@ __all__ = [
     "simulate",
     "PREDICTORS",
     "Dataset",
+    "ShardedDataset",
     "rollouts",
     "Operator",
     "ModelCard",

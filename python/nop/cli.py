@@ -37,6 +37,7 @@ def _rollouts(args: argparse.Namespace) -> int:
     import nop
 
     config = nop.Config.load(args.config) if args.config else None
+    sharded = not str(args.out).endswith(".npz")
     ds = nop.rollouts(
         n=args.n,
         seed=args.seed,
@@ -45,13 +46,20 @@ def _rollouts(args: argparse.Namespace) -> int:
         stride=args.stride,
         float32=args.float32,
         progress=not args.no_progress,
+        backend="local" if args.ray is None else "ray",
+        ray_address=args.ray or None,
+        out=args.out if sharded else None,
+        shard_rollouts=args.shard_rollouts,
     )
-    path = ds.save(args.out)
     m = ds.metadata
-    print(
-        f"{ds!r}\nwrote {path} ({path.stat().st_size / 1e6:.1f} MB) in {m['wall_seconds']:.2f} s "
-        f"({len(ds) / m['wall_seconds']:,.0f} pairs/s, {m['threads']} threads)"
-    )
+    rate = f"{len(ds) / m['wall_seconds']:,.0f} pairs/s, {m.get('backend', 'local')}"
+    if sharded:
+        size = sum(s["bytes"] for s in ds.shards)
+        wall = m["wall_seconds"]
+        print(f"{ds!r}\nwrote {args.out}: {len(ds.shards)} shards and manifest.json ({size / 1e6:.1f} MB) in {wall:.2f} s ({rate})")
+        return 0
+    path = ds.save(args.out)
+    print(f"{ds!r}\nwrote {path} ({path.stat().st_size / 1e6:.1f} MB) in {m['wall_seconds']:.2f} s ({rate}, {m['threads']} threads)")
     return 0
 
 
@@ -78,13 +86,22 @@ def main(argv: list[str] | None = None) -> int:
     demo.set_defaults(func=lambda a: __import__("nop.demo", fromlist=["main"]).main(a.out, a.duration, a.seed, a.noise_std))
     ro = sub.add_parser("rollouts", help="generate a training dataset (the paper's: 20 000 pairs)")
     ro.add_argument("--n", type=int, default=options.n_pairs, help=f"pairs (default {options.n_pairs})")
-    ro.add_argument("--out", required=True, help="output .npz file")
+    ro.add_argument("--out", required=True, help="output: a .npz file, or a folder for a sharded dataset (shards and manifest.json)")
     ro.add_argument("--seed", type=int, default=0)
     ro.add_argument("--threads", type=int, default=None, help="worker threads (default: all cores)")
     ro.add_argument("--config", default=None, help="a TOML/YAML nop.Config file (default: the paper's data config)")
     ro.add_argument("--stride", type=int, default=options.stride, help=f"steps between pairs (default {options.stride})")
     ro.add_argument("--float32", action="store_true", help="store float32 arrays")
     ro.add_argument("--no-progress", action="store_true")
+    ro.add_argument(
+        "--ray",
+        nargs="?",
+        const="",
+        default=None,
+        metavar="ADDRESS",
+        help="run the rollouts as tasks on a Ray cluster (ray.init(address=ADDRESS); a local one without ADDRESS); needs nop[distributed]",
+    )
+    ro.add_argument("--shard-rollouts", type=int, default=None, help="rollouts per shard and Ray task (default: about 2 000 pairs)")
     ro.set_defaults(func=_rollouts)
     bench = sub.add_parser("bench", help="latency of dynamics, predictors and the closed loop, with ratios")
     bench.add_argument("--out", default="out/bench", help="folder for bench.json, bench.md and the scaling plot (default out/bench)")

@@ -28,7 +28,7 @@ import time
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -37,6 +37,9 @@ from nop.config import Config, atomic_write_bytes, override
 from nop.errors import NopIOError, config_error, io_error
 from nop.machine import provenance
 from nop.simulation import describe_robot
+
+if TYPE_CHECKING:
+    from nop.shards import ShardedDataset
 
 RolloutOptions = _core.RolloutOptions
 
@@ -83,22 +86,34 @@ class Dataset:
     def save(self, path: str | os.PathLike[str]) -> Path:
         """Write the documented ``.npz`` format atomically (temporary file, then rename)."""
         path = Path(path)
-        buf = io.BytesIO()
-        np.savez(
-            buf,
-            __nop_format__=np.array(FORMAT),
-            __nop_metadata__=np.array(json.dumps(self.metadata)),
-            **{name: getattr(self, name) for name in ARRAYS},
-        )
-        atomic_write_bytes(path, buf.getvalue())
+        atomic_write_bytes(path, npz_bytes(self))
         return path
 
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> Dataset:
         """Read a file written by `save`; a truncated or foreign file raises `NopIOError`."""
-        path = Path(path)
+        return cls._read(Path(path), Path(path))
+
+    @classmethod
+    def from_npz_bytes(cls, data: bytes, path: str | os.PathLike[str]) -> Dataset:
+        """Read the bytes of a file written by `save` (`path` names it in errors)."""
+        return cls._read(io.BytesIO(data), Path(path))
+
+    @staticmethod
+    def open(folder: str | os.PathLike[str]) -> ShardedDataset:
+        """A sharded dataset (`nop.shards`: shards plus a manifest), read lazily."""
+        from nop.shards import ShardedDataset
+
+        return ShardedDataset(folder)
+
+    def slice(self, start: int, stop: int) -> Dataset:
+        """Pairs [start, stop) as a Dataset (views of the arrays, the same metadata)."""
+        return Dataset(**{a: getattr(self, a)[start:stop] for a in ARRAYS}, metadata=self.metadata)
+
+    @classmethod
+    def _read(cls, source: Path | io.BytesIO, path: Path) -> Dataset:
         try:
-            loaded = np.load(path, allow_pickle=False)
+            loaded = np.load(source, allow_pickle=False)
             if not hasattr(loaded, "files"):
                 raise io_error(path, "a single array (.npy), not a nop dataset (.npz written by Dataset.save)")
             with loaded as f:
@@ -188,6 +203,23 @@ class Dataset:
         return to_tensor_dataset(self, case, dtype)
 
 
+def npz_bytes(ds: Dataset) -> bytes:
+    """The bytes of `ds` in the documented ``.npz`` format (what `Dataset.save` writes)."""
+    buf = io.BytesIO()
+    np.savez(
+        buf,
+        __nop_format__=np.array(FORMAT),
+        __nop_metadata__=np.array(json.dumps(ds.metadata)),
+        **{name: getattr(ds, name) for name in ARRAYS},
+    )
+    return buf.getvalue()
+
+
+def concatenate(parts: list[Dataset], metadata: dict[str, Any]) -> Dataset:
+    """Consecutive parts of one run as one Dataset with `metadata`."""
+    return Dataset(**{a: np.concatenate([getattr(p, a) for p in parts]) for a in ARRAYS}, metadata=metadata)
+
+
 def _robot_for(metadata: dict[str, Any]) -> _core.Robot:
     if metadata.get("robot", {}).get("name") == "xarm6":
         return _core.Robot.xarm6()
@@ -244,7 +276,11 @@ def rollouts(
     random_phases: bool = False,
     torque_noise_std: float | None = None,
     float32: bool = False,
-) -> Dataset:
+    backend: str = "local",
+    out: str | os.PathLike[str] | None = None,
+    shard_rollouts: int | None = None,
+    ray_address: str | None = None,
+) -> Any:
     """Build `n` training pairs from noisy closed-loop rollouts, in parallel in Rust.
 
     Defaults are the paper's, defined in the core (`Config.paper_data()` and
@@ -276,6 +312,16 @@ def rollouts(
             (rad) and frequency (rad/s) uniformly in these ranges.
         random_phases: draw each joint's reference phase in [0, 2π) per rollout.
         float32: store the arrays as float32 (half the memory).
+        backend: ``"local"`` (this process, rayon threads) or ``"ray"`` (tasks of
+            `shard_rollouts` rollouts on a Ray cluster, `nop.distributed`; needs
+            ``nop[distributed]``). Both give the same arrays bit for bit.
+        out: a folder: write a sharded dataset there (`nop.shards`: one ``.npz``
+            per `shard_rollouts` rollouts, then the manifest) and return it as a
+            lazy `ShardedDataset`; memory then holds a few shards, not the run.
+            Default: return one in-memory `Dataset`.
+        shard_rollouts: rollouts per shard / Ray task (default: about 2 000 pairs).
+        ray_address: the cluster for ``ray.init(address=...)``; default a local one
+            (or the one ``RAY_ADDRESS`` names).
 
     Ctrl-C stops the workers within a fraction of a second and raises
     `KeyboardInterrupt`; nothing partial is returned.
@@ -293,12 +339,64 @@ def rollouts(
         n_pairs=n, stride=stride, horizon=horizon, sampling=sampling, amplitude_range=amplitude_range, frequency_range=frequency_range
     )
     options = RolloutOptions(random_phases=random_phases, **{k: v for k, v in given.items() if v is not None})
-    bar = _Progress("rollouts", progress)
-    start = time.perf_counter()
     nominal = model_robot if model_robot is not None else robot
-    out = _core.rollouts(nominal, config, options, seed, threads, bool(float32), bar, plant=robot if model_robot is not None else None)
-    wall = time.perf_counter() - start
-    metadata = {
+    plant = robot if model_robot is not None else None
+    if backend not in ("local", "ray"):
+        raise config_error("backend", backend, "'local' or 'ray'")
+    if backend == "local" and out is None:
+        bar = _Progress("rollouts", progress)
+        start = time.perf_counter()
+        arrays = _core.rollouts(nominal, config, options, seed, threads, bool(float32), bar, plant=plant)
+        wall = time.perf_counter() - start
+        return Dataset(**arrays, metadata=_metadata(config, options, seed, robot, nominal, model_robot, wall, threads or os.cpu_count()))
+    # Sharded: contiguous rollout ranges, each generated alone (bit-identical to the whole run).
+    options.validate(config, nominal.nv)
+    ranges = shard_ranges(options, config, shard_rollouts)
+    if backend == "ray":
+        from nop.distributed import ray_rollouts
+
+        if model_robot is not None or not _is_bundled_xarm6(robot):
+            raise config_error(
+                "robot", robot.name, "the bundled xArm6 without model_robot with backend='ray' (robots are not picklable yet)"
+            )
+        return ray_rollouts(config, options, seed, ranges, bool(float32), threads, out, ray_address, progress)
+    return _local_shards(nominal, plant, config, options, seed, ranges, bool(float32), threads, out, progress, robot, model_robot)
+
+
+def _is_bundled_xarm6(robot: _core.Robot) -> bool:
+    """Whether `robot` is the unmodified bundled xArm6 (which a Ray worker rebuilds): description and mass matrix."""
+    ref = _core.Robot.xarm6()
+    q = np.linspace(-1.0, 1.0, ref.nv)
+    return describe_robot(robot) == describe_robot(ref) and np.array_equal(robot.crba(q), ref.crba(q))
+
+
+def shard_ranges(options: RolloutOptions, config: Config, shard_rollouts: int | None = None) -> list[tuple[int, int]]:
+    """The run's rollouts cut into consecutive ranges of `shard_rollouts` (default: about 2 000 pairs each)."""
+    count, per = options.rollout_count(config), options.pairs_per_rollout(config)
+    if shard_rollouts is None:
+        shard_rollouts = max(1, round(2000 / per))
+    if isinstance(shard_rollouts, bool) or not isinstance(shard_rollouts, (int, np.integer)) or shard_rollouts < 1:
+        raise config_error("shard_rollouts", shard_rollouts, "a positive number of rollouts per shard")
+    return [(a, min(a + int(shard_rollouts), count)) for a in range(0, count, int(shard_rollouts))]
+
+
+def run_metadata(config: Config, options: RolloutOptions, seed: int, wall: float, workers: int | None, **extra: Any) -> dict[str, Any]:
+    """The metadata of a run on the bundled xArm6 (the sharded and Ray paths)."""
+    robot = _core.Robot.xarm6()
+    return {**_metadata(config, options, seed, robot, robot, None, wall, workers), **extra}
+
+
+def _metadata(
+    config: Config,
+    options: RolloutOptions,
+    seed: int,
+    robot: _core.Robot,
+    nominal: _core.Robot,
+    model_robot: _core.Robot | None,
+    wall: float,
+    threads: int | None,
+) -> dict[str, Any]:
+    return {
         "format": FORMAT,
         "config": config.to_dict(),
         "options": options.to_dict(),
@@ -310,8 +408,40 @@ def rollouts(
         "dt": config.dt,
         "delay": config.delay,
         "wall_seconds": wall,
-        "threads": threads or os.cpu_count(),
+        "threads": threads,
         "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
         **provenance(),
     }
-    return Dataset(**out, metadata=metadata)
+
+
+def _local_shards(
+    nominal: _core.Robot,
+    plant: _core.Robot | None,
+    config: Config,
+    options: RolloutOptions,
+    seed: int,
+    ranges: list[tuple[int, int]],
+    float32: bool,
+    threads: int | None,
+    out: str | os.PathLike[str],
+    progress: bool,
+    robot: _core.Robot,
+    model_robot: _core.Robot | None,
+) -> ShardedDataset:
+    """Shard after shard in this process (all threads on each), written to `out` as it goes."""
+    from nop.shards import ShardedDataset, ShardWriter
+
+    writer = ShardWriter(out)
+    bar = _Progress("rollouts", progress)
+    start, first = time.perf_counter(), 0
+    base = _metadata(config, options, seed, robot, nominal, model_robot, 0.0, threads or os.cpu_count())
+    for i, (a, b) in enumerate(ranges):
+        arrays = _core.rollouts(nominal, config, options, seed, threads, float32, None, plant=plant, rollout_range=(a, b))
+        part = Dataset(**arrays, metadata={**base, "shard": {"index": i, "rollouts": [a, b], "first_pair": first}})
+        writer.write(i, part, (a, b), first)
+        first += len(part)
+        del arrays, part
+        bar(first, options.n_pairs)
+    meta = {**base, "wall_seconds": time.perf_counter() - start, "backend": "local", "shards": len(ranges)}
+    writer.finish(meta, len(ranges), "float32" if float32 else "float64")
+    return ShardedDataset(out)

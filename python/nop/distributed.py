@@ -1,0 +1,115 @@
+"""Rollouts on a Ray cluster (`nop.rollouts(..., backend="ray")`, `nop rollouts --ray`).
+
+Ray is an optional extra (``pip install nop[distributed]``), imported only
+here and only when this backend runs. The run is cut into tasks of whole
+rollouts (`nop.dataset.shard_ranges`); each task generates its range with the
+core's ``rollout_range`` (rollout i seeded from (seed, i)), so the result is the
+local backend's bit for bit whatever the cluster. Tasks that fail or whose
+worker dies are retried by Ray (``max_retries``); at most two tasks per CPU
+are in flight, so the driver and the object store hold a few shards at a time.
+With `out` the driver writes each shard as it arrives and the manifest last
+(`nop.shards`); without, it returns one in-memory `Dataset`.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from typing import Any
+
+from nop import _core
+from nop.config import Config
+from nop.errors import config_error
+
+RETRIES = 3
+
+
+def _import_ray() -> Any:
+    try:
+        import ray
+    except ImportError as e:
+        raise ImportError("backend='ray' needs Ray: pip install 'nop[distributed]' (or pip install ray)") from e
+    return ray
+
+
+def generate_range(config: Config, options: Any, seed: int, rollout_range: tuple[int, int], float32: bool, threads: int | None) -> dict:
+    """One task: the arrays of rollouts `rollout_range` of the run, on the bundled xArm6."""
+    return _core.rollouts(_core.Robot.xarm6(), config, options, seed, threads, float32, None, rollout_range=tuple(rollout_range))
+
+
+def ray_rollouts(
+    config: Config,
+    options: Any,
+    seed: int,
+    ranges: list[tuple[int, int]],
+    float32: bool,
+    threads: int | None,
+    out: str | os.PathLike[str] | None,
+    address: str | None,
+    progress: bool,
+) -> Any:
+    """Run `ranges` as Ray tasks; a `ShardedDataset` in `out`, or one `Dataset`."""
+    from nop.dataset import Dataset, _Progress, concatenate, run_metadata
+
+    ray = _import_ray()
+    if threads is not None and (isinstance(threads, bool) or not isinstance(threads, int) or threads < 1):
+        raise config_error("threads", threads, "a positive number of threads per Ray task")
+    started_here = not ray.is_initialized()
+    if started_here:
+        ray.init(address=address, include_dashboard=False, log_to_driver=False, configure_logging=False)
+    try:
+        cpus = max(1, int(ray.cluster_resources().get("CPU", 1)))
+        per_task = threads or 1
+        task = ray.remote(num_cpus=per_task, max_retries=RETRIES)(generate_range)
+        writer = None
+        if out is not None:
+            from nop.shards import ShardWriter
+
+            writer = ShardWriter(out)
+        bar = _Progress("rollouts (ray)", progress)
+        start = time.perf_counter()
+        base = run_metadata(config, options, seed, 0.0, None)
+        firsts = [0]
+        for a, b in ranges:
+            firsts.append(firsts[-1] + options.range_pairs(config, a, b))
+        pending: dict[Any, int] = {}
+        results: dict[int, dict] = {}
+        nxt, done = 0, 0
+        limit = 2 * max(1, cpus // per_task)
+        while nxt < len(ranges) or pending:
+            while nxt < len(ranges) and len(pending) < limit:
+                pending[task.remote(config, options, seed, ranges[nxt], float32, per_task)] = nxt
+                nxt += 1
+            ready, _ = ray.wait(list(pending), num_returns=1)
+            i = pending.pop(ready[0])
+            arrays = ray.get(ready[0])
+            del ready
+            a, b = ranges[i]
+            if writer is not None:
+                part = Dataset(**arrays, metadata={**base, "shard": {"index": i, "rollouts": [a, b], "first_pair": firsts[i]}})
+                writer.write(i, part, (a, b), firsts[i])
+                del part
+            else:
+                results[i] = arrays
+            del arrays
+            done += firsts[i + 1] - firsts[i]
+            bar(done, options.n_pairs)
+        wall = time.perf_counter() - start
+        meta = {
+            **base,
+            "wall_seconds": wall,
+            "threads": per_task,
+            "backend": "ray",
+            "ray": {"cluster_cpus": cpus, "tasks": len(ranges), "address": address, "version": ray.__version__},
+            "shards": len(ranges),
+        }
+        if writer is not None:
+            from nop.shards import ShardedDataset
+
+            writer.finish(meta, len(ranges), "float32" if float32 else "float64")
+            return ShardedDataset(out)
+        parts = [Dataset(**results.pop(i), metadata=meta) for i in range(len(ranges))]
+        return concatenate(parts, meta)
+    finally:
+        if started_here:
+            ray.shutdown()
