@@ -192,3 +192,21 @@ def test_cli_rollouts_ray_writes_shards(ray_cluster, eager, tmp_path):
     assert r.returncode == 0, r.stderr
     assert "3 shards" in r.stdout
     same(nop.Dataset.open(out).load(), eager)
+
+
+def test_ddp_two_ranks_agree_on_the_final_weights(tmp_path):
+    pytest.importorskip("torch")
+    pytest.importorskip("onnxscript")
+    data = tmp_path / "data"
+    nop.rollouts(n=300, duration=1.0, seed=0, progress=False, out=data, shard_rollouts=1)
+    tiny = ["--width", "8", "--layers", "2", "--modes", "4", "--grid", "50", "--test-n", "0", "--threads", "1", "--quiet"]
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": os.pathsep.join([str(ROOT / "python"), os.environ.get("PYTHONPATH", "")])}
+    cmd = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2", str(ROOT / "training" / "train_fno.py")]
+    args = ["--case", "2", "--data", str(data), "--out", str(tmp_path / "out"), "--epochs", "2", "--batch-size", "64", *tiny]
+    r = subprocess.run([*cmd, *args], capture_output=True, text=True, env=env, timeout=300)
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-4000:]
+    card = json.loads((tmp_path / "out" / "xarm6_case2.json").read_text())
+    t = card["training"]
+    assert t["world_size"] == 2 and t["backend"] == "gloo" and t["epochs_run"] == 2
+    assert len(t["rank_weights_sha256"]) == 2 and len(set(t["rank_weights_sha256"])) == 1
+    assert card["dataset"]["n"] == 300

@@ -18,6 +18,17 @@ split and baked into the export; Adam with a warm-up + cosine schedule;
 early stopping on validation; a progress line per epoch; checkpoints every
 epoch that `--resume` continues from; CPU by default, a GPU when present.
 
+Distributed: `torchrun --nproc_per_node K training/train_fno.py ...` trains with
+DistributedDataParallel (gloo on CPU, NCCL on GPU). Each rank holds its part of
+the pairs (shards rank, rank + K, ... of a sharded `--data` folder; every K-th
+pair of a .npz or of generated data); the split, the normalisation statistics,
+the batch of each step (the global batch is --batch-size, cut across the
+ranks, each rank's loss weighted by its share), the validation loss, the time
+budget and early stopping are global, so the recipe is single-process
+training's. Rank 0 alone writes checkpoints, the export and the card (which
+records the world size and every rank's final-weight sha256). Without torchrun
+nothing of this runs: single-process training is unchanged.
+
 Reports on the held-out split and on a fresh test set from another seed:
 MSE on z-scored labels (the paper's figure), relative L2 error and max error in
 physical units; writes `<name>.onnx` and its model card `<name>.json`.
@@ -26,6 +37,7 @@ physical units; writes `<name>.onnx` and its model card `<name>.json`.
 from __future__ import annotations
 
 import argparse
+import inspect
 import io
 import json
 import math
@@ -62,7 +74,7 @@ def parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--dry-run", action="store_true", help="print the plan (cases, recipe, data, output, time budget) and stop")
     p.add_argument("--overwrite", action="store_true", help="allow replacing existing models in --out")
-    p.add_argument("--data", default=None, help="a nop dataset (.npz); default: generate --n pairs with nop.rollouts")
+    p.add_argument("--data", default=None, help="a nop dataset (.npz, or a sharded folder); default: generate --n pairs with nop.rollouts")
     n_default = nop.RolloutOptions().n_pairs
     p.add_argument("--n", type=int, default=n_default, help=f"pairs to generate when --data is not given (default {n_default})")
     p.add_argument("--data-seed", type=int, default=0, help="seed of the generated training data")
@@ -142,9 +154,10 @@ def tensors(ds: nop.Dataset, case: int) -> tuple[list[torch.Tensor], torch.Tenso
 
 
 @torch.no_grad()
-def evaluate(model, inputs, target, label_std, batch: int, device) -> dict[str, float]:
+def evaluate(model, inputs, target, label_std, batch: int, device, reduce=None) -> dict[str, float]:
     """MSE on labels z-scored with the training labels' statistics (the paper's figure),
-    relative L2 error, max abs error in physical units; and the loss the optimiser sees."""
+    relative L2 error, max abs error in physical units; and the loss the optimiser sees.
+    `reduce(sums, worst)` combines the partial figures of every rank (DDP)."""
     model.eval()
     se = 0.0
     worst = 0.0
@@ -160,6 +173,8 @@ def evaluate(model, inputs, target, label_std, batch: int, device) -> dict[str, 
         l2_err += float((err**2).sum())
         l2_ref += float((y**2).sum())
         count += err.numel()
+    if reduce is not None:
+        (se, l2_err, l2_ref, count), worst = reduce([se, l2_err, l2_ref, float(count)], worst)
     return {"zscored_mse": se / count, "relative_l2": math.sqrt(l2_err / l2_ref), "max_abs_error": worst}
 
 
@@ -184,11 +199,15 @@ def main(argv: list[str] | None = None) -> int:
     if first.dry_run:
         return 0
     cache: dict = {}
-    for args in plans:
-        ds, data_source, data_seconds = load_data(args, cache)
-        code = train(args, ds, data_source, data_seconds)
-        if code:
-            return code
+    try:
+        for args in plans:
+            ds, data_source, data_seconds = load_data(args, cache)
+            code = train(args, ds, data_source, data_seconds)
+            if code:
+                return code
+    finally:
+        if world().size > 1 and torch.distributed.is_initialized():
+            torch.distributed.destroy_process_group()
     return 0
 
 
@@ -224,7 +243,10 @@ def load_data(args: argparse.Namespace, cache: dict) -> tuple[nop.Dataset, dict,
     key = args.data or ("generated", args.n, args.data_seed)
     if key not in cache:
         t0 = time.perf_counter()
-        if args.data:
+        if args.data and Path(args.data).is_dir():
+            ds = rank_part(nop.Dataset.open(args.data), world())
+            source = {"path": str(args.data), "sharded": True}
+        elif args.data:
             ds = nop.Dataset.load(args.data)
             source = {"path": str(args.data)}
         else:
@@ -245,7 +267,84 @@ def lr_at(args: argparse.Namespace, epoch: int, seconds: float) -> float:
 
 
 def speaker(args: argparse.Namespace):
-    return (lambda *a: None) if args.quiet else (lambda *a: print(*a, flush=True))
+    """print, or nothing with --quiet and on every torchrun rank but 0."""
+    return (lambda *a: None) if args.quiet or world().rank != 0 else (lambda *a: print(*a, flush=True))
+
+
+class World(NamedTuple):
+    """The torchrun process group of this run: size 1 and rank 0 without torchrun."""
+
+    size: int
+    rank: int
+    local_rank: int
+
+
+def world() -> World:
+    """torchrun's WORLD_SIZE, RANK and LOCAL_RANK (1, 0, 0 when not launched by it)."""
+    env = os.environ
+    return World(int(env.get("WORLD_SIZE", "1")), int(env.get("RANK", "0")), int(env.get("LOCAL_RANK", "0")))
+
+
+def init_distributed(device: torch.device) -> tuple[World, torch.device]:
+    """Join torchrun's process group (NCCL on a GPU, gloo on CPU); each rank on its own GPU."""
+    w = world()
+    if w.size == 1:
+        return w, device
+    import torch.distributed as dist
+
+    if device.type == "cuda":
+        device = torch.device("cuda", w.local_rank)
+        torch.cuda.set_device(device)
+    if not dist.is_initialized():
+        dist.init_process_group(backend="nccl" if device.type == "cuda" else "gloo")
+    return w, device
+
+
+class Part(NamedTuple):
+    """A rank's pairs: a Dataset of them and their indices in the whole run (for the global split)."""
+
+    ds: nop.Dataset
+    index: np.ndarray
+    total: int
+
+
+def rank_part(data, w: World):
+    """The pairs rank `w.rank` trains on: all of them for one process (the dataset itself,
+    loaded eagerly when sharded); else a `Part`: shards rank, rank + K, ... of a sharded
+    dataset, every K-th pair of an in-memory one."""
+    if isinstance(data, nop.Dataset):
+        if w.size == 1:
+            return data
+        index = np.arange(w.rank, len(data), w.size)
+        part = nop.Dataset(**{a: getattr(data, a)[index] for a in nop.dataset.ARRAYS}, metadata=data.metadata)
+        return Part(part, index, len(data))
+    if w.size == 1:
+        return data.load()
+    mine = list(range(w.rank, len(data.shards), w.size))
+    if not mine:
+        raise SystemExit(f"train_fno.py: {len(data.shards)} shards for {w.size} ranks; write the data with more shards")
+    parts = [data.shard(i) for i in mine]
+    index = np.concatenate(
+        [np.arange(int(data.shards[i]["first_pair"]), int(data.shards[i]["first_pair"]) + len(p)) for i, p in zip(mine, parts)]
+    )
+    return Part(nop.dataset.concatenate(parts, data.metadata), index, len(data))
+
+
+def all_sum(values: list[float]) -> list[float]:
+    """Element-wise sum over the ranks (float64)."""
+    import torch.distributed as dist
+
+    t = torch.tensor(values, dtype=torch.float64)
+    dist.all_reduce(t)
+    return t.tolist()
+
+
+def all_max(value: float) -> float:
+    import torch.distributed as dist
+
+    t = torch.tensor([value], dtype=torch.float64)
+    dist.all_reduce(t, op=dist.ReduceOp.MAX)
+    return float(t[0])
 
 
 def setup(args: argparse.Namespace) -> torch.device:
@@ -277,6 +376,37 @@ def split(ds: nop.Dataset, args: argparse.Namespace) -> Split:
     n_val = max(1, int(round(args.val_fraction * target.shape[0])))
     val_idx, train_idx = perm[:n_val], perm[n_val:]
     return Split([t[train_idx] for t in inputs], target[train_idx], [t[val_idx] for t in inputs], target[val_idx], gen)
+
+
+def split_part(part: Part, args: argparse.Namespace, w: World) -> Split:
+    """`split` of the whole run, restricted to this rank's pairs: the same seeded
+    permutation picks the validation pairs on every rank."""
+    inputs, target = tensors(part.ds, args.case)
+    gen = torch.Generator().manual_seed(args.seed)
+    perm = torch.randperm(part.total, generator=gen)
+    n_val = max(1, int(round(args.val_fraction * part.total)))
+    is_val = torch.zeros(part.total, dtype=torch.bool)
+    is_val[perm[:n_val]] = True
+    local_val = is_val[torch.as_tensor(part.index)]
+    val_idx, train_idx = torch.nonzero(local_val).flatten(), torch.nonzero(~local_val).flatten()
+    # Each rank shuffles its own pairs, from its own stream.
+    shuffle = torch.Generator().manual_seed(args.seed * 1_000_003 + w.rank + 1)
+    return Split([t[train_idx] for t in inputs], target[train_idx], [t[val_idx] for t in inputs], target[val_idx], shuffle)
+
+
+def fit_normalization_global(model, data: Split, case: int) -> None:
+    """`fit_normalization` with the moments of the training pairs of every rank (float64)."""
+    m, h = data.train_in[0], data.train_in[1]
+    base = m if case == 2 else m[:, None, :]
+    fits = [(model.norm_x, m), (model.norm_u, h)] + ([(model.norm_r, data.train_in[2])] if case == 1 else [])
+    fits.append((model.norm_out, data.train_y - base))
+    for norm, x in fits:
+        flat = x.reshape(-1, x.shape[-1]).double()
+        tot = all_sum([float(flat.shape[0]), *flat.sum(0).tolist()])
+        count, mean = tot[0], torch.tensor(tot[1:], dtype=torch.float64) / tot[0]
+        sq = torch.tensor(all_sum(((flat - mean) ** 2).sum(0).tolist()), dtype=torch.float64)
+        norm.mean.copy_(mean.float())
+        norm.std.copy_((sq / max(count - 1, 1)).sqrt().clamp_min(1e-8).float())
 
 
 def build_model(args: argparse.Namespace, ds: nop.Dataset, data: Split) -> tuple[torch.nn.Module, fno.OperatorConfig]:
@@ -366,9 +496,90 @@ def validation_loss(model, data: Split, case: int, device, batch: int = 1024) ->
     return total / y.shape[0]
 
 
-def train_loop(args: argparse.Namespace, model, opt, data: Split, progress: Progress, batch: int, device, checkpoint) -> Progress:
+class Normalized(torch.nn.Module):
+    """The operator's normalised output as `forward`: what DistributedDataParallel wraps
+    (it synchronises the gradients of what runs through its own forward)."""
+
+    def __init__(self, model) -> None:
+        super().__init__()
+        self.model = model
+
+    def forward(self, *xs):
+        return self.model.forward_normalized(*xs)
+
+
+class Ddp(NamedTuple):
+    """One rank's share of a DDP run: the wrapped model and every rank's training pairs."""
+
+    module: torch.nn.Module
+    counts: list[int]
+    world: World
+
+
+def make_ddp(model, data: Split, w: World, device) -> Ddp:
+    import torch.distributed as dist
+    from torch.nn.parallel import DistributedDataParallel
+
+    counts: list = [None] * w.size
+    dist.all_gather_object(counts, int(data.train_y.shape[0]))
+    ids = [device.index] if device.type == "cuda" else None
+    # The normalisation buffers are fixed and equal on every rank: no syncing at each forward.
+    params = inspect.signature(DistributedDataParallel.__init__).parameters
+    quiet = {"forward_sync_buffers": False} if "forward_sync_buffers" in params else {"broadcast_buffers": False}
+    return Ddp(DistributedDataParallel(Normalized(model), device_ids=ids, **quiet), [int(c) for c in counts], w)
+
+
+def train_epoch_ddp(model, opt, data: Split, batch: int, case: int, device, ddp: Ddp) -> float:
+    """`train_epoch` across the ranks: ⌈pairs / batch⌉ steps on every rank, each step's global
+    batch of about `batch` pairs cut into the ranks' shares; each rank's loss is its sum of
+    squares over the step's global pair count (times K, which DDP's gradient mean divides out),
+    so the gradient is that of the global batch's mean loss. The global mean training loss."""
+    model.train()
+    counts, k = ddp.counts, ddp.world.size
+    steps = math.ceil(sum(counts) / batch)
+    sizes = [math.ceil(c / steps) for c in counts]
+    mine = sizes[ddp.world.rank]
+    order = torch.randperm(data.train_y.shape[0], generator=data.generator)
+    per_pair = data.train_y[0].numel()
+    total = 0.0
+    for i in range(steps):
+        idx = order[i * mine : (i + 1) * mine]
+        step_pairs = sum(max(0, min(sz, c - i * sz)) for sz, c in zip(sizes, counts))
+        xs = [t[idx].to(device) for t in data.train_in]
+        y = data.train_y[idx].to(device)
+        base = xs[0] if case == 2 else xs[0][:, None, :]
+        sse = ((ddp.module(*xs) - model.norm_out.encode(y - base)) ** 2).sum()
+        loss = sse * (k / (step_pairs * per_pair))
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        total += float(sse.detach())
+    sse_all, n_all = all_sum([total, float(data.train_y.shape[0])])
+    return sse_all / (n_all * per_pair)
+
+
+@torch.no_grad()
+def validation_loss_ddp(model, data: Split, case: int, device, batch: int = 1024) -> float:
+    """`validation_loss` over every rank's validation pairs."""
+    model.eval()
+    y = data.val_y
+    sse = 0.0
+    for s in range(0, y.shape[0], batch):
+        xs = [t[s : s + batch].to(device) for t in data.val_in]
+        yb = y[s : s + batch].to(device)
+        base = xs[0] if case == 2 else xs[0][:, None, :]
+        sse += float(((model.forward_normalized(*xs) - model.norm_out.encode(yb - base)) ** 2).sum())
+    sse_all, n_all = all_sum([sse, float(y.shape[0])])
+    return sse_all / (n_all * y[0].numel())
+
+
+def train_loop(
+    args: argparse.Namespace, model, opt, data: Split, progress: Progress, batch: int, device, checkpoint, ddp: Ddp | None = None
+) -> Progress:
     """Epochs from `progress.start_epoch` until --epochs, early stopping or the time budget;
-    a checkpoint after each (`checkpoint(epoch, progress)`). Leaves the best weights in `model`."""
+    a checkpoint after each (`checkpoint(epoch, progress)`). Leaves the best weights in `model`.
+    With `ddp`, the epochs run across the ranks and every rank counts the slowest rank's time,
+    so that all take the same decisions."""
     say = speaker(args)
     since_best = 0 if not progress.history else len(progress.history) - 1 - int(np.argmin([h["val"] for h in progress.history]))
     for epoch in range(progress.start_epoch, args.epochs):
@@ -376,9 +587,14 @@ def train_loop(args: argparse.Namespace, model, opt, data: Split, progress: Prog
         lr = lr_at(args, epoch, progress.train_seconds)
         for group in opt.param_groups:
             group["lr"] = lr
-        train = train_epoch(model, opt, data, batch, args.case, device)
-        val = validation_loss(model, data, args.case, device)
-        progress.train_seconds += time.perf_counter() - e0
+        if ddp is None:
+            train = train_epoch(model, opt, data, batch, args.case, device)
+            val = validation_loss(model, data, args.case, device)
+            progress.train_seconds += time.perf_counter() - e0
+        else:
+            train = train_epoch_ddp(model, opt, data, batch, args.case, device, ddp)
+            val = validation_loss_ddp(model, data, args.case, device)
+            progress.train_seconds += all_max(time.perf_counter() - e0)
         progress.history.append({"epoch": epoch, "train": train, "val": val, "lr": lr, "seconds": progress.train_seconds})
         if val < progress.best:
             progress.best, since_best = val, 0
@@ -412,16 +628,37 @@ def epoch_line(args: argparse.Namespace, epoch: int, train: float, val: float, l
     )
 
 
-def evaluate_all(args: argparse.Namespace, model, data: Split, cfg_sim: nop.Config, device) -> dict[str, dict]:
+def evaluate_all(args: argparse.Namespace, model, data: Split, cfg_sim: nop.Config, device, w: World | None = None) -> dict[str, dict]:
     """Metrics on the validation split and (--test-n) on fresh pairs from --test-seed, with
-    labels z-scored by the training split's statistics."""
-    label_std = data.train_y.reshape(-1, data.train_y.shape[-1]).std(0).clamp_min(1e-8).to(device)
-    metrics = {"validation": evaluate(model, data.val_in, data.val_y, label_std, 1024, device)}
-    if args.test_n > 0:
+    labels z-scored by the training split's statistics. Across ranks (DDP): the validation
+    figures over every rank's pairs; the test set on rank 0 only."""
+    if w is None or w.size == 1:
+        label_std = data.train_y.reshape(-1, data.train_y.shape[-1]).std(0).clamp_min(1e-8).to(device)
+        reduce = None
+    else:
+        flat = data.train_y.reshape(-1, data.train_y.shape[-1]).double()
+        tot = all_sum([float(flat.shape[0]), *flat.sum(0).tolist()])
+        mean = torch.tensor(tot[1:], dtype=torch.float64) / tot[0]
+        sq = torch.tensor(all_sum(((flat - mean) ** 2).sum(0).tolist()), dtype=torch.float64)
+        label_std = (sq / max(tot[0] - 1, 1)).sqrt().float().clamp_min(1e-8).to(device)
+        reduce = lambda sums, worst: (all_sum(sums), all_max(worst))  # noqa: E731
+    metrics = {"validation": evaluate(model, data.val_in, data.val_y, label_std, 1024, device, reduce)}
+    if args.test_n > 0 and (w is None or w.rank == 0):
         test = nop.rollouts(n=args.test_n, seed=args.test_seed, config=cfg_sim, progress=False)
         te_in, te_y = tensors(test, args.case)
         metrics["test"] = {**evaluate(model, te_in, te_y, label_std, 1024, device), "n": args.test_n, "seed": args.test_seed}
     return metrics
+
+
+def weights_sha256(model) -> str:
+    """sha256 of the model's parameters and buffers (the ranks' agreement check)."""
+    import hashlib
+
+    h = hashlib.sha256()
+    for k, v in sorted(model.state_dict().items()):
+        h.update(k.encode())
+        h.update(v.detach().cpu().contiguous().numpy().tobytes())
+    return h.hexdigest()
 
 
 def model_card(
@@ -435,6 +672,7 @@ def model_card(
     metrics: dict,
     batch: int,
     device,
+    distributed: dict | None = None,
 ) -> dict:
     """Everything about how the model was made, for the card beside the .onnx."""
     cfg_sim, history, points = ds.config, ds.input_history.shape[1], ds.horizon.shape[1]
@@ -451,7 +689,7 @@ def model_card(
         "architecture": {"class": type(model).__name__, **ocfg.to_dict(), "parameters": sum(p.numel() for p in model.parameters())},
         "dataset": {
             "source": data_source,
-            "n": len(ds),
+            "n": (distributed or {}).get("pairs", len(ds)),
             "config": ds.metadata["config"],
             "options": ds.metadata["options"],
             "seed": ds.metadata["seed"],
@@ -473,6 +711,8 @@ def model_card(
             "device": str(device),
             "torch": torch.__version__,
             "threads": torch.get_num_threads(),
+            "world_size": 1,
+            **(distributed or {}).get("training", {}),
         },
         "metrics": metrics,
         "metric_note": "zscored_mse: mean over samples and channels of ((prediction − label) / σ_label)², σ_label per channel "
@@ -489,15 +729,25 @@ def model_card(
     }
 
 
-def train(args: argparse.Namespace, ds: nop.Dataset, data_source: dict, data_seconds: float) -> int:
-    """Train, evaluate and export one operator."""
+def train(args: argparse.Namespace, ds, data_source: dict, data_seconds: float) -> int:
+    """Train, evaluate and export one operator (across the ranks under torchrun)."""
     say = speaker(args)
     device = setup(args)
+    w, device = init_distributed(device)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    say(f"data: {ds!r} ({data_seconds:.1f} s)")
-    data = split(ds, args)
-    model, ocfg = build_model(args, ds, data)
+    total = len(ds.ds) if isinstance(ds, Part) else len(ds)
+    if w.size == 1:
+        say(f"data: {ds!r} ({data_seconds:.1f} s)")
+        data = split(ds, args)
+        model, ocfg = build_model(args, ds, data)
+    else:
+        part = ds if isinstance(ds, Part) else rank_part(ds, w)
+        ds, total = part.ds, part.total
+        say(f"data: {total} pairs, {len(ds)} on rank 0 of {w.size} ({data_seconds:.1f} s)")
+        data = split_part(part, args, w)
+        model, ocfg = build_model(args, ds, data)
+        fit_normalization_global(model, data, args.case)
     model.to(device)
     batch = args.batch_size or (256 if args.case == 2 else 128)
     opt = torch.optim.Adam(model.parameters(), lr=args.lr, weight_decay=args.weight_decay)
@@ -506,22 +756,41 @@ def train(args: argparse.Namespace, ds: nop.Dataset, data_source: dict, data_sec
     if args.resume:
         progress = load_checkpoint(ckpt_path, model, opt, device)
         say(f"resumed from {ckpt_path} at epoch {progress.start_epoch}")
+    ddp = make_ddp(model, data, w, device) if w.size > 1 else None
     n_params = sum(p.numel() for p in model.parameters())
     say(f"case {args.case}: {type(model).__name__} {ocfg.to_dict()} — {n_params:,} parameters, batch {batch}, device {device}")
+    if ddp is not None:
+        say(f"DDP: {w.size} ranks, training pairs per rank {ddp.counts}")
 
     def checkpoint(epoch: int, progress: Progress) -> None:
-        save_checkpoint(ckpt_path, model, opt, epoch, progress, args, ocfg)
+        if w.rank == 0:
+            save_checkpoint(ckpt_path, model, opt, epoch, progress, args, ocfg)
 
-    progress = train_loop(args, model, opt, data, progress, batch, device, checkpoint)
-    metrics = evaluate_all(args, model, data, ds.config, device)
+    progress = train_loop(args, model, opt, data, progress, batch, device, checkpoint, ddp)
+    metrics = evaluate_all(args, model, data, ds.config, device, w)
+    digests = [weights_sha256(model)]
+    if w.size > 1:
+        import torch.distributed as dist
+
+        digests = [None] * w.size  # type: ignore[list-item]
+        dist.all_gather_object(digests, weights_sha256(model))
     say(json.dumps(metrics, indent=2))
-    if args.no_export:
-        return 0
-    model.cpu()
-    onnx_path = export_onnx(model, out / f"{model_name(args)}.onnx")
-    write_card(onnx_path, model_card(args, model, ocfg, ds, data_source, data_seconds, progress, metrics, batch, device))
-    say(f"wrote {onnx_path} and {onnx_path.with_suffix('.json')}")
-    return 0
+    distributed = {"pairs": total, "training": {"world_size": w.size, "rank_weights_sha256": digests}}
+    if w.size > 1:
+        distributed["training"]["backend"] = "nccl" if device.type == "cuda" else "gloo"
+        say(f"final weights on the {w.size} ranks: {'identical' if len(set(digests)) == 1 else 'DIFFERENT'} ({digests[0][:12]}…)")
+    code = 0 if len(set(digests)) == 1 else 1
+    if not args.no_export and w.rank == 0:
+        model.cpu()
+        onnx_path = export_onnx(model, out / f"{model_name(args)}.onnx")
+        card = model_card(args, model, ocfg, ds, data_source, data_seconds, progress, metrics, batch, device, distributed)
+        write_card(onnx_path, card)
+        say(f"wrote {onnx_path} and {onnx_path.with_suffix('.json')}")
+    if w.size > 1:
+        import torch.distributed as dist
+
+        dist.barrier()
+    return code
 
 
 if __name__ == "__main__":
