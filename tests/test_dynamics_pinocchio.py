@@ -4,11 +4,14 @@ Compared: rnea, aba, crba, nonlinear_effects, gravity, single and batched, on
 * the bundled xArm6 description (python/nop/data/xarm6.urdf),
 * the original UFactory xArm6 URDF in ../shared/robots/xarm6.urdf (if present),
 * random URDF trees from tests/urdf_gen.py (revolute, continuous, prismatic and
-  fixed joints, branching, shuffled element order).
+  fixed joints, branching, shuffled element order),
+* every robot of the `example-robot-data` package (PyPI; a test dependency)
+  that Pinocchio loads with a fixed base, used from the installed package.
 
-Coordinates are matched by joint name: nop orders its coordinates depth-first
-over the tree, Pinocchio has its own order, and Pinocchio stores a continuous
-joint as (cos q, sin q) with one velocity coordinate.
+nop numbers its coordinates as Pinocchio does (depth-first, the child joints
+of each link by name); every test checks that the orders are equal. Values are
+still converted by joint name because Pinocchio stores a continuous joint as
+(cos q, sin q) with one velocity coordinate.
 """
 
 from __future__ import annotations
@@ -59,8 +62,8 @@ class PinRef:
         self.data = self.model.createData()
         m = self.model
         np.testing.assert_allclose(m.gravity.linear, [0.0, 0.0, -9.81], err_msg="pin gravity")
-        pin_names = sorted(m.names[i] for i in range(1, m.njoints))
-        assert sorted(joint_names) == pin_names, "nop and Pinocchio see different movable joints"
+        self.names = [m.names[i] for i in range(1, m.njoints)]  # Pinocchio's order
+        assert sorted(joint_names) == sorted(self.names), "nop and Pinocchio see different movable joints"
         assert len(joint_names) == m.nv
         self.idx_q, self.nq_j, self.idx_v = [], [], []
         for name in joint_names:
@@ -71,7 +74,7 @@ class PinRef:
             self.idx_q.append(jm.idx_q)
             self.nq_j.append(jm.nq)
             self.idx_v.append(jm.idx_v)
-        self.idx_v = np.array(self.idx_v)
+        self.idx_v = np.array(self.idx_v, dtype=int)
 
     # --- coordinate conversion ---
     def q(self, q_nop: np.ndarray) -> np.ndarray:
@@ -136,12 +139,12 @@ def _args(fn, q, v, a, tau):
     }[fn]
 
 
-def check_single(robot, ref: PinRef, states, label=""):
+def check_single(robot, ref: PinRef, states, label="", functions=FUNCTIONS):
     """Every function, one state per call, against Pinocchio."""
     nv = robot.nv
     q, v, a, tau = states
     for i in range(len(q)):
-        for fn in FUNCTIONS:
+        for fn in functions:
             args = _args(fn, q[i], v[i], a[i], tau[i])
             got = getattr(robot, fn)(*args)
             want = getattr(ref, fn)(*args)
@@ -150,12 +153,12 @@ def check_single(robot, ref: PinRef, states, label=""):
             assert_close(got, want, f"{label} {fn} state {i}")
 
 
-def check_batch(robot, ref: PinRef, states, label=""):
+def check_batch(robot, ref: PinRef, states, label="", functions=FUNCTIONS):
     """Every function, all states in one batched call, against Pinocchio."""
     nv = robot.nv
     q, v, a, tau = states
     n = len(q)
-    for fn in FUNCTIONS:
+    for fn in functions:
         got = getattr(robot, fn)(*_args(fn, q, v, a, tau))
         assert isinstance(got, np.ndarray) and got.dtype == np.float64, (fn, type(got))
         assert got.shape == ((n, nv, nv) if fn == "crba" else (n, nv)), (fn, got.shape)
@@ -323,6 +326,7 @@ def test_random_tree_vs_pinocchio(tmp_path, seed, kwargs):
 
     ref = PinRef(path, names)
     assert ref.model.nv == n
+    assert names == ref.names, "nop's coordinate order is not Pinocchio's"
     check_limits(robot, ref)
     # Limits against what the generator wrote (independent of Pinocchio; +-inf for continuous).
     spec = {s.name: s for s in specs}
@@ -333,3 +337,111 @@ def test_random_tree_vs_pinocchio(tmp_path, seed, kwargs):
     states = random_states(np.random.default_rng(10_000 + seed), n, 20)
     check_single(robot, ref, states, f"tree seed {seed}")
     check_batch(robot, ref, states, f"tree seed {seed}")
+
+
+# ----------------------------------------------------------------------------
+# every robot of example-robot-data that Pinocchio loads with a fixed base
+# ----------------------------------------------------------------------------
+
+
+def _example_robot_data() -> list[Path]:
+    """The URDF files of the installed `example-robot-data` package (none if it is absent)."""
+    import importlib.metadata
+
+    try:
+        dist = importlib.metadata.distribution("example-robot-data")
+    except importlib.metadata.PackageNotFoundError:
+        return []
+    return sorted(Path(str(dist.locate_file(f))) for f in dist.files or [] if str(f).endswith(".urdf"))
+
+
+EXAMPLE_URDFS = _example_robot_data()
+# What nop refuses by design, with the reason its error must give: a mimic joint
+# would be an independent coordinate in nop (Pinocchio's default reads it as one too).
+EXAMPLE_REFUSED = {
+    "alex_psyonic_hands": "mimic",
+    "baxter": "mimic",
+    "panda": "mimic",
+    "panda_collision": "mimic",
+    "pr2": "mimic",
+    "romeo": "mimic",
+    "talos_full_v2": "mimic",
+    "talos_full_v2_box": "mimic",
+    "talos_left_arm": "mimic",
+    "talos_reduced": "mimic",
+    "talos_reduced_box": "mimic",
+    "talos_reduced_corrected": "mimic",
+    "tiago_pro": "mimic",
+    # Its empty <texture/> is ignored now, but link 'LHipPitch_link' has an inertia with an
+    # eigenvalue of -2.7e-3 kg·m² (of 0.04): not a physical body, refused where it moves.
+    "romeo_laas_small": "positive definite",
+}
+# Descriptions with a malformed appearance element (an empty <texture/>), which
+# nop ignores with a warning naming it.
+EXAMPLE_MALFORMED_APPEARANCE = {"icub", "icub_reduced"}
+# Beyond this condition number of M(q), forward dynamics is compared in torque space.
+ABA_CONDITION = 1e6
+
+
+def _pin_fixed_base(path: Path):
+    try:
+        return pin.buildModelFromUrdf(str(path))
+    except Exception:  # noqa: BLE001 - not a robot Pinocchio loads: not part of the comparison
+        return None
+
+
+def _states_within_limits(robot, rng: np.random.Generator, n: int):
+    """q uniform within the position limits (±π where unlimited or wider), v, a ~ N(0, 1), τ ~ N(0, 10)."""
+    limits = np.clip(np.asarray(robot.position_limits), -math.pi, math.pi)
+    q = rng.uniform(limits[:, 0], limits[:, 1], size=(n, robot.nv))
+    return q, rng.normal(size=(n, robot.nv)), rng.normal(size=(n, robot.nv)), rng.normal(0.0, 10.0, size=(n, robot.nv))
+
+
+@pytest.mark.skipif(not EXAMPLE_URDFS, reason="the example-robot-data package (test extra) is not installed")
+@pytest.mark.parametrize("path", EXAMPLE_URDFS, ids=[p.stem for p in EXAMPLE_URDFS])
+def test_example_robot_data_vs_pinocchio(path, recwarn):
+    model = _pin_fixed_base(path)
+    if model is None:
+        pytest.skip(f"Pinocchio does not load {path.name}")
+    if path.stem in EXAMPLE_REFUSED:
+        with pytest.raises(nop.UrdfError, match=EXAMPLE_REFUSED[path.stem]):
+            nop.Robot.from_urdf(path)
+        return
+    robot = nop.Robot.from_urdf(path)
+    appearance = [w for w in robot.warnings if "visuals, collisions and materials" in w]
+    if path.stem in EXAMPLE_MALFORMED_APPEARANCE:
+        assert appearance and all("link '" in w or "material '" in w for w in appearance), robot.warnings
+        assert any("visuals, collisions and materials" in str(w.message) for w in recwarn.list)
+    else:
+        assert not appearance, appearance
+    ref = PinRef(path, list(robot.joint_names))
+    assert list(robot.joint_names) == ref.names, "nop's coordinate order is not Pinocchio's"
+    np.testing.assert_array_equal(ref.idx_v, np.arange(robot.nv))
+    if robot.nv == 0:  # a base without joints (quadrotor_base, iris_simple): nothing moves
+        assert np.asarray(robot.rnea(np.zeros(0), np.zeros(0), np.zeros(0))).shape == (0,)
+        return
+    check_limits(robot, ref)
+    states = _states_within_limits(robot, np.random.default_rng(len(path.stem)), 4)
+    check_single(robot, ref, tuple(s[:1] for s in states), path.stem, FUNCTIONS_BUT_ABA)
+    check_batch(robot, ref, states, path.stem, FUNCTIONS_BUT_ABA)
+    check_aba_conditioned(robot, ref, states, path.stem)
+
+
+FUNCTIONS_BUT_ABA = tuple(f for f in FUNCTIONS if f != "aba")
+
+
+def check_aba_conditioned(robot, ref: PinRef, states, label: str) -> None:
+    """Forward dynamics at 1e-9, and by its backward error where M(q) is worse conditioned
+    than ABA_CONDITION: ‖M·(q̈ − q̈_pin)‖ ≤ 1e-9 (‖M‖‖q̈‖ + ‖τ‖). There any two correct
+    implementations differ by about cond(M)·ε in q̈ (icub's near-massless links reach cond 1e10)."""
+    q, v, _, tau = states
+    got = robot.aba(q, v, tau)
+    for i in range(len(q)):
+        want = ref.aba(q[i], v[i], tau[i])
+        m = ref.crba(q[i])
+        if np.linalg.cond(m) < ABA_CONDITION:
+            assert_close(got[i], want, f"{label} aba state {i}")
+        else:
+            scale = np.abs(m).sum(axis=1).max() * np.abs(want).max() + np.abs(tau[i]).max()
+            residual = np.abs(m @ (got[i] - want)).max()
+            assert residual <= RTOL * scale, f"{label} aba state {i}: backward error {residual / scale:.2e} (cond {np.linalg.cond(m):.1e})"

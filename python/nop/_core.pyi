@@ -59,7 +59,8 @@ class Robot:
         """The bundled UFactory xArm6 (6 revolute joints)."""
     @staticmethod
     def from_urdf(path: str | PathLike[str]) -> Robot:
-        """Load a URDF file. Raises ``UrdfError`` naming the joint or link at fault."""
+        """Load a URDF file. Raises ``UrdfError`` naming the joint or link at fault; a malformed
+        visual, collision or material is ignored with a ``UserWarning`` (and kept in ``warnings``)."""
     @staticmethod
     def from_urdf_string(text: str) -> Robot:
         """Load a URDF description from a string."""
@@ -73,7 +74,17 @@ class Robot:
         """Number of velocity coordinates, one per movable joint."""
     @property
     def joint_names(self) -> list[str]:
-        """Movable joint names in coordinate order (depth-first over the tree)."""
+        """Movable joint names in coordinate order: Pinocchio's (depth-first from the root, the child
+        joints of each link by name, byte order)."""
+    @property
+    def warnings(self) -> list[str]:
+        """What the reader ignored in the description, naming the link or material."""
+    @property
+    def source(self) -> str:
+        """Where the description came from: the URDF's absolute path, ``<string>`` or ``bundled:xarm6``."""
+    @property
+    def dynamics_hash(self) -> str:
+        """sha256 of the dynamics parameters (tree, placements, inertias, gravity); model cards record it."""
     @property
     def effort_limits(self) -> _F64:
         """URDF effort limits, N·m or N, shape (nv,)."""
@@ -233,6 +244,8 @@ class Config:
         """The paper's data rollouts: its experiment with measurement noise σ = 0.01."""
     def validate(self, robot: Robot | None = None) -> Config:
         """Check every field for ``robot`` (default the xArm6); ``ConfigError`` names the field."""
+    def for_robot(self, robot: Robot) -> Config:
+        """For a robot of its own URDF: the torque clip at its effort limits when every joint has a finite one > 0."""
 
 @final
 class RolloutOptions:
@@ -381,6 +394,9 @@ class ModelCard:
     def nv(self) -> int: ...
     @property
     def joint_names(self) -> list[str]: ...
+    @property
+    def dynamics_hash(self) -> str | None:
+        """``Robot.dynamics_hash`` of the robot it was trained for; None on cards written before it."""
     @property
     def onnx_sha256(self) -> str: ...
 

@@ -6,6 +6,10 @@
 //! world, so its own inertia never enters the dynamics (as in Pinocchio's
 //! fixed-base models).
 //!
+//! Coordinates are numbered as Pinocchio numbers them: depth-first from the
+//! root, the child joints of every link in byte order of their names, fixed
+//! joints walked through in place (see [`walk`]).
+//!
 //! Internally each body frame is the URDF child-link frame rotated so that the
 //! joint axis is its z axis; the algorithms then rotate about z only.
 
@@ -100,9 +104,11 @@ pub struct Model {
     pub lower_limits: Vec<f64>,
     /// Upper position limits (rad or m; +∞ for continuous joints).
     pub upper_limits: Vec<f64>,
-    /// Velocity limits (rad/s or m/s) from the URDF.
+    /// Velocity limits (rad/s or m/s) from the URDF; +∞ for a continuous
+    /// joint without `<limit>`.
     pub velocity_limits: Vec<f64>,
-    /// Effort limits (N·m or N) from the URDF.
+    /// Effort limits (N·m or N) from the URDF; +∞ for a continuous joint
+    /// without `<limit>`.
     pub effort_limits: Vec<f64>,
     /// Viscous damping from `<dynamics>`, N·m·s/rad (N·s/m). Ignored by the
     /// algorithms (as by Pinocchio's); applied by the plant ODE when
@@ -120,6 +126,13 @@ pub struct Model {
     pub modifications: Vec<String>,
     /// Gravity in the world frame, m/s². Default `(0, 0, −9.81)`.
     pub gravity: Vec3,
+    /// Where the description came from: the file's absolute path, `<string>`,
+    /// or `bundled:xarm6`. Recorded in datasets, so that a dataset finds its robot.
+    pub source: String,
+    /// What the reader ignored in the description, one sentence each naming
+    /// the link or material: malformed `<visual>`, `<collision>` or
+    /// `<material>` elements, which never affect the dynamics.
+    pub warnings: Vec<String>,
 }
 
 impl BodyInertia {
@@ -156,12 +169,47 @@ impl Model {
         self.parent.len()
     }
 
+    /// sha256 (hex) of what the dynamics read: the tree (parents, joint
+    /// kinds), the joint placements, every body's mass, centre of mass and
+    /// rotational inertia, gravity and, when the plant applies it, the joint
+    /// friction. Numbers enter as 12 significant digits, with residues below
+    /// 1e-12 (of a unit rotation, a metre, a body's inertia) as zero, so that
+    /// the last bits of the trigonometry cannot change it between machines.
+    /// Names and limits do not enter; model cards record the joint names too.
+    pub fn dynamics_hash(&self) -> String {
+        use sha2::{Digest, Sha256};
+        let mut text = String::from("nop-dynamics/1");
+        let mut put = |x: f64, floor: f64| {
+            let x = if x.abs() < floor { 0.0 } else { x + 0.0 };
+            text.push_str(&format!(";{x:.11e}"));
+        };
+        for i in 0..self.nv() {
+            put(if self.parent[i] == WORLD { -1.0 } else { self.parent[i] as f64 }, 0.0);
+            put(self.kind[i] as u8 as f64, 0.0);
+            self.placement_rotation[i].iter().for_each(|&x| put(x, 1e-12));
+            self.placement_translation[i].iter().for_each(|&x| put(x, 1e-12));
+            let b = &self.inertia[i];
+            put(b.mass, 0.0);
+            b.com.iter().for_each(|&x| put(x, 1e-12));
+            let scale = 1e-12 * b.inertia.trace().abs();
+            b.inertia.iter().for_each(|&x| put(x, scale));
+        }
+        self.gravity.iter().for_each(|&x| put(x, 1e-12));
+        if self.apply_joint_friction {
+            put(self.friction_velocity, 0.0);
+            self.damping.iter().chain(&self.friction).for_each(|&x| put(x, 0.0));
+        }
+        Sha256::digest(text.as_bytes()).iter().map(|b| format!("{b:02x}")).collect()
+    }
+
     /// Load a URDF file.
     pub fn from_urdf_file(path: impl AsRef<Path>) -> Result<Model> {
         let path = path.as_ref();
         let name = path.display().to_string();
         let text = std::fs::read_to_string(path).map_err(|e| NopError::urdf(&name, format!("cannot read file: {e}")))?;
-        Self::from_urdf_str_named(&text, &name)
+        let mut model = Self::from_urdf_str_named(&text, &name)?;
+        model.source = std::fs::canonicalize(path).map(|p| p.display().to_string()).unwrap_or(name);
+        Ok(model)
     }
 
     /// Load a URDF description from a string.
@@ -172,10 +220,42 @@ impl Model {
     fn from_urdf_str_named(text: &str, source_name: &str) -> Result<Model> {
         let err = |message: String| NopError::urdf(source_name, message);
         let scan = crate::urdf_guard::scan(text).map_err(err)?;
-        let robot = urdf_rs::read_from_string(text).map_err(|e| err(format!("cannot parse: {e}")))?;
+        // Appearance never enters the dynamics: removed before deserialising, so that a malformed
+        // one (an empty <texture/>, a mesh without a file) is a warning, not a refusal.
+        let robot = urdf_rs::read_from_string(&scan.without_appearance(text)).map_err(|e| err(format!("cannot parse: {e}")))?;
         check_joint_tags(&robot, &scan).map_err(err)?;
-        build(&robot).map_err(err)
+        let mut model = build(&robot).map_err(err)?;
+        // A continuous joint without <limit> has no effort or velocity limit (Pinocchio: +∞), not 0.
+        for j in 0..model.nv() {
+            if scan.joints.get(&model.joint_names[j]).is_some_and(|t| !t.limit) {
+                model.effort_limits[j] = f64::INFINITY;
+                model.velocity_limits[j] = f64::INFINITY;
+            }
+        }
+        model.warnings.extend(appearance_warnings(text, &scan));
+        model.source = source_name.to_string();
+        Ok(model)
     }
+}
+
+/// One sentence for each appearance element that the deserialiser would have
+/// refused, naming its link or material.
+fn appearance_warnings(text: &str, scan: &crate::urdf_guard::Scan) -> Vec<String> {
+    let mut out = Vec::new();
+    for a in &scan.appearance {
+        let fragment = &text[a.range.clone()];
+        let probe = if a.tag == "material" {
+            format!(r#"<robot name="probe">{fragment}<link name="probe"/></robot>"#)
+        } else {
+            format!(r#"<robot name="probe"><link name="probe">{fragment}</link></robot>"#)
+        };
+        if let Err(e) = urdf_rs::read_from_string(&probe) {
+            let whose =
+                if a.tag == "material" { format!("material '{}'", a.owner) } else { format!("a <{}> of link '{}'", a.tag, a.owner) };
+            out.push(format!("{whose} is malformed ({e}) and was ignored: visuals, collisions and materials do not enter the dynamics"));
+        }
+    }
+    out
 }
 
 /// Largest length nop accepts in a description (origins, centres of mass), m:
@@ -226,6 +306,21 @@ fn check_joint_tags(robot: &urdf_rs::Robot, scan: &crate::urdf_guard::Scan) -> s
     Ok(())
 }
 
+/// A physical inertia is positive semi-definite; otherwise M(q) can have
+/// negative eigenvalues. Round-off (eigenvalues above −1e-12 of the largest,
+/// or above −1e-15 kg·m²) passes.
+fn not_positive_semidefinite(link: &urdf_rs::Link) -> Option<String> {
+    let i = &link.inertial.inertia;
+    let local = Mat3::new(i.ixx, i.ixy, i.ixz, i.ixy, i.iyy, i.iyz, i.ixz, i.iyz, i.izz);
+    let eigen = local.symmetric_eigenvalues();
+    let scale = eigen.iter().fold(0.0_f64, |m, e| m.max(e.abs()));
+    let e = eigen.iter().find(|&&e| e < -1e-12 * scale - 1e-15)?;
+    Some(format!(
+        "link '{}' inertia (ixx {}, iyy {}, izz {}, ixy {}, ixz {}, iyz {}) is not positive definite: eigenvalue {e:.6e}",
+        link.name, i.ixx, i.iyy, i.izz, i.ixy, i.ixz, i.iyz
+    ))
+}
+
 fn link_inertia(link: &urdf_rs::Link) -> std::result::Result<BodyInertia, String> {
     let inl = &link.inertial;
     let i = &inl.inertia;
@@ -237,15 +332,6 @@ fn link_inertia(link: &urdf_rs::Link) -> std::result::Result<BodyInertia, String
         return Err(format!("link '{}' has negative mass {}", link.name, inl.mass.value));
     }
     let local = Mat3::new(i.ixx, i.ixy, i.ixz, i.ixy, i.iyy, i.iyz, i.ixz, i.iyz, i.izz);
-    // A physical inertia is positive semi-definite; otherwise M(q) can have negative eigenvalues.
-    let eigen = local.symmetric_eigenvalues();
-    let scale = eigen.iter().fold(0.0_f64, |m, e| m.max(e.abs())).max(f64::MIN_POSITIVE);
-    if let Some(e) = eigen.iter().find(|&&e| e < -1e-12 * scale) {
-        return Err(format!(
-            "link '{}' inertia (ixx {}, iyy {}, izz {}, ixy {}, ixz {}, iyz {}) is not positive definite: eigenvalue {e:.6e}",
-            link.name, i.ixx, i.iyy, i.izz, i.ixy, i.ixz, i.iyz
-        ));
-    }
     let [r, p, y] = inl.origin.rpy.0;
     let rot = rpy_to_matrix(r, p, y);
     Ok(BodyInertia { mass: inl.mass.value, com: Vec3::from(inl.origin.xyz.0), inertia: rot * local * rot.transpose() })
@@ -263,7 +349,8 @@ struct Frame {
 struct Tree<'r> {
     /// Link index by name.
     link_index: HashMap<&'r str, usize>,
-    /// Child joints of each link, in description order.
+    /// Child joints of each link, by joint name (byte order): the order in
+    /// which Pinocchio (through urdfdom's name-keyed maps) visits them.
     children: Vec<Vec<usize>>,
     /// The one link without a parent joint.
     root: usize,
@@ -275,12 +362,23 @@ fn build(robot: &urdf_rs::Robot) -> std::result::Result<Model, String> {
     let tree = Tree::of(robot)?;
     let inertias = robot.links.iter().map(link_inertia).collect::<std::result::Result<Vec<_>, _>>()?;
     let mut m = empty_model(robot.name.clone());
-    let visited = walk(robot, &tree, &inertias, &mut m);
-    if let Some(l) = visited.iter().position(|v| !v) {
+    let body_of = walk(robot, &tree, &inertias, &mut m);
+    if let Some(l) = body_of.iter().position(Option::is_none) {
         return Err(format!(
             "link '{}' is not connected to the root '{}': the description has a loop",
             robot.links[l].name, robot.links[tree.root].name
         ));
+    }
+    // An impossible inertia is refused where it enters the dynamics; on a link welded to the
+    // fixed base (the root and its fixed descendants) it never does, as in Pinocchio.
+    for (link, &body) in robot.links.iter().zip(&body_of) {
+        if let Some(problem) = not_positive_semidefinite(link) {
+            if body != Some(WORLD) {
+                return Err(problem);
+            }
+            m.warnings
+                .push(format!("{problem}; ignored: the link is welded to the fixed base, so its inertia does not enter the dynamics"));
+        }
     }
     check_subtree_masses(&m)?;
     Ok(m)
@@ -315,6 +413,9 @@ impl<'r> Tree<'r> {
             children[p].push(j);
         }
         let root = single_root(robot, &parent_joint)?;
+        for c in &mut children {
+            c.sort_by(|&a, &b| robot.joints[a].name.as_bytes().cmp(robot.joints[b].name.as_bytes()));
+        }
         Ok(Tree { link_index, children, root })
     }
 }
@@ -409,21 +510,30 @@ fn empty_model(name: String) -> Model {
         apply_joint_friction: false,
         friction_velocity: 0.1,
         modifications: vec![],
+        source: String::new(),
+        warnings: vec![],
     }
 }
 
 /// Depth-first walk from the root adding one body per movable joint and
-/// merging every link's inertia into its body; returns which links it reached.
+/// merging every link's inertia into its body; returns the body each link
+/// was merged into ([`WORLD`] for links welded to the base, `None` for links
+/// it did not reach).
 /// A body is numbered when it is reached, so every subtree is a contiguous
 /// block of bodies and parents come before children.
-fn walk(robot: &urdf_rs::Robot, tree: &Tree<'_>, inertias: &[BodyInertia], m: &mut Model) -> Vec<bool> {
+///
+/// The coordinate order is Pinocchio's (`buildModelFromUrdf`): pre-order from
+/// the root, the child joints of each link taken in byte order of their names,
+/// and a fixed joint walked through in its place in that order (its child
+/// link's own children are numbered there, before the next sibling).
+fn walk(robot: &urdf_rs::Robot, tree: &Tree<'_>, inertias: &[BodyInertia], m: &mut Model) -> Vec<Option<usize>> {
     enum Step {
         /// Merge `link` into `frame.body` and walk its child joints.
         Visit(usize, Frame),
         /// Create the body of movable joint `j`, hanging from `frame`.
         Body(usize, Frame),
     }
-    let mut visited = vec![false; robot.links.len()];
+    let mut visited = vec![None; robot.links.len()];
     let mut stack = vec![Step::Visit(tree.root, Frame { body: WORLD, rot: Mat3::identity(), pos: Vec3::zeros() })];
     while let Some(step) = stack.pop() {
         let (link, frame) = match step {
@@ -435,7 +545,7 @@ fn walk(robot: &urdf_rs::Robot, tree: &Tree<'_>, inertias: &[BodyInertia], m: &m
                 (tree.link_index[joint.child.link.as_str()], Frame { body, rot: Mat3::identity(), pos: Vec3::zeros() })
             }
         };
-        visited[link] = true;
+        visited[link] = Some(frame.body);
         if frame.body != WORLD {
             // The body's own link (identity pose) or a fixed descendant: merge its inertia into
             // the body, first in the body's URDF link frame, then in nop's body frame (rotated by Q).

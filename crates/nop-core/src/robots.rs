@@ -7,7 +7,12 @@ use crate::model::Model;
 /// Python package.
 pub const XARM6_URDF: &str = include_str!("../../../python/nop/data/xarm6.urdf");
 
+/// [`Model::source`] of the bundled xArm6.
+pub const XARM6_SOURCE: &str = "bundled:xarm6";
+
 /// The bundled xArm6 model.
 pub fn xarm6() -> Model {
-    Model::from_urdf_str(XARM6_URDF).expect("the bundled xArm6 description is valid")
+    let mut model = Model::from_urdf_str(XARM6_URDF).expect("the bundled xArm6 description is valid");
+    model.source = XARM6_SOURCE.to_string();
+    model
 }

@@ -1,7 +1,10 @@
 //! What nop reads of a URDF document before deserialising it: its size and
 //! nesting depth (bounded, so that hostile input cannot exhaust the stack or
-//! the clock), and which tags each joint has (`<limit>`, `<mimic>`), which the
-//! deserialiser fills with defaults without saying.
+//! the clock), which tags each joint has (`<limit>`, `<mimic>`), which the
+//! deserialiser fills with defaults without saying, and where the appearance
+//! elements are (`<visual>` and `<collision>` of a link, top-level
+//! `<material>`): they never affect the dynamics, so nop removes them before
+//! deserialising and a malformed one cannot stop a description from loading.
 
 use std::collections::HashMap;
 
@@ -22,11 +25,41 @@ pub struct JointTags {
     pub mimic: Option<String>,
 }
 
-/// The structural facts of a document: the tags of each top-level joint, by name.
+/// One appearance element of the document: a link's `<visual>` or
+/// `<collision>`, or a top-level `<material>`.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Appearance {
+    /// `visual`, `collision` or `material`.
+    pub tag: &'static str,
+    /// The link it belongs to (visual, collision) or the material's name.
+    pub owner: String,
+    /// Its bytes in the document, start tag to end tag.
+    pub range: std::ops::Range<usize>,
+}
+
+/// The structural facts of a document: the tags of each top-level joint, by
+/// name, and the appearance elements, in document order.
 #[derive(Clone, Debug, Default)]
 pub struct Scan {
     /// Tags per joint name.
     pub joints: HashMap<String, JointTags>,
+    /// Complete appearance elements (an unclosed one is left in place for the
+    /// deserialiser to report).
+    pub appearance: Vec<Appearance>,
+}
+
+impl Scan {
+    /// `text` without its appearance elements.
+    pub fn without_appearance(&self, text: &str) -> String {
+        let mut out = String::with_capacity(text.len());
+        let mut at = 0;
+        for a in &self.appearance {
+            out.push_str(&text[at..a.range.start]);
+            at = a.range.end;
+        }
+        out.push_str(&text[at..]);
+        out
+    }
 }
 
 fn attribute(e: &BytesStart<'_>, key: &[u8]) -> Option<String> {
@@ -45,6 +78,9 @@ pub fn scan(text: &str) -> Result<Scan, String> {
     let mut out = Scan::default();
     let mut depth = 0usize;
     let mut joint: Option<String> = None;
+    let mut link: Option<String> = None;
+    // The appearance element being read: its tag, owner, start byte and level.
+    let mut open: Option<(&'static str, String, usize, usize)> = None;
     loop {
         let (element, is_empty) = match reader.read_event() {
             Ok(Event::Start(e)) => (e, false),
@@ -52,6 +88,11 @@ pub fn scan(text: &str) -> Result<Scan, String> {
             Ok(Event::End(_)) => {
                 if depth == 2 {
                     joint = None;
+                    link = None;
+                }
+                if open.as_ref().is_some_and(|o| o.3 == depth) {
+                    let (tag, owner, start, _) = open.take().expect("checked");
+                    out.appearance.push(Appearance { tag, owner, range: start..reader.buffer_position() as usize });
                 }
                 depth = depth.saturating_sub(1);
                 continue;
@@ -67,6 +108,27 @@ pub fn scan(text: &str) -> Result<Scan, String> {
             ));
         }
         let name = element.name();
+        if open.is_none() {
+            let tag = match (level, name.as_ref(), &link) {
+                (2, b"material", _) => Some(("material", attribute(&element, b"name").unwrap_or_default())),
+                (3, b"visual", Some(l)) => Some(("visual", l.clone())),
+                (3, b"collision", Some(l)) => Some(("collision", l.clone())),
+                _ => None,
+            };
+            if let Some((tag, owner)) = tag {
+                // The start tag holds no '<' but its first: the last one before its end is where it starts.
+                let end = reader.buffer_position() as usize;
+                let start = text[..end].rfind('<').unwrap_or(end);
+                if is_empty {
+                    out.appearance.push(Appearance { tag, owner, range: start..end });
+                } else {
+                    open = Some((tag, owner, start, level));
+                }
+            }
+        }
+        if level == 2 && name.as_ref() == b"link" && !is_empty {
+            link = Some(attribute(&element, b"name").unwrap_or_default());
+        }
         if level == 2 && name.as_ref() == b"joint" {
             let id = attribute(&element, b"name").unwrap_or_default();
             out.joints.entry(id.clone()).or_default();
@@ -101,5 +163,17 @@ mod tests {
         let ok = format!("<robot>{}{}</robot>", "<a>".repeat(100), "</a>".repeat(100));
         assert!(scan(&ok).is_ok());
         assert!(scan(&" ".repeat(MAX_URDF_BYTES + 1)).unwrap_err().contains("MB"));
+    }
+
+    #[test]
+    fn appearance_elements_are_found_and_removed() {
+        let text = r#"<robot name="r"><material name="m"><texture/></material><link name="a"><inertial/><visual><geometry><box size="1 1 1"/></geometry></visual><collision/></link><link name="b"/></robot>"#;
+        let s = scan(text).unwrap();
+        let found: Vec<(&str, &str)> = s.appearance.iter().map(|a| (a.tag, a.owner.as_str())).collect();
+        assert_eq!(found, [("material", "m"), ("visual", "a"), ("collision", "a")]);
+        assert_eq!(s.without_appearance(text), r#"<robot name="r"><link name="a"><inertial/></link><link name="b"/></robot>"#);
+        // An unclosed visual stays, for the deserialiser to report.
+        let broken = r#"<robot name="r"><link name="a"><visual><geometry>"#;
+        assert_eq!(scan(broken).unwrap().without_appearance(broken), broken);
     }
 }

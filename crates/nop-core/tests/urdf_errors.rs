@@ -140,3 +140,90 @@ fn fixed_joints_merge_into_the_parent() {
     let expected = 0.01 + 0.02 + 0.5 * 0.3 * 0.3;
     assert!((mass - expected).abs() < 1e-12, "{mass} vs {expected}");
 }
+
+#[test]
+fn coordinates_follow_pinocchio_order_children_by_joint_name() {
+    // base has children (in file order) "b", "a_fixed" (fixed, carrying "c") and "A"; byte order
+    // is "A" < "a_fixed" < "b", and the fixed joint's subtree comes in its place.
+    let text = robot(
+        &[
+            "<link name=\"base\"/>".to_string(),
+            link("lb"),
+            link("lf"),
+            link("lc"),
+            link("lA"),
+            link("lb2"),
+            joint("b", "revolute", "base", "lb"),
+            joint("b2", "revolute", "lb", "lb2"),
+            joint("a_fixed", "fixed", "base", "lf"),
+            joint("c", "revolute", "lf", "lc"),
+            joint("A", "revolute", "base", "lA"),
+        ]
+        .concat(),
+    );
+    let m = Model::from_urdf_str(&text).unwrap();
+    assert_eq!(m.joint_names, ["A", "c", "b", "b2"]);
+    assert!(m.parent.iter().enumerate().all(|(i, &p)| p == usize::MAX || p < i));
+}
+
+#[test]
+fn a_malformed_visual_or_material_is_a_warning_naming_it() {
+    let text = robot(
+        &[
+            "<material name=\"skin\"><texture/></material><link name=\"base\"/>".to_string(),
+            "<link name=\"arm\">".to_string(),
+            LINK.to_string(),
+            "<visual><geometry><mesh/></geometry><material name=\"m\"><texture/></material></visual></link>".to_string(),
+            joint("j", "revolute", "base", "arm"),
+        ]
+        .concat(),
+    );
+    let m = Model::from_urdf_str(&text).unwrap();
+    assert_eq!(m.nv(), 1);
+    assert_eq!(m.warnings.len(), 2, "{:?}", m.warnings);
+    assert!(m.warnings[0].contains("material 'skin'"), "{:?}", m.warnings);
+    assert!(m.warnings[1].contains("<visual> of link 'arm'"), "{:?}", m.warnings);
+    // The dynamics are those of the description without its appearance.
+    let plain = robot(&["<link name=\"base\"/>".to_string(), link("arm"), joint("j", "revolute", "base", "arm")].concat());
+    assert_eq!(Model::from_urdf_str(&plain).unwrap().dynamics_hash(), m.dynamics_hash());
+}
+
+#[test]
+fn an_impossible_inertia_welded_to_the_base_is_a_warning_elsewhere_an_error() {
+    let bad = r#"<inertial><mass value="1"/><inertia ixx="1" ixy="5" ixz="0" iyy="0.1" iyz="0" izz="0.1"/></inertial>"#;
+    let welded = robot(&[format!("<link name=\"base\">{bad}</link>"), link("arm"), joint("j", "revolute", "base", "arm")].concat());
+    let m = Model::from_urdf_str(&welded).unwrap();
+    assert!(m.warnings.iter().any(|w| w.contains("link 'base'") && w.contains("welded")), "{:?}", m.warnings);
+    let moving = robot(
+        &["<link name=\"base\"/>".to_string(), format!("<link name=\"arm\">{bad}</link>"), joint("j", "revolute", "base", "arm")].concat(),
+    );
+    assert!(urdf_message(&moving).contains("link 'arm' inertia"));
+}
+
+#[test]
+fn the_dynamics_hash_sees_masses_and_geometry_not_names() {
+    let make = |mass: &str, name: &str, z: &str| {
+        robot(&format!(
+            "<link name=\"base\"/><link name=\"arm\"><inertial><mass value=\"{mass}\"/><inertia ixx=\"0.1\" ixy=\"0\" ixz=\"0\" iyy=\"0.1\" iyz=\"0\" izz=\"0.1\"/></inertial></link>\
+             <joint name=\"{name}\" type=\"revolute\"><parent link=\"base\"/><child link=\"arm\"/><origin xyz=\"0 0 {z}\"/>\
+             <axis xyz=\"0 0 1\"/><limit lower=\"-1\" upper=\"1\" effort=\"1\" velocity=\"1\"/></joint>"
+        ))
+    };
+    let hash = |t: String| Model::from_urdf_str(&t).unwrap().dynamics_hash();
+    let base = hash(make("1", "j", "0.1"));
+    assert_eq!(base.len(), 64);
+    assert_eq!(base, hash(make("1", "other", "0.1")));
+    assert_ne!(base, hash(make("1.001", "j", "0.1")));
+    assert_ne!(base, hash(make("1", "j", "0.1001")));
+}
+
+#[test]
+fn a_continuous_joint_without_limit_has_no_effort_limit() {
+    let text = robot(
+        "<link name=\"base\"/><link name=\"arm\"><inertial><mass value=\"1\"/><inertia ixx=\"0.1\" ixy=\"0\" ixz=\"0\" iyy=\"0.1\" iyz=\"0\" izz=\"0.1\"/></inertial></link>\
+         <joint name=\"j\" type=\"continuous\"><parent link=\"base\"/><child link=\"arm\"/><axis xyz=\"0 0 1\"/></joint>",
+    );
+    let m = Model::from_urdf_str(&text).unwrap();
+    assert_eq!(m.effort_limits, [f64::INFINITY]);
+    assert_eq!(m.velocity_limits, [f64::INFINITY]);
+}

@@ -190,6 +190,11 @@ impl PyModelCard {
     fn joint_names(&self) -> Vec<String> {
         self.inner.joint_names.clone()
     }
+    /// sha256 of the dynamics parameters of the robot it was trained for (None on old cards).
+    #[getter]
+    fn dynamics_hash(&self) -> Option<String> {
+        self.inner.dynamics_hash.clone()
+    }
     /// sha256 of the .onnx file, hex.
     #[getter]
     fn onnx_sha256(&self) -> &str {

@@ -171,6 +171,13 @@ nop_core::sim_config_fields!(params_class! { PyConfig, SimConfig, "Config", {
         PyConfig { inner: SimConfig::paper_data() }
     }
 
+    /// This configuration for `robot` from its own URDF: the torque clip at
+    /// the URDF effort limits when every joint has a finite one > 0, else
+    /// `torque_limit` as it is (`SimConfig::for_robot`).
+    fn for_robot(&self, robot: PyRef<'_, PyRobot>) -> Self {
+        PyConfig { inner: self.inner.for_robot(&robot.model) }
+    }
+
     /// Delay steps N = delay / dt.
     #[getter]
     fn delay_steps(&self) -> usize {

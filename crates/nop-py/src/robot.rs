@@ -36,6 +36,9 @@ where
         }
     };
     let mut out = vec![0.0; rows * out_width];
+    if out_width == 0 {
+        return Ok(out); // a robot without movable joints
+    }
     if rows == 1 {
         let mut data = Data::new(model);
         f(model, &mut data, 0, &mut out).py(py)?;
@@ -54,6 +57,16 @@ where
         py.check_signals()?;
     }
     Ok(out)
+}
+
+/// One `UserWarning` per message, pointing at the caller.
+fn warn_all(py: Python<'_>, prefix: &str, messages: &[String]) -> PyResult<()> {
+    let category = py.get_type::<pyo3::exceptions::PyUserWarning>();
+    for m in messages {
+        let text = std::ffi::CString::new(format!("{prefix}{m}").replace('\0', " ")).expect("NULs replaced");
+        PyErr::warn(py, &category, &text, 1)?;
+    }
+    Ok(())
 }
 
 impl PyRobot {
@@ -81,15 +94,39 @@ impl PyRobot {
     }
 
     /// Load a URDF file (revolute, continuous, prismatic and fixed joints).
+    /// What the reader ignored (malformed visuals, collisions, materials) is
+    /// a `UserWarning` each, and stays in `warnings`.
     #[staticmethod]
     fn from_urdf(py: Python<'_>, path: std::path::PathBuf) -> PyResult<Self> {
-        Ok(PyRobot { model: Arc::new(Model::from_urdf_file(&path).py(py)?) })
+        let model = Model::from_urdf_file(&path).py(py)?;
+        warn_all(py, &format!("{}: ", path.display()), &model.warnings)?;
+        Ok(PyRobot { model: Arc::new(model) })
     }
 
     /// Load a URDF description from a string.
     #[staticmethod]
     fn from_urdf_string(py: Python<'_>, text: &str) -> PyResult<Self> {
-        Ok(PyRobot { model: Arc::new(Model::from_urdf_str(text).py(py)?) })
+        let model = Model::from_urdf_str(text).py(py)?;
+        warn_all(py, "", &model.warnings)?;
+        Ok(PyRobot { model: Arc::new(model) })
+    }
+
+    /// What the reader ignored in the description, one sentence each naming the link or material.
+    #[getter]
+    fn warnings(&self) -> Vec<String> {
+        self.model.warnings.clone()
+    }
+
+    /// Where the description came from: the URDF's absolute path, `<string>` or `bundled:xarm6`.
+    #[getter]
+    fn source(&self) -> String {
+        self.model.source.clone()
+    }
+
+    /// sha256 of the dynamics parameters (`Model::dynamics_hash`): model cards record it.
+    #[getter]
+    fn dynamics_hash(&self) -> String {
+        self.model.dynamics_hash()
     }
 
     /// Robot name from the description.

@@ -39,6 +39,8 @@ pub struct ModelCard {
     pub nv: usize,
     /// Joint names, in the model's order (may be empty on old cards).
     pub joint_names: Vec<String>,
+    /// [`Model::dynamics_hash`] of the robot it was trained for (absent on old cards).
+    pub dynamics_hash: Option<String>,
     /// sha256 of the .onnx file, hex.
     pub onnx_sha256: String,
     /// The whole card as written (training recipe, curves, provenance).
@@ -182,6 +184,10 @@ impl ModelCard {
             Some(list) => list.iter().map(|j| j.as_str().unwrap_or("").to_string()).collect(),
             None => Vec::new(),
         };
+        let dynamics_hash = match v.get("robot").and_then(|r| r.get("dynamics_hash")) {
+            None | Some(Value::Null) => None,
+            Some(_) => Some(text(&v, path, "robot.dynamics_hash")?),
+        };
         Ok(ModelCard {
             path: path.to_path_buf(),
             name: text(&v, path, "name").unwrap_or_default(),
@@ -194,6 +200,7 @@ impl ModelCard {
             robot: text(&v, path, "robot.name")?,
             nv: count(&v, path, "robot.nv")?,
             joint_names,
+            dynamics_hash,
             onnx_sha256: text(&v, path, "onnx_sha256")?,
             json: v,
         })
@@ -227,7 +234,9 @@ impl ModelCard {
     }
 
     /// Refuse a model trained for another experiment: the case, the robot's
-    /// joints, dt and D must match (a `Config` error naming the field).
+    /// joints (count, names in order and, when the card has it, the hash of
+    /// the dynamics parameters), dt and D must match (a `Config` error naming
+    /// the field).
     pub fn check(&self, model: &Model, config: &SimConfig, case: u8) -> Result<()> {
         let mismatch = |field: &str, value: String, expected: String| NopError::Config {
             field: format!("model.{field}"),
@@ -242,6 +251,19 @@ impl ModelCard {
         }
         if !self.joint_names.is_empty() && self.joint_names != model.joint_names {
             return Err(mismatch("robot.joint_names", format!("{:?}", self.joint_names), format!("{:?}", model.joint_names)));
+        }
+        if let Some(hash) = &self.dynamics_hash {
+            let ours = model.dynamics_hash();
+            if *hash != ours {
+                return Err(mismatch(
+                    "robot.dynamics_hash",
+                    hash.clone(),
+                    format!(
+                        "{ours}, the dynamics of robot '{}': the model was trained for a robot with the same joints but other masses, inertias or geometry",
+                        model.name
+                    ),
+                ));
+            }
         }
         let close = |a: f64, b: f64| (a - b).abs() <= 1e-9 * a.abs().max(b.abs()).max(1.0);
         if !close(self.dt, config.dt) {

@@ -168,8 +168,25 @@ impl SimConfig {
         SimConfig { noise_std_q: 0.01, noise_std_v: 0.01, ..SimConfig::default() }
     }
 
+    /// This configuration for a robot of its own description: the torque clip
+    /// at the URDF effort limits when every movable joint has a finite, positive
+    /// one (`use_urdf_effort_limits`), else `torque_limit` as it is. The gains,
+    /// the reference (phases linspace(0, π/2, nv) when empty) and every other
+    /// field apply to any nv unchanged. The bundled xArm6 keeps the paper's
+    /// ±`torque_limit`.
+    pub fn for_robot(&self, model: &Model) -> SimConfig {
+        if model.source == crate::robots::XARM6_SOURCE {
+            return self.clone();
+        }
+        let present = model.nv() > 0 && model.effort_limits.iter().all(|e| e.is_finite() && *e > 0.0);
+        SimConfig { use_urdf_effort_limits: present, ..self.clone() }
+    }
+
     /// Check every field; `model` checks the per-joint lists.
     pub fn validate(&self, model: &Model) -> Result<()> {
+        if model.nv() == 0 {
+            return Err(NopError::config("robot", &model.name, "a robot with at least one movable joint"));
+        }
         let positive = |field: &str, x: f64| {
             if x.is_finite() && x > 0.0 {
                 Ok(())
