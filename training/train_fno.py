@@ -5,6 +5,8 @@
     python training/train_fno.py --dry-run                        # what that would do, and how long it takes
     python training/train_fno.py --case 2 --out my_models/        # one operator; data from nop.rollouts
     python training/train_fno.py --case 1 --data data/xarm6.npz --out my_models/
+    python training/train_fno.py --case 2 --data data.npz --out models/  # a dataset of your robot: its URDF from the data
+    python training/train_fno.py --case 2 --urdf my_arm.urdf --out models/  # generate the data for your robot
 
 With no arguments it trains both operators with the recipe of the shipped
 models (read from their model cards: sizes, learning rate, time budget,
@@ -42,7 +44,7 @@ import torch
 import nop
 from nop import fno
 from nop.config import atomic_write_bytes
-from nop.export import export_onnx, write_card
+from nop.export import export_onnx, model_stem, write_card
 from nop.machine import provenance
 
 
@@ -63,13 +65,20 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--dry-run", action="store_true", help="print the plan (cases, recipe, data, output, time budget) and stop")
     p.add_argument("--overwrite", action="store_true", help="allow replacing existing models in --out")
     p.add_argument("--data", default=None, help="a nop dataset (.npz); default: generate --n pairs with nop.rollouts")
+    p.add_argument(
+        "--urdf",
+        default=None,
+        help="the robot's URDF (default: the one the --data dataset records, else the bundled xArm6); "
+        "with --data it must have the dataset's dynamics",
+    )
+    p.add_argument("--robot", choices=("xarm6",), default=None, help="the bundled robot (the default without --urdf)")
     n_default = nop.RolloutOptions().n_pairs
     p.add_argument("--n", type=int, default=n_default, help=f"pairs to generate when --data is not given (default {n_default})")
     p.add_argument("--data-seed", type=int, default=0, help="seed of the generated training data")
     p.add_argument("--test-n", type=int, default=2000, help="pairs in the fresh test set (another seed); 0 to skip")
     p.add_argument("--test-seed", type=int, default=1000)
     p.add_argument("--out", default="out/train", help="output folder (default out/train; the shipped models live in models/)")
-    p.add_argument("--name", default=None, help="file stem (default xarm6_case<case>)")
+    p.add_argument("--name", default=None, help="file stem (default <robot name>_case<case>, what nop demo --models looks for)")
     p.add_argument("--epochs", type=int, default=500)
     p.add_argument("--max-minutes", type=float, default=None, help="stop after this much training time")
     p.add_argument("--batch-size", type=int, default=None, help="default 256 (case 2) / 128 (case 1), as the paper")
@@ -178,22 +187,43 @@ def main(argv: list[str] | None = None) -> int:
     for case, args in zip(cases, plans):
         args.case = case
     say = speaker(first)
+    cache: dict = {}
+    robot = resolve_robot(first, cache)
+    for args in plans:
+        args.robot_name = model_stem(robot)
     say(plan_text(plans))
     for args in plans:
         refuse_overwrite(args)
     if first.dry_run:
         return 0
-    cache: dict = {}
     for args in plans:
-        ds, data_source, data_seconds = load_data(args, cache)
-        code = train(args, ds, data_source, data_seconds)
+        ds, data_source, data_seconds = load_data(args, cache, robot)
+        code = train(args, ds, data_source, data_seconds, robot)
         if code:
             return code
     return 0
 
 
 def model_name(args: argparse.Namespace) -> str:
-    return args.name or f"xarm6_case{args.case}"
+    return args.name or f"{getattr(args, 'robot_name', 'xarm6')}_case{args.case}"
+
+
+def resolve_robot(args: argparse.Namespace, cache: dict) -> nop.Robot:
+    """--urdf, or the robot the --data dataset records, or the bundled xArm6; with both
+    --urdf and --data, the URDF must have the dataset's dynamics."""
+    if args.urdf and args.robot:
+        raise SystemExit("train_fno.py: give --urdf or --robot, not both")
+    robot = nop.Robot.from_urdf(args.urdf) if args.urdf else None
+    if args.data:
+        ds, _, _ = load_data(args, cache, robot)
+        recorded = ds.metadata["robot"].get("dynamics_hash")
+        if robot is None:
+            robot = ds.robot()
+        elif recorded and recorded != robot.dynamics_hash:
+            raise nop.errors.config_error(
+                "urdf", args.urdf, f"the robot of {args.data} (dynamics hash {recorded}); this URDF's is {robot.dynamics_hash}"
+            )
+    return robot or nop.Robot.xarm6()
 
 
 def plan_text(plans: list[argparse.Namespace]) -> str:
@@ -219,8 +249,8 @@ def refuse_overwrite(args: argparse.Namespace) -> None:
         raise SystemExit(f"train_fno.py: {target} exists; pass --overwrite to replace it, or choose another --out")
 
 
-def load_data(args: argparse.Namespace, cache: dict) -> tuple[nop.Dataset, dict, float]:
-    """The training pairs: --data, or generated once and shared by both cases."""
+def load_data(args: argparse.Namespace, cache: dict, robot: nop.Robot | None) -> tuple[nop.Dataset, dict, float]:
+    """The training pairs: --data, or generated once for `robot` and shared by both cases."""
     key = args.data or ("generated", args.n, args.data_seed)
     if key not in cache:
         t0 = time.perf_counter()
@@ -228,7 +258,9 @@ def load_data(args: argparse.Namespace, cache: dict) -> tuple[nop.Dataset, dict,
             ds = nop.Dataset.load(args.data)
             source = {"path": str(args.data)}
         else:
-            ds = nop.rollouts(n=args.n, seed=args.data_seed, progress=not args.quiet)
+            robot = robot or nop.Robot.xarm6()
+            config = nop.Config.paper_data().for_robot(robot)
+            ds = nop.rollouts(n=args.n, seed=args.data_seed, robot=robot, config=config, progress=not args.quiet)
             source = {"generated": True, "n": args.n, "seed": args.data_seed}
         cache[key] = (ds, source, time.perf_counter() - t0)
     return cache[key]
@@ -412,13 +444,13 @@ def epoch_line(args: argparse.Namespace, epoch: int, train: float, val: float, l
     )
 
 
-def evaluate_all(args: argparse.Namespace, model, data: Split, cfg_sim: nop.Config, device) -> dict[str, dict]:
-    """Metrics on the validation split and (--test-n) on fresh pairs from --test-seed, with
-    labels z-scored by the training split's statistics."""
+def evaluate_all(args: argparse.Namespace, model, data: Split, cfg_sim: nop.Config, device, robot: nop.Robot) -> dict[str, dict]:
+    """Metrics on the validation split and (--test-n) on fresh pairs of `robot` from --test-seed,
+    with labels z-scored by the training split's statistics."""
     label_std = data.train_y.reshape(-1, data.train_y.shape[-1]).std(0).clamp_min(1e-8).to(device)
     metrics = {"validation": evaluate(model, data.val_in, data.val_y, label_std, 1024, device)}
     if args.test_n > 0:
-        test = nop.rollouts(n=args.test_n, seed=args.test_seed, config=cfg_sim, progress=False)
+        test = nop.rollouts(n=args.test_n, seed=args.test_seed, config=cfg_sim, robot=robot, progress=False)
         te_in, te_y = tensors(test, args.case)
         metrics["test"] = {**evaluate(model, te_in, te_y, label_std, 1024, device), "n": args.test_n, "seed": args.test_seed}
     return metrics
@@ -459,7 +491,7 @@ def model_card(
             "git_commit": ds.metadata.get("git_commit"),
         },
         "training": {
-            "recipe": {k: v for k, v in vars(args).items() if k not in ("quiet", "dry_run", "overwrite")},
+            "recipe": {k: v for k, v in vars(args).items() if k not in ("quiet", "dry_run", "overwrite", "robot_name")},
             "batch_size": batch,
             "optimizer": "Adam",
             "schedule": f"linear warm-up {args.warmup} epochs, cosine to 0 over {args.epochs} epochs or {args.max_minutes} min, "
@@ -489,7 +521,7 @@ def model_card(
     }
 
 
-def train(args: argparse.Namespace, ds: nop.Dataset, data_source: dict, data_seconds: float) -> int:
+def train(args: argparse.Namespace, ds: nop.Dataset, data_source: dict, data_seconds: float, robot: nop.Robot) -> int:
     """Train, evaluate and export one operator."""
     say = speaker(args)
     device = setup(args)
@@ -513,7 +545,7 @@ def train(args: argparse.Namespace, ds: nop.Dataset, data_source: dict, data_sec
         save_checkpoint(ckpt_path, model, opt, epoch, progress, args, ocfg)
 
     progress = train_loop(args, model, opt, data, progress, batch, device, checkpoint)
-    metrics = evaluate_all(args, model, data, ds.config, device)
+    metrics = evaluate_all(args, model, data, ds.config, device, robot)
     say(json.dumps(metrics, indent=2))
     if args.no_export:
         return 0

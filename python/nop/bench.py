@@ -18,8 +18,9 @@ import numpy as np
 
 from nop import _core
 from nop.config import Config, atomic_write_text
+from nop.export import bundled_model, models_that_fit
 from nop.machine import provenance
-from nop.simulation import Sampling, simulate
+from nop.simulation import Sampling, describe_robot, simulate
 
 RUST = "Rust"
 PYTHON_WALL = "Python wall time"
@@ -84,9 +85,13 @@ def label(kind: str, subject: str, cfg: Config, sampling: str | None = None) -> 
     return f"closed loop {cfg.duration:g} s ({subject}, {sampling})"
 
 
-def measure(cfg: Config, quick: bool) -> list[dict[str, Any]]:
-    """Seconds per call of every benchmark: rows with kind, subject, name (label), timer, seconds."""
-    robot = _core.Robot.xarm6()
+def measure(cfg: Config, quick: bool, robot: Any = None, models: dict[int, Path] | None = None) -> list[dict[str, Any]]:
+    """Seconds per call of every benchmark on `robot` (default the bundled xArm6): rows with
+    kind, subject, name (label), timer, seconds. The neural rows are those of `models`
+    (case → model file; default the bundled models)."""
+    robot = robot or _core.Robot.xarm6()
+    if models is None:
+        models = {case: bundled_model(case) for case in (1, 2)}
     rows: list[dict[str, Any]] = []
 
     def add(kind: str, subject: str, timer: str, seconds, sampling: str | None = None) -> None:
@@ -107,28 +112,34 @@ def measure(cfg: Config, quick: bool) -> list[dict[str, Any]]:
     add("predictor", "picard", RUST, _core.time_predictor(robot, cfg, "picard", max(10, samples // 4)))
     neural_samples = 100 if quick else 1000
     for case in (2, 1):
-        add("predictor", f"case{case}", RUST, _core.time_predictor(robot, cfg, f"case{case}", neural_samples, threads=1))
+        if case in models:
+            add("predictor", f"case{case}", RUST, _core.time_predictor(robot, cfg, f"case{case}", neural_samples, models[case], threads=1))
     for predictor, kind in LOOPS:
+        case = {"case1": 1, "case2": 2}.get(predictor)
+        if case is not None and case not in models:
+            continue
+        model = models.get(case) if case is not None else None
         loops = []
         for seed in range(2 if quick else (7 if predictor == "numerical" else 3)):
             sampling = Sampling.uniform(0.05) if kind == "uniform" else Sampling.paper()
             start = time.perf_counter()
-            simulate(config=cfg, predictor=predictor, sampling=sampling, seed=seed)
+            simulate(robot=robot, config=cfg, predictor=predictor, sampling=sampling, seed=seed, model=model)
             loops.append(time.perf_counter() - start)
         add("closed_loop", predictor, PYTHON_WALL, loops, sampling=kind)
     return rows
 
 
-def summarise(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+def summarise(rows: list[dict[str, Any]], references: bool = True) -> list[dict[str, Any]]:
     """Medians, p99, targets, references and the speedups of the predictors over
-    our numerical and Picard ones, found by their keys."""
+    our numerical and Picard ones, found by their keys. The targets and reference
+    figures are the xArm6's: `references=False` (another robot) leaves them out."""
     medians = {(r["kind"], r["subject"]): float(np.median(r["seconds"])) for r in rows}
     numerical, picard = medians[("predictor", "numerical")], medians[("predictor", "picard")]
     table = []
     for r in rows:
         key = (r["kind"], r["subject"])
-        ref_name, ref = REFERENCE[key]
-        median, target = medians[key], TARGET.get(key)
+        ref_name, ref = REFERENCE[key] if references else ("none for this robot", None)
+        median, target = medians[key], TARGET.get(key) if references else None
         predictor = r["kind"] == "predictor"
         table.append(
             {
@@ -143,7 +154,7 @@ def summarise(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
                 "meets_target": None if target is None else median <= target,
                 "reference": ref_name,
                 "reference_s": ref,
-                "speedup_vs_reference": ref / median,
+                "speedup_vs_reference": None if ref is None else ref / median,
                 "speedup_vs_numerical": numerical / median if predictor else None,
                 "speedup_vs_picard": picard / median if predictor else None,
             }
@@ -151,19 +162,34 @@ def summarise(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
     return table
 
 
-def run(quick: bool = False, scaling: bool = True, rollouts: bool = True, out: Path | None = None) -> dict[str, Any]:
-    cfg = Config()
-    table = summarise(measure(cfg, quick))
-    result: dict[str, Any] = {"rows": table, "timers": TIMERS, "quick": quick, "provenance": provenance(), "config": cfg.to_dict()}
+def run(
+    quick: bool = False, scaling: bool = True, rollouts: bool = True, out: Path | None = None, robot: Any = None, models: Any = None
+) -> dict[str, Any]:
+    """Every benchmark on `robot` (default the bundled xArm6) with the neural models of the
+    folder `models` that fit it (default the bundled ones; `models_that_fit`)."""
+    robot = robot or _core.Robot.xarm6()
+    cfg = Config().for_robot(robot)
+    bundled = robot.source == "bundled:xarm6"
+    found, notes = models_that_fit(robot, cfg, models)
+    table = summarise(measure(cfg, quick, robot, found), references=bundled)
+    result: dict[str, Any] = {
+        "rows": table,
+        "robot": describe_robot(robot),
+        "notes": notes,
+        "timers": TIMERS,
+        "quick": quick,
+        "provenance": provenance(),
+        "config": cfg.to_dict(),
+    }
     result["onnxruntime"] = _core.runtime_info()
     if scaling:
-        result["scaling"] = scaling_study(quick=quick, out=out)
+        result["scaling"] = scaling_study(quick=quick, out=out, robot=robot)
     if rollouts:
-        result["rollouts"] = _rollouts_bench(quick)
+        result["rollouts"] = _rollouts_bench(quick, robot)
     return result
 
 
-def _untrained_twin(case: int, delay: float, folder: Path) -> Path:
+def _untrained_twin(case: int, delay: float, folder: Path, robot: Any = None) -> Path:
     """The shipped architecture of `case` with an input history of D/dt steps,
     untrained (the cost of a graph does not depend on its weights), exported
     with a card, for timing at delays the bundled models were not trained for."""
@@ -177,6 +203,8 @@ def _untrained_twin(case: int, delay: float, folder: Path) -> Path:
     dt = float(card["dt"])
     history = int(round(delay / dt))
     arch["history"] = history
+    if robot is not None:
+        arch["nv"] = robot.nv
     if history % arch["grid"]:
         arch["grid"] = history  # the history is averaged down to the grid; keep it whole
     torch.manual_seed(0)
@@ -189,7 +217,7 @@ def _untrained_twin(case: int, delay: float, folder: Path) -> Path:
         {
             "name": path.stem,
             "case": case,
-            "robot": card["robot"],
+            "robot": card["robot"] if robot is None else describe_robot(robot),
             "dt": dt,
             "delay": history * dt,
             "delay_steps": history,
@@ -202,14 +230,16 @@ def _untrained_twin(case: int, delay: float, folder: Path) -> Path:
     return path
 
 
-def scaling_study(quick: bool = False, out: Path | None = None, delays: tuple[float, ...] = SCALING_DELAYS) -> dict[str, Any]:
+def scaling_study(
+    quick: bool = False, out: Path | None = None, delays: tuple[float, ...] = SCALING_DELAYS, robot: Any = None
+) -> dict[str, Any]:
     """Median seconds per prediction against the delay D for the numerical,
     Picard and neural predictors (neural: untrained twins of the shipped
     architectures, which need torch and onnxscript to export; skipped without them)."""
     import tempfile
 
-    robot = _core.Robot.xarm6()
-    base = Config()
+    robot = robot or _core.Robot.xarm6()
+    base = Config().for_robot(robot)
     samples = 20 if quick else 100
     series: dict[str, list[float | None]] = {key: [] for key in SCALING_LABELS}
     note = None
@@ -227,7 +257,7 @@ def scaling_study(quick: bool = False, out: Path | None = None, delays: tuple[fl
                 if note:
                     series[key].append(None)
                     continue
-                op = _core.Operator(_untrained_twin(case, delay, Path(tmp)), threads=1)
+                op = _core.Operator(_untrained_twin(case, delay, Path(tmp), robot), threads=1)
                 series[key].append(float(np.median(op.time(samples=10 * samples, warmup=50))))
     result: dict[str, Any] = {
         "delays_s": list(delays),
@@ -286,7 +316,7 @@ PUBLIC_BOTH_LABELS_PAIRS_PER_S = 1.0 / (1.0 / 16.5 + 1.0 / 15.4)
 ROLLOUTS_TARGET_S = 10.0
 
 
-def _rollouts_bench(quick: bool) -> dict[str, Any]:
+def _rollouts_bench(quick: bool, robot: Any = None) -> dict[str, Any]:
     """Wall time of nop.rollouts(n) on 1 and all threads, in a fresh process each
     (so that peak memory is the run's own), both label kinds at once."""
     import os
@@ -297,9 +327,16 @@ def _rollouts_bench(quick: bool) -> dict[str, Any]:
     # Peak RSS from /proc/self/status (VmHWM, per address space, reset at exec):
     # getrusage's ru_maxrss survives fork + exec and would report the parent's.
     hwm = "int([l.split()[1] for l in open('/proc/self/status') if l.startswith('VmHWM')][0]) * 1024"
+    own = robot is not None and robot.source != "bundled:xarm6"
+    make = (
+        f"robot = nop.Robot.from_urdf({robot.source!r}); config = nop.Config.paper_data().for_robot(robot)"
+        if own
+        else "robot = config = None"
+    )
     code = (
-        "import json, time, nop\n"
-        "t = time.perf_counter(); ds = nop.rollouts(n={n}, threads={threads}, progress=False); wall = time.perf_counter() - t\n"
+        "import json, time, nop\n" + make.replace("{", "{{").replace("}", "}}") + "\n"
+        "t = time.perf_counter(); ds = nop.rollouts(n={n}, threads={threads}, robot=robot, config=config, progress=False)\n"
+        "wall = time.perf_counter() - t\n"
         "size = sum(getattr(ds, a).nbytes for a in nop.dataset.ARRAYS)\n"
         "print(json.dumps({{'wall_s': wall, 'array_bytes': size, 'max_rss_bytes': " + hwm + "}}))\n"
     )
@@ -333,9 +370,10 @@ def format_table(result: dict[str, Any]) -> str:
         target = "" if r["target_s"] is None else f"≤ {_fmt(r['target_s'])} {'✓' if r['meets_target'] else '✗'}"
         vs_num = "" if r["speedup_vs_numerical"] is None else f"{r['speedup_vs_numerical']:.3g}×"
         vs_picard = "" if r.get("speedup_vs_picard") is None else f"{r['speedup_vs_picard']:.3g}×"
+        vs_ref = "" if r.get("speedup_vs_reference") is None else f"{r['speedup_vs_reference']:.3g}×"
         lines.append(
             f"| {r['name']} | {r.get('timer', '')} | {_fmt(r['median_s'])} | {_fmt(r['p99_s'])} | {target} | "
-            f"{r['reference']}: {_fmt(r['reference_s'])} | {r['speedup_vs_reference']:.3g}× | {vs_num} | {vs_picard} |"
+            f"{r['reference']}{'' if r['reference_s'] is None else ': ' + _fmt(r['reference_s'])} | {vs_ref} | {vs_num} | {vs_picard} |"
         )
     sc = result.get("scaling")
     if sc:
@@ -379,11 +417,16 @@ def format_table(result: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def main(out: str | None, quick: bool, scaling: bool = True, rollouts: bool = True) -> int:
+def main(
+    out: str | None, quick: bool, scaling: bool = True, rollouts: bool = True, urdf: str | None = None, models: str | None = None
+) -> int:
     path = Path(out) if out else None
-    result = run(quick=quick, scaling=scaling, rollouts=rollouts, out=path)
+    robot = _core.Robot.from_urdf(urdf) if urdf else None
+    result = run(quick=quick, scaling=scaling, rollouts=rollouts, out=path, robot=robot, models=models)
     text = format_table(result)
     print(text)
+    for note in result["notes"]:
+        print(f"note: {note}")
     if path:
         atomic_write_text(path / "bench.json", json.dumps(result, indent=2))
         atomic_write_text(path / "bench.md", text + "\n")

@@ -33,14 +33,37 @@ def _info(args: argparse.Namespace) -> int:
     return 0
 
 
+def _robot_arguments(p: argparse.ArgumentParser, models: bool = True) -> None:
+    """--urdf PATH or --robot xarm6 (the default); --models DIR."""
+    which = p.add_mutually_exclusive_group()
+    which.add_argument("--urdf", default=None, metavar="PATH", help="your robot's URDF instead of the bundled xArm6")
+    which.add_argument("--robot", choices=("xarm6",), default=None, help="a bundled robot (default xarm6)")
+    if models:
+        p.add_argument(
+            "--models",
+            default=None,
+            metavar="DIR",
+            help="trained operators DIR/<robot>_case{1,2}.onnx (train_fno.py's names; default the bundled xArm6 models)",
+        )
+
+
+def _robot(args: argparse.Namespace):
+    import nop
+
+    return nop.Robot.from_urdf(args.urdf) if getattr(args, "urdf", None) else nop.Robot.xarm6()
+
+
 def _rollouts(args: argparse.Namespace) -> int:
     import nop
 
-    config = nop.Config.load(args.config) if args.config else None
+    robot = _robot(args)
+    # A robot of your own: the torque clip at its URDF effort limits when every joint has one (Config.for_robot).
+    config = (nop.Config.load(args.config) if args.config else nop.Config.paper_data()).for_robot(robot)
     ds = nop.rollouts(
         n=args.n,
         seed=args.seed,
         config=config,
+        robot=robot,
         threads=args.threads,
         stride=args.stride,
         float32=args.float32,
@@ -63,9 +86,10 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="nop", description="Delay-compensating predictor feedback with neural operators.")
     sub = parser.add_subparsers(dest="command", required=True)
     info = sub.add_parser("info", help="print the dynamics of a robot (default: the bundled xArm6)")
-    info.add_argument("--urdf", help="a URDF file instead of the bundled xArm6")
+    _robot_arguments(info, models=False)
     info.set_defaults(func=_info)
-    demo = sub.add_parser("demo", help="run the paper's experiment on the bundled xArm6 and write figure, results and table")
+    demo = sub.add_parser("demo", help="run the paper's experiment (default on the bundled xArm6) and write figure, results and table")
+    _robot_arguments(demo)
     demo.add_argument("--out", default="out/demo", help="output folder (default out/demo)")
     demo.add_argument("--duration", type=float, default=paper.duration, help=f"simulated seconds (default {paper.duration:g})")
     demo.add_argument("--seed", type=int, default=0)
@@ -75,8 +99,11 @@ def main(argv: list[str] | None = None) -> int:
         default=paper.noise_std_q,
         help=f"measurement noise σ on q and q̇ (default {paper.noise_std_q:g}, the published figure's)",
     )
-    demo.set_defaults(func=lambda a: __import__("nop.demo", fromlist=["main"]).main(a.out, a.duration, a.seed, a.noise_std))
+    demo.set_defaults(
+        func=lambda a: __import__("nop.demo", fromlist=["main"]).main(a.out, a.duration, a.seed, a.noise_std, a.urdf, a.models)
+    )
     ro = sub.add_parser("rollouts", help="generate a training dataset (the paper's: 20 000 pairs)")
+    _robot_arguments(ro, models=False)
     ro.add_argument("--n", type=int, default=options.n_pairs, help=f"pairs (default {options.n_pairs})")
     ro.add_argument("--out", required=True, help="output .npz file")
     ro.add_argument("--seed", type=int, default=0)
@@ -91,7 +118,12 @@ def main(argv: list[str] | None = None) -> int:
     bench.add_argument("--quick", action="store_true", help="fewer repetitions")
     bench.add_argument("--no-scaling", action="store_true", help="skip the predictor-cost-against-delay study")
     bench.add_argument("--no-rollouts", action="store_true", help="skip the rollouts benchmark (about 30 s)")
-    bench.set_defaults(func=lambda a: __import__("nop.bench", fromlist=["main"]).main(a.out, a.quick, not a.no_scaling, not a.no_rollouts))
+    _robot_arguments(bench)
+    bench.set_defaults(
+        func=lambda a: __import__("nop.bench", fromlist=["main"]).main(
+            a.out, a.quick, not a.no_scaling, not a.no_rollouts, a.urdf, a.models
+        )
+    )
     pareto = sub.add_parser(
         "pareto",
         help="accuracy against latency of every predictor (classical at several steps and tolerances, neural), with the Pareto front",
@@ -116,9 +148,10 @@ def main(argv: list[str] | None = None) -> int:
         default=data.noise_std_q,
         help=f"measurement noise σ of the evaluation rollouts (default {data.noise_std_q:g}, the paper's data)",
     )
+    _robot_arguments(pareto)
     pareto.set_defaults(
         func=lambda a: __import__("nop.pareto", fromlist=["main"]).main(
-            a.out, a.delay, a.quick, a.model, a.pairs, a.duration, a.noise_std, a.data_noise_std
+            a.out, a.delay, a.quick, a.model, a.pairs, a.duration, a.noise_std, a.data_noise_std, a.urdf, a.models
         )
     )
     mm = sub.add_parser(

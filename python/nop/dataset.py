@@ -79,6 +79,17 @@ class Dataset:
     def config(self) -> Config:
         return Config.from_dict(self.metadata["config"])
 
+    @property
+    def joint_names(self) -> list[str]:
+        """Joints in coordinate order: column j of q, q̇ and the inputs (Pinocchio's order)."""
+        return list(self.metadata["robot"].get("joint_names", []))
+
+    def robot(self) -> _core.Robot:
+        """The robot whose model made the labels: the bundled xArm6, or the URDF recorded in the
+        metadata, checked against the recorded hash of its dynamics parameters (`ConfigError` when
+        the file is gone or changed)."""
+        return robot_for(self.metadata)
+
     # --- storage ----------------------------------------------------------
     def save(self, path: str | os.PathLike[str]) -> Path:
         """Write the documented ``.npz`` format atomically (temporary file, then rename)."""
@@ -164,7 +175,7 @@ class Dataset:
             raise config_error("k", k, "a positive number of pairs")
         if self.metadata.get("labels", "").startswith("the plant"):
             raise config_error("labels", self.metadata["labels"], "labels of the exact predictor: validate recomputes those only")
-        robot = robot or _robot_for(self.metadata)
+        robot = robot or robot_for(self.metadata)
         config = self.config
         picks = np.random.default_rng(seed).choice(len(self), size=min(k, len(self)), replace=False)
         worst_p = worst_h = 0.0
@@ -188,12 +199,28 @@ class Dataset:
         return to_tensor_dataset(self, case, dtype)
 
 
-def _robot_for(metadata: dict[str, Any]) -> _core.Robot:
-    if metadata.get("robot", {}).get("name") == "xarm6":
-        return _core.Robot.xarm6()
-    raise config_error(
-        "robot", metadata.get("robot", {}).get("name"), "the bundled xArm6, or pass robot= (the robot that made the dataset)"
-    )
+def robot_for(metadata: dict[str, Any]) -> _core.Robot:
+    """The robot a dataset's or model card's metadata describes (`Dataset.robot`): its
+    ``model_robot`` (the model the labels and the loop use) or else its ``robot`` record."""
+    record = metadata.get("model_robot") or metadata.get("robot") or {}
+    source, recorded = record.get("source"), record.get("dynamics_hash")
+    if source in (None, "bundled:xarm6") and record.get("name") == "xarm6":
+        robot = _core.Robot.xarm6()
+    elif source and source not in ("<string>", "bundled:xarm6") and Path(source).is_file():
+        robot = _core.Robot.from_urdf(source)
+    else:
+        raise config_error(
+            "robot", record.get("name"), f"the bundled xArm6 or a URDF file that exists (recorded source: {source!r}); pass robot="
+        )
+    if recorded and robot.dynamics_hash != recorded:
+        raise config_error(
+            "robot.dynamics_hash",
+            recorded,
+            f"{robot.dynamics_hash}, the dynamics of {source}: the description changed since the data were made",
+        )
+    if record.get("modifications"):
+        raise config_error("robot", record.get("name"), "a robot without modifications (payloads, scaled inertias): pass robot=")
+    return robot
 
 
 class _Progress:
@@ -303,7 +330,14 @@ def rollouts(
         "config": config.to_dict(),
         "options": options.to_dict(),
         "seed": int(seed),
-        "robot": {"name": robot.name, "nv": robot.nv, "joint_names": robot.joint_names},
+        # The model's robot: what the labels' predictor and a model card check use.
+        "robot": {
+            "name": robot.name,
+            "nv": robot.nv,
+            "joint_names": robot.joint_names,
+            "dynamics_hash": nominal.dynamics_hash,
+            "source": nominal.source,
+        },
         "plant": describe_robot(robot),
         "model_robot": describe_robot(nominal),
         "labels": "the plant's true future states" if model_robot is not None else "the exact predictor on the robot from the measurement",

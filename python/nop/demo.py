@@ -1,4 +1,6 @@
-"""`nop demo`: the paper's experiment (Fig. 2) on the bundled xArm6 and models.
+"""`nop demo`: the paper's experiment (Fig. 2) on the bundled xArm6 and models,
+or on your robot (`--urdf`) with the models trained for it (`--models DIR`:
+``DIR/<robot>_case{1,2}.onnx``, as train_fno.py names them).
 
 20 s, D = 0.2 s, measurement noise σ = 0.005 on q and q̇, one seed for every
 method (same initial state, same noise; numerical and Case 2 share the
@@ -15,7 +17,9 @@ schedule of gaps in [0.02, 0.1] s, Case 1 samples every h = 0.05 s):
 
 Writes the four-panel figure (`figure.png`, `figure.pdf`), `results.json`
 (every metric, the configuration, the models' cards and hashes, the runtime
-and the machine) and `table.md`, and prints the table.
+and the machine) and `table.md`, and prints the table. A neural row whose
+model is missing, or whose card does not fit the robot (joint names, dynamics
+hash), dt or D, is left out with a note saying why.
 """
 
 from __future__ import annotations
@@ -26,8 +30,10 @@ from pathlib import Path
 from typing import Any
 
 from nop.config import Config, atomic_write_text
+from nop.errors import DivergenceError
+from nop.export import models_that_fit
 from nop.machine import provenance
-from nop.simulation import Sampling, SimResult, simulate
+from nop.simulation import Sampling, SimResult, describe_robot, simulate
 
 # (method, predictor, schedule, config changes)
 PLAN = [
@@ -53,30 +59,57 @@ def _rms(a) -> float:
     return float(np.sqrt(np.mean(np.asarray(a) ** 2))) if len(a) else float("nan")
 
 
-def run(out: Path, duration: float | None = None, seed: int = 0, progress: bool = True, noise_std: float | None = None) -> dict[str, Any]:
-    """The paper's experiment; `duration` and `noise_std` (σ on q and q̇) default to `Config()`'s."""
+def run(
+    out: Path,
+    duration: float | None = None,
+    seed: int = 0,
+    progress: bool = True,
+    noise_std: float | None = None,
+    robot=None,
+    models: str | Path | None = None,
+) -> dict[str, Any]:
+    """The paper's experiment on `robot` (default the bundled xArm6) with the models of the
+    folder `models` (default the bundled ones); `duration` and `noise_std` (σ on q and q̇)
+    default to `Config()`'s, the torque clip to the robot's URDF effort limits for a robot
+    of your own (`Config.for_robot`)."""
     import nop.plots
-    from nop import ModelCard, runtime_info
-    from nop.export import bundled_model
+    from nop import ModelCard, Robot, runtime_info
 
-    cfg = Config()
+    robot = robot or Robot.xarm6()
+    cfg = Config().for_robot(robot)
     cfg = cfg.replace(
         duration=cfg.duration if duration is None else duration,
         noise_std_q=cfg.noise_std_q if noise_std is None else noise_std,
         noise_std_v=cfg.noise_std_v if noise_std is None else noise_std,
-    ).validate()
+    ).validate(robot)
+    paths, notes = models_that_fit(robot, cfg, models)
     duration = cfg.duration
     skip = min(1.0, duration / 2)
     runs: dict[str, SimResult] = {}
     rows = []
     window = min(1.0, duration)
     for name, predictor, kind, changes in PLAN:
+        case = {"case1": 1, "case2": 2}.get(predictor)
+        if case is not None and case not in paths:
+            continue
         run_cfg = cfg.replace(**changes)
+        model = paths.get(case) if case is not None else None
         start = time.perf_counter()
-        r = simulate(config=run_cfg, seed=seed, predictor=predictor, sampling=_sampling(kind))
-        wall = time.perf_counter() - start
-        # The same run without measurement noise isolates the predictor's own error.
-        clean = simulate(config=run_cfg.replace(noise_std_q=0.0, noise_std_v=0.0), seed=seed, predictor=predictor, sampling=_sampling(kind))
+        try:
+            r = simulate(robot=robot, config=run_cfg, seed=seed, predictor=predictor, sampling=_sampling(kind), model=model)
+            wall = time.perf_counter() - start
+            # The same run without measurement noise isolates the predictor's own error.
+            clean = simulate(
+                robot=robot,
+                config=run_cfg.replace(noise_std_q=0.0, noise_std_v=0.0),
+                seed=seed,
+                predictor=predictor,
+                sampling=_sampling(kind),
+                model=model,
+            )
+        except DivergenceError as e:
+            notes.append(f"{name} left out: {e}")
+            continue
         runs[name] = r
         m, first = r.metrics(skip=skip), r.metrics(until=window)
         rows.append(
@@ -103,21 +136,22 @@ def run(out: Path, duration: float | None = None, seed: int = 0, progress: bool 
             print(f"  {name:<22} {wall:5.2f} s", flush=True)
 
     # The baselines are the exact predictors on the paper's schedule: found by what they run, not by label.
-    def baseline(predictor: str) -> dict[str, Any]:
-        return next(r for r in rows if r["predictor"] == predictor and r["sampling"]["kind"] == "bounded" and not r["config_changes"])
+    def baseline(predictor: str) -> float:
+        found = [r for r in rows if r["predictor"] == predictor and r["sampling"]["kind"] == "bounded" and not r["config_changes"]]
+        return found[0]["predictor_median_ms"] if found else float("nan")  # nan: that baseline diverged
 
     numerical, picard = baseline("numerical"), baseline("picard")
     for row in rows:
-        row["speedup_vs_numerical"] = numerical["predictor_median_ms"] / row["predictor_median_ms"]
-        row["speedup_vs_picard"] = picard["predictor_median_ms"] / row["predictor_median_ms"]
+        row["speedup_vs_numerical"] = numerical / row["predictor_median_ms"]
+        row["speedup_vs_picard"] = picard / row["predictor_median_ms"]
     out.mkdir(parents=True, exist_ok=True)
-    fig = nop.plots.figure({k: runs[k] for k in IN_FIGURE}, tracking_window=min(10.0, duration))
+    fig = nop.plots.figure({k: runs[k] for k in IN_FIGURE if k in runs}, tracking_window=min(10.0, duration))
     nop.plots.save(fig, out / "figure")
-    models = {}
-    for case in (1, 2):
-        card = ModelCard.load(bundled_model(case)).to_dict()
-        models[f"case{case}"] = {
-            "path": str(bundled_model(case)),
+    used = {}
+    for case, path in paths.items():
+        card = ModelCard.load(path).to_dict()
+        used[f"case{case}"] = {
+            "path": str(path),
             "onnx_sha256": card["onnx_sha256"],
             "architecture": card["architecture"],
             "metrics": card["metrics"],
@@ -125,6 +159,8 @@ def run(out: Path, duration: float | None = None, seed: int = 0, progress: bool 
     table = format_table(rows)
     result = {
         "rows": rows,
+        "robot": describe_robot(robot),
+        "notes": notes,
         "config": cfg.to_dict(),
         "seed": seed,
         "metric_notes": {
@@ -140,7 +176,7 @@ def run(out: Path, duration: float | None = None, seed: int = 0, progress: bool 
             "predictor_median_ms": "wall time of one predictor evaluation inside the loop (one core)",
             "noise": "Gaussian, independent per sample and component: σ_q on each q_j (rad), σ_q̇ on each q̇_j (rad/s)",
         },
-        "models": models,
+        "models": used,
         "onnxruntime": runtime_info(),
         "provenance": provenance(),
     }
@@ -169,16 +205,26 @@ def format_table(rows: list[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
-def main(out: str, duration: float | None, seed: int, noise_std: float | None = None) -> int:
+def main(
+    out: str, duration: float | None, seed: int, noise_std: float | None = None, urdf: str | None = None, models: str | None = None
+) -> int:
+    from nop import Robot
+
     path = Path(out)
     start = time.perf_counter()
+    robot = Robot.from_urdf(urdf) if urdf else Robot.xarm6()
     cfg = Config()
     duration = cfg.duration if duration is None else duration
     noise_std = cfg.noise_std_q if noise_std is None else noise_std
-    print(f"nop demo: the paper's experiment, {duration:g} s, D = {cfg.delay:g} s, σ = {noise_std:g}, seed {seed}")
-    result = run(path, duration=duration, seed=seed, noise_std=noise_std)
+    print(
+        f"nop demo: the paper's experiment on {robot.name} ({robot.nv} joints), {duration:g} s, D = {cfg.delay:g} s, "
+        f"σ = {noise_std:g}, seed {seed}"
+    )
+    result = run(path, duration=duration, seed=seed, noise_std=noise_std, robot=robot, models=models)
     print()
     print(result["table"])
+    for note in result["notes"]:
+        print(f"note: {note}")
     skip = min(1.0, duration / 2)
     print(
         f"\n(tracking error over q and q̇ after the first {skip:g} s; prediction errors over the joint positions "

@@ -19,6 +19,7 @@ case       inputs                          output
 from __future__ import annotations
 
 import os
+import re
 from pathlib import Path
 from typing import Any
 
@@ -74,6 +75,39 @@ def write_card(model_path: str | os.PathLike[str], fields: dict[str, Any]) -> Mo
     """Write the card beside `model_path` (``.onnx`` → ``.json``): `fields` plus
     the format, I/O contract and sha256 that nop-core adds and checks."""
     return ModelCard.write(Path(model_path), fields)
+
+
+def model_stem(robot: _core.Robot) -> str:
+    """The file stem of a robot's models, ``<stem>_case<case>.onnx``: its name with every
+    character outside [A-Za-z0-9_.-] replaced by ``_`` (what train_fno.py writes and
+    ``nop demo --models`` looks for)."""
+    return re.sub(r"[^A-Za-z0-9_.-]", "_", robot.name) or "robot"
+
+
+def model_for(robot: _core.Robot, case: int, models: str | os.PathLike[str] | None = None) -> Path:
+    """The case-`case` model of `robot` in the folder `models`: ``<models>/<stem>_case<case>.onnx``;
+    without a folder the bundled model (the xArm6's). Its card is checked where it is used."""
+    if models is None:
+        return bundled_model(case)
+    return Path(models) / f"{model_stem(robot)}_case{case}.onnx"
+
+
+def models_that_fit(robot: _core.Robot, config: Any, models: str | os.PathLike[str] | None = None) -> tuple[dict[int, Path], list[str]]:
+    """The case 1 and 2 models of `robot` (``model_for``) whose cards fit the robot (joint
+    names, dynamics hash) and `config` (dt, D), by case; and a note for each one left out."""
+    from nop.errors import ConfigError, ModelError, NopIOError
+
+    found, notes = {}, []
+    for case in (1, 2):
+        path = model_for(robot, case, models)
+        try:
+            if not path.is_file():
+                raise io_error(path, f"no case-{case} model for {robot.name} there")
+            ModelCard.load(path).check(robot, config, case)
+            found[case] = path
+        except (ConfigError, ModelError, NopIOError) as e:
+            notes.append(f"case {case} left out: {e}")
+    return found, notes
 
 
 def bundled_model(case: int) -> Path:

@@ -63,10 +63,14 @@ class Variant:
     case: int | None = None
 
 
-def variants(delay: float, quick: bool, models: list[str]) -> tuple[list[Variant], list[str]]:
-    """The variants to measure at `delay`, and notes on neural models left out."""
-    from nop import ModelCard
-    from nop.export import bundled_model
+def variants(
+    delay: float, quick: bool, models: list[str], robot: Any = None, config: Config | None = None, models_dir: str | None = None
+) -> tuple[list[Variant], list[str]]:
+    """The variants to measure at `delay`, and notes on neural models left out: the bundled
+    models (or those of `robot` in `models_dir`) and the files `models`, each kept only when
+    its card fits `robot` (default the xArm6) and `config` at `delay`."""
+    from nop import ConfigError, ModelCard
+    from nop.export import model_for
 
     out: list[Variant] = []
     n_steps = int(round(delay / 0.001))
@@ -83,12 +87,20 @@ def variants(delay: float, quick: bool, models: list[str]) -> tuple[list[Variant
             out.append(
                 Variant(f"picard, tol 1e-06, {ms} ms step", "picard", "picard", {"picard_tolerance": 1e-6, "predictor_step": ms / 1000})
             )
-    notes = []
-    paths = [str(bundled_model(2)), str(bundled_model(1))] + [str(Path(m)) for m in models]
+    robot = robot or _core.Robot.xarm6()
+    config = (config or Config()).replace(delay=delay)
+    own = [model_for(robot, case, models_dir) for case in (2, 1)]
+    paths = [str(p) for p in own if models_dir is None or p.is_file()] + [str(Path(m)) for m in models]
+    notes = [f"{p.name}: no such model in {models_dir}" for p in own if models_dir is not None and not p.is_file()]
     for path in paths:
         card = ModelCard.load(path)
         if abs(card.delay - delay) > 1e-9:
             notes.append(f"{Path(path).name}: trained for D = {card.delay:g} s, not measured at D = {delay:g} s")
+            continue
+        try:
+            card.check(robot, config, card.case)
+        except ConfigError as e:
+            notes.append(f"{Path(path).name}: does not fit {robot.name} ({e}); not measured")
             continue
         case = card.case
         name = card.name or Path(path).stem
@@ -145,8 +157,11 @@ def measure(
     progress: bool = True,
     noise_std: float | None = None,
     data_noise_std: float | None = None,
+    robot: Any = None,
+    models_dir: str | None = None,
 ) -> dict[str, Any]:
-    """Run the study at `delay` (default the paper's) and return every row, the front and the verdict.
+    """Run the study at `delay` (default the paper's) on `robot` (default the bundled xArm6;
+    the torque clip by `Config.for_robot`) and return every row, the front and the verdict.
 
     `noise_std` is the closed loop's measurement noise σ on q and q̇ (default
     `Config().noise_std_q`, the paper's figure), `data_noise_std` that of the
@@ -158,19 +173,19 @@ def measure(
     from nop.simulation import Sampling, simulate
 
     # The core checks every value (ConfigError naming the field); the defaults are its own.
-    paper, data_default = Config(), default_data_config()
+    robot = robot or _core.Robot.xarm6()
+    paper, data_default = Config().for_robot(robot), default_data_config().for_robot(robot)
     delay = paper.delay if delay is None else delay
     noise_std = paper.noise_std_q if noise_std is None else noise_std
     data_noise_std = data_default.noise_std_q if data_noise_std is None else data_noise_std
     pairs = pairs if pairs is not None else (200 if quick else 2000)
     duration = duration if duration is not None else (4.0 if quick else paper.duration)
     budget_s = 1.0 if quick else 4.0
-    robot = _core.Robot.xarm6()
     nv = robot.nv
     started = time.perf_counter()
     data_config = data_default.replace(delay=delay, noise_std_q=data_noise_std, noise_std_v=data_noise_std)
     try:
-        data = rollouts(n=pairs, seed=1000, config=data_config, progress=False)
+        data = rollouts(n=pairs, seed=1000, config=data_config, robot=robot, progress=False)
     except DivergenceError as e:
         raise DivergenceError(
             f"the evaluation rollouts diverge at D = {delay:g} s with measurement noise σ = {data_noise_std:g} ({e}); "
@@ -179,7 +194,7 @@ def measure(
     label = np.asarray(data.prediction, dtype=np.float64)
     sigma = label.std(axis=0)
     loop_config = paper.replace(delay=delay, duration=duration, noise_std_q=noise_std, noise_std_v=noise_std)
-    found, notes = variants(float(delay), quick, list(models or []))
+    found, notes = variants(float(delay), quick, list(models or []), robot, paper, models_dir)
     rows = []
     for v in found:
         t0 = time.perf_counter()
@@ -236,6 +251,7 @@ def measure(
     for row in rows:
         row["on_front"] = row["label"] in front
     result = {
+        "robot": {"name": robot.name, "nv": robot.nv, "joint_names": list(robot.joint_names), "dynamics_hash": robot.dynamics_hash},
         "delay": float(delay),
         "quick": bool(quick),
         "rows": rows,
@@ -432,13 +448,24 @@ def main(
     duration: float | None,
     noise_std: float | None = None,
     data_noise_std: float | None = None,
+    urdf: str | None = None,
+    models_dir: str | None = None,
 ) -> int:
     import nop.plots
 
     path = Path(out)
-    print(f"nop pareto: predictors at D = {delay:g} s{' (quick)' if quick else ''}, one thread")
+    robot = _core.Robot.from_urdf(urdf) if urdf else _core.Robot.xarm6()
+    print(f"nop pareto: predictors on {robot.name} at D = {delay:g} s{' (quick)' if quick else ''}, one thread")
     result = measure(
-        delay=delay, quick=quick, models=models, pairs=pairs, duration=duration, noise_std=noise_std, data_noise_std=data_noise_std
+        delay=delay,
+        quick=quick,
+        models=models,
+        pairs=pairs,
+        duration=duration,
+        noise_std=noise_std,
+        data_noise_std=data_noise_std,
+        robot=robot,
+        models_dir=models_dir,
     )
     stem = path / f"pareto-D{round(delay * 1000)}ms"
     path.mkdir(parents=True, exist_ok=True)

@@ -44,6 +44,9 @@ class SimResult:
     sampling: Sampling
     seed: int
     metadata: dict[str, Any] = field(default_factory=dict)
+    joint_names: list[str] = field(default_factory=list)
+    """The robot's joints in coordinate order: column j of q, q̇ and the inputs is joint_names[j]
+    (Pinocchio's order; state columns are [q in this order, q̇ in this order])."""
 
     def metrics(self, skip: float = 0.0, until: float | None = None) -> dict[str, float]:
         """Errors over t in [skip, until) (until: the end of the run by default), plus the
@@ -155,15 +158,18 @@ def simulate(
     for key in ("model", "onnxruntime"):
         if key in out:
             metadata[key] = out.pop(key)
-    return SimResult(config=config, metadata=metadata, **out)
+    return SimResult(config=config, metadata=metadata, joint_names=list(robot.joint_names), **out)
 
 
 def describe_robot(robot: Robot) -> dict[str, Any]:
-    """Name, joints and the changes from its description (recorded in artefacts)."""
+    """Name, joints in coordinate order, the hash of its dynamics parameters, where its
+    description came from and the changes from it (recorded in artefacts)."""
     return {
         "name": robot.name,
         "nv": robot.nv,
         "joint_names": list(robot.joint_names),
+        "dynamics_hash": robot.dynamics_hash,
+        "source": robot.source,
         "modifications": [json.loads(m) for m in robot.modifications],
     }
 
