@@ -1,10 +1,11 @@
 """The whole pipeline for a robot of your own, from the shell (issue 17, part 2):
 
     nop rollouts --urdf arm3.urdf --n 4000 --out data.npz
-    python training/train_fno.py --case 2 --data data.npz --out models/ --max-minutes 1 ...
+    python training/train_fno.py --case 2 --data data.npz --out models/ --epochs 200 ...
     nop demo --urdf arm3.urdf --models models/
 
-on a small 3-DoF arm written here, with a one-minute training budget; then the
+on a small 3-DoF arm written here, with two minutes of training (200 epochs, so that
+the result does not depend on the machine's load; 4 minutes at most); then the
 closed loop with the trained Case 2 operator must track like the numerical
 predictor, and the model card must refuse another robot.
 """
@@ -73,7 +74,21 @@ def test_rollouts_train_demo_on_a_3dof_urdf(tmp_path):
     assert ds.config.use_urdf_effort_limits  # every joint has an effort limit: the clip is at them
 
     tiny = ["--width", "16", "--layers", "2", "--modes", "8", "--grid", "50", "--threads", "1", "--test-n", "500", "--quiet"]
-    _run("training/train_fno.py", "--case", "2", "--data", str(data), "--out", str(models), "--max-minutes", "1", *tiny, timeout=600)
+    _run(
+        "training/train_fno.py",
+        "--case",
+        "2",
+        "--data",
+        str(data),
+        "--out",
+        str(models),
+        "--epochs",
+        "200",
+        "--max-minutes",
+        "4",
+        *tiny,
+        timeout=600,
+    )
     onnx = models / "arm3_case2.onnx"
     card = nop.ModelCard.load(onnx)
     assert card.joint_names == ["yaw", "shoulder", "elbow"] and card.dynamics_hash == robot.dynamics_hash
@@ -92,6 +107,30 @@ def test_rollouts_train_demo_on_a_3dof_urdf(tmp_path):
     assert "Case 1" not in rows and result["robot"]["joint_names"] == ["yaw", "shoulder", "elbow"]
     numerical, case2 = rows["Numerical"]["rms_tracking_error"], rows["Case 2"]["rms_tracking_error"]
     print(f"arm3: RMS tracking error numerical {numerical:.4f}, Case 2 {case2:.4f}; card {card.to_dict()['metrics']}")
-    # Measured (README, "Your own robot"): 0.078 against 0.069 (1.12×) with one minute of training; the bound is 1.5×.
+    # Measured (README, "Your own robot"): 0.076 against 0.069 (1.09×) after 200 epochs (108 s); the bound is 1.5×.
+    # After 100 epochs (59 s, test z-MSE 0.020 instead of 0.0063) the same loop tracks at 0.88: it is not a given.
     assert numerical < 0.3
     assert case2 < 1.5 * numerical
+
+    # nop pareto and nop bench on the same robot and models: the trained P̂ is measured, M̂ noted missing.
+    _run("-m", "nop.cli", "pareto", "--urdf", str(urdf), "--models", str(models), "--quick", "--out", str(tmp_path / "pareto"))
+    pareto = json.loads((tmp_path / "pareto" / "pareto-D200ms.json").read_text())
+    assert any(row["predictor"] == "case2" for row in pareto["rows"]) and pareto["robot"]["nv"] == 3
+    assert any("arm3_case1.onnx" in note for note in pareto["notes"])
+    bench = tmp_path / "bench"
+    _run(
+        "-m",
+        "nop.cli",
+        "bench",
+        "--urdf",
+        str(urdf),
+        "--models",
+        str(models),
+        "--quick",
+        "--no-scaling",
+        "--no-rollouts",
+        "--out",
+        str(bench),
+    )
+    subjects = {row["subject"] for row in json.loads((bench / "bench.json").read_text())["rows"]}
+    assert "case2" in subjects and "case1" not in subjects
