@@ -37,7 +37,7 @@ from typing import Any
 
 from nop import _core
 from nop.config import Config, atomic_write_text
-from nop.errors import DivergenceError, NopError, NopIOError
+from nop.errors import DivergenceError, NopError, NopIOError, config_error
 
 PAYLOAD_COM = [0.0, 0.0, 0.05]  # m in the end-effector link frame
 FULL = {"payload": [1.0, 3.0], "damping": [0.5, 2.0], "mass_scale": [0.8, 1.2]}
@@ -53,7 +53,7 @@ def make_plant(nominal: Any, kind: str, size: float) -> Any:
         return nominal.with_joint_friction(damping=size, friction=0.0)
     if kind == "mass_scale":
         return nominal.with_scaled_inertias(size)
-    raise ValueError(kind)
+    raise config_error("kind", kind, "payload, damping or mass_scale")
 
 
 def _train(data: Path, out: Path, name: str, minutes: float) -> Path:

@@ -40,7 +40,7 @@ from typing import Any
 import numpy as np
 
 from nop.config import Config, atomic_write_bytes
-from nop.errors import io_error
+from nop.errors import config_error, io_error
 
 FORMAT = "nop-shards/1"
 MANIFEST = "manifest.json"
@@ -200,7 +200,7 @@ class ShardedDataset:
         from nop.dataset import concatenate
 
         if not isinstance(key, slice) or key.step not in (None, 1):
-            raise TypeError("ShardedDataset supports slices with step 1 (ds[a:b]); iterate for shards")
+            raise config_error("key", key, "a slice with step 1 (ds[a:b]); iterate for shards")
         a, b, _ = key.indices(len(self))
         b = max(a, b)
         first = max(0, int(np.searchsorted(self._starts, a, side="right")) - 1)
