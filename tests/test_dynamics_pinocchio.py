@@ -2,7 +2,7 @@
 
 Compared: rnea, aba, crba, nonlinear_effects, gravity, single and batched, on
 * the bundled xArm6 description (python/nop/data/xarm6.urdf),
-* the original UFactory xArm6 URDF in ../shared/robots/xarm6.urdf (if present),
+* the original UFactory xArm6 URDF in the shared folder (../shared/robots/xarm6.urdf; required),
 * random URDF trees from tests/urdf_gen.py (revolute, continuous, prismatic and
   fixed joints, branching, shuffled element order),
 * every robot of the `example-robot-data` package (PyPI; a test dependency)
@@ -17,6 +17,7 @@ still converted by joint name because Pinocchio stores a continuous joint as
 from __future__ import annotations
 
 import math
+import os
 import sys
 import xml.etree.ElementTree as ET
 from pathlib import Path
@@ -33,7 +34,14 @@ from urdf_gen import random_urdf, write_urdf  # noqa: E402
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 BUNDLED_XARM6 = REPO_ROOT / "python" / "nop" / "data" / "xarm6.urdf"
-SHARED_XARM6 = REPO_ROOT.parent / "shared" / "robots" / "xarm6.urdf"
+# The vendor's file lives in the task's shared/ folder: beside the repository root, above a
+# clone placed elsewhere, in NOP_SHARED_DIR, or at /work/shared (as the Rust test looks).
+_SHARED_DIRS = [
+    *([Path(os.environ["NOP_SHARED_DIR"])] if os.environ.get("NOP_SHARED_DIR") else []),
+    *(d / "shared" for d in REPO_ROOT.parents),
+    Path("/work/shared"),
+]
+SHARED_XARM6 = next((d / "robots" / "xarm6.urdf" for d in _SHARED_DIRS if (d / "robots" / "xarm6.urdf").is_file()), None)
 
 RTOL = 1e-9
 ATOL = 1e-9
@@ -232,14 +240,12 @@ def test_xarm6_gravity_is_nonzero_and_matters(xarm6, xarm6_ref):
 # the original UFactory xArm6 URDF (shared, outside the repository)
 # ----------------------------------------------------------------------------
 
-needs_shared = pytest.mark.skipif(
-    not SHARED_XARM6.is_file(),
-    reason=f"original xArm6 URDF not found at {SHARED_XARM6} (expected at ../shared/robots/xarm6.urdf relative to the repo root)",
-)
 
-
-@needs_shared
 def test_original_xarm6_vs_pinocchio_and_bundled(xarm6):
+    # This test compares against the vendor's file and must not pass without it.
+    assert SHARED_XARM6 is not None, (
+        f"the vendor xArm6 URDF is missing: looked in {[str(d / 'robots') for d in _SHARED_DIRS]}; set NOP_SHARED_DIR"
+    )
     from_path = nop.Robot.from_urdf(SHARED_XARM6)
     from_str = nop.Robot.from_urdf(str(SHARED_XARM6))
     for robot in (from_path, from_str):
