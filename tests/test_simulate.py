@@ -151,6 +151,9 @@ def test_bad_arguments_raise_typed_errors():
         nop.Config.from_dict({"kp": "forty"})
     with pytest.raises(nop.ShapeError):
         nop.simulate(duration=0.1, reference=np.zeros((10, 5)))
+    with pytest.raises(nop.ShapeError) as info:
+        nop.simulate(duration=0.1, reference=(np.zeros((400, 6)),) * 4)
+    assert info.value.what == "reference" and "4 arrays" in info.value.got
     with pytest.raises(nop.InputError):
         nop.simulate(duration=0.1, reference=np.full((400, 6), np.nan))
 

@@ -37,6 +37,7 @@ __all__ = [
     "write_atomic",
     "config_error",
     "io_error",
+    "shape_error",
     "simulate",
     "rollouts",
     "label_pair",
@@ -358,6 +359,9 @@ def write_atomic(path: str | PathLike[str], data: bytes) -> None:
 
 def config_error(field: str, value: object, expected: str) -> ConfigError:
     """A ``ConfigError`` (not raised) worded as the core's."""
+
+def shape_error(what: str, expected: str, got: str) -> ShapeError:
+    """A ``ShapeError`` (not raised) on argument ``what``, worded as the core's."""
 
 def io_error(path: object, detail: str) -> NopIOError:
     """A ``NopIOError`` (not raised) on ``path``, worded as the core's."""

@@ -3,7 +3,8 @@
 The classes are created by the compiled core (`nop._core`), which raises them
 with the details as attributes; this module is where they are documented and
 imported from. ``config_error(field, value, expected)`` builds a
-``ConfigError`` and ``io_error(path, detail)`` a ``NopIOError``, worded
+``ConfigError`` ``io_error(path, detail)`` a ``NopIOError`` and
+``shape_error(what, expected, got)`` a ``ShapeError``, worded
 as the core's.
 """
 
@@ -21,6 +22,7 @@ from nop._core import (
     UrdfError,
     config_error,
     io_error,
+    shape_error,
 )
 
 __all__ = [
@@ -35,4 +37,5 @@ __all__ = [
     "ModelError",
     "config_error",
     "io_error",
+    "shape_error",
 ]

@@ -37,7 +37,7 @@ from typing import Any
 
 from nop import _core
 from nop.config import Config, atomic_write_text
-from nop.errors import DivergenceError, NopError, NopIOError, config_error
+from nop.errors import DivergenceError, NopError, config_error, io_error
 
 PAYLOAD_COM = [0.0, 0.0, 0.05]  # m in the end-effector link frame
 FULL = {"payload": [1.0, 3.0], "damping": [0.5, 2.0], "mass_scale": [0.8, 1.2]}
@@ -59,7 +59,7 @@ def make_plant(nominal: Any, kind: str, size: float) -> Any:
 def _train(data: Path, out: Path, name: str, minutes: float) -> Path:
     script = Path(__file__).resolve().parents[2] / "training" / "train_fno.py"
     if not script.exists():
-        raise NopIOError(f"nop mismatch trains its operators with {script}, which this installation lacks (use a source checkout)")
+        raise io_error(script, "nop mismatch trains its operators with this script, which this installation lacks (use a source checkout)")
     cmd = [
         sys.executable,
         str(script),

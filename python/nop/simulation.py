@@ -175,18 +175,18 @@ def describe_robot(robot: Robot) -> dict[str, Any]:
 
 
 def _reference_arrays(reference: Any, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    from nop.errors import ShapeError
+    from nop.errors import shape_error
 
     parts = list(reference) if isinstance(reference, tuple) else [reference]
     if not 1 <= len(parts) <= 3:
-        raise ShapeError(f"reference is a tuple of {len(parts)} arrays; expected q_d, or (q_d, q̇_d) or (q_d, q̇_d, q̈_d)")
+        raise shape_error("reference", "q_d, or (q_d, q̇_d) or (q_d, q̇_d, q̈_d)", f"a tuple of {len(parts)} arrays")
     try:
         parts = [np.asarray(r, dtype=np.float64) for r in parts]
     except (TypeError, ValueError) as e:
-        raise ShapeError(f"reference: not real arrays ({e})") from e
+        raise shape_error("reference", "real arrays", f"{e}") from e
     for name, part in zip(("q_d", "q̇_d", "q̈_d"), parts):
         if part.ndim != 2 or part.shape[0] < 2:
-            raise ShapeError(f"reference {name} has shape {part.shape}; expected (rows, nv): one row per step dt")
+            raise shape_error(f"reference {name}", "(rows, nv): one row per step dt", str(part.shape))
     q = parts[0]
     v = parts[1] if len(parts) > 1 else np.gradient(q, dt, axis=0)
     a = parts[2] if len(parts) > 2 else np.gradient(v, dt, axis=0)

@@ -30,6 +30,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(write_atomic, m)?)?;
     m.add_function(wrap_pyfunction!(config_error, m)?)?;
     m.add_function(wrap_pyfunction!(io_error, m)?)?;
+    m.add_function(wrap_pyfunction!(shape_error, m)?)?;
     m.add_function(wrap_pyfunction!(sim::simulate, m)?)?;
     m.add_function(wrap_pyfunction!(rollouts::rollouts, m)?)?;
     m.add_function(wrap_pyfunction!(rollouts::label_pair, m)?)?;
@@ -61,4 +62,10 @@ fn config_error(py: Python<'_>, field: &str, value: &Bound<'_, PyAny>, expected:
 fn io_error(py: Python<'_>, path: &Bound<'_, PyAny>, detail: &str) -> PyResult<Py<PyAny>> {
     let path = path.str()?.to_string();
     Ok(errors::to_py(py, nop_core::NopError::io(path, detail)).into_value(py).into_any())
+}
+
+/// A ``ShapeError`` (not raised) on argument `what`, worded as every other one.
+#[pyfunction]
+fn shape_error(py: Python<'_>, what: &str, expected: &str, got: &str) -> Py<PyAny> {
+    errors::shape_error(py, what, expected.to_string(), got.to_string()).into_value(py).into_any()
 }

@@ -303,7 +303,7 @@ impl PyOperator {
         input_history: &Bound<'py, PyAny>,
         reference: Option<&Bound<'py, PyAny>>,
     ) -> PyResult<Bound<'py, PyAny>> {
-        let c = self.card.get().inner.clone();
+        let c = &self.card.get().inner;
         let (n, w, points) = (c.nv, 2 * c.nv, c.horizon_points);
         let m = read_array(py, measurement, "measurement", &[w])?;
         let h = read_array(py, input_history, "input_history", &[c.delay_steps, n])?;
@@ -330,10 +330,17 @@ impl PyOperator {
                 }
             }
         }
-        let rows = m.batch.unwrap_or(1);
         let reference = r.map(|r| r.values).unwrap_or_default();
-        let out = py.detach(|| self.lock().evaluate_batch(rows, &m.values, &h.values, &reference)).py(py)?;
         let mut shape: Vec<usize> = if c.case == 1 { vec![points, w] } else { vec![w] };
+        // One input goes through the session's own staging buffers; a batch is one run of B rows.
+        let out = match m.batch {
+            None => {
+                let mut out = vec![0.0; shape.iter().product()];
+                py.detach(|| self.lock().evaluate(&m.values, &h.values, &reference, &mut out)).py(py)?;
+                out
+            }
+            Some(rows) => py.detach(|| self.lock().evaluate_batch(rows, &m.values, &h.values, &reference)).py(py)?,
+        };
         if let Some(b) = m.batch {
             shape.insert(0, b);
         }
@@ -345,7 +352,7 @@ impl PyOperator {
     /// depend on the values), measured in Rust.
     #[pyo3(signature = (samples=1000, warmup=100))]
     fn time<'py>(&self, py: Python<'py>, samples: usize, warmup: usize) -> PyResult<Bound<'py, PyArray1<f64>>> {
-        let c = self.card.get().inner.clone();
+        let c = &self.card.get().inner;
         let (n, w) = (c.nv, 2 * c.nv);
         let m = vec![0.01; w];
         let h = vec![0.0; c.delay_steps * n];
