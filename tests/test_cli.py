@@ -94,7 +94,10 @@ def test_pareto_quick(tmp_path):
     assert 0 < coarse[0]["zscored_mse"] < coarse[1]["zscored_mse"] < coarse[2]["zscored_mse"]
     assert set(result["front"]) == {label for label, row in rows.items() if row["on_front"]}
     neural = [row for row in rows.values() if row["family"] == "neural"]
-    assert len(neural) == 2 and len(result["verdict"]) == 2
+    assert len(neural) == 3 and len(result["verdict"]) == 3
+    residual = next(row for row in neural if row["predictor"] == "residual")
+    # The residual operator: its base's 16 ABA calls, and more accurate than that base alone.
+    assert residual["dynamics_calls"] == 16 and residual["zscored_mse"] < coarse[2]["zscored_mse"]
     assert result["provenance"]["nop_version"] and result["evaluation_data"]["seed"] == 1000
     assert "| numerical, exact (1 ms) | ★ |" in (tmp_path / "pareto-D200ms.md").read_text()
 
@@ -128,12 +131,14 @@ def test_mismatch_quick(tmp_path):
     rows = {(row["kind"], row["size"]): row for row in result["rows"]}
     assert set(rows) == {("none", 0.0), ("payload", 3.0)}
     for row in rows.values():
-        for key in ("numerical", "numerical_20ms", "plant_case2", "shipped_case2"):
+        for key in ("numerical", "numerical_20ms", "plant_case2", "plant_residual", "shipped_case2"):
             assert "rms_tracking_error" in row[key] and "prediction_error_first_1s" in row[key], key
-        assert (tmp_path / "models" / Path(row["plant_case2"]["model"]["path"]).name).exists()
+        for key in ("plant_case2", "plant_residual"):
+            assert (tmp_path / "models" / Path(row[key]["model"]["path"]).name).exists()
     # The mismatch is recorded, and it hurts the nominal predictor.
     payload = rows[("payload", 3.0)]
     assert payload["plant"]["modifications"][0]["payload"]["mass"] == 3.0
     assert payload["numerical"]["prediction_error"] > 5 * rows[("none", 0.0)]["numerical"]["prediction_error"]
-    assert len(result["answer"]) == 2 and all(a.startswith("payload:") for a in result["answer"])
-    assert payload["plant_case2"]["zscored_mse_vs_true_future"] > 0 and payload["numerical"]["zscored_mse_vs_true_future"] > 0
+    assert len(result["answer"]) == 4 and all(a.startswith("payload:") for a in result["answer"])
+    for key in ("plant_case2", "plant_residual", "numerical"):
+        assert payload[key]["zscored_mse_vs_true_future"] > 0, key

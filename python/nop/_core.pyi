@@ -377,8 +377,10 @@ class ModelCard:
     def write(model: str | PathLike[str], fields: dict[str, Any]) -> ModelCard:
         """Write the card of ``model``: ``fields`` plus format, I/O contract and sha256."""
     @staticmethod
-    def io_contract(case: int, nv: int, delay_steps: int, horizon_points: int) -> dict[str, Any]:
-        """{"inputs": [(name, shape)], "output": (name, shape)}; -1 is the batch axis."""
+    def io_contract(case: int, nv: int, delay_steps: int, horizon_points: int, residual: bool = False) -> dict[str, Any]:
+        """{"inputs": [(name, shape)], "output": (name, shape)}; -1 is the batch axis.
+        ``residual``: a residual operator (case 2), which also takes ``coarse_prediction``
+        and returns ``correction``."""
     def check(self, robot: Robot | None = None, config: Config | None = None, case: int | None = None) -> None:
         """``ConfigError`` naming the field when the model does not fit the simulation."""
     def to_dict(self) -> dict[str, Any]: ...
@@ -409,6 +411,9 @@ class ModelCard:
         """``Robot.dynamics_hash`` of the robot it was trained for; None on cards written before it."""
     @property
     def onnx_sha256(self) -> str: ...
+    @property
+    def coarse_step(self) -> float | None:
+        """A residual operator's base predictor step, s (None for P̂ and M̂)."""
 
 @final
 class Operator:
@@ -439,10 +444,17 @@ class Operator:
         """H + 1, points of the case-1 trajectory."""
     def check(self, robot: Robot | None = None, config: Config | None = None) -> Operator:
         """``ConfigError`` when the model does not fit the simulation; returns self."""
-    def __call__(self, measurement: _ArrayLike, input_history: _ArrayLike, reference: _ArrayLike | None = None) -> _F64:
+    def __call__(
+        self,
+        measurement: _ArrayLike,
+        input_history: _ArrayLike,
+        reference: _ArrayLike | None = None,
+        coarse_prediction: _ArrayLike | None = None,
+    ) -> _F64:
         """One input — measurement (2nv,), input_history (N, nv), reference (H+1, 3nv)
-        for case 1 — or a batch with a leading axis B; returns (2nv,) / (B, 2nv) for
-        case 2, (H+1, 2nv) / (B, H+1, 2nv) for case 1."""
+        for case 1, coarse_prediction (2nv,) for a residual operator — or a batch with a
+        leading axis B; returns (2nv,) / (B, 2nv) for case 2 (a residual operator: the
+        correction), (H+1, 2nv) / (B, H+1, 2nv) for case 1."""
     def time(self, samples: int = 1000, warmup: int = 100) -> _F64:
         """Wall times in seconds of ``samples`` single evaluations after ``warmup``."""
 

@@ -31,7 +31,7 @@ ModelCard = _core.ModelCard
 
 
 def export_onnx(model, path: str | os.PathLike[str], opset: int = 18) -> Path:
-    """Export `model` (a PredictorFNO or TrajectoryFNO, on CPU, eval mode) atomically,
+    """Export `model` (a PredictorFNO, TrajectoryFNO or ResidualMLP, on CPU, eval mode) atomically,
     with torch's `torch.export`-based ONNX exporter (``dynamo=True``; needs onnxscript,
     part of ``nop[train]``) and a dynamic batch axis named ``batch``."""
     import logging
@@ -41,7 +41,10 @@ def export_onnx(model, path: str | os.PathLike[str], opset: int = 18) -> Path:
 
     cfg = model.cfg
     model = model.cpu().eval()
-    contract = ModelCard.io_contract(cfg.case, cfg.nv, cfg.history, cfg.horizon_points)
+    if getattr(cfg, "coarse_step", None) is not None:  # a residual operator (nop.residual)
+        contract = ModelCard.io_contract(2, cfg.nv, cfg.history, 0, residual=True)
+    else:
+        contract = ModelCard.io_contract(cfg.case, cfg.nv, cfg.history, cfg.horizon_points)
     inputs = [name for name, _ in contract["inputs"]]
     outputs = [contract["output"][0]]
     # torch.export specialises a dimension of size 1, so the example batch has two rows.
@@ -84,12 +87,14 @@ def model_stem(robot: _core.Robot) -> str:
     return re.sub(r"[^A-Za-z0-9_.-]", "_", robot.name) or "robot"
 
 
-def model_for(robot: _core.Robot, case: int, models: str | os.PathLike[str] | None = None) -> Path:
-    """The case-`case` model of `robot` in the folder `models`: ``<models>/<stem>_case<case>.onnx``;
-    without a folder the bundled model (the xArm6's). Its card is checked where it is used."""
+def model_for(robot: _core.Robot, case: int | str, models: str | os.PathLike[str] | None = None) -> Path:
+    """The case-`case` model of `robot` in the folder `models`: ``<models>/<stem>_case<case>.onnx``
+    (``<stem>_residual.onnx`` for case ``"residual"``); without a folder the bundled model (the
+    xArm6's). Its card is checked where it is used."""
     if models is None:
         return bundled_model(case)
-    return Path(models) / f"{model_stem(robot)}_case{case}.onnx"
+    suffix = "residual" if case == "residual" else f"case{case}"
+    return Path(models) / f"{model_stem(robot)}_{suffix}.onnx"
 
 
 def models_that_fit(robot: _core.Robot, config: Any, models: str | os.PathLike[str] | None = None) -> tuple[dict[int, Path], list[str]]:
@@ -110,11 +115,17 @@ def models_that_fit(robot: _core.Robot, config: Any, models: str | os.PathLike[s
     return found, notes
 
 
-def bundled_model(case: int) -> Path:
-    """The trained xArm6 model shipped with nop for `case` (1 or 2)."""
-    if case not in (1, 2):
-        raise config_error("case", case, "1 (M̂) or 2 (P̂)")
-    path = Path(__file__).resolve().parent / "models" / f"xarm6_case{case}.onnx"
+def bundled_model(case: int | str) -> Path:
+    """The trained xArm6 model shipped with nop for `case`: 1 (M̂), 2 (P̂) or
+    ``"residual"`` (the correction of the coarse numerical predictor)."""
+    if case not in (1, 2, "residual"):
+        raise config_error("case", case, '1 (M̂), 2 (P̂) or "residual"')
+    stem, train = (
+        ("xarm6_residual", "training/train_residual.py")
+        if case == "residual"
+        else (f"xarm6_case{case}", f"training/train_fno.py --case {case}")
+    )
+    path = Path(__file__).resolve().parent / "models" / f"{stem}.onnx"
     if not path.exists():
-        raise io_error(path, f"the bundled model is missing (train it with training/train_fno.py --case {case})")
+        raise io_error(path, f"the bundled model is missing (train it with {train})")
     return path

@@ -12,6 +12,10 @@ and three predictors compete in the paper's closed loop (20 s, D = 0.2 s,
   the plant under the nominal controller whose labels are the plant's true
   future states (`nop.rollouts(robot=plant, model_robot=nominal)`), with a
   small time budget (retrained per setting; the recipe is in the JSON);
+- ``residual, plant data``: the numerical predictor at 50 ms RK4 steps on
+  the nominal model plus a residual operator (`nop.residual`) trained on the
+  same plant data: the network learns the mismatch and the coarse step's
+  error together (retrained per setting, the same time budget);
 - ``P̂, shipped``: the bundled operator, trained on the nominal robot.
 
 For each: the RMS tracking error after 1 s and the paper's prediction error
@@ -56,10 +60,31 @@ def make_plant(nominal: Any, kind: str, size: float) -> Any:
     raise config_error("kind", kind, "payload, damping or mass_scale")
 
 
-def _train(data: Path, out: Path, name: str, minutes: float) -> Path:
-    script = Path(__file__).resolve().parents[2] / "training" / "train_fno.py"
+def _script(name: str) -> Path:
+    script = Path(__file__).resolve().parents[2] / "training" / name
     if not script.exists():
         raise io_error(script, "nop mismatch trains its operators with this script, which this installation lacks (use a source checkout)")
+    return script
+
+
+def _run_training(cmd: list[str], name: str) -> None:
+    r = subprocess.run(cmd, capture_output=True, text=True)
+    if r.returncode != 0:
+        raise NopError(f"training the plant operator {name} failed: {r.stderr.strip()[-2000:]}")
+
+
+RESIDUAL_STEP = 0.05  # s, the base of the plant residual operators
+
+
+def _train_residual(data: Path, out: Path, name: str, minutes: float) -> Path:
+    cmd = [sys.executable, str(_script("train_residual.py")), "--data", str(data), "--out", str(out), "--name", name]
+    cmd += ["--coarse-step", str(RESIDUAL_STEP), "--max-minutes", str(minutes), "--overwrite", "--quiet"]
+    _run_training(cmd, name)
+    return out / f"{name}.onnx"
+
+
+def _train(data: Path, out: Path, name: str, minutes: float) -> Path:
+    script = _script("train_fno.py")
     cmd = [
         sys.executable,
         str(script),
@@ -92,9 +117,7 @@ def _train(data: Path, out: Path, name: str, minutes: float) -> Path:
         "--overwrite",
         "--quiet",
     ]
-    r = subprocess.run(cmd, capture_output=True, text=True)
-    if r.returncode != 0:
-        raise NopError(f"training the plant operator {name} failed: {r.stderr.strip()[-2000:]}")
+    _run_training(cmd, name)
     return out / f"{name}.onnx"
 
 
@@ -196,6 +219,7 @@ def measure(
                 "model": None,
             }
             row["plant_case2"] = failed
+            row["plant_residual"] = dict(failed)
             for key in ("numerical", "numerical_20ms", "shipped_case2"):
                 row[key]["zscored_mse_vs_true_future"] = float("nan")
         else:
@@ -203,12 +227,16 @@ def measure(
                 data_path = ds.save(Path(tmp) / "plant.npz")
                 name = f"plant_{kind}_{size:g}".replace(".", "p")
                 onnx = _train(data_path, models_dir, name, minutes)
+                residual = _train_residual(data_path, models_dir, name.replace("plant_", "plant_residual_"), minutes)
             card = json.loads(onnx.with_suffix(".json").read_text())
+            residual_card = json.loads(residual.with_suffix(".json").read_text())
             row["plant_case2"] = _loop(plant, nominal, loop_cfg, "case2", onnx)
+            row["plant_residual"] = _loop(plant, nominal, loop_cfg, "residual", residual)
             for key, predictor, onnx_path, step in (
                 ("numerical", "numerical", None, 0.0),
                 ("numerical_20ms", "numerical", None, 0.02),
                 ("plant_case2", "case2", onnx, 0.0),
+                ("plant_residual", "residual", residual, 0.0),
                 ("shipped_case2", "case2", bundled_model(2), 0.0),
             ):
                 row[key]["zscored_mse_vs_true_future"] = _accuracy(
@@ -220,12 +248,19 @@ def measure(
                 "train_seconds": card["training"]["train_seconds"],
                 "epochs": card["training"]["epochs_run"],
             }
+            row["plant_residual"]["model"] = {
+                "path": str(residual),
+                "validation": residual_card["metrics"]["validation"],
+                "train_seconds": residual_card["training"]["train_seconds"],
+                "epochs": residual_card["training"]["epochs_run"],
+            }
         row["wall_s"] = time.perf_counter() - t0
         rows.append(row)
         if progress:
             print(
                 f"  {kind:<10} {size:>4g} {UNITS.get(kind, ''):<9}  tracking: numerical {row['numerical']['rms_tracking_error']:.4f}, "
                 f"20 ms {row['numerical_20ms']['rms_tracking_error']:.4f}, P̂ plant {row['plant_case2']['rms_tracking_error']:.4f}, "
+                f"residual plant {row['plant_residual']['rms_tracking_error']:.4f}, "
                 f"P̂ shipped {row['shipped_case2']['rms_tracking_error']:.4f}  [{row['wall_s']:.0f} s]",
                 flush=True,
             )
@@ -237,6 +272,8 @@ def measure(
             "pairs": pairs,
             "minutes_per_operator": minutes,
             "operator": "FNO P̂, grid 50, width 32, 8 modes, lr 1e-3, retrained per setting",
+            "residual": f"numerical predictor at {RESIDUAL_STEP * 1000:g} ms steps on the nominal model + ResidualMLP "
+            "(training/train_residual.py defaults), retrained per setting on the same data and budget",
             "data": "nop.rollouts(robot=plant, model_robot=xarm6), seed 0, σ = 0.01, labels the plant's true futures",
         },
         "closed_loop": {**Config(duration=duration).to_dict(), "sampling": _core.Sampling.paper().to_dict(), "seed": 0},
@@ -246,35 +283,38 @@ def measure(
     }
 
 
+LEARNED = {"plant_case2": "plant-trained P̂", "plant_residual": "plant-trained residual operator"}
+
+
 def answer(rows: list[dict[str, Any]]) -> list[str]:
-    """Per kind: the smallest size at which the plant-trained P̂ tracks better than the nominal numerical
-    predictor, and the same for the accuracy against the plant's true futures."""
+    """Per kind and learned predictor: the smallest size at which it predicts the plant's true future
+    better than the nominal numerical predictor, and the smallest at which it tracks better."""
     lines = []
-    for kind in dict.fromkeys(r["kind"] for r in rows if r["kind"] != "none"):
-        sel = sorted((r for r in rows if r["kind"] == kind), key=lambda r: abs(r["size"] - (1.0 if kind == "mass_scale" else 0.0)))
-        wins = [r for r in sel if r["plant_case2"]["zscored_mse_vs_true_future"] < r["numerical"]["zscored_mse_vs_true_future"]]
-        sizes = ", ".join(
-            f"{r['size']:g}: {r['plant_case2']['zscored_mse_vs_true_future']:.3g} vs {r['numerical']['zscored_mse_vs_true_future']:.3g}"
-            for r in sel
-        )
-        first = f"from {wins[0]['size']:g} {UNITS[kind]}" if wins else "at no size measured"
-        lines.append(
-            f"{kind}: the plant-trained P̂ predicts the plant's true future better than the nominal numerical predictor {first} "
-            f"(z-scored MSE, P̂ vs numerical: {sizes})."
-        )
-    for kind in dict.fromkeys(r["kind"] for r in rows if r["kind"] != "none"):
-        sel = sorted((r for r in rows if r["kind"] == kind), key=lambda r: abs(r["size"] - (1.0 if kind == "mass_scale" else 0.0)))
-        wins = [r for r in sel if r["plant_case2"]["rms_tracking_error"] < r["numerical"]["rms_tracking_error"]]
-        sizes = ", ".join(
-            f"{r['size']:g}: {r['plant_case2']['rms_tracking_error'] / r['numerical']['rms_tracking_error']:.3f}×" for r in sel
-        )
-        if wins:
+    kinds = list(dict.fromkeys(r["kind"] for r in rows if r["kind"] != "none"))
+    ordered = {
+        kind: sorted((r for r in rows if r["kind"] == kind), key=lambda r: abs(r["size"] - (1.0 if kind == "mass_scale" else 0.0)))
+        for kind in kinds
+    }
+    for key, name in LEARNED.items():
+        for kind, sel in ordered.items():
+            mse = lambda r, k: r[k]["zscored_mse_vs_true_future"]  # noqa: E731
+            wins = [r for r in sel if mse(r, key) < mse(r, "numerical")]
+            sizes = ", ".join(f"{r['size']:g}: {mse(r, key):.3g} vs {mse(r, 'numerical'):.3g}" for r in sel)
+            first = f"from {wins[0]['size']:g} {UNITS[kind]}" if wins else "at no size measured"
             lines.append(
-                f"{kind}: the plant-trained P̂ tracks better than the nominal numerical predictor from {wins[0]['size']:g} {UNITS[kind]} "
-                f"(its tracking error relative to the numerical one at each size: {sizes})."
+                f"{kind}: the {name} predicts the plant's true future better than the nominal numerical predictor {first} "
+                f"(z-scored MSE, learned vs numerical: {sizes})."
             )
-        else:
-            lines.append(f"{kind}: the plant-trained P̂ never tracks better than the nominal numerical predictor here ({sizes}).")
+        for kind, sel in ordered.items():
+            wins = [r for r in sel if r[key]["rms_tracking_error"] < r["numerical"]["rms_tracking_error"]]
+            sizes = ", ".join(f"{r['size']:g}: {r[key]['rms_tracking_error'] / r['numerical']['rms_tracking_error']:.3f}×" for r in sel)
+            if wins:
+                lines.append(
+                    f"{kind}: the {name} tracks better than the nominal numerical predictor from {wins[0]['size']:g} {UNITS[kind]} "
+                    f"(its tracking error relative to the numerical one at each size: {sizes})."
+                )
+            else:
+                lines.append(f"{kind}: the {name} never tracks better than the nominal numerical predictor here ({sizes}).")
     return lines
 
 
@@ -285,14 +325,13 @@ def format_table(result: dict[str, Any]) -> str:
     def g(x):
         return "—" if x is None or not math.isfinite(x) else f"{x:.3g}"
 
+    names = "numerical | numerical 20 ms | P̂ plant data | residual plant data | P̂ shipped"
     lines = [
-        "| mismatch | size | plant sub-steps | tracking: numerical | numerical 20 ms | P̂ plant data | P̂ shipped | "
-        "prediction error after 1 s: numerical | numerical 20 ms | P̂ plant data | P̂ shipped | "
-        "z-MSE vs true future: numerical | numerical 20 ms | P̂ plant data | P̂ shipped |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+        f"| mismatch | size | plant sub-steps | tracking: {names} | prediction error after 1 s: {names} | z-MSE vs true future: {names} |",
+        "| --- " * 18 + "|",
     ]
     for r in result["rows"]:
-        keys = ("numerical", "numerical_20ms", "plant_case2", "shipped_case2")
+        keys = ("numerical", "numerical_20ms", "plant_case2", "plant_residual", "shipped_case2")
         lines.append(
             f"| {r['kind']} | {r['size']:g} {r['unit']} | {r['plant_substeps']} | "
             + " | ".join(f(r[k]["rms_tracking_error"]) for k in keys)
@@ -319,6 +358,7 @@ def plot(result: dict[str, Any]):
         "numerical": ("tab:green", "o", "numerical (nominal)"),
         "numerical_20ms": ("tab:olive", "s", "numerical 20 ms (nominal)"),
         "plant_case2": ("tab:blue", "*", "P̂ trained on plant data"),
+        "plant_residual": ("tab:red", "D", "residual trained on plant data"),
         "shipped_case2": ("tab:gray", "^", "P̂ shipped (nominal data)"),
     }
     for ax, kind in zip(axes[0], kinds):

@@ -90,6 +90,7 @@ def variants(
     robot = robot or _core.Robot.xarm6()
     config = (config or Config()).replace(delay=delay)
     own = [model_for(robot, case, models_dir) for case in (2, 1)]
+    own += [p for p in (model_for(robot, "residual", models_dir) if models_dir else _bundled_residual(),) if p is not None]
     paths = [str(p) for p in own if models_dir is None or p.is_file()] + [str(Path(m)) for m in models]
     notes = [f"{p.name}: no such model in {models_dir}" for p in own if models_dir is not None and not p.is_file()]
     for path in paths:
@@ -104,9 +105,24 @@ def variants(
             continue
         case = card.case
         name = card.name or Path(path).stem
+        if card.coarse_step is not None:
+            label = f"residual: {card.coarse_step * 1000:g} ms step + R̂ ({name})"
+            out.append(Variant(label, "neural", "residual", {}, model=path, case=case))
+            continue
         kind = "P̂" if case == 2 else "M̂"
         out.append(Variant(f"case{case} {kind} ({name})", "neural", f"case{case}", {}, model=path, case=case))
     return out, notes
+
+
+def _bundled_residual() -> Path | None:
+    """The bundled residual operator, when this installation ships one."""
+    from nop.errors import NopIOError
+    from nop.export import bundled_model
+
+    try:
+        return bundled_model("residual")
+    except NopIOError:
+        return None
 
 
 def _accuracy(prediction: np.ndarray, label: np.ndarray, sigma: np.ndarray, nv: int) -> dict[str, float]:

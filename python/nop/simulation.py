@@ -109,8 +109,10 @@ def simulate(
             trapezoid Picard baseline), "case2" (the neural P̂ at each sample,
             then the numerical flow), "case1" (the neural M̂: the predicted
             trajectory over the horizon h, read between samples; the RK4 flow
-            from its end when a sample is late or lost) or "none" (no
-            compensation).
+            from its end when a sample is late or lost), "residual" (the
+            numerical predictor at the coarse RK4 step of a residual
+            operator's card plus that operator's correction, `nop.residual`)
+            or "none" (no compensation).
         sampling: measurement schedule; default `Sampling.paper()` (gaps in
             [0.02, 0.1] s), for "case1" `Sampling.uniform(h)` with h from the
             model card.
@@ -124,7 +126,7 @@ def simulate(
             "case1"), else `ShapeError`.
         delay: input delay D in seconds; overrides the config.
         model: the exported operator (.onnx with its card .json beside it) for
-            "case1"/"case2"; default the bundled xArm6 model. Its card must
+            "case1"/"case2"/"residual"; default the bundled xArm6 model. Its card must
             match the robot, dt and D (else `ConfigError`).
         threads: ONNX Runtime intra-op threads of the neural predictor.
         model_robot: the robot the controller and the classical predictors

@@ -17,7 +17,8 @@ use nop_core::robots::xarm6;
 use nop_core::rollouts::label_pair;
 use nop_core::sim::simulate::{run_loop, LoopSpec};
 use nop_core::sim::{
-    simulate, Case1Predictor, Case2Predictor, DelayLine, Dynamics, NumericalPredictor, Predictor, Reference, Sampling, SimConfig, SimResult,
+    simulate, Case1Predictor, Case2Predictor, DelayLine, Dynamics, NumericalPredictor, Predictor, Reference, ResidualPredictor, Sampling,
+    SimConfig, SimResult,
 };
 use nop_core::NopError;
 
@@ -304,6 +305,92 @@ const TWO_LINK: &str = r#"<robot name="two">
   <joint name="j2" type="revolute"><parent link="a"/><child link="b"/><origin xyz="0 0 0.2"/><axis xyz="0 1 0"/><limit effort="10" velocity="1" lower="-3" upper="3"/></joint>
 </robot>"#;
 
+fn residual() -> Operator {
+    load(&models().join("xarm6_residual.onnx")).expect("the bundled residual operator loads")
+}
+
+/// The residual predictor at a sample is the coarse numerical predictor of
+/// its card's step plus the operator's correction, summed in float64. On
+/// states of the paper's noisy loop the correction stays small against the
+/// coarse error (a correction in the wrong units or of the wrong sign fails
+/// this). Its accuracy on the pairs it was trained for, where it beats the
+/// coarse predictor, is checked on fresh pairs in tests/test_residual.py; on
+/// loop states, whose inputs differ from the training data's, the gain is
+/// smaller (see the README).
+fn residual_is_the_coarse_prediction_plus_its_correction() {
+    let model = xarm6();
+    let config = SimConfig { duration: 3.0, ..SimConfig::default() };
+    let reference = Reference::from_config(&config, &model);
+    let op = residual();
+    let steps = op.card.coarse_steps().expect("a residual card");
+    assert!(steps > 1, "the base of the shipped residual operator is a coarse predictor");
+    let mut predictor = ResidualPredictor::new(op).unwrap();
+    predictor.prepare(&model, &config, &reference).unwrap();
+    let mut raw = residual();
+    let mut base = NumericalPredictor::with_steps(steps);
+    let mut dynamics = Dynamics::new(&model, config.dt);
+    let (w, mut se_coarse, mut se_residual) = (2 * model.nv(), 0.0, 0.0);
+    for k in (400..2800).step_by(300) {
+        let t = k as f64 * config.dt;
+        let (x, line) = loop_state_at(&config, &reference, k);
+        let mut history = vec![0.0; line.len() * model.nv()];
+        line.copy_oldest_first(&mut history);
+        let (p0, _) = label_pair(&model, &config, &x, &history, &vec![0.0; 3 * model.nv()]).unwrap();
+        let (mut z, mut coarse, mut correction) = (vec![0.0; w], vec![0.0; w], vec![0.0; w]);
+        predictor.predict(&mut dynamics, &x, &line, t, &mut z).unwrap();
+        base.predict(&mut dynamics, &x, &line, t, &mut coarse).unwrap();
+        raw.evaluate(&x, &history, &coarse, &mut correction).unwrap();
+        let sum: Vec<f64> = coarse.iter().zip(&correction).map(|(c, r)| c + r).collect();
+        assert_eq!(z, sum, "step {k}: the residual predictor is the coarse prediction plus the correction");
+        assert!(correction.iter().any(|&r| r != 0.0), "step {k}: the correction is zero");
+        let se = |a: &[f64]| a.iter().zip(&p0).map(|(a, b)| (a - b) * (a - b)).sum::<f64>();
+        se_coarse += se(&coarse);
+        se_residual += se(&z);
+    }
+    eprintln!("squared error against P(0): coarse {se_coarse:.3e}, residual {se_residual:.3e}");
+    assert!(se_residual < 2.0 * se_coarse, "the correction makes the coarse prediction worse: {se_residual:e} vs {se_coarse:e}");
+}
+
+/// A residual operator is not a P̂ (and a P̂ is not a residual operator): each
+/// predictor refuses the other's model, naming what to use.
+fn residual_and_p_hat_models_are_not_interchangeable() {
+    let model = xarm6();
+    let config = SimConfig::default();
+    let reference = Reference::from_config(&config, &model);
+    let e = Case2Predictor::new(residual()).prepare(&model, &config, &reference).unwrap_err();
+    assert!(format!("{e}").contains("residual"), "{e}");
+    assert_eq!(config_field(e), "predictor");
+    match ResidualPredictor::new(operator(2)) {
+        Err(NopError::Model { message, .. }) => assert!(message.contains("not a residual operator"), "{message}"),
+        other => panic!("expected a Model error, got {other:?}"),
+    }
+    let mut p_hat = operator(2);
+    let mut out = vec![0.0; 12];
+    assert!(p_hat.correct(&[0.0; 12], &mut |_| {}, &[0.0; 12], &mut out).is_err());
+    let mut r = residual();
+    assert!(r.predict(&[0.0; 12], &mut |_| {}, &mut out).is_err());
+    // The coarse prediction is checked like every input.
+    assert!(r.correct(&[0.0; 12], &mut |_| {}, &[0.0; 3], &mut out).is_err());
+}
+
+/// The card's `residual` field: case 2 only, a whole multiple of dt.
+fn residual_cards_are_checked() {
+    let card_file = models().join("xarm6_residual.json");
+    let body = std::fs::read_to_string(&card_file).unwrap();
+    let card = nop_core::neural::ModelCard::parse(&body, &card_file).unwrap();
+    assert!(card.is_residual());
+    assert_eq!(card.io().inputs.last().unwrap().0, "coarse_prediction");
+    assert_eq!(card.io().output.0, "correction");
+    let mut v: serde_json::Value = serde_json::from_str(&body).unwrap();
+    v["residual"]["coarse_step"] = serde_json::json!(0.0505);
+    let e = nop_core::neural::ModelCard::parse(&v.to_string(), &card_file).unwrap_err();
+    assert!(format!("{e}").contains("whole multiple"), "{e}");
+    v["residual"]["coarse_step"] = serde_json::json!(0.05);
+    v["case"] = serde_json::json!(1);
+    let e = nop_core::neural::ModelCard::parse(&v.to_string(), &card_file).unwrap_err();
+    assert!(format!("{e}").contains("case 2"), "{e}");
+}
+
 fn main() -> ExitCode {
     let args = Arguments::from_args();
     let available = match common::onnx_runtime_available("tests/neural.rs", 8) {
@@ -334,6 +421,13 @@ fn main() -> ExitCode {
         Trial::test("broken_or_mismatched_model_files_give_clear_errors", || {
             common::catch(broken_or_mismatched_model_files_give_clear_errors)
         }),
+        Trial::test("residual_is_the_coarse_prediction_plus_its_correction", || {
+            common::catch(residual_is_the_coarse_prediction_plus_its_correction)
+        }),
+        Trial::test("residual_and_p_hat_models_are_not_interchangeable", || {
+            common::catch(residual_and_p_hat_models_are_not_interchangeable)
+        }),
+        Trial::test("residual_cards_are_checked", || common::catch(residual_cards_are_checked)),
     ];
     libtest_mimic::run(&args, trials.into_iter().map(|t| t.with_ignored_flag(!available)).collect()).exit_code()
 }

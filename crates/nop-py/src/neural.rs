@@ -103,11 +103,27 @@ impl PyModelCard {
         Ok(PyModelCard { inner: ModelCard::write(&model, fields).py(py)? })
     }
 
-    /// The I/O contract of a case-`case` model: {"inputs": [(name, shape)],
-    /// "output": (name, shape)}, -1 for the batch axis.
+    /// The I/O contract of a case-`case` model (`residual`: a residual
+    /// operator, case 2): {"inputs": [(name, shape)], "output": (name, shape)},
+    /// -1 for the batch axis.
     #[staticmethod]
-    fn io_contract<'py>(py: Python<'py>, case: u8, nv: usize, delay_steps: usize, horizon_points: usize) -> PyResult<Bound<'py, PyDict>> {
-        let io = neural::card::IoContract::new(case, nv, delay_steps, horizon_points);
+    #[pyo3(signature = (case, nv, delay_steps, horizon_points, residual=false))]
+    fn io_contract<'py>(
+        py: Python<'py>,
+        case: u8,
+        nv: usize,
+        delay_steps: usize,
+        horizon_points: usize,
+        residual: bool,
+    ) -> PyResult<Bound<'py, PyDict>> {
+        if residual && case != 2 {
+            return Err(config_error(py, "case", case, "2: a residual operator predicts P(0)"));
+        }
+        let io = if residual {
+            neural::card::IoContract::residual(nv, delay_steps)
+        } else {
+            neural::card::IoContract::new(case, nv, delay_steps, horizon_points)
+        };
         let d = PyDict::new(py);
         d.set_item("inputs", io.inputs)?;
         d.set_item("output", io.output)?;
@@ -128,6 +144,12 @@ impl PyModelCard {
         let model = robot.map(|r| r.model.clone()).unwrap_or_else(|| std::sync::Arc::new(nop_core::robots::xarm6()));
         let config = config.map(|c| c.inner.clone()).unwrap_or_default();
         self.inner.check(&model, &config, case.unwrap_or(self.inner.case)).py(py)
+    }
+
+    /// A residual operator's base predictor step, s (None for P̂ and M̂).
+    #[getter]
+    fn coarse_step(&self) -> Option<f64> {
+        self.inner.coarse_step
     }
 
     /// The whole card as a dict (training recipe, curves, provenance).
@@ -293,36 +315,44 @@ impl PyOperator {
 
     /// Evaluate: `measurement` (2nv,) or (B, 2nv); `input_history` (N, nv) or
     /// (B, N, nv), oldest first; case 1 also `reference` (H+1, 3nv) or
-    /// (B, H+1, 3nv). Returns (2nv,) / (B, 2nv) for case 2, (H+1, 2nv) /
-    /// (B, H+1, 2nv) for case 1, in SI units, float64.
-    #[pyo3(signature = (measurement, input_history, reference=None))]
+    /// (B, H+1, 3nv); a residual operator also `coarse_prediction` (2nv,) or
+    /// (B, 2nv). Returns (2nv,) / (B, 2nv) for case 2 (the correction for a
+    /// residual operator), (H+1, 2nv) / (B, H+1, 2nv) for case 1, in SI
+    /// units, float64.
+    #[pyo3(signature = (measurement, input_history, reference=None, coarse_prediction=None))]
     fn __call__<'py>(
         &self,
         py: Python<'py>,
         measurement: &Bound<'py, PyAny>,
         input_history: &Bound<'py, PyAny>,
         reference: Option<&Bound<'py, PyAny>>,
+        coarse_prediction: Option<&Bound<'py, PyAny>>,
     ) -> PyResult<Bound<'py, PyAny>> {
         let c = &self.card.get().inner;
         let (n, w, points) = (c.nv, 2 * c.nv, c.horizon_points);
         let m = read_array(py, measurement, "measurement", &[w])?;
         let h = read_array(py, input_history, "input_history", &[c.delay_steps, n])?;
-        let r = match (c.case, reference) {
-            (1, Some(r)) => Some(read_array(py, r, "reference", &[points, 3 * n])?),
-            (1, None) => {
-                return Err(shape_error(
-                    py,
-                    "reference",
-                    format!("({points}, {}) or (B, {points}, {}) for a case-1 model", 3 * n, 3 * n),
-                    "nothing".into(),
-                ))
+        let wanted = c.extra_name();
+        let mut extra = None;
+        for (name, given, dims) in [("reference", reference, vec![points, 3 * n]), ("coarse_prediction", coarse_prediction, vec![w])] {
+            let kind = if c.case == 1 {
+                "a case-1 model".to_string()
+            } else if c.is_residual() {
+                "a residual operator".into()
+            } else {
+                "a case-2 model".into()
+            };
+            match (wanted == Some(name), given) {
+                (true, Some(a)) => extra = Some(read_array(py, a, name, &dims)?),
+                (true, None) => {
+                    let shape = dims.iter().map(|d| d.to_string()).collect::<Vec<_>>().join(", ");
+                    return Err(shape_error(py, name, format!("({shape}) or (B, {shape}) for {kind}"), "nothing".into()));
+                }
+                (false, Some(_)) => return Err(shape_error(py, name, format!("no {name}: {kind} does not take one"), format!("a {name}"))),
+                (false, None) => {}
             }
-            (_, Some(_)) => {
-                return Err(shape_error(py, "reference", "no reference: a case-2 model takes two inputs".into(), "a reference".into()))
-            }
-            (_, None) => None,
-        };
-        for (what, other) in [("input_history", Some(&h)), ("reference", r.as_ref())] {
+        }
+        for (what, other) in [("input_history", Some(&h)), (wanted.unwrap_or("reference"), extra.as_ref())] {
             if let Some(other) = other {
                 if other.batch != m.batch {
                     let desc = |b: Option<usize>| b.map(|b| format!("a batch of {b}")).unwrap_or_else(|| "one input".into());
@@ -330,16 +360,16 @@ impl PyOperator {
                 }
             }
         }
-        let reference = r.map(|r| r.values).unwrap_or_default();
+        let extra = extra.map(|r| r.values).unwrap_or_default();
         let mut shape: Vec<usize> = if c.case == 1 { vec![points, w] } else { vec![w] };
         // One input goes through the session's own staging buffers; a batch is one run of B rows.
         let out = match m.batch {
             None => {
                 let mut out = vec![0.0; shape.iter().product()];
-                py.detach(|| self.lock().evaluate(&m.values, &h.values, &reference, &mut out)).py(py)?;
+                py.detach(|| self.lock().evaluate(&m.values, &h.values, &extra, &mut out)).py(py)?;
                 out
             }
-            Some(rows) => py.detach(|| self.lock().evaluate_batch(rows, &m.values, &h.values, &reference)).py(py)?,
+            Some(rows) => py.detach(|| self.lock().evaluate_batch(rows, &m.values, &h.values, &extra)).py(py)?,
         };
         if let Some(b) = m.batch {
             shape.insert(0, b);
@@ -356,7 +386,7 @@ impl PyOperator {
         let (n, w) = (c.nv, 2 * c.nv);
         let m = vec![0.01; w];
         let h = vec![0.0; c.delay_steps * n];
-        let r = if c.case == 1 { vec![0.0; c.horizon_points * 3 * n] } else { Vec::new() };
+        let r = vec![0.0; c.extra_len()];
         let mut out = vec![0.0; if c.case == 1 { c.horizon_points * w } else { w }];
         let times = py
             .detach(|| -> nop_core::Result<Vec<f64>> {

@@ -4,7 +4,8 @@ use std::path::PathBuf;
 
 use nop_core::neural::ModelCard;
 use nop_core::sim::{
-    self, Case1Predictor, Case2Predictor, NoPrediction, NumericalPredictor, PicardPredictor, Predictor, Reference, SimConfig,
+    self, Case1Predictor, Case2Predictor, NoPrediction, NumericalPredictor, PicardPredictor, Predictor, Reference, ResidualPredictor,
+    SimConfig,
 };
 use numpy::PyArray1;
 use pyo3::prelude::*;
@@ -102,9 +103,9 @@ impl PySampling {
 }
 
 /// The predictors `simulate` runs, by name.
-pub const PREDICTORS: &[&str] = &["none", "numerical", "picard", "case1", "case2"];
+pub const PREDICTORS: &[&str] = &["none", "numerical", "picard", "case1", "case2", "residual"];
 
-/// A predictor by name; `model` (default the bundled one) for "case1"/"case2".
+/// A predictor by name; `model` (default the bundled one) for "case1", "case2" and "residual".
 /// Returns it with the neural model's card.
 pub fn make_predictor(
     py: Python<'_>,
@@ -124,6 +125,15 @@ pub fn make_predictor(
             let op = neural(2)?;
             let card = op.card.clone();
             (Box::new(Case2Predictor::new(op)), Some(card))
+        }
+        "residual" => {
+            let path = match model {
+                Some(p) => p,
+                None => py.import("nop.export")?.call_method1("bundled_model", ("residual",))?.extract()?,
+            };
+            let op = load_operator(py, Some(path), None, threads, None)?;
+            let card = op.card.clone();
+            (Box::new(ResidualPredictor::new(op).py(py)?), Some(card))
         }
         "none" => (Box::new(NoPrediction), None),
         "numerical" => (Box::new(NumericalPredictor::from_config(config)), None),

@@ -41,6 +41,10 @@ pub struct ModelCard {
     pub joint_names: Vec<String>,
     /// [`Model::dynamics_hash`] of the robot it was trained for (absent on old cards).
     pub dynamics_hash: Option<String>,
+    /// A residual operator (case 2 only): the RK4 step of the coarse numerical
+    /// predictor whose P(0) it corrects, s (card field `residual.coarse_step`).
+    /// The model then takes `coarse_prediction` and returns `correction`.
+    pub coarse_step: Option<f64>,
     /// sha256 of the .onnx file, hex.
     pub onnx_sha256: String,
     /// The whole card as written (training recipe, curves, provenance).
@@ -49,11 +53,18 @@ pub struct ModelCard {
 
 /// The I/O contract of an exported operator: input names and shapes in
 /// order, then the output's; `-1` is the batch axis.
+///
+/// A residual operator (case 2 with a coarse base predictor) takes the base's
+/// prediction as a third input, `coarse_prediction` (-1, 2nv), and returns
+/// `correction` (-1, 2nv): the predictor adds it to the base's float64
+/// prediction, so the network's float32 rounding touches only the small
+/// correction.
 #[derive(Clone, Debug, PartialEq)]
 pub struct IoContract {
     /// `measurement` (-1, 2nv), `input_history` (-1, N, nv) and, for case 1, `reference` (-1, H+1, 3nv).
     pub inputs: Vec<(&'static str, Vec<i64>)>,
-    /// `prediction` (-1, 2nv) for case 2, `horizon` (-1, H+1, 2nv) for case 1.
+    /// `prediction` (-1, 2nv) for case 2, `horizon` (-1, H+1, 2nv) for case 1,
+    /// `correction` (-1, 2nv) for a residual operator.
     pub output: (&'static str, Vec<i64>),
 }
 
@@ -70,6 +81,14 @@ impl IoContract {
             ("prediction", vec![-1, w])
         };
         IoContract { inputs, output }
+    }
+
+    /// The contract of a residual operator (case 2) for `nv` joints and `delay_steps` N.
+    pub fn residual(nv: usize, delay_steps: usize) -> IoContract {
+        let mut io = IoContract::new(2, nv, delay_steps, 0);
+        io.inputs.push(("coarse_prediction", vec![-1, 2 * nv as i64]));
+        io.output = ("correction", vec![-1, 2 * nv as i64]);
+        io
     }
 
     /// As the card's `io` field: `{name: ["batch", d1, ...]}`.
@@ -107,6 +126,32 @@ fn count(v: &Value, path: &Path, name: &str) -> Result<usize> {
 
 fn text(v: &Value, path: &Path, name: &str) -> Result<String> {
     field(v, path, name)?.as_str().map(str::to_string).ok_or_else(|| NopError::model(path, format!("card field '{name}' is not a string")))
+}
+
+/// `residual.coarse_step` of a card (absent: not a residual operator): a
+/// positive whole multiple of the card's dt, on a case-2 card only.
+fn residual_step(v: &Value, path: &Path, case: u8) -> Result<Option<f64>> {
+    match v.get("residual") {
+        None | Some(Value::Null) => Ok(None),
+        Some(_) => {
+            if case != 2 {
+                return Err(NopError::model(
+                    path,
+                    format!("card field 'residual' on a case-{case} card: residual operators predict P(0), case 2"),
+                ));
+            }
+            let h = number(v, path, "residual.coarse_step")?;
+            let dt = number(v, path, "dt")?;
+            let k = (h / dt).round();
+            if !(k >= 1.0 && (h - k * dt).abs() <= 1e-9 * h.max(dt)) {
+                return Err(NopError::model(
+                    path,
+                    format!("card field 'residual.coarse_step' is {h}, expected a whole multiple ≥ 1 of dt = {dt} s"),
+                ));
+            }
+            Ok(Some(h))
+        }
+    }
 }
 
 /// The card's path for a model file: `model.onnx` → `model.json`.
@@ -188,6 +233,7 @@ impl ModelCard {
             None | Some(Value::Null) => None,
             Some(_) => Some(text(&v, path, "robot.dynamics_hash")?),
         };
+        let coarse_step = residual_step(&v, path, case as u8)?;
         Ok(ModelCard {
             path: path.to_path_buf(),
             name: text(&v, path, "name").unwrap_or_default(),
@@ -201,6 +247,7 @@ impl ModelCard {
             nv: count(&v, path, "robot.nv")?,
             joint_names,
             dynamics_hash,
+            coarse_step,
             onnx_sha256: text(&v, path, "onnx_sha256")?,
             json: v,
         })
@@ -208,7 +255,41 @@ impl ModelCard {
 
     /// The I/O contract this card describes.
     pub fn io(&self) -> IoContract {
-        IoContract::new(self.case, self.nv, self.delay_steps, self.horizon_points)
+        if self.coarse_step.is_some() {
+            IoContract::residual(self.nv, self.delay_steps)
+        } else {
+            IoContract::new(self.case, self.nv, self.delay_steps, self.horizon_points)
+        }
+    }
+
+    /// Whether this is a residual operator (a correction to a coarse numerical predictor).
+    pub fn is_residual(&self) -> bool {
+        self.coarse_step.is_some()
+    }
+
+    /// The model's third input, if any: `reference` (case 1) or `coarse_prediction` (residual).
+    pub fn extra_name(&self) -> Option<&'static str> {
+        if self.case == 1 {
+            Some("reference")
+        } else if self.is_residual() {
+            Some("coarse_prediction")
+        } else {
+            None
+        }
+    }
+
+    /// Values per row of the third input (0 without one).
+    pub fn extra_len(&self) -> usize {
+        match self.extra_name() {
+            Some("reference") => self.horizon_points * 3 * self.nv,
+            Some(_) => 2 * self.nv,
+            None => 0,
+        }
+    }
+
+    /// Plant steps per RK4 step of a residual operator's base predictor.
+    pub fn coarse_steps(&self) -> Option<usize> {
+        self.coarse_step.map(|h| (h / self.dt).round() as usize)
     }
 
     /// Write the card of the exported model `onnx`: `fields` (name, case,
@@ -224,7 +305,12 @@ impl ModelCard {
         v.extend(fields);
         let probe = Value::Object(v.clone());
         let size = |name: &str| count(&probe, &path, name);
-        let io = IoContract::new(size("case")? as u8, size("robot.nv")?, size("delay_steps")?, size("horizon_points")?);
+        let case = size("case")? as u8;
+        let io = if residual_step(&probe, &path, case)?.is_some() {
+            IoContract::residual(size("robot.nv")?, size("delay_steps")?)
+        } else {
+            IoContract::new(case, size("robot.nv")?, size("delay_steps")?, size("horizon_points")?)
+        };
         v.insert("io".into(), io.to_json());
         v.insert("onnx_sha256".into(), Value::from(sha256_file(onnx)?));
         let text = serde_json::to_string_pretty(&Value::Object(v)).map_err(|e| NopError::model(&path, e.to_string()))? + "\n";

@@ -5,7 +5,10 @@
 //! - `input_history` (B, N, nv): U(T_i − D) … U(T_i − dt), oldest first;
 //! - case 1 only: `reference` (B, H+1, 3nv): [q_d, q̇_d, q̈_d] at T_i + D + s·dt;
 //! - output case 2: `prediction` (B, 2nv) ≈ X(T_i + D);
-//! - output case 1: `horizon` (B, H+1, 2nv): Ẑ(T_i + s·dt), s = 0 … H.
+//! - output case 1: `horizon` (B, H+1, 2nv): Ẑ(T_i + s·dt), s = 0 … H;
+//! - a residual operator (case 2, card field `residual`) also takes
+//!   `coarse_prediction` (B, 2nv), the coarse numerical predictor's P(0), and
+//!   returns `correction` (B, 2nv), added to it in float64.
 //!
 //! Normalisation is inside the graph, so inputs and outputs are in SI units.
 
@@ -47,7 +50,8 @@ pub struct Operator {
     threads: usize,
     measurement: Vec<f32>,
     history: Vec<f32>,
-    reference: Vec<f32>,
+    /// The reference (case 1) or the coarse prediction (residual), else empty.
+    extra: Vec<f32>,
 }
 
 impl std::fmt::Debug for Operator {
@@ -75,21 +79,14 @@ impl Operator {
         // A spinning pool would burn the core the loop itself needs between calls.
         builder = builder.with_intra_op_spinning(false).map_err(fail)?;
         let session = builder.commit_from_file(&path).map_err(|e| NopError::model(&path, format!("ONNX Runtime cannot load it: {e}")))?;
-        let mut op = Operator {
-            session,
-            path: path.clone(),
-            threads: options.threads,
-            measurement: vec![],
-            history: vec![],
-            reference: vec![],
-            card,
-        };
+        let mut op =
+            Operator { session, path: path.clone(), threads: options.threads, measurement: vec![], history: vec![], extra: vec![], card };
         // The graph's shapes confirm the card's sizes before buffers are sized from them.
         op.check_graph()?;
         let c = &op.card;
         op.measurement = vec![0.0; 2 * c.nv];
         op.history = vec![0.0; c.delay_steps * c.nv];
-        op.reference = vec![0.0; if c.case == 1 { c.horizon_points * 3 * c.nv } else { 0 }];
+        op.extra = vec![0.0; c.extra_len()];
         Ok(op)
     }
 
@@ -143,19 +140,45 @@ impl Operator {
     }
 
     fn run(&mut self, out: &mut [f64]) -> Result<()> {
-        let Operator { session, card, path, measurement, history, reference, .. } = self;
-        run_session(session, card, path, 1, measurement, history, reference, out)
+        let Operator { session, card, path, measurement, history, extra, .. } = self;
+        run_session(session, card, path, 1, measurement, history, extra, out)
     }
 
     /// P̂ (case 2): `prediction` (2nv) from `measurement` (2nv) and the N
     /// inputs (N·nv, oldest first) written by `history` into its buffer.
     pub fn predict(&mut self, measurement: &[f64], history: &mut dyn FnMut(&mut [f32]), prediction: &mut [f64]) -> Result<()> {
-        if self.card.case != 2 {
-            return Err(NopError::model(&self.path, "predict() needs a case-2 model (P̂); this is case 1"));
+        if self.card.case != 2 || self.card.is_residual() {
+            let what = if self.card.is_residual() { "a residual operator (use correct())" } else { "case 1" };
+            return Err(NopError::model(&self.path, format!("predict() needs a case-2 model (P̂); this is {what}")));
         }
         crate::error::check_len("prediction", prediction.len(), 2 * self.card.nv)?;
         self.stage(measurement, history)?;
         self.run(prediction)
+    }
+
+    /// A residual operator: `correction` (2nv) to the coarse numerical
+    /// predictor's `coarse` P(0) (2nv), from `measurement` (2nv) and the N
+    /// inputs written by `history`. The prediction is `coarse + correction`.
+    pub fn correct(
+        &mut self,
+        measurement: &[f64],
+        history: &mut dyn FnMut(&mut [f32]),
+        coarse: &[f64],
+        correction: &mut [f64],
+    ) -> Result<()> {
+        if !self.card.is_residual() {
+            return Err(NopError::model(
+                &self.path,
+                format!("correct() needs a residual operator; this is a case-{} model", self.card.case),
+            ));
+        }
+        crate::error::check_len("coarse_prediction", coarse.len(), self.extra.len())?;
+        crate::error::check_len("correction", correction.len(), 2 * self.card.nv)?;
+        for (d, s) in self.extra.iter_mut().zip(coarse) {
+            *d = *s as f32;
+        }
+        self.stage(measurement, history)?;
+        self.run(correction)
     }
 
     /// M̂ (case 1): `horizon` ((H+1)·2nv) from `measurement`, the inputs and
@@ -170,9 +193,9 @@ impl Operator {
         if self.card.case != 1 {
             return Err(NopError::model(&self.path, "trajectory() needs a case-1 model (M̂); this is case 2"));
         }
-        crate::error::check_len("reference", reference.len(), self.reference.len())?;
+        crate::error::check_len("reference", reference.len(), self.extra.len())?;
         crate::error::check_len("horizon", horizon.len(), self.card.horizon_points * 2 * self.card.nv)?;
-        for (d, s) in self.reference.iter_mut().zip(reference) {
+        for (d, s) in self.extra.iter_mut().zip(reference) {
             *d = *s as f32;
         }
         self.stage(measurement, history)?;
@@ -180,27 +203,29 @@ impl Operator {
     }
 
     /// A batch of `rows` evaluations in one session run (for evaluating
-    /// datasets): `measurement` (rows·2nv), `history` (rows·N·nv),
-    /// `reference` (rows·(H+1)·3nv, case 1 only, else empty); returns
-    /// rows·2nv (case 2) or rows·(H+1)·2nv (case 1) values, row-major.
-    pub fn evaluate_batch(&mut self, rows: usize, measurement: &[f64], history: &[f64], reference: &[f64]) -> Result<Vec<f64>> {
+    /// datasets): `measurement` (rows·2nv), `history` (rows·N·nv), `extra`:
+    /// the reference (rows·(H+1)·3nv) for case 1, the coarse prediction
+    /// (rows·2nv) for a residual operator, else empty; returns rows·2nv
+    /// (case 2, residual) or rows·(H+1)·2nv (case 1) values, row-major.
+    pub fn evaluate_batch(&mut self, rows: usize, measurement: &[f64], history: &[f64], extra: &[f64]) -> Result<Vec<f64>> {
         let c = &self.card;
         crate::error::check_len("measurement", measurement.len(), rows * 2 * c.nv)?;
         crate::error::check_len("input_history", history.len(), rows * c.delay_steps * c.nv)?;
-        let (ref_len, out_len) = if c.case == 1 { (c.horizon_points * 3 * c.nv, c.horizon_points * 2 * c.nv) } else { (0, 2 * c.nv) };
-        crate::error::check_len("reference", reference.len(), rows * ref_len)?;
+        crate::error::check_len(c.extra_name().unwrap_or("reference"), extra.len(), rows * c.extra_len())?;
+        let out_len = if c.case == 1 { c.horizon_points * 2 * c.nv } else { 2 * c.nv };
         let f32s = |x: &[f64]| x.iter().map(|&v| v as f32).collect::<Vec<f32>>();
         let mut out = vec![0.0; rows * out_len];
         if rows > 0 {
-            run_session(&mut self.session, &self.card, &self.path, rows, &f32s(measurement), &f32s(history), &f32s(reference), &mut out)?;
+            run_session(&mut self.session, &self.card, &self.path, rows, &f32s(measurement), &f32s(history), &f32s(extra), &mut out)?;
         }
         Ok(out)
     }
 
     /// Raw evaluation on caller arrays (for parity tests and benchmarks):
-    /// `measurement` (2nv), `history` (N·nv), `reference` ((H+1)·3nv, case 1
-    /// only, else empty) into `out` (2nv or (H+1)·2nv).
-    pub fn evaluate(&mut self, measurement: &[f64], history: &[f64], reference: &[f64], out: &mut [f64]) -> Result<()> {
+    /// `measurement` (2nv), `history` (N·nv), `extra` (the reference
+    /// ((H+1)·3nv) for case 1, the coarse prediction (2nv) for a residual
+    /// operator, else empty) into `out` (2nv or (H+1)·2nv).
+    pub fn evaluate(&mut self, measurement: &[f64], history: &[f64], extra: &[f64], out: &mut [f64]) -> Result<()> {
         crate::error::check_len("input_history", history.len(), self.history.len())?;
         let mut copy = |buf: &mut [f32]| {
             for (d, s) in buf.iter_mut().zip(history) {
@@ -208,7 +233,9 @@ impl Operator {
             }
         };
         if self.card.case == 1 {
-            self.trajectory(measurement, &mut copy, reference, out)
+            self.trajectory(measurement, &mut copy, extra, out)
+        } else if self.card.is_residual() {
+            self.correct(measurement, &mut copy, extra, out)
         } else {
             self.predict(measurement, &mut copy, out)
         }
@@ -225,7 +252,7 @@ fn run_session(
     rows: usize,
     measurement: &[f32],
     history: &[f32],
-    reference: &[f32],
+    extra: &[f32],
     out: &mut [f64],
 ) -> Result<()> {
     let (w, n, big_n) = (2 * c.nv, c.nv, c.delay_steps);
@@ -233,8 +260,11 @@ fn run_session(
     let m = TensorRef::from_array_view(([rows, w], measurement)).map_err(fail)?;
     let h = TensorRef::from_array_view(([rows, big_n, n], history)).map_err(fail)?;
     let (name, outputs) = if c.case == 1 {
-        let r = TensorRef::from_array_view(([rows, c.horizon_points, 3 * n], reference)).map_err(fail)?;
+        let r = TensorRef::from_array_view(([rows, c.horizon_points, 3 * n], extra)).map_err(fail)?;
         ("horizon", session.run(ort::inputs!["measurement" => m, "input_history" => h, "reference" => r]).map_err(fail)?)
+    } else if c.is_residual() {
+        let p = TensorRef::from_array_view(([rows, w], extra)).map_err(fail)?;
+        ("correction", session.run(ort::inputs!["measurement" => m, "input_history" => h, "coarse_prediction" => p]).map_err(fail)?)
     } else {
         ("prediction", session.run(ort::inputs!["measurement" => m, "input_history" => h]).map_err(fail)?)
     };

@@ -1,6 +1,6 @@
 //! Case 2: the neural predictor P̂ at each sample, then the numerical flow.
 
-use crate::error::Result;
+use crate::error::{NopError, Result};
 use crate::model::Model;
 use crate::neural::Operator;
 use crate::sim::config::SimConfig;
@@ -37,6 +37,16 @@ impl Predictor for Case2Predictor {
     }
 
     fn prepare(&mut self, model: &Model, config: &SimConfig, _: &Reference) -> Result<()> {
+        if self.operator.card.is_residual() {
+            return Err(NopError::config(
+                "predictor",
+                "\"case2\"",
+                format!(
+                    "\"residual\" for {}: it is a residual operator (a correction to a coarse numerical predictor)",
+                    self.operator.path().display()
+                ),
+            ));
+        }
         self.operator.card.check(model, config, 2)
     }
 

@@ -6,12 +6,14 @@ mod case2;
 mod none;
 mod numerical;
 mod picard;
+mod residual;
 
 pub use case1::Case1Predictor;
 pub use case2::Case2Predictor;
 pub use none::NoPrediction;
 pub use numerical::NumericalPredictor;
 pub use picard::PicardPredictor;
+pub use residual::ResidualPredictor;
 
 use crate::error::Result;
 use crate::model::Model;
