@@ -31,16 +31,19 @@ ModelCard = _core.ModelCard
 
 
 def export_onnx(model, path: str | os.PathLike[str], opset: int = 18) -> Path:
-    """Export `model` (a PredictorFNO or TrajectoryFNO, on CPU, eval mode) atomically,
-    with torch's `torch.export`-based ONNX exporter (``dynamo=True``; needs onnxscript,
-    part of ``nop[train]``) and a dynamic batch axis named ``batch``."""
+    """Export `model` (a PredictorFNO or TrajectoryFNO) atomically, in its inference
+    form (`nop.fno_inference.fold`: the fewest MatMuls, normalisation folded in), with
+    torch's `torch.export`-based ONNX exporter (``dynamo=True``; needs onnxscript, part
+    of ``nop[train]``) and a dynamic batch axis named ``batch``."""
     import logging
     import warnings
 
     import torch
 
+    from nop.fno_inference import fold
+
     cfg = model.cfg
-    model = model.cpu().eval()
+    model = fold(model)
     contract = ModelCard.io_contract(cfg.case, cfg.nv, cfg.history, cfg.horizon_points)
     inputs = [name for name, _ in contract["inputs"]]
     outputs = [contract["output"][0]]

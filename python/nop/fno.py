@@ -7,12 +7,13 @@ The spectral layer works on a fixed 1-D grid of G points with K retained
 modes and computes the truncated real DFT with precomputed cos/sin bases, so
 every product is a plain MatMul (exports to ONNX; no complex tensors, no FFT):
 
-    X̂ = F x           F = [cos(2πkn/G); −sin(2πkn/G)]     (2K × G)
-    Ŷ_k = X̂_k W_k      W_k: the complex mode mixing of mode k as one real
-                       (2W × 2W) block [[Re, Im], [−Im, Re]]
-    y = F⁺ Ŷ           F⁺ = (1/G)[c_k cos(2πkn/G), −c_k sin(2πkn/G)], c_0 = 1, c_k = 2
+    X̂ = F x           F = [cos(2πkn/G); −sin(2πkn/G)]     (2K × G): rows a_k = Re X̂_k, b_k = Im X̂_k
+    Z = [a; b] W       per mode k, W_k = [W_re | W_im] (W × 2W), stored once
+    y = F⁺ Z           F⁺ (G × 4K): the inverse DFT with Re Ŷ = a W_re − b W_im,
+                       Im Ŷ = a W_im + b W_re folded into its columns (`mixing_bases`)
 
-which equals ``irfft(rfft(x)[:K] · W, n=G)`` (tested against torch.fft).
+which equals ``irfft(rfft(x)[:K] · W, n=G)`` (tested against torch.fft). The ONNX
+export folds the rest of the network around these products (`nop.fno_inference`).
 
 Operators (sizes are parameters; defaults follow the paper):
 
@@ -43,31 +44,61 @@ from torch import nn
 from nop.errors import config_error
 
 
-def dft_bases(grid: int, modes: int) -> tuple[torch.Tensor, torch.Tensor]:
-    """Forward (2K × G) and inverse (G × 2K) real-DFT bases for K modes on G points."""
+def _modes_and_weights(grid: int, modes: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """The angles 2πkn/G (K × G) and the inverse's mode weights c_k (1, 2, …, 2, and 1 for Nyquist), float64."""
     if not 1 <= modes <= grid // 2 + 1:
         raise config_error("modes", modes, f"1 ≤ modes ≤ grid // 2 + 1 = {grid // 2 + 1}")
     n = torch.arange(grid, dtype=torch.float64)
     k = torch.arange(modes, dtype=torch.float64)
     angle = 2 * math.pi * k[:, None] * n[None, :] / grid  # (K, G)
-    forward = torch.cat([torch.cos(angle), -torch.sin(angle)], dim=0)  # (2K, G)
     weight = torch.full((modes,), 2.0, dtype=torch.float64)
     weight[0] = 1.0
     if grid % 2 == 0 and modes == grid // 2 + 1:
         weight[-1] = 1.0  # the Nyquist mode appears once
-    inverse = torch.cat([weight[None, :] * torch.cos(angle.T), -weight[None, :] * torch.sin(angle.T)], dim=1) / grid  # (G, 2K)
+    return angle, weight
+
+
+def dft_bases(grid: int, modes: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """Forward (2K × G) and inverse (G × 2K) real-DFT bases for K modes on G points
+    (forward rows [cos modes; −sin modes], inverse columns in the same order), float32."""
+    angle, weight = _modes_and_weights(grid, modes)
+    forward = torch.cat([torch.cos(angle), -torch.sin(angle)], dim=0)
+    inverse = torch.cat([weight[None, :] * torch.cos(angle.T), -weight[None, :] * torch.sin(angle.T)], dim=1) / grid
     return forward.float(), inverse.float()
 
 
+def mixing_bases(grid: int, modes: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """The bases of `SpectralConv1d`'s three-MatMul form, float64:
+
+    * forward (2K × G): `dft_bases`' forward, rows [Re X̂_0 … Re X̂_K−1; Im X̂_0 … Im X̂_K−1], so that
+      ``(F x).reshape(B, 2, K, W)`` holds the real parts a and the imaginary parts b of every mode;
+    * inverse (G × 4K): the inverse DFT with the complex product folded in. The mixing gives, per
+      part c ∈ {a, b} and mode k, c·[W_re | W_im], rows ordered (c, k, ·Re|·Im); since
+      Re Ŷ = a·W_re − b·W_im and Im Ŷ = a·W_im + b·W_re, y = Σ_k c_re[g, k] Re Ŷ_k + c_im[g, k] Im Ŷ_k
+      is one product with columns (c_re, c_im) per mode for the a rows and (c_im, −c_re) for the b rows."""
+    angle, weight = _modes_and_weights(grid, modes)
+    forward = torch.cat([torch.cos(angle), -torch.sin(angle)], dim=0)
+    c_re = weight[None, :] * torch.cos(angle.T) / grid  # (G, K)
+    c_im = -weight[None, :] * torch.sin(angle.T) / grid
+    rows_a = torch.stack([c_re, c_im], dim=2).reshape(grid, 2 * modes)
+    rows_b = torch.stack([c_im, -c_re], dim=2).reshape(grid, 2 * modes)
+    return forward, torch.cat([rows_a, rows_b], dim=1)
+
+
 class SpectralConv1d(nn.Module):
-    """Truncated-DFT spectral convolution on a fixed grid, channels last: (B, G, W) → (B, G, W)."""
+    """Truncated-DFT spectral convolution on a fixed grid, channels last: (B, G, W) → (B, G, W).
+
+    Three MatMuls, no per-mode split, stack or slicing (see `mixing_bases`): ``F x`` (B, 2K, W),
+    then per mode [a; b] · [W_re | W_im] (K, W, 2W), read as (B, 4K, W), then ``F⁺ ·``. Each
+    complex weight is stored and read once. `nop.fno_inference` exports the same products with
+    the mixing as a grouped convolution."""
 
     def __init__(self, width: int, modes: int, grid: int) -> None:
         super().__init__()
         self.width, self.modes, self.grid = width, modes, grid
-        fwd, inv = dft_bases(grid, modes)
-        self.register_buffer("forward_basis", fwd, persistent=False)
-        self.register_buffer("inverse_basis", inv, persistent=False)
+        fwd, inv = mixing_bases(grid, modes)
+        self.register_buffer("forward_basis", fwd.float(), persistent=False)
+        self.register_buffer("inverse_basis", inv.float(), persistent=False)
         scale = 1.0 / (width * width)
         self.weight_real = nn.Parameter(scale * torch.rand(modes, width, width))
         self.weight_imag = nn.Parameter(scale * torch.rand(modes, width, width))
@@ -77,17 +108,13 @@ class SpectralConv1d(nn.Module):
         return torch.cat([self.weight_real, self.weight_imag], dim=2)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        b, k, w = x.shape[0], self.modes, self.width
-        coeff = torch.matmul(self.forward_basis, x)  # (B, 2K, W): rows [Re modes; Im modes]
-        # Per mode, the real rows a and imaginary rows b of all samples, (K, 2B, W).
-        rows = coeff.reshape(b, 2, k, w).permute(2, 1, 0, 3).reshape(k, 2 * b, w)
-        # One product against [Re | Im]: at batch 1 the weights dominate the
-        # memory traffic, so each is read once.
-        y = torch.matmul(rows, self.stacked_weight()).reshape(k, 2, b, 2, w)  # (K, a|b, B, ·Re|·Im, W)
-        real = y[:, 0, :, 0] - y[:, 1, :, 1]  # a·Re − b·Im
-        imag = y[:, 0, :, 1] + y[:, 1, :, 0]  # a·Im + b·Re
-        mixed = torch.stack([real, imag], dim=1).permute(2, 1, 0, 3).reshape(b, 2 * k, w)  # (B, 2K, W)
-        return torch.matmul(self.inverse_basis, mixed)  # (B, G, W)
+        k, w = self.modes, self.width
+        coeff = torch.matmul(self.forward_basis, x).reshape(-1, 2, k, w)  # (B, a|b, K, W)
+        b = coeff.shape[0]
+        # One batched product per mode over every sample's a and b rows: (K, 2B, W) · (K, W, 2W).
+        z = torch.matmul(coeff.permute(2, 0, 1, 3).reshape(k, 2 * b, w), self.stacked_weight())
+        z = z.reshape(k, b, 2, 2 * w).permute(1, 2, 0, 3).reshape(b, 4 * k, w)  # rows (a|b, K, ·Re|·Im)
+        return torch.matmul(self.inverse_basis, z)  # (B, G, W)
 
     def forward_fft(self, x: torch.Tensor) -> torch.Tensor:
         """The same operator with torch.fft and complex weights (reference for tests)."""
