@@ -94,6 +94,11 @@ def main(argv: list[str] | None = None) -> int:
             if not np.allclose(new, old, rtol=0, atol=1e-5):
                 raise SystemExit(f"{path}: the re-export does not reproduce the old model")
             fields = {k: v for k, v in card.items() if k not in ("format", "io", "onnx_sha256")}
+            fields["reexport"] = {
+                "note": "the same weights in the current graph form (scripts/reexport_models.py)",
+                "previous_onnx_sha256": card["onnx_sha256"],
+                "max_abs_change_on_fresh_pairs": float(np.abs(new - old).max()),
+            }
             shutil.copyfile(fresh, path)
         write_card(path, fields)
         print(f"{path}: re-exported, {len(onnx.load(str(path)).graph.node)} nodes; card rewritten")
