@@ -1,5 +1,7 @@
 #!/usr/bin/env python
 """Train the Case 1 (M̂) and/or Case 2 (P̂) Fourier Neural Operators and export them to ONNX.
+`--family deeponet` trains a Case 2 DeepONet (`nop.deeponet`) instead, with the same data,
+loss, schedule and I/O contract.
 
     python training/train_fno.py                                  # both, the shipped recipe, into out/train/
     python training/train_fno.py --dry-run                        # what that would do, and how long it takes
@@ -7,6 +9,7 @@
     python training/train_fno.py --case 1 --data data/xarm6.npz --out my_models/
     python training/train_fno.py --case 2 --data data.npz --out models/  # a dataset of your robot: its URDF from the data
     python training/train_fno.py --case 2 --urdf my_arm.urdf --out models/  # generate the data for your robot
+    python training/train_fno.py --case 2 --family deeponet --max-minutes 10 --threads 1
 
 With no arguments it trains both operators with the recipe of the shipped
 models (read from their model cards: sizes, learning rate, time budget,
@@ -54,7 +57,7 @@ import numpy as np
 import torch
 
 import nop
-from nop import fno
+from nop import deeponet, fno
 from nop.config import atomic_write_bytes
 from nop.export import export_onnx, model_stem, write_card
 from nop.machine import provenance
@@ -73,6 +76,13 @@ def parser() -> argparse.ArgumentParser:
         choices=("shipped", "paper"),
         default="shipped",
         help="defaults for the options not given: the shipped models' recipe (from their cards; default) or the paper's",
+    )
+    p.add_argument(
+        "--family",
+        choices=FAMILIES,
+        default="fno",
+        help="fno (default) or deeponet (Case 2 only; its own sizes: --width 256, --layers 3, --grid 20 history bins, "
+        "unless given; the shipped recipe's other options apply)",
     )
     p.add_argument("--dry-run", action="store_true", help="print the plan (cases, recipe, data, output, time budget) and stop")
     p.add_argument("--overwrite", action="store_true", help="allow replacing existing models in --out")
@@ -112,6 +122,10 @@ def parser() -> argparse.ArgumentParser:
     return p
 
 
+FAMILIES = ("fno", "deeponet")
+# A recipe's sizes belong to its family: another family keeps its own defaults.
+ARCHITECTURE_KEYS = ("width", "layers", "modes", "grid")
+
 # The options a model card's recipe sets (not where the data or output went).
 RECIPE_KEYS = (
     "n",
@@ -148,7 +162,10 @@ def parse(argv: list[str] | None = None, case: int | None = None) -> argparse.Na
     p = parser()
     args = p.parse_args(argv)
     if case is not None and args.recipe == "shipped":
-        p.set_defaults(**shipped_recipe(case))
+        recipe = shipped_recipe(case)
+        if args.family != "fno":
+            recipe = {k: v for k, v in recipe.items() if k not in ARCHITECTURE_KEYS}
+        p.set_defaults(**recipe)
         args = p.parse_args(argv)
     return args
 
@@ -224,7 +241,8 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def model_name(args: argparse.Namespace) -> str:
-    return args.name or f"{getattr(args, 'robot_name', 'xarm6')}_case{args.case}"
+    family = "" if getattr(args, "family", "fno") == "fno" else f"_{args.family}"
+    return args.name or f"{getattr(args, 'robot_name', 'xarm6')}_case{args.case}{family}"
 
 
 def resolve_robot(args: argparse.Namespace, cache: dict) -> nop.Robot:
@@ -444,8 +462,15 @@ def fit_normalization_global(model, data: Split, case: int) -> None:
 
 def build_model(args: argparse.Namespace, ds: nop.Dataset, data: Split) -> tuple[torch.nn.Module, fno.OperatorConfig]:
     """The operator with the paper's sizes under the command line's, normalisation fitted on the training split."""
-    overrides = {k: getattr(args, k) for k in ("width", "layers", "modes", "grid") if getattr(args, k) is not None}
+    overrides = {k: getattr(args, k) for k in ARCHITECTURE_KEYS if getattr(args, k) is not None}
     history = ds.input_history.shape[1]
+    if getattr(args, "family", "fno") == "deeponet":
+        if args.case != 2 or "modes" in overrides:
+            raise SystemExit("train_fno.py: --family deeponet is a Case 2 operator (--case 2) and has no --modes")
+        dcfg = deeponet.DeepONetConfig(nv=ds.nv, history=history, horizon_points=ds.horizon.shape[1], **overrides)
+        model = deeponet.build(dcfg)
+        model.fit_normalization(*data.train_in, data.train_y)
+        return model, dcfg
     ocfg = fno.paper_config(args.case, nv=ds.nv, history=history, horizon_points=ds.horizon.shape[1], **overrides)
     if "grid" not in overrides:
         ocfg.grid = history

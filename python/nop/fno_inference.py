@@ -168,10 +168,15 @@ class FoldedTrajectory(nn.Module):
 
 
 def fold(model: nn.Module) -> nn.Module:
-    """The inference form of a trained `PredictorFNO` or `TrajectoryFNO` (on CPU, float32)."""
+    """The inference form of a trained `PredictorFNO`, `TrajectoryFNO` or
+    `nop.deeponet.PredictorDeepONet` (on CPU, float32)."""
+    from nop.deeponet import FoldedDeepONet, PredictorDeepONet
+
     model = model.cpu().float().eval()
+    if isinstance(model, PredictorDeepONet):
+        return FoldedDeepONet(model).eval()
     if isinstance(model, PredictorFNO):
         return FoldedPredictor(model).eval()
     if isinstance(model, TrajectoryFNO):
         return FoldedTrajectory(model).eval()
-    raise config_error("model", type(model).__name__, "a PredictorFNO or TrajectoryFNO")
+    raise config_error("model", type(model).__name__, "a PredictorFNO, TrajectoryFNO or PredictorDeepONet")
