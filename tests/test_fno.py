@@ -101,9 +101,26 @@ def test_folded_form_equals_the_training_module(case, sizes):
     assert np.abs(got - ref).max() <= 2e-6 * scale, f"folded differs by {np.abs(got - ref).max():.2e} (scale {scale:.2e})"
 
 
-def test_fold_refuses_other_modules():
+def test_fold_refuses_other_modules_and_export_takes_them_as_they_are(tmp_path):
     with pytest.raises(nop.ConfigError, match="model"):
         fold(torch.nn.Linear(2, 2))
+
+    class Plain(torch.nn.Module):  # another family with the Case 2 contract and no folded form
+        cfg = fno.paper_config(2)
+
+        def __init__(self):
+            super().__init__()
+            self.gain = torch.nn.Parameter(torch.tensor(2.0))
+
+        def forward(self, measurement, history):
+            return self.gain * measurement + history.mean(dim=1).repeat(1, 2)
+
+    pytest.importorskip("onnxscript")
+    model = Plain().eval()
+    path = export_onnx(model, tmp_path / "plain.onnx")
+    x, u = np.random.default_rng(0).normal(size=(3, 12)).astype(np.float32), np.ones((3, 200, 6), np.float32)
+    got = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"]).run(None, {"measurement": x, "input_history": u})[0]
+    np.testing.assert_allclose(got, 2 * x + 1, rtol=1e-6)
 
 
 def _graph_at_batch_one(path):

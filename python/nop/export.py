@@ -31,8 +31,9 @@ ModelCard = _core.ModelCard
 
 
 def export_onnx(model, path: str | os.PathLike[str], opset: int = 18) -> Path:
-    """Export `model` (a PredictorFNO or TrajectoryFNO) atomically, in its inference
-    form (`nop.fno_inference.fold`: the fewest MatMuls, normalisation folded in), with
+    """Export `model` atomically: a PredictorFNO, TrajectoryFNO or PredictorDeepONet in its
+    inference form (`nop.fno_inference.fold`: the fewest MatMuls, normalisation folded in),
+    any other module with a ``cfg`` (case, nv, history, horizon_points) as it is; with
     torch's `torch.export`-based ONNX exporter (``dynamo=True``; needs onnxscript, part
     of ``nop[train]``) and a dynamic batch axis named ``batch``."""
     import logging
@@ -40,10 +41,10 @@ def export_onnx(model, path: str | os.PathLike[str], opset: int = 18) -> Path:
 
     import torch
 
-    from nop.fno_inference import fold
+    from nop.fno_inference import fold, has_folded_form
 
     cfg = model.cfg
-    model = fold(model)
+    model = fold(model) if has_folded_form(model) else model.cpu().eval()
     contract = ModelCard.io_contract(cfg.case, cfg.nv, cfg.history, cfg.horizon_points)
     inputs = [name for name, _ in contract["inputs"]]
     outputs = [contract["output"][0]]

@@ -167,6 +167,13 @@ class FoldedTrajectory(nn.Module):
         return x + self.head(torch.matmul(self.to_horizon, h))  # (B, H+1, 2nv)
 
 
+def has_folded_form(model: nn.Module) -> bool:
+    """Whether `fold` knows `model`'s family (`export_onnx` exports other modules as they are)."""
+    from nop.deeponet import PredictorDeepONet
+
+    return isinstance(model, (PredictorFNO, TrajectoryFNO, PredictorDeepONet))
+
+
 def fold(model: nn.Module) -> nn.Module:
     """The inference form of a trained `PredictorFNO`, `TrajectoryFNO` or
     `nop.deeponet.PredictorDeepONet` (on CPU, float32)."""
