@@ -31,16 +31,21 @@ ModelCard = _core.ModelCard
 
 
 def export_onnx(model, path: str | os.PathLike[str], opset: int = 18) -> Path:
-    """Export `model` (a PredictorFNO, TrajectoryFNO or ResidualMLP, on CPU, eval mode) atomically,
-    with torch's `torch.export`-based ONNX exporter (``dynamo=True``; needs onnxscript,
-    part of ``nop[train]``) and a dynamic batch axis named ``batch``."""
+    """Export `model` atomically: a PredictorFNO, TrajectoryFNO or PredictorDeepONet in its
+    inference form (`nop.fno_inference.fold`: the fewest MatMuls, normalisation folded in),
+    a residual operator as given (train_residual.py passes `ResidualMLP.folded()`), any
+    other module with a ``cfg`` (case, nv, history, horizon_points) as it is; with
+    torch's `torch.export`-based ONNX exporter (``dynamo=True``; needs onnxscript, part
+    of ``nop[train]``) and a dynamic batch axis named ``batch``."""
     import logging
     import warnings
 
     import torch
 
+    from nop.fno_inference import fold, has_folded_form
+
     cfg = model.cfg
-    model = model.cpu().eval()
+    model = fold(model) if has_folded_form(model) else model.cpu().eval()
     if getattr(cfg, "coarse_step", None) is not None:  # a residual operator (nop.residual)
         contract = ModelCard.io_contract(2, cfg.nv, cfg.history, 0, residual=True)
     else:
