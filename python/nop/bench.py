@@ -18,6 +18,7 @@ import numpy as np
 
 from nop import _core
 from nop.config import Config, atomic_write_text
+from nop.errors import DivergenceError
 from nop.export import bundled_model, models_that_fit
 from nop.machine import provenance
 from nop.simulation import Sampling, describe_robot, simulate
@@ -243,6 +244,7 @@ def scaling_study(
     samples = 20 if quick else 100
     series: dict[str, list[float | None]] = {key: [] for key in SCALING_LABELS}
     note = None
+    diverged: list[str] = []
     try:
         import onnxscript  # noqa: F401  (torch's ONNX exporter)
         import torch  # noqa: F401
@@ -252,7 +254,12 @@ def scaling_study(
         for delay in delays:
             cfg = base.replace(delay=delay)
             series["numerical"].append(float(np.median(_core.time_predictor(robot, cfg, "numerical", samples))))
-            series["picard"].append(float(np.median(_core.time_predictor(robot, cfg, "picard", max(5, samples // 5)))))
+            try:
+                series["picard"].append(float(np.median(_core.time_predictor(robot, cfg, "picard", max(5, samples // 5)))))
+            except DivergenceError as e:
+                # Picard's successive approximation overflows at long delays (see nop pareto): no cost to report.
+                series["picard"].append(None)
+                diverged.append(f"picard diverges at D = {delay:g} s ({e})")
             for case, key in ((2, "case2"), (1, "case1")):
                 if note:
                     series[key].append(None)
@@ -264,6 +271,7 @@ def scaling_study(
         "median_s": series,
         "labels": SCALING_LABELS,
         "note": note,
+        "diverged": diverged,
         # Delay from which each neural predictor is faster than our numerical one.
         "faster_than_numerical_from_s": {key: _crossover(list(delays), series["numerical"], series[key]) for key in ("case2", "case1")},
     }
@@ -392,6 +400,7 @@ def format_table(result: dict[str, Any]) -> str:
             )
         if sc.get("note"):
             lines.append(sc["note"])
+        lines += [f"— {line}" for line in sc.get("diverged", [])]
         if sc.get("plot"):
             lines.append(f"plot: {', '.join(sc['plot'])}")
     ro = result.get("rollouts")
