@@ -7,6 +7,7 @@
     python training/train_fno.py --case 1 --data data/xarm6.npz --out my_models/
     python training/train_fno.py --case 2 --data data.npz --out models/  # a dataset of your robot: its URDF from the data
     python training/train_fno.py --case 2 --urdf my_arm.urdf --out models/  # generate the data for your robot
+    python training/train_fno.py --case 2 --data unicycle.npz --out models/  # nop.rollouts(system=nop.Unicycle()) data
 
 With no arguments it trains both operators with the recipe of the shipped
 models (read from their model cards: sizes, learning rate, time budget,
@@ -204,8 +205,11 @@ def main(argv: list[str] | None = None) -> int:
     say = speaker(first)
     cache: dict = {}
     robot = resolve_robot(first, cache)
+    system = recorded_system(first, cache)
     for args in plans:
-        args.robot_name = model_stem(robot)
+        args.robot_name = system.name if system is not None else model_stem(robot)
+        if system is not None and args.case != 2:
+            raise SystemExit(f"train_fno.py: the {system.name} dataset trains case 2 (P̂) only")
     say(plan_text(plans))
     for args in plans:
         refuse_overwrite(args)
@@ -227,15 +231,28 @@ def model_name(args: argparse.Namespace) -> str:
     return args.name or f"{getattr(args, 'robot_name', 'xarm6')}_case{args.case}"
 
 
-def resolve_robot(args: argparse.Namespace, cache: dict) -> nop.Robot:
+def recorded_system(args: argparse.Namespace, cache: dict) -> nop.Unicycle | None:
+    """The system (not a robot) the --data dataset records, if any (`nop.rollouts(system=...)`)."""
+    if not args.data:
+        return None
+    ds, _, _ = load_data(args, cache, None)
+    metadata = ds.ds.metadata if isinstance(ds, Part) else ds.metadata
+    return nop.dataset.system_for(metadata) if "system" in metadata else None
+
+
+def resolve_robot(args: argparse.Namespace, cache: dict) -> nop.Robot | None:
     """--urdf, or the robot the --data dataset records, or the bundled xArm6; with both
-    --urdf and --data, the URDF must have the dataset's dynamics."""
+    --urdf and --data, the URDF must have the dataset's dynamics. None for a system's dataset."""
     if args.urdf and args.robot:
         raise SystemExit("train_fno.py: give --urdf or --robot, not both")
     robot = nop.Robot.from_urdf(args.urdf) if args.urdf else None
     if args.data:
         ds, _, _ = load_data(args, cache, robot)
         metadata = ds.ds.metadata if isinstance(ds, Part) else ds.metadata
+        if "system" in metadata:
+            if robot is not None:
+                raise nop.errors.config_error("urdf", args.urdf, f"no robot: {args.data} holds pairs of the {metadata['system']['name']}")
+            return None
         recorded = metadata["robot"].get("dynamics_hash")
         if robot is None:
             robot = nop.dataset.robot_for(metadata)
@@ -446,7 +463,9 @@ def build_model(args: argparse.Namespace, ds: nop.Dataset, data: Split) -> tuple
     """The operator with the paper's sizes under the command line's, normalisation fitted on the training split."""
     overrides = {k: getattr(args, k) for k in ("width", "layers", "modes", "grid") if getattr(args, k) is not None}
     history = ds.input_history.shape[1]
-    ocfg = fno.paper_config(args.case, nv=ds.nv, history=history, horizon_points=ds.horizon.shape[1], **overrides)
+    # A system's states need not be [q, q̇]: state_dim from the data (0 keeps a robot's 2nv).
+    states = 0 if "system" not in ds.metadata else int(ds.measurement.shape[1])
+    ocfg = fno.paper_config(args.case, nv=ds.nv, state_dim=states, history=history, horizon_points=ds.horizon.shape[1], **overrides)
     if "grid" not in overrides:
         ocfg.grid = history
     model = fno.build(ocfg)
@@ -662,7 +681,15 @@ def epoch_line(args: argparse.Namespace, epoch: int, train: float, val: float, l
 
 
 def evaluate_all(
-    args: argparse.Namespace, model, data: Split, cfg_sim: nop.Config, device, robot: nop.Robot, w: World | None = None
+    args: argparse.Namespace,
+    model,
+    data: Split,
+    cfg_sim: nop.Config,
+    device,
+    robot: nop.Robot | None,
+    w: World | None = None,
+    system: nop.Unicycle | None = None,
+    data_options: dict | None = None,
 ) -> dict[str, dict]:
     """Metrics on the validation split and (--test-n) on fresh pairs of `robot` from --test-seed, with
     labels z-scored by the training split's statistics. Across ranks (DDP): the validation
@@ -679,7 +706,20 @@ def evaluate_all(
         reduce = lambda sums, worst: (all_sum(sums), all_max(worst))  # noqa: E731
     metrics = {"validation": evaluate(model, data.val_in, data.val_y, label_std, 1024, device, reduce)}
     if args.test_n > 0 and (w is None or w.rank == 0):
-        test = nop.rollouts(n=args.test_n, seed=args.test_seed, config=cfg_sim, robot=robot, progress=False)
+        if system is not None:
+            options = data_options
+            test = nop.rollouts(
+                n=args.test_n,
+                seed=args.test_seed,
+                config=cfg_sim,
+                system=system,
+                progress=False,
+                stride=options["stride"],
+                horizon=options["horizon"],
+                sampling=nop.Sampling.from_dict(options["sampling"]),
+            )
+        else:
+            test = nop.rollouts(n=args.test_n, seed=args.test_seed, config=cfg_sim, robot=robot, progress=False)
         te_in, te_y = tensors(test, args.case)
         metrics["test"] = {**evaluate(model, te_in, te_y, label_std, 1024, device), "n": args.test_n, "seed": args.test_seed}
     return metrics
@@ -715,7 +755,7 @@ def model_card(
         "name": model_name(args),
         "case": args.case,
         "operator": "M̂ (trajectory over the horizon)" if args.case == 1 else "P̂ (predictor P(0))",
-        "robot": ds.metadata["robot"],
+        **({"system": ds.metadata["system"]} if "system" in ds.metadata else {"robot": ds.metadata["robot"]}),
         "dt": cfg_sim.dt,
         "delay": cfg_sim.delay,
         "delay_steps": history,
@@ -764,8 +804,9 @@ def model_card(
     }
 
 
-def train(args: argparse.Namespace, ds, data_source: dict, data_seconds: float, robot: nop.Robot) -> int:
-    """Train, evaluate and export one operator for `robot` (across the ranks under torchrun)."""
+def train(args: argparse.Namespace, ds, data_source: dict, data_seconds: float, robot: nop.Robot | None) -> int:
+    """Train, evaluate and export one operator for `robot`, or the system the data record
+    (across the ranks under torchrun)."""
     say = speaker(args)
     device = setup(args)
     w, device = init_distributed(device)
@@ -802,7 +843,8 @@ def train(args: argparse.Namespace, ds, data_source: dict, data_seconds: float, 
             save_checkpoint(ckpt_path, model, opt, epoch, progress, args, ocfg)
 
     progress = train_loop(args, model, opt, data, progress, batch, device, checkpoint, ddp)
-    metrics = evaluate_all(args, model, data, ds.config, device, robot, w)
+    system = nop.dataset.system_for(ds.metadata) if "system" in ds.metadata else None
+    metrics = evaluate_all(args, model, data, ds.config, device, robot, w, system, ds.metadata.get("options"))
     digests = [weights_sha256(model)]
     if w.size > 1:
         import torch.distributed as dist

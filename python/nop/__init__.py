@@ -13,7 +13,7 @@ Every error nop raises derives from :class:`nop.NopError`.
 
 from __future__ import annotations
 
-from nop._core import ModelCard, Operator, Robot, Sampling, __version__, library_path, runtime_info
+from nop._core import ModelCard, Operator, Robot, Sampling, Unicycle, __version__, library_path, runtime_info
 from nop.config import Config
 from nop.dataset import Dataset, RolloutOptions, rollouts
 from nop.errors import (
@@ -32,6 +32,7 @@ from nop.simulation import PREDICTORS, SimResult, simulate
 
 __all__ = [
     "Robot",
+    "Unicycle",
     "Sampling",
     "Config",
     "RolloutOptions",

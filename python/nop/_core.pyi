@@ -30,6 +30,10 @@ __all__ = [
     "Sampling",
     "Config",
     "RolloutOptions",
+    "Unicycle",
+    "SYSTEM_PREDICTORS",
+    "simulate_system",
+    "rollouts_system",
     "ModelCard",
     "Operator",
     "runtime_info",
@@ -197,6 +201,8 @@ class Config:
     @property
     def delay(self) -> float: ...
     @property
+    def delay_variation(self) -> dict[str, Any]: ...
+    @property
     def duration(self) -> float: ...
     @property
     def kp(self) -> float: ...
@@ -303,7 +309,90 @@ class RolloutOptions:
     def range_pairs(self, config: Config, start: int, end: int) -> int:
         """Pairs of rollouts ``start..end`` of the run (the last cut at ``n_pairs``)."""
 
+@final
+class Unicycle:
+    """A unicycle (states x, y, θ; inputs v, ω) tracking a figure eight with
+    Kanayama's controller (nop-core's ``system::Unicycle``)."""
+
+    def __new__(cls, **fields: Any) -> Self:
+        """The defaults with the given fields; ``ConfigError`` names an unknown or ill-typed one."""
+    def replace(self, **changes: Any) -> Unicycle:
+        """A copy with some fields changed."""
+    def to_dict(self) -> dict[str, Any]: ...
+    @staticmethod
+    def from_dict(values: dict[str, Any]) -> Unicycle: ...
+    def to_json(self) -> str: ...
+    @staticmethod
+    def from_json(text: str) -> Unicycle: ...
+    def to_toml(self) -> str: ...
+    @staticmethod
+    def from_toml(text: str) -> Unicycle: ...
+    def to_yaml(self) -> str: ...
+    @staticmethod
+    def from_yaml(text: str) -> Unicycle: ...
+    @staticmethod
+    def load(path: str | PathLike[str]) -> Unicycle:
+        """Read a .toml, .yaml or .yml file."""
+    def save(self, path: str | PathLike[str]) -> Path:
+        """Write TOML (YAML for .yaml/.yml) atomically."""
+    @staticmethod
+    def fields() -> list[dict[str, Any]]:
+        """Every field: name, unit, doc, default."""
+    @staticmethod
+    def describe() -> str:
+        """A table of every field with its default, unit and meaning."""
+    def __eq__(self, value: object, /) -> bool: ...
+    def __reduce__(self) -> tuple[Any, ...]: ...
+    @property
+    def amplitude(self) -> float: ...
+    @property
+    def frequency(self) -> float: ...
+    @property
+    def k_x(self) -> float: ...
+    @property
+    def k_y(self) -> float: ...
+    @property
+    def k_theta(self) -> float: ...
+    @property
+    def max_speed(self) -> float: ...
+    @property
+    def max_turn_rate(self) -> float: ...
+    @property
+    def max_distance(self) -> float: ...
+    @property
+    def name(self) -> str: ...
+    @property
+    def state_names(self) -> list[str]: ...
+    @property
+    def input_names(self) -> list[str]: ...
+    def reference(self, t: float) -> tuple[float, float, float, float, float]:
+        """(x_r, y_r, θ_r, v_r, ω_r) at time ``t``."""
+    def validate(self, config: Config) -> Unicycle: ...
+
 PREDICTORS: list[str]
+SYSTEM_PREDICTORS: list[str]
+
+def simulate_system(
+    system: Unicycle,
+    config: Config,
+    predictor: str,
+    sampling: Sampling | None = None,
+    seed: int | None = None,
+    model: str | PathLike[str] | None = None,
+    threads: int = 1,
+) -> dict[str, Any]:
+    """One closed loop of a system; use ``nop.simulate(system=...)`` instead."""
+
+def rollouts_system(
+    system: Unicycle,
+    config: Config,
+    options: RolloutOptions,
+    seed: int,
+    threads: int | None = None,
+    float32: bool = False,
+    progress: object | None = None,
+) -> dict[str, Any]:
+    """Training pairs of a system; use ``nop.rollouts(system=...)`` instead."""
 
 def simulate(
     robot: Robot,
@@ -377,7 +466,7 @@ class ModelCard:
     def write(model: str | PathLike[str], fields: dict[str, Any]) -> ModelCard:
         """Write the card of ``model``: ``fields`` plus format, I/O contract and sha256."""
     @staticmethod
-    def io_contract(case: int, nv: int, delay_steps: int, horizon_points: int) -> dict[str, Any]:
+    def io_contract(case: int, nv: int, delay_steps: int, horizon_points: int, state_dim: int | None = None) -> dict[str, Any]:
         """{"inputs": [(name, shape)], "output": (name, shape)}; -1 is the batch axis."""
     def check(self, robot: Robot | None = None, config: Config | None = None, case: int | None = None) -> None:
         """``ConfigError`` naming the field when the model does not fit the simulation."""

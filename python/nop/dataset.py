@@ -152,8 +152,8 @@ class Dataset:
             raise io_error(path, "no such file") from e
         except (zipfile.BadZipFile, EOFError, ValueError, OSError) as e:
             raise io_error(path, f"truncated or not a nop dataset: {e}") from e
-        if not isinstance(metadata, dict) or not all(k in metadata for k in ("config", "robot")):
-            raise io_error(path, "its metadata lacks the configuration or the robot")
+        if not isinstance(metadata, dict) or "config" not in metadata or not ("robot" in metadata or "system" in metadata):
+            raise io_error(path, "its metadata lacks the configuration or the robot (or system)")
         ds = cls(**arrays, metadata=metadata)
         ds._check_shapes(str(path))
         return ds
@@ -162,17 +162,23 @@ class Dataset:
         """Every array's dtype and shape against the others and the metadata."""
         n = len(self)
         try:
-            nv = int(self.metadata["robot"]["nv"])
+            if "system" in self.metadata:
+                # A system's pairs: states of state_dim, inputs of input_dim, the reference in state coordinates.
+                width, nv = int(self.metadata["system"]["state_dim"]), int(self.metadata["system"]["input_dim"])
+                ref_width = width
+            else:
+                nv = int(self.metadata["robot"]["nv"])
+                width, ref_width = 2 * nv, 3 * nv
             big_n = int(round(float(self.metadata["config"]["delay"]) / float(self.metadata["config"]["dt"])))
         except (KeyError, TypeError, ValueError) as e:
-            raise io_error(where, f"metadata without robot nv, dt or delay ({e})") from e
+            raise io_error(where, f"metadata without robot nv (or system sizes), dt or delay ({e})") from e
         points = self.horizon.shape[1] if self.horizon.ndim == 3 else -1
         expected = {
-            "measurement": (n, 2 * nv),
+            "measurement": (n, width),
             "input_history": (n, big_n, nv),
-            "prediction": (n, 2 * nv),
-            "horizon": (n, points, 2 * nv),
-            "reference": (n, points, 3 * nv),
+            "prediction": (n, width),
+            "horizon": (n, points, width),
+            "reference": (n, points, ref_width),
             "time": (n,),
             "rollout": (n,),
         }
@@ -307,6 +313,7 @@ def rollouts(
     out: str | os.PathLike[str] | None = None,
     shard_rollouts: int | None = None,
     ray_address: str | None = None,
+    system: _core.Unicycle | None = None,
 ) -> Any:
     """Build `n` training pairs from noisy closed-loop rollouts, in parallel in Rust.
 
@@ -349,10 +356,18 @@ def rollouts(
         shard_rollouts: rollouts per shard / Ray task (default: about 2 000 pairs).
         ray_address: the cluster for ``ray.init(address=...)``; default a local one
             (or the one ``RAY_ADDRESS`` names).
+        system: a system other than a robot (`nop.Unicycle(...)`): its pairs
+            (measurement (n, 3), input_history (n, N, 2), prediction (n, 3),
+            horizon (n, H+1, 3), reference (n, H+1, 3): the desired state at
+            T_i + D + s·dt), local backend in memory only, without robot,
+            model_robot or the robot's randomised reference. The rollouts
+            differ by initial state (`initial_state_range`), schedule and noise.
 
     Ctrl-C stops the workers within a fraction of a second and raises
     `KeyboardInterrupt`; nothing partial is returned.
     """
+    if system is not None:
+        return _system_rollouts(system, n, seed, config, threads, progress, robot, model_robot, backend, out, float32, locals())
     robot = robot or _core.Robot.xarm6()
     config = override(
         config or default_data_config(),
@@ -388,6 +403,74 @@ def rollouts(
             )
         return ray_rollouts(config, options, seed, ranges, bool(float32), threads, out, ray_address, progress)
     return _local_shards(nominal, plant, config, options, seed, ranges, bool(float32), threads, out, progress, robot, model_robot)
+
+
+def _system_rollouts(
+    system: _core.Unicycle,
+    n: int | None,
+    seed: int,
+    config: Config | None,
+    threads: int | None,
+    progress: bool,
+    robot: Any,
+    model_robot: Any,
+    backend: str,
+    out: Any,
+    float32: bool,
+    given: dict[str, Any],
+) -> Dataset:
+    """`rollouts(system=...)`: the generic core path (`nop_core::system::rollouts`)."""
+    if not isinstance(system, _core.Unicycle):
+        raise config_error("system", system, "a nop.Unicycle")
+    for name, value in (("robot", robot), ("model_robot", model_robot), ("out", out)):
+        if value is not None:
+            raise config_error(name, value, f"None with system= (a {system.name} has no {name})")
+    if backend != "local":
+        raise config_error("backend", backend, "'local' with system=")
+    config = override(
+        config or default_data_config(),
+        noise_std=given["noise_std"],
+        duration=given["duration"],
+        initial_state_range=given["initial_state_range"],
+        torque_noise_std=given["torque_noise_std"],
+    )
+    fields = dict(
+        n_pairs=n,
+        stride=given["stride"],
+        horizon=given["horizon"],
+        sampling=given["sampling"],
+        amplitude_range=given["amplitude_range"],
+        frequency_range=given["frequency_range"],
+    )
+    options = RolloutOptions(random_phases=given["random_phases"], **{k: v for k, v in fields.items() if v is not None})
+    bar = _Progress("rollouts", progress)
+    start = time.perf_counter()
+    arrays = _core.rollouts_system(system, config, options, seed, threads, bool(float32), bar)
+    wall = time.perf_counter() - start
+    record = arrays.pop("system")
+    metadata = {
+        "format": FORMAT,
+        "config": config.to_dict(),
+        "options": options.to_dict(),
+        "seed": int(seed),
+        "system": {**record, "state_dim": len(record["state_names"]), "input_dim": len(record["input_names"])},
+        "labels": "the exact predictor on the system from the measurement",
+        "dt": config.dt,
+        "delay": config.delay,
+        "wall_seconds": wall,
+        "threads": threads or os.cpu_count(),
+        "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        **provenance(),
+    }
+    return Dataset(**arrays, metadata=metadata)
+
+
+def system_for(metadata: dict[str, Any]) -> _core.Unicycle:
+    """The system a dataset's or model card's metadata records (`metadata["system"]`)."""
+    record = metadata.get("system") or {}
+    if record.get("kind") != "unicycle":
+        raise config_error("system", record.get("name"), "a recorded unicycle (the one built-in system besides robots)")
+    return _core.Unicycle.from_dict(record.get("params", {}))
 
 
 def _is_bundled_xarm6(robot: _core.Robot) -> bool:

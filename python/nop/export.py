@@ -41,7 +41,7 @@ def export_onnx(model, path: str | os.PathLike[str], opset: int = 18) -> Path:
 
     cfg = model.cfg
     model = model.cpu().eval()
-    contract = ModelCard.io_contract(cfg.case, cfg.nv, cfg.history, cfg.horizon_points)
+    contract = ModelCard.io_contract(cfg.case, cfg.nv, cfg.history, cfg.horizon_points, cfg.states)
     inputs = [name for name, _ in contract["inputs"]]
     outputs = [contract["output"][0]]
     # torch.export specialises a dimension of size 1, so the example batch has two rows.

@@ -135,7 +135,8 @@ class OperatorConfig:
     """Sizes of an operator; recorded in its model card."""
 
     case: int = 2
-    nv: int = 6
+    nv: int = 6  # input components (a robot's joints)
+    state_dim: int = 0  # state components; 0 means a robot's 2nv
     history: int = 200  # N, inputs in the delay line
     grid: int = 200  # G, FNO grid points (the history is averaged down to G when smaller)
     horizon_points: int = 51  # H + 1 (Case 1)
@@ -148,6 +149,11 @@ class OperatorConfig:
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
+
+    @property
+    def states(self) -> int:
+        """State components n of the measurement and the prediction (2nv for a robot)."""
+        return self.state_dim or 2 * self.nv
 
 
 def paper_config(case: int, **overrides: Any) -> OperatorConfig:
@@ -200,18 +206,19 @@ def _interpolation_matrix(src: int, dst: int) -> torch.Tensor:
 
 
 class PredictorFNO(nn.Module):
-    """Case 2, P̂: (measurement (B, 2nv), input_history (B, N, nv)) → P(0) (B, 2nv)."""
+    """Case 2, P̂: (measurement (B, n), input_history (B, N, m)) → P(0) (B, n); a robot's
+    n = 2nv, m = nv, any system's its own (`OperatorConfig.state_dim`, `nv`)."""
 
     def __init__(self, cfg: OperatorConfig) -> None:
         super().__init__()
         self.cfg = cfg
-        nv = cfg.nv
-        self.norm_x = Normalizer(2 * nv)
+        nv, states = cfg.nv, cfg.states
+        self.norm_x = Normalizer(states)
         self.norm_u = Normalizer(nv)
-        self.norm_out = Normalizer(2 * nv)  # of the change P(0) − measurement
-        self.backbone = _Backbone(cfg, 3 * nv)
+        self.norm_out = Normalizer(states)  # of the change P(0) − measurement
+        self.backbone = _Backbone(cfg, states + nv)
         self.attention = nn.Linear(cfg.projection, 1)
-        self.head = nn.Sequential(nn.Linear(cfg.projection, cfg.head), nn.GELU(), nn.Linear(cfg.head, 2 * nv))
+        self.head = nn.Sequential(nn.Linear(cfg.projection, cfg.head), nn.GELU(), nn.Linear(cfg.head, states))
 
     def fit_normalization(self, measurement: torch.Tensor, history: torch.Tensor, prediction: torch.Tensor) -> None:
         self.norm_x.fit(measurement)

@@ -40,6 +40,10 @@ class SimResult:
     predictor: str
     notes: list[str]
     delay_steps: int
+    horizon_steps: np.ndarray
+    """With a time-varying delay (`Config.delay_variation`), the prediction horizon σ_k − k
+    of each row in steps: Ẑ(t_k) predicts X(t_k + horizon_steps[k]·dt); empty for a
+    constant delay (horizon `delay_steps`)."""
     config: Config
     sampling: Sampling
     seed: int
@@ -57,7 +61,9 @@ class SimResult:
           the paper's prediction error, as its evaluation code computes panel d;
         - state prediction error ‖Ẑ(t) − X(t + D)‖ over q and q̇ (what panel d's label says).
 
-        The prediction errors exist for t ≤ duration − D (the last D seconds have no future)."""
+        The prediction errors exist for t ≤ duration − D (the last D seconds have no future);
+        with a time-varying delay they compare Ẑ(t_k) with X at the arrival time of the
+        input commanded at t_k (`horizon_steps`)."""
         k0 = int(round(skip / self.config.dt))
         k1 = None if until is None else int(round(until / self.config.dt))
         track = self.tracking_error[k0:k1]
@@ -98,6 +104,7 @@ def simulate(
     model: str | os.PathLike[str] | None = None,
     threads: int = 1,
     model_robot: Robot | None = None,
+    system: _core.Unicycle | None = None,
 ) -> SimResult:
     """Simulate the delayed closed loop (paper §II; SPEC §1).
 
@@ -131,11 +138,19 @@ def simulate(
             believe in, when the plant `robot` differs from it (a payload,
             scaled inertias, joint friction: `Robot.with_payload`, ...); default
             `robot` itself. Both must have the same joints.
+        system: a system other than a robot: `nop.Unicycle(...)` (states
+            x, y, θ; inputs v, ω; Kanayama's tracking controller on a figure
+            eight). Predictors "numerical", "none" or "case2" (with `model=`, a
+            unicycle operator from `training/train_fno.py`); no robot,
+            model_robot or reference. States have 3 columns, inputs 2; the
+            position errors are over (x, y).
 
     The wall time of every predictor evaluation is in `predictor_seconds`.
     """
-    robot = robot or Robot.xarm6()
     config = override(config or Config(), noise_std=noise_std, duration=duration, delay=delay)
+    if system is not None:
+        return _simulate_system(system, config, predictor, sampling, seed, model, threads, robot, model_robot, reference)
+    robot = robot or Robot.xarm6()
     ref = _reference_arrays(reference, config.dt) if reference is not None else None
     out = _core.simulate(
         robot,
@@ -159,6 +174,37 @@ def simulate(
         if key in out:
             metadata[key] = out.pop(key)
     return SimResult(config=config, metadata=metadata, joint_names=list(robot.joint_names), **out)
+
+
+def _simulate_system(
+    system: _core.Unicycle,
+    config: Config,
+    predictor: str,
+    sampling: Sampling | None,
+    seed: int,
+    model: Any,
+    threads: int,
+    robot: Any,
+    model_robot: Any,
+    reference: Any,
+) -> SimResult:
+    """`simulate(system=...)`: the generic core loop (`nop_core::system::run_system`)."""
+    from nop.errors import config_error
+
+    if not isinstance(system, _core.Unicycle):
+        raise config_error("system", system, "a nop.Unicycle")
+    for name, value in (("robot", robot), ("model_robot", model_robot), ("reference", reference)):
+        if value is not None:
+            raise config_error(name, type(value).__name__, f"None with system= (the {system.name} brings its own)")
+    out = _core.simulate_system(system, config, predictor, sampling, seed, model=None if model is None else Path(model), threads=threads)
+    metadata: dict[str, Any] = {
+        "nop_version": _core.__version__,
+        "system": out.pop("system"),
+        "sampling": out["sampling"].to_dict(),
+    }
+    if model is not None:
+        metadata["model"] = {"path": str(model)}
+    return SimResult(config=config, metadata=metadata, **out)
 
 
 def describe_robot(robot: Robot) -> dict[str, Any]:

@@ -8,6 +8,7 @@
 use criterion::{criterion_group, criterion_main, Criterion};
 use nop_core::sim::simulate::operating_point;
 use nop_core::sim::{simulate, Dynamics, NumericalPredictor, PicardPredictor, Predictor, Reference, Sampling, SimConfig};
+use nop_core::system::{run_system, RigidBody, SystemNumerical, SystemSpec, Unicycle};
 use std::hint::black_box;
 
 fn predictors(c: &mut Criterion) {
@@ -41,6 +42,17 @@ fn closed_loop(c: &mut Criterion) {
     group.sample_size(10);
     group.bench_function("numerical/20s/bounded", |b| {
         b.iter(|| simulate(&model, &config, &sampling, &reference, &mut NumericalPredictor::exact(), black_box(0), 0).unwrap().t.len())
+    });
+    // The same loop through the generic `System` path (bit-identical results), and the unicycle.
+    let body = RigidBody::from_config(&model, &config);
+    let spec = SystemSpec { plant: &body, model: &body, config: &config, sampling: &sampling };
+    group.bench_function("system/rigid_body/numerical/20s/bounded", |b| {
+        b.iter(|| run_system(&spec, &mut SystemNumerical::with_steps(1), black_box(0), 0, true, &mut |_, _, _| Ok(())).unwrap().t.len())
+    });
+    let unicycle = Unicycle::default();
+    let spec = SystemSpec { plant: &unicycle, model: &unicycle, config: &config, sampling: &sampling };
+    group.bench_function("system/unicycle/numerical/20s/bounded", |b| {
+        b.iter(|| run_system(&spec, &mut SystemNumerical::with_steps(1), black_box(0), 0, true, &mut |_, _, _| Ok(())).unwrap().t.len())
     });
     group.finish();
 }

@@ -19,6 +19,7 @@ pub mod robots;
 pub mod rollouts;
 pub mod sim;
 pub mod spatial;
+pub mod system;
 pub mod urdf_guard;
 
 pub use data::Data;

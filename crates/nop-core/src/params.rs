@@ -38,6 +38,7 @@ impl Field {
             "Vec<f64>" => "a list of finite numbers".into(),
             "[f64;2]" => "a pair of finite numbers [min, max]".into(),
             "Sampling" => "a sampling schedule, e.g. {kind = \"uniform\", h = 0.05}".into(),
+            "DelayVariation" => "a delay profile, e.g. {kind = \"sinusoid\", amplitude = 0.05, frequency = 1.0}".into(),
             other => format!("a value of type {other}"),
         }
     }
@@ -148,7 +149,9 @@ pub trait Params: Serialize + DeserializeOwned + Default + Clone {
         for f in Self::FIELDS {
             let value = serde_norway::to_string(&map[f.name]).unwrap_or_default();
             let value = value.trim_end();
-            let inline = if value.contains('\n') { format!("\n  {}", value.replace('\n', "\n  ")) } else { format!(" {value}") };
+            // A mapping goes in a block even when it has one key ("kind: constant").
+            let block = value.contains('\n') || map[f.name].is_object();
+            let inline = if block { format!("\n  {}", value.replace('\n', "\n  ")) } else { format!(" {value}") };
             out.push_str(&format!("# {}: {}\n{}:{}\n", f.unit, f.doc.trim(), f.name, inline));
         }
         out

@@ -62,6 +62,13 @@ impl RolloutOptions {
         if config.delay_steps() == 0 {
             return Err(NopError::config_debug("delay", config.delay, "a delay of at least one step: the operators map the input history"));
         }
+        if !config.delay_variation.is_constant() {
+            return Err(NopError::config_debug(
+                "delay_variation",
+                config.delay_variation.kind(),
+                "a constant delay: the operators map a fixed N-input history",
+            ));
+        }
         if self.stride == 0 {
             return Err(NopError::config_debug("stride", 0, "at least one step"));
         }

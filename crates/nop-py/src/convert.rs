@@ -123,6 +123,14 @@ impl FieldToPy for nop_core::sim::Sampling {
     }
 }
 
+impl FieldToPy for nop_core::sim::DelayVariation {
+    fn to_py<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        // A dict, as the field is written in files: {"kind": "sinusoid", "amplitude": ..., ...}.
+        let value = serde_json::to_value(self).map_err(|e| pyo3::exceptions::PyValueError::new_err(e.to_string()))?;
+        from_json(py, &value)
+    }
+}
+
 /// A seed: an integer in [0, 2⁶⁴) (the core's u64), else `ConfigError`.
 pub fn seed(py: Python<'_>, obj: &Bound<'_, PyAny>) -> PyResult<u64> {
     if obj.is_instance_of::<PyBool>() || !obj.hasattr("__index__")? {

@@ -10,6 +10,7 @@ mod params;
 mod robot;
 mod rollouts;
 mod sim;
+mod system;
 mod timing;
 
 use pyo3::prelude::*;
@@ -23,6 +24,8 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<sim::PySampling>()?;
     m.add_class::<params::PyConfig>()?;
     m.add_class::<params::PyRolloutOptions>()?;
+    m.add_class::<params::PyUnicycle>()?;
+    m.add("SYSTEM_PREDICTORS", system::SYSTEM_PREDICTORS.to_vec())?;
     m.add_class::<neural::PyModelCard>()?;
     m.add_class::<neural::PyOperator>()?;
     m.add_function(wrap_pyfunction!(neural::runtime_info, m)?)?;
@@ -34,6 +37,8 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(sim::simulate, m)?)?;
     m.add_function(wrap_pyfunction!(rollouts::rollouts, m)?)?;
     m.add_function(wrap_pyfunction!(rollouts::label_pair, m)?)?;
+    m.add_function(wrap_pyfunction!(system::simulate_system, m)?)?;
+    m.add_function(wrap_pyfunction!(system::rollouts_system, m)?)?;
     m.add_function(wrap_pyfunction!(timing::time_dynamics, m)?)?;
     m.add_function(wrap_pyfunction!(timing::time_predictor, m)?)?;
     m.add_function(wrap_pyfunction!(timing::predict_pairs, m)?)?;

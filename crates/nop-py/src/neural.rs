@@ -104,10 +104,19 @@ impl PyModelCard {
     }
 
     /// The I/O contract of a case-`case` model: {"inputs": [(name, shape)],
-    /// "output": (name, shape)}, -1 for the batch axis.
+    /// "output": (name, shape)}, -1 for the batch axis. States have 2nv
+    /// components (a robot's) unless `state_dim` says otherwise (a system's).
     #[staticmethod]
-    fn io_contract<'py>(py: Python<'py>, case: u8, nv: usize, delay_steps: usize, horizon_points: usize) -> PyResult<Bound<'py, PyDict>> {
-        let io = neural::card::IoContract::new(case, nv, delay_steps, horizon_points);
+    #[pyo3(signature = (case, nv, delay_steps, horizon_points, state_dim=None))]
+    fn io_contract<'py>(
+        py: Python<'py>,
+        case: u8,
+        nv: usize,
+        delay_steps: usize,
+        horizon_points: usize,
+        state_dim: Option<usize>,
+    ) -> PyResult<Bound<'py, PyDict>> {
+        let io = neural::card::IoContract::for_sizes(case, state_dim.unwrap_or(2 * nv), nv, delay_steps, horizon_points);
         let d = PyDict::new(py);
         d.set_item("inputs", io.inputs)?;
         d.set_item("output", io.output)?;
@@ -304,7 +313,7 @@ impl PyOperator {
         reference: Option<&Bound<'py, PyAny>>,
     ) -> PyResult<Bound<'py, PyAny>> {
         let c = &self.card.get().inner;
-        let (n, w, points) = (c.nv, 2 * c.nv, c.horizon_points);
+        let (n, w, points) = (c.input_dim, c.state_dim, c.horizon_points);
         let m = read_array(py, measurement, "measurement", &[w])?;
         let h = read_array(py, input_history, "input_history", &[c.delay_steps, n])?;
         let r = match (c.case, reference) {
@@ -353,7 +362,7 @@ impl PyOperator {
     #[pyo3(signature = (samples=1000, warmup=100))]
     fn time<'py>(&self, py: Python<'py>, samples: usize, warmup: usize) -> PyResult<Bound<'py, PyArray1<f64>>> {
         let c = &self.card.get().inner;
-        let (n, w) = (c.nv, 2 * c.nv);
+        let (n, w) = (c.input_dim, c.state_dim);
         let m = vec![0.01; w];
         let h = vec![0.0; c.delay_steps * n];
         let r = if c.case == 1 { vec![0.0; c.horizon_points * 3 * n] } else { Vec::new() };

@@ -7,6 +7,7 @@ use std::path::PathBuf;
 
 use nop_core::rollouts::RolloutOptions;
 use nop_core::sim::SimConfig;
+use nop_core::system::{System, Unicycle, UnicycleParams};
 use nop_core::Params;
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList, PyTuple};
@@ -214,4 +215,38 @@ nop_core::rollout_options_fields!(params_class! { PyRolloutOptions, RolloutOptio
     fn range_pairs(&self, py: Python<'_>, config: &PyConfig, start: usize, end: usize) -> PyResult<usize> {
         self.inner.range_pairs(&config.inner, &(start..end)).py(py)
     }
+}});
+
+nop_core::unicycle_fields!(params_class! { PyUnicycle, UnicycleParams, "Unicycle", {
+    /// "unicycle": the name results, datasets and model cards record.
+    #[getter]
+    fn name(&self) -> &'static str {
+        "unicycle"
+    }
+
+    /// State components: ["x", "y", "theta"] (m, m, rad).
+    #[getter]
+    fn state_names(&self) -> Vec<String> {
+        Unicycle::new(self.inner.clone()).state_names()
+    }
+
+    /// Input components: ["v", "omega"] (m/s, rad/s).
+    #[getter]
+    fn input_names(&self) -> Vec<String> {
+        Unicycle::new(self.inner.clone()).input_names()
+    }
+
+    /// The reference at time `t`: (x_r, y_r, θ_r, v_r, ω_r).
+    fn reference(&self, t: f64) -> (f64, f64, f64, f64, f64) {
+        let [a, b, c, d, e] = Unicycle::new(self.inner.clone()).reference(t);
+        (a, b, c, d, e)
+    }
+
+    /// Check the parameters with the loop's `config`; returns self, or raises ``ConfigError``.
+    fn validate<'py>(slf: Bound<'py, Self>, config: &PyConfig) -> PyResult<Bound<'py, Self>> {
+        let py = slf.py();
+        Unicycle::new(slf.get().inner.clone()).validate(&config.inner).py(py)?;
+        Ok(slf)
+    }
+
 }});

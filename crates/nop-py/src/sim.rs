@@ -146,7 +146,7 @@ fn reference_table(
     let (q, v, a) = arrays;
     let (q, v, a) = (read_rows(py, &q, "reference q", nv)?, read_rows(py, &v, "reference v", nv)?, read_rows(py, &a, "reference a", nv)?);
     // The controller reads the reference up to t + D (+ h for Case 1's horizon).
-    let needed = config.steps() + config.delay_steps() + lookahead;
+    let needed = config.steps() + config.max_delay_steps() + lookahead;
     for (what, rows) in [("reference q", &q), ("reference v", &v), ("reference a", &a)] {
         if !rows.batched || rows.rows < needed {
             let got = if rows.batched { format!("{} rows", rows.rows) } else { "one vector".to_string() };
@@ -255,5 +255,6 @@ pub fn result_dict<'py>(py: Python<'py>, r: &sim::SimResult, config: &SimConfig)
     d.set_item("predictor", &r.predictor)?;
     d.set_item("notes", r.notes.clone())?;
     d.set_item("delay_steps", r.delay_steps)?;
+    d.set_item("horizon_steps", PyArray1::from_slice(py, &r.horizon_steps))?;
     Ok(d)
 }

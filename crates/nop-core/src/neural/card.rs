@@ -33,10 +33,19 @@ pub struct ModelCard {
     pub horizon: f64,
     /// h / dt + 1 trajectory points of case 1.
     pub horizon_points: usize,
-    /// Robot name.
+    /// Robot name (empty on a system's card).
     pub robot: String,
-    /// Joints nv.
+    /// Joints nv (0 on a system's card).
     pub nv: usize,
+    /// The [`crate::system::System`] it was trained for, when not a robot
+    /// (the card's `system.name`, e.g. "unicycle"); `None` on a robot's card.
+    pub system: Option<String>,
+    /// State size n of the measurement and prediction (2nv for a robot).
+    pub state_dim: usize,
+    /// Input size m of the input history (nv for a robot).
+    pub input_dim: usize,
+    /// State component names of a system's card (empty on a robot's).
+    pub state_names: Vec<String>,
     /// Joint names, in the model's order (may be empty on old cards).
     pub joint_names: Vec<String>,
     /// [`Model::dynamics_hash`] of the robot it was trained for (absent on old cards).
@@ -61,7 +70,14 @@ impl IoContract {
     /// The contract of a case-`case` model for `nv` joints, `delay_steps` N
     /// and `horizon_points` H + 1 (case 1 only).
     pub fn new(case: u8, nv: usize, delay_steps: usize, horizon_points: usize) -> IoContract {
-        let (w, n, h) = (2 * nv as i64, nv as i64, horizon_points as i64);
+        IoContract::for_sizes(case, 2 * nv, nv, delay_steps, horizon_points)
+    }
+
+    /// The contract for states of `state_dim` and inputs of `input_dim`
+    /// components (a [`crate::system::System`]'s; a robot's are 2nv and nv;
+    /// case 1's reference is 3 × the input size, a robot's [q_d, q̇_d, q̈_d]).
+    pub fn for_sizes(case: u8, state_dim: usize, input_dim: usize, delay_steps: usize, horizon_points: usize) -> IoContract {
+        let (w, n, h) = (state_dim as i64, input_dim as i64, horizon_points as i64);
         let mut inputs = vec![("measurement", vec![-1, w]), ("input_history", vec![-1, delay_steps as i64, n])];
         let output = if case == 1 {
             inputs.push(("reference", vec![-1, h, 3 * n]));
@@ -170,10 +186,20 @@ impl ModelCard {
         if case != 1 && case != 2 {
             return Err(NopError::model(path, format!("card field 'case' is {case}, expected 1 or 2")));
         }
+        // A system's card (`system` {name, state_dim, input_dim, state_names}) or a robot's (`robot`).
+        let is_system = v.get("system").is_some();
+        if is_system && case != 2 {
+            return Err(NopError::model(path, format!("a system's card has case {case}; systems have case-2 models only")));
+        }
         // Sizes the session's buffers are allocated from: bounded before use.
         use crate::sim::config::limits;
-        for (field, max) in
-            [("delay_steps", limits::MAX_DELAY_STEPS), ("horizon_points", limits::MAX_HORIZON_STEPS + 1), ("robot.nv", MAX_CARD_NV)]
+        let sizes: &[(&str, usize)] = if is_system {
+            &[("system.state_dim", 2 * MAX_CARD_NV), ("system.input_dim", MAX_CARD_NV)]
+        } else {
+            &[("robot.nv", MAX_CARD_NV)]
+        };
+        for &(field, max) in
+            [("delay_steps", limits::MAX_DELAY_STEPS), ("horizon_points", limits::MAX_HORIZON_STEPS + 1)].iter().chain(sizes)
         {
             let value = count(&v, path, field)?;
             if value > max {
@@ -197,8 +223,15 @@ impl ModelCard {
             delay_steps: count(&v, path, "delay_steps")?,
             horizon: number(&v, path, "horizon")?,
             horizon_points: count(&v, path, "horizon_points")?,
-            robot: text(&v, path, "robot.name")?,
-            nv: count(&v, path, "robot.nv")?,
+            robot: if is_system { String::new() } else { text(&v, path, "robot.name")? },
+            nv: if is_system { 0 } else { count(&v, path, "robot.nv")? },
+            system: if is_system { Some(text(&v, path, "system.name")?) } else { None },
+            state_dim: if is_system { count(&v, path, "system.state_dim")? } else { 2 * count(&v, path, "robot.nv")? },
+            input_dim: if is_system { count(&v, path, "system.input_dim")? } else { count(&v, path, "robot.nv")? },
+            state_names: match v.get("system").and_then(|r| r.get("state_names")).and_then(Value::as_array) {
+                Some(list) => list.iter().map(|j| j.as_str().unwrap_or("").to_string()).collect(),
+                None => Vec::new(),
+            },
             joint_names,
             dynamics_hash,
             onnx_sha256: text(&v, path, "onnx_sha256")?,
@@ -208,7 +241,7 @@ impl ModelCard {
 
     /// The I/O contract this card describes.
     pub fn io(&self) -> IoContract {
-        IoContract::new(self.case, self.nv, self.delay_steps, self.horizon_points)
+        IoContract::for_sizes(self.case, self.state_dim, self.input_dim, self.delay_steps, self.horizon_points)
     }
 
     /// Write the card of the exported model `onnx`: `fields` (name, case,
@@ -224,7 +257,17 @@ impl ModelCard {
         v.extend(fields);
         let probe = Value::Object(v.clone());
         let size = |name: &str| count(&probe, &path, name);
-        let io = IoContract::new(size("case")? as u8, size("robot.nv")?, size("delay_steps")?, size("horizon_points")?);
+        let io = if probe.get("system").is_some() {
+            IoContract::for_sizes(
+                size("case")? as u8,
+                size("system.state_dim")?,
+                size("system.input_dim")?,
+                size("delay_steps")?,
+                size("horizon_points")?,
+            )
+        } else {
+            IoContract::new(size("case")? as u8, size("robot.nv")?, size("delay_steps")?, size("horizon_points")?)
+        };
         v.insert("io".into(), io.to_json());
         v.insert("onnx_sha256".into(), Value::from(sha256_file(onnx)?));
         let text = serde_json::to_string_pretty(&Value::Object(v)).map_err(|e| NopError::model(&path, e.to_string()))? + "\n";
@@ -246,6 +289,13 @@ impl ModelCard {
         if self.case != case {
             return Err(mismatch("case", self.case.to_string(), format!("case {case}: this predictor needs a case-{case} model")));
         }
+        if let Some(system) = &self.system {
+            return Err(mismatch(
+                "system",
+                system.clone(),
+                format!("a model of robot '{}': this model was trained for the system '{system}'", model.name),
+            ));
+        }
         if self.nv != model.nv() {
             return Err(mismatch("robot.nv", self.nv.to_string(), format!("{} joints of robot '{}'", model.nv(), model.name)));
         }
@@ -265,6 +315,49 @@ impl ModelCard {
                 ));
             }
         }
+        self.check_timing(config, &mismatch)
+    }
+
+    /// Refuse a model trained for another system (or for a robot): the card's
+    /// `system.name`, state and input sizes and state names, the case, dt and
+    /// D must match (a `Config` error naming the field).
+    pub fn check_system<S: crate::system::System>(&self, system: &S, config: &SimConfig, case: u8) -> Result<()> {
+        let mismatch = |field: &str, value: String, expected: String| NopError::Config {
+            field: format!("model.{field}"),
+            value,
+            expected: format!("{expected} (model card {})", self.path.display()),
+        };
+        if self.case != case {
+            return Err(mismatch("case", self.case.to_string(), format!("case {case}: this predictor needs a case-{case} model")));
+        }
+        match &self.system {
+            None => {
+                return Err(mismatch(
+                    "robot",
+                    self.robot.clone(),
+                    format!("a model of the system '{}': this model was trained for the robot '{}'", system.name(), self.robot),
+                ))
+            }
+            Some(name) if name != system.name() => {
+                return Err(mismatch("system.name", name.clone(), format!("the system '{}'", system.name())));
+            }
+            Some(_) => {}
+        }
+        if self.state_dim != system.state_dim() || self.input_dim != system.input_dim() {
+            return Err(mismatch(
+                "system.state_dim",
+                format!("{} states, {} inputs", self.state_dim, self.input_dim),
+                format!("{} states and {} inputs of '{}'", system.state_dim(), system.input_dim(), system.name()),
+            ));
+        }
+        if !self.state_names.is_empty() && self.state_names != system.state_names() {
+            return Err(mismatch("system.state_names", format!("{:?}", self.state_names), format!("{:?}", system.state_names())));
+        }
+        self.check_timing(config, &mismatch)
+    }
+
+    /// dt and D against the simulation's.
+    fn check_timing(&self, config: &SimConfig, mismatch: &dyn Fn(&str, String, String) -> NopError) -> Result<()> {
         let close = |a: f64, b: f64| (a - b).abs() <= 1e-9 * a.abs().max(b.abs()).max(1.0);
         if !close(self.dt, config.dt) {
             return Err(mismatch("dt", self.dt.to_string(), format!("the simulation's dt = {}", config.dt)));

@@ -87,8 +87,8 @@ impl Operator {
         // The graph's shapes confirm the card's sizes before buffers are sized from them.
         op.check_graph()?;
         let c = &op.card;
-        op.measurement = vec![0.0; 2 * c.nv];
-        op.history = vec![0.0; c.delay_steps * c.nv];
+        op.measurement = vec![0.0; c.state_dim];
+        op.history = vec![0.0; c.delay_steps * c.input_dim];
         op.reference = vec![0.0; if c.case == 1 { c.horizon_points * 3 * c.nv } else { 0 }];
         Ok(op)
     }
@@ -153,7 +153,7 @@ impl Operator {
         if self.card.case != 2 {
             return Err(NopError::model(&self.path, "predict() needs a case-2 model (P̂); this is case 1"));
         }
-        crate::error::check_len("prediction", prediction.len(), 2 * self.card.nv)?;
+        crate::error::check_len("prediction", prediction.len(), self.card.state_dim)?;
         self.stage(measurement, history)?;
         self.run(prediction)
     }
@@ -185,9 +185,9 @@ impl Operator {
     /// rows·2nv (case 2) or rows·(H+1)·2nv (case 1) values, row-major.
     pub fn evaluate_batch(&mut self, rows: usize, measurement: &[f64], history: &[f64], reference: &[f64]) -> Result<Vec<f64>> {
         let c = &self.card;
-        crate::error::check_len("measurement", measurement.len(), rows * 2 * c.nv)?;
-        crate::error::check_len("input_history", history.len(), rows * c.delay_steps * c.nv)?;
-        let (ref_len, out_len) = if c.case == 1 { (c.horizon_points * 3 * c.nv, c.horizon_points * 2 * c.nv) } else { (0, 2 * c.nv) };
+        crate::error::check_len("measurement", measurement.len(), rows * c.state_dim)?;
+        crate::error::check_len("input_history", history.len(), rows * c.delay_steps * c.input_dim)?;
+        let (ref_len, out_len) = if c.case == 1 { (c.horizon_points * 3 * c.nv, c.horizon_points * 2 * c.nv) } else { (0, c.state_dim) };
         crate::error::check_len("reference", reference.len(), rows * ref_len)?;
         let f32s = |x: &[f64]| x.iter().map(|&v| v as f32).collect::<Vec<f32>>();
         let mut out = vec![0.0; rows * out_len];
@@ -228,7 +228,7 @@ fn run_session(
     reference: &[f32],
     out: &mut [f64],
 ) -> Result<()> {
-    let (w, n, big_n) = (2 * c.nv, c.nv, c.delay_steps);
+    let (w, n, big_n) = (c.state_dim, c.input_dim, c.delay_steps);
     let fail = |e: ort::Error| NopError::model(path, format!("ONNX Runtime run failed: {e}"));
     let m = TensorRef::from_array_view(([rows, w], measurement)).map_err(fail)?;
     let h = TensorRef::from_array_view(([rows, big_n, n], history)).map_err(fail)?;

@@ -4,6 +4,7 @@ use crate::error::{NopError, Result};
 use crate::model::Model;
 #[allow(unused_imports)] // for the doc links
 use crate::params::Params;
+pub use crate::sim::delay::DelayVariation;
 
 /// The fields of [`SimConfig`], declared once: doc, `name: type = default,
 /// "unit";`. The struct, its `Default`, its field table and the Python
@@ -16,8 +17,12 @@ macro_rules! sim_config_fields {
             { $($extra)* }
             /// Integration and control step.
             dt: f64 = 0.001, "s";
-            /// Input delay D; a whole multiple of dt.
+            /// Input delay D; a whole multiple of dt. With a varying delay, its base D_0.
             delay: f64 = 0.2, "s";
+            /// How the delay varies in time around `delay`: constant (the default),
+            /// {kind = "sinusoid", amplitude, frequency} (D_0 + a sin ωt, a·ω < 1) or
+            /// {kind = "piecewise", times, delays}; known to the predictor (see `sim::delay`).
+            delay_variation: DelayVariation = DelayVariation::Constant, "s, rad/s";
             /// Simulated time; a whole multiple of dt.
             duration: f64 = 20.0, "s";
             /// Proportional gain K_p of the computed-torque law.
@@ -187,6 +192,30 @@ impl SimConfig {
         if model.nv() == 0 {
             return Err(NopError::config("robot", &model.name, "a robot with at least one movable joint"));
         }
+        self.validate_loop()?;
+        for (field, list) in [("reference_phases", &self.reference_phases), ("reference_offset", &self.reference_offset)] {
+            if !list.is_empty() && list.len() != model.nv() {
+                return Err(NopError::config(field, format!("{list:?}"), format!("empty or {} values (one per joint)", model.nv())));
+            }
+            if let Some(x) = list.iter().find(|x| !x.is_finite()) {
+                return Err(NopError::config(field, x, "finite numbers"));
+            }
+        }
+        if self.use_urdf_effort_limits {
+            if let Some(j) = (0..model.nv()).find(|&j| model.effort_limits[j].is_nan() || model.effort_limits[j] <= 0.0) {
+                return Err(NopError::config(
+                    "use_urdf_effort_limits",
+                    true,
+                    format!("effort limits > 0, but joint '{}' has {}", model.joint_names[j], model.effort_limits[j]),
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    /// Check every field that does not depend on a robot (the loop's own:
+    /// steps, delay, noise, predictors); the systems of [`crate::system`] use it.
+    pub fn validate_loop(&self) -> Result<()> {
         let positive = |field: &str, x: f64| {
             if x.is_finite() && x > 0.0 {
                 Ok(())
@@ -206,6 +235,7 @@ impl SimConfig {
             return Err(NopError::config("dt", self.dt, format!("a step in [{}, {}] s", limits::MIN_DT, limits::MAX_DT)));
         }
         let delay_steps = whole_steps_at_most("delay", self.delay, self.dt, limits::MAX_DELAY_STEPS)?;
+        self.delay_variation.validate(self.delay, self.dt)?;
         if whole_steps_at_most("duration", self.duration, self.dt, limits::MAX_STEPS)? == 0 {
             return Err(NopError::config("duration", self.duration, "at least one step dt"));
         }
@@ -215,14 +245,6 @@ impl SimConfig {
         non_negative("reference_amplitude", self.reference_amplitude)?;
         if !self.reference_frequency.is_finite() {
             return Err(NopError::config("reference_frequency", self.reference_frequency, "a finite number"));
-        }
-        for (field, list) in [("reference_phases", &self.reference_phases), ("reference_offset", &self.reference_offset)] {
-            if !list.is_empty() && list.len() != model.nv() {
-                return Err(NopError::config(field, format!("{list:?}"), format!("empty or {} values (one per joint)", model.nv())));
-            }
-            if let Some(x) = list.iter().find(|x| !x.is_finite()) {
-                return Err(NopError::config(field, x, "finite numbers"));
-            }
         }
         non_negative("initial_state_range", self.initial_state_range)?;
         non_negative("noise_std_q", self.noise_std_q)?;
@@ -266,21 +288,17 @@ impl SimConfig {
                 format!("an integer in 1..={}", limits::MAX_PICARD_ITERATIONS),
             ));
         }
-        if self.use_urdf_effort_limits {
-            if let Some(j) = (0..model.nv()).find(|&j| model.effort_limits[j].is_nan() || model.effort_limits[j] <= 0.0) {
-                return Err(NopError::config(
-                    "use_urdf_effort_limits",
-                    true,
-                    format!("effort limits > 0, but joint '{}' has {}", model.joint_names[j], model.effort_limits[j]),
-                ));
-            }
-        }
         Ok(())
     }
 
     /// Number of delay steps N = D / dt.
     pub fn delay_steps(&self) -> usize {
         (self.delay / self.dt).round() as usize
+    }
+
+    /// The most delay steps max_t D(t)/dt (N for a constant delay).
+    pub fn max_delay_steps(&self) -> usize {
+        (self.delay_variation.max_delay(self.delay) / self.dt).round() as usize
     }
 
     /// Plant steps per predictor step, k = predictor_step / dt (1 for 0).

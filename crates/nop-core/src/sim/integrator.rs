@@ -49,7 +49,7 @@ impl<'m> Dynamics<'m> {
     /// `X = [q, q̇]`; τ_f is the joint friction of a plant that applies it
     /// (`Model::with_joint_friction`), zero otherwise.
     #[inline(always)]
-    fn rhs(model: &Model, data: &mut Data, tau_net: &mut [f64], x: &[f64], tau: &[f64], dx: &mut [f64]) {
+    pub(crate) fn rhs(model: &Model, data: &mut Data, tau_net: &mut [f64], x: &[f64], tau: &[f64], dx: &mut [f64]) {
         let n = model.nv();
         let (q, v) = x.split_at(n);
         if model.apply_joint_friction {

@@ -3,6 +3,7 @@
 
 pub mod config;
 pub mod controller;
+pub mod delay;
 pub mod delay_line;
 pub mod integrator;
 pub mod predictor;
@@ -12,6 +13,7 @@ pub mod sampling;
 pub mod simulate;
 
 pub use config::SimConfig;
+pub use delay::{ArrivalSchedule, DelayVariation};
 pub use delay_line::DelayLine;
 pub use integrator::Dynamics;
 pub use predictor::{Case1Predictor, Case2Predictor, NoPrediction, NumericalPredictor, PicardPredictor, Predictor};

@@ -9,6 +9,7 @@ use crate::error::{NopError, Result};
 use crate::model::Model;
 use crate::sim::config::SimConfig;
 use crate::sim::controller::ComputedTorque;
+use crate::sim::delay::ArrivalSchedule;
 use crate::sim::delay_line::DelayLine;
 use crate::sim::integrator::Dynamics;
 use crate::sim::predictor::Predictor;
@@ -24,8 +25,12 @@ pub struct SimResult {
     pub nv: usize,
     /// Step, s.
     pub dt: f64,
-    /// Delay steps N.
+    /// Delay steps N (with a varying delay, of its base D_0).
     pub delay_steps: usize,
+    /// With a time-varying delay, the prediction horizon σ_k − k of each row:
+    /// Ẑ(t_k) predicts X(t_{σ_k}) (see [`crate::sim::delay`]); empty for a
+    /// constant delay, whose horizon is `delay_steps`.
+    pub horizon_steps: Vec<usize>,
     /// t_k, s (K).
     pub t: Vec<f64>,
     /// Plant state X(t_k) (K × 2nv).
@@ -61,6 +66,7 @@ impl SimResult {
     /// computes it): ‖Ẑ_q(t_k) − q(t_k + D)‖ over the joint positions only,
     /// for k = 0 .. K − N − 1 (K − N values: t_k + D is on the step grid, so
     /// q(t_k + D) needs no interpolation; the last N steps have no future).
+    /// With a varying delay, against q(t_{σ_k}), while σ_k < K.
     pub fn position_prediction_error(&self) -> Vec<f64> {
         self.prediction_error_over(self.nv)
     }
@@ -74,6 +80,11 @@ impl SimResult {
     /// Prediction error over the first `width` state components.
     fn prediction_error_over(&self, width: usize) -> Vec<f64> {
         let (w, n) = (2 * self.nv, self.delay_steps);
+        if !self.horizon_steps.is_empty() {
+            let rows = self.t.len();
+            let ahead = self.horizon_steps.iter().enumerate().map(|(k, h)| (k, k + h)).take_while(|&(_, j)| j < rows);
+            return ahead.map(|(k, j)| norm_diff(&self.z[k * w..k * w + width], &self.x[j * w..j * w + width])).collect();
+        }
         let k_max = self.t.len().saturating_sub(n);
         (0..k_max).map(|k| norm_diff(&self.z[k * w..k * w + width], &self.x[(k + n) * w..(k + n) * w + width])).collect()
     }
@@ -182,13 +193,18 @@ pub fn run_loop(
     record: bool,
     observer: &mut Observer<'_>,
 ) -> Result<SimResult> {
-    check_spec(spec)?;
+    check_spec(spec, predictor)?;
     let LoopSpec { model, config, sampling, reference, .. } = *spec;
     predictor.prepare(model, config, reference)?;
     let (steps, dt) = (config.steps(), config.dt);
     let schedule = sampling.draw(dt, steps, &mut stream_rng(seed, index, Stream::Sampling))?;
-    let mut state = LoopState::new(spec, seed, index)?;
+    // A varying delay: when each input arrives, computed once (see `sim::delay`).
+    let arrivals = (!config.delay_variation.is_constant()).then(|| ArrivalSchedule::new(&config.delay_variation, config.delay, dt, steps));
+    let mut state = LoopState::new(spec, arrivals.as_ref(), seed, index)?;
     let mut out = empty_result(spec, if record { steps } else { 0 }, schedule.sample_steps.len(), predictor.name());
+    if let (Some(a), true) = (&arrivals, record) {
+        out.horizon_steps = (0..steps).map(|k| a.arrival[k] - k).collect();
+    }
     let offset = if predictor.compensates() { config.delay } else { 0.0 };
     let mut next_sample = 0;
     let mut since = 0;
@@ -204,7 +220,20 @@ pub fn run_loop(
             since = 0;
         }
         check_state(model, &state.z, config.max_velocity, "the prediction's", k, dt)?;
-        state.command(t + offset);
+        let repeats = match &arrivals {
+            None => {
+                state.command(t + offset, 1);
+                1
+            }
+            Some(a) => {
+                // Ẑ_k ≈ X(t_{σ_k}): the reference there (now, without compensation).
+                // Written as t + D_0 + (σ_k − k − N)·dt so that a constant profile is bit-identical.
+                let extra = (a.arrival[k] - k) as f64 - config.delay_steps() as f64;
+                let target = if predictor.compensates() { t + config.delay + extra * dt } else { t };
+                state.command(target, a.repeats(k));
+                a.repeats(k)
+            }
+        };
         if record {
             state.record_inputs(&mut out);
         }
@@ -212,7 +241,9 @@ pub fn run_loop(
         since += 1;
         // The flow is only needed when no sample replaces it at the next step.
         if k + 1 < steps && schedule.sample_steps.get(next_sample) != Some(&(k + 1)) {
-            predictor.advance(&mut state.dynamics, &mut state.z, &state.u, since)?;
+            for _ in 0..repeats {
+                predictor.advance(&mut state.dynamics, &mut state.z, &state.u, since)?;
+            }
         }
     }
     out.schedule = schedule;
@@ -222,9 +253,16 @@ pub fn run_loop(
 
 /// Refuse a spec whose parts disagree, before anything is drawn or allocated:
 /// an invalid config, a plant with other joints, a reference for another robot.
-fn check_spec(spec: &LoopSpec<'_>) -> Result<()> {
+fn check_spec(spec: &LoopSpec<'_>, predictor: &dyn Predictor) -> Result<()> {
     let LoopSpec { plant, model, config, reference, .. } = *spec;
     config.validate(model)?;
+    if !config.delay_variation.is_constant() && !predictor.handles_varying_delay() {
+        return Err(NopError::config(
+            "delay_variation",
+            config.delay_variation.kind(),
+            format!("a constant delay for the predictor '{}' (a varying one needs \"numerical\" or \"none\")", predictor.name()),
+        ));
+    }
     if !plant.same_joints(model) {
         return Err(NopError::config_debug(
             "model_robot",
@@ -289,7 +327,7 @@ struct LoopState<'a> {
 impl<'a> LoopState<'a> {
     /// The initial plant state from the (seed, index) streams, and a delay
     /// line full of the torque that holds it against gravity.
-    fn new(spec: &LoopSpec<'a>, seed: u64, index: u64) -> Result<Self> {
+    fn new(spec: &LoopSpec<'a>, arrivals: Option<&ArrivalSchedule>, seed: u64, index: u64) -> Result<Self> {
         let LoopSpec { plant, model, config, .. } = *spec;
         let (n, w, dt) = (model.nv(), 2 * model.nv(), config.dt);
         let mut dynamics = Dynamics::new(model, dt);
@@ -305,7 +343,11 @@ impl<'a> LoopState<'a> {
             controller,
             noise: stream_rng(seed, index, Stream::MeasurementNoise),
             torque_noise: stream_rng(seed, index, Stream::TorqueNoise),
-            line: DelayLine::new(config.delay_steps(), &hold),
+            // A varying delay's line starts with the σ_0 inputs before the first command arrives.
+            line: match arrivals {
+                None => DelayLine::new(config.delay_steps(), &hold),
+                Some(a) => DelayLine::with_capacity(a.capacity, a.arrival[0], &hold),
+            },
             x,
             z: vec![0.0; w],
             meas: vec![0.0; w],
@@ -329,12 +371,17 @@ impl<'a> LoopState<'a> {
         Ok(())
     }
 
-    /// `u_k = κ(Ẑ, t)` into the delay line; the input that leaves it, plus
-    /// torque noise, is what the plant receives now.
-    fn command(&mut self, t: f64) {
+    /// `u_k = κ(Ẑ, t)` into the delay line (`repeats` times: a varying
+    /// delay's m_k); the input that leaves it, plus torque noise, is what the
+    /// plant receives now.
+    fn command(&mut self, t: f64, repeats: usize) {
         let LoopSpec { model, config, reference, .. } = self.spec;
         self.controller.command(model, &mut self.dynamics.data, reference, &self.z, t, &mut self.u);
-        self.line.push(&self.u, &mut self.applied);
+        if repeats == 1 {
+            self.line.push(&self.u, &mut self.applied);
+        } else {
+            self.line.push_repeated(&self.u, repeats, &mut self.applied);
+        }
         if config.torque_noise_std > 0.0 {
             for tau in self.applied.iter_mut() {
                 *tau += config.torque_noise_std * normal(&mut self.torque_noise);

@@ -55,6 +55,14 @@ pub trait Predictor {
         Ok(())
     }
 
+    /// Whether it predicts under a time-varying delay (`SimConfig::delay_variation`):
+    /// its delay line then holds the σ_k − k inputs the plant receives before
+    /// the newest command arrives, a number that varies (see `sim::delay`).
+    /// Predictors trained on a fixed N say no, and the loop refuses the run.
+    fn handles_varying_delay(&self) -> bool {
+        false
+    }
+
     /// Steps past t + D at which the predictor reads the reference (Case 1:
     /// its horizon H); a tabulated reference must cover them.
     fn reference_lookahead_steps(&self) -> usize {

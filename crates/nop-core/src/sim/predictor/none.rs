@@ -15,6 +15,10 @@ impl Predictor for NoPrediction {
         "none"
     }
 
+    fn handles_varying_delay(&self) -> bool {
+        true
+    }
+
     fn compensates(&self) -> bool {
         false
     }

@@ -69,6 +69,10 @@ impl Predictor for NumericalPredictor {
         "numerical"
     }
 
+    fn handles_varying_delay(&self) -> bool {
+        true
+    }
+
     fn prepare(&mut self, model: &Model, _: &SimConfig, _: &Reference) -> Result<()> {
         for buf in [&mut self.u_start, &mut self.u_mid, &mut self.u_end] {
             buf.resize(model.nv(), 0.0);

@@ -1,0 +1,195 @@
+//! Bindings of the generic `System` path: the unicycle through the closed
+//! loop (`simulate_system`) and dataset generation (`rollouts_system`).
+
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::time::Duration;
+
+use nop_core::rollouts::Store;
+use nop_core::sim::DelayLine;
+use nop_core::system::predictor::SystemUncompensated;
+use nop_core::system::{run_system, System, SystemCase2, SystemNumerical, SystemPredictor, SystemResult, SystemSpec, Unicycle};
+use numpy::{Element, PyArray1, PyArrayMethods};
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+
+use crate::arrays::to_numpy;
+use crate::convert::{from_json, seed as seed_of};
+use crate::errors::{config_error, to_py, IntoPyResult};
+use crate::neural::load_operator;
+use crate::params::{PyConfig, PyRolloutOptions, PyUnicycle};
+use crate::sim::PySampling;
+
+/// The predictors of `simulate_system`, by name.
+pub const SYSTEM_PREDICTORS: &[&str] = &["none", "numerical", "case2"];
+
+/// The unicycle of a `nop.Unicycle`.
+fn unicycle(params: &PyUnicycle) -> Unicycle {
+    Unicycle::new(params.inner.clone())
+}
+
+fn result_dict<'py>(py: Python<'py>, r: &SystemResult, dt: f64) -> PyResult<Bound<'py, PyDict>> {
+    let (k, n, m) = (r.t.len(), r.state_dim, r.input_dim);
+    let d = PyDict::new(py);
+    d.set_item("t", PyArray1::from_slice(py, &r.t))?;
+    d.set_item("x", to_numpy(py, r.x.clone(), &[k, n])?)?;
+    d.set_item("x_meas", to_numpy(py, r.x_meas.clone(), &[k, n])?)?;
+    d.set_item("z", to_numpy(py, r.z.clone(), &[k, n])?)?;
+    d.set_item("x_des", to_numpy(py, r.x_des.clone(), &[k, n])?)?;
+    d.set_item("u_cmd", to_numpy(py, r.u_cmd.clone(), &[k, m])?)?;
+    d.set_item("u_applied", to_numpy(py, r.u_applied.clone(), &[k, m])?)?;
+    let times = |steps: &[usize]| steps.iter().map(|&s| s as f64 * dt).collect::<Vec<f64>>();
+    d.set_item("sample_times", PyArray1::from_vec(py, times(&r.schedule.sample_steps)))?;
+    d.set_item("dropped_times", PyArray1::from_vec(py, times(&r.schedule.dropped_steps)))?;
+    d.set_item("predictor_seconds", PyArray1::from_slice(py, &r.predictor_seconds))?;
+    d.set_item("tracking_error", PyArray1::from_vec(py, r.tracking_error()))?;
+    d.set_item("position_prediction_error", PyArray1::from_vec(py, r.position_prediction_error()))?;
+    d.set_item("state_prediction_error", PyArray1::from_vec(py, r.state_prediction_error()))?;
+    d.set_item("predictor", &r.predictor)?;
+    d.set_item("notes", r.notes.clone())?;
+    d.set_item("delay_steps", r.delay_steps)?;
+    d.set_item("horizon_steps", PyArray1::from_slice(py, &r.horizon_steps))?;
+    Ok(d)
+}
+
+/// Run one closed loop of a system (see `nop.simulate(system=...)`); returns a dict of arrays.
+#[pyfunction]
+#[pyo3(signature = (system, config, predictor, sampling=None, seed=None, model=None, threads=1))]
+#[allow(clippy::too_many_arguments)] // the Python signature of nop.simulate(system=...)
+pub fn simulate_system<'py>(
+    py: Python<'py>,
+    system: &PyUnicycle,
+    config: &PyConfig,
+    predictor: &str,
+    sampling: Option<PySampling>,
+    seed: Option<&Bound<'py, PyAny>>,
+    model: Option<PathBuf>,
+    threads: usize,
+) -> PyResult<Bound<'py, PyDict>> {
+    let system = unicycle(system);
+    let config = config.inner.clone();
+    system.validate(&config).py(py)?;
+    let seed = match seed {
+        Some(s) => seed_of(py, s)?,
+        None => 0,
+    };
+    let mut p: Box<dyn SystemPredictor<Unicycle> + Send> = match predictor {
+        "numerical" => Box::new(SystemNumerical::from_config(&config)),
+        "none" => Box::new(SystemUncompensated),
+        "case2" => match model {
+            Some(path) => Box::new(SystemCase2::new(load_operator(py, Some(path), None, threads, None)?)),
+            None => {
+                return Err(config_error(
+                    py,
+                    "model",
+                    "None",
+                    "an exported case-2 model of the unicycle (.onnx with its card): none is bundled",
+                ))
+            }
+        },
+        other => {
+            let names: Vec<String> = SYSTEM_PREDICTORS.iter().map(|p| format!("{p:?}")).collect();
+            return Err(config_error(py, "predictor", format!("{other:?}"), &format!("one of {} for a system", names.join(", "))));
+        }
+    };
+    let sampling = sampling.map(|s| s.inner).unwrap_or_else(nop_core::sim::Sampling::paper);
+    let cancel = AtomicBool::new(false);
+    let result = crate::interrupt::run(
+        py,
+        &cancel,
+        |_| Ok(()),
+        || {
+            let mut observe = |k: usize, _: &[f64], _: &DelayLine| {
+                if k.is_multiple_of(64) && cancel.load(Ordering::Relaxed) {
+                    return Err(nop_core::NopError::Interrupted);
+                }
+                Ok(())
+            };
+            let spec = SystemSpec { plant: &system, model: &system, config: &config, sampling: &sampling };
+            run_system(&spec, p.as_mut(), seed, 0, true, &mut observe)
+        },
+    )?;
+    let d = result_dict(py, &result, config.dt)?;
+    d.set_item("sampling", PySampling { inner: sampling })?;
+    d.set_item("seed", seed)?;
+    d.set_item("system", from_json(py, &system.describe())?)?;
+    Ok(d)
+}
+
+fn shaped<'py, T: Element>(py: Python<'py>, v: Vec<T>, shape: &[usize]) -> PyResult<Bound<'py, PyAny>> {
+    Ok(PyArray1::from_vec(py, v).reshape(shape.to_vec())?.into_any())
+}
+
+fn generate<'py, T: Store + Element>(
+    py: Python<'py>,
+    system: &Unicycle,
+    config: &nop_core::sim::SimConfig,
+    options: &nop_core::rollouts::RolloutOptions,
+    seed: u64,
+    threads: Option<usize>,
+    progress: Option<Bound<'py, PyAny>>,
+) -> PyResult<Bound<'py, PyDict>> {
+    system.validate(config).py(py)?;
+    let (n, m) = (system.state_dim(), system.input_dim());
+    nop_core::system::rollouts::validate(options, config, n, m).py(py)?;
+    if let Some(t) = threads {
+        nop_core::sim::config::check_threads("threads", t).py(py)?;
+    }
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads.unwrap_or(0))
+        .build()
+        .map_err(|e| to_py(py, nop_core::NopError::Internal { message: format!("cannot start the thread pool: {e}") }))?;
+    let (cancel, done, total) = (AtomicBool::new(false), AtomicUsize::new(0), options.n_pairs);
+    let progress = progress.map(|p| p.unbind());
+    let mut last = std::time::Instant::now();
+    let tick = |py: Python<'_>| -> PyResult<()> {
+        if last.elapsed() < Duration::from_millis(50) {
+            return Ok(());
+        }
+        last = std::time::Instant::now();
+        match &progress {
+            Some(cb) => cb.call1(py, (done.load(Ordering::Relaxed), total)).map(|_| ()),
+            None => Ok(()),
+        }
+    };
+    let arrays = crate::interrupt::run(py, &cancel, tick, || {
+        pool.install(|| nop_core::system::rollouts::generate::<_, T>(system, config, options, seed, &cancel, &done))
+    })?;
+    if let Some(cb) = &progress {
+        cb.call1(py, (total, total))?;
+    }
+    let (delay, points) = (config.delay_steps(), options.horizon_steps(config) + 1);
+    let d = PyDict::new(py);
+    d.set_item("measurement", shaped(py, arrays.measurement, &[total, n])?)?;
+    d.set_item("input_history", shaped(py, arrays.input_history, &[total, delay, m])?)?;
+    d.set_item("prediction", shaped(py, arrays.prediction, &[total, n])?)?;
+    d.set_item("horizon", shaped(py, arrays.horizon, &[total, points, n])?)?;
+    d.set_item("reference", shaped(py, arrays.reference, &[total, points, n])?)?;
+    d.set_item("time", PyArray1::from_vec(py, arrays.time))?;
+    d.set_item("rollout", PyArray1::from_vec(py, arrays.rollout))?;
+    d.set_item("system", from_json(py, &system.describe())?)?;
+    Ok(d)
+}
+
+/// Training pairs of a system (see `nop.rollouts(system=...)`): progress and Ctrl-C as `rollouts`.
+#[pyfunction]
+#[pyo3(signature = (system, config, options, seed, threads=None, float32=false, progress=None))]
+#[allow(clippy::too_many_arguments)]
+pub fn rollouts_system<'py>(
+    py: Python<'py>,
+    system: &PyUnicycle,
+    config: &PyConfig,
+    options: &PyRolloutOptions,
+    seed: &Bound<'py, PyAny>,
+    threads: Option<usize>,
+    float32: bool,
+    progress: Option<Bound<'py, PyAny>>,
+) -> PyResult<Bound<'py, PyDict>> {
+    let seed = seed_of(py, seed)?;
+    let system = unicycle(system);
+    if float32 {
+        generate::<f32>(py, &system, &config.inner, &options.inner, seed, threads, progress)
+    } else {
+        generate::<f64>(py, &system, &config.inner, &options.inner, seed, threads, progress)
+    }
+}

@@ -1,0 +1,98 @@
+"""The unicycle through the generic System path: simulate (exact prediction under a
+constant and a time-varying delay, tracking), rollouts, a short Case 2 training, the
+trained operator in the loop, and the model card refusing the wrong kind of system."""
+
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import nop
+
+ROOT = Path(__file__).resolve().parents[1]
+EXACT = nop.Config(noise_std_q=0.0, noise_std_v=0.0, initial_state_range=0.1, duration=10.0)
+
+
+def test_exact_prediction_under_constant_and_varying_delays():
+    uni = nop.Unicycle()
+    for variation in (
+        {"kind": "constant"},
+        {"kind": "sinusoid", "amplitude": 0.1, "frequency": 1.5},
+        {"kind": "piecewise", "times": [2.0, 6.0], "delays": [0.4, 0.1]},
+    ):
+        cfg = EXACT.replace(delay_variation=variation)
+        r = nop.simulate(system=uni, config=cfg, seed=3)
+        assert r.x.shape == (10_000, 3) and r.u_cmd.shape == (10_000, 2)
+        assert r.state_prediction_error.size > 9_000
+        assert r.state_prediction_error.max() < 1e-9, variation
+        if variation["kind"] != "constant":
+            assert np.ptp(r.horizon_steps) >= 100
+        assert r.metadata["system"]["name"] == "unicycle"
+        assert cfg.delay_variation == variation
+
+
+def test_tracking_with_and_without_compensation():
+    cfg = nop.Config(delay=0.5, duration=20.0, initial_state_range=0.1)
+    uni = nop.Unicycle()
+    with_ = nop.simulate(system=uni, config=cfg).metrics(skip=5.0)["rms_tracking_error"]
+    without = nop.simulate(system=uni, config=cfg, predictor="none").metrics(skip=5.0)["rms_tracking_error"]
+    assert with_ < 0.05 and without > 2 * with_, (with_, without)
+
+
+def test_bad_system_arguments_are_refused():
+    with pytest.raises(nop.ConfigError, match="predictor"):
+        nop.simulate(system=nop.Unicycle(), predictor="picard")
+    with pytest.raises(nop.ConfigError, match="robot"):
+        nop.simulate(system=nop.Unicycle(), robot=nop.Robot.xarm6())
+    with pytest.raises(nop.ConfigError, match="max_speed"):
+        nop.simulate(system=nop.Unicycle(max_speed=0.0))
+    with pytest.raises(nop.ConfigError, match="delay_variation"):
+        nop.simulate(config=nop.Config(delay_variation={"kind": "sinusoid", "amplitude": 0.1, "frequency": 20.0}))
+
+
+def _train_module():
+    spec = importlib.util.spec_from_file_location("train_fno", ROOT / "training" / "train_fno.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_rollouts_training_and_the_trained_operator_in_the_loop(tmp_path):
+    pytest.importorskip("onnxscript")  # torch's ONNX exporter
+    import torch
+
+    torch.set_num_threads(1)
+    uni = nop.Unicycle()
+    data_cfg = nop.Config.paper_data().replace(initial_state_range=0.3)
+    ds = nop.rollouts(n=6000, seed=0, system=uni, config=data_cfg, progress=False, threads=1)
+    assert ds.measurement.shape == (6000, 3) and ds.input_history.shape == (6000, 200, 2)
+    assert ds.reference.shape == (6000, 51, 3)
+    path = ds.save(tmp_path / "unicycle.npz")
+    assert nop.Dataset.load(path).metadata["system"]["state_dim"] == 3
+    tiny = ["--width", "16", "--layers", "2", "--modes", "8", "--grid", "50", "--threads", "1", "--test-n", "500", "--quiet"]
+    train = _train_module()
+    out = tmp_path / "models"
+    args = ["--case", "2", "--data", str(path), "--out", str(out), "--epochs", "40", "--max-minutes", "0.75", "--lr", "2e-3", *tiny]
+    assert train.main(args) == 0
+    model = out / "unicycle_case2.onnx"
+    card = nop.ModelCard.load(model)
+    assert card.to_dict()["system"]["name"] == "unicycle" and "robot" not in card.to_dict()
+    test_mse = card.to_dict()["metrics"]["test"]["zscored_mse"]
+    assert test_mse < 1e-3, test_mse
+
+    cfg = nop.Config(duration=20.0)
+    numerical = nop.simulate(system=uni, config=cfg).metrics(skip=2.0)
+    neural = nop.simulate(system=uni, config=cfg, predictor="case2", model=model).metrics(skip=2.0)
+    # Measured (seed 0, this recipe): z-MSE 5.7e-5; tracking 0.0130 against 0.0137, prediction
+    # 0.0096 against 0.0087 (the measurement noise dominates both). Bounds with room for other hosts.
+    assert neural["rms_tracking_error"] < 1.25 * numerical["rms_tracking_error"], (neural, numerical)
+    assert neural["rms_state_prediction_error"] < 1.5 * numerical["rms_state_prediction_error"], (neural, numerical)
+
+    # The card refuses a unicycle model on a robot, and a robot's model on the unicycle.
+    with pytest.raises(nop.ConfigError, match="model.system"):
+        nop.simulate(predictor="case2", model=model, duration=0.1)
+    with pytest.raises(nop.ConfigError, match="model.robot"):
+        nop.simulate(system=uni, predictor="case2", model=nop.export.bundled_model(2), duration=0.1)
