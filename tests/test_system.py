@@ -72,6 +72,8 @@ def test_rollouts_training_and_the_trained_operator_in_the_loop(tmp_path):
     assert ds.reference.shape == (6000, 51, 3)
     path = ds.save(tmp_path / "unicycle.npz")
     assert nop.Dataset.load(path).metadata["system"]["state_dim"] == 3
+    with pytest.raises(nop.ConfigError, match="robot's dataset"):
+        ds.validate()
     tiny = ["--width", "16", "--layers", "2", "--modes", "8", "--grid", "50", "--threads", "1", "--test-n", "500", "--quiet"]
     train = _train_module()
     out = tmp_path / "models"

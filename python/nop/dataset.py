@@ -194,6 +194,11 @@ class Dataset:
         """Recompute the labels of `k` random pairs; report the largest differences."""
         if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 1:
             raise config_error("k", k, "a positive number of pairs")
+        if "system" in self.metadata:
+            name = self.metadata["system"].get("name")
+            raise config_error(
+                "system", name, "a robot's dataset: validate recomputes robot labels (a system's are checked in tests/system.rs)"
+            )
         if self.metadata.get("labels", "").startswith("the plant"):
             raise config_error("labels", self.metadata["labels"], "labels of the exact predictor: validate recomputes those only")
         robot = robot or robot_for(self.metadata)
