@@ -49,7 +49,7 @@ def export_onnx(model, path: str | os.PathLike[str], opset: int = 18) -> Path:
     if getattr(cfg, "coarse_step", None) is not None:  # a residual operator (nop.residual)
         contract = ModelCard.io_contract(2, cfg.nv, cfg.history, 0, residual=True)
     else:
-        contract = ModelCard.io_contract(cfg.case, cfg.nv, cfg.history, cfg.horizon_points)
+        contract = ModelCard.io_contract(cfg.case, cfg.nv, cfg.history, cfg.horizon_points, getattr(cfg, "states", None))
     inputs = [name for name, _ in contract["inputs"]]
     outputs = [contract["output"][0]]
     # torch.export specialises a dimension of size 1, so the example batch has two rows.

@@ -83,10 +83,11 @@ class _FoldedBackbone(nn.Module):
         nv, g, n = cfg.nv, cfg.grid, cfg.history
         self.grid, self.per_row = g, (n // g) * nv
         lift = model.backbone.lift
-        wl = lift.weight.detach().double().T  # (channels + 1, W): rows [x (2nv), u (nv), (r (3nv)), coordinate]
+        wl = lift.weight.detach().double().T  # (channels + 1, W): rows [x (states), u (nv), (r (3nv)), coordinate]
         mx, sx = model.norm_x.mean.double(), model.norm_x.std.double()
         mu, su = model.norm_u.mean.double(), model.norm_u.std.double()
-        wx, wu = wl[: 2 * nv], wl[2 * nv : 3 * nv]
+        states = cfg.states  # 2nv for a robot, a system's own state size otherwise
+        wx, wu = wl[:states], wl[states : states + nv]
         coord = model.backbone.coordinate.reshape(-1).double()
         constant = coord[:, None] * wl[-1][None, :] + lift.bias.detach().double()
         constant = constant - (mx / sx) @ wx - (mu / su) @ wu
@@ -94,7 +95,7 @@ class _FoldedBackbone(nn.Module):
         self.register_buffer("lift_history", _f32((wu / (su[:, None] * (n // g))).repeat(n // g, 1)))  # ((N/G)·nv, W)
         if reference:
             mr, sr = model.norm_r.mean.double(), model.norm_r.std.double()
-            wr = wl[3 * nv : 6 * nv]
+            wr = wl[states + nv : states + 4 * nv]
             to_grid = model.to_grid.double()
             constant = constant - to_grid.sum(1)[:, None] * ((mr / sr) @ wr)[None, :]
             self.register_buffer("to_grid", _f32(to_grid))  # (G, H+1)
@@ -148,7 +149,7 @@ class FoldedPredictor(nn.Module):
         h = self.backbone(x, history)  # (B, G, P)
         weights = torch.softmax(torch.matmul(h, self.attention).reshape(-1, 1, self.cfg.grid), dim=2)  # (B, 1, G)
         pooled = torch.matmul(weights, h)  # (B, 1, P)
-        return (x + self.head(pooled)).reshape(-1, 2 * self.cfg.nv)
+        return (x + self.head(pooled)).reshape(-1, self.cfg.states)
 
 
 class FoldedTrajectory(nn.Module):

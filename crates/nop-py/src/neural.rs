@@ -103,26 +103,28 @@ impl PyModelCard {
         Ok(PyModelCard { inner: ModelCard::write(&model, fields).py(py)? })
     }
 
-    /// The I/O contract of a case-`case` model (`residual`: a residual
-    /// operator, case 2): {"inputs": [(name, shape)], "output": (name, shape)},
-    /// -1 for the batch axis.
+    /// The I/O contract of a case-`case` model: {"inputs": [(name, shape)],
+    /// "output": (name, shape)}, -1 for the batch axis. States have 2nv
+    /// components (a robot's) unless `state_dim` says otherwise (a system's);
+    /// `residual`: a residual operator (case 2 of a robot).
     #[staticmethod]
-    #[pyo3(signature = (case, nv, delay_steps, horizon_points, residual=false))]
+    #[pyo3(signature = (case, nv, delay_steps, horizon_points, state_dim=None, residual=false))]
     fn io_contract<'py>(
         py: Python<'py>,
         case: u8,
         nv: usize,
         delay_steps: usize,
         horizon_points: usize,
+        state_dim: Option<usize>,
         residual: bool,
     ) -> PyResult<Bound<'py, PyDict>> {
-        if residual && case != 2 {
-            return Err(config_error(py, "case", case, "2: a residual operator predicts P(0)"));
+        if residual && (case != 2 || state_dim.is_some()) {
+            return Err(config_error(py, "case", case, "2 of a robot: a residual operator predicts P(0) of a robot's state"));
         }
         let io = if residual {
             neural::card::IoContract::residual(nv, delay_steps)
         } else {
-            neural::card::IoContract::new(case, nv, delay_steps, horizon_points)
+            neural::card::IoContract::for_sizes(case, state_dim.unwrap_or(2 * nv), nv, delay_steps, horizon_points)
         };
         let d = PyDict::new(py);
         d.set_item("inputs", io.inputs)?;
@@ -329,7 +331,7 @@ impl PyOperator {
         coarse_prediction: Option<&Bound<'py, PyAny>>,
     ) -> PyResult<Bound<'py, PyAny>> {
         let c = &self.card.get().inner;
-        let (n, w, points) = (c.nv, 2 * c.nv, c.horizon_points);
+        let (n, w, points) = (c.input_dim, c.state_dim, c.horizon_points);
         let m = read_array(py, measurement, "measurement", &[w])?;
         let h = read_array(py, input_history, "input_history", &[c.delay_steps, n])?;
         let wanted = c.extra_name();
@@ -383,7 +385,7 @@ impl PyOperator {
     #[pyo3(signature = (samples=1000, warmup=100))]
     fn time<'py>(&self, py: Python<'py>, samples: usize, warmup: usize) -> PyResult<Bound<'py, PyArray1<f64>>> {
         let c = &self.card.get().inner;
-        let (n, w) = (c.nv, 2 * c.nv);
+        let (n, w) = (c.input_dim, c.state_dim);
         let m = vec![0.01; w];
         let h = vec![0.0; c.delay_steps * n];
         let r = vec![0.0; c.extra_len()];

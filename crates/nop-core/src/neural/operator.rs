@@ -84,8 +84,8 @@ impl Operator {
         // The graph's shapes confirm the card's sizes before buffers are sized from them.
         op.check_graph()?;
         let c = &op.card;
-        op.measurement = vec![0.0; 2 * c.nv];
-        op.history = vec![0.0; c.delay_steps * c.nv];
+        op.measurement = vec![0.0; c.state_dim];
+        op.history = vec![0.0; c.delay_steps * c.input_dim];
         op.extra = vec![0.0; c.extra_len()];
         Ok(op)
     }
@@ -151,7 +151,7 @@ impl Operator {
             let what = if self.card.is_residual() { "a residual operator (use correct())" } else { "case 1" };
             return Err(NopError::model(&self.path, format!("predict() needs a case-2 model (P̂); this is {what}")));
         }
-        crate::error::check_len("prediction", prediction.len(), 2 * self.card.nv)?;
+        crate::error::check_len("prediction", prediction.len(), self.card.state_dim)?;
         self.stage(measurement, history)?;
         self.run(prediction)
     }
@@ -209,10 +209,10 @@ impl Operator {
     /// (case 2, residual) or rows·(H+1)·2nv (case 1) values, row-major.
     pub fn evaluate_batch(&mut self, rows: usize, measurement: &[f64], history: &[f64], extra: &[f64]) -> Result<Vec<f64>> {
         let c = &self.card;
-        crate::error::check_len("measurement", measurement.len(), rows * 2 * c.nv)?;
-        crate::error::check_len("input_history", history.len(), rows * c.delay_steps * c.nv)?;
+        crate::error::check_len("measurement", measurement.len(), rows * c.state_dim)?;
+        crate::error::check_len("input_history", history.len(), rows * c.delay_steps * c.input_dim)?;
         crate::error::check_len(c.extra_name().unwrap_or("reference"), extra.len(), rows * c.extra_len())?;
-        let out_len = if c.case == 1 { c.horizon_points * 2 * c.nv } else { 2 * c.nv };
+        let out_len = if c.case == 1 { c.horizon_points * 2 * c.nv } else { c.state_dim };
         let f32s = |x: &[f64]| x.iter().map(|&v| v as f32).collect::<Vec<f32>>();
         let mut out = vec![0.0; rows * out_len];
         if rows > 0 {
@@ -255,7 +255,7 @@ fn run_session(
     extra: &[f32],
     out: &mut [f64],
 ) -> Result<()> {
-    let (w, n, big_n) = (2 * c.nv, c.nv, c.delay_steps);
+    let (w, n, big_n) = (c.state_dim, c.input_dim, c.delay_steps);
     let fail = |e: ort::Error| NopError::model(path, format!("ONNX Runtime run failed: {e}"));
     let m = TensorRef::from_array_view(([rows, w], measurement)).map_err(fail)?;
     let h = TensorRef::from_array_view(([rows, big_n, n], history)).map_err(fail)?;
