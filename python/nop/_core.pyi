@@ -235,6 +235,10 @@ class Config:
     @property
     def picard_max_iterations(self) -> int: ...
     @property
+    def guard_step(self) -> float: ...
+    @property
+    def guard_threshold(self) -> float: ...
+    @property
     def delay_steps(self) -> int:
         """N = delay / dt."""
     @property
@@ -409,6 +413,10 @@ class ModelCard:
         """``Robot.dynamics_hash`` of the robot it was trained for; None on cards written before it."""
     @property
     def onnx_sha256(self) -> str: ...
+    @property
+    def envelope(self) -> dict[str, list[float]] | None:
+        """{"amplitude": [lo, hi] rad, "frequency": [lo, hi] rad/s} it was trained for (the card's
+        ``envelope``, else its dataset's rollout ranges); None when the card records neither."""
 
 @final
 class Operator:

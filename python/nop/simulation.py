@@ -44,6 +44,14 @@ class SimResult:
     sampling: Sampling
     seed: int
     metadata: dict[str, Any] = field(default_factory=dict)
+    predictor_stats: dict[str, float] = field(default_factory=dict)
+    """Counts and figures from the predictor, by name: for a guarded one ("case2+guard")
+    guard_samples, guard_fallbacks (samples the exact numerical predictor replaced the
+    neural one), guard_threshold, guard_check_steps, guard_max_disagreement,
+    guard_outside_envelope (1 when the reference is outside the model card's envelope)."""
+    predictor_series: dict[str, np.ndarray] = field(default_factory=dict)
+    """Per-sample series from the predictor: for a guarded one guard_disagreement, the max-norm
+    difference between the neural and the coarse numerical prediction (rad, rad/s)."""
     joint_names: list[str] = field(default_factory=list)
     """The robot's joints in coordinate order: column j of q, q̇ and the inputs is joint_names[j]
     (Pinocchio's order; state columns are [q in this order, q̇ in this order])."""
@@ -110,7 +118,11 @@ def simulate(
             then the numerical flow), "case1" (the neural M̂: the predicted
             trajectory over the horizon h, read between samples; the RK4 flow
             from its end when a sample is late or lost) or "none" (no
-            compensation).
+            compensation). "case1+guard" and "case2+guard" check each
+            neural prediction against the coarse numerical predictor with steps
+            of ``config.guard_step`` and use the exact numerical predictor when
+            they differ by more than ``config.guard_threshold`` (max norm over q
+            and q̇); the fallbacks are in ``predictor_stats`` and ``notes``.
         sampling: measurement schedule; default `Sampling.paper()` (gaps in
             [0.02, 0.1] s), for "case1" `Sampling.uniform(h)` with h from the
             model card.

@@ -135,6 +135,14 @@ impl PyModelCard {
         from_json(py, &self.inner.json)
     }
 
+    /// The operating envelope it was trained for, {"amplitude": [lo, hi] rad,
+    /// "frequency": [lo, hi] rad/s} (the card's `envelope`, else its dataset's
+    /// rollout ranges); None when the card records neither.
+    #[getter]
+    fn envelope<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyAny>>> {
+        self.inner.envelope.as_ref().map(|e| from_json(py, &e.to_json())).transpose()
+    }
+
     /// The card file.
     #[getter]
     fn path(&self) -> String {

@@ -4,7 +4,8 @@ use std::path::PathBuf;
 
 use nop_core::neural::ModelCard;
 use nop_core::sim::{
-    self, Case1Predictor, Case2Predictor, NoPrediction, NumericalPredictor, PicardPredictor, Predictor, Reference, SimConfig,
+    self, Case1Predictor, Case2Predictor, GuardedPredictor, NoPrediction, NumericalPredictor, PicardPredictor, Predictor, Reference,
+    SimConfig,
 };
 use numpy::PyArray1;
 use pyo3::prelude::*;
@@ -101,11 +102,15 @@ impl PySampling {
     }
 }
 
-/// The predictors `simulate` runs, by name.
-pub const PREDICTORS: &[&str] = &["none", "numerical", "picard", "case1", "case2"];
+/// The predictors `simulate` runs, by name. A neural name with the suffix
+/// [`GUARD_SUFFIX`] is that predictor checked by `GuardedPredictor`.
+pub const PREDICTORS: &[&str] = &["none", "numerical", "picard", "case1", "case2", "case1+guard", "case2+guard"];
 
-/// A predictor by name; `model` (default the bundled one) for "case1"/"case2".
-/// Returns it with the neural model's card.
+/// The suffix of a guarded neural predictor's name.
+pub const GUARD_SUFFIX: &str = "+guard";
+
+/// A predictor by name; `model` (default the bundled one) for "case1"/"case2"
+/// (and their "+guard" forms). Returns it with the neural model's card.
 pub fn make_predictor(
     py: Python<'_>,
     name: &str,
@@ -113,6 +118,11 @@ pub fn make_predictor(
     model: Option<PathBuf>,
     threads: usize,
 ) -> PyResult<(Box<dyn Predictor + Send>, Option<ModelCard>)> {
+    if let Some(base) = name.strip_suffix(GUARD_SUFFIX).filter(|b| matches!(*b, "case1" | "case2")) {
+        let (inner, card) = make_predictor(py, base, config, model, threads)?;
+        let envelope = card.as_ref().and_then(|c| c.envelope.clone());
+        return Ok((Box::new(GuardedPredictor::new(inner, config, envelope)), card));
+    }
     let neural = |case: u8| load_operator(py, model.clone(), if model.is_none() { Some(case) } else { None }, threads, None);
     Ok(match name {
         "case1" => {
@@ -254,6 +264,16 @@ pub fn result_dict<'py>(py: Python<'py>, r: &sim::SimResult, config: &SimConfig)
     d.set_item("state_prediction_error", PyArray1::from_vec(py, r.state_prediction_error()))?;
     d.set_item("predictor", &r.predictor)?;
     d.set_item("notes", r.notes.clone())?;
+    let stats = PyDict::new(py);
+    for (name, value) in &r.stats {
+        stats.set_item(name, value)?;
+    }
+    d.set_item("predictor_stats", stats)?;
+    let series = PyDict::new(py);
+    for (name, values) in &r.series {
+        series.set_item(name, PyArray1::from_slice(py, values))?;
+    }
+    d.set_item("predictor_series", series)?;
     d.set_item("delay_steps", r.delay_steps)?;
     Ok(d)
 }

@@ -41,10 +41,69 @@ pub struct ModelCard {
     pub joint_names: Vec<String>,
     /// [`Model::dynamics_hash`] of the robot it was trained for (absent on old cards).
     pub dynamics_hash: Option<String>,
+    /// The operating envelope it was trained for (absent when the card says nothing).
+    pub envelope: Option<Envelope>,
     /// sha256 of the .onnx file, hex.
     pub onnx_sha256: String,
     /// The whole card as written (training recipe, curves, provenance).
     pub json: Value,
+}
+
+/// The references an operator was trained for: the paper's sinusoid
+/// `q_0 + A sin(ω t + φ_j)` with A and ω in these closed ranges. The card's
+/// `envelope` field `{"amplitude": [lo, hi], "frequency": [lo, hi]}` (rad,
+/// rad/s; written by `training/train_fno.py` from the data's rollout
+/// options) or, on cards without it, the ranges its dataset recorded
+/// (`dataset.options.amplitude_range`/`frequency_range`: the paper's models
+/// give A = 0.2 rad, ω = 0.6 rad/s).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Envelope {
+    /// Reference amplitudes A, rad.
+    pub amplitude: [f64; 2],
+    /// Reference angular frequencies ω, rad/s.
+    pub frequency: [f64; 2],
+}
+
+impl Envelope {
+    /// Whether a sinusoid of amplitude `a` and frequency `w` is inside (with a
+    /// relative slack of 1e-9 for ranges written through JSON).
+    pub fn contains(&self, a: f64, w: f64) -> bool {
+        let within = |x: f64, [lo, hi]: [f64; 2]| {
+            let slack = 1e-9 * lo.abs().max(hi.abs()).max(1.0);
+            x >= lo - slack && x <= hi + slack
+        };
+        within(a, self.amplitude) && within(w, self.frequency)
+    }
+
+    /// As the card's `envelope` field.
+    pub fn to_json(&self) -> Value {
+        serde_json::json!({"amplitude": self.amplitude, "frequency": self.frequency})
+    }
+}
+
+/// A `[lo, hi]` range of finite numbers with lo ≤ hi at `name`.
+fn range(v: &Value, path: &Path, name: &str) -> Result<[f64; 2]> {
+    let bad = || NopError::model(path, format!("card field '{name}' is not a range [lo, hi] of finite numbers with lo ≤ hi"));
+    let list = field(v, path, name)?.as_array().ok_or_else(bad)?;
+    match list.iter().map(|x| x.as_f64().filter(|x| x.is_finite())).collect::<Option<Vec<f64>>>() {
+        Some(r) if r.len() == 2 && r[0] <= r[1] => Ok([r[0], r[1]]),
+        _ => Err(bad()),
+    }
+}
+
+/// The card's envelope: its `envelope` field, else its dataset's rollout ranges, else none.
+fn envelope(v: &Value, path: &Path) -> Result<Option<Envelope>> {
+    if v.get("envelope").is_some_and(|e| !e.is_null()) {
+        return Ok(Some(Envelope { amplitude: range(v, path, "envelope.amplitude")?, frequency: range(v, path, "envelope.frequency")? }));
+    }
+    let options = v.get("dataset").and_then(|d| d.get("options"));
+    match options {
+        Some(o) if o.get("amplitude_range").is_some() && o.get("frequency_range").is_some() => Ok(Some(Envelope {
+            amplitude: range(v, path, "dataset.options.amplitude_range")?,
+            frequency: range(v, path, "dataset.options.frequency_range")?,
+        })),
+        _ => Ok(None),
+    }
 }
 
 /// The I/O contract of an exported operator: input names and shapes in
@@ -201,6 +260,7 @@ impl ModelCard {
             nv: count(&v, path, "robot.nv")?,
             joint_names,
             dynamics_hash,
+            envelope: envelope(&v, path)?,
             onnx_sha256: text(&v, path, "onnx_sha256")?,
             json: v,
         })

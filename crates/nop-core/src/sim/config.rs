@@ -61,6 +61,17 @@ macro_rules! sim_config_fields {
             picard_tolerance: f64 = 1e-6, "-";
             /// Picard predictor: iteration cap (an error when reached).
             picard_max_iterations: usize = 200, "-";
+            /// Guarded neural predictors ("case1+guard", "case2+guard"): step of
+            /// the coarse numerical predictor each neural prediction is checked
+            /// against; a whole multiple of dt, at most the delay (50 ms: 4 RK4
+            /// steps, 16 forward-dynamics calls at D = 0.2 s).
+            guard_step: f64 = 0.05, "s";
+            /// Guarded neural predictors: fall back to the exact numerical
+            /// predictor when the neural Ẑ and the coarse one differ by more
+            /// than this in any component (max norm over q in rad and q̇ in
+            /// rad/s). Chosen from measured disagreements (README, "Outside the
+            /// training distribution").
+            guard_threshold: f64 = 0.15, "rad, rad/s";
         }
     };
 }
@@ -266,6 +277,11 @@ impl SimConfig {
                 format!("an integer in 1..={}", limits::MAX_PICARD_ITERATIONS),
             ));
         }
+        let guard_steps = whole_steps("guard_step", self.guard_step, self.dt)?;
+        if guard_steps == 0 || guard_steps > self.delay_steps().max(1) {
+            return Err(NopError::config("guard_step", self.guard_step, format!("a multiple of dt in [dt, D = {} s]", self.delay)));
+        }
+        positive("guard_threshold", self.guard_threshold)?;
         if self.use_urdf_effort_limits {
             if let Some(j) = (0..model.nv()).find(|&j| model.effort_limits[j].is_nan() || model.effort_limits[j] <= 0.0) {
                 return Err(NopError::config(
@@ -286,6 +302,11 @@ impl SimConfig {
     /// Plant steps per predictor step, k = predictor_step / dt (1 for 0).
     pub fn predictor_step_steps(&self) -> usize {
         ((self.predictor_step / self.dt).round() as usize).max(1)
+    }
+
+    /// Plant steps per step of the guard's coarse check, guard_step / dt (at least 1).
+    pub fn guard_step_steps(&self) -> usize {
+        ((self.guard_step / self.dt).round() as usize).max(1)
     }
 
     /// Number of simulated steps K = duration / dt.

@@ -14,7 +14,7 @@ pub mod simulate;
 pub use config::SimConfig;
 pub use delay_line::DelayLine;
 pub use integrator::Dynamics;
-pub use predictor::{Case1Predictor, Case2Predictor, NoPrediction, NumericalPredictor, PicardPredictor, Predictor};
+pub use predictor::{Case1Predictor, Case2Predictor, GuardedPredictor, NoPrediction, NumericalPredictor, PicardPredictor, Predictor};
 pub use reference::Reference;
 pub use sampling::{Sampling, Schedule};
 pub use simulate::{simulate, SimResult};

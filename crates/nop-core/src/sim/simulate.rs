@@ -48,6 +48,10 @@ pub struct SimResult {
     pub predictor: String,
     /// Remarks from the predictor.
     pub notes: Vec<String>,
+    /// Counts and figures from the predictor, by name ([`Predictor::stats`]).
+    pub stats: Vec<(String, f64)>,
+    /// Per-sample series from the predictor, by name ([`Predictor::series`]).
+    pub series: Vec<(String, Vec<f64>)>,
 }
 
 impl SimResult {
@@ -217,6 +221,8 @@ pub fn run_loop(
     }
     out.schedule = schedule;
     out.notes = predictor.notes();
+    out.stats = predictor.stats().into_iter().map(|(k, v)| (k.to_string(), v)).collect();
+    out.series = predictor.series().into_iter().map(|(k, v)| (k.to_string(), v.to_vec())).collect();
     Ok(out)
 }
 

@@ -3,12 +3,14 @@
 
 mod case1;
 mod case2;
+mod guard;
 mod none;
 mod numerical;
 mod picard;
 
 pub use case1::Case1Predictor;
 pub use case2::Case2Predictor;
+pub use guard::GuardedPredictor;
 pub use none::NoPrediction;
 pub use numerical::NumericalPredictor;
 pub use picard::PicardPredictor;
@@ -63,6 +65,16 @@ pub trait Predictor {
 
     /// Remarks for the result (fallbacks taken, iterations used, ...).
     fn notes(&self) -> Vec<String> {
+        Vec::new()
+    }
+
+    /// Counts and figures for the result, by name (a guard's fallbacks, ...).
+    fn stats(&self) -> Vec<(&'static str, f64)> {
+        Vec::new()
+    }
+
+    /// Per-sample series for the result, by name (one value per sample).
+    fn series(&self) -> Vec<(&'static str, &[f64])> {
         Vec::new()
     }
 }
