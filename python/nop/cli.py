@@ -171,6 +171,23 @@ def main(argv: list[str] | None = None) -> int:
             a.out, a.delay, a.quick, a.model, a.pairs, a.duration, a.noise_std, a.data_noise_std, a.urdf, a.models
         )
     )
+    env = sub.add_parser(
+        "envelope",
+        help="every predictor (numerical, neural, guarded) over a grid of reference amplitude × frequency, with divergences counted",
+    )
+    env.add_argument("--out", default="out/envelope", help="output folder (default out/envelope)")
+    env.add_argument("--quick", action="store_true", help="a 2 × 2 grid, one seed, 4 s loops (for CI)")
+    env.add_argument("--seeds", type=int, default=None, help="seeds per grid point (default 3, quick 1)")
+    env.add_argument("--duration", type=float, default=None, help="closed-loop seconds (default 20, quick 4)")
+    env.add_argument(
+        "--model", action="append", default=[], metavar="ONNX", help="also run this exported operator, plain and guarded; repeatable"
+    )
+    env.add_argument(
+        "--guard-threshold", type=float, default=None, help=f"the guard's threshold (default {paper.guard_threshold:g}, Config's)"
+    )
+    env.set_defaults(
+        func=lambda a: __import__("nop.envelope", fromlist=["main"]).main(a.out, a.quick, a.seeds, a.duration, a.model, a.guard_threshold)
+    )
     mm = sub.add_parser(
         "mismatch",
         help="predictors on a plant that differs from their model (payload, damping, masses), with operators trained on plant data",
