@@ -45,6 +45,9 @@ def test_train_export_and_parity(case, data, tmp_path):
     assert card["training"]["epochs_run"] == 3 and card["dataset"]["n"] == 300
     assert set(card["metrics"]) == {"validation", "test"} and card["metrics"]["test"]["seed"] == 1000
     assert card["hardware"]["cpu"] and card["provenance"]["nop_version"] == nop.__version__
+    # The operating envelope: the reference ranges of the training rollouts, as the core reads it.
+    assert card["envelope"] == {"amplitude": [0.2, 0.2], "frequency": [0.6, 0.6]}
+    assert nop.ModelCard.load(onnx_path).envelope == card["envelope"]
     # The exported graph equals the trained PyTorch module on real inputs.
     ckpt = torch.load(tmp_path / f"xarm6_case{case}.ckpt", weights_only=False)
     from nop import fno

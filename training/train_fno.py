@@ -696,6 +696,12 @@ def weights_sha256(model) -> str:
     return h.hexdigest()
 
 
+def envelope_of(options: dict) -> dict:
+    """The card's operating envelope (read by nop-core's ModelCard: the guard and `nop envelope`):
+    the reference amplitudes and frequencies the training rollouts drew from."""
+    return {"amplitude": list(options["amplitude_range"]), "frequency": list(options["frequency_range"])}
+
+
 def model_card(
     args: argparse.Namespace,
     model,
@@ -722,6 +728,7 @@ def model_card(
         "horizon": (points - 1) * cfg_sim.dt,
         "horizon_points": points,
         "architecture": {"class": type(model).__name__, **ocfg.to_dict(), "parameters": sum(p.numel() for p in model.parameters())},
+        "envelope": envelope_of(ds.metadata["options"]),
         "dataset": {
             "source": data_source,
             "n": (distributed or {}).get("pairs", len(ds)),
