@@ -79,8 +79,8 @@ fn the_guard_changes_nothing_where_the_operator_agrees() {
 
 /// At A = 0.3 rad (outside the shipped operators' training reference
 /// A = 0.2 rad) the unguarded Case 2 loop diverges; the guarded one falls
-/// back at part of the samples, tracks within 10 % of the exact numerical
-/// predictor (measured: 1.3–6.2 % at the default threshold, seeds 0–2), and
+/// back at part of the samples, tracks within 5 % of the exact numerical
+/// predictor (measured: 0.7–1.6 % at the default threshold 0.1, seeds 0–2), and
 /// says so in its notes and stats.
 fn the_guard_falls_back_outside_the_envelope_and_counts_it() {
     let config = SimConfig { reference_amplitude: 0.3, ..SimConfig::default() };
@@ -98,7 +98,7 @@ fn the_guard_falls_back_outside_the_envelope_and_counts_it() {
             guard.samples()
         );
         assert!(guard.fallbacks() > 0 && guard.fallbacks() < guard.samples(), "{} of {}", guard.fallbacks(), guard.samples());
-        assert!((ratio - 1.0).abs() < 0.1, "guarded case2 tracking {ratio}× the numerical predictor");
+        assert!((ratio - 1.0).abs() < 0.05, "guarded case2 tracking {ratio}× the numerical predictor");
         assert_eq!(stat(&g, "guard_fallbacks"), guard.fallbacks() as f64);
         assert_eq!(stat(&g, "guard_outside_envelope"), 1.0);
         assert!(g.notes.iter().any(|n| n.contains(&format!("at {} of {} samples", guard.fallbacks(), guard.samples()))), "{:?}", g.notes);
@@ -113,7 +113,7 @@ fn the_guard_falls_back_outside_the_envelope_and_counts_it() {
     let ratio = rms_tracking(&g) / rms_tracking(&exact);
     eprintln!("case1+guard at A = 0.3: {} of {} samples fell back, tracking {ratio:.4}× numerical", guard.fallbacks(), guard.samples());
     assert!(guard.fallbacks() > 0);
-    assert!((ratio - 1.0).abs() < 0.1, "guarded case1 tracking {ratio}× the numerical predictor");
+    assert!((ratio - 1.0).abs() < 0.05, "guarded case1 tracking {ratio}× the numerical predictor");
 }
 
 /// A guard that rejects every sample is the exact numerical predictor.

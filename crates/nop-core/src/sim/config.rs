@@ -69,9 +69,11 @@ macro_rules! sim_config_fields {
             /// Guarded neural predictors: fall back to the exact numerical
             /// predictor when the neural Ẑ and the coarse one differ by more
             /// than this in any component (max norm over q in rad and q̇ in
-            /// rad/s). Chosen from measured disagreements (README, "Outside the
-            /// training distribution").
-            guard_threshold: f64 = 0.15, "rad, rad/s";
+            /// rad/s). Measured: at most 0.092 on the paper's experiment with the
+            /// shipped operators (seeds 0–5, no fallback); 0.1 keeps them within
+            /// 5.1 % of the exact predictor over `nop envelope`'s grid, 0.15 within
+            /// 15 % (README, "Outside the training distribution").
+            guard_threshold: f64 = 0.1, "rad, rad/s";
         }
     };
 }
