@@ -161,7 +161,7 @@ fn guard_parameters_are_checked() {
     for (config, field) in [
         (SimConfig { guard_step: 0.0, ..SimConfig::default() }, "guard_step"),
         (SimConfig { guard_step: 0.0005, ..SimConfig::default() }, "guard_step"),
-        (SimConfig { guard_step: 0.3, ..SimConfig::default() }, "guard_step"),
+        (SimConfig { guard_step: 1e6, ..SimConfig::default() }, "guard_step"),
         (SimConfig { guard_threshold: 0.0, ..SimConfig::default() }, "guard_threshold"),
         (SimConfig { guard_threshold: f64::NAN, ..SimConfig::default() }, "guard_threshold"),
     ] {
@@ -171,6 +171,9 @@ fn guard_parameters_are_checked() {
         }
     }
     assert_eq!(SimConfig::default().guard_step_steps(), 50);
+    // Without a guard any delay is valid: a step beyond D is one step over the delay line.
+    SimConfig { delay: 0.0, ..SimConfig::default() }.validate(&model).unwrap();
+    SimConfig { delay: 0.02, ..SimConfig::default() }.validate(&model).unwrap();
 }
 
 fn main() -> ExitCode {

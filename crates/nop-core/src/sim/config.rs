@@ -63,8 +63,8 @@ macro_rules! sim_config_fields {
             picard_max_iterations: usize = 200, "-";
             /// Guarded neural predictors ("case1+guard", "case2+guard"): step of
             /// the coarse numerical predictor each neural prediction is checked
-            /// against; a whole multiple of dt, at most the delay (50 ms: 4 RK4
-            /// steps, 16 forward-dynamics calls at D = 0.2 s).
+            /// against; a whole multiple of dt (50 ms: 4 RK4 steps, 16
+            /// forward-dynamics calls at D = 0.2 s; beyond D, one step over D).
             guard_step: f64 = 0.05, "s";
             /// Guarded neural predictors: fall back to the exact numerical
             /// predictor when the neural Ẑ and the coarse one differ by more
@@ -279,9 +279,9 @@ impl SimConfig {
                 format!("an integer in 1..={}", limits::MAX_PICARD_ITERATIONS),
             ));
         }
-        let guard_steps = whole_steps("guard_step", self.guard_step, self.dt)?;
-        if guard_steps == 0 || guard_steps > self.delay_steps().max(1) {
-            return Err(NopError::config("guard_step", self.guard_step, format!("a multiple of dt in [dt, D = {} s]", self.delay)));
+        // Any delay is valid without a guard: a step beyond D is one step over the delay line.
+        if whole_steps_at_most("guard_step", self.guard_step, self.dt, limits::MAX_STEPS)? == 0 {
+            return Err(NopError::config("guard_step", self.guard_step, format!("a whole multiple of dt = {} s, at least dt", self.dt)));
         }
         positive("guard_threshold", self.guard_threshold)?;
         if self.use_urdf_effort_limits {
