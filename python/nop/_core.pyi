@@ -241,6 +241,10 @@ class Config:
     @property
     def picard_max_iterations(self) -> int: ...
     @property
+    def guard_step(self) -> float: ...
+    @property
+    def guard_threshold(self) -> float: ...
+    @property
     def delay_steps(self) -> int:
         """N = delay / dt."""
     @property
@@ -506,6 +510,10 @@ class ModelCard:
     @property
     def coarse_step(self) -> float | None:
         """A residual operator's base predictor step, s (None for P̂ and M̂)."""
+    @property
+    def envelope(self) -> dict[str, list[float]] | None:
+        """{"amplitude": [lo, hi] rad, "frequency": [lo, hi] rad/s} it was trained for (the card's
+        ``envelope``, else its dataset's rollout ranges); None when the card records neither."""
 
 @final
 class Operator:

@@ -66,6 +66,19 @@ macro_rules! sim_config_fields {
             picard_tolerance: f64 = 1e-6, "-";
             /// Picard predictor: iteration cap (an error when reached).
             picard_max_iterations: usize = 200, "-";
+            /// Guarded neural predictors ("case1+guard", "case2+guard"): step of
+            /// the coarse numerical predictor each neural prediction is checked
+            /// against; a whole multiple of dt (50 ms: 4 RK4 steps, 16
+            /// forward-dynamics calls at D = 0.2 s; beyond D, one step over D).
+            guard_step: f64 = 0.05, "s";
+            /// Guarded neural predictors: fall back to the exact numerical
+            /// predictor when the neural Ẑ and the coarse one differ by more
+            /// than this in any component (max norm over q in rad and q̇ in
+            /// rad/s). Measured: at most 0.092 on the paper's experiment with the
+            /// shipped operators (seeds 0–5, no fallback); 0.1 keeps them within
+            /// 5.1 % of the exact predictor over `nop envelope`'s grid, 0.15 within
+            /// 15 % (README, "Outside the training distribution").
+            guard_threshold: f64 = 0.1, "rad, rad/s";
         }
     };
 }
@@ -288,6 +301,11 @@ impl SimConfig {
                 format!("an integer in 1..={}", limits::MAX_PICARD_ITERATIONS),
             ));
         }
+        // Any delay is valid without a guard: a step beyond D is one step over the delay line.
+        if whole_steps_at_most("guard_step", self.guard_step, self.dt, limits::MAX_STEPS)? == 0 {
+            return Err(NopError::config("guard_step", self.guard_step, format!("a whole multiple of dt = {} s, at least dt", self.dt)));
+        }
+        positive("guard_threshold", self.guard_threshold)?;
         Ok(())
     }
 
@@ -304,6 +322,11 @@ impl SimConfig {
     /// Plant steps per predictor step, k = predictor_step / dt (1 for 0).
     pub fn predictor_step_steps(&self) -> usize {
         ((self.predictor_step / self.dt).round() as usize).max(1)
+    }
+
+    /// Plant steps per step of the guard's coarse check, guard_step / dt (at least 1).
+    pub fn guard_step_steps(&self) -> usize {
+        ((self.guard_step / self.dt).round() as usize).max(1)
     }
 
     /// Number of simulated steps K = duration / dt.

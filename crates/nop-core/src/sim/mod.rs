@@ -16,7 +16,9 @@ pub use config::SimConfig;
 pub use delay::{ArrivalSchedule, DelayVariation};
 pub use delay_line::DelayLine;
 pub use integrator::Dynamics;
-pub use predictor::{Case1Predictor, Case2Predictor, NoPrediction, NumericalPredictor, PicardPredictor, Predictor, ResidualPredictor};
+pub use predictor::{
+    Case1Predictor, Case2Predictor, GuardedPredictor, NoPrediction, NumericalPredictor, PicardPredictor, Predictor, ResidualPredictor,
+};
 pub use reference::Reference;
 pub use sampling::{Sampling, Schedule};
 pub use simulate::{simulate, SimResult};
