@@ -102,6 +102,13 @@ class Pairs:
         i = torch.as_tensor(idx)
         return [t[i] for t in self.tensors], self.correction[i]
 
+    def subset(self, idx: np.ndarray) -> Pairs:
+        """The pairs `idx`, without recomputing their coarse predictions."""
+        sub = object.__new__(Pairs)
+        sub.measurement, sub.history, sub.label, sub.coarse = (a[idx] for a in (self.measurement, self.history, self.label, self.coarse))
+        sub.tensors, sub.correction = self.take(idx)
+        return sub
+
 
 @torch.no_grad()
 def predict(model, pairs: Pairs, batch: int = 4096) -> np.ndarray:
@@ -217,7 +224,7 @@ def main(argv: list[str] | None = None) -> int:
         tests[label] = {**metrics(predict(model, fresh), fresh.label, sigma), "n": len(fresh), "seed": args.test_seed}
         tests[label]["coarse_alone"] = metrics(fresh.coarse, fresh.label, sigma)
         say(f"{label}: z-MSE {tests[label]['zscored_mse']:.3e} (coarse alone {tests[label]['coarse_alone']['zscored_mse']:.3e})")
-    val = predict(model, _subset(data, val_idx))
+    val = predict(model, data.subset(val_idx))
     validation = metrics(val, data.label[val_idx], sigma)
 
     out.mkdir(parents=True, exist_ok=True)
@@ -272,15 +279,6 @@ def main(argv: list[str] | None = None) -> int:
     )
     say(f"wrote {onnx} and its card (sha256 {card.onnx_sha256[:12]}…)")
     return 0
-
-
-def _subset(data: Pairs, idx: np.ndarray) -> Pairs:
-    sub = object.__new__(Pairs)
-    i = torch.as_tensor(idx)
-    sub.measurement, sub.history, sub.label, sub.coarse = data.measurement[idx], data.history[idx], data.label[idx], data.coarse[idx]
-    sub.tensors = [t[i] for t in data.tensors]
-    sub.correction = data.correction[i]
-    return sub
 
 
 if __name__ == "__main__":

@@ -344,14 +344,14 @@ impl PyOperator {
         let h = read_array(py, input_history, "input_history", &[c.delay_steps, n])?;
         let wanted = c.extra_name();
         let mut extra = None;
+        let kind = if c.case == 1 {
+            "a case-1 model"
+        } else if c.is_residual() {
+            "a residual operator"
+        } else {
+            "a case-2 model"
+        };
         for (name, given, dims) in [("reference", reference, vec![points, 3 * n]), ("coarse_prediction", coarse_prediction, vec![w])] {
-            let kind = if c.case == 1 {
-                "a case-1 model".to_string()
-            } else if c.is_residual() {
-                "a residual operator".into()
-            } else {
-                "a case-2 model".into()
-            };
             match (wanted == Some(name), given) {
                 (true, Some(a)) => extra = Some(read_array(py, a, name, &dims)?),
                 (true, None) => {
