@@ -141,3 +141,68 @@ def test_existing_models_are_never_replaced_by_accident(tmp_path):
         train.main(["--out", str(ROOT / "models"), "--case", "2", "--dry-run"])
     assert train.main(["--out", str(tmp_path), "--dry-run", "--overwrite"]) == 0
     assert (tmp_path / "xarm6_case2.onnx").read_bytes() == b"a model"
+
+
+def test_learning_rate_is_set_at_every_step_and_follows_warm_up_then_cosine():
+    train = _train_module()
+    args = train.parser().parse_args(["--lr", "1e-3", "--warmup", "0.5", "--epochs", "10"])
+    # Fractional warm-up: linear from ~0 to the peak over half an epoch, then cosine to 0.
+    assert train.lr_at(args, 0.25, 0.0) == pytest.approx(0.5e-3)
+    assert train.lr_at(args, 0.5, 0.0) == pytest.approx(1e-3)
+    rates = [train.lr_at(args, e / 4, 0.0) for e in range(2, 41)]
+    assert all(a >= b for a, b in zip(rates, rates[1:])) and rates[-1] == pytest.approx(0.0, abs=1e-12)
+    # The time budget ends the cosine when it comes first.
+    timed = train.parser().parse_args(["--lr", "1e-3", "--warmup", "0", "--epochs", "1000", "--max-minutes", "1"])
+    assert train.lr_at(timed, 1.0, 30.0) == pytest.approx(0.5e-3)
+    assert train.lr_at(timed, 1.0, 60.0) == pytest.approx(0.0, abs=1e-12)
+
+
+def test_time_budget_ends_an_epoch_part_way(data):
+    """An epoch stops at the step where the budget runs out, not at its end; the first step of
+    an epoch always runs; without a budget every step runs."""
+    train = _train_module()
+    timed = train.parser().parse_args(["--lr", "1e-3", "--warmup", "0", "--epochs", "1000", "--max-minutes", "1"])
+    # The epoch began at 50 s and takes 20 s: its steps past 10/20 of the way are after 60 s.
+    assert train.step_rate(timed, 3, 0.0, 50.0, 20.0) is not None
+    assert train.step_rate(timed, 3, 0.45, 50.0, 20.0) is not None
+    assert train.step_rate(timed, 3, 0.5, 50.0, 20.0) is None
+    untimed = train.parser().parse_args(["--lr", "1e-3", "--epochs", "1000"])
+    assert train.step_rate(untimed, 3, 0.99, 1e9, 20.0) is not None
+    # train_epoch asks before every step and stops when told.
+    args = train.parse(["--case", "2", "--data", str(data), *TINY], 2)
+    args.case = 2
+    ds = nop.Dataset.load(data)
+    split = train.split(ds, args)
+    model, _ = train.build_model(args, ds, split)
+    opt = torch.optim.Adam(model.parameters(), lr=1e-3)
+    calls = []
+    full = train.train_epoch(model, opt, split, 32, 2, torch.device("cpu"), lambda f: calls.append(f) or True)
+    assert len(calls) == -(-split.train_y.shape[0] // 32) and np.isfinite(full)
+    before = [p.detach().clone() for p in model.parameters()]
+    calls.clear()
+    train.train_epoch(model, opt, split, 32, 2, torch.device("cpu"), lambda f: calls.append(f) and False)
+    assert len(calls) == 1 and all(torch.equal(a, b) for a, b in zip(before, model.parameters()))
+
+
+def test_zscored_loss_is_the_metric_up_to_a_constant(data):
+    """--loss zscored: the loss over the pairs equals the z-scored MSE of the prediction times a
+    constant (the mean of the raw weights), whatever the network outputs."""
+    train = _train_module()
+    args = train.parse(["--case", "2", "--data", str(data), "--loss", "zscored", *TINY], 2)
+    args.case = 2
+    ds = nop.Dataset.load(data)
+    split = train.split(ds, args)
+    model, _ = train.build_model(args, ds, split)
+    label_std = train.label_std_of(split)
+    train.set_loss_weights(model, label_std, "zscored")
+    raw = (model.norm_out.std.double() / label_std.double()) ** 2
+    model.eval()
+    with torch.no_grad():
+        loss = float(train.loss_fn(model, split.val_in, split.val_y, 2))
+        metric = train.evaluate(model, split.val_in, split.val_y, label_std, 64, torch.device("cpu"))["zscored_mse"]
+    assert loss == pytest.approx(metric / float(raw.mean()), rel=1e-4)
+    # The default loss weighs every normalised channel alike: it is not the metric.
+    train.set_loss_weights(model, label_std, "change")
+    with torch.no_grad():
+        plain = float(train.loss_fn(model, split.val_in, split.val_y, 2))
+    assert abs(plain - loss) > 1e-3 * loss

@@ -106,9 +106,16 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--max-minutes", type=float, default=None, help="stop after this much training time")
     p.add_argument("--batch-size", type=int, default=None, help="default 256 (case 2) / 128 (case 1), as the paper")
     p.add_argument("--lr", type=float, default=5e-4, help="peak learning rate (the paper: 5e-4)")
-    p.add_argument("--warmup", type=int, default=5, help="warm-up epochs")
+    p.add_argument("--warmup", type=float, default=5, help="warm-up epochs (fractions allowed: the rate is set at every step)")
     p.add_argument("--patience", type=int, default=60, help="early stopping: epochs without validation improvement")
     p.add_argument("--weight-decay", type=float, default=0.0)
+    p.add_argument(
+        "--loss",
+        choices=("change", "zscored"),
+        default="change",
+        help="change (default, the shipped recipe): MSE of the change from the measurement, every channel "
+        "normalised alike; zscored: the same with channel weights that make it the z-scored MSE (the metric)",
+    )
     p.add_argument("--val-fraction", type=float, default=0.2)
     p.add_argument("--seed", type=int, default=0, help="torch/numpy/split seed")
     p.add_argument("--width", type=int, default=None)
@@ -140,6 +147,7 @@ RECIPE_KEYS = (
     "warmup",
     "patience",
     "weight_decay",
+    "loss",
     "val_fraction",
     "seed",
     "width",
@@ -206,10 +214,24 @@ def evaluate(model, inputs, target, label_std, batch: int, device, reduce=None) 
 
 
 def loss_fn(model, xs, y, case: int) -> torch.Tensor:
-    """MSE of the network's normalised output against the normalised change from the measurement."""
+    """MSE of the network's normalised output against the normalised change from the
+    measurement, each channel weighted by `model.loss_weights` when set (`--loss zscored`)."""
     out = model.forward_normalized(*xs)
     base = xs[0] if case == 2 else xs[0][:, None, :]
-    return torch.mean((out - model.norm_out.encode(y - base)) ** 2)
+    sq = (out - model.norm_out.encode(y - base)) ** 2
+    weights = getattr(model, "loss_weights", None)
+    return torch.mean(sq if weights is None else sq * weights)
+
+
+def set_loss_weights(model, label_std: torch.Tensor, kind: str) -> None:
+    """`--loss zscored`: weight channel c by (σ_change,c / σ_label,c)², scaled to mean 1, so
+    that the loss is the z-scored MSE (the metric) up to a constant. The weights are a plain
+    attribute, not a buffer: the exported graph does not change."""
+    if kind == "change":
+        model.loss_weights = None
+        return
+    w = (model.norm_out.std.detach().cpu().double() / label_std.detach().cpu().double()) ** 2
+    model.loss_weights = (w / w.mean()).float()
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -324,14 +346,26 @@ def load_data(args: argparse.Namespace, cache: dict, robot: nop.Robot | None) ->
     return cache[key]
 
 
-def lr_at(args: argparse.Namespace, epoch: int, seconds: float) -> float:
-    """Linear warm-up, then cosine to zero over the epochs or the time budget, whichever ends first."""
+def lr_at(args: argparse.Namespace, epoch: float, seconds: float) -> float:
+    """Linear warm-up, then cosine to zero over the epochs or the time budget, whichever ends
+    first. `epoch` counts fractions (the rate is set at every optimiser step), so that a large
+    dataset run for few epochs gets the same schedule shape as a small one run for many."""
     if epoch < args.warmup:
-        return args.lr * (epoch + 1) / (args.warmup + 1)
+        return args.lr * (epoch + 1) / (args.warmup + 1) if args.warmup >= 1 else args.lr * max(epoch, 1e-3) / args.warmup
     progress = (epoch - args.warmup) / max(1, args.epochs - args.warmup)
     if args.max_minutes:
         progress = max(progress, seconds / (args.max_minutes * 60))
     return args.lr * 0.5 * (1 + math.cos(math.pi * min(1.0, progress)))
+
+
+def step_rate(args: argparse.Namespace, epoch: int, fraction: float, seconds_before: float, per_epoch: float) -> float | None:
+    """The rate of the step `fraction` of the way through `epoch`, which began after
+    `seconds_before` of training and takes about `per_epoch` seconds; None once the time
+    budget is spent (the first step of an epoch always runs)."""
+    seconds = seconds_before + fraction * per_epoch
+    if args.max_minutes and fraction > 0 and seconds >= args.max_minutes * 60:
+        return None
+    return lr_at(args, epoch + fraction, seconds)
 
 
 def speaker(args: argparse.Namespace):
@@ -545,12 +579,17 @@ def save_checkpoint(path: Path, model, opt, epoch: int, progress: Progress, args
     atomic_write_bytes(path, buf.getvalue())
 
 
-def train_epoch(model, opt, data: Split, batch: int, case: int, device) -> float:
-    """One pass over the shuffled training split; the mean training loss."""
+def train_epoch(model, opt, data: Split, batch: int, case: int, device, set_lr=None) -> float:
+    """One pass over the shuffled training split; the mean training loss. `set_lr(fraction)`
+    sets the learning rate before each step, from the fraction of the epoch done."""
     model.train()
     order = torch.randperm(data.train_y.shape[0], generator=data.generator)
     total = 0.0
-    for i in range(math.ceil(data.train_y.shape[0] / batch)):
+    steps = math.ceil(data.train_y.shape[0] / batch)
+    done = 0
+    for i in range(steps):
+        if set_lr is not None and not set_lr(i / steps):
+            break
         idx = order[i * batch : (i + 1) * batch]
         xs = [t[idx].to(device) for t in data.train_in]
         loss = loss_fn(model, xs, data.train_y[idx].to(device), case)
@@ -558,7 +597,8 @@ def train_epoch(model, opt, data: Split, batch: int, case: int, device) -> float
         loss.backward()
         opt.step()
         total += float(loss.detach()) * idx.numel()
-    return total / data.train_y.shape[0]
+        done += idx.numel()
+    return total / max(done, 1)
 
 
 @torch.no_grad()
@@ -606,7 +646,7 @@ def make_ddp(model, data: Split, w: World, device) -> Ddp:
     return Ddp(DistributedDataParallel(Normalized(model), device_ids=ids, **quiet), [int(c) for c in counts], w)
 
 
-def train_epoch_ddp(model, opt, data: Split, batch: int, case: int, device, ddp: Ddp) -> float:
+def train_epoch_ddp(model, opt, data: Split, batch: int, case: int, device, ddp: Ddp, set_lr=None) -> float:
     """`train_epoch` across the ranks: ⌈pairs / batch⌉ steps on every rank, each step's global
     batch of about `batch` pairs cut into the ranks' shares; each rank's loss is its sum of
     squares over the step's global pair count (times K, which DDP's gradient mean divides out),
@@ -619,20 +659,25 @@ def train_epoch_ddp(model, opt, data: Split, batch: int, case: int, device, ddp:
     order = torch.randperm(data.train_y.shape[0], generator=data.generator)
     per_pair = data.train_y[0].numel()
     total = 0.0
+    done = 0
     for i in range(steps):
+        if set_lr is not None and not set_lr(i / steps):
+            break
         idx = order[i * mine : (i + 1) * mine]
         step_pairs = sum(max(0, min(sz, c - i * sz)) for sz, c in zip(sizes, counts))
         xs = [t[idx].to(device) for t in data.train_in]
         y = data.train_y[idx].to(device)
         base = xs[0] if case == 2 else xs[0][:, None, :]
-        sse = ((ddp.module(*xs) - model.norm_out.encode(y - base)) ** 2).sum()
+        sq = (ddp.module(*xs) - model.norm_out.encode(y - base)) ** 2
+        sse = (sq if getattr(model, "loss_weights", None) is None else sq * model.loss_weights).sum()
         loss = sse * (k / (step_pairs * per_pair))
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()
         total += float(sse.detach())
-    sse_all, n_all = all_sum([total, float(data.train_y.shape[0])])
-    return sse_all / (n_all * per_pair)
+        done += idx.numel()
+    sse_all, n_all = all_sum([total, float(done)])
+    return sse_all / (max(n_all, 1.0) * per_pair)
 
 
 @torch.no_grad()
@@ -645,7 +690,8 @@ def validation_loss_ddp(model, data: Split, case: int, device, batch: int = 1024
         xs = [t[s : s + batch].to(device) for t in data.val_in]
         yb = y[s : s + batch].to(device)
         base = xs[0] if case == 2 else xs[0][:, None, :]
-        sse += float(((model.forward_normalized(*xs) - model.norm_out.encode(yb - base)) ** 2).sum())
+        sq = (model.forward_normalized(*xs) - model.norm_out.encode(yb - base)) ** 2
+        sse += float((sq if getattr(model, "loss_weights", None) is None else sq * model.loss_weights).sum())
     sse_all, n_all = all_sum([sse, float(y.shape[0])])
     return sse_all / (n_all * y[0].numel())
 
@@ -662,14 +708,26 @@ def train_loop(
     for epoch in range(progress.start_epoch, args.epochs):
         e0 = time.perf_counter()
         lr = lr_at(args, epoch, progress.train_seconds)
-        for group in opt.param_groups:
-            group["lr"] = lr
+
+        # Within an epoch the time is extrapolated from the epochs done (not read from the
+        # clock), so that every DDP rank sets the same rate at every step.
+        per_epoch = progress.train_seconds / epoch if epoch else 0.0
+
+        def set_lr(fraction: float, epoch=epoch, per_epoch=per_epoch) -> bool:
+            """Set the rate of the next step; False once the time budget is spent (the epoch ends there)."""
+            rate = step_rate(args, epoch, fraction, progress.train_seconds, per_epoch)
+            if rate is None:
+                return False
+            for group in opt.param_groups:
+                group["lr"] = rate
+            return True
+
         if ddp is None:
-            train = train_epoch(model, opt, data, batch, args.case, device)
+            train = train_epoch(model, opt, data, batch, args.case, device, set_lr)
             val = validation_loss(model, data, args.case, device)
             progress.train_seconds += time.perf_counter() - e0
         else:
-            train = train_epoch_ddp(model, opt, data, batch, args.case, device, ddp)
+            train = train_epoch_ddp(model, opt, data, batch, args.case, device, ddp, set_lr)
             val = validation_loss_ddp(model, data, args.case, device)
             progress.train_seconds += all_max(time.perf_counter() - e0)
         progress.history.append({"epoch": epoch, "train": train, "val": val, "lr": lr, "seconds": progress.train_seconds})
@@ -705,6 +763,18 @@ def epoch_line(args: argparse.Namespace, epoch: int, train: float, val: float, l
     )
 
 
+def label_std_of(data: Split, w: World | None = None) -> torch.Tensor:
+    """σ of every label channel over the training pairs (of every rank under DDP): the
+    z-scored MSE's scale."""
+    if w is None or w.size == 1:
+        return data.train_y.reshape(-1, data.train_y.shape[-1]).std(0).clamp_min(1e-8)
+    flat = data.train_y.reshape(-1, data.train_y.shape[-1]).double()
+    tot = all_sum([float(flat.shape[0]), *flat.sum(0).tolist()])
+    mean = torch.tensor(tot[1:], dtype=torch.float64) / tot[0]
+    sq = torch.tensor(all_sum(((flat - mean) ** 2).sum(0).tolist()), dtype=torch.float64)
+    return (sq / max(tot[0] - 1, 1)).sqrt().float().clamp_min(1e-8)
+
+
 def evaluate_all(
     args: argparse.Namespace,
     model,
@@ -719,16 +789,8 @@ def evaluate_all(
     """Metrics on the validation split and (--test-n) on fresh pairs of `robot` from --test-seed, with
     labels z-scored by the training split's statistics. Across ranks (DDP): the validation
     figures over every rank's pairs; the test set on rank 0 only."""
-    if w is None or w.size == 1:
-        label_std = data.train_y.reshape(-1, data.train_y.shape[-1]).std(0).clamp_min(1e-8).to(device)
-        reduce = None
-    else:
-        flat = data.train_y.reshape(-1, data.train_y.shape[-1]).double()
-        tot = all_sum([float(flat.shape[0]), *flat.sum(0).tolist()])
-        mean = torch.tensor(tot[1:], dtype=torch.float64) / tot[0]
-        sq = torch.tensor(all_sum(((flat - mean) ** 2).sum(0).tolist()), dtype=torch.float64)
-        label_std = (sq / max(tot[0] - 1, 1)).sqrt().float().clamp_min(1e-8).to(device)
-        reduce = lambda sums, worst: (all_sum(sums), all_max(worst))  # noqa: E731
+    label_std = label_std_of(data, w).to(device)
+    reduce = None if w is None or w.size == 1 else lambda sums, worst: (all_sum(sums), all_max(worst))  # noqa: E731
     metrics = {"validation": evaluate(model, data.val_in, data.val_y, label_std, 1024, device, reduce)}
     if args.test_n > 0 and (w is None or w.rank == 0):
         if system is not None:
@@ -807,9 +869,10 @@ def model_card(
             "recipe": {k: v for k, v in vars(args).items() if k not in ("quiet", "dry_run", "overwrite", "robot_name")},
             "batch_size": batch,
             "optimizer": "Adam",
-            "schedule": f"linear warm-up {args.warmup} epochs, cosine to 0 over {args.epochs} epochs or {args.max_minutes} min, "
+            "schedule": f"linear warm-up {args.warmup:g} epochs, cosine to 0 over {args.epochs} epochs or {args.max_minutes} min, "
             "whichever ends first",
-            "loss": "MSE of the normalised change from the measurement",
+            "loss": "MSE of the normalised change from the measurement"
+            + ("" if args.loss == "change" else ", channel-weighted to the z-scored MSE (--loss zscored)"),
             "epochs_run": len(progress.history),
             "stop_reason": progress.stop_reason,
             "best_validation_loss": progress.best,
@@ -856,7 +919,10 @@ def train(args: argparse.Namespace, ds, data_source: dict, data_seconds: float, 
         data = split_part(part, args, w)
         model, ocfg = build_model(args, ds, data)
         fit_normalization_global(model, data, args.case)
+    set_loss_weights(model, label_std_of(data, w), args.loss)
     model.to(device)
+    if model.loss_weights is not None:
+        model.loss_weights = model.loss_weights.to(device)
     batch = args.batch_size or (256 if args.case == 2 else 128)
     opt = torch.optim.Adam(model.parameters(), lr=args.lr, weight_decay=args.weight_decay)
     ckpt_path = out / f"{model_name(args)}.ckpt"
