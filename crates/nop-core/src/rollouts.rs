@@ -8,6 +8,17 @@
 //! `u = κ(Z, t + D)`, H + 1 points) and the reference the flow tracked
 //! (`[q_d, q̇_d, q̈_d]` at T + D + s·dt, s = 0..H). Rollout r draws everything
 //! from streams seeded by (seed, r), so the data never depends on threads.
+//!
+//! **A time-varying delay** (`SimConfig::delay_variation`, see
+//! [`crate::sim::delay`]): the line at step k holds the L_k = σ_k − k inputs
+//! the plant receives before the newest command arrives; the pair stores it
+//! padded to N_max = `max_delay_steps` rows ([`pad_history`]), the horizon
+//! L_k·dt in `delay`, and the label P(0) ≈ X(t_{σ_k}) (the exact predictor
+//! over the L_k inputs). The reference rows start at t_{σ_k}, the time the
+//! loop's controller tracks; the Case 1 label is the flow from P(0) one step
+//! per row, which under a varying delay is not the loop's trajectory (its
+//! flow repeats inputs): only Case 2 trains on such data. With a constant
+//! delay `delay` is N·dt for every pair and every other array is unchanged.
 
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 
@@ -19,6 +30,7 @@ use crate::error::{check_len, NopError, Result};
 use crate::model::Model;
 use crate::sim::config::{limits, whole_steps_at_most};
 use crate::sim::controller::ComputedTorque;
+use crate::sim::delay::pad_history;
 use crate::sim::rng::{normal, stream_rng, uniform, Stream};
 use crate::sim::simulate::{run_loop, LoopSpec};
 use crate::sim::{DelayLine, Dynamics, NumericalPredictor, Predictor, Reference, Sampling, SimConfig};
@@ -62,13 +74,6 @@ impl RolloutOptions {
         if config.delay_steps() == 0 {
             return Err(NopError::config_debug("delay", config.delay, "a delay of at least one step: the operators map the input history"));
         }
-        if !config.delay_variation.is_constant() {
-            return Err(NopError::config_debug(
-                "delay_variation",
-                config.delay_variation.kind(),
-                "a constant delay: the operators map a fixed N-input history",
-            ));
-        }
         if self.stride == 0 {
             return Err(NopError::config_debug("stride", 0, "at least one step"));
         }
@@ -78,7 +83,7 @@ impl RolloutOptions {
         }
         // The arrays' size, before anything is allocated (f64: the larger store).
         let nv = nv as u128;
-        let per_pair = 2 * nv + config.delay_steps() as u128 * nv + 2 * nv + (horizon as u128 + 1) * 5 * nv + 2;
+        let per_pair = 2 * nv + config.max_delay_steps() as u128 * nv + 2 * nv + (horizon as u128 + 1) * 5 * nv + 3;
         let bytes = self.n_pairs as u128 * per_pair * 8;
         if bytes > limits::MAX_DATASET_BYTES {
             return Err(NopError::config_debug(
@@ -162,7 +167,7 @@ impl Store for f32 {
 pub struct DatasetArrays<T: Store> {
     /// (n, 2nv) noisy measurement.
     pub measurement: Vec<T>,
-    /// (n, N, nv) delay line, oldest first.
+    /// (n, N, nv) delay line, oldest first (N_max rows, padded, under a varying delay).
     pub input_history: Vec<T>,
     /// (n, 2nv) Case 2 label P(0).
     pub prediction: Vec<T>,
@@ -172,6 +177,8 @@ pub struct DatasetArrays<T: Store> {
     pub reference: Vec<T>,
     /// (n,) pair time within its rollout, s.
     pub time: Vec<f64>,
+    /// (n,) the prediction horizon L_k·dt of each pair, s (D for a constant delay).
+    pub delay: Vec<f64>,
     /// (n,) rollout index.
     pub rollout: Vec<u32>,
 }
@@ -235,8 +242,14 @@ pub fn label_pair(
     desired: &[f64],
 ) -> Result<(Vec<f64>, Vec<f64>)> {
     config.validate(model)?;
-    let (n, w, delay) = (model.nv(), 2 * model.nv(), config.delay_steps());
+    let (n, w) = (model.nv(), 2 * model.nv());
     check_len("measurement", measurement.len(), w)?;
+    // A varying delay's pair holds L_k ≤ N_max real inputs (the caller drops the padding).
+    let delay = if config.delay_variation.is_constant() || history.len() > config.max_delay_steps() * n {
+        config.delay_steps()
+    } else {
+        history.len() / n
+    };
     check_len("input_history", history.len(), delay * n)?;
     if desired.is_empty() || !desired.len().is_multiple_of(3 * n) {
         return Err(NopError::Shape { what: "reference rows".into(), expected: 3 * n, got: desired.len() });
@@ -295,7 +308,7 @@ pub fn generate_range<T: Store>(
         }
     }
     let pairs = options.range_pairs(config, &range)?;
-    let (n, w, delay) = (model.nv(), 2 * model.nv(), config.delay_steps());
+    let (n, w, delay) = (model.nv(), 2 * model.nv(), config.max_delay_steps());
     let points = options.horizon_steps(config) + 1;
     let per = options.pairs_per_rollout(config);
     let mut out = DatasetArrays::zeroed(pairs, n, delay, points);
@@ -307,12 +320,13 @@ pub fn generate_range<T: Store>(
         out.horizon.par_chunks_mut(per * points * w),
         out.reference.par_chunks_mut(per * points * 3 * n),
         out.time.par_chunks_mut(per),
+        out.delay.par_chunks_mut(per),
         out.rollout.par_chunks_mut(per),
     );
     let job = Job { model, plant, config, options, seed, cancel, done };
     chunks.into_par_iter().enumerate().try_for_each(
-        |(i, (measurement, input_history, prediction, horizon, reference, time, rollout))| {
-            job.rollout(range.start + i, Chunk { measurement, input_history, prediction, horizon, reference, time, rollout })
+        |(i, (measurement, input_history, prediction, horizon, reference, time, delay, rollout))| {
+            job.rollout(range.start + i, Chunk { measurement, input_history, prediction, horizon, reference, time, delay, rollout })
         },
     )?;
     Ok(out)
@@ -329,6 +343,7 @@ impl<T: Store> DatasetArrays<T> {
             horizon: vec![T::default(); pairs * points * 2 * nv],
             reference: vec![T::default(); pairs * points * 3 * nv],
             time: vec![0.0; pairs],
+            delay: vec![0.0; pairs],
             rollout: vec![0; pairs],
         }
     }
@@ -354,6 +369,7 @@ struct Chunk<'c, T> {
     horizon: &'c mut [T],
     reference: &'c mut [T],
     time: &'c mut [f64],
+    delay: &'c mut [f64],
     rollout: &'c mut [u32],
 }
 
@@ -405,6 +421,10 @@ struct PairLabels<'a> {
     noise: ChaCha8Rng,
     sigma: Vec<f64>,
     delay: f64,
+    /// N = D_0/dt (the varying delay's reference times are written around it).
+    delay_steps: usize,
+    /// Real inputs L_k of the current pair's history.
+    len: usize,
     dt: f64,
     meas: Vec<f64>,
     p0: Vec<f64>,
@@ -434,12 +454,14 @@ impl<'a> PairLabels<'a> {
             noise: stream_rng(seed, r as u64, Stream::PairNoise),
             sigma: (0..w).map(|i| if i < n { rcfg.noise_std_q } else { rcfg.noise_std_v }).collect(),
             delay: rcfg.delay,
+            delay_steps: rcfg.delay_steps(),
+            len: 0,
             dt: config.dt,
             meas: vec![0.0; w],
             p0: vec![0.0; w],
             z: vec![0.0; w],
             u: vec![0.0; n],
-            hist: vec![0.0; config.delay_steps() * n],
+            hist: vec![0.0; config.max_delay_steps() * n],
             desired: vec![0.0; points * 3 * n],
             horizon: vec![0.0; points * w],
         }
@@ -462,7 +484,9 @@ impl<'a> PairLabels<'a> {
         } else {
             NumericalPredictor::exact().predict(&mut self.labels, &self.meas, line, t, &mut self.p0)?;
         }
-        self.reference.fill_rows(t + self.delay, self.dt, &mut self.desired);
+        // t_{σ_k}, written as the loop writes it (t + D for a constant delay, bit for bit).
+        let extra = line.len() as f64 - self.delay_steps as f64;
+        self.reference.fill_rows(t + self.delay + extra * self.dt, self.dt, &mut self.desired);
         let control = self.from_plant.then_some(&mut self.control);
         horizon_label(
             &mut self.labels,
@@ -475,7 +499,7 @@ impl<'a> PairLabels<'a> {
             &mut self.u,
             &mut self.horizon,
         );
-        line.copy_oldest_first(&mut self.hist);
+        self.len = pad_history(line, &mut self.hist, |x| x);
         Ok(())
     }
 
@@ -487,6 +511,7 @@ impl<'a> PairLabels<'a> {
         put(chunk.horizon, j, &self.horizon);
         put(chunk.reference, j, &self.desired);
         chunk.time[j] = t;
+        chunk.delay[j] = self.len as f64 * self.dt;
         chunk.rollout[j] = r as u32;
     }
 }

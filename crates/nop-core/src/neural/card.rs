@@ -10,6 +10,7 @@ use sha2::{Digest, Sha256};
 use crate::error::{NopError, Result};
 use crate::model::Model;
 use crate::sim::config::SimConfig;
+use crate::sim::delay::DelayVariation;
 
 /// The card format this build reads.
 pub const CARD_FORMAT: &str = "nop-model-card/1";
@@ -56,10 +57,53 @@ pub struct ModelCard {
     pub coarse_step: Option<f64>,
     /// The operating envelope it was trained for (absent when the card says nothing).
     pub envelope: Option<Envelope>,
+    /// A delay-input operator (case 2, card field `delay_input`): it takes the
+    /// prediction horizon as the input `delay` and a history padded to
+    /// `delay_steps` = N_max rows (see [`crate::sim::delay`]).
+    pub delay_input: Option<DelayInput>,
     /// sha256 of the .onnx file, hex.
     pub onnx_sha256: String,
     /// The whole card as written (training recipe, curves, provenance).
     pub json: Value,
+}
+
+/// What a delay-input operator's card records (field `delay_input`):
+/// `{"max_delay_steps": N_max, "variation": {...}, "padding": "..."}`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct DelayInput {
+    /// N_max: rows of the padded input history (equals the card's `delay_steps`).
+    pub max_delay_steps: usize,
+    /// The delay variation of its training data (around the card's `delay`, D_0).
+    pub variation: DelayVariation,
+}
+
+/// The padding convention a delay-input card states (the one [`crate::sim::delay::pad_history`] implements).
+pub const DELAY_PADDING: &str = "the L = delay/dt inputs of the delay line oldest first, then the newest of them repeated to N_max rows";
+
+/// `delay_input` of a card (absent: a fixed-delay operator): a case-2 P̂ of a
+/// robot, N_max equal to `delay_steps`, the variation valid for the card's D_0 and dt.
+fn delay_input(v: &Value, path: &Path, case: u8) -> Result<Option<DelayInput>> {
+    if v.get("delay_input").is_none_or(Value::is_null) {
+        return Ok(None);
+    }
+    if case != 2 || v.get("residual").is_some_and(|r| !r.is_null()) || v.get("system").is_some() {
+        return Err(NopError::model(
+            path,
+            "card field 'delay_input' on a card that is not a robot's case-2 P̂ (the one operator that takes the delay)",
+        ));
+    }
+    let max_delay_steps = count(v, path, "delay_input.max_delay_steps")?;
+    if max_delay_steps != count(v, path, "delay_steps")? {
+        return Err(NopError::model(
+            path,
+            format!("card field 'delay_input.max_delay_steps' is {max_delay_steps}, expected delay_steps (the padded history's rows)"),
+        ));
+    }
+    let variation: DelayVariation = serde_json::from_value(field(v, path, "delay_input.variation")?.clone())
+        .map_err(|e| NopError::model(path, format!("card field 'delay_input.variation' is not a delay variation: {e}")))?;
+    let (d0, dt) = (number(v, path, "delay")?, number(v, path, "dt")?);
+    variation.validate(d0, dt).map_err(|e| NopError::model(path, format!("card field 'delay_input.variation': {e}")))?;
+    Ok(Some(DelayInput { max_delay_steps, variation }))
 }
 
 /// The references an operator was trained for: the paper's sinusoid
@@ -156,6 +200,13 @@ impl IoContract {
             ("prediction", vec![-1, w])
         };
         IoContract { inputs, output }
+    }
+
+    /// This contract with the prediction horizon as one more input, `delay`
+    /// (-1, 1), s: a delay-input P̂, whose `input_history` has N_max rows.
+    pub fn with_delay(mut self) -> IoContract {
+        self.inputs.push(("delay", vec![-1, 1]));
+        self
     }
 
     /// The contract of a residual operator (case 2) for `nv` joints and `delay_steps` N.
@@ -319,6 +370,7 @@ impl ModelCard {
             Some(_) => Some(text(&v, path, "robot.dynamics_hash")?),
         };
         let coarse_step = residual_step(&v, path, case as u8)?;
+        let delay_input = delay_input(&v, path, case as u8)?;
         if is_system && coarse_step.is_some() {
             return Err(NopError::model(
                 path,
@@ -347,6 +399,7 @@ impl ModelCard {
             dynamics_hash,
             coarse_step,
             envelope: envelope(&v, path)?,
+            delay_input,
             onnx_sha256: text(&v, path, "onnx_sha256")?,
             json: v,
         })
@@ -356,6 +409,8 @@ impl ModelCard {
     pub fn io(&self) -> IoContract {
         if self.coarse_step.is_some() {
             IoContract::residual(self.nv, self.delay_steps)
+        } else if self.delay_input.is_some() {
+            IoContract::for_sizes(self.case, self.state_dim, self.input_dim, self.delay_steps, self.horizon_points).with_delay()
         } else {
             IoContract::for_sizes(self.case, self.state_dim, self.input_dim, self.delay_steps, self.horizon_points)
         }
@@ -366,12 +421,20 @@ impl ModelCard {
         self.coarse_step.is_some()
     }
 
-    /// The model's third input, if any: `reference` (case 1) or `coarse_prediction` (residual).
+    /// Whether the operator takes the delay as an input (a delay-input P̂).
+    pub fn takes_delay(&self) -> bool {
+        self.delay_input.is_some()
+    }
+
+    /// The model's third input, if any: `reference` (case 1), `coarse_prediction`
+    /// (residual) or `delay` (a delay-input P̂).
     pub fn extra_name(&self) -> Option<&'static str> {
         if self.case == 1 {
             Some("reference")
         } else if self.is_residual() {
             Some("coarse_prediction")
+        } else if self.takes_delay() {
+            Some("delay")
         } else {
             None
         }
@@ -381,6 +444,7 @@ impl ModelCard {
     pub fn extra_len(&self) -> usize {
         match self.extra_name() {
             Some("reference") => self.horizon_points * 3 * self.nv,
+            Some("delay") => 1,
             Some(_) => self.state_dim,
             None => 0,
         }
@@ -402,11 +466,16 @@ impl ModelCard {
         let mut v = serde_json::Map::new();
         v.insert("format".into(), Value::from(CARD_FORMAT));
         v.extend(fields);
+        if let Some(Value::Object(d)) = v.get_mut("delay_input") {
+            d.insert("padding".into(), Value::from(DELAY_PADDING));
+        }
         let probe = Value::Object(v.clone());
         let size = |name: &str| count(&probe, &path, name);
         let case = size("case")? as u8;
         let io = if residual_step(&probe, &path, case)?.is_some() {
             IoContract::residual(size("robot.nv")?, size("delay_steps")?)
+        } else if delay_input(&probe, &path, case)?.is_some() {
+            IoContract::new(case, size("robot.nv")?, size("delay_steps")?, size("horizon_points")?).with_delay()
         } else if probe.get("system").is_some() {
             IoContract::for_sizes(case, size("system.state_dim")?, size("system.input_dim")?, size("delay_steps")?, size("horizon_points")?)
         } else {
@@ -500,11 +569,40 @@ impl ModelCard {
         self.check_timing(config, &mismatch)
     }
 
-    /// dt and D against the simulation's.
+    /// dt and D against the simulation's: a fixed-delay operator needs the
+    /// simulation's constant D; a delay-input one any delay (constant or
+    /// varying) whose largest value fits its N_max-row history.
     fn check_timing(&self, config: &SimConfig, mismatch: &dyn Fn(&str, String, String) -> NopError) -> Result<()> {
         let close = |a: f64, b: f64| (a - b).abs() <= 1e-9 * a.abs().max(b.abs()).max(1.0);
         if !close(self.dt, config.dt) {
             return Err(mismatch("dt", self.dt.to_string(), format!("the simulation's dt = {}", config.dt)));
+        }
+        if let Some(d) = &self.delay_input {
+            if config.max_delay_steps() > d.max_delay_steps {
+                return Err(mismatch(
+                    "delay_input.max_delay_steps",
+                    d.max_delay_steps.to_string(),
+                    format!(
+                        "at least {} steps, the simulation's largest delay ({} s, delay_variation '{}'): the operator's history holds {} s",
+                        config.max_delay_steps(),
+                        config.max_delay_steps() as f64 * config.dt,
+                        config.delay_variation.kind(),
+                        d.max_delay_steps as f64 * self.dt
+                    ),
+                ));
+            }
+            return Ok(());
+        }
+        if !config.delay_variation.is_constant() {
+            return Err(mismatch(
+                "delay_input",
+                "none".into(),
+                format!(
+                    "a delay-input model for the simulation's delay_variation '{}': this one was trained for a constant delay of {} s (retrain it on rollouts with that delay_variation)",
+                    config.delay_variation.kind(),
+                    self.delay
+                ),
+            ));
         }
         if !close(self.delay, config.delay) || self.delay_steps != config.delay_steps() {
             return Err(mismatch("delay", self.delay.to_string(), format!("the simulation's delay = {} s", config.delay)));

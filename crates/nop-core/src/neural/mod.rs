@@ -6,6 +6,6 @@ pub mod card;
 pub mod operator;
 pub mod runtime;
 
-pub use card::{Envelope, ModelCard};
+pub use card::{DelayInput, Envelope, ModelCard};
 pub use operator::{Operator, OperatorOptions};
 pub use runtime::{find_library, init, RuntimeInfo};

@@ -8,7 +8,10 @@
 //! - output case 1: `horizon` (B, H+1, 2nv): Ẑ(T_i + s·dt), s = 0 … H;
 //! - a residual operator (case 2, card field `residual`) also takes
 //!   `coarse_prediction` (B, 2nv), the coarse numerical predictor's P(0), and
-//!   returns `correction` (B, 2nv), added to it in float64.
+//!   returns `correction` (B, 2nv), added to it in float64;
+//! - a delay-input P̂ (case 2, card field `delay_input`) also takes `delay`
+//!   (B, 1), the prediction horizon L·dt in s, with `input_history`
+//!   (B, N_max, nv) padded as `sim::delay::pad_history` pads it.
 //!
 //! Normalisation is inside the graph, so inputs and outputs are in SI units.
 
@@ -50,7 +53,7 @@ pub struct Operator {
     threads: usize,
     measurement: Vec<f32>,
     history: Vec<f32>,
-    /// The reference (case 1) or the coarse prediction (residual), else empty.
+    /// The reference (case 1), the coarse prediction (residual) or the delay (delay-input P̂), else empty.
     extra: Vec<f32>,
 }
 
@@ -146,7 +149,42 @@ impl Operator {
 
     /// P̂ (case 2): `prediction` (2nv) from `measurement` (2nv) and the N
     /// inputs (N·nv, oldest first) written by `history` into its buffer.
+    /// A delay-input P̂ needs [`predict_with_delay`](Operator::predict_with_delay).
     pub fn predict(&mut self, measurement: &[f64], history: &mut dyn FnMut(&mut [f32]), prediction: &mut [f64]) -> Result<()> {
+        if self.card.takes_delay() {
+            return Err(NopError::model(&self.path, "predict() of a delay-input P̂: it needs the delay (use predict_with_delay())"));
+        }
+        self.predict_inner(measurement, history, prediction)
+    }
+
+    /// A delay-input P̂: `prediction` (2nv) of X(T_i + `delay`) from
+    /// `measurement`, the N_max padded rows written by `history` and the
+    /// horizon `delay`, s.
+    pub fn predict_with_delay(
+        &mut self,
+        measurement: &[f64],
+        history: &mut dyn FnMut(&mut [f32]),
+        delay: f64,
+        prediction: &mut [f64],
+    ) -> Result<()> {
+        if !self.card.takes_delay() {
+            return Err(NopError::model(&self.path, "predict_with_delay() needs a delay-input P̂ (card field 'delay_input')"));
+        }
+        if !(delay.is_finite() && delay >= 0.0 && delay <= self.card.delay_steps as f64 * self.card.dt * (1.0 + 1e-9)) {
+            return Err(NopError::input(
+                "delay",
+                format!(
+                    "{delay} s; expected a horizon in [0, {} s] (N_max = {} steps)",
+                    self.card.delay_steps as f64 * self.card.dt,
+                    self.card.delay_steps
+                ),
+            ));
+        }
+        self.extra[0] = delay as f32;
+        self.predict_inner(measurement, history, prediction)
+    }
+
+    fn predict_inner(&mut self, measurement: &[f64], history: &mut dyn FnMut(&mut [f32]), prediction: &mut [f64]) -> Result<()> {
         if self.card.case != 2 || self.card.is_residual() {
             let what = if self.card.is_residual() { "a residual operator (use correct())" } else { "case 1" };
             return Err(NopError::model(&self.path, format!("predict() needs a case-2 model (P̂); this is {what}")));
@@ -236,6 +274,9 @@ impl Operator {
             self.trajectory(measurement, &mut copy, extra, out)
         } else if self.card.is_residual() {
             self.correct(measurement, &mut copy, extra, out)
+        } else if self.card.takes_delay() {
+            crate::error::check_len("delay", extra.len(), 1)?;
+            self.predict_with_delay(measurement, &mut copy, extra[0], out)
         } else {
             self.predict(measurement, &mut copy, out)
         }
@@ -265,6 +306,9 @@ fn run_session(
     } else if c.is_residual() {
         let p = TensorRef::from_array_view(([rows, w], extra)).map_err(fail)?;
         ("correction", session.run(ort::inputs!["measurement" => m, "input_history" => h, "coarse_prediction" => p]).map_err(fail)?)
+    } else if c.takes_delay() {
+        let d = TensorRef::from_array_view(([rows, 1], extra)).map_err(fail)?;
+        ("prediction", session.run(ort::inputs!["measurement" => m, "input_history" => h, "delay" => d]).map_err(fail)?)
     } else {
         ("prediction", session.run(ort::inputs!["measurement" => m, "input_history" => h]).map_err(fail)?)
     };

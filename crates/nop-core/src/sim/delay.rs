@@ -23,11 +23,20 @@
 //! Ẑ flows m_k = σ_{k+1} − σ_k steps under u_k (0 when u_k is skipped, 2 or
 //! more when it is held). With a constant delay σ_k = k + N and m_k = 1:
 //! the fixed-delay loop.
+//!
+//! **What a delay-input operator sees.** A neural operator trained for a
+//! varying delay takes a history of fixed length N_max = max_t D(t)/dt
+//! ([`SimConfig::max_delay_steps`](crate::sim::SimConfig::max_delay_steps))
+//! and the horizon L_k·dt, L_k = σ_k − k, as an input `delay` (s). The
+//! history is [`pad_history`]: the L_k inputs of the line, oldest first,
+//! then the newest of them repeated up to N_max rows (zeros when the line is
+//! empty). With a constant delay L_k = N_max = N and nothing is padded.
 
 use serde::{Deserialize, Serialize};
 
 use crate::error::{NopError, Result};
 use crate::sim::config::{limits, whole_steps_at_most};
+use crate::sim::delay_line::DelayLine;
 
 /// How the input delay varies around the config's `delay` (D_0).
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
@@ -137,6 +146,25 @@ impl DelayVariation {
     }
 }
 
+/// The delay line as a delay-input operator's history (see the module doc):
+/// its `line.len()` inputs oldest first, then the newest one repeated, into
+/// `out` (rows × nv, rows ≥ `line.len()`), converted by `convert`. Returns
+/// the rows that are real inputs (L_k). Allocates nothing.
+#[inline]
+pub fn pad_history<T: Copy>(line: &DelayLine, out: &mut [T], convert: impl Fn(f64) -> T) -> usize {
+    let nv = line.width();
+    let (len, rows) = (line.len(), if nv == 0 { 0 } else { out.len() / nv });
+    assert!(len <= rows, "a delay line of {len} inputs in a history of {rows} rows");
+    for (i, row) in out.chunks_exact_mut(nv.max(1)).enumerate() {
+        if len == 0 {
+            row.iter_mut().for_each(|d| *d = convert(0.0));
+        } else {
+            row.iter_mut().zip(line.get(i.min(len - 1))).for_each(|(d, s)| *d = convert(*s));
+        }
+    }
+    len
+}
+
 /// The arrival schedule of a run of `steps` steps (see the module doc):
 /// σ_k for k = 0 ..= steps, computed once before the loop.
 #[derive(Clone, Debug)]
@@ -202,6 +230,21 @@ mod tests {
         assert_eq!(s.repeats(0), 3); // u_0 held over steps 2, 3, 4
         assert_eq!(s.repeats(4), 0); // u_4 .. u_6 are overtaken
         assert!(v.validate(0.002, 0.001).is_ok());
+    }
+
+    #[test]
+    fn a_short_line_is_padded_with_its_newest_input() {
+        let mut out = [9.0f32; 8];
+        assert_eq!(pad_history(&DelayLine::with_capacity(4, 0, &[5.0, 5.0]), &mut out, |x| x as f32), 0);
+        assert_eq!(out, [0.0; 8], "an empty line pads with zeros");
+        let mut line = DelayLine::with_capacity(4, 2, &[-1.0, -2.0]);
+        let mut sink = [0.0; 2];
+        line.push_repeated(&[1.0, 10.0], 1, &mut sink); // [h, h, 1] → h out: [h, 1]
+        assert_eq!(pad_history(&line, &mut out, |x| x as f32), 2);
+        assert_eq!(out, [-1.0, -2.0, 1.0, 10.0, 1.0, 10.0, 1.0, 10.0]);
+        let mut full = [0.0f64; 4];
+        assert_eq!(pad_history(&line, &mut full, |x| x), 2);
+        assert_eq!(full, [-1.0, -2.0, 1.0, 10.0]);
     }
 
     #[test]

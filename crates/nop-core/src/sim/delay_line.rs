@@ -37,6 +37,12 @@ impl DelayLine {
         self.len
     }
 
+    /// Components of one input (nv).
+    #[inline(always)]
+    pub fn width(&self) -> usize {
+        self.nv
+    }
+
     /// Whether the line holds no input (no delay).
     #[inline(always)]
     pub fn is_empty(&self) -> bool {

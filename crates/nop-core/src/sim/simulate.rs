@@ -266,7 +266,10 @@ fn check_spec(spec: &LoopSpec<'_>, predictor: &dyn Predictor) -> Result<()> {
         return Err(NopError::config(
             "delay_variation",
             config.delay_variation.kind(),
-            format!("a constant delay for the predictor '{}' (a varying one needs \"numerical\" or \"none\")", predictor.name()),
+            format!(
+                "a constant delay for the predictor '{}' (a varying one needs \"numerical\", \"none\" or \"case2\" with a delay-input model, one trained with the delay as an input)",
+                predictor.name()
+            ),
         ));
     }
     if !plant.same_joints(model) {

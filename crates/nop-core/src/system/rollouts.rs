@@ -27,6 +27,13 @@ use crate::system::{run_system, Flow, System, SystemNumerical, SystemPredictor, 
 /// robot-only fields (reference amplitude, frequency, phases) at their defaults.
 pub fn validate(options: &RolloutOptions, config: &SimConfig, n: usize, m: usize) -> Result<()> {
     options.validate(config, 1)?;
+    if !config.delay_variation.is_constant() {
+        return Err(NopError::config_debug(
+            "delay_variation",
+            config.delay_variation.kind(),
+            "a constant delay for a system's pairs (the delay-input P̂ is a robot's)",
+        ));
+    }
     let defaults = RolloutOptions::default();
     if options.amplitude_range != defaults.amplitude_range || options.frequency_range != defaults.frequency_range || options.random_phases {
         return Err(NopError::config_debug(
@@ -70,6 +77,7 @@ pub fn generate<S: System, T: Store>(
         horizon: vec![T::default(); pairs * points * n],
         reference: vec![T::default(); pairs * points * n],
         time: vec![0.0; pairs],
+        delay: vec![delay as f64 * config.dt; pairs],
         rollout: vec![0; pairs],
     };
     let chunks = (

@@ -4,6 +4,7 @@ use crate::error::{NopError, Result};
 use crate::model::Model;
 use crate::neural::Operator;
 use crate::sim::config::SimConfig;
+use crate::sim::delay::pad_history;
 use crate::sim::delay_line::DelayLine;
 use crate::sim::integrator::Dynamics;
 use crate::sim::predictor::{fill_history, Predictor};
@@ -14,15 +15,21 @@ use crate::sim::reference::Reference;
 /// under the commanded input, as for the numerical predictor. Cost per
 /// sample: one operator evaluation, independent of the delay's step count
 /// except through the input size.
+///
+/// A delay-input P̂ (card field `delay_input`) follows a time-varying delay:
+/// at each sample it gets the delay line padded to its N_max rows
+/// ([`pad_history`]) and the horizon L·dt, the line's length in seconds.
 #[derive(Debug)]
 pub struct Case2Predictor {
     operator: Operator,
+    /// The simulation's dt (set in `prepare`), for the horizon L·dt.
+    dt: f64,
 }
 
 impl Case2Predictor {
     /// Wrap a loaded case-2 operator (its card is checked in `prepare`).
     pub fn new(operator: Operator) -> Self {
-        Case2Predictor { operator }
+        Case2Predictor { operator, dt: 0.0 }
     }
 
     /// The operator.
@@ -47,11 +54,27 @@ impl Predictor for Case2Predictor {
                 ),
             ));
         }
+        self.dt = config.dt;
         self.operator.card.check(model, config, 2)
     }
 
     fn predict(&mut self, _: &mut Dynamics, measurement: &[f64], history: &DelayLine, _: f64, z: &mut [f64]) -> Result<()> {
+        if self.operator.card.takes_delay() {
+            let delay = history.len() as f64 * self.dt;
+            return self.operator.predict_with_delay(
+                measurement,
+                &mut |buf| {
+                    pad_history(history, buf, |x| x as f32);
+                },
+                delay,
+                z,
+            );
+        }
         self.operator.predict(measurement, &mut |buf| fill_history(history, buf), z)
+    }
+
+    fn handles_varying_delay(&self) -> bool {
+        self.operator.card.takes_delay()
     }
 
     fn notes(&self) -> Vec<String> {
