@@ -153,7 +153,7 @@ impl DelayVariation {
 #[inline]
 pub fn pad_history<T: Copy>(line: &DelayLine, out: &mut [T], convert: impl Fn(f64) -> T) -> usize {
     let nv = line.width();
-    let (len, rows) = (line.len(), if nv == 0 { 0 } else { out.len() / nv });
+    let (len, rows) = (line.len(), out.len().checked_div(nv).unwrap_or(0));
     assert!(len <= rows, "a delay line of {len} inputs in a history of {rows} rows");
     for (i, row) in out.chunks_exact_mut(nv.max(1)).enumerate() {
         if len == 0 {
