@@ -11,6 +11,12 @@ loss, schedule and I/O contract.
     python training/train_fno.py --case 2 --urdf my_arm.urdf --out models/  # generate the data for your robot
     python training/train_fno.py --case 2 --family deeponet --max-minutes 10 --threads 1
     python training/train_fno.py --case 2 --data unicycle.npz --out models/  # nop.rollouts(system=nop.Unicycle()) data
+    python training/train_fno.py --case 2 --data varying.npz --out out/  # rollouts under Config(delay_variation=...)
+
+A dataset made under a time-varying delay (its pairs carry `delay`, the horizon, and a
+history padded to N_max rows; see `nop.dataset`) trains a delay-input P̂ (Case 2 only):
+the FNO takes the horizon as a third input, the export has the input `delay` (B, 1), and
+the card's `delay_input` records N_max and the delay variation of the data.
 
 With no arguments it trains both operators with the recipe of the shipped
 models (read from their model cards: sizes, learning rate, time budget,
@@ -174,6 +180,10 @@ def parse(argv: list[str] | None = None, case: int | None = None) -> argparse.Na
 def tensors(ds: nop.Dataset, case: int) -> tuple[list[torch.Tensor], torch.Tensor]:
     f = lambda a: torch.as_tensor(np.ascontiguousarray(a), dtype=torch.float32)  # noqa: E731
     inputs = [f(ds.measurement), f(ds.input_history)]
+    if getattr(ds, "delay", None) is not None:
+        if case != 2:
+            raise SystemExit("train_fno.py: a varying delay's dataset trains case 2 (P̂) only (its Case 1 labels are not the loop's)")
+        inputs.append(f(ds.delay[:, None]))
     if case == 1:
         inputs.append(f(ds.reference))
         return inputs, f(ds.horizon)
@@ -467,6 +477,8 @@ def fit_normalization_global(model, data: Split, case: int) -> None:
     m, h = data.train_in[0], data.train_in[1]
     base = m if case == 2 else m[:, None, :]
     fits = [(model.norm_x, m), (model.norm_u, h)] + ([(model.norm_r, data.train_in[2])] if case == 1 else [])
+    if getattr(model.cfg, "delay_input", False):
+        fits.append((model.norm_d, data.train_in[2]))
     fits.append((model.norm_out, data.train_y - base))
     for norm, x in fits:
         flat = x.reshape(-1, x.shape[-1]).double()
@@ -483,14 +495,19 @@ def build_model(args: argparse.Namespace, ds: nop.Dataset, data: Split) -> tuple
     history = ds.input_history.shape[1]
     # A system's states need not be [q, q̇]: state_dim from the data (0 keeps a robot's 2nv).
     states = 0 if "system" not in ds.metadata else int(ds.measurement.shape[1])
+    delay_input = getattr(ds, "delay", None) is not None
     if getattr(args, "family", "fno") == "deeponet":
-        if args.case != 2 or "modes" in overrides or states:
-            raise SystemExit("train_fno.py: --family deeponet is a Case 2 operator of a robot (--case 2) and has no --modes")
+        if args.case != 2 or "modes" in overrides or states or delay_input:
+            raise SystemExit(
+                "train_fno.py: --family deeponet is a Case 2 operator of a robot (--case 2) under a constant delay and has no --modes"
+            )
         dcfg = deeponet.DeepONetConfig(nv=ds.nv, history=history, horizon_points=ds.horizon.shape[1], **overrides)
         model = deeponet.build(dcfg)
         model.fit_normalization(*data.train_in, data.train_y)
         return model, dcfg
     ocfg = fno.paper_config(args.case, nv=ds.nv, state_dim=states, history=history, horizon_points=ds.horizon.shape[1], **overrides)
+    if delay_input:
+        ocfg.delay_input, ocfg.dt = True, float(ds.config.dt)
     if "grid" not in overrides:
         ocfg.grid = history
     model = fno.build(ocfg)
@@ -793,6 +810,12 @@ def model_card(
         "horizon": (points - 1) * cfg_sim.dt,
         "horizon_points": points,
         "architecture": {"class": type(model).__name__, **ocfg.to_dict(), "parameters": sum(p.numel() for p in model.parameters())},
+        # A delay-input P̂: its history's N_max rows and the delay variation of its data (nop-core adds the padding).
+        **(
+            {"delay_input": {"max_delay_steps": history, "variation": cfg_sim.delay_variation}}
+            if getattr(ocfg, "delay_input", False)
+            else {}
+        ),
         "envelope": envelope_of(ds.metadata["options"]),
         "dataset": {
             "source": data_source,

@@ -13,7 +13,7 @@ Every error nop raises derives from :class:`nop.NopError`.
 
 from __future__ import annotations
 
-from nop._core import ModelCard, Operator, Robot, Sampling, Unicycle, __version__, library_path, runtime_info
+from nop._core import DELAY_PADDING, ModelCard, Operator, Robot, Sampling, Unicycle, __version__, library_path, runtime_info
 from nop.config import Config
 from nop.dataset import Dataset, RolloutOptions, rollouts
 from nop.errors import (
@@ -46,6 +46,7 @@ __all__ = [
     "ModelCard",
     "runtime_info",
     "library_path",
+    "DELAY_PADDING",
     "__version__",
     "NopError",
     "UrdfError",

@@ -16,6 +16,7 @@ _F64 = npt.NDArray[np.float64]
 
 __all__ = [
     "__version__",
+    "DELAY_PADDING",
     "NopError",
     "UrdfError",
     "ShapeError",
@@ -162,6 +163,9 @@ class Sampling:
     def __eq__(self, value: object, /) -> bool: ...
     def __reduce__(self) -> tuple[Any, ...]: ...
 
+DELAY_PADDING: str
+"""How a varying delay's input history is padded to N_max rows (datasets, delay-input cards)."""
+
 @final
 class Config:
     """The closed-loop parameters (nop-core's ``SimConfig``); defaults are the
@@ -247,6 +251,9 @@ class Config:
     @property
     def delay_steps(self) -> int:
         """N = delay / dt."""
+    @property
+    def max_delay_steps(self) -> int:
+        """N_max = max_t D(t) / dt (N for a constant delay)."""
     @property
     def steps(self) -> int:
         """K = duration / dt."""
@@ -471,12 +478,19 @@ class ModelCard:
         """Write the card of ``model``: ``fields`` plus format, I/O contract and sha256."""
     @staticmethod
     def io_contract(
-        case: int, nv: int, delay_steps: int, horizon_points: int, state_dim: int | None = None, residual: bool = False
+        case: int,
+        nv: int,
+        delay_steps: int,
+        horizon_points: int,
+        state_dim: int | None = None,
+        residual: bool = False,
+        delay_input: bool = False,
     ) -> dict[str, Any]:
         """{"inputs": [(name, shape)], "output": (name, shape)}; -1 is the batch axis.
         States have 2nv components unless ``state_dim`` says otherwise (a system's).
         ``residual``: a residual operator (case 2 of a robot), which also takes
-        ``coarse_prediction`` and returns ``correction``."""
+        ``coarse_prediction`` and returns ``correction``. ``delay_input``: a P̂ that
+        also takes ``delay`` (B, 1), s, with a history of ``delay_steps`` = N_max rows."""
     def check(self, robot: Robot | None = None, config: Config | None = None, case: int | None = None) -> None:
         """``ConfigError`` naming the field when the model does not fit the simulation."""
     def to_dict(self) -> dict[str, Any]: ...
@@ -510,6 +524,9 @@ class ModelCard:
     @property
     def coarse_step(self) -> float | None:
         """A residual operator's base predictor step, s (None for P̂ and M̂)."""
+    @property
+    def delay_input(self) -> dict[str, Any] | None:
+        """A delay-input P̂'s {"max_delay_steps": N_max, "variation": {...}}; None otherwise."""
     @property
     def envelope(self) -> dict[str, list[float]] | None:
         """{"amplitude": [lo, hi] rad, "frequency": [lo, hi] rad/s} it was trained for (the card's
@@ -550,9 +567,11 @@ class Operator:
         input_history: _ArrayLike,
         reference: _ArrayLike | None = None,
         coarse_prediction: _ArrayLike | None = None,
+        delay: _ArrayLike | None = None,
     ) -> _F64:
         """One input — measurement (2nv,), input_history (N, nv), reference (H+1, 3nv)
-        for case 1, coarse_prediction (2nv,) for a residual operator — or a batch with a
+        for case 1, coarse_prediction (2nv,) for a residual operator, delay (1,) in s
+        for a delay-input P̂ (input_history then N_max padded rows) — or a batch with a
         leading axis B; returns (2nv,) / (B, 2nv) for case 2 (a residual operator: the
         correction), (H+1, 2nv) / (B, H+1, 2nv) for case 1."""
     def time(self, samples: int = 1000, warmup: int = 100) -> _F64:

@@ -15,7 +15,22 @@ horizon            (n, H+1, 2nv)       Case 1 label Z over [T_i, T_i + h] (H = h
 reference          (n, H+1, 3nv)       [q_d, q̇_d, q̈_d] at T_i + D + s·dt, s = 0..H
 time               (n,)                T_i within its rollout, s
 rollout            (n,)                rollout index (seeded from (seed, rollout))
+delay              (n,)                only under a time-varying delay (below): the
+                                       pair's prediction horizon L·dt, s
 =================  ==================  =============================================
+
+A time-varying delay (``Config(delay_variation=...)``, see nop-core's
+``sim::delay``): the delay line at T_i holds the L = σ_i − i inputs the plant
+receives before the newest command arrives, a number that varies. The pair
+then stores ``input_history`` with N_max = ``config.max_delay_steps`` rows:
+the L real inputs oldest first, then the newest of them repeated up to N_max
+rows (zeros when L = 0); ``delay`` = L·dt; the label ``prediction`` is
+P_i(0) ≈ X(T_i + L·dt), the exact predictor over the L real inputs; the
+``reference`` rows start at T_i + L·dt (what the loop's controller tracks).
+The Case 1 ``horizon`` is then the flow one step per row, not the loop's
+trajectory: only Case 2 trains on such data. The metadata's ``delay_input``
+records N_max and the variation. A constant delay's files are unchanged (no
+``delay`` array; N_max = N).
 """
 
 from __future__ import annotations
@@ -45,6 +60,8 @@ RolloutOptions = _core.RolloutOptions
 
 FORMAT = "nop-dataset/1"
 ARRAYS = ("measurement", "input_history", "prediction", "horizon", "reference", "time", "rollout")
+# Arrays only some datasets hold (a varying delay's `delay`); None when absent.
+OPTIONAL_ARRAYS = ("delay",)
 
 
 def default_data_config() -> Config:
@@ -64,6 +81,7 @@ class Dataset:
     time: np.ndarray
     rollout: np.ndarray
     metadata: dict[str, Any] = field(default_factory=dict)
+    delay: np.ndarray | None = None
 
     def __len__(self) -> int:
         return int(self.measurement.shape[0])
@@ -119,7 +137,8 @@ class Dataset:
 
     def slice(self, start: int, stop: int) -> Dataset:
         """Pairs [start, stop) as a Dataset (views of the arrays, the same metadata)."""
-        return Dataset(**{a: getattr(self, a)[start:stop] for a in ARRAYS}, metadata=self.metadata)
+        delay = None if self.delay is None else self.delay[start:stop]
+        return Dataset(**{a: getattr(self, a)[start:stop] for a in ARRAYS}, metadata=self.metadata, delay=delay)
 
     @classmethod
     def _read(cls, source: Path | io.BytesIO, path: Path) -> Dataset:
@@ -140,7 +159,7 @@ class Dataset:
                 if "__nop_metadata__" not in keys:
                     raise io_error(path, "no __nop_metadata__ entry (the configuration that made it)")
                 arrays = {}
-                for a in ARRAYS:
+                for a in ARRAYS + tuple(o for o in OPTIONAL_ARRAYS if o in keys):
                     try:
                         arrays[a] = f[a]
                     except ValueError as e:  # object (pickled) arrays among them
@@ -170,8 +189,21 @@ class Dataset:
                 nv = int(self.metadata["robot"]["nv"])
                 width, ref_width = 2 * nv, 3 * nv
             big_n = int(round(float(self.metadata["config"]["delay"]) / float(self.metadata["config"]["dt"])))
+            variation = self.metadata["config"].get("delay_variation") or {"kind": "constant"}
+            if variation.get("kind", "constant") != "constant":
+                # A varying delay's padded history: N_max rows, as the core counts them.
+                big_n = Config.from_dict(self.metadata["config"]).max_delay_steps
         except (KeyError, TypeError, ValueError) as e:
             raise io_error(where, f"metadata without robot nv (or system sizes), dt or delay ({e})") from e
+        varying = variation.get("kind", "constant") != "constant"
+        if varying != (self.delay is not None):
+            raise io_error(
+                where,
+                f"delay_variation '{variation.get('kind')}' with {'no' if self.delay is None else 'a'} delay array "
+                "(a varying delay's pairs carry their horizon in delay (n,), a constant delay's none)",
+            )
+        if self.delay is not None and (self.delay.shape != (n,) or self.delay.dtype.kind != "f"):
+            raise io_error(where, f"delay has shape {self.delay.shape} and dtype {self.delay.dtype}, expected ({n},) float")
         points = self.horizon.shape[1] if self.horizon.ndim == 3 else -1
         expected = {
             "measurement": (n, width),
@@ -206,11 +238,13 @@ class Dataset:
         picks = np.random.default_rng(seed).choice(len(self), size=min(k, len(self)), replace=False)
         worst_p = worst_h = 0.0
         for j in picks:
+            # A varying delay's pair: its L real rows, without the padding.
+            rows = len(self.input_history[j]) if self.delay is None else int(round(float(self.delay[j]) / config.dt))
             p0, hor = _core.label_pair(
                 robot,
                 config,
                 self.measurement[j].astype(np.float64),
-                self.input_history[j].astype(np.float64),
+                self.input_history[j][:rows].astype(np.float64),
                 self.reference[j].astype(np.float64),
             )
             worst_p = max(worst_p, float(np.abs(p0 - self.prediction[j]).max()))
@@ -219,7 +253,8 @@ class Dataset:
 
     def to_torch(self, case: int, dtype: Any = None):
         """A `torch.utils.data.TensorDataset`: case 2 → (measurement, input_history) → prediction;
-        case 1 → (measurement, input_history, reference) → horizon. Imports torch only here."""
+        case 1 → (measurement, input_history, reference) → horizon; a varying delay's case 2 →
+        (measurement, input_history, delay (n, 1)) → prediction. Imports torch only here."""
         from nop.torch_data import to_tensor_dataset
 
         return to_tensor_dataset(self, case, dtype)
@@ -233,13 +268,15 @@ def npz_bytes(ds: Dataset) -> bytes:
         __nop_format__=np.array(FORMAT),
         __nop_metadata__=np.array(json.dumps(ds.metadata)),
         **{name: getattr(ds, name) for name in ARRAYS},
+        **{name: getattr(ds, name) for name in OPTIONAL_ARRAYS if getattr(ds, name) is not None},
     )
     return buf.getvalue()
 
 
 def concatenate(parts: list[Dataset], metadata: dict[str, Any]) -> Dataset:
     """Consecutive parts of one run as one Dataset with `metadata`."""
-    return Dataset(**{a: np.concatenate([getattr(p, a) for p in parts]) for a in ARRAYS}, metadata=metadata)
+    delay = None if any(p.delay is None for p in parts) else np.concatenate([p.delay for p in parts])
+    return Dataset(**{a: np.concatenate([getattr(p, a) for p in parts]) for a in ARRAYS}, metadata=metadata, delay=delay)
 
 
 def robot_for(metadata: dict[str, Any]) -> _core.Robot:
@@ -529,10 +566,25 @@ def _metadata(
         "labels": "the plant's true future states" if model_robot is not None else "the exact predictor on the robot from the measurement",
         "dt": config.dt,
         "delay": config.delay,
+        **_delay_input(config),
         "wall_seconds": wall,
         "threads": threads,
         "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
         **provenance(),
+    }
+
+
+def _delay_input(config: Config) -> dict[str, Any]:
+    """The metadata of a varying delay's pairs (nothing for a constant delay: its files stay as they were)."""
+    variation = config.delay_variation
+    if variation.get("kind", "constant") == "constant":
+        return {}
+    return {
+        "delay_input": {
+            "max_delay_steps": config.max_delay_steps,
+            "variation": variation,
+            "padding": _core.DELAY_PADDING,
+        }
     }
 
 

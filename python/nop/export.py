@@ -10,6 +10,8 @@ case       inputs                          output
 =========  ==============================  ======================================
 2 (P̂)      measurement (B, 2nv),           prediction (B, 2nv): P(0) ≈ X(T + D)
            input_history (B, N, nv)
+           [delay (B, 1), s: a delay-input   (X(T + delay) under a varying delay;
+           P̂, its history N_max rows]        card field ``delay_input``)
 1 (M̂)      measurement (B, 2nv),           horizon (B, H+1, 2nv): Z over [T, T+h]
            input_history (B, N, nv),
            reference (B, H+1, 3nv)
@@ -49,7 +51,14 @@ def export_onnx(model, path: str | os.PathLike[str], opset: int = 18) -> Path:
     if getattr(cfg, "coarse_step", None) is not None:  # a residual operator (nop.residual)
         contract = ModelCard.io_contract(2, cfg.nv, cfg.history, 0, residual=True)
     else:
-        contract = ModelCard.io_contract(cfg.case, cfg.nv, cfg.history, cfg.horizon_points, getattr(cfg, "states", None))
+        contract = ModelCard.io_contract(
+            cfg.case,
+            cfg.nv,
+            cfg.history,
+            cfg.horizon_points,
+            getattr(cfg, "states", None),
+            delay_input=bool(getattr(cfg, "delay_input", False)),
+        )
     inputs = [name for name, _ in contract["inputs"]]
     outputs = [contract["output"][0]]
     # torch.export specialises a dimension of size 1, so the example batch has two rows.

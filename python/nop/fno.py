@@ -21,6 +21,13 @@ Operators (sizes are parameters; defaults follow the paper):
   (N × nv) → P_i(0) (2nv). Grid channels: the measurement tiled over the grid,
   the torques, the grid coordinate. FNO blocks, then softmax-attention pooling
   over the grid and an MLP head.
+* A delay-input `PredictorFNO` (``OperatorConfig.delay_input``; trained on
+  rollouts under a time-varying delay): a third input ``delay`` (B, 1), the
+  prediction horizon L·dt in s, with an input history of N_max rows padded as
+  `nop.dataset` documents. Two more grid channels: the validity mask
+  (1 on the L real rows, 0 on the padding; averaged down when G < N_max) and
+  the z-scored horizon, constant over the grid. A constant-delay P̂ has
+  neither (its graph is unchanged).
 * `TrajectoryFNO` (Case 1, M̂): the same inputs plus the reference over the
   horizon ((H+1) × 3nv, resampled onto the grid as extra channels) → Z over
   [T_i, T_i + h] ((H+1) × 2nv). The latent grid is interpolated G → H+1 points
@@ -172,6 +179,8 @@ class OperatorConfig:
     modes: int = 16
     projection: int = 128
     head: int = 128
+    delay_input: bool = False  # Case 2 under a varying delay: takes the horizon `delay` (B, 1), s
+    dt: float = 0.0  # s, the step of the history rows (the delay-input mask needs it; else unused)
     extra: dict[str, Any] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
@@ -243,28 +252,54 @@ class PredictorFNO(nn.Module):
         self.norm_x = Normalizer(states)
         self.norm_u = Normalizer(nv)
         self.norm_out = Normalizer(states)  # of the change P(0) − measurement
-        self.backbone = _Backbone(cfg, states + nv)
+        extra = 0
+        if cfg.delay_input:
+            if not cfg.dt > 0:
+                raise config_error("dt", cfg.dt, "the history's step dt > 0, s (a delay-input operator masks the padding with it)")
+            self.norm_d = Normalizer(1)
+            # Row i of the history is a real input iff (i + ½)·dt < delay (i < L = delay/dt, robust to rounding).
+            self.register_buffer("row_time", ((torch.arange(cfg.history, dtype=torch.float64) + 0.5) * cfg.dt).float(), persistent=False)
+            extra = 2
+        self.backbone = _Backbone(cfg, states + nv + extra)
         self.attention = nn.Linear(cfg.projection, 1)
         self.head = nn.Sequential(nn.Linear(cfg.projection, cfg.head), nn.GELU(), nn.Linear(cfg.head, states))
 
-    def fit_normalization(self, measurement: torch.Tensor, history: torch.Tensor, prediction: torch.Tensor) -> None:
+    def fit_normalization(self, measurement: torch.Tensor, history: torch.Tensor, *rest: torch.Tensor) -> None:
+        """From the training pairs: (measurement, history, prediction), or with the delay
+        input (measurement, history, delay, prediction). The padded rows count in the
+        history's statistics as they are (the newest real input repeated)."""
+        if self.cfg.delay_input:
+            delay, prediction = rest
+            self.norm_d.fit(delay)
+        else:
+            (prediction,) = rest
         self.norm_x.fit(measurement)
         self.norm_u.fit(history)
         self.norm_out.fit(prediction - measurement)
 
-    def forward_normalized(self, measurement: torch.Tensor, history: torch.Tensor) -> torch.Tensor:
+    def delay_mask(self, delay: torch.Tensor) -> torch.Tensor:
+        """(B, 1) horizons, s → (B, G, 1): the share of real rows in each grid cell."""
+        mask = (self.row_time[None, :, None] < delay[:, None, :]).to(delay.dtype)  # (B, N, 1)
+        return self.backbone.pool_history(mask)
+
+    def forward_normalized(self, measurement: torch.Tensor, history: torch.Tensor, delay: torch.Tensor | None = None) -> torch.Tensor:
         """The network's output in normalised units (what the loss sees)."""
         g = self.cfg.grid
         xn = self.norm_x.encode(measurement)
         un = self.norm_u.encode(self.backbone.pool_history(history))
-        channels = torch.cat([xn[:, None, :].expand(-1, g, -1), un], dim=2)
+        parts = [xn[:, None, :].expand(-1, g, -1), un]
+        if self.cfg.delay_input:
+            if delay is None:
+                raise config_error("delay", None, "the horizon (B, 1), s: this P̂ takes the delay as an input")
+            parts += [self.delay_mask(delay), self.norm_d.encode(delay)[:, None, :].expand(-1, g, -1)]
+        channels = torch.cat(parts, dim=2)
         h = self.backbone(channels)
         weights = torch.softmax(self.attention(h), dim=1)  # (B, G, 1)
         pooled = (weights * h).sum(dim=1)
         return self.head(pooled)
 
-    def forward(self, measurement: torch.Tensor, history: torch.Tensor) -> torch.Tensor:
-        return measurement + self.norm_out.decode(self.forward_normalized(measurement, history))
+    def forward(self, measurement: torch.Tensor, history: torch.Tensor, delay: torch.Tensor | None = None) -> torch.Tensor:
+        return measurement + self.norm_out.decode(self.forward_normalized(measurement, history, delay))
 
 
 class TrajectoryFNO(nn.Module):

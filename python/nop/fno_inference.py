@@ -16,7 +16,10 @@ export folds, in float64 and then rounds once to float32:
 * Case 1's reference resampling onto the grid, then its lift, as two MatMuls;
 * the output normaliser into the last layer of the head, and the residual
   ``measurement +`` as a broadcast Add;
-* the attention logit's bias is dropped (a softmax is invariant to it).
+* the attention logit's bias is dropped (a softmax is invariant to it);
+* a delay-input P̂'s two extra channels: the mask (row times against the
+  ``delay`` input, a Less, pooled when G < N_max) and the horizon's
+  normaliser, folded into one (1, W) row each and the constant table.
 
 Every spectral layer is `SpectralConv1d`'s three-MatMul form (no per-mode
 split, stack or transpose) with its [Re | Im] weights stored stacked. Reshapes
@@ -91,6 +94,16 @@ class _FoldedBackbone(nn.Module):
         coord = model.backbone.coordinate.reshape(-1).double()
         constant = coord[:, None] * wl[-1][None, :] + lift.bias.detach().double()
         constant = constant - (mx / sx) @ wx - (mu / su) @ wu
+        self.delay_input = bool(getattr(cfg, "delay_input", False))
+        if self.delay_input:
+            # Channels after the history: the mask, then the z-scored horizon (`PredictorFNO`'s order).
+            wm, wd = wl[states + nv], wl[states + nv + 1]
+            md, sd = model.norm_d.mean.double(), model.norm_d.std.double()
+            constant = constant - (md / sd) * wd[None, :]
+            self.pool = n // g
+            self.register_buffer("row_time", _f32(model.row_time.reshape(1, n, 1)))
+            self.register_buffer("lift_mask", _f32(wm[None, :]))  # (1, W)
+            self.register_buffer("lift_delay", _f32(wd[None, :] / sd))  # (1, W)
         self.register_buffer("lift_measurement", _f32(wx / sx[:, None]))  # (2nv, W)
         self.register_buffer("lift_history", _f32((wu / (su[:, None] * (n // g))).repeat(n // g, 1)))  # ((N/G)·nv, W)
         if reference:
@@ -109,11 +122,19 @@ class _FoldedBackbone(nn.Module):
         self.register_buffer("project", _f32(proj.weight.T))
         self.register_buffer("project_bias", _f32(proj.bias))
 
-    def forward(self, measurement_row: torch.Tensor, history: torch.Tensor, reference: torch.Tensor | None = None) -> torch.Tensor:
+    def forward(
+        self, measurement_row: torch.Tensor, history: torch.Tensor, reference: torch.Tensor | None = None, delay: torch.Tensor | None = None
+    ) -> torch.Tensor:
         h = torch.matmul(history.reshape(-1, self.grid, self.per_row), self.lift_history)
         h = h + (torch.matmul(measurement_row, self.lift_measurement) + self.lift_constant)
         if reference is not None:
             h = h + torch.matmul(torch.matmul(self.to_grid, reference), self.lift_reference)
+        if delay is not None:
+            d = delay.reshape(-1, 1, 1)
+            mask = (self.row_time < d).to(h.dtype)  # (B, N, 1)
+            if self.pool > 1:
+                mask = mask.reshape(-1, self.grid, self.pool).mean(dim=2, keepdim=True)
+            h = h + (torch.matmul(mask, self.lift_mask) + torch.matmul(d, self.lift_delay))
         for block in self.blocks:
             h = block(h, self.forward_basis, self.inverse_basis)
         return gelu(torch.matmul(h, self.project) + self.project_bias)
@@ -144,9 +165,9 @@ class FoldedPredictor(nn.Module):
         self.register_buffer("attention", _f32(model.attention.weight.T))  # (P, 1); its bias cancels in the softmax
         self.head = _FoldedHead(model.head, model.norm_out)
 
-    def forward(self, measurement: torch.Tensor, history: torch.Tensor) -> torch.Tensor:
+    def forward(self, measurement: torch.Tensor, history: torch.Tensor, delay: torch.Tensor | None = None) -> torch.Tensor:
         x = measurement.unsqueeze(1)  # (B, 1, 2nv)
-        h = self.backbone(x, history)  # (B, G, P)
+        h = self.backbone(x, history, delay=delay)  # (B, G, P)
         weights = torch.softmax(torch.matmul(h, self.attention).reshape(-1, 1, self.cfg.grid), dim=2)  # (B, 1, G)
         pooled = torch.matmul(weights, h)  # (B, 1, P)
         return (x + self.head(pooled)).reshape(-1, self.cfg.states)

@@ -18,6 +18,8 @@ def to_tensor_dataset(ds: Any, case: int, dtype: Any = None):
     dtype = dtype or torch.float32
     t = lambda a: torch.as_tensor(a).to(dtype)  # noqa: E731
     if case == 2:
+        if getattr(ds, "delay", None) is not None:
+            return TensorDataset(t(ds.measurement), t(ds.input_history), t(ds.delay[:, None]), t(ds.prediction))
         return TensorDataset(t(ds.measurement), t(ds.input_history), t(ds.prediction))
     if case == 1:
         return TensorDataset(t(ds.measurement), t(ds.input_history), t(ds.reference), t(ds.horizon))
@@ -31,6 +33,8 @@ def _tensors(ds: Any, case: int, dtype: Any) -> tuple:
 
     t = lambda a: torch.as_tensor(a).to(dtype)  # noqa: E731
     if case == 2:
+        if getattr(ds, "delay", None) is not None:
+            return t(ds.measurement), t(ds.input_history), t(ds.delay[:, None]), t(ds.prediction)
         return t(ds.measurement), t(ds.input_history), t(ds.prediction)
     return t(ds.measurement), t(ds.input_history), t(ds.reference), t(ds.horizon)
 

@@ -43,6 +43,8 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(timing::time_predictor, m)?)?;
     m.add_function(wrap_pyfunction!(timing::predict_pairs, m)?)?;
     m.add_function(wrap_pyfunction!(interrupt::_panic_in_worker, m)?)?;
+    // The padding of a varying delay's input history (datasets and delay-input cards state it).
+    m.add("DELAY_PADDING", nop_core::neural::card::DELAY_PADDING)?;
     Ok(())
 }
 

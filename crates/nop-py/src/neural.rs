@@ -106,9 +106,11 @@ impl PyModelCard {
     /// The I/O contract of a case-`case` model: {"inputs": [(name, shape)],
     /// "output": (name, shape)}, -1 for the batch axis. States have 2nv
     /// components (a robot's) unless `state_dim` says otherwise (a system's);
-    /// `residual`: a residual operator (case 2 of a robot).
+    /// `residual`: a residual operator (case 2 of a robot); `delay_input`: a
+    /// delay-input P̂ (case 2 of a robot; `delay_steps` is then N_max).
     #[staticmethod]
-    #[pyo3(signature = (case, nv, delay_steps, horizon_points, state_dim=None, residual=false))]
+    #[pyo3(signature = (case, nv, delay_steps, horizon_points, state_dim=None, residual=false, delay_input=false))]
+    #[allow(clippy::too_many_arguments)] // the Python signature
     fn io_contract<'py>(
         py: Python<'py>,
         case: u8,
@@ -117,12 +119,20 @@ impl PyModelCard {
         horizon_points: usize,
         state_dim: Option<usize>,
         residual: bool,
+        delay_input: bool,
     ) -> PyResult<Bound<'py, PyDict>> {
-        if residual && (case != 2 || state_dim.is_some()) {
-            return Err(config_error(py, "case", case, "2 of a robot: a residual operator predicts P(0) of a robot's state"));
+        let robot_state = state_dim.is_none() || (delay_input && state_dim == Some(2 * nv));
+        if (residual || delay_input) && (case != 2 || !robot_state) {
+            let what = if residual { "a residual operator" } else { "a delay-input operator" };
+            return Err(config_error(py, "case", case, &format!("2 of a robot: {what} predicts P(0) of a robot's state")));
+        }
+        if residual && delay_input {
+            return Err(config_error(py, "delay_input", true, "False for a residual operator"));
         }
         let io = if residual {
             neural::card::IoContract::residual(nv, delay_steps)
+        } else if delay_input {
+            neural::card::IoContract::new(case, nv, delay_steps, horizon_points).with_delay()
         } else {
             neural::card::IoContract::for_sizes(case, state_dim.unwrap_or(2 * nv), nv, delay_steps, horizon_points)
         };
@@ -146,6 +156,20 @@ impl PyModelCard {
         let model = robot.map(|r| r.model.clone()).unwrap_or_else(|| std::sync::Arc::new(nop_core::robots::xarm6()));
         let config = config.map(|c| c.inner.clone()).unwrap_or_default();
         self.inner.check(&model, &config, case.unwrap_or(self.inner.case)).py(py)
+    }
+
+    /// A delay-input P̂'s {"max_delay_steps": N_max, "variation": {...}} (its
+    /// history's rows and the delay variation it was trained for); None for an
+    /// operator of a constant delay.
+    #[getter]
+    fn delay_input<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyAny>>> {
+        match &self.inner.delay_input {
+            None => Ok(None),
+            Some(d) => {
+                let value = serde_json::json!({"max_delay_steps": d.max_delay_steps, "variation": d.variation});
+                from_json(py, &value).map(Some)
+            }
+        }
     }
 
     /// A residual operator's base predictor step, s (None for P̂ and M̂).
@@ -326,10 +350,12 @@ impl PyOperator {
     /// Evaluate: `measurement` (2nv,) or (B, 2nv); `input_history` (N, nv) or
     /// (B, N, nv), oldest first; case 1 also `reference` (H+1, 3nv) or
     /// (B, H+1, 3nv); a residual operator also `coarse_prediction` (2nv,) or
-    /// (B, 2nv). Returns (2nv,) / (B, 2nv) for case 2 (the correction for a
+    /// (B, 2nv); a delay-input P̂ also `delay` (1,) or (B, 1), the horizon in s,
+    /// with `input_history` of N_max rows padded as `nop.dataset` documents.
+    /// Returns (2nv,) / (B, 2nv) for case 2 (the correction for a
     /// residual operator), (H+1, 2nv) / (B, H+1, 2nv) for case 1, in SI
     /// units, float64.
-    #[pyo3(signature = (measurement, input_history, reference=None, coarse_prediction=None))]
+    #[pyo3(signature = (measurement, input_history, reference=None, coarse_prediction=None, delay=None))]
     fn __call__<'py>(
         &self,
         py: Python<'py>,
@@ -337,6 +363,7 @@ impl PyOperator {
         input_history: &Bound<'py, PyAny>,
         reference: Option<&Bound<'py, PyAny>>,
         coarse_prediction: Option<&Bound<'py, PyAny>>,
+        delay: Option<&Bound<'py, PyAny>>,
     ) -> PyResult<Bound<'py, PyAny>> {
         let c = &self.card.get().inner;
         let (n, w, points) = (c.input_dim, c.state_dim, c.horizon_points);
@@ -348,10 +375,14 @@ impl PyOperator {
             "a case-1 model"
         } else if c.is_residual() {
             "a residual operator"
+        } else if c.takes_delay() {
+            "a delay-input P̂"
         } else {
             "a case-2 model"
         };
-        for (name, given, dims) in [("reference", reference, vec![points, 3 * n]), ("coarse_prediction", coarse_prediction, vec![w])] {
+        let extras =
+            [("reference", reference, vec![points, 3 * n]), ("coarse_prediction", coarse_prediction, vec![w]), ("delay", delay, vec![1])];
+        for (name, given, dims) in extras {
             match (wanted == Some(name), given) {
                 (true, Some(a)) => extra = Some(read_array(py, a, name, &dims)?),
                 (true, None) => {

@@ -185,6 +185,12 @@ nop_core::sim_config_fields!(params_class! { PyConfig, SimConfig, "Config", {
         self.inner.delay_steps()
     }
 
+    /// The most delay steps N_max = max_t D(t) / dt (N for a constant delay).
+    #[getter]
+    fn max_delay_steps(&self) -> usize {
+        self.inner.max_delay_steps()
+    }
+
     /// Simulated steps K = duration / dt.
     #[getter]
     fn steps(&self) -> usize {

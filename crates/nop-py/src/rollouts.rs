@@ -65,7 +65,7 @@ fn run<'py, T: Store + Element>(py: Python<'py>, job: Job<'_>, progress: Option<
     if let Some(cb) = &progress {
         cb.call1(py, (total, total))?;
     }
-    let (n, w, delay, points) = (model.nv(), 2 * model.nv(), config.delay_steps(), options.horizon_steps(config) + 1);
+    let (n, w, delay, points) = (model.nv(), 2 * model.nv(), config.max_delay_steps(), options.horizon_steps(config) + 1);
     let d = PyDict::new(py);
     d.set_item("measurement", shaped(py, arrays.measurement, &[total, w])?)?;
     d.set_item("input_history", shaped(py, arrays.input_history, &[total, delay, n])?)?;
@@ -73,6 +73,10 @@ fn run<'py, T: Store + Element>(py: Python<'py>, job: Job<'_>, progress: Option<
     d.set_item("horizon", shaped(py, arrays.horizon, &[total, points, w])?)?;
     d.set_item("reference", shaped(py, arrays.reference, &[total, points, 3 * n])?)?;
     d.set_item("time", PyArray1::from_vec(py, arrays.time))?;
+    // The horizon of each pair: only a varying delay's pairs carry it (a constant delay's files stay as they were).
+    if !config.delay_variation.is_constant() {
+        d.set_item("delay", PyArray1::from_vec(py, arrays.delay))?;
+    }
     d.set_item("rollout", PyArray1::from_vec(py, arrays.rollout))?;
     Ok(d)
 }
