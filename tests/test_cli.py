@@ -142,3 +142,17 @@ def test_mismatch_quick(tmp_path):
     assert len(result["answer"]) == 4 and all(a.startswith("payload:") for a in result["answer"])
     for key in ("plant_case2", "plant_residual", "numerical"):
         assert payload[key]["zscored_mse_vs_true_future"] > 0, key
+
+
+def test_rollouts_of_the_unicycle(tmp_path):
+    out = tmp_path / "uni.npz"
+    r = _nop("rollouts", "--system", "unicycle", "--n", "200", "--out", str(out), "--no-progress", "--threads", "1")
+    assert r.returncode == 0, r.stderr
+    ds = nop.Dataset.load(out)
+    assert ds.metadata["system"]["name"] == "unicycle" and ds.measurement.shape == (200, 3) and ds.input_history.shape[2] == 2
+    # The same pairs as the Python API's.
+    ref = nop.rollouts(n=200, system=nop.Unicycle(), progress=False, threads=1)
+    np.testing.assert_array_equal(ds.prediction, ref.prediction)
+    # A robot's options are refused, cleanly.
+    bad = _nop("rollouts", "--system", "unicycle", "--n", "10", "--out", str(tmp_path / "shards"))
+    assert bad.returncode == 2 and "nop: error" in bad.stderr and "Traceback" not in bad.stderr

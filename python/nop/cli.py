@@ -56,6 +56,8 @@ def _robot(args: argparse.Namespace):
 def _rollouts(args: argparse.Namespace) -> int:
     import nop
 
+    if args.system == "unicycle":
+        return _system_rollouts(args)
     robot = _robot(args)
     # A robot of your own: the torque clip at its URDF effort limits when every joint has one (Config.for_robot).
     config = (nop.Config.load(args.config) if args.config else nop.Config.paper_data()).for_robot(robot)
@@ -83,6 +85,37 @@ def _rollouts(args: argparse.Namespace) -> int:
         return 0
     path = ds.save(args.out)
     print(f"{ds!r}\nwrote {path} ({path.stat().st_size / 1e6:.1f} MB) in {m['wall_seconds']:.2f} s ({rate}, {m['threads']} threads)")
+    return 0
+
+
+def _system_rollouts(args: argparse.Namespace) -> int:
+    """`nop rollouts --system unicycle`: the unicycle's pairs (`nop.rollouts(system=nop.Unicycle())`), one .npz."""
+    import nop
+    from nop.errors import config_error
+
+    for flag, value in (("--urdf", args.urdf), ("--ray", args.ray), ("--shard-rollouts", args.shard_rollouts)):
+        if value is not None:
+            raise config_error(
+                flag.lstrip("-").replace("-", "_"),
+                value,
+                f"no {flag} with --system {args.system} (a system's pairs are made locally, in memory)",
+            )
+    if not str(args.out).endswith(".npz"):
+        raise config_error("out", args.out, f"a .npz file with --system {args.system} (sharded datasets are a robot's)")
+    config = nop.Config.load(args.config) if args.config else nop.Config.paper_data()
+    ds = nop.rollouts(
+        n=args.n,
+        seed=args.seed,
+        config=config,
+        system=nop.Unicycle(),
+        threads=args.threads,
+        stride=args.stride,
+        float32=args.float32,
+        progress=not args.no_progress,
+    )
+    path = ds.save(args.out)
+    rate = f"{len(ds) / ds.metadata['wall_seconds']:,.0f} pairs/s"
+    print(f"{ds!r}\nwrote {path} ({path.stat().st_size / 1e6:.1f} MB, the {args.system}) in {ds.metadata['wall_seconds']:.2f} s ({rate})")
     return 0
 
 
@@ -129,6 +162,12 @@ def main(argv: list[str] | None = None) -> int:
         help="run the rollouts as tasks on a Ray cluster (ray.init(address=ADDRESS); a local one without ADDRESS); needs nop[distributed]",
     )
     ro.add_argument("--shard-rollouts", type=int, default=None, help="rollouts per shard and Ray task (default: about 2 000 pairs)")
+    ro.add_argument(
+        "--system",
+        choices=("robot", "unicycle"),
+        default="robot",
+        help="robot (default: the xArm6 or --urdf) or unicycle (nop.Unicycle() with its defaults; .npz output, no --urdf or --ray)",
+    )
     ro.set_defaults(func=_rollouts)
     bench = sub.add_parser("bench", help="latency of dynamics, predictors and the closed loop, with ratios")
     bench.add_argument("--out", default="out/bench", help="folder for bench.json, bench.md and the scaling plot (default out/bench)")
