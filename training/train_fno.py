@@ -228,9 +228,13 @@ def loss_fn(model, xs, y, case: int) -> torch.Tensor:
     measurement, each channel weighted by `model.loss_weights` when set (`--loss zscored`)."""
     out = model.forward_normalized(*xs)
     base = xs[0] if case == 2 else xs[0][:, None, :]
-    sq = (out - model.norm_out.encode(y - base)) ** 2
+    return torch.mean(weighted(model, (out - model.norm_out.encode(y - base)) ** 2))
+
+
+def weighted(model, sq: torch.Tensor) -> torch.Tensor:
+    """Squared errors times the channel weights of `--loss zscored` (unchanged without them)."""
     weights = getattr(model, "loss_weights", None)
-    return torch.mean(sq if weights is None else sq * weights)
+    return sq if weights is None else sq * weights
 
 
 def set_loss_weights(model, label_std: torch.Tensor, kind: str) -> None:
@@ -685,8 +689,7 @@ def train_epoch_ddp(model, opt, data: Split, batch: int, case: int, device, ddp:
         xs = [t[idx].to(device) for t in data.train_in]
         y = data.train_y[idx].to(device)
         base = xs[0] if case == 2 else xs[0][:, None, :]
-        sq = (ddp.module(*xs) - model.norm_out.encode(y - base)) ** 2
-        sse = (sq if getattr(model, "loss_weights", None) is None else sq * model.loss_weights).sum()
+        sse = weighted(model, (ddp.module(*xs) - model.norm_out.encode(y - base)) ** 2).sum()
         loss = sse * (k / (step_pairs * per_pair))
         opt.zero_grad(set_to_none=True)
         loss.backward()
@@ -707,8 +710,7 @@ def validation_loss_ddp(model, data: Split, case: int, device, batch: int = 1024
         xs = [t[s : s + batch].to(device) for t in data.val_in]
         yb = y[s : s + batch].to(device)
         base = xs[0] if case == 2 else xs[0][:, None, :]
-        sq = (model.forward_normalized(*xs) - model.norm_out.encode(yb - base)) ** 2
-        sse += float((sq if getattr(model, "loss_weights", None) is None else sq * model.loss_weights).sum())
+        sse += float(weighted(model, (model.forward_normalized(*xs) - model.norm_out.encode(yb - base)) ** 2).sum())
     sse_all, n_all = all_sum([sse, float(y.shape[0])])
     return sse_all / (n_all * y[0].numel())
 
