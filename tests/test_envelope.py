@@ -10,12 +10,13 @@ def test_envelope_quick_writes_table_json_and_plot(tmp_path):
     for ext in ("md", "json", "png", "pdf"):
         assert (tmp_path / f"envelope.{ext}").stat().st_size > 0
     result = json.loads((tmp_path / "envelope.json").read_text())
-    labels = ["numerical", "numerical, 50 ms", "case2", "case2+guard", "case1", "case1+guard"]
+    labels = ["numerical", "numerical, 50 ms", "case2", "case2+guard", "case1", "case1+guard", "residual"]
     assert list(result["summary"]) == labels
     assert len(result["points"]) == len(result["amplitudes"]) * len(result["frequencies"]) == 4
     assert result["config"]["duration"] == 4.0 and result["seeds"] == 1
     assert result["provenance"]["git_commit"]
     assert result["envelopes"]["case2"] == {"amplitude": [0.2, 0.2], "frequency": [0.6, 0.6]}
+    assert result["envelopes"]["residual"] == {"amplitude": [0.0, 0.5], "frequency": [0.2, 1.5]}
     for p in result["points"]:
         cells = p["predictors"]
         assert set(cells) == set(labels)
@@ -24,7 +25,7 @@ def test_envelope_quick_writes_table_json_and_plot(tmp_path):
         for label in ("case2+guard", "case1+guard"):
             if cells[label]["divergences"] == 0:
                 assert 0.0 <= cells[label]["fallback_fraction"] <= 1.0
-        assert cells["case2"]["fallback_fraction"] is None
+        assert cells["case2"]["fallback_fraction"] is None and cells["residual"]["fallback_fraction"] is None
         for c in cells.values():
             assert c["runs"] == 1 and c["divergences"] in (0, 1)
             # A divergence is an infinite ratio, null in strict JSON.

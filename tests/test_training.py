@@ -206,3 +206,46 @@ def test_zscored_loss_is_the_metric_up_to_a_constant(data):
     with torch.no_grad():
         plain = float(train.loss_fn(model, split.val_in, split.val_y, 2))
     assert abs(plain - loss) > 1e-3 * loss
+
+
+def test_fresh_test_pairs_come_from_the_training_data_distribution(tmp_path, monkeypatch):
+    """A model trained on an envelope of references is tested on fresh pairs of that envelope
+    (the data's reference ranges, phases and stride), not on the paper's single reference."""
+    train = _train_module()
+    path = tmp_path / "envelope.npz"
+    envelope = {"amplitude_range": (0.0, 0.5), "frequency_range": (0.2, 1.5), "random_phases": True, "stride": 10}
+    nop.rollouts(n=300, duration=1.0, seed=0, progress=False, **envelope).save(path)
+    calls, real = [], nop.rollouts
+
+    def spy(*args, **kwargs):
+        calls.append(kwargs)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(nop, "rollouts", spy)
+    assert train.main(["--case", "2", "--data", str(path), "--out", str(tmp_path), "--epochs", "1", *TINY]) == 0
+    (test,) = [c for c in calls if c.get("seed") == 1000]
+    assert {k: test[k] for k in envelope} == envelope and test["config"].duration == 1.0
+    assert nop.ModelCard.load(tmp_path / "xarm6_case2.onnx").envelope == {"amplitude": [0.0, 0.5], "frequency": [0.2, 1.5]}
+
+
+def test_compiled_training_matches_eager_and_exports_the_eager_module(data, tmp_path):
+    """--compile trains through torch.compile: its loss and gradients equal the eager module's,
+    and the run exports, checkpoints and records the recipe as without it."""
+    pytest.importorskip("onnxscript")
+    train = _train_module()
+    args = train.parse(["--case", "2", "--data", str(data), *TINY], 2)
+    args.case = 2
+    ds = nop.Dataset.load(data)
+    split = train.split(ds, args)
+    model, _ = train.build_model(args, ds, split)
+    xs, y = [t[:64] for t in split.train_in], split.train_y[:64]
+    eager = train.loss_fn(model, xs, y, 2)
+    grads = torch.autograd.grad(eager, list(model.parameters()))
+    model.compiled_forward = torch.compile(model.forward_normalized)
+    compiled = train.loss_fn(model, xs, y, 2)
+    assert float(compiled.detach()) == pytest.approx(float(eager.detach()), rel=1e-5)
+    for g, h in zip(grads, torch.autograd.grad(compiled, list(model.parameters()))):
+        torch.testing.assert_close(h, g, rtol=1e-4, atol=1e-6)
+    assert train.main(["--case", "2", "--data", str(data), "--out", str(tmp_path), "--epochs", "1", "--compile", *TINY]) == 0
+    card = nop.ModelCard.load(tmp_path / "xarm6_case2.onnx").to_dict()
+    assert card["training"]["recipe"]["compile"] is True and card["training"]["epochs_run"] == 1

@@ -41,7 +41,7 @@ training's. Rank 0 alone writes checkpoints, the export and the card (which
 records the world size and every rank's final-weight sha256). Without torchrun
 nothing of this runs: single-process training is unchanged.
 
-Reports on the held-out split and on a fresh test set from another seed:
+Reports on the held-out split and on a fresh test set from another seed (the training data's distribution):
 MSE on z-scored labels (the paper's figure), relative L2 error and max error in
 physical units; writes `<name>.onnx` and its model card `<name>.json`.
 """
@@ -130,6 +130,12 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--grid", type=int, default=None, help="FNO grid points (divides N; default N)")
     p.add_argument("--device", default="auto", help="auto, cpu or cuda")
     p.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: all cores)")
+    p.add_argument(
+        "--compile",
+        action="store_true",
+        help="train through torch.compile (about 1.5x the pairs per second on one CPU thread; "
+        "the first steps compile for about half a minute, inside the time budget)",
+    )
     p.add_argument("--resume", action="store_true", help="continue from <out>/<name>.ckpt")
     p.add_argument("--no-export", action="store_true")
     p.add_argument("--quiet", action="store_true")
@@ -161,6 +167,7 @@ RECIPE_KEYS = (
     "modes",
     "grid",
     "threads",
+    "compile",
 )
 
 
@@ -226,7 +233,7 @@ def evaluate(model, inputs, target, label_std, batch: int, device, reduce=None) 
 def loss_fn(model, xs, y, case: int) -> torch.Tensor:
     """MSE of the network's normalised output against the normalised change from the
     measurement, each channel weighted by `model.loss_weights` when set (`--loss zscored`)."""
-    out = model.forward_normalized(*xs)
+    out = (getattr(model, "compiled_forward", None) or model.forward_normalized)(*xs)
     base = xs[0] if case == 2 else xs[0][:, None, :]
     return torch.mean(weighted(model, (out - model.norm_out.encode(y - base)) ** 2))
 
@@ -825,7 +832,20 @@ def evaluate_all(
                 sampling=nop.Sampling.from_dict(options["sampling"]),
             )
         else:
-            test = nop.rollouts(n=args.test_n, seed=args.test_seed, config=cfg_sim, robot=robot, progress=False)
+            # Fresh pairs of the training data's own distribution: its reference ranges, phases,
+            # stride, horizon and schedule (the paper's data: its defaults, the same pairs as before).
+            options = data_options or {}
+            test = nop.rollouts(
+                n=args.test_n,
+                seed=args.test_seed,
+                config=cfg_sim,
+                robot=robot,
+                progress=False,
+                **{k: options[k] for k in ("stride", "horizon") if k in options},
+                **({"sampling": nop.Sampling.from_dict(options["sampling"])} if "sampling" in options else {}),
+                **{k: tuple(options[k]) for k in ("amplitude_range", "frequency_range") if k in options},
+                random_phases=bool(options.get("random_phases", False)),
+            )
         te_in, te_y = tensors(test, args.case)
         metrics["test"] = {**evaluate(model, te_in, te_y, label_std, 1024, device), "n": args.test_n, "seed": args.test_seed}
     return metrics
@@ -956,6 +976,11 @@ def train(args: argparse.Namespace, ds, data_source: dict, data_seconds: float, 
         progress = load_checkpoint(ckpt_path, model, opt, device)
         say(f"resumed from {ckpt_path} at epoch {progress.start_epoch}")
     ddp = make_ddp(model, data, w, device) if w.size > 1 else None
+    if args.compile:
+        if ddp is not None:
+            raise SystemExit("--compile: single-process training only (not under torchrun)")
+        # A plain attribute, not a submodule: the checkpoint, the export and the card do not change.
+        model.compiled_forward = torch.compile(model.forward_normalized)
     n_params = sum(p.numel() for p in model.parameters())
     say(f"case {args.case}: {type(model).__name__} {ocfg.to_dict()} — {n_params:,} parameters, batch {batch}, device {device}")
     if ddp is not None:

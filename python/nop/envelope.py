@@ -8,7 +8,9 @@ frequency ω, for a few seeds, and for every predictor:
 - ``numerical`` exact (the plant's RK4 step) and coarse (RK4 steps of 50 ms);
 - ``case2`` and ``case1`` (the shipped FNOs), and their guarded forms
   ``case2+guard``/``case1+guard`` (`Config.guard_threshold`, `guard_step`);
-- every ``--model`` operator given, plain and guarded.
+- ``residual`` (the bundled residual operator on its coarse numerical base, which
+  already checks it: no guarded form);
+- every ``--model`` operator given, plain and guarded (a residual one plain).
 
 Per run: the RMS tracking error after 1 s, the paper's prediction error (RMS of
 ‖Ẑ_q(t) − q(t + D)‖ after 1 s), whether it diverged (`DivergenceError`), and for
@@ -63,8 +65,15 @@ def rows_for(models: list[str], coarse_step: float) -> list[Row]:
     rows = [Row("numerical", "numerical"), Row(f"numerical, {coarse_step * 1e3:g} ms", "numerical", predictor_step=coarse_step)]
     for name in ("case2", "case2+guard", "case1", "case1+guard"):
         rows.append(Row(name, name, sampling="uniform" if name.startswith("case1") else "paper"))
+    from nop.export import bundled_residual
+
+    if bundled_residual() is not None:
+        rows.append(Row("residual", "residual"))
     for m in models:
         card = _core.ModelCard.load(m)
+        if card.coarse_step is not None:  # a residual operator: its coarse base is its guard
+            rows.append(Row(f"residual ({Path(m).stem})", "residual", model=str(m)))
+            continue
         base = f"case{card.case}"
         for name in (base, base + "+guard"):
             rows.append(Row(f"{name} ({Path(m).stem})", name, model=str(m), sampling="uniform" if card.case == 1 else "paper"))
@@ -151,7 +160,7 @@ def measure(
         "within": WITHIN,
         "config": base.to_dict(),
         "rows": [r.__dict__ for r in rows],
-        "envelopes": {r.label: _envelope_of(r) for r in rows if r.predictor.startswith("case")},
+        "envelopes": {r.label: _envelope_of(r) for r in rows if r.predictor != "numerical"},
         "summary": summary,
         "points": points,
         "quick": quick,
@@ -163,7 +172,7 @@ def measure(
 def _envelope_of(row: Row) -> dict[str, list[float]] | None:
     from nop.export import bundled_model
 
-    path = row.model or bundled_model(int(row.predictor[4]))
+    path = row.model or bundled_model("residual" if row.predictor == "residual" else int(row.predictor[4]))
     return _core.ModelCard.load(path).envelope
 
 

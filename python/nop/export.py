@@ -129,6 +129,16 @@ def models_that_fit(robot: _core.Robot, config: Any, models: str | os.PathLike[s
     return found, notes
 
 
+def bundled_residual() -> Path | None:
+    """The bundled residual operator, or None when this installation ships none."""
+    from nop.errors import NopIOError
+
+    try:
+        return bundled_model("residual")
+    except NopIOError:
+        return None
+
+
 def bundled_model(case: int | str) -> Path:
     """The trained xArm6 model shipped with nop for `case`: 1 (M̂), 2 (P̂) or
     ``"residual"`` (the correction of the coarse numerical predictor)."""
