@@ -105,6 +105,22 @@ def test_options_change_the_distribution():
     assert len(set(np.round(amp, 6))) == 3
 
 
+def test_fresh_pairs_keep_the_distribution_and_span_many_references():
+    cfg = nop.Config(duration=2.0)
+    wide = {"stride": 20, "amplitude_range": [0.0, 0.5], "frequency_range": [0.2, 1.5], "random_phases": True}
+    fresh = nop.dataset.fresh_pairs(cfg, wide, 200, seed=3, min_references=10)
+    opts = fresh.metadata["options"]
+    assert len(fresh.measurement) == 200 and opts["random_phases"] and opts["amplitude_range"] == [0.0, 0.5]
+    # At the data's stride, 200 pairs of 2 s rollouts come from 2 references; raised: >= 10.
+    assert nop.RolloutOptions(n_pairs=200, stride=20).rollout_count(cfg) < 10
+    assert opts["stride"] % 20 == 0 and opts["stride"] > 20
+    assert len(np.unique(fresh.rollout)) >= 10
+    # One reference for every rollout (the paper's data): the stride, so the pairs, stay the data's.
+    paper = nop.dataset.fresh_pairs(cfg, {"stride": 20}, 200, seed=3, min_references=10)
+    assert paper.metadata["options"]["stride"] == 20
+    assert len(np.unique(paper.rollout)) == nop.RolloutOptions(n_pairs=200, stride=20).rollout_count(cfg)
+
+
 def test_save_load_round_trip_is_exact_and_atomic(ds, tmp_path):
     path = ds.save(tmp_path / "d.npz")
     back = nop.Dataset.load(path)

@@ -210,7 +210,8 @@ def test_zscored_loss_is_the_metric_up_to_a_constant(data):
 
 def test_fresh_test_pairs_come_from_the_training_data_distribution(tmp_path, monkeypatch):
     """A model trained on an envelope of references is tested on fresh pairs of that envelope
-    (the data's reference ranges, phases and stride), not on the paper's single reference."""
+    (the data's reference ranges and phases, from at least 20 references), not on the paper's
+    single reference."""
     train = _train_module()
     path = tmp_path / "envelope.npz"
     envelope = {"amplitude_range": (0.0, 0.5), "frequency_range": (0.2, 1.5), "random_phases": True, "stride": 10}
@@ -221,10 +222,13 @@ def test_fresh_test_pairs_come_from_the_training_data_distribution(tmp_path, mon
         calls.append(kwargs)
         return real(*args, **kwargs)
 
-    monkeypatch.setattr(nop, "rollouts", spy)
+    monkeypatch.setattr(nop.dataset, "rollouts", spy)  # what nop.dataset.fresh_pairs calls
     assert train.main(["--case", "2", "--data", str(path), "--out", str(tmp_path), "--epochs", "1", *TINY]) == 0
     (test,) = [c for c in calls if c.get("seed") == 1000]
-    assert {k: test[k] for k in envelope} == envelope and test["config"].duration == 1.0
+    assert {k: test[k] for k in envelope if k != "stride"} == {k: v for k, v in envelope.items() if k != "stride"}
+    assert test["config"].duration == 1.0 and test["stride"] % 10 == 0
+    metrics = nop.ModelCard.load(tmp_path / "xarm6_case2.onnx").to_dict()["metrics"]["test"]
+    assert metrics["rollouts"] >= 20 and metrics["stride"] == test["stride"]
     assert nop.ModelCard.load(tmp_path / "xarm6_case2.onnx").envelope == {"amplitude": [0.0, 0.5], "frequency": [0.2, 1.5]}
 
 

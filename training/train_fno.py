@@ -41,9 +41,10 @@ training's. Rank 0 alone writes checkpoints, the export and the card (which
 records the world size and every rank's final-weight sha256). Without torchrun
 nothing of this runs: single-process training is unchanged.
 
-Reports on the held-out split and on a fresh test set from another seed (the training data's distribution):
-MSE on z-scored labels (the paper's figure), relative L2 error and max error in
-physical units; writes `<name>.onnx` and its model card `<name>.json`.
+Reports on the held-out split and on a fresh test set from another seed (the training data's
+distribution, `nop.dataset.fresh_pairs`: from at least 20 rollouts when the reference varies):
+MSE on z-scored labels (the paper's figure), relative L2 error and max error in physical units;
+writes `<name>.onnx` and its model card `<name>.json`.
 """
 
 from __future__ import annotations
@@ -832,22 +833,17 @@ def evaluate_all(
                 sampling=nop.Sampling.from_dict(options["sampling"]),
             )
         else:
-            # Fresh pairs of the training data's own distribution: its reference ranges, phases,
-            # stride, horizon and schedule (the paper's data: its defaults, the same pairs as before).
-            options = data_options or {}
-            test = nop.rollouts(
-                n=args.test_n,
-                seed=args.test_seed,
-                config=cfg_sim,
-                robot=robot,
-                progress=False,
-                **{k: options[k] for k in ("stride", "horizon") if k in options},
-                **({"sampling": nop.Sampling.from_dict(options["sampling"])} if "sampling" in options else {}),
-                **{k: tuple(options[k]) for k in ("amplitude_range", "frequency_range") if k in options},
-                random_phases=bool(options.get("random_phases", False)),
-            )
+            # Fresh pairs of the training data's own distribution (its reference ranges, phases,
+            # horizon and schedule), from at least 20 references when the reference varies.
+            test = nop.dataset.fresh_pairs(cfg_sim, data_options or {}, args.test_n, args.test_seed, robot)
         te_in, te_y = tensors(test, args.case)
-        metrics["test"] = {**evaluate(model, te_in, te_y, label_std, 1024, device), "n": args.test_n, "seed": args.test_seed}
+        metrics["test"] = {
+            **evaluate(model, te_in, te_y, label_std, 1024, device),
+            "n": args.test_n,
+            "seed": args.test_seed,
+            "stride": test.metadata["options"]["stride"],
+            "rollouts": nop.RolloutOptions.from_dict(test.metadata["options"]).rollout_count(test.config),
+        }
     return metrics
 
 

@@ -447,6 +447,51 @@ def rollouts(
     return _local_shards(nominal, plant, config, options, seed, ranges, bool(float32), threads, out, progress, robot, model_robot)
 
 
+def fresh_pairs(
+    config: Config,
+    options: dict[str, Any],
+    n: int,
+    seed: int,
+    robot: _core.Robot | None = None,
+    min_references: int = 20,
+    progress: bool = False,
+) -> Dataset:
+    """`n` fresh pairs of a dataset's own distribution (its `config` and `options`, as a
+    dataset's metadata or a model card's ``dataset`` records) from another `seed`: the test
+    set of `train_fno.py` and of the shipped models' card checks.
+
+    When the reference is drawn per rollout (a range of amplitudes or frequencies, or
+    random phases), the stride is raised (in multiples of the data's) until the `n` pairs
+    come from at least `min_references` rollouts: a few long rollouts would test a
+    handful of references only, and the figure would depend on which were drawn. The
+    paper's data (one reference) keeps its stride, so its test pairs stay what they were.
+    """
+    opts = RolloutOptions.from_dict(options).replace(n_pairs=n)
+    ranges = [opts.to_dict()[k] for k in ("amplitude_range", "frequency_range")]
+    if opts.random_phases or any(lo != hi for lo, hi in ranges):
+        stride = opts.stride
+        while (
+            opts.replace(stride=stride).rollout_count(config) < min_references
+            and opts.replace(stride=2 * stride).pairs_per_rollout(config) >= 1
+        ):
+            stride *= 2
+        opts = opts.replace(stride=stride)
+    d = opts.to_dict()
+    return rollouts(
+        n=n,
+        seed=seed,
+        config=config,
+        robot=robot,
+        progress=progress,
+        stride=d["stride"],
+        horizon=d["horizon"],
+        sampling=_core.Sampling.from_dict(d["sampling"]),
+        amplitude_range=tuple(d["amplitude_range"]),
+        frequency_range=tuple(d["frequency_range"]),
+        random_phases=bool(d["random_phases"]),
+    )
+
+
 def _system_rollouts(
     system: _core.Unicycle,
     n: int | None,

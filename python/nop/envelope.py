@@ -10,6 +10,7 @@ frequency ω, for a few seeds, and for every predictor:
   ``case2+guard``/``case1+guard`` (`Config.guard_threshold`, `guard_step`);
 - ``residual`` (the bundled residual operator on its coarse numerical base, which
   already checks it: no guarded form);
+- the bundled envelope-trained operators (``xarm6_case{2,1}_envelope``), plain and guarded;
 - every ``--model`` operator given, plain and guarded (a residual one plain).
 
 Per run: the RMS tracking error after 1 s, the paper's prediction error (RMS of
@@ -65,18 +66,25 @@ def rows_for(models: list[str], coarse_step: float) -> list[Row]:
     rows = [Row("numerical", "numerical"), Row(f"numerical, {coarse_step * 1e3:g} ms", "numerical", predictor_step=coarse_step)]
     for name in ("case2", "case2+guard", "case1", "case1+guard"):
         rows.append(Row(name, name, sampling="uniform" if name.startswith("case1") else "paper"))
-    from nop.export import bundled_residual
+    from nop.export import bundled_optional, bundled_residual
 
     if bundled_residual() is not None:
         rows.append(Row("residual", "residual"))
+    # The bundled envelope-trained operators, as if given with --model.
+    models = [str(p) for p in (bundled_optional("case2_envelope"), bundled_optional("case1_envelope")) if p is not None] + models
+    taken: set[str] = set()
     for m in models:
         card = _core.ModelCard.load(m)
+        # The file's stem names the row; a second file of the same stem (a retrained bundled
+        # model, say) is named by its path, so no two rows share a label.
+        tag = Path(m).stem if Path(m).stem not in taken else str(m)
+        taken.add(Path(m).stem)
         if card.coarse_step is not None:  # a residual operator: its coarse base is its guard
-            rows.append(Row(f"residual ({Path(m).stem})", "residual", model=str(m)))
+            rows.append(Row(f"residual ({tag})", "residual", model=str(m)))
             continue
         base = f"case{card.case}"
         for name in (base, base + "+guard"):
-            rows.append(Row(f"{name} ({Path(m).stem})", name, model=str(m), sampling="uniform" if card.case == 1 else "paper"))
+            rows.append(Row(f"{name} ({tag})", name, model=str(m), sampling="uniform" if card.case == 1 else "paper"))
     return rows
 
 

@@ -129,26 +129,39 @@ def models_that_fit(robot: _core.Robot, config: Any, models: str | os.PathLike[s
     return found, notes
 
 
-def bundled_residual() -> Path | None:
-    """The bundled residual operator, or None when this installation ships none."""
+def bundled_optional(name: str) -> Path | None:
+    """The bundled model `name` (a key of `BUNDLED`), or None when this installation ships none."""
     from nop.errors import NopIOError
 
     try:
-        return bundled_model("residual")
+        return bundled_model(name)
     except NopIOError:
         return None
 
 
+def bundled_residual() -> Path | None:
+    """The bundled residual operator, or None when this installation ships none."""
+    return bundled_optional("residual")
+
+
+# The bundled models: the paper's FNOs (1, 2), the envelope-trained FNOs and the residual operator.
+BUNDLED = {
+    1: ("xarm6_case1", "training/train_fno.py --case 1"),
+    2: ("xarm6_case2", "training/train_fno.py --case 2"),
+    "case1_envelope": ("xarm6_case1_envelope", "training/train_fno.py --case 1 (README: Training for the envelope)"),
+    "case2_envelope": ("xarm6_case2_envelope", "training/train_fno.py --case 2 (README: Training for the envelope)"),
+    "residual": ("xarm6_residual", "training/train_residual.py"),
+}
+
+
 def bundled_model(case: int | str) -> Path:
-    """The trained xArm6 model shipped with nop for `case`: 1 (M̂), 2 (P̂) or
-    ``"residual"`` (the correction of the coarse numerical predictor)."""
-    if case not in (1, 2, "residual"):
-        raise config_error("case", case, '1 (M̂), 2 (P̂) or "residual"')
-    stem, train = (
-        ("xarm6_residual", "training/train_residual.py")
-        if case == "residual"
-        else (f"xarm6_case{case}", f"training/train_fno.py --case {case}")
-    )
+    """The trained xArm6 model shipped with nop for `case`: 1 (M̂) or 2 (P̂), the paper's
+    operators; ``"case1_envelope"`` or ``"case2_envelope"``, the same operators trained over
+    the operating envelope of references (their cards' ``envelope``); ``"residual"``, the
+    correction of the coarse numerical predictor."""
+    if case not in BUNDLED:
+        raise config_error("case", case, "1 (M̂), 2 (P̂), " + ", ".join(f'"{k}"' for k in BUNDLED if isinstance(k, str)))
+    stem, train = BUNDLED[case]
     path = Path(__file__).resolve().parent / "models" / f"{stem}.onnx"
     if not path.exists():
         raise io_error(path, f"the bundled model is missing (train it with {train})")
