@@ -15,7 +15,6 @@ old figure stays in the card under ``metrics.test_superseded``, with the reason.
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 import types
 from pathlib import Path
@@ -28,6 +27,7 @@ from nop.machine import provenance
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "training"))
 import train_fno  # noqa: E402
+from train_residual import metrics as accuracy  # noqa: E402  (z-scored MSE, relative L2, max error)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -52,15 +52,12 @@ def main(argv: list[str] | None = None) -> int:
         pred, label = op(test.measurement, test.input_history), test.prediction
     else:
         pred, label = op(test.measurement, test.input_history, test.reference), test.horizon
-    err = np.asarray(pred, dtype=np.float64) - label
     metrics = {
-        "zscored_mse": float(np.mean((err / sigma) ** 2)),
-        "relative_l2": float(math.sqrt(np.sum(err**2) / np.sum(label**2))),
-        "max_abs_error": float(np.abs(err).max()),
+        **accuracy(np.asarray(pred, dtype=np.float64), label, sigma),
         "n": recipe["test_n"],
         "seed": recipe["test_seed"],
         "stride": test.metadata["options"]["stride"],
-        "rollouts": nop.RolloutOptions.from_dict(test.metadata["options"]).rollout_count(test.config),
+        "rollouts": len(np.unique(test.rollout)),
         "reevaluated": {"by": "scripts/reevaluate_test.py (ONNX Runtime, float32)", **provenance()},
     }
     fields = {k: v for k, v in card.items() if k not in ("format", "io", "onnx_sha256")}

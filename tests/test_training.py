@@ -231,6 +231,20 @@ def test_fresh_test_pairs_come_from_the_training_data_distribution(tmp_path, mon
     assert metrics["rollouts"] >= 20 and metrics["stride"] == test["stride"]
     assert nop.ModelCard.load(tmp_path / "xarm6_case2.onnx").envelope == {"amplitude": [0.0, 0.5], "frequency": [0.2, 1.5]}
 
+    # scripts/reevaluate_test.py re-measures the card's test set from the ONNX file: on a card
+    # written with the current test set it finds the same figures and keeps the old ones.
+    spec = importlib.util.spec_from_file_location("reevaluate_test", ROOT / "scripts" / "reevaluate_test.py")
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    assert script.main([str(tmp_path / "xarm6_case2.onnx"), "--data", str(path)]) == 0
+    again = nop.ModelCard.load(tmp_path / "xarm6_case2.onnx").to_dict()["metrics"]
+    for key in ("zscored_mse", "relative_l2", "max_abs_error"):
+        assert again["test"][key] == pytest.approx(metrics[key], rel=1e-4), key
+    assert again["test"]["rollouts"] == metrics["rollouts"] and again["test_superseded"]["zscored_mse"] == metrics["zscored_mse"]
+    nop.rollouts(n=300, duration=1.0, seed=1, progress=False, **envelope).save(tmp_path / "other.npz")
+    with pytest.raises(SystemExit, match="not this model's training data"):
+        script.main([str(tmp_path / "xarm6_case2.onnx"), "--data", str(tmp_path / "other.npz")])
+
 
 def test_compiled_training_matches_eager_and_exports_the_eager_module(data, tmp_path):
     """--compile trains through torch.compile: its loss and gradients equal the eager module's,

@@ -820,29 +820,16 @@ def evaluate_all(
     reduce = None if w is None or w.size == 1 else lambda sums, worst: (all_sum(sums), all_max(worst))  # noqa: E731
     metrics = {"validation": evaluate(model, data.val_in, data.val_y, label_std, 1024, device, reduce)}
     if args.test_n > 0 and (w is None or w.rank == 0):
-        if system is not None:
-            options = data_options
-            test = nop.rollouts(
-                n=args.test_n,
-                seed=args.test_seed,
-                config=cfg_sim,
-                system=system,
-                progress=False,
-                stride=options["stride"],
-                horizon=options["horizon"],
-                sampling=nop.Sampling.from_dict(options["sampling"]),
-            )
-        else:
-            # Fresh pairs of the training data's own distribution (its reference ranges, phases,
-            # horizon and schedule), from at least 20 references when the reference varies.
-            test = nop.dataset.fresh_pairs(cfg_sim, data_options or {}, args.test_n, args.test_seed, robot)
+        # Fresh pairs of the training data's own distribution (its reference ranges, phases,
+        # horizon and schedule), from at least 20 references when the reference varies.
+        test = nop.dataset.fresh_pairs(cfg_sim, data_options or {}, args.test_n, args.test_seed, robot, system=system)
         te_in, te_y = tensors(test, args.case)
         metrics["test"] = {
             **evaluate(model, te_in, te_y, label_std, 1024, device),
             "n": args.test_n,
             "seed": args.test_seed,
             "stride": test.metadata["options"]["stride"],
-            "rollouts": nop.RolloutOptions.from_dict(test.metadata["options"]).rollout_count(test.config),
+            "rollouts": len(np.unique(test.rollout)),
         }
     return metrics
 

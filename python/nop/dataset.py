@@ -455,40 +455,36 @@ def fresh_pairs(
     robot: _core.Robot | None = None,
     min_references: int = 20,
     progress: bool = False,
+    system: _core.Unicycle | None = None,
 ) -> Dataset:
     """`n` fresh pairs of a dataset's own distribution (its `config` and `options`, as a
-    dataset's metadata or a model card's ``dataset`` records) from another `seed`: the test
-    set of `train_fno.py` and of the shipped models' card checks.
+    dataset's metadata or a model card's ``dataset`` records) from another `seed`, of
+    `robot` (default the xArm6) or `system`: the test set of `train_fno.py` and of the
+    shipped models' card checks.
 
     When the reference is drawn per rollout (a range of amplitudes or frequencies, or
-    random phases), the stride is raised (in multiples of the data's) until the `n` pairs
-    come from at least `min_references` rollouts: a few long rollouts would test a
-    handful of references only, and the figure would depend on which were drawn. The
-    paper's data (one reference) keeps its stride, so its test pairs stay what they were.
+    random phases), the stride is doubled until the `n` pairs come from at least
+    `min_references` rollouts (or a rollout would hold no pair): a few long rollouts would
+    test a handful of references only, and the figure would depend on which were drawn.
+    Data of one reference (the paper's) keeps its stride, so its test pairs stay what they were.
     """
     opts = RolloutOptions.from_dict(options).replace(n_pairs=n)
-    ranges = [opts.to_dict()[k] for k in ("amplitude_range", "frequency_range")]
-    if opts.random_phases or any(lo != hi for lo, hi in ranges):
-        stride = opts.stride
-        while (
-            opts.replace(stride=stride).rollout_count(config) < min_references
-            and opts.replace(stride=2 * stride).pairs_per_rollout(config) >= 1
-        ):
-            stride *= 2
-        opts = opts.replace(stride=stride)
-    d = opts.to_dict()
+    if opts.random_phases or any(lo != hi for lo, hi in (opts.amplitude_range, opts.frequency_range)):
+        while opts.rollout_count(config) < min_references and opts.replace(stride=2 * opts.stride).pairs_per_rollout(config) >= 1:
+            opts = opts.replace(stride=2 * opts.stride)
     return rollouts(
         n=n,
         seed=seed,
         config=config,
         robot=robot,
         progress=progress,
-        stride=d["stride"],
-        horizon=d["horizon"],
-        sampling=_core.Sampling.from_dict(d["sampling"]),
-        amplitude_range=tuple(d["amplitude_range"]),
-        frequency_range=tuple(d["frequency_range"]),
-        random_phases=bool(d["random_phases"]),
+        system=system,
+        stride=opts.stride,
+        horizon=opts.horizon,
+        sampling=opts.sampling,
+        amplitude_range=opts.amplitude_range,
+        frequency_range=opts.frequency_range,
+        random_phases=opts.random_phases,
     )
 
 

@@ -66,9 +66,9 @@ def rows_for(models: list[str], coarse_step: float) -> list[Row]:
     rows = [Row("numerical", "numerical"), Row(f"numerical, {coarse_step * 1e3:g} ms", "numerical", predictor_step=coarse_step)]
     for name in ("case2", "case2+guard", "case1", "case1+guard"):
         rows.append(Row(name, name, sampling="uniform" if name.startswith("case1") else "paper"))
-    from nop.export import bundled_optional, bundled_residual
+    from nop.export import bundled_optional
 
-    if bundled_residual() is not None:
+    if bundled_optional("residual") is not None:
         rows.append(Row("residual", "residual"))
     # The bundled envelope-trained operators, as if given with --model.
     models = [str(p) for p in (bundled_optional("case2_envelope"), bundled_optional("case1_envelope")) if p is not None] + models

@@ -139,11 +139,6 @@ def bundled_optional(name: str) -> Path | None:
         return None
 
 
-def bundled_residual() -> Path | None:
-    """The bundled residual operator, or None when this installation ships none."""
-    return bundled_optional("residual")
-
-
 # The bundled models: the paper's FNOs (1, 2), the envelope-trained FNOs and the residual operator.
 BUNDLED = {
     1: ("xarm6_case1", "training/train_fno.py --case 1"),

@@ -70,7 +70,7 @@ def variants(
     models (or those of `robot` in `models_dir`) and the files `models`, each kept only when
     its card fits `robot` (default the xArm6) and `config` at `delay`."""
     from nop import ConfigError, ModelCard
-    from nop.export import bundled_residual, model_for
+    from nop.export import bundled_optional, model_for
 
     out: list[Variant] = []
     n_steps = int(round(delay / Config().dt))
@@ -90,7 +90,7 @@ def variants(
     robot = robot or _core.Robot.xarm6()
     config = (config or Config()).replace(delay=delay)
     own = [model_for(robot, case, models_dir) for case in (2, 1)]
-    own += [p for p in (model_for(robot, "residual", models_dir) if models_dir else bundled_residual(),) if p is not None]
+    own += [p for p in (model_for(robot, "residual", models_dir) if models_dir else bundled_optional("residual"),) if p is not None]
     paths = [str(p) for p in own if models_dir is None or p.is_file()] + [str(Path(m)) for m in models]
     notes = [f"{p.name}: no such model in {models_dir}" for p in own if models_dir is not None and not p.is_file()]
     for path in paths:
