@@ -35,7 +35,7 @@ fn predictors(c: &mut Criterion) {
         ("case1-M̂", Box::new(Case1Predictor::new(operator(1)))),
     ];
     for (name, p) in methods.iter_mut() {
-        p.prepare(&model, &config, &reference).unwrap();
+        p.prepare(&model, &config, Some(&reference)).unwrap();
         group.bench_function(*name, |b| b.iter(|| p.predict(&mut dynamics, black_box(&x), &line, 1.0, &mut z).unwrap()));
     }
     group.finish();

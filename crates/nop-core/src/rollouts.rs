@@ -222,8 +222,8 @@ pub fn horizon_label(
         if s + 1 < points {
             let row = &desired[s * 3 * n..(s + 1) * 3 * n];
             match control.as_deref_mut() {
-                Some(c) => controller.command_to(c.model, &mut c.data, row, z, u),
-                None => controller.command_to(dynamics.model, &mut dynamics.data, row, z, u),
+                Some(c) => controller.command_to(&c.model, &mut c.data, row, z, u),
+                None => controller.command_to(&dynamics.model, &mut dynamics.data, row, z, u),
             }
             for _ in 0..substeps {
                 dynamics.rk4_step(z, u);

@@ -26,7 +26,7 @@ fn operating_points(config: &SimConfig) -> Vec<(Vec<f64>, DelayLine)> {
 fn predict(p: &mut dyn Predictor, config: &SimConfig, x: &[f64], line: &DelayLine) -> (Vec<f64>, u64) {
     let model = nop_core::robots::xarm6();
     let mut dynamics = Dynamics::new(&model, config.dt);
-    p.prepare(&model, config, &Reference::from_config(config, &model)).unwrap();
+    p.prepare(&model, config, Some(&Reference::from_config(config, &model))).unwrap();
     let mut z = vec![0.0; x.len()];
     p.predict(&mut dynamics, x, line, 1.0, &mut z).unwrap();
     (z, dynamics.dynamics_calls)

@@ -148,7 +148,7 @@ fn operators_give_p0_and_the_flow_from_it() {
     let mut p_hat = vec![0.0; 2 * model.nv()];
     operator(2).evaluate(&x, &history, &[], &mut p_hat).unwrap();
     let mut case2 = Case2Predictor::new(operator(2));
-    case2.prepare(&model, &config, &reference).unwrap();
+    case2.prepare(&model, &config, Some(&reference)).unwrap();
     let mut z = vec![0.0; 2 * model.nv()];
     case2.predict(&mut dynamics, &x, &line, t, &mut z).unwrap();
     assert_eq!(z, p_hat, "the Case 2 predictor at a sample is P̂ on the same measurement and line");
@@ -159,7 +159,7 @@ fn operators_give_p0_and_the_flow_from_it() {
     let mut m_hat = vec![0.0; points * 2 * model.nv()];
     operator(1).evaluate(&x, &history, &desired, &mut m_hat).unwrap();
     let mut case1 = Case1Predictor::new(operator(1));
-    case1.prepare(&model, &config, &reference).unwrap();
+    case1.prepare(&model, &config, Some(&reference)).unwrap();
     case1.predict(&mut dynamics, &x, &line, t, &mut z).unwrap();
     assert_eq!(z, m_hat[..2 * model.nv()], "the Case 1 predictor at a sample is M̂'s first point on the same input");
     let e1 = relative_error(&m_hat[..2 * model.nv()], &p0);
@@ -325,7 +325,7 @@ fn residual_is_the_coarse_prediction_plus_its_correction() {
     let steps = op.card.coarse_steps().expect("a residual card");
     assert!(steps > 1, "the base of the shipped residual operator is a coarse predictor");
     let mut predictor = ResidualPredictor::new(op).unwrap();
-    predictor.prepare(&model, &config, &reference).unwrap();
+    predictor.prepare(&model, &config, Some(&reference)).unwrap();
     let mut raw = residual();
     let mut base = NumericalPredictor::with_steps(steps);
     let mut dynamics = Dynamics::new(&model, config.dt);
@@ -357,7 +357,7 @@ fn residual_and_p_hat_models_are_not_interchangeable() {
     let model = xarm6();
     let config = SimConfig::default();
     let reference = Reference::from_config(&config, &model);
-    let e = Case2Predictor::new(residual()).prepare(&model, &config, &reference).unwrap_err();
+    let e = Case2Predictor::new(residual()).prepare(&model, &config, Some(&reference)).unwrap_err();
     assert!(format!("{e}").contains("residual"), "{e}");
     assert_eq!(config_field(e), "predictor");
     match ResidualPredictor::new(operator(2)) {

@@ -95,7 +95,7 @@ pub fn time_predictor<'py>(
             let (x, line) = nop_core::sim::simulate::operating_point(&model, &config)?;
             let mut dynamics = Dynamics::new(&model, config.dt);
             let mut z = vec![0.0; x.len()];
-            p.prepare(&model, &config, &Reference::from_config(&config, &model))?;
+            p.prepare(&model, &config, Some(&Reference::from_config(&config, &model)))?;
             p.predict(&mut dynamics, &x, &line, 1.0, &mut z)?;
             (0..samples)
                 .map(|_| {
@@ -153,7 +153,7 @@ pub fn predict_pairs<'py>(
         ));
     }
     let (mut p, _) = make_predictor(py, predictor, &config, onnx, threads)?;
-    p.prepare(&model, &config, &Reference::from_config(&config, &model)).py(py)?;
+    p.prepare(&model, &config, Some(&Reference::from_config(&config, &model))).py(py)?;
     let budget = max_seconds.unwrap_or(f64::INFINITY);
     let (mut prediction, mut seconds, mut calls) = (Vec::with_capacity(m.rows * w), Vec::with_capacity(m.rows), Vec::with_capacity(m.rows));
     let mut dynamics = Dynamics::new(&model, config.dt);

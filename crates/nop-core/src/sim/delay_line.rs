@@ -92,6 +92,33 @@ impl DelayLine {
         self.len -= 1;
     }
 
+    /// The most inputs it can hold.
+    #[inline(always)]
+    pub fn capacity(&self) -> usize {
+        self.cap
+    }
+
+    /// Set every slot, held or not, to `u` (length nv): a line full of one input.
+    pub fn fill(&mut self, u: &[f64]) {
+        for slot in self.buf.chunks_exact_mut(self.nv.max(1)) {
+            slot.copy_from_slice(u);
+        }
+    }
+
+    /// Empty the line (its capacity stays).
+    pub fn clear(&mut self) {
+        self.head = 0;
+        self.len = 0;
+    }
+
+    /// Append `u` behind the newest input, taking nothing out. Panics beyond the capacity.
+    pub fn append(&mut self, u: &[f64]) {
+        assert!(self.len < self.cap, "delay line over capacity");
+        let slot = (self.head + self.len) % self.cap;
+        self.buf[slot * self.nv..(slot + 1) * self.nv].copy_from_slice(u);
+        self.len += 1;
+    }
+
     /// Copy the contents, oldest first, into `out` (length len·nv).
     pub fn copy_oldest_first(&self, out: &mut [f64]) {
         let (split, used) = (self.head * self.nv, self.len * self.nv);

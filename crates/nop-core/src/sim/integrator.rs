@@ -1,16 +1,42 @@
 //! The plant ODE and its RK4 step, shared by the simulation and the
 //! numerical predictor so that both compute bit-identical trajectories.
 
+use std::ops::Deref;
+use std::sync::Arc;
+
 use crate::data::Data;
 use crate::dynamics::aba::{aba_factor, aba_solve, aba_unchecked};
 use crate::model::Model;
+
+/// A model borrowed for a run, or shared (an [`Arc`]) by a workspace that
+/// must own what it integrates, such as a long-lived
+/// [`Compensator`](crate::sim::Compensator) in another thread.
+#[derive(Clone, Debug)]
+pub enum ModelRef<'m> {
+    /// Borrowed for the lifetime `'m`.
+    Borrowed(&'m Model),
+    /// Shared ownership.
+    Shared(Arc<Model>),
+}
+
+impl Deref for ModelRef<'_> {
+    type Target = Model;
+
+    #[inline(always)]
+    fn deref(&self) -> &Model {
+        match self {
+            ModelRef::Borrowed(m) => m,
+            ModelRef::Shared(m) => m,
+        }
+    }
+}
 
 /// Everything one thread needs to integrate the robot: the model, a `Data`
 /// workspace and RK4 scratch, all sized once.
 #[derive(Clone, Debug)]
 pub struct Dynamics<'m> {
     /// The robot.
-    pub model: &'m Model,
+    pub model: ModelRef<'m>,
     /// Its workspace.
     pub data: Data,
     /// Step, s.
@@ -30,10 +56,16 @@ pub struct Dynamics<'m> {
 impl<'m> Dynamics<'m> {
     /// A workspace for `model` with step `dt`.
     pub fn new(model: &'m Model, dt: f64) -> Self {
+        Dynamics::with_model(ModelRef::Borrowed(model), dt)
+    }
+
+    /// A workspace for a borrowed or shared model with step `dt`.
+    pub fn with_model(model: ModelRef<'m>, dt: f64) -> Self {
         let n = 2 * model.nv();
         Dynamics {
+            data: Data::new(&model),
+            tau_net: vec![0.0; model.nv()],
             model,
-            data: Data::new(model),
             dt,
             dynamics_calls: 0,
             k1: vec![0.0; n],
@@ -41,7 +73,6 @@ impl<'m> Dynamics<'m> {
             k3: vec![0.0; n],
             k4: vec![0.0; n],
             tmp: vec![0.0; n],
-            tau_net: vec![0.0; model.nv()],
         }
     }
 
@@ -78,7 +109,7 @@ impl<'m> Dynamics<'m> {
     #[inline]
     pub fn rk4_step_staged(&mut self, x: &mut [f64], h: f64, tau_start: &[f64], tau_mid: &[f64], tau_end: &[f64]) {
         self.dynamics_calls += 4;
-        let (m, d) = (self.model, &mut self.data);
+        let (m, d) = (&*self.model, &mut self.data);
         Self::rhs(m, d, &mut self.tau_net, x, tau_start, &mut self.k1);
         for i in 0..x.len() {
             self.tmp[i] = x[i] + 0.5 * h * self.k1[i];
@@ -101,7 +132,7 @@ impl<'m> Dynamics<'m> {
     #[inline]
     pub fn derivative(&mut self, x: &[f64], tau: &[f64], dx: &mut [f64]) {
         self.dynamics_calls += 1;
-        Self::rhs(self.model, &mut self.data, &mut self.tau_net, x, tau, dx);
+        Self::rhs(&self.model, &mut self.data, &mut self.tau_net, x, tau, dx);
     }
 
     /// `f(X, τ_a)` and `f(X, τ_b)` at one state, sharing the articulated-body
@@ -118,11 +149,11 @@ impl<'m> Dynamics<'m> {
             self.derivative(x, tau_b, dx_b);
             return;
         }
-        aba_factor(self.model, &mut self.data, q, v);
-        aba_solve(self.model, &mut self.data, tau_a);
+        aba_factor(&self.model, &mut self.data, q, v);
+        aba_solve(&self.model, &mut self.data, tau_a);
         dx_a[..n].copy_from_slice(v);
         dx_a[n..].copy_from_slice(&self.data.ddq);
-        aba_solve(self.model, &mut self.data, tau_b);
+        aba_solve(&self.model, &mut self.data, tau_b);
         dx_b[..n].copy_from_slice(v);
         dx_b[n..].copy_from_slice(&self.data.ddq);
     }

@@ -1,15 +1,11 @@
 //! The hybrid closed-loop simulation of the delayed plant.
 
-use std::time::Instant;
-
 use rand_chacha::ChaCha8Rng;
 
-use crate::dynamics::gravity::gravity;
 use crate::error::{NopError, Result};
 use crate::model::Model;
+use crate::sim::compensator::{Compensator, CompensatorOptions};
 use crate::sim::config::SimConfig;
-use crate::sim::controller::ComputedTorque;
-use crate::sim::delay::ArrivalSchedule;
 use crate::sim::delay_line::DelayLine;
 use crate::sim::integrator::Dynamics;
 use crate::sim::predictor::Predictor;
@@ -197,59 +193,42 @@ pub fn run_loop(
     record: bool,
     observer: &mut Observer<'_>,
 ) -> Result<SimResult> {
-    check_spec(spec, predictor)?;
-    let LoopSpec { model, config, sampling, reference, .. } = *spec;
-    predictor.prepare(model, config, reference)?;
+    check_spec(spec)?;
+    let LoopSpec { plant, model, config, sampling, reference } = *spec;
+    // The loop's own compensator: every measurement arrives on time, so no history is kept.
+    let options = CompensatorOptions { max_measurement_age: 0.0, time_calls: false };
+    let mut compensator = Compensator::new(model, config, Some(reference.clone()), predictor, &options)?;
     let (steps, dt) = (config.steps(), config.dt);
     let schedule = sampling.draw(dt, steps, &mut stream_rng(seed, index, Stream::Sampling))?;
-    // A varying delay: when each input arrives, computed once (see `sim::delay`).
-    let arrivals = (!config.delay_variation.is_constant()).then(|| ArrivalSchedule::new(&config.delay_variation, config.delay, dt, steps));
-    let mut state = LoopState::new(spec, arrivals.as_ref(), seed, index)?;
-    let mut out = empty_result(spec, if record { steps } else { 0 }, schedule.sample_steps.len(), predictor.name());
-    if let (Some(a), true) = (&arrivals, record) {
+    let mut plant_state = PlantState::new(spec, seed, index);
+    // The delay line starts full of the torque that holds the initial state against gravity.
+    let hold = compensator.holding_input(&plant_state.x[..model.nv()])?;
+    compensator.set_initial_input(&hold)?;
+    let mut out = empty_result(spec, if record { steps } else { 0 }, schedule.sample_steps.len(), compensator.predictor().name());
+    if let (Some(a), true) = (compensator.arrivals(), record) {
         out.horizon_steps = (0..steps).map(|k| a.arrival[k] - k).collect();
     }
-    let offset = if predictor.compensates() { config.delay } else { 0.0 };
     let mut next_sample = 0;
-    let mut since = 0;
     for k in 0..steps {
         let t = k as f64 * dt;
-        observer(k, &state.x, &state.line)?;
+        observer(k, &plant_state.x, compensator.delay_line())?;
         if record {
-            state.record_plant(&mut out, t);
+            plant_state.record_plant(&mut out, t);
         }
         if schedule.sample_steps.get(next_sample) == Some(&k) {
             next_sample += 1;
-            state.measure_and_predict(predictor, t, &mut out.predictor_seconds)?;
-            since = 0;
+            plant_state.measure();
+            compensator.measure_at_step(k, &plant_state.meas)?;
+            out.predictor_seconds.push(compensator.stats().predict_time.last_seconds);
         }
-        check_state(model, &state.z, config.max_velocity, "the prediction's", k, dt)?;
-        let repeats = match &arrivals {
-            None => {
-                state.command(t + offset, 1);
-                1
-            }
-            Some(a) => {
-                // Ẑ_k ≈ X(t_{σ_k}): the reference there (now, without compensation).
-                // Written as t + D_0 + (σ_k − k − N)·dt so that a constant profile is bit-identical.
-                let extra = (a.arrival[k] - k) as f64 - config.delay_steps() as f64;
-                let target = if predictor.compensates() { t + config.delay + extra * dt } else { t };
-                state.command(target, a.repeats(k));
-                a.repeats(k)
-            }
-        };
+        compensator.command_at_step(k)?;
+        plant_state.receive(compensator.applied());
         if record {
-            state.record_inputs(&mut out);
+            plant_state.record_inputs(&mut out, compensator.predicted_state().unwrap_or(&[]), compensator.last_command());
         }
-        state.step_plant(k)?;
-        since += 1;
-        // The flow is only needed when no sample replaces it at the next step.
-        if k + 1 < steps && schedule.sample_steps.get(next_sample) != Some(&(k + 1)) {
-            for _ in 0..repeats {
-                predictor.advance(&mut state.dynamics, &mut state.z, &state.u, since)?;
-            }
-        }
+        plant_state.step(k, plant)?;
     }
+    let predictor = compensator.into_predictor();
     out.schedule = schedule;
     out.notes = predictor.notes();
     out.stats = predictor.stats().into_iter().map(|(k, v)| (k.to_string(), v)).collect();
@@ -259,19 +238,10 @@ pub fn run_loop(
 
 /// Refuse a spec whose parts disagree, before anything is drawn or allocated:
 /// an invalid config, a plant with other joints, a reference for another robot.
-fn check_spec(spec: &LoopSpec<'_>, predictor: &dyn Predictor) -> Result<()> {
+/// (The compensator checks the config, the predictor and the delay variation.)
+fn check_spec(spec: &LoopSpec<'_>) -> Result<()> {
     let LoopSpec { plant, model, config, reference, .. } = *spec;
     config.validate(model)?;
-    if !config.delay_variation.is_constant() && !predictor.handles_varying_delay() {
-        return Err(NopError::config(
-            "delay_variation",
-            config.delay_variation.kind(),
-            format!(
-                "a constant delay for the predictor '{}' (a varying one needs \"numerical\", \"none\" or \"case2\" with a delay-input model, one trained with the delay as an input)",
-                predictor.name()
-            ),
-        ));
-    }
     if !plant.same_joints(model) {
         return Err(NopError::config_debug(
             "model_robot",
@@ -305,25 +275,18 @@ fn empty_result(spec: &LoopSpec<'_>, rows: usize, samples: usize, predictor: &st
     }
 }
 
-/// Everything the loop mutates, allocated once before the first step so that
-/// the steps allocate nothing: the model's workspace (controller and
-/// predictor), the plant's, the random streams, the delay line and the states.
-struct LoopState<'a> {
+/// The plant's side of the loop, allocated once before the first step so
+/// that the steps allocate nothing: its workspace, the random streams of
+/// measurement and torque noise, its state and the latest measurement.
+struct PlantState<'a> {
     spec: LoopSpec<'a>,
     dynamics: Dynamics<'a>,
-    plant_dynamics: Dynamics<'a>,
-    controller: ComputedTorque,
     noise: ChaCha8Rng,
     torque_noise: ChaCha8Rng,
-    line: DelayLine,
     /// Plant state X(t_k).
     x: Vec<f64>,
-    /// Prediction Ẑ(t_k).
-    z: Vec<f64>,
     /// Latest measurement.
     meas: Vec<f64>,
-    /// Input commanded at t_k.
-    u: Vec<f64>,
     /// Input reaching the plant at t_k.
     applied: Vec<f64>,
     /// Measurement noise σ per state component.
@@ -333,64 +296,38 @@ struct LoopState<'a> {
     ad: Vec<f64>,
 }
 
-impl<'a> LoopState<'a> {
-    /// The initial plant state from the (seed, index) streams, and a delay
-    /// line full of the torque that holds it against gravity.
-    fn new(spec: &LoopSpec<'a>, arrivals: Option<&ArrivalSchedule>, seed: u64, index: u64) -> Result<Self> {
+impl<'a> PlantState<'a> {
+    /// The initial plant state from the (seed, index) streams.
+    fn new(spec: &LoopSpec<'a>, seed: u64, index: u64) -> Self {
         let LoopSpec { plant, model, config, .. } = *spec;
         let (n, w, dt) = (model.nv(), 2 * model.nv(), config.dt);
-        let mut dynamics = Dynamics::new(model, dt);
         let substeps = config.plant_substeps;
-        let plant_dynamics = Dynamics::new(plant, if substeps == 1 { dt } else { dt / substeps as f64 });
-        let controller = ComputedTorque::new(config.kp, config.kd, config.torque_limits(model));
-        let x = initial_state(config, plant, seed, index);
-        let hold = holding_torque(model, &mut dynamics, &x, &controller.limits)?;
-        Ok(LoopState {
+        PlantState {
             spec: *spec,
-            dynamics,
-            plant_dynamics,
-            controller,
+            dynamics: Dynamics::new(plant, if substeps == 1 { dt } else { dt / substeps as f64 }),
             noise: stream_rng(seed, index, Stream::MeasurementNoise),
             torque_noise: stream_rng(seed, index, Stream::TorqueNoise),
-            // A varying delay's line starts with the σ_0 inputs before the first command arrives.
-            line: match arrivals {
-                None => DelayLine::new(config.delay_steps(), &hold),
-                Some(a) => DelayLine::with_capacity(a.capacity, a.arrival[0], &hold),
-            },
-            x,
-            z: vec![0.0; w],
+            x: initial_state(config, plant, seed, index),
             meas: vec![0.0; w],
-            u: vec![0.0; n],
             applied: vec![0.0; n],
             sigma: (0..w).map(|i| if i < n { config.noise_std_q } else { config.noise_std_v }).collect(),
             qd: vec![0.0; n],
             vd: vec![0.0; n],
             ad: vec![0.0; n],
-        })
+        }
     }
 
-    /// A sample at t_k: the noisy measurement of X(t_k), then Ẑ from the predictor, timed.
-    fn measure_and_predict(&mut self, predictor: &mut dyn Predictor, t: f64, seconds: &mut Vec<f64>) -> Result<()> {
+    /// The noisy measurement of X(t_k).
+    fn measure(&mut self) {
         for i in 0..self.meas.len() {
             self.meas[i] = self.x[i] + self.sigma[i] * normal(&mut self.noise);
         }
-        let start = Instant::now();
-        predictor.predict(&mut self.dynamics, &self.meas, &self.line, t, &mut self.z)?;
-        seconds.push(start.elapsed().as_secs_f64());
-        Ok(())
     }
 
-    /// `u_k = κ(Ẑ, t)` into the delay line (`repeats` times: a varying
-    /// delay's m_k); the input that leaves it, plus torque noise, is what the
-    /// plant receives now.
-    fn command(&mut self, t: f64, repeats: usize) {
-        let LoopSpec { model, config, reference, .. } = self.spec;
-        self.controller.command(model, &mut self.dynamics.data, reference, &self.z, t, &mut self.u);
-        if repeats == 1 {
-            self.line.push(&self.u, &mut self.applied);
-        } else {
-            self.line.push_repeated(&self.u, repeats, &mut self.applied);
-        }
+    /// The input leaving the delay line, plus torque noise, is what the plant receives now.
+    fn receive(&mut self, applied: &[f64]) {
+        self.applied.copy_from_slice(applied);
+        let config = self.spec.config;
         if config.torque_noise_std > 0.0 {
             for tau in self.applied.iter_mut() {
                 *tau += config.torque_noise_std * normal(&mut self.torque_noise);
@@ -399,10 +336,10 @@ impl<'a> LoopState<'a> {
     }
 
     /// The plant's RK4 sub-steps from t_k to t_{k+1} under the applied input, checked at k + 1.
-    fn step_plant(&mut self, k: usize) -> Result<()> {
-        let LoopSpec { plant, config, .. } = self.spec;
+    fn step(&mut self, k: usize, plant: &Model) -> Result<()> {
+        let config = self.spec.config;
         for _ in 0..config.plant_substeps {
-            self.plant_dynamics.rk4_step(&mut self.x, &self.applied);
+            self.dynamics.rk4_step(&mut self.x, &self.applied);
         }
         check_state(plant, &self.x, config.max_velocity, "the plant's", k + 1, config.dt)
     }
@@ -417,22 +354,12 @@ impl<'a> LoopState<'a> {
     }
 
     /// Record the step's measurement, prediction and inputs, after the command.
-    fn record_inputs(&self, out: &mut SimResult) {
+    fn record_inputs(&self, out: &mut SimResult, z: &[f64], u: &[f64]) {
         out.x_meas.extend_from_slice(&self.meas);
-        out.z.extend_from_slice(&self.z);
-        out.u_cmd.extend_from_slice(&self.u);
+        out.z.extend_from_slice(z);
+        out.u_cmd.extend_from_slice(u);
         out.u_applied.extend_from_slice(&self.applied);
     }
-}
-
-/// The input the delay line starts full of: gravity compensation at the
-/// initial q, within the torque limits.
-fn holding_torque(model: &Model, dynamics: &mut Dynamics<'_>, x: &[f64], limits: &[f64]) -> Result<Vec<f64>> {
-    let mut hold = gravity(model, &mut dynamics.data, &x[..model.nv()])?.to_vec();
-    for (j, tau) in hold.iter_mut().enumerate() {
-        *tau = tau.clamp(-limits[j], limits[j]);
-    }
-    Ok(hold)
 }
 
 /// A realistic predictor input (for `nop bench` and the criterion benches):

@@ -63,8 +63,15 @@ impl Predictor for Case1Predictor {
         "case1"
     }
 
-    fn prepare(&mut self, model: &Model, config: &SimConfig, reference: &Reference) -> Result<()> {
+    fn prepare(&mut self, model: &Model, config: &SimConfig, reference: Option<&Reference>) -> Result<()> {
         self.operator.card.check(model, config, 1)?;
+        let reference = reference.ok_or_else(|| {
+            NopError::config(
+                "reference",
+                "None",
+                "a Reference for \"case1\": M̂ reads the reference over its horizon (setpoints given call by call are not enough)",
+            )
+        })?;
         self.reference = Some(reference.clone());
         self.delay = config.delay;
         self.dt = config.dt;

@@ -43,7 +43,7 @@ impl Predictor for Case2Predictor {
         "case2"
     }
 
-    fn prepare(&mut self, model: &Model, config: &SimConfig, _: &Reference) -> Result<()> {
+    fn prepare(&mut self, model: &Model, config: &SimConfig, _: Option<&Reference>) -> Result<()> {
         if self.operator.card.is_residual() {
             return Err(NopError::config(
                 "predictor",

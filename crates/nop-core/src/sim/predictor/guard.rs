@@ -100,7 +100,7 @@ impl Predictor for GuardedPredictor {
         &self.name
     }
 
-    fn prepare(&mut self, model: &Model, config: &SimConfig, reference: &Reference) -> Result<()> {
+    fn prepare(&mut self, model: &Model, config: &SimConfig, reference: Option<&Reference>) -> Result<()> {
         self.inner.prepare(model, config, reference)?;
         self.check = NumericalPredictor::with_steps(config.guard_step_steps());
         self.threshold = config.guard_threshold;
@@ -112,7 +112,7 @@ impl Predictor for GuardedPredictor {
         self.fallbacks = 0;
         self.distances = Vec::with_capacity(config.steps().min(1 << 20));
         self.outside = match (&self.envelope, reference) {
-            (Some(e), Reference::Sinusoid { amplitude, frequency, .. }) if !e.contains(*amplitude, *frequency) => {
+            (Some(e), Some(Reference::Sinusoid { amplitude, frequency, .. })) if !e.contains(*amplitude, *frequency) => {
                 Some((*amplitude, *frequency))
             }
             _ => None,

@@ -43,7 +43,10 @@ pub trait Predictor {
 
     /// Called once before the first step with the simulation it will serve:
     /// neural predictors check their model card here and keep the reference.
-    fn prepare(&mut self, model: &Model, config: &SimConfig, reference: &Reference) -> Result<()> {
+    /// `reference` is `None` when the controller gets its setpoints call by
+    /// call or is the user's own ([`crate::sim::Compensator`]); a predictor
+    /// that reads the reference (Case 1) refuses that.
+    fn prepare(&mut self, model: &Model, config: &SimConfig, reference: Option<&Reference>) -> Result<()> {
         let _ = (model, config, reference);
         Ok(())
     }
@@ -128,3 +131,49 @@ pub(crate) fn fill_history(history: &DelayLine, buf: &mut [f32]) {
         }
     }
 }
+
+/// A boxed or borrowed predictor is a predictor: the compensator owns a
+/// `Box<dyn Predictor + Send>` in a long-lived loop and borrows a
+/// `&mut dyn Predictor` in [`crate::sim::simulate::run_loop`].
+macro_rules! forward_predictor {
+    ($($ty:ty),*) => {$(
+        impl<P: Predictor + ?Sized> Predictor for $ty {
+            #[inline(always)]
+            fn name(&self) -> &str {
+                (**self).name()
+            }
+            #[inline(always)]
+            fn compensates(&self) -> bool {
+                (**self).compensates()
+            }
+            fn prepare(&mut self, model: &Model, config: &SimConfig, reference: Option<&Reference>) -> Result<()> {
+                (**self).prepare(model, config, reference)
+            }
+            #[inline(always)]
+            fn predict(&mut self, dynamics: &mut Dynamics, measurement: &[f64], history: &DelayLine, t: f64, z: &mut [f64]) -> Result<()> {
+                (**self).predict(dynamics, measurement, history, t, z)
+            }
+            #[inline(always)]
+            fn advance(&mut self, dynamics: &mut Dynamics, z: &mut [f64], u: &[f64], since: usize) -> Result<()> {
+                (**self).advance(dynamics, z, u, since)
+            }
+            fn handles_varying_delay(&self) -> bool {
+                (**self).handles_varying_delay()
+            }
+            fn reference_lookahead_steps(&self) -> usize {
+                (**self).reference_lookahead_steps()
+            }
+            fn notes(&self) -> Vec<String> {
+                (**self).notes()
+            }
+            fn stats(&self) -> Vec<(&'static str, f64)> {
+                (**self).stats()
+            }
+            fn series(&self) -> Vec<(&'static str, &[f64])> {
+                (**self).series()
+            }
+        }
+    )*};
+}
+
+forward_predictor!(Box<P>, &mut P);

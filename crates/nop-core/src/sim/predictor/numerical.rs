@@ -73,7 +73,7 @@ impl Predictor for NumericalPredictor {
         true
     }
 
-    fn prepare(&mut self, model: &Model, _: &SimConfig, _: &Reference) -> Result<()> {
+    fn prepare(&mut self, model: &Model, _: &SimConfig, _: Option<&Reference>) -> Result<()> {
         for buf in [&mut self.u_start, &mut self.u_mid, &mut self.u_end] {
             buf.resize(model.nv(), 0.0);
         }

@@ -57,7 +57,7 @@ impl Predictor for ResidualPredictor {
         "residual"
     }
 
-    fn prepare(&mut self, model: &Model, config: &SimConfig, reference: &Reference) -> Result<()> {
+    fn prepare(&mut self, model: &Model, config: &SimConfig, reference: Option<&Reference>) -> Result<()> {
         self.operator.card.check(model, config, 2)?;
         self.base.prepare(model, config, reference)
     }

@@ -1,0 +1,805 @@
+//! The compensator: predictor feedback for a loop that is not nop's, and the
+//! one loop nop's own simulation is built on.
+//!
+//! **Contract.** Time runs on the control grid t_k = k·dt from t = 0 (a time
+//! is rounded to its nearest tick). Once per tick the loop calls
+//! [`command`](Compensator::command) (or, with its own controller,
+//! [`predict`](Compensator::predict) then [`record`](Compensator::record));
+//! the input returned reaches the plant D later. Whenever a measurement of
+//! the plant arrives, the loop calls [`measure`](Compensator::measure) with
+//! the time it was *taken*:
+//!
+//! - taken at the current tick (the tick of the next command): Ẑ is the
+//!   predictor's P(X, line);
+//! - taken earlier (late, at most `max_measurement_age` old): Ẑ is predicted
+//!   at the time it was taken, from the delay line as it was then, and
+//!   flowed forward under the inputs commanded since, as if it had arrived on
+//!   time (exact for the numerical predictor with exact measurements);
+//! - older than the newest measurement used, or than `max_measurement_age`:
+//!   ignored, and counted;
+//! - lost: simply not reported; Ẑ flows on under the commanded inputs.
+//!
+//! Between measurements Ẑ flows one step per tick under the input commanded
+//! at that tick (the predictor's [`advance`](Predictor::advance)), lazily: at
+//! the next call that needs it. A tick with no command (a missed deadline)
+//! holds the previous input, as a zero-order-hold actuator does, and is
+//! counted. Two commands in one tick, or a time before the current tick, are
+//! an [`NopError::Input`] that changes nothing.
+//!
+//! With a time-varying delay ([`crate::sim::delay`]) the delay line follows
+//! the arrival schedule of `config.duration`; ticks beyond it are refused.
+
+use std::sync::Arc;
+use std::time::Instant;
+
+use crate::declare_params;
+use crate::dynamics::gravity::gravity;
+use crate::error::{check_len, NopError, Result};
+use crate::model::Model;
+use crate::sim::config::SimConfig;
+use crate::sim::controller::ComputedTorque;
+use crate::sim::delay::ArrivalSchedule;
+use crate::sim::delay_line::DelayLine;
+use crate::sim::integrator::{Dynamics, ModelRef};
+use crate::sim::predictor::Predictor;
+use crate::sim::reference::Reference;
+
+/// The fields of [`CompensatorOptions`], declared once (see [`crate::sim_config_fields`]).
+#[macro_export]
+macro_rules! compensator_options_fields {
+    ($callback:ident ! { $($extra:tt)* }) => {
+        $callback! {
+            { $($extra)* }
+            /// Oldest measurement still used: a late one up to this old is predicted at
+            /// the time it was taken and flowed forward; an older one is ignored and
+            /// counted. Sizes the command history kept for the replay (0: no late
+            /// measurement is used).
+            max_measurement_age: f64 = 0.25, "s";
+            /// Time every measure and command call (two clock reads per call); the
+            /// predictor's own evaluations are always timed.
+            time_calls: bool = true, "-";
+        }
+    };
+}
+
+compensator_options_fields!(declare_params! {
+    /// How a [`Compensator`] treats late measurements and timing.
+    pub struct CompensatorOptions;
+    what = "compensator options";
+});
+
+/// Wall-time statistics of one kind of call.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct CallTimes {
+    /// Calls timed.
+    pub calls: u64,
+    /// Their total, s.
+    pub total_seconds: f64,
+    /// The longest, s.
+    pub max_seconds: f64,
+    /// The latest, s.
+    pub last_seconds: f64,
+}
+
+impl CallTimes {
+    #[inline]
+    fn add(&mut self, seconds: f64) {
+        self.calls += 1;
+        self.total_seconds += seconds;
+        self.max_seconds = self.max_seconds.max(seconds);
+        self.last_seconds = seconds;
+    }
+
+    /// The mean, s (0 before the first call).
+    pub fn mean_seconds(&self) -> f64 {
+        if self.calls == 0 {
+            0.0
+        } else {
+            self.total_seconds / self.calls as f64
+        }
+    }
+}
+
+/// What a compensator has seen and done since it was built or reset.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct CompensatorStats {
+    /// Measurements used (on time or late).
+    pub measurements: u64,
+    /// Of those, the late ones (taken before the current tick), replayed.
+    pub late_measurements: u64,
+    /// Measurements ignored: older than the newest one used.
+    pub stale_measurements: u64,
+    /// Measurements ignored: older than `max_measurement_age`.
+    pub expired_measurements: u64,
+    /// Inputs commanded or recorded.
+    pub commands: u64,
+    /// Ticks with no command, whose input the line held from the tick before.
+    pub held_ticks: u64,
+    /// `measure` calls (with `time_calls`).
+    pub measure_time: CallTimes,
+    /// `command` calls (with `time_calls`).
+    pub command_time: CallTimes,
+    /// The predictor's evaluations (always).
+    pub predict_time: CallTimes,
+}
+
+/// The inputs of the last `cap` ticks, for replaying a late measurement:
+/// per tick, the input commanded, the input that left the line, the line's
+/// length before the command and how many steps the input was pushed for.
+#[derive(Clone, Debug)]
+struct CommandHistory {
+    cap: usize,
+    nv: usize,
+    commanded: Vec<f64>,
+    applied: Vec<f64>,
+    line_len: Vec<usize>,
+    repeats: Vec<usize>,
+}
+
+impl CommandHistory {
+    fn new(cap: usize, nv: usize) -> Self {
+        CommandHistory {
+            cap,
+            nv,
+            commanded: vec![0.0; cap * nv],
+            applied: vec![0.0; cap * nv],
+            line_len: vec![0; cap],
+            repeats: vec![0; cap],
+        }
+    }
+
+    #[inline]
+    fn slot(&self, tick: usize) -> usize {
+        tick % self.cap
+    }
+
+    #[inline]
+    fn store(&mut self, tick: usize, commanded: &[f64], applied: &[f64], line_len: usize, repeats: usize) {
+        if self.cap == 0 {
+            return;
+        }
+        let (s, n) = (self.slot(tick), self.nv);
+        self.commanded[s * n..(s + 1) * n].copy_from_slice(commanded);
+        self.applied[s * n..(s + 1) * n].copy_from_slice(applied);
+        self.line_len[s] = line_len;
+        self.repeats[s] = repeats;
+    }
+
+    fn applied(&self, tick: usize) -> &[f64] {
+        let (s, n) = (self.slot(tick), self.nv);
+        &self.applied[s * n..(s + 1) * n]
+    }
+}
+
+/// Delay compensation for one loop: the delay line of the inputs sent, the
+/// predictor, the flow of Ẑ between measurements and the computed-torque
+/// controller (see the [module doc](self) for the contract). `P` is the
+/// predictor: a boxed one by default, `&mut dyn Predictor` for a borrowed one.
+/// Every buffer is sized at construction: the calls of a tick allocate
+/// nothing (`tests/no_alloc.rs`).
+pub struct Compensator<'m, P: Predictor = Box<dyn Predictor + Send>> {
+    dynamics: Dynamics<'m>,
+    config: SimConfig,
+    options: CompensatorOptions,
+    reference: Option<Reference>,
+    controller: ComputedTorque,
+    predictor: P,
+    compensates: bool,
+    arrivals: Option<ArrivalSchedule>,
+    /// The delay line now: the inputs the plant receives at the coming ticks.
+    line: DelayLine,
+    /// The line as it was at a late measurement's tick (reconstructed).
+    past_line: DelayLine,
+    history: CommandHistory,
+    max_age_steps: usize,
+    /// The input held before t = 0; `None`: gravity compensation at the first measurement.
+    initial_input: Option<Vec<f64>>,
+    /// Ẑ at tick `z_tick`, when `ready`.
+    z: Vec<f64>,
+    z_scratch: Vec<f64>,
+    z_tick: usize,
+    ready: bool,
+    /// Ẑ is at `next_tick − 1` and still has to flow under the last input.
+    advance_pending: bool,
+    last_sample_tick: usize,
+    last_measurement_tick: Option<usize>,
+    /// The tick of the next command: inputs of ticks 0 .. next_tick − 1 are in the line.
+    next_tick: usize,
+    started: bool,
+    u: Vec<f64>,
+    applied: Vec<f64>,
+    desired: Vec<f64>,
+    stats: CompensatorStats,
+}
+
+impl<P: Predictor> std::fmt::Debug for Compensator<'_, P> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Compensator")
+            .field("predictor", &self.predictor.name())
+            .field("next_tick", &self.next_tick)
+            .field("ready", &self.ready)
+            .field("stats", &self.stats)
+            .finish()
+    }
+}
+
+impl<P: Predictor> Compensator<'static, P> {
+    /// A compensator that shares its model (to live in another thread, or in Python).
+    pub fn shared(
+        model: Arc<Model>,
+        config: &SimConfig,
+        reference: Option<Reference>,
+        predictor: P,
+        options: &CompensatorOptions,
+    ) -> Result<Self> {
+        Compensator::with_model(ModelRef::Shared(model), config, reference, predictor, options)
+    }
+}
+
+impl<'m, P: Predictor> Compensator<'m, P> {
+    /// A compensator for `model` (the robot the controller and predictor
+    /// believe in) under `config` (dt, delay and its variation, gains, clip,
+    /// predictor step, guard). `reference`: the desired trajectory of
+    /// [`command`](Self::command); `None` when setpoints come per call
+    /// ([`command_to`](Self::command_to)) or the controller is the user's.
+    /// Refuses an invalid config, a reference or predictor (model card) that
+    /// does not fit the robot, and a varying delay the predictor cannot follow.
+    pub fn new(
+        model: &'m Model,
+        config: &SimConfig,
+        reference: Option<Reference>,
+        predictor: P,
+        options: &CompensatorOptions,
+    ) -> Result<Self> {
+        Compensator::with_model(ModelRef::Borrowed(model), config, reference, predictor, options)
+    }
+
+    fn with_model(
+        model: ModelRef<'m>,
+        config: &SimConfig,
+        reference: Option<Reference>,
+        mut predictor: P,
+        options: &CompensatorOptions,
+    ) -> Result<Self> {
+        config.validate(&model)?;
+        check_predictor(config, &predictor)?;
+        if let Some(r) = &reference {
+            if r.nv() != model.nv() {
+                return Err(NopError::Shape { what: "reference joints".into(), expected: model.nv(), got: r.nv() });
+            }
+        }
+        let age = options.max_measurement_age;
+        if !(age.is_finite() && age >= 0.0) {
+            return Err(NopError::config("max_measurement_age", age, "a finite number of seconds ≥ 0"));
+        }
+        let max_age_steps = (age / config.dt).round() as usize;
+        if max_age_steps > crate::sim::config::limits::MAX_DELAY_STEPS {
+            return Err(NopError::config(
+                "max_measurement_age",
+                age,
+                format!("at most {} steps dt", crate::sim::config::limits::MAX_DELAY_STEPS),
+            ));
+        }
+        predictor.prepare(&model, config, reference.as_ref())?;
+        let (n, dt) = (model.nv(), config.dt);
+        let arrivals = (!config.delay_variation.is_constant())
+            .then(|| ArrivalSchedule::new(&config.delay_variation, config.delay, dt, config.steps()));
+        let zeros = vec![0.0; n];
+        let line = match &arrivals {
+            None => DelayLine::new(config.delay_steps(), &zeros),
+            Some(a) => DelayLine::with_capacity(a.capacity, a.arrival[0], &zeros),
+        };
+        let past_line = DelayLine::with_capacity(line.capacity(), 0, &zeros);
+        let controller = ComputedTorque::new(config.kp, config.kd, config.torque_limits(&model));
+        Ok(Compensator {
+            dynamics: Dynamics::with_model(model, dt),
+            config: config.clone(),
+            options: options.clone(),
+            reference,
+            controller,
+            compensates: predictor.compensates(),
+            predictor,
+            arrivals,
+            line,
+            past_line,
+            history: CommandHistory::new(max_age_steps, n),
+            max_age_steps,
+            initial_input: None,
+            z: vec![0.0; 2 * n],
+            z_scratch: vec![0.0; 2 * n],
+            z_tick: 0,
+            ready: false,
+            advance_pending: false,
+            last_sample_tick: 0,
+            last_measurement_tick: None,
+            next_tick: 0,
+            started: false,
+            u: vec![0.0; n],
+            applied: vec![0.0; n],
+            desired: vec![0.0; 3 * n],
+            stats: CompensatorStats::default(),
+        })
+    }
+
+    /// The input held before t = 0 (the delay line's first contents, length
+    /// nv): what the plant received before the compensator started. By
+    /// default, gravity compensation at the first measurement's q, clipped.
+    /// Only before the first call.
+    pub fn set_initial_input(&mut self, u: &[f64]) -> Result<()> {
+        check_len("initial_input", u.len(), self.nv())?;
+        check_finite("initial_input", u)?;
+        if self.started {
+            return Err(NopError::input("initial_input", "set before the first measure, command or record call (or after reset())"));
+        }
+        self.initial_input = Some(u.to_vec());
+        self.line.fill(u);
+        Ok(())
+    }
+
+    /// Gravity compensation at `q`, within the torque limits: the input that
+    /// holds the robot still (length nv).
+    pub fn holding_input(&mut self, q: &[f64]) -> Result<Vec<f64>> {
+        check_len("q", q.len(), self.nv())?;
+        let model = &*self.dynamics.model;
+        let mut hold = gravity(model, &mut self.dynamics.data, q)?.to_vec();
+        for (j, tau) in hold.iter_mut().enumerate() {
+            *tau = tau.clamp(-self.controller.limits[j], self.controller.limits[j]);
+        }
+        Ok(hold)
+    }
+
+    /// Joints nv (inputs have nv components, states 2nv).
+    pub fn nv(&self) -> usize {
+        self.dynamics.model.nv()
+    }
+
+    /// The model robot.
+    pub fn model(&self) -> &Model {
+        &self.dynamics.model
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &SimConfig {
+        &self.config
+    }
+
+    /// The options.
+    pub fn options(&self) -> &CompensatorOptions {
+        &self.options
+    }
+
+    /// The predictor.
+    pub fn predictor(&self) -> &P {
+        &self.predictor
+    }
+
+    /// The tick of t (its nearest k with t_k = k·dt).
+    pub fn tick_of(&self, t: f64) -> Result<usize> {
+        if !(t.is_finite() && t >= 0.0) {
+            return Err(NopError::input("t", format!("a finite time ≥ 0 s, got {t}")));
+        }
+        let k = (t / self.config.dt).round();
+        if k > u32::MAX as f64 {
+            return Err(NopError::input("t", format!("a time below {} s, got {t}", u32::MAX as f64 * self.config.dt)));
+        }
+        Ok(k as usize)
+    }
+
+    /// A measurement `x` = [q, q̇] (length 2nv) taken at time `t` (s) has
+    /// arrived. Returns whether it was used (a stale or expired one is
+    /// ignored and counted). Bad input (length, non-finite values, a time
+    /// before 0) is an error that changes nothing.
+    pub fn measure(&mut self, t: f64, x: &[f64]) -> Result<bool> {
+        let start = self.options.time_calls.then(Instant::now);
+        let tick = self.tick_of(t)?;
+        let used = self.measure_at_step(tick, x);
+        if let Some(s) = start {
+            self.stats.measure_time.add(s.elapsed().as_secs_f64());
+        }
+        used
+    }
+
+    /// [`measure`](Self::measure) at tick `k` (t = k·dt).
+    pub fn measure_at_step(&mut self, k: usize, x: &[f64]) -> Result<bool> {
+        check_len("measurement", x.len(), 2 * self.nv())?;
+        check_finite("measurement", x)?;
+        self.check_tick(k)?;
+        if self.last_measurement_tick.is_some_and(|last| k <= last) {
+            self.stats.stale_measurements += 1;
+            return Ok(false);
+        }
+        if k < self.next_tick && self.next_tick - k > self.max_age_steps {
+            self.stats.expired_measurements += 1;
+            return Ok(false);
+        }
+        self.start(x)?;
+        if k > self.next_tick {
+            self.hold_until(k)?;
+        }
+        if k == self.next_tick {
+            self.predict_into_scratch(x, k, false)?;
+            self.advance_pending = false;
+        } else {
+            self.rebuild_past_line(k);
+            self.predict_into_scratch(x, k, true)?;
+            self.stats.late_measurements += 1;
+            // Flow forward as the loop would have since tick k.
+            for tick in k..self.next_tick {
+                let since = tick + 1 - k;
+                let (s, n) = (self.history.slot(tick), self.nv());
+                for _ in 0..self.history.repeats[s] {
+                    let u = &self.history.commanded[s * n..(s + 1) * n];
+                    self.predictor.advance(&mut self.dynamics, &mut self.z_scratch, u, since)?;
+                }
+            }
+            self.advance_pending = false;
+        }
+        std::mem::swap(&mut self.z, &mut self.z_scratch);
+        self.z_tick = self.next_tick;
+        self.ready = true;
+        self.last_sample_tick = k;
+        self.last_measurement_tick = Some(k);
+        self.stats.measurements += 1;
+        Ok(true)
+    }
+
+    /// The predictor at tick k from `x`, into `z_scratch`, timed; `past`: from the reconstructed line.
+    fn predict_into_scratch(&mut self, x: &[f64], k: usize, past: bool) -> Result<()> {
+        let t = k as f64 * self.config.dt;
+        let line = if past { &self.past_line } else { &self.line };
+        let start = Instant::now();
+        let result = self.predictor.predict(&mut self.dynamics, x, line, t, &mut self.z_scratch);
+        self.stats.predict_time.add(start.elapsed().as_secs_f64());
+        result
+    }
+
+    /// The delay line as it was at tick k < next_tick: the inputs the plant
+    /// received at k .. next_tick − 1 (from the history), then the front of today's line.
+    fn rebuild_past_line(&mut self, k: usize) {
+        let len = self.history.line_len[self.history.slot(k)];
+        self.past_line.clear();
+        for i in 0..len {
+            let tick = k + i;
+            if tick < self.next_tick {
+                self.past_line.append(self.history.applied(tick));
+            } else {
+                self.past_line.append(self.line.get(tick - self.next_tick));
+            }
+        }
+    }
+
+    /// Ẑ at tick `k` (t = k·dt): the flow under the inputs sent, from the
+    /// latest measurement. For a loop with its own controller, before
+    /// [`record`](Self::record) of the same tick.
+    pub fn predict(&mut self, t: f64) -> Result<&[f64]> {
+        let k = self.tick_of(t)?;
+        self.predict_at_step(k)
+    }
+
+    /// [`predict`](Self::predict) at tick k.
+    pub fn predict_at_step(&mut self, k: usize) -> Result<&[f64]> {
+        self.bring_to(k)?;
+        Ok(&self.z)
+    }
+
+    /// Bring Ẑ to tick k ≥ next_tick, holding the last input over missed ticks, and check it.
+    #[inline]
+    fn bring_to(&mut self, k: usize) -> Result<()> {
+        if !self.ready {
+            return Err(NopError::input("predict", "a measurement first: Ẑ starts from the first measure() call"));
+        }
+        self.check_order(k)?;
+        self.check_tick(k)?;
+        if k > self.next_tick {
+            self.hold_until(k)?;
+        }
+        if self.advance_pending {
+            let since = self.next_tick - self.last_sample_tick;
+            for _ in 0..self.repeats(self.next_tick - 1) {
+                self.predictor.advance(&mut self.dynamics, &mut self.z, &self.u, since)?;
+            }
+            self.advance_pending = false;
+            self.z_tick = self.next_tick;
+        }
+        self.check_prediction(k)
+    }
+
+    /// The input to send at time `t` (s), once per control tick:
+    /// `u = κ(Ẑ, t + D)` against the reference, recorded in the delay line.
+    pub fn command(&mut self, t: f64) -> Result<&[f64]> {
+        let start = self.options.time_calls.then(Instant::now);
+        let k = self.tick_of(t)?;
+        self.command_at_step(k)?;
+        if let Some(s) = start {
+            self.stats.command_time.add(s.elapsed().as_secs_f64());
+        }
+        Ok(&self.u)
+    }
+
+    /// [`command`](Self::command) at tick k.
+    #[inline]
+    pub fn command_at_step(&mut self, k: usize) -> Result<&[f64]> {
+        if self.reference.is_none() {
+            return Err(NopError::config(
+                "reference",
+                "None",
+                "a Reference for command(); with setpoints per call use command_to(), with your own controller predict() and record()",
+            ));
+        }
+        self.bring_to(k)?;
+        let target = self.target_time(k);
+        let reference = self.reference.as_ref().expect("checked above");
+        self.controller.command(&self.dynamics.model, &mut self.dynamics.data, reference, &self.z, target, &mut self.u);
+        self.push(k);
+        Ok(&self.u)
+    }
+
+    /// The input to send at time `t` against the setpoint `desired` =
+    /// [q_d, q̇_d, q̈_d] (length 3nv) at the time Ẑ predicts (t + D).
+    pub fn command_to(&mut self, t: f64, desired: &[f64]) -> Result<&[f64]> {
+        let start = self.options.time_calls.then(Instant::now);
+        check_len("desired", desired.len(), 3 * self.nv())?;
+        check_finite("desired", desired)?;
+        let k = self.tick_of(t)?;
+        self.bring_to(k)?;
+        self.desired.copy_from_slice(desired);
+        self.controller.command_to(&self.dynamics.model, &mut self.dynamics.data, &self.desired, &self.z, &mut self.u);
+        self.push(k);
+        if let Some(s) = start {
+            self.stats.command_time.add(s.elapsed().as_secs_f64());
+        }
+        Ok(&self.u)
+    }
+
+    /// Record the input `u` (length nv) sent at time `t` by a controller of
+    /// the user's own (after [`predict`](Self::predict) of that tick).
+    pub fn record(&mut self, t: f64, u: &[f64]) -> Result<()> {
+        check_len("u", u.len(), self.nv())?;
+        check_finite("u", u)?;
+        let k = self.tick_of(t)?;
+        if !self.ready {
+            return Err(NopError::input("record", "a measurement first: Ẑ starts from the first measure() call"));
+        }
+        self.bring_to(k)?;
+        self.u.copy_from_slice(u);
+        self.push(k);
+        Ok(())
+    }
+
+    /// The reference time of tick k's command: t_k + D (with a varying delay,
+    /// the arrival time σ_k), or t_k without compensation.
+    #[inline]
+    fn target_time(&self, k: usize) -> f64 {
+        let t = k as f64 * self.config.dt;
+        if !self.compensates {
+            return t;
+        }
+        match &self.arrivals {
+            None => t + self.config.delay,
+            Some(a) => {
+                // Written as t + D_0 + (σ_k − k − N)·dt so that a constant profile is bit-identical.
+                let extra = (a.arrival[k] - k) as f64 - self.config.delay_steps() as f64;
+                t + self.config.delay + extra * self.config.dt
+            }
+        }
+    }
+
+    /// How many steps the input of tick k is pushed for (1 with a constant delay).
+    #[inline]
+    fn repeats(&self, k: usize) -> usize {
+        match &self.arrivals {
+            None => 1,
+            Some(a) => a.repeats(k),
+        }
+    }
+
+    /// `self.u` into the line at tick k (= next_tick); the input leaving it is `applied`.
+    #[inline]
+    fn push(&mut self, k: usize) {
+        let len_before = self.line.len();
+        let repeats = self.repeats(k);
+        if self.arrivals.is_none() {
+            self.line.push(&self.u, &mut self.applied);
+        } else {
+            self.line.push_repeated(&self.u, repeats, &mut self.applied);
+        }
+        self.history.store(k, &self.u, &self.applied, len_before, repeats);
+        self.next_tick = k + 1;
+        self.advance_pending = true;
+        self.stats.commands += 1;
+    }
+
+    /// Hold the last input over the ticks next_tick .. k − 1 (no command came).
+    fn hold_until(&mut self, k: usize) -> Result<()> {
+        if self.ready && self.advance_pending {
+            // Ẑ first catches up with the last input commanded.
+            self.bring_to(self.next_tick)?;
+        }
+        if self.next_tick == 0 {
+            self.u.copy_from_slice(self.initial_input.as_deref().unwrap_or(&self.applied));
+        }
+        while self.next_tick < k {
+            let tick = self.next_tick;
+            self.push(tick);
+            self.stats.commands -= 1;
+            self.stats.held_ticks += 1;
+            if self.ready {
+                let since = self.next_tick - self.last_sample_tick;
+                for _ in 0..self.repeats(tick) {
+                    self.predictor.advance(&mut self.dynamics, &mut self.z, &self.u, since)?;
+                }
+                self.advance_pending = false;
+                self.z_tick = self.next_tick;
+            }
+        }
+        Ok(())
+    }
+
+    /// Refuse tick k when it is before the current tick or beyond a varying delay's schedule.
+    #[inline]
+    fn check_tick(&self, k: usize) -> Result<()> {
+        if let Some(a) = &self.arrivals {
+            if k + 1 >= a.arrival.len() {
+                return Err(NopError::config(
+                    "duration",
+                    self.config.duration,
+                    format!("a duration beyond t = {} s: a varying delay's schedule covers config.duration", k as f64 * self.config.dt),
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    /// Refuse a tick before the current one (nothing changes).
+    #[inline]
+    fn check_order(&self, k: usize) -> Result<()> {
+        if k < self.next_tick {
+            let dt = self.config.dt;
+            let what = if k + 1 == self.next_tick { "two commands in one tick" } else { "time going backwards" };
+            return Err(NopError::input(
+                "t",
+                format!(
+                    "a tick ≥ {} (t = {} s): {what}, tick {k} (t = {} s) is already commanded",
+                    self.next_tick,
+                    self.next_tick as f64 * dt,
+                    k as f64 * dt
+                ),
+            ));
+        }
+        Ok(())
+    }
+
+    /// Ẑ must be finite and within max_velocity before a command is computed from it.
+    #[inline]
+    fn check_prediction(&self, k: usize) -> Result<()> {
+        let (n, limit, dt) = (self.nv(), self.config.max_velocity, self.config.dt);
+        for (i, value) in self.z.iter().enumerate() {
+            let joint = &self.dynamics.model.joint_names[i % n];
+            let name = if i < n { "q" } else { "q̇" };
+            if !value.is_finite() {
+                return Err(NopError::Divergence {
+                    time: k as f64 * dt,
+                    step: k,
+                    message: format!("the prediction's {name} of joint '{joint}' is {value}"),
+                });
+            }
+            if i >= n && value.abs() > limit {
+                return Err(NopError::Divergence {
+                    time: k as f64 * dt,
+                    step: k,
+                    message: format!("the prediction's q̇ of joint '{joint}' is {value:.3} rad/s, beyond max_velocity = {limit}"),
+                });
+            }
+        }
+        Ok(())
+    }
+
+    /// The first call: fill the line with the initial input (by default, hold at the measurement's q).
+    fn start(&mut self, x: &[f64]) -> Result<()> {
+        if self.started {
+            return Ok(());
+        }
+        if self.initial_input.is_none() {
+            let hold = self.holding_input(&x[..self.nv()])?;
+            self.line.fill(&hold);
+            self.applied.copy_from_slice(&hold);
+        }
+        self.started = true;
+        Ok(())
+    }
+
+    /// Ẑ(t_k) of the latest tick it was brought to (length 2nv); `None` before the first measurement.
+    pub fn predicted_state(&self) -> Option<&[f64]> {
+        self.ready.then_some(&self.z[..])
+    }
+
+    /// The tick Ẑ refers to.
+    pub fn predicted_step(&self) -> usize {
+        self.z_tick
+    }
+
+    /// The tick of the next command (the current tick).
+    pub fn next_step(&self) -> usize {
+        self.next_tick
+    }
+
+    /// The latest input commanded (length nv).
+    pub fn last_command(&self) -> &[f64] {
+        &self.u
+    }
+
+    /// The input that left the delay line at the latest command: what the
+    /// plant receives now if the line models its channel exactly (nop's
+    /// simulation uses it so).
+    pub fn applied(&self) -> &[f64] {
+        &self.applied
+    }
+
+    /// A varying delay's arrival schedule over `config.duration` (`None` for a constant delay).
+    pub fn arrivals(&self) -> Option<&ArrivalSchedule> {
+        self.arrivals.as_ref()
+    }
+
+    /// The delay line: the inputs the plant receives at the coming ticks, oldest first.
+    pub fn delay_line(&self) -> &DelayLine {
+        &self.line
+    }
+
+    /// Counts and call timings.
+    pub fn stats(&self) -> &CompensatorStats {
+        &self.stats
+    }
+
+    /// The predictor's own counts (a guard's fallbacks, ...), by name.
+    pub fn predictor_stats(&self) -> Vec<(&'static str, f64)> {
+        self.predictor.stats()
+    }
+
+    /// Back to the state after construction: an empty history, the
+    /// initial input in the line, Ẑ unset, counts zeroed (the predictor's too).
+    pub fn reset(&mut self) -> Result<()> {
+        let model = &*self.dynamics.model;
+        self.predictor.prepare(model, &self.config, self.reference.as_ref())?;
+        let hold = self.initial_input.clone().unwrap_or_else(|| vec![0.0; model.nv()]);
+        self.line = match &self.arrivals {
+            None => DelayLine::new(self.config.delay_steps(), &hold),
+            Some(a) => DelayLine::with_capacity(a.capacity, a.arrival[0], &hold),
+        };
+        self.ready = false;
+        self.started = false;
+        self.advance_pending = false;
+        self.z_tick = 0;
+        self.next_tick = 0;
+        self.last_sample_tick = 0;
+        self.last_measurement_tick = None;
+        self.stats = CompensatorStats::default();
+        Ok(())
+    }
+
+    /// Consume it, returning the predictor.
+    pub fn into_predictor(self) -> P {
+        self.predictor
+    }
+}
+
+/// A varying delay needs a predictor that follows it.
+fn check_predictor<P: Predictor>(config: &SimConfig, predictor: &P) -> Result<()> {
+    if !config.delay_variation.is_constant() && !predictor.handles_varying_delay() {
+        return Err(NopError::config(
+            "delay_variation",
+            config.delay_variation.kind(),
+            format!(
+                "a constant delay for the predictor '{}' (a varying one needs \"numerical\", \"none\" or \"case2\" with a delay-input model, one trained with the delay as an input)",
+                predictor.name()
+            ),
+        ));
+    }
+    Ok(())
+}
+
+fn check_finite(what: &str, x: &[f64]) -> Result<()> {
+    match x.iter().position(|v| !v.is_finite()) {
+        None => Ok(()),
+        Some(i) => Err(NopError::input(what, format!("finite values, got {} at index {i}", x[i]))),
+    }
+}
