@@ -77,7 +77,31 @@ fn closed_loop_step(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, predictors, operators, closed_loop_step);
+/// The paper's 20 s closed loop of the numerical predictor, Case 1 and Case 2
+/// (the figure the one-loop refactor must keep: compare it side by side with
+/// the commit before a change to the loop).
+fn closed_loop_20s(c: &mut Criterion) {
+    let model = nop_core::robots::xarm6();
+    let config = SimConfig::default();
+    let reference = Reference::from_config(&config, &model);
+    let bounded = Sampling::Bounded { h_min: 0.02, h_max: 0.1 };
+    let uniform = Sampling::Uniform { h: 0.05 };
+    let mut group = c.benchmark_group("closed_loop_20s");
+    group.sample_size(10);
+    let mut methods: Vec<(&str, Box<dyn Predictor>, &Sampling)> = vec![
+        ("numerical", Box::new(NumericalPredictor::exact()), &bounded),
+        ("case2", Box::new(Case2Predictor::new(operator(2))), &bounded),
+        ("case1", Box::new(Case1Predictor::new(operator(1))), &uniform),
+    ];
+    for (name, p, sampling) in methods.iter_mut() {
+        group.bench_function(*name, |b| {
+            b.iter(|| simulate(&model, &config, sampling, &reference, p.as_mut(), black_box(0), 0).unwrap().t.len())
+        });
+    }
+    group.finish();
+}
+
+criterion_group!(benches, predictors, operators, closed_loop_step, closed_loop_20s);
 
 /// `criterion_main!`, after checking for ONNX Runtime: without it these
 /// benches are skipped with one loud message (an error under

@@ -45,6 +45,52 @@ fn dynamics_allocate_nothing_on_a_warm_data() {
     let after = ALLOCATIONS.load(Ordering::SeqCst);
     assert!(checksum.is_finite());
     assert_eq!(after - before, 0, "the dynamics allocated {} times in 500 calls", after - before);
+
+    // The compensator's ticks: measure (on time and late), command, missed
+    // ticks, predict-only calls; with the exact and the coarse numerical
+    // predictor, constant and varying delay.
+    use nop_core::sim::{Compensator, CompensatorOptions, DelayVariation, NumericalPredictor, Reference, SimConfig};
+    let varying = SimConfig { delay_variation: DelayVariation::Sinusoid { amplitude: 0.05, frequency: 2.0 }, ..SimConfig::default() };
+    for (config, steps) in [(SimConfig::default(), 1), (SimConfig::default(), 20), (varying, 1)] {
+        let reference = Reference::from_config(&config, &model);
+        let options = CompensatorOptions::default();
+        let mut c = Compensator::new(&model, &config, Some(reference), NumericalPredictor::with_steps(steps), &options).unwrap();
+        let x = [0.01, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0];
+        let mut own = [0.0; 6];
+        let dt = config.dt;
+        // Warm-up: one call of each kind.
+        c.measure(0.0, &x).unwrap();
+        c.command(0.0).unwrap();
+        c.measure(0.001, &x).unwrap();
+        c.command(0.001).unwrap();
+        let before = ALLOCATIONS.load(Ordering::SeqCst);
+        let mut sum = 0.0;
+        for k in 2..1000usize {
+            let t = k as f64 * dt;
+            if k % 50 == 0 {
+                c.measure(t, &x).unwrap();
+            }
+            if k % 50 == 20 {
+                c.measure(t - 0.015, &x).unwrap(); // 15 ms late
+            }
+            if k % 97 == 0 {
+                continue; // a missed tick, held at the next command
+            }
+            if k % 3 == 0 {
+                // Your own controller: here the last command again.
+                sum += c.predict(t).unwrap()[0];
+                own.copy_from_slice(c.last_command());
+                c.record(t, &own).unwrap();
+            } else {
+                sum += c.command(t).unwrap()[0];
+            }
+        }
+        let after = ALLOCATIONS.load(Ordering::SeqCst);
+        assert!(sum.is_finite());
+        assert!(c.stats().late_measurements > 15 && c.stats().held_ticks > 5, "{:?}", c.stats());
+        assert_eq!(after - before, 0, "the compensator allocated {} times in 1000 ticks ({steps}-step predictor)", after - before);
+    }
+    let after = ALLOCATIONS.load(Ordering::SeqCst);
     // The counter works: an allocation is seen.
     let v = std::hint::black_box(vec![1u8; 16]);
     assert!(ALLOCATIONS.load(Ordering::SeqCst) > after, "{}", v.len());

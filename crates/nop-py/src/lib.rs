@@ -2,6 +2,7 @@
 //! around the work, check for Ctrl-C, map errors onto `nop.errors`.
 
 mod arrays;
+mod compensator;
 mod convert;
 mod errors;
 mod interrupt;
@@ -22,6 +23,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("PREDICTORS", sim::PREDICTORS.to_vec())?;
     m.add_class::<robot::PyRobot>()?;
     m.add_class::<sim::PySampling>()?;
+    m.add_class::<compensator::PyCompensator>()?;
     m.add_class::<params::PyConfig>()?;
     m.add_class::<params::PyRolloutOptions>()?;
     m.add_class::<params::PyUnicycle>()?;

@@ -156,7 +156,7 @@ pub fn make_predictor(
 }
 
 /// The reference table from (q, v, a) arrays: one row per step, enough rows for the loop.
-fn reference_table(
+pub fn reference_table(
     py: Python<'_>,
     config: &SimConfig,
     nv: usize,

@@ -782,6 +782,27 @@ impl<'m, P: Predictor> Compensator<'m, P> {
     }
 }
 
+/// The predictor name a compensator runs for `name` and `guard`: the neural
+/// predictors ("case1", "case2") are guarded unless `guard` is `Some(false)`
+/// (in a real loop a wrong prediction is a diverged arm, not a bad number);
+/// `guard = Some(true)` on a classical predictor, or `Some(false)` on a
+/// "+guard" name, is a [`NopError::Config`] naming `guard`.
+pub fn with_guard_default(name: &str, guard: Option<bool>) -> Result<String> {
+    const GUARDABLE: &[&str] = &["case1", "case2"];
+    let base = name.strip_suffix("+guard");
+    match (base, guard) {
+        (Some(_), Some(false)) => Err(NopError::config("guard", false, format!("True or None for {name:?} (or the unguarded name)"))),
+        (Some(_), _) => Ok(name.to_string()),
+        (None, None | Some(true)) if GUARDABLE.contains(&name) => Ok(format!("{name}+guard")),
+        (None, Some(true)) => Err(NopError::config(
+            "guard",
+            true,
+            format!("False or None for {name:?}: the guard checks a neural predictor ({})", GUARDABLE.join(", ")),
+        )),
+        (None, _) => Ok(name.to_string()),
+    }
+}
+
 /// A varying delay needs a predictor that follows it.
 fn check_predictor<P: Predictor>(config: &SimConfig, predictor: &P) -> Result<()> {
     if !config.delay_variation.is_constant() && !predictor.handles_varying_delay() {

@@ -1,0 +1,347 @@
+//! The compensator from the outside: driven step by step by nop's plant it
+//! is `simulate`, bit for bit; late, stale, expired and lost measurements;
+//! missed ticks; `reset`; predict-only mode; bad input changes nothing.
+
+use nop_core::sim::compensator::with_guard_default;
+use nop_core::sim::rng::{normal, stream_rng, Stream};
+use nop_core::sim::simulate::initial_state;
+use nop_core::sim::{
+    simulate, Compensator, CompensatorOptions, DelayVariation, Dynamics, NoPrediction, NumericalPredictor, PicardPredictor, Predictor,
+    Reference, Sampling, SimConfig,
+};
+use nop_core::{robots, Model, NopError};
+
+fn classical(name: &str, config: &SimConfig) -> Box<dyn Predictor + Send> {
+    match name {
+        "none" => Box::new(NoPrediction),
+        "numerical" => Box::new(NumericalPredictor::from_config(config)),
+        "picard" => Box::new(PicardPredictor::from_config(config)),
+        other => panic!("{other}"),
+    }
+}
+
+/// What a user's loop records: the plant's state, the compensator's Ẑ and command, per tick.
+struct Trace {
+    x: Vec<f64>,
+    z: Vec<f64>,
+    u: Vec<f64>,
+}
+
+/// nop's plant (RK4 at dt, measurement and torque noise from the run's
+/// streams) driving a compensator through its public calls, with times in
+/// seconds as a user's loop would pass them.
+fn drive(
+    model: &Model,
+    config: &SimConfig,
+    sampling: &Sampling,
+    predictor: Box<dyn Predictor + Send>,
+    seed: u64,
+) -> Result<Trace, NopError> {
+    let (n, dt, steps) = (model.nv(), config.dt, config.steps());
+    let reference = Reference::from_config(config, model);
+    let options = CompensatorOptions { time_calls: false, ..CompensatorOptions::default() };
+    let mut c = Compensator::new(model, config, Some(reference), predictor, &options)?;
+    let schedule = sampling.draw(dt, steps, &mut stream_rng(seed, 0, Stream::Sampling))?;
+    let mut x = initial_state(config, model, seed, 0);
+    let hold = c.holding_input(&x[..n])?;
+    c.set_initial_input(&hold)?;
+    let (mut noise, mut torque_noise) = (stream_rng(seed, 0, Stream::MeasurementNoise), stream_rng(seed, 0, Stream::TorqueNoise));
+    let sigma: Vec<f64> = (0..2 * n).map(|i| if i < n { config.noise_std_q } else { config.noise_std_v }).collect();
+    let mut plant = Dynamics::new(model, dt);
+    let mut trace = Trace { x: vec![], z: vec![], u: vec![] };
+    let mut samples = schedule.sample_steps.iter().peekable();
+    let mut applied = vec![0.0; n];
+    for k in 0..steps {
+        let t = k as f64 * dt;
+        trace.x.extend_from_slice(&x);
+        if samples.peek() == Some(&&k) {
+            samples.next();
+            let meas: Vec<f64> = (0..2 * n).map(|i| x[i] + sigma[i] * normal(&mut noise)).collect();
+            assert!(c.measure(t, &meas)?);
+        }
+        let u = c.command(t)?.to_vec();
+        trace.z.extend_from_slice(c.predicted_state().unwrap());
+        trace.u.extend_from_slice(&u);
+        applied.copy_from_slice(c.applied());
+        if config.torque_noise_std > 0.0 {
+            for a in applied.iter_mut() {
+                *a += config.torque_noise_std * normal(&mut torque_noise);
+            }
+        }
+        plant.rk4_step(&mut x, &applied);
+    }
+    Ok(trace)
+}
+
+fn bits(v: &[f64]) -> Vec<u64> {
+    v.iter().map(|x| x.to_bits()).collect()
+}
+
+#[test]
+fn driven_by_nops_plant_it_is_simulate_bit_for_bit() {
+    let model = robots::xarm6();
+    let base = SimConfig { duration: 1.0, torque_noise_std: 0.01, ..SimConfig::default() };
+    let schedules = [
+        Sampling::paper(),
+        Sampling::Uniform { h: 0.05 },
+        Sampling::Dropout { base: Box::new(Sampling::paper()), p: 0.3 },
+        Sampling::At { times: vec![0.2, 0.21, 0.9] },
+    ];
+    let configs = [
+        base.clone(),
+        SimConfig { predictor_step: 0.02, ..base.clone() },
+        SimConfig { delay_variation: DelayVariation::Sinusoid { amplitude: 0.05, frequency: 3.0 }, ..base.clone() },
+        SimConfig { delay_variation: DelayVariation::Piecewise { times: vec![0.4, 1.0], delays: vec![0.25, 0.1] }, ..base.clone() },
+    ];
+    let mut runs = 0;
+    for (ci, config) in configs.iter().enumerate() {
+        for sampling in &schedules {
+            for name in ["none", "numerical", "picard"] {
+                if name == "picard" && !config.delay_variation.is_constant() {
+                    continue; // Picard follows a constant delay only (refused either way)
+                }
+                let reference = Reference::from_config(config, &model);
+                let expected = simulate(&model, config, sampling, &reference, classical(name, config).as_mut(), 11, 0);
+                let got = drive(&model, config, sampling, classical(name, config), 11);
+                match (expected, got) {
+                    (Ok(r), Ok(trace)) => {
+                        assert_eq!(bits(&trace.x), bits(&r.x), "{name}, config {ci}, {sampling:?}: plant");
+                        assert_eq!(bits(&trace.z), bits(&r.z), "{name}, config {ci}, {sampling:?}: Ẑ");
+                        assert_eq!(bits(&trace.u), bits(&r.u_cmd), "{name}, config {ci}, {sampling:?}: commands");
+                        runs += 1;
+                    }
+                    (Err(a), Err(b)) => assert_eq!(a.to_string(), b.to_string()),
+                    (a, b) => panic!("{name}, config {ci}: simulate {:?}, compensator {:?}", a.err(), b.err()),
+                }
+            }
+        }
+    }
+    assert!(runs >= 30, "{runs} runs compared");
+}
+
+/// The plant (the model itself, no noise) under a compensator that gets each
+/// measurement `late` ticks after it was taken; returns the worst |Ẑ(t_k) −
+/// X(t_k + D)| after the first measurement has arrived, and the stats.
+fn late_run(late: usize, every: usize, max_age: f64) -> (f64, nop_core::sim::CompensatorStats) {
+    let model = robots::xarm6();
+    let config = SimConfig { duration: 1.0, noise_std_q: 0.0, noise_std_v: 0.0, ..SimConfig::default() };
+    let (n, dt, steps, d) = (model.nv(), config.dt, config.steps(), config.delay_steps());
+    let options = CompensatorOptions { max_measurement_age: max_age, time_calls: true };
+    let reference = Reference::from_config(&config, &model);
+    let mut c = Compensator::new(&model, &config, Some(reference), NumericalPredictor::exact(), &options).unwrap();
+    let mut x = initial_state(&config, &model, 3, 0);
+    let hold = c.holding_input(&x[..n]).unwrap();
+    c.set_initial_input(&hold).unwrap();
+    let mut plant = Dynamics::new(&model, dt);
+    let (mut xs, mut zs) = (vec![], vec![]);
+    let mut pending: Vec<(usize, Vec<f64>)> = vec![];
+    for k in 0..steps {
+        xs.push(x.clone());
+        if k % every == 0 {
+            pending.push((k, x.clone()));
+        }
+        // Deliver what was taken `late` ticks ago (the first one on time, so that Ẑ exists).
+        while let Some((taken, meas)) = pending.first().cloned() {
+            if taken + late > k && taken != 0 {
+                break;
+            }
+            pending.remove(0);
+            c.measure(taken as f64 * dt, &meas).unwrap();
+        }
+        c.command(k as f64 * dt).unwrap();
+        zs.push(c.predicted_state().unwrap().to_vec());
+        plant.rk4_step(&mut x, c.applied());
+    }
+    let worst = (0..steps - d).map(|k| zs[k].iter().zip(&xs[k + d]).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max)).fold(0.0, f64::max);
+    (worst, *c.stats())
+}
+
+#[test]
+fn a_late_measurement_is_replayed_and_the_prediction_stays_exact() {
+    // Exact measurements, exact model: the numerical predictor is exact, and
+    // a measurement 30 ticks late, replayed, keeps it exact.
+    let (on_time, s0) = late_run(0, 50, 0.25);
+    let (late, s1) = late_run(30, 50, 0.25);
+    assert!(on_time < 1e-9, "on time: {on_time}");
+    assert!(late < 1e-9, "30 ms late: {late}");
+    assert_eq!((s0.measurements, s0.late_measurements), (20, 0));
+    assert_eq!((s1.measurements, s1.late_measurements, s1.expired_measurements), (20, 19, 0));
+    assert_eq!(s1.measure_time.calls, 20);
+    assert_eq!(s1.command_time.calls, 1000);
+    // Beyond max_measurement_age a late measurement is ignored and counted:
+    // Ẑ then flows from the first one only, and drifts (still the model, so little).
+    let (_, s2) = late_run(30, 50, 0.02);
+    assert_eq!((s2.measurements, s2.expired_measurements), (1, 19));
+}
+
+#[test]
+fn stale_lost_and_missed() {
+    let model = robots::xarm6();
+    let config = SimConfig { duration: 1.0, ..SimConfig::default() };
+    let reference = Reference::from_config(&config, &model);
+    let options = CompensatorOptions::default();
+    let mut c = Compensator::new(&model, &config, Some(reference), NumericalPredictor::exact(), &options).unwrap();
+    let x = initial_state(&config, &model, 0, 0);
+    assert!(c.measure(0.0, &x).unwrap());
+    for k in 0..10 {
+        c.command(k as f64 * 0.001).unwrap();
+    }
+    assert!(c.measure(0.005, &x).unwrap(), "late, within max_measurement_age");
+    assert!(!c.measure(0.004, &x).unwrap(), "older than the newest used: stale");
+    assert!(!c.measure(0.005, &x).unwrap(), "the same one twice: stale");
+    // Missed ticks: the tick after 9 is 10; a command at 13 holds the input of tick 9 over 10, 11, 12.
+    let before = c.last_command().to_vec();
+    c.command(0.013).unwrap();
+    let line = c.delay_line();
+    let n = line.len();
+    for back in 2..=4 {
+        assert_eq!(line.get(n - back), &before[..], "held input {back} from the end");
+    }
+    let s = *c.stats();
+    assert_eq!((s.measurements, s.late_measurements, s.stale_measurements, s.held_ticks, s.commands), (2, 1, 2, 3, 11));
+    assert_eq!(c.next_step(), 14);
+    // Times go on the nearest tick: 13.6 ms is tick 14.
+    c.command(0.0136).unwrap();
+    assert_eq!(c.next_step(), 15);
+}
+
+/// Outputs of a fixed sequence of calls, for comparing two compensators.
+fn script(c: &mut Compensator<'_, NumericalPredictor>, x: &[f64]) -> Vec<u64> {
+    let mut out = vec![];
+    c.measure(0.0, x).unwrap();
+    for k in 0..120 {
+        if k == 60 {
+            c.measure(0.055, x).unwrap();
+        }
+        out.extend(bits(c.command(k as f64 * 0.001).unwrap()));
+    }
+    out.extend(bits(c.predicted_state().unwrap()));
+    out
+}
+
+#[test]
+fn reset_and_bad_input_leave_a_clean_state() {
+    let model = robots::xarm6();
+    let config = SimConfig { duration: 1.0, ..SimConfig::default() };
+    let reference = Reference::from_config(&config, &model);
+    let options = CompensatorOptions::default();
+    let new = || Compensator::new(&model, &config, Some(reference.clone()), NumericalPredictor::with_steps(20), &options).unwrap();
+    let x = initial_state(&config, &model, 1, 0);
+    let fresh = script(&mut new(), &x);
+
+    // reset() after a run: the same outputs as a fresh compensator.
+    let mut c = new();
+    script(&mut c, &x);
+    c.reset().unwrap();
+    assert_eq!(c.stats().commands, 0);
+    assert!(c.predicted_state().is_none());
+    assert_eq!(script(&mut c, &x), fresh);
+
+    // Errors before and between the calls change nothing.
+    let mut c = new();
+    let err = c.command(0.0).unwrap_err();
+    assert!(matches!(err, NopError::Input { ref what, .. } if what == "predict"), "{err}");
+    assert!(matches!(c.measure(0.0, &x[..5]), Err(NopError::Shape { ref what, expected: 12, got: 5 }) if what == "measurement"));
+    let mut nan = x.clone();
+    nan[3] = f64::NAN;
+    assert!(
+        matches!(c.measure(0.0, &nan), Err(NopError::Input { ref what, ref message }) if what == "measurement" && message.contains("index 3"))
+    );
+    assert!(matches!(c.measure(-1.0, &x), Err(NopError::Input { ref what, .. }) if what == "t"));
+    assert!(matches!(c.measure(f64::NAN, &x), Err(NopError::Input { ref what, .. }) if what == "t"));
+    c.measure(0.0, &x).unwrap();
+    c.command(0.0).unwrap();
+    let two = c.command(0.0).unwrap_err();
+    assert!(two.to_string().contains("two commands in one tick"), "{two}");
+    c.command(0.001).unwrap();
+    let back = c.command(0.0).unwrap_err();
+    assert!(back.to_string().contains("time going backwards"), "{back}");
+    assert!(matches!(c.record(0.002, &[1.0; 5]), Err(NopError::Shape { .. })));
+    assert!(matches!(c.record(0.002, &[f64::INFINITY; 6]), Err(NopError::Input { .. })));
+    assert!(matches!(c.command_to(0.002, &[0.0; 6]), Err(NopError::Shape { ref what, .. }) if what == "desired"));
+    // The errors left it where it was: tick 2 is next, and the rest of the script matches.
+    c.reset().unwrap();
+    assert_eq!(script(&mut c, &x), fresh);
+}
+
+#[test]
+fn predict_only_mode_with_your_own_controller() {
+    let model = robots::xarm6();
+    let config = SimConfig { duration: 1.0, ..SimConfig::default() };
+    let reference = Reference::from_config(&config, &model);
+    let options = CompensatorOptions::default();
+    let x = initial_state(&config, &model, 2, 0);
+    let mut a = Compensator::new(&model, &config, Some(reference.clone()), NumericalPredictor::exact(), &options).unwrap();
+    // Predict-only: no reference at all.
+    let mut b = Compensator::new(&model, &config, None, NumericalPredictor::exact(), &options).unwrap();
+    let (mut qd, mut vd, mut ad) = (vec![0.0; 6], vec![0.0; 6], vec![0.0; 6]);
+    a.measure(0.0, &x).unwrap();
+    b.measure(0.0, &x).unwrap();
+    let mut c = Compensator::new(&model, &config, None, NumericalPredictor::exact(), &options).unwrap();
+    c.measure(0.0, &x).unwrap();
+    assert!(matches!(c.command(0.0), Err(NopError::Config { ref field, .. }) if field == "reference"));
+    for k in 0..100 {
+        let t = k as f64 * 0.001;
+        let u = a.command(t).unwrap().to_vec();
+        // The user's loop: its own controller (here the same law, from setpoints) on Ẑ.
+        let z = b.predict(t).unwrap().to_vec();
+        assert_eq!(bits(&z), bits(a.predicted_state().unwrap()));
+        reference.eval(t + config.delay, &mut qd, &mut vd, &mut ad);
+        let desired = [qd.clone(), vd.clone(), ad.clone()].concat();
+        let own = c.command_to(t, &desired).unwrap().to_vec();
+        b.record(t, &own).unwrap();
+        assert_eq!(bits(&own), bits(&u), "command_to against the reference's row is command()");
+    }
+}
+
+#[test]
+fn the_guard_is_the_default_for_neural_predictors() {
+    assert_eq!(with_guard_default("case2", None).unwrap(), "case2+guard");
+    assert_eq!(with_guard_default("case1", Some(true)).unwrap(), "case1+guard");
+    assert_eq!(with_guard_default("case2", Some(false)).unwrap(), "case2");
+    assert_eq!(with_guard_default("case2+guard", None).unwrap(), "case2+guard");
+    assert_eq!(with_guard_default("numerical", None).unwrap(), "numerical");
+    assert!(matches!(with_guard_default("numerical", Some(true)), Err(NopError::Config { ref field, .. }) if field == "guard"));
+    assert!(matches!(with_guard_default("case2+guard", Some(false)), Err(NopError::Config { ref field, .. }) if field == "guard"));
+}
+
+#[test]
+fn refused_at_construction() {
+    let model = robots::xarm6();
+    let options = CompensatorOptions::default();
+    let varying = SimConfig { delay_variation: DelayVariation::Sinusoid { amplitude: 0.05, frequency: 1.0 }, ..SimConfig::default() };
+    let e = Compensator::new(&model, &varying, None, PicardPredictor::from_config(&varying), &options).unwrap_err();
+    assert!(matches!(e, NopError::Config { ref field, .. } if field == "delay_variation"), "{e}");
+    let five = Reference::Sinusoid { offset: vec![0.0; 5], amplitude: 0.2, frequency: 0.6, phases: vec![0.0; 5] };
+    let e = Compensator::new(&model, &SimConfig::default(), Some(five), NoPrediction, &options).unwrap_err();
+    assert!(matches!(e, NopError::Shape { ref what, expected: 6, got: 5 } if what == "reference joints"), "{e}");
+    let bad = CompensatorOptions { max_measurement_age: -1.0, ..options.clone() };
+    let e = Compensator::new(&model, &SimConfig::default(), None, NoPrediction, &bad).unwrap_err();
+    assert!(matches!(e, NopError::Config { ref field, .. } if field == "max_measurement_age"), "{e}");
+    // A varying delay's schedule covers config.duration.
+    let short = SimConfig { duration: 0.5, ..varying };
+    let mut c = Compensator::new(&model, &short, None, NumericalPredictor::exact(), &options).unwrap();
+    let x = initial_state(&short, &model, 0, 0);
+    c.measure(0.0, &x).unwrap();
+    let e = c.predict(0.6).unwrap_err();
+    assert!(matches!(e, NopError::Config { ref field, .. } if field == "duration"), "{e}");
+}
+
+#[test]
+fn it_can_live_in_another_thread() {
+    fn send<T: Send>(_: &T) {}
+    let model = std::sync::Arc::new(robots::xarm6());
+    let config = SimConfig::default();
+    let p: Box<dyn Predictor + Send> = Box::new(NumericalPredictor::exact());
+    let c = Compensator::shared(model, &config, None, p, &CompensatorOptions::default()).unwrap();
+    send(&c);
+    let x = initial_state(&config, &robots::xarm6(), 0, 0);
+    let z = std::thread::spawn(move || {
+        let mut c = c;
+        c.measure(0.0, &x).unwrap();
+        c.predict(0.0).unwrap().to_vec()
+    })
+    .join()
+    .unwrap();
+    assert_eq!(z.len(), 12);
+}
