@@ -16,6 +16,7 @@ _F64 = npt.NDArray[np.float64]
 
 __all__ = [
     "__version__",
+    "Compensator",
     "DELAY_PADDING",
     "NopError",
     "UrdfError",
@@ -138,6 +139,70 @@ class Robot:
         """Coulomb friction per joint, N·m."""
 
 @final
+class Compensator:
+    """Delay compensation for your own loop (a real robot, MuJoCo, ROS 2, an RL
+    environment): the delay line of the inputs sent, the predictor, the flow of Ẑ
+    between measurements and the computed-torque controller. Times are seconds on
+    the control grid t_k = k·dt from 0 (rounded to the nearest tick)."""
+
+    def __new__(
+        cls,
+        robot: Robot | None = None,
+        config: Config | None = None,
+        predictor: str = "numerical",
+        model: str | PathLike[str] | None = None,
+        threads: int = 1,
+        reference: tuple[Any, Any, Any] | None = None,
+        guard: bool | None = None,
+        max_measurement_age: float | None = None,
+        time_calls: bool | None = None,
+        initial_input: Any = None,
+    ) -> Self:
+        """`predictor`: one of ``nop.PREDICTORS``; "case1" and "case2" are guarded
+        unless ``guard=False``. `reference`: (q_d, q̇_d, q̈_d) arrays on the step grid,
+        default the config's sinusoid. `initial_input`: the input held before t = 0
+        (default gravity compensation at the first measurement)."""
+    def measure(self, t: float, x: Any) -> bool:
+        """A measurement x = [q, q̇] (2nv) taken at time t arrived; False when it was ignored
+        (older than the newest used, or than ``max_measurement_age``)."""
+    def command(self, t: float) -> np.ndarray:
+        """The input to send at time t (nv), once per tick: u = κ(Ẑ, t + D)."""
+    def command_to(self, t: float, desired: Any) -> np.ndarray:
+        """The input at time t against the setpoint [q_d, q̇_d, q̈_d] (3nv) at t + D."""
+    def predict(self, t: float) -> np.ndarray:
+        """Predict-only mode: Ẑ(t) ≈ X(t + D) (2nv), before ``record`` of the tick."""
+    def record(self, t: float, u: Any) -> None:
+        """Predict-only mode: the input u (nv) your controller sent at time t."""
+    def reset(self) -> None:
+        """Back to the state after construction."""
+    @property
+    def predicted_state(self) -> np.ndarray | None: ...
+    @property
+    def predicted_time(self) -> float: ...
+    @property
+    def next_time(self) -> float: ...
+    @property
+    def delay_line(self) -> np.ndarray: ...
+    @property
+    def stats(self) -> dict[str, Any]:
+        """Counts (measurements, late_measurements, stale_measurements,
+        expired_measurements, commands, held_ticks), call timings (measure_time,
+        command_time, predict_time: calls, mean_s, max_s, last_s) and the
+        predictor's own counts under "predictor" (guard_fallbacks, ...)."""
+    @property
+    def predictor(self) -> str: ...
+    @property
+    def model_card(self) -> dict[str, Any] | None: ...
+    @property
+    def joint_names(self) -> list[str]: ...
+    @property
+    def config(self) -> Config: ...
+    @property
+    def options(self) -> dict[str, Any]: ...
+    @staticmethod
+    def describe_options() -> str: ...
+
+@final
 class Sampling:
     """When measurements arrive; the first one is always at t = 0."""
 
@@ -156,6 +221,8 @@ class Sampling:
     @staticmethod
     def paper() -> Sampling:
         """The paper's schedule, ``bounded(0.02, 0.1)``: the default of ``simulate``."""
+    def draw(self, dt: float, steps: int, seed: int | None = None, index: int = 0) -> tuple[np.ndarray, np.ndarray]:
+        """(sample steps, dropped steps) of a run of ``steps`` steps, as ``simulate`` draws them for ``seed``."""
     def to_dict(self) -> dict[str, Any]: ...
     @staticmethod
     def from_dict(values: dict[str, Any]) -> Sampling: ...

@@ -187,6 +187,8 @@ def run(
         result["scaling"] = scaling_study(quick=quick, out=out, robot=robot)
     if rollouts:
         result["rollouts"] = _rollouts_bench(quick, robot)
+    if bundled:
+        result["compensator"] = compensator_overhead(duration=5.0 if quick else 20.0)
     return result
 
 
@@ -426,13 +428,52 @@ def format_table(result: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def format_compensator(r: dict[str, Any]) -> str:
+    """The compensator's per-call cost from Python as a Markdown table."""
+    rows = [
+        ("every tick (measure when sampled + command), median", r["tick_median_us"]),
+        ("every tick, p99", r["tick_p99_us"]),
+        ("command only, median", r["command_only_median_us"]),
+        (f"sample ticks ({r['sample_ticks']}), median", r["sample_tick_median_us"]),
+        ("sample ticks, p99", r["sample_tick_p99_us"]),
+        ("Rust's share per tick, mean", r["rust_mean_per_tick_us"]),
+        ("binding overhead per tick, mean", r["binding_overhead_mean_per_tick_us"]),
+        ("one prediction (Rust), mean", r["predict_mean_us"]),
+    ]
+    lines = [
+        f"nop.Compensator from Python: {r['predictor']} predictor, {1e3 * r['predictor_step_s']:g} ms step, "
+        f"{r['ticks']} ticks of 1 ms, one core",
+        "",
+        "| call | µs |",
+        "| --- | --- |",
+    ]
+    lines += [f"| {name} | {value:.2f} |" for name, value in rows]
+    return "\n".join(lines)
+
+
 def main(
-    out: str | None, quick: bool, scaling: bool = True, rollouts: bool = True, urdf: str | None = None, models: str | None = None
+    out: str | None,
+    quick: bool,
+    scaling: bool = True,
+    rollouts: bool = True,
+    urdf: str | None = None,
+    models: str | None = None,
+    compensator_only: bool = False,
 ) -> int:
     path = Path(out) if out else None
+    if compensator_only:
+        result = compensator_overhead(duration=5.0 if quick else 20.0)
+        text = format_compensator(result)
+        print(text)
+        if path:
+            atomic_write_text(path / "compensator.json", json.dumps(result, indent=2))
+            print(f"\nwrote {path / 'compensator.json'}")
+        return 0
     robot = _core.Robot.from_urdf(urdf) if urdf else None
     result = run(quick=quick, scaling=scaling, rollouts=rollouts, out=path, robot=robot, models=models)
     text = format_table(result)
+    if "compensator" in result:
+        text += "\n\n" + format_compensator(result["compensator"])
     print(text)
     for note in result["notes"]:
         print(f"note: {note}")
@@ -441,3 +482,89 @@ def main(
         atomic_write_text(path / "bench.md", text + "\n")
         print(f"\nwrote {path / 'bench.json'} and {path / 'bench.md'}")
     return 0
+
+
+def _rk4_step(robot: Any, x: np.ndarray, tau: np.ndarray, h: float) -> np.ndarray:
+    """One RK4 step of the robot through `Robot.aba`: a plant outside the compensator."""
+    n = robot.nv
+
+    def f(s: np.ndarray) -> np.ndarray:
+        return np.concatenate([s[n:], robot.aba(s[:n], s[n:], tau)])
+
+    k1 = f(x)
+    k2 = f(x + 0.5 * h * k1)
+    k3 = f(x + 0.5 * h * k2)
+    k4 = f(x + h * k3)
+    return x + h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+
+
+def compensator_overhead(
+    predictor: str = "numerical", predictor_step: float = 0.02, duration: float = 20.0, seed: int = 0, cpu: int | None = None
+) -> dict[str, Any]:
+    """The cost of `nop.Compensator` called from Python, one tick at a time.
+
+    The plant is the xArm6 integrated here (RK4 through `Robot.aba`), its input
+    the command of D earlier; measurements with the config's noise arrive on the
+    paper's schedule (gaps in [0.02, 0.1] s). Each tick calls ``measure`` (when
+    a sample is taken) and ``command``, timed with ``perf_counter_ns`` around
+    the two calls only. The Rust side times the same calls itself
+    (``time_calls``), so the difference is the binding's overhead: argument
+    conversion, the lock, GIL release, the returned array. Pinned to one core
+    (`cpu`, default the last one this process may use). Returns medians and p99
+    in µs over all ticks and over the sample ticks alone."""
+    import os
+
+    cfg = Config(predictor_step=predictor_step, duration=duration)
+    robot = _core.Robot.xarm6()
+    dt, steps, d, n = cfg.dt, int(round(duration / cfg.dt)), int(round(cfg.delay / cfg.dt)), robot.nv
+    rng = np.random.default_rng(seed)
+    sample_steps, k = set(), 0
+    while k < steps:
+        sample_steps.add(k)
+        k += int(rng.integers(20, 101))
+    comp = _core.Compensator(robot, cfg, predictor=predictor, time_calls=True)
+    x = np.zeros(2 * n)
+    hold = np.clip(robot.gravity(x[:n]), -cfg.torque_limit, cfg.torque_limit)
+    sent: list[np.ndarray] = []
+    sigma = np.concatenate([np.full(n, cfg.noise_std_q), np.full(n, cfg.noise_std_v)])
+    allowed = os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else None
+    if allowed is not None:
+        os.sched_setaffinity(0, {cpu if cpu is not None else max(allowed)})
+    ticks = np.empty(steps)
+    is_sample = np.zeros(steps, dtype=bool)
+    try:
+        clock = time.perf_counter_ns
+        for k in range(steps):
+            t = k * dt
+            meas = x + sigma * rng.standard_normal(2 * n) if k in sample_steps else None
+            start = clock()
+            if meas is not None:
+                comp.measure(t, meas)
+            u = comp.command(t)
+            ticks[k] = clock() - start
+            is_sample[k] = meas is not None
+            sent.append(u)
+            x = _rk4_step(robot, x, sent[k - d] if k >= d else hold, dt)
+    finally:
+        if allowed is not None:
+            os.sched_setaffinity(0, allowed)
+    ticks *= 1e-3  # µs
+    s = comp.stats
+    rust_us = 1e6 * (s["measure_time"]["mean_s"] * s["measure_time"]["calls"] + s["command_time"]["mean_s"] * steps) / steps
+    return {
+        "predictor": comp.predictor,
+        "predictor_step_s": predictor_step,
+        "ticks": int(steps),
+        "sample_ticks": int(is_sample.sum()),
+        "tick_median_us": float(np.median(ticks)),
+        "tick_p99_us": float(np.percentile(ticks, 99)),
+        "command_only_median_us": float(np.median(ticks[~is_sample])),
+        "sample_tick_median_us": float(np.median(ticks[is_sample])),
+        "sample_tick_p99_us": float(np.percentile(ticks[is_sample], 99)),
+        "rust_mean_per_tick_us": rust_us,
+        "binding_overhead_mean_per_tick_us": float(ticks.mean() - rust_us),
+        "predict_mean_us": 1e6 * s["predict_time"]["mean_s"],
+        "timer": "Python perf_counter_ns around measure + command, per tick; Rust's own timers for the Rust share",
+        "provenance": provenance(),
+        "config": cfg.to_dict(),
+    }

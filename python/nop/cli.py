@@ -174,10 +174,15 @@ def main(argv: list[str] | None = None) -> int:
     bench.add_argument("--quick", action="store_true", help="fewer repetitions")
     bench.add_argument("--no-scaling", action="store_true", help="skip the predictor-cost-against-delay study")
     bench.add_argument("--no-rollouts", action="store_true", help="skip the rollouts benchmark (about 30 s)")
+    bench.add_argument(
+        "--compensator",
+        action="store_true",
+        help="only nop.Compensator's per-call cost from Python (measure + command, 20 ms-step predictor)",
+    )
     _robot_arguments(bench)
     bench.set_defaults(
         func=lambda a: __import__("nop.bench", fromlist=["main"]).main(
-            a.out, a.quick, not a.no_scaling, not a.no_rollouts, a.urdf, a.models
+            a.out, a.quick, not a.no_scaling, not a.no_rollouts, a.urdf, a.models, a.compensator
         )
     )
     pareto = sub.add_parser(

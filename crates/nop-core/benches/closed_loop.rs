@@ -57,5 +57,40 @@ fn closed_loop(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, predictors, closed_loop);
+/// One tick of the compensator in Rust (the floor under `nop bench
+/// --compensator`'s Python figures): a command between samples (the flow of Ẑ
+/// plus the controller) and a sample tick (measure + command), 20 ms-step
+/// numerical predictor, D = 0.2 s.
+fn compensator(c: &mut Criterion) {
+    use nop_core::sim::{Compensator, CompensatorOptions};
+    let model = nop_core::robots::xarm6();
+    let config = SimConfig { predictor_step: 0.02, ..SimConfig::default() };
+    let (x, _) = operating_point(&model, &config).unwrap();
+    let reference = Reference::from_config(&config, &model);
+    let options = CompensatorOptions { time_calls: false, ..CompensatorOptions::default() };
+    let mut comp = Compensator::new(&model, &config, Some(reference), NumericalPredictor::from_config(&config), &options).unwrap();
+    comp.measure(0.0, &x).unwrap();
+    let mut group = c.benchmark_group("compensator");
+    // Re-measure every 50 ticks so that Ẑ stays near the operating point.
+    let mut k = 0usize;
+    group.bench_function("command/numerical/step=20ms", |b| {
+        b.iter(|| {
+            k += 1;
+            if k.is_multiple_of(50) {
+                comp.measure_at_step(k, &x).unwrap();
+            }
+            black_box(comp.command_at_step(k).unwrap()[0])
+        })
+    });
+    group.bench_function("measure+command/numerical/step=20ms", |b| {
+        b.iter(|| {
+            k += 1;
+            comp.measure_at_step(k, black_box(&x)).unwrap();
+            black_box(comp.command_at_step(k).unwrap()[0])
+        })
+    });
+    group.finish();
+}
+
+criterion_group!(benches, predictors, closed_loop, compensator);
 criterion_main!(benches);

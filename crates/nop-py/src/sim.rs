@@ -18,6 +18,9 @@ use crate::neural::load_operator;
 use crate::params::PyConfig;
 use crate::robot::PyRobot;
 
+/// Step indices as NumPy int64.
+type Steps<'py> = Bound<'py, PyArray1<i64>>;
+
 /// When measurements arrive (the first one always at t = 0).
 #[pyclass(name = "Sampling", module = "nop", frozen, from_py_object)]
 #[derive(Clone)]
@@ -62,6 +65,29 @@ impl PySampling {
     #[staticmethod]
     fn paper() -> Self {
         PySampling { inner: sim::Sampling::paper() }
+    }
+
+    /// The measurement steps of a run of `steps` steps of `dt` seconds, as
+    /// ``nop.simulate`` draws them for `seed` (rollout `index`): (sample
+    /// steps, dropped steps), int64 arrays. For plants outside nop that want
+    /// nop's schedules (sample k is taken at k·dt).
+    #[pyo3(signature = (dt, steps, seed=None, index=0))]
+    fn draw<'py>(
+        &self,
+        py: Python<'py>,
+        dt: f64,
+        steps: usize,
+        seed: Option<&Bound<'py, PyAny>>,
+        index: u64,
+    ) -> PyResult<(Steps<'py>, Steps<'py>)> {
+        let seed = match seed {
+            Some(s) => seed_of(py, s)?,
+            None => 0,
+        };
+        let mut rng = nop_core::sim::rng::stream_rng(seed, index, nop_core::sim::rng::Stream::Sampling);
+        let schedule = self.inner.draw(dt, steps, &mut rng).py(py)?;
+        let ints = |v: &[usize]| PyArray1::from_vec(py, v.iter().map(|&k| k as i64).collect());
+        Ok((ints(&schedule.sample_steps), ints(&schedule.dropped_steps)))
     }
 
     /// The schedule as a dict (recorded in results).
@@ -119,7 +145,7 @@ pub fn make_predictor(
     model: Option<PathBuf>,
     threads: usize,
 ) -> PyResult<(Box<dyn Predictor + Send>, Option<ModelCard>)> {
-    if let Some(base) = name.strip_suffix(GUARD_SUFFIX).filter(|b| matches!(*b, "case1" | "case2")) {
+    if let Some(base) = name.strip_suffix(GUARD_SUFFIX).filter(|b| nop_core::sim::compensator::GUARDABLE.contains(b)) {
         let (inner, card) = make_predictor(py, base, config, model, threads)?;
         let envelope = card.as_ref().and_then(|c| c.envelope.clone());
         return Ok((Box::new(GuardedPredictor::new(inner, config, envelope)), card));

@@ -782,13 +782,15 @@ impl<'m, P: Predictor> Compensator<'m, P> {
     }
 }
 
+/// The predictors a guard can check (`"case1+guard"`, `"case2+guard"`).
+pub const GUARDABLE: &[&str] = &["case1", "case2"];
+
 /// The predictor name a compensator runs for `name` and `guard`: the neural
 /// predictors ("case1", "case2") are guarded unless `guard` is `Some(false)`
 /// (in a real loop a wrong prediction is a diverged arm, not a bad number);
 /// `guard = Some(true)` on a classical predictor, or `Some(false)` on a
 /// "+guard" name, is a [`NopError::Config`] naming `guard`.
 pub fn with_guard_default(name: &str, guard: Option<bool>) -> Result<String> {
-    const GUARDABLE: &[&str] = &["case1", "case2"];
     let base = name.strip_suffix("+guard");
     match (base, guard) {
         (Some(_), Some(false)) => Err(NopError::config("guard", false, format!("True or None for {name:?} (or the unguarded name)"))),
