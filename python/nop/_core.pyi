@@ -17,6 +17,8 @@ _F64 = npt.NDArray[np.float64]
 __all__ = [
     "__version__",
     "Compensator",
+    "initial_state",
+    "desired_states",
     "DELAY_PADDING",
     "NopError",
     "UrdfError",
@@ -471,6 +473,12 @@ def rollouts_system(
     progress: object | None = None,
 ) -> dict[str, Any]:
     """Training pairs of a system; use ``nop.rollouts(system=...)`` instead."""
+
+def initial_state(robot: Robot, config: Config, seed: int | None = None, index: int = 0) -> np.ndarray:
+    """X(0) = [q, q̇] as ``simulate`` draws it for ``seed``."""
+
+def desired_states(robot: Robot, config: Config, t: Sequence[float]) -> np.ndarray:
+    """X_d(t) = [q_d, q̇_d] of the config's reference at each time, (len(t), 2nv)."""
 
 def simulate(
     robot: Robot,

@@ -140,8 +140,16 @@ def main(argv: list[str] | None = None) -> int:
         default=paper.noise_std_q,
         help=f"measurement noise σ on q and q̇ (default {paper.noise_std_q:g}, the published figure's)",
     )
+    demo.add_argument(
+        "--plant",
+        choices=["nop", "mujoco", "mujoco-balanced"],
+        default="nop",
+        help="the plant: nop's RK4 (default), or MuJoCo on the same URDF (pip install mujoco; the xArm6 needs mujoco-balanced)",
+    )
     demo.set_defaults(
-        func=lambda a: __import__("nop.demo", fromlist=["main"]).main(a.out, a.duration, a.seed, a.noise_std, a.urdf, a.models)
+        func=lambda a: __import__("nop.demo", fromlist=["main"]).main(
+            a.out, a.duration, a.seed, a.noise_std, a.urdf, a.models, None if a.plant == "nop" else a.plant
+        )
     )
     ro = sub.add_parser("rollouts", help="generate a training dataset (the paper's: 20 000 pairs)")
     _robot_arguments(ro, models=False)

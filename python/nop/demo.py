@@ -67,6 +67,7 @@ def run(
     noise_std: float | None = None,
     robot=None,
     models: str | Path | None = None,
+    plant: Any = None,
 ) -> dict[str, Any]:
     """The paper's experiment on `robot` (default the bundled xArm6) with the models of the
     folder `models` (default the bundled ones); `duration` and `noise_std` (σ on q and q̇)
@@ -96,7 +97,7 @@ def run(
         model = paths.get(case) if case is not None else None
         start = time.perf_counter()
         try:
-            r = simulate(robot=robot, config=run_cfg, seed=seed, predictor=predictor, sampling=_sampling(kind), model=model)
+            r = simulate(robot=robot, config=run_cfg, seed=seed, predictor=predictor, sampling=_sampling(kind), model=model, plant=plant)
             wall = time.perf_counter() - start
             # The same run without measurement noise isolates the predictor's own error.
             clean = simulate(
@@ -106,6 +107,7 @@ def run(
                 predictor=predictor,
                 sampling=_sampling(kind),
                 model=model,
+                plant=plant,
             )
         except DivergenceError as e:
             notes.append(f"{name} left out: {e}")
@@ -163,6 +165,7 @@ def run(
         "notes": notes,
         "config": cfg.to_dict(),
         "seed": seed,
+        "plant": "nop" if plant is None else str(plant),
         "metric_notes": {
             "rms_tracking_error": f"RMS of |X − X_d| over q and q̇ after the first {skip:g} s (the paper's panel c)",
             "rms_position_prediction_error_first_1s": f"RMS of ‖Ẑ_q(t) − q(t + D)‖ over the joint positions for t in [0, {window:g}) s: "
@@ -206,7 +209,13 @@ def format_table(rows: list[dict[str, Any]]) -> str:
 
 
 def main(
-    out: str, duration: float | None, seed: int, noise_std: float | None = None, urdf: str | None = None, models: str | None = None
+    out: str,
+    duration: float | None,
+    seed: int,
+    noise_std: float | None = None,
+    urdf: str | None = None,
+    models: str | None = None,
+    plant: str | None = None,
 ) -> int:
     from nop import Robot
 
@@ -218,9 +227,9 @@ def main(
     noise_std = cfg.noise_std_q if noise_std is None else noise_std
     print(
         f"nop demo: the paper's experiment on {robot.name} ({robot.nv} joints), {duration:g} s, D = {cfg.delay:g} s, "
-        f"σ = {noise_std:g}, seed {seed}"
+        f"σ = {noise_std:g}, seed {seed}" + (f", plant {plant}" if plant else "")
     )
-    result = run(path, duration=duration, seed=seed, noise_std=noise_std, robot=robot, models=models)
+    result = run(path, duration=duration, seed=seed, noise_std=noise_std, robot=robot, models=models, plant=plant)
     print()
     print(result["table"])
     for note in result["notes"]:

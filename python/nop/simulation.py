@@ -113,6 +113,7 @@ def simulate(
     threads: int = 1,
     model_robot: Robot | None = None,
     system: _core.Unicycle | None = None,
+    plant: Any = None,
 ) -> SimResult:
     """Simulate the delayed closed loop (paper §II; SPEC §1).
 
@@ -158,10 +159,19 @@ def simulate(
             unicycle operator from `training/train_fno.py`); no robot,
             model_robot or reference. States have 3 columns, inputs 2; the
             position errors are over (x, y).
+        plant: the plant that moves: None or "nop" (nop's RK4 of `robot`), "mujoco"
+            (MuJoCo integrating `robot`'s URDF, `nop.mujoco_plant`; the bundled xArm6
+            needs "mujoco-balanced", which lets MuJoCo fix two link inertias and so
+            makes a plant that differs from the model), or a `MujocoPlant`. The
+            controller is then `nop.Compensator` on `model_robot` (default `robot`),
+            neural predictors unguarded unless named "+guard" as here; the schedule
+            and the initial state are nop's for `seed`, the noise numpy's.
 
     The wall time of every predictor evaluation is in `predictor_seconds`.
     """
     config = override(config or Config(), noise_std=noise_std, duration=duration, delay=delay)
+    if plant is not None and plant != "nop":
+        return _simulate_mujoco(plant, robot, config, predictor, sampling, seed, reference, model, threads, model_robot, system)
     if system is not None:
         return _simulate_system(system, config, predictor, sampling, seed, model, threads, robot, model_robot, reference)
     robot = robot or Robot.xarm6()
@@ -188,6 +198,45 @@ def simulate(
         if key in out:
             metadata[key] = out.pop(key)
     return SimResult(config=config, metadata=metadata, joint_names=list(robot.joint_names), **out)
+
+
+def _simulate_mujoco(
+    plant: Any,
+    robot: Robot | None,
+    config: Config,
+    predictor: str,
+    sampling: Sampling | None,
+    seed: int,
+    reference: Any,
+    model: Any,
+    threads: int,
+    model_robot: Robot | None,
+    system: Any,
+) -> SimResult:
+    """`simulate` with MuJoCo as the plant (`nop.mujoco_plant.simulate_mujoco`)."""
+    from nop.errors import config_error
+    from nop.mujoco_plant import MujocoPlant, simulate_mujoco
+
+    if system is not None:
+        raise config_error("plant", plant, "None or 'nop' with system= (MuJoCo integrates a URDF robot)")
+    if isinstance(plant, MujocoPlant):
+        mj = plant
+    elif plant in ("mujoco", "mujoco-balanced"):
+        mj = MujocoPlant(robot=robot or Robot.xarm6(), balance_inertia=plant == "mujoco-balanced")
+    else:
+        raise config_error("plant", plant, "None, 'nop', 'mujoco', 'mujoco-balanced' or a nop.mujoco_plant.MujocoPlant")
+    return simulate_mujoco(
+        mj,
+        robot=model_robot or mj.robot,
+        config=config,
+        predictor=predictor,
+        sampling=sampling,
+        seed=seed,
+        model=model,
+        threads=threads,
+        reference=reference,
+        guard=None if predictor.endswith("+guard") else False,
+    )
 
 
 def _simulate_system(

@@ -37,6 +37,8 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(io_error, m)?)?;
     m.add_function(wrap_pyfunction!(shape_error, m)?)?;
     m.add_function(wrap_pyfunction!(sim::simulate, m)?)?;
+    m.add_function(wrap_pyfunction!(sim::initial_state, m)?)?;
+    m.add_function(wrap_pyfunction!(sim::desired_states, m)?)?;
     m.add_function(wrap_pyfunction!(rollouts::rollouts, m)?)?;
     m.add_function(wrap_pyfunction!(rollouts::label_pair, m)?)?;
     m.add_function(wrap_pyfunction!(system::simulate_system, m)?)?;

@@ -216,6 +216,42 @@ fn neural_metadata<'py>(py: Python<'py>, card: &ModelCard, threads: usize) -> Py
     Ok((model, runtime))
 }
 
+/// X(0) = [q, q̇] as ``simulate`` draws it for `seed` (rollout `index`): for
+/// plants outside nop that start where nop's plant starts.
+#[pyfunction]
+#[pyo3(signature = (robot, config, seed=None, index=0))]
+pub fn initial_state<'py>(
+    py: Python<'py>,
+    robot: &PyRobot,
+    config: &PyConfig,
+    seed: Option<&Bound<'py, PyAny>>,
+    index: u64,
+) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    config.inner.validate(&robot.model).py(py)?;
+    let seed = match seed {
+        Some(s) => seed_of(py, s)?,
+        None => 0,
+    };
+    Ok(PyArray1::from_vec(py, sim::simulate::initial_state(&config.inner, &robot.model, seed, index)))
+}
+
+/// X_d(t) = [q_d, q̇_d] of the config's reference (the sinusoid) at each time
+/// of `t` (s): (len(t), 2nv), as ``simulate`` records ``x_des``.
+#[pyfunction]
+pub fn desired_states<'py>(py: Python<'py>, robot: &PyRobot, config: &PyConfig, t: Vec<f64>) -> PyResult<Bound<'py, PyAny>> {
+    config.inner.validate(&robot.model).py(py)?;
+    let n = robot.model.nv();
+    let reference = Reference::from_config(&config.inner, &robot.model);
+    let (mut q, mut v, mut a) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
+    let mut out = Vec::with_capacity(t.len() * 2 * n);
+    for &time in &t {
+        reference.eval(time, &mut q, &mut v, &mut a);
+        out.extend_from_slice(&q);
+        out.extend_from_slice(&v);
+    }
+    to_numpy(py, out, &[t.len(), 2 * n])
+}
+
 /// Run one closed loop; returns a dict of arrays and what the run used (see `nop.simulate`).
 #[pyfunction]
 #[pyo3(signature = (robot, config, predictor, sampling=None, seed=None, reference=None, model=None, threads=1, model_robot=None))]
