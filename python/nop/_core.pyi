@@ -122,6 +122,12 @@ class Robot:
         self, mass: float, com: Sequence[float] = ..., inertia: Sequence[Sequence[float]] | None = None, link: str | None = None
     ) -> Robot:
         """A copy with a payload (kg, centre m and inertia kg·m² in the link's URDF frame) on ``link`` (default the last body)."""
+    def inertial_parameters(self) -> np.ndarray:
+        """θ (10nv): per body [m, m c, I_xx, I_xy, I_yy, I_xz, I_yz, I_zz] about its origin, URDF link frame (Pinocchio's)."""
+    def with_inertial_parameters(self, theta: Any, require_physical: bool = True) -> Robot:
+        """A copy with θ; a body that is not a physical rigid body is refused (or, without require_physical, warned)."""
+    def joint_torque_regressor(self, q: Any, v: Any, a: Any) -> np.ndarray:
+        """Y (nv, 10nv) with ``Y @ inertial_parameters() == rnea(q, v, a)``; (N, nv, 10nv) for batches."""
     def with_scaled_inertias(self, scale: float | Sequence[float]) -> Robot:
         """A copy with link masses and rotational inertias scaled (one factor, or one per body)."""
     def with_joint_friction(

@@ -28,6 +28,8 @@ pub struct Data {
     pub ddq: Vec<f64>,
     /// Joint-space mass matrix from [`crba`](crate::crba), nv × nv, row-major, both triangles filled.
     pub mass_matrix: Vec<f64>,
+    /// Joint-torque regressor from [`joint_torque_regressor`](crate::joint_torque_regressor), nv × 10nv, row-major.
+    pub regressor: Vec<f64>,
 }
 
 impl Data {
@@ -53,6 +55,7 @@ impl Data {
             tau: vec![0.0; n],
             ddq: vec![0.0; n],
             mass_matrix: vec![0.0; n * n],
+            regressor: vec![0.0; n * 10 * n],
         }
     }
 }

@@ -28,6 +28,7 @@ pub use dynamics::crba::crba;
 pub use dynamics::energy::{kinetic_energy, potential_energy};
 pub use dynamics::gravity::gravity;
 pub use dynamics::nonlinear_effects::nonlinear_effects;
+pub use dynamics::regressor::{inertial_parameters, joint_torque_regressor};
 pub use dynamics::rnea::rnea;
 pub use error::{NopError, Result};
 pub use model::{JointKind, Model};

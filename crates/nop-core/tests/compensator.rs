@@ -345,3 +345,23 @@ fn it_can_live_in_another_thread() {
     .unwrap();
     assert_eq!(z.len(), 12);
 }
+
+#[test]
+fn a_model_with_stiff_joint_friction_is_predicted_as_stably_as_the_plant() {
+    // The plant and the model both apply 0.5 N·m·s/rad of damping: at dt the
+    // RK4 of the model went non-finite in the first prediction (issue 26); the
+    // compensator sub-steps its model as the plant is sub-stepped.
+    // (with the URDF's Coulomb friction, smoothed over 0.1 rad/s, as Robot.with_joint_friction(damping=0.5) does).
+    let nominal = robots::xarm6();
+    let model = nominal.with_joint_friction(&[0.5; 6], &nominal.friction.clone(), 0.1).unwrap();
+    let substeps = model.stable_substeps(0.001);
+    assert!(substeps > 10, "{substeps}");
+    let config = SimConfig { duration: 0.6, plant_substeps: substeps, ..SimConfig::default() };
+    let reference = Reference::from_config(&config, &model);
+    let known = simulate(&model, &config, &Sampling::paper(), &reference, &mut NumericalPredictor::exact(), 0, 0).unwrap();
+    let e = known.tracking_error();
+    assert!(e.iter().all(|x| x.is_finite()));
+    // Exact model, exact measurements but for noise: the prediction error stays at the noise's level.
+    let pred = known.position_prediction_error();
+    assert!(pred.iter().copied().fold(0.0, f64::max) < 0.1, "{}", pred.iter().copied().fold(0.0, f64::max));
+}

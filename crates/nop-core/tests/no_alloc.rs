@@ -41,10 +41,11 @@ fn dynamics_allocate_nothing_on_a_warm_data() {
         checksum += nop_core::crba(&model, &mut data, &q).unwrap()[0];
         checksum += nop_core::nonlinear_effects(&model, &mut data, &q, &v).unwrap()[0];
         checksum += nop_core::gravity(&model, &mut data, &q).unwrap()[0];
+        checksum += nop_core::joint_torque_regressor(&model, &mut data, &q, &v, &a).unwrap()[0];
     }
     let after = ALLOCATIONS.load(Ordering::SeqCst);
     assert!(checksum.is_finite());
-    assert_eq!(after - before, 0, "the dynamics allocated {} times in 500 calls", after - before);
+    assert_eq!(after - before, 0, "the dynamics allocated {} times in 600 calls", after - before);
 
     // The compensator's ticks: measure (on time and late), command, missed
     // ticks, predict-only calls; with the exact and the coarse numerical

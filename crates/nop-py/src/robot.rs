@@ -199,6 +199,51 @@ impl PyRobot {
         Ok(PyRobot { model: Arc::new(m) })
     }
 
+    /// The inertial parameters θ (10nv): per body [m, m c_x, m c_y, m c_z,
+    /// I_xx, I_xy, I_yy, I_xz, I_yz, I_zz], c and I (about the body origin) in
+    /// its link's URDF frame: Pinocchio's ``Inertia.toDynamicParameters()``,
+    /// bodies in coordinate order. ``joint_torque_regressor(q, v, a) @ θ`` is ``rnea(q, v, a)``.
+    fn inertial_parameters<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        PyArray1::from_vec(py, self.model.inertial_parameters())
+    }
+
+    /// A copy with the inertial parameters θ (10nv, as ``inertial_parameters``):
+    /// an identified or adapted model. With ``require_physical`` (the default)
+    /// a body that is not a physical rigid body (its pseudo-inertia not positive
+    /// definite) is a ``ConfigError`` naming the link; without it, such a body is
+    /// named in ``warnings`` (the bundled xArm6's own link2 and link3 are such bodies).
+    #[pyo3(signature = (theta, require_physical=true))]
+    fn with_inertial_parameters(&self, py: Python<'_>, theta: &Bound<'_, PyAny>, require_physical: bool) -> PyResult<Self> {
+        let width = 10 * self.model.nv();
+        let rows = crate::arrays::read_rows(py, theta, "theta", width)?;
+        if rows.batched {
+            return Err(crate::errors::shape_error(py, "theta", format!("({width},)"), format!("({}, {width})", rows.rows)));
+        }
+        Ok(PyRobot { model: Arc::new(self.model.with_inertial_parameters(&rows.values, require_physical).py(py)?) })
+    }
+
+    /// The joint-torque regressor Y(q, q̇, q̈), (nv, 10nv), with
+    /// ``Y @ inertial_parameters() == rnea(q, v, a)``; batched inputs (N, nv) give (N, nv, 10nv).
+    fn joint_torque_regressor<'py>(
+        &self,
+        py: Python<'py>,
+        q: &Bound<'py, PyAny>,
+        v: &Bound<'py, PyAny>,
+        a: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyAny>> {
+        let (q, v, a) = (self.rows(py, q, "q")?, self.rows(py, v, "v")?, self.rows(py, a, "a")?);
+        let (rows, batched) = same_rows(py, &[("q", &q), ("v", &v), ("a", &a)])?;
+        let n = self.model.nv();
+        let width = n * 10 * n;
+        let out = for_each_row(py, &self.model, "joint_torque_regressor", rows, width, |m, d, r, out| {
+            let s = r * n..(r + 1) * n;
+            out.copy_from_slice(nop_core::joint_torque_regressor(m, d, &q.values[s.clone()], &v.values[s.clone()], &a.values[s])?);
+            Ok(())
+        })?;
+        let shape = if batched { vec![rows, n, 10 * n] } else { vec![n, 10 * n] };
+        to_numpy(py, out, &shape)
+    }
+
     /// A copy with every link's mass and rotational inertia scaled: one factor
     /// for all, or one per movable joint's body (coordinate order).
     fn with_scaled_inertias(&self, py: Python<'_>, scale: &Bound<'_, PyAny>) -> PyResult<Self> {

@@ -6,4 +6,5 @@ pub mod energy;
 pub mod gravity;
 pub(crate) mod kinematics;
 pub mod nonlinear_effects;
+pub mod regressor;
 pub mod rnea;

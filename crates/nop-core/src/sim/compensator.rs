@@ -291,8 +291,13 @@ impl<'m, P: Predictor> Compensator<'m, P> {
         };
         let past_line = DelayLine::with_capacity(line.capacity(), 0, &zeros);
         let controller = ComputedTorque::new(config.kp, config.kd, config.torque_limits(&model));
+        let mut dynamics = Dynamics::with_model(model, dt);
+        // A model with stiff joint friction: the prediction and the flow of Ẑ sub-step it as stably as the plant.
+        if dynamics.model.apply_joint_friction {
+            dynamics.substeps = dynamics.model.stable_substeps(dt);
+        }
         Ok(Compensator {
-            dynamics: Dynamics::with_model(model, dt),
+            dynamics,
             config: config.clone(),
             options: options.clone(),
             reference,

@@ -41,6 +41,10 @@ pub struct Dynamics<'m> {
     pub data: Data,
     /// Step, s.
     pub dt: f64,
+    /// RK4 sub-steps per [`rk4_step`](Self::rk4_step) (1: one step of `dt`).
+    /// A model that applies stiff joint friction needs several
+    /// ([`Model::stable_substeps`]); the compensator sets them for its model.
+    pub substeps: usize,
     /// Forward-dynamics evaluations so far (ABA calls; a shared-factorisation
     /// pair counts as 2): the classical predictors' cost in machine-free units.
     pub dynamics_calls: u64,
@@ -67,6 +71,7 @@ impl<'m> Dynamics<'m> {
             tau_net: vec![0.0; model.nv()],
             model,
             dt,
+            substeps: 1,
             dynamics_calls: 0,
             k1: vec![0.0; n],
             k2: vec![0.0; n],
@@ -96,11 +101,19 @@ impl<'m> Dynamics<'m> {
         dx[n..].copy_from_slice(&data.ddq);
     }
 
-    /// One classical RK4 step of length `dt` with `tau` held (zero-order hold), in place on `x` (length 2nv).
+    /// One classical RK4 step of length `dt` with `tau` held (zero-order hold),
+    /// in place on `x` (length 2nv): `substeps` steps of dt/substeps when set.
     #[inline]
     pub fn rk4_step(&mut self, x: &mut [f64], tau: &[f64]) {
         // The same arithmetic as the staged step with one input: bit-identical.
-        self.rk4_step_staged(x, self.dt, tau, tau, tau);
+        if self.substeps <= 1 {
+            self.rk4_step_staged(x, self.dt, tau, tau, tau);
+        } else {
+            let h = self.dt / self.substeps as f64;
+            for _ in 0..self.substeps {
+                self.rk4_step_staged(x, h, tau, tau, tau);
+            }
+        }
     }
 
     /// One RK4 step of length `h` (any multiple of dt) with a different held
