@@ -122,6 +122,9 @@ class Robot:
         self, mass: float, com: Sequence[float] = ..., inertia: Sequence[Sequence[float]] | None = None, link: str | None = None
     ) -> Robot:
         """A copy with a payload (kg, centre m and inertia kg·m² in the link's URDF frame) on ``link`` (default the last body)."""
+    @property
+    def link_names(self) -> list[str]:
+        """Body i's link (the child link of joint i)."""
     def inertial_parameters(self) -> np.ndarray:
         """θ (10nv): per body [m, m c, I_xx, I_xy, I_yy, I_xz, I_yz, I_zz] about its origin, URDF link frame (Pinocchio's)."""
     def with_inertial_parameters(self, theta: Any, require_physical: bool = True) -> Robot:

@@ -149,6 +149,13 @@ impl PyRobot {
 
     /// Movable joint names, in coordinate order.
     #[getter]
+    /// The link each body is (the child link of joint i, fixed links merged in): names
+    /// the bodies of ``inertial_parameters`` and of ``with_payload(link=...)``.
+    fn link_names(&self) -> Vec<String> {
+        self.model.link_names.clone()
+    }
+
+    #[getter]
     fn joint_names(&self) -> Vec<String> {
         self.model.joint_names.clone()
     }

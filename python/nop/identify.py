@@ -1,0 +1,155 @@
+"""Identify a wrong model from data: least squares on the joint-torque regressor.
+
+The dynamics are linear in the inertial parameters, ``Y(q, q̇, q̈) θ = τ``
+(`Robot.joint_torque_regressor`, Pinocchio's convention, `Robot.inertial_parameters`).
+A payload, a tool or a wrong link changes the ten parameters of a few bodies; given
+torques and states of the real robot, the change Δθ of those bodies solves
+
+    Y_B(q, q̇, q̈) Δθ_B = τ − rnea_nominal(q, q̇, q̈)
+
+in the least-squares sense, stacked over the samples. ``identify`` returns the
+estimate, the model with it (`Robot.with_inertial_parameters`, whose physical
+consistency check refuses an estimate that is not a rigid body: never projected
+silently) and the figures that say how far to trust it (the residual and the
+condition number of the stacked regressor: a poorly exciting trajectory gives a
+large one).
+
+    plant_run = nop.simulate(robot=plant, model_robot=nominal, ...)   # or your robot's log
+    q, v, a, tau = nop.identify.samples_from_run(plant_run)
+    fit = nop.identify.identify(nominal, q, v, a, tau)               # the last body by default
+    nop.simulate(robot=plant, model_robot=fit.robot)                  # the identified model in the loop
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from nop import _core
+from nop.errors import config_error, shape_error
+
+PARAMETERS_PER_BODY = 10
+
+
+@dataclass
+class Identification:
+    """An identified model and how far to trust it."""
+
+    robot: _core.Robot
+    """The nominal robot with the identified bodies' parameters replaced."""
+    bodies: list[int]
+    """The bodies (coordinate indices) whose parameters were estimated."""
+    links: list[str]
+    delta: np.ndarray
+    """Δθ of those bodies, (10·len(bodies),), Pinocchio's parameter order."""
+    theta: np.ndarray
+    """The whole parameter vector of `robot`, (10nv,)."""
+    residual_rms: float
+    """RMS of τ − Y θ over the samples after the fit, N·m."""
+    nominal_residual_rms: float
+    """The same for the nominal model, N·m."""
+    condition: float
+    """Condition number of the stacked regressor of the estimated bodies (large: poorly excited)."""
+    samples: int
+    notes: list[str] = field(default_factory=list)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "bodies": self.bodies,
+            "links": self.links,
+            "delta": self.delta.tolist(),
+            "residual_rms": self.residual_rms,
+            "nominal_residual_rms": self.nominal_residual_rms,
+            "condition": self.condition,
+            "samples": self.samples,
+            "dynamics_hash": self.robot.dynamics_hash,
+            "notes": self.notes,
+        }
+
+
+def _rows(x: Any, what: str, nv: int) -> np.ndarray:
+    a = np.asarray(x, dtype=np.float64)
+    if a.ndim != 2 or a.shape[1] != nv:
+        raise shape_error(what, f"(N, {nv})", str(a.shape))
+    if not np.all(np.isfinite(a)):
+        raise config_error(what, "non-finite values", "finite samples")
+    return a
+
+
+def identify(
+    robot: _core.Robot,
+    q: Any,
+    v: Any,
+    a: Any,
+    tau: Any,
+    bodies: list[int] | None = None,
+    require_physical: bool = True,
+) -> Identification:
+    """Least-squares estimate of the inertial parameters of `bodies` (default the last one,
+    the end effector of a serial arm, where a payload sits) from samples (N, nv) of q, q̇, q̈
+    and the joint torques τ of the real robot. Other bodies keep `robot`'s parameters.
+
+    Raises ``ShapeError`` for mismatched samples, ``ConfigError`` for too few samples
+    (fewer equations than unknowns) or, with `require_physical`, an estimate that is not a
+    physical rigid body (naming the link)."""
+    nv = robot.nv
+    q, v, a, tau = (_rows(x, name, nv) for x, name in ((q, "q"), (v, "v"), (a, "a"), (tau, "tau")))
+    n = q.shape[0]
+    if not (v.shape[0] == a.shape[0] == tau.shape[0] == n):
+        raise shape_error("v, a, tau", f"{n} rows each (as q)", f"{v.shape[0]}, {a.shape[0]}, {tau.shape[0]}")
+    bodies = [nv - 1] if bodies is None else sorted(set(int(b) for b in bodies))
+    if not bodies or any(not 0 <= b < nv for b in bodies):
+        raise config_error("bodies", bodies, f"body indices in [0, {nv})")
+    unknowns = PARAMETERS_PER_BODY * len(bodies)
+    if n * nv < unknowns:
+        raise config_error("q", f"{n} samples", f"at least {int(np.ceil(unknowns / nv))} samples for {unknowns} unknowns")
+    theta0 = robot.inertial_parameters()
+    y = robot.joint_torque_regressor(q, v, a)  # (N, nv, 10nv)
+    cols = np.concatenate([np.arange(PARAMETERS_PER_BODY * b, PARAMETERS_PER_BODY * (b + 1)) for b in bodies])
+    lhs = y[:, :, cols].reshape(-1, unknowns)
+    nominal = np.einsum("nij,j->ni", y, theta0)
+    rhs = (tau - nominal).reshape(-1)
+    delta, *_ = np.linalg.lstsq(lhs, rhs, rcond=None)
+    theta = theta0.copy()
+    theta[cols] += delta
+    links = [robot.link_names[b] for b in bodies]
+    # The consistency check is the core's: only the estimated bodies are held to it.
+    identified = robot.with_inertial_parameters(theta, require_physical=False)
+    flagged = [w for w in identified.warnings if any(f"'{link}'" in w for link in links) and "not a physical rigid body" in w]
+    if flagged and require_physical:
+        raise config_error(
+            "theta", delta.tolist(), f"an estimate that is a physical rigid body: {flagged[0]} (excite the robot more, or fit fewer bodies)"
+        )
+    residual = rhs - lhs @ delta
+    return Identification(
+        robot=identified,
+        bodies=bodies,
+        links=links,
+        delta=delta,
+        theta=theta,
+        residual_rms=float(np.sqrt(np.mean(residual**2))),
+        nominal_residual_rms=float(np.sqrt(np.mean(rhs**2))),
+        condition=float(np.linalg.cond(lhs)),
+        samples=n,
+        notes=flagged,
+    )
+
+
+def samples_from_run(run: Any, stride: int = 1, skip: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(q, q̇, q̈, τ) from a `nop.SimResult`: the plant's true states and the input it received
+    (`u_applied`, held over each step). Over step k the input is constant, so the mean
+    acceleration (q̇_{k+1} − q̇_k)/dt at the step's midpoint state is second-order accurate;
+    a central difference across two steps would mix two inputs. What a robot's log gives
+    after filtering; here without measurement noise. Every `stride`-th step after `skip` s."""
+    dt = run.config.dt
+    nv = run.u_applied.shape[1]
+    q, v = run.x[:, :nv], run.x[:, nv:]
+    k0 = int(round(skip / dt))
+    idx = np.arange(k0, run.t.size - 1, stride)
+    q_mid, v_mid = 0.5 * (q[idx] + q[idx + 1]), 0.5 * (v[idx] + v[idx + 1])
+    return q_mid, v_mid, (v[idx + 1] - v[idx]) / dt, run.u_applied[idx]
+
+
+__all__ = ["Identification", "identify", "samples_from_run"]

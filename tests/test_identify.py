@@ -1,0 +1,63 @@
+"""Under a wrong model: a payload identified from one short run of the loop on the plant,
+by least squares on the joint-torque regressor, restores the tracking of a model that
+knows the payload."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import nop
+import nop.identify as ni
+
+
+@pytest.fixture(scope="module")
+def payload_run():
+    nominal = nop.Robot.xarm6()
+    plant = nominal.with_payload(1.0, [0.0, 0.0, 0.05])
+    run = nop.simulate(robot=plant, model_robot=nominal, config=nop.Config(duration=3.0), seed=0)
+    return nominal, plant, run
+
+
+def test_a_payload_is_identified_from_three_seconds_of_the_loop(payload_run) -> None:
+    nominal, plant, run = payload_run
+    fit = ni.identify(nominal, *ni.samples_from_run(run, stride=5))
+    truth = plant.inertial_parameters()[50:] - nominal.inertial_parameters()[50:]
+    assert fit.bodies == [5] and fit.links == ["link6"]
+    np.testing.assert_allclose(fit.delta, truth, atol=2e-4)  # measured: mass 1.0000, m·c_z 0.0500
+    assert fit.residual_rms < 1e-3 * fit.nominal_residual_rms
+    assert fit.condition < 1e3
+    # The identified model in the controller and the predictor tracks as the one that knows the payload.
+    config = nop.Config(duration=6.0)
+    track = {
+        name: nop.simulate(robot=plant, model_robot=m, config=config, seed=0).metrics(skip=1.0)["rms_tracking_error"]
+        for name, m in (("nominal", nominal), ("identified", fit.robot), ("known", plant))
+    }
+    assert track["identified"] == pytest.approx(track["known"], rel=0.01), track
+    assert track["nominal"] > 2 * track["known"], track
+    assert fit.to_dict()["dynamics_hash"] == fit.robot.dynamics_hash
+
+
+def test_bad_samples_and_non_physical_estimates(payload_run) -> None:
+    nominal, _, run = payload_run
+    q, v, a, tau = ni.samples_from_run(run, stride=5)
+    with pytest.raises(nop.ShapeError):
+        ni.identify(nominal, q[:, :5], v, a, tau)
+    with pytest.raises(nop.ShapeError):
+        ni.identify(nominal, q, v[:-1], a, tau)
+    with pytest.raises(nop.ConfigError):
+        ni.identify(nominal, q, v, a, np.where(np.arange(tau.size).reshape(tau.shape) == 7, np.nan, tau))
+    with pytest.raises(nop.ConfigError) as e:
+        ni.identify(nominal, q[:1], v[:1], a[:1], tau[:1])
+    assert "samples" in str(e.value)
+    with pytest.raises(nop.ConfigError):
+        ni.identify(nominal, q, v, a, tau, bodies=[6])
+    # Torques that no rigid body explains: a negative "payload" on the last link.
+    with pytest.raises(nop.ConfigError, match="link6"):
+        ni.identify(nominal, q, v, a, 2 * nominal.rnea(q, v, a) - tau - 20 * nominal.gravity(q))
+    # A small error on the first moment leaves a positive mass without the rotational inertia
+    # a body with that centre of mass needs: refused by the pseudo-inertia check.
+    theta = nominal.inertial_parameters()
+    theta[50:60] = [0.1, 0.0, 0.0, 0.05, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]  # 0.1 kg at 0.5 m with no inertia about the origin
+    bad = nominal.with_inertial_parameters(theta, require_physical=False)
+    assert any("link6" in w and "not a physical rigid body" in w for w in bad.warnings)
