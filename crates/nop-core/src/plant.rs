@@ -115,18 +115,24 @@ impl Model {
     /// RK4 sub-steps per step `dt` that keep this plant's joint friction
     /// stable: the friction's slope s_j = b_j + F_j/v_s on a joint of
     /// effective inertia I_j = 1/(M⁻¹)_jj (at q = 0) needs s_j·h/I_j ≤ 2 for a
-    /// sub-step h (RK4 is stable up to 2.78 on a decaying mode). 1 without friction.
-    pub fn stable_substeps(&self, dt: f64) -> usize {
+    /// sub-step h (RK4 is stable up to 2.78 on a decaying mode). 1 without
+    /// friction. A step `dt` that is not finite and in (0, MAX_DT] is a
+    /// [`NopError::Config`] naming `dt`.
+    pub fn stable_substeps(&self, dt: f64) -> Result<usize> {
+        use crate::sim::config::limits::{MAX_DT, MIN_DT};
+        if !(dt.is_finite() && (MIN_DT..=MAX_DT).contains(&dt)) {
+            return Err(NopError::config("dt", dt, format!("a step in [{MIN_DT}, {MAX_DT}] s")));
+        }
         if !self.apply_joint_friction || self.nv() == 0 {
-            return 1;
+            return Ok(1);
         }
         let n = self.nv();
         let mut data = crate::Data::new(self);
-        let Ok(m) = crate::crba(self, &mut data, &vec![0.0; n]).map(|m| nalgebra::DMatrix::from_row_slice(n, n, m)) else { return 1 };
-        let Some(inv) = m.try_inverse() else { return 1 };
+        let Ok(m) = crate::crba(self, &mut data, &vec![0.0; n]).map(|m| nalgebra::DMatrix::from_row_slice(n, n, m)) else { return Ok(1) };
+        let Some(inv) = m.try_inverse() else { return Ok(1) };
         let worst =
             (0..n).map(|j| (self.damping[j] + self.friction[j] / self.friction_velocity) * dt * inv[(j, j)] / 2.0).fold(1.0_f64, f64::max);
-        worst.ceil().min(crate::sim::config::limits::MAX_PLANT_SUBSTEPS as f64) as usize
+        Ok(worst.ceil().min(crate::sim::config::limits::MAX_PLANT_SUBSTEPS as f64) as usize)
     }
 
     /// Whether `other` has the same coordinates (joint names in order): a

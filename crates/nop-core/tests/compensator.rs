@@ -354,7 +354,10 @@ fn a_model_with_stiff_joint_friction_is_predicted_as_stably_as_the_plant() {
     // (with the URDF's Coulomb friction, smoothed over 0.1 rad/s, as Robot.with_joint_friction(damping=0.5) does).
     let nominal = robots::xarm6();
     let model = nominal.with_joint_friction(&[0.5; 6], &nominal.friction.clone(), 0.1).unwrap();
-    let substeps = model.stable_substeps(0.001);
+    let substeps = model.stable_substeps(0.001).unwrap();
+    for bad in [0.0, -0.001, f64::NAN, f64::INFINITY, 10.0] {
+        assert!(matches!(model.stable_substeps(bad), Err(NopError::Config { ref field, .. }) if field == "dt"), "{bad}");
+    }
     assert!(substeps > 10, "{substeps}");
     let config = SimConfig { duration: 0.6, plant_substeps: substeps, ..SimConfig::default() };
     let reference = Reference::from_config(&config, &model);

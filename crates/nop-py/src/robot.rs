@@ -289,8 +289,8 @@ impl PyRobot {
 
     /// Plant RK4 sub-steps per step `dt` that keep its joint friction stable
     /// (`Config.plant_substeps`); 1 without friction.
-    fn stable_substeps(&self, dt: f64) -> usize {
-        self.model.stable_substeps(dt)
+    fn stable_substeps(&self, py: Python<'_>, dt: f64) -> PyResult<usize> {
+        self.model.stable_substeps(dt).py(py)
     }
 
     /// The changes from the description, one JSON object each (payloads, scaled inertias, friction).

@@ -294,7 +294,7 @@ impl<'m, P: Predictor> Compensator<'m, P> {
         let mut dynamics = Dynamics::with_model(model, dt);
         // A model with stiff joint friction: the prediction and the flow of Ẑ sub-step it as stably as the plant.
         if dynamics.model.apply_joint_friction {
-            dynamics.substeps = dynamics.model.stable_substeps(dt);
+            dynamics.substeps = dynamics.model.stable_substeps(dt)?;
         }
         Ok(Compensator {
             dynamics,
