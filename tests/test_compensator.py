@@ -192,3 +192,24 @@ def test_the_realtime_example_runs_and_tracks() -> None:
     # The paper's loop tracks at about 0.22; a real-time loop on a shared 2-core machine
     # misses ticks and loses measurements, but must not diverge.
     assert np.isfinite(result["rms_tracking_error"]) and result["rms_tracking_error"] < 1.0, result
+
+
+def test_shipped_cards_carry_the_dynamics_hash_and_a_modified_robot_is_refused() -> None:
+    """A P̂ or M̂ trained on the bundled xArm6 does not run on another xArm6 silently."""
+    import json
+    from pathlib import Path
+
+    folder = Path(nop.__file__).parent / "models"
+    for card in sorted(folder.glob("*.json")):
+        robot = json.loads(card.read_text())["robot"]
+        assert robot.get("dynamics_hash") == nop.Robot.xarm6().dynamics_hash, card.name
+    heavier = nop.Robot.xarm6().with_payload(2.0, [0.0, 0.0, 0.05])
+    for predictor in ("case2", "case1"):
+        with pytest.raises(nop.ConfigError) as e:
+            nop.Compensator(robot=heavier, predictor=predictor)
+        assert e.value.field == "model.robot.dynamics_hash"
+        with pytest.raises(nop.ConfigError) as e:
+            nop.simulate(robot=heavier, predictor=predictor, duration=0.2)
+        assert e.value.field == "model.robot.dynamics_hash"
+    # The plant may differ; the model the predictor serves is what the card must fit.
+    nop.simulate(robot=heavier, model_robot=nop.Robot.xarm6(), predictor="case2", duration=0.2)
