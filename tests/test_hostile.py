@@ -357,3 +357,27 @@ def test_a_worker_panic_is_a_nop_error_not_keyboard_interrupt():
         pytest.skip("the bindings expose no panic probe")
     with pytest.raises(nop.NopError, match="panic"):
         _core._panic_in_worker()
+
+
+def test_ctrl_c_on_the_cli_is_one_line_and_exit_130(tmp_path) -> None:
+    """SIGINT during `nop rollouts`: no traceback, one line, rc 130, no partial file."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "big.npz"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "nop.cli", "rollouts", "--n", "2000000", "--out", str(out)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    time.sleep(4.0)
+    proc.send_signal(signal.SIGINT)
+    stdout, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == 130, (proc.returncode, stderr[-2000:])
+    assert "Traceback" not in stderr, stderr[-2000:]
+    # The last line (the progress bar redraws its own line with carriage returns).
+    assert stderr.endswith("nop: interrupted\n") and stderr.count("nop: interrupted") == 1, stderr[-500:]
+    assert not out.exists()

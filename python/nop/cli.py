@@ -256,6 +256,10 @@ def main(argv: list[str] | None = None) -> int:
     except (nop.NopError, OSError) as e:
         print(f"nop: error: {e}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        # One line, as every other error; the commands stop promptly and leave nothing partial.
+        print("nop: interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":
