@@ -381,3 +381,44 @@ def test_ctrl_c_on_the_cli_is_one_line_and_exit_130(tmp_path) -> None:
     # The last line (the progress bar redraws its own line with carriage returns).
     assert stderr.endswith("nop: interrupted\n") and stderr.count("nop: interrupted") == 1, stderr[-500:]
     assert not out.exists()
+
+
+def test_second_round_arguments_are_typed_errors() -> None:
+    """Issue 30, findings 2, 5 and 6: a NopError naming the argument, never a raw exception."""
+    import pytest as _pytest
+
+    robot = nop.Robot.xarm6()
+    for bad in (None, 3):
+        with _pytest.raises(nop.ConfigError) as e:
+            nop.simulate(predictor=bad, duration=0.1)
+        assert e.value.field == "predictor"
+    with _pytest.raises(nop.ConfigError) as e:
+        nop.Compensator(predictor=3)  # None is its default, "numerical"
+    assert e.value.field == "predictor"
+    for com in ([0, 0], [[0, 0, 0]], "abc"):
+        with _pytest.raises(nop.ShapeError) as e:
+            robot.with_payload(1.0, com=com)
+        assert e.value.what == "com"
+    with _pytest.raises(nop.ShapeError):
+        robot.with_payload(1.0, com=[0, 0, 0], inertia=[1, 2])
+    # Mappings by name are accepted; unknown names and non-numbers are refused naming the argument.
+    assert robot.with_scaled_inertias({"link1": 2.0}).modifications[-1] == '{"scaled_inertias": [2.0, 1.0, 1.0, 1.0, 1.0, 1.0]}'
+    assert '"damping": [3.0, 1.0' in robot.with_joint_friction(damping={"joint1": 3.0}).modifications[-1]
+    for call in (
+        lambda: robot.with_scaled_inertias({"link9": 2.0}),
+        lambda: robot.with_scaled_inertias("2"),
+        lambda: robot.with_joint_friction(damping={"joint1": "x"}),
+    ):
+        with _pytest.raises(nop.ConfigError):
+            call()
+    # stable_substeps refuses an invalid step (it returned 1 or 1000).
+    stiff = robot.with_joint_friction(damping=1.0)
+    for dt in (0.0, -0.001, float("nan"), float("inf"), 10.0):
+        with _pytest.raises(nop.ConfigError) as e:
+            stiff.stable_substeps(dt)
+        assert e.value.field == "dt"
+    # A key beside kind = "constant" is refused as for the other kinds (it was dropped silently).
+    with _pytest.raises(nop.ConfigError) as e:
+        nop.Config(delay_variation={"kind": "constant", "amplitude": 5})
+    assert e.value.field == "delay_variation"
+    assert nop.Config(delay_variation={"kind": "constant"}).delay_variation == {"kind": "constant"}

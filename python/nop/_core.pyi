@@ -119,7 +119,7 @@ class Robot:
     def forward_dynamics(self, q: _ArrayLike, v: _ArrayLike, tau: _ArrayLike) -> _F64:
         """The plant's q̈ = ABA(q, q̇, τ − τ_f(q̇)) with the joint friction of ``with_joint_friction``; ``aba`` without it."""
     def with_payload(
-        self, mass: float, com: Sequence[float] = ..., inertia: Sequence[Sequence[float]] | None = None, link: str | None = None
+        self, mass: float, com: Sequence[float] | None = None, inertia: Sequence[Sequence[float]] | None = None, link: str | None = None
     ) -> Robot:
         """A copy with a payload (kg, centre m and inertia kg·m² in the link's URDF frame) on ``link`` (default the last body)."""
     @property
@@ -131,10 +131,13 @@ class Robot:
         """A copy with θ; a body that is not a physical rigid body is refused (or, without require_physical, warned)."""
     def joint_torque_regressor(self, q: Any, v: Any, a: Any) -> np.ndarray:
         """Y (nv, 10nv) with ``Y @ inertial_parameters() == rnea(q, v, a)``; (N, nv, 10nv) for batches."""
-    def with_scaled_inertias(self, scale: float | Sequence[float]) -> Robot:
-        """A copy with link masses and rotational inertias scaled (one factor, or one per body)."""
+    def with_scaled_inertias(self, scale: float | Sequence[float] | dict[str, float]) -> Robot:
+        """A copy with link masses and rotational inertias scaled (one factor, one per body, or a mapping by link name)."""
     def with_joint_friction(
-        self, damping: float | Sequence[float] | None = None, friction: float | Sequence[float] | None = None, velocity: float = 0.1
+        self,
+        damping: float | Sequence[float] | dict[str, float] | None = None,
+        friction: float | Sequence[float] | dict[str, float] | None = None,
+        velocity: float = 0.1,
     ) -> Robot:
         """A copy whose plant ODE applies b q̇ + F_c tanh(q̇ / velocity); None takes the URDF's ``<dynamics>``."""
     def stable_substeps(self, dt: float) -> int:
@@ -160,7 +163,7 @@ class Compensator:
         cls,
         robot: Robot | None = None,
         config: Config | None = None,
-        predictor: str = "numerical",
+        predictor: str | None = None,
         model: str | PathLike[str] | None = None,
         threads: int = 1,
         reference: tuple[Any, Any, Any] | None = None,

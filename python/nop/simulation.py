@@ -169,6 +169,10 @@ def simulate(
 
     The wall time of every predictor evaluation is in `predictor_seconds`.
     """
+    if not isinstance(predictor, str):
+        from nop.errors import config_error
+
+        raise config_error("predictor", predictor, f"one of {list(PREDICTORS)}")
     config = override(config or Config(), noise_std=noise_std, duration=duration, delay=delay)
     if plant is not None and plant != "nop":
         return _simulate_mujoco(plant, robot, config, predictor, sampling, seed, reference, model, threads, model_robot, system)

@@ -65,7 +65,7 @@ fn unicycle_config(variation: DelayVariation) -> SimConfig {
 fn the_unicycle_predictor_is_exact_for_exact_measurements() {
     let unicycle = Unicycle::default();
     for variation in [
-        DelayVariation::Constant,
+        DelayVariation::Constant {},
         DelayVariation::Sinusoid { amplitude: 0.1, frequency: 1.5 },
         DelayVariation::Piecewise { times: vec![3.0, 8.0], delays: vec![0.4, 0.1] },
     ] {
@@ -82,7 +82,7 @@ fn the_unicycle_predictor_is_exact_for_exact_measurements() {
 #[test]
 fn the_unicycle_tracks_with_compensation_and_worse_without() {
     let unicycle = Unicycle::default();
-    let config = SimConfig { delay: 0.5, ..unicycle_config(DelayVariation::Constant) };
+    let config = SimConfig { delay: 0.5, ..unicycle_config(DelayVariation::Constant {}) };
     let config = SimConfig { noise_std_q: 0.005, ..config };
     let with = run(&unicycle, &config, &Sampling::paper(), &mut SystemNumerical::with_steps(1)).unwrap();
     let without = run(&unicycle, &config, &Sampling::paper(), &mut SystemUncompensated).unwrap();

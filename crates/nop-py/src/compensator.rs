@@ -68,7 +68,7 @@ impl PyCompensator {
 impl PyCompensator {
     /// Build a compensator for `robot` (the model the controller and the
     /// predictor believe in; default the bundled xArm6) under `config`
-    /// (default the paper's). `predictor`: one of ``nop.PREDICTORS``; the
+    /// (default the paper's). `predictor`: one of ``nop.PREDICTORS`` (None: "numerical"); the
     /// neural ones ("case1", "case2", "residual") are guarded by default
     /// (``guard=False`` opts out). `model`: the operator file for a neural
     /// predictor (default the bundled one). `reference`: the desired
@@ -76,13 +76,13 @@ impl PyCompensator {
     /// default the config's sinusoid. `max_measurement_age` (s) and
     /// `time_calls`: ``nop.CompensatorOptions``' defaults when None.
     #[new]
-    #[pyo3(signature = (robot=None, config=None, predictor="numerical", model=None, threads=1, reference=None, guard=None, max_measurement_age=None, time_calls=None, initial_input=None))]
+    #[pyo3(signature = (robot=None, config=None, predictor=None, model=None, threads=1, reference=None, guard=None, max_measurement_age=None, time_calls=None, initial_input=None))]
     #[allow(clippy::too_many_arguments)] // the Python signature
     fn new(
         py: Python<'_>,
         robot: Option<PyRef<'_, PyRobot>>,
         config: Option<PyRef<'_, PyConfig>>,
-        predictor: &str,
+        predictor: Option<&Bound<'_, PyAny>>,
         model: Option<PathBuf>,
         threads: usize,
         reference: Option<(Bound<'_, PyAny>, Bound<'_, PyAny>, Bound<'_, PyAny>)>,
@@ -94,7 +94,19 @@ impl PyCompensator {
         let robot = robot.map(|r| r.model.clone()).unwrap_or_else(|| std::sync::Arc::new(nop_core::robots::xarm6()));
         let config = config.map(|c| c.inner.clone()).unwrap_or_default();
         config.validate(&robot).py(py)?;
-        let name = with_guard_default(predictor, guard).py(py)?;
+        let predictor: String = match predictor {
+            None => "numerical".to_string(),
+            Some(p) => p.extract().map_err(|_| {
+                let names: Vec<String> = crate::sim::PREDICTORS.iter().map(|p| format!("{p:?}")).collect();
+                crate::errors::config_error(
+                    py,
+                    "predictor",
+                    p.repr().map(|r| r.to_string()).unwrap_or_default(),
+                    &format!("one of {}", names.join(", ")),
+                )
+            })?,
+        };
+        let name = with_guard_default(&predictor, guard).py(py)?;
         let (p, card) = make_predictor(py, &name, &config, model, threads)?;
         let reference = match reference {
             None => Reference::from_config(&config, &robot),

@@ -85,6 +85,60 @@ impl PyRobot {
     }
 }
 
+/// One value per body from a number (all), a sequence of nv numbers, or a
+/// mapping by name (`kind` "link" or "joint"; the others keep `base`).
+fn per_body(py: Python<'_>, obj: &Bound<'_, PyAny>, what: &str, names: &[String], kind: &str, base: Vec<f64>) -> PyResult<Vec<f64>> {
+    use pyo3::types::PyMapping;
+    let n = names.len();
+    if let Ok(x) = obj.extract::<f64>() {
+        return Ok(vec![x; n]);
+    }
+    if let Ok(map) = obj.cast::<PyMapping>() {
+        let mut out = base;
+        for item in map.items()?.iter() {
+            let (key, value): (Bound<'_, PyAny>, Bound<'_, PyAny>) = item.extract()?;
+            let name: String = key.extract().map_err(|_| {
+                crate::errors::config_error(
+                    py,
+                    what,
+                    key.repr().map(|r| r.to_string()).unwrap_or_default(),
+                    &format!("{kind} names as keys"),
+                )
+            })?;
+            let Some(j) = names.iter().position(|x| *x == name) else {
+                return Err(crate::errors::config_error(
+                    py,
+                    what,
+                    format!("{{{name:?}: ...}}"),
+                    &format!("a {kind} of the robot as key: one of {names:?}"),
+                ));
+            };
+            out[j] = value.extract::<f64>().map_err(|_| {
+                crate::errors::config_error(
+                    py,
+                    what,
+                    format!("{{{name:?}: {}}}", value.repr().map(|r| r.to_string()).unwrap_or_default()),
+                    "a number per name",
+                )
+            })?;
+        }
+        return Ok(out);
+    }
+    if obj.is_instance_of::<pyo3::types::PyString>() {
+        return Err(crate::errors::config_error(
+            py,
+            what,
+            format!("{:?}", obj.to_string()),
+            &format!("a number, {n} numbers or a mapping by {kind} name"),
+        ));
+    }
+    let rows = read_rows(py, obj, what, n)?;
+    if rows.batched {
+        return Err(crate::errors::shape_error(py, what, format!("({n},)"), format!("({}, {n})", rows.rows)));
+    }
+    Ok(rows.values)
+}
+
 #[pymethods]
 impl PyRobot {
     /// The bundled UFactory xArm6 (6 revolute joints).
@@ -193,16 +247,34 @@ impl PyRobot {
     /// A copy with a payload on `link` (default the last body, the end
     /// effector): `mass` kg centred at `com` m in the link's URDF frame, with
     /// rotational inertia `inertia` (3×3, kg·m², about the centre; default 0).
-    #[pyo3(signature = (mass, com=[0.0, 0.0, 0.0], inertia=None, link=None))]
+    #[pyo3(signature = (mass, com=None, inertia=None, link=None))]
     fn with_payload(
         &self,
         py: Python<'_>,
         mass: f64,
-        com: [f64; 3],
-        inertia: Option<[[f64; 3]; 3]>,
+        com: Option<&Bound<'_, PyAny>>,
+        inertia: Option<&Bound<'_, PyAny>>,
         link: Option<String>,
     ) -> PyResult<Self> {
-        let m = self.model.with_payload(mass, com, inertia.unwrap_or([[0.0; 3]; 3]), link.as_deref()).py(py)?;
+        let c = match com {
+            None => crate::arrays::Batch { values: vec![0.0; 3], batch: None },
+            Some(com) => crate::arrays::read_array(py, com, "com", &[3])?,
+        };
+        if c.batch.is_some() {
+            return Err(crate::errors::shape_error(py, "com", "(3,): x, y, z in m".into(), "a batch".into()));
+        }
+        let i = match inertia {
+            None => [[0.0; 3]; 3],
+            Some(obj) => {
+                let b = crate::arrays::read_array(py, obj, "inertia", &[3, 3])?;
+                if b.batch.is_some() {
+                    return Err(crate::errors::shape_error(py, "inertia", "(3, 3) kg·m²".into(), "a batch".into()));
+                }
+                let v = &b.values;
+                [[v[0], v[1], v[2]], [v[3], v[4], v[5]], [v[6], v[7], v[8]]]
+            }
+        };
+        let m = self.model.with_payload(mass, [c.values[0], c.values[1], c.values[2]], i, link.as_deref()).py(py)?;
         Ok(PyRobot { model: Arc::new(m) })
     }
 
@@ -254,10 +326,7 @@ impl PyRobot {
     /// A copy with every link's mass and rotational inertia scaled: one factor
     /// for all, or one per movable joint's body (coordinate order).
     fn with_scaled_inertias(&self, py: Python<'_>, scale: &Bound<'_, PyAny>) -> PyResult<Self> {
-        let factors: Vec<f64> = match scale.extract::<f64>() {
-            Ok(s) => vec![s; self.model.nv()],
-            Err(_) => scale.extract()?,
-        };
+        let factors = per_body(py, scale, "scale", &self.model.link_names, "link", vec![1.0; self.model.nv()])?;
         Ok(PyRobot { model: Arc::new(self.model.with_scaled_inertias(&factors).py(py)?) })
     }
 
@@ -273,17 +342,14 @@ impl PyRobot {
         friction: Option<&Bound<'_, PyAny>>,
         velocity: f64,
     ) -> PyResult<Self> {
-        let n = self.model.nv();
-        let values = |v: Option<&Bound<'_, PyAny>>, urdf: &Vec<f64>| -> PyResult<Vec<f64>> {
+        let names = &self.model.joint_names;
+        let values = |v: Option<&Bound<'_, PyAny>>, what: &str, urdf: &Vec<f64>| -> PyResult<Vec<f64>> {
             match v {
                 None => Ok(urdf.clone()),
-                Some(v) => match v.extract::<f64>() {
-                    Ok(x) => Ok(vec![x; n]),
-                    Err(_) => v.extract(),
-                },
+                Some(v) => per_body(py, v, what, names, "joint", urdf.clone()),
             }
         };
-        let (d, f) = (values(damping, &self.model.damping)?, values(friction, &self.model.friction)?);
+        let (d, f) = (values(damping, "damping", &self.model.damping)?, values(friction, "friction", &self.model.friction)?);
         Ok(PyRobot { model: Arc::new(self.model.with_joint_friction(&d, &f, velocity).py(py)?) })
     }
 

@@ -22,7 +22,7 @@ macro_rules! sim_config_fields {
             /// How the delay varies in time around `delay`: constant (the default),
             /// {kind = "sinusoid", amplitude, frequency} (D_0 + a sin ωt, a·ω < 1) or
             /// {kind = "piecewise", times, delays}; known to the predictor (see `sim::delay`).
-            delay_variation: DelayVariation = DelayVariation::Constant, "s, rad/s";
+            delay_variation: DelayVariation = DelayVariation::Constant {}, "s, rad/s";
             /// Simulated time; a whole multiple of dt.
             duration: f64 = 20.0, "s";
             /// Proportional gain K_p of the computed-torque law.

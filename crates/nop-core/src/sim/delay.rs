@@ -39,12 +39,13 @@ use crate::sim::config::{limits, whole_steps_at_most};
 use crate::sim::delay_line::DelayLine;
 
 /// How the input delay varies around the config's `delay` (D_0).
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum DelayVariation {
-    /// D(t) = D_0 (the default; the fixed-delay loop, bit for bit).
-    #[default]
-    Constant,
+    /// D(t) = D_0 (the default; the fixed-delay loop, bit for bit). A struct
+    /// variant so that an unknown key beside `kind = "constant"` is refused,
+    /// as for the other kinds.
+    Constant {},
     /// D(t) = D_0 + a·sin(ω t), rounded to whole steps at each step;
     /// requires 0 ≤ a ≤ D_0 and a·ω < 1 (so that t − D(t) increases).
     Sinusoid {
@@ -63,16 +64,22 @@ pub enum DelayVariation {
     },
 }
 
+impl Default for DelayVariation {
+    fn default() -> Self {
+        DelayVariation::Constant {}
+    }
+}
+
 impl DelayVariation {
     /// Whether the delay is the constant D_0.
     pub fn is_constant(&self) -> bool {
-        matches!(self, DelayVariation::Constant)
+        matches!(self, DelayVariation::Constant {})
     }
 
     /// The profile's name, for messages.
     pub fn kind(&self) -> &'static str {
         match self {
-            DelayVariation::Constant => "constant",
+            DelayVariation::Constant {} => "constant",
             DelayVariation::Sinusoid { .. } => "sinusoid",
             DelayVariation::Piecewise { .. } => "piecewise",
         }
@@ -82,7 +89,7 @@ impl DelayVariation {
     /// base delay `d0`.
     pub fn delay_steps_at(&self, d0: f64, dt: f64, k: usize) -> usize {
         let d = match self {
-            DelayVariation::Constant => d0,
+            DelayVariation::Constant {} => d0,
             DelayVariation::Sinusoid { amplitude, frequency } => d0 + amplitude * (frequency * k as f64 * dt).sin(),
             // Switching times are whole steps: compare on the grid, not in floats.
             DelayVariation::Piecewise { times, delays } => match times.iter().rposition(|&s| (s / dt).round() as usize <= k) {
@@ -96,7 +103,7 @@ impl DelayVariation {
     /// The largest delay, s.
     pub fn max_delay(&self, d0: f64) -> f64 {
         match self {
-            DelayVariation::Constant => d0,
+            DelayVariation::Constant {} => d0,
             DelayVariation::Sinusoid { amplitude, .. } => d0 + amplitude,
             DelayVariation::Piecewise { delays, .. } => delays.iter().copied().fold(d0, f64::max),
         }
@@ -105,7 +112,7 @@ impl DelayVariation {
     /// Check the profile against the base delay `d0` and the step `dt`.
     pub fn validate(&self, d0: f64, dt: f64) -> Result<()> {
         match self {
-            DelayVariation::Constant => {}
+            DelayVariation::Constant {} => {}
             DelayVariation::Sinusoid { amplitude, frequency } => {
                 let (a, w) = (*amplitude, *frequency);
                 if !(a.is_finite() && a >= 0.0 && a <= d0) {
@@ -214,7 +221,7 @@ mod tests {
 
     #[test]
     fn constant_delay_arrives_n_steps_later() {
-        let s = ArrivalSchedule::new(&DelayVariation::Constant, 0.005, 0.001, 10);
+        let s = ArrivalSchedule::new(&DelayVariation::Constant {}, 0.005, 0.001, 10);
         assert_eq!(s.arrival, (5..16).collect::<Vec<_>>());
         assert_eq!(s.capacity, 6); // N + 1 between the push and the pop
     }
