@@ -422,3 +422,31 @@ def test_second_round_arguments_are_typed_errors() -> None:
         nop.Config(delay_variation={"kind": "constant", "amplitude": 5})
     assert e.value.field == "delay_variation"
     assert nop.Config(delay_variation={"kind": "constant"}).delay_variation == {"kind": "constant"}
+
+
+def test_to_torch_and_an_empty_manifest_are_typed_errors(tmp_path) -> None:
+    """Issue 30, finding 5: to_torch's dtype and seed, a manifest with no shards."""
+    import json
+
+    import numpy as np
+    import pytest as _pytest
+
+    torch = _pytest.importorskip("torch")
+    small = nop.rollouts(n=100)
+    sharded = nop.rollouts(n=200, out=tmp_path / "s", shard_rollouts=1)
+    assert small.to_torch(2, dtype=np.float64).tensors[0].dtype == torch.float64
+    assert small.to_torch(2, dtype="float16").tensors[0].dtype == torch.float16
+    for bad in ("cuda", torch.int32, "x", 3):
+        with _pytest.raises(nop.ConfigError) as e:
+            small.to_torch(2, dtype=bad)
+        assert e.value.field == "dtype"
+    for seed in (1.5, -1, "0"):
+        with _pytest.raises(nop.ConfigError) as e:
+            sharded.to_torch(2, seed=seed)
+        assert e.value.field == "seed"
+    manifest = tmp_path / "s" / "manifest.json"
+    data = json.loads(manifest.read_text())
+    data["shards"], data["n"] = [], 0
+    manifest.write_text(json.dumps(data))
+    with _pytest.raises(nop.NopIOError, match="no shards"):
+        nop.ShardedDataset(tmp_path / "s")

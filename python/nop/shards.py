@@ -134,6 +134,8 @@ class ShardedDataset:
         try:
             shards = list(manifest["shards"])
             n = int(manifest["n"])
+            if not shards:
+                raise ValueError("no shards: a dataset holds at least one pair")
             metadata = dict(manifest["metadata"])
             first = 0
             for s in shards:

@@ -4,6 +4,33 @@ from __future__ import annotations
 
 from typing import Any
 
+FLOAT_DTYPES = ("float32", "float64", "float16", "bfloat16")
+
+
+def torch_dtype(dtype: Any) -> Any:
+    """`dtype` as a torch floating dtype: None (float32), a torch dtype, one of
+    `FLOAT_DTYPES` by name, or the NumPy float type of the same name; anything else is a
+    ``ConfigError`` naming ``dtype``."""
+    import torch
+
+    from nop.errors import config_error
+
+    if dtype is None:
+        return torch.float32
+    if isinstance(dtype, torch.dtype):
+        if not dtype.is_floating_point:
+            raise config_error("dtype", dtype, f"a floating dtype: one of {FLOAT_DTYPES}")
+        return dtype
+    try:
+        import numpy as np
+
+        name = np.dtype(dtype).name if not isinstance(dtype, str) else dtype
+    except TypeError:
+        name = None
+    if name not in FLOAT_DTYPES:
+        raise config_error("dtype", dtype, f"None, a torch floating dtype, or one of {FLOAT_DTYPES} (by name or NumPy type)")
+    return getattr(torch, name)
+
 
 def to_tensor_dataset(ds: Any, case: int, dtype: Any = None):
     """Case 2: (measurement, input_history) → prediction; Case 1: (measurement,
@@ -15,7 +42,7 @@ def to_tensor_dataset(ds: Any, case: int, dtype: Any = None):
         raise ImportError("Dataset.to_torch needs PyTorch: pip install torch") from e
     from torch.utils.data import TensorDataset
 
-    dtype = dtype or torch.float32
+    dtype = torch_dtype(dtype)
     t = lambda a: torch.as_tensor(a).to(dtype)  # noqa: E731
     if case == 2:
         if getattr(ds, "delay", None) is not None:
@@ -45,7 +72,6 @@ def shard_stream_class():
     if _SHARD_STREAM is not None:
         return _SHARD_STREAM
     import numpy as np
-    import torch
     from torch.utils.data import IterableDataset, get_worker_info
 
     class ShardStream(IterableDataset):
@@ -62,7 +88,9 @@ def shard_stream_class():
                 raise config_error("case", case, "1 (trajectory operator M̂) or 2 (predictor operator P̂)")
             if not (isinstance(world_size, int) and world_size >= 1 and isinstance(rank, int) and 0 <= rank < world_size):
                 raise config_error("rank", rank, f"an integer in [0, world_size) with world_size ≥ 1 (got world_size {world_size})")
-            self.sharded, self.case, self.dtype = sharded, case, dtype or torch.float32
+            if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+                raise config_error("seed", seed, "an integer ≥ 0")
+            self.sharded, self.case, self.dtype = sharded, case, torch_dtype(dtype)
             self.shuffle, self.seed, self.rank, self.world_size, self.epoch = shuffle, seed, rank, world_size, 0
 
         def set_epoch(self, epoch: int) -> None:
