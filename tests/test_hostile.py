@@ -450,3 +450,32 @@ def test_to_torch_and_an_empty_manifest_are_typed_errors(tmp_path) -> None:
     manifest.write_text(json.dumps(data))
     with _pytest.raises(nop.NopIOError, match="no shards"):
         nop.ShardedDataset(tmp_path / "s")
+
+
+def test_two_writers_into_one_sharded_folder(tmp_path) -> None:
+    """Issue 30, finding 4: the second writer fails at once naming the folder and the first."""
+    import subprocess
+    import sys
+    import time
+
+    import pytest as _pytest
+
+    folder = tmp_path / "shared"
+    script = f"import nop; nop.rollouts(n=400000, seed=1, out={str(folder)!r}, shard_rollouts=1, progress=False)"
+    first = subprocess.Popen([sys.executable, "-c", script], stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.time() + 60
+        while not (folder / ".nop-writer.lock").exists():
+            assert time.time() < deadline and first.poll() is None, "the first writer never took the lock"
+            time.sleep(0.05)
+        with _pytest.raises(nop.NopIOError) as e:
+            nop.rollouts(n=4000, seed=2, out=folder, shard_rollouts=1)
+        assert str(folder) in str(e.value) and f"pid {first.pid}" in str(e.value)
+    finally:
+        first.kill()
+        first.wait()
+    # The killed writer's lock is stale: the next run takes it over and completes.
+    ds = nop.rollouts(n=200, seed=2, out=folder, shard_rollouts=1)
+    assert ds.verify() == len(ds.shards)  # every shard's sha256 (a NopIOError on a mismatch)
+    assert len(ds) == 200
+    assert not (folder / ".nop-writer.lock").exists()

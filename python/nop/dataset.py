@@ -647,16 +647,19 @@ def _local_shards(
     from nop.shards import ShardedDataset, ShardWriter
 
     writer = ShardWriter(out)
-    bar = _Progress("rollouts", progress)
-    start, first = time.perf_counter(), 0
-    base = _metadata(config, options, seed, robot, nominal, model_robot, 0.0, threads or os.cpu_count())
-    for i, (a, b) in enumerate(ranges):
-        arrays = _core.rollouts(nominal, config, options, seed, threads, float32, None, plant=plant, rollout_range=(a, b))
-        part = Dataset(**arrays, metadata={**base, "shard": {"index": i, "rollouts": [a, b], "first_pair": first}})
-        writer.write(i, part, (a, b), first)
-        first += len(part)
-        del arrays, part
-        bar(first, options.n_pairs)
-    meta = {**base, "wall_seconds": time.perf_counter() - start, "backend": "local", "shards": len(ranges)}
-    writer.finish(meta, len(ranges), "float32" if float32 else "float64")
+    try:
+        bar = _Progress("rollouts", progress)
+        start, first = time.perf_counter(), 0
+        base = _metadata(config, options, seed, robot, nominal, model_robot, 0.0, threads or os.cpu_count())
+        for i, (a, b) in enumerate(ranges):
+            arrays = _core.rollouts(nominal, config, options, seed, threads, float32, None, plant=plant, rollout_range=(a, b))
+            part = Dataset(**arrays, metadata={**base, "shard": {"index": i, "rollouts": [a, b], "first_pair": first}})
+            writer.write(i, part, (a, b), first)
+            first += len(part)
+            del arrays, part
+            bar(first, options.n_pairs)
+        meta = {**base, "wall_seconds": time.perf_counter() - start, "backend": "local", "shards": len(ranges)}
+        writer.finish(meta, len(ranges), "float32" if float32 else "float64")
+    finally:
+        writer.release()  # a failed or interrupted run leaves no lock of a live process behind
     return ShardedDataset(out)

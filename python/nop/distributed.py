@@ -57,11 +57,11 @@ def ray_rollouts(
     started_here = not ray.is_initialized()
     if started_here:
         ray.init(address=address, include_dashboard=False, log_to_driver=False, configure_logging=False)
+    writer = None
     try:
         cpus = max(1, int(ray.cluster_resources().get("CPU", 1)))
         per_task = threads or 1
         task = ray.remote(num_cpus=per_task, max_retries=RETRIES)(generate_range)
-        writer = None
         if out is not None:
             from nop.shards import ShardWriter
 
@@ -111,5 +111,7 @@ def ray_rollouts(
         parts = [Dataset(**results.pop(i), metadata=meta) for i in range(len(ranges))]
         return concatenate(parts, meta)
     finally:
+        if writer is not None:
+            writer.release()  # a failed or interrupted run leaves no lock of a live process behind
         if started_here:
             ray.shutdown()

@@ -58,18 +58,23 @@ def sha256_bytes(data: bytes) -> str:
 class ShardWriter:
     """Writes the shards of one run into `folder` in any order, then the manifest.
 
-    Opening removes an old manifest first (so a killed run leaves a folder
-    without one, which `Dataset.open` refuses) and the old shards; a folder
-    holding anything else is refused."""
+    Opening takes the folder's writer lock (`LOCK`, holding this process's pid:
+    a second writer, in this process or another, fails at once with a
+    ``NopIOError`` naming the folder and the writer; a lock whose process has
+    died is stale and taken over), then removes an old manifest (so a killed
+    run leaves a folder without one, which `Dataset.open` refuses) and the old
+    shards; a folder holding anything else is refused. `finish` releases the lock."""
 
     def __init__(self, folder: str | os.PathLike[str]) -> None:
         self.folder = Path(folder)
         if self.folder.exists() and not self.folder.is_dir():
             raise io_error(self.folder, "exists and is not a folder (a sharded dataset is a folder)")
         self.folder.mkdir(parents=True, exist_ok=True)
-        entries = list(self.folder.iterdir())
+        self._lock = _take_lock(self.folder)
+        entries = [p for p in self.folder.iterdir() if p.name != LOCK]
         foreign = [p.name for p in entries if p.name != MANIFEST and not _SHARD.match(p.name)]
         if foreign:
+            self.release()
             raise io_error(self.folder, f"holds files that are not a nop sharded dataset's ({sorted(foreign)[:3]}); choose an empty folder")
         manifest = self.folder / MANIFEST
         if manifest.exists():
@@ -106,7 +111,61 @@ class ShardWriter:
         manifest = {"format": FORMAT, "n": sum(s["pairs"] for s in shards), "dtype": dtype, "metadata": metadata, "shards": shards}
         path = self.folder / MANIFEST
         atomic_write_bytes(path, json.dumps(manifest, indent=1).encode())
+        self.release()
         return path
+
+    def release(self) -> None:
+        """Give the folder's writer lock back (idempotent)."""
+        if self._lock is not None:
+            self._lock.unlink(missing_ok=True)
+            self._lock = None
+
+
+LOCK = ".nop-writer.lock"
+"""The writer lock of a sharded folder: JSON with the writer's pid, host and start time."""
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def _take_lock(folder: Path) -> Path:
+    """Create `folder/LOCK` exclusively; refuse a live writer's, take over a dead one's."""
+    import socket
+    import time
+
+    path = folder / LOCK
+    record = json.dumps({"pid": os.getpid(), "host": socket.gethostname(), "started": time.time()}).encode()
+    for _ in range(3):
+        try:
+            fd = os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
+        except FileExistsError:
+            try:
+                other = json.loads(path.read_text())
+                pid, host = int(other["pid"]), str(other.get("host", ""))
+            except (OSError, ValueError, KeyError, TypeError):
+                pid, host = -1, ""  # being written this instant, or garbage: look again
+                time.sleep(0.05)
+                if path.exists() and time.time() - path.stat().st_mtime < 5.0:
+                    continue
+            same_host = host in ("", socket.gethostname())
+            if pid > 0 and (not same_host or _alive(pid)):
+                where = f"pid {pid}" + ("" if same_host else f" on {host}")
+                raise io_error(
+                    folder, f"another writer ({where}, lock {LOCK}) is writing this sharded dataset; wait for it or choose another folder"
+                ) from None
+            path.unlink(missing_ok=True)  # a dead writer's lock: stale
+            continue
+        with os.fdopen(fd, "wb") as f:
+            f.write(record)
+        return path
+    raise io_error(folder, f"could not take the writer lock {LOCK}")
 
 
 class ShardedDataset:
