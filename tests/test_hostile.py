@@ -479,3 +479,15 @@ def test_two_writers_into_one_sharded_folder(tmp_path) -> None:
     assert ds.verify() == len(ds.shards)  # every shard's sha256 (a NopIOError on a mismatch)
     assert len(ds) == 200
     assert not (folder / ".nop-writer.lock").exists()
+
+
+def test_commands_that_write_create_missing_parent_folders(tmp_path) -> None:
+    """Issue 30, finding 7: every writing command creates missing parents, as `mkdir -p` does
+    (and says so in --help)."""
+    from nop import cli
+
+    out = tmp_path / "a" / "b" / "pairs.npz"
+    assert cli.main(["rollouts", "--n", "60", "--out", str(out)]) == 0 and out.is_file()
+    folder = tmp_path / "c" / "d"
+    assert cli.main(["bench", "--compensator", "--quick", "--out", str(folder)]) == 0
+    assert (folder / "compensator.json").is_file()

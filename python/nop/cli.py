@@ -131,7 +131,7 @@ def main(argv: list[str] | None = None) -> int:
     info.set_defaults(func=_info)
     demo = sub.add_parser("demo", help="run the paper's experiment (default on the bundled xArm6) and write figure, results and table")
     _robot_arguments(demo)
-    demo.add_argument("--out", default="out/demo", help="output folder (default out/demo)")
+    demo.add_argument("--out", default="out/demo", help="output folder, created with its parents as `mkdir -p` does (default out/demo)")
     demo.add_argument("--duration", type=float, default=paper.duration, help=f"simulated seconds (default {paper.duration:g})")
     demo.add_argument("--seed", type=int, default=0)
     demo.add_argument(
@@ -154,7 +154,12 @@ def main(argv: list[str] | None = None) -> int:
     ro = sub.add_parser("rollouts", help="generate a training dataset (the paper's: 20 000 pairs)")
     _robot_arguments(ro, models=False)
     ro.add_argument("--n", type=int, default=options.n_pairs, help=f"pairs (default {options.n_pairs})")
-    ro.add_argument("--out", required=True, help="output: a .npz file, or a folder for a sharded dataset (shards and manifest.json)")
+    ro.add_argument(
+        "--out",
+        required=True,
+        help="output: a .npz file, or a folder for a sharded dataset (shards and manifest.json); "
+        "missing parent folders are created, as `mkdir -p` does",
+    )
     ro.add_argument("--seed", type=int, default=0)
     ro.add_argument("--threads", type=int, default=None, help="worker threads (default: all cores)")
     ro.add_argument("--config", default=None, help="a TOML/YAML nop.Config file (default: the paper's data config)")
@@ -178,7 +183,11 @@ def main(argv: list[str] | None = None) -> int:
     )
     ro.set_defaults(func=_rollouts)
     bench = sub.add_parser("bench", help="latency of dynamics, predictors and the closed loop, with ratios")
-    bench.add_argument("--out", default="out/bench", help="folder for bench.json, bench.md and the scaling plot (default out/bench)")
+    bench.add_argument(
+        "--out",
+        default="out/bench",
+        help="folder for bench.json, bench.md and the scaling plot, created with its parents (default out/bench)",
+    )
     bench.add_argument("--quick", action="store_true", help="fewer repetitions")
     bench.add_argument("--no-scaling", action="store_true", help="skip the predictor-cost-against-delay study")
     bench.add_argument("--no-rollouts", action="store_true", help="skip the rollouts benchmark (about 30 s)")
@@ -197,7 +206,7 @@ def main(argv: list[str] | None = None) -> int:
         "pareto",
         help="accuracy against latency of every predictor (classical at several steps and tolerances, neural), with the Pareto front",
     )
-    pareto.add_argument("--out", default="out/pareto", help="output folder (default out/pareto)")
+    pareto.add_argument("--out", default="out/pareto", help="output folder, created with its parents (default out/pareto)")
     pareto.add_argument("--delay", type=float, default=paper.delay, help=f"input delay D, s (default {paper.delay:g}, the paper's)")
     pareto.add_argument("--quick", action="store_true", help="fewer variants, pairs and a shorter loop (for CI)")
     pareto.add_argument(
@@ -227,7 +236,7 @@ def main(argv: list[str] | None = None) -> int:
         "envelope",
         help="every predictor (numerical, neural, guarded) over a grid of reference amplitude × frequency, with divergences counted",
     )
-    env.add_argument("--out", default="out/envelope", help="output folder (default out/envelope)")
+    env.add_argument("--out", default="out/envelope", help="output folder, created with its parents (default out/envelope)")
     env.add_argument("--quick", action="store_true", help="a 2 × 2 grid, one seed, 4 s loops (for CI)")
     env.add_argument("--seeds", type=int, default=None, help="seeds per grid point (default 3, quick 1)")
     env.add_argument("--duration", type=float, default=None, help="closed-loop seconds (default 20, quick 4)")
@@ -244,7 +253,7 @@ def main(argv: list[str] | None = None) -> int:
         "mismatch",
         help="predictors on a plant that differs from their model (payload, damping, masses), with operators trained on plant data",
     )
-    mm.add_argument("--out", default="out/mismatch", help="output folder (default out/mismatch)")
+    mm.add_argument("--out", default="out/mismatch", help="output folder, created with its parents (default out/mismatch)")
     mm.add_argument("--quick", action="store_true", help="one setting, tiny training (for CI)")
     mm.add_argument("--minutes", type=float, default=None, help="training minutes per plant operator (default 3, quick 0.25)")
     mm.add_argument("--pairs", type=int, default=None, help="training pairs per plant (default 20000, quick 2000)")
