@@ -65,7 +65,12 @@ def _card(path: Path, model) -> None:
         {
             "name": path.stem,
             "case": 2,
-            "robot": {"name": "xarm6", "nv": 6, "joint_names": [f"joint{i}" for i in range(1, 7)]},
+            "robot": {
+                "name": "xarm6",
+                "nv": 6,
+                "joint_names": [f"joint{i}" for i in range(1, 7)],
+                "dynamics_hash": nop.Robot.xarm6().dynamics_hash,
+            },
             "dt": 0.001,
             "delay": 0.2,
             "delay_steps": 200,

@@ -107,7 +107,12 @@ def test_export_with_the_delay_input_agrees_in_torch_onnxruntime_and_rust(grid, 
         {
             "name": "m",
             "case": 2,
-            "robot": {"name": "xarm6", "nv": 6, "joint_names": [f"joint{i}" for i in range(1, 7)]},
+            "robot": {
+                "name": "xarm6",
+                "nv": 6,
+                "joint_names": [f"joint{i}" for i in range(1, 7)],
+                "dynamics_hash": nop.Robot.xarm6().dynamics_hash,
+            },
             "dt": 0.001,
             "delay": 0.2,
             "delay_steps": 250,

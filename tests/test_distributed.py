@@ -148,15 +148,19 @@ def test_a_new_run_removes_the_old_manifest_first_and_refuses_foreign_folders(sh
     folder = tmp_path / "again"
     shutil.copytree(sharded.folder, folder)
     writer = nop.shards.ShardWriter(folder)  # what a run does before its first shard
-    assert not (folder / "manifest.json").exists() and not list(folder.iterdir())
+    # Only the writer's lock is left: no manifest, no old shard.
+    assert not (folder / "manifest.json").exists() and [p.name for p in folder.iterdir()] == [nop.shards.LOCK]
     with pytest.raises(nop.NopIOError, match="not written"):
         writer.finish({}, 3, "float64")
     assert not (folder / "manifest.json").exists()
+    writer.release()
+    assert not list(folder.iterdir())
     (tmp_path / "mine").mkdir()
     (tmp_path / "mine" / "notes.txt").write_text("keep me")
     with pytest.raises(nop.NopIOError, match="not a nop sharded dataset"):
         nop.rollouts(**SMALL, out=tmp_path / "mine")
     assert (tmp_path / "mine" / "notes.txt").read_text() == "keep me"
+    assert [p.name for p in (tmp_path / "mine").iterdir()] == ["notes.txt"]  # no lock left behind
     with pytest.raises(nop.ConfigError, match="shard_rollouts"):
         nop.rollouts(**SMALL, out=tmp_path / "x", shard_rollouts=0)
     with pytest.raises(nop.ConfigError, match="backend"):

@@ -185,7 +185,12 @@ def test_torch_onnxruntime_and_the_rust_session_agree(case, tmp_path):
         {
             "name": "m",
             "case": case,
-            "robot": {"name": "xarm6", "nv": 6, "joint_names": [f"joint{i}" for i in range(1, 7)]},
+            "robot": {
+                "name": "xarm6",
+                "nv": 6,
+                "joint_names": [f"joint{i}" for i in range(1, 7)],
+                "dynamics_hash": nop.Robot.xarm6().dynamics_hash,
+            },
             "dt": 0.001,
             "delay": 0.2,
             "delay_steps": 200,

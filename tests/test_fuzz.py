@@ -199,3 +199,125 @@ def test_any_edited_card_is_a_nop_error_or_loads(model_copy, edits):
         except nop.NopError:
             continue
         assert op.case in (1, 2)
+
+
+# Issue 30: every argument of the robot modifications, to_torch, shard manifests and the
+# compensator with wrong types, shapes, signs and non-finite values: a NopError or a
+# documented result, never another exception and never a silent non-finite number.
+ANYTHING = st.one_of(
+    st.none(),
+    st.booleans(),
+    st.integers(-5, 5),
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.text(max_size=4),
+    st.lists(st.floats(allow_nan=True, allow_infinity=True, width=32), max_size=8),
+    st.lists(st.lists(st.floats(-2, 2), min_size=0, max_size=4), max_size=4),
+    st.dictionaries(st.sampled_from(["link1", "link6", "joint1", "nope", ""]), st.floats(allow_nan=True) | st.text(max_size=2), max_size=3),
+)
+
+
+def _robot_result_is_sane(r) -> None:
+    assert isinstance(r, nop.Robot)
+    theta = r.inertial_parameters()
+    assert np.all(np.isfinite(theta)), theta
+
+
+@FUZZ
+@given(mass=ANYTHING, com=ANYTHING, inertia=ANYTHING, link=ANYTHING)
+def test_any_payload_is_a_nop_error_or_a_robot(mass, com, inertia, link):
+    try:
+        r = ROBOT.with_payload(mass, com=com, inertia=inertia, link=link)
+    except nop.NopError:
+        return
+    _robot_result_is_sane(r)
+
+
+@FUZZ
+@given(scale=ANYTHING, damping=ANYTHING, friction=ANYTHING)
+def test_any_scale_or_friction_is_a_nop_error_or_a_robot(scale, damping, friction):
+    for call in (lambda: ROBOT.with_scaled_inertias(scale), lambda: ROBOT.with_joint_friction(damping=damping, friction=friction)):
+        try:
+            r = call()
+        except nop.NopError:
+            continue
+        _robot_result_is_sane(r)
+
+
+@FUZZ
+@given(theta=st.lists(st.floats(allow_nan=True, allow_infinity=True), min_size=0, max_size=61), physical=st.booleans())
+def test_any_inertial_parameters_are_a_nop_error_or_a_robot(theta, physical):
+    try:
+        r = ROBOT.with_inertial_parameters(theta, require_physical=physical)
+    except nop.NopError:
+        return
+    _robot_result_is_sane(r)
+    assert len(theta) == 60
+
+
+@FUZZ
+@given(t=ANYTHING, x=ANYTHING)
+def test_any_measurement_or_time_is_a_nop_error_and_changes_nothing(t, x):
+    comp = nop.Compensator()
+    before = comp.stats
+    try:
+        used = comp.measure(t, x)
+    except nop.NopError:
+        assert comp.stats == before
+        return
+    except TypeError:
+        # t is a float by signature: PyO3 refuses another type before the compensator sees it.
+        assert not isinstance(t, (int, float))
+        assert comp.stats == before
+        return
+    assert used is True
+    assert np.all(np.isfinite(comp.predicted_state))
+
+
+_TORCH_DATA = {}
+
+
+def _small_dataset():
+    if "ds" not in _TORCH_DATA:
+        _TORCH_DATA["ds"] = nop.rollouts(n=40)
+    return _TORCH_DATA["ds"]
+
+
+@FUZZ
+@given(case=ANYTHING, dtype=ANYTHING | st.sampled_from([np.float64, np.float32, np.int32, "float16", "cuda", "bfloat16"]))
+def test_any_to_torch_argument_is_a_nop_error_or_tensors(case, dtype):
+    torch = pytest.importorskip("torch")
+    try:
+        data = _small_dataset().to_torch(case, dtype=dtype)
+    except nop.NopError:
+        return
+    assert case in (1, 2) and all(t.dtype.is_floating_point for t in data.tensors)
+    assert all(torch.isfinite(t).all() for t in data.tensors)
+
+
+@FUZZ
+@given(
+    field=st.sampled_from(["n", "shards", "format", "metadata", "dtype", "first_pair", "pairs", "file", "sha256", "bytes"]), value=ANYTHING
+)
+def test_any_edited_shard_manifest_is_a_nop_error_or_reads(tmp_path_factory, field, value):
+    folder = tmp_path_factory.mktemp("manifest")
+    base = _TORCH_DATA.get("sharded_dir")
+    if base is None:
+        base = tmp_path_factory.mktemp("sharded_base") / "ds"
+        nop.rollouts(n=120, out=base, shard_rollouts=1, progress=False)
+        _TORCH_DATA["sharded_dir"] = base
+    shutil.copytree(base, folder / "ds")
+    path = folder / "ds" / "manifest.json"
+    manifest = json.loads(path.read_text())
+    if field in ("n", "shards", "format", "metadata", "dtype"):
+        manifest[field] = value
+    else:
+        manifest["shards"][0][field] = value
+    path.write_text(json.dumps(manifest))
+    try:
+        ds = nop.ShardedDataset(folder / "ds")
+        part = ds[0 : min(3, len(ds))]
+        full = ds.load()
+    except nop.NopError:
+        return
+    assert len(full) == len(ds) and len(part) == min(3, len(ds))
+    assert np.all(np.isfinite(full.measurement))

@@ -25,7 +25,7 @@ def torch_dtype(dtype: Any) -> Any:
         import numpy as np
 
         name = np.dtype(dtype).name if not isinstance(dtype, str) else dtype
-    except TypeError:
+    except (TypeError, ValueError):
         name = None
     if name not in FLOAT_DTYPES:
         raise config_error("dtype", dtype, f"None, a torch floating dtype, or one of {FLOAT_DTYPES} (by name or NumPy type)")

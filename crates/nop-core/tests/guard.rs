@@ -129,7 +129,7 @@ fn a_guard_that_always_falls_back_is_the_numerical_predictor() {
 }
 
 const CARD: &str = r#"{"format": "nop-model-card/1", "name": "m", "case": 2, "dt": 0.001, "delay": 0.2, "delay_steps": 200,
-  "horizon": 0.05, "horizon_points": 51, "robot": {"name": "xarm6", "nv": 6}, "onnx_sha256": "00" EXTRA}"#;
+  "horizon": 0.05, "horizon_points": 51, "robot": {"name": "xarm6", "nv": 6, "dynamics_hash": "40c01cb5ab660e7bf190a9789b72074465daabdf4bfeca7615d9825aa5c7302d"}, "onnx_sha256": "00" EXTRA}"#;
 
 fn card(extra: &str) -> nop_core::Result<ModelCard> {
     ModelCard::parse(&CARD.replace(" EXTRA", extra), Path::new("m.json"))

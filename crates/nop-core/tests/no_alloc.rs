@@ -9,16 +9,28 @@ struct Counting;
 
 static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
 
+std::thread_local! {
+    // Only the test's own thread is counted: the harness's threads may allocate meanwhile
+    // (seen once under heavy load). A const-initialised Cell needs no allocation to read.
+    static COUNTED: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+}
+
+fn count() {
+    if COUNTED.with(|c| c.get()) {
+        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
+    }
+}
+
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
+        count();
         unsafe { System.alloc(layout) }
     }
     unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
         unsafe { System.dealloc(ptr, layout) }
     }
     unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
+        count();
         unsafe { System.realloc(ptr, layout, new_size) }
     }
 }
@@ -28,6 +40,7 @@ static GLOBAL: Counting = Counting;
 
 #[test]
 fn dynamics_allocate_nothing_on_a_warm_data() {
+    COUNTED.with(|c| c.set(true));
     let model = nop_core::robots::xarm6();
     let mut data = nop_core::Data::new(&model);
     let (q, v, a) = ([0.1, -0.4, 0.3, 0.8, -0.2, 0.5], [0.5, 0.1, -0.3, 0.2, 0.9, -1.0], [1.0, 2.0, -1.0, 0.5, 0.0, 3.0]);

@@ -157,7 +157,7 @@ fn constant_delay_pairs_are_unchanged_by_the_delay_field() {
 }
 
 const CARD: &str = r#"{"format": "nop-model-card/1", "name": "m", "case": 2, "dt": 0.001, "delay": 0.2, "delay_steps": 250,
-  "horizon": 0.05, "horizon_points": 51, "robot": {"name": "xarm6", "nv": 6}, "onnx_sha256": "00" EXTRA}"#;
+  "horizon": 0.05, "horizon_points": 51, "robot": {"name": "xarm6", "nv": 6, "dynamics_hash": "40c01cb5ab660e7bf190a9789b72074465daabdf4bfeca7615d9825aa5c7302d"}, "onnx_sha256": "00" EXTRA}"#;
 
 fn card(extra: &str) -> nop_core::Result<ModelCard> {
     ModelCard::parse(&CARD.replace(" EXTRA", extra), Path::new("m.json"))

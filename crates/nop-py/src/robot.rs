@@ -251,11 +251,19 @@ impl PyRobot {
     fn with_payload(
         &self,
         py: Python<'_>,
-        mass: f64,
+        mass: &Bound<'_, PyAny>,
         com: Option<&Bound<'_, PyAny>>,
         inertia: Option<&Bound<'_, PyAny>>,
-        link: Option<String>,
+        link: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<Self> {
+        let repr = |o: &Bound<'_, PyAny>| o.repr().map(|r| r.to_string()).unwrap_or_default();
+        let mass: f64 = mass.extract().map_err(|_| crate::errors::config_error(py, "mass", repr(mass), "a mass in kg (a number)"))?;
+        let link: Option<String> = match link {
+            None => None,
+            Some(l) => Some(l.extract().map_err(|_| {
+                crate::errors::config_error(py, "link", repr(l), &format!("a link name, one of {:?}", self.model.link_names))
+            })?),
+        };
         let c = match com {
             None => crate::arrays::Batch { values: vec![0.0; 3], batch: None },
             Some(com) => crate::arrays::read_array(py, com, "com", &[3])?,

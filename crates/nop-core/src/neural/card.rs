@@ -515,7 +515,19 @@ impl ModelCard {
         if !self.joint_names.is_empty() && self.joint_names != model.joint_names {
             return Err(mismatch("robot.joint_names", format!("{:?}", self.joint_names), format!("{:?}", model.joint_names)));
         }
-        if let Some(hash) = &self.dynamics_hash {
+        let Some(hash) = &self.dynamics_hash else {
+            // A card that cannot say which robot it was trained for would run on any robot with these joints.
+            return Err(mismatch(
+                "robot.dynamics_hash",
+                "missing".to_string(),
+                format!(
+                    "the dynamics_hash of the robot the model was trained for (robot '{}' has {}): re-export the model with this nop, or add robot.dynamics_hash to its card once you know it was trained for this robot",
+                    model.name,
+                    model.dynamics_hash()
+                ),
+            ));
+        };
+        {
             let ours = model.dynamics_hash();
             if *hash != ours {
                 return Err(mismatch(
