@@ -264,25 +264,24 @@ impl PyRobot {
                 crate::errors::config_error(py, "link", repr(l), &format!("a link name, one of {:?}", self.model.link_names))
             })?),
         };
-        let c = match com {
-            None => crate::arrays::Batch { values: vec![0.0; 3], batch: None },
-            Some(com) => crate::arrays::read_array(py, com, "com", &[3])?,
+        // Shapes here; values (finite, in range, symmetric) are the core's to check, naming the field.
+        let c: [f64; 3] = match com {
+            None => [0.0; 3],
+            Some(obj) => match obj.extract::<Vec<f64>>() {
+                Ok(v) if v.len() == 3 => [v[0], v[1], v[2]],
+                _ => return Err(crate::errors::shape_error(py, "com", "(3,): x, y, z in m".into(), repr(obj))),
+            },
         };
-        if c.batch.is_some() {
-            return Err(crate::errors::shape_error(py, "com", "(3,): x, y, z in m".into(), "a batch".into()));
-        }
-        let i = match inertia {
+        let i: [[f64; 3]; 3] = match inertia {
             None => [[0.0; 3]; 3],
-            Some(obj) => {
-                let b = crate::arrays::read_array(py, obj, "inertia", &[3, 3])?;
-                if b.batch.is_some() {
-                    return Err(crate::errors::shape_error(py, "inertia", "(3, 3) kg·m²".into(), "a batch".into()));
+            Some(obj) => match obj.extract::<Vec<Vec<f64>>>() {
+                Ok(rows) if rows.len() == 3 && rows.iter().all(|r| r.len() == 3) => {
+                    [[rows[0][0], rows[0][1], rows[0][2]], [rows[1][0], rows[1][1], rows[1][2]], [rows[2][0], rows[2][1], rows[2][2]]]
                 }
-                let v = &b.values;
-                [[v[0], v[1], v[2]], [v[3], v[4], v[5]], [v[6], v[7], v[8]]]
-            }
+                _ => return Err(crate::errors::shape_error(py, "inertia", "(3, 3) kg·m²".into(), repr(obj))),
+            },
         };
-        let m = self.model.with_payload(mass, [c.values[0], c.values[1], c.values[2]], i, link.as_deref()).py(py)?;
+        let m = self.model.with_payload(mass, c, i, link.as_deref()).py(py)?;
         Ok(PyRobot { model: Arc::new(m) })
     }
 
