@@ -491,3 +491,23 @@ def test_commands_that_write_create_missing_parent_folders(tmp_path) -> None:
     folder = tmp_path / "c" / "d"
     assert cli.main(["bench", "--compensator", "--quick", "--out", str(folder)]) == 0
     assert (folder / "compensator.json").is_file()
+
+
+def test_a_manifest_without_metadata_and_a_shard_out_of_range(tmp_path) -> None:
+    """Issue 30, finding 5: metadata {} and shard(99) are NopErrors (were KeyError, IndexError)."""
+    import json
+
+    import pytest as _pytest
+
+    nop.rollouts(n=200, out=tmp_path / "s", shard_rollouts=1)
+    ds = nop.Dataset.open(tmp_path / "s")
+    for bad in (99, -1, 1.5):
+        with _pytest.raises(nop.ConfigError) as e:
+            ds.shard(bad)
+        assert e.value.field == "i"
+    manifest = tmp_path / "s" / "manifest.json"
+    data = json.loads(manifest.read_text())
+    data["metadata"] = {}
+    manifest.write_text(json.dumps(data))
+    with _pytest.raises(nop.NopIOError, match="config"):
+        nop.Dataset.open(tmp_path / "s")

@@ -196,6 +196,11 @@ class ShardedDataset:
             if not shards:
                 raise ValueError("no shards: a dataset holds at least one pair")
             metadata = dict(manifest["metadata"])
+            if not isinstance(metadata.get("config"), dict):
+                raise ValueError("metadata has no 'config' (the closed loop that made the data)")
+            kind = "system" if "system" in metadata else "robot"
+            if not isinstance(metadata.get(kind), dict) or not ("nv" in metadata[kind] or "state_dim" in metadata[kind]):
+                raise ValueError(f"metadata has no {kind!r} record with its sizes")
             first = 0
             for s in shards:
                 if not (isinstance(s, dict) and _SHARD.match(str(s["file"])) and int(s["first_pair"]) == first and int(s["pairs"]) > 0):
@@ -236,6 +241,8 @@ class ShardedDataset:
         """Shard `i` as a `Dataset`, after checking its sha256 against the manifest."""
         from nop.dataset import Dataset
 
+        if isinstance(i, bool) or not isinstance(i, (int, np.integer)) or not 0 <= i < len(self.shards):
+            raise config_error("i", i, f"a shard index in [0, {len(self.shards)})")
         s = self.shards[i]
         path = self.folder / s["file"]
         try:
