@@ -474,6 +474,10 @@ def test_two_writers_into_one_sharded_folder(tmp_path) -> None:
     finally:
         first.kill()
         first.wait()
+    # The killed run's shards are refused without resume=True (issue 28); discarded here, its lock kept.
+    for p in folder.iterdir():
+        if p.name != ".nop-writer.lock":
+            p.unlink()
     # The killed writer's lock is stale: the next run takes it over and completes.
     ds = nop.rollouts(n=200, seed=2, out=folder, shard_rollouts=1)
     assert ds.verify() == len(ds.shards)  # every shard's sha256 (a NopIOError on a mismatch)

@@ -62,6 +62,10 @@ def _rollouts(args: argparse.Namespace) -> int:
     # A robot of your own: the torque clip at its URDF effort limits when every joint has one (Config.for_robot).
     config = (nop.Config.load(args.config) if args.config else nop.Config.paper_data()).for_robot(robot)
     sharded = not str(args.out).endswith(".npz")
+    if args.resume and not sharded:
+        from nop.errors import config_error
+
+        raise config_error("resume", True, "--out FOLDER with --resume (a .npz is written at once; a sharded folder can be resumed)")
     ds = nop.rollouts(
         n=args.n,
         seed=args.seed,
@@ -75,6 +79,7 @@ def _rollouts(args: argparse.Namespace) -> int:
         ray_address=args.ray or None,
         out=args.out if sharded else None,
         shard_rollouts=args.shard_rollouts,
+        resume=args.resume,
     )
     m = ds.metadata
     rate = f"{len(ds) / m['wall_seconds']:,.0f} pairs/s, {m.get('backend', 'local')}"
@@ -82,6 +87,8 @@ def _rollouts(args: argparse.Namespace) -> int:
         size = sum(s["bytes"] for s in ds.shards)
         wall = m["wall_seconds"]
         print(f"{ds!r}\nwrote {args.out}: {len(ds.shards)} shards and manifest.json ({size / 1e6:.1f} MB) in {wall:.2f} s ({rate})")
+        for r in m.get("resumed", []):
+            print(f"resumed: kept {r['kept_shards']} shards, {r['damaged_shards']} damaged ones made again")
         return 0
     path = ds.save(args.out)
     print(f"{ds!r}\nwrote {path} ({path.stat().st_size / 1e6:.1f} MB) in {m['wall_seconds']:.2f} s ({rate}, {m['threads']} threads)")
@@ -93,7 +100,12 @@ def _system_rollouts(args: argparse.Namespace) -> int:
     import nop
     from nop.errors import config_error
 
-    for flag, value in (("--urdf", args.urdf), ("--ray", args.ray), ("--shard-rollouts", args.shard_rollouts)):
+    for flag, value in (
+        ("--urdf", args.urdf),
+        ("--ray", args.ray),
+        ("--shard-rollouts", args.shard_rollouts),
+        ("--resume", args.resume or None),
+    ):
         if value is not None:
             raise config_error(
                 flag.lstrip("-").replace("-", "_"),
@@ -173,6 +185,11 @@ def main(argv: list[str] | None = None) -> int:
         default=None,
         metavar="ADDRESS",
         help="run the rollouts as tasks on a Ray cluster (ray.init(address=ADDRESS); a local one without ADDRESS); needs nop[distributed]",
+    )
+    ro.add_argument(
+        "--resume",
+        action="store_true",
+        help="finish the interrupted sharded run in --out FOLDER: keep the shards that verify, make the others (same arguments)",
     )
     ro.add_argument("--shard-rollouts", type=int, default=None, help="rollouts per shard and Ray task (default: about 2 000 pairs)")
     ro.add_argument(

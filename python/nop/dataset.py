@@ -356,6 +356,7 @@ def rollouts(
     shard_rollouts: int | None = None,
     ray_address: str | None = None,
     system: _core.Unicycle | None = None,
+    resume: bool = False,
 ) -> Any:
     """Build `n` training pairs from noisy closed-loop rollouts, in parallel in Rust.
 
@@ -396,6 +397,15 @@ def rollouts(
             lazy `ShardedDataset`; memory then holds a few shards, not the run.
             Default: return one in-memory `Dataset`.
         shard_rollouts: rollouts per shard / Ray task (default: about 2 000 pairs).
+        resume: with `out`, finish the interrupted run in that folder: every shard
+            whose size and sha256 equal the record written when it was completed is
+            kept, the others are made again, then the manifest is written; the
+            result is an uninterrupted run's, shard for shard (`nop.shards`). The
+            run's seed, n, robot, config and options must be the recorded ones (a
+            `ConfigError` names the first that differs). A folder with nothing in it
+            starts a new run; a finished one is returned as it is when every shard
+            verifies. Without `resume`, a folder holding an interrupted run is a
+            `NopIOError` (never overwritten).
         ray_address: the cluster for ``ray.init(address=...)``; default a local one
             (or the one ``RAY_ADDRESS`` names).
         system: a system other than a robot (`nop.Unicycle(...)`): its pairs
@@ -408,6 +418,10 @@ def rollouts(
     Ctrl-C stops the workers within a fraction of a second and raises
     `KeyboardInterrupt`; nothing partial is returned.
     """
+    if not isinstance(resume, bool):
+        raise config_error("resume", resume, "True or False")
+    if resume and out is None:
+        raise config_error("resume", resume, "False without out= (resume finishes a sharded run in a folder)")
     if system is not None:
         return _system_rollouts(system, n, seed, config, threads, progress, robot, model_robot, backend, out, float32, locals())
     robot = robot or _core.Robot.xarm6()
@@ -443,8 +457,8 @@ def rollouts(
             raise config_error(
                 "robot", robot.name, "the bundled xArm6 without model_robot with backend='ray' (robots are not picklable yet)"
             )
-        return ray_rollouts(config, options, seed, ranges, bool(float32), threads, out, ray_address, progress)
-    return _local_shards(nominal, plant, config, options, seed, ranges, bool(float32), threads, out, progress, robot, model_robot)
+        return ray_rollouts(config, options, seed, ranges, bool(float32), threads, out, ray_address, progress, resume)
+    return _local_shards(nominal, plant, config, options, seed, ranges, bool(float32), threads, out, progress, robot, model_robot, resume)
 
 
 def fresh_pairs(
@@ -573,6 +587,35 @@ def shard_ranges(options: RolloutOptions, config: Config, shard_rollouts: int | 
     return [(a, min(a + int(shard_rollouts), count)) for a in range(0, count, int(shard_rollouts))]
 
 
+def run_identity(
+    config: Config, options: RolloutOptions, seed: int, nominal: _core.Robot, plant: _core.Robot | None, float32: bool, ranges: list
+) -> dict[str, Any]:
+    """What makes a sharded run's bytes, flat (the fields a resumed run must repeat, `nop.shards`)."""
+    identity: dict[str, Any] = {
+        "seed": int(seed),
+        "n": int(options.n_pairs),
+        "dtype": "float32" if float32 else "float64",
+        "shard_rollouts": int(ranges[0][1] - ranges[0][0]),
+        "robot.name": nominal.name,
+        "robot.dynamics_hash": nominal.dynamics_hash,
+        "plant.dynamics_hash": None if plant is None else plant.dynamics_hash,
+    }
+    identity.update({f"config.{k}": v for k, v in config.to_dict().items()})
+    identity.update({f"options.{k}": v for k, v in options.to_dict().items() if k != "n_pairs"})
+    identity["nop_version"] = _core.__version__
+    return identity
+
+
+def shard_layout(options: RolloutOptions, config: Config, ranges: list[tuple[int, int]]) -> list[tuple[int, int, int, int]]:
+    """Each shard's (first rollout, end rollout, first pair, pairs)."""
+    rows, first = [], 0
+    for a, b in ranges:
+        pairs = options.range_pairs(config, a, b)
+        rows.append((a, b, first, pairs))
+        first += pairs
+    return rows
+
+
 def run_metadata(config: Config, options: RolloutOptions, seed: int, wall: float, workers: int | None, **extra: Any) -> dict[str, Any]:
     """The metadata of a run on the bundled xArm6 (the sharded and Ray paths)."""
     robot = _core.Robot.xarm6()
@@ -642,22 +685,30 @@ def _local_shards(
     progress: bool,
     robot: _core.Robot,
     model_robot: _core.Robot | None,
+    resume: bool = False,
 ) -> ShardedDataset:
-    """Shard after shard in this process (all threads on each), written to `out` as it goes."""
-    from nop.shards import ShardedDataset, ShardWriter
+    """Shard after shard in this process (all threads on each), written to `out` as it goes;
+    with `resume`, only the shards the folder lacks."""
+    from nop.shards import ShardedDataset, ShardWriter, shard_metadata
 
-    writer = ShardWriter(out)
+    layout = shard_layout(options, config, ranges)
+    identity = run_identity(config, options, seed, nominal, plant, float32, ranges)
+    writer = ShardWriter(out, identity, resume, layout)
     try:
+        if writer.complete:
+            return ShardedDataset(out)
         bar = _Progress("rollouts", progress)
-        start, first = time.perf_counter(), 0
+        start = time.perf_counter()
+        done = sum(layout[i][3] for i in writer.entries)
         base = _metadata(config, options, seed, robot, nominal, model_robot, 0.0, threads or os.cpu_count())
-        for i, (a, b) in enumerate(ranges):
+        for i in writer.todo(len(ranges)):
+            a, b, first, _ = layout[i]
             arrays = _core.rollouts(nominal, config, options, seed, threads, float32, None, plant=plant, rollout_range=(a, b))
-            part = Dataset(**arrays, metadata={**base, "shard": {"index": i, "rollouts": [a, b], "first_pair": first}})
+            part = Dataset(**arrays, metadata=shard_metadata(base, i, (a, b), first))
             writer.write(i, part, (a, b), first)
-            first += len(part)
+            done += len(part)
             del arrays, part
-            bar(first, options.n_pairs)
+            bar(done, options.n_pairs)
         meta = {**base, "wall_seconds": time.perf_counter() - start, "backend": "local", "shards": len(ranges)}
         writer.finish(meta, len(ranges), "float32" if float32 else "float64")
     finally:

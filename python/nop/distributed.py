@@ -9,6 +9,13 @@ worker dies are retried by Ray (``max_retries``); at most two tasks per CPU
 are in flight, so the driver and the object store hold a few shards at a time.
 With `out` the driver writes each shard as it arrives and the manifest last
 (`nop.shards`); without, it returns one in-memory `Dataset`.
+
+Faults: a task whose worker process dies (killed, out of memory, its node
+gone) is run again on another worker, up to `RETRIES` times; as a task is a
+pure function of (config, options, seed, rollout range), the retried shard has
+the same bytes. A driver that dies takes the run with it, but every shard it
+wrote is kept: the same command with ``resume=True`` (``--resume``) makes only
+the others (`nop.shards`).
 """
 
 from __future__ import annotations
@@ -47,9 +54,11 @@ def ray_rollouts(
     out: str | os.PathLike[str] | None,
     address: str | None,
     progress: bool,
+    resume: bool = False,
 ) -> Any:
-    """Run `ranges` as Ray tasks; a `ShardedDataset` in `out`, or one `Dataset`."""
-    from nop.dataset import Dataset, _Progress, concatenate, run_metadata
+    """Run `ranges` as Ray tasks; a `ShardedDataset` in `out` (with `resume`, only the
+    shards the folder lacks: `nop.shards`), or one `Dataset`."""
+    from nop.dataset import Dataset, _Progress, concatenate, run_identity, run_metadata, shard_layout
 
     ray = _import_ray()
     if threads is not None and (isinstance(threads, bool) or not isinstance(threads, int) or threads < 1):
@@ -62,23 +71,28 @@ def ray_rollouts(
         cpus = max(1, int(ray.cluster_resources().get("CPU", 1)))
         per_task = threads or 1
         task = ray.remote(num_cpus=per_task, max_retries=RETRIES)(generate_range)
+        layout = shard_layout(options, config, ranges)
+        todo = list(range(len(ranges)))
         if out is not None:
-            from nop.shards import ShardWriter
+            from nop.shards import ShardedDataset, ShardWriter, shard_metadata
 
-            writer = ShardWriter(out)
+            xarm6 = _core.Robot.xarm6()
+            writer = ShardWriter(out, run_identity(config, options, seed, xarm6, None, float32, ranges), resume, layout)
+            if writer.complete:
+                return ShardedDataset(out)
+            todo = writer.todo(len(ranges))
         bar = _Progress("rollouts (ray)", progress)
         start = time.perf_counter()
         base = run_metadata(config, options, seed, 0.0, None)
-        firsts = [0]
-        for a, b in ranges:
-            firsts.append(firsts[-1] + options.range_pairs(config, a, b))
+        total = layout[-1][2] + layout[-1][3]
+        firsts = [row[2] for row in layout] + [total]
         pending: dict[Any, int] = {}
         results: dict[int, dict] = {}
-        nxt, done = 0, 0
+        nxt, done = 0, total - sum(layout[i][3] for i in todo)
         limit = 2 * max(1, cpus // per_task)
-        while nxt < len(ranges) or pending:
-            while nxt < len(ranges) and len(pending) < limit:
-                pending[task.remote(config, options, seed, ranges[nxt], float32, per_task)] = nxt
+        while nxt < len(todo) or pending:
+            while nxt < len(todo) and len(pending) < limit:
+                pending[task.remote(config, options, seed, ranges[todo[nxt]], float32, per_task)] = todo[nxt]
                 nxt += 1
             ready, _ = ray.wait(list(pending), num_returns=1)
             i = pending.pop(ready[0])
@@ -86,7 +100,7 @@ def ray_rollouts(
             del ready
             a, b = ranges[i]
             if writer is not None:
-                part = Dataset(**arrays, metadata={**base, "shard": {"index": i, "rollouts": [a, b], "first_pair": firsts[i]}})
+                part = Dataset(**arrays, metadata=shard_metadata(base, i, (a, b), firsts[i]))
                 writer.write(i, part, (a, b), firsts[i])
                 del part
             else:
@@ -104,8 +118,6 @@ def ray_rollouts(
             "shards": len(ranges),
         }
         if writer is not None:
-            from nop.shards import ShardedDataset
-
             writer.finish(meta, len(ranges), "float32" if float32 else "float64")
             return ShardedDataset(out)
         parts = [Dataset(**results.pop(i), metadata=meta) for i in range(len(ranges))]

@@ -22,6 +22,36 @@ This module is the one definition of the format. A sharded dataset is a folder:
       (``[start, end)``), ``first_pair``, ``pairs``, ``bytes``, ``sha256``
       (of the file's bytes).
 
+    - ``digest``: sha256 of the manifest's other fields (canonical JSON: sorted
+      keys, no spaces), so that an edited or bit-flipped manifest is refused
+      rather than read with a wrong number. Manifests without it (written
+      before it existed) are read unchecked.
+
+    The metadata's ``run`` is the run's identity (`run identity`, below).
+
+While a run is under way (no manifest yet) the folder also holds:
+
+``run.json``
+    Written atomically before the first shard: ``format``
+    (``"nop-shards-run/1"``), the run's ``identity`` (seed, ``n``, ``dtype``,
+    ``shard_rollouts``, the robot's and plant's dynamics hashes, every
+    ``config.*`` and ``options.*`` field, ``nop_version``), ``shards`` (the
+    count) and ``resumes`` (one entry per resumed start).
+
+``shard-00000.json``, ...
+    One per completed shard, written atomically after the shard itself: its
+    manifest entry. The record is the shard's commit point: a shard without
+    one (killed between the two writes) is made again.
+
+`finish` writes the manifest, then removes ``run.json`` and the records: a
+finished folder is the shards and the manifest. A run started again with
+``resume=True`` (`nop rollouts ... --resume`) checks that its identity equals
+``run.json``'s (else a `ConfigError` naming the first field that differs), keeps
+every shard whose size and sha256 equal its record, and makes the others again
+(the shards' bytes depend only on the identity: they hold no time, thread count
+or machine; those are in the manifest). Without ``resume`` a folder holding an
+interrupted run is a `NopIOError` that says so; a finished one is replaced.
+
 `Dataset.open(folder)` reads the manifest and checks that every shard exists
 with its size; each shard's sha256 is checked when it is read, so an edited or
 missing shard is a `NopIOError` naming it, never silently wrong data.
@@ -33,6 +63,7 @@ import hashlib
 import json
 import os
 import re
+import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -40,7 +71,7 @@ from typing import Any
 import numpy as np
 
 from nop.config import Config, atomic_write_bytes
-from nop.errors import config_error, io_error
+from nop.errors import NopError, config_error, io_error
 
 FORMAT = "nop-shards/1"
 MANIFEST = "manifest.json"
@@ -55,37 +86,192 @@ def sha256_bytes(data: bytes) -> str:
     return hashlib.sha256(data).hexdigest()
 
 
+RUN = "run.json"
+"""The record of a run under way: its identity, written before the first shard."""
+RUN_FORMAT = "nop-shards-run/1"
+_RECORD = re.compile(r"^shard-(\d{5,})\.json$")
+# The core's atomic writer's temporary files (`nop_core::io::write_atomic`): ".<name>.<pid>.<n>.tmp".
+_TEMPORARY = re.compile(r"^\.(.+)\.\d+\.\d+\.tmp$")
+# Metadata of one invocation, not of the data: in the manifest only, so that a shard's bytes
+# depend on the run's identity alone (a resumed run's shards equal an uninterrupted run's).
+VOLATILE = ("created", "wall_seconds", "threads", "git_commit", "python", "platform", "cpu", "cpu_count", "backend", "ray", "shards")
+
+
+def record_name(index: int) -> str:
+    return f"shard-{index:05d}.json"
+
+
+def shard_metadata(base: dict[str, Any], index: int, rollouts: tuple[int, int], first_pair: int) -> dict[str, Any]:
+    """A shard's own metadata: the run's, without what varies between invocations (`VOLATILE`)."""
+    kept = {k: v for k, v in base.items() if k not in VOLATILE}
+    return {**kept, "shard": {"index": int(index), "rollouts": [int(rollouts[0]), int(rollouts[1])], "first_pair": int(first_pair)}}
+
+
+def manifest_digest(manifest: dict[str, Any]) -> str:
+    """sha256 of the manifest's fields other than ``digest``, as canonical JSON."""
+    rest = {k: v for k, v in manifest.items() if k != "digest"}
+    return sha256_bytes(json.dumps(rest, sort_keys=True, separators=(",", ":")).encode())
+
+
 class ShardWriter:
     """Writes the shards of one run into `folder` in any order, then the manifest.
 
     Opening takes the folder's writer lock (`LOCK`, holding this process's pid:
     a second writer, in this process or another, fails at once with a
     ``NopIOError`` naming the folder and the writer; a lock whose process has
-    died is stale and taken over), then removes an old manifest (so a killed
-    run leaves a folder without one, which `Dataset.open` refuses) and the old
-    shards; a folder holding anything else is refused. `finish` releases the lock."""
+    died is stale and taken over) and removes the temporary files a killed
+    writer left. A folder holding anything but a sharded dataset's files is
+    refused.
 
-    def __init__(self, folder: str | os.PathLike[str]) -> None:
+    `identity` (a flat dict of JSON values: what makes the run's bytes) is
+    recorded in ``run.json`` before the first shard and in the manifest. A
+    folder holding an interrupted run (shards or their records, no manifest)
+    is refused unless `resume`; with `resume` the recorded identity must equal
+    `identity` (a ``ConfigError`` naming the first field that differs), every
+    shard whose record, size and sha256 agree is kept (`entries`) and the
+    others are removed, to be made again (`todo`). A finished folder is
+    replaced (its manifest removed first), or with `resume` kept as it is when
+    every shard verifies (`complete`). `finish` releases the lock."""
+
+    def __init__(
+        self,
+        folder: str | os.PathLike[str],
+        identity: dict[str, Any] | None = None,
+        resume: bool = False,
+        layout: list[tuple[int, int, int, int]] | None = None,
+    ) -> None:
         self.folder = Path(folder)
+        # Each shard's (first rollout, end rollout, first pair, pairs): what a kept shard's entry must say.
+        self.layout = None if layout is None else [tuple(int(x) for x in row) for row in layout]
         if self.folder.exists() and not self.folder.is_dir():
             raise io_error(self.folder, "exists and is not a folder (a sharded dataset is a folder)")
-        self.folder.mkdir(parents=True, exist_ok=True)
-        self._lock = _take_lock(self.folder)
-        entries = [p for p in self.folder.iterdir() if p.name != LOCK]
-        foreign = [p.name for p in entries if p.name != MANIFEST and not _SHARD.match(p.name)]
-        if foreign:
-            self.release()
-            raise io_error(self.folder, f"holds files that are not a nop sharded dataset's ({sorted(foreign)[:3]}); choose an empty folder")
-        manifest = self.folder / MANIFEST
-        if manifest.exists():
-            manifest.unlink()
-        for p in entries:
-            if p.name != MANIFEST:
-                p.unlink()
+        try:
+            self.folder.mkdir(parents=True, exist_ok=True)
+        except OSError as e:
+            raise io_error(self.folder, f"cannot be created: {e}") from e
+        self._lock: Path | None = _take_lock(self.folder)
+        self.identity = None if identity is None else json.loads(json.dumps(identity))
         self.entries: dict[int, dict[str, Any]] = {}
+        self.kept = self.damaged = 0
+        self.complete = False
+        self._resumes: list[dict[str, Any]] = []
+        try:
+            self._open(bool(resume))
+        except BaseException:
+            self.release()
+            raise
+
+    def _open(self, resume: bool) -> None:
+        for p in self.folder.iterdir():
+            m = _TEMPORARY.match(p.name)
+            if m and (m.group(1) in (MANIFEST, RUN) or _SHARD.match(m.group(1)) or _RECORD.match(m.group(1))):
+                p.unlink(missing_ok=True)  # a killed writer's: we hold the lock, so no writer is alive
+        entries = [p for p in self.folder.iterdir() if p.name != LOCK]
+        names = {p.name for p in entries}
+        foreign = [n for n in names if n not in (MANIFEST, RUN) and not _SHARD.match(n) and not _RECORD.match(n)]
+        if foreign:
+            raise io_error(self.folder, f"holds files that are not a nop sharded dataset's ({sorted(foreign)[:3]}); choose an empty folder")
+        finished = MANIFEST in names
+        # An interrupted run: shards or records without a manifest (a run.json alone holds no work to lose).
+        interrupted = not finished and any(_SHARD.match(n) or _RECORD.match(n) for n in names)
+        if interrupted and not resume:
+            done = sum(1 for n in names if _RECORD.match(n))
+            raise io_error(
+                self.folder,
+                f"holds an interrupted run ({done} shards complete, no {MANIFEST}): finish it with resume=True "
+                "(nop rollouts ... --resume), or remove the folder to start over",
+            )
+        if resume and (finished or interrupted) and self.identity is not None:
+            self._resume(finished)
+            if self.complete:
+                return
+        else:
+            if finished:
+                (self.folder / MANIFEST).unlink()  # first: a killed run leaves no manifest that lies
+            for p in entries:
+                if p.name != MANIFEST:
+                    p.unlink(missing_ok=True)
+        if self.identity is not None:
+            self._write_run(None if self.layout is None else len(self.layout))
+
+    def _resume(self, finished: bool) -> None:
+        """Check the recorded identity; keep the shards that verify, remove the others."""
+        if finished:
+            path = self.folder / MANIFEST
+            manifest = _read_json(path, "manifest")
+            recorded = (manifest.get("metadata") or {}).get("run") if isinstance(manifest, dict) else None
+            if not isinstance(recorded, dict):
+                raise io_error(path, "records no run identity (metadata.run): cannot check that it is the same run; remove the folder")
+            listed = {i: s for i, s in enumerate(manifest.get("shards") or [])}
+            count = len(listed)
+            if manifest.get("digest") != manifest_digest(manifest):
+                self.damaged += 1  # the manifest itself: written again at the end
+        else:
+            path = self.folder / RUN
+            if not path.exists():
+                raise io_error(self.folder, f"holds shards but no {RUN} (the run's identity): cannot resume it; remove the folder")
+            run = _read_json(path, "run record")
+            if not isinstance(run, dict) or run.get("format") != RUN_FORMAT or not isinstance(run.get("identity"), dict):
+                raise io_error(path, f"not a run record of format {RUN_FORMAT!r}")
+            recorded, count = run["identity"], run.get("shards")
+            self._resumes = list(run.get("resumes") or [])
+            listed = {}
+            for p in self.folder.iterdir():
+                m = _RECORD.match(p.name)
+                if m:
+                    try:
+                        listed[int(m.group(1))] = _read_json(p, "shard record")
+                    except NopError:
+                        self.damaged += 1  # a record is written atomically: damaged on disk since; made again
+        _compare(self.identity, recorded, self.folder)
+        for i, entry in sorted(listed.items()):
+            if self._verified(i, entry):
+                self.entries[i] = entry
+            else:
+                self.damaged += 1
+        if self.layout is not None:
+            count = len(self.layout)
+        if finished and self.damaged == 0 and len(self.entries) == count:
+            self.complete = True
+            return
+        self._resumes.append({"kept_shards": len(self.entries), "damaged_shards": self.damaged, "at": time.time()})
+        if finished:
+            self._write_run(count)
+            for i, entry in self.entries.items():
+                atomic_write_bytes(self.folder / record_name(i), json.dumps(entry).encode())
+            (self.folder / MANIFEST).unlink()
+        kept = {self.entries[i]["file"] for i in self.entries} | {record_name(i) for i in self.entries} | {RUN}
+        for p in self.folder.iterdir():
+            if p.name not in kept and p.name != LOCK:
+                p.unlink(missing_ok=True)
+        self.kept = len(self.entries)
+
+    def _verified(self, index: int, entry: Any) -> bool:
+        """Whether shard `index` is on disk as its record says (name, size, sha256)."""
+        try:
+            if not isinstance(entry, dict) or entry.get("file") != shard_name(index):
+                return False
+            if self.layout is not None:
+                if index >= len(self.layout):
+                    return False
+                a, b, first, pairs = self.layout[index]
+                if (entry["rollouts"], entry["first_pair"], entry["pairs"]) != ([a, b], first, pairs):
+                    return False
+            path = self.folder / entry["file"]
+            return path.is_file() and path.stat().st_size == int(entry["bytes"]) and sha256_bytes(path.read_bytes()) == entry["sha256"]
+        except (OSError, KeyError, TypeError, ValueError):
+            return False
+
+    def _write_run(self, count: int | None = None) -> None:
+        record = {"format": RUN_FORMAT, "identity": self.identity, "shards": count, "resumes": self._resumes}
+        atomic_write_bytes(self.folder / RUN, json.dumps(record, indent=1).encode())
+
+    def todo(self, count: int) -> list[int]:
+        """The shards of a run of `count` still to be written."""
+        return [i for i in range(count) if i not in self.entries]
 
     def write(self, index: int, ds: Any, rollouts: tuple[int, int], first_pair: int) -> dict[str, Any]:
-        """Write shard `index` (a `Dataset`) atomically; returns its manifest entry."""
+        """Write shard `index` (a `Dataset`) atomically, then its record; returns its manifest entry."""
         from nop.dataset import npz_bytes
 
         data = npz_bytes(ds)
@@ -99,18 +285,29 @@ class ShardWriter:
             "bytes": len(data),
             "sha256": sha256_bytes(data),
         }
+        if self.identity is not None:
+            atomic_write_bytes(self.folder / record_name(index), json.dumps(entry).encode())
         self.entries[index] = entry
         return entry
 
     def finish(self, metadata: dict[str, Any], count: int, dtype: str) -> Path:
-        """The manifest, last and atomically; `count` shards must have been written."""
+        """The manifest, last and atomically; `count` shards must have been written. Then
+        the run record and the shard records are removed."""
         if sorted(self.entries) != list(range(count)):
             missing = sorted(set(range(count)) - set(self.entries))
             raise io_error(self.folder, f"shards {missing[:5]} were not written; no manifest")
         shards = [self.entries[i] for i in range(count)]
+        if self.identity is not None:
+            metadata = {**metadata, "run": self.identity}
+            if self._resumes:
+                metadata["resumed"] = self._resumes
         manifest = {"format": FORMAT, "n": sum(s["pairs"] for s in shards), "dtype": dtype, "metadata": metadata, "shards": shards}
+        manifest["digest"] = manifest_digest(manifest)
         path = self.folder / MANIFEST
         atomic_write_bytes(path, json.dumps(manifest, indent=1).encode())
+        for i in range(count):
+            (self.folder / record_name(i)).unlink(missing_ok=True)
+        (self.folder / RUN).unlink(missing_ok=True)
         self.release()
         return path
 
@@ -119,6 +316,26 @@ class ShardWriter:
         if self._lock is not None:
             self._lock.unlink(missing_ok=True)
             self._lock = None
+
+
+def _read_json(path: Path, what: str) -> Any:
+    try:
+        return json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise io_error(path, f"not a readable {what}: {e}") from e
+
+
+def _compare(mine: dict[str, Any] | None, recorded: dict[str, Any], folder: Path) -> None:
+    """A `ConfigError` naming the first field of the run's identity that differs from the recorded one."""
+    mine = mine or {}
+    for key in list(mine) + [k for k in recorded if k not in mine]:
+        if mine.get(key) != recorded.get(key):
+            raise config_error(
+                key,
+                mine.get(key),
+                f"{recorded.get(key)!r}, the value the run in {folder} was started with (resume=True finishes that same run; "
+                "a different run needs another folder)",
+            )
 
 
 LOCK = ".nop-writer.lock"
@@ -162,8 +379,12 @@ def _take_lock(folder: Path) -> Path:
                 ) from None
             path.unlink(missing_ok=True)  # a dead writer's lock: stale
             continue
-        with os.fdopen(fd, "wb") as f:
-            f.write(record)
+        try:
+            with os.fdopen(fd, "wb") as f:
+                f.write(record)
+        except OSError as e:  # a full disk: no empty lock left behind
+            path.unlink(missing_ok=True)
+            raise io_error(path, f"cannot write the writer lock: {e}") from e
         return path
     raise io_error(folder, f"could not take the writer lock {LOCK}")
 
@@ -182,6 +403,8 @@ class ShardedDataset:
         if not self.folder.is_dir():
             raise io_error(self.folder, "no such folder (a sharded dataset is a folder with manifest.json)")
         if not path.exists():
+            if (self.folder / RUN).exists():
+                raise io_error(path, "missing: an incomplete run, interrupted (finish it with resume=True, nop rollouts ... --resume)")
             raise io_error(path, "missing: an incomplete run (the manifest is written last) or not a nop sharded dataset")
         try:
             manifest = json.loads(path.read_text())
@@ -211,6 +434,8 @@ class ShardedDataset:
                 raise ValueError(f"shards hold {first} pairs, the manifest says n = {n}")
         except (KeyError, TypeError, ValueError) as e:
             raise io_error(path, f"malformed manifest: {e}") from e
+        if "digest" in manifest and manifest["digest"] != manifest_digest(manifest):
+            raise io_error(path, "its digest differs from its content: edited or corrupt (a run's manifest is written once, by nop)")
         for s in shards:
             f = self.folder / s["file"]
             if not f.is_file():

@@ -1,0 +1,325 @@
+"""Faults survived (issue 28): killed runs resumed, full disks, damaged artefacts.
+
+Every test injects a real fault where it can: a SIGKILL of a running process, a
+file system that is full (a tmpfs of fixed size, mounted in a private mount
+namespace when this process may: root and ``unshare``), a file-size limit
+(``RLIMIT_FSIZE``: the kernel refuses the write with EFBIG, no root needed),
+bytes flipped or cut off on disk. With ``NOP_FAULTS_REPORT=path.jsonl`` each test
+appends what it measured (the faults table of docs/guide/faults.md).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+import nop
+import nop.shards
+from nop import cli
+
+ROOT = Path(__file__).resolve().parents[1]
+ENV = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT / "python"), os.environ.get("PYTHONPATH", "")])}
+# 1 s rollouts of 50 pairs, two per shard: 100 pairs (about 2.2 MB) a shard.
+RUN = dict(duration=1.0, seed=7, shard_rollouts=2, progress=False)
+
+
+def report(fault: str, **measured) -> None:
+    """Append one measured row to $NOP_FAULTS_REPORT (JSON lines), when set."""
+    path = os.environ.get("NOP_FAULTS_REPORT")
+    if path:
+        with open(path, "a") as f:
+            f.write(json.dumps({"fault": fault, **measured}) + "\n")
+
+
+def shas(folder: Path) -> list[str]:
+    return [s["sha256"] for s in json.loads((folder / "manifest.json").read_text())["shards"]]
+
+
+def records(folder: Path) -> list[str]:
+    return sorted(p.name for p in folder.glob("shard-*.json"))
+
+
+def wait_for(predicate, proc: subprocess.Popen, seconds: float = 120.0) -> None:
+    deadline = time.time() + seconds
+    while not predicate():
+        if proc.poll() is not None:
+            raise AssertionError(
+                f"the process ended (code {proc.returncode}) before the fault: {proc.stderr.read() if proc.stderr else ''}"
+            )
+        assert time.time() < deadline, "the fault's moment never came"
+        time.sleep(0.02)
+
+
+@pytest.fixture(scope="module")
+def config_file(tmp_path_factory) -> Path:
+    path = tmp_path_factory.mktemp("cfg") / "data.toml"
+    nop.Config.paper_data().replace(duration=1.0).save(path)
+    return path
+
+
+def cli_args(config_file: Path, out: Path, n: int) -> list[str]:
+    return [
+        "rollouts",
+        "--n",
+        str(n),
+        "--seed",
+        "7",
+        "--config",
+        str(config_file),
+        "--shard-rollouts",
+        "2",
+        "--out",
+        str(out),
+        "--no-progress",
+    ]
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory, config_file) -> Path:
+    """An uninterrupted run of 2 000 pairs (20 shards), through the command line."""
+    out = tmp_path_factory.mktemp("ref") / "run"
+    assert cli.main(cli_args(config_file, out, 2000)) == 0
+    return out
+
+
+def test_a_killed_run_resumes_to_the_uninterrupted_runs_shards(reference, config_file, tmp_path):
+    """SIGKILL of `nop rollouts` mid-run; `--resume` keeps what was committed and makes the rest."""
+    out = tmp_path / "run"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "nop.cli", *cli_args(config_file, out, 2000)], env=ENV, stderr=subprocess.PIPE, text=True
+    )
+    try:
+        wait_for(lambda: len(records(out)) >= 5, proc)
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    committed = records(out)
+    assert proc.returncode == -signal.SIGKILL and 5 <= len(committed) < 20, committed
+    assert not (out / "manifest.json").exists()  # nothing claims to be complete
+    with pytest.raises(nop.NopIOError, match="manifest.json.*incomplete run, interrupted.*--resume"):
+        nop.Dataset.open(out)
+    # Without --resume the folder is refused, and saying how to finish it; nothing is removed.
+    listing = lambda: sorted(p.name for p in out.iterdir() if not p.name.startswith("."))  # noqa: E731 (not the lock, temporaries)
+    before = listing()
+    with pytest.raises(nop.NopIOError, match=r"interrupted run .*--resume"):
+        nop.rollouts(n=2000, **RUN, out=out)
+    assert cli.main(cli_args(config_file, out, 2000)) == 2
+    assert listing() == before
+    # Another run is refused, naming the field that differs.
+    config = nop.Config.load(config_file).for_robot(nop.Robot.xarm6())
+    for change, field in ((dict(seed=8), "seed"), (dict(n=2100), "n"), (dict(shard_rollouts=4), "shard_rollouts")):
+        with pytest.raises(nop.ConfigError) as e:
+            nop.rollouts(**{"n": 2000, **RUN, "config": config, **change}, out=out, resume=True)
+        assert e.value.field == field, e.value
+    with pytest.raises(nop.ConfigError) as e:
+        nop.rollouts(n=2000, **RUN, config=config.replace(noise_std_q=0.02), out=out, resume=True)
+    assert e.value.field == "config.noise_std_q"
+    with pytest.raises(nop.ConfigError) as e:
+        nop.rollouts(n=2000, **RUN, config=config, stride=10, out=out, resume=True)
+    assert e.value.field == "options.stride"
+    # --resume: the committed shards are kept (not rewritten), the others made; same bytes as the uninterrupted run.
+    kept_mtimes = {name: (out / name.replace(".json", ".npz")).stat().st_mtime_ns for name in committed}
+    start = time.perf_counter()
+    assert cli.main([*cli_args(config_file, out, 2000), "--resume"]) == 0
+    resume_s = time.perf_counter() - start
+    assert shas(out) == shas(reference)
+    assert {name: (out / name.replace(".json", ".npz")).stat().st_mtime_ns for name in committed} == kept_mtimes
+    ds = nop.Dataset.open(out)
+    assert ds.verify() == 20 and ds.metadata["resumed"][0]["kept_shards"] == len(committed)
+    assert ds.metadata["run"]["seed"] == 7 and ds.metadata["run"]["n"] == 2000
+    assert sorted(p.name for p in out.iterdir()) == sorted(["manifest.json", *(f"shard-{i:05d}.npz" for i in range(20))])
+    # Resuming a finished run returns it as it is.
+    again = nop.rollouts(n=2000, **RUN, config=config, out=out, resume=True)
+    assert shas(out) == shas(reference) and len(again) == 2000
+    report(
+        "SIGKILL of nop rollouts (local)",
+        where="the process, after >= 5 of 20 shards were committed",
+        runs=1,
+        survived=shas(out) == shas(reference),
+        committed=len(committed),
+        shards=20,
+        lost_shards=0,
+        resume_seconds=round(resume_s, 2),
+    )
+
+
+def test_resume_repairs_damage_and_clears_a_killed_writers_leftovers(reference, config_file, tmp_path):
+    """A shard without its record, a bit-flipped shard, a truncated one, a garbled record,
+    a killed writer's temporary file and its stale lock: resume makes exactly those again."""
+    out = tmp_path / "run"
+    shutil.copytree(reference, out)
+    (out / "manifest.json").unlink()  # a run killed just before its manifest
+    entries = json.loads((reference / "manifest.json").read_text())["shards"]
+    config = nop.Config.load(config_file).for_robot(nop.Robot.xarm6())
+    identity = nop.dataset.run_identity(
+        config,
+        nop.RolloutOptions(n_pairs=2000),
+        7,
+        nop.Robot.xarm6(),
+        None,
+        False,
+        nop.dataset.shard_ranges(nop.RolloutOptions(n_pairs=2000), config, 2),
+    )
+    (out / "run.json").write_text(json.dumps({"format": "nop-shards-run/1", "identity": identity, "shards": 20, "resumes": []}))
+    for i, entry in enumerate(entries[:12]):
+        (out / f"shard-{i:05d}.json").write_text(json.dumps(entry))
+    # Shards 12..19 are on disk without records (killed between shard and record): made again.
+    flipped = bytearray((out / "shard-00003.npz").read_bytes())
+    flipped[len(flipped) // 2] ^= 0x10
+    (out / "shard-00003.npz").write_bytes(bytes(flipped))
+    (out / "shard-00005.npz").write_bytes((reference / "shard-00005.npz").read_bytes()[:-100])
+    (out / "shard-00007.json").write_text('{"file": "shard-00007.npz", "sha2')
+    (out / ".shard-00012.npz.4194300.0.tmp").write_bytes(b"half a shard")
+    (out / nop.shards.LOCK).write_text(json.dumps({"pid": 4194300, "host": "", "started": 0}))  # a dead pid's
+    ds = nop.rollouts(n=2000, **RUN, config=config, out=out, resume=True)
+    assert shas(out) == shas(reference) and ds.verify() == 20
+    assert ds.metadata["resumed"][0] == {**ds.metadata["resumed"][0], "kept_shards": 9, "damaged_shards": 3}
+    assert not list(out.glob(".*"))  # no temporary file, no lock
+    report(
+        "damaged shards and records, a killed writer's leftovers",
+        where="bit flip, truncation, garbled record, temporary file, stale lock",
+        runs=1,
+        survived=True,
+        kept=9,
+        made_again=11,
+        lost_shards=0,
+    )
+
+
+def _tmpfs_available() -> bool:
+    if os.geteuid() != 0 or shutil.which("unshare") is None:
+        return False
+    probe = subprocess.run(["unshare", "-m", "sh", "-c", "mount -t tmpfs -o size=64k tmpfs /mnt && umount /mnt"], capture_output=True)
+    return probe.returncode == 0
+
+
+DISK_SCRIPT = r"""
+import json, subprocess, sys
+import nop
+mount, n = sys.argv[1], int(sys.argv[2])
+out = mount + "/run"
+run = dict(n=n, duration=1.0, seed=7, shard_rollouts=2, progress=False)
+result = {}
+try:
+    nop.rollouts(**run, out=out)
+except nop.NopIOError as e:
+    result["error"] = str(e)
+    result["oserror"] = type(e).__mro__[1].__name__
+import os
+result["after_error"] = sorted(os.listdir(out))
+subprocess.run(["mount", "-o", "remount,size=256m", mount], check=True)  # space freed
+try:
+    nop.rollouts(**run, out=out)
+except nop.NopIOError as e:
+    result["without_resume"] = str(e)
+ds = nop.rollouts(**run, out=out, resume=True)
+result["resumed"] = ds.metadata["resumed"]
+result["shas"] = [s["sha256"] for s in ds.shards]
+result["verify"] = ds.verify()
+result["final"] = sorted(os.listdir(out))
+print(json.dumps(result))
+"""
+
+
+@pytest.mark.skipif(
+    not _tmpfs_available(), reason="needs root and unshare to mount a tmpfs of fixed size (the EFBIG test below runs anywhere)"
+)
+def test_a_full_disk_is_a_nop_io_error_then_resumes(tmp_path):
+    """ENOSPC on a real tmpfs of 5 MiB in a private mount namespace (gone with the process)."""
+    mount = tmp_path / "disk"
+    mount.mkdir()
+    script = tmp_path / "disk.py"
+    script.write_text(DISK_SCRIPT)
+    cmd = f"mount -t tmpfs -o size=5m tmpfs {mount} && exec {sys.executable} {script} {mount} 1000"
+    r = subprocess.run(["unshare", "-m", "sh", "-c", cmd], capture_output=True, text=True, env=ENV, timeout=300)
+    assert r.returncode == 0, r.stderr
+    result = json.loads(r.stdout.strip().splitlines()[-1])
+    assert "No space left on device" in result["error"] and f"{mount}/run/" in result["error"], result["error"]
+    # No torn file (no temporary left), no manifest; every committed shard has its record.
+    left = result["after_error"]
+    assert "manifest.json" not in left and not [x for x in left if x.endswith(".tmp")], left
+    committed = [x for x in left if x.endswith(".json") and x.startswith("shard-")]
+    assert committed and all(c.replace(".json", ".npz") in left for c in committed)
+    assert "interrupted run" in result["without_resume"]
+    reference = nop.rollouts(n=1000, **RUN, out=tmp_path / "ref")
+    assert result["shas"] == [s["sha256"] for s in reference.shards] and result["verify"] == 10
+    assert result["final"] == sorted(["manifest.json", *(f"shard-{i:05d}.npz" for i in range(10))])
+    report(
+        "ENOSPC: dataset on a full tmpfs",
+        where="tmpfs of 5 MiB (private mount namespace), then remounted at 256 MiB",
+        runs=1,
+        survived=True,
+        committed_before_full=len(committed),
+        shards=10,
+        lost_shards=0,
+        error=result["error"][:120],
+    )
+
+
+EFBIG_SCRIPT = r"""
+import json, os, resource, signal, sys
+import nop
+out, limit = sys.argv[1], int(sys.argv[2])
+signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # the write then fails with EFBIG instead of killing the process
+resource.setrlimit(resource.RLIMIT_FSIZE, (limit, resource.RLIM_INFINITY))
+try:
+    nop.rollouts(n=400, duration=1.0, seed=7, shard_rollouts=2, progress=False, out=out)
+    print(json.dumps({"error": None}))
+except nop.NopIOError as e:
+    print(json.dumps({"error": str(e), "is_oserror": isinstance(e, OSError)}))
+"""
+
+
+def test_a_write_the_kernel_refuses_is_a_nop_io_error_then_resumes(tmp_path):
+    """RLIMIT_FSIZE of 1 MiB, below a shard's size (no root needed): the kernel fails the first
+    shard's write (EFBIG); a later run without the limit resumes the folder."""
+    out = tmp_path / "run"
+    script = tmp_path / "efbig.py"
+    script.write_text(EFBIG_SCRIPT)
+    r = subprocess.run([sys.executable, str(script), str(out), str(1 << 20)], capture_output=True, text=True, env=ENV, timeout=120)
+    assert r.returncode == 0, r.stderr
+    result = json.loads(r.stdout.strip().splitlines()[-1])
+    assert result["error"] and "File too large" in result["error"] and str(out / "shard-00000.npz") in result["error"], result
+    assert result["is_oserror"]
+    left = sorted(p.name for p in out.iterdir())
+    assert left == ["run.json"], left  # no torn shard, no temporary file, no manifest, no lock
+    ds = nop.rollouts(n=400, **RUN, out=out, resume=True)
+    assert shas(out) == [s["sha256"] for s in nop.rollouts(n=400, **RUN, out=tmp_path / "ref").shards]
+    assert ds.verify() == 4
+    report("EFBIG: file-size limit (RLIMIT_FSIZE 1 MiB)", where="the shard write, in the kernel", runs=1, survived=True, lost_shards=0)
+
+
+def test_damaged_manifests_are_refused_naming_the_file(reference, tmp_path):
+    """A bit flip anywhere in a manifest, or a truncation: a NopIOError naming it, never a wrong figure."""
+    data = (reference / "manifest.json").read_bytes()
+    folder = tmp_path / "copy"
+    shutil.copytree(reference, folder)
+    path = folder / "manifest.json"
+    positions = range(0, len(data), max(1, len(data) // 400))
+    refused = 0
+    for pos in positions:
+        flipped = bytearray(data)
+        flipped[pos] ^= 0x04
+        path.write_bytes(bytes(flipped))
+        with pytest.raises(nop.NopIOError) as e:
+            nop.Dataset.open(folder)
+        assert "manifest.json" in str(e.value) or "shard-" in str(e.value)
+        refused += 1
+    for cut in (1, len(data) // 2, len(data) - 1):
+        path.write_bytes(data[:cut])
+        with pytest.raises(nop.NopIOError, match="manifest.json"):
+            nop.Dataset.open(folder)
+    path.write_bytes(data)
+    assert nop.Dataset.open(folder).verify() == 20
+    report("bit-flipped or truncated manifest", where="manifest.json", runs=refused + 3, survived=True, wrong_numbers=0)
