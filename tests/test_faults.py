@@ -323,3 +323,193 @@ def test_damaged_manifests_are_refused_naming_the_file(reference, tmp_path):
     path.write_bytes(data)
     assert nop.Dataset.open(folder).verify() == 20
     report("bit-flipped or truncated manifest", where="manifest.json", runs=refused + 3, survived=True, wrong_numbers=0)
+
+
+# --- training (training/train_fno.py) ---------------------------------------------------------
+
+TRAIN_TINY = ["--width", "8", "--layers", "2", "--modes", "4", "--grid", "50", "--test-n", "0", "--quiet", "--threads", "1"]
+
+
+def _train_module():
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("train_fno", ROOT / "training" / "train_fno.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.fixture(scope="module")
+def training(tmp_path_factory):
+    """Tiny data and an uninterrupted 5-epoch run (batch 8: about 30 steps an epoch)."""
+    pytest.importorskip("torch")
+    folder = tmp_path_factory.mktemp("training")
+    data = folder / "data.npz"
+    nop.rollouts(n=300, duration=1.0, seed=0, progress=False).save(data)
+    args = ["--case", "2", "--data", str(data), "--epochs", "5", "--batch-size", "8", *TRAIN_TINY]
+    train = _train_module()
+    assert train.main([*args, "--out", str(folder / "ref"), "--no-export"]) == 0
+    return train, args, folder / "ref" / "xarm6_case2.ckpt"
+
+
+def test_training_killed_mid_epoch_resumes_to_the_uninterrupted_weights(training, tmp_path):
+    """SIGKILL of train_fno.py half-way through an epoch; --resume continues from the last
+    checkpoint and ends with the uninterrupted run's weights, bit for bit; the card says so."""
+    import torch
+
+    train, args, ref_ckpt = training
+    out = tmp_path / "run"
+    ckpt = out / "xarm6_case2.ckpt"
+    proc = subprocess.Popen(
+        [sys.executable, str(ROOT / "training" / "train_fno.py"), *args, "--out", str(out), "--no-export"],
+        env=ENV,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        wait_for(ckpt.exists, proc)
+        first = time.time()
+        wait_for(lambda: train.read_checkpoint(ckpt)["epoch"] >= 1, proc)
+        epoch_s = time.time() - first
+        time.sleep(epoch_s / 2)  # half-way through the next epoch
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == -signal.SIGKILL
+    at_kill = train.read_checkpoint(ckpt)  # the last checkpoint is whole
+    assert 1 <= at_kill["epoch"] < 4, at_kill["epoch"]
+    export = __import__("importlib.util").util.find_spec("onnxscript") is not None
+    assert train.main([*args, "--out", str(out), "--resume", *([] if export else ["--no-export"])]) == 0
+    got, want = train.read_checkpoint(ckpt), train.read_checkpoint(ref_ckpt)
+    equal = {part: all(torch.equal(got[part][k], want[part][k]) for k in want[part]) for part in ("model", "best_state")}
+    assert all(equal.values()), equal
+    strip = lambda h: [{k: v for k, v in e.items() if k != "seconds"} for e in h]  # noqa: E731
+    assert strip(got["history"]) == strip(want["history"])
+    assert [r["from_epoch"] for r in got["resumes"]] == [at_kill["epoch"] + 1]
+    if export:
+        card = nop.ModelCard.load(out / "xarm6_case2.onnx").to_dict()
+        assert card["training"]["resumes"] == got["resumes"] and card["training"]["recipe"]["resume"] is True
+    # Another recipe is refused, naming the option.
+    with pytest.raises(nop.ConfigError) as e:
+        train.main([*[a if a != "8" else "16" for a in args], "--out", str(out), "--resume", "--no-export"])
+    assert e.value.field == "batch_size"
+    report(
+        "SIGKILL of train_fno.py mid-epoch",
+        where=f"half-way through epoch {at_kill['epoch'] + 2} of 5 (epoch {epoch_s:.2f} s)",
+        runs=1,
+        survived=True,
+        lost="the epoch in flight (made again)",
+        final_weights_equal=all(equal.values()),
+    )
+
+
+WRITER_SCRIPT = r"""
+import argparse, importlib.util, sys, torch
+spec = importlib.util.spec_from_file_location("train_fno", sys.argv[1])
+t = importlib.util.module_from_spec(spec)
+spec.loader.exec_module(t)
+model = torch.nn.Linear(1500, 1500)
+opt = torch.optim.Adam(model.parameters())
+class Cfg:
+    def to_dict(self): return {}
+progress = t.Progress()
+print("writing", flush=True)
+for epoch in range(10**6):
+    with torch.no_grad():
+        model.weight.fill_(float(epoch))
+    t.save_checkpoint(t.Path(sys.argv[2]), model, opt, epoch, progress, argparse.Namespace(), Cfg())
+"""
+
+
+def test_a_kill_during_a_checkpoint_write_leaves_the_previous_one_readable(training, tmp_path):
+    """SIGKILL at random moments of a loop writing a 9 MB checkpoint: the file on disk is
+    always a whole checkpoint (its digest verifies), of an epoch the writer had reached."""
+    import random
+
+    train, _, _ = training
+    script = tmp_path / "writer.py"
+    script.write_text(WRITER_SCRIPT)
+    path = tmp_path / "big.ckpt"
+    rng = random.Random(28)
+    kills, epochs = 0, []
+    for _ in range(3):
+        proc = subprocess.Popen(
+            [sys.executable, str(script), str(ROOT / "training" / "train_fno.py"), str(path)], env=ENV, stdout=subprocess.PIPE, text=True
+        )
+        try:
+            assert proc.stdout.readline().strip() == "writing"
+            time.sleep(rng.uniform(0.2, 1.0))
+            os.kill(proc.pid, signal.SIGKILL)
+            proc.wait()
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+        kills += 1
+        if path.exists():
+            ck = train.read_checkpoint(path)  # a NopIOError if torn
+            assert bool((ck["model"]["weight"] == float(ck["epoch"])).all())
+            epochs.append(ck["epoch"])
+    assert epochs, "no checkpoint was ever completed"
+    leftovers = [p.name for p in tmp_path.iterdir() if p.name.endswith(".tmp")]
+    report(
+        "SIGKILL during checkpoint writes",
+        where="random moments of a loop of 9 MB atomic writes",
+        runs=kills,
+        survived=True,
+        last_epochs=epochs,
+        temporaries_left=len(leftovers),
+    )
+
+
+def test_damaged_checkpoints_are_nop_io_errors_never_wrong_weights(training, tmp_path):
+    """Bytes flipped all over a checkpoint, and truncations: a NopIOError naming the file, or
+    (a flip in zip padding) the very same contents: never a model with a wrong number."""
+    train, _, ref_ckpt = training
+    data = ref_ckpt.read_bytes()
+    want = train.read_checkpoint(ref_ckpt)["digest"]
+    path = tmp_path / "damaged.ckpt"
+    refused = same = 0
+    step = max(1, len(data) // 300)
+    for pos in range(0, len(data), step):
+        flipped = bytearray(data)
+        flipped[pos] ^= 0x01
+        path.write_bytes(bytes(flipped))
+        try:
+            ck = train.read_checkpoint(path)
+        except nop.NopIOError as e:
+            assert str(path) in str(e)
+            refused += 1
+            continue
+        assert train.checkpoint_digest(ck) == want, f"a flip at byte {pos} was read as other contents"
+        same += 1
+    for cut in (0, 100, len(data) // 2, len(data) - 1):
+        path.write_bytes(data[:cut])
+        with pytest.raises(nop.NopIOError, match="damaged.ckpt"):
+            train.read_checkpoint(path)
+    assert refused > 0
+    # A checkpoint of the script's command line: one line and exit code 2, not a traceback.
+    out = tmp_path / "cli"
+    out.mkdir()
+    (out / "xarm6_case2.ckpt").write_bytes(data[: len(data) // 2])
+    _, args, _ = training
+    r = subprocess.run(
+        [sys.executable, str(ROOT / "training" / "train_fno.py"), *args, "--out", str(out), "--resume", "--no-export"],
+        capture_output=True,
+        text=True,
+        env=ENV,
+        timeout=300,
+    )
+    assert r.returncode == 2 and "xarm6_case2.ckpt" in r.stderr and "Traceback" not in r.stderr, r.stderr
+    report(
+        "bit-flipped or truncated checkpoint",
+        where="every byte position / 300 and 4 cuts",
+        runs=refused + same + 4,
+        survived=True,
+        refused=refused + 4,
+        unchanged_contents=same,
+        wrong_numbers=0,
+    )

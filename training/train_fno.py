@@ -572,25 +572,138 @@ class Progress:
         best_state: dict | None = None,
         history: list[dict] | None = None,
         train_seconds: float = 0.0,
+        resumes: list[dict] | None = None,
     ) -> None:
         self.start_epoch, self.best, self.best_state = start_epoch, best, best_state
         self.history = [] if history is None else history
         self.train_seconds = train_seconds
+        # One entry per --resume: the epoch it continued from and the checkpoint it read (the card's training.resumes).
+        self.resumes = [] if resumes is None else resumes
         self.stop_reason = "epochs"
 
 
-def load_checkpoint(path: Path, model, opt, device) -> Progress:
-    """Model, optimiser, progress and torch's RNG from a checkpoint (--resume)."""
-    if not path.exists():
-        raise SystemExit(f"--resume: no checkpoint at {path}")
-    ck = torch.load(path, map_location=device, weights_only=False)
-    model.load_state_dict(ck["model"])
-    opt.load_state_dict(ck["optimizer"])
+# The options a resumed run must repeat: they decide the weights of every step (not --epochs,
+# --max-minutes or --patience, which decide when training stops, nor where the output goes).
+RESUME_KEYS = (
+    "case",
+    "family",
+    "data",
+    "n",
+    "data_seed",
+    "seed",
+    "batch_size",
+    "lr",
+    "warmup",
+    "weight_decay",
+    "loss",
+    "val_fraction",
+    "width",
+    "layers",
+    "modes",
+    "grid",
+)
+
+
+def checkpoint_digest(ck: dict) -> str:
+    """sha256 over everything a checkpoint holds but its ``digest`` (tensors by dtype, shape and
+    bytes): a bit flipped inside a tensor, which torch.load reads without a word, is refused."""
+    import hashlib
+
+    h = hashlib.sha256()
+
+    def walk(x) -> None:
+        if isinstance(x, torch.Tensor):
+            t = x.detach().cpu().contiguous()
+            h.update(f"T{t.dtype}{tuple(t.shape)}".encode())
+            h.update(t.reshape(-1).view(torch.uint8).numpy().tobytes())
+        elif isinstance(x, dict):
+            h.update(b"{")
+            for k in sorted(x, key=repr):
+                h.update(repr(k).encode())
+                walk(x[k])
+            h.update(b"}")
+        elif isinstance(x, (list, tuple)):
+            h.update(b"[")
+            for v in x:
+                walk(v)
+            h.update(b"]")
+        else:
+            h.update(repr(x).encode())
+
+    walk({k: v for k, v in ck.items() if k != "digest"})
+    return h.hexdigest()
+
+
+def read_checkpoint(path: Path, device="cpu") -> dict:
+    """A checkpoint's contents, checked: a missing, truncated or corrupt file is a
+    `nop.NopIOError` naming it (never a model with a wrong number in it)."""
+    from nop.errors import io_error
+
+    try:
+        data = path.read_bytes()
+    except FileNotFoundError as e:
+        raise io_error(path, "no checkpoint here (--resume continues one that a run with the same --out and --name wrote)") from e
+    except OSError as e:
+        raise io_error(path, f"cannot be read: {e}") from e
+    try:
+        ck = torch.load(io.BytesIO(data), map_location=device, weights_only=False)
+    except Exception as e:  # torch and pickle raise many kinds on damaged bytes
+        raise io_error(path, f"not a readable checkpoint (truncated or corrupt): {type(e).__name__}: {str(e)[:200]}") from e
+    needed = ("model", "optimizer", "epoch", "best", "best_state", "history", "train_seconds", "torch_rng")
+    if not isinstance(ck, dict) or any(k not in ck for k in needed):
+        raise io_error(path, f"not a train_fno.py checkpoint (lacks {[k for k in needed if not isinstance(ck, dict) or k not in ck]})")
+    if "digest" in ck and ck["digest"] != checkpoint_digest(ck):
+        raise io_error(path, "its digest differs from its contents: corrupt (a bit flipped on disk or in transit)")
+    return ck
+
+
+def load_checkpoint(
+    path: Path, model, opt, device, shuffle: torch.Generator | None = None, args: argparse.Namespace | None = None, w: World | None = None
+) -> Progress:
+    """Model, optimiser, progress, torch's RNG and the epochs' shuffle (this rank's, of `w`) from a
+    checkpoint (--resume). A checkpoint of other options (`RESUME_KEYS`, the world size) is a
+    `nop.ConfigError` naming the first that differs."""
+    import hashlib
+
+    from nop.errors import config_error, io_error
+
+    ck = read_checkpoint(path, device)
+    if args is not None:
+        recorded = ck.get("args") or {}
+        for key in RESUME_KEYS:
+            if key in recorded and recorded[key] != getattr(args, key, None):
+                raise config_error(
+                    key,
+                    getattr(args, key, None),
+                    f"{recorded[key]!r}, the value of the run that wrote {path} (--resume continues that run)",
+                )
+    try:
+        model.load_state_dict(ck["model"])
+        opt.load_state_dict(ck["optimizer"])
+    except (RuntimeError, ValueError, KeyError) as e:
+        raise io_error(path, f"does not fit this model: {str(e)[:200]}") from e
     torch.set_rng_state(ck["torch_rng"])
-    return Progress(ck["epoch"] + 1, ck["best"], ck["best_state"], ck["history"], ck["train_seconds"])
+    if shuffle is not None and "shuffle_rng" in ck:
+        rank, size = (0, 1) if w is None else (w.rank, w.size)
+        if len(ck["shuffle_rng"]) != size:
+            raise config_error("world_size", size, f"{len(ck['shuffle_rng'])}, the ranks of the run that wrote {path}")
+        shuffle.set_state(ck["shuffle_rng"][rank])
+    resumes = [*ck.get("resumes", []), {"from_epoch": ck["epoch"] + 1, "checkpoint_sha256": hashlib.sha256(path.read_bytes()).hexdigest()}]
+    return Progress(ck["epoch"] + 1, ck["best"], ck["best_state"], ck["history"], ck["train_seconds"], resumes)
 
 
-def save_checkpoint(path: Path, model, opt, epoch: int, progress: Progress, args: argparse.Namespace, ocfg: fno.OperatorConfig) -> None:
+def save_checkpoint(
+    path: Path,
+    model,
+    opt,
+    epoch: int,
+    progress: Progress,
+    args: argparse.Namespace,
+    ocfg: fno.OperatorConfig,
+    shuffles: list[torch.Tensor] | None = None,
+) -> None:
+    """Everything --resume needs, written atomically (a kill meanwhile leaves the previous checkpoint);
+    `shuffles`: every rank's shuffle generator state."""
     ck = {
         "model": model.state_dict(),
         "optimizer": opt.state_dict(),
@@ -602,7 +715,11 @@ def save_checkpoint(path: Path, model, opt, epoch: int, progress: Progress, args
         "torch_rng": torch.get_rng_state(),
         "args": vars(args),
         "operator": ocfg.to_dict(),
+        "resumes": progress.resumes,
     }
+    if shuffles is not None:
+        ck["shuffle_rng"] = list(shuffles)  # the epochs' shuffle: a resumed run draws the uninterrupted run's batches
+    ck["digest"] = checkpoint_digest(ck)
     buf = io.BytesIO()
     torch.save(ck, buf)
     atomic_write_bytes(path, buf.getvalue())
@@ -910,6 +1027,7 @@ def model_card(
             "torch": torch.__version__,
             "threads": torch.get_num_threads(),
             "world_size": 1,
+            "resumes": progress.resumes,
             **(distributed or {}).get("training", {}),
         },
         "metrics": metrics,
@@ -956,7 +1074,7 @@ def train(args: argparse.Namespace, ds, data_source: dict, data_seconds: float, 
     ckpt_path = out / f"{model_name(args)}.ckpt"
     progress = Progress()
     if args.resume:
-        progress = load_checkpoint(ckpt_path, model, opt, device)
+        progress = load_checkpoint(ckpt_path, model, opt, device, data.generator, args, w)
         say(f"resumed from {ckpt_path} at epoch {progress.start_epoch}")
     ddp = make_ddp(model, data, w, device) if w.size > 1 else None
     if args.compile:
@@ -970,8 +1088,14 @@ def train(args: argparse.Namespace, ds, data_source: dict, data_seconds: float, 
         say(f"DDP: {w.size} ranks, training pairs per rank {ddp.counts}")
 
     def checkpoint(epoch: int, progress: Progress) -> None:
+        shuffles = [data.generator.get_state()]
+        if w.size > 1:
+            import torch.distributed as dist
+
+            shuffles = [None] * w.size  # type: ignore[list-item]
+            dist.all_gather_object(shuffles, data.generator.get_state())
         if w.rank == 0:
-            save_checkpoint(ckpt_path, model, opt, epoch, progress, args, ocfg)
+            save_checkpoint(ckpt_path, model, opt, epoch, progress, args, ocfg, shuffles)
 
     progress = train_loop(args, model, opt, data, progress, batch, device, checkpoint, ddp)
     system = nop.dataset.system_for(ds.metadata) if "system" in ds.metadata else None
@@ -1001,5 +1125,14 @@ def train(args: argparse.Namespace, ds, data_source: dict, data_seconds: float, 
     return code
 
 
+def cli(argv: list[str] | None = None) -> int:
+    """`main`, with a nop error (a damaged checkpoint, a full disk, ...) as one line and exit code 2."""
+    try:
+        return main(argv)
+    except nop.NopError as e:
+        print(f"train_fno.py: error: {e}", file=sys.stderr)
+        return 2
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(cli())
