@@ -454,14 +454,18 @@ def test_a_kill_during_a_checkpoint_write_leaves_the_previous_one_readable(train
             assert bool((ck["model"]["weight"] == float(ck["epoch"])).all())
             epochs.append(ck["epoch"])
     assert epochs, "no checkpoint was ever completed"
+    # A kill mid-write leaves the writer's temporary file; the next run (train()) removes it.
     leftovers = [p.name for p in tmp_path.iterdir() if p.name.endswith(".tmp")]
+    assert train.remove_stale_temporaries(path) == len(leftovers)
+    assert not [p.name for p in tmp_path.iterdir() if p.name.endswith(".tmp")]
     report(
         "SIGKILL during checkpoint writes",
         where="random moments of a loop of 9 MB atomic writes",
         runs=kills,
         survived=True,
         last_epochs=epochs,
-        temporaries_left=len(leftovers),
+        temporaries_left_by_kills=len(leftovers),
+        temporaries_after_cleanup=0,
     )
 
 
@@ -512,4 +516,331 @@ def test_damaged_checkpoints_are_nop_io_errors_never_wrong_weights(training, tmp
         refused=refused + 4,
         unchanged_contents=same,
         wrong_numbers=0,
+    )
+
+
+# --- damaged artefacts: datasets, ONNX, cards; byte-edit fuzzing of shards and checkpoints ---------
+
+
+def _positions(size: int, count: int) -> range:
+    return range(0, size, max(1, size // count))
+
+
+def test_damaged_datasets_and_onnx_files_are_refused_never_read_wrong(tmp_path):
+    """Single-bit flips across a Dataset.save file (the zip's CRC-32s) and an exported ONNX
+    file (the card's onnx_sha256): a typed error naming the file, or the same contents."""
+    import numpy as np
+
+    from nop.dataset import ARRAYS
+    from nop.export import bundled_model
+
+    ds = nop.rollouts(n=60, duration=1.0, seed=1, progress=False)
+    path = ds.save(tmp_path / "pairs.npz")
+    data = path.read_bytes()
+    refused = same = 0
+    for pos in _positions(len(data), 300):
+        flipped = bytearray(data)
+        flipped[pos] ^= 0x01
+        path.write_bytes(bytes(flipped))
+        try:
+            got = nop.Dataset.load(path)
+        except nop.NopIOError as e:
+            assert str(path) in str(e)
+            refused += 1
+            continue
+        assert all(np.array_equal(getattr(got, a), getattr(ds, a)) for a in ARRAYS) and got.metadata == ds.metadata, pos
+        same += 1
+    for cut in (0, 22, len(data) // 2, len(data) - 1):
+        path.write_bytes(data[:cut])
+        with pytest.raises(nop.NopIOError, match="pairs.npz"):
+            nop.Dataset.load(path)
+    assert refused > 0
+    report(
+        "bit-flipped or truncated .npz dataset",
+        where="Dataset.save file",
+        runs=refused + same + 4,
+        refused=refused + 4,
+        unchanged_contents=same,
+        wrong_numbers=0,
+    )
+    src = bundled_model(2)
+    onnx = tmp_path / src.name
+    shutil.copy(src.with_suffix(".json"), onnx.with_suffix(".json"))
+    model = src.read_bytes()
+    flips = 0
+    for pos in _positions(len(model), 40):
+        flipped = bytearray(model)
+        flipped[pos] ^= 0x01
+        onnx.write_bytes(bytes(flipped))
+        with pytest.raises(nop.ModelError, match=f"{onnx}.*sha256"):
+            nop.Operator(onnx)
+        flips += 1
+    onnx.write_bytes(model[: len(model) // 3])
+    with pytest.raises(nop.ModelError, match=str(onnx)):
+        nop.Operator(onnx)
+    report("bit-flipped or truncated ONNX model", where="xarm6_case2.onnx copy", runs=flips + 1, refused=flips + 1, wrong_numbers=0)
+
+
+def test_damaged_model_cards_are_model_errors_or_load_without_crashing(tmp_path):
+    """Single-bit flips across a model card: a ModelError naming it, or a card that loads. The
+    card format is nop-core's and carries no digest of itself: a flip that keeps it valid JSON
+    with valid fields loads as another card. Measured, not hidden (docs/guide/faults.md)."""
+    from nop.export import bundled_model
+
+    src = bundled_model(2)
+    onnx = tmp_path / src.name
+    shutil.copy(src, onnx)
+    card = onnx.with_suffix(".json")
+    text = src.with_suffix(".json").read_bytes()
+    base = nop.ModelCard.load(src).to_dict()
+    refused = same = other = 0
+    fields: set[str] = set()
+    for pos in _positions(len(text), 200):
+        flipped = bytearray(text)
+        flipped[pos] ^= 0x04
+        card.write_bytes(bytes(flipped))
+        try:
+            got = nop.Operator(onnx).card.to_dict()
+        except nop.NopError as e:
+            assert str(card) in str(e) or str(onnx) in str(e), e
+            refused += 1
+            continue
+        if got == base:
+            same += 1
+        else:
+            other += 1
+            fields |= {k for k in base if base[k] != got.get(k)}
+    report(
+        "bit-flipped model card",
+        where="xarm6_case2.json copy",
+        runs=refused + same + other,
+        refused=refused,
+        unchanged_contents=same,
+        loaded_as_another_card=other,
+        fields=sorted(fields),
+    )
+    assert refused > 0
+
+
+hypothesis = pytest.importorskip("hypothesis")
+from hypothesis import HealthCheck, given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+FUZZ = settings(
+    max_examples=int(os.environ.get("NOP_FUZZ_EXAMPLES", "60")),
+    derandomize=True,
+    deadline=None,
+    suppress_health_check=list(HealthCheck),
+    database=None,
+)
+EDITS = st.lists(st.tuples(st.floats(0, 1, exclude_max=True), st.integers(1, 255)), min_size=1, max_size=4)
+CUT = st.none() | st.floats(0, 1, exclude_max=True)
+_FUZZ_CACHE: dict = {}
+
+
+def _edit(data: bytes, edits, cut) -> bytes:
+    out = bytearray(data)
+    for where, mask in edits:
+        out[int(where * len(out))] ^= mask
+    return bytes(out[: int(cut * len(out))] if cut is not None else out)
+
+
+@FUZZ
+@given(edits=EDITS, cut=CUT, shard=st.integers(0, 2))
+def test_any_edited_shard_is_a_nop_io_error(tmp_path_factory, edits, cut, shard):
+    """Bytes of a shard flipped (1 to 4 of them) or cut: opening or reading is a NopIOError naming it."""
+    if "sharded" not in _FUZZ_CACHE:
+        _FUZZ_CACHE["sharded"] = nop.rollouts(
+            n=150, duration=1.0, seed=3, shard_rollouts=1, progress=False, out=tmp_path_factory.mktemp("base") / "ds"
+        )
+    base = _FUZZ_CACHE["sharded"].folder
+    folder = tmp_path_factory.mktemp("edited") / "ds"
+    shutil.copytree(base, folder)
+    path = folder / f"shard-{shard:05d}.npz"
+    original = path.read_bytes()
+    edited = _edit(original, edits, cut)
+    path.write_bytes(edited)
+    if edited == original:  # two edits that cancel
+        assert nop.Dataset.open(folder).verify() == 3
+        return
+    with pytest.raises(nop.NopIOError, match=path.name):
+        nop.Dataset.open(folder).load()
+
+
+@FUZZ
+@given(edits=EDITS, cut=CUT)
+def test_any_edited_checkpoint_is_a_nop_io_error_or_the_same(training, tmp_path_factory, edits, cut):
+    """Bytes of a checkpoint flipped or cut: a NopIOError naming it, or (zip padding) the same contents."""
+    train, _, ref_ckpt = training
+    if "ckpt" not in _FUZZ_CACHE:
+        _FUZZ_CACHE["ckpt"] = (ref_ckpt.read_bytes(), train.read_checkpoint(ref_ckpt)["digest"])
+    data, digest = _FUZZ_CACHE["ckpt"]
+    path = tmp_path_factory.mktemp("ckpt") / "edited.ckpt"
+    path.write_bytes(_edit(data, edits, cut))
+    try:
+        ck = train.read_checkpoint(path)
+    except nop.NopIOError as e:
+        assert str(path) in str(e)
+        return
+    assert train.checkpoint_digest(ck) == digest
+
+
+# --- Ray: a worker killed by pid, the driver killed --------------------------------------------
+
+
+def _processes() -> dict[int, str]:
+    """pid → the first word of its command line (Ray names a busy worker ``ray::<task>``)."""
+    out = {}
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                with open(f"/proc/{entry}/cmdline", "rb") as f:
+                    out[int(entry)] = f.read().split(b"\0")[0].decode(errors="replace")
+            except OSError:
+                pass
+    return out
+
+
+@pytest.fixture(scope="module")
+def ray_cluster():
+    ray = pytest.importorskip("ray")
+    if ray.is_initialized():
+        ray.shutdown()
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, configure_logging=False)
+    yield ray
+    ray.shutdown()
+
+
+def test_a_ray_worker_killed_mid_task_is_retried_with_the_same_bytes(ray_cluster, reference, config_file, tmp_path):
+    """SIGKILL, by pid, of the worker process running a rollouts task: Ray runs the task again
+    (`nop.distributed.RETRIES`) and the run's shards are the local uninterrupted run's."""
+    import threading
+
+    config = nop.Config.load(config_file).for_robot(nop.Robot.xarm6())
+    killed: list[int] = []
+    done = threading.Event()
+
+    def killer() -> None:
+        while not done.is_set() and not killed:
+            for pid, title in _processes().items():
+                if title.startswith("ray::generate_range"):
+                    os.kill(pid, signal.SIGKILL)
+                    killed.append(pid)
+                    return
+            time.sleep(0.01)
+
+    thread = threading.Thread(target=killer, daemon=True)
+    thread.start()
+    start = time.perf_counter()
+    try:
+        ds = nop.rollouts(n=2000, **RUN, config=config, backend="ray", out=tmp_path / "ray")
+    finally:
+        done.set()
+        thread.join()
+    wall = time.perf_counter() - start
+    assert killed, "no worker was seen running a task"
+    assert shas(tmp_path / "ray") == shas(reference) and ds.verify() == 20
+    report(
+        "SIGKILL of a Ray worker mid-task",
+        where=f"worker pid {killed[0]} running generate_range (local cluster, 2 CPUs)",
+        runs=1,
+        survived=True,
+        lost_shards=0,
+        wall_seconds=round(wall, 2),
+    )
+
+
+def test_a_killed_ray_driver_resumes(ray_cluster, reference, config_file, tmp_path):
+    """SIGKILL of `nop rollouts --ray ADDRESS` (a driver on the cluster) mid-run; the same command
+    with --resume (here from this process) keeps the driver's shards and finishes the run."""
+    out = tmp_path / "ray"
+    address = ray_cluster.get_runtime_context().gcs_address
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "nop.cli", *cli_args(config_file, out, 2000), "--ray", address], env=ENV, stderr=subprocess.PIPE, text=True
+    )
+    try:
+        wait_for(lambda: len(records(out)) >= 3, proc, seconds=180)
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    committed = records(out)
+    assert 3 <= len(committed) < 20 and not (out / "manifest.json").exists(), committed
+    config = nop.Config.load(config_file).for_robot(nop.Robot.xarm6())
+    ds = nop.rollouts(n=2000, **RUN, config=config, backend="ray", out=out, resume=True)
+    assert shas(out) == shas(reference) and ds.verify() == 20
+    assert ds.metadata["resumed"][0]["kept_shards"] == len(committed) and ds.metadata["backend"] == "ray"
+    report(
+        "SIGKILL of the Ray driver",
+        where=f"nop rollouts --ray, after {len(committed)} of 20 shards",
+        runs=1,
+        survived=True,
+        committed=len(committed),
+        lost_shards=0,
+    )
+
+
+# --- soak: 100 000 pairs, killed and resumed, local then Ray (NOP_FAULTS_SOAK=1) ----------------
+
+
+@pytest.mark.skipif(os.environ.get("NOP_FAULTS_SOAK") != "1", reason="a soak run of minutes: NOP_FAULTS_SOAK=1")
+def test_soak_100k_pairs_killed_and_resumed_local_then_ray(tmp_path):
+    """The paper's data config, 100 000 pairs in 50 shards: an uninterrupted run; the CLI killed
+    half-way and resumed; the Ray driver killed half-way and resumed with a worker killed too."""
+    import hashlib
+    import threading
+
+    base = ["rollouts", "--n", "100000", "--seed", "28", "--no-progress"]
+    t0 = time.perf_counter()
+    assert cli.main([*base, "--out", str(tmp_path / "ref")]) == 0
+    ref_s = time.perf_counter() - t0
+    want = shas(tmp_path / "ref")
+    rows = {}
+    for name, extra in (("local", []), ("ray", ["--ray"])):
+        out = tmp_path / name
+        cmd = [sys.executable, "-m", "nop.cli", *base, "--out", str(out), *extra]
+        proc = subprocess.Popen(cmd, env=ENV, stderr=subprocess.PIPE, text=True)
+        try:
+            wait_for(lambda out=out: len(records(out)) >= 25, proc, seconds=1800)
+            os.kill(proc.pid, signal.SIGKILL)
+            proc.wait()
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+        committed = len(records(out))
+        killed: list[int] = []
+        stop = threading.Event()
+
+        def killer(stop=stop, killed=killed, on=name == "ray") -> None:
+            while on and not stop.is_set() and not killed:
+                for pid, title in _processes().items():
+                    if title.startswith("ray::generate_range"):
+                        os.kill(pid, signal.SIGKILL)
+                        killed.append(pid)
+                        return
+                time.sleep(0.05)
+
+        thread = threading.Thread(target=killer, daemon=True)
+        thread.start()
+        t0 = time.perf_counter()
+        try:
+            assert cli.main([*base, "--out", str(out), *extra, "--resume"]) == 0
+        finally:
+            stop.set()
+            thread.join()
+        got = shas(out)
+        assert got == want, name
+        rows[name] = {"committed_at_kill": committed, "workers_killed": len(killed), "resume_seconds": round(time.perf_counter() - t0, 1)}
+    digest = hashlib.sha256("".join(want).encode()).hexdigest()
+    report(
+        "soak: 100 000 pairs killed at 50 % and resumed",
+        runs=2,
+        survived=True,
+        shards=len(want),
+        shas_digest=digest,
+        reference_seconds=round(ref_s, 1),
+        **rows,
     )

@@ -692,6 +692,22 @@ def load_checkpoint(
     return Progress(ck["epoch"] + 1, ck["best"], ck["best_state"], ck["history"], ck["train_seconds"], resumes)
 
 
+def remove_stale_temporaries(path: Path) -> int:
+    """Remove the temporary files a writer of `path` killed mid-write left beside it (nop's atomic
+    writer names them ``.<name>.<pid>.<n>.tmp``), of processes that are gone; returns how many."""
+    removed = 0
+    for tmp in path.parent.glob(f".{path.name}.*.tmp"):
+        try:
+            pid = int(tmp.name[len(path.name) + 2 :].split(".")[0])
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            tmp.unlink(missing_ok=True)
+            removed += 1
+        except (ValueError, PermissionError, OSError):
+            pass  # not ours, or a live process's
+    return removed
+
+
 def save_checkpoint(
     path: Path,
     model,
@@ -1072,6 +1088,8 @@ def train(args: argparse.Namespace, ds, data_source: dict, data_seconds: float, 
     batch = args.batch_size or (256 if args.case == 2 else 128)
     opt = torch.optim.Adam(model.parameters(), lr=args.lr, weight_decay=args.weight_decay)
     ckpt_path = out / f"{model_name(args)}.ckpt"
+    if w.rank == 0:
+        remove_stale_temporaries(ckpt_path)
     progress = Progress()
     if args.resume:
         progress = load_checkpoint(ckpt_path, model, opt, device, data.generator, args, w)
