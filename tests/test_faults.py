@@ -327,7 +327,25 @@ def test_damaged_manifests_are_refused_naming_the_file(reference, tmp_path):
 
 # --- training (training/train_fno.py) ---------------------------------------------------------
 
-TRAIN_TINY = ["--width", "8", "--layers", "2", "--modes", "4", "--grid", "50", "--test-n", "0", "--quiet", "--threads", "1"]
+# --max-minutes 0: no time budget. The shipped recipe's (34 min) makes the learning rate after warm-up
+# follow the wall clock, and no two runs, interrupted or not, are then bit-identical.
+TRAIN_TINY = [
+    "--width",
+    "8",
+    "--layers",
+    "2",
+    "--modes",
+    "4",
+    "--grid",
+    "50",
+    "--test-n",
+    "0",
+    "--quiet",
+    "--threads",
+    "1",
+    "--max-minutes",
+    "0",
+]
 
 
 def _train_module():
@@ -843,4 +861,70 @@ def test_soak_100k_pairs_killed_and_resumed_local_then_ray(tmp_path):
         shas_digest=digest,
         reference_seconds=round(ref_s, 1),
         **rows,
+    )
+
+
+def _children(pid: int) -> list[int]:
+    """The processes whose parent is `pid`."""
+    out = []
+    for p in _processes():
+        try:
+            with open(f"/proc/{p}/stat") as f:
+                if int(f.read().rsplit(")", 1)[1].split()[1]) == pid:
+                    out.append(p)
+        except (OSError, ValueError, IndexError):
+            pass
+    return out
+
+
+def _local_rank(pid: int) -> str | None:
+    try:
+        with open(f"/proc/{pid}/environ", "rb") as f:
+            env = dict(e.split(b"=", 1) for e in f.read().split(b"\0") if b"=" in e)
+        return env.get(b"LOCAL_RANK", b"").decode() or None
+    except OSError:
+        return None
+
+
+@pytest.mark.skipif(os.environ.get("NOP_FAULTS_SOAK") != "1", reason="three torchrun runs (about 90 s): NOP_FAULTS_SOAK=1")
+def test_a_killed_ddp_rank_restarted_with_resume_ends_with_the_uninterrupted_weights(training, tmp_path):
+    """torchrun with 2 ranks (gloo, CPU): rank 1 SIGKILLed mid-epoch takes the run down (torchrun
+    stops rank 0); the same torchrun command with --resume ends with the uninterrupted 2-rank
+    run's weights, bit for bit."""
+    import torch
+
+    train, _, _ = training
+    data = tmp_path / "data"
+    nop.rollouts(n=300, duration=1.0, seed=0, progress=False, out=data, shard_rollouts=1)
+    env = {**ENV, "OMP_NUM_THREADS": "1"}
+    cmd = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2", str(ROOT / "training" / "train_fno.py")]
+    args = ["--case", "2", "--data", str(data), "--epochs", "6", "--batch-size", "8", *TRAIN_TINY, "--no-export"]
+    r = subprocess.run([*cmd, *args, "--out", str(tmp_path / "ref")], capture_output=True, text=True, env=env, timeout=300)
+    assert r.returncode == 0, r.stderr[-3000:]
+    ckpt = tmp_path / "run" / "xarm6_case2.ckpt"
+    proc = subprocess.Popen(
+        [*cmd, *args, "--out", str(tmp_path / "run")], env=env, stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True
+    )
+    try:
+        wait_for(lambda: ckpt.exists() and train.read_checkpoint(ckpt)["epoch"] >= 1, proc, seconds=300)
+        ranks = {_local_rank(p): p for p in _children(proc.pid)}
+        os.kill(ranks["1"], signal.SIGKILL)
+        proc.wait(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode != 0
+    at_kill = train.read_checkpoint(ckpt)["epoch"]
+    r = subprocess.run([*cmd, *args, "--out", str(tmp_path / "run"), "--resume"], capture_output=True, text=True, env=env, timeout=300)
+    assert r.returncode == 0, r.stderr[-3000:]
+    got, want = train.read_checkpoint(ckpt), train.read_checkpoint(tmp_path / "ref" / "xarm6_case2.ckpt")
+    equal = all(torch.equal(got["model"][k], want["model"][k]) for k in want["model"])
+    assert equal and [x["from_epoch"] for x in got["resumes"]] == [at_kill + 1]
+    report(
+        "SIGKILL of DDP rank 1 (torchrun, 2 ranks, gloo)",
+        where=f"after the checkpoint of epoch {at_kill + 1} of 6",
+        runs=1,
+        survived=True,
+        final_weights_equal=equal,
     )

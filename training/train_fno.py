@@ -827,6 +827,8 @@ def train_epoch_ddp(model, opt, data: Split, batch: int, case: int, device, ddp:
             break
         idx = order[i * mine : (i + 1) * mine]
         step_pairs = sum(max(0, min(sz, c - i * sz)) for sz, c in zip(sizes, counts))
+        if step_pairs == 0:
+            break  # every rank's share used up (the per-rank sizes round up): the same on every rank
         xs = [t[idx].to(device) for t in data.train_in]
         y = data.train_y[idx].to(device)
         base = xs[0] if case == 2 else xs[0][:, None, :]
