@@ -928,3 +928,52 @@ def test_a_killed_ddp_rank_restarted_with_resume_ends_with_the_uninterrupted_wei
         survived=True,
         final_weights_equal=equal,
     )
+
+
+TRAIN_DISK_SCRIPT = r"""
+set -u
+mount -t tmpfs -o size="$SIZE" tmpfs "$DISK"
+"$PY" "$TRAIN" "$@" --out "$DISK/out" 2> "$T/err1"; echo $? > "$T/rc1"
+ls -a "$DISK/out" > "$T/ls1"
+cp "$DISK/out/xarm6_case2.ckpt" "$T/at_full.ckpt" 2>/dev/null
+mount -o remount,size=64m "$DISK"
+"$PY" "$TRAIN" "$@" --out "$DISK/out" --resume 2> "$T/err2"; echo $? > "$T/rc2"
+cp "$DISK/out/xarm6_case2.ckpt" "$T/final.ckpt"
+"""
+
+
+@pytest.mark.skipif(not _tmpfs_available(), reason="needs root and unshare to mount a tmpfs of fixed size")
+def test_training_on_a_disk_that_fills_stops_with_the_last_checkpoint_whole_and_resumes(training, tmp_path):
+    """--out on a tmpfs with room for one checkpoint and a half: the second checkpoint write
+    (its temporary file beside the first) hits ENOSPC; the run stops with one line naming the
+    file, the first checkpoint whole; space freed, --resume ends with the uninterrupted weights."""
+    import torch
+
+    train, args, ref_ckpt = training
+    size = ref_ckpt.stat().st_size
+    disk = tmp_path / "disk"
+    disk.mkdir()
+    env = {**ENV, "SIZE": f"{-(-3 * size // 2 // 4096) * 4}k", "DISK": str(disk), "T": str(tmp_path), "PY": sys.executable}
+    env["TRAIN"] = str(ROOT / "training" / "train_fno.py")
+    r = subprocess.run(
+        ["unshare", "-m", "sh", "-c", TRAIN_DISK_SCRIPT, "sh", *args, "--no-export"], env=env, capture_output=True, text=True, timeout=300
+    )
+    assert r.returncode == 0, r.stderr
+    err1 = (tmp_path / "err1").read_text()
+    assert (tmp_path / "rc1").read_text().strip() == "2", err1
+    assert "No space left on device" in err1 and "xarm6_case2.ckpt" in err1 and "Traceback" not in err1, err1
+    assert not [x for x in (tmp_path / "ls1").read_text().split() if x.endswith(".tmp")]  # no torn file
+    at_full = train.read_checkpoint(tmp_path / "at_full.ckpt")
+    assert (tmp_path / "rc2").read_text().strip() == "0", (tmp_path / "err2").read_text()
+    got, want = train.read_checkpoint(tmp_path / "final.ckpt"), train.read_checkpoint(ref_ckpt)
+    equal = all(torch.equal(got["model"][k], want["model"][k]) for k in want["model"])
+    assert equal and [x["from_epoch"] for x in got["resumes"]] == [at_full["epoch"] + 1]
+    report(
+        "ENOSPC: training checkpoint on a full tmpfs",
+        where=f"tmpfs of {env['SIZE']} (1.5 checkpoints), then remounted at 64 MiB",
+        runs=1,
+        survived=True,
+        last_whole_epoch=at_full["epoch"] + 1,
+        final_weights_equal=equal,
+        error=err1.strip().splitlines()[-1][:140],
+    )
