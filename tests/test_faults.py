@@ -977,3 +977,38 @@ def test_training_on_a_disk_that_fills_stops_with_the_last_checkpoint_whole_and_
         final_weights_equal=equal,
         error=err1.strip().splitlines()[-1][:140],
     )
+
+
+def test_resuming_a_finished_run_verifies_it_and_repairs_what_is_damaged(tmp_path):
+    """resume=True on a finished folder: returned as it is when all verifies; a flipped shard and
+    an edited manifest are made again (the manifest with its digest); a manifest of another
+    run, or one without the run's identity, is refused."""
+    out = tmp_path / "run"
+    first = nop.rollouts(n=400, **RUN, out=out)
+    want = shas(out)
+    manifest = (out / "manifest.json").read_bytes()
+    assert nop.rollouts(n=400, **RUN, out=out, resume=True).metadata.get("resumed") is None
+    assert (out / "manifest.json").read_bytes() == manifest  # untouched
+    shard = bytearray((out / "shard-00002.npz").read_bytes())
+    shard[-200] ^= 0x80
+    (out / "shard-00002.npz").write_bytes(bytes(shard))
+    edited = json.loads(manifest)
+    edited["metadata"]["wall_seconds"] = 0.5
+    (out / "manifest.json").write_text(json.dumps(edited))
+    with pytest.raises(nop.NopIOError, match="digest"):
+        nop.Dataset.open(out)
+    again = nop.rollouts(n=400, **RUN, out=out, resume=True)
+    assert shas(out) == want and again.verify() == len(first.shards)
+    assert again.metadata["resumed"][0]["kept_shards"] == 3 and again.metadata["resumed"][0]["damaged_shards"] == 1
+    with pytest.raises(nop.ConfigError) as e:
+        nop.rollouts(n=400, **{**RUN, "seed": 1}, out=out, resume=True)
+    assert e.value.field == "seed"
+    edited = json.loads((out / "manifest.json").read_text())
+    edited["metadata"] = "garbage"
+    (out / "manifest.json").write_text(json.dumps(edited))
+    with pytest.raises(nop.NopIOError, match="manifest.json.*run identity"):
+        nop.rollouts(n=400, **RUN, out=out, resume=True)
+    with pytest.raises(nop.ConfigError) as e:
+        nop.rollouts(n=400, resume=True)
+    assert e.value.field == "resume"
+    assert cli.main(["rollouts", "--n", "60", "--out", str(tmp_path / "x.npz"), "--resume"]) == 2

@@ -199,13 +199,15 @@ class ShardWriter:
         if finished:
             path = self.folder / MANIFEST
             manifest = _read_json(path, "manifest")
-            recorded = (manifest.get("metadata") or {}).get("run") if isinstance(manifest, dict) else None
+            meta = manifest.get("metadata") if isinstance(manifest, dict) else None
+            recorded = meta.get("run") if isinstance(meta, dict) else None
             if not isinstance(recorded, dict):
                 raise io_error(path, "records no run identity (metadata.run): cannot check that it is the same run; remove the folder")
-            listed = {i: s for i, s in enumerate(manifest.get("shards") or [])}
+            shards = manifest.get("shards")
+            listed = dict(enumerate(shards)) if isinstance(shards, list) else {}
             count = len(listed)
-            if manifest.get("digest") != manifest_digest(manifest):
-                self.damaged += 1  # the manifest itself: written again at the end
+            # A manifest edited since (its digest): its verified shards are kept, it is written again.
+            manifest_damaged = manifest.get("digest") != manifest_digest(manifest)
         else:
             path = self.folder / RUN
             if not path.exists():
@@ -214,7 +216,8 @@ class ShardWriter:
             if not isinstance(run, dict) or run.get("format") != RUN_FORMAT or not isinstance(run.get("identity"), dict):
                 raise io_error(path, f"not a run record of format {RUN_FORMAT!r}")
             recorded, count = run["identity"], run.get("shards")
-            self._resumes = list(run.get("resumes") or [])
+            self._resumes = list(run["resumes"]) if isinstance(run.get("resumes"), list) else []
+            manifest_damaged = False
             listed = {}
             for p in self.folder.iterdir():
                 m = _RECORD.match(p.name)
@@ -231,7 +234,7 @@ class ShardWriter:
                 self.damaged += 1
         if self.layout is not None:
             count = len(self.layout)
-        if finished and self.damaged == 0 and len(self.entries) == count:
+        if finished and not manifest_damaged and self.damaged == 0 and len(self.entries) == count:
             self.complete = True
             return
         self._resumes.append({"kept_shards": len(self.entries), "damaged_shards": self.damaged, "at": time.time()})
