@@ -999,7 +999,8 @@ def test_resuming_a_finished_run_verifies_it_and_repairs_what_is_damaged(tmp_pat
         nop.Dataset.open(out)
     again = nop.rollouts(n=400, **RUN, out=out, resume=True)
     assert shas(out) == want and again.verify() == len(first.shards)
-    assert again.metadata["resumed"][0]["kept_shards"] == 3 and again.metadata["resumed"][0]["damaged_shards"] == 1
+    resumed = again.metadata["resumed"][0]
+    assert (resumed["kept_shards"], resumed["kept_pairs"], resumed["damaged_shards"]) == (3, 300, 1)
     with pytest.raises(nop.ConfigError) as e:
         nop.rollouts(n=400, **{**RUN, "seed": 1}, out=out, resume=True)
     assert e.value.field == "seed"

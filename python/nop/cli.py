@@ -82,13 +82,17 @@ def _rollouts(args: argparse.Namespace) -> int:
         resume=args.resume,
     )
     m = ds.metadata
-    rate = f"{len(ds) / m['wall_seconds']:,.0f} pairs/s, {m.get('backend', 'local')}"
+    # A resumed run's wall time is its own: the rate of the pairs it made.
+    made = len(ds) - (m["resumed"][-1].get("kept_pairs", 0) if m.get("resumed") else 0)
+    rate = f"{made / m['wall_seconds']:,.0f} pairs/s, {m.get('backend', 'local')}"
     if sharded:
         size = sum(s["bytes"] for s in ds.shards)
         wall = m["wall_seconds"]
         print(f"{ds!r}\nwrote {args.out}: {len(ds.shards)} shards and manifest.json ({size / 1e6:.1f} MB) in {wall:.2f} s ({rate})")
         for r in m.get("resumed", []):
-            print(f"resumed: kept {r['kept_shards']} shards, {r['damaged_shards']} damaged ones made again")
+            print(
+                f"resumed: kept {r['kept_shards']} shards ({r.get('kept_pairs', '?')} pairs), {r['damaged_shards']} damaged ones made again"
+            )
         return 0
     path = ds.save(args.out)
     print(f"{ds!r}\nwrote {path} ({path.stat().st_size / 1e6:.1f} MB) in {m['wall_seconds']:.2f} s ({rate}, {m['threads']} threads)")

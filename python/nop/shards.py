@@ -237,7 +237,10 @@ class ShardWriter:
         if finished and not manifest_damaged and self.damaged == 0 and len(self.entries) == count:
             self.complete = True
             return
-        self._resumes.append({"kept_shards": len(self.entries), "damaged_shards": self.damaged, "at": time.time()})
+        kept_pairs = sum(int(e["pairs"]) for e in self.entries.values())
+        self._resumes.append(
+            {"kept_shards": len(self.entries), "kept_pairs": kept_pairs, "damaged_shards": self.damaged, "at": time.time()}
+        )
         if finished:
             self._write_run(count)
             for i, entry in self.entries.items():
