@@ -721,7 +721,12 @@ def _processes() -> dict[int, str]:
 
 @pytest.fixture(scope="module")
 def ray_cluster():
-    ray = pytest.importorskip("ray")
+    try:
+        import ray
+    except ImportError:
+        if os.environ.get("NOP_REQUIRE_DISTRIBUTED") == "1":  # make test
+            pytest.fail("Ray is not installed and NOP_REQUIRE_DISTRIBUTED=1: pip install 'nop[distributed]'")
+        pytest.skip("Ray is not installed (pip install 'nop[distributed]')")
     if ray.is_initialized():
         ray.shutdown()
     ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, configure_logging=False)

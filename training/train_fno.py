@@ -28,7 +28,9 @@ from the paper's hyperparameters instead.
 Seeded (torch, numpy, split); per-channel normalisation fitted on the training
 split and baked into the export; Adam with a warm-up + cosine schedule;
 early stopping on validation; a progress line per epoch; checkpoints every
-epoch that `--resume` continues from; CPU by default, a GPU when present.
+epoch, written atomically, that `--resume` continues from (a kill loses the epoch
+in flight; the resumed run draws the same batches, and the card records
+`training.resumes`: docs/guide/faults.md); CPU by default, a GPU when present.
 
 Distributed: `torchrun --nproc_per_node K training/train_fno.py ...` trains with
 DistributedDataParallel (gloo on CPU, NCCL on GPU). Each rank holds its part of
