@@ -13,7 +13,19 @@ Every error nop raises derives from :class:`nop.NopError`.
 
 from __future__ import annotations
 
-from nop._core import DELAY_PADDING, Compensator, ModelCard, Operator, Robot, Sampling, Unicycle, __version__, library_path, runtime_info
+from nop._core import (
+    DELAY_PADDING,
+    Compensator,
+    ModelCard,
+    Operator,
+    Robot,
+    Sampling,
+    Unicycle,
+    __version__,
+    describe_adaptation_options,
+    library_path,
+    runtime_info,
+)
 from nop.config import Config
 from nop.dataset import Dataset, RolloutOptions, rollouts
 from nop.errors import (
@@ -38,6 +50,7 @@ __all__ = [
     "RolloutOptions",
     "SimResult",
     "simulate",
+    "describe_adaptation_options",
     "Compensator",
     "PREDICTORS",
     "Dataset",

@@ -19,6 +19,7 @@ __all__ = [
     "Compensator",
     "initial_state",
     "desired_states",
+    "describe_adaptation_options",
     "DELAY_PADDING",
     "NopError",
     "UrdfError",
@@ -171,11 +172,13 @@ class Compensator:
         max_measurement_age: float | None = None,
         time_calls: bool | None = None,
         initial_input: Any = None,
+        adapt: bool | dict[str, Any] | None = None,
     ) -> Self:
         """`predictor`: one of ``nop.PREDICTORS``; "case1" and "case2" are guarded
         unless ``guard=False``. `reference`: (q_d, q̇_d, q̈_d) arrays on the step grid,
         default the config's sinusoid. `initial_input`: the input held before t = 0
-        (default gravity compensation at the first measurement)."""
+        (default gravity compensation at the first measurement). `adapt`: online
+        adaptation of the model (True, or a dict of ``describe_adaptation_options()``)."""
     def measure(self, t: float, x: Any) -> bool:
         """A measurement x = [q, q̇] (2nv) taken at time t arrived; False when it was ignored
         (older than the newest used, or than ``max_measurement_age``)."""
@@ -189,6 +192,9 @@ class Compensator:
         """Predict-only mode: the input u (nv) your controller sent at time t."""
     def reset(self) -> None:
         """Back to the state after construction."""
+    @property
+    def adaptation(self) -> dict[str, Any] | None:
+        """The online estimates now (names, nominal, estimate, standard_errors, counts)."""
     @property
     def predicted_state(self) -> np.ndarray | None: ...
     @property
@@ -502,8 +508,12 @@ def simulate(
     model: str | PathLike[str] | None = None,
     threads: int = 1,
     model_robot: Robot | None = None,
+    adapt: bool | dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """One closed loop; use ``nop.simulate`` instead."""
+
+def describe_adaptation_options() -> str:
+    """Every online-adaptation option (``adapt=``) with its unit, default and meaning."""
 
 def time_dynamics(robot: Robot, name: str, samples: int, inner: int) -> _F64:
     """Seconds per call of ``rnea``/``aba``/``crba``/... (``samples`` means over ``inner`` calls)."""

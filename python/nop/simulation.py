@@ -56,6 +56,12 @@ class SimResult:
     predictor_series: dict[str, np.ndarray] = field(default_factory=dict)
     """Per-sample series from the predictor: for a guarded one guard_disagreement, the max-norm
     difference between the neural and the coarse numerical prediction (rad, rad/s)."""
+    adaptation: dict[str, Any] | None = None
+    """With ``adapt=``: the online estimates. ``names`` (P parameters: ``link.m``,
+    ``link.mcx`` … ``link.Izz`` in Pinocchio's order, then ``joint.damping``), ``nominal``
+    (P), ``t`` (S measurement times, s), ``estimates`` (S × P, nominal + change after
+    each), ``standard_errors`` (P, at the end), the counts ``updates``, ``rejected``,
+    ``projected``, ``skipped`` and the ``options``."""
     joint_names: list[str] = field(default_factory=list)
     """The robot's joints in coordinate order: column j of q, q̇ and the inputs is joint_names[j]
     (Pinocchio's order; state columns are [q in this order, q̇ in this order])."""
@@ -114,6 +120,7 @@ def simulate(
     model_robot: Robot | None = None,
     system: _core.Unicycle | None = None,
     plant: Any = None,
+    adapt: bool | dict[str, Any] | None = None,
 ) -> SimResult:
     """Simulate the delayed closed loop (paper §II; SPEC §1).
 
@@ -167,6 +174,12 @@ def simulate(
             neural predictors unguarded unless named "+guard" as here; the schedule
             and the initial state are nop's for `seed`, the noise numpy's.
 
+        adapt: online adaptation of the model robot (`nop_core::sim::adaptation`): True
+            for the defaults (the last body's ten inertial parameters, where a payload
+            sits), or a dict of options (``nop.describe_adaptation_options()``: ``links``,
+            ``damping``, ``forgetting``, priors). The estimates feed the controller and the
+            predictor as they arrive; their trajectory is in ``adaptation``.
+
     The wall time of every predictor evaluation is in `predictor_seconds`.
     """
     if not isinstance(predictor, str):
@@ -174,6 +187,10 @@ def simulate(
 
         raise config_error("predictor", predictor, f"one of {list(PREDICTORS)}")
     config = override(config or Config(), noise_std=noise_std, duration=duration, delay=delay)
+    if adapt not in (None, False) and ((plant is not None and plant != "nop") or system is not None):
+        from nop.errors import config_error
+
+        raise config_error("adapt", adapt, "None with plant= or system= (adaptation runs in nop's own robot loop and in nop.Compensator)")
     if plant is not None and plant != "nop":
         return _simulate_mujoco(plant, robot, config, predictor, sampling, seed, reference, model, threads, model_robot, system)
     if system is not None:
@@ -190,6 +207,7 @@ def simulate(
         model=None if model is None else Path(model),
         threads=threads,
         model_robot=model_robot,
+        adapt=adapt,
     )
     metadata: dict[str, Any] = {
         "nop_version": _core.__version__,

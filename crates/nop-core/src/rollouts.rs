@@ -399,7 +399,14 @@ impl Job<'_> {
         };
         // Only as much of the rollout as its pairs need.
         let needed = SimConfig { duration: ((pairs - 1) * options.stride + 1) as f64 * config.dt, ..rcfg.clone() };
-        let spec = LoopSpec { plant: plant.unwrap_or(model), model, config: &needed, sampling: &options.sampling, reference: &reference };
+        let spec = LoopSpec {
+            plant: plant.unwrap_or(model),
+            model,
+            config: &needed,
+            sampling: &options.sampling,
+            reference: &reference,
+            adaptation: None,
+        };
         run_loop(&spec, &mut NumericalPredictor::exact(), seed, r as u64, false, &mut observe)?;
         debug_assert_eq!(j, pairs);
         Ok(())

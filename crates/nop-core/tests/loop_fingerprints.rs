@@ -64,7 +64,7 @@ fn predictor(name: &str, config: &SimConfig) -> Box<dyn Predictor + Send> {
 
 fn run(plant: &Model, model: &Model, config: &SimConfig, sampling: &Sampling, name: &str, seed: u64) -> String {
     let reference = Reference::from_config(config, model);
-    let spec = LoopSpec { plant, model, config, sampling, reference: &reference };
+    let spec = LoopSpec { plant, model, config, sampling, reference: &reference, adaptation: None };
     let mut p = predictor(name, config);
     let mut lines = Vec::new();
     // The observer sees the delay line; fold a few of its entries into the digest too.

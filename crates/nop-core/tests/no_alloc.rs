@@ -104,6 +104,38 @@ fn dynamics_allocate_nothing_on_a_warm_data() {
         assert!(c.stats().late_measurements > 15 && c.stats().held_ticks > 5, "{:?}", c.stats());
         assert_eq!(after - before, 0, "the compensator allocated {} times in 1000 ticks ({steps}-step predictor)", after - before);
     }
+    // An adapting compensator: payload, a link's ten parameters and the dampings,
+    // updated at every measurement (on time and late).
+    {
+        use nop_core::sim::AdaptationOptions;
+        let config = SimConfig::default();
+        let reference = Reference::from_config(&config, &model);
+        let mut c =
+            Compensator::new(&model, &config, Some(reference), NumericalPredictor::with_steps(1), &CompensatorOptions::default()).unwrap();
+        let options = AdaptationOptions { links: vec!["link5".into()], damping: true, ..AdaptationOptions::default() };
+        c.adapt(&options).unwrap();
+        let x = [0.01, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0];
+        c.measure(0.0, &x).unwrap();
+        c.command(0.0).unwrap();
+        c.measure(0.001, &x).unwrap();
+        c.command(0.001).unwrap();
+        let before = ALLOCATIONS.load(Ordering::SeqCst);
+        let mut sum = 0.0;
+        for k in 2..1000usize {
+            let t = k as f64 * config.dt;
+            if k % 40 == 0 {
+                c.measure(t, &x).unwrap();
+            }
+            if k % 40 == 25 {
+                c.measure(t - 0.01, &x).unwrap(); // 10 ms late
+            }
+            sum += c.command(t).unwrap()[0];
+        }
+        let after = ALLOCATIONS.load(Ordering::SeqCst);
+        assert!(sum.is_finite());
+        assert!(c.adaptation().unwrap().stats().updates > 40, "{:?}", c.adaptation().unwrap().stats());
+        assert_eq!(after - before, 0, "the adapting compensator allocated {} times in 1000 ticks", after - before);
+    }
     let after = ALLOCATIONS.load(Ordering::SeqCst);
     // The counter works: an allocation is seen.
     let v = std::hint::black_box(vec![1u8; 16]);

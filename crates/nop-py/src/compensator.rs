@@ -74,9 +74,11 @@ impl PyCompensator {
     /// predictor (default the bundled one). `reference`: the desired
     /// trajectory of ``command`` as arrays (q_d, q̇_d, q̈_d) on the step grid;
     /// default the config's sinusoid. `max_measurement_age` (s) and
-    /// `time_calls`: ``nop.CompensatorOptions``' defaults when None.
+    /// `time_calls`: ``nop.CompensatorOptions``' defaults when None. `adapt`:
+    /// online adaptation of the model (True: the defaults; a dict of
+    /// ``nop.describe_adaptation_options()``'s fields; None: none).
     #[new]
-    #[pyo3(signature = (robot=None, config=None, predictor=None, model=None, threads=1, reference=None, guard=None, max_measurement_age=None, time_calls=None, initial_input=None))]
+    #[pyo3(signature = (robot=None, config=None, predictor=None, model=None, threads=1, reference=None, guard=None, max_measurement_age=None, time_calls=None, initial_input=None, adapt=None))]
     #[allow(clippy::too_many_arguments)] // the Python signature
     fn new(
         py: Python<'_>,
@@ -90,7 +92,9 @@ impl PyCompensator {
         max_measurement_age: Option<f64>,
         time_calls: Option<bool>,
         initial_input: Option<Bound<'_, PyAny>>,
+        adapt: Option<Bound<'_, PyAny>>,
     ) -> PyResult<Self> {
+        let adaptation = crate::adaptation::options_from(py, adapt.as_ref())?;
         let robot = robot.map(|r| r.model.clone()).unwrap_or_else(|| std::sync::Arc::new(nop_core::robots::xarm6()));
         let config = config.map(|c| c.inner.clone()).unwrap_or_default();
         config.validate(&robot).py(py)?;
@@ -119,6 +123,9 @@ impl PyCompensator {
         };
         let joint_names = robot.joint_names.clone();
         let mut inner = py.detach(|| Compensator::shared(robot, &config, Some(reference), p, &options)).py(py)?;
+        if let Some(a) = &adaptation {
+            inner.adapt(a).py(py)?;
+        }
         if let Some(u) = initial_input {
             with_vector(py, &u, "initial_input", inner.nv(), |u| inner.set_initial_input(u))?.py(py)?;
         }
@@ -169,6 +176,32 @@ impl PyCompensator {
     #[getter]
     fn predicted_state<'py>(&self, py: Python<'py>) -> Option<Bound<'py, PyArray1<f64>>> {
         self.with(py, |c| c.predicted_state().map(|z| z.to_vec())).map(|z| PyArray1::from_vec(py, z))
+    }
+
+    /// The online adaptation now (None without ``adapt``): ``names``, ``nominal``,
+    /// ``estimate`` (nominal + change), ``standard_errors`` and the counts
+    /// ``updates``, ``rejected`` (not physical, not applied), ``projected``
+    /// (negative damping applied as 0), ``skipped`` (interval too long).
+    #[getter]
+    fn adaptation<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyDict>>> {
+        let snapshot = self.with(py, |c| {
+            c.adaptation().map(|a| {
+                let nominal = a.nominal();
+                let estimate: Vec<f64> = nominal.iter().zip(a.estimate()).map(|(n, d)| n + d).collect();
+                (a.parameter_names().to_vec(), nominal, estimate, a.standard_errors(), *a.stats())
+            })
+        });
+        let Some((names, nominal, estimate, errors, stats)) = snapshot else { return Ok(None) };
+        let d = PyDict::new(py);
+        d.set_item("names", names)?;
+        d.set_item("nominal", PyArray1::from_vec(py, nominal))?;
+        d.set_item("estimate", PyArray1::from_vec(py, estimate))?;
+        d.set_item("standard_errors", PyArray1::from_vec(py, errors))?;
+        d.set_item("updates", stats.updates)?;
+        d.set_item("rejected", stats.rejected)?;
+        d.set_item("projected", stats.projected)?;
+        d.set_item("skipped", stats.skipped)?;
+        Ok(Some(d))
     }
 
     /// The time (s) ``predicted_state`` refers to: Ẑ(t) ≈ X(t + D).

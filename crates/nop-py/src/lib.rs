@@ -1,6 +1,7 @@
 //! Thin PyO3 bindings of nop-core: convert NumPy arrays, release the GIL
 //! around the work, check for Ctrl-C, map errors onto `nop.errors`.
 
+mod adaptation;
 mod arrays;
 mod compensator;
 mod convert;
@@ -31,6 +32,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<neural::PyModelCard>()?;
     m.add_class::<neural::PyOperator>()?;
     m.add_function(wrap_pyfunction!(neural::runtime_info, m)?)?;
+    m.add_function(wrap_pyfunction!(adaptation::describe_adaptation_options, m)?)?;
     m.add_function(wrap_pyfunction!(neural::py_library_path, m)?)?;
     m.add_function(wrap_pyfunction!(write_atomic, m)?)?;
     m.add_function(wrap_pyfunction!(config_error, m)?)?;

@@ -254,7 +254,7 @@ pub fn desired_states<'py>(py: Python<'py>, robot: &PyRobot, config: &PyConfig, 
 
 /// Run one closed loop; returns a dict of arrays and what the run used (see `nop.simulate`).
 #[pyfunction]
-#[pyo3(signature = (robot, config, predictor, sampling=None, seed=None, reference=None, model=None, threads=1, model_robot=None))]
+#[pyo3(signature = (robot, config, predictor, sampling=None, seed=None, reference=None, model=None, threads=1, model_robot=None, adapt=None))]
 #[allow(clippy::too_many_arguments)] // the Python signature of nop.simulate
 pub fn simulate<'py>(
     py: Python<'py>,
@@ -267,7 +267,9 @@ pub fn simulate<'py>(
     model: Option<PathBuf>,
     threads: usize,
     model_robot: Option<PyRef<'py, PyRobot>>,
+    adapt: Option<Bound<'py, PyAny>>,
 ) -> PyResult<Bound<'py, PyDict>> {
+    let adaptation = crate::adaptation::options_from(py, adapt.as_ref())?;
     // `robot` is the plant; the controller and predictors use `model_robot` when given.
     let plant = robot.model.clone();
     let nominal = model_robot.map(|m| m.model.clone()).unwrap_or_else(|| plant.clone());
@@ -301,14 +303,23 @@ pub fn simulate<'py>(
                 }
                 Ok(())
             };
-            let spec =
-                sim::simulate::LoopSpec { plant: &plant, model: &nominal, config: &config, sampling: &sampling, reference: &reference };
+            let spec = sim::simulate::LoopSpec {
+                plant: &plant,
+                model: &nominal,
+                config: &config,
+                sampling: &sampling,
+                reference: &reference,
+                adaptation: adaptation.as_ref(),
+            };
             sim::simulate::run_loop(&spec, p.as_mut(), seed, 0, true, &mut observe)
         },
     )?;
     let d = result_dict(py, &result, &config)?;
     d.set_item("sampling", PySampling { inner: sampling })?;
     d.set_item("seed", seed)?;
+    if let Some(trace) = &result.adaptation {
+        d.set_item("adaptation", crate::adaptation::trace_dict(py, trace)?)?;
+    }
     if let Some(card) = &card {
         let (model, runtime) = neural_metadata(py, card, threads)?;
         d.set_item("model", model)?;

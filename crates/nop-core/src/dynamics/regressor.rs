@@ -123,6 +123,56 @@ pub fn pseudo_inertia_min_eigenvalue(p: &[f64]) -> f64 {
     j.symmetric_eigenvalues().iter().copied().fold(f64::INFINITY, f64::min)
 }
 
+/// Whether the ten parameters π of a body are a physical rigid body (a
+/// positive mass and a positive definite pseudo-inertia, up to 1e-12 of the
+/// body's scale), and the pseudo-inertia's smallest eigenvalue.
+pub fn is_physical(p: &[f64]) -> (bool, f64) {
+    let min = pseudo_inertia_min_eigenvalue(p);
+    let scale = p[4].abs().max(p[6].abs()).max(p[9].abs()).max(p[0].abs()).max(1e-300);
+    (p[0] > 0.0 && min > 1e-12 * scale, min)
+}
+
+/// Project the ten parameters π of a body with a mass > 0 onto the physical
+/// rigid bodies, in place: the second moment about the centre of mass,
+/// Σ_c = ½ tr(I) 1 − I − h hᵀ/m (positive definite iff π is physical, given
+/// m > 0), gets its eigenvalues raised to at least `floor` (kg·m²), and I is
+/// rebuilt from it with m and h unchanged. Returns whether π changed; a mass
+/// ≤ 0 is left as it is (and returns false): there is no nearby body.
+pub fn project_physical(p: &mut [f64], floor: f64) -> bool {
+    let (m, h, inertia) = split(p);
+    if m.is_nan() || m <= 0.0 {
+        return false;
+    }
+    let sigma_c = Mat3::identity() * (0.5 * inertia.trace()) - inertia - h * h.transpose() / m;
+    let eigen = nalgebra::SymmetricEigen::new(sigma_c);
+    if eigen.eigenvalues.iter().all(|&e| e >= floor) && is_physical(p).0 {
+        return false;
+    }
+    let raised = eigen.eigenvalues.map(|e| e.max(floor));
+    let sigma = eigen.eigenvectors * Mat3::from_diagonal(&raised) * eigen.eigenvectors.transpose() + h * h.transpose() / m;
+    let i = Mat3::identity() * sigma.trace() - sigma;
+    p[4..].copy_from_slice(&[
+        i[(0, 0)],
+        0.5 * (i[(0, 1)] + i[(1, 0)]),
+        i[(1, 1)],
+        0.5 * (i[(0, 2)] + i[(2, 0)]),
+        0.5 * (i[(1, 2)] + i[(2, 1)]),
+        i[(2, 2)],
+    ]);
+    true
+}
+
+/// A body's [`crate::model::BodyInertia`] in nop's body frame from its ten
+/// parameters π (URDF link frame; `link_rotation` as in [`Model::link_rotation`]).
+/// π must have a mass ≠ 0.
+pub fn body_inertia_from_parameters(p: &[f64], link_rotation: &Mat3) -> crate::model::BodyInertia {
+    let (mass, h, i_o) = split(p);
+    let c = h / mass;
+    let i_com = i_o - (Mat3::identity() * c.dot(&c) - c * c.transpose()) * mass;
+    let q = link_rotation;
+    crate::model::BodyInertia::new(mass, q.transpose() * c, q.transpose() * i_com * q)
+}
+
 impl Model {
     /// The inertial parameters θ (10nv): [`inertial_parameters`].
     pub fn inertial_parameters(&self) -> Vec<f64> {
@@ -144,9 +194,8 @@ impl Model {
         }
         let mut m = self.clone();
         for (i, p) in theta.chunks_exact(PARAMETERS_PER_BODY).enumerate() {
-            let min = pseudo_inertia_min_eigenvalue(p);
-            let scale = p[4].abs().max(p[6].abs()).max(p[9].abs()).max(p[0].abs()).max(1e-300);
-            if !(p[0] > 0.0 && min > 1e-12 * scale) {
+            let (physical, min) = is_physical(p);
+            if !physical {
                 if !require_physical {
                     m.warnings.push(format!(
                         "inertial parameters of link '{}' are not a physical rigid body (pseudo-inertia eigenvalue {min:e}, mass {})",
@@ -170,13 +219,31 @@ impl Model {
                     ));
                 }
             }
-            let (mass, h, i_o) = split(p);
-            let c = h / mass;
-            let i_com = i_o - (Mat3::identity() * c.dot(&c) - c * c.transpose()) * mass;
-            let q = self.link_rotation[i];
-            m.inertia[i] = crate::model::BodyInertia::new(mass, q.transpose() * c, q.transpose() * i_com * q);
+            m.inertia[i] = body_inertia_from_parameters(p, &self.link_rotation[i]);
         }
         m.modifications.push(format!(r#"{{"inertial_parameters": {theta:?}}}"#));
         Ok(m)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn projection_makes_a_body_physical_and_leaves_a_physical_one_alone() {
+        // A rod along x: physical. Its inertia about x raised beyond the triangle inequality: not.
+        let physical = [2.0, 0.1, 0.0, 0.0, 0.01, 0.0, 0.05, 0.0, 0.0, 0.05];
+        let mut p = physical;
+        assert!(!project_physical(&mut p, 1e-9));
+        assert_eq!(p, physical);
+        let mut bad = [2.0, 0.1, 0.0, 0.0, 0.2, 0.0, 0.05, 0.0, 0.0, 0.05];
+        assert!(!is_physical(&bad).0);
+        assert!(project_physical(&mut bad, 1e-9));
+        assert!(is_physical(&bad).0, "{bad:?}");
+        assert_eq!(&bad[..4], &[2.0, 0.1, 0.0, 0.0], "mass and first moments are kept");
+        // No nearby body for a mass ≤ 0.
+        let mut negative = [-1.0, 0.0, 0.0, 0.0, 0.01, 0.0, 0.01, 0.0, 0.0, 0.01];
+        assert!(!project_physical(&mut negative, 1e-9));
     }
 }

@@ -36,6 +36,7 @@ use crate::declare_params;
 use crate::dynamics::gravity::gravity;
 use crate::error::{check_len, NopError, Result};
 use crate::model::Model;
+use crate::sim::adaptation::{Adaptation, AdaptationOptions};
 use crate::sim::config::SimConfig;
 use crate::sim::controller::ComputedTorque;
 use crate::sim::delay::ArrivalSchedule;
@@ -210,6 +211,8 @@ pub struct Compensator<'m, P: Predictor = Box<dyn Predictor + Send>> {
     applied: Vec<f64>,
     desired: Vec<f64>,
     stats: CompensatorStats,
+    /// Online estimation of the model ([`adapt`](Self::adapt)).
+    adaptation: Option<Adaptation>,
 }
 
 impl<P: Predictor> std::fmt::Debug for Compensator<'_, P> {
@@ -323,6 +326,7 @@ impl<'m, P: Predictor> Compensator<'m, P> {
             applied: vec![0.0; n],
             desired: vec![0.0; 3 * n],
             stats: CompensatorStats::default(),
+            adaptation: None,
         })
     }
 
@@ -338,6 +342,50 @@ impl<'m, P: Predictor> Compensator<'m, P> {
         }
         self.initial_input = Some(u.to_vec());
         self.line.fill(u);
+        Ok(())
+    }
+
+    /// Adapt the model online (see [`crate::sim::adaptation`]): from each
+    /// measurement on, the inertial parameters of `options.links` (and the
+    /// damping) are estimated from the momentum balance over the interval
+    /// since the previous one, and every physical estimate is written into the
+    /// model the controller and the predictor use (a copy of the model given
+    /// at construction, made here). Only before the first call; refused with a
+    /// varying delay (the line's releases are not one input per tick).
+    pub fn adapt(&mut self, options: &AdaptationOptions) -> Result<()> {
+        if self.started {
+            return Err(NopError::input("adapt", "call it before the first measure, command or record call (or after reset())"));
+        }
+        if self.arrivals.is_some() {
+            return Err(NopError::config("delay_variation", self.config.delay_variation.kind(), "a constant delay for online adaptation"));
+        }
+        let adaptation = Adaptation::new(&self.dynamics.model, options, &self.config)?;
+        self.dynamics.model.to_mut();
+        self.dynamics.substeps = self.dynamics.substeps.max(adaptation.substeps());
+        self.adaptation = Some(adaptation);
+        Ok(())
+    }
+
+    /// The online estimator, when [`adapt`](Self::adapt) was called.
+    pub fn adaptation(&self) -> Option<&Adaptation> {
+        self.adaptation.as_ref()
+    }
+
+    /// One adaptation update from the measurement `x` at tick k (used, and the line brought to k).
+    fn adapt_at(&mut self, k: usize, x: &[f64]) -> Result<()> {
+        let Some(a) = self.adaptation.as_mut() else { return Ok(()) };
+        let (n, dt) = (self.dynamics.model.nv(), self.config.dt);
+        let sum = a.sum_now();
+        // A late measurement: take back what the plant received since it was taken.
+        for tick in k..self.next_tick {
+            let u = self.history.applied(tick);
+            for j in 0..n {
+                sum[j] -= dt * u[j];
+            }
+        }
+        if a.observe(self.dynamics.model.to_mut(), &mut self.dynamics.data, k, x)? {
+            self.dynamics.substeps = a.substeps();
+        }
         Ok(())
     }
 
@@ -421,6 +469,7 @@ impl<'m, P: Predictor> Compensator<'m, P> {
         if k > self.next_tick {
             self.hold_until(k)?;
         }
+        self.adapt_at(k, x)?;
         if k == self.next_tick {
             self.predict_into_scratch(x, k, false)?;
             self.advance_pending = false;
@@ -609,6 +658,9 @@ impl<'m, P: Predictor> Compensator<'m, P> {
             self.line.push_repeated(&self.u, repeats, &mut self.applied);
         }
         self.history.store(k, &self.u, &self.applied, len_before, repeats);
+        if let Some(a) = self.adaptation.as_mut() {
+            a.accumulate(&self.applied);
+        }
         self.next_tick = k + 1;
         self.advance_pending = true;
         self.stats.commands += 1;
@@ -763,6 +815,10 @@ impl<'m, P: Predictor> Compensator<'m, P> {
     /// Back to the state after construction: an empty history, the
     /// initial input in the line, Ẑ unset, counts zeroed (the predictor's too).
     pub fn reset(&mut self) -> Result<()> {
+        if let Some(a) = self.adaptation.as_mut() {
+            a.reset(self.dynamics.model.to_mut());
+            self.dynamics.substeps = a.substeps();
+        }
         let model = &*self.dynamics.model;
         self.predictor.prepare(model, &self.config, self.reference.as_ref())?;
         let hold = self.initial_input.clone().unwrap_or_else(|| vec![0.0; model.nv()]);

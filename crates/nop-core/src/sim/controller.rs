@@ -6,8 +6,10 @@ use crate::model::Model;
 use crate::sim::reference::Reference;
 
 /// Computed-torque law
-/// `τ = clip(RNEA(q, q̇, q̈_d + K_d (q̇_d − q̇) + K_p (q_d − q)), ±τ_max)`
-/// on a state `[q, q̇]`, against the reference at a given time.
+/// `τ = clip(RNEA(q, q̇, q̈_d + K_d (q̇_d − q̇) + K_p (q_d − q)) + τ_f(q̇), ±τ_max)`
+/// on a state `[q, q̇]`, against the reference at a given time; τ_f is the
+/// joint friction of a model that applies it (`Model::with_joint_friction`,
+/// an identified or adapted damping), zero otherwise.
 #[derive(Clone, Debug)]
 pub struct ComputedTorque {
     /// K_p, 1/s².
@@ -59,6 +61,13 @@ impl ComputedTorque {
             self.acc[j] -= self.kd * v[j] + self.kp * q[j];
         }
         rnea_unchecked(model, data, q, Some(v), Some(&self.acc));
+        if model.apply_joint_friction {
+            // The model believes in friction: compensate it (acc is free again).
+            model.joint_friction(v, &mut self.acc);
+            for j in 0..n {
+                data.tau[j] += self.acc[j];
+            }
+        }
         for j in 0..n {
             tau[j] = data.tau[j].clamp(-self.limits[j], self.limits[j]);
         }

@@ -17,6 +17,21 @@ pub enum ModelRef<'m> {
     Borrowed(&'m Model),
     /// Shared ownership.
     Shared(Arc<Model>),
+    /// Owned: a model that changes as it runs (online adaptation).
+    Owned(Box<Model>),
+}
+
+impl ModelRef<'_> {
+    /// The model, made owned first (a copy, once) when it is borrowed or shared.
+    pub fn to_mut(&mut self) -> &mut Model {
+        if !matches!(self, ModelRef::Owned(_)) {
+            *self = ModelRef::Owned(Box::new((**self).clone()));
+        }
+        match self {
+            ModelRef::Owned(m) => m,
+            _ => unreachable!("made owned above"),
+        }
+    }
 }
 
 impl Deref for ModelRef<'_> {
@@ -27,6 +42,7 @@ impl Deref for ModelRef<'_> {
         match self {
             ModelRef::Borrowed(m) => m,
             ModelRef::Shared(m) => m,
+            ModelRef::Owned(m) => m,
         }
     }
 }

@@ -1,6 +1,7 @@
 //! The delayed closed loop: configuration, delay line, sampling, reference,
 //! controller, integrator, predictors and the simulation itself.
 
+pub mod adaptation;
 pub mod compensator;
 pub mod config;
 pub mod controller;
@@ -13,6 +14,7 @@ pub mod rng;
 pub mod sampling;
 pub mod simulate;
 
+pub use adaptation::{Adaptation, AdaptationOptions, AdaptationStats};
 pub use compensator::{CallTimes, Compensator, CompensatorOptions, CompensatorStats};
 pub use config::SimConfig;
 pub use delay::{ArrivalSchedule, DelayVariation};

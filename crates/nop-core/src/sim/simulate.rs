@@ -4,6 +4,7 @@ use rand_chacha::ChaCha8Rng;
 
 use crate::error::{NopError, Result};
 use crate::model::Model;
+use crate::sim::adaptation::AdaptationOptions;
 use crate::sim::compensator::{Compensator, CompensatorOptions};
 use crate::sim::config::SimConfig;
 use crate::sim::delay_line::DelayLine;
@@ -53,6 +54,27 @@ pub struct SimResult {
     pub stats: Vec<(String, f64)>,
     /// Per-sample series from the predictor, by name ([`Predictor::series`]).
     pub series: Vec<(String, Vec<f64>)>,
+    /// The online adaptation's estimates, when the loop adapted ([`LoopSpec::adaptation`]).
+    pub adaptation: Option<AdaptationTrace>,
+}
+
+/// What an adapting loop estimated, measurement by measurement.
+#[derive(Clone, Debug, Default)]
+pub struct AdaptationTrace {
+    /// The estimated parameters ([`crate::sim::Adaptation::parameter_names`]), P of them.
+    pub names: Vec<String>,
+    /// Their nominal values (P).
+    pub nominal: Vec<f64>,
+    /// Time of each measurement used, s (S).
+    pub t: Vec<f64>,
+    /// The estimate (nominal + change) after each (S × P).
+    pub estimates: Vec<f64>,
+    /// Posterior standard deviations at the end (P).
+    pub standard_errors: Vec<f64>,
+    /// Counts at the end.
+    pub stats: crate::sim::AdaptationStats,
+    /// The options, as JSON.
+    pub options: String,
 }
 
 impl SimResult {
@@ -155,7 +177,7 @@ pub fn simulate(
     seed: u64,
     index: u64,
 ) -> Result<SimResult> {
-    let spec = LoopSpec { plant: model, model, config, sampling, reference };
+    let spec = LoopSpec { plant: model, model, config, sampling, reference, adaptation: None };
     run_loop(&spec, predictor, seed, index, true, &mut |_, _, _| Ok(()))
 }
 
@@ -175,6 +197,8 @@ pub struct LoopSpec<'a> {
     pub sampling: &'a Sampling,
     /// The desired trajectory.
     pub reference: &'a Reference,
+    /// Online adaptation of `model` (`None`: the model stays as given).
+    pub adaptation: Option<&'a AdaptationOptions>,
 }
 
 /// What an observer of [`run_loop`] sees at step k, before the input of step
@@ -194,10 +218,13 @@ pub fn run_loop(
     observer: &mut Observer<'_>,
 ) -> Result<SimResult> {
     check_spec(spec)?;
-    let LoopSpec { plant, model, config, sampling, reference } = *spec;
+    let LoopSpec { plant, model, config, sampling, reference, adaptation } = *spec;
     // The loop's own compensator: every measurement arrives on time, so no history is kept.
     let options = CompensatorOptions { max_measurement_age: 0.0, time_calls: false };
     let mut compensator = Compensator::new(model, config, Some(reference.clone()), predictor, &options)?;
+    if let Some(a) = adaptation {
+        compensator.adapt(a)?;
+    }
     let (steps, dt) = (config.steps(), config.dt);
     let schedule = sampling.draw(dt, steps, &mut stream_rng(seed, index, Stream::Sampling))?;
     let mut plant_state = PlantState::new(spec, seed, index);
@@ -207,6 +234,18 @@ pub fn run_loop(
     let mut out = empty_result(spec, if record { steps } else { 0 }, schedule.sample_steps.len(), compensator.predictor().name());
     if let (Some(a), true) = (compensator.arrivals(), record) {
         out.horizon_steps = (0..steps).map(|k| a.arrival[k] - k).collect();
+    }
+    if let Some(a) = compensator.adaptation() {
+        let samples = schedule.sample_steps.len();
+        let nominal = a.nominal();
+        out.adaptation = Some(AdaptationTrace {
+            names: a.parameter_names().to_vec(),
+            t: Vec::with_capacity(samples),
+            estimates: Vec::with_capacity(samples * nominal.len()),
+            nominal,
+            options: crate::params::Params::to_json(a.options()),
+            ..Default::default()
+        });
     }
     let mut next_sample = 0;
     for k in 0..steps {
@@ -220,6 +259,10 @@ pub fn run_loop(
             plant_state.measure();
             compensator.measure_at_step(k, &plant_state.meas)?;
             out.predictor_seconds.push(compensator.stats().predict_time.last_seconds);
+            if let (Some(trace), Some(a)) = (out.adaptation.as_mut(), compensator.adaptation()) {
+                trace.t.push(t);
+                trace.estimates.extend(trace.nominal.iter().zip(a.estimate()).map(|(n, d)| n + d));
+            }
         }
         compensator.command_at_step(k)?;
         plant_state.receive(compensator.applied());
@@ -227,6 +270,10 @@ pub fn run_loop(
             plant_state.record_inputs(&mut out, compensator.predicted_state().unwrap_or(&[]), compensator.last_command());
         }
         plant_state.step(k, plant)?;
+    }
+    if let (Some(trace), Some(a)) = (out.adaptation.as_mut(), compensator.adaptation()) {
+        trace.standard_errors = a.standard_errors();
+        trace.stats = *a.stats();
     }
     let predictor = compensator.into_predictor();
     out.schedule = schedule;
