@@ -17,6 +17,7 @@ _F64 = npt.NDArray[np.float64]
 __all__ = [
     "__version__",
     "Compensator",
+    "VecArmEnv",
     "initial_state",
     "desired_states",
     "DELAY_PADDING",
@@ -207,6 +208,67 @@ class Compensator:
     def predictor(self) -> str: ...
     @property
     def model_card(self) -> dict[str, Any] | None: ...
+    @property
+    def joint_names(self) -> list[str]: ...
+    @property
+    def config(self) -> Config: ...
+    @property
+    def options(self) -> dict[str, Any]: ...
+    @staticmethod
+    def describe_options() -> str: ...
+
+@final
+class VecArmEnv:
+    """N delayed arms stepped in one call, in parallel (the core of ``nop.gym``): nop's RK4
+    plant, the delay line, measurements on nop's schedule with nop's noise, Ẑ from a
+    predict-only compensator per arm. Arm i of episode e draws the streams of
+    (seed, first_index + i + e·2**32)."""
+
+    def __new__(
+        cls,
+        robot: Robot | None = None,
+        config: Config | None = None,
+        sampling: Sampling | None = None,
+        num_envs: int = 1,
+        threads: int = 1,
+        residual: bool | None = None,
+        action_repeat: int | None = None,
+        observe_inputs: bool | None = None,
+        observe_prediction: bool | None = None,
+        termination_cost: float | None = None,
+        plant: Robot | None = None,
+        first_index: int = 0,
+    ) -> Self:
+        """The options (None: their defaults) are ``EnvOptions``' fields: ``describe_options()``."""
+    def reset(self, seed: int, episode: int = 0) -> np.ndarray:
+        """Every arm to episode `episode` of `seed`; the first observations (N, obs_dim)."""
+    def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """One step under `actions` (N, nv): (observations, rewards, terminated, truncated);
+        an arm whose episode ended at the previous step is reset instead."""
+    def states(self) -> np.ndarray:
+        """The true plant states (N, 2nv), not observed."""
+    def times(self) -> np.ndarray:
+        """Each arm's current time, s (N,)."""
+    def commands(self, env: int) -> np.ndarray:
+        """Arm `env`'s inputs commanded in its latest step (ticks, nv)."""
+    def initial_input(self, env: int) -> np.ndarray:
+        """Arm `env`'s input held before t = 0 (nv)."""
+    def tracking_error(self, env: int) -> float:
+        """Arm `env`'s |X − X_d| now."""
+    def episode(self, env: int) -> int:
+        """Arm `env`'s episode number."""
+    @property
+    def num_envs(self) -> int: ...
+    @property
+    def nv(self) -> int: ...
+    @property
+    def obs_dim(self) -> int: ...
+    @property
+    def layout(self) -> dict[str, tuple[int, int]]: ...
+    @property
+    def torque_limits(self) -> np.ndarray: ...
+    @property
+    def episode_steps(self) -> int: ...
     @property
     def joint_names(self) -> list[str]: ...
     @property

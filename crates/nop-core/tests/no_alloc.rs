@@ -104,6 +104,29 @@ fn dynamics_allocate_nothing_on_a_warm_data() {
         assert!(c.stats().late_measurements > 15 && c.stats().held_ticks > 5, "{:?}", c.stats());
         assert_eq!(after - before, 0, "the compensator allocated {} times in 1000 ticks ({steps}-step predictor)", after - before);
     }
+    // The vectorised environment's steps (in the caller's thread: threads = 1), with Ẑ and a
+    // correction policy, and without a compensator; within an episode (a reset allocates).
+    use nop_core::sim::{EnvOptions, Sampling, VecEnv};
+    let model = std::sync::Arc::new(model);
+    let config = SimConfig { duration: 1.0, torque_noise_std: 0.1, ..SimConfig::default() };
+    let with_prediction = EnvOptions { residual: true, observe_prediction: true, action_repeat: 2, ..EnvOptions::default() };
+    for options in [with_prediction, EnvOptions::default()] {
+        let mut env = VecEnv::new(model.clone(), None, &config, &Sampling::paper(), None, &options, 3, 1, 0).unwrap();
+        let (d, n) = (env.obs_dim(), env.nv());
+        let mut obs = vec![0.0; 3 * d];
+        let (mut r, mut te, mut tr) = ([0.0; 3], [false; 3], [false; 3]);
+        let mut actions = vec![0.0; 3 * n];
+        env.reset(0, 0, &mut obs).unwrap();
+        env.step(&actions, &mut obs, &mut r, &mut te, &mut tr).unwrap();
+        let before = ALLOCATIONS.load(Ordering::SeqCst);
+        for k in 0..400 {
+            actions.iter_mut().enumerate().for_each(|(i, a)| *a = 0.01 * ((k + i) as f64).sin());
+            env.step(&actions, &mut obs, &mut r, &mut te, &mut tr).unwrap();
+            assert!(!te.iter().chain(&tr).any(|f| *f), "step {k}");
+        }
+        let after = ALLOCATIONS.load(Ordering::SeqCst);
+        assert_eq!(after - before, 0, "the vectorised environment allocated {} times in 400 steps ({options:?})", after - before);
+    }
     let after = ALLOCATIONS.load(Ordering::SeqCst);
     // The counter works: an allocation is seen.
     let v = std::hint::black_box(vec![1u8; 16]);

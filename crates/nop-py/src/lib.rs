@@ -13,6 +13,7 @@ mod rollouts;
 mod sim;
 mod system;
 mod timing;
+mod vec_env;
 
 use pyo3::prelude::*;
 
@@ -24,6 +25,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<robot::PyRobot>()?;
     m.add_class::<sim::PySampling>()?;
     m.add_class::<compensator::PyCompensator>()?;
+    m.add_class::<vec_env::PyVecEnv>()?;
     m.add_class::<params::PyConfig>()?;
     m.add_class::<params::PyRolloutOptions>()?;
     m.add_class::<params::PyUnicycle>()?;

@@ -12,6 +12,7 @@ pub mod reference;
 pub mod rng;
 pub mod sampling;
 pub mod simulate;
+pub mod vec_env;
 
 pub use compensator::{CallTimes, Compensator, CompensatorOptions, CompensatorStats};
 pub use config::SimConfig;
@@ -24,3 +25,4 @@ pub use predictor::{
 pub use reference::Reference;
 pub use sampling::{Sampling, Schedule};
 pub use simulate::{simulate, SimResult};
+pub use vec_env::{EnvOptions, VecEnv};

@@ -106,12 +106,22 @@ impl Sampling {
 
     /// Draw the schedule over `steps` steps of `dt` (validated first).
     pub fn draw(&self, dt: f64, steps: usize, rng: &mut ChaCha8Rng) -> Result<Schedule> {
-        self.validate(dt)?;
         let mut s = Schedule::default();
+        self.draw_into(dt, steps, rng, &mut s)?;
+        Ok(s)
+    }
+
+    /// [`draw`](Self::draw) into `s`, reusing its vectors: the same draws and
+    /// steps; nothing is allocated once their capacity holds the schedule
+    /// (an environment's reset, `sim::vec_env`).
+    pub fn draw_into(&self, dt: f64, steps: usize, rng: &mut ChaCha8Rng, s: &mut Schedule) -> Result<()> {
+        self.validate(dt)?;
+        s.sample_steps.clear();
+        s.dropped_steps.clear();
         match self {
             Sampling::Uniform { h } => {
                 let gap = (h / dt).round() as usize;
-                s.sample_steps = (0..steps).step_by(gap).collect();
+                s.sample_steps.extend((0..steps).step_by(gap));
             }
             Sampling::Bounded { h_min, h_max } => {
                 let (lo, hi) = ((h_min / dt).round() as usize, (h_max / dt).round() as usize);
@@ -122,14 +132,19 @@ impl Sampling {
                 }
             }
             Sampling::Dropout { base, p } => {
-                let planned = base.draw(dt, steps, rng)?;
-                for (i, &k) in planned.sample_steps.iter().enumerate() {
+                // The base schedule first (all its draws), then one draw per sample after the first, in order.
+                base.draw_into(dt, steps, rng, s)?;
+                let mut kept = 0;
+                for i in 0..s.sample_steps.len() {
+                    let k = s.sample_steps[i];
                     if i > 0 && rng.random::<f64>() < *p {
                         s.dropped_steps.push(k);
                     } else {
-                        s.sample_steps.push(k);
+                        s.sample_steps[kept] = k;
+                        kept += 1;
                     }
                 }
+                s.sample_steps.truncate(kept);
             }
             Sampling::At { times } => {
                 s.sample_steps.push(0);
@@ -141,7 +156,18 @@ impl Sampling {
                 }
             }
         }
-        Ok(s)
+        Ok(())
+    }
+
+    /// The most samples and dropped steps a schedule over `steps` steps of `dt` can hold
+    /// (capacity that makes [`draw_into`](Self::draw_into) allocation-free).
+    pub fn max_samples(&self, dt: f64, steps: usize) -> usize {
+        match self {
+            Sampling::Uniform { h } => steps.div_ceil(((h / dt).round() as usize).max(1)),
+            Sampling::Bounded { h_min, .. } => steps.div_ceil(((h_min / dt).round() as usize).max(1)),
+            Sampling::Dropout { base, .. } => base.max_samples(dt, steps),
+            Sampling::At { times } => times.len() + 1,
+        }
     }
 }
 

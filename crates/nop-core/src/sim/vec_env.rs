@@ -1,0 +1,642 @@
+//! N delayed arms stepped together: the core of nop's Gymnasium environments
+//! (`nop.gym`), one call for all of them, in parallel, with no Python per arm.
+//!
+//! Each arm is nop's own loop (`simulate::run_loop`) opened up at the command:
+//! nop's RK4 plant, the delay line that brings each input D later, the
+//! measurements on nop's sampling schedule with nop's noise, and (for Ẑ or a
+//! correction policy) a [`Compensator`] in predict-only mode on the model.
+//! One env step is `action_repeat` control ticks. At tick k the policy's
+//! action gives u_k: the torque itself (clipped at the torque limits) or, with
+//! `residual`, a correction added to nop's computed torque κ(Ẑ_k, t_k + D)
+//! (the sum clipped); u_k enters the line, the input leaving it (plus torque
+//! noise) drives the plant over [t_k, t_{k+1}]; then, if t_{k+1} is a sample
+//! time, the noisy measurement arrives and the compensator predicts.
+//!
+//! With `residual` and a zero action every arm reproduces
+//! `simulate(predictor = numerical)` bit for bit: the same streams (initial
+//! state, schedule, measurement and torque noise from (seed, index)), the
+//! same operations in the same order.
+//!
+//! **Observation** (float64, [`VecEnv::layout`]): the latest measurement
+//! [q, q̇] (2nv), its age (s), the desired [q_d, q̇_d, q̈_d] at t_k + D (3nv,
+//! when the input sent now acts), the inputs still in flight, oldest first
+//! (N·nv, with `observe_inputs`: what makes the delayed problem Markov), and
+//! Ẑ(t_k) ≈ X(t_k + D) (2nv, with `observe_prediction`).
+//!
+//! **Reward**: −|X(t_{k+1}) − X_d(t_{k+1})| (the tracking error over q and q̇
+//! as `SimResult::tracking_error`, summed over the step's ticks).
+//! **Termination**: the plant's or Ẑ's |q̇| beyond `config.max_velocity` (or a
+//! non-finite Ẑ); the reward then also loses `termination_cost` per tick left
+//! in the episode. A non-finite plant state is a [`NopError::Divergence`].
+//! **Truncation**: at `config.duration`.
+//! **Auto-reset** (Gymnasium's next-step mode): the step after an arm's episode
+//! ended resets that arm (its action ignored, reward 0, neither flag set).
+//!
+//! **Seeding**: episode e of arm i draws every stream from nop's (seed,
+//! first_index + i + e·2³²): episode 0 of arm i is rollout i of the seed, and
+//! results do not depend on the number of threads. Steps allocate nothing
+//! (`tests/no_alloc.rs`); a reset does (the compensator's).
+
+use std::sync::Arc;
+
+use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
+
+use crate::data::Data;
+use crate::declare_params;
+use crate::dynamics::gravity::gravity;
+use crate::error::{NopError, Result};
+use crate::model::Model;
+use crate::sim::compensator::{Compensator, CompensatorOptions};
+use crate::sim::config::{check_threads, SimConfig};
+use crate::sim::controller::ComputedTorque;
+use crate::sim::delay_line::DelayLine;
+use crate::sim::integrator::{Dynamics, ModelRef};
+use crate::sim::predictor::NumericalPredictor;
+use crate::sim::reference::Reference;
+use crate::sim::rng::{normal, stream_rng, Stream};
+use crate::sim::sampling::{Sampling, Schedule};
+use crate::sim::simulate::initial_state;
+
+/// Episode e of arm i draws from the stream index first_index + i + e·EPISODE_STRIDE.
+pub const EPISODE_STRIDE: u64 = 1 << 32;
+
+/// The fields of [`EnvOptions`], declared once (see [`crate::sim_config_fields`]).
+#[macro_export]
+macro_rules! env_options_fields {
+    ($callback:ident ! { $($extra:tt)* }) => {
+        $callback! {
+            { $($extra)* }
+            /// The action is a torque correction added to nop's computed torque on Ẑ
+            /// (κ(Ẑ, t + D), the sum clipped at the torque limits); false: the action is
+            /// the joint torque itself, clipped at the torque limits.
+            residual: bool = false, "-";
+            /// Control ticks (of dt) per env step; the action is held over them.
+            action_repeat: usize = 1, "-";
+            /// Observe the inputs still in flight (the delay line, N·nv values).
+            observe_inputs: bool = true, "-";
+            /// Observe Ẑ(t) ≈ X(t + D), the numerical predictor's (config.predictor_step), 2nv values.
+            observe_prediction: bool = false, "-";
+            /// On termination the reward also loses this for every tick left in the episode
+            /// (as if the tracking error stayed at this value: ending early never pays).
+            termination_cost: f64 = 10.0, "rad, rad/s";
+        }
+    };
+}
+
+env_options_fields!(declare_params! {
+    /// What an environment's arms observe, how its action acts and what its reward costs.
+    pub struct EnvOptions;
+    what = "environment options";
+});
+
+/// What every arm shares, read-only while they step.
+#[derive(Debug)]
+struct Shared {
+    model: Arc<Model>,
+    plant: Arc<Model>,
+    config: SimConfig,
+    sampling: Sampling,
+    reference: Reference,
+    options: EnvOptions,
+    limits: Vec<f64>,
+    sigma: Vec<f64>,
+    seed: u64,
+    steps: usize,
+    delay_steps: usize,
+}
+
+/// One arm: plant, channel, schedule, noise and (for Ẑ or a correction) a compensator.
+struct Arm {
+    index: u64,
+    episode: u64,
+    plant: Dynamics<'static>,
+    compensator: Option<Compensator<'static, NumericalPredictor>>,
+    controller: ComputedTorque,
+    data: Data,
+    line: DelayLine,
+    noise: ChaCha8Rng,
+    torque_noise: ChaCha8Rng,
+    schedule: Schedule,
+    next_sample: usize,
+    /// The current tick.
+    k: usize,
+    /// The tick of the latest measurement.
+    measured: usize,
+    x: Vec<f64>,
+    meas: Vec<f64>,
+    applied: Vec<f64>,
+    u: Vec<f64>,
+    z: Vec<f64>,
+    hold: Vec<f64>,
+    /// The inputs commanded in the latest step (action_repeat × nv; `ticks` of them).
+    commands: Vec<f64>,
+    ticks: usize,
+    desired: Vec<f64>,
+    tracking_error: f64,
+    /// The episode ended at the latest step: the next one resets.
+    done: bool,
+    error: Option<NopError>,
+}
+
+/// One arm's part of a step: the arm, its action, observation, reward and flags.
+type StepItem<'a> = ((((&'a mut Arm, &'a [f64]), &'a mut [f64]), &'a mut f64), (&'a mut bool, &'a mut bool));
+
+/// N arms stepped in one call; see the [module doc](self).
+pub struct VecEnv {
+    shared: Shared,
+    arms: Vec<Arm>,
+    pool: Option<rayon::ThreadPool>,
+    obs_dim: usize,
+}
+
+impl std::fmt::Debug for VecEnv {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("VecEnv").field("num_envs", &self.arms.len()).field("obs_dim", &self.obs_dim).finish()
+    }
+}
+
+impl VecEnv {
+    /// `num_envs` arms of `model` (the plant too unless `plant` is given: a
+    /// plant that differs from the model, with the same joints) under
+    /// `config` (dt, D, duration = the episode, gains, clip, noise), measured
+    /// on `sampling`, tracking `reference` (default the config's sinusoid),
+    /// stepped by `threads` worker threads (1: in the caller's thread).
+    /// Arms are numbered from `first_index` (their streams). A time-varying
+    /// delay is refused.
+    #[allow(clippy::too_many_arguments)] // the environment's parts
+    pub fn new(
+        model: Arc<Model>,
+        plant: Option<Arc<Model>>,
+        config: &SimConfig,
+        sampling: &Sampling,
+        reference: Option<Reference>,
+        options: &EnvOptions,
+        num_envs: usize,
+        threads: usize,
+        first_index: u64,
+    ) -> Result<VecEnv> {
+        config.validate(&model)?;
+        sampling.validate(config.dt)?;
+        check_threads("threads", threads)?;
+        if num_envs == 0 || num_envs > crate::sim::config::limits::MAX_STEPS {
+            return Err(NopError::config("num_envs", num_envs, "at least 1 environment"));
+        }
+        if !config.delay_variation.is_constant() {
+            return Err(NopError::config("delay_variation", config.delay_variation.kind(), "a constant delay in an environment"));
+        }
+        if options.action_repeat == 0 || options.action_repeat > config.steps() {
+            return Err(NopError::config("action_repeat", options.action_repeat, format!("an integer in 1..={}", config.steps())));
+        }
+        if !(options.termination_cost.is_finite() && options.termination_cost >= 0.0) {
+            return Err(NopError::config("termination_cost", options.termination_cost, "a finite number ≥ 0"));
+        }
+        let plant = plant.unwrap_or_else(|| model.clone());
+        if !plant.same_joints(&model) {
+            return Err(NopError::config_debug(
+                "plant",
+                &plant.joint_names,
+                format!("the model's joints {:?}: a plant and its model share coordinates", model.joint_names),
+            ));
+        }
+        let reference = reference.unwrap_or_else(|| Reference::from_config(config, &model));
+        if reference.nv() != model.nv() {
+            return Err(NopError::Shape { what: "reference joints".into(), expected: model.nv(), got: reference.nv() });
+        }
+        let n = model.nv();
+        let shared = Shared {
+            limits: config.torque_limits(&model),
+            sigma: (0..2 * n).map(|i| if i < n { config.noise_std_q } else { config.noise_std_v }).collect(),
+            steps: config.steps(),
+            delay_steps: config.delay_steps(),
+            model,
+            plant,
+            config: config.clone(),
+            sampling: sampling.clone(),
+            reference,
+            options: options.clone(),
+            seed: 0,
+        };
+        let arms = (0..num_envs).map(|i| Arm::new(&shared, first_index + i as u64)).collect::<Result<Vec<_>>>()?;
+        let pool = if threads > 1 {
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build();
+            Some(pool.map_err(|e| NopError::Internal { message: format!("cannot start {threads} worker threads: {e}") })?)
+        } else {
+            None
+        };
+        let obs_dim = layout_of(&shared).iter().map(|(_, _, len)| len).sum();
+        Ok(VecEnv { shared, arms, pool, obs_dim })
+    }
+
+    /// Environments N.
+    pub fn num_envs(&self) -> usize {
+        self.arms.len()
+    }
+
+    /// Joints nv (an action has nv components).
+    pub fn nv(&self) -> usize {
+        self.shared.model.nv()
+    }
+
+    /// Width of one observation.
+    pub fn obs_dim(&self) -> usize {
+        self.obs_dim
+    }
+
+    /// The observation's parts: (name, start, length) in order.
+    pub fn layout(&self) -> Vec<(&'static str, usize, usize)> {
+        layout_of(&self.shared)
+    }
+
+    /// The torque limits per joint, N·m (the action's bounds, also in `residual` mode).
+    pub fn torque_limits(&self) -> &[f64] {
+        &self.shared.limits
+    }
+
+    /// Env steps per episode (config.duration / dt ticks over action_repeat, rounded up).
+    pub fn episode_steps(&self) -> usize {
+        self.shared.steps.div_ceil(self.shared.options.action_repeat)
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &SimConfig {
+        &self.shared.config
+    }
+
+    /// The options.
+    pub fn options(&self) -> &EnvOptions {
+        &self.shared.options
+    }
+
+    /// Reset every arm to episode `episode` of `seed` and write the first
+    /// observations into `obs` (N × obs_dim).
+    pub fn reset(&mut self, seed: u64, episode: u64, obs: &mut [f64]) -> Result<()> {
+        crate::error::check_len("obs", obs.len(), self.arms.len() * self.obs_dim)?;
+        self.shared.seed = seed;
+        let (shared, d) = (&self.shared, self.obs_dim);
+        let work = |(arm, o): (&mut Arm, &mut [f64])| {
+            arm.episode = episode;
+            if let Err(e) = arm.reset(shared) {
+                arm.error = Some(e);
+            }
+            arm.observe(shared, o);
+        };
+        match &self.pool {
+            Some(pool) => pool.install(|| self.arms.par_iter_mut().zip(obs.par_chunks_mut(d)).for_each(work)),
+            None => self.arms.iter_mut().zip(obs.chunks_mut(d)).for_each(work),
+        }
+        self.first_error()
+    }
+
+    /// One env step of every arm under `actions` (N × nv, finite): the
+    /// observations after it into `obs` (N × obs_dim), rewards, terminations
+    /// and truncations (N each). An arm whose episode ended at the previous
+    /// step is reset instead. Bad actions are an error that changes nothing;
+    /// a non-finite plant state is [`NopError::Divergence`] naming the arm
+    /// (reset before stepping again).
+    pub fn step(
+        &mut self,
+        actions: &[f64],
+        obs: &mut [f64],
+        rewards: &mut [f64],
+        terminated: &mut [bool],
+        truncated: &mut [bool],
+    ) -> Result<()> {
+        let (n, d, count) = (self.nv(), self.obs_dim, self.arms.len());
+        crate::error::check_len("actions", actions.len(), count * n)?;
+        crate::error::check_len("obs", obs.len(), count * d)?;
+        crate::error::check_len("rewards", rewards.len(), count)?;
+        crate::error::check_len("terminated", terminated.len(), count)?;
+        crate::error::check_len("truncated", truncated.len(), count)?;
+        if let Some(i) = actions.iter().position(|a| !a.is_finite()) {
+            return Err(NopError::input("actions", format!("finite torques, got {} for env {} joint {}", actions[i], i / n, i % n)));
+        }
+        let shared = &self.shared;
+        let work = |((((arm, a), o), r), (te, tr)): StepItem<'_>| {
+            if let Err(e) = arm.step(shared, a, o, r, te, tr) {
+                arm.error = Some(e);
+            }
+        };
+        match &self.pool {
+            Some(pool) => pool.install(|| {
+                self.arms
+                    .par_iter_mut()
+                    .zip(actions.par_chunks(n))
+                    .zip(obs.par_chunks_mut(d))
+                    .zip(rewards.par_iter_mut())
+                    .zip(terminated.par_iter_mut().zip(truncated.par_iter_mut()))
+                    .for_each(work)
+            }),
+            None => self
+                .arms
+                .iter_mut()
+                .zip(actions.chunks(n))
+                .zip(obs.chunks_mut(d))
+                .zip(rewards.iter_mut())
+                .zip(terminated.iter_mut().zip(truncated.iter_mut()))
+                .for_each(work),
+        }
+        self.first_error()
+    }
+
+    /// The lowest-numbered arm's error (every arm's is cleared).
+    fn first_error(&mut self) -> Result<()> {
+        let mut first = None;
+        for arm in &mut self.arms {
+            if let Some(e) = arm.error.take() {
+                first.get_or_insert(e);
+            }
+        }
+        first.map_or(Ok(()), Err)
+    }
+
+    /// The true plant state X(t) of every arm (N × 2nv), for tests and diagnostics (not observed).
+    pub fn states(&self, out: &mut [f64]) {
+        let w = 2 * self.nv();
+        for (arm, o) in self.arms.iter().zip(out.chunks_mut(w)) {
+            o.copy_from_slice(&arm.x);
+        }
+    }
+
+    /// The current time of every arm, s (N).
+    pub fn times(&self, out: &mut [f64]) {
+        for (arm, o) in self.arms.iter().zip(out.iter_mut()) {
+            *o = arm.k as f64 * self.shared.config.dt;
+        }
+    }
+
+    /// Arm i's inputs commanded in its latest step (ticks × nv, oldest first; none after a reset).
+    pub fn commands(&self, i: usize) -> &[f64] {
+        let arm = &self.arms[i];
+        &arm.commands[..arm.ticks * self.nv()]
+    }
+
+    /// Arm i's input held before t = 0 (the gravity-holding torque at X(0), clipped), nv.
+    pub fn initial_input(&self, i: usize) -> &[f64] {
+        &self.arms[i].hold
+    }
+
+    /// Arm i's tracking error |X − X_d| at its current time.
+    pub fn tracking_error(&self, i: usize) -> f64 {
+        self.arms[i].tracking_error
+    }
+
+    /// Arm i's episode number.
+    pub fn episode(&self, i: usize) -> u64 {
+        self.arms[i].episode
+    }
+}
+
+/// The observation's parts for `shared`: (name, start, length).
+fn layout_of(shared: &Shared) -> Vec<(&'static str, usize, usize)> {
+    let n = shared.model.nv();
+    let mut parts = vec![("measurement", 2 * n), ("age", 1), ("desired", 3 * n)];
+    if shared.options.observe_inputs {
+        parts.push(("inputs", shared.delay_steps * n));
+    }
+    if shared.options.observe_prediction {
+        parts.push(("prediction", 2 * n));
+    }
+    let mut start = 0;
+    parts
+        .into_iter()
+        .map(|(name, len)| {
+            let part = (name, start, len);
+            start += len;
+            part
+        })
+        .collect()
+}
+
+impl Arm {
+    fn new(shared: &Shared, index: u64) -> Result<Arm> {
+        let (config, n) = (&shared.config, shared.model.nv());
+        let substeps = config.plant_substeps;
+        let h = if substeps == 1 { config.dt } else { config.dt / substeps as f64 };
+        let compensator = if shared.options.residual || shared.options.observe_prediction {
+            // Predict-only: every measurement arrives on time, so no history is kept.
+            let options = CompensatorOptions { max_measurement_age: 0.0, time_calls: false };
+            let predictor = NumericalPredictor::from_config(config);
+            Some(Compensator::shared(shared.model.clone(), config, Some(shared.reference.clone()), predictor, &options)?)
+        } else {
+            None
+        };
+        let mut schedule = Schedule::default();
+        let capacity = shared.sampling.max_samples(config.dt, shared.steps);
+        schedule.sample_steps.reserve(capacity);
+        schedule.dropped_steps.reserve(capacity);
+        let zeros = vec![0.0; n];
+        Ok(Arm {
+            index,
+            episode: 0,
+            plant: Dynamics::with_model(ModelRef::Shared(shared.plant.clone()), h),
+            compensator,
+            controller: ComputedTorque::new(config.kp, config.kd, shared.limits.clone()),
+            data: Data::new(&shared.model),
+            line: DelayLine::new(shared.delay_steps, &zeros),
+            noise: stream_rng(0, index, Stream::MeasurementNoise),
+            torque_noise: stream_rng(0, index, Stream::TorqueNoise),
+            schedule,
+            next_sample: 0,
+            k: 0,
+            measured: 0,
+            x: vec![0.0; 2 * n],
+            meas: vec![0.0; 2 * n],
+            applied: zeros.clone(),
+            u: zeros.clone(),
+            z: vec![0.0; 2 * n],
+            hold: zeros,
+            commands: vec![0.0; shared.options.action_repeat * n],
+            ticks: 0,
+            desired: vec![0.0; 3 * n],
+            tracking_error: 0.0,
+            done: false,
+            error: None,
+        })
+    }
+
+    /// Start episode `self.episode`: nop's initial state, schedule and noise streams; the
+    /// line full of the holding torque; the measurement at t = 0.
+    fn reset(&mut self, shared: &Shared) -> Result<()> {
+        let (config, n) = (&shared.config, shared.model.nv());
+        let index = self.index.wrapping_add(self.episode.wrapping_mul(EPISODE_STRIDE));
+        let seed = shared.seed;
+        self.noise = stream_rng(seed, index, Stream::MeasurementNoise);
+        self.torque_noise = stream_rng(seed, index, Stream::TorqueNoise);
+        self.x.copy_from_slice(&initial_state(config, &shared.plant, seed, index));
+        shared.sampling.draw_into(config.dt, shared.steps, &mut stream_rng(seed, index, Stream::Sampling), &mut self.schedule)?;
+        let hold = gravity(&shared.model, &mut self.data, &self.x[..n])?;
+        for j in 0..n {
+            self.hold[j] = hold[j].clamp(-shared.limits[j], shared.limits[j]);
+        }
+        self.line.fill(&self.hold);
+        self.applied.copy_from_slice(&self.hold);
+        if let Some(c) = &mut self.compensator {
+            c.reset()?;
+            c.set_initial_input(&self.hold)?;
+        }
+        (self.k, self.next_sample, self.measured, self.ticks, self.done) = (0, 0, 0, 0, false);
+        self.tracking_error = self.error_now(shared);
+        if self.arrive(shared)? {
+            // Ẑ of the first measurement already diverged: the episode is over at once.
+            self.done = true;
+        }
+        Ok(())
+    }
+
+    /// |X(t_k) − X_d(t_k)|.
+    fn error_now(&mut self, shared: &Shared) -> f64 {
+        let n = shared.model.nv();
+        let (q, rest) = self.desired.split_at_mut(n);
+        let (v, a) = rest.split_at_mut(n);
+        shared.reference.eval(self.k as f64 * shared.config.dt, q, v, a);
+        let mut sum = 0.0;
+        for i in 0..2 * n {
+            let d = self.x[i] - self.desired[i];
+            sum += d * d;
+        }
+        sum.sqrt()
+    }
+
+    /// Tick k has begun: its measurement if one is scheduled, then Ẑ(t_k).
+    /// Returns whether Ẑ diverged (beyond max_velocity or non-finite).
+    fn arrive(&mut self, shared: &Shared) -> Result<bool> {
+        let k = self.k;
+        let measured = self.schedule.sample_steps.get(self.next_sample) == Some(&k);
+        if measured {
+            self.next_sample += 1;
+            self.measured = k;
+            for i in 0..self.meas.len() {
+                self.meas[i] = self.x[i] + shared.sigma[i] * normal(&mut self.noise);
+            }
+        }
+        let Some(c) = &mut self.compensator else { return Ok(false) };
+        if measured {
+            c.measure_at_step(k, &self.meas)?;
+        }
+        match c.predict_at_step(k) {
+            Ok(z) => {
+                self.z.copy_from_slice(z);
+                Ok(false)
+            }
+            Err(NopError::Divergence { .. }) => {
+                for (out, z) in self.z.iter_mut().zip(c.predicted_state().unwrap_or(&[])) {
+                    *out = if z.is_finite() { *z } else { 0.0 };
+                }
+                Ok(true)
+            }
+            Err(e) => Err(e),
+        }
+    }
+
+    fn step(
+        &mut self,
+        shared: &Shared,
+        action: &[f64],
+        obs: &mut [f64],
+        reward: &mut f64,
+        terminated: &mut bool,
+        truncated: &mut bool,
+    ) -> Result<()> {
+        (*reward, *terminated, *truncated) = (0.0, false, false);
+        if self.done {
+            self.episode += 1;
+            let result = self.reset(shared);
+            self.observe(shared, obs);
+            return result;
+        }
+        let (config, n) = (&shared.config, shared.model.nv());
+        let (dt, limit) = (config.dt, config.max_velocity);
+        let mut ended = false;
+        self.ticks = 0;
+        for tick in 0..shared.options.action_repeat {
+            let k = self.k;
+            if shared.options.residual {
+                let target = k as f64 * dt + config.delay;
+                self.controller.command(&shared.model, &mut self.data, &shared.reference, &self.z, target, &mut self.u);
+                for j in 0..n {
+                    self.u[j] = (self.u[j] + action[j]).clamp(-shared.limits[j], shared.limits[j]);
+                }
+            } else {
+                for j in 0..n {
+                    self.u[j] = action[j].clamp(-shared.limits[j], shared.limits[j]);
+                }
+            }
+            if let Some(c) = &mut self.compensator {
+                c.record(k as f64 * dt, &self.u)?;
+            }
+            self.commands[tick * n..(tick + 1) * n].copy_from_slice(&self.u);
+            self.ticks += 1;
+            self.line.push(&self.u, &mut self.applied);
+            if config.torque_noise_std > 0.0 {
+                for tau in self.applied.iter_mut() {
+                    *tau += config.torque_noise_std * normal(&mut self.torque_noise);
+                }
+            }
+            for _ in 0..config.plant_substeps {
+                self.plant.rk4_step(&mut self.x, &self.applied);
+            }
+            self.k += 1;
+            self.check_plant(shared)?;
+            self.tracking_error = self.error_now(shared);
+            *reward -= self.tracking_error;
+            let too_fast = self.x[n..].iter().any(|v| v.abs() > limit);
+            let diverged = self.arrive(shared)?;
+            if too_fast || diverged {
+                *terminated = true;
+                *reward -= shared.options.termination_cost * shared.steps.saturating_sub(self.k) as f64;
+                ended = true;
+                break;
+            }
+            if self.k >= shared.steps {
+                *truncated = true;
+                ended = true;
+                break;
+            }
+        }
+        self.done = ended;
+        self.observe(shared, obs);
+        Ok(())
+    }
+
+    /// A non-finite plant state is a divergence naming the arm, the time, the joint and the value.
+    fn check_plant(&self, shared: &Shared) -> Result<()> {
+        let n = shared.model.nv();
+        match self.x.iter().position(|v| !v.is_finite()) {
+            None => Ok(()),
+            Some(i) => Err(NopError::Divergence {
+                time: self.k as f64 * shared.config.dt,
+                step: self.k,
+                message: format!(
+                    "env {}: the plant's {} of joint '{}' is {}",
+                    self.index,
+                    if i < n { "q" } else { "q̇" },
+                    shared.model.joint_names[i % n],
+                    self.x[i]
+                ),
+            }),
+        }
+    }
+
+    /// The observation at the current tick into `obs` (obs_dim).
+    fn observe(&mut self, shared: &Shared, obs: &mut [f64]) {
+        let (n, dt) = (shared.model.nv(), shared.config.dt);
+        let (meas, rest) = obs.split_at_mut(2 * n);
+        meas.copy_from_slice(&self.meas);
+        rest[0] = (self.k - self.measured) as f64 * dt;
+        let (desired, rest) = rest[1..].split_at_mut(3 * n);
+        let (q, va) = desired.split_at_mut(n);
+        let (v, a) = va.split_at_mut(n);
+        shared.reference.eval(self.k as f64 * dt + shared.config.delay, q, v, a);
+        let rest = if shared.options.observe_inputs {
+            let (inputs, rest) = rest.split_at_mut(shared.delay_steps * n);
+            self.line.copy_oldest_first(inputs);
+            rest
+        } else {
+            rest
+        };
+        if shared.options.observe_prediction {
+            rest[..2 * n].copy_from_slice(&self.z);
+        }
+    }
+}

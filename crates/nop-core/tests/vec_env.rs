@@ -1,0 +1,96 @@
+//! The vectorised environment: an arm under zero corrections is nop's own
+//! loop bit for bit, and results do not depend on the number of threads.
+
+use std::sync::Arc;
+
+use nop_core::sim::{simulate, EnvOptions, NumericalPredictor, Reference, Sampling, SimConfig, VecEnv};
+
+fn run(env: &mut VecEnv, seed: u64, steps: usize, action: impl Fn(usize, usize) -> f64) -> (Vec<f64>, Vec<f64>, Vec<bool>) {
+    let (num, n, d) = (env.num_envs(), env.nv(), env.obs_dim());
+    let mut obs = vec![0.0; num * d];
+    env.reset(seed, 0, &mut obs).unwrap();
+    let (mut all_obs, mut all_rewards, mut all_flags) = (obs.clone(), vec![], vec![]);
+    let (mut r, mut te, mut tr) = (vec![0.0; num], vec![false; num], vec![false; num]);
+    let mut actions = vec![0.0; num * n];
+    for k in 0..steps {
+        for (i, a) in actions.iter_mut().enumerate() {
+            *a = action(k, i);
+        }
+        env.step(&actions, &mut obs, &mut r, &mut te, &mut tr).unwrap();
+        all_obs.extend_from_slice(&obs);
+        all_rewards.extend_from_slice(&r);
+        all_flags.extend(te.iter().chain(&tr));
+    }
+    (all_obs, all_rewards, all_flags)
+}
+
+#[test]
+fn zero_corrections_reproduce_simulate_bit_for_bit() {
+    let model = Arc::new(nop_core::robots::xarm6());
+    let config = SimConfig { duration: 1.0, ..SimConfig::default() };
+    let sampling = Sampling::paper();
+    let options = EnvOptions { residual: true, observe_prediction: true, ..EnvOptions::default() };
+    let mut env = VecEnv::new(model.clone(), None, &config, &sampling, None, &options, 3, 1, 0).unwrap();
+    let (obs, rewards, flags) = run(&mut env, 9, 999, |_, _| 0.0);
+    assert!(flags.iter().all(|f| !f));
+    let d = env.obs_dim();
+    let reference = Reference::from_config(&config, &model);
+    for i in 0..3u64 {
+        let r = simulate(&model, &config, &sampling, &reference, &mut NumericalPredictor::exact(), 9, i).unwrap();
+        let errors = r.tracking_error();
+        for k in 0..999 {
+            assert_eq!(-rewards[k * 3 + i as usize], errors[k + 1], "env {i}, step {k}");
+            let row = &obs[(k * 3 + i as usize) * d..(k * 3 + i as usize + 1) * d];
+            assert_eq!(&row[d - 12..], &r.z[k * 12..(k + 1) * 12], "env {i}, Ẑ at step {k}");
+            assert_eq!(&row[..12], &r.x_meas[k * 12..(k + 1) * 12], "env {i}, measurement at step {k}");
+        }
+    }
+}
+
+#[test]
+fn results_do_not_depend_on_threads_and_auto_reset_starts_the_next_episode() {
+    let model = Arc::new(nop_core::robots::xarm6());
+    let config = SimConfig { duration: 0.03, ..SimConfig::default() };
+    let options = EnvOptions { observe_prediction: true, ..EnvOptions::default() };
+    let action = |k: usize, i: usize| 0.3 * ((k * 7 + i * 3) as f64).sin();
+    let mut runs = vec![];
+    for threads in [1, 2, 4] {
+        let mut env = VecEnv::new(model.clone(), None, &config, &Sampling::paper(), None, &options, 8, threads, 0).unwrap();
+        runs.push(run(&mut env, 4, 70, action));
+        assert_eq!(env.episode(5), 2);
+    }
+    assert_eq!(runs[0], runs[1]);
+    assert_eq!(runs[0], runs[2]);
+    // Step 30 truncates every arm; step 31 resets it to episode 1, whose streams differ.
+    let flags = &runs[0].2;
+    assert!((0..8).all(|i| flags[29 * 16 + 8 + i]) && (0..8).all(|i| !flags[30 * 16 + 8 + i]));
+    let d = (runs[0].0.len() / 71) / 8;
+    assert_ne!(runs[0].0[..d], runs[0].0[31 * 8 * d..31 * 8 * d + d]);
+}
+
+#[test]
+fn bad_parts_and_actions_are_typed_errors() {
+    let model = Arc::new(nop_core::robots::xarm6());
+    let config = SimConfig { duration: 0.1, ..SimConfig::default() };
+    let sampling = Sampling::paper();
+    let bad = |options: EnvOptions, num: usize, threads: usize| {
+        let made = VecEnv::new(model.clone(), None, &config, &sampling, None, &options, num, threads, 0);
+        match made {
+            Err(nop_core::NopError::Config { field, .. }) => field,
+            other => panic!("{other:?}"),
+        }
+    };
+    assert_eq!(bad(EnvOptions { action_repeat: 0, ..EnvOptions::default() }, 1, 1), "action_repeat");
+    assert_eq!(bad(EnvOptions { termination_cost: f64::NAN, ..EnvOptions::default() }, 1, 1), "termination_cost");
+    assert_eq!(bad(EnvOptions::default(), 0, 1), "num_envs");
+    assert_eq!(bad(EnvOptions::default(), 1, 0), "threads");
+    let mut env = VecEnv::new(model.clone(), None, &config, &Sampling::paper(), None, &EnvOptions::default(), 2, 1, 0).unwrap();
+    let d = env.obs_dim();
+    let mut obs = vec![0.0; 2 * d];
+    env.reset(0, 0, &mut obs).unwrap();
+    let (mut r, mut te, mut tr) = ([0.0; 2], [false; 2], [false; 2]);
+    let mut actions = [0.0; 12];
+    actions[7] = f64::NAN;
+    assert!(matches!(env.step(&actions, &mut obs, &mut r, &mut te, &mut tr), Err(nop_core::NopError::Input { .. })));
+    assert!(matches!(env.step(&actions[..6], &mut obs, &mut r, &mut te, &mut tr), Err(nop_core::NopError::Shape { .. })));
+}
