@@ -459,8 +459,22 @@ def main(
     urdf: str | None = None,
     models: str | None = None,
     compensator_only: bool = False,
+    gym_only: bool = False,
+    gym_envs: int | None = None,
+    threads: int | None = None,
 ) -> int:
     path = Path(out) if out else None
+    if gym_only:
+        from nop import gym_bench
+
+        steps, repeats = (300, 2) if quick else (1000, 5)
+        result = gym_bench.run(num_envs=gym_envs or (16 if quick else 64), steps=steps, threads=threads, repeats=repeats)
+        text = gym_bench.format_gym(result)
+        print(text)
+        if path:
+            atomic_write_text(path / "gym.json", json.dumps(result, indent=2))
+            print(f"\nwrote {path / 'gym.json'}")
+        return 0
     if compensator_only:
         result = compensator_overhead(duration=5.0 if quick else 20.0)
         text = format_compensator(result)

@@ -196,10 +196,17 @@ def main(argv: list[str] | None = None) -> int:
         action="store_true",
         help="only nop.Compensator's per-call cost from Python (measure + command, 20 ms-step predictor)",
     )
+    bench.add_argument(
+        "--gym",
+        action="store_true",
+        help="only env-steps/s of nop.gym's vectorised environment against MuJoCo's rollout, same arm, N and threads (gym.json)",
+    )
+    bench.add_argument("--gym-envs", type=int, default=None, help="arms N of --gym (default 64, quick 16)")
+    bench.add_argument("--threads", type=int, default=None, help="threads of --gym, both engines (default min(2, cores))")
     _robot_arguments(bench)
     bench.set_defaults(
         func=lambda a: __import__("nop.bench", fromlist=["main"]).main(
-            a.out, a.quick, not a.no_scaling, not a.no_rollouts, a.urdf, a.models, a.compensator
+            a.out, a.quick, not a.no_scaling, not a.no_rollouts, a.urdf, a.models, a.compensator, a.gym, a.gym_envs, a.threads
         )
     )
     pareto = sub.add_parser(

@@ -45,6 +45,14 @@ impl PyVecEnv {
         })
     }
 
+    /// A fresh (N, obs_dim) array for the observations, not zeroed: the core writes every
+    /// element of every row (or fails, and the array is dropped unread).
+    fn observations<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        // SAFETY: float64 has no invalid bit patterns, and the array is returned only after
+        // the core has written all of it (`VecEnv::reset` and `step` observe every arm).
+        unsafe { PyArray2::<f64>::new(py, [self.num_envs, self.obs_dim], false) }
+    }
+
     fn check_env(&self, py: Python<'_>, i: usize) -> PyResult<()> {
         if i >= self.num_envs {
             return Err(crate::errors::config_error(py, "env", i, &format!("an environment index in 0..{}", self.num_envs)));
@@ -111,7 +119,7 @@ impl PyVecEnv {
     #[pyo3(signature = (seed, episode=0))]
     fn reset<'py>(&self, py: Python<'py>, seed: &Bound<'py, PyAny>, episode: u64) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let seed = seed_of(py, seed)?;
-        let obs = PyArray2::<f64>::zeros(py, [self.num_envs, self.obs_dim], false);
+        let obs = self.observations(py);
         {
             let mut view = obs.readwrite();
             let out = view.as_slice_mut()?;
@@ -129,7 +137,7 @@ impl PyVecEnv {
             let got = a.batch.map_or(format!("({},)", self.nv), |b| format!("({b}, {})", self.nv));
             return Err(shape_error(py, "actions", format!("({}, {})", self.num_envs, self.nv), got));
         }
-        let obs = PyArray2::<f64>::zeros(py, [self.num_envs, self.obs_dim], false);
+        let obs = self.observations(py);
         let rewards = PyArray1::<f64>::zeros(py, self.num_envs, false);
         let terminated = PyArray1::<bool>::zeros(py, self.num_envs, false);
         let truncated = PyArray1::<bool>::zeros(py, self.num_envs, false);
