@@ -201,3 +201,37 @@ def test_prediction_wrapper_matches_the_rust_side_prediction():
     np.testing.assert_array_equal(a, b)
     for u in actions:
         np.testing.assert_array_equal(wrapped.step(u)[0], inner.step(u)[0])
+
+
+def test_gym_bench_runs_both_engines_and_records_what_it_ran(tmp_path):
+    pytest.importorskip("mujoco")
+    from nop import cli
+
+    assert cli.main(["bench", "--gym", "--quick", "--gym-envs", "2", "--threads", "1", "--out", str(tmp_path / "b")]) == 0
+    import json
+
+    r = json.loads((tmp_path / "b" / "gym.json").read_text())
+    assert r["num_envs"] == 2 and r["threads"] == 1 and r["mujoco"]["finite"]
+    assert set(r["ratio_vs_mujoco"]) == set(r["nop"]) and all(v > 0 for v in r["ratio_vs_mujoco"].values())
+    assert all(v["episodes_ended"] == 0 for v in r["nop"].values())
+    assert r["provenance"]["nop_version"] and r["config"]["dt"] == 0.001
+
+
+def test_a_diverging_prediction_terminates_and_the_next_step_resets_that_arm():
+    config = nop.Config(duration=0.5)
+    envs = G.DelayedArmVecEnv(2, config=config)
+    envs.reset(seed=1)
+    actions = np.zeros((2, 6))
+    actions[0] = 60.0  # arm 0 spins up; Ẑ, D ahead, crosses max_velocity first
+    for k in range(400):
+        obs, rewards, terminated, truncated, _ = envs.step(actions)
+        if terminated[0]:
+            break
+    assert terminated[0] and not terminated[1] and k < 100
+    assert rewards[0] < -10.0 * (500 - (k + 1))
+    obs, rewards, terminated, truncated, _ = envs.step(actions)
+    single = G.DelayedArmEnv(config=config, observe_prediction=True)
+    single.reset(seed=1)
+    first, _ = single.reset()  # episode 1
+    np.testing.assert_array_equal(obs[0], first)
+    assert rewards[0] == 0.0 and not terminated[0] and not truncated[0] and envs.core.episode(0) == 1

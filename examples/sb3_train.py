@@ -1,0 +1,96 @@
+"""Train a policy on nop's delayed arm with Stable-Baselines3 (PPO), a few minutes on a CPU.
+
+    pip install stable-baselines3      # not in any of nop's extras (it brings PyTorch)
+    python examples/sb3_train.py                    # 100 000 steps, about 3 minutes on 2 cores
+    python examples/sb3_train.py --timesteps 4096   # a smoke run
+
+The task: the paper's xArm6 with an input delay D = 0.2 s, measured every 20 to 100 ms with
+noise, tracking the paper's sinusoid. The policy acts every 10 ms (``action_repeat=10``) with a
+torque *correction* on top of nop's computed torque on the predicted state Ẑ
+(``action="residual"``), scaled to ±1 N·m (``--scale``); it observes the latest measurement, its age, the
+desired state at t + D and Ẑ (``observe_inputs=False`` keeps the observation at 43 values:
+Ẑ summarises the inputs in flight). With zero corrections the env is ``nop.simulate``'s loop,
+so the baseline printed first is nop's predictor feedback alone. ``--action torque`` learns the
+whole torque instead (much harder: expect no useful policy in minutes).
+
+Not a test: nothing here runs in CI. See docs/guide/gymnasium.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import gymnasium
+import numpy as np
+
+import nop
+import nop.gym
+
+
+def make_env(action: str, scale: float, seed: int) -> gymnasium.Env:
+    env = nop.gym.DelayedArmEnv(
+        config=nop.Config(duration=2.0),
+        action=action,
+        action_repeat=10,
+        observe_inputs=False,
+        observe_prediction=True,
+    )
+    # The policy's actions in [-1, 1], as Stable-Baselines3 expects, times `scale` N·m.
+    box = gymnasium.spaces.Box(-1.0, 1.0, shape=env.action_space.shape, dtype=np.float64)
+    env = gymnasium.wrappers.TransformAction(env, lambda a: scale * np.clip(a, -1.0, 1.0), box)
+    env.reset(seed=seed)
+    return env
+
+
+def rms_tracking(env: gymnasium.Env, policy, episodes: int, seed: int) -> float:
+    """RMS of the per-tick tracking error over whole episodes (the reward is its negative sum per step)."""
+    errors = []
+    for e in range(episodes):
+        obs, _ = env.reset(seed=seed + e)
+        done = False
+        while not done:
+            obs, reward, terminated, truncated, info = env.step(policy(obs))
+            errors.append(info["tracking_error"])
+            done = terminated or truncated
+    return float(np.sqrt(np.mean(np.square(errors))))
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--timesteps", type=int, default=100_000)
+    p.add_argument("--action", choices=nop.gym.ACTIONS, default="residual")
+    p.add_argument("--scale", type=float, default=1.0, help="N·m per unit action (default 1; try 60 with --action torque)")
+    p.add_argument("--envs", type=int, default=4)
+    p.add_argument("--seed", type=int, default=0)
+    a = p.parse_args()
+    try:
+        from stable_baselines3 import PPO
+        from stable_baselines3.common.env_util import make_vec_env
+    except ImportError as e:
+        raise SystemExit("this example needs Stable-Baselines3: pip install stable-baselines3") from e
+    import torch
+
+    torch.set_num_threads(1)  # small networks: more threads only contend with the environments
+
+    zero = lambda obs: np.zeros(6)  # noqa: E731
+    evaluation = make_env(a.action, a.scale, 10_000)
+    print(
+        f"zero action ({'nop alone' if a.action == 'residual' else 'no torque'}): RMS tracking {rms_tracking(evaluation, zero, 3, 10_000):.4f}"
+    )
+
+    envs = make_vec_env(lambda: make_env(a.action, a.scale, a.seed), n_envs=a.envs, seed=a.seed)
+    # Small corrections to begin with (exp(-2) ≈ 0.14 of `scale`): random ±scale torques would
+    # shake the light wrist joints off the reference before anything is learned.
+    kwargs = {"log_std_init": -2.0, "net_arch": [64, 64]}
+    model = PPO("MlpPolicy", envs, n_steps=256, batch_size=256, learning_rate=3e-4, gamma=0.98, policy_kwargs=kwargs, seed=a.seed)
+    start = time.perf_counter()
+    model.learn(total_timesteps=a.timesteps)
+    print(f"trained {a.timesteps} steps ({a.timesteps * 10} ticks) in {time.perf_counter() - start:.0f} s")
+
+    policy = lambda obs: model.predict(obs, deterministic=True)[0]  # noqa: E731
+    print(f"trained policy: RMS tracking {rms_tracking(evaluation, policy, 3, 10_000):.4f} (same 3 evaluation episodes)")
+
+
+if __name__ == "__main__":
+    main()
