@@ -43,9 +43,10 @@ def make_env(action: str, scale: float, seed: int) -> gymnasium.Env:
     return env
 
 
-def rms_tracking(env: gymnasium.Env, policy, episodes: int, seed: int) -> float:
-    """RMS of the per-tick tracking error over whole episodes (the reward is its negative sum per step)."""
-    errors = []
+def rms_tracking(env: gymnasium.Env, policy, episodes: int, seed: int) -> tuple[float, int]:
+    """RMS of the tracking error at the end of each step over whole episodes, and how many
+    episodes terminated (diverged) before their end."""
+    errors, ended = [], 0
     for e in range(episodes):
         obs, _ = env.reset(seed=seed + e)
         done = False
@@ -53,7 +54,8 @@ def rms_tracking(env: gymnasium.Env, policy, episodes: int, seed: int) -> float:
             obs, reward, terminated, truncated, info = env.step(policy(obs))
             errors.append(info["tracking_error"])
             done = terminated or truncated
-    return float(np.sqrt(np.mean(np.square(errors))))
+            ended += int(terminated)
+    return float(np.sqrt(np.mean(np.square(errors)))), ended
 
 
 def main() -> None:
@@ -67,6 +69,7 @@ def main() -> None:
     try:
         from stable_baselines3 import PPO
         from stable_baselines3.common.env_util import make_vec_env
+        from stable_baselines3.common.vec_env import VecNormalize
     except ImportError as e:
         raise SystemExit("this example needs Stable-Baselines3: pip install stable-baselines3") from e
     import torch
@@ -75,11 +78,12 @@ def main() -> None:
 
     zero = lambda obs: np.zeros(6)  # noqa: E731
     evaluation = make_env(a.action, a.scale, 10_000)
-    print(
-        f"zero action ({'nop alone' if a.action == 'residual' else 'no torque'}): RMS tracking {rms_tracking(evaluation, zero, 3, 10_000):.4f}"
-    )
+    rms, ended = rms_tracking(evaluation, zero, 3, 10_000)
+    what = "nop alone" if a.action == "residual" else "no torque"
+    print(f"zero action ({what}): RMS tracking {rms:.4f}, {ended} of 3 evaluation episodes terminated")
 
-    envs = make_vec_env(lambda: make_env(a.action, a.scale, a.seed), n_envs=a.envs, seed=a.seed)
+    # Observations and returns normalised by running statistics (the returns are large sums).
+    envs = VecNormalize(make_vec_env(lambda: make_env(a.action, a.scale, a.seed), n_envs=a.envs, seed=a.seed), gamma=0.98)
     # Small corrections to begin with (exp(-2) ≈ 0.14 of `scale`): random ±scale torques would
     # shake the light wrist joints off the reference before anything is learned.
     kwargs = {"log_std_init": -2.0, "net_arch": [64, 64]}
@@ -88,8 +92,10 @@ def main() -> None:
     model.learn(total_timesteps=a.timesteps)
     print(f"trained {a.timesteps} steps ({a.timesteps * 10} ticks) in {time.perf_counter() - start:.0f} s")
 
-    policy = lambda obs: model.predict(obs, deterministic=True)[0]  # noqa: E731
-    print(f"trained policy: RMS tracking {rms_tracking(evaluation, policy, 3, 10_000):.4f} (same 3 evaluation episodes)")
+    envs.training = False
+    policy = lambda obs: model.predict(envs.normalize_obs(obs), deterministic=True)[0]  # noqa: E731
+    rms, ended = rms_tracking(evaluation, policy, 3, 10_000)
+    print(f"trained policy: RMS tracking {rms:.4f}, {ended} of 3 terminated (the same evaluation episodes)")
 
 
 if __name__ == "__main__":

@@ -223,12 +223,14 @@ def test_a_diverging_prediction_terminates_and_the_next_step_resets_that_arm():
     envs.reset(seed=1)
     actions = np.zeros((2, 6))
     actions[0] = 60.0  # arm 0 spins up; Ẑ, D ahead, crosses max_velocity first
-    for k in range(400):
+    steps = 0
+    while steps < 400:
         obs, rewards, terminated, truncated, _ = envs.step(actions)
+        steps += 1
         if terminated[0]:
             break
-    assert terminated[0] and not terminated[1] and k < 100
-    assert rewards[0] < -10.0 * (500 - (k + 1))
+    assert terminated[0] and not terminated[1] and steps < 100
+    assert rewards[0] < -10.0 * (500 - steps)
     obs, rewards, terminated, truncated, _ = envs.step(actions)
     single = G.DelayedArmEnv(config=config, observe_prediction=True)
     single.reset(seed=1)
