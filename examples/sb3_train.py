@@ -7,8 +7,9 @@
 The task: the paper's xArm6 with an input delay D = 0.2 s, measured every 20 to 100 ms with
 noise, tracking the paper's sinusoid. The policy acts every 10 ms (``action_repeat=10``) with a
 torque *correction* on top of nop's computed torque on the predicted state Ẑ
-(``action="residual"``), scaled to ±1 N·m (``--scale``); it observes the latest measurement, its age, the
-desired state at t + D and Ẑ (``observe_inputs=False`` keeps the observation at 43 values:
+(``action="residual"``), scaled per joint to ±0.2 of the largest torque nop's controller
+commands there (``--scale``); it observes the latest measurement, its age, the desired state
+at t + D and Ẑ (``observe_inputs=False`` keeps the observation at 43 values:
 Ẑ summarises the inputs in flight). With zero corrections the env is ``nop.simulate``'s loop,
 so the baseline printed first is nop's predictor feedback alone. ``--action torque`` learns the
 whole torque instead (much harder: expect no useful policy in minutes).
@@ -28,7 +29,14 @@ import nop
 import nop.gym
 
 
-def make_env(action: str, scale: float, seed: int) -> gymnasium.Env:
+def torque_scale(fraction: float) -> np.ndarray:
+    """`fraction` of the largest torque nop's own controller commands per joint over an
+    episode (N·m): the xArm6's joints need from 0.001 N·m (joint6) to 6.7 N·m (joint2)."""
+    r = nop.simulate(predictor="numerical", config=nop.Config(duration=2.0), seed=0)
+    return fraction * np.maximum(np.abs(r.u_cmd).max(axis=0), 1e-3)
+
+
+def make_env(action: str, scale: np.ndarray, seed: int) -> gymnasium.Env:
     env = nop.gym.DelayedArmEnv(
         config=nop.Config(duration=2.0),
         action=action,
@@ -36,7 +44,7 @@ def make_env(action: str, scale: float, seed: int) -> gymnasium.Env:
         observe_inputs=False,
         observe_prediction=True,
     )
-    # The policy's actions in [-1, 1], as Stable-Baselines3 expects, times `scale` N·m.
+    # The policy's actions in [-1, 1], as Stable-Baselines3 expects, times `scale` N·m per joint.
     box = gymnasium.spaces.Box(-1.0, 1.0, shape=env.action_space.shape, dtype=np.float64)
     env = gymnasium.wrappers.TransformAction(env, lambda a: scale * np.clip(a, -1.0, 1.0), box)
     env.reset(seed=seed)
@@ -62,7 +70,12 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--timesteps", type=int, default=100_000)
     p.add_argument("--action", choices=nop.gym.ACTIONS, default="residual")
-    p.add_argument("--scale", type=float, default=1.0, help="N·m per unit action (default 1; try 60 with --action torque)")
+    p.add_argument(
+        "--scale",
+        type=float,
+        default=0.2,
+        help="unit action as a fraction of nop's largest torque per joint (default 0.2; try 2 with --action torque)",
+    )
     p.add_argument("--envs", type=int, default=4)
     p.add_argument("--seed", type=int, default=0)
     a = p.parse_args()
@@ -77,13 +90,14 @@ def main() -> None:
     torch.set_num_threads(1)  # small networks: more threads only contend with the environments
 
     zero = lambda obs: np.zeros(6)  # noqa: E731
-    evaluation = make_env(a.action, a.scale, 10_000)
+    scale = torque_scale(a.scale)
+    evaluation = make_env(a.action, scale, 10_000)
     rms, ended = rms_tracking(evaluation, zero, 3, 10_000)
     what = "nop alone" if a.action == "residual" else "no torque"
     print(f"zero action ({what}): RMS tracking {rms:.4f}, {ended} of 3 evaluation episodes terminated")
 
     # Observations and returns normalised by running statistics (the returns are large sums).
-    envs = VecNormalize(make_vec_env(lambda: make_env(a.action, a.scale, a.seed), n_envs=a.envs, seed=a.seed), gamma=0.98)
+    envs = VecNormalize(make_vec_env(lambda: make_env(a.action, scale, a.seed), n_envs=a.envs, seed=a.seed), gamma=0.98)
     # Small corrections to begin with (exp(-2) ≈ 0.14 of `scale`): random ±scale torques would
     # shake the light wrist joints off the reference before anything is learned.
     kwargs = {"log_std_init": -2.0, "net_arch": [64, 64]}

@@ -54,13 +54,14 @@ fn results_do_not_depend_on_threads_and_auto_reset_starts_the_next_episode() {
     let options = EnvOptions { observe_prediction: true, ..EnvOptions::default() };
     let action = |k: usize, i: usize| 0.3 * ((k * 7 + i * 3) as f64).sin();
     let mut runs = vec![];
-    for threads in [1, 2, 4] {
+    for threads in [1, 2, 4, 16] {
         let mut env = VecEnv::new(model.clone(), None, &config, &Sampling::paper(), None, &options, 8, threads, 0).unwrap();
         runs.push(run(&mut env, 4, 70, action));
         assert_eq!(env.episode(5), 2);
     }
     assert_eq!(runs[0], runs[1]);
     assert_eq!(runs[0], runs[2]);
+    assert_eq!(runs[0], runs[3]);
     // Step 30 truncates every arm; step 31 resets it to episode 1, whose streams differ.
     let flags = &runs[0].2;
     assert!((0..8).all(|i| flags[29 * 16 + 8 + i]) && (0..8).all(|i| !flags[30 * 16 + 8 + i]));

@@ -213,6 +213,24 @@ mod tests {
     }
 
     #[test]
+    fn draw_into_reuses_a_schedule_and_draws_what_draw_draws() {
+        let schedules = [
+            Sampling::Uniform { h: 0.05 },
+            Sampling::paper(),
+            Sampling::Dropout { base: Box::new(Sampling::paper()), p: 0.3 },
+            Sampling::At { times: vec![0.01, 0.05, 0.3] },
+        ];
+        let mut reused = Schedule::default();
+        for sampling in &schedules {
+            let steps = 5000;
+            let fresh = sampling.draw(0.001, steps, &mut rng()).unwrap();
+            sampling.draw_into(0.001, steps, &mut rng(), &mut reused).unwrap();
+            assert_eq!(fresh, reused, "{sampling:?}");
+            assert!(fresh.sample_steps.len() + fresh.dropped_steps.len() <= sampling.max_samples(0.001, steps));
+        }
+    }
+
+    #[test]
     fn invalid_schedules_name_the_field() {
         let err = |s: Sampling| match s.validate(0.001) {
             Err(NopError::Config { field, .. }) => field,

@@ -180,7 +180,7 @@ impl VecEnv {
         sampling.validate(config.dt)?;
         check_threads("threads", threads)?;
         if num_envs == 0 || num_envs > crate::sim::config::limits::MAX_STEPS {
-            return Err(NopError::config("num_envs", num_envs, "at least 1 environment"));
+            return Err(NopError::config("num_envs", num_envs, format!("an integer in 1..={}", crate::sim::config::limits::MAX_STEPS)));
         }
         if !config.delay_variation.is_constant() {
             return Err(NopError::config("delay_variation", config.delay_variation.kind(), "a constant delay in an environment"));
