@@ -78,6 +78,7 @@ def main() -> None:
     )
     p.add_argument("--envs", type=int, default=4)
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--verbose", type=int, default=0, help="Stable-Baselines3's verbosity (1: training statistics)")
     a = p.parse_args()
     try:
         from stable_baselines3 import PPO
@@ -101,7 +102,9 @@ def main() -> None:
     # Small corrections to begin with (exp(-2) ≈ 0.14 of `scale`): random ±scale torques would
     # shake the light wrist joints off the reference before anything is learned.
     kwargs = {"log_std_init": -2.0, "net_arch": [64, 64]}
-    model = PPO("MlpPolicy", envs, n_steps=256, batch_size=256, learning_rate=3e-4, gamma=0.98, policy_kwargs=kwargs, seed=a.seed)
+    model = PPO(
+        "MlpPolicy", envs, n_steps=256, batch_size=256, learning_rate=3e-4, gamma=0.98, policy_kwargs=kwargs, seed=a.seed, verbose=a.verbose
+    )
     start = time.perf_counter()
     model.learn(total_timesteps=a.timesteps)
     print(f"trained {a.timesteps} steps ({a.timesteps * 10} ticks) in {time.perf_counter() - start:.0f} s")
