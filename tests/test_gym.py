@@ -19,6 +19,9 @@ def _policy_actions(seed: int, steps: int, num: int, nv: int = 6) -> np.ndarray:
     return np.random.default_rng(seed).uniform(-0.2, 0.2, size=(steps, num, nv))
 
 
+# check_env's advice (a normalised action box, finite observation bounds, the raw env) is not
+# a failure: the torques are in N·m and the observation is unbounded by design.
+@pytest.mark.filterwarnings("ignore:.*WARN")
 def test_check_env_passes_on_the_env_the_wrapper_and_the_registered_id():
     check_env(G.DelayedArmEnv(config=SHORT), skip_render_check=True)
     check_env(G.DelayedArmEnv(config=SHORT, action="residual", observe_inputs=False, action_repeat=5), skip_render_check=True)
