@@ -13,6 +13,7 @@ pub mod reference;
 pub mod rng;
 pub mod sampling;
 pub mod simulate;
+pub mod vec_env;
 
 pub use adaptation::{Adaptation, AdaptationOptions, AdaptationStats};
 pub use compensator::{CallTimes, Compensator, CompensatorOptions, CompensatorStats};
@@ -26,3 +27,4 @@ pub use predictor::{
 pub use reference::Reference;
 pub use sampling::{Sampling, Schedule};
 pub use simulate::{simulate, SimResult};
+pub use vec_env::{EnvOptions, VecEnv};
