@@ -1,0 +1,266 @@
+"""The generated parts of the docs site: option tables from the Rust owner, result tables from committed JSON.
+
+A page asks for a generated block with a marker line of its own,
+
+    <!-- nop:generated NAME -->
+
+and this module replaces it with the Markdown that ``GENERATORS[NAME]`` builds. It is the
+site's MkDocs hook (``hooks:`` in mkdocs.yml), so ``mkdocs build`` always renders the tables
+from their sources, never from a copy:
+
+- the option tables from the Rust core through the built extension: ``nop.Config.fields()``,
+  ``nop.RolloutOptions.fields()``, ``nop.Unicycle.fields()``, ``nop.Compensator.describe_options()``,
+  ``nop._core.VecArmEnv.describe_options()`` (the options of ``nop.gym``) and ``nop.describe_adaptation_options()``;
+- the dataset, shard-manifest and model export formats from the docstrings of ``nop.dataset``,
+  ``nop.shards`` and ``nop.export`` (each the one definition of its format);
+- the training-budget tables from ``docs/accuracy_budget.json`` (written from the runs' model cards
+  by ``scripts/data_curve.py``), and the shipped-model table from the cards in ``models/``.
+
+Run as a script it writes the expanded pages instead, for reading or diffing:
+
+    python scripts/docs_results.py --out out/docs-pages   # make docs-results
+    python scripts/docs_results.py --check                # every marker resolves (mkdocs build --strict does too)
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import sys
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parent.parent
+DOCS = ROOT / "docs"
+MODELS = ROOT / "python" / "nop" / "models"
+MARKER = re.compile(r"^<!-- nop:generated ([\w-]+) -->$", re.MULTILINE)
+# One line of a `describe()` table: name, default, [unit], meaning.
+DESCRIBE_LINE = re.compile(r"^(\S+)\s+(.+?)\s+\[([^\]]*)\]\s{2}(.*)$")
+
+
+def _cell(value: object) -> str:
+    text = value if isinstance(value, str) else json.dumps(value, ensure_ascii=False)
+    return text.replace("|", "\\|").replace("\n", " ")
+
+
+def _table(header: list[str], rows: list[list[str]]) -> str:
+    lines = ["| " + " | ".join(header) + " |", "| " + " | ".join("---" for _ in header) + " |"]
+    lines += ["| " + " | ".join(row) + " |" for row in rows]
+    return "\n".join(lines)
+
+
+def _fields_table(fields: list[dict[str, Any]]) -> str:
+    rows = [[f"`{f['name']}`", f"`{_cell(f['default'])}`", _cell(f["unit"]), _cell(f["doc"])] for f in fields]
+    return _table(["field", "default", "unit", "meaning"], rows)
+
+
+def _describe_table(text: str, what: str) -> str:
+    rows = []
+    for line in text.strip().splitlines():
+        m = DESCRIBE_LINE.match(line)
+        if m is None:
+            raise ValueError(f"{what}: a line of describe() this script cannot read: {line!r}")
+        name, default, unit, doc = m.groups()
+        rows.append([f"`{name}`", f"`{_cell(default)}`", _cell(unit), _cell(doc)])
+    return _table(["option", "default", "unit", "meaning"], rows)
+
+
+def _nop() -> Any:
+    import nop  # the built extension: `make build` or `maturin develop`
+
+    return nop
+
+
+def config_fields() -> str:
+    return _fields_table(_nop().Config.fields())
+
+
+def rollout_options_fields() -> str:
+    return _fields_table(_nop().RolloutOptions.fields())
+
+
+def unicycle_fields() -> str:
+    return _fields_table(_nop().Unicycle.fields())
+
+
+def compensator_options() -> str:
+    return _describe_table(_nop().Compensator.describe_options(), "Compensator.describe_options()")
+
+
+def env_options() -> str:
+    return _describe_table(_nop()._core.VecArmEnv.describe_options(), "nop._core.VecArmEnv.describe_options()")
+
+
+def adaptation_options() -> str:
+    return _describe_table(_nop().describe_adaptation_options(), "describe_adaptation_options()")
+
+
+def _module_doc(module: str) -> str:
+    import importlib
+    import inspect
+
+    doc = inspect.getdoc(importlib.import_module(module)) or ""
+    return f"From the docstring of `{module}`, the format's one definition:\n\n```text\n{doc}\n```"
+
+
+def _budget() -> dict[str, Any]:
+    return json.loads((DOCS / "accuracy_budget.json").read_text())
+
+
+def _commit(run: dict[str, Any]) -> str:
+    return f"`{str(run.get('git_commit', '?'))[:7]}{'+dirty' if str(run.get('git_commit', '')).endswith('+dirty') else ''}`"
+
+
+def _machine(hw: dict[str, Any]) -> str:
+    gpu = hw.get("gpu") or "no GPU"
+    return f"{hw.get('cpu', '?')}, {hw.get('cpu_count', '?')} CPUs, {gpu}"
+
+
+def budget_size_curve() -> str:
+    block = _budget()["size_curve_10min"]
+    runs = block["runs"]
+    rows = [
+        ["pairs generated"] + [f"{r['n']:,}".replace(",", " ") for r in runs],
+        ["training pairs"] + [f"{r['train_pairs']:,}".replace(",", " ") for r in runs],
+        [f"epochs in {block['minutes']:g} min"] + [str(r["epochs"]) for r in runs],
+        ["validation z-scored MSE"] + [f"{r['validation_zscored_mse']:.1e}" for r in runs],
+        ["test z-scored MSE"] + [f"{r['test_zscored_mse']:.1e}" for r in runs],
+        ["commit"] + [_commit(r) for r in runs],
+    ]
+    head = ["", *(f"run {i + 1}" for i in range(len(runs)))]
+    cmds = "\n".join(f"    python {r['command']}" for r in runs)
+    return f"{_table(head, rows)}\n\nMachine: {_machine(block['hardware'])}. Commands, one per column:\n\n{cmds}"
+
+
+def budget_levers() -> str:
+    block = _budget()["levers_10min_100k"]
+    rows = [
+        [
+            f"`{name}`",
+            str(r["epochs"]),
+            f"{r['validation_zscored_mse']:.1e}",
+            f"{r['test_zscored_mse']:.1e}",
+            _commit(r),
+            f"`python {r['command']}`",
+        ]
+        for name, r in block.items()
+    ]
+    return _table(["run", "epochs", "validation z-scored MSE", "test z-scored MSE", "commit", "command"], rows)
+
+
+def _card_row(label: str, r: dict[str, Any]) -> list[str]:
+    arch = r.get("architecture", {})
+    recipe = r.get("recipe", {})
+    return [
+        label,
+        f"{arch.get('parameters', 0) / 1000:.0f} k",
+        f"width {arch.get('width')}, grid {arch.get('grid')}, {arch.get('modes')} modes",
+        f"{r['train_seconds'] / 60:.0f} min, {recipe.get('threads', '?')} thread(s)",
+        str(r["epochs"]),
+        f"{r['validation_zscored_mse']:.2e}",
+        f"{r['test_zscored_mse']:.2e}",
+        f"{100 * r['test_relative_l2']:.1f} %" if "test_relative_l2" in r else "—",
+        _commit(r),
+    ]
+
+
+_CARD_HEAD = ["run", "parameters", "sizes", "training", "epochs", "val z-MSE", "test z-MSE", "relative L2 test", "commit"]
+
+
+def budget_final() -> str:
+    block = _budget()["final_30min"]
+    rows = [_card_row(f"{'P̂' if k == 'case2' else 'M̂'}, 30 min", r) for k, r in block.items()]
+    hw = next(iter(block.values()))["hardware"]
+    return f"{_table(_CARD_HEAD, rows)}\n\nMachine: {_machine(hw)}."
+
+
+def budget_compile() -> str:
+    block = _budget()["compile_ab_30min"]
+    rows = [_card_row(f"P̂, {k}", r) for k, r in block["case2"].items()]
+    hw = next(iter(block["case2"].values()))["hardware"]
+    return f"{_table(_CARD_HEAD, rows)}\n\n{block.get('note', '')}. Machine: {_machine(hw)}."
+
+
+SHIPPED = ["xarm6_case2", "xarm6_case1", "xarm6_case2_envelope", "xarm6_case1_envelope", "xarm6_residual"]
+
+
+def shipped_models() -> str:
+    rows = []
+    for name in SHIPPED:
+        card = json.loads((MODELS / f"{name}.json").read_text())
+        arch, training, metrics = card["architecture"], card["training"], card["metrics"]
+        val, test = metrics.get("validation", {}), metrics["test"]
+        sizes = ", ".join(f"{k} {arch[k]}" for k in ("grid", "width", "layers", "modes") if arch.get(k) is not None)
+        rows.append(
+            [
+                f"`{name}`",
+                _cell(card.get("operator", "")),
+                sizes or _cell(arch.get("class", "")),
+                f"{arch['parameters'] / 1000:.0f} k",
+                f"{training.get('epochs_run', '?')} epochs, {training['train_seconds'] / 60:.0f} min, {training.get('threads', '?')} thread(s)",
+                f"{val['zscored_mse']:.1e} / {test['zscored_mse']:.1e}" if val else f"{test['zscored_mse']:.1e}",
+                f"{100 * test['relative_l2']:.2g} %",
+                f"{test['max_abs_error']:.2g}",
+                _commit(card["provenance"]),
+                _machine(card["hardware"]),
+            ]
+        )
+    head = ["model", "operator", "sizes", "parameters", "training", "z-scored MSE val / test", "relative L2 test", "max error test"]
+    return _table([*head, "commit", "machine"], rows)
+
+
+GENERATORS: dict[str, Callable[[], str]] = {
+    "config-fields": config_fields,
+    "rollout-options-fields": rollout_options_fields,
+    "unicycle-fields": unicycle_fields,
+    "compensator-options": compensator_options,
+    "env-options": env_options,
+    "adaptation-options": adaptation_options,
+    "budget-size-curve": budget_size_curve,
+    "budget-levers": budget_levers,
+    "budget-final": budget_final,
+    "budget-compile": budget_compile,
+    "shipped-models": shipped_models,
+    "format-dataset": lambda: _module_doc("nop.dataset"),
+    "format-shards": lambda: _module_doc("nop.shards"),
+    "format-export": lambda: _module_doc("nop.export"),
+}
+
+
+def expand(markdown: str, where: str = "") -> str:
+    def one(m: re.Match[str]) -> str:
+        name = m.group(1)
+        if name not in GENERATORS:
+            raise KeyError(f"{where}: no generator named {name!r} (have: {', '.join(GENERATORS)})")
+        return f"{GENERATORS[name]()}\n\n*Generated by `scripts/docs_results.py` ({name}).*"
+
+    return MARKER.sub(one, markdown)
+
+
+def on_page_markdown(markdown: str, page: Any, **_: Any) -> str:
+    """The MkDocs hook."""
+    return expand(markdown, page.file.src_path)
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n", 1)[0])
+    parser.add_argument("--out", type=Path, help="write every page with a marker, expanded, under this folder")
+    parser.add_argument("--check", action="store_true", help="only check that every marker resolves")
+    args = parser.parse_args()
+    for page in sorted(DOCS.rglob("*.md")):
+        text = page.read_text()
+        if not MARKER.search(text):
+            continue
+        expanded = expand(text, str(page.relative_to(ROOT)))
+        if args.out and not args.check:
+            target = args.out / page.relative_to(DOCS)
+            target.parent.mkdir(parents=True, exist_ok=True)
+            target.write_text(expanded)
+            print(target)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
