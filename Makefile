@@ -7,7 +7,7 @@ STAMP   := $(VENV)/.deps-installed
 export VIRTUAL_ENV := $(abspath $(VENV))
 export PATH := $(abspath $(VENV))/bin:$(PATH)
 
-.PHONY: setup build build-test demo lint test test-rust test-python bench clean
+.PHONY: setup build build-test demo lint docs docs-results test test-rust test-python bench clean
 
 $(STAMP): pyproject.toml Makefile
 	test -x $(PY) || python3 -m venv $(VENV)
@@ -21,9 +21,9 @@ setup: $(STAMP)
 build: $(STAMP)
 	$(VENV)/bin/maturin develop --release -q
 
-# The same plus the test, training and distributed dependencies (pin, PyTorch, onnxruntime, Ray).
+# The same plus the test, training, distributed and docs dependencies (pin, PyTorch, onnxruntime, Ray, mkdocs-material).
 build-test: $(STAMP)
-	$(VENV)/bin/maturin develop --release -q --extras test,train,distributed
+	$(VENV)/bin/maturin develop --release -q --extras test,train,distributed,docs
 
 demo: build
 	$(VENV)/bin/nop demo
@@ -40,13 +40,26 @@ test-rust: build-test
 test-python: build-test
 	NOP_REQUIRE_DISTRIBUTED=1 $(PY) -m pytest -q
 
-# Formatting, lints (warnings are errors) and the .pyi stubs against the extension.
+# Formatting, lints (warnings are errors), the .pyi stubs against the extension, the docs
+# site (mkdocs --strict: a broken link, a missing page or a generated table that fails is an
+# error; into the git-ignored site/, a few seconds) and nop-core's rustdoc with warnings as errors.
 lint: build-test
 	cargo fmt --all --check
 	cargo clippy --release --workspace --all-targets -q -- -D warnings
 	$(VENV)/bin/ruff format --check .
 	$(VENV)/bin/ruff check .
 	$(PY) -m mypy.stubtest nop._core
+	NO_MKDOCS_2_WARNING=1 $(VENV)/bin/mkdocs build --strict -q -d site
+	RUSTDOCFLAGS="-D warnings" cargo doc -p nop-core --no-deps -q
+
+# The docs site into site/ (open site/index.html); `mkdocs serve` for live editing.
+docs: build-test
+	NO_MKDOCS_2_WARNING=1 $(VENV)/bin/mkdocs build --strict -d site
+
+# The generated pages (option tables from the Rust core, results from the committed JSON),
+# expanded into out/docs-pages/ for reading; the site generates them itself on every build.
+docs-results: build-test
+	$(PY) scripts/docs_results.py --out out/docs-pages
 
 test: lint test-rust test-python
 
@@ -54,4 +67,4 @@ bench:
 	cargo bench -p nop-core
 
 clean:
-	rm -rf $(VENV) target out
+	rm -rf $(VENV) target out site

@@ -199,7 +199,8 @@ def shipped_models() -> str:
                 _cell(card.get("operator", "")),
                 sizes or _cell(arch.get("class", "")),
                 f"{arch['parameters'] / 1000:.0f} k",
-                f"{training.get('epochs_run', '?')} epochs, {training['train_seconds'] / 60:.0f} min, {training.get('threads', '?')} thread(s)",
+                f"{training.get('epochs_run', '?')} epochs, {training['train_seconds'] / 60:.0f} min, "
+                f"{training.get('threads', '?')} thread(s)",
                 f"{val['zscored_mse']:.1e} / {test['zscored_mse']:.1e}" if val else f"{test['zscored_mse']:.1e}",
                 f"{100 * test['relative_l2']:.2g} %",
                 f"{test['max_abs_error']:.2g}",
