@@ -56,10 +56,11 @@ lint: build-test
 docs: build-test
 	NO_MKDOCS_2_WARNING=1 $(VENV)/bin/mkdocs build --strict -d site
 
-# The generated pages (option tables from the Rust core, results from the committed JSON),
+# The generated pages: first the JSON the commands wrote under out/ (nop demo's results.json)
+# is copied to docs/results/data/ (commit it), then every page with a generated table is
 # expanded into out/docs-pages/ for reading; the site generates them itself on every build.
 docs-results: build-test
-	$(PY) scripts/docs_results.py --out out/docs-pages
+	$(PY) scripts/docs_results.py --collect --out out/docs-pages
 
 test: lint test-rust test-python
 

@@ -16,9 +16,12 @@ from their sources, never from a copy:
 - the training-budget tables from ``docs/accuracy_budget.json`` (written from the runs' model cards
   by ``scripts/data_curve.py``), and the shipped-model table from the cards in ``models/``.
 
+``--collect`` first copies the JSON a command wrote (``out/demo/results.json`` of ``nop demo``) to
+``docs/results/data/``, where it is committed as the page's source.
+
 Run as a script it writes the expanded pages instead, for reading or diffing:
 
-    python scripts/docs_results.py --out out/docs-pages   # make docs-results
+    python scripts/docs_results.py --collect --out out/docs-pages   # make docs-results
     python scripts/docs_results.py --check                # every marker resolves (mkdocs build --strict does too)
 """
 
@@ -35,6 +38,9 @@ from typing import Any
 ROOT = Path(__file__).resolve().parent.parent
 DOCS = ROOT / "docs"
 MODELS = ROOT / "python" / "nop" / "models"
+DATA = DOCS / "results" / "data"
+# The JSON each command writes, and where `--collect` commits it (a results page's source).
+COLLECT = {"demo": ROOT / "out" / "demo" / "results.json"}
 MARKER = re.compile(r"^<!-- nop:generated ([\w-]+) -->$", re.MULTILINE)
 # One line of a `describe()` table: name, default, [unit], meaning.
 DESCRIBE_LINE = re.compile(r"^(\S+)\s+(.+?)\s+\[([^\]]*)\]\s{2}(.*)$")
@@ -183,6 +189,22 @@ def budget_compile() -> str:
     return f"{_table(_CARD_HEAD, rows)}\n\n{block.get('note', '')}. Machine: {_machine(hw)}."
 
 
+def demo_latest() -> str:
+    result = json.loads((DATA / "demo.json").read_text())
+    try:
+        from nop.demo import format_table
+    except ImportError:  # the studies' package (issue 29 part 3)
+        from nop.studies.demo import format_table  # type: ignore[no-redef]
+    prov = result["provenance"]
+    ort = result.get("onnxruntime", {}).get("version", "?")
+    return (
+        f"{format_table(result['rows'])}\n\n"
+        f"`nop demo` (seed {result.get('seed', '?')}), nop {prov.get('nop_version', '?')}, commit {_commit(prov)}, "
+        f"{prov.get('cpu', '?')} ({prov.get('cpu_count', '?')} CPUs, {prov.get('platform', '?')}), ONNX Runtime {ort}; "
+        "from `docs/results/data/demo.json`, the run's `out/demo/results.json`."
+    )
+
+
 SHIPPED = ["xarm6_case2", "xarm6_case1", "xarm6_case2_envelope", "xarm6_case1_envelope", "xarm6_residual"]
 
 
@@ -224,6 +246,7 @@ GENERATORS: dict[str, Callable[[], str]] = {
     "budget-final": budget_final,
     "budget-compile": budget_compile,
     "shipped-models": shipped_models,
+    "demo-latest": demo_latest,
     "format-dataset": lambda: _module_doc("nop.dataset"),
     "format-shards": lambda: _module_doc("nop.shards"),
     "format-export": lambda: _module_doc("nop.export"),
@@ -249,7 +272,14 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n", 1)[0])
     parser.add_argument("--out", type=Path, help="write every page with a marker, expanded, under this folder")
     parser.add_argument("--check", action="store_true", help="only check that every marker resolves")
+    parser.add_argument("--collect", action="store_true", help="first copy each command's JSON (out/...) into docs/results/data/")
     args = parser.parse_args()
+    if args.collect:
+        for name, source in COLLECT.items():
+            if source.exists():
+                DATA.mkdir(parents=True, exist_ok=True)
+                (DATA / f"{name}.json").write_text(source.read_text())
+                print(f"{source.relative_to(ROOT)} -> {(DATA / f'{name}.json').relative_to(ROOT)}")
     for page in sorted(DOCS.rglob("*.md")):
         text = page.read_text()
         if not MARKER.search(text):
