@@ -8,7 +8,7 @@
 //!
 //! Coordinates are numbered as Pinocchio numbers them: depth-first from the
 //! root, the child joints of every link in byte order of their names, fixed
-//! joints walked through in place (see [`walk`]).
+//! joints walked through in place (see `walk`).
 //!
 //! Internally each body frame is the URDF child-link frame rotated so that the
 //! joint axis is its z axis; the algorithms then rotate about z only.

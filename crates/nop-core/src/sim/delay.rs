@@ -17,7 +17,7 @@
 //! arrival time), and every input the plant receives before σ_k is already
 //! commanded: u_{φ_k}, u_{φ_{k+1}}, …, u_{φ_{σ_k − 1}}, in that order, with
 //! repeats (holds) and gaps (skipped inputs). The loop keeps exactly that
-//! sequence in its [`DelayLine`](crate::sim::DelayLine), so RK4 over the
+//! sequence in its [`DelayLine`], so RK4 over the
 //! line from X(t_k) gives X(t_{σ_k}) to round-off. The controller acts on
 //! Ẑ_k ≈ X(t_{σ_k}) against the reference at t_{σ_k}, and between samples
 //! Ẑ flows m_k = σ_{k+1} − σ_k steps under u_k (0 when u_k is skipped, 2 or
@@ -54,8 +54,8 @@ pub enum DelayVariation {
         /// ω, rad/s.
         frequency: f64,
     },
-    /// D(t) = delays[i] for t in [times[i], times[i+1]) (the last one held),
-    /// D_0 before times[0]. Times and delays are whole multiples of dt.
+    /// D(t) = `delays[i]` for t in `[times[i], times[i+1])` (the last one held),
+    /// D_0 before `times[0]`. Times and delays are whole multiples of dt.
     Piecewise {
         /// Switching times, s (increasing, ≥ 0, whole multiples of dt).
         times: Vec<f64>,
