@@ -17,6 +17,11 @@ and three predictors compete in the paper's closed loop (20 s, D = 0.2 s,
   same plant data: the network learns the mismatch and the coarse step's
   error together (retrained per setting, the same time budget);
 - ``P̂, shipped``: the bundled operator, trained on the nominal robot.
+- ``adaptive``: the numerical predictor and the controller on a model adapted
+  online (`nop_core::sim::adaptation`) in what the mismatch is: a payload on the
+  end effector (``ADAPT["payload"]``), the joint dampings, a scale per link;
+- ``adaptive, all``: the same estimating all of these at once (``ADAPT_ALL``),
+  what a user who does not know what is wrong would run.
 
 For each: the RMS tracking error after 1 s and the paper's prediction error
 (RMS of ‖Ẑ_q(t) − q(t + D)‖, over the first second and after it), and, on
@@ -47,6 +52,14 @@ PAYLOAD_COM = [0.0, 0.0, 0.05]  # m in the end-effector link frame
 FULL = {"payload": [1.0, 3.0], "damping": [0.5, 2.0], "mass_scale": [0.8, 1.2]}
 QUICK = {"payload": [3.0]}
 UNITS = {"payload": "kg", "damping": "N·m·s/rad", "mass_scale": "×"}
+# Online adaptation of what each kind of mismatch changes (`nop.describe_adaptation_options()`).
+ADAPT: dict[str, dict[str, Any]] = {
+    "none": {},
+    "payload": {},
+    "damping": {"damping": True},
+    "mass_scale": {"scaled_links": ["*"], "payload": False},
+}
+ADAPT_ALL: dict[str, Any] = {"damping": True, "scaled_links": ["*"]}
 
 
 def make_plant(nominal: Any, kind: str, size: float) -> Any:
@@ -121,7 +134,7 @@ def _train(data: Path, out: Path, name: str, minutes: float) -> Path:
     return out / f"{name}.onnx"
 
 
-def _loop(robot, nominal, config: Config, predictor: str, model: Path | None) -> dict[str, Any]:
+def _loop(robot, nominal, config: Config, predictor: str, model: Path | None, adapt: dict[str, Any] | None = None) -> dict[str, Any]:
     from nop.simulation import Sampling, simulate
 
     try:
@@ -133,6 +146,7 @@ def _loop(robot, nominal, config: Config, predictor: str, model: Path | None) ->
             sampling=Sampling.paper(),
             seed=0,
             model=str(model) if model else None,
+            adapt=None if adapt is None else (adapt or True),
         )
     except DivergenceError as e:
         return {
@@ -143,13 +157,26 @@ def _loop(robot, nominal, config: Config, predictor: str, model: Path | None) ->
         }
     skip = min(1.0, config.duration / 2)
     m, first = r.metrics(skip=skip), r.metrics(until=skip)
-    return {
+    out = {
         "diverged": None,
         "rms_tracking_error": m["rms_tracking_error"],
         "prediction_error_first_1s": first["rms_position_prediction_error"],
         "prediction_error": m["rms_position_prediction_error"],
         "predictor_median_ms": m["predictor_median_ms"],
     }
+    if r.adaptation is not None:
+        import numpy as np
+
+        tr = r.adaptation
+        at = min(int(np.searchsorted(tr["t"], min(5.0, config.duration))), tr["t"].size - 1)
+        out["adaptation"] = {
+            "options": tr["options"],
+            "estimate_at_5s": dict(zip(tr["names"], tr["estimates"][at].tolist())),
+            "estimate_end": dict(zip(tr["names"], tr["estimates"][-1].tolist())),
+            "standard_errors_end": dict(zip(tr["names"], tr["standard_errors"].tolist())),
+            **{k: tr[k] for k in ("updates", "rejected", "projected", "skipped")},
+        }
+    return out
 
 
 def _accuracy(nominal, config: Config, predictor: str, onnx: Path | None, data) -> float:
@@ -204,6 +231,9 @@ def measure(
         row["numerical"] = _loop(plant, nominal, loop_cfg, "numerical", None)
         row["numerical_20ms"] = _loop(plant, nominal, loop_cfg.replace(predictor_step=0.02), "numerical", None)
         row["shipped_case2"] = _loop(plant, nominal, loop_cfg, "case2", bundled_model(2))
+        row["adaptive"] = _loop(plant, nominal, loop_cfg, "numerical", None, adapt=ADAPT[kind])
+        row["adaptive_all"] = _loop(plant, nominal, loop_cfg, "numerical", None, adapt=ADAPT_ALL)
+        row["known_model"] = _loop(plant, plant, loop_cfg, "numerical", None)
         # An operator for this plant, from its own data (when its data rollouts survive the mismatch).
         data_cfg = default_data_config().replace(plant_substeps=substeps)
         try:
@@ -220,7 +250,7 @@ def measure(
             }
             row["plant_case2"] = failed
             row["plant_residual"] = dict(failed)
-            for key in ("numerical", "numerical_20ms", "shipped_case2"):
+            for key in ("numerical", "numerical_20ms", "shipped_case2", "adaptive", "adaptive_all", "known_model"):
                 row[key]["zscored_mse_vs_true_future"] = float("nan")
         else:
             with tempfile.TemporaryDirectory() as tmp:
@@ -242,6 +272,10 @@ def measure(
                 row[key]["zscored_mse_vs_true_future"] = _accuracy(
                     nominal, data_cfg.replace(predictor_step=step), predictor, onnx_path, fresh
                 )
+            # An adapting predictor has no one model to score on pairs; the true model's numerical predictor does.
+            row["known_model"]["zscored_mse_vs_true_future"] = _accuracy(plant, data_cfg, "numerical", None, fresh)
+            for key in ("adaptive", "adaptive_all"):
+                row[key]["zscored_mse_vs_true_future"] = float("nan")
             row["plant_case2"]["model"] = {
                 "path": str(onnx),
                 "validation": card["metrics"]["validation"],
@@ -261,7 +295,9 @@ def measure(
                 f"  {kind:<10} {size:>4g} {UNITS.get(kind, ''):<9}  tracking: numerical {row['numerical']['rms_tracking_error']:.4f}, "
                 f"20 ms {row['numerical_20ms']['rms_tracking_error']:.4f}, P̂ plant {row['plant_case2']['rms_tracking_error']:.4f}, "
                 f"residual plant {row['plant_residual']['rms_tracking_error']:.4f}, "
-                f"P̂ shipped {row['shipped_case2']['rms_tracking_error']:.4f}  [{row['wall_s']:.0f} s]",
+                f"P̂ shipped {row['shipped_case2']['rms_tracking_error']:.4f}, adaptive {row['adaptive']['rms_tracking_error']:.4f}, "
+                f"adaptive all {row['adaptive_all']['rms_tracking_error']:.4f}, "
+                f"known model {row['known_model']['rms_tracking_error']:.4f}  [{row['wall_s']:.0f} s]",
                 flush=True,
             )
     return {
@@ -278,6 +314,7 @@ def measure(
         },
         "closed_loop": {**Config(duration=duration).to_dict(), "sampling": _core.Sampling.paper().to_dict(), "seed": 0},
         "payload_com": PAYLOAD_COM,
+        "adaptation": {"per_kind": ADAPT, "all": ADAPT_ALL},
         "provenance": provenance(),
         "wall_s": time.perf_counter() - started,
     }
@@ -315,6 +352,11 @@ def answer(rows: list[dict[str, Any]]) -> list[str]:
                 )
             else:
                 lines.append(f"{kind}: the {name} never tracks better than the nominal numerical predictor here ({sizes}).")
+    for kind, sel in ordered.items():
+        ratio = lambda r, k: r[k]["rms_tracking_error"] / r["known_model"]["rms_tracking_error"]  # noqa: E731
+        for key, name in (("adaptive", "adapting online"), ("adaptive_all", "adapting everything online")):
+            sizes = ", ".join(f"{r['size']:g}: {ratio(r, key):.3f}×" for r in sel)
+            lines.append(f"{kind}: {name}, the loop's tracking error relative to the loop on the true model: {sizes}.")
     return lines
 
 
@@ -325,13 +367,13 @@ def format_table(result: dict[str, Any]) -> str:
     def g(x):
         return "—" if x is None or not math.isfinite(x) else f"{x:.3g}"
 
-    names = "numerical | numerical 20 ms | P̂ plant data | residual plant data | P̂ shipped"
+    names = "numerical | numerical 20 ms | P̂ plant data | residual plant data | P̂ shipped | adaptive | adaptive, all | known model"
+    keys = ("numerical", "numerical_20ms", "plant_case2", "plant_residual", "shipped_case2", "adaptive", "adaptive_all", "known_model")
     lines = [
         f"| mismatch | size | plant sub-steps | tracking: {names} | prediction error after 1 s: {names} | z-MSE vs true future: {names} |",
-        "| --- " * 18 + "|",
+        "| --- " * (3 + 3 * len(keys)) + "|",
     ]
     for r in result["rows"]:
-        keys = ("numerical", "numerical_20ms", "plant_case2", "plant_residual", "shipped_case2")
         lines.append(
             f"| {r['kind']} | {r['size']:g} {r['unit']} | {r['plant_substeps']} | "
             + " | ".join(f(r[k]["rms_tracking_error"]) for k in keys)
@@ -360,6 +402,8 @@ def plot(result: dict[str, Any]):
         "plant_case2": ("tab:blue", "*", "P̂ trained on plant data"),
         "plant_residual": ("tab:red", "D", "residual trained on plant data"),
         "shipped_case2": ("tab:gray", "^", "P̂ shipped (nominal data)"),
+        "adaptive": ("tab:purple", "v", "adaptive (online)"),
+        "known_model": ("black", "x", "numerical, true model"),
     }
     for ax, kind in zip(axes[0], kinds):
         sel = sorted([r for r in result["rows"] if r["kind"] == kind], key=lambda r: r["size"])

@@ -65,6 +65,12 @@ macro_rules! adaptation_options_fields {
             /// nominal scale (its mass, mass × 1 cm or its first moment, its largest
             /// moment of inertia).
             prior_relative_std: f64 = 0.5, "-";
+            /// Links whose ten parameters are estimated as a multiple s of their
+            /// nominal ones: one parameter per link (a density or CAD error scales
+            /// mass, first moments and inertia together); `["*"]`: every body.
+            scaled_links: Vec<String> = Vec::new(), "-";
+            /// Prior standard deviation of each scale s around 1.
+            prior_scale_std: f64 = 0.3, "-";
             /// Estimate each joint's viscous damping too (applied to the model, which
             /// then integrates it with stable sub-steps and compensates it).
             damping: bool = false, "-";
@@ -151,7 +157,8 @@ impl Point {
 /// sent (see the [module doc](self)). Sized once: an update allocates nothing.
 ///
 /// The estimated vector φ has blocks: ten parameters per link of
-/// `options.links` (a change of θ), then the payload (mass and first moments m c:
+/// `options.links` (a change of θ), a scale s − 1 per link of
+/// `options.scaled_links` (θ = s θ_nominal), then the payload (mass and first moments m c:
 /// its θ is nonlinear in them, linearised at the current estimate, an
 /// extended Kalman step), then one damping per joint.
 #[derive(Clone, Debug)]
@@ -161,6 +168,8 @@ pub struct Adaptation {
     bodies: Vec<usize>,
     /// Per rigid link: its slot in `bodies`.
     rigid: Vec<usize>,
+    /// Per scaled link: its slot in `bodies` and its offset in φ.
+    scaled: Vec<(usize, usize)>,
     /// The payload's slot in `bodies` and its offset in φ.
     payload: Option<(usize, usize)>,
     /// The dampings' offset in φ.
@@ -260,13 +269,26 @@ impl Adaptation {
             b
         };
         let rigid: Vec<usize> = (0..bodies.len()).collect();
+        let scaled_bodies: Vec<usize> = if options.scaled_links.iter().any(|l| l == "*") {
+            (0..nv).collect()
+        } else {
+            let mut b = Vec::with_capacity(options.scaled_links.len());
+            for link in &options.scaled_links {
+                let i = find("scaled_links", link)?;
+                if !b.contains(&i) {
+                    b.push(i);
+                }
+            }
+            b.sort_unstable();
+            b
+        };
         let payload_body = match (options.payload, options.payload_link.as_str()) {
             (false, _) => None,
             (true, "") => Some(nv - 1),
             (true, link) => Some(find("payload_link", link)?),
         };
-        if payload_body.is_none() && bodies.is_empty() && !options.damping {
-            return Err(NopError::config("payload", false, "something to estimate: a payload, links or damping"));
+        if payload_body.is_none() && bodies.is_empty() && scaled_bodies.is_empty() && !options.damping {
+            return Err(NopError::config("payload", false, "something to estimate: a payload, links, scaled links or damping"));
         }
         let mut names = Vec::new();
         let mut prior = Vec::new();
@@ -287,11 +309,20 @@ impl Adaptation {
                 prior.push(std * std);
             }
         }
-        let payload = payload_body.map(|b| {
-            let slot = bodies.iter().position(|&x| x == b).unwrap_or_else(|| {
+        let slot_of = |bodies: &mut Vec<usize>, b: usize| {
+            bodies.iter().position(|&x| x == b).unwrap_or_else(|| {
                 bodies.push(b);
                 bodies.len() - 1
-            });
+            })
+        };
+        let mut scaled = Vec::with_capacity(scaled_bodies.len());
+        for &b in &scaled_bodies {
+            scaled.push((slot_of(&mut bodies, b), prior.len()));
+            names.push(format!("{}.scale", model.link_names[b]));
+            prior.push(options.prior_scale_std * options.prior_scale_std);
+        }
+        let payload = payload_body.map(|b| {
+            let slot = slot_of(&mut bodies, b);
             let at = prior.len();
             let h = options.prior_payload_mass_std * options.prior_payload_com_std;
             for (suffix, std) in [("m", options.prior_payload_mass_std), ("mcx", h), ("mcy", h), ("mcz", h)] {
@@ -319,6 +350,7 @@ impl Adaptation {
         let mut adaptation = Adaptation {
             options: options.clone(),
             rigid,
+            scaled,
             payload,
             damping_at,
             names,
@@ -380,7 +412,8 @@ impl Adaptation {
 
     /// The estimated parameters' names, in φ's order: `link.m`, `link.mcx`, …,
     /// `link.Izz` per link of `links` (Pinocchio's order,
-    /// [`crate::dynamics::regressor`]), `link.payload.m`, `.mcx`, `.mcy`, `.mcz`
+    /// [`crate::dynamics::regressor`]), `link.scale` per scaled link,
+    /// `link.payload.m`, `.mcx`, `.mcy`, `.mcz`
     /// (the payload's mass and first moments m c, kg·m),
     /// then `joint.damping`.
     pub fn parameter_names(&self) -> &[String] {
@@ -402,6 +435,9 @@ impl Adaptation {
             let b = self.bodies[slot];
             out[PARAMETERS_PER_BODY * n..PARAMETERS_PER_BODY * (n + 1)]
                 .copy_from_slice(&self.theta_nominal[PARAMETERS_PER_BODY * b..PARAMETERS_PER_BODY * (b + 1)]);
+        }
+        for &(_, at) in &self.scaled {
+            out[at] = 1.0;
         }
         if let Some(at) = self.damping_at {
             out[at..at + self.nv].copy_from_slice(&self.damping_nominal);
@@ -567,6 +603,14 @@ impl Adaptation {
                     self.h[i * p + PARAMETERS_PER_BODY * n + k] = self.rows[i * pb + PARAMETERS_PER_BODY * slot + k];
                 }
             }
+            for &(slot, at) in &self.scaled {
+                let b = self.bodies[slot];
+                let mut v = 0.0;
+                for k in 0..PARAMETERS_PER_BODY {
+                    v += self.rows[i * pb + PARAMETERS_PER_BODY * slot + k] * self.theta_nominal[PARAMETERS_PER_BODY * b + k];
+                }
+                self.h[i * p + at] = v;
+            }
             if let Some((slot, at)) = self.payload {
                 for c in 0..PAYLOAD {
                     let mut v = 0.0;
@@ -601,6 +645,12 @@ impl Adaptation {
             for k in 0..PARAMETERS_PER_BODY {
                 let i = PARAMETERS_PER_BODY * n + k;
                 self.dtheta[PARAMETERS_PER_BODY * slot + k] += value(i, self.estimate[i]);
+            }
+        }
+        for &(slot, at) in &self.scaled {
+            let (b, scale) = (self.bodies[slot], value(at, self.estimate[at]));
+            for k in 0..PARAMETERS_PER_BODY {
+                self.dtheta[PARAMETERS_PER_BODY * slot + k] += scale * self.theta_nominal[PARAMETERS_PER_BODY * b + k];
             }
         }
         if let Some((slot, at)) = self.payload {
@@ -912,6 +962,7 @@ impl AdaptationOptions {
         positive("prior_payload_mass_std", self.prior_payload_mass_std)?;
         positive("prior_payload_com_std", self.prior_payload_com_std)?;
         positive("prior_relative_std", self.prior_relative_std)?;
+        positive("prior_scale_std", self.prior_scale_std)?;
         positive("prior_damping_std", self.prior_damping_std)?;
         if !(self.velocity_noise_std.is_finite() && self.velocity_noise_std >= 0.0) {
             return Err(NopError::config(
