@@ -21,6 +21,7 @@ __all__ = [
     "initial_state",
     "desired_states",
     "describe_adaptation_options",
+    "identify_log",
     "DELAY_PADDING",
     "NopError",
     "UrdfError",
@@ -576,6 +577,17 @@ def simulate(
 
 def describe_adaptation_options() -> str:
     """Every online-adaptation option (``adapt=``) with its unit, default and meaning."""
+
+def identify_log(
+    robot: Robot,
+    config: Config,
+    sample_times: list[float],
+    measurements: _ArrayLike,
+    applied: _ArrayLike,
+    adapt: bool | dict[str, Any] | None = None,
+    max_prior_fraction: float | None = None,
+) -> dict[str, Any]:
+    """Offline identification from a log; use ``nop.identify.identify_log``."""
 
 def time_dynamics(robot: Robot, name: str, samples: int, inner: int) -> _F64:
     """Seconds per call of ``rnea``/``aba``/``crba``/... (``samples`` means over ``inner`` calls)."""

@@ -152,4 +152,50 @@ def samples_from_run(run: Any, stride: int = 1, skip: float = 0.0) -> tuple[np.n
     return q_mid, v_mid, (v[idx + 1] - v[idx]) / dt, run.u_applied[idx]
 
 
-__all__ = ["Identification", "identify", "samples_from_run"]
+def identify_log(
+    robot: _core.Robot,
+    config: Any,
+    sample_times: Any,
+    measurements: Any,
+    applied: Any,
+    adapt: bool | dict[str, Any] | None = None,
+    max_prior_fraction: float | None = None,
+) -> dict[str, Any]:
+    """Identify from a robot's log with no accelerations: `measurements` (S, 2nv) of
+    [q, q̇], sparse and noisy, taken at `sample_times` (S, s, on the grid of
+    ``config.dt``), and `applied` (K, nv), the inputs the plant received at every tick
+    from t = 0 (the commands D earlier, exactly known). The estimator is online
+    adaptation's (`nop_core::sim::adaptation`, the momentum balance over each interval)
+    run once over the log; `adapt` says what to estimate (default: a point-mass payload
+    on the last link; ``{"damping": True}``, ``{"scaled_links": ["*"]}``, ...).
+
+    Returns ``names``, ``nominal``, ``estimate``, ``standard_errors``,
+    ``prior_fraction`` (posterior over prior σ) and ``condition`` (of the information the
+    log added, in prior units). A parameter the log leaves undetermined (posterior σ
+    above `max_prior_fraction` of the prior's, default the core's 0.5) is a
+    ``ConfigError`` on field ``excitation`` naming it, with the condition number."""
+    return _core.identify_log(
+        robot, config, list(map(float, np.asarray(sample_times).ravel())), measurements, applied, adapt, max_prior_fraction
+    )
+
+
+def identify_run(
+    run: Any, robot: _core.Robot, adapt: bool | dict[str, Any] | None = None, max_prior_fraction: float | None = None
+) -> dict[str, Any]:
+    """`identify_log` on a `nop.SimResult` (or anything with its fields ``config``,
+    ``sample_times``, ``x_meas`` and ``u_applied``): what the controller's log holds,
+    the noisy measurements at their sample times and the inputs applied. `robot` is the
+    nominal model (the prior). A log without one of those fields is a ``ConfigError``
+    naming it."""
+    for name in ("config", "sample_times", "x_meas", "u_applied"):
+        if getattr(run, name, None) is None:
+            raise config_error(name, "missing", f"a log with {name} (the measurements at their sample times and the inputs applied)")
+    dt = run.config.dt
+    ticks = np.rint(np.asarray(run.sample_times, dtype=np.float64) / dt).astype(np.int64)
+    x_meas = np.asarray(run.x_meas, dtype=np.float64)
+    if ticks.size and (ticks.max() >= x_meas.shape[0] or ticks.min() < 0):
+        raise shape_error("x_meas", f"rows up to the last sample tick {int(ticks.max())}", str(x_meas.shape))
+    return identify_log(robot, run.config, ticks * dt, x_meas[ticks], run.u_applied, adapt, max_prior_fraction)
+
+
+__all__ = ["Identification", "identify", "identify_log", "identify_run", "samples_from_run"]

@@ -145,3 +145,22 @@ fn reset_restores_the_nominal_model_and_the_prior() {
     assert!(a.estimate().iter().all(|&x| x == 0.0) && a.stats().updates == 0);
     assert_eq!(a.standard_errors()[0], AdaptationOptions::default().prior_payload_mass_std);
 }
+
+#[test]
+fn scaled_links_are_estimated_and_track_as_the_true_model() {
+    let nominal = robots::xarm6();
+    let config = SimConfig { duration: 8.0, ..SimConfig::default() };
+    let options = AdaptationOptions { scaled_links: vec!["*".into()], payload: false, ..AdaptationOptions::default() };
+    for scale in [0.8, 1.2] {
+        let plant = nominal.with_scaled_inertias(&[scale; 6]).unwrap();
+        let (known, _) = run(&plant, &plant, &config, None);
+        let (wrong, _) = run(&plant, &nominal, &config, None);
+        let (adapted, r) = run(&plant, &nominal, &config, Some(&options));
+        assert!(adapted < 1.1 * known && adapted < 0.5 * wrong, "×{scale}: tracking {adapted} adapted, {known} known, {wrong} nominal");
+        // The links that carry the arm's gravity load are found to a few per cent.
+        for link in ["link2", "link3"] {
+            let s = estimate_at(&r, &format!("{link}.scale"), 5.0);
+            assert!((s - scale).abs() < 0.05, "×{scale}: {link} scaled by {s} at 5 s");
+        }
+    }
+}

@@ -42,6 +42,7 @@ pub fn trace_dict<'py>(py: Python<'py>, trace: &AdaptationTrace) -> PyResult<Bou
     d.set_item("rejected", trace.stats.rejected)?;
     d.set_item("projected", trace.stats.projected)?;
     d.set_item("skipped", trace.stats.skipped)?;
+    d.set_item("inflated", trace.stats.inflated)?;
     let options: serde_json::Value =
         serde_json::from_str(&trace.options).map_err(|e| pyo3::exceptions::PyValueError::new_err(e.to_string()))?;
     d.set_item("options", crate::convert::from_json(py, &options)?)?;
@@ -52,4 +53,54 @@ pub fn trace_dict<'py>(py: Python<'py>, trace: &AdaptationTrace) -> PyResult<Bou
 #[pyfunction]
 pub fn describe_adaptation_options() -> String {
     AdaptationOptions::describe()
+}
+
+/// Offline identification from a log (see ``nop.identify.identify_log``): measurements
+/// (S, 2nv) taken at `sample_times` (S, s), the inputs the plant received at every tick
+/// (K, nv); `adapt`: what to estimate (the options of online adaptation).
+#[pyfunction]
+#[pyo3(signature = (robot, config, sample_times, measurements, applied, adapt=None, max_prior_fraction=None))]
+#[allow(clippy::too_many_arguments)] // the Python signature
+pub fn identify_log<'py>(
+    py: Python<'py>,
+    robot: &crate::robot::PyRobot,
+    config: &crate::params::PyConfig,
+    sample_times: Vec<f64>,
+    measurements: &Bound<'py, PyAny>,
+    applied: &Bound<'py, PyAny>,
+    adapt: Option<Bound<'py, PyAny>>,
+    max_prior_fraction: Option<f64>,
+) -> PyResult<Bound<'py, PyDict>> {
+    let model = &robot.model;
+    let nv = model.nv();
+    let options = match &adapt {
+        None => AdaptationOptions::default(),
+        Some(_) => options_from(py, adapt.as_ref())?.unwrap_or_default(),
+    };
+    let dt = config.inner.dt;
+    let mut ticks = Vec::with_capacity(sample_times.len());
+    for (i, &t) in sample_times.iter().enumerate() {
+        if !(t.is_finite() && t >= 0.0) {
+            return Err(config_error(py, &format!("sample_times[{i}]"), t, "a finite time ≥ 0 s"));
+        }
+        ticks.push((t / dt).round() as usize);
+    }
+    let m = crate::arrays::read_rows(py, measurements, "measurements", 2 * nv)?;
+    let u = crate::arrays::read_rows(py, applied, "applied", nv)?;
+    let fraction = max_prior_fraction.unwrap_or(nop_core::sim::adaptation::DEFAULT_MAX_PRIOR_FRACTION);
+    let config = config.inner.clone();
+    let found = py.detach(|| nop_core::sim::identify_log(model, &config, &options, &ticks, &m.values, &u.values, fraction)).py(py)?;
+    let d = PyDict::new(py);
+    d.set_item("names", found.names)?;
+    d.set_item("nominal", PyArray1::from_vec(py, found.nominal))?;
+    d.set_item("estimate", PyArray1::from_vec(py, found.estimate))?;
+    d.set_item("standard_errors", PyArray1::from_vec(py, found.standard_errors))?;
+    d.set_item("prior_fraction", PyArray1::from_vec(py, found.prior_fraction))?;
+    d.set_item("condition", found.condition)?;
+    d.set_item("updates", found.stats.updates)?;
+    d.set_item("skipped", found.stats.skipped)?;
+    d.set_item("inflated", found.stats.inflated)?;
+    let value: serde_json::Value = serde_json::to_value(&options).map_err(|e| pyo3::exceptions::PyValueError::new_err(e.to_string()))?;
+    d.set_item("options", crate::convert::from_json(py, &value)?)?;
+    Ok(d)
 }

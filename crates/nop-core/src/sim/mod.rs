@@ -15,7 +15,7 @@ pub mod sampling;
 pub mod simulate;
 pub mod vec_env;
 
-pub use adaptation::{Adaptation, AdaptationOptions, AdaptationStats};
+pub use adaptation::{identify_log, Adaptation, AdaptationOptions, AdaptationStats, Identified};
 pub use compensator::{CallTimes, Compensator, CompensatorOptions, CompensatorStats};
 pub use config::SimConfig;
 pub use delay::{ArrivalSchedule, DelayVariation};
