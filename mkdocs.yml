@@ -53,6 +53,7 @@ nav:
       - Your own loop: guide/own-loop.md
       - Predictors: guide/predictors.md
       - The plant is not the model: guide/plant-model.md
+      - Under a wrong model: guide/adaptation.md
       - Your own robot: guide/own-robot.md
       - Other systems and varying delays: guide/other-systems.md
       - MuJoCo as the plant: guide/mujoco.md
