@@ -131,6 +131,10 @@ struct Point {
     mass_rows: Vec<f64>,
     /// Σ_k (∂g_j/∂q_k)² of the gravity torque at q, per row j.
     gravity_rows: Vec<f64>,
+    /// ∂(M q̇)/∂q̇_k per θ column of the bodies: nv (k) × nv (rows) × 10·bodies.
+    slopes: Vec<f64>,
+    /// ∂g/∂q_k per θ column of the bodies (the gravity torque's regressor), same layout.
+    gravity_slopes: Vec<f64>,
     applied_sum: Vec<f64>,
 }
 
@@ -147,6 +151,8 @@ impl Point {
             coulomb: vec![0.0; nv],
             mass_rows: vec![0.0; nv],
             gravity_rows: vec![0.0; nv],
+            slopes: vec![0.0; nv * nv * pb],
+            gravity_slopes: vec![0.0; nv * nv * pb],
             applied_sum: vec![0.0; nv],
         }
     }
@@ -211,6 +217,8 @@ pub struct Adaptation {
     /// Δθ of the bodies at the estimate (10·bodies), and ∂Δθ/∂(payload) (10 × 4).
     dtheta: Vec<f64>,
     jacobian: [f64; PARAMETERS_PER_BODY * PAYLOAD],
+    /// The last [`delta_theta`](Self::delta_theta) with `shrink` held the payload's first moments within its reach.
+    payload_clamped: bool,
     /// The linearised observation matrix H (nv × p).
     h: Vec<f64>,
     y: Vec<f64>,
@@ -230,6 +238,9 @@ pub struct Adaptation {
     s: Vec<f64>,
     q_shift: Vec<f64>,
     g_plus: Vec<f64>,
+    unit: Vec<f64>,
+    /// Y(q, 0, 0)'s body columns (nv × 10·bodies).
+    gravity_columns: Vec<f64>,
     zeros: Vec<f64>,
     stats: AdaptationStats,
 }
@@ -382,6 +393,7 @@ impl Adaptation {
             rows: vec![0.0; nv * pb],
             dtheta: vec![0.0; pb],
             jacobian: [0.0; PARAMETERS_PER_BODY * PAYLOAD],
+            payload_clamped: false,
             h: vec![0.0; nv * p],
             y: vec![0.0; nv],
             r: vec![0.0; nv],
@@ -401,6 +413,8 @@ impl Adaptation {
             s: vec![0.0; nv * nv],
             q_shift: vec![0.0; nv],
             g_plus: vec![0.0; nv],
+            unit: vec![0.0; nv],
+            gravity_columns: vec![0.0; nv * pb],
             zeros: vec![0.0; nv],
             stats: AdaptationStats::default(),
             bodies,
@@ -585,11 +599,52 @@ impl Adaptation {
             };
             let damping_square = damping * damping + variance;
             let quadrature = 0.25 * h * (dw.abs() + damping.abs() * (b.v[i] - a.v[i]).abs());
-            self.r[i] = self.velocity_variance * (b.mass_rows[i] + a.mass_rows[i] + damping_square * self.weights_square)
-                + self.position_variance * 0.25 * h * h * (b.gravity_rows[i] + a.gravity_rows[i])
+            let uncertain_mass = self.uncertain_rows(&b.slopes, i, false) + self.uncertain_rows(&a.slopes, i, false);
+            let uncertain_gravity = self.uncertain_rows(&b.gravity_slopes, i, true) + self.uncertain_rows(&a.gravity_slopes, i, true);
+            self.r[i] = self.velocity_variance * (b.mass_rows[i] + a.mass_rows[i] + uncertain_mass + damping_square * self.weights_square)
+                + self.position_variance * 0.25 * h * h * (b.gravity_rows[i] + a.gravity_rows[i] + uncertain_gravity)
                 + self.torque_variance * h * self.dt
                 + quadrature * quadrature;
         }
+    }
+
+    /// Σ_k E[(Σ_j d_ijk φ_j)²] over the posterior of φ (its variances, and with
+    /// `mean` its estimate too) for `slopes` d (∂(M q̇)/∂q̇_k or ∂g/∂q_k per θ
+    /// column, row i): how the parameters' uncertainty makes row i of M (or of the
+    /// gravity torque's slope) uncertain, through which the measurement noise
+    /// enters the balance (errors in variables: an arm near rest, with a wide
+    /// prior, would otherwise fit its parameters to the noise of the light joints).
+    fn uncertain_rows(&self, slopes: &[f64], i: usize, mean: bool) -> f64 {
+        let (nv, p, pb) = (self.nv, self.p, PARAMETERS_PER_BODY * self.bodies.len());
+        let mut total = 0.0;
+        for k in 0..nv {
+            let row = &slopes[(k * nv + i) * pb..(k * nv + i + 1) * pb];
+            if mean {
+                let d: f64 = row.iter().zip(&self.dtheta).map(|(a, b)| a * b).sum();
+                total += d * d;
+            }
+            for (n, &slot) in self.rigid.iter().enumerate() {
+                for c in 0..PARAMETERS_PER_BODY {
+                    let j = PARAMETERS_PER_BODY * n + c;
+                    total += self.cov[j * p + j] * row[PARAMETERS_PER_BODY * slot + c].powi(2);
+                }
+            }
+            for &(slot, at) in &self.scaled {
+                let b = self.bodies[slot];
+                let d: f64 = (0..PARAMETERS_PER_BODY)
+                    .map(|c| row[PARAMETERS_PER_BODY * slot + c] * self.theta_nominal[PARAMETERS_PER_BODY * b + c])
+                    .sum();
+                total += self.cov[at * p + at] * d * d;
+            }
+            if let Some((slot, at)) = self.payload {
+                for c4 in 0..PAYLOAD {
+                    let d: f64 =
+                        (0..PARAMETERS_PER_BODY).map(|c| row[PARAMETERS_PER_BODY * slot + c] * self.jacobian[c * PAYLOAD + c4]).sum();
+                    total += self.cov[(at + c4) * p + at + c4] * d * d;
+                }
+            }
+        }
+        total
     }
 
     /// Δθ(φ̂) of the bodies, the payload's Jacobian, and H = ∂ŷ/∂φ at φ̂.
@@ -654,7 +709,19 @@ impl Adaptation {
             }
         }
         if let Some((slot, at)) = self.payload {
-            let e: [f64; PAYLOAD] = std::array::from_fn(|c| value(at + c, self.estimate[at + c]));
+            let mut e: [f64; PAYLOAD] = std::array::from_fn(|c| value(at + c, self.estimate[at + c]));
+            if shrink {
+                // A payload's centre of mass lies within twice the prior's σ of the link:
+                // the first moments applied are at most that far from the mass applied (a
+                // near-zero mass with first moments is the noise of q̇, not a payload).
+                let reach = e[0].max(0.0) * 2.0 * self.options.prior_payload_com_std;
+                let norm = (e[1] * e[1] + e[2] * e[2] + e[3] * e[3]).sqrt();
+                if norm > reach {
+                    let scale = if norm > 0.0 { reach / norm } else { 0.0 };
+                    e[1..].iter_mut().for_each(|h| *h *= scale);
+                    self.payload_clamped = true;
+                }
+            }
             let (theta, jacobian) = point_mass(e[0], [e[1], e[2], e[3]], 0.1 * self.options.prior_payload_mass_std);
             for k in 0..PARAMETERS_PER_BODY {
                 self.dtheta[PARAMETERS_PER_BODY * slot + k] += theta[k];
@@ -681,6 +748,34 @@ impl Adaptation {
         fold(y, bodies, theta, nv, 1.0, &mut pt.momentum, &mut pt.momentum_nominal);
         let y = joint_torque_regressor(model, data, q, zeros, zeros)?;
         fold(y, bodies, theta, nv, -1.0, &mut pt.momentum, &mut pt.momentum_nominal);
+        // The columns of M itself, ∂(M q̇)/∂q̇_k = Y(q, 0, e_k) − Y(q, 0, 0), for the
+        // noise the measured q̇ puts into the momentum columns (errors in variables).
+        let pb = PARAMETERS_PER_BODY * bodies.len();
+        let y = joint_torque_regressor(model, data, q, zeros, zeros)?;
+        gather(y, bodies, nv, &mut self.gravity_columns);
+        for k in 0..nv {
+            self.unit.fill(0.0);
+            self.unit[k] = 1.0;
+            let y = joint_torque_regressor(model, data, q, zeros, &self.unit)?;
+            let slope = &mut pt.slopes[k * nv * pb..(k + 1) * nv * pb];
+            gather(y, bodies, nv, slope);
+            for (s, g) in slope.iter_mut().zip(&self.gravity_columns) {
+                *s -= g;
+            }
+        }
+        // ∂Y(q, 0, 0)/∂q_k by central differences (1e-6 rad): how q's noise enters the
+        // gravity columns of the quadrature.
+        for k in 0..nv {
+            let slope = &mut pt.gravity_slopes[k * nv * pb..(k + 1) * nv * pb];
+            self.q_shift.copy_from_slice(q);
+            self.q_shift[k] += 1e-6;
+            gather(joint_torque_regressor(model, data, &self.q_shift, zeros, zeros)?, bodies, nv, slope);
+            self.q_shift[k] -= 2e-6;
+            gather(joint_torque_regressor(model, data, &self.q_shift, zeros, zeros)?, bodies, nv, &mut self.gravity_columns);
+            for (s, g) in slope.iter_mut().zip(&self.gravity_columns) {
+                *s = (*s - g) / 2e-6;
+            }
+        }
         // −(C q̇ + g) = −Y(q, q̇, 0).
         let y = joint_torque_regressor(model, data, q, v, zeros)?;
         fold(y, bodies, theta, nv, -1.0, &mut pt.work, &mut pt.work_nominal);
@@ -836,6 +931,7 @@ impl Adaptation {
     /// Write the estimate into `model`, projected onto physical bodies (and
     /// dampings ≥ 0); one with a body of mass ≤ 0 is not applied.
     fn apply(&mut self, model: &mut Model) -> Result<bool> {
+        self.payload_clamped = false;
         self.delta_theta(true);
         let mut params = [0.0; PARAMETERS_PER_BODY];
         for (slot, &b) in self.bodies.iter().enumerate() {
@@ -844,7 +940,7 @@ impl Adaptation {
                 return Ok(false);
             }
         }
-        let mut projected = false;
+        let mut projected = self.payload_clamped;
         for (slot, &b) in self.bodies.iter().enumerate() {
             for k in 0..PARAMETERS_PER_BODY {
                 params[k] = self.theta_nominal[PARAMETERS_PER_BODY * b + k] + self.dtheta[PARAMETERS_PER_BODY * slot + k];
@@ -1134,6 +1230,19 @@ fn fold(y: &[f64], bodies: &[usize], theta: &[f64], nv: usize, sign: f64, target
             for k in 0..PARAMETERS_PER_BODY {
                 target[i * pb + PARAMETERS_PER_BODY * n + k] += sign * row[PARAMETERS_PER_BODY * b + k];
             }
+        }
+    }
+}
+
+/// `target = Y[:, columns of bodies]` (Y is nv × 10nv, target nv × 10·bodies).
+#[inline]
+fn gather(y: &[f64], bodies: &[usize], nv: usize, target: &mut [f64]) {
+    let cols = PARAMETERS_PER_BODY * nv;
+    let pb = PARAMETERS_PER_BODY * bodies.len();
+    for i in 0..nv {
+        for (n, &b) in bodies.iter().enumerate() {
+            target[i * pb + PARAMETERS_PER_BODY * n..i * pb + PARAMETERS_PER_BODY * (n + 1)]
+                .copy_from_slice(&y[i * cols + PARAMETERS_PER_BODY * b..i * cols + PARAMETERS_PER_BODY * (b + 1)]);
         }
     }
 }
