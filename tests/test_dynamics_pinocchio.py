@@ -371,10 +371,6 @@ EXAMPLE_REFUSED = {
     "romeo": "mimic",
     "talos_full_v2": "mimic",
     "talos_full_v2_box": "mimic",
-    "talos_left_arm": "mimic",
-    "talos_reduced": "mimic",
-    "talos_reduced_box": "mimic",
-    "talos_reduced_corrected": "mimic",
     "tiago_pro": "mimic",
     # Its empty <texture/> is ignored now, but link 'LHipPitch_link' has an inertia with an
     # eigenvalue of -2.7e-3 kg·m² (of 0.04): not a physical body, refused where it moves.
@@ -383,6 +379,9 @@ EXAMPLE_REFUSED = {
 # Descriptions with a malformed appearance element (an empty <texture/>), which
 # nop ignores with a warning naming it.
 EXAMPLE_MALFORMED_APPEARANCE = {"icub", "icub_reduced"}
+# Descriptions whose only mimic joints are fixed joints (nothing to mimic: ignored with a warning,
+# as Pinocchio ignores them).
+EXAMPLE_FIXED_MIMIC = {"talos_left_arm", "talos_reduced", "talos_reduced_box", "talos_reduced_corrected"}
 # Beyond this condition number of M(q), forward dynamics is compared in torque space.
 ABA_CONDITION = 1e6
 
@@ -418,6 +417,8 @@ def test_example_robot_data_vs_pinocchio(path, recwarn):
         assert any("visuals, collisions and materials" in str(w.message) for w in recwarn.list)
     else:
         assert not appearance, appearance
+    fixed_mimic = [w for w in robot.warnings if "has a <mimic>" in w]
+    assert bool(fixed_mimic) == (path.stem in EXAMPLE_FIXED_MIMIC), robot.warnings
     ref = PinRef(path, list(robot.joint_names))
     assert list(robot.joint_names) == ref.names, "nop's coordinate order is not Pinocchio's"
     np.testing.assert_array_equal(ref.idx_v, np.arange(robot.nv))

@@ -67,6 +67,7 @@ import numpy as np
 import torch
 
 import nop
+import nop.cli
 from nop import deeponet, fno
 from nop.config import atomic_write_bytes
 from nop.export import export_onnx, model_stem, write_card
@@ -104,6 +105,15 @@ def parser() -> argparse.ArgumentParser:
         "with --data it must have the dataset's dynamics",
     )
     p.add_argument("--robot", choices=("xarm6",), default=None, help="the bundled robot (the default without --urdf)")
+    p.add_argument(
+        "--lock",
+        action="append",
+        default=[],
+        type=nop.cli.lock_argument,
+        metavar="NAME[=VALUE]",
+        help="hold joint NAME of --urdf fixed at VALUE (default 0), as `nop rollouts --lock`; repeatable "
+        "(with --data the dataset's record says which joints are locked)",
+    )
     n_default = nop.RolloutOptions().n_pairs
     p.add_argument("--n", type=int, default=n_default, help=f"pairs to generate when --data is not given (default {n_default})")
     p.add_argument("--data-seed", type=int, default=0, help="seed of the generated training data")
@@ -309,7 +319,7 @@ def resolve_robot(args: argparse.Namespace, cache: dict) -> nop.Robot | None:
     --urdf and --data, the URDF must have the dataset's dynamics. None for a system's dataset."""
     if args.urdf and args.robot:
         raise SystemExit("train_fno.py: give --urdf or --robot, not both")
-    robot = nop.Robot.from_urdf(args.urdf) if args.urdf else None
+    robot = nop.Robot.from_urdf(args.urdf, locked_joints=nop.cli.locks(args)) if args.urdf else None
     if args.data:
         ds, _, _ = load_data(args, cache, robot)
         metadata = ds.ds.metadata if isinstance(ds, Part) else ds.metadata

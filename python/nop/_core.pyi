@@ -1,6 +1,6 @@
 """Type stubs of the compiled extension `nop._core`."""
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from os import PathLike
 from pathlib import Path
 from typing import Any
@@ -69,12 +69,18 @@ class Robot:
     def xarm6() -> Robot:
         """The bundled UFactory xArm6 (6 revolute joints)."""
     @staticmethod
-    def from_urdf(path: str | PathLike[str]) -> Robot:
+    def from_urdf(path: str | PathLike[str], locked_joints: Mapping[str, float] | None = None) -> Robot:
         """Load a URDF file. Raises ``UrdfError`` naming the joint or link at fault; a malformed
-        visual, collision or material is ignored with a ``UserWarning`` (and kept in ``warnings``)."""
+        visual, collision or material is ignored with a ``UserWarning`` (and kept in ``warnings``).
+        ``locked_joints`` {name: value} holds joints fixed at a value (rad or m), as Pinocchio's
+        ``buildReducedModel``; an unknown or fixed joint, or a value outside its limits, is a
+        ``ConfigError`` naming the joint."""
     @staticmethod
-    def from_urdf_string(text: str) -> Robot:
-        """Load a URDF description from a string."""
+    def from_urdf_string(text: str, locked_joints: Mapping[str, float] | None = None) -> Robot:
+        """Load a URDF description from a string (``locked_joints`` as ``from_urdf``)."""
+    @property
+    def locked_joints(self) -> dict[str, float]:
+        """The joints held fixed at a value, {name: value}; empty when none."""
     @property
     def name(self) -> str: ...
     @property

@@ -462,7 +462,10 @@ def main(
     gym_only: bool = False,
     gym_envs: int | None = None,
     threads: int | None = None,
+    lock: dict[str, float] | None = None,
 ) -> int:
+    from nop.errors import config_error
+
     path = Path(out) if out else None
     if gym_only:
         from nop import gym_bench
@@ -483,7 +486,9 @@ def main(
             atomic_write_text(path / "compensator.json", json.dumps(result, indent=2))
             print(f"\nwrote {path / 'compensator.json'}")
         return 0
-    robot = _core.Robot.from_urdf(urdf) if urdf else None
+    if lock and not urdf:
+        raise config_error("lock", lock, "--lock with --urdf PATH (the bundled xArm6 is used as published)")
+    robot = _core.Robot.from_urdf(urdf, locked_joints=lock) if urdf else None
     result = run(quick=quick, scaling=scaling, rollouts=rollouts, out=path, robot=robot, models=models)
     text = format_table(result)
     if "compensator" in result:

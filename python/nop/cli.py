@@ -11,7 +11,7 @@ import numpy as np
 def _info(args: argparse.Namespace) -> int:
     import nop
 
-    robot = nop.Robot.from_urdf(args.urdf) if args.urdf else nop.Robot.xarm6()
+    robot = _robot(args)
     print(f"nop {nop.__version__}: {robot!r}")
     q = np.zeros(robot.nv)
     print("gravity torques at q = 0 (N·m):", np.array2string(robot.gravity(q), precision=4))
@@ -45,12 +45,46 @@ def _robot_arguments(p: argparse.ArgumentParser, models: bool = True) -> None:
             metavar="DIR",
             help="trained operators DIR/<robot>_case{1,2}.onnx (train_fno.py's names; default the bundled xArm6 models)",
         )
+    p.add_argument(
+        "--lock",
+        action="append",
+        default=[],
+        type=lock_argument,
+        metavar="NAME[=VALUE]",
+        help="hold joint NAME of --urdf fixed at VALUE rad or m (default 0), as Pinocchio's buildReducedModel; repeatable",
+    )
+
+
+def lock_argument(text: str) -> tuple[str, float]:
+    """One ``--lock NAME[=VALUE]``: the joint's name and its value (0 without one)."""
+    name, sep, value = text.partition("=")
+    if not name:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected NAME or NAME=VALUE")
+    try:
+        return name, float(value) if sep else 0.0
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: VALUE must be a number (rad or m)") from None
+
+
+def locks(args: argparse.Namespace) -> dict[str, float] | None:
+    """The joints of ``--lock``, {name: value} (None without any); a joint named twice is refused."""
+    from nop.errors import config_error
+
+    out: dict[str, float] = {}
+    for name, value in getattr(args, "lock", None) or []:
+        if name in out:
+            raise config_error(f"locked_joints['{name}']", value, f"each joint locked once: --lock {name} is given twice")
+        out[name] = value
+    if out and not getattr(args, "urdf", None):
+        raise config_error("lock", out, "--lock with --urdf PATH (the bundled xArm6 is used as published)")
+    return out or None
 
 
 def _robot(args: argparse.Namespace):
     import nop
 
-    return nop.Robot.from_urdf(args.urdf) if getattr(args, "urdf", None) else nop.Robot.xarm6()
+    lock = locks(args)
+    return nop.Robot.from_urdf(args.urdf, locked_joints=lock) if getattr(args, "urdf", None) else nop.Robot.xarm6()
 
 
 def _rollouts(args: argparse.Namespace) -> int:
@@ -106,6 +140,7 @@ def _system_rollouts(args: argparse.Namespace) -> int:
 
     for flag, value in (
         ("--urdf", args.urdf),
+        ("--lock", args.lock or None),
         ("--ray", args.ray),
         ("--shard-rollouts", args.shard_rollouts),
         ("--resume", args.resume or None),
@@ -164,7 +199,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     demo.set_defaults(
         func=lambda a: __import__("nop.demo", fromlist=["main"]).main(
-            a.out, a.duration, a.seed, a.noise_std, a.urdf, a.models, None if a.plant == "nop" else a.plant
+            a.out, a.duration, a.seed, a.noise_std, a.urdf, a.models, None if a.plant == "nop" else a.plant, lock=locks(a)
         )
     )
     ro = sub.add_parser("rollouts", help="generate a training dataset (the paper's: 20 000 pairs)")
@@ -227,7 +262,17 @@ def main(argv: list[str] | None = None) -> int:
     _robot_arguments(bench)
     bench.set_defaults(
         func=lambda a: __import__("nop.bench", fromlist=["main"]).main(
-            a.out, a.quick, not a.no_scaling, not a.no_rollouts, a.urdf, a.models, a.compensator, a.gym, a.gym_envs, a.threads
+            a.out,
+            a.quick,
+            not a.no_scaling,
+            not a.no_rollouts,
+            a.urdf,
+            a.models,
+            a.compensator,
+            a.gym,
+            a.gym_envs,
+            a.threads,
+            lock=locks(a),
         )
     )
     pareto = sub.add_parser(
@@ -257,7 +302,7 @@ def main(argv: list[str] | None = None) -> int:
     _robot_arguments(pareto)
     pareto.set_defaults(
         func=lambda a: __import__("nop.pareto", fromlist=["main"]).main(
-            a.out, a.delay, a.quick, a.model, a.pairs, a.duration, a.noise_std, a.data_noise_std, a.urdf, a.models
+            a.out, a.delay, a.quick, a.model, a.pairs, a.duration, a.noise_std, a.data_noise_std, a.urdf, a.models, lock=locks(a)
         )
     )
     env = sub.add_parser(

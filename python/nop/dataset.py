@@ -287,7 +287,7 @@ def robot_for(metadata: dict[str, Any]) -> _core.Robot:
     if source in (None, "bundled:xarm6") and record.get("name") == "xarm6":
         robot = _core.Robot.xarm6()
     elif source and source not in ("<string>", "bundled:xarm6") and Path(source).is_file():
-        robot = _core.Robot.from_urdf(source)
+        robot = _core.Robot.from_urdf(source, locked_joints=record.get("locked_joints") or None)
     else:
         raise config_error(
             "robot", record.get("name"), f"the bundled xArm6 or a URDF file that exists (recorded source: {source!r}); pass robot="
@@ -644,6 +644,8 @@ def _metadata(
             "joint_names": robot.joint_names,
             "dynamics_hash": nominal.dynamics_hash,
             "source": nominal.source,
+            # A model card copies this record: a model of a robot with locked joints is refused on another.
+            **({"locked_joints": dict(nominal.locked_joints)} if nominal.locked_joints else {}),
         },
         "plant": describe_robot(robot),
         "model_robot": describe_robot(nominal),

@@ -216,12 +216,18 @@ def main(
     urdf: str | None = None,
     models: str | None = None,
     plant: str | None = None,
+    lock: dict[str, float] | None = None,
 ) -> int:
     from nop import Robot
+    from nop.errors import config_error
 
     path = Path(out)
     start = time.perf_counter()
-    robot = Robot.from_urdf(urdf) if urdf else Robot.xarm6()
+    if lock and not urdf:
+        raise config_error("lock", lock, "--lock with --urdf PATH (the bundled xArm6 is used as published)")
+    if lock and plant:
+        raise config_error("lock", lock, f"no --lock with --plant {plant} (the MuJoCo plant reads the URDF as published)")
+    robot = Robot.from_urdf(urdf, locked_joints=lock) if urdf else Robot.xarm6()
     cfg = Config()
     duration = cfg.duration if duration is None else duration
     noise_std = cfg.noise_std_q if noise_std is None else noise_std

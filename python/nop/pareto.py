@@ -455,11 +455,15 @@ def main(
     data_noise_std: float | None = None,
     urdf: str | None = None,
     models_dir: str | None = None,
+    lock: dict[str, float] | None = None,
 ) -> int:
     import nop.plots
+    from nop.errors import config_error
 
     path = Path(out)
-    robot = _core.Robot.from_urdf(urdf) if urdf else _core.Robot.xarm6()
+    if lock and not urdf:
+        raise config_error("lock", lock, "--lock with --urdf PATH (the bundled xArm6 is used as published)")
+    robot = _core.Robot.from_urdf(urdf, locked_joints=lock) if urdf else _core.Robot.xarm6()
     print(f"nop pareto: predictors on {robot.name} at D = {delay:g} s{' (quick)' if quick else ''}, one thread")
     result = measure(
         delay=delay,

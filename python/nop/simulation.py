@@ -302,6 +302,8 @@ def describe_robot(robot: Robot) -> dict[str, Any]:
         "dynamics_hash": robot.dynamics_hash,
         "source": robot.source,
         "modifications": [json.loads(m) for m in robot.modifications],
+        # The joints held fixed (Robot.from_urdf(locked_joints=)), only where there are any.
+        **({"locked_joints": dict(robot.locked_joints)} if robot.locked_joints else {}),
     }
 
 

@@ -133,6 +133,12 @@ pub struct Model {
     /// the link or material: malformed `<visual>`, `<collision>` or
     /// `<material>` elements, which never affect the dynamics.
     pub warnings: Vec<String>,
+    /// Joints of the description held fixed at a value (rad or m), as
+    /// Pinocchio's `buildReducedModel`: each is a fixed joint at that
+    /// position, its child links merged into the parent body, so it is no
+    /// coordinate. In the order given; empty when none. Part of
+    /// [`Model::dynamics_hash`] and of datasets' and model cards' robot record.
+    pub locked_joints: Vec<(String, f64)>,
 }
 
 impl BodyInertia {
@@ -199,32 +205,56 @@ impl Model {
             put(self.friction_velocity, 0.0);
             self.damping.iter().chain(&self.friction).for_each(|&x| put(x, 0.0));
         }
+        // Locked joints enter by name and value (an unlocked robot's hash is unchanged).
+        for (name, value) in &self.locked_joints {
+            text.push_str(&format!(";locked:{name:?}={:.11e}", value + 0.0));
+        }
         Sha256::digest(text.as_bytes()).iter().map(|b| format!("{b:02x}")).collect()
     }
 
     /// Load a URDF file.
     pub fn from_urdf_file(path: impl AsRef<Path>) -> Result<Model> {
+        Self::from_urdf_file_locked(path, &[])
+    }
+
+    /// Load a URDF file with `locked` joints held at the given values (rad
+    /// or m), as Pinocchio's `buildReducedModel`: a locked joint is a fixed
+    /// joint at that position, so `nv` drops by one for each. A name that is
+    /// no joint of the description, a fixed joint, a repeated name, or a value
+    /// that is non-finite or outside the joint's limits is a
+    /// [`NopError::Config`] on field `locked_joints` naming the joint.
+    pub fn from_urdf_file_locked(path: impl AsRef<Path>, locked: &[(String, f64)]) -> Result<Model> {
         let path = path.as_ref();
         let name = path.display().to_string();
         let text = std::fs::read_to_string(path).map_err(|e| NopError::urdf(&name, format!("cannot read file: {e}")))?;
-        let mut model = Self::from_urdf_str_named(&text, &name)?;
+        let mut model = Self::from_urdf_str_named(&text, &name, locked)?;
         model.source = std::fs::canonicalize(path).map(|p| p.display().to_string()).unwrap_or(name);
         Ok(model)
     }
 
     /// Load a URDF description from a string.
     pub fn from_urdf_str(text: &str) -> Result<Model> {
-        Self::from_urdf_str_named(text, "<string>")
+        Self::from_urdf_str_named(text, "<string>", &[])
     }
 
-    fn from_urdf_str_named(text: &str, source_name: &str) -> Result<Model> {
+    /// Load a URDF description from a string with `locked` joints (see
+    /// [`Model::from_urdf_file_locked`]).
+    pub fn from_urdf_str_locked(text: &str, locked: &[(String, f64)]) -> Result<Model> {
+        Self::from_urdf_str_named(text, "<string>", locked)
+    }
+
+    fn from_urdf_str_named(text: &str, source_name: &str, locked: &[(String, f64)]) -> Result<Model> {
         let err = |message: String| NopError::urdf(source_name, message);
         let scan = crate::urdf_guard::scan(text).map_err(err)?;
         // Appearance never enters the dynamics: removed before deserialising, so that a malformed
         // one (an empty <texture/>, a mesh without a file) is a warning, not a refusal.
         let robot = urdf_rs::read_from_string(&scan.without_appearance(text)).map_err(|e| err(format!("cannot parse: {e}")))?;
-        check_joint_tags(&robot, &scan).map_err(err)?;
-        let mut model = build(&robot).map_err(err)?;
+        let locks = check_locks(&robot, locked)?;
+        let tag_warnings = check_joint_tags(&robot, &scan, &locks).map_err(err)?;
+        let mut model = build(&robot, &locks).map_err(err)?;
+        model.warnings.extend(tag_warnings);
+        model.locked_joints = locked.to_vec();
+        model.locked_joints.sort_by(|a, b| a.0.cmp(&b.0));
         // A continuous joint without <limit> has no effort or velocity limit (Pinocchio: +∞), not 0.
         for j in 0..model.nv() {
             if scan.joints.get(&model.joint_names[j]).is_some_and(|t| !t.limit) {
@@ -285,11 +315,25 @@ fn check_bounded(values: &[f64], max: f64, unit: &str, what: impl Fn() -> String
 /// What the deserialiser does not report: a missing `<limit>` on a revolute or
 /// prismatic joint (URDF requires one; it would read as limits 0) and a
 /// `<mimic>` joint (nop would treat it as an independent coordinate).
-fn check_joint_tags(robot: &urdf_rs::Robot, scan: &crate::urdf_guard::Scan) -> std::result::Result<(), String> {
+fn check_joint_tags(
+    robot: &urdf_rs::Robot,
+    scan: &crate::urdf_guard::Scan,
+    locks: &HashMap<&str, f64>,
+) -> std::result::Result<Vec<String>, String> {
     use urdf_rs::JointType as J;
+    let mut warnings = Vec::new();
     for joint in &robot.joints {
         let Some(tags) = scan.joints.get(&joint.name) else { continue };
-        if let Some(of) = &tags.mimic {
+        if let (Some(of), J::Fixed) = (&tags.mimic, &joint.joint_type) {
+            // A fixed joint is no coordinate: its <mimic> has nothing to act on (Pinocchio ignores it too).
+            warnings.push(format!(
+                "fixed joint '{}' has a <mimic> of joint '{of}', which was ignored: a fixed joint does not move",
+                joint.name
+            ));
+            continue;
+        }
+        // A locked mimic joint is no coordinate: its value is the one given.
+        if let Some(of) = tags.mimic.as_ref().filter(|_| !locks.contains_key(joint.name.as_str())) {
             return Err(format!(
                 "joint '{}' mimics joint '{of}': mimic joints are not supported (nop would make it an independent coordinate)",
                 joint.name
@@ -303,7 +347,7 @@ fn check_joint_tags(robot: &urdf_rs::Robot, scan: &crate::urdf_guard::Scan) -> s
             ));
         }
     }
-    Ok(())
+    Ok(warnings)
 }
 
 /// A physical inertia is positive semi-definite; otherwise M(q) can have
@@ -358,11 +402,11 @@ struct Tree<'r> {
 
 /// Build the [`Model`]: check the tree, then walk it from the root, then check
 /// that every link was reached and every movable joint moves some mass.
-fn build(robot: &urdf_rs::Robot) -> std::result::Result<Model, String> {
+fn build(robot: &urdf_rs::Robot, locks: &HashMap<&str, f64>) -> std::result::Result<Model, String> {
     let tree = Tree::of(robot)?;
     let inertias = robot.links.iter().map(link_inertia).collect::<std::result::Result<Vec<_>, _>>()?;
     let mut m = empty_model(robot.name.clone());
-    let body_of = walk(robot, &tree, &inertias, &mut m);
+    let body_of = walk(robot, &tree, &inertias, locks, &mut m);
     if let Some(l) = body_of.iter().position(Option::is_none) {
         return Err(format!(
             "link '{}' is not connected to the root '{}': the description has a loop",
@@ -512,6 +556,7 @@ fn empty_model(name: String) -> Model {
         modifications: vec![],
         source: String::new(),
         warnings: vec![],
+        locked_joints: vec![],
     }
 }
 
@@ -526,7 +571,16 @@ fn empty_model(name: String) -> Model {
 /// the root, the child joints of each link taken in byte order of their names,
 /// and a fixed joint walked through in its place in that order (its child
 /// link's own children are numbered there, before the next sibling).
-fn walk(robot: &urdf_rs::Robot, tree: &Tree<'_>, inertias: &[BodyInertia], m: &mut Model) -> Vec<Option<usize>> {
+///
+/// A locked joint is walked as a fixed joint whose origin is composed with the
+/// joint's motion at its locked value.
+fn walk(
+    robot: &urdf_rs::Robot,
+    tree: &Tree<'_>,
+    inertias: &[BodyInertia],
+    locks: &HashMap<&str, f64>,
+    m: &mut Model,
+) -> Vec<Option<usize>> {
     enum Step {
         /// Merge `link` into `frame.body` and walk its child joints.
         Visit(usize, Frame),
@@ -561,7 +615,16 @@ fn walk(robot: &urdf_rs::Robot, tree: &Tree<'_>, inertias: &[BodyInertia], m: &m
             let rot = frame.rot * rpy_to_matrix(r, p, y);
             let pos = frame.rot * Vec3::from(joint.origin.xyz.0) + frame.pos;
             let at = Frame { body: frame.body, rot, pos };
-            if joint.joint_type == urdf_rs::JointType::Fixed {
+            if let Some(&value) = locks.get(joint.name.as_str()) {
+                // The child link's pose at the locked value: the joint's motion after its origin.
+                let axis = Vec3::from(joint.axis.xyz.0).normalize();
+                let at = if joint.joint_type == urdf_rs::JointType::Prismatic {
+                    Frame { body: at.body, pos: at.pos + at.rot * axis * value, rot: at.rot }
+                } else {
+                    Frame { body: at.body, rot: at.rot * axis_angle(&axis, value), pos: at.pos }
+                };
+                stack.push(Step::Visit(tree.link_index[joint.child.link.as_str()], at));
+            } else if joint.joint_type == urdf_rs::JointType::Fixed {
                 stack.push(Step::Visit(tree.link_index[joint.child.link.as_str()], at));
             } else {
                 stack.push(Step::Body(j, at));
@@ -618,4 +681,57 @@ fn check_subtree_masses(m: &Model) -> std::result::Result<(), String> {
         }
     }
     Ok(())
+}
+
+/// Rotation by `angle` about the unit `axis` (Rodrigues).
+fn axis_angle(axis: &Vec3, angle: f64) -> Mat3 {
+    let k = crate::spatial::skew(axis);
+    Mat3::identity() + k * angle.sin() + k * k * (1.0 - angle.cos())
+}
+
+/// Check the joints to lock against the description: each a movable joint of
+/// it, named once, at a finite value within its limits.
+fn check_locks<'a>(robot: &urdf_rs::Robot, locked: &'a [(String, f64)]) -> Result<HashMap<&'a str, f64>> {
+    use urdf_rs::JointType as J;
+    let bad = |name: &str, value: f64, expected: String| NopError::Config {
+        field: format!("locked_joints['{name}']"),
+        value: format!("{value}"),
+        expected,
+    };
+    let movable: Vec<&str> = robot
+        .joints
+        .iter()
+        .filter(|j| matches!(j.joint_type, J::Revolute | J::Continuous | J::Prismatic))
+        .map(|j| j.name.as_str())
+        .collect();
+    let mut locks = HashMap::new();
+    for (name, value) in locked {
+        let Some(joint) = robot.joints.iter().find(|j| &j.name == name) else {
+            return Err(bad(
+                name,
+                *value,
+                format!("a movable joint of robot '{}': it has no joint '{name}' (its movable joints: {})", robot.name, movable.join(", ")),
+            ));
+        };
+        match &joint.joint_type {
+            J::Revolute | J::Continuous | J::Prismatic => {}
+            J::Fixed => return Err(bad(name, *value, format!("a movable joint: joint '{name}' is fixed already"))),
+            other => return Err(bad(name, *value, format!("a revolute, continuous or prismatic joint: joint '{name}' is {other:?}"))),
+        }
+        if !value.is_finite() {
+            return Err(bad(name, *value, format!("a finite position of joint '{name}' (rad or m)")));
+        }
+        let l = &joint.limit;
+        if joint.joint_type != J::Continuous && !(l.lower <= *value && *value <= l.upper) {
+            return Err(bad(
+                name,
+                *value,
+                format!("a position of joint '{name}' within its limits [{}, {}] (lower, upper from the URDF)", l.lower, l.upper),
+            ));
+        }
+        if locks.insert(name.as_str(), *value).is_some() {
+            return Err(bad(name, *value, format!("each joint locked once: joint '{name}' is named twice")));
+        }
+    }
+    Ok(locks)
 }

@@ -150,19 +150,38 @@ impl PyRobot {
     /// Load a URDF file (revolute, continuous, prismatic and fixed joints).
     /// What the reader ignored (malformed visuals, collisions, materials) is
     /// a `UserWarning` each, and stays in `warnings`.
+    ///
+    /// `locked_joints` {name: value} holds joints fixed at a value (rad or m),
+    /// as Pinocchio's `buildReducedModel`: each is no coordinate, its child
+    /// links merged into the parent body. An unknown or fixed joint, or a value
+    /// outside the joint's limits, is a `ConfigError` naming the joint.
     #[staticmethod]
-    fn from_urdf(py: Python<'_>, path: std::path::PathBuf) -> PyResult<Self> {
-        let model = Model::from_urdf_file(&path).py(py)?;
+    #[pyo3(signature = (path, locked_joints=None))]
+    fn from_urdf(
+        py: Python<'_>,
+        path: std::path::PathBuf,
+        locked_joints: Option<std::collections::BTreeMap<String, f64>>,
+    ) -> PyResult<Self> {
+        let locked: Vec<(String, f64)> = locked_joints.unwrap_or_default().into_iter().collect();
+        let model = Model::from_urdf_file_locked(&path, &locked).py(py)?;
         warn_all(py, &format!("{}: ", path.display()), &model.warnings)?;
         Ok(PyRobot { model: Arc::new(model) })
     }
 
-    /// Load a URDF description from a string.
+    /// Load a URDF description from a string (`locked_joints` as `from_urdf`).
     #[staticmethod]
-    fn from_urdf_string(py: Python<'_>, text: &str) -> PyResult<Self> {
-        let model = Model::from_urdf_str(text).py(py)?;
+    #[pyo3(signature = (text, locked_joints=None))]
+    fn from_urdf_string(py: Python<'_>, text: &str, locked_joints: Option<std::collections::BTreeMap<String, f64>>) -> PyResult<Self> {
+        let locked: Vec<(String, f64)> = locked_joints.unwrap_or_default().into_iter().collect();
+        let model = Model::from_urdf_str_locked(text, &locked).py(py)?;
         warn_all(py, "", &model.warnings)?;
         Ok(PyRobot { model: Arc::new(model) })
+    }
+
+    /// The joints held fixed at a value (`from_urdf(locked_joints=)`), {name: value}; empty when none.
+    #[getter]
+    fn locked_joints(&self) -> std::collections::BTreeMap<String, f64> {
+        self.model.locked_joints.iter().cloned().collect()
     }
 
     /// What the reader ignored in the description, one sentence each naming the link or material.

@@ -51,6 +51,9 @@ pub struct ModelCard {
     pub joint_names: Vec<String>,
     /// [`Model::dynamics_hash`] of the robot it was trained for (absent on old cards).
     pub dynamics_hash: Option<String>,
+    /// The joints locked on the robot it was trained for, by name (card field
+    /// `robot.locked_joints`, a mapping name → value; absent: none).
+    pub locked_joints: Vec<(String, f64)>,
     /// A residual operator (case 2 only): the RK4 step of the coarse numerical
     /// predictor whose P(0) it corrects, s (card field `residual.coarse_step`).
     /// The model then takes `coarse_prediction` and returns `correction`.
@@ -369,6 +372,23 @@ impl ModelCard {
             None | Some(Value::Null) => None,
             Some(_) => Some(text(&v, path, "robot.dynamics_hash")?),
         };
+        let locked_joints = match v.get("robot").and_then(|r| r.get("locked_joints")) {
+            None | Some(Value::Null) => Vec::new(),
+            Some(Value::Object(map)) => {
+                let mut out = Vec::new();
+                for (name, value) in map {
+                    let x = value.as_f64().ok_or_else(|| {
+                        NopError::model(path, format!("card field 'robot.locked_joints.{name}' is {value}, expected a number"))
+                    })?;
+                    out.push((name.clone(), x));
+                }
+                out.sort_by(|a, b| a.0.cmp(&b.0));
+                out
+            }
+            Some(other) => {
+                return Err(NopError::model(path, format!("card field 'robot.locked_joints' is {other}, expected a mapping name → value")))
+            }
+        };
         let coarse_step = residual_step(&v, path, case as u8)?;
         let delay_input = delay_input(&v, path, case as u8)?;
         if is_system && coarse_step.is_some() {
@@ -397,6 +417,7 @@ impl ModelCard {
             },
             joint_names,
             dynamics_hash,
+            locked_joints,
             coarse_step,
             envelope: envelope(&v, path)?,
             delay_input,
@@ -507,6 +528,20 @@ impl ModelCard {
                 "system",
                 system.clone(),
                 format!("a model of robot '{}': this model was trained for the system '{system}'", model.name),
+            ));
+        }
+        let mut ours = model.locked_joints.clone();
+        ours.sort_by(|a, b| a.0.cmp(&b.0));
+        if self.locked_joints != ours {
+            let show = |l: &[(String, f64)]| format!("{{{}}}", l.iter().map(|(n, v)| format!("{n:?}: {v}")).collect::<Vec<_>>().join(", "));
+            return Err(mismatch(
+                "robot.locked_joints",
+                show(&self.locked_joints),
+                format!(
+                    "{}, the locked joints of robot '{}': the model was trained for the robot with other joints locked (Robot.from_urdf(path, locked_joints=...), --lock NAME=VALUE)",
+                    show(&ours),
+                    model.name
+                ),
             ));
         }
         if self.nv != model.nv() {
