@@ -292,3 +292,61 @@ def test_cli_lock_errors(capsys):
     assert "twice" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         main(["info", "--urdf", str(BUNDLED_XARM6), "--lock", "joint2=up"])
+
+
+# --- the published Panda from the shell, its fingers locked ---------------------------------------
+
+PANDA = next((p for p in EXAMPLE_URDFS if p.as_posix().endswith("panda_description/urdf/panda.urdf")), None)
+FINGERS = ["--lock", "panda_finger_joint1", "--lock", "panda_finger_joint2"]
+
+
+@pytest.mark.skipif(PANDA is None, reason="the example-robot-data package (test extra) is not installed")
+def test_locked_panda_is_the_fixed_fingers_file():
+    """Locking the fingers at 0 is scripts/panda_fixed_fingers.py's hand edit: the same dynamics."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("panda_fixed_fingers", REPO_ROOT / "scripts" / "panda_fixed_fingers.py")
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    edited = nop.Robot.from_urdf_string(script.fixed_fingers(PANDA.read_text()))
+    locked = nop.Robot.from_urdf(PANDA, locked_joints={"panda_finger_joint1": 0.0, "panda_finger_joint2": 0.0})
+    assert locked.joint_names == edited.joint_names and locked.nv == 7
+    rng = np.random.default_rng(0)
+    for _ in range(3):
+        q, v = rng.normal(size=(2, 7))
+        np.testing.assert_allclose(locked.crba(q), edited.crba(q), atol=1e-12)
+        np.testing.assert_allclose(locked.nonlinear_effects(q, v), edited.nonlinear_effects(q, v), atol=1e-12)
+    with pytest.raises(nop.UrdfError, match="mimics"):  # the fingers as published, unlocked: until mimic joints
+        nop.Robot.from_urdf(PANDA, locked_joints={"panda_finger_joint1": 0.0})
+
+
+@pytest.mark.skipif(PANDA is None, reason="the example-robot-data package (test extra) is not installed")
+def test_published_panda_from_the_shell(tmp_path, capsys):
+    """nop rollouts → train_fno.py → nop demo → nop pareto on example-robot-data's panda.urdf as
+    published, its fingers locked with --lock (tiny training: the plumbing, not the accuracy)."""
+    pytest.importorskip("onnxscript")
+    import json
+
+    from nop.cli import main
+
+    data, models = tmp_path / "panda.npz", tmp_path / "models"
+    assert main(["rollouts", "--urdf", str(PANDA), *FINGERS, "--n", "300", "--out", str(data), "--no-progress", "--threads", "1"]) == 0
+    ds = nop.Dataset.load(data)
+    assert ds.nv == 7 and ds.metadata["robot"]["locked_joints"] == {"panda_finger_joint1": 0.0, "panda_finger_joint2": 0.0}
+    tiny = ["--width", "8", "--layers", "1", "--modes", "4", "--grid", "20", "--test-n", "40", "--quiet", "--threads", "1"]
+    assert _train_module().main(["--case", "2", "--data", str(data), "--out", str(models), "--epochs", "1", *tiny]) == 0
+    card = nop.ModelCard.load(models / "panda_case2.onnx")
+    assert card.to_dict()["robot"]["locked_joints"] == {"panda_finger_joint1": 0.0, "panda_finger_joint2": 0.0}
+    other = nop.Robot.from_urdf(PANDA, locked_joints={"panda_finger_joint1": 0.02, "panda_finger_joint2": 0.02})
+    with pytest.raises(nop.ConfigError) as e:
+        card.check(other, ds.config, 2)
+    assert e.value.field == "model.robot.locked_joints"
+    demo = tmp_path / "demo"
+    assert main(["demo", "--urdf", str(PANDA), *FINGERS, "--models", str(models), "--duration", "1", "--out", str(demo)]) == 0
+    result = json.loads((demo / "results.json").read_text())
+    assert result["robot"]["locked_joints"] == {"panda_finger_joint1": 0.0, "panda_finger_joint2": 0.0}
+    assert {"Numerical", "Case 2"} <= {row["method"] for row in result["rows"]}
+    pareto = tmp_path / "pareto"
+    assert main(["pareto", "--urdf", str(PANDA), *FINGERS, "--models", str(models), "--quick", "--out", str(pareto)]) == 0
+    rows = json.loads((pareto / "pareto-D200ms.json").read_text())
+    assert rows["robot"]["nv"] == 7 and any(row["predictor"] == "case2" for row in rows["rows"])

@@ -256,7 +256,13 @@ def measure(
     for row in rows:
         row["on_front"] = row["label"] in front
     result = {
-        "robot": {"name": robot.name, "nv": robot.nv, "joint_names": list(robot.joint_names), "dynamics_hash": robot.dynamics_hash},
+        "robot": {
+            "name": robot.name,
+            "nv": robot.nv,
+            "joint_names": list(robot.joint_names),
+            "dynamics_hash": robot.dynamics_hash,
+            **({"locked_joints": dict(robot.locked_joints)} if robot.locked_joints else {}),
+        },
         "delay": float(delay),
         "quick": bool(quick),
         "rows": rows,
