@@ -46,6 +46,20 @@ MARKER = re.compile(r"^<!-- nop:generated ([\w-]+) -->$", re.MULTILINE)
 DESCRIBE_LINE = re.compile(r"^(\S+)\s+(.+?)\s+\[([^\]]*)\]\s{2}(.*)$")
 
 
+def portable(value: object) -> object:
+    """`value` (JSON) with this machine's paths made portable, for a file committed to the
+    tree: a path inside the repository relative to it, one inside an installed package
+    relative to its site-packages (``site-packages/onnxruntime/...``)."""
+    if isinstance(value, dict):
+        return {k: portable(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [portable(v) for v in value]
+    if isinstance(value, str):
+        value = value.replace(f"{ROOT}/", "")
+        return re.sub(r"(?<![\w.-])/\S*/site-packages/", "site-packages/", value)
+    return value
+
+
 def _cell(value: object) -> str:
     text = value if isinstance(value, str) else json.dumps(value, ensure_ascii=False)
     return text.replace("|", "\\|").replace("\n", " ")
@@ -278,7 +292,10 @@ def main() -> int:
         for name, source in COLLECT.items():
             if source.exists():
                 DATA.mkdir(parents=True, exist_ok=True)
-                (DATA / f"{name}.json").write_text(source.read_text())
+                from nop.config import atomic_write_text
+
+                data = portable(json.loads(source.read_text()))
+                atomic_write_text(DATA / f"{name}.json", json.dumps(data, indent=2) + "\n")
                 print(f"{source.relative_to(ROOT)} -> {(DATA / f'{name}.json').relative_to(ROOT)}")
     for page in sorted(DOCS.rglob("*.md")):
         text = page.read_text()
