@@ -43,9 +43,7 @@ pub fn trace_dict<'py>(py: Python<'py>, trace: &AdaptationTrace) -> PyResult<Bou
     d.set_item("projected", trace.stats.projected)?;
     d.set_item("skipped", trace.stats.skipped)?;
     d.set_item("inflated", trace.stats.inflated)?;
-    let options: serde_json::Value =
-        serde_json::from_str(&trace.options).map_err(|e| pyo3::exceptions::PyValueError::new_err(e.to_string()))?;
-    d.set_item("options", crate::convert::from_json(py, &options)?)?;
+    d.set_item("options", crate::convert::to_py(py, &trace.options)?)?;
     Ok(d)
 }
 
@@ -100,7 +98,6 @@ pub fn identify_log<'py>(
     d.set_item("updates", found.stats.updates)?;
     d.set_item("skipped", found.stats.skipped)?;
     d.set_item("inflated", found.stats.inflated)?;
-    let value: serde_json::Value = serde_json::to_value(&options).map_err(|e| pyo3::exceptions::PyValueError::new_err(e.to_string()))?;
-    d.set_item("options", crate::convert::from_json(py, &value)?)?;
+    d.set_item("options", crate::convert::to_py(py, &options)?)?;
     Ok(d)
 }

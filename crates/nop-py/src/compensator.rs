@@ -283,8 +283,7 @@ impl PyCompensator {
     /// The options, as a dict (``max_measurement_age``, ``time_calls``).
     #[getter]
     fn options<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
-        let value = serde_json::to_value(&self.options).map_err(|e| pyo3::exceptions::PyValueError::new_err(e.to_string()))?;
-        crate::convert::from_json(py, &value)
+        crate::convert::to_py(py, &self.options)
     }
 
     /// Every option with its unit, default and meaning.

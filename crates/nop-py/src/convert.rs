@@ -67,6 +67,11 @@ pub fn dict_to_map(py: Python<'_>, d: &Bound<'_, PyDict>, parent: Option<&str>) 
     Ok(map)
 }
 
+/// A parameter struct of the core as a dict of plain Python values (its JSON fields).
+pub fn to_py<'py, T: nop_core::params::Params>(py: Python<'py>, value: &T) -> PyResult<Bound<'py, PyAny>> {
+    from_json(py, &Value::Object(value.to_map()))
+}
+
 /// JSON as plain Python values (dicts, lists, floats, ints, bools, strings, None).
 pub fn from_json<'py>(py: Python<'py>, v: &Value) -> PyResult<Bound<'py, PyAny>> {
     Ok(match v {

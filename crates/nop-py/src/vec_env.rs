@@ -245,8 +245,7 @@ impl PyVecEnv {
     /// The options, as a dict (``EnvOptions``' fields).
     #[getter]
     fn options<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
-        let value = serde_json::to_value(&self.options).map_err(|e| pyo3::exceptions::PyValueError::new_err(e.to_string()))?;
-        crate::convert::from_json(py, &value)
+        crate::convert::to_py(py, &self.options)
     }
 
     /// Every option with its unit, default and meaning.

@@ -73,8 +73,8 @@ pub struct AdaptationTrace {
     pub standard_errors: Vec<f64>,
     /// Counts at the end.
     pub stats: crate::sim::AdaptationStats,
-    /// The options, as JSON.
-    pub options: String,
+    /// The options.
+    pub options: AdaptationOptions,
 }
 
 impl SimResult {
@@ -243,7 +243,7 @@ pub fn run_loop(
             t: Vec::with_capacity(samples),
             estimates: Vec::with_capacity(samples * nominal.len()),
             nominal,
-            options: crate::params::Params::to_json(a.options()),
+            options: a.options().clone(),
             ..Default::default()
         });
     }
