@@ -182,8 +182,39 @@ def test_ray_is_bit_identical_to_local(ray_cluster, eager, tmp_path):
     on_disk = nop.rollouts(**SMALL, backend="ray", shard_rollouts=2, out=tmp_path / "ray")
     assert [s["pairs"] for s in on_disk.shards] == [100, 30]
     same(nop.Dataset.open(tmp_path / "ray").load(), eager)
-    with pytest.raises(nop.ConfigError, match="robot"):
-        nop.rollouts(**SMALL, backend="ray", robot=nop.Robot.xarm6().with_payload(1.0))
+
+
+def test_ray_runs_a_urdf_robot_with_a_payload_and_its_model_bit_for_bit(ray_cluster, tmp_path):
+    # A robot from a URDF file with a locked joint and a payload as the plant, the
+    # unmodified one as the model: both reach the workers as their exact description.
+    urdf = ROOT / "python" / "nop" / "data" / "xarm6.urdf"
+    model = nop.Robot.from_urdf(urdf, locked_joints={"joint6": 0.3})
+    plant = model.with_payload(1.5, [0.0, 0.01, 0.04])
+    run = dict(SMALL, robot=plant, model_robot=model)
+    local = nop.rollouts(**run)
+    ray = nop.rollouts(**run, backend="ray", shard_rollouts=1)
+    same(ray, local)
+    for key in ("robot", "plant", "model_robot"):
+        assert ray.metadata[key] == local.metadata[key], key
+    assert ray.metadata["plant"]["modifications"] and ray.metadata["robot"]["locked_joints"] == {"joint6": 0.3}
+    same(nop.rollouts(**run, backend="ray", shard_rollouts=2, out=tmp_path / "urdf").load(), local)
+    # The pickled robot is its wire text: a text whose dynamics no longer match its hash is refused.
+    text = plant.to_wire()
+    assert nop.Robot.from_wire(text).dynamics_hash == plant.dynamics_hash
+    mass = next(line for line in text.splitlines() if "mass: " in line)
+    with pytest.raises(nop.ConfigError, match="dynamics_hash"):
+        nop.Robot.from_wire(text.replace(mass, mass.split("mass: ")[0] + "mass: 12.5", 1))
+
+
+def test_ray_runs_the_unicycle_bit_for_bit(ray_cluster):
+    run = dict(n=120, duration=2.0, seed=3, progress=False, system=nop.Unicycle(amplitude=1.5))
+    local = nop.rollouts(**run)
+    ray = nop.rollouts(**run, backend="ray", shard_rollouts=1)
+    assert ray.metadata["ray"]["tasks"] > 1
+    same(ray, local)
+    assert ray.metadata["system"] == local.metadata["system"]
+    with pytest.raises(nop.ConfigError, match="out"):
+        nop.rollouts(**run, backend="ray", out="never-written")
 
 
 def test_cli_rollouts_ray_writes_shards(ray_cluster, eager, tmp_path):

@@ -41,6 +41,7 @@ __all__ = [
     "SYSTEM_PREDICTORS",
     "simulate_system",
     "rollouts_system",
+    "describe_system",
     "ModelCard",
     "Operator",
     "runtime_info",
@@ -103,6 +104,12 @@ class Robot:
     @property
     def dynamics_hash(self) -> str:
         """sha256 of the dynamics parameters (tree, placements, inertias, gravity); model cards record it."""
+    def to_wire(self) -> str:
+        """This robot as text (every field, exactly), for ``Robot.from_wire`` in another process; pickling sends it."""
+    @staticmethod
+    def from_wire(text: str) -> Robot:
+        """The robot of a ``to_wire`` text, bit for bit; a rebuilt ``dynamics_hash`` that differs is a ``ConfigError``."""
+    def __reduce__(self) -> tuple[Any, tuple[str]]: ...
     @property
     def effort_limits(self) -> _F64:
         """URDF effort limits, N·m or N, shape (nv,)."""
@@ -558,8 +565,12 @@ def rollouts_system(
     threads: int | None = None,
     float32: bool = False,
     progress: object | None = None,
+    rollout_range: tuple[int, int] | None = None,
 ) -> dict[str, Any]:
     """Training pairs of a system; use ``nop.rollouts(system=...)`` instead."""
+
+def describe_system(system: Unicycle) -> dict[str, Any]:
+    """The system as datasets and model cards record it (kind, name, state and input names, parameters)."""
 
 def initial_state(robot: Robot, config: Config, seed: int | None = None, index: int = 0) -> np.ndarray:
     """X(0) = [q, q̇] as ``simulate`` draws it for ``seed``."""

@@ -141,15 +141,13 @@ def _system_rollouts(args: argparse.Namespace) -> int:
     for flag, value in (
         ("--urdf", args.urdf),
         ("--lock", args.lock or None),
-        ("--ray", args.ray),
-        ("--shard-rollouts", args.shard_rollouts),
         ("--resume", args.resume or None),
     ):
         if value is not None:
             raise config_error(
                 flag.lstrip("-").replace("-", "_"),
                 value,
-                f"no {flag} with --system {args.system} (a system's pairs are made locally, in memory)",
+                f"no {flag} with --system {args.system} (a system's pairs are made in memory, into one .npz)",
             )
     if not str(args.out).endswith(".npz"):
         raise config_error("out", args.out, f"a .npz file with --system {args.system} (sharded datasets are a robot's)")
@@ -163,6 +161,9 @@ def _system_rollouts(args: argparse.Namespace) -> int:
         stride=args.stride,
         float32=args.float32,
         progress=not args.no_progress,
+        backend="local" if args.ray is None else "ray",
+        ray_address=args.ray or None,
+        shard_rollouts=args.shard_rollouts,
     )
     path = ds.save(args.out)
     rate = f"{len(ds) / ds.metadata['wall_seconds']:,.0f} pairs/s"
@@ -235,7 +236,7 @@ def main(argv: list[str] | None = None) -> int:
         "--system",
         choices=("robot", "unicycle"),
         default="robot",
-        help="robot (default: the xArm6 or --urdf) or unicycle (nop.Unicycle() with its defaults; .npz output, no --urdf or --ray)",
+        help="robot (default: the xArm6 or --urdf) or unicycle (nop.Unicycle() with its defaults; .npz output, no --urdf)",
     )
     ro.set_defaults(func=_rollouts)
     bench = sub.add_parser("bench", help="latency of dynamics, predictors and the closed loop, with ratios")

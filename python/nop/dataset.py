@@ -411,7 +411,7 @@ def rollouts(
         system: a system other than a robot (`nop.Unicycle(...)`): its pairs
             (measurement (n, 3), input_history (n, N, 2), prediction (n, 3),
             horizon (n, H+1, 3), reference (n, H+1, 3): the desired state at
-            T_i + D + s·dt), local backend in memory only, without robot,
+            T_i + D + s·dt), in memory only (local or Ray), without robot,
             model_robot or the robot's randomised reference. The rollouts
             differ by initial state (`initial_state_range`), schedule and noise.
 
@@ -451,13 +451,15 @@ def rollouts(
     options.validate(config, nominal.nv)
     ranges = shard_ranges(options, config, shard_rollouts)
     if backend == "ray":
-        from nop.distributed import ray_rollouts
+        from nop.distributed import RayRun, generate_range, ray_rollouts
 
-        if model_robot is not None or not _is_bundled_xarm6(robot):
-            raise config_error(
-                "robot", robot.name, "the bundled xArm6 without model_robot with backend='ray' (robots are not picklable yet)"
-            )
-        return ray_rollouts(config, options, seed, ranges, bool(float32), threads, out, ray_address, progress, resume)
+        run = RayRun(
+            task=generate_range,
+            subject=(nominal, plant),
+            metadata=_metadata(config, options, seed, robot, nominal, model_robot, 0.0, None),
+            identity=run_identity(config, options, seed, nominal, plant, bool(float32), ranges),
+        )
+        return ray_rollouts(run, config, options, seed, ranges, bool(float32), threads, out, ray_address, progress, resume)
     return _local_shards(nominal, plant, config, options, seed, ranges, bool(float32), threads, out, progress, robot, model_robot, resume)
 
 
@@ -522,8 +524,8 @@ def _system_rollouts(
     for name, value in (("robot", robot), ("model_robot", model_robot), ("out", out)):
         if value is not None:
             raise config_error(name, value, f"None with system= (a {system.name} has no {name})")
-    if backend != "local":
-        raise config_error("backend", backend, "'local' with system=")
+    if backend not in ("local", "ray"):
+        raise config_error("backend", backend, "'local' or 'ray'")
     config = override(
         config or default_data_config(),
         noise_std=given["noise_std"],
@@ -540,12 +542,27 @@ def _system_rollouts(
         frequency_range=given["frequency_range"],
     )
     options = RolloutOptions(random_phases=given["random_phases"], **{k: v for k, v in fields.items() if v is not None})
+    if backend == "ray":
+        from nop.distributed import RayRun, generate_system_range, ray_rollouts
+
+        options.validate(config, 1)  # the sizes are the system's, checked again by every task
+        ranges = shard_ranges(options, config, given["shard_rollouts"])
+        metadata = _system_metadata(config, options, seed, _core.describe_system(system), 0.0, None)
+        run = RayRun(task=generate_system_range, subject=(system,), metadata=metadata, identity=None)
+        return ray_rollouts(run, config, options, seed, ranges, bool(float32), threads, None, given["ray_address"], progress)
     bar = _Progress("rollouts", progress)
     start = time.perf_counter()
     arrays = _core.rollouts_system(system, config, options, seed, threads, bool(float32), bar)
     wall = time.perf_counter() - start
-    record = arrays.pop("system")
-    metadata = {
+    metadata = _system_metadata(config, options, seed, arrays.pop("system"), wall, threads or os.cpu_count())
+    return Dataset(**arrays, metadata=metadata)
+
+
+def _system_metadata(
+    config: Config, options: RolloutOptions, seed: int, record: dict[str, Any], wall: float, threads: int | None
+) -> dict[str, Any]:
+    """The metadata of a system's pairs (`record`: the system as the core describes it)."""
+    return {
         "format": FORMAT,
         "config": config.to_dict(),
         "options": options.to_dict(),
@@ -555,11 +572,10 @@ def _system_rollouts(
         "dt": config.dt,
         "delay": config.delay,
         "wall_seconds": wall,
-        "threads": threads or os.cpu_count(),
+        "threads": threads,
         "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
         **provenance(),
     }
-    return Dataset(**arrays, metadata=metadata)
 
 
 def system_for(metadata: dict[str, Any]) -> _core.Unicycle:
@@ -568,13 +584,6 @@ def system_for(metadata: dict[str, Any]) -> _core.Unicycle:
     if record.get("kind") != "unicycle":
         raise config_error("system", record.get("name"), "a recorded unicycle (the one built-in system besides robots)")
     return _core.Unicycle.from_dict(record.get("params", {}))
-
-
-def _is_bundled_xarm6(robot: _core.Robot) -> bool:
-    """Whether `robot` is the unmodified bundled xArm6 (which a Ray worker rebuilds): description and mass matrix."""
-    ref = _core.Robot.xarm6()
-    q = np.linspace(-1.0, 1.0, ref.nv)
-    return describe_robot(robot) == describe_robot(ref) and np.array_equal(robot.crba(q), ref.crba(q))
 
 
 def shard_ranges(options: RolloutOptions, config: Config, shard_rollouts: int | None = None) -> list[tuple[int, int]]:
@@ -614,12 +623,6 @@ def shard_layout(options: RolloutOptions, config: Config, ranges: list[tuple[int
         rows.append((a, b, first, pairs))
         first += pairs
     return rows
-
-
-def run_metadata(config: Config, options: RolloutOptions, seed: int, wall: float, workers: int | None, **extra: Any) -> dict[str, Any]:
-    """The metadata of a run on the bundled xArm6 (the sharded and Ray paths)."""
-    robot = _core.Robot.xarm6()
-    return {**_metadata(config, options, seed, robot, robot, None, wall, workers), **extra}
 
 
 def _metadata(

@@ -22,6 +22,8 @@ from __future__ import annotations
 
 import os
 import time
+from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
 from nop import _core
@@ -39,12 +41,45 @@ def _import_ray() -> Any:
     return ray
 
 
-def generate_range(config: Config, options: Any, seed: int, rollout_range: tuple[int, int], float32: bool, threads: int | None) -> dict:
-    """One task: the arrays of rollouts `rollout_range` of the run, on the bundled xArm6."""
-    return _core.rollouts(_core.Robot.xarm6(), config, options, seed, threads, float32, None, rollout_range=tuple(rollout_range))
+def generate_range(
+    nominal: _core.Robot,
+    plant: _core.Robot | None,
+    config: Config,
+    options: Any,
+    seed: int,
+    rollout_range: tuple[int, int],
+    float32: bool,
+    threads: int | None,
+) -> dict:
+    """One task: the arrays of rollouts `rollout_range` of a robot's run. The robots
+    arrive pickled as their exact description (`Robot.to_wire`: URDF-built, locked,
+    with payloads or any modification) and are rebuilt here, their dynamics_hash checked."""
+    return _core.rollouts(nominal, config, options, seed, threads, float32, None, plant=plant, rollout_range=tuple(rollout_range))
+
+
+def generate_system_range(
+    system: _core.Unicycle, config: Config, options: Any, seed: int, rollout_range: tuple[int, int], float32: bool, threads: int | None
+) -> dict:
+    """One task: the arrays of rollouts `rollout_range` of a system's run (`nop.rollouts(system=...)`)."""
+    arrays = _core.rollouts_system(system, config, options, seed, threads, float32, None, rollout_range=tuple(rollout_range))
+    arrays.pop("system")
+    return arrays
+
+
+@dataclass(frozen=True)
+class RayRun:
+    """What a Ray run generates: the task (`generate_range` or `generate_system_range`),
+    the leading arguments it gets (the robots, or the system), the metadata every part
+    carries and, for a run written to a folder, its identity (`nop.shards`)."""
+
+    task: Callable[..., dict]
+    subject: tuple[Any, ...]
+    metadata: dict[str, Any]
+    identity: dict[str, Any] | None
 
 
 def ray_rollouts(
+    run: RayRun,
     config: Config,
     options: Any,
     seed: int,
@@ -58,11 +93,13 @@ def ray_rollouts(
 ) -> Any:
     """Run `ranges` as Ray tasks; a `ShardedDataset` in `out` (with `resume`, only the
     shards the folder lacks: `nop.shards`), or one `Dataset`."""
-    from nop.dataset import Dataset, _Progress, concatenate, run_identity, run_metadata, shard_layout
+    from nop.dataset import Dataset, _Progress, concatenate, shard_layout
 
     ray = _import_ray()
     if threads is not None and (isinstance(threads, bool) or not isinstance(threads, int) or threads < 1):
         raise config_error("threads", threads, "a positive number of threads per Ray task")
+    if out is not None and run.identity is None:
+        raise config_error("out", out, "None for this run (a system's pairs are generated in memory)")
     started_here = not ray.is_initialized()
     if started_here:
         ray.init(address=address, include_dashboard=False, log_to_driver=False, configure_logging=False)
@@ -70,20 +107,22 @@ def ray_rollouts(
     try:
         cpus = max(1, int(ray.cluster_resources().get("CPU", 1)))
         per_task = threads or 1
-        task = ray.remote(num_cpus=per_task, max_retries=RETRIES)(generate_range)
+        task = ray.remote(num_cpus=per_task, max_retries=RETRIES)(run.task)
+        # Each robot (or system) goes to the object store once, not once per task.
+        subject = [ray.put(s) for s in run.subject]
         layout = shard_layout(options, config, ranges)
         todo = list(range(len(ranges)))
         if out is not None:
             from nop.shards import ShardedDataset, ShardWriter, shard_metadata
 
-            xarm6 = _core.Robot.xarm6()
-            writer = ShardWriter(out, run_identity(config, options, seed, xarm6, None, float32, ranges), resume, layout)
+            assert run.identity is not None  # checked above
+            writer = ShardWriter(out, run.identity, resume, layout)
             if writer.complete:
                 return ShardedDataset(out)
             todo = writer.todo(len(ranges))
         bar = _Progress("rollouts (ray)", progress)
         start = time.perf_counter()
-        base = run_metadata(config, options, seed, 0.0, None)
+        base = run.metadata
         total = layout[-1][2] + layout[-1][3]
         firsts = [row[2] for row in layout] + [total]
         pending: dict[Any, int] = {}
@@ -92,7 +131,7 @@ def ray_rollouts(
         limit = 2 * max(1, cpus // per_task)
         while nxt < len(todo) or pending:
             while nxt < len(todo) and len(pending) < limit:
-                pending[task.remote(config, options, seed, ranges[todo[nxt]], float32, per_task)] = todo[nxt]
+                pending[task.remote(*subject, config, options, seed, ranges[todo[nxt]], float32, per_task)] = todo[nxt]
                 nxt += 1
             ready, _ = ray.wait(list(pending), num_returns=1)
             i = pending.pop(ready[0])

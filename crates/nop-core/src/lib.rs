@@ -21,6 +21,7 @@ pub mod sim;
 pub mod spatial;
 pub mod system;
 pub mod urdf_guard;
+pub mod wire;
 
 pub use data::Data;
 pub use dynamics::aba::aba;

@@ -20,7 +20,7 @@ use crate::error::{NopError, Result};
 use crate::spatial::{rotation_z_to, rpy_to_matrix, Mat3, Vec3};
 
 /// Kind of a movable joint.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub enum JointKind {
     /// Rotation about the axis, with position limits.
     Revolute,
@@ -39,7 +39,7 @@ impl JointKind {
 }
 
 /// Mass properties of a body in its own frame.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct BodyInertia {
     /// Mass, kg.
     pub mass: f64,
@@ -80,7 +80,7 @@ pub const WORLD: usize = usize::MAX;
 
 /// An articulated rigid-body model. Built once, never mutated; share it
 /// between threads freely. Bodies are numbered so that `parent[i] < i`.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
 pub struct Model {
     /// Robot name from the description.
     pub name: String,

@@ -48,6 +48,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(rollouts::label_pair, m)?)?;
     m.add_function(wrap_pyfunction!(system::simulate_system, m)?)?;
     m.add_function(wrap_pyfunction!(system::rollouts_system, m)?)?;
+    m.add_function(wrap_pyfunction!(system::describe_system, m)?)?;
     m.add_function(wrap_pyfunction!(timing::time_dynamics, m)?)?;
     m.add_function(wrap_pyfunction!(timing::time_predictor, m)?)?;
     m.add_function(wrap_pyfunction!(timing::predict_pairs, m)?)?;

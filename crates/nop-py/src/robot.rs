@@ -196,6 +196,23 @@ impl PyRobot {
         self.model.source.clone()
     }
 
+    /// This robot as text (every field, exactly; `Model::to_wire`), for
+    /// `Robot.from_wire` in another process. Pickling a Robot sends it.
+    fn to_wire(&self) -> String {
+        self.model.to_wire()
+    }
+
+    /// The robot of a `to_wire` text, bit for bit; a text whose rebuilt
+    /// `dynamics_hash` differs from the one sent is a `ConfigError`.
+    #[staticmethod]
+    fn from_wire(py: Python<'_>, text: &str) -> PyResult<Self> {
+        Ok(PyRobot { model: Arc::new(Model::from_wire(text).py(py)?) })
+    }
+
+    fn __reduce__<'py>(&self, py: Python<'py>) -> PyResult<(Bound<'py, PyAny>, (String,))> {
+        Ok((py.get_type::<PyRobot>().getattr("from_wire")?, (self.model.to_wire(),)))
+    }
+
     /// sha256 of the dynamics parameters (`Model::dynamics_hash`): model cards record it.
     #[getter]
     fn dynamics_hash(&self) -> String {

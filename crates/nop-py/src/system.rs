@@ -120,6 +120,7 @@ fn shaped<'py, T: Element>(py: Python<'py>, v: Vec<T>, shape: &[usize]) -> PyRes
     Ok(PyArray1::from_vec(py, v).reshape(shape.to_vec())?.into_any())
 }
 
+#[allow(clippy::too_many_arguments)]
 fn generate<'py, T: Store + Element>(
     py: Python<'py>,
     system: &Unicycle,
@@ -128,10 +129,13 @@ fn generate<'py, T: Store + Element>(
     seed: u64,
     threads: Option<usize>,
     progress: Option<Bound<'py, PyAny>>,
+    range: Option<std::ops::Range<usize>>,
 ) -> PyResult<Bound<'py, PyDict>> {
     system.validate(config).py(py)?;
     let (n, m) = (system.state_dim(), system.input_dim());
     nop_core::system::rollouts::validate(options, config, n, m).py(py)?;
+    let range = range.unwrap_or(0..options.rollouts(config));
+    let total = options.range_pairs(config, &range).py(py)?;
     if let Some(t) = threads {
         nop_core::sim::config::check_threads("threads", t).py(py)?;
     }
@@ -139,7 +143,7 @@ fn generate<'py, T: Store + Element>(
         .num_threads(threads.unwrap_or(0))
         .build()
         .map_err(|e| to_py(py, nop_core::NopError::Internal { message: format!("cannot start the thread pool: {e}") }))?;
-    let (cancel, done, total) = (AtomicBool::new(false), AtomicUsize::new(0), options.n_pairs);
+    let (cancel, done) = (AtomicBool::new(false), AtomicUsize::new(0));
     let progress = progress.map(|p| p.unbind());
     let mut last = std::time::Instant::now();
     let tick = |py: Python<'_>| -> PyResult<()> {
@@ -153,7 +157,7 @@ fn generate<'py, T: Store + Element>(
         }
     };
     let arrays = crate::interrupt::run(py, &cancel, tick, || {
-        pool.install(|| nop_core::system::rollouts::generate::<_, T>(system, config, options, seed, &cancel, &done))
+        pool.install(|| nop_core::system::rollouts::generate_range::<_, T>(system, config, options, seed, range, &cancel, &done))
     })?;
     if let Some(cb) = &progress {
         cb.call1(py, (total, total))?;
@@ -171,9 +175,16 @@ fn generate<'py, T: Store + Element>(
     Ok(d)
 }
 
-/// Training pairs of a system (see `nop.rollouts(system=...)`): progress and Ctrl-C as `rollouts`.
+/// The system as datasets and model cards record it (kind, name, state and input names, parameters).
 #[pyfunction]
-#[pyo3(signature = (system, config, options, seed, threads=None, float32=false, progress=None))]
+pub fn describe_system<'py>(py: Python<'py>, system: &PyUnicycle) -> PyResult<Bound<'py, PyAny>> {
+    from_json(py, &unicycle(system).describe())
+}
+
+/// Training pairs of a system (see `nop.rollouts(system=...)`): progress and Ctrl-C as `rollouts`,
+/// and `rollout_range=(start, end)` as there (consecutive ranges concatenate to the whole run).
+#[pyfunction]
+#[pyo3(signature = (system, config, options, seed, threads=None, float32=false, progress=None, rollout_range=None))]
 #[allow(clippy::too_many_arguments)]
 pub fn rollouts_system<'py>(
     py: Python<'py>,
@@ -184,12 +195,14 @@ pub fn rollouts_system<'py>(
     threads: Option<usize>,
     float32: bool,
     progress: Option<Bound<'py, PyAny>>,
+    rollout_range: Option<(usize, usize)>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let seed = seed_of(py, seed)?;
     let system = unicycle(system);
+    let range = rollout_range.map(|(start, end)| start..end);
     if float32 {
-        generate::<f32>(py, &system, &config.inner, &options.inner, seed, threads, progress)
+        generate::<f32>(py, &system, &config.inner, &options.inner, seed, threads, progress, range)
     } else {
-        generate::<f64>(py, &system, &config.inner, &options.inner, seed, threads, progress)
+        generate::<f64>(py, &system, &config.inner, &options.inner, seed, threads, progress, range)
     }
 }

@@ -66,9 +66,28 @@ pub fn generate<S: System, T: Store>(
     done: &AtomicUsize,
 ) -> Result<DatasetArrays<T>> {
     system.validate(config)?;
+    validate(options, config, system.state_dim(), system.input_dim())?;
+    generate_range(system, config, options, seed, 0..options.rollouts(config), cancel, done)
+}
+
+/// The pairs of rollouts `range` of the run `(seed, options.n_pairs)`, as
+/// [`generate`] stores them: consecutive ranges concatenate to [`generate`]'s
+/// arrays bit for bit (as [`crate::rollouts::generate_range`] for a robot;
+/// what a Ray task of a system's run computes).
+#[allow(clippy::too_many_arguments)]
+pub fn generate_range<S: System, T: Store>(
+    system: &S,
+    config: &SimConfig,
+    options: &RolloutOptions,
+    seed: u64,
+    range: std::ops::Range<usize>,
+    cancel: &AtomicBool,
+    done: &AtomicUsize,
+) -> Result<DatasetArrays<T>> {
+    system.validate(config)?;
     let (n, m) = (system.state_dim(), system.input_dim());
     validate(options, config, n, m)?;
-    let pairs = options.n_pairs;
+    let pairs = options.range_pairs(config, &range)?;
     let (delay, points, per) = (config.delay_steps(), options.horizon_steps(config) + 1, options.pairs_per_rollout(config));
     let mut out = DatasetArrays {
         measurement: vec![T::default(); pairs * n],
@@ -89,8 +108,8 @@ pub fn generate<S: System, T: Store>(
         out.time.par_chunks_mut(per),
         out.rollout.par_chunks_mut(per),
     );
-    chunks.into_par_iter().enumerate().try_for_each(|(r, (measurement, history, prediction, horizon, reference, time, rollout))| {
-        let count = time.len();
+    chunks.into_par_iter().enumerate().try_for_each(|(i, (measurement, history, prediction, horizon, reference, time, rollout))| {
+        let (r, count) = (range.start + i, time.len());
         // Workspaces of this rollout's pairs, allocated once.
         let mut labels = Flow::new(system, config.dt);
         let mut exact = SystemNumerical::with_steps(1);
