@@ -137,7 +137,8 @@ fn dynamics_allocate_nothing_on_a_warm_data() {
         assert_eq!(after - before, 0, "the adapting compensator allocated {} times in 1000 ticks", after - before);
     }
     // The vectorised environment's steps (in the caller's thread: threads = 1), with Ẑ and a
-    // correction policy, and without a compensator; within an episode (a reset allocates).
+    // correction policy, and without a compensator; across episodes, through the auto-resets
+    // (a 1 s episode is 500 or 1000 steps).
     use nop_core::sim::{EnvOptions, Sampling, VecEnv};
     let model = std::sync::Arc::new(model);
     let config = SimConfig { duration: 1.0, torque_noise_std: 0.1, ..SimConfig::default() };
@@ -151,13 +152,15 @@ fn dynamics_allocate_nothing_on_a_warm_data() {
         env.reset(0, 0, &mut obs).unwrap();
         env.step(&actions, &mut obs, &mut r, &mut te, &mut tr).unwrap();
         let before = ALLOCATIONS.load(Ordering::SeqCst);
-        for k in 0..400 {
+        let mut ended = 0;
+        for k in 0..2200 {
             actions.iter_mut().enumerate().for_each(|(i, a)| *a = 0.01 * ((k + i) as f64).sin());
             env.step(&actions, &mut obs, &mut r, &mut te, &mut tr).unwrap();
-            assert!(!te.iter().chain(&tr).any(|f| *f), "step {k}");
+            ended += te.iter().chain(&tr).filter(|f| **f).count();
         }
         let after = ALLOCATIONS.load(Ordering::SeqCst);
-        assert_eq!(after - before, 0, "the vectorised environment allocated {} times in 400 steps ({options:?})", after - before);
+        assert!(ended >= 6, "{ended} episodes ended in 2200 steps ({options:?})");
+        assert_eq!(after - before, 0, "the vectorised environment allocated {} times in 2200 steps ({options:?})", after - before);
     }
     let after = ALLOCATIONS.load(Ordering::SeqCst);
     // The counter works: an allocation is seen.

@@ -340,7 +340,10 @@ impl<'m, P: Predictor> Compensator<'m, P> {
         if self.started {
             return Err(NopError::input("initial_input", "set before the first measure, command or record call (or after reset())"));
         }
-        self.initial_input = Some(u.to_vec());
+        match &mut self.initial_input {
+            Some(held) => held.copy_from_slice(u),
+            None => self.initial_input = Some(u.to_vec()),
+        }
         self.line.fill(u);
         Ok(())
     }
@@ -821,11 +824,15 @@ impl<'m, P: Predictor> Compensator<'m, P> {
         }
         let model = &*self.dynamics.model;
         self.predictor.prepare(model, &self.config, self.reference.as_ref())?;
-        let hold = self.initial_input.clone().unwrap_or_else(|| vec![0.0; model.nv()]);
-        self.line = match &self.arrivals {
-            None => DelayLine::new(self.config.delay_steps(), &hold),
-            Some(a) => DelayLine::with_capacity(a.capacity, a.arrival[0], &hold),
+        // The line as `new` built it, in place: a reset allocates nothing (tests/no_alloc.rs).
+        let len = match &self.arrivals {
+            None => self.config.delay_steps(),
+            Some(a) => a.arrival[0],
         };
+        match &self.initial_input {
+            Some(hold) => self.line.refill(len, hold),
+            None => self.line.refill_constant(len, 0.0),
+        }
         self.ready = false;
         self.started = false;
         self.advance_pending = false;

@@ -105,6 +105,24 @@ impl DelayLine {
         }
     }
 
+    /// Hold `len` inputs (at most the capacity), every slot set to `u`: the
+    /// line as [`with_capacity`](DelayLine::with_capacity) built it, with
+    /// nothing allocated. Panics beyond the capacity.
+    pub fn refill(&mut self, len: usize, u: &[f64]) {
+        assert!(len <= self.cap, "delay line over capacity");
+        self.head = 0;
+        self.len = len;
+        self.fill(u);
+    }
+
+    /// [`refill`](DelayLine::refill) with every component of every slot `value`.
+    pub fn refill_constant(&mut self, len: usize, value: f64) {
+        assert!(len <= self.cap, "delay line over capacity");
+        self.head = 0;
+        self.len = len;
+        self.buf.fill(value);
+    }
+
     /// Empty the line (its capacity stays).
     pub fn clear(&mut self) {
         self.head = 0;

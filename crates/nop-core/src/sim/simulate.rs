@@ -150,15 +150,20 @@ fn check_state(model: &Model, x: &[f64], limit: f64, what: &str, k: usize, dt: f
 
 /// The initial plant state: q uniform in ±r around the reference offset, q̇ uniform in ±r.
 pub fn initial_state(config: &SimConfig, model: &Model, seed: u64, index: u64) -> Vec<f64> {
+    let mut x = vec![0.0; 2 * model.nv()];
+    initial_state_into(config, model, seed, index, &mut x);
+    x
+}
+
+/// [`initial_state`] into `x` (length 2nv), allocating nothing.
+pub fn initial_state_into(config: &SimConfig, model: &Model, seed: u64, index: u64, x: &mut [f64]) {
     let n = model.nv();
     let mut rng = stream_rng(seed, index, Stream::InitialState);
     let r = config.initial_state_range;
-    (0..2 * n)
-        .map(|i| {
-            let centre = if i < n && !config.reference_offset.is_empty() { config.reference_offset[i] } else { 0.0 };
-            centre + uniform(&mut rng, -r, r)
-        })
-        .collect()
+    for (i, xi) in x.iter_mut().enumerate().take(2 * n) {
+        let centre = if i < n && !config.reference_offset.is_empty() { config.reference_offset[i] } else { 0.0 };
+        *xi = centre + uniform(&mut rng, -r, r);
+    }
 }
 
 /// Run the closed loop of the paper (SPEC §1) for `config.duration`:

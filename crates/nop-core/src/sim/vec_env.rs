@@ -34,8 +34,8 @@
 //!
 //! **Seeding**: episode e of arm i draws every stream from nop's (seed,
 //! first_index + i + e·2³²): episode 0 of arm i is rollout i of the seed, and
-//! results do not depend on the number of threads. Steps allocate nothing
-//! (`tests/no_alloc.rs`); a reset does (the compensator's).
+//! results do not depend on the number of threads. Steps allocate nothing,
+//! auto-resets included (`tests/no_alloc.rs`).
 
 use std::sync::Arc;
 
@@ -56,7 +56,7 @@ use crate::sim::predictor::NumericalPredictor;
 use crate::sim::reference::Reference;
 use crate::sim::rng::{normal, stream_rng, Stream};
 use crate::sim::sampling::{Sampling, Schedule};
-use crate::sim::simulate::initial_state;
+use crate::sim::simulate::initial_state_into;
 
 /// Episode e of arm i draws from the stream index first_index + i + e·EPISODE_STRIDE.
 pub const EPISODE_STRIDE: u64 = 1 << 32;
@@ -463,7 +463,7 @@ impl Arm {
         let seed = shared.seed;
         self.noise = stream_rng(seed, index, Stream::MeasurementNoise);
         self.torque_noise = stream_rng(seed, index, Stream::TorqueNoise);
-        self.x.copy_from_slice(&initial_state(config, &shared.plant, seed, index));
+        initial_state_into(config, &shared.plant, seed, index, &mut self.x);
         shared.sampling.draw_into(config.dt, shared.steps, &mut stream_rng(seed, index, Stream::Sampling), &mut self.schedule)?;
         let hold = gravity(&shared.model, &mut self.data, &self.x[..n])?;
         for j in 0..n {
