@@ -16,8 +16,10 @@ from their sources, never from a copy:
 - the training-budget tables from ``docs/accuracy_budget.json`` (written from the runs' model cards
   by ``scripts/data_curve.py``), and the shipped-model table from the cards in ``models/``.
 
-``--collect`` first copies the JSON a command wrote (``out/demo/results.json`` of ``nop demo``) to
-``docs/results/data/``, where it is committed as the page's source.
+``--collect`` first copies the JSON each command wrote (``out/demo/results.json`` of ``nop demo``,
+``out/pareto/pareto-D200ms.json``, ``out/envelope/envelope.json``, ``out/mismatch/mismatch.json``,
+``out/bench/bench.json``) to ``docs/results/data/``, where it is committed as the page's source;
+the studies' pages render it with the study's own ``format_table``.
 
 Run as a script it writes the expanded pages instead, for reading or diffing:
 
@@ -40,7 +42,16 @@ DOCS = ROOT / "docs"
 MODELS = ROOT / "python" / "nop" / "models"
 DATA = DOCS / "results" / "data"
 # The JSON each command writes, and where `--collect` commits it (a results page's source).
-COLLECT = {"demo": ROOT / "out" / "demo" / "results.json"}
+COLLECT = {
+    "demo": ROOT / "out" / "demo" / "results.json",
+    "pareto": ROOT / "out" / "pareto" / "pareto-D200ms.json",
+    "envelope": ROOT / "out" / "envelope" / "envelope.json",
+    "mismatch": ROOT / "out" / "mismatch" / "mismatch.json",
+    "bench": ROOT / "out" / "bench" / "bench.json",
+}
+# The studies whose results pages are their command's own table (`format_table` of the
+# study's module) of the committed JSON: name -> the command that writes it.
+STUDIES = {"pareto": "nop pareto", "envelope": "nop envelope", "mismatch": "nop mismatch", "bench": "nop bench"}
 MARKER = re.compile(r"^<!-- nop:generated ([\w-]+) -->$", re.MULTILINE)
 # One line of a `describe()` table: name, default, [unit], meaning.
 DESCRIBE_LINE = re.compile(r"^(\S+)\s+(.+?)\s+\[([^\]]*)\]\s{2}(.*)$")
@@ -219,6 +230,35 @@ def demo_latest() -> str:
     )
 
 
+def _study_module(name: str) -> Any:
+    """The study's module: ``nop.<name>``, or ``nop.studies.<name>`` once the studies are a package."""
+    import importlib
+
+    try:
+        return importlib.import_module(f"nop.studies.{name}")
+    except ImportError:
+        return importlib.import_module(f"nop.{name}")
+
+
+def study_latest(name: str) -> str:
+    """The committed run of study `name` (``docs/results/data/<name>.json``) as its command
+    prints it, with the command, the commit, the machine and the wall time that made it."""
+    source = DATA / f"{name}.json"
+    if not source.exists():
+        return f"*No committed run of `{STUDIES[name]}` yet: run it, then `make docs-results` and commit `docs/results/data/{name}.json`.*"
+    result = json.loads(source.read_text())
+    prov = result.get("provenance", {})
+    wall = result.get("wall_s") or result.get("wall_seconds")
+    mode = " `--quick`" if result.get("quick") else ""
+    timing = f", {wall:.0f} s" if isinstance(wall, (int, float)) else ""
+    return (
+        f"{_study_module(name).format_table(result)}\n\n"
+        f"`{STUDIES[name]}`{mode}, nop {prov.get('nop_version', '?')}, commit {_commit(prov)}, "
+        f"{prov.get('cpu', '?')} ({prov.get('cpu_count', '?')} CPUs, {prov.get('platform', '?')}){timing}; "
+        f"from `docs/results/data/{name}.json`, the run's `{COLLECT[name].relative_to(ROOT)}`."
+    )
+
+
 SHIPPED = ["xarm6_case2", "xarm6_case1", "xarm6_case2_envelope", "xarm6_case1_envelope", "xarm6_residual"]
 
 
@@ -261,6 +301,7 @@ GENERATORS: dict[str, Callable[[], str]] = {
     "budget-compile": budget_compile,
     "shipped-models": shipped_models,
     "demo-latest": demo_latest,
+    **{f"{name}-latest": (lambda name=name: study_latest(name)) for name in STUDIES},
     "format-dataset": lambda: _module_doc("nop.dataset"),
     "format-shards": lambda: _module_doc("nop.shards"),
     "format-export": lambda: _module_doc("nop.export"),

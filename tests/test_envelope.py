@@ -36,6 +36,10 @@ def test_envelope_quick_writes_table_json_and_plot(tmp_path):
     assert (s["divergences"], s["points_within"], s["points"]) == (0, 4, 4)
     table = (tmp_path / "envelope.md").read_text()
     assert "| case2+guard |" in table and "divergences / runs" in table
+    # The results page renders the JSON read back (its nulls) as the command printed the table.
+    from nop.envelope import format_table
+
+    assert format_table(result) == table.rstrip("\n")
 
 
 def test_rows_have_unique_labels_when_a_model_shares_a_bundled_stem(tmp_path):

@@ -82,6 +82,8 @@ def test_a_payload_is_identified_from_a_sparse_noisy_log_without_accelerations(n
     assert abs(m - 1.0) < 0.02, m
     assert abs(com_z - 0.05) < 0.002, com_z
     assert fit["updates"] == run.sample_times.size - 1
+    # The noise model holds: the innovations' variance factor is near 1 (measured 0.96–1.13 on seeds 0–3).
+    assert 0.8 < fit["variance_factor"] < 1.25, fit["variance_factor"]
     assert np.all(fit["prior_fraction"] < 0.5) and np.isfinite(fit["condition"])
     # With the dampings too: they are found near zero (the plant has none).
     fit = ni.identify_run(run, nominal, adapt={"damping": True})

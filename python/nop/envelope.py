@@ -225,7 +225,10 @@ def _overall(label: str, points: list[dict[str, Any]]) -> dict[str, Any]:
     }
 
 
-def _ratio_text(r: float) -> str:
+def _ratio_text(r: float | None, diverged: bool = False) -> str:
+    # None: a non-finite ratio read back from the JSON (`_strict`): a divergence, or no run.
+    if r is None:
+        return "div." if diverged else "–"
     return "div." if math.isinf(r) else ("–" if math.isnan(r) else f"{r:.3f}")
 
 
@@ -242,10 +245,8 @@ def format_table(result: dict[str, Any]) -> str:
     ]
     for label, s in result["summary"].items():
         fb = "–" if s["mean_fallback_fraction"] is None else f"{s['mean_fallback_fraction']:.1%}"
-        lines.append(
-            f"| {label} | {s['divergences']} / {s['runs']} | {_ratio_text(s['worst_ratio'])} | {_ratio_text(s['median_ratio'])} | "
-            f"{s['points_within']} / {s['points']} | {fb} |"
-        )
+        worst, median = (_ratio_text(s[key], s["divergences"] > 0) for key in ("worst_ratio", "median_ratio"))
+        lines.append(f"| {label} | {s['divergences']} / {s['runs']} | {worst} | {median} | {s['points_within']} / {s['points']} | {fb} |")
     for label in result["summary"]:
         lines += ["", f"**{label}**: tracking ratio (and the paper's prediction error, rad) per grid point", ""]
         lines.append("| A \\ ω | " + " | ".join(f"{w:g}" for w in result["frequencies"]) + " |")
@@ -254,8 +255,9 @@ def format_table(result: dict[str, Any]) -> str:
             cells = []
             for w in result["frequencies"]:
                 p = next(p for p in result["points"] if p["amplitude"] == a and p["frequency"] == w)["predictors"][label]
-                err = "" if math.isinf(p["rms_position_prediction_error"]) else f" ({p['rms_position_prediction_error']:.3f})"
-                cells.append(_ratio_text(p["ratio"]) + err)
+                error = p["rms_position_prediction_error"]
+                err = "" if error is None or math.isinf(error) else f" ({error:.3f})"
+                cells.append(_ratio_text(p["ratio"], p["divergences"] > 0) + err)
             lines.append(f"| {a:g} | " + " | ".join(cells) + " |")
     lines += ["", f"git commit {result['provenance']['git_commit']}, {result['provenance']['cpu']}, {result['wall_s']:.0f} s"]
     return "\n".join(lines)

@@ -169,9 +169,10 @@ def identify_log(
     run once over the log; `adapt` says what to estimate (default: a point-mass payload
     on the last link; ``{"damping": True}``, ``{"scaled_links": ["*"]}``, ...).
 
-    Returns ``names``, ``nominal``, ``estimate``, ``standard_errors``,
-    ``prior_fraction`` (posterior over prior σ) and ``condition`` (of the information the
-    log added, in prior units). A parameter the log leaves undetermined (posterior σ
+    Returns ``names``, ``nominal``, ``estimate``, ``standard_errors`` (inflated by
+    √``variance_factor`` when that is above 1), ``variance_factor`` (Σ νᵀS⁻¹ν / (Σ nv − P)
+    of the innovations: near 1 when the assumed noise holds), ``prior_fraction`` (posterior
+    over prior σ) and ``condition`` (of the information the log added, in prior units). A parameter the log leaves undetermined (posterior σ
     above `max_prior_fraction` of the prior's, default the core's 0.5) is a
     ``ConfigError`` on field ``excitation`` naming it, with the condition number."""
     return _core.identify_log(

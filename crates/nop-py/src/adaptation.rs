@@ -43,6 +43,8 @@ pub fn trace_dict<'py>(py: Python<'py>, trace: &AdaptationTrace) -> PyResult<Bou
     d.set_item("projected", trace.stats.projected)?;
     d.set_item("skipped", trace.stats.skipped)?;
     d.set_item("inflated", trace.stats.inflated)?;
+    d.set_item("innovation_nis", trace.stats.innovation_nis)?;
+    d.set_item("innovation_dims", trace.stats.innovation_dims)?;
     d.set_item("options", crate::convert::to_py(py, &trace.options)?)?;
     Ok(d)
 }
@@ -98,6 +100,7 @@ pub fn identify_log<'py>(
     d.set_item("updates", found.stats.updates)?;
     d.set_item("skipped", found.stats.skipped)?;
     d.set_item("inflated", found.stats.inflated)?;
+    d.set_item("variance_factor", found.variance_factor)?;
     d.set_item("options", crate::convert::to_py(py, &options)?)?;
     Ok(d)
 }

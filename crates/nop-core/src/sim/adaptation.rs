@@ -110,6 +110,12 @@ pub struct AdaptationStats {
     pub skipped: u64,
     /// Updates whose noise was inflated: the innovation was beyond the assumed noise.
     pub inflated: u64,
+    /// Σ of the normalised innovation squared νᵀS⁻¹ν of every update, with S
+    /// the assumed noise (before any inflation): χ²(`innovation_dims`) when
+    /// the noise model holds.
+    pub innovation_nis: f64,
+    /// Σ of the updates' innovation sizes (nv each).
+    pub innovation_dims: u64,
 }
 
 /// The regressor rows of one measurement: M q̇ and W, the estimated columns
@@ -863,6 +869,10 @@ impl Adaptation {
             self.e.copy_from_slice(&self.y);
             cholesky_solve(&self.s, nv, &mut self.e);
             let nis: f64 = self.e.iter().zip(&self.y).map(|(a, b)| a * b).sum();
+            if last && beta == 1.0 {
+                self.stats.innovation_nis += nis;
+                self.stats.innovation_dims += nv as u64;
+            }
             if nis <= threshold {
                 break;
             }
@@ -1022,9 +1032,16 @@ pub struct Identified {
     pub nominal: Vec<f64>,
     /// The estimates (nominal + change).
     pub estimate: Vec<f64>,
-    /// Posterior standard deviations.
+    /// Posterior standard deviations, scaled by √`variance_factor` when that is above 1.
     pub standard_errors: Vec<f64>,
-    /// Posterior over prior standard deviation per parameter: near 1, the log
+    /// The a-posteriori variance factor Σ νᵀS⁻¹ν / (Σ nv − P) of the log's
+    /// innovations under the assumed noise: near 1 when the noise model holds;
+    /// above 1 the residuals are larger than assumed (errors in the measured
+    /// velocities entering the regressor, unmodelled effects), and the
+    /// standard errors are inflated by its square root.
+    pub variance_factor: f64,
+    /// Posterior over prior standard deviation per parameter (before the
+    /// variance factor): near 1, the log
     /// says nothing about it; near 0, it determines it.
     pub prior_fraction: Vec<f64>,
     /// Condition number of the information the log added, in units of the
@@ -1151,7 +1168,12 @@ pub fn identify_log(
     }
     let nominal = estimator.nominal();
     let estimate = nominal.iter().zip(&estimator.estimate).map(|(a, b)| a + b).collect();
-    Ok(Identified { names: estimator.names.clone(), nominal, estimate, standard_errors, prior_fraction, condition, stats: estimator.stats })
+    let stats = estimator.stats;
+    let dof = stats.innovation_dims.saturating_sub(p as u64).max(1) as f64;
+    let variance_factor = stats.innovation_nis / dof;
+    let inflation = variance_factor.max(1.0).sqrt();
+    let standard_errors = standard_errors.iter().map(|e| e * inflation).collect();
+    Ok(Identified { names: estimator.names.clone(), nominal, estimate, standard_errors, variance_factor, prior_fraction, condition, stats })
 }
 
 /// θ (10) of a point mass `m` with first moment `h` = m c (link frame),
