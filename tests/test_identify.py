@@ -78,17 +78,38 @@ def test_a_payload_is_identified_from_a_sparse_noisy_log_without_accelerations(n
     names = dict(zip(fit["names"], range(len(fit["names"]))))
     m = fit["estimate"][names["link6.payload.m"]]
     com_z = fit["estimate"][names["link6.payload.mcz"]] / m
-    # Measured: 0.9940 kg (σ 0.0029), centre of mass 0.0493 m; within 1.1 % on seeds 0–3.
+    # Measured: 0.9992 kg (σ 0.0024), within −0.28 … +0.02 % and 1.3 σ on seeds 0–3 with 1 and 3 kg.
     assert abs(m - 1.0) < 0.02, m
+    assert abs(m - 1.0) < 2.0 * fit["standard_errors"][names["link6.payload.m"]], "the standard error covers the truth"
     assert abs(com_z - 0.05) < 0.002, com_z
-    assert fit["updates"] == run.sample_times.size - 1
-    # The noise model holds: the innovations' variance factor is near 1 (measured 0.96–1.13 on seeds 0–3).
-    assert 0.8 < fit["variance_factor"] < 1.25, fit["variance_factor"]
+    # One balance per ≥ 0.2 s (each closing at the first measurement past it, ≤ 0.1 s later);
+    # with no window, one per interval between two measurements.
+    assert 20.0 / 0.3 <= fit["updates"] <= 20.0 / 0.2, fit["updates"]
+    assert ni.identify_run(run, nominal, momentum_window=0.0)["updates"] == run.sample_times.size - 1
+    # The noise model holds: the innovations' variance factor is near 1 (measured 1.01–1.37 on seeds 0–3).
+    assert 0.8 < fit["variance_factor"] < 1.6, fit["variance_factor"]
     assert np.all(fit["prior_fraction"] < 0.5) and np.isfinite(fit["condition"])
     # With the dampings too: they are found near zero (the plant has none).
     fit = ni.identify_run(run, nominal, adapt={"damping": True})
     dampings = [fit["estimate"][i] for i, n in enumerate(fit["names"]) if n.endswith(".damping")]
     assert len(dampings) == 6 and max(abs(b) for b in dampings) < 0.2, dampings
+
+
+def test_a_momentum_window_removes_the_errors_in_variables_bias() -> None:
+    # Measurements every 10 ms: per interval, the noise of q̇ at each end weighs as much as
+    # the balance itself, and the estimate is pulled toward the nominal model (measured
+    # 2.437 kg for 3 kg); over 0.2 s balances (the default) 2.9987 kg (σ 0.0043).
+    nominal = nop.Robot.xarm6()
+    run = nop.simulate(robot=nominal.with_payload(3.0, [0.0, 0.0, 0.05]), model_robot=nominal, seed=0, sampling=nop.Sampling.uniform(0.01))
+    per_interval, windowed = (ni.identify_run(run, nominal, momentum_window=w) for w in (0.0, None))
+    i = per_interval["names"].index("link6.payload.m")
+    assert per_interval["estimate"][i] < 2.7, per_interval["estimate"][i]
+    assert abs(windowed["estimate"][i] - 3.0) < 2.0 * windowed["standard_errors"][i] < 0.03, windowed["estimate"][i]
+    assert windowed["updates"] < per_interval["updates"] / 10
+    with pytest.raises(nop.ConfigError, match="momentum_window"):
+        ni.identify_run(run, nominal, adapt={"momentum_window": 0.1})
+    with pytest.raises(nop.ConfigError, match="momentum_window"):
+        ni.identify_run(run, nominal, momentum_window=-1.0)
 
 
 def test_too_little_excitation_a_missing_input_or_link_are_clear_errors(noisy_log) -> None:

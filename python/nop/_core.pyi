@@ -603,6 +603,7 @@ def identify_log(
     applied: _ArrayLike,
     adapt: bool | dict[str, Any] | None = None,
     max_prior_fraction: float | None = None,
+    momentum_window: float | None = None,
 ) -> dict[str, Any]:
     """Offline identification from a log; use ``nop.identify.identify_log``."""
 

@@ -160,28 +160,43 @@ def identify_log(
     applied: Any,
     adapt: bool | dict[str, Any] | None = None,
     max_prior_fraction: float | None = None,
+    momentum_window: float | None = None,
 ) -> dict[str, Any]:
     """Identify from a robot's log with no accelerations: `measurements` (S, 2nv) of
     [q, q̇], sparse and noisy, taken at `sample_times` (S, s, on the grid of
     ``config.dt``), and `applied` (K, nv), the inputs the plant received at every tick
     from t = 0 (the commands D earlier, exactly known). The estimator is online
-    adaptation's (`nop_core::sim::adaptation`, the momentum balance over each interval)
-    run once over the log; `adapt` says what to estimate (default: a point-mass payload
-    on the last link; ``{"damping": True}``, ``{"scaled_links": ["*"]}``, ...).
+    adaptation's (`nop_core::sim::adaptation`, the momentum balance) run once over the
+    log, each balance over at least `momentum_window` s (default the core's
+    ``DEFAULT_IDENTIFY_MOMENTUM_WINDOW``, 0.2 s: the measurements inside a balance enter
+    only its integral, which cuts the errors-in-variables bias of the noisy q̇; 0: every
+    interval); `adapt` says what to estimate (default: a point-mass payload on the last
+    link; ``{"damping": True}``, ``{"scaled_links": ["*"]}``, ...).
 
     Returns ``names``, ``nominal``, ``estimate``, ``standard_errors`` (inflated by
     √``variance_factor`` when that is above 1), ``variance_factor`` (Σ νᵀS⁻¹ν / (Σ nv − P)
     of the innovations: near 1 when the assumed noise holds), ``prior_fraction`` (posterior
-    over prior σ) and ``condition`` (of the information the log added, in prior units). A parameter the log leaves undetermined (posterior σ
-    above `max_prior_fraction` of the prior's, default the core's 0.5) is a
+    over prior σ) and ``condition`` (of the information the log added, in prior units).
+    A parameter the log leaves undetermined (posterior σ above `max_prior_fraction` of the prior's, default the core's 0.5) is a
     ``ConfigError`` on field ``excitation`` naming it, with the condition number."""
     return _core.identify_log(
-        robot, config, list(map(float, np.asarray(sample_times).ravel())), measurements, applied, adapt, max_prior_fraction
+        robot,
+        config,
+        list(map(float, np.asarray(sample_times).ravel())),
+        measurements,
+        applied,
+        adapt,
+        max_prior_fraction,
+        momentum_window,
     )
 
 
 def identify_run(
-    run: Any, robot: _core.Robot, adapt: bool | dict[str, Any] | None = None, max_prior_fraction: float | None = None
+    run: Any,
+    robot: _core.Robot,
+    adapt: bool | dict[str, Any] | None = None,
+    max_prior_fraction: float | None = None,
+    momentum_window: float | None = None,
 ) -> dict[str, Any]:
     """`identify_log` on a `nop.SimResult` (or anything with its fields ``config``,
     ``sample_times``, ``x_meas`` and ``u_applied``): what the controller's log holds,
@@ -196,7 +211,7 @@ def identify_run(
     x_meas = np.asarray(run.x_meas, dtype=np.float64)
     if ticks.size and (ticks.max() >= x_meas.shape[0] or ticks.min() < 0):
         raise shape_error("x_meas", f"rows up to the last sample tick {int(ticks.max())}", str(x_meas.shape))
-    return identify_log(robot, run.config, ticks * dt, x_meas[ticks], run.u_applied, adapt, max_prior_fraction)
+    return identify_log(robot, run.config, ticks * dt, x_meas[ticks], run.u_applied, adapt, max_prior_fraction, momentum_window)
 
 
 __all__ = ["Identification", "identify", "identify_log", "identify_run", "samples_from_run"]

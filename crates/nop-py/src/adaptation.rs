@@ -59,7 +59,7 @@ pub fn describe_adaptation_options() -> String {
 /// (S, 2nv) taken at `sample_times` (S, s), the inputs the plant received at every tick
 /// (K, nv); `adapt`: what to estimate (the options of online adaptation).
 #[pyfunction]
-#[pyo3(signature = (robot, config, sample_times, measurements, applied, adapt=None, max_prior_fraction=None))]
+#[pyo3(signature = (robot, config, sample_times, measurements, applied, adapt=None, max_prior_fraction=None, momentum_window=None))]
 #[allow(clippy::too_many_arguments)] // the Python signature
 pub fn identify_log<'py>(
     py: Python<'py>,
@@ -70,9 +70,21 @@ pub fn identify_log<'py>(
     applied: &Bound<'py, PyAny>,
     adapt: Option<Bound<'py, PyAny>>,
     max_prior_fraction: Option<f64>,
+    momentum_window: Option<f64>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let model = &robot.model;
     let nv = model.nv();
+    if let Some(dict) = adapt.as_ref().and_then(|a| a.cast::<PyDict>().ok()) {
+        if dict.contains("momentum_window")? {
+            return Err(config_error(
+                py,
+                "adapt.momentum_window",
+                dict.get_item("momentum_window")?.map_or("None".to_string(), |v| v.to_string()),
+                "no momentum_window in adapt for identification: pass identify_log(..., momentum_window=...)",
+            ));
+        }
+    }
+    let window = momentum_window.unwrap_or(nop_core::sim::adaptation::DEFAULT_IDENTIFY_MOMENTUM_WINDOW);
     let options = match &adapt {
         None => AdaptationOptions::default(),
         Some(_) => options_from(py, adapt.as_ref())?.unwrap_or_default(),
@@ -89,7 +101,8 @@ pub fn identify_log<'py>(
     let u = crate::arrays::read_rows(py, applied, "applied", nv)?;
     let fraction = max_prior_fraction.unwrap_or(nop_core::sim::adaptation::DEFAULT_MAX_PRIOR_FRACTION);
     let config = config.inner.clone();
-    let found = py.detach(|| nop_core::sim::identify_log(model, &config, &options, &ticks, &m.values, &u.values, fraction)).py(py)?;
+    let found =
+        py.detach(|| nop_core::sim::identify_log(model, &config, &options, &ticks, &m.values, &u.values, fraction, window)).py(py)?;
     let d = PyDict::new(py);
     d.set_item("names", found.names)?;
     d.set_item("nominal", PyArray1::from_vec(py, found.nominal))?;

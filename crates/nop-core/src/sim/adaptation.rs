@@ -86,6 +86,12 @@ macro_rules! adaptation_options_fields {
             forgetting: f64 = 1.0, "-";
             /// Longest interval between two measurements used (a longer one is skipped).
             max_interval: f64 = 0.2, "s";
+            /// Shortest span of one momentum balance: the measurements inside it enter
+            /// only the integral of W, so the noise of q̇, which enters a balance at its
+            /// two ends only, weighs less against a balance that grows with its span
+            /// (errors in variables: the estimate's bias toward the nominal model falls).
+            /// 0: a balance per interval between two measurements.
+            momentum_window: f64 = 0.0, "s";
         }
     };
 }
@@ -118,6 +124,59 @@ pub struct AdaptationStats {
     pub innovation_dims: u64,
 }
 
+/// A momentum balance over several intervals ([`AdaptationOptions::momentum_window`]).
+#[derive(Clone, Debug)]
+struct Window {
+    start: Point,
+    open: bool,
+    work: Vec<f64>,
+    work_nominal: Vec<f64>,
+    travel: Vec<f64>,
+    coulomb: Vec<f64>,
+    position_noise: Vec<f64>,
+    torque_noise: Vec<f64>,
+    quadrature_noise: Vec<f64>,
+    weights_square: f64,
+    span: f64,
+}
+
+impl Window {
+    fn new(nv: usize, pb: usize) -> Self {
+        Window {
+            start: Point::new(nv, pb),
+            open: false,
+            work: vec![0.0; nv * pb],
+            work_nominal: vec![0.0; nv],
+            travel: vec![0.0; nv],
+            coulomb: vec![0.0; nv],
+            position_noise: vec![0.0; nv],
+            torque_noise: vec![0.0; nv],
+            quadrature_noise: vec![0.0; nv],
+            weights_square: 0.0,
+            span: 0.0,
+        }
+    }
+
+    /// A new balance from `start`, with empty sums.
+    fn open_at(&mut self, start: &Point) {
+        self.start.copy_from(start);
+        self.open = true;
+        for buf in [
+            &mut self.work,
+            &mut self.work_nominal,
+            &mut self.travel,
+            &mut self.coulomb,
+            &mut self.position_noise,
+            &mut self.torque_noise,
+            &mut self.quadrature_noise,
+        ] {
+            buf.fill(0.0);
+        }
+        self.weights_square = 0.0;
+        self.span = 0.0;
+    }
+}
+
 /// The regressor rows of one measurement: M q̇ and W, the estimated columns
 /// and the nominal model's values, plus ∫τ dt up to it.
 #[derive(Clone, Debug)]
@@ -145,6 +204,27 @@ struct Point {
 }
 
 impl Point {
+    /// Copy `other` into self, allocating nothing (the sizes are the same).
+    fn copy_from(&mut self, other: &Point) {
+        self.tick = other.tick;
+        for (to, from) in [
+            (&mut self.q, &other.q),
+            (&mut self.v, &other.v),
+            (&mut self.momentum, &other.momentum),
+            (&mut self.work, &other.work),
+            (&mut self.momentum_nominal, &other.momentum_nominal),
+            (&mut self.work_nominal, &other.work_nominal),
+            (&mut self.coulomb, &other.coulomb),
+            (&mut self.mass_rows, &other.mass_rows),
+            (&mut self.gravity_rows, &other.gravity_rows),
+            (&mut self.slopes, &other.slopes),
+            (&mut self.gravity_slopes, &other.gravity_slopes),
+            (&mut self.applied_sum, &other.applied_sum),
+        ] {
+            to.copy_from_slice(from);
+        }
+    }
+
     fn new(nv: usize, pb: usize) -> Self {
         Point {
             tick: 0,
@@ -210,6 +290,11 @@ pub struct Adaptation {
     older: Point,
     /// How many of them are set (0 ..= 3).
     points: usize,
+    /// The open balance's first measurement (`momentum_window`), and the sums over
+    /// its intervals before the latest: ∫W (nv × pb), ∫W of the nominal model,
+    /// ∫q̇, ∫ Coulomb, and the noise variances of the position, torque and quadrature
+    /// terms, per row; the squared quadrature weights; its span so far, s.
+    window: Window,
     /// ∫τ dt of the inputs the plant received, from t = 0.
     applied_sum: Vec<f64>,
     /// ∫τ dt up to the measurement being observed.
@@ -390,6 +475,7 @@ impl Adaptation {
             newest: Point::new(nv, pb),
             previous: Point::new(nv, pb),
             older: Point::new(nv, pb),
+            window: Window::new(nv, pb),
             points: 0,
             applied_sum: vec![0.0; nv],
             sum_at: vec![0.0; nv],
@@ -518,10 +604,18 @@ impl Adaptation {
         let h = (b.tick - a.tick) as f64 * self.dt;
         if h > self.options.max_interval {
             self.stats.skipped += 1;
-            // The interval breaks the quadrature's chain too.
+            // The interval breaks the quadrature's chain too, and the open balance.
             self.points = 1;
+            self.window.open = false;
             return Ok(false);
         }
+        // With a momentum window, the balance runs from the window's first
+        // measurement; its earlier intervals are in the window's sums (zero without).
+        let windowed = self.options.momentum_window > 0.0;
+        if windowed && !self.window.open {
+            self.window.open_at(a);
+        }
+        let pending = windowed && self.window.span + h < self.options.momentum_window;
         // ∫W dt over [t_a, t_b]: the quadratic through W at t_o, t_a, t_b when
         // the point before is near (error O(h⁴) instead of the trapezoid's O(h³):
         // fast motion is where the balance is informative and the trapezoid errs).
@@ -533,29 +627,55 @@ impl Adaptation {
             (0.0, 0.5 * h, 0.5 * h)
         };
         let pb = PARAMETERS_PER_BODY * self.bodies.len();
+        let friction_on = model.apply_joint_friction || self.options.damping;
+        let win = &mut self.window;
+        let start = if windowed { &win.start } else { a };
         for i in 0..nv {
             for c in 0..pb {
                 let at = i * pb + c;
                 let work = w_b * b.work[at] + w_a * a.work[at] + w_o * o.work[at];
-                self.rows[at] = b.momentum[at] - a.momentum[at] - work;
+                if pending {
+                    win.work[at] += work;
+                } else {
+                    self.rows[at] = b.momentum[at] - start.momentum[at] - (win.work[at] + work);
+                }
             }
             // ∫q̇ dt by the same quadrature of the measured q̇ (q_b − q_a would be exact
             // but for the noise of q, as large as a slow arm's travel between samples).
-            self.travel[i] = w_b * b.v[i] + w_a * a.v[i] + w_o * o.v[i];
-            let friction = if model.apply_joint_friction || self.options.damping {
-                self.damping_nominal[i] * self.travel[i] + w_b * b.coulomb[i] + w_a * a.coulomb[i] + w_o * o.coulomb[i]
-            } else {
-                0.0
-            };
+            let travel = w_b * b.v[i] + w_a * a.v[i] + w_o * o.v[i];
+            let coulomb = w_b * b.coulomb[i] + w_a * a.coulomb[i] + w_o * o.coulomb[i];
             let work = w_b * b.work_nominal[i] + w_a * a.work_nominal[i] + w_o * o.work_nominal[i];
-            let nominal = b.momentum_nominal[i] - a.momentum_nominal[i] - work + friction;
-            self.y[i] = (b.applied_sum[i] - a.applied_sum[i]) - nominal;
+            if pending {
+                win.travel[i] += travel;
+                win.coulomb[i] += coulomb;
+                win.work_nominal[i] += work;
+                continue;
+            }
+            self.travel[i] = win.travel[i] + travel;
+            let friction = if friction_on { self.damping_nominal[i] * self.travel[i] + (win.coulomb[i] + coulomb) } else { 0.0 };
+            let nominal = b.momentum_nominal[i] - start.momentum_nominal[i] - (win.work_nominal[i] + work) + friction;
+            self.y[i] = (b.applied_sum[i] - start.applied_sum[i]) - nominal;
+        }
+        let weights_square = w_b * w_b + w_a * w_a + w_o * w_o;
+        if pending {
+            // Not a balance yet: this interval's noise joins the window's, at the current estimate.
+            win.weights_square += weights_square;
+            win.span += h;
+            self.delta_theta(false);
+            for i in 0..nv {
+                let (position, torque, quadrature) = self.interval_noise(h, i);
+                let win = &mut self.window;
+                win.position_noise[i] += position;
+                win.torque_noise[i] += torque;
+                win.quadrature_noise[i] += quadrature;
+            }
+            return Ok(false);
         }
         // An iterated extended Kalman step: the payload's inertia is quadratic in
         // its first moments, so the step is linearised again at its own result
         // (from no payload, the first interval would see none of its inertia).
         self.y0.copy_from_slice(&self.y);
-        self.weights_square = w_b * w_b + w_a * w_a + w_o * w_o;
+        self.weights_square = self.window.weights_square + weights_square;
         self.estimate_before.copy_from_slice(&self.estimate);
         let iterations = if self.payload.is_some() { 3 } else { 1 };
         for iteration in 0..iterations {
@@ -577,6 +697,10 @@ impl Adaptation {
             }
             self.kalman_update(iteration + 1 == iterations)?;
         }
+        if windowed {
+            // The next balance starts where this one ends.
+            self.window.open_at(&self.newest);
+        }
         self.stats.updates += 1;
         self.apply(model)
     }
@@ -589,29 +713,52 @@ impl Adaptation {
     /// noise-free falls of the xArm6 with 3 kg: the trapezoid's error stays
     /// within h |ΔW| / 6 but for one interval in six).
     fn noise(&mut self, h: f64) {
+        let windowed = self.options.momentum_window > 0.0;
+        for i in 0..self.nv {
+            let (position, torque, quadrature) = self.interval_noise(h, i);
+            let (damping, variance) = self.damping_of(i);
+            let damping_square = damping * damping + variance;
+            // q̇'s noise enters at the balance's two ends: the window's first measurement, or the interval's.
+            let (b, w) = (&self.newest, &self.window);
+            let start = if windowed { &w.start } else { &self.previous };
+            let uncertain_mass = self.uncertain_rows(&b.slopes, i, false) + self.uncertain_rows(&start.slopes, i, false);
+            self.r[i] = self.velocity_variance
+                * (b.mass_rows[i] + start.mass_rows[i] + uncertain_mass + damping_square * self.weights_square)
+                + (w.position_noise[i] + position)
+                + (w.torque_noise[i] + torque)
+                + (w.quadrature_noise[i] + quadrature);
+        }
+    }
+
+    /// The joint's damping at the estimate and its posterior variance.
+    fn damping_of(&self, i: usize) -> (f64, f64) {
+        match self.damping_at {
+            Some(at) => (self.damping_nominal[i] + self.estimate[at + i], self.cov[(at + i) * self.p + at + i]),
+            None => (self.damping_nominal[i], 0.0),
+        }
+    }
+
+    /// Row i's noise variances from the latest interval [t_a, t_b] of `h` s
+    /// (see [`noise`](Self::noise)): q's through the gravity torque's slope,
+    /// the torque noise, and the quadrature's error squared.
+    fn interval_noise(&self, h: f64, i: usize) -> (f64, f64, f64) {
         let pb = PARAMETERS_PER_BODY * self.bodies.len();
         let (b, a) = (&self.newest, &self.previous);
-        for i in 0..self.nv {
-            let mut dw = b.work_nominal[i] - a.work_nominal[i];
-            for c in 0..pb {
-                dw += (b.work[i * pb + c] - a.work[i * pb + c]) * self.dtheta[c];
-            }
-            // The damping's error through q̇'s noise in ∫q̇: E[(b δ)²] over the
-            // posterior of b, (b̂² + σ_b²) δ² (errors in variables: without σ_b an
-            // arm at rest would fit b to the noise).
-            let (damping, variance) = match self.damping_at {
-                Some(at) => (self.damping_nominal[i] + self.estimate[at + i], self.cov[(at + i) * self.p + at + i]),
-                None => (self.damping_nominal[i], 0.0),
-            };
-            let damping_square = damping * damping + variance;
-            let quadrature = 0.25 * h * (dw.abs() + damping.abs() * (b.v[i] - a.v[i]).abs());
-            let uncertain_mass = self.uncertain_rows(&b.slopes, i, false) + self.uncertain_rows(&a.slopes, i, false);
-            let uncertain_gravity = self.uncertain_rows(&b.gravity_slopes, i, true) + self.uncertain_rows(&a.gravity_slopes, i, true);
-            self.r[i] = self.velocity_variance * (b.mass_rows[i] + a.mass_rows[i] + uncertain_mass + damping_square * self.weights_square)
-                + self.position_variance * 0.25 * h * h * (b.gravity_rows[i] + a.gravity_rows[i] + uncertain_gravity)
-                + self.torque_variance * h * self.dt
-                + quadrature * quadrature;
+        let mut dw = b.work_nominal[i] - a.work_nominal[i];
+        for c in 0..pb {
+            dw += (b.work[i * pb + c] - a.work[i * pb + c]) * self.dtheta[c];
         }
+        // The damping's error through q̇'s noise in ∫q̇: E[(b δ)²] over the
+        // posterior of b, (b̂² + σ_b²) δ² (errors in variables: without σ_b an
+        // arm at rest would fit b to the noise); here its quadrature error.
+        let (damping, _) = self.damping_of(i);
+        let quadrature = 0.25 * h * (dw.abs() + damping.abs() * (b.v[i] - a.v[i]).abs());
+        let uncertain_gravity = self.uncertain_rows(&b.gravity_slopes, i, true) + self.uncertain_rows(&a.gravity_slopes, i, true);
+        (
+            self.position_variance * 0.25 * h * h * (b.gravity_rows[i] + a.gravity_rows[i] + uncertain_gravity),
+            self.torque_variance * h * self.dt,
+            quadrature * quadrature,
+        )
     }
 
     /// Σ_k E[(Σ_j d_ijk φ_j)²] over the posterior of φ (its variances, and with
@@ -1004,6 +1151,7 @@ impl Adaptation {
     pub(crate) fn reset(&mut self, model: &mut Model) {
         self.reset_prior();
         self.points = 0;
+        self.window.open = false;
         self.applied_sum.fill(0.0);
         self.stats = AdaptationStats::default();
         let mut params = [0.0; PARAMETERS_PER_BODY];
@@ -1056,6 +1204,16 @@ pub struct Identified {
 /// enough to say anything about it (the estimate would be the prior's).
 pub const DEFAULT_MAX_PRIOR_FRACTION: f64 = 0.5;
 
+/// The span of [`identify_log`]'s momentum balances by default, s
+/// ([`AdaptationOptions::momentum_window`] is online adaptation's, 0 there).
+/// Measured on 20 s logs of the paper's loop with 1 and 3 kg payloads, seeds
+/// 0–3 (σ_v = 0.005 rad/s, gaps of 20–100 ms): per interval the payload mass
+/// sat 0.5–1.1 % low, up to 3.7 standard errors below the truth (errors in
+/// variables); over 0.2 s, within −0.28 … +0.02 % and 1.3 standard errors.
+/// Online, 0.2 s windows tracked worse (one run of six 10× the known model's
+/// error, from the first seconds' estimates), so there it stays 0.
+pub const DEFAULT_IDENTIFY_MOMENTUM_WINDOW: f64 = 0.2;
+
 /// Offline identification from a log of a closed loop (or a robot's): the
 /// sparse, noisy measurements `measurements` (S × 2nv, [q, q̇]) taken at the
 /// ticks `sample_ticks` (S, increasing, t = tick·dt) and the inputs the plant
@@ -1064,7 +1222,10 @@ pub const DEFAULT_MAX_PRIOR_FRACTION: f64 = 0.5;
 /// accelerations), estimated once over the log with the prior of `options`.
 /// A parameter the log does not determine (posterior σ above
 /// `max_prior_fraction` of the prior's) is a [`NopError::Config`] naming it,
-/// with the condition number: never a garbage estimate.
+/// with the condition number: never a garbage estimate. Each balance spans
+/// at least `momentum_window` s (in place of `options.momentum_window`;
+/// [`DEFAULT_IDENTIFY_MOMENTUM_WINDOW`] by default).
+#[allow(clippy::too_many_arguments)]
 pub fn identify_log(
     model: &Model,
     config: &crate::sim::SimConfig,
@@ -1073,7 +1234,9 @@ pub fn identify_log(
     measurements: &[f64],
     applied: &[f64],
     max_prior_fraction: f64,
+    momentum_window: f64,
 ) -> Result<Identified> {
+    let options = &AdaptationOptions { momentum_window, ..options.clone() };
     let nv = model.nv();
     let s = sample_ticks.len();
     if measurements.len() != s * 2 * nv {
@@ -1232,6 +1395,9 @@ impl AdaptationOptions {
             ));
         }
         positive("max_interval", self.max_interval)?;
+        if !(self.momentum_window.is_finite() && self.momentum_window >= 0.0) {
+            return Err(NopError::config("momentum_window", self.momentum_window, "a finite span ≥ 0 s (0: every interval)"));
+        }
         Ok(())
     }
 }
