@@ -47,6 +47,69 @@ impl Deref for ModelRef<'_> {
     }
 }
 
+/// RK4's stage buffers for states of one size, and the one RK4 step of nop:
+/// the robot's [`Dynamics`] and any system's [`crate::system::Flow`] take
+/// their steps here, so both compute the same arithmetic.
+#[derive(Clone, Debug)]
+pub struct Rk4 {
+    k1: Vec<f64>,
+    k2: Vec<f64>,
+    k3: Vec<f64>,
+    k4: Vec<f64>,
+    tmp: Vec<f64>,
+}
+
+impl Rk4 {
+    /// Buffers for states of `n` components.
+    pub fn new(n: usize) -> Self {
+        Rk4 { k1: vec![0.0; n], k2: vec![0.0; n], k3: vec![0.0; n], k4: vec![0.0; n], tmp: vec![0.0; n] }
+    }
+
+    /// One RK4 step of length `h` of ẋ = f(x, u) in place on `x`, with a held
+    /// input per stage: `u_start` for k1 (at t), `u_mid` for k2 and k3 (at
+    /// t + h/2), `u_end` for k4 (at t + h). `f(x, u, dx)` writes f into dx.
+    #[inline(always)]
+    pub fn step_staged(
+        &mut self,
+        x: &mut [f64],
+        h: f64,
+        u_start: &[f64],
+        u_mid: &[f64],
+        u_end: &[f64],
+        mut f: impl FnMut(&[f64], &[f64], &mut [f64]),
+    ) {
+        f(x, u_start, &mut self.k1);
+        for i in 0..x.len() {
+            self.tmp[i] = x[i] + 0.5 * h * self.k1[i];
+        }
+        f(&self.tmp, u_mid, &mut self.k2);
+        for i in 0..x.len() {
+            self.tmp[i] = x[i] + 0.5 * h * self.k2[i];
+        }
+        f(&self.tmp, u_mid, &mut self.k3);
+        for i in 0..x.len() {
+            self.tmp[i] = x[i] + h * self.k3[i];
+        }
+        f(&self.tmp, u_end, &mut self.k4);
+        for i in 0..x.len() {
+            x[i] += h / 6.0 * (self.k1[i] + 2.0 * self.k2[i] + 2.0 * self.k3[i] + self.k4[i]);
+        }
+    }
+}
+
+/// What the numerical predictor integrates with: RK4 steps of the plant's
+/// step `dt` (held input) or of any length (an input per stage). The robot's
+/// [`Dynamics`] and any system's [`crate::system::Flow`] are both, so one
+/// predictor body ([`crate::sim::predictor::integrate_line`]) serves both.
+pub trait Integrate {
+    /// The plant's step, s.
+    fn step_length(&self) -> f64;
+    /// One step of `dt` with `u` held, in place on `x`.
+    fn rk4_step(&mut self, x: &mut [f64], u: &[f64]);
+    /// One step of length `h` with an input per stage ([`Rk4::step_staged`]).
+    fn rk4_step_staged(&mut self, x: &mut [f64], h: f64, u_start: &[f64], u_mid: &[f64], u_end: &[f64]);
+}
+
 /// Everything one thread needs to integrate the robot: the model, a `Data`
 /// workspace and RK4 scratch, all sized once.
 #[derive(Clone, Debug)]
@@ -64,11 +127,7 @@ pub struct Dynamics<'m> {
     /// Forward-dynamics evaluations so far (ABA calls; a shared-factorisation
     /// pair counts as 2): the classical predictors' cost in machine-free units.
     pub dynamics_calls: u64,
-    k1: Vec<f64>,
-    k2: Vec<f64>,
-    k3: Vec<f64>,
-    k4: Vec<f64>,
-    tmp: Vec<f64>,
+    rk4: Rk4,
     /// The input less the joint friction torque (plants with friction only).
     tau_net: Vec<f64>,
 }
@@ -82,19 +141,7 @@ impl<'m> Dynamics<'m> {
     /// A workspace for a borrowed or shared model with step `dt`.
     pub fn with_model(model: ModelRef<'m>, dt: f64) -> Self {
         let n = 2 * model.nv();
-        Dynamics {
-            data: Data::new(&model),
-            tau_net: vec![0.0; model.nv()],
-            model,
-            dt,
-            substeps: 1,
-            dynamics_calls: 0,
-            k1: vec![0.0; n],
-            k2: vec![0.0; n],
-            k3: vec![0.0; n],
-            k4: vec![0.0; n],
-            tmp: vec![0.0; n],
-        }
+        Dynamics { data: Data::new(&model), tau_net: vec![0.0; model.nv()], model, dt, substeps: 1, dynamics_calls: 0, rk4: Rk4::new(n) }
     }
 
     /// Plant right-hand side `f(X, τ) = [q̇, ABA(q, q̇, τ − τ_f(q̇))]` for
@@ -138,23 +185,8 @@ impl<'m> Dynamics<'m> {
     #[inline]
     pub fn rk4_step_staged(&mut self, x: &mut [f64], h: f64, tau_start: &[f64], tau_mid: &[f64], tau_end: &[f64]) {
         self.dynamics_calls += 4;
-        let (m, d) = (&*self.model, &mut self.data);
-        Self::rhs(m, d, &mut self.tau_net, x, tau_start, &mut self.k1);
-        for i in 0..x.len() {
-            self.tmp[i] = x[i] + 0.5 * h * self.k1[i];
-        }
-        Self::rhs(m, d, &mut self.tau_net, &self.tmp, tau_mid, &mut self.k2);
-        for i in 0..x.len() {
-            self.tmp[i] = x[i] + 0.5 * h * self.k2[i];
-        }
-        Self::rhs(m, d, &mut self.tau_net, &self.tmp, tau_mid, &mut self.k3);
-        for i in 0..x.len() {
-            self.tmp[i] = x[i] + h * self.k3[i];
-        }
-        Self::rhs(m, d, &mut self.tau_net, &self.tmp, tau_end, &mut self.k4);
-        for i in 0..x.len() {
-            x[i] += h / 6.0 * (self.k1[i] + 2.0 * self.k2[i] + 2.0 * self.k3[i] + self.k4[i]);
-        }
+        let (m, d, tau_net) = (&*self.model, &mut self.data, &mut self.tau_net);
+        self.rk4.step_staged(x, h, tau_start, tau_mid, tau_end, |x, tau, dx| Self::rhs(m, d, tau_net, x, tau, dx));
     }
 
     /// `f(X, τ)` into `dx`.
@@ -185,5 +217,22 @@ impl<'m> Dynamics<'m> {
         aba_solve(&self.model, &mut self.data, tau_b);
         dx_b[..n].copy_from_slice(v);
         dx_b[n..].copy_from_slice(&self.data.ddq);
+    }
+}
+
+impl Integrate for Dynamics<'_> {
+    #[inline(always)]
+    fn step_length(&self) -> f64 {
+        self.dt
+    }
+
+    #[inline(always)]
+    fn rk4_step(&mut self, x: &mut [f64], u: &[f64]) {
+        Dynamics::rk4_step(self, x, u)
+    }
+
+    #[inline(always)]
+    fn rk4_step_staged(&mut self, x: &mut [f64], h: f64, u_start: &[f64], u_mid: &[f64], u_end: &[f64]) {
+        Dynamics::rk4_step_staged(self, x, h, u_start, u_mid, u_end)
     }
 }

@@ -4,7 +4,7 @@
 use crate::error::Result;
 use crate::neural::Operator;
 use crate::sim::delay_line::DelayLine;
-use crate::sim::predictor::input_moments;
+use crate::sim::NumericalPredictor;
 use crate::sim::SimConfig;
 use crate::system::{Flow, System};
 
@@ -46,32 +46,14 @@ pub trait SystemPredictor<S: System> {
     }
 }
 
-/// `P_i(0)`: RK4 from the measurement over the inputs in the delay line.
-/// With `steps = 1` the plant's own step and scheme: exact for exact
-/// measurements, under a constant or a time-varying delay. With `steps = k`
-/// RK4 steps of k·dt fed by the held inputs' moments, as
-/// [`crate::sim::NumericalPredictor`] does for the robot.
-#[derive(Clone, Debug)]
-pub struct SystemNumerical {
-    steps: usize,
-    u_start: Vec<f64>,
-    u_mid: Vec<f64>,
-    u_end: Vec<f64>,
-}
+/// `P_i(0)` of any system: RK4 from the measurement over the inputs in the
+/// delay line, at the plant's own step (exact for exact measurements, under a
+/// constant or a time-varying delay) or coarser, fed by the held inputs'
+/// moments. It is the robot's [`crate::sim::NumericalPredictor`]: one type,
+/// one body ([`crate::sim::predictor::integrate_line`]).
+pub type SystemNumerical = NumericalPredictor;
 
-impl SystemNumerical {
-    /// RK4 steps of `steps` plant steps (1: exact).
-    pub fn with_steps(steps: usize) -> Self {
-        SystemNumerical { steps: steps.max(1), u_start: vec![], u_mid: vec![], u_end: vec![] }
-    }
-
-    /// The step of `config.predictor_step`.
-    pub fn from_config(config: &SimConfig) -> Self {
-        SystemNumerical::with_steps(config.predictor_step_steps())
-    }
-}
-
-impl<S: System> SystemPredictor<S> for SystemNumerical {
+impl<S: System> SystemPredictor<S> for NumericalPredictor {
     fn name(&self) -> &str {
         "numerical"
     }
@@ -81,35 +63,12 @@ impl<S: System> SystemPredictor<S> for SystemNumerical {
     }
 
     fn prepare(&mut self, system: &S, _: &SimConfig) -> Result<()> {
-        for buf in [&mut self.u_start, &mut self.u_mid, &mut self.u_end] {
-            buf.resize(system.input_dim(), 0.0);
-        }
+        self.resize(system.input_dim());
         Ok(())
     }
 
     fn predict(&mut self, flow: &mut Flow<S>, measurement: &[f64], history: &DelayLine, _: f64, z: &mut [f64]) -> Result<()> {
-        z.copy_from_slice(measurement);
-        if self.steps == 1 {
-            for i in 0..history.len() {
-                flow.rk4_step(z, history.get(i));
-            }
-            return Ok(());
-        }
-        let (n, m) = (history.len(), self.u_start.len());
-        let mut start = 0;
-        while start < n {
-            let end = (start + self.steps).min(n);
-            input_moments(history, start as f64, end as f64, &mut self.u_start, &mut self.u_mid, &mut self.u_end);
-            for j in 0..m {
-                let (m0, m1, m2) = (self.u_start[j], self.u_mid[j], self.u_end[j]);
-                self.u_start[j] = 6.0 * m0 - 18.0 * m1 + 12.0 * m2;
-                self.u_mid[j] = 6.0 * (m1 - m2);
-                self.u_end[j] = 12.0 * m2 - 6.0 * m1;
-            }
-            let h = (end - start) as f64 * flow.dt;
-            flow.rk4_step_staged(z, h, &self.u_start, &self.u_mid, &self.u_end);
-            start = end;
-        }
+        self.integrate(flow, measurement, history, z);
         Ok(())
     }
 }

@@ -21,7 +21,7 @@ use crate::error::Result;
 use crate::model::Model;
 use crate::sim::config::SimConfig;
 use crate::sim::delay_line::DelayLine;
-use crate::sim::integrator::Dynamics;
+use crate::sim::integrator::{Dynamics, Integrate};
 use crate::sim::reference::Reference;
 
 /// What the closed loop asks of a predictor.
@@ -119,6 +119,54 @@ pub fn input_moments(history: &DelayLine, lo: f64, hi: f64, m0: &mut [f64], m1: 
             m1[j] += w1 * u;
             m2[j] += w2 * u;
         }
+    }
+}
+
+/// The stage inputs of the coarse numerical predictor, sized once.
+#[derive(Clone, Debug, Default)]
+pub struct StageInputs {
+    u_start: Vec<f64>,
+    u_mid: Vec<f64>,
+    u_end: Vec<f64>,
+}
+
+impl StageInputs {
+    /// Buffers for inputs of `m` components (nothing is allocated when they are already that size).
+    pub fn resize(&mut self, m: usize) {
+        for buf in [&mut self.u_start, &mut self.u_mid, &mut self.u_end] {
+            buf.resize(m, 0.0);
+        }
+    }
+}
+
+/// `P_i(0)` of the numerical predictor for any system ([`NumericalPredictor`]
+/// documents the scheme): `z` starts at the measurement and is integrated over
+/// the inputs of `history` by RK4 steps of `steps` plant steps, one at the
+/// plant's own step when `steps` is 1, the held inputs of a coarse step
+/// entering through their moments ([`input_moments`]) as stage inputs.
+pub fn integrate_line<F: Integrate>(flow: &mut F, steps: usize, stage: &mut StageInputs, history: &DelayLine, z: &mut [f64]) {
+    if steps <= 1 {
+        for i in 0..history.len() {
+            flow.rk4_step(z, history.get(i));
+        }
+        return;
+    }
+    let (n, m) = (history.len(), history.width());
+    stage.resize(m);
+    let mut start = 0;
+    while start < n {
+        let end = (start + steps).min(n);
+        // The moments into the stage buffers, then the stage inputs in place.
+        input_moments(history, start as f64, end as f64, &mut stage.u_start, &mut stage.u_mid, &mut stage.u_end);
+        for j in 0..m {
+            let (m0, m1, m2) = (stage.u_start[j], stage.u_mid[j], stage.u_end[j]);
+            stage.u_start[j] = 6.0 * m0 - 18.0 * m1 + 12.0 * m2;
+            stage.u_mid[j] = 6.0 * (m1 - m2);
+            stage.u_end[j] = 12.0 * m2 - 6.0 * m1;
+        }
+        let h = (end - start) as f64 * flow.step_length();
+        flow.rk4_step_staged(z, h, &stage.u_start, &stage.u_mid, &stage.u_end);
+        start = end;
     }
 }
 

@@ -4,8 +4,8 @@ use crate::error::Result;
 use crate::model::Model;
 use crate::sim::config::SimConfig;
 use crate::sim::delay_line::DelayLine;
-use crate::sim::integrator::Dynamics;
-use crate::sim::predictor::{input_moments, Predictor};
+use crate::sim::integrator::{Dynamics, Integrate};
+use crate::sim::predictor::{integrate_line, Predictor, StageInputs};
 use crate::sim::reference::Reference;
 
 /// `P_i(0)`: integrate the plant from the measurement under the N inputs in
@@ -31,9 +31,7 @@ use crate::sim::reference::Reference;
 #[derive(Clone, Debug)]
 pub struct NumericalPredictor {
     steps: usize,
-    u_start: Vec<f64>,
-    u_mid: Vec<f64>,
-    u_end: Vec<f64>,
+    stage: StageInputs,
 }
 
 impl Default for NumericalPredictor {
@@ -50,7 +48,7 @@ impl NumericalPredictor {
 
     /// RK4 steps of `steps` plant steps each (1: exact).
     pub fn with_steps(steps: usize) -> Self {
-        NumericalPredictor { steps: steps.max(1), u_start: vec![], u_mid: vec![], u_end: vec![] }
+        NumericalPredictor { steps: steps.max(1), stage: StageInputs::default() }
     }
 
     /// The step of `config.predictor_step`.
@@ -61,6 +59,20 @@ impl NumericalPredictor {
     /// Plant steps per RK4 step.
     pub fn steps(&self) -> usize {
         self.steps
+    }
+
+    /// `P_i(0)` into `z` from `measurement` over `history`, with the robot's
+    /// [`Dynamics`] or any system's [`crate::system::Flow`]: the one body of the
+    /// numerical predictor of both loops.
+    #[inline]
+    pub fn integrate<F: Integrate>(&mut self, flow: &mut F, measurement: &[f64], history: &DelayLine, z: &mut [f64]) {
+        z.copy_from_slice(measurement);
+        integrate_line(flow, self.steps, &mut self.stage, history, z);
+    }
+
+    /// Stage buffers for inputs of `m` components.
+    pub(crate) fn resize(&mut self, m: usize) {
+        self.stage.resize(m);
     }
 }
 
@@ -74,42 +86,12 @@ impl Predictor for NumericalPredictor {
     }
 
     fn prepare(&mut self, model: &Model, _: &SimConfig, _: Option<&Reference>) -> Result<()> {
-        for buf in [&mut self.u_start, &mut self.u_mid, &mut self.u_end] {
-            buf.resize(model.nv(), 0.0);
-        }
+        self.stage.resize(model.nv());
         Ok(())
     }
 
     fn predict(&mut self, dynamics: &mut Dynamics, measurement: &[f64], history: &DelayLine, _: f64, z: &mut [f64]) -> Result<()> {
-        z.copy_from_slice(measurement);
-        if self.steps == 1 {
-            for i in 0..history.len() {
-                dynamics.rk4_step(z, history.get(i));
-            }
-            return Ok(());
-        }
-        let nv = measurement.len() / 2;
-        if self.u_start.len() != nv {
-            for buf in [&mut self.u_start, &mut self.u_mid, &mut self.u_end] {
-                buf.resize(nv, 0.0);
-            }
-        }
-        let n = history.len();
-        let mut start = 0;
-        while start < n {
-            let end = (start + self.steps).min(n);
-            // The moments into the stage buffers, then the stage inputs in place.
-            input_moments(history, start as f64, end as f64, &mut self.u_start, &mut self.u_mid, &mut self.u_end);
-            for j in 0..nv {
-                let (m0, m1, m2) = (self.u_start[j], self.u_mid[j], self.u_end[j]);
-                self.u_start[j] = 6.0 * m0 - 18.0 * m1 + 12.0 * m2;
-                self.u_mid[j] = 6.0 * (m1 - m2);
-                self.u_end[j] = 12.0 * m2 - 6.0 * m1;
-            }
-            let h = (end - start) as f64 * dynamics.dt;
-            dynamics.rk4_step_staged(z, h, &self.u_start, &self.u_mid, &self.u_end);
-            start = end;
-        }
+        self.integrate(dynamics, measurement, history, z);
         Ok(())
     }
 }
