@@ -45,7 +45,7 @@ fn run(config: &SimConfig, sampling: &Sampling, predictor: &mut dyn Predictor) -
 
 /// Mean over steps k (after `skip`) of |Ẑ_k − X_{k+N}| / |X_{k+N}|.
 fn relative_prediction_error(r: &SimResult, steps: impl Iterator<Item = usize>) -> f64 {
-    let (w, n) = (2 * r.nv, r.delay_steps);
+    let (w, n) = (r.state_dim, r.delay_steps);
     let errs: Vec<f64> = steps
         .filter(|&k| k + n < r.t.len())
         .map(|k| {

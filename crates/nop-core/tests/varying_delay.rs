@@ -40,7 +40,7 @@ fn the_exact_predictor_is_exact_under_a_varying_delay() {
             assert!(worst <= 1e-9, "{variation:?} {sampling:?}: max |Ẑ_k − X(σ_k)| = {worst:e}");
             // The same Ẑ against X(t_k + D_0), the fixed-delay horizon, is far off:
             // the test would see a wrong horizon.
-            let w = 2 * r.nv;
+            let w = r.state_dim;
             let fixed = (0..r.t.len() - r.delay_steps)
                 .map(|k| (0..w).map(|i| (r.z[k * w + i] - r.x[(k + r.delay_steps) * w + i]).powi(2)).sum::<f64>().sqrt())
                 .fold(0.0, f64::max);

@@ -329,7 +329,7 @@ pub fn simulate<'py>(
 }
 
 pub fn result_dict<'py>(py: Python<'py>, r: &sim::SimResult, config: &SimConfig) -> PyResult<Bound<'py, PyDict>> {
-    let (k, n) = (r.t.len(), r.nv);
+    let (k, n) = (r.t.len(), r.input_dim);
     let d = PyDict::new(py);
     d.set_item("t", PyArray1::from_slice(py, &r.t))?;
     d.set_item("x", to_numpy(py, r.x.clone(), &[k, 2 * n])?)?;

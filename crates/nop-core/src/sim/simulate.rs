@@ -14,12 +14,19 @@ use crate::sim::reference::Reference;
 use crate::sim::rng::{normal, stream_rng, uniform, Stream};
 use crate::sim::sampling::{Sampling, Schedule};
 
-/// Everything a run recorded. Arrays are row-major with K = duration/dt rows,
-/// row k at t_k = k·dt; states are `[q, q̇]` (2nv wide), inputs nv wide.
+/// Everything a run recorded, of a robot or of any [`crate::system::System`]
+/// (one result type for both loops). Arrays are row-major with K =
+/// duration/dt rows, row k at t_k = k·dt; states n = `state_dim` wide (a
+/// robot's `[q, q̇]`, 2nv), inputs m = `input_dim` wide (a robot's τ, nv).
 #[derive(Clone, Debug, Default)]
 pub struct SimResult {
-    /// Joints.
-    pub nv: usize,
+    /// State size n (2nv for a robot).
+    pub state_dim: usize,
+    /// Input size m (nv for a robot).
+    pub input_dim: usize,
+    /// The leading state components that are positions, over which the
+    /// paper's prediction error is taken (nv for a robot).
+    pub position_dim: usize,
     /// Step, s.
     pub dt: f64,
     /// Delay steps N (with a varying delay, of its base D_0).
@@ -30,17 +37,17 @@ pub struct SimResult {
     pub horizon_steps: Vec<usize>,
     /// t_k, s (K).
     pub t: Vec<f64>,
-    /// Plant state X(t_k) (K × 2nv).
+    /// Plant state X(t_k) (K × n).
     pub x: Vec<f64>,
-    /// Latest measurement at t_k, held between samples (K × 2nv).
+    /// Latest measurement at t_k, held between samples (K × n).
     pub x_meas: Vec<f64>,
-    /// Prediction Ẑ(t_k) ≈ X(t_k + D) (K × 2nv).
+    /// Prediction Ẑ(t_k) ≈ X(t_k + D) (K × n).
     pub z: Vec<f64>,
-    /// Desired state X_d(t_k) (K × 2nv).
+    /// Desired state X_d(t_k) (K × n).
     pub x_des: Vec<f64>,
-    /// Input commanded at t_k, applied at t_k + D (K × nv).
+    /// Input commanded at t_k, applied at t_k + D (K × m).
     pub u_cmd: Vec<f64>,
-    /// Input applied at t_k (K × nv).
+    /// Input applied at t_k (K × m).
     pub u_applied: Vec<f64>,
     /// The schedule: steps with a measurement and steps whose measurement was lost.
     pub schedule: Schedule,
@@ -80,28 +87,36 @@ pub struct AdaptationTrace {
 impl SimResult {
     /// |X(t_k) − X_d(t_k)| for every k (K).
     pub fn tracking_error(&self) -> Vec<f64> {
-        let w = 2 * self.nv;
+        let w = self.state_dim;
         (0..self.t.len()).map(|k| norm_diff(&self.x[k * w..(k + 1) * w], &self.x_des[k * w..(k + 1) * w])).collect()
     }
 
     /// The paper's prediction error (its panel d, as its evaluation code
-    /// computes it): ‖Ẑ_q(t_k) − q(t_k + D)‖ over the joint positions only,
+    /// computes it): ‖Ẑ_q(t_k) − q(t_k + D)‖ over the positions only (a
+    /// robot's joints, `position_dim`),
     /// for k = 0 .. K − N − 1 (K − N values: t_k + D is on the step grid, so
     /// q(t_k + D) needs no interpolation; the last N steps have no future).
     /// With a varying delay, against q(t_{σ_k}), while σ_k < K.
     pub fn position_prediction_error(&self) -> Vec<f64> {
-        self.prediction_error_over(self.nv)
+        self.prediction_error_over(self.position_dim)
     }
 
-    /// The full-state prediction error ‖Ẑ(t_k) − X(t_k + D)‖ over q and q̇,
+    /// The full-state prediction error ‖Ẑ(t_k) − X(t_k + D)‖ (a robot's q and q̇),
     /// for k = 0 .. K − N − 1 (K − N values).
     pub fn state_prediction_error(&self) -> Vec<f64> {
-        self.prediction_error_over(2 * self.nv)
+        self.prediction_error_over(self.state_dim)
+    }
+
+    /// RMS tracking error over t ≥ `skip` seconds.
+    pub fn rms_tracking_error(&self, skip: f64) -> f64 {
+        let e = self.tracking_error();
+        let k0 = ((skip / self.dt).round() as usize).min(e.len());
+        rms(&e[k0..])
     }
 
     /// Prediction error over the first `width` state components.
     fn prediction_error_over(&self, width: usize) -> Vec<f64> {
-        let (w, n) = (2 * self.nv, self.delay_steps);
+        let (w, n) = (self.state_dim, self.delay_steps);
         if !self.horizon_steps.is_empty() {
             let rows = self.t.len();
             let ahead = self.horizon_steps.iter().enumerate().map(|(k, h)| (k, k + h)).take_while(|&(_, j)| j < rows);
@@ -311,7 +326,9 @@ fn check_spec(spec: &LoopSpec<'_>) -> Result<()> {
 fn empty_result(spec: &LoopSpec<'_>, rows: usize, samples: usize, predictor: &str) -> SimResult {
     let (n, w) = (spec.model.nv(), 2 * spec.model.nv());
     SimResult {
-        nv: n,
+        state_dim: w,
+        input_dim: n,
+        position_dim: n,
         dt: spec.config.dt,
         delay_steps: spec.config.delay_steps(),
         t: Vec::with_capacity(rows),

@@ -8,88 +8,14 @@ use crate::error::{NopError, Result};
 use crate::sim::delay::ArrivalSchedule;
 use crate::sim::delay_line::DelayLine;
 use crate::sim::rng::{normal, stream_rng, Stream};
-use crate::sim::simulate::rms;
-use crate::sim::{Sampling, Schedule, SimConfig};
+use crate::sim::simulate::SimResult;
+use crate::sim::{Sampling, SimConfig};
 use crate::system::{Flow, System, SystemPredictor};
 
-/// What a run of [`run_system`] recorded. Arrays are row-major with K =
-/// duration/dt rows, row k at t_k = k·dt; states n wide, inputs m wide.
-#[derive(Clone, Debug, Default)]
-pub struct SystemResult {
-    /// State size n.
-    pub state_dim: usize,
-    /// Input size m.
-    pub input_dim: usize,
-    /// Leading position components (the position prediction error's).
-    pub position_dim: usize,
-    /// Step, s.
-    pub dt: f64,
-    /// Delay steps N (of the base delay D_0).
-    pub delay_steps: usize,
-    /// With a varying delay, the horizon σ_k − k of each row (empty otherwise).
-    pub horizon_steps: Vec<usize>,
-    /// t_k, s (K).
-    pub t: Vec<f64>,
-    /// Plant state X(t_k) (K × n).
-    pub x: Vec<f64>,
-    /// Latest measurement, held between samples (K × n).
-    pub x_meas: Vec<f64>,
-    /// Prediction Ẑ(t_k) (K × n).
-    pub z: Vec<f64>,
-    /// Desired state X_d(t_k) (K × n).
-    pub x_des: Vec<f64>,
-    /// Input commanded at t_k (K × m).
-    pub u_cmd: Vec<f64>,
-    /// Input applied at t_k (K × m).
-    pub u_applied: Vec<f64>,
-    /// The drawn schedule.
-    pub schedule: Schedule,
-    /// Wall time of each predictor evaluation, s.
-    pub predictor_seconds: Vec<f64>,
-    /// Name of the predictor.
-    pub predictor: String,
-    /// Remarks from the predictor.
-    pub notes: Vec<String>,
-}
-
-fn norm_diff(a: &[f64], b: &[f64]) -> f64 {
-    a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum::<f64>().sqrt()
-}
-
-impl SystemResult {
-    /// |X(t_k) − X_d(t_k)| for every k.
-    pub fn tracking_error(&self) -> Vec<f64> {
-        let w = self.state_dim;
-        (0..self.t.len()).map(|k| norm_diff(&self.x[k * w..(k + 1) * w], &self.x_des[k * w..(k + 1) * w])).collect()
-    }
-
-    /// ‖Ẑ(t_k) − X(t_k + D)‖ over the position components.
-    pub fn position_prediction_error(&self) -> Vec<f64> {
-        self.prediction_error_over(self.position_dim)
-    }
-
-    /// ‖Ẑ(t_k) − X(t_k + D)‖ over the whole state.
-    pub fn state_prediction_error(&self) -> Vec<f64> {
-        self.prediction_error_over(self.state_dim)
-    }
-
-    fn prediction_error_over(&self, width: usize) -> Vec<f64> {
-        let (w, rows) = (self.state_dim, self.t.len());
-        let ahead: Vec<(usize, usize)> = if self.horizon_steps.is_empty() {
-            (0..rows.saturating_sub(self.delay_steps)).map(|k| (k, k + self.delay_steps)).collect()
-        } else {
-            self.horizon_steps.iter().enumerate().map(|(k, h)| (k, k + h)).take_while(|&(_, j)| j < rows).collect()
-        };
-        ahead.into_iter().map(|(k, j)| norm_diff(&self.z[k * w..k * w + width], &self.x[j * w..j * w + width])).collect()
-    }
-
-    /// RMS tracking error over t ≥ `skip` seconds.
-    pub fn rms_tracking_error(&self, skip: f64) -> f64 {
-        let e = self.tracking_error();
-        let k0 = ((skip / self.dt).round() as usize).min(e.len());
-        rms(&e[k0..])
-    }
-}
+/// What a run of [`run_system`] records: the robot loop's [`SimResult`] (one
+/// result type), with the system's state, input and position sizes; its
+/// predictor statistics and series are empty, and it has no adaptation.
+pub type SystemResult = SimResult;
 
 /// What a generic loop runs: the `plant` that moves, the `model` the
 /// controller and predictors believe in (the same system unless studying
