@@ -17,7 +17,6 @@ still converted by joint name because Pinocchio stores a continuous joint as
 from __future__ import annotations
 
 import math
-import os
 import sys
 import xml.etree.ElementTree as ET
 from pathlib import Path
@@ -30,17 +29,13 @@ pin = pytest.importorskip("pinocchio", reason="Pinocchio (pip package `pin`) is 
 import nop  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+from conftest import shared_file  # noqa: E402
 from urdf_gen import random_urdf, write_urdf  # noqa: E402
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 BUNDLED_XARM6 = REPO_ROOT / "python" / "nop" / "data" / "xarm6.urdf"
-# The vendor's file lives in the task's shared/ folder: beside the repository root, above a
-# clone placed elsewhere, or in NOP_SHARED_DIR (as the Rust test looks); absent in a user's clone.
-_SHARED_DIRS = [
-    *([Path(os.environ["NOP_SHARED_DIR"])] if os.environ.get("NOP_SHARED_DIR") else []),
-    *(d / "shared" for d in REPO_ROOT.parents),
-]
-SHARED_XARM6 = next((d / "robots" / "xarm6.urdf" for d in _SHARED_DIRS if (d / "robots" / "xarm6.urdf").is_file()), None)
+# The vendor's file is not in the repository (NOP_SHARED_DIR, or shared/ beside the repository root).
+SHARED_XARM6, SHARED_XARM6_ABSENT = shared_file("robots/xarm6.urdf")
 
 RTOL = 1e-9
 ATOL = 1e-9
@@ -243,7 +238,7 @@ def test_xarm6_gravity_is_nonzero_and_matters(xarm6, xarm6_ref):
 def test_original_xarm6_vs_pinocchio_and_bundled(xarm6):
     # This test compares against the vendor's file: without it there is nothing to compare.
     if SHARED_XARM6 is None:
-        pytest.skip(f"the vendor xArm6 URDF is absent: looked in {[str(d / 'robots') for d in _SHARED_DIRS]}; set NOP_SHARED_DIR")
+        pytest.skip(SHARED_XARM6_ABSENT)
     from_path = nop.Robot.from_urdf(SHARED_XARM6)
     from_str = nop.Robot.from_urdf(str(SHARED_XARM6))
     for robot in (from_path, from_str):

@@ -9,12 +9,12 @@ unlocked one)."""
 from __future__ import annotations
 
 import math
-import os
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import shared_file
 
 import nop
 
@@ -22,11 +22,7 @@ pin = pytest.importorskip("pinocchio", reason="Pinocchio (pip package `pin`) is 
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 BUNDLED_XARM6 = REPO_ROOT / "python" / "nop" / "data" / "xarm6.urdf"
-_SHARED_DIRS = [
-    *([Path(os.environ["NOP_SHARED_DIR"])] if os.environ.get("NOP_SHARED_DIR") else []),
-    *(d / "shared" for d in REPO_ROOT.parents),
-]
-SHARED_XARM6 = next((d / "robots" / "xarm6.urdf" for d in _SHARED_DIRS if (d / "robots" / "xarm6.urdf").is_file()), None)
+SHARED_XARM6, SHARED_XARM6_ABSENT = shared_file("robots/xarm6.urdf")
 TOL = 1e-9
 
 
@@ -143,7 +139,7 @@ def _assert_small(errors: dict[str, float], label: str) -> None:
 @pytest.mark.parametrize("urdf", [BUNDLED_XARM6, SHARED_XARM6], ids=["bundled", "vendor"])
 def test_xarm6_locked_vs_pinocchio(urdf):
     if urdf is None:
-        pytest.skip("the vendor's xArm6 (shared/robots/xarm6.urdf, or NOP_SHARED_DIR) is absent")
+        pytest.skip(SHARED_XARM6_ABSENT)
     for seed, locked in enumerate([{"joint1": 0.3}, {"joint6": -1.0, "joint3": -0.5}, {"joint2": 0.0, "joint4": 2.0, "joint5": -0.7}]):
         robot = nop.Robot.from_urdf(urdf, locked_joints=locked)
         assert robot.nv == 6 - len(locked)

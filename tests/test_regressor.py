@@ -17,7 +17,15 @@ pin = pytest.importorskip("pinocchio", reason="Pinocchio (pip package `pin`) is 
 import nop  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from test_dynamics_pinocchio import BUNDLED_XARM6, EXAMPLE_REFUSED, EXAMPLE_URDFS, SHARED_XARM6, PinRef, _pin_fixed_base  # noqa: E402
+from test_dynamics_pinocchio import (  # noqa: E402
+    BUNDLED_XARM6,
+    EXAMPLE_REFUSED,
+    EXAMPLE_URDFS,
+    SHARED_XARM6,
+    SHARED_XARM6_ABSENT,
+    PinRef,
+    _pin_fixed_base,
+)
 
 
 def _compare(path: Path, rng: np.random.Generator) -> int:
@@ -47,7 +55,7 @@ def test_the_bundled_and_the_vendors_xarm6() -> None:
     rng = np.random.default_rng(0)
     assert _compare(BUNDLED_XARM6, rng) == 6
     if SHARED_XARM6 is None:
-        pytest.skip("the vendor's xarm6.urdf (shared/robots) is not beside this clone")
+        pytest.skip(SHARED_XARM6_ABSENT)
     assert _compare(SHARED_XARM6, rng) == 6
 
 

@@ -156,3 +156,107 @@ def test_package_data_is_installed():
     robot = nop.Robot.from_urdf_string(text)
     q = np.linspace(-1, 1, 6)
     np.testing.assert_array_equal(robot.crba(q), nop.Robot.xarm6().crba(q))
+
+
+# --- inertias that are not a physical body (issue 27 item 5) ----------------------------------
+
+
+def _example_robot_data(name: str):
+    """A description of example-robot-data (test extra), or None."""
+    import importlib.metadata
+    from pathlib import Path
+
+    try:
+        dist = importlib.metadata.distribution("example-robot-data")
+    except importlib.metadata.PackageNotFoundError:
+        return None
+    return next((Path(str(dist.locate_file(f))) for f in dist.files or [] if str(f).endswith(f"/{name}.urdf")), None)
+
+
+def _triangle_margins(urdf) -> dict[str, float]:
+    """A + B − C of each link's principal moments (numpy's eigenvalues of the URDF's inertia)."""
+    import xml.etree.ElementTree as ET
+
+    out = {}
+    for link in ET.parse(urdf).getroot().findall("link"):
+        i = link.find("inertial/inertia")
+        if i is not None:
+            g = {k: float(i.get(k, 0)) for k in ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")}
+            m = np.array([[g["ixx"], g["ixy"], g["ixz"]], [g["ixy"], g["iyy"], g["iyz"]], [g["ixz"], g["iyz"], g["izz"]]])
+            a, b, c = np.linalg.eigvalsh(m)
+            out[link.get("name")] = a + b - c
+    return out
+
+
+def _warned_margins(robot) -> dict[str, float]:
+    import re
+
+    out = {}
+    for w in robot.warnings:
+        hit = re.match(r"link '([^']+)' inertia violates the triangle inequality .* A \+ B − C = (\S+) kg·m²", w)
+        if hit:
+            out[hit[1]] = float(hit[2])
+    return out
+
+
+def test_inertias_that_break_the_triangle_inequality_are_named_with_their_margin():
+    """The xArm6's link2 and link3 (the paper's parameters, as the vendor's): A + B − C =
+    −2.0e-4 and −9.8e-4 kg·m², named in `warnings` and kept."""
+    from pathlib import Path
+
+    bundled = Path(nop.__file__).parent / "data" / "xarm6.urdf"
+    margins = _triangle_margins(bundled)
+    assert {k for k, v in margins.items() if v < 0} == {"link2", "link3"}
+    for robot in (nop.Robot.xarm6(), nop.Robot.from_urdf_string(bundled.read_text())):
+        warned = _warned_margins(robot)
+        assert set(warned) == {"link2", "link3"}, robot.warnings
+        for link, margin in warned.items():
+            assert abs(margin - margins[link]) <= 1e-3 * abs(margins[link]), (link, margin, margins[link])
+        assert abs(warned["link2"] - -2.0e-4) < 1e-5 and abs(warned["link3"] - -9.8e-4) < 1e-5, warned
+    with pytest.warns(UserWarning, match="link 'link2' inertia violates the triangle inequality"):
+        nop.Robot.from_urdf(bundled)
+
+
+def test_the_vendors_xarm6_has_the_same_inertia_warnings():
+    import warnings
+
+    from conftest import shared_file
+
+    vendor, absent = shared_file("robots/xarm6.urdf")
+    if vendor is None:
+        pytest.skip(absent)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        assert _warned_margins(nop.Robot.from_urdf(vendor)) == _warned_margins(nop.Robot.xarm6())
+
+
+def test_a_ur5_has_no_inertia_warnings():
+    ur5 = _example_robot_data("ur5_robot")
+    if ur5 is None:
+        pytest.skip("the example-robot-data package (test extra) is not installed: no UR5 to compare")
+    assert min(_triangle_margins(ur5).values()) >= 0
+    assert not [w for w in nop.Robot.from_urdf(ur5).warnings if "triangle" in w]
+
+
+def test_an_inertia_that_is_not_positive_definite_is_refused_saying_what_to_do():
+    """romeo_laas_small's LHipPitch_link: a negative eigenvalue is refused, naming the link and the
+    eigenvalue, and saying what a user can do (fix the <inertia>; remove the link; weld it)."""
+    urdf = """<robot name="r"><link name="base"/>
+      <link name="arm"><inertial><mass value="1"/><inertia ixx="0.1" ixy="0.2" ixz="0" iyy="0.1" iyz="0" izz="0.1"/></inertial></link>
+      <joint name="j" type="revolute"><parent link="base"/><child link="arm"/><axis xyz="0 0 1"/>
+      <limit lower="-1" upper="1" effort="1" velocity="1"/></joint></robot>"""
+    with pytest.raises(nop.UrdfError) as e:
+        nop.Robot.from_urdf_string(urdf)
+    message = str(e.value)
+    for part in (
+        "link 'arm'",
+        "not positive definite: eigenvalue -1.000000e-1 kg·m²",
+        "Fix the link's <inertia> in the URDF",
+        "lock every joint",
+    ):
+        assert part in message, message
+    romeo = _example_robot_data("romeo_laas_small")
+    if romeo is None:
+        pytest.skip("the example-robot-data package (test extra) is not installed: no romeo_laas_small")
+    with pytest.raises(nop.UrdfError, match=r"link 'LHipPitch_link' .*eigenvalue -2\.\d+e-3 kg·m².*Fix the link's <inertia>"):
+        nop.Robot.from_urdf(romeo)

@@ -96,7 +96,9 @@ class Robot:
         joints of each link by name, byte order)."""
     @property
     def warnings(self) -> list[str]:
-        """What the reader ignored in the description, naming the link or material."""
+        """What the reader ignored or kept with a caveat, one sentence each naming the link or
+        material: malformed appearance elements; inertias that break the triangle inequality of a
+        rigid body's principal moments (the xArm6's link2 and link3), with the margin A + B − C."""
     @property
     def source(self) -> str:
         """Where the description came from: the URDF's absolute path, ``<string>`` or ``bundled:xarm6``."""

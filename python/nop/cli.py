@@ -13,6 +13,8 @@ def _info(args: argparse.Namespace) -> int:
 
     robot = _robot(args)
     print(f"nop {nop.__version__}: {robot!r}")
+    for warning in robot.warnings:
+        print(f"note: {warning}")
     q = np.zeros(robot.nv)
     print("gravity torques at q = 0 (N·m):", np.array2string(robot.gravity(q), precision=4))
     print("mass matrix diagonal at q = 0 (kg·m²):", np.array2string(np.diag(robot.crba(q)), precision=4))

@@ -129,9 +129,11 @@ pub struct Model {
     /// Where the description came from: the file's absolute path, `<string>`,
     /// or `bundled:xarm6`. Recorded in datasets, so that a dataset finds its robot.
     pub source: String,
-    /// What the reader ignored in the description, one sentence each naming
+    /// What the reader ignored or kept with a caveat, one sentence each naming
     /// the link or material: malformed `<visual>`, `<collision>` or
-    /// `<material>` elements, which never affect the dynamics.
+    /// `<material>` elements, which never affect the dynamics; a link whose
+    /// principal moments break the triangle inequality (kept as written, with
+    /// the margin A + B − C; the bundled xArm6's link2 and link3).
     pub warnings: Vec<String>,
     /// Joints of the description held fixed at a value (rad or m), as
     /// Pinocchio's `buildReducedModel`: each is a fixed joint at that
@@ -360,9 +362,41 @@ fn not_positive_semidefinite(link: &urdf_rs::Link) -> Option<String> {
     let scale = eigen.iter().fold(0.0_f64, |m, e| m.max(e.abs()));
     let e = eigen.iter().find(|&&e| e < -1e-12 * scale - 1e-15)?;
     Some(format!(
-        "link '{}' inertia (ixx {}, iyy {}, izz {}, ixy {}, ixz {}, iyz {}) is not positive definite: eigenvalue {e:.6e}",
+        "link '{}' inertia (ixx {}, iyy {}, izz {}, ixy {}, ixz {}, iyz {}) is not positive definite: eigenvalue {e:.6e} kg·m², \
+         which no rigid body has (the mass matrix M(q) could lose positive definiteness)",
         link.name, i.ixx, i.iyy, i.izz, i.ixy, i.ixz, i.iyz
     ))
+}
+
+/// What a user can do about a link whose inertia is refused (appended to the refusal).
+const INERTIA_ADVICE: &str = "Fix the link's <inertia> in the URDF: a body's principal moments are ≥ 0 and satisfy the \
+     triangle inequality (take them from its CAD model, or estimate them as a box or cylinder of its mass and size). If the \
+     link's motion does not matter to you, remove the link, or lock every joint between it and the base \
+     (Robot.from_urdf(path, locked_joints={name: value}), --lock NAME=VALUE): welded to the fixed base, its inertia does \
+     not enter the dynamics";
+
+/// Relative slack of the triangle inequality (of the largest principal moment): what rounding
+/// a published inertia to a few digits may cost a thin rod or a flat plate (C = A + B).
+pub const TRIANGLE_SLACK: f64 = 1e-6;
+
+/// A rigid body's principal moments A ≤ B ≤ C (about its centre of mass) satisfy C ≤ A + B.
+/// Published descriptions break it (the xArm6's link2 and link3); Pinocchio accepts such a link
+/// and nop keeps it as written, naming it: one sentence with the margin A + B − C, kg·m².
+fn triangle_violation(link: &urdf_rs::Link) -> Option<String> {
+    let i = &link.inertial.inertia;
+    let local = Mat3::new(i.ixx, i.ixy, i.ixz, i.ixy, i.iyy, i.iyz, i.ixz, i.iyz, i.izz);
+    let e = local.symmetric_eigenvalues();
+    let mut m = [e[0], e[1], e[2]];
+    m.sort_by(f64::total_cmp);
+    let margin = m[0] + m[1] - m[2];
+    (margin < -TRIANGLE_SLACK * m[2]).then(|| {
+        format!(
+            "link '{}' inertia violates the triangle inequality of a rigid body's principal moments: A = {:.6e}, \
+             B = {:.6e}, C = {:.6e} kg·m², A + B − C = {margin:.3e} kg·m² (a rigid body has C ≤ A + B); kept as written, \
+             as Pinocchio does (MuJoCo refuses it unless it rebalances the inertia)",
+            link.name, m[0], m[1], m[2]
+        )
+    })
 }
 
 fn link_inertia(link: &urdf_rs::Link) -> std::result::Result<BodyInertia, String> {
@@ -418,10 +452,12 @@ fn build(robot: &urdf_rs::Robot, locks: &HashMap<&str, f64>) -> std::result::Res
     for (link, &body) in robot.links.iter().zip(&body_of) {
         if let Some(problem) = not_positive_semidefinite(link) {
             if body != Some(WORLD) {
-                return Err(problem);
+                return Err(format!("{problem}. {INERTIA_ADVICE}"));
             }
             m.warnings
                 .push(format!("{problem}; ignored: the link is welded to the fixed base, so its inertia does not enter the dynamics"));
+        } else if body != Some(WORLD) {
+            m.warnings.extend(triangle_violation(link));
         }
     }
     check_subtree_masses(&m)?;

@@ -1,5 +1,7 @@
 //! Every unsupported or broken description gives a typed error naming the culprit.
 
+mod common;
+
 use nop_core::{Model, NopError};
 
 const LINK: &str = r#"<inertial><mass value="1"/><inertia ixx="0.1" ixy="0" ixz="0" iyy="0.1" iyz="0" izz="0.1"/></inertial>"#;
@@ -100,22 +102,13 @@ fn malformed_xml_and_missing_files_are_urdf_errors() {
 
 #[test]
 fn the_real_world_xarm6_file_loads_and_matches_the_bundled_one() {
-    // The vendor's file lives in the task's shared/ folder, beside the repository
-    // root, or above a clone placed elsewhere (`NOP_SHARED_DIR` names it
-    // explicitly). A user's clone has none of them: the test then skips, saying why.
-    let relative = "robots/xarm6.urdf";
-    let manifest = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
-    let mut candidates: Vec<std::path::PathBuf> = std::env::var_os("NOP_SHARED_DIR").map(std::path::PathBuf::from).into_iter().collect();
-    candidates.extend(manifest.ancestors().map(|dir| dir.join("shared")));
-    let path = candidates.iter().map(|dir| dir.join(relative)).find(|p| p.is_file());
-    let Some(path) = path else {
-        let looked: Vec<String> = candidates.iter().map(|d| d.join(relative).display().to_string()).collect();
-        eprintln!(
-            "SKIPPED: the vendor xArm6 description is absent (looked in {}); set NOP_SHARED_DIR to the folder that holds \
-             robots/xarm6.urdf to compare the bundled model against it",
-            looked.join(", ")
-        );
-        return;
+    // The vendor's file is not in the repository: a user's clone has none, and the test skips, saying why.
+    let path = match common::shared_file("robots/xarm6.urdf") {
+        Ok(path) => path,
+        Err(reason) => {
+            common::skipped("the_real_world_xarm6_file_loads_and_matches_the_bundled_one", &reason);
+            return;
+        }
     };
     let original = Model::from_urdf_file(&path).unwrap();
     let ours = nop_core::robots::xarm6();
@@ -235,4 +228,34 @@ fn a_continuous_joint_without_limit_has_no_effort_limit() {
     let m = Model::from_urdf_str(&text).unwrap();
     assert_eq!(m.effort_limits, [f64::INFINITY]);
     assert_eq!(m.velocity_limits, [f64::INFINITY]);
+}
+
+/// A link whose principal moments break the triangle inequality C ≤ A + B loads, named in
+/// `warnings` with its margin A + B − C (Pinocchio accepts such links; nop keeps them as written).
+#[test]
+fn inertias_that_break_the_triangle_inequality_are_warnings_naming_link_and_margin() {
+    let arm = |ixx: f64, iyy: f64, izz: f64| {
+        let inertia = format!(
+            r#"<link name="arm"><inertial><mass value="1"/><inertia ixx="{ixx}" ixy="0" ixz="0" iyy="{iyy}" iyz="0" izz="{izz}"/></inertial></link>"#
+        );
+        Model::from_urdf_str(&robot(&["<link name=\"base\"/>".to_string(), inertia, joint("j", "revolute", "base", "arm")].concat()))
+            .unwrap()
+    };
+    let m = arm(0.1, 0.2, 0.5);
+    assert_eq!(m.warnings.len(), 1, "{:?}", m.warnings);
+    assert!(m.warnings[0].contains("link 'arm'") && m.warnings[0].contains("A + B − C = -2.000e-1 kg·m²"), "{}", m.warnings[0]);
+    // A thin rod or flat plate (C = A + B, to the digits written) and a sphere are bodies.
+    for (a, b, c) in [(0.0, 0.1, 0.1), (0.1, 0.2, 0.3), (0.1, 0.1, 0.1), (0.1234567, 0.2, 0.3234567)] {
+        assert!(arm(a, b, c).warnings.is_empty(), "{a} {b} {c}: {:?}", arm(a, b, c).warnings);
+    }
+    // The bundled xArm6: link2 and link3, as in the vendor's file.
+    let xarm6 = nop_core::robots::xarm6();
+    assert_eq!(xarm6.warnings.len(), 2, "{:?}", xarm6.warnings);
+    assert!(xarm6.warnings[0].starts_with("link 'link2' inertia violates the triangle inequality"), "{:?}", xarm6.warnings);
+    assert!(xarm6.warnings[1].starts_with("link 'link3' inertia violates the triangle inequality"), "{:?}", xarm6.warnings);
+    // Random trees made with physical inertias give none.
+    for seed in 0..20 {
+        let m = Model::from_urdf_str(&common::random_urdf(seed, 8)).unwrap();
+        assert!(!m.warnings.iter().any(|w| w.contains("triangle")), "seed {seed}: {:?}", m.warnings);
+    }
 }

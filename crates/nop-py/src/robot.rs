@@ -184,7 +184,9 @@ impl PyRobot {
         self.model.locked_joints.iter().cloned().collect()
     }
 
-    /// What the reader ignored in the description, one sentence each naming the link or material.
+    /// What the reader ignored or kept with a caveat, one sentence each naming
+    /// the link or material (malformed appearance; inertias that break the
+    /// triangle inequality, with the margin A + B − C).
     #[getter]
     fn warnings(&self) -> Vec<String> {
         self.model.warnings.clone()

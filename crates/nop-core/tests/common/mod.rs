@@ -93,3 +93,24 @@ pub fn catch(test: fn()) -> Result<(), libtest_mimic::Failed> {
         libtest_mimic::Failed::from(text.unwrap_or_else(|| "panicked".into()))
     })
 }
+
+/// The vendor's file `relative` (e.g. `robots/xarm6.urdf`), looked for in `$NOP_SHARED_DIR` and
+/// in `shared/` beside the repository root, nowhere else (a clone placed anywhere passes alike);
+/// `Err` is the reason to skip: where it was looked for, and how to point the tests at it.
+pub fn shared_file(relative: &str) -> Result<std::path::PathBuf, String> {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+    let mut dirs: Vec<std::path::PathBuf> = std::env::var_os("NOP_SHARED_DIR").map(std::path::PathBuf::from).into_iter().collect();
+    dirs.push(root.join("../shared"));
+    let looked: Vec<std::path::PathBuf> = dirs.iter().map(|d| d.join(relative)).collect();
+    looked.iter().find(|p| p.is_file()).cloned().ok_or_else(|| {
+        let shown: Vec<String> = looked.iter().map(|p| p.display().to_string()).collect();
+        format!("the vendor's {relative} is absent (looked in {}); set NOP_SHARED_DIR to the folder that holds it", shown.join(", "))
+    })
+}
+
+/// Say that `test` skipped and why, where `cargo test` shows it: written to stderr directly,
+/// past the test harness's capture of `eprintln!` (which would hide it in a passing test).
+pub fn skipped(test: &str, reason: &str) {
+    use std::io::Write;
+    let _ = writeln!(std::io::stderr(), "SKIPPED {test}: {reason}");
+}
