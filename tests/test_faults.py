@@ -300,6 +300,175 @@ def test_a_write_the_kernel_refuses_is_a_nop_io_error_then_resumes(tmp_path):
     report("EFBIG: file-size limit (RLIMIT_FSIZE 1 MiB)", where="the shard write, in the kernel", runs=1, survived=True, lost_shards=0)
 
 
+# EIO, injected where a failing disk reports it: fsync(2) of the file being written. The shim is
+# LD_PRELOADed into the writing process; it fails fsync with EIO for a file whose path contains
+# $NOP_EIO_MATCH once $NOP_EIO_AFTER such fsyncs have passed (the temporary file of the atomic
+# writer, ".<name>.<pid>.<n>.tmp", contains the name it is written for).
+EIO_SHIM = r"""
+#define _GNU_SOURCE
+#include <dlfcn.h>
+#include <errno.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <unistd.h>
+static int matches(int fd) {
+    static int seen = 0;
+    const char *want = getenv("NOP_EIO_MATCH"), *after = getenv("NOP_EIO_AFTER");
+    char link[64], target[4096];
+    snprintf(link, sizeof link, "/proc/self/fd/%d", fd);
+    ssize_t n = readlink(link, target, sizeof target - 1);
+    if (!want || n < 0) return 0;
+    target[n] = 0;
+    if (!strstr(target, want)) return 0;
+    return seen++ >= (after ? atoi(after) : 0);
+}
+int fsync(int fd) {
+    if (matches(fd)) { errno = EIO; return -1; }
+    return ((int (*)(int))dlsym(RTLD_NEXT, "fsync"))(fd);
+}
+int fdatasync(int fd) {
+    if (matches(fd)) { errno = EIO; return -1; }
+    return ((int (*)(int))dlsym(RTLD_NEXT, "fdatasync"))(fd);
+}
+"""
+
+
+@pytest.fixture(scope="module")
+def eio_shim(tmp_path_factory) -> Path:
+    cc = shutil.which("cc")
+    if cc is None:
+        pytest.skip("no C compiler (cc) to build the LD_PRELOAD shim that injects EIO")
+    folder = tmp_path_factory.mktemp("eio")
+    (folder / "eio.c").write_text(EIO_SHIM)
+    subprocess.run([cc, "-shared", "-fPIC", "-O1", "-o", str(folder / "eio.so"), str(folder / "eio.c"), "-ldl"], check=True)
+    return folder / "eio.so"
+
+
+def _with_eio(shim: Path, match: str, after: int = 0) -> dict[str, str]:
+    return {**ENV, "LD_PRELOAD": str(shim), "NOP_EIO_MATCH": match, "NOP_EIO_AFTER": str(after)}
+
+
+def test_eio_writing_a_shard_is_a_nop_io_error_then_resumes(eio_shim, reference, config_file, tmp_path):
+    """fsync of shard 7 fails with EIO: `nop rollouts` prints one line naming the shard, exits 2,
+    leaves no temporary file and no manifest; `--resume` gives the uninterrupted run's 20 sha256."""
+    out = tmp_path / "run"
+    cmd = [sys.executable, "-m", "nop.cli", *cli_args(config_file, out, 2000)]
+    r = subprocess.run(cmd, capture_output=True, text=True, env=_with_eio(eio_shim, "shard-00007.npz"), timeout=300)
+    assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
+    assert "Input/output error" in r.stderr and str(out / "shard-00007.npz") in r.stderr, r.stderr
+    left = sorted(p.name for p in out.iterdir())
+    assert not [x for x in left if x.endswith(".tmp")] and "manifest.json" not in left, left
+    committed = records(out)
+    assert committed and "shard-00007.json" not in committed and all((out / c.replace(".json", ".npz")).is_file() for c in committed)
+    with pytest.raises(nop.NopIOError, match="manifest.json.*incomplete run, interrupted"):
+        nop.Dataset.open(out)
+    assert cli.main([*cli_args(config_file, out, 2000), "--resume"]) == 0
+    assert shas(out) == shas(reference) and nop.Dataset.open(out).verify() == 20
+    report(
+        "EIO writing a dataset shard",
+        where="fsync of shard-00007.npz (LD_PRELOAD shim), `nop rollouts`",
+        runs=1,
+        survived=True,
+        committed_before=len(committed),
+        lost_shards=0,
+        error=r.stderr.strip().splitlines()[-1][:140],
+    )
+
+
+EIO_CARD_SCRIPT = r"""
+import json, sys
+from pathlib import Path
+import nop
+from nop.config import atomic_write_bytes
+from nop.export import write_card
+onnx, fields, model, what = Path(sys.argv[1]), json.loads(Path(sys.argv[2]).read_text()), Path(sys.argv[3]).read_bytes(), sys.argv[4]
+try:
+    write_card(onnx, fields) if what == "card" else atomic_write_bytes(onnx, model)
+    print(json.dumps({"error": None}))
+except nop.NopIOError as e:
+    print(json.dumps({"error": str(e)}))
+"""
+
+
+def test_eio_writing_a_model_or_its_card_is_a_nop_io_error_and_the_old_files_stay(eio_shim, tmp_path):
+    """fsync of a card (then of an .onnx) fails with EIO: a NopIOError naming the file; the previous
+    card and model are untouched and still load; the same writes afterwards give the bytes a
+    write without the fault gives."""
+    from nop.export import bundled_model, write_card
+
+    src = bundled_model(2)
+    folder = tmp_path / "m"
+    folder.mkdir()
+    onnx = folder / src.name
+    shutil.copy(src, onnx)
+    shutil.copy(src.with_suffix(".json"), onnx.with_suffix(".json"))
+    before = {p.name: p.read_bytes() for p in folder.iterdir()}
+    fields = {k: v for k, v in nop.ModelCard.load(src).to_dict().items() if k not in ("format", "io", "onnx_sha256", "card_sha256")}
+    fields["name"] = "rewritten"
+    (tmp_path / "fields.json").write_text(json.dumps(fields))
+    script = tmp_path / "card.py"
+    script.write_text(EIO_CARD_SCRIPT)
+    errors = {}
+    other_model = bundled_model(1)  # other bytes for the .onnx
+    for what, path in (("card", onnx.with_suffix(".json")), ("model", onnx)):
+        r = subprocess.run(
+            [sys.executable, str(script), str(onnx), str(tmp_path / "fields.json"), str(other_model), what],
+            capture_output=True,
+            text=True,
+            env=_with_eio(eio_shim, path.name),
+            timeout=120,
+        )
+        assert r.returncode == 0, r.stderr
+        errors[what] = json.loads(r.stdout.strip().splitlines()[-1])["error"]
+        assert errors[what] and "Input/output error" in errors[what] and str(path) in errors[what], errors
+        assert {p.name: p.read_bytes() for p in folder.iterdir()} == before  # no temporary file, nothing changed
+    assert nop.Operator(onnx).card.to_dict() == nop.ModelCard.load(src).to_dict()
+    # Afterwards, without the fault: the bytes of a write that never failed.
+    write_card(onnx, fields)
+    clean = tmp_path / "clean"
+    clean.mkdir()
+    shutil.copy(src, clean / src.name)
+    write_card(clean / src.name, fields)
+    assert onnx.with_suffix(".json").read_bytes() == (clean / src.with_suffix(".json").name).read_bytes()
+    assert nop.Operator(onnx).card.name == "rewritten"
+    report(
+        "EIO writing a model card or an ONNX model",
+        where="fsync of the card, then of the .onnx (LD_PRELOAD shim)",
+        runs=2,
+        survived=True,
+        old_files_unchanged=True,
+        error=errors["card"][:140],
+    )
+
+
+def test_eio_writing_a_result_is_a_nop_io_error_and_the_rerun_gives_the_same_numbers(eio_shim, tmp_path):
+    """fsync of `nop demo`'s results.json fails with EIO: one line naming it, exit 2, no temporary
+    file, no results.json (nor table.md, written after it); the same command again writes the
+    numbers of a run that never failed (the closed loops are deterministic; wall times are not)."""
+    demo = [sys.executable, "-m", "nop.cli", "demo", "--duration", "1.5", "--out"]
+    r = subprocess.run([*demo, str(tmp_path / "run")], capture_output=True, text=True, env=_with_eio(eio_shim, "results.json"), timeout=300)
+    assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
+    assert "Input/output error" in r.stderr and str(tmp_path / "run" / "results.json") in r.stderr, r.stderr
+    left = sorted(p.name for p in (tmp_path / "run").iterdir())
+    assert "results.json" not in left and "table.md" not in left and not [x for x in left if x.endswith(".tmp")], left
+    numbers = {}
+    for name in ("run", "clean"):
+        r2 = subprocess.run([*demo, str(tmp_path / name)], capture_output=True, text=True, env=ENV, timeout=300)
+        assert r2.returncode == 0, r2.stderr
+        rows = json.loads((tmp_path / name / "results.json").read_text())["rows"]
+        numbers[name] = [{k: v for k, v in row.items() if k.startswith("rms_") or k == "samples"} for row in rows]
+    assert numbers["run"] == numbers["clean"] and numbers["run"]
+    report(
+        "EIO writing a result",
+        where="fsync of `nop demo`'s results.json (LD_PRELOAD shim)",
+        runs=1,
+        survived=True,
+        rerun_numbers_equal=True,
+        error=r.stderr.strip().splitlines()[-1][:140],
+    )
+
+
 def test_damaged_manifests_are_refused_naming_the_file(reference, tmp_path):
     """A bit flip anywhere in a manifest, or a truncation: a NopIOError naming it, never a wrong figure."""
     data = (reference / "manifest.json").read_bytes()
@@ -599,10 +768,10 @@ def test_damaged_datasets_and_onnx_files_are_refused_never_read_wrong(tmp_path):
     report("bit-flipped or truncated ONNX model", where="xarm6_case2.onnx copy", runs=flips + 1, refused=flips + 1, wrong_numbers=0)
 
 
-def test_damaged_model_cards_are_model_errors_or_load_without_crashing(tmp_path):
-    """Single-bit flips across a model card: a ModelError naming it, or a card that loads. The
-    card format is nop-core's and carries no digest of itself: a flip that keeps it valid JSON
-    with valid fields loads as another card. Measured, not hidden (docs/guide/faults.md)."""
+def test_damaged_model_cards_are_model_errors_never_another_card(tmp_path):
+    """Single-byte flips (four bit masks) at 250 spread positions of a sealed model card: each is
+    a ModelError naming the card, or the very same card (a flip the JSON's values do not see):
+    never another valid card. Before the seal (card_sha256), 98 of 201 flips loaded as other cards."""
     from nop.export import bundled_model
 
     src = bundled_model(2)
@@ -611,33 +780,63 @@ def test_damaged_model_cards_are_model_errors_or_load_without_crashing(tmp_path)
     card = onnx.with_suffix(".json")
     text = src.with_suffix(".json").read_bytes()
     base = nop.ModelCard.load(src).to_dict()
-    refused = same = other = 0
-    fields: set[str] = set()
-    for pos in _positions(len(text), 200):
-        flipped = bytearray(text)
-        flipped[pos] ^= 0x04
-        card.write_bytes(bytes(flipped))
-        try:
-            got = nop.Operator(onnx).card.to_dict()
-        except nop.NopError as e:
-            assert str(card) in str(e) or str(onnx) in str(e), e
-            refused += 1
-            continue
-        if got == base:
+    refused = same = by_seal = 0
+    for pos in _positions(len(text), 250):
+        for mask in (0x01, 0x04, 0x20, 0x80):
+            flipped = bytearray(text)
+            flipped[pos] ^= mask
+            card.write_bytes(bytes(flipped))
+            try:
+                got = nop.Operator(onnx).card.to_dict()
+            except nop.NopError as e:
+                assert isinstance(e, (nop.ModelError, nop.NopIOError)) and str(card) in str(e), e
+                by_seal += "card_sha256" in str(e)
+                refused += 1
+                continue
+            assert got == base, f"a flip of byte {pos} (mask {mask:#04x}) loaded as another card"
             same += 1
-        else:
-            other += 1
-            fields |= {k for k in base if base[k] != got.get(k)}
+    assert refused > 0 and by_seal > 0
     report(
         "bit-flipped model card",
-        where="xarm6_case2.json copy",
-        runs=refused + same + other,
+        where="xarm6_case2.json copy, 4 masks at each of 250 positions",
+        runs=refused + same,
         refused=refused,
+        refused_by_the_seal=by_seal,
         unchanged_contents=same,
-        loaded_as_another_card=other,
-        fields=sorted(fields),
+        loaded_as_another_card=0,
     )
-    assert refused > 0
+
+
+def test_an_edited_card_is_refused_until_resealed(tmp_path):
+    """A card edited by hand: a ModelError naming the card, saying it was edited or damaged and how
+    to re-seal it; `nop card reseal PATH` seals it (its fields checked first), and it loads as edited."""
+    from nop.export import bundled_model
+
+    src = bundled_model(2)
+    onnx = tmp_path / src.name
+    shutil.copy(src, onnx)
+    card = onnx.with_suffix(".json")
+    edited = json.loads(src.with_suffix(".json").read_text())
+    edited["name"] = "my edit"
+    card.write_text(json.dumps(edited, indent=1))
+    with pytest.raises(nop.ModelError, match=r"edited or damaged.*nop card reseal") as e:
+        nop.Operator(onnx)
+    assert str(card) in str(e.value)
+    del edited["card_sha256"]
+    card.write_text(json.dumps(edited))
+    with pytest.raises(nop.ModelError, match=r"has no 'card_sha256'.*nop card reseal"):
+        nop.ModelCard.load(onnx)
+    assert cli.main(["card", "reseal", str(card)]) == 0
+    assert nop.Operator(onnx).card.name == "my edit"
+    # A card whose fields are refused is not sealed: one line, exit 2, the file untouched.
+    edited["case"] = 7
+    card.write_text(json.dumps(edited))
+    assert cli.main(["card", "reseal", str(onnx)]) == 2
+    assert json.loads(card.read_text()) == edited
+    # Re-writing a card from an old one's fields (scripts/reexport_models.py) replaces its seal.
+    fields = {k: v for k, v in nop.ModelCard.load(src).to_dict().items() if k not in ("format", "io", "onnx_sha256")}
+    written = nop.ModelCard.write(onnx, {**fields, "card_sha256": "0" * 64})
+    assert written.to_dict()["card_sha256"] != "0" * 64 and nop.ModelCard.load(onnx).to_dict() == written.to_dict()
 
 
 hypothesis = pytest.importorskip("hypothesis")

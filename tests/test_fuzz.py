@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 hypothesis = pytest.importorskip("hypothesis")
+from conftest import write_card  # noqa: E402
 from hypothesis import HealthCheck, given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 from hypothesis.extra import numpy as hnp  # noqa: E402
@@ -192,7 +193,7 @@ def test_any_edited_card_is_a_nop_error_or_loads(model_copy, edits):
             holder.pop(name, None)
         else:
             holder[name] = value
-    onnx.with_suffix(".json").write_text(json.dumps(card, allow_nan=True))
+    write_card(onnx.with_suffix(".json"), card)
     for load in (lambda: nop.Operator(onnx), lambda: nop.Operator(onnx)):
         try:
             op = load()

@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import write_card
 
 import nop
 
@@ -328,7 +329,7 @@ def test_cards_without_fields_or_contradicting_the_graph_are_model_errors(tmp_pa
                 bad[k] = v
         if "nv" in change:
             bad["robot"] = {**card["robot"], "nv": 7}
-        onnx.with_suffix(".json").write_text(json.dumps(bad))
+        write_card(onnx.with_suffix(".json"), bad)
         with pytest.raises(nop.NopError):
             nop.Operator(onnx)
         with pytest.raises(nop.NopError):

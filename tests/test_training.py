@@ -12,6 +12,7 @@ import pytest
 torch = pytest.importorskip("torch")
 ort = pytest.importorskip("onnxruntime")
 
+from conftest import write_card  # noqa: E402
 from urdf_gen import random_urdf  # noqa: E402
 
 import nop  # noqa: E402
@@ -107,7 +108,7 @@ def test_mismatched_cards_are_refused(data, tmp_path):
     # A card that does not describe the file, a missing card, a broken model.
     card = json.loads(path.with_suffix(".json").read_text())
     card["onnx_sha256"] = "0" * 64
-    path.with_suffix(".json").write_text(json.dumps(card))
+    write_card(path.with_suffix(".json"), card)
     # The Rust session checks the card for both operator types: one error class.
     with pytest.raises(nop.ModelError, match="sha256"):
         nop.Operator(path)

@@ -654,7 +654,14 @@ class ModelCard:
         """The card of ``model`` (.onnx → .json), checked against its sha256 (``ModelError``)."""
     @staticmethod
     def write(model: str | PathLike[str], fields: dict[str, Any]) -> ModelCard:
-        """Write the card of ``model``: ``fields`` plus format, I/O contract and sha256."""
+        """Write the card of ``model``: ``fields`` plus format, I/O contract, sha256 and the card's seal."""
+    @staticmethod
+    def reseal(path: str | PathLike[str]) -> ModelCard:
+        """Set the card's ``card_sha256`` to the digest of its contents as they are now (an edited
+        card; ``.onnx`` names its card); the fields are checked, then it is written atomically."""
+    @staticmethod
+    def seal_text(text: str) -> str:
+        """A card's JSON text with its ``card_sha256`` set (pretty JSON); only the JSON is checked."""
     @staticmethod
     def io_contract(
         case: int,

@@ -172,6 +172,15 @@ def _system_rollouts(args: argparse.Namespace) -> int:
     return 0
 
 
+def _reseal(args: argparse.Namespace) -> int:
+    from nop.export import reseal_card
+
+    for path in args.path:
+        card = reseal_card(path)
+        print(f"sealed {card.path} (card_sha256 {card.to_dict()['card_sha256'][:16]}…)")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     import nop
 
@@ -324,6 +333,11 @@ def main(argv: list[str] | None = None) -> int:
     env.set_defaults(
         func=lambda a: __import__("nop.envelope", fromlist=["main"]).main(a.out, a.quick, a.seeds, a.duration, a.model, a.guard_threshold)
     )
+    card = sub.add_parser("card", help="model cards: reseal one edited on purpose")
+    card_sub = card.add_subparsers(dest="card_command", required=True)
+    reseal = card_sub.add_parser("reseal", help="set a card's card_sha256 to its contents' digest, after checking its fields")
+    reseal.add_argument("path", nargs="+", metavar="PATH", help="the card (.json) or its model (.onnx)")
+    reseal.set_defaults(func=_reseal)
     mm = sub.add_parser(
         "mismatch",
         help="predictors on a plant that differs from their model (payload, damping, masses), with operators trained on plant data",

@@ -94,6 +94,13 @@ def write_card(model_path: str | os.PathLike[str], fields: dict[str, Any]) -> Mo
     return ModelCard.write(Path(model_path), fields)
 
 
+def reseal_card(path: str | os.PathLike[str]) -> ModelCard:
+    """Re-seal a card edited on purpose (``nop card reseal PATH``): its ``card_sha256``
+    set to the digest nop-core computes over its contents as they are now; the fields
+    are checked first. A card whose seal does not match is otherwise a ``ModelError``."""
+    return ModelCard.reseal(Path(path))
+
+
 def model_stem(robot: _core.Robot) -> str:
     """The file stem of a robot's models, ``<stem>_case<case>.onnx``: its name with every
     character outside [A-Za-z0-9_.-] replaced by ``_`` (what train_fno.py writes and

@@ -10,6 +10,7 @@ mod common;
 
 use std::path::Path;
 
+use nop_core::neural::card::{seal_text, CARD_SEAL};
 use nop_core::neural::ModelCard;
 use nop_core::sim::{simulate, NumericalPredictor, Reference, Sampling, SimConfig};
 use nop_core::{Data, Model, NopError};
@@ -254,7 +255,17 @@ fn mutated_model_cards_are_model_errors_or_parse() {
     runner()
         .run(&proptest::collection::vec(edit(), 1..5), |edits| {
             let text = apply(CARD, &edits);
-            match ModelCard::parse(&text, Path::new("fuzz.json")) {
+            let path = Path::new("fuzz.json");
+            // As edited (the seal refuses what changed the contents), then sealed again, as a
+            // user's deliberate edit would be: the field checks' turn.
+            let original = ModelCard::parse(CARD, path).unwrap();
+            match ModelCard::parse(&text, path) {
+                Ok(card) => prop_assert!(card == original, "an edit loaded as another card"),
+                Err(NopError::Model { message, .. }) => prop_assert!(!message.is_empty()),
+                Err(other) => prop_assert!(false, "not a model error: {other:?}"),
+            }
+            let Ok(resealed) = seal_text(&text, path) else { return Ok(()) };
+            match ModelCard::parse(&resealed, path) {
                 Ok(card) => {
                     prop_assert!(card.case == 1 || card.case == 2);
                     prop_assert!(card.delay_steps <= nop_core::sim::config::limits::MAX_DELAY_STEPS);
@@ -265,4 +276,72 @@ fn mutated_model_cards_are_model_errors_or_parse() {
             Ok(())
         })
         .unwrap();
+}
+
+/// Single-byte flips (four masks) at 1 500 spread positions of the bundled case-2 card: each is a
+/// `Model` error or the very same card (a flip that leaves the JSON's values as they were),
+/// never another valid card. Without the seal about half the flips loaded as other cards.
+#[test]
+fn flipped_bytes_of_a_sealed_card_never_load_as_another_card() {
+    let path = Path::new("flipped.json");
+    let original = ModelCard::parse(CARD, path).unwrap();
+    let bytes = CARD.as_bytes();
+    let (mut refused, mut same, mut seal_named) = (0, 0, 0);
+    for pos in (0..bytes.len()).step_by((bytes.len() / 1500).max(1)) {
+        for mask in [0x01u8, 0x04, 0x20, 0x80] {
+            let mut flipped = bytes.to_vec();
+            flipped[pos] ^= mask;
+            let Ok(text) = std::str::from_utf8(&flipped) else {
+                refused += 1; // read_to_string refuses a card that is not UTF-8 (an Io error)
+                continue;
+            };
+            match ModelCard::parse(text, path) {
+                Ok(card) => {
+                    assert!(card == original, "a flip of byte {pos} (mask {mask:#04x}) loaded as another card");
+                    same += 1;
+                }
+                Err(NopError::Model { path: p, message }) => {
+                    assert_eq!(p, "flipped.json");
+                    seal_named += usize::from(message.contains(CARD_SEAL));
+                    refused += 1;
+                }
+                Err(other) => panic!("a flip of byte {pos}: not a model error: {other:?}"),
+            }
+        }
+    }
+    // Most flips break the JSON; those that keep it valid JSON are the seal's to refuse.
+    assert!(seal_named > 0 && refused + same == 4 * bytes.len().div_ceil((bytes.len() / 1500).max(1)), "{refused} {seal_named} {same}");
+}
+
+/// The seal is over the card's values, not its text: reformatted (compact, keys in another
+/// order) the card loads the same; a value edited is refused until the card is sealed again.
+#[test]
+fn a_cards_seal_covers_its_values_not_its_formatting() {
+    let path = Path::new("card.json");
+    let original = ModelCard::parse(CARD, path).unwrap();
+    let mut v: serde_json::Value = serde_json::from_str(CARD).unwrap();
+    let map = v.as_object_mut().unwrap();
+    let mut keys: Vec<String> = map.keys().cloned().collect();
+    keys.reverse();
+    let reordered: serde_json::Map<String, serde_json::Value> = keys.iter().map(|k| (k.clone(), map[k].clone())).collect();
+    let compact = serde_json::to_string(&serde_json::Value::Object(reordered.clone())).unwrap();
+    assert_eq!(ModelCard::parse(&compact, path).unwrap(), original);
+    assert_eq!(nop_core::neural::card::canonical_json(&serde_json::from_str(&compact).unwrap()), {
+        nop_core::neural::card::canonical_json(&serde_json::from_str(CARD).unwrap())
+    });
+    let mut edited = reordered;
+    edited.insert("dt".into(), serde_json::json!(0.002));
+    let text = serde_json::to_string(&serde_json::Value::Object(edited)).unwrap();
+    match ModelCard::parse(&text, path) {
+        Err(NopError::Model { message, .. }) => assert!(message.contains("edited or damaged"), "{message}"),
+        other => panic!("{other:?}"),
+    }
+    assert_eq!(ModelCard::parse(&seal_text(&text, path).unwrap(), path).unwrap().dt, 0.002);
+    // Without the seal: refused, saying how to seal it.
+    let mut unsealed: serde_json::Value = serde_json::from_str(CARD).unwrap();
+    unsealed.as_object_mut().unwrap().shift_remove(CARD_SEAL);
+    match ModelCard::parse(&unsealed.to_string(), path) {
+        Err(NopError::Model { message, .. }) => assert!(message.contains("has no 'card_sha256'") && message.contains("nop card reseal")),
+        other => panic!("{other:?}"),
+    }
 }

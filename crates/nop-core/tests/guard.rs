@@ -11,6 +11,7 @@ use std::process::ExitCode;
 
 use libtest_mimic::{Arguments, Trial};
 
+use nop_core::neural::card::seal_text;
 use nop_core::neural::{Envelope, ModelCard, Operator, OperatorOptions};
 use nop_core::robots::xarm6;
 use nop_core::sim::{
@@ -131,8 +132,10 @@ fn a_guard_that_always_falls_back_is_the_numerical_predictor() {
 const CARD: &str = r#"{"format": "nop-model-card/1", "name": "m", "case": 2, "dt": 0.001, "delay": 0.2, "delay_steps": 200,
   "horizon": 0.05, "horizon_points": 51, "robot": {"name": "xarm6", "nv": 6, "dynamics_hash": "40c01cb5ab660e7bf190a9789b72074465daabdf4bfeca7615d9825aa5c7302d"}, "onnx_sha256": "00" EXTRA}"#;
 
+/// The card with `extra` fields, sealed as `ModelCard::write` would (the fields are what is tested).
 fn card(extra: &str) -> nop_core::Result<ModelCard> {
-    ModelCard::parse(&CARD.replace(" EXTRA", extra), Path::new("m.json"))
+    let path = Path::new("m.json");
+    ModelCard::parse(&seal_text(&CARD.replace(" EXTRA", extra), path)?, path)
 }
 
 fn cards_record_their_envelope() {

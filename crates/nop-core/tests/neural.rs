@@ -270,7 +270,7 @@ fn broken_or_mismatched_model_files_give_clear_errors() {
     let digest = nop_core::neural::card::sha256_file(&junk).unwrap();
     let v: serde_json::Value = serde_json::from_str(&card2).unwrap();
     let old = v["onnx_sha256"].as_str().unwrap().to_string();
-    std::fs::write(dir.join("junk.json"), card2.replace(&old, &digest)).unwrap();
+    std::fs::write(dir.join("junk.json"), sealed(&card2.replace(&old, &digest))).unwrap();
     assert!(model_message(load(&junk).unwrap_err()).contains("ONNX Runtime cannot load it"));
 
     // A case-1 graph whose card claims case 2 (hash matches, I/O does not).
@@ -278,7 +278,7 @@ fn broken_or_mismatched_model_files_give_clear_errors() {
     let liar = dir.join("liar.onnx");
     std::fs::write(&liar, &onnx1).unwrap();
     let digest1 = nop_core::neural::card::sha256_file(&liar).unwrap();
-    std::fs::write(dir.join("liar.json"), card2.replace(&old, &digest1)).unwrap();
+    std::fs::write(dir.join("liar.json"), sealed(&card2.replace(&old, &digest1))).unwrap();
     let msg = model_message(load(&liar).unwrap_err());
     assert!(msg.contains("'prediction'") || msg.contains("inputs"), "{msg}");
 
@@ -287,8 +287,17 @@ fn broken_or_mismatched_model_files_give_clear_errors() {
     std::fs::write(&bad, &onnx2).unwrap();
     std::fs::write(dir.join("bad.json"), "{").unwrap();
     assert!(model_message(load(&bad).unwrap_err()).contains("not valid JSON"));
-    std::fs::write(dir.join("bad.json"), card2.replace("nop-model-card/1", "other/9")).unwrap();
+    std::fs::write(dir.join("bad.json"), sealed(&card2.replace("nop-model-card/1", "other/9"))).unwrap();
     assert!(model_message(load(&bad).unwrap_err()).contains("format"));
+    // An edited card, unsealed: refused, naming the card and how to re-seal it.
+    std::fs::write(dir.join("bad.json"), card2.replace("\"case\": 2", "\"case\": 2.0")).unwrap();
+    match load(&bad).unwrap_err() {
+        NopError::Model { path, message } => assert!(
+            path.ends_with("bad.json") && message.contains("edited or damaged") && message.contains("nop card reseal"),
+            "{path}: {message}"
+        ),
+        other => panic!("expected a Model error, got {other:?}"),
+    }
 
     // A missing file, and zero threads.
     assert!(matches!(load(&dir.join("missing.onnx")), Err(NopError::Io { .. })));
@@ -383,12 +392,18 @@ fn residual_cards_are_checked() {
     assert_eq!(card.io().output.0, "correction");
     let mut v: serde_json::Value = serde_json::from_str(&body).unwrap();
     v["residual"]["coarse_step"] = serde_json::json!(0.0505);
-    let e = nop_core::neural::ModelCard::parse(&v.to_string(), &card_file).unwrap_err();
+    let e = nop_core::neural::ModelCard::parse(&sealed(&v.to_string()), &card_file).unwrap_err();
     assert!(format!("{e}").contains("whole multiple"), "{e}");
     v["residual"]["coarse_step"] = serde_json::json!(0.05);
     v["case"] = serde_json::json!(1);
-    let e = nop_core::neural::ModelCard::parse(&v.to_string(), &card_file).unwrap_err();
+    let e = nop_core::neural::ModelCard::parse(&sealed(&v.to_string()), &card_file).unwrap_err();
     assert!(format!("{e}").contains("case 2"), "{e}");
+}
+
+/// A card's text edited on purpose, sealed again (what `nop card reseal` does), so that the
+/// field checks, not the seal, are what refuses it.
+fn sealed(text: &str) -> String {
+    nop_core::neural::card::seal_text(text, Path::new("edited.json")).unwrap()
 }
 
 fn main() -> ExitCode {

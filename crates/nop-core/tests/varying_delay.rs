@@ -2,6 +2,7 @@
 //! constant profile is the fixed-delay loop bit for bit, bad profiles and
 //! predictors that cannot follow them are refused.
 
+use nop_core::neural::card::seal_text;
 use nop_core::neural::ModelCard;
 use nop_core::rollouts::{self, DatasetArrays, RolloutOptions};
 use nop_core::sim::{simulate, DelayVariation, NumericalPredictor, PicardPredictor, Predictor, Reference, Sampling, SimConfig, SimResult};
@@ -159,8 +160,10 @@ fn constant_delay_pairs_are_unchanged_by_the_delay_field() {
 const CARD: &str = r#"{"format": "nop-model-card/1", "name": "m", "case": 2, "dt": 0.001, "delay": 0.2, "delay_steps": 250,
   "horizon": 0.05, "horizon_points": 51, "robot": {"name": "xarm6", "nv": 6, "dynamics_hash": "40c01cb5ab660e7bf190a9789b72074465daabdf4bfeca7615d9825aa5c7302d"}, "onnx_sha256": "00" EXTRA}"#;
 
+/// The card with `extra` fields, sealed as `ModelCard::write` would (the fields are what is tested).
 fn card(extra: &str) -> nop_core::Result<ModelCard> {
-    ModelCard::parse(&CARD.replace(" EXTRA", extra), Path::new("m.json"))
+    let path = Path::new("m.json");
+    ModelCard::parse(&seal_text(&CARD.replace(" EXTRA", extra), path)?, path)
 }
 
 fn field_of(e: NopError) -> (String, String) {
@@ -211,6 +214,6 @@ fn malformed_delay_input_cards_are_refused() {
     assert!(message(&format!(r#"{DELAY_INPUT}, "residual": {{"coarse_step": 0.05}}"#)).contains("delay_input"));
     let case1 = CARD.replace("\"case\": 2", "\"case\": 1").replace(" EXTRA", DELAY_INPUT);
     assert!(
-        matches!(ModelCard::parse(&case1, Path::new("m.json")), Err(NopError::Model { message, .. }) if message.contains("delay_input"))
+        matches!(ModelCard::parse(&seal_text(&case1, Path::new("m.json")).unwrap(), Path::new("m.json")), Err(NopError::Model { message, .. }) if message.contains("delay_input"))
     );
 }

@@ -103,6 +103,23 @@ impl PyModelCard {
         Ok(PyModelCard { inner: ModelCard::write(&model, fields).py(py)? })
     }
 
+    /// Re-seal the card file `path` (an ``.onnx`` names its card): its
+    /// ``card_sha256`` set to the digest of its contents as they are now, for
+    /// a card edited on purpose; the fields are checked, then it is written
+    /// again atomically. ``ModelError`` when it is not a valid card.
+    #[staticmethod]
+    fn reseal(py: Python<'_>, path: PathBuf) -> PyResult<Self> {
+        Ok(PyModelCard { inner: py.detach(|| ModelCard::reseal(&path)).py(py)? })
+    }
+
+    /// A card's JSON text with its ``card_sha256`` set to the digest of its
+    /// contents (pretty JSON); only the JSON is checked, not the fields
+    /// (``reseal`` checks both). ``ModelError`` when it is not a JSON object.
+    #[staticmethod]
+    fn seal_text(py: Python<'_>, text: &str) -> PyResult<String> {
+        nop_core::neural::card::seal_text(text, std::path::Path::new("<text>")).py(py)
+    }
+
     /// The I/O contract of a case-`case` model: {"inputs": [(name, shape)],
     /// "output": (name, shape)}, -1 for the batch axis. States have 2nv
     /// components (a robot's) unless `state_dim` says otherwise (a system's);

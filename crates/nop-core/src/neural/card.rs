@@ -15,6 +15,91 @@ use crate::sim::delay::DelayVariation;
 /// The card format this build reads.
 pub const CARD_FORMAT: &str = "nop-model-card/1";
 
+/// The card's seal: sha256 (hex) of its canonical JSON without this field
+/// ([`card_digest`]), added by [`ModelCard::write`] and [`ModelCard::reseal`];
+/// [`ModelCard::parse`] refuses a card without it or whose contents no longer
+/// match it, so a bit flip or an edit never loads as another valid card.
+pub const CARD_SEAL: &str = "card_sha256";
+
+/// Canonical JSON of a value, the one form the card's seal is computed over:
+/// every object's keys sorted (by their UTF-8 bytes), no whitespace, strings
+/// UTF-8 with JSON's escapes, numbers as serde_json writes them (integers as
+/// written, floats in their shortest round-trip form). Whitespace, key order
+/// and string escapes of the file therefore do not change it; a value does.
+pub fn canonical_json(v: &Value) -> String {
+    fn sorted(v: &Value) -> Value {
+        match v {
+            Value::Object(map) => {
+                let mut entries: Vec<(&String, &Value)> = map.iter().collect();
+                entries.sort_by(|a, b| a.0.cmp(b.0));
+                Value::Object(entries.into_iter().map(|(k, v)| (k.clone(), sorted(v))).collect())
+            }
+            Value::Array(list) => Value::Array(list.iter().map(sorted).collect()),
+            other => other.clone(),
+        }
+    }
+    // A Value always serialises (its keys are strings).
+    serde_json::to_string(&sorted(v)).unwrap_or_default()
+}
+
+/// The seal of a card's JSON: sha256 (hex) of [`canonical_json`] of the card
+/// without its [`CARD_SEAL`] field.
+pub fn card_digest(v: &Value) -> String {
+    let mut rest = v.clone();
+    if let Value::Object(map) = &mut rest {
+        map.shift_remove(CARD_SEAL);
+    }
+    hex(&Sha256::digest(canonical_json(&rest).as_bytes()))
+}
+
+fn hex(bytes: &[u8]) -> String {
+    bytes.iter().map(|b| format!("{b:02x}")).collect()
+}
+
+/// The text of a card with its seal set to [`card_digest`] (any previous seal
+/// replaced, the other fields kept in their order): pretty JSON and a newline.
+fn sealed_text(mut v: serde_json::Map<String, Value>, path: &Path) -> Result<String> {
+    v.shift_remove(CARD_SEAL);
+    let digest = card_digest(&Value::Object(v.clone()));
+    v.insert(CARD_SEAL.into(), Value::from(digest));
+    Ok(serde_json::to_string_pretty(&Value::Object(v)).map_err(|e| NopError::model(path, e.to_string()))? + "\n")
+}
+
+/// A card's JSON text with its seal set to the digest of its contents (any
+/// previous seal replaced; `path` names it in errors): pretty JSON, the fields
+/// in their order. Only the JSON is checked here; [`ModelCard::reseal`]
+/// checks the fields too before it writes.
+pub fn seal_text(body: &str, path: &Path) -> Result<String> {
+    match serde_json::from_str(body) {
+        Ok(Value::Object(map)) => sealed_text(map, path),
+        Ok(_) => Err(NopError::model(path, "the card is not a JSON object")),
+        Err(e) => Err(NopError::model(path, format!("the card is not valid JSON: {e}"))),
+    }
+}
+
+/// How to re-seal a card edited on purpose (named in the refusals).
+const RESEAL_HINT: &str = "if you edited it on purpose, check it and re-seal it with `nop card reseal PATH` (Python: nop.export.reseal_card(PATH)); otherwise export the model again";
+
+/// Refuse a card whose seal is missing or does not match its contents.
+fn check_seal(v: &Value, path: &Path) -> Result<()> {
+    let want = card_digest(v);
+    match v.get(CARD_SEAL) {
+        None => Err(NopError::model(
+            path,
+            format!(
+                "the card has no '{CARD_SEAL}' (the seal nop writes over its contents): it was written by an older nop, by hand, or its seal field was damaged, and nothing shows it is the card that was exported; {RESEAL_HINT}"
+            ),
+        )),
+        Some(Value::String(got)) if *got == want => Ok(()),
+        Some(got) => Err(NopError::model(
+            path,
+            format!(
+                "card field '{CARD_SEAL}' is {got}, but the card's contents have sha256 {want}: the card was edited or damaged after it was written; {RESEAL_HINT}"
+            ),
+        )),
+    }
+}
+
 /// What the loop needs from a model card.
 #[derive(Clone, Debug, PartialEq)]
 pub struct ModelCard {
@@ -291,7 +376,7 @@ pub fn card_path(onnx: &Path) -> PathBuf {
 /// sha256 of a file, hex.
 pub fn sha256_file(path: &Path) -> Result<String> {
     let bytes = std::fs::read(path).map_err(|e| NopError::io(path, e.to_string()))?;
-    Ok(Sha256::digest(&bytes).iter().map(|b| format!("{b:02x}")).collect())
+    Ok(hex(&Sha256::digest(&bytes)))
 }
 
 /// Most joints a model card may describe.
@@ -333,9 +418,28 @@ impl ModelCard {
         Ok(card)
     }
 
-    /// Parse a card's JSON text (`path` names it in errors).
+    /// Re-seal the card file `path` (a model's `.onnx` names its card): its
+    /// [`CARD_SEAL`] set to the digest of its contents as they are now, for a
+    /// card edited on purpose or written before cards were sealed. The fields
+    /// are checked as [`ModelCard::parse`] reads them before the card is
+    /// written again, atomically (pretty JSON, fields in their order).
+    pub fn reseal(path: &Path) -> Result<ModelCard> {
+        let path = if path.extension().is_some_and(|e| e == "onnx") { card_path(path) } else { path.to_path_buf() };
+        let body = std::fs::read_to_string(&path).map_err(|e| NopError::io(&path, format!("cannot read the model card: {e}")))?;
+        let text = seal_text(&body, &path)?;
+        let card = ModelCard::parse(&text, &path)?;
+        crate::io::write_atomic(&path, text.as_bytes())?;
+        Ok(card)
+    }
+
+    /// Parse a card's JSON text (`path` names it in errors): its seal
+    /// ([`CARD_SEAL`]) first, then its fields.
     pub fn parse(body: &str, path: &Path) -> Result<ModelCard> {
         let v: Value = serde_json::from_str(body).map_err(|e| NopError::model(path, format!("the card is not valid JSON: {e}")))?;
+        if !v.is_object() {
+            return Err(NopError::model(path, "the card is not a JSON object"));
+        }
+        check_seal(&v, path)?;
         let format = text(&v, path, "format")?;
         if format != CARD_FORMAT {
             return Err(NopError::model(path, format!("card format is '{format}', expected '{CARD_FORMAT}'")));
@@ -479,7 +583,8 @@ impl ModelCard {
     /// Write the card of the exported model `onnx`: `fields` (name, case,
     /// dt, delay, delay_steps, horizon, horizon_points, robot {name, nv,
     /// joint_names}, training, ...) plus the format, the I/O contract and the
-    /// file's sha256, which this function adds. The card is checked as
+    /// file's sha256 and the card's seal ([`CARD_SEAL`]), which this function
+    /// adds (a seal among `fields` is replaced). The card is checked as
     /// [`ModelCard::parse`] reads it before it is written, atomically, to
     /// [`card_path`]`(onnx)`.
     pub fn write(onnx: &Path, fields: serde_json::Map<String, Value>) -> Result<ModelCard> {
@@ -504,7 +609,7 @@ impl ModelCard {
         };
         v.insert("io".into(), io.to_json());
         v.insert("onnx_sha256".into(), Value::from(sha256_file(onnx)?));
-        let text = serde_json::to_string_pretty(&Value::Object(v)).map_err(|e| NopError::model(&path, e.to_string()))? + "\n";
+        let text = sealed_text(v, &path)?;
         let card = ModelCard::parse(&text, &path)?;
         crate::io::write_atomic(&path, text.as_bytes())?;
         Ok(card)
