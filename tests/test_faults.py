@@ -1090,7 +1090,7 @@ def _local_rank(pid: int) -> str | None:
         return None
 
 
-@pytest.mark.skipif(os.environ.get("NOP_FAULTS_SOAK") != "1", reason="three torchrun runs (about 90 s): NOP_FAULTS_SOAK=1")
+@pytest.mark.skipif(os.environ.get("NOP_FAULTS_SOAK") != "1", reason="three torchrun runs (138 s on 2 cores): NOP_FAULTS_SOAK=1")
 def test_a_killed_ddp_rank_restarted_with_resume_ends_with_the_uninterrupted_weights(training, tmp_path):
     """torchrun with 2 ranks (gloo, CPU): rank 1 SIGKILLed mid-epoch takes the run down (torchrun
     stops rank 0); the same torchrun command with --resume ends with the uninterrupted 2-rank
