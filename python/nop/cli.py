@@ -13,6 +13,8 @@ def _info(args: argparse.Namespace) -> int:
 
     robot = _robot(args)
     print(f"nop {nop.__version__}: {robot!r}")
+    for warning in robot.warnings:
+        print(f"note: {warning}")
     q = np.zeros(robot.nv)
     print("gravity torques at q = 0 (N·m):", np.array2string(robot.gravity(q), precision=4))
     print("mass matrix diagonal at q = 0 (kg·m²):", np.array2string(np.diag(robot.crba(q)), precision=4))
@@ -171,6 +173,15 @@ def _system_rollouts(args: argparse.Namespace) -> int:
     return 0
 
 
+def _reseal(args: argparse.Namespace) -> int:
+    from nop.export import reseal_card
+
+    for path in args.path:
+        card = reseal_card(path)
+        print(f"sealed {card.path} (card_sha256 {card.to_dict()['card_sha256'][:16]}…)")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     import nop
 
@@ -323,6 +334,11 @@ def main(argv: list[str] | None = None) -> int:
     env.set_defaults(
         func=lambda a: __import__("nop.envelope", fromlist=["main"]).main(a.out, a.quick, a.seeds, a.duration, a.model, a.guard_threshold)
     )
+    card = sub.add_parser("card", help="model cards: reseal one edited on purpose")
+    card_sub = card.add_subparsers(dest="card_command", required=True)
+    reseal = card_sub.add_parser("reseal", help="set a card's card_sha256 to its contents' digest, after checking its fields")
+    reseal.add_argument("path", nargs="+", metavar="PATH", help="the card (.json) or its model (.onnx)")
+    reseal.set_defaults(func=_reseal)
     mm = sub.add_parser(
         "mismatch",
         help="predictors on a plant that differs from their model (payload, damping, masses), with operators trained on plant data",
