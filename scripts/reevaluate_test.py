@@ -24,10 +24,8 @@ import numpy as np
 import nop
 from nop.export import ModelCard, write_card
 from nop.machine import provenance
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "training"))
-import train_fno  # noqa: E402
-from train_residual import metrics as accuracy  # noqa: E402  (z-scored MSE, relative L2, max error)
+from nop.metrics import accuracy
+from nop.train import fno as train_fno
 
 
 def main(argv: list[str] | None = None) -> int:

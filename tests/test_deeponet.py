@@ -4,6 +4,7 @@ onnxruntime and the Rust session agree, its card passes the loop's checks and
 
 from __future__ import annotations
 
+import importlib
 import importlib.util
 from pathlib import Path
 
@@ -104,10 +105,8 @@ def test_export_parity_card_and_the_loop(tmp_path):
 
 
 def _train_module():
-    spec = importlib.util.spec_from_file_location("train_fno", ROOT / "training" / "train_fno.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    """`nop.train.fno`, what training/train_fno.py runs."""
+    return importlib.import_module("nop.train.fno")
 
 
 def test_training_smoke(tmp_path):
@@ -121,7 +120,7 @@ def test_training_smoke(tmp_path):
     path = tmp_path / "xarm6_case2_deeponet.onnx"
     card = nop.ModelCard.load(path).to_dict()
     assert card["architecture"]["class"] == "PredictorDeepONet" and card["architecture"]["grid"] == 20
-    assert card["training"]["epochs_run"] == 3 and set(card["metrics"]) == {"validation", "test"}
+    assert card["training"]["epochs_run"] == 3 and set(card["metrics"]) == {"sigma", "validation", "test"}
     ckpt = torch.load(tmp_path / "xarm6_case2_deeponet.ckpt", weights_only=False)
     model = deeponet.build(deeponet.DeepONetConfig(**ckpt["operator"]))
     model.load_state_dict(ckpt["best_state"])

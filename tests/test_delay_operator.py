@@ -4,6 +4,7 @@ the card's checks, training on such data and the closed loop with the trained mo
 
 from __future__ import annotations
 
+import importlib
 import importlib.util
 from pathlib import Path
 
@@ -147,10 +148,8 @@ def test_export_with_the_delay_input_agrees_in_torch_onnxruntime_and_rust(grid, 
 
 
 def _train_module():
-    spec = importlib.util.spec_from_file_location("train_fno", ROOT / "training" / "train_fno.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    """`nop.train.fno`, what training/train_fno.py runs."""
+    return importlib.import_module("nop.train.fno")
 
 
 @pytest.fixture(scope="module")

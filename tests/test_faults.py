@@ -10,6 +10,7 @@ appends what it measured (the faults table of docs/guide/faults.md).
 
 from __future__ import annotations
 
+import importlib
 import json
 import os
 import shutil
@@ -349,12 +350,8 @@ TRAIN_TINY = [
 
 
 def _train_module():
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location("train_fno", ROOT / "training" / "train_fno.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    """`nop.train.fno`, what training/train_fno.py runs."""
+    return importlib.import_module("nop.train.fno")
 
 
 @pytest.fixture(scope="module")
@@ -425,10 +422,8 @@ def test_training_killed_mid_epoch_resumes_to_the_uninterrupted_weights(training
 
 
 WRITER_SCRIPT = r"""
-import argparse, importlib.util, sys, torch
-spec = importlib.util.spec_from_file_location("train_fno", sys.argv[1])
-t = importlib.util.module_from_spec(spec)
-spec.loader.exec_module(t)
+import argparse, sys, torch
+import nop.train.fno as t
 model = torch.nn.Linear(1500, 1500)
 opt = torch.optim.Adam(model.parameters())
 class Cfg:

@@ -8,6 +8,7 @@ unlocked one)."""
 
 from __future__ import annotations
 
+import importlib
 import math
 import os
 import xml.etree.ElementTree as ET
@@ -237,12 +238,8 @@ def test_lock_errors_name_the_joint():
 
 
 def _train_module():
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location("train_fno", REPO_ROOT / "training" / "train_fno.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    """`nop.train.fno`, what training/train_fno.py runs."""
+    return importlib.import_module("nop.train.fno")
 
 
 def test_locked_robot_from_the_shell_to_its_card(tmp_path, capsys):

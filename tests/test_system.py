@@ -4,6 +4,7 @@ trained operator in the loop, and the model card refusing the wrong kind of syst
 
 from __future__ import annotations
 
+import importlib
 import importlib.util
 from pathlib import Path
 
@@ -54,10 +55,8 @@ def test_bad_system_arguments_are_refused():
 
 
 def _train_module():
-    spec = importlib.util.spec_from_file_location("train_fno", ROOT / "training" / "train_fno.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    """`nop.train.fno`, what training/train_fno.py runs."""
+    return importlib.import_module("nop.train.fno")
 
 
 def test_rollouts_training_and_the_trained_operator_in_the_loop(tmp_path):

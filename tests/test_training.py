@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib
 import importlib.util
 import json
 from pathlib import Path
@@ -15,16 +16,15 @@ ort = pytest.importorskip("onnxruntime")
 from urdf_gen import random_urdf  # noqa: E402
 
 import nop  # noqa: E402
+from nop.metrics import SIGMA_TRAINING_UNBIASED  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = ["--width", "8", "--layers", "2", "--modes", "4", "--grid", "50", "--test-n", "100", "--quiet", "--threads", "1"]
 
 
 def _train_module():
-    spec = importlib.util.spec_from_file_location("train_fno", ROOT / "training" / "train_fno.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    """`nop.train.fno`, what training/train_fno.py runs."""
+    return importlib.import_module("nop.train.fno")
 
 
 @pytest.fixture(scope="module")
@@ -43,7 +43,11 @@ def test_train_export_and_parity(case, data, tmp_path):
     card = nop.ModelCard.load(onnx_path).to_dict()
     assert card["case"] == case and card["delay"] == 0.2 and card["dt"] == 0.001
     assert card["training"]["epochs_run"] == 3 and card["dataset"]["n"] == 300
-    assert set(card["metrics"]) == {"validation", "test"} and card["metrics"]["test"]["seed"] == 1000
+    assert (
+        set(card["metrics"]) == {"sigma", "validation", "test"}
+        and card["metrics"]["sigma"] == SIGMA_TRAINING_UNBIASED
+        and card["metrics"]["test"]["seed"] == 1000
+    )
     assert card["hardware"]["cpu"] and card["provenance"]["nop_version"] == nop.__version__
     # The operating envelope: the reference ranges of the training rollouts, as the core reads it.
     assert card["envelope"] == {"amplitude": [0.2, 0.2], "frequency": [0.6, 0.6]}

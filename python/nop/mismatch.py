@@ -37,8 +37,6 @@ from __future__ import annotations
 
 import json
 import math
-import subprocess
-import sys
 import tempfile
 import time
 from pathlib import Path
@@ -46,7 +44,8 @@ from typing import Any
 
 from nop import _core
 from nop.config import Config, atomic_write_text
-from nop.errors import DivergenceError, NopError, config_error, io_error
+from nop.errors import DivergenceError, NopError, config_error
+from nop.metrics import SIGMA_EVALUATION, label_sigma, zscored_mse
 
 PAYLOAD_COM = [0.0, 0.0, 0.05]  # m in the end-effector link frame
 FULL = {"payload": [1.0, 3.0], "damping": [0.5, 2.0], "mass_scale": [0.8, 1.2]}
@@ -73,64 +72,40 @@ def make_plant(nominal: Any, kind: str, size: float) -> Any:
     raise config_error("kind", kind, "payload, damping or mass_scale")
 
 
-def _script(name: str) -> Path:
-    script = Path(__file__).resolve().parents[2] / "training" / name
-    if not script.exists():
-        raise io_error(script, "nop mismatch trains its operators with this script, which this installation lacks (use a source checkout)")
-    return script
-
-
-def _run_training(cmd: list[str], name: str) -> None:
-    r = subprocess.run(cmd, capture_output=True, text=True)
-    if r.returncode != 0:
-        raise NopError(f"training the plant operator {name} failed: {r.stderr.strip()[-2000:]}")
-
-
 RESIDUAL_STEP = 0.05  # s, the base of the plant residual operators
 
 
+def _run_training(entry: str, argv: list[str], name: str) -> None:
+    """`nop.train.<entry>.main(argv)` in this process; its refusals (SystemExit) as a NopError."""
+    import importlib
+
+    try:
+        module = importlib.import_module(f"nop.train.{entry}")
+    except ImportError as e:
+        raise NopError(f"training the plant operator {name} needs PyTorch (pip install nop[train]): {e}") from e
+    try:
+        code = module.main(argv)
+    except SystemExit as e:
+        raise NopError(f"training the plant operator {name} failed: {e}") from None
+    if code:
+        raise NopError(f"training the plant operator {name} failed (exit status {code})")
+
+
 def _train_residual(data: Path, out: Path, name: str, minutes: float) -> Path:
-    cmd = [sys.executable, str(_script("train_residual.py")), "--data", str(data), "--out", str(out), "--name", name]
-    cmd += ["--coarse-step", str(RESIDUAL_STEP), "--max-minutes", str(minutes), "--overwrite", "--quiet"]
-    _run_training(cmd, name)
+    argv = ["--data", str(data), "--out", str(out), "--name", name]
+    argv += ["--coarse-step", str(RESIDUAL_STEP), "--max-minutes", str(minutes), "--overwrite", "--quiet"]
+    _run_training("residual", argv, name)
     return out / f"{name}.onnx"
 
 
+# The plant operators' recipe: the paper's, at a smaller width, for a fixed time budget.
+PLANT_RECIPE = ["--case", "2", "--recipe", "paper", "--grid", "50", "--width", "32", "--modes", "8", "--lr", "1e-3"]
+PLANT_RECIPE += ["--epochs", "100000", "--patience", "100000", "--test-n", "0", "--overwrite", "--quiet"]
+
+
 def _train(data: Path, out: Path, name: str, minutes: float) -> Path:
-    script = _script("train_fno.py")
-    cmd = [
-        sys.executable,
-        str(script),
-        "--case",
-        "2",
-        "--data",
-        str(data),
-        "--out",
-        str(out),
-        "--name",
-        name,
-        "--recipe",
-        "paper",
-        "--grid",
-        "50",
-        "--width",
-        "32",
-        "--modes",
-        "8",
-        "--lr",
-        "1e-3",
-        "--epochs",
-        "100000",
-        "--patience",
-        "100000",
-        "--max-minutes",
-        str(minutes),
-        "--test-n",
-        "0",
-        "--overwrite",
-        "--quiet",
-    ]
-    _run_training(cmd, name)
+    argv = ["--data", str(data), "--out", str(out), "--name", name, *PLANT_RECIPE, "--max-minutes", str(minutes)]
+    _run_training("fno", argv, name)
     return out / f"{name}.onnx"
 
 
@@ -191,7 +166,7 @@ def _accuracy(nominal, config: Config, predictor: str, onnx: Path | None, data) 
     except NopError:
         return float("nan")
     label = np.asarray(data.prediction, dtype=np.float64)
-    return float(np.mean(((out["prediction"] - label) / label.std(axis=0)) ** 2))
+    return zscored_mse(out["prediction"], label, label_sigma(label))  # SIGMA_EVALUATION
 
 
 def measure(
@@ -312,6 +287,8 @@ def measure(
             "(training/train_residual.py defaults), retrained per setting on the same data and budget",
             "data": "nop.rollouts(robot=plant, model_robot=xarm6), seed 0, σ = 0.01, labels the plant's true futures",
         },
+        # The σ of zscored_mse_vs_true_future (the fresh pairs of each plant, seed 1000).
+        "sigma": SIGMA_EVALUATION,
         "closed_loop": {**Config(duration=duration).to_dict(), "sampling": _core.Sampling.paper().to_dict(), "seed": 0},
         "payload_com": PAYLOAD_COM,
         "adaptation": {"per_kind": ADAPT, "all": ADAPT_ALL},

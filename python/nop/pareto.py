@@ -43,6 +43,7 @@ import numpy as np
 from nop import _core
 from nop.config import Config, atomic_write_text
 from nop.errors import DivergenceError, NopError
+from nop.metrics import SIGMA_EVALUATION, accuracy, label_sigma
 
 NUMERICAL_STEPS_MS = (1, 2, 5, 10, 20, 25, 50)
 PICARD_TOLERANCES = (1e-2, 1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8)
@@ -115,13 +116,9 @@ def variants(
 
 
 def _accuracy(prediction: np.ndarray, label: np.ndarray, sigma: np.ndarray, nv: int) -> dict[str, float]:
+    """`nop.metrics.accuracy` and the position RMS error (rad)."""
     err = prediction - label
-    return {
-        "zscored_mse": float(np.mean((err / sigma) ** 2)),
-        "relative_l2": float(np.linalg.norm(err) / np.linalg.norm(label)),
-        "position_rms_error": float(np.sqrt(np.mean(np.sum(err[:, :nv] ** 2, axis=1)))),
-        "max_abs_error": float(np.abs(err).max()),
-    }
+    return {**accuracy(prediction, label, sigma), "position_rms_error": float(np.sqrt(np.mean(np.sum(err[:, :nv] ** 2, axis=1))))}
 
 
 def _evaluate_pairs(v: Variant, robot: Any, config: Config, data: Any, budget_s: float) -> dict[str, Any]:
@@ -197,7 +194,7 @@ def measure(
             "long delays amplify noise: try a smaller --data-noise-std (and --noise-std)"
         ) from e
     label = np.asarray(data.prediction, dtype=np.float64)
-    sigma = label.std(axis=0)
+    sigma = label_sigma(label)  # SIGMA_EVALUATION
     loop_config = paper.replace(delay=delay, duration=duration, noise_std_q=noise_std, noise_std_v=noise_std)
     found, notes = variants(float(delay), quick, list(models or []), robot, paper, models_dir)
     rows = []
@@ -274,6 +271,7 @@ def measure(
             "seed": 1000,
             "config": data_config.to_dict(),
             "options": data.metadata["options"],
+            "sigma": SIGMA_EVALUATION,
             "sigma_per_channel": sigma.tolist(),
         },
         "closed_loop": {

@@ -1,0 +1,277 @@
+"""Train a residual operator: a network that corrects the coarse numerical predictor.
+
+    python training/train_residual.py                       # the shipped recipe into out/train
+    python training/train_residual.py --max-minutes 2 --n 20000 --out /tmp/r
+
+The base is the numerical predictor at RK4 steps of ``--coarse-step`` (moment-
+matched stage inputs, `Config.predictor_step`); the network (`nop.residual.
+ResidualMLP`) learns P(0) − P_k from the measurement, the pooled input history
+and P_k. Training pairs come from `nop.rollouts` over an operating envelope
+(reference amplitude, frequency and phases drawn per rollout; ``--amplitude-
+range``, ``--frequency-range``), or from ``--data`` (a dataset of `nop.rollouts`).
+The loss is the metric: the z-scored MSE of the final prediction (the network's
+correction error divided by σ of the labels, per channel).
+
+Writes ``<out>/<name>.onnx`` and its model card (the recipe, the curve, the
+accuracy on fresh pairs of the paper's distribution and of the envelope, the
+coarse predictor's own accuracy on the same pairs, provenance). Refuses to
+overwrite an existing model without ``--overwrite``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import platform
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+import nop
+from nop import _core
+from nop.dataset import default_data_config
+from nop.export import export_onnx, write_card
+from nop.machine import provenance
+from nop.metrics import SIGMA_TRAINING, accuracy, label_sigma
+from nop.residual import ResidualConfig, ResidualMLP
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("--out", default="out/train", help="folder for the .onnx and its card")
+    p.add_argument("--name", default="xarm6_residual", help="model file stem")
+    p.add_argument("--data", default=None, help="a dataset of nop.rollouts (.npz or sharded folder) instead of generating one")
+    p.add_argument("--n", type=int, default=100_000, help="training pairs to generate")
+    p.add_argument("--seed", type=int, default=0, help="rollout seed of the training pairs")
+    p.add_argument("--amplitude-range", type=float, nargs=2, default=(0.0, 0.5), metavar=("LO", "HI"), help="reference amplitude, rad")
+    p.add_argument("--frequency-range", type=float, nargs=2, default=(0.2, 1.5), metavar=("LO", "HI"), help="reference frequency, rad/s")
+    p.add_argument("--paper-phases", action="store_true", help="the paper's phases linspace(0, π/2, nv) instead of random ones")
+    p.add_argument("--coarse-step", type=float, default=0.05, help="RK4 step of the base numerical predictor, s")
+    p.add_argument("--bins", type=int, default=20, help="windows the input history is averaged over")
+    p.add_argument("--width", type=int, default=128, help="hidden units per layer")
+    p.add_argument("--activation", default="tanh", choices=("tanh", "gelu", "relu"))
+    p.add_argument("--depth", type=int, default=3, help="hidden layers")
+    p.add_argument("--lr", type=float, default=2e-3, help="peak learning rate (Adam, cosine decay over the budget)")
+    p.add_argument("--weight-decay", type=float, default=0.0, help="Adam weight decay")
+    p.add_argument("--batch-size", type=int, default=256)
+    p.add_argument("--max-minutes", type=float, default=10.0, help="training wall-time budget, min")
+    p.add_argument("--max-epochs", type=int, default=10_000)
+    p.add_argument("--val-fraction", type=float, default=0.05)
+    p.add_argument("--test-pairs", type=int, default=2000, help="fresh pairs (seed --test-seed) for the card's test metrics")
+    p.add_argument("--test-seed", type=int, default=1000)
+    p.add_argument("--threads", type=int, default=1, help="torch threads")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing model")
+    p.add_argument("--quiet", action="store_true")
+    return p
+
+
+def coarse(robot, config, coarse_step: float, measurement: np.ndarray, history: np.ndarray) -> np.ndarray:
+    """P_k for every pair, from the core's numerical predictor at RK4 steps of `coarse_step`."""
+    nv = robot.nv
+    out = _core.predict_pairs(
+        robot,
+        config.replace(predictor_step=coarse_step),
+        "numerical",
+        np.ascontiguousarray(measurement, dtype=np.float64),
+        np.ascontiguousarray(history, dtype=np.float64).reshape(-1, nv),
+        threads=1,
+    )
+    return np.asarray(out["prediction"], dtype=np.float64)
+
+
+class Pairs:
+    """Inputs and labels of one set of pairs, float64 in NumPy and float32 tensors."""
+
+    def __init__(self, ds, robot, coarse_step: float) -> None:
+        self.measurement = np.asarray(ds.measurement, dtype=np.float64)
+        self.history = np.asarray(ds.input_history, dtype=np.float64)
+        self.label = np.asarray(ds.prediction, dtype=np.float64)
+        self.coarse = coarse(robot, ds.config, coarse_step, self.measurement, self.history)
+        f = lambda a: torch.as_tensor(a, dtype=torch.float32)  # noqa: E731
+        self.tensors = [f(self.measurement), f(self.history), f(self.coarse)]
+        # The target in float64 first: label and coarse agree to ~1e-3, float32 would round their difference.
+        self.correction = f(self.label - self.coarse)
+
+    def __len__(self) -> int:
+        return self.label.shape[0]
+
+    def take(self, idx: np.ndarray) -> tuple[list[torch.Tensor], torch.Tensor]:
+        i = torch.as_tensor(idx)
+        return [t[i] for t in self.tensors], self.correction[i]
+
+    def subset(self, idx: np.ndarray) -> Pairs:
+        """The pairs `idx`, without recomputing their coarse predictions."""
+        sub = object.__new__(Pairs)
+        sub.measurement, sub.history, sub.label, sub.coarse = (a[idx] for a in (self.measurement, self.history, self.label, self.coarse))
+        sub.tensors, sub.correction = self.take(idx)
+        return sub
+
+
+@torch.no_grad()
+def predict(model, pairs: Pairs, batch: int = 4096) -> np.ndarray:
+    """P_k + R̂ in float64, as the loop forms it."""
+    model.eval()
+    out = [model(*(t[s : s + batch] for t in pairs.tensors)).double().numpy() for s in range(0, len(pairs), batch)]
+    return pairs.coarse + np.concatenate(out)
+
+
+def train(args, model, data: Pairs, train_idx: np.ndarray, val_idx: np.ndarray, sigma: np.ndarray, say) -> dict:
+    """Adam, cosine learning rate over the wall-time budget; the best validation weights are kept."""
+    weight = torch.as_tensor(1.0 / sigma, dtype=torch.float32) * model.norm_out.std  # network units → z-scored error
+    opt = torch.optim.Adam(model.parameters(), lr=args.lr, weight_decay=args.weight_decay)
+    rng = np.random.default_rng(args.seed)
+    budget = args.max_minutes * 60.0
+    val_x, val_y = data.take(val_idx)
+    best, best_state, history = math.inf, None, []
+    start = time.perf_counter()
+    epoch = 0
+    while epoch < args.max_epochs:
+        model.train()
+        order = rng.permutation(train_idx)
+        total = 0.0
+        for s in range(0, len(order), args.batch_size):
+            frac = min((time.perf_counter() - start) / budget, 1.0)
+            for g in opt.param_groups:
+                g["lr"] = args.lr * 0.5 * (1 + math.cos(math.pi * frac))
+            xs, y = data.take(order[s : s + args.batch_size])
+            err = (model.forward_normalized(*xs) - model.norm_out.encode(y)) * weight
+            loss = torch.mean(err**2)
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+            total += float(loss.detach()) * len(y)
+        epoch += 1
+        model.eval()
+        with torch.no_grad():
+            val = float(torch.mean(((model.forward_normalized(*val_x) - model.norm_out.encode(val_y)) * weight) ** 2))
+        seconds = time.perf_counter() - start
+        history.append({"epoch": epoch, "train": total / len(order), "validation": val, "seconds": round(seconds, 2)})
+        if val < best:
+            best, best_state = val, {k: v.clone() for k, v in model.state_dict().items()}
+        if epoch == 1 or epoch % 10 == 0:
+            say(f"epoch {epoch:4d}  train z-MSE {total / len(order):.3e}  val {val:.3e}  best {best:.3e}  {seconds:6.0f} s")
+        if seconds >= budget:
+            break
+    model.load_state_dict(best_state)
+    return {"epochs_run": epoch, "best_validation": best, "train_seconds": time.perf_counter() - start, "history": history}
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parser().parse_args(argv)
+    say = (lambda *a: None) if args.quiet else (lambda *a: print(*a, flush=True))
+    out = Path(args.out)
+    onnx = out / f"{args.name}.onnx"
+    if onnx.exists() and not args.overwrite:
+        raise nop.errors.config_error("out", str(onnx), "a path without a model (pass --overwrite to replace it)")
+    torch.set_num_threads(args.threads)
+    torch.manual_seed(args.seed)
+    robot = nop.Robot.xarm6()
+    t0 = time.perf_counter()
+    if args.data:
+        ds = nop.Dataset.load(args.data) if not Path(args.data).is_dir() else nop.Dataset.open(args.data).load()
+        source = {"path": str(args.data)}
+        # The coarse predictor runs on the model the loop's predictors use (a plant's data: the nominal robot).
+        robot = nop.dataset.robot_for(ds.metadata)
+    else:
+        ds = nop.rollouts(
+            n=args.n,
+            seed=args.seed,
+            robot=robot,
+            progress=not args.quiet,
+            amplitude_range=tuple(args.amplitude_range),
+            frequency_range=tuple(args.frequency_range),
+            random_phases=not args.paper_phases,
+        )
+        source = {"generated": True}
+    data = Pairs(ds, robot, args.coarse_step)
+    data_seconds = time.perf_counter() - t0
+    say(f"data: {len(data)} pairs and their coarse predictions ({data_seconds:.0f} s)")
+    rng = np.random.default_rng(args.seed)
+    order = rng.permutation(len(data))
+    n_val = max(1, int(args.val_fraction * len(data)))
+    val_idx, train_idx = order[:n_val], order[n_val:]
+    sigma = label_sigma(data.label[train_idx])  # SIGMA_TRAINING
+    cfg = ResidualConfig(robot.nv, data.history.shape[1], args.coarse_step, args.bins, args.width, args.depth, args.activation)
+    model = ResidualMLP(cfg)
+    ti = torch.as_tensor(train_idx)
+    model.fit_normalization(*(t[ti] for t in data.tensors), data.correction[ti])
+    n_params = sum(p.numel() for p in model.parameters())
+    say(f"ResidualMLP {cfg.to_dict()}: {n_params:,} parameters; budget {args.max_minutes:g} min on {args.threads} thread(s)")
+    result = train(args, model, data, train_idx, val_idx, sigma, say)
+
+    # Accuracy on fresh pairs: the paper's distribution (what nop pareto measures) and the envelope;
+    # for --data, a test set has to come from the same source (the caller measures it).
+    tests = {}
+    envelope = {"amplitude_range": tuple(args.amplitude_range), "frequency_range": tuple(args.frequency_range), "random_phases": True}
+    for label, kwargs in () if args.data else (("test", {}), ("test_envelope", envelope)):
+        fresh = Pairs(
+            nop.rollouts(n=args.test_pairs, seed=args.test_seed, robot=robot, config=default_data_config(), progress=False, **kwargs),
+            robot,
+            args.coarse_step,
+        )
+        tests[label] = {**accuracy(predict(model, fresh), fresh.label, sigma), "n": len(fresh), "seed": args.test_seed}
+        tests[label]["coarse_alone"] = accuracy(fresh.coarse, fresh.label, sigma)
+        say(f"{label}: z-MSE {tests[label]['zscored_mse']:.3e} (coarse alone {tests[label]['coarse_alone']['zscored_mse']:.3e})")
+    val = predict(model, data.subset(val_idx))
+    validation = accuracy(val, data.label[val_idx], sigma)
+
+    out.mkdir(parents=True, exist_ok=True)
+    export_onnx(model.folded(), onnx)
+    cfg_sim = ds.config
+    card = write_card(
+        onnx,
+        {
+            "name": args.name,
+            "case": 2,
+            "operator": f"residual: numerical predictor at {args.coarse_step * 1000:g} ms RK4 steps + R̂ (ResidualMLP)",
+            "residual": {"base": "numerical", "coarse_step": args.coarse_step},
+            "robot": ds.metadata["robot"],
+            "dt": cfg_sim.dt,
+            "delay": cfg_sim.delay,
+            "delay_steps": data.history.shape[1],
+            "horizon": 0.0,
+            "horizon_points": 1,
+            "architecture": {"class": "ResidualMLP", **cfg.to_dict(), "parameters": n_params},
+            # The reference distribution of the training data: what the correction has seen.
+            "envelope": {
+                "amplitude": list(ds.metadata["options"]["amplitude_range"]),
+                "frequency": list(ds.metadata["options"]["frequency_range"]),
+                "random_phases": bool(ds.metadata["options"]["random_phases"]),
+            },
+            "dataset": {
+                "source": source,
+                "n": len(data),
+                "config": ds.metadata["config"],
+                "options": ds.metadata["options"],
+                "seed": ds.metadata["seed"],
+                "git_commit": ds.metadata.get("git_commit"),
+            },
+            "training": {
+                "recipe": {k: v for k, v in vars(args).items() if k not in ("quiet", "overwrite")},
+                "optimizer": "Adam",
+                "schedule": f"cosine from {args.lr:g} to 0 over {args.max_minutes:g} min; best validation weights kept",
+                "loss": "z-scored MSE of the final prediction P_k + R̂ against the label P(0) (σ of the training labels)",
+                "data_seconds": data_seconds,
+                "torch": torch.__version__,
+                "threads": args.threads,
+                **{k: v for k, v in result.items() if k != "history"},
+            },
+            "metrics": {"sigma": SIGMA_TRAINING, "validation": validation, **tests, "label_sigma": sigma.tolist()},
+            "metric_note": "zscored_mse: mean over samples and channels of ((prediction − label) / σ_label)², σ_label per channel "
+            "on the training split (label_sigma); prediction = coarse numerical P_k + correction; "
+            "coarse_alone: P_k by itself on the same pairs.",
+            "hardware": {"cpu": provenance()["cpu"], "cpu_count": os.cpu_count(), "platform": platform.platform(), "gpu": None},
+            "provenance": provenance(),
+            "history": result["history"],
+        },
+    )
+    say(f"wrote {onnx} and its card (sha256 {card.onnx_sha256[:12]}…)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
