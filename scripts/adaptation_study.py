@@ -1,7 +1,7 @@
 """The online-adaptation table of docs/guide/adaptation.md: the paper's loop (20 s, RMS
 tracking error after 1 s) on each plant of `nop mismatch`, seeds 0–2, with the nominal
-model, adapting what the mismatch is (`nop.mismatch.ADAPT`), adapting everything
-(`nop.mismatch.ADAPT_ALL`) and the true model. Writes JSON lines and a summary with the
+model, adapting what the mismatch is (`nop.studies.mismatch.ADAPT`), adapting everything
+(`nop.studies.mismatch.ADAPT_ALL`) and the true model. Writes JSON lines and a summary with the
 provenance (commit, machine) to the path given (default out/adaptation_study.json).
 
     .venv/bin/python scripts/adaptation_study.py [out.json]
@@ -19,7 +19,7 @@ import numpy as np
 import nop
 from nop.config import atomic_write_text
 from nop.machine import provenance
-from nop.mismatch import ADAPT, ADAPT_ALL, FULL, make_plant
+from nop.studies.mismatch import ADAPT, ADAPT_ALL, FULL, make_plant
 
 
 def main(out: Path) -> None:

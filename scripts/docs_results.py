@@ -206,7 +206,7 @@ def budget_compile() -> str:
 def demo_latest() -> str:
     result = json.loads((DATA / "demo.json").read_text())
     try:
-        from nop.demo import format_table
+        from nop.studies.demo import format_table
     except ImportError:  # the studies' package (issue 29 part 3)
         from nop.studies.demo import format_table  # type: ignore[no-redef]
     prov = result["provenance"]

@@ -103,7 +103,7 @@ def test_pareto_quick(tmp_path):
 
 
 def test_pareto_front_and_verdict():
-    from nop.pareto import pareto_front, verdict
+    from nop.studies.pareto import pareto_front, verdict
 
     def row(label, family, latency, mse):
         return {"label": label, "family": family, "latency_median_ms": latency, "zscored_mse": mse}

@@ -122,7 +122,7 @@ def test_a_missing_runtime_is_a_clear_error():
 
 
 def test_crossover_interpolates_between_measured_delays():
-    from nop.bench import _crossover
+    from nop.studies.bench import _crossover
 
     assert _crossover([0.1, 0.2, 0.4], [1.0, 2.0, 4.0], [3.0, 3.0, 3.0]) == pytest.approx(0.3)
     assert _crossover([0.1, 0.2], [1.0, 2.0], [0.5, 0.5]) == 0.1
@@ -130,7 +130,7 @@ def test_crossover_interpolates_between_measured_delays():
 
 
 def test_bench_speedups_are_found_by_row_keys_not_labels():
-    from nop.bench import summarise
+    from nop.studies.bench import summarise
 
     def row(kind, subject, seconds, timer="Rust"):
         return {"kind": kind, "subject": subject, "name": f"any label {subject}", "timer": timer, "seconds": np.array(seconds)}
@@ -154,7 +154,7 @@ def test_bench_speedups_are_found_by_row_keys_not_labels():
 def test_scaling_study_times_untrained_twins_at_other_delays(tmp_path):
     pytest.importorskip("torch")
     pytest.importorskip("onnxscript")  # torch's ONNX exporter
-    from nop.bench import _untrained_twin, scaling_study
+    from nop.studies.bench import _untrained_twin, scaling_study
 
     twin = nop.Operator(_untrained_twin(2, 0.1, tmp_path))
     assert twin.delay_steps == 100 and twin.case == 2

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 
 import numpy as np
 
@@ -170,6 +171,96 @@ def _system_rollouts(args: argparse.Namespace) -> int:
     return 0
 
 
+# The studies' commands: flags to the study's options, its result printed (nop.studies).
+
+
+def _demo(a: argparse.Namespace) -> int:
+    import time
+
+    from nop.studies.demo import DemoOptions, run
+
+    start = time.perf_counter()
+    plant = None if a.plant == "nop" else a.plant
+    options = DemoOptions(Path(a.out), a.duration, a.seed, a.noise_std, a.urdf, a.models, plant, locks(a))
+    result = run(options)
+    print()
+    _print_table(result)
+    skip = min(1.0, result.config["duration"] / 2)
+    print(
+        f"\n(tracking error over q and q̇ after the first {skip:g} s; prediction errors over the joint positions "
+        f"(the paper's definition) after the first {skip:g} s unless stated; latency per predictor evaluation "
+        f"inside the loop, one core; wrote {options.out}/figure.png, figure.pdf, results.json, table.md in "
+        f"{time.perf_counter() - start:.1f} s)"
+    )
+    return 0
+
+
+def _bench(a: argparse.Namespace) -> int:
+    from nop.studies.bench import BenchOptions, run
+
+    options = BenchOptions(
+        out=Path(a.out) if a.out else None,
+        quick=a.quick,
+        scaling=not a.no_scaling,
+        rollouts=not a.no_rollouts,
+        urdf=a.urdf,
+        models=a.models,
+        compensator_only=a.compensator,
+        gym_only=a.gym,
+        gym_envs=a.gym_envs,
+        threads=a.threads,
+        lock=locks(a),
+    )
+    result = run(options)
+    if a.gym or a.compensator:
+        print(result.table)
+    else:
+        _print_table(result)
+    if result.files:
+        print(f"\nwrote {' and '.join(str(f) for f in result.files)}")
+    return 0
+
+
+def _pareto(a: argparse.Namespace) -> int:
+    from nop.studies.pareto import ParetoOptions, run
+
+    options = ParetoOptions(
+        Path(a.out), a.delay, a.quick, a.model, a.pairs, a.duration, a.noise_std, a.data_noise_std, a.urdf, a.models, locks(a)
+    )
+    result = run(options)
+    print()
+    print(result.table)
+    print(f"\n(wrote {result.files[1]}, .json, .png, .pdf in {result['wall_s']:.1f} s)")
+    return 0
+
+
+def _envelope(a: argparse.Namespace) -> int:
+    from nop.studies.envelope import EnvelopeOptions, run
+
+    result = run(EnvelopeOptions(Path(a.out), a.quick, a.seeds, a.duration, a.model, a.guard_threshold))
+    print()
+    print(result.table)
+    print(f"\n(wrote {result.files[1]}, .json, .png, .pdf in {result['wall_s']:.1f} s)")
+    return 0
+
+
+def _mismatch(a: argparse.Namespace) -> int:
+    from nop.studies.mismatch import MismatchOptions, run
+
+    result = run(MismatchOptions(Path(a.out), a.quick, a.minutes, a.pairs, a.duration))
+    print()
+    print(result.table)
+    print(f"\n(wrote {result.files[1]}, .json, .png, .pdf in {result['wall_s']:.0f} s)")
+    return 0
+
+
+def _print_table(result) -> None:
+    """A study's table and its notes (what it left out, and why)."""
+    print(result.table)
+    for note in result.notes:
+        print(f"note: {note}")
+
+
 def main(argv: list[str] | None = None) -> int:
     import nop
 
@@ -197,11 +288,7 @@ def main(argv: list[str] | None = None) -> int:
         default="nop",
         help="the plant: nop's RK4 (default), or MuJoCo on the same URDF (pip install mujoco; the xArm6 needs mujoco-balanced)",
     )
-    demo.set_defaults(
-        func=lambda a: __import__("nop.demo", fromlist=["main"]).main(
-            a.out, a.duration, a.seed, a.noise_std, a.urdf, a.models, None if a.plant == "nop" else a.plant, lock=locks(a)
-        )
-    )
+    demo.set_defaults(func=_demo)
     ro = sub.add_parser("rollouts", help="generate a training dataset (the paper's: 20 000 pairs)")
     _robot_arguments(ro, models=False)
     ro.add_argument("--n", type=int, default=options.n_pairs, help=f"pairs (default {options.n_pairs})")
@@ -260,21 +347,7 @@ def main(argv: list[str] | None = None) -> int:
     bench.add_argument("--gym-envs", type=int, default=None, help="arms N of --gym (default 64, quick 16)")
     bench.add_argument("--threads", type=int, default=None, help="threads of --gym, both engines (default min(2, cores))")
     _robot_arguments(bench)
-    bench.set_defaults(
-        func=lambda a: __import__("nop.bench", fromlist=["main"]).main(
-            a.out,
-            a.quick,
-            not a.no_scaling,
-            not a.no_rollouts,
-            a.urdf,
-            a.models,
-            a.compensator,
-            a.gym,
-            a.gym_envs,
-            a.threads,
-            lock=locks(a),
-        )
-    )
+    bench.set_defaults(func=_bench)
     pareto = sub.add_parser(
         "pareto",
         help="accuracy against latency of every predictor (classical at several steps and tolerances, neural), with the Pareto front",
@@ -300,11 +373,7 @@ def main(argv: list[str] | None = None) -> int:
         help=f"measurement noise σ of the evaluation rollouts (default {data.noise_std_q:g}, the paper's data)",
     )
     _robot_arguments(pareto)
-    pareto.set_defaults(
-        func=lambda a: __import__("nop.pareto", fromlist=["main"]).main(
-            a.out, a.delay, a.quick, a.model, a.pairs, a.duration, a.noise_std, a.data_noise_std, a.urdf, a.models, lock=locks(a)
-        )
-    )
+    pareto.set_defaults(func=_pareto)
     env = sub.add_parser(
         "envelope",
         help="every predictor (numerical, neural, guarded) over a grid of reference amplitude × frequency, with divergences counted",
@@ -319,9 +388,7 @@ def main(argv: list[str] | None = None) -> int:
     env.add_argument(
         "--guard-threshold", type=float, default=None, help=f"the guard's threshold (default {paper.guard_threshold:g}, Config's)"
     )
-    env.set_defaults(
-        func=lambda a: __import__("nop.envelope", fromlist=["main"]).main(a.out, a.quick, a.seeds, a.duration, a.model, a.guard_threshold)
-    )
+    env.set_defaults(func=_envelope)
     mm = sub.add_parser(
         "mismatch",
         help="predictors on a plant that differs from their model (payload, damping, masses), with operators trained on plant data",
@@ -331,7 +398,7 @@ def main(argv: list[str] | None = None) -> int:
     mm.add_argument("--minutes", type=float, default=None, help="training minutes per plant operator (default 3, quick 0.25)")
     mm.add_argument("--pairs", type=int, default=None, help="training pairs per plant (default 20000, quick 2000)")
     mm.add_argument("--duration", type=float, default=None, help="closed-loop seconds (default 20, quick 4)")
-    mm.set_defaults(func=lambda a: __import__("nop.mismatch", fromlist=["main"]).main(a.out, a.quick, a.minutes, a.pairs, a.duration))
+    mm.set_defaults(func=_mismatch)
     args = parser.parse_args(argv)
     try:
         return args.func(args)

@@ -39,6 +39,7 @@ import json
 import math
 import tempfile
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -46,6 +47,7 @@ from nop import _core
 from nop.config import Config, atomic_write_text
 from nop.errors import DivergenceError, NopError, config_error
 from nop.metrics import SIGMA_EVALUATION, label_sigma, zscored_mse
+from nop.studies.report import StudyResult
 
 PAYLOAD_COM = [0.0, 0.0, 0.05]  # m in the end-effector link frame
 FULL = {"payload": [1.0, 3.0], "damping": [0.5, 2.0], "mass_scale": [0.8, 1.2]}
@@ -395,18 +397,47 @@ def plot(result: dict[str, Any]):
     return fig
 
 
-def main(out: str, quick: bool, minutes: float | None, pairs: int | None, duration: float | None) -> int:
-    import nop.plots
+@dataclass(frozen=True)
+class MismatchOptions:
+    """`nop mismatch`'s flags: the sweep (``quick``: one setting, tiny training), the training
+    budget and data per plant operator, and the loop's seconds."""
 
-    path = Path(out)
-    print(f"nop mismatch: predictors on a plant that is not their model{' (quick)' if quick else ''}")
-    result = measure(quick=quick, minutes=minutes, pairs=pairs, duration=duration, out=path)
+    out: Path = Path("out/mismatch")
+    quick: bool = False
+    minutes: float | None = None
+    pairs: int | None = None
+    duration: float | None = None
+    progress: bool = True
+
+
+@dataclass
+class MismatchResult(StudyResult):
+    """``data`` is mismatch.json: one row per plant setting (``rows``), the ``answer``, the
+    recipe, the σ of its z-scored MSE, the closed loop and the adaptation options."""
+
+    @property
+    def rows(self) -> list[dict[str, Any]]:
+        return list(self.data["rows"])
+
+    @property
+    def answer(self) -> list[str]:
+        return list(self.data["answer"])
+
+
+def run(options: MismatchOptions) -> MismatchResult:
+    """The sweep as `options` say (its plant operators trained in this process into
+    ``options.out``/models); writes mismatch.json, .md, .png and .pdf into ``options.out``."""
+    from nop.studies import plots
+
+    path = options.out
+    if options.progress:
+        print(f"nop mismatch: predictors on a plant that is not their model{' (quick)' if options.quick else ''}")
+    data = measure(
+        quick=options.quick, minutes=options.minutes, pairs=options.pairs, duration=options.duration, out=path, progress=options.progress
+    )
     path.mkdir(parents=True, exist_ok=True)
-    table = format_table(result)
-    atomic_write_text(path / "mismatch.json", json.dumps(result, indent=2))
-    atomic_write_text(path / "mismatch.md", table + "\n")
-    nop.plots.save(plot(result), path / "mismatch")
-    print()
-    print(table)
-    print(f"\n(wrote {path}/mismatch.md, .json, .png, .pdf in {result['wall_s']:.0f} s)")
-    return 0
+    result = MismatchResult(data, format_table(data))
+    atomic_write_text(path / "mismatch.json", result.to_json())
+    atomic_write_text(path / "mismatch.md", result.table + "\n")
+    result.files += [path / "mismatch.json", path / "mismatch.md", *plots.save(plot(data), path / "mismatch")]
+    return result

@@ -31,7 +31,6 @@ strictly better in one. Writes ``pareto-D<delay in ms>ms.{md,json,png,pdf}``.
 
 from __future__ import annotations
 
-import json
 import math
 import time
 from dataclasses import dataclass, field
@@ -44,6 +43,7 @@ from nop import _core
 from nop.config import Config, atomic_write_text
 from nop.errors import DivergenceError, NopError
 from nop.metrics import SIGMA_EVALUATION, accuracy, label_sigma
+from nop.studies.report import StudyResult
 
 NUMERICAL_STEPS_MS = (1, 2, 5, 10, 20, 25, 50)
 PICARD_TOLERANCES = (1e-2, 1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8)
@@ -150,6 +150,61 @@ def _evaluate_pairs(v: Variant, robot: Any, config: Config, data: Any, budget_s:
     return {"prediction": out["prediction"], "dynamics_calls": float(np.mean(out["dynamics_calls"]))}
 
 
+# What each field of a row measures (written with every result).
+DEFINITIONS = {
+    "zscored_mse": "mean over pairs and the 2nv channels of ((P̂(0) − P(0)) / σ)², σ per channel of the evaluation labels",
+    "relative_l2": "‖P̂(0) − P(0)‖ / ‖P(0)‖ over all pairs (Frobenius norms)",
+    "position_rms_error": "√ mean over pairs of ‖P̂_q(0) − P_q(0)‖², rad",
+    "max_abs_error": "largest |P̂(0) − P(0)| of any component, rad or rad/s",
+    "dynamics_calls": "forward-dynamics (ABA) evaluations per prediction, mean over the pairs",
+    "rms_tracking_error": "RMS of |X − X_d| after the first second of the paper's experiment",
+    "prediction_error_first_1s": "RMS of ‖Ẑ_q(t) − q(t + D)‖ over the first second (the paper's panel d)",
+    "latency": "wall time of each predictor evaluation inside the compiled loop, one thread",
+    "front": "no other variant has both lower-or-equal latency median and lower-or-equal z-scored MSE, one strictly",
+}
+
+
+def _pairs_row(v: Variant, robot: Any, config: Config, data: Any, label: np.ndarray, sigma: np.ndarray, budget_s: float) -> dict[str, Any]:  # noqa: PLR0913 — the variant, its evaluation pairs and their σ
+    """The variant's accuracy on the evaluation pairs (NaN with the reason when it cannot predict them)."""
+    try:
+        ev = _evaluate_pairs(v, robot, config, data, budget_s)
+    except NopError as e:
+        return {
+            "zscored_mse": float("nan"),
+            "relative_l2": float("nan"),
+            "position_rms_error": float("nan"),
+            "max_abs_error": float("nan"),
+            "pairs": 0,
+            "dynamics_calls": float("nan"),
+            "accuracy_error": str(e),
+        }
+    p = ev["prediction"]
+    return {**_accuracy(p, label[: len(p)], sigma, robot.nv), "pairs": int(len(p)), "dynamics_calls": ev["dynamics_calls"]}
+
+
+def _loop_row(v: Variant, robot: Any, config: Config, duration: float) -> dict[str, Any]:
+    """The variant in the closed loop: tracking, first-second prediction error and latency."""
+    from nop.simulation import Sampling, simulate
+
+    sampling = Sampling.uniform(0.05) if v.case == 1 else Sampling.paper()
+    row: dict[str, Any] = {"loop_sampling": "uniform 0.05 s" if v.case == 1 else "gaps 0.02–0.1 s"}
+    try:
+        r = simulate(robot=robot, config=config, predictor=v.predictor, sampling=sampling, seed=0, model=v.model)
+    except DivergenceError as e:
+        nan = float("nan")
+        failed = {"rms_tracking_error": nan, "prediction_error_first_1s": nan, "latency_median_ms": nan, "latency_p99_ms": nan}
+        return {**row, **failed, "diverged": str(e)}
+    m, first = r.metrics(skip=min(1.0, duration / 2)), r.metrics(until=min(1.0, duration))
+    return {
+        **row,
+        "rms_tracking_error": m["rms_tracking_error"],
+        "prediction_error_first_1s": first["rms_position_prediction_error"],
+        "latency_median_ms": m["predictor_median_ms"],
+        "latency_p99_ms": m["predictor_p99_ms"],
+        "diverged": None,
+    }
+
+
 def measure(
     delay: float | None = None,
     quick: bool = False,
@@ -172,7 +227,6 @@ def measure(
     from nop import runtime_info
     from nop.dataset import default_data_config, rollouts
     from nop.machine import provenance
-    from nop.simulation import Sampling, simulate
 
     # The core checks every value (ConfigError naming the field); the defaults are its own.
     robot = robot or _core.Robot.xarm6()
@@ -183,7 +237,6 @@ def measure(
     pairs = pairs if pairs is not None else (200 if quick else 2000)
     duration = duration if duration is not None else (4.0 if quick else paper.duration)
     budget_s = 1.0 if quick else 4.0
-    nv = robot.nv
     started = time.perf_counter()
     data_config = data_default.replace(delay=delay, noise_std_q=data_noise_std, noise_std_v=data_noise_std)
     try:
@@ -200,7 +253,6 @@ def measure(
     rows = []
     for v in found:
         t0 = time.perf_counter()
-        cfg = loop_config.replace(**v.config_changes)
         row: dict[str, Any] = {
             "label": v.label,
             "family": v.family,
@@ -208,40 +260,8 @@ def measure(
             "config_changes": v.config_changes,
             "model": v.model,
         }
-        try:
-            ev = _evaluate_pairs(v, robot, data_config.replace(**v.config_changes), data, budget_s)
-            p = ev["prediction"]
-            row.update(_accuracy(p, label[: len(p)], sigma, nv), pairs=int(len(p)), dynamics_calls=ev["dynamics_calls"])
-        except NopError as e:
-            row.update(
-                zscored_mse=float("nan"),
-                relative_l2=float("nan"),
-                position_rms_error=float("nan"),
-                max_abs_error=float("nan"),
-                pairs=0,
-                dynamics_calls=float("nan"),
-                accuracy_error=str(e),
-            )
-        sampling = Sampling.uniform(0.05) if v.case == 1 else Sampling.paper()
-        row["loop_sampling"] = "uniform 0.05 s" if v.case == 1 else "gaps 0.02–0.1 s"
-        try:
-            r = simulate(robot=robot, config=cfg, predictor=v.predictor, sampling=sampling, seed=0, model=v.model)
-            m, first = r.metrics(skip=min(1.0, duration / 2)), r.metrics(until=min(1.0, duration))
-            row.update(
-                rms_tracking_error=m["rms_tracking_error"],
-                prediction_error_first_1s=first["rms_position_prediction_error"],
-                latency_median_ms=m["predictor_median_ms"],
-                latency_p99_ms=m["predictor_p99_ms"],
-                diverged=None,
-            )
-        except DivergenceError as e:
-            row.update(
-                rms_tracking_error=float("nan"),
-                prediction_error_first_1s=float("nan"),
-                latency_median_ms=float("nan"),
-                latency_p99_ms=float("nan"),
-                diverged=str(e),
-            )
+        row.update(_pairs_row(v, robot, data_config.replace(**v.config_changes), data, label, sigma, budget_s))
+        row.update(_loop_row(v, robot, loop_config.replace(**v.config_changes), duration))
         row["wall_s"] = time.perf_counter() - t0
         rows.append(row)
         if progress:
@@ -280,17 +300,7 @@ def measure(
             "sampling": "gaps in [0.02, 0.1] s (case 1: uniform h)",
             "noise_std": noise_std,
         },
-        "definitions": {
-            "zscored_mse": "mean over pairs and the 2nv channels of ((P̂(0) − P(0)) / σ)², σ per channel of the evaluation labels",
-            "relative_l2": "‖P̂(0) − P(0)‖ / ‖P(0)‖ over all pairs (Frobenius norms)",
-            "position_rms_error": "√ mean over pairs of ‖P̂_q(0) − P_q(0)‖², rad",
-            "max_abs_error": "largest |P̂(0) − P(0)| of any component, rad or rad/s",
-            "dynamics_calls": "forward-dynamics (ABA) evaluations per prediction, mean over the pairs",
-            "rms_tracking_error": "RMS of |X − X_d| after the first second of the paper's experiment",
-            "prediction_error_first_1s": "RMS of ‖Ẑ_q(t) − q(t + D)‖ over the first second (the paper's panel d)",
-            "latency": "wall time of each predictor evaluation inside the compiled loop, one thread",
-            "front": "no other variant has both lower-or-equal latency median and lower-or-equal z-scored MSE, one strictly",
-        },
+        "definitions": DEFINITIONS,
         "onnxruntime": runtime_info(),
         "provenance": provenance(),
         "wall_s": time.perf_counter() - started,
@@ -448,45 +458,71 @@ def plot(result: dict[str, Any]):
     return fig
 
 
-def main(
-    out: str,
-    delay: float,
-    quick: bool,
-    models: list[str],
-    pairs: int | None,
-    duration: float | None,
-    noise_std: float | None = None,
-    data_noise_std: float | None = None,
-    urdf: str | None = None,
-    models_dir: str | None = None,
-    lock: dict[str, float] | None = None,
-) -> int:
-    import nop.plots
-    from nop.errors import config_error
+@dataclass(frozen=True)
+class ParetoOptions:
+    """`nop pareto`'s flags: the delay D (default the paper's), the size (``quick``, ``pairs``,
+    ``duration``), the exported operators to add (``models``), the noise of the loop and of the
+    evaluation data, and the robot (``urdf``, ``lock``, ``models_dir``)."""
 
-    path = Path(out)
-    if lock and not urdf:
-        raise config_error("lock", lock, "--lock with --urdf PATH (the bundled xArm6 is used as published)")
-    robot = _core.Robot.from_urdf(urdf, locked_joints=lock) if urdf else _core.Robot.xarm6()
-    print(f"nop pareto: predictors on {robot.name} at D = {delay:g} s{' (quick)' if quick else ''}, one thread")
-    result = measure(
+    out: Path = Path("out/pareto")
+    delay: float | None = None
+    quick: bool = False
+    models: list[str] = field(default_factory=list)
+    pairs: int | None = None
+    duration: float | None = None
+    noise_std: float | None = None
+    data_noise_std: float | None = None
+    urdf: str | None = None
+    models_dir: str | None = None
+    lock: dict[str, float] | None = None
+    progress: bool = True
+
+
+@dataclass
+class ParetoResult(StudyResult):
+    """``data`` is pareto-D<ms>.json: every variant's row (``rows``), the ``front``, the
+    ``verdict``, the evaluation data (with its σ) and the closed loop's configuration."""
+
+    @property
+    def rows(self) -> list[dict[str, Any]]:
+        return list(self.data["rows"])
+
+    @property
+    def front(self) -> list[str]:
+        return list(self.data["front"])
+
+    @property
+    def verdict(self) -> list[str]:
+        return list(self.data["verdict"])
+
+
+def run(options: ParetoOptions) -> ParetoResult:
+    """The study as `options` say; writes pareto-D<ms>.json, .md, .png and .pdf into ``options.out``."""
+    from nop.errors import config_error
+    from nop.studies import plots
+
+    if options.lock and not options.urdf:
+        raise config_error("lock", options.lock, "--lock with --urdf PATH (the bundled xArm6 is used as published)")
+    robot = _core.Robot.from_urdf(options.urdf, locked_joints=options.lock) if options.urdf else _core.Robot.xarm6()
+    delay = Config().delay if options.delay is None else options.delay
+    if options.progress:
+        print(f"nop pareto: predictors on {robot.name} at D = {delay:g} s{' (quick)' if options.quick else ''}, one thread")
+    data = measure(
         delay=delay,
-        quick=quick,
-        models=models,
-        pairs=pairs,
-        duration=duration,
-        noise_std=noise_std,
-        data_noise_std=data_noise_std,
+        quick=options.quick,
+        models=options.models,
+        pairs=options.pairs,
+        duration=options.duration,
+        progress=options.progress,
+        noise_std=options.noise_std,
+        data_noise_std=options.data_noise_std,
         robot=robot,
-        models_dir=models_dir,
+        models_dir=options.models_dir,
     )
-    stem = path / f"pareto-D{round(delay * 1000)}ms"
-    path.mkdir(parents=True, exist_ok=True)
-    table = format_table(result)
-    atomic_write_text(stem.with_suffix(".json"), json.dumps(result, indent=2))
-    atomic_write_text(stem.with_suffix(".md"), table + "\n")
-    nop.plots.save(plot(result), stem)
-    print()
-    print(table)
-    print(f"\n(wrote {stem}.md, .json, .png, .pdf in {result['wall_s']:.1f} s)")
-    return 0
+    stem = options.out / f"pareto-D{round(delay * 1000)}ms"
+    options.out.mkdir(parents=True, exist_ok=True)
+    result = ParetoResult(data, format_table(data))
+    atomic_write_text(stem.with_suffix(".json"), result.to_json())
+    atomic_write_text(stem.with_suffix(".md"), result.table + "\n")
+    result.files += [stem.with_suffix(".json"), stem.with_suffix(".md"), *plots.save(plot(data), stem)]
+    return result

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -22,6 +23,7 @@ from nop.errors import DivergenceError
 from nop.export import bundled_model, models_that_fit
 from nop.machine import provenance
 from nop.simulation import Sampling, describe_robot, simulate
+from nop.studies.report import StudyResult
 
 RUST = "Rust"
 PYTHON_WALL = "Python wall time"
@@ -163,7 +165,7 @@ def summarise(rows: list[dict[str, Any]], references: bool = True) -> list[dict[
     return table
 
 
-def run(
+def measure_all(
     quick: bool = False, scaling: bool = True, rollouts: bool = True, out: Path | None = None, robot: Any = None, models: Any = None
 ) -> dict[str, Any]:
     """Every benchmark on `robot` (default the bundled xArm6) with the neural models of the
@@ -302,7 +304,7 @@ def _scaling_plot(result: dict[str, Any], stem: Path) -> list[Path]:
     matplotlib.use("Agg", force=False)
     import matplotlib.pyplot as plt
 
-    from nop.plots import save
+    from nop.studies.plots import save
 
     fig, ax = plt.subplots(figsize=(6, 4), constrained_layout=True)
     for key, values in result["median_s"].items():
@@ -451,56 +453,69 @@ def format_compensator(r: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def main(
-    out: str | None,
-    quick: bool,
-    scaling: bool = True,
-    rollouts: bool = True,
-    urdf: str | None = None,
-    models: str | None = None,
-    compensator_only: bool = False,
-    gym_only: bool = False,
-    gym_envs: int | None = None,
-    threads: int | None = None,
-    lock: dict[str, float] | None = None,
-) -> int:
+@dataclass(frozen=True)
+class BenchOptions:
+    """`nop bench`'s flags: one of the three benchmarks (the full one, ``compensator_only`` or
+    ``gym_only``), its size (``quick``) and robot (``urdf``, ``lock``, ``models``)."""
+
+    out: Path | None = Path("out/bench")
+    quick: bool = False
+    scaling: bool = True
+    rollouts: bool = True
+    urdf: str | None = None
+    models: str | None = None
+    compensator_only: bool = False
+    gym_only: bool = False
+    gym_envs: int | None = None
+    threads: int | None = None
+    lock: dict[str, float] | None = None
+
+
+@dataclass
+class BenchResult(StudyResult):
+    """``data``: the rows (``rows``), the scaling study, the rollouts' and the compensator's
+    benchmarks, the machine and configuration; or gym.json's / compensator.json's record."""
+
+    @property
+    def rows(self) -> list[dict[str, Any]]:
+        return list(self.data.get("rows", []))
+
+
+def run(options: BenchOptions) -> BenchResult:
+    """Run the benchmark `options` names and write its files into ``options.out`` (None: none)."""
     from nop.errors import config_error
 
-    path = Path(out) if out else None
-    if gym_only:
-        from nop import gym_bench
+    path = options.out
+    if options.gym_only:
+        from nop.studies import gym_bench
 
-        steps, repeats = (300, 2) if quick else (1000, 5)
-        result = gym_bench.run(num_envs=gym_envs or (16 if quick else 64), steps=steps, threads=threads, repeats=repeats)
-        text = gym_bench.format_gym(result)
-        print(text)
-        if path:
-            atomic_write_text(path / "gym.json", json.dumps(result, indent=2))
-            print(f"\nwrote {path / 'gym.json'}")
-        return 0
-    if compensator_only:
-        result = compensator_overhead(duration=5.0 if quick else 20.0)
-        text = format_compensator(result)
-        print(text)
-        if path:
-            atomic_write_text(path / "compensator.json", json.dumps(result, indent=2))
-            print(f"\nwrote {path / 'compensator.json'}")
-        return 0
-    if lock and not urdf:
-        raise config_error("lock", lock, "--lock with --urdf PATH (the bundled xArm6 is used as published)")
-    robot = _core.Robot.from_urdf(urdf, locked_joints=lock) if urdf else None
-    result = run(quick=quick, scaling=scaling, rollouts=rollouts, out=path, robot=robot, models=models)
-    text = format_table(result)
-    if "compensator" in result:
-        text += "\n\n" + format_compensator(result["compensator"])
-    print(text)
-    for note in result["notes"]:
-        print(f"note: {note}")
-    if path:
-        atomic_write_text(path / "bench.json", json.dumps(result, indent=2))
-        atomic_write_text(path / "bench.md", text + "\n")
-        print(f"\nwrote {path / 'bench.json'} and {path / 'bench.md'}")
-    return 0
+        steps, repeats = (300, 2) if options.quick else (1000, 5)
+        envs = options.gym_envs or (16 if options.quick else 64)
+        gym = gym_bench.run(num_envs=envs, steps=steps, threads=options.threads, repeats=repeats)
+        result = BenchResult(gym, gym_bench.format_gym(gym))
+        return _written(result, path, {"gym.json": result.to_json()})
+    if options.compensator_only:
+        overhead = compensator_overhead(duration=5.0 if options.quick else 20.0)
+        result = BenchResult(overhead, format_compensator(overhead))
+        return _written(result, path, {"compensator.json": result.to_json()})
+    if options.lock and not options.urdf:
+        raise config_error("lock", options.lock, "--lock with --urdf PATH (the bundled xArm6 is used as published)")
+    robot = _core.Robot.from_urdf(options.urdf, locked_joints=options.lock) if options.urdf else None
+    data = measure_all(options.quick, options.scaling, options.rollouts, path, robot, options.models)
+    text = format_table(data)
+    if "compensator" in data:
+        text += "\n\n" + format_compensator(data["compensator"])
+    result = BenchResult(data, text)
+    return _written(result, path, {"bench.json": result.to_json(), "bench.md": text + "\n"})
+
+
+def _written(result: BenchResult, folder: Path | None, files: dict[str, str]) -> BenchResult:
+    """`result` with `files` written atomically into `folder` (none without a folder)."""
+    if folder is not None:
+        for name, text in files.items():
+            atomic_write_text(folder / name, text)
+            result.files.append(folder / name)
+    return result
 
 
 def _rk4_step(robot: Any, x: np.ndarray, tau: np.ndarray, h: float) -> np.ndarray:

@@ -31,7 +31,7 @@ from __future__ import annotations
 import json
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -40,6 +40,7 @@ import numpy as np
 from nop import _core
 from nop.config import Config, atomic_write_text
 from nop.errors import DivergenceError
+from nop.studies.report import StudyResult, strict_json
 
 AMPLITUDES = (0.0, 0.1, 0.2, 0.3, 0.4, 0.5)
 FREQUENCIES = (0.2, 0.6, 1.0, 1.5)
@@ -298,39 +299,56 @@ def plot(result: dict[str, Any]):
     return fig
 
 
-def main(
-    out: str,
-    quick: bool,
-    seeds: int | None = None,
-    duration: float | None = None,
-    models: list[str] | None = None,
-    guard_threshold: float | None = None,
-) -> int:
-    import nop.plots
+@dataclass(frozen=True)
+class EnvelopeOptions:
+    """`nop envelope`'s flags: the grid's size (``quick``: 2 × 2, one seed, 4 s), seeds per
+    point, loop seconds, exported operators to add (each plain and guarded) and the guard's
+    threshold (default `Config`'s)."""
 
-    print(f"nop envelope: every predictor over a grid of references{' (quick)' if quick else ''}, one thread")
-    result = measure(quick=quick, seeds=seeds, duration=duration, models=models, guard_threshold=guard_threshold)
-    path = Path(out)
-    path.mkdir(parents=True, exist_ok=True)
-    stem = path / "envelope"
-    table = format_table(result)
-    atomic_write_text(stem.with_suffix(".json"), json.dumps(_strict(result), indent=2, allow_nan=False))
-    atomic_write_text(stem.with_suffix(".md"), table + "\n")
-    nop.plots.save(plot(result), stem)
-    print()
-    print(table)
-    print(f"\n(wrote {stem}.md, .json, .png, .pdf in {result['wall_s']:.1f} s)")
-    return 0
+    out: Path = Path("out/envelope")
+    quick: bool = False
+    seeds: int | None = None
+    duration: float | None = None
+    models: list[str] = field(default_factory=list)
+    guard_threshold: float | None = None
+    progress: bool = True
 
 
-def _strict(x: Any) -> Any:
-    """`x` as strict JSON: infinite ratios (a divergence) and NaN become null."""
-    if isinstance(x, dict):
-        return {k: _strict(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_strict(v) for v in x]
-    if isinstance(x, np.generic):
-        x = x.item()
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    return x
+@dataclass
+class EnvelopeResult(StudyResult):
+    """``data`` is envelope.json: the grid (``points``), every predictor's ``summary``, the
+    rows' definitions and the configuration; written as strict JSON (a divergence's ratio as null)."""
+
+    @property
+    def summary(self) -> dict[str, Any]:
+        return dict(self.data["summary"])
+
+    @property
+    def points(self) -> list[dict[str, Any]]:
+        return list(self.data["points"])
+
+    def to_json(self) -> str:
+        return json.dumps(strict_json(self.data), indent=2, allow_nan=False)
+
+
+def run(options: EnvelopeOptions) -> EnvelopeResult:
+    """The grid as `options` say; writes envelope.json, .md, .png and .pdf into ``options.out``."""
+    from nop.studies import plots
+
+    if options.progress:
+        print(f"nop envelope: every predictor over a grid of references{' (quick)' if options.quick else ''}, one thread")
+    data = measure(
+        quick=options.quick,
+        seeds=options.seeds,
+        duration=options.duration,
+        models=options.models,
+        guard_threshold=options.guard_threshold,
+        progress=options.progress,
+    )
+    options.out.mkdir(parents=True, exist_ok=True)
+    stem = options.out / "envelope"
+    result = EnvelopeResult(data, format_table(data))
+    atomic_write_text(stem.with_suffix(".json"), result.to_json())
+    atomic_write_text(stem.with_suffix(".md"), result.table + "\n")
+    result.files += [stem.with_suffix(".json"), stem.with_suffix(".md"), *plots.save(plot(data), stem)]
+    return result

@@ -1,0 +1,16 @@
+"""The studies behind nop's commands: each is a function ``run(options) -> result`` with a
+dataclass of options in (the command's flags) and a `StudyResult` out (the JSON it writes,
+``to_json()``, its table and files); `nop.cli` only maps flags to options and prints.
+
+=============  ============================  =============================================
+module         command                       measures
+=============  ============================  =============================================
+`demo`         ``nop demo``                  the paper's experiment, figure and table
+`bench`        ``nop bench``                 latency of dynamics, predictors, the loop
+`gym_bench`    ``nop bench --gym``           nop.gym's vectorised env against MuJoCo
+`pareto`       ``nop pareto``                accuracy against latency, the Pareto front
+`envelope`     ``nop envelope``              predictors over reference amplitude × frequency
+`mismatch`     ``nop mismatch``              predictors on a plant that is not their model
+`plots`        (`nop.plots`)                 the four-panel figure of `SimResult`s
+=============  ============================  =============================================
+"""
