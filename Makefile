@@ -40,7 +40,7 @@ test-rust: build-test
 test-python: build-test
 	NOP_REQUIRE_DISTRIBUTED=1 $(PY) -m pytest -q
 
-# Formatting, lints (warnings are errors), the .pyi stubs against the extension, the docs
+# Formatting, lints (warnings are errors), the package's types (mypy, pyproject's [tool.mypy]), the .pyi stubs against the extension, the docs
 # site (mkdocs --strict: a broken link, a missing page or a generated table that fails is an
 # error; into the git-ignored site/, a few seconds) and nop-core's rustdoc with warnings as errors.
 lint: build-test
@@ -48,6 +48,7 @@ lint: build-test
 	cargo clippy --release --workspace --all-targets -q -- -D warnings
 	$(VENV)/bin/ruff format --check .
 	$(VENV)/bin/ruff check .
+	$(PY) -m mypy python/nop
 	$(PY) -m mypy.stubtest nop._core
 	NO_MKDOCS_2_WARNING=1 $(VENV)/bin/mkdocs build --strict -q -d site
 	RUSTDOCFLAGS="-D warnings" cargo doc -p nop-core --no-deps -q

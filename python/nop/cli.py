@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -261,16 +262,33 @@ def _print_table(result) -> None:
         print(f"note: {note}")
 
 
-def main(argv: list[str] | None = None) -> int:
+def parser() -> argparse.ArgumentParser:
+    """The `nop` command line: one subcommand per job, each calling its function."""
     import nop
 
     # Defaults are the core's: the paper's experiment, its data rollouts and its dataset options.
     paper, data, options = nop.Config(), nop.Config.paper_data(), nop.RolloutOptions()
-    parser = argparse.ArgumentParser(prog="nop", description="Delay-compensating predictor feedback with neural operators.")
-    sub = parser.add_subparsers(dest="command", required=True)
+    top = argparse.ArgumentParser(prog="nop", description="Delay-compensating predictor feedback with neural operators.")
+    sub = top.add_subparsers(dest="command", required=True)
+    _info_command(sub)
+    _demo_command(sub, paper)
+    _rollouts_command(sub, options)
+    _bench_command(sub)
+    _pareto_command(sub, paper, data)
+    _envelope_command(sub, paper)
+    _mismatch_command(sub)
+    return top
+
+
+def _info_command(sub: Any) -> None:
+    """`nop info` and its flags."""
     info = sub.add_parser("info", help="print the dynamics of a robot (default: the bundled xArm6)")
     _robot_arguments(info, models=False)
     info.set_defaults(func=_info)
+
+
+def _demo_command(sub: Any, paper: Any) -> None:
+    """`nop demo` and its flags."""
     demo = sub.add_parser("demo", help="run the paper's experiment (default on the bundled xArm6) and write figure, results and table")
     _robot_arguments(demo)
     demo.add_argument("--out", default="out/demo", help="output folder, created with its parents as `mkdir -p` does (default out/demo)")
@@ -289,6 +307,10 @@ def main(argv: list[str] | None = None) -> int:
         help="the plant: nop's RK4 (default), or MuJoCo on the same URDF (pip install mujoco; the xArm6 needs mujoco-balanced)",
     )
     demo.set_defaults(func=_demo)
+
+
+def _rollouts_command(sub: Any, options: Any) -> None:
+    """`nop rollouts` and its flags."""
     ro = sub.add_parser("rollouts", help="generate a training dataset (the paper's: 20 000 pairs)")
     _robot_arguments(ro, models=False)
     ro.add_argument("--n", type=int, default=options.n_pairs, help=f"pairs (default {options.n_pairs})")
@@ -325,6 +347,10 @@ def main(argv: list[str] | None = None) -> int:
         help="robot (default: the xArm6 or --urdf) or unicycle (nop.Unicycle() with its defaults; .npz output, no --urdf or --ray)",
     )
     ro.set_defaults(func=_rollouts)
+
+
+def _bench_command(sub: Any) -> None:
+    """`nop bench` and its flags."""
     bench = sub.add_parser("bench", help="latency of dynamics, predictors and the closed loop, with ratios")
     bench.add_argument(
         "--out",
@@ -348,6 +374,10 @@ def main(argv: list[str] | None = None) -> int:
     bench.add_argument("--threads", type=int, default=None, help="threads of --gym, both engines (default min(2, cores))")
     _robot_arguments(bench)
     bench.set_defaults(func=_bench)
+
+
+def _pareto_command(sub: Any, paper: Any, data: Any) -> None:
+    """`nop pareto` and its flags."""
     pareto = sub.add_parser(
         "pareto",
         help="accuracy against latency of every predictor (classical at several steps and tolerances, neural), with the Pareto front",
@@ -374,6 +404,10 @@ def main(argv: list[str] | None = None) -> int:
     )
     _robot_arguments(pareto)
     pareto.set_defaults(func=_pareto)
+
+
+def _envelope_command(sub: Any, paper: Any) -> None:
+    """`nop envelope` and its flags."""
     env = sub.add_parser(
         "envelope",
         help="every predictor (numerical, neural, guarded) over a grid of reference amplitude × frequency, with divergences counted",
@@ -389,6 +423,10 @@ def main(argv: list[str] | None = None) -> int:
         "--guard-threshold", type=float, default=None, help=f"the guard's threshold (default {paper.guard_threshold:g}, Config's)"
     )
     env.set_defaults(func=_envelope)
+
+
+def _mismatch_command(sub: Any) -> None:
+    """`nop mismatch` and its flags."""
     mm = sub.add_parser(
         "mismatch",
         help="predictors on a plant that differs from their model (payload, damping, masses), with operators trained on plant data",
@@ -399,7 +437,12 @@ def main(argv: list[str] | None = None) -> int:
     mm.add_argument("--pairs", type=int, default=None, help="training pairs per plant (default 20000, quick 2000)")
     mm.add_argument("--duration", type=float, default=None, help="closed-loop seconds (default 20, quick 4)")
     mm.set_defaults(func=_mismatch)
-    args = parser.parse_args(argv)
+
+
+def main(argv: list[str] | None = None) -> int:
+    import nop
+
+    args = parser().parse_args(argv)
     try:
         return args.func(args)
     except (nop.NopError, OSError) as e:

@@ -14,6 +14,7 @@ from __future__ import annotations
 import os
 import signal
 import threading
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -22,7 +23,7 @@ from nop import _core
 Config = _core.Config
 
 
-def override(config: Config, noise_std: float | tuple[float, float] | None = None, **fields: Any) -> Config:
+def override(config: Config, noise_std: float | Sequence[float] | None = None, **fields: Any) -> Config:
     """`config` with the keyword arguments of the high-level API applied:
     fields given as None are left alone; `noise_std` is σ for q and q̇ alike,
     or a pair (σ_q, σ_q̇)."""

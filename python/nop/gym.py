@@ -119,7 +119,7 @@ class DelayedArmEnv(gymnasium.Env[np.ndarray, np.ndarray]):
 
     metadata: dict[str, Any] = {"render_modes": []}
 
-    def __init__(
+    def __init__(  # noqa: PLR0913 — Gymnasium's env constructor: every option a keyword, as gymnasium.make passes them
         self,
         robot: Robot | None = None,
         config: Config | None = None,
@@ -289,7 +289,7 @@ class DelayedArmVecEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
 
     metadata: dict[str, Any] = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": []}
 
-    def __init__(
+    def __init__(  # noqa: PLR0913 — Gymnasium's vector env constructor: every option a keyword, as gymnasium.make_vec passes them
         self,
         num_envs: int = 1,
         robot: Robot | None = None,

@@ -88,7 +88,7 @@ _COMPILER = {"fusestatic": "false", "discardvisual": "true"}
 
 def _import_mujoco() -> Any:
     try:
-        import mujoco  # type: ignore[import-untyped]
+        import mujoco
     except ImportError as e:
         raise ImportError(f"nop.mujoco_plant needs MuJoCo: pip install mujoco (measured with mujoco=={MEASURED_MUJOCO_VERSION})") from e
     return mujoco
@@ -431,7 +431,35 @@ def _torque_limits(robot: Robot, config: Config) -> np.ndarray:
     return np.full(robot.nv, float(config.torque_limit))
 
 
-def simulate_mujoco(
+def _joint_map(robot: Robot, plant: MujocoPlant) -> tuple[list[str], np.ndarray]:
+    """The model's joint names, and for each plant column the model column it is (same joints by name)."""
+    names, plant_names = list(robot.joint_names), list(plant.joint_names)
+    if sorted(names) != sorted(plant_names):
+        missing = [n for n in names if n not in plant_names]
+        extra = [n for n in plant_names if n not in names]
+        raise config_error("robot", names, f"the plant's joints: the plant lacks {missing}, has extra {extra}")
+    return names, np.array([names.index(n) for n in plant_names])
+
+
+def _given_noise(measurement_noise: Any, samples: int, w: int) -> np.ndarray | None:
+    """The caller's measurement noise as a (samples, 2nv) float64 array (None: the generator's)."""
+    if measurement_noise is None:
+        return None
+    measurement_noise = np.asarray(measurement_noise, dtype=np.float64)
+    if measurement_noise.shape != (samples, w):
+        raise shape_error("measurement_noise", f"({samples}, {w}): one row per measurement", str(measurement_noise.shape))
+    return measurement_noise
+
+
+def _desired_states(robot: Robot, config: Config, t_grid: np.ndarray, ref_arrays: tuple[np.ndarray, ...] | None) -> np.ndarray:
+    """X_d at every tick: the configured reference, or the given arrays' rows (held after their end)."""
+    if ref_arrays is None:
+        return np.asarray(_core.desired_states(robot, config, list(t_grid)))
+    rows = np.minimum(np.rint(t_grid / config.dt).astype(np.int64), ref_arrays[0].shape[0] - 1)
+    return np.hstack([ref_arrays[0][rows], ref_arrays[1][rows]])
+
+
+def simulate_mujoco(  # noqa: PLR0913, PLR0915 — nop.simulate's documented keywords; the tick loop and its arrays in one place, read against nop-core's loop
     plant: MujocoPlant | str | os.PathLike[str],
     robot: Robot | None = None,
     config: Config | None = None,
@@ -490,12 +518,7 @@ def simulate_mujoco(
             "delay_variation", config.delay_variation, "a constant delay with simulate_mujoco (nop.simulate follows a varying one)"
         )
     config.validate(robot)
-    names, plant_names = list(robot.joint_names), list(plant.joint_names)
-    if sorted(names) != sorted(plant_names):
-        missing = [n for n in names if n not in plant_names]
-        extra = [n for n in plant_names if n not in names]
-        raise config_error("robot", names, f"the plant's joints: the plant lacks {missing}, has extra {extra}")
-    to_plant = np.array([names.index(n) for n in plant_names])  # plant column i is model column to_plant[i]
+    names, to_plant = _joint_map(robot, plant)
     plant.configure(config)
     n, w, dt, steps, d = robot.nv, 2 * robot.nv, config.dt, config.steps, config.delay_steps
 
@@ -519,10 +542,7 @@ def simulate_mujoco(
     sample_steps, dropped_steps = draw_schedule(sampling, dt, steps, seed)
     sample_at = np.zeros(steps, dtype=bool)
     sample_at[sample_steps[sample_steps < steps]] = True
-    if measurement_noise is not None:
-        measurement_noise = np.asarray(measurement_noise, dtype=np.float64)
-        if measurement_noise.shape != (sample_steps.size, w):
-            raise shape_error("measurement_noise", f"({sample_steps.size}, {w}): one row per measurement", str(measurement_noise.shape))
+    measurement_noise = _given_noise(measurement_noise, sample_steps.size, w)
 
     noise = np.random.default_rng([seed, NOISE_STREAMS["measurement"]])
     torque_noise = np.random.default_rng([seed, NOISE_STREAMS["torque"]])
@@ -556,11 +576,7 @@ def simulate_mujoco(
     wall = time.perf_counter() - started
 
     t_grid = np.arange(steps) * dt
-    if ref_arrays is None:
-        x_des = np.asarray(_core.desired_states(robot, config, list(t_grid)))
-    else:
-        rows = np.minimum(np.rint(t_grid / dt).astype(np.int64), ref_arrays[0].shape[0] - 1)
-        x_des = np.hstack([ref_arrays[0][rows], ref_arrays[1][rows]])
+    x_des = _desired_states(robot, config, t_grid, ref_arrays)
     ahead = max(steps - d, 0)
     stats = comp.stats
     metadata: dict[str, Any] = {

@@ -194,7 +194,7 @@ class ShardWriter:
         if self.identity is not None:
             self._write_run(None if self.layout is None else len(self.layout))
 
-    def _resume(self, finished: bool) -> None:
+    def _resume(self, finished: bool) -> None:  # noqa: C901 — one check per recorded field, each its own ConfigError
         """Check the recorded identity; keep the shards that verify, remove the others."""
         if finished:
             path = self.folder / MANIFEST
@@ -205,7 +205,7 @@ class ShardWriter:
                 raise io_error(path, "records no run identity (metadata.run): cannot check that it is the same run; remove the folder")
             shards = manifest.get("shards")
             listed = dict(enumerate(shards)) if isinstance(shards, list) else {}
-            count = len(listed)
+            count: int | None = len(listed)
             # A manifest edited since (its digest): its verified shards are kept, it is written again.
             manifest_damaged = manifest.get("digest") != manifest_digest(manifest)
         else:
@@ -403,7 +403,7 @@ class ShardedDataset:
     they lie in), ``ds.load()`` (everything, eager), ``ds.to_torch(case)`` (a
     streaming ``IterableDataset``), ``ds.verify()`` (every sha256)."""
 
-    def __init__(self, folder: str | os.PathLike[str]) -> None:
+    def __init__(self, folder: str | os.PathLike[str]) -> None:  # noqa: C901 — the manifest's every field checked where it is read, each its own error
         self.folder = Path(folder)
         path = self.folder / MANIFEST
         if not self.folder.is_dir():

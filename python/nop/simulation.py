@@ -105,7 +105,7 @@ class SimResult:
         )
 
 
-def simulate(
+def simulate(  # noqa: PLR0913 — the documented keyword API of nop.simulate (README, docs/reference)
     robot: Robot | None = None,
     config: Config | None = None,
     predictor: str = "numerical",
@@ -222,7 +222,7 @@ def simulate(
     return SimResult(config=config, metadata=metadata, joint_names=list(robot.joint_names), **out)
 
 
-def _simulate_mujoco(
+def _simulate_mujoco(  # noqa: PLR0913 — nop.simulate's keywords passed on to simulate_mujoco
     plant: Any,
     robot: Robot | None,
     config: Config,
@@ -261,7 +261,7 @@ def _simulate_mujoco(
     )
 
 
-def _simulate_system(
+def _simulate_system(  # noqa: PLR0913 — nop.simulate's keywords for a system other than a robot
     system: _core.Unicycle,
     config: Config,
     predictor: str,

@@ -9,7 +9,6 @@ Rust timer of a whole loop). Each row says which in its ``timer`` field."""
 
 from __future__ import annotations
 
-import json
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -118,10 +117,10 @@ def measure(cfg: Config, quick: bool, robot: Any = None, models: dict[int, Path]
         if case in models:
             add("predictor", f"case{case}", RUST, _core.time_predictor(robot, cfg, f"case{case}", neural_samples, models[case], threads=1))
     for predictor, kind in LOOPS:
-        case = {"case1": 1, "case2": 2}.get(predictor)
-        if case is not None and case not in models:
+        loop_case = {"case1": 1, "case2": 2}.get(predictor)
+        if loop_case is not None and loop_case not in models:
             continue
-        model = models.get(case) if case is not None else None
+        model = models.get(loop_case) if loop_case is not None else None
         loops = []
         for seed in range(2 if quick else (7 if predictor == "numerical" else 3)):
             sampling = Sampling.uniform(0.05) if kind == "uniform" else Sampling.paper()
@@ -328,39 +327,52 @@ PUBLIC_BOTH_LABELS_PAIRS_PER_S = 1.0 / (1.0 / 16.5 + 1.0 / 15.4)
 ROLLOUTS_TARGET_S = 10.0
 
 
+def _peak_rss_bytes() -> int:
+    """This process's peak RSS from /proc/self/status (VmHWM, per address space, reset at exec):
+    getrusage's ru_maxrss survives fork + exec and would report the parent's."""
+    with open("/proc/self/status") as f:
+        return int([line.split()[1] for line in f if line.startswith("VmHWM")][0]) * 1024
+
+
+def _rollouts_child(n: int, threads: int, urdf: str | None) -> dict[str, Any]:
+    """One timed `nop.rollouts` in a fresh process (`_rollouts_bench`): wall time, array bytes, peak RSS."""
+    import nop
+
+    robot = nop.Robot.from_urdf(urdf) if urdf else None
+    config = nop.Config.paper_data().for_robot(robot) if robot is not None else None
+    t = time.perf_counter()
+    ds = nop.rollouts(n=n, threads=threads, robot=robot, config=config, progress=False)
+    wall = time.perf_counter() - t
+    size = sum(getattr(ds, a).nbytes for a in nop.dataset.ARRAYS)
+    return {"wall_s": wall, "array_bytes": size, "max_rss_bytes": _peak_rss_bytes()}
+
+
+def _baseline_child() -> int:
+    import nop  # noqa: F401 — the memory of the import alone
+
+    return _peak_rss_bytes()
+
+
+def _in_fresh_process(fn: Any, *args: Any) -> Any:
+    """`fn(*args)` in a new interpreter (multiprocessing's spawn: fork + exec), so that its peak memory is its own."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    with ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn")) as pool:
+        return pool.submit(fn, *args).result()
+
+
 def _rollouts_bench(quick: bool, robot: Any = None) -> dict[str, Any]:
     """Wall time of nop.rollouts(n) on 1 and all threads, in a fresh process each
     (so that peak memory is the run's own), both label kinds at once."""
     import os
-    import subprocess
-    import sys
 
     n = 2000 if quick else 20000
-    # Peak RSS from /proc/self/status (VmHWM, per address space, reset at exec):
-    # getrusage's ru_maxrss survives fork + exec and would report the parent's.
-    hwm = "int([l.split()[1] for l in open('/proc/self/status') if l.startswith('VmHWM')][0]) * 1024"
     own = robot is not None and robot.source != "bundled:xarm6"
-    make = (
-        f"robot = nop.Robot.from_urdf({robot.source!r}); config = nop.Config.paper_data().for_robot(robot)"
-        if own
-        else "robot = config = None"
-    )
-    code = (
-        "import json, time, nop\n" + make.replace("{", "{{").replace("}", "}}") + "\n"
-        "t = time.perf_counter(); ds = nop.rollouts(n={n}, threads={threads}, robot=robot, config=config, progress=False)\n"
-        "wall = time.perf_counter() - t\n"
-        "size = sum(getattr(ds, a).nbytes for a in nop.dataset.ARRAYS)\n"
-        "print(json.dumps({{'wall_s': wall, 'array_bytes': size, 'max_rss_bytes': " + hwm + "}}))\n"
-    )
-    base_rss = json.loads(
-        subprocess.run(
-            [sys.executable, "-c", "import json, nop; print(json.dumps(" + hwm + "))"], capture_output=True, text=True, check=True
-        ).stdout
-    )
+    base_rss = _in_fresh_process(_baseline_child)
     runs = {}
     for threads in sorted({1, os.cpu_count() or 1}):
-        out = subprocess.run([sys.executable, "-c", code.format(n=n, threads=threads)], capture_output=True, text=True, check=True)
-        runs[threads] = json.loads(out.stdout.strip().splitlines()[-1])
+        runs[threads] = _in_fresh_process(_rollouts_child, n, threads, robot.source if own else None)
     best = runs[max(runs)]
     return {
         "n": n,

@@ -116,7 +116,7 @@ def run(options: DemoOptions) -> DemoResult:
     )
 
 
-def experiment(  # noqa: PLR0913 — the experiment's own parameters, each with the default the paper's
+def experiment(
     out: Path,
     duration: float | None = None,
     seed: int = 0,

@@ -116,7 +116,7 @@ def _run(robot: Any, config: Config, row: Row, sampling: Any, seed: int) -> dict
     return out
 
 
-def measure(
+def measure(  # noqa: PLR0913 — the grid's keyword options (tests vary amplitudes and frequencies)
     quick: bool = False,
     seeds: int | None = None,
     duration: float | None = None,

@@ -134,7 +134,7 @@ def _loop(robot, nominal, config: Config, predictor: str, model: Path | None, ad
         }
     skip = min(1.0, config.duration / 2)
     m, first = r.metrics(skip=skip), r.metrics(until=skip)
-    out = {
+    out: dict[str, Any] = {
         "diverged": None,
         "rms_tracking_error": m["rms_tracking_error"],
         "prediction_error_first_1s": first["rms_position_prediction_error"],
@@ -171,6 +171,91 @@ def _accuracy(nominal, config: Config, predictor: str, onnx: Path | None, data) 
     return zscored_mse(out["prediction"], label, label_sigma(label))  # SIGMA_EVALUATION
 
 
+def _setting(nominal: Any, kind: str, size: float, duration: float, pairs: int, minutes: float, models_dir: Path) -> dict[str, Any]:
+    """One plant setting: every predictor's loop, and the operators trained on the plant's data."""
+    from nop.export import bundled_model
+    from nop.simulation import describe_robot
+
+    plant = nominal if kind == "none" else make_plant(nominal, kind, size)
+    substeps = plant.stable_substeps(Config().dt)
+    loop_cfg = Config(duration=duration, plant_substeps=substeps)
+    row: dict[str, Any] = {
+        "kind": kind,
+        "size": size,
+        "unit": UNITS.get(kind, ""),
+        "plant": describe_robot(plant),
+        "plant_substeps": substeps,
+    }
+    row["numerical"] = _loop(plant, nominal, loop_cfg, "numerical", None)
+    row["numerical_20ms"] = _loop(plant, nominal, loop_cfg.replace(predictor_step=0.02), "numerical", None)
+    row["shipped_case2"] = _loop(plant, nominal, loop_cfg, "case2", bundled_model(2))
+    row["adaptive"] = _loop(plant, nominal, loop_cfg, "numerical", None, adapt=ADAPT[kind])
+    row["adaptive_all"] = _loop(plant, nominal, loop_cfg, "numerical", None, adapt=ADAPT_ALL)
+    row["known_model"] = _loop(plant, plant, loop_cfg, "numerical", None)
+    _plant_operators(row, nominal, plant, loop_cfg, pairs, minutes, models_dir)
+    return row
+
+
+def _plant_operators(row: dict[str, Any], nominal: Any, plant: Any, loop_cfg: Config, pairs: int, minutes: float, models_dir: Path) -> None:
+    """`row` with the P̂ and the residual operator trained on the plant's data, and every
+    predictor's z-scored MSE against the plant's true futures (NaN when its data diverge)."""
+    from nop.dataset import default_data_config, rollouts
+    from nop.export import bundled_model
+
+    kind, size = row["kind"], row["size"]
+    data_cfg = default_data_config().replace(plant_substeps=row["plant_substeps"])
+    try:
+        ds = rollouts(n=pairs, seed=0, config=data_cfg, robot=plant, model_robot=nominal, progress=False)
+        fresh = rollouts(n=min(pairs, 2000), seed=1000, config=data_cfg, robot=plant, model_robot=nominal, progress=False)
+    except DivergenceError as e:
+        failed = {
+            "diverged": f"the plant's data rollouts diverge: {e}",
+            "rms_tracking_error": float("nan"),
+            "prediction_error_first_1s": float("nan"),
+            "prediction_error": float("nan"),
+            "zscored_mse_vs_true_future": float("nan"),
+            "model": None,
+        }
+        row["plant_case2"] = failed
+        row["plant_residual"] = dict(failed)
+        for key in ("numerical", "numerical_20ms", "shipped_case2", "adaptive", "adaptive_all", "known_model"):
+            row[key]["zscored_mse_vs_true_future"] = float("nan")
+    else:
+        with tempfile.TemporaryDirectory() as tmp:
+            data_path = ds.save(Path(tmp) / "plant.npz")
+            name = f"plant_{kind}_{size:g}".replace(".", "p")
+            onnx = _train(data_path, models_dir, name, minutes)
+            residual = _train_residual(data_path, models_dir, name.replace("plant_", "plant_residual_"), minutes)
+        card = json.loads(onnx.with_suffix(".json").read_text())
+        residual_card = json.loads(residual.with_suffix(".json").read_text())
+        row["plant_case2"] = _loop(plant, nominal, loop_cfg, "case2", onnx)
+        row["plant_residual"] = _loop(plant, nominal, loop_cfg, "residual", residual)
+        for key, predictor, onnx_path, step in (
+            ("numerical", "numerical", None, 0.0),
+            ("numerical_20ms", "numerical", None, 0.02),
+            ("plant_case2", "case2", onnx, 0.0),
+            ("plant_residual", "residual", residual, 0.0),
+            ("shipped_case2", "case2", bundled_model(2), 0.0),
+        ):
+            row[key]["zscored_mse_vs_true_future"] = _accuracy(nominal, data_cfg.replace(predictor_step=step), predictor, onnx_path, fresh)
+        # An adapting predictor has no one model to score on pairs; the true model's numerical predictor does.
+        row["known_model"]["zscored_mse_vs_true_future"] = _accuracy(plant, data_cfg, "numerical", None, fresh)
+        for key in ("adaptive", "adaptive_all"):
+            row[key]["zscored_mse_vs_true_future"] = float("nan")
+        row["plant_case2"]["model"] = {
+            "path": str(onnx),
+            "validation": card["metrics"]["validation"],
+            "train_seconds": card["training"]["train_seconds"],
+            "epochs": card["training"]["epochs_run"],
+        }
+        row["plant_residual"]["model"] = {
+            "path": str(residual),
+            "validation": residual_card["metrics"]["validation"],
+            "train_seconds": residual_card["training"]["train_seconds"],
+            "epochs": residual_card["training"]["epochs_run"],
+        }
+
+
 def measure(
     quick: bool = False,
     minutes: float | None = None,
@@ -179,10 +264,7 @@ def measure(
     out: Path = Path("out/mismatch"),
     progress: bool = True,
 ) -> dict[str, Any]:
-    from nop.dataset import default_data_config, rollouts
-    from nop.export import bundled_model
     from nop.machine import provenance
-    from nop.simulation import describe_robot
 
     sweep = QUICK if quick else FULL
     minutes = minutes if minutes is not None else (0.25 if quick else 3.0)
@@ -195,76 +277,7 @@ def measure(
     settings = [("none", 0.0)] + [(kind, size) for kind, sizes in sweep.items() for size in sizes]
     for kind, size in settings:
         t0 = time.perf_counter()
-        plant = nominal if kind == "none" else make_plant(nominal, kind, size)
-        substeps = plant.stable_substeps(Config().dt)
-        loop_cfg = Config(duration=duration, plant_substeps=substeps)
-        row: dict[str, Any] = {
-            "kind": kind,
-            "size": size,
-            "unit": UNITS.get(kind, ""),
-            "plant": describe_robot(plant),
-            "plant_substeps": substeps,
-        }
-        row["numerical"] = _loop(plant, nominal, loop_cfg, "numerical", None)
-        row["numerical_20ms"] = _loop(plant, nominal, loop_cfg.replace(predictor_step=0.02), "numerical", None)
-        row["shipped_case2"] = _loop(plant, nominal, loop_cfg, "case2", bundled_model(2))
-        row["adaptive"] = _loop(plant, nominal, loop_cfg, "numerical", None, adapt=ADAPT[kind])
-        row["adaptive_all"] = _loop(plant, nominal, loop_cfg, "numerical", None, adapt=ADAPT_ALL)
-        row["known_model"] = _loop(plant, plant, loop_cfg, "numerical", None)
-        # An operator for this plant, from its own data (when its data rollouts survive the mismatch).
-        data_cfg = default_data_config().replace(plant_substeps=substeps)
-        try:
-            ds = rollouts(n=pairs, seed=0, config=data_cfg, robot=plant, model_robot=nominal, progress=False)
-            fresh = rollouts(n=min(pairs, 2000), seed=1000, config=data_cfg, robot=plant, model_robot=nominal, progress=False)
-        except DivergenceError as e:
-            failed = {
-                "diverged": f"the plant's data rollouts diverge: {e}",
-                "rms_tracking_error": float("nan"),
-                "prediction_error_first_1s": float("nan"),
-                "prediction_error": float("nan"),
-                "zscored_mse_vs_true_future": float("nan"),
-                "model": None,
-            }
-            row["plant_case2"] = failed
-            row["plant_residual"] = dict(failed)
-            for key in ("numerical", "numerical_20ms", "shipped_case2", "adaptive", "adaptive_all", "known_model"):
-                row[key]["zscored_mse_vs_true_future"] = float("nan")
-        else:
-            with tempfile.TemporaryDirectory() as tmp:
-                data_path = ds.save(Path(tmp) / "plant.npz")
-                name = f"plant_{kind}_{size:g}".replace(".", "p")
-                onnx = _train(data_path, models_dir, name, minutes)
-                residual = _train_residual(data_path, models_dir, name.replace("plant_", "plant_residual_"), minutes)
-            card = json.loads(onnx.with_suffix(".json").read_text())
-            residual_card = json.loads(residual.with_suffix(".json").read_text())
-            row["plant_case2"] = _loop(plant, nominal, loop_cfg, "case2", onnx)
-            row["plant_residual"] = _loop(plant, nominal, loop_cfg, "residual", residual)
-            for key, predictor, onnx_path, step in (
-                ("numerical", "numerical", None, 0.0),
-                ("numerical_20ms", "numerical", None, 0.02),
-                ("plant_case2", "case2", onnx, 0.0),
-                ("plant_residual", "residual", residual, 0.0),
-                ("shipped_case2", "case2", bundled_model(2), 0.0),
-            ):
-                row[key]["zscored_mse_vs_true_future"] = _accuracy(
-                    nominal, data_cfg.replace(predictor_step=step), predictor, onnx_path, fresh
-                )
-            # An adapting predictor has no one model to score on pairs; the true model's numerical predictor does.
-            row["known_model"]["zscored_mse_vs_true_future"] = _accuracy(plant, data_cfg, "numerical", None, fresh)
-            for key in ("adaptive", "adaptive_all"):
-                row[key]["zscored_mse_vs_true_future"] = float("nan")
-            row["plant_case2"]["model"] = {
-                "path": str(onnx),
-                "validation": card["metrics"]["validation"],
-                "train_seconds": card["training"]["train_seconds"],
-                "epochs": card["training"]["epochs_run"],
-            }
-            row["plant_residual"]["model"] = {
-                "path": str(residual),
-                "validation": residual_card["metrics"]["validation"],
-                "train_seconds": residual_card["training"]["train_seconds"],
-                "epochs": residual_card["training"]["epochs_run"],
-            }
+        row = _setting(nominal, kind, size, duration, pairs, minutes, models_dir)
         row["wall_s"] = time.perf_counter() - t0
         rows.append(row)
         if progress:

@@ -164,7 +164,20 @@ DEFINITIONS = {
 }
 
 
-def _pairs_row(v: Variant, robot: Any, config: Config, data: Any, label: np.ndarray, sigma: np.ndarray, budget_s: float) -> dict[str, Any]:  # noqa: PLR0913 — the variant, its evaluation pairs and their σ
+def _evaluation_pairs(robot: Any, config: Config, pairs: int) -> Any:
+    """The fresh pairs every variant is scored on (seed 1000), or why they cannot be made."""
+    from nop.dataset import rollouts
+
+    try:
+        return rollouts(n=pairs, seed=1000, config=config, robot=robot, progress=False)
+    except DivergenceError as e:
+        raise DivergenceError(
+            f"the evaluation rollouts diverge at D = {config.delay:g} s with measurement noise σ = {config.noise_std_q:g} ({e}); "
+            "long delays amplify noise: try a smaller --data-noise-std (and --noise-std)"
+        ) from e
+
+
+def _pairs_row(v: Variant, robot: Any, config: Config, data: Any, label: np.ndarray, sigma: np.ndarray, budget_s: float) -> dict[str, Any]:
     """The variant's accuracy on the evaluation pairs (NaN with the reason when it cannot predict them)."""
     try:
         ev = _evaluate_pairs(v, robot, config, data, budget_s)
@@ -205,7 +218,7 @@ def _loop_row(v: Variant, robot: Any, config: Config, duration: float) -> dict[s
     }
 
 
-def measure(
+def measure(  # noqa: PLR0913 — ParetoOptions' fields as keywords, each with its default
     delay: float | None = None,
     quick: bool = False,
     models: list[str] | None = None,
@@ -225,7 +238,7 @@ def measure(
     rollouts that make the evaluation pairs (default `Config.paper_data()`'s). Long delays amplify noise: at
     D = 1 s this robot's loop with the paper's gains only holds noise-free."""
     from nop import runtime_info
-    from nop.dataset import default_data_config, rollouts
+    from nop.dataset import default_data_config
     from nop.machine import provenance
 
     # The core checks every value (ConfigError naming the field); the defaults are its own.
@@ -239,13 +252,7 @@ def measure(
     budget_s = 1.0 if quick else 4.0
     started = time.perf_counter()
     data_config = data_default.replace(delay=delay, noise_std_q=data_noise_std, noise_std_v=data_noise_std)
-    try:
-        data = rollouts(n=pairs, seed=1000, config=data_config, robot=robot, progress=False)
-    except DivergenceError as e:
-        raise DivergenceError(
-            f"the evaluation rollouts diverge at D = {delay:g} s with measurement noise σ = {data_noise_std:g} ({e}); "
-            "long delays amplify noise: try a smaller --data-noise-std (and --noise-std)"
-        ) from e
+    data = _evaluation_pairs(robot, data_config, pairs)
     label = np.asarray(data.prediction, dtype=np.float64)
     sigma = label_sigma(label)  # SIGMA_EVALUATION
     loop_config = paper.replace(delay=delay, duration=duration, noise_std_q=noise_std, noise_std_v=noise_std)

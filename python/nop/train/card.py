@@ -38,7 +38,7 @@ def envelope_of(options: dict) -> dict:
     return {"amplitude": list(options["amplitude_range"]), "frequency": list(options["frequency_range"])}
 
 
-def model_card(
+def model_card(  # noqa: PLR0913 — everything a card records, from the run that made it
     args: argparse.Namespace,
     model,
     ocfg: fno.OperatorConfig,

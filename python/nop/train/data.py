@@ -20,10 +20,11 @@ from nop.train.distributed import Part, World, all_sum, rank_part, world
 def tensors(ds: nop.Dataset, case: int) -> tuple[list[torch.Tensor], torch.Tensor]:
     f = lambda a: torch.as_tensor(np.ascontiguousarray(a), dtype=torch.float32)  # noqa: E731
     inputs = [f(ds.measurement), f(ds.input_history)]
-    if getattr(ds, "delay", None) is not None:
+    delay = getattr(ds, "delay", None)
+    if delay is not None:
         if case != 2:
             raise SystemExit("train_fno.py: a varying delay's dataset trains case 2 (P̂) only (its Case 1 labels are not the loop's)")
-        inputs.append(f(ds.delay[:, None]))
+        inputs.append(f(delay[:, None]))
     if case == 1:
         inputs.append(f(ds.reference))
         return inputs, f(ds.horizon)
@@ -111,7 +112,7 @@ def split_part(part: Part, args: argparse.Namespace, w: World) -> Split:
     n_val = max(1, int(round(args.val_fraction * part.total)))
     is_val = torch.zeros(part.total, dtype=torch.bool)
     is_val[perm[:n_val]] = True
-    local_val = is_val[torch.as_tensor(part.index)]
+    local_val = is_val[torch.as_tensor(part.indices)]
     val_idx, train_idx = torch.nonzero(local_val).flatten(), torch.nonzero(~local_val).flatten()
     # Each rank shuffles its own pairs, from its own stream.
     shuffle = torch.Generator().manual_seed(args.seed * 1_000_003 + w.rank + 1)

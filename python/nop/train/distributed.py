@@ -53,7 +53,7 @@ class Part(NamedTuple):
     """A rank's pairs: a Dataset of them and their indices in the whole run (for the global split)."""
 
     ds: nop.Dataset
-    index: np.ndarray
+    indices: np.ndarray
     total: int
 
 

@@ -54,6 +54,7 @@ import argparse
 import json
 import sys
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -229,7 +230,7 @@ def main(argv: list[str] | None = None) -> int:
     robot = resolve_robot(first, cache)
     system = recorded_system(first, cache)
     for args in plans:
-        args.robot_name = system.name if system is not None else model_stem(robot)
+        args.robot_name = system.name if system is not None else model_stem(robot or nop.Robot.xarm6())
         if system is not None and args.case != 2:
             raise SystemExit(f"train_fno.py: the {system.name} dataset trains case 2 (P̂) only")
     say(plan_text(plans))
@@ -283,7 +284,7 @@ def setup(args: argparse.Namespace) -> torch.device:
     return torch.device(args.device)
 
 
-def train(args: argparse.Namespace, ds, data_source: dict, data_seconds: float, robot: nop.Robot | None) -> int:
+def train(args: argparse.Namespace, ds, data_source: dict, data_seconds: float, robot: nop.Robot | None) -> int:  # noqa: PLR0915 — one operator's run in order: data, model, resume, loop, evaluation, export
     """Train, evaluate and export one operator for `robot`, or the system the data record
     (across the ranks under torchrun)."""
     say = speaker(args)
@@ -332,7 +333,7 @@ def train(args: argparse.Namespace, ds, data_source: dict, data_seconds: float, 
         if w.size > 1:
             import torch.distributed as dist
 
-            shuffles = [None] * w.size  # type: ignore[list-item]
+            shuffles = [None] * w.size
             dist.all_gather_object(shuffles, data.generator.get_state())
         if w.rank == 0:
             save_checkpoint(ckpt_path, model, opt, epoch, progress, args, ocfg, shuffles)
@@ -347,7 +348,7 @@ def train(args: argparse.Namespace, ds, data_source: dict, data_seconds: float, 
         digests = [None] * w.size  # type: ignore[list-item]
         dist.all_gather_object(digests, weights_sha256(model))
     say(json.dumps(metrics, indent=2))
-    distributed = {"pairs": total, "training": {"world_size": w.size, "rank_weights_sha256": digests}}
+    distributed: dict[str, Any] = {"pairs": total, "training": {"world_size": w.size, "rank_weights_sha256": digests}}
     if w.size > 1:
         distributed["training"]["backend"] = "nccl" if device.type == "cuda" else "gloo"
         say(f"final weights on the {w.size} ranks: {'identical' if len(set(digests)) == 1 else 'DIFFERENT'} ({digests[0][:12]}…)")

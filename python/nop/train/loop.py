@@ -160,7 +160,7 @@ def validation_loss_ddp(model, data: Split, case: int, device, batch: int = 1024
     return sse_all / (n_all * y[0].numel())
 
 
-def train_loop(
+def train_loop(  # noqa: PLR0913 — the run's model, optimiser, data and state, and its checkpoint hook
     args: argparse.Namespace, model, opt, data: Split, progress: Progress, batch: int, device, checkpoint, ddp: Ddp | None = None
 ) -> Progress:
     """Epochs from `progress.start_epoch` until --epochs, early stopping or the time budget;
@@ -240,7 +240,7 @@ def evaluate(model, inputs, target, label_std, batch: int, device, reduce=None) 
     return sums.result(reduce)
 
 
-def evaluate_all(
+def evaluate_all(  # noqa: PLR0913 — the run's model and data, and the test set's source (robot or system, its options)
     args: argparse.Namespace,
     model,
     data: Split,

@@ -4,6 +4,7 @@ its normalisation fitted on the training split (over every rank under DDP) and t
 from __future__ import annotations
 
 import argparse
+from typing import Any
 
 import torch
 
@@ -62,8 +63,9 @@ def fit_normalization_global(model, data: Split, case: int) -> None:
         norm.std.copy_((sq / max(count - 1, 1)).sqrt().clamp_min(1e-8).float())
 
 
-def build_model(args: argparse.Namespace, ds: nop.Dataset, data: Split) -> tuple[torch.nn.Module, fno.OperatorConfig]:
-    """The operator with the paper's sizes under the command line's, normalisation fitted on the training split."""
+def build_model(args: argparse.Namespace, ds: nop.Dataset, data: Split) -> tuple[torch.nn.Module, Any]:
+    """The operator with the paper's sizes under the command line's, normalisation fitted on the training split;
+    and its configuration (`fno.OperatorConfig`, or `deeponet.DeepONetConfig` with --family deeponet)."""
     overrides = {k: getattr(args, k) for k in ARCHITECTURE_KEYS if getattr(args, k) is not None}
     history = ds.input_history.shape[1]
     # A system's states need not be [q, q̇]: state_dim from the data (0 keeps a robot's 2nv).
@@ -76,7 +78,7 @@ def build_model(args: argparse.Namespace, ds: nop.Dataset, data: Split) -> tuple
             )
         dcfg = deeponet.DeepONetConfig(nv=ds.nv, history=history, horizon_points=ds.horizon.shape[1], **overrides)
         model = deeponet.build(dcfg)
-        model.fit_normalization(*data.train_in, data.train_y)
+        model.fit_normalization(data.train_in[0], data.train_in[1], data.train_y)  # (measurement, history): case 2
         return model, dcfg
     ocfg = fno.paper_config(args.case, nv=ds.nv, state_dim=states, history=history, horizon_points=ds.horizon.shape[1], **overrides)
     if delay_input:

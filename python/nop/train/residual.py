@@ -27,6 +27,7 @@ import platform
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -160,20 +161,13 @@ def train(args, model, data: Pairs, train_idx: np.ndarray, val_idx: np.ndarray, 
     return {"epochs_run": epoch, "best_validation": best, "train_seconds": time.perf_counter() - start, "history": history}
 
 
-def main(argv: list[str] | None = None) -> int:
-    args = parser().parse_args(argv)
-    say = (lambda *a: None) if args.quiet else (lambda *a: print(*a, flush=True))
-    out = Path(args.out)
-    onnx = out / f"{args.name}.onnx"
-    if onnx.exists() and not args.overwrite:
-        raise nop.errors.config_error("out", str(onnx), "a path without a model (pass --overwrite to replace it)")
-    torch.set_num_threads(args.threads)
-    torch.manual_seed(args.seed)
+def _training_data(args: argparse.Namespace) -> tuple[Any, dict[str, Any], Any]:
+    """The pairs (``--data``, or generated over the envelope), their source and the robot whose
+    model the coarse predictor runs on (a plant's data: the nominal robot)."""
     robot = nop.Robot.xarm6()
-    t0 = time.perf_counter()
     if args.data:
         ds = nop.Dataset.load(args.data) if not Path(args.data).is_dir() else nop.Dataset.open(args.data).load()
-        source = {"path": str(args.data)}
+        source: dict[str, Any] = {"path": str(args.data)}
         # The coarse predictor runs on the model the loop's predictors use (a plant's data: the nominal robot).
         robot = nop.dataset.robot_for(ds.metadata)
     else:
@@ -187,6 +181,62 @@ def main(argv: list[str] | None = None) -> int:
             random_phases=not args.paper_phases,
         )
         source = {"generated": True}
+    return ds, source, robot
+
+
+def _test_metrics(args: argparse.Namespace, model: Any, robot: Any, sigma: np.ndarray, say: Any) -> dict[str, Any]:
+    """Accuracy on fresh pairs: the paper's distribution (what nop pareto measures) and the envelope;
+    for --data, a test set has to come from the same source (the caller measures it)."""
+    tests: dict[str, Any] = {}
+    envelope: dict[str, Any] = {
+        "amplitude_range": tuple(args.amplitude_range),
+        "frequency_range": tuple(args.frequency_range),
+        "random_phases": True,
+    }
+    plan: tuple[tuple[str, dict[str, Any]], ...] = () if args.data else (("test", {}), ("test_envelope", envelope))
+    for label, kwargs in plan:
+        fresh = Pairs(
+            nop.rollouts(n=args.test_pairs, seed=args.test_seed, robot=robot, config=default_data_config(), progress=False, **kwargs),
+            robot,
+            args.coarse_step,
+        )
+        tests[label] = {**accuracy(predict(model, fresh), fresh.label, sigma), "n": len(fresh), "seed": args.test_seed}
+        tests[label]["coarse_alone"] = accuracy(fresh.coarse, fresh.label, sigma)
+        say(f"{label}: z-MSE {tests[label]['zscored_mse']:.3e} (coarse alone {tests[label]['coarse_alone']['zscored_mse']:.3e})")
+    return tests
+
+
+def _data_record(ds: Any, n: int, source: dict[str, Any]) -> dict[str, Any]:
+    """The card's ``envelope`` and ``dataset``: what the correction was trained on."""
+    return {
+        # The reference distribution of the training data: what the correction has seen.
+        "envelope": {
+            "amplitude": list(ds.metadata["options"]["amplitude_range"]),
+            "frequency": list(ds.metadata["options"]["frequency_range"]),
+            "random_phases": bool(ds.metadata["options"]["random_phases"]),
+        },
+        "dataset": {
+            "source": source,
+            "n": n,
+            "config": ds.metadata["config"],
+            "options": ds.metadata["options"],
+            "seed": ds.metadata["seed"],
+            "git_commit": ds.metadata.get("git_commit"),
+        },
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parser().parse_args(argv)
+    say = (lambda *a: None) if args.quiet else (lambda *a: print(*a, flush=True))
+    out = Path(args.out)
+    onnx = out / f"{args.name}.onnx"
+    if onnx.exists() and not args.overwrite:
+        raise nop.errors.config_error("out", str(onnx), "a path without a model (pass --overwrite to replace it)")
+    torch.set_num_threads(args.threads)
+    torch.manual_seed(args.seed)
+    t0 = time.perf_counter()
+    ds, source, robot = _training_data(args)
     data = Pairs(ds, robot, args.coarse_step)
     data_seconds = time.perf_counter() - t0
     say(f"data: {len(data)} pairs and their coarse predictions ({data_seconds:.0f} s)")
@@ -203,19 +253,7 @@ def main(argv: list[str] | None = None) -> int:
     say(f"ResidualMLP {cfg.to_dict()}: {n_params:,} parameters; budget {args.max_minutes:g} min on {args.threads} thread(s)")
     result = train(args, model, data, train_idx, val_idx, sigma, say)
 
-    # Accuracy on fresh pairs: the paper's distribution (what nop pareto measures) and the envelope;
-    # for --data, a test set has to come from the same source (the caller measures it).
-    tests = {}
-    envelope = {"amplitude_range": tuple(args.amplitude_range), "frequency_range": tuple(args.frequency_range), "random_phases": True}
-    for label, kwargs in () if args.data else (("test", {}), ("test_envelope", envelope)):
-        fresh = Pairs(
-            nop.rollouts(n=args.test_pairs, seed=args.test_seed, robot=robot, config=default_data_config(), progress=False, **kwargs),
-            robot,
-            args.coarse_step,
-        )
-        tests[label] = {**accuracy(predict(model, fresh), fresh.label, sigma), "n": len(fresh), "seed": args.test_seed}
-        tests[label]["coarse_alone"] = accuracy(fresh.coarse, fresh.label, sigma)
-        say(f"{label}: z-MSE {tests[label]['zscored_mse']:.3e} (coarse alone {tests[label]['coarse_alone']['zscored_mse']:.3e})")
+    tests = _test_metrics(args, model, robot, sigma, say)
     val = predict(model, data.subset(val_idx))
     validation = accuracy(val, data.label[val_idx], sigma)
 
@@ -236,20 +274,7 @@ def main(argv: list[str] | None = None) -> int:
             "horizon": 0.0,
             "horizon_points": 1,
             "architecture": {"class": "ResidualMLP", **cfg.to_dict(), "parameters": n_params},
-            # The reference distribution of the training data: what the correction has seen.
-            "envelope": {
-                "amplitude": list(ds.metadata["options"]["amplitude_range"]),
-                "frequency": list(ds.metadata["options"]["frequency_range"]),
-                "random_phases": bool(ds.metadata["options"]["random_phases"]),
-            },
-            "dataset": {
-                "source": source,
-                "n": len(data),
-                "config": ds.metadata["config"],
-                "options": ds.metadata["options"],
-                "seed": ds.metadata["seed"],
-                "git_commit": ds.metadata.get("git_commit"),
-            },
+            **_data_record(ds, len(data), source),
             "training": {
                 "recipe": {k: v for k, v in vars(args).items() if k not in ("quiet", "overwrite")},
                 "optimizer": "Adam",
