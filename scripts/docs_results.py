@@ -261,8 +261,8 @@ GENERATORS: dict[str, Callable[[], str]] = {
     "budget-compile": budget_compile,
     "shipped-models": shipped_models,
     "demo-latest": demo_latest,
-    "format-dataset": lambda: _module_doc("nop.dataset"),
-    "format-shards": lambda: _module_doc("nop.shards"),
+    "format-dataset": lambda: _module_doc("nop.dataset.format"),
+    "format-shards": lambda: _module_doc("nop.dataset.shards"),
     "format-export": lambda: _module_doc("nop.export"),
 }
 

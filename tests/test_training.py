@@ -226,7 +226,7 @@ def test_fresh_test_pairs_come_from_the_training_data_distribution(tmp_path, mon
         calls.append(kwargs)
         return real(*args, **kwargs)
 
-    monkeypatch.setattr(nop.dataset, "rollouts", spy)  # what nop.dataset.fresh_pairs calls
+    monkeypatch.setattr(nop.dataset.generate, "rollouts", spy)  # what nop.dataset.fresh_pairs calls
     assert train.main(["--case", "2", "--data", str(path), "--out", str(tmp_path), "--epochs", "1", *TINY]) == 0
     (test,) = [c for c in calls if c.get("seed") == 1000]
     assert {k: test[k] for k in envelope if k != "stride"} == {k: v for k, v in envelope.items() if k != "stride"}
