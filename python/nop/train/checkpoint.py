@@ -17,7 +17,7 @@ from nop.train.distributed import World
 
 class Progress:
     """Where training stands: what a checkpoint holds besides the model and the optimiser.
-    (A plain class: tests load this script without registering it as a module, which dataclasses need.)"""
+    A checkpoint stores its fields, not the object."""
 
     def __init__(
         self,
