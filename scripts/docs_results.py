@@ -217,7 +217,7 @@ def budget_compile() -> str:
 def demo_latest() -> str:
     result = json.loads((DATA / "demo.json").read_text())
     try:
-        from nop.demo import format_table
+        from nop.studies.demo import format_table
     except ImportError:  # the studies' package (issue 29 part 3)
         from nop.studies.demo import format_table  # type: ignore[no-redef]
     prov = result["provenance"]
@@ -231,13 +231,10 @@ def demo_latest() -> str:
 
 
 def _study_module(name: str) -> Any:
-    """The study's module: ``nop.<name>``, or ``nop.studies.<name>`` once the studies are a package."""
+    """The study's module, ``nop.studies.<name>``."""
     import importlib
 
-    try:
-        return importlib.import_module(f"nop.studies.{name}")
-    except ImportError:
-        return importlib.import_module(f"nop.{name}")
+    return importlib.import_module(f"nop.studies.{name}")
 
 
 def study_latest(name: str) -> str:
@@ -302,8 +299,8 @@ GENERATORS: dict[str, Callable[[], str]] = {
     "shipped-models": shipped_models,
     "demo-latest": demo_latest,
     **{f"{name}-latest": (lambda name=name: study_latest(name)) for name in STUDIES},
-    "format-dataset": lambda: _module_doc("nop.dataset"),
-    "format-shards": lambda: _module_doc("nop.shards"),
+    "format-dataset": lambda: _module_doc("nop.dataset.format"),
+    "format-shards": lambda: _module_doc("nop.dataset.shards"),
     "format-export": lambda: _module_doc("nop.export"),
 }
 

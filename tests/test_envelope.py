@@ -37,7 +37,7 @@ def test_envelope_quick_writes_table_json_and_plot(tmp_path):
     table = (tmp_path / "envelope.md").read_text()
     assert "| case2+guard |" in table and "divergences / runs" in table
     # The results page renders the JSON read back (its nulls) as the command printed the table.
-    from nop.envelope import format_table
+    from nop.studies.envelope import format_table
 
     assert format_table(result) == table.rstrip("\n")
 
@@ -45,8 +45,8 @@ def test_envelope_quick_writes_table_json_and_plot(tmp_path):
 def test_rows_have_unique_labels_when_a_model_shares_a_bundled_stem(tmp_path):
     import shutil
 
-    from nop.envelope import rows_for
     from nop.export import bundled_model
+    from nop.studies.envelope import rows_for
 
     src = bundled_model("case2_envelope")
     for ext in (".onnx", ".json"):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib
 import importlib.util
 import json
 from pathlib import Path
@@ -16,16 +17,15 @@ from conftest import write_card  # noqa: E402
 from urdf_gen import random_urdf  # noqa: E402
 
 import nop  # noqa: E402
+from nop.metrics import SIGMA_TRAINING_UNBIASED  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = ["--width", "8", "--layers", "2", "--modes", "4", "--grid", "50", "--test-n", "100", "--quiet", "--threads", "1"]
 
 
 def _train_module():
-    spec = importlib.util.spec_from_file_location("train_fno", ROOT / "training" / "train_fno.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    """`nop.train.fno`, what training/train_fno.py runs."""
+    return importlib.import_module("nop.train.fno")
 
 
 @pytest.fixture(scope="module")
@@ -44,7 +44,11 @@ def test_train_export_and_parity(case, data, tmp_path):
     card = nop.ModelCard.load(onnx_path).to_dict()
     assert card["case"] == case and card["delay"] == 0.2 and card["dt"] == 0.001
     assert card["training"]["epochs_run"] == 3 and card["dataset"]["n"] == 300
-    assert set(card["metrics"]) == {"validation", "test"} and card["metrics"]["test"]["seed"] == 1000
+    assert (
+        set(card["metrics"]) == {"sigma", "validation", "test"}
+        and card["metrics"]["sigma"] == SIGMA_TRAINING_UNBIASED
+        and card["metrics"]["test"]["seed"] == 1000
+    )
     assert card["hardware"]["cpu"] and card["provenance"]["nop_version"] == nop.__version__
     # The operating envelope: the reference ranges of the training rollouts, as the core reads it.
     assert card["envelope"] == {"amplitude": [0.2, 0.2], "frequency": [0.6, 0.6]}
@@ -223,7 +227,7 @@ def test_fresh_test_pairs_come_from_the_training_data_distribution(tmp_path, mon
         calls.append(kwargs)
         return real(*args, **kwargs)
 
-    monkeypatch.setattr(nop.dataset, "rollouts", spy)  # what nop.dataset.fresh_pairs calls
+    monkeypatch.setattr(nop.dataset.generate, "rollouts", spy)  # what nop.dataset.fresh_pairs calls
     assert train.main(["--case", "2", "--data", str(path), "--out", str(tmp_path), "--epochs", "1", *TINY]) == 0
     (test,) = [c for c in calls if c.get("seed") == 1000]
     assert {k: test[k] for k in envelope if k != "stride"} == {k: v for k, v in envelope.items() if k != "stride"}

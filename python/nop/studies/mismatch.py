@@ -37,16 +37,17 @@ from __future__ import annotations
 
 import json
 import math
-import subprocess
-import sys
 import tempfile
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from nop import _core
 from nop.config import Config, atomic_write_text
-from nop.errors import DivergenceError, NopError, config_error, io_error
+from nop.errors import DivergenceError, NopError, config_error
+from nop.metrics import SIGMA_EVALUATION, label_sigma, zscored_mse
+from nop.studies.report import StudyResult
 
 PAYLOAD_COM = [0.0, 0.0, 0.05]  # m in the end-effector link frame
 FULL = {"payload": [1.0, 3.0], "damping": [0.5, 2.0], "mass_scale": [0.8, 1.2]}
@@ -73,64 +74,40 @@ def make_plant(nominal: Any, kind: str, size: float) -> Any:
     raise config_error("kind", kind, "payload, damping or mass_scale")
 
 
-def _script(name: str) -> Path:
-    script = Path(__file__).resolve().parents[2] / "training" / name
-    if not script.exists():
-        raise io_error(script, "nop mismatch trains its operators with this script, which this installation lacks (use a source checkout)")
-    return script
-
-
-def _run_training(cmd: list[str], name: str) -> None:
-    r = subprocess.run(cmd, capture_output=True, text=True)
-    if r.returncode != 0:
-        raise NopError(f"training the plant operator {name} failed: {r.stderr.strip()[-2000:]}")
-
-
 RESIDUAL_STEP = 0.05  # s, the base of the plant residual operators
 
 
+def _run_training(entry: str, argv: list[str], name: str) -> None:
+    """`nop.train.<entry>.main(argv)` in this process; its refusals (SystemExit) as a NopError."""
+    import importlib
+
+    try:
+        module = importlib.import_module(f"nop.train.{entry}")
+    except ImportError as e:
+        raise NopError(f"training the plant operator {name} needs PyTorch (pip install nop[train]): {e}") from e
+    try:
+        code = module.main(argv)
+    except SystemExit as e:
+        raise NopError(f"training the plant operator {name} failed: {e}") from None
+    if code:
+        raise NopError(f"training the plant operator {name} failed (exit status {code})")
+
+
 def _train_residual(data: Path, out: Path, name: str, minutes: float) -> Path:
-    cmd = [sys.executable, str(_script("train_residual.py")), "--data", str(data), "--out", str(out), "--name", name]
-    cmd += ["--coarse-step", str(RESIDUAL_STEP), "--max-minutes", str(minutes), "--overwrite", "--quiet"]
-    _run_training(cmd, name)
+    argv = ["--data", str(data), "--out", str(out), "--name", name]
+    argv += ["--coarse-step", str(RESIDUAL_STEP), "--max-minutes", str(minutes), "--overwrite", "--quiet"]
+    _run_training("residual", argv, name)
     return out / f"{name}.onnx"
 
 
+# The plant operators' recipe: the paper's, at a smaller width, for a fixed time budget.
+PLANT_RECIPE = ["--case", "2", "--recipe", "paper", "--grid", "50", "--width", "32", "--modes", "8", "--lr", "1e-3"]
+PLANT_RECIPE += ["--epochs", "100000", "--patience", "100000", "--test-n", "0", "--overwrite", "--quiet"]
+
+
 def _train(data: Path, out: Path, name: str, minutes: float) -> Path:
-    script = _script("train_fno.py")
-    cmd = [
-        sys.executable,
-        str(script),
-        "--case",
-        "2",
-        "--data",
-        str(data),
-        "--out",
-        str(out),
-        "--name",
-        name,
-        "--recipe",
-        "paper",
-        "--grid",
-        "50",
-        "--width",
-        "32",
-        "--modes",
-        "8",
-        "--lr",
-        "1e-3",
-        "--epochs",
-        "100000",
-        "--patience",
-        "100000",
-        "--max-minutes",
-        str(minutes),
-        "--test-n",
-        "0",
-        "--overwrite",
-        "--quiet",
-    ]
-    _run_training(cmd, name)
+    argv = ["--data", str(data), "--out", str(out), "--name", name, *PLANT_RECIPE, "--max-minutes", str(minutes)]
+    _run_training("fno", argv, name)
     return out / f"{name}.onnx"
 
 
@@ -157,7 +134,7 @@ def _loop(robot, nominal, config: Config, predictor: str, model: Path | None, ad
         }
     skip = min(1.0, config.duration / 2)
     m, first = r.metrics(skip=skip), r.metrics(until=skip)
-    out = {
+    out: dict[str, Any] = {
         "diverged": None,
         "rms_tracking_error": m["rms_tracking_error"],
         "prediction_error_first_1s": first["rms_position_prediction_error"],
@@ -191,7 +168,92 @@ def _accuracy(nominal, config: Config, predictor: str, onnx: Path | None, data) 
     except NopError:
         return float("nan")
     label = np.asarray(data.prediction, dtype=np.float64)
-    return float(np.mean(((out["prediction"] - label) / label.std(axis=0)) ** 2))
+    return zscored_mse(out["prediction"], label, label_sigma(label))  # SIGMA_EVALUATION
+
+
+def _setting(nominal: Any, kind: str, size: float, duration: float, pairs: int, minutes: float, models_dir: Path) -> dict[str, Any]:
+    """One plant setting: every predictor's loop, and the operators trained on the plant's data."""
+    from nop.export import bundled_model
+    from nop.simulation import describe_robot
+
+    plant = nominal if kind == "none" else make_plant(nominal, kind, size)
+    substeps = plant.stable_substeps(Config().dt)
+    loop_cfg = Config(duration=duration, plant_substeps=substeps)
+    row: dict[str, Any] = {
+        "kind": kind,
+        "size": size,
+        "unit": UNITS.get(kind, ""),
+        "plant": describe_robot(plant),
+        "plant_substeps": substeps,
+    }
+    row["numerical"] = _loop(plant, nominal, loop_cfg, "numerical", None)
+    row["numerical_20ms"] = _loop(plant, nominal, loop_cfg.replace(predictor_step=0.02), "numerical", None)
+    row["shipped_case2"] = _loop(plant, nominal, loop_cfg, "case2", bundled_model(2))
+    row["adaptive"] = _loop(plant, nominal, loop_cfg, "numerical", None, adapt=ADAPT[kind])
+    row["adaptive_all"] = _loop(plant, nominal, loop_cfg, "numerical", None, adapt=ADAPT_ALL)
+    row["known_model"] = _loop(plant, plant, loop_cfg, "numerical", None)
+    _plant_operators(row, nominal, plant, loop_cfg, pairs, minutes, models_dir)
+    return row
+
+
+def _plant_operators(row: dict[str, Any], nominal: Any, plant: Any, loop_cfg: Config, pairs: int, minutes: float, models_dir: Path) -> None:
+    """`row` with the P̂ and the residual operator trained on the plant's data, and every
+    predictor's z-scored MSE against the plant's true futures (NaN when its data diverge)."""
+    from nop.dataset import default_data_config, rollouts
+    from nop.export import bundled_model
+
+    kind, size = row["kind"], row["size"]
+    data_cfg = default_data_config().replace(plant_substeps=row["plant_substeps"])
+    try:
+        ds = rollouts(n=pairs, seed=0, config=data_cfg, robot=plant, model_robot=nominal, progress=False)
+        fresh = rollouts(n=min(pairs, 2000), seed=1000, config=data_cfg, robot=plant, model_robot=nominal, progress=False)
+    except DivergenceError as e:
+        failed = {
+            "diverged": f"the plant's data rollouts diverge: {e}",
+            "rms_tracking_error": float("nan"),
+            "prediction_error_first_1s": float("nan"),
+            "prediction_error": float("nan"),
+            "zscored_mse_vs_true_future": float("nan"),
+            "model": None,
+        }
+        row["plant_case2"] = failed
+        row["plant_residual"] = dict(failed)
+        for key in ("numerical", "numerical_20ms", "shipped_case2", "adaptive", "adaptive_all", "known_model"):
+            row[key]["zscored_mse_vs_true_future"] = float("nan")
+    else:
+        with tempfile.TemporaryDirectory() as tmp:
+            data_path = ds.save(Path(tmp) / "plant.npz")
+            name = f"plant_{kind}_{size:g}".replace(".", "p")
+            onnx = _train(data_path, models_dir, name, minutes)
+            residual = _train_residual(data_path, models_dir, name.replace("plant_", "plant_residual_"), minutes)
+        card = json.loads(onnx.with_suffix(".json").read_text())
+        residual_card = json.loads(residual.with_suffix(".json").read_text())
+        row["plant_case2"] = _loop(plant, nominal, loop_cfg, "case2", onnx)
+        row["plant_residual"] = _loop(plant, nominal, loop_cfg, "residual", residual)
+        for key, predictor, onnx_path, step in (
+            ("numerical", "numerical", None, 0.0),
+            ("numerical_20ms", "numerical", None, 0.02),
+            ("plant_case2", "case2", onnx, 0.0),
+            ("plant_residual", "residual", residual, 0.0),
+            ("shipped_case2", "case2", bundled_model(2), 0.0),
+        ):
+            row[key]["zscored_mse_vs_true_future"] = _accuracy(nominal, data_cfg.replace(predictor_step=step), predictor, onnx_path, fresh)
+        # An adapting predictor has no one model to score on pairs; the true model's numerical predictor does.
+        row["known_model"]["zscored_mse_vs_true_future"] = _accuracy(plant, data_cfg, "numerical", None, fresh)
+        for key in ("adaptive", "adaptive_all"):
+            row[key]["zscored_mse_vs_true_future"] = float("nan")
+        row["plant_case2"]["model"] = {
+            "path": str(onnx),
+            "validation": card["metrics"]["validation"],
+            "train_seconds": card["training"]["train_seconds"],
+            "epochs": card["training"]["epochs_run"],
+        }
+        row["plant_residual"]["model"] = {
+            "path": str(residual),
+            "validation": residual_card["metrics"]["validation"],
+            "train_seconds": residual_card["training"]["train_seconds"],
+            "epochs": residual_card["training"]["epochs_run"],
+        }
 
 
 def measure(
@@ -202,10 +264,7 @@ def measure(
     out: Path = Path("out/mismatch"),
     progress: bool = True,
 ) -> dict[str, Any]:
-    from nop.dataset import default_data_config, rollouts
-    from nop.export import bundled_model
     from nop.machine import provenance
-    from nop.simulation import describe_robot
 
     sweep = QUICK if quick else FULL
     minutes = minutes if minutes is not None else (0.25 if quick else 3.0)
@@ -218,76 +277,7 @@ def measure(
     settings = [("none", 0.0)] + [(kind, size) for kind, sizes in sweep.items() for size in sizes]
     for kind, size in settings:
         t0 = time.perf_counter()
-        plant = nominal if kind == "none" else make_plant(nominal, kind, size)
-        substeps = plant.stable_substeps(Config().dt)
-        loop_cfg = Config(duration=duration, plant_substeps=substeps)
-        row: dict[str, Any] = {
-            "kind": kind,
-            "size": size,
-            "unit": UNITS.get(kind, ""),
-            "plant": describe_robot(plant),
-            "plant_substeps": substeps,
-        }
-        row["numerical"] = _loop(plant, nominal, loop_cfg, "numerical", None)
-        row["numerical_20ms"] = _loop(plant, nominal, loop_cfg.replace(predictor_step=0.02), "numerical", None)
-        row["shipped_case2"] = _loop(plant, nominal, loop_cfg, "case2", bundled_model(2))
-        row["adaptive"] = _loop(plant, nominal, loop_cfg, "numerical", None, adapt=ADAPT[kind])
-        row["adaptive_all"] = _loop(plant, nominal, loop_cfg, "numerical", None, adapt=ADAPT_ALL)
-        row["known_model"] = _loop(plant, plant, loop_cfg, "numerical", None)
-        # An operator for this plant, from its own data (when its data rollouts survive the mismatch).
-        data_cfg = default_data_config().replace(plant_substeps=substeps)
-        try:
-            ds = rollouts(n=pairs, seed=0, config=data_cfg, robot=plant, model_robot=nominal, progress=False)
-            fresh = rollouts(n=min(pairs, 2000), seed=1000, config=data_cfg, robot=plant, model_robot=nominal, progress=False)
-        except DivergenceError as e:
-            failed = {
-                "diverged": f"the plant's data rollouts diverge: {e}",
-                "rms_tracking_error": float("nan"),
-                "prediction_error_first_1s": float("nan"),
-                "prediction_error": float("nan"),
-                "zscored_mse_vs_true_future": float("nan"),
-                "model": None,
-            }
-            row["plant_case2"] = failed
-            row["plant_residual"] = dict(failed)
-            for key in ("numerical", "numerical_20ms", "shipped_case2", "adaptive", "adaptive_all", "known_model"):
-                row[key]["zscored_mse_vs_true_future"] = float("nan")
-        else:
-            with tempfile.TemporaryDirectory() as tmp:
-                data_path = ds.save(Path(tmp) / "plant.npz")
-                name = f"plant_{kind}_{size:g}".replace(".", "p")
-                onnx = _train(data_path, models_dir, name, minutes)
-                residual = _train_residual(data_path, models_dir, name.replace("plant_", "plant_residual_"), minutes)
-            card = json.loads(onnx.with_suffix(".json").read_text())
-            residual_card = json.loads(residual.with_suffix(".json").read_text())
-            row["plant_case2"] = _loop(plant, nominal, loop_cfg, "case2", onnx)
-            row["plant_residual"] = _loop(plant, nominal, loop_cfg, "residual", residual)
-            for key, predictor, onnx_path, step in (
-                ("numerical", "numerical", None, 0.0),
-                ("numerical_20ms", "numerical", None, 0.02),
-                ("plant_case2", "case2", onnx, 0.0),
-                ("plant_residual", "residual", residual, 0.0),
-                ("shipped_case2", "case2", bundled_model(2), 0.0),
-            ):
-                row[key]["zscored_mse_vs_true_future"] = _accuracy(
-                    nominal, data_cfg.replace(predictor_step=step), predictor, onnx_path, fresh
-                )
-            # An adapting predictor has no one model to score on pairs; the true model's numerical predictor does.
-            row["known_model"]["zscored_mse_vs_true_future"] = _accuracy(plant, data_cfg, "numerical", None, fresh)
-            for key in ("adaptive", "adaptive_all"):
-                row[key]["zscored_mse_vs_true_future"] = float("nan")
-            row["plant_case2"]["model"] = {
-                "path": str(onnx),
-                "validation": card["metrics"]["validation"],
-                "train_seconds": card["training"]["train_seconds"],
-                "epochs": card["training"]["epochs_run"],
-            }
-            row["plant_residual"]["model"] = {
-                "path": str(residual),
-                "validation": residual_card["metrics"]["validation"],
-                "train_seconds": residual_card["training"]["train_seconds"],
-                "epochs": residual_card["training"]["epochs_run"],
-            }
+        row = _setting(nominal, kind, size, duration, pairs, minutes, models_dir)
         row["wall_s"] = time.perf_counter() - t0
         rows.append(row)
         if progress:
@@ -312,6 +302,8 @@ def measure(
             "(training/train_residual.py defaults), retrained per setting on the same data and budget",
             "data": "nop.rollouts(robot=plant, model_robot=xarm6), seed 0, σ = 0.01, labels the plant's true futures",
         },
+        # The σ of zscored_mse_vs_true_future (the fresh pairs of each plant, seed 1000).
+        "sigma": SIGMA_EVALUATION,
         "closed_loop": {**Config(duration=duration).to_dict(), "sampling": _core.Sampling.paper().to_dict(), "seed": 0},
         "payload_com": PAYLOAD_COM,
         "adaptation": {"per_kind": ADAPT, "all": ADAPT_ALL},
@@ -418,18 +410,47 @@ def plot(result: dict[str, Any]):
     return fig
 
 
-def main(out: str, quick: bool, minutes: float | None, pairs: int | None, duration: float | None) -> int:
-    import nop.plots
+@dataclass(frozen=True)
+class MismatchOptions:
+    """`nop mismatch`'s flags: the sweep (``quick``: one setting, tiny training), the training
+    budget and data per plant operator, and the loop's seconds."""
 
-    path = Path(out)
-    print(f"nop mismatch: predictors on a plant that is not their model{' (quick)' if quick else ''}")
-    result = measure(quick=quick, minutes=minutes, pairs=pairs, duration=duration, out=path)
+    out: Path = Path("out/mismatch")
+    quick: bool = False
+    minutes: float | None = None
+    pairs: int | None = None
+    duration: float | None = None
+    progress: bool = True
+
+
+@dataclass
+class MismatchResult(StudyResult):
+    """``data`` is mismatch.json: one row per plant setting (``rows``), the ``answer``, the
+    recipe, the σ of its z-scored MSE, the closed loop and the adaptation options."""
+
+    @property
+    def rows(self) -> list[dict[str, Any]]:
+        return list(self.data["rows"])
+
+    @property
+    def answer(self) -> list[str]:
+        return list(self.data["answer"])
+
+
+def run(options: MismatchOptions) -> MismatchResult:
+    """The sweep as `options` say (its plant operators trained in this process into
+    ``options.out``/models); writes mismatch.json, .md, .png and .pdf into ``options.out``."""
+    from nop.studies import plots
+
+    path = options.out
+    if options.progress:
+        print(f"nop mismatch: predictors on a plant that is not their model{' (quick)' if options.quick else ''}")
+    data = measure(
+        quick=options.quick, minutes=options.minutes, pairs=options.pairs, duration=options.duration, out=path, progress=options.progress
+    )
     path.mkdir(parents=True, exist_ok=True)
-    table = format_table(result)
-    atomic_write_text(path / "mismatch.json", json.dumps(result, indent=2))
-    atomic_write_text(path / "mismatch.md", table + "\n")
-    nop.plots.save(plot(result), path / "mismatch")
-    print()
-    print(table)
-    print(f"\n(wrote {path}/mismatch.md, .json, .png, .pdf in {result['wall_s']:.0f} s)")
-    return 0
+    result = MismatchResult(data, format_table(data))
+    atomic_write_text(path / "mismatch.json", result.to_json())
+    atomic_write_text(path / "mismatch.md", result.table + "\n")
+    result.files += [path / "mismatch.json", path / "mismatch.md", *plots.save(plot(data), path / "mismatch")]
+    return result
