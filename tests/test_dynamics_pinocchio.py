@@ -360,18 +360,12 @@ def _example_robot_data() -> list[Path]:
 
 
 EXAMPLE_URDFS = _example_robot_data()
-# What nop refuses by design, with the reason its error must give: a mimic joint
-# would be an independent coordinate in nop (Pinocchio's default reads it as one too).
+# What nop refuses by design, with the reason its error must give.
 EXAMPLE_REFUSED = {
-    "alex_psyonic_hands": "mimic",
-    "baxter": "mimic",
-    "panda": "mimic",
-    "panda_collision": "mimic",
-    "pr2": "mimic",
-    "romeo": "mimic",
-    "talos_full_v2": "mimic",
-    "talos_full_v2_box": "mimic",
-    "tiago_pro": "mimic",
+    # Its mimic joints name joints without the 'Left_'/'Right_' prefix of the description's.
+    "alex_psyonic_hands": "mimics joint 'index_q1', which does not exist",
+    # Its hands' master joints and all their mimic fingers move no mass.
+    "romeo": "'LHand' has no mass in its subtree",
     # Its empty <texture/> is ignored now, but link 'LHipPitch_link' has an inertia with an
     # eigenvalue of -2.7e-3 kg·m² (of 0.04): not a physical body, refused where it moves.
     "romeo_laas_small": "positive definite",
@@ -379,6 +373,9 @@ EXAMPLE_REFUSED = {
 # Descriptions with a malformed appearance element (an empty <texture/>), which
 # nop ignores with a warning naming it.
 EXAMPLE_MALFORMED_APPEARANCE = {"icub", "icub_reduced"}
+# Descriptions with mimic joints: nop reads them as Pinocchio's mimic=True does (no coordinate),
+# compared with Pinocchio in test_mimic_joints.py; Pinocchio's default here makes each a coordinate.
+EXAMPLE_MIMIC = {"baxter", "panda", "panda_collision", "pr2", "talos_full_v2", "talos_full_v2_box", "tiago_pro"}
 # Descriptions whose only mimic joints are fixed joints (nothing to mimic: ignored with a warning,
 # as Pinocchio ignores them).
 EXAMPLE_FIXED_MIMIC = {"talos_left_arm", "talos_reduced", "talos_reduced_box", "talos_reduced_corrected"}
@@ -411,6 +408,10 @@ def test_example_robot_data_vs_pinocchio(path, recwarn):
             nop.Robot.from_urdf(path)
         return
     robot = nop.Robot.from_urdf(path)
+    assert bool(robot.mimic_joints) == (path.stem in EXAMPLE_MIMIC), robot.mimic_joints
+    if robot.mimic_joints:
+        assert robot.nv == model.nv - len(robot.mimic_joints)
+        return
     appearance = [w for w in robot.warnings if "visuals, collisions and materials" in w]
     if path.stem in EXAMPLE_MALFORMED_APPEARANCE:
         assert appearance and all("link '" in w or "material '" in w for w in appearance), robot.warnings

@@ -316,8 +316,10 @@ def test_locked_panda_is_the_fixed_fingers_file():
         q, v = rng.normal(size=(2, 7))
         np.testing.assert_allclose(locked.crba(q), edited.crba(q), atol=1e-12)
         np.testing.assert_allclose(locked.nonlinear_effects(q, v), edited.nonlinear_effects(q, v), atol=1e-12)
-    with pytest.raises(nop.UrdfError, match="mimics"):  # the fingers as published, unlocked: until mimic joints
+    # The master finger locked alone would leave its mimic finger following nothing.
+    with pytest.raises(nop.ConfigError, match="joint 'panda_finger_joint2' locked too") as e:
         nop.Robot.from_urdf(PANDA, locked_joints={"panda_finger_joint1": 0.0})
+    assert e.value.field == "locked_joints['panda_finger_joint1']"
 
 
 @pytest.mark.skipif(PANDA is None, reason="the example-robot-data package (test extra) is not installed")

@@ -75,7 +75,9 @@ class Robot:
         visual, collision or material is ignored with a ``UserWarning`` (and kept in ``warnings``).
         ``locked_joints`` {name: value} holds joints fixed at a value (rad or m), as Pinocchio's
         ``buildReducedModel``; an unknown or fixed joint, or a value outside its limits, is a
-        ``ConfigError`` naming the joint."""
+        ``ConfigError`` naming the joint. A ``<mimic>`` joint is no coordinate (its position is
+        multiplier · q_master + offset), as Pinocchio's ``buildModelFromUrdf(path, mimic=True)``;
+        a mimic of a missing, fixed or mimic joint, or a multiplier of 0, is a ``UrdfError``."""
     @staticmethod
     def from_urdf_string(text: str, locked_joints: Mapping[str, float] | None = None) -> Robot:
         """Load a URDF description from a string (``locked_joints`` as ``from_urdf``)."""
@@ -83,16 +85,19 @@ class Robot:
     def locked_joints(self) -> dict[str, float]:
         """The joints held fixed at a value, {name: value}; empty when none."""
     @property
+    def mimic_joints(self) -> dict[str, dict[str, Any]]:
+        """The mimic joints, {name: {"joint": master, "multiplier": m, "offset": o}}, in body order; empty when none."""
+    @property
     def name(self) -> str: ...
     @property
     def nq(self) -> int:
         """Number of position coordinates (equals ``nv``)."""
     @property
     def nv(self) -> int:
-        """Number of velocity coordinates, one per movable joint."""
+        """Number of velocity coordinates, one per independent movable joint (mimic joints are none)."""
     @property
     def joint_names(self) -> list[str]:
-        """Movable joint names in coordinate order: Pinocchio's (depth-first from the root, the child
+        """Independent movable joint names in coordinate order: Pinocchio's (depth-first from the root, the child
         joints of each link by name, byte order)."""
     @property
     def warnings(self) -> list[str]:
@@ -133,13 +138,13 @@ class Robot:
         """A copy with a payload (kg, centre m and inertia kg·m² in the link's URDF frame) on ``link`` (default the last body)."""
     @property
     def link_names(self) -> list[str]:
-        """Body i's link (the child link of joint i)."""
+        """Body i's link (the child link of joint i); one per movable joint, mimic joints included."""
     def inertial_parameters(self) -> np.ndarray:
-        """θ (10nv): per body [m, m c, I_xx, I_xy, I_yy, I_xz, I_yz, I_zz] about its origin, URDF link frame (Pinocchio's)."""
+        """θ (10 per body of ``link_names``): per body [m, m c, I_xx, I_xy, I_yy, I_xz, I_yz, I_zz] about its origin, URDF link frame (Pinocchio's)."""
     def with_inertial_parameters(self, theta: Any, require_physical: bool = True) -> Robot:
         """A copy with θ; a body that is not a physical rigid body is refused (or, without require_physical, warned)."""
     def joint_torque_regressor(self, q: Any, v: Any, a: Any) -> np.ndarray:
-        """Y (nv, 10nv) with ``Y @ inertial_parameters() == rnea(q, v, a)``; (N, nv, 10nv) for batches."""
+        """Y (nv, 10nb) with ``Y @ inertial_parameters() == rnea(q, v, a)``; (N, nv, 10nb) for batches."""
     def with_scaled_inertias(self, scale: float | Sequence[float] | dict[str, float]) -> Robot:
         """A copy with link masses and rotational inertias scaled (one factor, one per body, or a mapping by link name)."""
     def with_joint_friction(

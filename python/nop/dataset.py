@@ -646,6 +646,7 @@ def _metadata(
             "source": nominal.source,
             # A model card copies this record: a model of a robot with locked joints is refused on another.
             **({"locked_joints": dict(nominal.locked_joints)} if nominal.locked_joints else {}),
+            **({"mimic_joints": nominal.mimic_joints} if nominal.mimic_joints else {}),
         },
         "plant": describe_robot(robot),
         "model_robot": describe_robot(nominal),

@@ -262,6 +262,7 @@ def measure(
             "joint_names": list(robot.joint_names),
             "dynamics_hash": robot.dynamics_hash,
             **({"locked_joints": dict(robot.locked_joints)} if robot.locked_joints else {}),
+            **({"mimic_joints": robot.mimic_joints} if robot.mimic_joints else {}),
         },
         "delay": float(delay),
         "quick": bool(quick),

@@ -304,6 +304,8 @@ def describe_robot(robot: Robot) -> dict[str, Any]:
         "modifications": [json.loads(m) for m in robot.modifications],
         # The joints held fixed (Robot.from_urdf(locked_joints=)), only where there are any.
         **({"locked_joints": dict(robot.locked_joints)} if robot.locked_joints else {}),
+        # The joints that follow another (URDF <mimic>), no coordinates, only where there are any.
+        **({"mimic_joints": robot.mimic_joints} if robot.mimic_joints else {}),
     }
 
 

@@ -28,14 +28,56 @@ pub struct Data {
     pub ddq: Vec<f64>,
     /// Joint-space mass matrix from [`crba`](crate::crba), nv × nv, row-major, both triangles filled.
     pub mass_matrix: Vec<f64>,
-    /// Joint-torque regressor from [`joint_torque_regressor`](crate::joint_torque_regressor), nv × 10nv, row-major.
+    /// Joint-torque regressor from [`joint_torque_regressor`](crate::joint_torque_regressor), nv × 10nb, row-major.
     pub regressor: Vec<f64>,
+    /// The whole tree's workspace for a model with mimic joints (`None` without).
+    pub(crate) mimic: Option<Box<MimicWork>>,
+}
+
+/// What the algorithms of a model with mimic joints need besides the reduced
+/// results: the tree's own workspace (one body per movable joint, mimic ones
+/// included) and the expanded q, q̇, q̈ (length nb), and for forward dynamics
+/// the Cholesky factor of the reduced mass matrix and the reduced bias.
+#[derive(Clone, Debug)]
+pub(crate) struct MimicWork {
+    /// Workspace of the tree (nb bodies, nb coordinates).
+    pub(crate) tree: Data,
+    /// Body positions `G q + o`.
+    pub(crate) q: Vec<f64>,
+    /// Body velocities `G q̇`.
+    pub(crate) v: Vec<f64>,
+    /// Body accelerations `G q̈`.
+    pub(crate) a: Vec<f64>,
+    /// Lower Cholesky factor of `Gᵀ M G` (nv × nv, row-major).
+    pub(crate) cholesky: Vec<f64>,
+    /// `Gᵀ h(q, q̇)`, the reduced bias (nv).
+    pub(crate) bias: Vec<f64>,
 }
 
 impl Data {
     /// A workspace sized for `model`.
     pub fn new(model: &Model) -> Data {
-        let n = model.nv();
+        if !model.has_mimic() {
+            return Data::sized(model.nv(), model.nb());
+        }
+        let (nv, nb) = (model.nv(), model.nb());
+        // The reduced results only; the bodies' buffers are the tree's.
+        let mut data = Data::sized(nv, 0);
+        data.regressor = vec![0.0; nv * 10 * nb];
+        data.mimic = Some(Box::new(MimicWork {
+            tree: Data::sized(nb, nb),
+            q: vec![0.0; nb],
+            v: vec![0.0; nb],
+            a: vec![0.0; nb],
+            cholesky: vec![0.0; nv * nv],
+            bias: vec![0.0; nv],
+        }));
+        data
+    }
+
+    /// `nv` coordinates' results and `nb` bodies' buffers (equal without mimic joints).
+    fn sized(nv: usize, nb: usize) -> Data {
+        let n = nb;
         Data {
             rot: vec![Mat3::identity(); n],
             pos: vec![Vec3::zeros(); n],
@@ -52,10 +94,11 @@ impl Data {
             pbias: vec![Vec6::zeros(); n],
             iac: vec![Vec6::zeros(); n],
             composite: vec![WorldInertia::default(); n],
-            tau: vec![0.0; n],
-            ddq: vec![0.0; n],
-            mass_matrix: vec![0.0; n * n],
-            regressor: vec![0.0; n * 10 * n],
+            tau: vec![0.0; nv],
+            ddq: vec![0.0; nv],
+            mass_matrix: vec![0.0; nv * nv],
+            regressor: vec![0.0; nv * 10 * nb],
+            mimic: None,
         }
     }
 }

@@ -10,6 +10,12 @@
 //! root, the child joints of every link in byte order of their names, fixed
 //! joints walked through in place (see `walk`).
 //!
+//! A mimic joint (URDF `<mimic joint= multiplier= offset=>`) keeps its body
+//! but is no coordinate: its position is `multiplier · q_master + offset`, as
+//! in Pinocchio's `buildModelFromUrdf(path, mimic=True)`. The body-level
+//! algorithms run on the whole tree; the public ones expand the independent
+//! coordinates to it and reduce the result (`dynamics::mimic`).
+//!
 //! Internally each body frame is the URDF child-link frame rotated so that the
 //! joint axis is its z axis; the algorithms then rotate about z only.
 
@@ -75,11 +81,45 @@ impl BodyInertia {
     }
 }
 
+/// A joint of the description that follows another: its position is
+/// `multiplier · q[joint] + offset` (rad or m), so it is no coordinate (URDF
+/// `<mimic>`, as Pinocchio's `mimic=True`). Its velocity and acceleration are
+/// `multiplier` times the master's.
+#[derive(Clone, Debug, PartialEq)]
+pub struct MimicJoint {
+    /// The mimic joint's name.
+    pub name: String,
+    /// The independent joint it follows (a coordinate of the model).
+    pub joint: String,
+    /// Factor on the master's position (finite, non-zero; URDF default 1).
+    pub multiplier: f64,
+    /// Added to the scaled position, rad or m (finite; URDF default 0).
+    pub offset: f64,
+}
+
+/// Where a body's joint position comes from: `multiplier · q[coordinate] + offset`
+/// (1 and 0 for the body of an independent joint).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct BodyCoordinate {
+    /// The coordinate (index into q) that moves the body's joint.
+    pub coordinate: usize,
+    /// The factor on it.
+    pub multiplier: f64,
+    /// The offset, rad or m.
+    pub offset: f64,
+}
+
 /// Marker for "no parent body": the body hangs from the fixed base.
 pub const WORLD: usize = usize::MAX;
 
 /// An articulated rigid-body model. Built once, never mutated; share it
 /// between threads freely. Bodies are numbered so that `parent[i] < i`.
+///
+/// The per-body fields (`parent`, `kind`, placements, `inertia`,
+/// `link_rotation`, `link_names`) have one entry per body ([`Model::nb`]);
+/// the per-coordinate ones (`joint_names`, limits, `damping`, `friction`) one
+/// per coordinate ([`Model::nv`]). The two are equal unless the robot has
+/// mimic joints.
 #[derive(Clone, Debug)]
 pub struct Model {
     /// Robot name from the description.
@@ -96,9 +136,9 @@ pub struct Model {
     pub inertia: Vec<BodyInertia>,
     /// Rotation from nop's body frame to the URDF child-link frame.
     pub link_rotation: Vec<Mat3>,
-    /// Movable joint names, in coordinate order.
+    /// Independent joint names, in coordinate order (mimic joints are no coordinate).
     pub joint_names: Vec<String>,
-    /// URDF child-link name of each body.
+    /// URDF child-link name of each body (mimic joints' bodies included).
     pub link_names: Vec<String>,
     /// Lower position limits (rad or m; −∞ for continuous joints).
     pub lower_limits: Vec<f64>,
@@ -139,6 +179,13 @@ pub struct Model {
     /// coordinate. In the order given; empty when none. Part of
     /// [`Model::dynamics_hash`] and of datasets' and model cards' robot record.
     pub locked_joints: Vec<(String, f64)>,
+    /// The mimic joints of the description (`<mimic>` on a movable joint that
+    /// is not locked), in body order; empty when none. Part of
+    /// [`Model::dynamics_hash`] and of datasets' robot record.
+    pub mimic_joints: Vec<MimicJoint>,
+    /// For each body, the coordinate that moves it (see [`BodyCoordinate`]);
+    /// empty when the robot has no mimic joints (body i is coordinate i).
+    pub body_coordinates: Vec<BodyCoordinate>,
 }
 
 impl BodyInertia {
@@ -166,13 +213,27 @@ impl Model {
     /// Number of position coordinates (equal to `nv`).
     #[inline(always)]
     pub fn nq(&self) -> usize {
+        self.joint_names.len()
+    }
+
+    /// Number of velocity coordinates (one per independent movable joint).
+    #[inline(always)]
+    pub fn nv(&self) -> usize {
+        self.joint_names.len()
+    }
+
+    /// Number of bodies (one per movable joint, mimic joints included; `nv`
+    /// without mimic joints).
+    #[inline(always)]
+    pub fn nb(&self) -> usize {
         self.parent.len()
     }
 
-    /// Number of velocity coordinates (one per movable joint).
+    /// Whether some joint mimics another (then `nb > nv`, and the public
+    /// algorithms expand q to the bodies and reduce the result).
     #[inline(always)]
-    pub fn nv(&self) -> usize {
-        self.parent.len()
+    pub fn has_mimic(&self) -> bool {
+        !self.body_coordinates.is_empty()
     }
 
     /// sha256 (hex) of what the dynamics read: the tree (parents, joint
@@ -189,7 +250,7 @@ impl Model {
             let x = if x.abs() < floor { 0.0 } else { x + 0.0 };
             text.push_str(&format!(";{x:.11e}"));
         };
-        for i in 0..self.nv() {
+        for i in 0..self.nb() {
             put(if self.parent[i] == WORLD { -1.0 } else { self.parent[i] as f64 }, 0.0);
             put(self.kind[i] as u8 as f64, 0.0);
             self.placement_rotation[i].iter().for_each(|&x| put(x, 1e-12));
@@ -208,6 +269,10 @@ impl Model {
         // Locked joints enter by name and value (an unlocked robot's hash is unchanged).
         for (name, value) in &self.locked_joints {
             text.push_str(&format!(";locked:{name:?}={:.11e}", value + 0.0));
+        }
+        // Mimic relations enter by name, master and numbers (a robot without them hashes as before).
+        for m in &self.mimic_joints {
+            text.push_str(&format!(";mimic:{:?}={:?}*{:.11e}+{:.11e}", m.name, m.joint, m.multiplier + 0.0, m.offset + 0.0));
         }
         Sha256::digest(text.as_bytes()).iter().map(|b| format!("{b:02x}")).collect()
     }
@@ -250,8 +315,9 @@ impl Model {
         // one (an empty <texture/>, a mesh without a file) is a warning, not a refusal.
         let robot = urdf_rs::read_from_string(&scan.without_appearance(text)).map_err(|e| err(format!("cannot parse: {e}")))?;
         let locks = check_locks(&robot, locked)?;
-        let tag_warnings = check_joint_tags(&robot, &scan, &locks).map_err(err)?;
-        let mut model = build(&robot, &locks).map_err(err)?;
+        let tag_warnings = check_joint_tags(&robot, &scan).map_err(err)?;
+        let mimics = check_mimics(&robot, &locks, source_name)?;
+        let mut model = build(&robot, &locks, &mimics).map_err(err)?;
         model.warnings.extend(tag_warnings);
         model.locked_joints = locked.to_vec();
         model.locked_joints.sort_by(|a, b| a.0.cmp(&b.0));
@@ -313,13 +379,9 @@ fn check_bounded(values: &[f64], max: f64, unit: &str, what: impl Fn() -> String
 }
 
 /// What the deserialiser does not report: a missing `<limit>` on a revolute or
-/// prismatic joint (URDF requires one; it would read as limits 0) and a
-/// `<mimic>` joint (nop would treat it as an independent coordinate).
-fn check_joint_tags(
-    robot: &urdf_rs::Robot,
-    scan: &crate::urdf_guard::Scan,
-    locks: &HashMap<&str, f64>,
-) -> std::result::Result<Vec<String>, String> {
+/// prismatic joint (URDF requires one; it would read as limits 0), and a
+/// `<mimic>` on a fixed joint (a warning: it has nothing to act on).
+fn check_joint_tags(robot: &urdf_rs::Robot, scan: &crate::urdf_guard::Scan) -> std::result::Result<Vec<String>, String> {
     use urdf_rs::JointType as J;
     let mut warnings = Vec::new();
     for joint in &robot.joints {
@@ -332,13 +394,6 @@ fn check_joint_tags(
             ));
             continue;
         }
-        // A locked mimic joint is no coordinate: its value is the one given.
-        if let Some(of) = tags.mimic.as_ref().filter(|_| !locks.contains_key(joint.name.as_str())) {
-            return Err(format!(
-                "joint '{}' mimics joint '{of}': mimic joints are not supported (nop would make it an independent coordinate)",
-                joint.name
-            ));
-        }
         if matches!(joint.joint_type, J::Revolute | J::Prismatic) && !tags.limit {
             return Err(format!(
                 "joint '{}' ({:?}) has no <limit>: URDF requires lower, upper, effort and velocity for revolute and prismatic joints \
@@ -348,6 +403,62 @@ fn check_joint_tags(
         }
     }
     Ok(warnings)
+}
+
+/// The mimic joints of the description: each movable joint with a `<mimic>`
+/// that is not locked (a locked joint is no coordinate: its value is the one
+/// given). Its master must be an independent movable joint of the
+/// description (not missing, itself, fixed or a mimic joint: chains are
+/// refused, not resolved), and its multiplier finite and non-zero, its offset
+/// finite: a [`NopError::Urdf`] naming the joint otherwise. A locked master
+/// whose mimic joint is not locked is a [`NopError::Config`] on
+/// `locked_joints['MASTER']`. In the description's order.
+fn check_mimics(robot: &urdf_rs::Robot, locks: &HashMap<&str, f64>, source_name: &str) -> Result<Vec<MimicJoint>> {
+    use urdf_rs::JointType as J;
+    let movable = |j: &urdf_rs::Joint| !matches!(j.joint_type, J::Fixed);
+    let is_mimic = |j: &urdf_rs::Joint| j.mimic.is_some() && movable(j) && !locks.contains_key(j.name.as_str());
+    let mut out = Vec::new();
+    for joint in robot.joints.iter().filter(|j| is_mimic(j)) {
+        let tag = joint.mimic.as_ref().expect("is_mimic");
+        let err = |why: String| NopError::urdf(source_name, format!("joint '{}' mimics joint '{}'{why}", joint.name, tag.joint));
+        let Some(master) = robot.joints.iter().find(|j| j.name == tag.joint) else {
+            return Err(err(", which does not exist in the description".into()));
+        };
+        if master.name == joint.name {
+            return Err(err(": a joint cannot mimic itself".into()));
+        }
+        if !movable(master) {
+            return Err(err(", which is fixed: a mimic joint follows a movable joint".into()));
+        }
+        if let Some(of) = master.mimic.as_ref().filter(|_| is_mimic(master)) {
+            return Err(err(format!(
+                ", which itself mimics joint '{}': mimic chains are not supported (make '{}' mimic '{}' with the product of the multipliers)",
+                of.joint, joint.name, of.joint
+            )));
+        }
+        let (multiplier, offset) = (tag.multiplier.unwrap_or(1.0), tag.offset.unwrap_or(0.0));
+        if !multiplier.is_finite() || multiplier == 0.0 {
+            return Err(err(format!(" with multiplier {multiplier}: expected a finite, non-zero number")));
+        }
+        if !offset.is_finite() {
+            return Err(err(format!(" with offset {offset}: expected a finite number (rad or m)")));
+        }
+        if let Some(value) = locks.get(master.name.as_str()) {
+            return Err(NopError::Config {
+                field: format!("locked_joints['{}']", master.name),
+                value: format!("{value}"),
+                expected: format!(
+                    "joint '{}' locked too, or '{}' left free: joint '{}' mimics it (its value would be {multiplier} · {value} + {offset} = {})",
+                    joint.name,
+                    master.name,
+                    joint.name,
+                    multiplier * value + offset
+                ),
+            });
+        }
+        out.push(MimicJoint { name: joint.name.clone(), joint: master.name.clone(), multiplier, offset });
+    }
+    Ok(out)
 }
 
 /// A physical inertia is positive semi-definite; otherwise M(q) can have
@@ -402,7 +513,7 @@ struct Tree<'r> {
 
 /// Build the [`Model`]: check the tree, then walk it from the root, then check
 /// that every link was reached and every movable joint moves some mass.
-fn build(robot: &urdf_rs::Robot, locks: &HashMap<&str, f64>) -> std::result::Result<Model, String> {
+fn build(robot: &urdf_rs::Robot, locks: &HashMap<&str, f64>, mimics: &[MimicJoint]) -> std::result::Result<Model, String> {
     let tree = Tree::of(robot)?;
     let inertias = robot.links.iter().map(link_inertia).collect::<std::result::Result<Vec<_>, _>>()?;
     let mut m = empty_model(robot.name.clone());
@@ -424,8 +535,77 @@ fn build(robot: &urdf_rs::Robot, locks: &HashMap<&str, f64>) -> std::result::Res
                 .push(format!("{problem}; ignored: the link is welded to the fixed base, so its inertia does not enter the dynamics"));
         }
     }
-    check_subtree_masses(&m)?;
+    if mimics.is_empty() {
+        check_subtree_masses(&m)?;
+    } else {
+        reduce_to_independent(&mut m, mimics)?;
+    }
     Ok(m)
+}
+
+/// Number the independent joints' bodies as the coordinates, map each mimic
+/// joint's body onto its master's coordinate, keep the per-coordinate fields
+/// of the independent joints only, and check that every coordinate moves
+/// some mass (the bodies of a coordinate together: M_r = Gᵀ M G is then
+/// positive definite).
+fn reduce_to_independent(m: &mut Model, mimics: &[MimicJoint]) -> std::result::Result<(), String> {
+    let nb = m.nb();
+    let mimic_of = |name: &str| mimics.iter().find(|x| x.name == name);
+    let mut coordinate_of_body = vec![usize::MAX; nb];
+    let mut independent = Vec::with_capacity(nb);
+    for (b, name) in m.joint_names.iter().enumerate() {
+        if mimic_of(name).is_none() {
+            coordinate_of_body[b] = independent.len();
+            independent.push(b);
+        }
+    }
+    let body_of = |name: &str| m.joint_names.iter().position(|n| n == name);
+    let mut coordinates = Vec::with_capacity(nb);
+    for b in 0..nb {
+        coordinates.push(match mimic_of(&m.joint_names[b]) {
+            None => BodyCoordinate { coordinate: coordinate_of_body[b], multiplier: 1.0, offset: 0.0 },
+            Some(x) => {
+                // check_mimics made the master an independent movable joint; the walk made it a body.
+                let master = body_of(&x.joint)
+                    .ok_or_else(|| format!("joint '{}' mimics joint '{}', which is no body of the tree", x.name, x.joint))?;
+                BodyCoordinate { coordinate: coordinate_of_body[master], multiplier: x.multiplier, offset: x.offset }
+            }
+        });
+    }
+    // Every coordinate must move some mass, or forward dynamics is singular.
+    let mut subtree_mass: Vec<f64> = m.inertia.iter().map(|b| b.mass).collect();
+    for i in (0..nb).rev() {
+        if m.parent[i] != WORLD {
+            subtree_mass[m.parent[i]] += subtree_mass[i];
+        }
+    }
+    for (k, &b) in independent.iter().enumerate() {
+        if !coordinates.iter().zip(&subtree_mass).any(|(c, &mass)| c.coordinate == k && mass > 0.0) {
+            return Err(format!(
+                "movable joint '{}' has no mass in its subtree (link '{}' and below) nor in its mimic joints' subtrees; forward dynamics would be singular",
+                m.joint_names[b], m.link_names[b]
+            ));
+        }
+    }
+    for (b, name) in m.joint_names.iter().enumerate() {
+        if mimic_of(name).is_some() && (m.damping[b] != 0.0 || m.friction[b] != 0.0) {
+            m.warnings.push(format!(
+                "mimic joint '{name}' has <dynamics damping=\"{}\" friction=\"{}\">, which was ignored: it is no coordinate (its master's are applied)",
+                m.damping[b], m.friction[b]
+            ));
+        }
+    }
+    let keep = |v: &mut Vec<f64>| *v = independent.iter().map(|&b| v[b]).collect();
+    keep(&mut m.lower_limits);
+    keep(&mut m.upper_limits);
+    keep(&mut m.velocity_limits);
+    keep(&mut m.effort_limits);
+    keep(&mut m.damping);
+    keep(&mut m.friction);
+    m.mimic_joints = m.joint_names.iter().filter_map(|name| mimic_of(name).cloned()).collect();
+    m.joint_names = independent.iter().map(|&b| m.joint_names[b].clone()).collect();
+    m.body_coordinates = coordinates;
+    Ok(())
 }
 
 impl<'r> Tree<'r> {
@@ -557,6 +737,8 @@ fn empty_model(name: String) -> Model {
         source: String::new(),
         warnings: vec![],
         locked_joints: vec![],
+        mimic_joints: vec![],
+        body_coordinates: vec![],
     }
 }
 

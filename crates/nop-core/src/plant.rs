@@ -12,7 +12,7 @@ use crate::spatial::{Mat3, Vec3};
 
 fn body_of(model: &Model, link: Option<&str>) -> Result<usize> {
     match link {
-        None if model.nv() > 0 => Ok(model.nv() - 1),
+        None if model.nb() > 0 => Ok(model.nb() - 1),
         None => Err(NopError::config_debug("link", "none", "a robot with a movable joint")),
         Some(name) => model
             .link_names
@@ -55,10 +55,11 @@ impl Model {
     }
 
     /// Link masses and rotational inertias scaled by `scale[i]` for body i (one
-    /// per movable joint, in coordinate order; centres of mass unchanged).
+    /// per body, in body order: per movable joint, mimic joints included;
+    /// centres of mass unchanged).
     pub fn with_scaled_inertias(&self, scale: &[f64]) -> Result<Model> {
-        if scale.len() != self.nv() {
-            return Err(NopError::Shape { what: "scale".into(), expected: self.nv(), got: scale.len() });
+        if scale.len() != self.nb() {
+            return Err(NopError::Shape { what: "scale".into(), expected: self.nb(), got: scale.len() });
         }
         if let Some(s) = scale.iter().find(|s| !(s.is_finite() && **s > 0.0 && **s <= 1e3)) {
             return Err(NopError::config_debug("scale", s, "factors in (0, 1000]"));

@@ -91,7 +91,9 @@ fn a_locked_mimic_joint_is_no_coordinate() {
         joint("finger1", "base", "left", ""),
         joint("finger2", "base", "right", "<mimic joint=\"finger1\"/>")
     );
-    assert!(matches!(Model::from_urdf_str(&text), Err(NopError::Urdf { message, .. }) if message.contains("mimics")));
+    // Unlocked, it follows its master (tests/mimic_joints.rs): no coordinate either.
+    let m = Model::from_urdf_str(&text).unwrap();
+    assert_eq!((m.joint_names.as_slice(), m.nb(), m.mimic_joints.len()), (["finger1".to_string()].as_slice(), 2, 1));
     let m = Model::from_urdf_str_locked(&text, &lock(&[("finger2", 0.02)])).unwrap();
     assert_eq!(m.joint_names, ["finger1"]);
 }

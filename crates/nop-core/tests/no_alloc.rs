@@ -60,6 +60,62 @@ fn dynamics_allocate_nothing_on_a_warm_data() {
     assert!(checksum.is_finite());
     assert_eq!(after - before, 0, "the dynamics allocated {} times in 600 calls", after - before);
 
+    // The same on a robot with a mimic joint (its tree's workspace is in Data): the xArm6 with
+    // a gripper whose second finger follows the first, and forward dynamics in the integrators'
+    // factor-then-solve form through the closed loop below.
+    {
+        let text = nop_core::robots::XARM6_URDF.replacen(
+            "</robot>",
+            r#"<link name="f1"><inertial><mass value="0.1"/><inertia ixx="1e-4" ixy="0" ixz="0" iyy="1e-4" iyz="0" izz="1e-4"/></inertial></link>
+               <link name="f2"><inertial><mass value="0.1"/><inertia ixx="1e-4" ixy="0" ixz="0" iyy="1e-4" iyz="0" izz="1e-4"/></inertial></link>
+               <joint name="finger1" type="prismatic"><parent link="link6"/><child link="f1"/><axis xyz="0 1 0"/><limit lower="0" upper="0.04" effort="20" velocity="0.2"/></joint>
+               <joint name="finger2" type="prismatic"><parent link="link6"/><child link="f2"/><axis xyz="0 -1 0"/><limit lower="0" upper="0.04" effort="20" velocity="0.2"/><mimic joint="finger1" multiplier="0.9"/></joint>
+               </robot>"#,
+            1,
+        );
+        let mimic = nop_core::Model::from_urdf_str(&text).unwrap();
+        assert!(mimic.has_mimic() && mimic.nv() == 7);
+        let mut data = nop_core::Data::new(&mimic);
+        let (q, v, a) =
+            ([0.1, -0.4, 0.3, 0.8, -0.2, 0.5, 0.01], [0.5, 0.1, -0.3, 0.2, 0.9, -1.0, 0.1], [1.0, 2.0, -1.0, 0.5, 0.0, 3.0, 0.2]);
+        nop_core::rnea(&mimic, &mut data, &q, &v, &a).unwrap();
+        nop_core::aba(&mimic, &mut data, &q, &v, &a).unwrap();
+        let before = ALLOCATIONS.load(Ordering::SeqCst);
+        let mut checksum = 0.0;
+        for _ in 0..100 {
+            checksum += nop_core::rnea(&mimic, &mut data, &q, &v, &a).unwrap()[0];
+            checksum += nop_core::aba(&mimic, &mut data, &q, &v, &a).unwrap()[0];
+            checksum += nop_core::crba(&mimic, &mut data, &q).unwrap()[0];
+            checksum += nop_core::nonlinear_effects(&mimic, &mut data, &q, &v).unwrap()[0];
+            checksum += nop_core::gravity(&mimic, &mut data, &q).unwrap()[0];
+            checksum += nop_core::joint_torque_regressor(&mimic, &mut data, &q, &v, &a).unwrap()[0];
+            checksum += nop_core::kinetic_energy(&mimic, &mut data, &q, &v).unwrap();
+        }
+        let after = ALLOCATIONS.load(Ordering::SeqCst);
+        assert!(checksum.is_finite());
+        assert_eq!(after - before, 0, "the dynamics of a mimic model allocated {} times in 700 calls", after - before);
+        use nop_core::sim::{Compensator, CompensatorOptions, NumericalPredictor, Reference, SimConfig};
+        let config = SimConfig::default();
+        let reference = Reference::from_config(&config, &mimic);
+        let mut c =
+            Compensator::new(&mimic, &config, Some(reference), NumericalPredictor::with_steps(4), &CompensatorOptions::default()).unwrap();
+        let x = [0.01; 14];
+        c.measure(0.0, &x).unwrap();
+        c.command(0.0).unwrap();
+        let before = ALLOCATIONS.load(Ordering::SeqCst);
+        let mut sum = 0.0;
+        for k in 1..500usize {
+            let t = k as f64 * config.dt;
+            if k % 10 == 0 {
+                c.measure(t, &x).unwrap();
+            }
+            sum += c.command(t).unwrap()[0];
+        }
+        let after = ALLOCATIONS.load(Ordering::SeqCst);
+        assert!(sum.is_finite());
+        assert_eq!(after - before, 0, "the compensator of a mimic model allocated {} times in 500 ticks", after - before);
+    }
+
     // The compensator's ticks: measure (on time and late), command, missed
     // ticks, predict-only calls; with the exact and the coarse numerical
     // predictor, constant and varying delay.

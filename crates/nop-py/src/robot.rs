@@ -151,6 +151,11 @@ impl PyRobot {
     /// What the reader ignored (malformed visuals, collisions, materials) is
     /// a `UserWarning` each, and stays in `warnings`.
     ///
+    /// A `<mimic>` joint is no coordinate: its position is multiplier ·
+    /// q_master + offset, as Pinocchio's `buildModelFromUrdf(path, mimic=True)`
+    /// (`mimic_joints`). A mimic of a missing, fixed or mimic joint, or a
+    /// multiplier of 0, is a `UrdfError` naming the joint.
+    ///
     /// `locked_joints` {name: value} holds joints fixed at a value (rad or m),
     /// as Pinocchio's `buildReducedModel`: each is no coordinate, its child
     /// links merged into the parent body. An unknown or fixed joint, or a value
@@ -182,6 +187,21 @@ impl PyRobot {
     #[getter]
     fn locked_joints(&self) -> std::collections::BTreeMap<String, f64> {
         self.model.locked_joints.iter().cloned().collect()
+    }
+
+    /// The mimic joints, {name: {"joint": master, "multiplier": m, "offset": o}}
+    /// (position m · q[master] + o), in body order; empty when none.
+    #[getter]
+    fn mimic_joints<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, pyo3::types::PyDict>> {
+        let out = pyo3::types::PyDict::new(py);
+        for m in &self.model.mimic_joints {
+            let relation = pyo3::types::PyDict::new(py);
+            relation.set_item("joint", &m.joint)?;
+            relation.set_item("multiplier", m.multiplier)?;
+            relation.set_item("offset", m.offset)?;
+            out.set_item(&m.name, relation)?;
+        }
+        Ok(out)
     }
 
     /// What the reader ignored in the description, one sentence each naming the link or material.
@@ -220,14 +240,15 @@ impl PyRobot {
         self.model.nv()
     }
 
-    /// Movable joint names, in coordinate order.
-    #[getter]
     /// The link each body is (the child link of joint i, fixed links merged in): names
-    /// the bodies of ``inertial_parameters`` and of ``with_payload(link=...)``.
+    /// the bodies of ``inertial_parameters`` and of ``with_payload(link=...)``. One per
+    /// movable joint, mimic joints included (more than ``nv`` when there are any).
+    #[getter]
     fn link_names(&self) -> Vec<String> {
         self.model.link_names.clone()
     }
 
+    /// Independent movable joint names, in coordinate order (no mimic joint).
     #[getter]
     fn joint_names(&self) -> Vec<String> {
         self.model.joint_names.clone()
@@ -304,7 +325,7 @@ impl PyRobot {
         Ok(PyRobot { model: Arc::new(m) })
     }
 
-    /// The inertial parameters θ (10nv): per body [m, m c_x, m c_y, m c_z,
+    /// The inertial parameters θ (10 per body, ``len(link_names)`` bodies): per body [m, m c_x, m c_y, m c_z,
     /// I_xx, I_xy, I_yy, I_xz, I_yz, I_zz], c and I (about the body origin) in
     /// its link's URDF frame: Pinocchio's ``Inertia.toDynamicParameters()``,
     /// bodies in coordinate order. ``joint_torque_regressor(q, v, a) @ θ`` is ``rnea(q, v, a)``.
@@ -312,14 +333,14 @@ impl PyRobot {
         PyArray1::from_vec(py, self.model.inertial_parameters())
     }
 
-    /// A copy with the inertial parameters θ (10nv, as ``inertial_parameters``):
+    /// A copy with the inertial parameters θ (10 per body, as ``inertial_parameters``):
     /// an identified or adapted model. With ``require_physical`` (the default)
     /// a body that is not a physical rigid body (its pseudo-inertia not positive
     /// definite) is a ``ConfigError`` naming the link; without it, such a body is
     /// named in ``warnings`` (the bundled xArm6's own link2 and link3 are such bodies).
     #[pyo3(signature = (theta, require_physical=true))]
     fn with_inertial_parameters(&self, py: Python<'_>, theta: &Bound<'_, PyAny>, require_physical: bool) -> PyResult<Self> {
-        let width = 10 * self.model.nv();
+        let width = 10 * self.model.nb();
         let rows = crate::arrays::read_rows(py, theta, "theta", width)?;
         if rows.batched {
             return Err(crate::errors::shape_error(py, "theta", format!("({width},)"), format!("({}, {width})", rows.rows)));
@@ -327,8 +348,9 @@ impl PyRobot {
         Ok(PyRobot { model: Arc::new(self.model.with_inertial_parameters(&rows.values, require_physical).py(py)?) })
     }
 
-    /// The joint-torque regressor Y(q, q̇, q̈), (nv, 10nv), with
-    /// ``Y @ inertial_parameters() == rnea(q, v, a)``; batched inputs (N, nv) give (N, nv, 10nv).
+    /// The joint-torque regressor Y(q, q̇, q̈), (nv, 10nb) for nb bodies, with
+    /// ``Y @ inertial_parameters() == rnea(q, v, a)``; batched inputs (N, nv) give (N, nv, 10nb).
+    /// With mimic joints, Y is Gᵀ times the tree's (G: the bodies' positions from the coordinates).
     fn joint_torque_regressor<'py>(
         &self,
         py: Python<'py>,
@@ -338,21 +360,21 @@ impl PyRobot {
     ) -> PyResult<Bound<'py, PyAny>> {
         let (q, v, a) = (self.rows(py, q, "q")?, self.rows(py, v, "v")?, self.rows(py, a, "a")?);
         let (rows, batched) = same_rows(py, &[("q", &q), ("v", &v), ("a", &a)])?;
-        let n = self.model.nv();
-        let width = n * 10 * n;
+        let (n, nb) = (self.model.nv(), self.model.nb());
+        let width = n * 10 * nb;
         let out = for_each_row(py, &self.model, "joint_torque_regressor", rows, width, |m, d, r, out| {
             let s = r * n..(r + 1) * n;
             out.copy_from_slice(nop_core::joint_torque_regressor(m, d, &q.values[s.clone()], &v.values[s.clone()], &a.values[s])?);
             Ok(())
         })?;
-        let shape = if batched { vec![rows, n, 10 * n] } else { vec![n, 10 * n] };
+        let shape = if batched { vec![rows, n, 10 * nb] } else { vec![n, 10 * nb] };
         to_numpy(py, out, &shape)
     }
 
     /// A copy with every link's mass and rotational inertia scaled: one factor
-    /// for all, or one per movable joint's body (coordinate order).
+    /// for all, or one per body (``link_names``' order).
     fn with_scaled_inertias(&self, py: Python<'_>, scale: &Bound<'_, PyAny>) -> PyResult<Self> {
-        let factors = per_body(py, scale, "scale", &self.model.link_names, "link", vec![1.0; self.model.nv()])?;
+        let factors = per_body(py, scale, "scale", &self.model.link_names, "link", vec![1.0; self.model.nb()])?;
         Ok(PyRobot { model: Arc::new(self.model.with_scaled_inertias(&factors).py(py)?) })
     }
 

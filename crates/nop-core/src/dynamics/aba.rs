@@ -32,6 +32,11 @@ pub fn aba<'d>(model: &Model, data: &'d mut Data, q: &[f64], v: &[f64], tau: &[f
 /// the three passes fused, the fastest path for one torque.
 #[inline(always)]
 pub(crate) fn aba_unchecked(model: &Model, data: &mut Data, q: &[f64], v: &[f64], tau: &[f64]) {
+    if model.has_mimic() {
+        // The tree's ABA solves the unconstrained tree: a mimic model's is M_r⁻¹ (τ − h_r).
+        crate::dynamics::mimic::aba_factor(model, data, q, v);
+        return crate::dynamics::mimic::aba_solve(model, data, tau);
+    }
     velocity_pass(model, data, q, v);
     for i in (0..model.nv()).rev() {
         let s = data.s[i];
@@ -89,6 +94,9 @@ fn acceleration_pass(model: &Model, data: &mut Data) {
 /// at one state then cost one cheap [`aba_solve`] each.
 #[inline(always)]
 pub(crate) fn aba_factor(model: &Model, data: &mut Data, q: &[f64], v: &[f64]) {
+    if model.has_mimic() {
+        return crate::dynamics::mimic::aba_factor(model, data, q, v);
+    }
     velocity_pass(model, data, q, v);
     data.pbias.copy_from_slice(&data.f);
     for i in (0..model.nv()).rev() {
@@ -111,6 +119,9 @@ pub(crate) fn aba_factor(model: &Model, data: &mut Data, q: &[f64], v: &[f64]) {
 /// then pass 3. Writes `data.ddq`.
 #[inline(always)]
 pub(crate) fn aba_solve(model: &Model, data: &mut Data, tau: &[f64]) {
+    if model.has_mimic() {
+        return crate::dynamics::mimic::aba_solve(model, data, tau);
+    }
     data.f.copy_from_slice(&data.pbias);
     for i in (0..model.nv()).rev() {
         let uu = tau[i] - data.s[i].dot(&data.f[i]);

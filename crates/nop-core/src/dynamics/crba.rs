@@ -15,8 +15,18 @@ use crate::model::{Model, WORLD};
 /// Arguments: `q` of length nv. Returns `data.mass_matrix` (nv × nv, row-major,
 /// both triangles filled).
 pub fn crba<'d>(model: &Model, data: &'d mut Data, q: &[f64]) -> Result<&'d [f64]> {
-    let n = model.nv();
-    check_len("q", q.len(), n)?;
+    check_len("q", q.len(), model.nv())?;
+    if model.has_mimic() {
+        crate::dynamics::mimic::crba(model, data, q);
+    } else {
+        crba_tree(model, data, q);
+    }
+    Ok(&data.mass_matrix)
+}
+
+/// CRBA on the tree: one coordinate per body (`q` of length nb, `data.mass_matrix` nb × nb).
+pub(crate) fn crba_tree(model: &Model, data: &mut Data, q: &[f64]) {
+    let n = model.nb();
     update_frames(model, data, q);
     data.composite.copy_from_slice(&data.inertia);
     for i in (0..n).rev() {
@@ -39,5 +49,4 @@ pub fn crba<'d>(model: &Model, data: &'d mut Data, q: &[f64]) -> Result<&'d [f64
             j = model.parent[j];
         }
     }
-    Ok(&data.mass_matrix)
 }

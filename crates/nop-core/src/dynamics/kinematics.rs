@@ -10,11 +10,11 @@ use crate::data::Data;
 use crate::model::{Model, WORLD};
 use crate::spatial::{join, Mat3, Vec3, WorldInertia};
 
-/// Fill body poses, motion subspaces and world-frame inertias for `q` (length nq).
-/// The caller has checked lengths.
+/// Fill body poses, motion subspaces and world-frame inertias for `q`, one
+/// position per body (length nb). The caller has checked lengths.
 #[inline(always)]
 pub(crate) fn update_frames(model: &Model, data: &mut Data, q: &[f64]) {
-    for i in 0..model.nv() {
+    for i in 0..model.nb() {
         let p = model.parent[i];
         let (rot_parent, pos_parent) = if p == WORLD { (Mat3::identity(), Vec3::zeros()) } else { (data.rot[p], data.pos[p]) };
         let joint = rot_parent * model.placement_rotation[i];

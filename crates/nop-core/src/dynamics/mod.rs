@@ -5,6 +5,7 @@ pub mod crba;
 pub mod energy;
 pub mod gravity;
 pub(crate) mod kinematics;
+pub(crate) mod mimic;
 pub mod nonlinear_effects;
 pub mod regressor;
 pub mod rnea;

@@ -14,7 +14,7 @@
 //! inequalities of the principal moments about the centre of mass.
 
 use crate::data::Data;
-use crate::dynamics::rnea::rnea_unchecked;
+use crate::dynamics::rnea::rnea_tree;
 use crate::error::{check_len, NopError, Result};
 use crate::model::{Model, WORLD};
 use crate::spatial::{cross_force, join, Mat3, Vec3, Vec6};
@@ -22,7 +22,7 @@ use crate::spatial::{cross_force, join, Mat3, Vec3, Vec6};
 /// Parameters per body.
 pub const PARAMETERS_PER_BODY: usize = 10;
 
-/// The joint-torque regressor at (q, q̇, q̈): `Y` (nv × 10nv, row-major, in
+/// The joint-torque regressor at (q, q̇, q̈): `Y` (nv × 10nb (nb bodies: mimic joints have one), row-major, in
 /// `data.regressor`) with `Y θ = τ = rnea(q, q̇, q̈)` for the parameters θ
 /// of [`inertial_parameters`] (see the [module doc](self)).
 ///
@@ -38,8 +38,30 @@ pub fn joint_torque_regressor<'d>(model: &Model, data: &'d mut Data, q: &[f64], 
     check_len("q", q.len(), n)?;
     check_len("v", v.len(), n)?;
     check_len("a", a.len(), n)?;
+    if !model.has_mimic() {
+        regressor_tree(model, data, q, v, a);
+        return Ok(&data.regressor);
+    }
+    // Y_r = Gᵀ Y: the tree's rows, each added to its coordinate's times the multiplier.
+    let w = crate::dynamics::mimic::expand(model, data, q, Some(v), Some(a));
+    regressor_tree(model, &mut w.tree, &w.q, &w.v, &w.a);
+    let Data { regressor, mimic, .. } = data;
+    let tree = &mimic.as_deref().expect("expanded").tree.regressor;
+    let cols = PARAMETERS_PER_BODY * model.nb();
+    regressor.fill(0.0);
+    for (i, c) in model.body_coordinates.iter().enumerate() {
+        for (out, &y) in regressor[c.coordinate * cols..(c.coordinate + 1) * cols].iter_mut().zip(&tree[i * cols..(i + 1) * cols]) {
+            *out += c.multiplier * y;
+        }
+    }
+    Ok(&data.regressor)
+}
+
+/// The regressor of the tree: one coordinate per body (nb × 10nb in `data.regressor`).
+fn regressor_tree(model: &Model, data: &mut Data, q: &[f64], v: &[f64], a: &[f64]) {
+    let n = model.nb();
     // The RNEA's frames, velocities and accelerations (a_0 = −g).
-    rnea_unchecked(model, data, q, Some(v), Some(a));
+    rnea_tree(model, data, q, Some(v), Some(a));
     let cols = PARAMETERS_PER_BODY * n;
     data.regressor.fill(0.0);
     for j in 0..n {
@@ -60,7 +82,6 @@ pub fn joint_torque_regressor<'d>(model: &Model, data: &'d mut Data, q: &[f64], 
             }
         }
     }
-    Ok(&data.regressor)
 }
 
 /// A world-frame motion vector (ω, v_O) in the frame with rotation `r` and origin `o`.
@@ -94,9 +115,9 @@ fn split(p: &[f64]) -> (f64, Vec3, Mat3) {
     (p[0], Vec3::new(p[1], p[2], p[3]), inertia)
 }
 
-/// The inertial parameters θ (10nv, see the [module doc](self)) of `model`.
+/// The inertial parameters θ (10nb, one block per body, see the [module doc](self)) of `model`.
 pub fn inertial_parameters(model: &Model) -> Vec<f64> {
-    let mut out = Vec::with_capacity(PARAMETERS_PER_BODY * model.nv());
+    let mut out = Vec::with_capacity(PARAMETERS_PER_BODY * model.nb());
     for (b, q) in model.inertia.iter().zip(&model.link_rotation) {
         // URDF frame from nop's body frame: x_urdf = q x_body.
         let c = q * b.com;
@@ -174,12 +195,12 @@ pub fn body_inertia_from_parameters(p: &[f64], link_rotation: &Mat3) -> crate::m
 }
 
 impl Model {
-    /// The inertial parameters θ (10nv): [`inertial_parameters`].
+    /// The inertial parameters θ (10nb): [`inertial_parameters`].
     pub fn inertial_parameters(&self) -> Vec<f64> {
         inertial_parameters(self)
     }
 
-    /// The same robot with the inertial parameters θ (10nv, the convention
+    /// The same robot with the inertial parameters θ (10nb, the convention
     /// of [`inertial_parameters`]): an identified or adapted model. A θ that
     /// is not finite is a [`NopError::Config`] naming `theta`. With
     /// `require_physical`, so is a body that is not a physical rigid body (a
@@ -188,7 +209,7 @@ impl Model {
     /// accepted and named in the model's `warnings` (published descriptions
     /// have them: the xArm6's link2 and link3 violate the triangle inequality).
     pub fn with_inertial_parameters(&self, theta: &[f64], require_physical: bool) -> Result<Model> {
-        check_len("theta", theta.len(), PARAMETERS_PER_BODY * self.nv())?;
+        check_len("theta", theta.len(), PARAMETERS_PER_BODY * self.nb())?;
         if let Some(i) = theta.iter().position(|x| !x.is_finite()) {
             return Err(NopError::config(format!("theta[{i}]"), theta[i], "finite inertial parameters"));
         }

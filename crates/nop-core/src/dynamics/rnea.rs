@@ -27,9 +27,18 @@ pub fn rnea<'d>(model: &Model, data: &'d mut Data, q: &[f64], v: &[f64], a: &[f6
 /// RNEA with `v = 0` and/or `a = 0` when `None`; lengths already checked.
 #[inline(always)]
 pub(crate) fn rnea_unchecked(model: &Model, data: &mut Data, q: &[f64], v: Option<&[f64]>, a: Option<&[f64]>) {
+    if model.has_mimic() {
+        return crate::dynamics::mimic::rnea(model, data, q, v, a);
+    }
+    rnea_tree(model, data, q, v, a);
+}
+
+/// RNEA on the tree: one coordinate per body (`q`, `v`, `a` and `data.tau` of length nb).
+#[inline(always)]
+pub(crate) fn rnea_tree(model: &Model, data: &mut Data, q: &[f64], v: Option<&[f64]>, a: Option<&[f64]>) {
     update_frames(model, data, q);
     let a0 = join(&Vec3::zeros(), &(-model.gravity));
-    for i in 0..model.nv() {
+    for i in 0..model.nb() {
         let p = model.parent[i];
         let (vp, ap) = if p == WORLD { (Vec6::zeros(), a0) } else { (data.v[p], data.a[p]) };
         let s = data.s[i];
@@ -53,7 +62,7 @@ pub(crate) fn rnea_unchecked(model: &Model, data: &mut Data, q: &[f64], v: Optio
         }
         data.a[i] = acc;
     }
-    for i in (0..model.nv()).rev() {
+    for i in (0..model.nb()).rev() {
         let f = data.f[i];
         data.tau[i] = data.s[i].dot(&f);
         let p = model.parent[i];

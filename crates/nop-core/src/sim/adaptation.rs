@@ -257,6 +257,16 @@ impl Adaptation {
     pub fn new(model: &Model, options: &AdaptationOptions, config: &crate::sim::SimConfig) -> Result<Self> {
         let (dt, noise_std_q, noise_std_v, torque_noise_std) = (config.dt, config.noise_std_q, config.noise_std_v, config.torque_noise_std);
         options.validate()?;
+        if let Some(m) = model.mimic_joints.first() {
+            return Err(NopError::config(
+                "links",
+                format!("{:?}", options.links),
+                format!(
+                    "a robot without mimic joints: online adaptation estimates per-coordinate bodies, and joint '{}' of '{}' mimics '{}' (lock the mimic joints to adapt it)",
+                    m.name, model.name, m.joint
+                ),
+            ));
+        }
         let nv = model.nv();
         if nv == 0 {
             return Err(NopError::config("links", format!("{:?}", options.links), "a robot with at least one joint"));

@@ -93,3 +93,30 @@ pub fn catch(test: fn()) -> Result<(), libtest_mimic::Failed> {
         libtest_mimic::Failed::from(text.unwrap_or_else(|| "panicked".into()))
     })
 }
+
+/// The bundled xArm6 with a two-finger gripper on link6: prismatic `finger1`
+/// and `finger2` (opposite axes), `finger2_extra` inside finger2's joint (e.g.
+/// its `<mimic>`).
+pub fn xarm6_with_gripper(finger2_extra: &str) -> String {
+    let inertial = |m: f64| {
+        format!(
+            "<inertial><origin xyz=\"0 0 0.02\"/><mass value=\"{m}\"/><inertia ixx=\"2e-4\" ixy=\"1e-6\" ixz=\"0\" iyy=\"3e-4\" iyz=\"0\" izz=\"1e-4\"/></inertial>"
+        )
+    };
+    let finger = |name: &str, child: &str, axis: &str, extra: &str| {
+        format!(
+            "<joint name=\"{name}\" type=\"prismatic\"><parent link=\"link6\"/><child link=\"{child}\"/><origin xyz=\"0 0 0.05\" rpy=\"0.1 0 0\"/>\
+             <axis xyz=\"{axis}\"/><limit lower=\"0\" upper=\"0.04\" effort=\"20\" velocity=\"0.2\"/>{extra}</joint>"
+        )
+    };
+    let gripper = format!(
+        "<link name=\"left_finger\">{}</link><link name=\"right_finger\">{}</link>{}{}</robot>",
+        inertial(0.1),
+        inertial(0.15),
+        finger("finger1", "left_finger", "0 1 0", ""),
+        finger("finger2", "right_finger", "0 -1 0", finger2_extra)
+    );
+    let text = nop_core::robots::XARM6_URDF;
+    let end = text.rfind("</robot>").expect("a robot element");
+    format!("{}{gripper}{}", &text[..end], &text[end + "</robot>".len()..])
+}
