@@ -140,7 +140,8 @@ class Robot:
     def link_names(self) -> list[str]:
         """Body i's link (the child link of joint i); one per movable joint, mimic joints included."""
     def inertial_parameters(self) -> np.ndarray:
-        """θ (10 per body of ``link_names``): per body [m, m c, I_xx, I_xy, I_yy, I_xz, I_yz, I_zz] about its origin, URDF link frame (Pinocchio's)."""
+        """θ (10 per body of ``link_names``): per body [m, m c, I_xx, I_xy, I_yy, I_xz, I_yz, I_zz] about its
+        origin, URDF link frame (Pinocchio's)."""
     def with_inertial_parameters(self, theta: Any, require_physical: bool = True) -> Robot:
         """A copy with θ; a body that is not a physical rigid body is refused (or, without require_physical, warned)."""
     def joint_torque_regressor(self, q: Any, v: Any, a: Any) -> np.ndarray:

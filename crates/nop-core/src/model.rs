@@ -587,14 +587,8 @@ fn reduce_to_independent(m: &mut Model, mimics: &[MimicJoint]) -> std::result::R
             ));
         }
     }
-    for (b, name) in m.joint_names.iter().enumerate() {
-        if mimic_of(name).is_some() && (m.damping[b] != 0.0 || m.friction[b] != 0.0) {
-            m.warnings.push(format!(
-                "mimic joint '{name}' has <dynamics damping=\"{}\" friction=\"{}\">, which was ignored: it is no coordinate (its master's are applied)",
-                m.damping[b], m.friction[b]
-            ));
-        }
-    }
+    // A mimic joint's own <dynamics> is dropped with its coordinate: the plant's joint friction
+    // (with_joint_friction) acts on the coordinates, with the independent joints' values.
     let keep = |v: &mut Vec<f64>| *v = independent.iter().map(|&b| v[b]).collect();
     keep(&mut m.lower_limits);
     keep(&mut m.upper_limits);
