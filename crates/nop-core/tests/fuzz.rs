@@ -105,7 +105,8 @@ fn apply(text: &str, edits: &[Edit]) -> String {
 /// A loaded model must hold its invariants and give finite dynamics for moderate inputs.
 fn check_model(model: &Model, seed: u64) -> Result<(), TestCaseError> {
     let n = model.nv();
-    for i in 0..n {
+    // Per body (a mimic joint's included: nb ≥ nv).
+    for i in 0..model.nb() {
         prop_assert!(model.parent[i] == nop_core::model::WORLD || model.parent[i] < i);
         prop_assert!(model.inertia[i].mass.is_finite() && model.inertia[i].mass >= 0.0);
     }

@@ -14,6 +14,8 @@ use crate::spatial::{join, Mat3, Vec3, WorldInertia};
 /// position per body (length nb). The caller has checked lengths.
 #[inline(always)]
 pub(crate) fn update_frames(model: &Model, data: &mut Data, q: &[f64]) {
+    // One bounds check here instead of one per body (the callers check q against nv, not nb).
+    let q = &q[..model.nb()];
     for i in 0..model.nb() {
         let p = model.parent[i];
         let (rot_parent, pos_parent) = if p == WORLD { (Mat3::identity(), Vec3::zeros()) } else { (data.rot[p], data.pos[p]) };

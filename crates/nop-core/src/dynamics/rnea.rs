@@ -36,6 +36,8 @@ pub(crate) fn rnea_unchecked(model: &Model, data: &mut Data, q: &[f64], v: Optio
 /// RNEA on the tree: one coordinate per body (`q`, `v`, `a` and `data.tau` of length nb).
 #[inline(always)]
 pub(crate) fn rnea_tree(model: &Model, data: &mut Data, q: &[f64], v: Option<&[f64]>, a: Option<&[f64]>) {
+    let nb = model.nb();
+    let (v, a) = (v.map(|v| &v[..nb]), a.map(|a| &a[..nb]));
     update_frames(model, data, q);
     let a0 = join(&Vec3::zeros(), &(-model.gravity));
     for i in 0..model.nb() {
