@@ -37,8 +37,11 @@ pub(crate) fn aba_unchecked(model: &Model, data: &mut Data, q: &[f64], v: &[f64]
         crate::dynamics::mimic::aba_factor(model, data, q, v);
         return crate::dynamics::mimic::aba_solve(model, data, tau);
     }
+    // Without mimic joints nb = nv; the loops run over the bodies (as the model's arrays), and
+    // one bounds check per argument here spares one per body.
+    let tau = &tau[..model.nb()];
     velocity_pass(model, data, q, v);
-    for i in (0..model.nv()).rev() {
+    for i in (0..model.nb()).rev() {
         let s = data.s[i];
         let u = data.ia[i] * s;
         let d_inv = 1.0 / s.dot(&u);
@@ -61,8 +64,9 @@ pub(crate) fn aba_unchecked(model: &Model, data: &mut Data, q: &[f64], v: &[f64]
 /// `I^A_i = I_i` and bias forces `p^A_i = v_i ×* I_i v_i` (in `data.f`).
 #[inline(always)]
 fn velocity_pass(model: &Model, data: &mut Data, q: &[f64], v: &[f64]) {
+    let v = &v[..model.nb()];
     update_frames(model, data, q);
-    for i in 0..model.nv() {
+    for i in 0..model.nb() {
         let p = model.parent[i];
         let vp = if p == WORLD { Vec6::zeros() } else { data.v[p] };
         let vj = data.s[i] * v[i];
@@ -79,7 +83,7 @@ fn velocity_pass(model: &Model, data: &mut Data, q: &[f64], v: &[f64]) {
 #[inline(always)]
 fn acceleration_pass(model: &Model, data: &mut Data) {
     let a0 = join(&Vec3::zeros(), &(-model.gravity));
-    for i in 0..model.nv() {
+    for i in 0..model.nb() {
         let p = model.parent[i];
         let ap = if p == WORLD { a0 } else { data.a[p] };
         let acc = ap + data.c[i];
@@ -99,7 +103,7 @@ pub(crate) fn aba_factor(model: &Model, data: &mut Data, q: &[f64], v: &[f64]) {
     }
     velocity_pass(model, data, q, v);
     data.pbias.copy_from_slice(&data.f);
-    for i in (0..model.nv()).rev() {
+    for i in (0..model.nb()).rev() {
         let s = data.s[i];
         let u = data.ia[i] * s;
         let d_inv = 1.0 / s.dot(&u);
@@ -122,8 +126,9 @@ pub(crate) fn aba_solve(model: &Model, data: &mut Data, tau: &[f64]) {
     if model.has_mimic() {
         return crate::dynamics::mimic::aba_solve(model, data, tau);
     }
+    let tau = &tau[..model.nb()];
     data.f.copy_from_slice(&data.pbias);
-    for i in (0..model.nv()).rev() {
+    for i in (0..model.nb()).rev() {
         let uu = tau[i] - data.s[i].dot(&data.f[i]);
         data.uu[i] = uu;
         let p = model.parent[i];

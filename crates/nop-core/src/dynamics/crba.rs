@@ -25,6 +25,7 @@ pub fn crba<'d>(model: &Model, data: &'d mut Data, q: &[f64]) -> Result<&'d [f64
 }
 
 /// CRBA on the tree: one coordinate per body (`q` of length nb, `data.mass_matrix` nb × nb).
+#[inline(always)]
 pub(crate) fn crba_tree(model: &Model, data: &mut Data, q: &[f64]) {
     let n = model.nb();
     update_frames(model, data, q);
