@@ -17,7 +17,15 @@ pin = pytest.importorskip("pinocchio", reason="Pinocchio (pip package `pin`) is 
 import nop  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from test_dynamics_pinocchio import BUNDLED_XARM6, EXAMPLE_REFUSED, EXAMPLE_URDFS, SHARED_XARM6, PinRef, _pin_fixed_base  # noqa: E402
+from test_dynamics_pinocchio import (  # noqa: E402
+    BUNDLED_XARM6,
+    EXAMPLE_MIMIC,
+    EXAMPLE_REFUSED,
+    EXAMPLE_URDFS,
+    SHARED_XARM6,
+    PinRef,
+    _pin_fixed_base,
+)
 
 
 def _compare(path: Path, rng: np.random.Generator) -> int:
@@ -57,7 +65,8 @@ def test_every_example_robot_data_arm_nop_loads() -> None:
     compared = []
     for path in EXAMPLE_URDFS:
         model = _pin_fixed_base(path)
-        if model is None or path.stem in EXAMPLE_REFUSED or not 0 < model.nv <= 40:
+        # Mimic robots against Pinocchio's mimic model: test_mimic_joints.py (Y θ = τ there too).
+        if model is None or path.stem in {*EXAMPLE_REFUSED, *EXAMPLE_MIMIC} or not 0 < model.nv <= 40:
             continue
         if any(model.joints[j].nv != 1 for j in range(1, model.njoints)):
             continue  # a joint nop does not have (spherical, planar, ...)
