@@ -50,7 +50,9 @@ impl Model {
             return Err(bad(format!("format {WIRE_FORMAT}, not '{}' (another nop version wrote it)", wire.format)));
         }
         let m = wire.model;
-        let bodies = m.parent.len();
+        // Per body: the tree. Per coordinate: the joints' names, limits and
+        // friction (fewer than the bodies when some joints mimic others).
+        let (bodies, coordinates) = (m.parent.len(), m.joint_names.len());
         let per_body = [
             ("kind", m.kind.len()),
             ("placement_rotation", m.placement_rotation.len()),
@@ -58,7 +60,11 @@ impl Model {
             ("inertia", m.inertia.len()),
             ("link_rotation", m.link_rotation.len()),
             ("link_names", m.link_names.len()),
-            ("joint_names", m.joint_names.len()),
+        ];
+        if let Some((field, len)) = per_body.iter().find(|(_, len)| *len != bodies) {
+            return Err(bad(format!("{bodies} entries in {field} (one per body), not {len}")));
+        }
+        let per_coordinate = [
             ("lower_limits", m.lower_limits.len()),
             ("upper_limits", m.upper_limits.len()),
             ("velocity_limits", m.velocity_limits.len()),
@@ -66,8 +72,13 @@ impl Model {
             ("damping", m.damping.len()),
             ("friction", m.friction.len()),
         ];
-        if let Some((field, len)) = per_body.iter().find(|(_, len)| *len != bodies) {
-            return Err(bad(format!("{bodies} entries in {field} (one per body), not {len}")));
+        if let Some((field, len)) = per_coordinate.iter().find(|(_, len)| *len != coordinates) {
+            return Err(bad(format!("{coordinates} entries in {field} (one per coordinate), not {len}")));
+        }
+        let mapped = m.body_coordinates.is_empty() && coordinates == bodies
+            || m.body_coordinates.len() == bodies && m.body_coordinates.iter().all(|c| c.coordinate < coordinates);
+        if !mapped {
+            return Err(bad(format!("body_coordinates naming one of the {coordinates} coordinates for each of the {bodies} bodies")));
         }
         if let Some(i) = m.parent.iter().enumerate().position(|(i, &p)| p != crate::model::WORLD && p >= i) {
             return Err(bad(format!("parent[{i}] = {} before body {i} (bodies are numbered parents first)", m.parent[i])));

@@ -286,6 +286,7 @@ def measure(  # noqa: PLR0913 — ParetoOptions' fields as keywords, each with i
             "joint_names": list(robot.joint_names),
             "dynamics_hash": robot.dynamics_hash,
             **({"locked_joints": dict(robot.locked_joints)} if robot.locked_joints else {}),
+            **({"mimic_joints": robot.mimic_joints} if robot.mimic_joints else {}),
         },
         "delay": float(delay),
         "quick": bool(quick),
