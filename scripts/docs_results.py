@@ -302,6 +302,7 @@ GENERATORS: dict[str, Callable[[], str]] = {
     "format-dataset": lambda: _module_doc("nop.dataset.format"),
     "format-shards": lambda: _module_doc("nop.dataset.shards"),
     "format-export": lambda: _module_doc("nop.export"),
+    "format-log": lambda: _module_doc("nop.identify"),
 }
 
 

@@ -139,14 +139,19 @@ def test_mismatch_quick(tmp_path):
     payload = rows[("payload", 3.0)]
     assert payload["plant"]["modifications"][0]["payload"]["mass"] == 3.0
     assert payload["numerical"]["prediction_error"] > 5 * rows[("none", 0.0)]["numerical"]["prediction_error"]
-    assert len(result["answer"]) == 6 and all(a.startswith("payload:") for a in result["answer"])
+    assert len(result["answer"]) == 7 and all(a.startswith("payload:") for a in result["answer"])
     # Online adaptation finds the payload and tracks nearly as the loop on the true model does
     # (measured 0.222 vs 0.183 over [1, 4] s of the quick loop, 1.022 vs 1.021 over [1, 20] s).
     assert payload["adaptive"]["rms_tracking_error"] < 1.3 * payload["known_model"]["rms_tracking_error"]
     assert payload["adaptive"]["rms_tracking_error"] < 0.2 * payload["numerical"]["rms_tracking_error"]
     assert abs(payload["adaptive"]["adaptation"]["estimate_end"]["link6.payload.m"] - 3.0) < 0.06
-    for key in ("plant_case2", "plant_residual", "numerical"):
+    for key in ("plant_case2", "plant_residual", "numerical", "identified"):
         assert payload[key]["zscored_mse_vs_true_future"] > 0, key
+    # Identified offline from another run's 4 s log, the payload is found and the loop on that
+    # model tracks as the loop on the true model does.
+    found = payload["identified"]["identification"]
+    assert found["log_seconds"] == 4.0 and abs(found["estimate"]["link6.payload.m"] - 3.0) < 0.06, found
+    assert payload["identified"]["rms_tracking_error"] < 1.3 * payload["known_model"]["rms_tracking_error"]
 
 
 def test_rollouts_of_the_unicycle(tmp_path):

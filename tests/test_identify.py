@@ -134,3 +134,36 @@ def test_too_little_excitation_a_missing_input_or_link_are_clear_errors(noisy_lo
             nominal, run.config, run.sample_times, run.x_meas[np.rint(run.sample_times / 0.001).astype(int)], run.u_applied[:5000]
         )
     assert e.value.field == "applied"
+
+
+def test_a_log_file_from_the_shell(noisy_log, tmp_path) -> None:
+    import subprocess
+    import sys
+
+    nominal, run = noisy_log
+    path = ni.save_log(run, tmp_path / "log.npz")
+    log = ni.load_log(path)
+    assert log["measurements"].shape == (run.sample_times.size, 12) and log["applied"].shape == (20000, 6)
+    assert log["metadata"]["format"] == ni.LOG_FORMAT and log["dt"] == run.config.dt
+    # The file gives what the run gives.
+    from_file, from_run = ni.identify_file(path, nominal), ni.identify_run(run, nominal)
+    np.testing.assert_array_equal(from_file["estimate"], from_run["estimate"])
+    assert from_file["robot"].dynamics_hash == from_run["robot"].dynamics_hash != nominal.dynamics_hash
+    out = tmp_path / "fit.json"
+    r = subprocess.run([sys.executable, "-m", "nop.cli", "identify", str(path), "--out", str(out)], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert "| link6.payload.m |" in r.stdout and "variance factor" in r.stdout
+    import json
+
+    record = json.loads(out.read_text())
+    assert record["estimate"] == from_file["estimate"].tolist()
+    assert record["identified_robot"]["dynamics_hash"] == from_file["robot"].dynamics_hash
+    # A file that is no log, or lacks an array, is an error naming it.
+    np.savez(tmp_path / "bad.npz", sample_times=log["sample_times"], measurements=log["measurements"], dt=log["dt"])
+    with pytest.raises(nop.NopIOError, match="applied"):
+        ni.load_log(tmp_path / "bad.npz")
+    (tmp_path / "text.npz").write_text("not a log")
+    with pytest.raises(nop.NopIOError, match="text.npz"):
+        ni.load_log(tmp_path / "text.npz")
+    r = subprocess.run([sys.executable, "-m", "nop.cli", "identify", str(tmp_path / "bad.npz")], capture_output=True, text=True)
+    assert r.returncode == 2 and "applied" in r.stderr and "Traceback" not in r.stderr

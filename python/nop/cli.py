@@ -289,6 +289,7 @@ def parser() -> argparse.ArgumentParser:
     _pareto_command(sub, paper, data)
     _envelope_command(sub, paper)
     _mismatch_command(sub)
+    _identify_command(sub)
     _card_command(sub)
     return top
 
@@ -436,6 +437,55 @@ def _envelope_command(sub: Any, paper: Any) -> None:
         "--guard-threshold", type=float, default=None, help=f"the guard's threshold (default {paper.guard_threshold:g}, Config's)"
     )
     env.set_defaults(func=_envelope)
+
+
+def _identify(a: argparse.Namespace) -> int:
+    """`nop identify LOG`: the estimate, its standard errors and how well the log determined it."""
+    import json
+
+    from nop.config import atomic_write_text
+    from nop.identify import identify_file
+    from nop.simulation import describe_robot
+
+    adapt: dict[str, Any] = {"payload": not a.no_payload, "damping": a.damping}
+    if a.payload_link:
+        adapt["payload_link"] = a.payload_link
+    if a.link:
+        adapt["links"] = a.link
+    if a.scaled_link:
+        adapt["scaled_links"] = a.scaled_link
+    robot = _robot(a)
+    fit = identify_file(a.log, robot, adapt=adapt, momentum_window=a.momentum_window)
+    print(f"identified from {a.log}: {fit['updates']} momentum balances, {fit['skipped']} intervals skipped")
+    print("| parameter | nominal | estimate | standard error |\n| --- | --- | --- | --- |")
+    for name, nominal, value, se in zip(fit["names"], fit["nominal"], fit["estimate"], fit["standard_errors"]):
+        print(f"| {name} | {nominal:.6g} | {value:.6g} | {se:.2g} |")
+    print(f"\nvariance factor {fit['variance_factor']:.3f} (near 1: the assumed noise holds); condition number {fit['condition']:.3g}")
+    if a.out:
+        record = {k: (v.tolist() if hasattr(v, "tolist") else v) for k, v in fit.items() if k != "robot"}
+        record["identified_robot"] = describe_robot(fit["robot"])
+        atomic_write_text(a.out, json.dumps({"log": str(a.log), "adapt": adapt, **record}, indent=2))
+        print(f"wrote {a.out}")
+    return 0
+
+
+def _identify_command(sub: Any) -> None:
+    """`nop identify` and its flags."""
+    ident = sub.add_parser(
+        "identify", help="identify a payload, links or dampings from a log (nop.identify.save_log's .npz: measurements and inputs applied)"
+    )
+    ident.add_argument("log", metavar="LOG", help="the log (.npz: sample_times, measurements, applied, dt; see nop.identify)")
+    _robot_arguments(ident, models=False)
+    ident.add_argument("--no-payload", action="store_true", help="do not estimate a point-mass payload on --payload-link")
+    ident.add_argument("--payload-link", default=None, metavar="LINK", help="the payload's link (default the last body)")
+    ident.add_argument("--link", action="append", default=[], metavar="LINK", help="estimate this link's ten parameters; repeatable")
+    ident.add_argument("--scaled-link", action="append", default=[], metavar="LINK", help="estimate a scale of this link ('*': all)")
+    ident.add_argument("--damping", action="store_true", help="estimate each joint's viscous damping too")
+    ident.add_argument(
+        "--momentum-window", type=float, default=None, metavar="S", help="shortest span of one balance, s (default the core's 0.2)"
+    )
+    ident.add_argument("--out", default=None, metavar="JSON", help="also write the estimate and the identified robot's record here")
+    ident.set_defaults(func=_identify)
 
 
 def _card_command(sub: Any) -> None:

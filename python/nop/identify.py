@@ -18,11 +18,26 @@ large one).
     q, v, a, tau = nop.identify.samples_from_run(plant_run)
     fit = nop.identify.identify(nominal, q, v, a, tau)               # the last body by default
     nop.simulate(robot=plant, model_robot=fit.robot)                  # the identified model in the loop
+
+From a robot's log without accelerations, the momentum balance (`identify_log`,
+`identify_run`; ``nop identify LOG.npz`` from the shell). **The log format** (``save_log``
+writes it, ``load_log`` reads and checks it), one ``.npz`` of:
+
+=================  ==========  ====================================================
+array              shape       meaning
+=================  ==========  ====================================================
+``sample_times``   (S,)        when each measurement was taken, s, on the dt grid
+``measurements``   (S, 2nv)    the measured [q, q̇] at those times (noisy is fine)
+``applied``        (K, nv)     the input the plant received at every tick from t = 0
+``dt``             ()          the control step, s
+``metadata``       () string   JSON: the config, the robot record, who wrote it
+=================  ==========  ====================================================
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -173,7 +188,9 @@ def identify_log(
     interval); `adapt` says what to estimate (default: a point-mass payload on the last
     link; ``{"damping": True}``, ``{"scaled_links": ["*"]}``, ...).
 
-    Returns ``names``, ``nominal``, ``estimate``, ``standard_errors`` (inflated by
+    Returns ``robot`` (`robot` with the estimate written in, as online adaptation writes
+    it: physical bodies, the dampings applied; the model to run the loop on), ``names``,
+    ``nominal``, ``estimate``, ``standard_errors`` (inflated by
     √``variance_factor`` when that is above 1), ``variance_factor`` (Σ νᵀS⁻¹ν / (Σ nv − P)
     of the innovations: near 1 when the assumed noise holds), ``prior_fraction`` (posterior
     over prior σ) and ``condition`` (of the information the log added, in prior units).
@@ -214,4 +231,84 @@ def identify_run(
     return identify_log(robot, run.config, ticks * dt, x_meas[ticks], run.u_applied, adapt, max_prior_fraction, momentum_window)
 
 
-__all__ = ["Identification", "identify", "identify_log", "identify_run", "samples_from_run"]
+LOG_FORMAT = "nop-log/1"
+LOG_ARRAYS = ("sample_times", "measurements", "applied", "dt")
+
+
+def save_log(run: Any, path: str | Path) -> Path:
+    """Write the log `identify_log` needs from a `nop.SimResult` (or anything with its
+    ``config``, ``sample_times``, ``x_meas``, ``u_applied`` and ``robot``), atomically, in the
+    format above; returns the path."""
+    import io
+    import json
+
+    from nop.config import atomic_write_bytes
+    from nop.machine import provenance
+    from nop.simulation import describe_robot
+
+    dt = run.config.dt
+    ticks = np.rint(np.asarray(run.sample_times, dtype=np.float64) / dt).astype(np.int64)
+    metadata = {"format": LOG_FORMAT, "config": run.config.to_dict(), **provenance()}
+    if getattr(run, "robot", None) is not None:
+        metadata["robot"] = describe_robot(run.robot)
+    buffer = io.BytesIO()
+    np.savez(
+        buffer,
+        sample_times=ticks * dt,
+        measurements=np.asarray(run.x_meas, dtype=np.float64)[ticks],
+        applied=np.asarray(run.u_applied, dtype=np.float64),
+        dt=np.float64(dt),
+        metadata=np.array(json.dumps(metadata)),
+    )
+    path = Path(path)
+    atomic_write_bytes(path, buffer.getvalue())
+    return path
+
+
+def load_log(path: str | Path) -> dict[str, Any]:
+    """A log of the format above: its arrays, ``dt`` as a float and ``metadata`` as a dict.
+    A file that is not one, or lacks an array, is a `NopIOError` naming the file and the array."""
+    import json
+
+    from nop.errors import io_error
+
+    try:
+        with np.load(path, allow_pickle=False) as f:
+            missing = [a for a in LOG_ARRAYS if a not in f.files]
+            if missing:
+                raise io_error(path, f"lacks {missing} (a log holds {list(LOG_ARRAYS)}; nop.identify.save_log writes one)")
+            log: dict[str, Any] = {a: f[a] for a in LOG_ARRAYS}
+            log["metadata"] = json.loads(str(f["metadata"])) if "metadata" in f.files else {}
+    except (OSError, ValueError) as e:
+        raise io_error(path, f"not a readable .npz log ({e})") from e
+    log["dt"] = float(log["dt"])
+    return log
+
+
+def identify_file(
+    path: str | Path,
+    robot: _core.Robot,
+    adapt: bool | dict[str, Any] | None = None,
+    max_prior_fraction: float | None = None,
+    momentum_window: float | None = None,
+) -> dict[str, Any]:
+    """`identify_log` on a log file (`load_log`), with the config it records (or the
+    defaults at its dt)."""
+    log = load_log(path)
+    recorded = log["metadata"].get("config")
+    config = _core.Config.from_dict(recorded) if recorded else _core.Config(dt=log["dt"])
+    if config.dt != log["dt"]:
+        raise config_error("dt", log["dt"], f"the recorded config's dt ({config.dt} s)")
+    return identify_log(robot, config, log["sample_times"], log["measurements"], log["applied"], adapt, max_prior_fraction, momentum_window)
+
+
+__all__ = [
+    "Identification",
+    "identify",
+    "identify_file",
+    "identify_log",
+    "identify_run",
+    "load_log",
+    "save_log",
+    "samples_from_run",
+]

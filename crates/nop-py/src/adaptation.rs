@@ -104,6 +104,7 @@ pub fn identify_log<'py>(
     let found =
         py.detach(|| nop_core::sim::identify_log(model, &config, &options, &ticks, &m.values, &u.values, fraction, window)).py(py)?;
     let d = PyDict::new(py);
+    d.set_item("robot", crate::robot::PyRobot { model: std::sync::Arc::new(found.model) })?;
     d.set_item("names", found.names)?;
     d.set_item("nominal", PyArray1::from_vec(py, found.nominal))?;
     d.set_item("estimate", PyArray1::from_vec(py, found.estimate))?;

@@ -21,7 +21,11 @@ and three predictors compete in the paper's closed loop (20 s, D = 0.2 s,
   online (`nop_core::sim::adaptation`) in what the mismatch is: a payload on the
   end effector (``ADAPT["payload"]``), the joint dampings, a scale per link;
 - ``adaptive, all``: the same estimating all of these at once (``ADAPT_ALL``),
-  what a user who does not know what is wrong would run.
+  what a user who does not know what is wrong would run;
+- ``identified offline``: the numerical predictor and the controller on the
+  model identified (`nop.identify.identify_log`, ``ADAPT[kind]``) from the log
+  of the nominal loop on the plant (seed 1, the schedule's noisy measurements
+  and the inputs applied; halved in length until it runs without diverging).
 
 For each: the RMS tracking error after 1 s and the paper's prediction error
 (RMS of ‖Ẑ_q(t) − q(t + D)‖, over the first second and after it), and, on
@@ -61,6 +65,18 @@ ADAPT: dict[str, dict[str, Any]] = {
     "mass_scale": {"scaled_links": ["*"], "payload": False},
 }
 ADAPT_ALL: dict[str, Any] = {"damping": True, "scaled_links": ["*"]}
+# The loops of a row, in the table's order.
+KEYS = (
+    "numerical",
+    "numerical_20ms",
+    "plant_case2",
+    "plant_residual",
+    "shipped_case2",
+    "adaptive",
+    "adaptive_all",
+    "identified",
+    "known_model",
+)
 
 
 def make_plant(nominal: Any, kind: str, size: float) -> Any:
@@ -126,12 +142,7 @@ def _loop(robot, nominal, config: Config, predictor: str, model: Path | None, ad
             adapt=None if adapt is None else (adapt or True),
         )
     except DivergenceError as e:
-        return {
-            "diverged": str(e),
-            "rms_tracking_error": float("nan"),
-            "prediction_error_first_1s": float("nan"),
-            "prediction_error": float("nan"),
-        }
+        return _diverged(str(e))
     skip = min(1.0, config.duration / 2)
     m, first = r.metrics(skip=skip), r.metrics(until=skip)
     out: dict[str, Any] = {
@@ -154,6 +165,16 @@ def _loop(robot, nominal, config: Config, predictor: str, model: Path | None, ad
             **{k: tr[k] for k in ("updates", "rejected", "projected", "skipped")},
         }
     return out
+
+
+def _diverged(why: str) -> dict[str, Any]:
+    """A loop that gave no figures, and why."""
+    return {
+        "diverged": why,
+        "rms_tracking_error": float("nan"),
+        "prediction_error_first_1s": float("nan"),
+        "prediction_error": float("nan"),
+    }
 
 
 def _accuracy(nominal, config: Config, predictor: str, onnx: Path | None, data) -> float:
@@ -192,13 +213,49 @@ def _setting(nominal: Any, kind: str, size: float, duration: float, pairs: int, 
     row["adaptive"] = _loop(plant, nominal, loop_cfg, "numerical", None, adapt=ADAPT[kind])
     row["adaptive_all"] = _loop(plant, nominal, loop_cfg, "numerical", None, adapt=ADAPT_ALL)
     row["known_model"] = _loop(plant, plant, loop_cfg, "numerical", None)
-    _plant_operators(row, nominal, plant, loop_cfg, pairs, minutes, models_dir)
+    row["identified"], identified = _identified(plant, nominal, loop_cfg, ADAPT[kind])
+    _plant_operators(row, nominal, plant, loop_cfg, pairs, minutes, models_dir, identified)
     return row
 
 
-def _plant_operators(row: dict[str, Any], nominal: Any, plant: Any, loop_cfg: Config, pairs: int, minutes: float, models_dir: Path) -> None:
+def _identified(plant: Any, nominal: Any, config: Config, adapt: dict[str, Any]) -> tuple[dict[str, Any], Any]:
+    """The loop on the model identified offline from a log of the nominal loop on the plant
+    (seed 1: another run than the one measured), with what was identified; and that model
+    (None when there was no log or the log did not determine the parameters)."""
+    from nop.identify import identify_run
+    from nop.simulation import Sampling, simulate
+
+    duration = config.duration
+    while True:
+        try:
+            log = simulate(robot=plant, model_robot=nominal, config=config.replace(duration=duration), sampling=Sampling.paper(), seed=1)
+            break
+        except DivergenceError as e:
+            if duration / 2 < 1.0:
+                return {**_diverged(f"no log to identify from: {e}"), "identification": None}, None
+            duration /= 2
+    try:
+        fit = identify_run(log, nominal, adapt=adapt or True)
+    except NopError as e:
+        return {**_diverged(f"identification refused: {e}"), "identification": None}, None
+    out = _loop(plant, fit["robot"], config, "numerical", None)
+    out["identification"] = {
+        "log_seconds": duration,
+        "adapt": adapt,
+        "estimate": dict(zip(fit["names"], fit["estimate"].tolist())),
+        "standard_errors": dict(zip(fit["names"], fit["standard_errors"].tolist())),
+        "variance_factor": fit["variance_factor"],
+        "updates": fit["updates"],
+    }
+    return out, fit["robot"]
+
+
+def _plant_operators(
+    row: dict[str, Any], nominal: Any, plant: Any, loop_cfg: Config, pairs: int, minutes: float, models_dir: Path, identified: Any
+) -> None:
     """`row` with the P̂ and the residual operator trained on the plant's data, and every
-    predictor's z-scored MSE against the plant's true futures (NaN when its data diverge)."""
+    predictor's z-scored MSE against the plant's true futures (NaN when its data diverge),
+    the `identified` model's numerical predictor included."""
     from nop.dataset import default_data_config, rollouts
     from nop.export import bundled_model
 
@@ -218,7 +275,7 @@ def _plant_operators(row: dict[str, Any], nominal: Any, plant: Any, loop_cfg: Co
         }
         row["plant_case2"] = failed
         row["plant_residual"] = dict(failed)
-        for key in ("numerical", "numerical_20ms", "shipped_case2", "adaptive", "adaptive_all", "known_model"):
+        for key in ("numerical", "numerical_20ms", "shipped_case2", "adaptive", "adaptive_all", "known_model", "identified"):
             row[key]["zscored_mse_vs_true_future"] = float("nan")
     else:
         with tempfile.TemporaryDirectory() as tmp:
@@ -242,6 +299,10 @@ def _plant_operators(row: dict[str, Any], nominal: Any, plant: Any, loop_cfg: Co
         row["known_model"]["zscored_mse_vs_true_future"] = _accuracy(plant, data_cfg, "numerical", None, fresh)
         for key in ("adaptive", "adaptive_all"):
             row[key]["zscored_mse_vs_true_future"] = float("nan")
+        # The identified model's numerical predictor on the same pairs (none when identification failed).
+        row["identified"]["zscored_mse_vs_true_future"] = (
+            float("nan") if identified is None else _accuracy(identified, data_cfg, "numerical", None, fresh)
+        )
         row["plant_case2"]["model"] = {
             "path": str(onnx),
             "validation": card["metrics"]["validation"],
@@ -287,6 +348,7 @@ def measure(
                 f"residual plant {row['plant_residual']['rms_tracking_error']:.4f}, "
                 f"P̂ shipped {row['shipped_case2']['rms_tracking_error']:.4f}, adaptive {row['adaptive']['rms_tracking_error']:.4f}, "
                 f"adaptive all {row['adaptive_all']['rms_tracking_error']:.4f}, "
+                f"identified offline {row['identified']['rms_tracking_error']:.4f}, "
                 f"known model {row['known_model']['rms_tracking_error']:.4f}  [{row['wall_s']:.0f} s]",
                 flush=True,
             )
@@ -346,7 +408,11 @@ def answer(rows: list[dict[str, Any]]) -> list[str]:
                 lines.append(f"{kind}: the {name} never tracks better than the nominal numerical predictor here ({sizes}).")
     for kind, sel in ordered.items():
         ratio = lambda r, k: r[k]["rms_tracking_error"] / r["known_model"]["rms_tracking_error"]  # noqa: E731
-        for key, name in (("adaptive", "adapting online"), ("adaptive_all", "adapting everything online")):
+        for key, name in (
+            ("adaptive", "adapting online"),
+            ("adaptive_all", "adapting everything online"),
+            ("identified", "identified offline from the nominal loop's log"),
+        ):
             sizes = ", ".join(f"{r['size']:g}: {ratio(r, key):.3f}×" for r in sel)
             lines.append(f"{kind}: {name}, the loop's tracking error relative to the loop on the true model: {sizes}.")
     return lines
@@ -359,8 +425,11 @@ def format_table(result: dict[str, Any]) -> str:
     def g(x):
         return "—" if x is None or not math.isfinite(x) else f"{x:.3g}"
 
-    names = "numerical | numerical 20 ms | P̂ plant data | residual plant data | P̂ shipped | adaptive | adaptive, all | known model"
-    keys = ("numerical", "numerical_20ms", "plant_case2", "plant_residual", "shipped_case2", "adaptive", "adaptive_all", "known_model")
+    names = (
+        "numerical | numerical 20 ms | P̂ plant data | residual plant data | P̂ shipped | adaptive | adaptive, all | "
+        "identified offline | known model"
+    )
+    keys = KEYS
     lines = [
         f"| mismatch | size | plant sub-steps | tracking: {names} | prediction error after 1 s: {names} | z-MSE vs true future: {names} |",
         "| --- " * (3 + 3 * len(keys)) + "|",
@@ -395,6 +464,7 @@ def plot(result: dict[str, Any]):
         "plant_residual": ("tab:red", "D", "residual trained on plant data"),
         "shipped_case2": ("tab:gray", "^", "P̂ shipped (nominal data)"),
         "adaptive": ("tab:purple", "v", "adaptive (online)"),
+        "identified": ("tab:brown", "P", "identified offline"),
         "known_model": ("black", "x", "numerical, true model"),
     }
     for ax, kind in zip(axes[0], kinds):

@@ -1186,6 +1186,11 @@ impl Adaptation {
 pub struct Identified {
     /// The estimated parameters ([`Adaptation::parameter_names`]).
     pub names: Vec<String>,
+    /// The model with the estimate written in, as online adaptation writes it
+    /// (physical bodies, projected if need be; estimates that do not stand out
+    /// of their own noise shrunk toward the nominal; the dampings applied):
+    /// the model to run the controller and the predictor on.
+    pub model: Model,
     /// Their nominal values.
     pub nominal: Vec<f64>,
     /// The estimates (nominal + change).
@@ -1346,7 +1351,18 @@ pub fn identify_log(
     let variance_factor = stats.innovation_nis / dof;
     let inflation = variance_factor.max(1.0).sqrt();
     let standard_errors = standard_errors.iter().map(|e| e * inflation).collect();
-    Ok(Identified { names: estimator.names.clone(), nominal, estimate, standard_errors, variance_factor, prior_fraction, condition, stats })
+    // `scratch` has had every update written in, the last one included.
+    Ok(Identified {
+        names: estimator.names.clone(),
+        model: scratch,
+        nominal,
+        estimate,
+        standard_errors,
+        variance_factor,
+        prior_fraction,
+        condition,
+        stats,
+    })
 }
 
 /// θ (10) of a point mass `m` with first moment `h` = m c (link frame),
