@@ -19,7 +19,7 @@ use crate::sim::reference::Reference;
 /// shorter when k does not divide N): 4⌈N/k⌉ calls. The held inputs of a
 /// coarse step enter through their first three moments over it,
 /// μ_p = (1/H^{p+1}) ∫ (s − t)^p u(s) ds, p = 0, 1, 2 (exact for the held
-/// inputs, [`input_moments`]), as the stage inputs that make Simpson's rule
+/// inputs, [`input_moments`](crate::sim::predictor::input_moments)), as the stage inputs that make Simpson's rule
 /// inside RK4 reproduce them: ū₁ = 6μ₀ − 18μ₁ + 12μ₂ for k1 (at t),
 /// ū₂₃ = 6(μ₁ − μ₂) for k2 and k3 (at t + H/2), ū₄ = 12μ₂ − 6μ₁ for k4
 /// (at t + H). A constant input is returned unchanged, a linear one gives its
