@@ -10,6 +10,7 @@
 //! reduces into `data`'s results; nothing allocates.
 
 use crate::data::{Data, MimicWork};
+use crate::dynamics::cholesky::{cholesky_in_place, cholesky_solve};
 use crate::dynamics::crba::crba_tree;
 use crate::dynamics::rnea::rnea_tree;
 use crate::model::Model;
@@ -87,23 +88,10 @@ pub(crate) fn aba_factor(model: &Model, data: &mut Data, q: &[f64], v: &[f64]) {
     reduce_matrix(model, &w.tree.mass_matrix, &mut w.cholesky);
     rnea_tree(model, &mut w.tree, &w.q, Some(&w.v), None);
     reduce(model, &w.tree.tau, &mut w.bias);
-    // In place, row-major lower triangle: M_r = L Lᵀ. A pivot that is not positive gives NaN,
-    // which the integrators report as a divergence.
-    let l = &mut w.cholesky;
-    for j in 0..nv {
-        let mut d = l[j * nv + j];
-        for k in 0..j {
-            d -= l[j * nv + k] * l[j * nv + k];
-        }
-        let d = d.sqrt();
-        l[j * nv + j] = d;
-        for i in j + 1..nv {
-            let mut s = l[i * nv + j];
-            for k in 0..j {
-                s -= l[i * nv + k] * l[j * nv + k];
-            }
-            l[i * nv + j] = s / d;
-        }
+    // M_r = L Lᵀ in place. A pivot that is not positive leaves NaN, which the integrators
+    // report as a divergence.
+    if cholesky_in_place(&mut w.cholesky, nv).is_err() {
+        w.cholesky.fill(f64::NAN);
     }
 }
 
@@ -114,20 +102,8 @@ pub(crate) fn aba_solve(model: &Model, data: &mut Data, tau: &[f64]) {
     let nv = model.nv();
     let Data { ddq, mimic, .. } = data;
     let w = mimic.as_deref().expect("a Data made by Data::new for this model (with mimic joints)");
-    let l = &w.cholesky;
-    // L y = τ − h, then Lᵀ x = y.
     for i in 0..nv {
-        let mut s = tau[i] - w.bias[i];
-        for k in 0..i {
-            s -= l[i * nv + k] * ddq[k];
-        }
-        ddq[i] = s / l[i * nv + i];
+        ddq[i] = tau[i] - w.bias[i];
     }
-    for i in (0..nv).rev() {
-        let mut s = ddq[i];
-        for k in i + 1..nv {
-            s -= l[k * nv + i] * ddq[k];
-        }
-        ddq[i] = s / l[i * nv + i];
-    }
+    cholesky_solve(&w.cholesky, nv, ddq);
 }

@@ -1,6 +1,7 @@
 //! Rigid-body dynamics algorithms: one file and one free function each.
 
 pub mod aba;
+pub(crate) mod cholesky;
 pub mod crba;
 pub mod energy;
 pub mod gravity;
