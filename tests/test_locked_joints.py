@@ -117,6 +117,12 @@ def compare(path: Path, locked: dict[str, float], seed: int, n: int = 3) -> dict
     assert not set(locked) & set(robot.joint_names)
     ref = ReducedRef(path, locked, list(robot.joint_names))
     assert list(robot.joint_names) == [ref.model.names[i] for i in range(1, ref.model.njoints)], "coordinate order"
+    return dynamics_errors(robot, ref, seed, n)
+
+
+def dynamics_errors(robot: nop.Robot, ref, seed: int, n: int = 3) -> dict[str, float]:
+    """Largest relative errors of nop's RNEA, CRBA and ABA against a reference with the same
+    three methods, at `n` random states within the joint limits (also test_mimic_joints')."""
     rng = np.random.default_rng(seed)
     limits = np.clip(np.asarray(robot.position_limits), -math.pi, math.pi)
     errors = {"rnea": 0.0, "aba": 0.0, "crba": 0.0}

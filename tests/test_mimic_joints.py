@@ -24,6 +24,7 @@ import nop
 pin = pytest.importorskip("pinocchio", reason="Pinocchio (pip package `pin`) is needed for these cross-checks")
 
 from test_locked_joints import EXAMPLE_URDFS, _train_module  # noqa: E402
+from test_locked_joints import dynamics_errors as compare  # noqa: E402
 
 TOL = 1e-9
 # Robots of example-robot-data whose movable mimic joints nop reads (alex_psyonic_hands and
@@ -112,23 +113,6 @@ class MimicRef:
 
     def aba(self, q, v, tau):
         return np.linalg.solve(self.crba(q), tau - self.rnea(q, v, np.zeros_like(v)))
-
-
-def compare(robot: nop.Robot, ref, seed: int, n: int = 3) -> dict[str, float]:
-    """Largest relative errors of nop against a reference (forward dynamics by its backward error)."""
-    rng = np.random.default_rng(seed)
-    limits = np.clip(np.asarray(robot.position_limits), -math.pi, math.pi)
-    errors = {"rnea": 0.0, "aba": 0.0, "crba": 0.0}
-    for _ in range(n):
-        q = rng.uniform(limits[:, 0], limits[:, 1])
-        v, a, tau = rng.normal(size=robot.nv), rng.normal(size=robot.nv), rng.normal(0.0, 10.0, size=robot.nv)
-        m = ref.crba(q)
-        for name, got, want in (("rnea", robot.rnea(q, v, a), ref.rnea(q, v, a)), ("crba", robot.crba(q), m)):
-            errors[name] = max(errors[name], float(np.abs(got - want).max() / (1.0 + np.abs(want).max())))
-        got, want = robot.aba(q, v, tau), ref.aba(q, v, tau)
-        scale = np.abs(m).sum(axis=1).max() * np.abs(want).max() + np.abs(tau).max()
-        errors["aba"] = max(errors["aba"], float(np.abs(m @ (got - want)).max() / scale))
-    return errors
 
 
 def _movable_mimic(path: Path) -> bool:
