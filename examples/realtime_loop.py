@@ -34,17 +34,6 @@ COMMAND = struct.Struct(f"<d{NV}d")  # t commanded, u
 END = struct.Struct("<dd")  # RMS tracking error after 1 s, ticks the plant overran
 
 
-def rk4_step(robot: nop.Robot, x: np.ndarray, tau: np.ndarray, h: float) -> np.ndarray:
-    def f(s: np.ndarray) -> np.ndarray:
-        return np.concatenate([s[NV:], robot.aba(s[:NV], s[NV:], tau)])
-
-    k1 = f(x)
-    k2 = f(x + 0.5 * h * k1)
-    k3 = f(x + 0.5 * h * k2)
-    k4 = f(x + h * k3)
-    return x + h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-
-
 def plant(sock: socket.socket, t0: float, duration: float, seed: int) -> None:
     """The robot: real-time RK4, the input delay, noisy sparse jittery measurements."""
     robot, cfg = nop.Robot.xarm6(), nop.Config()
@@ -84,7 +73,7 @@ def plant(sock: socket.socket, t0: float, duration: float, seed: int) -> None:
             qd = cfg.reference_amplitude * np.sin(cfg.reference_frequency * t + phases)
             vd = cfg.reference_amplitude * cfg.reference_frequency * np.cos(cfg.reference_frequency * t + phases)
             errors.append(np.linalg.norm(x - np.concatenate([qd, vd])))
-        x = rk4_step(robot, x, held, DT)
+        x = robot.rk4_step(x, held, DT)
         if not np.all(np.isfinite(x)) or np.abs(x[NV:]).max() > 100.0:
             break
     rms = float(np.sqrt(np.mean(np.square(errors)))) if errors else float("nan")

@@ -15,20 +15,6 @@ CONFIG = nop.Config(duration=1.5, noise_std_q=0.0, noise_std_v=0.0)
 TIMES = [0.0, 0.02, 0.07, 0.12, 0.2, 0.33, 0.34, 0.5, 0.55, 0.6, 0.8, 0.95, 1.0, 1.2, 1.3]
 
 
-def rk4_step(robot: nop.Robot, x: np.ndarray, tau: np.ndarray, h: float) -> np.ndarray:
-    """The plant's RK4 step with the same arithmetic, in the same order, as nop-core's."""
-    n = robot.nv
-
-    def f(s: np.ndarray) -> np.ndarray:
-        return np.concatenate([s[n:], robot.aba(s[:n], s[n:], tau)])
-
-    k1 = f(x)
-    k2 = f(x + 0.5 * h * k1)
-    k3 = f(x + 0.5 * h * k2)
-    k4 = f(x + h * k3)
-    return x + h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-
-
 def drive(comp: nop.Compensator, robot: nop.Robot, x0: np.ndarray, config: nop.Config, times: list[float]):
     """A user's loop: the plant integrated here, measurements at `times`, one command per tick.
     The delay is the compensator's line: the input commanded D earlier."""
@@ -49,7 +35,7 @@ def drive(comp: nop.Compensator, robot: nop.Robot, x0: np.ndarray, config: nop.C
         us.append(u)
         sent[k] = u
         applied = sent[k - d] if k >= d else hold
-        x = rk4_step(robot, x, applied, dt)
+        x = robot.rk4_step(x, applied, dt)
     return np.array(xs), np.array(zs), np.array(us)
 
 

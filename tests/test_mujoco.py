@@ -53,16 +53,6 @@ def _relative(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.linalg.norm(a - b) / max(np.linalg.norm(b), 1e-300))
 
 
-def rk4_step(robot: nop.Robot, x: np.ndarray, tau: np.ndarray, h: float) -> np.ndarray:
-    n = robot.nv
-    f = lambda s: np.concatenate([s[n:], robot.aba(s[:n], s[n:], tau)])  # noqa: E731
-    k1 = f(x)
-    k2 = f(x + 0.5 * h * k1)
-    k3 = f(x + 0.5 * h * k2)
-    k4 = f(x + h * k3)
-    return x + h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-
-
 @needs_ur5
 def test_forward_dynamics_agree_with_aba_on_the_ur5(ur5: MujocoPlant) -> None:
     rng = np.random.default_rng(0)
@@ -84,7 +74,7 @@ def test_mujoco_rk4_steps_are_nops_plant_steps(ur5: MujocoPlant) -> None:
     y = plant.reset(x)
     for _ in range(200):
         tau = robot.gravity(x[:6]) + rng.uniform(-5, 5, 6)
-        x, y = rk4_step(robot, x, tau, 0.001), plant.step(tau)
+        x, y = robot.rk4_step(x, tau, 0.001), plant.step(tau)
     assert _relative(y, x) <= 1e-12, _relative(y, x)
     assert plant.step_count == 200 and plant.time == pytest.approx(0.2)
 

@@ -139,6 +139,8 @@ class Robot:
         """C(q, q̇)q̇ + G(q); (nv,) or (N, nv)."""
     def gravity(self, q: _ArrayLike) -> _F64:
         """Generalised gravity G(q); (nv,) or (N, nv)."""
+    def rk4_step(self, x: Sequence[float] | np.ndarray, tau: Sequence[float] | np.ndarray, dt: float) -> _F64:
+        """One RK4 step of length `dt` of nop's plant from x = [q, q̇] (2nv,) with `tau` (nv,) held."""
     def forward_dynamics(self, q: _ArrayLike, v: _ArrayLike, tau: _ArrayLike) -> _F64:
         """The plant's q̈ = ABA(q, q̇, τ − τ_f(q̇)) with the joint friction of ``with_joint_friction``; ``aba`` without it."""
     def with_payload(

@@ -444,6 +444,21 @@ impl PyRobot {
         self.model.friction.clone()
     }
 
+    /// One RK4 step of length `dt` (s) of the plant ẋ = [q̇, forward_dynamics(q, q̇, τ)] from
+    /// x = [q, q̇] (2nv,) with `tau` (nv,) held: nop's own plant step (`Dynamics::rk4_step`),
+    /// for a loop of your own that needs nop's plant.
+    fn rk4_step<'py>(&self, py: Python<'py>, x: Vec<f64>, tau: Vec<f64>, dt: f64) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let n = self.model.nv();
+        nop_core::error::check_len("x", x.len(), 2 * n).py(py)?;
+        nop_core::error::check_len("tau", tau.len(), n).py(py)?;
+        if !(dt.is_finite() && dt > 0.0) {
+            return Err(crate::errors::config_error(py, "dt", dt, "a step > 0 s"));
+        }
+        let mut x = x;
+        nop_core::sim::Dynamics::new(&self.model, dt).rk4_step(&mut x, &tau);
+        Ok(PyArray1::from_vec(py, x))
+    }
+
     /// The plant's forward dynamics q̈ = ABA(q, q̇, τ − τ_f(q̇)), with the joint
     /// friction τ_f of `with_joint_friction` (equal to `aba` without it).
     fn forward_dynamics<'py>(

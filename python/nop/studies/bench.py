@@ -530,20 +530,6 @@ def _written(result: BenchResult, folder: Path | None, files: dict[str, str]) ->
     return result
 
 
-def _rk4_step(robot: Any, x: np.ndarray, tau: np.ndarray, h: float) -> np.ndarray:
-    """One RK4 step of the robot through `Robot.aba`: a plant outside the compensator."""
-    n = robot.nv
-
-    def f(s: np.ndarray) -> np.ndarray:
-        return np.concatenate([s[n:], robot.aba(s[:n], s[n:], tau)])
-
-    k1 = f(x)
-    k2 = f(x + 0.5 * h * k1)
-    k3 = f(x + 0.5 * h * k2)
-    k4 = f(x + h * k3)
-    return x + h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-
-
 def compensator_overhead(
     predictor: str = "numerical", predictor_step: float = 0.02, duration: float = 20.0, seed: int = 0, cpu: int | None = None
 ) -> dict[str, Any]:
@@ -590,7 +576,7 @@ def compensator_overhead(
             ticks[k] = clock() - start
             is_sample[k] = meas is not None
             sent.append(u)
-            x = _rk4_step(robot, x, sent[k - d] if k >= d else hold, dt)
+            x = robot.rk4_step(x, sent[k - d] if k >= d else hold, dt)
     finally:
         if allowed is not None:
             os.sched_setaffinity(0, allowed)
