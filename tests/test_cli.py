@@ -139,7 +139,13 @@ def test_mismatch_quick(tmp_path):
     payload = rows[("payload", 3.0)]
     assert payload["plant"]["modifications"][0]["payload"]["mass"] == 3.0
     assert payload["numerical"]["prediction_error"] > 5 * rows[("none", 0.0)]["numerical"]["prediction_error"]
-    assert len(result["answer"]) == 7 and all(a.startswith("payload:") for a in result["answer"])
+    assert len(result["answer"]) == 13 and all(a.startswith("payload:") for a in result["answer"])
+    # DAgger: one retraining of each plant operator on its own loop (two guarded loops for P̂).
+    for key in ("dagger_case2", "dagger_residual"):
+        (it,) = payload[key]["iterations"]
+        assert it["pairs_total"] == 2000 + it["pairs_added"] and (tmp_path / "models" / Path(it["model"]).name).exists(), key
+        assert [c["seed"] for c in it["collection"]] == [100, 101]
+    assert all(c["predictor"] == "case2+guard" for c in payload["dagger_case2"]["iterations"][0]["collection"])
     # Online adaptation finds the payload and tracks nearly as the loop on the true model does
     # (measured 0.222 vs 0.183 over [1, 4] s of the quick loop, 1.022 vs 1.021 over [1, 20] s).
     assert payload["adaptive"]["rms_tracking_error"] < 1.3 * payload["known_model"]["rms_tracking_error"]

@@ -260,7 +260,7 @@ def _envelope(a: argparse.Namespace) -> int:
 def _mismatch(a: argparse.Namespace) -> int:
     from nop.studies.mismatch import MismatchOptions, run
 
-    result = run(MismatchOptions(Path(a.out), a.quick, a.minutes, a.pairs, a.duration))
+    result = run(MismatchOptions(Path(a.out), a.quick, a.minutes, a.pairs, a.duration, dagger_iterations=a.dagger_iterations))
     print()
     print(result.table)
     print(f"\n(wrote {result.files[1]}, .json, .png, .pdf in {result['wall_s']:.0f} s)")
@@ -508,6 +508,12 @@ def _mismatch_command(sub: Any) -> None:
     mm.add_argument("--minutes", type=float, default=None, help="training minutes per plant operator (default 3, quick 0.25)")
     mm.add_argument("--pairs", type=int, default=None, help="training pairs per plant (default 20000, quick 2000)")
     mm.add_argument("--duration", type=float, default=None, help="closed-loop seconds (default 20, quick 4)")
+    mm.add_argument(
+        "--dagger-iterations",
+        type=int,
+        default=None,
+        help="DAgger retrainings of each plant operator on its own loop, each with --minutes (default 2, quick 1; 0: none)",
+    )
     mm.set_defaults(func=_mismatch)
 
 

@@ -16,6 +16,12 @@ and three predictors compete in the paper's closed loop (20 s, D = 0.2 s,
   the nominal model plus a residual operator (`nop.residual`) trained on the
   same plant data: the network learns the mismatch and the coarse step's
   error together (retrained per setting, the same time budget);
+- ``DAgger P̂`` and ``DAgger residual``: those two operators trained on their own loop
+  (`nop.train.dagger`): the loop runs on the plant with the learned predictor (seeds 100
+  on, never the evaluated seed 0), every visited state is labelled with the plant's true
+  future read from that run, and the operator is retrained from scratch on the aggregate,
+  ``dagger_iterations`` times (default 2, the same budget each); the tracking of every
+  iteration is recorded;
 - ``P̂, shipped``: the bundled operator, trained on the nominal robot.
 - ``adaptive``: the numerical predictor and the controller on a model adapted
   online (`nop_core::sim::adaptation`) in what the mismatch is: a payload on the
@@ -52,6 +58,7 @@ from nop.config import Config, atomic_write_text
 from nop.errors import DivergenceError, NopError, config_error
 from nop.metrics import SIGMA_EVALUATION, label_sigma, zscored_mse
 from nop.studies.report import StudyResult
+from nop.train.dagger import DaggerOptions
 
 PAYLOAD_COM = [0.0, 0.0, 0.05]  # m in the end-effector link frame
 FULL = {"payload": [1.0, 3.0], "damping": [0.5, 2.0], "mass_scale": [0.8, 1.2]}
@@ -71,6 +78,8 @@ KEYS = (
     "numerical_20ms",
     "plant_case2",
     "plant_residual",
+    "dagger_case2",
+    "dagger_residual",
     "shipped_case2",
     "adaptive",
     "adaptive_all",
@@ -192,7 +201,9 @@ def _accuracy(nominal, config: Config, predictor: str, onnx: Path | None, data) 
     return zscored_mse(out["prediction"], label, label_sigma(label))  # SIGMA_EVALUATION
 
 
-def _setting(nominal: Any, kind: str, size: float, duration: float, pairs: int, minutes: float, models_dir: Path) -> dict[str, Any]:
+def _setting(  # noqa: PLR0913 — one setting of the sweep and its training budget
+    nominal: Any, kind: str, size: float, duration: float, pairs: int, minutes: float, models_dir: Path, dagger: DaggerOptions | None
+) -> dict[str, Any]:
     """One plant setting: every predictor's loop, and the operators trained on the plant's data."""
     from nop.export import bundled_model
     from nop.simulation import describe_robot
@@ -214,7 +225,7 @@ def _setting(nominal: Any, kind: str, size: float, duration: float, pairs: int, 
     row["adaptive_all"] = _loop(plant, nominal, loop_cfg, "numerical", None, adapt=ADAPT_ALL)
     row["known_model"] = _loop(plant, plant, loop_cfg, "numerical", None)
     row["identified"], identified = _identified(plant, nominal, loop_cfg, ADAPT[kind])
-    _plant_operators(row, nominal, plant, loop_cfg, pairs, minutes, models_dir, identified)
+    _plant_operators(row, nominal, plant, loop_cfg, pairs, minutes, models_dir, identified, dagger)
     return row
 
 
@@ -250,12 +261,85 @@ def _identified(plant: Any, nominal: Any, config: Config, adapt: dict[str, Any])
     return out, fit["robot"]
 
 
-def _plant_operators(
-    row: dict[str, Any], nominal: Any, plant: Any, loop_cfg: Config, pairs: int, minutes: float, models_dir: Path, identified: Any
+def _dagger_rows(  # noqa: PLR0913 — the setting, its expert data and models, and the budget
+    row: dict[str, Any],
+    nominal: Any,
+    plant: Any,
+    loop_cfg: Config,
+    ds: Any,
+    trained: dict[str, Path],
+    minutes: float,
+    models_dir: Path,
+    options: DaggerOptions | None,
+) -> dict[str, Path]:
+    """`row` with the DAgger P̂ and residual operator (`nop.train.dagger`) grown from the
+    plant-trained ones (`trained`: predictor → model); their last models, by predictor."""
+    from nop.simulation import Sampling
+    from nop.train.dagger import dagger
+
+    last: dict[str, Path] = {}
+    for key, predictor in (("dagger_case2", "case2"), ("dagger_residual", "residual")):
+        if options is None:
+            row[key] = _diverged("not run (dagger_iterations = 0)")
+            continue
+        start = trained[predictor]
+
+        def train(path: Path, i: int, start: Path = start, predictor: str = predictor) -> Path:
+            name = f"{start.stem}_dagger{i}"
+            return (_train if predictor == "case2" else _train_residual)(path, models_dir, name, minutes)
+
+        def evaluate(path: Path, predictor: str = predictor) -> dict[str, Any]:
+            return _loop(plant, nominal, loop_cfg, predictor, path)
+
+        iterations = dagger(
+            plant=plant,
+            nominal=nominal,
+            data=ds,
+            model=start,
+            predictor=predictor,
+            config=loop_cfg,
+            sampling=Sampling.paper(),
+            train=train,
+            evaluate=evaluate,
+            options=options,
+        )
+        final = iterations[-1]
+        row[key] = {
+            **final.evaluation,
+            "model": {"path": final.model, "sha256": final.model_sha256, "pairs": final.pairs_total},
+            "iterations": [
+                {
+                    "iteration": it.iteration,
+                    "rms_tracking_error": it.evaluation["rms_tracking_error"],
+                    "diverged": it.evaluation["diverged"],
+                    "pairs_added": it.pairs_added,
+                    "pairs_total": it.pairs_total,
+                    "collection_diverged": sum(1 for c in it.collection if c["diverged"]),
+                    "collection": it.collection,
+                    "model": it.model,
+                }
+                for it in iterations
+            ],
+            "options": options.__dict__,
+        }
+        last[predictor] = Path(final.model)
+    return last
+
+
+def _plant_operators(  # noqa: PLR0913 — the setting, its budget and the models it compares
+    row: dict[str, Any],
+    nominal: Any,
+    plant: Any,
+    loop_cfg: Config,
+    pairs: int,
+    minutes: float,
+    models_dir: Path,
+    identified: Any,
+    dagger: DaggerOptions | None,
 ) -> None:
-    """`row` with the P̂ and the residual operator trained on the plant's data, and every
-    predictor's z-scored MSE against the plant's true futures (NaN when its data diverge),
-    the `identified` model's numerical predictor included."""
+    """`row` with the P̂ and the residual operator trained on the plant's data, their DAgger
+    successors, and every predictor's z-scored MSE against the plant's true futures (NaN
+    when its data diverge), the `identified` model's numerical predictor included."""
     from nop.dataset import default_data_config, rollouts
     from nop.export import bundled_model
 
@@ -275,6 +359,8 @@ def _plant_operators(
         }
         row["plant_case2"] = failed
         row["plant_residual"] = dict(failed)
+        row["dagger_case2"] = dict(failed)
+        row["dagger_residual"] = dict(failed)
         for key in ("numerical", "numerical_20ms", "shipped_case2", "adaptive", "adaptive_all", "known_model", "identified"):
             row[key]["zscored_mse_vs_true_future"] = float("nan")
     else:
@@ -287,6 +373,14 @@ def _plant_operators(
         residual_card = json.loads(residual.with_suffix(".json").read_text())
         row["plant_case2"] = _loop(plant, nominal, loop_cfg, "case2", onnx)
         row["plant_residual"] = _loop(plant, nominal, loop_cfg, "residual", residual)
+        last = _dagger_rows(row, nominal, plant, loop_cfg, ds, {"case2": onnx, "residual": residual}, minutes, models_dir, dagger)
+        scored = [("dagger_case2", "case2", last.get("case2"), 0.0), ("dagger_residual", "residual", last.get("residual"), 0.0)]
+        for key, predictor, onnx_path, step in scored:
+            row[key]["zscored_mse_vs_true_future"] = (
+                float("nan")
+                if onnx_path is None
+                else _accuracy(nominal, data_cfg.replace(predictor_step=step), predictor, onnx_path, fresh)
+            )
         for key, predictor, onnx_path, step in (
             ("numerical", "numerical", None, 0.0),
             ("numerical_20ms", "numerical", None, 0.02),
@@ -324,10 +418,13 @@ def measure(
     duration: float | None = None,
     out: Path = Path("out/mismatch"),
     progress: bool = True,
+    dagger_iterations: int | None = None,
 ) -> dict[str, Any]:
     from nop.machine import provenance
 
     sweep = QUICK if quick else FULL
+    dagger_iterations = dagger_iterations if dagger_iterations is not None else (1 if quick else DaggerOptions().iterations)
+    dagger = DaggerOptions(iterations=dagger_iterations, loops=2 if quick else DaggerOptions().loops) if dagger_iterations else None
     minutes = minutes if minutes is not None else (0.25 if quick else 3.0)
     pairs = pairs if pairs is not None else (2000 if quick else 20000)
     duration = duration if duration is not None else (4.0 if quick else 20.0)
@@ -338,7 +435,7 @@ def measure(
     settings = [("none", 0.0)] + [(kind, size) for kind, sizes in sweep.items() for size in sizes]
     for kind, size in settings:
         t0 = time.perf_counter()
-        row = _setting(nominal, kind, size, duration, pairs, minutes, models_dir)
+        row = _setting(nominal, kind, size, duration, pairs, minutes, models_dir, dagger)
         row["wall_s"] = time.perf_counter() - t0
         rows.append(row)
         if progress:
@@ -346,6 +443,8 @@ def measure(
                 f"  {kind:<10} {size:>4g} {UNITS.get(kind, ''):<9}  tracking: numerical {row['numerical']['rms_tracking_error']:.4f}, "
                 f"20 ms {row['numerical_20ms']['rms_tracking_error']:.4f}, P̂ plant {row['plant_case2']['rms_tracking_error']:.4f}, "
                 f"residual plant {row['plant_residual']['rms_tracking_error']:.4f}, "
+                f"DAgger P̂ {row['dagger_case2']['rms_tracking_error']:.4f}, "
+                f"DAgger residual {row['dagger_residual']['rms_tracking_error']:.4f}, "
                 f"P̂ shipped {row['shipped_case2']['rms_tracking_error']:.4f}, adaptive {row['adaptive']['rms_tracking_error']:.4f}, "
                 f"adaptive all {row['adaptive_all']['rms_tracking_error']:.4f}, "
                 f"identified offline {row['identified']['rms_tracking_error']:.4f}, "
@@ -363,6 +462,7 @@ def measure(
             "residual": f"numerical predictor at {RESIDUAL_STEP * 1000:g} ms steps on the nominal model + ResidualMLP "
             "(training/train_residual.py defaults), retrained per setting on the same data and budget",
             "data": "nop.rollouts(robot=plant, model_robot=xarm6), seed 0, σ = 0.01, labels the plant's true futures",
+            "dagger": None if dagger is None else {**dagger.__dict__, "minutes_per_iteration": minutes},
         },
         # The σ of zscored_mse_vs_true_future (the fresh pairs of each plant, seed 1000).
         "sigma": SIGMA_EVALUATION,
@@ -374,7 +474,12 @@ def measure(
     }
 
 
-LEARNED = {"plant_case2": "plant-trained P̂", "plant_residual": "plant-trained residual operator"}
+LEARNED = {
+    "plant_case2": "plant-trained P̂",
+    "plant_residual": "plant-trained residual operator",
+    "dagger_case2": "DAgger P̂",
+    "dagger_residual": "DAgger residual operator",
+}
 
 
 def answer(rows: list[dict[str, Any]]) -> list[str]:
@@ -406,6 +511,18 @@ def answer(rows: list[dict[str, Any]]) -> list[str]:
                 )
             else:
                 lines.append(f"{kind}: the {name} never tracks better than the nominal numerical predictor here ({sizes}).")
+    for key, start, name in (
+        ("dagger_case2", "plant_case2", "DAgger P̂"),
+        ("dagger_residual", "plant_residual", "DAgger residual operator"),
+    ):
+        for kind, sel in ordered.items():
+            per = []
+            for r in sel:
+                its = r[key].get("iterations") or []
+                track = [r[start]["rms_tracking_error"], *(it["rms_tracking_error"] for it in its)]
+                per.append(f"{r['size']:g}: " + " → ".join("diverges" if not math.isfinite(v) else f"{v:.3f}" for v in track))
+            if per and any(r[key].get("iterations") for r in sel):
+                lines.append(f"{kind}: {name}, tracking per DAgger iteration (0: trained on the nominal loop's data): {'; '.join(per)}.")
     for kind, sel in ordered.items():
         ratio = lambda r, k: r[k]["rms_tracking_error"] / r["known_model"]["rms_tracking_error"]  # noqa: E731
         for key, name in (
@@ -426,7 +543,8 @@ def format_table(result: dict[str, Any]) -> str:
         return "—" if x is None or not math.isfinite(x) else f"{x:.3g}"
 
     names = (
-        "numerical | numerical 20 ms | P̂ plant data | residual plant data | P̂ shipped | adaptive | adaptive, all | "
+        "numerical | numerical 20 ms | P̂ plant data | residual plant data | DAgger P̂ | DAgger residual | P̂ shipped | "
+        "adaptive | adaptive, all | "
         "identified offline | known model"
     )
     keys = KEYS
@@ -462,6 +580,8 @@ def plot(result: dict[str, Any]):
         "numerical_20ms": ("tab:olive", "s", "numerical 20 ms (nominal)"),
         "plant_case2": ("tab:blue", "*", "P̂ trained on plant data"),
         "plant_residual": ("tab:red", "D", "residual trained on plant data"),
+        "dagger_case2": ("tab:cyan", "*", "DAgger P̂"),
+        "dagger_residual": ("tab:pink", "D", "DAgger residual"),
         "shipped_case2": ("tab:gray", "^", "P̂ shipped (nominal data)"),
         "adaptive": ("tab:purple", "v", "adaptive (online)"),
         "identified": ("tab:brown", "P", "identified offline"),
@@ -491,6 +611,7 @@ class MismatchOptions:
     pairs: int | None = None
     duration: float | None = None
     progress: bool = True
+    dagger_iterations: int | None = None
 
 
 @dataclass
@@ -516,7 +637,13 @@ def run(options: MismatchOptions) -> MismatchResult:
     if options.progress:
         print(f"nop mismatch: predictors on a plant that is not their model{' (quick)' if options.quick else ''}")
     data = measure(
-        quick=options.quick, minutes=options.minutes, pairs=options.pairs, duration=options.duration, out=path, progress=options.progress
+        quick=options.quick,
+        minutes=options.minutes,
+        pairs=options.pairs,
+        duration=options.duration,
+        out=path,
+        progress=options.progress,
+        dagger_iterations=options.dagger_iterations,
     )
     path.mkdir(parents=True, exist_ok=True)
     result = MismatchResult(data, format_table(data))

@@ -77,6 +77,9 @@ def model_card(  # noqa: PLR0913 — everything a card records, from the run tha
             "config": ds.metadata["config"],
             "options": ds.metadata["options"],
             "seed": ds.metadata["seed"],
+            "labels": ds.metadata.get("labels"),
+            # A DAgger aggregate's record (`nop.train.dagger`): its iteration, loops and the model that ran them.
+            **({"dagger": ds.metadata["dagger"]} if "dagger" in ds.metadata else {}),
             "nop_version": ds.metadata.get("nop_version"),
             "git_commit": ds.metadata.get("git_commit"),
         },

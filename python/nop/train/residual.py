@@ -221,6 +221,8 @@ def _data_record(ds: Any, n: int, source: dict[str, Any]) -> dict[str, Any]:
             "config": ds.metadata["config"],
             "options": ds.metadata["options"],
             "seed": ds.metadata["seed"],
+            "labels": ds.metadata.get("labels"),
+            **({"dagger": ds.metadata["dagger"]} if "dagger" in ds.metadata else {}),
             "git_commit": ds.metadata.get("git_commit"),
         },
     }
