@@ -326,6 +326,27 @@ def _dagger_rows(  # noqa: PLR0913 — the setting, its expert data and models, 
     return last
 
 
+def _plant_data(plant: Any, nominal: Any, data_cfg: Config, pairs: int) -> tuple[Any, Any, Config]:
+    """The plant's training pairs (seed 0) and fresh pairs (seed 1000) from rollouts of the
+    nominal loop, and their config. Where that loop diverges on the plant (joint damping),
+    the rollouts are halved in length, down to 1.25 s, until none diverges: shorter
+    rollouts, more of them, from the same initial-state distribution (a `DivergenceError`
+    when even those diverge)."""
+    from nop.dataset import rollouts
+
+    while True:
+        try:
+            # A tenth of the rollouts first: a length that diverges is found at a tenth of the cost.
+            rollouts(n=max(pairs // 10, 1), seed=0, config=data_cfg, robot=plant, model_robot=nominal, progress=False)
+            ds = rollouts(n=pairs, seed=0, config=data_cfg, robot=plant, model_robot=nominal, progress=False)
+            fresh = rollouts(n=min(pairs, 2000), seed=1000, config=data_cfg, robot=plant, model_robot=nominal, progress=False)
+            return ds, fresh, data_cfg
+        except DivergenceError:
+            if data_cfg.duration / 2 < 1.25:
+                raise
+            data_cfg = data_cfg.replace(duration=data_cfg.duration / 2)
+
+
 def _plant_operators(  # noqa: PLR0913 — the setting, its budget and the models it compares
     row: dict[str, Any],
     nominal: Any,
@@ -340,14 +361,14 @@ def _plant_operators(  # noqa: PLR0913 — the setting, its budget and the model
     """`row` with the P̂ and the residual operator trained on the plant's data, their DAgger
     successors, and every predictor's z-scored MSE against the plant's true futures (NaN
     when its data diverge), the `identified` model's numerical predictor included."""
-    from nop.dataset import default_data_config, rollouts
+    from nop.dataset import default_data_config
     from nop.export import bundled_model
 
     kind, size = row["kind"], row["size"]
     data_cfg = default_data_config().replace(plant_substeps=row["plant_substeps"])
     try:
-        ds = rollouts(n=pairs, seed=0, config=data_cfg, robot=plant, model_robot=nominal, progress=False)
-        fresh = rollouts(n=min(pairs, 2000), seed=1000, config=data_cfg, robot=plant, model_robot=nominal, progress=False)
+        ds, fresh, data_cfg = _plant_data(plant, nominal, data_cfg, pairs)
+        row["data_rollout_seconds"] = data_cfg.duration
     except DivergenceError as e:
         failed = {
             "diverged": f"the plant's data rollouts diverge: {e}",
