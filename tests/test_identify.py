@@ -167,3 +167,24 @@ def test_a_log_file_from_the_shell(noisy_log, tmp_path) -> None:
         ni.load_log(tmp_path / "text.npz")
     r = subprocess.run([sys.executable, "-m", "nop.cli", "identify", str(tmp_path / "bad.npz")], capture_output=True, text=True)
     assert r.returncode == 2 and "applied" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_the_default_body_is_the_last_body_on_a_robot_with_mimic_joints() -> None:
+    """A mimic joint keeps its body but is no coordinate: the end effector is body nb − 1, not nv − 1."""
+    from urdf_gen import gripper_urdf
+
+    robot = nop.Robot.from_urdf_string(gripper_urdf('<mimic joint="finger1" multiplier="-0.7" offset="0.01"/>'))
+    theta = robot.inertial_parameters()
+    assert robot.nv == 2 and theta.size == 30  # three bodies
+    heavier = theta.copy()
+    heavier[20:30] *= 1.5  # the mimic finger, the last body
+    plant = robot.with_inertial_parameters(heavier)
+    rng = np.random.default_rng(0)
+    q = rng.uniform(-1, 1, (200, 2)) * [1.0, 0.04]
+    v, a = rng.normal(size=(2, 200, 2))
+    tau = np.stack([plant.rnea(*s) for s in zip(q, v, a)])
+    fit = nop.identify.identify(robot, q, v, a, tau)
+    assert fit.links == ["b"]
+    assert abs(fit.theta[20] - 0.3) < 1e-9  # its mass, 1.5 × 0.2 kg
+    with pytest.raises(nop.ConfigError, match=r"body indices in \[0, 3\)"):
+        nop.identify.identify(robot, q, v, a, tau, bodies=[3])

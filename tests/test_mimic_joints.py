@@ -25,6 +25,7 @@ pin = pytest.importorskip("pinocchio", reason="Pinocchio (pip package `pin`) is 
 
 from test_locked_joints import EXAMPLE_URDFS, _train_module  # noqa: E402
 from test_locked_joints import dynamics_errors as compare  # noqa: E402
+from urdf_gen import gripper_urdf as _gripper  # noqa: E402
 
 TOL = 1e-9
 # Robots of example-robot-data whose movable mimic joints nop reads (alex_psyonic_hands and
@@ -173,20 +174,6 @@ def test_mimic_model_invariants():
     y = robot.joint_torque_regressor(q, v, a)
     assert y.shape == (2, 30)
     np.testing.assert_allclose(y @ robot.inertial_parameters(), robot.rnea(q, v, a), atol=1e-9)
-
-
-def _gripper(finger2_extra: str, finger1_type: str = "prismatic") -> str:
-    inertial = '<inertial><mass value="0.2"/><inertia ixx="1e-3" ixy="0" ixz="0" iyy="1e-3" iyz="0" izz="1e-3"/></inertial>'
-    limit = '<limit lower="-0.05" upper="0.05" effort="20" velocity="0.2"/>'
-    return f"""<robot name="gripper">
-      <link name="base"/><link name="palm">{inertial}</link><link name="a">{inertial}</link><link name="b">{inertial}</link>
-      <joint name="wrist" type="revolute"><parent link="base"/><child link="palm"/><origin xyz="0 0 0.1"/><axis xyz="0 1 0"/>
-        <limit lower="-2" upper="2" effort="10" velocity="1"/></joint>
-      <joint name="finger1" type="{finger1_type}"><parent link="palm"/><child link="a"/><origin xyz="0 0.02 0.05"/>
-        <axis xyz="0 1 0"/>{limit}</joint>
-      <joint name="finger2" type="prismatic"><parent link="palm"/><child link="b"/><origin xyz="0 -0.02 0.05"/>
-        <axis xyz="0 -1 0"/>{limit}{finger2_extra}</joint>
-    </robot>"""
 
 
 @pytest.mark.parametrize(

@@ -268,3 +268,18 @@ def write_urdf(tmp_path: Path | str, text: str, name: str = "robot.urdf") -> Pat
     path = Path(tmp_path) / name
     path.write_text(text)
     return path
+
+
+def gripper_urdf(finger2_extra: str, finger1_type: str = "prismatic") -> str:
+    """A wrist and two prismatic fingers; `finger2_extra` goes into the second finger (a `<mimic>`)."""
+    inertial = '<inertial><mass value="0.2"/><inertia ixx="1e-3" ixy="0" ixz="0" iyy="1e-3" iyz="0" izz="1e-3"/></inertial>'
+    limit = '<limit lower="-0.05" upper="0.05" effort="20" velocity="0.2"/>'
+    return f"""<robot name="gripper">
+      <link name="base"/><link name="palm">{inertial}</link><link name="a">{inertial}</link><link name="b">{inertial}</link>
+      <joint name="wrist" type="revolute"><parent link="base"/><child link="palm"/><origin xyz="0 0 0.1"/><axis xyz="0 1 0"/>
+        <limit lower="-2" upper="2" effort="10" velocity="1"/></joint>
+      <joint name="finger1" type="{finger1_type}"><parent link="palm"/><child link="a"/><origin xyz="0 0.02 0.05"/>
+        <axis xyz="0 1 0"/>{limit}</joint>
+      <joint name="finger2" type="prismatic"><parent link="palm"/><child link="b"/><origin xyz="0 -0.02 0.05"/>
+        <axis xyz="0 -1 0"/>{limit}{finger2_extra}</joint>
+    </robot>"""

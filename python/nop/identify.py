@@ -114,13 +114,15 @@ def identify(
     n = q.shape[0]
     if not (v.shape[0] == a.shape[0] == tau.shape[0] == n):
         raise shape_error("v, a, tau", f"{n} rows each (as q)", f"{v.shape[0]}, {a.shape[0]}, {tau.shape[0]}")
-    bodies = [nv - 1] if bodies is None else sorted(set(int(b) for b in bodies))
-    if not bodies or any(not 0 <= b < nv for b in bodies):
-        raise config_error("bodies", bodies, f"body indices in [0, {nv})")
+    theta0 = robot.inertial_parameters()
+    # Bodies, not coordinates: a robot with mimic joints has more bodies than nv.
+    nb = theta0.size // PARAMETERS_PER_BODY
+    bodies = [nb - 1] if bodies is None else sorted(set(int(b) for b in bodies))
+    if not bodies or any(not 0 <= b < nb for b in bodies):
+        raise config_error("bodies", bodies, f"body indices in [0, {nb})")
     unknowns = PARAMETERS_PER_BODY * len(bodies)
     if n * nv < unknowns:
         raise config_error("q", f"{n} samples", f"at least {int(np.ceil(unknowns / nv))} samples for {unknowns} unknowns")
-    theta0 = robot.inertial_parameters()
     y = robot.joint_torque_regressor(q, v, a)  # (N, nv, 10nv)
     cols = np.concatenate([np.arange(PARAMETERS_PER_BODY * b, PARAMETERS_PER_BODY * (b + 1)) for b in bodies])
     lhs = y[:, :, cols].reshape(-1, unknowns)
