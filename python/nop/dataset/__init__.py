@@ -6,7 +6,9 @@ each name re-exported here (``nop.dataset.fresh_pairs``, ``nop.dataset.ARRAYS``,
 * `nop.dataset.generate`: `rollouts` and `fresh_pairs`, and the metadata every dataset records;
 * `nop.dataset.shards`: the sharded format (``nop-shards/1``): shards, manifest, resumable
   runs, `ShardedDataset` (also importable as `nop.shards`);
-* `nop.dataset.distributed`: the Ray backend (also importable as `nop.distributed`).
+* `nop.dataset.distributed`: the Ray backend (also importable as `nop.distributed`);
+* `nop.dataset.logged`: Case 2 pairs from a logged run of the loop (the states it visited,
+  labelled with the plant's true futures), what DAgger aggregates (`nop.train.dagger`).
 """
 
 from __future__ import annotations

@@ -10,7 +10,6 @@ import platform
 import torch
 
 import nop
-import nop.cli
 from nop import fno
 from nop.machine import provenance
 from nop.train.checkpoint import Progress

@@ -13,7 +13,7 @@ import numpy as np
 import torch
 
 import nop
-import nop.cli
+import nop.arguments
 from nop.train.distributed import Part, World, all_sum, rank_part, world
 
 
@@ -45,7 +45,7 @@ def resolve_robot(args: argparse.Namespace, cache: dict) -> nop.Robot | None:
     --urdf and --data, the URDF must have the dataset's dynamics. None for a system's dataset."""
     if args.urdf and args.robot:
         raise SystemExit("train_fno.py: give --urdf or --robot, not both")
-    robot = nop.Robot.from_urdf(args.urdf, locked_joints=nop.cli.locks(args)) if args.urdf else None
+    robot = nop.Robot.from_urdf(args.urdf, locked_joints=nop.arguments.locks(args)) if args.urdf else None
     if args.data:
         ds, _, _ = load_data(args, cache, robot)
         metadata = ds.ds.metadata if isinstance(ds, Part) else ds.metadata

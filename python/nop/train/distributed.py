@@ -12,7 +12,6 @@ import numpy as np
 import torch
 
 import nop
-import nop.cli
 
 
 class World(NamedTuple):

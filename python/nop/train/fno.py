@@ -60,7 +60,7 @@ import numpy as np
 import torch
 
 import nop
-import nop.cli
+import nop.arguments
 from nop.export import export_onnx, model_stem, write_card
 from nop.train.card import envelope_of as envelope_of
 from nop.train.card import model_card, model_name, weights_sha256
@@ -126,7 +126,7 @@ def parser() -> argparse.ArgumentParser:
         "--lock",
         action="append",
         default=[],
-        type=nop.cli.lock_argument,
+        type=nop.arguments.lock_argument,
         metavar="NAME[=VALUE]",
         help="hold joint NAME of --urdf fixed at VALUE (default 0), as `nop rollouts --lock`; repeatable "
         "(with --data the dataset's record says which joints are locked)",

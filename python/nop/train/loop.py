@@ -13,7 +13,6 @@ import numpy as np
 import torch
 
 import nop
-import nop.cli
 from nop.metrics import SIGMA_TRAINING_UNBIASED, ErrorSums
 from nop.train.checkpoint import Progress
 from nop.train.data import Split, label_std_of, tensors

@@ -9,7 +9,6 @@ from typing import Any
 import torch
 
 import nop
-import nop.cli
 from nop import deeponet, fno
 from nop.train.data import Split
 from nop.train.distributed import all_sum
