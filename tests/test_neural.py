@@ -149,6 +149,8 @@ def test_bench_speedups_are_found_by_row_keys_not_labels():
     loop = by[("closed_loop", "numerical")]
     assert loop["speedup_vs_numerical"] is None and loop["timer"] == "Python wall time" and loop["meets_target"] is True
     assert loop["speedup_vs_reference"] == pytest.approx(19.4 / 0.25)
+    # A figure recorded on another machine says so, and its ratio is flagged cross-machine.
+    assert loop["speedup_cross_machine"] and not loop["reference_measured"] and "recorded, not this machine" in loop["reference"]
 
 
 def test_scaling_study_times_untrained_twins_at_other_delays(tmp_path):

@@ -129,6 +129,7 @@ def test_rollouts_train_demo_on_a_3dof_urdf(tmp_path):
         "--quick",
         "--no-scaling",
         "--no-rollouts",
+        "--no-pinocchio",
         "--out",
         str(bench),
     )

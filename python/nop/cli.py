@@ -216,6 +216,7 @@ def _bench(a: argparse.Namespace) -> int:
         quick=a.quick,
         scaling=not a.no_scaling,
         rollouts=not a.no_rollouts,
+        pinocchio=not a.no_pinocchio,
         urdf=a.urdf,
         models=a.models,
         compensator_only=a.compensator,
@@ -374,6 +375,11 @@ def _bench_command(sub: Any) -> None:
     bench.add_argument("--quick", action="store_true", help="fewer repetitions")
     bench.add_argument("--no-scaling", action="store_true", help="skip the predictor-cost-against-delay study")
     bench.add_argument("--no-rollouts", action="store_true", help="skip the rollouts benchmark (about 30 s)")
+    bench.add_argument(
+        "--no-pinocchio",
+        action="store_true",
+        help="do not time Pinocchio C++ beside the dynamics rows (its first build compiles for minutes; cached after)",
+    )
     bench.add_argument(
         "--compensator",
         action="store_true",

@@ -5,10 +5,25 @@ and a scaling study of predictor cost against the delay D.
 The dynamics and predictor rows are timed in Rust (`nop._core.time_dynamics`,
 `time_predictor`); the closed-loop rows are the Python wall time of a
 `nop.simulate` call (the Rust loop plus the binding around it: there is no
-Rust timer of a whole loop). Each row says which in its ``timer`` field."""
+Rust timer of a whole loop). Each row says which in its ``timer`` field.
+
+The dynamics rows' reference, Pinocchio C++, is measured in the same run on the
+same URDF and core: `nop.studies.pinocchio_ref` compiles a small C++ program
+against the `pin` wheel's headers (-O3 -march=native, cached), which times
+Pinocchio's own rnea, aba and crba at the state and in the way nop's rows are
+timed (samples of means over 2000 calls); the two are timed in alternating
+rounds, pinned to one core. Pinocchio's CRBA fills only the upper triangle of M
+and nop's all of it, so Pinocchio's row includes the copy to the lower triangle;
+its ABA and CRBA are timed in both of Pinocchio's conventions (LOCAL, WORLD) and
+the faster is the reference. Where that cannot be done (no `pin` headers, no C++
+compiler, a failed build, a URDF Pinocchio loads differently) the row says
+"not measured" and why, and has no ratio. The other references (the public
+code, its PyTorch FNOs) are figures recorded on another machine: their rows say
+so and their ratios are cross-machine."""
 
 from __future__ import annotations
 
+import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -22,6 +37,7 @@ from nop.errors import DivergenceError
 from nop.export import bundled_model, models_that_fit
 from nop.machine import provenance
 from nop.simulation import Sampling, describe_robot, simulate
+from nop.studies import pinocchio_ref
 from nop.studies.report import StudyResult
 
 RUST = "Rust"
@@ -36,21 +52,21 @@ DYNAMICS = ("rnea", "aba", "crba")
 PREDICTORS = ("numerical", "picard", "case2", "case1")
 LOOPS = (("numerical", "bounded"), ("picard", "bounded"), ("case2", "bounded"), ("case1", "uniform"))
 
-# Reference figures measured on this machine kind (SPEC.md §4, issues #2 and #3):
-# they are the comparison points, not nop's own measurements. They hold for D = 0.2 s.
+# Reference figures recorded once on another machine (not re-measured by `nop bench`): the
+# public code and its PyTorch FNOs, for D = 0.2 s. Their ratios are cross-machine.
+PUBLIC_CODE_SOURCE = "design brief SPEC.md §4 (2 vCPU Xeon, AVX-512, an earlier session)"
+FNO_SOURCE = "design brief SPEC.md §4 and issue #6 (2 vCPU Xeon, an earlier session)"
 REFERENCE = {
-    ("dynamics", "rnea"): ("Pinocchio C++", 0.77e-6),
-    ("dynamics", "aba"): ("Pinocchio C++", 1.6e-6),
-    ("dynamics", "crba"): ("Pinocchio C++", 0.54e-6),
-    ("predictor", "numerical"): ("public code, tol 1e-6", 33e-3),
-    ("predictor", "picard"): ("public code, tol 1e-6", 33e-3),
-    ("predictor", "case2"): ("public PyTorch FNO, batch 1", 2.9e-3),
-    ("predictor", "case1"): ("public PyTorch FNO, batch 1", 5.7e-3),
-    ("closed_loop", "numerical"): ("public code", 19.4),
-    ("closed_loop", "picard"): ("public code", 19.4),
-    ("closed_loop", "case2"): ("public code", 19.4),
-    ("closed_loop", "case1"): ("public code", 19.4),
+    ("predictor", "numerical"): ("public code, tol 1e-6", 33e-3, PUBLIC_CODE_SOURCE),
+    ("predictor", "picard"): ("public code, tol 1e-6", 33e-3, PUBLIC_CODE_SOURCE),
+    ("predictor", "case2"): ("public PyTorch FNO, batch 1", 2.9e-3, FNO_SOURCE),
+    ("predictor", "case1"): ("public PyTorch FNO, batch 1", 5.7e-3, FNO_SOURCE),
+    ("closed_loop", "numerical"): ("public code", 19.4, PUBLIC_CODE_SOURCE),
+    ("closed_loop", "picard"): ("public code", 19.4, PUBLIC_CODE_SOURCE),
+    ("closed_loop", "case2"): ("public code", 19.4, PUBLIC_CODE_SOURCE),
+    ("closed_loop", "case1"): ("public code", 19.4, PUBLIC_CODE_SOURCE),
 }
+DYNAMICS_INNER = 2000  # calls per timing sample, nop's and Pinocchio's alike
 TARGET = {
     ("dynamics", "rnea"): 0.6e-6,
     ("dynamics", "aba"): 1.0e-6,
@@ -87,9 +103,97 @@ def label(kind: str, subject: str, cfg: Config, sampling: str | None = None) -> 
     return f"closed loop {cfg.duration:g} s ({subject}, {sampling})"
 
 
-def measure(cfg: Config, quick: bool, robot: Any = None, models: dict[int, Path] | None = None) -> list[dict[str, Any]]:
+def _pinocchio_urdf(robot: Any) -> tuple[str | None, str | None]:
+    """The URDF Pinocchio should load to time the same model as `robot`, or why there is none."""
+    if robot.source == "bundled:xarm6":
+        return str(pinocchio_ref.bundled_urdf()), None
+    if robot.locked_joints:
+        return None, "the robot has locked joints, which Pinocchio's URDF model would move"
+    if robot.mimic_joints:
+        return None, "the robot has mimic joints, which Pinocchio's default URDF model moves independently"
+    if not Path(robot.source).is_file():
+        return None, f"the robot's description is not a file ({robot.source})"
+    return robot.source, None
+
+
+class _OneCore:
+    """Pins this process (and the programs it starts) to one core it may use, the last, for the block."""
+
+    def __enter__(self) -> int | None:
+        self.allowed = os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else None
+        if self.allowed is None:
+            return None
+        core = max(self.allowed)
+        os.sched_setaffinity(0, {core})
+        return core
+
+    def __exit__(self, *exc: object) -> None:
+        if self.allowed is not None:
+            os.sched_setaffinity(0, self.allowed)
+
+
+def time_dynamics_with_pinocchio(
+    robot: Any, samples: int, rounds: int, pinocchio: bool = True
+) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+    """nop's rnea, aba and crba per-call seconds (`samples` each) and Pinocchio C++'s on the same
+    URDF, timed in `rounds` alternating rounds on one core (`pinocchio` False: nop's alone). Returns nop's seconds by function and
+    the reference: ``measured``, ``why`` (when not), the build, and per function the chosen
+    variant and its seconds (the fastest of Pinocchio's conventions, by median)."""
+    reference: dict[str, Any] = {"name": "Pinocchio C++", "measured": False, "why": None, "build": None, "functions": {}}
+    urdf, why = _pinocchio_urdf(robot) if pinocchio else (None, "--no-pinocchio")
+    build = None
+    if urdf is not None:
+        try:
+            build = pinocchio_ref.build()
+            reference["build"] = build.describe()
+        except pinocchio_ref.Unavailable as e:
+            why = str(e)
+    reference["urdf"] = urdf
+    per_round = [samples // rounds + (1 if r < samples % rounds else 0) for r in range(rounds)]
+    ours: dict[str, list[np.ndarray]] = {name: [] for name in DYNAMICS}
+    theirs: dict[str, list[float]] = {v: [] for names in pinocchio_ref.VARIANTS.values() for v in names}
+    upper: dict[str, list[float]] = {"crba_upper_local": [], "crba_upper_world": []}
+    with _OneCore() as core:
+        reference["core"] = core
+        for n in per_round:
+            for name in DYNAMICS:
+                ours[name].append(_core.time_dynamics(robot, name, n, DYNAMICS_INNER))
+            if build is None or why is not None:
+                continue
+            try:
+                out = pinocchio_ref.run(build.binary, urdf or "", n, DYNAMICS_INNER)
+            except pinocchio_ref.Unavailable as e:
+                why = str(e)
+                continue
+            if out["joints"] != list(robot.joint_names) or out["nv"] != robot.nv:
+                why = f"Pinocchio's joints {out['joints']} are not nop's {list(robot.joint_names)}: not the same state"
+                continue
+            for variant in theirs:
+                theirs[variant] += out["seconds"][variant]
+            for variant in upper:
+                upper[variant] += out["seconds"].get(variant, [])
+    seconds = {name: np.concatenate(parts) for name, parts in ours.items()}
+    if why is not None:
+        reference["why"] = why
+        return seconds, reference
+    reference["measured"] = True
+    for name, variants in pinocchio_ref.VARIANTS.items():
+        best = min(variants, key=lambda v: float(np.median(theirs[v])))
+        reference["functions"][name] = {
+            "variant": best,
+            "seconds": np.asarray(theirs[best]),
+            "median_s_by_variant": {v: float(np.median(theirs[v])) for v in variants},
+        }
+    reference["crba_upper_triangle_only_median_s"] = {v: float(np.median(x)) for v, x in upper.items() if x}
+    return seconds, reference
+
+
+def measure(
+    cfg: Config, quick: bool, robot: Any = None, models: dict[int, Path] | None = None, pinocchio: bool = True
+) -> list[dict[str, Any]]:
     """Seconds per call of every benchmark on `robot` (default the bundled xArm6): rows with
-    kind, subject, name (label), timer, seconds. The neural rows are those of `models`
+    kind, subject, name (label), timer, seconds; the dynamics rows also carry ``pinocchio``,
+    the live reference (`time_dynamics_with_pinocchio`). The neural rows are those of `models`
     (case → model file; default the bundled models)."""
     robot = robot or _core.Robot.xarm6()
     if models is None:
@@ -108,8 +212,10 @@ def measure(cfg: Config, quick: bool, robot: Any = None, models: dict[int, Path]
         )
 
     samples = 30 if quick else 200
+    dynamics, reference = time_dynamics_with_pinocchio(robot, samples, rounds=3 if quick else 5, pinocchio=pinocchio)
     for name in DYNAMICS:
-        add("dynamics", name, RUST, _core.time_dynamics(robot, name, samples, 2000))
+        add("dynamics", name, RUST, dynamics[name])
+        rows[-1]["pinocchio"] = reference
     add("predictor", "numerical", RUST, _core.time_predictor(robot, cfg, "numerical", samples))
     add("predictor", "picard", RUST, _core.time_predictor(robot, cfg, "picard", max(10, samples // 4)))
     neural_samples = 100 if quick else 1000
@@ -131,16 +237,61 @@ def measure(cfg: Config, quick: bool, robot: Any = None, models: dict[int, Path]
     return rows
 
 
+def _reference(r: dict[str, Any], references: bool) -> dict[str, Any]:
+    """A row's reference: label, seconds (median, p99), whether measured in this run, where from."""
+    key = (r["kind"], r["subject"])
+    none = {
+        "reference": "none for this robot",
+        "reference_s": None,
+        "reference_p99_s": None,
+        "reference_measured": False,
+        "reference_source": None,
+    }
+    if "pinocchio" in r:
+        pin = r["pinocchio"]
+        if not pin["measured"]:
+            return {**none, "reference": f"Pinocchio C++: not measured ({pin['why']})", "reference_source": "not measured in this run"}
+        f = pin["functions"][r["subject"]]
+        build = pin["build"]
+        convention = {
+            "aba_local": ", LOCAL",
+            "aba_world": ", WORLD",
+            "crba_local": ", LOCAL, M symmetrised",
+            "crba_world": ", WORLD, M symmetrised",
+        }
+        return {
+            "reference": f"Pinocchio C++ {build['pin_version']}{convention.get(f['variant'], '')}, measured in this run",
+            "reference_s": float(np.median(f["seconds"])),
+            "reference_p99_s": float(np.percentile(f["seconds"], 99)),
+            "reference_measured": True,
+            "reference_source": "measured in this run, same core, alternating rounds "
+            f"({build['compiler']}, {' '.join(build['flags'][:4])})",
+            "reference_variant": f["variant"],
+        }
+    if not references or key not in REFERENCE:
+        return none
+    name, seconds, source = REFERENCE[key]
+    return {
+        "reference": f"{name} (recorded, not this machine: {source})",
+        "reference_s": seconds,
+        "reference_p99_s": None,
+        "reference_measured": False,
+        "reference_source": f"recorded, not this machine: {source}",
+    }
+
+
 def summarise(rows: list[dict[str, Any]], references: bool = True) -> list[dict[str, Any]]:
     """Medians, p99, targets, references and the speedups of the predictors over
-    our numerical and Picard ones, found by their keys. The targets and reference
-    figures are the xArm6's: `references=False` (another robot) leaves them out."""
+    our numerical and Picard ones, found by their keys. The dynamics rows' reference is
+    Pinocchio C++ measured in this run (on any robot it loads the same); the targets and
+    the recorded reference figures are the xArm6's: `references=False` (another robot)
+    leaves them out. A ratio to a recorded figure is flagged ``speedup_cross_machine``."""
     medians = {(r["kind"], r["subject"]): float(np.median(r["seconds"])) for r in rows}
     numerical, picard = medians[("predictor", "numerical")], medians[("predictor", "picard")]
     table = []
     for r in rows:
         key = (r["kind"], r["subject"])
-        ref_name, ref = REFERENCE[key] if references else ("none for this robot", None)
+        ref = _reference(r, references)
         median, target = medians[key], TARGET.get(key) if references else None
         predictor = r["kind"] == "predictor"
         table.append(
@@ -154,9 +305,9 @@ def summarise(rows: list[dict[str, Any]], references: bool = True) -> list[dict[
                 "samples": int(r["seconds"].size),
                 "target_s": target,
                 "meets_target": None if target is None else median <= target,
-                "reference": ref_name,
-                "reference_s": ref,
-                "speedup_vs_reference": None if ref is None else ref / median,
+                **ref,
+                "speedup_vs_reference": None if ref["reference_s"] is None else ref["reference_s"] / median,
+                "speedup_cross_machine": ref["reference_s"] is not None and not ref["reference_measured"],
                 "speedup_vs_numerical": numerical / median if predictor else None,
                 "speedup_vs_picard": picard / median if predictor else None,
             }
@@ -164,8 +315,42 @@ def summarise(rows: list[dict[str, Any]], references: bool = True) -> list[dict[
     return table
 
 
+def references_provenance(rows: list[dict[str, Any]], bundled: bool) -> dict[str, Any]:
+    """Where each reference comes from, for bench.json: Pinocchio C++ (measured in this run or
+    why not, pin version, compiler and flags, core, URDF, the median of each variant timed) and
+    the recorded figures (not measured here)."""
+    pin = next((r["pinocchio"] for r in rows if "pinocchio" in r), None)
+    out: dict[str, Any] = {}
+    if pin is not None:
+        out["pinocchio_cpp"] = {
+            "measured_in_this_run": pin["measured"],
+            "why_not": pin["why"],
+            "build": pin["build"],
+            "urdf": pin.get("urdf"),
+            "core": pin.get("core"),
+            "inner_calls_per_sample": DYNAMICS_INNER,
+            "chosen_variant": {name: f["variant"] for name, f in pin["functions"].items()},
+            "median_s_by_variant": {name: f["median_s_by_variant"] for name, f in pin["functions"].items()},
+            "crba_upper_triangle_only_median_s": pin.get("crba_upper_triangle_only_median_s"),
+            "like_with_like": "nop's crba fills all of M; Pinocchio's fills the upper triangle, so its timed "
+            "crba includes the copy to the lower one (the upper-only times are recorded beside it)",
+        }
+    if bundled:
+        out["recorded"] = {
+            f"{kind}/{subject}": {"name": name, "seconds": seconds, "source": source, "measured_in_this_run": False}
+            for (kind, subject), (name, seconds, source) in REFERENCE.items()
+        }
+    return out
+
+
 def measure_all(
-    quick: bool = False, scaling: bool = True, rollouts: bool = True, out: Path | None = None, robot: Any = None, models: Any = None
+    quick: bool = False,
+    scaling: bool = True,
+    rollouts: bool = True,
+    out: Path | None = None,
+    robot: Any = None,
+    models: Any = None,
+    pinocchio: bool = True,
 ) -> dict[str, Any]:
     """Every benchmark on `robot` (default the bundled xArm6) with the neural models of the
     folder `models` that fit it (default the bundled ones; `models_that_fit`)."""
@@ -173,9 +358,11 @@ def measure_all(
     cfg = Config().for_robot(robot)
     bundled = robot.source == "bundled:xarm6"
     found, notes = models_that_fit(robot, cfg, models)
-    table = summarise(measure(cfg, quick, robot, found), references=bundled)
+    rows = measure(cfg, quick, robot, found, pinocchio=pinocchio)
+    table = summarise(rows, references=bundled)
     result: dict[str, Any] = {
         "rows": table,
+        "references": references_provenance(rows, bundled),
         "robot": describe_robot(robot),
         "notes": notes,
         "timers": TIMERS,
@@ -395,6 +582,8 @@ def format_table(result: dict[str, Any]) -> str:
         vs_num = "" if r["speedup_vs_numerical"] is None else f"{r['speedup_vs_numerical']:.3g}×"
         vs_picard = "" if r.get("speedup_vs_picard") is None else f"{r['speedup_vs_picard']:.3g}×"
         vs_ref = "" if r.get("speedup_vs_reference") is None else f"{r['speedup_vs_reference']:.3g}×"
+        if vs_ref and r.get("speedup_cross_machine"):
+            vs_ref += " (cross-machine)"
         lines.append(
             f"| {r['name']} | {r.get('timer', '')} | {_fmt(r['median_s'])} | {_fmt(r['p99_s'])} | {target} | "
             f"{r['reference']}{'' if r['reference_s'] is None else ': ' + _fmt(r['reference_s'])} | {vs_ref} | {vs_num} | {vs_picard} |"
@@ -468,12 +657,14 @@ def format_compensator(r: dict[str, Any]) -> str:
 @dataclass(frozen=True)
 class BenchOptions:
     """`nop bench`'s flags: one of the three benchmarks (the full one, ``compensator_only`` or
-    ``gym_only``), its size (``quick``) and robot (``urdf``, ``lock``, ``models``)."""
+    ``gym_only``), its size (``quick``) and robot (``urdf``, ``lock``, ``models``); ``pinocchio``
+    False leaves the live Pinocchio C++ reference out (reported as not measured)."""
 
     out: Path | None = Path("out/bench")
     quick: bool = False
     scaling: bool = True
     rollouts: bool = True
+    pinocchio: bool = True
     urdf: str | None = None
     models: str | None = None
     compensator_only: bool = False
@@ -513,7 +704,7 @@ def run(options: BenchOptions) -> BenchResult:
     if options.lock and not options.urdf:
         raise config_error("lock", options.lock, "--lock with --urdf PATH (the bundled xArm6 is used as published)")
     robot = _core.Robot.from_urdf(options.urdf, locked_joints=options.lock) if options.urdf else None
-    data = measure_all(options.quick, options.scaling, options.rollouts, path, robot, options.models)
+    data = measure_all(options.quick, options.scaling, options.rollouts, path, robot, options.models, pinocchio=options.pinocchio)
     text = format_table(data)
     if "compensator" in data:
         text += "\n\n" + format_compensator(data["compensator"])
