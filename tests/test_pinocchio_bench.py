@@ -111,3 +111,14 @@ def test_without_pinocchio_the_row_says_not_measured_and_gives_no_ratio(monkeypa
         text = bench.format_table({"rows": list(table.values()), "provenance": {"cpu": "", "nop_version": "", "git_commit": None}})
         assert "(cross-machine)" in text and "not measured" in text
     assert "no C++ compiler" in reference["why"] or pinocchio_ref.missing() is not None
+
+
+@pytest.mark.filterwarnings("ignore:.*triangle inequality:UserWarning")  # the vendor's inertias, kept as written
+def test_a_robot_pinocchio_would_load_differently_is_not_timed_against_it():
+    urdf = str(pinocchio_ref.bundled_urdf())
+    assert bench._pinocchio_urdf(nop.Robot.from_urdf(urdf)) == (urdf, None)
+    locked = nop.Robot.from_urdf(urdf, locked_joints={"joint6": 0.0})
+    path, why = bench._pinocchio_urdf(locked)
+    assert path is None and "locked joints" in why
+    _, reference = bench.time_dynamics_with_pinocchio(locked, samples=2, rounds=1)
+    assert not reference["measured"] and "locked joints" in reference["why"]
