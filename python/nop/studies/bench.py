@@ -67,6 +67,10 @@ REFERENCE = {
     ("closed_loop", "case1"): ("public code", 19.4, PUBLIC_CODE_SOURCE),
 }
 DYNAMICS_INNER = 2000  # calls per timing sample, nop's and Pinocchio's alike
+# nop's and Pinocchio's dynamics samples alternate in rounds of this many samples of each
+# function: short rounds, so that the machine's load (shared, changing within seconds) falls
+# on both alike.
+SAMPLES_PER_ROUND = 2
 TARGET = {
     ("dynamics", "rnea"): 0.6e-6,
     ("dynamics", "aba"): 1.0e-6,
@@ -212,7 +216,7 @@ def measure(
         )
 
     samples = 30 if quick else 200
-    dynamics, reference = time_dynamics_with_pinocchio(robot, samples, rounds=3 if quick else 5, pinocchio=pinocchio)
+    dynamics, reference = time_dynamics_with_pinocchio(robot, samples, rounds=samples // SAMPLES_PER_ROUND, pinocchio=pinocchio)
     for name in DYNAMICS:
         add("dynamics", name, RUST, dynamics[name])
         rows[-1]["pinocchio"] = reference
