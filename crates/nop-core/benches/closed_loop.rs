@@ -7,7 +7,7 @@
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use nop_core::sim::simulate::operating_point;
-use nop_core::sim::{simulate, Dynamics, NumericalPredictor, PicardPredictor, Predictor, Reference, Sampling, SimConfig};
+use nop_core::sim::{simulate, Dynamics, NumericalPredictor, PicardPredictor, Reference, Sampling, SimConfig};
 use nop_core::system::{run_system, RigidBody, SystemNumerical, SystemSpec, Unicycle};
 use std::hint::black_box;
 

@@ -33,7 +33,7 @@ use crate::sim::controller::ComputedTorque;
 use crate::sim::delay::pad_history;
 use crate::sim::rng::{normal, stream_rng, uniform, Stream};
 use crate::sim::simulate::{run_loop, LoopSpec};
-use crate::sim::{DelayLine, Dynamics, NumericalPredictor, Predictor, Reference, Sampling, SimConfig};
+use crate::sim::{DelayLine, Dynamics, NumericalPredictor, Reference, Sampling, SimConfig};
 
 /// The fields of [`RolloutOptions`], declared once (see [`crate::sim_config_fields`]).
 #[macro_export]

@@ -194,7 +194,7 @@ impl Operator {
         self.run(prediction)
     }
 
-    /// A residual operator: `correction` (2nv) to the coarse numerical
+    /// A residual operator: `correction` (n, 2nv for a robot) to the coarse numerical
     /// predictor's `coarse` P(0) (2nv), from `measurement` (2nv) and the N
     /// inputs written by `history`. The prediction is `coarse + correction`.
     pub fn correct(
@@ -211,7 +211,7 @@ impl Operator {
             ));
         }
         crate::error::check_len("coarse_prediction", coarse.len(), self.extra.len())?;
-        crate::error::check_len("correction", correction.len(), 2 * self.card.nv)?;
+        crate::error::check_len("correction", correction.len(), self.card.state_dim)?;
         for (d, s) in self.extra.iter_mut().zip(coarse) {
             *d = *s as f32;
         }

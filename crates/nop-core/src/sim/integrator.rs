@@ -108,6 +108,13 @@ pub trait Integrate {
     fn rk4_step(&mut self, x: &mut [f64], u: &[f64]);
     /// One step of length `h` with an input per stage ([`Rk4::step_staged`]).
     fn rk4_step_staged(&mut self, x: &mut [f64], h: f64, u_start: &[f64], u_mid: &[f64], u_end: &[f64]);
+    /// f(x, u) into `dx` (the Picard predictor's evaluations).
+    fn derivative(&mut self, x: &[f64], u: &[f64], dx: &mut [f64]);
+    /// f(x, u_a) and f(x, u_b) at one state (the robot shares the factorisation between them).
+    fn derivative_pair(&mut self, x: &[f64], u_a: &[f64], u_b: &[f64], dx_a: &mut [f64], dx_b: &mut [f64]) {
+        self.derivative(x, u_a, dx_a);
+        self.derivative(x, u_b, dx_b);
+    }
 }
 
 /// Everything one thread needs to integrate the robot: the model, a `Data`
@@ -234,5 +241,15 @@ impl Integrate for Dynamics<'_> {
     #[inline(always)]
     fn rk4_step_staged(&mut self, x: &mut [f64], h: f64, u_start: &[f64], u_mid: &[f64], u_end: &[f64]) {
         Dynamics::rk4_step_staged(self, x, h, u_start, u_mid, u_end)
+    }
+
+    #[inline(always)]
+    fn derivative(&mut self, x: &[f64], u: &[f64], dx: &mut [f64]) {
+        Dynamics::derivative(self, x, u, dx)
+    }
+
+    #[inline(always)]
+    fn derivative_pair(&mut self, x: &[f64], u_a: &[f64], u_b: &[f64], dx_a: &mut [f64], dx_b: &mut [f64]) {
+        Dynamics::derivative_pair(self, x, u_a, u_b, dx_a, dx_b)
     }
 }

@@ -40,6 +40,13 @@ impl<'s, S: System> Flow<'s, S> {
         self.rk4.step_staged(x, h, u_start, u_mid, u_end, |x, u, dx| s.rhs(w, x, u, dx));
     }
 
+    /// f(x, u) into `dx`, with this flow's scratch.
+    #[inline]
+    pub fn derivative(&mut self, x: &[f64], u: &[f64], dx: &mut [f64]) {
+        self.rhs_calls += 1;
+        self.system.rhs(&mut self.work, x, u, dx);
+    }
+
     /// κ(x, t) into `u`, with this flow's scratch.
     #[inline]
     pub fn control(&mut self, x: &[f64], t: f64, u: &mut [f64]) {
@@ -61,5 +68,10 @@ impl<S: System> Integrate for Flow<'_, S> {
     #[inline(always)]
     fn rk4_step_staged(&mut self, x: &mut [f64], h: f64, u_start: &[f64], u_mid: &[f64], u_end: &[f64]) {
         Flow::rk4_step_staged(self, x, h, u_start, u_mid, u_end)
+    }
+
+    #[inline(always)]
+    fn derivative(&mut self, x: &[f64], u: &[f64], dx: &mut [f64]) {
+        Flow::derivative(self, x, u, dx)
     }
 }

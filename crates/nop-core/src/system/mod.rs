@@ -95,6 +95,13 @@ pub trait System: Sync {
     /// Check the configuration and the system's own parameters together.
     fn validate(&self, config: &SimConfig) -> Result<()>;
 
+    /// The robot and its joint reference when the system is one (`RigidBody`):
+    /// predictors that read joints or the joint reference (Case 1, model
+    /// cards of robots) use them; `None` (the default) for other systems.
+    fn robot(&self) -> Option<(&crate::model::Model, &crate::sim::Reference)> {
+        None
+    }
+
     /// What the system is, as recorded in results, datasets and model cards:
     /// name, state and input names, parameters.
     fn describe(&self) -> serde_json::Value;

@@ -150,6 +150,10 @@ impl System for RigidBody<'_> {
         Ok(())
     }
 
+    fn robot(&self) -> Option<(&Model, &Reference)> {
+        Some((self.model, &self.reference))
+    }
+
     fn describe(&self) -> serde_json::Value {
         serde_json::json!({
             "kind": "robot",

@@ -113,7 +113,7 @@ pub fn generate_range<S: System, T: Store>(
         // Workspaces of this rollout's pairs, allocated once.
         let mut labels = Flow::new(system, config.dt);
         let mut exact = SystemNumerical::with_steps(1);
-        SystemPredictor::<S>::prepare(&mut exact, system, config)?;
+        SystemPredictor::<S>::prepare(&mut exact, system, config, None)?;
         let mut noise = stream_rng(seed, r as u64, Stream::PairNoise);
         let sigma = system.noise_sigma(config);
         let (mut meas, mut p0, mut z, mut u) = (vec![0.0; n], vec![0.0; n], vec![0.0; n], vec![0.0; m]);

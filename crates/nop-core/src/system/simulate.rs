@@ -13,8 +13,8 @@ use crate::sim::{Sampling, SimConfig};
 use crate::system::{Flow, System, SystemPredictor};
 
 /// What a run of [`run_system`] records: the robot loop's [`SimResult`] (one
-/// result type), with the system's state, input and position sizes; its
-/// predictor statistics and series are empty, and it has no adaptation.
+/// result type), with the system's state, input and position sizes; it has
+/// no adaptation.
 pub type SystemResult = SimResult;
 
 /// What a generic loop runs: the `plant` that moves, the `model` the
@@ -68,7 +68,7 @@ pub fn run_system<S: System>(
             format!("a constant delay for the predictor '{}' (a varying one needs \"numerical\" or \"none\")", predictor.name()),
         ));
     }
-    predictor.prepare(model, config)?;
+    predictor.prepare(model, config, model.robot().map(|(_, reference)| reference))?;
     let (steps, dt, n, m) = (config.steps(), config.dt, model.state_dim(), model.input_dim());
     let schedule = sampling.draw(dt, steps, &mut stream_rng(seed, index, Stream::Sampling))?;
     let arrivals = (!config.delay_variation.is_constant()).then(|| ArrivalSchedule::new(&config.delay_variation, config.delay, dt, steps));
@@ -110,7 +110,7 @@ pub fn run_system<S: System>(
         out.horizon_steps = (0..steps).map(|k| a.arrival[k] - k).collect();
     }
     let offset = if predictor.compensates() { config.delay } else { 0.0 };
-    let mut next_sample = 0;
+    let (mut next_sample, mut last_sample) = (0, 0);
     for k in 0..steps {
         let t = k as f64 * dt;
         observer(k, &x, &line)?;
@@ -122,6 +122,7 @@ pub fn run_system<S: System>(
         }
         if schedule.sample_steps.get(next_sample) == Some(&k) {
             next_sample += 1;
+            last_sample = k;
             for i in 0..n {
                 meas[i] = x[i] + sigma[i] * normal(&mut noise);
             }
@@ -161,11 +162,13 @@ pub fn run_system<S: System>(
         plant.check(&x, config).map_err(|e| diverged("the plant's", e, k + 1, dt))?;
         if k + 1 < steps && schedule.sample_steps.get(next_sample) != Some(&(k + 1)) {
             for _ in 0..repeats {
-                predictor.advance(&mut flow, &mut z, &u)?;
+                predictor.advance(&mut flow, &mut z, &u, k + 1 - last_sample)?;
             }
         }
     }
     out.schedule = schedule;
     out.notes = predictor.notes();
+    out.stats = predictor.stats().into_iter().map(|(k, v)| (k.to_string(), v)).collect();
+    out.series = predictor.series().into_iter().map(|(k, v)| (k.to_string(), v.to_vec())).collect();
     Ok(out)
 }

@@ -7,8 +7,8 @@ use crate::model::Model;
 use crate::neural::Envelope;
 use crate::sim::config::SimConfig;
 use crate::sim::delay_line::DelayLine;
-use crate::sim::integrator::Dynamics;
-use crate::sim::predictor::{NumericalPredictor, Predictor};
+use crate::sim::integrator::Integrate;
+use crate::sim::predictor::{NumericalPredictor, Plant, Predictor};
 use crate::sim::reference::Reference;
 
 /// `inner` (a neural predictor) at every sample, checked against the coarse
@@ -26,8 +26,11 @@ use crate::sim::reference::Reference;
 /// was trained for), when it has one, is compared with the run's sinusoid in
 /// [`prepare`](Predictor::prepare) and reported in the notes; the decision
 /// itself is the disagreement alone.
-pub struct GuardedPredictor {
-    inner: Box<dyn Predictor + Send>,
+///
+/// `P` is the plant (the robot by default; any system, whose disagreement is
+/// the max norm over its state components).
+pub struct GuardedPredictor<P: Plant = Model> {
+    inner: Box<dyn Predictor<P> + Send>,
     name: String,
     check: NumericalPredictor,
     exact: NumericalPredictor,
@@ -42,7 +45,7 @@ pub struct GuardedPredictor {
     distances: Vec<f64>,
 }
 
-impl std::fmt::Debug for GuardedPredictor {
+impl<P: Plant> std::fmt::Debug for GuardedPredictor<P> {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("GuardedPredictor")
             .field("name", &self.name)
@@ -54,10 +57,10 @@ impl std::fmt::Debug for GuardedPredictor {
     }
 }
 
-impl GuardedPredictor {
+impl<P: Plant> GuardedPredictor<P> {
     /// Guard `inner` with the check step and threshold of `config`
     /// (`guard_step`, `guard_threshold`); `envelope` is the model card's.
-    pub fn new(inner: Box<dyn Predictor + Send>, config: &SimConfig, envelope: Option<Envelope>) -> Self {
+    pub fn new(inner: Box<dyn Predictor<P> + Send>, config: &SimConfig, envelope: Option<Envelope>) -> Self {
         GuardedPredictor {
             name: format!("{}+guard", inner.name()),
             inner,
@@ -95,18 +98,18 @@ fn disagreement(a: &[f64], b: &[f64]) -> f64 {
     a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, |m: f64, d| if d.is_nan() { f64::INFINITY } else { m.max(d) })
 }
 
-impl Predictor for GuardedPredictor {
+impl<P: Plant> Predictor<P> for GuardedPredictor<P> {
     fn name(&self) -> &str {
         &self.name
     }
 
-    fn prepare(&mut self, model: &Model, config: &SimConfig, reference: Option<&Reference>) -> Result<()> {
-        self.inner.prepare(model, config, reference)?;
+    fn prepare(&mut self, plant: &P, config: &SimConfig, reference: Option<&Reference>) -> Result<()> {
+        self.inner.prepare(plant, config, reference)?;
         self.check = NumericalPredictor::with_steps(config.guard_step_steps());
         self.threshold = config.guard_threshold;
-        self.check.prepare(model, config, reference)?;
-        self.exact.prepare(model, config, reference)?;
-        self.coarse = vec![0.0; 2 * model.nv()];
+        Predictor::<P>::prepare(&mut self.check, plant, config, reference)?;
+        Predictor::<P>::prepare(&mut self.exact, plant, config, reference)?;
+        self.coarse = vec![0.0; plant.state_len()];
         self.rejected = false;
         self.samples = 0;
         self.fallbacks = 0;
@@ -120,7 +123,7 @@ impl Predictor for GuardedPredictor {
         Ok(())
     }
 
-    fn predict(&mut self, dynamics: &mut Dynamics, measurement: &[f64], history: &DelayLine, t: f64, z: &mut [f64]) -> Result<()> {
+    fn predict(&mut self, dynamics: &mut P::Flow<'_>, measurement: &[f64], history: &DelayLine, t: f64, z: &mut [f64]) -> Result<()> {
         self.samples += 1;
         let neural = self.inner.predict(dynamics, measurement, history, t, z);
         self.check.predict(dynamics, measurement, history, t, &mut self.coarse)?;
@@ -135,7 +138,7 @@ impl Predictor for GuardedPredictor {
         Ok(())
     }
 
-    fn advance(&mut self, dynamics: &mut Dynamics, z: &mut [f64], u: &[f64], since: usize) -> Result<()> {
+    fn advance(&mut self, dynamics: &mut P::Flow<'_>, z: &mut [f64], u: &[f64], since: usize) -> Result<()> {
         if self.rejected {
             dynamics.rk4_step(z, u);
             Ok(())

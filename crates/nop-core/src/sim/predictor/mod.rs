@@ -19,19 +19,116 @@ pub use residual::ResidualPredictor;
 
 use crate::error::Result;
 use crate::model::Model;
+use crate::neural::ModelCard;
 use crate::sim::config::SimConfig;
 use crate::sim::delay_line::DelayLine;
 use crate::sim::integrator::{Dynamics, Integrate};
 use crate::sim::reference::Reference;
+use crate::system::{Flow, System};
 
-/// What the closed loop asks of a predictor.
+/// What a predictor predicts for: the robot's [`Model`] (the robot loop of
+/// [`crate::sim::simulate`], its flow the robot's [`Dynamics`]) or any
+/// [`System`] (the generic loop of [`crate::system`], its flow a
+/// [`Flow<S>`](crate::system::Flow)). One [`Predictor`] trait serves both
+/// through this parameter: each predictor is written once, generic over the
+/// plant, and each loop runs it monomorphised on its own flow (no trait
+/// object between the predictor and the integrator, so the robot's hot path
+/// is the code it was before the two traits became one).
+pub trait Plant {
+    /// The integrator Ẑ flows with (RK4 steps, right-hand-side evaluations).
+    type Flow<'a>: Integrate
+    where
+        Self: 'a;
+
+    /// Name for errors: the robot's or the system's.
+    fn plant_name(&self) -> &str;
+
+    /// State size (2nv for a robot).
+    fn state_len(&self) -> usize;
+
+    /// Input size (nv for a robot).
+    fn input_len(&self) -> usize;
+
+    /// The robot, for the predictors that need joints and a joint reference
+    /// (Case 1); `None` for a system that is not a robot.
+    fn robot(&self) -> Option<&Model>;
+
+    /// Refuse a model card trained for another plant or experiment (a `Config` error naming the field).
+    fn check_card(&self, card: &ModelCard, config: &SimConfig, case: u8) -> Result<()>;
+}
+
+impl Plant for Model {
+    type Flow<'a> = Dynamics<'a>;
+
+    fn plant_name(&self) -> &str {
+        &self.name
+    }
+
+    fn state_len(&self) -> usize {
+        2 * self.nv()
+    }
+
+    fn input_len(&self) -> usize {
+        self.nv()
+    }
+
+    fn robot(&self) -> Option<&Model> {
+        Some(self)
+    }
+
+    fn check_card(&self, card: &ModelCard, config: &SimConfig, case: u8) -> Result<()> {
+        card.check(self, config, case)
+    }
+}
+
+impl<S: System> Plant for S {
+    type Flow<'a>
+        = Flow<'a, S>
+    where
+        S: 'a;
+
+    fn plant_name(&self) -> &str {
+        self.name()
+    }
+
+    fn state_len(&self) -> usize {
+        self.state_dim()
+    }
+
+    fn input_len(&self) -> usize {
+        self.input_dim()
+    }
+
+    fn robot(&self) -> Option<&Model> {
+        System::robot(self).map(|(model, _)| model)
+    }
+
+    fn check_card(&self, card: &ModelCard, config: &SimConfig, case: u8) -> Result<()> {
+        match System::robot(self) {
+            // A robot as a system (`RigidBody`) runs the robot's model cards.
+            Some((model, _)) => card.check(model, config, case),
+            None => card.check_system(self, config, case),
+        }
+    }
+}
+
+/// What a closed loop asks of a predictor, for the robot (`P` = [`Model`],
+/// the default: `dyn Predictor` is the robot's) or any [`System`] (`P` = the
+/// system).
 ///
 /// At a sample time T_i, [`predict`](Predictor::predict) maps the measurement
 /// X(T_i) and the delay line (the N inputs U(T_i − D) … U(T_i − dt), oldest
 /// first, that the plant will still receive) to Ẑ(T_i) ≈ X(T_i + D). Between
 /// samples, [`advance`](Predictor::advance) moves Ẑ one step; the default is
 /// the numerical flow `Z_{k+1} = RK4(Z_k, u_k)` under the input just commanded.
-pub trait Predictor {
+///
+/// Every predictor implements it for every plant; one that cannot serve a
+/// plant says why in [`prepare`](Predictor::prepare) (Case 1 needs a robot's
+/// joint reference). Calling `predict` on a concrete predictor (not through
+/// `dyn Predictor`) names the plant when the flow alone cannot:
+/// `Predictor::<Model>::predict(&mut p, &mut dynamics, ...)`
+/// ([`NumericalPredictor::predict`] is inherent and generic over the flow).
+pub trait Predictor<P: Plant = Model> {
     /// Short name recorded in results.
     fn name(&self) -> &str;
 
@@ -44,21 +141,22 @@ pub trait Predictor {
     /// Called once before the first step with the simulation it will serve:
     /// neural predictors check their model card here and keep the reference.
     /// `reference` is `None` when the controller gets its setpoints call by
-    /// call or is the user's own ([`crate::sim::Compensator`]); a predictor
-    /// that reads the reference (Case 1) refuses that.
-    fn prepare(&mut self, model: &Model, config: &SimConfig, reference: Option<&Reference>) -> Result<()> {
-        let _ = (model, config, reference);
+    /// call or is the user's own ([`crate::sim::Compensator`]), or for a
+    /// system that has no joint reference; a predictor that reads the
+    /// reference (Case 1) refuses that.
+    fn prepare(&mut self, plant: &P, config: &SimConfig, reference: Option<&Reference>) -> Result<()> {
+        let _ = (plant, config, reference);
         Ok(())
     }
 
-    /// Ẑ(T_i) into `z` (length 2nv) from `measurement` (length 2nv) at time `t`.
-    fn predict(&mut self, dynamics: &mut Dynamics, measurement: &[f64], history: &DelayLine, t: f64, z: &mut [f64]) -> Result<()>;
+    /// Ẑ(T_i) into `z` (length n, 2nv for a robot) from `measurement` (length n) at time `t`.
+    fn predict(&mut self, flow: &mut P::Flow<'_>, measurement: &[f64], history: &DelayLine, t: f64, z: &mut [f64]) -> Result<()>;
 
-    /// Advance Ẑ by one step under the commanded input `u` (length nv);
-    /// `since` counts steps since the last sample (1 right after it).
-    fn advance(&mut self, dynamics: &mut Dynamics, z: &mut [f64], u: &[f64], since: usize) -> Result<()> {
+    /// Advance Ẑ by one step under the commanded input `u` (length m, nv for
+    /// a robot); `since` counts steps since the last sample (1 right after it).
+    fn advance(&mut self, flow: &mut P::Flow<'_>, z: &mut [f64], u: &[f64], since: usize) -> Result<()> {
         let _ = since;
-        dynamics.rk4_step(z, u);
+        flow.rk4_step(z, u);
         Ok(())
     }
 
@@ -180,12 +278,12 @@ pub(crate) fn fill_history(history: &DelayLine, buf: &mut [f32]) {
     }
 }
 
-/// A boxed or borrowed predictor is a predictor: the compensator owns a
+/// A boxed or borrowed predictor is a predictor (for the same plant): the compensator owns a
 /// `Box<dyn Predictor + Send>` in a long-lived loop and borrows a
 /// `&mut dyn Predictor` in [`crate::sim::simulate::run_loop`].
 macro_rules! forward_predictor {
     ($($ty:ty),*) => {$(
-        impl<P: Predictor + ?Sized> Predictor for $ty {
+        impl<P: Plant, T: Predictor<P> + ?Sized> Predictor<P> for $ty {
             #[inline(always)]
             fn name(&self) -> &str {
                 (**self).name()
@@ -194,16 +292,16 @@ macro_rules! forward_predictor {
             fn compensates(&self) -> bool {
                 (**self).compensates()
             }
-            fn prepare(&mut self, model: &Model, config: &SimConfig, reference: Option<&Reference>) -> Result<()> {
-                (**self).prepare(model, config, reference)
+            fn prepare(&mut self, plant: &P, config: &SimConfig, reference: Option<&Reference>) -> Result<()> {
+                (**self).prepare(plant, config, reference)
             }
             #[inline(always)]
-            fn predict(&mut self, dynamics: &mut Dynamics, measurement: &[f64], history: &DelayLine, t: f64, z: &mut [f64]) -> Result<()> {
-                (**self).predict(dynamics, measurement, history, t, z)
+            fn predict(&mut self, flow: &mut P::Flow<'_>, measurement: &[f64], history: &DelayLine, t: f64, z: &mut [f64]) -> Result<()> {
+                (**self).predict(flow, measurement, history, t, z)
             }
             #[inline(always)]
-            fn advance(&mut self, dynamics: &mut Dynamics, z: &mut [f64], u: &[f64], since: usize) -> Result<()> {
-                (**self).advance(dynamics, z, u, since)
+            fn advance(&mut self, flow: &mut P::Flow<'_>, z: &mut [f64], u: &[f64], since: usize) -> Result<()> {
+                (**self).advance(flow, z, u, since)
             }
             fn handles_varying_delay(&self) -> bool {
                 (**self).handles_varying_delay()
@@ -224,4 +322,4 @@ macro_rules! forward_predictor {
     )*};
 }
 
-forward_predictor!(Box<P>, &mut P);
+forward_predictor!(Box<T>, &mut T);

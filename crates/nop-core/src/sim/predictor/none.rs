@@ -2,15 +2,15 @@
 
 use crate::error::Result;
 use crate::sim::delay_line::DelayLine;
-use crate::sim::integrator::Dynamics;
-use crate::sim::predictor::Predictor;
+use crate::sim::predictor::{Plant, Predictor};
 
 /// The nominal controller on the latest measurement, held between samples,
-/// against the reference at the current time: shows what the delay does.
+/// against the reference at the current time: shows what the delay does
+/// (any plant; `system::SystemUncompensated` is this type).
 #[derive(Clone, Debug, Default)]
 pub struct NoPrediction;
 
-impl Predictor for NoPrediction {
+impl<P: Plant> Predictor<P> for NoPrediction {
     fn name(&self) -> &str {
         "none"
     }
@@ -23,12 +23,12 @@ impl Predictor for NoPrediction {
         false
     }
 
-    fn predict(&mut self, _: &mut Dynamics, measurement: &[f64], _: &DelayLine, _: f64, z: &mut [f64]) -> Result<()> {
+    fn predict(&mut self, _: &mut P::Flow<'_>, measurement: &[f64], _: &DelayLine, _: f64, z: &mut [f64]) -> Result<()> {
         z.copy_from_slice(measurement);
         Ok(())
     }
 
-    fn advance(&mut self, _: &mut Dynamics, _: &mut [f64], _: &[f64], _: usize) -> Result<()> {
+    fn advance(&mut self, _: &mut P::Flow<'_>, _: &mut [f64], _: &[f64], _: usize) -> Result<()> {
         Ok(())
     }
 }

@@ -1,11 +1,10 @@
 //! The numerical predictor: RK4 over the delay line, at the plant's step or coarser.
 
 use crate::error::Result;
-use crate::model::Model;
 use crate::sim::config::SimConfig;
 use crate::sim::delay_line::DelayLine;
-use crate::sim::integrator::{Dynamics, Integrate};
-use crate::sim::predictor::{integrate_line, Predictor, StageInputs};
+use crate::sim::integrator::Integrate;
+use crate::sim::predictor::{integrate_line, Plant, Predictor, StageInputs};
 use crate::sim::reference::Reference;
 
 /// `P_i(0)`: integrate the plant from the measurement under the N inputs in
@@ -70,13 +69,18 @@ impl NumericalPredictor {
         integrate_line(flow, self.steps, &mut self.stage, history, z);
     }
 
-    /// Stage buffers for inputs of `m` components.
-    pub(crate) fn resize(&mut self, m: usize) {
-        self.stage.resize(m);
+    /// [`integrate`](Self::integrate) as the trait's `predict`, callable on a
+    /// concrete `NumericalPredictor` with any flow (the robot's `Dynamics`, a
+    /// system's `Flow`) without naming the plant. Never fails.
+    #[inline]
+    pub fn predict<F: Integrate>(&mut self, flow: &mut F, measurement: &[f64], history: &DelayLine, t: f64, z: &mut [f64]) -> Result<()> {
+        let _ = t;
+        self.integrate(flow, measurement, history, z);
+        Ok(())
     }
 }
 
-impl Predictor for NumericalPredictor {
+impl<P: Plant> Predictor<P> for NumericalPredictor {
     fn name(&self) -> &str {
         "numerical"
     }
@@ -85,13 +89,14 @@ impl Predictor for NumericalPredictor {
         true
     }
 
-    fn prepare(&mut self, model: &Model, _: &SimConfig, _: Option<&Reference>) -> Result<()> {
-        self.stage.resize(model.nv());
+    fn prepare(&mut self, plant: &P, _: &SimConfig, _: Option<&Reference>) -> Result<()> {
+        self.stage.resize(plant.input_len());
         Ok(())
     }
 
-    fn predict(&mut self, dynamics: &mut Dynamics, measurement: &[f64], history: &DelayLine, _: f64, z: &mut [f64]) -> Result<()> {
-        self.integrate(dynamics, measurement, history, z);
+    #[inline]
+    fn predict(&mut self, flow: &mut P::Flow<'_>, measurement: &[f64], history: &DelayLine, _: f64, z: &mut [f64]) -> Result<()> {
+        self.integrate(flow, measurement, history, z);
         Ok(())
     }
 }

@@ -3,8 +3,8 @@
 use crate::error::{NopError, Result};
 use crate::sim::config::SimConfig;
 use crate::sim::delay_line::DelayLine;
-use crate::sim::integrator::Dynamics;
-use crate::sim::predictor::{input_moments, Predictor};
+use crate::sim::integrator::Integrate;
+use crate::sim::predictor::{input_moments, Plant, Predictor};
 
 /// Solves `P(θ) = X(T_i) + ∫_{−D}^{θ} f(P(s), U(T_i + s)) ds` by successive
 /// approximation on a grid of intervals: the delay is cut into predictor steps
@@ -104,16 +104,20 @@ impl PicardPredictor {
             start = end;
         }
     }
-}
 
-impl Predictor for PicardPredictor {
-    fn name(&self) -> &str {
-        "picard"
-    }
-
-    fn predict(&mut self, dynamics: &mut Dynamics, measurement: &[f64], history: &DelayLine, t: f64, z: &mut [f64]) -> Result<()> {
+    /// The trait's `predict`, generic over the flow (the robot's `Dynamics`, a
+    /// system's `Flow`): a concrete predictor is called without naming its plant.
+    pub fn predict<F: Integrate>(
+        &mut self,
+        dynamics: &mut F,
+        measurement: &[f64],
+        history: &DelayLine,
+        t: f64,
+        z: &mut [f64],
+    ) -> Result<()> {
         let w = measurement.len();
-        let nv = w / 2;
+        // The input width (nv for a robot, whose states have 2nv components).
+        let nv = history.width();
         let (n, m) = (history.len(), self.substeps);
         let intervals = n.div_ceil(self.steps) * m;
         let nodes = intervals + 1;
@@ -127,7 +131,8 @@ impl Predictor for PicardPredictor {
             self.length = vec![0.0; intervals];
             self.scratch = vec![0.0; nv];
         }
-        self.stage_inputs(history, nv, dynamics.dt);
+        let dt = dynamics.step_length();
+        self.stage_inputs(history, nv, dt);
         for node in 0..nodes {
             self.path[node * w..(node + 1) * w].copy_from_slice(measurement);
         }
@@ -171,7 +176,7 @@ impl Predictor for PicardPredictor {
             if !finite || !change.is_finite() {
                 return Err(NopError::Divergence {
                     time: t,
-                    step: (t / dynamics.dt).round() as usize,
+                    step: (t / dt).round() as usize,
                     message: format!("Picard iteration {iteration} produced a non-finite prediction"),
                 });
             }
@@ -183,12 +188,23 @@ impl Predictor for PicardPredictor {
         }
         Err(NopError::Divergence {
             time: t,
-            step: (t / dynamics.dt).round() as usize,
+            step: (t / dt).round() as usize,
             message: format!(
                 "Picard iteration did not reach tolerance {} in {} iterations (raise picard_max_iterations or lower the delay)",
                 self.tolerance, self.max_iterations
             ),
         })
+    }
+}
+
+impl<P: Plant> Predictor<P> for PicardPredictor {
+    fn name(&self) -> &str {
+        "picard"
+    }
+
+    #[inline]
+    fn predict(&mut self, flow: &mut P::Flow<'_>, measurement: &[f64], history: &DelayLine, t: f64, z: &mut [f64]) -> Result<()> {
+        PicardPredictor::predict(self, flow, measurement, history, t, z)
     }
 
     fn notes(&self) -> Vec<String> {

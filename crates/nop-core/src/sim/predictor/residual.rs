@@ -1,12 +1,11 @@
 //! The residual predictor: a coarse numerical predictor, corrected by a network.
 
 use crate::error::{NopError, Result};
-use crate::model::Model;
 use crate::neural::Operator;
 use crate::sim::config::SimConfig;
 use crate::sim::delay_line::DelayLine;
-use crate::sim::integrator::Dynamics;
-use crate::sim::predictor::{fill_history, NumericalPredictor, Predictor};
+use crate::sim::integrator::Integrate;
+use crate::sim::predictor::{fill_history, NumericalPredictor, Plant, Predictor};
 use crate::sim::reference::Reference;
 
 /// `Ẑ(T_i) = P_k(X, U) + R̂(X, U, P_k(X, U))` at every sample, where `P_k` is
@@ -37,7 +36,8 @@ impl ResidualPredictor {
                 format!("not a residual operator (its card has no 'residual' field; case {})", operator.card.case),
             )
         })?;
-        let nv2 = 2 * operator.card.nv;
+        // The card's state size: 2nv for a robot, n for a system.
+        let nv2 = operator.card.state_dim;
         Ok(ResidualPredictor { base: NumericalPredictor::with_steps(steps), operator, coarse: vec![0.0; nv2], correction: vec![0.0; nv2] })
     }
 
@@ -50,25 +50,32 @@ impl ResidualPredictor {
     pub fn base(&self) -> &NumericalPredictor {
         &self.base
     }
-}
 
-impl Predictor for ResidualPredictor {
-    fn name(&self) -> &str {
-        "residual"
-    }
-
-    fn prepare(&mut self, model: &Model, config: &SimConfig, reference: Option<&Reference>) -> Result<()> {
-        self.operator.card.check(model, config, 2)?;
-        self.base.prepare(model, config, reference)
-    }
-
-    fn predict(&mut self, dynamics: &mut Dynamics, measurement: &[f64], history: &DelayLine, t: f64, z: &mut [f64]) -> Result<()> {
-        self.base.predict(dynamics, measurement, history, t, &mut self.coarse)?;
+    /// The trait's `predict`, generic over the flow (the robot's `Dynamics`, a
+    /// system's `Flow`): a concrete predictor is called without naming its plant.
+    pub fn predict<F: Integrate>(&mut self, flow: &mut F, measurement: &[f64], history: &DelayLine, t: f64, z: &mut [f64]) -> Result<()> {
+        self.base.predict(flow, measurement, history, t, &mut self.coarse)?;
         self.operator.correct(measurement, &mut |buf| fill_history(history, buf), &self.coarse, &mut self.correction)?;
         for ((z, c), r) in z.iter_mut().zip(&self.coarse).zip(&self.correction) {
             *z = c + r;
         }
         Ok(())
+    }
+}
+
+impl<P: Plant> Predictor<P> for ResidualPredictor {
+    fn name(&self) -> &str {
+        "residual"
+    }
+
+    fn prepare(&mut self, plant: &P, config: &SimConfig, reference: Option<&Reference>) -> Result<()> {
+        plant.check_card(&self.operator.card, config, 2)?;
+        Predictor::<P>::prepare(&mut self.base, plant, config, reference)
+    }
+
+    #[inline]
+    fn predict(&mut self, flow: &mut P::Flow<'_>, measurement: &[f64], history: &DelayLine, t: f64, z: &mut [f64]) -> Result<()> {
+        ResidualPredictor::predict(self, flow, measurement, history, t, z)
     }
 
     fn notes(&self) -> Vec<String> {
