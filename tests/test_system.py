@@ -43,9 +43,30 @@ def test_tracking_with_and_without_compensation():
     assert with_ < 0.05 and without > 2 * with_, (with_, without)
 
 
+def test_every_classical_predictor_runs_on_the_unicycle():
+    # The one predictor trait: Picard (trapezoid, second order in dt) and the coarse numerical
+    # predictor in the generic loop, close to the exact prediction; no prediction is far from it.
+    uni = nop.Unicycle()
+    picard = nop.simulate(system=uni, config=EXACT, predictor="picard", seed=3)
+    coarse = nop.simulate(system=uni, config=EXACT.replace(predictor_step=0.02), seed=3)
+    none = nop.simulate(system=uni, config=EXACT, predictor="none", seed=3)
+    assert picard.predictor == "picard" and any(n.startswith("picard:") for n in picard.notes)
+    assert 0 < picard.state_prediction_error.max() < 1e-4
+    assert 0 < coarse.state_prediction_error.max() < 1e-4
+    assert none.state_prediction_error.max() > 1e-2
+    assert set(nop.SYSTEM_PREDICTORS) >= {"none", "numerical", "picard", "case2", "case2+guard", "residual"}
+
+
 def test_bad_system_arguments_are_refused():
+    from nop.export import bundled_model
+
     with pytest.raises(nop.ConfigError, match="predictor"):
-        nop.simulate(system=nop.Unicycle(), predictor="picard")
+        nop.simulate(system=nop.Unicycle(), predictor="bogus")
+    # Case 1 reads a robot's joint reference over its horizon: refused with the reason.
+    with pytest.raises(nop.ConfigError, match="not a robot"):
+        nop.simulate(system=nop.Unicycle(), predictor="case1", model=bundled_model(1), duration=0.1)
+    with pytest.raises(nop.ConfigError, match="model"):
+        nop.simulate(system=nop.Unicycle(), predictor="residual", duration=0.1)
     with pytest.raises(nop.ConfigError, match="robot"):
         nop.simulate(system=nop.Unicycle(), robot=nop.Robot.xarm6())
     with pytest.raises(nop.ConfigError, match="max_speed"):
@@ -91,6 +112,12 @@ def test_rollouts_training_and_the_trained_operator_in_the_loop(tmp_path):
     # 0.0096 against 0.0087 (the measurement noise dominates both). Bounds with room for other hosts.
     assert neural["rms_tracking_error"] < 1.25 * numerical["rms_tracking_error"], (neural, numerical)
     assert neural["rms_state_prediction_error"] < 1.5 * numerical["rms_state_prediction_error"], (neural, numerical)
+
+    # Guarded: the coarse check agrees with a good P̂ at nearly every sample.
+    guarded = nop.simulate(system=uni, config=cfg, predictor="case2+guard", model=model)
+    stats = guarded.predictor_stats
+    assert guarded.predictor == "case2+guard" and stats["guard_samples"] == guarded.sample_times.size
+    assert stats["guard_fallbacks"] <= 0.05 * stats["guard_samples"], stats
 
     # The card refuses a unicycle model on a robot, and a robot's model on the unicycle.
     with pytest.raises(nop.ConfigError, match="model.system"):

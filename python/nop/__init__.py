@@ -40,7 +40,7 @@ from nop.errors import (
     UrdfError,
 )
 from nop.shards import ShardedDataset
-from nop.simulation import PREDICTORS, SimResult, simulate
+from nop.simulation import PREDICTORS, SYSTEM_PREDICTORS, SimResult, simulate
 
 __all__ = [
     "Robot",
@@ -53,6 +53,7 @@ __all__ = [
     "describe_adaptation_options",
     "Compensator",
     "PREDICTORS",
+    "SYSTEM_PREDICTORS",
     "Dataset",
     "ShardedDataset",
     "rollouts",

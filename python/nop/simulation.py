@@ -17,6 +17,8 @@ from nop.config import Config, override
 Sampling = _core.Sampling
 Robot = _core.Robot
 PREDICTORS: tuple[str, ...] = tuple(_core.PREDICTORS)
+#: The predictors of `simulate(system=...)` (the one predictor trait's, but Case 1).
+SYSTEM_PREDICTORS: tuple[str, ...] = tuple(_core.SYSTEM_PREDICTORS)
 
 
 @dataclass
@@ -162,8 +164,10 @@ def simulate(  # noqa: PLR0913 — the documented keyword API of nop.simulate (R
             `robot` itself. Both must have the same joints.
         system: a system other than a robot: `nop.Unicycle(...)` (states
             x, y, θ; inputs v, ω; Kanayama's tracking controller on a figure
-            eight). Predictors "numerical", "none" or "case2" (with `model=`, a
-            unicycle operator from `training/train_fno.py`); no robot,
+            eight). Predictors `nop.SYSTEM_PREDICTORS`: "numerical", "none",
+            "picard", "case2", "case2+guard" and "residual" (the neural ones
+            with `model=`, a unicycle operator from `training/train_fno.py`;
+            "case1" reads a robot's joint reference and is refused); no robot,
             model_robot or reference. States have 3 columns, inputs 2; the
             position errors are over (x, y).
         plant: the plant that moves: None or "nop" (nop's RK4 of `robot`), "mujoco"

@@ -148,6 +148,73 @@ fn picard_and_the_guard_on_the_robot_as_a_system_are_the_robot_loop() {
     assert_eq!((a.z, a.x, a.stats), (b.z, b.x, b.stats));
 }
 
+/// The generic compensator, driven tick by tick as a user's loop would (its
+/// plant the unicycle's RK4 flow), is `run_system`; a late measurement of an
+/// exact state gives the Ẑ an on-time one would have.
+fn the_system_compensator_step_by_step_is_run_system() {
+    use nop_core::sim::rng::{stream_rng, Stream};
+    use nop_core::sim::{Compensator, CompensatorOptions, DelayVariation};
+    use nop_core::system::Flow;
+    let unicycle = Unicycle::default();
+    let varying = DelayVariation::Sinusoid { amplitude: 0.05, frequency: 1.5 };
+    for config in [SimConfig { duration: 5.0, ..config() }, SimConfig { duration: 5.0, delay_variation: varying, ..config() }] {
+        let sampling = Sampling::Uniform { h: 0.02 };
+        let spec = SystemSpec { plant: &unicycle, model: &unicycle, config: &config, sampling: &sampling };
+        let reference = run_system(&spec, &mut NumericalPredictor::exact(), 3, 0, true, &mut |_, _, _| Ok(())).unwrap();
+
+        let options = CompensatorOptions { max_measurement_age: 0.1, ..CompensatorOptions::default() };
+        let mut c = Compensator::for_system(&unicycle, &config, NumericalPredictor::exact(), &options).unwrap();
+        let mut x = unicycle.initial_state(&config, &mut stream_rng(3, 0, Stream::InitialState));
+        let mut plant = Flow::new(&unicycle, config.dt);
+        let (mut xs, mut zs, mut us) = (vec![], vec![], vec![]);
+        for k in 0..config.steps() {
+            xs.extend_from_slice(&x);
+            if k % 20 == 0 {
+                c.measure(k as f64 * config.dt, &x).unwrap();
+            }
+            us.extend_from_slice(c.command(k as f64 * config.dt).unwrap());
+            zs.extend_from_slice(c.predicted_state().unwrap());
+            let applied = c.applied().to_vec();
+            plant.rk4_step(&mut x, &applied);
+        }
+        assert_eq!(xs, reference.x, "{:?}", config.delay_variation);
+        assert_eq!(zs, reference.z);
+        assert_eq!(us, reference.u_cmd);
+        assert_eq!(c.stats().measurements as usize, reference.schedule.sample_steps.len());
+    }
+
+    // Late: the state of tick 990 reported at tick 1000 is predicted then and flowed forward.
+    let config = SimConfig { duration: 2.0, ..config() };
+    let options = CompensatorOptions { max_measurement_age: 0.1, ..CompensatorOptions::default() };
+    let run_to = |late: bool| {
+        let mut c = Compensator::for_system(&unicycle, &config, NumericalPredictor::exact(), &options).unwrap();
+        let mut x = unicycle.initial_state(&config, &mut stream_rng(3, 0, Stream::InitialState));
+        let mut plant = Flow::new(&unicycle, config.dt);
+        let mut kept = vec![];
+        for k in 0..1000 {
+            if k % 100 == 0 {
+                c.measure(k as f64 * config.dt, &x).unwrap();
+            }
+            if k == 990 {
+                kept = x.clone();
+            }
+            c.command(k as f64 * config.dt).unwrap();
+            let applied = c.applied().to_vec();
+            plant.rk4_step(&mut x, &applied);
+        }
+        if late {
+            assert!(c.measure(0.990, &kept).unwrap(), "a 10 ms late measurement is used");
+        } else {
+            c.measure(1.0, &x).unwrap();
+        }
+        (c.predict(1.0).unwrap().to_vec(), c.stats().late_measurements)
+    };
+    let ((on_time, l0), (late, l1)) = (run_to(false), run_to(true));
+    assert_eq!((l0, l1), (0, 1));
+    let gap = on_time.iter().zip(&late).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+    assert!(gap <= 1e-9, "late against on-time Ẑ: {gap:e}");
+}
+
 fn main() -> ExitCode {
     let args = Arguments::from_args();
     let available = match common::onnx_runtime_available("tests/system_predictors.rs", 1) {
@@ -160,6 +227,7 @@ fn main() -> ExitCode {
     let classical: Vec<(&str, fn())> = vec![
         ("classical_predictors_predict_the_unicycle", classical_predictors_predict_the_unicycle),
         ("the_guard_checks_any_predictor_of_any_system", the_guard_checks_any_predictor_of_any_system),
+        ("the_system_compensator_step_by_step_is_run_system", the_system_compensator_step_by_step_is_run_system),
         (
             "picard_and_the_guard_on_the_robot_as_a_system_are_the_robot_loop",
             picard_and_the_guard_on_the_robot_as_a_system_are_the_robot_loop,

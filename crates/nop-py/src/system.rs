@@ -6,9 +6,11 @@ use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::time::Duration;
 
 use nop_core::rollouts::Store;
-use nop_core::sim::DelayLine;
-use nop_core::system::predictor::SystemUncompensated;
-use nop_core::system::{run_system, System, SystemCase2, SystemNumerical, SystemPredictor, SystemResult, SystemSpec, Unicycle};
+use nop_core::sim::{
+    Case1Predictor, Case2Predictor, DelayLine, GuardedPredictor, NoPrediction, NumericalPredictor, PicardPredictor, Predictor,
+    ResidualPredictor,
+};
+use nop_core::system::{run_system, System, SystemResult, SystemSpec, Unicycle};
 use numpy::{Element, PyArray1, PyArrayMethods};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
@@ -20,8 +22,46 @@ use crate::neural::load_operator;
 use crate::params::{PyConfig, PyRolloutOptions, PyUnicycle};
 use crate::sim::PySampling;
 
-/// The predictors of `simulate_system`, by name.
-pub const SYSTEM_PREDICTORS: &[&str] = &["none", "numerical", "case2"];
+/// The predictors of `simulate_system`, by name: the one predictor trait's,
+/// but Case 1 (its operator reads a robot's joint reference; asked for, it is a
+/// `ConfigError` saying so).
+pub const SYSTEM_PREDICTORS: &[&str] = &["none", "numerical", "picard", "case2", "case2+guard", "residual"];
+
+/// The predictor `name` for the unicycle; `model`: the exported operator of a neural one.
+fn system_predictor(
+    py: Python<'_>,
+    name: &str,
+    config: &nop_core::sim::SimConfig,
+    model: Option<PathBuf>,
+    threads: usize,
+) -> PyResult<Box<dyn Predictor<Unicycle> + Send>> {
+    if let Some(base) = name.strip_suffix("+guard").filter(|b| *b == "case2") {
+        let inner = system_predictor(py, base, config, model, threads)?;
+        return Ok(Box::new(GuardedPredictor::new(inner, config, None)));
+    }
+    let neural = |what: &str| match &model {
+        Some(path) => load_operator(py, Some(path.clone()), None, threads, None),
+        None => Err(config_error(
+            py,
+            "model",
+            "None",
+            &format!("an exported {what} model of the unicycle (.onnx with its card): none is bundled"),
+        )),
+    };
+    Ok(match name {
+        "numerical" => Box::new(NumericalPredictor::from_config(config)),
+        "none" => Box::new(NoPrediction),
+        "picard" => Box::new(PicardPredictor::from_config(config)),
+        "case2" => Box::new(Case2Predictor::new(neural("case-2")?)),
+        "residual" => Box::new(ResidualPredictor::new(neural("residual")?).py(py)?),
+        // Refused by the core with the reason (a Config error naming `predictor`).
+        "case1" if model.is_some() => Box::new(Case1Predictor::new(neural("case-1")?)),
+        other => {
+            let names: Vec<String> = SYSTEM_PREDICTORS.iter().map(|p| format!("{p:?}")).collect();
+            return Err(config_error(py, "predictor", format!("{other:?}"), &format!("one of {} for a system", names.join(", "))));
+        }
+    })
+}
 
 /// The unicycle of a `nop.Unicycle`.
 fn unicycle(params: &PyUnicycle) -> Unicycle {
@@ -47,6 +87,16 @@ fn result_dict<'py>(py: Python<'py>, r: &SystemResult, dt: f64) -> PyResult<Boun
     d.set_item("state_prediction_error", PyArray1::from_vec(py, r.state_prediction_error()))?;
     d.set_item("predictor", &r.predictor)?;
     d.set_item("notes", r.notes.clone())?;
+    let stats = PyDict::new(py);
+    for (name, value) in &r.stats {
+        stats.set_item(name, value)?;
+    }
+    d.set_item("predictor_stats", stats)?;
+    let series = PyDict::new(py);
+    for (name, values) in &r.series {
+        series.set_item(name, PyArray1::from_slice(py, values))?;
+    }
+    d.set_item("predictor_series", series)?;
     d.set_item("delay_steps", r.delay_steps)?;
     d.set_item("horizon_steps", PyArray1::from_slice(py, &r.horizon_steps))?;
     Ok(d)
@@ -73,25 +123,7 @@ pub fn simulate_system<'py>(
         Some(s) => seed_of(py, s)?,
         None => 0,
     };
-    let mut p: Box<dyn SystemPredictor<Unicycle> + Send> = match predictor {
-        "numerical" => Box::new(SystemNumerical::from_config(&config)),
-        "none" => Box::new(SystemUncompensated),
-        "case2" => match model {
-            Some(path) => Box::new(SystemCase2::new(load_operator(py, Some(path), None, threads, None)?)),
-            None => {
-                return Err(config_error(
-                    py,
-                    "model",
-                    "None",
-                    "an exported case-2 model of the unicycle (.onnx with its card): none is bundled",
-                ))
-            }
-        },
-        other => {
-            let names: Vec<String> = SYSTEM_PREDICTORS.iter().map(|p| format!("{p:?}")).collect();
-            return Err(config_error(py, "predictor", format!("{other:?}"), &format!("one of {} for a system", names.join(", "))));
-        }
-    };
+    let mut p = system_predictor(py, predictor, &config, model, threads)?;
     let sampling = sampling.map(|s| s.inner).unwrap_or_else(nop_core::sim::Sampling::paper);
     let cancel = AtomicBool::new(false);
     let result = crate::interrupt::run(

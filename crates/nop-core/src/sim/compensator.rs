@@ -1,5 +1,7 @@
 //! The compensator: predictor feedback for a loop that is not nop's, and the
-//! one loop nop's own simulation is built on.
+//! one loop nop's own simulations are built on (the robot's `run_loop` and
+//! any system's `run_system`: the compensator is generic over its plant,
+//! [`Controlled`]).
 //!
 //! **Contract.** Time runs on the control grid t_k = k·dt from t = 0 (a time
 //! is rounded to its nearest tick). Once per tick the loop calls
@@ -33,17 +35,18 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use crate::declare_params;
-use crate::dynamics::gravity::gravity;
 use crate::error::{check_len, NopError, Result};
 use crate::model::Model;
 use crate::sim::adaptation::{Adaptation, AdaptationOptions};
 use crate::sim::config::SimConfig;
+use crate::sim::controlled::{Controlled, RobotSide};
 use crate::sim::controller::ComputedTorque;
 use crate::sim::delay::ArrivalSchedule;
 use crate::sim::delay_line::DelayLine;
 use crate::sim::integrator::{Dynamics, ModelRef};
-use crate::sim::predictor::Predictor;
+use crate::sim::predictor::{Plant, Predictor};
 use crate::sim::reference::Reference;
+use crate::system::{Flow, System};
 
 /// The fields of [`CompensatorOptions`], declared once (see [`crate::sim_config_fields`]).
 #[macro_export]
@@ -173,17 +176,26 @@ impl CommandHistory {
 }
 
 /// Delay compensation for one loop: the delay line of the inputs sent, the
-/// predictor, the flow of Ẑ between measurements and the computed-torque
-/// controller (see the [module doc](self) for the contract). `P` is the
-/// predictor: a boxed one by default, `&mut dyn Predictor` for a borrowed one.
+/// predictor, the flow of Ẑ between measurements and the plant's controller
+/// (see the [module doc](self) for the contract). `P` is the predictor: a
+/// boxed one by default, `&mut dyn Predictor` for a borrowed one. `S` is the
+/// plant ([`Controlled`]): the robot ([`Model`], the default: computed torque
+/// against a joint reference, [`new`](Compensator::new)) or any
+/// [`System`] (its own controller, [`for_system`](Compensator::for_system)).
 /// Every buffer is sized at construction: the calls of a tick allocate
 /// nothing (`tests/no_alloc.rs`).
-pub struct Compensator<'m, P: Predictor = Box<dyn Predictor + Send>> {
-    dynamics: Dynamics<'m>,
+pub struct Compensator<'m, P = Box<dyn Predictor + Send>, S = Model>
+where
+    S: Controlled + 'm,
+    P: Predictor<S>,
+{
+    /// The model's flow and the controller.
+    side: S::Side<'m>,
+    /// State size (2nv for a robot) and input size (nv).
+    state_len: usize,
+    input_len: usize,
     config: SimConfig,
     options: CompensatorOptions,
-    reference: Option<Reference>,
-    controller: ComputedTorque,
     predictor: P,
     compensates: bool,
     arrivals: Option<ArrivalSchedule>,
@@ -193,7 +205,7 @@ pub struct Compensator<'m, P: Predictor = Box<dyn Predictor + Send>> {
     past_line: DelayLine,
     history: CommandHistory,
     max_age_steps: usize,
-    /// The input held before t = 0; `None`: gravity compensation at the first measurement.
+    /// The input held before t = 0; `None`: the plant's holding input at the first measurement.
     initial_input: Option<Vec<f64>>,
     /// Ẑ at tick `z_tick`, when `ready`.
     z: Vec<f64>,
@@ -209,13 +221,14 @@ pub struct Compensator<'m, P: Predictor = Box<dyn Predictor + Send>> {
     started: bool,
     u: Vec<f64>,
     applied: Vec<f64>,
+    /// The setpoint of [`command_to`](Compensator::command_to) (robot: 3nv).
     desired: Vec<f64>,
     stats: CompensatorStats,
-    /// Online estimation of the model ([`adapt`](Self::adapt)).
+    /// Online estimation of the model ([`adapt`](Compensator::adapt), robot only).
     adaptation: Option<Adaptation>,
 }
 
-impl<P: Predictor> std::fmt::Debug for Compensator<'_, P> {
+impl<'m, P: Predictor<S>, S: Controlled + 'm> std::fmt::Debug for Compensator<'m, P, S> {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("Compensator")
             .field("predictor", &self.predictor.name())
@@ -261,7 +274,7 @@ impl<'m, P: Predictor> Compensator<'m, P> {
         model: ModelRef<'m>,
         config: &SimConfig,
         reference: Option<Reference>,
-        mut predictor: P,
+        predictor: P,
         options: &CompensatorOptions,
     ) -> Result<Self> {
         config.validate(&model)?;
@@ -271,20 +284,43 @@ impl<'m, P: Predictor> Compensator<'m, P> {
                 return Err(NopError::Shape { what: "reference joints".into(), expected: model.nv(), got: r.nv() });
             }
         }
-        let age = options.max_measurement_age;
-        if !(age.is_finite() && age >= 0.0) {
-            return Err(NopError::config("max_measurement_age", age, "a finite number of seconds ≥ 0"));
+        check_options(config, options)?;
+        let controller = ComputedTorque::new(config.kp, config.kd, config.torque_limits(&model));
+        let mut dynamics = Dynamics::with_model(model, config.dt);
+        // A model with stiff joint friction: the prediction and the flow of Ẑ sub-step it as stably as the plant.
+        if dynamics.model.apply_joint_friction {
+            dynamics.substeps = dynamics.model.stable_substeps(config.dt)?;
         }
-        let max_age_steps = (age / config.dt).round() as usize;
-        if max_age_steps > crate::sim::config::limits::MAX_DELAY_STEPS {
-            return Err(NopError::config(
-                "max_measurement_age",
-                age,
-                format!("at most {} steps dt", crate::sim::config::limits::MAX_DELAY_STEPS),
-            ));
-        }
-        predictor.prepare(&model, config, reference.as_ref())?;
-        let (n, dt) = (model.nv(), config.dt);
+        let n = dynamics.model.nv();
+        Compensator::build(RobotSide { dynamics, controller, reference }, config, predictor, options, 3 * n)
+    }
+}
+
+impl<'m, P: Predictor<S>, S: System + 'm> Compensator<'m, P, S> {
+    /// A compensator for any [`System`]: `system` is the model the
+    /// predictor and the system's own controller κ believe in, `config` the
+    /// loop's dt, delay and its variation, predictor step and guard.
+    /// [`command`](Self::command) sends κ(Ẑ, t + D); there is no
+    /// [`command_to`](Self::command_to) (a system's setpoints are its
+    /// controller's). Refuses an invalid config or system, a predictor (model
+    /// card) that does not fit the system, and a varying delay the predictor
+    /// cannot follow.
+    pub fn for_system(system: &'m S, config: &SimConfig, predictor: P, options: &CompensatorOptions) -> Result<Self> {
+        system.validate(config)?;
+        check_predictor(config, &predictor)?;
+        check_options(config, options)?;
+        Compensator::build(Flow::new(system, config.dt), config, predictor, options, 0)
+    }
+}
+
+impl<'m, P: Predictor<S>, S: Controlled + 'm> Compensator<'m, P, S> {
+    /// Everything a tick needs, sized once, around the plant's `side`;
+    /// `desired_len`: the size of a `command_to` setpoint.
+    fn build(side: S::Side<'m>, config: &SimConfig, mut predictor: P, options: &CompensatorOptions, desired_len: usize) -> Result<Self> {
+        let model = S::model(&side);
+        predictor.prepare(model, config, S::reference(&side))?;
+        let (w, n, dt) = (model.state_len(), model.input_len(), config.dt);
+        let max_age_steps = (options.max_measurement_age / dt).round() as usize;
         let arrivals = (!config.delay_variation.is_constant())
             .then(|| ArrivalSchedule::new(&config.delay_variation, config.delay, dt, config.steps()));
         let zeros = vec![0.0; n];
@@ -293,18 +329,12 @@ impl<'m, P: Predictor> Compensator<'m, P> {
             Some(a) => DelayLine::with_capacity(a.capacity, a.arrival[0], &zeros),
         };
         let past_line = DelayLine::with_capacity(line.capacity(), 0, &zeros);
-        let controller = ComputedTorque::new(config.kp, config.kd, config.torque_limits(&model));
-        let mut dynamics = Dynamics::with_model(model, dt);
-        // A model with stiff joint friction: the prediction and the flow of Ẑ sub-step it as stably as the plant.
-        if dynamics.model.apply_joint_friction {
-            dynamics.substeps = dynamics.model.stable_substeps(dt)?;
-        }
         Ok(Compensator {
-            dynamics,
+            side,
+            state_len: w,
+            input_len: n,
             config: config.clone(),
             options: options.clone(),
-            reference,
-            controller,
             compensates: predictor.compensates(),
             predictor,
             arrivals,
@@ -313,8 +343,8 @@ impl<'m, P: Predictor> Compensator<'m, P> {
             history: CommandHistory::new(max_age_steps, n),
             max_age_steps,
             initial_input: None,
-            z: vec![0.0; 2 * n],
-            z_scratch: vec![0.0; 2 * n],
+            z: vec![0.0; w],
+            z_scratch: vec![0.0; w],
             z_tick: 0,
             ready: false,
             advance_pending: false,
@@ -324,10 +354,36 @@ impl<'m, P: Predictor> Compensator<'m, P> {
             started: false,
             u: vec![0.0; n],
             applied: vec![0.0; n],
-            desired: vec![0.0; 3 * n],
+            desired: vec![0.0; desired_len],
             stats: CompensatorStats::default(),
             adaptation: None,
         })
+    }
+
+    /// State size (2nv for a robot).
+    pub fn state_len(&self) -> usize {
+        self.state_len
+    }
+
+    /// Input size (nv for a robot).
+    pub fn input_len(&self) -> usize {
+        self.input_len
+    }
+
+    /// The plant's side: the model's flow and the controller (the robot's
+    /// [`RobotSide`], a system's [`Flow`]).
+    pub fn side(&self) -> &S::Side<'m> {
+        &self.side
+    }
+
+    /// The input that holds the plant at the state `x` (length
+    /// [`state_len`](Self::state_len)): the robot's gravity compensation at q,
+    /// clipped; a system's [`System::hold_input`].
+    pub fn holding_input_at(&mut self, x: &[f64]) -> Result<Vec<f64>> {
+        check_len("x", x.len(), self.state_len)?;
+        let mut hold = vec![0.0; self.input_len];
+        S::hold(&mut self.side, x, &mut hold)?;
+        Ok(hold)
     }
 
     /// The input held before t = 0 (the delay line's first contents, length
@@ -335,7 +391,7 @@ impl<'m, P: Predictor> Compensator<'m, P> {
     /// default, gravity compensation at the first measurement's q, clipped.
     /// Only before the first call.
     pub fn set_initial_input(&mut self, u: &[f64]) -> Result<()> {
-        check_len("initial_input", u.len(), self.nv())?;
+        check_len("initial_input", u.len(), self.input_len)?;
         check_finite("initial_input", u)?;
         if self.started {
             return Err(NopError::input("initial_input", "set before the first measure, command or record call (or after reset())"));
@@ -348,27 +404,6 @@ impl<'m, P: Predictor> Compensator<'m, P> {
         Ok(())
     }
 
-    /// Adapt the model online (see [`crate::sim::adaptation`]): from each
-    /// measurement on, the inertial parameters of `options.links` (and the
-    /// damping) are estimated from the momentum balance over the interval
-    /// since the previous one, and every physical estimate is written into the
-    /// model the controller and the predictor use (a copy of the model given
-    /// at construction, made here). Only before the first call; refused with a
-    /// varying delay (the line's releases are not one input per tick).
-    pub fn adapt(&mut self, options: &AdaptationOptions) -> Result<()> {
-        if self.started {
-            return Err(NopError::input("adapt", "call it before the first measure, command or record call (or after reset())"));
-        }
-        if self.arrivals.is_some() {
-            return Err(NopError::config("delay_variation", self.config.delay_variation.kind(), "a constant delay for online adaptation"));
-        }
-        let adaptation = Adaptation::new(&self.dynamics.model, options, &self.config)?;
-        self.dynamics.model.to_mut();
-        self.dynamics.substeps = self.dynamics.substeps.max(adaptation.substeps());
-        self.adaptation = Some(adaptation);
-        Ok(())
-    }
-
     /// The online estimator, when [`adapt`](Self::adapt) was called.
     pub fn adaptation(&self) -> Option<&Adaptation> {
         self.adaptation.as_ref()
@@ -377,7 +412,7 @@ impl<'m, P: Predictor> Compensator<'m, P> {
     /// One adaptation update from the measurement `x` at tick k (used, and the line brought to k).
     fn adapt_at(&mut self, k: usize, x: &[f64]) -> Result<()> {
         let Some(a) = self.adaptation.as_mut() else { return Ok(()) };
-        let (n, dt) = (self.dynamics.model.nv(), self.config.dt);
+        let (n, dt) = (self.input_len, self.config.dt);
         let sum = a.sum_now();
         // A late measurement: take back what the plant received since it was taken.
         for tick in k..self.next_tick {
@@ -386,32 +421,7 @@ impl<'m, P: Predictor> Compensator<'m, P> {
                 sum[j] -= dt * u[j];
             }
         }
-        if a.observe(self.dynamics.model.to_mut(), &mut self.dynamics.data, k, x)? {
-            self.dynamics.substeps = a.substeps();
-        }
-        Ok(())
-    }
-
-    /// Gravity compensation at `q`, within the torque limits: the input that
-    /// holds the robot still (length nv).
-    pub fn holding_input(&mut self, q: &[f64]) -> Result<Vec<f64>> {
-        check_len("q", q.len(), self.nv())?;
-        let model = &*self.dynamics.model;
-        let mut hold = gravity(model, &mut self.dynamics.data, q)?.to_vec();
-        for (j, tau) in hold.iter_mut().enumerate() {
-            *tau = tau.clamp(-self.controller.limits[j], self.controller.limits[j]);
-        }
-        Ok(hold)
-    }
-
-    /// Joints nv (inputs have nv components, states 2nv).
-    pub fn nv(&self) -> usize {
-        self.dynamics.model.nv()
-    }
-
-    /// The model robot.
-    pub fn model(&self) -> &Model {
-        &self.dynamics.model
+        S::observe(&mut self.side, a, k, x)
     }
 
     /// The configuration.
@@ -457,7 +467,7 @@ impl<'m, P: Predictor> Compensator<'m, P> {
 
     /// [`measure`](Self::measure) at tick `k` (t = k·dt).
     pub fn measure_at_step(&mut self, k: usize, x: &[f64]) -> Result<bool> {
-        check_len("measurement", x.len(), 2 * self.nv())?;
+        check_len("measurement", x.len(), self.state_len)?;
         check_finite("measurement", x)?;
         self.check_tick(k)?;
         if self.last_measurement_tick.is_some_and(|last| k <= last) {
@@ -483,10 +493,10 @@ impl<'m, P: Predictor> Compensator<'m, P> {
             // Flow forward as the loop would have since tick k.
             for tick in k..self.next_tick {
                 let since = tick + 1 - k;
-                let (s, n) = (self.history.slot(tick), self.nv());
+                let (s, n) = (self.history.slot(tick), self.input_len);
                 for _ in 0..self.history.repeats[s] {
                     let u = &self.history.commanded[s * n..(s + 1) * n];
-                    self.predictor.advance(&mut self.dynamics, &mut self.z_scratch, u, since)?;
+                    self.predictor.advance(S::flow(&mut self.side), &mut self.z_scratch, u, since)?;
                 }
             }
             self.advance_pending = false;
@@ -505,7 +515,7 @@ impl<'m, P: Predictor> Compensator<'m, P> {
         let t = k as f64 * self.config.dt;
         let line = if past { &self.past_line } else { &self.line };
         let start = Instant::now();
-        let result = self.predictor.predict(&mut self.dynamics, x, line, t, &mut self.z_scratch);
+        let result = self.predictor.predict(S::flow(&mut self.side), x, line, t, &mut self.z_scratch);
         self.stats.predict_time.add(start.elapsed().as_secs_f64());
         result
     }
@@ -553,7 +563,7 @@ impl<'m, P: Predictor> Compensator<'m, P> {
         if self.advance_pending {
             let since = self.next_tick - self.last_sample_tick;
             for _ in 0..self.repeats(self.next_tick - 1) {
-                self.predictor.advance(&mut self.dynamics, &mut self.z, &self.u, since)?;
+                self.predictor.advance(S::flow(&mut self.side), &mut self.z, &self.u, since)?;
             }
             self.advance_pending = false;
             self.z_tick = self.next_tick;
@@ -576,42 +586,18 @@ impl<'m, P: Predictor> Compensator<'m, P> {
     /// [`command`](Self::command) at tick k.
     #[inline]
     pub fn command_at_step(&mut self, k: usize) -> Result<&[f64]> {
-        if self.reference.is_none() {
-            return Err(NopError::config(
-                "reference",
-                "None",
-                "a Reference for command(); with setpoints per call use command_to(), with your own controller predict() and record()",
-            ));
-        }
+        S::check_command(&self.side)?;
         self.bring_to(k)?;
         let target = self.target_time(k);
-        let reference = self.reference.as_ref().expect("checked above");
-        self.controller.command(&self.dynamics.model, &mut self.dynamics.data, reference, &self.z, target, &mut self.u);
+        S::command(&mut self.side, &self.z, target, &mut self.u);
         self.push(k);
-        Ok(&self.u)
-    }
-
-    /// The input to send at time `t` against the setpoint `desired` =
-    /// [q_d, q̇_d, q̈_d] (length 3nv) at the time Ẑ predicts (t + D).
-    pub fn command_to(&mut self, t: f64, desired: &[f64]) -> Result<&[f64]> {
-        let start = self.options.time_calls.then(Instant::now);
-        check_len("desired", desired.len(), 3 * self.nv())?;
-        check_finite("desired", desired)?;
-        let k = self.tick_of(t)?;
-        self.bring_to(k)?;
-        self.desired.copy_from_slice(desired);
-        self.controller.command_to(&self.dynamics.model, &mut self.dynamics.data, &self.desired, &self.z, &mut self.u);
-        self.push(k);
-        if let Some(s) = start {
-            self.stats.command_time.add(s.elapsed().as_secs_f64());
-        }
         Ok(&self.u)
     }
 
     /// Record the input `u` (length nv) sent at time `t` by a controller of
     /// the user's own (after [`predict`](Self::predict) of that tick).
     pub fn record(&mut self, t: f64, u: &[f64]) -> Result<()> {
-        check_len("u", u.len(), self.nv())?;
+        check_len("u", u.len(), self.input_len)?;
         check_finite("u", u)?;
         let k = self.tick_of(t)?;
         if !self.ready {
@@ -686,7 +672,7 @@ impl<'m, P: Predictor> Compensator<'m, P> {
             if self.ready {
                 let since = self.next_tick - self.last_sample_tick;
                 for _ in 0..self.repeats(tick) {
-                    self.predictor.advance(&mut self.dynamics, &mut self.z, &self.u, since)?;
+                    self.predictor.advance(S::flow(&mut self.side), &mut self.z, &self.u, since)?;
                 }
                 self.advance_pending = false;
                 self.z_tick = self.next_tick;
@@ -729,29 +715,10 @@ impl<'m, P: Predictor> Compensator<'m, P> {
         Ok(())
     }
 
-    /// Ẑ must be finite and within max_velocity before a command is computed from it.
+    /// Ẑ must be finite and within the plant's bounds (a robot's max_velocity) before a command is computed from it.
     #[inline]
     fn check_prediction(&self, k: usize) -> Result<()> {
-        let (n, limit, dt) = (self.nv(), self.config.max_velocity, self.config.dt);
-        for (i, value) in self.z.iter().enumerate() {
-            let joint = &self.dynamics.model.joint_names[i % n];
-            let name = if i < n { "q" } else { "q̇" };
-            if !value.is_finite() {
-                return Err(NopError::Divergence {
-                    time: k as f64 * dt,
-                    step: k,
-                    message: format!("the prediction's {name} of joint '{joint}' is {value}"),
-                });
-            }
-            if i >= n && value.abs() > limit {
-                return Err(NopError::Divergence {
-                    time: k as f64 * dt,
-                    step: k,
-                    message: format!("the prediction's q̇ of joint '{joint}' is {value:.3} rad/s, beyond max_velocity = {limit}"),
-                });
-            }
-        }
-        Ok(())
+        S::check_prediction(&self.side, &self.z, &self.config, k)
     }
 
     /// The first call: fill the line with the initial input (by default, hold at the measurement's q).
@@ -760,9 +727,9 @@ impl<'m, P: Predictor> Compensator<'m, P> {
             return Ok(());
         }
         if self.initial_input.is_none() {
-            let hold = self.holding_input(&x[..self.nv()])?;
-            self.line.fill(&hold);
-            self.applied.copy_from_slice(&hold);
+            // Into `applied` (what the plant received before t = 0): no allocation.
+            S::hold(&mut self.side, x, &mut self.applied)?;
+            self.line.fill(&self.applied);
         }
         self.started = true;
         Ok(())
@@ -819,11 +786,9 @@ impl<'m, P: Predictor> Compensator<'m, P> {
     /// initial input in the line, Ẑ unset, counts zeroed (the predictor's too).
     pub fn reset(&mut self) -> Result<()> {
         if let Some(a) = self.adaptation.as_mut() {
-            a.reset(self.dynamics.model.to_mut());
-            self.dynamics.substeps = a.substeps();
+            S::reset_adaptation(&mut self.side, a);
         }
-        let model = &*self.dynamics.model;
-        self.predictor.prepare(model, &self.config, self.reference.as_ref())?;
+        self.predictor.prepare(S::model(&self.side), &self.config, S::reference(&self.side))?;
         // The line as `new` built it, in place: a reset allocates nothing (tests/no_alloc.rs).
         let len = match &self.arrivals {
             None => self.config.delay_steps(),
@@ -850,6 +815,68 @@ impl<'m, P: Predictor> Compensator<'m, P> {
     }
 }
 
+/// The robot's own calls: online adaptation, the model, setpoints per call.
+impl<P: Predictor> Compensator<'_, P> {
+    /// Adapt the model online (see [`crate::sim::adaptation`]): from each
+    /// measurement on, the inertial parameters of `options.links` (and the
+    /// damping) are estimated from the momentum balance over the interval
+    /// since the previous one, and every physical estimate is written into the
+    /// model the controller and the predictor use (a copy of the model given
+    /// at construction, made here). Only before the first call; refused with a
+    /// varying delay (the line's releases are not one input per tick).
+    pub fn adapt(&mut self, options: &AdaptationOptions) -> Result<()> {
+        if self.started {
+            return Err(NopError::input("adapt", "call it before the first measure, command or record call (or after reset())"));
+        }
+        if self.arrivals.is_some() {
+            return Err(NopError::config("delay_variation", self.config.delay_variation.kind(), "a constant delay for online adaptation"));
+        }
+        let dynamics = &mut self.side.dynamics;
+        let adaptation = Adaptation::new(&dynamics.model, options, &self.config)?;
+        dynamics.model.to_mut();
+        dynamics.substeps = dynamics.substeps.max(adaptation.substeps());
+        self.adaptation = Some(adaptation);
+        Ok(())
+    }
+
+    /// Gravity compensation at `q`, within the torque limits: the input that
+    /// holds the robot still (length nv).
+    pub fn holding_input(&mut self, q: &[f64]) -> Result<Vec<f64>> {
+        check_len("q", q.len(), self.nv())?;
+        let mut hold = vec![0.0; self.input_len];
+        Model::hold(&mut self.side, q, &mut hold)?;
+        Ok(hold)
+    }
+
+    /// Joints nv (inputs have nv components, states 2nv).
+    pub fn nv(&self) -> usize {
+        self.input_len
+    }
+
+    /// The model robot.
+    pub fn model(&self) -> &Model {
+        &self.side.dynamics.model
+    }
+
+    /// The input to send at time `t` against the setpoint `desired` =
+    /// [q_d, q̇_d, q̈_d] (length 3nv) at the time Ẑ predicts (t + D).
+    pub fn command_to(&mut self, t: f64, desired: &[f64]) -> Result<&[f64]> {
+        let start = self.options.time_calls.then(Instant::now);
+        check_len("desired", desired.len(), 3 * self.nv())?;
+        check_finite("desired", desired)?;
+        let k = self.tick_of(t)?;
+        self.bring_to(k)?;
+        self.desired.copy_from_slice(desired);
+        let RobotSide { dynamics, controller, .. } = &mut self.side;
+        controller.command_to(&dynamics.model, &mut dynamics.data, &self.desired, &self.z, &mut self.u);
+        self.push(k);
+        if let Some(s) = start {
+            self.stats.command_time.add(s.elapsed().as_secs_f64());
+        }
+        Ok(&self.u)
+    }
+}
+
 /// The predictors a guard can check (`"case1+guard"`, `"case2+guard"`).
 pub const GUARDABLE: &[&str] = &["case1", "case2"];
 
@@ -873,8 +900,25 @@ pub fn with_guard_default(name: &str, guard: Option<bool>) -> Result<String> {
     }
 }
 
+/// `max_measurement_age`: finite, ≥ 0, within the history limit.
+fn check_options(config: &SimConfig, options: &CompensatorOptions) -> Result<()> {
+    let age = options.max_measurement_age;
+    if !(age.is_finite() && age >= 0.0) {
+        return Err(NopError::config("max_measurement_age", age, "a finite number of seconds ≥ 0"));
+    }
+    let max_age_steps = (age / config.dt).round() as usize;
+    if max_age_steps > crate::sim::config::limits::MAX_DELAY_STEPS {
+        return Err(NopError::config(
+            "max_measurement_age",
+            age,
+            format!("at most {} steps dt", crate::sim::config::limits::MAX_DELAY_STEPS),
+        ));
+    }
+    Ok(())
+}
+
 /// A varying delay needs a predictor that follows it.
-fn check_predictor<P: Predictor>(config: &SimConfig, predictor: &P) -> Result<()> {
+fn check_predictor<S: Plant, P: Predictor<S>>(config: &SimConfig, predictor: &P) -> Result<()> {
     if !config.delay_variation.is_constant() && !predictor.handles_varying_delay() {
         return Err(NopError::config(
             "delay_variation",

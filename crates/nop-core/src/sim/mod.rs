@@ -4,6 +4,7 @@
 pub mod adaptation;
 pub mod compensator;
 pub mod config;
+pub mod controlled;
 pub mod controller;
 pub mod delay;
 pub mod delay_line;
@@ -18,6 +19,7 @@ pub mod vec_env;
 pub use adaptation::{identify_log, Adaptation, AdaptationOptions, AdaptationStats, Identified};
 pub use compensator::{CallTimes, Compensator, CompensatorOptions, CompensatorStats};
 pub use config::SimConfig;
+pub use controlled::{Controlled, RobotSide};
 pub use delay::{ArrivalSchedule, DelayVariation};
 pub use delay_line::DelayLine;
 pub use integrator::Dynamics;

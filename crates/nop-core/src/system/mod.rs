@@ -1,21 +1,24 @@
 //! Systems beyond rigid arms: ẋ = f(x, u(t − D)) with its own state and
 //! input sizes, controller and reference, behind one trait.
 //!
-//! The closed loop ([`simulate::run_system`]), the exact numerical predictor
-//! ([`predictor::SystemNumerical`]) and dataset generation ([`rollouts::generate`])
-//! are generic over [`System`]; they run the same hybrid loop as
-//! [`crate::sim::simulate::run_loop`] (samples, prediction, flow, delay
-//! line, the time-varying delay of [`crate::sim::delay`]) and share its RK4
-//! arithmetic. Two systems are built in: [`RigidBody`] (the robot of
-//! `Model` + computed torque + sinusoid, bit-identical to the robot loop,
-//! `tests/system.rs`) and [`Unicycle`] (Kanayama's tracking controller).
-//! The robot's own loop, with every predictor (Picard, Case 1, ...), stays on
-//! its concrete types.
+//! The closed loop ([`simulate::run_system`]: the one
+//! [`crate::sim::Compensator`], generic over the plant through
+//! [`crate::sim::Controlled`], with the system's plant around it), every
+//! predictor of the one [`crate::sim::Predictor`] trait (generic over the
+//! plant through [`crate::sim::predictor::Plant`]; Case 1 needs a robot) and
+//! dataset generation ([`rollouts::generate`]) are generic over [`System`];
+//! they run the same hybrid loop as [`crate::sim::simulate::run_loop`]
+//! (samples, prediction, flow, delay line, the time-varying delay of
+//! [`crate::sim::delay`]) and share its RK4 arithmetic. Two systems are built
+//! in: [`RigidBody`] (the robot of `Model` + computed torque + sinusoid,
+//! bit-identical to the robot loop, `tests/system.rs`) and [`Unicycle`]
+//! (Kanayama's tracking controller). Online adaptation and `command_to` stay
+//! the robot's.
 //!
 //! **Adding a system** is one small file: a struct with its parameters and an
 //! `impl System` of the eleven methods below (see `unicycle.rs`, about 150
-//! lines with its reference and controller); then `run_system`,
-//! `SystemNumerical` and `rollouts::generate` work with it unchanged.
+//! lines with its reference and controller); then `run_system`, the
+//! predictors and `rollouts::generate` work with it unchanged.
 
 pub mod flow;
 pub mod predictor;

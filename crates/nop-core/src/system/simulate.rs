@@ -1,16 +1,13 @@
-//! The hybrid closed loop of any [`System`]: the loop of
-//! [`crate::sim::simulate::run_loop`] (samples, prediction, flow, the delay
-//! line, constant or time-varying delay) over a generic plant.
-
-use std::time::Instant;
+//! The hybrid closed loop of any [`System`]: the one [`Compensator`]
+//! (samples, prediction, flow, the delay line, constant or time-varying
+//! delay), as in [`crate::sim::simulate::run_loop`], around a generic plant.
 
 use crate::error::{NopError, Result};
-use crate::sim::delay::ArrivalSchedule;
 use crate::sim::delay_line::DelayLine;
 use crate::sim::rng::{normal, stream_rng, Stream};
 use crate::sim::simulate::SimResult;
-use crate::sim::{Sampling, SimConfig};
-use crate::system::{Flow, System, SystemPredictor};
+use crate::sim::{Compensator, CompensatorOptions, Predictor, Sampling, SimConfig};
+use crate::system::{Flow, System};
 
 /// What a run of [`run_system`] records: the robot loop's [`SimResult`] (one
 /// result type), with the system's state, input and position sizes; it has
@@ -41,12 +38,14 @@ fn diverged(what: &str, message: String, k: usize, dt: f64) -> NopError {
 /// The closed loop of SPEC §1 for any system: at each sample the predictor
 /// maps the noisy measurement and the delay line to Ẑ; between samples Ẑ
 /// flows under `u_k = κ(Z_k, t_k + D)`; `u_k` reaches the plant D later
-/// (with a varying delay, at σ_k, see [`crate::sim::delay`]). The random
-/// streams are those of the robot loop, so [`crate::system::RigidBody`]
-/// reproduces [`crate::sim::simulate::run_loop`] bit for bit.
+/// (with a varying delay, at σ_k, see [`crate::sim::delay`]). The controller
+/// side is the one [`Compensator`] (as in [`crate::sim::simulate::run_loop`]),
+/// built for the system ([`Compensator::for_system`]); this function is the
+/// plant around it. The random streams are those of the robot loop, so
+/// [`crate::system::RigidBody`] reproduces the robot loop bit for bit.
 pub fn run_system<S: System>(
     spec: &SystemSpec<'_, S>,
-    predictor: &mut dyn SystemPredictor<S>,
+    predictor: &mut dyn Predictor<S>,
     seed: u64,
     index: u64,
     record: bool,
@@ -61,33 +60,24 @@ pub fn run_system<S: System>(
             format!("the plant's kind, '{}': a plant and its model share coordinates", plant.name()),
         ));
     }
-    if !config.delay_variation.is_constant() && !predictor.handles_varying_delay() {
-        return Err(NopError::config(
-            "delay_variation",
-            config.delay_variation.kind(),
-            format!("a constant delay for the predictor '{}' (a varying one needs \"numerical\" or \"none\")", predictor.name()),
-        ));
-    }
-    predictor.prepare(model, config, model.robot().map(|(_, reference)| reference))?;
+    // The loop's own compensator: every measurement arrives on time, so no history is kept.
+    let options = CompensatorOptions { max_measurement_age: 0.0, time_calls: false };
+    let mut compensator = Compensator::for_system(model, config, predictor, &options)?;
     let (steps, dt, n, m) = (config.steps(), config.dt, model.state_dim(), model.input_dim());
     let schedule = sampling.draw(dt, steps, &mut stream_rng(seed, index, Stream::Sampling))?;
-    let arrivals = (!config.delay_variation.is_constant()).then(|| ArrivalSchedule::new(&config.delay_variation, config.delay, dt, steps));
 
-    // Everything the steps mutate, allocated once.
-    let mut flow = Flow::new(model, dt);
+    // The plant's side, allocated once.
     let substeps = config.plant_substeps;
     let mut plant_flow = Flow::new(plant, if substeps == 1 { dt } else { dt / substeps as f64 });
     let mut x = plant.initial_state(config, &mut stream_rng(seed, index, Stream::InitialState));
-    let mut hold = vec![0.0; m];
-    model.hold_input(&mut flow.work, &x, &mut hold)?;
-    let mut line = match &arrivals {
-        None => DelayLine::new(config.delay_steps(), &hold),
-        Some(a) => DelayLine::with_capacity(a.capacity, a.arrival[0], &hold),
-    };
+    // The delay line starts full of the input that holds the initial state.
+    let hold = compensator.holding_input_at(&x)?;
+    compensator.set_initial_input(&hold)?;
     let mut noise = stream_rng(seed, index, Stream::MeasurementNoise);
     let mut input_noise = stream_rng(seed, index, Stream::TorqueNoise);
     let sigma = model.noise_sigma(config);
-    let (mut z, mut meas, mut u, mut applied, mut des) = (vec![0.0; n], vec![0.0; n], vec![0.0; m], vec![0.0; m], vec![0.0; n]);
+    let mut desired_work = model.workspace();
+    let (mut meas, mut applied, mut des) = (vec![0.0; n], vec![0.0; m], vec![0.0; n]);
     let rows = if record { steps } else { 0 };
     let mut out = SystemResult {
         state_dim: n,
@@ -103,48 +93,32 @@ pub fn run_system<S: System>(
         u_cmd: Vec::with_capacity(rows * m),
         u_applied: Vec::with_capacity(rows * m),
         predictor_seconds: Vec::with_capacity(schedule.sample_steps.len()),
-        predictor: predictor.name().to_string(),
+        predictor: compensator.predictor().name().to_string(),
         ..Default::default()
     };
-    if let (Some(a), true) = (&arrivals, record) {
+    if let (Some(a), true) = (compensator.arrivals(), record) {
         out.horizon_steps = (0..steps).map(|k| a.arrival[k] - k).collect();
     }
-    let offset = if predictor.compensates() { config.delay } else { 0.0 };
-    let (mut next_sample, mut last_sample) = (0, 0);
+    let mut next_sample = 0;
     for k in 0..steps {
         let t = k as f64 * dt;
-        observer(k, &x, &line)?;
+        observer(k, &x, compensator.delay_line())?;
         if record {
             out.t.push(t);
             out.x.extend_from_slice(&x);
-            model.desired(&mut flow.work, t, &mut des);
+            model.desired(&mut desired_work, t, &mut des);
             out.x_des.extend_from_slice(&des);
         }
         if schedule.sample_steps.get(next_sample) == Some(&k) {
             next_sample += 1;
-            last_sample = k;
             for i in 0..n {
                 meas[i] = x[i] + sigma[i] * normal(&mut noise);
             }
-            let start = Instant::now();
-            predictor.predict(&mut flow, &meas, &line, t, &mut z)?;
-            out.predictor_seconds.push(start.elapsed().as_secs_f64());
+            compensator.measure_at_step(k, &meas)?;
+            out.predictor_seconds.push(compensator.stats().predict_time.last_seconds);
         }
-        model.check(&z, config).map_err(|e| diverged("the prediction's", e, k, dt))?;
-        let (target, repeats) = match &arrivals {
-            None => (t + offset, 1),
-            Some(a) => {
-                // As in the robot loop: t + D_0 + (σ_k − k − N)·dt, bit-identical for a constant profile.
-                let extra = (a.arrival[k] - k) as f64 - config.delay_steps() as f64;
-                (if predictor.compensates() { t + config.delay + extra * dt } else { t }, a.repeats(k))
-            }
-        };
-        flow.control(&z, target, &mut u);
-        if repeats == 1 {
-            line.push(&u, &mut applied);
-        } else {
-            line.push_repeated(&u, repeats, &mut applied);
-        }
+        compensator.command_at_step(k)?;
+        applied.copy_from_slice(compensator.applied());
         if config.torque_noise_std > 0.0 {
             for a in applied.iter_mut() {
                 *a += config.torque_noise_std * normal(&mut input_noise);
@@ -152,20 +126,16 @@ pub fn run_system<S: System>(
         }
         if record {
             out.x_meas.extend_from_slice(&meas);
-            out.z.extend_from_slice(&z);
-            out.u_cmd.extend_from_slice(&u);
+            out.z.extend_from_slice(compensator.predicted_state().unwrap_or(&[]));
+            out.u_cmd.extend_from_slice(compensator.last_command());
             out.u_applied.extend_from_slice(&applied);
         }
         for _ in 0..substeps {
             plant_flow.rk4_step(&mut x, &applied);
         }
         plant.check(&x, config).map_err(|e| diverged("the plant's", e, k + 1, dt))?;
-        if k + 1 < steps && schedule.sample_steps.get(next_sample) != Some(&(k + 1)) {
-            for _ in 0..repeats {
-                predictor.advance(&mut flow, &mut z, &u, k + 1 - last_sample)?;
-            }
-        }
     }
+    let predictor = compensator.into_predictor();
     out.schedule = schedule;
     out.notes = predictor.notes();
     out.stats = predictor.stats().into_iter().map(|(k, v)| (k.to_string(), v)).collect();
