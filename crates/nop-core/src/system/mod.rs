@@ -1,21 +1,24 @@
 //! Systems beyond rigid arms: ẋ = f(x, u(t − D)) with its own state and
 //! input sizes, controller and reference, behind one trait.
 //!
-//! The closed loop ([`simulate::run_system`]), the exact numerical predictor
-//! ([`predictor::SystemNumerical`]) and dataset generation ([`rollouts::generate`])
-//! are generic over [`System`]; they run the same hybrid loop as
-//! [`crate::sim::simulate::run_loop`] (samples, prediction, flow, delay
-//! line, the time-varying delay of [`crate::sim::delay`]) and share its RK4
-//! arithmetic. Two systems are built in: [`RigidBody`] (the robot of
-//! `Model` + computed torque + sinusoid, bit-identical to the robot loop,
-//! `tests/system.rs`) and [`Unicycle`] (Kanayama's tracking controller).
-//! The robot's own loop, with every predictor (Picard, Case 1, ...), stays on
-//! its concrete types.
+//! The closed loop ([`simulate::run_system`]: the one
+//! [`crate::sim::Compensator`], generic over the plant through
+//! [`crate::sim::Controlled`], with the system's plant around it), every
+//! predictor of the one [`crate::sim::Predictor`] trait (generic over the
+//! plant through [`crate::sim::predictor::Plant`]; Case 1 needs a robot) and
+//! dataset generation ([`rollouts::generate`]) are generic over [`System`];
+//! they run the same hybrid loop as [`crate::sim::simulate::run_loop`]
+//! (samples, prediction, flow, delay line, the time-varying delay of
+//! [`crate::sim::delay`]) and share its RK4 arithmetic. Two systems are built
+//! in: [`RigidBody`] (the robot of `Model` + computed torque + sinusoid,
+//! bit-identical to the robot loop, `tests/system.rs`) and [`Unicycle`]
+//! (Kanayama's tracking controller). Online adaptation and `command_to` stay
+//! the robot's.
 //!
 //! **Adding a system** is one small file: a struct with its parameters and an
 //! `impl System` of the eleven methods below (see `unicycle.rs`, about 150
-//! lines with its reference and controller); then `run_system`,
-//! `SystemNumerical` and `rollouts::generate` work with it unchanged.
+//! lines with its reference and controller); then `run_system`, the
+//! predictors and `rollouts::generate` work with it unchanged.
 
 pub mod flow;
 pub mod predictor;
@@ -94,6 +97,13 @@ pub trait System: Sync {
 
     /// Check the configuration and the system's own parameters together.
     fn validate(&self, config: &SimConfig) -> Result<()>;
+
+    /// The robot and its joint reference when the system is one (`RigidBody`):
+    /// predictors that read joints or the joint reference (Case 1, model
+    /// cards of robots) use them; `None` (the default) for other systems.
+    fn robot(&self) -> Option<(&crate::model::Model, &crate::sim::Reference)> {
+        None
+    }
 
     /// What the system is, as recorded in results, datasets and model cards:
     /// name, state and input names, parameters.
