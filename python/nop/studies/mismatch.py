@@ -503,6 +503,22 @@ LEARNED = {
 }
 
 
+def _worse(loop: dict[str, Any]) -> float:
+    """A loop's tracking error for comparisons: a divergence (NaN) as +inf."""
+    e = loop["rms_tracking_error"]
+    return e if math.isfinite(e) else math.inf
+
+
+def _relative(loop: dict[str, Any], base: dict[str, Any]) -> str:
+    """`loop`'s tracking error relative to `base`'s, or which of them diverges."""
+    a, b = loop["rms_tracking_error"], base["rms_tracking_error"]
+    if math.isfinite(a) and math.isfinite(b):
+        return f"{a / b:.3f}×"
+    return {(True, False): "tracks where the numerical one diverges", (False, True): "diverges"}.get(
+        (math.isfinite(a), math.isfinite(b)), "both diverge"
+    )
+
+
 def answer(rows: list[dict[str, Any]]) -> list[str]:
     """Per kind and learned predictor: the smallest size at which it predicts the plant's true future
     better than the nominal numerical predictor, and the smallest at which it tracks better."""
@@ -523,8 +539,9 @@ def answer(rows: list[dict[str, Any]]) -> list[str]:
                 f"(z-scored MSE, learned vs numerical: {sizes})."
             )
         for kind, sel in ordered.items():
-            wins = [r for r in sel if r[key]["rms_tracking_error"] < r["numerical"]["rms_tracking_error"]]
-            sizes = ", ".join(f"{r['size']:g}: {r[key]['rms_tracking_error'] / r['numerical']['rms_tracking_error']:.3f}×" for r in sel)
+            # A divergence tracks worse than any finite error.
+            wins = [r for r in sel if _worse(r["numerical"]) > _worse(r[key])]
+            sizes = ", ".join(f"{r['size']:g}: {_relative(r[key], r['numerical'])}" for r in sel)
             if wins:
                 lines.append(
                     f"{kind}: the {name} tracks better than the nominal numerical predictor from {wins[0]['size']:g} {UNITS[kind]} "
