@@ -27,7 +27,7 @@ use crate::sim::reference::Reference;
 use crate::system::{Flow, System};
 
 /// What a predictor predicts for: the robot's [`Model`] (the robot loop of
-/// [`crate::sim::simulate`], its flow the robot's [`Dynamics`]) or any
+/// [`crate::sim::simulate()`], its flow the robot's [`Dynamics`]) or any
 /// [`System`] (the generic loop of [`crate::system`], its flow a
 /// [`Flow<S>`](crate::system::Flow)). One [`Predictor`] trait serves both
 /// through this parameter: each predictor is written once, generic over the

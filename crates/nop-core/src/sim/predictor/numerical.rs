@@ -61,7 +61,7 @@ impl NumericalPredictor {
     }
 
     /// `P_i(0)` into `z` from `measurement` over `history`, with the robot's
-    /// [`Dynamics`] or any system's [`crate::system::Flow`]: the one body of the
+    /// [`Dynamics`](crate::sim::Dynamics) or any system's [`crate::system::Flow`]: the one body of the
     /// numerical predictor of both loops.
     #[inline]
     pub fn integrate<F: Integrate>(&mut self, flow: &mut F, measurement: &[f64], history: &DelayLine, z: &mut [f64]) {
