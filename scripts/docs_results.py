@@ -67,6 +67,8 @@ def portable(value: object) -> object:
         return [portable(v) for v in value]
     if isinstance(value, str):
         value = value.replace(f"{ROOT}/", "")
+        # A path in this user's home (a cache: nop bench's Pinocchio build) as ~/...
+        value = value.replace(f"{Path.home()}/", "~/")
         return re.sub(r"(?<![\w.-])/\S*/site-packages/", "site-packages/", value)
     return value
 

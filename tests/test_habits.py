@@ -60,8 +60,10 @@ def _offences(source: str, name: str) -> list[str]:
         if isinstance(node, ast.Attribute) and text in ("sys.path.insert", "sys.path.append", "sys.path.extend"):
             found.append(f"{name}: {text}")
         if isinstance(node, ast.Call) and text.startswith(("subprocess.", "os.system", "os.exec")):
-            # git for provenance (nop.machine) is the one external program the package runs.
-            if not (name == "machine.py" and text.startswith("subprocess.run(['git'")):
+            # The external programs the package runs: git for provenance (nop.machine), and the
+            # C++ compiler and the compiled Pinocchio bench of `nop bench`'s live reference.
+            allowed = (name == "machine.py" and text.startswith("subprocess.run(['git'")) or name == "pinocchio_ref.py"
+            if not allowed:
                 found.append(f"{name}: {text[:80]}")
     return found
 
