@@ -85,8 +85,8 @@ def controller(sock: socket.socket, t0: float, duration: float, predictor: str) 
     comp = nop.Compensator(predictor=predictor)
     steps = int(round(duration / DT))
     misses, latencies, k = 0, [], 0
-    started = False
-    while k < steps:
+    started, end = False, None
+    while k < steps and end is None:
         deadline = t0 + k * DT
         while time.monotonic() < deadline:
             pass
@@ -100,22 +100,26 @@ def controller(sock: socket.socket, t0: float, duration: float, predictor: str) 
                 break
         while True:
             try:
-                t_taken, *x = MEASUREMENT.unpack(sock.recv(MEASUREMENT.size, socket.MSG_DONTWAIT))
+                message = sock.recv(MEASUREMENT.size, socket.MSG_DONTWAIT)
             except BlockingIOError:
                 break
+            if len(message) == END.size:  # the plant has finished (this loop fell behind it)
+                end = message
+                break
+            t_taken, *x = MEASUREMENT.unpack(message)
             taken = int(round(t_taken / DT))
             if taken > k:  # the plant is ahead of this loop: the ticks between are missed
                 misses += taken - k
                 k = taken
             comp.measure(t_taken, np.array(x))
             started = True
-        if started:
+        if started and end is None:
             start = time.perf_counter_ns()
             u = comp.command(k * DT)
             latencies.append(time.perf_counter_ns() - start)
             sock.send(COMMAND.pack(k * DT, *u))
         k += 1
-    rms, overruns = END.unpack(sock.recv(END.size))
+    rms, overruns = END.unpack(end if end is not None else sock.recv(END.size))
     lat = np.array(latencies) * 1e-3
     return {
         "predictor": comp.predictor,

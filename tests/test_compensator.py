@@ -158,10 +158,7 @@ def test_predict_only_mode_and_setpoints() -> None:
     assert "max_measurement_age" in nop.Compensator.describe_options()
 
 
-def test_the_realtime_example_runs_and_tracks() -> None:
-    """examples/realtime_loop.py: a plant process, jitter, dropouts, a 1 kHz loop.
-    On a loaded machine ticks are missed (they are held and counted); the loop must
-    still use late measurements and track."""
+def _realtime_example():
     import importlib.util
     from pathlib import Path
 
@@ -170,6 +167,14 @@ def test_the_realtime_example_runs_and_tracks() -> None:
     assert spec and spec.loader
     example = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(example)
+    return example
+
+
+def test_the_realtime_example_runs_and_tracks() -> None:
+    """examples/realtime_loop.py: a plant process, jitter, dropouts, a 1 kHz loop.
+    On a loaded machine ticks are missed (they are held and counted); the loop must
+    still use late measurements and track."""
+    example = _realtime_example()
     result = example.main(["--duration", "3"])
     s = result["stats"]
     assert s["measurements"] >= 20, s
@@ -178,6 +183,19 @@ def test_the_realtime_example_runs_and_tracks() -> None:
     # The paper's loop tracks at about 0.22; a real-time loop on a shared 2-core machine
     # misses ticks and loses measurements, but must not diverge.
     assert np.isfinite(result["rms_tracking_error"]) and result["rms_tracking_error"] < 1.0, result
+
+
+def test_the_realtime_example_stops_at_the_plants_end_message() -> None:
+    """A controller that fell behind the plant finds the plant's end message among the
+    measurements: it stops there and reports it (CI once read it as a measurement)."""
+    import socket
+    import time
+
+    example = _realtime_example()
+    ours, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_DGRAM)
+    theirs.send(example.END.pack(0.5, 3))
+    result = example.controller(ours, time.monotonic(), 0.05, "numerical")
+    assert result["rms_tracking_error"] == 0.5 and result["plant_overruns"] == 3, result
 
 
 def test_shipped_cards_carry_the_dynamics_hash_and_a_modified_robot_is_refused() -> None:
