@@ -114,7 +114,7 @@ def test_dagger_aggregates_its_own_loops_and_retrains(tmp_path):
             assert c["pairs"] == len(range(200, 2000 - 200, 20))
     card = json.loads((tmp_path / "p1.json").read_text())
     assert card["dataset"]["n"] == it.pairs_total and card["dataset"]["options"]["horizon"] == 0.0
-    assert card["dataset"]["dagger"]["iteration"] == 1 and card["dataset"]["dagger"]["models"] == [str(start)]
+    assert card["dataset"]["dagger"]["iteration"] == 1 and card["dataset"]["dagger"]["collected_with"]["path"] == str(start)
     assert card["dataset"]["labels"].startswith("the plant's true future states")
 
 

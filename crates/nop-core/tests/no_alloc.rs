@@ -118,52 +118,12 @@ fn dynamics_allocate_nothing_on_a_warm_data() {
 
     // The compensator's ticks: measure (on time and late), command, missed
     // ticks, predict-only calls; with the exact and the coarse numerical
-    // predictor, constant and varying delay.
+    // predictor, constant and varying delay; the robot's compensator and the
+    // generic one of a system (the unicycle, the robot as a system).
     use nop_core::sim::{Compensator, CompensatorOptions, DelayVariation, NumericalPredictor, Reference, SimConfig};
-    let varying = SimConfig { delay_variation: DelayVariation::Sinusoid { amplitude: 0.05, frequency: 2.0 }, ..SimConfig::default() };
-    for (config, steps) in [(SimConfig::default(), 1), (SimConfig::default(), 20), (varying, 1)] {
-        let reference = Reference::from_config(&config, &model);
-        let options = CompensatorOptions::default();
-        let mut c = Compensator::new(&model, &config, Some(reference), NumericalPredictor::with_steps(steps), &options).unwrap();
-        let x = [0.01, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0];
-        let mut own = [0.0; 6];
-        let dt = config.dt;
-        // Warm-up: one call of each kind.
-        c.measure(0.0, &x).unwrap();
-        c.command(0.0).unwrap();
-        c.measure(0.001, &x).unwrap();
-        c.command(0.001).unwrap();
-        let before = ALLOCATIONS.load(Ordering::SeqCst);
-        let mut sum = 0.0;
-        for k in 2..1000usize {
-            let t = k as f64 * dt;
-            if k % 50 == 0 {
-                c.measure(t, &x).unwrap();
-            }
-            if k % 50 == 20 {
-                c.measure(t - 0.015, &x).unwrap(); // 15 ms late
-            }
-            if k % 97 == 0 {
-                continue; // a missed tick, held at the next command
-            }
-            if k % 3 == 0 {
-                // Your own controller: here the last command again.
-                sum += c.predict(t).unwrap()[0];
-                own.copy_from_slice(c.last_command());
-                c.record(t, &own).unwrap();
-            } else {
-                sum += c.command(t).unwrap()[0];
-            }
-        }
-        let after = ALLOCATIONS.load(Ordering::SeqCst);
-        assert!(sum.is_finite());
-        assert!(c.stats().late_measurements > 15 && c.stats().held_ticks > 5, "{:?}", c.stats());
-        assert_eq!(after - before, 0, "the compensator allocated {} times in 1000 ticks ({steps}-step predictor)", after - before);
-    }
-    // The generic compensator of a system (the unicycle, the robot as a system): the
-    // same ticks, exact and coarse numerical predictor, constant and varying delay.
     {
         use nop_core::system::{RigidBody, Unicycle};
+        /// The ticks, after a warm-up of one call of each kind: their sum and the allocations they made.
         fn ticks<S: nop_core::sim::Controlled>(c: &mut Compensator<'_, NumericalPredictor, S>, x: &[f64], dt: f64) -> (f64, usize) {
             let mut own = vec![0.0; c.input_len()];
             c.measure(0.0, x).unwrap();
@@ -178,12 +138,13 @@ fn dynamics_allocate_nothing_on_a_warm_data() {
                     c.measure(t, x).unwrap();
                 }
                 if k % 50 == 20 {
-                    c.measure(t - 0.015, x).unwrap();
+                    c.measure(t - 0.015, x).unwrap(); // 15 ms late
                 }
                 if k % 97 == 0 {
-                    continue;
+                    continue; // a missed tick, held at the next command
                 }
                 if k % 3 == 0 {
+                    // Your own controller: here the last command again.
                     sum += c.predict(t).unwrap()[0];
                     own.copy_from_slice(c.last_command());
                     c.record(t, &own).unwrap();
@@ -196,15 +157,20 @@ fn dynamics_allocate_nothing_on_a_warm_data() {
         }
         let varying = SimConfig { delay_variation: DelayVariation::Sinusoid { amplitude: 0.05, frequency: 2.0 }, ..SimConfig::default() };
         let unicycle = Unicycle::default();
+        let x = [0.01, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0];
         for (config, steps) in [(SimConfig::default(), 1), (SimConfig::default(), 20), (varying, 1)] {
             let options = CompensatorOptions::default();
+            let reference = Reference::from_config(&config, &model);
+            let mut c = Compensator::new(&model, &config, Some(reference), NumericalPredictor::with_steps(steps), &options).unwrap();
+            let (sum, allocations) = ticks(&mut c, &x, config.dt);
+            assert!(sum.is_finite());
+            assert_eq!(allocations, 0, "the compensator allocated {allocations} times in 1000 ticks ({steps}-step predictor)");
             let mut c = Compensator::for_system(&unicycle, &config, NumericalPredictor::with_steps(steps), &options).unwrap();
             let (sum, allocations) = ticks(&mut c, &[0.01, 0.0, 0.1], config.dt);
             assert!(sum.is_finite());
             assert_eq!(allocations, 0, "the unicycle's compensator allocated {allocations} times in 1000 ticks ({steps}-step predictor)");
             let body = RigidBody::from_config(&model, &config);
             let mut c = Compensator::for_system(&body, &config, NumericalPredictor::with_steps(steps), &options).unwrap();
-            let x = [0.01, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0];
             let (sum, allocations) = ticks(&mut c, &x, config.dt);
             assert!(sum.is_finite());
             assert_eq!(allocations, 0, "the RigidBody compensator allocated {allocations} times in 1000 ticks ({steps}-step predictor)");

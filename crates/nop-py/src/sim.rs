@@ -314,7 +314,7 @@ pub fn simulate<'py>(
             sim::simulate::run_loop(&spec, p.as_mut(), seed, 0, true, &mut observe)
         },
     )?;
-    let d = result_dict(py, &result, &config)?;
+    let d = result_dict(py, &result, config.dt)?;
     d.set_item("sampling", PySampling { inner: sampling })?;
     d.set_item("seed", seed)?;
     if let Some(trace) = &result.adaptation {
@@ -328,17 +328,19 @@ pub fn simulate<'py>(
     Ok(d)
 }
 
-pub fn result_dict<'py>(py: Python<'py>, r: &sim::SimResult, config: &SimConfig) -> PyResult<Bound<'py, PyDict>> {
-    let (k, n) = (r.t.len(), r.input_dim);
+/// The arrays and records of one loop's [`sim::SimResult`] (a robot's or any system's: states
+/// of `state_dim`, inputs of `input_dim` columns), as `nop.SimResult` reads them.
+pub fn result_dict<'py>(py: Python<'py>, r: &sim::SimResult, dt: f64) -> PyResult<Bound<'py, PyDict>> {
+    let (k, n, m) = (r.t.len(), r.state_dim, r.input_dim);
     let d = PyDict::new(py);
     d.set_item("t", PyArray1::from_slice(py, &r.t))?;
-    d.set_item("x", to_numpy(py, r.x.clone(), &[k, 2 * n])?)?;
-    d.set_item("x_meas", to_numpy(py, r.x_meas.clone(), &[k, 2 * n])?)?;
-    d.set_item("z", to_numpy(py, r.z.clone(), &[k, 2 * n])?)?;
-    d.set_item("x_des", to_numpy(py, r.x_des.clone(), &[k, 2 * n])?)?;
-    d.set_item("u_cmd", to_numpy(py, r.u_cmd.clone(), &[k, n])?)?;
-    d.set_item("u_applied", to_numpy(py, r.u_applied.clone(), &[k, n])?)?;
-    let times = |steps: &[usize]| steps.iter().map(|&s| s as f64 * config.dt).collect::<Vec<f64>>();
+    d.set_item("x", to_numpy(py, r.x.clone(), &[k, n])?)?;
+    d.set_item("x_meas", to_numpy(py, r.x_meas.clone(), &[k, n])?)?;
+    d.set_item("z", to_numpy(py, r.z.clone(), &[k, n])?)?;
+    d.set_item("x_des", to_numpy(py, r.x_des.clone(), &[k, n])?)?;
+    d.set_item("u_cmd", to_numpy(py, r.u_cmd.clone(), &[k, m])?)?;
+    d.set_item("u_applied", to_numpy(py, r.u_applied.clone(), &[k, m])?)?;
+    let times = |steps: &[usize]| steps.iter().map(|&s| s as f64 * dt).collect::<Vec<f64>>();
     d.set_item("sample_times", PyArray1::from_vec(py, times(&r.schedule.sample_steps)))?;
     d.set_item("dropped_times", PyArray1::from_vec(py, times(&r.schedule.dropped_steps)))?;
     d.set_item("predictor_seconds", PyArray1::from_slice(py, &r.predictor_seconds))?;

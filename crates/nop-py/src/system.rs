@@ -10,12 +10,11 @@ use nop_core::sim::{
     Case1Predictor, Case2Predictor, DelayLine, GuardedPredictor, NoPrediction, NumericalPredictor, PicardPredictor, Predictor,
     ResidualPredictor,
 };
-use nop_core::system::{run_system, System, SystemResult, SystemSpec, Unicycle};
+use nop_core::system::{run_system, System, SystemSpec, Unicycle};
 use numpy::{Element, PyArray1, PyArrayMethods};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
-use crate::arrays::to_numpy;
 use crate::convert::{from_json, seed as seed_of};
 use crate::errors::{config_error, to_py, IntoPyResult};
 use crate::neural::load_operator;
@@ -68,40 +67,6 @@ fn unicycle(params: &PyUnicycle) -> Unicycle {
     Unicycle::new(params.inner.clone())
 }
 
-fn result_dict<'py>(py: Python<'py>, r: &SystemResult, dt: f64) -> PyResult<Bound<'py, PyDict>> {
-    let (k, n, m) = (r.t.len(), r.state_dim, r.input_dim);
-    let d = PyDict::new(py);
-    d.set_item("t", PyArray1::from_slice(py, &r.t))?;
-    d.set_item("x", to_numpy(py, r.x.clone(), &[k, n])?)?;
-    d.set_item("x_meas", to_numpy(py, r.x_meas.clone(), &[k, n])?)?;
-    d.set_item("z", to_numpy(py, r.z.clone(), &[k, n])?)?;
-    d.set_item("x_des", to_numpy(py, r.x_des.clone(), &[k, n])?)?;
-    d.set_item("u_cmd", to_numpy(py, r.u_cmd.clone(), &[k, m])?)?;
-    d.set_item("u_applied", to_numpy(py, r.u_applied.clone(), &[k, m])?)?;
-    let times = |steps: &[usize]| steps.iter().map(|&s| s as f64 * dt).collect::<Vec<f64>>();
-    d.set_item("sample_times", PyArray1::from_vec(py, times(&r.schedule.sample_steps)))?;
-    d.set_item("dropped_times", PyArray1::from_vec(py, times(&r.schedule.dropped_steps)))?;
-    d.set_item("predictor_seconds", PyArray1::from_slice(py, &r.predictor_seconds))?;
-    d.set_item("tracking_error", PyArray1::from_vec(py, r.tracking_error()))?;
-    d.set_item("position_prediction_error", PyArray1::from_vec(py, r.position_prediction_error()))?;
-    d.set_item("state_prediction_error", PyArray1::from_vec(py, r.state_prediction_error()))?;
-    d.set_item("predictor", &r.predictor)?;
-    d.set_item("notes", r.notes.clone())?;
-    let stats = PyDict::new(py);
-    for (name, value) in &r.stats {
-        stats.set_item(name, value)?;
-    }
-    d.set_item("predictor_stats", stats)?;
-    let series = PyDict::new(py);
-    for (name, values) in &r.series {
-        series.set_item(name, PyArray1::from_slice(py, values))?;
-    }
-    d.set_item("predictor_series", series)?;
-    d.set_item("delay_steps", r.delay_steps)?;
-    d.set_item("horizon_steps", PyArray1::from_slice(py, &r.horizon_steps))?;
-    Ok(d)
-}
-
 /// Run one closed loop of a system (see `nop.simulate(system=...)`); returns a dict of arrays.
 #[pyfunction]
 #[pyo3(signature = (system, config, predictor, sampling=None, seed=None, model=None, threads=1))]
@@ -141,7 +106,7 @@ pub fn simulate_system<'py>(
             run_system(&spec, p.as_mut(), seed, 0, true, &mut observe)
         },
     )?;
-    let d = result_dict(py, &result, config.dt)?;
+    let d = crate::sim::result_dict(py, &result, config.dt)?;
     d.set_item("sampling", PySampling { inner: sampling })?;
     d.set_item("seed", seed)?;
     d.set_item("system", from_json(py, &system.describe())?)?;

@@ -49,7 +49,7 @@ import json
 import math
 import tempfile
 import time
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
@@ -320,7 +320,7 @@ def _dagger_rows(  # noqa: PLR0913 — the setting, its expert data and models, 
                 }
                 for it in iterations
             ],
-            "options": options.__dict__,
+            "options": asdict(options),
         }
         last[predictor] = Path(final.model)
     return last
@@ -334,17 +334,19 @@ def _plant_data(plant: Any, nominal: Any, data_cfg: Config, pairs: int) -> tuple
     when even those diverge)."""
     from nop.dataset import rollouts
 
+    retrying = False
     while True:
         try:
-            # A tenth of the rollouts first: a length that diverges is found at a tenth of the cost.
-            rollouts(n=max(pairs // 10, 1), seed=0, config=data_cfg, robot=plant, model_robot=nominal, progress=False)
+            if retrying:
+                # A tenth of the rollouts first: a shorter length that still diverges is found at a tenth of the cost.
+                rollouts(n=max(pairs // 10, 1), seed=0, config=data_cfg, robot=plant, model_robot=nominal, progress=False)
             ds = rollouts(n=pairs, seed=0, config=data_cfg, robot=plant, model_robot=nominal, progress=False)
             fresh = rollouts(n=min(pairs, 2000), seed=1000, config=data_cfg, robot=plant, model_robot=nominal, progress=False)
             return ds, fresh, data_cfg
         except DivergenceError:
             if data_cfg.duration / 2 < 1.25:
                 raise
-            data_cfg = data_cfg.replace(duration=data_cfg.duration / 2)
+            data_cfg, retrying = data_cfg.replace(duration=data_cfg.duration / 2), True
 
 
 def _plant_operators(  # noqa: PLR0913 — the setting, its budget and the models it compares
@@ -483,7 +485,7 @@ def measure(
             "residual": f"numerical predictor at {RESIDUAL_STEP * 1000:g} ms steps on the nominal model + ResidualMLP "
             "(training/train_residual.py defaults), retrained per setting on the same data and budget",
             "data": "nop.rollouts(robot=plant, model_robot=xarm6), seed 0, σ = 0.01, labels the plant's true futures",
-            "dagger": None if dagger is None else {**dagger.__dict__, "minutes_per_iteration": minutes},
+            "dagger": None if dagger is None else {**asdict(dagger), "minutes_per_iteration": minutes},
         },
         # The σ of zscored_mse_vs_true_future (the fresh pairs of each plant, seed 1000).
         "sigma": SIGMA_EVALUATION,

@@ -193,7 +193,7 @@ def dagger(  # noqa: PLR0913 — the plant, the model, the expert data, the loop
                 "loop_config": config.to_dict(),
                 "sampling": sampling.to_dict(),
                 "noise_std": list(noise_std),
-                "models": [str(current)],
+                "collected_with": {"path": str(current), "sha256": _sha256(current)},
             },
         }
         parts, records = collect(
@@ -209,8 +209,6 @@ def dagger(  # noqa: PLR0913 — the plant, the model, the expert data, the loop
             first_rollout=next_rollout,
             metadata=metadata,
         )
-        for r in records:
-            r["model_sha256"] = _sha256(current)
         next_rollout += options.loops
         aggregate += parts
         merged = concatenate(aggregate, metadata)

@@ -19,6 +19,7 @@ use crate::sim::controller::ComputedTorque;
 use crate::sim::integrator::Dynamics;
 use crate::sim::predictor::Plant;
 use crate::sim::reference::Reference;
+use crate::sim::simulate::check_state;
 use crate::system::{Flow, System};
 
 /// A plant a compensator controls: its side of the compensator (the flow of
@@ -123,27 +124,7 @@ impl Controlled for Model {
 
     #[inline]
     fn check_prediction(side: &RobotSide<'_>, z: &[f64], config: &SimConfig, k: usize) -> Result<()> {
-        let model = &side.dynamics.model;
-        let (n, limit, dt) = (model.nv(), config.max_velocity, config.dt);
-        for (i, value) in z.iter().enumerate() {
-            let joint = &model.joint_names[i % n];
-            let name = if i < n { "q" } else { "q̇" };
-            if !value.is_finite() {
-                return Err(NopError::Divergence {
-                    time: k as f64 * dt,
-                    step: k,
-                    message: format!("the prediction's {name} of joint '{joint}' is {value}"),
-                });
-            }
-            if i >= n && value.abs() > limit {
-                return Err(NopError::Divergence {
-                    time: k as f64 * dt,
-                    step: k,
-                    message: format!("the prediction's q̇ of joint '{joint}' is {value:.3} rad/s, beyond max_velocity = {limit}"),
-                });
-            }
-        }
-        Ok(())
+        check_state(&side.dynamics.model, z, config.max_velocity, "the prediction's", k, config.dt)
     }
 
     fn observe(side: &mut RobotSide<'_>, adaptation: &mut Adaptation, k: usize, x: &[f64]) -> Result<()> {

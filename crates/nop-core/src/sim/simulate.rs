@@ -140,7 +140,9 @@ pub fn rms(xs: &[f64]) -> f64 {
     }
 }
 
-fn check_state(model: &Model, x: &[f64], limit: f64, what: &str, k: usize, dt: f64) -> Result<()> {
+/// `Err(Divergence)` naming the joint when a state [q, q̇] (`what`: "the plant's", "the prediction's")
+/// is non-finite or its q̇ is beyond `limit` at step k.
+pub(crate) fn check_state(model: &Model, x: &[f64], limit: f64, what: &str, k: usize, dt: f64) -> Result<()> {
     let n = model.nv();
     for (i, value) in x.iter().enumerate() {
         let joint = &model.joint_names[i % n];
