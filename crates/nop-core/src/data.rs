@@ -1,35 +1,39 @@
 //! The [`Data`] workspace: every buffer the algorithms need, sized once from a
 //! [`Model`]. Hot paths write into it and allocate nothing.
 
+use crate::error::{NopError, Result};
+use crate::lanes::Real;
 use crate::model::Model;
 use crate::spatial::{Mat3, Mat6, Vec3, Vec6, WorldInertia};
 
 /// Scratch space and results for one model. Create one per thread.
+/// `Data<Lanes>` ([`crate::lanes::Lanes`]) is the workspace of four robots
+/// of one model stepped together ([`Data::lanes`]).
 #[derive(Clone, Debug)]
-pub struct Data {
-    pub(crate) rot: Vec<Mat3>,
-    pub(crate) pos: Vec<Vec3>,
-    pub(crate) s: Vec<Vec6>,
-    pub(crate) inertia: Vec<WorldInertia>,
-    pub(crate) v: Vec<Vec6>,
-    pub(crate) a: Vec<Vec6>,
-    pub(crate) f: Vec<Vec6>,
-    pub(crate) ia: Vec<Mat6>,
-    pub(crate) u: Vec<Vec6>,
-    pub(crate) d_inv: Vec<f64>,
-    pub(crate) uu: Vec<f64>,
-    pub(crate) c: Vec<Vec6>,
-    pub(crate) pbias: Vec<Vec6>,
-    pub(crate) iac: Vec<Vec6>,
-    pub(crate) composite: Vec<WorldInertia>,
+pub struct Data<T: Real = f64> {
+    pub(crate) rot: Vec<Mat3<T>>,
+    pub(crate) pos: Vec<Vec3<T>>,
+    pub(crate) s: Vec<Vec6<T>>,
+    pub(crate) inertia: Vec<WorldInertia<T>>,
+    pub(crate) v: Vec<Vec6<T>>,
+    pub(crate) a: Vec<Vec6<T>>,
+    pub(crate) f: Vec<Vec6<T>>,
+    pub(crate) ia: Vec<Mat6<T>>,
+    pub(crate) u: Vec<Vec6<T>>,
+    pub(crate) d_inv: Vec<T>,
+    pub(crate) uu: Vec<T>,
+    pub(crate) c: Vec<Vec6<T>>,
+    pub(crate) pbias: Vec<Vec6<T>>,
+    pub(crate) iac: Vec<Vec6<T>>,
+    pub(crate) composite: Vec<WorldInertia<T>>,
     /// Joint torques from [`rnea`](crate::rnea), [`nonlinear_effects`](crate::nonlinear_effects), [`gravity`](crate::gravity), length nv.
-    pub tau: Vec<f64>,
+    pub tau: Vec<T>,
     /// Joint accelerations from [`aba`](crate::aba), length nv.
-    pub ddq: Vec<f64>,
+    pub ddq: Vec<T>,
     /// Joint-space mass matrix from [`crba`](crate::crba), nv × nv, row-major, both triangles filled.
-    pub mass_matrix: Vec<f64>,
+    pub mass_matrix: Vec<T>,
     /// Joint-torque regressor from [`joint_torque_regressor`](crate::joint_torque_regressor), nv × 10nb, row-major.
-    pub regressor: Vec<f64>,
+    pub regressor: Vec<T>,
     /// The whole tree's workspace for a model with mimic joints (`None` without).
     pub(crate) mimic: Option<Box<MimicWork>>,
 }
@@ -74,10 +78,27 @@ impl Data {
         }));
         data
     }
+}
+
+impl<T: Real> Data<T> {
+    /// The workspace of [`crate::aba_lanes`]: four robots of `model` at
+    /// once. `ConfigError` for a model with mimic joints (their forward
+    /// dynamics is a Cholesky solve, not the tree's ABA).
+    pub fn lanes(model: &Model) -> Result<Data<T>> {
+        if model.has_mimic() {
+            return Err(NopError::config(
+                "model",
+                &model.name,
+                "a model without mimic joints for the batched dynamics (step such a robot one at a time)",
+            ));
+        }
+        Ok(Data::sized(model.nv(), model.nb()))
+    }
 
     /// `nv` coordinates' results and `nb` bodies' buffers (equal without mimic joints).
-    fn sized(nv: usize, nb: usize) -> Data {
+    fn sized(nv: usize, nb: usize) -> Data<T> {
         let n = nb;
+        let zero = T::zero();
         Data {
             rot: vec![Mat3::identity(); n],
             pos: vec![Vec3::zeros(); n],
@@ -88,16 +109,16 @@ impl Data {
             f: vec![Vec6::zeros(); n],
             ia: vec![Mat6::zeros(); n],
             u: vec![Vec6::zeros(); n],
-            d_inv: vec![0.0; n],
-            uu: vec![0.0; n],
+            d_inv: vec![zero; n],
+            uu: vec![zero; n],
             c: vec![Vec6::zeros(); n],
             pbias: vec![Vec6::zeros(); n],
             iac: vec![Vec6::zeros(); n],
             composite: vec![WorldInertia::default(); n],
-            tau: vec![0.0; nv],
-            ddq: vec![0.0; nv],
-            mass_matrix: vec![0.0; nv * nv],
-            regressor: vec![0.0; nv * 10 * nb],
+            tau: vec![zero; nv],
+            ddq: vec![zero; nv],
+            mass_matrix: vec![zero; nv * nv],
+            regressor: vec![zero; nv * 10 * nb],
             mimic: None,
         }
     }

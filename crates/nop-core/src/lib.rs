@@ -11,6 +11,7 @@ pub mod data;
 pub mod dynamics;
 pub mod error;
 pub mod io;
+pub mod lanes;
 pub mod model;
 pub mod neural;
 pub mod params;
@@ -24,7 +25,7 @@ pub mod urdf_guard;
 pub mod wire;
 
 pub use data::Data;
-pub use dynamics::aba::aba;
+pub use dynamics::aba::{aba, aba_lanes};
 pub use dynamics::crba::crba;
 pub use dynamics::energy::{kinetic_energy, potential_energy};
 pub use dynamics::gravity::gravity;

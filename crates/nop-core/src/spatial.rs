@@ -5,51 +5,100 @@
 
 use nalgebra::{Matrix3, Matrix6, Vector3, Vector6};
 
-/// 3-vector.
-pub type Vec3 = Vector3<f64>;
+use crate::lanes::Real;
+
+/// 3-vector (of f64, or of any [`Real`]: [`crate::lanes`]).
+pub type Vec3<T = f64> = Vector3<T>;
 /// 3×3 matrix.
-pub type Mat3 = Matrix3<f64>;
+pub type Mat3<T = f64> = Matrix3<T>;
 /// Spatial 6-vector, angular part first.
-pub type Vec6 = Vector6<f64>;
+pub type Vec6<T = f64> = Vector6<T>;
 /// Spatial 6×6 matrix, angular block first.
-pub type Mat6 = Matrix6<f64>;
+pub type Mat6<T = f64> = Matrix6<T>;
 
 /// Angular (upper) part of a spatial vector.
 #[inline(always)]
-pub fn ang(x: &Vec6) -> Vec3 {
+pub fn ang<T: Real>(x: &Vec6<T>) -> Vec3<T> {
     Vec3::new(x[0], x[1], x[2])
 }
 
 /// Linear (lower) part of a spatial vector.
 #[inline(always)]
-pub fn lin(x: &Vec6) -> Vec3 {
+pub fn lin<T: Real>(x: &Vec6<T>) -> Vec3<T> {
     Vec3::new(x[3], x[4], x[5])
 }
 
 /// Stack an angular and a linear part.
 #[inline(always)]
-pub fn join(a: &Vec3, l: &Vec3) -> Vec6 {
+pub fn join<T: Real>(a: &Vec3<T>, l: &Vec3<T>) -> Vec6<T> {
     Vec6::new(a[0], a[1], a[2], l[0], l[1], l[2])
 }
 
 /// Motion cross product `m1 × m2 = (ω1×ω2, ω1×v2 + v1×ω2)`.
 #[inline(always)]
-pub fn cross_motion(m1: &Vec6, m2: &Vec6) -> Vec6 {
+pub fn cross_motion<T: Real>(m1: &Vec6<T>, m2: &Vec6<T>) -> Vec6<T> {
     let (w1, v1, w2, v2) = (ang(m1), lin(m1), ang(m2), lin(m2));
     join(&w1.cross(&w2), &(w1.cross(&v2) + v1.cross(&w2)))
 }
 
 /// Force cross product `m ×* f = (ω×n + v×f, ω×f)`.
 #[inline(always)]
-pub fn cross_force(m: &Vec6, f: &Vec6) -> Vec6 {
+pub fn cross_force<T: Real>(m: &Vec6<T>, f: &Vec6<T>) -> Vec6<T> {
     let (w, v, n, fl) = (ang(m), lin(m), ang(f), lin(f));
     join(&(w.cross(&n) + v.cross(&fl)), &w.cross(&fl))
 }
 
+/// `m x` for a spatial matrix, summed as nalgebra's `m * x` sums
+/// (Σ_c m_rc x_c from c = 0, bit for bit), with no temporary matrix.
+#[inline(always)]
+pub fn mat6_mul<T: Real>(m: &Mat6<T>, x: &Vec6<T>) -> Vec6<T> {
+    let mut y = Vec6::from_fn(|r, _| m[(r, 0)] * x[0]);
+    for c in 1..6 {
+        for r in 0..6 {
+            y[r] = m[(r, c)] * x[c] + y[r];
+        }
+    }
+    y
+}
+
+/// `m x` of a 3×3 matrix, summed as nalgebra's `m * x` (Σ_c m_rc x_c from c = 0).
+#[inline(always)]
+pub fn mat3_vec<T: Real>(m: &Mat3<T>, x: &Vec3<T>) -> Vec3<T> {
+    let mut y = Vec3::from_fn(|r, _| m[(r, 0)] * x[0]);
+    for c in 1..3 {
+        for r in 0..3 {
+            y[r] = m[(r, c)] * x[c] + y[r];
+        }
+    }
+    y
+}
+
+/// `a b` of 3×3 matrices, summed as nalgebra's `a * b` (column j is `a b_j`).
+#[inline(always)]
+pub fn mat3_mul<T: Real>(a: &Mat3<T>, b: &Mat3<T>) -> Mat3<T> {
+    let mut out = Mat3::zeros();
+    for j in 0..3 {
+        let col = mat3_vec(a, &Vec3::new(b[(0, j)], b[(1, j)], b[(2, j)]));
+        out.set_column(j, &col);
+    }
+    out
+}
+
+/// `a · b` of spatial vectors, summed as nalgebra's `a.dot(b)` sums (from 0, k = 0..5).
+#[inline(always)]
+pub fn dot6<T: Real>(a: &Vec6<T>, b: &Vec6<T>) -> T {
+    let mut sum = T::zero();
+    for k in 0..6 {
+        sum += a[k] * b[k];
+    }
+    sum
+}
+
 /// Skew-symmetric matrix `[x]×` with `[x]× y = x × y`.
 #[inline(always)]
-pub fn skew(x: &Vec3) -> Mat3 {
-    Mat3::new(0.0, -x[2], x[1], x[2], 0.0, -x[0], -x[1], x[0], 0.0)
+pub fn skew<T: Real>(x: &Vec3<T>) -> Mat3<T> {
+    let zero = T::zero();
+    Mat3::new(zero, -x[2], x[1], x[2], zero, -x[0], -x[1], x[0], zero)
 }
 
 /// Rotation from URDF roll-pitch-yaw: `R = Rz(yaw) Ry(pitch) Rx(roll)`.
@@ -88,20 +137,20 @@ pub fn rotation_z_to(a: &Vec3) -> Mat3 {
 /// `h = m c` and rotational inertia `I_O` about the origin. Adding two bodies
 /// is adding these ten numbers, which is why the algorithms work in this frame.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
-pub struct WorldInertia {
+pub struct WorldInertia<T: Real = f64> {
     /// Mass, kg.
-    pub mass: f64,
+    pub mass: T,
     /// First moment of mass `m c`, kg·m.
-    pub h: Vec3,
+    pub h: Vec3<T>,
     /// Rotational inertia about the world origin, kg·m².
-    pub inertia: Mat3,
+    pub inertia: Mat3<T>,
 }
 
-impl WorldInertia {
+impl<T: Real> WorldInertia<T> {
     /// Inertia of a body with `mass`, centre of mass `com` and rotational
     /// inertia `i_com` about its centre of mass, all in the world frame.
     #[inline(always)]
-    pub fn from_com(mass: f64, com: &Vec3, i_com: &Mat3) -> Self {
+    pub fn from_com(mass: T, com: &Vec3<T>, i_com: &Mat3<T>) -> Self {
         let cc = com.dot(com);
         let outer = com * com.transpose();
         let inertia = i_com + (Mat3::identity() * cc - outer) * mass;
@@ -110,16 +159,16 @@ impl WorldInertia {
 
     /// `I m`: the momentum (force vector) of motion `m`.
     #[inline(always)]
-    pub fn apply(&self, m: &Vec6) -> Vec6 {
+    pub fn apply(&self, m: &Vec6<T>) -> Vec6<T> {
         let (w, v) = (ang(m), lin(m));
-        let n = self.inertia * w + self.h.cross(&v);
+        let n = mat3_vec(&self.inertia, &w) + self.h.cross(&v);
         let f = v * self.mass + w.cross(&self.h);
         join(&n, &f)
     }
 
     /// Accumulate another inertia (both at the world origin).
     #[inline(always)]
-    pub fn add(&mut self, other: &WorldInertia) {
+    pub fn add(&mut self, other: &WorldInertia<T>) {
         self.mass += other.mass;
         self.h += other.h;
         self.inertia += other.inertia;
@@ -127,7 +176,7 @@ impl WorldInertia {
 
     /// The 6×6 matrix `[[I_O, [h]×], [[h]×ᵀ, m 1]]`.
     #[inline(always)]
-    pub fn matrix(&self) -> Mat6 {
+    pub fn matrix(&self) -> Mat6<T> {
         let hx = skew(&self.h);
         let mut out = Mat6::zeros();
         out.fixed_view_mut::<3, 3>(0, 0).copy_from(&self.inertia);

@@ -95,3 +95,55 @@ fn bad_parts_and_actions_are_typed_errors() {
     assert!(matches!(env.step(&actions, &mut obs, &mut r, &mut te, &mut tr), Err(nop_core::NopError::Input { .. })));
     assert!(matches!(env.step(&actions[..6], &mut obs, &mut r, &mut te, &mut tr), Err(nop_core::NopError::Shape { .. })));
 }
+
+/// Each of `num` arms alone in an environment of one (its own first index).
+fn alone(
+    model: &Arc<nop_core::Model>,
+    config: &SimConfig,
+    options: &EnvOptions,
+    num: usize,
+    steps: usize,
+    action: impl Fn(usize, usize) -> f64 + Copy,
+) -> Vec<(Vec<f64>, Vec<f64>, Vec<bool>)> {
+    let n = model.nv();
+    (0..num)
+        .map(|i| {
+            let mut env = VecEnv::new(model.clone(), None, config, &Sampling::paper(), None, options, 1, 1, i as u64).unwrap();
+            run(&mut env, 2, steps, |k, j| action(k, i * n + j))
+        })
+        .collect()
+}
+
+#[test]
+fn arms_stepped_together_are_the_arms_stepped_alone() {
+    // Six arms (a full batch of four and a partial one), three ticks per step, small torque
+    // corrections on nop's computed torque; arms 1 and 4 push so hard (clipped at the torque
+    // limits) that their episodes end within the first step's ticks, over and over, while
+    // the others tick on to truncation.
+    let model = Arc::new(nop_core::robots::xarm6());
+    let config = SimConfig { duration: 0.15, max_velocity: 20.0, ..SimConfig::default() };
+    let options = EnvOptions { residual: true, action_repeat: 3, observe_prediction: true, ..EnvOptions::default() };
+    let n = model.nv();
+    let action = move |k: usize, i: usize| {
+        let arm = i / n;
+        let scale = if arm == 1 || arm == 4 { 1e3 } else { 0.2 };
+        scale * ((k * 5 + i) as f64).cos()
+    };
+    let mut env = VecEnv::new(model.clone(), None, &config, &Sampling::paper(), None, &options, 6, 2, 0).unwrap();
+    let (obs, rewards, flags) = run(&mut env, 2, 90, action);
+    let d = env.obs_dim();
+    let single = alone(&model, &config, &options, 6, 90, action);
+    let mut ended_early = 0;
+    for (i, (o1, r1, f1)) in single.iter().enumerate() {
+        for k in 0..=90 {
+            assert_eq!(&obs[(k * 6 + i) * d..(k * 6 + i + 1) * d], &o1[k * d..(k + 1) * d], "arm {i}, obs {k}");
+        }
+        for k in 0..90 {
+            assert_eq!(rewards[k * 6 + i], r1[k], "arm {i}, reward {k}");
+            assert_eq!((flags[k * 12 + i], flags[k * 12 + 6 + i]), (f1[2 * k], f1[2 * k + 1]), "arm {i}, flags {k}");
+        }
+        // Terminated before the episode's 50 steps would truncate it.
+        ended_early += usize::from((0..49).any(|k| f1[2 * k]));
+    }
+    assert_eq!(ended_early, 2, "arms 1 and 4 terminate early");
+}

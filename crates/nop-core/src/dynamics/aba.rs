@@ -2,9 +2,10 @@
 
 use crate::data::Data;
 use crate::dynamics::kinematics::update_frames;
-use crate::error::{check_len, Result};
+use crate::error::{check_len, NopError, Result};
+use crate::lanes::{Lanes, Real};
 use crate::model::{Model, WORLD};
-use crate::spatial::{cross_force, cross_motion, join, Vec3, Vec6};
+use crate::spatial::{cross_force, cross_motion, dot6, join, mat6_mul, Vec3, Vec6};
 
 /// Forward dynamics: `q̈ = M(q)⁻¹ (τ − C(q, q̇) q̇ − G(q))`, in O(n).
 ///
@@ -28,6 +29,23 @@ pub fn aba<'d>(model: &Model, data: &'d mut Data, q: &[f64], v: &[f64], tau: &[f
     Ok(&data.ddq)
 }
 
+/// [`aba`] of four robots of one model at once: lane j of the result
+/// is `aba(model, q_j, v_j, tau_j)` bit for bit. Arguments: `q`, `v`, `tau`,
+/// each nv [`Lanes`] (lane j robot j's). Returns `data.ddq` (nv lanes).
+/// `ConfigError` for a model with mimic joints, `ShapeError` for lengths.
+pub fn aba_lanes<'d>(model: &Model, data: &'d mut Data<Lanes>, q: &[Lanes], v: &[Lanes], tau: &[Lanes]) -> Result<&'d [Lanes]> {
+    if model.has_mimic() {
+        return Err(NopError::config("model", &model.name, "a model without mimic joints for the batched dynamics"));
+    }
+    let n = model.nv();
+    check_len("q", q.len(), n)?;
+    check_len("v", v.len(), n)?;
+    check_len("tau", tau.len(), n)?;
+    check_len("data bodies", data.rot.len(), model.nb())?;
+    crate::sim::integrator::aba_tree_dispatch(model, data, q, v, tau);
+    Ok(&data.ddq)
+}
+
 /// [`aba`] without the length checks (for inner loops that checked once):
 /// the three passes fused, the fastest path for one torque.
 #[inline(always)]
@@ -37,23 +55,43 @@ pub(crate) fn aba_unchecked(model: &Model, data: &mut Data, q: &[f64], v: &[f64]
         crate::dynamics::mimic::aba_factor(model, data, q, v);
         return crate::dynamics::mimic::aba_solve(model, data, tau);
     }
+    aba_tree(model, data, q, v, tau);
+}
+
+/// The tree's ABA (no mimic joints), generic over the scalar: f64, or
+/// [`crate::lanes::Lanes`] for four robots at once ([`crate::aba_lanes`]).
+#[inline(always)]
+pub(crate) fn aba_tree<T: Real>(model: &Model, data: &mut Data<T>, q: &[T], v: &[T], tau: &[T]) {
     // Without mimic joints nb = nv; the loops run over the bodies (as the model's arrays), and
     // one bounds check per argument here spares one per body.
     let tau = &tau[..model.nb()];
     velocity_pass(model, data, q, v);
     for i in (0..model.nb()).rev() {
         let s = data.s[i];
-        let u = data.ia[i] * s;
-        let d_inv = 1.0 / s.dot(&u);
-        let uu = tau[i] - s.dot(&data.f[i]);
+        let u = mat6_mul(&data.ia[i], &s);
+        let d_inv = T::one() / dot6(&s, &u);
+        let uu = tau[i] - dot6(&s, &data.f[i]);
         data.u[i] = u;
         data.d_inv[i] = d_inv;
         data.uu[i] = uu;
         let p = model.parent[i];
         if p != WORLD {
-            let ia = data.ia[i] - (u * d_inv) * u.transpose();
-            let pa = data.f[i] + ia * data.c[i] + u * (uu * d_inv);
-            data.ia[p] += ia;
+            // I^a_i = I^A_i − U_i U_iᵀ / D_i, in place (I^A_i is not needed again), then the
+            // parent's share; element by element the operations of the matrix expressions
+            // `ia − (u/D) uᵀ`, `f + ia c + u (uu/D)`, `ia_λ += ia`, without their temporaries.
+            let ud = u * d_inv;
+            let (lo, hi) = data.ia.split_at_mut(i);
+            let ia = &mut hi[0];
+            for c in 0..6 {
+                for r in 0..6 {
+                    ia[(r, c)] -= ud[r] * u[c];
+                }
+            }
+            let pa = data.f[i] + mat6_mul(ia, &data.c[i]) + u * (uu * d_inv);
+            let parent = &mut lo[p];
+            for k in 0..36 {
+                parent[k] += ia[k];
+            }
             data.f[p] += pa;
         }
     }
@@ -63,7 +101,7 @@ pub(crate) fn aba_unchecked(model: &Model, data: &mut Data, q: &[f64], v: &[f64]
 /// Pass 1: kinematics, body velocities, velocity-product accelerations `c_i`,
 /// `I^A_i = I_i` and bias forces `p^A_i = v_i ×* I_i v_i` (in `data.f`).
 #[inline(always)]
-fn velocity_pass(model: &Model, data: &mut Data, q: &[f64], v: &[f64]) {
+fn velocity_pass<T: Real>(model: &Model, data: &mut Data<T>, q: &[T], v: &[T]) {
     let v = &v[..model.nb()];
     update_frames(model, data, q);
     for i in 0..model.nb() {
@@ -81,8 +119,8 @@ fn velocity_pass(model: &Model, data: &mut Data, q: &[f64], v: &[f64]) {
 
 /// Pass 3: `q̈_i = (u_i − U_iᵀ (a_λ + c_i)) / D_i`, `a_i = a_λ + c_i + S_i q̈_i`.
 #[inline(always)]
-fn acceleration_pass(model: &Model, data: &mut Data) {
-    let a0 = join(&Vec3::zeros(), &(-model.gravity));
+fn acceleration_pass<T: Real>(model: &Model, data: &mut Data<T>) {
+    let a0 = join(&Vec3::zeros(), &(-model.gravity).map(T::splat));
     for i in 0..model.nb() {
         let p = model.parent[i];
         let ap = if p == WORLD { a0 } else { data.a[p] };

@@ -7,21 +7,24 @@
 //! `z_i` is the third column of `J_i`.
 
 use crate::data::Data;
+use crate::lanes::Real;
 use crate::model::{Model, WORLD};
-use crate::spatial::{join, Mat3, Vec3, WorldInertia};
+use crate::spatial::{join, mat3_mul, mat3_vec, Mat3, Vec3, WorldInertia};
 
 /// Fill body poses, motion subspaces and world-frame inertias for `q`, one
-/// position per body (length nb). The caller has checked lengths.
+/// position per body (length nb). The caller has checked lengths. Generic
+/// over the scalar ([`Real`]): with [`crate::lanes::Lanes`] it poses four
+/// robots of the model at once, the model's constants in every lane.
 #[inline(always)]
-pub(crate) fn update_frames(model: &Model, data: &mut Data, q: &[f64]) {
+pub(crate) fn update_frames<T: Real>(model: &Model, data: &mut Data<T>, q: &[T]) {
     // One bounds check here instead of one per body (the callers check q against nv, not nb).
     let q = &q[..model.nb()];
     for i in 0..model.nb() {
         let p = model.parent[i];
         let (rot_parent, pos_parent) = if p == WORLD { (Mat3::identity(), Vec3::zeros()) } else { (data.rot[p], data.pos[p]) };
-        let joint = rot_parent * model.placement_rotation[i];
+        let joint = mat3_mul(&rot_parent, &model.placement_rotation[i].map(T::splat));
         let z = joint.column(2).into_owned();
-        let mut origin = pos_parent + rot_parent * model.placement_translation[i];
+        let mut origin = pos_parent + mat3_vec(&rot_parent, &model.placement_translation[i].map(T::splat));
         let rot;
         if model.kind[i].is_rotational() {
             let (s, c) = q[i].sin_cos();
@@ -35,9 +38,9 @@ pub(crate) fn update_frames(model: &Model, data: &mut Data, q: &[f64]) {
             data.s[i] = join(&Vec3::zeros(), &z);
         }
         let b = &model.inertia[i];
-        let com = origin + rot * b.com;
-        let i_com = rot * b.inertia * rot.transpose();
-        data.inertia[i] = WorldInertia::from_com(b.mass, &com, &i_com);
+        let com = origin + mat3_vec(&rot, &b.com.map(T::splat));
+        let i_com = mat3_mul(&mat3_mul(&rot, &b.inertia.map(T::splat)), &rot.transpose());
+        data.inertia[i] = WorldInertia::from_com(T::splat(b.mass), &com, &i_com);
         data.rot[i] = rot;
         data.pos[i] = origin;
     }

@@ -5,7 +5,9 @@ use std::ops::Deref;
 use std::sync::Arc;
 
 use crate::data::Data;
-use crate::dynamics::aba::{aba_factor, aba_solve, aba_unchecked};
+use crate::dynamics::aba::{aba_factor, aba_solve, aba_tree, aba_unchecked};
+use crate::error::{check_len, Result};
+use crate::lanes::{Lanes, Real, LANES};
 use crate::model::Model;
 
 /// A model borrowed for a run, or shared (an [`Arc`]) by a workspace that
@@ -48,51 +50,47 @@ impl Deref for ModelRef<'_> {
 }
 
 /// RK4's stage buffers for states of one size, and the one RK4 step of nop:
-/// the robot's [`Dynamics`] and any system's [`crate::system::Flow`] take
-/// their steps here, so both compute the same arithmetic.
+/// the robot's [`Dynamics`], any system's [`crate::system::Flow`] and the
+/// batched [`DynamicsLanes`] take their steps here, so all compute the same
+/// arithmetic (generic over the scalar, [`Real`]).
 #[derive(Clone, Debug)]
-pub struct Rk4 {
-    k1: Vec<f64>,
-    k2: Vec<f64>,
-    k3: Vec<f64>,
-    k4: Vec<f64>,
-    tmp: Vec<f64>,
+pub struct Rk4<T: Real = f64> {
+    k1: Vec<T>,
+    k2: Vec<T>,
+    k3: Vec<T>,
+    k4: Vec<T>,
+    tmp: Vec<T>,
 }
 
-impl Rk4 {
+impl<T: Real> Rk4<T> {
     /// Buffers for states of `n` components.
     pub fn new(n: usize) -> Self {
-        Rk4 { k1: vec![0.0; n], k2: vec![0.0; n], k3: vec![0.0; n], k4: vec![0.0; n], tmp: vec![0.0; n] }
+        let zero = T::zero();
+        Rk4 { k1: vec![zero; n], k2: vec![zero; n], k3: vec![zero; n], k4: vec![zero; n], tmp: vec![zero; n] }
     }
 
     /// One RK4 step of length `h` of ẋ = f(x, u) in place on `x`, with a held
     /// input per stage: `u_start` for k1 (at t), `u_mid` for k2 and k3 (at
     /// t + h/2), `u_end` for k4 (at t + h). `f(x, u, dx)` writes f into dx.
     #[inline(always)]
-    pub fn step_staged(
-        &mut self,
-        x: &mut [f64],
-        h: f64,
-        u_start: &[f64],
-        u_mid: &[f64],
-        u_end: &[f64],
-        mut f: impl FnMut(&[f64], &[f64], &mut [f64]),
-    ) {
+    pub fn step_staged(&mut self, x: &mut [T], h: f64, u_start: &[T], u_mid: &[T], u_end: &[T], mut f: impl FnMut(&[T], &[T], &mut [T])) {
+        // The f64 step's constants, in every lane: (0.5 h) k, h k, (h/6)(k1 + 2 k2 + 2 k3 + k4).
+        let (half, full, sixth, two) = (T::splat(0.5 * h), T::splat(h), T::splat(h / 6.0), T::splat(2.0));
         f(x, u_start, &mut self.k1);
         for i in 0..x.len() {
-            self.tmp[i] = x[i] + 0.5 * h * self.k1[i];
+            self.tmp[i] = x[i] + half * self.k1[i];
         }
         f(&self.tmp, u_mid, &mut self.k2);
         for i in 0..x.len() {
-            self.tmp[i] = x[i] + 0.5 * h * self.k2[i];
+            self.tmp[i] = x[i] + half * self.k2[i];
         }
         f(&self.tmp, u_mid, &mut self.k3);
         for i in 0..x.len() {
-            self.tmp[i] = x[i] + h * self.k3[i];
+            self.tmp[i] = x[i] + full * self.k3[i];
         }
         f(&self.tmp, u_end, &mut self.k4);
         for i in 0..x.len() {
-            x[i] += h / 6.0 * (self.k1[i] + 2.0 * self.k2[i] + 2.0 * self.k3[i] + self.k4[i]);
+            x[i] += sixth * (self.k1[i] + two * self.k2[i] + two * self.k3[i] + self.k4[i]);
         }
     }
 }
@@ -252,4 +250,107 @@ impl Integrate for Dynamics<'_> {
     fn derivative_pair(&mut self, x: &[f64], u_a: &[f64], u_b: &[f64], dx_a: &mut [f64], dx_b: &mut [f64]) {
         Dynamics::derivative_pair(self, x, u_a, u_b, dx_a, dx_b)
     }
+}
+
+/// Four robots of one model integrated together: the plant ODE of
+/// [`Dynamics`] and its RK4 step, each value a [`Lanes`] of the four robots'
+/// values (state i of robot j is `x[i].0[j]`). Lane j's step is
+/// bit-identical to [`Dynamics::rk4_step`] on robot j: the same operations
+/// in the same order ([`crate::lanes`]). On x86-64 with AVX the step runs in
+/// 256-bit registers (detected at run time; the results do not change).
+#[derive(Clone, Debug)]
+pub struct DynamicsLanes<'m> {
+    /// The robot (every lane's).
+    pub model: ModelRef<'m>,
+    /// Step, s.
+    pub dt: f64,
+    work: LanesWork,
+    rk4: Rk4<Lanes>,
+}
+
+/// The right-hand side's scratch of [`DynamicsLanes`].
+#[derive(Clone, Debug)]
+struct LanesWork {
+    data: Data<Lanes>,
+    tau_net: Vec<Lanes>,
+    /// One lane's q̇ and friction torque (plants with joint friction).
+    lane_v: Vec<f64>,
+    lane_friction: Vec<f64>,
+}
+
+impl LanesWork {
+    /// `f(X, τ)` of the four robots into `dx` (states `[q, q̇]` of 2nv lanes, τ of nv).
+    #[inline(always)]
+    fn rhs(&mut self, model: &Model, x: &[Lanes], tau: &[Lanes], dx: &mut [Lanes]) {
+        let n = model.nv();
+        let (q, v) = x.split_at(n);
+        let tau = if model.apply_joint_friction {
+            // The friction torque lane by lane, as Dynamics::rhs computes it.
+            for lane in 0..LANES {
+                for j in 0..n {
+                    self.lane_v[j] = v[j].0[lane];
+                }
+                model.joint_friction(&self.lane_v, &mut self.lane_friction);
+                for j in 0..n {
+                    self.tau_net[j].0[lane] = tau[j].0[lane] - self.lane_friction[j];
+                }
+            }
+            &self.tau_net[..]
+        } else {
+            tau
+        };
+        aba_tree_dispatch(model, &mut self.data, q, v, tau);
+        dx[..n].copy_from_slice(v);
+        dx[n..].copy_from_slice(&self.data.ddq);
+    }
+}
+
+/// The batched ABA, in 256-bit registers where the CPU has AVX (same results).
+#[inline(always)]
+pub(crate) fn aba_tree_dispatch(model: &Model, data: &mut Data<Lanes>, q: &[Lanes], v: &[Lanes], tau: &[Lanes]) {
+    #[cfg(target_arch = "x86_64")]
+    if avx_available() {
+        // SAFETY: the CPU has AVX (checked just now; the check is a cached load).
+        return unsafe { aba_tree_avx(model, data, q, v, tau) };
+    }
+    aba_tree(model, data, q, v, tau)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx")]
+fn aba_tree_avx(model: &Model, data: &mut Data<Lanes>, q: &[Lanes], v: &[Lanes], tau: &[Lanes]) {
+    aba_tree(model, data, q, v, tau)
+}
+
+impl<'m> DynamicsLanes<'m> {
+    /// A workspace for four robots of `model` with step `dt`; `ConfigError`
+    /// for a model with mimic joints ([`Data::lanes`]).
+    pub fn new(model: ModelRef<'m>, dt: f64) -> Result<Self> {
+        let data = Data::lanes(&model)?;
+        let n = model.nv();
+        Ok(DynamicsLanes {
+            work: LanesWork { data, tau_net: vec![Lanes::default(); n], lane_v: vec![0.0; n], lane_friction: vec![0.0; n] },
+            rk4: Rk4::new(2 * n),
+            model,
+            dt,
+        })
+    }
+
+    /// One RK4 step of length `dt` of the four robots with `tau` held, in
+    /// place on `x` (2nv lanes; τ nv lanes). `ShapeError` for other lengths.
+    pub fn rk4_step(&mut self, x: &mut [Lanes], tau: &[Lanes]) -> Result<()> {
+        let n = self.model.nv();
+        check_len("x", x.len(), 2 * n)?;
+        check_len("tau", tau.len(), n)?;
+        let (model, work) = (&*self.model, &mut self.work);
+        self.rk4.step_staged(x, self.dt, tau, tau, tau, |x, tau, dx| work.rhs(model, x, tau, dx));
+        Ok(())
+    }
+}
+
+/// Whether this CPU runs AVX (the batched step's wider registers).
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+fn avx_available() -> bool {
+    std::arch::is_x86_feature_detected!("avx")
 }

@@ -22,7 +22,7 @@ pub use config::SimConfig;
 pub use controlled::{Controlled, RobotSide};
 pub use delay::{ArrivalSchedule, DelayVariation};
 pub use delay_line::DelayLine;
-pub use integrator::Dynamics;
+pub use integrator::{Dynamics, DynamicsLanes};
 pub use predictor::{
     Case1Predictor, Case2Predictor, GuardedPredictor, NoPrediction, NumericalPredictor, PicardPredictor, Predictor, ResidualPredictor,
 };

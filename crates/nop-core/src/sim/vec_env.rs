@@ -32,6 +32,14 @@
 //! **Auto-reset** (Gymnasium's next-step mode): the step after an arm's episode
 //! ended resets that arm (its action ignored, reward 0, neither flag set).
 //!
+//! **Batched plants**: the arms step in groups of four whose plants take
+//! their RK4 step together ([`DynamicsLanes`]: one batched ABA for four arms,
+//! in AVX registers where the CPU has them), each lane bit-identical to the
+//! arm's own step; an arm's ticks, resets and errors stay its own. A plant
+//! with mimic joints steps one arm at a time. The reference the reward and
+//! the observation read is tabulated once per environment (at t_k and
+//! t_k + D, as the arms would evaluate it).
+//!
 //! **Seeding**: episode e of arm i draws every stream from nop's (seed,
 //! first_index + i + e·2³²): episode 0 of arm i is rollout i of the seed, and
 //! results do not depend on the number of threads. Steps allocate nothing,
@@ -46,12 +54,13 @@ use crate::data::Data;
 use crate::declare_params;
 use crate::dynamics::gravity::gravity;
 use crate::error::{NopError, Result};
+use crate::lanes::{Lanes, LANES};
 use crate::model::Model;
 use crate::sim::compensator::{Compensator, CompensatorOptions};
 use crate::sim::config::{check_threads, SimConfig};
 use crate::sim::controller::ComputedTorque;
 use crate::sim::delay_line::DelayLine;
-use crate::sim::integrator::{Dynamics, ModelRef};
+use crate::sim::integrator::{Dynamics, DynamicsLanes, ModelRef};
 use crate::sim::predictor::NumericalPredictor;
 use crate::sim::reference::Reference;
 use crate::sim::rng::{normal, stream_rng, Stream};
@@ -104,6 +113,106 @@ struct Shared {
     seed: u64,
     steps: usize,
     delay_steps: usize,
+    /// [q_d, q̇_d, q̈_d] at t_k and at t_k + D for k = 0..=steps (3nv each row),
+    /// evaluated once as the arms would (empty when too large: then per tick).
+    desired_now: Vec<f64>,
+    desired_ahead: Vec<f64>,
+}
+
+/// The reference tables' limit, bytes (beyond it the arms evaluate the reference per tick).
+const MAX_REFERENCE_TABLE_BYTES: usize = 64 << 20;
+
+impl Shared {
+    /// Tabulate the reference at t_k and t_k + D, k = 0..=steps, when the tables fit.
+    fn tabulate(&mut self) {
+        let n = self.model.nv();
+        let rows = self.steps + 1;
+        if rows.saturating_mul(2 * 3 * n * 8) > MAX_REFERENCE_TABLE_BYTES {
+            return;
+        }
+        let (mut now, mut ahead) = (vec![0.0; rows * 3 * n], vec![0.0; rows * 3 * n]);
+        let dt = self.config.dt;
+        for k in 0..rows {
+            let t = k as f64 * dt;
+            eval_into(&self.reference, t, &mut now[k * 3 * n..(k + 1) * 3 * n]);
+            eval_into(&self.reference, t + self.config.delay, &mut ahead[k * 3 * n..(k + 1) * 3 * n]);
+        }
+        (self.desired_now, self.desired_ahead) = (now, ahead);
+    }
+
+    /// [q_d, q̇_d, q̈_d] at t_k (`ahead`: at t_k + D) into `out` (3nv).
+    #[inline]
+    fn desired(&self, k: usize, ahead: bool, out: &mut [f64]) {
+        let w = out.len();
+        let table = if ahead { &self.desired_ahead } else { &self.desired_now };
+        if table.is_empty() {
+            let t = k as f64 * self.config.dt;
+            eval_into(&self.reference, if ahead { t + self.config.delay } else { t }, out);
+        } else {
+            out.copy_from_slice(&table[k * w..(k + 1) * w]);
+        }
+    }
+}
+
+/// The reference at `t` into `out` = [q_d, q̇_d, q̈_d] (3nv).
+fn eval_into(reference: &Reference, t: f64, out: &mut [f64]) {
+    let n = out.len() / 3;
+    let (q, rest) = out.split_at_mut(n);
+    let (v, a) = rest.split_at_mut(n);
+    reference.eval(t, q, v, a);
+}
+
+/// Up to [`LANES`] arms whose plants step together in one batched RK4
+/// ([`DynamicsLanes`]); `None` for a plant the batch cannot step (mimic
+/// joints), whose arms step one at a time.
+struct Group {
+    plant: Option<DynamicsLanes<'static>>,
+    x: Vec<Lanes>,
+    tau: Vec<Lanes>,
+}
+
+impl Group {
+    fn new(shared: &Shared) -> Group {
+        let (config, n) = (&shared.config, shared.model.nv());
+        let substeps = config.plant_substeps;
+        let h = if substeps == 1 { config.dt } else { config.dt / substeps as f64 };
+        let plant = DynamicsLanes::new(ModelRef::Shared(shared.plant.clone()), h).ok();
+        Group { plant, x: vec![Lanes::default(); 2 * n], tau: vec![Lanes::default(); n] }
+    }
+
+    /// The plant sub-steps of one tick of the `ticking` arms, each under its applied input.
+    fn step_plants(&mut self, shared: &Shared, arms: &mut [Arm], ticking: &[bool; LANES]) {
+        let substeps = shared.config.plant_substeps;
+        let Some(plant) = &mut self.plant else {
+            for (arm, _) in arms.iter_mut().zip(ticking).filter(|(_, t)| **t) {
+                for _ in 0..substeps {
+                    arm.plant.rk4_step(&mut arm.x, &arm.applied);
+                }
+            }
+            return;
+        };
+        // Lanes without a ticking arm compute a copy of the first ticking one's (finite) values.
+        let Some(first) = ticking.iter().position(|t| *t) else { return };
+        for lane in 0..LANES {
+            let arm = if lane < arms.len() && ticking[lane] { &arms[lane] } else { &arms[first] };
+            for (l, v) in self.x.iter_mut().zip(&arm.x) {
+                l.0[lane] = *v;
+            }
+            for (l, v) in self.tau.iter_mut().zip(&arm.applied) {
+                l.0[lane] = *v;
+            }
+        }
+        for _ in 0..substeps {
+            plant.rk4_step(&mut self.x, &self.tau).expect("lanes sized for the plant");
+        }
+        for (lane, arm) in arms.iter_mut().enumerate() {
+            if ticking[lane] {
+                for (v, l) in arm.x.iter_mut().zip(&self.x) {
+                    *v = l.0[lane];
+                }
+            }
+        }
+    }
 }
 
 /// One arm: plant, channel, schedule, noise and (for Ẑ or a correction) a compensator.
@@ -139,13 +248,14 @@ struct Arm {
     error: Option<NopError>,
 }
 
-/// One arm's part of a step: the arm, its action, observation, reward and flags.
-type StepItem<'a> = ((((&'a mut Arm, &'a [f64]), &'a mut [f64]), &'a mut f64), (&'a mut bool, &'a mut bool));
+/// One group's part of a step: its arms, their actions, observations, rewards and flags.
+type StepItem<'a> = (((((&'a mut Group, &'a mut [Arm]), &'a [f64]), &'a mut [f64]), &'a mut [f64]), (&'a mut [bool], &'a mut [bool]));
 
 /// N arms stepped in one call; see the [module doc](self).
 pub struct VecEnv {
     shared: Shared,
     arms: Vec<Arm>,
+    groups: Vec<Group>,
     pool: Option<rayon::ThreadPool>,
     obs_dim: usize,
 }
@@ -216,8 +326,13 @@ impl VecEnv {
             reference,
             options: options.clone(),
             seed: 0,
+            desired_now: Vec::new(),
+            desired_ahead: Vec::new(),
         };
+        let mut shared = shared;
+        shared.tabulate();
         let arms = (0..num_envs).map(|i| Arm::new(&shared, first_index + i as u64)).collect::<Result<Vec<_>>>()?;
+        let groups = (0..num_envs.div_ceil(LANES)).map(|_| Group::new(&shared)).collect();
         let pool = if threads > 1 {
             let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build();
             Some(pool.map_err(|e| NopError::Internal { message: format!("cannot start {threads} worker threads: {e}") })?)
@@ -225,7 +340,7 @@ impl VecEnv {
             None
         };
         let obs_dim = layout_of(&shared).iter().map(|(_, _, len)| len).sum();
-        Ok(VecEnv { shared, arms, pool, obs_dim })
+        Ok(VecEnv { shared, arms, groups, pool, obs_dim })
     }
 
     /// Environments N.
@@ -312,28 +427,27 @@ impl VecEnv {
             return Err(NopError::input("actions", format!("finite torques, got {} for env {} joint {}", actions[i], i / n, i % n)));
         }
         let shared = &self.shared;
-        let work = |((((arm, a), o), r), (te, tr)): StepItem<'_>| {
-            if let Err(e) = arm.step(shared, a, o, r, te, tr) {
-                arm.error = Some(e);
-            }
-        };
+        let work = |(((((group, arms), a), o), r), (te, tr)): StepItem<'_>| step_group(shared, group, arms, a, o, r, te, tr);
+        let (na, nd) = (LANES * n, LANES * d);
         match &self.pool {
             Some(pool) => pool.install(|| {
-                self.arms
+                self.groups
                     .par_iter_mut()
-                    .zip(actions.par_chunks(n))
-                    .zip(obs.par_chunks_mut(d))
-                    .zip(rewards.par_iter_mut())
-                    .zip(terminated.par_iter_mut().zip(truncated.par_iter_mut()))
+                    .zip(self.arms.par_chunks_mut(LANES))
+                    .zip(actions.par_chunks(na))
+                    .zip(obs.par_chunks_mut(nd))
+                    .zip(rewards.par_chunks_mut(LANES))
+                    .zip(terminated.par_chunks_mut(LANES).zip(truncated.par_chunks_mut(LANES)))
                     .for_each(work)
             }),
             None => self
-                .arms
+                .groups
                 .iter_mut()
-                .zip(actions.chunks(n))
-                .zip(obs.chunks_mut(d))
-                .zip(rewards.iter_mut())
-                .zip(terminated.iter_mut().zip(truncated.iter_mut()))
+                .zip(self.arms.chunks_mut(LANES))
+                .zip(actions.chunks(na))
+                .zip(obs.chunks_mut(nd))
+                .zip(rewards.chunks_mut(LANES))
+                .zip(terminated.chunks_mut(LANES).zip(truncated.chunks_mut(LANES)))
                 .for_each(work),
         }
         self.first_error()
@@ -384,6 +498,70 @@ impl VecEnv {
     /// Arm i's episode number.
     pub fn episode(&self, i: usize) -> u64 {
         self.arms[i].episode
+    }
+}
+
+/// One env step of a group's arms (see [`VecEnv::step`]): each arm's ticks
+/// as one arm alone would take them, the plants of the arms still ticking
+/// stepped together. An arm whose episode ended is reset instead; an arm's
+/// error stops that arm only (recorded for [`VecEnv::step`] to return).
+#[allow(clippy::too_many_arguments)] // one group's share of every output
+fn step_group(
+    shared: &Shared,
+    group: &mut Group,
+    arms: &mut [Arm],
+    actions: &[f64],
+    obs: &mut [f64],
+    rewards: &mut [f64],
+    terminated: &mut [bool],
+    truncated: &mut [bool],
+) {
+    let (n, d) = (shared.model.nv(), obs.len() / arms.len());
+    let mut ticking = [false; LANES];
+    for (j, arm) in arms.iter_mut().enumerate() {
+        (rewards[j], terminated[j], truncated[j]) = (0.0, false, false);
+        if arm.done {
+            arm.episode += 1;
+            if let Err(e) = arm.reset(shared) {
+                arm.error = Some(e);
+            }
+            arm.observe(shared, &mut obs[j * d..(j + 1) * d]);
+        } else {
+            arm.ticks = 0;
+            ticking[j] = true;
+        }
+    }
+    let stepping = ticking;
+    for tick in 0..shared.options.action_repeat {
+        for (j, arm) in arms.iter_mut().enumerate() {
+            if ticking[j] {
+                if let Err(e) = arm.command_tick(shared, &actions[j * n..(j + 1) * n], tick) {
+                    (arm.error, ticking[j]) = (Some(e), false);
+                }
+            }
+        }
+        group.step_plants(shared, arms, &ticking);
+        for (j, arm) in arms.iter_mut().enumerate() {
+            if ticking[j] {
+                match arm.finish_tick(shared, &mut rewards[j], &mut terminated[j], &mut truncated[j]) {
+                    Ok(false) => {}
+                    Ok(true) => {
+                        (arm.done, ticking[j]) = (true, false);
+                    }
+                    Err(e) => {
+                        (arm.error, ticking[j]) = (Some(e), false);
+                    }
+                }
+            }
+        }
+        if !ticking.iter().any(|t| *t) {
+            break;
+        }
+    }
+    for (j, arm) in arms.iter_mut().enumerate() {
+        if stepping[j] && arm.error.is_none() {
+            arm.observe(shared, &mut obs[j * d..(j + 1) * d]);
+        }
     }
 }
 
@@ -487,9 +665,7 @@ impl Arm {
     /// |X(t_k) − X_d(t_k)|.
     fn error_now(&mut self, shared: &Shared) -> f64 {
         let n = shared.model.nv();
-        let (q, rest) = self.desired.split_at_mut(n);
-        let (v, a) = rest.split_at_mut(n);
-        shared.reference.eval(self.k as f64 * shared.config.dt, q, v, a);
+        shared.desired(self.k, false, &mut self.desired);
         let mut sum = 0.0;
         for i in 0..2 * n {
             let d = self.x[i] - self.desired[i];
@@ -529,74 +705,58 @@ impl Arm {
         }
     }
 
-    fn step(
-        &mut self,
-        shared: &Shared,
-        action: &[f64],
-        obs: &mut [f64],
-        reward: &mut f64,
-        terminated: &mut bool,
-        truncated: &mut bool,
-    ) -> Result<()> {
-        (*reward, *terminated, *truncated) = (0.0, false, false);
-        if self.done {
-            self.episode += 1;
-            let result = self.reset(shared);
-            self.observe(shared, obs);
-            return result;
-        }
+    /// Tick `tick` of the env step, before the plant moves: the command u_k
+    /// from the action, into the line; the input leaving it, plus torque noise.
+    fn command_tick(&mut self, shared: &Shared, action: &[f64], tick: usize) -> Result<()> {
         let (config, n) = (&shared.config, shared.model.nv());
-        let (dt, limit) = (config.dt, config.max_velocity);
-        let mut ended = false;
-        self.ticks = 0;
-        for tick in 0..shared.options.action_repeat {
-            let k = self.k;
-            if shared.options.residual {
-                let target = k as f64 * dt + config.delay;
-                self.controller.command(&shared.model, &mut self.data, &shared.reference, &self.z, target, &mut self.u);
-                for j in 0..n {
-                    self.u[j] = (self.u[j] + action[j]).clamp(-shared.limits[j], shared.limits[j]);
-                }
-            } else {
-                for j in 0..n {
-                    self.u[j] = action[j].clamp(-shared.limits[j], shared.limits[j]);
-                }
+        let k = self.k;
+        if shared.options.residual {
+            let target = k as f64 * config.dt + config.delay;
+            self.controller.command(&shared.model, &mut self.data, &shared.reference, &self.z, target, &mut self.u);
+            for j in 0..n {
+                self.u[j] = (self.u[j] + action[j]).clamp(-shared.limits[j], shared.limits[j]);
             }
-            if let Some(c) = &mut self.compensator {
-                c.record(k as f64 * dt, &self.u)?;
-            }
-            self.commands[tick * n..(tick + 1) * n].copy_from_slice(&self.u);
-            self.ticks += 1;
-            self.line.push(&self.u, &mut self.applied);
-            if config.torque_noise_std > 0.0 {
-                for tau in self.applied.iter_mut() {
-                    *tau += config.torque_noise_std * normal(&mut self.torque_noise);
-                }
-            }
-            for _ in 0..config.plant_substeps {
-                self.plant.rk4_step(&mut self.x, &self.applied);
-            }
-            self.k += 1;
-            self.check_plant(shared)?;
-            self.tracking_error = self.error_now(shared);
-            *reward -= self.tracking_error;
-            let too_fast = self.x[n..].iter().any(|v| v.abs() > limit);
-            let diverged = self.arrive(shared)?;
-            if too_fast || diverged {
-                *terminated = true;
-                *reward -= shared.options.termination_cost * shared.steps.saturating_sub(self.k) as f64;
-                ended = true;
-                break;
-            }
-            if self.k >= shared.steps {
-                *truncated = true;
-                ended = true;
-                break;
+        } else {
+            for j in 0..n {
+                self.u[j] = action[j].clamp(-shared.limits[j], shared.limits[j]);
             }
         }
-        self.done = ended;
-        self.observe(shared, obs);
+        if let Some(c) = &mut self.compensator {
+            c.record(k as f64 * config.dt, &self.u)?;
+        }
+        self.commands[tick * n..(tick + 1) * n].copy_from_slice(&self.u);
+        self.ticks += 1;
+        self.line.push(&self.u, &mut self.applied);
+        if config.torque_noise_std > 0.0 {
+            for tau in self.applied.iter_mut() {
+                *tau += config.torque_noise_std * normal(&mut self.torque_noise);
+            }
+        }
         Ok(())
+    }
+
+    /// Tick k + 1 after the plant moved: the check, the reward, the
+    /// measurement and Ẑ, termination and truncation. Returns whether the
+    /// episode ended.
+    fn finish_tick(&mut self, shared: &Shared, reward: &mut f64, terminated: &mut bool, truncated: &mut bool) -> Result<bool> {
+        let n = shared.model.nv();
+        self.k += 1;
+        self.check_plant(shared)?;
+        self.tracking_error = self.error_now(shared);
+        *reward -= self.tracking_error;
+        let limit = shared.config.max_velocity;
+        let too_fast = self.x[n..].iter().any(|v| v.abs() > limit);
+        let diverged = self.arrive(shared)?;
+        if too_fast || diverged {
+            *terminated = true;
+            *reward -= shared.options.termination_cost * shared.steps.saturating_sub(self.k) as f64;
+            return Ok(true);
+        }
+        if self.k >= shared.steps {
+            *truncated = true;
+            return Ok(true);
+        }
+        Ok(false)
     }
 
     /// A non-finite plant state is a divergence naming the arm, the time, the joint and the value.
@@ -625,9 +785,7 @@ impl Arm {
         meas.copy_from_slice(&self.meas);
         rest[0] = (self.k - self.measured) as f64 * dt;
         let (desired, rest) = rest[1..].split_at_mut(3 * n);
-        let (q, va) = desired.split_at_mut(n);
-        let (v, a) = va.split_at_mut(n);
-        shared.reference.eval(self.k as f64 * dt + shared.config.delay, q, v, a);
+        shared.desired(self.k, true, desired);
         let rest = if shared.options.observe_inputs {
             let (inputs, rest) = rest.split_at_mut(shared.delay_steps * n);
             self.line.copy_oldest_first(inputs);

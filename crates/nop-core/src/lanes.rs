@@ -1,0 +1,127 @@
+//! The scalar types the dynamics are written over: `f64`, and [`Lanes`],
+//! four independent f64 values that every operation treats lane by lane.
+//!
+//! The dynamics (kinematics, ABA) and the RK4 step are generic over
+//! [`Real`]; instantiated with [`Lanes`] they step four robots of one model
+//! at once, in SIMD registers, the model's constants broadcast to every lane.
+//! Every operation of [`Lanes`] is the IEEE operation of f64 in each lane, in
+//! the order the generic code writes it, so lane j of a batched call is
+//! bit-identical to the f64 call on robot j (`tests/lanes.rs`).
+
+use std::ops::{Add, AddAssign, Div, DivAssign, Mul, MulAssign, Neg, Sub, SubAssign};
+
+use num_traits::{One, Zero};
+
+/// Lanes of a [`Lanes`] value.
+pub const LANES: usize = 4;
+
+/// A real scalar of the dynamics: `f64`, or [`Lanes`] of four.
+pub trait Real:
+    nalgebra::Scalar
+    + Copy
+    + Default
+    + Send
+    + Sync
+    + Zero
+    + One
+    + Add<Output = Self>
+    + Sub<Output = Self>
+    + Mul<Output = Self>
+    + Div<Output = Self>
+    + Neg<Output = Self>
+    + AddAssign
+    + SubAssign
+    + MulAssign
+    + DivAssign
+{
+    /// The value `x` (in every lane).
+    fn splat(x: f64) -> Self;
+    /// `(sin x, cos x)`, lane by lane with `f64::sin_cos`.
+    fn sin_cos(self) -> (Self, Self);
+}
+
+impl Real for f64 {
+    #[inline(always)]
+    fn splat(x: f64) -> Self {
+        x
+    }
+
+    #[inline(always)]
+    fn sin_cos(self) -> (Self, Self) {
+        f64::sin_cos(self)
+    }
+}
+
+/// Four f64 values, one per robot of a batch; arithmetic is lane by lane.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[repr(C, align(32))]
+pub struct Lanes(pub [f64; LANES]);
+
+macro_rules! lane_op {
+    ($trait:ident, $method:ident, $assign:ident, $assign_method:ident, $op:tt) => {
+        impl $trait for Lanes {
+            type Output = Lanes;
+            #[inline(always)]
+            fn $method(self, rhs: Lanes) -> Lanes {
+                let (a, b) = (self.0, rhs.0);
+                Lanes([a[0] $op b[0], a[1] $op b[1], a[2] $op b[2], a[3] $op b[3]])
+            }
+        }
+        impl $assign for Lanes {
+            #[inline(always)]
+            fn $assign_method(&mut self, rhs: Lanes) {
+                *self = *self $op rhs;
+            }
+        }
+    };
+}
+
+lane_op!(Add, add, AddAssign, add_assign, +);
+lane_op!(Sub, sub, SubAssign, sub_assign, -);
+lane_op!(Mul, mul, MulAssign, mul_assign, *);
+lane_op!(Div, div, DivAssign, div_assign, /);
+
+impl Neg for Lanes {
+    type Output = Lanes;
+    #[inline(always)]
+    fn neg(self) -> Lanes {
+        let a = self.0;
+        Lanes([-a[0], -a[1], -a[2], -a[3]])
+    }
+}
+
+impl Zero for Lanes {
+    #[inline(always)]
+    fn zero() -> Self {
+        Lanes([0.0; LANES])
+    }
+
+    #[inline(always)]
+    fn is_zero(&self) -> bool {
+        self.0.iter().all(|x| *x == 0.0)
+    }
+}
+
+impl One for Lanes {
+    #[inline(always)]
+    fn one() -> Self {
+        Lanes([1.0; LANES])
+    }
+}
+
+impl Real for Lanes {
+    #[inline(always)]
+    fn splat(x: f64) -> Self {
+        Lanes([x; LANES])
+    }
+
+    #[inline(always)]
+    fn sin_cos(self) -> (Self, Self) {
+        let mut s = [0.0; LANES];
+        let mut c = [0.0; LANES];
+        for j in 0..LANES {
+            (s[j], c[j]) = f64::sin_cos(self.0[j]);
+        }
+        (Lanes(s), Lanes(c))
+    }
+}
