@@ -4,7 +4,9 @@
 //! over every schedule, noise, a coarse step and both delay variations. The
 //! digests in `tests/data/loop_fingerprints.json` were written by the commit
 //! before the compensator (`NOP_WRITE_FINGERPRINTS=1 cargo test --release
-//! --test loop_fingerprints`); a refactor of the loop must keep them.
+//! --test loop_fingerprints`), those of `extra_fingerprints` by the commit
+//! before the one loop driver and rollout generator; a refactor of the loop
+//! must keep them.
 //! (The neural predictors are compared the same way in
 //! `tests/test_compensator.py`; ONNX Runtime's kernels vary with the CPU,
 //! so their digests are not committed.)
@@ -12,10 +14,11 @@
 use std::collections::BTreeMap;
 use std::sync::atomic::{AtomicBool, AtomicUsize};
 
-use nop_core::rollouts::{generate, RolloutOptions};
+use nop_core::rollouts::{generate, DatasetArrays, RolloutOptions};
 use nop_core::sim::simulate::{run_loop, LoopSpec};
 use nop_core::sim::{
-    DelayVariation, NoPrediction, NumericalPredictor, PicardPredictor, Predictor, Reference, Sampling, SimConfig, SimResult,
+    AdaptationOptions, DelayVariation, NoPrediction, NumericalPredictor, PicardPredictor, Predictor, Reference, Sampling, SimConfig,
+    SimResult,
 };
 use nop_core::system::{run_system, SystemNumerical, SystemResult, SystemSpec, Unicycle};
 use nop_core::{robots, Model};
@@ -141,7 +144,58 @@ fn fingerprints() -> BTreeMap<String, String> {
         "xarm6/dataset".into(),
         digest(&[&d.measurement, &d.input_history, &d.prediction, &d.horizon, &d.reference, &d.time, &d.delay], &[&rollout]),
     );
+    extra_fingerprints(&model, &mut out);
     out
+}
+
+fn dataset_digest<T: nop_core::rollouts::Store + Into<f64>>(d: &DatasetArrays<T>) -> String {
+    let f = |a: &[T]| a.iter().map(|&v| v.into()).collect::<Vec<f64>>();
+    let rollout: Vec<usize> = d.rollout.iter().map(|&r| r as usize).collect();
+    digest(&[&f(&d.measurement), &f(&d.input_history), &f(&d.prediction), &f(&d.horizon), &f(&d.reference), &d.time, &d.delay], &[&rollout])
+}
+
+/// Cases added for the merge of the two loop drivers and the two rollout
+/// paths (issue 24), written by the commit before it: an adapting robot loop,
+/// the unicycle with input noise, plant sub-steps and a varying delay, and the
+/// datasets of a robot with a plant, under a varying delay, in f32, and of the unicycle.
+fn extra_fingerprints(model: &Model, out: &mut BTreeMap<String, String>) {
+    let base = SimConfig { duration: 2.0, ..SimConfig::default() };
+    let payload = model.with_payload(1.0, [0.0, 0.0, 0.05], [[0.0; 3]; 3], None).unwrap();
+    let reference = Reference::from_config(&base, model);
+    let options = AdaptationOptions { damping: true, ..AdaptationOptions::default() };
+    let sampling = Sampling::paper();
+    let spec = LoopSpec { plant: &payload, model, config: &base, sampling: &sampling, reference: &reference, adaptation: Some(&options) };
+    let r = run_loop(&spec, &mut NumericalPredictor::exact(), 10, 1, true, &mut |_, _, _| Ok(())).unwrap();
+    let a = r.adaptation.as_ref().unwrap();
+    let counts = [a.stats.updates as usize, a.stats.rejected as usize, a.stats.projected as usize, a.stats.skipped as usize];
+    out.insert(
+        "xarm6/numerical/adapting_payload_plant".into(),
+        format!("{}:{}", sim_digest(&r), digest(&[&a.t, &a.estimates, &a.standard_errors, &a.nominal], &[&counts])),
+    );
+
+    let unicycle = Unicycle::default();
+    let noisy = SimConfig { duration: 3.0, torque_noise_std: 0.02, noise_std_q: 0.01, plant_substeps: 3, ..SimConfig::default() };
+    let varying = SimConfig { delay_variation: DelayVariation::Sinusoid { amplitude: 0.05, frequency: 3.0 }, ..noisy.clone() };
+    for (name, config) in [("torque_noise+substeps", &noisy), ("varying_sinusoid", &varying)] {
+        let spec = SystemSpec { plant: &unicycle, model: &unicycle, config, sampling: &sampling };
+        let r = run_system(&spec, &mut SystemNumerical::with_steps(1), 11, 2, true, &mut |_, _, _| Ok(())).unwrap();
+        out.insert(format!("unicycle/numerical/{name}"), sim_digest(&r));
+    }
+
+    let (cancel, done) = (AtomicBool::new(false), AtomicUsize::new(0));
+    let config = SimConfig { duration: 1.0, noise_std_q: 0.01, noise_std_v: 0.01, plant_substeps: 2, ..SimConfig::default() };
+    let options = RolloutOptions { n_pairs: 70, stride: 30, amplitude_range: [0.1, 0.4], ..RolloutOptions::default() };
+    let d = generate::<f64>(model, Some(&payload), &config, &options, 12, &cancel, &done).unwrap();
+    out.insert("xarm6/dataset/payload_plant".into(), dataset_digest(&d));
+    let d = generate::<f32>(model, None, &config, &options, 13, &cancel, &done).unwrap();
+    out.insert("xarm6/dataset/f32".into(), dataset_digest(&d));
+    let varying = SimConfig { delay_variation: DelayVariation::Sinusoid { amplitude: 0.05, frequency: 3.0 }, ..config.clone() };
+    let d = generate::<f64>(model, None, &varying, &options, 14, &cancel, &done).unwrap();
+    out.insert("xarm6/dataset/varying_sinusoid".into(), dataset_digest(&d));
+    let config = SimConfig { duration: 2.0, noise_std_q: 0.01, initial_state_range: 0.2, ..SimConfig::default() };
+    let options = RolloutOptions { n_pairs: 45, stride: 50, horizon: 0.02, ..RolloutOptions::default() };
+    let d = nop_core::system::rollouts::generate::<_, f64>(&unicycle, &config, &options, 15, &cancel, &done).unwrap();
+    out.insert("unicycle/dataset".into(), dataset_digest(&d));
 }
 
 #[test]
