@@ -1,12 +1,15 @@
-//! The hybrid closed-loop simulation of the delayed plant.
-
-use rand_chacha::ChaCha8Rng;
+//! The hybrid closed-loop simulation of the delayed plant: one loop driver
+//! around the one [`Compensator`], for the robot ([`run_loop`]) and any
+//! [`crate::system::System`] ([`crate::system::run_system`]); what differs
+//! per plant (its step and check, the desired state it records) is a small
+//! trait, monomorphised (no trait object in the steps).
 
 use crate::error::{NopError, Result};
 use crate::model::Model;
 use crate::sim::adaptation::AdaptationOptions;
 use crate::sim::compensator::{Compensator, CompensatorOptions};
 use crate::sim::config::SimConfig;
+use crate::sim::controlled::Controlled;
 use crate::sim::delay_line::DelayLine;
 use crate::sim::integrator::Dynamics;
 use crate::sim::predictor::Predictor;
@@ -247,62 +250,22 @@ pub fn run_loop(
     if let Some(a) = adaptation {
         compensator.adapt(a)?;
     }
-    let (steps, dt) = (config.steps(), config.dt);
-    let schedule = sampling.draw(dt, steps, &mut stream_rng(seed, index, Stream::Sampling))?;
-    let mut plant_state = PlantState::new(spec, seed, index);
-    // The delay line starts full of the torque that holds the initial state against gravity.
-    let hold = compensator.holding_input(&plant_state.x[..model.nv()])?;
-    compensator.set_initial_input(&hold)?;
-    let mut out = empty_result(spec, if record { steps } else { 0 }, schedule.sample_steps.len(), compensator.predictor().name());
-    if let (Some(a), true) = (compensator.arrivals(), record) {
-        out.horizon_steps = (0..steps).map(|k| a.arrival[k] - k).collect();
-    }
-    if let Some(a) = compensator.adaptation() {
-        let samples = schedule.sample_steps.len();
-        let nominal = a.nominal();
-        out.adaptation = Some(AdaptationTrace {
-            names: a.parameter_names().to_vec(),
-            t: Vec::with_capacity(samples),
-            estimates: Vec::with_capacity(samples * nominal.len()),
-            nominal,
-            options: a.options().clone(),
-            ..Default::default()
-        });
-    }
-    let mut next_sample = 0;
-    for k in 0..steps {
-        let t = k as f64 * dt;
-        observer(k, &plant_state.x, compensator.delay_line())?;
-        if record {
-            plant_state.record_plant(&mut out, t);
-        }
-        if schedule.sample_steps.get(next_sample) == Some(&k) {
-            next_sample += 1;
-            plant_state.measure();
-            compensator.measure_at_step(k, &plant_state.meas)?;
-            out.predictor_seconds.push(compensator.stats().predict_time.last_seconds);
-            if let (Some(trace), Some(a)) = (out.adaptation.as_mut(), compensator.adaptation()) {
-                trace.t.push(t);
-                trace.estimates.extend(trace.nominal.iter().zip(a.estimate()).map(|(n, d)| n + d));
-            }
-        }
-        compensator.command_at_step(k)?;
-        plant_state.receive(compensator.applied());
-        if record {
-            plant_state.record_inputs(&mut out, compensator.predicted_state().unwrap_or(&[]), compensator.last_command());
-        }
-        plant_state.step(k, plant)?;
-    }
-    if let (Some(trace), Some(a)) = (out.adaptation.as_mut(), compensator.adaptation()) {
-        trace.standard_errors = a.standard_errors();
-        trace.stats = *a.stats();
-    }
-    let predictor = compensator.into_predictor();
-    out.schedule = schedule;
-    out.notes = predictor.notes();
-    out.stats = predictor.stats().into_iter().map(|(k, v)| (k.to_string(), v)).collect();
-    out.series = predictor.series().into_iter().map(|(k, v)| (k.to_string(), v.to_vec())).collect();
-    Ok(out)
+    let (n, substeps) = (model.nv(), config.plant_substeps);
+    let side = RobotPlant {
+        plant,
+        dynamics: Dynamics::new(plant, if substeps == 1 { config.dt } else { config.dt / substeps as f64 }),
+        reference,
+        config,
+        qd: vec![0.0; n],
+        vd: vec![0.0; n],
+        ad: vec![0.0; n],
+    };
+    let start = LoopStart {
+        x: initial_state(config, plant, seed, index),
+        sigma: (0..2 * n).map(|i| if i < n { config.noise_std_q } else { config.noise_std_v }).collect(),
+        position_dim: n,
+    };
+    drive(compensator, side, start, config, sampling, seed, index, record, observer)
 }
 
 /// Refuse a spec whose parts disagree, before anything is drawn or allocated:
@@ -324,112 +287,163 @@ fn check_spec(spec: &LoopSpec<'_>) -> Result<()> {
     Ok(())
 }
 
-/// A result with no rows yet and room for `rows` of them (0 when not recording).
-fn empty_result(spec: &LoopSpec<'_>, rows: usize, samples: usize, predictor: &str) -> SimResult {
-    let (n, w) = (spec.model.nv(), 2 * spec.model.nv());
-    SimResult {
-        state_dim: w,
-        input_dim: n,
-        position_dim: n,
-        dt: spec.config.dt,
-        delay_steps: spec.config.delay_steps(),
-        t: Vec::with_capacity(rows),
-        x: Vec::with_capacity(rows * w),
-        x_meas: Vec::with_capacity(rows * w),
-        z: Vec::with_capacity(rows * w),
-        x_des: Vec::with_capacity(rows * w),
-        u_cmd: Vec::with_capacity(rows * n),
-        u_applied: Vec::with_capacity(rows * n),
-        predictor_seconds: Vec::with_capacity(samples),
-        predictor: predictor.to_string(),
-        ..Default::default()
-    }
+/// What differs between the plants of the one loop ([`run_loop`]'s robot,
+/// [`crate::system::run_system`]'s system): how the plant moves and is
+/// checked, and the desired state it records. Everything else (schedule,
+/// noise, the compensator's calls, the records) is written once, in `drive`.
+pub(crate) trait LoopPlant {
+    /// Move `x` from t_k to t_{k+1} under the input `applied` (the plant's sub-steps) and check it at k + 1.
+    fn step(&mut self, x: &mut [f64], applied: &[f64], k: usize) -> Result<()>;
+
+    /// Append the desired state X_d(t) to `x_des`.
+    fn record_desired(&mut self, t: f64, x_des: &mut Vec<f64>);
 }
 
-/// The plant's side of the loop, allocated once before the first step so
-/// that the steps allocate nothing: its workspace, the random streams of
-/// measurement and torque noise, its state and the latest measurement.
-struct PlantState<'a> {
-    spec: LoopSpec<'a>,
+/// The plant's start: X(0), the measurement noise σ per state component,
+/// and the leading state components that are positions.
+pub(crate) struct LoopStart {
+    pub(crate) x: Vec<f64>,
+    pub(crate) sigma: Vec<f64>,
+    pub(crate) position_dim: usize,
+}
+
+/// The one closed loop around a built `compensator` and its `plant`: the
+/// schedule, the held input, the steps (observer, records, samples with
+/// measurement noise, the command, input noise, the plant's step), and the
+/// predictor's notes, counts and series at the end. Everything is allocated
+/// before the first step; the steps allocate nothing (when not recording).
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn drive<'m, S: Controlled + 'm, P: Predictor<S>, L: LoopPlant>(
+    mut compensator: Compensator<'m, P, S>,
+    mut plant: L,
+    start: LoopStart,
+    config: &SimConfig,
+    sampling: &Sampling,
+    seed: u64,
+    index: u64,
+    record: bool,
+    observer: &mut Observer<'_>,
+) -> Result<SimResult> {
+    let (steps, dt) = (config.steps(), config.dt);
+    let schedule = sampling.draw(dt, steps, &mut stream_rng(seed, index, Stream::Sampling))?;
+    let LoopStart { mut x, sigma, position_dim } = start;
+    // The delay line starts full of the input that holds the initial state (a robot's gravity torque).
+    let hold = compensator.holding_input_at(&x)?;
+    compensator.set_initial_input(&hold)?;
+    let mut noise = stream_rng(seed, index, Stream::MeasurementNoise);
+    let mut input_noise = stream_rng(seed, index, Stream::TorqueNoise);
+    let (n, m) = (compensator.state_len(), compensator.input_len());
+    let (mut meas, mut applied) = (vec![0.0; n], vec![0.0; m]);
+    let rows = if record { steps } else { 0 };
+    let mut out = SimResult {
+        state_dim: n,
+        input_dim: m,
+        position_dim,
+        dt,
+        delay_steps: config.delay_steps(),
+        t: Vec::with_capacity(rows),
+        x: Vec::with_capacity(rows * n),
+        x_meas: Vec::with_capacity(rows * n),
+        z: Vec::with_capacity(rows * n),
+        x_des: Vec::with_capacity(rows * n),
+        u_cmd: Vec::with_capacity(rows * m),
+        u_applied: Vec::with_capacity(rows * m),
+        predictor_seconds: Vec::with_capacity(schedule.sample_steps.len()),
+        predictor: compensator.predictor().name().to_string(),
+        ..Default::default()
+    };
+    if let (Some(a), true) = (compensator.arrivals(), record) {
+        out.horizon_steps = (0..steps).map(|k| a.arrival[k] - k).collect();
+    }
+    if let Some(a) = compensator.adaptation() {
+        let samples = schedule.sample_steps.len();
+        let nominal = a.nominal();
+        out.adaptation = Some(AdaptationTrace {
+            names: a.parameter_names().to_vec(),
+            t: Vec::with_capacity(samples),
+            estimates: Vec::with_capacity(samples * nominal.len()),
+            nominal,
+            options: a.options().clone(),
+            ..Default::default()
+        });
+    }
+    let mut next_sample = 0;
+    for k in 0..steps {
+        let t = k as f64 * dt;
+        observer(k, &x, compensator.delay_line())?;
+        if record {
+            out.t.push(t);
+            out.x.extend_from_slice(&x);
+            plant.record_desired(t, &mut out.x_des);
+        }
+        if schedule.sample_steps.get(next_sample) == Some(&k) {
+            next_sample += 1;
+            for i in 0..n {
+                meas[i] = x[i] + sigma[i] * normal(&mut noise);
+            }
+            compensator.measure_at_step(k, &meas)?;
+            out.predictor_seconds.push(compensator.stats().predict_time.last_seconds);
+            if let (Some(trace), Some(a)) = (out.adaptation.as_mut(), compensator.adaptation()) {
+                trace.t.push(t);
+                trace.estimates.extend(trace.nominal.iter().zip(a.estimate()).map(|(n, d)| n + d));
+            }
+        }
+        compensator.command_at_step(k)?;
+        // The input leaving the delay line, plus input noise, is what the plant receives now.
+        applied.copy_from_slice(compensator.applied());
+        if config.torque_noise_std > 0.0 {
+            for a in applied.iter_mut() {
+                *a += config.torque_noise_std * normal(&mut input_noise);
+            }
+        }
+        if record {
+            out.x_meas.extend_from_slice(&meas);
+            out.z.extend_from_slice(compensator.predicted_state().unwrap_or(&[]));
+            out.u_cmd.extend_from_slice(compensator.last_command());
+            out.u_applied.extend_from_slice(&applied);
+        }
+        plant.step(&mut x, &applied, k)?;
+    }
+    if let (Some(trace), Some(a)) = (out.adaptation.as_mut(), compensator.adaptation()) {
+        trace.standard_errors = a.standard_errors();
+        trace.stats = *a.stats();
+    }
+    let predictor = compensator.into_predictor();
+    out.schedule = schedule;
+    out.notes = predictor.notes();
+    out.stats = predictor.stats().into_iter().map(|(k, v)| (k.to_string(), v)).collect();
+    out.series = predictor.series().into_iter().map(|(k, v)| (k.to_string(), v.to_vec())).collect();
+    Ok(out)
+}
+
+/// The robot as the plant of [`drive`]: its own dynamics (of `plant_substeps`
+/// RK4 steps per control step), the divergence check of its joints and the
+/// joint reference [q_d, q̇_d].
+struct RobotPlant<'a> {
+    plant: &'a Model,
     dynamics: Dynamics<'a>,
-    noise: ChaCha8Rng,
-    torque_noise: ChaCha8Rng,
-    /// Plant state X(t_k).
-    x: Vec<f64>,
-    /// Latest measurement.
-    meas: Vec<f64>,
-    /// Input reaching the plant at t_k.
-    applied: Vec<f64>,
-    /// Measurement noise σ per state component.
-    sigma: Vec<f64>,
+    reference: &'a Reference,
+    config: &'a SimConfig,
     qd: Vec<f64>,
     vd: Vec<f64>,
     ad: Vec<f64>,
 }
 
-impl<'a> PlantState<'a> {
-    /// The initial plant state from the (seed, index) streams.
-    fn new(spec: &LoopSpec<'a>, seed: u64, index: u64) -> Self {
-        let LoopSpec { plant, model, config, .. } = *spec;
-        let (n, w, dt) = (model.nv(), 2 * model.nv(), config.dt);
-        let substeps = config.plant_substeps;
-        PlantState {
-            spec: *spec,
-            dynamics: Dynamics::new(plant, if substeps == 1 { dt } else { dt / substeps as f64 }),
-            noise: stream_rng(seed, index, Stream::MeasurementNoise),
-            torque_noise: stream_rng(seed, index, Stream::TorqueNoise),
-            x: initial_state(config, plant, seed, index),
-            meas: vec![0.0; w],
-            applied: vec![0.0; n],
-            sigma: (0..w).map(|i| if i < n { config.noise_std_q } else { config.noise_std_v }).collect(),
-            qd: vec![0.0; n],
-            vd: vec![0.0; n],
-            ad: vec![0.0; n],
-        }
-    }
-
-    /// The noisy measurement of X(t_k).
-    fn measure(&mut self) {
-        for i in 0..self.meas.len() {
-            self.meas[i] = self.x[i] + self.sigma[i] * normal(&mut self.noise);
-        }
-    }
-
-    /// The input leaving the delay line, plus torque noise, is what the plant receives now.
-    fn receive(&mut self, applied: &[f64]) {
-        self.applied.copy_from_slice(applied);
-        let config = self.spec.config;
-        if config.torque_noise_std > 0.0 {
-            for tau in self.applied.iter_mut() {
-                *tau += config.torque_noise_std * normal(&mut self.torque_noise);
-            }
-        }
-    }
-
-    /// The plant's RK4 sub-steps from t_k to t_{k+1} under the applied input, checked at k + 1.
-    fn step(&mut self, k: usize, plant: &Model) -> Result<()> {
-        let config = self.spec.config;
+impl LoopPlant for RobotPlant<'_> {
+    #[inline]
+    fn step(&mut self, x: &mut [f64], applied: &[f64], k: usize) -> Result<()> {
+        let config = self.config;
         for _ in 0..config.plant_substeps {
-            self.dynamics.rk4_step(&mut self.x, &self.applied);
+            self.dynamics.rk4_step(x, applied);
         }
-        check_state(plant, &self.x, config.max_velocity, "the plant's", k + 1, config.dt)
+        check_state(self.plant, x, config.max_velocity, "the plant's", k + 1, config.dt)
     }
 
-    /// Record t_k, X(t_k) and X_d(t_k): what is known before the step's sample.
-    fn record_plant(&mut self, out: &mut SimResult, t: f64) {
-        out.t.push(t);
-        out.x.extend_from_slice(&self.x);
-        self.spec.reference.eval(t, &mut self.qd, &mut self.vd, &mut self.ad);
-        out.x_des.extend_from_slice(&self.qd);
-        out.x_des.extend_from_slice(&self.vd);
-    }
-
-    /// Record the step's measurement, prediction and inputs, after the command.
-    fn record_inputs(&self, out: &mut SimResult, z: &[f64], u: &[f64]) {
-        out.x_meas.extend_from_slice(&self.meas);
-        out.z.extend_from_slice(z);
-        out.u_cmd.extend_from_slice(u);
-        out.u_applied.extend_from_slice(&self.applied);
+    #[inline]
+    fn record_desired(&mut self, t: f64, x_des: &mut Vec<f64>) {
+        self.reference.eval(t, &mut self.qd, &mut self.vd, &mut self.ad);
+        x_des.extend_from_slice(&self.qd);
+        x_des.extend_from_slice(&self.vd);
     }
 }
 

@@ -1,11 +1,11 @@
 //! The hybrid closed loop of any [`System`]: the one [`Compensator`]
 //! (samples, prediction, flow, the delay line, constant or time-varying
-//! delay), as in [`crate::sim::simulate::run_loop`], around a generic plant.
+//! delay) in the one loop driver of [`crate::sim::simulate::run_loop`], with
+//! the system as its plant.
 
 use crate::error::{NopError, Result};
-use crate::sim::delay_line::DelayLine;
-use crate::sim::rng::{normal, stream_rng, Stream};
-use crate::sim::simulate::SimResult;
+use crate::sim::rng::{stream_rng, Stream};
+use crate::sim::simulate::{drive, LoopPlant, LoopStart, Observer, SimResult};
 use crate::sim::{Compensator, CompensatorOptions, Predictor, Sampling, SimConfig};
 use crate::system::{Flow, System};
 
@@ -28,8 +28,9 @@ pub struct SystemSpec<'a, S: System> {
     pub sampling: &'a Sampling,
 }
 
-/// The observer of [`run_system`] at step k: the step, X(t_k), the delay line.
-pub type SystemObserver<'a> = dyn FnMut(usize, &[f64], &DelayLine) -> Result<()> + 'a;
+/// The observer of [`run_system`] at step k: the step, X(t_k), the delay line
+/// (the robot loop's [`Observer`]).
+pub type SystemObserver<'a> = Observer<'a>;
 
 fn diverged(what: &str, message: String, k: usize, dt: f64) -> NopError {
     NopError::Divergence { time: k as f64 * dt, step: k, message: format!("{what} {message}") }
@@ -39,9 +40,10 @@ fn diverged(what: &str, message: String, k: usize, dt: f64) -> NopError {
 /// maps the noisy measurement and the delay line to Ẑ; between samples Ẑ
 /// flows under `u_k = κ(Z_k, t_k + D)`; `u_k` reaches the plant D later
 /// (with a varying delay, at σ_k, see [`crate::sim::delay`]). The controller
-/// side is the one [`Compensator`] (as in [`crate::sim::simulate::run_loop`]),
-/// built for the system ([`Compensator::for_system`]); this function is the
-/// plant around it. The random streams are those of the robot loop, so
+/// side is the one [`Compensator`], built for the system
+/// ([`Compensator::for_system`]), and the loop around it is the one of
+/// [`crate::sim::simulate::run_loop`]; this function gives it the system's
+/// plant. The random streams are those of the robot loop, so
 /// [`crate::system::RigidBody`] reproduces the robot loop bit for bit.
 pub fn run_system<S: System>(
     spec: &SystemSpec<'_, S>,
@@ -62,83 +64,48 @@ pub fn run_system<S: System>(
     }
     // The loop's own compensator: every measurement arrives on time, so no history is kept.
     let options = CompensatorOptions { max_measurement_age: 0.0, time_calls: false };
-    let mut compensator = Compensator::for_system(model, config, predictor, &options)?;
-    let (steps, dt, n, m) = (config.steps(), config.dt, model.state_dim(), model.input_dim());
-    let schedule = sampling.draw(dt, steps, &mut stream_rng(seed, index, Stream::Sampling))?;
-
-    // The plant's side, allocated once.
+    let compensator = Compensator::for_system(model, config, predictor, &options)?;
     let substeps = config.plant_substeps;
-    let mut plant_flow = Flow::new(plant, if substeps == 1 { dt } else { dt / substeps as f64 });
-    let mut x = plant.initial_state(config, &mut stream_rng(seed, index, Stream::InitialState));
-    // The delay line starts full of the input that holds the initial state.
-    let hold = compensator.holding_input_at(&x)?;
-    compensator.set_initial_input(&hold)?;
-    let mut noise = stream_rng(seed, index, Stream::MeasurementNoise);
-    let mut input_noise = stream_rng(seed, index, Stream::TorqueNoise);
-    let sigma = model.noise_sigma(config);
-    let mut desired_work = model.workspace();
-    let (mut meas, mut applied, mut des) = (vec![0.0; n], vec![0.0; m], vec![0.0; n]);
-    let rows = if record { steps } else { 0 };
-    let mut out = SystemResult {
-        state_dim: n,
-        input_dim: m,
-        position_dim: model.position_dim(),
-        dt,
-        delay_steps: config.delay_steps(),
-        t: Vec::with_capacity(rows),
-        x: Vec::with_capacity(rows * n),
-        x_meas: Vec::with_capacity(rows * n),
-        z: Vec::with_capacity(rows * n),
-        x_des: Vec::with_capacity(rows * n),
-        u_cmd: Vec::with_capacity(rows * m),
-        u_applied: Vec::with_capacity(rows * m),
-        predictor_seconds: Vec::with_capacity(schedule.sample_steps.len()),
-        predictor: compensator.predictor().name().to_string(),
-        ..Default::default()
+    let side = SystemPlant {
+        plant,
+        model,
+        config,
+        flow: Flow::new(plant, if substeps == 1 { config.dt } else { config.dt / substeps as f64 }),
+        desired_work: model.workspace(),
+        desired: vec![0.0; model.state_dim()],
     };
-    if let (Some(a), true) = (compensator.arrivals(), record) {
-        out.horizon_steps = (0..steps).map(|k| a.arrival[k] - k).collect();
+    let start = LoopStart {
+        x: plant.initial_state(config, &mut stream_rng(seed, index, Stream::InitialState)),
+        sigma: model.noise_sigma(config),
+        position_dim: model.position_dim(),
+    };
+    drive(compensator, side, start, config, sampling, seed, index, record, observer)
+}
+
+/// A system as the plant of the one loop: its RK4 flow (of `plant_substeps`
+/// steps per control step), its divergence check, and the model's desired state.
+struct SystemPlant<'a, S: System> {
+    plant: &'a S,
+    model: &'a S,
+    config: &'a SimConfig,
+    flow: Flow<'a, S>,
+    desired_work: S::Work,
+    desired: Vec<f64>,
+}
+
+impl<S: System> LoopPlant for SystemPlant<'_, S> {
+    #[inline]
+    fn step(&mut self, x: &mut [f64], applied: &[f64], k: usize) -> Result<()> {
+        let config = self.config;
+        for _ in 0..config.plant_substeps {
+            self.flow.rk4_step(x, applied);
+        }
+        self.plant.check(x, config).map_err(|e| diverged("the plant's", e, k + 1, config.dt))
     }
-    let mut next_sample = 0;
-    for k in 0..steps {
-        let t = k as f64 * dt;
-        observer(k, &x, compensator.delay_line())?;
-        if record {
-            out.t.push(t);
-            out.x.extend_from_slice(&x);
-            model.desired(&mut desired_work, t, &mut des);
-            out.x_des.extend_from_slice(&des);
-        }
-        if schedule.sample_steps.get(next_sample) == Some(&k) {
-            next_sample += 1;
-            for i in 0..n {
-                meas[i] = x[i] + sigma[i] * normal(&mut noise);
-            }
-            compensator.measure_at_step(k, &meas)?;
-            out.predictor_seconds.push(compensator.stats().predict_time.last_seconds);
-        }
-        compensator.command_at_step(k)?;
-        applied.copy_from_slice(compensator.applied());
-        if config.torque_noise_std > 0.0 {
-            for a in applied.iter_mut() {
-                *a += config.torque_noise_std * normal(&mut input_noise);
-            }
-        }
-        if record {
-            out.x_meas.extend_from_slice(&meas);
-            out.z.extend_from_slice(compensator.predicted_state().unwrap_or(&[]));
-            out.u_cmd.extend_from_slice(compensator.last_command());
-            out.u_applied.extend_from_slice(&applied);
-        }
-        for _ in 0..substeps {
-            plant_flow.rk4_step(&mut x, &applied);
-        }
-        plant.check(&x, config).map_err(|e| diverged("the plant's", e, k + 1, dt))?;
+
+    #[inline]
+    fn record_desired(&mut self, t: f64, x_des: &mut Vec<f64>) {
+        self.model.desired(&mut self.desired_work, t, &mut self.desired);
+        x_des.extend_from_slice(&self.desired);
     }
-    let predictor = compensator.into_predictor();
-    out.schedule = schedule;
-    out.notes = predictor.notes();
-    out.stats = predictor.stats().into_iter().map(|(k, v)| (k.to_string(), v)).collect();
-    out.series = predictor.series().into_iter().map(|(k, v)| (k.to_string(), v.to_vec())).collect();
-    Ok(out)
 }
