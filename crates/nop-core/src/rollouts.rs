@@ -19,6 +19,12 @@
 //! per row, which under a varying delay is not the loop's trajectory (its
 //! flow repeats inputs): only Case 2 trains on such data. With a constant
 //! delay `delay` is N·dt for every pair and every other array is unchanged.
+//!
+//! **One generator.** The skeleton (the arrays, one chunk per rollout in
+//! parallel, a pair every `stride` steps, cancel and count, each rollout run
+//! only as long as its pairs need) is written once, over a pair source: the
+//! robot here, any [`crate::system::System`] in [`crate::system::rollouts`]
+//! (reference rows of n, not 3nv, components there).
 
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 
@@ -32,7 +38,7 @@ use crate::sim::config::{limits, whole_steps_at_most};
 use crate::sim::controller::ComputedTorque;
 use crate::sim::delay::pad_history;
 use crate::sim::rng::{normal, stream_rng, uniform, Stream};
-use crate::sim::simulate::{run_loop, LoopSpec};
+use crate::sim::simulate::{run_loop, LoopSpec, Observer};
 use crate::sim::{DelayLine, Dynamics, NumericalPredictor, Reference, Sampling, SimConfig};
 
 /// The fields of [`RolloutOptions`], declared once (see [`crate::sim_config_fields`]).
@@ -307,58 +313,139 @@ pub fn generate_range<T: Store>(
             return Err(NopError::config_debug("robot", &p.joint_names, format!("the model's joints {:?}", model.joint_names)));
         }
     }
+    generate_pairs(&RobotPairs { model, plant, config, options, seed }, config, options, range, cancel, done)
+}
+
+/// The widths of one pair's rows in the arrays of [`DatasetArrays`], in elements.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct PairWidths {
+    pub(crate) measurement: usize,
+    pub(crate) input_history: usize,
+    pub(crate) prediction: usize,
+    pub(crate) horizon: usize,
+    pub(crate) reference: usize,
+}
+
+/// One labelled pair as its labeller holds it (f64), to be stored.
+pub(crate) struct PairRows<'a> {
+    pub(crate) measurement: &'a [f64],
+    pub(crate) input_history: &'a [f64],
+    pub(crate) prediction: &'a [f64],
+    pub(crate) horizon: &'a [f64],
+    pub(crate) reference: &'a [f64],
+    /// The pair's prediction horizon, s.
+    pub(crate) delay: f64,
+}
+
+/// What `generate_pairs` draws pairs from: the robot (this module) or any
+/// system ([`crate::system::rollouts`]). The skeleton (the arrays, one chunk
+/// per rollout in parallel, a pair every `stride` steps, cancel and count,
+/// the rollout run only as long as its pairs need) is written once; a source
+/// says how wide the rows are, how a rollout is set up and run, and how a pair is labelled.
+pub(crate) trait PairSource: Sync {
+    /// What a rollout's loop and its labels share (the robot's randomised
+    /// configuration and reference).
+    type Scenario;
+    /// A rollout's label workspaces, allocated once per rollout.
+    type Labeller<'s>: PairLabeller
+    where
+        Self: 's;
+
+    /// The widths of a pair's rows.
+    fn widths(&self) -> PairWidths;
+
+    /// Rollout `r`'s scenario.
+    fn scenario(&self, r: usize) -> Self::Scenario;
+
+    /// Rollout `r`'s labeller.
+    fn labeller<'s>(&'s self, scenario: &'s Self::Scenario, r: usize) -> Result<Self::Labeller<'s>>;
+
+    /// Run rollout `r`'s closed loop for `duration` seconds (exact predictor,
+    /// nothing recorded), calling `observer` at every step.
+    fn run(&self, scenario: &Self::Scenario, duration: f64, r: usize, observer: &mut Observer<'_>) -> Result<()>;
+}
+
+/// Labels one pair at a time from the loop's true state and delay line.
+pub(crate) trait PairLabeller {
+    /// The pair at time `t` from the true state `x` and the delay line.
+    fn label(&mut self, x: &[f64], line: &DelayLine, t: f64) -> Result<()>;
+
+    /// The current pair.
+    fn rows(&self) -> PairRows<'_>;
+}
+
+/// The pairs of rollouts `range` from `source`, in parallel (inside the
+/// caller's rayon pool): rollout r fills its own chunk of every array, so the
+/// data never depends on threads. `done` counts finished pairs; setting
+/// `cancel` stops every worker within one pair. The options are validated.
+pub(crate) fn generate_pairs<Src: PairSource, T: Store>(
+    source: &Src,
+    config: &SimConfig,
+    options: &RolloutOptions,
+    range: std::ops::Range<usize>,
+    cancel: &AtomicBool,
+    done: &AtomicUsize,
+) -> Result<DatasetArrays<T>> {
     let pairs = options.range_pairs(config, &range)?;
-    let (n, w, delay) = (model.nv(), 2 * model.nv(), config.max_delay_steps());
-    let points = options.horizon_steps(config) + 1;
+    let wd = source.widths();
     let per = options.pairs_per_rollout(config);
-    let mut out = DatasetArrays::zeroed(pairs, n, delay, points);
+    let mut out = DatasetArrays::zeroed(pairs, &wd);
     // One chunk of every array per rollout; the run's last rollout may be shorter.
     let chunks = (
-        out.measurement.par_chunks_mut(per * w),
-        out.input_history.par_chunks_mut(per * delay * n),
-        out.prediction.par_chunks_mut(per * w),
-        out.horizon.par_chunks_mut(per * points * w),
-        out.reference.par_chunks_mut(per * points * 3 * n),
+        out.measurement.par_chunks_mut(per * wd.measurement),
+        out.input_history.par_chunks_mut(per * wd.input_history),
+        out.prediction.par_chunks_mut(per * wd.prediction),
+        out.horizon.par_chunks_mut(per * wd.horizon),
+        out.reference.par_chunks_mut(per * wd.reference),
         out.time.par_chunks_mut(per),
         out.delay.par_chunks_mut(per),
         out.rollout.par_chunks_mut(per),
     );
-    let job = Job { model, plant, config, options, seed, cancel, done };
     chunks.into_par_iter().enumerate().try_for_each(
         |(i, (measurement, input_history, prediction, horizon, reference, time, delay, rollout))| {
-            job.rollout(range.start + i, Chunk { measurement, input_history, prediction, horizon, reference, time, delay, rollout })
+            let mut chunk = Chunk { measurement, input_history, prediction, horizon, reference, time, delay, rollout };
+            let (r, pairs) = (range.start + i, chunk.time.len());
+            let scenario = source.scenario(r);
+            let mut labeller = source.labeller(&scenario, r)?;
+            let mut j = 0;
+            let mut observe = |k: usize, x: &[f64], line: &DelayLine| -> Result<()> {
+                if !k.is_multiple_of(options.stride) || j >= pairs {
+                    return Ok(());
+                }
+                if cancel.load(Ordering::Relaxed) {
+                    return Err(NopError::Interrupted);
+                }
+                let t = k as f64 * config.dt;
+                labeller.label(x, line, t)?;
+                chunk.store(j, t, r, &labeller.rows());
+                j += 1;
+                done.fetch_add(1, Ordering::Relaxed);
+                Ok(())
+            };
+            // Only as much of the rollout as its pairs need.
+            let duration = ((pairs - 1) * options.stride + 1) as f64 * config.dt;
+            source.run(&scenario, duration, r, &mut observe)?;
+            debug_assert_eq!(j, pairs);
+            Ok(())
         },
     )?;
     Ok(out)
 }
 
 impl<T: Store> DatasetArrays<T> {
-    /// Zeroed arrays for `pairs` pairs of a robot with `nv` joints, a delay
-    /// line of `delay` inputs and `points` horizon points.
-    fn zeroed(pairs: usize, nv: usize, delay: usize, points: usize) -> Self {
+    /// Zeroed arrays for `pairs` pairs of rows `widths` wide.
+    fn zeroed(pairs: usize, widths: &PairWidths) -> Self {
         DatasetArrays {
-            measurement: vec![T::default(); pairs * 2 * nv],
-            input_history: vec![T::default(); pairs * delay * nv],
-            prediction: vec![T::default(); pairs * 2 * nv],
-            horizon: vec![T::default(); pairs * points * 2 * nv],
-            reference: vec![T::default(); pairs * points * 3 * nv],
+            measurement: vec![T::default(); pairs * widths.measurement],
+            input_history: vec![T::default(); pairs * widths.input_history],
+            prediction: vec![T::default(); pairs * widths.prediction],
+            horizon: vec![T::default(); pairs * widths.horizon],
+            reference: vec![T::default(); pairs * widths.reference],
             time: vec![0.0; pairs],
             delay: vec![0.0; pairs],
             rollout: vec![0; pairs],
         }
     }
-}
-
-/// What every rollout of one [`generate`] call shares.
-#[derive(Clone, Copy)]
-struct Job<'a> {
-    model: &'a Model,
-    plant: Option<&'a Model>,
-    config: &'a SimConfig,
-    options: &'a RolloutOptions,
-    seed: u64,
-    cancel: &'a AtomicBool,
-    done: &'a AtomicUsize,
 }
 
 /// One rollout's share of every array of [`DatasetArrays`] (`time.len()` pairs).
@@ -373,42 +460,70 @@ struct Chunk<'c, T> {
     rollout: &'c mut [u32],
 }
 
-impl Job<'_> {
-    /// Run rollout `r` for as long as its pairs need, labelling and storing a
-    /// pair every `stride` steps as the loop passes them.
-    fn rollout<T: Store>(&self, r: usize, mut chunk: Chunk<'_, T>) -> Result<()> {
-        let Job { model, plant, config, options, seed, .. } = *self;
-        let pairs = chunk.time.len();
-        let rcfg = rollout_config(config, options, model, seed, r as u64);
-        let reference = Reference::from_config(&rcfg, model);
-        let mut pair = PairLabels::new(self, &rcfg, &reference, r);
-        let mut j = 0;
-        let mut observe = |k: usize, x: &[f64], line: &DelayLine| -> Result<()> {
-            if !k.is_multiple_of(options.stride) || j >= pairs {
-                return Ok(());
-            }
-            if self.cancel.load(Ordering::Relaxed) {
-                return Err(NopError::Interrupted);
-            }
-            let t = k as f64 * config.dt;
-            pair.label(x, line, t)?;
-            pair.store(&mut chunk, j, t, r);
-            j += 1;
-            self.done.fetch_add(1, Ordering::Relaxed);
-            Ok(())
-        };
-        // Only as much of the rollout as its pairs need.
-        let needed = SimConfig { duration: ((pairs - 1) * options.stride + 1) as f64 * config.dt, ..rcfg.clone() };
+impl<T: Store> Chunk<'_, T> {
+    /// `rows` as pair `j` (at time `t`, of rollout `r`), in the store's type.
+    #[inline]
+    fn store(&mut self, j: usize, t: f64, r: usize, rows: &PairRows<'_>) {
+        put(self.measurement, j, rows.measurement);
+        put(self.input_history, j, rows.input_history);
+        put(self.prediction, j, rows.prediction);
+        put(self.horizon, j, rows.horizon);
+        put(self.reference, j, rows.reference);
+        self.time[j] = t;
+        self.delay[j] = rows.delay;
+        self.rollout[j] = r as u32;
+    }
+}
+
+/// The robot's pairs: what every rollout of one [`generate`] call shares.
+struct RobotPairs<'a> {
+    model: &'a Model,
+    plant: Option<&'a Model>,
+    config: &'a SimConfig,
+    options: &'a RolloutOptions,
+    seed: u64,
+}
+
+/// A robot rollout's configuration (the randomised reference's parameters) and its reference.
+struct RobotScenario {
+    config: SimConfig,
+    reference: Reference,
+}
+
+impl PairSource for RobotPairs<'_> {
+    type Scenario = RobotScenario;
+    type Labeller<'s>
+        = PairLabels<'s>
+    where
+        Self: 's;
+
+    fn widths(&self) -> PairWidths {
+        let (n, w, delay) = (self.model.nv(), 2 * self.model.nv(), self.config.max_delay_steps());
+        let points = self.options.horizon_steps(self.config) + 1;
+        PairWidths { measurement: w, input_history: delay * n, prediction: w, horizon: points * w, reference: points * 3 * n }
+    }
+
+    fn scenario(&self, r: usize) -> RobotScenario {
+        let config = rollout_config(self.config, self.options, self.model, self.seed, r as u64);
+        let reference = Reference::from_config(&config, self.model);
+        RobotScenario { config, reference }
+    }
+
+    fn labeller<'s>(&'s self, scenario: &'s RobotScenario, r: usize) -> Result<PairLabels<'s>> {
+        Ok(PairLabels::new(self, &scenario.config, &scenario.reference, r))
+    }
+
+    fn run(&self, scenario: &RobotScenario, duration: f64, r: usize, observer: &mut Observer<'_>) -> Result<()> {
+        let needed = SimConfig { duration, ..scenario.config.clone() };
         let spec = LoopSpec {
-            plant: plant.unwrap_or(model),
-            model,
+            plant: self.plant.unwrap_or(self.model),
+            model: self.model,
             config: &needed,
-            sampling: &options.sampling,
-            reference: &reference,
+            sampling: &self.options.sampling,
+            reference: &scenario.reference,
             adaptation: None,
         };
-        run_loop(&spec, &mut NumericalPredictor::exact(), seed, r as u64, false, &mut observe)?;
-        debug_assert_eq!(j, pairs);
+        run_loop(&spec, &mut NumericalPredictor::exact(), self.seed, r as u64, false, observer)?;
         Ok(())
     }
 }
@@ -444,8 +559,8 @@ struct PairLabels<'a> {
 
 impl<'a> PairLabels<'a> {
     /// Workspaces for rollout `r` under its configuration `rcfg` and reference.
-    fn new(job: &Job<'a>, rcfg: &SimConfig, reference: &'a Reference, r: usize) -> Self {
-        let Job { model, plant, config, options, seed, .. } = *job;
+    fn new(job: &RobotPairs<'a>, rcfg: &SimConfig, reference: &'a Reference, r: usize) -> Self {
+        let RobotPairs { model, plant, config, options, seed } = *job;
         let (n, w, points) = (model.nv(), 2 * model.nv(), options.horizon_steps(config) + 1);
         // Labels: the exact predictor on the model from the measurement, or,
         // with a plant, the plant's true future (its own dynamics from the true
@@ -473,7 +588,9 @@ impl<'a> PairLabels<'a> {
             horizon: vec![0.0; points * w],
         }
     }
+}
 
+impl PairLabeller for PairLabels<'_> {
     /// The pair at time `t` from the true state `x` and the delay line: the
     /// noisy measurement, P(0), the reference rows, the Case 1 label, the line.
     fn label(&mut self, x: &[f64], line: &DelayLine, t: f64) -> Result<()> {
@@ -510,20 +627,21 @@ impl<'a> PairLabels<'a> {
         Ok(())
     }
 
-    /// Store the current pair as pair `j` of `chunk`, in the store's type.
-    fn store<T: Store>(&self, chunk: &mut Chunk<'_, T>, j: usize, t: f64, r: usize) {
-        put(chunk.measurement, j, &self.meas);
-        put(chunk.input_history, j, &self.hist);
-        put(chunk.prediction, j, &self.p0);
-        put(chunk.horizon, j, &self.horizon);
-        put(chunk.reference, j, &self.desired);
-        chunk.time[j] = t;
-        chunk.delay[j] = self.len as f64 * self.dt;
-        chunk.rollout[j] = r as u32;
+    #[inline]
+    fn rows(&self) -> PairRows<'_> {
+        PairRows {
+            measurement: &self.meas,
+            input_history: &self.hist,
+            prediction: &self.p0,
+            horizon: &self.horizon,
+            reference: &self.desired,
+            delay: self.len as f64 * self.dt,
+        }
     }
 }
 
 /// `src` as row `j` of `dst` (rows as long as `src`), converted to the store type.
+#[inline]
 fn put<T: Store>(dst: &mut [T], j: usize, src: &[f64]) {
     let row = &mut dst[j * src.len()..(j + 1) * src.len()];
     row.iter_mut().zip(src).for_each(|(d, s)| *d = T::from_f64(*s));

@@ -3,13 +3,15 @@
 //!
 //! The closed loop ([`simulate::run_system`]: the one
 //! [`crate::sim::Compensator`], generic over the plant through
-//! [`crate::sim::Controlled`], with the system's plant around it), every
+//! [`crate::sim::Controlled`], in the one loop driver of
+//! [`crate::sim::simulate::run_loop`], with the system as its plant), every
 //! predictor of the one [`crate::sim::Predictor`] trait (generic over the
 //! plant through [`crate::sim::predictor::Plant`]; Case 1 needs a robot) and
-//! dataset generation ([`rollouts::generate`]) are generic over [`System`];
-//! they run the same hybrid loop as [`crate::sim::simulate::run_loop`]
-//! (samples, prediction, flow, delay line, the time-varying delay of
-//! [`crate::sim::delay`]) and share its RK4 arithmetic. Two systems are built
+//! dataset generation ([`rollouts::generate`]: the robot's generator of
+//! [`crate::rollouts`], with the system's pair labels) are generic over
+//! [`System`]; samples, prediction, flow, delay line and the time-varying
+//! delay of [`crate::sim::delay`] are the robot's code, and so is the RK4
+//! arithmetic. Two systems are built
 //! in: [`RigidBody`] (the robot of `Model` + computed torque + sinusoid,
 //! bit-identical to the robot loop, `tests/system.rs`) and [`Unicycle`]
 //! (Kanayama's tracking controller). Online adaptation and `command_to` stay

@@ -1,5 +1,7 @@
 //! Training pairs for any [`System`], in parallel: the robot's
-//! [`crate::rollouts`] scheme over [`run_system`].
+//! [`crate::rollouts`] scheme over [`run_system`], on the same generator
+//! (the rollouts, the stride, cancel and count are written once there; here
+//! is how a system's pair is labelled).
 //!
 //! Pair j of rollout r at step k (T = k·dt) holds the noisy measurement
 //! X(T) + noise (n), the delay line at T (N × m, oldest first), the Case 2
@@ -11,14 +13,15 @@
 //! on the thread count. The rollouts differ by their initial state
 //! (`initial_state_range`), schedule and noise.
 
-use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicUsize};
 
-use rayon::prelude::*;
+use rand_chacha::ChaCha8Rng;
 
 use crate::error::{NopError, Result};
-use crate::rollouts::{DatasetArrays, RolloutOptions, Store};
+use crate::rollouts::{generate_pairs, DatasetArrays, PairLabeller, PairRows, PairSource, PairWidths, RolloutOptions, Store};
 use crate::sim::config::limits;
 use crate::sim::rng::{normal, stream_rng, Stream};
+use crate::sim::simulate::Observer;
 use crate::sim::{DelayLine, SimConfig};
 use crate::system::{run_system, Flow, System, SystemNumerical, SystemPredictor, SystemSpec};
 
@@ -85,78 +88,124 @@ pub fn generate_range<S: System, T: Store>(
     done: &AtomicUsize,
 ) -> Result<DatasetArrays<T>> {
     system.validate(config)?;
-    let (n, m) = (system.state_dim(), system.input_dim());
-    validate(options, config, n, m)?;
-    let pairs = options.range_pairs(config, &range)?;
-    let (delay, points, per) = (config.delay_steps(), options.horizon_steps(config) + 1, options.pairs_per_rollout(config));
-    let mut out = DatasetArrays {
-        measurement: vec![T::default(); pairs * n],
-        input_history: vec![T::default(); pairs * delay * m],
-        prediction: vec![T::default(); pairs * n],
-        horizon: vec![T::default(); pairs * points * n],
-        reference: vec![T::default(); pairs * points * n],
-        time: vec![0.0; pairs],
-        delay: vec![delay as f64 * config.dt; pairs],
-        rollout: vec![0; pairs],
-    };
-    let chunks = (
-        out.measurement.par_chunks_mut(per * n),
-        out.input_history.par_chunks_mut(per * delay * m),
-        out.prediction.par_chunks_mut(per * n),
-        out.horizon.par_chunks_mut(per * points * n),
-        out.reference.par_chunks_mut(per * points * n),
-        out.time.par_chunks_mut(per),
-        out.rollout.par_chunks_mut(per),
-    );
-    chunks.into_par_iter().enumerate().try_for_each(|(i, (measurement, history, prediction, horizon, reference, time, rollout))| {
-        let (r, count) = (range.start + i, time.len());
-        // Workspaces of this rollout's pairs, allocated once.
-        let mut labels = Flow::new(system, config.dt);
+    validate(options, config, system.state_dim(), system.input_dim())?;
+    generate_pairs(&SystemPairs { system, config, options, seed }, config, options, range, cancel, done)
+}
+
+/// A system's pairs: what every rollout of one [`generate`] call shares.
+struct SystemPairs<'a, S: System> {
+    system: &'a S,
+    config: &'a SimConfig,
+    options: &'a RolloutOptions,
+    seed: u64,
+}
+
+impl<S: System> PairSource for SystemPairs<'_, S> {
+    /// The rollouts differ by their streams only (initial state, schedule, noise).
+    type Scenario = ();
+    type Labeller<'s>
+        = SystemLabels<'s, S>
+    where
+        Self: 's;
+
+    fn widths(&self) -> PairWidths {
+        let (n, m) = (self.system.state_dim(), self.system.input_dim());
+        let points = self.options.horizon_steps(self.config) + 1;
+        PairWidths {
+            measurement: n,
+            input_history: self.config.delay_steps() * m,
+            prediction: n,
+            horizon: points * n,
+            reference: points * n,
+        }
+    }
+
+    fn scenario(&self, _: usize) {}
+
+    fn labeller<'s>(&'s self, _: &'s (), r: usize) -> Result<SystemLabels<'s, S>> {
+        let SystemPairs { system, config, options, seed } = *self;
+        let (n, m, delay, points) = (system.state_dim(), system.input_dim(), config.delay_steps(), options.horizon_steps(config) + 1);
         let mut exact = SystemNumerical::with_steps(1);
         SystemPredictor::<S>::prepare(&mut exact, system, config, None)?;
-        let mut noise = stream_rng(seed, r as u64, Stream::PairNoise);
-        let sigma = system.noise_sigma(config);
-        let (mut meas, mut p0, mut z, mut u) = (vec![0.0; n], vec![0.0; n], vec![0.0; n], vec![0.0; m]);
-        let (mut hist, mut des) = (vec![0.0; delay * m], vec![0.0; n]);
-        let mut j = 0;
-        let mut observe = |k: usize, x: &[f64], line: &DelayLine| -> Result<()> {
-            if !k.is_multiple_of(options.stride) || j >= count {
-                return Ok(());
-            }
-            if cancel.load(Ordering::Relaxed) {
-                return Err(NopError::Interrupted);
-            }
-            let t = k as f64 * config.dt;
-            for i in 0..n {
-                meas[i] = x[i] + sigma[i] * normal(&mut noise);
-            }
-            exact.predict(&mut labels, &meas, line, t, &mut p0)?;
-            z.copy_from_slice(&p0);
-            for s in 0..points {
-                let ts = t + config.delay + s as f64 * config.dt;
-                horizon[(j * points + s) * n..(j * points + s + 1) * n].iter_mut().zip(&z).for_each(|(d, v)| *d = T::from_f64(*v));
-                let row = &mut reference[(j * points + s) * n..(j * points + s + 1) * n];
-                system.desired(&mut labels.work, ts, &mut des);
-                row.iter_mut().zip(&des).for_each(|(d, v)| *d = T::from_f64(*v));
-                if s + 1 < points {
-                    labels.control(&z, ts, &mut u);
-                    labels.rk4_step(&mut z, &u);
-                }
-            }
-            line.copy_oldest_first(&mut hist);
-            measurement[j * n..(j + 1) * n].iter_mut().zip(&meas).for_each(|(d, v)| *d = T::from_f64(*v));
-            prediction[j * n..(j + 1) * n].iter_mut().zip(&p0).for_each(|(d, v)| *d = T::from_f64(*v));
-            history[j * delay * m..(j + 1) * delay * m].iter_mut().zip(&hist).for_each(|(d, v)| *d = T::from_f64(*v));
-            time[j] = t;
-            rollout[j] = r as u32;
-            j += 1;
-            done.fetch_add(1, Ordering::Relaxed);
-            Ok(())
-        };
-        let needed = SimConfig { duration: ((count - 1) * options.stride + 1) as f64 * config.dt, ..config.clone() };
-        let spec = SystemSpec { plant: system, model: system, config: &needed, sampling: &options.sampling };
-        run_system(&spec, &mut SystemNumerical::with_steps(1), seed, r as u64, false, &mut observe)?;
+        Ok(SystemLabels {
+            system,
+            config,
+            labels: Flow::new(system, config.dt),
+            exact,
+            noise: stream_rng(seed, r as u64, Stream::PairNoise),
+            sigma: system.noise_sigma(config),
+            meas: vec![0.0; n],
+            p0: vec![0.0; n],
+            z: vec![0.0; n],
+            u: vec![0.0; m],
+            hist: vec![0.0; delay * m],
+            des: vec![0.0; n],
+            horizon: vec![0.0; points * n],
+            reference: vec![0.0; points * n],
+        })
+    }
+
+    fn run(&self, _: &(), duration: f64, r: usize, observer: &mut Observer<'_>) -> Result<()> {
+        let needed = SimConfig { duration, ..self.config.clone() };
+        let spec = SystemSpec { plant: self.system, model: self.system, config: &needed, sampling: &self.options.sampling };
+        run_system(&spec, &mut SystemNumerical::with_steps(1), self.seed, r as u64, false, observer)?;
         Ok(())
-    })?;
-    Ok(out)
+    }
+}
+
+/// One rollout's label workspaces and the current pair, allocated once per rollout.
+struct SystemLabels<'s, S: System> {
+    system: &'s S,
+    config: &'s SimConfig,
+    /// The flow of the labels (and the controller's scratch).
+    labels: Flow<'s, S>,
+    exact: SystemNumerical,
+    noise: ChaCha8Rng,
+    sigma: Vec<f64>,
+    meas: Vec<f64>,
+    p0: Vec<f64>,
+    z: Vec<f64>,
+    u: Vec<f64>,
+    hist: Vec<f64>,
+    des: Vec<f64>,
+    horizon: Vec<f64>,
+    reference: Vec<f64>,
+}
+
+impl<S: System> PairLabeller for SystemLabels<'_, S> {
+    /// The pair at time `t`: the noisy measurement, P(0), the flow from it
+    /// under κ(Z, T + D + s·dt) and the desired states at those times, the line.
+    fn label(&mut self, x: &[f64], line: &DelayLine, t: f64) -> Result<()> {
+        let (config, n) = (self.config, self.meas.len());
+        for i in 0..n {
+            self.meas[i] = x[i] + self.sigma[i] * normal(&mut self.noise);
+        }
+        self.exact.predict(&mut self.labels, &self.meas, line, t, &mut self.p0)?;
+        self.z.copy_from_slice(&self.p0);
+        let points = self.horizon.len() / n;
+        for s in 0..points {
+            let ts = t + config.delay + s as f64 * config.dt;
+            self.horizon[s * n..(s + 1) * n].copy_from_slice(&self.z);
+            self.system.desired(&mut self.labels.work, ts, &mut self.des);
+            self.reference[s * n..(s + 1) * n].copy_from_slice(&self.des);
+            if s + 1 < points {
+                self.labels.control(&self.z, ts, &mut self.u);
+                self.labels.rk4_step(&mut self.z, &self.u);
+            }
+        }
+        line.copy_oldest_first(&mut self.hist);
+        Ok(())
+    }
+
+    #[inline]
+    fn rows(&self) -> PairRows<'_> {
+        PairRows {
+            measurement: &self.meas,
+            input_history: &self.hist,
+            prediction: &self.p0,
+            horizon: &self.horizon,
+            reference: &self.reference,
+            delay: self.config.delay_steps() as f64 * self.config.dt,
+        }
+    }
 }
