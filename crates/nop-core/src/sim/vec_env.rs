@@ -430,16 +430,21 @@ impl VecEnv {
         let work = |(((((group, arms), a), o), r), (te, tr)): StepItem<'_>| step_group(shared, group, arms, a, o, r, te, tr);
         let (na, nd) = (LANES * n, LANES * d);
         match &self.pool {
-            Some(pool) => pool.install(|| {
-                self.groups
-                    .par_iter_mut()
-                    .zip(self.arms.par_chunks_mut(LANES))
-                    .zip(actions.par_chunks(na))
-                    .zip(obs.par_chunks_mut(nd))
-                    .zip(rewards.par_chunks_mut(LANES))
-                    .zip(terminated.par_chunks_mut(LANES).zip(truncated.par_chunks_mut(LANES)))
-                    .for_each(work)
-            }),
+            Some(pool) => {
+                // One contiguous share of the groups per thread: the fewest hand-overs per call.
+                let share = self.groups.len().div_ceil(pool.current_num_threads());
+                pool.install(|| {
+                    self.groups
+                        .par_iter_mut()
+                        .zip(self.arms.par_chunks_mut(LANES))
+                        .zip(actions.par_chunks(na))
+                        .zip(obs.par_chunks_mut(nd))
+                        .zip(rewards.par_chunks_mut(LANES))
+                        .zip(terminated.par_chunks_mut(LANES).zip(truncated.par_chunks_mut(LANES)))
+                        .with_min_len(share)
+                        .for_each(work)
+                })
+            }
             None => self
                 .groups
                 .iter_mut()
