@@ -3,7 +3,7 @@
 //! of the body point currently at the origin; a force vector is `(n, f)` with
 //! `n` the moment about the origin.
 
-use nalgebra::{Matrix3, Matrix6, Vector3, Vector6};
+use nalgebra::{Matrix3, Matrix6, SMatrix, SVector, Vector3, Vector6};
 
 use crate::lanes::Real;
 
@@ -48,25 +48,13 @@ pub fn cross_force<T: Real>(m: &Vec6<T>, f: &Vec6<T>) -> Vec6<T> {
     join(&(w.cross(&n) + v.cross(&fl)), &w.cross(&fl))
 }
 
-/// `m x` for a spatial matrix, summed as nalgebra's `m * x` sums
-/// (Σ_c m_rc x_c from c = 0, bit for bit), with no temporary matrix.
+/// `m x` of an N×N matrix (a spatial 6×6 or a 3×3), summed as nalgebra's
+/// `m * x` sums (Σ_c m_rc x_c from c = 0, bit for bit), with no temporary.
 #[inline(always)]
-pub fn mat6_mul<T: Real>(m: &Mat6<T>, x: &Vec6<T>) -> Vec6<T> {
-    let mut y = Vec6::from_fn(|r, _| m[(r, 0)] * x[0]);
-    for c in 1..6 {
-        for r in 0..6 {
-            y[r] = m[(r, c)] * x[c] + y[r];
-        }
-    }
-    y
-}
-
-/// `m x` of a 3×3 matrix, summed as nalgebra's `m * x` (Σ_c m_rc x_c from c = 0).
-#[inline(always)]
-pub fn mat3_vec<T: Real>(m: &Mat3<T>, x: &Vec3<T>) -> Vec3<T> {
-    let mut y = Vec3::from_fn(|r, _| m[(r, 0)] * x[0]);
-    for c in 1..3 {
-        for r in 0..3 {
+pub fn mat_vec<T: Real, const N: usize>(m: &SMatrix<T, N, N>, x: &SVector<T, N>) -> SVector<T, N> {
+    let mut y = SVector::<T, N>::from_fn(|r, _| m[(r, 0)] * x[0]);
+    for c in 1..N {
+        for r in 0..N {
             y[r] = m[(r, c)] * x[c] + y[r];
         }
     }
@@ -78,7 +66,7 @@ pub fn mat3_vec<T: Real>(m: &Mat3<T>, x: &Vec3<T>) -> Vec3<T> {
 pub fn mat3_mul<T: Real>(a: &Mat3<T>, b: &Mat3<T>) -> Mat3<T> {
     let mut out = Mat3::zeros();
     for j in 0..3 {
-        let col = mat3_vec(a, &Vec3::new(b[(0, j)], b[(1, j)], b[(2, j)]));
+        let col = mat_vec(a, &Vec3::new(b[(0, j)], b[(1, j)], b[(2, j)]));
         out.set_column(j, &col);
     }
     out
@@ -161,7 +149,7 @@ impl<T: Real> WorldInertia<T> {
     #[inline(always)]
     pub fn apply(&self, m: &Vec6<T>) -> Vec6<T> {
         let (w, v) = (ang(m), lin(m));
-        let n = mat3_vec(&self.inertia, &w) + self.h.cross(&v);
+        let n = mat_vec(&self.inertia, &w) + self.h.cross(&v);
         let f = v * self.mass + w.cross(&self.h);
         join(&n, &f)
     }

@@ -5,7 +5,7 @@ use crate::dynamics::kinematics::update_frames;
 use crate::error::{check_len, NopError, Result};
 use crate::lanes::{Lanes, Real};
 use crate::model::{Model, WORLD};
-use crate::spatial::{cross_force, cross_motion, dot6, join, mat6_mul, Vec3, Vec6};
+use crate::spatial::{cross_force, cross_motion, dot6, join, mat_vec, Vec3, Vec6};
 
 /// Forward dynamics: `q̈ = M(q)⁻¹ (τ − C(q, q̇) q̇ − G(q))`, in O(n).
 ///
@@ -42,8 +42,26 @@ pub fn aba_lanes<'d>(model: &Model, data: &'d mut Data<Lanes>, q: &[Lanes], v: &
     check_len("v", v.len(), n)?;
     check_len("tau", tau.len(), n)?;
     check_len("data bodies", data.rot.len(), model.nb())?;
-    crate::sim::integrator::aba_tree_dispatch(model, data, q, v, tau);
+    aba_tree_lanes(model, data, q, v, tau);
     Ok(&data.ddq)
+}
+
+/// The tree's ABA of four robots, in 256-bit registers where the CPU has AVX
+/// (the same operations, so the same results).
+#[inline(always)]
+pub(crate) fn aba_tree_lanes(model: &Model, data: &mut Data<Lanes>, q: &[Lanes], v: &[Lanes], tau: &[Lanes]) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx") {
+        // SAFETY: the CPU has AVX (checked just now; the check is a cached load).
+        return unsafe { aba_tree_avx(model, data, q, v, tau) };
+    }
+    aba_tree(model, data, q, v, tau)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx")]
+fn aba_tree_avx(model: &Model, data: &mut Data<Lanes>, q: &[Lanes], v: &[Lanes], tau: &[Lanes]) {
+    aba_tree(model, data, q, v, tau)
 }
 
 /// [`aba`] without the length checks (for inner loops that checked once):
@@ -68,7 +86,7 @@ pub(crate) fn aba_tree<T: Real>(model: &Model, data: &mut Data<T>, q: &[T], v: &
     velocity_pass(model, data, q, v);
     for i in (0..model.nb()).rev() {
         let s = data.s[i];
-        let u = mat6_mul(&data.ia[i], &s);
+        let u = mat_vec(&data.ia[i], &s);
         let d_inv = T::one() / dot6(&s, &u);
         let uu = tau[i] - dot6(&s, &data.f[i]);
         data.u[i] = u;
@@ -87,7 +105,7 @@ pub(crate) fn aba_tree<T: Real>(model: &Model, data: &mut Data<T>, q: &[T], v: &
                     ia[(r, c)] -= ud[r] * u[c];
                 }
             }
-            let pa = data.f[i] + mat6_mul(ia, &data.c[i]) + u * (uu * d_inv);
+            let pa = data.f[i] + mat_vec(ia, &data.c[i]) + u * (uu * d_inv);
             let parent = &mut lo[p];
             for k in 0..36 {
                 parent[k] += ia[k];

@@ -9,7 +9,7 @@
 use crate::data::Data;
 use crate::lanes::Real;
 use crate::model::{Model, WORLD};
-use crate::spatial::{join, mat3_mul, mat3_vec, Mat3, Vec3, WorldInertia};
+use crate::spatial::{join, mat3_mul, mat_vec, Mat3, Vec3, WorldInertia};
 
 /// Fill body poses, motion subspaces and world-frame inertias for `q`, one
 /// position per body (length nb). The caller has checked lengths. Generic
@@ -24,7 +24,7 @@ pub(crate) fn update_frames<T: Real>(model: &Model, data: &mut Data<T>, q: &[T])
         let (rot_parent, pos_parent) = if p == WORLD { (Mat3::identity(), Vec3::zeros()) } else { (data.rot[p], data.pos[p]) };
         let joint = mat3_mul(&rot_parent, &model.placement_rotation[i].map(T::splat));
         let z = joint.column(2).into_owned();
-        let mut origin = pos_parent + mat3_vec(&rot_parent, &model.placement_translation[i].map(T::splat));
+        let mut origin = pos_parent + mat_vec(&rot_parent, &model.placement_translation[i].map(T::splat));
         let rot;
         if model.kind[i].is_rotational() {
             let (s, c) = q[i].sin_cos();
@@ -38,7 +38,7 @@ pub(crate) fn update_frames<T: Real>(model: &Model, data: &mut Data<T>, q: &[T])
             data.s[i] = join(&Vec3::zeros(), &z);
         }
         let b = &model.inertia[i];
-        let com = origin + mat3_vec(&rot, &b.com.map(T::splat));
+        let com = origin + mat_vec(&rot, &b.com.map(T::splat));
         let i_com = mat3_mul(&mat3_mul(&rot, &b.inertia.map(T::splat)), &rot.transpose());
         data.inertia[i] = WorldInertia::from_com(T::splat(b.mass), &com, &i_com);
         data.rot[i] = rot;

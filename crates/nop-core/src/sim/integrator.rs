@@ -5,7 +5,7 @@ use std::ops::Deref;
 use std::sync::Arc;
 
 use crate::data::Data;
-use crate::dynamics::aba::{aba_factor, aba_solve, aba_tree, aba_unchecked};
+use crate::dynamics::aba::{aba_factor, aba_solve, aba_tree_lanes, aba_unchecked};
 use crate::error::{check_len, Result};
 use crate::lanes::{Lanes, Real, LANES};
 use crate::model::Model;
@@ -299,27 +299,10 @@ impl LanesWork {
         } else {
             tau
         };
-        aba_tree_dispatch(model, &mut self.data, q, v, tau);
+        aba_tree_lanes(model, &mut self.data, q, v, tau);
         dx[..n].copy_from_slice(v);
         dx[n..].copy_from_slice(&self.data.ddq);
     }
-}
-
-/// The batched ABA, in 256-bit registers where the CPU has AVX (same results).
-#[inline(always)]
-pub(crate) fn aba_tree_dispatch(model: &Model, data: &mut Data<Lanes>, q: &[Lanes], v: &[Lanes], tau: &[Lanes]) {
-    #[cfg(target_arch = "x86_64")]
-    if avx_available() {
-        // SAFETY: the CPU has AVX (checked just now; the check is a cached load).
-        return unsafe { aba_tree_avx(model, data, q, v, tau) };
-    }
-    aba_tree(model, data, q, v, tau)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx")]
-fn aba_tree_avx(model: &Model, data: &mut Data<Lanes>, q: &[Lanes], v: &[Lanes], tau: &[Lanes]) {
-    aba_tree(model, data, q, v, tau)
 }
 
 impl<'m> DynamicsLanes<'m> {
@@ -346,11 +329,4 @@ impl<'m> DynamicsLanes<'m> {
         self.rk4.step_staged(x, self.dt, tau, tau, tau, |x, tau, dx| work.rhs(model, x, tau, dx));
         Ok(())
     }
-}
-
-/// Whether this CPU runs AVX (the batched step's wider registers).
-#[cfg(target_arch = "x86_64")]
-#[inline(always)]
-fn avx_available() -> bool {
-    std::arch::is_x86_feature_detected!("avx")
 }
