@@ -21,6 +21,7 @@ pub mod rollouts;
 pub mod sim;
 pub mod spatial;
 pub mod system;
+pub mod team;
 pub mod urdf_guard;
 pub mod wire;
 

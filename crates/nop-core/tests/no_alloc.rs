@@ -208,19 +208,21 @@ fn dynamics_allocate_nothing_on_a_warm_data() {
         assert!(c.adaptation().unwrap().stats().updates > 40, "{:?}", c.adaptation().unwrap().stats());
         assert_eq!(after - before, 0, "the adapting compensator allocated {} times in 1000 ticks", after - before);
     }
-    // The vectorised environment's steps (in the caller's thread: threads = 1), with Ẑ and a
-    // correction policy, and without a compensator; across episodes, through the auto-resets
-    // (a 1 s episode is 500 or 1000 steps).
+    // The vectorised environment's steps, with Ẑ and a correction policy, and without a
+    // compensator; across episodes, through the auto-resets (a 1 s episode is 500 or 1000
+    // steps). On 1 thread everything runs here; on 2 this thread steps its share and hands the
+    // other to the team's worker (whose own allocations the counter does not see).
     use nop_core::sim::{EnvOptions, Sampling, VecEnv};
     let model = std::sync::Arc::new(model);
     let config = SimConfig { duration: 1.0, torque_noise_std: 0.1, ..SimConfig::default() };
     let with_prediction = EnvOptions { residual: true, observe_prediction: true, action_repeat: 2, ..EnvOptions::default() };
-    for options in [with_prediction, EnvOptions::default()] {
-        let mut env = VecEnv::new(model.clone(), None, &config, &Sampling::paper(), None, &options, 3, 1, 0).unwrap();
+    const ARMS: usize = 9;
+    for (options, threads) in [(with_prediction.clone(), 1), (EnvOptions::default(), 1), (with_prediction, 2), (EnvOptions::default(), 2)] {
+        let mut env = VecEnv::new(model.clone(), None, &config, &Sampling::paper(), None, &options, ARMS, threads, 0).unwrap();
         let (d, n) = (env.obs_dim(), env.nv());
-        let mut obs = vec![0.0; 3 * d];
-        let (mut r, mut te, mut tr) = ([0.0; 3], [false; 3], [false; 3]);
-        let mut actions = vec![0.0; 3 * n];
+        let mut obs = vec![0.0; ARMS * d];
+        let (mut r, mut te, mut tr) = ([0.0; ARMS], [false; ARMS], [false; ARMS]);
+        let mut actions = vec![0.0; ARMS * n];
         env.reset(0, 0, &mut obs).unwrap();
         env.step(&actions, &mut obs, &mut r, &mut te, &mut tr).unwrap();
         let before = ALLOCATIONS.load(Ordering::SeqCst);
@@ -231,8 +233,13 @@ fn dynamics_allocate_nothing_on_a_warm_data() {
             ended += te.iter().chain(&tr).filter(|f| **f).count();
         }
         let after = ALLOCATIONS.load(Ordering::SeqCst);
-        assert!(ended >= 6, "{ended} episodes ended in 2200 steps ({options:?})");
-        assert_eq!(after - before, 0, "the vectorised environment allocated {} times in 2200 steps ({options:?})", after - before);
+        assert!(ended >= 2 * ARMS, "{ended} episodes ended in 2200 steps ({options:?}, {threads} threads)");
+        assert_eq!(
+            after - before,
+            0,
+            "the vectorised environment allocated {} times in 2200 steps ({options:?}, {threads} threads)",
+            after - before
+        );
     }
     let after = ALLOCATIONS.load(Ordering::SeqCst);
     // The counter works: an allocation is seen.

@@ -48,7 +48,6 @@
 use std::sync::Arc;
 
 use rand_chacha::ChaCha8Rng;
-use rayon::prelude::*;
 
 use crate::data::Data;
 use crate::declare_params;
@@ -66,6 +65,7 @@ use crate::sim::reference::Reference;
 use crate::sim::rng::{normal, stream_rng, Stream};
 use crate::sim::sampling::{Sampling, Schedule};
 use crate::sim::simulate::initial_state_into;
+use crate::team::{Shares, Team};
 
 /// Episode e of arm i draws from the stream index first_index + i + e·EPISODE_STRIDE.
 pub const EPISODE_STRIDE: u64 = 1 << 32;
@@ -248,15 +248,13 @@ struct Arm {
     error: Option<NopError>,
 }
 
-/// One group's part of a step: its arms, their actions, observations, rewards and flags.
-type StepItem<'a> = (((((&'a mut Group, &'a mut [Arm]), &'a [f64]), &'a mut [f64]), &'a mut [f64]), (&'a mut [bool], &'a mut [bool]));
-
 /// N arms stepped in one call; see the [module doc](self).
 pub struct VecEnv {
     shared: Shared,
     arms: Vec<Arm>,
     groups: Vec<Group>,
-    pool: Option<rayon::ThreadPool>,
+    /// The caller and threads − 1 workers; share s steps one contiguous run of groups.
+    team: Team,
     obs_dim: usize,
 }
 
@@ -333,14 +331,9 @@ impl VecEnv {
         shared.tabulate();
         let arms = (0..num_envs).map(|i| Arm::new(&shared, first_index + i as u64)).collect::<Result<Vec<_>>>()?;
         let groups = (0..num_envs.div_ceil(LANES)).map(|_| Group::new(&shared)).collect();
-        let pool = if threads > 1 {
-            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build();
-            Some(pool.map_err(|e| NopError::Internal { message: format!("cannot start {threads} worker threads: {e}") })?)
-        } else {
-            None
-        };
+        let team = Team::new(threads).map_err(|e| NopError::Internal { message: format!("cannot start {threads} worker threads: {e}") })?;
         let obs_dim = layout_of(&shared).iter().map(|(_, _, len)| len).sum();
-        Ok(VecEnv { shared, arms, groups, pool, obs_dim })
+        Ok(VecEnv { shared, arms, groups, team, obs_dim })
     }
 
     /// Environments N.
@@ -389,17 +382,19 @@ impl VecEnv {
         crate::error::check_len("obs", obs.len(), self.arms.len() * self.obs_dim)?;
         self.shared.seed = seed;
         let (shared, d) = (&self.shared, self.obs_dim);
-        let work = |(arm, o): (&mut Arm, &mut [f64])| {
-            arm.episode = episode;
-            if let Err(e) = arm.reset(shared) {
-                arm.error = Some(e);
+        let per = self.arms.len().div_ceil(self.team.threads());
+        let (arms, obs) = (Shares::new(&mut self.arms), Shares::new(obs));
+        self.team.run(|s| {
+            // SAFETY: share s (each once per run) takes arms s·per.. (s+1)·per and their rows.
+            let (arms, obs) = unsafe { (arms.range(s * per, (s + 1) * per), obs.range(s * per * d, (s + 1) * per * d)) };
+            for (arm, o) in arms.iter_mut().zip(obs.chunks_mut(d)) {
+                arm.episode = episode;
+                if let Err(e) = arm.reset(shared) {
+                    arm.error = Some(e);
+                }
+                arm.observe(shared, o);
             }
-            arm.observe(shared, o);
-        };
-        match &self.pool {
-            Some(pool) => pool.install(|| self.arms.par_iter_mut().zip(obs.par_chunks_mut(d)).for_each(work)),
-            None => self.arms.iter_mut().zip(obs.chunks_mut(d)).for_each(work),
-        }
+        });
         self.first_error()
     }
 
@@ -427,34 +422,38 @@ impl VecEnv {
             return Err(NopError::input("actions", format!("finite torques, got {} for env {} joint {}", actions[i], i / n, i % n)));
         }
         let shared = &self.shared;
-        let work = |(((((group, arms), a), o), r), (te, tr)): StepItem<'_>| step_group(shared, group, arms, a, o, r, te, tr);
-        let (na, nd) = (LANES * n, LANES * d);
-        match &self.pool {
-            Some(pool) => {
-                // One contiguous share of the groups per thread: the fewest hand-overs per call.
-                let share = self.groups.len().div_ceil(pool.current_num_threads());
-                pool.install(|| {
-                    self.groups
-                        .par_iter_mut()
-                        .zip(self.arms.par_chunks_mut(LANES))
-                        .zip(actions.par_chunks(na))
-                        .zip(obs.par_chunks_mut(nd))
-                        .zip(rewards.par_chunks_mut(LANES))
-                        .zip(terminated.par_chunks_mut(LANES).zip(truncated.par_chunks_mut(LANES)))
-                        .with_min_len(share)
-                        .for_each(work)
-                })
-            }
-            None => self
-                .groups
+        // One contiguous share of the groups per thread (the same arms every call: their
+        // state stays in that core's cache).
+        let per = self.groups.len().div_ceil(self.team.threads());
+        let groups = Shares::new(&mut self.groups);
+        let arms = Shares::new(&mut self.arms);
+        let (obs, rewards) = (Shares::new(obs), Shares::new(rewards));
+        let (terminated, truncated) = (Shares::new(terminated), Shares::new(truncated));
+        self.team.run(|s| {
+            let (g0, g1) = (s * per, (s + 1) * per);
+            let (a0, a1) = (g0 * LANES, g1 * LANES);
+            // SAFETY: share s (each once per run) takes groups g0..g1 and the rows of their arms.
+            let (groups, arms, obs, rewards, terminated, truncated) = unsafe {
+                (
+                    groups.range(g0, g1),
+                    arms.range(a0, a1),
+                    obs.range(a0 * d, a1 * d),
+                    rewards.range(a0, a1),
+                    terminated.range(a0, a1),
+                    truncated.range(a0, a1),
+                )
+            };
+            let actions = &actions[(a0 * n).min(actions.len())..(a1 * n).min(actions.len())];
+            let rows = groups
                 .iter_mut()
-                .zip(self.arms.chunks_mut(LANES))
-                .zip(actions.chunks(na))
-                .zip(obs.chunks_mut(nd))
-                .zip(rewards.chunks_mut(LANES))
-                .zip(terminated.chunks_mut(LANES).zip(truncated.chunks_mut(LANES)))
-                .for_each(work),
-        }
+                .zip(arms.chunks_mut(LANES))
+                .zip(actions.chunks(LANES * n))
+                .zip(obs.chunks_mut(LANES * d))
+                .zip(rewards.chunks_mut(LANES).zip(terminated.chunks_mut(LANES).zip(truncated.chunks_mut(LANES))));
+            for ((((group, arms), a), o), (r, (te, tr))) in rows {
+                step_group(shared, group, arms, a, o, r, te, tr);
+            }
+        });
         self.first_error()
     }
 
