@@ -94,22 +94,28 @@ pub(crate) fn aba_tree<T: Real>(model: &Model, data: &mut Data<T>, q: &[T], v: &
         data.uu[i] = uu;
         let p = model.parent[i];
         if p != WORLD {
-            // I^a_i = I^A_i − U_i U_iᵀ / D_i, in place (I^A_i is not needed again), then the
-            // parent's share; element by element the operations of the matrix expressions
-            // `ia − (u/D) uᵀ`, `f + ia c + u (uu/D)`, `ia_λ += ia`, without their temporaries.
+            // I^a_i = I^A_i − U_i U_iᵀ / D_i, added into the parent's I^A, and I^a_i c_i, in one
+            // sweep over I^A_i (not needed again, so not stored): element by element the
+            // operations of `ia − (u/D) uᵀ`, `ia_λ += ia` and `ia c` (nalgebra's column order),
+            // without their temporaries, hence the same results.
             let ud = u * d_inv;
+            let c_i = data.c[i];
             let (lo, hi) = data.ia.split_at_mut(i);
-            let ia = &mut hi[0];
-            for c in 0..6 {
+            let (ia, parent) = (&hi[0], &mut lo[p]);
+            let mut iac = Vec6::zeros();
+            for r in 0..6 {
+                let a = ia[(r, 0)] - ud[r] * u[0];
+                iac[r] = a * c_i[0];
+                parent[(r, 0)] += a;
+            }
+            for c in 1..6 {
                 for r in 0..6 {
-                    ia[(r, c)] -= ud[r] * u[c];
+                    let a = ia[(r, c)] - ud[r] * u[c];
+                    iac[r] = a * c_i[c] + iac[r];
+                    parent[(r, c)] += a;
                 }
             }
-            let pa = data.f[i] + mat_vec(ia, &data.c[i]) + u * (uu * d_inv);
-            let parent = &mut lo[p];
-            for k in 0..36 {
-                parent[k] += ia[k];
-            }
+            let pa = data.f[i] + iac + u * (uu * d_inv);
             data.f[p] += pa;
         }
     }
