@@ -36,8 +36,11 @@ pub trait Real:
 {
     /// The value `x` (in every lane).
     fn splat(x: f64) -> Self;
-    /// `(sin x, cos x)`, lane by lane with `f64::sin_cos`.
+    /// `(sin x, cos x)`, lane by lane with [`crate::trig::sin_cos`] (nop's own,
+    /// the same bits in every lane as for one f64).
     fn sin_cos(self) -> (Self, Self);
+    /// `|x|`, lane by lane.
+    fn abs(self) -> Self;
 }
 
 impl Real for f64 {
@@ -48,7 +51,12 @@ impl Real for f64 {
 
     #[inline(always)]
     fn sin_cos(self) -> (Self, Self) {
-        f64::sin_cos(self)
+        crate::trig::sin_cos(self)
+    }
+
+    #[inline(always)]
+    fn abs(self) -> Self {
+        f64::abs(self)
     }
 }
 
@@ -117,11 +125,19 @@ impl Real for Lanes {
 
     #[inline(always)]
     fn sin_cos(self) -> (Self, Self) {
-        let mut s = [0.0; LANES];
-        let mut c = [0.0; LANES];
-        for j in 0..LANES {
-            (s[j], c[j]) = f64::sin_cos(self.0[j]);
+        if self.0.iter().any(|v| crate::trig::exceptional_at(*v)) {
+            let (mut s, mut c) = ([0.0; LANES], [0.0; LANES]);
+            for j in 0..LANES {
+                (s[j], c[j]) = crate::trig::sin_cos(self.0[j]);
+            }
+            return (Lanes(s), Lanes(c));
         }
-        (Lanes(s), Lanes(c))
+        crate::trig::sin_cos_reduced(self)
+    }
+
+    #[inline(always)]
+    fn abs(self) -> Self {
+        let a = self.0;
+        Lanes([a[0].abs(), a[1].abs(), a[2].abs(), a[3].abs()])
     }
 }

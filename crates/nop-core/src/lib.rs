@@ -22,6 +22,7 @@ pub mod sim;
 pub mod spatial;
 pub mod system;
 pub mod team;
+pub mod trig;
 pub mod urdf_guard;
 pub mod wire;
 

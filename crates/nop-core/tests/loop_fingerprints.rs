@@ -6,7 +6,11 @@
 //! before the compensator (`NOP_WRITE_FINGERPRINTS=1 cargo test --release
 //! --test loop_fingerprints`), those of `extra_fingerprints` by the commit
 //! before the one loop driver and rollout generator; a refactor of the loop
-//! must keep them.
+//! must keep them. All were rewritten once, on purpose, when nop's own
+//! `trig::sin_cos` replaced libm's for the joint angles (the batched dynamics
+//! need one in SIMD registers): before rewriting, 20 s closed loops of the
+//! numerical and Picard predictors on the xArm6 (seeds 0, 1) moved by at most
+//! 2e-14 relative, `aba` at 2000 random states by 1.4e-13.
 //! (The neural predictors are compared the same way in
 //! `tests/test_compensator.py`; ONNX Runtime's kernels vary with the CPU,
 //! so their digests are not committed.)
