@@ -1,17 +1,22 @@
 //! A team of persistent worker threads for calls that split a fixed amount
-//! of work into one share per thread: the vector env's step, thousands of
-//! times a second, ~100 µs each.
+//! of work into items (the vector env's step: one item per group of four
+//! arms), thousands of times a second, ~100 µs each.
 //!
-//! [`Team::run`] runs `f(0)` in the calling thread and `f(1)`, …, `f(workers)`
-//! in the workers, and returns when every share is done. Between calls a
-//! worker waits spinning for [`SPIN`], then parked on a condition variable.
+//! [`Team::run_items`] runs `f(i)` for every item once, on the calling thread
+//! and the workers: each takes its own contiguous run of the items first (the
+//! same run every call, so their data stays in that core's cache), then
+//! helps with the runs of threads that are late. The call returns when every
+//! item is done; it waits only for workers that joined it, so a worker that
+//! is descheduled (more threads than cores, other work on them) or still
+//! waking delays it by at most the item it holds. Between calls a worker
+//! waits spinning (yielding its core to any other runnable thread) for
+//! [`SPIN`], then parked on a condition variable.
 //!
 //! Why not rayon's pool: `install` hands the call to a sleeping worker and
 //! blocks the caller, so one call costs up to three thread wake-ups. On a
 //! 2-vCPU VM that was ~30 µs per call (64 arms: 146 µs on 2 threads against
-//! 226 µs on one, where 113 is perfect). Here the caller does a share itself
-//! and a worker that is still spinning starts within a cache-line transfer;
-//! a parked one is woken at the start of the call, while the caller works.
+//! 226 µs on one, where 113 is perfect). Here the caller works too, and a
+//! worker that is still spinning joins within a cache-line transfer.
 //! Nothing is allocated per call.
 
 use std::cell::UnsafeCell;
@@ -23,23 +28,26 @@ use std::time::{Duration, Instant};
 
 /// How long a worker spins for the next call before it parks: a step loop
 /// whose policy answers within this keeps its workers awake, a slower one
-/// costs one wake-up per call (overlapped with the caller's share).
+/// costs one wake-up per call (while the caller works).
 pub const SPIN: Duration = Duration::from_micros(200);
 
-/// The job of the current call: `f` with its lifetime erased (see [`Team::run`]).
+/// In [`Inner::joined`]: the current call takes no more workers.
+const CLOSED: usize = 1 << (usize::BITS - 1);
+
+/// The job of the current call: `f` with its lifetime erased (see [`run_on`]).
 #[derive(Clone, Copy)]
 struct Job(*const (dyn Fn(usize) + Sync + 'static));
 
-// SAFETY: the pointer is to a `Sync` closure, only called while `Team::run` keeps it alive.
+// SAFETY: the pointer is to a `Sync` closure, only called while `run_on` keeps it alive.
 unsafe impl Send for Job {}
 
 struct Inner {
-    /// Bumped once per call (and once to stop): a worker runs each generation's job once.
+    /// Bumped once per call (and once to stop): it wakes the workers for the current job.
     generation: AtomicU64,
-    /// Written by the caller before it bumps `generation`, read by workers after they see it.
+    /// Written by the caller while the call is closed, read by workers that joined it.
     job: UnsafeCell<Option<Job>>,
-    /// Workers that have not finished the current call.
-    pending: AtomicUsize,
+    /// Workers inside the current job, plus [`CLOSED`] once the caller has finished its part.
+    joined: AtomicUsize,
     panicked: AtomicBool,
     stop: AtomicBool,
     /// Workers parked (or about to park) on `wake`.
@@ -48,16 +56,21 @@ struct Inner {
     wake: Condvar,
 }
 
-// SAFETY: `job` is written only by `Team::run` (which `&mut Team` makes exclusive) while no
-// worker reads it: before the generation bump (release) that workers load (acquire), and after
-// every worker of the previous call has counted itself out of `pending`.
+// SAFETY: `job` is written only by `run_on` (which `&mut Team` makes exclusive) while the call
+// is closed and no worker is inside (`joined == CLOSED`); a worker reads it only after joining
+// an open call (acquire on `joined`, which the caller opened with release after the write).
 unsafe impl Sync for Inner {}
 
 /// `workers` threads plus the caller; see the [module doc](self).
 pub struct Team {
     inner: Arc<Inner>,
     handles: Vec<JoinHandle<()>>,
+    /// The next unclaimed item of each thread's run (one cache line each).
+    claims: Vec<Claim>,
 }
+
+#[repr(align(64))]
+struct Claim(AtomicUsize);
 
 impl std::fmt::Debug for Team {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
@@ -66,19 +79,20 @@ impl std::fmt::Debug for Team {
 }
 
 impl Team {
-    /// A team of `threads` (≥ 1) shares: the caller and `threads − 1` workers.
+    /// A team of `threads` (≥ 1): the caller and `threads − 1` workers.
     pub fn new(threads: usize) -> std::io::Result<Team> {
         let inner = Arc::new(Inner {
             generation: AtomicU64::new(0),
             job: UnsafeCell::new(None),
-            pending: AtomicUsize::new(0),
+            joined: AtomicUsize::new(CLOSED),
             panicked: AtomicBool::new(false),
             stop: AtomicBool::new(false),
             sleepers: AtomicUsize::new(0),
             lock: Mutex::new(()),
             wake: Condvar::new(),
         });
-        let mut team = Team { inner, handles: Vec::with_capacity(threads.saturating_sub(1)) };
+        let claims = (0..threads.max(1)).map(|_| Claim(AtomicUsize::new(0))).collect();
+        let mut team = Team { inner, handles: Vec::with_capacity(threads.saturating_sub(1)), claims };
         for share in 1..threads.max(1) {
             let inner = team.inner.clone();
             // On an error the team built so far is dropped, which stops its workers.
@@ -88,42 +102,67 @@ impl Team {
         Ok(team)
     }
 
-    /// Shares per call: the caller and the workers.
+    /// Threads per call: the caller and the workers.
     pub fn threads(&self) -> usize {
         self.handles.len() + 1
     }
 
-    /// `f(s)` for every share s in 0..threads, share 0 in this thread, each
-    /// exactly once; returns when all are done. A panic in any share is
-    /// re-raised here after every share has finished.
-    pub fn run<F: Fn(usize) + Sync>(&mut self, f: F) {
-        let workers = self.handles.len();
-        if workers == 0 {
-            return f(0);
+    /// `f(i)` for every item i in 0..items, each exactly once per call (the
+    /// claim is an atomic counter); see the [module doc](self). A panic in
+    /// an item is re-raised here once every thread has left the call (the
+    /// items after it in that thread may not have run).
+    pub fn run_items<F: Fn(usize) + Sync>(&mut self, items: usize, f: F) {
+        let threads = self.claims.len();
+        let per = items.div_ceil(threads);
+        for (s, claim) in self.claims.iter().enumerate() {
+            // Published to the workers by the opening of the call in `run_on`.
+            claim.0.store((s * per).min(items), Ordering::Relaxed);
         }
-        let inner = &*self.inner;
-        let job: &(dyn Fn(usize) + Sync) = &f;
-        // SAFETY: only the lifetime is erased. The workers call the job only within this
-        // generation, and `Wait` below does not return (nor unwind past) before every worker
-        // has finished with it, so `f` outlives every use.
-        let job: *const (dyn Fn(usize) + Sync + 'static) = unsafe { std::mem::transmute(job) };
-        // SAFETY: exclusive (`&mut self`), and no worker reads `job` now (see `Inner`).
-        unsafe { *inner.job.get() = Some(Job(job)) };
-        inner.pending.store(workers, Ordering::Relaxed);
-        inner.generation.fetch_add(1, Ordering::SeqCst);
-        if inner.sleepers.load(Ordering::SeqCst) > 0 {
-            let _guard = inner.lock.lock().unwrap_or_else(|e| e.into_inner());
-            inner.wake.notify_all();
-        }
-        let wait = Wait(inner);
-        let mine = catch_unwind(AssertUnwindSafe(|| f(0)));
-        drop(wait);
-        let theirs = inner.panicked.swap(false, Ordering::Relaxed);
-        if let Err(payload) = mine {
-            std::panic::resume_unwind(payload);
-        }
-        assert!(!theirs, "a worker of the team panicked (its message is printed above)");
+        let claims = &self.claims;
+        let job = |s: usize| {
+            for owner in (0..threads).map(|k| (s + k) % threads) {
+                let end = ((owner + 1) * per).min(items);
+                loop {
+                    let i = claims[owner].0.fetch_add(1, Ordering::Relaxed);
+                    if i >= end {
+                        break;
+                    }
+                    f(i);
+                }
+            }
+        };
+        run_on(&self.inner, self.handles.len(), &job);
     }
+}
+
+/// One call: `f(0)` here and `f(s)` in every worker s that joins before this
+/// thread is done with `f(0)`; returns when all that joined have finished.
+/// (`f` must be complete with any subset of the workers: `run_items` is.)
+fn run_on(inner: &Inner, workers: usize, f: &(dyn Fn(usize) + Sync)) {
+    if workers == 0 {
+        return f(0);
+    }
+    // SAFETY: only the lifetime is erased. A worker calls the job only after joining the
+    // open call, and `Wait` below does not return (nor unwind past) before the call is
+    // closed and every worker that joined has left, so `f` outlives every use.
+    let job: *const (dyn Fn(usize) + Sync + 'static) = unsafe { std::mem::transmute(f) };
+    // SAFETY: exclusive (the caller holds `&mut Team`) and closed with no worker inside.
+    unsafe { *inner.job.get() = Some(Job(job)) };
+    // Open (keeping the count of any stale worker still leaving the last call).
+    inner.joined.fetch_and(!CLOSED, Ordering::Release);
+    inner.generation.fetch_add(1, Ordering::SeqCst);
+    if inner.sleepers.load(Ordering::SeqCst) > 0 {
+        let _guard = inner.lock.lock().unwrap_or_else(|e| e.into_inner());
+        inner.wake.notify_all();
+    }
+    let wait = Wait(inner);
+    let mine = catch_unwind(AssertUnwindSafe(|| f(0)));
+    drop(wait);
+    let theirs = inner.panicked.swap(false, Ordering::Relaxed);
+    if let Err(payload) = mine {
+        std::panic::resume_unwind(payload);
+    }
+    assert!(!theirs, "a worker of the team panicked (its message is printed above)");
 }
 
 impl Drop for Team {
@@ -140,25 +179,27 @@ impl Drop for Team {
     }
 }
 
-/// Waits (on drop, so also while unwinding) until every worker has finished the current call.
+/// Closes the call and waits (on drop, so also while unwinding) until every
+/// worker that joined it has left.
 struct Wait<'a>(&'a Inner);
 
 impl Drop for Wait<'_> {
     fn drop(&mut self) {
+        self.0.joined.fetch_or(CLOSED, Ordering::AcqRel);
         let mut spins = 0u32;
-        while self.0.pending.load(Ordering::Acquire) != 0 {
+        while self.0.joined.load(Ordering::Acquire) != CLOSED {
             spins = spins.saturating_add(1);
-            if spins < 4096 {
+            if spins < 256 {
                 std::hint::spin_loop();
             } else {
-                // A worker descheduled (more threads than cores): let it run.
+                // A worker descheduled inside its item: let it run.
                 std::thread::yield_now();
             }
         }
     }
 }
 
-/// A worker: each new generation's job with its share, until stopped.
+/// A worker: the job of each new generation, if its call is still open, until stopped.
 fn work(inner: &Inner, share: usize) {
     let mut seen = 0u64;
     loop {
@@ -166,18 +207,22 @@ fn work(inner: &Inner, share: usize) {
         if inner.stop.load(Ordering::SeqCst) {
             return;
         }
-        // SAFETY: the generation bump this worker loaded (acquire) published the job, and the
-        // caller keeps it alive until this worker leaves `pending`.
-        let job = unsafe { *inner.job.get() }.expect("a job with every generation");
-        let f = unsafe { &*job.0 };
-        if catch_unwind(AssertUnwindSafe(|| f(share))).is_err() {
-            inner.panicked.store(true, Ordering::Relaxed);
+        if inner.joined.fetch_add(1, Ordering::AcqRel) & CLOSED == 0 {
+            // SAFETY: joined an open call: its job is published (acquire above) and stays
+            // alive until this worker leaves (`Wait`).
+            let job = unsafe { *inner.job.get() }.expect("an open call has a job");
+            let f = unsafe { &*job.0 };
+            if catch_unwind(AssertUnwindSafe(|| f(share))).is_err() {
+                inner.panicked.store(true, Ordering::Relaxed);
+            }
         }
-        inner.pending.fetch_sub(1, Ordering::Release);
+        inner.joined.fetch_sub(1, Ordering::Release);
     }
 }
 
-/// The first generation after `seen`: spinning for [`SPIN`], then parked.
+/// The first generation after `seen`: spinning for [`SPIN`], then parked. The spin yields the
+/// core after a few rounds: with more threads than cores (or other work on them), a waiting
+/// worker must not hold a core that another thread needs.
 fn next_generation(inner: &Inner, seen: u64) -> u64 {
     let start = Instant::now();
     let mut spins = 0u32;
@@ -186,10 +231,14 @@ fn next_generation(inner: &Inner, seen: u64) -> u64 {
         if g != seen {
             return g;
         }
-        std::hint::spin_loop();
         spins = spins.wrapping_add(1);
-        if spins.is_multiple_of(256) && start.elapsed() > SPIN {
-            break;
+        if spins < 64 {
+            std::hint::spin_loop();
+        } else {
+            std::thread::yield_now();
+            if spins.is_multiple_of(16) && start.elapsed() > SPIN {
+                break;
+            }
         }
     }
     let mut guard = inner.lock.lock().unwrap_or_else(|e| e.into_inner());
@@ -206,8 +255,8 @@ fn next_generation(inner: &Inner, seen: u64) -> u64 {
     }
 }
 
-/// A slice whose disjoint ranges the shares of one [`Team::run`] take, one
-/// each: `&mut` access from a `Fn` shared by all shares.
+/// A slice whose disjoint ranges the items of one [`Team::run_items`] call
+/// take: `&mut` access from a `Fn` shared by all threads.
 pub struct Shares<'a, T> {
     ptr: *mut T,
     len: usize,
@@ -243,67 +292,88 @@ mod tests {
     use std::sync::atomic::AtomicUsize;
 
     #[test]
-    fn every_share_runs_once_per_call() {
-        for threads in [1, 2, 3, 5] {
+    fn every_item_runs_once_and_the_caller_takes_over_a_late_share() {
+        for (threads, items) in [(1, 7), (2, 16), (3, 10), (4, 3), (2, 0), (5, 64)] {
             let mut team = Team::new(threads).unwrap();
             assert_eq!(team.threads(), threads);
-            let counts: Vec<AtomicUsize> = (0..threads).map(|_| AtomicUsize::new(0)).collect();
-            for _ in 0..2000 {
-                team.run(|s| {
-                    counts[s].fetch_add(1, Ordering::Relaxed);
+            let counts: Vec<AtomicUsize> = (0..items).map(|_| AtomicUsize::new(0)).collect();
+            for _ in 0..500 {
+                team.run_items(items, |i| {
+                    counts[i].fetch_add(1, Ordering::Relaxed);
                 });
             }
-            assert!(counts.iter().all(|c| c.load(Ordering::Relaxed) == 2000));
+            assert!(counts.iter().all(|c| c.load(Ordering::Relaxed) == 500), "{threads} threads, {items} items");
         }
+        // The worker holds the first item it gets for 100 ms: the caller does the rest of its
+        // run (all but that item; all 16 if the worker came too late for any).
+        let mut team = Team::new(2).unwrap();
+        let caller = std::thread::current().id();
+        let (by_caller, by_worker) = (AtomicUsize::new(0), AtomicUsize::new(0));
+        team.run_items(16, |_| {
+            if std::thread::current().id() == caller {
+                by_caller.fetch_add(1, Ordering::Relaxed);
+            } else {
+                by_worker.fetch_add(1, Ordering::Relaxed);
+                std::thread::sleep(Duration::from_millis(100));
+            }
+        });
+        let (mine, theirs) = (by_caller.load(Ordering::Relaxed), by_worker.load(Ordering::Relaxed));
+        assert!(mine + theirs == 16 && theirs <= 1, "caller {mine}, worker {theirs}");
     }
 
     #[test]
     fn parked_workers_wake_for_the_next_call() {
-        let mut team = Team::new(3).unwrap();
-        let mut out = vec![0usize; 3];
-        for call in 1..=4 {
-            // Longer than SPIN: the workers have parked.
+        let mut team = Team::new(2).unwrap();
+        let caller = std::thread::current().id();
+        for _ in 0..3 {
+            // Longer than SPIN: the worker has parked. The caller holds item 0 for 100 ms,
+            // so item 1 (the worker's run) is the worker's once it has woken.
             std::thread::sleep(SPIN * 5);
-            let shares = Shares::new(&mut out);
-            team.run(|s| unsafe { shares.range(s, s + 1) }[0] += s * call);
+            let on_worker = AtomicBool::new(false);
+            team.run_items(2, |i| {
+                if i == 0 {
+                    std::thread::sleep(Duration::from_millis(100));
+                } else {
+                    on_worker.store(std::thread::current().id() != caller, Ordering::Relaxed);
+                }
+            });
+            assert!(on_worker.load(Ordering::Relaxed), "the parked worker did not take its item within 100 ms");
         }
-        assert_eq!(out, vec![0, 10, 20]);
     }
 
     #[test]
     fn disjoint_ranges_write_the_whole_slice() {
-        let mut team = Team::new(2).unwrap();
+        let mut team = Team::new(3).unwrap();
         let mut out = vec![0u64; 1001];
-        let per = out.len().div_ceil(team.threads());
         let shares = Shares::new(&mut out);
-        team.run(|s| {
-            for (i, x) in unsafe { shares.range(s * per, (s + 1) * per) }.iter_mut().enumerate() {
-                *x = (s * per + i) as u64;
+        team.run_items(101, |item| {
+            for (k, x) in unsafe { shares.range(item * 10, (item + 1) * 10) }.iter_mut().enumerate() {
+                *x = (item * 10 + k) as u64;
             }
         });
         assert!(out.iter().enumerate().all(|(i, x)| *x == i as u64));
     }
 
     #[test]
-    fn a_worker_panic_reaches_the_caller_after_all_shares_finish() {
+    fn a_panic_reaches_the_caller_after_the_call_finishes() {
         let mut team = Team::new(2).unwrap();
         let done = AtomicUsize::new(0);
         let result = catch_unwind(AssertUnwindSafe(|| {
-            team.run(|s| {
-                if s == 1 {
-                    panic!("share 1 fails");
+            team.run_items(8, |i| {
+                if i == 5 {
+                    panic!("item 5 fails");
                 }
-                std::thread::sleep(Duration::from_millis(5));
                 done.fetch_add(1, Ordering::Relaxed);
             })
         }));
         assert!(result.is_err());
-        assert_eq!(done.load(Ordering::Relaxed), 1);
+        // The items after a panic in the same thread may not run (the call is aborted).
+        assert!(done.load(Ordering::Relaxed) <= 7);
         // The team still works afterwards.
         let ran = AtomicUsize::new(0);
-        team.run(|_| {
+        team.run_items(4, |_| {
             ran.fetch_add(1, Ordering::Relaxed);
         });
-        assert_eq!(ran.load(Ordering::Relaxed), 2);
+        assert_eq!(ran.load(Ordering::Relaxed), 4);
     }
 }

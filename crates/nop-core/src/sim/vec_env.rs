@@ -253,7 +253,7 @@ pub struct VecEnv {
     shared: Shared,
     arms: Vec<Arm>,
     groups: Vec<Group>,
-    /// The caller and threads − 1 workers; share s steps one contiguous run of groups.
+    /// The caller and threads − 1 workers; each steps its own contiguous run of groups first.
     team: Team,
     obs_dim: usize,
 }
@@ -382,18 +382,16 @@ impl VecEnv {
         crate::error::check_len("obs", obs.len(), self.arms.len() * self.obs_dim)?;
         self.shared.seed = seed;
         let (shared, d) = (&self.shared, self.obs_dim);
-        let per = self.arms.len().div_ceil(self.team.threads());
+        let count = self.arms.len();
         let (arms, obs) = (Shares::new(&mut self.arms), Shares::new(obs));
-        self.team.run(|s| {
-            // SAFETY: share s (each once per run) takes arms s·per.. (s+1)·per and their rows.
-            let (arms, obs) = unsafe { (arms.range(s * per, (s + 1) * per), obs.range(s * per * d, (s + 1) * per * d)) };
-            for (arm, o) in arms.iter_mut().zip(obs.chunks_mut(d)) {
-                arm.episode = episode;
-                if let Err(e) = arm.reset(shared) {
-                    arm.error = Some(e);
-                }
-                arm.observe(shared, o);
+        self.team.run_items(count, |i| {
+            // SAFETY: the team hands out each arm index once per call: arm i and its row.
+            let (arm, o) = unsafe { (&mut arms.range(i, i + 1)[0], obs.range(i * d, (i + 1) * d)) };
+            arm.episode = episode;
+            if let Err(e) = arm.reset(shared) {
+                arm.error = Some(e);
             }
+            arm.observe(shared, o);
         });
         self.first_error()
     }
@@ -422,20 +420,19 @@ impl VecEnv {
             return Err(NopError::input("actions", format!("finite torques, got {} for env {} joint {}", actions[i], i / n, i % n)));
         }
         let shared = &self.shared;
-        // One contiguous share of the groups per thread (the same arms every call: their
-        // state stays in that core's cache).
-        let per = self.groups.len().div_ceil(self.team.threads());
+        // Each thread steps its own contiguous run of the groups (the same arms every call: their
+        // state stays in that core's cache), then helps with a late thread's.
+        let count = self.groups.len();
         let groups = Shares::new(&mut self.groups);
         let arms = Shares::new(&mut self.arms);
         let (obs, rewards) = (Shares::new(obs), Shares::new(rewards));
         let (terminated, truncated) = (Shares::new(terminated), Shares::new(truncated));
-        self.team.run(|s| {
-            let (g0, g1) = (s * per, (s + 1) * per);
-            let (a0, a1) = (g0 * LANES, g1 * LANES);
-            // SAFETY: share s (each once per run) takes groups g0..g1 and the rows of their arms.
-            let (groups, arms, obs, rewards, terminated, truncated) = unsafe {
+        self.team.run_items(count, |g| {
+            let (a0, a1) = (g * LANES, (g + 1) * LANES);
+            // SAFETY: the team hands out each group index once per call: group g and the rows of its arms.
+            let (group, arms, obs, rewards, terminated, truncated) = unsafe {
                 (
-                    groups.range(g0, g1),
+                    &mut groups.range(g, g + 1)[0],
                     arms.range(a0, a1),
                     obs.range(a0 * d, a1 * d),
                     rewards.range(a0, a1),
@@ -444,15 +441,7 @@ impl VecEnv {
                 )
             };
             let actions = &actions[(a0 * n).min(actions.len())..(a1 * n).min(actions.len())];
-            let rows = groups
-                .iter_mut()
-                .zip(arms.chunks_mut(LANES))
-                .zip(actions.chunks(LANES * n))
-                .zip(obs.chunks_mut(LANES * d))
-                .zip(rewards.chunks_mut(LANES).zip(terminated.chunks_mut(LANES).zip(truncated.chunks_mut(LANES))));
-            for ((((group, arms), a), o), (r, (te, tr))) in rows {
-                step_group(shared, group, arms, a, o, r, te, tr);
-            }
+            step_group(shared, group, arms, actions, obs, rewards, terminated, truncated);
         });
         self.first_error()
     }
