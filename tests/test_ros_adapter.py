@@ -91,3 +91,77 @@ def test_stamps_are_seconds_relative_to_t0() -> None:
     x = nop.simulate(nop.Robot.xarm6(), CONFIG.replace(duration=0.01)).x[0]
     adapter.on_joint_state(comp.joint_names, x[:6], x[6:], stamp=100.02)  # taken 20 ms after tick 0
     assert comp.predicted_time == pytest.approx(0.02)
+
+
+def test_a_joint_state_stamped_before_t0_is_stale_counted_and_reaches_nothing() -> None:
+    """Issue 40: a message taken before tick 0 (99.999 with t0 = 100, as at a node's start) is
+    stale, not an InputError that would kill the node's callback."""
+    comp = nop.Compensator(nop.Robot.xarm6(), CONFIG)
+    adapter = JointStateAdapter(comp, t0=100.0)
+    x = np.zeros(2 * len(comp.joint_names))
+    names = comp.joint_names
+    assert adapter.on_joint_state(names, x[:6], x[6:], stamp=99.999) is False
+    assert adapter.on_joint_state(names, x[:6], x[6:], stamp=SimpleNamespace(sec=99, nanosec=999_000_000)) is False
+    assert adapter.stats["before_t0"] == 2 and not adapter.measured
+    assert comp.stats["measurements"] == 0  # nothing reached the compensator
+    assert adapter.on_joint_state(names, x[:6], x[6:], stamp=100.0) is True
+    assert adapter.stats["before_t0"] == 2 and adapter.measured and comp.stats["measurements"] == 1
+
+
+@pytest.mark.parametrize(
+    ("stamp", "field"),
+    [
+        (SimpleNamespace(sec=12, nanosec=2_000_000_000), "stamp.nanosec"),  # was read as +2 s
+        (SimpleNamespace(sec=12, nanosec=1_000_000_000), "stamp.nanosec"),
+        (SimpleNamespace(sec=12, nanosec=-1), "stamp.nanosec"),
+        (SimpleNamespace(sec=12, nanosec=0.5), "stamp.nanosec"),
+        (SimpleNamespace(sec=12.5, nanosec=0), "stamp.sec"),
+        (SimpleNamespace(sec="12", nanosec=0), "stamp.sec"),
+        ("12.5", "stamp"),
+        (b"12", "stamp"),
+        (None, "stamp"),
+        (True, "stamp"),
+        (float("nan"), "stamp"),
+        (float("inf"), "stamp"),
+        (np.float64("-inf"), "stamp"),
+    ],
+)
+def test_invalid_stamps_are_input_errors_naming_the_field(stamp, field) -> None:
+    comp = nop.Compensator(nop.Robot.xarm6(), CONFIG)
+    adapter = JointStateAdapter(comp, t0=0.0)
+    x = np.zeros(2 * len(comp.joint_names))
+    with pytest.raises(nop.InputError) as e:
+        stamp_seconds(stamp)
+    assert e.value.what == field and str(e.value).startswith(f"input error: {field}: ")
+    with pytest.raises(nop.InputError, match=f"^input error: {field}: "):
+        adapter.on_joint_state(comp.joint_names, x[:6], x[6:], stamp=stamp)
+    assert comp.stats["measurements"] == 0 and adapter.stats["before_t0"] == 0 and not adapter.measured
+    assert adapter.on_joint_state(comp.joint_names, x[:6], x[6:], stamp=0.0)
+    with pytest.raises(nop.InputError, match=f"^input error: {field}: "):
+        adapter.effort(stamp)
+    assert comp.stats["commands"] == 0
+
+
+@pytest.mark.parametrize(
+    ("t0", "field"),
+    [
+        (float("nan"), "t0"),
+        (float("inf"), "t0"),
+        (-float("inf"), "t0"),
+        ("100", "t0"),
+        (None, "t0"),
+        (SimpleNamespace(sec=100, nanosec=-1), "t0.nanosec"),
+        (SimpleNamespace(sec=100, nanosec=10**9), "t0.nanosec"),
+    ],
+)
+def test_an_invalid_t0_is_a_config_error_naming_it(t0, field) -> None:
+    with pytest.raises(nop.ConfigError) as e:
+        JointStateAdapter(nop.Compensator(nop.Robot.xarm6(), CONFIG), t0=t0)
+    assert e.value.field == field
+
+
+def test_t0_may_be_a_stamp() -> None:
+    adapter = JointStateAdapter(nop.Compensator(nop.Robot.xarm6(), CONFIG), t0=SimpleNamespace(sec=100, nanosec=250_000_000))
+    assert adapter.t0 == 100.25
+    assert stamp_seconds(SimpleNamespace(sec=-3, nanosec=0)) == -3.0  # int32 seconds may be negative
+    assert stamp_seconds(np.int64(7)) == 7.0 and stamp_seconds(SimpleNamespace(sec=np.int32(1), nanosec=np.uint32(5))) == 1.000000005

@@ -25,7 +25,12 @@ Velocities are required: nop's predictor starts from [q, q̇] (a JointState with
 **Time.** The compensator's times are seconds from the first tick on the control grid
 (``config.dt``). ``t = stamp − t0`` for the measurements and ``t = now − t0`` for the
 commands, with ``t0`` the ROS time of the first control tick: one clock (the node's, a
-``steady`` or ``ros`` clock, the same one that stamps ``joint_states``).
+``steady`` or ``ros`` clock, the same one that stamps ``joint_states``). A JointState
+stamped before ``t0`` (taken before tick 0, as when a node starts while the robot already
+publishes) is stale: ``on_joint_state`` returns False and counts it in
+``stats["before_t0"]``. A stamp that is not one (a string, NaN, ``nanosec`` outside
+[0, 10⁹)) is a ``nop.InputError`` naming the field; a ``t0`` that is not one a
+``nop.ConfigError`` on ``t0``.
 
 Example node (rclpy + ros2_control's ``effort_controllers/JointGroupEffortController``;
 **not tested here**: rclpy is not installable in nop's environment)::
@@ -76,20 +81,54 @@ compensator's side, and should on the driver's too.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterable, Sequence
 from typing import Any
 
 import numpy as np
 
 from nop import _core
-from nop.errors import config_error, shape_error
+from nop.errors import InputError, config_error, shape_error
+
+NANOSECONDS = 1_000_000_000
+
+
+def _input_error(what: str, detail: str) -> InputError:
+    error = InputError(f"input error: {what}: {detail}")
+    error.what, error.detail = what, detail  # type: ignore[attr-defined]
+    return error
+
+
+def _integer(value: Any) -> bool:
+    return isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
+
+
+def _seconds(stamp: Any, what: str) -> float | tuple[str, Any, str]:
+    """`stamp` in seconds, or what is wrong with it: (the field, its value, what it should be)."""
+    if hasattr(stamp, "sec"):
+        sec, nanosec = stamp.sec, getattr(stamp, "nanosec", 0)
+        if not _integer(sec):
+            return f"{what}.sec", sec, "an integer (builtin_interfaces/Time's int32)"
+        if not _integer(nanosec) or not 0 <= nanosec < NANOSECONDS:
+            return f"{what}.nanosec", nanosec, "an integer in [0, 10**9) (builtin_interfaces/Time's uint32, below one second)"
+        return float(sec) + 1e-9 * float(nanosec)
+    if isinstance(stamp, (bool, np.bool_)) or not isinstance(stamp, (int, float, np.integer, np.floating)):
+        return what, stamp, "seconds as a number, or a stamp with sec and nanosec"
+    seconds = float(stamp)
+    if not math.isfinite(seconds):
+        return what, stamp, "a finite number of seconds"
+    return seconds
 
 
 def stamp_seconds(stamp: Any) -> float:
-    """Seconds of a ``builtin_interfaces/Time``-shaped stamp (``sec``, ``nanosec``), or of a number."""
-    if hasattr(stamp, "sec"):
-        return float(stamp.sec) + 1e-9 * float(getattr(stamp, "nanosec", 0))
-    return float(stamp)
+    """Seconds of a ``builtin_interfaces/Time``-shaped stamp (``sec``, an integer;
+    ``nanosec``, an integer in [0, 10⁹)), or of a finite number. Anything else (a string,
+    ``nanosec`` of 2·10⁹ or −1, NaN) is a ``nop.InputError`` naming the field."""
+    seconds = _seconds(stamp, "stamp")
+    if isinstance(seconds, tuple):
+        what, value, expected = seconds
+        raise _input_error(what, f"{expected}, got {value!r}")
+    return seconds
 
 
 class JointStateAdapter:
@@ -97,14 +136,22 @@ class JointStateAdapter:
 
     Args:
         compensator: the ``nop.Compensator`` (its ``joint_names`` are the model's).
-        t0: the ROS time (s) of control tick 0; stamps and command times are taken relative to it.
+        t0: the ROS time (s, or a ``sec``/``nanosec`` stamp) of control tick 0; stamps and
+            command times are taken relative to it. A non-finite or non-numeric `t0` is a
+            ``nop.ConfigError`` on ``t0``.
         ignore: message joints the model does not have and that may be dropped (a gripper,
             a passive joint); any other unknown joint is an error.
     """
 
-    def __init__(self, compensator: _core.Compensator, t0: float = 0.0, ignore: Iterable[str] = ()) -> None:
+    def __init__(self, compensator: _core.Compensator, t0: Any = 0.0, ignore: Iterable[str] = ()) -> None:
         self.compensator = compensator
-        self.t0 = float(t0)
+        seconds = _seconds(t0, "t0")
+        if isinstance(seconds, tuple):
+            raise config_error(*seconds)
+        self.t0 = seconds
+        self.stats = {"before_t0": 0}
+        """Messages the adapter dropped itself: ``before_t0``, those stamped before `t0` (stale:
+        taken before control tick 0, as at a node's start; ``on_joint_state`` returns False)."""
         self.joint_names: list[str] = list(compensator.joint_names)
         self.ignore = frozenset(ignore)
         both = sorted(self.ignore & set(self.joint_names))
@@ -161,10 +208,16 @@ class JointStateAdapter:
 
     def on_joint_state(self, names: Sequence[str], positions: Sequence[float], velocities: Sequence[float], stamp: Any) -> bool:
         """A JointState arrived (stamp: seconds on the ROS clock, or a ``sec``/``nanosec`` stamp):
-        ``compensator.measure(stamp − t0, [q, q̇])``. False when the compensator ignored it
-        (stale or too old); bad names or lengths raise before anything changes."""
+        ``compensator.measure(stamp − t0, [q, q̇])``. False when it was stale: stamped before
+        `t0` (counted in ``stats["before_t0"]``; it never reaches the compensator), or ignored by
+        the compensator (older than its newest, or too old). Bad names, lengths or stamps
+        (`stamp_seconds`) raise before anything changes."""
         x = self.state(names, positions, velocities)
-        used = bool(self.compensator.measure(stamp_seconds(stamp) - self.t0, x))
+        t = stamp_seconds(stamp) - self.t0
+        if t < 0:
+            self.stats["before_t0"] += 1
+            return False
+        used = bool(self.compensator.measure(t, x))
         self.measured = self.measured or used
         return used
 
