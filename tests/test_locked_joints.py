@@ -289,8 +289,9 @@ def test_cli_lock_errors(capsys):
     assert "no joint 'wrist'" in capsys.readouterr().err
     assert main(["info", "--urdf", str(BUNDLED_XARM6), "--lock", "joint2", "--lock", "joint2=0.1"]) == 2
     assert "twice" in capsys.readouterr().err
-    with pytest.raises(SystemExit):
-        main(["info", "--urdf", str(BUNDLED_XARM6), "--lock", "joint2=up"])
+    assert main(["info", "--urdf", str(BUNDLED_XARM6), "--lock", "joint2=up"]) == 2  # a usage error: one line
+    err = capsys.readouterr().err
+    assert len(err.splitlines()) == 1 and "argument --lock: 'joint2=up': VALUE must be a number" in err
 
 
 # --- the published Panda from the shell, its fingers locked ---------------------------------------

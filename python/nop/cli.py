@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 
-from nop.arguments import lock_argument, locks
+from nop.arguments import Parser, lock_argument, locks, non_negative_float, non_negative_int, positive_float, positive_int, seed, threads
 
 
 def _info(args: argparse.Namespace) -> int:
@@ -258,7 +258,7 @@ def parser() -> argparse.ArgumentParser:
 
     # Defaults are the core's: the paper's experiment, its data rollouts and its dataset options.
     paper, data, options = nop.Config(), nop.Config.paper_data(), nop.RolloutOptions()
-    top = argparse.ArgumentParser(prog="nop", description="Delay-compensating predictor feedback with neural operators.")
+    top = Parser(prog="nop", description="Delay-compensating predictor feedback with neural operators.")
     sub = top.add_subparsers(dest="command", required=True)
     _info_command(sub)
     _demo_command(sub, paper)
@@ -284,11 +284,11 @@ def _demo_command(sub: Any, paper: Any) -> None:
     demo = sub.add_parser("demo", help="run the paper's experiment (default on the bundled xArm6) and write figure, results and table")
     _robot_arguments(demo)
     demo.add_argument("--out", default="out/demo", help="output folder, created with its parents as `mkdir -p` does (default out/demo)")
-    demo.add_argument("--duration", type=float, default=paper.duration, help=f"simulated seconds (default {paper.duration:g})")
-    demo.add_argument("--seed", type=int, default=0)
+    demo.add_argument("--duration", type=positive_float, default=paper.duration, help=f"simulated seconds (default {paper.duration:g})")
+    demo.add_argument("--seed", type=seed, default=0)
     demo.add_argument(
         "--noise-std",
-        type=float,
+        type=non_negative_float,
         default=paper.noise_std_q,
         help=f"measurement noise σ on q and q̇ (default {paper.noise_std_q:g}, the published figure's)",
     )
@@ -305,17 +305,17 @@ def _rollouts_command(sub: Any, options: Any) -> None:
     """`nop rollouts` and its flags."""
     ro = sub.add_parser("rollouts", help="generate a training dataset (the paper's: 20 000 pairs)")
     _robot_arguments(ro, models=False)
-    ro.add_argument("--n", type=int, default=options.n_pairs, help=f"pairs (default {options.n_pairs})")
+    ro.add_argument("--n", type=positive_int, default=options.n_pairs, help=f"pairs (default {options.n_pairs})")
     ro.add_argument(
         "--out",
         required=True,
         help="output: a .npz file, or a folder for a sharded dataset (shards and manifest.json); "
         "missing parent folders are created, as `mkdir -p` does",
     )
-    ro.add_argument("--seed", type=int, default=0)
-    ro.add_argument("--threads", type=int, default=None, help="worker threads (default: all cores)")
+    ro.add_argument("--seed", type=seed, default=0)
+    ro.add_argument("--threads", type=threads, default=None, help="worker threads (default: all cores)")
     ro.add_argument("--config", default=None, help="a TOML/YAML nop.Config file (default: the paper's data config)")
-    ro.add_argument("--stride", type=int, default=options.stride, help=f"steps between pairs (default {options.stride})")
+    ro.add_argument("--stride", type=positive_int, default=options.stride, help=f"steps between pairs (default {options.stride})")
     ro.add_argument("--float32", action="store_true", help="store float32 arrays")
     ro.add_argument("--no-progress", action="store_true")
     ro.add_argument(
@@ -331,7 +331,9 @@ def _rollouts_command(sub: Any, options: Any) -> None:
         action="store_true",
         help="finish the interrupted sharded run in --out FOLDER: keep the shards that verify, make the others (same arguments)",
     )
-    ro.add_argument("--shard-rollouts", type=int, default=None, help="rollouts per shard and Ray task (default: about 2 000 pairs)")
+    ro.add_argument(
+        "--shard-rollouts", type=positive_int, default=None, help="rollouts per shard and Ray task (default: about 2 000 pairs)"
+    )
     ro.add_argument(
         "--system",
         choices=("robot", "unicycle"),
@@ -367,8 +369,8 @@ def _bench_command(sub: Any) -> None:
         action="store_true",
         help="only env-steps/s of nop.gym's vectorised environment against MuJoCo's rollout, same arm, N and threads (gym.json)",
     )
-    bench.add_argument("--gym-envs", type=int, default=None, help="arms N of --gym (default 64, quick 16)")
-    bench.add_argument("--threads", type=int, default=None, help="threads of --gym, both engines (default min(2, cores))")
+    bench.add_argument("--gym-envs", type=positive_int, default=None, help="arms N of --gym (default 64, quick 16)")
+    bench.add_argument("--threads", type=threads, default=None, help="threads of --gym, both engines (default min(2, cores))")
     _robot_arguments(bench)
     bench.set_defaults(func=_bench)
 
@@ -380,22 +382,24 @@ def _pareto_command(sub: Any, paper: Any, data: Any) -> None:
         help="accuracy against latency of every predictor (classical at several steps and tolerances, neural), with the Pareto front",
     )
     pareto.add_argument("--out", default="out/pareto", help="output folder, created with its parents (default out/pareto)")
-    pareto.add_argument("--delay", type=float, default=paper.delay, help=f"input delay D, s (default {paper.delay:g}, the paper's)")
+    pareto.add_argument(
+        "--delay", type=positive_float, default=paper.delay, help=f"input delay D, s (default {paper.delay:g}, the paper's)"
+    )
     pareto.add_argument("--quick", action="store_true", help="fewer variants, pairs and a shorter loop (for CI)")
     pareto.add_argument(
         "--model", action="append", default=[], metavar="ONNX", help="also measure this exported operator (its card beside it); repeatable"
     )
-    pareto.add_argument("--pairs", type=int, default=None, help="fresh evaluation pairs (default 2000, quick 200)")
-    pareto.add_argument("--duration", type=float, default=None, help="closed-loop seconds (default 20, quick 4)")
+    pareto.add_argument("--pairs", type=positive_int, default=None, help="fresh evaluation pairs (default 2000, quick 200)")
+    pareto.add_argument("--duration", type=positive_float, default=None, help="closed-loop seconds (default 20, quick 4)")
     pareto.add_argument(
         "--noise-std",
-        type=float,
+        type=non_negative_float,
         default=paper.noise_std_q,
         help=f"closed-loop measurement noise σ on q and q̇ (default {paper.noise_std_q:g}, the paper's figure)",
     )
     pareto.add_argument(
         "--data-noise-std",
-        type=float,
+        type=non_negative_float,
         default=data.noise_std_q,
         help=f"measurement noise σ of the evaluation rollouts (default {data.noise_std_q:g}, the paper's data)",
     )
@@ -411,13 +415,16 @@ def _envelope_command(sub: Any, paper: Any) -> None:
     )
     env.add_argument("--out", default="out/envelope", help="output folder, created with its parents (default out/envelope)")
     env.add_argument("--quick", action="store_true", help="a 2 × 2 grid, one seed, 4 s loops (for CI)")
-    env.add_argument("--seeds", type=int, default=None, help="seeds per grid point (default 3, quick 1)")
-    env.add_argument("--duration", type=float, default=None, help="closed-loop seconds (default 20, quick 4)")
+    env.add_argument("--seeds", type=positive_int, default=None, help="seeds per grid point (default 3, quick 1)")
+    env.add_argument("--duration", type=positive_float, default=None, help="closed-loop seconds (default 20, quick 4)")
     env.add_argument(
         "--model", action="append", default=[], metavar="ONNX", help="also run this exported operator, plain and guarded; repeatable"
     )
     env.add_argument(
-        "--guard-threshold", type=float, default=None, help=f"the guard's threshold (default {paper.guard_threshold:g}, Config's)"
+        "--guard-threshold",
+        type=non_negative_float,
+        default=None,
+        help=f"the guard's threshold (default {paper.guard_threshold:g}, Config's)",
     )
     env.set_defaults(func=_envelope)
 
@@ -465,7 +472,11 @@ def _identify_command(sub: Any) -> None:
     ident.add_argument("--scaled-link", action="append", default=[], metavar="LINK", help="estimate a scale of this link ('*': all)")
     ident.add_argument("--damping", action="store_true", help="estimate each joint's viscous damping too")
     ident.add_argument(
-        "--momentum-window", type=float, default=None, metavar="S", help="shortest span of one balance, s (default the core's 0.2)"
+        "--momentum-window",
+        type=non_negative_float,
+        default=None,
+        metavar="S",
+        help="shortest span of one balance, s (default the core's 0.2)",
     )
     ident.add_argument("--out", default=None, metavar="JSON", help="also write the estimate and the identified robot's record here")
     ident.set_defaults(func=_identify)
@@ -488,12 +499,12 @@ def _mismatch_command(sub: Any) -> None:
     )
     mm.add_argument("--out", default="out/mismatch", help="output folder, created with its parents (default out/mismatch)")
     mm.add_argument("--quick", action="store_true", help="one setting, tiny training (for CI)")
-    mm.add_argument("--minutes", type=float, default=None, help="training minutes per plant operator (default 3, quick 0.25)")
-    mm.add_argument("--pairs", type=int, default=None, help="training pairs per plant (default 20000, quick 2000)")
-    mm.add_argument("--duration", type=float, default=None, help="closed-loop seconds (default 20, quick 4)")
+    mm.add_argument("--minutes", type=positive_float, default=None, help="training minutes per plant operator (default 3, quick 0.25)")
+    mm.add_argument("--pairs", type=positive_int, default=None, help="training pairs per plant (default 20000, quick 2000)")
+    mm.add_argument("--duration", type=positive_float, default=None, help="closed-loop seconds (default 20, quick 4)")
     mm.add_argument(
         "--dagger-iterations",
-        type=int,
+        type=non_negative_int,
         default=None,
         help="DAgger retrainings of each plant operator on its own loop, each with --minutes (default 2, quick 1; 0: none)",
     )
@@ -503,7 +514,11 @@ def _mismatch_command(sub: Any) -> None:
 def main(argv: list[str] | None = None) -> int:
     import nop
 
-    args = parser().parse_args(argv)
+    try:
+        args = parser().parse_args(argv)
+    except SystemExit as e:
+        # A usage error (one line, nop.arguments.Parser) or --help: its status, returned as every other.
+        return e.code if isinstance(e.code, int) else 2
     try:
         return args.func(args)
     except (nop.NopError, OSError) as e:
