@@ -4,6 +4,8 @@ knows the payload."""
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
@@ -188,3 +190,92 @@ def test_the_default_body_is_the_last_body_on_a_robot_with_mimic_joints() -> Non
     assert abs(fit.theta[20] - 0.3) < 1e-9  # its mass, 1.5 × 0.2 kg
     with pytest.raises(nop.ConfigError, match=r"body indices in \[0, 3\)"):
         nop.identify.identify(robot, q, v, a, tau, bodies=[3])
+
+
+# --- odd log files (issue 40): one line, exit status 2, naming the file and the field --------------
+
+
+@pytest.fixture(scope="module")
+def small_log(tmp_path_factory) -> tuple[dict, bytes]:
+    """A 1 s log's arrays (save_log's) and its file's bytes."""
+    run = nop.simulate(config=nop.Config(duration=1.0), seed=0)
+    path = ni.save_log(run, tmp_path_factory.mktemp("log") / "log.npz")
+    with np.load(path) as f:
+        arrays = {name: f[name] for name in f.files}
+    return arrays, path.read_bytes()
+
+
+def _identify_fails(capsys, path, *fields: str) -> str:
+    from nop import cli
+
+    assert cli.main(["identify", str(path)]) == 2
+    out, err = capsys.readouterr()
+    lines = err.splitlines()
+    assert len(lines) == 1 and "Traceback" not in err, err
+    assert lines[0].startswith("nop: error: ") and str(path) in lines[0], lines[0]
+    for field in fields:
+        assert field in lines[0], (field, lines[0])
+    return lines[0]
+
+
+def _replaced(arrays: dict, **changes) -> dict:
+    return {k: v for k, v in {**arrays, **changes}.items() if v is not None}
+
+
+@pytest.mark.parametrize(
+    ("changes", "fields"),
+    [
+        ({"metadata": np.array(json.dumps([1, 2]))}, ["metadata", "a JSON object", "list"]),
+        ({"metadata": np.array('"a string"')}, ["metadata", "a JSON object", "str"]),
+        ({"metadata": np.array("{not json")}, ["metadata", "not JSON"]),
+        ({"metadata": np.array([1.0, 2.0])}, ["metadata", "one JSON string"]),
+        ({"metadata": np.array(json.dumps({"config": [0.001]}))}, ["metadata.config", "list"]),
+        ({"metadata": np.array(json.dumps({"config": {"dt": "fast"}}))}, ["metadata.config", "dt"]),
+        ({"metadata": np.array(json.dumps({"config": {"dt": 0.002}}))}, ["dt", "metadata.config.dt"]),
+        ({"dt": np.array([0.001, 0.001])}, ["dt", "shape (2,)"]),  # a vector dt
+        ({"dt": np.array("0.001")}, ["dt", "real numbers"]),  # a string dt
+        ({"dt": np.float64("nan")}, ["dt", "finite number > 0"]),
+        ({"dt": np.float64(0.0)}, ["dt", "finite number > 0"]),
+        ({"dt": np.float64(-0.001)}, ["dt", "finite number > 0"]),
+        ({"measurements": np.array([["a"] * 12])}, ["measurements", "real numbers"]),
+        ({"sample_times": np.zeros((2, 2))}, ["sample_times", "shape (S,)"]),
+        ({"measurements": np.zeros((3, 12))}, ["measurements", "one row per sample time"]),
+        ({"applied": np.zeros((10, 5))}, ["applied", "(K, 6)"]),
+        ({"applied": np.array([1 + 2j])}, ["applied", "real numbers"]),
+        ({"applied": None}, ["lacks ['applied']"]),
+    ],
+)
+def test_odd_log_arrays_are_one_line_naming_the_file_and_field(capsys, tmp_path, small_log, changes, fields) -> None:
+    arrays, _ = small_log
+    path = tmp_path / "odd.npz"
+    np.savez(path, **_replaced(arrays, **changes))
+    _identify_fails(capsys, path, *fields)
+
+
+def test_truncated_damaged_and_other_files_are_one_line(capsys, tmp_path, small_log) -> None:
+    arrays, data = small_log
+    for cut in (len(data) // 2, len(data) - 10, 30):
+        (tmp_path / f"cut{cut}.npz").write_bytes(data[:cut])
+        _identify_fails(capsys, tmp_path / f"cut{cut}.npz", "not a readable .npz log")
+    # A bit flipped inside an array (the zip's CRC): the array named.
+    damaged = bytearray(data)
+    at = data.index(b"measurements.npy") + 200
+    damaged[at] ^= 0xFF
+    (tmp_path / "flipped.npz").write_bytes(bytes(damaged))
+    line = _identify_fails(capsys, tmp_path / "flipped.npz")
+    assert "measurements" in line or "not a readable" in line, line
+    np.save(tmp_path / "one.npy", arrays["measurements"])
+    _identify_fails(capsys, tmp_path / "one.npy", "holds one array (a .npy)")
+    np.savez(tmp_path / "pickled.npz", **_replaced(arrays, applied=np.array([{"u": 1}], dtype=object)))
+    _identify_fails(capsys, tmp_path / "pickled.npz", "applied", "unreadable")
+    (tmp_path / "empty.npz").write_bytes(b"")
+    _identify_fails(capsys, tmp_path / "empty.npz")
+    _identify_fails(capsys, tmp_path / "missing.npz")
+    _identify_fails(capsys, tmp_path, "not a readable")  # a folder
+
+
+def test_a_log_without_metadata_is_read_at_its_dt(small_log, tmp_path) -> None:
+    arrays, _ = small_log
+    np.savez(tmp_path / "bare.npz", **_replaced(arrays, metadata=None))
+    log = ni.load_log(tmp_path / "bare.npz")
+    assert log["metadata"] == {} and log["dt"] == 0.001

@@ -32,6 +32,13 @@ array              shape       meaning
 ``dt``             ()          the control step, s
 ``metadata``       () string   JSON: the config, the robot record, who wrote it
 =================  ==========  ====================================================
+
+``metadata`` is optional (without it the loop's defaults at ``dt`` are assumed); when
+present it is a JSON object whose ``config``, if any, is the loop's `nop.Config` as a
+JSON object with the log's ``dt``. A file that is not such a log (truncated or damaged, a
+single ``.npy`` array, an array missing or not real numbers, a vector or text ``dt``, a
+``metadata`` that is a list) is a ``NopIOError`` naming the file and the array or field;
+``nop identify`` prints it as one line and exits with status 2.
 """
 
 from __future__ import annotations
@@ -269,22 +276,76 @@ def save_log(run: Any, path: str | Path) -> Path:
 
 def load_log(path: str | Path) -> dict[str, Any]:
     """A log of the format above: its arrays, ``dt`` as a float and ``metadata`` as a dict.
-    A file that is not one, or lacks an array, is a `NopIOError` naming the file and the array."""
+    A file that is not one (truncated, not a zip, a single ``.npy`` array), an array missing,
+    unreadable or not real numbers, a ``dt`` that is not one finite number > 0, or a
+    ``metadata`` that is not a JSON object (with ``config`` an object) is a `NopIOError`
+    naming the file and the array or field."""
+    import zipfile
+
+    from nop.errors import io_error
+
+    unreadable = (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile)
+    hint = f"a log holds {list(LOG_ARRAYS)}; nop.identify.save_log writes one"
+    try:
+        f = np.load(path, allow_pickle=False)
+    except unreadable as e:
+        raise io_error(path, f"not a readable .npz log ({e})") from e
+    if not isinstance(f, np.lib.npyio.NpzFile):
+        raise io_error(path, f"holds one array (a .npy), not a .npz log ({hint})")
+    with f:
+        missing = [a for a in LOG_ARRAYS if a not in f.files]
+        if missing:
+            raise io_error(path, f"lacks {missing} ({hint})")
+        log: dict[str, Any] = {}
+        for name in (*LOG_ARRAYS, "metadata"):
+            if name not in f.files:
+                continue
+            try:
+                log[name] = f[name]
+            except unreadable as e:
+                raise io_error(path, f"{name}: unreadable ({type(e).__name__}: {e}); the file is damaged or truncated") from e
+    for name in LOG_ARRAYS:
+        kind = log[name].dtype.kind
+        if kind not in "iuf":
+            raise io_error(path, f"{name}: real numbers expected, got an array of dtype {log[name].dtype}")
+    times, measurements, applied = log["sample_times"], log["measurements"], log["applied"]
+    if times.ndim != 1:
+        raise io_error(path, f"sample_times: shape (S,) expected, got {times.shape}")
+    if measurements.ndim != 2 or measurements.shape[0] != times.size:
+        raise io_error(path, f"measurements: shape ({times.size}, 2nv), one row per sample time, expected, got {measurements.shape}")
+    if applied.ndim != 2 or 2 * applied.shape[1] != measurements.shape[1]:
+        raise io_error(
+            path, f"applied: shape (K, {measurements.shape[1] // 2}), nv per tick as [q, q̇] has 2nv, expected, got {applied.shape}"
+        )
+    dt = log["dt"]
+    if dt.shape != () or not np.isfinite(dt) or not dt > 0:
+        got = f"shape {dt.shape}" if dt.shape != () else f"{dt.item()!r}"
+        raise io_error(path, f"dt: one finite number > 0 (the control step, s) expected, got {got}")
+    log["dt"] = float(dt)
+    log["metadata"] = _log_metadata(path, log.get("metadata"))
+    return log
+
+
+def _log_metadata(path: str | Path, raw: np.ndarray | None) -> dict[str, Any]:
+    """A log's ``metadata``: a 0-d string array of a JSON object (``{}`` without one)."""
     import json
 
     from nop.errors import io_error
 
+    if raw is None:
+        return {}
+    if raw.shape != () or raw.dtype.kind != "U":
+        raise io_error(path, f"metadata: one JSON string expected, got an array of dtype {raw.dtype} and shape {raw.shape}")
     try:
-        with np.load(path, allow_pickle=False) as f:
-            missing = [a for a in LOG_ARRAYS if a not in f.files]
-            if missing:
-                raise io_error(path, f"lacks {missing} (a log holds {list(LOG_ARRAYS)}; nop.identify.save_log writes one)")
-            log: dict[str, Any] = {a: f[a] for a in LOG_ARRAYS}
-            log["metadata"] = json.loads(str(f["metadata"])) if "metadata" in f.files else {}
-    except (OSError, ValueError) as e:
-        raise io_error(path, f"not a readable .npz log ({e})") from e
-    log["dt"] = float(log["dt"])
-    return log
+        metadata = json.loads(str(raw))
+    except ValueError as e:
+        raise io_error(path, f"metadata: not JSON ({e})") from e
+    if not isinstance(metadata, dict):
+        raise io_error(path, f"metadata: a JSON object expected, got a {type(metadata).__name__}")
+    config = metadata.get("config")
+    if config is not None and not isinstance(config, dict):
+        raise io_error(path, f"metadata.config: a JSON object (nop.Config.to_dict) expected, got a {type(config).__name__}")
+    return metadata
 
 
 def identify_file(
@@ -295,12 +356,18 @@ def identify_file(
     momentum_window: float | None = None,
 ) -> dict[str, Any]:
     """`identify_log` on a log file (`load_log`), with the config it records (or the
-    defaults at its dt)."""
+    defaults at its dt). A recorded config that is not one, or whose dt is not the log's,
+    is a `NopIOError` naming the file and the field."""
+    from nop.errors import ConfigError, io_error
+
     log = load_log(path)
     recorded = log["metadata"].get("config")
-    config = _core.Config.from_dict(recorded) if recorded else _core.Config(dt=log["dt"])
+    try:
+        config = _core.Config.from_dict(recorded) if recorded else _core.Config(dt=log["dt"])
+    except ConfigError as e:
+        raise io_error(path, f"{'metadata.config' if recorded else 'dt'}: {e}") from e
     if config.dt != log["dt"]:
-        raise config_error("dt", log["dt"], f"the recorded config's dt ({config.dt} s)")
+        raise io_error(path, f"dt: {log['dt']} s differs from the recorded config's (metadata.config.dt = {config.dt} s)")
     return identify_log(robot, config, log["sample_times"], log["measurements"], log["applied"], adapt, max_prior_fraction, momentum_window)
 
 
