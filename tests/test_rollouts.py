@@ -187,3 +187,63 @@ def test_torch_bridge(ds):
     assert len(t1[0]) == 4 and t1[0][3].shape == (51, 12)
     with pytest.raises(nop.ConfigError):
         ds.to_torch(case=3)
+
+
+# --- --out FOLDER holding another tool's manifest.json or run.json (issue 40) --------------------
+
+FOREIGN = {
+    "manifest.json": [
+        b'{"name": "my-dataset", "version": 3, "files": ["a.csv"]}\n',  # another tool's manifest
+        b'{"format": "nop-shards/0", "n": 5}',  # a format this nop did not write
+        b'["shard-00000.npz"]',  # JSON, not an object
+        b"\x89PNG\r\n\x1a\n not json at all",  # not JSON
+    ],
+    "run.json": [
+        b'{"format": "mlflow-run/2", "id": "abc"}',
+        b'{"run": 1}',
+        b"",
+    ],
+}
+
+
+@pytest.mark.parametrize(("name", "content"), [(n, c) for n, cs in FOREIGN.items() for c in cs])
+@pytest.mark.parametrize("resume", [False, True])
+def test_another_tools_manifest_or_run_record_is_never_replaced(capsys, tmp_path, name, content, resume) -> None:
+    from nop import cli
+
+    out = tmp_path / "data"
+    out.mkdir()
+    (out / name).write_bytes(content)
+    before = sorted(p.name for p in out.iterdir())
+    argv = ["rollouts", "--n", "60", "--out", str(out), "--no-progress", *(["--resume"] if resume else [])]
+    assert cli.main(argv) == 2
+    captured = capsys.readouterr()
+    lines = captured.err.splitlines()
+    assert len(lines) == 1 and "Traceback" not in captured.err, captured.err
+    assert str(out / name) in lines[0] and "was not written by nop" in lines[0], lines[0]
+    assert (out / name).read_bytes() == content  # byte for byte
+    assert sorted(p.name for p in out.iterdir()) == before  # nothing added, nothing removed, no lock left
+    with pytest.raises(nop.NopIOError, match="was not written by nop"):
+        nop.rollouts(out=out, resume=resume, **SMALL)
+    assert (out / name).read_bytes() == content
+
+
+def test_another_tools_manifest_beside_shards_keeps_the_shards(tmp_path) -> None:
+    out = tmp_path / "data"
+    nop.rollouts(out=out, shard_rollouts=1, **SMALL)
+    shards = {p.name: p.read_bytes() for p in out.iterdir() if p.name != "manifest.json"}
+    assert len(shards) == 3
+    other = b'{"tool": "dvc", "outs": []}'
+    (out / "manifest.json").write_bytes(other)
+    with pytest.raises(nop.NopIOError, match=r"manifest\.json.*was not written by nop"):
+        nop.rollouts(out=out, shard_rollouts=1, **SMALL)
+    assert (out / "manifest.json").read_bytes() == other
+    assert {p.name: p.read_bytes() for p in out.iterdir() if p.name != "manifest.json"} == shards
+
+
+def test_nops_own_finished_folder_is_still_replaced(tmp_path) -> None:
+    out = tmp_path / "data"
+    first = nop.rollouts(out=out, seed=1, **SMALL)
+    again = nop.rollouts(out=out, seed=2, **SMALL)
+    assert again.metadata["seed"] == 2 and first.shards[0]["sha256"] != again.shards[0]["sha256"]
+    assert sorted(p.name for p in out.iterdir()) == ["manifest.json", "shard-00000.npz"]

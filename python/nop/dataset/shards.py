@@ -52,6 +52,11 @@ every shard whose size and sha256 equal its record, and makes the others again
 or machine; those are in the manifest). Without ``resume`` a folder holding an
 interrupted run is a `NopIOError` that says so; a finished one is replaced.
 
+A ``manifest.json`` or ``run.json`` is nop's only when it is a JSON object with nop's
+``format`` (``"nop-shards/1"``, ``"nop-shards-run/1"``): anything else (another tool's
+file, or one that is not JSON) is a `NopIOError` naming it before anything in the folder
+is removed or replaced, as any other file not a sharded dataset's is.
+
 `Dataset.open(folder)` reads the manifest and checks that every shard exists
 with its size; each shard's sha256 is checked when it is read, so an edited or
 missing shard is a `NopIOError` naming it, never silently wrong data.
@@ -175,6 +180,10 @@ class ShardWriter:
         foreign = [n for n in names if n not in (MANIFEST, RUN) and not _SHARD.match(n) and not _RECORD.match(n)]
         if foreign:
             raise io_error(self.folder, f"holds files that are not a nop sharded dataset's ({sorted(foreign)[:3]}); choose an empty folder")
+        # Before anything is removed or replaced: a manifest.json or run.json is nop's only with nop's marker.
+        for name, marker in ((MANIFEST, FORMAT), (RUN, RUN_FORMAT)):
+            if name in names:
+                _check_own(self.folder / name, marker)
         finished = MANIFEST in names
         # An interrupted run: shards or records without a manifest (a run.json alone holds no work to lose).
         interrupted = not finished and any(_SHARD.match(n) or _RECORD.match(n) for n in names)
@@ -326,6 +335,24 @@ class ShardWriter:
         if self._lock is not None:
             self._lock.unlink(missing_ok=True)
             self._lock = None
+
+
+def _check_own(path: Path, marker: str) -> None:
+    """A `NopIOError` unless `path` is a JSON object whose ``format`` is `marker`: a file nop
+    wrote, and so may replace or remove. Another tool's ``manifest.json`` or ``run.json`` (or
+    one nop cannot read) is left as it is."""
+    try:
+        record = json.loads(path.read_bytes())
+        fmt = record.get("format") if isinstance(record, dict) else None
+    except (OSError, UnicodeDecodeError, ValueError):
+        fmt = "unreadable"
+    if fmt != marker:
+        shown = "unreadable JSON" if fmt == "unreadable" else f"format {fmt!r}"
+        raise io_error(
+            path,
+            f"was not written by nop ({shown}, not {marker!r}): nop replaces or removes only its own files; "
+            "choose another folder, or move the file away",
+        )
 
 
 def _read_json(path: Path, what: str) -> Any:
