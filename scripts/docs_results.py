@@ -18,7 +18,7 @@ from their sources, never from a copy:
 
 ``--collect`` first copies the JSON each command wrote (``out/demo/results.json`` of ``nop demo``,
 ``out/pareto/pareto-D200ms.json``, ``out/envelope/envelope.json``, ``out/mismatch/mismatch.json``,
-``out/bench/bench.json``) to ``docs/results/data/``, where it is committed as the page's source;
+``out/bench/bench.json``, ``out/delays/delays.json``) to ``docs/results/data/``, where it is committed as the page's source;
 the studies' pages render it with the study's own ``format_table``.
 
 Run as a script it writes the expanded pages instead, for reading or diffing:
@@ -48,10 +48,11 @@ COLLECT = {
     "envelope": ROOT / "out" / "envelope" / "envelope.json",
     "mismatch": ROOT / "out" / "mismatch" / "mismatch.json",
     "bench": ROOT / "out" / "bench" / "bench.json",
+    "delays": ROOT / "out" / "delays" / "delays.json",
 }
 # The studies whose results pages are their command's own table (`format_table` of the
 # study's module) of the committed JSON: name -> the command that writes it.
-STUDIES = {"pareto": "nop pareto", "envelope": "nop envelope", "mismatch": "nop mismatch", "bench": "nop bench"}
+STUDIES = {"pareto": "nop pareto", "envelope": "nop envelope", "mismatch": "nop mismatch", "bench": "nop bench", "delays": "nop delays"}
 MARKER = re.compile(r"^<!-- nop:generated ([\w-]+) -->$", re.MULTILINE)
 # One line of a `describe()` table: name, default, [unit], meaning.
 DESCRIBE_LINE = re.compile(r"^(\S+)\s+(.+?)\s+\[([^\]]*)\]\s{2}(.*)$")
@@ -258,6 +259,14 @@ def study_latest(name: str) -> str:
     )
 
 
+def study_answer(name: str) -> str:
+    """The committed run's answer in its own words (``answer`` of the study's module)."""
+    source = DATA / f"{name}.json"
+    if not source.exists():
+        return f"*No committed run of `{STUDIES[name]}` yet.*"
+    return str(_study_module(name).answer(json.loads(source.read_text())))
+
+
 SHIPPED = ["xarm6_case2", "xarm6_case1", "xarm6_case2_envelope", "xarm6_case1_envelope", "xarm6_residual"]
 
 
@@ -301,6 +310,7 @@ GENERATORS: dict[str, Callable[[], str]] = {
     "shipped-models": shipped_models,
     "demo-latest": demo_latest,
     **{f"{name}-latest": (lambda name=name: study_latest(name)) for name in STUDIES},
+    "delays-answer": lambda: study_answer("delays"),
     "format-dataset": lambda: _module_doc("nop.dataset.format"),
     "format-shards": lambda: _module_doc("nop.dataset.shards"),
     "format-export": lambda: _module_doc("nop.export"),

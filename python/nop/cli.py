@@ -245,6 +245,18 @@ def _mismatch(a: argparse.Namespace) -> int:
     return 0
 
 
+def _delays(a: argparse.Namespace) -> int:
+    from nop.studies.delays import DelaysOptions, answer, run
+
+    result = run(DelaysOptions(Path(a.out), a.quick, a.seeds, a.duration, a.workers))
+    print()
+    print(answer(result.data))
+    print()
+    print(result.table)
+    print(f"\n(wrote {result.files[1]}, .json, .png, .pdf in {result['wall_s']:.0f} s)")
+    return 0
+
+
 def _print_table(result) -> None:
     """A study's table and its notes (what it left out, and why)."""
     print(result.table)
@@ -267,6 +279,7 @@ def parser() -> argparse.ArgumentParser:
     _pareto_command(sub, paper, data)
     _envelope_command(sub, paper)
     _mismatch_command(sub)
+    _delays_command(sub)
     _identify_command(sub)
     _card_command(sub)
     return top
@@ -509,6 +522,21 @@ def _mismatch_command(sub: Any) -> None:
         help="DAgger retrainings of each plant operator on its own loop, each with --minutes (default 2, quick 1; 0: none)",
     )
     mm.set_defaults(func=_mismatch)
+
+
+def _delays_command(sub: Any) -> None:
+    """`nop delays` and its flags."""
+    dl = sub.add_parser(
+        "delays",
+        help="the delay estimated online (told 0.2 s, true 0.1-0.4 s, per input, drifting) against the loop that knows it, "
+        "and the known-delay loop's margin",
+    )
+    dl.add_argument("--out", default="out/delays", help="output folder, created with its parents (default out/delays)")
+    dl.add_argument("--quick", action="store_true", help="two true delays, one seed, 8 s loops, short sweeps (for CI)")
+    dl.add_argument("--seeds", type=positive_int, default=None, help="seeds 0..N-1 of each case (default 3, quick 1)")
+    dl.add_argument("--duration", type=positive_float, default=None, help="closed-loop seconds (default 20, quick 8)")
+    dl.add_argument("--workers", type=threads, default=2, help="processes running the loops (default 2)")
+    dl.set_defaults(func=_delays)
 
 
 def main(argv: list[str] | None = None) -> int:

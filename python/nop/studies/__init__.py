@@ -11,6 +11,7 @@ module         command                       measures
 `pareto`       ``nop pareto``                accuracy against latency, the Pareto front
 `envelope`     ``nop envelope``              predictors over reference amplitude × frequency
 `mismatch`     ``nop mismatch``              predictors on a plant that is not their model
+`delays`       ``nop delays``                the delay estimated online, the known loop's margin
 `plots`        (`nop.plots`)                 the four-panel figure of `SimResult`s
 =============  ============================  =============================================
 """
