@@ -73,6 +73,7 @@ nav:
       - Accuracy against latency: results/pareto.md
       - The envelope and the guard: results/envelope.md
       - Model mismatch: results/mismatch.md
+      - The delay nobody knows: results/delays.md
       - Benchmarks: results/benchmarks.md
       - Shipped models: results/models.md
       - The training budget: results/training-budget.md
