@@ -54,6 +54,7 @@ nav:
       - Predictors: guide/predictors.md
       - The plant is not the model: guide/plant-model.md
       - Under a wrong model: guide/adaptation.md
+      - The delay nobody knows exactly: guide/unknown-delay.md
       - Your own robot: guide/own-robot.md
       - Other systems and varying delays: guide/other-systems.md
       - MuJoCo as the plant: guide/mujoco.md

@@ -23,6 +23,7 @@ from nop._core import (
     Unicycle,
     __version__,
     describe_adaptation_options,
+    describe_delay_options,
     library_path,
     runtime_info,
 )
@@ -51,6 +52,7 @@ __all__ = [
     "SimResult",
     "simulate",
     "describe_adaptation_options",
+    "describe_delay_options",
     "Compensator",
     "PREDICTORS",
     "SYSTEM_PREDICTORS",

@@ -21,6 +21,7 @@ __all__ = [
     "initial_state",
     "desired_states",
     "describe_adaptation_options",
+    "describe_delay_options",
     "identify_log",
     "DELAY_PADDING",
     "NopError",
@@ -198,12 +199,21 @@ class Compensator:
         time_calls: bool | None = None,
         initial_input: Any = None,
         adapt: bool | dict[str, Any] | None = None,
+        delay_range: tuple[float, float] | None = None,
+        per_input: bool = False,
+        delay_options: dict[str, Any] | None = None,
     ) -> Self:
         """`predictor`: one of ``nop.PREDICTORS``; "case1" and "case2" are guarded
         unless ``guard=False``. `reference`: (q_d, q̇_d, q̈_d) arrays on the step grid,
         default the config's sinusoid. `initial_input`: the input held before t = 0
         (default gravity compensation at the first measurement). `adapt`: online
-        adaptation of the model (True, or a dict of ``describe_adaptation_options()``)."""
+        adaptation of the model (True, or a dict of ``describe_adaptation_options()``).
+        `delay_range`: the plant's input delay is unknown within (lo, hi) s and is
+        estimated online (``config.delay`` the first guess); `per_input`: one delay
+        per input; `delay_options`: a dict of ``describe_delay_options()``."""
+    @property
+    def delay_estimate(self) -> float | np.ndarray | None:
+        """The delay estimate now, s (one per input with ``per_input``); None without ``delay_range``."""
     def measure(self, t: float, x: Any) -> bool:
         """A measurement x = [q, q̇] (2nv) taken at time t arrived; False when it was ignored
         (older than the newest used, or than ``max_measurement_age``)."""
@@ -599,11 +609,18 @@ def simulate(
     threads: int = 1,
     model_robot: Robot | None = None,
     adapt: bool | dict[str, Any] | None = None,
+    delay_range: tuple[float, float] | None = None,
+    per_input: bool = False,
+    delay_options: dict[str, Any] | None = None,
+    plant_delay: Any = None,
 ) -> dict[str, Any]:
     """One closed loop; use ``nop.simulate`` instead."""
 
 def describe_adaptation_options() -> str:
     """Every online-adaptation option (``adapt=``) with its unit, default and meaning."""
+
+def describe_delay_options() -> str:
+    """Every option of the delay's online estimation (``delay_options=``) with its unit, default and meaning."""
 
 def identify_log(
     robot: Robot,

@@ -64,6 +64,11 @@ class SimResult:
     (P), ``t`` (S measurement times, s), ``estimates`` (S × P, nominal + change after
     each), ``standard_errors`` (P, at the end), the counts ``updates``, ``rejected``,
     ``projected``, ``skipped`` and the ``options``."""
+    delay_estimate: dict[str, Any] | None = None
+    """With ``delay_range=``: the delay's estimate at each measurement. ``t`` (S), ``estimates``
+    and ``standard_errors`` (S, G) in s (G = 1, or one per input with ``per_input``), ``truth``
+    (S, G: the plant's delay then), the counts ``updates``, ``skipped``, ``changes`` and the
+    ``options``."""
     joint_names: list[str] = field(default_factory=list)
     """The robot's joints in coordinate order: column j of q, q̇ and the inputs is joint_names[j]
     (Pinocchio's order; state columns are [q in this order, q̇ in this order])."""
@@ -123,6 +128,10 @@ def simulate(  # noqa: PLR0913 — the documented keyword API of nop.simulate (R
     system: _core.Unicycle | None = None,
     plant: Any = None,
     adapt: bool | dict[str, Any] | None = None,
+    delay_range: tuple[float, float] | None = None,
+    per_input: bool = False,
+    delay_options: dict[str, Any] | None = None,
+    plant_delay: Any = None,
 ) -> SimResult:
     """Simulate the delayed closed loop (paper §II; SPEC §1).
 
@@ -183,6 +192,18 @@ def simulate(  # noqa: PLR0913 — the documented keyword API of nop.simulate (R
             sits), or a dict of options (``nop.describe_adaptation_options()``: ``links``,
             ``damping``, ``forgetting``, priors). The estimates feed the controller and the
             predictor as they arrive; their trajectory is in ``adaptation``.
+        delay_range: the plant's input delay is unknown within (lo, hi) s: the
+            compensator estimates it online (``config.delay`` is the first guess) and
+            compensates the estimate; its trajectory is in ``delay_estimate``. None:
+            the delay is ``config.delay``, known.
+        per_input: with ``delay_range``, one delay per input (estimated and compensated
+            each on its own).
+        delay_options: with ``delay_range``, a dict of the estimation's options
+            (``nop.describe_delay_options()``: ``memory``, ``step``, ...).
+        plant_delay: the plant's own input delay when it is not the told one, never
+            seen by the compensator: a delay in s (any value, not only whole steps),
+            one per input, or a trace D(t) as an (S, 2) array of (t, D) rows (linear
+            in between, held beyond the ends). None: ``config.delay``.
 
     The wall time of every predictor evaluation is in `predictor_seconds`.
     """
@@ -195,6 +216,15 @@ def simulate(  # noqa: PLR0913 — the documented keyword API of nop.simulate (R
         from nop.errors import config_error
 
         raise config_error("adapt", adapt, "None with plant= or system= (adaptation runs in nop's own robot loop and in nop.Compensator)")
+    delays_given = delay_range is not None or plant_delay is not None or per_input or delay_options is not None
+    if delays_given and ((plant is not None and plant != "nop") or system is not None):
+        from nop.errors import config_error
+
+        raise config_error(
+            "delay_range" if delay_range is not None else "plant_delay",
+            delay_range if delay_range is not None else plant_delay,
+            "None with plant= or system= (the delay's estimation and the plant's own delay run in nop's robot loop and in nop.Compensator)",
+        )
     if plant is not None and plant != "nop":
         return _simulate_mujoco(plant, robot, config, predictor, sampling, seed, reference, model, threads, model_robot, system)
     if system is not None:
@@ -212,6 +242,10 @@ def simulate(  # noqa: PLR0913 — the documented keyword API of nop.simulate (R
         threads=threads,
         model_robot=model_robot,
         adapt=adapt,
+        delay_range=delay_range,
+        per_input=per_input,
+        delay_options=delay_options,
+        plant_delay=plant_delay,
     )
     metadata: dict[str, Any] = {
         "nop_version": _core.__version__,

@@ -62,33 +62,50 @@ fn closed_loop(c: &mut Criterion) {
 /// plus the controller) and a sample tick (measure + command), 20 ms-step
 /// numerical predictor, D = 0.2 s.
 fn compensator(c: &mut Criterion) {
-    use nop_core::sim::{Compensator, CompensatorOptions};
+    use nop_core::sim::{Compensator, CompensatorOptions, DelayEstimateOptions};
     let model = nop_core::robots::xarm6();
     let config = SimConfig { predictor_step: 0.02, ..SimConfig::default() };
     let (x, _) = operating_point(&model, &config).unwrap();
-    let reference = Reference::from_config(&config, &model);
     let options = CompensatorOptions { time_calls: false, ..CompensatorOptions::default() };
-    let mut comp = Compensator::new(&model, &config, Some(reference), NumericalPredictor::from_config(&config), &options).unwrap();
-    comp.measure(0.0, &x).unwrap();
     let mut group = c.benchmark_group("compensator");
-    // Re-measure every 50 ticks so that Ẑ stays near the operating point.
-    let mut k = 0usize;
-    group.bench_function("command/numerical/step=20ms", |b| {
-        b.iter(|| {
-            k += 1;
-            if k.is_multiple_of(50) {
-                comp.measure_at_step(k, &x).unwrap();
-            }
-            black_box(comp.command_at_step(k).unwrap()[0])
-        })
-    });
-    group.bench_function("measure+command/numerical/step=20ms", |b| {
-        b.iter(|| {
-            k += 1;
-            comp.measure_at_step(k, black_box(&x)).unwrap();
-            black_box(comp.command_at_step(k).unwrap()[0])
-        })
-    });
+    // Told the delay, and estimating it within (0.05, 0.5) s (one delay, and one per input).
+    let estimates = [
+        ("", None),
+        ("/estimated", Some(DelayEstimateOptions { min_delay: 0.05, max_delay: 0.5, ..DelayEstimateOptions::default() })),
+        (
+            "/estimated_per_input",
+            Some(DelayEstimateOptions { min_delay: 0.05, max_delay: 0.5, per_input: true, ..DelayEstimateOptions::default() }),
+        ),
+    ];
+    for (suffix, estimate) in estimates {
+        let reference = Reference::from_config(&config, &model);
+        let mut comp = Compensator::new(&model, &config, Some(reference), NumericalPredictor::from_config(&config), &options).unwrap();
+        if let Some(e) = &estimate {
+            comp.estimate_delay(e).unwrap();
+        }
+        comp.measure(0.0, &x).unwrap();
+        // Re-measure every 50 ticks (the paper's mean gap is 60 ms) so that Ẑ stays near the operating point:
+        // the per-command cost with the measurements' share.
+        let mut k = 0usize;
+        group.bench_function(format!("command/numerical/step=20ms{suffix}"), |b| {
+            b.iter(|| {
+                k += 1;
+                if k.is_multiple_of(50) {
+                    comp.measure_at_step(k, &x).unwrap();
+                }
+                black_box(comp.command_at_step(k).unwrap()[0])
+            })
+        });
+        if estimate.is_none() {
+            group.bench_function("measure+command/numerical/step=20ms", |b| {
+                b.iter(|| {
+                    k += 1;
+                    comp.measure_at_step(k, black_box(&x)).unwrap();
+                    black_box(comp.command_at_step(k).unwrap()[0])
+                })
+            });
+        }
+    }
     group.finish();
 }
 

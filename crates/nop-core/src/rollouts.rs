@@ -522,6 +522,7 @@ impl PairSource for RobotPairs<'_> {
             sampling: &self.options.sampling,
             reference: &scenario.reference,
             adaptation: None,
+            delays: Default::default(),
         };
         run_loop(&spec, &mut NumericalPredictor::exact(), self.seed, r as u64, false, observer)?;
         Ok(())

@@ -13,7 +13,7 @@ use nop_core::{robots, Model, NopError};
 fn run(plant: &Model, model: &Model, config: &SimConfig, adaptation: Option<&AdaptationOptions>) -> (f64, nop_core::sim::SimResult) {
     let reference = Reference::from_config(config, model);
     let sampling = Sampling::paper();
-    let spec = LoopSpec { plant, model, config, sampling: &sampling, reference: &reference, adaptation };
+    let spec = LoopSpec { plant, model, config, sampling: &sampling, reference: &reference, adaptation, delays: Default::default() };
     let mut predictor = NumericalPredictor::exact();
     let r = run_loop(&spec, &mut predictor, 0, 0, true, &mut |_, _, _| Ok(())).unwrap();
     let e = r.tracking_error();

@@ -18,7 +18,15 @@ fn operating_points(config: &SimConfig) -> Vec<(Vec<f64>, DelayLine)> {
         Ok(())
     };
     let sampling = Sampling::Bounded { h_min: 0.02, h_max: 0.1 };
-    let spec = LoopSpec { plant: &model, model: &model, config, sampling: &sampling, reference: &reference, adaptation: None };
+    let spec = LoopSpec {
+        plant: &model,
+        model: &model,
+        config,
+        sampling: &sampling,
+        reference: &reference,
+        adaptation: None,
+        delays: Default::default(),
+    };
     run_loop(&spec, &mut NumericalPredictor::exact(), 0, 0, false, &mut observe).unwrap();
     points
 }

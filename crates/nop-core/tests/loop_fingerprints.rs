@@ -71,7 +71,7 @@ fn predictor(name: &str, config: &SimConfig) -> Box<dyn Predictor + Send> {
 
 fn run(plant: &Model, model: &Model, config: &SimConfig, sampling: &Sampling, name: &str, seed: u64) -> String {
     let reference = Reference::from_config(config, model);
-    let spec = LoopSpec { plant, model, config, sampling, reference: &reference, adaptation: None };
+    let spec = LoopSpec { plant, model, config, sampling, reference: &reference, adaptation: None, delays: Default::default() };
     let mut p = predictor(name, config);
     let mut lines = Vec::new();
     // The observer sees the delay line; fold a few of its entries into the digest too.
@@ -168,7 +168,15 @@ fn extra_fingerprints(model: &Model, out: &mut BTreeMap<String, String>) {
     let reference = Reference::from_config(&base, model);
     let options = AdaptationOptions { damping: true, ..AdaptationOptions::default() };
     let sampling = Sampling::paper();
-    let spec = LoopSpec { plant: &payload, model, config: &base, sampling: &sampling, reference: &reference, adaptation: Some(&options) };
+    let spec = LoopSpec {
+        plant: &payload,
+        model,
+        config: &base,
+        sampling: &sampling,
+        reference: &reference,
+        adaptation: Some(&options),
+        delays: Default::default(),
+    };
     let r = run_loop(&spec, &mut NumericalPredictor::exact(), 10, 1, true, &mut |_, _, _| Ok(())).unwrap();
     let a = r.adaptation.as_ref().unwrap();
     let counts = [a.stats.updates as usize, a.stats.rejected as usize, a.stats.projected as usize, a.stats.skipped as usize];

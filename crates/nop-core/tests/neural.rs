@@ -104,7 +104,15 @@ fn evaluation_is_deterministic_and_depends_on_every_input() {
 /// numerical predictor: an input like those the operators were trained on.
 fn loop_state_at(config: &SimConfig, reference: &Reference, k: usize) -> (Vec<f64>, DelayLine) {
     let model = xarm6();
-    let spec = LoopSpec { plant: &model, model: &model, config, sampling: &Sampling::Uniform { h: 0.05 }, reference, adaptation: None };
+    let spec = LoopSpec {
+        plant: &model,
+        model: &model,
+        config,
+        sampling: &Sampling::Uniform { h: 0.05 },
+        reference,
+        adaptation: None,
+        delays: Default::default(),
+    };
     let mut seen = None;
     run_loop(&spec, &mut NumericalPredictor::exact(), 0, 0, false, &mut |step, x, line| {
         if step == k {

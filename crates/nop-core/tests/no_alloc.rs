@@ -175,6 +175,48 @@ fn dynamics_allocate_nothing_on_a_warm_data() {
             assert!(sum.is_finite());
             assert_eq!(allocations, 0, "the RigidBody compensator allocated {allocations} times in 1000 ticks ({steps}-step predictor)");
         }
+        // Estimating the delay: one for all inputs (every kind of call), and one per input
+        // against a plant whose inputs arrive 0.15–0.25 s late, so that the estimates and the line change.
+        use nop_core::sim::{DelayEstimateOptions, Dynamics, PlantChannel, PlantDelay};
+        let config = SimConfig { noise_std_q: 0.0, noise_std_v: 0.0, ..SimConfig::default() };
+        let options = CompensatorOptions::default();
+        for per_input in [false, true] {
+            let estimate = DelayEstimateOptions { min_delay: 0.1, max_delay: 0.4, per_input, ..Default::default() };
+            let reference = Reference::from_config(&config, &model);
+            let mut c = Compensator::new(&model, &config, Some(reference), NumericalPredictor::with_steps(20), &options).unwrap();
+            c.estimate_delay(&estimate).unwrap();
+            let (sum, allocations) = if per_input {
+                let mut plant = Dynamics::new(&model, config.dt);
+                let mut state = x;
+                let hold = c.holding_input_at(&state).unwrap();
+                let truths = PlantDelay::Constant { delays: vec![0.15, 0.17, 0.19, 0.21, 0.23, 0.25] };
+                let mut channel = PlantChannel::new(&truths, 6, config.dt, &hold).unwrap();
+                let mut applied = vec![0.0; 6];
+                c.measure(0.0, &state).unwrap();
+                let before = ALLOCATIONS.load(Ordering::SeqCst);
+                let mut sum = 0.0;
+                for k in 0..3000usize {
+                    let t = k as f64 * config.dt;
+                    if k % 40 == 0 && k > 0 {
+                        c.measure(t, &state).unwrap();
+                    }
+                    sum += c.command(t).unwrap()[0];
+                    channel.step(k, c.sent(), &mut applied);
+                    plant.rk4_step(&mut state, &applied);
+                }
+                assert!(c.delay_estimator().unwrap().stats().changes > 0, "{:?}", c.delay_estimator().unwrap().stats());
+                (sum, ALLOCATIONS.load(Ordering::SeqCst) - before)
+            } else {
+                ticks(&mut c, &x, config.dt)
+            };
+            assert!(sum.is_finite());
+            assert_eq!(allocations, 0, "the delay-estimating compensator (per_input {per_input}) allocated {allocations} times");
+        }
+        let mut c = Compensator::for_system(&unicycle, &config, NumericalPredictor::with_steps(1), &options).unwrap();
+        c.estimate_delay(&DelayEstimateOptions { min_delay: 0.1, max_delay: 0.4, ..Default::default() }).unwrap();
+        let (sum, allocations) = ticks(&mut c, &[0.01, 0.0, 0.1], config.dt);
+        assert!(sum.is_finite());
+        assert_eq!(allocations, 0, "the unicycle's delay-estimating compensator allocated {allocations} times");
     }
     // An adapting compensator: payload, a link's ten parameters and the dampings,
     // updated at every measurement (on time and late).

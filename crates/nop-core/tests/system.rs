@@ -35,7 +35,15 @@ fn the_robot_as_a_system_is_the_robot_loop_bit_for_bit() {
     ] {
         let sampling = Sampling::paper();
         let reference = Reference::from_config(&config, &model);
-        let spec = LoopSpec { plant: &model, model: &model, config: &config, sampling: &sampling, reference: &reference, adaptation: None };
+        let spec = LoopSpec {
+            plant: &model,
+            model: &model,
+            config: &config,
+            sampling: &sampling,
+            reference: &reference,
+            adaptation: None,
+            delays: Default::default(),
+        };
         let a = run_loop(&spec, &mut NumericalPredictor::from_config(&config), 5, 0, true, &mut |_, _, _| Ok(())).unwrap();
         let body = RigidBody::from_config(&model, &config);
         let b = run(&body, &config, &sampling, &mut SystemNumerical::from_config(&config)).unwrap();

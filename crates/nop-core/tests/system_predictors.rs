@@ -118,7 +118,15 @@ fn neural_predictors_refuse_what_they_cannot_serve() {
     let body = RigidBody::from_config(&model, &config);
     let reference = Reference::from_config(&config, &model);
     let sampling = Sampling::paper();
-    let spec = LoopSpec { plant: &model, model: &model, config: &config, sampling: &sampling, reference: &reference, adaptation: None };
+    let spec = LoopSpec {
+        plant: &model,
+        model: &model,
+        config: &config,
+        sampling: &sampling,
+        reference: &reference,
+        adaptation: None,
+        delays: Default::default(),
+    };
     for case in [1u8, 2] {
         let op = || load(&models.join(format!("xarm6_case{case}.onnx"))).unwrap();
         let (mut robot, mut generic): (Box<dyn Predictor + Send>, Box<dyn Predictor<RigidBody> + Send>) = if case == 1 {
@@ -137,7 +145,15 @@ fn picard_and_the_guard_on_the_robot_as_a_system_are_the_robot_loop() {
     let model = robots::xarm6();
     let config = SimConfig { duration: 1.0, ..SimConfig::default() };
     let (body, reference, sampling) = (RigidBody::from_config(&model, &config), Reference::from_config(&config, &model), Sampling::paper());
-    let spec = LoopSpec { plant: &model, model: &model, config: &config, sampling: &sampling, reference: &reference, adaptation: None };
+    let spec = LoopSpec {
+        plant: &model,
+        model: &model,
+        config: &config,
+        sampling: &sampling,
+        reference: &reference,
+        adaptation: None,
+        delays: Default::default(),
+    };
     let a = run_loop(&spec, &mut PicardPredictor::from_config(&config), 3, 0, true, &mut |_, _, _| Ok(())).unwrap();
     let b = run(&body, &config, &mut PicardPredictor::from_config(&config)).unwrap();
     assert_eq!((a.z, a.x, a.notes), (b.z, b.x, b.notes));

@@ -78,7 +78,7 @@ impl PyCompensator {
     /// online adaptation of the model (True: the defaults; a dict of
     /// ``nop.describe_adaptation_options()``'s fields; None: none).
     #[new]
-    #[pyo3(signature = (robot=None, config=None, predictor=None, model=None, threads=1, reference=None, guard=None, max_measurement_age=None, time_calls=None, initial_input=None, adapt=None))]
+    #[pyo3(signature = (robot=None, config=None, predictor=None, model=None, threads=1, reference=None, guard=None, max_measurement_age=None, time_calls=None, initial_input=None, adapt=None, delay_range=None, per_input=false, delay_options=None))]
     #[allow(clippy::too_many_arguments)] // the Python signature
     fn new(
         py: Python<'_>,
@@ -93,8 +93,12 @@ impl PyCompensator {
         time_calls: Option<bool>,
         initial_input: Option<Bound<'_, PyAny>>,
         adapt: Option<Bound<'_, PyAny>>,
+        delay_range: Option<Bound<'_, PyAny>>,
+        per_input: bool,
+        delay_options: Option<Bound<'_, PyAny>>,
     ) -> PyResult<Self> {
         let adaptation = crate::adaptation::options_from(py, adapt.as_ref())?;
+        let delay_estimate = crate::delays::estimate_options(py, delay_range.as_ref(), per_input, delay_options.as_ref())?;
         let robot = robot.map(|r| r.model.clone()).unwrap_or_else(|| std::sync::Arc::new(nop_core::robots::xarm6()));
         let config = config.map(|c| c.inner.clone()).unwrap_or_default();
         config.validate(&robot).py(py)?;
@@ -125,6 +129,9 @@ impl PyCompensator {
         let mut inner = py.detach(|| Compensator::shared(robot, &config, Some(reference), p, &options)).py(py)?;
         if let Some(a) = &adaptation {
             inner.adapt(a).py(py)?;
+        }
+        if let Some(e) = &delay_estimate {
+            inner.estimate_delay(e).py(py)?;
         }
         if let Some(u) = initial_input {
             with_vector(py, &u, "initial_input", inner.nv(), |u| inner.set_initial_input(u))?.py(py)?;
@@ -204,6 +211,22 @@ impl PyCompensator {
         Ok(Some(d))
     }
 
+    /// The delay estimate now, s (None without ``delay_range``): a float, or
+    /// one per input (an array) with ``per_input``. Its standard error and
+    /// whether it is determined are in ``stats["delay"]``.
+    #[getter]
+    fn delay_estimate<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyAny>>> {
+        let Some((estimates, groups)) =
+            self.with(py, |c| c.delay_estimator().map(|e| (e.estimate_seconds().collect::<Vec<f64>>(), e.groups())))
+        else {
+            return Ok(None);
+        };
+        if groups == 1 {
+            return Ok(Some(estimates[0].into_pyobject(py)?.into_any()));
+        }
+        Ok(Some(PyArray1::from_vec(py, estimates).into_any()))
+    }
+
     /// The time (s) ``predicted_state`` refers to: Ẑ(t) ≈ X(t + D).
     #[getter]
     fn predicted_time(&self, py: Python<'_>) -> f64 {
@@ -253,6 +276,25 @@ impl PyCompensator {
             p.set_item(name, value)?;
         }
         d.set_item("predictor", p)?;
+        let delay = self.with(py, |c| {
+            c.delay_estimator().map(|e| {
+                let se: Vec<f64> = e.standard_error_seconds().collect();
+                let determined: Vec<bool> = e.determined().collect();
+                let compensated: Vec<f64> = (0..e.groups()).map(|g| e.steps_of(g) as f64 * self.config.dt).collect();
+                (e.estimate_seconds().collect::<Vec<f64>>(), se, determined, compensated, *e.stats())
+            })
+        });
+        if let Some((estimate, se, determined, compensated, stats)) = delay {
+            let e = PyDict::new(py);
+            e.set_item("estimate_s", estimate)?;
+            e.set_item("standard_error_s", se)?;
+            e.set_item("determined", determined)?;
+            e.set_item("compensated_s", compensated)?;
+            e.set_item("updates", stats.updates)?;
+            e.set_item("skipped", stats.skipped)?;
+            e.set_item("changes", stats.changes)?;
+            d.set_item("delay", e)?;
+        }
         Ok(d)
     }
 

@@ -5,6 +5,7 @@ mod adaptation;
 mod arrays;
 mod compensator;
 mod convert;
+mod delays;
 mod errors;
 mod interrupt;
 mod neural;
@@ -35,6 +36,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<neural::PyOperator>()?;
     m.add_function(wrap_pyfunction!(neural::runtime_info, m)?)?;
     m.add_function(wrap_pyfunction!(adaptation::describe_adaptation_options, m)?)?;
+    m.add_function(wrap_pyfunction!(delays::describe_delay_options, m)?)?;
     m.add_function(wrap_pyfunction!(adaptation::identify_log, m)?)?;
     m.add_function(wrap_pyfunction!(neural::py_library_path, m)?)?;
     m.add_function(wrap_pyfunction!(write_atomic, m)?)?;

@@ -254,7 +254,7 @@ pub fn desired_states<'py>(py: Python<'py>, robot: &PyRobot, config: &PyConfig, 
 
 /// Run one closed loop; returns a dict of arrays and what the run used (see `nop.simulate`).
 #[pyfunction]
-#[pyo3(signature = (robot, config, predictor, sampling=None, seed=None, reference=None, model=None, threads=1, model_robot=None, adapt=None))]
+#[pyo3(signature = (robot, config, predictor, sampling=None, seed=None, reference=None, model=None, threads=1, model_robot=None, adapt=None, delay_range=None, per_input=false, delay_options=None, plant_delay=None))]
 #[allow(clippy::too_many_arguments)] // the Python signature of nop.simulate
 pub fn simulate<'py>(
     py: Python<'py>,
@@ -268,8 +268,14 @@ pub fn simulate<'py>(
     threads: usize,
     model_robot: Option<PyRef<'py, PyRobot>>,
     adapt: Option<Bound<'py, PyAny>>,
+    delay_range: Option<Bound<'py, PyAny>>,
+    per_input: bool,
+    delay_options: Option<Bound<'py, PyAny>>,
+    plant_delay: Option<Bound<'py, PyAny>>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let adaptation = crate::adaptation::options_from(py, adapt.as_ref())?;
+    let delay_estimate = crate::delays::estimate_options(py, delay_range.as_ref(), per_input, delay_options.as_ref())?;
+    let plant_delay = crate::delays::plant_delay(py, plant_delay.as_ref())?;
     // `robot` is the plant; the controller and predictors use `model_robot` when given.
     let plant = robot.model.clone();
     let nominal = model_robot.map(|m| m.model.clone()).unwrap_or_else(|| plant.clone());
@@ -310,6 +316,7 @@ pub fn simulate<'py>(
                 sampling: &sampling,
                 reference: &reference,
                 adaptation: adaptation.as_ref(),
+                delays: sim::simulate::LoopDelays { plant: plant_delay.as_ref(), estimate: delay_estimate.as_ref() },
             };
             sim::simulate::run_loop(&spec, p.as_mut(), seed, 0, true, &mut observe)
         },
@@ -319,6 +326,9 @@ pub fn simulate<'py>(
     d.set_item("seed", seed)?;
     if let Some(trace) = &result.adaptation {
         d.set_item("adaptation", crate::adaptation::trace_dict(py, trace)?)?;
+    }
+    if let Some(trace) = &result.delay_estimate {
+        d.set_item("delay_estimate", crate::delays::trace_dict(py, trace)?)?;
     }
     if let Some(card) = &card {
         let (model, runtime) = neural_metadata(py, card, threads)?;

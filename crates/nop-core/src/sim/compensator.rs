@@ -42,6 +42,7 @@ use crate::sim::config::SimConfig;
 use crate::sim::controlled::{Controlled, RobotSide};
 use crate::sim::controller::ComputedTorque;
 use crate::sim::delay::ArrivalSchedule;
+use crate::sim::delay_estimate::{DelayEstimateOptions, DelayEstimator};
 use crate::sim::delay_line::DelayLine;
 use crate::sim::integrator::{Dynamics, ModelRef};
 use crate::sim::predictor::{Plant, Predictor};
@@ -226,6 +227,11 @@ where
     stats: CompensatorStats,
     /// Online estimation of the model ([`adapt`](Compensator::adapt), robot only).
     adaptation: Option<Adaptation>,
+    /// Online estimation of the delay ([`estimate_delay`](Compensator::estimate_delay)).
+    delay_estimator: Option<DelayEstimator>,
+    /// The input sent at the latest command: `u` itself, or with per-input
+    /// delays each input's command held for N_max − N_c ticks.
+    sent: Vec<f64>,
 }
 
 impl<'m, P: Predictor<S>, S: Controlled + 'm> std::fmt::Debug for Compensator<'m, P, S> {
@@ -357,6 +363,8 @@ impl<'m, P: Predictor<S>, S: Controlled + 'm> Compensator<'m, P, S> {
             desired: vec![0.0; desired_len],
             stats: CompensatorStats::default(),
             adaptation: None,
+            delay_estimator: None,
+            sent: vec![0.0; n],
         })
     }
 
@@ -401,6 +409,9 @@ impl<'m, P: Predictor<S>, S: Controlled + 'm> Compensator<'m, P, S> {
             None => self.initial_input = Some(u.to_vec()),
         }
         self.line.fill(u);
+        if let Some(e) = self.delay_estimator.as_mut() {
+            e.set_initial(u);
+        }
         Ok(())
     }
 
@@ -422,6 +433,71 @@ impl<'m, P: Predictor<S>, S: Controlled + 'm> Compensator<'m, P, S> {
             }
         }
         S::observe(&mut self.side, a, k, x)
+    }
+
+    /// One delay-estimate update from the measurement `x` at tick k; a changed
+    /// delay rebuilds the line (Ẑ is predicted from the measurement next).
+    fn estimate_at(&mut self, k: usize, x: &[f64]) -> Result<()> {
+        let Some(e) = self.delay_estimator.as_mut() else { return Ok(()) };
+        if e.update(S::flow(&mut self.side), k, x) {
+            e.fill_line(self.next_tick, &mut self.line);
+        }
+        Ok(())
+    }
+
+    /// Estimate the input delay online within `options`' range, `config.delay`
+    /// the first guess (see [`crate::sim::delay_estimate`]): at each measurement
+    /// the estimate moves, the delay line is rebuilt at the delay's whole
+    /// ticks, and commands target t + N̂·dt. With `per_input`, each input has its
+    /// own delay and its command is held N_max − N_c ticks before it is sent
+    /// ([`command`](Self::command) returns what to send). Only before the first
+    /// call; refused with a varying delay (known to the predictor) or online
+    /// adaptation, and `per_input` with a controller of the user's own
+    /// ([`record`](Self::record)).
+    pub fn estimate_delay(&mut self, options: &DelayEstimateOptions) -> Result<()> {
+        if self.started {
+            return Err(NopError::input("delay_range", "set before the first measure, command or record call (or after reset())"));
+        }
+        if self.arrivals.is_some() {
+            return Err(NopError::config(
+                "delay_variation",
+                self.config.delay_variation.kind(),
+                "a constant first guess when the delay is estimated (delay_range)",
+            ));
+        }
+        if self.adaptation.is_some() {
+            return Err(NopError::config(
+                "adapt",
+                true,
+                "no online adaptation of the model while the delay is estimated (delay_range): one at a time",
+            ));
+        }
+        if !self.compensates || !self.predictor.handles_varying_delay() {
+            return Err(NopError::config(
+                "predictor",
+                self.predictor.name(),
+                "a predictor that follows a changing delay when the delay is estimated (delay_range): \"numerical\", or \"case2\" with a delay-input model (one trained with the delay as an input)",
+            ));
+        }
+        let mut estimator = DelayEstimator::new(options, &self.config, self.state_len, self.input_len, self.max_age_steps)?;
+        let fill = self.initial_input.clone().unwrap_or_else(|| self.line.get(0).to_vec());
+        estimator.set_initial(&fill);
+        let len = estimator.horizon_steps();
+        self.line = DelayLine::with_capacity(estimator.max_steps(), len, &fill);
+        self.past_line = DelayLine::with_capacity(estimator.max_steps(), 0, &fill);
+        self.delay_estimator = Some(estimator);
+        Ok(())
+    }
+
+    /// The delay estimator, when [`estimate_delay`](Self::estimate_delay) was called.
+    pub fn delay_estimator(&self) -> Option<&DelayEstimator> {
+        self.delay_estimator.as_ref()
+    }
+
+    /// The input sent at the latest command (length nv): what the plant
+    /// receives D later. The command itself, except with per-input delays.
+    pub fn sent(&self) -> &[f64] {
+        &self.sent
     }
 
     /// The configuration.
@@ -483,11 +559,15 @@ impl<'m, P: Predictor<S>, S: Controlled + 'm> Compensator<'m, P, S> {
             self.hold_until(k)?;
         }
         self.adapt_at(k, x)?;
+        self.estimate_at(k, x)?;
         if k == self.next_tick {
             self.predict_into_scratch(x, k, false)?;
             self.advance_pending = false;
         } else {
-            self.rebuild_past_line(k);
+            match self.delay_estimator.as_mut() {
+                Some(e) => e.fill_line(k, &mut self.past_line),
+                None => self.rebuild_past_line(k),
+            }
             self.predict_into_scratch(x, k, true)?;
             self.stats.late_measurements += 1;
             // Flow forward as the loop would have since tick k.
@@ -580,7 +660,7 @@ impl<'m, P: Predictor<S>, S: Controlled + 'm> Compensator<'m, P, S> {
         if let Some(s) = start {
             self.stats.command_time.add(s.elapsed().as_secs_f64());
         }
-        Ok(&self.u)
+        Ok(&self.sent)
     }
 
     /// [`command`](Self::command) at tick k.
@@ -591,7 +671,7 @@ impl<'m, P: Predictor<S>, S: Controlled + 'm> Compensator<'m, P, S> {
         let target = self.target_time(k);
         S::command(&mut self.side, &self.z, target, &mut self.u);
         self.push(k);
-        Ok(&self.u)
+        Ok(&self.sent)
     }
 
     /// Record the input `u` (length nv) sent at time `t` by a controller of
@@ -602,6 +682,12 @@ impl<'m, P: Predictor<S>, S: Controlled + 'm> Compensator<'m, P, S> {
         let k = self.tick_of(t)?;
         if !self.ready {
             return Err(NopError::input("record", "a measurement first: Ẑ starts from the first measure() call"));
+        }
+        if self.delay_estimator.as_ref().is_some_and(|e| e.groups() > 1) {
+            return Err(NopError::input(
+                "record",
+                "per-input delays are compensated by holding each input's command: use command() or command_to(), not record()",
+            ));
         }
         self.bring_to(k)?;
         self.u.copy_from_slice(u);
@@ -616,6 +702,9 @@ impl<'m, P: Predictor<S>, S: Controlled + 'm> Compensator<'m, P, S> {
         let t = k as f64 * self.config.dt;
         if !self.compensates {
             return t;
+        }
+        if let Some(e) = &self.delay_estimator {
+            return t + e.horizon_steps() as f64 * self.config.dt;
         }
         match &self.arrivals {
             None => t + self.config.delay,
@@ -645,6 +734,10 @@ impl<'m, P: Predictor<S>, S: Controlled + 'm> Compensator<'m, P, S> {
             self.line.push(&self.u, &mut self.applied);
         } else {
             self.line.push_repeated(&self.u, repeats, &mut self.applied);
+        }
+        match self.delay_estimator.as_mut() {
+            Some(e) => e.push(k, &self.u, &mut self.sent),
+            None => self.sent.copy_from_slice(&self.u),
         }
         self.history.store(k, &self.u, &self.applied, len_before, repeats);
         if let Some(a) = self.adaptation.as_mut() {
@@ -730,6 +823,9 @@ impl<'m, P: Predictor<S>, S: Controlled + 'm> Compensator<'m, P, S> {
             // Into `applied` (what the plant received before t = 0): no allocation.
             S::hold(&mut self.side, x, &mut self.applied)?;
             self.line.fill(&self.applied);
+            if let Some(e) = self.delay_estimator.as_mut() {
+                e.set_initial(&self.applied);
+            }
         }
         self.started = true;
         Ok(())
@@ -790,13 +886,23 @@ impl<'m, P: Predictor<S>, S: Controlled + 'm> Compensator<'m, P, S> {
         }
         self.predictor.prepare(S::model(&self.side), &self.config, S::reference(&self.side))?;
         // The line as `new` built it, in place: a reset allocates nothing (tests/no_alloc.rs).
-        let len = match &self.arrivals {
-            None => self.config.delay_steps(),
-            Some(a) => a.arrival[0],
+        let len = match (&self.arrivals, &self.delay_estimator) {
+            (_, Some(e)) => e.horizon_steps_at_start(),
+            (None, None) => self.config.delay_steps(),
+            (Some(a), None) => a.arrival[0],
         };
         match &self.initial_input {
             Some(hold) => self.line.refill(len, hold),
             None => self.line.refill_constant(len, 0.0),
+        }
+        if let Some(e) = self.delay_estimator.as_mut() {
+            match &self.initial_input {
+                Some(hold) => e.reset(hold),
+                None => {
+                    self.z_scratch.fill(0.0);
+                    e.reset(&self.z_scratch[..self.input_len]);
+                }
+            }
         }
         self.ready = false;
         self.started = false;
@@ -830,6 +936,13 @@ impl<P: Predictor> Compensator<'_, P> {
         }
         if self.arrivals.is_some() {
             return Err(NopError::config("delay_variation", self.config.delay_variation.kind(), "a constant delay for online adaptation"));
+        }
+        if self.delay_estimator.is_some() {
+            return Err(NopError::config(
+                "adapt",
+                true,
+                "no online adaptation of the model while the delay is estimated (delay_range): one at a time",
+            ));
         }
         let dynamics = &mut self.side.dynamics;
         let adaptation = Adaptation::new(&dynamics.model, options, &self.config)?;

@@ -7,8 +7,10 @@ pub mod config;
 pub mod controlled;
 pub mod controller;
 pub mod delay;
+pub mod delay_estimate;
 pub mod delay_line;
 pub mod integrator;
+pub mod plant_delay;
 pub mod predictor;
 pub mod reference;
 pub mod rng;
@@ -21,8 +23,10 @@ pub use compensator::{CallTimes, Compensator, CompensatorOptions, CompensatorSta
 pub use config::SimConfig;
 pub use controlled::{Controlled, RobotSide};
 pub use delay::{ArrivalSchedule, DelayVariation};
+pub use delay_estimate::{DelayEstimateOptions, DelayEstimateStats, DelayEstimator};
 pub use delay_line::DelayLine;
 pub use integrator::{Dynamics, DynamicsLanes};
+pub use plant_delay::{PlantChannel, PlantDelay};
 pub use predictor::{
     Case1Predictor, Case2Predictor, GuardedPredictor, NoPrediction, NumericalPredictor, PicardPredictor, Predictor, ResidualPredictor,
 };

@@ -10,8 +10,10 @@ use crate::sim::adaptation::AdaptationOptions;
 use crate::sim::compensator::{Compensator, CompensatorOptions};
 use crate::sim::config::SimConfig;
 use crate::sim::controlled::Controlled;
+use crate::sim::delay_estimate::DelayEstimateOptions;
 use crate::sim::delay_line::DelayLine;
 use crate::sim::integrator::Dynamics;
+use crate::sim::plant_delay::{PlantChannel, PlantDelay};
 use crate::sim::predictor::Predictor;
 use crate::sim::reference::Reference;
 use crate::sim::rng::{normal, stream_rng, uniform, Stream};
@@ -66,6 +68,38 @@ pub struct SimResult {
     pub series: Vec<(String, Vec<f64>)>,
     /// The online adaptation's estimates, when the loop adapted ([`LoopSpec::adaptation`]).
     pub adaptation: Option<AdaptationTrace>,
+    /// The delay estimates, when the loop estimated its delay ([`LoopDelays::estimate`]).
+    pub delay_estimate: Option<DelayTrace>,
+}
+
+/// What a loop that estimated its delay saw, measurement by measurement.
+#[derive(Clone, Debug, Default)]
+pub struct DelayTrace {
+    /// Estimated delays G per measurement: 1, or one per input.
+    pub groups: usize,
+    /// Time of each measurement, s (S).
+    pub t: Vec<f64>,
+    /// The estimate after it, s (S × G).
+    pub estimates: Vec<f64>,
+    /// Its standard error, s (S × G).
+    pub standard_errors: Vec<f64>,
+    /// The plant's true delay at that time, s (S × G; of input 0 per group when one group), when the loop had a plant delay.
+    pub truth: Vec<f64>,
+    /// Counts at the end.
+    pub stats: crate::sim::DelayEstimateStats,
+    /// The options.
+    pub options: DelayEstimateOptions,
+}
+
+/// The delays of a loop, when they are not simply the told `config.delay`:
+/// the plant's own ([`PlantDelay`]: other than told, per input, drifting) and
+/// the compensator's estimation of it within a range.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct LoopDelays<'a> {
+    /// The plant's input delay; `None`: exactly `config.delay` (and its variation).
+    pub plant: Option<&'a PlantDelay>,
+    /// Estimate the delay online within a range, `config.delay` the first guess; `None`: compensate `config.delay`.
+    pub estimate: Option<&'a DelayEstimateOptions>,
 }
 
 /// What an adapting loop estimated, measurement by measurement.
@@ -202,7 +236,7 @@ pub fn simulate(
     seed: u64,
     index: u64,
 ) -> Result<SimResult> {
-    let spec = LoopSpec { plant: model, model, config, sampling, reference, adaptation: None };
+    let spec = LoopSpec { plant: model, model, config, sampling, reference, adaptation: None, delays: LoopDelays::default() };
     run_loop(&spec, predictor, seed, index, true, &mut |_, _, _| Ok(()))
 }
 
@@ -224,6 +258,8 @@ pub struct LoopSpec<'a> {
     pub reference: &'a Reference,
     /// Online adaptation of `model` (`None`: the model stays as given).
     pub adaptation: Option<&'a AdaptationOptions>,
+    /// The plant's delay and its estimation (default: both the told `config.delay`).
+    pub delays: LoopDelays<'a>,
 }
 
 /// What an observer of [`run_loop`] sees at step k, before the input of step
@@ -243,12 +279,15 @@ pub fn run_loop(
     observer: &mut Observer<'_>,
 ) -> Result<SimResult> {
     check_spec(spec)?;
-    let LoopSpec { plant, model, config, sampling, reference, adaptation } = *spec;
+    let LoopSpec { plant, model, config, sampling, reference, adaptation, delays } = *spec;
     // The loop's own compensator: every measurement arrives on time, so no history is kept.
     let options = CompensatorOptions { max_measurement_age: 0.0, time_calls: false };
     let mut compensator = Compensator::new(model, config, Some(reference.clone()), predictor, &options)?;
     if let Some(a) = adaptation {
         compensator.adapt(a)?;
+    }
+    if let Some(e) = delays.estimate {
+        compensator.estimate_delay(e)?;
     }
     let (n, substeps) = (model.nv(), config.plant_substeps);
     let side = RobotPlant {
@@ -265,7 +304,7 @@ pub fn run_loop(
         sigma: (0..2 * n).map(|i| if i < n { config.noise_std_q } else { config.noise_std_v }).collect(),
         position_dim: n,
     };
-    drive(compensator, side, start, config, sampling, seed, index, record, observer)
+    drive(compensator, side, start, config, sampling, delays.plant, seed, index, record, observer)
 }
 
 /// Refuse a spec whose parts disagree, before anything is drawn or allocated:
@@ -319,6 +358,7 @@ pub(crate) fn drive<'m, S: Controlled + 'm, P: Predictor<S>, L: LoopPlant>(
     start: LoopStart,
     config: &SimConfig,
     sampling: &Sampling,
+    plant_delay: Option<&PlantDelay>,
     seed: u64,
     index: u64,
     record: bool,
@@ -330,6 +370,20 @@ pub(crate) fn drive<'m, S: Controlled + 'm, P: Predictor<S>, L: LoopPlant>(
     // The delay line starts full of the input that holds the initial state (a robot's gravity torque).
     let hold = compensator.holding_input_at(&x)?;
     compensator.set_initial_input(&hold)?;
+    // The plant's own channel when its delay is not the line's: another delay, or one the compensator estimates.
+    let told = PlantDelay::constant(config.delay);
+    let mut channel = match (plant_delay, compensator.delay_estimator()) {
+        (Some(d), _) => Some(PlantChannel::new(d, compensator.input_len(), dt, &hold)?),
+        (None, Some(_)) => Some(PlantChannel::new(&told, compensator.input_len(), dt, &hold)?),
+        (None, None) => None,
+    };
+    if plant_delay.is_some() && !config.delay_variation.is_constant() {
+        return Err(NopError::config(
+            "plant_delay",
+            "given",
+            "no delay_variation with a plant delay of its own (give the plant a trace instead)",
+        ));
+    }
     let mut noise = stream_rng(seed, index, Stream::MeasurementNoise);
     let mut input_noise = stream_rng(seed, index, Stream::TorqueNoise);
     let (n, m) = (compensator.state_len(), compensator.input_len());
@@ -354,6 +408,18 @@ pub(crate) fn drive<'m, S: Controlled + 'm, P: Predictor<S>, L: LoopPlant>(
     };
     if let (Some(a), true) = (compensator.arrivals(), record) {
         out.horizon_steps = (0..steps).map(|k| a.arrival[k] - k).collect();
+    }
+    if let Some(e) = compensator.delay_estimator() {
+        let samples = schedule.sample_steps.len();
+        out.delay_estimate = Some(DelayTrace {
+            groups: e.groups(),
+            t: Vec::with_capacity(samples),
+            estimates: Vec::with_capacity(samples * e.groups()),
+            standard_errors: Vec::with_capacity(samples * e.groups()),
+            truth: Vec::with_capacity(samples * e.groups()),
+            options: e.options().clone(),
+            ..Default::default()
+        });
     }
     if let Some(a) = compensator.adaptation() {
         let samples = schedule.sample_steps.len();
@@ -387,10 +453,20 @@ pub(crate) fn drive<'m, S: Controlled + 'm, P: Predictor<S>, L: LoopPlant>(
                 trace.t.push(t);
                 trace.estimates.extend(trace.nominal.iter().zip(a.estimate()).map(|(n, d)| n + d));
             }
+            if let (Some(trace), Some(e)) = (out.delay_estimate.as_mut(), compensator.delay_estimator()) {
+                trace.t.push(t);
+                trace.estimates.extend(e.estimate_seconds());
+                trace.standard_errors.extend(e.standard_error_seconds());
+                let truth = plant_delay.unwrap_or(&told);
+                trace.truth.extend((0..e.groups()).map(|g| truth.delay_at(g, t)));
+            }
         }
         compensator.command_at_step(k)?;
-        // The input leaving the delay line, plus input noise, is what the plant receives now.
-        applied.copy_from_slice(compensator.applied());
+        // The input leaving the delay line (or the plant's own channel), plus input noise, is what the plant receives now.
+        match channel.as_mut() {
+            Some(ch) => ch.step(k, compensator.sent(), &mut applied),
+            None => applied.copy_from_slice(compensator.applied()),
+        }
         if config.torque_noise_std > 0.0 {
             for a in applied.iter_mut() {
                 *a += config.torque_noise_std * normal(&mut input_noise);
@@ -399,7 +475,7 @@ pub(crate) fn drive<'m, S: Controlled + 'm, P: Predictor<S>, L: LoopPlant>(
         if record {
             out.x_meas.extend_from_slice(&meas);
             out.z.extend_from_slice(compensator.predicted_state().unwrap_or(&[]));
-            out.u_cmd.extend_from_slice(compensator.last_command());
+            out.u_cmd.extend_from_slice(compensator.sent());
             out.u_applied.extend_from_slice(&applied);
         }
         plant.step(&mut x, &applied, k)?;
@@ -407,6 +483,9 @@ pub(crate) fn drive<'m, S: Controlled + 'm, P: Predictor<S>, L: LoopPlant>(
     if let (Some(trace), Some(a)) = (out.adaptation.as_mut(), compensator.adaptation()) {
         trace.standard_errors = a.standard_errors();
         trace.stats = *a.stats();
+    }
+    if let (Some(trace), Some(e)) = (out.delay_estimate.as_mut(), compensator.delay_estimator()) {
+        trace.stats = *e.stats();
     }
     let predictor = compensator.into_predictor();
     out.schedule = schedule;

@@ -79,7 +79,7 @@ pub fn run_system<S: System>(
         sigma: model.noise_sigma(config),
         position_dim: model.position_dim(),
     };
-    drive(compensator, side, start, config, sampling, seed, index, record, observer)
+    drive(compensator, side, start, config, sampling, None, seed, index, record, observer)
 }
 
 /// A system as the plant of the one loop: its RK4 flow (of `plant_substeps`

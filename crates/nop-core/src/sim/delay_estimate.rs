@@ -1,0 +1,797 @@
+//! Online estimation of an input delay that is known only within a range,
+//! one delay for all inputs or one per input.
+//!
+//! **Method: a bank of candidate delays scored against the measurements.**
+//! Between two measurements X(t_j) and X(t_k) (k − j ≤ `max_interval`), the
+//! plant model is integrated from X(t_j) under the inputs the plant received
+//! if the delay were the current estimate N̂ (RK4 steps of `step`, the held
+//! inputs entering through their moments): X̂_k. To first order in the
+//! inputs, a delay d other than N̂ changes the end state by
+//! B ΔS(d), where B = ∂f/∂u at the interval's midpoint (for a robot [0; M⁻¹],
+//! by finite differences of the model's f, so any system works) and
+//! ΔS_c(d) = dt Σ_{i=j}^{k−1} (u_c(i − d) − u_c(i − N̂_c)) is the change of
+//! input impulse on input c, read in O(1) from prefix sums of the inputs sent.
+//! The residual r = X_k − X̂_k is projected onto the inputs,
+//! ρ = (BᵀB)⁻¹ Bᵀ r (a robot: ρ = M r_q̇, the momentum the inputs did not
+//! explain), and every candidate d of the bank (each whole tick of
+//! [min_delay, max_delay], or a coarser grid for very wide ranges) adds
+//! (ρ − ΔS(d))ᵀ BᵀB (ρ − ΔS(d)) to its score (per input: the diagonal term of
+//! its own input), the older scores fading with the time constant `memory`.
+//!
+//! The estimate is the minimum of the scores, normalised by the residual's
+//! own scale, plus a weak Gaussian prior at the first guess (`config.delay`,
+//! σ = half the range): with no excitation the scores stay flat and the
+//! estimate holds the prior. The parabola through the minimum and its two
+//! neighbours gives the fraction of a tick and the standard error (the
+//! inverse curvature); the estimate is *determined* when that error is below
+//! `determined_below`.
+//!
+//! **Cost** per measurement: ⌈(k − j)/step⌉ RK4 steps (4 model evaluations
+//! each), nv + 1 evaluations for B, one nv × nv Cholesky factorisation, and
+//! two prefix-sum reads per candidate and input; nothing per tick but the
+//! rings' writes. Nothing is allocated after construction.
+//!
+//! **Per input.** Distinct delays N_c are compensated by holding each
+//! input's command for N_max − N_c ticks before it is sent, so that every
+//! command reaches the plant N_max after it was computed: the compensator
+//! then predicts over one horizon, N_max, as with a single delay.
+
+use crate::declare_params;
+use crate::error::{NopError, Result};
+use crate::sim::config::{limits, SimConfig};
+use crate::sim::delay_line::DelayLine;
+use crate::sim::integrator::Integrate;
+use crate::sim::predictor::{integrate_line, StageInputs};
+
+/// The fields of [`DelayEstimateOptions`], declared once (see [`crate::sim_config_fields`]).
+#[macro_export]
+macro_rules! delay_estimate_options_fields {
+    ($callback:ident ! { $($extra:tt)* }) => {
+        $callback! {
+            { $($extra)* }
+            /// Smallest delay the plant's input may have (the range's low end).
+            min_delay: f64 = 0.05, "s";
+            /// Largest delay the plant's input may have (the range's high end); the
+            /// first guess is `config.delay`, which must lie in the range.
+            max_delay: f64 = 0.5, "s";
+            /// One delay per input (estimated and compensated each on its own) instead
+            /// of one for all.
+            per_input: bool = false, "-";
+            /// Time constant of the scores' fading memory: longer averages the noise
+            /// out, shorter follows a drifting delay sooner.
+            memory: f64 = 2.0, "s";
+            /// RK4 step of the model run between two measurements that scores the
+            /// candidates; a whole multiple of dt.
+            step: f64 = 0.01, "s";
+            /// Longest gap between two measurements that is scored (a longer one is
+            /// skipped, and counted: the first-order model of the delay's effect
+            /// holds over short gaps).
+            max_interval: f64 = 0.2, "s";
+            /// The estimate is reported as determined when its standard error is below this.
+            determined_below: f64 = 0.002, "s";
+            /// First guesses, one per input (with `per_input`) or one; empty: `config.delay`.
+            first_guess: Vec<f64> = Vec::new(), "s";
+            /// Estimate online; false compensates the first guesses as known delays
+            /// (per-input delays that are told, not estimated).
+            estimate: bool = true, "-";
+        }
+    };
+}
+
+delay_estimate_options_fields!(declare_params! {
+    /// How a [`crate::sim::Compensator`] estimates an input delay it knows only
+    /// within [`min_delay`](Self::min_delay), [`max_delay`](Self::max_delay)
+    /// (see the [module doc](self)).
+    pub struct DelayEstimateOptions;
+    what = "delay estimate options";
+});
+
+/// Most candidate delays per input; a wider range is scored on a coarser grid.
+pub const MAX_CANDIDATES: usize = 2001;
+
+/// Counts of the estimator.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct DelayEstimateStats {
+    /// Measurement intervals scored.
+    pub updates: u64,
+    /// Intervals not scored: longer than `max_interval`, or with an input that moves nothing.
+    pub skipped: u64,
+    /// Times the compensated delay (whole ticks) changed.
+    pub changes: u64,
+}
+
+/// The delay estimator of a compensator (see the [module doc](self)).
+#[derive(Clone, Debug)]
+pub struct DelayEstimator {
+    options: DelayEstimateOptions,
+    dt: f64,
+    nv: usize,
+    /// Estimated groups: nv per input, else 1.
+    groups: usize,
+    lo: usize,
+    hi: usize,
+    spacing: usize,
+    candidates: usize,
+    step_steps: usize,
+    max_interval_steps: usize,
+    /// Ring length in ticks of the three histories.
+    cap: usize,
+    commanded: Vec<f64>,
+    sent: Vec<f64>,
+    /// prefix[t mod cap] = Σ_{0 ≤ i < t} sent(i) (nv wide).
+    prefix: Vec<f64>,
+    initial: Vec<f64>,
+    /// Ticks 0 .. newest − 1 are recorded.
+    newest: usize,
+    /// groups × candidates fading scores.
+    scores: Vec<f64>,
+    /// Per group: fading sum of the residual at the nominal, and its degrees of freedom.
+    noise_sum: Vec<f64>,
+    noise_dof: Vec<f64>,
+    /// Per group: a floor under noise_sum, 10⁻¹² of the squared impulses sent (below it, a residual is rounding).
+    noise_floor: Vec<f64>,
+    /// Per group: the first guess, ticks.
+    prior: Vec<f64>,
+    prior_std: f64,
+    /// Per group: the estimate in ticks (fractional), its whole ticks, its standard error in ticks.
+    estimate: Vec<f64>,
+    rounded: Vec<usize>,
+    standard_error: Vec<f64>,
+    previous: Option<usize>,
+    previous_x: Vec<f64>,
+    // Scratch, sized once.
+    line: DelayLine,
+    stage: StageInputs,
+    row: Vec<f64>,
+    z: Vec<f64>,
+    x_mid: Vec<f64>,
+    u_mid: Vec<f64>,
+    u_plus: Vec<f64>,
+    f0: Vec<f64>,
+    f1: Vec<f64>,
+    b: Vec<f64>,
+    gram: Vec<f64>,
+    rho: Vec<f64>,
+    ds: Vec<f64>,
+    stats: DelayEstimateStats,
+}
+
+impl DelayEstimateOptions {
+    /// Check the options against the loop's `config` (its `delay` is the first
+    /// guess) for a plant of `input_len` inputs; every error names the field.
+    pub fn validate(&self, config: &SimConfig, input_len: usize) -> Result<()> {
+        let dt = config.dt;
+        // Errors name `delay_range`, the argument users give (min_delay, max_delay).
+        for value in [self.min_delay, self.max_delay] {
+            if !(value.is_finite() && value >= 0.0) {
+                return Err(NopError::config("delay_range", value, "finite delays ≥ 0 s, (lo, hi)"));
+            }
+            let steps = value / dt;
+            if steps.round() > limits::MAX_DELAY_STEPS as f64 {
+                return Err(NopError::config(
+                    "delay_range",
+                    value,
+                    format!("at most {} steps of dt = {dt} s ({} s)", limits::MAX_DELAY_STEPS, limits::MAX_DELAY_STEPS as f64 * dt),
+                ));
+            }
+        }
+        if self.min_delay > self.max_delay {
+            return Err(NopError::config_debug("delay_range", (self.min_delay, self.max_delay), "(lo, hi) with lo ≤ hi"));
+        }
+        let inside = |d: f64| d.is_finite() && d >= self.min_delay - 0.5 * dt && d <= self.max_delay + 0.5 * dt;
+        if !inside(config.delay) {
+            return Err(NopError::config(
+                "delay",
+                config.delay,
+                format!("a first guess inside delay_range = ({}, {}) s", self.min_delay, self.max_delay),
+            ));
+        }
+        let groups = if self.per_input { input_len } else { 1 };
+        if !self.first_guess.is_empty() && self.first_guess.len() != groups {
+            return Err(NopError::config_debug(
+                "first_guess",
+                &self.first_guess,
+                format!("{groups} delay(s): one per estimated delay, or none"),
+            ));
+        }
+        if let Some(d) = self.first_guess.iter().find(|&&d| !inside(d)) {
+            return Err(NopError::config(
+                "first_guess",
+                d,
+                format!("first guesses inside delay_range = ({}, {}) s", self.min_delay, self.max_delay),
+            ));
+        }
+        if self.per_input && input_len < 2 {
+            return Err(NopError::config(
+                "per_input",
+                true,
+                format!("false for a plant with {input_len} input (one delay per input needs two or more)"),
+            ));
+        }
+        if !(self.memory.is_finite() && self.memory > 0.0) {
+            return Err(NopError::config("memory", self.memory, "a finite time > 0 s"));
+        }
+        let step = crate::sim::config::whole_steps_at_most("step", self.step, dt, limits::MAX_DELAY_STEPS)?;
+        if step == 0 {
+            return Err(NopError::config("step", self.step, format!("a whole multiple of dt = {dt} s, > 0")));
+        }
+        if !(self.max_interval.is_finite() && self.max_interval >= dt) || self.max_interval / dt > limits::MAX_DELAY_STEPS as f64 {
+            return Err(NopError::config(
+                "max_interval",
+                self.max_interval,
+                format!("a time in [dt, {} s]", limits::MAX_DELAY_STEPS as f64 * dt),
+            ));
+        }
+        if !(self.determined_below.is_finite() && self.determined_below > 0.0) {
+            return Err(NopError::config("determined_below", self.determined_below, "a finite time > 0 s"));
+        }
+        Ok(())
+    }
+}
+
+impl DelayEstimator {
+    /// An estimator for a plant of `state_len` states and `input_len` inputs
+    /// under `config` (dt, the first guess `config.delay`); `history_steps`:
+    /// how far back, beyond the range and the interval, inputs must be kept
+    /// (a late measurement's age).
+    pub fn new(
+        options: &DelayEstimateOptions,
+        config: &SimConfig,
+        state_len: usize,
+        input_len: usize,
+        history_steps: usize,
+    ) -> Result<Self> {
+        options.validate(config, input_len)?;
+        Ok(Self::new_unchecked(options, config, state_len, input_len, history_steps))
+    }
+
+    /// [`new`](Self::new) of options already checked.
+    fn new_unchecked(options: &DelayEstimateOptions, config: &SimConfig, state_len: usize, input_len: usize, history_steps: usize) -> Self {
+        let dt = config.dt;
+        let (lo, hi) = ((options.min_delay / dt).round() as usize, (options.max_delay / dt).round() as usize);
+        let groups = if options.per_input { input_len } else { 1 };
+        let spacing = (hi - lo).div_ceil(MAX_CANDIDATES - 1).max(1);
+        let candidates = (hi - lo) / spacing + 1;
+        let max_interval_steps = (options.max_interval / dt).round() as usize;
+        let cap = hi + max_interval_steps + history_steps + 2;
+        let n = input_len;
+        let prior: Vec<f64> = if options.first_guess.is_empty() {
+            vec![config.delay_steps() as f64; groups]
+        } else {
+            options.first_guess.iter().map(|d| (d / dt).round()).collect()
+        };
+        let rounded: Vec<usize> = prior.iter().map(|p| *p as usize).collect();
+        DelayEstimator {
+            options: options.clone(),
+            dt,
+            nv: n,
+            groups,
+            lo,
+            hi,
+            spacing,
+            candidates,
+            step_steps: (options.step / dt).round() as usize,
+            max_interval_steps,
+            cap,
+            commanded: vec![0.0; cap * n],
+            sent: vec![0.0; cap * n],
+            prefix: vec![0.0; cap * n],
+            initial: vec![0.0; n],
+            newest: 0,
+            scores: vec![0.0; groups * candidates],
+            noise_sum: vec![0.0; groups],
+            noise_dof: vec![0.0; groups],
+            noise_floor: vec![0.0; groups],
+            estimate: prior.clone(),
+            prior,
+            prior_std: ((hi - lo) as f64 / 2.0).max(1.0),
+            rounded,
+            standard_error: vec![((hi - lo) as f64 / 2.0).max(1.0); groups],
+            previous: None,
+            previous_x: vec![0.0; state_len],
+            line: DelayLine::with_capacity(max_interval_steps, 0, &vec![0.0; n]),
+            stage: {
+                let mut stage = StageInputs::default();
+                stage.resize(n);
+                stage
+            },
+            row: vec![0.0; n],
+            z: vec![0.0; state_len],
+            x_mid: vec![0.0; state_len],
+            u_mid: vec![0.0; n],
+            u_plus: vec![0.0; n],
+            f0: vec![0.0; state_len],
+            f1: vec![0.0; state_len],
+            b: vec![0.0; state_len * n],
+            gram: vec![0.0; n * n],
+            rho: vec![0.0; n],
+            ds: vec![0.0; n],
+            stats: DelayEstimateStats::default(),
+        }
+    }
+
+    /// The options.
+    pub fn options(&self) -> &DelayEstimateOptions {
+        &self.options
+    }
+
+    /// Back to the first guess with empty histories; `initial`: the input held before t = 0.
+    pub fn reset(&mut self, initial: &[f64]) {
+        self.initial.copy_from_slice(initial);
+        self.newest = 0;
+        self.scores.fill(0.0);
+        self.noise_sum.fill(0.0);
+        self.noise_dof.fill(0.0);
+        self.noise_floor.fill(0.0);
+        self.estimate.copy_from_slice(&self.prior);
+        for (r, p) in self.rounded.iter_mut().zip(&self.prior) {
+            *r = *p as usize;
+        }
+        self.standard_error.fill(self.prior_std);
+        self.previous = None;
+        self.stats = DelayEstimateStats::default();
+    }
+
+    /// The input held before t = 0 (what the plant received then).
+    pub fn set_initial(&mut self, initial: &[f64]) {
+        self.initial.copy_from_slice(initial);
+    }
+
+    /// Estimated groups: nv with `per_input`, else 1.
+    pub fn groups(&self) -> usize {
+        self.groups
+    }
+
+    /// The most ticks a compensated delay can take (`max_delay`).
+    pub fn max_steps(&self) -> usize {
+        self.hi
+    }
+
+    /// The compensated delay of input c, whole ticks.
+    #[inline]
+    pub fn steps_of(&self, c: usize) -> usize {
+        self.rounded[if self.groups == 1 { 0 } else { c }]
+    }
+
+    /// The longest compensated delay, whole ticks: the prediction horizon.
+    #[inline]
+    pub fn horizon_steps(&self) -> usize {
+        self.rounded.iter().copied().max().unwrap_or(0)
+    }
+
+    /// The horizon of the first guesses, whole ticks (the line's length after a reset).
+    pub fn horizon_steps_at_start(&self) -> usize {
+        self.prior.iter().map(|p| *p as usize).max().unwrap_or(0)
+    }
+
+    /// The estimates, s (one, or one per input).
+    pub fn estimate_seconds(&self) -> impl Iterator<Item = f64> + '_ {
+        self.estimate.iter().map(move |e| e * self.dt)
+    }
+
+    /// Their standard errors, s.
+    pub fn standard_error_seconds(&self) -> impl Iterator<Item = f64> + '_ {
+        self.standard_error.iter().map(move |e| e * self.dt)
+    }
+
+    /// Whether each estimate is determined (standard error below `determined_below`).
+    pub fn determined(&self) -> impl Iterator<Item = bool> + '_ {
+        self.standard_error.iter().map(move |e| e * self.dt < self.options.determined_below)
+    }
+
+    /// Counts.
+    pub fn stats(&self) -> &DelayEstimateStats {
+        &self.stats
+    }
+
+    #[inline]
+    fn slot(&self, tick: usize) -> usize {
+        tick % self.cap
+    }
+
+    /// The input sent on channel c at tick t (t < 0: the initial input).
+    #[inline]
+    fn sent_at(&self, c: usize, t: isize) -> f64 {
+        if t < 0 {
+            self.initial[c]
+        } else {
+            self.sent[self.slot(t as usize) * self.nv + c]
+        }
+    }
+
+    #[inline]
+    fn commanded_at(&self, c: usize, t: isize) -> f64 {
+        if t < 0 {
+            self.initial[c]
+        } else {
+            self.commanded[self.slot(t as usize) * self.nv + c]
+        }
+    }
+
+    /// Σ_{i < t} sent_c(i), with the initial input before 0 (t ≤ newest).
+    #[inline]
+    fn prefix_at(&self, c: usize, t: isize) -> f64 {
+        if t <= 0 {
+            t as f64 * self.initial[c]
+        } else {
+            self.prefix[self.slot(t as usize) * self.nv + c]
+        }
+    }
+
+    /// Tick k's command `cmd` (k = the next tick): what is sent now into `out`
+    /// (each input's command of N_max − N_c ticks ago; the command itself with one delay).
+    #[inline]
+    pub fn push(&mut self, k: usize, cmd: &[f64], out: &mut [f64]) {
+        debug_assert_eq!(k, self.newest);
+        let (n, s) = (self.nv, self.slot(k));
+        self.commanded[s * n..(s + 1) * n].copy_from_slice(cmd);
+        let horizon = self.horizon_steps();
+        for (c, o) in out.iter_mut().enumerate() {
+            let hold = horizon - self.steps_of(c);
+            *o = if hold == 0 { cmd[c] } else { self.commanded_at(c, k as isize - hold as isize) };
+        }
+        self.sent[s * n..(s + 1) * n].copy_from_slice(out);
+        let next = self.slot(k + 1);
+        for c in 0..n {
+            let before = self.prefix_at(c, k as isize);
+            self.prefix[next * n + c] = before + out[c];
+        }
+        self.newest = k + 1;
+    }
+
+    /// Tick k's input as it was sent (a log's command: no per-input holding); `out` receives it.
+    fn push_sent(&mut self, k: usize, sent: &[f64], out: &mut [f64]) {
+        let (n, s) = (self.nv, self.slot(k));
+        out.copy_from_slice(sent);
+        self.commanded[s * n..(s + 1) * n].copy_from_slice(sent);
+        self.sent[s * n..(s + 1) * n].copy_from_slice(sent);
+        let next = self.slot(k + 1);
+        for c in 0..n {
+            let before = self.prefix_at(c, k as isize);
+            self.prefix[next * n + c] = before + sent[c];
+        }
+        self.newest = k + 1;
+    }
+
+    /// The delay line at tick `tick` (≤ the next tick) under the current
+    /// estimates: row r is what the plant receives at tick + r, for r below
+    /// the horizon N_max (sent already, or commanded and held for sending).
+    pub fn fill_line(&mut self, tick: usize, line: &mut DelayLine) {
+        let horizon = self.horizon_steps();
+        line.clear();
+        for r in 0..horizon {
+            for c in 0..self.nv {
+                let n_c = self.steps_of(c);
+                let source = (tick + r) as isize - n_c as isize;
+                self.row[c] = if source < self.newest as isize {
+                    self.sent_at(c, source)
+                } else {
+                    self.commanded_at(c, source - (horizon - n_c) as isize)
+                };
+            }
+            line.append(&self.row);
+        }
+    }
+
+    /// Score the interval since the previous measurement with the
+    /// measurement `x` at tick k (inputs up to k recorded) on the model
+    /// `flow`, and move the estimate. Returns whether the compensated delay
+    /// (whole ticks) changed.
+    pub fn update<F: Integrate>(&mut self, flow: &mut F, k: usize, x: &[f64]) -> bool {
+        if !self.options.estimate {
+            return false;
+        }
+        let previous = self.previous.replace(k);
+        let Some(j) = previous else {
+            self.previous_x.copy_from_slice(x);
+            return false;
+        };
+        let gap = k.saturating_sub(j);
+        if gap == 0 || gap > self.max_interval_steps || k > self.newest {
+            self.stats.skipped += 1;
+            self.previous_x.copy_from_slice(x);
+            return false;
+        }
+        let (n, w) = (self.nv, x.len());
+        // The model's end state under the current estimates.
+        self.line.clear();
+        for i in j..k {
+            for c in 0..n {
+                self.row[c] = self.sent_at(c, i as isize - self.steps_of(c) as isize);
+            }
+            self.line.append(&self.row);
+        }
+        self.z.copy_from_slice(&self.previous_x);
+        integrate_line(flow, self.step_steps, &mut self.stage, &self.line, &mut self.z);
+        // B = ∂f/∂u at the interval's midpoint, by finite differences (exact for an input-affine plant).
+        for i in 0..w {
+            self.x_mid[i] = 0.5 * (self.previous_x[i] + x[i]);
+        }
+        self.u_mid.copy_from_slice(self.line.get(gap / 2));
+        flow.derivative(&self.x_mid, &self.u_mid, &mut self.f0);
+        for c in 0..n {
+            self.u_plus.copy_from_slice(&self.u_mid);
+            let h = 1e-3 * (1.0 + self.u_mid[c].abs());
+            self.u_plus[c] += h;
+            flow.derivative(&self.x_mid, &self.u_plus, &mut self.f1);
+            for i in 0..w {
+                self.b[i * n + c] = (self.f1[i] - self.f0[i]) / h;
+            }
+        }
+        // Gram matrix BᵀB and ρ = (BᵀB)⁻¹ Bᵀ r, r = x − z.
+        for a in 0..n {
+            let mut rhs = 0.0;
+            for i in 0..w {
+                rhs += self.b[i * n + a] * (x[i] - self.z[i]);
+            }
+            self.rho[a] = rhs;
+            for c in 0..n {
+                let mut s = 0.0;
+                for i in 0..w {
+                    s += self.b[i * n + a] * self.b[i * n + c];
+                }
+                self.gram[a * n + c] = s;
+            }
+        }
+        if !solve_spd(&mut self.gram, &mut self.rho, &mut self.ds, n) || !self.rho.iter().all(|v| v.is_finite()) {
+            self.stats.skipped += 1;
+            self.previous_x.copy_from_slice(x);
+            return false;
+        }
+        // solve_spd left the factor in `gram`; rebuild BᵀB for the scores.
+        for a in 0..n {
+            for c in 0..n {
+                let mut s = 0.0;
+                for i in 0..w {
+                    s += self.b[i * n + a] * self.b[i * n + c];
+                }
+                self.gram[a * n + c] = s;
+            }
+        }
+        let fade = (-(gap as f64 * self.dt) / self.options.memory).exp();
+        for s in self.scores.iter_mut() {
+            *s *= fade;
+        }
+        let dt = self.dt;
+        // The impulse each input sent over the interval, for the noise floor.
+        for c in 0..n {
+            let nominal = self.steps_of(c) as isize;
+            self.ds[c] = dt * (self.prefix_at(c, k as isize - nominal) - self.prefix_at(c, j as isize - nominal));
+        }
+        for g in 0..self.groups {
+            let impulse: f64 = if self.groups == 1 {
+                (0..n).map(|c| self.gram[c * n + c] * self.ds[c] * self.ds[c]).sum()
+            } else {
+                self.gram[g * n + g] * self.ds[g] * self.ds[g]
+            };
+            self.noise_floor[g] = fade * self.noise_floor[g] + 1e-12 * impulse;
+        }
+        // The noise scale: the residual at the current estimate.
+        if self.groups == 1 {
+            let mut q = 0.0;
+            for a in 0..n {
+                for c in 0..n {
+                    q += self.rho[a] * self.gram[a * n + c] * self.rho[c];
+                }
+            }
+            self.noise_sum[0] = fade * self.noise_sum[0] + q;
+            self.noise_dof[0] = fade * self.noise_dof[0] + n as f64;
+        } else {
+            for c in 0..n {
+                self.noise_sum[c] = fade * self.noise_sum[c] + self.gram[c * n + c] * self.rho[c] * self.rho[c];
+                self.noise_dof[c] = fade * self.noise_dof[c] + 1.0;
+            }
+        }
+        // Every candidate's score.
+        let (jj, kk) = (j as isize, k as isize);
+        for ci in 0..self.candidates {
+            let d = (self.lo + ci * self.spacing) as isize;
+            for c in 0..n {
+                let nominal = self.steps_of(c) as isize;
+                let s_d = self.prefix_at(c, kk - d) - self.prefix_at(c, jj - d);
+                let s_n = self.prefix_at(c, kk - nominal) - self.prefix_at(c, jj - nominal);
+                self.ds[c] = self.rho[c] - dt * (s_d - s_n);
+            }
+            if self.groups == 1 {
+                let mut q = 0.0;
+                for a in 0..n {
+                    let mut row = 0.0;
+                    for c in 0..n {
+                        row += self.gram[a * n + c] * self.ds[c];
+                    }
+                    q += self.ds[a] * row;
+                }
+                self.scores[ci] += q;
+            } else {
+                for c in 0..n {
+                    self.scores[c * self.candidates + ci] += self.gram[c * n + c] * self.ds[c] * self.ds[c];
+                }
+            }
+        }
+        self.stats.updates += 1;
+        self.previous_x.copy_from_slice(x);
+        let mut changed = false;
+        for g in 0..self.groups {
+            changed |= self.estimate_group(g);
+        }
+        if changed {
+            self.stats.changes += 1;
+        }
+        changed
+    }
+
+    /// The minimum of group g's normalised scores plus the prior: the estimate and its standard error.
+    fn estimate_group(&mut self, g: usize) -> bool {
+        let noise = self.noise_sum[g].max(self.noise_floor[g]);
+        let scale = if self.noise_dof[g] > 0.0 && noise > 0.0 { self.noise_dof[g] / noise } else { 0.0 };
+        let total = |ci: usize| {
+            let d = (self.lo + ci * self.spacing) as f64;
+            let p = (d - self.prior[g]) / self.prior_std;
+            self.scores[g * self.candidates + ci] * scale + p * p
+        };
+        let mut best = 0;
+        let mut best_value = f64::INFINITY;
+        for ci in 0..self.candidates {
+            let v = total(ci);
+            if v < best_value {
+                best_value = v;
+                best = ci;
+            }
+        }
+        let mut offset = 0.0;
+        let mut se = self.prior_std;
+        if best > 0 && best + 1 < self.candidates {
+            let (l, m, r) = (total(best - 1), best_value, total(best + 1));
+            let curvature = l - 2.0 * m + r;
+            if curvature > 0.0 {
+                offset = (0.5 * (l - r) / curvature).clamp(-0.5, 0.5);
+                se = ((2.0 / curvature).sqrt() * self.spacing as f64).min(self.prior_std);
+            }
+        }
+        let estimate = (self.lo + best * self.spacing) as f64 + offset * self.spacing as f64;
+        self.estimate[g] = estimate;
+        self.standard_error[g] = se;
+        let rounded = (estimate.round() as usize).clamp(self.lo, self.hi);
+        let changed = rounded != self.rounded[g];
+        self.rounded[g] = rounded;
+        changed
+    }
+}
+
+/// What [`identify_delay`] found in a log.
+#[derive(Clone, Debug, PartialEq)]
+pub struct IdentifiedDelay {
+    /// The delay, s: one, or one per input.
+    pub delays: Vec<f64>,
+    /// Their standard errors, s.
+    pub standard_errors: Vec<f64>,
+    /// Measurement intervals scored.
+    pub intervals: u64,
+}
+
+/// Offline: the input delay of a log, within `options`' range (one, or one
+/// per input): the measurements (S × state_len) taken at `sample_ticks` (S,
+/// increasing) and the inputs *commanded* at every tick from t = 0,
+/// `commanded` (K × nv; the plant received them D later), on the `model` the
+/// loop believed in. The online estimator run over the whole log without
+/// forgetting, then again with its result as the first guess (so that the
+/// model run between measurements uses it). `initial`: the input the plant
+/// received before the first command (a robot's holding torque; `None`: the
+/// first command). Errors name the argument at fault.
+pub fn identify_delay(
+    model: &crate::model::Model,
+    config: &SimConfig,
+    options: &DelayEstimateOptions,
+    sample_ticks: &[usize],
+    measurements: &[f64],
+    commanded: &[f64],
+    initial: Option<&[f64]>,
+) -> Result<IdentifiedDelay> {
+    let (n, w) = (model.nv(), 2 * model.nv());
+    crate::error::check_len("measurements", measurements.len(), sample_ticks.len() * w)?;
+    if !commanded.len().is_multiple_of(n.max(1)) {
+        return Err(NopError::Shape { what: "commanded".into(), expected: n, got: commanded.len() % n });
+    }
+    let ticks = commanded.len() / n;
+    if sample_ticks.windows(2).any(|p| p[1] <= p[0]) || sample_ticks.last().is_some_and(|&k| k > ticks) {
+        return Err(NopError::input("sample_times", format!("increasing times within the {ticks} ticks of commanded inputs")));
+    }
+    if sample_ticks.len() < 3 {
+        return Err(NopError::input("sample_times", format!("at least 3 measurements to score an interval, got {}", sample_ticks.len())));
+    }
+    if let Some(i) = measurements.iter().chain(commanded).position(|v| !v.is_finite()) {
+        return Err(NopError::input(
+            "measurements",
+            format!("finite values, got a non-finite one at flat index {i} of measurements then commanded"),
+        ));
+    }
+    let hold = initial.unwrap_or(&commanded[..n]);
+    crate::error::check_len("initial", hold.len(), n)?;
+    let mut dynamics = crate::sim::integrator::Dynamics::new(model, config.dt);
+    // The log's first guess is the middle of the range (or the user's first_guess); nothing fades offline.
+    let guess_config =
+        SimConfig { delay: config.dt * (0.5 * (options.min_delay + options.max_delay) / config.dt).round(), ..config.clone() };
+    options.validate(&guess_config, n)?;
+    let mut pass = DelayEstimateOptions { memory: f64::INFINITY, ..options.clone() };
+    let mut result = None;
+    for _ in 0..2 {
+        let mut e = DelayEstimator::new_unchecked(&pass, &guess_config, w, n, 0);
+        e.reset(hold);
+        let mut out = vec![0.0; n];
+        let mut next = 0;
+        for k in 0..=ticks {
+            while next < sample_ticks.len() && sample_ticks[next] == k {
+                e.update(&mut dynamics, k, &measurements[next * w..(next + 1) * w]);
+                next += 1;
+            }
+            if k < ticks {
+                // The log's commands went out as they were: no per-input holding offline.
+                e.push_sent(k, &commanded[k * n..(k + 1) * n], &mut out);
+            }
+        }
+        pass.first_guess = e.estimate_seconds().collect();
+        result = Some(IdentifiedDelay {
+            delays: pass.first_guess.clone(),
+            standard_errors: e.standard_error_seconds().collect(),
+            intervals: e.stats().updates,
+        });
+    }
+    Ok(result.expect("two passes"))
+}
+
+/// Solve A x = b in place (b becomes x) for a symmetric positive definite A
+/// (n × n, row-major, overwritten by its Cholesky factor); `scratch`: n.
+/// Returns false when A is not positive definite.
+fn solve_spd(a: &mut [f64], b: &mut [f64], scratch: &mut [f64], n: usize) -> bool {
+    // Scale-aware pivot floor: an input that moves nothing leaves a zero pivot.
+    let trace: f64 = (0..n).map(|i| a[i * n + i]).sum();
+    let floor = 1e-12 * trace.max(f64::MIN_POSITIVE);
+    for i in 0..n {
+        for j in 0..=i {
+            let mut s = a[i * n + j];
+            for k in 0..j {
+                s -= a[i * n + k] * a[j * n + k];
+            }
+            if i == j {
+                if s.is_nan() || s <= floor {
+                    return false;
+                }
+                a[i * n + i] = s.sqrt();
+            } else {
+                a[i * n + j] = s / a[j * n + j];
+            }
+        }
+    }
+    for i in 0..n {
+        let mut s = b[i];
+        for k in 0..i {
+            s -= a[i * n + k] * scratch[k];
+        }
+        scratch[i] = s / a[i * n + i];
+    }
+    for i in (0..n).rev() {
+        let mut s = scratch[i];
+        for k in i + 1..n {
+            s -= a[k * n + i] * b[k];
+        }
+        b[i] = s / a[i * n + i];
+    }
+    true
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn solve_spd_solves() {
+        let mut a = vec![4.0, 1.0, 1.0, 3.0];
+        let mut b = vec![1.0, 2.0];
+        let mut s = vec![0.0; 2];
+        assert!(solve_spd(&mut a, &mut b, &mut s, 2));
+        // [4 1; 1 3] x = [1; 2] → x = [1/11, 7/11]
+        assert!((b[0] - 1.0 / 11.0).abs() < 1e-14 && (b[1] - 7.0 / 11.0).abs() < 1e-14);
+        let mut singular = vec![1.0, 1.0, 1.0, 1.0];
+        assert!(!solve_spd(&mut singular, &mut [1.0, 1.0], &mut s, 2));
+    }
+}

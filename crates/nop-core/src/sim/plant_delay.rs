@@ -1,0 +1,179 @@
+//! The plant's own input delay in nop's simulations, when it is not the one
+//! the compensator is told: a constant per input (any time, not only whole
+//! ticks), or a trace D(t) that drifts or jitters. The compensator never
+//! sees it; studies of a wrong or estimated delay run the plant on it.
+//!
+//! A command sent at tick i is held over [t_i, t_{i+1}); the plant receives it
+//! D later. Over the step [t_k, t_{k+1}) with D/dt = n + f (n whole, 0 ≤ f < 1)
+//! the plant's input is the command of tick k − n − 1 for a fraction f of the
+//! step and that of tick k − n for the rest: the step's input is their
+//! average, (1 − f)·u(k − n) + f·u(k − n − 1), the same impulse as the
+//! shifted hold. Before t = 0 the plant receives the initial input.
+
+use crate::error::{NopError, Result};
+use crate::sim::config::limits;
+
+/// The delay of the plant's inputs (see the [module doc](self)).
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum PlantDelay {
+    /// One delay for every input (one value) or one per input, s.
+    Constant {
+        /// The delays, s: one, or one per input.
+        delays: Vec<f64>,
+    },
+    /// A delay D(t) for every input, linearly interpolated between the
+    /// samples `(times[i], delays[i])` and held beyond the ends.
+    Trace {
+        /// Sample times, s, increasing.
+        times: Vec<f64>,
+        /// The delay at each, s.
+        delays: Vec<f64>,
+    },
+}
+
+impl PlantDelay {
+    /// One delay for all inputs, s.
+    pub fn constant(delay: f64) -> Self {
+        PlantDelay::Constant { delays: vec![delay] }
+    }
+
+    /// Check it for a plant of `input_len` inputs at step `dt`; errors name `plant_delay`.
+    pub fn validate(&self, input_len: usize, dt: f64) -> Result<()> {
+        let check = |d: f64| -> Result<()> {
+            if !(d.is_finite() && d >= 0.0) || d / dt > limits::MAX_DELAY_STEPS as f64 {
+                return Err(NopError::config(
+                    "plant_delay",
+                    d,
+                    format!("delays that are finite, ≥ 0 and at most {} s", limits::MAX_DELAY_STEPS as f64 * dt),
+                ));
+            }
+            Ok(())
+        };
+        match self {
+            PlantDelay::Constant { delays } => {
+                if delays.len() != 1 && delays.len() != input_len {
+                    return Err(NopError::config_debug("plant_delay", delays, format!("one delay, or one per input ({input_len})")));
+                }
+                delays.iter().try_for_each(|&d| check(d))
+            }
+            PlantDelay::Trace { times, delays } => {
+                if times.is_empty() || times.len() != delays.len() {
+                    return Err(NopError::config(
+                        "plant_delay",
+                        format!("{} times, {} delays", times.len(), delays.len()),
+                        "a trace of as many times as delays, at least one",
+                    ));
+                }
+                if times.iter().any(|t| !t.is_finite()) || times.windows(2).any(|w| w[1] <= w[0]) {
+                    return Err(NopError::config_debug("plant_delay.times", &times[..times.len().min(8)], "finite, increasing times"));
+                }
+                delays.iter().try_for_each(|&d| check(d))
+            }
+        }
+    }
+
+    /// The most delay steps it reaches (rounded up).
+    pub fn max_steps(&self, dt: f64) -> usize {
+        let max = match self {
+            PlantDelay::Constant { delays } | PlantDelay::Trace { delays, .. } => delays.iter().copied().fold(0.0, f64::max),
+        };
+        (max / dt).ceil() as usize
+    }
+
+    /// Input c's delay at time t, s.
+    #[inline]
+    pub fn delay_at(&self, c: usize, t: f64) -> f64 {
+        match self {
+            PlantDelay::Constant { delays } => delays[if delays.len() == 1 { 0 } else { c }],
+            PlantDelay::Trace { times, delays } => {
+                let i = times.partition_point(|&s| s <= t);
+                if i == 0 {
+                    delays[0]
+                } else if i == times.len() {
+                    delays[i - 1]
+                } else {
+                    let (t0, t1) = (times[i - 1], times[i]);
+                    delays[i - 1] + (delays[i] - delays[i - 1]) * (t - t0) / (t1 - t0)
+                }
+            }
+        }
+    }
+}
+
+/// The plant's input channel: the commands sent, delayed by a [`PlantDelay`].
+#[derive(Clone, Debug)]
+pub struct PlantChannel {
+    delay: PlantDelay,
+    dt: f64,
+    nv: usize,
+    cap: usize,
+    sent: Vec<f64>,
+    initial: Vec<f64>,
+}
+
+impl PlantChannel {
+    /// A channel of `input_len` inputs at step `dt`, holding `initial` before t = 0.
+    pub fn new(delay: &PlantDelay, input_len: usize, dt: f64, initial: &[f64]) -> Result<Self> {
+        delay.validate(input_len, dt)?;
+        let cap = delay.max_steps(dt) + 2;
+        Ok(PlantChannel { delay: delay.clone(), dt, nv: input_len, cap, sent: vec![0.0; cap * input_len], initial: initial.to_vec() })
+    }
+
+    #[inline]
+    fn sent_at(&self, c: usize, tick: isize) -> f64 {
+        if tick < 0 {
+            self.initial[c]
+        } else {
+            self.sent[(tick as usize % self.cap) * self.nv + c]
+        }
+    }
+
+    /// The command `sent` at tick k goes in; the plant's input over [t_k, t_{k+1}) comes out in `applied`.
+    #[inline]
+    pub fn step(&mut self, k: usize, sent: &[f64], applied: &mut [f64]) {
+        let s = k % self.cap;
+        self.sent[s * self.nv..(s + 1) * self.nv].copy_from_slice(sent);
+        let t = k as f64 * self.dt;
+        for (c, a) in applied.iter_mut().enumerate() {
+            let steps = self.delay.delay_at(c, t) / self.dt;
+            // Within 1e-9 of a whole tick counts as whole (a told delay of 0.2 s at dt 1 ms is 200 ticks).
+            let rounded = steps.round();
+            let steps = if (steps - rounded).abs() < 1e-9 { rounded } else { steps };
+            let n = steps.floor();
+            let f = steps - n;
+            let i = k as isize - n as isize;
+            let now = self.sent_at(c, i);
+            *a = if f == 0.0 { now } else { (1.0 - f) * now + f * self.sent_at(c, i - 1) };
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_whole_delay_shifts_and_a_fraction_averages() {
+        let mut ch = PlantChannel::new(&PlantDelay::Constant { delays: vec![0.002, 0.0025] }, 2, 0.001, &[-1.0, -1.0]).unwrap();
+        let mut out = [0.0; 2];
+        let mut got = vec![];
+        for k in 0..6 {
+            ch.step(k, &[k as f64, k as f64], &mut out);
+            got.push(out);
+        }
+        assert_eq!(got.iter().map(|o| o[0]).collect::<Vec<_>>(), vec![-1.0, -1.0, 0.0, 1.0, 2.0, 3.0]);
+        // 2.5 ticks: half of tick k − 2's command, half of tick k − 3's.
+        assert_eq!(got.iter().map(|o| o[1]).collect::<Vec<_>>(), vec![-1.0, -1.0, -0.5, 0.5, 1.5, 2.5]);
+    }
+
+    #[test]
+    fn a_trace_interpolates_and_bad_delays_are_refused() {
+        let d = PlantDelay::Trace { times: vec![0.0, 1.0], delays: vec![0.1, 0.3] };
+        assert!((d.delay_at(0, 0.5) - 0.2).abs() < 1e-15 && d.delay_at(0, 2.0) == 0.3 && d.delay_at(0, -1.0) == 0.1);
+        assert!(PlantDelay::constant(-0.1).validate(6, 0.001).is_err());
+        assert!(PlantDelay::constant(f64::NAN).validate(6, 0.001).is_err());
+        assert!(PlantDelay::Constant { delays: vec![0.1, 0.2] }.validate(6, 0.001).is_err());
+        assert!(PlantDelay::Trace { times: vec![1.0, 0.0], delays: vec![0.1, 0.2] }.validate(6, 0.001).is_err());
+    }
+}
