@@ -150,3 +150,23 @@ fn bad_ranges_are_typed_errors_that_change_nothing() {
     c.measure(0.0, &[0.0; 12]).unwrap();
     assert!(matches!(c.estimate_delay(&range()), Err(NopError::Input { .. })));
 }
+
+#[test]
+fn a_delay_that_jumps_is_followed_within_a_second() {
+    // 0.2 s, then 0.24 s from t = 4 s (a network's route change).
+    let plant = PlantDelay::Trace { times: vec![0.0, 3.999, 4.0], delays: vec![0.2, 0.2, 0.24] };
+    let r = run(&plant, 0.2, Some(&range()), 7.0, 0).unwrap();
+    let trace = r.delay_estimate.as_ref().unwrap();
+    let at = |t: f64| trace.estimates[trace.t.iter().position(|&s| s >= t).unwrap()];
+    assert!((at(3.9) - 0.2).abs() < 0.002, "before the jump {}", at(3.9));
+    assert!((at(5.0) - 0.24).abs() < 0.003, "a second after the jump {}", at(5.0));
+    assert!(trace.stats.restarts >= 1, "{:?}", trace.stats);
+    // Without the fast bank, the fading memory alone is still far off a second later.
+    let slow = DelayEstimateOptions { change_threshold: 0.0, ..range() };
+    let fast_error = (at(5.0) - 0.24).abs();
+    if let Ok(r) = run(&plant, 0.2, Some(&slow), 5.0, 0) {
+        let trace = r.delay_estimate.as_ref().unwrap();
+        let slow_error = (trace.estimates[trace.t.len() - 1] - 0.24).abs();
+        assert!(trace.stats.restarts == 0 && slow_error > fast_error, "slow {slow_error}, fast {fast_error}");
+    }
+}

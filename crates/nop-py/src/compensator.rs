@@ -293,6 +293,7 @@ impl PyCompensator {
             e.set_item("updates", stats.updates)?;
             e.set_item("skipped", stats.skipped)?;
             e.set_item("changes", stats.changes)?;
+            e.set_item("restarts", stats.restarts)?;
             d.set_item("delay", e)?;
         }
         Ok(d)

@@ -116,6 +116,7 @@ pub fn trace_dict<'py>(py: Python<'py>, trace: &DelayTrace) -> PyResult<Bound<'p
     d.set_item("updates", trace.stats.updates)?;
     d.set_item("skipped", trace.stats.skipped)?;
     d.set_item("changes", trace.stats.changes)?;
+    d.set_item("restarts", trace.stats.restarts)?;
     d.set_item("options", crate::convert::to_py(py, &trace.options)?)?;
     Ok(d)
 }

@@ -69,6 +69,18 @@ macro_rules! delay_estimate_options_fields {
             max_interval: f64 = 0.2, "s";
             /// The estimate is reported as determined when its standard error is below this.
             determined_below: f64 = 0.002, "s";
+            /// Time constant of a second, fast-fading score bank that detects a jump of the
+            /// delay: when it disagrees with the main bank by more than `change_threshold`,
+            /// the main bank restarts from it.
+            change_memory: f64 = 0.3, "s";
+            /// How much better (in squared standard deviations of the residual) the fast
+            /// bank's minimum must explain the recent measurements than the main estimate
+            /// does before the main bank restarts (0: never).
+            change_threshold: f64 = 25.0, "-";
+            /// Gain of the filter on the states no input drives (a robot's q): the model
+            /// run of the next interval starts from q̂ + gain·(q − q̂), q̂ the model's end
+            /// state, instead of the measured q (1: as measured).
+            position_filter: f64 = 0.3, "-";
             /// First guesses, one per input (with `per_input`) or one; empty: `config.delay`.
             first_guess: Vec<f64> = Vec::new(), "s";
             /// Estimate online; false compensates the first guesses as known delays
@@ -98,6 +110,8 @@ pub struct DelayEstimateStats {
     pub skipped: u64,
     /// Times the compensated delay (whole ticks) changed.
     pub changes: u64,
+    /// Times the main score bank restarted from the fast one (a jump of the delay detected).
+    pub restarts: u64,
 }
 
 /// The delay estimator of a compensator (see the [module doc](self)).
@@ -125,6 +139,8 @@ pub struct DelayEstimator {
     newest: usize,
     /// groups × candidates fading scores.
     scores: Vec<f64>,
+    /// The same, fading with `change_memory`.
+    fast: Vec<f64>,
     /// Per group: fading sum of the residual at the nominal, and its degrees of freedom.
     noise_sum: Vec<f64>,
     noise_dof: Vec<f64>,
@@ -222,6 +238,15 @@ impl DelayEstimateOptions {
                 format!("a time in [dt, {} s]", limits::MAX_DELAY_STEPS as f64 * dt),
             ));
         }
+        if !(self.change_memory.is_finite() && self.change_memory > 0.0) {
+            return Err(NopError::config("change_memory", self.change_memory, "a finite time > 0 s"));
+        }
+        if !(self.change_threshold.is_finite() && self.change_threshold >= 0.0) {
+            return Err(NopError::config("change_threshold", self.change_threshold, "a finite number ≥ 0 (0: never restart)"));
+        }
+        if !(self.position_filter > 0.0 && self.position_filter <= 1.0) {
+            return Err(NopError::config("position_filter", self.position_filter, "a gain in (0, 1]"));
+        }
         if !(self.determined_below.is_finite() && self.determined_below > 0.0) {
             return Err(NopError::config("determined_below", self.determined_below, "a finite time > 0 s"));
         }
@@ -279,6 +304,7 @@ impl DelayEstimator {
             initial: vec![0.0; n],
             newest: 0,
             scores: vec![0.0; groups * candidates],
+            fast: vec![0.0; groups * candidates],
             noise_sum: vec![0.0; groups],
             noise_dof: vec![0.0; groups],
             noise_floor: vec![0.0; groups],
@@ -320,6 +346,7 @@ impl DelayEstimator {
         self.initial.copy_from_slice(initial);
         self.newest = 0;
         self.scores.fill(0.0);
+        self.fast.fill(0.0);
         self.noise_sum.fill(0.0);
         self.noise_dof.fill(0.0);
         self.noise_floor.fill(0.0);
@@ -552,6 +579,10 @@ impl DelayEstimator {
         for s in self.scores.iter_mut() {
             *s *= fade;
         }
+        let fade_fast = (-(gap as f64 * self.dt) / self.options.change_memory).exp();
+        for s in self.fast.iter_mut() {
+            *s *= fade_fast;
+        }
         let dt = self.dt;
         // The impulse each input sent over the interval, for the noise floor.
         for c in 0..n {
@@ -602,14 +633,24 @@ impl DelayEstimator {
                     q += self.ds[a] * row;
                 }
                 self.scores[ci] += q;
+                self.fast[ci] += q;
             } else {
                 for c in 0..n {
-                    self.scores[c * self.candidates + ci] += self.gram[c * n + c] * self.ds[c] * self.ds[c];
+                    let q = self.gram[c * n + c] * self.ds[c] * self.ds[c];
+                    self.scores[c * self.candidates + ci] += q;
+                    self.fast[c * self.candidates + ci] += q;
                 }
             }
         }
         self.stats.updates += 1;
-        self.previous_x.copy_from_slice(x);
+        // The next interval starts from the measurement, its components that no input drives
+        // (a robot's q) filtered against the model's end state: their noise, through gravity
+        // over the interval, is most of the residual's otherwise.
+        let gain = self.options.position_filter;
+        for i in 0..w {
+            let driven = (0..n).any(|c| self.b[i * n + c] != 0.0);
+            self.previous_x[i] = if driven { x[i] } else { self.z[i] + gain * (x[i] - self.z[i]) };
+        }
         let mut changed = false;
         for g in 0..self.groups {
             changed |= self.estimate_group(g);
@@ -620,28 +661,45 @@ impl DelayEstimator {
         changed
     }
 
+    /// Group g's normalised score plus the prior at candidate ci.
+    #[inline]
+    fn total(&self, g: usize, ci: usize, scale: f64) -> f64 {
+        let d = (self.lo + ci * self.spacing) as f64;
+        let p = (d - self.prior[g]) / self.prior_std;
+        self.scores[g * self.candidates + ci] * scale + p * p
+    }
+
     /// The minimum of group g's normalised scores plus the prior: the estimate and its standard error.
     fn estimate_group(&mut self, g: usize) -> bool {
         let noise = self.noise_sum[g].max(self.noise_floor[g]);
         let scale = if self.noise_dof[g] > 0.0 && noise > 0.0 { self.noise_dof[g] / noise } else { 0.0 };
-        let total = |ci: usize| {
-            let d = (self.lo + ci * self.spacing) as f64;
-            let p = (d - self.prior[g]) / self.prior_std;
-            self.scores[g * self.candidates + ci] * scale + p * p
-        };
+        let row = g * self.candidates..(g + 1) * self.candidates;
         let mut best = 0;
         let mut best_value = f64::INFINITY;
-        for ci in 0..self.candidates {
-            let v = total(ci);
-            if v < best_value {
-                best_value = v;
-                best = ci;
+        for attempt in 0..2 {
+            best_value = f64::INFINITY;
+            for ci in 0..self.candidates {
+                let v = self.total(g, ci, scale);
+                if v < best_value {
+                    best_value = v;
+                    best = ci;
+                }
             }
+            // A jump: the recent measurements (the fast bank) explained far better by another delay.
+            let fast = &self.fast[row.clone()];
+            let fast_min = fast.iter().copied().fold(f64::INFINITY, f64::min);
+            let threshold = self.options.change_threshold;
+            if attempt > 0 || threshold == 0.0 || scale * (fast[best] - fast_min) <= threshold {
+                break;
+            }
+            let (slow, quick) = (&mut self.scores[row.clone()], &self.fast[row.clone()]);
+            slow.copy_from_slice(quick);
+            self.stats.restarts += 1;
         }
         let mut offset = 0.0;
         let mut se = self.prior_std;
         if best > 0 && best + 1 < self.candidates {
-            let (l, m, r) = (total(best - 1), best_value, total(best + 1));
+            let (l, m, r) = (self.total(g, best - 1, scale), best_value, self.total(g, best + 1, scale));
             let curvature = l - 2.0 * m + r;
             if curvature > 0.0 {
                 offset = (0.5 * (l - r) / curvature).clamp(-0.5, 0.5);
