@@ -99,3 +99,33 @@ def test_per_input_needs_two_inputs_and_bad_plant_delays_are_refused():
         with pytest.raises(ConfigError) as e:
             nop.simulate(config=nop.Config(duration=0.5), plant_delay=bad)
         assert e.value.field == "plant_delay", bad
+
+
+def test_a_log_gives_its_delay_and_payload_with_standard_errors(tmp_path):
+    from nop.cli import main
+    from nop.identify import identify_file, save_log
+
+    nominal = nop.Robot.xarm6()
+    plant = nominal.with_payload(1.0)
+    run = nop.simulate(
+        robot=plant, model_robot=nominal, config=nop.Config(delay=0.2, duration=20), delay_range=(0.05, 0.5), plant_delay=0.23
+    )
+    run.robot = plant
+    log = save_log(run, tmp_path / "log.npz")
+    fit = identify_file(log, nominal, delay_range=(0.05, 0.5))
+    (delay,), (se,) = fit["delay"]["delays"], fit["delay"]["standard_errors"]
+    assert abs(delay - 0.23) < 0.004 and 0 < se < 0.003, (delay, se)
+    mass = dict(zip(fit["names"], fit["estimate"]))["link6.payload.m"]
+    assert abs(mass - 1.0) < 0.02, mass
+    # Told the delay instead, the payload comes out the same way; the log's own inputs need neither.
+    given = identify_file(log, nominal, delay=0.23)
+    assert abs(dict(zip(given["names"], given["estimate"]))["link6.payload.m"] - 1.0) < 0.02
+    assert main(["identify", str(log), "--delay-range", "0.05", "0.5"]) == 0
+    # A log of applied inputs only cannot show its delay: one line, status 2.
+    data = dict(np.load(log))
+    del data["commanded"]
+    np.savez(tmp_path / "applied_only.npz", **data)
+    assert main(["identify", str(tmp_path / "applied_only.npz"), "--delay-range", "0.05", "0.5"]) == 2
+    with pytest.raises(ConfigError) as e:
+        identify_file(log, nominal, delay_range=(0.5, 0.05))
+    assert e.value.field == "delay_range"

@@ -242,7 +242,9 @@ def _replaced(arrays: dict, **changes) -> dict:
         ({"measurements": np.zeros((3, 12))}, ["measurements", "one row per sample time"]),
         ({"applied": np.zeros((10, 5))}, ["applied", "(K, 6)"]),
         ({"applied": np.array([1 + 2j])}, ["applied", "real numbers"]),
-        ({"applied": None}, ["lacks ['applied']"]),
+        ({"applied": None, "commanded": None}, ["lacks ['applied']"]),
+        ({"applied": None}, ["applied: absent", "--delay-range"]),  # commanded only: the delay is needed
+        ({"commanded": np.zeros((10, 5))}, ["commanded", "(K, 6)"]),
     ],
 )
 def test_odd_log_arrays_are_one_line_naming_the_file_and_field(capsys, tmp_path, small_log, changes, fields) -> None:

@@ -22,6 +22,7 @@ __all__ = [
     "desired_states",
     "describe_adaptation_options",
     "describe_delay_options",
+    "identify_delay",
     "identify_log",
     "DELAY_PADDING",
     "NopError",
@@ -618,6 +619,19 @@ def simulate(
 
 def describe_adaptation_options() -> str:
     """Every online-adaptation option (``adapt=``) with its unit, default and meaning."""
+
+def identify_delay(
+    robot: Robot,
+    config: Config,
+    sample_times: Sequence[float],
+    measurements: Any,
+    commanded: Any,
+    delay_range: tuple[float, float],
+    per_input: bool = False,
+    delay_options: dict[str, Any] | None = None,
+    initial: Sequence[float] | None = None,
+) -> dict[str, Any]:
+    """The input delay of a log; use ``nop.identify.identify_delay``."""
 
 def describe_delay_options() -> str:
     """Every option of the delay's online estimation (``delay_options=``) with its unit, default and meaning."""

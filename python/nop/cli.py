@@ -458,18 +458,32 @@ def _identify(a: argparse.Namespace) -> int:
     if a.scaled_link:
         adapt["scaled_links"] = a.scaled_link
     robot = _robot(a)
-    fit = identify_file(a.log, robot, adapt=adapt, momentum_window=a.momentum_window)
+    delay_range = tuple(a.delay_range) if a.delay_range else None
+    fit = identify_file(
+        a.log, robot, adapt=adapt, momentum_window=a.momentum_window, delay_range=delay_range, per_input=a.per_input, delay=a.delay
+    )
+    if "delay" in fit and not fit["delay"].get("given"):
+        d = fit["delay"]
+        delays = ", ".join(f"{x * 1e3:.2f} ± {se * 1e3:.2f} ms" for x, se in zip(d["delays"], d["standard_errors"]))
+        print(f"input delay{'s per input' if a.per_input else ''} from {d['intervals']} intervals: {delays}")
     print(f"identified from {a.log}: {fit['updates']} momentum balances, {fit['skipped']} intervals skipped")
     print("| parameter | nominal | estimate | standard error |\n| --- | --- | --- | --- |")
     for name, nominal, value, se in zip(fit["names"], fit["nominal"], fit["estimate"], fit["standard_errors"]):
         print(f"| {name} | {nominal:.6g} | {value:.6g} | {se:.2g} |")
     print(f"\nvariance factor {fit['variance_factor']:.3f} (near 1: the assumed noise holds); condition number {fit['condition']:.3g}")
     if a.out:
-        record = {k: (v.tolist() if hasattr(v, "tolist") else v) for k, v in fit.items() if k != "robot"}
+        record = {k: _plain(v) for k, v in fit.items() if k != "robot"}
         record["identified_robot"] = describe_robot(fit["robot"])
         atomic_write_text(a.out, json.dumps({"log": str(a.log), "adapt": adapt, **record}, indent=2))
         print(f"wrote {a.out}")
     return 0
+
+
+def _plain(v: Any) -> Any:
+    """`v` with its arrays as lists, nested dicts too (for JSON)."""
+    if isinstance(v, dict):
+        return {k: _plain(x) for k, x in v.items()}
+    return v.tolist() if hasattr(v, "tolist") else v
 
 
 def _identify_command(sub: Any) -> None:
@@ -490,6 +504,18 @@ def _identify_command(sub: Any) -> None:
         default=None,
         metavar="S",
         help="shortest span of one balance, s (default the core's 0.2)",
+    )
+    ident.add_argument(
+        "--delay-range",
+        nargs=2,
+        type=non_negative_float,
+        default=None,
+        metavar=("LO", "HI"),
+        help="estimate the input delay within [LO, HI] s from the log's commanded inputs first (nop.identify.identify_delay)",
+    )
+    ident.add_argument("--per-input", action="store_true", help="with --delay-range, one delay per input")
+    ident.add_argument(
+        "--delay", type=non_negative_float, default=None, metavar="S", help="the input delay, s, when it is known (with commanded inputs)"
     )
     ident.add_argument("--out", default=None, metavar="JSON", help="also write the estimate and the identified robot's record here")
     ident.set_defaults(func=_identify)

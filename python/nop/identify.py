@@ -29,6 +29,10 @@ array              shape       meaning
 ``sample_times``   (S,)        when each measurement was taken, s, on the dt grid
 ``measurements``   (S, 2nv)    the measured [q, q̇] at those times (noisy is fine)
 ``applied``        (K, nv)     the input the plant received at every tick from t = 0
+``commanded``      (K, nv)     optional: the input sent at every tick from t = 0 (it
+                               reaches the plant D later); with it, the delay can be
+                               estimated (``nop identify LOG --delay-range LO HI``) or
+                               given (``--delay S``) and ``applied`` may be left out
 ``dt``             ()          the control step, s
 ``metadata``       () string   JSON: the config, the robot record, who wrote it
 =================  ==========  ====================================================
@@ -241,7 +245,9 @@ def identify_run(
 
 
 LOG_FORMAT = "nop-log/1"
-LOG_ARRAYS = ("sample_times", "measurements", "applied", "dt")
+LOG_ARRAYS = ("sample_times", "measurements", "dt")
+#: The inputs of a log: at least one of them (see the format above).
+LOG_INPUTS = ("applied", "commanded")
 
 
 def save_log(run: Any, path: str | Path) -> Path:
@@ -266,6 +272,7 @@ def save_log(run: Any, path: str | Path) -> Path:
         sample_times=ticks * dt,
         measurements=np.asarray(run.x_meas, dtype=np.float64)[ticks],
         applied=np.asarray(run.u_applied, dtype=np.float64),
+        commanded=np.asarray(run.u_cmd, dtype=np.float64),
         dt=np.float64(dt),
         metadata=np.array(json.dumps(metadata)),
     )
@@ -285,7 +292,7 @@ def load_log(path: str | Path) -> dict[str, Any]:
     from nop.errors import io_error
 
     unreadable = (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile)
-    hint = f"a log holds {list(LOG_ARRAYS)}; nop.identify.save_log writes one"
+    hint = f"a log holds {list(LOG_ARRAYS)} and 'applied' or 'commanded'; nop.identify.save_log writes one"
     try:
         f = np.load(path, allow_pickle=False)
     except unreadable as e:
@@ -294,29 +301,33 @@ def load_log(path: str | Path) -> dict[str, Any]:
         raise io_error(path, f"holds one array (a .npy), not a .npz log ({hint})")
     with f:
         missing = [a for a in LOG_ARRAYS if a not in f.files]
+        if not any(a in f.files for a in LOG_INPUTS):
+            missing.append("applied")
         if missing:
             raise io_error(path, f"lacks {missing} ({hint})")
         log: dict[str, Any] = {}
-        for name in (*LOG_ARRAYS, "metadata"):
+        for name in (*LOG_ARRAYS, *LOG_INPUTS, "metadata"):
             if name not in f.files:
                 continue
             try:
                 log[name] = f[name]
             except unreadable as e:
                 raise io_error(path, f"{name}: unreadable ({type(e).__name__}: {e}); the file is damaged or truncated") from e
-    for name in LOG_ARRAYS:
+    for name in (n for n in (*LOG_ARRAYS, *LOG_INPUTS) if n in log):
         kind = log[name].dtype.kind
         if kind not in "iuf":
             raise io_error(path, f"{name}: real numbers expected, got an array of dtype {log[name].dtype}")
-    times, measurements, applied = log["sample_times"], log["measurements"], log["applied"]
+    times, measurements = log["sample_times"], log["measurements"]
     if times.ndim != 1:
         raise io_error(path, f"sample_times: shape (S,) expected, got {times.shape}")
     if measurements.ndim != 2 or measurements.shape[0] != times.size:
         raise io_error(path, f"measurements: shape ({times.size}, 2nv), one row per sample time, expected, got {measurements.shape}")
-    if applied.ndim != 2 or 2 * applied.shape[1] != measurements.shape[1]:
-        raise io_error(
-            path, f"applied: shape (K, {measurements.shape[1] // 2}), nv per tick as [q, q̇] has 2nv, expected, got {applied.shape}"
-        )
+    for name in (n for n in LOG_INPUTS if n in log):
+        inputs = log[name]
+        if inputs.ndim != 2 or 2 * inputs.shape[1] != measurements.shape[1]:
+            raise io_error(
+                path, f"{name}: shape (K, {measurements.shape[1] // 2}), nv per tick as [q, q̇] has 2nv, expected, got {inputs.shape}"
+            )
     dt = log["dt"]
     if dt.shape != () or not np.isfinite(dt) or not dt > 0:
         got = f"shape {dt.shape}" if dt.shape != () else f"{dt.item()!r}"
@@ -348,17 +359,77 @@ def _log_metadata(path: str | Path, raw: np.ndarray | None) -> dict[str, Any]:
     return metadata
 
 
-def identify_file(
+def identify_delay(
+    robot: _core.Robot,
+    config: Any,
+    sample_times: Any,
+    measurements: Any,
+    commanded: Any,
+    delay_range: tuple[float, float],
+    per_input: bool = False,
+    delay_options: dict[str, Any] | None = None,
+) -> dict[str, Any]:
+    """The input delay of a log within `delay_range` (s), one or one per input
+    (`per_input`): `measurements` (S, 2nv) taken at `sample_times` (S, s) and the inputs
+    `commanded` (K, nv) sent at every tick from t = 0, on `robot`, the model the loop
+    believed in. The online estimator (`nop_core::sim::delay_estimate`) run over the whole
+    log without forgetting, twice (the second run from the first's estimate). Before the
+    first command the plant is taken to hold the gravity torque at the first measurement.
+
+    Returns ``delays`` and ``standard_errors`` (s, one or nv), ``intervals`` (scored) and
+    the ``options``. Bad input is a nop error naming the argument."""
+    measurements = np.asarray(measurements, dtype=np.float64)
+    nv = robot.nv
+    initial = (
+        list(robot.gravity(measurements[0, :nv]))
+        if measurements.ndim == 2 and measurements.shape[1:] == (2 * nv,) and len(measurements)
+        else None
+    )
+    return _core.identify_delay(
+        robot,
+        config,
+        list(map(float, np.asarray(sample_times).ravel())),
+        measurements,
+        commanded,
+        delay_range,
+        per_input=per_input,
+        delay_options=delay_options,
+        initial=initial,
+    )
+
+
+def applied_from_commanded(commanded: Any, delays: Any, dt: float, initial: Any) -> np.ndarray:
+    """The inputs the plant received, (K, nv), when `commanded` (K, nv) reached it `delays`
+    later (s: one, or one per input; rounded to whole ticks); `initial` (nv) before."""
+    commanded = np.asarray(commanded, dtype=np.float64)
+    steps = np.broadcast_to(np.rint(np.asarray(delays, dtype=np.float64) / dt).astype(np.int64), (commanded.shape[1],))
+    applied = np.empty_like(commanded)
+    for c, n in enumerate(steps):
+        applied[:n, c] = initial[c]
+        applied[n:, c] = commanded[: len(commanded) - n, c]
+    return applied
+
+
+def identify_file(  # noqa: PLR0913 — the log's identification and its delay's
     path: str | Path,
     robot: _core.Robot,
     adapt: bool | dict[str, Any] | None = None,
     max_prior_fraction: float | None = None,
     momentum_window: float | None = None,
+    delay_range: tuple[float, float] | None = None,
+    per_input: bool = False,
+    delay: float | None = None,
 ) -> dict[str, Any]:
     """`identify_log` on a log file (`load_log`), with the config it records (or the
     defaults at its dt). A recorded config that is not one, or whose dt is not the log's,
-    is a `NopIOError` naming the file and the field."""
-    from nop.errors import ConfigError, io_error
+    is a `NopIOError` naming the file and the field.
+
+    With `delay_range` (s) the log's input delay is estimated first from its ``commanded``
+    inputs (`identify_delay`, one per input with `per_input`), and the inputs the plant
+    received are the commands that many ticks earlier; with `delay` (s) it is given. The
+    result then has ``delay``: ``delays``, ``standard_errors``, ``intervals`` (or the given
+    delay). Without either, the log's ``applied`` inputs are used."""
+    from nop.errors import ConfigError, config_error, io_error
 
     log = load_log(path)
     recorded = log["metadata"].get("config")
@@ -368,12 +439,38 @@ def identify_file(
         raise io_error(path, f"{'metadata.config' if recorded else 'dt'}: {e}") from e
     if config.dt != log["dt"]:
         raise io_error(path, f"dt: {log['dt']} s differs from the recorded config's (metadata.config.dt = {config.dt} s)")
-    return identify_log(robot, config, log["sample_times"], log["measurements"], log["applied"], adapt, max_prior_fraction, momentum_window)
+    found: dict[str, Any] | None = None
+    if delay_range is not None or delay is not None:
+        if "commanded" not in log:
+            raise io_error(path, "commanded: the inputs as sent are needed to estimate or apply a delay (the log holds only 'applied')")
+        if delay_range is not None and delay is not None:
+            raise config_error("delay", delay, "None with delay_range (the delay is either estimated or given)")
+        nv = robot.nv
+        initial = robot.gravity(log["measurements"][0, :nv])
+        if delay_range is not None:
+            found = identify_delay(robot, config, log["sample_times"], log["measurements"], log["commanded"], delay_range, per_input)
+            delays = found["delays"]
+        else:
+            if not (isinstance(delay, (int, float)) and np.isfinite(delay) and delay >= 0):
+                raise config_error("delay", delay, "a finite delay ≥ 0 s")
+            delays = np.float64(delay)
+            found = {"delays": np.atleast_1d(delays), "standard_errors": np.zeros(1), "intervals": 0, "given": True}
+        applied = applied_from_commanded(log["commanded"], delays, config.dt, initial)
+    elif "applied" in log:
+        applied = log["applied"]
+    else:
+        raise io_error(path, "applied: absent; with only 'commanded' inputs give the delay (--delay S) or its range (--delay-range LO HI)")
+    fit = identify_log(robot, config, log["sample_times"], log["measurements"], applied, adapt, max_prior_fraction, momentum_window)
+    if found is not None:
+        fit["delay"] = found
+    return fit
 
 
 __all__ = [
     "Identification",
+    "applied_from_commanded",
     "identify",
+    "identify_delay",
     "identify_file",
     "identify_log",
     "identify_run",

@@ -126,3 +126,43 @@ pub fn trace_dict<'py>(py: Python<'py>, trace: &DelayTrace) -> PyResult<Bound<'p
 pub fn describe_delay_options() -> String {
     DelayEstimateOptions::describe()
 }
+
+/// Offline: the input delay of a log (see ``nop.identify.identify_delay``).
+#[pyfunction]
+#[pyo3(signature = (robot, config, sample_times, measurements, commanded, delay_range, per_input=false, delay_options=None, initial=None))]
+#[allow(clippy::too_many_arguments)] // the Python signature
+pub fn identify_delay<'py>(
+    py: Python<'py>,
+    robot: &crate::robot::PyRobot,
+    config: &crate::params::PyConfig,
+    sample_times: Vec<f64>,
+    measurements: &Bound<'py, PyAny>,
+    commanded: &Bound<'py, PyAny>,
+    delay_range: &Bound<'py, PyAny>,
+    per_input: bool,
+    delay_options: Option<Bound<'py, PyAny>>,
+    initial: Option<Vec<f64>>,
+) -> PyResult<Bound<'py, PyDict>> {
+    let model = &robot.model;
+    let nv = model.nv();
+    let options = estimate_options(py, Some(delay_range), per_input, delay_options.as_ref())?.expect("a range was given");
+    let dt = config.inner.dt;
+    let mut ticks = Vec::with_capacity(sample_times.len());
+    for (i, &t) in sample_times.iter().enumerate() {
+        if !(t.is_finite() && t >= 0.0) {
+            return Err(config_error(py, &format!("sample_times[{i}]"), t, "a finite time ≥ 0 s"));
+        }
+        ticks.push((t / dt).round() as usize);
+    }
+    let m = crate::arrays::read_rows(py, measurements, "measurements", 2 * nv)?;
+    let u = crate::arrays::read_rows(py, commanded, "commanded", nv)?;
+    let config = config.inner.clone();
+    let found =
+        py.detach(|| nop_core::sim::identify_delay(model, &config, &options, &ticks, &m.values, &u.values, initial.as_deref())).py(py)?;
+    let d = PyDict::new(py);
+    d.set_item("delays", PyArray1::from_vec(py, found.delays))?;
+    d.set_item("standard_errors", PyArray1::from_vec(py, found.standard_errors))?;
+    d.set_item("intervals", found.intervals)?;
+    d.set_item("options", crate::convert::to_py(py, &options)?)?;
+    Ok(d)
+}

@@ -37,6 +37,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(neural::runtime_info, m)?)?;
     m.add_function(wrap_pyfunction!(adaptation::describe_adaptation_options, m)?)?;
     m.add_function(wrap_pyfunction!(delays::describe_delay_options, m)?)?;
+    m.add_function(wrap_pyfunction!(delays::identify_delay, m)?)?;
     m.add_function(wrap_pyfunction!(adaptation::identify_log, m)?)?;
     m.add_function(wrap_pyfunction!(neural::py_library_path, m)?)?;
     m.add_function(wrap_pyfunction!(write_atomic, m)?)?;

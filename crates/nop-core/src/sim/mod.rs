@@ -23,7 +23,7 @@ pub use compensator::{CallTimes, Compensator, CompensatorOptions, CompensatorSta
 pub use config::SimConfig;
 pub use controlled::{Controlled, RobotSide};
 pub use delay::{ArrivalSchedule, DelayVariation};
-pub use delay_estimate::{DelayEstimateOptions, DelayEstimateStats, DelayEstimator};
+pub use delay_estimate::{identify_delay, DelayEstimateOptions, DelayEstimateStats, DelayEstimator, IdentifiedDelay};
 pub use delay_line::DelayLine;
 pub use integrator::{Dynamics, DynamicsLanes};
 pub use plant_delay::{PlantChannel, PlantDelay};
