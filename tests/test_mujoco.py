@@ -258,3 +258,75 @@ def test_nop_simulate_takes_the_plant_by_name() -> None:
     assert e.value.field == "plant"
     with pytest.raises(nop.ConfigError):
         nop.simulate(config=config, plant="mujoco", system=nop.Unicycle())
+
+
+@needs_ur5
+def test_an_unknown_mujoco_actuator_delay_is_estimated(ur5: MujocoPlant) -> None:
+    """MuJoCo delays the input 0.25 s (its own actuator delay); the compensator, told 0.2 s and a
+    range, finds it (measured: 0.2510 after 6 s, seed 0) and tracks."""
+    r = nop.simulate(ur5.robot, nop.Config(duration=6.0), plant=ur5, delay_range=(0.05, 0.5), plant_delay=0.25, seed=0)
+    trace = r.delay_estimate
+    assert trace is not None and r.metadata["plant"]["delay"]["mujoco_actuator_delay_s"] == [0.25] * 6
+    samples = r.sample_times.size
+    assert trace["estimates"].shape == trace["standard_errors"].shape == trace["truth"].shape == (samples, 1)
+    np.testing.assert_array_equal(trace["t"], r.sample_times)
+    np.testing.assert_array_equal(trace["truth"], 0.25)
+    assert abs(trace["estimates"][-1, 0] - 0.25) <= 0.003
+    assert np.all(np.isfinite(r.x)) and r.metrics(skip=3.0)["rms_tracking_error"] < 0.1  # measured 0.030
+    per_input = simulate_mujoco(
+        ur5, config=nop.Config(duration=1.0), delay_range=(0.05, 0.5), per_input=True, plant_delay=[0.15, 0.2, 0.25, 0.2, 0.2, 0.2]
+    )
+    assert per_input.delay_estimate is not None and per_input.delay_estimate["estimates"].shape[1] == 6
+    np.testing.assert_array_equal(per_input.delay_estimate["truth"][0], [0.15, 0.2, 0.25, 0.2, 0.2, 0.2])
+
+
+@needs_ur5
+def test_the_mujoco_actuator_delay_really_delays(ur5: MujocoPlant) -> None:
+    """Told exactly, the loop whose delay is MuJoCo's actuator delay is the loop whose delay is the
+    ring's, up to MuJoCo's RK4: its last stage (at t + dt) reads the command one tick younger, so a
+    delay D acts as D − dt/6 (nop's plant at D − dt/6 is within 7e-4 of it). One tick off is 5× the
+    state difference."""
+    quiet = SHORT.replace(noise_std_q=0.0, noise_std_v=0.0)
+    ring = simulate_mujoco(ur5, config=quiet, seed=0)
+    delayed = simulate_mujoco(ur5, config=quiet, seed=0, plant_delay=0.2)
+    d = quiet.delay_steps
+    np.testing.assert_array_equal(delayed.u_applied[d:], delayed.u_cmd[:-d])  # read from MuJoCo's buffer
+    np.testing.assert_array_equal(delayed.u_applied[:d], ring.u_applied[:d])  # the holding torque first
+    dq, dv = (np.abs(ring.x[:, s] - delayed.x[:, s]).max() for s in (slice(0, 6), slice(6, 12)))
+    assert dq <= 2e-3 and dv <= 1.5e-2, (dq, dv)  # measured 7.0e-4, 5.2e-3 (at the transient, t = 0.57 s)
+    rms, rms_ring = delayed.metrics(skip=1.0)["rms_tracking_error"], ring.metrics(skip=1.0)["rms_tracking_error"]
+    assert rms == pytest.approx(rms_ring, rel=1e-3)  # measured 1.2e-4
+    early = nop.simulate(ur5.robot, quiet, seed=0, plant_delay=0.2 - quiet.dt / 6)
+    assert np.abs(early.x - delayed.x).max() <= 2e-3  # measured 6.4e-4
+    tick_off = simulate_mujoco(ur5, config=quiet, seed=0, plant_delay=0.201)
+    assert np.abs(ring.x[:, 6:] - tick_off.x[:, 6:]).max() >= 2e-2  # measured 2.6e-2
+
+
+@needs_ur5
+def test_bad_plant_delays_name_plant_delay(ur5: MujocoPlant) -> None:
+    config = nop.Config(duration=0.1)
+    for bad in (-0.1, float("nan"), float("inf"), 0.0004, [0.2, 0.2], [[0.0, 0.2], [1.0, 0.25]], "soon", 2000.0):
+        with pytest.raises(nop.ConfigError) as e:
+            simulate_mujoco(ur5, config=config, plant_delay=bad)
+        assert e.value.field == "plant_delay", bad
+        with pytest.raises(nop.ConfigError) as e:
+            nop.simulate(ur5.robot, config, plant=ur5, plant_delay=bad)
+        assert e.value.field == "plant_delay", bad
+    with pytest.raises(nop.ConfigError) as e:
+        nop.simulate(config=config, plant="mujoco", system=nop.Unicycle(), plant_delay=0.2)
+    assert e.value.field == "plant_delay"
+    assert ur5.actuator_delay is None  # the plant given is left as it was
+
+
+@needs_ur5
+def test_the_motors_history_is_sized_for_the_timestep(ur5: MujocoPlant) -> None:
+    plant = ur5.with_actuator_delay(0.2, nop.Config(plant_substeps=2))
+    assert list(plant.model.actuator_history[:, 0]) == [400] * 6 and plant.model.opt.timestep == 0.0005
+    plant.configure(nop.Config())  # nsample is compiled in: a new timestep compiles again
+    assert list(plant.model.actuator_history[:, 0]) == [200] * 6 and plant.model.opt.timestep == 0.001
+    x = plant.reset(np.zeros(12), hold=np.full(6, 3.0))
+    np.testing.assert_array_equal(plant.arriving(), 3.0)
+    for k in range(201):
+        np.testing.assert_array_equal(plant.arriving(), 3.0 if k < 200 else 0.0)
+        x = plant.step(np.zeros(6))
+    assert np.all(np.isfinite(x))

@@ -51,6 +51,19 @@ uninitialised (google-deepmind/mujoco#3597, mujocolab/mjlab#1001), and buffers
 that start at zero rather than at the holding torque. A URDF has no actuators
 anyway; the torque goes straight to the joints.
 
+**A delay the compensator does not know** (``plant_delay=``, issue 39) is the
+plant's, so it is MuJoCo's own: ``MujocoPlant(..., actuator_delay=)`` /
+``plant.with_actuator_delay`` adds one motor per joint (gear 1, unlimited,
+named after its joint) with ``delay`` and ``nsample`` = ⌈delay / timestep⌉
+(compiled for the timestep, compiled again when it changes), its history
+filled with the holding torque on ``reset(x, hold=)``; ``ctrl`` is what the
+compensator sends. Measured with mujoco 4.2: a command reaches the forces
+exactly ``delay`` later, one history sample per ``mj_step`` (no double
+filling, also with sub-steps), but RK4's last stage, at t + timestep, reads
+the sample one step younger: the step's input is 5/6 of the command sent
+``delay`` ago and 1/6 of the next, so a delay D acts as D − timestep/6
+(docs/guide/mujoco.md).
+
 MuJoCo is imported inside the functions, so ``import nop`` never needs it
 (``pip install mujoco``; measured with mujoco 4.1.0).
 """
@@ -84,6 +97,8 @@ NOISE_STREAMS = {"measurement": 3, "torque": 5}
 from ``nop.simulate``'s by its noise realisation)."""
 
 _COMPILER = {"fusestatic": "false", "discardvisual": "true"}
+_MAX_DELAY_STEPS = 1_000_000
+"""nop-core's ``limits::MAX_DELAY_STEPS``: the longest plant delay, in ticks."""
 
 
 def _import_mujoco() -> Any:
@@ -189,6 +204,36 @@ def _resolve(urdf: str | os.PathLike[str] | None, robot: Robot | None) -> tuple[
     return source, text, robot
 
 
+def actuator_delays(value: Any, nv: int, config: Config) -> np.ndarray:
+    """``plant_delay`` / ``actuator_delay`` as one delay per joint, s: one value or one per joint,
+    each 0 (no delay) or at least one MuJoCo timestep (MuJoCo reads before it writes, so a smaller
+    positive delay acts as one timestep), finite and at most nop's ``max_delay_steps`` ticks.
+    ``ConfigError`` naming ``plant_delay`` otherwise (a trace D(t) is nop's own plant's)."""
+    expected = (
+        f"one delay in s, or one per input ({nv}), each 0 or in [{config.dt / config.plant_substeps:g}, "
+        f"{_MAX_DELAY_STEPS * config.dt:g}] s (MuJoCo's actuator delay: constant; a trace D(t) runs on nop's plant)"
+    )
+    try:
+        delays = np.array(value, dtype=np.float64)
+    except (TypeError, ValueError) as e:
+        raise config_error("plant_delay", repr(value), expected) from e
+    if delays.ndim == 0:
+        delays = np.full(nv, float(delays))
+    if delays.shape != (nv,):
+        raise config_error("plant_delay", np.asarray(value).tolist(), expected)
+    timestep = config.dt / config.plant_substeps
+    bad = ~np.isfinite(delays) | (delays < 0.0) | ((delays > 0.0) & (delays < timestep * (1.0 - 1e-9)))
+    bad |= delays > _MAX_DELAY_STEPS * config.dt * (1.0 + 1e-12)
+    if bad.any():
+        raise config_error("plant_delay", delays.tolist(), expected)
+    return delays
+
+
+def _history_samples(delay: float, timestep: float) -> int:
+    """MuJoCo's ``nsample`` for ``delay`` at ``timestep``: ⌈delay / timestep⌉ samples (none for 0)."""
+    return 0 if delay == 0.0 else int(np.ceil(delay / timestep - 1e-9))
+
+
 class MujocoPlant:
     """MuJoCo integrating a URDF robot, with nop's coordinates: states ``[q, q̇]`` and torques in
     ``robot.joint_names`` order (matched to MuJoCo's joints by name).
@@ -213,29 +258,68 @@ class MujocoPlant:
         robot: Robot | None = None,
         balance_inertia: bool = False,
         config: Config | None = None,
+        actuator_delay: Any = None,
     ) -> None:
+        source, text, resolved = _resolve(urdf, robot)
+        self._setup(source, text, resolved, balance_inertia, config or Config(), actuator_delay)
+
+    def _setup(self, source: str, text: str, robot: Robot, balance_inertia: bool, config: Config, actuator_delay: Any) -> None:
         mujoco = _import_mujoco()
         self._mj = mujoco
-        self.urdf, text, self.robot = _resolve(urdf, robot)
+        self.urdf, self._text, self.robot = source, text, robot
         self.balance_inertia = bool(balance_inertia)
+        self.joint_names: list[str] = list(self.robot.joint_names)
+        self.actuator_delay: np.ndarray | None = None
+        """The delay of each joint's motor, s (nop's joint order), or None: torques go to ``qfrc_applied``."""
+        if actuator_delay is not None:
+            self.actuator_delay = actuator_delays(actuator_delay, self.nv, config)
         try:
-            bad, prepared = triangle_violations(text), mujoco_urdf(text, self.balance_inertia)
+            self._bad, self._prepared = triangle_violations(text), mujoco_urdf(text, self.balance_inertia)
         except (ET.ParseError, ValueError) as e:
             raise _urdf_error(self.urdf, f"cannot parse: {e}") from e
+        self.balanced_links = self._bad if self.balance_inertia else []
+        """Links whose inertia MuJoCo balanced (empty unless ``balance_inertia``)."""
+        self._warnings = [
+            int(w) for w in (mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL, mujoco.mjtWarning.mjWARN_BADQACC)
+        ]
+        self._install(config.dt / config.plant_substeps)
+        self.configure(config)
+        self.reset(np.zeros(2 * self.nv))
+
+    def _compile(self, timestep: float) -> Any:
+        """MuJoCo's model of the prepared URDF; with ``actuator_delay``, one motor per joint (gear 1,
+        ctrl and force unlimited, named after its joint, in nop's joint order) whose ``delay`` is
+        the joint's and whose ``nsample`` holds it at ``timestep`` (compiled for that timestep)."""
+        mujoco = self._mj
         try:
-            model = mujoco.MjModel.from_xml_string(prepared)
+            if self.actuator_delay is None:
+                return mujoco.MjModel.from_xml_string(self._prepared)
+            spec = mujoco.MjSpec.from_string(self._prepared)
+            spec.option.timestep = timestep
+            for name, delay in zip(self.joint_names, self.actuator_delay):
+                motor = spec.add_actuator()
+                motor.name, motor.target = name, name
+                motor.trntype = mujoco.mjtTrn.mjTRN_JOINT
+                motor.gear[0] = 1.0
+                motor.gainprm[0] = 1.0
+                motor.ctrllimited = motor.forcelimited = 0  # false: the compensator clips, MuJoCo passes it on
+                motor.delay = float(delay)
+                motor.nsample = _history_samples(float(delay), timestep)
+            return spec.compile()
         except ValueError as e:
             detail = str(e).replace("\n", " ").strip()
             if "inertia must satisfy" in detail:
-                links = ", ".join(repr(b) for b in bad) or "a link"
+                links = ", ".join(repr(b) for b in self._bad) or "a link"
                 raise _urdf_error(
                     self.urdf,
                     f"MuJoCo refuses the inertia of {links}: principal moments violate A + B >= C ({detail}); "
                     "pass balance_inertia=True to let MuJoCo change them (the plant then differs from nop's model)",
                 ) from e
             raise _urdf_error(self.urdf, f"MuJoCo refuses it: {detail}") from e
-        self.balanced_links = bad if self.balance_inertia else []
-        """Links whose inertia MuJoCo balanced (empty unless ``balance_inertia``)."""
+
+    def _install(self, timestep: float) -> None:
+        mujoco = self._mj
+        model = self._compile(timestep)
         model.dof_armature[:] = 0.0
         model.dof_damping[:] = 0.0
         model.dof_frictionloss[:] = 0.0
@@ -246,13 +330,16 @@ class MujocoPlant:
         self.model = model
         self.data = mujoco.MjData(model)
         self._query = mujoco.MjData(model)
-        self.joint_names: list[str] = list(self.robot.joint_names)
         self._qadr, self._dadr = self._map_joints()
-        self._warnings = [
-            int(w) for w in (mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL, mujoco.mjtWarning.mjWARN_BADQACC)
-        ]
-        self.configure(config or Config())
-        self.reset(np.zeros(2 * self.nv))
+        self._compiled_timestep = timestep
+
+    def with_actuator_delay(self, delay: Any, config: Config | None = None) -> MujocoPlant:
+        """The same plant (URDF, robot, balancing) driven through motors delayed by ``delay`` s
+        (one value, or one per joint in nop's order) with MuJoCo's own actuator delay, at
+        ``config``'s timestep (default this plant's); ``delay=None``: torques to ``qfrc_applied``."""
+        plant = MujocoPlant.__new__(MujocoPlant)
+        plant._setup(self.urdf, self._text, self.robot, self.balance_inertia, config or self.config, delay)
+        return plant
 
     def _map_joints(self) -> tuple[np.ndarray, np.ndarray]:
         mj, m = self._mj, self.model
@@ -283,7 +370,12 @@ class MujocoPlant:
         self.dt = float(config.dt)
         self.substeps = int(config.plant_substeps)
         self.max_velocity = float(config.max_velocity)
-        self.model.opt.timestep = self.dt / self.substeps
+        timestep = self.dt / self.substeps
+        if self.actuator_delay is not None and timestep != self._compiled_timestep:
+            self.actuator_delay = actuator_delays(self.actuator_delay, self.nv, config)
+            self._install(timestep)  # nsample is sized for the timestep: compiled again
+            self.reset(np.zeros(2 * self.nv))
+        self.model.opt.timestep = timestep
         return self
 
     @property
@@ -295,13 +387,24 @@ class MujocoPlant:
         """Time of the current state, s (``step_count`` · dt after ``reset(x, t=0)``)."""
         return self._t0 + self.step_count * self.dt
 
-    def reset(self, x: Any, t: float = 0.0) -> np.ndarray:
-        """Set the state to ``x = [q, q̇]`` (2nv, nop's order) at time ``t``; returns it."""
+    def reset(self, x: Any, t: float = 0.0, hold: Any = None) -> np.ndarray:
+        """Set the state to ``x = [q, q̇]`` (2nv, nop's order) at time ``t``; returns it. With
+        ``actuator_delay``, ``hold`` (nv, N·m; default 0, MuJoCo's own) is what the delayed motors
+        apply until the first command sent arrives: it fills their history buffers."""
         x = self._vector(x, 2 * self.nv, "x")
-        mj, d = self._mj, self.data
-        mj.mj_resetData(self.model, d)
+        mj, m, d = self._mj, self.model, self.data
+        mj.mj_resetData(m, d)
         d.qpos[self._qadr] = x[: self.nv]
         d.qvel[self._dadr] = x[self.nv :]
+        if self.actuator_delay is not None:
+            held = np.zeros(self.nv) if hold is None else self._vector(hold, self.nv, "hold")
+            d.ctrl[:] = held
+            for i in range(m.nu):
+                samples = int(m.actuator_history[i, 0])
+                if samples > 0:
+                    mj.mj_initCtrlHistory(m, d, i, None, np.full((samples, 1), held[i]))
+        elif hold is not None:
+            raise config_error("hold", "given", "None for a plant without actuator_delay (nothing is in flight)")
         mj.mj_forward(self.model, d)
         self._t0, self.step_count = float(t), 0
         self._seen = [int(d.warning[w].number) for w in self._warnings]
@@ -311,19 +414,42 @@ class MujocoPlant:
         """The current ``[q, q̇]`` (2nv, nop's order), a copy."""
         return np.concatenate([self.data.qpos[self._qadr], self.data.qvel[self._dadr]])
 
-    def step(self, tau: Any) -> np.ndarray:
+    def step(self, tau: Any, disturbance: Any = None) -> np.ndarray:
         """One dt under the torque ``tau`` (nv, N·m, nop's order) held over the step; returns the new
-        state. A non-finite state or |q̇| beyond max_velocity is a ``DivergenceError`` with its time."""
+        state. A non-finite state or |q̇| beyond max_velocity is a ``DivergenceError`` with its time.
+
+        With ``actuator_delay``, ``tau`` is the command sent now: it goes to the motors' ``ctrl``
+        and MuJoCo applies the one sent ``actuator_delay`` ago. ``disturbance`` (nv, N·m) is a
+        torque applied now, undelayed (``qfrc_applied``)."""
         tau = self._vector(tau, self.nv, "tau")
+        extra = np.zeros(self.nv) if disturbance is None else self._vector(disturbance, self.nv, "disturbance")
         mj, m, d = self._mj, self.model, self.data
         d.qfrc_applied[:] = 0.0
-        d.qfrc_applied[self._dadr] = tau
+        if self.actuator_delay is None:
+            d.qfrc_applied[self._dadr] = tau + extra if disturbance is not None else tau
+        else:
+            d.ctrl[:] = tau
+            d.qfrc_applied[self._dadr] = extra
         for _ in range(self.substeps):
             mj.mj_step(m, d)
         self.step_count += 1
         x = self.state()
         self._check(x)
         return x
+
+    def arriving(self) -> np.ndarray:
+        """What the motors apply over the next step (nv, nop's order): the command sent
+        ``actuator_delay`` ago (MuJoCo's ``mj_readCtrl`` at time − delay, zero-order hold), or
+        ``ctrl`` for a joint without delay. Under RK4 the step's last stage, at t + timestep, reads
+        the command one step younger (docs/guide/mujoco.md)."""
+        if self.actuator_delay is None:
+            raise config_error("actuator_delay", None, "a plant with actuator_delay (torques go straight to the joints)")
+        mj, m, d = self._mj, self.model, self.data
+        out, scratch = np.empty(self.nv), np.empty(1)
+        for i in range(m.nu):
+            read = mj.mj_readCtrl(m, d, i, d.time - float(m.actuator_delay[i]), scratch, 0)
+            out[i] = float((scratch if read is None else read)[0])
+        return out
 
     def forward_dynamics(self, q: Any, v: Any, tau: Any) -> np.ndarray:
         """MuJoCo's q̈ (nv, nop's order) at (q, q̇, τ), on a scratch copy: the plant's state is untouched."""
@@ -350,12 +476,18 @@ class MujocoPlant:
             "substeps": self.substeps,
             "balance_inertia": self.balance_inertia,
             "balanced_links": list(self.balanced_links),
-            "delay": "in the loop: a ring of the commands sent (not MuJoCo's actuator delay)",
+            "delay": "in the loop: a ring of the commands sent (not MuJoCo's actuator delay)"
+            if self.actuator_delay is None
+            else {
+                "mujoco_actuator_delay_s": [float(v) for v in self.actuator_delay],
+                "nsample": [int(v) for v in self.model.actuator_history[:, 0]],
+            },
         }
 
     def __repr__(self) -> str:
         balanced = f", balanced={self.balanced_links}" if self.balanced_links else ""
-        return f"MujocoPlant({self.urdf!r}, nv={self.nv}, dt={self.dt:g}, substeps={self.substeps}{balanced})"
+        delayed = "" if self.actuator_delay is None else f", actuator_delay={[float(v) for v in self.actuator_delay]}"
+        return f"MujocoPlant({self.urdf!r}, nv={self.nv}, dt={self.dt:g}, substeps={self.substeps}{balanced}{delayed})"
 
     def _vector(self, value: Any, width: int, what: str) -> np.ndarray:
         try:
@@ -476,6 +608,10 @@ def simulate_mujoco(  # noqa: PLR0913, PLR0915 — nop.simulate's documented key
     reference: tuple[np.ndarray, ...] | np.ndarray | None = None,
     initial_state: Any = None,
     measurement_noise: Any = None,
+    delay_range: tuple[float, float] | None = None,
+    per_input: bool = False,
+    delay_options: dict[str, Any] | None = None,
+    plant_delay: Any = None,
 ) -> SimResult:
     """The paper's delayed closed loop with MuJoCo as the plant and ``nop.Compensator`` as the
     controller; the same arrays and ``metrics()`` as ``nop.simulate``.
@@ -506,6 +642,14 @@ def simulate_mujoco(  # noqa: PLR0913, PLR0915 — nop.simulate's documented key
             (samples, 2nv) in the model's order (rad, rad/s; σ not applied): with
             ``(r.x_meas - r.x)[sample steps]`` of a ``nop.simulate`` run ``r`` of the same seed,
             this loop sees nop's noise realisation.
+        delay_range, per_input, delay_options: as ``nop.simulate``: the compensator estimates
+            the plant's input delay online within ``delay_range`` (``config.delay`` the first
+            guess); the estimate's trajectory is in ``delay_estimate``.
+        plant_delay: the plant's own input delay, s (one value, or one per input in the model's
+            joint order), applied by MuJoCo's actuator delay and never seen by the compensator:
+            the plant (``plant.with_actuator_delay``) drives its joints through motors whose
+            ``ctrl`` is what the compensator sends. None: the plant's own ``actuator_delay``
+            when it has one, else ``config.delay`` through the loop's ring (``CommandRing``).
 
     Raises ``DivergenceError`` with the time when the plant (or the prediction) blows up.
     """
@@ -519,7 +663,12 @@ def simulate_mujoco(  # noqa: PLR0913, PLR0915 — nop.simulate's documented key
         )
     config.validate(robot)
     names, to_plant = _joint_map(robot, plant)
+    if plant_delay is not None:
+        delays = actuator_delays(plant_delay, robot.nv, config)[np.argsort(to_plant)]  # in the plant's joint order
+        same = plant.actuator_delay is not None and np.array_equal(plant.actuator_delay, delays)
+        plant = plant if same else plant.with_actuator_delay(delays, config)
     plant.configure(config)
+    mujoco_delay = plant.actuator_delay is not None
     n, w, dt, steps, d = robot.nv, 2 * robot.nv, config.dt, config.steps, config.delay_steps
 
     ref_arrays = _reference_arrays(reference, dt) if reference is not None else None
@@ -535,6 +684,9 @@ def simulate_mujoco(  # noqa: PLR0913, PLR0915 — nop.simulate's documented key
         guard=guard,
         max_measurement_age=0.0,  # every measurement arrives on time: no replay history needed
         initial_input=hold,
+        delay_range=delay_range,
+        per_input=per_input,
+        delay_options=delay_options,
     )
     if sampling is None:
         card = comp.model_card
@@ -552,10 +704,14 @@ def simulate_mujoco(  # noqa: PLR0913, PLR0915 — nop.simulate's documented key
     u_cmd, u_applied = np.empty((steps, n)), np.empty((steps, n))
     seconds: list[float] = []
     meas, sample = np.zeros(w), 0
-    channel = CommandRing(d, hold)
+    channel = None if mujoco_delay else CommandRing(d, hold)
     to_model = np.argsort(to_plant)
     plant_x0 = np.concatenate([x0[:n][to_plant], x0[n:][to_plant]])
-    state = plant.reset(plant_x0, 0.0)
+    state = plant.reset(plant_x0, 0.0, hold=hold[to_plant]) if mujoco_delay else plant.reset(plant_x0, 0.0)
+    truth = _truth(plant, config, to_model, per_input)
+    trace: dict[str, list[Any]] | None = None if delay_range is None else {"t": [], "estimates": [], "standard_errors": []}
+    options: dict[str, Any] = {} if delay_range is None else {"min_delay": delay_range[0], "max_delay": delay_range[1]}
+    options.update({"per_input": bool(per_input), **(delay_options or {})})
     started = time.perf_counter()
     for k in range(steps):
         t = k * dt
@@ -566,13 +722,24 @@ def simulate_mujoco(  # noqa: PLR0913, PLR0915 — nop.simulate's documented key
             sample += 1
             comp.measure(t, meas)
             seconds.append(comp.stats["predict_time"]["last_s"])
+            if trace is not None:
+                trace["t"].append(t)
+                trace["estimates"].append(np.atleast_1d(np.asarray(comp.delay_estimate, dtype=np.float64)))
+                trace["standard_errors"].append(np.atleast_1d(comp.stats["delay"]["standard_error_s"]))
         u = comp.command(t)
         x_meas[k], z[k], u_cmd[k] = meas, comp.predicted_state, u
-        applied = channel.send(u)
-        if config.torque_noise_std > 0.0:
-            applied = applied + config.torque_noise_std * torque_noise.standard_normal(n)
-        u_applied[k] = applied
-        state = plant.step(applied[to_plant])
+        noise_now = config.torque_noise_std * torque_noise.standard_normal(n) if config.torque_noise_std > 0.0 else None
+        if channel is not None:
+            applied = channel.send(u)
+            if noise_now is not None:
+                applied = applied + noise_now
+            u_applied[k] = applied
+            state = plant.step(applied[to_plant])
+        else:
+            # MuJoCo's actuator delay: the command sent goes to ctrl; the noise acts now, undelayed.
+            arrived = plant.arriving()[to_model]
+            state = plant.step(u[to_plant], None if noise_now is None else noise_now[to_plant])
+            u_applied[k] = arrived if noise_now is None else arrived + noise_now
     wall = time.perf_counter() - started
 
     t_grid = np.arange(steps) * dt
@@ -615,7 +782,34 @@ def simulate_mujoco(  # noqa: PLR0913, PLR0915 — nop.simulate's documented key
         metadata=metadata,
         predictor_stats=dict(stats["predictor"]),
         joint_names=names,
+        delay_estimate=None if trace is None else _delay_trace(trace, truth, stats["delay"], options),
     )
+
+
+def _truth(plant: MujocoPlant, config: Config, to_model: np.ndarray, per_input: bool) -> np.ndarray:
+    """The plant's delay of each estimated group (one, or one per input in the model's order):
+    MuJoCo's actuator delay, else the told delay of the loop's ring; one group reads input 0's
+    (as nop's loop does)."""
+    delays = np.full(plant.nv, float(config.delay)) if plant.actuator_delay is None else plant.actuator_delay[to_model]
+    return delays if per_input else delays[:1]
+
+
+def _delay_trace(trace: dict[str, list[Any]], truth: np.ndarray, stats: dict[str, Any], options: dict[str, Any]) -> dict[str, Any]:
+    """``SimResult.delay_estimate`` as nop's own loop fills it: t (S), estimates, standard_errors
+    and truth (S, G), the estimator's counts and the options given (the rest are the defaults,
+    ``nop.describe_delay_options()``)."""
+    samples, groups = len(trace["t"]), truth.size
+    out: dict[str, Any] = {
+        "t": np.asarray(trace["t"], dtype=np.float64),
+        "estimates": np.asarray(trace["estimates"], dtype=np.float64).reshape(samples, groups),
+        "standard_errors": np.asarray(trace["standard_errors"], dtype=np.float64).reshape(samples, groups),
+        "truth": np.tile(truth, (samples, 1)),
+    }
+    for key in ("updates", "skipped", "changes", "restarts"):
+        if key in stats:
+            out[key] = stats[key]
+    out["options"] = options
+    return out
 
 
 __all__ = [

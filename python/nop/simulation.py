@@ -203,7 +203,9 @@ def simulate(  # noqa: PLR0913 — the documented keyword API of nop.simulate (R
         plant_delay: the plant's own input delay when it is not the told one, never
             seen by the compensator: a delay in s (any value, not only whole steps),
             one per input, or a trace D(t) as an (S, 2) array of (t, D) rows (linear
-            in between, held beyond the ends). None: ``config.delay``.
+            in between, held beyond the ends). None: ``config.delay``. With a MuJoCo
+            plant: one value or one per input, applied by MuJoCo's own actuator delay
+            (``nop.mujoco_plant``; no trace).
 
     The wall time of every predictor evaluation is in `predictor_seconds`.
     """
@@ -217,16 +219,17 @@ def simulate(  # noqa: PLR0913 — the documented keyword API of nop.simulate (R
 
         raise config_error("adapt", adapt, "None with plant= or system= (adaptation runs in nop's own robot loop and in nop.Compensator)")
     delays_given = delay_range is not None or plant_delay is not None or per_input or delay_options is not None
-    if delays_given and ((plant is not None and plant != "nop") or system is not None):
+    if delays_given and system is not None:
         from nop.errors import config_error
 
         raise config_error(
             "delay_range" if delay_range is not None else "plant_delay",
             delay_range if delay_range is not None else plant_delay,
-            "None with plant= or system= (the delay's estimation and the plant's own delay run in nop's robot loop and in nop.Compensator)",
+            "None with system= (the delay's estimation and the plant's own delay run in the robot loops and in nop.Compensator)",
         )
     if plant is not None and plant != "nop":
-        return _simulate_mujoco(plant, robot, config, predictor, sampling, seed, reference, model, threads, model_robot, system)
+        delays = {"delay_range": delay_range, "per_input": per_input, "delay_options": delay_options, "plant_delay": plant_delay}
+        return _simulate_mujoco(plant, robot, config, predictor, sampling, seed, reference, model, threads, model_robot, system, delays)
     if system is not None:
         return _simulate_system(system, config, predictor, sampling, seed, model, threads, robot, model_robot, reference)
     robot = robot or Robot.xarm6()
@@ -272,8 +275,10 @@ def _simulate_mujoco(  # noqa: PLR0913 — nop.simulate's keywords passed on to 
     threads: int,
     model_robot: Robot | None,
     system: Any,
+    delays: dict[str, Any],
 ) -> SimResult:
-    """`simulate` with MuJoCo as the plant (`nop.mujoco_plant.simulate_mujoco`)."""
+    """`simulate` with MuJoCo as the plant (`nop.mujoco_plant.simulate_mujoco`); ``delays``:
+    delay_range, per_input, delay_options and plant_delay (MuJoCo's actuator delay)."""
     from nop.errors import config_error
     from nop.mujoco_plant import MujocoPlant, simulate_mujoco
 
@@ -296,6 +301,7 @@ def _simulate_mujoco(  # noqa: PLR0913 — nop.simulate's keywords passed on to 
         threads=threads,
         reference=reference,
         guard=None if predictor.endswith("+guard") else False,
+        **delays,
     )
 
 
