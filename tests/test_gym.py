@@ -240,3 +240,24 @@ def test_a_diverging_prediction_terminates_and_the_next_step_resets_that_arm():
     first, _ = single.reset()  # episode 1
     np.testing.assert_array_equal(obs[0], first)
     assert rewards[0] == 0.0 and not terminated[0] and not truncated[0] and envs.core.episode(0) == 1
+
+
+def test_randomised_delays_are_drawn_per_arm_and_episode_and_estimated():
+    env = G.DelayedArmVecEnv(num_envs=4, threads=2, duration=2.0, action="residual", delay_range=(0.15, 0.25))
+    obs, _ = env.reset(seed=5)
+    first = obs.copy()
+    assert np.isfinite(obs).all()
+    delays = [env.core.plant_delay(i) for i in range(4)]
+    assert all(0.15 <= d <= 0.25 for d in delays) and len(set(delays)) > 1, delays
+    for _ in range(1500):
+        obs, reward, terminated, truncated, _ = env.step(np.zeros((4, env.nv)))
+        assert not terminated.any()
+    for i, d in enumerate(delays):
+        assert abs(env.core.delay_estimate(i) - d) < 0.01
+    # A single env of the same index and seed draws the same delay and sees the same observations.
+    single = G.DelayedArmEnv(duration=2.0, action="residual", delay_range=(0.15, 0.25), env_index=2, observe_prediction=True)
+    o1, _ = single.reset(seed=5)
+    assert single.core.plant_delay(0) == delays[2] and np.array_equal(o1, first[2])
+    with pytest.raises(nop.errors.ConfigError) as e:
+        G.DelayedArmEnv(delay_range=(0.3, 0.1))
+    assert e.value.field == "delay_range"

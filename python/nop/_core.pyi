@@ -279,6 +279,7 @@ class VecArmEnv:
         termination_cost: float | None = None,
         plant: Robot | None = None,
         first_index: int = 0,
+        delay_range: tuple[float, float] | None = None,
     ) -> Self:
         """The options (None: their defaults) are ``EnvOptions``' fields: ``describe_options()``."""
     def reset(self, seed: int, episode: int = 0) -> np.ndarray:
@@ -288,6 +289,10 @@ class VecArmEnv:
         an arm whose episode ended at the previous step is reset instead."""
     def states(self) -> np.ndarray:
         """The true plant states (N, 2nv), not observed."""
+    def plant_delay(self, env: int) -> float:
+        """Arm `env`'s plant input delay this episode, s (drawn with ``delay_range``; never observed)."""
+    def delay_estimate(self, env: int) -> float | None:
+        """Arm `env`'s delay estimate now, s (with ``delay_range`` and Ẑ or the residual; else None)."""
     def times(self) -> np.ndarray:
         """Each arm's current time, s (N,)."""
     def commands(self, env: int) -> np.ndarray:

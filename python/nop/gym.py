@@ -115,6 +115,12 @@ class DelayedArmEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         termination_cost: reward lost per tick left at termination.
         plant: a robot that differs from the model (same joints) to integrate instead.
         env_index: the arm's stream index (arm i of a vector env has env_index i).
+        delay_range: randomised delays (lo, hi) s: the plant draws its input delay per episode
+            uniformly from the whole ticks of the range (from the episode's seed and index,
+            as Isaac Lab's ``DelayedPDActuator`` and mjlab's delays do), never told; Ẑ and the
+            residual's κ come from the compensator estimating it within the range
+            (``config.delay`` its first guess). The observed inputs are the longest delay's
+            window, a shorter line padded with its newest input.
     """
 
     metadata: dict[str, Any] = {"render_modes": []}
@@ -137,6 +143,7 @@ class DelayedArmEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         plant: Robot | None = None,
         env_index: int = 0,
         render_mode: str | None = None,
+        delay_range: tuple[float, float] | None = None,
     ) -> None:
         self.robot, self.config = _parts(robot, urdf, config, delay, noise_std, duration, action)
         self.sampling = sampling or Sampling.paper()
@@ -154,6 +161,7 @@ class DelayedArmEnv(gymnasium.Env[np.ndarray, np.ndarray]):
             termination_cost=termination_cost,
             plant=plant,
             first_index=env_index,
+            delay_range=delay_range,
         )
         self.nv = self.core.nv
         self.layout: dict[str, tuple[int, int]] = dict(self.core.layout)
@@ -308,6 +316,7 @@ class DelayedArmVecEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         termination_cost: float | None = None,
         plant: Robot | None = None,
         render_mode: str | None = None,
+        delay_range: tuple[float, float] | None = None,
     ) -> None:
         self.robot, self.config = _parts(robot, urdf, config, delay, noise_std, duration, action)
         self.sampling = sampling or Sampling.paper()
@@ -324,6 +333,7 @@ class DelayedArmVecEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             observe_prediction=observe_prediction,
             termination_cost=termination_cost,
             plant=plant,
+            delay_range=delay_range,
         )
         self.num_envs = self.core.num_envs
         self.nv = self.core.nv

@@ -84,13 +84,18 @@ fn compensator(c: &mut Criterion) {
             comp.estimate_delay(e).unwrap();
         }
         comp.measure(0.0, &x).unwrap();
-        // Re-measure every 50 ticks (the paper's mean gap is 60 ms) so that Ẑ stays near the operating point:
-        // the per-command cost with the measurements' share.
+        // Re-measure every 50 ticks (the paper's mean gap is 60 ms): the per-command cost with the
+        // measurements' share. The same state measured again and again drifts away from the
+        // reference, so the compensator starts over every second (a reset, about 0.1 % of the ticks).
         let mut k = 0usize;
         group.bench_function(format!("command/numerical/step=20ms{suffix}"), |b| {
             b.iter(|| {
                 k += 1;
-                if k.is_multiple_of(50) {
+                if k == 1000 {
+                    comp.reset().unwrap();
+                    k = 0;
+                    comp.measure_at_step(0, &x).unwrap();
+                } else if k.is_multiple_of(50) {
                     comp.measure_at_step(k, &x).unwrap();
                 }
                 black_box(comp.command_at_step(k).unwrap()[0])
@@ -100,6 +105,10 @@ fn compensator(c: &mut Criterion) {
             group.bench_function("measure+command/numerical/step=20ms", |b| {
                 b.iter(|| {
                     k += 1;
+                    if k == 1000 {
+                        comp.reset().unwrap();
+                        k = 0;
+                    }
                     comp.measure_at_step(k, black_box(&x)).unwrap();
                     black_box(comp.command_at_step(k).unwrap()[0])
                 })

@@ -259,7 +259,11 @@ fn dynamics_allocate_nothing_on_a_warm_data() {
     let config = SimConfig { duration: 1.0, torque_noise_std: 0.1, ..SimConfig::default() };
     let with_prediction = EnvOptions { residual: true, observe_prediction: true, action_repeat: 2, ..EnvOptions::default() };
     const ARMS: usize = 9;
-    for (options, threads) in [(with_prediction.clone(), 1), (EnvOptions::default(), 1), (with_prediction, 2), (EnvOptions::default(), 2)] {
+    // Randomised delays: each episode's draw, the estimating compensator, the padded window.
+    let randomised = EnvOptions { min_delay: 0.15, max_delay: 0.25, ..with_prediction.clone() };
+    for (options, threads) in
+        [(with_prediction.clone(), 1), (EnvOptions::default(), 1), (with_prediction, 2), (EnvOptions::default(), 2), (randomised, 2)]
+    {
         let mut env = VecEnv::new(model.clone(), None, &config, &Sampling::paper(), None, &options, ARMS, threads, 0).unwrap();
         let (d, n) = (env.obs_dim(), env.nv());
         let mut obs = vec![0.0; ARMS * d];

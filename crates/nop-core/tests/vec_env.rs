@@ -147,3 +147,42 @@ fn arms_stepped_together_are_the_arms_stepped_alone() {
     }
     assert_eq!(ended_early, 2, "arms 1 and 4 terminate early");
 }
+
+#[test]
+fn randomised_delays_differ_per_arm_and_episode_are_estimated_and_do_not_depend_on_the_batch() {
+    let model = Arc::new(nop_core::robots::xarm6());
+    let config = SimConfig { duration: 3.0, ..SimConfig::default() };
+    let sampling = Sampling::paper();
+    let options = EnvOptions { residual: true, observe_prediction: true, min_delay: 0.15, max_delay: 0.25, ..EnvOptions::default() };
+    let mut env = VecEnv::new(model.clone(), None, &config, &sampling, None, &options, 6, 2, 0).unwrap();
+    let (obs, rewards, flags) = run(&mut env, 3, 2999, |_, _| 0.0);
+    // Every arm tracks under its own unknown delay with zero corrections: nothing terminates.
+    assert!(flags.iter().all(|f| !f), "an arm ended early");
+    assert!(rewards.iter().all(|r| r.is_finite()));
+    let delays: Vec<f64> = (0..6).map(|i| env.plant_delay(i)).collect();
+    assert!(delays.iter().all(|d| (0.15..=0.25).contains(d)), "{delays:?}");
+    assert!(delays.windows(2).any(|w| w[0] != w[1]), "the arms drew one delay: {delays:?}");
+    for (i, d) in delays.iter().enumerate() {
+        let e = env.delay_estimate(i).unwrap();
+        assert!((e - d).abs() < 0.006, "arm {i}: estimate {e} of {d}");
+    }
+    // Arm 4 alone (a single env of first_index 4) is bit for bit arm 4 of the batch.
+    let mut one = VecEnv::new(model.clone(), None, &config, &sampling, None, &options, 1, 1, 4).unwrap();
+    let (obs_one, rewards_one, _) = run(&mut one, 3, 2999, |_, _| 0.0);
+    let d = env.obs_dim();
+    for k in 0..3000 {
+        assert_eq!(&obs_one[k * d..(k + 1) * d], &obs[(k * 6 + 4) * d..(k * 6 + 5) * d], "step {k}");
+    }
+    assert_eq!(rewards_one, rewards.iter().skip(4).step_by(6).copied().collect::<Vec<_>>());
+    assert_eq!(one.plant_delay(0), delays[4]);
+    // The next episode draws again, and a bad range names delay_range.
+    let mut obs = vec![0.0; 6 * d];
+    env.reset(3, 1, &mut obs).unwrap();
+    let again: Vec<f64> = (0..6).map(|i| env.plant_delay(i)).collect();
+    assert_ne!(again, delays);
+    let bad = EnvOptions { min_delay: 0.3, max_delay: 0.1, ..options.clone() };
+    match VecEnv::new(model, None, &config, &sampling, None, &bad, 2, 1, 0) {
+        Err(nop_core::NopError::Config { field, .. }) => assert_eq!(field, "delay_range"),
+        other => panic!("{other:?}"),
+    }
+}

@@ -70,7 +70,7 @@ impl PyVecEnv {
     /// (``VecArmEnv.describe_options()``; None: the default). Arms are numbered
     /// from `first_index` (their random streams).
     #[new]
-    #[pyo3(signature = (robot=None, config=None, sampling=None, num_envs=1, threads=1, residual=None, action_repeat=None, observe_inputs=None, observe_prediction=None, termination_cost=None, plant=None, first_index=0))]
+    #[pyo3(signature = (robot=None, config=None, sampling=None, num_envs=1, threads=1, residual=None, action_repeat=None, observe_inputs=None, observe_prediction=None, termination_cost=None, plant=None, first_index=0, delay_range=None))]
     #[allow(clippy::too_many_arguments)] // the Python signature
     fn new(
         py: Python<'_>,
@@ -86,6 +86,7 @@ impl PyVecEnv {
         termination_cost: Option<f64>,
         plant: Option<PyRef<'_, PyRobot>>,
         first_index: u64,
+        delay_range: Option<(f64, f64)>,
     ) -> PyResult<Self> {
         let model = robot.map(|r| r.model.clone()).unwrap_or_else(|| std::sync::Arc::new(nop_core::robots::xarm6()));
         let plant = plant.map(|p| p.model.clone());
@@ -98,6 +99,8 @@ impl PyVecEnv {
             observe_inputs: observe_inputs.unwrap_or(d.observe_inputs),
             observe_prediction: observe_prediction.unwrap_or(d.observe_prediction),
             termination_cost: termination_cost.unwrap_or(d.termination_cost),
+            min_delay: delay_range.map_or(d.min_delay, |r| r.0),
+            max_delay: delay_range.map_or(d.max_delay, |r| r.1),
         };
         let joint_names = model.joint_names.clone();
         let inner = py.detach(|| VecEnv::new(model, plant, &config, &sampling, None, &options, num_envs, threads, first_index)).py(py)?;
@@ -188,6 +191,18 @@ impl PyVecEnv {
     fn episode(&self, py: Python<'_>, env: usize) -> PyResult<u64> {
         self.check_env(py, env)?;
         Ok(self.with(py, |e| e.episode(env)))
+    }
+
+    /// Arm `env`'s plant input delay this episode, s (drawn with ``delay_range``; never observed).
+    fn plant_delay(&self, py: Python<'_>, env: usize) -> PyResult<f64> {
+        self.check_env(py, env)?;
+        Ok(self.with(py, |e| e.plant_delay(env)))
+    }
+
+    /// Arm `env`'s delay estimate now, s (with ``delay_range`` and Ẑ or the residual; else None).
+    fn delay_estimate(&self, py: Python<'_>, env: usize) -> PyResult<Option<f64>> {
+        self.check_env(py, env)?;
+        Ok(self.with(py, |e| e.delay_estimate(env)))
     }
 
     /// Environments N.

@@ -20,6 +20,8 @@ pub enum Stream {
     TorqueNoise = 5,
     /// Measurements taken for training pairs.
     PairNoise = 6,
+    /// A plant's input delay drawn per episode (the vector env's randomised delays).
+    Delay = 7,
 }
 
 fn splitmix64(mut z: u64) -> u64 {

@@ -58,11 +58,12 @@ use crate::model::Model;
 use crate::sim::compensator::{Compensator, CompensatorOptions};
 use crate::sim::config::{check_threads, SimConfig};
 use crate::sim::controller::ComputedTorque;
+use crate::sim::delay_estimate::DelayEstimateOptions;
 use crate::sim::delay_line::DelayLine;
 use crate::sim::integrator::{Dynamics, DynamicsLanes, ModelRef};
 use crate::sim::predictor::NumericalPredictor;
 use crate::sim::reference::Reference;
-use crate::sim::rng::{normal, stream_rng, Stream};
+use crate::sim::rng::{normal, stream_rng, uniform, Stream};
 use crate::sim::sampling::{Sampling, Schedule};
 use crate::sim::simulate::initial_state_into;
 use crate::team::{Shares, Team};
@@ -89,6 +90,13 @@ macro_rules! env_options_fields {
             /// On termination the reward also loses this for every tick left in the episode
             /// (as if the tracking error stayed at this value: ending early never pays).
             termination_cost: f64 = 10.0, "rad, rad/s";
+            /// Randomised delays (with `max_delay` > 0): each arm's plant draws its input
+            /// delay per episode uniformly from the whole ticks of [min_delay, max_delay],
+            /// never told; Ẑ and the residual's κ then come from the compensator estimating
+            /// it within that range (`config.delay` its first guess).
+            min_delay: f64 = 0.0, "s";
+            /// The range's high end; 0: every arm's delay is `config.delay`.
+            max_delay: f64 = 0.0, "s";
         }
     };
 }
@@ -112,7 +120,10 @@ struct Shared {
     sigma: Vec<f64>,
     seed: u64,
     steps: usize,
+    /// The line's length in the observation: D/dt, or max_delay/dt with randomised delays.
     delay_steps: usize,
+    /// Randomised delays: the whole ticks each arm draws from (inclusive).
+    delay_draw: Option<(usize, usize)>,
     /// [q_d, q̇_d, q̈_d] at t_k and at t_k + D for k = 0..=steps (3nv each row),
     /// evaluated once as the arms would (empty when too large: then per tick).
     desired_now: Vec<f64>,
@@ -311,12 +322,14 @@ impl VecEnv {
         if reference.nv() != model.nv() {
             return Err(NopError::Shape { what: "reference joints".into(), expected: model.nv(), got: reference.nv() });
         }
+        let delay_draw = check_delay_range(config, options, model.nv())?;
         let n = model.nv();
         let shared = Shared {
             limits: config.torque_limits(&model),
             sigma: (0..2 * n).map(|i| if i < n { config.noise_std_q } else { config.noise_std_v }).collect(),
             steps: config.steps(),
-            delay_steps: config.delay_steps(),
+            delay_steps: delay_draw.map_or(config.delay_steps(), |(_, hi)| hi),
+            delay_draw,
             model,
             plant,
             config: config.clone(),
@@ -492,6 +505,17 @@ impl VecEnv {
     pub fn episode(&self, i: usize) -> u64 {
         self.arms[i].episode
     }
+
+    /// Arm i's plant input delay this episode, s (drawn with randomised delays, never observed).
+    pub fn plant_delay(&self, i: usize) -> f64 {
+        self.arms[i].line.len() as f64 * self.shared.config.dt
+    }
+
+    /// Arm i's delay estimate now, s (randomised delays with Ẑ or the residual; else `None`).
+    pub fn delay_estimate(&self, i: usize) -> Option<f64> {
+        let c = self.arms[i].compensator.as_ref()?;
+        c.delay_estimator().and_then(|e| e.estimate_seconds().next())
+    }
 }
 
 /// One env step of a group's arms (see [`VecEnv::step`]): each arm's ticks
@@ -558,6 +582,19 @@ fn step_group(
     }
 }
 
+/// Randomised delays: `None` without (`max_delay` 0), else the whole ticks drawn from; every
+/// error names the field (the estimation's own checks apply as in `Compensator::estimate_delay`).
+fn check_delay_range(config: &SimConfig, options: &EnvOptions, inputs: usize) -> Result<Option<(usize, usize)>> {
+    let (lo, hi) = (options.min_delay, options.max_delay);
+    if lo == 0.0 && hi == 0.0 {
+        return Ok(None);
+    }
+    let estimate = DelayEstimateOptions { min_delay: lo, max_delay: hi, ..DelayEstimateOptions::default() };
+    estimate.validate(config, inputs)?;
+    let dt = config.dt;
+    Ok(Some(((lo / dt).round() as usize, (hi / dt).round() as usize)))
+}
+
 /// The observation's parts for `shared`: (name, start, length).
 fn layout_of(shared: &Shared) -> Vec<(&'static str, usize, usize)> {
     let n = shared.model.nv();
@@ -588,7 +625,16 @@ impl Arm {
             // Predict-only: every measurement arrives on time, so no history is kept.
             let options = CompensatorOptions { max_measurement_age: 0.0, time_calls: false };
             let predictor = NumericalPredictor::from_config(config);
-            Some(Compensator::shared(shared.model.clone(), config, Some(shared.reference.clone()), predictor, &options)?)
+            let mut c = Compensator::shared(shared.model.clone(), config, Some(shared.reference.clone()), predictor, &options)?;
+            if shared.delay_draw.is_some() {
+                let o = &shared.options;
+                c.estimate_delay(&DelayEstimateOptions {
+                    min_delay: o.min_delay,
+                    max_delay: o.max_delay,
+                    ..DelayEstimateOptions::default()
+                })?;
+            }
+            Some(c)
         } else {
             None
         };
@@ -604,7 +650,7 @@ impl Arm {
             compensator,
             controller: ComputedTorque::new(config.kp, config.kd, shared.limits.clone()),
             data: Data::new(&shared.model),
-            line: DelayLine::new(shared.delay_steps, &zeros),
+            line: DelayLine::with_capacity(shared.delay_steps, config.delay_steps().min(shared.delay_steps), &zeros),
             noise: stream_rng(0, index, Stream::MeasurementNoise),
             torque_noise: stream_rng(0, index, Stream::TorqueNoise),
             schedule,
@@ -640,7 +686,14 @@ impl Arm {
         for j in 0..n {
             self.hold[j] = hold[j].clamp(-shared.limits[j], shared.limits[j]);
         }
-        self.line.fill(&self.hold);
+        let steps = match shared.delay_draw {
+            None => config.delay_steps(),
+            Some((lo, hi)) => {
+                lo + (uniform(&mut stream_rng(seed, index, Stream::Delay), 0.0, 1.0) * (hi - lo + 1) as f64).floor().min((hi - lo) as f64)
+                    as usize
+            }
+        };
+        self.line.refill(steps, &self.hold);
         self.applied.copy_from_slice(&self.hold);
         if let Some(c) = &mut self.compensator {
             c.reset()?;
@@ -704,7 +757,12 @@ impl Arm {
         let (config, n) = (&shared.config, shared.model.nv());
         let k = self.k;
         if shared.options.residual {
-            let target = k as f64 * config.dt + config.delay;
+            // The compensator's horizon: the told delay, or the estimate with randomised delays.
+            let horizon = match self.compensator.as_ref().and_then(|c| c.delay_estimator()) {
+                Some(e) => e.horizon_steps() as f64 * config.dt,
+                None => config.delay,
+            };
+            let target = k as f64 * config.dt + horizon;
             self.controller.command(&shared.model, &mut self.data, &shared.reference, &self.z, target, &mut self.u);
             for j in 0..n {
                 self.u[j] = (self.u[j] + action[j]).clamp(-shared.limits[j], shared.limits[j]);
@@ -781,7 +839,16 @@ impl Arm {
         shared.desired(self.k, true, desired);
         let rest = if shared.options.observe_inputs {
             let (inputs, rest) = rest.split_at_mut(shared.delay_steps * n);
-            self.line.copy_oldest_first(inputs);
+            let held = self.line.len() * n;
+            self.line.copy_oldest_first(&mut inputs[..held]);
+            // A shorter delay than the longest: the rest of the window repeats the newest input.
+            if held < inputs.len() {
+                let (filled, pad) = inputs.split_at_mut(held);
+                let newest = if held == 0 { &self.applied[..] } else { &filled[held - n..] };
+                for row in pad.chunks_exact_mut(n) {
+                    row.copy_from_slice(newest);
+                }
+            }
             rest
         } else {
             rest
