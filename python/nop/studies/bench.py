@@ -381,6 +381,7 @@ def measure_all(
         result["rollouts"] = _rollouts_bench(quick, robot)
     if bundled:
         result["compensator"] = compensator_overhead(duration=5.0 if quick else 20.0)
+        result["compensator"]["estimated"] = compensator_overhead(duration=5.0 if quick else 20.0, delay_range=ESTIMATED_RANGE)
     return result
 
 
@@ -654,7 +655,25 @@ def format_compensator(r: dict[str, Any]) -> str:
         "| call | µs |",
         "| --- | --- |",
     ]
-    lines += [f"| {name} | {value:.2f} |" for name, value in rows]
+    estimated = r.get("estimated")
+    if estimated is None:
+        lines += [f"| {name} | {value:.2f} |" for name, value in rows]
+        return "\n".join(lines)
+    lo, hi = estimated["delay_range"]
+    keys = [
+        "tick_median_us",
+        "tick_p99_us",
+        "command_only_median_us",
+        "sample_tick_median_us",
+        "sample_tick_p99_us",
+        "rust_mean_per_tick_us",
+        "binding_overhead_mean_per_tick_us",
+        "predict_mean_us",
+    ]
+    lines[-2:] = [f"| call | told D, µs | estimated in [{lo:g}, {hi:g}] s, µs | ratio |", "| --- | --- | --- | --- |"]
+    for (name, value), key in zip(rows, keys):
+        other = estimated[key]
+        lines.append(f"| {name} | {value:.2f} | {other:.2f} | {other / value:.2f}× |")
     return "\n".join(lines)
 
 
@@ -703,6 +722,7 @@ def run(options: BenchOptions) -> BenchResult:
         return _written(result, path, {"gym.json": result.to_json()})
     if options.compensator_only:
         overhead = compensator_overhead(duration=5.0 if options.quick else 20.0)
+        overhead["estimated"] = compensator_overhead(duration=5.0 if options.quick else 20.0, delay_range=ESTIMATED_RANGE)
         result = BenchResult(overhead, format_compensator(overhead))
         return _written(result, path, {"compensator.json": result.to_json()})
     if options.lock and not options.urdf:
@@ -725,8 +745,17 @@ def _written(result: BenchResult, folder: Path | None, files: dict[str, str]) ->
     return result
 
 
-def compensator_overhead(
-    predictor: str = "numerical", predictor_step: float = 0.02, duration: float = 20.0, seed: int = 0, cpu: int | None = None
+#: The delay range of the estimating compensator `nop bench` times beside the told one (s).
+ESTIMATED_RANGE = (0.05, 0.5)
+
+
+def compensator_overhead(  # noqa: PLR0913 — the benchmark's documented knobs
+    predictor: str = "numerical",
+    predictor_step: float = 0.02,
+    duration: float = 20.0,
+    seed: int = 0,
+    cpu: int | None = None,
+    delay_range: tuple[float, float] | None = None,
 ) -> dict[str, Any]:
     """The cost of `nop.Compensator` called from Python, one tick at a time.
 
@@ -738,7 +767,8 @@ def compensator_overhead(
     (``time_calls``), so the difference is the binding's overhead: argument
     conversion, the lock, GIL release, the returned array. Pinned to one core
     (`cpu`, default the last one this process may use). Returns medians and p99
-    in µs over all ticks and over the sample ticks alone."""
+    in µs over all ticks and over the sample ticks alone. With `delay_range` the
+    compensator estimates the delay within it (the plant's is still the config's)."""
     import os
 
     cfg = Config(predictor_step=predictor_step, duration=duration)
@@ -749,7 +779,7 @@ def compensator_overhead(
     while k < steps:
         sample_steps.add(k)
         k += int(rng.integers(20, 101))
-    comp = _core.Compensator(robot, cfg, predictor=predictor, time_calls=True)
+    comp = _core.Compensator(robot, cfg, predictor=predictor, time_calls=True, delay_range=delay_range)
     x = np.zeros(2 * n)
     hold = np.clip(robot.gravity(x[:n]), -cfg.torque_limit, cfg.torque_limit)
     sent: list[np.ndarray] = []
@@ -781,6 +811,7 @@ def compensator_overhead(
     return {
         "predictor": comp.predictor,
         "predictor_step_s": predictor_step,
+        "delay_range": list(delay_range) if delay_range else None,
         "ticks": int(steps),
         "sample_ticks": int(is_sample.sum()),
         "tick_median_us": float(np.median(ticks)),

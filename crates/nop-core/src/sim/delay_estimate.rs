@@ -615,14 +615,27 @@ impl DelayEstimator {
         }
         // Every candidate's score.
         let (jj, kk) = (j as isize, k as isize);
+        // The candidate-independent part of ρ − ΔS(d): ρ plus the nominal's impulse.
+        for c in 0..n {
+            let nominal = self.steps_of(c) as isize;
+            self.u_plus[c] = self.rho[c] + dt * (self.prefix_at(c, kk - nominal) - self.prefix_at(c, jj - nominal));
+        }
+        // The ticks k − d and j − d walk down by `spacing` per candidate: their ring slots are
+        // stepped, not recomputed (a division per read was most of the bank's cost).
+        let (cap, step) = (self.cap, self.spacing);
+        let (mut tk, mut tj) = (kk - self.lo as isize, jj - self.lo as isize);
+        let slot_of = |t: isize| if t > 0 { t as usize % cap } else { 0 };
+        let (mut sk, mut sj) = (slot_of(tk), slot_of(tj));
         for ci in 0..self.candidates {
-            let d = (self.lo + ci * self.spacing) as isize;
             for c in 0..n {
-                let nominal = self.steps_of(c) as isize;
-                let s_d = self.prefix_at(c, kk - d) - self.prefix_at(c, jj - d);
-                let s_n = self.prefix_at(c, kk - nominal) - self.prefix_at(c, jj - nominal);
-                self.ds[c] = self.rho[c] - dt * (s_d - s_n);
+                let at_k = if tk > 0 { self.prefix[sk * n + c] } else { tk as f64 * self.initial[c] };
+                let at_j = if tj > 0 { self.prefix[sj * n + c] } else { tj as f64 * self.initial[c] };
+                self.ds[c] = self.u_plus[c] - dt * (at_k - at_j);
             }
+            tk -= step as isize;
+            tj -= step as isize;
+            sk = if sk >= step { sk - step } else { sk + cap - step % cap };
+            sj = if sj >= step { sj - step } else { sj + cap - step % cap };
             if self.groups == 1 {
                 let mut q = 0.0;
                 for a in 0..n {
