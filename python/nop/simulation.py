@@ -44,8 +44,9 @@ class SimResult:
     delay_steps: int
     horizon_steps: np.ndarray
     """With a time-varying delay (`Config.delay_variation`), the prediction horizon σ_k − k
-    of each row in steps: Ẑ(t_k) predicts X(t_k + horizon_steps[k]·dt); empty for a
-    constant delay (horizon `delay_steps`)."""
+    of each row in steps: Ẑ(t_k) predicts X(t_k + horizon_steps[k]·dt); with ``delay_range``,
+    the estimate's whole steps at row k (the longest per input), the horizon the prediction
+    errors are taken at; empty for a constant, told delay (horizon `delay_steps`)."""
     config: Config
     sampling: Sampling
     seed: int

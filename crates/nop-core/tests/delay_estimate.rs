@@ -170,3 +170,18 @@ fn a_delay_that_jumps_is_followed_within_a_second() {
         assert!(trace.stats.restarts == 0 && slow_error > fast_error, "slow {slow_error}, fast {fast_error}");
     }
 }
+
+#[test]
+fn the_prediction_error_is_taken_at_the_estimated_horizon() {
+    let truth = 0.24;
+    let r = run(&PlantDelay::constant(truth), 0.2, Some(&range()), 4.0, 0).unwrap();
+    assert_eq!(r.horizon_steps.len(), r.t.len());
+    assert_eq!(r.horizon_steps[0], 200, "the first guess");
+    let late = &r.horizon_steps[3000..];
+    assert!(late.iter().all(|&h| (h as f64 - 240.0).abs() <= 2.0), "{:?}", &late[..5]);
+    // Against the state at the estimated horizon, Ẑ's error after the first second is the known loop's size.
+    let known = run(&PlantDelay::constant(truth), truth, None, 4.0, 0).unwrap();
+    let rms = |e: Vec<f64>| (e[1000..].iter().map(|x| x * x).sum::<f64>() / (e.len() - 1000) as f64).sqrt();
+    let (est, k) = (rms(r.position_prediction_error()), rms(known.position_prediction_error()));
+    assert!(est < 1.5 * k, "prediction error {est} against the known loop's {k}");
+}

@@ -37,8 +37,9 @@ pub struct SimResult {
     /// Delay steps N (with a varying delay, of its base D_0).
     pub delay_steps: usize,
     /// With a time-varying delay, the prediction horizon σ_k − k of each row:
-    /// Ẑ(t_k) predicts X(t_{σ_k}) (see [`crate::sim::delay`]); empty for a
-    /// constant delay, whose horizon is `delay_steps`.
+    /// Ẑ(t_k) predicts X(t_{σ_k}) (see [`crate::sim::delay`]); with an
+    /// estimated delay, the estimate's whole ticks at row k (the longest, per
+    /// input); empty for a constant delay, whose horizon is `delay_steps`.
     pub horizon_steps: Vec<usize>,
     /// t_k, s (K).
     pub t: Vec<f64>,
@@ -473,6 +474,10 @@ pub(crate) fn drive<'m, S: Controlled + 'm, P: Predictor<S>, L: LoopPlant>(
             }
         }
         if record {
+            if let Some(e) = compensator.delay_estimator() {
+                // Ẑ(t_k) predicts X at the compensator's horizon, the estimate's whole ticks.
+                out.horizon_steps.push(e.horizon_steps());
+            }
             out.x_meas.extend_from_slice(&meas);
             out.z.extend_from_slice(compensator.predicted_state().unwrap_or(&[]));
             out.u_cmd.extend_from_slice(compensator.sent());
