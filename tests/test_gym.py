@@ -99,15 +99,34 @@ def test_bad_actions_are_value_errors_and_change_nothing():
         envs.core.step(np.full((2, 6), np.nan))
 
 
-def test_nan_from_the_plant_is_a_divergence_error_with_its_time():
+def test_nan_from_the_plant_terminates_the_episode_with_its_reason_and_time():
     # q̇(0) of 1e200: the first RK4 step overflows (max_velocity above it, no prediction to stop first).
-    env = G.DelayedArmEnv(config=nop.Config(duration=0.3, initial_state_range=1e200, max_velocity=1e300))
+    config = nop.Config(duration=0.3, initial_state_range=1e200, max_velocity=1e300)
+    env = G.DelayedArmEnv(config=config)
     env.reset(seed=0)
-    with pytest.raises(nop.DivergenceError, match="env 0: the plant's q of joint 'joint1' is NaN") as e:
-        env.step(np.zeros(6))
-    assert (e.value.time, e.value.step) == (pytest.approx(0.001), 1)
+    obs, reward, terminated, truncated, info = env.step(np.zeros(6))
+    assert terminated and not truncated and np.isfinite(obs).all()
+    assert "env 0: the plant's q of joint 'joint1' is NaN" in info["divergence"] and "t = 0.0010 s" in info["divergence"]
+    assert reward == pytest.approx(-10.0 * 300)  # the termination cost of every tick left, this one included
     with pytest.raises(gym.error.ResetNeeded):
         env.step(np.zeros(6))
+
+
+def test_one_diverged_arm_ends_alone_and_the_others_step_on():
+    """Issue 40: one arm's NaN used to raise from every later step and lose every arm's transition."""
+    # Initial speeds of up to 1000 rad/s (max_velocity above them): arm 6 of seed 0 overflows first, at the 4th step.
+    config = nop.Config(duration=0.3, initial_state_range=1e3, max_velocity=1e300)
+    envs = G.DelayedArmVecEnv(8, config=config, threads=2, observe_prediction=False)
+    envs.reset(seed=0)
+    for _ in range(3):
+        obs, rewards, terminated, truncated, info = envs.step(np.zeros((8, 6)))
+        assert not terminated.any() and not info
+    obs, rewards, terminated, truncated, info = envs.step(np.zeros((8, 6)))
+    assert terminated.tolist() == [i == 6 for i in range(8)] and np.isfinite(obs).all() and np.isfinite(rewards).all()
+    assert info["_divergence"].tolist() == terminated.tolist() and "env 6: the plant's" in info["divergence"][6]
+    obs, rewards, terminated, truncated, info = envs.step(np.zeros((8, 6)))  # arm 6 auto-resets, the others step
+    assert rewards[6] == 0 and np.isfinite(envs.states()[6]).all() and envs.core.episode(6) == 1
+    assert all(envs.core.episode(i) == 0 for i in range(8) if i != 6)
 
 
 def test_too_fast_an_arm_terminates_with_the_cost_of_the_ticks_left():

@@ -289,6 +289,8 @@ class VecArmEnv:
         an arm whose episode ended at the previous step is reset instead."""
     def states(self) -> np.ndarray:
         """The true plant states (N, 2nv), not observed."""
+    def divergence(self, env: int) -> str | None:
+        """Why arm `env`'s episode ended early when its plant diverged; None otherwise (until it resets)."""
     def plant_delay(self, env: int) -> float:
         """Arm `env`'s plant input delay this episode, s (drawn with ``delay_range``; never observed)."""
     def delay_estimate(self, env: int) -> float | None:

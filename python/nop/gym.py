@@ -200,6 +200,9 @@ class DelayedArmEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         self._done = bool(terminated[0] or truncated[0])
         info = self._info()
         info["commands"] = self.core.commands(0)
+        divergence = self.core.divergence(0)
+        if divergence is not None:
+            info["divergence"] = divergence
         return obs[0], float(reward[0]), bool(terminated[0]), bool(truncated[0]), info
 
     def _info(self) -> dict[str, Any]:
@@ -361,7 +364,14 @@ class DelayedArmVecEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
     def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         a = _action(actions, (self.num_envs, self.nv), "actions")
         obs, rewards, terminated, truncated = self.core.step(a)
-        return obs, rewards, terminated, truncated, {}
+        info: dict[str, Any] = {}
+        reasons = [self.core.divergence(int(i)) for i in np.flatnonzero(terminated)]
+        if any(r is not None for r in reasons):
+            # Gymnasium's vector info: the values per arm and a mask of the arms that have one.
+            divergence = np.full(self.num_envs, None, dtype=object)
+            divergence[np.flatnonzero(terminated)] = reasons
+            info["divergence"], info["_divergence"] = divergence, np.array([r is not None for r in divergence])
+        return obs, rewards, terminated, truncated, info
 
     def states(self) -> np.ndarray:
         """The true plant states (num_envs, 2nv): not observed, for tests and diagnostics."""

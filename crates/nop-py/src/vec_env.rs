@@ -193,6 +193,13 @@ impl PyVecEnv {
         Ok(self.with(py, |e| e.episode(env)))
     }
 
+    /// Why arm `env`'s episode ended early when its plant diverged (time, joint, value); None
+    /// otherwise. Kept until the arm resets (its next step).
+    fn divergence(&self, py: Python<'_>, env: usize) -> PyResult<Option<String>> {
+        self.check_env(py, env)?;
+        Ok(self.with(py, |e| e.divergence(env).map(str::to_string)))
+    }
+
     /// Arm `env`'s plant input delay this episode, s (drawn with ``delay_range``; never observed).
     fn plant_delay(&self, py: Python<'_>, env: usize) -> PyResult<f64> {
         self.check_env(py, env)?;

@@ -27,7 +27,8 @@
 //! as `SimResult::tracking_error`, summed over the step's ticks).
 //! **Termination**: the plant's or Ẑ's |q̇| beyond `config.max_velocity` (or a
 //! non-finite Ẑ); the reward then also loses `termination_cost` per tick left
-//! in the episode. A non-finite plant state is a [`NopError::Divergence`].
+//! in the episode. A non-finite plant state terminates that arm's episode alone, with the
+//! same cost, its reason in [`VecEnv::divergence`]; the other arms step on.
 //! **Truncation**: at `config.duration`.
 //! **Auto-reset** (Gymnasium's next-step mode): the step after an arm's episode
 //! ended resets that arm (its action ignored, reward 0, neither flag set).
@@ -254,6 +255,8 @@ struct Arm {
     ticks: usize,
     desired: Vec<f64>,
     tracking_error: f64,
+    /// Why the episode ended early when the plant diverged (a non-finite state), until the arm resets.
+    divergence: Option<String>,
     /// The episode ended at the latest step: the next one resets.
     done: bool,
     error: Option<NopError>,
@@ -506,6 +509,12 @@ impl VecEnv {
         self.arms[i].episode
     }
 
+    /// Why arm i's episode ended early, when its plant diverged (a non-finite state): the time,
+    /// the joint and the value; `None` otherwise. Kept until the arm resets (its next step).
+    pub fn divergence(&self, i: usize) -> Option<&str> {
+        self.arms[i].divergence.as_deref()
+    }
+
     /// Arm i's plant input delay this episode, s (drawn with randomised delays, never observed).
     pub fn plant_delay(&self, i: usize) -> f64 {
         self.arms[i].line.len() as f64 * self.shared.config.dt
@@ -667,6 +676,7 @@ impl Arm {
             ticks: 0,
             desired: vec![0.0; 3 * n],
             tracking_error: 0.0,
+            divergence: None,
             done: false,
             error: None,
         })
@@ -700,6 +710,7 @@ impl Arm {
             c.set_initial_input(&self.hold)?;
         }
         (self.k, self.next_sample, self.measured, self.ticks, self.done) = (0, 0, 0, 0, false);
+        self.divergence = None;
         self.tracking_error = self.error_now(shared);
         if self.arrive(shared)? {
             // Ẑ of the first measurement already diverged: the episode is over at once.
@@ -792,7 +803,15 @@ impl Arm {
     fn finish_tick(&mut self, shared: &Shared, reward: &mut f64, terminated: &mut bool, truncated: &mut bool) -> Result<bool> {
         let n = shared.model.nv();
         self.k += 1;
-        self.check_plant(shared)?;
+        if let Err(e) = self.check_plant(shared) {
+            // A plant that diverged ends its own episode (the others step on): terminated, with
+            // the termination cost of every tick left, the reason kept for `divergence`, the
+            // observation the last finite one.
+            self.divergence = Some(e.to_string());
+            *terminated = true;
+            *reward -= shared.options.termination_cost * (shared.steps + 1).saturating_sub(self.k) as f64;
+            return Ok(true);
+        }
         self.tracking_error = self.error_now(shared);
         *reward -= self.tracking_error;
         let limit = shared.config.max_velocity;
