@@ -35,6 +35,7 @@ __all__ = [
     "RuntimeLibraryError",
     "ModelError",
     "PREDICTORS",
+    "MAX_THREADS",
     "Robot",
     "Sampling",
     "Config",
@@ -572,6 +573,8 @@ class Unicycle:
     def validate(self, config: Config) -> Unicycle: ...
 
 PREDICTORS: list[str]
+#: The most worker threads (and ONNX Runtime intra-op threads) any call takes: nop-core's limit.
+MAX_THREADS: int
 SYSTEM_PREDICTORS: list[str]
 
 def simulate_system(

@@ -16,8 +16,10 @@ import sys
 from collections.abc import Callable
 from typing import Any, NoReturn
 
-MAX_THREADS = 256
-"""The core's limit on worker threads (errors.md, ``nop_core::sim::config::limits``)."""
+from nop import _core
+
+MAX_THREADS: int = _core.MAX_THREADS
+"""The core's limit on worker threads (errors.md, ``nop_core::sim::config::limits``), read from it."""
 MAX_INT = 2**63 - 1
 """The largest count any flag takes: beyond it a count does not fit the core's integers."""
 MAX_SEED = 2**64 - 1

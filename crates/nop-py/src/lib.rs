@@ -24,6 +24,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", nop_core::VERSION)?;
     errors::register(m)?;
     m.add("PREDICTORS", sim::PREDICTORS.to_vec())?;
+    m.add("MAX_THREADS", nop_core::sim::config::limits::MAX_THREADS)?;
     m.add_class::<robot::PyRobot>()?;
     m.add_class::<sim::PySampling>()?;
     m.add_class::<compensator::PyCompensator>()?;
