@@ -90,13 +90,7 @@ pub fn identify_log<'py>(
         Some(_) => options_from(py, adapt.as_ref())?.unwrap_or_default(),
     };
     let dt = config.inner.dt;
-    let mut ticks = Vec::with_capacity(sample_times.len());
-    for (i, &t) in sample_times.iter().enumerate() {
-        if !(t.is_finite() && t >= 0.0) {
-            return Err(config_error(py, &format!("sample_times[{i}]"), t, "a finite time ≥ 0 s"));
-        }
-        ticks.push((t / dt).round() as usize);
-    }
+    let ticks = sample_ticks(py, &sample_times, dt)?;
     let m = crate::arrays::read_rows(py, measurements, "measurements", 2 * nv)?;
     let u = crate::arrays::read_rows(py, applied, "applied", nv)?;
     let fraction = max_prior_fraction.unwrap_or(nop_core::sim::adaptation::DEFAULT_MAX_PRIOR_FRACTION);
@@ -117,4 +111,20 @@ pub fn identify_log<'py>(
     d.set_item("variance_factor", found.variance_factor)?;
     d.set_item("options", crate::convert::to_py(py, &options)?)?;
     Ok(d)
+}
+
+/// A log's sample times (s) as ticks of `dt`; a time that is not finite and ≥ 0 is a
+/// `ConfigError` naming `sample_times[i]` (identification's and the delay's logs alike).
+pub fn sample_ticks(py: Python<'_>, sample_times: &[f64], dt: f64) -> PyResult<Vec<usize>> {
+    sample_times
+        .iter()
+        .enumerate()
+        .map(|(i, &t)| {
+            if t.is_finite() && t >= 0.0 {
+                Ok((t / dt).round() as usize)
+            } else {
+                Err(config_error(py, &format!("sample_times[{i}]"), t, "a finite time ≥ 0 s"))
+            }
+        })
+        .collect()
 }

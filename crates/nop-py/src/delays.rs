@@ -147,13 +147,7 @@ pub fn identify_delay<'py>(
     let nv = model.nv();
     let options = estimate_options(py, Some(delay_range), per_input, delay_options.as_ref())?.expect("a range was given");
     let dt = config.inner.dt;
-    let mut ticks = Vec::with_capacity(sample_times.len());
-    for (i, &t) in sample_times.iter().enumerate() {
-        if !(t.is_finite() && t >= 0.0) {
-            return Err(config_error(py, &format!("sample_times[{i}]"), t, "a finite time ≥ 0 s"));
-        }
-        ticks.push((t / dt).round() as usize);
-    }
+    let ticks = crate::adaptation::sample_ticks(py, &sample_times, dt)?;
     let m = crate::arrays::read_rows(py, measurements, "measurements", 2 * nv)?;
     let u = crate::arrays::read_rows(py, commanded, "commanded", nv)?;
     let config = config.inner.clone();

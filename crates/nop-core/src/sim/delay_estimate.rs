@@ -37,6 +37,7 @@
 //! then predicts over one horizon, N_max, as with a single delay.
 
 use crate::declare_params;
+use crate::dynamics::cholesky::{cholesky_in_place, cholesky_solve};
 use crate::error::{NopError, Result};
 use crate::sim::config::{limits, SimConfig};
 use crate::sim::delay_line::DelayLine;
@@ -167,6 +168,8 @@ pub struct DelayEstimator {
     f1: Vec<f64>,
     b: Vec<f64>,
     gram: Vec<f64>,
+    /// The Cholesky factor of `gram` (a copy: BᵀB itself weighs the scores).
+    factor: Vec<f64>,
     rho: Vec<f64>,
     ds: Vec<f64>,
     stats: DelayEstimateStats,
@@ -330,6 +333,7 @@ impl DelayEstimator {
             f1: vec![0.0; state_len],
             b: vec![0.0; state_len * n],
             gram: vec![0.0; n * n],
+            factor: vec![0.0; n * n],
             rho: vec![0.0; n],
             ds: vec![0.0; n],
             stats: DelayEstimateStats::default(),
@@ -560,20 +564,18 @@ impl DelayEstimator {
                 self.gram[a * n + c] = s;
             }
         }
-        if !solve_spd(&mut self.gram, &mut self.rho, &mut self.ds, n) || !self.rho.iter().all(|v| v.is_finite()) {
+        // ρ from the factor of a copy (BᵀB stays for the scores); an input that moves nothing
+        // leaves a pivot at rounding level: below 10⁻¹² of the trace, the interval is skipped.
+        self.factor.copy_from_slice(&self.gram);
+        let floor = 1e-12 * (0..n).map(|i| self.gram[i * n + i]).sum::<f64>().max(f64::MIN_POSITIVE);
+        let factored = cholesky_in_place(&mut self.factor, n).is_ok() && (0..n).all(|i| self.factor[i * n + i].powi(2) > floor);
+        if factored {
+            cholesky_solve(&self.factor, n, &mut self.rho);
+        }
+        if !factored || !self.rho.iter().all(|v| v.is_finite()) {
             self.stats.skipped += 1;
             self.previous_x.copy_from_slice(x);
             return false;
-        }
-        // solve_spd left the factor in `gram`; rebuild BᵀB for the scores.
-        for a in 0..n {
-            for c in 0..n {
-                let mut s = 0.0;
-                for i in 0..w {
-                    s += self.b[i * n + a] * self.b[i * n + c];
-                }
-                self.gram[a * n + c] = s;
-            }
         }
         let fade = (-(gap as f64 * self.dt) / self.options.memory).exp();
         for s in self.scores.iter_mut() {
@@ -808,61 +810,4 @@ pub fn identify_delay(
         });
     }
     Ok(result.expect("two passes"))
-}
-
-/// Solve A x = b in place (b becomes x) for a symmetric positive definite A
-/// (n × n, row-major, overwritten by its Cholesky factor); `scratch`: n.
-/// Returns false when A is not positive definite.
-fn solve_spd(a: &mut [f64], b: &mut [f64], scratch: &mut [f64], n: usize) -> bool {
-    // Scale-aware pivot floor: an input that moves nothing leaves a zero pivot.
-    let trace: f64 = (0..n).map(|i| a[i * n + i]).sum();
-    let floor = 1e-12 * trace.max(f64::MIN_POSITIVE);
-    for i in 0..n {
-        for j in 0..=i {
-            let mut s = a[i * n + j];
-            for k in 0..j {
-                s -= a[i * n + k] * a[j * n + k];
-            }
-            if i == j {
-                if s.is_nan() || s <= floor {
-                    return false;
-                }
-                a[i * n + i] = s.sqrt();
-            } else {
-                a[i * n + j] = s / a[j * n + j];
-            }
-        }
-    }
-    for i in 0..n {
-        let mut s = b[i];
-        for k in 0..i {
-            s -= a[i * n + k] * scratch[k];
-        }
-        scratch[i] = s / a[i * n + i];
-    }
-    for i in (0..n).rev() {
-        let mut s = scratch[i];
-        for k in i + 1..n {
-            s -= a[k * n + i] * b[k];
-        }
-        b[i] = s / a[i * n + i];
-    }
-    true
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn solve_spd_solves() {
-        let mut a = vec![4.0, 1.0, 1.0, 3.0];
-        let mut b = vec![1.0, 2.0];
-        let mut s = vec![0.0; 2];
-        assert!(solve_spd(&mut a, &mut b, &mut s, 2));
-        // [4 1; 1 3] x = [1; 2] → x = [1/11, 7/11]
-        assert!((b[0] - 1.0 / 11.0).abs() < 1e-14 && (b[1] - 7.0 / 11.0).abs() < 1e-14);
-        let mut singular = vec![1.0, 1.0, 1.0, 1.0];
-        assert!(!solve_spd(&mut singular, &mut [1.0, 1.0], &mut s, 2));
-    }
 }
