@@ -143,8 +143,9 @@ def lock_argument(text: str) -> tuple[str, float]:
     return name, number
 
 
-def locks(args: argparse.Namespace) -> dict[str, float] | None:
-    """The joints of ``--lock``, {name: value} (None without any); a joint named twice is refused."""
+def locks(args: object) -> dict[str, float] | None:
+    """The joints of ``--lock`` (`args.lock`, of a command line or of options), {name: value} (None
+    without any); a joint named twice is refused."""
     from nop.errors import config_error
 
     out: dict[str, float] = {}

@@ -49,6 +49,7 @@ import json
 import math
 import tempfile
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -58,6 +59,7 @@ from nop.config import Config, atomic_write_text
 from nop.errors import DivergenceError, NopError, config_error
 from nop.metrics import SIGMA_EVALUATION, label_sigma, zscored_mse
 from nop.studies.report import StudyResult
+from nop.train import FnoTrainOptions, ResidualTrainOptions, fit_fno, fit_residual
 from nop.train.dagger import DaggerOptions
 
 PAYLOAD_COM = [0.0, 0.0, 0.05]  # m in the end-effector link frame
@@ -102,37 +104,35 @@ def make_plant(nominal: Any, kind: str, size: float) -> Any:
 RESIDUAL_STEP = 0.05  # s, the base of the plant residual operators
 
 
-def _run_training(entry: str, argv: list[str], name: str) -> None:
-    """`nop.train.<entry>.main(argv)` in this process; its refusals (SystemExit) as a NopError."""
-    import importlib
-
+def _run_training(fit: Callable[[Any], Any], options: Any, name: str) -> None:
+    """`fit(options)` (`nop.train.fit_fno` or `fit_residual`); its refusals (SystemExit) and a
+    missing PyTorch as a NopError."""
     try:
-        module = importlib.import_module(f"nop.train.{entry}")
+        result = fit(options)
     except ImportError as e:
         raise NopError(f"training the plant operator {name} needs PyTorch (pip install nop[train]): {e}") from e
-    try:
-        code = module.main(argv)
     except SystemExit as e:
         raise NopError(f"training the plant operator {name} failed: {e}") from None
-    if code:
-        raise NopError(f"training the plant operator {name} failed (exit status {code})")
+    if result.exit_code:
+        raise NopError(f"training the plant operator {name} failed (exit status {result.exit_code})")
 
 
 def _train_residual(data: Path, out: Path, name: str, minutes: float) -> Path:
-    argv = ["--data", str(data), "--out", str(out), "--name", name]
-    argv += ["--coarse-step", str(RESIDUAL_STEP), "--max-minutes", str(minutes), "--overwrite", "--quiet"]
-    _run_training("residual", argv, name)
+    options = ResidualTrainOptions(
+        data=str(data), out=str(out), name=name, coarse_step=RESIDUAL_STEP, max_minutes=float(minutes), overwrite=True, quiet=True
+    )
+    _run_training(fit_residual, options, name)
     return out / f"{name}.onnx"
 
 
 # The plant operators' recipe: the paper's, at a smaller width, for a fixed time budget.
-PLANT_RECIPE = ["--case", "2", "--recipe", "paper", "--grid", "50", "--width", "32", "--modes", "8", "--lr", "1e-3"]
-PLANT_RECIPE += ["--epochs", "100000", "--patience", "100000", "--test-n", "0", "--overwrite", "--quiet"]
+PLANT_RECIPE: dict[str, Any] = {"case": 2, "recipe": "paper", "grid": 50, "width": 32, "modes": 8, "lr": 1e-3}
+PLANT_RECIPE |= {"epochs": 100000, "patience": 100000, "test_n": 0, "overwrite": True, "quiet": True}
 
 
 def _train(data: Path, out: Path, name: str, minutes: float) -> Path:
-    argv = ["--data", str(data), "--out", str(out), "--name", name, *PLANT_RECIPE, "--max-minutes", str(minutes)]
-    _run_training("fno", argv, name)
+    options = FnoTrainOptions(data=str(data), out=str(out), name=name, max_minutes=float(minutes), **PLANT_RECIPE)
+    _run_training(fit_fno, options, name)
     return out / f"{name}.onnx"
 
 

@@ -3,7 +3,6 @@ hardware and provenance, written beside the ONNX export."""
 
 from __future__ import annotations
 
-import argparse
 import os
 import platform
 
@@ -13,9 +12,10 @@ import nop
 from nop import fno
 from nop.machine import provenance
 from nop.train.checkpoint import Progress
+from nop.train.options import FnoTrainOptions
 
 
-def model_name(args: argparse.Namespace) -> str:
+def model_name(args: FnoTrainOptions) -> str:
     family = "" if getattr(args, "family", "fno") == "fno" else f"_{args.family}"
     return args.name or f"{getattr(args, 'robot_name', 'xarm6')}_case{args.case}{family}"
 
@@ -38,7 +38,7 @@ def envelope_of(options: dict) -> dict:
 
 
 def model_card(  # noqa: PLR0913 — everything a card records, from the run that made it
-    args: argparse.Namespace,
+    args: FnoTrainOptions,
     model,
     ocfg: fno.OperatorConfig,
     ds: nop.Dataset,

@@ -3,7 +3,6 @@ read back verified, and resumed only with the options that decide the weights.""
 
 from __future__ import annotations
 
-import argparse
 import io
 import os
 from pathlib import Path
@@ -13,6 +12,7 @@ import torch
 from nop import fno
 from nop.config import atomic_write_bytes
 from nop.train.distributed import World
+from nop.train.options import FnoTrainOptions
 
 
 class Progress:
@@ -112,7 +112,7 @@ def read_checkpoint(path: Path, device="cpu") -> dict:
 
 
 def load_checkpoint(
-    path: Path, model, opt, device, shuffle: torch.Generator | None = None, args: argparse.Namespace | None = None, w: World | None = None
+    path: Path, model, opt, device, shuffle: torch.Generator | None = None, args: FnoTrainOptions | None = None, w: World | None = None
 ) -> Progress:
     """Model, optimiser, progress, torch's RNG and the epochs' shuffle (this rank's, of `w`) from a
     checkpoint (--resume). A checkpoint of other options (`RESUME_KEYS`, the world size) is a
@@ -168,7 +168,7 @@ def save_checkpoint(
     opt,
     epoch: int,
     progress: Progress,
-    args: argparse.Namespace,
+    args: FnoTrainOptions,
     ocfg: fno.OperatorConfig,
     shuffles: list[torch.Tensor] | None = None,
 ) -> None:

@@ -4,7 +4,6 @@ rank's part) and σ of the labels, the z-scored MSE's scale."""
 
 from __future__ import annotations
 
-import argparse
 import time
 from pathlib import Path
 from typing import NamedTuple
@@ -15,6 +14,7 @@ import torch
 import nop
 import nop.arguments
 from nop.train.distributed import Part, World, all_sum, rank_part, world
+from nop.train.options import FnoTrainOptions
 
 
 def tensors(ds: nop.Dataset, case: int) -> tuple[list[torch.Tensor], torch.Tensor]:
@@ -31,7 +31,7 @@ def tensors(ds: nop.Dataset, case: int) -> tuple[list[torch.Tensor], torch.Tenso
     return inputs, f(ds.prediction)
 
 
-def recorded_system(args: argparse.Namespace, cache: dict) -> nop.Unicycle | None:
+def recorded_system(args: FnoTrainOptions, cache: dict) -> nop.Unicycle | None:
     """The system (not a robot) the --data dataset records, if any (`nop.rollouts(system=...)`)."""
     if not args.data:
         return None
@@ -40,7 +40,7 @@ def recorded_system(args: argparse.Namespace, cache: dict) -> nop.Unicycle | Non
     return nop.dataset.system_for(metadata) if "system" in metadata else None
 
 
-def resolve_robot(args: argparse.Namespace, cache: dict) -> nop.Robot | None:
+def resolve_robot(args: FnoTrainOptions, cache: dict) -> nop.Robot | None:
     """--urdf, or the robot the --data dataset records, or the bundled xArm6; with both
     --urdf and --data, the URDF must have the dataset's dynamics. None for a system's dataset."""
     if args.urdf and args.robot:
@@ -63,7 +63,7 @@ def resolve_robot(args: argparse.Namespace, cache: dict) -> nop.Robot | None:
     return robot or nop.Robot.xarm6()
 
 
-def load_data(args: argparse.Namespace, cache: dict, robot: nop.Robot | None) -> tuple[nop.Dataset, dict, float]:
+def load_data(args: FnoTrainOptions, cache: dict, robot: nop.Robot | None) -> tuple[nop.Dataset, dict, float]:
     """The training pairs: --data, or generated once for `robot` and shared by both cases."""
     key = args.data or ("generated", args.n, args.data_seed)
     if key not in cache:
@@ -93,7 +93,7 @@ class Split(NamedTuple):
     generator: torch.Generator
 
 
-def split(ds: nop.Dataset, args: argparse.Namespace) -> Split:
+def split(ds: nop.Dataset, args: FnoTrainOptions) -> Split:
     """A seeded random split of the pairs into training and validation (--val-fraction)."""
     inputs, target = tensors(ds, args.case)
     gen = torch.Generator().manual_seed(args.seed)
@@ -103,7 +103,7 @@ def split(ds: nop.Dataset, args: argparse.Namespace) -> Split:
     return Split([t[train_idx] for t in inputs], target[train_idx], [t[val_idx] for t in inputs], target[val_idx], gen)
 
 
-def split_part(part: Part, args: argparse.Namespace, w: World) -> Split:
+def split_part(part: Part, args: FnoTrainOptions, w: World) -> Split:
     """`split` of the whole run, restricted to this rank's pairs: the same seeded
     permutation picks the validation pairs on every rank."""
     inputs, target = tensors(part.ds, args.case)

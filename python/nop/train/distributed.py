@@ -4,7 +4,6 @@ the pairs. Without torchrun the world is one process and nothing here communicat
 
 from __future__ import annotations
 
-import argparse
 import os
 from typing import NamedTuple
 
@@ -12,6 +11,7 @@ import numpy as np
 import torch
 
 import nop
+from nop.train.options import FnoTrainOptions
 
 
 class World(NamedTuple):
@@ -28,7 +28,7 @@ def world() -> World:
     return World(int(env.get("WORLD_SIZE", "1")), int(env.get("RANK", "0")), int(env.get("LOCAL_RANK", "0")))
 
 
-def speaker(args: argparse.Namespace):
+def speaker(args: FnoTrainOptions):
     """print, or nothing with --quiet and on every torchrun rank but 0."""
     return (lambda *a: None) if args.quiet or world().rank != 0 else (lambda *a: print(*a, flush=True))
 

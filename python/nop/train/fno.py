@@ -53,6 +53,8 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from collections.abc import Sequence
+from dataclasses import fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -86,12 +88,18 @@ from nop.train.loop import train_epoch as train_epoch
 from nop.train.loop import train_epoch_ddp as train_epoch_ddp
 from nop.train.loop import validation_loss as validation_loss
 from nop.train.loop import validation_loss_ddp as validation_loss_ddp
-from nop.train.model import ARCHITECTURE_KEYS, FAMILIES, build_model, fit_normalization_global, set_loss_weights
+from nop.train.model import build_model, fit_normalization_global, set_loss_weights
 from nop.train.model import loss_fn as loss_fn
 from nop.train.model import weighted as weighted
+from nop.train.options import ARCHITECTURE_KEYS as ARCHITECTURE_KEYS
+from nop.train.options import FAMILIES, FnoTrainOptions, TrainResult, shipped_recipe
+from nop.train.options import RECIPE_KEYS as RECIPE_KEYS
 
 
 def parser() -> argparse.ArgumentParser:
+    """The flags of `FnoTrainOptions`, their defaults read from it; ``--case both``, ``--recipe``
+    (the command line starts from the shipped recipe) and ``--dry-run`` are the command line's."""
+    d = FnoTrainOptions()
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument(
         "--case",
@@ -108,149 +116,132 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--family",
         choices=FAMILIES,
-        default="fno",
+        default=d.family,
         help="fno (default) or deeponet (Case 2 only; its own sizes: --width 256, --layers 3, --grid 20 history bins, "
         "unless given; the shipped recipe's other options apply)",
     )
     p.add_argument("--dry-run", action="store_true", help="print the plan (cases, recipe, data, output, time budget) and stop")
-    p.add_argument("--overwrite", action="store_true", help="allow replacing existing models in --out")
-    p.add_argument("--data", default=None, help="a nop dataset (.npz, or a sharded folder); default: generate --n pairs with nop.rollouts")
+    p.add_argument("--overwrite", action="store_true", default=d.overwrite, help="allow replacing existing models in --out")
+    p.add_argument(
+        "--data", default=d.data, help="a nop dataset (.npz, or a sharded folder); default: generate --n pairs with nop.rollouts"
+    )
     p.add_argument(
         "--urdf",
-        default=None,
+        default=d.urdf,
         help="the robot's URDF (default: the one the --data dataset records, else the bundled xArm6); "
         "with --data it must have the dataset's dynamics",
     )
-    p.add_argument("--robot", choices=("xarm6",), default=None, help="the bundled robot (the default without --urdf)")
+    p.add_argument("--robot", choices=("xarm6",), default=d.robot, help="the bundled robot (the default without --urdf)")
     p.add_argument(
         "--lock",
         action="append",
-        default=[],
+        default=d.lock,
         type=nop.arguments.lock_argument,
         metavar="NAME[=VALUE]",
         help="hold joint NAME of --urdf fixed at VALUE (default 0), as `nop rollouts --lock`; repeatable "
         "(with --data the dataset's record says which joints are locked)",
     )
-    n_default = nop.RolloutOptions().n_pairs
-    p.add_argument("--n", type=int, default=n_default, help=f"pairs to generate when --data is not given (default {n_default})")
-    p.add_argument("--data-seed", type=int, default=0, help="seed of the generated training data")
-    p.add_argument("--test-n", type=int, default=2000, help="pairs in the fresh test set (another seed); 0 to skip")
-    p.add_argument("--test-seed", type=int, default=1000)
-    p.add_argument("--out", default="out/train", help="output folder (default out/train; the shipped models live in models/)")
-    p.add_argument("--name", default=None, help="file stem (default <robot name>_case<case>, what nop demo --models looks for)")
-    p.add_argument("--epochs", type=int, default=500)
-    p.add_argument("--max-minutes", type=float, default=None, help="stop after this much training time")
-    p.add_argument("--batch-size", type=int, default=None, help="default 256 (case 2) / 128 (case 1), as the paper")
-    p.add_argument("--lr", type=float, default=5e-4, help="peak learning rate (the paper: 5e-4)")
-    p.add_argument("--warmup", type=float, default=5, help="warm-up epochs (fractions allowed: the rate is set at every step)")
-    p.add_argument("--patience", type=int, default=60, help="early stopping: epochs without validation improvement")
-    p.add_argument("--weight-decay", type=float, default=0.0)
+    p.add_argument("--n", type=int, default=d.n, help=f"pairs to generate when --data is not given (default {d.n})")
+    p.add_argument("--data-seed", type=int, default=d.data_seed, help="seed of the generated training data")
+    p.add_argument("--test-n", type=int, default=d.test_n, help="pairs in the fresh test set (another seed); 0 to skip")
+    p.add_argument("--test-seed", type=int, default=d.test_seed)
+    p.add_argument("--out", default=d.out, help="output folder (default out/train; the shipped models live in models/)")
+    p.add_argument("--name", default=d.name, help="file stem (default <robot name>_case<case>, what nop demo --models looks for)")
+    p.add_argument("--epochs", type=int, default=d.epochs)
+    p.add_argument("--max-minutes", type=float, default=d.max_minutes, help="stop after this much training time")
+    p.add_argument("--batch-size", type=int, default=d.batch_size, help="default 256 (case 2) / 128 (case 1), as the paper")
+    p.add_argument("--lr", type=float, default=d.lr, help="peak learning rate (the paper: 5e-4)")
+    p.add_argument("--warmup", type=float, default=d.warmup, help="warm-up epochs (fractions allowed: the rate is set at every step)")
+    p.add_argument("--patience", type=int, default=d.patience, help="early stopping: epochs without validation improvement")
+    p.add_argument("--weight-decay", type=float, default=d.weight_decay)
     p.add_argument(
         "--loss",
         choices=("change", "zscored"),
-        default="change",
+        default=d.loss,
         help="change (default, the shipped recipe): MSE of the change from the measurement, every channel "
         "normalised alike; zscored: the same with channel weights that make it the z-scored MSE (the metric)",
     )
-    p.add_argument("--val-fraction", type=float, default=0.2)
-    p.add_argument("--seed", type=int, default=0, help="torch/numpy/split seed")
-    p.add_argument("--width", type=int, default=None)
-    p.add_argument("--layers", type=int, default=None)
-    p.add_argument("--modes", type=int, default=None)
-    p.add_argument("--grid", type=int, default=None, help="FNO grid points (divides N; default N)")
-    p.add_argument("--device", default="auto", help="auto, cpu or cuda")
-    p.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: all cores)")
+    p.add_argument("--val-fraction", type=float, default=d.val_fraction)
+    p.add_argument("--seed", type=int, default=d.seed, help="torch/numpy/split seed")
+    for size in ("width", "layers", "modes"):
+        p.add_argument(f"--{size}", type=int, default=getattr(d, size))
+    p.add_argument("--grid", type=int, default=d.grid, help="FNO grid points (divides N; default N)")
+    p.add_argument("--device", default=d.device, help="auto, cpu or cuda")
+    p.add_argument("--threads", type=int, default=d.threads, help="torch CPU threads (default: all cores)")
     p.add_argument(
         "--compile",
         action="store_true",
+        default=d.compile,
         help="train through torch.compile (about 1.5x the pairs per second on one CPU thread; "
         "the first steps compile for about half a minute, inside the time budget)",
     )
-    p.add_argument("--resume", action="store_true", help="continue from <out>/<name>.ckpt")
-    p.add_argument("--no-export", action="store_true")
-    p.add_argument("--quiet", action="store_true")
+    p.add_argument("--resume", action="store_true", default=d.resume, help="continue from <out>/<name>.ckpt")
+    p.add_argument("--no-export", action="store_true", default=d.no_export)
+    p.add_argument("--quiet", action="store_true", default=d.quiet)
     return p
 
 
-# The options a model card's recipe sets (not where the data or output went).
-RECIPE_KEYS = (
-    "n",
-    "data_seed",
-    "test_n",
-    "test_seed",
-    "epochs",
-    "max_minutes",
-    "batch_size",
-    "lr",
-    "warmup",
-    "patience",
-    "weight_decay",
-    "loss",
-    "val_fraction",
-    "seed",
-    "width",
-    "layers",
-    "modes",
-    "grid",
-    "threads",
-    "compile",
-)
-
-
-def shipped_recipe(case: int) -> dict:
-    """The training options recorded in the shipped model card of `case`."""
-    from nop.export import bundled_model
-
-    recipe = nop.ModelCard.load(bundled_model(case)).to_dict()["training"]["recipe"]
-    return {k: recipe[k] for k in RECIPE_KEYS if k in recipe}
-
-
-def parse(argv: list[str] | None = None, case: int | None = None) -> argparse.Namespace:
-    """Options for one case: the command line over the chosen recipe's defaults."""
+def parse(argv: list[str] | None = None, case: int | None = None) -> FnoTrainOptions:
+    """Options for one case (default: the first --case names): the command line over the chosen
+    recipe's defaults (``--recipe shipped``: `shipped_recipe`; ``paper``: `FnoTrainOptions`')."""
     p = parser()
     args = p.parse_args(argv)
-    if case is not None and args.recipe == "shipped":
-        recipe = shipped_recipe(case)
-        if args.family != "fno":
-            recipe = {k: v for k, v in recipe.items() if k not in ARCHITECTURE_KEYS}
-        p.set_defaults(**recipe)
+    if case is None:
+        case = 2 if args.case == "both" else int(args.case)
+    if args.recipe == "shipped":
+        p.set_defaults(**shipped_recipe(case, args.family))
         args = p.parse_args(argv)
-    return args
+    given = {f.name: getattr(args, f.name) for f in fields(FnoTrainOptions) if hasattr(args, f.name)}
+    return FnoTrainOptions(**{**given, "case": case})
 
 
 def main(argv: list[str] | None = None) -> int:
+    """``train_fno.py``: flags → `FnoTrainOptions` (one per case), `fit_cases`; the exit status."""
     argv = list(sys.argv[1:] if argv is None else argv)
-    first = parse(argv)
+    first = parser().parse_args(argv)
     cases = (2, 1) if first.case == "both" else (int(first.case),)
-    plans = [parse(argv, case) for case in cases]
-    for case, args in zip(cases, plans):
-        args.case = case
+    results = fit_cases([parse(argv, case) for case in cases], dry_run=first.dry_run)
+    return next((r.exit_code for r in results if r.exit_code), 0)
+
+
+def fit(options: FnoTrainOptions) -> TrainResult:
+    """Train, evaluate and export one operator (`nop.train.fit_fno`)."""
+    return fit_cases([options])[0]
+
+
+def fit_cases(plans: Sequence[FnoTrainOptions], dry_run: bool = False) -> list[TrainResult]:
+    """Train the operators `plans` one after the other on the same data (generated once when
+    none is given): the plan printed, every output checked against ``overwrite`` before any
+    training; with `dry_run` nothing more. Stops after a run whose ranks' weights differ."""
+    first = plans[0]
     say = speaker(first)
     cache: dict = {}
     robot = resolve_robot(first, cache)
     system = recorded_system(first, cache)
-    for args in plans:
-        args.robot_name = system.name if system is not None else model_stem(robot or nop.Robot.xarm6())
-        if system is not None and args.case != 2:
+    robot_name = system.name if system is not None else model_stem(robot or nop.Robot.xarm6())
+    plans = [replace(o, robot_name=o.robot_name or robot_name) for o in plans]
+    for options in plans:
+        if system is not None and options.case != 2:
             raise SystemExit(f"train_fno.py: the {system.name} dataset trains case 2 (P̂) only")
     say(plan_text(plans))
-    for args in plans:
-        refuse_overwrite(args)
-    if first.dry_run:
-        return 0
+    for options in plans:
+        refuse_overwrite(options)
+    if dry_run:
+        return []
+    results: list[TrainResult] = []
     try:
-        for args in plans:
-            ds, data_source, data_seconds = load_data(args, cache, robot)
-            code = train(args, ds, data_source, data_seconds, robot)
-            if code:
-                return code
+        for options in plans:
+            ds, data_source, data_seconds = load_data(options, cache, robot)
+            results.append(train(options, ds, data_source, data_seconds, robot))
+            if results[-1].exit_code:
+                break
     finally:
         if world().size > 1 and torch.distributed.is_initialized():
             torch.distributed.destroy_process_group()
-    return 0
+    return results
 
 
-def plan_text(plans: list[argparse.Namespace]) -> str:
+def plan_text(plans: Sequence[FnoTrainOptions]) -> str:
     lines = []
     for args in plans:
         sizes = ", ".join(f"{k} {getattr(args, k)}" for k in ("grid", "width", "layers", "modes") if getattr(args, k) is not None)
@@ -266,14 +257,14 @@ def plan_text(plans: list[argparse.Namespace]) -> str:
     return "\n".join(lines)
 
 
-def refuse_overwrite(args: argparse.Namespace) -> None:
+def refuse_overwrite(args: FnoTrainOptions) -> None:
     """Never replace an existing model (the shipped ones above all) unless --overwrite."""
     target = Path(args.out) / f"{model_name(args)}.onnx"
     if target.exists() and not args.overwrite and not args.no_export:
         raise SystemExit(f"train_fno.py: {target} exists; pass --overwrite to replace it, or choose another --out")
 
 
-def setup(args: argparse.Namespace) -> torch.device:
+def setup(args: FnoTrainOptions) -> torch.device:
     """Seeds, threads and the device of one run."""
     torch.manual_seed(args.seed)
     np.random.seed(args.seed)
@@ -284,7 +275,7 @@ def setup(args: argparse.Namespace) -> torch.device:
     return torch.device(args.device)
 
 
-def train(args: argparse.Namespace, ds, data_source: dict, data_seconds: float, robot: nop.Robot | None) -> int:  # noqa: PLR0915 — one operator's run in order: data, model, resume, loop, evaluation, export
+def train(args: FnoTrainOptions, ds, data_source: dict, data_seconds: float, robot: nop.Robot | None) -> TrainResult:  # noqa: PLR0915 — one operator's run in order: data, model, resume, loop, evaluation, export
     """Train, evaluate and export one operator for `robot`, or the system the data record
     (across the ranks under torchrun)."""
     say = speaker(args)
@@ -352,7 +343,8 @@ def train(args: argparse.Namespace, ds, data_source: dict, data_seconds: float, 
     if w.size > 1:
         distributed["training"]["backend"] = "nccl" if device.type == "cuda" else "gloo"
         say(f"final weights on the {w.size} ranks: {'identical' if len(set(digests)) == 1 else 'DIFFERENT'} ({digests[0][:12]}…)")
-    code = 0 if len(set(digests)) == 1 else 1
+    onnx_path: Path | None = None
+    card: dict[str, Any] | None = None
     if not args.no_export and w.rank == 0:
         model.cpu()
         onnx_path = export_onnx(model, out / f"{model_name(args)}.onnx")
@@ -363,7 +355,16 @@ def train(args: argparse.Namespace, ds, data_source: dict, data_seconds: float, 
         import torch.distributed as dist
 
         dist.barrier()
-    return code
+    return TrainResult(
+        name=model_name(args),
+        model=onnx_path,
+        card=card,
+        metrics=metrics,
+        epochs_run=len(progress.history),
+        stop_reason=progress.stop_reason,
+        train_seconds=progress.train_seconds,
+        weights_agree=len(set(digests)) == 1,
+    )
 
 
 def cli(argv: list[str] | None = None) -> int:

@@ -3,7 +3,6 @@ early stopping and the time budget, and the evaluation with `nop.metrics`."""
 
 from __future__ import annotations
 
-import argparse
 import inspect
 import math
 import time
@@ -18,9 +17,10 @@ from nop.train.checkpoint import Progress
 from nop.train.data import Split, label_std_of, tensors
 from nop.train.distributed import World, all_max, all_sum, speaker
 from nop.train.model import loss_fn, weighted
+from nop.train.options import FnoTrainOptions
 
 
-def lr_at(args: argparse.Namespace, epoch: float, seconds: float) -> float:
+def lr_at(args: FnoTrainOptions, epoch: float, seconds: float) -> float:
     """Linear warm-up, then cosine to zero over the epochs or the time budget, whichever ends
     first. `epoch` counts fractions (the rate is set at every optimiser step), so that a large
     dataset run for few epochs gets the same schedule shape as a small one run for many."""
@@ -32,7 +32,7 @@ def lr_at(args: argparse.Namespace, epoch: float, seconds: float) -> float:
     return args.lr * 0.5 * (1 + math.cos(math.pi * min(1.0, progress)))
 
 
-def step_rate(args: argparse.Namespace, epoch: int, fraction: float, seconds_before: float, per_epoch: float) -> float | None:
+def step_rate(args: FnoTrainOptions, epoch: int, fraction: float, seconds_before: float, per_epoch: float) -> float | None:
     """The rate of the step `fraction` of the way through `epoch`, which began after
     `seconds_before` of training and takes about `per_epoch` seconds; None once the time
     budget is spent (the first step of an epoch always runs)."""
@@ -160,7 +160,7 @@ def validation_loss_ddp(model, data: Split, case: int, device, batch: int = 1024
 
 
 def train_loop(  # noqa: PLR0913 — the run's model, optimiser, data and state, and its checkpoint hook
-    args: argparse.Namespace, model, opt, data: Split, progress: Progress, batch: int, device, checkpoint, ddp: Ddp | None = None
+    args: FnoTrainOptions, model, opt, data: Split, progress: Progress, batch: int, device, checkpoint, ddp: Ddp | None = None
 ) -> Progress:
     """Epochs from `progress.start_epoch` until --epochs, early stopping or the time budget;
     a checkpoint after each (`checkpoint(epoch, progress)`). Leaves the best weights in `model`.
@@ -213,7 +213,7 @@ def train_loop(  # noqa: PLR0913 — the run's model, optimiser, data and state,
     return progress
 
 
-def epoch_line(args: argparse.Namespace, epoch: int, train: float, val: float, lr: float, progress: Progress) -> str:
+def epoch_line(args: FnoTrainOptions, epoch: int, train: float, val: float, lr: float, progress: Progress) -> str:
     """The progress line of one epoch, with the time left (epochs or budget, whichever ends first)."""
     seconds = progress.train_seconds
     per_epoch = seconds / (epoch + 1)
@@ -240,7 +240,7 @@ def evaluate(model, inputs, target, label_std, batch: int, device, reduce=None) 
 
 
 def evaluate_all(  # noqa: PLR0913 — the run's model and data, and the test set's source (robot or system, its options)
-    args: argparse.Namespace,
+    args: FnoTrainOptions,
     model,
     data: Split,
     cfg_sim: nop.Config,

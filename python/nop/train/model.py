@@ -3,7 +3,6 @@ its normalisation fitted on the training split (over every rank under DDP) and t
 
 from __future__ import annotations
 
-import argparse
 from typing import Any
 
 import torch
@@ -12,12 +11,8 @@ import nop
 from nop import deeponet, fno
 from nop.train.data import Split
 from nop.train.distributed import all_sum
-
-FAMILIES = ("fno", "deeponet")
-
-
-# A recipe's sizes belong to its family: another family keeps its own defaults.
-ARCHITECTURE_KEYS = ("width", "layers", "modes", "grid")
+from nop.train.options import ARCHITECTURE_KEYS, FnoTrainOptions
+from nop.train.options import FAMILIES as FAMILIES
 
 
 def loss_fn(model, xs, y, case: int) -> torch.Tensor:
@@ -62,7 +57,7 @@ def fit_normalization_global(model, data: Split, case: int) -> None:
         norm.std.copy_((sq / max(count - 1, 1)).sqrt().clamp_min(1e-8).float())
 
 
-def build_model(args: argparse.Namespace, ds: nop.Dataset, data: Split) -> tuple[torch.nn.Module, Any]:
+def build_model(args: FnoTrainOptions, ds: nop.Dataset, data: Split) -> tuple[torch.nn.Module, Any]:
     """The operator with the paper's sizes under the command line's, normalisation fitted on the training split;
     and its configuration (`fno.OperatorConfig`, or `deeponet.DeepONetConfig` with --family deeponet)."""
     overrides = {k: getattr(args, k) for k in ARCHITECTURE_KEYS if getattr(args, k) is not None}

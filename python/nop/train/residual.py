@@ -26,6 +26,7 @@ import os
 import platform
 import sys
 import time
+from dataclasses import fields
 from pathlib import Path
 from typing import Any
 
@@ -39,34 +40,43 @@ from nop.export import export_onnx, write_card
 from nop.machine import provenance
 from nop.metrics import SIGMA_TRAINING, accuracy, label_sigma
 from nop.residual import ResidualConfig, ResidualMLP
+from nop.train.options import ResidualTrainOptions, TrainResult
 
 
 def parser() -> argparse.ArgumentParser:
+    """The flags of `ResidualTrainOptions`, their defaults read from it."""
+    d = ResidualTrainOptions()
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    p.add_argument("--out", default="out/train", help="folder for the .onnx and its card")
-    p.add_argument("--name", default="xarm6_residual", help="model file stem")
-    p.add_argument("--data", default=None, help="a dataset of nop.rollouts (.npz or sharded folder) instead of generating one")
-    p.add_argument("--n", type=int, default=100_000, help="training pairs to generate")
-    p.add_argument("--seed", type=int, default=0, help="rollout seed of the training pairs")
-    p.add_argument("--amplitude-range", type=float, nargs=2, default=(0.0, 0.5), metavar=("LO", "HI"), help="reference amplitude, rad")
-    p.add_argument("--frequency-range", type=float, nargs=2, default=(0.2, 1.5), metavar=("LO", "HI"), help="reference frequency, rad/s")
-    p.add_argument("--paper-phases", action="store_true", help="the paper's phases linspace(0, π/2, nv) instead of random ones")
-    p.add_argument("--coarse-step", type=float, default=0.05, help="RK4 step of the base numerical predictor, s")
-    p.add_argument("--bins", type=int, default=20, help="windows the input history is averaged over")
-    p.add_argument("--width", type=int, default=128, help="hidden units per layer")
-    p.add_argument("--activation", default="tanh", choices=("tanh", "gelu", "relu"))
-    p.add_argument("--depth", type=int, default=3, help="hidden layers")
-    p.add_argument("--lr", type=float, default=2e-3, help="peak learning rate (Adam, cosine decay over the budget)")
-    p.add_argument("--weight-decay", type=float, default=0.0, help="Adam weight decay")
-    p.add_argument("--batch-size", type=int, default=256)
-    p.add_argument("--max-minutes", type=float, default=10.0, help="training wall-time budget, min")
-    p.add_argument("--max-epochs", type=int, default=10_000)
-    p.add_argument("--val-fraction", type=float, default=0.05)
-    p.add_argument("--test-pairs", type=int, default=2000, help="fresh pairs (seed --test-seed) for the card's test metrics")
-    p.add_argument("--test-seed", type=int, default=1000)
-    p.add_argument("--threads", type=int, default=1, help="torch threads")
-    p.add_argument("--overwrite", action="store_true", help="replace an existing model")
-    p.add_argument("--quiet", action="store_true")
+    p.add_argument("--out", default=d.out, help="folder for the .onnx and its card")
+    p.add_argument("--name", default=d.name, help="model file stem")
+    p.add_argument("--data", default=d.data, help="a dataset of nop.rollouts (.npz or sharded folder) instead of generating one")
+    p.add_argument("--n", type=int, default=d.n, help="training pairs to generate")
+    p.add_argument("--seed", type=int, default=d.seed, help="rollout seed of the training pairs")
+    p.add_argument(
+        "--amplitude-range", type=float, nargs=2, default=d.amplitude_range, metavar=("LO", "HI"), help="reference amplitude, rad"
+    )
+    p.add_argument(
+        "--frequency-range", type=float, nargs=2, default=d.frequency_range, metavar=("LO", "HI"), help="reference frequency, rad/s"
+    )
+    p.add_argument(
+        "--paper-phases", action="store_true", default=d.paper_phases, help="the paper's phases linspace(0, π/2, nv) instead of random ones"
+    )
+    p.add_argument("--coarse-step", type=float, default=d.coarse_step, help="RK4 step of the base numerical predictor, s")
+    p.add_argument("--bins", type=int, default=d.bins, help="windows the input history is averaged over")
+    p.add_argument("--width", type=int, default=d.width, help="hidden units per layer")
+    p.add_argument("--activation", default=d.activation, choices=("tanh", "gelu", "relu"))
+    p.add_argument("--depth", type=int, default=d.depth, help="hidden layers")
+    p.add_argument("--lr", type=float, default=d.lr, help="peak learning rate (Adam, cosine decay over the budget)")
+    p.add_argument("--weight-decay", type=float, default=d.weight_decay, help="Adam weight decay")
+    p.add_argument("--batch-size", type=int, default=d.batch_size)
+    p.add_argument("--max-minutes", type=float, default=d.max_minutes, help="training wall-time budget, min")
+    p.add_argument("--max-epochs", type=int, default=d.max_epochs)
+    p.add_argument("--val-fraction", type=float, default=d.val_fraction)
+    p.add_argument("--test-pairs", type=int, default=d.test_pairs, help="fresh pairs (seed --test-seed) for the card's test metrics")
+    p.add_argument("--test-seed", type=int, default=d.test_seed)
+    p.add_argument("--threads", type=int, default=d.threads, help="torch threads")
+    p.add_argument("--overwrite", action="store_true", default=d.overwrite, help="replace an existing model")
+    p.add_argument("--quiet", action="store_true", default=d.quiet)
     return p
 
 
@@ -120,7 +130,7 @@ def predict(model, pairs: Pairs, batch: int = 4096) -> np.ndarray:
     return pairs.coarse + np.concatenate(out)
 
 
-def train(args, model, data: Pairs, train_idx: np.ndarray, val_idx: np.ndarray, sigma: np.ndarray, say) -> dict:
+def train(args: ResidualTrainOptions, model, data: Pairs, train_idx: np.ndarray, val_idx: np.ndarray, sigma: np.ndarray, say) -> dict:
     """Adam, cosine learning rate over the wall-time budget; the best validation weights are kept."""
     weight = torch.as_tensor(1.0 / sigma, dtype=torch.float32) * model.norm_out.std  # network units → z-scored error
     opt = torch.optim.Adam(model.parameters(), lr=args.lr, weight_decay=args.weight_decay)
@@ -161,7 +171,7 @@ def train(args, model, data: Pairs, train_idx: np.ndarray, val_idx: np.ndarray, 
     return {"epochs_run": epoch, "best_validation": best, "train_seconds": time.perf_counter() - start, "history": history}
 
 
-def _training_data(args: argparse.Namespace) -> tuple[Any, dict[str, Any], Any]:
+def _training_data(args: ResidualTrainOptions) -> tuple[Any, dict[str, Any], Any]:
     """The pairs (``--data``, or generated over the envelope), their source and the robot whose
     model the coarse predictor runs on (a plant's data: the nominal robot)."""
     robot = nop.Robot.xarm6()
@@ -176,15 +186,15 @@ def _training_data(args: argparse.Namespace) -> tuple[Any, dict[str, Any], Any]:
             seed=args.seed,
             robot=robot,
             progress=not args.quiet,
-            amplitude_range=tuple(args.amplitude_range),
-            frequency_range=tuple(args.frequency_range),
+            amplitude_range=(args.amplitude_range[0], args.amplitude_range[1]),
+            frequency_range=(args.frequency_range[0], args.frequency_range[1]),
             random_phases=not args.paper_phases,
         )
         source = {"generated": True}
     return ds, source, robot
 
 
-def _test_metrics(args: argparse.Namespace, model: Any, robot: Any, sigma: np.ndarray, say: Any) -> dict[str, Any]:
+def _test_metrics(args: ResidualTrainOptions, model: Any, robot: Any, sigma: np.ndarray, say: Any) -> dict[str, Any]:
     """Accuracy on fresh pairs: the paper's distribution (what nop pareto measures) and the envelope;
     for --data, a test set has to come from the same source (the caller measures it)."""
     tests: dict[str, Any] = {}
@@ -229,7 +239,13 @@ def _data_record(ds: Any, n: int, source: dict[str, Any]) -> dict[str, Any]:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """``train_residual.py``: flags → `ResidualTrainOptions`, `fit`; the exit status."""
     args = parser().parse_args(argv)
+    return fit(ResidualTrainOptions(**{f.name: getattr(args, f.name) for f in fields(ResidualTrainOptions)})).exit_code
+
+
+def fit(args: ResidualTrainOptions) -> TrainResult:
+    """Train, evaluate and export one residual operator (`nop.train.fit_residual`)."""
     say = (lambda *a: None) if args.quiet else (lambda *a: print(*a, flush=True))
     out = Path(args.out)
     onnx = out / f"{args.name}.onnx"
@@ -297,7 +313,15 @@ def main(argv: list[str] | None = None) -> int:
         },
     )
     say(f"wrote {onnx} and its card (sha256 {card.onnx_sha256[:12]}…)")
-    return 0
+    return TrainResult(
+        name=args.name,
+        model=onnx,
+        card=card.to_dict(),
+        metrics=card.to_dict()["metrics"],
+        epochs_run=result["epochs_run"],
+        stop_reason="epochs" if result["epochs_run"] >= args.max_epochs else f"time budget of {args.max_minutes} min reached",
+        train_seconds=result["train_seconds"],
+    )
 
 
 if __name__ == "__main__":
