@@ -24,7 +24,7 @@ import torch
 from torch import nn
 
 from nop.errors import config_error
-from nop.fno import Normalizer
+from nop.fno import Normalizer, gelu
 
 
 @dataclass
@@ -85,7 +85,7 @@ class PredictorDeepONet(nn.Module):
 class FoldedDeepONet(nn.Module):
     """The inference form of a `PredictorDeepONet` (what `nop.export.export_onnx` writes):
     the input normalisers folded into the first layer, the output normaliser into the last,
-    the erf GELU in the order ONNX Runtime fuses with the bias (`nop.fno_inference.gelu`)."""
+    the erf GELU in the order ONNX Runtime fuses with the bias (`nop.fno.gelu`)."""
 
     def __init__(self, model: PredictorDeepONet) -> None:
         super().__init__()
@@ -110,8 +110,6 @@ class FoldedDeepONet(nn.Module):
         self.register_buffer("last_bias", f32(last.bias.detach().double() * std + mean))
 
     def forward(self, measurement: torch.Tensor, history: torch.Tensor) -> torch.Tensor:
-        from nop.fno_inference import gelu
-
         cfg = self.cfg
         pooled = history.reshape(-1, cfg.grid, cfg.history // cfg.grid, cfg.nv).mean(dim=2).reshape(-1, cfg.grid * cfg.nv)
         h = gelu((torch.matmul(pooled, self.first_history) + torch.matmul(measurement, self.first_measurement)) + self.first_bias)

@@ -51,6 +51,13 @@ from torch import nn
 from nop.errors import config_error
 
 
+def gelu(x: torch.Tensor) -> torch.Tensor:
+    """The exact (erf) GELU, written in the order ONNX Runtime fuses into one Gelu or, after a bias
+    Add, one BiasGelu node (x·(1 + erf(x/√2))·½); torch's own export orders the products otherwise
+    and stays five nodes."""
+    return (x * (1.0 + torch.erf(x / math.sqrt(2.0)))) * 0.5
+
+
 def _modes_and_weights(grid: int, modes: int) -> tuple[torch.Tensor, torch.Tensor]:
     """The angles 2πkn/G (K × G) and the inverse's mode weights c_k (1, 2, …, 2, and 1 for Nyquist), float64."""
     if not 1 <= modes <= grid // 2 + 1:

@@ -28,20 +28,13 @@ The cost of this form, counted per evaluation, is `nop.cost.operator_cost`."""
 
 from __future__ import annotations
 
-import math
-
 import torch
 from torch import nn
 
+from nop.deeponet import FoldedDeepONet, PredictorDeepONet
 from nop.errors import config_error
 from nop.fno import PredictorFNO, TrajectoryFNO, mixing_bases
-
-
-def gelu(x: torch.Tensor) -> torch.Tensor:
-    """The exact (erf) GELU, written in the order ONNX Runtime fuses into one Gelu or, after a bias
-    Add, one BiasGelu node (x·(1 + erf(x/√2))·½); torch's own export orders the products otherwise
-    and stays five nodes."""
-    return (x * (1.0 + torch.erf(x / math.sqrt(2.0)))) * 0.5
+from nop.fno import gelu as gelu
 
 
 def _f32(x: torch.Tensor) -> torch.Tensor:
@@ -191,16 +184,12 @@ class FoldedTrajectory(nn.Module):
 
 def has_folded_form(model: nn.Module) -> bool:
     """Whether `fold` knows `model`'s family (`export_onnx` exports other modules as they are)."""
-    from nop.deeponet import PredictorDeepONet
-
     return isinstance(model, (PredictorFNO, TrajectoryFNO, PredictorDeepONet))
 
 
 def fold(model: nn.Module) -> nn.Module:
     """The inference form of a trained `PredictorFNO`, `TrajectoryFNO` or
     `nop.deeponet.PredictorDeepONet` (on CPU, float32)."""
-    from nop.deeponet import FoldedDeepONet, PredictorDeepONet
-
     model = model.cpu().float().eval()
     if isinstance(model, PredictorDeepONet):
         return FoldedDeepONet(model).eval()

@@ -83,7 +83,7 @@ import numpy as np
 from nop import _core
 from nop.config import Config, override
 from nop.errors import DivergenceError, InputError, UrdfError, config_error, shape_error
-from nop.simulation import SimResult, _reference_arrays, describe_robot
+from nop.sim_result import SimResult, describe_robot, reference_arrays
 
 Robot = _core.Robot
 Sampling = _core.Sampling
@@ -671,7 +671,7 @@ def simulate_mujoco(  # noqa: PLR0913, PLR0915 — nop.simulate's documented key
     mujoco_delay = plant.actuator_delay is not None
     n, w, dt, steps, d = robot.nv, 2 * robot.nv, config.dt, config.steps, config.delay_steps
 
-    ref_arrays = _reference_arrays(reference, dt) if reference is not None else None
+    ref_arrays = reference_arrays(reference, dt) if reference is not None else None
     x0 = nop_initial_state(robot, config, seed) if initial_state is None else plant._vector(initial_state, w, "initial_state")
     hold = np.clip(robot.gravity(x0[:n]), -_torque_limits(robot, config), _torque_limits(robot, config))
     comp = _core.Compensator(

@@ -5,8 +5,8 @@ each name re-exported here (``nop.dataset.fresh_pairs``, ``nop.dataset.ARRAYS``,
   `Dataset` (load, save, validate, to_torch) and the robot or system a file records;
 * `nop.dataset.generate`: `rollouts` and `fresh_pairs`, and the metadata every dataset records;
 * `nop.dataset.shards`: the sharded format (``nop-shards/1``): shards, manifest, resumable
-  runs, `ShardedDataset` (also importable as `nop.shards`);
-* `nop.dataset.distributed`: the Ray backend (also importable as `nop.distributed`);
+  runs, `ShardedDataset`;
+* `nop.dataset.distributed`: the Ray backend;
 * `nop.dataset.logged`: Case 2 pairs from a logged run of the loop (the states it visited,
   labelled with the plant's true futures), what DAgger aggregates (`nop.train.dagger`).
 """
@@ -23,7 +23,6 @@ from nop.dataset.format import npz_bytes as npz_bytes
 from nop.dataset.format import robot_for as robot_for
 from nop.dataset.format import system_for as system_for
 from nop.dataset.generate import _metadata as _metadata
-from nop.dataset.generate import _Progress as _Progress
 from nop.dataset.generate import default_data_config as default_data_config
 from nop.dataset.generate import fresh_pairs as fresh_pairs
 from nop.dataset.generate import rollouts as rollouts

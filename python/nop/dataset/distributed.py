@@ -8,14 +8,14 @@ local backend's bit for bit whatever the cluster. Tasks that fail or whose
 worker dies are retried by Ray (``max_retries``); at most two tasks per CPU
 are in flight, so the driver and the object store hold a few shards at a time.
 With `out` the driver writes each shard as it arrives and the manifest last
-(`nop.shards`); without, it returns one in-memory `Dataset`.
+(`nop.dataset.shards`); without, it returns one in-memory `Dataset`.
 
 Faults: a task whose worker process dies (killed, out of memory, its node
 gone) is run again on another worker, up to `RETRIES` times; as a task is a
 pure function of (config, options, seed, rollout range), the retried shard has
 the same bytes. A driver that dies takes the run with it, but every shard it
 wrote is kept: the same command with ``resume=True`` (``--resume``) makes only
-the others (`nop.shards`).
+the others (`nop.dataset.shards`).
 """
 
 from __future__ import annotations
@@ -72,7 +72,7 @@ def generate_system_range(
 class RayRun:
     """What a Ray run generates: the task (`generate_range` or `generate_system_range`),
     the leading arguments it gets (the robots, or the system), the metadata every part
-    carries and, for a run written to a folder, its identity (`nop.shards`)."""
+    carries and, for a run written to a folder, its identity (`nop.dataset.shards`)."""
 
     task: Callable[..., dict]
     subject: tuple[Any, ...]
@@ -94,9 +94,9 @@ def ray_rollouts(  # noqa: PLR0913, PLR0915 — the run and its Ray options; the
     resume: bool = False,
 ) -> Any:
     """Run `ranges` as Ray tasks; a `ShardedDataset` in `out` (with `resume`, only the
-    shards the folder lacks: `nop.shards`), or one `Dataset`."""
+    shards the folder lacks: `nop.dataset.shards`), or one `Dataset`."""
     from nop.dataset.format import Dataset, concatenate
-    from nop.dataset.generate import _Progress
+    from nop.dataset.progress import Progress
     from nop.dataset.shards import shard_layout
 
     ray = _import_ray()
@@ -124,7 +124,7 @@ def ray_rollouts(  # noqa: PLR0913, PLR0915 — the run and its Ray options; the
             if writer.complete:
                 return ShardedDataset(out)
             todo = writer.todo(len(ranges))
-        bar = _Progress("rollouts (ray)", progress)
+        bar = Progress("rollouts (ray)", progress)
         start = time.perf_counter()
         base = run.metadata
         total = layout[-1][2] + layout[-1][3]

@@ -127,7 +127,7 @@ class Dataset:
 
     @staticmethod
     def open(folder: str | os.PathLike[str]) -> ShardedDataset:
-        """A sharded dataset (`nop.shards`: shards plus a manifest), read lazily."""
+        """A sharded dataset (`nop.dataset.shards`: shards plus a manifest), read lazily."""
         from nop.dataset.shards import ShardedDataset
 
         return ShardedDataset(folder)

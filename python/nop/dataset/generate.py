@@ -5,7 +5,6 @@ distribution) and the metadata every dataset records; the progress bar of long r
 from __future__ import annotations
 
 import os
-import sys
 import time
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
@@ -19,40 +18,13 @@ from nop.simulation import describe_robot
 if TYPE_CHECKING:
     from nop.dataset.shards import ShardedDataset
 from nop.dataset.format import FORMAT, Dataset, RolloutOptions
+from nop.dataset.progress import Progress
 from nop.dataset.shards import run_identity, shard_layout, shard_ranges
 
 
 def default_data_config() -> Config:
     """The paper's data rollouts: its experiment with measurement noise σ = 0.01 (`Config.paper_data`)."""
     return Config.paper_data()
-
-
-class _Progress:
-    """A one-line progress bar on stderr, shown for runs longer than a second."""
-
-    def __init__(self, label: str, enabled: bool) -> None:
-        self.label, self.enabled, self.start, self.shown = label, enabled, time.perf_counter(), False
-        # Redraw a terminal 4 times a second; a log file every 5 s.
-        self.every = 0.25 if sys.stderr.isatty() else 5.0
-        self.last = 0.0
-
-    def __call__(self, done: int, total: int) -> None:
-        now = time.perf_counter()
-        elapsed = now - self.start
-        if not self.enabled or (elapsed < 1.0 and done < total) or (done == total and not self.shown):
-            return
-        if done < total and now - self.last < self.every:
-            return
-        self.last = now
-        rate = done / elapsed if elapsed > 0 else 0.0
-        eta = (total - done) / rate if rate > 0 else float("inf")
-        width = 30
-        bar = "#" * int(width * done / max(total, 1))
-        sys.stderr.write(f"\r{self.label} [{bar:<{width}}] {done}/{total} pairs, {rate:,.0f} pairs/s, ETA {eta:4.1f} s ")
-        if done >= total:
-            sys.stderr.write("\n")
-        sys.stderr.flush()
-        self.shown = True
 
 
 def rollouts(  # noqa: PLR0913 — the documented keyword API of nop.rollouts (docs/reference, README)
@@ -114,9 +86,9 @@ def rollouts(  # noqa: PLR0913 — the documented keyword API of nop.rollouts (d
         random_phases: draw each joint's reference phase in [0, 2π) per rollout.
         float32: store the arrays as float32 (half the memory).
         backend: ``"local"`` (this process, rayon threads) or ``"ray"`` (tasks of
-            `shard_rollouts` rollouts on a Ray cluster, `nop.distributed`; needs
+            `shard_rollouts` rollouts on a Ray cluster, `nop.dataset.distributed`; needs
             ``nop[distributed]``). Both give the same arrays bit for bit.
-        out: a folder: write a sharded dataset there (`nop.shards`: one ``.npz``
+        out: a folder: write a sharded dataset there (`nop.dataset.shards`: one ``.npz``
             per `shard_rollouts` rollouts, then the manifest) and return it as a
             lazy `ShardedDataset`; memory then holds a few shards, not the run.
             Default: return one in-memory `Dataset`.
@@ -124,7 +96,7 @@ def rollouts(  # noqa: PLR0913 — the documented keyword API of nop.rollouts (d
         resume: with `out`, finish the interrupted run in that folder: every shard
             whose size and sha256 equal the record written when it was completed is
             kept, the others are made again, then the manifest is written; the
-            result is an uninterrupted run's, shard for shard (`nop.shards`). The
+            result is an uninterrupted run's, shard for shard (`nop.dataset.shards`). The
             run's seed, n, robot, config and options must be the recorded ones (a
             `ConfigError` names the first that differs). A folder with nothing in it
             starts a new run; a finished one is returned as it is when every shard
@@ -234,7 +206,7 @@ def _robot_rollouts(r: _Request) -> Any:
     if r.backend not in ("local", "ray"):
         raise config_error("backend", r.backend, "'local' or 'ray'")
     if r.backend == "local" and r.out is None:
-        bar = _Progress("rollouts", r.progress)
+        bar = Progress("rollouts", r.progress)
         start = time.perf_counter()
         arrays = _core.rollouts(nominal, config, options, r.seed, r.threads, r.float32, bar, plant=plant)
         wall = time.perf_counter() - start
@@ -315,7 +287,7 @@ def _system_rollouts(system: _core.Unicycle, r: _Request) -> Dataset:
         metadata = _system_metadata(config, options, r.seed, _core.describe_system(system), 0.0, None)
         run = RayRun(task=generate_system_range, subject=(system,), metadata=metadata, identity=None)
         return ray_rollouts(run, config, options, r.seed, ranges, r.float32, r.threads, None, r.ray_address, r.progress)
-    bar = _Progress("rollouts", r.progress)
+    bar = Progress("rollouts", r.progress)
     start = time.perf_counter()
     arrays = _core.rollouts_system(system, config, options, r.seed, r.threads, r.float32, bar)
     wall = time.perf_counter() - start
@@ -417,7 +389,7 @@ def _local_shards(  # noqa: PLR0913 — the run (robots, config, options, ranges
     try:
         if writer.complete:
             return ShardedDataset(out)
-        bar = _Progress("rollouts", r.progress)
+        bar = Progress("rollouts", r.progress)
         start = time.perf_counter()
         done = sum(layout[i][3] for i in writer.entries)
         base = _metadata(config, options, seed, robot, nominal, r.model_robot, 0.0, threads or os.cpu_count())

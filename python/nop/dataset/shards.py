@@ -580,7 +580,7 @@ def shard_ranges(options: RolloutOptions, config: Config, shard_rollouts: int | 
 def run_identity(
     config: Config, options: RolloutOptions, seed: int, nominal: _core.Robot, plant: _core.Robot | None, float32: bool, ranges: list
 ) -> dict[str, Any]:
-    """What makes a sharded run's bytes, flat (the fields a resumed run must repeat, `nop.shards`)."""
+    """What makes a sharded run's bytes, flat (the fields a resumed run must repeat, `nop.dataset.shards`)."""
     identity: dict[str, Any] = {
         "seed": int(seed),
         "n": int(options.n_pairs),
