@@ -12,7 +12,7 @@ from their sources, never from a copy:
   ``nop.RolloutOptions.fields()``, ``nop.Unicycle.fields()``, ``nop.Compensator.describe_options()``,
   ``nop._core.VecArmEnv.describe_options()`` (the options of ``nop.gym``) and ``nop.describe_adaptation_options()``;
 - the dataset, shard-manifest and model export formats from the docstrings of ``nop.dataset``,
-  ``nop.shards`` and ``nop.export`` (each the one definition of its format);
+  ``nop.dataset.shards`` and ``nop.export`` (each the one definition of its format);
 - the training-budget tables from ``docs/accuracy_budget.json`` (written from the runs' model cards
   by ``scripts/data_curve.py``), and the shipped-model table from the cards in ``models/``.
 

@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 import nop
-import nop.shards
+import nop.dataset.shards
 from nop.dataset import ARRAYS
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -147,9 +147,9 @@ def test_edited_missing_or_incomplete_shards_are_refused(sharded, tmp_path):
 def test_a_new_run_removes_the_old_manifest_first_and_refuses_foreign_folders(sharded, tmp_path):
     folder = tmp_path / "again"
     shutil.copytree(sharded.folder, folder)
-    writer = nop.shards.ShardWriter(folder)  # what a run does before its first shard
+    writer = nop.dataset.shards.ShardWriter(folder)  # what a run does before its first shard
     # Only the writer's lock is left: no manifest, no old shard.
-    assert not (folder / "manifest.json").exists() and [p.name for p in folder.iterdir()] == [nop.shards.LOCK]
+    assert not (folder / "manifest.json").exists() and [p.name for p in folder.iterdir()] == [nop.dataset.shards.LOCK]
     with pytest.raises(nop.NopIOError, match="not written"):
         writer.finish({}, 3, "float64")
     assert not (folder / "manifest.json").exists()

@@ -23,7 +23,7 @@ from pathlib import Path
 import pytest
 
 import nop
-import nop.shards
+import nop.dataset.shards
 from nop import cli
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -182,7 +182,7 @@ def test_resume_repairs_damage_and_clears_a_killed_writers_leftovers(reference, 
     (out / "shard-00005.npz").write_bytes((reference / "shard-00005.npz").read_bytes()[:-100])
     (out / "shard-00007.json").write_text('{"file": "shard-00007.npz", "sha2')
     (out / ".shard-00012.npz.4194300.0.tmp").write_bytes(b"half a shard")
-    (out / nop.shards.LOCK).write_text(json.dumps({"pid": 4194300, "host": "", "started": 0}))  # a dead pid's
+    (out / nop.dataset.shards.LOCK).write_text(json.dumps({"pid": 4194300, "host": "", "started": 0}))  # a dead pid's
     ds = nop.rollouts(n=2000, **RUN, config=config, out=out, resume=True)
     assert shas(out) == shas(reference) and ds.verify() == 20
     assert ds.metadata["resumed"][0] == {**ds.metadata["resumed"][0], "kept_shards": 9, "damaged_shards": 3}
@@ -930,7 +930,7 @@ def ray_cluster():
 
 def test_a_ray_worker_killed_mid_task_is_retried_with_the_same_bytes(ray_cluster, reference, config_file, tmp_path):
     """SIGKILL, by pid, of the worker process running a rollouts task: Ray runs the task again
-    (`nop.distributed.RETRIES`) and the run's shards are the local uninterrupted run's."""
+    (`nop.dataset.distributed.RETRIES`) and the run's shards are the local uninterrupted run's."""
     import threading
 
     config = nop.Config.load(config_file).for_robot(nop.Robot.xarm6())

@@ -1,4 +1,4 @@
-"""nop.simulate, nop.Config, nop.Sampling and nop.plots from Python."""
+"""nop.simulate, nop.Config, nop.Sampling and nop.studies.plots from Python."""
 
 from __future__ import annotations
 
@@ -196,9 +196,9 @@ def test_picard_matches_numerical_when_tight():
 
 
 def test_plots_write_png_and_pdf(tmp_path):
-    import nop.plots
+    import nop.studies.plots
 
     runs = {"Numerical": nop.simulate(duration=1.2), "None": nop.simulate(duration=1.2, predictor="none", delay=0.05)}
-    paths = nop.plots.save(nop.plots.figure(runs), tmp_path / "fig")
+    paths = nop.studies.plots.save(nop.studies.plots.figure(runs), tmp_path / "fig")
     assert [p.suffix for p in paths] == [".png", ".pdf"]
     assert paths[0].read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and paths[1].read_bytes()[:4] == b"%PDF"

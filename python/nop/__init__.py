@@ -40,7 +40,7 @@ from nop.errors import (
     ShapeError,
     UrdfError,
 )
-from nop.shards import ShardedDataset
+from nop.dataset.shards import ShardedDataset
 from nop.simulation import PREDICTORS, SYSTEM_PREDICTORS, SimResult, simulate
 
 __all__ = [

@@ -1,7 +1,6 @@
-"""`nop.distributed`, the documented path of `nop.dataset.distributed` (the Ray backend of `nop.rollouts`)."""
+"""Deprecated: `nop.distributed` is `nop.dataset.distributed` (the Ray backend of `nop.rollouts`), under its old path for one
+release (`nop._deprecated`)."""
 
-from nop.dataset.distributed import RETRIES as RETRIES
-from nop.dataset.distributed import RayRun as RayRun
-from nop.dataset.distributed import generate_range as generate_range
-from nop.dataset.distributed import generate_system_range as generate_system_range
-from nop.dataset.distributed import ray_rollouts as ray_rollouts
+from nop._deprecated import alias
+
+alias(__name__, "nop.dataset.distributed")

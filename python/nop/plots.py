@@ -1,6 +1,6 @@
-"""`nop.plots`, the documented path of `nop.studies.plots` (the paper's four-panel figure of
-`SimResult`s, and `save`)."""
+"""Deprecated: `nop.plots` is `nop.studies.plots` (the paper's four-panel figure of `SimResult`s,
+and `save`), under its old path for one release (`nop._deprecated`)."""
 
-from nop.studies.plots import figure, moving_average, save
+from nop._deprecated import alias
 
-__all__ = ["figure", "moving_average", "save"]
+alias(__name__, "nop.studies.plots")

@@ -1,7 +1,7 @@
 """The paper's four panels for one or more closed-loop results (matplotlib).
 
-fig = nop.plots.figure({"Numerical": r1, "Case 2": r2})
-nop.plots.save(fig, "out/figure")        # out/figure.png and out/figure.pdf
+fig = nop.studies.plots.figure({"Numerical": r1, "Case 2": r2})
+nop.studies.plots.save(fig, "out/figure")        # out/figure.png and out/figure.pdf
 """
 
 from __future__ import annotations

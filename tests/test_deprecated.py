@@ -1,0 +1,38 @@
+"""The deprecated module paths (`nop._deprecated`): each is the new module itself, and importing
+it warns once with the new path."""
+
+from __future__ import annotations
+
+import importlib
+import sys
+
+import pytest
+
+ALIASES = {
+    "nop.shards": "nop.dataset.shards",
+    "nop.distributed": "nop.dataset.distributed",
+    "nop.plots": "nop.studies.plots",
+}
+
+
+@pytest.mark.parametrize(("old", "new"), sorted(ALIASES.items()))
+def test_a_deprecated_path_warns_and_is_the_new_module(old, new, monkeypatch):
+    target = importlib.import_module(new)
+    monkeypatch.delitem(sys.modules, old, raising=False)
+    with pytest.warns(DeprecationWarning, match=f"{old} is deprecated: import {new} instead"):
+        module = importlib.import_module(old)
+    assert module is target and sys.modules[old] is target
+    # `from OLD import NAME` gives the new module's object.
+    name = next(n for n in vars(target) if not n.startswith("_") and callable(getattr(target, n)))
+    assert getattr(importlib.import_module(old), name) is getattr(target, name)
+
+
+def test_the_package_imports_no_deprecated_path():
+    """`import nop` (and its subpackages) warns about nothing of its own."""
+    import subprocess
+
+    code = (
+        "import warnings; warnings.filterwarnings('error', message=r'nop\\..* is deprecated');"
+        "import nop, nop.dataset, nop.studies, nop.train, nop.cli, nop.studies.mismatch"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True)
