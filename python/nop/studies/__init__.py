@@ -2,16 +2,18 @@
 dataclass of options in (the command's flags) and a `StudyResult` out (the JSON it writes,
 ``to_json()``, its table and files); `nop.cli` only maps flags to options and prints.
 
-=============  ============================  =============================================
-module         command                       measures
-=============  ============================  =============================================
-`demo`         ``nop demo``                  the paper's experiment, figure and table
-`bench`        ``nop bench``                 latency of dynamics, predictors, the loop
-`gym_bench`    ``nop bench --gym``           nop.gym's vectorised env against MuJoCo
-`pareto`       ``nop pareto``                accuracy against latency, the Pareto front
-`envelope`     ``nop envelope``              predictors over reference amplitude × frequency
-`mismatch`     ``nop mismatch``              predictors on a plant that is not their model
-`delays`       ``nop delays``                the delay estimated online, the known loop's margin
-`plots`        (`nop.plots`)                 the four-panel figure of `SimResult`s
-=============  ============================  =============================================
+===============  ==================================  ===================================================
+module           command                             measures
+===============  ==================================  ===================================================
+`demo`           ``nop demo``                        the paper's experiment, figure and table
+`bench`          ``nop bench``                       latency of dynamics, predictors, the loop
+`gym_bench`      ``nop bench --gym``                 nop.gym's vectorised env against MuJoCo
+`pareto`         ``nop pareto``                      accuracy against latency, the Pareto front
+`envelope`       ``nop envelope``                    predictors over reference amplitude × frequency
+`mismatch`       ``nop mismatch``                    predictors on a plant that is not their model
+`delays`         ``nop delays``                      the delay estimated online, the known loop's margin
+`varying_delay`  ``training/eval_varying_delay.py``  a delay-input P̂ against the numerical predictor
+`adaptation`     ``scripts/adaptation_study.py``     online adaptation on the plants of ``nop mismatch``
+`plots`                                              the four-panel figure of `SimResult`s
+===============  ==================================  ===================================================
 """
