@@ -26,7 +26,7 @@ import gymnasium
 import numpy as np
 
 import nop
-import nop.gym
+import nop.adapters.gym
 
 
 def torque_scale(fraction: float) -> np.ndarray:
@@ -37,7 +37,7 @@ def torque_scale(fraction: float) -> np.ndarray:
 
 
 def make_env(action: str, scale: np.ndarray, seed: int) -> gymnasium.Env:
-    env = nop.gym.DelayedArmEnv(
+    env = nop.adapters.gym.DelayedArmEnv(
         config=nop.Config(duration=2.0),
         action=action,
         action_repeat=10,
@@ -69,7 +69,7 @@ def rms_tracking(env: gymnasium.Env, policy, episodes: int, seed: int) -> tuple[
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--timesteps", type=int, default=100_000)
-    p.add_argument("--action", choices=nop.gym.ACTIONS, default="residual")
+    p.add_argument("--action", choices=nop.adapters.gym.ACTIONS, default="residual")
     p.add_argument(
         "--scale",
         type=float,

@@ -10,7 +10,7 @@ from their sources, never from a copy:
 
 - the option tables from the Rust core through the built extension: ``nop.Config.fields()``,
   ``nop.RolloutOptions.fields()``, ``nop.Unicycle.fields()``, ``nop.Compensator.describe_options()``,
-  ``nop._core.VecArmEnv.describe_options()`` (the options of ``nop.gym``) and ``nop.describe_adaptation_options()``;
+  ``nop._core.VecArmEnv.describe_options()`` (the options of ``nop.adapters.gym``) and ``nop.describe_adaptation_options()``;
 - the dataset, shard-manifest and model export formats from the docstrings of ``nop.dataset``,
   ``nop.dataset.shards`` and ``nop.export`` (each the one definition of its format);
 - the training-budget tables from ``docs/accuracy_budget.json`` (written from the runs' model cards

@@ -20,9 +20,9 @@ from typing import Any
 import numpy as np
 
 import nop
+from nop.adapters.mujoco_plant import MujocoPlant, simulate_mujoco
 from nop.config import atomic_write_text
 from nop.machine import provenance
-from nop.mujoco_plant import MujocoPlant, simulate_mujoco
 from nop.studies import gym_bench
 
 

@@ -1,6 +1,6 @@
 """How close the neural operators come to what one core allows.
 
-For each model: its FLOPs and constant bytes per evaluation (`nop.cost.operator_cost`,
+For each model: its FLOPs and constant bytes per evaluation (`nop.operators.cost.operator_cost`,
 from the card's architecture), the floor they imply on this core, its latency in the
 Rust loop (`nop._core.time_predictor`, one thread), and the fraction of the floor
 reached. The floor is the larger of
@@ -27,8 +27,8 @@ from onnx import TensorProto, helper, numpy_helper
 
 import nop
 from nop import _core
-from nop.cost import floor_seconds, operator_cost
 from nop.export import bundled_model
+from nop.operators.cost import floor_seconds, operator_cost
 
 
 def _session(nodes, inputs, output, initializers):

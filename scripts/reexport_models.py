@@ -4,7 +4,7 @@ The training script keeps no torch checkpoint of a shipped model, so the weights
 from the .onnx file itself: its initializers, in the order the exporter wrote them, map
 onto the parameters of the architecture its card records. The script checks the mapping
 (the rebuilt torch module reproduces the old file's outputs), exports the folded graph
-(`nop.fno_inference`), rewrites the card with the new sha256 and prints the parity.
+(`nop.operators.fno_inference`), rewrites the card with the new sha256 and prints the parity.
 
     python scripts/reexport_models.py models/xarm6_case2.onnx models/xarm6_case1.onnx
 """
@@ -23,8 +23,8 @@ import onnxruntime as ort
 import torch
 from onnx import numpy_helper
 
-from nop import fno
 from nop.export import ModelCard, export_onnx, write_card
+from nop.operators import fno
 
 # Parameters that the old exporters stored under their own names, transposed, in graph order.
 TRANSPOSED_ORDER = {

@@ -81,7 +81,7 @@ def test_a_varying_delay_file_round_trips_and_a_broken_one_is_refused(data, tmp_
 
 
 def _delay_model(grid: int = 50):
-    from nop import fno
+    from nop.operators import fno
 
     torch.manual_seed(3)
     cfg = fno.OperatorConfig(case=2, nv=6, history=250, grid=grid, width=16, layers=2, modes=6, delay_input=True, dt=0.001)

@@ -1,6 +1,6 @@
 """The ONNX-exportable FNO: DFT layer = FFT, gradients reach every parameter, the folded
 inference form equals the training module, the exported graph is MatMuls and one conv per
-layer with no shape plumbing, its cost is what `nop.cost` counts, and torch, onnxruntime in
+layer with no shape plumbing, its cost is what `nop.operators.cost` counts, and torch, onnxruntime in
 Python and the Rust session agree on it."""
 
 from __future__ import annotations
@@ -12,10 +12,10 @@ torch = pytest.importorskip("torch")
 ort = pytest.importorskip("onnxruntime")
 
 import nop  # noqa: E402
-from nop import fno  # noqa: E402
-from nop.cost import operator_cost  # noqa: E402
 from nop.export import export_onnx, write_card  # noqa: E402
-from nop.fno_inference import fold  # noqa: E402
+from nop.operators import fno  # noqa: E402
+from nop.operators.cost import operator_cost  # noqa: E402
+from nop.operators.fno_inference import fold  # noqa: E402
 
 
 @pytest.mark.parametrize("grid,modes", [(200, 16), (200, 32), (50, 16), (51, 26), (64, 33)])
@@ -150,7 +150,7 @@ def test_exported_graph_is_matmuls_without_shape_plumbing(case, sizes, tmp_path)
 
 @pytest.mark.parametrize("case,sizes", [(1, {}), (2, {}), (2, {"grid": 200, "modes": 7, "layers": 3})])
 def test_cost_counts_what_the_exported_graph_computes(case, sizes, tmp_path):
-    """nop.cost's FLOPs and bytes, from the architecture, equal those of the graph's MatMul and
+    """nop.operators.cost's FLOPs and bytes, from the architecture, equal those of the graph's MatMul and
     Conv shapes (batch 1) and float32 initializers."""
     pytest.importorskip("onnxscript")
     model, _ = _trained_like(case, **sizes)

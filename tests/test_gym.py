@@ -1,4 +1,4 @@
-"""nop.gym: the Gymnasium environments of the delayed arm, single and vectorised (Rust)."""
+"""nop.adapters.gym: the Gymnasium environments of the delayed arm, single and vectorised (Rust)."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ import nop
 gym = pytest.importorskip("gymnasium")
 from gymnasium.utils.env_checker import check_env  # noqa: E402
 
-import nop.gym as G  # noqa: E402
+import nop.adapters.gym as G  # noqa: E402
 
 SHORT = nop.Config(duration=0.3)
 

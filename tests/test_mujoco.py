@@ -1,4 +1,4 @@
-"""MuJoCo as the plant (nop.mujoco_plant): its dynamics are nop's on the same URDF, the
+"""MuJoCo as the plant (nop.adapters.mujoco_plant): its dynamics are nop's on the same URDF, the
 closed loop with MuJoCo as the plant is nop.simulate's, the xArm6 is refused unless its
 inertias may be balanced (then it is a mismatched plant), and bad input is a clear error."""
 
@@ -17,7 +17,7 @@ import nop
 
 mujoco = pytest.importorskip("mujoco", reason="MuJoCo is not installed (pip install mujoco; make test installs it)")
 
-from nop.mujoco_plant import CommandRing, MujocoPlant, draw_schedule, nop_initial_state, simulate_mujoco  # noqa: E402
+from nop.adapters.mujoco_plant import CommandRing, MujocoPlant, draw_schedule, nop_initial_state, simulate_mujoco  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from urdf_gen import random_urdf, write_urdf  # noqa: E402
@@ -240,7 +240,7 @@ def test_the_command_ring_applies_each_command_d_ticks_later() -> None:
 
 
 def test_import_nop_needs_no_mujoco() -> None:
-    code = "import sys, nop, nop.mujoco_plant, nop.ros; assert 'mujoco' not in sys.modules"
+    code = "import sys, nop, nop.adapters.mujoco_plant, nop.adapters.ros; assert 'mujoco' not in sys.modules"
     subprocess.run([sys.executable, "-c", code], check=True)
 
 

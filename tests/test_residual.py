@@ -51,7 +51,7 @@ def test_folded_export_is_the_trained_function_and_the_runtimes_agree(tmp_path, 
     torch = pytest.importorskip("torch")
     ort = pytest.importorskip("onnxruntime")
     from nop.export import export_onnx, write_card
-    from nop.residual import ResidualConfig, ResidualMLP
+    from nop.operators.residual import ResidualConfig, ResidualMLP
 
     torch.manual_seed(0)
     model = ResidualMLP(ResidualConfig(nv=6, history=200, coarse_step=0.05, bins=20, width=32, depth=2))

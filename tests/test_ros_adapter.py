@@ -1,4 +1,4 @@
-"""nop.ros.JointStateAdapter: JointState-shaped messages in any joint order, with extra
+"""nop.adapters.ros.JointStateAdapter: JointState-shaped messages in any joint order, with extra
 joints to ignore, drive the compensator exactly as [q, q̇] in nop's order would; efforts
 come back in the order asked for; missing, extra or repeated joints and bad lengths are
 clear errors that reach nothing."""
@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import nop
-from nop.ros import JointStateAdapter, stamp_seconds
+from nop.adapters.ros import JointStateAdapter, stamp_seconds
 
 CONFIG = nop.Config(duration=0.5, noise_std_q=0.0, noise_std_v=0.0)
 T0 = 1_700_000_000.25  # a ROS time, s: the stamp of control tick 0

@@ -55,7 +55,7 @@ def test_train_export_and_parity(case, data, tmp_path):
     assert nop.ModelCard.load(onnx_path).envelope == card["envelope"]
     # The exported graph equals the trained PyTorch module on real inputs.
     ckpt = torch.load(tmp_path / f"xarm6_case{case}.ckpt", weights_only=False)
-    from nop import fno
+    from nop.operators import fno
 
     model = fno.build(fno.OperatorConfig(**ckpt["operator"]))
     model.load_state_dict(ckpt["best_state"])

@@ -28,7 +28,7 @@ from nop._core import (
     runtime_info,
 )
 from nop.config import Config
-from nop.dataset import Dataset, RolloutOptions, rollouts
+from nop.dataset import Dataset, RolloutOptions, ShardedDataset, rollouts
 from nop.errors import (
     ConfigError,
     DivergenceError,
@@ -40,7 +40,6 @@ from nop.errors import (
     ShapeError,
     UrdfError,
 )
-from nop.dataset.shards import ShardedDataset
 from nop.simulation import PREDICTORS, SYSTEM_PREDICTORS, SimResult, simulate
 
 __all__ = [

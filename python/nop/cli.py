@@ -380,7 +380,7 @@ def _bench_command(sub: Any) -> None:
     bench.add_argument(
         "--gym",
         action="store_true",
-        help="only env-steps/s of nop.gym's vectorised environment against MuJoCo's rollout, same arm, N and threads (gym.json)",
+        help="only env-steps/s of nop.adapters.gym's vectorised environment against MuJoCo's rollout, same arm, N and threads (gym.json)",
     )
     bench.add_argument("--gym-envs", type=positive_int, default=None, help="arms N of --gym (default 64, quick 16)")
     bench.add_argument("--threads", type=threads, default=None, help="threads of --gym, both engines (default min(2, cores))")

@@ -1,6 +1,12 @@
 """Deprecated: `nop.distributed` is `nop.dataset.distributed` (the Ray backend of `nop.rollouts`), under its old path for one
 release (`nop._deprecated`)."""
 
+from typing import TYPE_CHECKING
+
 from nop._deprecated import alias
+
+if TYPE_CHECKING:  # what a type checker sees at the old path: the new module's names
+    from nop.dataset.distributed import *  # noqa: F403
+
 
 alias(__name__, "nop.dataset.distributed")

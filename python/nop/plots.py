@@ -1,6 +1,12 @@
 """Deprecated: `nop.plots` is `nop.studies.plots` (the paper's four-panel figure of `SimResult`s,
 and `save`), under its old path for one release (`nop._deprecated`)."""
 
+from typing import TYPE_CHECKING
+
 from nop._deprecated import alias
+
+if TYPE_CHECKING:  # what a type checker sees at the old path: the new module's names
+    from nop.studies.plots import *  # noqa: F403
+
 
 alias(__name__, "nop.studies.plots")

@@ -1,5 +1,5 @@
 """`SimResult`, the record of one closed-loop run (nop's own loop, `nop.simulation`, or MuJoCo's,
-`nop.mujoco_plant`), and what every loop records beside it: `describe_robot`, and a given
+`nop.adapters.mujoco_plant`), and what every loop records beside it: `describe_robot`, and a given
 reference as arrays (`reference_arrays`)."""
 
 from __future__ import annotations

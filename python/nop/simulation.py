@@ -55,7 +55,7 @@ def simulate(  # noqa: PLR0913 — the documented keyword API of nop.simulate (R
             trajectory over the horizon h, read between samples; the RK4 flow
             from its end when a sample is late or lost), "residual" (the
             numerical predictor at the coarse RK4 step of a residual
-            operator's card plus that operator's correction, `nop.residual`)
+            operator's card plus that operator's correction, `nop.operators.residual`)
             or "none" (no compensation). "case1+guard" and "case2+guard" check each
             neural prediction against the coarse numerical predictor with steps
             of ``config.guard_step`` and use the exact numerical predictor when
@@ -90,7 +90,7 @@ def simulate(  # noqa: PLR0913 — the documented keyword API of nop.simulate (R
             model_robot or reference. States have 3 columns, inputs 2; the
             position errors are over (x, y).
         plant: the plant that moves: None or "nop" (nop's RK4 of `robot`), "mujoco"
-            (MuJoCo integrating `robot`'s URDF, `nop.mujoco_plant`; the bundled xArm6
+            (MuJoCo integrating `robot`'s URDF, `nop.adapters.mujoco_plant`; the bundled xArm6
             needs "mujoco-balanced", which lets MuJoCo fix two link inertias and so
             makes a plant that differs from the model), or a `MujocoPlant`. The
             controller is then `nop.Compensator` on `model_robot` (default `robot`),
@@ -115,7 +115,7 @@ def simulate(  # noqa: PLR0913 — the documented keyword API of nop.simulate (R
             one per input, or a trace D(t) as an (S, 2) array of (t, D) rows (linear
             in between, held beyond the ends). None: ``config.delay``. With a MuJoCo
             plant: one value or one per input, applied by MuJoCo's own actuator delay
-            (``nop.mujoco_plant``; no trace).
+            (``nop.adapters.mujoco_plant``; no trace).
 
     The wall time of every predictor evaluation is in `predictor_seconds`.
     """
@@ -187,10 +187,10 @@ def _simulate_mujoco(  # noqa: PLR0913 — nop.simulate's keywords passed on to 
     system: Any,
     delays: dict[str, Any],
 ) -> SimResult:
-    """`simulate` with MuJoCo as the plant (`nop.mujoco_plant.simulate_mujoco`); ``delays``:
+    """`simulate` with MuJoCo as the plant (`nop.adapters.mujoco_plant.simulate_mujoco`); ``delays``:
     delay_range, per_input, delay_options and plant_delay (MuJoCo's actuator delay)."""
+    from nop.adapters.mujoco_plant import MujocoPlant, simulate_mujoco
     from nop.errors import config_error
-    from nop.mujoco_plant import MujocoPlant, simulate_mujoco
 
     if system is not None:
         raise config_error("plant", plant, "None or 'nop' with system= (MuJoCo integrates a URDF robot)")
@@ -199,7 +199,7 @@ def _simulate_mujoco(  # noqa: PLR0913 — nop.simulate's keywords passed on to 
     elif plant in ("mujoco", "mujoco-balanced"):
         mj = MujocoPlant(robot=robot or Robot.xarm6(), balance_inertia=plant == "mujoco-balanced")
     else:
-        raise config_error("plant", plant, "None, 'nop', 'mujoco', 'mujoco-balanced' or a nop.mujoco_plant.MujocoPlant")
+        raise config_error("plant", plant, "None, 'nop', 'mujoco', 'mujoco-balanced' or a nop.adapters.mujoco_plant.MujocoPlant")
     return simulate_mujoco(
         mj,
         robot=model_robot or mj.robot,

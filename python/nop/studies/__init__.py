@@ -7,7 +7,7 @@ module           command                             measures
 ===============  ==================================  ===================================================
 `demo`           ``nop demo``                        the paper's experiment, figure and table
 `bench`          ``nop bench``                       latency of dynamics, predictors, the loop
-`gym_bench`      ``nop bench --gym``                 nop.gym's vectorised env against MuJoCo
+`gym_bench`      ``nop bench --gym``                 nop.adapters.gym's vectorised env against MuJoCo
 `pareto`         ``nop pareto``                      accuracy against latency, the Pareto front
 `envelope`       ``nop envelope``                    predictors over reference amplitude × frequency
 `mismatch`       ``nop mismatch``                    predictors on a plant that is not their model

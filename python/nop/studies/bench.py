@@ -391,8 +391,9 @@ def _untrained_twin(case: int, delay: float, folder: Path, robot: Any = None) ->
     with a card, for timing at delays the bundled models were not trained for."""
     import torch
 
-    from nop import ModelCard, fno
+    from nop import ModelCard
     from nop.export import bundled_model, export_onnx, write_card
+    from nop.operators import fno
 
     card = ModelCard.load(bundled_model(case)).to_dict()
     arch = {k: v for k, v in card["architecture"].items() if k not in ("class", "parameters")}

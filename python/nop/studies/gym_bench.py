@@ -1,7 +1,7 @@
 """`nop bench --gym`: env-steps per second of nop's vectorised Gymnasium environment
-(``nop.gym.DelayedArmVecEnv``, one Rust call per step for all N arms) against MuJoCo stepping
+(``nop.adapters.gym.DelayedArmVecEnv``, one Rust call per step for all N arms) against MuJoCo stepping
 the same arm (the xArm6 with MuJoCo's balanced inertias, RK4 at dt, constraints off:
-``nop.mujoco_plant.MujocoPlant``) through its ``mujoco.rollout`` module, with the same N, the
+``nop.adapters.mujoco_plant.MujocoPlant``) through its ``mujoco.rollout`` module, with the same N, the
 same number of threads and the same torques, measured in one run.
 
 What each side does per env-step:
@@ -52,7 +52,7 @@ def _mujoco(config: Config, x0: np.ndarray, torques: np.ndarray, threads: int) -
     import mujoco
     from mujoco import rollout
 
-    from nop.mujoco_plant import MujocoPlant
+    from nop.adapters.mujoco_plant import MujocoPlant
 
     plant = MujocoPlant(robot=_core.Robot.xarm6(), balance_inertia=True, config=config)
     model, num, steps = plant.model, x0.shape[0], torques.shape[1]

@@ -13,7 +13,7 @@ and three predictors compete in the paper's closed loop (20 s, D = 0.2 s,
   future states (`nop.rollouts(robot=plant, model_robot=nominal)`), with a
   small time budget (retrained per setting; the recipe is in the JSON);
 - ``residual, plant data``: the numerical predictor at 50 ms RK4 steps on
-  the nominal model plus a residual operator (`nop.residual`) trained on the
+  the nominal model plus a residual operator (`nop.operators.residual`) trained on the
   same plant data: the network learns the mismatch and the coarse step's
   error together (retrained per setting, the same time budget);
 - ``DAgger P̂`` and ``DAgger residual``: those two operators trained on their own loop

@@ -9,8 +9,8 @@ import platform
 import torch
 
 import nop
-from nop import fno
 from nop.machine import provenance
+from nop.operators import fno
 from nop.train.checkpoint import Progress
 from nop.train.options import FnoTrainOptions
 

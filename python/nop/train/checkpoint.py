@@ -9,8 +9,8 @@ from pathlib import Path
 
 import torch
 
-from nop import fno
 from nop.config import atomic_write_bytes
+from nop.operators import fno
 from nop.train.distributed import World
 from nop.train.options import FnoTrainOptions
 

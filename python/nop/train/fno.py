@@ -1,5 +1,5 @@
 """Train the Case 1 (M̂) and/or Case 2 (P̂) Fourier Neural Operators and export them to ONNX.
-`--family deeponet` trains a Case 2 DeepONet (`nop.deeponet`) instead, with the same data,
+`--family deeponet` trains a Case 2 DeepONet (`nop.operators.deeponet`) instead, with the same data,
 loss, schedule and I/O contract.
 
     python training/train_fno.py                                  # both, the shipped recipe, into out/train/

@@ -8,7 +8,7 @@ from typing import Any
 import torch
 
 import nop
-from nop import deeponet, fno
+from nop.operators import deeponet, fno
 from nop.train.data import Split
 from nop.train.distributed import all_sum
 from nop.train.options import ARCHITECTURE_KEYS, FnoTrainOptions

@@ -4,7 +4,7 @@
     python training/train_residual.py --max-minutes 2 --n 20000 --out /tmp/r
 
 The base is the numerical predictor at RK4 steps of ``--coarse-step`` (moment-
-matched stage inputs, `Config.predictor_step`); the network (`nop.residual.
+matched stage inputs, `Config.predictor_step`); the network (`nop.operators.residual.
 ResidualMLP`) learns P(0) − P_k from the measurement, the pooled input history
 and P_k. Training pairs come from `nop.rollouts` over an operating envelope
 (reference amplitude, frequency and phases drawn per rollout; ``--amplitude-
@@ -39,7 +39,7 @@ from nop.dataset import default_data_config
 from nop.export import export_onnx, write_card
 from nop.machine import provenance
 from nop.metrics import SIGMA_TRAINING, accuracy, label_sigma
-from nop.residual import ResidualConfig, ResidualMLP
+from nop.operators.residual import ResidualConfig, ResidualMLP
 from nop.train.options import ResidualTrainOptions, TrainResult
 
 

@@ -1,0 +1,11 @@
+"""The operators: their torch modules and their folded inference form, the cost of one
+evaluation, and (``nop.export``) ONNX export and model cards.
+
+* `nop.operators.fno`: the Fourier neural operators (Case 1 M̂, Case 2 P̂);
+* `nop.operators.fno_inference`: their folded, export-ready form (and the DeepONet's);
+* `nop.operators.deeponet`: the Case 2 DeepONet;
+* `nop.operators.residual`: the residual correction of the coarse numerical predictor;
+* `nop.operators.cost`: operations and bytes per evaluation.
+
+Importing this package imports nothing (torch comes with the modules that need it).
+"""
