@@ -13,6 +13,9 @@ Every error nop raises derives from :class:`nop.NopError`.
 
 from __future__ import annotations
 
+import os as _os
+
+from nop import _core
 from nop._core import (
     DELAY_PADDING,
     Compensator,
@@ -41,6 +44,9 @@ from nop.errors import (
     UrdfError,
 )
 from nop.simulation import PREDICTORS, SYSTEM_PREDICTORS, SimResult, simulate
+
+# The bundled models ship in the package (python/nop/models): the core's predictor registry finds them there.
+_core._set_models_dir(_os.path.join(_os.path.dirname(__file__), "models"))
 
 __all__ = [
     "Robot",

@@ -694,6 +694,14 @@ def library_path() -> str:
     """The ONNX Runtime library nop would load: ``ORT_DYLIB_PATH``, else the
     onnxruntime package on ``sys.path``, else a ``.venv`` or ``python3``'s."""
 
+def bundled_model(case: int | str) -> str:
+    """The path of the bundled model ``case``: 1 (M̂), 2 (P̂), ``"case1_envelope"``,
+    ``"case2_envelope"`` or ``"residual"`` (the core's table). ``ConfigError`` for another
+    key, ``NopIOError`` when the file is missing (with the command that trains it)."""
+
+def _set_models_dir(path: str | PathLike[str]) -> None:
+    """Where the package's bundled models are (``nop`` tells it on import)."""
+
 def write_atomic(path: str | PathLike[str], data: bytes) -> None:
     """Write ``data`` to ``path`` atomically; ``NopIOError`` names the path."""
 

@@ -27,7 +27,7 @@ from typing import Any
 
 from nop import _core
 from nop.config import atomic_write_bytes
-from nop.errors import config_error, io_error
+from nop.errors import io_error
 
 ModelCard = _core.ModelCard
 
@@ -137,7 +137,7 @@ def models_that_fit(robot: _core.Robot, config: Any, models: str | os.PathLike[s
 
 
 def bundled_optional(name: str) -> Path | None:
-    """The bundled model `name` (a key of `BUNDLED`), or None when this installation ships none."""
+    """The bundled model `name` (a key ``bundled_model`` takes), or None when this installation ships none."""
     from nop.errors import NopIOError
 
     try:
@@ -146,25 +146,10 @@ def bundled_optional(name: str) -> Path | None:
         return None
 
 
-# The bundled models: the paper's FNOs (1, 2), the envelope-trained FNOs and the residual operator.
-BUNDLED = {
-    1: ("xarm6_case1", "training/train_fno.py --case 1"),
-    2: ("xarm6_case2", "training/train_fno.py --case 2"),
-    "case1_envelope": ("xarm6_case1_envelope", "training/train_fno.py --case 1 (README: Training for the envelope)"),
-    "case2_envelope": ("xarm6_case2_envelope", "training/train_fno.py --case 2 (README: Training for the envelope)"),
-    "residual": ("xarm6_residual", "training/train_residual.py"),
-}
-
-
 def bundled_model(case: int | str) -> Path:
     """The trained xArm6 model shipped with nop for `case`: 1 (M̂) or 2 (P̂), the paper's
     operators; ``"case1_envelope"`` or ``"case2_envelope"``, the same operators trained over
     the operating envelope of references (their cards' ``envelope``); ``"residual"``, the
-    correction of the coarse numerical predictor."""
-    if case not in BUNDLED:
-        raise config_error("case", case, "1 (M̂), 2 (P̂), " + ", ".join(f'"{k}"' for k in BUNDLED if isinstance(k, str)))
-    stem, train = BUNDLED[case]
-    path = Path(__file__).resolve().parent / "models" / f"{stem}.onnx"
-    if not path.exists():
-        raise io_error(path, f"the bundled model is missing (train it with {train})")
-    return path
+    correction of the coarse numerical predictor. The table of bundled models, and the
+    predictors' lookup of their default model, are the core's (``_core.bundled_model``)."""
+    return Path(_core.bundled_model(case))

@@ -2,7 +2,7 @@
 //! is `simulate`, bit for bit; late, stale, expired and lost measurements;
 //! missed ticks; `reset`; predict-only mode; bad input changes nothing.
 
-use nop_core::sim::compensator::with_guard_default;
+use nop_core::sim::predictor::registry::with_guard_default;
 use nop_core::sim::rng::{normal, stream_rng, Stream};
 use nop_core::sim::simulate::initial_state;
 use nop_core::sim::{

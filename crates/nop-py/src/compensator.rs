@@ -6,7 +6,7 @@ use std::sync::Mutex;
 
 use nop_core::neural::ModelCard;
 use nop_core::params::Params;
-use nop_core::sim::compensator::with_guard_default;
+use nop_core::sim::predictor::registry::with_guard_default;
 use nop_core::sim::{Compensator, CompensatorOptions, Predictor, Reference, SimConfig};
 use numpy::{PyArray1, PyReadonlyArray1};
 use pyo3::prelude::*;

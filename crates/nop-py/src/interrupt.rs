@@ -2,12 +2,12 @@
 //! tick, and a panic in the work turned into a `nop.NopError` (never a
 //! `PanicException` or a `KeyboardInterrupt` that nobody pressed).
 
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::time::Duration;
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::time::{Duration, Instant};
 
 use pyo3::prelude::*;
 
-use crate::errors::IntoPyResult;
+use crate::errors::{to_py, IntoPyResult};
 
 /// How often the interpreter is asked about Ctrl-C (and `tick` is called).
 pub const TICK: Duration = Duration::from_millis(20);
@@ -54,6 +54,45 @@ pub fn run<T: Send>(
         return Err(e);
     }
     result.py(py)
+}
+
+/// Parallel work with progress: `work(cancel, done)` runs inside a pool of
+/// `threads` workers (`None`: one per core) off the interpreter, counting the
+/// items it has finished in `done`; `progress(done, total)` is called about
+/// every 50 ms and once at the end, Ctrl-C is honoured as in [`run`].
+pub fn run_parallel<T: Send>(
+    py: Python<'_>,
+    threads: Option<usize>,
+    total: usize,
+    progress: Option<Bound<'_, PyAny>>,
+    work: impl FnOnce(&AtomicBool, &AtomicUsize) -> nop_core::Result<T> + Send,
+) -> PyResult<T> {
+    if let Some(t) = threads {
+        nop_core::sim::config::check_threads("threads", t).py(py)?;
+    }
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads.unwrap_or(0))
+        .build()
+        .map_err(|e| to_py(py, nop_core::NopError::Internal { message: format!("cannot start the thread pool: {e}") }))?;
+    let (cancel, done) = (AtomicBool::new(false), AtomicUsize::new(0));
+    let progress = progress.map(|p| p.unbind());
+    let mut last = Instant::now();
+    let tick = |py: Python<'_>| -> PyResult<()> {
+        // Progress about every 50 ms; Ctrl-C every tick.
+        if last.elapsed() < Duration::from_millis(50) {
+            return Ok(());
+        }
+        last = Instant::now();
+        match &progress {
+            Some(cb) => cb.call1(py, (done.load(Ordering::Relaxed), total)).map(|_| ()),
+            None => Ok(()),
+        }
+    };
+    let out = run(py, &cancel, tick, || pool.install(|| work(&cancel, &done)))?;
+    if let Some(cb) = &progress {
+        cb.call1(py, (total, total))?;
+    }
+    Ok(out)
 }
 
 /// A probe for the tests: a panic inside a rayon worker surfaces as `nop.NopError`.

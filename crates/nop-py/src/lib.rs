@@ -41,6 +41,8 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(delays::identify_delay, m)?)?;
     m.add_function(wrap_pyfunction!(adaptation::identify_log, m)?)?;
     m.add_function(wrap_pyfunction!(neural::py_library_path, m)?)?;
+    m.add_function(wrap_pyfunction!(neural::bundled_model, m)?)?;
+    m.add_function(wrap_pyfunction!(neural::_set_models_dir, m)?)?;
     m.add_function(wrap_pyfunction!(write_atomic, m)?)?;
     m.add_function(wrap_pyfunction!(config_error, m)?)?;
     m.add_function(wrap_pyfunction!(io_error, m)?)?;

@@ -2,9 +2,9 @@
 //! session), `nop.ModelCard`, and the runtime library's search.
 
 use std::path::PathBuf;
-use std::time::Instant;
 
-use nop_core::neural::{self, ModelCard, Operator, OperatorOptions};
+use nop_core::neural::{self, ModelCard, Operator};
+use nop_core::sim::predictor::registry::{self, ModelSource};
 use numpy::PyArray1;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
@@ -25,9 +25,50 @@ pub fn library_path(py: Python<'_>, library: Option<PathBuf>) -> PyResult<PathBu
     neural::runtime::find_library_in(&sys_path).py(py)
 }
 
-/// The bundled model of `case` (python/nop/models), through the package.
-pub fn bundled_model(py: Python<'_>, case: u8) -> PyResult<PathBuf> {
-    py.import("nop.export")?.call_method1("bundled_model", (case,))?.extract()
+/// The folder of the bundled models (python/nop/models in an installation),
+/// told once by the package when it is imported (`nop/__init__.py`).
+static MODELS_DIR: std::sync::RwLock<Option<PathBuf>> = std::sync::RwLock::new(None);
+
+/// Tell the extension where the package's bundled models are (`nop` does it on import).
+#[pyfunction]
+pub fn _set_models_dir(path: PathBuf) {
+    *MODELS_DIR.write().unwrap_or_else(|p| p.into_inner()) = Some(path);
+}
+
+/// The bundled models' folder, as the package told it.
+pub fn models_dir() -> Option<PathBuf> {
+    MODELS_DIR.read().unwrap_or_else(|p| p.into_inner()).clone()
+}
+
+/// Where the core's registry finds a neural predictor's operator: `model`, else
+/// the bundled one; the ONNX Runtime library searched with this interpreter's
+/// `sys.path` first (when none is found there, the core's own search reports it).
+pub fn model_source(py: Python<'_>, model: Option<PathBuf>, threads: usize, library: Option<PathBuf>) -> PyResult<ModelSource> {
+    let library = match library {
+        Some(p) => Some(p),
+        None => library_path(py, None).ok(),
+    };
+    Ok(ModelSource { model, bundled: models_dir(), threads, library })
+}
+
+/// The bundled model `case`: 1 (M̂), 2 (P̂), "case1_envelope", "case2_envelope" or
+/// "residual" (the core's table); ``ConfigError`` for another key, ``NopIOError``
+/// when the file is missing.
+#[pyfunction]
+pub fn bundled_model(py: Python<'_>, case: &Bound<'_, PyAny>) -> PyResult<String> {
+    let key = match case.extract::<i64>() {
+        Ok(i) if !case.is_instance_of::<pyo3::types::PyBool>() => i.to_string(),
+        _ => case.extract::<String>().unwrap_or_else(|_| case.repr().map(|r| r.to_string()).unwrap_or_default()),
+    };
+    let dir = models_dir().ok_or_else(|| {
+        config_error(
+            py,
+            "case",
+            format!("{key:?}"),
+            "a bundled model: this extension was not told where the package's models are (import nop)",
+        )
+    })?;
+    registry::bundled_model(&dir, &key).map(|p| p.display().to_string()).py(py)
 }
 
 /// Load an operator: `path`, or the bundled model of `case`; refuses a model of another case.
@@ -39,24 +80,12 @@ pub fn load_operator(
     library: Option<PathBuf>,
 ) -> PyResult<Operator> {
     nop_core::sim::config::check_threads("threads", threads).py(py)?;
-    let path = match (path, case) {
-        (Some(p), _) => p,
-        (None, Some(c)) => bundled_model(py, c)?,
-        (None, None) => return Err(config_error(py, "case", "None", "path= (an exported .onnx file) or case= (1 for M̂, 2 for P̂)")),
-    };
-    let options = OperatorOptions { threads, library: Some(library_path(py, library)?), ..OperatorOptions::new(path) };
-    let op = py.detach(|| Operator::load(&options)).py(py)?;
-    if let Some(c) = case {
-        if op.card.case != c {
-            return Err(config_error(
-                py,
-                "case",
-                c,
-                &format!("case {} ({} is a case-{} model)", op.card.case, options.model.display(), op.card.case),
-            ));
-        }
+    if path.is_none() && case.is_none() {
+        return Err(config_error(py, "case", "None", "path= (an exported .onnx file) or case= (1 for M̂, 2 for P̂)"));
     }
-    Ok(op)
+    let library = Some(library_path(py, library)?);
+    let source = ModelSource { model: None, bundled: models_dir(), threads, library };
+    py.detach(|| registry::load_operator(path, case, &source)).py(py)
 }
 
 /// The ONNX Runtime library the core would load (``ORT_DYLIB_PATH``, else
@@ -440,27 +469,7 @@ impl PyOperator {
     /// depend on the values), measured in Rust.
     #[pyo3(signature = (samples=1000, warmup=100))]
     fn time<'py>(&self, py: Python<'py>, samples: usize, warmup: usize) -> PyResult<Bound<'py, PyArray1<f64>>> {
-        let c = &self.card.get().inner;
-        let (n, w) = (c.input_dim, c.state_dim);
-        let m = vec![0.01; w];
-        let h = vec![0.0; c.delay_steps * n];
-        let r = vec![0.0; c.extra_len()];
-        let mut out = vec![0.0; if c.case == 1 { c.horizon_points * w } else { w }];
-        let times = py
-            .detach(|| -> nop_core::Result<Vec<f64>> {
-                let mut inner = self.lock();
-                for _ in 0..warmup {
-                    inner.evaluate(&m, &h, &r, &mut out)?;
-                }
-                (0..samples)
-                    .map(|_| {
-                        let start = Instant::now();
-                        inner.evaluate(std::hint::black_box(&m), &h, &r, &mut out)?;
-                        Ok(start.elapsed().as_secs_f64())
-                    })
-                    .collect()
-            })
-            .py(py)?;
+        let times = py.detach(|| nop_core::sim::timing::time_operator(&mut self.lock(), samples, warmup)).py(py)?;
         Ok(PyArray1::from_vec(py, times))
     }
 

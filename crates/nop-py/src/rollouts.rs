@@ -1,8 +1,5 @@
 //! Bindings of dataset generation: parallel, with progress and Ctrl-C.
 
-use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
-use std::time::Duration;
-
 use nop_core::rollouts::{self as core_rollouts, RolloutOptions, Store};
 use nop_core::sim::SimConfig;
 use numpy::{Element, PyArray1};
@@ -10,7 +7,7 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
 use crate::arrays::read_rows;
-use crate::errors::{to_py, IntoPyResult};
+use crate::errors::IntoPyResult;
 use crate::params::{PyConfig, PyRolloutOptions};
 use crate::robot::PyRobot;
 
@@ -38,33 +35,9 @@ fn run<'py, T: Store + Element>(py: Python<'py>, job: Job<'_>, progress: Option<
     options.validate(config, model.nv()).py(py)?;
     let range = range.unwrap_or(0..options.rollouts(config));
     let total = options.range_pairs(config, &range).py(py)?;
-    if let Some(t) = threads {
-        nop_core::sim::config::check_threads("threads", t).py(py)?;
-    }
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(threads.unwrap_or(0))
-        .build()
-        .map_err(|e| to_py(py, nop_core::NopError::Internal { message: format!("cannot start the thread pool: {e}") }))?;
-    let (cancel, done) = (AtomicBool::new(false), AtomicUsize::new(0));
-    let progress = progress.map(|p| p.unbind());
-    let mut last = std::time::Instant::now();
-    let tick = |py: Python<'_>| -> PyResult<()> {
-        // Progress about every 50 ms; Ctrl-C every tick.
-        if last.elapsed() < Duration::from_millis(50) {
-            return Ok(());
-        }
-        last = std::time::Instant::now();
-        match &progress {
-            Some(cb) => cb.call1(py, (done.load(Ordering::Relaxed), total)).map(|_| ()),
-            None => Ok(()),
-        }
-    };
-    let arrays = crate::interrupt::run(py, &cancel, tick, || {
-        pool.install(|| core_rollouts::generate_range::<T>(model, plant.as_deref(), config, options, seed, range, &cancel, &done))
+    let arrays = crate::interrupt::run_parallel(py, threads, total, progress, |cancel, done| {
+        core_rollouts::generate_range::<T>(model, plant.as_deref(), config, options, seed, range, cancel, done)
     })?;
-    if let Some(cb) = &progress {
-        cb.call1(py, (total, total))?;
-    }
     let (n, w, delay, points) = (model.nv(), 2 * model.nv(), config.max_delay_steps(), options.horizon_steps(config) + 1);
     let d = PyDict::new(py);
     d.set_item("measurement", shaped(py, arrays.measurement, &[total, w])?)?;

@@ -3,10 +3,8 @@
 use std::path::PathBuf;
 
 use nop_core::neural::ModelCard;
-use nop_core::sim::{
-    self, Case1Predictor, Case2Predictor, GuardedPredictor, NoPrediction, NumericalPredictor, PicardPredictor, Predictor, Reference,
-    ResidualPredictor, SimConfig,
-};
+use nop_core::sim::predictor::registry;
+use nop_core::sim::{self, Predictor, Reference, SimConfig};
 use numpy::PyArray1;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
@@ -14,7 +12,6 @@ use pyo3::types::PyDict;
 use crate::arrays::{read_rows, to_numpy};
 use crate::convert::seed as seed_of;
 use crate::errors::{config_error, shape_error, IntoPyResult};
-use crate::neural::load_operator;
 use crate::params::PyConfig;
 use crate::robot::PyRobot;
 
@@ -128,16 +125,12 @@ impl PySampling {
     }
 }
 
-/// The predictors `simulate` runs, by name. A neural name with the suffix
-/// [`GUARD_SUFFIX`] is that predictor checked by `GuardedPredictor`.
-pub const PREDICTORS: &[&str] = &["none", "numerical", "picard", "case1", "case2", "residual", "case1+guard", "case2+guard"];
+/// The predictors `simulate` runs, by name (the core's registry).
+pub use nop_core::sim::predictor::registry::PREDICTORS;
 
-/// The suffix of a guarded neural predictor's name.
-pub const GUARD_SUFFIX: &str = "+guard";
-
-/// A predictor by name; `model` (default the bundled one) for "case1",
-/// "case2" (and their "+guard" forms) and "residual". Returns it with the
-/// neural model's card.
+/// A predictor by name from the core's registry; `model` (default the bundled
+/// one) for "case1", "case2" (and their "+guard" forms) and "residual".
+/// Returns it with the neural model's card.
 pub fn make_predictor(
     py: Python<'_>,
     name: &str,
@@ -145,40 +138,9 @@ pub fn make_predictor(
     model: Option<PathBuf>,
     threads: usize,
 ) -> PyResult<(Box<dyn Predictor + Send>, Option<ModelCard>)> {
-    if let Some(base) = name.strip_suffix(GUARD_SUFFIX).filter(|b| nop_core::sim::compensator::GUARDABLE.contains(b)) {
-        let (inner, card) = make_predictor(py, base, config, model, threads)?;
-        let envelope = card.as_ref().and_then(|c| c.envelope.clone());
-        return Ok((Box::new(GuardedPredictor::new(inner, config, envelope)), card));
-    }
-    let neural = |case: u8| load_operator(py, model.clone(), if model.is_none() { Some(case) } else { None }, threads, None);
-    Ok(match name {
-        "case1" => {
-            let op = neural(1)?;
-            let card = op.card.clone();
-            (Box::new(Case1Predictor::new(op)), Some(card))
-        }
-        "case2" => {
-            let op = neural(2)?;
-            let card = op.card.clone();
-            (Box::new(Case2Predictor::new(op)), Some(card))
-        }
-        "residual" => {
-            let path = match model {
-                Some(p) => p,
-                None => py.import("nop.export")?.call_method1("bundled_model", ("residual",))?.extract()?,
-            };
-            let op = load_operator(py, Some(path), None, threads, None)?;
-            let card = op.card.clone();
-            (Box::new(ResidualPredictor::new(op).py(py)?), Some(card))
-        }
-        "none" => (Box::new(NoPrediction), None),
-        "numerical" => (Box::new(NumericalPredictor::from_config(config)), None),
-        "picard" => (Box::new(PicardPredictor::from_config(config)), None),
-        other => {
-            let names: Vec<String> = PREDICTORS.iter().map(|p| format!("{p:?}")).collect();
-            return Err(config_error(py, "predictor", format!("{other:?}"), &format!("one of {}", names.join(", "))));
-        }
-    })
+    let source = crate::neural::model_source(py, model, threads, None)?;
+    let made = py.detach(|| registry::make_predictor(name, PREDICTORS, config, &source)).py(py)?;
+    Ok((made.predictor, made.card))
 }
 
 /// The reference table from (q, v, a) arrays: one row per step, enough rows for the loop.

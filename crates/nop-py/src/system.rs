@@ -2,31 +2,26 @@
 //! loop (`simulate_system`) and dataset generation (`rollouts_system`).
 
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
-use std::time::Duration;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 use nop_core::rollouts::Store;
-use nop_core::sim::{
-    Case1Predictor, Case2Predictor, DelayLine, GuardedPredictor, NoPrediction, NumericalPredictor, PicardPredictor, Predictor,
-    ResidualPredictor,
-};
+use nop_core::sim::predictor::registry::{self, ModelSource};
+use nop_core::sim::{DelayLine, Predictor};
 use nop_core::system::{run_system, System, SystemSpec, Unicycle};
 use numpy::{Element, PyArray1, PyArrayMethods};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
 use crate::convert::{from_json, seed as seed_of};
-use crate::errors::{config_error, to_py, IntoPyResult};
-use crate::neural::load_operator;
+use crate::errors::IntoPyResult;
 use crate::params::{PyConfig, PyRolloutOptions, PyUnicycle};
 use crate::sim::PySampling;
 
-/// The predictors of `simulate_system`, by name: the one predictor trait's,
-/// but Case 1 (its operator reads a robot's joint reference; asked for, it is a
-/// `ConfigError` saying so).
-pub const SYSTEM_PREDICTORS: &[&str] = &["none", "numerical", "picard", "case2", "case2+guard", "residual"];
+/// The predictors of `simulate_system`, by name (the core's registry).
+pub use nop_core::sim::predictor::registry::SYSTEM_PREDICTORS;
 
-/// The predictor `name` for the unicycle; `model`: the exported operator of a neural one.
+/// The predictor `name` for the unicycle; `model`: the exported operator of a
+/// neural one (none is bundled for a system).
 fn system_predictor(
     py: Python<'_>,
     name: &str,
@@ -34,32 +29,8 @@ fn system_predictor(
     model: Option<PathBuf>,
     threads: usize,
 ) -> PyResult<Box<dyn Predictor<Unicycle> + Send>> {
-    if let Some(base) = name.strip_suffix("+guard").filter(|b| *b == "case2") {
-        let inner = system_predictor(py, base, config, model, threads)?;
-        return Ok(Box::new(GuardedPredictor::new(inner, config, None)));
-    }
-    let neural = |what: &str| match &model {
-        Some(path) => load_operator(py, Some(path.clone()), None, threads, None),
-        None => Err(config_error(
-            py,
-            "model",
-            "None",
-            &format!("an exported {what} model of the unicycle (.onnx with its card): none is bundled"),
-        )),
-    };
-    Ok(match name {
-        "numerical" => Box::new(NumericalPredictor::from_config(config)),
-        "none" => Box::new(NoPrediction),
-        "picard" => Box::new(PicardPredictor::from_config(config)),
-        "case2" => Box::new(Case2Predictor::new(neural("case-2")?)),
-        "residual" => Box::new(ResidualPredictor::new(neural("residual")?).py(py)?),
-        // Refused by the core with the reason (a Config error naming `predictor`).
-        "case1" if model.is_some() => Box::new(Case1Predictor::new(neural("case-1")?)),
-        other => {
-            let names: Vec<String> = SYSTEM_PREDICTORS.iter().map(|p| format!("{p:?}")).collect();
-            return Err(config_error(py, "predictor", format!("{other:?}"), &format!("one of {} for a system", names.join(", "))));
-        }
-    })
+    let source = ModelSource { bundled: None, ..crate::neural::model_source(py, model, threads, None)? };
+    Ok(py.detach(|| registry::make_predictor::<Unicycle>(name, SYSTEM_PREDICTORS, config, &source)).py(py)?.predictor)
 }
 
 /// The unicycle of a `nop.Unicycle`.
@@ -133,32 +104,9 @@ fn generate<'py, T: Store + Element>(
     nop_core::system::rollouts::validate(options, config, n, m).py(py)?;
     let range = range.unwrap_or(0..options.rollouts(config));
     let total = options.range_pairs(config, &range).py(py)?;
-    if let Some(t) = threads {
-        nop_core::sim::config::check_threads("threads", t).py(py)?;
-    }
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(threads.unwrap_or(0))
-        .build()
-        .map_err(|e| to_py(py, nop_core::NopError::Internal { message: format!("cannot start the thread pool: {e}") }))?;
-    let (cancel, done) = (AtomicBool::new(false), AtomicUsize::new(0));
-    let progress = progress.map(|p| p.unbind());
-    let mut last = std::time::Instant::now();
-    let tick = |py: Python<'_>| -> PyResult<()> {
-        if last.elapsed() < Duration::from_millis(50) {
-            return Ok(());
-        }
-        last = std::time::Instant::now();
-        match &progress {
-            Some(cb) => cb.call1(py, (done.load(Ordering::Relaxed), total)).map(|_| ()),
-            None => Ok(()),
-        }
-    };
-    let arrays = crate::interrupt::run(py, &cancel, tick, || {
-        pool.install(|| nop_core::system::rollouts::generate_range::<_, T>(system, config, options, seed, range, &cancel, &done))
+    let arrays = crate::interrupt::run_parallel(py, threads, total, progress, |cancel, done| {
+        nop_core::system::rollouts::generate_range::<_, T>(system, config, options, seed, range, cancel, done)
     })?;
-    if let Some(cb) = &progress {
-        cb.call1(py, (total, total))?;
-    }
     let (delay, points) = (config.delay_steps(), options.horizon_steps(config) + 1);
     let d = PyDict::new(py);
     d.set_item("measurement", shaped(py, arrays.measurement, &[total, n])?)?;

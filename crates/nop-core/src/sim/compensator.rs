@@ -990,29 +990,6 @@ impl<P: Predictor> Compensator<'_, P> {
     }
 }
 
-/// The predictors a guard can check (`"case1+guard"`, `"case2+guard"`).
-pub const GUARDABLE: &[&str] = &["case1", "case2"];
-
-/// The predictor name a compensator runs for `name` and `guard`: the neural
-/// predictors ("case1", "case2") are guarded unless `guard` is `Some(false)`
-/// (in a real loop a wrong prediction is a diverged arm, not a bad number);
-/// `guard = Some(true)` on a classical predictor, or `Some(false)` on a
-/// "+guard" name, is a [`NopError::Config`] naming `guard`.
-pub fn with_guard_default(name: &str, guard: Option<bool>) -> Result<String> {
-    let base = name.strip_suffix("+guard");
-    match (base, guard) {
-        (Some(_), Some(false)) => Err(NopError::config("guard", false, format!("True or None for {name:?} (or the unguarded name)"))),
-        (Some(_), _) => Ok(name.to_string()),
-        (None, None | Some(true)) if GUARDABLE.contains(&name) => Ok(format!("{name}+guard")),
-        (None, Some(true)) => Err(NopError::config(
-            "guard",
-            true,
-            format!("False or None for {name:?}: the guard checks a neural predictor ({})", GUARDABLE.join(", ")),
-        )),
-        (None, _) => Ok(name.to_string()),
-    }
-}
-
 /// `max_measurement_age`: finite, ≥ 0, within the history limit.
 fn check_options(config: &SimConfig, options: &CompensatorOptions) -> Result<()> {
     let age = options.max_measurement_age;

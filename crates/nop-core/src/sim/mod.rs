@@ -16,6 +16,7 @@ pub mod reference;
 pub mod rng;
 pub mod sampling;
 pub mod simulate;
+pub mod timing;
 pub mod vec_env;
 
 pub use adaptation::{identify_log, Adaptation, AdaptationOptions, AdaptationStats, Identified};

@@ -7,6 +7,7 @@ mod guard;
 mod none;
 mod numerical;
 mod picard;
+pub mod registry;
 mod residual;
 
 pub use case1::Case1Predictor;
@@ -15,6 +16,7 @@ pub use guard::GuardedPredictor;
 pub use none::NoPrediction;
 pub use numerical::NumericalPredictor;
 pub use picard::PicardPredictor;
+pub use registry::{make_predictor, MadePredictor, ModelSource, PREDICTORS, SYSTEM_PREDICTORS};
 pub use residual::ResidualPredictor;
 
 use crate::error::Result;
