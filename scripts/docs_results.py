@@ -12,7 +12,7 @@ from their sources, never from a copy:
   ``nop.RolloutOptions.fields()``, ``nop.Unicycle.fields()``, ``nop.Compensator.describe_options()``,
   ``nop._core.VecArmEnv.describe_options()`` (the options of ``nop.adapters.gym``) and ``nop.describe_adaptation_options()``;
 - the dataset, shard-manifest and model export formats from the docstrings of ``nop.dataset``,
-  ``nop.dataset.shards`` and ``nop.export`` (each the one definition of its format);
+  ``nop.dataset.shards`` and ``nop.operators.export`` (each the one definition of its format);
 - the training-budget tables from ``docs/accuracy_budget.json`` (written from the runs' model cards
   by ``scripts/data_curve.py``), and the shipped-model table from the cards in ``models/``.
 
@@ -313,7 +313,7 @@ GENERATORS: dict[str, Callable[[], str]] = {
     "delays-answer": lambda: study_answer("delays"),
     "format-dataset": lambda: _module_doc("nop.dataset.format"),
     "format-shards": lambda: _module_doc("nop.dataset.shards"),
-    "format-export": lambda: _module_doc("nop.export"),
+    "format-export": lambda: _module_doc("nop.operators.export"),
     "format-log": lambda: _module_doc("nop.identify"),
 }
 

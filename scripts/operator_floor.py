@@ -13,6 +13,9 @@ reached. The floor is the larger of
 
     python scripts/operator_floor.py                      # the bundled P̂ and M̂
     python scripts/operator_floor.py --models a.onnx b.onnx
+
+It stays a script: a probe of this machine that prints a table and writes no record; it builds its
+probe graphs with the onnx package, which nop needs only for training (the train extra).
 """
 
 from __future__ import annotations
@@ -27,8 +30,8 @@ from onnx import TensorProto, helper, numpy_helper
 
 import nop
 from nop import _core
-from nop.export import bundled_model
 from nop.operators.cost import floor_seconds, operator_cost
+from nop.operators.export import bundled_model
 
 
 def _session(nodes, inputs, output, initializers):

@@ -10,6 +10,9 @@ validation fraction, on the training data given with --data, which the card name
 old figure stays in the card under ``metrics.test_superseded``, with the reason.
 
     python scripts/reevaluate_test.py models/xarm6_case2_envelope.onnx --data envelope_train.npz
+
+It stays a script: not a study but maintenance of one model card (it rewrites the card's test
+metrics in place).
 """
 
 from __future__ import annotations
@@ -22,9 +25,9 @@ from pathlib import Path
 import numpy as np
 
 import nop
-from nop.export import ModelCard, write_card
 from nop.machine import provenance
 from nop.metrics import accuracy
+from nop.operators.export import ModelCard, write_card
 from nop.train import fno as train_fno
 
 

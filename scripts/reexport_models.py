@@ -23,8 +23,8 @@ import onnxruntime as ort
 import torch
 from onnx import numpy_helper
 
-from nop.export import ModelCard, export_onnx, write_card
 from nop.operators import fno
+from nop.operators.export import ModelCard, export_onnx, write_card
 
 # Parameters that the old exporters stored under their own names, transposed, in graph order.
 TRANSPOSED_ORDER = {

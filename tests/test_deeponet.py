@@ -15,8 +15,8 @@ torch = pytest.importorskip("torch")
 ort = pytest.importorskip("onnxruntime")
 
 import nop  # noqa: E402
-from nop.export import export_onnx, write_card  # noqa: E402
 from nop.operators import deeponet  # noqa: E402
+from nop.operators.export import export_onnx, write_card  # noqa: E402
 from nop.operators.fno_inference import fold  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -99,7 +99,7 @@ def _delay_model(grid: int = 50):
 @pytest.mark.parametrize("grid", [50, 250])
 def test_export_with_the_delay_input_agrees_in_torch_onnxruntime_and_rust(grid, tmp_path):
     pytest.importorskip("onnxscript")
-    from nop.export import export_onnx, write_card
+    from nop.operators.export import export_onnx, write_card
 
     model, inputs = _delay_model(grid)
     path = export_onnx(model, tmp_path / "m.onnx")
@@ -178,7 +178,7 @@ def test_cards_refuse_what_their_operator_cannot_serve(trained):
     varying = nop.Config(delay_variation=SINUSOID)
     # The bundled P̂ was trained for a constant delay: refused by its card and by the loop.
     with pytest.raises(nop.ConfigError, match="delay_input"):
-        nop.ModelCard.load(nop.export.bundled_model(2)).check(config=varying)
+        nop.ModelCard.load(nop.operators.export.bundled_model(2)).check(config=varying)
     with pytest.raises(nop.ConfigError, match="delay"):
         nop.simulate(predictor="case2", config=varying.replace(duration=0.5))
     # The delay-input card: any delay up to its N_max, nothing longer.

@@ -12,7 +12,7 @@ ALIASES = {
     "nop.shards": "nop.dataset.shards",
     "nop.distributed": "nop.dataset.distributed",
     "nop.plots": "nop.studies.plots",
-    **{f"nop.{m}": f"nop.operators.{m}" for m in ("fno", "fno_inference", "deeponet", "residual", "cost")},
+    **{f"nop.{m}": f"nop.operators.{m}" for m in ("fno", "fno_inference", "deeponet", "residual", "cost", "export")},
     **{f"nop.{m}": f"nop.adapters.{m}" for m in ("gym", "ros", "mujoco_plant")},
 }
 NEEDS = {"nop.operators": "torch", "nop.adapters.gym": "gymnasium"}
@@ -21,7 +21,7 @@ NEEDS = {"nop.operators": "torch", "nop.adapters.gym": "gymnasium"}
 @pytest.mark.parametrize(("old", "new"), sorted(ALIASES.items()))
 def test_a_deprecated_path_warns_and_is_the_new_module(old, new, monkeypatch):
     for prefix, package in NEEDS.items():
-        if new.startswith(prefix) and not new.endswith("cost"):
+        if new.startswith(prefix) and not new.endswith(("cost", "export")):
             pytest.importorskip(package)
     target = importlib.import_module(new)
     monkeypatch.delitem(sys.modules, old, raising=False)

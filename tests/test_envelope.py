@@ -45,7 +45,7 @@ def test_envelope_quick_writes_table_json_and_plot(tmp_path):
 def test_rows_have_unique_labels_when_a_model_shares_a_bundled_stem(tmp_path):
     import shutil
 
-    from nop.export import bundled_model
+    from nop.operators.export import bundled_model
     from nop.studies.envelope import rows_for
 
     src = bundled_model("case2_envelope")

@@ -382,7 +382,7 @@ import json, sys
 from pathlib import Path
 import nop
 from nop.config import atomic_write_bytes
-from nop.export import write_card
+from nop.operators.export import write_card
 onnx, fields, model, what = Path(sys.argv[1]), json.loads(Path(sys.argv[2]).read_text()), Path(sys.argv[3]).read_bytes(), sys.argv[4]
 try:
     write_card(onnx, fields) if what == "card" else atomic_write_bytes(onnx, model)
@@ -396,7 +396,7 @@ def test_eio_writing_a_model_or_its_card_is_a_nop_io_error_and_the_old_files_sta
     """fsync of a card (then of an .onnx) fails with EIO: a NopIOError naming the file; the previous
     card and model are untouched and still load; the same writes afterwards give the bytes a
     write without the fault gives."""
-    from nop.export import bundled_model, write_card
+    from nop.operators.export import bundled_model, write_card
 
     src = bundled_model(2)
     folder = tmp_path / "m"
@@ -714,7 +714,7 @@ def test_damaged_datasets_and_onnx_files_are_refused_never_read_wrong(tmp_path):
     import numpy as np
 
     from nop.dataset import ARRAYS
-    from nop.export import bundled_model
+    from nop.operators.export import bundled_model
 
     ds = nop.rollouts(n=60, duration=1.0, seed=1, progress=False)
     path = ds.save(tmp_path / "pairs.npz")
@@ -767,7 +767,7 @@ def test_damaged_model_cards_are_model_errors_never_another_card(tmp_path):
     """Single-byte flips (four bit masks) at 250 spread positions of a sealed model card: each is
     a ModelError naming the card, or the very same card (a flip the JSON's values do not see):
     never another valid card. Before the seal (card_sha256), 98 of 201 flips loaded as other cards."""
-    from nop.export import bundled_model
+    from nop.operators.export import bundled_model
 
     src = bundled_model(2)
     onnx = tmp_path / src.name
@@ -805,7 +805,7 @@ def test_damaged_model_cards_are_model_errors_never_another_card(tmp_path):
 def test_an_edited_card_is_refused_until_resealed(tmp_path):
     """A card edited by hand: a ModelError naming the card, saying it was edited or damaged and how
     to re-seal it; `nop card reseal PATH` seals it (its fields checked first), and it loads as edited."""
-    from nop.export import bundled_model
+    from nop.operators.export import bundled_model
 
     src = bundled_model(2)
     onnx = tmp_path / src.name

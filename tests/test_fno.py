@@ -12,9 +12,9 @@ torch = pytest.importorskip("torch")
 ort = pytest.importorskip("onnxruntime")
 
 import nop  # noqa: E402
-from nop.export import export_onnx, write_card  # noqa: E402
 from nop.operators import fno  # noqa: E402
 from nop.operators.cost import operator_cost  # noqa: E402
+from nop.operators.export import export_onnx, write_card  # noqa: E402
 from nop.operators.fno_inference import fold  # noqa: E402
 
 

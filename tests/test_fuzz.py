@@ -145,7 +145,7 @@ CARD_VALUES = st.one_of(st.none(), st.integers(-5, 2**63), st.floats(allow_nan=T
 
 @pytest.fixture(scope="module")
 def model_copy(tmp_path_factory):
-    from nop.export import bundled_model
+    from nop.operators.export import bundled_model
 
     d = tmp_path_factory.mktemp("card")
     src = bundled_model(2)

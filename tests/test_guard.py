@@ -51,5 +51,7 @@ def test_guard_parameters_are_config_fields():
 
 
 def test_the_shipped_cards_envelope_is_the_papers_reference():
-    card = nop.ModelCard.load(nop.export.bundled_model(2))
+    from nop.operators.export import bundled_model
+
+    card = nop.ModelCard.load(bundled_model(2))
     assert card.envelope == {"amplitude": [0.2, 0.2], "frequency": [0.6, 0.6]}

@@ -314,7 +314,7 @@ def test_binary_config_files_and_bad_validate_arguments_are_nop_errors(tmp_path)
 def test_cards_without_fields_or_contradicting_the_graph_are_model_errors(tmp_path):
     import shutil
 
-    from nop.export import bundled_model
+    from nop.operators.export import bundled_model
 
     src = bundled_model(2)
     onnx = tmp_path / "m.onnx"

@@ -271,7 +271,7 @@ def test_locked_robot_from_the_shell_to_its_card(tmp_path, capsys):
         card.check(nop.Robot.from_urdf(BUNDLED_XARM6, locked_joints={"joint5": 0.1, "joint6": 0.5}), config, 2)
     assert e.value.field == "model.robot.locked_joints"
     # The bundled xArm6 models are refused on the locked robot, naming the field.
-    from nop.export import bundled_model
+    from nop.operators.export import bundled_model
 
     with pytest.raises(nop.ConfigError) as e:
         nop.ModelCard.load(bundled_model(2)).check(locked, nop.Config(), 2)

@@ -12,7 +12,7 @@ import pytest
 pytest.importorskip("onnxruntime")
 
 import nop  # noqa: E402
-from nop.export import bundled_model  # noqa: E402
+from nop.operators.export import bundled_model  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 import nop
-from nop.export import bundled_model
+from nop.operators.export import bundled_model
 
 
 @pytest.fixture(scope="module")

@@ -17,7 +17,7 @@ import pytest
 
 import nop
 from nop import _core
-from nop.export import bundled_model
+from nop.operators.export import bundled_model
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -50,7 +50,7 @@ def test_the_io_contract_of_a_residual_operator():
 def test_folded_export_is_the_trained_function_and_the_runtimes_agree(tmp_path, pairs):
     torch = pytest.importorskip("torch")
     ort = pytest.importorskip("onnxruntime")
-    from nop.export import export_onnx, write_card
+    from nop.operators.export import export_onnx, write_card
     from nop.operators.residual import ResidualConfig, ResidualMLP
 
     torch.manual_seed(0)

@@ -58,7 +58,7 @@ def test_every_classical_predictor_runs_on_the_unicycle():
 
 
 def test_bad_system_arguments_are_refused():
-    from nop.export import bundled_model
+    from nop.operators.export import bundled_model
 
     with pytest.raises(nop.ConfigError, match="predictor"):
         nop.simulate(system=nop.Unicycle(), predictor="bogus")
@@ -123,4 +123,4 @@ def test_rollouts_training_and_the_trained_operator_in_the_loop(tmp_path):
     with pytest.raises(nop.ConfigError, match="model.system"):
         nop.simulate(predictor="case2", model=model, duration=0.1)
     with pytest.raises(nop.ConfigError, match="model.robot"):
-        nop.simulate(system=uni, predictor="case2", model=nop.export.bundled_model(2), duration=0.1)
+        nop.simulate(system=uni, predictor="case2", model=nop.operators.export.bundled_model(2), duration=0.1)

@@ -27,7 +27,7 @@ def _info(args: argparse.Namespace) -> int:
         print(f"ONNX Runtime {ort['version']}: {ort['library']}")
     except nop.RuntimeLibraryError as e:
         print(f"ONNX Runtime: not available ({e})")
-    from nop.export import bundled_model
+    from nop.operators.export import bundled_model
 
     for case in (1, 2):
         card = nop.ModelCard.load(bundled_model(case)).to_dict()
@@ -153,7 +153,7 @@ def _system_rollouts(args: argparse.Namespace) -> int:
 
 
 def _reseal(args: argparse.Namespace) -> int:
-    from nop.export import reseal_card
+    from nop.operators.export import reseal_card
 
     for path in args.path:
         card = reseal_card(path)

@@ -1,7 +1,7 @@
 """What one evaluation of an exported FNO costs, counted from its architecture.
 
 `operator_cost` counts the floating-point operations (2 per multiply-add) of every
-MatMul and convolution in the graph that `nop.export.export_onnx` writes (the folded
+MatMul and convolution in the graph that `nop.operators.export.export_onnx` writes (the folded
 form of `nop.operators.fno_inference`) at batch 1, the elementwise work beside them, and the
 bytes of its float32 constants (weights, DFT bases, folded tables). A test counts the
 same figures from an exported graph's shapes and initializers, so the two cannot drift.

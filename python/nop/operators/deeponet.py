@@ -10,7 +10,7 @@ Case 2 DeepONet is its branch network, an MLP on
 
 predicting the change P(0) − X(T_i), like `nop.operators.fno.PredictorFNO`. Its normalisers and its
 `forward_normalized`/`forward` are those of the FNO, so `training/train_fno.py --family
-deeponet` trains it unchanged and `nop.export.export_onnx` exports it with the same
+deeponet` trains it unchanged and `nop.operators.export.export_onnx` exports it with the same
 inputs and output (``measurement``, ``input_history`` → ``prediction``): the loop runs it
 as ``predictor="case2", model=path`` with no change in Rust.
 """
@@ -83,7 +83,7 @@ class PredictorDeepONet(nn.Module):
 
 
 class FoldedDeepONet(nn.Module):
-    """The inference form of a `PredictorDeepONet` (what `nop.export.export_onnx` writes):
+    """The inference form of a `PredictorDeepONet` (what `nop.operators.export.export_onnx` writes):
     the input normalisers folded into the first layer, the output normaliser into the last,
     the erf GELU in the order ONNX Runtime fuses with the bias (`nop.operators.fno.gelu`)."""
 

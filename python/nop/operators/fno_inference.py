@@ -1,5 +1,5 @@
 """The inference form of a trained FNO: the same function, folded into the fewest
-MatMuls, for ONNX export (`nop.export.export_onnx` exports this form).
+MatMuls, for ONNX export (`nop.operators.export.export_onnx` exports this form).
 
 The training modules (`nop.operators.fno.PredictorFNO`, `TrajectoryFNO`) keep every step
 separate so that the normalisers can be fitted and every parameter trained. At

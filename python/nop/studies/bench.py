@@ -34,8 +34,8 @@ import numpy as np
 from nop import _core
 from nop.config import Config, atomic_write_text
 from nop.errors import DivergenceError
-from nop.export import bundled_model, models_that_fit
 from nop.machine import provenance
+from nop.operators.export import bundled_model, models_that_fit
 from nop.simulation import Sampling, describe_robot, simulate
 from nop.studies import pinocchio_ref
 from nop.studies.report import StudyResult
@@ -392,8 +392,8 @@ def _untrained_twin(case: int, delay: float, folder: Path, robot: Any = None) ->
     import torch
 
     from nop import ModelCard
-    from nop.export import bundled_model, export_onnx, write_card
     from nop.operators import fno
+    from nop.operators.export import bundled_model, export_onnx, write_card
 
     card = ModelCard.load(bundled_model(case)).to_dict()
     arch = {k: v for k, v in card["architecture"].items() if k not in ("class", "parameters")}

@@ -32,8 +32,8 @@ from typing import Any
 
 from nop.config import Config, atomic_write_text
 from nop.errors import DivergenceError
-from nop.export import models_that_fit
 from nop.machine import provenance
+from nop.operators.export import models_that_fit
 from nop.simulation import Sampling, SimResult, describe_robot, simulate
 from nop.studies.report import StudyResult
 

@@ -67,7 +67,7 @@ def rows_for(models: list[str], coarse_step: float) -> list[Row]:
     rows = [Row("numerical", "numerical"), Row(f"numerical, {coarse_step * 1e3:g} ms", "numerical", predictor_step=coarse_step)]
     for name in ("case2", "case2+guard", "case1", "case1+guard"):
         rows.append(Row(name, name, sampling="uniform" if name.startswith("case1") else "paper"))
-    from nop.export import bundled_optional
+    from nop.operators.export import bundled_optional
 
     if bundled_optional("residual") is not None:
         rows.append(Row("residual", "residual"))
@@ -128,8 +128,8 @@ def measure(  # noqa: PLR0913 — the grid's keyword options (tests vary amplitu
     progress: bool = True,
 ) -> dict[str, Any]:
     """Run the grid; returns everything `main` writes."""
-    from nop.export import bundled_model
     from nop.machine import provenance
+    from nop.operators.export import bundled_model
 
     t0 = time.perf_counter()
     robot = _core.Robot.xarm6()
@@ -179,7 +179,7 @@ def measure(  # noqa: PLR0913 — the grid's keyword options (tests vary amplitu
 
 
 def _envelope_of(row: Row) -> dict[str, list[float]] | None:
-    from nop.export import bundled_model
+    from nop.operators.export import bundled_model
 
     path = row.model or bundled_model("residual" if row.predictor == "residual" else int(row.predictor[4]))
     return _core.ModelCard.load(path).envelope

@@ -205,7 +205,7 @@ def _setting(  # noqa: PLR0913 — one setting of the sweep and its training bud
     nominal: Any, kind: str, size: float, duration: float, pairs: int, minutes: float, models_dir: Path, dagger: DaggerOptions | None
 ) -> dict[str, Any]:
     """One plant setting: every predictor's loop, and the operators trained on the plant's data."""
-    from nop.export import bundled_model
+    from nop.operators.export import bundled_model
     from nop.simulation import describe_robot
 
     plant = nominal if kind == "none" else make_plant(nominal, kind, size)
@@ -364,7 +364,7 @@ def _plant_operators(  # noqa: PLR0913 — the setting, its budget and the model
     successors, and every predictor's z-scored MSE against the plant's true futures (NaN
     when its data diverge), the `identified` model's numerical predictor included."""
     from nop.dataset import default_data_config
-    from nop.export import bundled_model
+    from nop.operators.export import bundled_model
 
     kind, size = row["kind"], row["size"]
     data_cfg = default_data_config().replace(plant_substeps=row["plant_substeps"])

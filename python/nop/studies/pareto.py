@@ -71,7 +71,7 @@ def variants(
     models (or those of `robot` in `models_dir`) and the files `models`, each kept only when
     its card fits `robot` (default the xArm6) and `config` at `delay`."""
     from nop import ConfigError, ModelCard
-    from nop.export import bundled_optional, model_for
+    from nop.operators.export import bundled_optional, model_for
 
     out: list[Variant] = []
     n_steps = int(round(delay / Config().dt))

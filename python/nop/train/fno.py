@@ -63,7 +63,7 @@ import torch
 
 import nop
 import nop.arguments
-from nop.export import export_onnx, model_stem, write_card
+from nop.operators.export import export_onnx, model_stem, write_card
 from nop.train.card import envelope_of as envelope_of
 from nop.train.card import model_card, model_name, weights_sha256
 from nop.train.checkpoint import RESUME_KEYS as RESUME_KEYS

@@ -49,7 +49,7 @@ RECIPE_KEYS = (
 def shipped_recipe(case: int, family: str = "fno") -> dict[str, Any]:
     """The training options recorded in the shipped model card of `case` (without the sizes
     for another `family` than the FNO's)."""
-    from nop.export import bundled_model
+    from nop.operators.export import bundled_model
 
     recipe = _core.ModelCard.load(bundled_model(case)).to_dict()["training"]["recipe"]
     keys = RECIPE_KEYS if family == "fno" else tuple(k for k in RECIPE_KEYS if k not in ARCHITECTURE_KEYS)

@@ -36,9 +36,9 @@ import torch
 import nop
 from nop import _core
 from nop.dataset import default_data_config
-from nop.export import export_onnx, write_card
 from nop.machine import provenance
 from nop.metrics import SIGMA_TRAINING, accuracy, label_sigma
+from nop.operators.export import export_onnx, write_card
 from nop.operators.residual import ResidualConfig, ResidualMLP
 from nop.train.options import ResidualTrainOptions, TrainResult
 

@@ -1,6 +1,6 @@
 //! One exported neural operator (P̂ or M̂) behind an ONNX Runtime session.
 //!
-//! I/O contract (written by `nop.export`, float32, batch axis first):
+//! I/O contract (written by `nop.operators.export`, float32, batch axis first):
 //! - `measurement` (B, 2nv): X(T_i) = [q, q̇];
 //! - `input_history` (B, N, nv): U(T_i − D) … U(T_i − dt), oldest first;
 //! - case 1 only: `reference` (B, H+1, 3nv): [q_d, q̇_d, q̈_d] at T_i + D + s·dt;
