@@ -12,6 +12,9 @@ JSON next to the runs, and a plot.
 
 Each run's card keeps its recipe and its per-epoch curve (`history`); the JSON keeps the
 command of every run.
+
+It stays a script: each run is `training/train_fno.py` as its own process, one thread and log each,
+for tens of minutes (the package runs no script), and the JSON keeps each run's command line.
 """
 
 from __future__ import annotations

@@ -5,6 +5,8 @@ the README's "Your own robot" measurement runs on. The description is read from 
 installed package at run time and written where you ask, never into the repository.
 
     python scripts/panda_fixed_fingers.py /tmp/panda7.urdf
+
+It stays a script: not a study but a file converter (it writes one URDF and measures nothing).
 """
 
 from __future__ import annotations
