@@ -72,7 +72,7 @@ def test_dagger_aggregates_its_own_loops_and_retrains(tmp_path):
     trained on it (its card records the aggregate's size and the DAgger record)."""
     pytest.importorskip("torch")
     from nop.studies.mismatch import PLANT_RECIPE, make_plant
-    from nop.train import fno
+    from nop.train import FnoTrainOptions, fit_fno
     from nop.train.dagger import DaggerOptions, dagger
 
     plant = make_plant(ROBOT, "payload", 3.0)
@@ -81,8 +81,8 @@ def test_dagger_aggregates_its_own_loops_and_retrains(tmp_path):
 
     def train(path, i):
         name = f"p{i}"
-        argv = ["--data", str(path), "--out", str(tmp_path), "--name", name, *PLANT_RECIPE, "--max-minutes", "0.03"]
-        assert fno.main([*argv, "--epochs", "2"]) in (0, None)
+        options = FnoTrainOptions(data=str(path), out=str(tmp_path), name=name, max_minutes=0.03, **{**PLANT_RECIPE, "epochs": 2})
+        assert fit_fno(options).exit_code == 0
         return tmp_path / f"{name}.onnx"
 
     start = train(ds.save(tmp_path / "expert.npz"), 0)

@@ -38,6 +38,7 @@ __all__ = [
     "MAX_THREADS",
     "Robot",
     "Sampling",
+    "CommandRing",
     "Config",
     "RolloutOptions",
     "Unicycle",
@@ -59,6 +60,8 @@ __all__ = [
     "time_dynamics",
     "time_predictor",
     "predict_pairs",
+    "bundled_model",
+    "_set_models_dir",
     "_panic_in_worker",
 ]
 
@@ -146,6 +149,13 @@ class Robot:
         """One RK4 step of length `dt` of nop's plant from x = [q, q̇] (2nv,) with `tau` (nv,) held."""
     def forward_dynamics(self, q: _ArrayLike, v: _ArrayLike, tau: _ArrayLike) -> _F64:
         """The plant's q̈ = ABA(q, q̇, τ − τ_f(q̇)) with the joint friction of ``with_joint_friction``; ``aba`` without it."""
+    def torque_limits(self, config: Config) -> _F64:
+        """τ_max (nv,) N·m of ``config``'s loop: the URDF's effort limits with
+        ``use_urdf_effort_limits``, else ``torque_limit`` for every joint."""
+    def holding_torque(self, config: Config, q: Sequence[float] | np.ndarray) -> _F64:
+        """G(q) (nv,) clipped at ``torque_limits(config)``: what nop's delay lines hold before t = 0."""
+    def computed_torque(self, config: Config, z: Sequence[float] | np.ndarray, desired: Sequence[float] | np.ndarray) -> _F64:
+        """nop's controller κ on z = [q, q̇] (2nv,) against desired = [q_d, q̇_d, q̈_d] (3nv,), clipped."""
     def with_payload(
         self, mass: float, com: Sequence[float] | None = None, inertia: Sequence[Sequence[float]] | None = None, link: str | None = None
     ) -> Robot:
@@ -326,6 +336,23 @@ class VecArmEnv:
     def options(self) -> dict[str, Any]: ...
     @staticmethod
     def describe_options() -> str: ...
+
+@final
+class CommandRing:
+    """The input channel of a constant delay of ``steps`` ticks (the core's delay line):
+    ``send(u)`` at tick k returns the command sent at tick k − steps, or ``hold`` while k < steps."""
+
+    def __new__(cls, steps: int, hold: Sequence[float] | np.ndarray) -> Self: ...
+    @property
+    def steps(self) -> int:
+        """The delay in ticks."""
+    @property
+    def hold(self) -> _F64:
+        """The input held before t = 0 (a copy)."""
+    def reset(self) -> None:
+        """Every slot holds ``hold`` again."""
+    def send(self, u: Sequence[float] | np.ndarray) -> _F64:
+        """The command sent now in, the one sent ``steps`` ticks ago out (a copy)."""
 
 @final
 class Sampling:

@@ -12,7 +12,7 @@ use nop_core::system::{run_system, RigidBody, SystemNumerical, SystemSpec, Unicy
 use std::hint::black_box;
 
 fn predictors(c: &mut Criterion) {
-    let model = nop_core::robots::xarm6();
+    let model = nop_core::robot::bundled::xarm6();
     let config = SimConfig::default();
     let (x, line) = operating_point(&model, &config).unwrap();
     let mut dynamics = Dynamics::new(&model, config.dt);
@@ -34,7 +34,7 @@ fn predictors(c: &mut Criterion) {
 }
 
 fn closed_loop(c: &mut Criterion) {
-    let model = nop_core::robots::xarm6();
+    let model = nop_core::robot::bundled::xarm6();
     let config = SimConfig::default();
     let reference = Reference::from_config(&config, &model);
     let sampling = Sampling::Bounded { h_min: 0.02, h_max: 0.1 };
@@ -63,7 +63,7 @@ fn closed_loop(c: &mut Criterion) {
 /// numerical predictor, D = 0.2 s.
 fn compensator(c: &mut Criterion) {
     use nop_core::sim::{Compensator, CompensatorOptions, DelayEstimateOptions};
-    let model = nop_core::robots::xarm6();
+    let model = nop_core::robot::bundled::xarm6();
     let config = SimConfig { predictor_step: 0.02, ..SimConfig::default() };
     let (x, _) = operating_point(&model, &config).unwrap();
     let options = CompensatorOptions { time_calls: false, ..CompensatorOptions::default() };

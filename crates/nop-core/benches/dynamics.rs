@@ -3,11 +3,11 @@
 //! aba 1.6 µs, crba 0.54 µs.
 
 use criterion::{criterion_group, criterion_main, Criterion};
-use nop_core::lanes::Lanes;
+use nop_core::math::lanes::Lanes;
 use std::hint::black_box;
 
 fn dynamics(c: &mut Criterion) {
-    let model = nop_core::robots::xarm6();
+    let model = nop_core::robot::bundled::xarm6();
     let mut data = nop_core::Data::new(&model);
     let q = [0.1, -0.4, 0.3, 0.8, -0.2, 0.5];
     let v = [0.5, 0.1, -0.3, 0.2, 0.9, -1.0];

@@ -21,7 +21,7 @@ fn operator(case: u8) -> Operator {
 }
 
 fn predictors(c: &mut Criterion) {
-    let model = nop_core::robots::xarm6();
+    let model = nop_core::robot::bundled::xarm6();
     let config = SimConfig::default();
     let reference = Reference::from_config(&config, &model);
     let (x, line) = operating_point(&model, &config).unwrap();
@@ -55,7 +55,7 @@ fn operators(c: &mut Criterion) {
 }
 
 fn closed_loop_step(c: &mut Criterion) {
-    let model = nop_core::robots::xarm6();
+    let model = nop_core::robot::bundled::xarm6();
     let config = SimConfig { duration: 1.0, ..SimConfig::default() };
     let reference = Reference::from_config(&config, &model);
     let bounded = Sampling::Bounded { h_min: 0.02, h_max: 0.1 };
@@ -81,7 +81,7 @@ fn closed_loop_step(c: &mut Criterion) {
 /// (the figure the one-loop refactor must keep: compare it side by side with
 /// the commit before a change to the loop).
 fn closed_loop_20s(c: &mut Criterion) {
-    let model = nop_core::robots::xarm6();
+    let model = nop_core::robot::bundled::xarm6();
     let config = SimConfig::default();
     let reference = Reference::from_config(&config, &model);
     let bounded = Sampling::Bounded { h_min: 0.02, h_max: 0.1 };

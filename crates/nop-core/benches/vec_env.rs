@@ -13,7 +13,7 @@ use nop_core::sim::{Sampling, SimConfig};
 const ARMS: usize = 64;
 
 fn vec_env(c: &mut Criterion) {
-    let model = Arc::new(nop_core::robots::xarm6());
+    let model = Arc::new(nop_core::robot::bundled::xarm6());
     let n = model.nv();
     // The default 20 s episode: every 20 000 steps all arms reset once (as in training).
     let config = SimConfig::default();

@@ -15,7 +15,7 @@ fn main() {
     let args: Vec<String> = std::env::args().collect();
     let name = args.get(1).map(String::as_str).unwrap_or("numerical");
     let loops: usize = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(1);
-    let model = nop_core::robots::xarm6();
+    let model = nop_core::robot::bundled::xarm6();
     let config = SimConfig::default();
     let reference = Reference::from_config(&config, &model);
     let operator = |case: u8| {

@@ -7,26 +7,17 @@
 // The numeric kernels index several arrays of one length in lockstep.
 #![allow(clippy::needless_range_loop)]
 
-pub mod data;
 pub mod dynamics;
 pub mod error;
 pub mod io;
-pub mod lanes;
-pub mod model;
+pub mod math;
 pub mod neural;
 pub mod params;
-pub mod plant;
-pub mod robots;
+pub mod robot;
 pub mod rollouts;
 pub mod sim;
-pub mod spatial;
 pub mod system;
-pub mod team;
-pub mod trig;
-pub mod urdf_guard;
-pub mod wire;
 
-pub use data::Data;
 pub use dynamics::aba::{aba, aba_lanes};
 pub use dynamics::crba::crba;
 pub use dynamics::energy::{kinetic_energy, potential_energy};
@@ -35,8 +26,9 @@ pub use dynamics::nonlinear_effects::nonlinear_effects;
 pub use dynamics::regressor::{inertial_parameters, joint_torque_regressor};
 pub use dynamics::rnea::rnea;
 pub use error::{NopError, Result};
-pub use model::{JointKind, Model};
 pub use params::{Field, Params};
+pub use robot::data::Data;
+pub use robot::model::{JointKind, Model};
 
 /// The version of nop-core, recorded in every artefact.
 pub const VERSION: &str = env!("CARGO_PKG_VERSION");

@@ -3,11 +3,12 @@
 //! loop, and the estimate makes the loop track as the true model does; bad
 //! options are typed errors; reset restores the nominal model.
 
+use nop_core::robot::bundled;
 use nop_core::sim::simulate::{run_loop, LoopSpec};
 use nop_core::sim::{
     AdaptationOptions, Compensator, CompensatorOptions, DelayVariation, NumericalPredictor, Reference, Sampling, SimConfig,
 };
-use nop_core::{robots, Model, NopError};
+use nop_core::{Model, NopError};
 
 /// RMS of the tracking error after 1 s, and the trace, for `plant` controlled on `model`.
 fn run(plant: &Model, model: &Model, config: &SimConfig, adaptation: Option<&AdaptationOptions>) -> (f64, nop_core::sim::SimResult) {
@@ -33,7 +34,7 @@ fn estimate_at(r: &nop_core::sim::SimResult, name: &str, t: f64) -> f64 {
 
 #[test]
 fn a_payload_is_estimated_within_one_percent_and_tracks_as_the_known_one() {
-    let nominal = robots::xarm6();
+    let nominal = bundled::xarm6();
     let config = SimConfig { duration: 8.0, ..SimConfig::default() };
     for mass in [1.0, 3.0] {
         let plant = nominal.with_payload(mass, [0.0, 0.0, 0.05], [[0.0; 3]; 3], None).unwrap();
@@ -53,7 +54,7 @@ fn a_payload_is_estimated_within_one_percent_and_tracks_as_the_known_one() {
 
 #[test]
 fn dampings_are_estimated_and_the_loop_no_longer_diverges() {
-    let nominal = robots::xarm6();
+    let nominal = bundled::xarm6();
     let plant = nominal.with_joint_friction(&[2.0; 6], &[0.0; 6], 0.1).unwrap();
     let config = SimConfig { duration: 8.0, plant_substeps: plant.stable_substeps(0.001).unwrap(), ..SimConfig::default() };
     let options = AdaptationOptions { damping: true, ..AdaptationOptions::default() };
@@ -72,7 +73,7 @@ fn dampings_are_estimated_and_the_loop_no_longer_diverges() {
 #[test]
 fn without_information_the_estimate_stays_at_the_prior_and_the_loop_is_the_nominal_one() {
     // A prior too tight to move: the loop is the nominal one to round-off.
-    let nominal = robots::xarm6();
+    let nominal = bundled::xarm6();
     let plant = nominal.with_payload(1.0, [0.0, 0.0, 0.05], [[0.0; 3]; 3], None).unwrap();
     let config = SimConfig { duration: 3.0, ..SimConfig::default() };
     let frozen = AdaptationOptions { prior_payload_mass_std: 1e-12, prior_payload_com_std: 1e-12, ..AdaptationOptions::default() };
@@ -84,7 +85,7 @@ fn without_information_the_estimate_stays_at_the_prior_and_the_loop_is_the_nomin
 
 #[test]
 fn bad_options_and_calls_are_typed_errors() {
-    let model = robots::xarm6();
+    let model = bundled::xarm6();
     let config = SimConfig::default();
     let make = |config: &SimConfig| {
         let reference = Reference::from_config(config, &model);
@@ -120,7 +121,7 @@ fn bad_options_and_calls_are_typed_errors() {
 
 #[test]
 fn reset_restores_the_nominal_model_and_the_prior() {
-    let nominal = robots::xarm6();
+    let nominal = bundled::xarm6();
     let plant = nominal.with_payload(2.0, [0.0, 0.0, 0.05], [[0.0; 3]; 3], None).unwrap();
     let config = SimConfig { duration: 2.0, ..SimConfig::default() };
     let reference = Reference::from_config(&config, &nominal);
@@ -151,7 +152,7 @@ fn reset_restores_the_nominal_model_and_the_prior() {
 
 #[test]
 fn scaled_links_are_estimated_and_track_as_the_true_model() {
-    let nominal = robots::xarm6();
+    let nominal = bundled::xarm6();
     let config = SimConfig { duration: 8.0, ..SimConfig::default() };
     let options = AdaptationOptions { scaled_links: vec!["*".into()], payload: false, ..AdaptationOptions::default() };
     for scale in [0.8, 1.2] {
@@ -172,7 +173,7 @@ fn scaled_links_are_estimated_and_track_as_the_true_model() {
 fn adapting_a_model_that_is_right_costs_almost_nothing() {
     // With no payload, q̇'s noise alone would put first moments on the flange that no
     // mass carries; they are held within the payload's reach (measured 0.2208 vs 0.2186).
-    let model = robots::xarm6();
+    let model = bundled::xarm6();
     let config = SimConfig { duration: 8.0, ..SimConfig::default() };
     let (right, _) = run(&model, &model, &config, None);
     for options in [AdaptationOptions::default(), AdaptationOptions { damping: true, ..AdaptationOptions::default() }] {

@@ -1,9 +1,10 @@
 //! The closed loop: exactness of the numerical predictor, the Picard
 //! baseline, what the delay does without compensation, reproducibility.
 
+use nop_core::robot::bundled;
 use nop_core::sim::{simulate, NoPrediction, NumericalPredictor, PicardPredictor, Predictor, Reference, Sampling, SimConfig, SimResult};
 use nop_core::Params;
-use nop_core::{robots, Model, NopError};
+use nop_core::{Model, NopError};
 
 fn run(model: &Model, config: &SimConfig, sampling: &Sampling, predictor: &mut dyn Predictor, seed: u64) -> SimResult {
     simulate(model, config, sampling, &Reference::from_config(config, model), predictor, seed, 0).unwrap()
@@ -19,7 +20,7 @@ fn rms_after(xs: &[f64], skip: usize) -> f64 {
 
 #[test]
 fn numerical_predictor_is_exact_for_exact_measurements_under_every_schedule() {
-    let model = robots::xarm6();
+    let model = bundled::xarm6();
     let config = noise_free(3.0);
     let schedules = [
         Sampling::Uniform { h: 0.05 },
@@ -38,7 +39,7 @@ fn numerical_predictor_is_exact_for_exact_measurements_under_every_schedule() {
 
 #[test]
 fn picard_agrees_with_numerical_to_its_tolerance_and_differs_when_loose() {
-    let model = robots::xarm6();
+    let model = bundled::xarm6();
     let config = noise_free(0.6);
     let sampling = Sampling::Uniform { h: 0.05 };
     let exact = run(&model, &config, &sampling, &mut NumericalPredictor::exact(), 3);
@@ -69,7 +70,7 @@ fn picard_agrees_with_numerical_to_its_tolerance_and_differs_when_loose() {
 
 #[test]
 fn without_compensation_the_delay_degrades_tracking() {
-    let model = robots::xarm6();
+    let model = bundled::xarm6();
     let config = SimConfig::default();
     let sampling = Sampling::Bounded { h_min: 0.02, h_max: 0.1 };
     let numerical = run(&model, &config, &sampling, &mut NumericalPredictor::exact(), 0);
@@ -98,7 +99,7 @@ fn without_compensation_the_delay_degrades_tracking() {
 
 #[test]
 fn same_seed_same_result_other_seed_differs() {
-    let model = robots::xarm6();
+    let model = bundled::xarm6();
     let config = SimConfig { duration: 1.0, ..SimConfig::default() };
     let sampling = Sampling::Bounded { h_min: 0.02, h_max: 0.1 };
     let a = run(&model, &config, &sampling, &mut NumericalPredictor::exact(), 11);
@@ -113,7 +114,7 @@ fn same_seed_same_result_other_seed_differs() {
 
 #[test]
 fn divergence_is_reported_with_time_and_joint() {
-    let model = robots::xarm6();
+    let model = bundled::xarm6();
     // Huge gains and no clip make the delayed loop explode.
     let config = SimConfig { kp: 4e4, kd: 0.0, torque_limit: 1e9, max_velocity: 50.0, duration: 5.0, ..SimConfig::default() };
     let err = simulate(&model, &config, &Sampling::Uniform { h: 0.05 }, &Reference::from_config(&config, &model), &mut NoPrediction, 0, 0)
@@ -129,7 +130,7 @@ fn divergence_is_reported_with_time_and_joint() {
 
 #[test]
 fn bad_configs_name_the_field() {
-    let model = robots::xarm6();
+    let model = bundled::xarm6();
     let field = |c: SimConfig| match c.validate(&model) {
         Err(NopError::Config { field, .. }) => field,
         other => panic!("{other:?}"),

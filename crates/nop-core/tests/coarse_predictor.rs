@@ -7,7 +7,7 @@ use nop_core::sim::{simulate, DelayLine, Dynamics, NumericalPredictor, PicardPre
 /// Plant states and delay lines of the paper's noisy loop (bounded sampling,
 /// σ = 0.005) at a few times: inputs with the jumps that resets cause.
 fn operating_points(config: &SimConfig) -> Vec<(Vec<f64>, DelayLine)> {
-    let model = nop_core::robots::xarm6();
+    let model = nop_core::robot::bundled::xarm6();
     let reference = Reference::from_config(config, &model);
     let mut points = vec![];
     let at = [1500usize, 4321, 9000];
@@ -32,7 +32,7 @@ fn operating_points(config: &SimConfig) -> Vec<(Vec<f64>, DelayLine)> {
 }
 
 fn predict(p: &mut dyn Predictor, config: &SimConfig, x: &[f64], line: &DelayLine) -> (Vec<f64>, u64) {
-    let model = nop_core::robots::xarm6();
+    let model = nop_core::robot::bundled::xarm6();
     let mut dynamics = Dynamics::new(&model, config.dt);
     p.prepare(&model, config, Some(&Reference::from_config(config, &model))).unwrap();
     let mut z = vec![0.0; x.len()];
@@ -117,7 +117,7 @@ fn coarse_picard_converges_at_second_order_for_smooth_inputs() {
 
 #[test]
 fn step_dt_is_todays_predictor_bit_for_bit() {
-    let model = nop_core::robots::xarm6();
+    let model = nop_core::robot::bundled::xarm6();
     let base = SimConfig { duration: 2.0, ..SimConfig::default() };
     for (x, line) in operating_points(&SimConfig { duration: 10.0, ..SimConfig::default() }) {
         // Today's predictor, written out: N RK4 steps of dt under the held inputs.
@@ -152,7 +152,7 @@ fn step_dt_is_todays_predictor_bit_for_bit() {
 
 #[test]
 fn predictor_step_is_validated() {
-    let model = nop_core::robots::xarm6();
+    let model = nop_core::robot::bundled::xarm6();
     for bad in [0.0015, -0.01, 0.3, f64::NAN] {
         let c = SimConfig { predictor_step: bad, ..SimConfig::default() };
         let err = c.validate(&model).unwrap_err().to_string();

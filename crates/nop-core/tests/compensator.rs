@@ -2,6 +2,7 @@
 //! is `simulate`, bit for bit; late, stale, expired and lost measurements;
 //! missed ticks; `reset`; predict-only mode; bad input changes nothing.
 
+use nop_core::robot::bundled;
 use nop_core::sim::predictor::registry::with_guard_default;
 use nop_core::sim::rng::{normal, stream_rng, Stream};
 use nop_core::sim::simulate::initial_state;
@@ -9,7 +10,7 @@ use nop_core::sim::{
     simulate, Compensator, CompensatorOptions, DelayVariation, Dynamics, NoPrediction, NumericalPredictor, PicardPredictor, Predictor,
     Reference, Sampling, SimConfig,
 };
-use nop_core::{robots, Model, NopError};
+use nop_core::{Model, NopError};
 
 fn classical(name: &str, config: &SimConfig) -> Box<dyn Predictor + Send> {
     match name {
@@ -79,7 +80,7 @@ fn bits(v: &[f64]) -> Vec<u64> {
 
 #[test]
 fn driven_by_nops_plant_it_is_simulate_bit_for_bit() {
-    let model = robots::xarm6();
+    let model = bundled::xarm6();
     let base = SimConfig { duration: 1.0, torque_noise_std: 0.01, ..SimConfig::default() };
     let schedules = [
         Sampling::paper(),
@@ -123,7 +124,7 @@ fn driven_by_nops_plant_it_is_simulate_bit_for_bit() {
 /// measurement `late` ticks after it was taken; returns the worst |Ẑ(t_k) −
 /// X(t_k + D)| after the first measurement has arrived, and the stats.
 fn late_run(late: usize, every: usize, max_age: f64) -> (f64, nop_core::sim::CompensatorStats) {
-    let model = robots::xarm6();
+    let model = bundled::xarm6();
     let config = SimConfig { duration: 1.0, noise_std_q: 0.0, noise_std_v: 0.0, ..SimConfig::default() };
     let (n, dt, steps, d) = (model.nv(), config.dt, config.steps(), config.delay_steps());
     let options = CompensatorOptions { max_measurement_age: max_age, time_calls: true };
@@ -176,7 +177,7 @@ fn a_late_measurement_is_replayed_and_the_prediction_stays_exact() {
 
 #[test]
 fn stale_lost_and_missed() {
-    let model = robots::xarm6();
+    let model = bundled::xarm6();
     let config = SimConfig { duration: 1.0, ..SimConfig::default() };
     let reference = Reference::from_config(&config, &model);
     let options = CompensatorOptions::default();
@@ -221,7 +222,7 @@ fn script(c: &mut Compensator<'_, NumericalPredictor>, x: &[f64]) -> Vec<u64> {
 
 #[test]
 fn reset_and_bad_input_leave_a_clean_state() {
-    let model = robots::xarm6();
+    let model = bundled::xarm6();
     let config = SimConfig { duration: 1.0, ..SimConfig::default() };
     let reference = Reference::from_config(&config, &model);
     let options = CompensatorOptions::default();
@@ -266,7 +267,7 @@ fn reset_and_bad_input_leave_a_clean_state() {
 
 #[test]
 fn predict_only_mode_with_your_own_controller() {
-    let model = robots::xarm6();
+    let model = bundled::xarm6();
     let config = SimConfig { duration: 1.0, ..SimConfig::default() };
     let reference = Reference::from_config(&config, &model);
     let options = CompensatorOptions::default();
@@ -307,7 +308,7 @@ fn the_guard_is_the_default_for_neural_predictors() {
 
 #[test]
 fn refused_at_construction() {
-    let model = robots::xarm6();
+    let model = bundled::xarm6();
     let options = CompensatorOptions::default();
     let varying = SimConfig { delay_variation: DelayVariation::Sinusoid { amplitude: 0.05, frequency: 1.0 }, ..SimConfig::default() };
     let e = Compensator::new(&model, &varying, None, PicardPredictor::from_config(&varying), &options).unwrap_err();
@@ -330,12 +331,12 @@ fn refused_at_construction() {
 #[test]
 fn it_can_live_in_another_thread() {
     fn send<T: Send>(_: &T) {}
-    let model = std::sync::Arc::new(robots::xarm6());
+    let model = std::sync::Arc::new(bundled::xarm6());
     let config = SimConfig::default();
     let p: Box<dyn Predictor + Send> = Box::new(NumericalPredictor::exact());
     let c = Compensator::shared(model, &config, None, p, &CompensatorOptions::default()).unwrap();
     send(&c);
-    let x = initial_state(&config, &robots::xarm6(), 0, 0);
+    let x = initial_state(&config, &bundled::xarm6(), 0, 0);
     let z = std::thread::spawn(move || {
         let mut c = c;
         c.measure(0.0, &x).unwrap();
@@ -352,7 +353,7 @@ fn a_model_with_stiff_joint_friction_is_predicted_as_stably_as_the_plant() {
     // RK4 of the model went non-finite in the first prediction (issue 26); the
     // compensator sub-steps its model as the plant is sub-stepped.
     // (with the URDF's Coulomb friction, smoothed over 0.1 rad/s, as Robot.with_joint_friction(damping=0.5) does).
-    let nominal = robots::xarm6();
+    let nominal = bundled::xarm6();
     let model = nominal.with_joint_friction(&[0.5; 6], &nominal.friction.clone(), 0.1).unwrap();
     let substeps = model.stable_substeps(0.001).unwrap();
     for bad in [0.0, -0.001, f64::NAN, f64::INFINITY, 10.0] {

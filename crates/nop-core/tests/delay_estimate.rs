@@ -10,7 +10,7 @@ use nop_core::{Model, NopError};
 
 /// The paper's loop (its noise and random sampling), told 0.2 s, on a plant of `plant` delay.
 fn run(plant: &PlantDelay, told: f64, estimate: Option<&DelayEstimateOptions>, duration: f64, seed: u64) -> nop_core::Result<SimResult> {
-    let model = nop_core::robots::xarm6();
+    let model = nop_core::robot::bundled::xarm6();
     let config = SimConfig { duration, delay: told, ..SimConfig::default() };
     let reference = Reference::from_config(&config, &model);
     let sampling = Sampling::paper();
@@ -90,7 +90,7 @@ fn per_input_delays_are_found_each_on_its_own() {
 #[test]
 fn without_excitation_the_estimate_holds_its_prior_and_says_so() {
     // A robot held still at its gravity torque: every candidate delay explains the measurements alike.
-    let model = nop_core::robots::xarm6();
+    let model = nop_core::robot::bundled::xarm6();
     let config = SimConfig::default();
     let mut c = Compensator::new(&model, &config, None, NumericalPredictor::with_steps(20), &CompensatorOptions::default()).unwrap();
     c.estimate_delay(&range()).unwrap();
@@ -112,7 +112,7 @@ fn without_excitation_the_estimate_holds_its_prior_and_says_so() {
 
 #[test]
 fn bad_ranges_are_typed_errors_that_change_nothing() {
-    let model = nop_core::robots::xarm6();
+    let model = nop_core::robot::bundled::xarm6();
     let config = SimConfig::default();
     let reference = Reference::from_config(&config, &model);
     let mut c = Compensator::new(&model, &config, Some(reference), NumericalPredictor::exact(), &CompensatorOptions::default()).unwrap();

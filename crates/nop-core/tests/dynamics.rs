@@ -3,10 +3,11 @@
 mod common;
 
 use nalgebra::DMatrix;
-use nop_core::{aba, crba, gravity, kinetic_energy, nonlinear_effects, potential_energy, rnea, robots, Data, Model};
+use nop_core::robot::bundled;
+use nop_core::{aba, crba, gravity, kinetic_energy, nonlinear_effects, potential_energy, rnea, Data, Model};
 
 fn models() -> Vec<(String, Model)> {
-    let mut out = vec![("xarm6".to_string(), robots::xarm6())];
+    let mut out = vec![("xarm6".to_string(), bundled::xarm6())];
     for seed in 0..12 {
         let m = Model::from_urdf_str(&common::random_urdf(seed, 9)).unwrap();
         if m.nv() > 0 {
@@ -141,7 +142,7 @@ fn rnea_satisfies_lagrange_equations() {
 
 #[test]
 fn repeated_calls_on_one_data_are_bit_identical() {
-    let model = robots::xarm6();
+    let model = bundled::xarm6();
     let mut data = Data::new(&model);
     let mut r = common::rng(6);
     let (q, v, a) = (common::uniform(&mut r, 6, 3.0), common::uniform(&mut r, 6, 2.0), common::uniform(&mut r, 6, 5.0));
@@ -162,7 +163,7 @@ fn repeated_calls_on_one_data_are_bit_identical() {
 
 #[test]
 fn wrong_lengths_are_shape_errors() {
-    let model = robots::xarm6();
+    let model = bundled::xarm6();
     let mut data = Data::new(&model);
     let (ok, short) = (vec![0.0; 6], vec![0.0; 5]);
     let e = rnea(&model, &mut data, &ok, &short, &ok).unwrap_err();
@@ -173,7 +174,7 @@ fn wrong_lengths_are_shape_errors() {
 
 #[test]
 fn xarm6_is_a_six_joint_chain_with_the_published_limits() {
-    let m = robots::xarm6();
+    let m = bundled::xarm6();
     assert_eq!(m.nv(), 6);
     assert_eq!(m.joint_names, ["joint1", "joint2", "joint3", "joint4", "joint5", "joint6"]);
     assert_eq!(m.parent, [usize::MAX, 0, 1, 2, 3, 4]);

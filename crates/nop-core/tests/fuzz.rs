@@ -108,7 +108,7 @@ fn check_model(model: &Model, seed: u64) -> Result<(), TestCaseError> {
     let n = model.nv();
     // Per body (a mimic joint's included: nb ≥ nv).
     for i in 0..model.nb() {
-        prop_assert!(model.parent[i] == nop_core::model::WORLD || model.parent[i] < i);
+        prop_assert!(model.parent[i] == nop_core::robot::model::WORLD || model.parent[i] < i);
         prop_assert!(model.inertia[i].mass.is_finite() && model.inertia[i].mass >= 0.0);
     }
     let mut rng = common::rng(seed);
@@ -189,7 +189,7 @@ fn config_strategy() -> impl Strategy<Value = SimConfig> {
 
 #[test]
 fn configs_are_config_errors_or_run() {
-    let model = nop_core::robots::xarm6();
+    let model = nop_core::robot::bundled::xarm6();
     runner()
         .run(&config_strategy(), |config| {
             match config.validate(&model) {
@@ -269,7 +269,7 @@ fn mutated_model_cards_are_model_errors_or_parse() {
             match ModelCard::parse(&resealed, path) {
                 Ok(card) => {
                     prop_assert!(card.case == 1 || card.case == 2);
-                    prop_assert!(card.delay_steps <= nop_core::sim::config::limits::MAX_DELAY_STEPS);
+                    prop_assert!(card.delay_steps <= nop_core::sim::limits::MAX_DELAY_STEPS);
                 }
                 Err(NopError::Model { .. }) => {}
                 Err(other) => prop_assert!(false, "not a model error: {other:?}"),

@@ -13,7 +13,7 @@ use libtest_mimic::{Arguments, Trial};
 
 use nop_core::neural::card::seal_text;
 use nop_core::neural::{Envelope, ModelCard, Operator, OperatorOptions};
-use nop_core::robots::xarm6;
+use nop_core::robot::bundled::xarm6;
 use nop_core::sim::{
     simulate, Case1Predictor, Case2Predictor, GuardedPredictor, NumericalPredictor, Predictor, Reference, Sampling, SimConfig, SimResult,
 };

@@ -5,13 +5,14 @@
 
 mod common;
 
-use nop_core::lanes::{Lanes, LANES};
+use nop_core::math::lanes::{Lanes, LANES};
+use nop_core::robot::bundled;
 use nop_core::sim::integrator::ModelRef;
 use nop_core::sim::{Dynamics, DynamicsLanes};
-use nop_core::{aba, aba_lanes, robots, Data, Model, NopError};
+use nop_core::{aba, aba_lanes, Data, Model, NopError};
 
 fn models() -> Vec<(String, Model)> {
-    let xarm = robots::xarm6();
+    let xarm = bundled::xarm6();
     let n = xarm.nv();
     let friction = xarm.with_joint_friction(&vec![0.4; n], &vec![0.3; n], 0.05).unwrap();
     let mut out = vec![("xarm6".to_string(), xarm), ("xarm6 with joint friction".to_string(), friction)];
@@ -84,7 +85,7 @@ fn the_batched_rk4_step_is_the_plants_step_bit_for_bit() {
 
 #[test]
 fn bad_input_is_a_typed_error() {
-    let model = robots::xarm6();
+    let model = bundled::xarm6();
     let mut lanes = Data::<Lanes>::lanes(&model).unwrap();
     let z = vec![Lanes::default(); 6];
     let short = vec![Lanes::default(); 5];

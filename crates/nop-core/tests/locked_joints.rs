@@ -2,7 +2,8 @@
 //! reduced model's invariants, the fixed joint it equals at 0, the hash and the typed errors.
 //! (The cross-check against Pinocchio is tests/test_locked_joints.py.)
 
-use nop_core::{aba, crba, gravity, rnea, robots, Data, Model, NopError};
+use nop_core::robot::bundled;
+use nop_core::{aba, crba, gravity, rnea, Data, Model, NopError};
 
 fn lock(pairs: &[(&str, f64)]) -> Vec<(String, f64)> {
     pairs.iter().map(|(n, v)| (n.to_string(), *v)).collect()
@@ -10,7 +11,7 @@ fn lock(pairs: &[(&str, f64)]) -> Vec<(String, f64)> {
 
 #[test]
 fn aba_inverts_rnea_and_crba_matches_rnea_on_the_locked_model() {
-    let m = Model::from_urdf_str_locked(robots::XARM6_URDF, &lock(&[("joint2", 0.4), ("joint5", -0.2)])).unwrap();
+    let m = Model::from_urdf_str_locked(bundled::XARM6_URDF, &lock(&[("joint2", 0.4), ("joint5", -0.2)])).unwrap();
     assert_eq!(m.nv(), 4);
     assert_eq!(m.joint_names, ["joint1", "joint3", "joint4", "joint6"]);
     let mut d = Data::new(&m);
@@ -30,28 +31,28 @@ fn aba_inverts_rnea_and_crba_matches_rnea_on_the_locked_model() {
 
 #[test]
 fn locking_at_zero_is_the_fixed_joint_and_enters_the_hash() {
-    let fixed_text = robots::XARM6_URDF.replacen(r#"<joint name="joint4" type="revolute">"#, r#"<joint name="joint4" type="fixed">"#, 1);
-    assert_ne!(fixed_text, robots::XARM6_URDF);
+    let fixed_text = bundled::XARM6_URDF.replacen(r#"<joint name="joint4" type="revolute">"#, r#"<joint name="joint4" type="fixed">"#, 1);
+    assert_ne!(fixed_text, bundled::XARM6_URDF);
     let fixed = Model::from_urdf_str(&fixed_text).unwrap();
-    let locked = Model::from_urdf_str_locked(robots::XARM6_URDF, &lock(&[("joint4", 0.0)])).unwrap();
+    let locked = Model::from_urdf_str_locked(bundled::XARM6_URDF, &lock(&[("joint4", 0.0)])).unwrap();
     let q = [0.1, -0.4, -0.9, 0.6, 1.2];
     let (mut df, mut dl) = (Data::new(&fixed), Data::new(&locked));
     let (gf, gl) = (gravity(&fixed, &mut df, &q).unwrap().to_vec(), gravity(&locked, &mut dl, &q).unwrap().to_vec());
     gf.iter().zip(&gl).for_each(|(a, b)| assert!((a - b).abs() < 1e-12));
     assert_ne!(fixed.dynamics_hash(), locked.dynamics_hash(), "the lock is part of the hash");
-    let other = Model::from_urdf_str_locked(robots::XARM6_URDF, &lock(&[("joint4", 0.1)])).unwrap();
+    let other = Model::from_urdf_str_locked(bundled::XARM6_URDF, &lock(&[("joint4", 0.1)])).unwrap();
     assert_ne!(other.dynamics_hash(), locked.dynamics_hash());
     // No lock: the hash of the description as before.
-    assert_eq!(Model::from_urdf_str_locked(robots::XARM6_URDF, &[]).unwrap().dynamics_hash(), robots::xarm6().dynamics_hash());
+    assert_eq!(Model::from_urdf_str_locked(bundled::XARM6_URDF, &[]).unwrap().dynamics_hash(), bundled::xarm6().dynamics_hash());
     // The order the locks are given in does not matter.
-    let ab = Model::from_urdf_str_locked(robots::XARM6_URDF, &lock(&[("joint4", 0.1), ("joint2", 0.2)])).unwrap();
-    let ba = Model::from_urdf_str_locked(robots::XARM6_URDF, &lock(&[("joint2", 0.2), ("joint4", 0.1)])).unwrap();
+    let ab = Model::from_urdf_str_locked(bundled::XARM6_URDF, &lock(&[("joint4", 0.1), ("joint2", 0.2)])).unwrap();
+    let ba = Model::from_urdf_str_locked(bundled::XARM6_URDF, &lock(&[("joint2", 0.2), ("joint4", 0.1)])).unwrap();
     assert_eq!(ab.dynamics_hash(), ba.dynamics_hash());
     assert_eq!(ab.locked_joints, lock(&[("joint2", 0.2), ("joint4", 0.1)]));
 }
 
 fn config_error(pairs: &[(&str, f64)]) -> (String, String) {
-    match Model::from_urdf_str_locked(robots::XARM6_URDF, &lock(pairs)) {
+    match Model::from_urdf_str_locked(bundled::XARM6_URDF, &lock(pairs)) {
         Err(NopError::Config { field, expected, .. }) => (field, expected),
         other => panic!("expected a config error, got {other:?}"),
     }
@@ -67,7 +68,7 @@ fn bad_locks_are_typed_errors_naming_the_joint() {
     assert!(expected.contains("within its limits [-3.927, 0.19198]"), "{expected}");
     assert!(config_error(&[("joint3", f64::NAN)]).1.contains("finite"));
     assert!(config_error(&[("joint3", 0.0), ("joint3", 0.1)]).1.contains("named twice"));
-    let fixed_text = robots::XARM6_URDF.replacen(r#"<joint name="joint6" type="revolute">"#, r#"<joint name="joint6" type="fixed">"#, 1);
+    let fixed_text = bundled::XARM6_URDF.replacen(r#"<joint name="joint6" type="revolute">"#, r#"<joint name="joint6" type="fixed">"#, 1);
     match Model::from_urdf_str_locked(&fixed_text, &lock(&[("joint6", 0.0)])) {
         Err(NopError::Config { field, expected, .. }) => {
             assert_eq!(field, "locked_joints['joint6']");

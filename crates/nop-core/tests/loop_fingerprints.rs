@@ -18,6 +18,7 @@
 use std::collections::BTreeMap;
 use std::sync::atomic::{AtomicBool, AtomicUsize};
 
+use nop_core::robot::bundled;
 use nop_core::rollouts::{generate, DatasetArrays, RolloutOptions};
 use nop_core::sim::simulate::{run_loop, LoopSpec};
 use nop_core::sim::{
@@ -25,7 +26,7 @@ use nop_core::sim::{
     SimResult,
 };
 use nop_core::system::{run_system, SystemNumerical, SystemResult, SystemSpec, Unicycle};
-use nop_core::{robots, Model};
+use nop_core::Model;
 use sha2::{Digest, Sha256};
 
 fn digest(parts: &[&[f64]], ints: &[&[usize]]) -> String {
@@ -90,7 +91,7 @@ fn run(plant: &Model, model: &Model, config: &SimConfig, sampling: &Sampling, na
 }
 
 fn fingerprints() -> BTreeMap<String, String> {
-    let model = robots::xarm6();
+    let model = bundled::xarm6();
     let base = SimConfig { duration: 2.0, ..SimConfig::default() };
     let schedules = [
         ("paper", Sampling::paper()),

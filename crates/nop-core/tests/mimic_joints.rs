@@ -40,7 +40,7 @@ fn a_mimic_joint_is_no_coordinate_and_is_recorded() {
     let d = Model::from_urdf_str(&xarm6_with_gripper(r#"<mimic joint="finger1"/>"#)).unwrap();
     assert_eq!((d.mimic_joints[0].multiplier, d.mimic_joints[0].offset), (1.0, 0.0));
     // Without mimic joints nothing changes.
-    assert!(!nop_core::robots::xarm6().has_mimic());
+    assert!(!nop_core::robot::bundled::xarm6().has_mimic());
 }
 
 #[test]

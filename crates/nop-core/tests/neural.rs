@@ -11,9 +11,9 @@ use std::process::ExitCode;
 
 use libtest_mimic::{Arguments, Trial};
 
-use nop_core::model::Model;
 use nop_core::neural::{Operator, OperatorOptions};
-use nop_core::robots::xarm6;
+use nop_core::robot::bundled::xarm6;
+use nop_core::robot::model::Model;
 use nop_core::rollouts::label_pair;
 use nop_core::sim::simulate::{run_loop, LoopSpec};
 use nop_core::sim::{

@@ -41,7 +41,7 @@ static GLOBAL: Counting = Counting;
 #[test]
 fn dynamics_allocate_nothing_on_a_warm_data() {
     COUNTED.with(|c| c.set(true));
-    let model = nop_core::robots::xarm6();
+    let model = nop_core::robot::bundled::xarm6();
     let mut data = nop_core::Data::new(&model);
     let (q, v, a) = ([0.1, -0.4, 0.3, 0.8, -0.2, 0.5], [0.5, 0.1, -0.3, 0.2, 0.9, -1.0], [1.0, 2.0, -1.0, 0.5, 0.0, 3.0]);
     // Warm up, then count.
@@ -64,7 +64,7 @@ fn dynamics_allocate_nothing_on_a_warm_data() {
     // a gripper whose second finger follows the first, and forward dynamics in the integrators'
     // factor-then-solve form through the closed loop below.
     {
-        let text = nop_core::robots::XARM6_URDF.replacen(
+        let text = nop_core::robot::bundled::XARM6_URDF.replacen(
             "</robot>",
             r#"<link name="f1"><inertial><mass value="0.1"/><inertia ixx="1e-4" ixy="0" ixz="0" iyy="1e-4" iyz="0" izz="1e-4"/></inertial></link>
                <link name="f2"><inertial><mass value="0.1"/><inertia ixx="1e-4" ixy="0" ixz="0" iyy="1e-4" iyz="0" izz="1e-4"/></inertial></link>

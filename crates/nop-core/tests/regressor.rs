@@ -5,7 +5,8 @@
 mod common;
 
 use nop_core::dynamics::regressor::pseudo_inertia_min_eigenvalue;
-use nop_core::{joint_torque_regressor, rnea, robots, Data, Model, NopError};
+use nop_core::robot::bundled;
+use nop_core::{joint_torque_regressor, rnea, Data, Model, NopError};
 
 fn y_theta(model: &Model, q: &[f64], v: &[f64], a: &[f64]) -> (Vec<f64>, Vec<f64>) {
     let mut data = Data::new(model);
@@ -24,7 +25,7 @@ fn close(a: &[f64], b: &[f64], tol: f64) -> bool {
 #[test]
 fn y_theta_is_rnea_on_the_xarm6_and_random_trees() {
     let mut rng = common::rng(7);
-    let mut models = vec![robots::xarm6()];
+    let mut models = vec![bundled::xarm6()];
     for seed in 0..12 {
         models.push(Model::from_urdf_str(&common::random_urdf(seed, 7)).unwrap());
     }
@@ -40,7 +41,7 @@ fn y_theta_is_rnea_on_the_xarm6_and_random_trees() {
 
 #[test]
 fn parameters_round_trip_and_a_payload_changes_the_last_body_only() {
-    let model = robots::xarm6();
+    let model = bundled::xarm6();
     let theta = model.inertial_parameters();
     assert_eq!(theta.len(), 60);
     let back = model.with_inertial_parameters(&theta, false).unwrap();
@@ -66,7 +67,7 @@ fn parameters_round_trip_and_a_payload_changes_the_last_body_only() {
 
 #[test]
 fn a_non_physical_estimate_is_refused() {
-    let model = robots::xarm6();
+    let model = bundled::xarm6();
     let theta = model.inertial_parameters();
     // The xArm6's link2 and link3 violate the triangle inequality (MuJoCo refuses them): their
     // pseudo-inertias are not positive definite (−(A + B − C)/2 = −1.0e-4 and −4.9e-4 kg·m²);

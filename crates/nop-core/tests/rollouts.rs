@@ -2,9 +2,10 @@
 
 use std::sync::atomic::{AtomicBool, AtomicUsize};
 
+use nop_core::robot::bundled;
 use nop_core::rollouts::{generate, generate_range, label_pair, DatasetArrays, RolloutOptions};
 use nop_core::sim::{simulate, NumericalPredictor, Reference, Sampling, SimConfig};
-use nop_core::{robots, NopError};
+use nop_core::NopError;
 
 fn small() -> (SimConfig, RolloutOptions) {
     let config = SimConfig { duration: 1.0, noise_std_q: 0.01, noise_std_v: 0.01, ..SimConfig::default() };
@@ -14,7 +15,7 @@ fn small() -> (SimConfig, RolloutOptions) {
 
 fn run_with_threads(threads: usize, config: &SimConfig, options: &RolloutOptions, seed: u64) -> nop_core::rollouts::DatasetArrays<f64> {
     let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
-    let model = robots::xarm6();
+    let model = bundled::xarm6();
     pool.install(|| generate::<f64>(&model, None, config, options, seed, &AtomicBool::new(false), &AtomicUsize::new(0))).unwrap()
 }
 
@@ -36,7 +37,7 @@ fn identical_on_one_and_two_threads_and_seeds_differ() {
 #[test]
 fn rollout_ranges_concatenate_to_the_whole_run_bit_for_bit() {
     let (config, options) = small(); // 130 pairs: rollouts of 50, 50 and 30
-    let model = robots::xarm6();
+    let model = bundled::xarm6();
     let whole = run_with_threads(2, &config, &options, 5);
     let range = |r: std::ops::Range<usize>| -> DatasetArrays<f64> {
         generate_range(&model, None, &config, &options, 5, r, &AtomicBool::new(false), &AtomicUsize::new(0)).unwrap()
@@ -63,7 +64,7 @@ fn rollout_ranges_concatenate_to_the_whole_run_bit_for_bit() {
 #[test]
 fn stored_labels_are_recomputed_exactly() {
     let (config, options) = small();
-    let model = robots::xarm6();
+    let model = bundled::xarm6();
     let d = run_with_threads(2, &config, &options, 1);
     let (n, w, delay, points) = (6, 12, 200, 51);
     for j in [0, 1, 49, 50, 77, 129] {
@@ -83,7 +84,7 @@ fn stored_labels_are_recomputed_exactly() {
 
 #[test]
 fn noise_free_labels_are_the_plant_state_one_delay_later() {
-    let model = robots::xarm6();
+    let model = bundled::xarm6();
     let config = SimConfig { duration: 1.0, noise_std_q: 0.0, noise_std_v: 0.0, ..SimConfig::default() };
     let options = RolloutOptions { n_pairs: 50, ..RolloutOptions::default() };
     let d = run_with_threads(2, &config, &options, 9);
@@ -102,7 +103,7 @@ fn noise_free_labels_are_the_plant_state_one_delay_later() {
 
 #[test]
 fn invalid_options_are_config_errors() {
-    let model = robots::xarm6();
+    let model = bundled::xarm6();
     let config = SimConfig::default();
     let bad =
         |o: RolloutOptions, c: &SimConfig| match generate::<f32>(&model, None, c, &o, 0, &AtomicBool::new(false), &AtomicUsize::new(0)) {
@@ -122,7 +123,7 @@ fn invalid_options_are_config_errors() {
 
 #[test]
 fn cancel_stops_with_interrupted() {
-    let model = robots::xarm6();
+    let model = bundled::xarm6();
     let (config, options) = small();
     let r = generate::<f64>(&model, None, &config, &options, 0, &AtomicBool::new(true), &AtomicUsize::new(0));
     assert!(matches!(r, Err(NopError::Interrupted)));

@@ -4,12 +4,13 @@
 
 use std::sync::atomic::{AtomicBool, AtomicUsize};
 
+use nop_core::robot::bundled;
 use nop_core::rollouts::RolloutOptions;
 use nop_core::sim::simulate::{run_loop, LoopSpec};
 use nop_core::sim::{DelayLine, DelayVariation, NumericalPredictor, Reference, Sampling, SimConfig};
 use nop_core::system::predictor::SystemUncompensated;
 use nop_core::system::{run_system, Flow, RigidBody, System, SystemNumerical, SystemPredictor, SystemResult, SystemSpec, Unicycle};
-use nop_core::{robots, NopError};
+use nop_core::NopError;
 
 fn run<S: System>(
     system: &S,
@@ -27,7 +28,7 @@ fn worst(xs: &[f64]) -> f64 {
 
 #[test]
 fn the_robot_as_a_system_is_the_robot_loop_bit_for_bit() {
-    let model = robots::xarm6();
+    let model = bundled::xarm6();
     let varying = DelayVariation::Sinusoid { amplitude: 0.05, frequency: 2.0 };
     for config in [
         SimConfig { duration: 1.5, torque_noise_std: 0.1, ..SimConfig::default() },

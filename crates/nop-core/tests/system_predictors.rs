@@ -12,13 +12,14 @@ use std::process::ExitCode;
 
 use libtest_mimic::{Arguments, Trial};
 use nop_core::neural::{Operator, OperatorOptions};
+use nop_core::robot::bundled;
 use nop_core::sim::simulate::{run_loop, LoopSpec};
 use nop_core::sim::{
     Case1Predictor, Case2Predictor, GuardedPredictor, NoPrediction, NumericalPredictor, PicardPredictor, Predictor, Reference,
     ResidualPredictor, Sampling, SimConfig,
 };
 use nop_core::system::{run_system, RigidBody, System, SystemResult, SystemSpec, Unicycle};
-use nop_core::{robots, NopError};
+use nop_core::NopError;
 
 mod common;
 
@@ -113,7 +114,7 @@ fn neural_predictors_refuse_what_they_cannot_serve() {
 
     // The robot as a system runs the robot's cards: Case 1 and Case 2 through the generic loop
     // are the robot loop bit for bit.
-    let model = robots::xarm6();
+    let model = bundled::xarm6();
     let config = SimConfig { duration: 1.0, ..SimConfig::default() };
     let body = RigidBody::from_config(&model, &config);
     let reference = Reference::from_config(&config, &model);
@@ -142,7 +143,7 @@ fn neural_predictors_refuse_what_they_cannot_serve() {
 }
 
 fn picard_and_the_guard_on_the_robot_as_a_system_are_the_robot_loop() {
-    let model = robots::xarm6();
+    let model = bundled::xarm6();
     let config = SimConfig { duration: 1.0, ..SimConfig::default() };
     let (body, reference, sampling) = (RigidBody::from_config(&model, &config), Reference::from_config(&config, &model), Sampling::paper());
     let spec = LoopSpec {

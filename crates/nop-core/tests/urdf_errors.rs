@@ -111,7 +111,7 @@ fn the_real_world_xarm6_file_loads_and_matches_the_bundled_one() {
         }
     };
     let original = Model::from_urdf_file(&path).unwrap();
-    let ours = nop_core::robots::xarm6();
+    let ours = nop_core::robot::bundled::xarm6();
     assert_eq!(original.nv(), 6);
     assert_eq!(original.joint_names, ours.joint_names);
     let (mut d1, mut d2) = (nop_core::Data::new(&original), nop_core::Data::new(&ours));
@@ -249,7 +249,7 @@ fn inertias_that_break_the_triangle_inequality_are_warnings_naming_link_and_marg
         assert!(arm(a, b, c).warnings.is_empty(), "{a} {b} {c}: {:?}", arm(a, b, c).warnings);
     }
     // The bundled xArm6: link2 and link3, as in the vendor's file.
-    let xarm6 = nop_core::robots::xarm6();
+    let xarm6 = nop_core::robot::bundled::xarm6();
     assert_eq!(xarm6.warnings.len(), 2, "{:?}", xarm6.warnings);
     assert!(xarm6.warnings[0].starts_with("link 'link2' inertia violates the triangle inequality"), "{:?}", xarm6.warnings);
     assert!(xarm6.warnings[1].starts_with("link 'link3' inertia violates the triangle inequality"), "{:?}", xarm6.warnings);

@@ -4,9 +4,10 @@
 
 use nop_core::neural::card::seal_text;
 use nop_core::neural::ModelCard;
+use nop_core::robot::bundled;
 use nop_core::rollouts::{self, DatasetArrays, RolloutOptions};
 use nop_core::sim::{simulate, DelayVariation, NumericalPredictor, PicardPredictor, Predictor, Reference, Sampling, SimConfig, SimResult};
-use nop_core::{robots, Model, NopError};
+use nop_core::{Model, NopError};
 use std::path::Path;
 use std::sync::atomic::{AtomicBool, AtomicUsize};
 
@@ -28,7 +29,7 @@ fn profiles() -> Vec<DelayVariation> {
 
 #[test]
 fn the_exact_predictor_is_exact_under_a_varying_delay() {
-    let model = robots::xarm6();
+    let model = bundled::xarm6();
     for variation in profiles() {
         for sampling in [Sampling::Uniform { h: 0.001 }, Sampling::Bounded { h_min: 0.02, h_max: 0.1 }] {
             let config = noise_free(variation.clone());
@@ -53,7 +54,7 @@ fn the_exact_predictor_is_exact_under_a_varying_delay() {
 
 #[test]
 fn a_coarse_predictor_follows_a_varying_delay_to_its_accuracy() {
-    let model = robots::xarm6();
+    let model = bundled::xarm6();
     let config = SimConfig { predictor_step: 0.01, ..noise_free(profiles().remove(0)) };
     let r = run(&model, &config, &Sampling::Bounded { h_min: 0.02, h_max: 0.1 }, &mut NumericalPredictor::from_config(&config)).unwrap();
     let worst = r.state_prediction_error().iter().cloned().fold(0.0, f64::max);
@@ -62,7 +63,7 @@ fn a_coarse_predictor_follows_a_varying_delay_to_its_accuracy() {
 
 #[test]
 fn a_constant_profile_is_the_fixed_delay_loop_bit_for_bit() {
-    let model = robots::xarm6();
+    let model = bundled::xarm6();
     let fixed = SimConfig { duration: 1.5, ..SimConfig::default() };
     let constant =
         SimConfig { delay_variation: DelayVariation::Piecewise { times: vec![0.0], delays: vec![fixed.delay] }, ..fixed.clone() };
@@ -79,7 +80,7 @@ fn a_constant_profile_is_the_fixed_delay_loop_bit_for_bit() {
 
 #[test]
 fn bad_profiles_and_fixed_horizon_predictors_are_refused() {
-    let model = robots::xarm6();
+    let model = bundled::xarm6();
     let fast = noise_free(DelayVariation::Sinusoid { amplitude: 0.1, frequency: 12.0 });
     match run(&model, &fast, &Sampling::paper(), &mut NumericalPredictor::exact()) {
         Err(NopError::Config { field, .. }) => assert_eq!(field, "delay_variation.frequency"),
@@ -97,13 +98,13 @@ fn bad_profiles_and_fixed_horizon_predictors_are_refused() {
 
 fn pairs(config: &SimConfig, options: &RolloutOptions, seed: u64) -> DatasetArrays<f64> {
     let (cancel, done) = (AtomicBool::new(false), AtomicUsize::new(0));
-    rollouts::generate::<f64>(&robots::xarm6(), None, config, options, seed, &cancel, &done).unwrap()
+    rollouts::generate::<f64>(&bundled::xarm6(), None, config, options, seed, &cancel, &done).unwrap()
 }
 
 #[test]
 fn varying_delay_pairs_hold_the_padded_line_its_horizon_and_the_exact_future() {
     // Noise-free measurements: every label must be the plant's own state at σ_k.
-    let model = robots::xarm6();
+    let model = bundled::xarm6();
     let config = noise_free(DelayVariation::Sinusoid { amplitude: 0.05, frequency: 3.0 });
     let options = RolloutOptions { n_pairs: 150, stride: 10, ..RolloutOptions::default() };
     let d = pairs(&config, &options, 5);
@@ -178,7 +179,7 @@ const DELAY_INPUT: &str =
 
 #[test]
 fn delay_input_cards_take_the_delay_and_check_the_largest_delay() {
-    let model = robots::xarm6();
+    let model = bundled::xarm6();
     let c = card(DELAY_INPUT).unwrap();
     let d = c.delay_input.as_ref().unwrap();
     assert_eq!((d.max_delay_steps, &d.variation), (250, &DelayVariation::Sinusoid { amplitude: 0.05, frequency: 1.0 }));

@@ -26,7 +26,7 @@ fn run(env: &mut VecEnv, seed: u64, steps: usize, action: impl Fn(usize, usize) 
 
 #[test]
 fn zero_corrections_reproduce_simulate_bit_for_bit() {
-    let model = Arc::new(nop_core::robots::xarm6());
+    let model = Arc::new(nop_core::robot::bundled::xarm6());
     let config = SimConfig { duration: 1.0, ..SimConfig::default() };
     let sampling = Sampling::paper();
     let options = EnvOptions { residual: true, observe_prediction: true, ..EnvOptions::default() };
@@ -49,7 +49,7 @@ fn zero_corrections_reproduce_simulate_bit_for_bit() {
 
 #[test]
 fn results_do_not_depend_on_threads_and_auto_reset_starts_the_next_episode() {
-    let model = Arc::new(nop_core::robots::xarm6());
+    let model = Arc::new(nop_core::robot::bundled::xarm6());
     let config = SimConfig { duration: 0.03, ..SimConfig::default() };
     let options = EnvOptions { observe_prediction: true, ..EnvOptions::default() };
     let action = |k: usize, i: usize| 0.3 * ((k * 7 + i * 3) as f64).sin();
@@ -71,7 +71,7 @@ fn results_do_not_depend_on_threads_and_auto_reset_starts_the_next_episode() {
 
 #[test]
 fn bad_parts_and_actions_are_typed_errors() {
-    let model = Arc::new(nop_core::robots::xarm6());
+    let model = Arc::new(nop_core::robot::bundled::xarm6());
     let config = SimConfig { duration: 0.1, ..SimConfig::default() };
     let sampling = Sampling::paper();
     let bad = |options: EnvOptions, num: usize, threads: usize| {
@@ -120,7 +120,7 @@ fn arms_stepped_together_are_the_arms_stepped_alone() {
     // corrections on nop's computed torque; arms 1 and 4 push so hard (clipped at the torque
     // limits) that their episodes end within the first step's ticks, over and over, while
     // the others tick on to truncation.
-    let model = Arc::new(nop_core::robots::xarm6());
+    let model = Arc::new(nop_core::robot::bundled::xarm6());
     let config = SimConfig { duration: 0.15, max_velocity: 20.0, ..SimConfig::default() };
     let options = EnvOptions { residual: true, action_repeat: 3, observe_prediction: true, ..EnvOptions::default() };
     let n = model.nv();
@@ -150,7 +150,7 @@ fn arms_stepped_together_are_the_arms_stepped_alone() {
 
 #[test]
 fn randomised_delays_differ_per_arm_and_episode_are_estimated_and_do_not_depend_on_the_batch() {
-    let model = Arc::new(nop_core::robots::xarm6());
+    let model = Arc::new(nop_core::robot::bundled::xarm6());
     let config = SimConfig { duration: 3.0, ..SimConfig::default() };
     let sampling = Sampling::paper();
     let options = EnvOptions { residual: true, observe_prediction: true, min_delay: 0.15, max_delay: 0.25, ..EnvOptions::default() };

@@ -99,7 +99,7 @@ impl PyCompensator {
     ) -> PyResult<Self> {
         let adaptation = crate::adaptation::options_from(py, adapt.as_ref())?;
         let delay_estimate = crate::delays::estimate_options(py, delay_range.as_ref(), per_input, delay_options.as_ref())?;
-        let robot = robot.map(|r| r.model.clone()).unwrap_or_else(|| std::sync::Arc::new(nop_core::robots::xarm6()));
+        let robot = robot.map(|r| r.model.clone()).unwrap_or_else(|| std::sync::Arc::new(nop_core::robot::bundled::xarm6()));
         let config = config.map(|c| c.inner.clone()).unwrap_or_default();
         config.validate(&robot).py(py)?;
         let predictor: String = match predictor {

@@ -24,9 +24,10 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", nop_core::VERSION)?;
     errors::register(m)?;
     m.add("PREDICTORS", sim::PREDICTORS.to_vec())?;
-    m.add("MAX_THREADS", nop_core::sim::config::limits::MAX_THREADS)?;
+    m.add("MAX_THREADS", nop_core::sim::limits::MAX_THREADS)?;
     m.add_class::<robot::PyRobot>()?;
     m.add_class::<sim::PySampling>()?;
+    m.add_class::<sim::PyCommandRing>()?;
     m.add_class::<compensator::PyCompensator>()?;
     m.add_class::<vec_env::PyVecEnv>()?;
     m.add_class::<params::PyConfig>()?;

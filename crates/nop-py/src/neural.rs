@@ -79,7 +79,7 @@ pub fn load_operator(
     threads: usize,
     library: Option<PathBuf>,
 ) -> PyResult<Operator> {
-    nop_core::sim::config::check_threads("threads", threads).py(py)?;
+    nop_core::sim::limits::check_threads("threads", threads).py(py)?;
     if path.is_none() && case.is_none() {
         return Err(config_error(py, "case", "None", "path= (an exported .onnx file) or case= (1 for M̂, 2 for P̂)"));
     }
@@ -199,7 +199,7 @@ impl PyModelCard {
         config: Option<PyRef<'_, PyConfig>>,
         case: Option<u8>,
     ) -> PyResult<()> {
-        let model = robot.map(|r| r.model.clone()).unwrap_or_else(|| std::sync::Arc::new(nop_core::robots::xarm6()));
+        let model = robot.map(|r| r.model.clone()).unwrap_or_else(|| std::sync::Arc::new(nop_core::robot::bundled::xarm6()));
         let config = config.map(|c| c.inner.clone()).unwrap_or_default();
         self.inner.check(&model, &config, case.unwrap_or(self.inner.case)).py(py)
     }

@@ -161,7 +161,7 @@ nop_core::sim_config_fields!(params_class! { PyConfig, SimConfig, "Config", {
     #[pyo3(signature = (robot=None))]
     fn validate<'py>(slf: Bound<'py, Self>, robot: Option<PyRef<'py, PyRobot>>) -> PyResult<Bound<'py, Self>> {
         let py = slf.py();
-        let model = robot.map(|r| r.model.clone()).unwrap_or_else(|| std::sync::Arc::new(nop_core::robots::xarm6()));
+        let model = robot.map(|r| r.model.clone()).unwrap_or_else(|| std::sync::Arc::new(nop_core::robot::bundled::xarm6()));
         slf.get().inner.validate(&model).py(py)?;
         Ok(slf)
     }

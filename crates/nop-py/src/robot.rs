@@ -144,7 +144,7 @@ impl PyRobot {
     /// The bundled UFactory xArm6 (6 revolute joints).
     #[staticmethod]
     fn xarm6() -> Self {
-        PyRobot { model: Arc::new(nop_core::robots::xarm6()) }
+        PyRobot { model: Arc::new(nop_core::robot::bundled::xarm6()) }
     }
 
     /// Load a URDF file (revolute, continuous, prismatic and fixed joints).
@@ -556,5 +556,43 @@ impl PyRobot {
             Ok(())
         })?;
         to_numpy(py, out, &self.shape(q.rows, q.batched, false))
+    }
+
+    /// The torque limits τ_max (nv,) N·m the loop of `config` clips at: the URDF's effort
+    /// limits with ``use_urdf_effort_limits``, else ``torque_limit`` for every joint (the
+    /// core's one rule).
+    fn torque_limits<'py>(&self, py: Python<'py>, config: &crate::params::PyConfig) -> Bound<'py, PyArray1<f64>> {
+        PyArray1::from_vec(py, config.inner.torque_limits(&self.model))
+    }
+
+    /// The input that holds the robot at rest at `q` (nv,): its gravity torque, clipped at
+    /// ``torque_limits(config)``; what nop's delay lines hold before t = 0.
+    fn holding_torque<'py>(&self, py: Python<'py>, config: &crate::params::PyConfig, q: Vec<f64>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let n = self.model.nv();
+        nop_core::error::check_len("q", q.len(), n).py(py)?;
+        let limits = config.inner.torque_limits(&self.model);
+        let mut tau = vec![0.0; n];
+        nop_core::sim::controller::holding_torque(&self.model, &mut Data::new(&self.model), &q, &limits, &mut tau).py(py)?;
+        Ok(PyArray1::from_vec(py, tau))
+    }
+
+    /// nop's controller κ on a state `z` = [q, q̇] (2nv,) against `desired` = [q_d, q̇_d, q̈_d]
+    /// (3nv,), with the gains and torque limits of `config`: the core's computed-torque law
+    /// (`sim::controller::ComputedTorque::command_to`), the one the loops run.
+    fn computed_torque<'py>(
+        &self,
+        py: Python<'py>,
+        config: &crate::params::PyConfig,
+        z: Vec<f64>,
+        desired: Vec<f64>,
+    ) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let n = self.model.nv();
+        nop_core::error::check_len("z", z.len(), 2 * n).py(py)?;
+        nop_core::error::check_len("desired", desired.len(), 3 * n).py(py)?;
+        let c = &config.inner;
+        let mut controller = nop_core::sim::controller::ComputedTorque::new(c.kp, c.kd, c.torque_limits(&self.model));
+        let mut tau = vec![0.0; n];
+        controller.command_to(&self.model, &mut Data::new(&self.model), &desired, &z, &mut tau);
+        Ok(PyArray1::from_vec(py, tau))
     }
 }

@@ -335,3 +335,57 @@ pub fn result_dict<'py>(py: Python<'py>, r: &sim::SimResult, dt: f64) -> PyResul
     d.set_item("horizon_steps", PyArray1::from_slice(py, &r.horizon_steps))?;
     Ok(d)
 }
+
+/// The input channel of a constant delay of `steps` ticks, on the core's delay line:
+/// ``send(u)`` at tick k returns what the plant applies during tick k, the command sent at
+/// tick k − steps, or ``hold`` (the input held before t = 0) while k < steps. The one owner
+/// of the delay in a loop of your own around a plant outside nop (``simulate_mujoco`` uses it).
+#[pyclass(name = "CommandRing", module = "nop")]
+pub struct PyCommandRing {
+    line: sim::DelayLine,
+    hold: Vec<f64>,
+    applied: Vec<f64>,
+}
+
+#[pymethods]
+impl PyCommandRing {
+    #[new]
+    fn new(py: Python<'_>, steps: usize, hold: Vec<f64>) -> PyResult<Self> {
+        if steps > nop_core::sim::limits::MAX_DELAY_STEPS {
+            return Err(config_error(py, "steps", steps, &format!("at most {} ticks", nop_core::sim::limits::MAX_DELAY_STEPS)));
+        }
+        if hold.is_empty() || hold.iter().any(|v| !v.is_finite()) {
+            return Err(config_error(py, "hold", format!("{hold:?}"), "a finite input of at least one component"));
+        }
+        Ok(PyCommandRing { line: sim::DelayLine::new(steps, &hold), applied: vec![0.0; hold.len()], hold })
+    }
+
+    /// The delay in ticks.
+    #[getter]
+    fn steps(&self) -> usize {
+        self.line.len()
+    }
+
+    /// The input held before t = 0 (a copy).
+    #[getter]
+    fn hold<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        PyArray1::from_vec(py, self.hold.clone())
+    }
+
+    /// Empty the channel: every slot holds ``hold`` again.
+    fn reset(&mut self) {
+        let steps = self.line.len();
+        self.line.refill(steps, &self.hold);
+    }
+
+    /// The command sent now in, the one sent ``steps`` ticks ago out (a copy).
+    fn send<'py>(&mut self, py: Python<'py>, u: Vec<f64>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        nop_core::error::check_len("u", u.len(), self.hold.len()).py(py)?;
+        self.line.push(&u, &mut self.applied);
+        Ok(PyArray1::from_vec(py, self.applied.clone()))
+    }
+
+    fn __repr__(&self) -> String {
+        format!("CommandRing(steps={}, inputs={})", self.line.len(), self.hold.len())
+    }
+}

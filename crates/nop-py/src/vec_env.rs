@@ -88,7 +88,7 @@ impl PyVecEnv {
         first_index: u64,
         delay_range: Option<(f64, f64)>,
     ) -> PyResult<Self> {
-        let model = robot.map(|r| r.model.clone()).unwrap_or_else(|| std::sync::Arc::new(nop_core::robots::xarm6()));
+        let model = robot.map(|r| r.model.clone()).unwrap_or_else(|| std::sync::Arc::new(nop_core::robot::bundled::xarm6()));
         let plant = plant.map(|p| p.model.clone());
         let config = config.map(|c| c.inner.clone()).unwrap_or_default();
         let sampling = sampling.map(|s| s.inner).unwrap_or_else(nop_core::sim::Sampling::paper);

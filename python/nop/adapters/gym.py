@@ -384,14 +384,8 @@ class DelayedArmVecEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
 def computed_torque(robot: Robot, config: Config, z: np.ndarray, desired: np.ndarray) -> np.ndarray:
     """nop's controller κ on a state ``z`` = [q, q̇] against ``desired`` = [q_d, q̇_d, q̈_d]
     (the observation's ``desired`` slice: the reference at t + D), clipped at the torque limits,
-    with the arithmetic of nop's controller (a scripted policy that acts on Ẑ)."""
-    n = robot.nv
-    q, v = z[:n], z[n : 2 * n]
-    qd, vd, ad = desired[:n], desired[n : 2 * n], desired[2 * n : 3 * n]
-    kp, kd = config.kp, config.kd
-    acc = (ad + kd * vd + kp * qd) - (kd * v + kp * q)
-    limits = np.asarray(robot.effort_limits, dtype=np.float64) if config.use_urdf_effort_limits else np.full(n, config.torque_limit)
-    return np.clip(robot.rnea(q, v, acc), -limits, limits)
+    nop's controller itself (``Robot.computed_torque``; a scripted policy that acts on Ẑ)."""
+    return np.asarray(robot.computed_torque(config, np.asarray(z, dtype=np.float64), np.asarray(desired, dtype=np.float64)))
 
 
 if ENV_ID not in gymnasium.registry:

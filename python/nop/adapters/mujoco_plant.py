@@ -521,30 +521,9 @@ class MujocoPlant:
             raise _divergence(t, k, f"{detail}, beyond max_velocity = {self.max_velocity:g}")
 
 
-class CommandRing:
-    """The input channel of a constant delay of ``steps`` ticks: ``send(u)`` at tick k returns
-    what the plant applies during tick k, the command sent at tick k − steps, or ``hold`` (the
-    input held before t = 0) while k < steps. The one owner of the delay in a loop of your own
-    around ``MujocoPlant`` (``simulate_mujoco`` uses it)."""
-
-    def __init__(self, steps: int, hold: Any) -> None:
-        self.steps = int(steps)
-        self.hold = np.array(hold, dtype=np.float64)
-        self.reset()
-
-    def reset(self) -> None:
-        self._ring = np.tile(self.hold, (max(self.steps, 1), 1))
-        self._next = 0
-
-    def send(self, u: Any) -> np.ndarray:
-        """The command sent now in, the one sent ``steps`` ticks ago out (a copy)."""
-        u = np.asarray(u, dtype=np.float64)
-        if self.steps == 0:
-            return u.copy()
-        applied = self._ring[self._next].copy()
-        self._ring[self._next] = u
-        self._next = (self._next + 1) % self.steps
-        return applied
+# The input channel of a constant delay, on the core's delay line (``send(u)`` in, the command
+# sent ``steps`` ticks ago out): the one owner of the delay in a loop of your own around ``MujocoPlant``.
+CommandRing = _core.CommandRing
 
 
 def nop_initial_state(robot: Robot, config: Config, seed: int) -> np.ndarray:
@@ -557,12 +536,6 @@ def draw_schedule(sampling: Sampling, dt: float, steps: int, seed: int) -> tuple
     """(sample steps, dropped steps) as ``nop.simulate`` draws them for ``seed``: ``Sampling.draw``."""
     samples, dropped = sampling.draw(dt, steps, seed)
     return np.asarray(samples, dtype=np.int64), np.asarray(dropped, dtype=np.int64)
-
-
-def _torque_limits(robot: Robot, config: Config) -> np.ndarray:
-    if config.use_urdf_effort_limits:
-        return np.asarray(robot.effort_limits, dtype=np.float64)
-    return np.full(robot.nv, float(config.torque_limit))
 
 
 def _joint_map(robot: Robot, plant: MujocoPlant) -> tuple[list[str], np.ndarray]:
@@ -675,7 +648,7 @@ def simulate_mujoco(  # noqa: PLR0913, PLR0915 — nop.simulate's documented key
 
     ref_arrays = reference_arrays(reference, dt) if reference is not None else None
     x0 = nop_initial_state(robot, config, seed) if initial_state is None else plant._vector(initial_state, w, "initial_state")
-    hold = np.clip(robot.gravity(x0[:n]), -_torque_limits(robot, config), _torque_limits(robot, config))
+    hold = robot.holding_torque(config, x0[:n])
     comp = _core.Compensator(
         robot,
         config,

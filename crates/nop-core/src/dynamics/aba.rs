@@ -1,11 +1,15 @@
 //! Articulated-body forward dynamics.
 
-use crate::data::Data;
+use crate::dynamics::cholesky::{cholesky_in_place, cholesky_solve};
+use crate::dynamics::crba::crba_tree;
 use crate::dynamics::kinematics::update_frames;
+use crate::dynamics::mimic;
+use crate::dynamics::rnea::rnea_tree;
 use crate::error::{check_len, NopError, Result};
-use crate::lanes::{Lanes, Real};
-use crate::model::{Model, WORLD};
-use crate::spatial::{cross_force, cross_motion, dot6, join, mat_vec, Vec3, Vec6};
+use crate::math::lanes::{Lanes, Real};
+use crate::math::spatial::{cross_force, cross_motion, dot6, join, mat_vec, Vec3, Vec6};
+use crate::robot::data::Data;
+use crate::robot::model::{Model, WORLD};
 
 /// Forward dynamics: `q̈ = M(q)⁻¹ (τ − C(q, q̇) q̇ − G(q))`, in O(n).
 ///
@@ -70,14 +74,14 @@ fn aba_tree_avx(model: &Model, data: &mut Data<Lanes>, q: &[Lanes], v: &[Lanes],
 pub(crate) fn aba_unchecked(model: &Model, data: &mut Data, q: &[f64], v: &[f64], tau: &[f64]) {
     if model.has_mimic() {
         // The tree's ABA solves the unconstrained tree: a mimic model's is M_r⁻¹ (τ − h_r).
-        crate::dynamics::mimic::aba_factor(model, data, q, v);
-        return crate::dynamics::mimic::aba_solve(model, data, tau);
+        mimic_factor(model, data, q, v);
+        return mimic_solve(model, data, tau);
     }
     aba_tree(model, data, q, v, tau);
 }
 
 /// The tree's ABA (no mimic joints), generic over the scalar: f64, or
-/// [`crate::lanes::Lanes`] for four robots at once ([`crate::aba_lanes`]).
+/// [`crate::math::lanes::Lanes`] for four robots at once ([`crate::aba_lanes`]).
 #[inline(always)]
 pub(crate) fn aba_tree<T: Real>(model: &Model, data: &mut Data<T>, q: &[T], v: &[T], tau: &[T]) {
     // Without mimic joints nb = nv; the loops run over the bodies (as the model's arrays), and
@@ -161,7 +165,7 @@ fn acceleration_pass<T: Real>(model: &Model, data: &mut Data<T>) {
 #[inline(always)]
 pub(crate) fn aba_factor(model: &Model, data: &mut Data, q: &[f64], v: &[f64]) {
     if model.has_mimic() {
-        return crate::dynamics::mimic::aba_factor(model, data, q, v);
+        return mimic_factor(model, data, q, v);
     }
     velocity_pass(model, data, q, v);
     data.pbias.copy_from_slice(&data.f);
@@ -186,7 +190,7 @@ pub(crate) fn aba_factor(model: &Model, data: &mut Data, q: &[f64], v: &[f64]) {
 #[inline(always)]
 pub(crate) fn aba_solve(model: &Model, data: &mut Data, tau: &[f64]) {
     if model.has_mimic() {
-        return crate::dynamics::mimic::aba_solve(model, data, tau);
+        return mimic_solve(model, data, tau);
     }
     let tau = &tau[..model.nb()];
     data.f.copy_from_slice(&data.pbias);
@@ -200,4 +204,35 @@ pub(crate) fn aba_solve(model: &Model, data: &mut Data, tau: &[f64]) {
         }
     }
     acceleration_pass(model, data);
+}
+
+/// The τ-independent part of forward dynamics at (q_r, q̇_r): the Cholesky
+/// factor of M_r and the bias h_r, kept in the tree's workspace.
+#[cold]
+#[inline(never)]
+fn mimic_factor(model: &Model, data: &mut Data, q: &[f64], v: &[f64]) {
+    let nv = model.nv();
+    let w = mimic::expand(model, data, q, Some(v), None);
+    crba_tree(model, &mut w.tree, &w.q);
+    mimic::reduce_matrix(model, &w.tree.mass_matrix, &mut w.cholesky);
+    rnea_tree(model, &mut w.tree, &w.q, Some(&w.v), None);
+    mimic::reduce(model, &w.tree.tau, &mut w.bias);
+    // M_r = L Lᵀ in place. A pivot that is not positive leaves NaN, which the integrators
+    // report as a divergence.
+    if cholesky_in_place(&mut w.cholesky, nv).is_err() {
+        w.cholesky.fill(f64::NAN);
+    }
+}
+
+/// q̈_r = M_r⁻¹ (τ_r − h_r) into `data.ddq`, after [`mimic_factor`].
+#[cold]
+#[inline(never)]
+fn mimic_solve(model: &Model, data: &mut Data, tau: &[f64]) {
+    let nv = model.nv();
+    let Data { ddq, mimic, .. } = data;
+    let w = mimic.as_deref().expect("a Data made by Data::new for this model (with mimic joints)");
+    for i in 0..nv {
+        ddq[i] = tau[i] - w.bias[i];
+    }
+    cholesky_solve(&w.cholesky, nv, ddq);
 }

@@ -1,9 +1,10 @@
 //! Composite-rigid-body joint-space mass matrix.
 
-use crate::data::Data;
 use crate::dynamics::kinematics::update_frames;
+use crate::dynamics::mimic;
 use crate::error::{check_len, Result};
-use crate::model::{Model, WORLD};
+use crate::robot::data::Data;
+use crate::robot::model::{Model, WORLD};
 
 /// Joint-space mass matrix `M(q)` (symmetric positive definite), so that the
 /// kinetic energy is `½ q̇ᵀ M q̇`.
@@ -17,7 +18,7 @@ use crate::model::{Model, WORLD};
 pub fn crba<'d>(model: &Model, data: &'d mut Data, q: &[f64]) -> Result<&'d [f64]> {
     check_len("q", q.len(), model.nv())?;
     if model.has_mimic() {
-        crate::dynamics::mimic::crba(model, data, q);
+        crba_mimic(model, data, q);
     } else {
         crba_tree(model, data, q);
     }
@@ -50,4 +51,14 @@ pub(crate) fn crba_tree(model: &Model, data: &mut Data, q: &[f64]) {
             j = model.parent[j];
         }
     }
+}
+
+/// M_r = Gᵀ M(G q_r + o) G into `data.mass_matrix`.
+#[cold]
+#[inline(never)]
+fn crba_mimic(model: &Model, data: &mut Data, q: &[f64]) {
+    let w = mimic::expand(model, data, q, None, None);
+    crba_tree(model, &mut w.tree, &w.q);
+    let Data { mass_matrix, mimic, .. } = data;
+    mimic::reduce_matrix(model, &mimic.as_deref().expect("expanded").tree.mass_matrix, mass_matrix);
 }

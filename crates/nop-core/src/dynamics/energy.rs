@@ -1,10 +1,10 @@
 //! Kinetic and potential energy, for physics checks.
 
-use crate::data::Data;
 use crate::dynamics::kinematics::update_frames;
 use crate::error::{check_len, Result};
-use crate::model::{Model, WORLD};
-use crate::spatial::Vec6;
+use crate::math::spatial::Vec6;
+use crate::robot::data::Data;
+use crate::robot::model::{Model, WORLD};
 
 /// Kinetic energy `T = ½ Σ_i v_iᵀ I_i v_i` (J), from body velocities; equals `½ q̇ᵀ M(q) q̇`.
 /// Arguments: `q`, `v`, each of length nv.

@@ -1,9 +1,9 @@
 //! Generalised gravity torques.
 
-use crate::data::Data;
 use crate::dynamics::rnea::rnea_unchecked;
 use crate::error::{check_len, Result};
-use crate::model::Model;
+use crate::robot::data::Data;
+use crate::robot::model::Model;
 
 /// Generalised gravity `G(q)`: the torques that hold the robot still, i.e.
 /// RNEA with `q̇ = q̈ = 0`.

@@ -6,14 +6,14 @@
 //! gives `R_i = J_i`, `o_i = o_λ + R_λ p_i + z_i q_i` and `S_i = (0, z_i)`, where
 //! `z_i` is the third column of `J_i`.
 
-use crate::data::Data;
-use crate::lanes::Real;
-use crate::model::{Model, WORLD};
-use crate::spatial::{join, mat3_mul, mat_vec, Mat3, Vec3, WorldInertia};
+use crate::math::lanes::Real;
+use crate::math::spatial::{join, mat3_mul, mat_vec, Mat3, Vec3, WorldInertia};
+use crate::robot::data::Data;
+use crate::robot::model::{Model, WORLD};
 
 /// Fill body poses, motion subspaces and world-frame inertias for `q`, one
 /// position per body (length nb). The caller has checked lengths. Generic
-/// over the scalar ([`Real`]): with [`crate::lanes::Lanes`] it poses four
+/// over the scalar ([`Real`]): with [`crate::math::lanes::Lanes`] it poses four
 /// robots of the model at once, the model's constants in every lane.
 #[inline(always)]
 pub(crate) fn update_frames<T: Real>(model: &Model, data: &mut Data<T>, q: &[T]) {

@@ -1,9 +1,9 @@
 //! Coriolis, centrifugal and gravity torques.
 
-use crate::data::Data;
 use crate::dynamics::rnea::rnea_unchecked;
 use crate::error::{check_len, Result};
-use crate::model::Model;
+use crate::robot::data::Data;
+use crate::robot::model::Model;
 
 /// Nonlinear effects `h(q, q̇) = C(q, q̇) q̇ + G(q)`, i.e. RNEA with `q̈ = 0`.
 ///

@@ -13,11 +13,11 @@
 //! h = m c) is positive definite; that implies m > 0 and the triangle
 //! inequalities of the principal moments about the centre of mass.
 
-use crate::data::Data;
 use crate::dynamics::rnea::rnea_tree;
 use crate::error::{check_len, NopError, Result};
-use crate::model::{Model, WORLD};
-use crate::spatial::{cross_force, join, Mat3, Vec3, Vec6};
+use crate::math::spatial::{cross_force, join, Mat3, Vec3, Vec6};
+use crate::robot::data::Data;
+use crate::robot::model::{Model, WORLD};
 
 /// Parameters per body.
 pub const PARAMETERS_PER_BODY: usize = 10;
@@ -183,15 +183,15 @@ pub fn project_physical(p: &mut [f64], floor: f64) -> bool {
     true
 }
 
-/// A body's [`crate::model::BodyInertia`] in nop's body frame from its ten
+/// A body's [`crate::robot::model::BodyInertia`] in nop's body frame from its ten
 /// parameters π (URDF link frame; `link_rotation` as in [`Model::link_rotation`]).
 /// π must have a mass ≠ 0.
-pub fn body_inertia_from_parameters(p: &[f64], link_rotation: &Mat3) -> crate::model::BodyInertia {
+pub fn body_inertia_from_parameters(p: &[f64], link_rotation: &Mat3) -> crate::robot::model::BodyInertia {
     let (mass, h, i_o) = split(p);
     let c = h / mass;
     let i_com = i_o - (Mat3::identity() * c.dot(&c) - c * c.transpose()) * mass;
     let q = link_rotation;
-    crate::model::BodyInertia::new(mass, q.transpose() * c, q.transpose() * i_com * q)
+    crate::robot::model::BodyInertia::new(mass, q.transpose() * c, q.transpose() * i_com * q)
 }
 
 impl Model {

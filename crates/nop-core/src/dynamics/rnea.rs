@@ -1,10 +1,11 @@
 //! Recursive Newton–Euler inverse dynamics.
 
-use crate::data::Data;
 use crate::dynamics::kinematics::update_frames;
+use crate::dynamics::mimic;
 use crate::error::{check_len, Result};
-use crate::model::{Model, WORLD};
-use crate::spatial::{cross_force, cross_motion, join, Vec3, Vec6};
+use crate::math::spatial::{cross_force, cross_motion, join, Vec3, Vec6};
+use crate::robot::data::Data;
+use crate::robot::model::{Model, WORLD};
 
 /// Inverse dynamics: `τ = M(q) q̈ + C(q, q̇) q̇ + G(q)`.
 ///
@@ -28,7 +29,7 @@ pub fn rnea<'d>(model: &Model, data: &'d mut Data, q: &[f64], v: &[f64], a: &[f6
 #[inline(always)]
 pub(crate) fn rnea_unchecked(model: &Model, data: &mut Data, q: &[f64], v: Option<&[f64]>, a: Option<&[f64]>) {
     if model.has_mimic() {
-        return crate::dynamics::mimic::rnea(model, data, q, v, a);
+        return rnea_mimic(model, data, q, v, a);
     }
     rnea_tree(model, data, q, v, a);
 }
@@ -72,4 +73,14 @@ pub(crate) fn rnea_tree(model: &Model, data: &mut Data, q: &[f64], v: Option<&[f
             data.f[p] += f;
         }
     }
+}
+
+/// τ_r = Gᵀ rnea(G q_r + o, G q̇_r, G q̈_r) into `data.tau` (q̇, q̈ = 0 when `None`).
+#[cold]
+#[inline(never)]
+fn rnea_mimic(model: &Model, data: &mut Data, q: &[f64], v: Option<&[f64]>, a: Option<&[f64]>) {
+    let w = mimic::expand(model, data, q, v, a);
+    rnea_tree(model, &mut w.tree, &w.q, v.map(|_| &w.v[..]), a.map(|_| &w.a[..]));
+    let Data { tau, mimic, .. } = data;
+    mimic::reduce(model, &mimic.as_deref().expect("expanded").tree.tau, tau);
 }

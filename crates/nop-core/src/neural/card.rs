@@ -1,5 +1,5 @@
 //! Model cards: the JSON written next to every exported operator
-//! (`nop.export`, format `nop-model-card/1`). The loop trusts a model only
+//! (`nop.operators.export`, format `nop-model-card/1`). The loop trusts a model only
 //! after its card matches the simulation it is asked to serve.
 
 use std::path::{Path, PathBuf};
@@ -8,7 +8,7 @@ use serde_json::Value;
 use sha2::{Digest, Sha256};
 
 use crate::error::{NopError, Result};
-use crate::model::Model;
+use crate::robot::model::Model;
 use crate::sim::config::SimConfig;
 use crate::sim::delay::DelayVariation;
 
@@ -78,7 +78,7 @@ pub fn seal_text(body: &str, path: &Path) -> Result<String> {
 }
 
 /// How to re-seal a card edited on purpose (named in the refusals).
-const RESEAL_HINT: &str = "if you edited it on purpose, check it and re-seal it with `nop card reseal PATH` (Python: nop.export.reseal_card(PATH)); otherwise export the model again";
+const RESEAL_HINT: &str = "if you edited it on purpose, check it and re-seal it with `nop card reseal PATH` (Python: nop.operators.export.reseal_card(PATH)); otherwise export the model again";
 
 /// Refuse a card whose seal is missing or does not match its contents.
 fn check_seal(v: &Value, path: &Path) -> Result<()> {
@@ -400,7 +400,7 @@ impl ModelCard {
         if !card_file.is_file() {
             return Err(NopError::model(
                 onnx,
-                format!("its model card {} is missing; every model needs the card written by nop.export", card_file.display()),
+                format!("its model card {} is missing; every model needs the card written by nop.operators.export", card_file.display()),
             ));
         }
         let card = ModelCard::load(&card_file)?;
@@ -454,7 +454,7 @@ impl ModelCard {
             return Err(NopError::model(path, format!("a system's card has case {case}; systems have case-2 models only")));
         }
         // Sizes the session's buffers are allocated from: bounded before use.
-        use crate::sim::config::limits;
+        use crate::sim::limits;
         let sizes: &[(&str, usize)] = if is_system {
             &[("system.state_dim", 2 * MAX_CARD_NV), ("system.input_dim", MAX_CARD_NV)]
         } else {

@@ -30,7 +30,6 @@
 //! projected; one with a body of mass ≤ 0 is not applied, and counted. The
 //! filter itself keeps the unprojected estimate.
 
-use crate::data::Data;
 use crate::declare_params;
 use crate::dynamics::cholesky::{cholesky_in_place, cholesky_solve};
 use crate::dynamics::gravity::gravity;
@@ -38,7 +37,8 @@ use crate::dynamics::regressor::{
     body_inertia_from_parameters, inertial_parameters, is_physical, joint_torque_regressor, project_physical, PARAMETERS_PER_BODY,
 };
 use crate::error::{NopError, Result};
-use crate::model::Model;
+use crate::robot::data::Data;
+use crate::robot::model::Model;
 
 /// The fields of [`AdaptationOptions`], declared once (see [`crate::sim_config_fields`]).
 #[macro_export]
@@ -1146,7 +1146,7 @@ impl Adaptation {
         let worst = (0..self.nv)
             .map(|j| (model.damping[j] + model.friction[j] / model.friction_velocity) * self.dt * self.inverse_inertia[j] / 2.0)
             .fold(1.0_f64, f64::max);
-        worst.ceil().min(crate::sim::config::limits::MAX_PLANT_SUBSTEPS as f64) as usize
+        worst.ceil().min(crate::sim::limits::MAX_PLANT_SUBSTEPS as f64) as usize
     }
 
     fn reset_prior(&mut self) {

@@ -36,7 +36,7 @@ use std::time::Instant;
 
 use crate::declare_params;
 use crate::error::{check_len, NopError, Result};
-use crate::model::Model;
+use crate::robot::model::Model;
 use crate::sim::adaptation::{Adaptation, AdaptationOptions};
 use crate::sim::config::SimConfig;
 use crate::sim::controlled::{Controlled, RobotSide};
@@ -997,12 +997,8 @@ fn check_options(config: &SimConfig, options: &CompensatorOptions) -> Result<()>
         return Err(NopError::config("max_measurement_age", age, "a finite number of seconds ≥ 0"));
     }
     let max_age_steps = (age / config.dt).round() as usize;
-    if max_age_steps > crate::sim::config::limits::MAX_DELAY_STEPS {
-        return Err(NopError::config(
-            "max_measurement_age",
-            age,
-            format!("at most {} steps dt", crate::sim::config::limits::MAX_DELAY_STEPS),
-        ));
+    if max_age_steps > crate::sim::limits::MAX_DELAY_STEPS {
+        return Err(NopError::config("max_measurement_age", age, format!("at most {} steps dt", crate::sim::limits::MAX_DELAY_STEPS)));
     }
     Ok(())
 }

@@ -10,17 +10,40 @@
 //! compensator is monomorphised on its own side (no trait object in the
 //! ticks), so the robot's is the code it was before it became generic.
 
-use crate::dynamics::gravity::gravity;
 use crate::error::{NopError, Result};
-use crate::model::Model;
+use crate::robot::model::Model;
 use crate::sim::adaptation::Adaptation;
 use crate::sim::config::SimConfig;
-use crate::sim::controller::ComputedTorque;
+use crate::sim::controller::{holding_torque, ComputedTorque};
 use crate::sim::integrator::Dynamics;
 use crate::sim::predictor::Plant;
 use crate::sim::reference::Reference;
-use crate::sim::simulate::check_state;
 use crate::system::{Flow, System};
+
+/// `Err(Divergence)` naming the joint when a state [q, q̇] (`what`: "the plant's", "the prediction's")
+/// is non-finite or its q̇ is beyond `limit` at step k.
+pub fn check_state(model: &Model, x: &[f64], limit: f64, what: &str, k: usize, dt: f64) -> Result<()> {
+    let n = model.nv();
+    for (i, value) in x.iter().enumerate() {
+        let joint = &model.joint_names[i % n];
+        let name = if i < n { "q" } else { "q̇" };
+        if !value.is_finite() {
+            return Err(NopError::Divergence {
+                time: k as f64 * dt,
+                step: k,
+                message: format!("{what} {name} of joint '{joint}' is {value}"),
+            });
+        }
+        if i >= n && value.abs() > limit {
+            return Err(NopError::Divergence {
+                time: k as f64 * dt,
+                step: k,
+                message: format!("{what} q̇ of joint '{joint}' is {value:.3} rad/s, beyond max_velocity = {limit}"),
+            });
+        }
+    }
+    Ok(())
+}
 
 /// A plant a compensator controls: its side of the compensator (the flow of
 /// Ẑ and the controller) and what the ticks ask of it.
@@ -115,11 +138,7 @@ impl Controlled for Model {
 
     fn hold(side: &mut RobotSide<'_>, x: &[f64], u: &mut [f64]) -> Result<()> {
         let model = &*side.dynamics.model;
-        let g = gravity(model, &mut side.dynamics.data, &x[..model.nv()])?;
-        for (j, tau) in u.iter_mut().enumerate() {
-            *tau = g[j].clamp(-side.controller.limits[j], side.controller.limits[j]);
-        }
-        Ok(())
+        holding_torque(model, &mut side.dynamics.data, &x[..model.nv()], &side.controller.limits, u)
     }
 
     #[inline]

@@ -1,8 +1,10 @@
 //! The nominal controller κ: computed torque with clipping.
 
-use crate::data::Data;
+use crate::dynamics::gravity::gravity;
 use crate::dynamics::rnea::rnea_unchecked;
-use crate::model::Model;
+use crate::error::Result;
+use crate::robot::data::Data;
+use crate::robot::model::Model;
 use crate::sim::reference::Reference;
 
 /// Computed-torque law
@@ -72,4 +74,15 @@ impl ComputedTorque {
             tau[j] = data.tau[j].clamp(-self.limits[j], self.limits[j]);
         }
     }
+}
+
+/// The input that holds a robot at rest at `q` (length nv): its gravity
+/// torque G(q), clipped at `limits` (N·m, length nv), into `tau` (length nv).
+/// What every delay line of nop's loops holds before t = 0.
+pub fn holding_torque(model: &Model, data: &mut Data, q: &[f64], limits: &[f64], tau: &mut [f64]) -> Result<()> {
+    let g = gravity(model, data, q)?;
+    for j in 0..tau.len() {
+        tau[j] = g[j].clamp(-limits[j], limits[j]);
+    }
+    Ok(())
 }

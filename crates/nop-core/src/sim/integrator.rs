@@ -4,11 +4,11 @@
 use std::ops::Deref;
 use std::sync::Arc;
 
-use crate::data::Data;
 use crate::dynamics::aba::{aba_factor, aba_solve, aba_tree_lanes, aba_unchecked};
 use crate::error::{check_len, Result};
-use crate::lanes::{Lanes, Real, LANES};
-use crate::model::Model;
+use crate::math::lanes::{Lanes, Real, LANES};
+use crate::robot::data::Data;
+use crate::robot::model::Model;
 
 /// A model borrowed for a run, or shared (an [`Arc`]) by a workspace that
 /// must own what it integrates, such as a long-lived
@@ -256,7 +256,7 @@ impl Integrate for Dynamics<'_> {
 /// [`Dynamics`] and its RK4 step, each value a [`Lanes`] of the four robots'
 /// values (state i of robot j is `x[i].0[j]`). Lane j's step is
 /// bit-identical to [`Dynamics::rk4_step`] on robot j: the same operations
-/// in the same order ([`crate::lanes`]). On x86-64 with AVX the step runs in
+/// in the same order ([`crate::math::lanes`]). On x86-64 with AVX the step runs in
 /// 256-bit registers (detected at run time; the results do not change).
 #[derive(Clone, Debug)]
 pub struct DynamicsLanes<'m> {

@@ -10,12 +10,14 @@ pub mod delay;
 pub mod delay_estimate;
 pub mod delay_line;
 pub mod integrator;
+pub mod limits;
 pub mod plant_delay;
 pub mod predictor;
 pub mod reference;
 pub mod rng;
 pub mod sampling;
 pub mod simulate;
+pub mod team;
 pub mod timing;
 pub mod vec_env;
 

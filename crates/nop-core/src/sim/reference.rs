@@ -1,7 +1,7 @@
 //! Reference trajectories q_d(t) with their derivatives.
 
 use crate::error::{check_len, NopError, Result};
-use crate::model::Model;
+use crate::robot::model::Model;
 use crate::sim::config::SimConfig;
 
 /// A desired joint trajectory.

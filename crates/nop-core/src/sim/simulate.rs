@@ -5,11 +5,11 @@
 //! trait, monomorphised (no trait object in the steps).
 
 use crate::error::{NopError, Result};
-use crate::model::Model;
+use crate::robot::model::Model;
 use crate::sim::adaptation::AdaptationOptions;
 use crate::sim::compensator::{Compensator, CompensatorOptions};
 use crate::sim::config::SimConfig;
-use crate::sim::controlled::Controlled;
+use crate::sim::controlled::{check_state, Controlled};
 use crate::sim::delay_estimate::DelayEstimateOptions;
 use crate::sim::delay_line::DelayLine;
 use crate::sim::integrator::Dynamics;
@@ -176,31 +176,6 @@ pub fn rms(xs: &[f64]) -> f64 {
     } else {
         (xs.iter().map(|x| x * x).sum::<f64>() / xs.len() as f64).sqrt()
     }
-}
-
-/// `Err(Divergence)` naming the joint when a state [q, q̇] (`what`: "the plant's", "the prediction's")
-/// is non-finite or its q̇ is beyond `limit` at step k.
-pub(crate) fn check_state(model: &Model, x: &[f64], limit: f64, what: &str, k: usize, dt: f64) -> Result<()> {
-    let n = model.nv();
-    for (i, value) in x.iter().enumerate() {
-        let joint = &model.joint_names[i % n];
-        let name = if i < n { "q" } else { "q̇" };
-        if !value.is_finite() {
-            return Err(NopError::Divergence {
-                time: k as f64 * dt,
-                step: k,
-                message: format!("{what} {name} of joint '{joint}' is {value}"),
-            });
-        }
-        if i >= n && value.abs() > limit {
-            return Err(NopError::Divergence {
-                time: k as f64 * dt,
-                step: k,
-                message: format!("{what} q̇ of joint '{joint}' is {value:.3} rad/s, beyond max_velocity = {limit}"),
-            });
-        }
-    }
-    Ok(())
 }
 
 /// The initial plant state: q uniform in ±r around the reference offset, q̇ uniform in ±r.

@@ -5,10 +5,10 @@
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
-use crate::data::Data;
 use crate::error::{NopError, Result};
-use crate::model::Model;
 use crate::neural::Operator;
+use crate::robot::data::Data;
+use crate::robot::model::Model;
 use crate::sim::config::SimConfig;
 use crate::sim::delay_line::DelayLine;
 use crate::sim::integrator::Dynamics;

@@ -50,24 +50,25 @@ use std::sync::Arc;
 
 use rand_chacha::ChaCha8Rng;
 
-use crate::data::Data;
 use crate::declare_params;
-use crate::dynamics::gravity::gravity;
 use crate::error::{NopError, Result};
-use crate::lanes::{Lanes, LANES};
-use crate::model::Model;
+use crate::math::lanes::{Lanes, LANES};
+use crate::robot::data::Data;
+use crate::robot::model::Model;
 use crate::sim::compensator::{Compensator, CompensatorOptions};
-use crate::sim::config::{check_threads, SimConfig};
-use crate::sim::controller::ComputedTorque;
+use crate::sim::config::SimConfig;
+use crate::sim::controlled::check_state;
+use crate::sim::controller::{holding_torque, ComputedTorque};
 use crate::sim::delay_estimate::DelayEstimateOptions;
 use crate::sim::delay_line::DelayLine;
 use crate::sim::integrator::{Dynamics, DynamicsLanes, ModelRef};
+use crate::sim::limits::check_threads;
 use crate::sim::predictor::NumericalPredictor;
 use crate::sim::reference::Reference;
 use crate::sim::rng::{normal, stream_rng, uniform, Stream};
 use crate::sim::sampling::{Sampling, Schedule};
 use crate::sim::simulate::initial_state_into;
-use crate::team::{Shares, Team};
+use crate::sim::team::{Shares, Team};
 
 /// Episode e of arm i draws from the stream index first_index + i + e·EPISODE_STRIDE.
 pub const EPISODE_STRIDE: u64 = 1 << 32;
@@ -301,8 +302,8 @@ impl VecEnv {
         config.validate(&model)?;
         sampling.validate(config.dt)?;
         check_threads("threads", threads)?;
-        if num_envs == 0 || num_envs > crate::sim::config::limits::MAX_STEPS {
-            return Err(NopError::config("num_envs", num_envs, format!("an integer in 1..={}", crate::sim::config::limits::MAX_STEPS)));
+        if num_envs == 0 || num_envs > crate::sim::limits::MAX_STEPS {
+            return Err(NopError::config("num_envs", num_envs, format!("an integer in 1..={}", crate::sim::limits::MAX_STEPS)));
         }
         if !config.delay_variation.is_constant() {
             return Err(NopError::config("delay_variation", config.delay_variation.kind(), "a constant delay in an environment"));
@@ -692,10 +693,7 @@ impl Arm {
         self.torque_noise = stream_rng(seed, index, Stream::TorqueNoise);
         initial_state_into(config, &shared.plant, seed, index, &mut self.x);
         shared.sampling.draw_into(config.dt, shared.steps, &mut stream_rng(seed, index, Stream::Sampling), &mut self.schedule)?;
-        let hold = gravity(&shared.model, &mut self.data, &self.x[..n])?;
-        for j in 0..n {
-            self.hold[j] = hold[j].clamp(-shared.limits[j], shared.limits[j]);
-        }
+        holding_torque(&shared.model, &mut self.data, &self.x[..n], &shared.limits, &mut self.hold)?;
         let steps = match shared.delay_draw {
             None => config.delay_steps(),
             Some((lo, hi)) => {
@@ -829,23 +827,15 @@ impl Arm {
         Ok(false)
     }
 
-    /// A non-finite plant state is a divergence naming the arm, the time, the joint and the value.
+    /// A non-finite plant state is a divergence naming the arm, the time, the joint and the value
+    /// (the loop's own check; a fast plant is a termination here, not an error).
     fn check_plant(&self, shared: &Shared) -> Result<()> {
-        let n = shared.model.nv();
-        match self.x.iter().position(|v| !v.is_finite()) {
-            None => Ok(()),
-            Some(i) => Err(NopError::Divergence {
-                time: self.k as f64 * shared.config.dt,
-                step: self.k,
-                message: format!(
-                    "env {}: the plant's {} of joint '{}' is {}",
-                    self.index,
-                    if i < n { "q" } else { "q̇" },
-                    shared.model.joint_names[i % n],
-                    self.x[i]
-                ),
-            }),
-        }
+        check_state(&shared.model, &self.x, f64::INFINITY, "the plant's", self.k, shared.config.dt).map_err(|e| match e {
+            NopError::Divergence { time, step, message } => {
+                NopError::Divergence { time, step, message: format!("env {}: {message}", self.index) }
+            }
+            other => other,
+        })
     }
 
     /// The observation at the current tick into `obs` (obs_dim).

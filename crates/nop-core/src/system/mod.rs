@@ -103,7 +103,7 @@ pub trait System: Sync {
     /// The robot and its joint reference when the system is one (`RigidBody`):
     /// predictors that read joints or the joint reference (Case 1, model
     /// cards of robots) use them; `None` (the default) for other systems.
-    fn robot(&self) -> Option<(&crate::model::Model, &crate::sim::Reference)> {
+    fn robot(&self) -> Option<(&crate::robot::model::Model, &crate::sim::Reference)> {
         None
     }
 

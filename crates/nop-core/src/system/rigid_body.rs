@@ -5,11 +5,10 @@
 
 use rand_chacha::ChaCha8Rng;
 
-use crate::data::Data;
-use crate::dynamics::gravity::gravity;
 use crate::error::{NopError, Result};
-use crate::model::Model;
-use crate::sim::controller::ComputedTorque;
+use crate::robot::data::Data;
+use crate::robot::model::Model;
+use crate::sim::controller::{holding_torque, ComputedTorque};
 use crate::sim::rng::uniform;
 use crate::sim::{Dynamics, Reference, SimConfig};
 use crate::system::System;
@@ -115,11 +114,7 @@ impl System for RigidBody<'_> {
     }
 
     fn hold_input(&self, work: &mut RigidBodyWork, x0: &[f64], u: &mut [f64]) -> Result<()> {
-        let g = gravity(self.model, &mut work.data, &x0[..self.model.nv()])?;
-        for (j, tau) in u.iter_mut().enumerate() {
-            *tau = g[j].clamp(-self.limits[j], self.limits[j]);
-        }
-        Ok(())
+        holding_torque(self.model, &mut work.data, &x0[..self.model.nv()], &self.limits, u)
     }
 
     fn noise_sigma(&self, config: &SimConfig) -> Vec<f64> {

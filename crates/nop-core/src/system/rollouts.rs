@@ -19,7 +19,7 @@ use rand_chacha::ChaCha8Rng;
 
 use crate::error::{NopError, Result};
 use crate::rollouts::{generate_pairs, DatasetArrays, PairLabeller, PairRows, PairSource, PairWidths, RolloutOptions, Store};
-use crate::sim::config::limits;
+use crate::sim::limits;
 use crate::sim::rng::{normal, stream_rng, Stream};
 use crate::sim::simulate::Observer;
 use crate::sim::{DelayLine, SimConfig};

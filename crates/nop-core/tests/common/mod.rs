@@ -137,7 +137,7 @@ pub fn xarm6_with_gripper(finger2_extra: &str) -> String {
         finger("finger1", "left_finger", "0 1 0", ""),
         finger("finger2", "right_finger", "0 -1 0", finger2_extra)
     );
-    let text = nop_core::robots::XARM6_URDF;
+    let text = nop_core::robot::bundled::XARM6_URDF;
     let end = text.rfind("</robot>").expect("a robot element");
     format!("{}{gripper}{}", &text[..end], &text[end + "</robot>".len()..])
 }

@@ -3,8 +3,8 @@
 //! replaces it when they disagree.
 
 use crate::error::Result;
-use crate::model::Model;
 use crate::neural::Envelope;
+use crate::robot::model::Model;
 use crate::sim::config::SimConfig;
 use crate::sim::delay_line::DelayLine;
 use crate::sim::integrator::Integrate;

@@ -20,8 +20,8 @@ pub use registry::{make_predictor, MadePredictor, ModelSource, PREDICTORS, SYSTE
 pub use residual::ResidualPredictor;
 
 use crate::error::Result;
-use crate::model::Model;
 use crate::neural::ModelCard;
+use crate::robot::model::Model;
 use crate::sim::config::SimConfig;
 use crate::sim::delay_line::DelayLine;
 use crate::sim::integrator::{Dynamics, Integrate};

@@ -2,12 +2,12 @@
 //! [`Model`]. Hot paths write into it and allocate nothing.
 
 use crate::error::{NopError, Result};
-use crate::lanes::Real;
-use crate::model::Model;
-use crate::spatial::{Mat3, Mat6, Vec3, Vec6, WorldInertia};
+use crate::math::lanes::Real;
+use crate::math::spatial::{Mat3, Mat6, Vec3, Vec6, WorldInertia};
+use crate::robot::model::Model;
 
 /// Scratch space and results for one model. Create one per thread.
-/// `Data<Lanes>` ([`crate::lanes::Lanes`]) is the workspace of four robots
+/// `Data<Lanes>` ([`crate::math::lanes::Lanes`]) is the workspace of four robots
 /// of one model stepped together ([`Data::lanes`]).
 #[derive(Clone, Debug)]
 pub struct Data<T: Real = f64> {

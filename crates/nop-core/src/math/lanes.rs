@@ -12,36 +12,10 @@ use std::ops::{Add, AddAssign, Div, DivAssign, Mul, MulAssign, Neg, Sub, SubAssi
 
 use num_traits::{One, Zero};
 
+pub use crate::math::real::Real;
+
 /// Lanes of a [`Lanes`] value.
 pub const LANES: usize = 4;
-
-/// A real scalar of the dynamics: `f64`, or [`Lanes`] of four.
-pub trait Real:
-    nalgebra::Scalar
-    + Copy
-    + Default
-    + Send
-    + Sync
-    + Zero
-    + One
-    + Add<Output = Self>
-    + Sub<Output = Self>
-    + Mul<Output = Self>
-    + Div<Output = Self>
-    + Neg<Output = Self>
-    + AddAssign
-    + SubAssign
-    + MulAssign
-    + DivAssign
-{
-    /// The value `x` (in every lane).
-    fn splat(x: f64) -> Self;
-    /// `(sin x, cos x)`, lane by lane with [`crate::trig::sin_cos`] (nop's own,
-    /// the same bits in every lane as for one f64).
-    fn sin_cos(self) -> (Self, Self);
-    /// `|x|`, lane by lane.
-    fn abs(self) -> Self;
-}
 
 impl Real for f64 {
     #[inline(always)]
@@ -51,7 +25,7 @@ impl Real for f64 {
 
     #[inline(always)]
     fn sin_cos(self) -> (Self, Self) {
-        crate::trig::sin_cos(self)
+        crate::math::trig::sin_cos(self)
     }
 
     #[inline(always)]
@@ -125,19 +99,36 @@ impl Real for Lanes {
 
     #[inline(always)]
     fn sin_cos(self) -> (Self, Self) {
-        if self.0.iter().any(|v| crate::trig::exceptional_at(*v)) {
+        if self.0.iter().any(|v| crate::math::trig::exceptional_at(*v)) {
             let (mut s, mut c) = ([0.0; LANES], [0.0; LANES]);
             for j in 0..LANES {
-                (s[j], c[j]) = crate::trig::sin_cos(self.0[j]);
+                (s[j], c[j]) = crate::math::trig::sin_cos(self.0[j]);
             }
             return (Lanes(s), Lanes(c));
         }
-        crate::trig::sin_cos_reduced(self)
+        crate::math::trig::sin_cos_reduced(self)
     }
 
     #[inline(always)]
     fn abs(self) -> Self {
         let a = self.0;
         Lanes([a[0].abs(), a[1].abs(), a[2].abs(), a[3].abs()])
+    }
+}
+
+#[cfg(test)]
+mod trig_tests {
+    use super::{Lanes, Real};
+
+    #[test]
+    fn lanes_are_the_scalar_bits() {
+        let batches = [[0.3, -1.2, 2.9, 7.5], [0.0, -0.0, 1e10, f64::NAN], [1e-300, -3.0, 1e5, -1e5 - 1.0], [100.0, -50.5, 0.785, -0.785]];
+        for xs in batches {
+            let (s, c) = Lanes(xs).sin_cos();
+            for j in 0..4 {
+                let (sj, cj) = crate::math::trig::sin_cos(xs[j]);
+                assert_eq!((s.0[j].to_bits(), c.0[j].to_bits()), (sj.to_bits(), cj.to_bits()), "x = {}", xs[j]);
+            }
+        }
     }
 }

@@ -12,7 +12,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::error::{NopError, Result};
-use crate::model::Model;
+use crate::robot::model::Model;
 
 /// The format's name and version, first in every text.
 pub const WIRE_FORMAT: &str = "nop-robot-wire/1";
@@ -80,7 +80,7 @@ impl Model {
         if !mapped {
             return Err(bad(format!("body_coordinates naming one of the {coordinates} coordinates for each of the {bodies} bodies")));
         }
-        if let Some(i) = m.parent.iter().enumerate().position(|(i, &p)| p != crate::model::WORLD && p >= i) {
+        if let Some(i) = m.parent.iter().enumerate().position(|(i, &p)| p != crate::robot::model::WORLD && p >= i) {
             return Err(bad(format!("parent[{i}] = {} before body {i} (bodies are numbered parents first)", m.parent[i])));
         }
         let hash = m.dynamics_hash();
@@ -100,7 +100,7 @@ mod tests {
 
     #[test]
     fn a_modified_robot_comes_back_bit_for_bit() {
-        let base = crate::robots::xarm6();
+        let base = crate::robot::bundled::xarm6();
         let robot = base.with_payload(1.5, [0.01, -0.02, 0.05], [[1e-3, 0.0, 0.0], [0.0, 2e-3, 0.0], [0.0, 0.0, 1.5e-3]], None).unwrap();
         let back = Model::from_wire(&robot.to_wire()).unwrap();
         assert_eq!(back.dynamics_hash(), robot.dynamics_hash());
@@ -116,11 +116,11 @@ mod tests {
 
     #[test]
     fn a_damaged_text_is_refused_naming_what() {
-        let text = crate::robots::xarm6().to_wire();
+        let text = crate::robot::bundled::xarm6().to_wire();
         let err = Model::from_wire(&text.replacen(WIRE_FORMAT, "nop-robot-wire/0", 1)).unwrap_err().to_string();
         assert!(err.contains("nop-robot-wire/0"), "{err}");
         // A changed mass: the hash sent no longer matches the robot rebuilt.
-        let mass = format!("mass: {}", crate::robots::xarm6().inertia[2].mass);
+        let mass = format!("mass: {}", crate::robot::bundled::xarm6().inertia[2].mass);
         assert!(text.contains(&mass), "{text}");
         let err = Model::from_wire(&text.replacen(&mass, "mass: 9.5", 1)).unwrap_err().to_string();
         assert!(err.contains("dynamics_hash"), "{err}");

@@ -5,9 +5,9 @@
 
 use nalgebra::{Matrix3, Matrix6, SMatrix, SVector, Vector3, Vector6};
 
-use crate::lanes::Real;
+use crate::math::lanes::Real;
 
-/// 3-vector (of f64, or of any [`Real`]: [`crate::lanes`]).
+/// 3-vector (of f64, or of any [`Real`]: [`crate::math::lanes`]).
 pub type Vec3<T = f64> = Vector3<T>;
 /// 3×3 matrix.
 pub type Mat3<T = f64> = Matrix3<T>;

@@ -3,7 +3,7 @@
 //! [`sin_cos`] is written in plain IEEE operations (no fused multiply-add,
 //! no table, no branch on the value for 0 < |x| ≤ [`LIBM_BEYOND`]), so the same code
 //! gives the same bits one angle at a time ([`f64`]) and four at a time in
-//! SIMD registers ([`crate::lanes::Lanes`]): the batched dynamics stay
+//! SIMD registers ([`crate::math::lanes::Lanes`]): the batched dynamics stay
 //! bit-identical to the scalar ones without calling libm once per lane.
 //!
 //! Method: `x = k π/2 + r` with `k` the nearest integer to `x · 2/π` and
@@ -18,7 +18,7 @@
 
 use std::f64::consts::FRAC_2_PI;
 
-use crate::lanes::Real;
+use crate::math::real::Real;
 
 /// Beyond this |x| the result is libm's `sin_cos` (the reduction above is exact only up to |k| < 2²⁰).
 pub const LIBM_BEYOND: f64 = 1.0e5;
@@ -79,7 +79,7 @@ pub(crate) fn exceptional_at(x: f64) -> bool {
 }
 
 /// [`sin_cos`] for 0 < |x| ≤ [`LIBM_BEYOND`], generic over the scalar: only
-/// adds, multiplies and `abs`, no branch, so [`crate::lanes::Lanes`] runs it
+/// adds, multiplies and `abs`, no branch, so [`crate::math::lanes::Lanes`] runs it
 /// in SIMD registers with lane j's bits those of the f64 call.
 #[inline(always)]
 pub(crate) fn sin_cos_reduced<T: Real>(x: T) -> (T, T) {
@@ -172,23 +172,6 @@ mod tests {
         for x in [0.3, 1.9, 3.5, 7.0, 123.456] {
             let ((s, c), (sn, cn)) = (sin_cos(x), sin_cos(-x));
             assert_eq!((s, c), (-sn, cn), "x = {x}");
-        }
-    }
-}
-
-#[cfg(test)]
-mod lanes_tests {
-    use crate::lanes::{Lanes, Real};
-
-    #[test]
-    fn lanes_are_the_scalar_bits() {
-        let batches = [[0.3, -1.2, 2.9, 7.5], [0.0, -0.0, 1e10, f64::NAN], [1e-300, -3.0, 1e5, -1e5 - 1.0], [100.0, -50.5, 0.785, -0.785]];
-        for xs in batches {
-            let (s, c) = Lanes(xs).sin_cos();
-            for j in 0..4 {
-                let (sj, cj) = super::sin_cos(xs[j]);
-                assert_eq!((s.0[j].to_bits(), c.0[j].to_bits()), (sj.to_bits(), cj.to_bits()), "x = {}", xs[j]);
-            }
         }
     }
 }
