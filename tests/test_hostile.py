@@ -516,3 +516,65 @@ def test_a_manifest_without_metadata_and_a_shard_out_of_range(tmp_path) -> None:
     manifest.write_text(json.dumps(data))
     with _pytest.raises(nop.NopIOError, match="config"):
         nop.Dataset.open(tmp_path / "s")
+
+
+# --- time in the Compensator (issue 40) -----------------------------------------
+
+
+def _compensator(**kwargs: object) -> nop.Compensator:
+    return nop.Compensator(robot=ROBOT, config=nop.Config(duration=1.0), predictor="numerical", **kwargs)
+
+
+def test_a_measurement_stamped_in_the_future_is_refused_and_does_not_wedge_the_loop() -> None:
+    comp = _compensator()
+    x = np.zeros(12)
+    comp.measure(0.0, x)
+    comp.command(0.0)
+    before = {k: comp.stats[k] for k in ("measurements", "held_ticks", "commands")}
+    with pytest.raises(nop.InputError, match=r"current tick 1 .*got t = 5 s"):
+        comp.measure(5.0, x)
+    assert {k: comp.stats[k] for k in before} == before
+    comp.command(0.001)  # not "tick 1 is already commanded"
+    # Early within max_measurement_age: kept for its tick, the command clock does not move.
+    assert comp.measure(0.004, x)
+    assert comp.next_time == pytest.approx(0.002) and comp.stats["early_measurements"] == 1
+    comp.command(0.002)
+    comp.command(0.004)
+    assert comp.stats["measurements"] == 2 and comp.stats["held_ticks"] == 1
+
+
+def test_the_work_does_not_grow_with_t() -> None:
+    import time
+
+    x = np.zeros(12)
+    start = time.perf_counter()
+    comp = _compensator()
+    assert comp.measure(1e5, x)  # a loop that starts at a large t
+    assert comp.stats["held_ticks"] == 0
+    assert np.all(np.isfinite(comp.command(1e5)))
+    comp = _compensator()
+    comp.measure(0.0, x)
+    comp.command(0.0)
+    with pytest.raises(nop.InputError, match="a measurement at t = 4000000 s first"):
+        comp.command(4e6)
+    assert comp.stats["held_ticks"] == 4_000_000_000 - 1
+    assert comp.measure(4e6, x)
+    assert np.all(np.isfinite(comp.command(4e6)))
+    assert nop.Compensator.MAX_FLOWED_GAP_STEPS == 10_000
+    assert time.perf_counter() - start < 5.0
+
+
+def test_a_reference_table_that_does_not_cover_t_plus_d_is_refused() -> None:
+    config = nop.Config(duration=0.05, delay=0.05)
+    rows = 100  # what nop.simulate needs: duration + delay
+    q, v, a = np.zeros((rows, 6)), np.zeros((rows, 6)), np.zeros((rows, 6))
+    nop.simulate(ROBOT, config, "numerical", reference=(q, v, a))
+    with pytest.raises(nop.ShapeError, match="reference q"):
+        nop.simulate(ROBOT, config, "numerical", reference=(q[:-1], v[:-1], a[:-1]))
+    comp = nop.Compensator(robot=ROBOT, config=config, predictor="numerical", reference=(q, v, a))
+    comp.measure(0.0, np.zeros(12))
+    for k in range(50):
+        comp.command(k * 0.001)
+    with pytest.raises(nop.InputError, match=r"t = 0\.1 s, past its last row 99 \(t = 0\.099 s\)"):
+        comp.command(0.05)
+    assert comp.next_time == pytest.approx(0.05)

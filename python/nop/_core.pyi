@@ -3,7 +3,7 @@
 from collections.abc import Mapping, Sequence
 from os import PathLike
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 import numpy.typing as npt
@@ -226,11 +226,20 @@ class Compensator:
     @property
     def delay_estimate(self) -> float | np.ndarray | None:
         """The delay estimate now, s (one per input with ``per_input``); None without ``delay_range``."""
+    MAX_FLOWED_GAP_STEPS: ClassVar[int]
+    """Most ticks with no command over which Ẑ is flowed open loop; over a longer gap the last
+    input is held and Ẑ dropped (the next command needs a measurement first)."""
     def measure(self, t: float, x: Any) -> bool:
         """A measurement x = [q, q̇] (2nv) taken at time t arrived; False when it was ignored
-        (older than the newest used, or than ``max_measurement_age``)."""
+        (older than the newest used, or than ``max_measurement_age``). Taken after the current
+        tick by at most ``max_measurement_age``: kept and used when the loop reaches its tick
+        (True; the command clock does not move); further ahead: InputError naming t and the
+        current tick, nothing changes. Before the first command it sets the current tick."""
     def command(self, t: float) -> np.ndarray:
-        """The input to send at time t (nv), once per tick: u = κ(Ẑ, t + D)."""
+        """The input to send at time t (nv), once per tick: u = κ(Ẑ, t + D). A tabulated
+        reference that does not cover t + D is an InputError; after more than
+        ``MAX_FLOWED_GAP_STEPS`` ticks with no command, Ẑ is dropped (InputError: measure at t
+        first)."""
     def command_to(self, t: float, desired: Any) -> np.ndarray:
         """The input at time t against the setpoint [q_d, q̇_d, q̈_d] (3nv) at t + D."""
     def predict(self, t: float) -> np.ndarray:
@@ -253,7 +262,7 @@ class Compensator:
     @property
     def stats(self) -> dict[str, Any]:
         """Counts (measurements, late_measurements, stale_measurements,
-        expired_measurements, commands, held_ticks), call timings (measure_time,
+        expired_measurements, early_measurements, commands, held_ticks), call timings (measure_time,
         command_time, predict_time: calls, mean_s, max_s, last_s) and the
         predictor's own counts under "predictor" (guard_fallbacks, ...)."""
     @property

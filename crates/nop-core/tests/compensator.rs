@@ -369,3 +369,103 @@ fn a_model_with_stiff_joint_friction_is_predicted_as_stably_as_the_plant() {
     let pred = known.position_prediction_error();
     assert!(pred.iter().copied().fold(0.0, f64::max) < 0.1, "{}", pred.iter().copied().fold(0.0, f64::max));
 }
+
+/// A compensator of the xArm6 with the exact numerical predictor and the paper's reference.
+fn xarm6_compensator(model: &Model, config: &SimConfig) -> Compensator<'static, NumericalPredictor> {
+    let reference = Reference::from_config(config, model);
+    let model: &'static Model = Box::leak(Box::new(model.clone()));
+    Compensator::new(model, config, Some(reference), NumericalPredictor::exact(), &CompensatorOptions::default()).unwrap()
+}
+
+#[test]
+fn a_measurement_from_the_future_does_not_wedge_the_loop() {
+    let model = bundled::xarm6();
+    let config = SimConfig { duration: 1.0, ..SimConfig::default() };
+    let x = initial_state(&config, &model, 0, 0);
+    let mut c = xarm6_compensator(&model, &config);
+    assert!(c.measure(0.0, &x).unwrap());
+    c.command(0.0).unwrap();
+    // 5 s ahead of the loop (a clock skew): refused by name, nothing changes.
+    let counts = |c: &Compensator<'_, NumericalPredictor>| {
+        let s = c.stats();
+        (s.measurements, s.stale_measurements, s.early_measurements, s.commands, s.held_ticks, c.next_step())
+    };
+    let before = counts(&c);
+    let err = c.measure(5.0, &x).unwrap_err();
+    let text = err.to_string();
+    assert!(matches!(err, NopError::Input { .. }), "{text}");
+    assert!(text.contains("t = 5 s") && text.contains("current tick 1"), "{text}");
+    assert_eq!(counts(&c), before);
+    assert_eq!(c.next_step(), 1);
+    c.command(0.001).unwrap(); // the loop goes on
+                               // Early by 3 ticks (within max_measurement_age): kept for its tick, the clock does not move.
+    assert!(c.measure(0.005, &x).unwrap());
+    assert_eq!((c.next_step(), c.stats().early_measurements, c.stats().measurements), (2, 1, 1));
+    c.command(0.002).unwrap();
+    // Used when the loop reaches its tick: exactly as holding the missed ticks, then measuring on time.
+    let mut d = xarm6_compensator(&model, &config);
+    d.measure(0.0, &x).unwrap();
+    for k in 0..3 {
+        d.command(k as f64 * 0.001).unwrap();
+    }
+    d.predict(0.005).unwrap();
+    assert!(d.measure(0.005, &x).unwrap());
+    let (u, v) = (c.command(0.005).unwrap().to_vec(), d.command(0.005).unwrap().to_vec());
+    assert_eq!(bits(&u), bits(&v));
+    assert_eq!((c.stats().measurements, c.stats().held_ticks), (2, 2));
+    assert_eq!(bits(c.predicted_state().unwrap()), bits(d.predicted_state().unwrap()));
+    // A newer early one replaces an older one (counted stale); an older one is stale.
+    assert!(c.measure(0.008, &x).unwrap());
+    assert!(c.measure(0.009, &x).unwrap());
+    assert!(!c.measure(0.007, &x).unwrap());
+    assert_eq!(c.stats().stale_measurements, 2);
+    c.reset().unwrap();
+    assert_eq!(c.stats().early_measurements, 0);
+}
+
+#[test]
+fn the_work_does_not_grow_with_t() {
+    let model = bundled::xarm6();
+    let config = SimConfig { duration: 1.0, ..SimConfig::default() };
+    let x = initial_state(&config, &model, 0, 0);
+    let start = std::time::Instant::now();
+    // A loop that starts at a large t: no phantom held ticks.
+    let mut c = xarm6_compensator(&model, &config);
+    assert!(c.measure(1e5, &x).unwrap());
+    assert_eq!((c.next_step(), c.stats().held_ticks), (100_000_000, 0));
+    let u = c.command(1e5).unwrap().to_vec();
+    assert!(u.iter().all(|v| v.is_finite()));
+    // A gap of 4·10⁹ ticks after a command: the held input fills the line once, Ẑ is dropped.
+    let mut c = xarm6_compensator(&model, &config);
+    c.measure(0.0, &x).unwrap();
+    let held = c.command(0.0).unwrap().to_vec();
+    let err = c.command(4e6).unwrap_err().to_string();
+    assert!(err.contains("a measurement at t = 4000000 s first"), "{err}");
+    assert_eq!(c.stats().held_ticks, 4_000_000_000 - 1);
+    let line = c.delay_line();
+    assert!((0..line.len()).all(|i| line.get(i) == &held[..]));
+    assert!(c.measure(4e6, &x).unwrap());
+    assert!(c.command(4e6).unwrap().iter().all(|v| v.is_finite()));
+    assert!(c.measure(4e6 - 0.01, &x).is_ok(), "a late measurement after the gap");
+    assert!(start.elapsed().as_secs_f64() < 5.0, "{:?}", start.elapsed());
+}
+
+#[test]
+fn a_table_reference_must_cover_t_plus_d() {
+    let model = bundled::xarm6();
+    let n = model.nv();
+    let config = SimConfig { duration: 0.05, delay: 0.05, ..SimConfig::default() };
+    let rows = 100; // t = 0 .. 0.099 s
+    let table = Reference::table(config.dt, vec![0.1; rows * n], vec![0.0; rows * n], vec![0.0; rows * n], n).unwrap();
+    let x = initial_state(&config, &model, 0, 0);
+    let mut c = Compensator::new(&model, &config, Some(table), NumericalPredictor::exact(), &CompensatorOptions::default()).unwrap();
+    c.measure(0.0, &x).unwrap();
+    for k in 0..50 {
+        c.command(k as f64 * 0.001).unwrap(); // t + D up to 0.099 s: the last row
+    }
+    let err = c.command(0.05).unwrap_err();
+    let text = err.to_string();
+    assert!(matches!(err, NopError::Input { .. }), "{text}");
+    assert!(text.contains("t = 0.1 s") && text.contains("last row 99 (t = 0.099 s)"), "{text}");
+    assert_eq!(c.next_step(), 50, "nothing changed");
+}

@@ -66,6 +66,15 @@ impl PyCompensator {
 
 #[pymethods]
 impl PyCompensator {
+    /// Most ticks with no command over which Ẑ is still flowed open loop
+    /// (nop-core's `sim::limits::MAX_FLOWED_GAP_STEPS`); over a longer gap the
+    /// last input is held and Ẑ dropped (the next command needs a measurement).
+    #[classattr]
+    #[allow(non_snake_case)]
+    fn MAX_FLOWED_GAP_STEPS() -> usize {
+        nop_core::sim::limits::MAX_FLOWED_GAP_STEPS
+    }
+
     /// Build a compensator for `robot` (the model the controller and the
     /// predictor believe in; default the bundled xArm6) under `config`
     /// (default the paper's). `predictor`: one of ``nop.PREDICTORS`` (None: "numerical"); the
@@ -263,6 +272,7 @@ impl PyCompensator {
         d.set_item("expired_measurements", s.expired_measurements)?;
         d.set_item("commands", s.commands)?;
         d.set_item("held_ticks", s.held_ticks)?;
+        d.set_item("early_measurements", s.early_measurements)?;
         for (name, times) in [("measure", s.measure_time), ("command", s.command_time), ("predict", s.predict_time)] {
             let t = PyDict::new(py);
             t.set_item("calls", times.calls)?;

@@ -590,6 +590,14 @@ impl Adaptation {
         }
     }
 
+    /// The plant received `u` for `count` ticks (a long held gap, in one update).
+    #[inline]
+    pub(crate) fn accumulate_times(&mut self, u: &[f64], count: usize) {
+        for (s, v) in self.applied_sum.iter_mut().zip(u) {
+            *s += self.dt * v * count as f64;
+        }
+    }
+
     /// ∫τ dt of the inputs received so far, copied into the sum of the
     /// measurement to observe (which the caller may correct).
     pub(crate) fn sum_now(&mut self) -> &mut [f64] {

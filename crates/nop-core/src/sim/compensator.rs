@@ -3,8 +3,10 @@
 //! any system's `run_system`: the compensator is generic over its plant,
 //! [`Controlled`]).
 //!
-//! **Contract.** Time runs on the control grid t_k = k·dt from t = 0 (a time
-//! is rounded to its nearest tick). Once per tick the loop calls
+//! **Contract.** Time runs on the control grid t_k = k·dt (a time is
+//! rounded to its nearest tick); the loop may start at any t ≥ 0: the first
+//! measurement, before any command, sets the current tick (no held ticks
+//! before it). Once per tick the loop calls
 //! [`command`](Compensator::command) (or, with its own controller,
 //! [`predict`](Compensator::predict) then [`record`](Compensator::record));
 //! the input returned reaches the plant D later. Whenever a measurement of
@@ -13,6 +15,12 @@
 //!
 //! - taken at the current tick (the tick of the next command): Ẑ is the
 //!   predictor's P(X, line);
+//! - taken after the current tick (early: a loop behind its plant, jitter),
+//!   by at most `max_measurement_age`: kept (the newest one) and used when the
+//!   loop reaches its tick, as if it arrived then; the command clock does not
+//!   move. Further ahead (a clock ahead of the loop's): an
+//!   [`NopError::Input`] naming the time and the current tick, that changes
+//!   nothing;
 //! - taken earlier (late, at most `max_measurement_age` old): Ẑ is predicted
 //!   at the time it was taken, from the delay line as it was then, and
 //!   flowed forward under the inputs commanded since, as if it had arrived on
@@ -25,11 +33,19 @@
 //! at that tick (the predictor's [`advance`](Predictor::advance)), lazily: at
 //! the next call that needs it. A tick with no command (a missed deadline)
 //! holds the previous input, as a zero-order-hold actuator does, and is
-//! counted. Two commands in one tick, or a time before the current tick, are
+//! counted (after the first command: the ticks before it are the loop's
+//! start, not missed). Over a gap of more than
+//! [`MAX_FLOWED_GAP_STEPS`](crate::sim::limits::MAX_FLOWED_GAP_STEPS) ticks
+//! (and the line's and the history's length) the held input fills the line once (the work does not grow with the gap)
+//! and Ẑ is dropped: the call that found the gap is an [`NopError::Input`]
+//! asking for a measurement at that tick. Two commands in one tick, or a time before the current tick, are
 //! an [`NopError::Input`] that changes nothing.
 //!
 //! With a time-varying delay ([`crate::sim::delay`]) the delay line follows
-//! the arrival schedule of `config.duration`; ticks beyond it are refused.
+//! the arrival schedule of `config.duration`; ticks beyond it are refused
+//! (gaps are held tick by tick, bounded by that schedule; so they are with an
+//! estimated delay). A tabulated reference that does not cover a command's
+//! t + D is an [`NopError::Input`] ([`Reference::check_covers`]).
 
 use std::sync::Arc;
 use std::time::Instant;
@@ -116,9 +132,12 @@ pub struct CompensatorStats {
     pub stale_measurements: u64,
     /// Measurements ignored: older than `max_measurement_age`.
     pub expired_measurements: u64,
+    /// Measurements taken after the current tick (by at most
+    /// `max_measurement_age`), kept until the loop reached their tick.
+    pub early_measurements: u64,
     /// Inputs commanded or recorded.
     pub commands: u64,
-    /// Ticks with no command, whose input the line held from the tick before.
+    /// Ticks with no command (after the first), whose input the line held from the tick before.
     pub held_ticks: u64,
     /// `measure` calls (with `time_calls`).
     pub measure_time: CallTimes,
@@ -217,6 +236,11 @@ where
     advance_pending: bool,
     last_sample_tick: usize,
     last_measurement_tick: Option<usize>,
+    /// An early measurement (taken after the current tick), kept for its tick.
+    early: Vec<f64>,
+    early_tick: Option<usize>,
+    /// Whether anything was commanded (or recorded) since construction or reset.
+    commanded: bool,
     /// The tick of the next command: inputs of ticks 0 .. next_tick − 1 are in the line.
     next_tick: usize,
     started: bool,
@@ -356,6 +380,9 @@ impl<'m, P: Predictor<S>, S: Controlled + 'm> Compensator<'m, P, S> {
             advance_pending: false,
             last_sample_tick: 0,
             last_measurement_tick: None,
+            early: vec![0.0; w],
+            early_tick: None,
+            commanded: false,
             next_tick: 0,
             started: false,
             u: vec![0.0; n],
@@ -528,9 +555,11 @@ impl<'m, P: Predictor<S>, S: Controlled + 'm> Compensator<'m, P, S> {
     }
 
     /// A measurement `x` = [q, q̇] (length 2nv) taken at time `t` (s) has
-    /// arrived. Returns whether it was used (a stale or expired one is
-    /// ignored and counted). Bad input (length, non-finite values, a time
-    /// before 0) is an error that changes nothing.
+    /// arrived. Returns whether it was used, or kept for its tick (an early
+    /// one, at most `max_measurement_age` after the current tick); a stale or
+    /// expired one is ignored and counted. Bad input (length, non-finite
+    /// values, a time before 0, a time further ahead of the current tick than
+    /// `max_measurement_age`) is an error that changes nothing.
     pub fn measure(&mut self, t: f64, x: &[f64]) -> Result<bool> {
         let start = self.options.time_calls.then(Instant::now);
         let tick = self.tick_of(t)?;
@@ -553,6 +582,9 @@ impl<'m, P: Predictor<S>, S: Controlled + 'm> Compensator<'m, P, S> {
         if k < self.next_tick && self.next_tick - k > self.max_age_steps {
             self.stats.expired_measurements += 1;
             return Ok(false);
+        }
+        if k > self.next_tick && self.commanded {
+            return self.keep_early(k, x);
         }
         self.start(x)?;
         if k > self.next_tick {
@@ -587,6 +619,38 @@ impl<'m, P: Predictor<S>, S: Controlled + 'm> Compensator<'m, P, S> {
         self.last_sample_tick = k;
         self.last_measurement_tick = Some(k);
         self.stats.measurements += 1;
+        Ok(true)
+    }
+
+    /// A measurement taken at tick k after the current tick: kept for its tick
+    /// (the newest early one; an older one is stale), or refused when further
+    /// ahead than `max_measurement_age`.
+    fn keep_early(&mut self, k: usize, x: &[f64]) -> Result<bool> {
+        let ahead = k - self.next_tick;
+        if ahead > self.max_age_steps {
+            let dt = self.config.dt;
+            return Err(NopError::input(
+                "t",
+                format!(
+                    "a measurement taken at most max_measurement_age = {} s after the current tick {} (t = {} s, the next command), got t = {} s (tick {k}, {} s ahead): is the plant's clock ahead of the loop's? If the loop missed its ticks, call predict(t) or command(t) at the current time first (the last input is held over the missed ticks)",
+                    self.options.max_measurement_age,
+                    self.next_tick,
+                    self.next_tick as f64 * dt,
+                    k as f64 * dt,
+                    ahead as f64 * dt
+                ),
+            ));
+        }
+        if self.early_tick.is_some_and(|e| k <= e) {
+            self.stats.stale_measurements += 1;
+            return Ok(false);
+        }
+        if self.early_tick.is_some() {
+            self.stats.stale_measurements += 1; // the early one it replaces is never used
+        }
+        self.early.copy_from_slice(x);
+        self.early_tick = Some(k);
+        self.stats.early_measurements += 1;
         Ok(true)
     }
 
@@ -637,8 +701,32 @@ impl<'m, P: Predictor<S>, S: Controlled + 'm> Compensator<'m, P, S> {
         }
         self.check_order(k)?;
         self.check_tick(k)?;
+        if let Some(e) = self.early_tick.filter(|&e| e <= k) {
+            // An early measurement's tick has come: used as if it arrived then.
+            self.early_tick = None;
+            if e > self.next_tick {
+                self.hold_until(e)?;
+            }
+            let x = std::mem::take(&mut self.early);
+            let used = if self.ready { self.measure_at_step(e, &x) } else { Ok(false) };
+            self.early = x;
+            used?;
+        }
         if k > self.next_tick {
+            let gap = k - self.next_tick;
             self.hold_until(k)?;
+            if !self.ready {
+                let dt = self.config.dt;
+                return Err(NopError::input(
+                    "t",
+                    format!(
+                        "a measurement at t = {} s first: no command for {gap} ticks ({} s) before it, more than {} ticks: the last input was held over them and the prediction dropped (it is not flowed open loop that long); call measure(t, x) at this tick, then command",
+                        k as f64 * dt,
+                        gap as f64 * dt,
+                        crate::sim::limits::MAX_FLOWED_GAP_STEPS
+                    ),
+                ));
+            }
         }
         if self.advance_pending {
             let since = self.next_tick - self.last_sample_tick;
@@ -667,6 +755,9 @@ impl<'m, P: Predictor<S>, S: Controlled + 'm> Compensator<'m, P, S> {
     #[inline]
     pub fn command_at_step(&mut self, k: usize) -> Result<&[f64]> {
         S::check_command(&self.side)?;
+        if let Some(r) = S::reference(&self.side) {
+            r.check_covers(self.target_time(k), "the command's target t + D")?;
+        }
         self.bring_to(k)?;
         let target = self.target_time(k);
         S::command(&mut self.side, &self.z, target, &mut self.u);
@@ -746,10 +837,17 @@ impl<'m, P: Predictor<S>, S: Controlled + 'm> Compensator<'m, P, S> {
         self.next_tick = k + 1;
         self.advance_pending = true;
         self.stats.commands += 1;
+        self.commanded = true;
     }
 
     /// Hold the last input over the ticks next_tick .. k − 1 (no command came).
     fn hold_until(&mut self, k: usize) -> Result<()> {
+        let commanded = self.commanded;
+        let long = crate::sim::limits::MAX_FLOWED_GAP_STEPS.max(self.line.len() + self.history.cap);
+        if k - self.next_tick > long && self.arrivals.is_none() && self.delay_estimator.is_none() {
+            self.hold_long(k);
+            return Ok(());
+        }
         if self.ready && self.advance_pending {
             // Ẑ first catches up with the last input commanded.
             self.bring_to(self.next_tick)?;
@@ -761,7 +859,9 @@ impl<'m, P: Predictor<S>, S: Controlled + 'm> Compensator<'m, P, S> {
             let tick = self.next_tick;
             self.push(tick);
             self.stats.commands -= 1;
-            self.stats.held_ticks += 1;
+            if commanded {
+                self.stats.held_ticks += 1;
+            }
             if self.ready {
                 let since = self.next_tick - self.last_sample_tick;
                 for _ in 0..self.repeats(tick) {
@@ -771,7 +871,42 @@ impl<'m, P: Predictor<S>, S: Controlled + 'm> Compensator<'m, P, S> {
                 self.z_tick = self.next_tick;
             }
         }
+        self.commanded = commanded;
         Ok(())
+    }
+
+    /// [`hold_until`](Self::hold_until) over a gap longer than
+    /// `MAX_FLOWED_GAP_STEPS` and the line and history (constant delay, no delay estimate): the held
+    /// input fills the line once, the history keeps its last ticks, the
+    /// adaptation's sum takes the gap in one update, and Ẑ is dropped. The
+    /// work is the line's and the history's length, not the gap's.
+    fn hold_long(&mut self, k: usize) {
+        let gap = k - self.next_tick;
+        if self.next_tick == 0 {
+            self.u.copy_from_slice(self.initial_input.as_deref().unwrap_or(&self.applied));
+        }
+        // gap > the line's length + the history's: every tick the history keeps received `u`.
+        let len = self.line.len();
+        if let Some(a) = self.adaptation.as_mut() {
+            // What left the line over the gap: its contents, then the held input.
+            for i in 0..len {
+                a.accumulate(self.line.get(i));
+            }
+            a.accumulate_times(&self.u, gap - len);
+        }
+        self.line.fill(&self.u);
+        self.applied.copy_from_slice(&self.u);
+        self.sent.copy_from_slice(&self.u);
+        for tick in k - gap.min(self.history.cap)..k {
+            self.history.store(tick, &self.u, &self.u, len, 1);
+        }
+        if self.commanded {
+            self.stats.held_ticks += gap as u64;
+        }
+        self.next_tick = k;
+        self.ready = false;
+        self.advance_pending = false;
+        self.z_tick = k;
     }
 
     /// Refuse tick k when it is before the current tick or beyond a varying delay's schedule.
@@ -911,6 +1046,8 @@ impl<'m, P: Predictor<S>, S: Controlled + 'm> Compensator<'m, P, S> {
         self.next_tick = 0;
         self.last_sample_tick = 0;
         self.last_measurement_tick = None;
+        self.early_tick = None;
+        self.commanded = false;
         self.stats = CompensatorStats::default();
         Ok(())
     }

@@ -27,6 +27,11 @@ pub const MAX_PICARD_ITERATIONS: usize = 1_000_000;
 pub const MAX_THREADS: usize = 256;
 /// Most Case 1 horizon steps H = h / dt.
 pub const MAX_HORIZON_STEPS: usize = 100_000;
+/// Most ticks with no command over which a compensator still flows its
+/// prediction Ẑ open loop (10⁴: 10 s at 1 ms). Over a longer gap the last
+/// input is held (the delay line filled once, whatever the gap's length) and
+/// Ẑ is dropped: the next command needs a measurement first.
+pub const MAX_FLOWED_GAP_STEPS: usize = 10_000;
 /// Largest dataset of training pairs, bytes of arrays: 64 GiB.
 pub const MAX_DATASET_BYTES: u128 = 64 << 30;
 

@@ -18,8 +18,9 @@ pub enum Reference {
         /// φ_j per joint, rad.
         phases: Vec<f64>,
     },
-    /// Samples on the step grid (row k at t = k·dt, row-major `rows × nv`);
-    /// the last row is held after the end.
+    /// Samples on the step grid (row k at t = k·dt, row-major `rows × nv`).
+    /// [`eval`](Reference::eval) holds the last row after the end; a command
+    /// whose target time is past it is refused ([`Reference::check_covers`]).
     Table {
         /// Grid step, s.
         dt: f64,
@@ -58,6 +59,35 @@ impl Reference {
             return Err(NopError::config("reference", x, "finite numbers"));
         }
         Ok(Reference::Table { dt, q, v, a, nv })
+    }
+
+    /// A table's last time, s (its last row at (rows − 1)·dt); `None` for a sinusoid (it covers every t).
+    pub fn end_time(&self) -> Option<f64> {
+        match self {
+            Reference::Sinusoid { .. } => None,
+            Reference::Table { dt, q, nv, .. } => Some((q.len() / nv - 1) as f64 * dt),
+        }
+    }
+
+    /// Refuse a time `t` a table does not cover (its row, the nearest k·dt,
+    /// is past the last): an [`NopError::Input`] naming `t` and the table's end.
+    /// `what` says which time it is (the command's t + D).
+    #[inline]
+    pub fn check_covers(&self, t: f64, what: &str) -> Result<()> {
+        if let Reference::Table { dt, q, nv, .. } = self {
+            let rows = q.len() / nv;
+            if (t / dt).round() > (rows - 1) as f64 {
+                return Err(NopError::input(
+                    "t",
+                    format!(
+                        "a time the reference table covers: {what} is t = {t} s, past its last row {} (t = {} s); give a table (and config.duration) that covers the loop, or command_to() with setpoints of your own",
+                        rows - 1,
+                        (rows - 1) as f64 * dt
+                    ),
+                ));
+            }
+        }
+        Ok(())
     }
 
     /// Number of joints.
