@@ -495,6 +495,19 @@ def test_damaged_manifests_are_refused_naming_the_file(reference, tmp_path):
     report("bit-flipped or truncated manifest", where="manifest.json", runs=refused + 3, survived=True, wrong_numbers=0)
 
 
+def test_a_manifest_whose_digest_key_is_damaged_is_refused(reference, tmp_path):
+    """The flip that renames "digest" (to "digesp") leaves valid JSON without a digest: refused too
+    (it once passed as a manifest from before digests, whatever its content said)."""
+    folder = tmp_path / "copy"
+    shutil.copytree(reference, folder)
+    path = folder / "manifest.json"
+    manifest = json.loads(path.read_text())
+    manifest["digesp"] = manifest.pop("digest")
+    path.write_text(json.dumps(manifest))
+    with pytest.raises(nop.NopIOError, match="manifest.json.*no digest"):
+        nop.Dataset.open(folder)
+
+
 # --- training (training/train_fno.py) ---------------------------------------------------------
 
 # --max-minutes 0: no time budget. The shipped recipe's (34 min) makes the learning rate after warm-up

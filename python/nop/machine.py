@@ -41,6 +41,8 @@ def cpu_model() -> str:
 def provenance() -> dict[str, Any]:
     return {
         "nop_version": _core.__version__,
+        # The Cargo profile of the extension: "release" from `make build`, "ci" from `make test`.
+        "build_profile": _core.BUILD_PROFILE,
         "git_commit": git_commit(),
         "python": platform.python_version(),
         "platform": platform.platform(),

@@ -32,3 +32,7 @@ pub use robot::model::{JointKind, Model};
 
 /// The version of nop-core, recorded in every artefact.
 pub const VERSION: &str = env!("CARGO_PKG_VERSION");
+
+/// The Cargo profile this build was made with: "release" (`make build`, `cargo bench`), "ci"
+/// (`make test`'s: no LTO, parallel codegen), "debug", ...; recorded beside every timing.
+pub const BUILD_PROFILE: &str = env!("NOP_BUILD_PROFILE");

@@ -22,6 +22,7 @@ use pyo3::prelude::*;
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", nop_core::VERSION)?;
+    m.add("BUILD_PROFILE", nop_core::BUILD_PROFILE)?;
     errors::register(m)?;
     m.add("PREDICTORS", sim::PREDICTORS.to_vec())?;
     m.add("MAX_THREADS", nop_core::sim::limits::MAX_THREADS)?;

@@ -471,7 +471,10 @@ class ShardedDataset:
                 raise ValueError(f"shards hold {first} pairs, the manifest says n = {n}")
         except (KeyError, TypeError, ValueError) as e:
             raise io_error(path, f"malformed manifest: {e}") from e
-        if "digest" in manifest and manifest["digest"] != manifest_digest(manifest):
+        # nop writes every manifest with its digest: one without (its key damaged too) is refused as well.
+        if "digest" not in manifest:
+            raise io_error(path, "it has no digest: edited or corrupt (nop writes every manifest with the sha256 of its content)")
+        if manifest["digest"] != manifest_digest(manifest):
             raise io_error(path, "its digest differs from its content: edited or corrupt (a run's manifest is written once, by nop)")
         for s in shards:
             f = self.folder / s["file"]

@@ -634,6 +634,9 @@ def format_table(result: dict[str, Any]) -> str:
         f"dynamics, predictors and closed loop on one core (ONNX Runtime {ort.get('version', '?')}, 1 intra-op thread); "
         f"{p['cpu']}, nop {p['nop_version']} ({p['git_commit'] or 'no git'})"
     )
+    profile = p.get("build_profile", "release")
+    if profile != "release":
+        lines.append(f"the extension is a {profile!r} build, not 'release': rebuild with `make build` before comparing these timings")
     return "\n".join(lines)
 
 

@@ -106,7 +106,10 @@ def read_checkpoint(path: Path, device="cpu") -> dict:
     needed = ("model", "optimizer", "epoch", "best", "best_state", "history", "train_seconds", "torch_rng")
     if not isinstance(ck, dict) or any(k not in ck for k in needed):
         raise io_error(path, f"not a train_fno.py checkpoint (lacks {[k for k in needed if not isinstance(ck, dict) or k not in ck]})")
-    if "digest" in ck and ck["digest"] != checkpoint_digest(ck):
+    # Every checkpoint is written with its digest: one without (its key damaged too) is refused as well.
+    if "digest" not in ck:
+        raise io_error(path, "it has no digest: corrupt or not written by nop (every checkpoint carries the sha256 of its contents)")
+    if ck["digest"] != checkpoint_digest(ck):
         raise io_error(path, "its digest differs from its contents: corrupt (a bit flipped on disk or in transit)")
     return ck
 
