@@ -578,3 +578,67 @@ def test_a_reference_table_that_does_not_cover_t_plus_d_is_refused() -> None:
     with pytest.raises(nop.InputError, match=r"t = 0\.1 s, past its last row 99 \(t = 0\.099 s\)"):
         comp.command(0.05)
     assert comp.next_time == pytest.approx(0.05)
+
+
+# --- the vector env (issue 40) --------------------------------------------------
+
+
+def _tasks() -> int:
+    return len(os.listdir("/proc/self/task"))
+
+
+def test_a_vector_env_too_big_for_memory_is_refused_before_allocation() -> None:
+    from nop.adapters.gym import DelayedArmVecEnv
+
+    with pytest.raises(nop.ConfigError, match=r"num_envs.*KiB.*MAX_ENV_BYTES"):
+        DelayedArmVecEnv(10**7)
+    assert nop._core.VecArmEnv.MAX_ENV_BYTES == 64 << 30
+
+
+def test_closed_vector_envs_release_their_threads() -> None:
+    from nop.adapters.gym import DelayedArmVecEnv
+
+    before = _tasks()
+    envs = [DelayedArmVecEnv(4, threads=4, duration=0.1) for _ in range(5)]
+    assert _tasks() >= before + 15
+    for env in envs:
+        env.close()
+    assert _tasks() == before
+    assert envs[0].core.threads == 1
+    import gymnasium
+
+    with pytest.raises(gymnasium.error.ClosedEnvironmentError):
+        envs[0].step(np.zeros((4, 6)))
+
+
+def test_the_vector_env_keeps_the_guides_promises() -> None:
+    import copy
+    import pickle
+
+    import gymnasium
+
+    from nop.adapters.gym import DelayedArmEnv, DelayedArmVecEnv
+
+    env = DelayedArmVecEnv(2, duration=0.1)
+    with pytest.raises(gymnasium.error.ResetNeeded):
+        env.step(np.zeros((2, 6)))
+    env.reset(seed=0)
+    for bad in (np.zeros((2, 6), dtype=complex), np.zeros((2, 6), dtype=object), np.zeros((2, 6), dtype=bool)):
+        with pytest.raises(nop.InputError, match="actions"):
+            env.step(bad)
+    env.step(np.zeros((2, 6), dtype=np.float32))
+    with pytest.raises(nop.ConfigError, match="bogus"):
+        env.reset(options={"bogus": 1})
+    env.reset(options={})
+    assert env.render() is None
+    for make in (DelayedArmVecEnv, DelayedArmEnv):
+        with pytest.raises(nop.ConfigError, match="render_mode"):
+            make(render_mode="human")
+    single = DelayedArmEnv(duration=0.1)
+    with pytest.raises(nop.ConfigError, match="bogus"):
+        single.reset(options={"bogus": 1})
+    for target in (env, single):
+        for copier in (pickle.dumps, copy.deepcopy, copy.copy):
+            with pytest.raises(TypeError, match="cannot be pickled or copied.*reset\\(seed="):
+                copier(target)
+    env.close()

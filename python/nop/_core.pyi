@@ -10,15 +10,12 @@ import numpy.typing as npt
 from typing_extensions import Self, final
 
 __version__: str
-BUILD_PROFILE: str
-"""The Cargo profile of this build: "release" (make build), "ci" (make test), "debug", ..."""
 
 _ArrayLike = npt.ArrayLike
 _F64 = npt.NDArray[np.float64]
 
 __all__ = [
     "__version__",
-    "BUILD_PROFILE",
     "Compensator",
     "VecArmEnv",
     "initial_state",
@@ -304,7 +301,16 @@ class VecArmEnv:
         first_index: int = 0,
         delay_range: tuple[float, float] | None = None,
     ) -> Self:
-        """The options (None: their defaults) are ``EnvOptions``' fields: ``describe_options()``."""
+        """The options (None: their defaults) are ``EnvOptions``' fields: ``describe_options()``.
+        ``num_envs`` times the bytes of one arm (estimated from the sizes) above
+        ``MAX_ENV_BYTES`` is a ConfigError before anything is allocated."""
+    MAX_ENV_BYTES: ClassVar[int]
+    """Most bytes a vector env's arms may hold (64 GiB), estimated before allocation."""
+    def close(self) -> None:
+        """Stop and join the worker threads; the env then steps in the caller's thread alone."""
+    @property
+    def threads(self) -> int:
+        """Threads per step: the caller and its workers (1 after ``close``)."""
     def reset(self, seed: int, episode: int = 0) -> np.ndarray:
         """Every arm to episode `episode` of `seed`; the first observations (N, obs_dim)."""
     def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:

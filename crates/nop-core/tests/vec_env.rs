@@ -186,3 +186,22 @@ fn randomised_delays_differ_per_arm_and_episode_are_estimated_and_do_not_depend_
         other => panic!("{other:?}"),
     }
 }
+
+#[test]
+fn num_envs_is_checked_against_memory_and_close_joins_the_threads() {
+    let model = Arc::new(nop_core::robot::bundled::xarm6());
+    let config = SimConfig::default();
+    // 10⁷ arms of the paper's loop (within num_envs' range) would need about a terabyte: refused before allocation.
+    let made = VecEnv::new(model.clone(), None, &config, &Sampling::paper(), None, &EnvOptions::default(), 10_000_000, 1, 0);
+    match made {
+        Err(nop_core::NopError::Config { field, expected, .. }) => {
+            assert_eq!(field, "num_envs");
+            assert!(expected.contains("KiB") && expected.contains("MAX_ENV_BYTES"), "{expected}");
+        }
+        other => panic!("{other:?}"),
+    }
+    let mut env = VecEnv::new(model, None, &config, &Sampling::paper(), None, &EnvOptions::default(), 4, 3, 0).unwrap();
+    assert_eq!(env.threads(), 3);
+    env.close().unwrap();
+    assert_eq!(env.threads(), 1);
+}

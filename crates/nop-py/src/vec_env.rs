@@ -212,6 +212,26 @@ impl PyVecEnv {
         Ok(self.with(py, |e| e.delay_estimate(env)))
     }
 
+    /// Stop the worker threads (joined before it returns); the env then steps
+    /// in the caller's thread alone.
+    fn close(&self, py: Python<'_>) -> PyResult<()> {
+        self.with(py, |e| e.close()).py(py)
+    }
+
+    /// Threads per step: the caller and its workers (1 after ``close``).
+    #[getter]
+    fn threads(&self, py: Python<'_>) -> usize {
+        self.with(py, |e| e.threads())
+    }
+
+    /// Most bytes a vector env's arms may hold (nop-core's
+    /// `sim::limits::MAX_ENV_BYTES`), estimated from the sizes before allocation.
+    #[classattr]
+    #[allow(non_snake_case)]
+    fn MAX_ENV_BYTES() -> u128 {
+        nop_core::sim::limits::MAX_ENV_BYTES
+    }
+
     /// Environments N.
     #[getter]
     fn num_envs(&self) -> usize {

@@ -64,10 +64,18 @@ def _input_error(what: str, detail: str) -> InputError:
 
 
 def _action(value: Any, shape: tuple[int, ...], what: str) -> np.ndarray:
-    """`value` as float64 of `shape` with finite entries, else ShapeError / InputError (ValueErrors)."""
+    """`value` as float64 of `shape` with finite entries, else ShapeError / InputError (ValueErrors).
+    Real numbers only: complex, object and boolean arrays are an InputError, text a ShapeError (never cast)."""
     try:
-        a = np.asarray(value, dtype=np.float64)
+        raw = np.asarray(value)
+        if raw.dtype.kind in "US":
+            raise shape_error(what, f"{shape} real numbers", f"text ({raw.dtype})")
+        if raw.dtype.kind not in "iuf":
+            raise _input_error(what, f"real numbers (a float or integer array), got dtype {raw.dtype}")
+        a = np.asarray(raw, dtype=np.float64)
     except (TypeError, ValueError) as e:
+        if isinstance(e, InputError):
+            raise
         raise shape_error(what, f"{shape} real numbers", str(e)) from e
     if a.shape != shape:
         raise shape_error(what, str(shape), str(a.shape))
@@ -75,6 +83,34 @@ def _action(value: Any, shape: tuple[int, ...], what: str) -> np.ndarray:
         i = np.unravel_index(int(np.flatnonzero(~np.isfinite(a))[0]), shape)
         raise _input_error(what, f"index {tuple(int(j) for j in i)} is {a[i]}, expected a finite number")
     return a
+
+
+def _render_mode(value: Any) -> None:
+    """nop's envs draw nothing: ``render_mode`` None, else a ConfigError at construction."""
+    if value is not None:
+        raise config_error(
+            "render_mode",
+            value,
+            "None: nop's envs render nothing (metadata['render_modes'] is []); plot env.states() or info['state'] yourself",
+        )
+
+
+def _reset_options(options: Any) -> None:
+    """nop's envs take no reset options: a key is a ConfigError naming it (never ignored)."""
+    if options is None:
+        return
+    if not isinstance(options, dict):
+        raise config_error("options", repr(options), "None or a dict: nop's envs take no reset options (seed= only)")
+    for key in options:
+        raise config_error(f"options[{key!r}]", repr(options[key]), "no such reset option: nop's envs take none (seed= only)")
+
+
+def _not_copied(env: object) -> TypeError:
+    return TypeError(
+        f"{type(env).__name__} cannot be pickled or copied: its arms live in nop's Rust core (with its worker "
+        "threads). Build another with the same arguments (or pass a factory, as gymnasium's AsyncVectorEnv does) "
+        "and reset(seed=...) it: the same seed gives the same episodes"
+    )
 
 
 def _parts(
@@ -145,6 +181,7 @@ class DelayedArmEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         render_mode: str | None = None,
         delay_range: tuple[float, float] | None = None,
     ) -> None:
+        _render_mode(render_mode)
         self.robot, self.config = _parts(robot, urdf, config, delay, noise_std, duration, action)
         self.sampling = sampling or Sampling.paper()
         self.action_mode = action
@@ -175,6 +212,7 @@ class DelayedArmEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         self._done: bool | None = None
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
+        _reset_options(options)
         super().reset(seed=seed)
         if seed is not None:
             self._seed, self._episode = int(seed), 0
@@ -207,6 +245,9 @@ class DelayedArmEnv(gymnasium.Env[np.ndarray, np.ndarray]):
 
     def _info(self) -> dict[str, Any]:
         return {"t": float(self.core.times()[0]), "tracking_error": self.core.tracking_error(0), "state": self.core.states()[0]}
+
+    def __reduce_ex__(self, protocol: Any) -> Any:
+        raise _not_copied(self)
 
     def __repr__(self) -> str:
         return f"DelayedArmEnv({self.robot.name}, nv={self.nv}, delay={self.config.delay:g}, action={self.action_mode!r})"
@@ -321,6 +362,7 @@ class DelayedArmVecEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         render_mode: str | None = None,
         delay_range: tuple[float, float] | None = None,
     ) -> None:
+        _render_mode(render_mode)
         self.robot, self.config = _parts(robot, urdf, config, delay, noise_std, duration, action)
         self.sampling = sampling or Sampling.paper()
         self.action_mode = action
@@ -352,6 +394,9 @@ class DelayedArmVecEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
         if seed is not None and not isinstance(seed, (int, np.integer)):
             raise config_error("seed", seed, "one integer for all arms (arm i draws from (seed, i))")
+        _reset_options(options)
+        if self.closed:
+            raise gymnasium.error.ClosedEnvironmentError("the env is closed: build another")
         super().reset(seed=seed)
         if seed is not None:
             self._seed, episode = int(seed), 0
@@ -362,6 +407,10 @@ class DelayedArmVecEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         return self.core.reset(self._seed, episode), {}
 
     def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        if self.closed:
+            raise gymnasium.error.ClosedEnvironmentError("the env is closed: build another")
+        if self._seed is None:
+            raise gymnasium.error.ResetNeeded("call reset() before step(): first")
         a = _action(actions, (self.num_envs, self.nv), "actions")
         obs, rewards, terminated, truncated = self.core.step(a)
         info: dict[str, Any] = {}
@@ -376,6 +425,17 @@ class DelayedArmVecEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
     def states(self) -> np.ndarray:
         """The true plant states (num_envs, 2nv): not observed, for tests and diagnostics."""
         return np.asarray(self.core.states())
+
+    def render(self) -> None:
+        """Nothing to draw (``render_mode`` is None: another is refused at construction)."""
+        return None
+
+    def close_extras(self, **kwargs: Any) -> None:
+        """Stop and join the worker threads (``close()``); the env is unusable after it."""
+        self.core.close()
+
+    def __reduce_ex__(self, protocol: Any) -> Any:
+        raise _not_copied(self)
 
     def __repr__(self) -> str:
         return f"DelayedArmVecEnv({self.robot.name}, num_envs={self.num_envs}, delay={self.config.delay:g}, action={self.action_mode!r})"

@@ -32,6 +32,10 @@ pub const MAX_HORIZON_STEPS: usize = 100_000;
 /// input is held (the delay line filled once, whatever the gap's length) and
 /// Ẑ is dropped: the next command needs a measurement first.
 pub const MAX_FLOWED_GAP_STEPS: usize = 10_000;
+/// Most memory a vector environment's arms may hold, bytes (64 GiB), as
+/// estimated from their sizes before any arm is built (`num_envs` × the
+/// bytes of one arm: delay lines, schedule, observation, model workspaces).
+pub const MAX_ENV_BYTES: u128 = 64 << 30;
 /// Largest dataset of training pairs, bytes of arrays: 64 GiB.
 pub const MAX_DATASET_BYTES: u128 = 64 << 30;
 

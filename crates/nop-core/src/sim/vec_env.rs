@@ -346,11 +346,37 @@ impl VecEnv {
         };
         let mut shared = shared;
         shared.tabulate();
+        let per_arm = arm_bytes(&shared);
+        let max = crate::sim::limits::MAX_ENV_BYTES;
+        if num_envs as u128 * per_arm as u128 > max {
+            return Err(NopError::config(
+                "num_envs",
+                num_envs,
+                format!(
+                    "at most {} arms here: each holds about {} KiB (delay lines, schedule, observation and model workspaces for this robot, delay and duration), at most {} GiB in all (nop_core::sim::limits::MAX_ENV_BYTES)",
+                    max / per_arm.max(1) as u128,
+                    per_arm.div_ceil(1024),
+                    max >> 30
+                ),
+            ));
+        }
         let arms = (0..num_envs).map(|i| Arm::new(&shared, first_index + i as u64)).collect::<Result<Vec<_>>>()?;
         let groups = (0..num_envs.div_ceil(LANES)).map(|_| Group::new(&shared)).collect();
         let team = Team::new(threads).map_err(|e| NopError::Internal { message: format!("cannot start {threads} worker threads: {e}") })?;
         let obs_dim = layout_of(&shared).iter().map(|(_, _, len)| len).sum();
         Ok(VecEnv { shared, arms, groups, team, obs_dim })
+    }
+
+    /// Stop the worker threads (joined here); the env then steps in the
+    /// caller's thread alone. What a closed Python env calls.
+    pub fn close(&mut self) -> Result<()> {
+        self.team = Team::new(1).map_err(|e| NopError::Internal { message: format!("cannot rebuild a one-thread team: {e}") })?;
+        Ok(())
+    }
+
+    /// Threads per step: the caller and the workers.
+    pub fn threads(&self) -> usize {
+        self.team.threads()
     }
 
     /// Environments N.
@@ -603,6 +629,24 @@ fn check_delay_range(config: &SimConfig, options: &EnvOptions, inputs: usize) ->
     estimate.validate(config, inputs)?;
     let dt = config.dt;
     Ok(Some(((lo / dt).round() as usize, (hi / dt).round() as usize)))
+}
+
+/// The bytes one arm holds, estimated from its sizes before any arm is built:
+/// its delay line (and the compensator's two), the schedule, the observation
+/// and step outputs, the inputs of a step, and three model workspaces (the
+/// plant's, the controller's and the compensator's; 2 KiB per joint).
+fn arm_bytes(shared: &Shared) -> usize {
+    let (n, f) = (shared.model.nv(), std::mem::size_of::<f64>());
+    let line = shared.delay_steps * n * f;
+    let compensated = shared.options.residual || shared.options.observe_prediction;
+    let lines = if compensated { 3 * line } else { line };
+    let samples = shared.sampling.max_samples(shared.config.dt, shared.steps);
+    let schedule = 2 * samples * std::mem::size_of::<usize>();
+    let obs: usize = layout_of(shared).iter().map(|(_, _, len)| len).sum();
+    let outputs = 2 * obs * f + 4 * f;
+    let vectors = (shared.options.action_repeat + 24) * 2 * n * f;
+    let workspaces = 3 * 2048 * n.max(1);
+    std::mem::size_of::<Arm>() + lines + schedule + outputs + vectors + workspaces
 }
 
 /// The observation's parts for `shared`: (name, start, length).
