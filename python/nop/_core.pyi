@@ -10,12 +10,15 @@ import numpy.typing as npt
 from typing_extensions import Self, final
 
 __version__: str
+BUILD_PROFILE: str
+"""The Cargo profile of this build: "release" (make build), "ci" (make test), "debug", ..."""
 
 _ArrayLike = npt.ArrayLike
 _F64 = npt.NDArray[np.float64]
 
 __all__ = [
     "__version__",
+    "BUILD_PROFILE",
     "Compensator",
     "VecArmEnv",
     "initial_state",
