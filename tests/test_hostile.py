@@ -642,3 +642,45 @@ def test_the_vector_env_keeps_the_guides_promises() -> None:
             with pytest.raises(TypeError, match="cannot be pickled or copied.*reset\\(seed="):
                 copier(target)
     env.close()
+
+
+# --- identification on the wrong robot (issue 40) ---------------------------------
+
+
+@pytest.fixture(scope="module")
+def xarm6_log(tmp_path_factory) -> Path:
+    from nop import identify as ni
+
+    plant = ROBOT.with_payload(1.0)
+    run = nop.simulate(robot=plant, model_robot=ROBOT, config=nop.Config(duration=2.0), seed=0)
+    return ni.save_log(run, tmp_path_factory.mktemp("log") / "xarm6.npz", robot=plant)
+
+
+def test_a_log_fitted_with_another_robots_model_is_refused(xarm6_log, capsys) -> None:
+    from nop import cli
+    from nop import identify as ni
+    from nop.studies.example_robots import UR5, example_robot
+
+    ur5 = nop.Robot.from_urdf(example_robot(UR5))
+    with pytest.raises(nop.ConfigError) as e:
+        ni.identify_file(xarm6_log, ur5)
+    message = str(e.value)
+    assert e.value.field == "robot" and "xarm6" in message and "ur5" in message and "shoulder_pan_joint" in message, message
+    assert "--other-robot" in message
+    # The same robot with a payload (another dynamics hash) is what identification is for.
+    assert ni.identify_file(xarm6_log, ROBOT)["updates"] > 0
+    # The override, explicit: fitted anyway.
+    assert "estimate" in ni.identify_file(xarm6_log, ur5, other_robot=True)
+    assert cli.main(["identify", str(xarm6_log), "--urdf", str(example_robot(UR5))]) == 2
+    err = capsys.readouterr().err
+    assert len(err.splitlines()) == 1 and "ur5" in err and "xarm6" in err, err
+    assert cli.main(["identify", str(xarm6_log), "--urdf", str(example_robot(UR5)), "--other-robot"]) == 0
+    capsys.readouterr()
+
+
+def test_a_huge_prior_is_reported_by_its_own_name(xarm6_log) -> None:
+    from nop import identify as ni
+
+    with pytest.raises(nop.ConfigError) as e:
+        ni.identify_file(xarm6_log, ROBOT, adapt={"prior_payload_mass_std": 1e200})
+    assert e.value.field == "prior_payload_mass_std", str(e.value)

@@ -460,7 +460,14 @@ def _identify(a: argparse.Namespace) -> int:
     robot = _robot(a)
     delay_range = tuple(a.delay_range) if a.delay_range else None
     fit = identify_file(
-        a.log, robot, adapt=adapt, momentum_window=a.momentum_window, delay_range=delay_range, per_input=a.per_input, delay=a.delay
+        a.log,
+        robot,
+        adapt=adapt,
+        momentum_window=a.momentum_window,
+        delay_range=delay_range,
+        per_input=a.per_input,
+        delay=a.delay,
+        other_robot=a.other_robot,
     )
     if "delay" in fit and not fit["delay"].get("given"):
         d = fit["delay"]
@@ -518,6 +525,11 @@ def _identify_command(sub: Any) -> None:
         "--delay", type=non_negative_float, default=None, metavar="S", help="the input delay, s, when it is known (with commanded inputs)"
     )
     ident.add_argument("--out", default=None, metavar="JSON", help="also write the estimate and the identified robot's record here")
+    ident.add_argument(
+        "--other-robot",
+        action="store_true",
+        help="fit a log whose recorded robot (metadata.robot: name, joints) is not the model's; refused without it",
+    )
     ident.set_defaults(func=_identify)
 
 

@@ -250,10 +250,12 @@ LOG_ARRAYS = ("sample_times", "measurements", "dt")
 LOG_INPUTS = ("applied", "commanded")
 
 
-def save_log(run: Any, path: str | Path) -> Path:
+def save_log(run: Any, path: str | Path, robot: _core.Robot | None = None) -> Path:
     """Write the log `identify_log` needs from a `nop.SimResult` (or anything with its
     ``config``, ``sample_times``, ``x_meas``, ``u_applied`` and ``robot``), atomically, in the
-    format above; returns the path."""
+    format above; returns the path. The robot it was recorded on (`robot`, else ``run.robot``;
+    the plant) goes into ``metadata.robot`` (else the run's ``joint_names``): `identify_file`
+    refuses to fit it with another robot's model."""
     import io
     import json
 
@@ -264,8 +266,11 @@ def save_log(run: Any, path: str | Path) -> Path:
     dt = run.config.dt
     ticks = np.rint(np.asarray(run.sample_times, dtype=np.float64) / dt).astype(np.int64)
     metadata = {"format": LOG_FORMAT, "config": run.config.to_dict(), **provenance()}
-    if getattr(run, "robot", None) is not None:
-        metadata["robot"] = describe_robot(run.robot)
+    robot = robot if robot is not None else getattr(run, "robot", None)
+    if robot is not None:
+        metadata["robot"] = describe_robot(robot)
+    elif getattr(run, "joint_names", None) is not None:
+        metadata["robot"] = {"joint_names": list(run.joint_names)}
     buffer = io.BytesIO()
     np.savez(
         buffer,
@@ -410,6 +415,26 @@ def applied_from_commanded(commanded: Any, delays: Any, dt: float, initial: Any)
     return applied
 
 
+def _check_robot(path: str | Path, recorded: Any, robot: _core.Robot) -> None:
+    """The log's recorded robot (``metadata.robot``) against the model: name and joints."""
+    from nop.errors import config_error, io_error
+
+    if recorded is None:
+        return
+    if not isinstance(recorded, dict):
+        raise io_error(path, f"metadata.robot: a JSON object (nop.simulation.describe_robot) expected, got a {type(recorded).__name__}")
+    name, joints = recorded.get("name"), recorded.get("joint_names")
+    differs = (name is not None and name != robot.name) or (joints is not None and list(joints) != list(robot.joint_names))
+    if differs:
+        raise config_error(
+            "robot",
+            robot.name,
+            f"the robot {path} was recorded on: {name or '(unnamed)'} with joints {joints} (metadata.robot), "
+            f"not {robot.name} with joints {list(robot.joint_names)}; fit it with that robot's model, or pass "
+            "other_robot=True (nop identify --other-robot) to fit it anyway",
+        )
+
+
 def identify_file(  # noqa: PLR0913 — the log's identification and its delay's
     path: str | Path,
     robot: _core.Robot,
@@ -419,10 +444,15 @@ def identify_file(  # noqa: PLR0913 — the log's identification and its delay's
     delay_range: tuple[float, float] | None = None,
     per_input: bool = False,
     delay: float | None = None,
+    other_robot: bool = False,
 ) -> dict[str, Any]:
     """`identify_log` on a log file (`load_log`), with the config it records (or the
     defaults at its dt). A recorded config that is not one, or whose dt is not the log's,
-    is a `NopIOError` naming the file and the field.
+    is a `NopIOError` naming the file and the field. A log whose recorded robot
+    (``metadata.robot``: its name or joint names) is not `robot`'s is a `ConfigError`
+    naming both, unless `other_robot` (``nop identify --other-robot``): a model of another
+    robot fits nonsense (a negative payload) with no other sign. Its dynamics hash is not
+    compared: the log's plant differs from the model by what is identified.
 
     With `delay_range` (s) the log's input delay is estimated first from its ``commanded``
     inputs (`identify_delay`, one per input with `per_input`), and the inputs the plant
@@ -432,6 +462,8 @@ def identify_file(  # noqa: PLR0913 — the log's identification and its delay's
     from nop.errors import ConfigError, config_error, io_error
 
     log = load_log(path)
+    if not other_robot:
+        _check_robot(path, log["metadata"].get("robot"), robot)
     recorded = log["metadata"].get("config")
     try:
         config = _core.Config.from_dict(recorded) if recorded else _core.Config(dt=log["dt"])

@@ -1026,10 +1026,11 @@ impl Adaptation {
                 self.s[i * nv + i] += beta * lambda * self.r[i];
             }
             cholesky_in_place(&mut self.s, nv).map_err(|_| {
+                let (field, value, what) = covariance_field(&self.options);
                 NopError::config(
-                    "velocity_noise_std",
-                    self.options.velocity_noise_std,
-                    "a noise level that keeps the balance's covariance positive",
+                    field,
+                    value,
+                    format!("{what} that keeps the momentum balance's covariance positive (finite and well conditioned)"),
                 )
             })?;
             self.e.copy_from_slice(&self.y);
@@ -1434,6 +1435,27 @@ impl AdaptationOptions {
             return Err(NopError::config("momentum_window", self.momentum_window, "a finite span ≥ 0 s (0: every interval)"));
         }
         Ok(())
+    }
+}
+
+/// The option to name when the balance's covariance H P Hᵀ + λR is not positive:
+/// the prior set furthest above its default (a huge prior makes H P Hᵀ overflow
+/// or swamp the noise), else the measurement noise. Returns (field, value, what it should be).
+fn covariance_field(options: &AdaptationOptions) -> (&'static str, f64, &'static str) {
+    let d = AdaptationOptions::default();
+    let o = options;
+    let priors = [
+        ("prior_payload_mass_std", o.prior_payload_mass_std, d.prior_payload_mass_std),
+        ("prior_payload_com_std", o.prior_payload_com_std, d.prior_payload_com_std),
+        ("prior_relative_std", o.prior_relative_std, d.prior_relative_std),
+        ("prior_scale_std", o.prior_scale_std, d.prior_scale_std),
+        ("prior_damping_std", o.prior_damping_std, d.prior_damping_std),
+    ];
+    let widest = priors.iter().max_by(|a, b| (a.1 / a.2).total_cmp(&(b.1 / b.2))).expect("five priors");
+    if widest.1 > widest.2 {
+        (widest.0, widest.1, "a prior standard deviation")
+    } else {
+        ("velocity_noise_std", o.velocity_noise_std, "a noise level")
     }
 }
 
