@@ -684,3 +684,27 @@ def test_a_huge_prior_is_reported_by_its_own_name(xarm6_log) -> None:
     with pytest.raises(nop.ConfigError) as e:
         ni.identify_file(xarm6_log, ROBOT, adapt={"prior_payload_mass_std": 1e200})
     assert e.value.field == "prior_payload_mass_std", str(e.value)
+
+
+# --- an unreachable Ray cluster (issue 40) ----------------------------------------
+
+
+def test_an_unreachable_ray_address_fails_fast_with_one_line(tmp_path) -> None:
+    from nop.dataset.distributed import RAY_CONNECT_TIMEOUT, check_reachable
+
+    assert RAY_CONNECT_TIMEOUT == 30.0
+    with pytest.raises(nop.ConfigError, match=r"ray_address = '127\.0\.0\.1:1': .*within 1 s"):
+        check_reachable("127.0.0.1:1", timeout=1.0)
+    with pytest.raises(nop.ConfigError, match="ray_address"):
+        check_reachable("no-port-here")
+    check_reachable("auto")  # Ray's to resolve
+    pytest.importorskip("ray")
+    r = subprocess.run(
+        [sys.executable, "-m", "nop.cli", "rollouts", "--n", "4", "--out", str(tmp_path / "d"), "--ray", "127.0.0.1:1"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert r.returncode == 2, r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and "127.0.0.1:1" in lines[0] and "Traceback" not in r.stderr, r.stderr

@@ -337,7 +337,8 @@ def _rollouts_command(sub: Any, options: Any) -> None:
         const="",
         default=None,
         metavar="ADDRESS",
-        help="run the rollouts as tasks on a Ray cluster (ray.init(address=ADDRESS); a local one without ADDRESS); needs nop[distributed]",
+        help="run the rollouts as tasks on a Ray cluster (ray.init(address=ADDRESS); a local one without ADDRESS); needs nop[distributed]; "
+        "an ADDRESS that does not answer within nop.dataset.distributed.RAY_CONNECT_TIMEOUT (30 s) is an error",
     )
     ro.add_argument(
         "--resume",

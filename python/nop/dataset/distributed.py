@@ -21,6 +21,7 @@ the others (`nop.dataset.shards`).
 from __future__ import annotations
 
 import os
+import socket
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -31,6 +32,33 @@ from nop.config import Config
 from nop.errors import config_error
 
 RETRIES = 3
+
+RAY_CONNECT_TIMEOUT = 30.0
+"""Seconds a cluster address (``host:port``, ``ray://host:port``) has to answer before
+``ray.init`` is called: an address that does not is a ConfigError on ``ray_address``
+naming it (Ray itself would retry for minutes). ``None``, ``"auto"`` and ``"local"`` are
+Ray's to resolve."""
+
+
+def check_reachable(address: str | None, timeout: float = RAY_CONNECT_TIMEOUT) -> None:
+    """A TCP connection to the cluster's head at `address` within `timeout` s, else a
+    ConfigError on ``ray_address`` naming it; a malformed address is one too."""
+    if address is None or address in ("", "auto", "local"):
+        return
+    target = address.split("://", 1)[1] if "://" in address else address
+    host, sep, port = target.rpartition(":")
+    if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
+        raise config_error(
+            "ray_address", address, "host:port of a Ray cluster's head (e.g. 10.0.0.1:6379), ray://host:port, 'auto' or None"
+        )
+    try:
+        with socket.create_connection((host.strip("[]"), int(port)), timeout=timeout):
+            pass
+    except OSError as e:
+        reason = "no answer" if isinstance(e, TimeoutError) else (e.strerror or str(e))
+        raise config_error(
+            "ray_address", address, f"a reachable Ray cluster: {host}:{port} did not accept a connection within {timeout:g} s ({reason})"
+        ) from None
 
 
 def _import_ray() -> Any:
@@ -106,6 +134,7 @@ def ray_rollouts(  # noqa: PLR0913, PLR0915 — the run and its Ray options; the
         raise config_error("out", out, "None for this run (a system's pairs are generated in memory)")
     started_here = not ray.is_initialized()
     if started_here:
+        check_reachable(address)
         ray.init(address=address, include_dashboard=False, log_to_driver=False, configure_logging=False)
     writer = None
     try:
