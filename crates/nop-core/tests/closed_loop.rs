@@ -145,3 +145,48 @@ fn bad_configs_name_the_field() {
     let c = SimConfig::from_json(&SimConfig::default().to_json()).unwrap();
     assert_eq!(c, SimConfig::default());
 }
+
+#[test]
+fn an_episode_stepped_by_hand_and_reset_in_place_is_simulate_bit_for_bit() {
+    use nop_core::sim::simulate::initial_state;
+    use nop_core::sim::{Compensator, CompensatorOptions, Dynamics, Episode, EpisodeStart};
+    let model = bundled::xarm6();
+    // The paper's noise and random sampling, and input noise: every stream of the episode is drawn.
+    let config = SimConfig { duration: 0.6, torque_noise_std: 0.05, ..SimConfig::default() };
+    let sampling = Sampling::paper();
+    let reference = Reference::from_config(&config, &model);
+    let seed = 7;
+    let want: Vec<SimResult> = (0..2)
+        .map(|index| simulate(&model, &config, &sampling, &reference, &mut NumericalPredictor::from_config(&config), seed, index).unwrap())
+        .collect();
+    let n = model.nv();
+    let options = CompensatorOptions { max_measurement_age: 0.0, time_calls: false };
+    let compensator =
+        Compensator::new(&model, &config, Some(reference.clone()), NumericalPredictor::from_config(&config), &options).unwrap();
+    let sigma = (0..2 * n).map(|i| if i < n { config.noise_std_q } else { config.noise_std_v }).collect();
+    let start = EpisodeStart { x: initial_state(&config, &model, seed, 0), sigma, position_dim: n };
+    let mut episode = Episode::new(compensator, start, &config, &sampling, None, seed, 0).unwrap();
+    let mut plant = Dynamics::new(&model, config.dt);
+    let mut run = |episode: &mut Episode<'_, NumericalPredictor, Model>| {
+        let (mut xs, mut applied) = (vec![], vec![]);
+        for _ in 0..config.steps() {
+            xs.extend_from_slice(episode.state());
+            episode.sense().unwrap();
+            episode.act().unwrap();
+            applied.extend_from_slice(episode.applied());
+            let (x, u) = episode.plant_io();
+            plant.rk4_step(x, u);
+            episode.advance();
+        }
+        (xs, applied)
+    };
+    // Episode 0, then 1 and 0 again in the same episode, reset in place.
+    for index in [0, 1, 0] {
+        if index != 0 || episode.tick() != 0 {
+            episode.reset(seed, index as u64, &initial_state(&config, &model, seed, index as u64)).unwrap();
+        }
+        let (xs, applied) = run(&mut episode);
+        assert_eq!(xs, want[index].x, "episode {index}: the states");
+        assert_eq!(applied, want[index].u_applied, "episode {index}: the inputs the plant received");
+    }
+}

@@ -9,6 +9,7 @@ pub mod controller;
 pub mod delay;
 pub mod delay_estimate;
 pub mod delay_line;
+pub mod episode;
 pub mod integrator;
 pub mod limits;
 pub mod plant_delay;
@@ -28,6 +29,7 @@ pub use controlled::{Controlled, RobotSide};
 pub use delay::{ArrivalSchedule, DelayVariation};
 pub use delay_estimate::{identify_delay, DelayEstimateOptions, DelayEstimateStats, DelayEstimator, IdentifiedDelay};
 pub use delay_line::DelayLine;
+pub use episode::{Episode, EpisodeStart};
 pub use integrator::{Dynamics, DynamicsLanes};
 pub use plant_delay::{PlantChannel, PlantDelay};
 pub use predictor::{

@@ -12,11 +12,12 @@ use crate::sim::config::SimConfig;
 use crate::sim::controlled::{check_state, Controlled};
 use crate::sim::delay_estimate::DelayEstimateOptions;
 use crate::sim::delay_line::DelayLine;
+use crate::sim::episode::{Episode, EpisodeStart};
 use crate::sim::integrator::Dynamics;
-use crate::sim::plant_delay::{PlantChannel, PlantDelay};
+use crate::sim::plant_delay::PlantDelay;
 use crate::sim::predictor::Predictor;
 use crate::sim::reference::Reference;
-use crate::sim::rng::{normal, stream_rng, uniform, Stream};
+use crate::sim::rng::{stream_rng, uniform, Stream};
 use crate::sim::sampling::{Sampling, Schedule};
 
 /// Everything a run recorded, of a robot or of any [`crate::system::System`]
@@ -275,7 +276,7 @@ pub fn run_loop(
         vd: vec![0.0; n],
         ad: vec![0.0; n],
     };
-    let start = LoopStart {
+    let start = EpisodeStart {
         x: initial_state(config, plant, seed, index),
         sigma: (0..2 * n).map(|i| if i < n { config.noise_std_q } else { config.noise_std_v }).collect(),
         position_dim: n,
@@ -314,24 +315,17 @@ pub(crate) trait LoopPlant {
     fn record_desired(&mut self, t: f64, x_des: &mut Vec<f64>);
 }
 
-/// The plant's start: X(0), the measurement noise σ per state component,
-/// and the leading state components that are positions.
-pub(crate) struct LoopStart {
-    pub(crate) x: Vec<f64>,
-    pub(crate) sigma: Vec<f64>,
-    pub(crate) position_dim: usize,
-}
-
-/// The one closed loop around a built `compensator` and its `plant`: the
-/// schedule, the held input, the steps (observer, records, samples with
-/// measurement noise, the command, input noise, the plant's step), and the
-/// predictor's notes, counts and series at the end. Everything is allocated
-/// before the first step; the steps allocate nothing (when not recording).
+/// The one closed loop around a built `compensator` and its `plant`: an
+/// [`Episode`] (the schedule, measurement noise, the command, the plant's
+/// channel and input noise) stepped with the plant's own step, the observer
+/// and the records, and the predictor's notes, counts and series at the end.
+/// Everything is allocated before the first step; the steps allocate nothing
+/// (when not recording).
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn drive<'m, S: Controlled + 'm, P: Predictor<S>, L: LoopPlant>(
-    mut compensator: Compensator<'m, P, S>,
+    compensator: Compensator<'m, P, S>,
     mut plant: L,
-    start: LoopStart,
+    start: EpisodeStart,
     config: &SimConfig,
     sampling: &Sampling,
     plant_delay: Option<&PlantDelay>,
@@ -341,34 +335,16 @@ pub(crate) fn drive<'m, S: Controlled + 'm, P: Predictor<S>, L: LoopPlant>(
     observer: &mut Observer<'_>,
 ) -> Result<SimResult> {
     let (steps, dt) = (config.steps(), config.dt);
-    let schedule = sampling.draw(dt, steps, &mut stream_rng(seed, index, Stream::Sampling))?;
-    let LoopStart { mut x, sigma, position_dim } = start;
-    // The delay line starts full of the input that holds the initial state (a robot's gravity torque).
-    let hold = compensator.holding_input_at(&x)?;
-    compensator.set_initial_input(&hold)?;
-    // The plant's own channel when its delay is not the line's: another delay, or one the compensator estimates.
+    let mut episode = Episode::new(compensator, start, config, sampling, plant_delay, seed, index)?;
     let told = PlantDelay::constant(config.delay);
-    let mut channel = match (plant_delay, compensator.delay_estimator()) {
-        (Some(d), _) => Some(PlantChannel::new(d, compensator.input_len(), dt, &hold)?),
-        (None, Some(_)) => Some(PlantChannel::new(&told, compensator.input_len(), dt, &hold)?),
-        (None, None) => None,
-    };
-    if plant_delay.is_some() && !config.delay_variation.is_constant() {
-        return Err(NopError::config(
-            "plant_delay",
-            "given",
-            "no delay_variation with a plant delay of its own (give the plant a trace instead)",
-        ));
-    }
-    let mut noise = stream_rng(seed, index, Stream::MeasurementNoise);
-    let mut input_noise = stream_rng(seed, index, Stream::TorqueNoise);
+    let compensator = episode.compensator();
     let (n, m) = (compensator.state_len(), compensator.input_len());
-    let (mut meas, mut applied) = (vec![0.0; n], vec![0.0; m]);
+    let samples = episode.schedule().sample_steps.len();
     let rows = if record { steps } else { 0 };
     let mut out = SimResult {
         state_dim: n,
         input_dim: m,
-        position_dim,
+        position_dim: episode.position_dim(),
         dt,
         delay_steps: config.delay_steps(),
         t: Vec::with_capacity(rows),
@@ -378,7 +354,7 @@ pub(crate) fn drive<'m, S: Controlled + 'm, P: Predictor<S>, L: LoopPlant>(
         x_des: Vec::with_capacity(rows * n),
         u_cmd: Vec::with_capacity(rows * m),
         u_applied: Vec::with_capacity(rows * m),
-        predictor_seconds: Vec::with_capacity(schedule.sample_steps.len()),
+        predictor_seconds: Vec::with_capacity(samples),
         predictor: compensator.predictor().name().to_string(),
         ..Default::default()
     };
@@ -386,7 +362,6 @@ pub(crate) fn drive<'m, S: Controlled + 'm, P: Predictor<S>, L: LoopPlant>(
         out.horizon_steps = (0..steps).map(|k| a.arrival[k] - k).collect();
     }
     if let Some(e) = compensator.delay_estimator() {
-        let samples = schedule.sample_steps.len();
         out.delay_estimate = Some(DelayTrace {
             groups: e.groups(),
             t: Vec::with_capacity(samples),
@@ -398,7 +373,6 @@ pub(crate) fn drive<'m, S: Controlled + 'm, P: Predictor<S>, L: LoopPlant>(
         });
     }
     if let Some(a) = compensator.adaptation() {
-        let samples = schedule.sample_steps.len();
         let nominal = a.nominal();
         out.adaptation = Some(AdaptationTrace {
             names: a.parameter_names().to_vec(),
@@ -409,21 +383,16 @@ pub(crate) fn drive<'m, S: Controlled + 'm, P: Predictor<S>, L: LoopPlant>(
             ..Default::default()
         });
     }
-    let mut next_sample = 0;
     for k in 0..steps {
         let t = k as f64 * dt;
-        observer(k, &x, compensator.delay_line())?;
+        observer(k, episode.state(), episode.compensator().delay_line())?;
         if record {
             out.t.push(t);
-            out.x.extend_from_slice(&x);
+            out.x.extend_from_slice(episode.state());
             plant.record_desired(t, &mut out.x_des);
         }
-        if schedule.sample_steps.get(next_sample) == Some(&k) {
-            next_sample += 1;
-            for i in 0..n {
-                meas[i] = x[i] + sigma[i] * normal(&mut noise);
-            }
-            compensator.measure_at_step(k, &meas)?;
+        if episode.sense()? {
+            let compensator = episode.compensator();
             out.predictor_seconds.push(compensator.stats().predict_time.last_seconds);
             if let (Some(trace), Some(a)) = (out.adaptation.as_mut(), compensator.adaptation()) {
                 trace.t.push(t);
@@ -437,29 +406,23 @@ pub(crate) fn drive<'m, S: Controlled + 'm, P: Predictor<S>, L: LoopPlant>(
                 trace.truth.extend((0..e.groups()).map(|g| truth.delay_at(g, t)));
             }
         }
-        compensator.command_at_step(k)?;
-        // The input leaving the delay line (or the plant's own channel), plus input noise, is what the plant receives now.
-        match channel.as_mut() {
-            Some(ch) => ch.step(k, compensator.sent(), &mut applied),
-            None => applied.copy_from_slice(compensator.applied()),
-        }
-        if config.torque_noise_std > 0.0 {
-            for a in applied.iter_mut() {
-                *a += config.torque_noise_std * normal(&mut input_noise);
-            }
-        }
+        episode.act()?;
         if record {
+            let compensator = episode.compensator();
             if let Some(e) = compensator.delay_estimator() {
                 // Ẑ(t_k) predicts X at the compensator's horizon, the estimate's whole ticks.
                 out.horizon_steps.push(e.horizon_steps());
             }
-            out.x_meas.extend_from_slice(&meas);
+            out.x_meas.extend_from_slice(episode.measurement());
             out.z.extend_from_slice(compensator.predicted_state().unwrap_or(&[]));
             out.u_cmd.extend_from_slice(compensator.sent());
-            out.u_applied.extend_from_slice(&applied);
+            out.u_applied.extend_from_slice(episode.applied());
         }
-        plant.step(&mut x, &applied, k)?;
+        let (x, applied) = episode.plant_io();
+        plant.step(x, applied, k)?;
+        episode.advance();
     }
+    let (schedule, compensator) = episode.into_parts();
     if let (Some(trace), Some(a)) = (out.adaptation.as_mut(), compensator.adaptation()) {
         trace.standard_errors = a.standard_errors();
         trace.stats = *a.stats();

@@ -4,8 +4,9 @@
 //! the system as its plant.
 
 use crate::error::{NopError, Result};
+use crate::sim::episode::EpisodeStart;
 use crate::sim::rng::{stream_rng, Stream};
-use crate::sim::simulate::{drive, LoopPlant, LoopStart, Observer, SimResult};
+use crate::sim::simulate::{drive, LoopPlant, Observer, SimResult};
 use crate::sim::{Compensator, CompensatorOptions, Predictor, Sampling, SimConfig};
 use crate::system::{Flow, System};
 
@@ -74,7 +75,7 @@ pub fn run_system<S: System>(
         desired_work: model.workspace(),
         desired: vec![0.0; model.state_dim()],
     };
-    let start = LoopStart {
+    let start = EpisodeStart {
         x: plant.initial_state(config, &mut stream_rng(seed, index, Stream::InitialState)),
         sigma: model.noise_sigma(config),
         position_dim: model.position_dim(),
