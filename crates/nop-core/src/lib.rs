@@ -10,6 +10,7 @@
 pub mod dynamics;
 pub mod error;
 pub mod io;
+pub mod limits;
 pub mod math;
 pub mod neural;
 pub mod params;

@@ -33,10 +33,10 @@ use rayon::prelude::*;
 
 use crate::declare_params;
 use crate::error::{check_len, NopError, Result};
+use crate::limits::{self, whole_steps_at_most};
 use crate::robot::model::Model;
 use crate::sim::controller::ComputedTorque;
 use crate::sim::delay::pad_history;
-use crate::sim::limits::{self, whole_steps_at_most};
 use crate::sim::rng::{normal, stream_rng, uniform, Stream};
 use crate::sim::simulate::{run_loop, LoopSpec, Observer};
 use crate::sim::{DelayLine, Dynamics, NumericalPredictor, Reference, Sampling, SimConfig};

@@ -269,7 +269,7 @@ fn mutated_model_cards_are_model_errors_or_parse() {
             match ModelCard::parse(&resealed, path) {
                 Ok(card) => {
                     prop_assert!(card.case == 1 || card.case == 2);
-                    prop_assert!(card.delay_steps <= nop_core::sim::limits::MAX_DELAY_STEPS);
+                    prop_assert!(card.delay_steps <= nop_core::limits::MAX_DELAY_STEPS);
                 }
                 Err(NopError::Model { .. }) => {}
                 Err(other) => prop_assert!(false, "not a model error: {other:?}"),

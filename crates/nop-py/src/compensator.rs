@@ -67,12 +67,12 @@ impl PyCompensator {
 #[pymethods]
 impl PyCompensator {
     /// Most ticks with no command over which Ẑ is still flowed open loop
-    /// (nop-core's `sim::limits::MAX_FLOWED_GAP_STEPS`); over a longer gap the
+    /// (nop-core's `nop_core::limits::MAX_FLOWED_GAP_STEPS`); over a longer gap the
     /// last input is held and Ẑ dropped (the next command needs a measurement).
     #[classattr]
     #[allow(non_snake_case)]
     fn MAX_FLOWED_GAP_STEPS() -> usize {
-        nop_core::sim::limits::MAX_FLOWED_GAP_STEPS
+        nop_core::limits::MAX_FLOWED_GAP_STEPS
     }
 
     /// Build a compensator for `robot` (the model the controller and the

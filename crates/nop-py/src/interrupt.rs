@@ -68,7 +68,7 @@ pub fn run_parallel<T: Send>(
     work: impl FnOnce(&AtomicBool, &AtomicUsize) -> nop_core::Result<T> + Send,
 ) -> PyResult<T> {
     if let Some(t) = threads {
-        nop_core::sim::limits::check_threads("threads", t).py(py)?;
+        nop_core::limits::check_threads("threads", t).py(py)?;
     }
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads.unwrap_or(0))

@@ -25,7 +25,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("BUILD_PROFILE", nop_core::BUILD_PROFILE)?;
     errors::register(m)?;
     m.add("PREDICTORS", sim::PREDICTORS.to_vec())?;
-    m.add("MAX_THREADS", nop_core::sim::limits::MAX_THREADS)?;
+    m.add("MAX_THREADS", nop_core::limits::MAX_THREADS)?;
     m.add_class::<robot::PyRobot>()?;
     m.add_class::<sim::PySampling>()?;
     m.add_class::<sim::PyCommandRing>()?;

@@ -79,7 +79,7 @@ pub fn load_operator(
     threads: usize,
     library: Option<PathBuf>,
 ) -> PyResult<Operator> {
-    nop_core::sim::limits::check_threads("threads", threads).py(py)?;
+    nop_core::limits::check_threads("threads", threads).py(py)?;
     if path.is_none() && case.is_none() {
         return Err(config_error(py, "case", "None", "path= (an exported .onnx file) or case= (1 for M̂, 2 for P̂)"));
     }

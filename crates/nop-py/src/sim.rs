@@ -351,8 +351,8 @@ pub struct PyCommandRing {
 impl PyCommandRing {
     #[new]
     fn new(py: Python<'_>, steps: usize, hold: Vec<f64>) -> PyResult<Self> {
-        if steps > nop_core::sim::limits::MAX_DELAY_STEPS {
-            return Err(config_error(py, "steps", steps, &format!("at most {} ticks", nop_core::sim::limits::MAX_DELAY_STEPS)));
+        if steps > nop_core::limits::MAX_DELAY_STEPS {
+            return Err(config_error(py, "steps", steps, &format!("at most {} ticks", nop_core::limits::MAX_DELAY_STEPS)));
         }
         if hold.is_empty() || hold.iter().any(|v| !v.is_finite()) {
             return Err(config_error(py, "hold", format!("{hold:?}"), "a finite input of at least one component"));

@@ -225,11 +225,11 @@ impl PyVecEnv {
     }
 
     /// Most bytes a vector env's arms may hold (nop-core's
-    /// `sim::limits::MAX_ENV_BYTES`), estimated from the sizes before allocation.
+    /// `nop_core::limits::MAX_ENV_BYTES`), estimated from the sizes before allocation.
     #[classattr]
     #[allow(non_snake_case)]
     fn MAX_ENV_BYTES() -> u128 {
-        nop_core::sim::limits::MAX_ENV_BYTES
+        nop_core::limits::MAX_ENV_BYTES
     }
 
     /// Environments N.

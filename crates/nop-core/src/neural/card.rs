@@ -454,7 +454,7 @@ impl ModelCard {
             return Err(NopError::model(path, format!("a system's card has case {case}; systems have case-2 models only")));
         }
         // Sizes the session's buffers are allocated from: bounded before use.
-        use crate::sim::limits;
+        use crate::limits;
         let sizes: &[(&str, usize)] = if is_system {
             &[("system.state_dim", 2 * MAX_CARD_NV), ("system.input_dim", MAX_CARD_NV)]
         } else {

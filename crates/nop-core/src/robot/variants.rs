@@ -120,7 +120,7 @@ impl Model {
     /// friction. A step `dt` that is not finite and in (0, MAX_DT] is a
     /// [`NopError::Config`] naming `dt`.
     pub fn stable_substeps(&self, dt: f64) -> Result<usize> {
-        use crate::sim::limits::{MAX_DT, MIN_DT};
+        use crate::limits::{MAX_DT, MIN_DT};
         if !(dt.is_finite() && (MIN_DT..=MAX_DT).contains(&dt)) {
             return Err(NopError::config("dt", dt, format!("a step in [{MIN_DT}, {MAX_DT}] s")));
         }
@@ -133,7 +133,7 @@ impl Model {
         let Some(inv) = m.try_inverse() else { return Ok(1) };
         let worst =
             (0..n).map(|j| (self.damping[j] + self.friction[j] / self.friction_velocity) * dt * inv[(j, j)] / 2.0).fold(1.0_f64, f64::max);
-        Ok(worst.ceil().min(crate::sim::limits::MAX_PLANT_SUBSTEPS as f64) as usize)
+        Ok(worst.ceil().min(crate::limits::MAX_PLANT_SUBSTEPS as f64) as usize)
     }
 
     /// Whether `other` has the same coordinates (joint names in order): a

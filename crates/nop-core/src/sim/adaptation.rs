@@ -1155,7 +1155,7 @@ impl Adaptation {
         let worst = (0..self.nv)
             .map(|j| (model.damping[j] + model.friction[j] / model.friction_velocity) * self.dt * self.inverse_inertia[j] / 2.0)
             .fold(1.0_f64, f64::max);
-        worst.ceil().min(crate::sim::limits::MAX_PLANT_SUBSTEPS as f64) as usize
+        worst.ceil().min(crate::limits::MAX_PLANT_SUBSTEPS as f64) as usize
     }
 
     fn reset_prior(&mut self) {

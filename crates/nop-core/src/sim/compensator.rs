@@ -35,7 +35,7 @@
 //! holds the previous input, as a zero-order-hold actuator does, and is
 //! counted (after the first command: the ticks before it are the loop's
 //! start, not missed). Over a gap of more than
-//! [`MAX_FLOWED_GAP_STEPS`](crate::sim::limits::MAX_FLOWED_GAP_STEPS) ticks
+//! [`MAX_FLOWED_GAP_STEPS`](crate::limits::MAX_FLOWED_GAP_STEPS) ticks
 //! (and the line's and the history's length) the held input fills the line once (the work does not grow with the gap)
 //! and Ẑ is dropped: the call that found the gap is an [`NopError::Input`]
 //! asking for a measurement at that tick. Two commands in one tick, or a time before the current tick, are
@@ -723,7 +723,7 @@ impl<'m, P: Predictor<S>, S: Controlled + 'm> Compensator<'m, P, S> {
                         "a measurement at t = {} s first: no command for {gap} ticks ({} s) before it, more than {} ticks: the last input was held over them and the prediction dropped (it is not flowed open loop that long); call measure(t, x) at this tick, then command",
                         k as f64 * dt,
                         gap as f64 * dt,
-                        crate::sim::limits::MAX_FLOWED_GAP_STEPS
+                        crate::limits::MAX_FLOWED_GAP_STEPS
                     ),
                 ));
             }
@@ -843,7 +843,7 @@ impl<'m, P: Predictor<S>, S: Controlled + 'm> Compensator<'m, P, S> {
     /// Hold the last input over the ticks next_tick .. k − 1 (no command came).
     fn hold_until(&mut self, k: usize) -> Result<()> {
         let commanded = self.commanded;
-        let long = crate::sim::limits::MAX_FLOWED_GAP_STEPS.max(self.line.len() + self.history.cap);
+        let long = crate::limits::MAX_FLOWED_GAP_STEPS.max(self.line.len() + self.history.cap);
         if k - self.next_tick > long && self.arrivals.is_none() && self.delay_estimator.is_none() {
             self.hold_long(k);
             return Ok(());
@@ -1134,8 +1134,8 @@ fn check_options(config: &SimConfig, options: &CompensatorOptions) -> Result<()>
         return Err(NopError::config("max_measurement_age", age, "a finite number of seconds ≥ 0"));
     }
     let max_age_steps = (age / config.dt).round() as usize;
-    if max_age_steps > crate::sim::limits::MAX_DELAY_STEPS {
-        return Err(NopError::config("max_measurement_age", age, format!("at most {} steps dt", crate::sim::limits::MAX_DELAY_STEPS)));
+    if max_age_steps > crate::limits::MAX_DELAY_STEPS {
+        return Err(NopError::config("max_measurement_age", age, format!("at most {} steps dt", crate::limits::MAX_DELAY_STEPS)));
     }
     Ok(())
 }

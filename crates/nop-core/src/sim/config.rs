@@ -1,11 +1,11 @@
 //! The closed-loop experiment's parameters, defaulting to the paper's.
 
 use crate::error::{NopError, Result};
+use crate::limits::{self, whole_steps, whole_steps_at_most};
 #[allow(unused_imports)] // for the doc links
 use crate::params::Params;
 use crate::robot::model::Model;
 pub use crate::sim::delay::DelayVariation;
-use crate::sim::limits::{self, whole_steps, whole_steps_at_most};
 
 /// The fields of [`SimConfig`], declared once: doc, `name: type = default,
 /// "unit";`. The struct, its `Default`, its field table and the Python

@@ -35,8 +35,8 @@
 use serde::{Deserialize, Serialize};
 
 use crate::error::{NopError, Result};
+use crate::limits::{self, whole_steps_at_most};
 use crate::sim::delay_line::DelayLine;
-use crate::sim::limits::{self, whole_steps_at_most};
 
 /// How the input delay varies around the config's `delay` (D_0).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

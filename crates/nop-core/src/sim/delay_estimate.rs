@@ -39,10 +39,10 @@
 use crate::declare_params;
 use crate::dynamics::cholesky::{cholesky_in_place, cholesky_solve};
 use crate::error::{NopError, Result};
+use crate::limits;
 use crate::sim::config::SimConfig;
 use crate::sim::delay_line::DelayLine;
 use crate::sim::integrator::Integrate;
-use crate::sim::limits;
 use crate::sim::predictor::{integrate_line, StageInputs};
 
 /// The fields of [`DelayEstimateOptions`], declared once (see [`crate::sim_config_fields`]).
@@ -231,7 +231,7 @@ impl DelayEstimateOptions {
         if !(self.memory.is_finite() && self.memory > 0.0) {
             return Err(NopError::config("memory", self.memory, "a finite time > 0 s"));
         }
-        let step = crate::sim::limits::whole_steps_at_most("step", self.step, dt, limits::MAX_DELAY_STEPS)?;
+        let step = crate::limits::whole_steps_at_most("step", self.step, dt, limits::MAX_DELAY_STEPS)?;
         if step == 0 {
             return Err(NopError::config("step", self.step, format!("a whole multiple of dt = {dt} s, > 0")));
         }

@@ -11,7 +11,6 @@ pub mod delay_estimate;
 pub mod delay_line;
 pub mod episode;
 pub mod integrator;
-pub mod limits;
 pub mod plant_delay;
 pub mod predictor;
 pub mod reference;

@@ -11,7 +11,7 @@
 //! shifted hold. Before t = 0 the plant receives the initial input.
 
 use crate::error::{NopError, Result};
-use crate::sim::limits;
+use crate::limits;
 
 /// The delay of the plant's inputs (see the [module doc](self)).
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]

@@ -5,7 +5,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{NopError, Result};
-use crate::sim::limits::whole_steps;
+use crate::limits::whole_steps;
 
 /// When measurements arrive. The first sample is always at t = 0.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

@@ -52,6 +52,7 @@ use rand_chacha::ChaCha8Rng;
 
 use crate::declare_params;
 use crate::error::{NopError, Result};
+use crate::limits::check_threads;
 use crate::math::lanes::{Lanes, LANES};
 use crate::robot::data::Data;
 use crate::robot::model::Model;
@@ -62,7 +63,6 @@ use crate::sim::controller::{holding_torque, ComputedTorque};
 use crate::sim::delay_estimate::DelayEstimateOptions;
 use crate::sim::delay_line::DelayLine;
 use crate::sim::integrator::{Dynamics, DynamicsLanes, ModelRef};
-use crate::sim::limits::check_threads;
 use crate::sim::predictor::NumericalPredictor;
 use crate::sim::reference::Reference;
 use crate::sim::rng::{normal, stream_rng, uniform, Stream};
@@ -302,8 +302,8 @@ impl VecEnv {
         config.validate(&model)?;
         sampling.validate(config.dt)?;
         check_threads("threads", threads)?;
-        if num_envs == 0 || num_envs > crate::sim::limits::MAX_STEPS {
-            return Err(NopError::config("num_envs", num_envs, format!("an integer in 1..={}", crate::sim::limits::MAX_STEPS)));
+        if num_envs == 0 || num_envs > crate::limits::MAX_STEPS {
+            return Err(NopError::config("num_envs", num_envs, format!("an integer in 1..={}", crate::limits::MAX_STEPS)));
         }
         if !config.delay_variation.is_constant() {
             return Err(NopError::config("delay_variation", config.delay_variation.kind(), "a constant delay in an environment"));
@@ -347,13 +347,13 @@ impl VecEnv {
         let mut shared = shared;
         shared.tabulate();
         let per_arm = arm_bytes(&shared);
-        let max = crate::sim::limits::MAX_ENV_BYTES;
+        let max = crate::limits::MAX_ENV_BYTES;
         if num_envs as u128 * per_arm as u128 > max {
             return Err(NopError::config(
                 "num_envs",
                 num_envs,
                 format!(
-                    "at most {} arms here: each holds about {} KiB (delay lines, schedule, observation and model workspaces for this robot, delay and duration), at most {} GiB in all (nop_core::sim::limits::MAX_ENV_BYTES)",
+                    "at most {} arms here: each holds about {} KiB (delay lines, schedule, observation and model workspaces for this robot, delay and duration), at most {} GiB in all (nop_core::limits::MAX_ENV_BYTES)",
                     max / per_arm.max(1) as u128,
                     per_arm.div_ceil(1024),
                     max >> 30

@@ -18,8 +18,8 @@ use std::sync::atomic::{AtomicBool, AtomicUsize};
 use rand_chacha::ChaCha8Rng;
 
 use crate::error::{NopError, Result};
+use crate::limits;
 use crate::rollouts::{generate_pairs, DatasetArrays, PairLabeller, PairRows, PairSource, PairWidths, RolloutOptions, Store};
-use crate::sim::limits;
 use crate::sim::rng::{normal, stream_rng, Stream};
 use crate::sim::simulate::Observer;
 use crate::sim::{DelayLine, SimConfig};

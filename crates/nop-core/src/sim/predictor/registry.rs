@@ -100,7 +100,7 @@ impl ModelSource {
 /// when `path` is `None`; a loaded model of another case than `case` is a
 /// `Config` error naming `case`.
 pub fn load_operator(path: Option<PathBuf>, case: Option<u8>, source: &ModelSource) -> Result<Operator> {
-    crate::sim::limits::check_threads("threads", source.threads())?;
+    crate::limits::check_threads("threads", source.threads())?;
     let path = match (path, case) {
         (Some(p), _) => p,
         (None, Some(c)) => match &source.bundled {
