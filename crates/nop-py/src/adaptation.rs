@@ -84,7 +84,7 @@ pub fn identify_log<'py>(
             ));
         }
     }
-    let window = momentum_window.unwrap_or(nop_core::sim::adaptation::DEFAULT_IDENTIFY_MOMENTUM_WINDOW);
+    let window = momentum_window.unwrap_or(nop_core::sim::identify::DEFAULT_IDENTIFY_MOMENTUM_WINDOW);
     let options = match &adapt {
         None => AdaptationOptions::default(),
         Some(_) => options_from(py, adapt.as_ref())?.unwrap_or_default(),
@@ -93,7 +93,7 @@ pub fn identify_log<'py>(
     let ticks = sample_ticks(py, &sample_times, dt)?;
     let m = crate::arrays::read_rows(py, measurements, "measurements", 2 * nv)?;
     let u = crate::arrays::read_rows(py, applied, "applied", nv)?;
-    let fraction = max_prior_fraction.unwrap_or(nop_core::sim::adaptation::DEFAULT_MAX_PRIOR_FRACTION);
+    let fraction = max_prior_fraction.unwrap_or(nop_core::sim::identify::DEFAULT_MAX_PRIOR_FRACTION);
     let config = config.inner.clone();
     let found =
         py.detach(|| nop_core::sim::identify_log(model, &config, &options, &ticks, &m.values, &u.values, fraction, window)).py(py)?;

@@ -10,6 +10,7 @@ pub mod delay;
 pub mod delay_estimate;
 pub mod delay_line;
 pub mod episode;
+pub mod identify;
 pub mod integrator;
 pub mod plant_delay;
 pub mod predictor;
@@ -21,7 +22,7 @@ pub mod team;
 pub mod timing;
 pub mod vec_env;
 
-pub use adaptation::{identify_log, Adaptation, AdaptationOptions, AdaptationStats, Identified};
+pub use adaptation::{Adaptation, AdaptationOptions, AdaptationStats};
 pub use compensator::{CallTimes, Compensator, CompensatorOptions, CompensatorStats};
 pub use config::SimConfig;
 pub use controlled::{Controlled, RobotSide};
@@ -29,6 +30,7 @@ pub use delay::{ArrivalSchedule, DelayVariation};
 pub use delay_estimate::{identify_delay, DelayEstimateOptions, DelayEstimateStats, DelayEstimator, IdentifiedDelay};
 pub use delay_line::DelayLine;
 pub use episode::{Episode, EpisodeStart};
+pub use identify::{identify_log, Identified};
 pub use integrator::{Dynamics, DynamicsLanes};
 pub use plant_delay::{PlantChannel, PlantDelay};
 pub use predictor::{
