@@ -24,6 +24,10 @@ use crate::system::{Flow, System};
 /// is non-finite or its q̇ is beyond `limit` at step k.
 pub fn check_state(model: &Model, x: &[f64], limit: f64, what: &str, k: usize, dt: f64) -> Result<()> {
     let n = model.nv();
+    // Every tick of every arm passes here: the common case in one cheap pass, the names only on failure.
+    if x.iter().all(|v| v.is_finite()) && x[n..].iter().all(|v| v.abs() <= limit) {
+        return Ok(());
+    }
     for (i, value) in x.iter().enumerate() {
         let joint = &model.joint_names[i % n];
         let name = if i < n { "q" } else { "q̇" };
