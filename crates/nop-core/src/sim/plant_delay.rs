@@ -110,14 +110,81 @@ pub struct PlantChannel {
     cap: usize,
     sent: Vec<f64>,
     initial: Vec<f64>,
+    /// The delay in whole ticks when it is one constant for every input (the common case: each
+    /// input then copies one row, with no arithmetic per component).
+    whole: Option<usize>,
+}
+
+/// A delay within 1e-9 tick of a whole tick counts as whole (a told delay of 0.2 s at dt 1 ms is 200 ticks).
+#[inline]
+fn delay_ticks(delay: f64, dt: f64) -> f64 {
+    let steps = delay / dt;
+    let rounded = steps.round();
+    if (steps - rounded).abs() < 1e-9 {
+        rounded
+    } else {
+        steps
+    }
+}
+
+/// The delay in whole ticks when `delay` is one constant, whole for every input.
+fn whole_ticks(delay: &PlantDelay, dt: f64) -> Option<usize> {
+    match delay {
+        PlantDelay::Constant { delays } if delays.windows(2).all(|w| w[0] == w[1]) => {
+            let steps = delay_ticks(delays[0], dt);
+            (steps.fract() == 0.0).then_some(steps as usize)
+        }
+        _ => None,
+    }
 }
 
 impl PlantChannel {
     /// A channel of `input_len` inputs at step `dt`, holding `initial` before t = 0.
     pub fn new(delay: &PlantDelay, input_len: usize, dt: f64, initial: &[f64]) -> Result<Self> {
+        Self::with_capacity(delay, delay.max_steps(dt), input_len, dt, initial)
+    }
+
+    /// [`new`](PlantChannel::new) with room for delays of up to `max_steps` ticks, so that
+    /// [`reset`](PlantChannel::reset) can later give it any whole delay up to that, in place.
+    pub fn with_capacity(delay: &PlantDelay, max_steps: usize, input_len: usize, dt: f64, initial: &[f64]) -> Result<Self> {
         delay.validate(input_len, dt)?;
-        let cap = delay.max_steps(dt) + 2;
-        Ok(PlantChannel { delay: delay.clone(), dt, nv: input_len, cap, sent: vec![0.0; cap * input_len], initial: initial.to_vec() })
+        crate::error::check_len("initial input", initial.len(), input_len)?;
+        let cap = max_steps.max(delay.max_steps(dt)) + 2;
+        Ok(PlantChannel {
+            whole: whole_ticks(delay, dt),
+            delay: delay.clone(),
+            dt,
+            nv: input_len,
+            cap,
+            sent: vec![0.0; cap * input_len],
+            initial: initial.to_vec(),
+        })
+    }
+
+    /// Start again, in place, holding `initial` before t = 0; with `whole_steps`, the delay
+    /// becomes that many ticks for every input (at most the capacity: a randomised delay drawn
+    /// per episode). Allocates nothing.
+    pub fn reset(&mut self, initial: &[f64], whole_steps: Option<usize>) -> Result<()> {
+        crate::error::check_len("initial input", initial.len(), self.nv)?;
+        if let Some(steps) = whole_steps {
+            if steps + 2 > self.cap {
+                return Err(NopError::config("plant delay steps", steps, format!("at most {} (the channel's capacity)", self.cap - 2)));
+            }
+            let delay = steps as f64 * self.dt;
+            match &mut self.delay {
+                PlantDelay::Constant { delays } if delays.len() == 1 => delays[0] = delay,
+                other => *other = PlantDelay::constant(delay),
+            }
+            self.whole = Some(steps);
+        }
+        // Rows of ticks ≥ 0 are written before they are read; ticks < 0 read `initial`.
+        self.initial.copy_from_slice(initial);
+        Ok(())
+    }
+
+    /// The delay in whole ticks, when it is one constant, whole number of ticks.
+    pub fn whole_steps(&self) -> Option<usize> {
+        self.whole
     }
 
     #[inline]
@@ -132,19 +199,44 @@ impl PlantChannel {
     /// The command `sent` at tick k goes in; the plant's input over [t_k, t_{k+1}) comes out in `applied`.
     #[inline]
     pub fn step(&mut self, k: usize, sent: &[f64], applied: &mut [f64]) {
+        let nv = self.nv;
         let s = k % self.cap;
-        self.sent[s * self.nv..(s + 1) * self.nv].copy_from_slice(sent);
+        self.sent[s * nv..(s + 1) * nv].copy_from_slice(sent);
+        if let Some(n) = self.whole {
+            match k.checked_sub(n) {
+                Some(i) => {
+                    let r = i % self.cap;
+                    applied.copy_from_slice(&self.sent[r * nv..(r + 1) * nv]);
+                }
+                None => applied.copy_from_slice(&self.initial),
+            }
+            return;
+        }
         let t = k as f64 * self.dt;
         for (c, a) in applied.iter_mut().enumerate() {
-            let steps = self.delay.delay_at(c, t) / self.dt;
-            // Within 1e-9 of a whole tick counts as whole (a told delay of 0.2 s at dt 1 ms is 200 ticks).
-            let rounded = steps.round();
-            let steps = if (steps - rounded).abs() < 1e-9 { rounded } else { steps };
+            let steps = delay_ticks(self.delay.delay_at(c, t), self.dt);
             let n = steps.floor();
             let f = steps - n;
             let i = k as isize - n as isize;
             let now = self.sent_at(c, i);
             *a = if f == 0.0 { now } else { (1.0 - f) * now + f * self.sent_at(c, i - 1) };
+        }
+    }
+
+    /// The commands sent at the `out.len() / nv` ticks before tick k, oldest first (the
+    /// initial input for ticks before 0): with a whole delay of n ticks and n rows, the
+    /// inputs still in flight at tick k. At most the capacity's rows.
+    pub fn copy_recent(&self, k: usize, out: &mut [f64]) {
+        let nv = self.nv.max(1);
+        let rows = (out.len() / nv).min(self.cap - 1);
+        for (j, row) in out.chunks_exact_mut(nv).take(rows).enumerate() {
+            let tick = k as isize - rows as isize + j as isize;
+            if tick < 0 {
+                row.copy_from_slice(&self.initial);
+            } else {
+                let r = tick as usize % self.cap;
+                row.copy_from_slice(&self.sent[r * nv..(r + 1) * nv]);
+            }
         }
     }
 }

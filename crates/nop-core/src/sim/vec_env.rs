@@ -48,8 +48,6 @@
 
 use std::sync::Arc;
 
-use rand_chacha::ChaCha8Rng;
-
 use crate::declare_params;
 use crate::error::{NopError, Result};
 use crate::limits::check_threads;
@@ -61,12 +59,13 @@ use crate::sim::config::SimConfig;
 use crate::sim::controlled::check_state;
 use crate::sim::controller::{holding_torque, ComputedTorque};
 use crate::sim::delay_estimate::DelayEstimateOptions;
-use crate::sim::delay_line::DelayLine;
+use crate::sim::episode::{EpisodeIo, EpisodeStart};
 use crate::sim::integrator::{Dynamics, DynamicsLanes, ModelRef};
+use crate::sim::plant_delay::{PlantChannel, PlantDelay};
 use crate::sim::predictor::NumericalPredictor;
 use crate::sim::reference::Reference;
-use crate::sim::rng::{normal, stream_rng, uniform, Stream};
-use crate::sim::sampling::{Sampling, Schedule};
+use crate::sim::rng::{stream_rng, uniform, Stream};
+use crate::sim::sampling::Sampling;
 use crate::sim::simulate::initial_state_into;
 use crate::sim::team::{Shares, Team};
 
@@ -199,7 +198,8 @@ impl Group {
         let Some(plant) = &mut self.plant else {
             for (arm, _) in arms.iter_mut().zip(ticking).filter(|(_, t)| **t) {
                 for _ in 0..substeps {
-                    arm.plant.rk4_step(&mut arm.x, &arm.applied);
+                    let (x, tau) = arm.io.plant_io();
+                    arm.plant.rk4_step(x, tau);
                 }
             }
             return;
@@ -208,10 +208,10 @@ impl Group {
         let Some(first) = ticking.iter().position(|t| *t) else { return };
         for lane in 0..LANES {
             let arm = if lane < arms.len() && ticking[lane] { &arms[lane] } else { &arms[first] };
-            for (l, v) in self.x.iter_mut().zip(&arm.x) {
+            for (l, v) in self.x.iter_mut().zip(arm.io.state()) {
                 l.0[lane] = *v;
             }
-            for (l, v) in self.tau.iter_mut().zip(&arm.applied) {
+            for (l, v) in self.tau.iter_mut().zip(arm.io.applied()) {
                 l.0[lane] = *v;
             }
         }
@@ -220,7 +220,7 @@ impl Group {
         }
         for (lane, arm) in arms.iter_mut().enumerate() {
             if ticking[lane] {
-                for (v, l) in arm.x.iter_mut().zip(&self.x) {
+                for (v, l) in arm.io.x.iter_mut().zip(&self.x) {
                     *v = l.0[lane];
                 }
             }
@@ -228,26 +228,18 @@ impl Group {
     }
 }
 
-/// One arm: plant, channel, schedule, noise and (for Ẑ or a correction) a compensator.
+/// One arm: its episode's plant side ([`EpisodeIo`]: schedule, noise, the plant's channel,
+/// state and tick), the plant's dynamics and (for Ẑ or a correction) a compensator.
 struct Arm {
     index: u64,
     episode: u64,
+    io: EpisodeIo,
     plant: Dynamics<'static>,
+    /// With a told delay the compensator's line is the plant's channel (`io` has none).
     compensator: Option<Compensator<'static, NumericalPredictor>>,
     controller: ComputedTorque,
     data: Data,
-    line: DelayLine,
-    noise: ChaCha8Rng,
-    torque_noise: ChaCha8Rng,
-    schedule: Schedule,
-    next_sample: usize,
-    /// The current tick.
-    k: usize,
-    /// The tick of the latest measurement.
-    measured: usize,
-    x: Vec<f64>,
-    meas: Vec<f64>,
-    applied: Vec<f64>,
+    x0: Vec<f64>,
     u: Vec<f64>,
     z: Vec<f64>,
     hold: Vec<f64>,
@@ -504,14 +496,14 @@ impl VecEnv {
     pub fn states(&self, out: &mut [f64]) {
         let w = 2 * self.nv();
         for (arm, o) in self.arms.iter().zip(out.chunks_mut(w)) {
-            o.copy_from_slice(&arm.x);
+            o.copy_from_slice(arm.io.state());
         }
     }
 
     /// The current time of every arm, s (N).
     pub fn times(&self, out: &mut [f64]) {
         for (arm, o) in self.arms.iter().zip(out.iter_mut()) {
-            *o = arm.k as f64 * self.shared.config.dt;
+            *o = arm.io.tick() as f64 * self.shared.config.dt;
         }
     }
 
@@ -544,7 +536,7 @@ impl VecEnv {
 
     /// Arm i's plant input delay this episode, s (drawn with randomised delays, never observed).
     pub fn plant_delay(&self, i: usize) -> f64 {
-        self.arms[i].line.len() as f64 * self.shared.config.dt
+        self.arms[i].plant_delay_steps(&self.shared) as f64 * self.shared.config.dt
     }
 
     /// Arm i's delay estimate now, s (randomised delays with Ẑ or the residual; else `None`).
@@ -692,28 +684,24 @@ impl Arm {
         } else {
             None
         };
-        let mut schedule = Schedule::default();
-        let capacity = shared.sampling.max_samples(config.dt, shared.steps);
-        schedule.sample_steps.reserve(capacity);
-        schedule.dropped_steps.reserve(capacity);
         let zeros = vec![0.0; n];
+        // The plant's own channel, unless the compensator's line is it (a told delay); its
+        // delay is set per episode (whole ticks, up to the longest drawn).
+        let channel = if compensator.is_none() || shared.delay_draw.is_some() {
+            Some(PlantChannel::with_capacity(&PlantDelay::constant(0.0), shared.delay_steps, n, config.dt, &zeros)?)
+        } else {
+            None
+        };
+        let start = EpisodeStart { x: vec![0.0; 2 * n], sigma: shared.sigma.clone(), position_dim: n };
         Ok(Arm {
             index,
             episode: 0,
+            io: EpisodeIo::new(start, config, &shared.sampling, channel, n, 0, index)?,
             plant: Dynamics::with_model(ModelRef::Shared(shared.plant.clone()), h),
             compensator,
             controller: ComputedTorque::new(config.kp, config.kd, shared.limits.clone()),
             data: Data::new(&shared.model),
-            line: DelayLine::with_capacity(shared.delay_steps, config.delay_steps().min(shared.delay_steps), &zeros),
-            noise: stream_rng(0, index, Stream::MeasurementNoise),
-            torque_noise: stream_rng(0, index, Stream::TorqueNoise),
-            schedule,
-            next_sample: 0,
-            k: 0,
-            measured: 0,
-            x: vec![0.0; 2 * n],
-            meas: vec![0.0; 2 * n],
-            applied: zeros.clone(),
+            x0: vec![0.0; 2 * n],
             u: zeros.clone(),
             z: vec![0.0; 2 * n],
             hold: zeros,
@@ -733,11 +721,8 @@ impl Arm {
         let (config, n) = (&shared.config, shared.model.nv());
         let index = self.index.wrapping_add(self.episode.wrapping_mul(EPISODE_STRIDE));
         let seed = shared.seed;
-        self.noise = stream_rng(seed, index, Stream::MeasurementNoise);
-        self.torque_noise = stream_rng(seed, index, Stream::TorqueNoise);
-        initial_state_into(config, &shared.plant, seed, index, &mut self.x);
-        shared.sampling.draw_into(config.dt, shared.steps, &mut stream_rng(seed, index, Stream::Sampling), &mut self.schedule)?;
-        holding_torque(&shared.model, &mut self.data, &self.x[..n], &shared.limits, &mut self.hold)?;
+        initial_state_into(config, &shared.plant, seed, index, &mut self.x0);
+        holding_torque(&shared.model, &mut self.data, &self.x0[..n], &shared.limits, &mut self.hold)?;
         let steps = match shared.delay_draw {
             None => config.delay_steps(),
             Some((lo, hi)) => {
@@ -745,29 +730,34 @@ impl Arm {
                     as usize
             }
         };
-        self.line.refill(steps, &self.hold);
-        self.applied.copy_from_slice(&self.hold);
+        self.io.reset(seed, index, &self.x0, &self.hold, Some(steps))?;
         if let Some(c) = &mut self.compensator {
             c.reset()?;
             c.set_initial_input(&self.hold)?;
         }
-        (self.k, self.next_sample, self.measured, self.ticks, self.done) = (0, 0, 0, 0, false);
+        (self.ticks, self.done) = (0, false);
         self.divergence = None;
         self.tracking_error = self.error_now(shared);
-        if self.arrive(shared)? {
+        if self.arrive()? {
             // Ẑ of the first measurement already diverged: the episode is over at once.
             self.done = true;
         }
         Ok(())
     }
 
+    /// The plant's input delay this episode, whole ticks.
+    fn plant_delay_steps(&self, shared: &Shared) -> usize {
+        self.io.channel().and_then(|ch| ch.whole_steps()).unwrap_or(shared.config.delay_steps())
+    }
+
     /// |X(t_k) − X_d(t_k)|.
     fn error_now(&mut self, shared: &Shared) -> f64 {
         let n = shared.model.nv();
-        shared.desired(self.k, false, &mut self.desired);
+        shared.desired(self.io.tick(), false, &mut self.desired);
+        let x = self.io.state();
         let mut sum = 0.0;
         for i in 0..2 * n {
-            let d = self.x[i] - self.desired[i];
+            let d = x[i] - self.desired[i];
             sum += d * d;
         }
         sum.sqrt()
@@ -775,19 +765,12 @@ impl Arm {
 
     /// Tick k has begun: its measurement if one is scheduled, then Ẑ(t_k).
     /// Returns whether Ẑ diverged (beyond max_velocity or non-finite).
-    fn arrive(&mut self, shared: &Shared) -> Result<bool> {
-        let k = self.k;
-        let measured = self.schedule.sample_steps.get(self.next_sample) == Some(&k);
-        if measured {
-            self.next_sample += 1;
-            self.measured = k;
-            for i in 0..self.meas.len() {
-                self.meas[i] = self.x[i] + shared.sigma[i] * normal(&mut self.noise);
-            }
-        }
+    fn arrive(&mut self) -> Result<bool> {
+        let k = self.io.tick();
+        let measured = self.io.sense();
         let Some(c) = &mut self.compensator else { return Ok(false) };
-        if measured {
-            c.measure_at_step(k, &self.meas)?;
+        if let Some(meas) = measured {
+            c.measure_at_step(k, meas)?;
         }
         match c.predict_at_step(k) {
             Ok(z) => {
@@ -808,7 +791,7 @@ impl Arm {
     /// from the action, into the line; the input leaving it, plus torque noise.
     fn command_tick(&mut self, shared: &Shared, action: &[f64], tick: usize) -> Result<()> {
         let (config, n) = (&shared.config, shared.model.nv());
-        let k = self.k;
+        let k = self.io.tick();
         if shared.options.residual {
             // The compensator's horizon: the told delay, or the estimate with randomised delays.
             let horizon = match self.compensator.as_ref().and_then(|c| c.delay_estimator()) {
@@ -830,12 +813,9 @@ impl Arm {
         }
         self.commands[tick * n..(tick + 1) * n].copy_from_slice(&self.u);
         self.ticks += 1;
-        self.line.push(&self.u, &mut self.applied);
-        if config.torque_noise_std > 0.0 {
-            for tau in self.applied.iter_mut() {
-                *tau += config.torque_noise_std * normal(&mut self.torque_noise);
-            }
-        }
+        // Without a channel of its own the plant receives what leaves the compensator's line.
+        let delivered = self.compensator.as_ref().map_or(&[][..], |c| c.applied());
+        self.io.deliver(&self.u, delivered);
         Ok(())
     }
 
@@ -844,27 +824,28 @@ impl Arm {
     /// episode ended.
     fn finish_tick(&mut self, shared: &Shared, reward: &mut f64, terminated: &mut bool, truncated: &mut bool) -> Result<bool> {
         let n = shared.model.nv();
-        self.k += 1;
+        self.io.advance();
+        let k = self.io.tick();
         if let Err(e) = self.check_plant(shared) {
             // A plant that diverged ends its own episode (the others step on): terminated, with
             // the termination cost of every tick left, the reason kept for `divergence`, the
             // observation the last finite one.
             self.divergence = Some(e.to_string());
             *terminated = true;
-            *reward -= shared.options.termination_cost * (shared.steps + 1).saturating_sub(self.k) as f64;
+            *reward -= shared.options.termination_cost * (shared.steps + 1).saturating_sub(k) as f64;
             return Ok(true);
         }
         self.tracking_error = self.error_now(shared);
         *reward -= self.tracking_error;
         let limit = shared.config.max_velocity;
-        let too_fast = self.x[n..].iter().any(|v| v.abs() > limit);
-        let diverged = self.arrive(shared)?;
+        let too_fast = self.io.state()[n..].iter().any(|v| v.abs() > limit);
+        let diverged = self.arrive()?;
         if too_fast || diverged {
             *terminated = true;
-            *reward -= shared.options.termination_cost * shared.steps.saturating_sub(self.k) as f64;
+            *reward -= shared.options.termination_cost * shared.steps.saturating_sub(k) as f64;
             return Ok(true);
         }
-        if self.k >= shared.steps {
+        if k >= shared.steps {
             *truncated = true;
             return Ok(true);
         }
@@ -874,7 +855,7 @@ impl Arm {
     /// A non-finite plant state is a divergence naming the arm, the time, the joint and the value
     /// (the loop's own check; a fast plant is a termination here, not an error).
     fn check_plant(&self, shared: &Shared) -> Result<()> {
-        check_state(&shared.model, &self.x, f64::INFINITY, "the plant's", self.k, shared.config.dt).map_err(|e| match e {
+        check_state(&shared.model, self.io.state(), f64::INFINITY, "the plant's", self.io.tick(), shared.config.dt).map_err(|e| match e {
             NopError::Divergence { time, step, message } => {
                 NopError::Divergence { time, step, message: format!("env {}: {message}", self.index) }
             }
@@ -885,19 +866,24 @@ impl Arm {
     /// The observation at the current tick into `obs` (obs_dim).
     fn observe(&mut self, shared: &Shared, obs: &mut [f64]) {
         let (n, dt) = (shared.model.nv(), shared.config.dt);
+        let k = self.io.tick();
         let (meas, rest) = obs.split_at_mut(2 * n);
-        meas.copy_from_slice(&self.meas);
-        rest[0] = (self.k - self.measured) as f64 * dt;
+        meas.copy_from_slice(self.io.measurement());
+        rest[0] = (k - self.io.measured_tick()) as f64 * dt;
         let (desired, rest) = rest[1..].split_at_mut(3 * n);
-        shared.desired(self.k, true, desired);
+        shared.desired(k, true, desired);
         let rest = if shared.options.observe_inputs {
             let (inputs, rest) = rest.split_at_mut(shared.delay_steps * n);
-            let held = self.line.len() * n;
-            self.line.copy_oldest_first(&mut inputs[..held]);
+            let held = self.plant_delay_steps(shared) * n;
+            match (self.io.channel(), &self.compensator) {
+                (Some(ch), _) => ch.copy_recent(k, &mut inputs[..held]),
+                (None, Some(c)) => c.delay_line().copy_oldest_first(&mut inputs[..held]),
+                (None, None) => unreachable!("an arm without a compensator has a channel of its own"),
+            }
             // A shorter delay than the longest: the rest of the window repeats the newest input.
             if held < inputs.len() {
                 let (filled, pad) = inputs.split_at_mut(held);
-                let newest = if held == 0 { &self.applied[..] } else { &filled[held - n..] };
+                let newest = if held == 0 { self.io.applied() } else { &filled[held - n..] };
                 for row in pad.chunks_exact_mut(n) {
                     row.copy_from_slice(newest);
                 }
