@@ -96,9 +96,8 @@ def test_joints_are_matched_by_name_not_position(tmp_path: Path) -> None:
 
 @needs_ur5
 def test_the_closed_loop_with_mujoco_is_nop_simulate_on_the_ur5(ur5: MujocoPlant) -> None:
-    """Same initial state (nop's) and schedule (nop's). Noise-free, or fed nop's own noise
-    realisation, the two loops agree to round-off; with numpy's noise stream they differ by
-    that realisation only (10 % on one 3 s run; 0.3 % ± 1.3 % on the mean of 100 seeds)."""
+    """The same loop (nop-core's episode) with MuJoCo's step as the plant: the same initial state,
+    schedule and noise realisation; noise-free or noisy, the two runs agree to round-off."""
     quiet = SHORT.replace(noise_std_q=0.0, noise_std_v=0.0)
     r, ref = simulate_mujoco(ur5, config=quiet, seed=0), nop.simulate(ur5.robot, quiet, seed=0)
     np.testing.assert_array_equal(r.x[0], ref.x[0])
@@ -109,16 +108,44 @@ def test_the_closed_loop_with_mujoco_is_nop_simulate_on_the_ur5(ur5: MujocoPlant
     assert m["rms_tracking_error"] == pytest.approx(m_ref["rms_tracking_error"], rel=1e-9)
     assert m["max_position_prediction_error"] <= 1e-9  # the numerical predictor is exact on MuJoCo too
 
-    ref = nop.simulate(ur5.robot, SHORT, seed=0)
-    steps = np.rint(ref.sample_times / SHORT.dt).astype(int)
-    same_noise = simulate_mujoco(ur5, config=SHORT, seed=0, measurement_noise=(ref.x_meas - ref.x)[steps])
-    assert np.abs(same_noise.x - ref.x).max() <= 1e-9
-    assert same_noise.metrics(skip=1.0)["rms_tracking_error"] == pytest.approx(ref.metrics(skip=1.0)["rms_tracking_error"], rel=1e-9)
-
-    own = simulate_mujoco(ur5, config=SHORT, seed=0)
-    mine, theirs = own.metrics(skip=1.0)["rms_tracking_error"], ref.metrics(skip=1.0)["rms_tracking_error"]
-    assert mine == pytest.approx(theirs, rel=0.2)  # measured 0.479 against 0.437: the noise realisation
+    noisy = SHORT.replace(torque_noise_std=0.5)
+    own, ref = simulate_mujoco(ur5, config=noisy, seed=0), nop.simulate(ur5.robot, noisy, seed=0)
+    # The noise is nop's own realisation: each measurement's noise is the same to round-off.
+    assert np.abs((own.x_meas - own.x) - (ref.x_meas - ref.x)).max() <= 1e-9
+    assert np.abs(own.x - ref.x).max() <= 1e-9
+    assert own.metrics(skip=1.0)["rms_tracking_error"] == pytest.approx(ref.metrics(skip=1.0)["rms_tracking_error"], rel=1e-9)
     assert own.metadata["plant"]["engine"] == "mujoco" and own.metadata["initial_state"] == "nop"
+    with pytest.warns(DeprecationWarning, match="measurement_noise"):
+        simulate_mujoco(ur5, config=nop.Config(duration=0.1), measurement_noise=np.zeros((2, 12)))
+
+
+def test_a_plant_step_that_raises_or_returns_the_wrong_shape_stops_the_loop_by_name() -> None:
+    """nop.simulate's loop with a plant stepped in Python: its exception comes back as it is, a
+    wrong state shape is a ShapeError, a non-finite state the loop's DivergenceError."""
+    robot, config = nop.Robot.xarm6(), nop.Config(duration=0.05)
+
+    def boom(applied: np.ndarray, k: int) -> np.ndarray:
+        raise KeyError(f"tick {k}")
+
+    with pytest.raises(KeyError, match="tick 0"):
+        nop._core.simulate(robot, config, "numerical", plant_step=boom)
+    with pytest.raises(nop.ShapeError, match="plant step"):
+        nop._core.simulate(robot, config, "numerical", plant_step=lambda u, k: np.zeros(3))
+    with pytest.raises(nop.DivergenceError):
+        nop._core.simulate(robot, config, "numerical", plant_step=lambda u, k: np.full(12, np.nan))
+    with pytest.raises(nop.ConfigError, match="x0"):
+        nop._core.simulate(robot, config, "numerical", x0=np.zeros(12))
+    # nop's RK4 stepped from Python is nop's loop, bit for bit.
+    dyn = nop.simulate(robot, config, seed=4)
+    x = {"state": dyn.x[0].copy()}
+
+    def rk4(applied: np.ndarray, k: int) -> np.ndarray:
+        x["state"] = robot.rk4_step(x["state"], applied, config.dt)
+        return x["state"]
+
+    same = nop._core.simulate(robot, config, "numerical", seed=4, plant_step=rk4, x0=dyn.x[0])
+    np.testing.assert_array_equal(same["x"], dyn.x)
+    np.testing.assert_array_equal(same["u_cmd"], dyn.u_cmd)
 
 
 @needs_ur5
@@ -215,8 +242,6 @@ def test_bad_input_is_a_clear_error(ur5: MujocoPlant, tmp_path: Path) -> None:
     with pytest.raises(nop.ConfigError) as e:
         simulate_mujoco(ur5, config=varying)
     assert e.value.field == "delay_variation"
-    with pytest.raises(nop.ShapeError):
-        simulate_mujoco(ur5, config=nop.Config(duration=0.1), measurement_noise=np.zeros((2, 12)))
 
 
 @needs_ur5

@@ -1,6 +1,6 @@
 """Type stubs of the compiled extension `nop._core`."""
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from os import PathLike
 from pathlib import Path
 from typing import Any, ClassVar
@@ -672,8 +672,13 @@ def simulate(
     per_input: bool = False,
     delay_options: dict[str, Any] | None = None,
     plant_delay: Any = None,
+    plant_step: Callable[[_F64, int], _ArrayLike] | None = None,
+    x0: _ArrayLike | None = None,
+    guard: bool | None = None,
 ) -> dict[str, Any]:
-    """One closed loop; use ``nop.simulate`` instead."""
+    """One closed loop; use ``nop.simulate`` instead. ``plant_step(applied, k) -> X(t_{k+1})``
+    (2nv, the model's joint order): a plant moved outside nop (MuJoCo), called once a tick from
+    X(0) = ``x0``, with the predictor a ``Compensator`` would run (``guard``)."""
 
 def describe_adaptation_options() -> str:
     """Every online-adaptation option (``adapt=``) with its unit, default and meaning."""

@@ -144,3 +144,12 @@ pub fn check_len(what: &str, got: usize, expected: usize) -> Result<()> {
         Err(NopError::Shape { what: what.to_string(), expected, got })
     }
 }
+
+/// Check that every value of `x` is finite; the error names `what` and the first bad index.
+#[inline]
+pub fn check_finite(what: &str, x: &[f64]) -> Result<()> {
+    match x.iter().position(|v| !v.is_finite()) {
+        None => Ok(()),
+        Some(i) => Err(NopError::input(what, format!("finite values, got {} at index {i}", x[i]))),
+    }
+}

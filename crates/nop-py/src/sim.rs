@@ -216,7 +216,7 @@ pub fn desired_states<'py>(py: Python<'py>, robot: &PyRobot, config: &PyConfig, 
 
 /// Run one closed loop; returns a dict of arrays and what the run used (see `nop.simulate`).
 #[pyfunction]
-#[pyo3(signature = (robot, config, predictor, sampling=None, seed=None, reference=None, model=None, threads=1, model_robot=None, adapt=None, delay_range=None, per_input=false, delay_options=None, plant_delay=None))]
+#[pyo3(signature = (robot, config, predictor, sampling=None, seed=None, reference=None, model=None, threads=1, model_robot=None, adapt=None, delay_range=None, per_input=false, delay_options=None, plant_delay=None, plant_step=None, x0=None, guard=None))]
 #[allow(clippy::too_many_arguments)] // the Python signature of nop.simulate
 pub fn simulate<'py>(
     py: Python<'py>,
@@ -234,6 +234,9 @@ pub fn simulate<'py>(
     per_input: bool,
     delay_options: Option<Bound<'py, PyAny>>,
     plant_delay: Option<Bound<'py, PyAny>>,
+    plant_step: Option<Bound<'py, PyAny>>,
+    x0: Option<Bound<'py, PyAny>>,
+    guard: Option<bool>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let adaptation = crate::adaptation::options_from(py, adapt.as_ref())?;
     let delay_estimate = crate::delays::estimate_options(py, delay_range.as_ref(), per_input, delay_options.as_ref())?;
@@ -247,7 +250,23 @@ pub fn simulate<'py>(
         Some(s) => seed_of(py, s)?,
         None => 0,
     };
-    let (mut p, card) = make_predictor(py, predictor, &config, model, threads)?;
+    // A plant stepped outside runs the predictor a Compensator runs (the neural ones guarded by
+    // default); nop's own loop runs it as named unless `guard` is given.
+    let predictor = match (&plant_step, guard) {
+        (None, None) => predictor.to_string(),
+        _ => registry::with_guard_default(predictor, guard).py(py)?,
+    };
+    let (mut p, card) = make_predictor(py, &predictor, &config, model, threads)?;
+    let x0 = match &x0 {
+        Some(x) => Some(read_rows(py, x, "x0", 2 * nominal.nv()).and_then(|r| {
+            if r.batched {
+                Err(shape_error(py, "x0", format!("({},)", 2 * nominal.nv()), format!("({}, {})", r.rows, 2 * nominal.nv())))
+            } else {
+                Ok(r.values)
+            }
+        })?),
+        None => None,
+    };
     // Case 1 reads its horizon between samples: by default a sample every h.
     let sampling = match (sampling, &card) {
         (Some(s), _) => s.inner,
@@ -258,6 +277,29 @@ pub fn simulate<'py>(
         None => Reference::from_config(&config, &nominal),
         Some(arrays) => reference_table(py, &config, nominal.nv(), p.reference_lookahead_steps(), arrays)?,
     };
+    let delays = sim::simulate::LoopDelays { plant: plant_delay.as_ref(), estimate: delay_estimate.as_ref() };
+    if let Some(step) = plant_step {
+        // The plant is Python's: the loop holds the GIL and calls it once a tick (Ctrl-C arrives
+        // as the KeyboardInterrupt it raises).
+        let spec = sim::simulate::LoopSpec {
+            plant: &nominal,
+            model: &nominal,
+            config: &config,
+            sampling: &sampling,
+            reference: &reference,
+            adaptation: adaptation.as_ref(),
+            delays,
+        };
+        let mut outside = PythonPlant { step, error: None };
+        let run = sim::simulate::run_loop_external(&spec, p.as_mut(), seed, 0, x0.as_deref(), &mut outside, &mut |_, _, _| Ok(()));
+        if let Some(e) = outside.error.take() {
+            return Err(e);
+        }
+        return finish(py, run.py(py)?, sampling, seed, &config, card.as_ref(), threads);
+    }
+    if x0.is_some() {
+        return Err(config_error(py, "x0", "given", "plant_step too (nop's own plant starts from nop's initial state of the seed)"));
+    }
     let cancel = std::sync::atomic::AtomicBool::new(false);
     let result = crate::interrupt::run(
         py,
@@ -278,11 +320,53 @@ pub fn simulate<'py>(
                 sampling: &sampling,
                 reference: &reference,
                 adaptation: adaptation.as_ref(),
-                delays: sim::simulate::LoopDelays { plant: plant_delay.as_ref(), estimate: delay_estimate.as_ref() },
+                delays,
             };
             sim::simulate::run_loop(&spec, p.as_mut(), seed, 0, true, &mut observe)
         },
     )?;
+    finish(py, result, sampling, seed, &config, card.as_ref(), threads)
+}
+
+/// A plant moved by a Python callable: `step(applied, k) -> X(t_{k+1})`, in the model's coordinates.
+struct PythonPlant<'py> {
+    step: Bound<'py, PyAny>,
+    /// The callable's own exception, raised as it is once the loop has stopped.
+    error: Option<PyErr>,
+}
+
+impl sim::simulate::ExternalPlant for PythonPlant<'_> {
+    fn step(&mut self, x: &mut [f64], applied: &[f64], k: usize) -> nop_core::Result<()> {
+        let py = self.step.py();
+        let got = self.step.call1((PyArray1::from_slice(py, applied), k)).and_then(|r| {
+            let np = py.import("numpy")?;
+            let arr = np.call_method1("asarray", (r, "float64"))?;
+            arr.call_method0("ravel")?.extract::<Vec<f64>>()
+        });
+        match got {
+            Ok(v) if v.len() == x.len() => {
+                x.copy_from_slice(&v);
+                Ok(())
+            }
+            Ok(v) => Err(nop_core::NopError::Shape { what: "the plant step's state".into(), expected: x.len(), got: v.len() }),
+            Err(e) => {
+                self.error = Some(e);
+                Err(nop_core::NopError::Interrupted)
+            }
+        }
+    }
+}
+
+/// The result dict of one loop with what the run used.
+fn finish<'py>(
+    py: Python<'py>,
+    result: sim::SimResult,
+    sampling: sim::Sampling,
+    seed: u64,
+    config: &SimConfig,
+    card: Option<&ModelCard>,
+    threads: usize,
+) -> PyResult<Bound<'py, PyDict>> {
     let d = result_dict(py, &result, config.dt)?;
     d.set_item("sampling", PySampling { inner: sampling })?;
     d.set_item("seed", seed)?;
@@ -292,7 +376,7 @@ pub fn simulate<'py>(
     if let Some(trace) = &result.delay_estimate {
         d.set_item("delay_estimate", crate::delays::trace_dict(py, trace)?)?;
     }
-    if let Some(card) = &card {
+    if let Some(card) = card {
         let (model, runtime) = neural_metadata(py, card, threads)?;
         d.set_item("model", model)?;
         d.set_item("onnxruntime", runtime)?;

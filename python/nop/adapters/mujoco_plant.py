@@ -2,9 +2,10 @@
 
 ``MujocoPlant`` loads the URDF that nop's model comes from into MuJoCo
 (``mujoco.MjModel.from_xml_string``: MuJoCo reads URDF directly) and steps it
-with MuJoCo's RK4 at ``config.dt``; ``simulate_mujoco`` runs the paper's loop
-with that plant and a ``nop.Compensator`` on nop's model of the same URDF as
-the controller, and returns a ``nop.SimResult``::
+with MuJoCo's RK4 at ``config.dt``; ``simulate_mujoco`` runs nop's own loop
+(nop-core's episode: schedule, noise, compensator on nop's model of the same
+URDF, input channel, records) with MuJoCo's step as the plant, and returns a
+``nop.SimResult``::
 
     import nop
     from nop.adapters.mujoco_plant import MujocoPlant, simulate_mujoco
@@ -37,9 +38,9 @@ model mismatch (``plant.balanced_links`` names the links changed).
 **The delay lives in the loop, not in MuJoCo.** The compensator's contract is
 that each command acts exactly D later, with the input held before t = 0 in
 the line until then; the compensator keeps the line of the inputs in flight
-that its prediction integrates over. ``simulate_mujoco`` owns the channel
-itself: a ring of the commands sent (``CommandRing``), from which the plant
-applies the one commanded D ago (before t = D the input held before t = 0), written to
+that its prediction integrates over. The loop owns the channel itself (the
+compensator's delay line), from which the plant applies the one commanded D
+ago (before t = D the input held before t = 0), written to
 ``qfrc_applied``. MuJoCo's own actuator delay is not used: one owner of the
 delay means that what the plant applies is, by construction, what the
 predictor assumed, and a second copy of the line inside the simulator would
@@ -91,10 +92,6 @@ Sampling = _core.Sampling
 MEASURED_MUJOCO_VERSION = "4.1.0"
 """The MuJoCo release the agreement figures in docs/guide/mujoco.md were measured with."""
 
-NOISE_STREAMS = {"measurement": 3, "torque": 5}
-"""Measurement noise is drawn from ``numpy.random.default_rng([seed, 3])``, torque noise from
-``default_rng([seed, 5])`` (nop's stream numbers; not nop's ChaCha8 values, so a noisy run differs
-from ``nop.simulate``'s by its noise realisation)."""
 
 _COMPILER = {"fusestatic": "false", "discardvisual": "true"}
 _MAX_DELAY_STEPS = 1_000_000
@@ -548,24 +545,6 @@ def _joint_map(robot: Robot, plant: MujocoPlant) -> tuple[list[str], np.ndarray]
     return names, np.array([names.index(n) for n in plant_names])
 
 
-def _given_noise(measurement_noise: Any, samples: int, w: int) -> np.ndarray | None:
-    """The caller's measurement noise as a (samples, 2nv) float64 array (None: the generator's)."""
-    if measurement_noise is None:
-        return None
-    measurement_noise = np.asarray(measurement_noise, dtype=np.float64)
-    if measurement_noise.shape != (samples, w):
-        raise shape_error("measurement_noise", f"({samples}, {w}): one row per measurement", str(measurement_noise.shape))
-    return measurement_noise
-
-
-def _desired_states(robot: Robot, config: Config, t_grid: np.ndarray, ref_arrays: tuple[np.ndarray, ...] | None) -> np.ndarray:
-    """X_d at every tick: the configured reference, or the given arrays' rows (held after their end)."""
-    if ref_arrays is None:
-        return np.asarray(_core.desired_states(robot, config, list(t_grid)))
-    rows = np.minimum(np.rint(t_grid / config.dt).astype(np.int64), ref_arrays[0].shape[0] - 1)
-    return np.hstack([ref_arrays[0][rows], ref_arrays[1][rows]])
-
-
 def simulate_mujoco(  # noqa: PLR0913, PLR0915 — nop.simulate's documented keywords; the tick loop and its arrays in one place, read against nop-core's loop
     plant: MujocoPlant | str | os.PathLike[str],
     robot: Robot | None = None,
@@ -588,15 +567,15 @@ def simulate_mujoco(  # noqa: PLR0913, PLR0915 — nop.simulate's documented key
     delay_options: dict[str, Any] | None = None,
     plant_delay: Any = None,
 ) -> SimResult:
-    """The paper's delayed closed loop with MuJoCo as the plant and ``nop.Compensator`` as the
-    controller; the same arrays and ``metrics()`` as ``nop.simulate``.
+    """The paper's delayed closed loop with MuJoCo as the plant: nop's own loop (the one
+    ``nop.simulate`` runs, nop-core's episode) calling MuJoCo's step once a tick in place of
+    nop's RK4; the same arrays and ``metrics()`` as ``nop.simulate``.
 
-    Each tick t_k = k·dt: a measurement at the schedule's steps (``sampling.draw`` of ``seed``,
-    as ``nop.simulate`` draws it) with Gaussian noise σ_q, σ_q̇ from
-    ``numpy.random.default_rng([seed, 3])`` goes to ``comp.measure``; ``u = comp.command(t)``
-    enters the loop's ring of commands; the plant steps one dt under the command sent D ago
-    (before t = D the gravity-holding input at X(0), clipped: what the compensator's line starts
-    with too), plus torque noise from ``default_rng([seed, 5])`` when ``config.torque_noise_std``.
+    Each tick t_k = k·dt: a measurement at the schedule's steps with nop's noise goes to the
+    compensator (``nop.Compensator``'s, on ``robot``); its command enters the delay line; the
+    plant steps one dt under the input leaving it (before t = D the gravity-holding input at
+    X(0), clipped), plus torque noise when ``config.torque_noise_std``. The schedule, the
+    initial state and the noise are those ``nop.simulate`` draws for ``seed``.
 
     Args:
         plant: a ``MujocoPlant``, or a URDF path to build one from.
@@ -606,25 +585,23 @@ def simulate_mujoco(  # noqa: PLR0913, PLR0915 — nop.simulate's documented key
             ``delay_variation`` is not supported here (``ConfigError``).
         predictor, model, threads: as ``nop.simulate``; "case1"/"case2"/"residual" are guarded
             unless ``guard=False`` (``nop.Compensator``'s default; ``nop.simulate``'s neural
-            runs are unguarded).
+            runs on nop's plant are unguarded).
         sampling: default ``Sampling.paper()``, for "case1" ``Sampling.uniform(h)`` of its card.
-        seed: the schedule (nop's, exactly), the initial state (nop's, exactly) and the noise
-            (numpy's: not nop's realisation).
+        seed: the schedule, the initial state and the noise (nop's, exactly).
         reference: as ``nop.simulate``.
         initial_state: X(0) = [q, q̇] in the model's joint order; default nop's for ``seed``
             (``nop_initial_state``).
-        measurement_noise: the noise added to each measurement instead of the generator's,
-            (samples, 2nv) in the model's order (rad, rad/s; σ not applied): with
-            ``(r.x_meas - r.x)[sample steps]`` of a ``nop.simulate`` run ``r`` of the same seed,
-            this loop sees nop's noise realisation.
+        measurement_noise: deprecated and ignored (a ``DeprecationWarning``): the noise is
+            nop's own realisation, the one ``nop.simulate`` draws for the seed.
         delay_range, per_input, delay_options: as ``nop.simulate``: the compensator estimates
             the plant's input delay online within ``delay_range`` (``config.delay`` the first
             guess); the estimate's trajectory is in ``delay_estimate``.
         plant_delay: the plant's own input delay, s (one value, or one per input in the model's
             joint order), applied by MuJoCo's actuator delay and never seen by the compensator:
             the plant (``plant.with_actuator_delay``) drives its joints through motors whose
-            ``ctrl`` is what the compensator sends. None: the plant's own ``actuator_delay``
-            when it has one, else ``config.delay`` through the loop's ring (``CommandRing``).
+            ``ctrl`` is what the loop sends (the torque noise with it); ``u_applied`` is what
+            the motors apply. None: the plant's own ``actuator_delay`` when it has one, else
+            ``config.delay`` through the loop's delay line.
 
     Raises ``DivergenceError`` with the time when the plant (or the prediction) blows up.
     """
@@ -644,121 +621,70 @@ def simulate_mujoco(  # noqa: PLR0913, PLR0915 — nop.simulate's documented key
         plant = plant if same else plant.with_actuator_delay(delays, config)
     plant.configure(config)
     mujoco_delay = plant.actuator_delay is not None
-    n, w, dt, steps, d = robot.nv, 2 * robot.nv, config.dt, config.steps, config.delay_steps
-
-    ref_arrays = reference_arrays(reference, dt) if reference is not None else None
+    n, w, steps = robot.nv, 2 * robot.nv, config.steps
+    if measurement_noise is not None:
+        warnings.warn(
+            "simulate_mujoco(measurement_noise=) is ignored and will be removed: the loop now draws nop's own noise, "
+            "the realisation nop.simulate draws for the same seed",
+            DeprecationWarning,
+            stacklevel=2,
+        )
+    ref_arrays = reference_arrays(reference, config.dt) if reference is not None else None
     x0 = nop_initial_state(robot, config, seed) if initial_state is None else plant._vector(initial_state, w, "initial_state")
-    hold = robot.holding_torque(config, x0[:n])
-    comp = _core.Compensator(
+    to_model = np.argsort(to_plant)
+    plant_x0 = np.concatenate([x0[:n][to_plant], x0[n:][to_plant]])
+    if mujoco_delay:
+        hold = robot.holding_torque(config, x0[:n])
+        plant.reset(plant_x0, 0.0, hold=hold[to_plant])
+    else:
+        plant.reset(plant_x0, 0.0)
+    arrived = np.empty((steps, n)) if mujoco_delay else None
+
+    def plant_step(applied: np.ndarray, k: int) -> np.ndarray:
+        if arrived is not None:
+            arrived[k] = plant.arriving()[to_model]
+        state = plant.step(applied[to_plant])
+        return np.concatenate([state[:n][to_model], state[n:][to_model]])
+
+    started = time.perf_counter()
+    out = _core.simulate(
         robot,
         config,
-        predictor=predictor,
+        predictor,
+        sampling,
+        seed,
+        ref_arrays,
         model=None if model is None else Path(model),
         threads=threads,
-        reference=ref_arrays,
-        guard=guard,
-        max_measurement_age=0.0,  # every measurement arrives on time: no replay history needed
-        initial_input=hold,
         delay_range=delay_range,
         per_input=per_input,
         delay_options=delay_options,
+        # MuJoCo's actuator delay is the channel: what the loop delivers goes to ctrl at once.
+        plant_delay=0.0 if mujoco_delay else None,
+        plant_step=plant_step,
+        x0=x0,
+        guard=guard,
     )
-    if sampling is None:
-        card = comp.model_card
-        sampling = Sampling.uniform(card["horizon"]) if predictor.startswith("case1") and card else Sampling.paper()
-    sample_steps, dropped_steps = draw_schedule(sampling, dt, steps, seed)
-    sample_at = np.zeros(steps, dtype=bool)
-    sample_at[sample_steps[sample_steps < steps]] = True
-    measurement_noise = _given_noise(measurement_noise, sample_steps.size, w)
-
-    noise = np.random.default_rng([seed, NOISE_STREAMS["measurement"]])
-    torque_noise = np.random.default_rng([seed, NOISE_STREAMS["torque"]])
-    sigma = np.concatenate([np.full(n, config.noise_std_q), np.full(n, config.noise_std_v)])
-
-    x, x_meas, z = np.empty((steps, w)), np.empty((steps, w)), np.empty((steps, w))
-    u_cmd, u_applied = np.empty((steps, n)), np.empty((steps, n))
-    seconds: list[float] = []
-    meas, sample = np.zeros(w), 0
-    channel = None if mujoco_delay else CommandRing(d, hold)
-    to_model = np.argsort(to_plant)
-    plant_x0 = np.concatenate([x0[:n][to_plant], x0[n:][to_plant]])
-    state = plant.reset(plant_x0, 0.0, hold=hold[to_plant]) if mujoco_delay else plant.reset(plant_x0, 0.0)
-    truth = _truth(plant, config, to_model, per_input)
-    trace: dict[str, list[Any]] | None = None if delay_range is None else {"t": [], "estimates": [], "standard_errors": []}
-    options: dict[str, Any] = {} if delay_range is None else {"min_delay": delay_range[0], "max_delay": delay_range[1]}
-    options.update({"per_input": bool(per_input), **(delay_options or {})})
-    started = time.perf_counter()
-    for k in range(steps):
-        t = k * dt
-        xk = np.concatenate([state[:n][to_model], state[n:][to_model]])
-        x[k] = xk
-        if sample_at[k]:
-            meas = xk + (sigma * noise.standard_normal(w) if measurement_noise is None else measurement_noise[sample])
-            sample += 1
-            comp.measure(t, meas)
-            seconds.append(comp.stats["predict_time"]["last_s"])
-            if trace is not None:
-                trace["t"].append(t)
-                trace["estimates"].append(np.atleast_1d(np.asarray(comp.delay_estimate, dtype=np.float64)))
-                trace["standard_errors"].append(np.atleast_1d(comp.stats["delay"]["standard_error_s"]))
-        u = comp.command(t)
-        x_meas[k], z[k], u_cmd[k] = meas, comp.predicted_state, u
-        noise_now = config.torque_noise_std * torque_noise.standard_normal(n) if config.torque_noise_std > 0.0 else None
-        if channel is not None:
-            applied = channel.send(u)
-            if noise_now is not None:
-                applied = applied + noise_now
-            u_applied[k] = applied
-            state = plant.step(applied[to_plant])
-        else:
-            # MuJoCo's actuator delay: the command sent goes to ctrl; the noise acts now, undelayed.
-            arrived = plant.arriving()[to_model]
-            state = plant.step(u[to_plant], None if noise_now is None else noise_now[to_plant])
-            u_applied[k] = arrived if noise_now is None else arrived + noise_now
     wall = time.perf_counter() - started
-
-    t_grid = np.arange(steps) * dt
-    x_des = _desired_states(robot, config, t_grid, ref_arrays)
-    ahead = max(steps - d, 0)
-    stats = comp.stats
+    if arrived is not None:
+        out["u_applied"] = arrived
+    if out.get("delay_estimate") is not None:
+        trace = out["delay_estimate"]
+        trace["truth"] = np.tile(_truth(plant, config, to_model, per_input), (len(trace["t"]), 1))
     metadata: dict[str, Any] = {
         "nop_version": _core.__version__,
         "robot": robot.name,
         "plant": plant.describe(),
         "model_robot": describe_robot(robot),
-        "sampling": sampling.to_dict(),
-        "noise": {"generator": "numpy.random.default_rng", "streams": {k: [seed, s] for k, s in NOISE_STREAMS.items()}},
+        "sampling": out["sampling"].to_dict(),
+        "noise": {"generator": "nop", "streams": "nop.simulate's for the seed"},
         "initial_state": "nop" if initial_state is None else "given",
-        "measurement_noise": "generator" if measurement_noise is None else "given",
-        "compensator": {k: stats[k] for k in ("measurements", "late_measurements", "stale_measurements", "commands", "held_ticks")},
         "wall_seconds": wall,
     }
-    return SimResult(
-        t=t_grid,
-        x=x,
-        x_meas=x_meas,
-        z=z,
-        x_des=x_des,
-        u_cmd=u_cmd,
-        u_applied=u_applied,
-        sample_times=sample_steps * dt,
-        dropped_times=dropped_steps * dt,
-        predictor_seconds=np.asarray(seconds),
-        tracking_error=np.linalg.norm(x - x_des, axis=1),
-        position_prediction_error=np.linalg.norm(z[:ahead, :n] - x[d : d + ahead, :n], axis=1),
-        state_prediction_error=np.linalg.norm(z[:ahead] - x[d : d + ahead], axis=1),
-        predictor=comp.predictor,
-        notes=[],
-        delay_steps=d,
-        horizon_steps=np.zeros(0, dtype=np.uint64),
-        config=config,
-        sampling=sampling,
-        seed=seed,
-        metadata=metadata,
-        predictor_stats=dict(stats["predictor"]),
-        joint_names=names,
-        delay_estimate=None if trace is None else _delay_trace(trace, truth, stats["delay"], options),
-    )
+    for key in ("model", "onnxruntime"):
+        if key in out:
+            metadata[key] = out.pop(key)
+    return SimResult(config=config, metadata=metadata, joint_names=names, **out)
 
 
 def _truth(plant: MujocoPlant, config: Config, to_model: np.ndarray, per_input: bool) -> np.ndarray:
@@ -767,24 +693,6 @@ def _truth(plant: MujocoPlant, config: Config, to_model: np.ndarray, per_input: 
     (as nop's loop does)."""
     delays = np.full(plant.nv, float(config.delay)) if plant.actuator_delay is None else plant.actuator_delay[to_model]
     return delays if per_input else delays[:1]
-
-
-def _delay_trace(trace: dict[str, list[Any]], truth: np.ndarray, stats: dict[str, Any], options: dict[str, Any]) -> dict[str, Any]:
-    """``SimResult.delay_estimate`` as nop's own loop fills it: t (S), estimates, standard_errors
-    and truth (S, G), the estimator's counts and the options given (the rest are the defaults,
-    ``nop.describe_delay_options()``)."""
-    samples, groups = len(trace["t"]), truth.size
-    out: dict[str, Any] = {
-        "t": np.asarray(trace["t"], dtype=np.float64),
-        "estimates": np.asarray(trace["estimates"], dtype=np.float64).reshape(samples, groups),
-        "standard_errors": np.asarray(trace["standard_errors"], dtype=np.float64).reshape(samples, groups),
-        "truth": np.tile(truth, (samples, 1)),
-    }
-    for key in ("updates", "skipped", "changes", "restarts"):
-        if key in stats:
-            out[key] = stats[key]
-    out["options"] = options
-    return out
 
 
 __all__ = [

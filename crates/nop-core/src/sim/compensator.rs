@@ -51,7 +51,7 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use crate::declare_params;
-use crate::error::{check_len, NopError, Result};
+use crate::error::{check_finite, check_len, NopError, Result};
 use crate::robot::model::Model;
 use crate::sim::adaptation::{Adaptation, AdaptationOptions};
 use crate::sim::config::SimConfig;
@@ -1153,11 +1153,4 @@ fn check_predictor<S: Plant, P: Predictor<S>>(config: &SimConfig, predictor: &P)
         ));
     }
     Ok(())
-}
-
-fn check_finite(what: &str, x: &[f64]) -> Result<()> {
-    match x.iter().position(|v| !v.is_finite()) {
-        None => Ok(()),
-        Some(i) => Err(NopError::input(what, format!("finite values, got {} at index {i}", x[i]))),
-    }
 }

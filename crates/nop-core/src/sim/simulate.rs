@@ -255,6 +255,46 @@ pub fn run_loop(
     record: bool,
     observer: &mut Observer<'_>,
 ) -> Result<SimResult> {
+    run_loop_on(spec, predictor, seed, index, record, observer, None, None)
+}
+
+/// A plant that someone else moves (MuJoCo through Python, a simulator of the
+/// user's): the loop's [`Episode`] (schedule, measurement noise, the compensator,
+/// the plant's channel and input noise) calls it once a tick, in the model's
+/// coordinates, and checks the state it leaves as it checks nop's own plant.
+pub trait ExternalPlant {
+    /// Move `x` = X(t_k) (2nv) to X(t_{k+1}) under the input `applied` (nv) over [t_k, t_{k+1}).
+    fn step(&mut self, x: &mut [f64], applied: &[f64], k: usize) -> Result<()>;
+}
+
+/// [`run_loop`] with `plant` as the plant in place of nop's RK4 of `spec.plant`
+/// (which then only names the joints: the model's), from X(0) = `x0` (default
+/// nop's initial state of (seed, index)). Everything else is the one loop: the
+/// same schedule, noise streams, compensator calls, delay traces and records.
+#[allow(clippy::too_many_arguments)]
+pub fn run_loop_external(
+    spec: &LoopSpec<'_>,
+    predictor: &mut dyn Predictor,
+    seed: u64,
+    index: u64,
+    x0: Option<&[f64]>,
+    plant: &mut dyn ExternalPlant,
+    observer: &mut Observer<'_>,
+) -> Result<SimResult> {
+    run_loop_on(spec, predictor, seed, index, true, observer, x0, Some(plant))
+}
+
+#[allow(clippy::too_many_arguments)]
+fn run_loop_on(
+    spec: &LoopSpec<'_>,
+    predictor: &mut dyn Predictor,
+    seed: u64,
+    index: u64,
+    record: bool,
+    observer: &mut Observer<'_>,
+    x0: Option<&[f64]>,
+    external: Option<&mut dyn ExternalPlant>,
+) -> Result<SimResult> {
     check_spec(spec)?;
     let LoopSpec { plant, model, config, sampling, reference, adaptation, delays } = *spec;
     // The loop's own compensator: every measurement arrives on time, so no history is kept.
@@ -267,17 +307,21 @@ pub fn run_loop(
         compensator.estimate_delay(e)?;
     }
     let (n, substeps) = (model.nv(), config.plant_substeps);
-    let side = RobotPlant {
-        plant,
-        dynamics: Dynamics::new(plant, if substeps == 1 { config.dt } else { config.dt / substeps as f64 }),
-        reference,
-        config,
-        qd: vec![0.0; n],
-        vd: vec![0.0; n],
-        ad: vec![0.0; n],
+    let mover = match external {
+        Some(p) => Mover::External(p),
+        None => Mover::Rk4(Dynamics::new(plant, if substeps == 1 { config.dt } else { config.dt / substeps as f64 })),
     };
+    let x = match x0 {
+        Some(x0) => {
+            crate::error::check_len("x0", x0.len(), 2 * n)?;
+            crate::error::check_finite("x0", x0)?;
+            x0.to_vec()
+        }
+        None => initial_state(config, plant, seed, index),
+    };
+    let side = RobotPlant { plant, mover, reference, config, qd: vec![0.0; n], vd: vec![0.0; n], ad: vec![0.0; n] };
     let start = EpisodeStart {
-        x: initial_state(config, plant, seed, index),
+        x,
         sigma: (0..2 * n).map(|i| if i < n { config.noise_std_q } else { config.noise_std_v }).collect(),
         position_dim: n,
     };
@@ -438,12 +482,19 @@ pub(crate) fn drive<'m, S: Controlled + 'm, P: Predictor<S>, L: LoopPlant>(
     Ok(out)
 }
 
+/// How the robot of [`RobotPlant`] moves: nop's RK4, or a plant stepped outside.
+#[allow(clippy::large_enum_variant)] // one per loop, made once: the RK4 workspace stays inline on the hot path
+enum Mover<'a> {
+    Rk4(Dynamics<'a>),
+    External(&'a mut dyn ExternalPlant),
+}
+
 /// The robot as the plant of [`drive`]: its own dynamics (of `plant_substeps`
-/// RK4 steps per control step), the divergence check of its joints and the
-/// joint reference [q_d, q̇_d].
+/// RK4 steps per control step) or an [`ExternalPlant`], the divergence check
+/// of its joints and the joint reference [q_d, q̇_d].
 struct RobotPlant<'a> {
     plant: &'a Model,
-    dynamics: Dynamics<'a>,
+    mover: Mover<'a>,
     reference: &'a Reference,
     config: &'a SimConfig,
     qd: Vec<f64>,
@@ -455,8 +506,13 @@ impl LoopPlant for RobotPlant<'_> {
     #[inline]
     fn step(&mut self, x: &mut [f64], applied: &[f64], k: usize) -> Result<()> {
         let config = self.config;
-        for _ in 0..config.plant_substeps {
-            self.dynamics.rk4_step(x, applied);
+        match &mut self.mover {
+            Mover::Rk4(dynamics) => {
+                for _ in 0..config.plant_substeps {
+                    dynamics.rk4_step(x, applied);
+                }
+            }
+            Mover::External(p) => p.step(x, applied, k)?,
         }
         check_state(self.plant, x, config.max_velocity, "the plant's", k + 1, config.dt)
     }
