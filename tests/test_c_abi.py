@@ -129,3 +129,24 @@ def test_the_pkg_config_file_names_this_tree() -> None:
     assert flags == [f"-I{INCLUDE}", f"-L{LIB_DIR}", "-lnop"]
     version = subprocess.run([pkg_config, "--modversion", "nop"], capture_output=True, text=True, env=env, check=True).stdout.strip()
     assert version == nop.__version__
+
+
+def test_nop_bench_times_the_c_caller_beside_python_on_the_same_ticks(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    from nop.studies import bench
+
+    pc = LIB_DIR / "pkgconfig" / "nop.pc"
+    if not pc.is_file() or shutil.which("pkg-config") is None or shutil.which("cc") is None:
+        _missing(f"{pc}, pkg-config or cc is missing")
+    monkeypatch.setenv("PKG_CONFIG_PATH", str(pc.parent))
+    r = bench.compensator_overhead(duration=1.0)
+    c = r["c_abi"]
+    assert c["measured"], c
+    assert c["commands_equal_python"], "the C caller's commands differ from Python's on the same measurements"
+    assert 0 < c["tick_median_us"] <= c["tick_p99_us"]
+    assert "nop's C ABI from C" in bench.format_compensator(r) and "bit for bit the same as Python's" in bench.format_compensator(r)
+    # Without the library the row says why, and the Python rows stand.
+    monkeypatch.setenv("PKG_CONFIG_PATH", str(tmp_path))
+    monkeypatch.setenv("PKG_CONFIG_LIBDIR", str(tmp_path))
+    r = bench.compensator_overhead(duration=0.2)
+    assert not r["c_abi"]["measured"] and "make c-lib" in r["c_abi"]["why"]
+    assert "not measured" in bench.format_compensator(r) and r["tick_median_us"] > 0

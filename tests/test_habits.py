@@ -61,8 +61,9 @@ def _offences(source: str, name: str) -> list[str]:
             found.append(f"{name}: {text}")
         if isinstance(node, ast.Call) and text.startswith(("subprocess.", "os.system", "os.exec")):
             # The external programs the package runs: git for provenance (nop.machine), and the
-            # C++ compiler and the compiled Pinocchio bench of `nop bench`'s live reference.
-            allowed = (name == "machine.py" and text.startswith("subprocess.run(['git'")) or name == "pinocchio_ref.py"
+            # C++ compiler and the compiled Pinocchio bench of `nop bench`'s live reference, and
+            # pkg-config, the C compiler and the compiled C caller of its C ABI row.
+            allowed = (name == "machine.py" and text.startswith("subprocess.run(['git'")) or name in ("pinocchio_ref.py", "c_abi_ref.py")
             if not allowed:
                 found.append(f"{name}: {text[:80]}")
     return found

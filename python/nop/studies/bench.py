@@ -662,7 +662,7 @@ def format_compensator(r: dict[str, Any]) -> str:
     estimated = r.get("estimated")
     if estimated is None:
         lines += [f"| {name} | {value:.2f} |" for name, value in rows]
-        return "\n".join(lines)
+        return "\n".join(lines + _format_c_abi(r))
     lo, hi = estimated["delay_range"]
     keys = [
         "tick_median_us",
@@ -678,7 +678,33 @@ def format_compensator(r: dict[str, Any]) -> str:
     for (name, value), key in zip(rows, keys):
         other = estimated[key]
         lines.append(f"| {name} | {value:.2f} | {other:.2f} | {other / value:.2f}× |")
-    return "\n".join(lines)
+    return "\n".join(lines + _format_c_abi(r))
+
+
+def _format_c_abi(r: dict[str, Any]) -> list[str]:
+    """The C caller's lines below the compensator's table (told D), or why it was not measured."""
+    c = r.get("c_abi")
+    if c is None:
+        return []
+    if not c["measured"]:
+        return ["", f"nop's C ABI from C: not measured ({c['why']})"]
+    same = "bit for bit the same as Python's" if c["commands_equal_python"] else "NOT the same as Python's"
+    return [
+        "",
+        f"nop's C ABI from C (told D, the same ticks and measurements, libnop in {c['library']}; commands {same}):",
+        "",
+        "| call | from C, µs | from Python, µs | Python / C |",
+        "| --- | --- | --- | --- |",
+        *(
+            f"| {name} | {c[key]:.2f} | {r[key]:.2f} | {r[key] / c[key]:.1f}× |"
+            for name, key in (
+                ("every tick (measure when sampled + command), median", "tick_median_us"),
+                ("every tick, p99", "tick_p99_us"),
+                ("command only, median", "command_only_median_us"),
+                ("sample ticks, median", "sample_tick_median_us"),
+            )
+        ),
+    ]
 
 
 @dataclass(frozen=True)
@@ -760,6 +786,7 @@ def compensator_overhead(  # noqa: PLR0913 — the benchmark's documented knobs
     seed: int = 0,
     cpu: int | None = None,
     delay_range: tuple[float, float] | None = None,
+    c_abi: bool = True,
 ) -> dict[str, Any]:
     """The cost of `nop.Compensator` called from Python, one tick at a time.
 
@@ -772,7 +799,12 @@ def compensator_overhead(  # noqa: PLR0913 — the benchmark's documented knobs
     conversion, the lock, GIL release, the returned array. Pinned to one core
     (`cpu`, default the last one this process may use). Returns medians and p99
     in µs over all ticks and over the sample ticks alone. With `delay_range` the
-    compensator estimates the delay within it (the plant's is still the config's)."""
+    compensator estimates the delay within it (the plant's is still the config's).
+
+    With `c_abi` (and no `delay_range`: the C ABI does not estimate delays) the same ticks, with
+    the same measurements, run next through nop's C ABI from a C program on the same core
+    (`nop.studies.c_abi_ref`): ``c_abi`` holds its medians, whether its commands equal Python's
+    bit for bit, or why it was not measured."""
     import os
 
     cfg = Config(predictor_step=predictor_step, duration=duration)
@@ -793,11 +825,13 @@ def compensator_overhead(  # noqa: PLR0913 — the benchmark's documented knobs
         os.sched_setaffinity(0, {cpu if cpu is not None else max(allowed)})
     ticks = np.empty(steps)
     is_sample = np.zeros(steps, dtype=bool)
+    # The noise of each measurement, drawn in tick order (the C caller adds the same).
+    noise = {k: sigma * rng.standard_normal(2 * n) for k in sorted(sample_steps)}
     try:
         clock = time.perf_counter_ns
         for k in range(steps):
             t = k * dt
-            meas = x + sigma * rng.standard_normal(2 * n) if k in sample_steps else None
+            meas = x + noise[k] if k in sample_steps else None
             start = clock()
             if meas is not None:
                 comp.measure(t, meas)
@@ -806,6 +840,7 @@ def compensator_overhead(  # noqa: PLR0913 — the benchmark's documented knobs
             is_sample[k] = meas is not None
             sent.append(u)
             x = robot.rk4_step(x, sent[k - d] if k >= d else hold, dt)
+        from_c = _c_abi_ticks(cfg, steps, noise, n, np.array(sent), is_sample) if c_abi and delay_range is None else None
     finally:
         if allowed is not None:
             os.sched_setaffinity(0, allowed)
@@ -829,4 +864,34 @@ def compensator_overhead(  # noqa: PLR0913 — the benchmark's documented knobs
         "timer": "Python perf_counter_ns around measure + command, per tick; Rust's own timers for the Rust share",
         "provenance": provenance(),
         "config": cfg.to_dict(),
+        **({"c_abi": from_c} if from_c is not None else {}),
+    }
+
+
+def _c_abi_ticks(cfg: Config, steps: int, noise: dict[int, np.ndarray], n: int, sent: np.ndarray, is_sample: np.ndarray) -> dict[str, Any]:
+    """The ticks of `compensator_overhead` through the C ABI from C (`nop.studies.c_abi_ref`): medians
+    in µs and whether its commands equal Python's `sent` bit for bit; or why it was not measured."""
+    from nop.studies import c_abi_ref
+
+    try:
+        build = c_abi_ref.build()
+    except c_abi_ref.Unavailable as e:
+        return {"measured": False, "why": str(e)}
+    try:
+        out = c_abi_ref.run(build, cfg.to_json(), steps, noise, n)
+    except c_abi_ref.Unavailable as e:
+        return {"measured": False, "why": str(e)}
+    finally:
+        build.close()
+    ticks = out["tick_ns"] * 1e-3  # µs
+    return {
+        "measured": True,
+        "tick_median_us": float(np.median(ticks)),
+        "tick_p99_us": float(np.percentile(ticks, 99)),
+        "command_only_median_us": float(np.median(ticks[~is_sample])),
+        "sample_tick_median_us": float(np.median(ticks[is_sample])),
+        "commands_equal_python": bool(np.array_equal(out["commands"].view(np.uint64), sent.view(np.uint64))),
+        "library": build.libdir,
+        "compiler": build.compiler,
+        "timer": "C clock_gettime(CLOCK_MONOTONIC) around nop_compensator_measure + nop_compensator_command, per tick",
     }
