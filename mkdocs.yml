@@ -51,6 +51,7 @@ nav:
       - Install: guide/install.md
       - The delayed loop: guide/delayed-loop.md
       - Your own loop: guide/own-loop.md
+      - C and C++: guide/c-abi.md
       - Predictors: guide/predictors.md
       - The plant is not the model: guide/plant-model.md
       - Under a wrong model: guide/adaptation.md
