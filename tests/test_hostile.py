@@ -708,3 +708,62 @@ def test_an_unreachable_ray_address_fails_fast_with_one_line(tmp_path) -> None:
     assert r.returncode == 2, r.stderr
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and "127.0.0.1:1" in lines[0] and "Traceback" not in r.stderr, r.stderr
+
+
+def test_wrong_types_negative_counts_and_meaningless_arguments_are_typed_errors_naming_them() -> None:
+    """Issue 40, finding "raw exceptions name nothing": every public call's argument of the wrong
+    type, a negative or too large count, or an argument the choice makes meaningless is a nop
+    error naming it, never a bare TypeError, OverflowError or AttributeError."""
+    import pytest as _pytest
+
+    from nop.adapters.gym import DelayedArmEnv, DelayedArmVecEnv
+    from nop.adapters.mujoco_plant import MujocoPlant
+    from nop.adapters.ros import JointStateAdapter
+
+    robot, short = nop.Robot.xarm6(), nop.Config(duration=0.1)
+
+    def comp() -> nop.Compensator:
+        return nop.Compensator(robot=robot, config=short)
+
+    configs = {
+        "threads": [
+            lambda: nop.Compensator(threads=-1),
+            lambda: nop.Compensator(threads="2"),
+            lambda: nop.Compensator(threads=300),
+            lambda: nop.simulate(config=short, threads=-1),
+            lambda: nop.simulate(config=short, threads=10_000),
+            lambda: nop.rollouts(n=2, threads=-2),
+            lambda: DelayedArmVecEnv(4, threads=-1),
+        ],
+        "num_envs": [lambda: DelayedArmVecEnv(-1), lambda: DelayedArmVecEnv("4"), lambda: DelayedArmVecEnv(True)],
+        "robot": [lambda: nop.Compensator(robot="xarm6"), lambda: nop.simulate(robot="xarm6", config=short), lambda: MujocoPlant(robot=3)],
+        "config": [lambda: nop.Compensator(config="x"), lambda: DelayedArmEnv(config="x")],
+        "sampling": [lambda: nop.simulate(sampling="paper", config=short)],
+        "model": [
+            lambda: nop.Compensator(predictor="numerical", model="models/xarm6_case2.onnx"),
+            lambda: nop.simulate(config=short, model="models/xarm6_case2.onnx"),
+        ],
+        "path": [lambda: nop.Robot.from_urdf(None), lambda: nop.Robot.from_urdf(123), lambda: nop.Dataset.load(None)],
+        "locked_joints": [lambda: nop.Robot.from_urdf(nop.Robot.xarm6().source, locked_joints=[1])],
+        "urdf": [lambda: MujocoPlant(123)],
+        "compensator": [lambda: JointStateAdapter("comp")],
+        "dt": [lambda: robot.rk4_step(np.zeros(12), np.zeros(6), "x"), lambda: robot.stable_substeps(None)],
+        "h": [lambda: nop.Sampling.uniform("x")],
+    }
+    for field, calls in configs.items():
+        for call in calls:
+            with _pytest.raises(nop.ConfigError) as e:
+                call()
+            assert e.value.field == field, (field, str(e.value))
+    for call in (lambda c: c.measure("0", np.zeros(12)), lambda c: c.command(None), lambda c: c.predict(True), lambda c: c.record([0.1], np.zeros(6))):
+        with _pytest.raises(nop.InputError, match="^input error: t: a time in seconds"):
+            call(comp())
+    # A finite setpoint whose torque overflows is refused, and the command before it stands.
+    c = comp()
+    c.measure(0.0, np.zeros(12))
+    first = c.command_to(0.0, np.zeros(18)).copy()
+    with _pytest.raises(nop.InputError) as e:
+        c.command_to(0.001, np.full(18, 1e308))
+    assert "desired" in str(e.value) and "finite" in str(e.value)
+    # The refused call sent nothing: tick 1 can still be commanded.
+    assert np.isfinite(first).all() and np.isfinite(c.command_to(0.001, np.zeros(18))).all()

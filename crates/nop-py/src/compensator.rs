@@ -13,6 +13,7 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
 use crate::arrays::{read_rows, to_numpy};
+use crate::convert::{Arg, Threads, Time};
 use crate::errors::IntoPyResult;
 use crate::params::PyConfig;
 use crate::robot::PyRobot;
@@ -87,15 +88,16 @@ impl PyCompensator {
     /// online adaptation of the model (True: the defaults; a dict of
     /// ``nop.describe_adaptation_options()``'s fields; None: none).
     #[new]
-    #[pyo3(signature = (robot=None, config=None, predictor=None, model=None, threads=1, reference=None, guard=None, max_measurement_age=None, time_calls=None, initial_input=None, adapt=None, delay_range=None, per_input=false, delay_options=None))]
+    #[pyo3(signature = (robot=None, config=None, predictor=None, model=None, threads=Threads(1), reference=None, guard=None, max_measurement_age=None, time_calls=None, initial_input=None, adapt=None, delay_range=None, per_input=false, delay_options=None))]
+    #[pyo3(text_signature = "(robot=None, config=None, predictor=None, model=None, threads=1, reference=None, guard=None, max_measurement_age=None, time_calls=None, initial_input=None, adapt=None, delay_range=None, per_input=False, delay_options=None)")]
     #[allow(clippy::too_many_arguments)] // the Python signature
     fn new(
         py: Python<'_>,
-        robot: Option<PyRef<'_, PyRobot>>,
-        config: Option<PyRef<'_, PyConfig>>,
+        robot: Option<Arg<'_, PyRobot>>,
+        config: Option<Arg<'_, PyConfig>>,
         predictor: Option<&Bound<'_, PyAny>>,
         model: Option<PathBuf>,
-        threads: usize,
+        threads: Threads,
         reference: Option<(Bound<'_, PyAny>, Bound<'_, PyAny>, Bound<'_, PyAny>)>,
         guard: Option<bool>,
         max_measurement_age: Option<f64>,
@@ -124,7 +126,7 @@ impl PyCompensator {
             })?,
         };
         let name = with_guard_default(&predictor, guard).py(py)?;
-        let (p, card) = make_predictor(py, &name, &config, model, threads)?;
+        let (p, card) = make_predictor(py, &name, &config, model, threads.0)?;
         let reference = match reference {
             None => Reference::from_config(&config, &robot),
             Some(arrays) => reference_table(py, &config, robot.nv(), p.reference_lookahead_steps(), arrays)?,
@@ -152,7 +154,8 @@ impl PyCompensator {
     /// Returns True when it was used; False when it was older than the
     /// newest one used or than ``max_measurement_age`` (ignored, counted in
     /// ``stats``). A late one is predicted at t and flowed forward.
-    fn measure(&self, py: Python<'_>, t: f64, x: &Bound<'_, PyAny>) -> PyResult<bool> {
+    fn measure(&self, py: Python<'_>, t: Time, x: &Bound<'_, PyAny>) -> PyResult<bool> {
+        let Time(t) = t;
         with_vector(py, x, "x", 2 * self.nv, |x| self.with(py, |c| c.measure(t, x)))?.py(py)
     }
 
@@ -160,26 +163,30 @@ impl PyCompensator {
     /// against the reference (nv). Two commands in one tick, or a time
     /// before the current tick, are an ``InputError`` that changes nothing;
     /// a tick with no command holds the previous input.
-    fn command<'py>(&self, py: Python<'py>, t: f64) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    fn command<'py>(&self, py: Python<'py>, t: Time) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let Time(t) = t;
         let u = self.with(py, |c| c.command(t).map(|u| u.to_vec())).py(py)?;
         Ok(PyArray1::from_vec(py, u))
     }
 
     /// The input to send at time `t` against the setpoint `desired` =
     /// [q_d, q̇_d, q̈_d] (3nv) at the time Ẑ predicts, t + D.
-    fn command_to<'py>(&self, py: Python<'py>, t: f64, desired: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    fn command_to<'py>(&self, py: Python<'py>, t: Time, desired: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let Time(t) = t;
         let u = with_vector(py, desired, "desired", 3 * self.nv, |d| self.with(py, |c| c.command_to(t, d).map(|u| u.to_vec())))?.py(py)?;
         Ok(PyArray1::from_vec(py, u))
     }
 
     /// Predict-only mode (your own controller): Ẑ(t) ≈ X(t + D) (2nv), before ``record`` of the same tick.
-    fn predict<'py>(&self, py: Python<'py>, t: f64) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    fn predict<'py>(&self, py: Python<'py>, t: Time) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let Time(t) = t;
         let z = self.with(py, |c| c.predict(t).map(|z| z.to_vec())).py(py)?;
         Ok(PyArray1::from_vec(py, z))
     }
 
     /// Predict-only mode: record the input `u` (nv) your controller sent at time `t`.
-    fn record(&self, py: Python<'_>, t: f64, u: &Bound<'_, PyAny>) -> PyResult<()> {
+    fn record(&self, py: Python<'_>, t: Time, u: &Bound<'_, PyAny>) -> PyResult<()> {
+        let Time(t) = t;
         with_vector(py, u, "u", self.nv, |u| self.with(py, |c| c.record(t, u)))?.py(py)
     }
 

@@ -7,6 +7,7 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
 use crate::arrays::read_rows;
+use crate::convert::{Arg, Threads};
 use crate::errors::IntoPyResult;
 use crate::params::{PyConfig, PyRolloutOptions};
 use crate::robot::PyRobot;
@@ -63,11 +64,11 @@ fn run<'py, T: Store + Element>(py: Python<'py>, job: Job<'_>, progress: Option<
 #[allow(clippy::too_many_arguments)] // the Python signature of nop.rollouts' core
 pub fn rollouts<'py>(
     py: Python<'py>,
-    robot: &PyRobot,
-    config: &PyConfig,
+    robot: Arg<'py, PyRobot>,
+    config: Arg<'py, PyConfig>,
     options: &PyRolloutOptions,
     seed: &Bound<'py, PyAny>,
-    threads: Option<usize>,
+    threads: Option<Threads>,
     float32: bool,
     progress: Option<Bound<'py, PyAny>>,
     plant: Option<PyRef<'py, PyRobot>>,
@@ -81,7 +82,7 @@ pub fn rollouts<'py>(
         config: &config.inner,
         options: &options.inner,
         seed,
-        threads,
+        threads: threads.map(|t| t.0),
         range: rollout_range.map(|(start, end)| start..end),
     };
     if float32 {

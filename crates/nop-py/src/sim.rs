@@ -11,6 +11,7 @@ use pyo3::types::PyDict;
 
 use crate::arrays::{read_rows, to_numpy};
 use crate::convert::seed as seed_of;
+use crate::convert::{Arg, Threads, H};
 use crate::errors::{config_error, shape_error, IntoPyResult};
 use crate::params::PyConfig;
 use crate::robot::PyRobot;
@@ -35,7 +36,8 @@ fn check(py: Python<'_>, s: sim::Sampling) -> PyResult<PySampling> {
 impl PySampling {
     /// A measurement every `h` seconds.
     #[staticmethod]
-    fn uniform(py: Python<'_>, h: f64) -> PyResult<Self> {
+    fn uniform(py: Python<'_>, h: H) -> PyResult<Self> {
+        let h = h.0;
         check(py, sim::Sampling::Uniform { h })
     }
 
@@ -216,19 +218,20 @@ pub fn desired_states<'py>(py: Python<'py>, robot: &PyRobot, config: &PyConfig, 
 
 /// Run one closed loop; returns a dict of arrays and what the run used (see `nop.simulate`).
 #[pyfunction]
-#[pyo3(signature = (robot, config, predictor, sampling=None, seed=None, reference=None, model=None, threads=1, model_robot=None, adapt=None, delay_range=None, per_input=false, delay_options=None, plant_delay=None, plant_step=None, x0=None, guard=None))]
+#[pyo3(signature = (robot, config, predictor, sampling=None, seed=None, reference=None, model=None, threads=Threads(1), model_robot=None, adapt=None, delay_range=None, per_input=false, delay_options=None, plant_delay=None, plant_step=None, x0=None, guard=None))]
+#[pyo3(text_signature = "(robot, config, predictor, sampling=None, seed=None, reference=None, model=None, threads=1, model_robot=None, adapt=None, delay_range=None, per_input=False, delay_options=None, plant_delay=None, plant_step=None, x0=None, guard=None)")]
 #[allow(clippy::too_many_arguments)] // the Python signature of nop.simulate
 pub fn simulate<'py>(
     py: Python<'py>,
-    robot: &PyRobot,
-    config: &PyConfig,
+    robot: Arg<'py, PyRobot>,
+    config: Arg<'py, PyConfig>,
     predictor: &str,
-    sampling: Option<PySampling>,
+    sampling: Option<Arg<'py, PySampling>>,
     seed: Option<&Bound<'py, PyAny>>,
     reference: Option<(Bound<'py, PyAny>, Bound<'py, PyAny>, Bound<'py, PyAny>)>,
     model: Option<PathBuf>,
-    threads: usize,
-    model_robot: Option<PyRef<'py, PyRobot>>,
+    threads: Threads,
+    model_robot: Option<Arg<'py, PyRobot>>,
     adapt: Option<Bound<'py, PyAny>>,
     delay_range: Option<Bound<'py, PyAny>>,
     per_input: bool,
@@ -256,6 +259,7 @@ pub fn simulate<'py>(
         (None, None) => predictor.to_string(),
         _ => registry::with_guard_default(predictor, guard).py(py)?,
     };
+    let Threads(threads) = threads;
     let (mut p, card) = make_predictor(py, &predictor, &config, model, threads)?;
     let x0 = match &x0 {
         Some(x) => Some(read_rows(py, x, "x0", 2 * nominal.nv()).and_then(|r| {
@@ -269,7 +273,7 @@ pub fn simulate<'py>(
     };
     // Case 1 reads its horizon between samples: by default a sample every h.
     let sampling = match (sampling, &card) {
-        (Some(s), _) => s.inner,
+        (Some(s), _) => s.inner.clone(),
         (None, Some(c)) if c.case == 1 => sim::Sampling::Uniform { h: c.horizon },
         (None, _) => sim::Sampling::paper(),
     };

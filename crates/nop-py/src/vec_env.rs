@@ -11,6 +11,7 @@ use pyo3::types::PyDict;
 
 use crate::arrays::{read_array, to_numpy};
 use crate::convert::seed as seed_of;
+use crate::convert::{Arg, NumEnvs, Threads};
 use crate::errors::{shape_error, IntoPyResult};
 use crate::params::PyConfig;
 use crate::robot::PyRobot;
@@ -70,15 +71,16 @@ impl PyVecEnv {
     /// (``VecArmEnv.describe_options()``; None: the default). Arms are numbered
     /// from `first_index` (their random streams).
     #[new]
-    #[pyo3(signature = (robot=None, config=None, sampling=None, num_envs=1, threads=1, residual=None, action_repeat=None, observe_inputs=None, observe_prediction=None, termination_cost=None, plant=None, first_index=0, delay_range=None))]
+    #[pyo3(signature = (robot=None, config=None, sampling=None, num_envs=NumEnvs(1), threads=Threads(1), residual=None, action_repeat=None, observe_inputs=None, observe_prediction=None, termination_cost=None, plant=None, first_index=0, delay_range=None))]
+    #[pyo3(text_signature = "(robot=None, config=None, sampling=None, num_envs=1, threads=1, residual=None, action_repeat=None, observe_inputs=None, observe_prediction=None, termination_cost=None, plant=None, first_index=0, delay_range=None)")]
     #[allow(clippy::too_many_arguments)] // the Python signature
     fn new(
         py: Python<'_>,
-        robot: Option<PyRef<'_, PyRobot>>,
-        config: Option<PyRef<'_, PyConfig>>,
-        sampling: Option<PySampling>,
-        num_envs: usize,
-        threads: usize,
+        robot: Option<Arg<'_, PyRobot>>,
+        config: Option<Arg<'_, PyConfig>>,
+        sampling: Option<Arg<'_, PySampling>>,
+        num_envs: NumEnvs,
+        threads: Threads,
         residual: Option<bool>,
         action_repeat: Option<usize>,
         observe_inputs: Option<bool>,
@@ -91,7 +93,8 @@ impl PyVecEnv {
         let model = robot.map(|r| r.model.clone()).unwrap_or_else(|| std::sync::Arc::new(nop_core::robot::bundled::xarm6()));
         let plant = plant.map(|p| p.model.clone());
         let config = config.map(|c| c.inner.clone()).unwrap_or_default();
-        let sampling = sampling.map(|s| s.inner).unwrap_or_else(nop_core::sim::Sampling::paper);
+        let sampling = sampling.map(|s| s.inner.clone()).unwrap_or_else(nop_core::sim::Sampling::paper);
+        let (NumEnvs(num_envs), Threads(threads)) = (num_envs, threads);
         let d = EnvOptions::default();
         let options = EnvOptions {
             residual: residual.unwrap_or(d.residual),

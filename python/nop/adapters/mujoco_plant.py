@@ -171,6 +171,10 @@ def _bundled_xarm6() -> str:
 
 def _resolve(urdf: str | os.PathLike[str] | None, robot: Robot | None) -> tuple[str, str, Robot]:
     """(source name, URDF text, nop's model of it) from a path, a robot, both or neither (the xArm6)."""
+    if urdf is not None and not isinstance(urdf, (str, os.PathLike)):
+        raise config_error("urdf", repr(urdf), "a URDF file path (a str or an os.PathLike), or None with robot=")
+    if robot is not None and not isinstance(robot, Robot):
+        raise config_error("robot", repr(robot), "a nop.Robot (nop.Robot.xarm6(), nop.Robot.from_urdf(path))")
     if urdf is not None:
         path = Path(urdf).expanduser().resolve()
         try:

@@ -144,6 +144,8 @@ class JointStateAdapter:
     """
 
     def __init__(self, compensator: _core.Compensator, t0: Any = 0.0, ignore: Iterable[str] = ()) -> None:
+        if not isinstance(compensator, _core.Compensator):
+            raise config_error("compensator", repr(compensator), "a nop.Compensator")
         self.compensator = compensator
         seconds = _seconds(t0, "t0")
         if isinstance(seconds, tuple):

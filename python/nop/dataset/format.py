@@ -118,6 +118,8 @@ class Dataset:
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> Dataset:
         """Read a file written by `save`; a truncated or foreign file raises `NopIOError`."""
+        if not isinstance(path, (str, os.PathLike)):
+            raise config_error("path", repr(path), "a file path (a str or an os.PathLike)")
         return cls._read(Path(path), Path(path))
 
     @classmethod

@@ -245,6 +245,8 @@ where
     next_tick: usize,
     started: bool,
     u: Vec<f64>,
+    /// `command_to`'s command before it is checked (a refused one leaves `u` as it was).
+    trial: Vec<f64>,
     applied: Vec<f64>,
     /// The setpoint of [`command_to`](Compensator::command_to) (robot: 3nv).
     desired: Vec<f64>,
@@ -386,6 +388,7 @@ impl<'m, P: Predictor<S>, S: Controlled + 'm> Compensator<'m, P, S> {
             next_tick: 0,
             started: false,
             u: vec![0.0; n],
+            trial: vec![0.0; n],
             applied: vec![0.0; n],
             desired: vec![0.0; desired_len],
             stats: CompensatorStats::default(),
@@ -1118,7 +1121,16 @@ impl<P: Predictor> Compensator<'_, P> {
         self.bring_to(k)?;
         self.desired.copy_from_slice(desired);
         let RobotSide { dynamics, controller, .. } = &mut self.side;
-        controller.command_to(&dynamics.model, &mut dynamics.data, &self.desired, &self.z, &mut self.u);
+        controller.command_to(&dynamics.model, &mut dynamics.data, &self.desired, &self.z, &mut self.trial);
+        if let Some(j) = self.trial.iter().position(|u| !u.is_finite()) {
+            // Finite but huge setpoints overflow κ (inf − inf): refused before anything is sent.
+            let largest = desired.iter().fold(0.0_f64, |m, d| m.max(d.abs()));
+            return Err(NopError::input(
+                "desired",
+                format!("a setpoint whose torque is finite: joint {j}'s command is {} (|desired| up to {largest:e})", self.trial[j]),
+            ));
+        }
+        self.u.copy_from_slice(&self.trial);
         self.push(k);
         if let Some(s) = start {
             self.stats.command_time.add(s.elapsed().as_secs_f64());

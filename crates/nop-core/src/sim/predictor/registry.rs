@@ -31,6 +31,9 @@ pub const GUARD_SUFFIX: &str = "+guard";
 /// The predictors a guard can check (`"case1+guard"`, `"case2+guard"`).
 pub const GUARDABLE: &[&str] = &["case1", "case2"];
 
+/// The predictors that read a model file (`model=`); for the others a model is refused.
+pub const READS_MODEL: &[&str] = &["case1", "case2", "residual"];
+
 /// A model shipped with nop: its key, its file stem in the bundled folder and
 /// the command that trains it.
 #[derive(Clone, Copy, Debug)]
@@ -154,6 +157,15 @@ pub fn make_predictor<P: Plant + 'static>(
     }
     // Case 1 on a system's list is still made when a model is given: the loop refuses it with the reason.
     let listed = names.contains(&name) || (name == "case1" && source.model.is_some());
+    if listed && source.model.is_some() && !READS_MODEL.contains(&name) {
+        // A model file would be silently unused: refuse it by name.
+        let model = source.model.as_deref().map(|p| p.display().to_string()).unwrap_or_default();
+        return Err(NopError::config(
+            "model",
+            model,
+            format!("None for the predictor {name:?} (a model file is read by the neural ones: {})", READS_MODEL.join(", ")),
+        ));
+    }
     let neural = |case: Option<u8>| {
         let op = load_operator(source.model.clone(), if source.model.is_none() { case } else { None }, source)?;
         let card = op.card.clone();
