@@ -758,8 +758,7 @@ def test_wrong_types_negative_counts_and_meaningless_arguments_are_typed_errors_
     for call in (
         lambda c: c.measure("0", np.zeros(12)),
         lambda c: c.command(None),
-    calls = (lambda c: c.measure("0", np.zeros(12)), lambda c: c.command(None), lambda c: c.predict(True), lambda c: c.record([0.1], np.zeros(6)))
-    for call in calls:
+        lambda c: c.predict(True),
         lambda c: c.record([0.1], np.zeros(6)),
     ):
         with _pytest.raises(nop.InputError, match="^input error: t: a time in seconds"):
