@@ -460,8 +460,9 @@ def _identify(a: argparse.Namespace) -> int:
         adapt["scaled_links"] = a.scaled_link
     robot = _robot(a)
     delay_range = tuple(a.delay_range) if a.delay_range else None
+    log = _bag_log(a, robot)
     fit = identify_file(
-        a.log,
+        log if log is not None else a.log,
         robot,
         adapt=adapt,
         momentum_window=a.momentum_window,
@@ -487,6 +488,42 @@ def _identify(a: argparse.Namespace) -> int:
     return 0
 
 
+def _bag_log(a: argparse.Namespace, robot: Any) -> dict[str, Any] | None:
+    """`nop identify BAG`: the bag read into a log (nop.logs.read), its report printed; None for a .npz."""
+    from nop import logs
+    from nop.errors import config_error
+
+    bag_flags = {"--joint-states": a.joint_states, "--commands": a.commands, "--command-joints": a.command_joints, "--applied": a.applied}
+    if not logs.is_bag(a.log):
+        for flag, value in bag_flags.items():
+            if value is not None:
+                raise config_error(flag.lstrip("-").replace("-", "_"), value, f"no {flag} with a .npz log (a bag's topics and joints)")
+        return None
+    topics = {"joint_states": a.joint_states, "commands": a.commands}
+    joints = [j for j in a.command_joints.split(",") if j] if a.command_joints is not None else None
+    log = logs.read(
+        a.log,
+        robot=robot,
+        **{k: v for k, v in topics.items() if v is not None},
+        command_joints=joints,
+        applied=a.applied,
+        dt=a.dt,
+        measurement_stamps=a.measurement_stamps,
+        command_stamps=a.command_stamps,
+    )
+    r = log["metadata"]["bag"]
+    m, c = r["measurements"], r["commands_held"]
+    print(
+        f"read {a.log}: {m['kept']} of {m['messages']} joint states on {r['joint_states']} "
+        f"(stamps moved ≤ {m['max_stamp_offset_s'] * 1e3:.3g} ms to the tick grid; left out: {m['same_tick']} second ones on a tick, "
+        f"{m['before_first_command']} before the first command, {m['after_last_command']} after the last), "
+        f"{c['messages']} commands on {r['commands']} held over {r['ticks']} ticks of {r['dt'] * 1e3:g} ms ({r['dt_from']}; "
+        f"{c['held_ticks']} ticks held, longest {c['longest_hold_s'] * 1e3:.3g} ms)"
+        + (f"; joints skipped: {', '.join(r['skipped_joints'])}" if r["skipped_joints"] else "")
+    )
+    return log
+
+
 def _plain(v: Any) -> Any:
     """`v` with its arrays as lists, nested dicts too (for JSON)."""
     if isinstance(v, dict):
@@ -499,7 +536,37 @@ def _identify_command(sub: Any) -> None:
     ident = sub.add_parser(
         "identify", help="identify a payload, links or dampings from a log (nop.identify.save_log's .npz: measurements and inputs applied)"
     )
-    ident.add_argument("log", metavar="LOG", help="the log (.npz: sample_times, measurements, applied, dt; see nop.identify)")
+    ident.add_argument(
+        "log",
+        metavar="LOG",
+        help="the log: a .npz (sample_times, measurements, applied, dt; see nop.identify) or a bag (a rosbag2 folder, "
+        ".mcap, .db3 or a ROS 1 .bag; nop.logs.read)",
+    )
+    ident.add_argument("--joint-states", default=None, metavar="TOPIC", help="a bag's sensor_msgs/JointState topic (default /joint_states)")
+    ident.add_argument(
+        "--commands",
+        default=None,
+        metavar="TOPIC",
+        help="a bag's effort commands: std_msgs/Float64MultiArray or trajectory_msgs/JointTrajectory (default /effort_controller/commands)",
+    )
+    ident.add_argument(
+        "--command-joints",
+        default=None,
+        metavar="NAMES",
+        help="the joints of the Float64MultiArray commands' values, comma-separated (default the robot's order)",
+    )
+    ident.add_argument("--applied", default=None, metavar="TOPIC", help="a bag's inputs as the plant received them (nop's /nop/applied)")
+    ident.add_argument(
+        "--dt",
+        type=positive_float,
+        default=None,
+        metavar="S",
+        help="a bag's control step, s (default its nop metadata's, else the commands' median spacing)",
+    )
+    ident.add_argument(
+        "--measurement-stamps", choices=("header", "receive"), default="header", help="a bag's joint-state times (default header)"
+    )
+    ident.add_argument("--command-stamps", choices=("header", "receive"), default="receive", help="a bag's command times (default receive)")
     _robot_arguments(ident, models=False)
     ident.add_argument("--no-payload", action="store_true", help="do not estimate a point-mass payload on --payload-link")
     ident.add_argument("--payload-link", default=None, metavar="LINK", help="the payload's link (default the last body)")

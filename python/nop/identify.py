@@ -260,17 +260,10 @@ def save_log(run: Any, path: str | Path, robot: _core.Robot | None = None) -> Pa
     import json
 
     from nop.config import atomic_write_bytes
-    from nop.machine import provenance
-    from nop.simulation import describe_robot
 
     dt = run.config.dt
     ticks = np.rint(np.asarray(run.sample_times, dtype=np.float64) / dt).astype(np.int64)
-    metadata = {"format": LOG_FORMAT, "config": run.config.to_dict(), **provenance()}
-    robot = robot if robot is not None else getattr(run, "robot", None)
-    if robot is not None:
-        metadata["robot"] = describe_robot(robot)
-    elif getattr(run, "joint_names", None) is not None:
-        metadata["robot"] = {"joint_names": list(run.joint_names)}
+    metadata = log_metadata(run, robot)
     buffer = io.BytesIO()
     np.savez(
         buffer,
@@ -286,30 +279,40 @@ def save_log(run: Any, path: str | Path, robot: _core.Robot | None = None) -> Pa
     return path
 
 
+def log_metadata(run: Any, robot: _core.Robot | None = None) -> dict[str, Any]:
+    """A log's ``metadata`` for `run` (`save_log`'s, and `nop.logs.write`'s bag's): the
+    format, the run's config, who wrote it, and the robot it was recorded on (`robot`, else
+    ``run.robot``; else the run's ``joint_names``)."""
+    from nop.machine import provenance
+    from nop.simulation import describe_robot
+
+    metadata: dict[str, Any] = {"format": LOG_FORMAT, "config": run.config.to_dict(), **provenance()}
+    robot = robot if robot is not None else getattr(run, "robot", None)
+    if robot is not None:
+        metadata["robot"] = describe_robot(robot)
+    elif getattr(run, "joint_names", None) is not None:
+        metadata["robot"] = {"joint_names": list(run.joint_names)}
+    return metadata
+
+
 def load_log(path: str | Path) -> dict[str, Any]:
     """A log of the format above: its arrays, ``dt`` as a float and ``metadata`` as a dict.
     A file that is not one (truncated, not a zip, a single ``.npy`` array), an array missing,
     unreadable or not real numbers, a ``dt`` that is not one finite number > 0, or a
     ``metadata`` that is not a JSON object (with ``config`` an object) is a `NopIOError`
-    naming the file and the array or field."""
+    naming the file and the array or field (`check_log`)."""
     import zipfile
 
     from nop.errors import io_error
 
     unreadable = (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile)
-    hint = f"a log holds {list(LOG_ARRAYS)} and 'applied' or 'commanded'; nop.identify.save_log writes one"
     try:
         f = np.load(path, allow_pickle=False)
     except unreadable as e:
         raise io_error(path, f"not a readable .npz log ({e})") from e
     if not isinstance(f, np.lib.npyio.NpzFile):
-        raise io_error(path, f"holds one array (a .npy), not a .npz log ({hint})")
+        raise io_error(path, f"holds one array (a .npy), not a .npz log ({_LOG_HINT})")
     with f:
-        missing = [a for a in LOG_ARRAYS if a not in f.files]
-        if not any(a in f.files for a in LOG_INPUTS):
-            missing.append("applied")
-        if missing:
-            raise io_error(path, f"lacks {missing} ({hint})")
         log: dict[str, Any] = {}
         for name in (*LOG_ARRAYS, *LOG_INPUTS, "metadata"):
             if name not in f.files:
@@ -318,32 +321,68 @@ def load_log(path: str | Path) -> dict[str, Any]:
                 log[name] = f[name]
             except unreadable as e:
                 raise io_error(path, f"{name}: unreadable ({type(e).__name__}: {e}); the file is damaged or truncated") from e
-    for name in (n for n in (*LOG_ARRAYS, *LOG_INPUTS) if n in log):
-        kind = log[name].dtype.kind
-        if kind not in "iuf":
-            raise io_error(path, f"{name}: real numbers expected, got an array of dtype {log[name].dtype}")
+    _missing(path, log)
+    log["metadata"] = _log_metadata(path, log.get("metadata"))
+    return check_log(log, path)
+
+
+_LOG_HINT = f"a log holds {list(LOG_ARRAYS)} and 'applied' or 'commanded'; nop.identify.save_log writes one"
+
+
+def _missing(source: str | Path, log: dict[str, Any]) -> None:
+    from nop.errors import io_error
+
+    missing = [a for a in LOG_ARRAYS if a not in log]
+    if not any(a in log for a in LOG_INPUTS):
+        missing.append("applied")
+    if missing:
+        raise io_error(source, f"lacks {missing} ({_LOG_HINT})")
+
+
+def check_log(log: dict[str, Any], source: str | Path) -> dict[str, Any]:
+    """`log` (the format above as a dict: `load_log`'s, or `nop.logs.read`'s from a bag) checked
+    as a log, with ``dt`` as a float; `source` is the file named in its errors. The one check of
+    the format: an array missing or not real numbers, rows that do not match, a ``dt`` that is
+    not one finite number > 0, or a ``metadata`` that is not a dict (with ``config`` a dict) is
+    a `NopIOError` naming `source` and the array or field."""
+    from nop.errors import io_error
+
+    _missing(source, log)
+    for name in (*LOG_ARRAYS, *LOG_INPUTS):
+        if name in log:
+            log[name] = np.asarray(log[name])
+            kind = log[name].dtype.kind
+            if kind not in "iuf":
+                raise io_error(source, f"{name}: real numbers expected, got an array of dtype {log[name].dtype}")
     times, measurements = log["sample_times"], log["measurements"]
     if times.ndim != 1:
-        raise io_error(path, f"sample_times: shape (S,) expected, got {times.shape}")
+        raise io_error(source, f"sample_times: shape (S,) expected, got {times.shape}")
     if measurements.ndim != 2 or measurements.shape[0] != times.size:
-        raise io_error(path, f"measurements: shape ({times.size}, 2nv), one row per sample time, expected, got {measurements.shape}")
+        raise io_error(source, f"measurements: shape ({times.size}, 2nv), one row per sample time, expected, got {measurements.shape}")
     for name in (n for n in LOG_INPUTS if n in log):
         inputs = log[name]
         if inputs.ndim != 2 or 2 * inputs.shape[1] != measurements.shape[1]:
             raise io_error(
-                path, f"{name}: shape (K, {measurements.shape[1] // 2}), nv per tick as [q, q̇] has 2nv, expected, got {inputs.shape}"
+                source, f"{name}: shape (K, {measurements.shape[1] // 2}), nv per tick as [q, q̇] has 2nv, expected, got {inputs.shape}"
             )
-    dt = log["dt"]
+    dt = np.asarray(log["dt"])
     if dt.shape != () or not np.isfinite(dt) or not dt > 0:
         got = f"shape {dt.shape}" if dt.shape != () else f"{dt.item()!r}"
-        raise io_error(path, f"dt: one finite number > 0 (the control step, s) expected, got {got}")
+        raise io_error(source, f"dt: one finite number > 0 (the control step, s) expected, got {got}")
     log["dt"] = float(dt)
-    log["metadata"] = _log_metadata(path, log.get("metadata"))
+    metadata = log.get("metadata", {})
+    if not isinstance(metadata, dict):
+        raise io_error(source, f"metadata: a JSON object expected, got a {type(metadata).__name__}")
+    config = metadata.get("config")
+    if config is not None and not isinstance(config, dict):
+        raise io_error(source, f"metadata.config: a JSON object (nop.Config.to_dict) expected, got a {type(config).__name__}")
+    log["metadata"] = metadata
     return log
 
 
 def _log_metadata(path: str | Path, raw: np.ndarray | None) -> dict[str, Any]:
-    """A log's ``metadata``: a 0-d string array of a JSON object (``{}`` without one)."""
+    """A log file's ``metadata``: a 0-d string array of a JSON object (``{}`` without one);
+    `check_log` checks its fields."""
     import json
 
     from nop.errors import io_error
@@ -358,9 +397,6 @@ def _log_metadata(path: str | Path, raw: np.ndarray | None) -> dict[str, Any]:
         raise io_error(path, f"metadata: not JSON ({e})") from e
     if not isinstance(metadata, dict):
         raise io_error(path, f"metadata: a JSON object expected, got a {type(metadata).__name__}")
-    config = metadata.get("config")
-    if config is not None and not isinstance(config, dict):
-        raise io_error(path, f"metadata.config: a JSON object (nop.Config.to_dict) expected, got a {type(config).__name__}")
     return metadata
 
 
@@ -436,7 +472,7 @@ def _check_robot(path: str | Path, recorded: Any, robot: _core.Robot) -> None:
 
 
 def identify_file(  # noqa: PLR0913 — the log's identification and its delay's
-    path: str | Path,
+    path: str | Path | dict[str, Any],
     robot: _core.Robot,
     adapt: bool | dict[str, Any] | None = None,
     max_prior_fraction: float | None = None,
@@ -446,7 +482,8 @@ def identify_file(  # noqa: PLR0913 — the log's identification and its delay's
     delay: float | None = None,
     other_robot: bool = False,
 ) -> dict[str, Any]:
-    """`identify_log` on a log file (`load_log`), with the config it records (or the
+    """`identify_log` on a log file (`load_log`), or on a log already read (a dict of the same
+    arrays: `nop.logs.read`'s from a bag, checked by `check_log`), with the config it records (or the
     defaults at its dt). A recorded config that is not one, or whose dt is not the log's,
     is a `NopIOError` naming the file and the field. A log whose recorded robot
     (``metadata.robot``: its name or joint names) is not `robot`'s is a `ConfigError`
@@ -461,7 +498,14 @@ def identify_file(  # noqa: PLR0913 — the log's identification and its delay's
     delay). Without either, the log's ``applied`` inputs are used."""
     from nop.errors import ConfigError, config_error, io_error
 
-    log = load_log(path)
+    if isinstance(path, dict):
+        # A log already read (nop.logs.read: a bag), named in errors by the file it came from.
+        metadata = path.get("metadata")
+        bag = metadata.get("bag") if isinstance(metadata, dict) else None
+        log, path = path, str(bag["path"]) if isinstance(bag, dict) and "path" in bag else "the log"
+        log = check_log(log, path)
+    else:
+        log = load_log(path)
     if not other_robot:
         _check_robot(path, log["metadata"].get("robot"), robot)
     recorded = log["metadata"].get("config")
@@ -501,12 +545,14 @@ def identify_file(  # noqa: PLR0913 — the log's identification and its delay's
 __all__ = [
     "Identification",
     "applied_from_commanded",
+    "check_log",
     "identify",
     "identify_delay",
     "identify_file",
     "identify_log",
     "identify_run",
     "load_log",
+    "log_metadata",
     "save_log",
     "samples_from_run",
 ]
