@@ -299,3 +299,16 @@ def test_bags_nop_cannot_read_are_typed_errors_naming_the_topic_or_file(short_ru
     with pytest.raises(nop.ConfigError) as e:
         logs.read(good, robot=robot, dt=-1.0)
     assert e.value.field == "dt"
+
+
+def test_nop_demo_writes_its_case2_run_as_a_bag(tmp_path, capsys) -> None:
+    from nop.cli import main
+
+    bag = tmp_path / "demo.mcap"
+    assert main(["demo", "--duration", "1", "--out", str(tmp_path / "demo"), "--bag", str(bag)]) == 0
+    assert f"wrote {bag}: the Case 2 run as a rosbag2" in capsys.readouterr().out
+    robot = nop.Robot.xarm6()
+    log = logs.read(bag, robot=robot, applied=logs.TOPICS["applied"])
+    run = nop.simulate(robot=robot, config=nop.Config(duration=1.0), seed=0, predictor="case2")
+    assert np.array_equal(log["commanded"], run.u_cmd) and np.array_equal(log["applied"], run.u_applied)
+    assert np.array_equal(log["sample_times"], run.sample_times)

@@ -171,7 +171,9 @@ def _demo(a: argparse.Namespace) -> int:
 
     start = time.perf_counter()
     plant = None if a.plant == "nop" else a.plant
-    options = DemoOptions(Path(a.out), a.duration, a.seed, a.noise_std, a.urdf, a.models, plant, locks(a))
+    options = DemoOptions(
+        Path(a.out), a.duration, a.seed, a.noise_std, a.urdf, a.models, plant, locks(a), bag=Path(a.bag) if a.bag else None
+    )
     result = run(options)
     print()
     _print_table(result)
@@ -182,6 +184,9 @@ def _demo(a: argparse.Namespace) -> int:
         f"inside the loop, one core; wrote {options.out}/figure.png, figure.pdf, results.json, table.md in "
         f"{time.perf_counter() - start:.1f} s)"
     )
+    if "bag" in result.data:
+        b = result.data["bag"]
+        print(f"wrote {b['path']}: the {b['method']} run as a rosbag2 (MCAP; topics {', '.join(b['topics'].values())})")
     return 0
 
 
@@ -310,6 +315,12 @@ def _demo_command(sub: Any, paper: Any) -> None:
         choices=["nop", "mujoco", "mujoco-balanced"],
         default="nop",
         help="the plant: nop's RK4 (default), or MuJoCo on the same URDF (pip install mujoco; the xArm6 needs mujoco-balanced)",
+    )
+    demo.add_argument(
+        "--bag",
+        default=None,
+        metavar="PATH",
+        help="also write the Case 2 run as a rosbag2 folder PATH (MCAP: joint states, commands, Ẑ, reference; nop.logs.write)",
     )
     demo.set_defaults(func=_demo)
 

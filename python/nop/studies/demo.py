@@ -76,6 +76,9 @@ class DemoOptions:
     plant: str | None = None
     lock: dict[str, float] | None = None
     progress: bool = True
+    bag: Path | None = None
+    """Also write the Case 2 run (the Numerical one without a Case 2 model) as a rosbag2
+    folder here (`nop.logs.write`; ``.mcap`` … a folder, MCAP storage; ``nop demo --bag``)."""
 
 
 @dataclass
@@ -112,11 +115,11 @@ def run(options: DemoOptions) -> DemoResult:
             f"σ = {noise_std:g}, seed {options.seed}" + (f", plant {options.plant}" if options.plant else "")
         )
     return experiment(
-        options.out, options.duration, options.seed, options.progress, options.noise_std, robot, options.models, options.plant
+        options.out, options.duration, options.seed, options.progress, options.noise_std, robot, options.models, options.plant, options.bag
     )
 
 
-def experiment(
+def experiment(  # noqa: PLR0913 — the experiment's options one by one (DemoOptions' fields), as its callers pass them
     out: Path,
     duration: float | None = None,
     seed: int = 0,
@@ -125,11 +128,13 @@ def experiment(
     robot=None,
     models: str | Path | None = None,
     plant: Any = None,
+    bag: Path | None = None,
 ) -> DemoResult:
     """The paper's experiment on `robot` (default the bundled xArm6) with the models of the
     folder `models` (default the bundled ones); `duration` and `noise_std` (σ on q and q̇)
     default to `Config()`'s, the torque clip to the robot's URDF effort limits for a robot
-    of your own (`Config.for_robot`)."""
+    of your own (`Config.for_robot`). With `bag`, the Case 2 run (else the Numerical one) is
+    also written there as a rosbag2 (`nop.logs.write`), named in ``data["bag"]``."""
     from nop import Robot, runtime_info
     from nop.studies import plots
 
@@ -173,6 +178,12 @@ def experiment(
         "onnxruntime": runtime_info(),
         "provenance": provenance(),
     }
+    if bag is not None:
+        from nop import logs
+
+        method = "Case 2" if "Case 2" in runs else "Numerical"
+        result["bag"] = {"path": str(logs.write(runs[method], bag, robot=robot)), "method": method, "topics": dict(logs.TOPICS)}
+        files = [*files, Path(bag)]
     atomic_write_text(out / "results.json", json.dumps(result, indent=2))
     atomic_write_text(out / "table.md", table + "\n")
     return DemoResult(result, table, [*files, out / "results.json", out / "table.md"])
