@@ -1,8 +1,9 @@
 """Train a policy on nop's delayed arm with Stable-Baselines3 (PPO), a few minutes on a CPU.
 
-    pip install stable-baselines3      # not in any of nop's extras (it brings PyTorch)
+    pip install nop[sb3]                            # Stable-Baselines3 (it brings PyTorch)
     python examples/sb3_train.py                    # 100 000 steps, about 3 minutes on 2 cores
-    python examples/sb3_train.py --timesteps 4096   # a smoke run
+    python examples/sb3_train.py --timesteps 2048 --eval-episodes 1   # a smoke run (tests/test_sb3.py runs it)
+    python examples/sb3_train.py --vec nop          # the arms in one Rust call (nop.adapters.sb3)
 
 The task: the paper's xArm6 with an input delay D = 0.2 s, measured every 20 to 100 ms with
 noise, tracking the paper's sinusoid. The policy acts every 10 ms (``action_repeat=10``) with a
@@ -14,7 +15,11 @@ at t + D and Ẑ (``observe_inputs=False`` keeps the observation at 43 values:
 so the baseline printed first is nop's predictor feedback alone. ``--action torque`` learns the
 whole torque instead (much harder: expect no useful policy in minutes).
 
-Not a test: nothing here runs in CI. See docs/guide/gymnasium.md.
+``--vec dummy`` (the default) gives SB3 one Python env per arm (``make_vec_env``: SB3's
+``DummyVecEnv``); ``--vec nop`` the arms of ``DelayedArmVecEnv`` stepped together in Rust,
+through ``nop.adapters.sb3.DelayedArmSB3VecEnv``. ``make test`` runs a smoke run of both
+(tests/test_sb3.py); the figures of a full run are not checked there. See
+docs/guide/gymnasium.md.
 """
 
 from __future__ import annotations
@@ -77,6 +82,8 @@ def main() -> None:
         help="unit action as a fraction of nop's largest torque per joint (default 0.2; try 2 with --action torque)",
     )
     p.add_argument("--envs", type=int, default=4)
+    p.add_argument("--vec", choices=("dummy", "nop"), default="dummy", help="SB3's DummyVecEnv of single envs, or nop's vector env")
+    p.add_argument("--eval-episodes", type=int, default=3, help="evaluation episodes before and after training (default 3)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--verbose", type=int, default=0, help="Stable-Baselines3's verbosity (1: training statistics)")
     a = p.parse_args()
@@ -85,7 +92,7 @@ def main() -> None:
         from stable_baselines3.common.env_util import make_vec_env
         from stable_baselines3.common.vec_env import VecNormalize
     except ImportError as e:
-        raise SystemExit("this example needs Stable-Baselines3: pip install stable-baselines3") from e
+        raise SystemExit("this example needs Stable-Baselines3: pip install nop[sb3]") from e
     import torch
 
     torch.set_num_threads(1)  # small networks: more threads only contend with the environments
@@ -93,12 +100,29 @@ def main() -> None:
     zero = lambda obs: np.zeros(6)  # noqa: E731
     scale = torque_scale(a.scale)
     evaluation = make_env(a.action, scale, 10_000)
-    rms, ended = rms_tracking(evaluation, zero, 3, 10_000)
+    episodes = a.eval_episodes
+    rms, ended = rms_tracking(evaluation, zero, episodes, 10_000)
     what = "nop alone" if a.action == "residual" else "no torque"
-    print(f"zero action ({what}): RMS tracking {rms:.4f}, {ended} of 3 evaluation episodes terminated")
+    print(f"zero action ({what}): RMS tracking {rms:.4f}, {ended} of {episodes} evaluation episodes terminated")
 
+    if a.vec == "nop":
+        from nop.adapters.sb3 import DelayedArmSB3VecEnv
+
+        vec = DelayedArmSB3VecEnv(
+            num_envs=a.envs,
+            threads=min(2, a.envs),
+            config=nop.Config(duration=2.0),
+            action=a.action,
+            action_repeat=10,
+            observe_inputs=False,
+            observe_prediction=True,
+            scale=scale,
+        )
+        vec.seed(a.seed)
+    else:
+        vec = make_vec_env(lambda: make_env(a.action, scale, a.seed), n_envs=a.envs, seed=a.seed)
     # Observations and returns normalised by running statistics (the returns are large sums).
-    envs = VecNormalize(make_vec_env(lambda: make_env(a.action, scale, a.seed), n_envs=a.envs, seed=a.seed), gamma=0.98)
+    envs = VecNormalize(vec, gamma=0.98)
     # Small corrections to begin with (exp(-2) ≈ 0.14 of `scale`): random ±scale torques would
     # shake the light wrist joints off the reference before anything is learned.
     kwargs = {"log_std_init": -2.0, "net_arch": [64, 64]}
@@ -111,8 +135,8 @@ def main() -> None:
 
     envs.training = False
     policy = lambda obs: model.predict(envs.normalize_obs(obs), deterministic=True)[0]  # noqa: E731
-    rms, ended = rms_tracking(evaluation, policy, 3, 10_000)
-    print(f"trained policy: RMS tracking {rms:.4f}, {ended} of 3 terminated (the same evaluation episodes)")
+    rms, ended = rms_tracking(evaluation, policy, episodes, 10_000)
+    print(f"trained policy: RMS tracking {rms:.4f}, {ended} of {episodes} terminated (the same evaluation episodes)")
 
 
 if __name__ == "__main__":
