@@ -183,6 +183,29 @@ def test_writes_are_atomic_and_replace_only_nops_bags(short_run, tmp_path, monke
     assert sorted(p.name for p in tmp_path.iterdir()) == ["notes", "out.mcap"]
 
 
+def test_a_sigterm_during_a_bag_write_takes_effect_after_it(tmp_path) -> None:
+    import signal
+    import subprocess
+    import sys
+
+    child = f"""
+import os, signal, threading, nop, nop.logs
+run = nop.simulate(config=nop.Config(duration=3.0), seed=0)
+threading.Timer(0.2, os.kill, (os.getpid(), signal.SIGTERM)).start()
+nop.logs.write(run, {str(tmp_path / "run.mcap")!r})
+print("not reached")
+"""
+    r = subprocess.run([sys.executable, "-c", child], capture_output=True, text=True, timeout=120)
+    assert r.returncode == -signal.SIGTERM and "not reached" not in r.stdout, (r.returncode, r.stderr)
+    # The bag was finished, then the process ended: a whole bag, no temporary folder.
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run.mcap"]
+    assert logs.read(tmp_path / "run.mcap", robot=nop.Robot.xarm6())["commanded"].shape == (3000, 6)
+    # A folder that cannot be written: a NopIOError naming the bag.
+    (tmp_path / "file").write_text("")
+    with pytest.raises(nop.NopIOError, match="cannot write the bag"):
+        logs.write(nop.simulate(config=nop.Config(duration=0.1), seed=0), tmp_path / "file" / "run.mcap")
+
+
 def test_a_ros1_bag_and_joint_trajectories(short_run, tmp_path) -> None:
     """A ROS 1 bag of the same messages, and JointTrajectory commands (their first point's
     efforts, in their own joint names), read as the rosbag2 of the run."""

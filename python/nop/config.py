@@ -11,10 +11,11 @@ SIGTERM that arrives meanwhile until the file is complete.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import threading
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -48,10 +49,19 @@ def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> None:
     core's writer): readers see the old file or the new one. A folder that
     cannot be written is a `NopIOError` naming it. A SIGTERM meanwhile takes
     effect after the write, so it never leaves a temporary file behind."""
+    with sigterm_deferred():
+        _core.write_atomic(Path(path), bytes(data))
+
+
+@contextlib.contextmanager
+def sigterm_deferred() -> Iterator[None]:
+    """A SIGTERM during the block takes effect after it (in the main thread; elsewhere it is
+    left alone): the writes of nop's files and bags (`nop.logs.write`) finish, or clean up,
+    before the process ends."""
     terminated: list[bool] = []
     previous = _defer_sigterm(terminated)
     try:
-        _core.write_atomic(Path(path), bytes(data))
+        yield
     finally:
         if previous is not None:
             signal.signal(signal.SIGTERM, previous[0])

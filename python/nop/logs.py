@@ -426,11 +426,13 @@ def write(
     topics of the module doc, tick k stamped `start` + k·dt (`start`: seconds since the epoch
     of tick 0; default now, whole seconds). The robot recorded in the bag's metadata is
     `robot`, else ``run.robot``, else the run's joint names (`nop.identify.log_metadata`).
-    Atomic: written beside `path` under a temporary name, then renamed into place; `path`
-    if it exists must be a bag nop wrote (replaced), anything else is a `NopIOError` and is
-    left as it was. Returns `path`."""
+    Atomic: written beside `path` under a temporary name, then renamed into place (a SIGTERM
+    meanwhile takes effect after it, `nop.config.sigterm_deferred`); `path` if it exists must
+    be a bag nop wrote (replaced), anything else is a `NopIOError` and is left as it was, as is
+    a folder that cannot be written. Returns `path`."""
     import time
 
+    from nop.config import sigterm_deferred
     from nop.identify import log_metadata
 
     if format not in FORMATS:
@@ -448,12 +450,15 @@ def write(
     _check_target(path)
     metadata = log_metadata(run, robot)
     tmp = path.parent / f".{path.name}.tmp-{os.getpid()}-{uuid.uuid4().hex[:8]}"
-    try:
-        tmp.mkdir(parents=True)
-        _write_bag(tmp / path.name, format, arrays, joints, t0, step, metadata)
-        _replace(tmp / path.name, path)
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
+    with sigterm_deferred():
+        try:
+            tmp.mkdir(parents=True)
+            _write_bag(tmp / path.name, format, arrays, joints, t0, step, metadata)
+            _replace(tmp / path.name, path)
+        except OSError as e:
+            raise io_error(path, f"cannot write the bag ({e})") from e
+        finally:
+            shutil.rmtree(tmp, ignore_errors=True)
     return path
 
 
