@@ -254,8 +254,9 @@ def test_a_ros1_bag_and_joint_trajectories(short_run, tmp_path) -> None:
     )
 
 
-def _small_bag(path: Path, states, storage=StoragePlugin.MCAP, state_type="sensor_msgs/msg/JointState") -> None:
-    """A bag of the given JointStates (or Strings) on /joint_states and ten zero commands."""
+def _small_bag(path: Path, states, storage=StoragePlugin.MCAP, state_type="sensor_msgs/msg/JointState", header=None) -> None:
+    """A bag of the given JointStates (or Strings) on /joint_states and ten zero commands;
+    `header`: the JointStates' header stamp (ns) instead of their receive time."""
     with Writer(path, version=9, storage_plugin=storage) as w:
         js = w.add_connection("/joint_states", state_type, typestore=STORE)
         cmd = w.add_connection("/effort_controller/commands", "std_msgs/msg/Float64MultiArray", typestore=STORE)
@@ -266,7 +267,8 @@ def _small_bag(path: Path, states, storage=StoragePlugin.MCAP, state_type="senso
                 w.write(js, stamp, STORE.serialize_cdr(T[state_type](data="hello"), state_type))
             else:
                 names, q, v = states(k)
-                w.write(js, stamp, STORE.serialize_cdr(_joint_state(stamp, names, q, v), state_type))
+                msg = _joint_state(stamp if header is None else header, names, q, v)
+                w.write(js, stamp, STORE.serialize_cdr(msg, state_type))
 
 
 def test_bags_nop_cannot_read_are_typed_errors_naming_the_topic_or_file(short_run, tmp_path) -> None:
@@ -301,6 +303,12 @@ def test_bags_nop_cannot_read_are_typed_errors_naming_the_topic_or_file(short_ru
         _small_bag(tmp_path / "odd.mcap", states)
         with pytest.raises(nop.NopIOError, match=match):
             logs.read(tmp_path / "odd.mcap", robot=robot)
+    # Joint states outside the commands' ticks (header stamps never set: 0): named, with both spans.
+    unset = tmp_path / "unset.mcap"
+    _small_bag(unset, lambda k: (joints, np.zeros(6), np.zeros(6)), header=0)
+    with pytest.raises(nop.NopIOError, match="none of its 10 joint states falls within the commands' ticks"):
+        logs.read(unset, robot=robot)
+    assert logs.read(unset, robot=robot, measurement_stamps="receive")["measurements"].shape == (10, 12)
     # Truncated bags, in a folder or bare, MCAP and sqlite3: the file named.
     nop_bag = logs.write(run, tmp_path / "run.mcap", start=1.7e9)
     sqlite = logs.write(run, tmp_path / "run.db", "sqlite3", start=1.7e9)

@@ -263,6 +263,42 @@ def _hold(times: np.ndarray, values: np.ndarray, grid: np.ndarray) -> tuple[np.n
     return values[np.maximum(which, 0)], which
 
 
+def _place(times: np.ndarray, t0: int, step: int, ticks: int) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
+    """Measurements stamped `times` (ns, sorted) to their nearest of the `ticks` ticks from
+    `t0`, `step` apart: the mask of those kept (the first on each tick), their ticks, and the
+    counts of the report."""
+    on = np.floor_divide(times - t0 + step // 2, step)
+    inside = (on >= 0) & (on < ticks)
+    first = np.zeros(on.size, dtype=bool)
+    kept, first_index = np.unique(on[inside], return_index=True)
+    first[np.flatnonzero(inside)[first_index]] = True
+    offsets = np.abs(times[first] - (t0 + step * on[first])) / NS
+    return (
+        first,
+        kept,
+        {
+            "messages": int(times.size),
+            "kept": int(np.count_nonzero(first)),
+            "before_first_command": int(np.count_nonzero(on < 0)),
+            "after_last_command": int(np.count_nonzero(on >= ticks)),
+            "same_tick": int(np.count_nonzero(inside) - np.count_nonzero(first)),
+            "max_stamp_offset_s": float(offsets.max()) if offsets.size else 0.0,
+        },
+    )
+
+
+def _held(which: np.ndarray, step: int, messages: int) -> dict[str, Any]:
+    """The report on the hold of `messages` commands: `which` (per tick, the index of the
+    command it holds); those no tick holds are superseded."""
+    runs = np.diff(np.flatnonzero(np.diff(which, prepend=-2) != 0), append=which.size)
+    return {
+        "messages": messages,
+        "superseded": int(messages - np.unique(which).size),
+        "held_ticks": int(np.count_nonzero(which[1:] == which[:-1])),
+        "longest_hold_s": float(runs.max() * step / NS),
+    }
+
+
 def _dt_ns(dt: float | None, metadata: dict[str, Any], command_times: np.ndarray, path: Path) -> tuple[int, str]:
     if dt is not None:
         if isinstance(dt, bool) or not isinstance(dt, (int, float)) or not np.isfinite(dt) or dt <= 0:
@@ -343,21 +379,20 @@ def read(  # noqa: PLR0913 — a bag's topics, its joints, its clocks and its st
     ticks = int((c_times[-1] - t0) // step) + 1
     grid = t0 + step * np.arange(ticks, dtype=np.int64)
     commanded, which = _hold(c_times, c_rows, grid)
-    # Measurements to their nearest tick, in stamp order; the first of a tick kept.
-    m_ticks = np.floor_divide(m_times - t0 + step // 2, step)
-    inside = (m_ticks >= 0) & (m_ticks < ticks)
-    first = np.zeros(m_ticks.size, dtype=bool)
-    kept_ticks, first_index = np.unique(m_ticks[inside], return_index=True)
-    first[np.flatnonzero(inside)[first_index]] = True
-    offsets = np.abs(m_times[first] - (t0 + step * m_ticks[first])) / NS
+    first, kept_ticks, placed = _place(m_times, t0, step, ticks)
+    if not first.any():
+        raise io_error(
+            path,
+            f"{joint_states}: none of its {m_times.size} joint states falls within the commands' ticks "
+            f"({t0} to {t0 + step * (ticks - 1)} ns; its {measurement_stamps} stamps span "
+            + (f"{int(m_times.min())} to {int(m_times.max())} ns)" if m_times.size else "nothing)"),
+        )
     log: dict[str, Any] = {
         "sample_times": kept_ticks * (step / NS),
         "measurements": m_rows[first],
         "commanded": commanded,
         "dt": step / NS,
     }
-    held = int(np.count_nonzero(which[1:] == which[:-1]))
-    runs = np.diff(np.flatnonzero(np.diff(which, prepend=-2) != 0), append=ticks) if ticks else np.zeros(0, dtype=np.int64)
     report: dict[str, Any] = {
         "path": str(path),
         "joint_states": joint_states,
@@ -372,20 +407,8 @@ def read(  # noqa: PLR0913 — a bag's topics, its joints, its clocks and its st
         "ticks": ticks,
         "skipped_joints": m_skipped,
         "skipped_command_joints": c_skipped,
-        "measurements": {
-            "messages": int(m_times.size),
-            "kept": int(np.count_nonzero(first)),
-            "before_first_command": int(np.count_nonzero(m_ticks < 0)),
-            "after_last_command": int(np.count_nonzero(m_ticks >= ticks)),
-            "same_tick": int(np.count_nonzero(inside) - np.count_nonzero(first)),
-            "max_stamp_offset_s": float(offsets.max()) if offsets.size else 0.0,
-        },
-        "commands_held": {
-            "messages": int(c_times.size),
-            "superseded": int(c_times.size - np.unique(which).size),
-            "held_ticks": held,
-            "longest_hold_s": float(runs.max() * step / NS) if runs.size else 0.0,
-        },
+        "measurements": placed,
+        "commands_held": _held(which, step, int(c_times.size)),
     }
     if applied is not None:
         a_times, a_rows, _ = _commands(topics[applied], joints, command_joints, "receive", path)
