@@ -99,7 +99,7 @@ docs: build-test
 # is copied to docs/results/data/ (commit it), then every page with a generated table is
 # expanded into out/docs-pages/ for reading; the site generates them itself on every build.
 docs-results: build-test
-	$(PY) scripts/docs_results.py --collect --out out/docs-pages
+	$(PY) scripts/docs_results.py --collect --figures --out out/docs-pages
 
 test: lint test-rust test-python
 

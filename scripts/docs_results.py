@@ -53,6 +53,12 @@ COLLECT = {
 # The studies whose results pages are their command's own table (`format_table` of the
 # study's module) of the committed JSON: name -> the command that writes it.
 STUDIES = {"pareto": "nop pareto", "envelope": "nop envelope", "mismatch": "nop mismatch", "bench": "nop bench", "delays": "nop delays"}
+# The results figures, each drawn by its study's `plot` from the committed JSON (`--figures`,
+# make docs-results) and stamped with the JSON's digest (`nop.studies.plots.SOURCE_KEY`), so
+# that a figure older than its data is a failing test (tests/test_docs_results.py). The demo's
+# figure is `nop demo`'s own (its trajectories are not in results.json), copied by `--collect`.
+FIGURES = {"pareto": "pareto", "envelope": "envelope", "mismatch": "mismatch", "delays": "delays"}
+DEMO_FIGURE = (ROOT / "out" / "demo" / "figure.png", DOCS / "demo-figure.png")
 MARKER = re.compile(r"^<!-- nop:generated ([\w-]+) -->$", re.MULTILINE)
 # One line of a `describe()` table: name, default, [unit], meaning.
 DESCRIBE_LINE = re.compile(r"^(\S+)\s+(.+?)\s+\[([^\]]*)\]\s{2}(.*)$")
@@ -259,12 +265,12 @@ def study_latest(name: str) -> str:
     )
 
 
-def study_answer(name: str) -> str:
+def study_answer(name: str, function: str = "answer") -> str:
     """The committed run's answer in its own words (``answer`` of the study's module)."""
     source = DATA / f"{name}.json"
     if not source.exists():
         return f"*No committed run of `{STUDIES[name]}` yet.*"
-    return str(_study_module(name).answer(json.loads(source.read_text())))
+    return str(getattr(_study_module(name), function)(json.loads(source.read_text())))
 
 
 SHIPPED = ["xarm6_case2", "xarm6_case1", "xarm6_case2_envelope", "xarm6_case1_envelope", "xarm6_residual"]
@@ -311,6 +317,9 @@ GENERATORS: dict[str, Callable[[], str]] = {
     "demo-latest": demo_latest,
     **{f"{name}-latest": (lambda name=name: study_latest(name)) for name in STUDIES},
     "delays-answer": lambda: study_answer("delays"),
+    "pareto-answer": lambda: study_answer("pareto"),
+    "envelope-answer": lambda: study_answer("envelope"),
+    "mismatch-answer": lambda: study_answer("mismatch", "short_answer"),
     "format-dataset": lambda: _module_doc("nop.dataset.format"),
     "format-shards": lambda: _module_doc("nop.dataset.shards"),
     "format-export": lambda: _module_doc("nop.operators.export"),
@@ -333,11 +342,26 @@ def on_page_markdown(markdown: str, page: Any, **_: Any) -> str:
     return expand(markdown, page.file.src_path)
 
 
+def draw_figure(name: str) -> Path:
+    """docs/<name>.png drawn by ``nop.studies.<name>.plot`` from docs/results/data/<name>.json,
+    stamped with that JSON's digest."""
+    import importlib
+
+    from nop.studies import plots
+
+    raw = (DATA / f"{name}.json").read_bytes()
+    study = importlib.import_module(f"nop.studies.{FIGURES[name]}")
+    fig = study.plot(json.loads(raw))
+    (written,) = plots.save(fig, DOCS / name, source=raw, formats=("png",))
+    return written
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n", 1)[0])
     parser.add_argument("--out", type=Path, help="write every page with a marker, expanded, under this folder")
     parser.add_argument("--check", action="store_true", help="only check that every marker resolves")
     parser.add_argument("--collect", action="store_true", help="first copy each command's JSON (out/...) into docs/results/data/")
+    parser.add_argument("--figures", action="store_true", help="redraw docs/<study>.png from docs/results/data/<study>.json")
     args = parser.parse_args()
     if args.collect:
         for name, source in COLLECT.items():
@@ -348,6 +372,15 @@ def main() -> int:
                 data = portable(json.loads(source.read_text()))
                 atomic_write_text(DATA / f"{name}.json", json.dumps(data, indent=2) + "\n")
                 print(f"{source.relative_to(ROOT)} -> {(DATA / f'{name}.json').relative_to(ROOT)}")
+        source, target = DEMO_FIGURE
+        if source.exists():
+            from nop.config import atomic_write_bytes
+
+            atomic_write_bytes(target, source.read_bytes())
+            print(f"{source.relative_to(ROOT)} -> {target.relative_to(ROOT)}")
+    if args.figures:
+        for name in FIGURES:
+            print(draw_figure(name).relative_to(ROOT))
     for page in sorted(DOCS.rglob("*.md")):
         text = page.read_text()
         if not MARKER.search(text):

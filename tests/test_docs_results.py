@@ -51,3 +51,23 @@ def test_the_collector_makes_paths_portable():
     assert out["notes"] == ["P̂ from python/nop/models/xarm6_case2.onnx (1 thread)"]
     assert out["onnxruntime"]["library"] == "site-packages/onnxruntime/capi/libonnxruntime.so.1"
     assert out["n"] == 3
+
+
+def test_every_results_figure_is_drawn_from_its_committed_json() -> None:
+    """Issue 40: a figure can never be older than its data. Each results figure records the
+    digest of the JSON it was drawn from (`make docs-results` redraws them all); editing or
+    re-running a study's JSON without redrawing its figure fails here."""
+    import importlib.util
+
+    from nop.studies import plots
+
+    spec = importlib.util.spec_from_file_location("docs_results_figures", ROOT / "scripts" / "docs_results.py")
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    for name in module.FIGURES:
+        data, figure = ROOT / "docs" / "results" / "data" / f"{name}.json", ROOT / "docs" / f"{name}.png"
+        recorded = plots.figure_source(figure)
+        assert recorded == plots.source_digest(data.read_bytes()), (
+            f"docs/{name}.png is not drawn from docs/results/data/{name}.json (it records {recorded}): run make docs-results"
+        )

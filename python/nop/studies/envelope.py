@@ -233,6 +233,25 @@ def _ratio_text(r: float | None, diverged: bool = False) -> str:
     return "div." if math.isinf(r) else ("–" if math.isnan(r) else f"{r:.3f}")
 
 
+def answer(result: dict[str, Any]) -> str:
+    """The run's answer in two sentences: which predictors diverge outside their training
+    envelope, and what the guard makes of them."""
+    summary = result["summary"]
+    diverging = [f"{name} ({s['divergences']} of {s['runs']} runs)" for name, s in summary.items() if s["divergences"]]
+    guarded = [
+        f"{name} (worst {s['worst_ratio']:.2f}×)"
+        for name, s in summary.items()
+        if "+guard" in name and s["divergences"] == 0 and s["worst_ratio"] is not None
+    ]
+    first = (
+        "Outside the references they were trained on, "
+        + (", ".join(diverging) + " diverge" if diverging else "no predictor diverges")
+        + f" over {len(result['amplitudes'])}×{len(result['frequencies'])} amplitudes and frequencies, {result['seeds']} seeds."
+    )
+    second = "Guarded, none diverges: " + ", ".join(guarded) + " of the exact numerical predictor's tracking." if guarded else ""
+    return f"{first} {second}".strip()
+
+
 def format_table(result: dict[str, Any]) -> str:
     """The summary per predictor, then the tracking ratio per grid point (A rows, ω columns)."""
     seeds, within = result["seeds"], result["within"]

@@ -575,6 +575,34 @@ def answer(rows: list[dict[str, Any]]) -> list[str]:
     return lines
 
 
+def short_answer(result: dict[str, Any]) -> str:
+    """The run's answer in two sentences: the worst tracking of each remedy relative to the loop
+    on the true model, over every kind and size measured (a divergence is named)."""
+    rows = [r for r in result["rows"] if r["kind"] != "none"]
+
+    def worst(key: str) -> str:
+        ratios = [r[key]["rms_tracking_error"] / r["known_model"]["rms_tracking_error"] for r in rows if key in r]
+        if not ratios:
+            return "not run"
+        if not all(math.isfinite(x) for x in ratios):
+            return "diverges at some size"
+        return f"{max(ratios):.2f}×"
+
+    remedies = [
+        ("adaptive", "adapting online"),
+        ("identified", "identifying offline"),
+        ("dagger_case2", "DAgger P̂"),
+        ("dagger_residual", "DAgger residual"),
+    ]
+    kinds = ", ".join(dict.fromkeys(r["kind"] for r in rows))
+    return (
+        f"Under a wrong model ({kinds}), each loop's RMS tracking relative to the loop on the true model, worst over every "
+        f"size measured: the nominal numerical predictor {worst('numerical')}; "
+        + "; ".join(f"{name} {worst(key)}" for key, name in remedies)
+        + ". The table below has every size."
+    )
+
+
 def format_table(result: dict[str, Any]) -> str:
     def f(x):
         return "—" if x is None or (isinstance(x, float) and not math.isfinite(x)) else f"{x:.4f}"

@@ -357,6 +357,31 @@ def verdict(rows: list[dict[str, Any]]) -> list[str]:
     return lines
 
 
+def answer(result: dict[str, Any]) -> str:
+    """The run's answer in two sentences, from its rows: the front, and where the learned predictors stand."""
+    rows = result["rows"]
+    front = sorted((r for r in rows if r.get("on_front")), key=lambda r: r["latency_median_ms"])
+    neural = [r for r in rows if r["family"] == "neural"]
+    on = [r["label"] for r in neural if r.get("on_front")]
+    first = (
+        f"On this run's machine the front of accuracy against latency at D = {result['delay']:g} s is "
+        + ", ".join(f"{r['label']} ({r['latency_median_ms'] * 1e3:.3g} µs)" for r in front)
+        + "."
+    )
+    if on:
+        return f"{first} On it among the learned predictors: {', '.join(on)}."
+    classical = [r for r in rows if r["family"] != "neural" and math.isfinite(r["latency_median_ms"]) and math.isfinite(r["zscored_mse"])]
+    parts = []
+    for r in neural:
+        if not (math.isfinite(r["latency_median_ms"]) and math.isfinite(r["zscored_mse"])):
+            continue
+        better = [c for c in classical if c["latency_median_ms"] <= r["latency_median_ms"] and c["zscored_mse"] <= r["zscored_mse"]]
+        if better:
+            c = min(better, key=lambda c: c["latency_median_ms"])
+            parts.append(f"{r['label']} by {c['label']} ({r['latency_median_ms'] / c['latency_median_ms']:.2g}× faster)")
+    return f"{first} No learned predictor is on it: each is dominated, " + "; ".join(parts) + "."
+
+
 def format_table(result: dict[str, Any]) -> str:
     lines = [
         f"Predictors at D = {result['delay']:g} s: accuracy on {result['evaluation_data']['pairs']} fresh pairs (seed 1000, "
@@ -400,11 +425,15 @@ def plot(result: dict[str, Any]):
     matplotlib.use("Agg", force=False)
     import matplotlib.pyplot as plt
 
+    from nop.studies import plots
+
     fig, (ax, ax2) = plt.subplots(1, 2, figsize=(12, 4.8), constrained_layout=True)
     styles = {"numerical": ("tab:green", "o"), "picard": ("tab:red", "s"), "neural": ("tab:blue", "*")}
     rows = [r for r in result["rows"] if math.isfinite(r["latency_median_ms"]) and math.isfinite(r["zscored_mse"])]
     # Exact predictions have zero error; the log scale draws them a decade below the smallest error.
     floor = min([r["zscored_mse"] for r in rows if r["zscored_mse"] > 0] or [1e-12]) / 10
+    labels: list[tuple[float, float, str]] = []
+    labels2: list[tuple[float, float, str]] = []
     for family, (color, marker) in styles.items():
         sel = [r for r in rows if r["family"] == family]
         if not sel:
@@ -428,14 +457,11 @@ def plot(result: dict[str, Any]):
             label=family,
             zorder=3,
         )
-        for i, (r, xi) in enumerate(zip(sel, x)):
+        for r, xi in zip(sel, x):
             short = r["label"].replace("numerical, ", "").replace("picard, ", "").split(" (")[0]
-            # Stagger the labels of a family so that neighbours do not overlap.
-            ax.annotate(short, (xi, max(r["zscored_mse"], floor)), textcoords="offset points", xytext=(4, 4 - 10 * (i % 3)), fontsize=7)
+            labels.append((xi, max(r["zscored_mse"], floor), short))
             if family == "neural":
-                ax2.annotate(
-                    f"{short}, {r['loop_sampling']}", (xi, r["rms_tracking_error"]), textcoords="offset points", xytext=(5, 4), fontsize=7
-                )
+                labels2.append((xi, r["rms_tracking_error"], f"{short}, {r['loop_sampling']}"))
     front = [r for r in rows if r["on_front"]]
     front.sort(key=lambda r: r["latency_median_ms"])
     if front:
@@ -463,6 +489,9 @@ def plot(result: dict[str, Any]):
     for a in (ax, ax2):
         a.grid(alpha=0.3, which="both")
         a.legend(fontsize=8)
+    # Labels last, once the scales and limits are set: each where it overlaps no other.
+    plots.place_labels(ax, labels)
+    plots.place_labels(ax2, labels2)
     return fig
 
 

@@ -98,18 +98,85 @@ def figure(results, joint: int | None = None, tracking_window: float = 10.0, pre
     return fig
 
 
-def save(fig, stem: str | os.PathLike[str]) -> list[Path]:
-    """Write `stem`.png and `stem`.pdf atomically (`nop.config.atomic_write_bytes`)."""
+SOURCE_KEY = "Source"
+"""The PNG text field of a results figure that names its data: ``sha256:<digest>`` of the JSON
+it was drawn from (`source_digest`), so a test can tell a figure older than its data."""
+
+
+def source_digest(data: bytes) -> str:
+    """``sha256:<hex>`` of the JSON bytes a figure is drawn from."""
+    import hashlib
+
+    return "sha256:" + hashlib.sha256(data).hexdigest()
+
+
+def figure_source(png: str | os.PathLike[str]) -> str | None:
+    """The `SOURCE_KEY` a PNG written by `save` records (None when it has none)."""
+    from PIL import Image
+
+    with Image.open(png) as im:
+        return im.text.get(SOURCE_KEY) if hasattr(im, "text") else None
+
+
+def save(fig, stem: str | os.PathLike[str], source: bytes | None = None, formats: tuple[str, ...] = ("png", "pdf")) -> list[Path]:
+    """Write `stem`.png and `stem`.pdf atomically (`nop.config.atomic_write_bytes`); with
+    `source` (the JSON bytes the figure is drawn from) the PNG records its digest
+    (`SOURCE_KEY`)."""
     import io
 
     from nop.config import atomic_write_bytes
 
     stem = Path(stem)
     written = []
-    for ext in ("png", "pdf"):
+    for ext in formats:
         final = stem.with_suffix(f".{ext}")
         buf = io.BytesIO()
-        fig.savefig(buf, format=ext, dpi=150)
+        metadata = {SOURCE_KEY: source_digest(source)} if (source is not None and ext == "png") else None
+        fig.savefig(buf, format=ext, dpi=150, metadata=metadata)
         atomic_write_bytes(final, buf.getvalue())
         written.append(final)
     return written
+
+
+def place_labels(ax, points: list[tuple[float, float, str]], fontsize: float = 7) -> None:
+    """Annotate each (x, y, text) of `ax` (data coordinates, after its scales and limits are
+    set) at the first of a few offsets around its point whose box lies inside the axes and
+    overlaps no label placed before it and no other point: neighbours' labels never sit on one
+    another (when no offset is clear, the first inside the axes)."""
+    fig = ax.figure
+    fig.canvas.draw()
+    renderer = fig.canvas.get_renderer()
+    marks = [ax.transData.transform((x, y)) for x, y, _ in points]
+    placed: list[tuple[float, float, float, float]] = []
+    offsets = [(5, 4), (5, -11), (-5, 4), (-5, -11), (5, 14), (5, -21), (-5, 14), (-5, -21), (5, 24), (5, -31)]
+    scale = fig.dpi / 72.0
+
+    def box(i: int, dx: float, dy: float, w: float, h: float) -> tuple[float, float, float, float]:
+        px, py = marks[i]
+        x0 = px + dx * scale if dx >= 0 else px + dx * scale - w
+        y0 = py + dy * scale
+        return (x0, y0, x0 + w, y0 + h)
+
+    frame = ax.get_window_extent(renderer)
+
+    def inside(b: tuple[float, float, float, float]) -> bool:
+        return frame.x0 <= b[0] and b[2] <= frame.x1 and frame.y0 <= b[1] and b[3] <= frame.y1
+
+    def clear(b: tuple[float, float, float, float], own: int) -> bool:
+        if not inside(b):
+            return False
+        if any(not (b[2] < o[0] or o[2] < b[0] or b[3] < o[1] or o[3] < b[1]) for o in placed):
+            return False
+        return all(not (b[0] - 3 <= mx <= b[2] + 3 and b[1] - 3 <= my <= b[3] + 3) for j, (mx, my) in enumerate(marks) if j != own)
+
+    for i, (x, y, text) in enumerate(points):
+        probe = ax.annotate(text, (x, y), fontsize=fontsize)
+        extent = probe.get_window_extent(renderer)
+        probe.remove()
+        w, h = extent.width, extent.height
+        choice = next(
+            (o for o in offsets if clear(box(i, *o, w, h), i)),
+            next((o for o in offsets if inside(box(i, *o, w, h))), offsets[0]),
+        )
+        placed.append(box(i, *choice, w, h))
+        ax.annotate(text, (x, y), textcoords="offset points", xytext=choice, fontsize=fontsize, ha="left" if choice[0] >= 0 else "right")
