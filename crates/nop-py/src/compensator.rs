@@ -89,7 +89,9 @@ impl PyCompensator {
     /// ``nop.describe_adaptation_options()``'s fields; None: none).
     #[new]
     #[pyo3(signature = (robot=None, config=None, predictor=None, model=None, threads=Threads(1), reference=None, guard=None, max_measurement_age=None, time_calls=None, initial_input=None, adapt=None, delay_range=None, per_input=false, delay_options=None))]
-    #[pyo3(text_signature = "(robot=None, config=None, predictor=None, model=None, threads=1, reference=None, guard=None, max_measurement_age=None, time_calls=None, initial_input=None, adapt=None, delay_range=None, per_input=False, delay_options=None)")]
+    #[pyo3(
+        text_signature = "(robot=None, config=None, predictor=None, model=None, threads=1, reference=None, guard=None, max_measurement_age=None, time_calls=None, initial_input=None, adapt=None, delay_range=None, per_input=False, delay_options=None)"
+    )]
     #[allow(clippy::too_many_arguments)] // the Python signature
     fn new(
         py: Python<'_>,

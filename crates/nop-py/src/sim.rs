@@ -219,7 +219,9 @@ pub fn desired_states<'py>(py: Python<'py>, robot: &PyRobot, config: &PyConfig, 
 /// Run one closed loop; returns a dict of arrays and what the run used (see `nop.simulate`).
 #[pyfunction]
 #[pyo3(signature = (robot, config, predictor, sampling=None, seed=None, reference=None, model=None, threads=Threads(1), model_robot=None, adapt=None, delay_range=None, per_input=false, delay_options=None, plant_delay=None, plant_step=None, x0=None, guard=None))]
-#[pyo3(text_signature = "(robot, config, predictor, sampling=None, seed=None, reference=None, model=None, threads=1, model_robot=None, adapt=None, delay_range=None, per_input=False, delay_options=None, plant_delay=None, plant_step=None, x0=None, guard=None)")]
+#[pyo3(
+    text_signature = "(robot, config, predictor, sampling=None, seed=None, reference=None, model=None, threads=1, model_robot=None, adapt=None, delay_range=None, per_input=False, delay_options=None, plant_delay=None, plant_step=None, x0=None, guard=None)"
+)]
 #[allow(clippy::too_many_arguments)] // the Python signature of nop.simulate
 pub fn simulate<'py>(
     py: Python<'py>,

@@ -72,7 +72,9 @@ impl PyVecEnv {
     /// from `first_index` (their random streams).
     #[new]
     #[pyo3(signature = (robot=None, config=None, sampling=None, num_envs=NumEnvs(1), threads=Threads(1), residual=None, action_repeat=None, observe_inputs=None, observe_prediction=None, termination_cost=None, plant=None, first_index=0, delay_range=None))]
-    #[pyo3(text_signature = "(robot=None, config=None, sampling=None, num_envs=1, threads=1, residual=None, action_repeat=None, observe_inputs=None, observe_prediction=None, termination_cost=None, plant=None, first_index=0, delay_range=None)")]
+    #[pyo3(
+        text_signature = "(robot=None, config=None, sampling=None, num_envs=1, threads=1, residual=None, action_repeat=None, observe_inputs=None, observe_prediction=None, termination_cost=None, plant=None, first_index=0, delay_range=None)"
+    )]
     #[allow(clippy::too_many_arguments)] // the Python signature
     fn new(
         py: Python<'_>,

@@ -74,11 +74,11 @@ macro_rules! delay_estimate_options_fields {
             /// Time constant of a second, fast-fading score bank that detects a jump of the
             /// delay: when it disagrees with the main bank by more than `change_threshold`,
             /// the main bank restarts from it.
-            change_memory: f64 = 0.3, "s";
+            change_memory: f64 = 0.2, "s";
             /// How much better (in squared standard deviations of the residual) the fast
             /// bank's minimum must explain the recent measurements than the main estimate
             /// does before the main bank restarts (0: never).
-            change_threshold: f64 = 25.0, "-";
+            change_threshold: f64 = 16.0, "-";
             /// Gain of the filter on the states no input drives (a robot's q): the model
             /// run of the next interval starts from q̂ + gain·(q − q̂), q̂ the model's end
             /// state, instead of the measured q (1: as measured).
