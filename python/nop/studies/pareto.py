@@ -3,10 +3,14 @@
 The question a reviewer asks first: at equal accuracy, which predictor is
 fastest, and at equal latency, which is most accurate? For each variant:
 
-- ``numerical`` at RK4 steps of 1 (exact), 2, 5, 10, 20, 25 and 50 ms
-  (`Config.predictor_step`);
-- ``picard`` (the paper's baseline) at tolerances 1e-2 … 1e-8, and at 1e-6
-  on coarse grids of 10 and 20 ms;
+- ``numerical`` at every whole number of RK4 steps over the horizon that a
+  step of whole ticks gives (`Config.predictor_step` k ticks: ⌈N/k⌉ steps;
+  for each count the smallest such k, so the steps are as even as they can
+  be): at D = 0.2 s and dt = 1 ms, 1 (the exact predictor) to 200 ms steps,
+  28 counts from 200 down to 1;
+- ``picard`` (the paper's baseline) at every tolerance 1e-2 … 1e-8 on every
+  grid of 1 (the plant's), 2, 5, 10, 20 and 50 ms, so that its best setting at
+  each accuracy is on the plot;
 - every shipped neural operator whose card matches the delay, and every
   ``--model`` file given;
 
@@ -45,9 +49,8 @@ from nop.errors import DivergenceError, NopError
 from nop.metrics import SIGMA_EVALUATION, accuracy, label_sigma
 from nop.studies.report import StudyResult
 
-NUMERICAL_STEPS_MS = (1, 2, 5, 10, 20, 25, 50)
 PICARD_TOLERANCES = (1e-2, 1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8)
-PICARD_COARSE_STEPS_MS = (10, 20)
+PICARD_STEPS_MS = (1, 2, 5, 10, 20, 50)
 QUICK_STEPS_MS = (1, 5, 20, 50)
 QUICK_TOLERANCES = (1e-2, 1e-4, 1e-6)
 
@@ -64,6 +67,15 @@ class Variant:
     case: int | None = None
 
 
+def numerical_steps(n_steps: int) -> list[int]:
+    """Predictor steps k (ticks) giving every distinct RK4 step count ⌈N/k⌉ over a horizon of
+    `n_steps` = N ticks, the smallest k for each count (the evenest split), finest first."""
+    by_count: dict[int, int] = {}
+    for k in range(1, max(n_steps, 1) + 1):
+        by_count.setdefault(-(-max(n_steps, 1) // k), k)
+    return sorted(by_count.values())
+
+
 def variants(
     delay: float, quick: bool, models: list[str], robot: Any = None, config: Config | None = None, models_dir: str | None = None
 ) -> tuple[list[Variant], list[str]]:
@@ -74,20 +86,22 @@ def variants(
     from nop.operators.export import bundled_optional, model_for
 
     out: list[Variant] = []
-    n_steps = int(round(delay / Config().dt))
-    for ms in QUICK_STEPS_MS if quick else NUMERICAL_STEPS_MS:
+    dt = Config().dt
+    n_steps = int(round(delay / dt))
+    for ms in QUICK_STEPS_MS if quick else numerical_steps(n_steps):
         if ms > 1 and ms > n_steps:
             continue
         label = "numerical, exact (1 ms)" if ms == 1 else f"numerical, {ms} ms step"
-        out.append(Variant(label, "numerical", "numerical", {"predictor_step": ms / 1000}))
-    for tol in QUICK_TOLERANCES if quick else PICARD_TOLERANCES:
-        out.append(Variant(f"picard, tol {tol:.0e}", "picard", "picard", {"picard_tolerance": tol}))
-    # Picard on a coarse grid (its other accuracy-for-time knob), at the paper's tolerance.
-    for ms in () if quick else PICARD_COARSE_STEPS_MS:
-        if ms <= n_steps:
-            out.append(
-                Variant(f"picard, tol 1e-06, {ms} ms step", "picard", "picard", {"picard_tolerance": 1e-6, "predictor_step": ms / 1000})
-            )
+        out.append(Variant(label, "numerical", "numerical", {"predictor_step": ms * dt}))
+    if quick:
+        for tol in QUICK_TOLERANCES:
+            out.append(Variant(f"picard, tol {tol:.0e}", "picard", "picard", {"picard_tolerance": tol}))
+    else:
+        # Picard's two knobs, tolerance and grid, crossed: its best setting at each accuracy.
+        for ms in (m for m in PICARD_STEPS_MS if m <= max(n_steps, 1)):
+            for tol in PICARD_TOLERANCES:
+                label = f"picard, tol {tol:.0e}" + ("" if ms == 1 else f", {ms} ms step")
+                out.append(Variant(label, "picard", "picard", {"picard_tolerance": tol, "predictor_step": ms * dt}))
     robot = robot or _core.Robot.xarm6()
     config = (config or Config()).replace(delay=delay)
     own = [model_for(robot, case, models_dir) for case in (2, 1)]
