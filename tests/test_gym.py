@@ -280,3 +280,28 @@ def test_randomised_delays_are_drawn_per_arm_and_episode_and_estimated():
     with pytest.raises(nop.errors.ConfigError) as e:
         G.DelayedArmEnv(delay_range=(0.3, 0.1))
     assert e.value.field == "delay_range"
+
+
+def test_the_default_env_observes_the_20_ms_prediction_on_one_thread_per_core() -> None:
+    """Issue 42: the vector env as gym.make_vec makes it is the fast one: Ẑ at
+    DEFAULT_PREDICTION_STEP without a config, threads one per core (at most one per four arms);
+    a config of the user's keeps its own step, and a one-arm env on one thread is arm 0 bit for bit."""
+    import os
+
+    from nop.adapters.gym import DEFAULT_PREDICTION_STEP, DelayedArmVecEnv, default_threads
+
+    vec = DelayedArmVecEnv(8)
+    assert vec.config.predictor_step == DEFAULT_PREDICTION_STEP
+    assert vec.core.threads == default_threads(8) == min(os.cpu_count() or 1, 2)
+    assert default_threads(1) == 1 and DelayedArmVecEnv(4, config=nop.Config()).config.predictor_step == 0.0
+    single = DelayedArmVecEnv(1, threads=1)  # arm 0 alone, on one thread
+    obs, _ = vec.reset(seed=3)
+    one, _ = single.reset(seed=3)
+    np.testing.assert_array_equal(obs[:1], one)
+    action = np.tile(single.core.initial_input(0), (8, 1))
+    for _ in range(5):
+        obs, *_ = vec.step(action)
+        one, *_ = single.step(action[:1])
+    np.testing.assert_array_equal(obs[:1], one)
+    assert single.layout["prediction"][1] > 0
+    vec.close()

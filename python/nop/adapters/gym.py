@@ -113,6 +113,19 @@ def _not_copied(env: object) -> TypeError:
     )
 
 
+DEFAULT_PREDICTION_STEP = 0.02
+"""The RK4 step of the Ẑ the envs observe (and the residual's κ acts on) when no ``config`` is
+given, s: at D = 0.2 s its closed-loop tracking equals the exact predictor's (the paper's
+experiment, docs/results/pareto.md) at about a tenth of the cost. A given ``config`` keeps its own
+``predictor_step`` (0: the exact predictor)."""
+
+
+def default_threads(num_envs: int) -> int:
+    """The vector env's default threads: one per core, at most one per group of four arms
+    (the arms step four at a time)."""
+    return max(1, min(os.cpu_count() or 1, -(-int(num_envs) // 4) if isinstance(num_envs, int) and num_envs > 0 else 1))
+
+
 def _parts(
     robot: Robot | None,
     urdf: str | os.PathLike[str] | None,
@@ -128,7 +141,7 @@ def _parts(
         robot = Robot.from_urdf(urdf)
     robot = robot or Robot.xarm6()
     if config is None:
-        config = Config().for_robot(robot)
+        config = Config().for_robot(robot).replace(predictor_step=DEFAULT_PREDICTION_STEP)
     config = override(config, noise_std=noise_std, duration=duration, delay=delay)
     if action not in ACTIONS:
         raise config_error("action", action, f"one of {', '.join(map(repr, ACTIONS))}")
@@ -141,7 +154,8 @@ class DelayedArmEnv(gymnasium.Env[np.ndarray, np.ndarray]):
     Args:
         robot: nop's model (default the bundled xArm6); ``urdf``: a file to load it from instead.
         config: dt, delay D, duration (the episode), gains, torque clip, noise, max_velocity
-            (default ``Config()``, or ``Config().for_robot`` for a URDF); ``delay``, ``noise_std``
+            (default ``Config().for_robot(robot)`` with ``predictor_step`` `DEFAULT_PREDICTION_STEP`
+            for Ẑ); ``delay``, ``noise_std``
             and ``duration`` override its fields.
         sampling: when measurements arrive (default ``Sampling.paper()``).
         action: "torque" (the action is the torque) or "residual" (a correction of nop's
@@ -335,9 +349,10 @@ class PredictedState(gymnasium.Wrapper[np.ndarray, np.ndarray, np.ndarray, np.nd
 
 class DelayedArmVecEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
     """``num_envs`` delayed arms stepped in one Rust call on ``threads`` threads (no Python per
-    arm); arm i is ``DelayedArmEnv(..., env_index=i)``. Ẑ is observed by default
-    (``observe_prediction``, from a predict-only compensator per arm in Rust). Auto-reset:
-    Gymnasium's next-step mode. Other arguments as ``DelayedArmEnv``."""
+    arm; default `default_threads`: one per core, at most one per four arms); arm i is
+    ``DelayedArmEnv(..., env_index=i)``. Ẑ is observed by default (``observe_prediction``, from
+    a predict-only compensator per arm in Rust, at `DEFAULT_PREDICTION_STEP` without a
+    ``config``). Auto-reset: Gymnasium's next-step mode. Other arguments as ``DelayedArmEnv``."""
 
     metadata: dict[str, Any] = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": []}
 
@@ -348,7 +363,7 @@ class DelayedArmVecEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         config: Config | None = None,
         sampling: Sampling | None = None,
         *,
-        threads: int = 1,
+        threads: int | None = None,
         urdf: str | os.PathLike[str] | None = None,
         delay: float | None = None,
         noise_std: float | tuple[float, float] | None = None,
@@ -371,7 +386,7 @@ class DelayedArmVecEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             self.config,
             self.sampling,
             num_envs=num_envs,
-            threads=threads,
+            threads=default_threads(num_envs) if threads is None else threads,
             residual=action == "residual",
             action_repeat=action_repeat,
             observe_inputs=observe_inputs,

@@ -114,6 +114,47 @@ def _nop(config: Config, torques: np.ndarray, threads: int, options: dict[str, A
     return info, once
 
 
+DEFAULT_ENV = "gym.make_vec default (Ẑ, defaults)"
+"""The env exactly as a user gets it: ``gymnasium.make_vec("nop/DelayedArm-v0", num_envs=N,
+vectorization_mode="vector_entry_point")``, every option its default (threads included), stepped
+through its Python ``step``."""
+
+
+def _default_env(steps: int, torques: np.ndarray) -> tuple[dict[str, Any], Any]:
+    """The default env's description and a function that runs it once (its own config: the
+    episode is its default 20 s, longer than the run)."""
+    import gymnasium
+
+    import nop.adapters.gym  # noqa: F401 — registers nop/DelayedArm-v0
+
+    num = torques.shape[0]
+    env = gymnasium.make_vec("nop/DelayedArm-v0", num_envs=num, vectorization_mode="vector_entry_point")
+    actions = np.ascontiguousarray(np.swapaxes(torques, 0, 1))
+    base = env.unwrapped if hasattr(env, "unwrapped") else env
+    info: dict[str, Any] = {
+        "engine": "nop",
+        "call": 'gymnasium.make_vec("nop/DelayedArm-v0", num_envs=N, vectorization_mode="vector_entry_point").step(actions)',
+        "threads": base.core.threads,
+        "predictor_step": base.config.predictor_step,
+        "obs_dim": base.core.obs_dim,
+        "episodes_ended": 0,
+    }
+
+    def once() -> float:
+        env.reset(seed=0)
+        ended = 0
+        start = time.perf_counter()
+        for k in range(steps):
+            _, _, terminated, truncated, _ = env.step(actions[k])
+            ended += int(terminated.sum() + truncated.sum())
+        wall = time.perf_counter() - start
+        info["episodes_ended"] = ended
+        return wall
+
+    once()
+    return info, once
+
+
 def run(num_envs: int = 64, steps: int = 1000, threads: int | None = None, repeats: int = 5, seed: int = 0) -> dict[str, Any]:
     """Both engines, same N, threads and torques, in this one process; see the module doc."""
     threads = threads or min(2, os.cpu_count() or 1)
@@ -138,6 +179,8 @@ def run(num_envs: int = 64, steps: int = 1000, threads: int | None = None, repea
     infos: dict[str, dict[str, Any]] = {}
     for name, (options, step) in VARIANTS.items():
         infos[name], runs[name] = _nop(config.replace(predictor_step=step), torques, threads, options)
+    infos[DEFAULT_ENV], runs[DEFAULT_ENV] = _default_env(steps, torques)
+    names = [*VARIANTS, DEFAULT_ENV]
     load_before = os.getloadavg() if hasattr(os, "getloadavg") else None
     walls: dict[str, list[float]] = {name: [] for name in runs}
     for _ in range(repeats):
@@ -148,8 +191,8 @@ def run(num_envs: int = 64, steps: int = 1000, threads: int | None = None, repea
     result["load_average"] = {"before": load_before, "after": os.getloadavg() if hasattr(os, "getloadavg") else None}
     rate = {name: num_envs * steps / min(w) for name, w in walls.items()}
     result["mujoco"] = {**mujoco_info, "wall_s": walls["mujoco"], "env_steps_per_s": rate["mujoco"]}
-    result["nop"] = {name: {**infos[name], "wall_s": walls[name], "env_steps_per_s": rate[name]} for name in VARIANTS}
-    result["ratio_vs_mujoco"] = {name: rate[name] / rate["mujoco"] for name in VARIANTS}
+    result["nop"] = {name: {**infos[name], "wall_s": walls[name], "env_steps_per_s": rate[name]} for name in names}
+    result["ratio_vs_mujoco"] = {name: rate[name] / rate["mujoco"] for name in names}
     result["goal_ratio"] = GOAL_RATIO
     return result
 
