@@ -47,10 +47,8 @@ fn a_tick_through_the_c_abi_allocates_nothing() {
         assert_eq!(nop_robot_xarm6(&mut robot), NopStatus::Ok);
         let json = r#"{"predictor_step": 0.02}"#;
         assert_eq!(nop_config_from_json(json.as_ptr().cast(), json.len(), &mut config), NopStatus::Ok);
-        // The numerical predictor (the default; "none" lets this delayed loop diverge). Picard's
-        // predictor is not allocation-free yet: it records each prediction's iteration count in a
-        // growing Vec (nop-core's `PicardPredictor::iterations`).
-        for predictor in [c"numerical"] {
+        // The numerical predictor (the default; "none" lets this delayed loop diverge) and Picard's.
+        for predictor in [c"numerical", c"picard"] {
             let status = nop_compensator_new(
                 robot,
                 config,

@@ -54,7 +54,7 @@ fn picard_agrees_with_numerical_to_its_tolerance_and_differs_when_loose() {
             .iter()
             .map(|&k| (0..n).map(|i| (r.z[k * n + i] - exact.z[k * n + i]).abs()).fold(0.0, f64::max))
             .fold(0.0, f64::max);
-        (worst, p.iterations.iter().sum::<usize>() as f64 / p.iterations.len() as f64)
+        (worst, p.iterations.mean())
     };
     // Tight tolerance and 4 trapezoid sub-steps: the fixed point is the trapezoid solution, whose
     // distance from RK4 at dt = 1 ms is the discretisation error, O((dt/M)²).

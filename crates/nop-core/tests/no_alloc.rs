@@ -124,7 +124,11 @@ fn dynamics_allocate_nothing_on_a_warm_data() {
     {
         use nop_core::system::{RigidBody, Unicycle};
         /// The ticks, after a warm-up of one call of each kind: their sum and the allocations they made.
-        fn ticks<S: nop_core::sim::Controlled>(c: &mut Compensator<'_, NumericalPredictor, S>, x: &[f64], dt: f64) -> (f64, usize) {
+        fn ticks<P: nop_core::sim::Predictor<S>, S: nop_core::sim::Controlled>(
+            c: &mut Compensator<'_, P, S>,
+            x: &[f64],
+            dt: f64,
+        ) -> (f64, usize) {
             let mut own = vec![0.0; c.input_len()];
             c.measure(0.0, x).unwrap();
             c.command(0.0).unwrap();
@@ -174,6 +178,16 @@ fn dynamics_allocate_nothing_on_a_warm_data() {
             let (sum, allocations) = ticks(&mut c, &x, config.dt);
             assert!(sum.is_finite());
             assert_eq!(allocations, 0, "the RigidBody compensator allocated {allocations} times in 1000 ticks ({steps}-step predictor)");
+        }
+        // Picard keeps counts of its iterations, not a list: its ticks allocate nothing either.
+        {
+            let config = SimConfig::default();
+            let reference = Reference::from_config(&config, &model);
+            let picard = nop_core::sim::predictor::PicardPredictor::from_config(&config);
+            let mut c = Compensator::new(&model, &config, Some(reference), picard, &CompensatorOptions::default()).unwrap();
+            let (sum, allocations) = ticks(&mut c, &x, config.dt);
+            assert!(sum.is_finite());
+            assert_eq!(allocations, 0, "the Picard compensator allocated {allocations} times in 1000 ticks");
         }
         // Estimating the delay: one for all inputs (every kind of call), and one per input
         // against a plant whose inputs arrive 0.15–0.25 s late, so that the estimates and the line change.

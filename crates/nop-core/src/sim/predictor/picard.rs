@@ -36,8 +36,35 @@ pub struct PicardPredictor {
     input_right: Vec<f64>,
     length: Vec<f64>,
     scratch: Vec<f64>,
-    /// Iterations used by each prediction.
-    pub iterations: Vec<usize>,
+    /// Iterations used by the predictions so far (counts, not a list: a loop that runs for
+    /// days holds the same few bytes, and a prediction allocates nothing).
+    pub iterations: IterationCounts,
+}
+
+/// How many iterations the predictions of a [`PicardPredictor`] used.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct IterationCounts {
+    /// Predictions that reached the tolerance.
+    pub predictions: u64,
+    /// Their iterations, summed.
+    pub total: u64,
+    /// The most any one used.
+    pub max: usize,
+}
+
+impl IterationCounts {
+    /// One prediction's `iterations`.
+    #[inline]
+    pub fn add(&mut self, iterations: usize) {
+        self.predictions += 1;
+        self.total += iterations as u64;
+        self.max = self.max.max(iterations);
+    }
+
+    /// Mean iterations per prediction (NaN before the first).
+    pub fn mean(&self) -> f64 {
+        self.total as f64 / self.predictions as f64
+    }
 }
 
 impl PicardPredictor {
@@ -61,7 +88,7 @@ impl PicardPredictor {
             input_right: vec![],
             length: vec![],
             scratch: vec![],
-            iterations: vec![],
+            iterations: IterationCounts::default(),
         }
     }
 
@@ -181,7 +208,7 @@ impl PicardPredictor {
                 });
             }
             if change < self.tolerance {
-                self.iterations.push(iteration);
+                self.iterations.add(iteration);
                 z.copy_from_slice(&self.path[(nodes - 1) * w..]);
                 return Ok(());
             }
@@ -208,11 +235,10 @@ impl<P: Plant> Predictor<P> for PicardPredictor {
     }
 
     fn notes(&self) -> Vec<String> {
-        if self.iterations.is_empty() {
+        let counts = self.iterations;
+        if counts.predictions == 0 {
             return vec![];
         }
-        let mean = self.iterations.iter().sum::<usize>() as f64 / self.iterations.len() as f64;
-        let max = self.iterations.iter().max().unwrap();
-        vec![format!("picard: {mean:.1} iterations on average, {max} at most")]
+        vec![format!("picard: {:.1} iterations on average, {} at most", counts.mean(), counts.max)]
     }
 }
