@@ -287,6 +287,46 @@ fn dynamics_allocate_nothing_on_a_warm_data() {
             after - before
         );
     }
+    // The native inference path: every shipped model's evaluation (as the predictors call it,
+    // the f32 staging included), and the residual predictor's whole prediction (its coarse RK4
+    // step plus the correction), allocate nothing once loaded. Needs no ONNX Runtime.
+    {
+        use nop_core::neural::{Inference, Operator, OperatorOptions};
+        use nop_core::sim::{DelayLine, Dynamics, Predictor, ResidualPredictor};
+        let models = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../python/nop/models");
+        let options = |stem: &str| OperatorOptions {
+            inference: Some(Inference::Native),
+            ..OperatorOptions::new(models.join(format!("{stem}.onnx")))
+        };
+        for stem in ["xarm6_residual", "xarm6_case2", "xarm6_case1", "xarm6_case2_envelope", "xarm6_case1_envelope"] {
+            let mut op = Operator::load(&options(stem)).unwrap();
+            let c = op.card.clone();
+            let (m, h, e) = (vec![0.01; c.state_dim], vec![0.5; c.delay_steps * c.input_dim], vec![0.02; c.extra_len()]);
+            let mut out = vec![0.0; if c.case == 1 { c.horizon_points * c.state_dim } else { c.state_dim }];
+            op.evaluate(&m, &h, &e, &mut out).unwrap();
+            let before = ALLOCATIONS.load(Ordering::SeqCst);
+            for _ in 0..20 {
+                op.evaluate(&m, &h, &e, &mut out).unwrap();
+            }
+            let allocations = ALLOCATIONS.load(Ordering::SeqCst) - before;
+            assert!(out.iter().all(|v| v.is_finite()));
+            assert_eq!(allocations, 0, "{stem} on the native path allocated {allocations} times in 20 evaluations");
+        }
+        let config = SimConfig::default();
+        let mut residual = ResidualPredictor::new(Operator::load(&options("xarm6_residual")).unwrap()).unwrap();
+        Predictor::<nop_core::Model>::prepare(&mut residual, &model, &config, None).unwrap();
+        let mut dynamics = Dynamics::new(&model, config.dt);
+        let line = DelayLine::new(config.delay_steps(), &[1.0, -2.0, 0.5, 0.1, 0.0, 0.2]);
+        let (x, mut z) = ([0.01; 12], [0.0; 12]);
+        residual.predict(&mut dynamics, &x, &line, 0.0, &mut z).unwrap();
+        let before = ALLOCATIONS.load(Ordering::SeqCst);
+        for k in 0..50 {
+            residual.predict(&mut dynamics, &x, &line, k as f64 * 0.05, &mut z).unwrap();
+        }
+        let allocations = ALLOCATIONS.load(Ordering::SeqCst) - before;
+        assert!(z.iter().all(|v| v.is_finite()));
+        assert_eq!(allocations, 0, "the native residual predictor allocated {allocations} times in 50 predictions");
+    }
     let after = ALLOCATIONS.load(Ordering::SeqCst);
     // The counter works: an allocation is seen.
     let v = std::hint::black_box(vec![1u8; 16]);

@@ -149,10 +149,65 @@ pub struct ModelCard {
     /// prediction horizon as the input `delay` and a history padded to
     /// `delay_steps` = N_max rows (see [`crate::sim::delay`]).
     pub delay_input: Option<DelayInput>,
+    /// Which inference path runs the model (card field `inference`; absent:
+    /// [`Inference::OnnxRuntime`], what every card meant before the field existed).
+    pub inference: Inference,
     /// sha256 of the .onnx file, hex.
     pub onnx_sha256: String,
     /// The whole card as written (training recipe, curves, provenance).
     pub json: Value,
+}
+
+/// Which inference path evaluates an operator's ONNX graph: the card's
+/// field `inference` ("onnxruntime" or "native"), overridden by the caller's
+/// choice ([`crate::neural::OperatorOptions::inference`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Inference {
+    /// ONNX Runtime (loaded at run time): the default, and the faster for the
+    /// FNOs and for batches.
+    #[default]
+    OnnxRuntime,
+    /// nop's own evaluator of the graph ([`crate::neural::native`]): no fixed
+    /// cost per call and no ONNX Runtime needed; for small operators at batch 1.
+    Native,
+}
+
+impl Inference {
+    /// Every path, as the card and the options spell it.
+    pub const NAMES: &'static [&'static str] = &["onnxruntime", "native"];
+
+    /// The card's spelling.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Inference::OnnxRuntime => "onnxruntime",
+            Inference::Native => "native",
+        }
+    }
+
+    /// Parse a spelling of [`Inference::NAMES`] (`field` names the option or card field in the error).
+    pub fn parse(text: &str, field: &str) -> Result<Inference> {
+        match text {
+            "onnxruntime" => Ok(Inference::OnnxRuntime),
+            "native" => Ok(Inference::Native),
+            other => Err(NopError::config_debug(field, other, "\"onnxruntime\" (ONNX Runtime) or \"native\" (nop's own evaluator)")),
+        }
+    }
+}
+
+impl std::fmt::Display for Inference {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+/// The card's `inference` field (absent or null: ONNX Runtime).
+fn inference(v: &Value, path: &Path) -> Result<Inference> {
+    match v.get("inference") {
+        None | Some(Value::Null) => Ok(Inference::OnnxRuntime),
+        Some(Value::String(s)) => Inference::parse(s, "inference")
+            .map_err(|_| NopError::model(path, format!("card field 'inference' is {s:?}, expected one of {:?}", Inference::NAMES))),
+        Some(other) => Err(NopError::model(path, format!("card field 'inference' is {other}, expected one of {:?}", Inference::NAMES))),
+    }
 }
 
 /// What a delay-input operator's card records (field `delay_input`):
@@ -525,6 +580,7 @@ impl ModelCard {
             coarse_step,
             envelope: envelope(&v, path)?,
             delay_input,
+            inference: inference(&v, path)?,
             onnx_sha256: text(&v, path, "onnx_sha256")?,
             json: v,
         })
@@ -538,6 +594,17 @@ impl ModelCard {
             IoContract::for_sizes(self.case, self.state_dim, self.input_dim, self.delay_steps, self.horizon_points).with_delay()
         } else {
             IoContract::for_sizes(self.case, self.state_dim, self.input_dim, self.delay_steps, self.horizon_points)
+        }
+    }
+
+    /// The output's name in the I/O contract ([`ModelCard::io`]'s, without building it).
+    pub fn output_name(&self) -> &'static str {
+        if self.case == 1 {
+            "horizon"
+        } else if self.is_residual() {
+            "correction"
+        } else {
+            "prediction"
         }
     }
 

@@ -3,9 +3,11 @@
 //! PyPI `onnxruntime` package ships.
 
 pub mod card;
+pub mod native;
+pub mod onnx;
 pub mod operator;
 pub mod runtime;
 
-pub use card::{DelayInput, Envelope, ModelCard};
+pub use card::{DelayInput, Envelope, Inference, ModelCard};
 pub use operator::{Operator, OperatorOptions};
 pub use runtime::{find_library, init, RuntimeInfo};

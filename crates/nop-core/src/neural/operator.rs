@@ -14,6 +14,11 @@
 //!   (B, N_max, nv) padded as `sim::delay::pad_history` pads it.
 //!
 //! Normalisation is inside the graph, so inputs and outputs are in SI units.
+//!
+//! Two inference paths run the graph ([`Inference`]): ONNX Runtime, and nop's
+//! own evaluator ([`crate::neural::native`]), without ONNX Runtime's fixed
+//! cost per call. The card's field `inference` says which runs by default; the
+//! caller's [`OperatorOptions::inference`] overrides it.
 
 use std::path::{Path, PathBuf};
 
@@ -22,8 +27,9 @@ use ort::session::Session;
 use ort::value::TensorRef;
 
 use crate::error::{NopError, Result};
-use crate::neural::card::ModelCard;
-use crate::neural::runtime;
+use crate::neural::card::{Inference, ModelCard};
+use crate::neural::native::NativeGraph;
+use crate::neural::{onnx, runtime};
 
 /// Where to find the model and how to run it.
 #[derive(Clone, Debug)]
@@ -35,18 +41,32 @@ pub struct OperatorOptions {
     pub threads: usize,
     /// The ONNX Runtime library; default [`runtime::find_library`].
     pub library: Option<PathBuf>,
+    /// The inference path; default `None`: the card's (`inference`, itself
+    /// ONNX Runtime when absent). The native path runs on the calling thread
+    /// (`threads` is ONNX Runtime's) and needs no ONNX Runtime.
+    pub inference: Option<Inference>,
 }
 
 impl OperatorOptions {
-    /// Defaults for `model`: its own card, one thread, the library found automatically.
+    /// Defaults for `model`: its own card, one thread, the library found automatically, the card's inference path.
     pub fn new(model: impl Into<PathBuf>) -> Self {
-        OperatorOptions { model: model.into(), threads: 1, library: None }
+        OperatorOptions { model: model.into(), threads: 1, library: None, inference: None }
     }
 }
 
-/// A loaded operator: an ONNX Runtime session, its card and f32 staging buffers.
+/// What evaluates the graph.
+enum Engine {
+    Ort(Box<Session>),
+    /// The graph compiled for batch 1, and the file as read (compiled again for batches).
+    Native {
+        graph: Box<NativeGraph>,
+        model: Box<onnx::Model>,
+    },
+}
+
+/// A loaded operator: an ONNX Runtime session or a native graph, its card and f32 staging buffers.
 pub struct Operator {
-    session: Session,
+    engine: Engine,
     /// The model card (checked against the .onnx file's hash at load).
     pub card: ModelCard,
     path: PathBuf,
@@ -59,33 +79,41 @@ pub struct Operator {
 
 impl std::fmt::Debug for Operator {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Operator").field("path", &self.path).field("case", &self.card.case).field("threads", &self.threads).finish()
+        f.debug_struct("Operator")
+            .field("path", &self.path)
+            .field("case", &self.card.case)
+            .field("inference", &self.inference())
+            .field("threads", &self.threads)
+            .finish()
     }
 }
 
 impl Operator {
     /// Load `options.model` after checking its card: the card's format, the
     /// .onnx file's sha256 against the card, and the graph's input and output
-    /// names and shapes against the card's case, nv, N and H.
+    /// names and shapes against the card's case, nv, N and H. On the native
+    /// path every node is checked too: an op or attribute it does not
+    /// evaluate is a `Model` error naming it.
     pub fn load(options: &OperatorOptions) -> Result<Operator> {
         let path = options.model.clone();
         if options.threads == 0 {
             return Err(NopError::config("threads", 0, "an integer ≥ 1"));
         }
         let card = ModelCard::for_model(&path)?;
-        let environment = runtime::environment(options.library.as_deref())?;
-        let fail = |e: ort::Error<_>| NopError::model(&path, format!("ONNX Runtime: {e}"));
-        let mut builder = Session::builder(&environment).map_err(|e| NopError::model(&path, format!("ONNX Runtime: {e}")))?;
-        builder = builder.with_optimization_level(GraphOptimizationLevel::All).map_err(fail)?;
-        builder = builder.with_intra_threads(options.threads).map_err(fail)?;
-        builder = builder.with_inter_threads(1).map_err(fail)?;
-        // A spinning pool would burn the core the loop itself needs between calls.
-        builder = builder.with_intra_op_spinning(false).map_err(fail)?;
-        let session = builder.commit_from_file(&path).map_err(|e| NopError::model(&path, format!("ONNX Runtime cannot load it: {e}")))?;
+        let engine = match options.inference.unwrap_or(card.inference) {
+            Inference::OnnxRuntime => Engine::Ort(Box::new(Self::session(options, &path)?)),
+            Inference::Native => {
+                let model = onnx::Model::load(&path)?;
+                let graph = Self::compile(&model, &card, &path, 1)?;
+                Engine::Native { graph: Box::new(graph), model: Box::new(model) }
+            }
+        };
         let mut op =
-            Operator { session, path: path.clone(), threads: options.threads, measurement: vec![], history: vec![], extra: vec![], card };
+            Operator { engine, path: path.clone(), threads: options.threads, measurement: vec![], history: vec![], extra: vec![], card };
         // The graph's shapes confirm the card's sizes before buffers are sized from them.
-        op.check_graph()?;
+        if let Engine::Ort(_) = op.engine {
+            op.check_graph()?;
+        }
         let c = &op.card;
         op.measurement = vec![0.0; c.state_dim];
         op.history = vec![0.0; c.delay_steps * c.input_dim];
@@ -93,7 +121,28 @@ impl Operator {
         Ok(op)
     }
 
+    /// The native graph of `card`'s contract for `batch` rows.
+    fn compile(model: &onnx::Model, card: &ModelCard, path: &Path, batch: usize) -> Result<NativeGraph> {
+        let io = card.io();
+        let concrete = |dims: &[i64]| -> Vec<usize> { dims.iter().map(|&d| if d < 0 { batch } else { d as usize }).collect() };
+        let inputs: Vec<(&str, Vec<usize>)> = io.inputs.iter().map(|(name, dims)| (*name, concrete(dims))).collect();
+        NativeGraph::compile(model, path, &inputs, (io.output.0, concrete(&io.output.1)))
+    }
+
+    fn session(options: &OperatorOptions, path: &Path) -> Result<Session> {
+        let environment = runtime::environment(options.library.as_deref())?;
+        let fail = |e: ort::Error<_>| NopError::model(path, format!("ONNX Runtime: {e}"));
+        let mut builder = Session::builder(&environment).map_err(|e| NopError::model(path, format!("ONNX Runtime: {e}")))?;
+        builder = builder.with_optimization_level(GraphOptimizationLevel::All).map_err(fail)?;
+        builder = builder.with_intra_threads(options.threads).map_err(fail)?;
+        builder = builder.with_inter_threads(1).map_err(fail)?;
+        // A spinning pool would burn the core the loop itself needs between calls.
+        builder = builder.with_intra_op_spinning(false).map_err(fail)?;
+        builder.commit_from_file(path).map_err(|e| NopError::model(path, format!("ONNX Runtime cannot load it: {e}")))
+    }
+
     fn check_graph(&self) -> Result<()> {
+        let Engine::Ort(session) = &self.engine else { return Ok(()) };
         let c = &self.card;
         let io = c.io();
         let check = |kind: &str, outlets: &[ort::value::Outlet], name: &str, want: &[i64]| -> Result<()> {
@@ -112,15 +161,15 @@ impl Operator {
             Ok(())
         };
         for (name, want) in &io.inputs {
-            check("input", self.session.inputs(), name, want)?;
+            check("input", session.inputs(), name, want)?;
         }
-        if self.session.inputs().len() != io.inputs.len() {
+        if session.inputs().len() != io.inputs.len() {
             return Err(NopError::model(
                 &self.path,
-                format!("the graph has {} inputs, a case-{} model has {}", self.session.inputs().len(), c.case, io.inputs.len()),
+                format!("the graph has {} inputs, a case-{} model has {}", session.inputs().len(), c.case, io.inputs.len()),
             ));
         }
-        check("output", self.session.outputs(), io.output.0, &io.output.1)
+        check("output", session.outputs(), io.output.0, &io.output.1)
     }
 
     /// The model file.
@@ -128,9 +177,25 @@ impl Operator {
         &self.path
     }
 
-    /// Intra-op threads of the session.
+    /// Intra-op threads of the session (ONNX Runtime's; the native path runs on the caller's thread).
     pub fn threads(&self) -> usize {
         self.threads
+    }
+
+    /// The inference path that runs the graph.
+    pub fn inference(&self) -> Inference {
+        match self.engine {
+            Engine::Ort(_) => Inference::OnnxRuntime,
+            Engine::Native { .. } => Inference::Native,
+        }
+    }
+
+    /// How the operator runs, for notes: "ONNX Runtime, 1 thread" or "native".
+    pub fn describe_engine(&self) -> String {
+        match self.engine {
+            Engine::Ort(_) => format!("ONNX Runtime, {} thread(s)", self.threads),
+            Engine::Native { .. } => "native inference".to_string(),
+        }
     }
 
     fn stage(&mut self, measurement: &[f64], history: &mut dyn FnMut(&mut [f32])) -> Result<()> {
@@ -143,8 +208,11 @@ impl Operator {
     }
 
     fn run(&mut self, out: &mut [f64]) -> Result<()> {
-        let Operator { session, card, path, measurement, history, extra, .. } = self;
-        run_session(session, card, path, 1, measurement, history, extra, out)
+        let Operator { engine, card, path, measurement, history, extra, .. } = self;
+        match engine {
+            Engine::Ort(session) => run_session(session, card, path, 1, measurement, history, extra, out),
+            Engine::Native { graph, .. } => run_native(graph, card, path, 1, measurement, history, extra, out),
+        }
     }
 
     /// P̂ (case 2): `prediction` (2nv) from `measurement` (2nv) and the N
@@ -253,8 +321,36 @@ impl Operator {
         let out_len = if c.case == 1 { c.horizon_points * 2 * c.nv } else { c.state_dim };
         let f32s = |x: &[f64]| x.iter().map(|&v| v as f32).collect::<Vec<f32>>();
         let mut out = vec![0.0; rows * out_len];
-        if rows > 0 {
-            run_session(&mut self.session, &self.card, &self.path, rows, &f32s(measurement), &f32s(history), &f32s(extra), &mut out)?;
+        if rows == 0 {
+            return Ok(out);
+        }
+        let (m, h, e) = (f32s(measurement), f32s(history), f32s(extra));
+        match &mut self.engine {
+            Engine::Ort(session) => run_session(session, &self.card, &self.path, rows, &m, &h, &e, &mut out)?,
+            Engine::Native { model, .. } => {
+                // One graph for chunks of up to NATIVE_BATCH rows (and one for the last, shorter chunk).
+                let (w, hist, ex) = (c.state_dim, c.delay_steps * c.input_dim, c.extra_len());
+                let mut graph: Option<NativeGraph> = None;
+                let mut start = 0;
+                while start < rows {
+                    let n = NATIVE_BATCH.min(rows - start);
+                    if graph.as_ref().is_none_or(|g| g.batch() != n) {
+                        graph = Some(Self::compile(model, &self.card, &self.path, n)?);
+                    }
+                    let g = graph.as_mut().ok_or_else(|| NopError::model(&self.path, "no native graph"))?;
+                    run_native(
+                        g,
+                        &self.card,
+                        &self.path,
+                        n,
+                        &m[start * w..(start + n) * w],
+                        &h[start * hist..(start + n) * hist],
+                        &e[start * ex..(start + n) * ex],
+                        &mut out[start * out_len..(start + n) * out_len],
+                    )?;
+                    start += n;
+                }
+            }
         }
         Ok(out)
     }
@@ -281,6 +377,43 @@ impl Operator {
             self.predict(measurement, &mut copy, out)
         }
     }
+}
+
+/// Rows per native graph in [`Operator::evaluate_batch`].
+pub const NATIVE_BATCH: usize = 64;
+
+/// One native run on a batch of `rows`, outputs converted into `out` (checked finite).
+#[allow(clippy::too_many_arguments)] // as run_session
+fn run_native(
+    graph: &mut NativeGraph,
+    c: &ModelCard,
+    path: &Path,
+    rows: usize,
+    measurement: &[f32],
+    history: &[f32],
+    extra: &[f32],
+    out: &mut [f64],
+) -> Result<()> {
+    let all: [&[f32]; 3] = [measurement, history, extra];
+    let inputs = if c.extra_name().is_some() { &all[..] } else { &all[..2] };
+    let values = graph.run(inputs)?;
+    let name = c.output_name();
+    crate::error::check_len(name, values.len(), out.len())?;
+    for (d, s) in out.iter_mut().zip(values) {
+        *d = f64::from(*s);
+    }
+    check_finite(out, name, path, rows)
+}
+
+fn check_finite(out: &[f64], name: &str, path: &Path, rows: usize) -> Result<()> {
+    if let Some(i) = out.iter().position(|v| !v.is_finite()) {
+        let row = i / (out.len() / rows);
+        return Err(NopError::input(
+            format!("{} of {}", name, path.display()),
+            format!("output component {i} (row {row}) is {}: the inputs are outside what the float32 operator can represent", out[i]),
+        ));
+    }
+    Ok(())
 }
 
 /// One session run on a batch of `rows`, outputs converted into `out`
@@ -317,12 +450,5 @@ fn run_session(
     for (d, s) in out.iter_mut().zip(values) {
         *d = f64::from(*s);
     }
-    if let Some(i) = out.iter().position(|v| !v.is_finite()) {
-        let row = i / (out.len() / rows);
-        return Err(NopError::input(
-            format!("{} of {}", name, path.display()),
-            format!("output component {i} (row {row}) is {}: the inputs are outside what the float32 operator can represent", out[i]),
-        ));
-    }
-    Ok(())
+    check_finite(out, name, path, rows)
 }
