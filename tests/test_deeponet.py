@@ -98,6 +98,10 @@ def test_export_parity_card_and_the_loop(tmp_path):
     scale = np.abs(ref).max()
     assert python.shape == rust.shape == ref.shape == (64, 12)
     assert np.abs(python - ref).max() <= 1e-6 * scale and np.abs(rust - ref).max() <= 1e-6 * scale
+    # nop's native inference path evaluates the same graph (its GELU's erf is its own: 1e-5).
+    native = nop.Operator(path, inference="native")
+    assert native.inference == "native" and op.inference == "onnxruntime"
+    assert np.abs(native(inputs[0].double().numpy(), inputs[1].double().numpy()) - python).max() <= 1e-5 * scale
     assert op.case == 2
     op.check(config=nop.Config())  # the loop's card checks: case, robot, dt, D
     result = nop.simulate(predictor="case2", model=path, duration=0.5)

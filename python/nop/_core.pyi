@@ -62,6 +62,7 @@ __all__ = [
     "label_pair",
     "time_dynamics",
     "time_predictor",
+    "time_predictors",
     "predict_pairs",
     "bundled_model",
     "_set_models_dir",
@@ -217,6 +218,7 @@ class Compensator:
         delay_range: tuple[float, float] | None = None,
         per_input: bool = False,
         delay_options: dict[str, Any] | None = None,
+        inference: str | None = None,
     ) -> Self:
         """`predictor`: one of ``nop.PREDICTORS``; "case1" and "case2" are guarded
         unless ``guard=False``. `reference`: (q_d, q̇_d, q̈_d) arrays on the step grid,
@@ -672,6 +674,7 @@ def simulate(
     per_input: bool = False,
     delay_options: dict[str, Any] | None = None,
     plant_delay: Any = None,
+    inference: str | None = None,
 ) -> dict[str, Any]:
     """One closed loop; use ``nop.simulate`` instead."""
 
@@ -716,8 +719,19 @@ def time_predictor(
     samples: int,
     model: str | PathLike[str] | None = None,
     threads: int = 1,
+    inference: str | None = None,
 ) -> _F64:
     """Seconds per predictor evaluation at a realistic operating point, measured in Rust."""
+
+def time_predictors(
+    robot: Robot,
+    config: Config,
+    predictors: Sequence[tuple[str, str | PathLike[str] | None, str | None]],
+    samples: int,
+    rounds: int = 10,
+) -> list[_F64]:
+    """``time_predictor`` for several (name, model, inference) at once, interleaved in
+    ``rounds`` rounds; each one's ``samples`` seconds, in order."""
 
 def predict_pairs(
     robot: Robot,
@@ -728,6 +742,7 @@ def predict_pairs(
     model: str | PathLike[str] | None = None,
     threads: int = 1,
     max_seconds: float | None = None,
+    inference: str | None = None,
 ) -> dict[str, _F64]:
     """Run a predictor (not case 1) on pairs, one at a time: measurement (B, 2nv),
     input_history (B·N, nv) → {"prediction" (B', 2nv), "seconds" (B',),
@@ -825,6 +840,9 @@ class ModelCard:
     @property
     def onnx_sha256(self) -> str: ...
     @property
+    def inference(self) -> str:
+        """The inference path the card asks for: "onnxruntime" (also without the field) or "native"."""
+    @property
     def coarse_step(self) -> float | None:
         """A residual operator's base predictor step, s (None for P̂ and M̂)."""
     @property
@@ -837,16 +855,24 @@ class ModelCard:
 
 @final
 class Operator:
-    """An exported operator in nop-core's ONNX Runtime session (as in the loop).
+    """An exported operator as the loop runs it: in an ONNX Runtime session, or on
+    nop's native inference path (``inference="native"``).
 
     Loading checks the card beside the file (format, sha256 of the .onnx, and
-    the graph's input/output names and shapes); raises ``ModelError``.
+    the graph's input/output names and shapes; on the native path every node's op
+    and attributes); raises ``ModelError``.
     """
 
     def __new__(
-        cls, path: str | PathLike[str] | None = None, case: int | None = None, threads: int = 1, library: str | PathLike[str] | None = None
+        cls,
+        path: str | PathLike[str] | None = None,
+        case: int | None = None,
+        threads: int = 1,
+        library: str | PathLike[str] | None = None,
+        inference: str | None = None,
     ) -> Operator:
-        """``path``, or the bundled xArm6 model of ``case`` (1: M̂, 2: P̂)."""
+        """``path``, or the bundled xArm6 model of ``case`` (1: M̂, 2: P̂); ``inference``
+        "onnxruntime" or "native" (None: the card's field ``inference``)."""
     @property
     def card(self) -> ModelCard: ...
     @property
@@ -856,6 +882,9 @@ class Operator:
     def path(self) -> str: ...
     @property
     def threads(self) -> int: ...
+    @property
+    def inference(self) -> str:
+        """The path that runs it: "onnxruntime" or "native"."""
     @property
     def delay_steps(self) -> int:
         """N, rows of the input history."""

@@ -198,12 +198,13 @@ def _bench(a: argparse.Namespace) -> int:
         models=a.models,
         compensator_only=a.compensator,
         gym_only=a.gym,
+        inference_only=a.inference,
         gym_envs=a.gym_envs,
         threads=a.threads,
         lock=locks(a),
     )
     result = run(options)
-    if a.gym or a.compensator:
+    if a.gym or a.compensator or a.inference:
         print(result.table)
     else:
         _print_table(result)
@@ -372,6 +373,11 @@ def _bench_command(sub: Any) -> None:
         "--no-pinocchio",
         action="store_true",
         help="do not time Pinocchio C++ beside the dynamics rows (its first build compiles for minutes; cached after)",
+    )
+    bench.add_argument(
+        "--inference",
+        action="store_true",
+        help="only the two inference paths (ONNX Runtime, native) on the residual, a DeepONet, P̂ and M̂ at batch 1, interleaved",
     )
     bench.add_argument(
         "--compensator",

@@ -42,6 +42,7 @@ def simulate(  # noqa: PLR0913 — the documented keyword API of nop.simulate (R
     per_input: bool = False,
     delay_options: dict[str, Any] | None = None,
     plant_delay: Any = None,
+    inference: str | None = None,
 ) -> SimResult:
     """Simulate the delayed closed loop (paper §II; SPEC §1).
 
@@ -77,6 +78,10 @@ def simulate(  # noqa: PLR0913 — the documented keyword API of nop.simulate (R
             "case1"/"case2"/"residual"; default the bundled xArm6 model. Its card must
             match the robot, dt and D (else `ConfigError`).
         threads: ONNX Runtime intra-op threads of the neural predictor.
+        inference: how a neural predictor's operator runs: "onnxruntime" or "native" (nop's
+            own evaluator of the ONNX graph, no fixed cost per call: docs/guide/inference.md);
+            None: the model card's choice (its field ``inference``, ONNX Runtime when absent).
+            Nop's own robot loop only (``ConfigError`` with ``plant=`` or ``system=``).
         model_robot: the robot the controller and the classical predictors
             believe in, when the plant `robot` differs from it (a payload,
             scaled inertias, joint friction: `Robot.with_payload`, ...); default
@@ -137,6 +142,10 @@ def simulate(  # noqa: PLR0913 — the documented keyword API of nop.simulate (R
             delay_range if delay_range is not None else plant_delay,
             "None with system= (the delay's estimation and the plant's own delay run in the robot loops and in nop.Compensator)",
         )
+    if inference is not None and ((plant is not None and plant != "nop") or system is not None):
+        from nop.errors import config_error
+
+        raise config_error("inference", inference, "None with plant= or system= (the choice of inference path is nop's own robot loop's)")
     if plant is not None and plant != "nop":
         delays = {"delay_range": delay_range, "per_input": per_input, "delay_options": delay_options, "plant_delay": plant_delay}
         return _simulate_mujoco(plant, robot, config, predictor, sampling, seed, reference, model, threads, model_robot, system, delays)
@@ -155,6 +164,7 @@ def simulate(  # noqa: PLR0913 — the documented keyword API of nop.simulate (R
         threads=threads,
         model_robot=model_robot,
         adapt=adapt,
+        inference=inference,
         delay_range=delay_range,
         per_input=per_input,
         delay_options=delay_options,

@@ -87,7 +87,7 @@ impl PyCompensator {
     /// online adaptation of the model (True: the defaults; a dict of
     /// ``nop.describe_adaptation_options()``'s fields; None: none).
     #[new]
-    #[pyo3(signature = (robot=None, config=None, predictor=None, model=None, threads=1, reference=None, guard=None, max_measurement_age=None, time_calls=None, initial_input=None, adapt=None, delay_range=None, per_input=false, delay_options=None))]
+    #[pyo3(signature = (robot=None, config=None, predictor=None, model=None, threads=1, reference=None, guard=None, max_measurement_age=None, time_calls=None, initial_input=None, adapt=None, delay_range=None, per_input=false, delay_options=None, inference=None))]
     #[allow(clippy::too_many_arguments)] // the Python signature
     fn new(
         py: Python<'_>,
@@ -105,6 +105,7 @@ impl PyCompensator {
         delay_range: Option<Bound<'_, PyAny>>,
         per_input: bool,
         delay_options: Option<Bound<'_, PyAny>>,
+        inference: Option<&str>,
     ) -> PyResult<Self> {
         let adaptation = crate::adaptation::options_from(py, adapt.as_ref())?;
         let delay_estimate = crate::delays::estimate_options(py, delay_range.as_ref(), per_input, delay_options.as_ref())?;
@@ -124,7 +125,7 @@ impl PyCompensator {
             })?,
         };
         let name = with_guard_default(&predictor, guard).py(py)?;
-        let (p, card) = make_predictor(py, &name, &config, model, threads)?;
+        let (p, card) = make_predictor(py, &name, &config, model, threads, inference)?;
         let reference = match reference {
             None => Reference::from_config(&config, &robot),
             Some(arrays) => reference_table(py, &config, robot.nv(), p.reference_lookahead_steps(), arrays)?,

@@ -59,6 +59,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(system::describe_system, m)?)?;
     m.add_function(wrap_pyfunction!(timing::time_dynamics, m)?)?;
     m.add_function(wrap_pyfunction!(timing::time_predictor, m)?)?;
+    m.add_function(wrap_pyfunction!(timing::time_predictors, m)?)?;
     m.add_function(wrap_pyfunction!(timing::predict_pairs, m)?)?;
     m.add_function(wrap_pyfunction!(interrupt::_panic_in_worker, m)?)?;
     // The padding of a varying delay's input history (datasets and delay-input cards state it).

@@ -3,7 +3,7 @@
 
 use std::path::PathBuf;
 
-use nop_core::neural::{self, ModelCard, Operator};
+use nop_core::neural::{self, Inference, ModelCard, Operator};
 use nop_core::sim::predictor::registry::{self, ModelSource};
 use numpy::PyArray1;
 use pyo3::prelude::*;
@@ -43,12 +43,23 @@ pub fn models_dir() -> Option<PathBuf> {
 /// Where the core's registry finds a neural predictor's operator: `model`, else
 /// the bundled one; the ONNX Runtime library searched with this interpreter's
 /// `sys.path` first (when none is found there, the core's own search reports it).
-pub fn model_source(py: Python<'_>, model: Option<PathBuf>, threads: usize, library: Option<PathBuf>) -> PyResult<ModelSource> {
+pub fn model_source(
+    py: Python<'_>,
+    model: Option<PathBuf>,
+    threads: usize,
+    library: Option<PathBuf>,
+    inference: Option<&str>,
+) -> PyResult<ModelSource> {
     let library = match library {
         Some(p) => Some(p),
         None => library_path(py, None).ok(),
     };
-    Ok(ModelSource { model, bundled: models_dir(), threads, library })
+    Ok(ModelSource { model, bundled: models_dir(), threads, library, inference: parse_inference(py, inference)? })
+}
+
+/// The `inference` argument: "onnxruntime", "native" or None (the model card's choice).
+pub fn parse_inference(py: Python<'_>, inference: Option<&str>) -> PyResult<Option<Inference>> {
+    inference.map(|s| Inference::parse(s, "inference")).transpose().py(py)
 }
 
 /// The bundled model `case`: 1 (M̂), 2 (P̂), "case1_envelope", "case2_envelope" or
@@ -78,13 +89,16 @@ pub fn load_operator(
     case: Option<u8>,
     threads: usize,
     library: Option<PathBuf>,
+    inference: Option<&str>,
 ) -> PyResult<Operator> {
     nop_core::limits::check_threads("threads", threads).py(py)?;
     if path.is_none() && case.is_none() {
         return Err(config_error(py, "case", "None", "path= (an exported .onnx file) or case= (1 for M̂, 2 for P̂)"));
     }
-    let library = Some(library_path(py, library)?);
-    let source = ModelSource { model: None, bundled: models_dir(), threads, library };
+    let inference = parse_inference(py, inference)?;
+    // The native path needs no ONNX Runtime: a missing library is reported only when it is used.
+    let library = if inference == Some(Inference::Native) { library_path(py, library).ok() } else { Some(library_path(py, library)?) };
+    let source = ModelSource { model: None, bundled: models_dir(), threads, library, inference };
     py.detach(|| registry::load_operator(path, case, &source)).py(py)
 }
 
@@ -302,6 +316,11 @@ impl PyModelCard {
     fn onnx_sha256(&self) -> &str {
         &self.inner.onnx_sha256
     }
+    /// The inference path the card asks for: "onnxruntime" (also when the card has no field `inference`) or "native".
+    #[getter]
+    fn inference(&self) -> &'static str {
+        self.inner.inference.as_str()
+    }
 
     fn __repr__(&self) -> String {
         format!(
@@ -337,11 +356,20 @@ impl PyOperator {
 impl PyOperator {
     /// Load `path` (an exported .onnx with its card beside it), or the bundled
     /// xArm6 model of `case` (1: M̂, 2: P̂); `threads` ONNX Runtime intra-op
-    /// threads; `library` the ONNX Runtime library (default: found).
+    /// threads; `library` the ONNX Runtime library (default: found);
+    /// `inference` "onnxruntime" or "native" (default: the card's field
+    /// `inference`, ONNX Runtime when it has none).
     #[new]
-    #[pyo3(signature = (path=None, case=None, threads=1, library=None))]
-    fn new(py: Python<'_>, path: Option<PathBuf>, case: Option<u8>, threads: usize, library: Option<PathBuf>) -> PyResult<Self> {
-        let op = load_operator(py, path, case, threads, library)?;
+    #[pyo3(signature = (path=None, case=None, threads=1, library=None, inference=None))]
+    fn new(
+        py: Python<'_>,
+        path: Option<PathBuf>,
+        case: Option<u8>,
+        threads: usize,
+        library: Option<PathBuf>,
+        inference: Option<&str>,
+    ) -> PyResult<Self> {
+        let op = load_operator(py, path, case, threads, library, inference)?;
         let card = Py::new(py, PyModelCard { inner: op.card.clone() })?;
         Ok(PyOperator { inner: std::sync::Mutex::new(op), card })
     }
@@ -368,6 +396,12 @@ impl PyOperator {
     #[getter]
     fn threads(&self) -> usize {
         self.lock().threads()
+    }
+
+    /// The inference path that runs it: "onnxruntime" or "native".
+    #[getter]
+    fn inference(&self) -> &'static str {
+        self.lock().inference().as_str()
     }
 
     /// N, rows of the input history.

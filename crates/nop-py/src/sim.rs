@@ -137,8 +137,9 @@ pub fn make_predictor(
     config: &SimConfig,
     model: Option<PathBuf>,
     threads: usize,
+    inference: Option<&str>,
 ) -> PyResult<(Box<dyn Predictor + Send>, Option<ModelCard>)> {
-    let source = crate::neural::model_source(py, model, threads, None)?;
+    let source = crate::neural::model_source(py, model, threads, None, inference)?;
     let made = py.detach(|| registry::make_predictor(name, PREDICTORS, config, &source)).py(py)?;
     Ok((made.predictor, made.card))
 }
@@ -216,7 +217,7 @@ pub fn desired_states<'py>(py: Python<'py>, robot: &PyRobot, config: &PyConfig, 
 
 /// Run one closed loop; returns a dict of arrays and what the run used (see `nop.simulate`).
 #[pyfunction]
-#[pyo3(signature = (robot, config, predictor, sampling=None, seed=None, reference=None, model=None, threads=1, model_robot=None, adapt=None, delay_range=None, per_input=false, delay_options=None, plant_delay=None))]
+#[pyo3(signature = (robot, config, predictor, sampling=None, seed=None, reference=None, model=None, threads=1, model_robot=None, adapt=None, delay_range=None, per_input=false, delay_options=None, plant_delay=None, inference=None))]
 #[allow(clippy::too_many_arguments)] // the Python signature of nop.simulate
 pub fn simulate<'py>(
     py: Python<'py>,
@@ -234,6 +235,7 @@ pub fn simulate<'py>(
     per_input: bool,
     delay_options: Option<Bound<'py, PyAny>>,
     plant_delay: Option<Bound<'py, PyAny>>,
+    inference: Option<&str>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let adaptation = crate::adaptation::options_from(py, adapt.as_ref())?;
     let delay_estimate = crate::delays::estimate_options(py, delay_range.as_ref(), per_input, delay_options.as_ref())?;
@@ -247,7 +249,7 @@ pub fn simulate<'py>(
         Some(s) => seed_of(py, s)?,
         None => 0,
     };
-    let (mut p, card) = make_predictor(py, predictor, &config, model, threads)?;
+    let (mut p, card) = make_predictor(py, predictor, &config, model, threads, inference)?;
     // Case 1 reads its horizon between samples: by default a sample every h.
     let sampling = match (sampling, &card) {
         (Some(s), _) => s.inner,

@@ -29,7 +29,7 @@ fn system_predictor(
     model: Option<PathBuf>,
     threads: usize,
 ) -> PyResult<Box<dyn Predictor<Unicycle> + Send>> {
-    let source = ModelSource { bundled: None, ..crate::neural::model_source(py, model, threads, None)? };
+    let source = ModelSource { bundled: None, ..crate::neural::model_source(py, model, threads, None, None)? };
     Ok(py.detach(|| registry::make_predictor::<Unicycle>(name, SYSTEM_PREDICTORS, config, &source)).py(py)?.predictor)
 }
 

@@ -29,9 +29,10 @@ pub fn time_dynamics<'py>(
 
 /// Seconds per predictor evaluation at a realistic operating point (the state
 /// and delay line after 1 s of the configured loop), `samples` timings.
-/// Neural predictors take `model` (.onnx), `threads` and `library` as in `simulate`.
+/// Neural predictors take `model` (.onnx), `threads` and `inference` as in `simulate`.
 #[pyfunction]
-#[pyo3(signature = (robot, config, predictor, samples, model=None, threads=1))]
+#[pyo3(signature = (robot, config, predictor, samples, model=None, threads=1, inference=None))]
+#[allow(clippy::too_many_arguments)] // the Python signature
 pub fn time_predictor<'py>(
     py: Python<'py>,
     robot: &PyRobot,
@@ -40,12 +41,38 @@ pub fn time_predictor<'py>(
     samples: usize,
     model: Option<PathBuf>,
     threads: usize,
+    inference: Option<&str>,
 ) -> PyResult<Bound<'py, PyArray1<f64>>> {
     let config = config.inner.clone();
-    let (mut p, _) = make_predictor(py, predictor, &config, model, threads)?;
+    let (mut p, _) = make_predictor(py, predictor, &config, model, threads, inference)?;
     let model = robot.model.clone();
     let times = py.detach(|| nop_core::sim::timing::time_predictor(&model, &config, p.as_mut(), samples)).py(py)?;
     Ok(PyArray1::from_vec(py, times))
+}
+
+/// `time_predictor` for several predictors in one run, interleaved in `rounds`
+/// rounds (each round times every predictor in turn, so that the machine's
+/// load falls on all alike): `predictors` is a list of (name, model or None,
+/// inference or None); returns each one's `samples` seconds, in order. One
+/// ONNX Runtime thread per neural predictor.
+#[pyfunction]
+#[pyo3(signature = (robot, config, predictors, samples, rounds=10))]
+pub fn time_predictors<'py>(
+    py: Python<'py>,
+    robot: &PyRobot,
+    config: &PyConfig,
+    predictors: Vec<(String, Option<PathBuf>, Option<String>)>,
+    samples: usize,
+    rounds: usize,
+) -> PyResult<Vec<Bound<'py, PyArray1<f64>>>> {
+    let config = config.inner.clone();
+    let mut made = Vec::with_capacity(predictors.len());
+    for (name, model, inference) in predictors {
+        made.push(make_predictor(py, &name, &config, model, 1, inference.as_deref())?.0);
+    }
+    let model = robot.model.clone();
+    let times = py.detach(|| nop_core::sim::timing::time_predictors(&model, &config, &mut made, samples, rounds)).py(py)?;
+    Ok(times.into_iter().map(|t| PyArray1::from_vec(py, t)).collect())
 }
 
 /// Run a predictor on many (measurement, input history) pairs, one at a time
@@ -55,7 +82,7 @@ pub fn time_predictor<'py>(
 /// rows oldest first. Stops early (B' < B) once `max_seconds` of evaluation
 /// have been spent. Case 1 needs its reference: use `Operator` instead.
 #[pyfunction]
-#[pyo3(signature = (robot, config, predictor, measurement, input_history, model=None, threads=1, max_seconds=None))]
+#[pyo3(signature = (robot, config, predictor, measurement, input_history, model=None, threads=1, max_seconds=None, inference=None))]
 #[allow(clippy::too_many_arguments)] // mirrors time_predictor's arguments plus the pairs
 pub fn predict_pairs<'py>(
     py: Python<'py>,
@@ -67,6 +94,7 @@ pub fn predict_pairs<'py>(
     model: Option<PathBuf>,
     threads: usize,
     max_seconds: Option<f64>,
+    inference: Option<&str>,
 ) -> PyResult<Bound<'py, pyo3::types::PyDict>> {
     let config = config.inner.clone();
     if predictor == "case1" {
@@ -91,7 +119,7 @@ pub fn predict_pairs<'py>(
             format!("{} rows", h.rows),
         ));
     }
-    let (mut p, _) = make_predictor(py, predictor, &config, onnx, threads)?;
+    let (mut p, _) = make_predictor(py, predictor, &config, onnx, threads, inference)?;
     let budget = max_seconds.unwrap_or(f64::INFINITY);
     let cancel = AtomicBool::new(false);
     let out = crate::interrupt::run(

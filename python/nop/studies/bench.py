@@ -380,6 +380,7 @@ def measure_all(
     if rollouts:
         result["rollouts"] = _rollouts_bench(quick, robot)
     if bundled:
+        result["inference"] = inference_paths(quick=quick)
         result["compensator"] = compensator_overhead(duration=5.0 if quick else 20.0)
         result["compensator"]["estimated"] = compensator_overhead(duration=5.0 if quick else 20.0, delay_range=ESTIMATED_RANGE)
     return result
@@ -640,6 +641,139 @@ def format_table(result: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+#: The operators `inference_paths` times on both inference paths: key, label, predictor name and
+#: where the model comes from (a bundled key, or "deeponet": an untrained DeepONet exported here).
+INFERENCE_MODELS = (
+    ("residual", "residual R̂ (MLP, 53 k parameters)", "residual", "residual"),
+    ("deeponet", "DeepONet P̂ (untrained, shipped sizes)", "case2", "deeponet"),
+    ("case2", "case2 P̂ (FNO)", "case2", 2),
+    ("case1", "case1 M̂ (FNO)", "case1", 1),
+)
+PATHS = ("onnxruntime", "native")
+
+
+def _untrained_deeponet(folder: Path) -> Path:
+    """A Case 2 DeepONet of `nop.operators.deeponet`'s default sizes for the xArm6 at the paper's
+    D, untrained (its cost does not depend on its weights), exported with a card."""
+    import torch
+
+    from nop.operators import deeponet
+    from nop.operators.export import export_onnx, write_card
+
+    cfg = Config()
+    card = _core.ModelCard.load(bundled_model(2)).to_dict()
+    torch.manual_seed(0)
+    arch = deeponet.DeepONetConfig(nv=6, history=int(round(cfg.delay / cfg.dt)))
+    model = deeponet.build(arch).eval()
+    path = folder / "deeponet_case2.onnx"
+    export_onnx(model, path)
+    write_card(
+        path,
+        {
+            "name": path.stem,
+            "case": 2,
+            "robot": card["robot"],
+            "dt": cfg.dt,
+            "delay": cfg.delay,
+            "delay_steps": arch.history,
+            "horizon": card["horizon"],
+            "horizon_points": card["horizon_points"],
+            "architecture": {"class": "PredictorDeepONet", **arch.to_dict()},
+            "note": "untrained DeepONet of the default sizes, for timing only",
+        },
+    )
+    return path
+
+
+def inference_paths(quick: bool = False, rounds: int = 10) -> dict[str, Any]:
+    """Both inference paths (ONNX Runtime, nop's native evaluator) on the residual R̂, a
+    DeepONet, P̂ and M̂ at batch 1, interleaved in one run: per call of the operator
+    (`Operator.time`, alternating rounds) and per prediction of its predictor
+    (`_core.time_predictors`: the residual's includes its coarse RK4 step), median and p99
+    on one core, one ONNX Runtime thread. The DeepONet (none is shipped) is exported untrained
+    here, which needs torch and onnxscript; without them its rows say why not."""
+    import tempfile
+
+    robot = _core.Robot.xarm6()
+    cfg = Config()
+    rows: list[dict[str, Any]] = []
+    notes: list[str] = []
+    with tempfile.TemporaryDirectory(prefix="nop-inference-") as tmp, _OneCore():
+        models: dict[str, Path] = {}
+        for key, _, _, source in INFERENCE_MODELS:
+            if source == "deeponet":
+                try:
+                    models[key] = _untrained_deeponet(Path(tmp))
+                except ImportError as e:
+                    notes.append(f"DeepONet not measured: exporting it needs torch and onnxscript (pip install 'nop[train]'): {e}")
+            else:
+                models[key] = bundled_model(source)
+        keys = [k for k, *_ in INFERENCE_MODELS if k in models]
+        small = {"residual", "deeponet"}
+        ops = {(k, p): _core.Operator(models[k], inference=p) for k in keys for p in PATHS}
+        cards = {k: ops[(k, "onnxruntime")].card.inference for k in keys}
+        calls: dict[tuple[str, str], list[np.ndarray]] = {kp: [] for kp in ops}
+        for round_ in range(rounds):
+            for (k, p), op in ops.items():
+                n = (500 if quick else 3000) if k in small else (30 if quick else 200)
+                calls[(k, p)].append(op.time(samples=max(1, n // rounds), warmup=20 if round_ == 0 else 0))
+        specs = [(name, str(models[k]), p) for k, _, name, _ in INFERENCE_MODELS if k in models for p in PATHS]
+        # The small operators' predictions as many times as their calls; the FNOs' fewer.
+        predictions = _core.time_predictors(robot, cfg, specs, 300 if quick else 2000, rounds)
+        for (k, label, name, _), i in zip([m for m in INFERENCE_MODELS if m[0] in models], range(0, 2 * len(keys), 2)):
+            for j, p in enumerate(PATHS):
+                per_call = np.concatenate(calls[(k, p)])
+                per_prediction = np.asarray(predictions[i + j])
+                rows.append(
+                    {
+                        "model": k,
+                        "label": label,
+                        "predictor": name,
+                        "inference": p,
+                        "call_median_s": float(np.median(per_call)),
+                        "call_p99_s": float(np.percentile(per_call, 99)),
+                        "call_samples": int(per_call.size),
+                        "prediction_median_s": float(np.median(per_prediction)),
+                        "prediction_p99_s": float(np.percentile(per_prediction, 99)),
+                        "prediction_samples": int(per_prediction.size),
+                    }
+                )
+    by = {(row["model"], row["inference"]): row for row in rows}
+    for row in rows:
+        ort = by[(row["model"], "onnxruntime")]
+        row["call_speedup_vs_onnxruntime"] = ort["call_median_s"] / row["call_median_s"]
+        row["prediction_speedup_vs_onnxruntime"] = ort["prediction_median_s"] / row["prediction_median_s"]
+    return {
+        "rows": rows,
+        "card_default": cards,
+        "notes": notes,
+        "rounds": rounds,
+        "timer": "Rust Instant around each call (Operator.time) and each prediction (time_predictors), batch 1, "
+        "the paths interleaved round by round, pinned to one core",
+        "provenance": provenance(),
+    }
+
+
+def format_inference(r: dict[str, Any]) -> str:
+    """`inference_paths`'s table in Markdown."""
+    lines = [
+        "inference paths at batch 1, one core (median / p99; speedup: ONNX Runtime's median over this path's):",
+        "",
+        "| operator | path | per call | per call p99 | per prediction | per prediction p99 | speedup per call | per prediction |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for row in r["rows"]:
+        default = " (card's default)" if r["card_default"].get(row["model"]) == row["inference"] else ""
+        lines.append(
+            f"| {row['label']} | {row['inference']}{default} | {_fmt(row['call_median_s'])} | {_fmt(row['call_p99_s'])} | "
+            f"{_fmt(row['prediction_median_s'])} | {_fmt(row['prediction_p99_s'])} | "
+            f"{row['call_speedup_vs_onnxruntime']:.2f}× | {row['prediction_speedup_vs_onnxruntime']:.2f}× |"
+        )
+    lines += [f"— {n}" for n in r["notes"]]
+    lines.append(f"timer: {r['timer']}; {r['provenance']['cpu']}")
+    return "\n".join(lines)
+
+
 def format_compensator(r: dict[str, Any]) -> str:
     """The compensator's per-call cost from Python as a Markdown table."""
     rows = [
@@ -696,6 +830,7 @@ class BenchOptions:
     models: str | None = None
     compensator_only: bool = False
     gym_only: bool = False
+    inference_only: bool = False
     gym_envs: int | None = None
     threads: int | None = None
     lock: dict[str, float] | None = None
@@ -724,6 +859,10 @@ def run(options: BenchOptions) -> BenchResult:
         gym = gym_bench.run(num_envs=envs, steps=steps, threads=options.threads, repeats=repeats)
         result = BenchResult(gym, gym_bench.format_gym(gym))
         return _written(result, path, {"gym.json": result.to_json()})
+    if options.inference_only:
+        paths = inference_paths(quick=options.quick)
+        result = BenchResult(paths, format_inference(paths))
+        return _written(result, path, {"inference.json": result.to_json()})
     if options.compensator_only:
         overhead = compensator_overhead(duration=5.0 if options.quick else 20.0)
         overhead["estimated"] = compensator_overhead(duration=5.0 if options.quick else 20.0, delay_range=ESTIMATED_RANGE)
@@ -734,6 +873,8 @@ def run(options: BenchOptions) -> BenchResult:
     robot = _core.Robot.from_urdf(options.urdf, locked_joints=options.lock) if options.urdf else None
     data = measure_all(options.quick, options.scaling, options.rollouts, path, robot, options.models, pinocchio=options.pinocchio)
     text = format_table(data)
+    if "inference" in data:
+        text += "\n\n" + format_inference(data["inference"])
     if "compensator" in data:
         text += "\n\n" + format_compensator(data["compensator"])
     result = BenchResult(data, text)

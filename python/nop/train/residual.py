@@ -285,6 +285,9 @@ def fit(args: ResidualTrainOptions) -> TrainResult:
             "case": 2,
             "operator": f"residual: numerical predictor at {args.coarse_step * 1000:g} ms RK4 steps + R̂ (ResidualMLP)",
             "residual": {"base": "numerical", "coarse_step": args.coarse_step},
+            # A small MLP at batch 1: nop's native evaluator runs it at under half ONNX Runtime's
+            # cost per call (`nop bench --inference`; docs/guide/inference.md).
+            "inference": "native",
             "robot": ds.metadata["robot"],
             "dt": cfg_sim.dt,
             "delay": cfg_sim.delay,

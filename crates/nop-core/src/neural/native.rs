@@ -762,6 +762,9 @@ impl Compiler<'_> {
                     ));
                 }
                 let (outer, reduce, inner) = (product(&x.shape[..lo]), product(&x.shape[lo..hi]), product(&x.shape[hi..]));
+                if reduce == 0 {
+                    return Err(refuse(path, node, format!("it reduces an empty axis of {:?}", x.shape)));
+                }
                 let shape: Vec<usize> =
                     x.shape.iter().enumerate().filter_map(|(i, &d)| if axes.contains(&i) { keep.then_some(1) } else { Some(d) }).collect();
                 let out = self.buffer(outer * inner);
@@ -1027,14 +1030,13 @@ fn execute(step: &Step, get: &Sources<'_>, packed: &[Packed], out: &mut [f32], s
         }
         Step::Transpose { x, out_shape, in_strides, .. } => transpose(get.get(*x), out_shape, in_strides, out),
         Step::ReduceMean { x, outer, reduce, inner, .. } => {
-            let x = get.get(*x);
+            let (x, inner) = (get.get(*x), *inner);
             let scale = 1.0 / *reduce as f32;
-            for o in 0..*outer {
-                let dst = &mut out[o * inner..(o + 1) * inner];
-                dst.fill(0.0);
-                for r in 0..*reduce {
-                    let src = &x[(o * reduce + r) * inner..(o * reduce + r + 1) * inner];
-                    for (d, s) in dst.iter_mut().zip(src) {
+            for (o, dst) in out[..outer * inner].chunks_exact_mut(inner.max(1)).enumerate() {
+                let block = &x[o * reduce * inner..(o + 1) * reduce * inner];
+                dst.copy_from_slice(&block[..inner]);
+                for chunk in block[inner..].chunks_exact(inner) {
+                    for (d, s) in dst.iter_mut().zip(chunk) {
                         *d += *s;
                     }
                 }

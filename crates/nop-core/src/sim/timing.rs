@@ -102,6 +102,57 @@ pub fn time_operator(operator: &mut Operator, samples: usize, warmup: usize) -> 
         .collect()
 }
 
+/// [`time_predictor`] for several predictors in one run, interleaved: `rounds`
+/// rounds, each timing every predictor in turn for its share of `samples`
+/// (so that the machine's load, which changes within seconds, falls on all
+/// alike); each predictor is prepared and warmed up once first. Returns each
+/// predictor's `samples` seconds, in the order given.
+pub fn time_predictors(
+    model: &Model,
+    config: &SimConfig,
+    predictors: &mut [Box<dyn Predictor + Send>],
+    samples: usize,
+    rounds: usize,
+) -> Result<Vec<Vec<f64>>> {
+    config.validate(model)?;
+    let (x, line) = crate::sim::simulate::operating_point(model, config)?;
+    let mut dynamics = Dynamics::new(model, config.dt);
+    let mut z = vec![0.0; x.len()];
+    let reference = Reference::from_config(config, model);
+    for p in predictors.iter_mut() {
+        p.prepare(model, config, Some(&reference))?;
+        p.predict(&mut dynamics, &x, &line, 1.0, &mut z)?;
+    }
+    let rounds = rounds.clamp(1, samples.max(1));
+    let mut out: Vec<Vec<f64>> = predictors.iter().map(|_| Vec::with_capacity(samples)).collect();
+    for round in 0..rounds {
+        let n = samples / rounds + usize::from(round < samples % rounds);
+        for (p, times) in predictors.iter_mut().zip(out.iter_mut()) {
+            for _ in 0..n {
+                let start = Instant::now();
+                p.predict(&mut dynamics, std::hint::black_box(&x), &line, 1.0, &mut z)?;
+                times.push(start.elapsed().as_secs_f64());
+            }
+        }
+    }
+    Ok(out)
+}
+
+/// [`time_operator`] for several operators in one run, interleaved in
+/// `rounds` rounds as [`time_predictors`]: each operator's `samples` seconds
+/// per single evaluation (batch 1), after `warmup` untimed ones each.
+pub fn time_operators(operators: &mut [Operator], samples: usize, warmup: usize, rounds: usize) -> Result<Vec<Vec<f64>>> {
+    let rounds = rounds.clamp(1, samples.max(1));
+    let mut out: Vec<Vec<f64>> = operators.iter().map(|_| Vec::with_capacity(samples)).collect();
+    for round in 0..rounds {
+        let n = samples / rounds + usize::from(round < samples % rounds);
+        for (op, times) in operators.iter_mut().zip(out.iter_mut()) {
+            times.extend(time_operator(op, n, if round == 0 { warmup } else { 0 })?);
+        }
+    }
+    Ok(out)
+}
+
 /// What [`predict_pairs`] returns for the B' pairs it evaluated.
 #[derive(Clone, Debug, Default)]
 pub struct PairPredictions {

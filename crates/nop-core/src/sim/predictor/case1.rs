@@ -130,7 +130,7 @@ impl<P: Plant> Predictor<P> for Case1Predictor {
     }
 
     fn notes(&self) -> Vec<String> {
-        let mut notes = vec![format!("M̂ from {} ({} ONNX Runtime thread(s))", self.operator.path().display(), self.operator.threads())];
+        let mut notes = vec![format!("M̂ from {} ({})", self.operator.path().display(), self.operator.describe_engine())];
         if self.fallbacks > 0 {
             notes.push(format!(
                 "horizon exceeded after {} of {} samples (late or lost measurements): the RK4 flow from the end of the horizon ran for {} steps",

@@ -85,6 +85,6 @@ impl<P: Plant> Predictor<P> for Case2Predictor {
     }
 
     fn notes(&self) -> Vec<String> {
-        vec![format!("P̂ from {} ({} ONNX Runtime thread(s))", self.operator.path().display(), self.operator.threads())]
+        vec![format!("P̂ from {} ({})", self.operator.path().display(), self.operator.describe_engine())]
     }
 }

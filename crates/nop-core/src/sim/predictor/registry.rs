@@ -9,7 +9,7 @@
 use std::path::{Path, PathBuf};
 
 use crate::error::{NopError, Result};
-use crate::neural::{ModelCard, Operator, OperatorOptions};
+use crate::neural::{Inference, ModelCard, Operator, OperatorOptions};
 use crate::sim::config::SimConfig;
 use crate::sim::predictor::{
     Case1Predictor, Case2Predictor, GuardedPredictor, NoPrediction, NumericalPredictor, PicardPredictor, Plant, Predictor,
@@ -88,6 +88,9 @@ pub struct ModelSource {
     pub threads: usize,
     /// The ONNX Runtime library; default [`crate::neural::find_library`].
     pub library: Option<PathBuf>,
+    /// The inference path; `None` (default): the model card's (`inference`;
+    /// ONNX Runtime when the card says nothing).
+    pub inference: Option<Inference>,
 }
 
 impl ModelSource {
@@ -115,7 +118,12 @@ pub fn load_operator(path: Option<PathBuf>, case: Option<u8>, source: &ModelSour
         },
         (None, None) => return Err(NopError::config("case", "None", "path= (an exported .onnx file) or case= (1 for M̂, 2 for P̂)")),
     };
-    let options = OperatorOptions { threads: source.threads(), library: source.library.clone(), ..OperatorOptions::new(path) };
+    let options = OperatorOptions {
+        threads: source.threads(),
+        library: source.library.clone(),
+        inference: source.inference,
+        ..OperatorOptions::new(path)
+    };
     let op = Operator::load(&options)?;
     if let Some(c) = case {
         if op.card.case != c {

@@ -80,10 +80,10 @@ impl<P: Plant> Predictor<P> for ResidualPredictor {
 
     fn notes(&self) -> Vec<String> {
         vec![format!(
-            "numerical predictor at {}-step RK4 plus the correction of {} ({} ONNX Runtime thread(s))",
+            "numerical predictor at {}-step RK4 plus the correction of {} ({})",
             self.base.steps(),
             self.operator.path().display(),
-            self.operator.threads()
+            self.operator.describe_engine()
         )]
     }
 }
