@@ -52,6 +52,7 @@ nav:
       - The delayed loop: guide/delayed-loop.md
       - Your own loop: guide/own-loop.md
       - Predictors: guide/predictors.md
+      - Inference paths: guide/inference.md
       - The plant is not the model: guide/plant-model.md
       - Under a wrong model: guide/adaptation.md
       - The delay nobody knows exactly: guide/unknown-delay.md
