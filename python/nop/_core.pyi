@@ -906,8 +906,9 @@ class Operator:
         for a delay-input P̂ (input_history then N_max padded rows) — or a batch with a
         leading axis B; returns (2nv,) / (B, 2nv) for case 2 (a residual operator: the
         correction), (H+1, 2nv) / (B, H+1, 2nv) for case 1."""
-    def time(self, samples: int = 1000, warmup: int = 100) -> _F64:
-        """Wall times in seconds of ``samples`` single evaluations after ``warmup``."""
+    def time(self, samples: int = 1000, warmup: int = 100, rows: int = 1) -> _F64:
+        """Wall times in seconds of ``samples`` single evaluations after ``warmup``; with
+        ``rows`` > 1, of calls on ``rows`` rows at once (a fleet's batched call)."""
 
 def rollouts(
     robot: Robot,

@@ -95,6 +95,13 @@ fn every_shipped_model_agrees_with_onnx_runtime() {
             assert!(err < TOLERANCE, "{stem}, batch row {row}: native differs by {err:.3e}");
         }
         eprintln!("{stem}: native against ONNX Runtime, largest difference {largest:.2e} of the output's scale (75 rows)");
+        // A fleet's call on all 70 rows (one graph of batch 70) gives the batch's numbers bit for bit.
+        let mut fleet = vec![0.0; rows * out_len];
+        native.evaluate_rows(rows, &m, &h, &e, &mut fleet).unwrap();
+        assert_eq!(fleet, b, "{stem}: evaluate_rows differs from evaluate_batch");
+        let mut fleet_ort = vec![0.0; rows * out_len];
+        ort.evaluate_rows(rows, &m, &h, &e, &mut fleet_ort).unwrap();
+        assert_eq!(fleet_ort, a, "{stem}: ONNX Runtime's evaluate_rows differs from its evaluate_batch");
         // Batch row r is the single evaluation of row r, bit for bit (the same graph per row).
         let mut single = vec![0.0; out_len];
         native.evaluate(&m[..ort.card.state_dim], &h[..h.len() / rows], &e[..e.len() / rows], &mut single).unwrap();

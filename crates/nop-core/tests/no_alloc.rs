@@ -312,6 +312,17 @@ fn dynamics_allocate_nothing_on_a_warm_data() {
             assert!(out.iter().all(|v| v.is_finite()));
             assert_eq!(allocations, 0, "{stem} on the native path allocated {allocations} times in 20 evaluations");
         }
+        // A fleet's batched call: 64 rows at once, after one call of that size.
+        let mut op = Operator::load(&options("xarm6_residual")).unwrap();
+        let (m, h, e) = (vec![0.01; 64 * 12], vec![0.5; 64 * 200 * 6], vec![0.02; 64 * 12]);
+        let mut out = vec![0.0; 64 * 12];
+        op.evaluate_rows(64, &m, &h, &e, &mut out).unwrap();
+        let before = ALLOCATIONS.load(Ordering::SeqCst);
+        for _ in 0..10 {
+            op.evaluate_rows(64, &m, &h, &e, &mut out).unwrap();
+        }
+        let allocations = ALLOCATIONS.load(Ordering::SeqCst) - before;
+        assert_eq!(allocations, 0, "the native residual's 64-row call allocated {allocations} times in 10 calls");
         let config = SimConfig::default();
         let mut residual = ResidualPredictor::new(Operator::load(&options("xarm6_residual")).unwrap()).unwrap();
         Predictor::<nop_core::Model>::prepare(&mut residual, &model, &config, None).unwrap();

@@ -500,10 +500,19 @@ impl PyOperator {
 
     /// Wall times of `samples` single evaluations (seconds each, a NumPy
     /// array) after `warmup` untimed ones, on a fixed input (the cost does not
-    /// depend on the values), measured in Rust.
-    #[pyo3(signature = (samples=1000, warmup=100))]
-    fn time<'py>(&self, py: Python<'py>, samples: usize, warmup: usize) -> PyResult<Bound<'py, PyArray1<f64>>> {
-        let times = py.detach(|| nop_core::sim::timing::time_operator(&mut self.lock(), samples, warmup)).py(py)?;
+    /// depend on the values), measured in Rust. `rows` > 1: each a call on
+    /// `rows` rows at once (a fleet's batched call, `evaluate_rows`), seconds per call.
+    #[pyo3(signature = (samples=1000, warmup=100, rows=1))]
+    fn time<'py>(&self, py: Python<'py>, samples: usize, warmup: usize, rows: usize) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let times = py
+            .detach(|| {
+                if rows == 1 {
+                    nop_core::sim::timing::time_operator(&mut self.lock(), samples, warmup)
+                } else {
+                    nop_core::sim::timing::time_operator_rows(&mut self.lock(), rows, samples, warmup)
+                }
+            })
+            .py(py)?;
         Ok(PyArray1::from_vec(py, times))
     }
 

@@ -685,13 +685,15 @@ def _untrained_deeponet(folder: Path) -> Path:
     return path
 
 
-def inference_paths(quick: bool = False, rounds: int = 10) -> dict[str, Any]:
+def inference_paths(quick: bool = False, rounds: int = 10, fleet: int = 64) -> dict[str, Any]:
     """Both inference paths (ONNX Runtime, nop's native evaluator) on the residual R̂, a
     DeepONet, P̂ and M̂ at batch 1, interleaved in one run: per call of the operator
     (`Operator.time`, alternating rounds) and per prediction of its predictor
     (`_core.time_predictors`: the residual's includes its coarse RK4 step), median and p99
     on one core, one ONNX Runtime thread. The DeepONet (none is shipped) is exported untrained
-    here, which needs torch and onnxscript; without them its rows say why not."""
+    here, which needs torch and onnxscript; without them its rows say why not. The fleet rows:
+    one call on `fleet` rows at once (`Operator.evaluate_rows`, what a vector env's arms would
+    share) on each path, its cost per row against a call of one row, timed in the same rounds."""
     import tempfile
 
     robot = _core.Robot.xarm6()
@@ -713,16 +715,20 @@ def inference_paths(quick: bool = False, rounds: int = 10) -> dict[str, Any]:
         ops = {(k, p): _core.Operator(models[k], inference=p) for k in keys for p in PATHS}
         cards = {k: ops[(k, "onnxruntime")].card.inference for k in keys}
         calls: dict[tuple[str, str], list[np.ndarray]] = {kp: [] for kp in ops}
+        batched: dict[tuple[str, str], list[np.ndarray]] = {kp: [] for kp in ops}
         for round_ in range(rounds):
             for (k, p), op in ops.items():
                 n = (500 if quick else 3000) if k in small else (30 if quick else 200)
                 calls[(k, p)].append(op.time(samples=max(1, n // rounds), warmup=20 if round_ == 0 else 0))
+                nb = (50 if quick else 300) if k in small else (5 if quick else 20)
+                batched[(k, p)].append(op.time(samples=max(1, nb // rounds), warmup=2 if round_ == 0 else 0, rows=fleet))
         specs = [(name, str(models[k]), p) for k, _, name, _ in INFERENCE_MODELS if k in models for p in PATHS]
         # The small operators' predictions as many times as their calls; the FNOs' fewer.
         predictions = _core.time_predictors(robot, cfg, specs, 300 if quick else 2000, rounds)
         for (k, label, name, _), i in zip([m for m in INFERENCE_MODELS if m[0] in models], range(0, 2 * len(keys), 2)):
             for j, p in enumerate(PATHS):
                 per_call = np.concatenate(calls[(k, p)])
+                per_fleet_call = np.concatenate(batched[(k, p)])
                 per_prediction = np.asarray(predictions[i + j])
                 rows.append(
                     {
@@ -736,6 +742,11 @@ def inference_paths(quick: bool = False, rounds: int = 10) -> dict[str, Any]:
                         "prediction_median_s": float(np.median(per_prediction)),
                         "prediction_p99_s": float(np.percentile(per_prediction, 99)),
                         "prediction_samples": int(per_prediction.size),
+                        "fleet_rows": fleet,
+                        "fleet_call_median_s": float(np.median(per_fleet_call)),
+                        "fleet_call_p99_s": float(np.percentile(per_fleet_call, 99)),
+                        "fleet_per_row_median_s": float(np.median(per_fleet_call)) / fleet,
+                        "fleet_per_row_vs_batch_1": float(np.median(per_fleet_call)) / fleet / float(np.median(per_call)),
                     }
                 )
     by = {(row["model"], row["inference"]): row for row in rows}
@@ -768,6 +779,19 @@ def format_inference(r: dict[str, Any]) -> str:
             f"| {row['label']} | {row['inference']}{default} | {_fmt(row['call_median_s'])} | {_fmt(row['call_p99_s'])} | "
             f"{_fmt(row['prediction_median_s'])} | {_fmt(row['prediction_p99_s'])} | "
             f"{row['call_speedup_vs_onnxruntime']:.2f}× | {row['prediction_speedup_vs_onnxruntime']:.2f}× |"
+        )
+    rows_n = r["rows"][0]["fleet_rows"] if r["rows"] else 0
+    lines += [
+        "",
+        f"a fleet's batched call: {rows_n} rows at once (Operator.evaluate_rows), cost per row against batch 1:",
+        "",
+        f"| operator | path | batch 1, per call | batch {rows_n}, per call (p99) | batch {rows_n}, per row | per row ÷ batch 1 |",
+        "| --- | --- | --- | --- | --- | --- |",
+    ]
+    for row in r["rows"]:
+        lines.append(
+            f"| {row['label']} | {row['inference']} | {_fmt(row['call_median_s'])} | {_fmt(row['fleet_call_median_s'])} "
+            f"({_fmt(row['fleet_call_p99_s'])}) | {_fmt(row['fleet_per_row_median_s'])} | {row['fleet_per_row_vs_batch_1']:.2f} |"
         )
     lines += [f"— {n}" for n in r["notes"]]
     lines.append(f"timer: {r['timer']}; {r['provenance']['cpu']}")

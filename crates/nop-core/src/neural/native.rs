@@ -1101,6 +1101,29 @@ fn gemm_packed(a: &[f32], la: Layout, rows: usize, p: &Packed, out: &mut [f32], 
     let (k, n) = (p.k, p.n);
     let (panels, _) = p.panels.as_chunks::<PANEL>();
     let (bias, _) = p.bias.as_chunks::<PANEL>();
+    let store = |out: &mut [f32], r: usize, index: usize, acc: &[f32; PANEL]| {
+        let j0 = index * PANEL;
+        let width = PANEL.min(n - j0);
+        let o = lo.offset + r * lo.row + j0 * lo.col;
+        if lo.col == 1 {
+            out[o..o + width].copy_from_slice(&acc[..width]);
+        } else {
+            for (l, v) in acc[..width].iter().enumerate() {
+                out[o + l * lo.col] = *v;
+            }
+        }
+    };
+    if la.col == 1 && rows > 1 {
+        // Contiguous rows (a batch): panel by panel, so that each panel (k × PANEL floats) is
+        // read from memory once and from L1 for every further row.
+        for (index, (panel, b)) in panels.chunks_exact(k.max(1)).zip(bias).enumerate() {
+            for r in 0..rows {
+                let base = la.offset + r * la.row;
+                store(out, r, index, &panel_row(&a[base..base + k], panel, b));
+            }
+        }
+        return;
+    }
     for r in 0..rows {
         let base = la.offset + r * la.row;
         let row: &[f32] = if la.col == 1 {
@@ -1112,17 +1135,7 @@ fn gemm_packed(a: &[f32], la: Layout, rows: usize, p: &Packed, out: &mut [f32], 
             &scratch[..k]
         };
         for (index, (panel, b)) in panels.chunks_exact(k.max(1)).zip(bias).enumerate() {
-            let acc = panel_row(row, panel, b);
-            let j0 = index * PANEL;
-            let width = PANEL.min(n - j0);
-            let o = lo.offset + r * lo.row + j0 * lo.col;
-            if lo.col == 1 {
-                out[o..o + width].copy_from_slice(&acc[..width]);
-            } else {
-                for (l, v) in acc[..width].iter().enumerate() {
-                    out[o + l * lo.col] = *v;
-                }
-            }
+            store(out, r, index, &panel_row(row, panel, b));
         }
     }
 }

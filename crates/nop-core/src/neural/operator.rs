@@ -57,10 +57,12 @@ impl OperatorOptions {
 /// What evaluates the graph.
 enum Engine {
     Ort(Box<Session>),
-    /// The graph compiled for batch 1, and the file as read (compiled again for batches).
+    /// The graph compiled for batch 1, the file as read (compiled again for batches), and the
+    /// graph of the last fleet size [`Operator::evaluate_rows`] ran.
     Native {
         graph: Box<NativeGraph>,
         model: Box<onnx::Model>,
+        fleet: Option<Box<NativeGraph>>,
     },
 }
 
@@ -75,6 +77,8 @@ pub struct Operator {
     history: Vec<f32>,
     /// The reference (case 1), the coarse prediction (residual) or the delay (delay-input P̂), else empty.
     extra: Vec<f32>,
+    /// [`Operator::evaluate_rows`]'s staging: measurement, history, extra of every row.
+    rows_staging: [Vec<f32>; 3],
 }
 
 impl std::fmt::Debug for Operator {
@@ -105,11 +109,19 @@ impl Operator {
             Inference::Native => {
                 let model = onnx::Model::load(&path)?;
                 let graph = Self::compile(&model, &card, &path, 1)?;
-                Engine::Native { graph: Box::new(graph), model: Box::new(model) }
+                Engine::Native { graph: Box::new(graph), model: Box::new(model), fleet: None }
             }
         };
-        let mut op =
-            Operator { engine, path: path.clone(), threads: options.threads, measurement: vec![], history: vec![], extra: vec![], card };
+        let mut op = Operator {
+            engine,
+            path: path.clone(),
+            threads: options.threads,
+            measurement: vec![],
+            history: vec![],
+            extra: vec![],
+            rows_staging: Default::default(),
+            card,
+        };
         // The graph's shapes confirm the card's sizes before buffers are sized from them.
         if let Engine::Ort(_) = op.engine {
             op.check_graph()?;
@@ -355,6 +367,45 @@ impl Operator {
         Ok(out)
     }
 
+    /// A fleet's evaluations in one call (the arms of a vector env): `rows` (≤ [`MAX_FLEET`])
+    /// rows of inputs laid out as [`evaluate_batch`](Operator::evaluate_batch)'s into `out`
+    /// (rows × the output's length). After a first call of `rows` rows, another of as many
+    /// allocates nothing on the native path (its staging and the graph of that batch size are
+    /// kept; another row count compiles the graph again); ONNX Runtime allocates its output.
+    pub fn evaluate_rows(&mut self, rows: usize, measurement: &[f64], history: &[f64], extra: &[f64], out: &mut [f64]) -> Result<()> {
+        if rows > MAX_FLEET {
+            return Err(NopError::config("rows", rows, format!("at most {MAX_FLEET} rows per call")));
+        }
+        let c = &self.card;
+        crate::error::check_len("measurement", measurement.len(), rows * c.state_dim)?;
+        crate::error::check_len("input_history", history.len(), rows * c.delay_steps * c.input_dim)?;
+        crate::error::check_len(c.extra_name().unwrap_or("reference"), extra.len(), rows * c.extra_len())?;
+        let out_len = if c.case == 1 { c.horizon_points * 2 * c.nv } else { c.state_dim };
+        crate::error::check_len(c.output_name(), out.len(), rows * out_len)?;
+        if rows == 0 {
+            return Ok(());
+        }
+        for (buf, src) in self.rows_staging.iter_mut().zip([measurement, history, extra]) {
+            if buf.len() != src.len() {
+                buf.resize(src.len(), 0.0);
+            }
+            for (d, s) in buf.iter_mut().zip(src) {
+                *d = *s as f32;
+            }
+        }
+        let [m, h, e] = &self.rows_staging;
+        match &mut self.engine {
+            Engine::Ort(session) => run_session(session, &self.card, &self.path, rows, m, h, e, out),
+            Engine::Native { model, fleet, .. } => {
+                if fleet.as_ref().is_none_or(|g| g.batch() != rows) {
+                    *fleet = Some(Box::new(Self::compile(model, &self.card, &self.path, rows)?));
+                }
+                let g = fleet.as_mut().ok_or_else(|| NopError::model(&self.path, "no native graph"))?;
+                run_native(g, &self.card, &self.path, rows, m, h, e, out)
+            }
+        }
+    }
+
     /// Raw evaluation on caller arrays (for parity tests and benchmarks):
     /// `measurement` (2nv), `history` (N·nv), `extra` (the reference
     /// ((H+1)·3nv) for case 1, the coarse prediction (2nv) for a residual
@@ -381,6 +432,10 @@ impl Operator {
 
 /// Rows per native graph in [`Operator::evaluate_batch`].
 pub const NATIVE_BATCH: usize = 64;
+
+/// Most rows of one [`Operator::evaluate_rows`] call (a fleet's arms; its native graph's
+/// buffers grow with them).
+pub const MAX_FLEET: usize = 4096;
 
 /// One native run on a batch of `rows`, outputs converted into `out` (checked finite).
 #[allow(clippy::too_many_arguments)] // as run_session

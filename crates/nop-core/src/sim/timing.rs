@@ -153,6 +153,28 @@ pub fn time_operators(operators: &mut [Operator], samples: usize, warmup: usize,
     Ok(out)
 }
 
+/// Wall times of `samples` calls of [`Operator::evaluate_rows`] on `rows` rows at once (a
+/// fleet's batched call; seconds per call, divide by `rows` for the cost per row), after
+/// `warmup` untimed ones, on a fixed input.
+pub fn time_operator_rows(operator: &mut Operator, rows: usize, samples: usize, warmup: usize) -> Result<Vec<f64>> {
+    let c = &operator.card;
+    let (n, w) = (c.input_dim, c.state_dim);
+    let m = vec![0.01; rows * w];
+    let h = vec![0.0; rows * c.delay_steps * n];
+    let r = vec![0.0; rows * c.extra_len()];
+    let mut out = vec![0.0; rows * if c.case == 1 { c.horizon_points * w } else { w }];
+    for _ in 0..warmup.max(1) {
+        operator.evaluate_rows(rows, &m, &h, &r, &mut out)?;
+    }
+    (0..samples)
+        .map(|_| {
+            let start = Instant::now();
+            operator.evaluate_rows(rows, std::hint::black_box(&m), &h, &r, &mut out)?;
+            Ok(start.elapsed().as_secs_f64())
+        })
+        .collect()
+}
+
 /// What [`predict_pairs`] returns for the B' pairs it evaluated.
 #[derive(Clone, Debug, Default)]
 pub struct PairPredictions {
