@@ -75,3 +75,18 @@ def test_time_predictors_interleaves_and_returns_each_ones_samples():
     times = _core.time_predictors(robot, cfg, [("numerical", None, None), ("residual", None, "native")], 40, rounds=4)
     assert [t.shape for t in times] == [(40,), (40,)]
     assert all(np.isfinite(t).all() and (t > 0).all() for t in times)
+
+
+def test_bench_times_both_paths_interleaved_with_their_fleet_rows():
+    from nop.studies.bench import PATHS, format_inference, inference_paths
+
+    r = inference_paths(quick=True, rounds=1, fleet=4, deeponet=False)
+    keys = {(row["model"], row["inference"]) for row in r["rows"]}
+    assert keys == {(m, p) for m in ("residual", "case2", "case1") for p in PATHS}
+    assert r["card_default"] == {"residual": "native", "case2": "onnxruntime", "case1": "onnxruntime"}
+    for row in r["rows"]:
+        assert 0 < row["call_median_s"] <= row["call_p99_s"] and 0 < row["prediction_median_s"] <= row["prediction_p99_s"]
+        assert row["fleet_rows"] == 4 and row["fleet_per_row_median_s"] * 4 == pytest.approx(row["fleet_call_median_s"])
+        if row["inference"] == "onnxruntime":
+            assert row["call_speedup_vs_onnxruntime"] == 1.0
+    assert "DeepONet left out" in r["notes"][0] and "| residual" in format_inference(r)

@@ -685,7 +685,7 @@ def _untrained_deeponet(folder: Path) -> Path:
     return path
 
 
-def inference_paths(quick: bool = False, rounds: int = 10, fleet: int = 64) -> dict[str, Any]:
+def inference_paths(quick: bool = False, rounds: int = 10, fleet: int = 64, deeponet: bool = True) -> dict[str, Any]:
     """Both inference paths (ONNX Runtime, nop's native evaluator) on the residual R̂, a
     DeepONet, P̂ and M̂ at batch 1, interleaved in one run: per call of the operator
     (`Operator.time`, alternating rounds) and per prediction of its predictor
@@ -693,7 +693,8 @@ def inference_paths(quick: bool = False, rounds: int = 10, fleet: int = 64) -> d
     on one core, one ONNX Runtime thread. The DeepONet (none is shipped) is exported untrained
     here, which needs torch and onnxscript; without them its rows say why not. The fleet rows:
     one call on `fleet` rows at once (`Operator.evaluate_rows`, what a vector env's arms would
-    share) on each path, its cost per row against a call of one row, timed in the same rounds."""
+    share) on each path, its cost per row against a call of one row, timed in the same rounds.
+    `deeponet` False leaves the DeepONet out (noted)."""
     import tempfile
 
     robot = _core.Robot.xarm6()
@@ -703,7 +704,9 @@ def inference_paths(quick: bool = False, rounds: int = 10, fleet: int = 64) -> d
     with tempfile.TemporaryDirectory(prefix="nop-inference-") as tmp, _OneCore():
         models: dict[str, Path] = {}
         for key, _, _, source in INFERENCE_MODELS:
-            if source == "deeponet":
+            if source == "deeponet" and not deeponet:
+                notes.append("DeepONet left out (deeponet=False)")
+            elif source == "deeponet":
                 try:
                     models[key] = _untrained_deeponet(Path(tmp))
                 except ImportError as e:
