@@ -9,15 +9,22 @@ use std::hint::black_box;
 use std::path::PathBuf;
 
 use criterion::{criterion_group, Criterion, Throughput};
-use nop_core::neural::{Operator, OperatorOptions};
+use nop_core::neural::{Inference, Operator, OperatorOptions};
 use nop_core::sim::simulate::operating_point;
 use nop_core::sim::{
-    simulate, Case1Predictor, Case2Predictor, Dynamics, NumericalPredictor, PicardPredictor, Predictor, Reference, Sampling, SimConfig,
+    simulate, Case1Predictor, Case2Predictor, Dynamics, NumericalPredictor, PicardPredictor, Predictor, Reference, ResidualPredictor,
+    Sampling, SimConfig,
 };
 
 fn operator(case: u8) -> Operator {
     let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(format!("../../python/nop/models/xarm6_case{case}.onnx"));
     Operator::load(&OperatorOptions::new(path)).expect("bundled model and onnxruntime")
+}
+
+/// The bundled residual operator R̂ on the inference path `inference`.
+fn residual(inference: Inference) -> Operator {
+    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../python/nop/models/xarm6_residual.onnx");
+    Operator::load(&OperatorOptions { inference: Some(inference), ..OperatorOptions::new(path) }).expect("bundled model and onnxruntime")
 }
 
 fn predictors(c: &mut Criterion) {
@@ -33,6 +40,8 @@ fn predictors(c: &mut Criterion) {
         ("picard-tol1e-6", Box::new(PicardPredictor::new(1, 1e-6, 500))),
         ("case2-P̂", Box::new(Case2Predictor::new(operator(2)))),
         ("case1-M̂", Box::new(Case1Predictor::new(operator(1)))),
+        ("residual-onnxruntime", Box::new(ResidualPredictor::new(residual(Inference::OnnxRuntime)).unwrap())),
+        ("residual-native", Box::new(ResidualPredictor::new(residual(Inference::Native)).unwrap())),
     ];
     for (name, p) in methods.iter_mut() {
         p.prepare(&model, &config, Some(&reference)).unwrap();
@@ -51,6 +60,12 @@ fn operators(c: &mut Criterion) {
     let reference = vec![0.0; 51 * 18];
     let mut traj = vec![0.0; 51 * 12];
     group.bench_function("M̂/batch1", |b| b.iter(|| m.evaluate(black_box(&meas), &hist, &reference, &mut traj).unwrap()));
+    // R̂ at batch 1 on both inference paths (the native one has no fixed cost per call).
+    for (name, inference) in [("R̂/batch1/onnxruntime", Inference::OnnxRuntime), ("R̂/batch1/native", Inference::Native)] {
+        let mut r = residual(inference);
+        let coarse = vec![0.01; 12];
+        group.bench_function(name, |b| b.iter(|| r.evaluate(black_box(&meas), &hist, &coarse, &mut out).unwrap()));
+    }
     group.finish();
 }
 

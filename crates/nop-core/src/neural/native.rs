@@ -53,6 +53,9 @@ pub const OPS: &[&str] = &[
 /// The oldest default-domain opset the evaluator implements the semantics of.
 pub const MIN_OPSET: i64 = 13;
 
+/// Most float32 intermediate values (all buffers together) a compiled graph may hold: 4 GiB.
+pub const MAX_VALUES: usize = 1 << 30;
+
 /// Output columns a product with constant weights accumulates at once.
 pub const PANEL: usize = 32;
 
@@ -224,8 +227,9 @@ fn refuse(path: &Path, node: &Node, what: impl std::fmt::Display) -> NopError {
     )
 }
 
+/// Values of a shape (saturating: an absurd shape is refused by the size limit, not wrapped).
 fn product(shape: &[usize]) -> usize {
-    shape.iter().product()
+    shape.iter().fold(1usize, |a, &d| a.saturating_mul(d))
 }
 
 /// Normalise an axis in [-rank, rank) to [0, rank).
@@ -685,7 +689,11 @@ impl Compiler<'_> {
                 }
                 let bias = if node.inputs.len() > 2 && !node.inputs[2].is_empty() {
                     let c = self.f32_input(node, 2)?;
-                    Some(self.const_f32(&c).ok_or_else(|| refuse(path, node, "its bias is computed"))?.to_vec())
+                    let b = self.const_f32(&c).ok_or_else(|| refuse(path, node, "its bias is computed"))?.to_vec();
+                    if b.len() != out_channels {
+                        return Err(refuse(path, node, format!("its bias has {} values for {out_channels} output channels", b.len())));
+                    }
+                    Some(b)
                 } else {
                     None
                 };
@@ -773,6 +781,9 @@ impl Compiler<'_> {
             }
             "Concat" => {
                 self.allowed(node, &["axis"])?;
+                if node.inputs.is_empty() {
+                    return Err(refuse(path, node, "a Concat of no inputs"));
+                }
                 let parts: Vec<Val> = (0..node.inputs.len()).map(|i| self.f32_input(node, i)).collect::<Result<_>>()?;
                 let rank = parts[0].shape.len();
                 let a = axis(path, node, self.int_attr(node, "axis", i64::MAX)?, rank)?;
@@ -909,6 +920,15 @@ impl NativeGraph {
             Some(Known::F32(v)) => v.clone(),
             _ => return Err(NopError::model(path, format!("the graph's output '{}' is not computed by its nodes", output.0))),
         };
+        let values: usize = c.buffers.iter().map(|&(len, _)| len).sum();
+        if values > MAX_VALUES {
+            return Err(NopError::model(
+                path,
+                format!(
+                    "the graph's intermediate values need {values} floats at batch {batch}, beyond the native path's limit {MAX_VALUES}"
+                ),
+            ));
+        }
         let Src::Buf(output_buffer) = out.src else {
             return Err(NopError::model(
                 path,
