@@ -53,6 +53,7 @@ nav:
       - Your own loop: guide/own-loop.md
       - C and C++: guide/c-abi.md
       - Predictors: guide/predictors.md
+      - Inference paths: guide/inference.md
       - The plant is not the model: guide/plant-model.md
       - Under a wrong model: guide/adaptation.md
       - The delay nobody knows exactly: guide/unknown-delay.md

@@ -180,7 +180,7 @@ pub unsafe extern "C" fn nop_compensator_new(
         };
         config.validate(&robot)?;
         let name = registry::with_guard_default(predictor, guard_of(guard)?)?;
-        let source = ModelSource { model, bundled, threads: 1, library: None };
+        let source = ModelSource { model, bundled, threads: 1, library: None, inference: None };
         let made = registry::make_predictor(&name, PREDICTORS, &config, &source)?;
         let reference = Reference::from_config(&config, &robot);
         let nv = robot.nv();

@@ -139,8 +139,9 @@ pub fn make_predictor(
     config: &SimConfig,
     model: Option<PathBuf>,
     threads: usize,
+    inference: Option<&str>,
 ) -> PyResult<(Box<dyn Predictor + Send>, Option<ModelCard>)> {
-    let source = crate::neural::model_source(py, model, threads, None)?;
+    let source = crate::neural::model_source(py, model, threads, None, inference)?;
     let made = py.detach(|| registry::make_predictor(name, PREDICTORS, config, &source)).py(py)?;
     Ok((made.predictor, made.card))
 }
@@ -218,9 +219,9 @@ pub fn desired_states<'py>(py: Python<'py>, robot: &PyRobot, config: &PyConfig, 
 
 /// Run one closed loop; returns a dict of arrays and what the run used (see `nop.simulate`).
 #[pyfunction]
-#[pyo3(signature = (robot, config, predictor, sampling=None, seed=None, reference=None, model=None, threads=Threads(1), model_robot=None, adapt=None, delay_range=None, per_input=false, delay_options=None, plant_delay=None, plant_step=None, x0=None, guard=None))]
+#[pyo3(signature = (robot, config, predictor, sampling=None, seed=None, reference=None, model=None, threads=Threads(1), model_robot=None, adapt=None, delay_range=None, per_input=false, delay_options=None, plant_delay=None, plant_step=None, x0=None, guard=None, inference=None))]
 #[pyo3(
-    text_signature = "(robot, config, predictor, sampling=None, seed=None, reference=None, model=None, threads=1, model_robot=None, adapt=None, delay_range=None, per_input=False, delay_options=None, plant_delay=None, plant_step=None, x0=None, guard=None)"
+    text_signature = "(robot, config, predictor, sampling=None, seed=None, reference=None, model=None, threads=1, model_robot=None, adapt=None, delay_range=None, per_input=False, delay_options=None, plant_delay=None, plant_step=None, x0=None, guard=None, inference=None)"
 )]
 #[allow(clippy::too_many_arguments)] // the Python signature of nop.simulate
 pub fn simulate<'py>(
@@ -242,6 +243,7 @@ pub fn simulate<'py>(
     plant_step: Option<Bound<'py, PyAny>>,
     x0: Option<Bound<'py, PyAny>>,
     guard: Option<bool>,
+    inference: Option<&str>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let adaptation = crate::adaptation::options_from(py, adapt.as_ref())?;
     let delay_estimate = crate::delays::estimate_options(py, delay_range.as_ref(), per_input, delay_options.as_ref())?;
@@ -262,7 +264,7 @@ pub fn simulate<'py>(
         _ => registry::with_guard_default(predictor, guard).py(py)?,
     };
     let Threads(threads) = threads;
-    let (mut p, card) = make_predictor(py, &predictor, &config, model, threads)?;
+    let (mut p, card) = make_predictor(py, &predictor, &config, model, threads, inference)?;
     let x0 = match &x0 {
         Some(x) => Some(read_rows(py, x, "x0", 2 * nominal.nv()).and_then(|r| {
             if r.batched {
