@@ -12,8 +12,8 @@ use numpy::{PyArray1, PyReadonlyArray1};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
+use crate::args::{Arg, Threads, Time};
 use crate::arrays::{read_rows, to_numpy};
-use crate::convert::{Arg, Threads, Time};
 use crate::errors::IntoPyResult;
 use crate::params::PyConfig;
 use crate::robot::PyRobot;

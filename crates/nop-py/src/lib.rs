@@ -2,6 +2,7 @@
 //! around the work, check for Ctrl-C, map errors onto `nop.errors`.
 
 mod adaptation;
+mod args;
 mod arrays;
 mod compensator;
 mod convert;

@@ -256,3 +256,8 @@ nop_core::unicycle_fields!(params_class! { PyUnicycle, UnicycleParams, "Unicycle
     }
 
 }});
+
+impl crate::args::Named for PyConfig {
+    const ARG: &'static str = "config";
+    const EXPECTED: &'static str = "a nop.Config (nop.Config(), nop.Config.load(path))";
+}

@@ -162,7 +162,7 @@ impl PyRobot {
     /// outside the joint's limits, is a `ConfigError` naming the joint.
     #[staticmethod]
     #[pyo3(signature = (path, locked_joints=None))]
-    fn from_urdf(py: Python<'_>, path: crate::convert::PathArg, locked_joints: Option<crate::convert::LockedJoints>) -> PyResult<Self> {
+    fn from_urdf(py: Python<'_>, path: crate::args::PathArg, locked_joints: Option<crate::args::LockedJoints>) -> PyResult<Self> {
         let path = path.0;
         let locked: Vec<(String, f64)> = locked_joints.map(|l| l.0).unwrap_or_default();
         let model = Model::from_urdf_file_locked(&path, &locked).py(py)?;
@@ -173,7 +173,7 @@ impl PyRobot {
     /// Load a URDF description from a string (`locked_joints` as `from_urdf`).
     #[staticmethod]
     #[pyo3(signature = (text, locked_joints=None))]
-    fn from_urdf_string(py: Python<'_>, text: &str, locked_joints: Option<crate::convert::LockedJoints>) -> PyResult<Self> {
+    fn from_urdf_string(py: Python<'_>, text: &str, locked_joints: Option<crate::args::LockedJoints>) -> PyResult<Self> {
         let locked: Vec<(String, f64)> = locked_joints.map(|l| l.0).unwrap_or_default();
         let model = Model::from_urdf_str_locked(text, &locked).py(py)?;
         warn_all(py, "", &model.warnings)?;
@@ -419,7 +419,7 @@ impl PyRobot {
 
     /// Plant RK4 sub-steps per step `dt` that keep its joint friction stable
     /// (`Config.plant_substeps`); 1 without friction.
-    fn stable_substeps(&self, py: Python<'_>, dt: crate::convert::Dt) -> PyResult<usize> {
+    fn stable_substeps(&self, py: Python<'_>, dt: crate::args::Dt) -> PyResult<usize> {
         self.model.stable_substeps(dt.0).py(py)
     }
 
@@ -444,7 +444,7 @@ impl PyRobot {
     /// One RK4 step of length `dt` (s) of the plant ẋ = [q̇, forward_dynamics(q, q̇, τ)] from
     /// x = [q, q̇] (2nv,) with `tau` (nv,) held: nop's own plant step (`Dynamics::rk4_step`),
     /// for a loop of your own that needs nop's plant.
-    fn rk4_step<'py>(&self, py: Python<'py>, x: Vec<f64>, tau: Vec<f64>, dt: crate::convert::Dt) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    fn rk4_step<'py>(&self, py: Python<'py>, x: Vec<f64>, tau: Vec<f64>, dt: crate::args::Dt) -> PyResult<Bound<'py, PyArray1<f64>>> {
         let dt = dt.0;
         let n = self.model.nv();
         nop_core::error::check_len("x", x.len(), 2 * n).py(py)?;
@@ -593,4 +593,9 @@ impl PyRobot {
         controller.command_to(&self.model, &mut Data::new(&self.model), &desired, &z, &mut tau);
         Ok(PyArray1::from_vec(py, tau))
     }
+}
+
+impl crate::args::Named for PyRobot {
+    const ARG: &'static str = "robot";
+    const EXPECTED: &'static str = "a nop.Robot (nop.Robot.xarm6(), nop.Robot.from_urdf(path))";
 }

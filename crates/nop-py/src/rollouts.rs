@@ -6,8 +6,8 @@ use numpy::{Element, PyArray1};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
+use crate::args::{Arg, Threads};
 use crate::arrays::read_rows;
-use crate::convert::{Arg, Threads};
 use crate::errors::IntoPyResult;
 use crate::params::{PyConfig, PyRolloutOptions};
 use crate::robot::PyRobot;

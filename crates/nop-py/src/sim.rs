@@ -9,9 +9,9 @@ use numpy::PyArray1;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
+use crate::args::{Arg, Threads, H};
 use crate::arrays::{read_rows, to_numpy};
 use crate::convert::seed as seed_of;
-use crate::convert::{Arg, Threads, H};
 use crate::errors::{config_error, shape_error, IntoPyResult};
 use crate::params::PyConfig;
 use crate::robot::PyRobot;
@@ -480,4 +480,9 @@ impl PyCommandRing {
     fn __repr__(&self) -> String {
         format!("CommandRing(steps={}, inputs={})", self.line.len(), self.hold.len())
     }
+}
+
+impl crate::args::Named for PySampling {
+    const ARG: &'static str = "sampling";
+    const EXPECTED: &'static str = "a nop.Sampling (nop.Sampling.paper(), nop.Sampling.uniform(h))";
 }

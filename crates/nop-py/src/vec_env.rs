@@ -9,9 +9,9 @@ use numpy::{PyArray1, PyArray2, PyArrayMethods};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
+use crate::args::{Arg, NumEnvs, Threads};
 use crate::arrays::{read_array, to_numpy};
 use crate::convert::seed as seed_of;
-use crate::convert::{Arg, NumEnvs, Threads};
 use crate::errors::{shape_error, IntoPyResult};
 use crate::params::PyConfig;
 use crate::robot::PyRobot;
