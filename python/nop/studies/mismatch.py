@@ -616,20 +616,44 @@ def format_table(result: dict[str, Any]) -> str:
         "identified offline | known model"
     )
     keys = KEYS
+    # The answer's columns first, narrow enough for a 1280 px page: each remedy's RMS tracking
+    # relative to the loop on the true model (absolute in the last column).
+    answer_keys = [
+        ("numerical", "nominal numerical"),
+        ("adaptive", "adapting online"),
+        ("identified", "identified offline"),
+        ("dagger_case2", "DAgger P̂"),
+        ("dagger_residual", "DAgger residual"),
+    ]
+
+    def rel(r: dict[str, Any], k: str) -> str:
+        if k not in r:
+            return "—"
+        x, ref = r[k]["rms_tracking_error"], r["known_model"]["rms_tracking_error"]
+        return "diverged" if not math.isfinite(x) else f"{x / ref:.2f}×"
+
     lines = [
-        f"| mismatch | size | plant sub-steps | tracking: {names} | prediction error after 1 s: {names} | z-MSE vs true future: {names} |",
-        "| --- " * (3 + 3 * len(keys)) + "|",
+        "**Tracking relative to the loop on the true model** (RMS after 1 s; 1× is as good as knowing the plant)",
+        "",
+        "| mismatch | size | " + " | ".join(name for _, name in answer_keys) + " | true model (absolute) |",
+        "| --- " * (3 + len(answer_keys)) + "|",
     ]
     for r in result["rows"]:
         lines.append(
-            f"| {r['kind']} | {r['size']:g} {r['unit']} | {r['plant_substeps']} | "
-            + " | ".join(f(r[k]["rms_tracking_error"]) for k in keys)
-            + " | "
-            + " | ".join(f(r[k]["prediction_error"]) for k in keys)
-            + " | "
-            + " | ".join(g(r[k]["zscored_mse_vs_true_future"]) for k in keys)
-            + " |"
+            f"| {r['kind']} | {r['size']:g} {r['unit']} | "
+            + " | ".join(rel(r, k) for k, _ in answer_keys)
+            + f" | {f(r['known_model']['rms_tracking_error'])} |"
         )
+    for title, field, fmt in (
+        ("RMS tracking after 1 s, every predictor", "rms_tracking_error", f),
+        ("Prediction error after 1 s, every predictor", "prediction_error", f),
+        ("z-scored MSE against the true future, every predictor", "zscored_mse_vs_true_future", g),
+    ):
+        lines += ["", f"**{title}**", "", f"| mismatch | size | plant sub-steps | {names} |", "| --- " * (3 + len(keys)) + "|"]
+        for r in result["rows"]:
+            lines.append(
+                f"| {r['kind']} | {r['size']:g} {r['unit']} | {r['plant_substeps']} | " + " | ".join(fmt(r[k][field]) for k in keys) + " |"
+            )
     lines += ["", *[f"- {a}" for a in result["answer"]]]
     return "\n".join(lines)
 
