@@ -229,15 +229,19 @@ impl PlantChannel {
     pub fn copy_recent(&self, k: usize, out: &mut [f64]) {
         let nv = self.nv.max(1);
         let rows = (out.len() / nv).min(self.cap - 1);
-        for (j, row) in out.chunks_exact_mut(nv).take(rows).enumerate() {
-            let tick = k as isize - rows as isize + j as isize;
-            if tick < 0 {
-                row.copy_from_slice(&self.initial);
-            } else {
-                let r = tick as usize % self.cap;
-                row.copy_from_slice(&self.sent[r * nv..(r + 1) * nv]);
-            }
+        let out = &mut out[..rows * nv];
+        // Ticks before 0 hold the initial input; the rest is at most two runs of the ring.
+        let before = rows.saturating_sub(k);
+        let (held, sent) = out.split_at_mut(before * nv);
+        for row in held.chunks_exact_mut(nv) {
+            row.copy_from_slice(&self.initial);
         }
+        let first = k - (rows - before);
+        let start = first % self.cap;
+        let count = rows - before;
+        let run = count.min(self.cap - start);
+        sent[..run * nv].copy_from_slice(&self.sent[start * nv..(start + run) * nv]);
+        sent[run * nv..].copy_from_slice(&self.sent[..(count - run) * nv]);
     }
 }
 
@@ -257,6 +261,24 @@ mod tests {
         assert_eq!(got.iter().map(|o| o[0]).collect::<Vec<_>>(), vec![-1.0, -1.0, 0.0, 1.0, 2.0, 3.0]);
         // 2.5 ticks: half of tick k − 2's command, half of tick k − 3's.
         assert_eq!(got.iter().map(|o| o[1]).collect::<Vec<_>>(), vec![-1.0, -1.0, -0.5, 0.5, 1.5, 2.5]);
+    }
+
+    #[test]
+    fn the_recent_commands_are_read_oldest_first_across_the_ring() {
+        let mut ch = PlantChannel::with_capacity(&PlantDelay::constant(0.0), 3, 1, 1.0, &[-1.0]).unwrap();
+        ch.reset(&[-1.0], Some(3)).unwrap();
+        let mut out = [0.0; 3];
+        let mut applied = [0.0];
+        ch.copy_recent(0, &mut out);
+        assert_eq!(out, [-1.0, -1.0, -1.0]);
+        for k in 0..12 {
+            ch.step(k, &[k as f64], &mut applied);
+            ch.copy_recent(k + 1, &mut out);
+            let want: Vec<f64> = (k as isize - 2..=k as isize).map(|t| if t < 0 { -1.0 } else { t as f64 }).collect();
+            assert_eq!(out.to_vec(), want, "after tick {k}");
+            // The plant receives the command of 3 ticks before.
+            assert_eq!(applied[0], if k < 3 { -1.0 } else { (k - 3) as f64 });
+        }
     }
 
     #[test]
