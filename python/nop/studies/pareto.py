@@ -473,7 +473,9 @@ def plot(result: dict[str, Any]):
         )
         for r, xi in zip(sel, x):
             short = r["label"].replace("numerical, ", "").replace("picard, ", "").split(" (")[0]
-            labels.append((xi, max(r["zscored_mse"], floor), short))
+            # Named: the front and the learned predictors (the table names every variant).
+            if r["on_front"] or family == "neural":
+                labels.append((xi, max(r["zscored_mse"], floor), short))
             if family == "neural":
                 labels2.append((xi, r["rms_tracking_error"], f"{short}, {r['loop_sampling']}"))
     front = [r for r in rows if r["on_front"]]
