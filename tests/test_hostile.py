@@ -369,10 +369,16 @@ def test_ctrl_c_on_the_cli_is_one_line_and_exit_130(tmp_path) -> None:
 
     out = tmp_path / "big.npz"
     proc = subprocess.Popen(
-        [sys.executable, "-m", "nop.cli", "rollouts", "--n", "2000000", "--out", str(out)],
+        # 200 000 pairs: minutes of work (the signal comes after 4 s), and a dataset of about 2 GB
+        # rather than 20, so that the run never waits on memory beside the suite's other worker.
+        [sys.executable, "-m", "nop.cli", "rollouts", "--n", "200000", "--out", str(out)],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
+        # A suite started in the background of a shell without job control inherits SIGINT
+        # ignored, and a process that starts with SIGINT ignored keeps ignoring it (POSIX):
+        # give the child the default disposition, as a terminal's foreground job has.
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
     time.sleep(4.0)
     proc.send_signal(signal.SIGINT)
