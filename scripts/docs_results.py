@@ -342,6 +342,25 @@ def on_page_markdown(markdown: str, page: Any, **_: Any) -> str:
     return expand(markdown, page.file.src_path)
 
 
+def stamp_demo_figure(source: Path, target: Path) -> Path:
+    """`nop demo`'s figure copied to docs/, its PNG stamped with the digest of the committed
+    demo.json it was made with (the same run: `--collect` copies both)."""
+    import io
+
+    from PIL import Image, PngImagePlugin
+
+    from nop.config import atomic_write_bytes
+    from nop.studies import plots
+
+    info = PngImagePlugin.PngInfo()
+    info.add_text(plots.SOURCE_KEY, plots.source_digest((DATA / "demo.json").read_bytes()))
+    buf = io.BytesIO()
+    with Image.open(source) as im:
+        im.save(buf, format="png", pnginfo=info)
+    atomic_write_bytes(target, buf.getvalue())
+    return target
+
+
 def draw_figure(name: str) -> Path:
     """docs/<name>.png drawn by ``nop.studies.<name>.plot`` from docs/results/data/<name>.json,
     stamped with that JSON's digest."""
@@ -374,10 +393,7 @@ def main() -> int:
                 print(f"{source.relative_to(ROOT)} -> {(DATA / f'{name}.json').relative_to(ROOT)}")
         source, target = DEMO_FIGURE
         if source.exists():
-            from nop.config import atomic_write_bytes
-
-            atomic_write_bytes(target, source.read_bytes())
-            print(f"{source.relative_to(ROOT)} -> {target.relative_to(ROOT)}")
+            print(f"{source.relative_to(ROOT)} -> {stamp_demo_figure(source, target).relative_to(ROOT)}")
     if args.figures:
         for name in FIGURES:
             print(draw_figure(name).relative_to(ROOT))

@@ -65,9 +65,11 @@ def test_every_results_figure_is_drawn_from_its_committed_json() -> None:
     assert spec is not None and spec.loader is not None
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
-    for name in module.FIGURES:
-        data, figure = ROOT / "docs" / "results" / "data" / f"{name}.json", ROOT / "docs" / f"{name}.png"
+    # The demo's figure is `nop demo`'s own (its trajectories are not in the JSON), stamped by `--collect`.
+    pairs = [(name, f"{name}.png") for name in module.FIGURES] + [("demo", "demo-figure.png")]
+    for name, png in pairs:
+        data, figure = ROOT / "docs" / "results" / "data" / f"{name}.json", ROOT / "docs" / png
         recorded = plots.figure_source(figure)
         assert recorded == plots.source_digest(data.read_bytes()), (
-            f"docs/{name}.png is not drawn from docs/results/data/{name}.json (it records {recorded}): run make docs-results"
+            f"docs/{png} is not drawn from docs/results/data/{name}.json (it records {recorded}): run make docs-results"
         )
