@@ -285,19 +285,19 @@ pub fn simulate<'py>(
         None => Reference::from_config(&config, &nominal),
         Some(arrays) => reference_table(py, &config, nominal.nv(), p.reference_lookahead_steps(), arrays)?,
     };
-    let delays = sim::simulate::LoopDelays { plant: plant_delay.as_ref(), estimate: delay_estimate.as_ref() };
+    let spec = sim::simulate::LoopSpec {
+        // A plant stepped in Python has the model's joints; nop's own plant is `robot`.
+        plant: if plant_step.is_some() { &nominal } else { &plant },
+        model: &nominal,
+        config: &config,
+        sampling: &sampling,
+        reference: &reference,
+        adaptation: adaptation.as_ref(),
+        delays: sim::simulate::LoopDelays { plant: plant_delay.as_ref(), estimate: delay_estimate.as_ref() },
+    };
     if let Some(step) = plant_step {
         // The plant is Python's: the loop holds the GIL and calls it once a tick (Ctrl-C arrives
         // as the KeyboardInterrupt it raises).
-        let spec = sim::simulate::LoopSpec {
-            plant: &nominal,
-            model: &nominal,
-            config: &config,
-            sampling: &sampling,
-            reference: &reference,
-            adaptation: adaptation.as_ref(),
-            delays,
-        };
         let mut outside = PythonPlant { step, error: None };
         let run = sim::simulate::run_loop_external(&spec, p.as_mut(), seed, 0, x0.as_deref(), &mut outside, &mut |_, _, _| Ok(()));
         if let Some(e) = outside.error.take() {
@@ -320,15 +320,6 @@ pub fn simulate<'py>(
                     return Err(nop_core::NopError::Interrupted);
                 }
                 Ok(())
-            };
-            let spec = sim::simulate::LoopSpec {
-                plant: &plant,
-                model: &nominal,
-                config: &config,
-                sampling: &sampling,
-                reference: &reference,
-                adaptation: adaptation.as_ref(),
-                delays,
             };
             sim::simulate::run_loop(&spec, p.as_mut(), seed, 0, true, &mut observe)
         },
