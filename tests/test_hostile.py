@@ -566,6 +566,15 @@ def test_the_work_does_not_grow_with_t() -> None:
     assert comp.stats["held_ticks"] == 4_000_000_000 - 1
     assert comp.measure(4e6, x)
     assert np.all(np.isfinite(comp.command(4e6)))
+    # The same with an estimated delay (per input), whose rings take the gap at once.
+    comp = _compensator(delay_range=(0.05, 0.5), per_input=True)
+    comp.measure(0.0, x)
+    comp.command(0.0)
+    with pytest.raises(nop.InputError, match="a measurement at t = 4000000 s first"):
+        comp.command(4e6)
+    assert comp.stats["held_ticks"] == 4_000_000_000 - 1
+    assert comp.measure(4e6, x)
+    assert np.all(np.isfinite(comp.command(4e6)))
     assert nop.Compensator.MAX_FLOWED_GAP_STEPS == 10_000
     assert time.perf_counter() - start < 5.0
 

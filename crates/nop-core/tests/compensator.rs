@@ -7,8 +7,8 @@ use nop_core::sim::predictor::registry::with_guard_default;
 use nop_core::sim::rng::{normal, stream_rng, Stream};
 use nop_core::sim::simulate::initial_state;
 use nop_core::sim::{
-    simulate, Compensator, CompensatorOptions, DelayVariation, Dynamics, NoPrediction, NumericalPredictor, PicardPredictor, Predictor,
-    Reference, Sampling, SimConfig,
+    simulate, Compensator, CompensatorOptions, DelayEstimateOptions, DelayVariation, Dynamics, NoPrediction, NumericalPredictor,
+    PicardPredictor, Predictor, Reference, Sampling, SimConfig,
 };
 use nop_core::{Model, NopError};
 
@@ -447,6 +447,91 @@ fn the_work_does_not_grow_with_t() {
     assert!(c.measure(4e6, &x).unwrap());
     assert!(c.command(4e6).unwrap().iter().all(|v| v.is_finite()));
     assert!(c.measure(4e6 - 0.01, &x).is_ok(), "a late measurement after the gap");
+    assert!(start.elapsed().as_secs_f64() < 5.0, "{:?}", start.elapsed());
+}
+
+/// A gap longer than `MAX_FLOWED_GAP_STEPS` with an estimated (one delay or
+/// per input) or a varying delay is held at once, and the loop after it is
+/// the loop that held the gap tick by tick (`b`, through a `predict` at every
+/// tick): the same commands, Ẑ and delay estimate, up to the rounding of the
+/// estimator's running sum taken in closed form.
+#[test]
+fn a_long_gap_with_an_estimated_or_varying_delay_is_held_at_once() {
+    let model = bundled::xarm6();
+    let (n, gap) = (model.nv(), 12_000);
+    assert!(gap > nop_core::limits::MAX_FLOWED_GAP_STEPS);
+    // b's Ẑ flows 12 s under the held input, far beyond the divergence guard's speed.
+    let base = SimConfig { duration: 15.0, noise_std_q: 0.0, noise_std_v: 0.0, max_velocity: 1e12, ..SimConfig::default() };
+    let range = DelayEstimateOptions { min_delay: 0.05, max_delay: 0.5, ..DelayEstimateOptions::default() };
+    let cases = [
+        ("estimated", base.clone(), Some(range.clone())),
+        ("estimated per input", base.clone(), Some(DelayEstimateOptions { per_input: true, ..range.clone() })),
+        ("varying", SimConfig { delay_variation: DelayVariation::Sinusoid { amplitude: 0.05, frequency: 1.0 }, ..base.clone() }, None),
+    ];
+    for (name, config, estimate) in cases {
+        let dt = config.dt;
+        let make = || {
+            let mut c = xarm6_compensator(&model, &config);
+            if let Some(o) = &estimate {
+                c.estimate_delay(o).unwrap();
+            }
+            c
+        };
+        let (mut a, mut b) = (make(), make());
+        // Both run the same loop (a's plant, its measurements every 20 ticks) around the gap.
+        let mut plant = Dynamics::new(&model, dt);
+        let mut x = initial_state(&config, &model, 5, 0);
+        let mut run = |a: &mut Compensator<'static, NumericalPredictor>,
+                       b: &mut Compensator<'static, NumericalPredictor>,
+                       from: usize,
+                       to: usize,
+                       x: &mut Vec<f64>| {
+            for k in from..to {
+                if (k - from).is_multiple_of(20) {
+                    assert_eq!(a.measure_at_step(k, x).unwrap(), b.measure_at_step(k, x).unwrap());
+                }
+                let ua = a.command_at_step(k).unwrap().to_vec();
+                let ub = b.command_at_step(k).unwrap().to_vec();
+                let worst = ua.iter().zip(&ub).map(|(p, q)| (p - q).abs() / (1.0 + p.abs())).fold(0.0, f64::max);
+                assert!(worst < 1e-9, "{name}, tick {k}: commands differ by {worst:e}");
+                assert_eq!(bits(a.applied()), bits(b.applied()), "{name}, tick {k}: applied");
+                plant.rk4_step(x, &a.applied()[..n]);
+            }
+        };
+        run(&mut a, &mut b, 0, 600, &mut x);
+        let err = a.command_at_step(600 + gap).unwrap_err().to_string();
+        assert!(err.contains("a measurement at"), "{name}: {err}");
+        for k in 600..600 + gap {
+            b.predict_at_step(k).unwrap();
+        }
+        b.predict_at_step(600 + gap).unwrap();
+        assert_eq!(a.stats().held_ticks, b.stats().held_ticks, "{name}");
+        assert_eq!(a.next_step(), b.next_step(), "{name}");
+        let (la, lb) = (a.delay_line(), b.delay_line());
+        assert_eq!(la.len(), lb.len(), "{name}");
+        assert!((0..la.len()).all(|i| la.get(i) == lb.get(i)), "{name}: the delay lines differ");
+        run(&mut a, &mut b, 600 + gap, 600 + gap + 1500, &mut x);
+        if let (Some(ea), Some(eb)) = (a.delay_estimator(), b.delay_estimator()) {
+            let both = |f: fn(&nop_core::sim::DelayEstimator) -> Vec<f64>| (f(ea), f(eb));
+            for (what, (pa, pb)) in
+                [("estimate", both(|e| e.estimate_seconds().collect())), ("standard error", both(|e| e.standard_error_seconds().collect()))]
+            {
+                assert!(pa.iter().zip(&pb).all(|(p, q)| (p - q).abs() <= 1e-9 * p.abs().max(1e-3)), "{name}: {what} {pa:?} against {pb:?}");
+            }
+            assert!(eb.stats().updates > 50, "{name}: {:?}", eb.stats());
+        }
+    }
+    // With an estimated delay a gap of 4·10⁹ ticks costs what a constant delay's does.
+    let mut c = xarm6_compensator(&model, &base);
+    c.estimate_delay(&DelayEstimateOptions { per_input: true, ..range }).unwrap();
+    let x = initial_state(&base, &model, 0, 0);
+    c.measure(0.0, &x).unwrap();
+    c.command(0.0).unwrap();
+    let start = std::time::Instant::now();
+    assert!(c.command(4e6).unwrap_err().to_string().contains("a measurement at t = 4000000 s first"));
+    assert_eq!(c.stats().held_ticks, 4_000_000_000 - 1);
+    assert!(c.measure(4e6, &x).unwrap());
+    assert!(c.command(4e6).unwrap().iter().all(|v| v.is_finite()));
     assert!(start.elapsed().as_secs_f64() < 5.0, "{:?}", start.elapsed());
 }
 

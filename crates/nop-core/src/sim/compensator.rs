@@ -42,9 +42,9 @@
 //! an [`NopError::Input`] that changes nothing.
 //!
 //! With a time-varying delay ([`crate::sim::delay`]) the delay line follows
-//! the arrival schedule of `config.duration`; ticks beyond it are refused
-//! (gaps are held tick by tick, bounded by that schedule; so they are with an
-//! estimated delay). A tabulated reference that does not cover a command's
+//! the arrival schedule of `config.duration`; ticks beyond it are refused.
+//! A long gap costs the same with a varying or an estimated delay as with a
+//! constant one. A tabulated reference that does not cover a command's
 //! t + D is an [`NopError::Input`] ([`Reference::check_covers`]).
 
 use std::sync::Arc;
@@ -846,8 +846,8 @@ impl<'m, P: Predictor<S>, S: Controlled + 'm> Compensator<'m, P, S> {
     /// Hold the last input over the ticks next_tick .. k − 1 (no command came).
     fn hold_until(&mut self, k: usize) -> Result<()> {
         let commanded = self.commanded;
-        let long = crate::limits::MAX_FLOWED_GAP_STEPS.max(self.line.len() + self.history.cap);
-        if k - self.next_tick > long && self.arrivals.is_none() && self.delay_estimator.is_none() {
+        let long = crate::limits::MAX_FLOWED_GAP_STEPS.max(self.line.capacity() + self.history.cap);
+        if k - self.next_tick > long {
             self.hold_long(k);
             return Ok(());
         }
@@ -879,29 +879,37 @@ impl<'m, P: Predictor<S>, S: Controlled + 'm> Compensator<'m, P, S> {
     }
 
     /// [`hold_until`](Self::hold_until) over a gap longer than
-    /// `MAX_FLOWED_GAP_STEPS` and the line and history (constant delay, no delay estimate): the held
-    /// input fills the line once, the history keeps its last ticks, the
-    /// adaptation's sum takes the gap in one update, and Ẑ is dropped. The
-    /// work is the line's and the history's length, not the gap's.
+    /// `MAX_FLOWED_GAP_STEPS` and the line and history: the held input fills
+    /// the line once (at the length a varying delay's schedule gives tick k),
+    /// the history keeps its last ticks, the delay estimator's rings take the
+    /// gap at once ([`DelayEstimator::hold`]), the adaptation's sum takes it in
+    /// one update, and Ẑ is dropped. The work is the line's and the history's
+    /// length, not the gap's.
     fn hold_long(&mut self, k: usize) {
         let gap = k - self.next_tick;
         if self.next_tick == 0 {
             self.u.copy_from_slice(self.initial_input.as_deref().unwrap_or(&self.applied));
         }
-        // gap > the line's length + the history's: every tick the history keeps received `u`.
+        // gap > the line's capacity + the history's: every tick the history keeps received `u`.
         let len = self.line.len();
         if let Some(a) = self.adaptation.as_mut() {
-            // What left the line over the gap: its contents, then the held input.
+            // What left the line over the gap (one input a tick): its contents, then the held input.
             for i in 0..len {
                 a.accumulate(self.line.get(i));
             }
             a.accumulate_times(&self.u, gap - len);
         }
-        self.line.fill(&self.u);
+        // Before tick t's push a varying delay's line holds σ_t − t inputs (σ: the arrival schedule).
+        let line_len = |arrivals: &Option<ArrivalSchedule>, t: usize| arrivals.as_ref().map_or(len, |a| a.arrival[t] - t);
+        self.line.refill(line_len(&self.arrivals, k), &self.u);
         self.applied.copy_from_slice(&self.u);
-        self.sent.copy_from_slice(&self.u);
+        match self.delay_estimator.as_mut() {
+            Some(e) => e.hold(k, &self.u, &mut self.sent),
+            None => self.sent.copy_from_slice(&self.u),
+        }
         for tick in k - gap.min(self.history.cap)..k {
-            self.history.store(tick, &self.u, &self.u, len, 1);
+            let repeats = self.repeats(tick);
+            self.history.store(tick, &self.u, &self.u, line_len(&self.arrivals, tick), repeats);
         }
         if self.commanded {
             self.stats.held_ticks += gap as u64;

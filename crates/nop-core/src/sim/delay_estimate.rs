@@ -471,6 +471,42 @@ impl DelayEstimator {
         self.newest = k + 1;
     }
 
+    /// Hold `cmd` over the ticks from the next one to k − 1 (no command came);
+    /// `out` receives what is sent at tick k − 1. The first N_max ticks are
+    /// pushed one by one (the per-input holding drains); after them every
+    /// input sent is `cmd`, so over a longer gap only the rings' last `cap`
+    /// ticks are written, with the running sum continued in closed form: the
+    /// work is the ring's length, not the gap's.
+    pub fn hold(&mut self, k: usize, cmd: &[f64], out: &mut [f64]) {
+        let start = self.newest;
+        let drain = self.horizon_steps() + 1;
+        if k <= start + drain + self.cap {
+            for t in start..k {
+                self.push(t, cmd, out);
+            }
+            return;
+        }
+        for t in start..start + drain {
+            self.push(t, cmd, out);
+        }
+        let (n, base_tick) = (self.nv, start + drain);
+        for c in 0..n {
+            self.row[c] = self.prefix_at(c, base_tick as isize);
+        }
+        for t in k - self.cap..k {
+            let s = self.slot(t);
+            self.commanded[s * n..(s + 1) * n].copy_from_slice(cmd);
+            self.sent[s * n..(s + 1) * n].copy_from_slice(cmd);
+            let next = self.slot(t + 1);
+            let ticks = (t + 1 - base_tick) as f64;
+            for c in 0..n {
+                self.prefix[next * n + c] = self.row[c] + ticks * cmd[c];
+            }
+        }
+        out.copy_from_slice(cmd);
+        self.newest = k;
+    }
+
     /// Tick k's input as it was sent (a log's command: no per-input holding); `out` receives it.
     fn push_sent(&mut self, k: usize, sent: &[f64], out: &mut [f64]) {
         let (n, s) = (self.nv, self.slot(k));
