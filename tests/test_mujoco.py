@@ -234,6 +234,15 @@ def test_bad_input_is_a_clear_error(ur5: MujocoPlant, tmp_path: Path) -> None:
         MujocoPlant(tmp_path / "cut.urdf", robot=ur5.robot)
     with pytest.raises(nop.ConfigError, match="payload"):
         MujocoPlant(robot=ur5.robot.with_payload(1.0))
+    # Locked joints are named as such (not "the file has changed since").
+    locked = nop.Robot.from_urdf(UR5, locked_joints={"wrist_3_joint": 0.0})
+    with pytest.raises(nop.ConfigError, match=r"locked joints \['wrist_3_joint'\]"):
+        MujocoPlant(robot=locked)
+    # robot= beside a MujocoPlant of another robot is refused, not ignored; its own robot is accepted.
+    with pytest.raises(nop.ConfigError, match="the plant's own robot") as e:
+        nop.simulate(robot=nop.Robot.xarm6(), plant=ur5, config=SHORT)
+    assert e.value.field == "robot"
+    assert nop.simulate(robot=ur5.robot, plant=ur5, config=nop.Config(duration=0.1)).x.shape[1] == 12
     with pytest.raises(nop.ShapeError):
         ur5.step(np.zeros(5))
     with pytest.raises(nop.InputError, match="index 2"):

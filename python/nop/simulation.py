@@ -205,6 +205,13 @@ def _simulate_mujoco(  # noqa: PLR0913 — nop.simulate's keywords passed on to 
     if system is not None:
         raise config_error("plant", plant, "None or 'nop' with system= (MuJoCo integrates a URDF robot)")
     if isinstance(plant, MujocoPlant):
+        if robot is not None and robot.dynamics_hash != plant.robot.dynamics_hash:
+            raise config_error(
+                "robot",
+                robot.name,
+                f"the plant's own robot ({plant.robot.name}) or None with plant=MujocoPlant(...): MuJoCo moves the plant's robot; "
+                "a model that differs from it is model_robot=",
+            )
         mj = plant
     elif plant in ("mujoco", "mujoco-balanced"):
         mj = MujocoPlant(robot=robot or Robot.xarm6(), balance_inertia=plant == "mujoco-balanced")

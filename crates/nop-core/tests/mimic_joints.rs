@@ -188,8 +188,17 @@ fn bad_mimic_joints_are_urdf_errors_naming_the_joint() {
     };
     let m = urdf_error("chain", Some(with_master_tag(r#"<mimic joint="joint6"/>"#)));
     assert!(m.contains("itself mimics joint 'joint6'") && m.contains("chains are not supported"), "{m}");
+    // The advice is a tag the loader takes.
+    assert!(m.contains(r#"make 'finger2' mimic 'joint6' directly: <mimic joint="joint6" multiplier="1" offset="0"/>"#), "{m}");
+    let advised = xarm6_with_gripper(r#"<mimic joint="joint6" multiplier="1" offset="0"/>"#);
+    assert!(Model::from_urdf_str(&advised).is_ok());
+    let m = urdf_error("chain", Some(with_master_tag(r#"<mimic joint="joint6" multiplier="2" offset="0.1"/>"#)));
+    assert!(m.contains(r#"<mimic joint="joint6" multiplier="2" offset="0.1"/>"#), "{m}");
     let m = urdf_error("cycle", Some(with_master_tag(r#"<mimic joint="finger2"/>"#)));
     assert!(m.contains("itself mimics") && m.contains("chains are not supported"), "{m}");
+    // A cycle is not advised to mimic itself.
+    assert!(m.contains("form a cycle") && m.contains("one of these joints must be independent"), "{m}");
+    assert!(!m.contains("directly"), "{m}");
     // A mimic of a fixed joint.
     let fixed = xarm6_with_gripper(r#"<mimic joint="joint6"/>"#).replacen(
         r#"<joint name="joint6" type="revolute">"#,

@@ -187,6 +187,12 @@ def _resolve(urdf: str | os.PathLike[str] | None, robot: Robot | None) -> tuple[
                 robot = Robot.from_urdf(path)
         return str(path), text, robot
     robot = robot or Robot.xarm6()
+    if robot.locked_joints:
+        raise config_error(
+            "robot",
+            f"{robot.name} with locked joints {sorted(robot.locked_joints)}",
+            "a robot without locked joints: MuJoCo loads the URDF's joints as the file has them (lock them in the file, as fixed joints)",
+        )
     if robot.modifications:
         raise config_error(
             "robot",

@@ -140,6 +140,36 @@ fn check_joint_tags(robot: &urdf_rs::Robot, scan: &crate::robot::urdf_guard::Sca
 /// finite: a [`NopError::Urdf`] naming the joint otherwise. A locked master
 /// whose mimic joint is not locked is a [`NopError::Config`] on
 /// `locked_joints['MASTER']`. In the description's order.
+/// What to do about the mimic chain that starts at `joint`: follow it to its
+/// independent joint and give the one mimic tag that replaces the chain
+/// (q = m·q_root + o, the multipliers multiplied and the offsets carried),
+/// or, when the chain comes back on itself, say that one joint of the cycle
+/// must be independent.
+fn chain_advice(robot: &urdf_rs::Robot, joint: &urdf_rs::Joint, is_mimic: &dyn Fn(&urdf_rs::Joint) -> bool) -> String {
+    let (mut names, mut multiplier, mut offset) = (vec![joint.name.as_str()], 1.0, 0.0);
+    let mut current = joint;
+    while let Some(tag) = current.mimic.as_ref().filter(|_| is_mimic(current)) {
+        // q_current = m·q_master + o, so the chain so far is (multiplier·m)·q_master + (multiplier·o + offset).
+        let (m, o) = (tag.multiplier.unwrap_or(1.0), tag.offset.unwrap_or(0.0));
+        offset += multiplier * o;
+        multiplier *= m;
+        if names.contains(&tag.joint.as_str()) {
+            names.push(&tag.joint);
+            return format!(
+                "the mimic tags form a cycle, {}: one of these joints must be independent (remove its <mimic>)",
+                names.join(" → ")
+            );
+        }
+        let Some(master) = robot.joints.iter().find(|j| j.name == tag.joint) else { break };
+        names.push(&master.name);
+        current = master;
+    }
+    format!(
+        "make '{}' mimic '{}' directly: <mimic joint=\"{}\" multiplier=\"{multiplier}\" offset=\"{offset}\"/>",
+        joint.name, current.name, current.name
+    )
+}
+
 fn check_mimics(robot: &urdf_rs::Robot, locks: &HashMap<&str, f64>, source_name: &str) -> Result<Vec<MimicJoint>> {
     use urdf_rs::JointType as J;
     let movable = |j: &urdf_rs::Joint| !matches!(j.joint_type, J::Fixed);
@@ -159,8 +189,9 @@ fn check_mimics(robot: &urdf_rs::Robot, locks: &HashMap<&str, f64>, source_name:
         }
         if let Some(of) = master.mimic.as_ref().filter(|_| is_mimic(master)) {
             return Err(err(format!(
-                ", which itself mimics joint '{}': mimic chains are not supported (make '{}' mimic '{}' with the product of the multipliers)",
-                of.joint, joint.name, of.joint
+                ", which itself mimics joint '{}': mimic chains are not supported ({})",
+                of.joint,
+                chain_advice(robot, joint, &is_mimic)
             )));
         }
         let (multiplier, offset) = (tag.multiplier.unwrap_or(1.0), tag.offset.unwrap_or(0.0));
