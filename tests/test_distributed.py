@@ -175,6 +175,12 @@ def ray_cluster():
     ray.shutdown()
 
 
+def test_a_real_ray_head_passes_the_reachability_check(ray_cluster):
+    from nop.dataset.distributed import check_reachable
+
+    check_reachable(ray_cluster.get_runtime_context().gcs_address, timeout=5.0)
+
+
 def test_ray_is_bit_identical_to_local(ray_cluster, eager, tmp_path):
     in_memory = nop.rollouts(**SMALL, backend="ray", shard_rollouts=1)
     same(in_memory, eager)

@@ -713,6 +713,28 @@ def test_an_unreachable_ray_address_fails_fast_with_one_line(tmp_path) -> None:
     with pytest.raises(nop.ConfigError, match="ray_address"):
         check_reachable("no-port-here")
     check_reachable("auto")  # Ray's to resolve
+    # A port that accepts TCP but is not Ray's: silent, or another protocol.
+    import socket
+    import time
+
+    for reply in (b"", b"HTTP/1.1 400 Bad Request\r\n\r\n"):
+        server = socket.create_server(("127.0.0.1", 0))
+        port = server.getsockname()[1]
+
+        def serve(server: socket.socket = server, reply: bytes = reply) -> None:
+            conn, _ = server.accept()
+            conn.recv(64)
+            if reply:
+                conn.sendall(reply)
+            time.sleep(2.0)
+            conn.close()
+
+        threading.Thread(target=serve, daemon=True).start()
+        start = time.monotonic()
+        with pytest.raises(nop.ConfigError, match=rf"127\.0\.0\.1:{port} accepted a connection but did not answer as Ray"):
+            check_reachable(f"127.0.0.1:{port}", timeout=1.0)
+        assert time.monotonic() - start < 1.9
+        server.close()
     pytest.importorskip("ray")
     r = subprocess.run(
         [sys.executable, "-m", "nop.cli", "rollouts", "--n", "4", "--out", str(tmp_path / "d"), "--ray", "127.0.0.1:1"],

@@ -35,14 +35,20 @@ RETRIES = 3
 
 RAY_CONNECT_TIMEOUT = 30.0
 """Seconds a cluster address (``host:port``, ``ray://host:port``) has to answer before
-``ray.init`` is called: an address that does not is a ConfigError on ``ray_address``
-naming it (Ray itself would retry for minutes). ``None``, ``"auto"`` and ``"local"`` are
-Ray's to resolve."""
+``ray.init`` is called: to accept a connection and to answer as a gRPC server does (Ray's
+head and its client server are gRPC). An address that does not is a ConfigError on
+``ray_address`` naming it (Ray itself would retry for minutes). ``None``, ``"auto"`` and
+``"local"`` are Ray's to resolve."""
+
+# The HTTP/2 client preface and an empty SETTINGS frame: a gRPC server answers with its SETTINGS.
+_HTTP2_HELLO = b"PRI * HTTP/2.0\r\n\r\nSM\r\n\r\n" + bytes([0, 0, 0, 4, 0, 0, 0, 0, 0])
+_HTTP2_SETTINGS = 4
 
 
 def check_reachable(address: str | None, timeout: float = RAY_CONNECT_TIMEOUT) -> None:
-    """A TCP connection to the cluster's head at `address` within `timeout` s, else a
-    ConfigError on ``ray_address`` naming it; a malformed address is one too."""
+    """A TCP connection to the cluster's head at `address` that answers as a gRPC server
+    (an HTTP/2 SETTINGS frame) within `timeout` s, else a ConfigError on ``ray_address``
+    naming it; a malformed address is one too."""
     if address is None or address in ("", "auto", "local"):
         return
     target = address.split("://", 1)[1] if "://" in address else address
@@ -51,14 +57,43 @@ def check_reachable(address: str | None, timeout: float = RAY_CONNECT_TIMEOUT) -
         raise config_error(
             "ray_address", address, "host:port of a Ray cluster's head (e.g. 10.0.0.1:6379), ray://host:port, 'auto' or None"
         )
+    deadline = time.monotonic() + timeout
     try:
-        with socket.create_connection((host.strip("[]"), int(port)), timeout=timeout):
-            pass
+        with socket.create_connection((host.strip("[]"), int(port)), timeout=timeout) as conn:
+            conn.settimeout(max(deadline - time.monotonic(), 0.001))
+            conn.sendall(_HTTP2_HELLO)
+            answer = _read_at_most(conn, 9, deadline)
     except OSError as e:
         reason = "no answer" if isinstance(e, TimeoutError) else (e.strerror or str(e))
         raise config_error(
             "ray_address", address, f"a reachable Ray cluster: {host}:{port} did not accept a connection within {timeout:g} s ({reason})"
         ) from None
+    if len(answer) < 9 or answer[3] != _HTTP2_SETTINGS:
+        heard = "nothing" if not answer else repr(answer[:16])
+        raise config_error(
+            "ray_address",
+            address,
+            f"a Ray cluster's head: {host}:{port} accepted a connection but did not answer as Ray's gRPC server does "
+            f"within {timeout:g} s (it sent {heard}); is this the head's GCS port (6379 by default)?",
+        )
+
+
+def _read_at_most(conn: socket.socket, n: int, deadline: float) -> bytes:
+    """Up to `n` bytes from `conn` before `deadline` (fewer when it closes or falls silent)."""
+    data = b""
+    while len(data) < n:
+        left = deadline - time.monotonic()
+        if left <= 0:
+            break
+        conn.settimeout(left)
+        try:
+            chunk = conn.recv(n - len(data))
+        except TimeoutError:
+            break
+        if not chunk:
+            break
+        data += chunk
+    return data
 
 
 def _import_ray() -> Any:
