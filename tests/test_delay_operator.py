@@ -207,3 +207,24 @@ def test_the_loop_feeds_the_trained_operator_the_padded_line_and_its_horizon(tra
         history = np.vstack([line, np.broadcast_to(line[-1], (250 - length, 6))])
         want = op(r.x_meas[k], history, delay=np.array([length * cfg.dt]))
         np.testing.assert_allclose(r.z[k], want, atol=1e-12, rtol=0)
+
+
+def test_the_delay_input_operator_driven_by_the_online_estimate(trained, tmp_path):
+    """Issue 39 item 7's study (`run_estimated`): every loop runs or records its divergence,
+    the estimating loops record their estimate's error, and a truth outside the range is refused."""
+    from nop.studies.varying_delay import ESTIMATED_LOOPS, EstimatedDelayOptions, run_estimated
+
+    options = EstimatedDelayOptions(
+        model=trained, truths=(0.22,), seeds=(0,), duration=1.0, skip=0.3, settle=0.5, out=tmp_path / "est.json", progress=False
+    )
+    result = run_estimated(options)
+    assert result.data["delay_range"] == pytest.approx([0.15, 0.25]) and result.data["first_guess"] == 0.2
+    (row,) = result.data["rows"]
+    assert set(ESTIMATED_LOOPS) <= set(row)
+    # The numerical loop driven by the estimate runs through and tracks near the loop told the truth.
+    assert row["known"]["rms_tracking_error"] > 0 and 0.5 < row["numerical"]["tracking_ratio"] < 2.0
+    assert row["numerical"]["max_estimate_error"] < 0.05
+    assert "rms_tracking_error" in row["case2"] or "diverged" in row["case2"]
+    assert (tmp_path / "est.json").is_file() and "P̂, estimated" in result.table
+    with pytest.raises(nop.ConfigError, match="truths"):
+        run_estimated(EstimatedDelayOptions(model=trained, truths=(0.3,), out=tmp_path / "x.json", progress=False))

@@ -132,3 +132,148 @@ def run(options: VaryingDelayOptions) -> VaryingDelayResult:
     atomic_write_bytes(out, (json.dumps(data, indent=2) + "\n").encode())
     say(f"tracking RMS ratio P̂ / numerical: {', '.join(f'{x:.3f}' for x in ratios)}; diverged {data['diverged']}; wrote {out}")
     return VaryingDelayResult(data, _table(rows), [out])
+
+
+ESTIMATED_TRUTHS = (0.15, 0.175, 0.2, 0.225, 0.25)
+"""s: the constant true delays of `run_estimated` (the shipped recipe's N_max is 0.25 s)."""
+
+ESTIMATED_LOOPS = ("known", "numerical", "case2", "case2_told")
+"""`run_estimated`'s loops per truth and seed: the exact numerical predictor told the true
+delay; the exact numerical predictor and the delay-input P̂, each driven by the online
+estimate; and the P̂ told the first guess without estimation (what the estimate buys)."""
+
+
+@dataclass(frozen=True)
+class EstimatedDelayOptions:
+    """What `run_estimated` measures (issue 39 item 7): the delay-input P̂ driven by the
+    online delay estimate against the exact numerical predictor driven by it."""
+
+    model: Path
+    """A delay-input P̂ (``.onnx`` with its card, which has ``delay_input``)."""
+    truths: tuple[float, ...] = ESTIMATED_TRUTHS
+    """Constant true input delays of the plant (``plant_delay``), s, never told."""
+    seeds: tuple[int, ...] = (0, 1, 2)
+    """One closed loop per loop kind, truth and seed."""
+    delay_range: tuple[float, float] | None = None
+    """The range the estimate is given, s; None: the card's, symmetric around its delay up
+    to its N_max (0.15–0.25 s for the shipped recipe)."""
+    duration: float = 20.0
+    """Each loop's length, s (the paper's experiment)."""
+    noise_std: float = 0.005
+    """Measurement noise σ, rad and rad/s."""
+    skip: float = 5.0
+    """RMS tracking over t ≥ skip, s (issue 39's 5–20 s)."""
+    settle: float = 3.0
+    """The estimate's error counts from this time on, s."""
+    out: Path = Path("out/varying/estimated.json")
+    """The JSON record written."""
+    progress: bool = True
+    """Print each row and the summary."""
+
+
+def _estimated_row(
+    options: EstimatedDelayOptions, first_guess: float, delay_range: tuple[float, float], truth: float, seed: int
+) -> dict[str, Any]:
+    """One truth and seed: every loop of `ESTIMATED_LOOPS` (or its divergence), the largest
+    |D̂ − D| after `settle` of the estimating ones, and their tracking over the known loop's."""
+    import numpy as np
+
+    from nop.simulation import simulate
+
+    row: dict[str, Any] = {"truth": truth, "seed": seed}
+    for loop in ESTIMATED_LOOPS:
+        predictor = "numerical" if loop in ("known", "numerical") else "case2"
+        kwargs: dict[str, Any] = {} if loop == "known" else {"plant_delay": truth}
+        if loop in ("numerical", "case2"):
+            kwargs["delay_range"] = delay_range
+        t0 = time.perf_counter()
+        try:
+            r = simulate(
+                predictor=predictor,
+                model=options.model if predictor == "case2" else None,
+                config=Config(delay=truth if loop == "known" else first_guess, duration=options.duration),
+                sampling=_core.Sampling.paper(),
+                noise_std=options.noise_std,
+                seed=seed,
+                **kwargs,
+            )
+            m = r.metrics(skip=options.skip)
+            row[loop] = {k: m[k] for k in ("rms_tracking_error", "predictor_median_ms")}
+            de = r.delay_estimate
+            if de is not None and "delay_range" in kwargs:
+                t, est, truths = (np.asarray(de[k]) for k in ("t", "estimates", "truth"))
+                after = t >= options.settle
+                row[loop]["max_estimate_error"] = float(np.abs(est - truths).max(axis=1)[after].max()) if after.any() else None
+        except DivergenceError as e:
+            row[loop] = {"diverged": str(e)}
+        row[loop]["wall_seconds"] = time.perf_counter() - t0
+    known = row["known"].get("rms_tracking_error")
+    for loop in ESTIMATED_LOOPS[1:]:
+        if known and "rms_tracking_error" in row[loop]:
+            row[loop]["tracking_ratio"] = row[loop]["rms_tracking_error"] / known
+    return row
+
+
+def _estimated_table(rows: list[dict[str, Any]]) -> str:
+    def cell(x: dict[str, Any]) -> str:
+        if "rms_tracking_error" not in x:
+            return "diverged"
+        ratio = f" ({x['tracking_ratio']:.3f}×)" if "tracking_ratio" in x else ""
+        err = f", D̂ ± {x['max_estimate_error'] * 1e3:.2f} ms" if x.get("max_estimate_error") is not None else ""
+        return f"{x['rms_tracking_error']:.4g}{ratio}{err}"
+
+    lines = [
+        "| true delay (s) | seed | numerical, told the truth | numerical, estimated | P̂, estimated | P̂, told the first guess |",
+        "| --- | --- | --- | --- | --- | --- |",
+    ]
+    for r in rows:
+        lines.append(f"| {r['truth']:g} | {r['seed']} | " + " | ".join(cell(r[loop]) for loop in ESTIMATED_LOOPS) + " |")
+    return "\n".join(lines)
+
+
+def run_estimated(options: EstimatedDelayOptions) -> VaryingDelayResult:
+    """Every loop of `ESTIMATED_LOOPS` on every truth and seed; writes the record to
+    ``options.out``. The first guess is the card's delay."""
+    say = print if options.progress else (lambda *a, **k: None)
+    card = _core.ModelCard.load(options.model)
+    if card.delay_input is None:
+        raise config_error("model", str(options.model), "a delay-input P̂ (a card with delay_input)")
+    dt = Config().dt
+    hi = card.delay_input["max_delay_steps"] * dt
+    delay_range = options.delay_range or (max(dt, 2 * card.delay - hi), hi)
+    if not delay_range[0] <= min(options.truths) <= max(options.truths) <= delay_range[1]:
+        raise config_error("truths", list(options.truths), f"true delays within the estimate's range {list(delay_range)} s")
+    rows = []
+    for truth in options.truths:
+        for seed in options.seeds:
+            rows.append(_estimated_row(options, card.delay, delay_range, truth, seed))
+            say(json.dumps(rows[-1]), flush=True)
+
+    def worst(loop: str, key: str) -> float | None:
+        values = [r[loop].get(key) for r in rows]
+        return None if any(v is None for v in values) else max(values)
+
+    data = {
+        "model": str(options.model),
+        "first_guess": card.delay,
+        "delay_range": list(delay_range),
+        "truths": list(options.truths),
+        "duration_s": options.duration,
+        "noise_std": options.noise_std,
+        "sampling": "Sampling.paper()",
+        "skip_s": options.skip,
+        "settle_s": options.settle,
+        "rows": rows,
+        "worst": {
+            loop: {"tracking_ratio": worst(loop, "tracking_ratio"), "max_estimate_error": worst(loop, "max_estimate_error")}
+            for loop in ESTIMATED_LOOPS[1:]
+        },
+        "diverged": {loop: sum("diverged" in r[loop] for r in rows) for loop in ESTIMATED_LOOPS},
+        "model_metrics": card.to_dict().get("metrics"),
+        "provenance": provenance(),
+    }
+    out = Path(options.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_bytes(out, (json.dumps(data, indent=2) + "\n").encode())
+    say(f"worst tracking over the loop told the truth: {data['worst']}; diverged {data['diverged']}; wrote {out}")
+    return VaryingDelayResult(data, _estimated_table(rows), [out])
