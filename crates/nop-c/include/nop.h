@@ -247,6 +247,52 @@ enum NopStatus nop_compensator_set_initial_input(struct NopCompensator c,
                                                  const double *u,
                                                  size_t u_len);
 
+// Estimate the plant's input delay online while compensating it, as
+// Python's `nop.Compensator(..., delay_range=(lo, hi), per_input=...,
+// delay_options=...)`: the config's `delay` is the first guess, and
+// `options_json` is a JSON object of `nop.describe_delay_options()` fields
+// (`min_delay` and `max_delay` s, the range; `per_input`; `memory` s; ...),
+// NUL-terminated; NULL: the defaults (0.05–0.5 s, one delay for all inputs).
+// With `per_input` each input has its own delay, and
+// [`nop_compensator_command`] returns what to send now (each input's
+// command held N_max − N_c ticks). Only before the first measure, command or
+// record call (or after a reset).
+//
+// Errors: `NOP_STATUS_CONFIG_ERROR` naming the field (an unknown field, a
+// range that is empty, negative, beyond the config's `max_delay_steps`, or
+// does not hold the first guess; a varying delay; a predictor that cannot
+// follow a changing delay), `NOP_STATUS_INPUT_ERROR` after the loop has
+// started. Nothing changes on an error.
+//
+// # Safety
+// `options_json` is NULL or a NUL-terminated string.
+enum NopStatus nop_compensator_estimate_delay(struct NopCompensator c, const char *options_json);
+
+// The current delay estimate, s, into `estimate` (`len` values: one, or
+// one per input with `per_input`: see [`nop_compensator_delay_groups`]), and
+// when not NULL its standard error, s, into `standard_error` and whether
+// each is determined (standard error below `determined_below`) into
+// `determined` (`len` each). Without excitation an estimate holds its first
+// guess and says it is not determined. `NOP_STATUS_INPUT_ERROR` when the
+// compensator does not estimate its delay. Allocates nothing.
+//
+// # Safety
+// `estimate` points at `len` writable doubles; `standard_error` and
+// `determined` are NULL or point at `len` writable doubles / bools.
+enum NopStatus nop_compensator_delay_estimate(struct NopCompensator c,
+                                              double *estimate,
+                                              double *standard_error,
+                                              bool *determined,
+                                              size_t len);
+
+// How many delays the compensator estimates, into `*out`: nv with
+// `per_input`, else 1 (the `len` of [`nop_compensator_delay_estimate`]).
+// `NOP_STATUS_INPUT_ERROR` when it does not estimate its delay.
+//
+// # Safety
+// `out` points at a writable `size_t`.
+enum NopStatus nop_compensator_delay_groups(struct NopCompensator c, size_t *out);
+
 // Back to the state after construction (counts zeroed, Ẑ unset).
 enum NopStatus nop_compensator_reset(struct NopCompensator c);
 

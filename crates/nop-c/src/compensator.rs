@@ -10,7 +10,7 @@ use std::sync::Mutex;
 
 use nop_core::params::Params;
 use nop_core::sim::predictor::registry::{self, ModelSource, PREDICTORS};
-use nop_core::sim::{CallTimes, Compensator, CompensatorOptions, CompensatorStats, Predictor, Reference};
+use nop_core::sim::{CallTimes, Compensator, CompensatorOptions, CompensatorStats, DelayEstimateOptions, Predictor, Reference};
 
 use crate::handle::Table;
 use crate::status::{guard, input, name, output, write, Checked, NopStatus};
@@ -324,6 +324,97 @@ pub unsafe extern "C" fn nop_compensator_set_initial_input(c: NopCompensator, u:
             let u = input(u, u_len, nv, "u")?;
             Ok(inner.set_initial_input(u)?)
         })
+    })
+}
+
+/// Estimate the plant's input delay online while compensating it, as
+/// Python's `nop.Compensator(..., delay_range=(lo, hi), per_input=...,
+/// delay_options=...)`: the config's `delay` is the first guess, and
+/// `options_json` is a JSON object of `nop.describe_delay_options()` fields
+/// (`min_delay` and `max_delay` s, the range; `per_input`; `memory` s; ...),
+/// NUL-terminated; NULL: the defaults (0.05–0.5 s, one delay for all inputs).
+/// With `per_input` each input has its own delay, and
+/// [`nop_compensator_command`] returns what to send now (each input's
+/// command held N_max − N_c ticks). Only before the first measure, command or
+/// record call (or after a reset).
+///
+/// Errors: `NOP_STATUS_CONFIG_ERROR` naming the field (an unknown field, a
+/// range that is empty, negative, beyond the config's `max_delay_steps`, or
+/// does not hold the first guess; a varying delay; a predictor that cannot
+/// follow a changing delay), `NOP_STATUS_INPUT_ERROR` after the loop has
+/// started. Nothing changes on an error.
+///
+/// # Safety
+/// `options_json` is NULL or a NUL-terminated string.
+#[no_mangle]
+pub unsafe extern "C" fn nop_compensator_estimate_delay(c: NopCompensator, options_json: *const c_char) -> NopStatus {
+    guard("nop_compensator_estimate_delay", || {
+        with(c, |inner, _| unsafe {
+            let options = match name(options_json, "options_json")? {
+                None => DelayEstimateOptions::default(),
+                Some(text) => DelayEstimateOptions::from_json(text)?,
+            };
+            Ok(inner.estimate_delay(&options)?)
+        })
+    })
+}
+
+/// The current delay estimate, s, into `estimate` (`len` values: one, or
+/// one per input with `per_input`: see [`nop_compensator_delay_groups`]), and
+/// when not NULL its standard error, s, into `standard_error` and whether
+/// each is determined (standard error below `determined_below`) into
+/// `determined` (`len` each). Without excitation an estimate holds its first
+/// guess and says it is not determined. `NOP_STATUS_INPUT_ERROR` when the
+/// compensator does not estimate its delay. Allocates nothing.
+///
+/// # Safety
+/// `estimate` points at `len` writable doubles; `standard_error` and
+/// `determined` are NULL or point at `len` writable doubles / bools.
+#[no_mangle]
+pub unsafe extern "C" fn nop_compensator_delay_estimate(
+    c: NopCompensator,
+    estimate: *mut f64,
+    standard_error: *mut f64,
+    determined: *mut bool,
+    len: usize,
+) -> NopStatus {
+    guard("nop_compensator_delay_estimate", || {
+        with(c, |inner, _| unsafe {
+            let e = estimator(inner)?;
+            let groups = e.groups();
+            for (o, v) in output(estimate, len, groups, "estimate")?.iter_mut().zip(e.estimate_seconds()) {
+                *o = v;
+            }
+            if !standard_error.is_null() {
+                for (o, v) in output(standard_error, len, groups, "standard_error")?.iter_mut().zip(e.standard_error_seconds()) {
+                    *o = v;
+                }
+            }
+            if !determined.is_null() {
+                for (o, v) in output(determined, len, groups, "determined")?.iter_mut().zip(e.determined()) {
+                    *o = v;
+                }
+            }
+            Ok(())
+        })
+    })
+}
+
+/// How many delays the compensator estimates, into `*out`: nv with
+/// `per_input`, else 1 (the `len` of [`nop_compensator_delay_estimate`]).
+/// `NOP_STATUS_INPUT_ERROR` when it does not estimate its delay.
+///
+/// # Safety
+/// `out` points at a writable `size_t`.
+#[no_mangle]
+pub unsafe extern "C" fn nop_compensator_delay_groups(c: NopCompensator, out: *mut usize) -> NopStatus {
+    guard("nop_compensator_delay_groups", || with(c, |inner, _| unsafe { write(out, estimator(inner)?.groups(), "out") }))
+}
+
+fn estimator(inner: &Inner) -> Checked<&nop_core::sim::DelayEstimator> {
+    inner.delay_estimator().ok_or_else(|| {
+        nop_core::NopError::input("delay_estimate", "a compensator that estimates its delay: call nop_compensator_estimate_delay first")
+            .into()
     })
 }
 

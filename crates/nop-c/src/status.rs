@@ -182,17 +182,18 @@ pub(crate) unsafe fn input<'a>(ptr: *const f64, len: usize, expected: usize, wha
     Ok(unsafe { std::slice::from_raw_parts(ptr, expected) })
 }
 
-/// The output array `what` (`len` doubles, `expected` required).
+/// The output array `what` (`len` values, `expected` required): doubles, or
+/// bools (`determined`).
 ///
 /// # Safety
-/// A non-NULL `ptr` points at `len` writable doubles that nothing else reads meanwhile.
-pub(crate) unsafe fn output<'a>(ptr: *mut f64, len: usize, expected: usize, what: &'static str) -> Checked<&'a mut [f64]> {
+/// A non-NULL `ptr` points at `len` writable values that nothing else reads meanwhile.
+pub(crate) unsafe fn output<'a, T>(ptr: *mut T, len: usize, expected: usize, what: &'static str) -> Checked<&'a mut [T]> {
     if ptr.is_null() {
         return Err(Failure::Null(what));
     }
     nop_core::error::check_len(what, len, expected)?;
     if !ptr.is_aligned() {
-        return Err(NopError::input(what, "a double array aligned to 8 bytes").into());
+        return Err(NopError::input(what, format!("an array aligned to {} bytes", std::mem::align_of::<T>())).into());
     }
     // SAFETY: as in `input`, and writable.
     Ok(unsafe { std::slice::from_raw_parts_mut(ptr, expected) })

@@ -223,6 +223,69 @@ fn compensators_on_their_own_threads_give_the_core_compensators_commands_bit_for
     }
 }
 
+#[test]
+fn an_estimated_delay_gives_the_core_compensators_commands_and_estimate_bit_for_bit() {
+    let robot = xarm6();
+    let json = r#"{"noise_std_q": 0, "noise_std_v": 0}"#;
+    let cfg = config(json);
+    let core_config = <SimConfig as nop_core::Params>::from_json(json).unwrap();
+    let model = nop_core::robot::bundled::xarm6();
+    let options_json = r#"{"min_delay": 0.1, "max_delay": 0.3, "per_input": true}"#;
+    let (status, comp) = compensator(robot, cfg, c"numerical");
+    assert_eq!(status, NopStatus::Ok);
+    let (mut groups, mut estimate, mut se, mut determined) = (0usize, [0.0; 6], [0.0; 6], [false; 6]);
+    // Before estimation is asked for: an input error naming it.
+    assert_eq!(unsafe { nop_compensator_delay_groups(comp, &mut groups) }, NopStatus::InputError);
+    assert!(message().contains("nop_compensator_estimate_delay first"), "{}", message());
+    let bad = [
+        (c"{\"min_delay\": 0.3, \"max_delay\": 0.1}", "lo ≤ hi"),
+        (c"{\"min_delay\": -0.1}", "delay_range = -0.1"),
+        (c"{\"max_delay\": 2000.0}", "at most 1000000 steps"),
+        (c"{\"bogus\": 1}", "bogus"),
+    ];
+    for (text, field) in bad {
+        assert_eq!(unsafe { nop_compensator_estimate_delay(comp, text.as_ptr()) }, NopStatus::ConfigError, "{text:?}");
+        assert!(message().contains(field), "{text:?}: {}", message());
+    }
+    let options = std::ffi::CString::new(options_json).unwrap();
+    assert_eq!(unsafe { nop_compensator_estimate_delay(comp, options.as_ptr()) }, NopStatus::Ok, "{}", message());
+    assert_eq!(unsafe { nop_compensator_delay_groups(comp, &mut groups) }, NopStatus::Ok);
+    assert_eq!(groups, 6);
+    let reference = Reference::from_config(&core_config, &model);
+    let mut ours =
+        Compensator::new(&model, &core_config, Some(reference), NumericalPredictor::exact(), &CompensatorOptions::default()).unwrap();
+    ours.estimate_delay(&<nop_core::sim::DelayEstimateOptions as nop_core::Params>::from_json(options_json).unwrap()).unwrap();
+    // The plant's inputs arrive 0.22 s late (a FIFO); measurements every 20 ms.
+    let (mut x, mut u, late) = (vec![0.0; 12], vec![0.0; 6], 220);
+    let mut fifo = std::collections::VecDeque::from(vec![vec![0.0; 6]; late]);
+    for k in 0..2000 {
+        let t = k as f64 * 1e-3;
+        if k % 20 == 0 {
+            assert_eq!(unsafe { nop_compensator_measure(comp, t, x.as_ptr(), 12, null_mut()) }, NopStatus::Ok);
+            ours.measure(t, &x).unwrap();
+        }
+        assert_eq!(unsafe { nop_compensator_command(comp, t, u.as_mut_ptr(), 6) }, NopStatus::Ok);
+        let expected = ours.command(t).unwrap();
+        assert_eq!(u.iter().map(|v| v.to_bits()).collect::<Vec<_>>(), expected.iter().map(|v| v.to_bits()).collect::<Vec<_>>(), "tick {k}");
+        fifo.push_back(u.to_vec());
+        let applied = fifo.pop_front().unwrap();
+        assert_eq!(unsafe { nop_robot_rk4_step(robot, x.as_mut_ptr(), 12, applied.as_ptr(), 6, 1e-3) }, NopStatus::Ok);
+    }
+    let status = unsafe { nop_compensator_delay_estimate(comp, estimate.as_mut_ptr(), se.as_mut_ptr(), determined.as_mut_ptr(), 6) };
+    assert_eq!(status, NopStatus::Ok);
+    let e = ours.delay_estimator().unwrap();
+    assert_eq!(estimate.to_vec(), e.estimate_seconds().collect::<Vec<_>>());
+    assert_eq!(se.to_vec(), e.standard_error_seconds().collect::<Vec<_>>());
+    assert_eq!(determined.to_vec(), e.determined().collect::<Vec<_>>());
+    // The estimate moved from the first guess (0.2 s) to the plant's 0.22 s.
+    assert!(estimate.iter().all(|d| (d - 0.22).abs() < 0.01), "{estimate:?}");
+    // Too short an array, NULL optional arrays, and after the loop started: codes.
+    assert_eq!(unsafe { nop_compensator_delay_estimate(comp, estimate.as_mut_ptr(), null_mut(), null_mut(), 1) }, NopStatus::ShapeError);
+    assert_eq!(unsafe { nop_compensator_delay_estimate(comp, estimate.as_mut_ptr(), null_mut(), null_mut(), 6) }, NopStatus::Ok);
+    assert_eq!(unsafe { nop_compensator_estimate_delay(comp, null()) }, NopStatus::InputError);
+    assert_eq!(nop_compensator_free(comp), NopStatus::Ok);
+}
+
 proptest! {
     #![proptest_config(ProptestConfig { cases: 64, ..ProptestConfig::default() })]
 

@@ -48,7 +48,9 @@ fn a_tick_through_the_c_abi_allocates_nothing() {
         let json = r#"{"predictor_step": 0.02}"#;
         assert_eq!(nop_config_from_json(json.as_ptr().cast(), json.len(), &mut config), NopStatus::Ok);
         // The numerical predictor (the default; "none" lets this delayed loop diverge) and Picard's.
-        for predictor in [c"numerical", c"picard"] {
+        // And the numerical predictor estimating one delay per input (read back at each measurement).
+        let per_input = c"{\"min_delay\": 0.1, \"max_delay\": 0.3, \"per_input\": true}";
+        for (predictor, estimate) in [(c"numerical", None), (c"picard", None), (c"numerical", Some(per_input))] {
             let status = nop_compensator_new(
                 robot,
                 config,
@@ -60,6 +62,10 @@ fn a_tick_through_the_c_abi_allocates_nothing() {
                 &mut comp,
             );
             assert_eq!(status, NopStatus::Ok, "{predictor:?}");
+            if let Some(options) = estimate {
+                assert_eq!(nop_compensator_estimate_delay(comp, options.as_ptr()), NopStatus::Ok);
+            }
+            let mut delays = [0.0; 6];
             let n = 6;
             let mut x = vec![0.0; 2 * n];
             let mut u = vec![0.0; n];
@@ -93,6 +99,11 @@ fn a_tick_through_the_c_abi_allocates_nothing() {
                     let late = if k % 100 == 0 { t - 0.01 } else { t };
                     assert_eq!(nop_compensator_measure(comp, late, x.as_ptr(), x.len(), &mut used), NopStatus::Ok);
                     assert!(used);
+                    if estimate.is_some() {
+                        let status =
+                            nop_compensator_delay_estimate(comp, delays.as_mut_ptr(), std::ptr::null_mut(), std::ptr::null_mut(), 6);
+                        assert_eq!(status, NopStatus::Ok);
+                    }
                 }
                 assert_eq!(nop_compensator_command(comp, t, u.as_mut_ptr(), u.len()), NopStatus::Ok);
                 ticks += 1;
@@ -105,7 +116,13 @@ fn a_tick_through_the_c_abi_allocates_nothing() {
             }
             let after = ALLOCATIONS.load(Ordering::SeqCst);
             assert!(u.iter().all(|v| v.is_finite()));
-            assert_eq!(after - before, 0, "{predictor:?}: {ticks} ticks through the C ABI allocated {} times", after - before);
+            assert_eq!(
+                after - before,
+                0,
+                "{predictor:?}, {estimate:?}: {ticks} ticks through the C ABI allocated {} times",
+                after - before
+            );
+            assert!(estimate.is_none() || delays.iter().all(|d| (0.1..=0.3).contains(d)), "{delays:?}");
             // The counter counts: a failed call allocates its message.
             let before = ALLOCATIONS.load(Ordering::SeqCst);
             assert_eq!(nop_compensator_command(comp, 0.0, u.as_mut_ptr(), u.len()), NopStatus::InputError);
