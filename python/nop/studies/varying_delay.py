@@ -239,9 +239,9 @@ def run_estimated(options: EstimatedDelayOptions) -> VaryingDelayResult:
     if card.delay_input is None:
         raise config_error("model", str(options.model), "a delay-input P̂ (a card with delay_input)")
     dt = Config().dt
-    hi = card.delay_input["max_delay_steps"] * dt
-    delay_range = options.delay_range or (max(dt, 2 * card.delay - hi), hi)
-    if not delay_range[0] <= min(options.truths) <= max(options.truths) <= delay_range[1]:
+    hi = round(card.delay_input["max_delay_steps"] * dt, 9)
+    delay_range = options.delay_range or (round(max(dt, 2 * card.delay - hi), 9), hi)
+    if not delay_range[0] - 0.5 * dt <= min(options.truths) <= max(options.truths) <= delay_range[1] + 0.5 * dt:
         raise config_error("truths", list(options.truths), f"true delays within the estimate's range {list(delay_range)} s")
     rows = []
     for truth in options.truths:
