@@ -127,6 +127,7 @@ fn bad_ranges_are_typed_errors_that_change_nothing() {
         (DelayEstimateOptions { max_delay: 2000.0, ..range() }, "delay_range"),
         (DelayEstimateOptions { min_delay: 0.3, max_delay: 0.4, ..range() }, "delay"),
         (DelayEstimateOptions { memory: 0.0, ..range() }, "memory"),
+        (DelayEstimateOptions { restart_memory: f64::NAN, ..range() }, "restart_memory"),
         (DelayEstimateOptions { step: 0.0105, ..range() }, "step"),
         (DelayEstimateOptions { per_input: true, first_guess: vec![0.2; 2], ..range() }, "first_guess"),
     ];

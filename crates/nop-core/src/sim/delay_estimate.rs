@@ -26,6 +26,24 @@
 //! inverse curvature); the estimate is *determined* when that error is below
 //! `determined_below`.
 //!
+//! **A jump** of the delay: a second bank fades with `change_memory`, and each
+//! candidate keeps a CUSUM of its normalised evidence against the compensated
+//! delay N̂, S_d ← max(0, S_d + scale (q(N̂) − q(d))), q the interval's score
+//! increments. When some S_d passes `change_threshold`, d lies more than
+//! [`CUSUM_APART`] ticks (plus three standard errors) from N̂ and the fast bank's
+//! minimum has moved at least [`CUSUM_CONFIRM`] of the way towards d, the main
+//! bank restarts from the fast one, whose memory of the time before the jump
+//! then fades at once (`restart_memory`, growing back to `memory`).
+//!
+//! **Per input, jointly.** The residuals of the inputs are correlated (a robot's
+//! ρ has covariance ∝ M², BᵀB = M⁻²), which the per-input banks, each scoring
+//! its own diagonal term, ignore. A joint weighted least-squares fit of all the
+//! delays, linearised about N̂ (ρ ≈ J (d − N̂), J_c = −dt Δu_c, the input's
+//! change over the interval), weighs by the whole BᵀB; its estimates replace the
+//! banks' where they are tighter and within three of the banks' standard errors
+//! (+1 tick) of the banks' minima, and it restarts with a bank's restart or a
+//! move of more than [`JOINT_RESTART_TICKS`].
+//!
 //! **Cost** per measurement: ⌈(k − j)/step⌉ RK4 steps (4 model evaluations
 //! each), nv + 1 evaluations for B, one nv × nv Cholesky factorisation, and
 //! two prefix-sum reads per candidate and input; nothing per tick but the
@@ -71,18 +89,32 @@ macro_rules! delay_estimate_options_fields {
             max_interval: f64 = 0.2, "s";
             /// The estimate is reported as determined when its standard error is below this.
             determined_below: f64 = 0.002, "s";
-            /// Time constant of a second, fast-fading score bank that detects a jump of the
-            /// delay: when it disagrees with the main bank by more than `change_threshold`,
-            /// the main bank restarts from it.
+            /// Time constant of a second, fast-fading score bank: a jump of the delay restarts
+            /// the main bank from it.
             change_memory: f64 = 0.2, "s";
-            /// How much better (in squared standard deviations of the residual) the fast
-            /// bank's minimum must explain the recent measurements than the main estimate
-            /// does before the main bank restarts (0: never).
-            change_threshold: f64 = 16.0, "-";
+            /// The jump detector's threshold (0: never restart), in squared standard deviations
+            /// of the residual: with `cusum`, each candidate's cumulative evidence against the
+            /// compensated delay (a CUSUM) must pass it, for a candidate more than
+            /// [`CUSUM_APART`] ticks away towards which the fast bank's minimum has moved;
+            /// without, the fast bank's minimum must explain the recent measurements this much
+            /// better than the main estimate.
+            change_threshold: f64 = 30.0, "-";
+            /// Detect a jump by the CUSUM (true) or by the fast bank's lead alone (false, the
+            /// detector before the CUSUM, with `change_threshold` 16 then).
+            cusum: bool = true, "-";
+            /// After a restart the main bank's memory grows back from this, by the time since
+            /// the restart, up to `memory`: the fast bank's past from before the jump fades at
+            /// once (`memory` or more: no regrowth).
+            restart_memory: f64 = 0.02, "s";
             /// Gain of the filter on the states no input drives (a robot's q): the model
             /// run of the next interval starts from q̂ + gain·(q − q̂), q̂ the model's end
             /// state, instead of the measured q (1: as measured).
             position_filter: f64 = 0.3, "-";
+            /// Per input: refine the score banks' estimates by a joint least-squares fit of all
+            /// the delays at once (the inputs' residuals are correlated through BᵀB, which the
+            /// banks, one per input, ignore), linearised about the compensated delays; false:
+            /// each input's bank alone.
+            joint: bool = true, "-";
             /// First guesses, one per input (with `per_input`) or one; empty: `config.delay`.
             first_guess: Vec<f64> = Vec::new(), "s";
             /// Estimate online; false compensates the first guesses as known delays
@@ -102,6 +134,17 @@ delay_estimate_options_fields!(declare_params! {
 
 /// Most candidate delays per input; a wider range is scored on a coarser grid.
 pub const MAX_CANDIDATES: usize = 2001;
+
+/// A compensated delay moving by more than this many ticks at once restarts the per-input
+/// joint fit (linearised about the compensated delays).
+pub const JOINT_RESTART_TICKS: usize = 20;
+
+/// A CUSUM alarm counts when its candidate lies more than this many ticks (plus three standard
+/// errors) from the compensated delay.
+pub const CUSUM_APART: f64 = 10.0;
+
+/// ... and when the fast bank's minimum has moved at least this fraction of the way there.
+pub const CUSUM_CONFIRM: f64 = 0.3;
 
 /// Counts of the estimator.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -143,6 +186,22 @@ pub struct DelayEstimator {
     scores: Vec<f64>,
     /// The same, fading with `change_memory`.
     fast: Vec<f64>,
+    /// Per input, the joint fit's fading normal equations: A (nv × nv), b (nv), the residual's
+    /// fading sum and degrees of freedom; the solution and the factor are scratch.
+    joint_a: Vec<f64>,
+    joint_b: Vec<f64>,
+    joint_noise: f64,
+    joint_dof: f64,
+    joint_factor: Vec<f64>,
+    joint_d: Vec<f64>,
+    joint_slope: Vec<f64>,
+    rounded_before: Vec<usize>,
+    /// groups × candidates: the last interval's score increments, and each candidate's CUSUM of
+    /// the normalised log-likelihood ratio against the compensated delay.
+    increment: Vec<f64>,
+    cusum: Vec<f64>,
+    /// Per group: seconds since the main bank last restarted (infinite: never).
+    since_restart: Vec<f64>,
     /// Per group: fading sum of the residual at the nominal, and its degrees of freedom.
     noise_sum: Vec<f64>,
     noise_dof: Vec<f64>,
@@ -245,6 +304,9 @@ impl DelayEstimateOptions {
         if !(self.change_memory.is_finite() && self.change_memory > 0.0) {
             return Err(NopError::config("change_memory", self.change_memory, "a finite time > 0 s"));
         }
+        if !(self.restart_memory.is_finite() && self.restart_memory > 0.0) {
+            return Err(NopError::config("restart_memory", self.restart_memory, "a finite time > 0 s"));
+        }
         if !(self.change_threshold.is_finite() && self.change_threshold >= 0.0) {
             return Err(NopError::config("change_threshold", self.change_threshold, "a finite number ≥ 0 (0: never restart)"));
         }
@@ -309,6 +371,17 @@ impl DelayEstimator {
             newest: 0,
             scores: vec![0.0; groups * candidates],
             fast: vec![0.0; groups * candidates],
+            joint_a: vec![0.0; n * n],
+            joint_b: vec![0.0; n],
+            joint_noise: 0.0,
+            joint_dof: 0.0,
+            joint_factor: vec![0.0; n * n],
+            joint_d: vec![0.0; n],
+            joint_slope: vec![0.0; n],
+            rounded_before: vec![0; groups],
+            since_restart: vec![f64::INFINITY; groups],
+            increment: vec![0.0; groups * candidates],
+            cusum: vec![0.0; groups * candidates],
             noise_sum: vec![0.0; groups],
             noise_dof: vec![0.0; groups],
             noise_floor: vec![0.0; groups],
@@ -352,6 +425,9 @@ impl DelayEstimator {
         self.newest = 0;
         self.scores.fill(0.0);
         self.fast.fill(0.0);
+        self.clear_joint();
+        self.since_restart.fill(f64::INFINITY);
+        self.cusum.fill(0.0);
         self.noise_sum.fill(0.0);
         self.noise_dof.fill(0.0);
         self.noise_floor.fill(0.0);
@@ -579,8 +655,17 @@ impl DelayEstimator {
             return false;
         }
         let fade = (-(gap as f64 * self.dt) / self.options.memory).exp();
-        for s in self.scores.iter_mut() {
-            *s *= fade;
+        let elapsed = gap as f64 * self.dt;
+        for g in 0..self.groups {
+            // After a restart the main bank holds the fast bank's recent past, from before the jump
+            // too: its memory grows back from `restart_memory` with the time since the restart.
+            let since = self.since_restart[g];
+            let memory = self.options.memory.min(self.options.restart_memory + since);
+            let fade_g = if memory == self.options.memory { fade } else { (-elapsed / memory).exp() };
+            for s in &mut self.scores[g * self.candidates..(g + 1) * self.candidates] {
+                *s *= fade_g;
+            }
+            self.since_restart[g] = since + elapsed;
         }
         let fade_fast = (-(gap as f64 * self.dt) / self.options.change_memory).exp();
         for s in self.fast.iter_mut() {
@@ -616,8 +701,11 @@ impl DelayEstimator {
                 self.noise_dof[c] = fade * self.noise_dof[c] + 1.0;
             }
         }
-        // Every candidate's score.
         let (jj, kk) = (j as isize, k as isize);
+        if self.groups > 1 && self.options.joint {
+            self.accumulate_joint(jj, kk, fade);
+        }
+        // Every candidate's score.
         // The candidate-independent part of ρ − ΔS(d): ρ plus the nominal's impulse.
         for c in 0..n {
             let nominal = self.steps_of(c) as isize;
@@ -649,12 +737,14 @@ impl DelayEstimator {
                     q += self.ds[a] * row;
                 }
                 self.scores[ci] += q;
+                self.increment[ci] = q;
                 self.fast[ci] += q;
             } else {
                 for c in 0..n {
                     let q = self.gram[c * n + c] * self.ds[c] * self.ds[c];
                     self.scores[c * self.candidates + ci] += q;
                     self.fast[c * self.candidates + ci] += q;
+                    self.increment[c * self.candidates + ci] = q;
                 }
             }
         }
@@ -668,13 +758,101 @@ impl DelayEstimator {
             self.previous_x[i] = if driven { x[i] } else { self.z[i] + gain * (x[i] - self.z[i]) };
         }
         let mut changed = false;
+        let restarts = self.stats.restarts;
+        self.rounded_before.copy_from_slice(&self.rounded);
         for g in 0..self.groups {
             changed |= self.estimate_group(g);
+        }
+        if self.groups > 1 && self.options.joint {
+            changed = self.refine_joint(restarts);
         }
         if changed {
             self.stats.changes += 1;
         }
         changed
+    }
+
+    fn clear_joint(&mut self) {
+        self.joint_a.fill(0.0);
+        self.joint_b.fill(0.0);
+        self.joint_noise = 0.0;
+        self.joint_dof = 0.0;
+    }
+
+    /// Per input: the interval [j, k]'s part of the joint fit. Linearised about the compensated
+    /// delays N_c, another delay d_c changes input c's impulse by J_c (d_c − N_c), J_c =
+    /// −dt (u_c(k − N_c) − u_c(j − N_c)) (the input's change over the interval, a half tick
+    /// back), so ρ + J N = J d + noise: a weighted least-squares problem in all the delays at
+    /// once, weight BᵀB (the residuals' correlation across inputs, which the banks ignore).
+    fn accumulate_joint(&mut self, j: isize, k: isize, fade: f64) {
+        let (n, dt) = (self.nv, self.dt);
+        for c in 0..n {
+            let nominal = self.steps_of(c) as isize;
+            let at = |t: isize| 0.5 * (self.sent_at(c, t - nominal - 1) + self.sent_at(c, t - nominal));
+            self.joint_slope[c] = -dt * (at(k) - at(j));
+            self.joint_d[c] = self.rho[c] + self.joint_slope[c] * nominal as f64;
+        }
+        let mut noise = 0.0;
+        for a in 0..n {
+            let mut gy = 0.0;
+            for c in 0..n {
+                let g = self.gram[a * n + c];
+                gy += g * self.joint_d[c];
+                noise += self.rho[a] * g * self.rho[c];
+                self.joint_a[a * n + c] = fade * self.joint_a[a * n + c] + self.joint_slope[a] * g * self.joint_slope[c];
+            }
+            self.joint_b[a] = fade * self.joint_b[a] + self.joint_slope[a] * gy;
+        }
+        self.joint_noise = fade * self.joint_noise + noise;
+        self.joint_dof = fade * self.joint_dof + n as f64;
+    }
+
+    /// Per input: the joint fit in place of the banks' estimates where it is valid (solvable,
+    /// inside the range, within the banks' uncertainty of their minima, and tighter); its
+    /// statistics restart when a bank restarted or a compensated delay moved by more than
+    /// [`JOINT_RESTART_TICKS`] (its linearisation no longer holds). Returns whether a
+    /// compensated delay changed.
+    fn refine_joint(&mut self, restarts: u64) -> bool {
+        let n = self.nv;
+        let moved = self.rounded.iter().zip(&self.rounded_before).any(|(a, b)| a.abs_diff(*b) > JOINT_RESTART_TICKS);
+        if self.stats.restarts != restarts || moved {
+            self.clear_joint();
+        } else if self.joint_dof > 0.0 && self.joint_noise > 0.0 {
+            self.joint_factor.copy_from_slice(&self.joint_a);
+            let trace: f64 = (0..n).map(|i| self.joint_a[i * n + i]).sum();
+            let floor = 1e-12 * trace.max(f64::MIN_POSITIVE);
+            let ok = cholesky_in_place(&mut self.joint_factor, n).is_ok() && (0..n).all(|i| self.joint_factor[i * n + i].powi(2) > floor);
+            if ok {
+                self.joint_d.copy_from_slice(&self.joint_b);
+                cholesky_solve(&self.joint_factor, n, &mut self.joint_d);
+                let s2 = self.joint_noise / self.joint_dof;
+                let mut valid = true;
+                for c in 0..n {
+                    // (A⁻¹)_cc from the factor: ‖L⁻¹ e_c‖².
+                    self.joint_slope.fill(0.0);
+                    self.joint_slope[c] = 1.0;
+                    cholesky_solve(&self.joint_factor, n, &mut self.joint_slope);
+                    let se = (self.joint_slope[c] * s2).sqrt();
+                    let d = self.joint_d[c];
+                    let (bank, bank_se) = (self.estimate[c], self.standard_error[c]);
+                    let ok = d.is_finite()
+                        && se.is_finite()
+                        && d >= self.lo as f64
+                        && d <= self.hi as f64
+                        && (d - bank).abs() <= 3.0 * bank_se + 1.0;
+                    valid &= ok;
+                    self.row[c] = if ok && se < bank_se { se } else { -1.0 };
+                }
+                if valid {
+                    for c in (0..n).filter(|&c| self.row[c] >= 0.0) {
+                        self.estimate[c] = self.joint_d[c];
+                        self.standard_error[c] = self.row[c];
+                        self.rounded[c] = (self.joint_d[c].round() as usize).clamp(self.lo, self.hi);
+                    }
+                }
+            }
+        }
+        self.rounded != self.rounded_before
     }
 
     /// Group g's normalised score plus the prior at candidate ci.
@@ -690,6 +868,31 @@ impl DelayEstimator {
         let noise = self.noise_sum[g].max(self.noise_floor[g]);
         let scale = if self.noise_dof[g] > 0.0 && noise > 0.0 { self.noise_dof[g] / noise } else { 0.0 };
         let row = g * self.candidates..(g + 1) * self.candidates;
+        // CUSUM: S_d ← max(0, S_d + scale (q(N) − q(d))), q the interval's increments, N the
+        // compensated delay; an alarm is the largest S_d past the threshold, d away from N.
+        let mut alarm = false;
+        if self.options.cusum && self.options.change_threshold > 0.0 && scale > 0.0 {
+            let nominal = ((self.rounded[g].saturating_sub(self.lo) + self.spacing / 2) / self.spacing).min(self.candidates - 1);
+            let base = self.increment[row.start + nominal];
+            let (mut top, mut at) = (0.0, nominal);
+            for ci in 0..self.candidates {
+                let v = (self.cusum[row.start + ci] + scale * (base - self.increment[row.start + ci])).max(0.0);
+                self.cusum[row.start + ci] = v;
+                if v > top {
+                    top = v;
+                    at = ci;
+                }
+            }
+            let apart = (at.abs_diff(nominal) * self.spacing) as f64;
+            alarm = top > self.options.change_threshold && apart > CUSUM_APART + 3.0 * self.standard_error[g];
+            if alarm {
+                // Confirmed by the fast bank: its minimum has moved from N towards the candidate.
+                let fast = &self.fast[row.clone()];
+                let moved = fast.iter().enumerate().fold((nominal, f64::INFINITY), |a, (i, &v)| if v < a.1 { (i, v) } else { a }).0;
+                let toward = (moved as f64 - nominal as f64) * (at as f64 - nominal as f64).signum();
+                alarm = toward >= CUSUM_CONFIRM * (at.abs_diff(nominal)) as f64;
+            }
+        }
         let mut best = 0;
         let mut best_value = f64::INFINITY;
         for attempt in 0..2 {
@@ -705,12 +908,15 @@ impl DelayEstimator {
             let fast = &self.fast[row.clone()];
             let fast_min = fast.iter().copied().fold(f64::INFINITY, f64::min);
             let threshold = self.options.change_threshold;
-            if attempt > 0 || threshold == 0.0 || scale * (fast[best] - fast_min) <= threshold {
+            let jump = if self.options.cusum { alarm } else { threshold > 0.0 && scale * (fast[best] - fast_min) > threshold };
+            if attempt > 0 || !jump {
                 break;
             }
             let (slow, quick) = (&mut self.scores[row.clone()], &self.fast[row.clone()]);
             slow.copy_from_slice(quick);
+            self.cusum[row.clone()].fill(0.0);
             self.stats.restarts += 1;
+            self.since_restart[g] = 0.0;
         }
         let mut offset = 0.0;
         let mut se = self.prior_std;
