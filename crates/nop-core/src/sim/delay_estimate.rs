@@ -29,7 +29,9 @@
 //! **A jump** of the delay: a second bank fades with `change_memory`, and each
 //! candidate keeps a CUSUM of its normalised evidence against the compensated
 //! delay N̂, S_d ← max(0, S_d + scale (q(N̂) − q(d))), q the interval's score
-//! increments. When some S_d passes `change_threshold`, d lies more than
+//! increments. When the fast bank's minimum explains the recent measurements
+//! better than N̂ by `change_threshold`, or when some S_d passes
+//! `cusum_threshold`, d lies more than
 //! [`CUSUM_APART`] ticks (plus three standard errors) from N̂ and the fast bank's
 //! minimum has moved at least [`CUSUM_CONFIRM`] of the way towards d, the main
 //! bank restarts from the fast one, whose memory of the time before the jump
@@ -92,16 +94,15 @@ macro_rules! delay_estimate_options_fields {
             /// Time constant of a second, fast-fading score bank: a jump of the delay restarts
             /// the main bank from it.
             change_memory: f64 = 0.2, "s";
-            /// The jump detector's threshold (0: never restart), in squared standard deviations
-            /// of the residual: with `cusum`, each candidate's cumulative evidence against the
-            /// compensated delay (a CUSUM) must pass it, for a candidate more than
-            /// [`CUSUM_APART`] ticks away towards which the fast bank's minimum has moved;
-            /// without, the fast bank's minimum must explain the recent measurements this much
-            /// better than the main estimate.
-            change_threshold: f64 = 30.0, "-";
-            /// Detect a jump by the CUSUM (true) or by the fast bank's lead alone (false, the
-            /// detector before the CUSUM, with `change_threshold` 16 then).
-            cusum: bool = true, "-";
+            /// How much better (in squared standard deviations of the residual) the fast
+            /// bank's minimum must explain the recent measurements than the main estimate
+            /// does before the main bank restarts (0: never).
+            change_threshold: f64 = 16.0, "-";
+            /// A second jump detector (0: off), in the same units: each candidate's cumulative
+            /// evidence against the compensated delay (a CUSUM) passing this restarts the main
+            /// bank too, for a candidate more than [`CUSUM_APART`] ticks away towards which the
+            /// fast bank's minimum has moved [`CUSUM_CONFIRM`] of the way.
+            cusum_threshold: f64 = 30.0, "-";
             /// After a restart the main bank's memory grows back from this, by the time since
             /// the restart, up to `memory`: the fast bank's past from before the jump fades at
             /// once (`memory` or more: no regrowth).
@@ -306,6 +307,9 @@ impl DelayEstimateOptions {
         }
         if !(self.restart_memory.is_finite() && self.restart_memory > 0.0) {
             return Err(NopError::config("restart_memory", self.restart_memory, "a finite time > 0 s"));
+        }
+        if !(self.cusum_threshold.is_finite() && self.cusum_threshold >= 0.0) {
+            return Err(NopError::config("cusum_threshold", self.cusum_threshold, "a finite number ≥ 0 (0: off)"));
         }
         if !(self.change_threshold.is_finite() && self.change_threshold >= 0.0) {
             return Err(NopError::config("change_threshold", self.change_threshold, "a finite number ≥ 0 (0: never restart)"));
@@ -871,7 +875,7 @@ impl DelayEstimator {
         // CUSUM: S_d ← max(0, S_d + scale (q(N) − q(d))), q the interval's increments, N the
         // compensated delay; an alarm is the largest S_d past the threshold, d away from N.
         let mut alarm = false;
-        if self.options.cusum && self.options.change_threshold > 0.0 && scale > 0.0 {
+        if self.options.cusum_threshold > 0.0 && scale > 0.0 {
             let nominal = ((self.rounded[g].saturating_sub(self.lo) + self.spacing / 2) / self.spacing).min(self.candidates - 1);
             let base = self.increment[row.start + nominal];
             let (mut top, mut at) = (0.0, nominal);
@@ -884,7 +888,7 @@ impl DelayEstimator {
                 }
             }
             let apart = (at.abs_diff(nominal) * self.spacing) as f64;
-            alarm = top > self.options.change_threshold && apart > CUSUM_APART + 3.0 * self.standard_error[g];
+            alarm = top > self.options.cusum_threshold && apart > CUSUM_APART + 3.0 * self.standard_error[g];
             if alarm {
                 // Confirmed by the fast bank: its minimum has moved from N towards the candidate.
                 let fast = &self.fast[row.clone()];
@@ -908,7 +912,7 @@ impl DelayEstimator {
             let fast = &self.fast[row.clone()];
             let fast_min = fast.iter().copied().fold(f64::INFINITY, f64::min);
             let threshold = self.options.change_threshold;
-            let jump = if self.options.cusum { alarm } else { threshold > 0.0 && scale * (fast[best] - fast_min) > threshold };
+            let jump = alarm || (threshold > 0.0 && scale * (fast[best] - fast_min) > threshold);
             if attempt > 0 || !jump {
                 break;
             }
