@@ -162,8 +162,9 @@ fn a_delay_that_jumps_is_followed_within_a_second() {
     assert!((at(3.9) - 0.2).abs() < 0.002, "before the jump {}", at(3.9));
     assert!((at(5.0) - 0.24).abs() < 0.003, "a second after the jump {}", at(5.0));
     assert!(trace.stats.restarts >= 1, "{:?}", trace.stats);
-    // Without the fast bank, the fading memory alone is still far off a second later.
-    let slow = DelayEstimateOptions { change_threshold: 0.0, ..range() };
+    // Without the jump detectors (the fast bank's lead, the CUSUM), the fading memory alone is
+    // still far off a second later.
+    let slow = DelayEstimateOptions { change_threshold: 0.0, cusum_threshold: 0.0, ..range() };
     let fast_error = (at(5.0) - 0.24).abs();
     if let Ok(r) = run(&plant, 0.2, Some(&slow), 5.0, 0) {
         let trace = r.delay_estimate.as_ref().unwrap();

@@ -996,7 +996,9 @@ pub fn identify_delay(
     let guess_config =
         SimConfig { delay: config.dt * (0.5 * (options.min_delay + options.max_delay) / config.dt).round(), ..config.clone() };
     options.validate(&guess_config, n)?;
-    let mut pass = DelayEstimateOptions { memory: f64::INFINITY, ..options.clone() };
+    // Offline the delay is one for the whole log: no CUSUM (its evidence against a model that is
+    // not the plant's, a payload unknown, grows without end), and a restart keeps all the memory.
+    let mut pass = DelayEstimateOptions { memory: f64::INFINITY, cusum_threshold: 0.0, restart_memory: f64::INFINITY, ..options.clone() };
     let mut result = None;
     for _ in 0..2 {
         let mut e = DelayEstimator::new_unchecked(&pass, &guess_config, w, n, 0);
