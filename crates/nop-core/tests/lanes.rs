@@ -1,6 +1,6 @@
 //! The batched dynamics (four robots of one model in `Lanes`) against the
 //! one-robot ones: lane j is bit-identical to robot j, for ABA and the RK4
-//! plant step, on the xArm6, random trees (prismatic joints, branches) and a
+//! plant step (and the steps Ẑ is flowed with), on the xArm6, random trees (prismatic joints, branches) and a
 //! plant with joint friction; bad input is a typed error.
 
 mod common;
@@ -84,6 +84,43 @@ fn the_batched_rk4_step_is_the_plants_step_bit_for_bit() {
 }
 
 #[test]
+fn the_batched_staged_and_substepped_steps_are_the_predictors_steps_bit_for_bit() {
+    // The steps Ẑ is flowed with in the vector env's lanes: a coarse step of 20 dt with an input
+    // per stage (the numerical predictor's), and the held-input step of a flow with sub-steps
+    // (a model with joint friction), against Dynamics' own.
+    for (name, model) in models() {
+        let n = model.nv();
+        let substeps = model.stable_substeps(0.001).unwrap();
+        let mut one = Dynamics::new(&model, 0.001);
+        one.substeps = substeps;
+        let mut batched = DynamicsLanes::new(ModelRef::Borrowed(&model), 0.001).unwrap();
+        let mut r = common::rng(7);
+        let mut x: Vec<Vec<f64>> =
+            (0..LANES).map(|_| [common::uniform(&mut r, n, 1.0), common::uniform(&mut r, n, 0.5)].concat()).collect();
+        let mut xl = to_lanes(&x);
+        for k in 0..60 {
+            let draw = |r: &mut _| (0..LANES).map(|_| common::uniform(r, n, 2.0)).collect::<Vec<_>>();
+            let (a, b, c) = (draw(&mut r), draw(&mut r), draw(&mut r));
+            if k % 3 == 0 && !model.apply_joint_friction {
+                batched.rk4_step_staged(&mut xl, 0.02, &to_lanes(&a), &to_lanes(&b), &to_lanes(&c)).unwrap();
+                for j in 0..LANES {
+                    one.rk4_step_staged(&mut x[j], 0.02, &a[j], &b[j], &c[j]);
+                }
+            } else {
+                batched.rk4_step_substeps(&mut xl, &to_lanes(&a), substeps).unwrap();
+                for j in 0..LANES {
+                    one.rk4_step(&mut x[j], &a[j]);
+                }
+            }
+        }
+        for (j, xj) in x.iter().enumerate() {
+            assert!(xj.iter().all(|v| v.is_finite()), "{name}: finite");
+            assert_eq!(bits(&lane(&xl, j)), bits(xj), "{name}: lane {j}");
+        }
+    }
+}
+
+#[test]
 fn bad_input_is_a_typed_error() {
     let model = bundled::xarm6();
     let mut lanes = Data::<Lanes>::lanes(&model).unwrap();
@@ -93,6 +130,10 @@ fn bad_input_is_a_typed_error() {
     let mut batched = DynamicsLanes::new(ModelRef::Borrowed(&model), 0.001).unwrap();
     let mut x = vec![Lanes::default(); 11];
     assert!(matches!(batched.rk4_step(&mut x, &z), Err(NopError::Shape { .. })));
+    assert!(matches!(batched.rk4_step_staged(&mut x, 0.02, &z, &z, &z), Err(NopError::Shape { .. })));
+    let mut x = vec![Lanes::default(); 12];
+    assert!(matches!(batched.rk4_step_staged(&mut x, 0.02, &z, &short, &z), Err(NopError::Shape { .. })));
+    assert!(matches!(batched.rk4_step_substeps(&mut x, &short, 2), Err(NopError::Shape { .. })));
     let mimic = Model::from_urdf_str(&common::xarm6_with_gripper("<mimic joint=\"finger1\" multiplier=\"1\"/>")).unwrap();
     assert!(mimic.has_mimic());
     assert!(matches!(Data::<Lanes>::lanes(&mimic), Err(NopError::Config { .. })));

@@ -275,10 +275,19 @@ fn dynamics_allocate_nothing_on_a_warm_data() {
     const ARMS: usize = 9;
     // Randomised delays: each episode's draw, the estimating compensator, the padded window.
     let randomised = EnvOptions { min_delay: 0.15, max_delay: 0.25, ..with_prediction.clone() };
-    for (options, threads) in
-        [(with_prediction.clone(), 1), (EnvOptions::default(), 1), (with_prediction, 2), (EnvOptions::default(), 2), (randomised, 2)]
-    {
-        let mut env = VecEnv::new(model.clone(), None, &config, &Sampling::paper(), None, &options, ARMS, threads, 0).unwrap();
+    // Every arm measured on the same ticks, Ẑ at 20 ms steps: the predictions in lanes.
+    let uniform = Sampling::Uniform { h: 0.02 };
+    let coarse = SimConfig { predictor_step: 0.02, ..config.clone() };
+    for (options, threads, config, sampling) in [
+        (with_prediction.clone(), 1, &config, &Sampling::paper()),
+        (EnvOptions::default(), 1, &config, &Sampling::paper()),
+        (with_prediction.clone(), 2, &config, &Sampling::paper()),
+        (EnvOptions::default(), 2, &config, &Sampling::paper()),
+        (randomised, 2, &config, &Sampling::paper()),
+        (with_prediction.clone(), 1, &coarse, &uniform),
+        (with_prediction, 2, &config, &uniform),
+    ] {
+        let mut env = VecEnv::new(model.clone(), None, config, sampling, None, &options, ARMS, threads, 0).unwrap();
         let (d, n) = (env.obs_dim(), env.nv());
         let mut obs = vec![0.0; ARMS * d];
         let (mut r, mut te, mut tr) = ([0.0; ARMS], [false; ARMS], [false; ARMS]);
@@ -294,6 +303,13 @@ fn dynamics_allocate_nothing_on_a_warm_data() {
         }
         let after = ALLOCATIONS.load(Ordering::SeqCst);
         assert!(ended >= 2 * ARMS, "{ended} episodes ended in 2200 steps ({options:?}, {threads} threads)");
+        if options.observe_prediction && options.max_delay == 0.0 {
+            let counts = env.flow_counts();
+            assert!(counts.advances_in_lanes > 0, "{counts:?}");
+            if !matches!(sampling, Sampling::Bounded { .. }) {
+                assert!(counts.predictions_in_lanes > 0, "{counts:?}");
+            }
+        }
         assert_eq!(
             after - before,
             0,

@@ -48,6 +48,46 @@ fn zero_corrections_reproduce_simulate_bit_for_bit() {
 }
 
 #[test]
+fn z_flowed_in_lanes_is_simulate_bit_for_bit() {
+    // Five arms (a group of four and one alone) under zero corrections: each is
+    // simulate(numerical) of its index, Ẑ included. Measured on the same ticks (uniform
+    // sampling) the group's predictions are computed in lanes; on the paper's schedule each arm's
+    // own; the advances between measurements in lanes either way. The 20 ms predictor step and
+    // the exact predictor.
+    let model = Arc::new(nop_core::robot::bundled::xarm6());
+    let options = EnvOptions { residual: true, observe_prediction: true, ..EnvOptions::default() };
+    for (predictor_step, sampling) in
+        [(0.02, Sampling::Uniform { h: 0.02 }), (0.0, Sampling::Uniform { h: 0.05 }), (0.02, Sampling::paper())]
+    {
+        let config = SimConfig { duration: 0.6, predictor_step, ..SimConfig::default() };
+        let mut env = VecEnv::new(model.clone(), None, &config, &sampling, None, &options, 5, 2, 0).unwrap();
+        let steps = 599;
+        let (obs, rewards, flags) = run(&mut env, 9, steps, |_, _| 0.0);
+        assert!(flags.iter().all(|f| !f));
+        let counts = env.flow_counts();
+        assert!(counts.advances_in_lanes > 4 * 400 && counts.advances_alone > 400, "{counts:?}");
+        if matches!(sampling, Sampling::Uniform { .. }) {
+            // After t = 0 (each arm's own first prediction): four in lanes, the fifth alone.
+            let samples = (0.6 / sampling.max_gap().unwrap()).round() as u64 - 1;
+            assert_eq!((counts.predictions_in_lanes, counts.predictions_alone), (4 * samples, samples), "{counts:?}");
+        }
+        let d = env.obs_dim();
+        let reference = Reference::from_config(&config, &model);
+        for i in 0..5u64 {
+            let mut predictor = NumericalPredictor::from_config(&config);
+            let r = simulate(&model, &config, &sampling, &reference, &mut predictor, 9, i).unwrap();
+            let errors = r.tracking_error();
+            for k in 0..steps {
+                let row = &obs[(k * 5 + i as usize) * d..(k * 5 + i as usize + 1) * d];
+                assert_eq!(-rewards[k * 5 + i as usize], errors[k + 1], "{predictor_step}, env {i}, step {k}");
+                assert_eq!(&row[d - 12..], &r.z[k * 12..(k + 1) * 12], "{predictor_step}, env {i}, Ẑ at step {k}");
+                assert_eq!(&row[..12], &r.x_meas[k * 12..(k + 1) * 12], "{predictor_step}, env {i}, measurement at step {k}");
+            }
+        }
+    }
+}
+
+#[test]
 fn results_do_not_depend_on_threads_and_auto_reset_starts_the_next_episode() {
     let model = Arc::new(nop_core::robot::bundled::xarm6());
     let config = SimConfig { duration: 0.03, ..SimConfig::default() };

@@ -61,7 +61,7 @@ use crate::sim::delay::ArrivalSchedule;
 use crate::sim::delay_estimate::{DelayEstimateOptions, DelayEstimator};
 use crate::sim::delay_line::DelayLine;
 use crate::sim::integrator::{Dynamics, ModelRef};
-use crate::sim::predictor::{Plant, Predictor};
+use crate::sim::predictor::{NumericalPredictor, Plant, Predictor};
 use crate::sim::reference::Reference;
 use crate::system::{Flow, System};
 
@@ -239,6 +239,10 @@ where
     /// An early measurement (taken after the current tick), kept for its tick.
     early: Vec<f64>,
     early_tick: Option<usize>,
+    /// An on-time measurement whose prediction is left to the caller
+    /// ([`measure_deferred`](Compensator::measure_deferred)): its tick, and the measurement.
+    deferred: Option<usize>,
+    deferred_x: Vec<f64>,
     /// Whether anything was commanded (or recorded) since construction or reset.
     commanded: bool,
     /// The tick of the next command: inputs of ticks 0 .. next_tick − 1 are in the line.
@@ -384,6 +388,8 @@ impl<'m, P: Predictor<S>, S: Controlled + 'm> Compensator<'m, P, S> {
             last_measurement_tick: None,
             early: vec![0.0; w],
             early_tick: None,
+            deferred: None,
+            deferred_x: vec![0.0; w],
             commanded: false,
             next_tick: 0,
             started: false,
@@ -575,6 +581,21 @@ impl<'m, P: Predictor<S>, S: Controlled + 'm> Compensator<'m, P, S> {
 
     /// [`measure`](Self::measure) at tick `k` (t = k·dt).
     pub fn measure_at_step(&mut self, k: usize, x: &[f64]) -> Result<bool> {
+        self.measure_inner(k, x, false)
+    }
+
+    /// [`measure_at_step`](Self::measure_at_step), except that the prediction of a measurement
+    /// taken at the current tick is left to the caller, who may compute it with other
+    /// compensators' in lanes (the vector env: [`Compensator::deferred_numerical`],
+    /// [`complete_deferred_from`](Self::complete_deferred_from)); until then Ẑ is the one
+    /// before it, and the next call that needs Ẑ (or measures) computes it here first, as
+    /// `measure_at_step` would have. Every other case is `measure_at_step`'s.
+    pub(crate) fn measure_deferred(&mut self, k: usize, x: &[f64]) -> Result<bool> {
+        self.measure_inner(k, x, true)
+    }
+
+    fn measure_inner(&mut self, k: usize, x: &[f64], defer: bool) -> Result<bool> {
+        self.complete_deferred()?;
         check_len("measurement", x.len(), self.state_len)?;
         check_finite("measurement", x)?;
         self.check_tick(k)?;
@@ -596,6 +617,11 @@ impl<'m, P: Predictor<S>, S: Controlled + 'm> Compensator<'m, P, S> {
         self.adapt_at(k, x)?;
         self.estimate_at(k, x)?;
         if k == self.next_tick {
+            if defer {
+                self.deferred_x.copy_from_slice(x);
+                self.deferred = Some(k);
+                return Ok(true);
+            }
             self.predict_into_scratch(x, k, false)?;
             self.advance_pending = false;
         } else {
@@ -616,13 +642,44 @@ impl<'m, P: Predictor<S>, S: Controlled + 'm> Compensator<'m, P, S> {
             }
             self.advance_pending = false;
         }
+        self.take_prediction(k);
+        Ok(true)
+    }
+
+    /// The prediction from the measurement at tick k, in `z_scratch`, becomes Ẑ.
+    #[inline]
+    fn take_prediction(&mut self, k: usize) {
         std::mem::swap(&mut self.z, &mut self.z_scratch);
         self.z_tick = self.next_tick;
         self.ready = true;
         self.last_sample_tick = k;
         self.last_measurement_tick = Some(k);
         self.stats.measurements += 1;
-        Ok(true)
+    }
+
+    /// A deferred measurement's prediction ([`measure_deferred`](Self::measure_deferred)),
+    /// computed here as `measure_at_step` computes it.
+    #[inline]
+    fn complete_deferred(&mut self) -> Result<()> {
+        let Some(k) = self.deferred.take() else { return Ok(()) };
+        let x = std::mem::take(&mut self.deferred_x);
+        let predicted = self.predict_into_scratch(&x, k, false);
+        self.deferred_x = x;
+        predicted?;
+        self.advance_pending = false;
+        self.take_prediction(k);
+        Ok(())
+    }
+
+    /// A deferred measurement's prediction written by the caller: `write` receives Ẑ's buffer
+    /// (the state's length) and writes the predictor's P(X, line) into it. Nothing happens
+    /// without a deferred measurement. Not timed (`stats.predict_time` counts this
+    /// compensator's own evaluations).
+    pub(crate) fn complete_deferred_from(&mut self, write: impl FnOnce(&mut [f64])) {
+        let Some(k) = self.deferred.take() else { return };
+        write(&mut self.z_scratch);
+        self.advance_pending = false;
+        self.take_prediction(k);
     }
 
     /// A measurement taken at tick k after the current tick: kept for its tick
@@ -699,6 +756,7 @@ impl<'m, P: Predictor<S>, S: Controlled + 'm> Compensator<'m, P, S> {
     /// Bring Ẑ to tick k ≥ next_tick, holding the last input over missed ticks, and check it.
     #[inline]
     fn bring_to(&mut self, k: usize) -> Result<()> {
+        self.complete_deferred()?;
         if !self.ready {
             return Err(NopError::input("predict", "a measurement first: Ẑ starts from the first measure() call"));
         }
@@ -1050,6 +1108,7 @@ impl<'m, P: Predictor<S>, S: Controlled + 'm> Compensator<'m, P, S> {
         self.last_sample_tick = 0;
         self.last_measurement_tick = None;
         self.early_tick = None;
+        self.deferred = None;
         self.commanded = false;
         self.stats = CompensatorStats::default();
         Ok(())
@@ -1136,6 +1195,58 @@ impl<P: Predictor> Compensator<'_, P> {
             self.stats.command_time.add(s.elapsed().as_secs_f64());
         }
         Ok(&self.u)
+    }
+}
+
+/// Ẑ flowed by a caller that flows several compensators of one model together, in lanes (the
+/// vector env's groups of four arms): the numerical predictor's work of a tick, handed out only
+/// when it is exactly what this compensator would compute itself, so that a caller computing it
+/// with the same operations (`integrate_lines`, `DynamicsLanes`) leaves Ẑ bit-identical.
+impl Compensator<'_, NumericalPredictor> {
+    /// Whether Ẑ's flow is `model`'s (the very model, not an adapted copy).
+    #[inline]
+    fn flows_on(&self, model: &Model) -> bool {
+        self.adaptation.is_none() && std::ptr::eq(&*self.side.dynamics.model, model)
+    }
+
+    /// A deferred measurement's prediction ([`measure_deferred`](Self::measure_deferred)) for
+    /// the caller to compute, when Ẑ flows on `model`: the measurement, the delay line it is
+    /// integrated over and the predictor's RK4 step in plant steps
+    /// ([`NumericalPredictor::steps`]); the result goes to
+    /// [`complete_deferred_from`](Self::complete_deferred_from).
+    pub(crate) fn deferred_numerical(&self, model: &Model) -> Option<(&[f64], &DelayLine, usize)> {
+        (self.deferred.is_some() && self.flows_on(model)).then(|| (&self.deferred_x[..], &self.line, self.predictor.steps()))
+    }
+
+    /// Ẑ and the last input commanded, when bringing Ẑ to tick k is one advance under that
+    /// input and nothing else (as [`predict_at_step`](Self::predict_at_step) would take it) and
+    /// Ẑ flows on `model`; the advanced Ẑ goes to [`complete_advance_from`](Self::complete_advance_from).
+    pub(crate) fn due_advance(&self, k: usize, model: &Model) -> Option<(&[f64], &[f64])> {
+        let due = self.ready
+            && self.advance_pending
+            && self.deferred.is_none()
+            && k == self.next_tick
+            && self.arrivals.is_none()
+            && self.early_tick.is_none_or(|e| e > k)
+            && self.flows_on(model);
+        due.then(|| (&self.z[..], &self.u[..]))
+    }
+
+    /// The due advance computed by the caller: `write` receives Ẑ and replaces it with its RK4
+    /// step under the last input (of the flow's [`flow_substeps`](Self::flow_substeps)), as
+    /// the predictor's `advance` would.
+    pub(crate) fn complete_advance_from(&mut self, write: impl FnOnce(&mut [f64])) {
+        debug_assert!(self.advance_pending && self.deferred.is_none());
+        write(&mut self.z);
+        let dynamics = &mut self.side.dynamics;
+        dynamics.dynamics_calls += 4 * dynamics.substeps.max(1) as u64;
+        self.advance_pending = false;
+        self.z_tick = self.next_tick;
+    }
+
+    /// The RK4 sub-steps of Ẑ's flow per plant step ([`Dynamics::substeps`]).
+    pub(crate) fn flow_substeps(&self) -> usize {
+        self.side.dynamics.substeps
     }
 }
 

@@ -329,4 +329,49 @@ impl<'m> DynamicsLanes<'m> {
         self.rk4.step_staged(x, self.dt, tau, tau, tau, |x, tau, dx| work.rhs(model, x, tau, dx));
         Ok(())
     }
+
+    /// One RK4 step of length `h` of the four robots with an input per stage,
+    /// in place on `x`: lane j is [`Dynamics::rk4_step_staged`] on robot j bit
+    /// for bit. `ShapeError` for other lengths.
+    pub fn rk4_step_staged(&mut self, x: &mut [Lanes], h: f64, tau_start: &[Lanes], tau_mid: &[Lanes], tau_end: &[Lanes]) -> Result<()> {
+        let n = self.model.nv();
+        check_len("x", x.len(), 2 * n)?;
+        for tau in [tau_start, tau_mid, tau_end] {
+            check_len("tau", tau.len(), n)?;
+        }
+        self.step_staged_unchecked(x, h, tau_start, tau_mid, tau_end);
+        Ok(())
+    }
+
+    /// [`Dynamics::rk4_step`] of a workspace with `substeps` sub-steps (and step `dt`), lane by
+    /// lane, with `tau` held: one step of `dt`, or `substeps` steps of dt/substeps.
+    /// `ShapeError` for other lengths.
+    pub fn rk4_step_substeps(&mut self, x: &mut [Lanes], tau: &[Lanes], substeps: usize) -> Result<()> {
+        let n = self.model.nv();
+        check_len("x", x.len(), 2 * n)?;
+        check_len("tau", tau.len(), n)?;
+        self.substeps_unchecked(x, tau, substeps);
+        Ok(())
+    }
+
+    /// [`rk4_step_substeps`](Self::rk4_step_substeps) without the length checks.
+    #[inline]
+    pub(crate) fn substeps_unchecked(&mut self, x: &mut [Lanes], tau: &[Lanes], substeps: usize) {
+        // Dynamics::rk4_step's arithmetic: h = dt, or dt / substeps repeated.
+        if substeps <= 1 {
+            self.step_staged_unchecked(x, self.dt, tau, tau, tau);
+        } else {
+            let h = self.dt / substeps as f64;
+            for _ in 0..substeps {
+                self.step_staged_unchecked(x, h, tau, tau, tau);
+            }
+        }
+    }
+
+    /// [`rk4_step_staged`](Self::rk4_step_staged) without the length checks.
+    #[inline]
+    pub(crate) fn step_staged_unchecked(&mut self, x: &mut [Lanes], h: f64, tau_start: &[Lanes], tau_mid: &[Lanes], tau_end: &[Lanes]) {
+        let (model, work) = (&*self.model, &mut self.work);
+        self.rk4.step_staged(x, h, tau_start, tau_mid, tau_end, |x, tau, dx| work.rhs(model, x, tau, dx));
+    }
 }

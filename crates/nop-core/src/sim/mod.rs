@@ -39,4 +39,4 @@ pub use predictor::{
 pub use reference::Reference;
 pub use sampling::{Sampling, Schedule};
 pub use simulate::{simulate, SimResult};
-pub use vec_env::{EnvOptions, VecEnv};
+pub use vec_env::{EnvOptions, FlowCounts, VecEnv};

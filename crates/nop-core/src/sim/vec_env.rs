@@ -59,10 +59,11 @@ use crate::sim::config::SimConfig;
 use crate::sim::controlled::check_state;
 use crate::sim::controller::{holding_torque, ComputedTorque};
 use crate::sim::delay_estimate::DelayEstimateOptions;
+use crate::sim::delay_line::DelayLine;
 use crate::sim::episode::{EpisodeIo, EpisodeStart};
 use crate::sim::integrator::{Dynamics, DynamicsLanes, ModelRef};
 use crate::sim::plant_delay::{PlantChannel, PlantDelay};
-use crate::sim::predictor::NumericalPredictor;
+use crate::sim::predictor::{integrate_lines, LaneStage, NumericalPredictor};
 use crate::sim::reference::Reference;
 use crate::sim::rng::{stream_rng, uniform, Stream};
 use crate::sim::sampling::Sampling;
@@ -174,13 +175,52 @@ fn eval_into(reference: &Reference, t: f64, out: &mut [f64]) {
     reference.eval(t, q, v, a);
 }
 
+/// The compensator of an arm with Ẑ.
+fn compensator(arm: &Arm) -> &Compensator<'static, NumericalPredictor> {
+    arm.compensator.as_ref().expect("an arm with Ẑ has a compensator")
+}
+
+/// Fewest arms of a group whose Ẑ work of a tick is computed in lanes: one arm alone takes
+/// its own scalar step (a batched step of four costs more than one scalar step, less than two).
+const MIN_LANE_ARMS: usize = 2;
+
 /// Up to [`LANES`] arms whose plants step together in one batched RK4
 /// ([`DynamicsLanes`]); `None` for a plant the batch cannot step (mimic
-/// joints), whose arms step one at a time.
+/// joints), whose arms step one at a time. With Ẑ, the model's flow in lanes
+/// too ([`Group::flow_predictions`]).
 struct Group {
     plant: Option<DynamicsLanes<'static>>,
     x: Vec<Lanes>,
     tau: Vec<Lanes>,
+    /// Ẑ's flow on the model, four arms at once (`None` without Ẑ, or for a model with mimic joints).
+    flow: Option<DynamicsLanes<'static>>,
+    z: Vec<Lanes>,
+    u: Vec<Lanes>,
+    stage: LaneStage,
+    counts: FlowCounts,
+}
+
+/// How the arms' Ẑ was flowed at their ticks ([`VecEnv::flow_counts`]): in lanes with other arms
+/// of the group, or alone (by the arm's compensator: the only arm of its group with that work).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct FlowCounts {
+    /// One-tick advances of Ẑ under the last input, in lanes.
+    pub advances_in_lanes: u64,
+    /// One-tick advances taken alone.
+    pub advances_alone: u64,
+    /// Predictions from a measurement (over the whole delay line), in lanes.
+    pub predictions_in_lanes: u64,
+    /// Predictions taken alone.
+    pub predictions_alone: u64,
+}
+
+impl std::ops::AddAssign for FlowCounts {
+    fn add_assign(&mut self, o: FlowCounts) {
+        self.advances_in_lanes += o.advances_in_lanes;
+        self.advances_alone += o.advances_alone;
+        self.predictions_in_lanes += o.predictions_in_lanes;
+        self.predictions_alone += o.predictions_alone;
+    }
 }
 
 impl Group {
@@ -189,7 +229,103 @@ impl Group {
         let substeps = config.plant_substeps;
         let h = if substeps == 1 { config.dt } else { config.dt / substeps as f64 };
         let plant = DynamicsLanes::new(ModelRef::Shared(shared.plant.clone()), h).ok();
-        Group { plant, x: vec![Lanes::default(); 2 * n], tau: vec![Lanes::default(); n] }
+        let compensated = shared.options.residual || shared.options.observe_prediction;
+        // The compensator's flow has the step dt (its own sub-steps are read from it).
+        let flow = if compensated { DynamicsLanes::new(ModelRef::Shared(shared.model.clone()), config.dt).ok() } else { None };
+        Group {
+            plant,
+            x: vec![Lanes::default(); 2 * n],
+            tau: vec![Lanes::default(); n],
+            flow,
+            z: vec![Lanes::default(); 2 * n],
+            u: vec![Lanes::default(); n],
+            stage: LaneStage::new(n),
+            counts: FlowCounts::default(),
+        }
+    }
+
+    /// Ẑ of the `arriving` arms brought to their tick, in lanes where [`MIN_LANE_ARMS`] or more
+    /// need the same work: the advance under the last input of the arms not measured at this
+    /// tick, and the prediction of those measured (over lines of one length). Each lane is the
+    /// arm's own compensator's arithmetic (`Compensator::due_advance`,
+    /// `Compensator::deferred_numerical`); what is left (an arm alone in its work, a line of
+    /// another length) the arm's compensator computes itself when Ẑ is taken.
+    fn flow_predictions(&mut self, shared: &Shared, arms: &mut [Arm], arriving: &[bool; LANES]) {
+        let Some(flow) = &mut self.flow else { return };
+        let model = &*shared.model;
+        // The advances: (Ẑ, u) of every arm whose tick is one step of Ẑ's flow.
+        let mut due = [false; LANES];
+        let mut substeps = None;
+        for (j, arm) in arms.iter().enumerate() {
+            if arriving[j] && compensator(arm).due_advance(arm.io.tick(), model).is_some() {
+                let s = compensator(arm).flow_substeps();
+                due[j] = *substeps.get_or_insert(s) == s;
+            }
+        }
+        let count = due.iter().filter(|d| **d).count() as u64;
+        if count < MIN_LANE_ARMS as u64 {
+            self.counts.advances_alone += count;
+        } else if let Some(substeps) = substeps {
+            self.counts.advances_in_lanes += count;
+            let first = due.iter().position(|d| *d).expect("a due arm");
+            // Lanes without a due arm compute a copy of the first due arm's (finite) values.
+            for lane in 0..LANES {
+                let arm = &arms[if due[lane] { lane } else { first }];
+                let (z, u) = compensator(arm).due_advance(arm.io.tick(), model).expect("due");
+                for (l, v) in self.z.iter_mut().zip(z) {
+                    l.0[lane] = *v;
+                }
+                for (l, v) in self.u.iter_mut().zip(u) {
+                    l.0[lane] = *v;
+                }
+            }
+            flow.substeps_unchecked(&mut self.z, &self.u, substeps);
+            for (lane, arm) in arms.iter_mut().enumerate() {
+                if due[lane] {
+                    let c = arm.compensator.as_mut().expect("an arm with Ẑ has a compensator");
+                    c.complete_advance_from(|z| z.iter_mut().zip(&self.z).for_each(|(v, l)| *v = l.0[lane]));
+                }
+            }
+        }
+        // The predictions of the arms measured at this tick, batched by (line length, steps).
+        let mut pending = [false; LANES];
+        for (j, arm) in arms.iter().enumerate() {
+            pending[j] = arriving[j] && compensator(arm).deferred_numerical(model).is_some();
+        }
+        while let Some(first) = pending.iter().position(|p| *p) {
+            let key = |arm: &Arm| {
+                let c = compensator(arm);
+                c.deferred_numerical(model).map(|(_, line, steps)| (line.len(), steps, c.flow_substeps()))
+            };
+            let (_, steps, substeps) = key(&arms[first]).expect("pending");
+            let mut batch = [false; LANES];
+            for (j, arm) in arms.iter().enumerate() {
+                batch[j] = pending[j] && key(arm) == key(&arms[first]);
+                pending[j] &= !batch[j];
+            }
+            let count = batch.iter().filter(|b| **b).count() as u64;
+            if count < MIN_LANE_ARMS as u64 {
+                self.counts.predictions_alone += count;
+                continue;
+            }
+            self.counts.predictions_in_lanes += count;
+            let mut lines: [Option<&DelayLine>; LANES] = [None; LANES];
+            for (lane, line) in lines.iter_mut().enumerate() {
+                let (x, l, _) = compensator(&arms[if batch[lane] { lane } else { first }]).deferred_numerical(model).expect("pending");
+                for (z, v) in self.z.iter_mut().zip(x) {
+                    z.0[lane] = *v;
+                }
+                *line = Some(l);
+            }
+            let lines = lines.map(|l| l.expect("every lane has a line"));
+            integrate_lines(flow, substeps, steps, &mut self.stage, &lines, &mut self.z);
+            for (lane, arm) in arms.iter_mut().enumerate() {
+                if batch[lane] {
+                    let c = arm.compensator.as_mut().expect("an arm with Ẑ has a compensator");
+                    c.complete_deferred_from(|z| z.iter_mut().zip(&self.z).for_each(|(v, l)| *v = l.0[lane]));
+                }
+            }
+        }
     }
 
     /// The plant sub-steps of one tick of the `ticking` arms, each under its applied input.
@@ -250,6 +386,8 @@ struct Arm {
     tracking_error: f64,
     /// Why the episode ended early when the plant diverged (a non-finite state), until the arm resets.
     divergence: Option<String>,
+    /// The plant's |q̇| beyond max_velocity at the current tick (between the halves of `finish_tick`).
+    too_fast: bool,
     /// The episode ended at the latest step: the next one resets.
     done: bool,
     error: Option<NopError>,
@@ -481,6 +619,16 @@ impl VecEnv {
         self.first_error()
     }
 
+    /// How the arms' Ẑ was flowed at their ticks since the env was built, all groups together
+    /// (zero without Ẑ; the first measurement of an episode is each arm's own and not counted).
+    pub fn flow_counts(&self) -> FlowCounts {
+        let mut sum = FlowCounts::default();
+        for g in &self.groups {
+            sum += g.counts;
+        }
+        sum
+    }
+
     /// The lowest-numbered arm's error (every arm's is cleared).
     fn first_error(&mut self) -> Result<()> {
         let mut first = None;
@@ -586,6 +734,20 @@ fn step_group(
             }
         }
         group.step_plants(shared, arms, &ticking);
+        for (j, arm) in arms.iter_mut().enumerate() {
+            if ticking[j] {
+                match arm.begin_tick(shared, &mut rewards[j], &mut terminated[j]) {
+                    Ok(false) => {}
+                    Ok(true) => {
+                        (arm.done, ticking[j]) = (true, false);
+                    }
+                    Err(e) => {
+                        (arm.error, ticking[j]) = (Some(e), false);
+                    }
+                }
+            }
+        }
+        group.flow_predictions(shared, arms, &ticking);
         for (j, arm) in arms.iter_mut().enumerate() {
             if ticking[j] {
                 match arm.finish_tick(shared, &mut rewards[j], &mut terminated[j], &mut truncated[j]) {
@@ -710,6 +872,7 @@ impl Arm {
             desired: vec![0.0; 3 * n],
             tracking_error: 0.0,
             divergence: None,
+            too_fast: false,
             done: false,
             error: None,
         })
@@ -766,12 +929,32 @@ impl Arm {
     /// Tick k has begun: its measurement if one is scheduled, then Ẑ(t_k).
     /// Returns whether Ẑ diverged (beyond max_velocity or non-finite).
     fn arrive(&mut self) -> Result<bool> {
+        self.sense(false)?;
+        self.take_prediction()
+    }
+
+    /// Tick k's measurement, if one is scheduled, to the compensator; `defer`: its prediction
+    /// left for the group's lanes (`Compensator::measure_deferred`).
+    #[inline]
+    fn sense(&mut self, defer: bool) -> Result<()> {
         let k = self.io.tick();
         let measured = self.io.sense();
-        let Some(c) = &mut self.compensator else { return Ok(false) };
-        if let Some(meas) = measured {
-            c.measure_at_step(k, meas)?;
+        if let (Some(c), Some(meas)) = (&mut self.compensator, measured) {
+            if defer {
+                c.measure_deferred(k, meas)?;
+            } else {
+                c.measure_at_step(k, meas)?;
+            }
         }
+        Ok(())
+    }
+
+    /// Ẑ(t_k) into `z` (what the group's lanes left, the compensator computes now). Returns
+    /// whether Ẑ diverged (beyond max_velocity or non-finite).
+    #[inline]
+    fn take_prediction(&mut self) -> Result<bool> {
+        let k = self.io.tick();
+        let Some(c) = &mut self.compensator else { return Ok(false) };
         match c.predict_at_step(k) {
             Ok(z) => {
                 self.z.copy_from_slice(z);
@@ -819,10 +1002,10 @@ impl Arm {
         Ok(())
     }
 
-    /// Tick k + 1 after the plant moved: the check, the reward, the
-    /// measurement and Ẑ, termination and truncation. Returns whether the
-    /// episode ended.
-    fn finish_tick(&mut self, shared: &Shared, reward: &mut f64, terminated: &mut bool, truncated: &mut bool) -> Result<bool> {
+    /// Tick k + 1 after the plant moved, up to Ẑ: the check, the reward and the measurement
+    /// (its prediction deferred to the group's lanes). Returns whether the episode ended (a
+    /// diverged plant); if not, [`finish_tick`](Self::finish_tick) completes the tick.
+    fn begin_tick(&mut self, shared: &Shared, reward: &mut f64, terminated: &mut bool) -> Result<bool> {
         let n = shared.model.nv();
         self.io.advance();
         let k = self.io.tick();
@@ -838,9 +1021,17 @@ impl Arm {
         self.tracking_error = self.error_now(shared);
         *reward -= self.tracking_error;
         let limit = shared.config.max_velocity;
-        let too_fast = self.io.state()[n..].iter().any(|v| v.abs() > limit);
-        let diverged = self.arrive()?;
-        if too_fast || diverged {
+        self.too_fast = self.io.state()[n..].iter().any(|v| v.abs() > limit);
+        self.sense(true)?;
+        Ok(false)
+    }
+
+    /// The rest of tick k + 1 once the group has flowed Ẑ: Ẑ, termination and truncation.
+    /// Returns whether the episode ended.
+    fn finish_tick(&mut self, shared: &Shared, reward: &mut f64, terminated: &mut bool, truncated: &mut bool) -> Result<bool> {
+        let k = self.io.tick();
+        let diverged = self.take_prediction()?;
+        if self.too_fast || diverged {
             *terminated = true;
             *reward -= shared.options.termination_cost * shared.steps.saturating_sub(k) as f64;
             return Ok(true);

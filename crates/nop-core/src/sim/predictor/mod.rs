@@ -20,11 +20,12 @@ pub use registry::{make_predictor, MadePredictor, ModelSource, PREDICTORS, SYSTE
 pub use residual::ResidualPredictor;
 
 use crate::error::Result;
+use crate::math::lanes::{Lanes, LANES};
 use crate::neural::ModelCard;
 use crate::robot::model::Model;
 use crate::sim::config::SimConfig;
 use crate::sim::delay_line::DelayLine;
-use crate::sim::integrator::{Dynamics, Integrate};
+use crate::sim::integrator::{Dynamics, DynamicsLanes, Integrate};
 use crate::sim::reference::Reference;
 use crate::system::{Flow, System};
 
@@ -251,21 +252,89 @@ pub fn integrate_line<F: Integrate>(flow: &mut F, steps: usize, stage: &mut Stag
         }
         return;
     }
-    let (n, m) = (history.len(), history.width());
-    stage.resize(m);
+    let n = history.len();
+    stage.resize(history.width());
     let mut start = 0;
     while start < n {
         let end = (start + steps).min(n);
-        // The moments into the stage buffers, then the stage inputs in place.
-        input_moments(history, start as f64, end as f64, &mut stage.u_start, &mut stage.u_mid, &mut stage.u_end);
-        for j in 0..m {
-            let (m0, m1, m2) = (stage.u_start[j], stage.u_mid[j], stage.u_end[j]);
-            stage.u_start[j] = 6.0 * m0 - 18.0 * m1 + 12.0 * m2;
-            stage.u_mid[j] = 6.0 * (m1 - m2);
-            stage.u_end[j] = 12.0 * m2 - 6.0 * m1;
-        }
+        coarse_stage_inputs(history, start, end, stage);
         let h = (end - start) as f64 * flow.step_length();
         flow.rk4_step_staged(z, h, &stage.u_start, &stage.u_mid, &stage.u_end);
+        start = end;
+    }
+}
+
+/// The stage inputs of the coarse step over the held inputs `start..end` of `history` (plant
+/// steps from its oldest) into `stage` (sized for the line's width): the moments, then
+/// ū₁ = 6μ₀ − 18μ₁ + 12μ₂, ū₂₃ = 6(μ₁ − μ₂), ū₄ = 12μ₂ − 6μ₁ in place ([`NumericalPredictor`]).
+#[inline]
+fn coarse_stage_inputs(history: &DelayLine, start: usize, end: usize, stage: &mut StageInputs) {
+    input_moments(history, start as f64, end as f64, &mut stage.u_start, &mut stage.u_mid, &mut stage.u_end);
+    for j in 0..history.width() {
+        let (m0, m1, m2) = (stage.u_start[j], stage.u_mid[j], stage.u_end[j]);
+        stage.u_start[j] = 6.0 * m0 - 18.0 * m1 + 12.0 * m2;
+        stage.u_mid[j] = 6.0 * (m1 - m2);
+        stage.u_end[j] = 12.0 * m2 - 6.0 * m1;
+    }
+}
+
+/// The scratch of [`integrate_lines`]: one line's stage inputs, and the four lines' in lanes
+/// (the inputs of a step at the plant's step in the first), sized once for inputs of `m`.
+#[derive(Clone, Debug)]
+pub(crate) struct LaneStage {
+    one: StageInputs,
+    lanes: [Vec<Lanes>; 3],
+}
+
+impl LaneStage {
+    pub(crate) fn new(m: usize) -> Self {
+        let mut one = StageInputs::default();
+        one.resize(m);
+        LaneStage { one, lanes: std::array::from_fn(|_| vec![Lanes::default(); m]) }
+    }
+}
+
+/// [`integrate_line`] of four robots of one model at once, for the robot's flow
+/// (`flow`: the lanes of a [`Dynamics`] of step `flow.dt` and `substeps` sub-steps): lane j of
+/// `z` (2nv lanes, robot j's measurement on entry) is integrated over `lines[j]` by RK4 steps of
+/// `steps` plant steps as `integrate_line` integrates it, bit for bit (the same stage inputs,
+/// the same operations in each lane). The lines are of one length and width (nv).
+pub(crate) fn integrate_lines(
+    flow: &mut DynamicsLanes<'_>,
+    substeps: usize,
+    steps: usize,
+    stage: &mut LaneStage,
+    lines: &[&DelayLine; LANES],
+    z: &mut [Lanes],
+) {
+    let n = lines[0].len();
+    debug_assert!(lines.iter().all(|l| l.len() == n && l.width() == lines[0].width()));
+    if steps <= 1 {
+        for i in 0..n {
+            for (lane, line) in lines.iter().enumerate() {
+                for (u, v) in stage.lanes[0].iter_mut().zip(line.get(i)) {
+                    u.0[lane] = *v;
+                }
+            }
+            flow.substeps_unchecked(z, &stage.lanes[0], substeps);
+        }
+        return;
+    }
+    let mut start = 0;
+    while start < n {
+        let end = (start + steps).min(n);
+        for (lane, line) in lines.iter().enumerate() {
+            coarse_stage_inputs(line, start, end, &mut stage.one);
+            let one = [&stage.one.u_start, &stage.one.u_mid, &stage.one.u_end];
+            for (to, from) in stage.lanes.iter_mut().zip(one) {
+                for (u, v) in to.iter_mut().zip(from) {
+                    u.0[lane] = *v;
+                }
+            }
+        }
+        let h = (end - start) as f64 * flow.dt;
+        let [u_start, u_mid, u_end] = &stage.lanes;
+        flow.step_staged_unchecked(z, h, u_start, u_mid, u_end);
         start = end;
     }
 }
