@@ -236,6 +236,10 @@ def test_gym_bench_runs_both_engines_and_records_what_it_ran(tmp_path):
     assert r["num_envs"] == 2 and r["threads"] == 1 and r["mujoco"]["finite"]
     assert set(r["ratio_vs_mujoco"]) == set(r["nop"]) and all(v > 0 for v in r["ratio_vs_mujoco"].values())
     assert all(v["episodes_ended"] == 0 for v in r["nop"].values())
+    # The two arms with Ẑ advance it together in lanes between their measurements.
+    counts = {name: v["flow_counts"] for name, v in r["nop"].items()}
+    assert all((c["advances_in_lanes"] > 0) == ("Ẑ" in name) for name, c in counts.items()), counts
+    assert set(r["goals"]) <= set(r["nop"])
     assert r["provenance"]["nop_version"] and r["config"]["dt"] == 0.001
 
 

@@ -340,6 +340,9 @@ class VecArmEnv:
     def episode(self, env: int) -> int:
         """Arm `env`'s episode number."""
     @property
+    def flow_counts(self) -> dict[str, int]:
+        """How the arms' Ẑ was flowed since the env was built: advances and predictions, in lanes or alone."""
+    @property
     def num_envs(self) -> int: ...
     @property
     def nv(self) -> int: ...

@@ -217,6 +217,21 @@ impl PyVecEnv {
         Ok(self.with(py, |e| e.delay_estimate(env)))
     }
 
+    /// How the arms' Ẑ was flowed at their ticks since the env was built: a dict of
+    /// ``advances_in_lanes``, ``advances_alone``, ``predictions_in_lanes`` and
+    /// ``predictions_alone`` (a group's arms with the same work of a tick step it together in
+    /// lanes; an arm alone in its work steps alone).
+    #[getter]
+    fn flow_counts<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let c = self.with(py, |e| e.flow_counts());
+        let d = PyDict::new(py);
+        d.set_item("advances_in_lanes", c.advances_in_lanes)?;
+        d.set_item("advances_alone", c.advances_alone)?;
+        d.set_item("predictions_in_lanes", c.predictions_in_lanes)?;
+        d.set_item("predictions_alone", c.predictions_alone)?;
+        Ok(d)
+    }
+
     /// Stop the worker threads (joined before it returns); the env then steps
     /// in the caller's thread alone.
     fn close(&self, py: Python<'_>) -> PyResult<()> {

@@ -12,8 +12,11 @@ What each side does per env-step:
   line, the measurement on the paper's schedule with noise, the reward and the observation
   (measurement, age, desired state, the 200 inputs in flight), one ``env.step`` call from
   Python per step (the policy needs each observation); variants with Ẑ (a predict-only
-  compensator per arm: the flow of Ẑ every tick and a 200-step prediction at every sample)
-  and without the inputs in the observation.
+  compensator per arm: the flow of Ẑ every tick and a prediction over the 200 inputs at every
+  sample, the exact predictor's 200 RK4 steps or the 20 ms step's 10; a group's four arms
+  advance Ẑ together in lanes, and predict together when measured on the same tick: each
+  variant's ``flow_counts`` say how much ran in lanes) and without the inputs in the
+  observation.
 Timed with ``perf_counter`` around the calls; the best of ``repeats`` runs."""
 
 from __future__ import annotations
@@ -36,6 +39,7 @@ VARIANTS: dict[str, tuple[dict[str, Any], float]] = {
     "nop + Ẑ (exact predictor)": ({"observe_inputs": True, "observe_prediction": True}, 0.0),
 }
 GOAL_RATIO = 4.0
+"""Issue 25's goal for the env with the inputs in flight observed ("nop")."""
 
 
 def _torques(robot: Any, config: Config, x0: np.ndarray, steps: int) -> np.ndarray:
@@ -102,12 +106,14 @@ def _nop(config: Config, torques: np.ndarray, threads: int, options: dict[str, A
     def once() -> float:
         env.reset(0)
         ended = 0
+        before = env.flow_counts
         start = time.perf_counter()
         for k in range(steps):
             _, _, terminated, truncated = env.step(actions[k])
             ended += int(terminated.sum() + truncated.sum())
         wall = time.perf_counter() - start
         info["episodes_ended"] = ended
+        info["flow_counts"] = _counted(before, env.flow_counts)
         return wall
 
     once()  # warm up
@@ -118,6 +124,16 @@ DEFAULT_ENV = "gym.make_vec default (Ẑ, defaults)"
 """The env exactly as a user gets it: ``gymnasium.make_vec("nop/DelayedArm-v0", num_envs=N,
 vectorization_mode="vector_entry_point")``, every option its default (threads included), stepped
 through its Python ``step``."""
+
+
+GOALS = {DEFAULT_ENV: 3.0, "nop + Ẑ (exact predictor)": 1.0}
+"""Issue 42's goals, × MuJoCo's env-steps/s in the same run: the default env (Ẑ observed) and Ẑ
+from the exact predictor."""
+
+
+def _counted(before: dict[str, int], after: dict[str, int]) -> dict[str, int]:
+    """The flow counts of one run: how many of Ẑ's advances and predictions ran in lanes."""
+    return {key: after[key] - before[key] for key in after}
 
 
 def _default_env(steps: int, torques: np.ndarray) -> tuple[dict[str, Any], Any]:
@@ -143,12 +159,14 @@ def _default_env(steps: int, torques: np.ndarray) -> tuple[dict[str, Any], Any]:
     def once() -> float:
         env.reset(seed=0)
         ended = 0
+        before = base.core.flow_counts
         start = time.perf_counter()
         for k in range(steps):
             _, _, terminated, truncated, _ = env.step(actions[k])
             ended += int(terminated.sum() + truncated.sum())
         wall = time.perf_counter() - start
         info["episodes_ended"] = ended
+        info["flow_counts"] = _counted(before, base.core.flow_counts)
         return wall
 
     once()
@@ -194,6 +212,7 @@ def run(num_envs: int = 64, steps: int = 1000, threads: int | None = None, repea
     result["nop"] = {name: {**infos[name], "wall_s": walls[name], "env_steps_per_s": rate[name]} for name in names}
     result["ratio_vs_mujoco"] = {name: rate[name] / rate["mujoco"] for name in names}
     result["goal_ratio"] = GOAL_RATIO
+    result["goals"] = dict(GOALS)
     return result
 
 
@@ -206,9 +225,11 @@ def format_gym(result: dict[str, Any]) -> str:
         "| --- | --- | --- |",
         f"| MuJoCo {result['mujoco']['mujoco_version']} rollout (RK4 step only) | {result['mujoco']['env_steps_per_s']:,.0f} | 1× |",
     ]
+    goals = result.get("goals", {})
     for name, r in result["nop"].items():
         ratio = result["ratio_vs_mujoco"][name]
-        lines.append(f"| {name} (obs {r['obs_dim']}) | {r['env_steps_per_s']:,.0f} | {ratio:.2f}× |")
+        goal = f" (goal ≥ {goals[name]:g}×)" if name in goals else ""
+        lines.append(f"| {name} (obs {r['obs_dim']}) | {r['env_steps_per_s']:,.0f} | {ratio:.2f}×{goal} |")
     p, load = result["provenance"], result.get("load_average", {})
     lines += [
         "",

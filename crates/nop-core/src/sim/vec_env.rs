@@ -37,7 +37,13 @@
 //! their RK4 step together ([`DynamicsLanes`]: one batched ABA for four arms,
 //! in AVX registers where the CPU has them), each lane bit-identical to the
 //! arm's own step; an arm's ticks, resets and errors stay its own. A plant
-//! with mimic joints steps one arm at a time. The reference the reward and
+//! with mimic joints steps one arm at a time. So does Ẑ (`Group::flow_predictions`): at a tick,
+//! the arms of a group whose Ẑ flows one step under the last input take that RK4 step together
+//! on the model's lanes, and the arms measured at that tick integrate their delay lines together
+//! (the numerical predictor's steps, each lane its own line and stage inputs); an arm alone in
+//! its work (the only one measured at its tick, as usual on the paper's schedule) is flowed by
+//! its own compensator. Every lane is bit-identical to the arm's own compensator
+//! ([`VecEnv::flow_counts`] counts both kinds). The reference the reward and
 //! the observation read is tabulated once per environment (at t_k and
 //! t_k + D, as the arms would evaluate it).
 //!
