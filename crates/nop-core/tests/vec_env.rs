@@ -88,6 +88,38 @@ fn z_flowed_in_lanes_is_simulate_bit_for_bit() {
 }
 
 #[test]
+fn z_flowed_in_lanes_with_sub_steps_is_each_arm_alone() {
+    // A model with stiff joint friction: Ẑ's flow sub-steps (Model::stable_substeps), in lanes as
+    // in each arm's own compensator. Five arms measured on the same ticks against each alone, Ẑ
+    // from the exact predictor (its steps are sub-stepped; a 20 ms step is one RK4 step, which
+    // this friction makes diverge at the first measurement).
+    let n = 6;
+    let nominal = nop_core::robot::bundled::xarm6();
+    let model = Arc::new(nominal.with_joint_friction(&[0.5; 6], &nominal.friction.clone(), 0.1).unwrap());
+    assert!(model.stable_substeps(0.001).unwrap() > 1);
+    let config =
+        SimConfig { duration: 0.2, predictor_step: 0.0, plant_substeps: model.stable_substeps(0.001).unwrap(), ..SimConfig::default() };
+    let options = EnvOptions { residual: true, observe_prediction: true, ..EnvOptions::default() };
+    let sampling = Sampling::Uniform { h: 0.02 };
+    let action = |k: usize, i: usize| 0.2 * ((k * 5 + i) as f64).cos();
+    let mut env = VecEnv::new(model.clone(), None, &config, &sampling, None, &options, 5, 2, 0).unwrap();
+    let (obs, rewards, flags) = run(&mut env, 4, 150, action);
+    // Nothing ended: every step ticked (a reset would observe and reward nothing).
+    assert!(flags.iter().all(|f| !f) && rewards.iter().all(|r| *r < 0.0) && env.episode(0) == 0);
+    let counts = env.flow_counts();
+    assert!(counts.advances_in_lanes > 0 && counts.predictions_in_lanes > 0, "{counts:?}");
+    let d = env.obs_dim();
+    for i in 0..5 {
+        let mut one = VecEnv::new(model.clone(), None, &config, &sampling, None, &options, 1, 1, i as u64).unwrap();
+        let (o1, r1, _) = run(&mut one, 4, 150, |k, j| action(k, i * n + j));
+        for k in 0..=150 {
+            assert_eq!(&obs[(k * 5 + i) * d..(k * 5 + i + 1) * d], &o1[k * d..(k + 1) * d], "arm {i}, obs {k}");
+        }
+        assert_eq!(r1, rewards.iter().skip(i).step_by(5).copied().collect::<Vec<_>>(), "arm {i}");
+    }
+}
+
+#[test]
 fn results_do_not_depend_on_threads_and_auto_reset_starts_the_next_episode() {
     let model = Arc::new(nop_core::robot::bundled::xarm6());
     let config = SimConfig { duration: 0.03, ..SimConfig::default() };
