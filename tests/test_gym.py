@@ -265,6 +265,22 @@ def test_a_diverging_prediction_terminates_and_the_next_step_resets_that_arm():
     assert rewards[0] == 0.0 and not terminated[0] and not truncated[0] and envs.core.episode(0) == 1
 
 
+def test_an_episode_whose_first_prediction_diverges_is_reported_not_reset_unseen():
+    # Stiff joint friction on the light wrist: the default 20 ms predictor's first Ẑ diverges.
+    stiff = nop.Robot.xarm6().with_joint_friction(damping=1.0)
+    envs = G.DelayedArmVecEnv(2, robot=stiff, duration=0.5)
+    envs.reset(seed=0)
+    actions = np.zeros((2, 6))
+    obs, rewards, terminated, truncated, info = envs.step(actions)
+    assert terminated.all() and not truncated.any() and (rewards <= -10.0 * 500).all()
+    assert all("first measurement diverged" in r and "predictor_step" in r for r in info["divergence"]), info
+    assert np.isfinite(obs).all()
+    # Then the next episode starts (and ends the same way at the step after).
+    obs, rewards, terminated, truncated, _ = envs.step(actions)
+    assert not terminated.any() and (rewards == 0.0).all() and envs.core.episode(0) == 1
+    assert envs.step(actions)[2].all()
+
+
 def test_randomised_delays_are_drawn_per_arm_and_episode_and_estimated():
     env = G.DelayedArmVecEnv(num_envs=4, threads=2, duration=2.0, action="residual", delay_range=(0.15, 0.25))
     obs, _ = env.reset(seed=5)

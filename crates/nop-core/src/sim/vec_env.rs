@@ -396,6 +396,9 @@ struct Arm {
     too_fast: bool,
     /// The episode ended at the latest step: the next one resets.
     done: bool,
+    /// The episode ended at its reset (Ẑ of its first measurement diverged): the next step
+    /// reports it terminated, with its reason, instead of resetting again unseen.
+    ended_at_reset: bool,
     error: Option<NopError>,
 }
 
@@ -682,8 +685,10 @@ impl VecEnv {
         self.arms[i].episode
     }
 
-    /// Why arm i's episode ended early, when its plant diverged (a non-finite state): the time,
-    /// the joint and the value; `None` otherwise. Kept until the arm resets (its next step).
+    /// Why arm i's episode ended early, when its plant diverged (a non-finite state: the time,
+    /// the joint and the value) or Ẑ of its first measurement did (the episode ends at its
+    /// reset, and the next step reports it terminated); `None` otherwise. Kept until the arm
+    /// resets (its next step).
     pub fn divergence(&self, i: usize) -> Option<&str> {
         self.arms[i].divergence.as_deref()
     }
@@ -719,7 +724,14 @@ fn step_group(
     let mut ticking = [false; LANES];
     for (j, arm) in arms.iter_mut().enumerate() {
         (rewards[j], terminated[j], truncated[j]) = (0.0, false, false);
-        if arm.done {
+        if arm.done && arm.ended_at_reset {
+            // The episode ended at its reset: reported now, terminated with the cost of every
+            // tick; the arm resets at its next step.
+            arm.ended_at_reset = false;
+            terminated[j] = true;
+            rewards[j] = -shared.options.termination_cost * (shared.steps + 1) as f64;
+            arm.observe(shared, &mut obs[j * d..(j + 1) * d]);
+        } else if arm.done {
             arm.episode += 1;
             if let Err(e) = arm.reset(shared) {
                 arm.error = Some(e);
@@ -880,6 +892,7 @@ impl Arm {
             divergence: None,
             too_fast: false,
             done: false,
+            ended_at_reset: false,
             error: None,
         })
     }
@@ -907,9 +920,20 @@ impl Arm {
         (self.ticks, self.done) = (0, false);
         self.divergence = None;
         self.tracking_error = self.error_now(shared);
+        self.ended_at_reset = false;
         if self.arrive()? {
-            // Ẑ of the first measurement already diverged: the episode is over at once.
+            // Ẑ of the first measurement already diverged: the episode is over at once, and the
+            // next step says so (a model the predictor cannot follow at its step would otherwise
+            // reset on every step, silently).
             self.done = true;
+            self.ended_at_reset = true;
+            let (t, dt) = (self.io.tick() as f64 * shared.config.dt, shared.config.dt);
+            self.divergence = Some(format!(
+                "env {}: Ẑ of the episode's first measurement diverged at t = {t} s (beyond max_velocity or not finite): \
+                 the predictor cannot follow this model at its step (predictor_step; dt = {dt} s): try a finer predictor_step \
+                 or the exact predictor (0)",
+                self.index
+            ));
         }
         Ok(())
     }
