@@ -257,6 +257,8 @@ def test_a_diverging_prediction_terminates_and_the_next_step_resets_that_arm():
             break
     assert terminated[0] and not terminated[1] and steps < 100
     assert rewards[0] < -10.0 * (500 - steps)
+    assert envs.core.divergence(0).startswith("env 0: ") and "max_velocity" in envs.core.divergence(0)
+    assert envs.core.divergence(1) is None
     obs, rewards, terminated, truncated, _ = envs.step(actions)
     single = G.DelayedArmEnv(config=config, observe_prediction=True)
     single.reset(seed=1)

@@ -390,8 +390,11 @@ struct Arm {
     ticks: usize,
     desired: Vec<f64>,
     tracking_error: f64,
-    /// Why the episode ended early when the plant diverged (a non-finite state), until the arm resets.
-    divergence: Option<String>,
+    /// Why the episode ended early (see [`VecEnv::divergence`]), until the arm resets: written
+    /// into capacity reserved once, so that an episode's end allocates nothing.
+    divergence: String,
+    /// Whether `divergence` holds a reason.
+    has_divergence: bool,
     /// The plant's |q̇| beyond max_velocity at the current tick (between the halves of `finish_tick`).
     too_fast: bool,
     /// The episode ended at the latest step: the next one resets.
@@ -685,12 +688,14 @@ impl VecEnv {
         self.arms[i].episode
     }
 
-    /// Why arm i's episode ended early, when its plant diverged (a non-finite state: the time,
-    /// the joint and the value) or Ẑ of its first measurement did (the episode ends at its
-    /// reset, and the next step reports it terminated); `None` otherwise. Kept until the arm
-    /// resets (its next step).
+    /// Why arm i's episode ended early (terminated): its plant diverged (a non-finite state:
+    /// the time, the joint and the value) or moved beyond `max_velocity` (the joint and the
+    /// value), its Ẑ did, or Ẑ of its first measurement did (the episode ends at its reset,
+    /// and the next step reports it terminated); `None` otherwise. Kept until the arm resets
+    /// (its next step).
     pub fn divergence(&self, i: usize) -> Option<&str> {
-        self.arms[i].divergence.as_deref()
+        let arm = &self.arms[i];
+        arm.has_divergence.then_some(arm.divergence.as_str())
     }
 
     /// Arm i's plant input delay this episode, s (drawn with randomised delays, never observed).
@@ -704,6 +709,9 @@ impl VecEnv {
         c.delay_estimator().and_then(|e| e.estimate_seconds().next())
     }
 }
+
+/// Bytes reserved once per arm for why its episode ended (longer reasons grow the buffer).
+const REASON_CAPACITY: usize = 512;
 
 /// One env step of a group's arms (see [`VecEnv::step`]): each arm's ticks
 /// as one arm alone would take them, the plants of the arms still ticking
@@ -889,7 +897,8 @@ impl Arm {
             ticks: 0,
             desired: vec![0.0; 3 * n],
             tracking_error: 0.0,
-            divergence: None,
+            divergence: String::with_capacity(REASON_CAPACITY),
+            has_divergence: false,
             too_fast: false,
             done: false,
             ended_at_reset: false,
@@ -918,7 +927,7 @@ impl Arm {
             c.set_initial_input(&self.hold)?;
         }
         (self.ticks, self.done) = (0, false);
-        self.divergence = None;
+        self.has_divergence = false;
         self.tracking_error = self.error_now(shared);
         self.ended_at_reset = false;
         if self.arrive()? {
@@ -927,12 +936,12 @@ impl Arm {
             // reset on every step, silently).
             self.done = true;
             self.ended_at_reset = true;
-            let (t, dt) = (self.io.tick() as f64 * shared.config.dt, shared.config.dt);
-            self.divergence = Some(format!(
+            let (t, dt, index) = (self.io.tick() as f64 * shared.config.dt, shared.config.dt, self.index);
+            self.set_reason(format_args!(
                 "env {}: Ẑ of the episode's first measurement diverged at t = {t} s (beyond max_velocity or not finite): \
                  the predictor cannot follow this model at its step (predictor_step; dt = {dt} s): try a finer predictor_step \
                  or the exact predictor (0)",
-                self.index
+                index
             ));
         }
         Ok(())
@@ -1043,7 +1052,7 @@ impl Arm {
             // A plant that diverged ends its own episode (the others step on): terminated, with
             // the termination cost of every tick left, the reason kept for `divergence`, the
             // observation the last finite one.
-            self.divergence = Some(e.to_string());
+            self.set_reason(format_args!("{e}"));
             *terminated = true;
             *reward -= shared.options.termination_cost * (shared.steps + 1).saturating_sub(k) as f64;
             return Ok(true);
@@ -1062,6 +1071,18 @@ impl Arm {
         let k = self.io.tick();
         let diverged = self.take_prediction()?;
         if self.too_fast || diverged {
+            let (t, limit, index) = (k as f64 * shared.config.dt, shared.config.max_velocity, self.index);
+            let n = shared.model.nv();
+            let fast = self.io.state()[n..].iter().position(|v| v.abs() > limit).filter(|_| self.too_fast);
+            match fast.map(|j| (j, self.io.state()[n + j])) {
+                Some((j, v)) => self.set_reason(format_args!(
+                    "env {index}: the plant's q̇ of joint '{}' is {v:.3} rad/s at t = {t:.4} s, beyond max_velocity = {limit}",
+                    shared.model.joint_names[j]
+                )),
+                None => {
+                    self.set_reason(format_args!("env {index}: Ẑ at t = {t:.4} s is beyond max_velocity = {limit} rad/s or not finite"))
+                }
+            }
             *terminated = true;
             *reward -= shared.options.termination_cost * shared.steps.saturating_sub(k) as f64;
             return Ok(true);
@@ -1071,6 +1092,14 @@ impl Arm {
             return Ok(true);
         }
         Ok(false)
+    }
+
+    /// Keep `reason` as why the episode ended (into the capacity reserved once).
+    fn set_reason(&mut self, reason: std::fmt::Arguments<'_>) {
+        use std::fmt::Write;
+        self.divergence.clear();
+        let _ = self.divergence.write_fmt(reason);
+        self.has_divergence = true;
     }
 
     /// A non-finite plant state is a divergence naming the arm, the time, the joint and the value
