@@ -558,23 +558,17 @@ def test_the_work_does_not_grow_with_t() -> None:
     assert comp.measure(1e5, x)  # a loop that starts at a large t
     assert comp.stats["held_ticks"] == 0
     assert np.all(np.isfinite(comp.command(1e5)))
-    comp = _compensator()
-    comp.measure(0.0, x)
-    comp.command(0.0)
-    with pytest.raises(nop.InputError, match="a measurement at t = 4000000 s first"):
-        comp.command(4e6)
-    assert comp.stats["held_ticks"] == 4_000_000_000 - 1
-    assert comp.measure(4e6, x)
-    assert np.all(np.isfinite(comp.command(4e6)))
-    # The same with an estimated delay (per input), whose rings take the gap at once.
-    comp = _compensator(delay_range=(0.05, 0.5), per_input=True)
-    comp.measure(0.0, x)
-    comp.command(0.0)
-    with pytest.raises(nop.InputError, match="a measurement at t = 4000000 s first"):
-        comp.command(4e6)
-    assert comp.stats["held_ticks"] == 4_000_000_000 - 1
-    assert comp.measure(4e6, x)
-    assert np.all(np.isfinite(comp.command(4e6)))
+    # A gap of 4·10⁹ ticks after a command, with a told delay and with an estimated one (per
+    # input, whose rings take the gap at once): the line is filled once, Ẑ dropped.
+    for kwargs in ({}, {"delay_range": (0.05, 0.5), "per_input": True}):
+        comp = _compensator(**kwargs)
+        comp.measure(0.0, x)
+        comp.command(0.0)
+        with pytest.raises(nop.InputError, match="a measurement at t = 4000000 s first"):
+            comp.command(4e6)
+        assert comp.stats["held_ticks"] == 4_000_000_000 - 1
+        assert comp.measure(4e6, x)
+        assert np.all(np.isfinite(comp.command(4e6)))
     assert nop.Compensator.MAX_FLOWED_GAP_STEPS == 10_000
     assert time.perf_counter() - start < 5.0
 

@@ -97,12 +97,26 @@ def _table(rows: list[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
+def _delay_input_card(model: Path) -> Any:
+    """The card of `model`, which must be a delay-input P̂ (a ConfigError naming it otherwise)."""
+    card = _core.ModelCard.load(model)
+    if card.delay_input is None:
+        raise config_error("model", str(model), "a delay-input P̂ (a card with delay_input)")
+    return card
+
+
+def _write_record(path: Path, data: dict[str, Any]) -> Path:
+    """The JSON record `data` written atomically to `path` (its folder made); returns the path."""
+    out = Path(path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_bytes(out, (json.dumps(data, indent=2) + "\n").encode())
+    return out
+
+
 def run(options: VaryingDelayOptions) -> VaryingDelayResult:
     """Both predictors on every seed; writes the record to ``options.out``."""
     say = print if options.progress else (lambda *a, **k: None)
-    card = _core.ModelCard.load(options.model)
-    if card.delay_input is None:
-        raise config_error("model", str(options.model), "a delay-input P̂ (a card with delay_input)")
+    card = _delay_input_card(options.model)
     variation = dict(card.delay_input["variation"])
     if options.amplitude is not None:
         variation["amplitude"] = options.amplitude
@@ -127,9 +141,7 @@ def run(options: VaryingDelayOptions) -> VaryingDelayResult:
         "model_metrics": card.to_dict().get("metrics"),
         "provenance": provenance(),
     }
-    out = Path(options.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    atomic_write_bytes(out, (json.dumps(data, indent=2) + "\n").encode())
+    out = _write_record(options.out, data)
     say(f"tracking RMS ratio P̂ / numerical: {', '.join(f'{x:.3f}' for x in ratios)}; diverged {data['diverged']}; wrote {out}")
     return VaryingDelayResult(data, _table(rows), [out])
 
@@ -235,9 +247,7 @@ def run_estimated(options: EstimatedDelayOptions) -> VaryingDelayResult:
     """Every loop of `ESTIMATED_LOOPS` on every truth and seed; writes the record to
     ``options.out``. The first guess is the card's delay."""
     say = print if options.progress else (lambda *a, **k: None)
-    card = _core.ModelCard.load(options.model)
-    if card.delay_input is None:
-        raise config_error("model", str(options.model), "a delay-input P̂ (a card with delay_input)")
+    card = _delay_input_card(options.model)
     dt = Config().dt
     hi = round(card.delay_input["max_delay_steps"] * dt, 9)
     delay_range = options.delay_range or (round(max(dt, 2 * card.delay - hi), 9), hi)
@@ -272,8 +282,6 @@ def run_estimated(options: EstimatedDelayOptions) -> VaryingDelayResult:
         "model_metrics": card.to_dict().get("metrics"),
         "provenance": provenance(),
     }
-    out = Path(options.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    atomic_write_bytes(out, (json.dumps(data, indent=2) + "\n").encode())
+    out = _write_record(options.out, data)
     say(f"worst tracking over the loop told the truth: {data['worst']}; diverged {data['diverged']}; wrote {out}")
     return VaryingDelayResult(data, _estimated_table(rows), [out])
